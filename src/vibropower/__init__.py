@@ -1,0 +1,63 @@
+"""vibropower: vibrational power flow in coupled structures by progressive EMM/EIM solvers.
+
+See :mod:`vibropower.conventions` for units, signs and array shapes.
+"""
+
+from .chain import Chain
+from .conventions import P_REF, power_db
+from .errors import (
+    BoundaryError,
+    InputError,
+    InterfaceError,
+    ModelFileError,
+    NotApplicableError,
+    NumericalWarning,
+    SingularSystemError,
+    VibropowerError,
+)
+from .frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
+from .models import (
+    Beam,
+    Damper,
+    IsolatorSet,
+    Mass,
+    ModalSubstructure,
+    RigidBody,
+    Spring,
+    Terminal,
+    inertia_tensor,
+)
+from .results import Result
+from .substructure import Substructure
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Chain",
+    "Substructure",
+    "Result",
+    "RigidBody",
+    "Terminal",
+    "inertia_tensor",
+    "ModalSubstructure",
+    "Beam",
+    "IsolatorSet",
+    "Mass",
+    "Spring",
+    "Damper",
+    "log_sweep",
+    "linear_sweep",
+    "hz_to_rad",
+    "rad_to_hz",
+    "power_db",
+    "P_REF",
+    "VibropowerError",
+    "InputError",
+    "ModelFileError",
+    "InterfaceError",
+    "BoundaryError",
+    "SingularSystemError",
+    "NotApplicableError",
+    "NumericalWarning",
+    "__version__",
+]

@@ -1,0 +1,181 @@
+"""A chain of substructures ``S_1 .. S_n`` joined at interfaces ``1 .. n+1``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+
+from .errors import BoundaryError, InputError, InterfaceError
+from .substructure import Model, Substructure
+
+__all__ = ["Chain"]
+
+Method = Literal["auto", "progressive", "emm", "eim", "direct"]
+
+
+class Chain:
+    """A chain of substructures, ``S_k``'s outputs joined to ``S_(k+1)``'s inputs.
+
+    Parameters
+    ----------
+    substructures : sequence of Substructure or Model
+        In chain order.  Models (anything with ``.substructure(omega)``) are evaluated
+        on ``omega``.
+    omega : array_like, optional
+        Angular frequencies, rad/s; required when models are given, otherwise taken from
+        the substructures, whose grids must agree.
+
+    Raises
+    ------
+    InterfaceError
+        If ``S_k`` has a different number of outputs than ``S_(k+1)`` has inputs, or the
+        frequency grids differ; the message names both substructures.
+    """
+
+    def __init__(self, substructures: Sequence[Substructure | Model], omega=None) -> None:
+        subs = list(substructures)
+        if not subs:
+            raise InputError("a chain needs at least one substructure")
+        if omega is not None:
+            omega = np.asarray(omega, dtype=float)
+        built: list[Substructure] = []
+        for i, s in enumerate(subs):
+            if isinstance(s, Substructure):
+                built.append(s)
+            elif isinstance(s, Model):
+                if omega is None:
+                    raise InputError(
+                        f"substructure {i + 1} ({s.name!r}) is a model: give the chain an omega"
+                    )
+                built.append(s.substructure(omega))
+            else:
+                raise InputError(
+                    f"substructure {i + 1} is a {type(s).__name__}, not a Substructure or model"
+                )
+        ref = built[0].omega if omega is None else omega
+        for s in built:
+            if s.omega.shape != ref.shape or not np.allclose(s.omega, ref, rtol=1e-12, atol=0):
+                raise InterfaceError(
+                    f"substructure {s.name!r} has a different frequency grid "
+                    f"({s.omega.size} points, {s.omega[0]:g}..{s.omega[-1]:g} rad/s) from "
+                    f"the chain ({ref.size} points, {ref[0]:g}..{ref[-1]:g} rad/s)"
+                )
+        for a, b in zip(built, built[1:], strict=False):
+            if a.n_out != b.n_in:
+                raise InterfaceError(
+                    f"substructure {a.name!r} has {a.n_out} outputs but the next one, "
+                    f"{b.name!r}, has {b.n_in} inputs"
+                )
+        self.substructures: tuple[Substructure, ...] = tuple(built)
+        self.omega: np.ndarray = np.asarray(ref, dtype=float)
+
+    # -- structure --------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.substructures)
+
+    def __getitem__(self, k: int) -> Substructure:
+        return self.substructures[k]
+
+    def __repr__(self) -> str:
+        names = ", ".join(s.name for s in self.substructures)
+        return f"Chain([{names}], nf={self.omega.size}, interfaces={self.interface_sizes})"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Substructure names in chain order."""
+        return tuple(s.name for s in self.substructures)
+
+    @property
+    def interface_sizes(self) -> tuple[int, ...]:
+        """``(r_1, ..., r_(n+1))``: DOFs at each interface."""
+        return (self.substructures[0].n_in, *(s.n_out for s in self.substructures))
+
+    # -- solving ----------------------------------------------------------------------
+    def boundary_values(
+        self, force_in=None, velocity_in=None, velocity_out=None, force_out=None
+    ) -> tuple[str, np.ndarray, str, np.ndarray]:
+        """Validate boundary values and return ``(start_kind, start, end_kind, end)``.
+
+        Each value is a vector with one entry per interface DOF (constant over frequency),
+        an ``(nf, r)`` array, or a scalar 0 (for a blocked or free end).
+        """
+        r = self.interface_sizes
+        nf = self.omega.size
+        start = _pick("start", force_in, velocity_in, "force_in", "velocity_in")
+        end = _pick("end", velocity_out, force_out, "velocity_out", "force_out")
+        vals = []
+        for (label, value), size in zip((start, end), (r[0], r[-1]), strict=True):
+            vals.append(_vector(label, value, size, nf))
+        kind = {"force_in": "force", "velocity_in": "velocity"}[start[0]]
+        kind_end = {"force_out": "force", "velocity_out": "velocity"}[end[0]]
+        return kind, vals[0], kind_end, vals[1]
+
+    def solve(
+        self,
+        force_in=None,
+        velocity_in=None,
+        velocity_out=None,
+        force_out=None,
+        method: Method = "auto",
+        keep_matrices: bool = False,
+    ):
+        """Forces, velocities and power at every interface.
+
+        Give exactly one of ``force_in`` / ``velocity_in`` (interface 1) and one of
+        ``velocity_out`` / ``force_out`` (interface n+1).  The four combinations are the
+        seed's cases 1-4.
+
+        Parameters
+        ----------
+        force_in, velocity_in : array_like, optional
+            ``F_1`` (N) or ``V_1`` (m/s): shape ``(r_1,)``, ``(nf, r_1)`` or scalar.
+        velocity_out, force_out : array_like, optional
+            ``V_(n+1)`` or ``F_(n+1)``, likewise; ``velocity_out=0`` for a blocked end.
+        method : {"auto", "progressive", "emm", "eim", "direct"}
+            ``"auto"`` and ``"progressive"`` use EMM for cases 1-2 and EIM for cases
+            3-4 (as the seed does), falling back to the other progressive solver when a
+            substructure lacks the needed form; ``"auto"`` falls back further to the
+            direct solver.
+        keep_matrices : bool
+            Keep the equivalent matrices (EMM/EIM) and transmissibilities in the result.
+
+        Returns
+        -------
+        vibropower.results.Result
+        """
+        from .solvers import solve_chain
+
+        start_kind, start, end_kind, end = self.boundary_values(
+            force_in, velocity_in, velocity_out, force_out
+        )
+        return solve_chain(self, start_kind, start, end_kind, end, method, keep_matrices)
+
+
+def _pick(where: str, a, b, name_a: str, name_b: str):
+    if (a is None) == (b is None):
+        got = "both" if a is not None else "neither"
+        raise BoundaryError(f"give exactly one of {name_a} and {name_b} at the {where}, got {got}")
+    return (name_a, a) if a is not None else (name_b, b)
+
+
+def _vector(label: str, value, size: int, nf: int) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=complex)
+    except (TypeError, ValueError):
+        raise BoundaryError(f"{label} must be numbers, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.full((nf, size), complex(v))
+    elif v.ndim == 1:
+        if v.shape[0] != size:
+            raise BoundaryError(f"{label} has {v.shape[0]} values but the interface has {size} DOFs")
+        v = np.broadcast_to(v, (nf, size))
+    elif v.ndim == 2:
+        if v.shape != (nf, size):
+            raise BoundaryError(f"{label} must have shape ({nf}, {size}), got {v.shape}")
+    else:
+        raise BoundaryError(f"{label} must be a vector or an (nf, r) array, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise BoundaryError(f"{label} has non-finite values")
+    return np.ascontiguousarray(v)

@@ -1,0 +1,50 @@
+"""Exception and warning classes.
+
+Every error vibropower raises for bad input subclasses both :class:`VibropowerError`
+and a built-in (``ValueError`` or ``FileNotFoundError``), so callers may catch either.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "VibropowerError",
+    "InputError",
+    "ModelFileError",
+    "InterfaceError",
+    "BoundaryError",
+    "SingularSystemError",
+    "NotApplicableError",
+    "NumericalWarning",
+]
+
+
+class VibropowerError(Exception):
+    """Base class of every vibropower error."""
+
+
+class InputError(VibropowerError, ValueError):
+    """A value given to vibropower is wrong: the message names it and what was expected."""
+
+
+class ModelFileError(InputError):
+    """A model file is malformed: the message names the file and the key at fault."""
+
+
+class InterfaceError(InputError):
+    """Two adjacent substructures do not fit: interface sizes or frequency grids differ."""
+
+
+class BoundaryError(InputError):
+    """Boundary values are missing, doubled or of the wrong length."""
+
+
+class SingularSystemError(VibropowerError, ArithmeticError):
+    """A matrix that must be inverted is singular at some frequencies."""
+
+
+class NotApplicableError(VibropowerError):
+    """A solver cannot represent a substructure (e.g. EMM and a singular impedance)."""
+
+
+class NumericalWarning(UserWarning):
+    """Results are computed but their accuracy is in doubt (ill-conditioning, imbalance)."""

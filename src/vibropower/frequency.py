@@ -1,0 +1,71 @@
+"""Frequency grids: angular frequency in rad/s internally, Hz helpers at the edges."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["log_sweep", "linear_sweep", "hz_to_rad", "rad_to_hz", "as_omega"]
+
+
+def hz_to_rad(f_hz: np.ndarray | float) -> np.ndarray:
+    """Convert frequency in Hz to angular frequency in rad/s."""
+    return 2.0 * np.pi * np.asarray(f_hz, dtype=float)
+
+
+def rad_to_hz(omega: np.ndarray | float) -> np.ndarray:
+    """Convert angular frequency in rad/s to Hz."""
+    return np.asarray(omega, dtype=float) / (2.0 * np.pi)
+
+
+def log_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
+    """Logarithmically spaced angular frequencies.
+
+    Parameters
+    ----------
+    omega_min, omega_max : float
+        First and last angular frequency, rad/s, ``0 < omega_min <= omega_max``.
+    points : int
+        Number of frequencies, >= 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(points,)``, rad/s.
+    """
+    _check_range(omega_min, omega_max, points)
+    return np.geomspace(omega_min, omega_max, int(points))
+
+
+def linear_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
+    """Linearly spaced angular frequencies, rad/s, shape ``(points,)``."""
+    _check_range(omega_min, omega_max, points)
+    return np.linspace(omega_min, omega_max, int(points))
+
+
+def _check_range(omega_min: float, omega_max: float, points: int) -> None:
+    if not (np.isfinite(omega_min) and omega_min > 0):
+        raise InputError(f"omega_min must be a positive finite number (rad/s), got {omega_min!r}")
+    if not (np.isfinite(omega_max) and omega_max >= omega_min):
+        raise InputError(f"omega_max must be finite and >= omega_min, got {omega_max!r}")
+    if int(points) != points or points < 1:
+        raise InputError(f"points must be a positive integer, got {points!r}")
+
+
+def as_omega(omega: np.ndarray | float, name: str = "omega") -> np.ndarray:
+    """Validate an angular-frequency grid and return it as a 1-D float array.
+
+    Raises
+    ------
+    InputError
+        If the grid is empty, not 1-D, not finite, or has a non-positive value.
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    if w.ndim != 1 or w.size == 0:
+        raise InputError(f"{name} must be a non-empty 1-D array of rad/s, got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise InputError(f"{name} has non-finite values")
+    if np.any(w <= 0):
+        raise InputError(f"{name} must be > 0 rad/s everywhere (min is {w.min():g})")
+    return w

@@ -1,0 +1,21 @@
+"""Substructure models: each evaluates to a :class:`~vibropower.Substructure` on a grid."""
+
+from .beam import Beam, beam_frequency_parameters, beam_mode_shapes
+from .isolator import IsolatorSet
+from .lumped import Damper, Mass, Spring
+from .modal import ModalSubstructure
+from .rigid import RigidBody, Terminal, inertia_tensor
+
+__all__ = [
+    "Beam",
+    "beam_frequency_parameters",
+    "beam_mode_shapes",
+    "IsolatorSet",
+    "Damper",
+    "Mass",
+    "Spring",
+    "ModalSubstructure",
+    "RigidBody",
+    "Terminal",
+    "inertia_tensor",
+]

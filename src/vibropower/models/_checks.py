@@ -1,0 +1,28 @@
+"""Small validators shared by the models, with messages that name the model and field."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def positive(value, model: str, field: str, allow_zero: bool = False) -> np.ndarray:
+    """Return ``value`` as a float array, requiring every entry > 0 (or >= 0)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{model}: {field} must be a number, got {value!r}") from None
+    ok = arr >= 0 if allow_zero else arr > 0
+    if not np.all(np.isfinite(arr)) or not np.all(ok):
+        need = ">= 0" if allow_zero else "> 0"
+        raise InputError(f"{model}: {field} must be finite and {need}, got {value!r}")
+    return arr
+
+
+def loss_factor(value, model: str, field: str = "loss_factor") -> np.ndarray:
+    """A structural loss factor, 0 <= eta < 10 (an unphysically large value is an error)."""
+    arr = positive(value, model, field, allow_zero=True)
+    if np.any(arr >= 10):
+        raise InputError(f"{model}: {field} must be in [0, 10), got {value!r}")
+    return arr

@@ -1,0 +1,256 @@
+"""Euler-Bernoulli beams in bending, as modal substructures (seed eqs. 43-45).
+
+Mode shapes are normalised so that ``integral_0^1 phi_n(xi)^2 d xi = 1``: every modal mass
+equals the beam mass ``rho A L``.  The textbook ``cosh - sigma sinh`` form cancels
+catastrophically beyond about mode 10 in double precision, so the growing exponential is
+evaluated as ``(1 - sigma)/2 e^{b xi}`` with ``1 - sigma`` written in closed form
+(see ``docs/theory.md``).  The shapes stay accurate to beyond mode 100.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from scipy.optimize import brentq
+
+from ..errors import InputError
+from ..substructure import Substructure
+from ._checks import loss_factor, positive
+from .modal import modal_mobility
+
+__all__ = ["Beam", "beam_frequency_parameters", "beam_mode_shapes", "BOUNDARY_CONDITIONS"]
+
+BOUNDARY_CONDITIONS = ("free-free", "clamped-clamped", "pinned-pinned", "clamped-free")
+_ALIASES = {
+    "ff": "free-free",
+    "free": "free-free",
+    "cc": "clamped-clamped",
+    "clamped": "clamped-clamped",
+    "pp": "pinned-pinned",
+    "pinned": "pinned-pinned",
+    "simply-supported": "pinned-pinned",
+    "cf": "clamped-free",
+    "cantilever": "clamped-free",
+}
+
+
+def _canonical_bc(bc: str) -> str:
+    key = str(bc).lower().replace("_", "-").replace(" ", "-")
+    key = _ALIASES.get(key, key)
+    if key not in BOUNDARY_CONDITIONS:
+        raise InputError(
+            f"beam boundary condition must be one of {', '.join(BOUNDARY_CONDITIONS)}, got {bc!r}"
+        )
+    return key
+
+
+def _sech(b: float) -> float:
+    e = np.exp(-b)
+    return 2 * e / (1 + e * e)
+
+
+@lru_cache(maxsize=64)
+def _roots(bc: str, n: int) -> tuple[float, ...]:
+    if bc == "pinned-pinned":
+        return tuple(np.pi * np.arange(1, n + 1))
+    if bc == "clamped-free":
+        f = lambda b: np.cos(b) + _sech(b)  # noqa: E731  cos b cosh b = -1
+        centres = (np.arange(1, n + 1) - 0.5) * np.pi
+    else:
+        f = lambda b: np.cos(b) - _sech(b)  # noqa: E731  cos b cosh b = 1
+        centres = (np.arange(1, n + 1) + 0.5) * np.pi
+    q = np.pi / 4
+    return tuple(brentq(f, c - q, c + q, xtol=1e-15, rtol=4e-16, maxiter=200) for c in centres)
+
+
+def beam_frequency_parameters(bc: str, n: int) -> np.ndarray:
+    """Roots ``b_n = beta_n L`` of the frequency equation for the first ``n`` elastic modes.
+
+    ``Omega_n = b_n^2 sqrt(E I / (rho A L^4))``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n,)``.
+    """
+    return np.array(_roots(_canonical_bc(bc), int(n)))
+
+
+def beam_mode_shapes(bc: str, n: int, xi: np.ndarray, derivative: int = 0) -> np.ndarray:
+    """Elastic mode shapes (or their slopes) at normalised positions ``xi = x / L``.
+
+    Parameters
+    ----------
+    bc : str
+        ``"free-free"``, ``"clamped-clamped"``, ``"pinned-pinned"`` or ``"clamped-free"``
+        (clamped at ``xi = 0``).
+    n : int
+        Number of elastic modes.
+    xi : array_like
+        Positions in ``[0, 1]``, shape ``(m,)``.
+    derivative : {0, 1}
+        0 for ``phi``, 1 for ``d phi / d xi`` (divide by ``L`` for the slope per metre).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(m, n)``, unit mean square over the beam.
+    """
+    bc = _canonical_bc(bc)
+    x = np.asarray(xi, dtype=float)[:, None]
+    b = beam_frequency_parameters(bc, n)[None, :]
+    if bc == "pinned-pinned":
+        if derivative:
+            return np.sqrt(2) * b * np.cos(b * x)
+        return np.sqrt(2) * np.sin(b * x)
+    e = np.exp(-b)
+    s, c = np.sin(b), np.cos(b)
+    if bc == "clamped-free":
+        den = 1 + e * e + 2 * c * e
+        sigma = (1 - e * e - 2 * s * e) / den
+        grow = (e + c + s) * np.exp(b * (x - 1)) / den  # (1 - sigma)/2 e^{b xi}
+    else:
+        den = 1 - e * e - 2 * s * e
+        sigma = (1 + e * e - 2 * c * e) / den
+        grow = (c - s - e) * np.exp(b * (x - 1)) / den
+    decay = (1 + sigma) / 2 * np.exp(-b * x)
+    sign = 1.0 if bc == "free-free" else -1.0  # cos and sin terms flip for clamped ends
+    if derivative:
+        return b * (grow - decay - sign * (np.sin(b * x) + sigma * np.cos(b * x)))
+    return grow + decay + sign * (np.cos(b * x) - sigma * np.sin(b * x))
+
+
+def _terminal(t, where: str, length: float) -> tuple[float, int]:
+    if isinstance(t, (int, float, np.floating, np.integer)):
+        x, kind = float(t), "w"
+    else:
+        x, kind = t
+        x = float(x)
+    if kind not in ("w", "slope"):
+        raise InputError(f"{where}: terminal kind must be 'w' or 'slope', got {kind!r}")
+    if not (np.isfinite(x) and -1e-12 * length <= x <= length * (1 + 1e-12)):
+        raise InputError(f"{where}: terminal at x = {x:g} m is off the beam (0..{length:g} m)")
+    return min(max(x, 0.0), length), int(kind == "slope")
+
+
+@dataclass(frozen=True)
+class Beam:
+    """Uniform Euler-Bernoulli beam in bending, from its modes.
+
+    Give either ``mass`` and ``omega1`` (first elastic natural frequency), or the
+    section: ``youngs_modulus``, ``density``, ``area`` and ``second_moment``.
+
+    Parameters
+    ----------
+    bc : str
+        ``"free-free"`` (with heave and pitch rigid-body modes), ``"clamped-clamped"``,
+        ``"pinned-pinned"`` or ``"clamped-free"`` (clamped at x = 0).
+    length : float
+        m.
+    inputs, outputs : sequence
+        Terminal positions along the beam, m; each a float (transverse velocity, force)
+        or ``(x, "slope")`` (rotation, moment).
+    n_modes : int
+        Modes in the sum.  For a free-free beam with ``rigid_modes`` this counts the two
+        rigid-body modes too (``n_modes = 30``: heave, pitch and 28 elastic modes).
+    mass : float, optional
+        Beam mass ``rho A L``, kg.
+    omega1 : float, optional
+        First elastic natural frequency, rad/s.
+    youngs_modulus, density, area, second_moment : float, optional
+        Pa, kg m^-3, m^2, m^4.
+    loss_factor : float
+        Structural loss factor ``delta`` in ``Omega_n^2 (1 + j delta)`` (seed eq. 43e).
+    damping_ratio : float
+        Viscous modal damping ratio (seed eq. 19), may be combined with ``loss_factor``.
+    rigid_modes : bool
+        Include the rigid-body modes of a free-free beam.
+    name : str
+        Name for messages and plots.
+    """
+
+    bc: str
+    length: float
+    inputs: Sequence = field(default_factory=tuple)
+    outputs: Sequence = field(default_factory=tuple)
+    n_modes: int = 30
+    mass: float | None = None
+    omega1: float | None = None
+    youngs_modulus: float | None = None
+    density: float | None = None
+    area: float | None = None
+    second_moment: float | None = None
+    loss_factor: float = 0.0
+    damping_ratio: float = 0.0
+    rigid_modes: bool = True
+    name: str = "beam"
+
+    def _where(self) -> str:
+        return f"beam {self.name!r}"
+
+    def mass_and_omega1(self) -> tuple[float, float]:
+        """Beam mass (kg) and first elastic natural frequency (rad/s)."""
+        where = self._where()
+        bc = _canonical_bc(self.bc)
+        L = float(positive(self.length, where, "length"))
+        section = (self.youngs_modulus, self.density, self.area, self.second_moment)
+        if self.mass is not None and self.omega1 is not None:
+            if any(v is not None for v in section):
+                raise InputError(f"{where}: give mass and omega1, or the section, not both")
+            return float(positive(self.mass, where, "mass")), float(
+                positive(self.omega1, where, "omega1")
+            )
+        if any(v is None for v in section):
+            raise InputError(
+                f"{where}: give mass and omega1, or youngs_modulus, density, area and "
+                "second_moment"
+            )
+        E = float(positive(self.youngs_modulus, where, "youngs_modulus"))
+        rho = float(positive(self.density, where, "density"))
+        A = float(positive(self.area, where, "area"))
+        I2 = float(positive(self.second_moment, where, "second_moment"))
+        b1 = beam_frequency_parameters(bc, 1)[0]
+        return rho * A * L, b1**2 * np.sqrt(E * I2 / (rho * A * L**4))
+
+    def modes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mode shapes at the terminals ``(n_terminals, p)`` and natural frequencies ``(p,)``."""
+        where = self._where()
+        bc = _canonical_bc(self.bc)
+        L = float(positive(self.length, where, "length"))
+        n_modes = self.n_modes
+        if int(n_modes) != n_modes or n_modes < 1:
+            raise InputError(f"{where}: n_modes must be a positive integer, got {n_modes!r}")
+        _, om1 = self.mass_and_omega1()
+        terms = [_terminal(t, where, L) for t in list(self.inputs) + list(self.outputs)]
+        if not terms:
+            raise InputError(f"{where}: needs at least one terminal")
+        xs = np.array([t[0] for t in terms]) / L
+        slope = np.array([t[1] for t in terms], dtype=bool)
+        n_rigid = 2 if (bc == "free-free" and self.rigid_modes) else 0
+        n_el = int(n_modes) - n_rigid
+        if n_el < 0:
+            raise InputError(f"{where}: n_modes must be >= 2 with rigid modes")
+        b = beam_frequency_parameters(bc, max(n_el, 1))[:n_el]
+        freqs = om1 * (b / beam_frequency_parameters(bc, 1)[0]) ** 2
+        phi = beam_mode_shapes(bc, n_el, xs)
+        dphi = beam_mode_shapes(bc, n_el, xs, derivative=1) / L
+        shapes = np.where(slope[:, None], dphi, phi)
+        if n_rigid:
+            heave = np.where(slope, 0.0, 1.0)
+            pitch = np.where(slope, np.sqrt(12) / L, np.sqrt(12) * (xs - 0.5))
+            shapes = np.column_stack([heave, pitch, shapes])
+            freqs = np.concatenate([[0.0, 0.0], freqs])
+        return shapes, freqs
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), seed eq. (43e)/(45)."""
+        where = self._where()
+        m, _ = self.mass_and_omega1()
+        eta = float(loss_factor(self.loss_factor, where))
+        zeta = float(positive(self.damping_ratio, where, "damping_ratio", allow_zero=True))
+        shapes, freqs = self.modes()
+        y = modal_mobility(omega, shapes, freqs, m, zeta, eta)
+        return Substructure.from_mobility(omega, y, len(self.inputs), name=self.name)

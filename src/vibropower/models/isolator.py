@@ -1,0 +1,88 @@
+"""Sets of parallel isolators (seed eqs. 41, 42 and the massless limit of section 6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..substructure import Substructure
+from ._checks import loss_factor, positive
+
+__all__ = ["IsolatorSet"]
+
+
+@dataclass(frozen=True)
+class IsolatorSet:
+    """``N`` parallel isolators, each two half-springs ``2K*`` around a middle mass ``M``.
+
+    Parameters
+    ----------
+    stiffness : float or array_like
+        ``K`` of each isolator, N/m, scalar or shape ``(N,)``.
+    loss_factor : float or array_like
+        ``eta`` in ``K* = K (1 + j eta)``.
+    mass : float or array_like
+        Middle mass ``M`` of each isolator, kg; 0 for a massless spring.
+    count : int, optional
+        ``N`` when all the other parameters are scalars.
+    name : str
+        Name for messages and plots.
+
+    Notes
+    -----
+    With ``M > 0`` the mobility (seed eq. 41) is
+    ``m11 = m22 = j w / (2 K*) + 1 / (j w M)``, ``m12 = m21 = 1 / (j w M)``.
+    With ``M = 0`` the isolators have no mobility matrix (seed section 6.1); they are a
+    series element, ``V_k - V_(k+1) = diag(j w / K*) F_k`` and ``F_(k+1) = F_k``.
+    A set mixing massless and massive isolators is held as an impedance, which the
+    direct solver takes.
+    """
+
+    stiffness: float | np.ndarray
+    loss_factor: float | np.ndarray = 0.0
+    mass: float | np.ndarray = 0.0
+    count: int | None = None
+    name: str = "isolators"
+
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """Complex stiffness ``K*`` and middle mass ``M``, each shape ``(N,)``."""
+        where = f"isolator set {self.name!r}"
+        K = np.atleast_1d(positive(self.stiffness, where, "stiffness"))
+        eta = np.atleast_1d(loss_factor(self.loss_factor, where))
+        M = np.atleast_1d(positive(self.mass, where, "mass", allow_zero=True))
+        sizes = {a.size for a in (K, eta, M) if a.size > 1}
+        if self.count is not None:
+            if int(self.count) != self.count or self.count < 1:
+                raise InputError(f"{where}: count must be a positive integer, got {self.count!r}")
+            sizes.add(int(self.count))
+        if len(sizes) > 1:
+            raise InputError(f"{where}: stiffness, loss_factor, mass and count disagree on N")
+        n = sizes.pop() if sizes else 1
+        kstar = np.broadcast_to(K * (1 + 1j * eta), (n,)).copy()
+        return kstar, np.broadcast_to(M, (n,)).astype(float)
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Series, mobility or impedance form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        w = np.asarray(omega, dtype=float)[:, None]
+        kstar, M = self.parameters()
+        n = kstar.size
+        eye = np.eye(n)
+        if np.all(M == 0):
+            c = 1j * w / kstar[None, :]
+            return Substructure.series(omega, c[:, :, None] * eye, name=self.name)
+        if np.all(M > 0):
+            m12 = 1 / (1j * w * M[None, :])
+            m11 = 1j * w / (2 * kstar[None, :]) + m12
+            diag = lambda v: v[:, :, None] * eye  # noqa: E731
+            y = np.block([[diag(m11), diag(m12)], [diag(m12), diag(m11)]])
+            return Substructure.from_mobility(omega, y, n, name=self.name)
+        # Dynamic stiffness of 2K* - M - 2K*, mid mass condensed, forces on the ends.
+        k2 = 2 * kstar[None, :]
+        cross = k2**2 / (2 * k2 - M[None, :] * w**2)
+        d11 = k2 - cross
+        d12 = -cross
+        diag = lambda v: v[:, :, None] * eye  # noqa: E731
+        z = np.block([[diag(d11), diag(d12)], [diag(d12), diag(d11)]]) / (1j * w[:, :, None])
+        return Substructure.from_impedance(omega, z, n, name=self.name)

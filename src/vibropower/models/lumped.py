@@ -1,0 +1,112 @@
+"""Lumped elements: mass, spring, damper, as one-ports (grounded) or two-terminal elements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..substructure import Substructure
+from ._checks import loss_factor, positive
+
+__all__ = ["Mass", "Spring", "Damper"]
+
+
+def _ports(ports: int, where: str) -> int:
+    if ports not in (1, 2):
+        raise InputError(f"{where}: ports must be 1 (grounded / end element) or 2, got {ports!r}")
+    return ports
+
+
+@dataclass(frozen=True)
+class Mass:
+    """A point mass.
+
+    ``ports=1``: one terminal (an end of the chain), mobility ``1 / (j w m)``.
+    ``ports=2``: a rigid mass between two terminals that move together, mobility
+    ``[[1, 1], [1, 1]] / (j w m)``.
+
+    Parameters
+    ----------
+    mass : float
+        kg, > 0.
+    ports : {1, 2}
+        Number of terminals.
+    name : str
+        Name for messages and plots.
+    """
+
+    mass: float
+    ports: int = 1
+    name: str = "mass"
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        where = f"mass {self.name!r}"
+        m = float(positive(self.mass, where, "mass"))
+        p = _ports(self.ports, where)
+        w = np.asarray(omega, dtype=float)
+        y = np.ones((w.size, p, p)) / (1j * w * m)[:, None, None]
+        return Substructure.from_mobility(w, y, 1, name=self.name)
+
+
+@dataclass(frozen=True)
+class Spring:
+    """A spring with hysteretic (``K (1 + j eta)``) and/or viscous (``c``) damping.
+
+    ``ports=1``: grounded, mobility ``j w / (K* + j w c)``.
+    ``ports=2``: between two terminals, a series element with that compliance.
+
+    Parameters
+    ----------
+    stiffness : float
+        ``K``, N/m, >= 0 (0 with ``damping > 0`` is a pure damper).
+    loss_factor : float
+        Hysteretic loss factor ``eta``.
+    damping : float
+        Viscous damping ``c``, N s/m, in parallel (Kelvin-Voigt).
+    ports : {1, 2}
+        Number of terminals.
+    name : str
+        Name for messages and plots.
+    """
+
+    stiffness: float
+    loss_factor: float = 0.0
+    damping: float = 0.0
+    ports: int = 2
+    name: str = "spring"
+
+    def compliance(self, omega: np.ndarray) -> np.ndarray:
+        """``C = j w / (K* + j w c)``, shape ``(nf,)``, m s^-1 N^-1."""
+        where = f"spring {self.name!r}"
+        K = float(positive(self.stiffness, where, "stiffness", allow_zero=True))
+        eta = float(loss_factor(self.loss_factor, where))
+        c = float(positive(self.damping, where, "damping", allow_zero=True))
+        if K == 0 and c == 0:
+            raise InputError(f"{where}: stiffness and damping cannot both be zero")
+        w = np.asarray(omega, dtype=float)
+        return 1j * w / (K * (1 + 1j * eta) + 1j * w * c)
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
+        p = _ports(self.ports, f"spring {self.name!r}")
+        c = self.compliance(omega)[:, None, None]
+        if p == 2:
+            return Substructure.series(omega, c, name=self.name)
+        return Substructure.from_mobility(omega, c, 1, name=self.name)
+
+
+@dataclass(frozen=True)
+class Damper:
+    """A viscous damper ``c`` (N s/m): grounded (``ports=1``) or between two terminals."""
+
+    damping: float
+    ports: int = 2
+    name: str = "damper"
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
+        c = float(positive(self.damping, f"damper {self.name!r}", "damping"))
+        return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)

@@ -1,0 +1,97 @@
+"""Elastic substructure from modal data (seed section 3.2, eqs. 15-23, 43e)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..substructure import Substructure
+from ._checks import loss_factor, positive
+
+__all__ = ["ModalSubstructure", "modal_mobility"]
+
+
+def modal_mobility(
+    omega: np.ndarray,
+    shapes: np.ndarray,
+    natural_frequencies: np.ndarray,
+    modal_masses: np.ndarray,
+    damping_ratios: np.ndarray | float = 0.0,
+    loss_factors: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """Modal-sum mobility ``Y_ij = j w sum_p phi_ip phi_jp / (mu_p D_p(w))``.
+
+    ``D_p = Omega_p^2 (1 + j eta_p) - w^2 + 2 j zeta_p Omega_p w``: viscous modal damping
+    (seed eq. 19) and structural loss factor (seed eq. 43e) may be combined.
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        Shape ``(nf,)``, rad/s, > 0.
+    shapes : numpy.ndarray
+        Mode shapes at the terminals, shape ``(n, p)``.
+    natural_frequencies, modal_masses, damping_ratios, loss_factors : array_like
+        Shape ``(p,)`` or scalar; rad/s, kg, -, -.
+
+    Returns
+    -------
+    numpy.ndarray
+        Mobility, shape ``(nf, n, n)``, m s^-1 N^-1.
+    """
+    w = np.asarray(omega, dtype=float)[:, None]
+    Om = np.asarray(natural_frequencies, dtype=float)[None, :]
+    d = Om**2 * (1 + 1j * np.asarray(loss_factors)) - w**2 + 2j * np.asarray(damping_ratios) * Om * w
+    g = 1j * w / (np.asarray(modal_masses, dtype=float)[None, :] * d)  # (nf, p)
+    phi = np.asarray(shapes, dtype=float)
+    return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
+
+
+@dataclass(frozen=True)
+class ModalSubstructure:
+    """Elastic substructure from mode shapes at its terminals.
+
+    Parameters
+    ----------
+    shapes : array_like
+        Mode shapes at the terminals, shape ``(n_terminals, p)``, inputs first.
+    natural_frequencies : array_like
+        Shape ``(p,)``, rad/s, >= 0 (zero for rigid-body modes).
+    modal_masses : array_like
+        Shape ``(p,)`` or scalar, kg, > 0.
+    n_in : int
+        Number of input terminals (the first rows of ``shapes``).
+    damping_ratios : array_like, optional
+        Viscous modal damping ratios ``zeta_p`` (seed eq. 19), shape ``(p,)`` or scalar.
+    loss_factor : array_like, optional
+        Structural loss factor ``eta`` (seed eq. 43e), shape ``(p,)`` or scalar.
+    name : str
+        Name for messages and plots.
+    """
+
+    shapes: np.ndarray
+    natural_frequencies: np.ndarray
+    modal_masses: np.ndarray | float
+    n_in: int
+    damping_ratios: np.ndarray | float = 0.0
+    loss_factor: np.ndarray | float = 0.0
+    name: str = "modal substructure"
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        where = f"modal substructure {self.name!r}"
+        phi = np.asarray(self.shapes, dtype=float)
+        if phi.ndim != 2 or not np.all(np.isfinite(phi)):
+            raise InputError(f"{where}: shapes must be a finite (n_terminals, p) array")
+        p = phi.shape[1]
+        Om = positive(self.natural_frequencies, where, "natural_frequencies", allow_zero=True)
+        if Om.shape != (p,):
+            raise InputError(f"{where}: natural_frequencies must have {p} entries, got {Om.shape}")
+        mu = np.broadcast_to(positive(self.modal_masses, where, "modal_masses"), (p,))
+        zeta = np.broadcast_to(
+            positive(self.damping_ratios, where, "damping_ratios", allow_zero=True), (p,)
+        )
+        eta = np.broadcast_to(loss_factor(self.loss_factor, where), (p,))
+        y = modal_mobility(omega, phi, Om, mu, zeta, eta)
+        return Substructure.from_mobility(omega, y, self.n_in, name=self.name)

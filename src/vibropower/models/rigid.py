@@ -1,0 +1,147 @@
+"""Rigid body in 3-D with any number of terminals (seed section 3.1, eqs. 1-13)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..substructure import Substructure
+from ._checks import positive
+
+__all__ = ["RigidBody", "Terminal", "inertia_tensor"]
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def inertia_tensor(
+    jxx: float, jyy: float, jzz: float, jxy: float = 0.0, jxz: float = 0.0, jyz: float = 0.0
+) -> np.ndarray:
+    """Inertia tensor about the centre of gravity from moments and products of inertia.
+
+    Follows the seed's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
+    products of inertia ``J_xy = integral x y dm``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(3, 3)``, kg m^2.
+    """
+    return np.array([[jxx, -jxy, -jxz], [-jxy, jyy, -jyz], [-jxz, -jyz, jzz]], dtype=float)
+
+
+@dataclass(frozen=True)
+class Terminal:
+    """One terminal DOF of a rigid body.
+
+    Parameters
+    ----------
+    position : sequence of 3 floats
+        Point relative to the centre of gravity, m.
+    direction : str or sequence of 3 floats
+        ``"x"``, ``"y"``, ``"z"`` (translation, force), ``"rx"``, ``"ry"``, ``"rz"``
+        (rotation, moment), or a vector giving a translation direction (normalised).
+    """
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    direction: str | tuple[float, float, float] = "z"
+
+    def participation(self, where: str) -> np.ndarray:
+        """Row ``g`` with ``v_terminal = g . [v_cg, Omega]`` and load ``g f`` at the CG."""
+        p = np.asarray(self.position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise InputError(f"{where}: position must be 3 finite numbers, got {self.position!r}")
+        d = self.direction
+        if isinstance(d, str):
+            key = d.lower()
+            if key in _AXES:
+                u = np.eye(3)[_AXES[key]]
+            elif len(key) == 2 and key[0] == "r" and key[1] in _AXES:
+                return np.concatenate([np.zeros(3), np.eye(3)[_AXES[key[1]]]])
+            else:
+                raise InputError(
+                    f"{where}: direction must be x, y, z, rx, ry, rz or a vector, got {d!r}"
+                )
+        else:
+            u = np.asarray(d, dtype=float)
+            nrm = np.linalg.norm(u) if u.shape == (3,) else 0.0
+            if not np.isfinite(nrm) or nrm == 0:
+                raise InputError(f"{where}: direction vector must be 3 numbers, not all zero")
+            u = u / nrm
+        # v . u at p = u . (v_cg + Omega x p) = u . v_cg + (p x u) . Omega
+        return np.concatenate([u, np.cross(p, u)])
+
+
+def _terminals(items: Sequence) -> list[Terminal]:
+    out = []
+    for t in items:
+        if isinstance(t, Terminal):
+            out.append(t)
+        elif isinstance(t, dict):
+            out.append(Terminal(**t))
+        else:
+            pos, direction = t
+            out.append(Terminal(tuple(pos), direction))
+    return out
+
+
+@dataclass(frozen=True)
+class RigidBody:
+    """A rigid body: mass, inertia tensor about its CG, and terminals at arbitrary points.
+
+    Parameters
+    ----------
+    mass : float
+        Total mass, kg.
+    inertia : array_like
+        Inertia tensor about the CG, shape ``(3, 3)``, kg m^2, symmetric positive
+        definite (see :func:`inertia_tensor` for the products-of-inertia signs).
+    inputs, outputs : sequence of Terminal or (position, direction)
+        Input and output terminal DOFs, positions relative to the CG.
+    name : str
+        Name for messages and plots.
+
+    Notes
+    -----
+    With participation rows ``g_i = [u_i, rho_i x u_i]`` for a force along ``u_i`` at
+    ``rho_i`` (``[0, u_i]`` for a moment), the mobility is
+    ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is seed eq. (13) written for one
+    direction per terminal.
+    """
+
+    mass: float
+    inertia: np.ndarray
+    inputs: Sequence = field(default_factory=tuple)
+    outputs: Sequence = field(default_factory=tuple)
+    name: str = "rigid body"
+
+    def static_mobility(self) -> np.ndarray:
+        """Frequency-independent part ``G M6^-1 G^T`` (``Y = that / (j omega)``)."""
+        where = f"rigid body {self.name!r}"
+        m = float(positive(self.mass, where, "mass"))
+        J = np.asarray(self.inertia, dtype=float)
+        if J.shape != (3, 3) or not np.all(np.isfinite(J)):
+            raise InputError(f"{where}: inertia must be a finite 3x3 matrix, got shape {J.shape}")
+        if not np.allclose(J, J.T, rtol=1e-10, atol=0):
+            raise InputError(f"{where}: inertia tensor must be symmetric")
+        if np.any(np.linalg.eigvalsh(J) <= 0):
+            raise InputError(f"{where}: inertia tensor must be positive definite")
+        terms = _terminals(self.inputs) + _terminals(self.outputs)
+        if not terms:
+            raise InputError(f"{where}: needs at least one terminal")
+        G = np.array(
+            [t.participation(f"{where}, terminal {i + 1}") for i, t in enumerate(terms)]
+        )
+        M6 = np.zeros((6, 6))
+        M6[:3, :3] = m * np.eye(3)
+        M6[3:, 3:] = J
+        return G @ np.linalg.solve(M6, G.T)
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        w = np.asarray(omega, dtype=float)
+        s = self.static_mobility()
+        y = s[None, :, :] / (1j * w)[:, None, None]
+        return Substructure.from_mobility(w, y, len(_terminals(self.inputs)), name=self.name)

@@ -1,0 +1,124 @@
+"""Results of a chain solve: interface forces, velocities, power flow, dissipation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Result"]
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Forces, velocities and power flow at every interface of a solved chain.
+
+    Interfaces are numbered 1..n+1 as in the seed; see :mod:`vibropower.conventions`.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, shape ``(nf,)``.
+    forces, velocities : tuple of numpy.ndarray
+        ``F_k`` (N) and ``V_k`` (m/s), ``k = 1..n+1``, each ``(nf, r_k)``.
+    names : tuple of str
+        Substructure names.
+    case : int
+        Seed boundary case 1-4.
+    method : str
+        ``"emm"``, ``"eim"`` or ``"direct"``: the solver that produced this result.
+    matrices : dict
+        Equivalent matrices and transmissibilities when the solve kept them.
+    notes : tuple of str
+        Why solvers tried before ``method`` were not applicable.
+    """
+
+    omega: np.ndarray
+    forces: tuple
+    velocities: tuple
+    names: tuple
+    case: int
+    method: str
+    matrices: dict = field(default_factory=dict)
+    notes: tuple = ()
+
+    @property
+    def n(self) -> int:
+        """Number of substructures."""
+        return len(self.names)
+
+    def _interface(self, k: int) -> int:
+        if int(k) != k or not 1 <= k <= self.n + 1:
+            raise InputError(f"interface must be in 1..{self.n + 1}, got {k!r}")
+        return int(k) - 1
+
+    def _substructure(self, k: int) -> int:
+        if int(k) != k or not 1 <= k <= self.n:
+            raise InputError(f"substructure must be in 1..{self.n}, got {k!r}")
+        return int(k) - 1
+
+    def force(self, k: int) -> np.ndarray:
+        """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``."""
+        return self.forces[self._interface(k)]
+
+    def velocity(self, k: int) -> np.ndarray:
+        """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``."""
+        return self.velocities[self._interface(k)]
+
+    def power(self, k: int) -> np.ndarray:
+        """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``."""
+        i = self._interface(k)
+        return 0.5 * np.real(np.sum(np.conj(self.forces[i]) * self.velocities[i], axis=1))
+
+    def powers(self) -> np.ndarray:
+        """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``."""
+        return np.column_stack([self.power(k) for k in range(1, self.n + 2)])
+
+    def dissipated(self, k: int) -> np.ndarray:
+        """Power dissipated in S_k, ``P_k - P_(k+1)``, W, shape ``(nf,)``."""
+        i = self._substructure(k)
+        return self.power(i + 1) - self.power(i + 2)
+
+    @property
+    def input_power(self) -> np.ndarray:
+        """``P_1``, W, shape ``(nf,)``."""
+        return self.power(1)
+
+    def _matrix(self, key: str, k: int, hint: str) -> np.ndarray:
+        if key not in self.matrices:
+            raise InputError(
+                f"{hint} not kept: solve with keep_matrices=True and method={hint_method(key)!r}"
+            )
+        mat = self.matrices[key][self._interface(k)]
+        if mat is None:
+            raise InputError(f"{hint} is not defined at interface {k} for this boundary case")
+        return mat
+
+    def equivalent_mobility(self, k: int) -> np.ndarray:
+        """EMM ``M_ke``: ``V_k = M_ke F_k + N_k w``, shape ``(nf, r_k, r_k)``."""
+        return self._matrix("equivalent_mobility", k, "equivalent mobility")
+
+    def velocity_transmissibility(self, k: int) -> np.ndarray:
+        """VTM ``N_k``: ``V_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
+        return self._matrix("velocity_transmissibility", k, "velocity transmissibility")
+
+    def equivalent_impedance(self, k: int) -> np.ndarray:
+        """EIM ``Z_ke``: ``F_k = Z_ke V_k + T_k w``, shape ``(nf, r_k, r_k)``."""
+        return self._matrix("equivalent_impedance", k, "equivalent impedance")
+
+    def force_transmissibility(self, k: int) -> np.ndarray:
+        """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
+        return self._matrix("force_transmissibility", k, "force transmissibility")
+
+    def plot_power(self, interfaces=None, ax=None, **kwargs):
+        """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`."""
+        from .plotting import plot_power
+
+        return plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
+
+
+def hint_method(key: str) -> str:
+    """The solver that produces a kept matrix."""
+    return "emm" if key in ("equivalent_mobility", "velocity_transmissibility") else "eim"

@@ -1,0 +1,266 @@
+"""A substructure: a named block with input and output terminals on a frequency grid.
+
+A substructure is held in one of three forms (see :mod:`vibropower.conventions`):
+
+``"mobility"``
+    ``[v_in; v_out] = Y [f_in; f_out]``, ``Y`` of shape ``(nf, n, n)``.
+``"impedance"``
+    ``[f_in; f_out] = Z [v_in; v_out]``, ``Z`` of shape ``(nf, n, n)``.
+``"series"``
+    A massless two-terminal element per DOF (spring, damper) that has no mobility:
+    ``F_(k+1) = F_k`` and ``V_k - V_(k+1) = C F_k``, ``C`` of shape ``(nf, r, r)``.
+
+The other forms are derived on request with square solves; a conversion that would
+invert a singular matrix raises :class:`~vibropower.errors.NotApplicableError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import InputError, NotApplicableError
+from .frequency import as_omega
+
+__all__ = ["Substructure", "Model", "Form"]
+
+Form = Literal["mobility", "impedance", "series"]
+
+#: Condition number above which a form conversion is refused as singular.
+COND_LIMIT = 1e13
+
+
+@runtime_checkable
+class Model(Protocol):
+    """Anything that can produce a :class:`Substructure` on a frequency grid."""
+
+    name: str
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Evaluate the model on ``omega`` (rad/s, shape ``(nf,)``)."""
+        ...
+
+
+def _as_matrix_stack(matrix: np.ndarray, nf: int, name: str, what: str) -> np.ndarray:
+    m = np.asarray(matrix)
+    if m.ndim == 2:
+        m = np.broadcast_to(m, (nf, *m.shape))
+    if m.ndim != 3 or m.shape[0] != nf:
+        raise InputError(
+            f"substructure {name!r}: {what} matrix must have shape (nf, n, n) with nf={nf}, "
+            f"got {m.shape}"
+        )
+    if m.shape[1] != m.shape[2]:
+        raise InputError(f"substructure {name!r}: {what} matrix is not square: {m.shape[1:]}")
+    if not np.all(np.isfinite(m)):
+        bad = np.unique(np.nonzero(~np.isfinite(m))[0])
+        raise InputError(
+            f"substructure {name!r}: {what} matrix has non-finite values at "
+            f"{bad.size} frequencies (first at index {bad[0]})"
+        )
+    return np.ascontiguousarray(m, dtype=complex)
+
+
+def _inverse_or_raise(mat: np.ndarray, name: str, what: str) -> np.ndarray:
+    n = mat.shape[-1]
+    if n == 0:
+        return mat.copy()
+    cond = np.linalg.cond(mat)
+    bad = ~np.isfinite(cond) | (cond > COND_LIMIT)
+    if np.any(bad):
+        raise NotApplicableError(
+            f"substructure {name!r} has no {what}: its matrix is singular "
+            f"(condition {np.nanmax(np.where(np.isfinite(cond), cond, np.inf)):.3g}) "
+            f"at {int(bad.sum())} frequencies"
+        )
+    eye = np.broadcast_to(np.eye(n, dtype=complex), mat.shape)
+    return np.linalg.solve(mat, eye)
+
+
+@dataclass(frozen=True, eq=False)
+class Substructure:
+    """A substructure on a frequency grid, with ``n_in`` input and ``n_out`` output terminals.
+
+    Build one with :meth:`from_mobility`, :meth:`from_impedance`, :meth:`series`, or from a
+    model in :mod:`vibropower.models`.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, shape ``(nf,)``.
+    form : {"mobility", "impedance", "series"}
+        Which matrix is stored.
+    matrix : numpy.ndarray
+        Mobility or impedance, shape ``(nf, n_in + n_out, n_in + n_out)``; for a series
+        element the compliance, shape ``(nf, r, r)`` with ``r = n_in = n_out``.
+    n_in, n_out : int
+        Number of input and output terminal DOFs.
+    name : str
+        Used in messages, plots and result files.
+    """
+
+    omega: np.ndarray
+    form: Form
+    matrix: np.ndarray
+    n_in: int
+    n_out: int
+    name: str = "substructure"
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    # -- constructors -----------------------------------------------------------------
+    @classmethod
+    def from_mobility(
+        cls, omega: np.ndarray, matrix: np.ndarray, n_in: int, name: str = "substructure"
+    ) -> Substructure:
+        """Substructure from its mobility matrix.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        matrix : array_like
+            Mobility, m s^-1 N^-1, shape ``(nf, n, n)`` (or ``(n, n)``, constant over
+            frequency); forces applied to the substructure, inputs first.
+        n_in : int
+            The first ``n_in`` terminals are inputs, the rest outputs.
+        name : str, optional
+            Name for messages and plots.
+        """
+        return cls._from_matrix(omega, matrix, n_in, name, "mobility")
+
+    @classmethod
+    def from_impedance(
+        cls, omega: np.ndarray, matrix: np.ndarray, n_in: int, name: str = "substructure"
+    ) -> Substructure:
+        """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`."""
+        return cls._from_matrix(omega, matrix, n_in, name, "impedance")
+
+    @classmethod
+    def series(
+        cls, omega: np.ndarray, compliance: np.ndarray, name: str = "series"
+    ) -> Substructure:
+        """Series element: ``F_(k+1) = F_k``, ``V_k - V_(k+1) = C F_k``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        compliance : array_like
+            ``C`` in m s^-1 N^-1, shape ``(nf, r, r)``, ``(nf, r)`` (diagonal) or ``(r, r)``.
+            For a spring of complex stiffness ``K*``, ``C = j omega / K*``.
+        name : str, optional
+            Name for messages and plots.
+        """
+        w = as_omega(omega, f"substructure {name!r}: omega")
+        c = np.asarray(compliance)
+        if c.ndim == 2 and c.shape[0] == w.size and c.shape[0] != c.shape[1]:
+            c = c[:, :, None] * np.eye(c.shape[1])
+        elif c.ndim == 2 and c.shape[0] == w.size and c.shape[0] == c.shape[1] and w.size > 1:
+            raise InputError(
+                f"substructure {name!r}: compliance of shape {c.shape} is ambiguous; "
+                "give (nf, r, r) or (nf, r)"
+            )
+        c = _as_matrix_stack(c, w.size, name, "compliance")
+        r = c.shape[1]
+        return cls(w, "series", c, r, r, name)
+
+    @classmethod
+    def _from_matrix(cls, omega, matrix, n_in, name, form) -> Substructure:
+        w = as_omega(omega, f"substructure {name!r}: omega")
+        m = _as_matrix_stack(matrix, w.size, name, form)
+        n = m.shape[1]
+        if int(n_in) != n_in or not 0 <= n_in <= n:
+            raise InputError(
+                f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
+            )
+        return cls(w, form, m, int(n_in), n - int(n_in), name)
+
+    # -- properties ---------------------------------------------------------------------
+    @property
+    def nf(self) -> int:
+        """Number of frequencies."""
+        return self.omega.size
+
+    @property
+    def n_terminals(self) -> int:
+        """Number of terminal DOFs (inputs plus outputs)."""
+        return self.n_in + self.n_out
+
+    def renamed(self, name: str) -> Substructure:
+        """The same substructure under another name."""
+        return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out, name)
+
+    # -- forms ----------------------------------------------------------------------
+    def mobility(self) -> np.ndarray:
+        """Mobility matrix, shape ``(nf, n, n)``.
+
+        Raises
+        ------
+        NotApplicableError
+            For a series element, or an impedance that is singular.
+        """
+        if self.form == "mobility":
+            return self.matrix
+        if self.form == "series":
+            raise NotApplicableError(
+                f"substructure {self.name!r} is a series element (massless): it has no mobility"
+            )
+        if "mobility" not in self._cache:
+            self._cache["mobility"] = _inverse_or_raise(self.matrix, self.name, "mobility")
+        return self._cache["mobility"]
+
+    def impedance(self) -> np.ndarray:
+        """Impedance matrix, shape ``(nf, n, n)``.
+
+        For a series element this is ``[[C^-1, -C^-1], [-C^-1, C^-1]]``.
+
+        Raises
+        ------
+        NotApplicableError
+            If the mobility (or compliance) is singular, e.g. a free rigid body with
+            more terminals than rigid-body DOFs.
+        """
+        if self.form == "impedance":
+            return self.matrix
+        if "impedance" not in self._cache:
+            if self.form == "series":
+                k = _inverse_or_raise(self.matrix, self.name, "impedance")
+                self._cache["impedance"] = np.block([[k, -k], [-k, k]])
+            else:
+                self._cache["impedance"] = _inverse_or_raise(self.matrix, self.name, "impedance")
+        return self._cache["impedance"]
+
+    def compliance(self) -> np.ndarray:
+        """Series compliance ``C``, shape ``(nf, r, r)`` (series elements only)."""
+        if self.form != "series":
+            raise NotApplicableError(f"substructure {self.name!r} is not a series element")
+        return self.matrix
+
+    def blocks(self, form: Literal["mobility", "impedance"]) -> tuple[np.ndarray, ...]:
+        """The four partitions ``(x11, x12, x21, x22)`` of the mobility or impedance."""
+        mat = self.mobility() if form == "mobility" else self.impedance()
+        i = self.n_in
+        return mat[:, :i, :i], mat[:, :i, i:], mat[:, i:, :i], mat[:, i:, i:]
+
+    def has_form(self, form: Form) -> bool:
+        """Whether this substructure can be represented in ``form`` without error."""
+        if form == self.form:
+            return True
+        try:
+            if form == "mobility":
+                self.mobility()
+            elif form == "impedance":
+                self.impedance()
+            else:
+                return False
+        except NotApplicableError:
+            return False
+        return True
+
+    def __repr__(self) -> str:
+        return (
+            f"Substructure(name={self.name!r}, form={self.form!r}, n_in={self.n_in}, "
+            f"n_out={self.n_out}, nf={self.nf})"
+        )
