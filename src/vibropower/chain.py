@@ -169,7 +169,9 @@ def _vector(label: str, value, size: int, nf: int) -> np.ndarray:
         v = np.full((nf, size), complex(v))
     elif v.ndim == 1:
         if v.shape[0] != size:
-            raise BoundaryError(f"{label} has {v.shape[0]} values but the interface has {size} DOFs")
+            raise BoundaryError(
+                f"{label} has {v.shape[0]} values but the interface has {size} DOFs"
+            )
         v = np.broadcast_to(v, (nf, size))
     elif v.ndim == 2:
         if v.shape != (nf, size):

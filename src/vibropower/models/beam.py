@@ -63,7 +63,7 @@ def _roots(bc: str, n: int) -> tuple[float, ...]:
         f = lambda b: np.cos(b) - _sech(b)  # noqa: E731  cos b cosh b = 1
         centres = (np.arange(1, n + 1) + 0.5) * np.pi
     q = np.pi / 4
-    return tuple(brentq(f, c - q, c + q, xtol=1e-15, rtol=4e-16, maxiter=200) for c in centres)
+    return tuple(brentq(f, c - q, c + q, xtol=1e-14, rtol=1e-15, maxiter=200) for c in centres)
 
 
 def beam_frequency_parameters(bc: str, n: int) -> np.ndarray:

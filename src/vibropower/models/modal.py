@@ -41,9 +41,10 @@ def modal_mobility(
         Mobility, shape ``(nf, n, n)``, m s^-1 N^-1.
     """
     w = np.asarray(omega, dtype=float)[:, None]
-    Om = np.asarray(natural_frequencies, dtype=float)[None, :]
-    d = Om**2 * (1 + 1j * np.asarray(loss_factors)) - w**2 + 2j * np.asarray(damping_ratios) * Om * w
-    g = 1j * w / (np.asarray(modal_masses, dtype=float)[None, :] * d)  # (nf, p)
+    Om = np.asarray(natural_frequencies, dtype=float)
+    zeta = np.asarray(damping_ratios, dtype=float)
+    d = Om**2 * (1 + 1j * np.asarray(loss_factors, dtype=float)) - w**2 + 2j * zeta * Om * w
+    g = 1j * w / (np.asarray(modal_masses, dtype=float) * d)  # (nf, p)
     phi = np.asarray(shapes, dtype=float)
     return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
 

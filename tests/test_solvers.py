@@ -1,0 +1,145 @@
+"""Progressive EMM/EIM against the direct solve on random passive chains; physics checks."""
+
+import numpy as np
+import pytest
+from chains import boundary, max_rel_diff, random_chain
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import vibropower as vp
+
+W = vp.log_sweep(0.5, 2000.0, 9)
+TOL = 1e-9
+
+
+@st.composite
+def chains(draw):
+    n = draw(st.integers(2, 20))
+    sizes = draw(st.lists(st.integers(1, 6), min_size=n + 1, max_size=n + 1))
+    kinds = draw(st.lists(st.sampled_from(["mobility", "impedance", "series"]),
+                          min_size=n, max_size=n))
+    blocked = draw(st.booleans())
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    return random_chain(rng, W, sizes, kinds, blocked), rng
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(chains(), st.sampled_from([1, 2, 3, 4]))
+def test_progressive_equals_direct(chain_rng, case):
+    chain, rng = chain_rng
+    bc = boundary(rng, chain, case)
+    ref = chain.solve(**bc, method="direct")
+    for method in ("emm", "eim"):
+        try:
+            res = chain.solve(**bc, method=method)
+        except vp.NotApplicableError:
+            # only a series element at the end that the recursion cannot start from
+            last = chain[-1]
+            assert last.form == "series"
+            continue
+        err = max_rel_diff(res, ref)
+        assert max(err.values()) < TOL, (method, err)
+    auto = chain.solve(**bc)
+    assert auto.method == ("emm" if case in (1, 2) else "eim") or auto.notes
+    assert max(max_rel_diff(auto, ref).values()) < TOL
+
+
+@settings(max_examples=30, deadline=None)
+@given(chains())
+def test_power_only_decreases_down_a_passive_chain(chain_rng):
+    chain, rng = chain_rng
+    res = chain.solve(**boundary(rng, chain, 1))
+    scale = np.abs(res.powers()).max(axis=1)
+    for k in range(1, chain.__len__() + 1):
+        d = res.dissipated(k)
+        assert np.all(d >= -1e-10 * scale), k
+
+
+@settings(max_examples=30, deadline=None)
+@given(chains())
+def test_equivalent_mobility_reciprocal_and_passive(chain_rng):
+    chain, _ = chain_rng
+    r = chain.interface_sizes
+    res = chain.solve(force_in=np.ones(r[0]), velocity_out=0, method="emm", keep_matrices=True)
+    Me = res.equivalent_mobility(1)
+    np.testing.assert_allclose(Me, np.swapaxes(Me, 1, 2), rtol=1e-9, atol=1e-12 * np.abs(Me).max())
+    herm = 0.5 * (Me + np.conj(np.swapaxes(Me, 1, 2)))
+    assert np.all(np.linalg.eigvalsh(herm) >= -1e-10 * np.abs(Me).max())
+
+
+def test_equivalent_matrices_reproduce_the_solution():
+    rng = np.random.default_rng(7)
+    chain = random_chain(rng, W, [3, 2, 4, 4, 2], ["mobility", "impedance", "series", "mobility"])
+    bc = boundary(rng, chain, 1)
+    res = chain.solve(**bc, method="emm", keep_matrices=True)
+    w = bc["velocity_out"]
+    for k in range(1, 5):
+        v = res.equivalent_mobility(k) @ res.force(k)[..., None] + (
+            res.velocity_transmissibility(k) @ np.broadcast_to(w, (W.size, w.size))[..., None]
+        )
+        np.testing.assert_allclose(v[..., 0], res.velocity(k), rtol=1e-10)
+    bc = boundary(rng, chain, 3)
+    res = chain.solve(**bc, method="eim", keep_matrices=True)
+    f_end = bc["force_out"]
+    for k in range(1, 6):
+        f = res.equivalent_impedance(k) @ res.velocity(k)[..., None] + (
+            res.force_transmissibility(k) @ np.broadcast_to(f_end, (W.size, 2))[..., None]
+        )
+        np.testing.assert_allclose(f[..., 0], res.force(k), rtol=1e-10)
+
+
+def test_transfer_reciprocity():
+    """Velocity at the far end per unit input force equals, in a reversed chain, ... :
+    checked here as symmetry of the whole chain's two-port mobility."""
+    rng = np.random.default_rng(11)
+    chain = random_chain(rng, W, [2, 3, 3, 2], ["impedance", "series", "mobility"])
+    # free far end: V_(n+1) per unit F_1 vs V_1 per unit force applied at the far end
+    r = chain.interface_sizes
+    a = chain.solve(force_in=[1.0, 0.0], force_out=0, method="direct")
+    b = chain.solve(force_in=0, force_out=[0.0, -1.0], method="direct")  # -F_(n+1) is applied
+    np.testing.assert_allclose(a.velocity(4)[:, 1], b.velocity(1)[:, 0], rtol=1e-10)
+    assert r == (2, 3, 3, 2)
+
+
+def test_blocked_end_needs_no_velocity_values():
+    rng = np.random.default_rng(2)
+    chain = random_chain(rng, W, [2, 2, 0], ["mobility", "impedance"], blocked=True)
+    res = chain.solve(force_in=[1.0, 2.0], velocity_out=0)
+    assert res.force(3).shape == (W.size, 0)
+    np.testing.assert_allclose(res.power(3), 0.0)
+
+
+def test_constant_and_per_frequency_boundary_values_agree():
+    rng = np.random.default_rng(5)
+    chain = random_chain(rng, W, [2, 3, 1], ["mobility", "impedance"])
+    a = chain.solve(force_in=[1.0, 2.0j], velocity_out=[0.0])
+    b = chain.solve(force_in=np.tile([1.0, 2.0j], (W.size, 1)), velocity_out=np.zeros((W.size, 1)))
+    np.testing.assert_allclose(a.power(2), b.power(2))
+
+
+def test_interface_mismatch_names_both():
+    s1 = vp.Substructure.from_mobility(W, np.eye(3), 1, name="machine")
+    s2 = vp.Substructure.from_mobility(W, np.eye(3), 1, name="raft")
+    with pytest.raises(vp.InterfaceError, match="'machine' has 2 outputs.*'raft', has 1 inputs"):
+        vp.Chain([s1, s2])
+
+
+def test_grid_mismatch_names_substructure():
+    s1 = vp.Substructure.from_mobility(W, np.eye(2), 1, name="a")
+    s2 = vp.Substructure.from_mobility(W * 1.01, np.eye(2), 1, name="b")
+    with pytest.raises(vp.InterfaceError, match="'b' has a different frequency grid"):
+        vp.Chain([s1, s2])
+
+
+@pytest.mark.parametrize("kwargs, msg", [
+    ({"force_in": [1.0], "velocity_in": [1.0], "velocity_out": 0}, "exactly one of force_in"),
+    ({"velocity_out": 0}, "neither"),
+    ({"force_in": [1.0, 2.0, 3.0], "velocity_out": 0}, "force_in has 3 values"),
+    ({"force_in": [1.0, 2.0], "force_out": [1.0], "velocity_out": [0.0]}, "both"),
+])
+def test_boundary_errors(kwargs, msg):
+    rng = np.random.default_rng(1)
+    chain = random_chain(rng, W, [2, 2, 1], ["mobility", "mobility"])
+    with pytest.raises(vp.BoundaryError, match=msg):
+        chain.solve(**kwargs)
