@@ -2,8 +2,9 @@
 
 Unknowns ``x = [F_1, V_1, F_2, V_2, ..., F_(n+1), V_(n+1)]``.  Each substructure
 contributes ``r_k + r_(k+1)`` equations in its own form (mobility, impedance or series),
-each end one block of boundary equations; the square system is equilibrated (rows, then
-columns, scaled to unit max-norm) and solved at once for every frequency.  This shares no
+each end one block of boundary equations.  The square system is equilibrated (rows, then
+columns, scaled to unit max-norm) and solved: dense and batched over frequency for small
+systems, sparse (block-banded) one frequency at a time for long chains.  It shares no
 code with the recursions.
 """
 
@@ -16,7 +17,35 @@ from ..substructure import Substructure
 __all__ = ["solve_direct", "assemble"]
 
 #: Above this many unknowns the direct solver goes sparse, one frequency at a time.
-DENSE_LIMIT = 800
+DENSE_LIMIT = 600
+
+
+class _Triplets:
+    """Blocks of a global matrix as COO triplets with frequency-dependent values."""
+
+    def __init__(self, nf: int) -> None:
+        self.nf = nf
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+
+    def add(self, r0: int, c0: int, block: np.ndarray | float, shape: tuple[int, int]) -> None:
+        a, b = shape
+        if a == 0 or b == 0:
+            return
+        if np.isscalar(block):  # a multiple of the identity
+            idx = np.arange(a)
+            self.rows.append(r0 + idx)
+            self.cols.append(c0 + idx)
+            self.vals.append(np.full((self.nf, a), block, dtype=complex))
+            return
+        rr, cc = np.meshgrid(np.arange(a), np.arange(b), indexing="ij")
+        self.rows.append(r0 + rr.ravel())
+        self.cols.append(c0 + cc.ravel())
+        self.vals.append(np.asarray(block).reshape(self.nf, a * b))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.concatenate(self.rows), np.concatenate(self.cols), np.hstack(self.vals)
 
 
 def assemble(
@@ -25,68 +54,57 @@ def assemble(
     start: np.ndarray,
     end_kind: str,
     end: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Global matrix ``(nf, N, N)``, right-hand side ``(nf, N)`` and interface offsets."""
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, list[int]]:
+    """Global system as COO ``(rows, cols, values (nf, nnz))``, rhs ``(nf, N)``, offsets."""
     r = [subs[0].n_in] + [s.n_out for s in subs]
-    off = np.concatenate([[0], np.cumsum([2 * x for x in r])]).astype(int)
-    N = int(off[-1])
+    off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * x for x in r])])]
+    N = off[-1]
     nf = start.shape[0]
-    A = np.zeros((nf, N, N), dtype=complex)
+    T = _Triplets(nf)
     b = np.zeros((nf, N), dtype=complex)
-
-    def F(k):  # column slice of F_k, k 0-based interface
-        return slice(off[k], off[k] + r[k])
-
-    def V(k):
-        return slice(off[k] + r[k], off[k + 1])
-
+    F = lambda k: off[k]  # noqa: E731  first column of F_k (0-based interface)
+    V = lambda k: off[k] + r[k]  # noqa: E731
     row = 0
-
-    def rows(m):
-        nonlocal row
-        s = slice(row, row + m)
-        row += m
-        return s
-
     for k, s in enumerate(subs):
         ri, ro = r[k], r[k + 1]
         if s.form == "series":
             C = s.compliance()
-            q = rows(ro)  # F_(k+1) - F_k = 0
-            A[:, q, F(k + 1)] += np.eye(ro)
-            A[:, q, F(k)] -= np.eye(ri)
-            q = rows(ri)  # V_k - V_(k+1) - C F_k = 0
-            A[:, q, V(k)] += np.eye(ri)
-            A[:, q, V(k + 1)] -= np.eye(ro)
-            A[:, q, F(k)] -= C
+            T.add(row, F(k + 1), 1.0, (ro, ro))  # F_(k+1) - F_k = 0
+            T.add(row, F(k), -1.0, (ro, ri))
+            row += ro
+            T.add(row, V(k), 1.0, (ri, ri))  # V_k - V_(k+1) - C F_k = 0
+            T.add(row, V(k + 1), -1.0, (ri, ro))
+            T.add(row, F(k), -C, (ri, ri))
+            row += ri
         elif s.form == "mobility":
             m11, m12, m21, m22 = s.blocks("mobility")
-            q = rows(ri)  # V_k - m11 F_k + m12 F_(k+1) = 0
-            A[:, q, V(k)] += np.eye(ri)
-            A[:, q, F(k)] -= m11
-            A[:, q, F(k + 1)] += m12
-            q = rows(ro)  # V_(k+1) - m21 F_k + m22 F_(k+1) = 0
-            A[:, q, V(k + 1)] += np.eye(ro)
-            A[:, q, F(k)] -= m21
-            A[:, q, F(k + 1)] += m22
+            T.add(row, V(k), 1.0, (ri, ri))  # V_k - m11 F_k + m12 F_(k+1) = 0
+            T.add(row, F(k), -m11, (ri, ri))
+            T.add(row, F(k + 1), m12, (ri, ro))
+            row += ri
+            T.add(row, V(k + 1), 1.0, (ro, ro))  # V_(k+1) - m21 F_k + m22 F_(k+1) = 0
+            T.add(row, F(k), -m21, (ro, ri))
+            T.add(row, F(k + 1), m22, (ro, ro))
+            row += ro
         else:
             z11, z12, z21, z22 = s.blocks("impedance")
-            q = rows(ri)  # F_k - z11 V_k - z12 V_(k+1) = 0
-            A[:, q, F(k)] += np.eye(ri)
-            A[:, q, V(k)] -= z11
-            A[:, q, V(k + 1)] -= z12
-            q = rows(ro)  # -F_(k+1) - z21 V_k - z22 V_(k+1) = 0
-            A[:, q, F(k + 1)] -= np.eye(ro)
-            A[:, q, V(k)] -= z21
-            A[:, q, V(k + 1)] -= z22
-    q = rows(r[0])
-    A[:, q, F(0) if start_kind == "force" else V(0)] += np.eye(r[0])
-    b[:, q] = start
-    q = rows(r[-1])
-    A[:, q, F(len(subs)) if end_kind == "force" else V(len(subs))] += np.eye(r[-1])
-    b[:, q] = end
+            T.add(row, F(k), 1.0, (ri, ri))  # F_k - z11 V_k - z12 V_(k+1) = 0
+            T.add(row, V(k), -z11, (ri, ri))
+            T.add(row, V(k + 1), -z12, (ri, ro))
+            row += ri
+            T.add(row, F(k + 1), -1.0, (ro, ro))  # -F_(k+1) - z21 V_k - z22 V_(k+1) = 0
+            T.add(row, V(k), -z21, (ro, ri))
+            T.add(row, V(k + 1), -z22, (ro, ro))
+            row += ro
+    n = len(subs)
+    T.add(row, F(0) if start_kind == "force" else V(0), 1.0, (r[0], r[0]))
+    b[:, row : row + r[0]] = start
+    row += r[0]
+    T.add(row, F(n) if end_kind == "force" else V(n), 1.0, (r[-1], r[-1]))
+    b[:, row : row + r[-1]] = end
+    row += r[-1]
     assert row == N
-    return A, b, [int(o) for o in off]
+    return T.arrays(), b, off
 
 
 def solve_direct(
@@ -97,27 +115,36 @@ def solve_direct(
     end: np.ndarray,
 ):
     """Solve the assembled chain; returns ``(forces, velocities, {})`` as the recursions."""
-    A, b, off = assemble(subs, start_kind, start, end_kind, end)
-    x = _equilibrated_solve(A, b)
+    (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
+    N = off[-1]
+    nf = b.shape[0]
+    tiny = np.finfo(float).tiny
+    # equilibrate: rows, then columns, to unit max-norm
+    mag = np.abs(vals)
+    dr = np.zeros((nf, N))
+    np.maximum.at(dr.T, rows, mag.T)
+    dr = 1.0 / np.maximum(dr, tiny)
+    vals = vals * dr[:, rows]
+    mag = np.abs(vals)
+    dc = np.zeros((nf, N))
+    np.maximum.at(dc.T, cols, mag.T)
+    dc = 1.0 / np.maximum(dc, tiny)
+    vals = vals * dc[:, cols]
+    b = b * dr
+    if N <= DENSE_LIMIT:
+        A = np.zeros((nf, N * N), dtype=complex)
+        np.add.at(A.T, rows * N + cols, vals.T)
+        y = np.linalg.solve(A.reshape(nf, N, N), b[..., None])[..., 0]
+    else:
+        from scipy.sparse import csc_matrix
+        from scipy.sparse.linalg import spsolve
+
+        # reference path for long chains; one sparse LU per frequency is fine here
+        y = np.stack(
+            [spsolve(csc_matrix((vals[f], (rows, cols)), shape=(N, N)), b[f]) for f in range(nf)]
+        )
+    x = y * dc
     r = [subs[0].n_in] + [s.n_out for s in subs]
     forces = [x[:, off[k] : off[k] + r[k]] for k in range(len(r))]
     velocities = [x[:, off[k] + r[k] : off[k + 1]] for k in range(len(r))]
     return forces, velocities, {}
-
-
-def _equilibrated_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    tiny = np.finfo(float).tiny
-    dr = 1.0 / np.maximum(np.abs(A).max(axis=2), tiny)  # (nf, N)
-    A = A * dr[:, :, None]
-    b = b * dr
-    dc = 1.0 / np.maximum(np.abs(A).max(axis=1), tiny)
-    A = A * dc[:, None, :]
-    if A.shape[1] <= DENSE_LIMIT:
-        y = np.linalg.solve(A, b[..., None])[..., 0]
-    else:
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.linalg import spsolve
-
-        # Reference path for very long chains: the global matrix is block-banded.
-        y = np.stack([spsolve(csr_matrix(A[f]), b[f]) for f in range(A.shape[0])])
-    return y * dc
