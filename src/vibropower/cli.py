@@ -1,0 +1,328 @@
+"""The ``vibropower`` command: the raft benchmark demo and model-file runs.
+
+::
+
+    vibropower                         # the raft demo, as `vibropower raft`
+    vibropower raft [--out DIR] [--points N] [--raft-omega1 W ...] [--set NAME=VALUE ...]
+    vibropower run MODEL.toml [--out DIR] [--method M]
+
+Exit status: 0 on success, 2 for bad input (one line ``vibropower: error: ...`` on stderr),
+1 for an internal failure; ``--debug`` shows the traceback instead.  Result files are
+written only after the solve succeeded, each atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Sequence
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .conventions import power_db
+from .errors import InputError, VibropowerError
+from .solvers import METHODS
+
+__all__ = ["main", "build_parser"]
+
+PROG = "vibropower"
+
+
+class _UsageError(Exception):
+    """A command-line usage error (argparse's own message)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    # argparse prints the usage and exits; we want one line and our own exit path.
+    def error(self, message: str):  # type: ignore[override]
+        raise _UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``vibropower`` command."""
+    p = _Parser(
+        prog=PROG,
+        description="Vibrational power flow in coupled structures (progressive EMM/EIM).",
+        epilog="With no command, runs the raft benchmark demo (as 'vibropower raft').",
+    )
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser(
+        "raft",
+        help="the floating raft benchmark of the seed, section 6 (figures 5-7)",
+        description="Run the raft benchmark (benchmarks/raft.md): power spectra CSVs, "
+        "the seed's figures 5-7 and a summary.",
+    )
+    r.add_argument(
+        "--out",
+        type=Path,
+        default=Path("raft-results"),
+        metavar="DIR",
+        help="output directory (default: ./raft-results)",
+    )
+    r.add_argument(
+        "--points",
+        type=int,
+        default=None,
+        metavar="N",
+        help="number of log-spaced frequencies in 1..2000 rad/s (default 2000)",
+    )
+    r.add_argument(
+        "--raft-omega1",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="W",
+        help="raft first elastic natural frequencies, rad/s (default 70 169 1200)",
+    )
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a benchmark value, e.g. --set lower_stiffness=2e6 "
+        "(comma-separated for tuples); see vibropower.raft.RaftParameters",
+    )
+    r.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
+    r.add_argument("--no-plots", action="store_true", help="do not draw figures 5-7")
+    r.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
+    )
+
+    m = sub.add_parser(
+        "run",
+        help="solve a chain described in a TOML model file",
+        description="Solve a model file (docs/model-files.md); writes power.csv, "
+        "interfaces.npz and power.png.",
+    )
+    m.add_argument("model", type=Path, metavar="MODEL.toml", help="the model file")
+    m.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (default: ./<model name>-results)",
+    )
+    m.add_argument(
+        "--method",
+        choices=METHODS,
+        default=None,
+        help="solver (default: [solve] method of the file, else auto)",
+    )
+    m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
+    m.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``vibropower`` command; returns the exit status (0, 1 or 2)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        args = build_parser().parse_args(argv)
+    except _UsageError as exc:
+        return _fail(f"{exc} (see '{PROG} --help')", 2)
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0)
+    debug = bool(getattr(args, "debug", debug))
+    if args.command is None:
+        args = build_parser().parse_args(["raft", *argv])
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            status = _run_raft(args) if args.command == "raft" else _run_model(args)
+        for w in caught:
+            print(f"{PROG}: warning: {_one_line(str(w.message))}", file=sys.stderr)
+        return status
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        return _fail("interrupted; no result file was replaced", 130)
+    except VibropowerError as exc:
+        if debug:
+            raise
+        return _fail(str(exc), 2)
+    except OSError as exc:
+        if debug:
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        return _fail(f"cannot write{where}: {exc.strerror or exc}", 2)
+    except Exception as exc:  # an internal failure: say so, briefly
+        if debug:
+            raise
+        return _fail(
+            f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
+            1,
+        )
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _fail(message: str, status: int) -> int:
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
+    return status
+
+
+def _matplotlib():
+    """pyplot on the Agg backend (the command never opens windows), or None if missing."""
+    try:
+        import matplotlib
+    except ImportError:
+        return None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# -- raft ----------------------------------------------------------------------------------
+def _parse_sets(items: Sequence[str]) -> dict:
+    from .raft import RaftParameters
+
+    defaults = {f.name: f.default for f in fields(RaftParameters)}
+    out: dict = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep:
+            raise InputError(f"--set needs NAME=VALUE, got {item!r}")
+        if name not in defaults:
+            from .raft import raft_parameters
+
+            raft_parameters(**{name: None})  # raises, naming the nearest valid name
+        default = defaults[name]
+        try:
+            if isinstance(default, tuple):
+                out[name] = tuple(float(x) for x in value.split(","))
+            elif isinstance(default, int):
+                out[name] = int(value)
+            else:
+                out[name] = float(value)
+        except ValueError:
+            raise InputError(f"--set {name}: cannot read {value!r} as a number") from None
+    return out
+
+
+def _run_raft(args) -> int:
+    from .io.atomic import atomic_write_all
+    from .io.output import figure_writer, power_csv_writer
+    from .raft import RAFT_OMEGA1_VALUES, dissipation_shares, raft_parameters, solve_raft
+
+    overrides = _parse_sets(args.set)
+    if args.points is not None:
+        if args.points < 1:
+            raise InputError(f"--points must be a positive integer, got {args.points}")
+        overrides["points"] = args.points
+    omega1s = tuple(args.raft_omega1) if args.raft_omega1 else RAFT_OMEGA1_VALUES
+    overrides.pop("raft_omega1", None)
+    raft_parameters(**overrides)  # validate names before the first solve
+    results = {w1: solve_raft(raft_omega1=w1, method=args.method, **overrides) for w1 in omega1s}
+
+    out: Path = args.out
+    writers = {}
+    for w1, res in results.items():
+        writers[out / f"raft-{w1:g}.csv"] = power_csv_writer(res, n_interfaces=5)
+    figs, plot_note = [], None
+    if not args.no_plots:
+        plt = _matplotlib()
+        if plt is None:
+            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no figures"
+        else:
+            from .plotting import RAFT_FIGURES, raft_figure
+
+            for number, (_, curves) in RAFT_FIGURES.items():
+                if all(c[0] in results for c in curves):
+                    fig, _, _ = raft_figure(number, results)
+                    figs.append(fig)
+                    writers[out / f"figure{number}.png"] = figure_writer(fig)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = atomic_write_all(writers)
+    finally:
+        for fig in figs:
+            plt.close(fig)
+    print(_raft_summary(results, dissipation_shares, out, written))
+    if plot_note:
+        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
+    return 0
+
+
+def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> str:
+    first = next(iter(results.values()))
+    w = first.omega
+    lines = [
+        f"raft benchmark (seed section 6): {w.size} frequencies, {w[0]:g} to {w[-1]:g} rad/s",
+    ]
+    for w1, res in results.items():
+        P = res.powers()
+        i1, i5 = int(np.argmax(P[:, 0])), int(np.argmax(P[:, 4]))
+        ordered = bool(np.all(P[:, 0] >= P[:, 2]) and np.all(P[:, 2] >= P[:, 4]))
+        shares = shares_of(res)
+        lines += [
+            f"Omega1 = {w1:g} rad/s (solver {res.method}):",
+            f"  input power P1 peak       {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W)"
+            f" at {w[i1]:.4g} rad/s",
+            f"  transmitted power P5 peak {P[i5, 4]:.4g} W ({power_db(P[i5, 4]):.1f} dB re 1e-12 W)"
+            f" at {w[i5]:.4g} rad/s",
+            "  share of input power dissipated (over the sweep): "
+            + ", ".join(f"{n} {100 * s:.1f}%" for n, s in zip(res.names, shares, strict=True)),
+            f"  P1 >= P3 >= P5 at every frequency: {'yes' if ordered else 'NO'}",
+        ]
+    lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
+    return "\n".join(lines)
+
+
+# -- run -----------------------------------------------------------------------------------
+def _run_model(args) -> int:
+    from .io.atomic import atomic_write_all
+    from .io.model_file import load_model
+    from .io.output import figure_writer, interfaces_npz_writer, power_csv_writer
+
+    spec = load_model(args.model)
+    result = spec.solve(method=args.method)
+    out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
+    writers = {
+        out / "power.csv": power_csv_writer(result),
+        out / "interfaces.npz": interfaces_npz_writer(result),
+    }
+    fig, plt, plot_note = None, None, None
+    if not args.no_plot:
+        plt = _matplotlib()
+        if plt is None:
+            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
+        else:
+            fig, _, _ = result.plot_power(title=spec.title)
+            writers[out / "power.png"] = figure_writer(fig)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = atomic_write_all(writers)
+    finally:
+        if fig is not None:
+            plt.close(fig)
+    P = result.powers()
+    i1 = int(np.argmax(P[:, 0]))
+    w = result.omega
+    print(
+        f"{spec.title}: {len(spec.chain)} substructures, {w.size} frequencies "
+        f"{w[0]:g} to {w[-1]:g} rad/s, case {result.case}, solver {result.method}\n"
+        f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
+        f"at {w[i1]:.4g} rad/s\n"
+        f"wrote {', '.join(p.name for p in written)} to {out}/"
+    )
+    if plot_note:
+        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,496 @@
+"""Model files: a chain, its sweep and its boundary conditions in TOML.
+
+See ``docs/model-files.md`` for every key, its unit and default, with a worked example per
+substructure type.  In short::
+
+    title = "optional"
+    [sweep]                  # omega_min/omega_max (rad/s) or hz_min/hz_max, points, spacing
+    [solve]                  # optional: method = "auto" | "progressive" | "emm" | "eim" | "direct"
+    [[substructure]]         # one per substructure, chain order: name, type, type's keys
+    [boundary]               # one of force_in / velocity_in, one of velocity_out / force_out
+
+The file is parsed with :mod:`tomllib`; ``.npz`` data are read with pickles refused, and
+nothing in a model file is ever evaluated as code.  Every problem raises
+:class:`~vibropower.errors.ModelFileError` naming the file, the substructure and the key.
+"""
+
+from __future__ import annotations
+
+import tomllib
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..chain import Chain
+from ..errors import InputError, ModelFileError, VibropowerError
+from ..frequency import hz_to_rad, linear_sweep, log_sweep
+from ..models import Beam, Damper, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
+from ..models import inertia_tensor as _inertia_tensor
+from ..raft import Group
+from ..results import Result
+from ..solvers import METHODS
+from ..substructure import Substructure
+from ._fields import REQUIRED, Table, as_complex, type_name
+
+__all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
+
+#: Relative tolerance to which a data file's grid must equal the sweep.
+GRID_RTOL = 1e-9
+
+_TOP = ("title", "description", "sweep", "solve", "substructure", "boundary")
+_SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing")
+_BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
+_COMMON = ("name", "type")
+
+#: Keys of each substructure type, besides ``name`` and ``type``.
+TYPES: dict[str, tuple[str, ...]] = {
+    "mobility": ("file", "n_in"),
+    "impedance": ("file", "n_in"),
+    "series": ("file",),
+    "rigid_body": ("mass", "inertia", "inputs", "outputs"),
+    "modal": (
+        "shapes",
+        "natural_frequencies",
+        "modal_masses",
+        "n_in",
+        "damping_ratios",
+        "loss_factor",
+    ),
+    "beam": (
+        "bc",
+        "length",
+        "inputs",
+        "outputs",
+        "n_modes",
+        "mass",
+        "omega1",
+        "youngs_modulus",
+        "density",
+        "area",
+        "second_moment",
+        "loss_factor",
+        "damping_ratio",
+        "rigid_modes",
+    ),
+    "isolators": ("stiffness", "loss_factor", "mass", "count"),
+    "mass": ("mass", "ports"),
+    "spring": ("stiffness", "loss_factor", "damping", "ports"),
+    "damper": ("damping", "ports"),
+    "group": ("part",),
+}
+
+_DATA_TYPES = ("mobility", "impedance", "series")
+
+
+@dataclass(frozen=True)
+class _Data:
+    """A data substructure read from an .npz, placed on the chain grid later."""
+
+    where: str
+    kind: str
+    file: Path
+    omega: np.ndarray
+    matrix: np.ndarray
+    n_in: int | None
+    name: str
+
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        if self.omega.shape != omega.shape or not np.allclose(
+            self.omega, omega, rtol=GRID_RTOL, atol=0
+        ):
+            raise ModelFileError(
+                f"{self.where}: the frequency grid of {self.file.name} ({_grid(self.omega)}) "
+                f"differs from the chain's ({_grid(omega)})"
+            )
+        # The data's own matrix, on the chain's grid (equal to GRID_RTOL).
+        if self.kind == "series":
+            return Substructure.series(omega, self.matrix, name=self.name)
+        make = (
+            Substructure.from_mobility if self.kind == "mobility" else Substructure.from_impedance
+        )
+        return make(omega, self.matrix, self.n_in, name=self.name)
+
+
+def _grid(w: np.ndarray) -> str:
+    return f"{w.size} points, {w[0]:.6g}..{w[-1]:.6g} rad/s" if w.size else "empty"
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model file, read and checked: ready to solve.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The model file.
+    title : str
+        Its ``title`` (default: the file name).
+    chain : vibropower.Chain
+        The substructures on the sweep.
+    boundary : dict
+        Keyword arguments for :meth:`vibropower.Chain.solve` (``force_in=...`` etc.).
+    method : str
+        Solver from ``[solve] method`` (default ``"auto"``).
+    """
+
+    path: Path
+    title: str
+    chain: Chain
+    boundary: dict = field(default_factory=dict)
+    method: str = "auto"
+
+    @property
+    def omega(self) -> np.ndarray:
+        """The chain's angular frequencies, rad/s."""
+        return self.chain.omega
+
+    def solve(self, method: str | None = None) -> Result:
+        """Solve the chain with the file's boundary values (and ``method`` if given)."""
+        return self.chain.solve(**self.boundary, method=method or self.method)
+
+
+def load_model(path: str | Path) -> ModelSpec:
+    """Read, check and build a model file.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.toml`` model file; data files it names are relative to it.
+
+    Returns
+    -------
+    ModelSpec
+
+    Raises
+    ------
+    ModelFileError
+        For any problem with the file or the data it names; the message starts with the
+        file name and names the substructure and key at fault.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: model file not found") from None
+    except OSError as exc:
+        raise ModelFileError(f"{path}: cannot read the model file: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelFileError(f"{path}: invalid TOML: {exc}") from None
+    return parse_model(data, path)
+
+
+def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
+    """Build a :class:`ModelSpec` from parsed TOML ``data`` (``path``: for messages, data files)."""
+    path = Path(path)
+    fname = path.name
+    top = Table(data, fname, _TOP)
+    title = top.string("title", fname)
+    top.string("description", "")
+    omega = _sweep(top, fname)
+    method = "auto"
+    if "solve" in top:
+        method = Table(top.raw("solve"), f"{fname}: [solve]", ("method",)).string(
+            "method", "auto", METHODS
+        )
+    entries = top.tables("substructure", None)
+    if not entries:
+        raise ModelFileError(f"{fname}: no [[substructure]] tables: a chain needs at least one")
+    models = [
+        _substructure(entry, f"{fname}: substructure {i + 1}", f"S{i + 1}", path.parent)
+        for i, entry in enumerate(entries)
+    ]
+    if omega is None:
+        grids = [m for m in _walk(models) if isinstance(m, _Data)]
+        if not grids:
+            raise ModelFileError(
+                f"{fname}: missing [sweep] table (needed unless a data substructure gives the grid)"
+            )
+        omega = grids[0].omega
+    subs = []
+    for i, model in enumerate(models):
+        where = f"{fname}: substructure {i + 1} ({model.name!r})"
+        try:
+            subs.append(model.substructure(omega))
+        except ModelFileError:
+            raise
+        except VibropowerError as exc:
+            raise ModelFileError(f"{where}: {exc}") from None
+    try:
+        chain = Chain(subs)
+    except InputError as exc:
+        raise ModelFileError(f"{fname}: {exc}") from None
+    boundary = _boundary(top, fname)
+    try:
+        chain.boundary_values(**boundary)
+    except InputError as exc:
+        raise ModelFileError(f"{fname}: [boundary]: {exc}") from None
+    return ModelSpec(path=path, title=title, chain=chain, boundary=boundary, method=method)
+
+
+def _walk(models):
+    for m in models:
+        if isinstance(m, Group):
+            yield from _walk(m.parts)
+        else:
+            yield m
+
+
+# -- [sweep] -------------------------------------------------------------------------------
+def _sweep(top: Table, fname: str) -> np.ndarray | None:
+    if "sweep" not in top:
+        return None
+    t = Table(top.raw("sweep"), f"{fname}: [sweep]", _SWEEP)
+    has_w = "omega_min" in t or "omega_max" in t
+    has_f = "hz_min" in t or "hz_max" in t
+    if has_w and has_f:
+        raise ModelFileError(f"{t.where}: give omega_min/omega_max or hz_min/hz_max, not both")
+    if has_f:
+        lo, hi = hz_to_rad(t.number("hz_min")), hz_to_rad(t.number("hz_max"))
+    else:
+        lo, hi = t.number("omega_min"), t.number("omega_max")
+    points = t.integer("points")
+    spacing = t.string("spacing", "log", ("log", "linear"))
+    try:
+        return (log_sweep if spacing == "log" else linear_sweep)(float(lo), float(hi), points)
+    except InputError as exc:
+        raise ModelFileError(f"{t.where}: {exc}") from None
+
+
+# -- [boundary] ----------------------------------------------------------------------------
+def _boundary(top: Table, fname: str) -> dict:
+    if "boundary" not in top:
+        raise ModelFileError(f"{fname}: missing [boundary] table")
+    t = Table(top.raw("boundary"), f"{fname}: [boundary]", _BOUNDARY)
+    out = {}
+    for key in _BOUNDARY:
+        if key not in t:
+            continue
+        v = t.raw(key)
+        where = f"{t.where}: {key}"
+        if isinstance(v, list):
+            out[key] = np.array(
+                [as_complex(x, f"{where}[{j}]") for j, x in enumerate(v)], dtype=complex
+            )
+        else:
+            out[key] = np.asarray(as_complex(v, where))
+    return out
+
+
+# -- [[substructure]] ----------------------------------------------------------------------
+def _substructure(entry: Any, where: str, default_name: str, base: Path):
+    if not isinstance(entry, dict):
+        raise ModelFileError(f"{where} must be a table, got {type_name(entry)}")
+    kind = entry.get("type")
+    if kind is None:
+        raise ModelFileError(f"{where}: missing required key 'type' (one of {', '.join(TYPES)})")
+    pre = Table({"type": kind}, where, ("type",))
+    kind = pre.string("type", choices=TYPES)
+    t = Table(entry, where, (*_COMMON, *TYPES[kind]))
+    name = t.string("name", default_name)
+    t.where = f"{where} ({name!r})"
+    return _BUILDERS[kind](t, name, base, kind)
+
+
+def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
+    rel = t.string("file")
+    n_in = t.integer("n_in") if kind != "series" else None
+    file = base / rel
+    where = t.where
+    try:
+        archive = np.load(file, allow_pickle=False)
+    except FileNotFoundError:
+        raise ModelFileError(f"{where}: data file {rel!r} not found (looked in {base})") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelFileError(f"{where}: cannot read data file {rel!r}: {exc}") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise ModelFileError(f"{where}: data file {rel!r} is not an .npz archive")
+    with archive:
+        missing = [k for k in ("omega", "matrix") if k not in archive.files]
+        if missing:
+            raise ModelFileError(
+                f"{where}: data file {rel!r} lacks array {missing[0]!r} (it holds "
+                f"{', '.join(archive.files) or 'nothing'}; needs 'omega' and 'matrix')"
+            )
+        try:
+            w = archive["omega"]
+            m = archive["matrix"]
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise ModelFileError(f"{where}: cannot read data file {rel!r}: {exc}") from None
+    if w.dtype.kind not in "iuf" or w.ndim != 1 or w.size == 0:
+        raise ModelFileError(
+            f"{where}: {rel}: 'omega' must be a non-empty 1-D real array, got "
+            f"{w.dtype} of shape {w.shape}"
+        )
+    w = w.astype(float)
+    if not np.all(np.isfinite(w)) or np.any(w <= 0) or np.any(np.diff(w) <= 0):
+        raise ModelFileError(f"{where}: {rel}: 'omega' must be finite, > 0 and increasing")
+    if (
+        m.dtype.kind not in "iufc"
+        or m.ndim != 3
+        or m.shape[0] != w.size
+        or m.shape[1] != m.shape[2]
+    ):
+        raise ModelFileError(
+            f"{where}: {rel}: 'matrix' must be a numeric (nf, n, n) array with nf = {w.size}, "
+            f"got {m.dtype} of shape {m.shape}"
+        )
+    if not np.all(np.isfinite(m)):
+        bad = np.unique(np.nonzero(~np.isfinite(m))[0])
+        raise ModelFileError(
+            f"{where}: {rel}: 'matrix' has non-finite values at {bad.size} frequencies "
+            f"(first at omega = {w[bad[0]]:g} rad/s)"
+        )
+    if n_in is not None and not 0 <= n_in <= m.shape[1]:
+        raise ModelFileError(f"{where}: n_in must be in 0..{m.shape[1]}, got {n_in}")
+    return _Data(where, kind, file, w, m.astype(complex), n_in, name)
+
+
+def _terminal_3d(v: Any, where: str):
+    t = Table(v, where, ("position", "direction"))
+    pos = t.numbers("position", [0.0, 0.0, 0.0], scalar=False)
+    if np.shape(pos) != (3,):
+        raise ModelFileError(f"{where}: position must be 3 numbers [x, y, z] in m, got {pos!r}")
+    d = t.raw("direction", "z")
+    if isinstance(d, list):
+        d = tuple(t.numbers("direction", scalar=False))
+    elif not isinstance(d, str):
+        raise ModelFileError(f"{where}: direction must be a string or 3 numbers, got {d!r}")
+    return (tuple(float(x) for x in pos), d)
+
+
+def _terminals_3d(t: Table, key: str, default: Any = REQUIRED) -> list:
+    items = t.tables(key, default)
+    return [_terminal_3d(v, f"{t.where}: {key}[{j}]") for j, v in enumerate(items)]
+
+
+def _rigid(t: Table, name: str, base: Path, kind: str) -> RigidBody:
+    raw = t.raw("inertia")
+    if isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
+        J = t.matrix("inertia")
+        if J.shape != (3, 3):
+            raise ModelFileError(f"{t.where}: inertia must be 3 numbers or a 3x3 array")
+    else:
+        J3 = t.numbers("inertia", scalar=False)
+        if J3.shape != (3,):
+            raise ModelFileError(
+                f"{t.where}: inertia must be [Jxx, Jyy, Jzz] (kg m^2) or a 3x3 array, got {raw!r}"
+            )
+        J = _inertia_tensor(*J3)
+    return RigidBody(
+        mass=t.number("mass"),
+        inertia=J,
+        inputs=_terminals_3d(t, "inputs"),
+        outputs=_terminals_3d(t, "outputs", []),
+        name=name,
+    )
+
+
+def _modal(t: Table, name: str, base: Path, kind: str) -> ModalSubstructure:
+    return ModalSubstructure(
+        shapes=t.matrix("shapes"),
+        natural_frequencies=t.numbers("natural_frequencies", scalar=False),
+        modal_masses=t.numbers("modal_masses"),
+        n_in=t.integer("n_in"),
+        damping_ratios=t.numbers("damping_ratios", 0.0),
+        loss_factor=t.numbers("loss_factor", 0.0),
+        name=name,
+    )
+
+
+def _beam_terminals(t: Table, key: str) -> list:
+    v = t.raw(key, [] if key == "outputs" else REQUIRED)
+    if not isinstance(v, list):
+        raise ModelFileError(f"{t.where}: {key} must be an array of positions (m)")
+    out = []
+    for j, x in enumerate(v):
+        where = f"{t.where}: {key}[{j}]"
+        if isinstance(x, dict):
+            tt = Table(x, where, ("x", "kind"))
+            out.append((tt.number("x"), tt.string("kind", "w", ("w", "slope"))))
+        elif isinstance(x, (int, float)) and not isinstance(x, bool):
+            out.append(float(x))
+        else:
+            raise ModelFileError(
+                f"{where} must be a position in m or a table {{x = ..., kind = 'slope'}}, got {x!r}"
+            )
+    return out
+
+
+def _beam(t: Table, name: str, base: Path, kind: str) -> Beam:
+    opt = {
+        k: t.number(k, None)
+        for k in ("mass", "omega1", "youngs_modulus", "density", "area", "second_moment")
+    }
+    return Beam(
+        bc=t.string("bc"),
+        length=t.number("length"),
+        inputs=_beam_terminals(t, "inputs"),
+        outputs=_beam_terminals(t, "outputs"),
+        n_modes=t.integer("n_modes", 30),
+        loss_factor=t.number("loss_factor", 0.0),
+        damping_ratio=t.number("damping_ratio", 0.0),
+        rigid_modes=t.boolean("rigid_modes", True),
+        name=name,
+        **opt,
+    )
+
+
+def _isolators(t: Table, name: str, base: Path, kind: str) -> IsolatorSet:
+    return IsolatorSet(
+        stiffness=t.numbers("stiffness"),
+        loss_factor=t.numbers("loss_factor", 0.0),
+        mass=t.numbers("mass", 0.0),
+        count=t.integer("count", None),
+        name=name,
+    )
+
+
+def _mass(t: Table, name: str, base: Path, kind: str) -> Mass:
+    return Mass(mass=t.number("mass"), ports=t.integer("ports", 1), name=name)
+
+
+def _spring(t: Table, name: str, base: Path, kind: str) -> Spring:
+    return Spring(
+        stiffness=t.number("stiffness"),
+        loss_factor=t.number("loss_factor", 0.0),
+        damping=t.number("damping", 0.0),
+        ports=t.integer("ports", 2),
+        name=name,
+    )
+
+
+def _damper(t: Table, name: str, base: Path, kind: str) -> Damper:
+    return Damper(damping=t.number("damping"), ports=t.integer("ports", 2), name=name)
+
+
+def _group(t: Table, name: str, base: Path, kind: str) -> Group:
+    parts = t.tables("part")
+    if not parts:
+        raise ModelFileError(f"{t.where}: a group needs at least one [[substructure.part]]")
+    built = [
+        _substructure(p, f"{t.where}, part {j + 1}", f"{name} part {j + 1}", base)
+        for j, p in enumerate(parts)
+    ]
+    return Group(built, name=name)
+
+
+_BUILDERS = {
+    "mobility": _data,
+    "impedance": _data,
+    "series": _data,
+    "rigid_body": _rigid,
+    "modal": _modal,
+    "beam": _beam,
+    "isolators": _isolators,
+    "mass": _mass,
+    "spring": _spring,
+    "damper": _damper,
+    "group": _group,
+}

@@ -1,0 +1,96 @@
+"""Result files: power CSV (full precision), interface forces and velocities (.npz), plots.
+
+File formats
+------------
+``power.csv``
+    Header ``omega_rad_s,P1_W,...,P{n+1}_W``, one row per frequency, every value written
+    with ``%.17g`` (round-trips a float64 exactly: powers span twenty decades).
+``interfaces.npz``
+    A NumPy archive, read with ``np.load(path, allow_pickle=False)``:
+
+    ``omega``        float64 ``(nf,)``, rad/s
+    ``F1 .. F{n+1}`` complex128 ``(nf, r_k)``: ``F_k``, N (force ``S_(k-1)`` exerts on ``S_k``)
+    ``V1 .. V{n+1}`` complex128 ``(nf, r_k)``: ``V_k``, m/s
+    ``P``            float64 ``(nf, n+1)``: ``P_k`` in column ``k-1``, W
+    ``names``        unicode ``(n,)``: substructure names in chain order
+    ``case``         int, seed boundary case 1-4; ``method``: unicode, the solver used
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Sequence
+from typing import IO
+
+import numpy as np
+
+__all__ = [
+    "power_header",
+    "csv_writer",
+    "power_csv_writer",
+    "interfaces_npz_writer",
+    "figure_writer",
+    "read_power_csv",
+]
+
+Writer = Callable[[IO[bytes]], None]
+
+
+def power_header(n_interfaces: int) -> list[str]:
+    """``["omega_rad_s", "P1_W", ..., "P{n_interfaces}_W"]``."""
+    return ["omega_rad_s", *(f"P{k}_W" for k in range(1, n_interfaces + 1))]
+
+
+def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
+    """A writer of ``table`` (rows of floats) under header ``columns``, at ``%.17g``."""
+    table = np.asarray(table, dtype=float)
+    if table.ndim != 2 or table.shape[1] != len(columns):
+        raise ValueError(f"table of shape {table.shape} does not fit {len(columns)} columns")
+
+    def write(fh: IO[bytes]) -> None:
+        buf = io.StringIO()
+        np.savetxt(buf, table, fmt="%.17g", delimiter=",", header=",".join(columns), comments="")
+        fh.write(buf.getvalue().encode("ascii"))
+
+    return write
+
+
+def power_csv_writer(result, n_interfaces: int | None = None) -> Writer:
+    """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default)."""
+    P = result.powers()
+    m = P.shape[1] if n_interfaces is None else int(n_interfaces)
+    return csv_writer(power_header(m), np.column_stack([result.omega, P[:, :m]]))
+
+
+def interfaces_npz_writer(result) -> Writer:
+    """The forces, velocities and powers of ``result`` as documented in this module."""
+    arrays: dict[str, np.ndarray] = {"omega": np.asarray(result.omega, dtype=float)}
+    for k in range(1, result.n + 2):
+        arrays[f"F{k}"] = np.asarray(result.force(k), dtype=complex)
+        arrays[f"V{k}"] = np.asarray(result.velocity(k), dtype=complex)
+    arrays["P"] = result.powers()
+    arrays["names"] = np.array(result.names, dtype=str)
+    arrays["case"] = np.array(result.case)
+    arrays["method"] = np.array(result.method, dtype=str)
+
+    def write(fh: IO[bytes]) -> None:
+        np.savez(fh, **arrays)
+
+    return write
+
+
+def figure_writer(fig, dpi: int = 120) -> Writer:
+    """A writer of the matplotlib figure ``fig`` as PNG."""
+
+    def write(fh: IO[bytes]) -> None:
+        fig.savefig(fh, format="png", dpi=dpi)
+
+    return write
+
+
+def read_power_csv(path) -> tuple[list[str], np.ndarray]:
+    """Read a power CSV back: ``(header, table)`` with ``table`` of shape ``(nf, columns)``."""
+    with open(path, encoding="ascii") as fh:
+        header = fh.readline().strip().split(",")
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header, table

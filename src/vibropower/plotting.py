@@ -1,0 +1,170 @@
+"""Power-flow plots: levels in dB re 1e-12 W against angular frequency on a log axis.
+
+matplotlib is an optional dependency (the ``[plot]`` extra) and is imported only inside
+the functions, so the numerical library works without it.  Every function takes an
+optional ``ax`` (to draw into a notebook figure) and returns the matplotlib objects it
+made, ``(fig, ax, lines)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from .conventions import power_db
+from .errors import InputError
+
+__all__ = ["plot_power", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
+
+#: The seed's figures 5-7: (title, [(raft Omega1, interface, line style), ...]).
+RAFT_FIGURES: dict[int, tuple[str, list[tuple[float, int, str]]]] = {
+    5: ("Figure 5: power into the foundation, raft stiffness", [(70.0, 5, "-"), (169.0, 5, "--")]),
+    6: ("Figure 6: power into the foundation, raft stiffness", [(70.0, 5, "--"), (1200.0, 5, "-")]),
+    7: ("Figure 7: input power and transmitted power", [(70.0, 1, "--"), (70.0, 5, "-")]),
+}
+
+
+def _axes(ax):
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.0, 4.5), layout="constrained")
+    else:
+        fig = ax.figure
+    return fig, ax
+
+
+def _label_axes(ax, title: str | None) -> None:
+    ax.set_xscale("log")
+    ax.set_xlabel(r"angular frequency $\omega$ (rad/s)")
+    ax.set_ylabel("power level (dB re 1e-12 W)")
+    ax.grid(True, which="both", alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend()
+
+
+def plot_power(result, interfaces=None, ax=None, **kwargs):
+    """Plot interface power levels of a solved chain.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    interfaces : sequence of int, optional
+        Interfaces ``k`` (1-based) whose ``P_k`` to draw; default every interface with
+        DOFs except a blocked end (where ``P`` is identically zero).
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into; a new figure is made when omitted.
+    **kwargs
+        ``title`` (str), ``labels`` (one legend entry per interface), and any other
+        keyword passed on to ``ax.plot`` for every line.
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+    ax : matplotlib.axes.Axes
+    lines : list of matplotlib.lines.Line2D
+        One per interface, in order.
+    """
+    title = kwargs.pop("title", None)
+    labels = kwargs.pop("labels", None)
+    if interfaces is None:
+        interfaces = [
+            k
+            for k in range(1, result.n + 2)
+            if result.force(k).shape[1] and np.any(result.power(k) != 0)
+        ]
+    interfaces = list(interfaces)
+    if labels is not None and len(labels) != len(interfaces):
+        raise InputError(f"plot_power: {len(labels)} labels for {len(interfaces)} interfaces")
+    fig, ax = _axes(ax)
+    lines = []
+    for i, k in enumerate(interfaces):
+        if labels is not None:
+            label = labels[i]
+        elif k <= result.n:
+            label = f"$P_{{{k}}}$ into {result.names[k - 1]}"
+        else:
+            label = f"$P_{{{k}}}$ out of {result.names[-1]}"
+        (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **kwargs)
+        lines.append(line)
+    _label_axes(ax, title)
+    return fig, ax, lines
+
+
+def plot_spectra(
+    omega: np.ndarray,
+    powers: Mapping[str, np.ndarray],
+    ax=None,
+    styles: Sequence[str] | None = None,
+    title: str | None = None,
+    **kwargs,
+):
+    """Plot named power spectra (W) as levels in dB re 1e-12 W.
+
+    Parameters
+    ----------
+    omega : array_like
+        Angular frequencies, rad/s, shape ``(nf,)``.
+    powers : mapping of str to array_like
+        Legend label -> power in W, each shape ``(nf,)``.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into.
+    styles : sequence of str, optional
+        Line style per spectrum (e.g. ``"-"``, ``"--"``).
+    title : str, optional
+        Axes title.
+    **kwargs
+        Passed to ``ax.plot``.
+
+    Returns
+    -------
+    fig, ax, lines
+        As :func:`plot_power`.
+    """
+    fig, ax = _axes(ax)
+    lines = []
+    for i, (label, p) in enumerate(powers.items()):
+        style = styles[i] if styles is not None else "-"
+        (line,) = ax.plot(omega, power_db(p), style, label=label, **kwargs)
+        lines.append(line)
+    _label_axes(ax, title)
+    return fig, ax, lines
+
+
+def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs):
+    """One of the seed's figures 5-7 from raft results keyed by raft ``Omega1`` (rad/s).
+
+    Parameters
+    ----------
+    number : {5, 6, 7}
+        Figure 5: ``P_5`` for ``Omega1`` = 70 and 169; figure 6: ``P_5`` for 70 and 1200;
+        figure 7: ``P_1`` and ``P_5`` for 70 rad/s.
+    results : mapping of float to vibropower.Result
+        Raft solves (see :func:`vibropower.raft.solve_raft`), which must include the
+        ``Omega1`` values the figure needs.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into.
+    **kwargs
+        Passed to ``ax.plot``.
+
+    Returns
+    -------
+    fig, ax, lines
+        As :func:`plot_power`.
+    """
+    if number not in RAFT_FIGURES:
+        raise InputError(f"raft figure must be one of 5, 6, 7, got {number!r}")
+    title, curves = RAFT_FIGURES[number]
+    spectra, styles, omega = {}, [], None
+    for w1, k, style in curves:
+        if w1 not in results:
+            raise InputError(f"raft figure {number} needs the solve for Omega1 = {w1:g} rad/s")
+        res = results[w1]
+        omega = res.omega
+        what = "input power" if k == 1 else "into the foundation"
+        spectra[rf"$P_{k}$ {what}, $\Omega_1$ = {w1:g} rad/s"] = res.power(k)
+        styles.append(style)
+    return plot_spectra(omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
