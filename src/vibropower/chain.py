@@ -120,6 +120,7 @@ class Chain:
         force_out=None,
         method: Method = "auto",
         keep_matrices: bool = False,
+        check: bool = True,
     ):
         """Forces, velocities and power at every interface.
 
@@ -140,6 +141,11 @@ class Chain:
             direct solver.
         keep_matrices : bool
             Keep the equivalent matrices (EMM/EIM) and transmissibilities in the result.
+        check : bool
+            Check the power balance of every substructure, passivity and conditioning,
+            and warn (:class:`~vibropower.errors.NumericalWarning`, naming the
+            substructure and frequencies) when accuracy is in doubt; see
+            :meth:`Result.check`.
 
         Returns
         -------
@@ -150,7 +156,9 @@ class Chain:
         start_kind, start, end_kind, end = self.boundary_values(
             force_in, velocity_in, velocity_out, force_out
         )
-        return solve_chain(self, start_kind, start, end_kind, end, method, keep_matrices)
+        return solve_chain(
+            self, start_kind, start, end_kind, end, method, keep_matrices, check
+        )
 
 
 def _pick(where: str, a, b, name_a: str, name_b: str):

@@ -33,6 +33,8 @@ class Result:
         Equivalent matrices and transmissibilities when the solve kept them.
     notes : tuple of str
         Why solvers tried before ``method`` were not applicable.
+    substructures : tuple of Substructure
+        The chain that was solved, for :meth:`check`.
     """
 
     omega: np.ndarray
@@ -43,6 +45,7 @@ class Result:
     method: str
     matrices: dict = field(default_factory=dict)
     notes: tuple = ()
+    substructures: tuple = ()
 
     @property
     def n(self) -> int:
@@ -111,6 +114,23 @@ class Result:
     def force_transmissibility(self, k: int) -> np.ndarray:
         """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
         return self._matrix("force_transmissibility", k, "force transmissibility")
+
+    def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
+        """Check power balance, passivity and conditioning; see :mod:`vibropower.checks`.
+
+        Returns
+        -------
+        vibropower.checks.CheckReport
+            ``report.ok`` is False, and ``report.messages`` says where, when accuracy is
+            in doubt or a substructure generates power.
+        """
+        from . import checks
+
+        return checks.check_result(
+            self,
+            checks.BALANCE_TOL if balance_tol is None else balance_tol,
+            checks.RCOND_TOL if rcond_tol is None else rcond_tol,
+        )
 
     def plot_power(self, interfaces=None, ax=None, **kwargs):
         """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`."""

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from ..errors import InputError, NotApplicableError
+from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
@@ -14,8 +16,14 @@ __all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS"]
 METHODS = ("auto", "progressive", "emm", "eim", "direct")
 
 
-def solve_chain(chain, start_kind, start, end_kind, end, method="auto", keep=False):
-    """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`."""
+def solve_chain(
+    chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True
+):
+    """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
+
+    With ``check``, the result's power balance, passivity and conditioning are checked
+    and any doubt is raised as a :class:`~vibropower.errors.NumericalWarning`.
+    """
     from ..results import Result
 
     if method not in METHODS:
@@ -42,7 +50,12 @@ def solve_chain(chain, start_kind, start, end_kind, end, method="auto", keep=Fal
         except NotApplicableError as exc:
             reasons.append(f"{m}: {exc}")
             continue
-        return Result(
+        except np.linalg.LinAlgError:
+            raise SingularSystemError(
+                f"{m}: a matrix to invert is exactly singular at some frequency "
+                f"(case {case}: {_SINGULAR_HINT[case]})"
+            ) from None
+        result = Result(
             omega=chain.omega,
             forces=tuple(F),
             velocities=tuple(V),
@@ -51,5 +64,35 @@ def solve_chain(chain, start_kind, start, end_kind, end, method="auto", keep=Fal
             method=m,
             matrices=mats,
             notes=tuple(reasons),
+            substructures=subs,
         )
+        if check:
+            _warn(result)
+        return result
     raise NotApplicableError("; ".join(reasons))
+
+
+_SINGULAR_HINT = {
+    1: "is a substructure's loaded output matrix singular?",
+    2: "with V_1 prescribed the equivalent mobility at interface 1 must be invertible",
+    3: "with F_1 prescribed the equivalent impedance at interface 1 must be invertible",
+    4: "is a substructure's loaded output matrix singular?",
+}
+
+
+def _warn(result) -> None:
+    bad = np.zeros(result.omega.size, dtype=bool)
+    for x in (*result.forces, *result.velocities):
+        bad |= ~np.all(np.isfinite(x), axis=1)
+    if np.any(bad):
+        idx = np.nonzero(bad)[0]
+        warnings.warn(
+            f"{result.method}: non-finite results at {idx.size} frequencies (first "
+            f"{result.omega[idx[0]]:.6g} rad/s): a matrix to invert is singular there",
+            NumericalWarning,
+            stacklevel=4,
+        )
+        return
+    report = result.check()
+    for msg in report.messages:
+        warnings.warn(msg, NumericalWarning, stacklevel=4)

@@ -114,7 +114,11 @@ def solve_direct(
     end_kind: str,
     end: np.ndarray,
 ):
-    """Solve the assembled chain; returns ``(forces, velocities, {})`` as the recursions."""
+    """Solve the assembled chain; returns ``(forces, velocities, matrices)``.
+
+    ``matrices`` holds ``"rcond"``, shape ``(nf,)``: the reciprocal 2-norm condition
+    number of the equilibrated global matrix (dense path only).
+    """
     (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
     N = off[-1]
     nf = b.shape[0]
@@ -134,8 +138,12 @@ def solve_direct(
     if N <= DENSE_LIMIT:
         A = np.zeros((nf, N * N), dtype=complex)
         np.add.at(A.T, rows * N + cols, vals.T)
-        y = np.linalg.solve(A.reshape(nf, N, N), b[..., None])[..., 0]
+        A = A.reshape(nf, N, N)
+        sv = np.linalg.svd(A, compute_uv=False)
+        rcond = sv[:, -1] / np.maximum(sv[:, 0], tiny)
+        y = np.linalg.solve(A, b[..., None])[..., 0]
     else:
+        rcond = None
         from scipy.sparse import csc_matrix
         from scipy.sparse.linalg import spsolve
 
@@ -147,4 +155,4 @@ def solve_direct(
     r = [subs[0].n_in] + [s.n_out for s in subs]
     forces = [x[:, off[k] : off[k] + r[k]] for k in range(len(r))]
     velocities = [x[:, off[k] + r[k] : off[k + 1]] for k in range(len(r))]
-    return forces, velocities, {}
+    return forces, velocities, ({} if rcond is None else {"rcond": rcond})

@@ -1,0 +1,55 @@
+"""Numerical honesty: imbalance, non-passive data and near-singular solves are flagged."""
+
+import warnings
+
+import numpy as np
+import pytest
+from chains import boundary, random_chain
+
+import vibropower as vp
+
+W = vp.log_sweep(1.0, 1000.0, 12)
+
+
+def test_passive_chain_checks_clean():
+    rng = np.random.default_rng(4)
+    chain = random_chain(rng, W, [2, 3, 3, 1], ["mobility", "series", "impedance"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(**boundary(rng, chain, 1))
+    report = res.check()
+    assert report.ok, report.messages
+    assert report.balance_residual.max() < 1e-12
+    np.testing.assert_allclose(report.absorbed.sum(axis=1), res.power(1) - res.power(4),
+                               rtol=1e-9)
+
+
+def test_non_passive_data_is_flagged_by_name():
+    w = W[:, None, None]
+    z_gain = 1j * w * 1.0 - 3.0 + 1e4 / (1j * w)  # negative damping: an active element
+    bad = vp.Substructure.from_impedance(W, z_gain, 1, name="amplifier")
+    with pytest.warns(vp.NumericalWarning, match="'amplifier' is non-passive"):
+        res = vp.Chain([bad]).solve(force_in=[1.0], velocity_out=0)
+    assert not res.check().ok
+    assert np.all(res.power(1) < 0)  # computed, not hidden
+
+
+def test_near_singular_solve_is_flagged():
+    """Three collinear forces on a rigid body with prescribed velocity: indeterminate."""
+    body = vp.RigidBody(10.0, vp.inertia_tensor(1, 1, 1),
+                        inputs=[((x, 0, 0), "z") for x in (-1.0, 0.0, 1.0)], outputs=[])
+    chain = vp.Chain([body], omega=W)
+    with pytest.warns(vp.NumericalWarning, match="near-singular"):
+        chain.solve(velocity_in=[1, 1, 1], velocity_out=0, method="direct")
+
+
+def test_imbalance_is_flagged():
+    rng = np.random.default_rng(8)
+    chain = random_chain(rng, W, [2, 2, 2], ["mobility", "impedance"])
+    res = chain.solve(**boundary(rng, chain, 1), check=False)
+    forged = vp.Result(res.omega, res.forces,
+                       (res.velocities[0] * (1 + 1e-3), *res.velocities[1:]),
+                       res.names, res.case, res.method, substructures=res.substructures)
+    report = forged.check()
+    assert not report.ok
+    assert "'S1': power balance does not close" in report.messages[0]
