@@ -275,7 +275,10 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
             f"  transmitted power P5 peak {P[i5, 4]:.4g} W ({power_db(P[i5, 4]):.1f} dB re 1e-12 W)"
             f" at {w[i5]:.4g} rad/s",
             "  share of input power dissipated (over the sweep): "
-            + ", ".join(f"{n} {round(100 * s, 1) + 0.0:.1f}%" for n, s in zip(res.names, shares, strict=True)),
+            + ", ".join(
+                f"{n} {round(100 * s, 1) + 0.0:.1f}%"
+                for n, s in zip(res.names, shares, strict=True)
+            ),
             f"  P1 >= P3 >= P5 at every frequency: {'yes' if ordered else 'NO'}",
         ]
     lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
