@@ -17,16 +17,41 @@ from ``Z_(n+1)e = 0``, ``T_(n+1) = I`` for a prescribed end force.  A series ele
 (compliance ``C``) gives, with ``D = I + Z_(k+1)e C``,
 ``Z_ke = D^-1 Z_(k+1)e`` and ``T_k = D^-1 T_(k+1)``.  For a prescribed end velocity the
 last substructure starts with ``Z_ne = z11``, ``T_n = z12``.
+
+As in :mod:`.emm`, only ``t_k = T_k w`` is carried unless the FTMs are kept, each step is
+one Schur-complement sweep of ``[[B_k, z21, t_(k+1)], [z12, z11, 0]]`` (which gives
+``[G_k | h_k]``, ``Z_ke`` and ``t_k`` at once), and frequencies are solved in chunks.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from ..substructure import Substructure
-from ._linalg import eye, matvec, solve
+from ._linalg import OPTIONS, chunk_slices, eye, matvec, norm1, schur_step, solve_rcond
 
-__all__ = ["solve_eim"]
+__all__ = ["solve_eim", "eim_chunks"]
+
+
+def _blocks(sub: Substructure, sl: slice) -> tuple:
+    if sub.form == "series":
+        return ("series", sub.compliance()[sl])
+    Z = sub.impedance()[sl]
+    i = sub.n_in
+    parts = [np.ascontiguousarray(p) for p in (Z[:, :i, :i], Z[:, :i, i:], Z[:, i:, :i],
+                                               Z[:, i:, i:])]
+    return ("impedance", *parts, norm1(parts[3]))
+
+
+def _bytes_per_freq(subs, keep: bool) -> float:
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    re = r[-1]
+    tail = re if keep else 1
+    per = sum(r[k + 1] * (r[k] + tail) + r[k] * (r[k] + tail) for k in range(len(subs)))
+    per += 2 * sum(r)
+    return 16.0 * per
 
 
 def solve_eim(
@@ -36,97 +61,182 @@ def solve_eim(
     end_kind: str,
     end: np.ndarray,
     keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool | None = None,
 ):
     """Solve a chain by the EIM recursion; arguments and returns as :func:`solve_emm`.
 
-    ``matrices`` holds ``"equivalent_impedance"`` and ``"force_transmissibility"``.
+    ``matrices`` holds ``"equivalent_impedance"`` and ``"force_transmissibility"`` when
+    ``keep``, and ``"rcond"`` (see :func:`~vibropower.solvers.emm.solve_emm`).
     """
-    n = len(subs)
+    nf = end.shape[0]
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    forces = [np.empty((nf, x), dtype=complex) for x in r]
+    velocities = [np.empty((nf, x), dtype=complex) for x in r]
+    want_rc = OPTIONS["rcond"] if rcond is None else rcond
+    rc_all = np.ones(nf) if want_rc else None
+    Ze_all = T_all = None
+    if keep:
+        Ze_all = [None] * (len(subs) + 1)
+        T_all = [None] * (len(subs) + 1)
+    for sl, F, V, extra in eim_chunks(subs, start_kind, start, end_kind, end, keep,
+                                      chunk_size, want_rc):
+        for k in range(len(r)):
+            forces[k][sl] = F[k]
+            velocities[k][sl] = V[k]
+        if want_rc:
+            rc_all[sl] = extra["rcond"]
+        if keep:
+            for k, (Ze, T) in enumerate(zip(extra["Ze"], extra["T"], strict=True)):
+                if Ze is None:
+                    continue
+                if Ze_all[k] is None:
+                    Ze_all[k] = np.empty((nf, *Ze.shape[1:]), dtype=complex)
+                    T_all[k] = np.empty((nf, *T.shape[1:]), dtype=complex)
+                Ze_all[k][sl] = Ze
+                T_all[k][sl] = T
+    matrices: dict = {}
+    if keep:
+        matrices = {"equivalent_impedance": Ze_all, "force_transmissibility": T_all}
+    if want_rc:
+        matrices["rcond"] = rc_all
+    return forces, velocities, matrices
+
+
+def eim_chunks(
+    subs: tuple[Substructure, ...],
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+    keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool = True,
+) -> Iterator[tuple[slice, list, list, dict]]:
+    """As :func:`~vibropower.solvers.emm.emm_chunks`, for the EIM recursion."""
+    nf = end.shape[0]
+    for sub in subs:  # raise NotApplicableError before any work if an impedance is missing
+        if sub.form != "series":
+            sub.impedance()
+    if end_kind == "velocity":
+        subs[-1].impedance()
+    for sl in chunk_slices(nf, _bytes_per_freq(subs, keep), chunk_size):
+        cache: dict = {}
+        blocks = []
+        for sub in subs:
+            if id(sub) not in cache:
+                cache[id(sub)] = _blocks(sub, sl)
+            blocks.append(cache[id(sub)])
+        if end_kind == "velocity" and blocks[-1][0] == "series":
+            # A series element at a prescribed-velocity end starts from its impedance.
+            Z = subs[-1].impedance()[sl]
+            i = subs[-1].n_in
+            parts = [np.ascontiguousarray(p) for p in (Z[:, :i, :i], Z[:, :i, i:],
+                                                       Z[:, i:, :i], Z[:, i:, i:])]
+            blocks[-1] = ("impedance", *parts, norm1(parts[3]))
+        out = _chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
+        yield (sl, *out)
+
+
+def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
+    n = len(blocks)
     nf, re = end.shape
-    blocks = [None if s.form == "series" else s.blocks("impedance") for s in subs]
-    track_w = keep or bool(np.any(end != 0))
-    G: list = [None] * n  # V_(k+1) = -G_k V_k - H_k w   (impedance steps)
-    H: list = [None] * n
-    ZT: list = [None] * n  # F_k = Z_ke V_k + T_k w       (series steps)
-    Ze_all: list = [None] * (n + 1)
-    T_all: list = [None] * (n + 1)
+    matrix_tail = keep
+    track = keep or bool(np.any(end != 0))
+    X: list = [None] * n  # impedance steps: V_(k+1) = -G_k V_k - h_k
+    ZT: list = [None] * n  # series steps: F_k = Z_ke V_k + t_k
+    Ze_list: list = [None] * (n + 1)
+    T_list: list = [None] * (n + 1)
+    rc = np.ones(nf) if rcond else None
+    w = end
 
     last = n - 1
     if end_kind == "force":
         Ze = np.zeros((nf, re, re), dtype=complex)
-        T = eye(nf, re)
+        tail = np.array(eye(nf, re)) if matrix_tail else w[:, :, None].copy()
         first = last
-        if keep:
-            Ze_all[n], T_all[n] = Ze, T
+        Ze_list[n], T_list[n] = Ze, tail
     else:
-        z11, z12, _, _ = subs[last].blocks("impedance")
-        Ze, T = z11, z12
-        G[last] = np.zeros((nf, re, z11.shape[1]), dtype=complex)
-        H[last] = -eye(nf, re)
-        blocks[last] = subs[last].blocks("impedance")
+        _, z11, z12, _, _, _ = blocks[last]
+        Ze = z11
+        tail = z12 if matrix_tail else matvec(z12, w)[:, :, None]
         first = last - 1
-        if keep:
-            Ze_all[last], T_all[last] = Ze, T
+        Ze_list[last], T_list[last] = Ze, tail
+    if not track:
+        tail = tail[:, :, :0]
 
     for k in range(first, -1, -1):
         b = blocks[k]
-        if b is None:
-            C = subs[k].compliance()
-            r = C.shape[1]
-            rhs = np.concatenate([Ze, T], axis=2) if track_w else Ze
-            X = solve(eye(nf, r) + Ze @ C, rhs)
-            Ze = X[:, :, :r]
-            if track_w:
-                T = X[:, :, r:]
-            ZT[k] = (Ze, T if track_w else None)
+        m = tail.shape[2]
+        if b[0] == "series":
+            C = b[1]
+            rk = C.shape[1]
+            D = np.eye(rk) + np.matmul(Ze, C)
+            rhs = np.concatenate([Ze, tail], axis=2) if m else Ze
+            scale = 1.0 + norm1(Ze) * norm1(C) if rcond else None
+            Xk, _, rck = schur_step(D, rhs, np.zeros((nf, 0, rk), complex),
+                                    np.zeros((nf, 0, rk + m), complex), scale, rcond_cols=rk)
+            Ze = np.ascontiguousarray(Xk[:, :, :rk])
+            tail = Xk[:, :, rk:]
+            ZT[k] = (Ze, tail)
         else:
-            z11, z12, z21, z22 = b
+            _, z11, z12, z21, z22, n22 = b
             rk = z21.shape[2]
-            rhs = np.concatenate([z21, T], axis=2) if track_w else z21
-            X = solve(z22 + Ze, rhs)
-            G[k] = X[:, :, :rk]
-            H[k] = X[:, :, rk:] if track_w else None
-            Ze = z11 - z12 @ G[k]
-            if track_w:
-                T = -z12 @ H[k]
-        if keep:
-            Ze_all[k], T_all[k] = Ze, T
+            rhs = np.concatenate([z21, tail], axis=2) if m else z21
+            D = np.concatenate([z11, np.zeros((nf, rk, m), complex)], axis=2) if m else z11
+            scale = n22 + norm1(Ze) if rcond else None
+            Xk, S, rck = schur_step(z22 + Ze, rhs, z12, D, scale, rcond_cols=rk)
+            X[k] = Xk
+            Ze = np.ascontiguousarray(S[:, :, :rk])
+            tail = S[:, :, rk:]
+        if rcond:
+            np.minimum(rc, rck, out=rc)
+        Ze_list[k], T_list[k] = Ze, tail
 
-    w = end
+    def tail_w(t):
+        if not track:
+            return np.zeros((nf, t.shape[1]), dtype=complex)
+        return matvec(t, w) if matrix_tail else t[:, :, 0]
+
     if start_kind == "velocity":
         V1 = start
     else:
-        rhs = start - matvec(T, w) if track_w else start
-        V1 = solve(Ze, rhs[..., None])[..., 0]
+        V1, rc1 = solve_rcond(Ze, (start - tail_w(tail))[..., None])
+        V1 = V1[..., 0]
+        if rcond:
+            np.minimum(rc, rc1, out=rc)
 
     velocities = [V1]
     forces: list = [None] * (n + 1)
     for k in range(n):
         v = velocities[-1]
-        if blocks[k] is None:
-            Zk, Tk = ZT[k]
+        if k == last and end_kind == "velocity":
+            velocities.append(w)  # the start block: V_(n+1) is prescribed
+            continue
+        if blocks[k][0] == "series":
+            Zk, tk = ZT[k]
             f = matvec(Zk, v)
-            if track_w:
-                f = f + matvec(Tk, w)
+            if track:
+                f += tail_w(tk)
             forces[k] = f
-            velocities.append(v - matvec(subs[k].compliance(), f))
+            velocities.append(v - matvec(blocks[k][1], f))
         else:
-            nxt = -matvec(G[k], v)
-            if track_w:
-                nxt = nxt - matvec(H[k], w)
+            Xk = X[k]
+            rk = blocks[k][3].shape[2]
+            nxt = -matvec(Xk[:, :, :rk], v)
+            if track:
+                nxt -= matvec(Xk[:, :, rk:], w) if matrix_tail else Xk[:, :, rk]
             velocities.append(nxt)
-    if end_kind == "velocity":
-        velocities[n] = w
     for k in range(n):
         b = blocks[k]
-        if b is not None:
-            forces[k] = matvec(b[0], velocities[k]) + matvec(b[1], velocities[k + 1])
+        if b[0] != "series" and forces[k] is None:
+            forces[k] = matvec(b[1], velocities[k]) + matvec(b[2], velocities[k + 1])
     if end_kind == "force":
         forces[n] = w
     else:
-        _, _, z21, z22 = blocks[last]
+        _, _, _, z21, z22, _ = blocks[last]
         forces[n] = -(matvec(z21, velocities[last]) + matvec(z22, w))
-    matrices = {}
+    extra: dict = {"rcond": rc}
     if keep:
-        matrices = {"equivalent_impedance": Ze_all, "force_transmissibility": T_all}
-    return forces, velocities, matrices
+        extra["Ze"], extra["T"] = Ze_list, T_list
+    return forces, velocities, extra

@@ -17,17 +17,53 @@ starting from ``M_(n+1)e = 0``, ``N_(n+1) = I`` for a prescribed end velocity.  
 printed ``[m22 - M_(k+1)e]^-1`` is a sign slip.  A series element (compliance ``C``)
 gives ``M_ke = C + M_(k+1)e``, ``N_k = N_(k+1)``.  For a prescribed end force the last
 substructure starts the recursion with ``M_ne = m11``, ``N_n = -m12``.
+
+Implementation
+--------------
+Unless the VTMs are kept, only the vector ``u_k = N_k w`` is carried (one extra column
+instead of ``r_(n+1)``).  Each step is one :func:`~vibropower.solvers._linalg.schur_step`
+of the bordered matrix ``[[A_k, m21, u_(k+1)], [m12, m11, 0]]``, which yields
+``[G_k | h_k] = A_k^-1 [m21 | u_(k+1)]``, ``M_ke`` and ``-u_k`` together.  The chain is
+solved a frequency chunk at a time (see ``OPTIONS`` in :mod:`._linalg`) so that the stored
+``G_k, h_k`` stay within a memory budget.
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator
 
 import numpy as np
 
 from ..errors import NotApplicableError
 from ..substructure import Substructure
-from ._linalg import eye, matvec, solve
+from ._linalg import OPTIONS, chunk_slices, eye, matvec, norm1, schur_step, solve_rcond
 
-__all__ = ["solve_emm"]
+__all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
+
+
+def emm_blocks(sub: Substructure, sl: slice) -> tuple:
+    """Contiguous ``(kind, arrays...)`` of one substructure on a frequency chunk.
+
+    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, ||m22||_1)``.
+    """
+    if sub.form == "series":
+        return ("series", sub.compliance()[sl])
+    Y = sub.mobility()[sl]
+    i = sub.n_in
+    parts = [np.ascontiguousarray(p) for p in (Y[:, :i, :i], Y[:, :i, i:], Y[:, i:, :i],
+                                               Y[:, i:, i:])]
+    return ("mobility", *parts, norm1(parts[3]))
+
+
+def _bytes_per_freq(subs, keep: bool) -> float:
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    re = r[-1]
+    tail = re if keep else 1
+    per = sum(r[k + 1] * (r[k] + tail) for k in range(len(subs)))  # stored [G | h]
+    per += 2 * sum(r)  # outputs
+    if keep:
+        per += sum(x * (x + re) for x in r)
+    return 16.0 * per
 
 
 def solve_emm(
@@ -37,6 +73,8 @@ def solve_emm(
     end_kind: str,
     end: np.ndarray,
     keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool | None = None,
 ):
     """Solve a chain by the EMM recursion.
 
@@ -50,6 +88,10 @@ def solve_emm(
         The prescribed values, shapes ``(nf, r_1)`` and ``(nf, r_(n+1))``.
     keep : bool
         Return the EMMs and VTMs too.
+    chunk_size : int, optional
+        Frequencies solved at a time; default from ``OPTIONS`` (memory budget).
+    rcond : bool, optional
+        Return ``matrices["rcond"]``; default ``OPTIONS["rcond"]``.
 
     Returns
     -------
@@ -57,92 +99,166 @@ def solve_emm(
         ``F_k`` and ``V_k`` for k = 1..n+1, each ``(nf, r_k)``.
     matrices : dict
         ``{"equivalent_mobility": [...], "velocity_transmissibility": [...]}`` (lists
-        indexed by k - 1) when ``keep``, else empty.
+        indexed by k - 1) when ``keep``; ``"rcond"``: ``(nf,)``, the smallest estimated
+        reciprocal condition number over the matrices the recursion inverted (small
+        values flag a near-singular, untrustworthy solve).
     """
-    n = len(subs)
+    nf = end.shape[0]
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    forces = [np.empty((nf, x), dtype=complex) for x in r]
+    velocities = [np.empty((nf, x), dtype=complex) for x in r]
+    want_rc = OPTIONS["rcond"] if rcond is None else rcond
+    rc_all = np.ones(nf) if want_rc else None
+    Me_all = N_all = None
+    if keep:
+        Me_all = [None] * (len(subs) + 1)
+        N_all = [None] * (len(subs) + 1)
+    for sl, F, V, extra in emm_chunks(subs, start_kind, start, end_kind, end, keep,
+                                      chunk_size, want_rc):
+        for k in range(len(r)):
+            forces[k][sl] = F[k]
+            velocities[k][sl] = V[k]
+        if want_rc:
+            rc_all[sl] = extra["rcond"]
+        if keep:
+            for k, (Me, N) in enumerate(zip(extra["Me"], extra["N"], strict=True)):
+                if Me is None:
+                    continue
+                if Me_all[k] is None:
+                    Me_all[k] = np.empty((nf, *Me.shape[1:]), dtype=complex)
+                    N_all[k] = np.empty((nf, *N.shape[1:]), dtype=complex)
+                Me_all[k][sl] = Me
+                N_all[k][sl] = N
+    matrices: dict = {}
+    if keep:
+        matrices = {"equivalent_mobility": Me_all, "velocity_transmissibility": N_all}
+    if want_rc:
+        matrices["rcond"] = rc_all
+    return forces, velocities, matrices
+
+
+def emm_chunks(
+    subs: tuple[Substructure, ...],
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+    keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool = True,
+) -> Iterator[tuple[slice, list, list, dict]]:
+    """Solve frequency chunk by chunk, yielding ``(slice, forces, velocities, extra)``.
+
+    For streaming reductions over long sweeps (only one chunk is alive at a time).
+    ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``.
+    """
+    nf = end.shape[0]
+    if end_kind == "force" and subs[-1].form == "series":
+        raise NotApplicableError(
+            f"EMM: series element {subs[-1].name!r} at a prescribed-force end has no "
+            "equivalent mobility"
+        )
+    for sub in subs:  # raise NotApplicableError before any work if a mobility is missing
+        if sub.form != "series":
+            sub.mobility()
+    for sl in chunk_slices(nf, _bytes_per_freq(subs, keep), chunk_size):
+        cache: dict = {}
+        blocks = []
+        for sub in subs:  # repeated (periodic) substructures share one set of blocks
+            key = id(sub)
+            if key not in cache:
+                cache[key] = emm_blocks(sub, sl)
+            blocks.append(cache[key])
+        out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
+        yield (sl, *out)
+
+
+def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
+    """The EMM recursion on one chunk of pre-extracted :func:`emm_blocks`."""
+    n = len(blocks)
     nf, re = end.shape
-    blocks = []
-    for s in subs:
-        if s.form == "series":
-            blocks.append(None)
-        else:
-            blocks.append(s.blocks("mobility"))
-    track_w = keep or bool(np.any(end != 0))
-    G: list = [None] * n  # F_(k+1) = G_k F_k - H_k w
-    H: list = [None] * n
-    Me_all: list = [None] * (n + 1)
-    N_all: list = [None] * (n + 1)
+    matrix_tail = keep  # carry N_k (keep) or only the vector u_k = N_k w
+    track = keep or bool(np.any(end != 0))
+    X: list = [None] * n  # [G_k | h_k]: F_(k+1) = G_k F_k - h_k (or - H_k w)
+    Me_list: list = [None] * (n + 1)
+    N_list: list = [None] * (n + 1)
+    rc = np.ones(nf) if rcond else None
+    w = end
 
     last = n - 1
     if end_kind == "velocity":
         Me = np.zeros((nf, re, re), dtype=complex)
-        N = eye(nf, re)
+        tail = np.array(eye(nf, re)) if matrix_tail else w[:, :, None].copy()
         first = last
+        Me_list[n], N_list[n] = Me, tail
     else:
-        if blocks[last] is None:
-            raise NotApplicableError(
-                f"EMM: series element {subs[last].name!r} at a prescribed-force end has no "
-                "equivalent mobility"
-            )
-        m11, m12, _, _ = blocks[last]
-        Me, N = m11, -m12
-        G[last] = np.zeros((nf, re, m11.shape[1]), dtype=complex)
-        H[last] = -eye(nf, re)
+        _, m11, m12, _, _, _ = blocks[last]
+        Me = m11
+        tail = -m12 if matrix_tail else -matvec(m12, w)[:, :, None]
         first = last - 1
-        if keep:
-            Me_all[last], N_all[last] = Me, N
-    if keep and end_kind == "velocity":
-        Me_all[n], N_all[n] = Me, N
+        Me_list[last], N_list[last] = Me, tail
+    if not track:
+        tail = tail[:, :, :0]
 
     for k in range(first, -1, -1):
         b = blocks[k]
-        if b is None:
-            Me = subs[k].compliance() + Me
+        if b[0] == "series":
+            Me = b[1] + Me
         else:
-            m11, m12, m21, m22 = b
+            _, m11, m12, m21, m22, n22 = b
             rk = m21.shape[2]
-            rhs = np.concatenate([m21, N], axis=2) if track_w else m21
-            X = solve(m22 + Me, rhs)
-            G[k] = X[:, :, :rk]
-            H[k] = X[:, :, rk:] if track_w else None
-            Me = m11 - m12 @ G[k]
-            if track_w:
-                N = m12 @ H[k]
-        if keep:
-            Me_all[k], N_all[k] = Me, N
+            rhs = np.concatenate([m21, tail], axis=2) if tail.shape[2] else m21
+            scale = n22 + norm1(Me) if rcond else None
+            Xk, S, rck = schur_step(m22 + Me, rhs, m12, np.concatenate(
+                [m11, np.zeros((nf, rk, tail.shape[2]), complex)], axis=2)
+                if tail.shape[2] else m11, scale, rcond_cols=rk)
+            X[k] = Xk
+            Me = np.ascontiguousarray(S[:, :, :rk])
+            tail = -S[:, :, rk:]
+            if rcond:
+                np.minimum(rc, rck, out=rc)
+        Me_list[k], N_list[k] = Me, tail
 
-    w = end
+    def tail_w(t):  # u = N w from a carried tail (matrix or vector)
+        if not track:
+            return np.zeros((nf, t.shape[1]), dtype=complex)
+        return matvec(t, w) if matrix_tail else t[:, :, 0]
+
     if start_kind == "force":
         F1 = start
     else:
-        rhs = start - matvec(N, w) if track_w else start
-        F1 = solve(Me, rhs[..., None])[..., 0]
+        F1, rc1 = solve_rcond(Me, (start - tail_w(tail))[..., None])
+        F1 = F1[..., 0]
+        if rcond:
+            np.minimum(rc, rc1, out=rc)
 
     forces = [F1]
     for k in range(n):
-        if blocks[k] is None:
+        if blocks[k][0] == "series":
             forces.append(forces[-1])
+        elif k == last and end_kind == "force":
+            forces.append(w)
         else:
-            f = matvec(G[k], forces[-1])
-            if track_w:
-                f = f - matvec(H[k], w)
+            Xk = X[k]
+            rk = blocks[k][3].shape[2]
+            f = matvec(Xk[:, :, :rk], forces[-1])
+            if track:
+                f -= matvec(Xk[:, :, rk:], w) if matrix_tail else Xk[:, :, rk]
             forces.append(f)
-    if end_kind == "force":
-        forces[n] = w
 
     velocities: list = [None] * (n + 1)
     if end_kind == "velocity":
         velocities[n] = w
     else:
-        _, _, m21, m22 = blocks[last]
+        _, _, _, m21, m22, _ = blocks[last]
         velocities[n] = matvec(m21, forces[last]) - matvec(m22, w)
     for k in range(n - 1, -1, -1):
         b = blocks[k]
-        if b is None:
-            velocities[k] = velocities[k + 1] + matvec(subs[k].compliance(), forces[k])
+        if b[0] == "series":
+            velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
         else:
-            velocities[k] = matvec(b[0], forces[k]) - matvec(b[1], forces[k + 1])
-    matrices = {}
+            velocities[k] = matvec(b[1], forces[k]) - matvec(b[2], forces[k + 1])
+    extra: dict = {"rcond": rc}
     if keep:
-        matrices = {"equivalent_mobility": Me_all, "velocity_transmissibility": N_all}
-    return forces, velocities, matrices
+        extra["Me"], extra["N"] = Me_list, N_list
+    return forces, velocities, extra
