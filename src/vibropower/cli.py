@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog=PROG,
         description="Vibrational power flow in coupled structures (progressive EMM/EIM).",
-        epilog="With no command, runs the raft benchmark demo (as 'vibropower raft').",
+        epilog="With no command, runs the raft benchmark demo: 'vibropower [raft options]' is "
+        "'vibropower raft [raft options]'.",
     )
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -126,6 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vibropower`` command; returns the exit status (0, 1 or 2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    if not any(a in ("raft", "run", "-h", "--help", "--version") for a in argv):
+        # No command: the raft demo, with any options given (`vibropower --points 200`).
+        argv = ["raft", *[a for a in argv if a != "--debug"], *(["--debug"] if debug else [])]
     try:
         args = build_parser().parse_args(argv)
     except _UsageError as exc:
@@ -133,8 +137,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version
         return int(exc.code or 0)
     debug = bool(getattr(args, "debug", debug))
-    if args.command is None:
-        args = build_parser().parse_args(["raft", *argv])
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

@@ -287,6 +287,8 @@ def _boundary(top: Table, fname: str) -> dict:
 def _substructure(entry: Any, where: str, default_name: str, base: Path):
     if not isinstance(entry, dict):
         raise ModelFileError(f"{where} must be a table, got {type_name(entry)}")
+    if isinstance(entry.get("name"), str):
+        where = f"{where} ({entry['name']!r})"
     kind = entry.get("type")
     if kind is None:
         raise ModelFileError(f"{where}: missing required key 'type' (one of {', '.join(TYPES)})")
@@ -294,7 +296,8 @@ def _substructure(entry: Any, where: str, default_name: str, base: Path):
     kind = pre.string("type", choices=TYPES)
     t = Table(entry, where, (*_COMMON, *TYPES[kind]))
     name = t.string("name", default_name)
-    t.where = f"{where} ({name!r})"
+    if "name" not in entry:
+        t.where = f"{where} ({name!r})"
     return _BUILDERS[kind](t, name, base, kind)
 
 

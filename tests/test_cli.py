@@ -1,0 +1,294 @@
+"""The ``vibropower`` command: raft demo, model-file runs, exit codes and error lines."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from chains import boundary, random_chain
+
+import vibropower as vp
+from vibropower.cli import main
+from vibropower.io.output import read_power_csv
+from vibropower.raft import solve_raft
+
+ROOT = Path(__file__).resolve().parents[1]
+RAFT_TOML = ROOT / "examples" / "raft.toml"
+RAFT_HEADER = ["omega_rad_s", "P1_W", "P2_W", "P3_W", "P4_W", "P5_W"]
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("vibropower: error: ")
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# -- vibropower raft -----------------------------------------------------------------------
+def test_raft_command_writes_files_with_exact_headers(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert main(["raft", "--out", str(out), "--points", "40"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(
+        [
+            "raft-70.csv",
+            "raft-169.csv",
+            "raft-1200.csv",
+            "figure5.png",
+            "figure6.png",
+            "figure7.png",
+        ]
+    )
+    for w1 in (70.0, 169.0, 1200.0):
+        path = out / f"raft-{w1:g}.csv"
+        assert path.read_text().splitlines()[0] == ",".join(RAFT_HEADER)
+        header, table = read_power_csv(path)
+        assert table.shape == (40, 6)
+        ref = solve_raft(raft_omega1=w1, points=40)
+        # %.17g round-trips float64 exactly.
+        assert np.array_equal(table[:, 0], ref.omega)
+        assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
+    for n in (5, 6, 7):
+        assert (out / f"figure{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = capsys.readouterr().out
+    assert "input power P1 peak" in text and "transmitted power P5 peak" in text
+    assert "share of input power dissipated" in text and "raft " in text
+    assert text.count("P1 >= P3 >= P5 at every frequency: yes") == 3
+    assert not list(out.glob(".*tmp"))  # no temporary file left behind
+
+
+def test_no_command_runs_the_raft_demo(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["--points", "12"]) == 0  # as `vibropower raft --points 12`
+    assert "Omega1 = 1200 rad/s" in capsys.readouterr().out
+    _, table = read_power_csv(tmp_path / "raft-results" / "raft-70.csv")
+    assert table.shape == (12, 6)
+    assert (tmp_path / "raft-results" / "figure7.png").exists()
+
+
+def test_raft_options(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert (
+        main(
+            [
+                "raft",
+                "--out",
+                str(out),
+                "--points",
+                "25",
+                "--raft-omega1",
+                "70",
+                "--set",
+                "lower_stiffness=2e6",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["raft-70.csv"]
+    _, table = read_power_csv(out / "raft-70.csv")
+    ref = solve_raft(raft_omega1=70.0, points=25, lower_stiffness=2e6)
+    assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
+    capsys.readouterr()
+    assert main(["raft", "--out", str(out), "--set", "lower_stifness=2e6"]) == 2
+    assert "did you mean 'lower_stiffness'" in _one_error_line(capsys)
+    assert main(["raft", "--out", str(tmp_path / "p"), "--points", "0"]) == 2
+    assert "--points" in _one_error_line(capsys)
+    assert not (tmp_path / "p").exists()
+
+
+def test_usage_errors_help_and_version(capsys):
+    assert main(["frobnicate"]) == 2
+    assert "frobnicate" in _one_error_line(capsys)
+    assert main(["raft", "--points", "many"]) == 2
+    _one_error_line(capsys)
+    assert main(["--help"]) == 0
+    assert "raft" in capsys.readouterr().out
+    assert main(["--version"]) == 0
+    assert vp.__version__ in capsys.readouterr().out
+
+
+# -- vibropower run ------------------------------------------------------------------------
+def test_run_raft_model_file_equals_raft_command(tmp_path, capsys):
+    assert main(["raft", "--out", str(tmp_path / "raft"), "--raft-omega1", "70", "--no-plots"]) == 0
+    assert main(["run", str(RAFT_TOML), "--out", str(tmp_path / "run")]) == 0
+    header, run = read_power_csv(tmp_path / "run" / "power.csv")
+    assert header == [*RAFT_HEADER, "P6_W"]
+    _, raft = read_power_csv(tmp_path / "raft" / "raft-70.csv")
+    assert run.shape == (2000, 7)
+    assert np.array_equal(run[:, :6], raft)
+    assert np.all(run[:, 6] == 0)
+    assert (tmp_path / "run" / "power.png").exists()
+    with np.load(tmp_path / "run" / "interfaces.npz", allow_pickle=False) as z:
+        assert list(z["names"])[2] == "raft"
+        assert z["F1"].shape == (2000, 2) and z["V5"].shape == (2000, 4)
+        assert z["F6"].shape == (2000, 0)
+        assert int(z["case"]) == 1
+
+
+def _complex_str(z: complex) -> str:
+    return repr(complex(z))  # Python's shortest round-trip repr, read back by complex()
+
+
+def _write_data_model(tmp_path: Path, case: int, seed: int, with_sweep: bool) -> tuple:
+    rng = np.random.default_rng(seed)
+    omega = vp.log_sweep(1.0, 300.0, 30)
+    chain = random_chain(rng, omega, [2, 3, 3, 2], ["mobility", "series", "impedance"])
+    kw = boundary(rng, chain, case)
+    lines = ['title = "data chain"']
+    if with_sweep:
+        lines += ["[sweep]", "omega_min = 1.0", "omega_max = 300.0", "points = 30"]
+    for k, s in enumerate(chain, start=1):
+        np.savez(tmp_path / f"s{k}.npz", omega=omega, matrix=s.matrix)
+        lines += [
+            "[[substructure]]",
+            f'name = "{s.name}"',
+            f'type = "{s.form}"',
+            f'file = "s{k}.npz"',
+        ]
+        if s.form != "series":
+            lines.append(f"n_in = {s.n_in}")
+    lines.append("[boundary]")
+    for key, val in kw.items():
+        lines.append(f"{key} = [{', '.join(repr(_complex_str(z)) for z in val)}]")
+    path = tmp_path / "model.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path, chain, kw
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_run_data_chains_equal_core_solver(tmp_path, case, capsys):
+    path, chain, kw = _write_data_model(tmp_path, case, seed=10 + case, with_sweep=case % 2 == 0)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert f"case {case}" in capsys.readouterr().out
+    header, table = read_power_csv(out / "power.csv")
+    assert header == ["omega_rad_s", "P1_W", "P2_W", "P3_W", "P4_W"]
+    ref = chain.solve(**kw)
+    direct = chain.solve(**kw, method="direct")
+    assert np.array_equal(table[:, 0], chain.omega)
+    assert np.array_equal(table[:, 1:], ref.powers())
+    scale = np.abs(ref.powers()).max()
+    assert np.max(np.abs(table[:, 1:] - direct.powers())) < 1e-9 * scale
+    with np.load(out / "interfaces.npz", allow_pickle=False) as z:
+        for k in range(1, 5):
+            assert np.array_equal(z[f"F{k}"], ref.force(k))
+            assert np.array_equal(z[f"V{k}"], ref.velocity(k))
+        assert np.array_equal(z["P"], ref.powers())
+
+
+# -- bad models: exit 2, one line, nothing written -----------------------------------------
+RAFT_TEXT = RAFT_TOML.read_text()
+
+BAD_MODELS = {
+    "toml syntax": (RAFT_TEXT.replace("points = 2000", "points = = 2000"), "line 9"),
+    "unknown key": (
+        RAFT_TEXT.replace("stiffness = 4.12e6", "stifness = 4.12e6"),
+        "did you mean 'stiffness'",
+    ),
+    "unknown type": (
+        RAFT_TEXT.replace('type = "beam"\nbc = "free-free"', 'type = "bean"\nbc = "free-free"'),
+        "'bean'",
+    ),
+    "wrong type": (RAFT_TEXT.replace("length = 6.0", 'length = "six"'), "length must be a number"),
+    "zero mass": (RAFT_TEXT.replace("mass = 1000.0", "mass = 0.0"), "mass must be finite and > 0"),
+    "negative stiffness": (
+        RAFT_TEXT.replace("stiffness = 1.67e6", "stiffness = -1.67e6"),
+        "'upper isolators'",
+    ),
+    "loss factor": (
+        RAFT_TEXT.replace("loss_factor = 0.2", "loss_factor = 12.0"),
+        "loss_factor must be in [0, 10)",
+    ),
+    "off the beam": (RAFT_TEXT.replace("6.7]", "8.7]"), "off the beam"),
+    "missing key": (RAFT_TEXT.replace("omega1 = 120.0\n", ""), "foundation"),
+    "boundary length": (
+        RAFT_TEXT.replace("force_in = [1.0, 2.0]", "force_in = [1.0, 2.0, 3.0]"),
+        "force_in has 3 values",
+    ),
+    "bad complex": (
+        RAFT_TEXT.replace("force_in = [1.0, 2.0]", 'force_in = [1.0, "2+j3"]'),
+        "force_in[1]",
+    ),
+    "two starts": (
+        RAFT_TEXT.replace("force_in = [1.0, 2.0]", "force_in = [1.0, 2.0]\nvelocity_in = [0, 0]"),
+        "both",
+    ),
+    "interfaces": (RAFT_TEXT.replace("count = 4\n\n# S3", "count = 3\n\n# S3"), "outputs"),
+    "no boundary": (RAFT_TEXT.split("[boundary]")[0], "missing [boundary]"),
+    "bad sweep": (RAFT_TEXT.replace("omega_min = 1.0", "omega_min = -1.0"), "omega_min"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_MODELS))
+def test_bad_model_exits_2_with_one_line_and_no_files(tmp_path, capsys, kind):
+    text, needle = BAD_MODELS[kind]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    line = _one_error_line(capsys)
+    assert "bad.toml" in line
+    assert needle in line
+    assert not out.exists()
+
+
+def test_bad_data_files(tmp_path, capsys):
+    path, chain, kw = _write_data_model(tmp_path, 1, seed=3, with_sweep=True)
+    out = tmp_path / "out"
+    cases = []
+    (tmp_path / "s2.npz").unlink()
+    cases.append("not found")
+    for needle in cases:
+        assert main(["run", str(path), "--out", str(out)]) == 2
+        assert needle in _one_error_line(capsys)
+    (tmp_path / "s2.npz").write_bytes(b"garbage, not a zip archive")
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "cannot read data file 's2.npz'" in _one_error_line(capsys)
+    np.savez(tmp_path / "s2.npz", omega=chain.omega, mobility=chain[1].matrix)
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "lacks array 'matrix'" in _one_error_line(capsys)
+    np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=chain[1].matrix[:, :, :2])
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "'matrix' must be a numeric (nf, n, n)" in _one_error_line(capsys)
+    np.savez(tmp_path / "s2.npz", omega=chain.omega * 1.01, matrix=chain[1].matrix)
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "differs from the chain" in _one_error_line(capsys)
+    np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=np.array([None] * 3, dtype=object))
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "s2.npz" in _one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_failed_run_keeps_previous_results(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(RAFT_TOML), "--out", str(out), "--no-plot"]) == 0
+    before = (out / "power.csv").read_bytes()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(RAFT_TEXT.replace("mass = 1250.0", "mass = -1.0"))
+    assert main(["run", str(bad), "--out", str(out)]) == 2
+    capsys.readouterr()
+    assert (out / "power.csv").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["interfaces.npz", "power.csv"]
+
+
+def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
+    assert main(["run", str(tmp_path / "nope.toml")]) == 2
+    assert "model file not found" in _one_error_line(capsys)
+
+    def boom(*a, **k):
+        raise RuntimeError("kaboom")
+
+    monkeypatch.setattr("vibropower.io.model_file.ModelSpec.solve", boom)
+    model = tmp_path / "raft.toml"
+    shutil.copy(RAFT_TOML, model)
+    assert main(["run", str(model), "--out", str(tmp_path / "o")]) == 1
+    line = _one_error_line(capsys)
+    assert "internal error" in line and "kaboom" in line
+    with pytest.raises(RuntimeError, match="kaboom"):
+        main(["run", str(model), "--out", str(tmp_path / "o"), "--debug"])
+    assert not (tmp_path / "o").exists()
