@@ -1,0 +1,181 @@
+"""Extending a solved chain without re-solving it (seed conclusion 6).
+
+The EMM recursion runs from the far end towards the excitation, so everything stored for
+``S_k .. S_n`` (``M_ke``, ``u_k = N_k w`` and the step matrices ``[G_k | h_k]``) is
+independent of what lies before ``S_k``.  Adding a substructure at the excitation end is
+therefore one more recursion step: :meth:`ChainState.extend` costs one Schur sweep, and
+the new input mobility, input force/velocity and input power follow at once.  The full
+set of interface quantities, when wanted, is one forward sweep of matrix-vector products
+(:meth:`ChainState.solve`).
+
+States are persistent: ``extend`` returns a new state that shares the old one's storage,
+so several alternative front ends can be tried on one solved tail.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .chain import Chain
+from .errors import InputError, InterfaceError, NotApplicableError
+from .results import Result
+from .solvers._linalg import matvec, norm1, schur_step, solve
+from .solvers.emm import emm_blocks
+from .substructure import Substructure
+
+__all__ = ["ChainState", "prepare", "from_chain"]
+
+
+@dataclass(frozen=True, eq=False)
+class ChainState:
+    """The solved downstream part of a chain, ready to be extended at its start.
+
+    Attributes
+    ----------
+    sub : Substructure or None
+        The first substructure of this state (None for the bare end condition).
+    equivalent_mobility : numpy.ndarray
+        ``M_1e`` at this state's first interface, ``(nf, r_1, r_1)``.
+    u : numpy.ndarray
+        ``N_1 w``: the velocity at the first interface when it carries no force, ``(nf, r_1)``.
+    parent : ChainState or None
+        The state of the chain without ``sub``.
+    rcond : numpy.ndarray
+        Smallest rcond estimate over the steps so far, ``(nf,)``.
+    """
+
+    omega: np.ndarray
+    sub: Substructure | None
+    equivalent_mobility: np.ndarray
+    u: np.ndarray
+    step: np.ndarray | None
+    parent: ChainState | None
+    end: np.ndarray
+    rcond: np.ndarray
+
+    # -- growing ------------------------------------------------------------------
+    def extend(self, sub: Substructure) -> ChainState:
+        """The chain with ``sub`` added before the current first substructure.
+
+        One recursion step: ``A = m22 + M_1e``, ``[G | h] = A^-1 [m21 | u]``,
+        ``M_0e = m11 - m12 G``, ``u_0 = m12 h``.
+        """
+        r1 = self.equivalent_mobility.shape[1]
+        if sub.n_out != r1:
+            raise InterfaceError(
+                f"{sub.name!r} has {sub.n_out} outputs but the chain starts with {r1} inputs"
+            )
+        if sub.nf != self.omega.size:
+            raise InterfaceError(f"{sub.name!r} has a different frequency grid")
+        b = emm_blocks(sub, slice(None))
+        if b[0] == "series":
+            return ChainState(self.omega, sub, b[1] + self.equivalent_mobility, self.u,
+                              None, self, self.end, self.rcond)
+        _, m11, m12, m21, m22, n22 = b
+        nf, rk = m21.shape[0], m21.shape[2]
+        Me = self.equivalent_mobility
+        rhs = np.concatenate([m21, self.u[:, :, None]], axis=2)
+        D = np.concatenate([m11, np.zeros((nf, rk, 1), complex)], axis=2)
+        X, S, rc = schur_step(m22 + Me, rhs, m12, D, n22 + norm1(Me), rcond_cols=rk)
+        return ChainState(self.omega, sub, np.ascontiguousarray(S[:, :, :rk]),
+                          -S[:, :, rk], X, self, self.end, np.minimum(self.rcond, rc))
+
+    # -- end quantities ---------------------------------------------------------------
+    def input(self, force_in=None, velocity_in=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(F_1, V_1)`` at this state's first interface from one prescribed vector."""
+        F, V = _start(self, force_in, velocity_in)
+        return F, V
+
+    def input_power(self, force_in=None, velocity_in=None) -> np.ndarray:
+        """``P_1 = 1/2 Re(F_1^H V_1)``, W, ``(nf,)``."""
+        F, V = self.input(force_in, velocity_in)
+        return 0.5 * np.real(np.sum(np.conj(F) * V, axis=1))
+
+    # -- everything -------------------------------------------------------------------
+    def substructures(self) -> list[Substructure]:
+        """The chain's substructures in order."""
+        out, s = [], self
+        while s is not None and s.sub is not None:
+            out.append(s.sub)
+            s = s.parent
+        return out
+
+    def solve(self, force_in=None, velocity_in=None) -> Result:
+        """All interface forces, velocities and powers (one forward sweep)."""
+        F1, _ = _start(self, force_in, velocity_in)
+        states, s = [], self
+        while s is not None and s.sub is not None:
+            states.append(s)
+            s = s.parent
+        if not states:
+            raise InputError("the state has no substructures yet: extend it first")
+        w = self.end
+        forces = [F1]
+        for st in states:
+            if st.step is None:  # series
+                forces.append(forces[-1])
+            else:
+                rk = st.sub.n_in
+                forces.append(matvec(st.step[:, :, :rk], forces[-1]) - st.step[:, :, rk])
+        velocities: list = [None] * (len(states) + 1)
+        velocities[-1] = w
+        for k in range(len(states) - 1, -1, -1):
+            b = emm_blocks(states[k].sub, slice(None))
+            if b[0] == "series":
+                velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
+            else:
+                velocities[k] = matvec(b[1], forces[k]) - matvec(b[2], forces[k + 1])
+        chain = Chain([st.sub for st in states])
+        return Result(omega=self.omega, forces=tuple(forces), velocities=tuple(velocities),
+                      names=chain.names, case=1 if force_in is not None else 2,
+                      method="emm", matrices={"rcond": self.rcond})
+
+
+def _start(state: ChainState, force_in, velocity_in):
+    nf, r = state.u.shape
+    if (force_in is None) == (velocity_in is None):
+        raise InputError("give exactly one of force_in and velocity_in")
+    value = force_in if force_in is not None else velocity_in
+    v = np.broadcast_to(np.asarray(value, dtype=complex), (nf, r))
+    if force_in is not None:
+        return v, matvec(state.equivalent_mobility, v) + state.u
+    return solve(state.equivalent_mobility, (v - state.u)[..., None])[..., 0], v
+
+
+def prepare(omega: np.ndarray, velocity_out) -> ChainState:
+    """The bare far end: a prescribed end velocity ``w`` (``0`` for a blocked end).
+
+    Build a chain from its far end by :meth:`ChainState.extend`, e.g.
+    ``prepare(omega, 0).extend(foundation).extend(isolators)...``.
+
+    Parameters
+    ----------
+    omega : array_like
+        Angular frequencies, rad/s, ``(nf,)``.
+    velocity_out : array_like
+        ``V_(n+1)``: ``(r,)``, ``(nf, r)``; a scalar 0 with no size means an end with no
+        DOFs, as for a substructure without outputs.
+    """
+    w = np.asarray(omega, dtype=float)
+    nf = w.size
+    v = np.asarray(velocity_out, dtype=complex)
+    if v.ndim == 0:
+        if v != 0:
+            raise NotApplicableError("give velocity_out as a vector, one value per DOF")
+        v = np.zeros((nf, 0), complex)
+    v = np.ascontiguousarray(np.broadcast_to(v, (nf, v.shape[-1])))
+    r = v.shape[1]
+    return ChainState(w, None, np.zeros((nf, r, r), complex), v.copy(), None, None, v,
+                      np.ones(nf))
+
+
+def from_chain(chain: Chain, velocity_out) -> ChainState:
+    """The state of a whole chain with a prescribed end velocity (seed cases 1 and 2)."""
+    state = prepare(chain.omega, velocity_out if np.ndim(velocity_out) else
+                    np.zeros(chain.interface_sizes[-1]))
+    for sub in reversed(chain.substructures):
+        state = state.extend(sub)
+    return state
+

@@ -1,0 +1,106 @@
+"""Periodic chains: ``count`` identical cells condensed by repeated doubling.
+
+A chain of ``count`` copies of one cell is, seen from its two ends, a single substructure.
+Condensing a cell with itself gives two cells, that with itself four, and so on; the
+binary digits of ``count`` say which of these powers to join.  That takes
+``O(log2 count)`` condensations of ``r``-sized blocks instead of ``count`` recursion steps,
+so the end quantities (input mobility, input and transmitted power, end forces and
+velocities) of a million-cell chain cost about twice those of a thousand-cell one.
+Interior interfaces are not computed; solve the plain chain for those.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .chain import Chain
+from .errors import InputError
+from .results import Result
+from .substructure import Substructure
+from .subsystem import combine_pair
+
+__all__ = ["repeat", "periodic_chain", "solve_periodic"]
+
+
+def repeat(cell: Substructure, count: int) -> Substructure:
+    """``count`` copies of ``cell`` joined end to end, as one equivalent substructure.
+
+    Parameters
+    ----------
+    cell : Substructure
+        One period; its number of outputs must equal its number of inputs.
+    count : int
+        Number of cells, >= 1.
+
+    Returns
+    -------
+    Substructure
+        Same inputs as the first cell and outputs as the last; named
+        ``"<cell name> x <count>"``.
+    """
+    if int(count) != count or count < 1:
+        raise InputError(f"count must be a positive integer, got {count!r}")
+    if cell.n_in != cell.n_out:
+        raise InputError(
+            f"cell {cell.name!r} has {cell.n_in} inputs but {cell.n_out} outputs: "
+            "identical cells cannot be joined"
+        )
+    count = total = int(count)
+    power = cell  # cell joined 2^j times
+    result: Substructure | None = None
+    while True:
+        if count & 1:
+            # All parts are copies of one cell, so joining order does not matter.
+            result = power if result is None else combine_pair(result, power)
+        count >>= 1
+        if not count:
+            break
+        power = combine_pair(power, power)
+    return result.renamed(f"{cell.name} x {total}")
+
+
+def periodic_chain(
+    cell: Substructure,
+    count: int,
+    head: Sequence[Substructure] = (),
+    tail: Sequence[Substructure] = (),
+) -> Chain:
+    """The chain ``head + [cell x count] + tail`` with the periodic part condensed."""
+    return Chain([*head, repeat(cell, count), *tail])
+
+
+def solve_periodic(
+    cell: Substructure,
+    count: int,
+    head: Sequence[Substructure] = (),
+    tail: Sequence[Substructure] = (),
+    method: str = "auto",
+    keep_matrices: bool = False,
+    **boundary,
+) -> Result:
+    """Solve a chain whose middle is ``count`` identical cells, for its end quantities.
+
+    Parameters
+    ----------
+    cell : Substructure
+        The repeated cell.
+    count : int
+        Number of cells.
+    head, tail : sequence of Substructure
+        Substructures before and after the periodic part (e.g. a source and a receiver).
+    method, keep_matrices
+        As :meth:`vibropower.Chain.solve`.
+    **boundary
+        ``force_in`` / ``velocity_in`` and ``velocity_out`` / ``force_out``.
+
+    Returns
+    -------
+    vibropower.Result
+        A result over the reduced chain: interface 1..len(head)+1 and the last
+        len(tail)+1 interfaces are those of the full chain; the periodic part appears as
+        one substructure.  ``result.equivalent_mobility(1)`` (with
+        ``keep_matrices=True``) is the input mobility.
+    """
+    chain = periodic_chain(cell, count, head, tail)
+    return chain.solve(method=method, keep_matrices=keep_matrices, **boundary)
+
