@@ -1,0 +1,127 @@
+"""Every library-level bad input gets a clear error that names the culprit (issue 4).
+
+``python tests/test_errors.py`` prints the table of ``docs/errors.md``.
+"""
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+
+W = vp.log_sweep(1.0, 100.0, 5)
+
+
+def _mob(n=2, n_in=1, name="s"):
+    return vp.Substructure.from_mobility(W, np.broadcast_to(np.eye(n), (W.size, n, n)), n_in, name)
+
+
+def _chain2():
+    return vp.Chain([_mob(3, 1, "machine"), _mob(2, 2, "foundation")])
+
+
+def _nan_matrix():
+    m = np.ones((W.size, 2, 2), complex)
+    m[3, 0, 1] = np.nan
+    return vp.Substructure.from_mobility(W, m, 1, name="fe export")
+
+
+# (kind of bad input, call, exception, text the message must contain)
+CASES = [
+    ("mobility matrix of wrong shape",
+     lambda: vp.Substructure.from_mobility(W, np.ones((4, 2, 2)), 1, "frf"), vp.InputError,
+     "'frf': mobility matrix must have shape (nf, n, n) with nf=5"),
+    ("non-square matrix",
+     lambda: vp.Substructure.from_impedance(W, np.ones((5, 2, 3)), 1, "frf"), vp.InputError,
+     "'frf': impedance matrix is not square"),
+    ("non-finite matrix", _nan_matrix, vp.InputError,
+     "'fe export': mobility matrix has non-finite values at 1 frequencies"),
+    ("n_in out of range", lambda: _mob(2, 3, "frf"), vp.InputError, "'frf': n_in must be"),
+    ("omega <= 0", lambda: vp.Substructure.from_mobility([0.0, 1.0], np.eye(2), 1, "m"),
+     vp.InputError, "omega must be > 0 rad/s"),
+    ("interface sizes differ", lambda: vp.Chain([_mob(3, 1, "machine"), _mob(2, 1, "raft")]),
+     vp.InterfaceError, "'machine' has 2 outputs but the next one, 'raft', has 1 inputs"),
+    ("frequency grids differ",
+     lambda: vp.Chain([_mob(2, 1, "a"),
+                       vp.Substructure.from_mobility(W * 2, np.eye(1), 1, "b")]),
+     vp.InterfaceError, "'b' has a different frequency grid"),
+    ("model without a grid", lambda: vp.Chain([vp.Mass(1.0, name="m1")]), vp.InputError,
+     "'m1') is a model: give the chain an omega"),
+    ("boundary vector of wrong length",
+     lambda: _chain2().solve(force_in=[1.0, 2.0], velocity_out=0), vp.BoundaryError,
+     "force_in has 2 values but the interface has 1 DOFs"),
+    ("two values for one end",
+     lambda: _chain2().solve(force_in=[1.0], velocity_in=[1.0], velocity_out=0),
+     vp.BoundaryError, "exactly one of force_in and velocity_in at the start, got both"),
+    ("no value for one end", lambda: _chain2().solve(force_in=[1.0]), vp.BoundaryError,
+     "exactly one of velocity_out and force_out at the end, got neither"),
+    ("non-numeric boundary", lambda: _chain2().solve(force_in=["x"], velocity_out=0),
+     vp.BoundaryError, "force_in must be numbers"),
+    ("unknown method", lambda: _chain2().solve(force_in=[1.0], velocity_out=0, method="fast"),
+     vp.InputError, "method must be one of"),
+    ("negative mass", lambda: vp.Mass(-1.0, name="m1").substructure(W), vp.InputError,
+     "mass 'm1': mass must be finite and > 0"),
+    ("zero stiffness", lambda: vp.IsolatorSet(0.0, name="mounts").substructure(W),
+     vp.InputError, "isolator set 'mounts': stiffness must be finite and > 0"),
+    ("loss factor out of range",
+     lambda: vp.IsolatorSet(1e5, loss_factor=-0.1, name="mounts").substructure(W),
+     vp.InputError, "isolator set 'mounts': loss_factor must be finite and >= 0"),
+    ("terminal off a beam",
+     lambda: vp.Beam("free-free", 6.0, inputs=[7.0], mass=1.0, omega1=70.0,
+                     name="raft").substructure(W), vp.InputError,
+     "beam 'raft': terminal at x = 7 m is off the beam (0..6 m)"),
+    ("unknown beam boundary condition",
+     lambda: vp.Beam("hinged", 6.0, inputs=[1.0], mass=1.0, omega1=70.0).substructure(W),
+     vp.InputError, "beam boundary condition must be one of"),
+    ("beam under-specified",
+     lambda: vp.Beam("free-free", 6.0, inputs=[1.0], mass=1.0, name="raft").substructure(W),
+     vp.InputError, "beam 'raft': give mass and omega1, or youngs_modulus"),
+    ("zero beam length",
+     lambda: vp.Beam("free-free", 0.0, inputs=[0.0], mass=1.0, omega1=1.0,
+                     name="raft").substructure(W), vp.InputError,
+     "beam 'raft': length must be finite and > 0"),
+    ("inertia not positive definite",
+     lambda: vp.RigidBody(1.0, np.diag([1.0, -1.0, 1.0]), inputs=[((0, 0, 0), "z")],
+                          name="pump").substructure(W), vp.InputError,
+     "rigid body 'pump': inertia tensor must be positive definite"),
+    ("bad terminal direction",
+     lambda: vp.RigidBody(1.0, np.eye(3), inputs=[((0, 0, 0), "up")],
+                          name="pump").substructure(W), vp.InputError,
+     "rigid body 'pump', terminal 1: direction must be x, y, z, rx, ry, rz"),
+    ("modal data of mismatched size",
+     lambda: vp.ModalSubstructure(np.ones((2, 3)), [1.0, 2.0], 1.0, 1,
+                                  name="hull").substructure(W), vp.InputError,
+     "modal substructure 'hull': natural_frequencies must have 3 entries"),
+    ("isolator parameters disagree on N",
+     lambda: vp.IsolatorSet([1e5, 2e5], mass=[1.0, 1.0, 1.0], name="mounts").substructure(W),
+     vp.InputError, "disagree on N"),
+    ("EIM on a free rigid body (no impedance)",
+     lambda: vp.Chain([vp.Mass(2.0, ports=2, name="block"), vp.Spring(1e4, ports=1)],
+                      omega=W).solve(force_in=[1.0], velocity_out=0, method="eim"),
+     vp.NotApplicableError, "substructure 'block' has no impedance"),
+    ("interface out of range in a result",
+     lambda: _chain2().solve(force_in=[1.0], velocity_out=0).power(7), vp.InputError,
+     "interface must be in 1..3"),
+    ("matrices not kept",
+     lambda: _chain2().solve(force_in=[1.0], velocity_out=0).equivalent_mobility(1),
+     vp.InputError, "solve with keep_matrices=True"),
+]
+
+
+@pytest.mark.parametrize("kind, call, exc, text", CASES, ids=[c[0] for c in CASES])
+def test_error_names_the_culprit(kind, call, exc, text):
+    with pytest.raises(exc) as info:
+        call()
+    msg = str(info.value)
+    assert text in msg
+    assert "\n" not in msg  # one line
+    assert isinstance(info.value, vp.VibropowerError)
+
+
+if __name__ == "__main__":
+    print("| bad input (Python API) | exception | message |")
+    print("|---|---|---|")
+    for kind, call, _exc, _text in CASES:
+        try:
+            call()
+        except vp.VibropowerError as e:
+            print(f"| {kind} | `{type(e).__name__}` | {str(e).replace('|', '/')} |")
