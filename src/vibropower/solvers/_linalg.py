@@ -123,7 +123,10 @@ def schur_step(
         M[:r, r:] = to_fl(B)
         M[r:, :r] = to_fl(C)
         M[r:, r:] = to_fl(D)
-        Xf, Sf, _ = eliminate(M, r)
+        Xf, Sf, piv = eliminate(M, r)
+        if not np.all(piv > 0):
+            # As LAPACK would: the callers turn this into SingularSystemError.
+            raise np.linalg.LinAlgError("Singular matrix")
         X, S = from_fl(Xf), from_fl(Sf)
     else:
         X = np.linalg.solve(A, B)

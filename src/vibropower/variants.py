@@ -1,0 +1,246 @@
+"""Design sweeps: many variants of one chain, solved in frequency-batched form.
+
+Variants of a design (a stiffer raft, softer mounts, ...) usually share the chain's
+topology: the same interface sizes and substructure forms.  Rather than solving them one
+by one, :func:`sweep` stacks a batch of variants along the frequency axis, so a batch of
+``b`` variants on ``nf`` frequencies is *one* progressive solve on ``b * nf``
+"frequencies" (the recursions never couple frequencies).  Batches run one after another
+with a tqdm progress bar, or, given a ``dask.distributed.Client``, as tasks on its
+cluster (``pip install vibropower[dask]``); every task is a batch of variants times a
+chunk of frequencies, so a study with few variants but a huge sweep spreads too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .chain import Chain
+from .errors import InputError
+from .substructure import Model, Substructure
+
+__all__ = ["sweep", "SweepResult", "stack_chains"]
+
+#: Stacked frequencies per task when ``batch_size`` is not given.
+BATCH_FREQUENCIES = 16384
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Interface powers of every variant.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        ``(nf,)`` rad/s.
+    powers : numpy.ndarray
+        ``(n_variants, nf, n + 1)`` W; ``powers[v, :, k - 1]`` is ``P_k`` of variant v.
+    values : list or None
+        ``reduce(result)`` of every variant when a ``reduce`` function was given.
+    """
+
+    omega: np.ndarray
+    powers: np.ndarray
+    values: list | None = None
+
+    @property
+    def input_power(self) -> np.ndarray:
+        """``P_1`` of every variant, ``(n_variants, nf)``."""
+        return self.powers[:, :, 0]
+
+    def transmitted_power(self, k: int | None = None) -> np.ndarray:
+        """``P_k`` (default: the last interface with DOFs), ``(n_variants, nf)``."""
+        if k is None:
+            nonzero = np.nonzero(np.any(self.powers != 0, axis=(0, 1)))[0]
+            k = int(nonzero[-1]) + 1 if nonzero.size else self.powers.shape[2]
+        return self.powers[:, :, k - 1]
+
+
+def _evaluate(parts: Sequence, omega: np.ndarray) -> list[Substructure]:
+    out = []
+    for p in parts:
+        if isinstance(p, Substructure):
+            out.append(p)
+        elif isinstance(p, Model):
+            out.append(p.substructure(omega))
+        else:
+            raise InputError(f"build returned a {type(p).__name__}, not a Substructure/model")
+    return out
+
+
+def stack_chains(chains: Sequence[Sequence[Substructure]]) -> Chain:
+    """One chain on the concatenated frequency axes of chains of identical topology.
+
+    Raises
+    ------
+    InputError
+        If the chains differ in length, interface sizes or substructure forms.
+    """
+    first = chains[0]
+    sig = [(s.form, s.n_in, s.n_out) for s in first]
+    for c in chains[1:]:
+        if [(s.form, s.n_in, s.n_out) for s in c] != sig:
+            raise InputError("variants differ in topology or forms: they cannot be stacked")
+    omega = np.concatenate([c[0].omega for c in chains])
+    subs = []
+    for k, s in enumerate(first):
+        mats = np.concatenate([c[k].matrix for c in chains], axis=0)
+        subs.append(Substructure(omega, s.form, mats, s.n_in, s.n_out, s.name))
+    return Chain(subs)
+
+
+def _solve_task(build, variants, omega, boundary, method, reduce):
+    """One task: a batch of variants on a chunk of frequencies -> (powers, values)."""
+    chains = [_evaluate(build(v), omega) for v in variants]
+    stacked = stack_chains(chains)
+    nf = omega.size
+    bc = {}
+    for key, value in boundary.items():
+        v = np.asarray(value)
+        # (nf, r) boundary arrays follow the frequency chunk; vectors broadcast.
+        bc[key] = np.concatenate([v] * len(variants)) if v.ndim == 2 else value
+    res = stacked.solve(method=method, **bc)
+    powers = res.powers().reshape(len(variants), nf, -1)
+    values = None
+    if reduce is not None:
+        values = []
+        for i in range(len(variants)):
+            sl = slice(i * nf, (i + 1) * nf)
+            one = Chain([Substructure(omega, s.form, s.matrix[sl], s.n_in, s.n_out, s.name)
+                         for s in stacked.substructures])
+            values.append(reduce(_slice_result(res, one, sl)))
+    return powers, values
+
+
+def _slice_result(res, chain, sl):
+    from .results import Result
+
+    return Result(omega=chain.omega, forces=tuple(f[sl] for f in res.forces),
+                  velocities=tuple(v[sl] for v in res.velocities), names=res.names,
+                  case=res.case, method=res.method, substructures=chain.substructures,
+                  matrices={"rcond": res.matrices["rcond"][sl]} if "rcond" in res.matrices
+                  else {})
+
+
+def sweep(
+    build: Callable[[Any], Sequence[Substructure | Model]],
+    variants: Sequence[Any],
+    omega: np.ndarray,
+    *,
+    force_in=None,
+    velocity_in=None,
+    velocity_out=None,
+    force_out=None,
+    method: str = "progressive",
+    batch_size: int | None = None,
+    frequency_chunk: int | None = None,
+    progress: bool | None = None,
+    client=None,
+    reduce: Callable | None = None,
+) -> SweepResult:
+    """Solve every design variant, batched along the frequency axis.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(variant)`` returns the chain's substructures or models (in order) for one
+        variant; models are evaluated on each frequency chunk.  With a Dask client it
+        must be picklable (a module-level function).
+    variants : sequence
+        Anything ``build`` accepts, e.g. dicts of parameters.
+    omega : array_like
+        Angular frequencies, rad/s, ``(nf,)``; the same for every variant.
+    force_in, velocity_in, velocity_out, force_out
+        Boundary values as for :meth:`vibropower.Chain.solve` (vectors, or ``(nf, r)``).
+    method : str
+        Solver, as :meth:`vibropower.Chain.solve`.
+    batch_size : int, optional
+        Variants per task (default: about ``BATCH_FREQUENCIES`` stacked frequencies).
+    frequency_chunk : int, optional
+        Frequencies per task (default: all of them).
+    progress : bool, optional
+        Show a tqdm bar; default: when there are more than 4 tasks.
+    client : dask.distributed.Client, optional
+        Run the tasks on this cluster instead of in this process.
+    reduce : callable, optional
+        ``reduce(result)`` per variant (a :class:`~vibropower.Result` on ``omega``),
+        collected in ``SweepResult.values``; with frequency chunks it sees one chunk.
+
+    Returns
+    -------
+    SweepResult
+    """
+    omega = np.asarray(omega, dtype=float)
+    variants = list(variants)
+    if not variants:
+        raise InputError("sweep needs at least one variant")
+    nf = omega.size
+    fchunk = nf if frequency_chunk is None else max(1, min(int(frequency_chunk), nf))
+    if batch_size is None:
+        batch_size = max(1, BATCH_FREQUENCIES // fchunk)
+    boundary = {k: v for k, v in (("force_in", force_in), ("velocity_in", velocity_in),
+                                  ("velocity_out", velocity_out), ("force_out", force_out))
+                if v is not None}
+    tasks = []  # (variant slice, frequency slice)
+    for i in range(0, len(variants), batch_size):
+        for j in range(0, nf, fchunk):
+            tasks.append((slice(i, min(len(variants), i + batch_size)),
+                          slice(j, min(nf, j + fchunk))))
+
+    def task_args(vs, fs):
+        bc = {k: (np.asarray(v)[fs] if np.ndim(v) == 2 else v) for k, v in boundary.items()}
+        return build, variants[vs], omega[fs], bc, method, reduce
+
+    show = len(tasks) > 4 if progress is None else progress
+    outputs: list = [None] * len(tasks)
+    bar = _bar(len(tasks), show)
+    if client is None:
+        for t, (vs, fs) in enumerate(tasks):
+            outputs[t] = _solve_task(*task_args(vs, fs))
+            bar.update(1)
+    else:
+        from dask.distributed import as_completed
+
+        futures = [client.submit(_solve_task, *task_args(vs, fs), pure=False)
+                   for vs, fs in tasks]
+        index = {f.key: t for t, f in enumerate(futures)}
+        for fut in as_completed(futures):
+            outputs[index[fut.key]] = fut.result()
+            bar.update(1)
+    bar.close()
+
+    n_if = outputs[0][0].shape[2]
+    powers = np.empty((len(variants), nf, n_if))
+    values = [] if reduce is not None else None
+    chunks_per_batch = len(range(0, nf, fchunk))
+    for t, ((vs, fs), (p, vals)) in enumerate(zip(tasks, outputs, strict=True)):
+        powers[vs, fs] = p
+        if values is not None:
+            if t % chunks_per_batch == 0:
+                values.extend([[] for _ in range(vs.stop - vs.start)])
+            for i, v in enumerate(vals):
+                values[vs.start + i].append(v)
+    if values is not None and chunks_per_batch == 1:
+        values = [v[0] for v in values]
+    return SweepResult(omega=omega, powers=powers, values=values)
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(total: int, show: bool):
+    if not show:
+        return _NoBar()
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # tqdm is the optional "progress" extra
+        return _NoBar()
+    return tqdm(total=total, desc="variants", unit="task")

@@ -1,0 +1,66 @@
+"""Design sweeps: batched, chunked and on a Dask cluster, all equal to one-by-one solves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.variants import stack_chains, sweep
+
+OMEGA = np.linspace(5.0, 300.0, 40)
+
+
+def build(stiffness):
+    """Isolators (with mass) on a clamped beam; the isolator stiffness varies."""
+    return [
+        vp.IsolatorSet(stiffness, 0.2, mass=2.0, count=2, name="mounts"),
+        vp.Beam("clamped-clamped", length=3.0, mass=200.0, omega1=60.0, n_modes=8,
+                loss_factor=0.05, inputs=[1.0, 2.0], outputs=[], name="base"),
+    ]
+
+
+VARIANTS = [1e5, 3e5, 1e6, 3e6, 1e7]
+BC = {"force_in": [1.0, 0.5], "velocity_out": 0}
+
+
+def one_by_one():
+    return np.stack([vp.Chain(build(k), omega=OMEGA).solve(**BC).powers() for k in VARIANTS])
+
+
+@pytest.mark.parametrize("batch, chunk", [(None, None), (2, None), (2, 7), (1, 13)])
+def test_sweep_matches_one_by_one(batch, chunk):
+    ref = one_by_one()
+    out = sweep(build, VARIANTS, OMEGA, **BC, batch_size=batch, frequency_chunk=chunk,
+                progress=False)
+    assert out.powers.shape == ref.shape
+    assert np.allclose(out.powers, ref, rtol=1e-10, atol=1e-14 * np.abs(ref).max())
+    assert np.allclose(out.input_power, ref[:, :, 0], rtol=1e-10)
+
+
+def test_reduce_and_progress_bar():
+    out = sweep(build, VARIANTS[:2], OMEGA, **BC, batch_size=1, progress=True,
+                reduce=lambda res: res.velocity(2))
+    assert len(out.values) == 2 and out.values[0].shape == (OMEGA.size, 2)
+    ref = vp.Chain(build(VARIANTS[1]), omega=OMEGA).solve(**BC)
+    assert np.allclose(out.values[1], ref.velocity(2), rtol=1e-10)
+
+
+def test_stacking_refuses_different_topologies():
+    a = [m.substructure(OMEGA) for m in build(1e5)]
+    b = [a[0], a[0]]
+    with pytest.raises(vp.InputError):
+        stack_chains([a, b])
+
+
+def test_sweep_on_a_dask_cluster():
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            out = sweep(build, VARIANTS, OMEGA, **BC, batch_size=2, frequency_chunk=16,
+                        client=client, progress=False)
+    local = sweep(build, VARIANTS, OMEGA, **BC, batch_size=2, frequency_chunk=16,
+                  progress=False)
+    np.testing.assert_array_equal(out.powers, local.powers)
+    assert np.allclose(out.powers, one_by_one(), rtol=1e-10, atol=1e-14)
