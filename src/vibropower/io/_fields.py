@@ -144,8 +144,12 @@ class Table:
             return v
         if scalar and _is_number(v):
             return float(v)
-        if not isinstance(v, list) or not all(_is_number(x) for x in v):
-            what = "a number or an array of numbers" if scalar else "an array of numbers"
+        if not isinstance(v, list) or not v or not all(_is_number(x) for x in v):
+            what = (
+                "a number or a non-empty array of numbers"
+                if scalar
+                else ("a non-empty array of numbers")
+            )
             raise self._wrong(key, what, v)
         return np.array(v, dtype=float)
 

@@ -222,6 +222,9 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             raise
         except VibropowerError as exc:
             raise ModelFileError(f"{where}: {exc}") from None
+        except (ValueError, TypeError, IndexError) as exc:
+            # A value the model's own checks let through; still the file's fault.
+            raise ModelFileError(f"{where}: invalid value: {exc}") from None
     try:
         chain = Chain(subs)
     except InputError as exc:
