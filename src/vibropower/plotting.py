@@ -25,6 +25,9 @@ RAFT_FIGURES: dict[int, tuple[str, list[tuple[float, int, str]]]] = {
 }
 
 
+_STYLES = ("-", "--", "-.", ":")
+
+
 def _axes(ax):
     import matplotlib.pyplot as plt
 
@@ -88,7 +91,9 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
             label = f"$P_{{{k}}}$ into {result.names[k - 1]}"
         else:
             label = f"$P_{{{k}}}$ out of {result.names[-1]}"
-        (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **kwargs)
+        # Cycle line styles too: equal powers (an undamped S_k) would hide each other.
+        style = {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
+        (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **style, **kwargs)
         lines.append(line)
     _label_axes(ax, title)
     return fig, ax, lines

@@ -1,0 +1,78 @@
+"""Plots: power levels in dB re 1e-12 W on a log omega axis, returning matplotlib objects."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.plotting import plot_power, plot_spectra, raft_figure
+from vibropower.raft import solve_raft
+
+mpl = pytest.importorskip("matplotlib")
+mpl.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def raft():
+    return {w1: solve_raft(raft_omega1=w1, points=80) for w1 in (70.0, 169.0, 1200.0)}
+
+
+@pytest.fixture(autouse=True)
+def _close():
+    yield
+    plt.close("all")
+
+
+def test_plot_power_defaults(raft):
+    res = raft[70.0]
+    fig, ax, lines = res.plot_power()
+    # Interface 6 (blocked end, P = 0) is left out by default.
+    assert len(lines) == 5
+    assert ax.get_xscale() == "log"
+    assert "rad/s" in ax.get_xlabel() and "dB re 1e-12 W" in ax.get_ylabel()
+    assert ax.get_legend() is not None
+    assert np.array_equal(lines[0].get_xdata(), res.omega)
+    assert np.allclose(lines[0].get_ydata(), vp.power_db(res.power(1)))
+    assert "raft" in lines[2].get_label()
+    assert fig is ax.figure
+
+
+def test_plot_power_into_given_axes(raft):
+    fig, ax = plt.subplots()
+    f2, a2, lines = plot_power(
+        raft[70.0], interfaces=[1, 5], ax=ax, labels=["in", "out"], title="t", color="k"
+    )
+    assert (f2, a2) == (fig, ax)
+    assert [ln.get_label() for ln in lines] == ["in", "out"]
+    assert ax.get_title() == "t" and lines[1].get_color() == "k"
+    with pytest.raises(vp.InputError):
+        plot_power(raft[70.0], interfaces=[1, 5], labels=["only one"])
+
+
+def test_plot_spectra_levels():
+    w = np.array([1.0, 10.0, 100.0])
+    _, ax, lines = plot_spectra(w, {"a": np.array([1e-12, 1e-6, 0.0])}, styles=["--"])
+    assert np.allclose(lines[0].get_ydata()[:2], [0.0, 60.0])
+    assert np.isfinite(lines[0].get_ydata()[2])  # zero power is floored, not -inf
+    assert lines[0].get_linestyle() == "--"
+
+
+@pytest.mark.parametrize("number, n_lines", [(5, 2), (6, 2), (7, 2)])
+def test_raft_figures(raft, number, n_lines):
+    fig, ax, lines = raft_figure(number, raft)
+    assert len(lines) == n_lines
+    assert f"Figure {number}" in ax.get_title()
+    labels = " ".join(ln.get_label() for ln in lines)
+    if number == 7:
+        assert "P_1" in labels and "P_5" in labels
+    else:
+        assert "70" in labels and ("169" if number == 5 else "1200") in labels
+
+
+def test_raft_figure_needs_its_solves(raft):
+    with pytest.raises(vp.InputError, match="1200"):
+        raft_figure(6, {70.0: raft[70.0]})
+    with pytest.raises(vp.InputError):
+        raft_figure(8, raft)
