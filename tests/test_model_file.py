@@ -245,6 +245,18 @@ def test_atomic_writes_leave_nothing_on_failure(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv"]
 
 
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
+    import os
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    new = atomic_write(tmp_path / "n.csv", lambda fh: fh.write(b"x"))
+    assert new.stat().st_mode & 0o777 == 0o666 & ~umask
+    os.chmod(new, 0o640)
+    atomic_write(new, lambda fh: fh.write(b"y"))
+    assert new.stat().st_mode & 0o777 == 0o640 and new.read_bytes() == b"y"
+
+
 # -- fuzz: random and mutated TOML give a model or a ModelFileError, nothing else ----------
 SMALL = (
     SWEEP

@@ -79,6 +79,19 @@ def atomic_write_all(
         for tmp, _ in done:
             tmp.unlink(missing_ok=True)
         raise
+    mode = _default_mode()
     for tmp, path in done:
+        # mkstemp makes the file private (0600); give it the mode a plain open() would,
+        # or keep the mode of the file it replaces.
+        try:
+            os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
+        except OSError:
+            pass
         os.replace(tmp, path)
     return [path for _, path in done]
+
+
+def _default_mode() -> int:
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
