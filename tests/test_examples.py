@@ -45,3 +45,30 @@ def test_raft_demo_script(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "P1 >= P3 >= P5 everywhere: True" in out.stdout
     assert (tmp_path / "figure7.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _readme_block(lang: str) -> str:
+    text = (ROOT / "README.md").read_text()
+    return text.split(f"```{lang}\n")[1].split("```")[0]
+
+
+def test_readme_python_tour_runs():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ns: dict = {}
+    exec(compile(_readme_block("python"), "README.md", "exec"), ns)  # our own README
+    res, check = ns["res"], ns["check"]
+    assert res.method == "emm"
+    assert np.allclose(res.powers(), check.powers(), rtol=1e-9, atol=1e-20)
+    plt.close("all")
+
+
+def test_readme_model_file_runs(tmp_path, capsys):
+    model = tmp_path / "machine.toml"
+    model.write_text(_readme_block("toml"))
+    assert main(["run", str(model), "--out", str(tmp_path / "results"), "--no-plot"]) == 0
+    header = (tmp_path / "results" / "power.csv").read_text().splitlines()[0]
+    assert header == "omega_rad_s,P1_W,P2_W,P3_W,P4_W"
