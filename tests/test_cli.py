@@ -248,7 +248,7 @@ def test_bad_data_files(tmp_path, capsys):
         assert needle in _one_error_line(capsys)
     (tmp_path / "s2.npz").write_bytes(b"garbage, not a zip archive")
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "cannot read data file 's2.npz'" in _one_error_line(capsys)
+    assert "'s2.npz' is not an .npz archive" in _one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, mobility=chain[1].matrix)
     assert main(["run", str(path), "--out", str(out)]) == 2
     assert "lacks array 'matrix'" in _one_error_line(capsys)

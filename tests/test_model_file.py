@@ -369,6 +369,7 @@ BASE_PATHS = list(_paths(BASE))[1:]
     max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(i=st.integers(0, len(BASE_PATHS) - 1), value=LEAVES, drop=st.booleans())
+@pytest.mark.filterwarnings("ignore::vibropower.NumericalWarning")
 def test_fuzz_mutated_values(tmp_path, i, value, drop):
     """Replace (or delete) one value of a valid parsed model: a model or a ModelFileError."""
     path = BASE_PATHS[i]

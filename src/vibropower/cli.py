@@ -226,7 +226,8 @@ def _run_raft(args) -> int:
             raise InputError(f"--points must be a positive integer, got {args.points}")
         overrides["points"] = args.points
     omega1s = tuple(args.raft_omega1) if args.raft_omega1 else RAFT_OMEGA1_VALUES
-    overrides.pop("raft_omega1", None)
+    if "raft_omega1" in overrides:
+        raise InputError("give raft stiffnesses with --raft-omega1 W ..., not --set raft_omega1")
     raft_parameters(**overrides)  # validate names before the first solve
     results = {w1: solve_raft(raft_omega1=w1, method=args.method, **overrides) for w1 in omega1s}
 

@@ -310,12 +310,16 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
     file = base / rel
     where = t.where
     try:
-        archive = np.load(file, allow_pickle=False)
+        with open(file, "rb") as fh:
+            magic = fh.read(6)
+        # np.load would take any other bytes for a pickle; say what they really are.
+        is_numpy = magic.startswith(b"PK") or magic == b"\x93NUMPY"
+        archive = np.load(file, allow_pickle=False) if is_numpy else None
     except FileNotFoundError:
         raise ModelFileError(f"{where}: data file {rel!r} not found (looked in {base})") from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ModelFileError(f"{where}: cannot read data file {rel!r}: {exc}") from None
-    if not isinstance(archive, np.lib.npyio.NpzFile):
+    if archive is None or not isinstance(archive, np.lib.npyio.NpzFile):
         raise ModelFileError(f"{where}: data file {rel!r} is not an .npz archive")
     with archive:
         missing = [k for k in ("omega", "matrix") if k not in archive.files]
