@@ -292,3 +292,11 @@ def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
     with pytest.raises(RuntimeError, match="kaboom"):
         main(["run", str(model), "--out", str(tmp_path / "o"), "--debug"])
     assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_output_is_a_clean_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["run", str(RAFT_TOML), "--out", str(blocker / "sub"), "--no-plot"]) == 2
+    assert "cannot write" in _one_error_line(capsys)
+    assert blocker.read_text() == "not a directory"
