@@ -300,3 +300,21 @@ def test_unwritable_output_is_a_clean_error(tmp_path, capsys):
     assert main(["run", str(RAFT_TOML), "--out", str(blocker / "sub"), "--no-plot"]) == 2
     assert "cannot write" in _one_error_line(capsys)
     assert blocker.read_text() == "not a directory"
+
+
+def test_numerical_warnings_become_one_line_each(tmp_path, capsys, monkeypatch):
+    import warnings
+
+    from vibropower.io.model_file import ModelSpec
+
+    real = ModelSpec.solve
+
+    def noisy(self, method=None):
+        warnings.warn("accuracy in doubt\nat 3 frequencies", vp.NumericalWarning, stacklevel=2)
+        return real(self, method)
+
+    monkeypatch.setattr(ModelSpec, "solve", noisy)
+    assert main(["run", str(RAFT_TOML), "--out", str(tmp_path), "--no-plot"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["vibropower: warning: accuracy in doubt at 3 frequencies"]
+    assert (tmp_path / "power.csv").exists()
