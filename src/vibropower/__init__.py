@@ -19,6 +19,7 @@ from .frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
 from .models import (
     Beam,
     Damper,
+    Group,
     IsolatorSet,
     Mass,
     ModalSubstructure,
@@ -41,6 +42,7 @@ __all__ = [
     "inertia_tensor",
     "ModalSubstructure",
     "Beam",
+    "Group",
     "IsolatorSet",
     "Mass",
     "Spring",

@@ -58,19 +58,26 @@ def _freqs(omega: np.ndarray, mask: np.ndarray) -> str:
     return f"{idx.size} frequencies ({shown}{more} rad/s)"
 
 
+def _norm(x: np.ndarray) -> np.ndarray:
+    """Row 2-norms, scaled so that huge (but finite) values do not overflow."""
+    m = np.max(np.abs(x), axis=1, initial=0.0)
+    safe = np.where(m > 0, m, 1.0)
+    return m * np.linalg.norm(x / safe[:, None], axis=1)
+
+
 def _absorbed(sub, f_in, f_out_applied, v_in, v_out):
     """Power absorbed by ``sub`` from its own matrix, and the scale 1/2 |f||v|."""
     if sub.form == "series":
         d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(f_in), sub.compliance(), f_in))
         dv = v_in - v_out
-        return d, 0.5 * np.linalg.norm(f_in, axis=1) * np.linalg.norm(dv, axis=1)
+        return d, 0.5 * _norm(f_in) * _norm(dv)
     f = np.concatenate([f_in, f_out_applied], axis=1)
     v = np.concatenate([v_in, v_out], axis=1)
     if sub.form == "mobility":
         d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(f), sub.matrix, f))
     else:
         d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(v), np.conj(sub.matrix), v))
-    return d, 0.5 * np.linalg.norm(f, axis=1) * np.linalg.norm(v, axis=1)
+    return d, 0.5 * _norm(f) * _norm(v)
 
 
 def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL):
@@ -95,12 +102,27 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     resid = np.zeros((nf, n))
     absorbed = np.zeros((nf, n))
     msgs: list[str] = []
+    with np.errstate(over="ignore", invalid="ignore"):
+        _balance(result, subs, resid, absorbed, msgs, balance_tol)
+    rcond = result.matrices.get("rcond") if result.matrices else None
+    if rcond is not None:
+        low = rcond < rcond_tol
+        if np.any(low):
+            msgs.append(
+                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
+                f"{_freqs(omega, low)}: results there may have lost most of their digits"
+            )
+    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond)
+
+
+def _balance(result, subs, resid, absorbed, msgs, balance_tol) -> None:
+    omega = result.omega
+    tiny = np.finfo(float).tiny
     for k, s in enumerate(subs):
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
         d, scale = _absorbed(s, F1, -F2, V1, V2)
         interface = result.dissipated(k + 1)
-        tiny = np.finfo(float).tiny
         resid[:, k] = np.abs(d - interface) / np.maximum(scale, tiny)
         absorbed[:, k] = d
         bad = resid[:, k] > balance_tol
@@ -115,12 +137,3 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
                 f"substructure {s.name!r} is non-passive: it generates power "
                 f"(down to {d.min():.3g} W) at {_freqs(omega, gen)}"
             )
-    rcond = result.matrices.get("rcond") if result.matrices else None
-    if rcond is not None:
-        low = rcond < rcond_tol
-        if np.any(low):
-            msgs.append(
-                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-                f"{_freqs(omega, low)}: results there may have lost most of their digits"
-            )
-    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond)

@@ -23,17 +23,15 @@ be overridden by keyword::
 from __future__ import annotations
 
 import difflib
-from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from .chain import Chain
-from .errors import InputError, NotApplicableError
+from .errors import InputError
 from .frequency import log_sweep
-from .models import Beam, IsolatorSet, RigidBody, inertia_tensor
+from .models import Beam, Group, IsolatorSet, RigidBody, inertia_tensor
 from .results import Result
-from .substructure import Substructure
 
 __all__ = [
     "RaftParameters",
@@ -52,70 +50,6 @@ __all__ = [
 RAFT_OMEGA1_VALUES: tuple[float, ...] = (70.0, 169.0, 1200.0)
 
 
-@dataclass(frozen=True)
-class Group:
-    """Independent substructures side by side, acting as one (e.g. two machines).
-
-    The group's inputs are the inputs of all parts in order, then its outputs are the
-    outputs of all parts in order; its matrix is block diagonal, since the parts do not
-    touch each other.
-
-    Parameters
-    ----------
-    parts : sequence of models
-        Anything with ``.substructure(omega)`` (or :class:`~vibropower.Substructure`).
-    name : str
-        Name for messages and plots.
-    """
-
-    parts: Sequence
-    name: str = "group"
-
-    def substructure(self, omega: np.ndarray) -> Substructure:
-        """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s)."""
-        if not self.parts:
-            raise InputError(f"group {self.name!r}: needs at least one part")
-        subs = [p if isinstance(p, Substructure) else p.substructure(omega) for p in self.parts]
-        w = subs[0].omega
-        if all(s.form == "series" for s in subs):
-            return Substructure.series(w, _block_diag([s.compliance() for s in subs]), self.name)
-        for form in ("mobility", "impedance"):
-            if all(s.has_form(form) for s in subs):
-                mats = [s.mobility() if form == "mobility" else s.impedance() for s in subs]
-                mat = _interleave(mats, subs)
-                make = (
-                    Substructure.from_mobility
-                    if form == "mobility"
-                    else (Substructure.from_impedance)
-                )
-                return make(w, mat, sum(s.n_in for s in subs), name=self.name)
-        raise NotApplicableError(
-            f"group {self.name!r}: its parts have no common mobility or impedance form"
-        )
-
-
-def _block_diag(mats: list[np.ndarray]) -> np.ndarray:
-    nf = mats[0].shape[0]
-    n = sum(m.shape[1] for m in mats)
-    out = np.zeros((nf, n, n), dtype=complex)
-    i = 0
-    for m in mats:
-        k = m.shape[1]
-        out[:, i : i + k, i : i + k] = m
-        i += k
-    return out
-
-
-def _interleave(mats: list[np.ndarray], subs: list[Substructure]) -> np.ndarray:
-    # Reorder the block diagonal so that all inputs come first, then all outputs.
-    big = _block_diag(mats)
-    ins, outs, i = [], [], 0
-    for s in subs:
-        ins.extend(range(i, i + s.n_in))
-        outs.extend(range(i + s.n_in, i + s.n_terminals))
-        i += s.n_terminals
-    order = np.array(ins + outs, dtype=int)
-    return big[:, order[:, None], order[None, :]]
 
 
 @dataclass(frozen=True)

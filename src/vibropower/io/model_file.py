@@ -27,9 +27,8 @@ import numpy as np
 from ..chain import Chain
 from ..errors import InputError, ModelFileError, VibropowerError
 from ..frequency import hz_to_rad, linear_sweep, log_sweep
-from ..models import Beam, Damper, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
+from ..models import Beam, Damper, Group, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
 from ..models import inertia_tensor as _inertia_tensor
-from ..raft import Group
 from ..results import Result
 from ..solvers import METHODS
 from ..substructure import Substructure

@@ -1,6 +1,7 @@
 """Substructure models: each evaluates to a :class:`~vibropower.Substructure` on a grid."""
 
 from .beam import Beam, beam_frequency_parameters, beam_mode_shapes
+from .group import Group
 from .isolator import IsolatorSet
 from .lumped import Damper, Mass, Spring
 from .modal import ModalSubstructure
@@ -10,6 +11,7 @@ __all__ = [
     "Beam",
     "beam_frequency_parameters",
     "beam_mode_shapes",
+    "Group",
     "IsolatorSet",
     "Damper",
     "Mass",

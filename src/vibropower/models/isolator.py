@@ -52,6 +52,8 @@ class IsolatorSet:
         K = np.atleast_1d(positive(self.stiffness, where, "stiffness"))
         eta = np.atleast_1d(loss_factor(self.loss_factor, where))
         M = np.atleast_1d(positive(self.mass, where, "mass", allow_zero=True))
+        if any(a.size == 0 for a in (K, eta, M)):
+            raise InputError(f"{where}: stiffness, loss_factor and mass must not be empty")
         sizes = {a.size for a in (K, eta, M) if a.size > 1}
         if self.count is not None:
             if int(self.count) != self.count or self.count < 1:
