@@ -64,3 +64,17 @@ def test_sweep_on_a_dask_cluster():
                   progress=False)
     np.testing.assert_array_equal(out.powers, local.powers)
     assert np.allclose(out.powers, one_by_one(), rtol=1e-10, atol=1e-14)
+
+
+def test_chain_powers_streams_chunks():
+    from chains import boundary, random_chain
+
+    from vibropower.variants import chain_powers
+
+    rng = np.random.default_rng(4)
+    chain = random_chain(rng, OMEGA, [2, 3, 3, 2], ["mobility", "series", "impedance"])
+    for case in (1, 3):
+        bc = boundary(rng, chain, case)
+        ref = chain.solve(**bc, method="direct").powers()
+        got = chain_powers(chain, **bc, chunk_size=7)
+        assert np.allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())

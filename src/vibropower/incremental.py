@@ -21,7 +21,7 @@ import numpy as np
 from .chain import Chain
 from .errors import InputError, InterfaceError, NotApplicableError
 from .results import Result
-from .solvers._linalg import matvec, norm1, schur_step, solve
+from .solvers._linalg import fro, matvec, schur_step, solve
 from .solvers.emm import emm_blocks
 from .substructure import Substructure
 
@@ -73,14 +73,13 @@ class ChainState:
         if b[0] == "series":
             return ChainState(self.omega, sub, b[1] + self.equivalent_mobility, self.u,
                               None, self, self.end, self.rcond)
-        _, m11, m12, m21, m22, n22 = b
-        nf, rk = m21.shape[0], m21.shape[2]
+        _, m11, m12, m21, m22, n22, n21 = b
+        rk = m21.shape[2]
         Me = self.equivalent_mobility
         rhs = np.concatenate([m21, self.u[:, :, None]], axis=2)
-        D = np.concatenate([m11, np.zeros((nf, rk, 1), complex)], axis=2)
-        X, S, rc = schur_step(m22 + Me, rhs, m12, D, n22 + norm1(Me), rcond_cols=rk)
-        return ChainState(self.omega, sub, np.ascontiguousarray(S[:, :, :rk]),
-                          -S[:, :, rk], X, self, self.end, np.minimum(self.rcond, rc))
+        X, P, rc = schur_step(m22 + Me, rhs, m12, n22 + fro(Me), rcond_cols=rk, norm_b=n21)
+        return ChainState(self.omega, sub, m11 - P[:, :, :rk], P[:, :, rk], X, self,
+                          self.end, np.minimum(self.rcond, rc))
 
     # -- end quantities ---------------------------------------------------------------
     def input(self, force_in=None, velocity_in=None) -> tuple[np.ndarray, np.ndarray]:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from .chain import Chain
 from .errors import InputError
 from .results import Result
@@ -48,14 +50,15 @@ def repeat(cell: Substructure, count: int) -> Substructure:
     count = total = int(count)
     power = cell  # cell joined 2^j times
     result: Substructure | None = None
+    # Fixed names: the default "a+b" labels would double in length with every doubling.
     while True:
         if count & 1:
             # All parts are copies of one cell, so joining order does not matter.
-            result = power if result is None else combine_pair(result, power)
+            result = power if result is None else _flush(combine_pair(result, power, "part"))
         count >>= 1
         if not count:
             break
-        power = combine_pair(power, power)
+        power = _flush(combine_pair(power, power, "part"))
     return result.renamed(f"{cell.name} x {total}")
 
 
@@ -76,6 +79,7 @@ def solve_periodic(
     tail: Sequence[Substructure] = (),
     method: str = "auto",
     keep_matrices: bool = False,
+    check: bool = True,
     **boundary,
 ) -> Result:
     """Solve a chain whose middle is ``count`` identical cells, for its end quantities.
@@ -88,7 +92,7 @@ def solve_periodic(
         Number of cells.
     head, tail : sequence of Substructure
         Substructures before and after the periodic part (e.g. a source and a receiver).
-    method, keep_matrices
+    method, keep_matrices, check
         As :meth:`vibropower.Chain.solve`.
     **boundary
         ``force_in`` / ``velocity_in`` and ``velocity_out`` / ``force_out``.
@@ -102,5 +106,25 @@ def solve_periodic(
         ``keep_matrices=True``) is the input mobility.
     """
     chain = periodic_chain(cell, count, head, tail)
-    return chain.solve(method=method, keep_matrices=keep_matrices, **boundary)
+    return chain.solve(method=method, keep_matrices=keep_matrices, check=check, **boundary)
 
+
+
+#: Entries below this are set to zero after each doubling.
+FLUSH = 1e-280
+
+
+def _flush(sub: Substructure) -> Substructure:
+    """Zero the entries that have decayed to (near) subnormal size.
+
+    Transfer terms of a long damped chain shrink geometrically with each doubling; left
+    alone they pass through subnormal floats, whose arithmetic is ~100x slower on x86,
+    before underflowing to zero anyway.  Relative to the O(1) diagonal terms they are
+    already far below round-off.
+    """
+    m = sub.matrix
+    tiny = (np.abs(m.real) < FLUSH) & (np.abs(m.imag) < FLUSH)
+    if np.any(tiny):
+        m = np.where(tiny, 0.0, m)
+        return Substructure(sub.omega, sub.form, m, sub.n_in, sub.n_out, sub.name)
+    return sub

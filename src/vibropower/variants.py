@@ -22,7 +22,7 @@ from .chain import Chain
 from .errors import InputError
 from .substructure import Model, Substructure
 
-__all__ = ["sweep", "SweepResult", "stack_chains"]
+__all__ = ["sweep", "SweepResult", "stack_chains", "chain_powers"]
 
 #: Stacked frequencies per task when ``batch_size`` is not given.
 BATCH_FREQUENCIES = 16384
@@ -244,3 +244,41 @@ def _bar(total: int, show: bool):
     except ImportError:  # tqdm is the optional "progress" extra
         return _NoBar()
     return tqdm(total=total, desc="variants", unit="task")
+
+
+def chain_powers(
+    chain: Chain,
+    *,
+    force_in=None,
+    velocity_in=None,
+    velocity_out=None,
+    force_out=None,
+    chunk_size: int | None = None,
+) -> np.ndarray:
+    """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W.
+
+    Streams the progressive solve frequency chunk by chunk (EMM for seed cases 1-2, EIM
+    for 3-4) and keeps only ``P_k``: all ``F_k, V_k`` of a 10^4-substructure chain on
+    10^3 frequencies would alone take ~2 GB.
+
+    Parameters
+    ----------
+    chain : Chain
+    force_in, velocity_in, velocity_out, force_out
+        As :meth:`vibropower.Chain.solve`.
+    chunk_size : int, optional
+        Frequencies per chunk (default from the solvers' memory budget).
+    """
+    from .solvers.eim import eim_chunks
+    from .solvers.emm import emm_chunks
+
+    kind, start, kind_end, end = chain.boundary_values(force_in, velocity_in, velocity_out,
+                                                       force_out)
+    run = emm_chunks if kind_end == "velocity" else eim_chunks
+    out = np.empty((chain.omega.size, len(chain) + 1))
+    with np.errstate(all="ignore"):
+        for sl, F, V, _ in run(chain.substructures, kind, start, kind_end, end,
+                               chunk_size=chunk_size, rcond=False):
+            for k, (f, v) in enumerate(zip(F, V, strict=True)):
+                out[sl, k] = 0.5 * np.real(np.sum(np.conj(f) * v, axis=1))
+    return out

@@ -30,11 +30,11 @@ __all__ = [
     "schur_step",
     "solve_rcond",
     "chunk_slices",
-    "norm1",
+    "fro",
 ]
 
 #: Tuning knobs of the progressive solvers; see the module docstring.
-OPTIONS: dict = {"chunk_size": None, "memory_budget": 512e6, "small_r": 2, "rcond": True}
+OPTIONS: dict = {"chunk_size": None, "memory_budget": 256e6, "small_r": 2, "rcond": True}
 
 #: Smallest automatic chunk: below this the per-step Python overhead dominates.
 MIN_CHUNK = 64
@@ -50,11 +50,11 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``a @ x`` for each frequency: ``a`` (nf, n, m), ``x`` (nf, m) -> (nf, n).
 
-    einsum's C loop beats stacked BLAS calls for the small matrices of a chain and,
-    unlike ``matmul``, does not slow down on non-contiguous views.
+    For small blocks einsum's C loop is 2-5x faster than stacked BLAS calls (and than
+    broadcasting, whose inner loops are only ``m`` long); above that BLAS wins.
     """
-    if a.shape[-1] > 32:
-        return np.matmul(a, x[..., None])[..., 0]
+    if a.shape[-1] > 8:
+        return np.matmul(np.ascontiguousarray(a), x[..., None])[..., 0]
     return np.einsum("fij,fj->fi", a, x)
 
 
@@ -63,25 +63,35 @@ def eye(nf: int, n: int) -> np.ndarray:
     return np.broadcast_to(np.eye(n, dtype=complex), (nf, n, n))
 
 
-def norm1(a: np.ndarray) -> np.ndarray:
-    """Matrix 1-norm (max column sum of moduli) per frequency: (nf, p, q) -> (nf,)."""
-    if a.shape[1] == 0 or a.shape[2] == 0:
-        return np.zeros(a.shape[0])
-    return np.abs(a).sum(axis=1).max(axis=1)
+def fro(a: np.ndarray) -> np.ndarray:
+    """Frobenius norm per frequency: (nf, ...) complex -> (nf,).
+
+    Via the float view and one einsum pass: ``np.abs`` on complex (hypot) costs ~20x more.
+    """
+    nf = a.shape[0]
+    if a.size == 0:
+        return np.zeros(nf)
+    if a.flags.c_contiguous:
+        v = a.view(float).reshape(nf, -1)
+        return np.sqrt(np.einsum("fk,fk->f", v, v))
+    # A strided block of a larger matrix: no copy, einsum reads it in place.
+    re, im = a.real, a.imag
+    return np.sqrt(np.einsum("fij,fij->f", re, re) + np.einsum("fij,fij->f", im, im))
 
 
-def _rcond(b: np.ndarray, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``||b|| / (scale ||x||)`` with ``x = A^-1 b``: an upper bound on 1 / cond(A).
+def _rcond(nb: np.ndarray, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """``||b|| / (scale ||x||)`` with ``x = A^-1 b`` (Frobenius norms): ~ 1 / cond(A).
 
     Since ``||x|| <= ||A^-1|| ||b||``, ``||b|| / (||A|| ||x||) >= 1 / (||A|| ||A^-1||)``;
     for generic ``b`` it is within a small factor of it.  ``scale`` >= ``||A||`` (the sum
     of the norms of the terms that formed ``A``) also flags cancellation, which a 1x1
     ``A`` would otherwise hide.  Undefined (``b = 0``) counts as well conditioned.
     """
+    nx = fro(x)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        rc = norm1(b) / (scale * norm1(x))
+        rc = nb / (scale * nx)
     rc = np.where(np.isnan(rc), 1.0, rc)
-    rc[~np.all(np.isfinite(x.reshape(x.shape[0], -1)), axis=1)] = 0.0
+    rc[~np.isfinite(nx)] = 0.0
     return np.minimum(rc, 1.0)
 
 
@@ -89,60 +99,63 @@ def schur_step(
     A: np.ndarray,
     B: np.ndarray,
     C: np.ndarray,
-    D: np.ndarray,
     scale: np.ndarray | None = None,
     rcond_cols: int | None = None,
+    norm_b: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """``X = A^-1 B`` and the Schur complement ``S = D - C X`` for each frequency.
+    """``X = A^-1 B`` and ``P = C X`` for each frequency (one recursion step).
 
     Parameters
     ----------
     A : (nf, r, r)
     B : (nf, r, m)
-    C : (nf, s, r)
-    D : (nf, s, m)
+    C : (nf, s, r), contiguous
     scale : (nf,), optional
-        ``>= ||A||_1``; when given, an rcond estimate of ``A`` is returned.
+        ``>= ||A||``; when given, an rcond estimate of ``A`` is returned.
     rcond_cols : int, optional
         Use only the first ``rcond_cols`` columns of ``B`` for the estimate (the
         substructure block, not the prescribed-end tail, which may be zero).
+    norm_b : (nf,), optional
+        Precomputed Frobenius norm of those columns.
 
     Returns
     -------
-    X : (nf, r, m), S : (nf, s, m), rcond : (nf,) or None
+    X : (nf, r, m), P : (nf, s, m), rcond : (nf,) or None
     """
     nf, r, m = B.shape
     s = C.shape[1]
     if r == 0:
         X = np.zeros((nf, 0, m), dtype=complex)
-        S = np.array(D, dtype=complex)
+        P = np.zeros((nf, s, m), dtype=complex)
     elif r <= OPTIONS["small_r"]:
-        # Frequency-last Gauss-Jordan on the bordered matrix: X and S in one sweep.
-        M = np.empty((r + s, r + m, nf), dtype=complex)
+        # Frequency-last Gauss-Jordan on the bordered matrix [[A, B], [C, 0]]: X and
+        # -C X in one sweep.
+        M = np.zeros((r + s, r + m, nf), dtype=complex)
         M[:r, :r] = to_fl(A)
         M[:r, r:] = to_fl(B)
         M[r:, :r] = to_fl(C)
-        M[r:, r:] = to_fl(D)
         Xf, Sf, piv = eliminate(M, r)
         if not np.all(piv > 0):
             # As LAPACK would: the callers turn this into SingularSystemError.
             raise np.linalg.LinAlgError("Singular matrix")
-        X, S = from_fl(Xf), from_fl(Sf)
+        X = from_fl(Xf)
+        P = from_fl(Sf)
+        np.negative(P, out=P)
     else:
         X = np.linalg.solve(A, B)
-        S = D - np.matmul(np.ascontiguousarray(C), X) if s else np.zeros((nf, 0, m), complex)
+        P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
     rc = None
     if scale is not None:
         q = m if rcond_cols is None else rcond_cols
-        rc = _rcond(B[:, :, :q], X[:, :, :q], scale) if r else np.ones(nf)
-    return X, S, rc
+        nb = fro(B[:, :, :q]) if norm_b is None else norm_b
+        rc = _rcond(nb, X[:, :, :q], scale) if r else np.ones(nf)
+    return X, P, rc
 
 
 def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``a^-1 b`` with its rcond estimate (relative to ``||a||_1``)."""
+    """``a^-1 b`` with its rcond estimate (relative to ``||a||``)."""
     nf = a.shape[0]
-    X, _, rc = schur_step(a, b, np.zeros((nf, 0, a.shape[1]), complex),
-                          np.zeros((nf, 0, b.shape[2]), complex), scale=norm1(a))
+    X, _, rc = schur_step(a, b, np.zeros((nf, 0, a.shape[1]), complex), scale=fro(a))
     return X, rc
 
 

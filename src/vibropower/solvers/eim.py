@@ -30,19 +30,24 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..substructure import Substructure
-from ._linalg import OPTIONS, chunk_slices, eye, matvec, norm1, schur_step, solve_rcond
+from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["solve_eim", "eim_chunks"]
 
 
 def _blocks(sub: Substructure, sl: slice) -> tuple:
+    """``("series", C)`` or ``("impedance", z11, z12, z21, z22, ||z22||, ||z21||)``."""
     if sub.form == "series":
         return ("series", sub.compliance()[sl])
+    return _impedance_blocks(sub, sl)
+
+
+def _impedance_blocks(sub: Substructure, sl: slice) -> tuple:
     Z = sub.impedance()[sl]
     i = sub.n_in
-    parts = [np.ascontiguousarray(p) for p in (Z[:, :i, :i], Z[:, :i, i:], Z[:, i:, :i],
-                                               Z[:, i:, i:])]
-    return ("impedance", *parts, norm1(parts[3]))
+    z11, z12, z21, z22 = Z[:, :i, :i], np.ascontiguousarray(Z[:, :i, i:]), Z[:, i:, :i], \
+        Z[:, i:, i:]
+    return ("impedance", z11, z12, z21, z22, fro(z22), fro(z21))
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:
@@ -71,8 +76,8 @@ def solve_eim(
     """
     nf = end.shape[0]
     r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces = [np.empty((nf, x), dtype=complex) for x in r]
-    velocities = [np.empty((nf, x), dtype=complex) for x in r]
+    forces: list = [None] * len(r)
+    velocities: list = [None] * len(r)
     want_rc = OPTIONS["rcond"] if rcond is None else rcond
     rc_all = np.ones(nf) if want_rc else None
     Ze_all = T_all = None
@@ -81,9 +86,15 @@ def solve_eim(
         T_all = [None] * (len(subs) + 1)
     for sl, F, V, extra in eim_chunks(subs, start_kind, start, end_kind, end, keep,
                                       chunk_size, want_rc):
-        for k in range(len(r)):
-            forces[k][sl] = F[k]
-            velocities[k][sl] = V[k]
+        if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
+            forces, velocities = list(F), list(V)
+        else:
+            for k in range(len(r)):
+                if forces[k] is None:
+                    forces[k] = np.empty((nf, r[k]), dtype=complex)
+                    velocities[k] = np.empty((nf, r[k]), dtype=complex)
+                forces[k][sl] = F[k]
+                velocities[k][sl] = V[k]
         if want_rc:
             rc_all[sl] = extra["rcond"]
         if keep:
@@ -129,11 +140,7 @@ def eim_chunks(
             blocks.append(cache[id(sub)])
         if end_kind == "velocity" and blocks[-1][0] == "series":
             # A series element at a prescribed-velocity end starts from its impedance.
-            Z = subs[-1].impedance()[sl]
-            i = subs[-1].n_in
-            parts = [np.ascontiguousarray(p) for p in (Z[:, :i, :i], Z[:, :i, i:],
-                                                       Z[:, i:, :i], Z[:, i:, i:])]
-            blocks[-1] = ("impedance", *parts, norm1(parts[3]))
+            blocks[-1] = _impedance_blocks(subs[-1], sl)
         out = _chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
         yield (sl, *out)
 
@@ -157,7 +164,7 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
         first = last
         Ze_list[n], T_list[n] = Ze, tail
     else:
-        _, z11, z12, _, _, _ = blocks[last]
+        z11, z12 = blocks[last][1:3]
         Ze = z11
         tail = z12 if matrix_tail else matvec(z12, w)[:, :, None]
         first = last - 1
@@ -173,25 +180,25 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
             rk = C.shape[1]
             D = np.eye(rk) + np.matmul(Ze, C)
             rhs = np.concatenate([Ze, tail], axis=2) if m else Ze
-            scale = 1.0 + norm1(Ze) * norm1(C) if rcond else None
-            Xk, _, rck = schur_step(D, rhs, np.zeros((nf, 0, rk), complex),
-                                    np.zeros((nf, 0, rk + m), complex), scale, rcond_cols=rk)
+            scale = 1.0 + fro(Ze) * fro(C) if rcond else None
+            Xk, _, rck = schur_step(D, rhs, np.zeros((nf, 0, rk), complex), scale,
+                                    rcond_cols=rk)
             Ze = np.ascontiguousarray(Xk[:, :, :rk])
             tail = Xk[:, :, rk:]
             ZT[k] = (Ze, tail)
         else:
-            _, z11, z12, z21, z22, n22 = b
+            _, z11, z12, z21, z22, n22, n21 = b
             rk = z21.shape[2]
             rhs = np.concatenate([z21, tail], axis=2) if m else z21
-            D = np.concatenate([z11, np.zeros((nf, rk, m), complex)], axis=2) if m else z11
-            scale = n22 + norm1(Ze) if rcond else None
-            Xk, S, rck = schur_step(z22 + Ze, rhs, z12, D, scale, rcond_cols=rk)
+            scale = n22 + fro(Ze) if rcond else None
+            Xk, P, rck = schur_step(z22 + Ze, rhs, z12, scale, rcond_cols=rk, norm_b=n21)
             X[k] = Xk
-            Ze = np.ascontiguousarray(S[:, :, :rk])
-            tail = S[:, :, rk:]
+            Ze = z11 - P[:, :, :rk]
+            tail = -P[:, :, rk:]
         if rcond:
             np.minimum(rc, rck, out=rc)
-        Ze_list[k], T_list[k] = Ze, tail
+        if keep:  # otherwise only the step matrices are stored
+            Ze_list[k], T_list[k] = Ze, tail
 
     def tail_w(t):
         if not track:
@@ -234,7 +241,7 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
     if end_kind == "force":
         forces[n] = w
     else:
-        _, _, _, z21, z22, _ = blocks[last]
+        z21, z22 = blocks[last][3:5]
         forces[n] = -(matvec(z21, velocities[last]) + matvec(z22, w))
     extra: dict = {"rcond": rc}
     if keep:

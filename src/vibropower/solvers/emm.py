@@ -36,23 +36,25 @@ import numpy as np
 
 from ..errors import NotApplicableError
 from ..substructure import Substructure
-from ._linalg import OPTIONS, chunk_slices, eye, matvec, norm1, schur_step, solve_rcond
+from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
 
 
 def emm_blocks(sub: Substructure, sl: slice) -> tuple:
-    """Contiguous ``(kind, arrays...)`` of one substructure on a frequency chunk.
+    """The partitions of one substructure on a frequency chunk.
 
-    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, ||m22||_1)``.
+    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, ||m22||, ||m21||)``; only
+    ``m12`` is copied to a contiguous array (it is the left operand of a matmul, which is
+    many times slower on a strided view); the others are views.
     """
     if sub.form == "series":
         return ("series", sub.compliance()[sl])
     Y = sub.mobility()[sl]
     i = sub.n_in
-    parts = [np.ascontiguousarray(p) for p in (Y[:, :i, :i], Y[:, :i, i:], Y[:, i:, :i],
-                                               Y[:, i:, i:])]
-    return ("mobility", *parts, norm1(parts[3]))
+    m11, m12, m21, m22 = Y[:, :i, :i], np.ascontiguousarray(Y[:, :i, i:]), Y[:, i:, :i], \
+        Y[:, i:, i:]
+    return ("mobility", m11, m12, m21, m22, fro(m22), fro(m21))
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:
@@ -105,8 +107,8 @@ def solve_emm(
     """
     nf = end.shape[0]
     r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces = [np.empty((nf, x), dtype=complex) for x in r]
-    velocities = [np.empty((nf, x), dtype=complex) for x in r]
+    forces: list = [None] * len(r)
+    velocities: list = [None] * len(r)
     want_rc = OPTIONS["rcond"] if rcond is None else rcond
     rc_all = np.ones(nf) if want_rc else None
     Me_all = N_all = None
@@ -115,9 +117,15 @@ def solve_emm(
         N_all = [None] * (len(subs) + 1)
     for sl, F, V, extra in emm_chunks(subs, start_kind, start, end_kind, end, keep,
                                       chunk_size, want_rc):
-        for k in range(len(r)):
-            forces[k][sl] = F[k]
-            velocities[k][sl] = V[k]
+        if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
+            forces, velocities = list(F), list(V)
+        else:
+            for k in range(len(r)):
+                if forces[k] is None:
+                    forces[k] = np.empty((nf, r[k]), dtype=complex)
+                    velocities[k] = np.empty((nf, r[k]), dtype=complex)
+                forces[k][sl] = F[k]
+                velocities[k][sl] = V[k]
         if want_rc:
             rc_all[sl] = extra["rcond"]
         if keep:
@@ -192,7 +200,7 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         first = last
         Me_list[n], N_list[n] = Me, tail
     else:
-        _, m11, m12, _, _, _ = blocks[last]
+        m11, m12 = blocks[last][1:3]
         Me = m11
         tail = -m12 if matrix_tail else -matvec(m12, w)[:, :, None]
         first = last - 1
@@ -205,19 +213,18 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         if b[0] == "series":
             Me = b[1] + Me
         else:
-            _, m11, m12, m21, m22, n22 = b
+            _, m11, m12, m21, m22, n22, n21 = b
             rk = m21.shape[2]
             rhs = np.concatenate([m21, tail], axis=2) if tail.shape[2] else m21
-            scale = n22 + norm1(Me) if rcond else None
-            Xk, S, rck = schur_step(m22 + Me, rhs, m12, np.concatenate(
-                [m11, np.zeros((nf, rk, tail.shape[2]), complex)], axis=2)
-                if tail.shape[2] else m11, scale, rcond_cols=rk)
+            scale = n22 + fro(Me) if rcond else None
+            Xk, P, rck = schur_step(m22 + Me, rhs, m12, scale, rcond_cols=rk, norm_b=n21)
             X[k] = Xk
-            Me = np.ascontiguousarray(S[:, :, :rk])
-            tail = -S[:, :, rk:]
+            Me = m11 - P[:, :, :rk]
+            tail = P[:, :, rk:]
             if rcond:
                 np.minimum(rc, rck, out=rc)
-        Me_list[k], N_list[k] = Me, tail
+        if keep:  # otherwise only the step matrices are stored
+            Me_list[k], N_list[k] = Me, tail
 
     def tail_w(t):  # u = N w from a carried tail (matrix or vector)
         if not track:
@@ -250,7 +257,7 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
     if end_kind == "velocity":
         velocities[n] = w
     else:
-        _, _, _, m21, m22, _ = blocks[last]
+        m21, m22 = blocks[last][3:5]
         velocities[n] = matvec(m21, forces[last]) - matvec(m22, w)
     for k in range(n - 1, -1, -1):
         b = blocks[k]

@@ -1,0 +1,87 @@
+"""Peak resident memory of long sweeps and long chains, each in a fresh process.
+
+``python benchmarks/bench_memory.py [--quick]``.  Cases (target: below 1.5 GB each):
+
+* ``raft``: the raft at 10^6 frequencies (10^5 with --quick), models evaluated and solved a
+  frequency chunk at a time by :func:`vibropower.variants.sweep` (one variant), keeping
+  every interface power;
+* ``chain``: n = 10^4 random substructures (16 distinct, cycled), r = 6, nf = 10^3, all
+  interface powers by :func:`vibropower.variants.chain_powers`.
+
+Peak RSS is ``ru_maxrss`` of the child process, so it includes the interpreter and numpy
+(about 60 MB) and the inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def _raft_variant(_):
+    from vibropower import raft
+
+    return raft.raft_models()
+
+
+def child(case: str, size: int, chunk: int | None) -> dict:
+    import numpy as np
+
+    sys.path.insert(0, str(HERE))
+    from _common import random_mobility_chain
+
+    import vibropower as vp
+    from vibropower.variants import chain_powers, sweep
+
+    t0 = time.perf_counter()
+    if case == "raft":
+        from vibropower import raft
+
+        omega = vp.log_sweep(1.0, 2000.0, size)
+        res = sweep(_raft_variant, [None], omega, force_in=raft.raft_force(), velocity_out=0,
+                    frequency_chunk=chunk or 50_000, progress=False)
+        p = res.powers[0]
+    else:
+        chain, bc = random_mobility_chain(size, 6, 1000, pool=16)
+        p = chain_powers(chain, **bc, chunk_size=chunk)
+    dt = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB
+    return {"case": case, "size": size, "seconds": dt, "peak_mb": rss,
+            "finite": bool(np.all(np.isfinite(p)))}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--child", nargs=3, metavar=("CASE", "SIZE", "CHUNK"))
+    args = ap.parse_args(argv)
+    if args.child:
+        case, size, chunk = args.child
+        print(json.dumps(child(case, int(size), int(chunk) or None)))
+        return
+    sys.path.insert(0, str(HERE))
+    from _common import machine, table
+
+    cases = [("raft", 100_000 if args.quick else 1_000_000, 0),
+             ("chain", 1000 if args.quick else 10_000, 0)]
+    rows = []
+    for case, size, chunk in cases:
+        out = subprocess.run([sys.executable, __file__, "--child", case, str(size), str(chunk)],
+                             capture_output=True, text=True, check=True)
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        label = f"raft, nf={size}" if case == "raft" else f"chain n={size}, r=6, nf=1000"
+        rows.append([label, r["seconds"], r["peak_mb"], "yes" if r["peak_mb"] < 1536 else "NO",
+                     r["finite"]])
+    print(f"Machine: {machine()}\n")
+    print(table(rows, ["case", "time s", "peak RSS MB", "< 1.5 GB", "finite"]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""Progressive solver against the direct solver, a hand-written LM-FBS and the LAPACK floor.
+
+Run ``python benchmarks/bench_solvers.py [--quick] [--threads 1 2]``.  Prints one
+markdown table per BLAS thread count; every ratio is between timings taken in this
+process, interleaved.  Columns:
+
+* ``prog``: the progressive (EMM) solve of case 1, all interface F, V and P;
+* ``floor``: n batched ``np.linalg.solve`` on (nf, r, r) with r right-hand sides plus n
+  batched (nf, r, r) matmuls, on contiguous arrays;
+* ``lmfbs``, ``direct``: the baselines; ``-`` where they would not fit in memory or time.
+
+Some baselines are timed on part of the problem and scaled (marked ``*``): the floor for
+n >= 1000 on 1000 iterations (it is linear in n by construction) and LM-FBS for large
+assemblies on a subset of frequencies (its cost is linear in nf).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from _common import (
+    direct,
+    floor,
+    lmfbs,
+    machine,
+    progressive,
+    raft,
+    random_mobility_chain,
+    table,
+    timeit,
+)
+
+
+def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=None,
+             floor_its=None, with_lmfbs=True):
+    funcs = {"prog": progressive(chain, bc)}
+    scale = {"prog": 1.0}
+    its = floor_its if floor_its is not None and floor_its < n else None
+    funcs["floor"] = floor(n, r, nf, its)
+    scale["floor"] = n / its if its else 1.0
+    check = None
+    if with_lmfbs:
+        sl = slice(0, lm_freqs) if lm_freqs else None
+        run_lm, check_lm = lmfbs(chain, bc, sl)
+        funcs["lmfbs"] = run_lm
+        scale["lmfbs"] = nf / lm_freqs if lm_freqs else 1.0
+        check = check_lm
+    if with_direct:
+        funcs["direct"] = direct(chain, bc)
+        scale["direct"] = 1.0
+    t = timeit(funcs, repeat=reps)
+    t = {k: v * scale[k] for k, v in t.items()}
+    star = lambda k: "*" if scale.get(k, 1.0) != 1.0 else ""  # noqa: E731
+    row = [label, n, r, nf, t["prog"], f"{t['floor']:.3g}{star('floor')}",
+           t["prog"] / t["floor"]]
+    row += [f"{t['lmfbs'] / t['prog']:.3g}{star('lmfbs')}" if "lmfbs" in t else "-"]
+    row += [f"{t['direct'] / t['prog']:.3g}" if "direct" in t else "-"]
+    if check is not None:
+        err = check()
+        if err > 1e-6:
+            print(f"  warning: LM-FBS baseline differs from progressive by {err:.2g}",
+                  file=sys.stderr)
+    print("  " + " ".join(str(c) for c in row), file=sys.stderr, flush=True)
+    return row, t
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small cases only (about 1 min)")
+    ap.add_argument("--threads", type=int, nargs="*", default=[1, 2],
+                    help="BLAS thread counts to measure (default: 1 2)")
+    args = ap.parse_args(argv)
+    from threadpoolctl import threadpool_limits
+
+    print(f"Machine: {machine()}\n")
+    header = ["case", "n", "r", "nf", "prog s", "floor s", "prog/floor", "lmfbs/prog",
+              "direct/prog"]
+    linear = {}
+    for threads in args.threads:
+        rows = []
+        with threadpool_limits(threads):
+            nf_raft = 2000 if args.quick else 10_000
+            chain, bc = raft(nf_raft)
+            rows.append(run_case("raft", chain, bc, 5, 4, nf_raft, reps=5)[0])
+            ns = [10, 100, 1000] if args.quick else [10, 100, 1000, 10_000]
+            nf = 200 if args.quick else 1000
+            times = {}
+            for n in ns:
+                pool = None if n <= 100 else 16
+                chain, bc = random_mobility_chain(n, 6, nf, pool=pool)
+                row, t = run_case(
+                    "random", chain, bc, n, 6, nf, reps=3 if n <= 1000 else 1,
+                    with_direct=n <= 100, with_lmfbs=n <= 100,
+                    lm_freqs=None if n <= 10 else 10, floor_its=1000)
+                rows.append(row)
+                times[n] = t["prog"]
+                del chain
+            linear[threads] = times
+            rs = [1, 4, 12, 50] if args.quick else [1, 4, 12, 50, 200]
+            for r in rs:
+                nf_r = 100 if r >= 200 else nf
+                pool = 2 if r >= 50 else None
+                chain, bc = random_mobility_chain(20, r, nf_r, pool=pool, seed=r)
+                rows.append(run_case(
+                    "random", chain, bc, 20, r, nf_r, reps=3 if r < 200 else 1,
+                    with_direct=r <= 12, with_lmfbs=r <= 12,
+                    lm_freqs=None if r <= 4 else 50)[0])
+                del chain
+        print(f"### BLAS threads = {threads}\n")
+        print(table(rows, header))
+        t = linear[threads]
+        big = max(t)
+        if 1000 in t and big > 1000:
+            print(f"\nlinearity: time(n={big}) / time(n=1000) = {t[big] / t[1000]:.3g} "
+                  f"(ideal {big // 1000})")
+        print()
+
+
+if __name__ == "__main__":
+    main()
