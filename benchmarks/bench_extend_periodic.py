@@ -35,10 +35,10 @@ def extend_case(n: int, nf: int, reps: int) -> list:
 
     def one_step():
         # The bare recursion step on the same substructure: blocks, A, one Schur sweep.
-        _, m11, m12, m21, m22, n22, n21 = emm_blocks(head, slice(None))
+        _, m11, m12, m21, m22, _ = emm_blocks(head, slice(None))
         Me, u = state.equivalent_mobility, state.u
         rhs = np.concatenate([m21, u[:, :, None]], axis=2)
-        X, P, _ = schur_step(m22 + Me, rhs, m12, n22 + fro(Me), rcond_cols=6, norm_b=n21)
+        X, P, _ = schur_step(m22 + Me, rhs, m12, fro(Me))
         return m11 - P[:, :, :6]
 
     t = timeit({"extend": extend, "step": one_step}, repeat=reps)

@@ -73,11 +73,11 @@ class ChainState:
         if b[0] == "series":
             return ChainState(self.omega, sub, b[1] + self.equivalent_mobility, self.u,
                               None, self, self.end, self.rcond)
-        _, m11, m12, m21, m22, n22, n21 = b
+        _, m11, m12, m21, m22, _ = b
         rk = m21.shape[2]
         Me = self.equivalent_mobility
         rhs = np.concatenate([m21, self.u[:, :, None]], axis=2)
-        X, P, rc = schur_step(m22 + Me, rhs, m12, n22 + fro(Me), rcond_cols=rk, norm_b=n21)
+        X, P, rc = schur_step(m22 + Me, rhs, m12, fro(Me))
         return ChainState(self.omega, sub, m11 - P[:, :, :rk], P[:, :, rk], X, self,
                           self.end, np.minimum(self.rcond, rc))
 

@@ -53,7 +53,7 @@ def matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
     For small blocks einsum's C loop is 2-5x faster than stacked BLAS calls (and than
     broadcasting, whose inner loops are only ``m`` long); above that BLAS wins.
     """
-    if a.shape[-1] > 8:
+    if a.shape[-1] > 16:
         return np.matmul(np.ascontiguousarray(a), x[..., None])[..., 0]
     return np.einsum("fij,fj->fi", a, x)
 
@@ -79,17 +79,18 @@ def fro(a: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("fij,fij->f", re, re) + np.einsum("fij,fij->f", im, im))
 
 
-def _rcond(nb: np.ndarray, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``||b|| / (scale ||x||)`` with ``x = A^-1 b`` (Frobenius norms): ~ 1 / cond(A).
+def _rcond(b: np.ndarray, x: np.ndarray, a: np.ndarray, extra) -> np.ndarray:
+    """``||b|| / ((||a|| + extra) ||x||)`` with ``x = a^-1 b`` (Frobenius): ~ 1 / cond(a).
 
-    Since ``||x|| <= ||A^-1|| ||b||``, ``||b|| / (||A|| ||x||) >= 1 / (||A|| ||A^-1||)``;
-    for generic ``b`` it is within a small factor of it.  ``scale`` >= ``||A||`` (the sum
-    of the norms of the terms that formed ``A``) also flags cancellation, which a 1x1
-    ``A`` would otherwise hide.  Undefined (``b = 0``) counts as well conditioned.
+    Since ``||x|| <= ||a^-1|| ||b||``, ``||b|| / (||a|| ||x||) >= 1 / (||a|| ||a^-1||)``;
+    for generic ``b`` it is within a small factor of it.  ``extra`` (e.g. ``||M_e||`` for
+    ``a = m22 + M_e``) makes the scale at least the norm of each term that formed ``a``,
+    so cancellation is flagged too, which a 1x1 ``a`` would otherwise hide.  All four
+    arrays are contiguous, so the norms are cheap.  ``b = 0`` counts as well conditioned.
     """
     nx = fro(x)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        rc = nb / (scale * nx)
+        rc = fro(b) / ((fro(a) + extra) * nx)
     rc = np.where(np.isnan(rc), 1.0, rc)
     rc[~np.isfinite(nx)] = 0.0
     return np.minimum(rc, 1.0)
@@ -99,24 +100,18 @@ def schur_step(
     A: np.ndarray,
     B: np.ndarray,
     C: np.ndarray,
-    scale: np.ndarray | None = None,
-    rcond_cols: int | None = None,
-    norm_b: np.ndarray | None = None,
+    rcond_extra=None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """``X = A^-1 B`` and ``P = C X`` for each frequency (one recursion step).
 
     Parameters
     ----------
-    A : (nf, r, r)
-    B : (nf, r, m)
+    A : (nf, r, r), contiguous
+    B : (nf, r, m), contiguous
     C : (nf, s, r), contiguous
-    scale : (nf,), optional
-        ``>= ||A||``; when given, an rcond estimate of ``A`` is returned.
-    rcond_cols : int, optional
-        Use only the first ``rcond_cols`` columns of ``B`` for the estimate (the
-        substructure block, not the prescribed-end tail, which may be zero).
-    norm_b : (nf,), optional
-        Precomputed Frobenius norm of those columns.
+    rcond_extra : float or (nf,) array, optional
+        When given, an rcond estimate of ``A`` is returned, with this added to ``||A||``
+        in its scale (see :func:`_rcond`).
 
     Returns
     -------
@@ -145,17 +140,16 @@ def schur_step(
         X = np.linalg.solve(A, B)
         P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
     rc = None
-    if scale is not None:
-        q = m if rcond_cols is None else rcond_cols
-        nb = fro(B[:, :, :q]) if norm_b is None else norm_b
-        rc = _rcond(nb, X[:, :, :q], scale) if r else np.ones(nf)
+    if rcond_extra is not None:
+        rc = _rcond(B, X, A, rcond_extra) if r else np.ones(nf)
     return X, P, rc
 
 
 def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``a^-1 b`` with its rcond estimate (relative to ``||a||``)."""
+    """``a^-1 b`` with its rcond estimate."""
     nf = a.shape[0]
-    X, _, rc = schur_step(a, b, np.zeros((nf, 0, a.shape[1]), complex), scale=fro(a))
+    X, _, rc = schur_step(np.ascontiguousarray(a), np.ascontiguousarray(b),
+                          np.zeros((nf, 0, a.shape[1]), complex), rcond_extra=0.0)
     return X, rc
 
 

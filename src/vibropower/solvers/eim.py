@@ -36,7 +36,7 @@ __all__ = ["solve_eim", "eim_chunks"]
 
 
 def _blocks(sub: Substructure, sl: slice) -> tuple:
-    """``("series", C)`` or ``("impedance", z11, z12, z21, z22, ||z22||, ||z21||)``."""
+    """``("series", C)`` or ``("impedance", z11, z12, z21, z22, [z11, z12])``."""
     if sub.form == "series":
         return ("series", sub.compliance()[sl])
     return _impedance_blocks(sub, sl)
@@ -45,9 +45,8 @@ def _blocks(sub: Substructure, sl: slice) -> tuple:
 def _impedance_blocks(sub: Substructure, sl: slice) -> tuple:
     Z = sub.impedance()[sl]
     i = sub.n_in
-    z11, z12, z21, z22 = Z[:, :i, :i], np.ascontiguousarray(Z[:, :i, i:]), Z[:, i:, :i], \
-        Z[:, i:, i:]
-    return ("impedance", z11, z12, z21, z22, fro(z22), fro(z21))
+    z12 = np.ascontiguousarray(Z[:, :i, i:])  # a matmul operand: contiguous
+    return ("impedance", Z[:, :i, :i], z12, Z[:, i:, :i], Z[:, i:, i:], Z[:, :i, :])
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:
@@ -179,19 +178,17 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
             C = b[1]
             rk = C.shape[1]
             D = np.eye(rk) + np.matmul(Ze, C)
-            rhs = np.concatenate([Ze, tail], axis=2) if m else Ze
-            scale = 1.0 + fro(Ze) * fro(C) if rcond else None
-            Xk, _, rck = schur_step(D, rhs, np.zeros((nf, 0, rk), complex), scale,
-                                    rcond_cols=rk)
+            rhs = np.concatenate([Ze, tail], axis=2) if m else np.ascontiguousarray(Ze)
+            extra = fro(Ze) * fro(C) if rcond else None
+            Xk, _, rck = schur_step(D, rhs, np.zeros((nf, 0, rk), complex), extra)
             Ze = np.ascontiguousarray(Xk[:, :, :rk])
             tail = Xk[:, :, rk:]
             ZT[k] = (Ze, tail)
         else:
-            _, z11, z12, z21, z22, n22, n21 = b
+            _, z11, z12, z21, z22, _ = b
             rk = z21.shape[2]
-            rhs = np.concatenate([z21, tail], axis=2) if m else z21
-            scale = n22 + fro(Ze) if rcond else None
-            Xk, P, rck = schur_step(z22 + Ze, rhs, z12, scale, rcond_cols=rk, norm_b=n21)
+            rhs = np.concatenate([z21, tail], axis=2) if m else np.ascontiguousarray(z21)
+            Xk, P, rck = schur_step(z22 + Ze, rhs, z12, fro(Ze) if rcond else None)
             X[k] = Xk
             Ze = z11 - P[:, :, :rk]
             tail = -P[:, :, rk:]
@@ -213,6 +210,7 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
         if rcond:
             np.minimum(rc, rc1, out=rc)
 
+    plus = (w if matrix_tail else np.ones((nf, 1), complex)) if track else None
     velocities = [V1]
     forces: list = [None] * (n + 1)
     for k in range(n):
@@ -227,17 +225,13 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
                 f += tail_w(tk)
             forces[k] = f
             velocities.append(v - matvec(blocks[k][1], f))
-        else:
-            Xk = X[k]
-            rk = blocks[k][3].shape[2]
-            nxt = -matvec(Xk[:, :, :rk], v)
-            if track:
-                nxt -= matvec(Xk[:, :, rk:], w) if matrix_tail else Xk[:, :, rk]
-            velocities.append(nxt)
+        else:  # V_(k+1) = -[G_k | h_k] @ [V_k; 1] (or [V_k; w] with kept FTMs)
+            x = np.concatenate([v, plus], axis=1) if track else v
+            velocities.append(-matvec(X[k], x))
     for k in range(n):
         b = blocks[k]
-        if b[0] != "series" and forces[k] is None:
-            forces[k] = matvec(b[1], velocities[k]) + matvec(b[2], velocities[k + 1])
+        if b[0] != "series" and forces[k] is None:  # F_k = [z11, z12] @ [V_k; V_(k+1)]
+            forces[k] = matvec(b[5], np.concatenate([velocities[k], velocities[k + 1]], axis=1))
     if end_kind == "force":
         forces[n] = w
     else:

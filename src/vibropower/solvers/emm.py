@@ -44,17 +44,16 @@ __all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
 def emm_blocks(sub: Substructure, sl: slice) -> tuple:
     """The partitions of one substructure on a frequency chunk.
 
-    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, ||m22||, ||m21||)``; only
-    ``m12`` is copied to a contiguous array (it is the left operand of a matmul, which is
-    many times slower on a strided view); the others are views.
+    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, top)`` with ``top`` the input
+    rows ``[m11, m12]``.  Only ``m12`` is copied to a contiguous array (the left operand
+    of a matmul, which is many times slower on a strided view); the others are views.
     """
     if sub.form == "series":
         return ("series", sub.compliance()[sl])
     Y = sub.mobility()[sl]
     i = sub.n_in
-    m11, m12, m21, m22 = Y[:, :i, :i], np.ascontiguousarray(Y[:, :i, i:]), Y[:, i:, :i], \
-        Y[:, i:, i:]
-    return ("mobility", m11, m12, m21, m22, fro(m22), fro(m21))
+    m12 = np.ascontiguousarray(Y[:, :i, i:])
+    return ("mobility", Y[:, :i, :i], m12, Y[:, i:, :i], Y[:, i:, i:], Y[:, :i, :])
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:
@@ -213,11 +212,13 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         if b[0] == "series":
             Me = b[1] + Me
         else:
-            _, m11, m12, m21, m22, n22, n21 = b
+            _, m11, m12, m21, m22, _ = b
             rk = m21.shape[2]
-            rhs = np.concatenate([m21, tail], axis=2) if tail.shape[2] else m21
-            scale = n22 + fro(Me) if rcond else None
-            Xk, P, rck = schur_step(m22 + Me, rhs, m12, scale, rcond_cols=rk, norm_b=n21)
+            if tail.shape[2]:
+                rhs = np.concatenate([m21, tail], axis=2)
+            else:
+                rhs = np.ascontiguousarray(m21)
+            Xk, P, rck = schur_step(m22 + Me, rhs, m12, fro(Me) if rcond else None)
             X[k] = Xk
             Me = m11 - P[:, :, :rk]
             tail = P[:, :, rk:]
@@ -239,6 +240,9 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         if rcond:
             np.minimum(rc, rc1, out=rc)
 
+    # Forward sweep: F_(k+1) = [G_k | h_k] @ [F_k; -1] (or [F_k; -w] with kept VTMs),
+    # one contiguous matvec per step.
+    minus = (-w if matrix_tail else -np.ones((nf, 1), complex)) if track else None
     forces = [F1]
     for k in range(n):
         if blocks[k][0] == "series":
@@ -246,12 +250,8 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         elif k == last and end_kind == "force":
             forces.append(w)
         else:
-            Xk = X[k]
-            rk = blocks[k][3].shape[2]
-            f = matvec(Xk[:, :, :rk], forces[-1])
-            if track:
-                f -= matvec(Xk[:, :, rk:], w) if matrix_tail else Xk[:, :, rk]
-            forces.append(f)
+            x = np.concatenate([forces[-1], minus], axis=1) if track else forces[-1]
+            forces.append(matvec(X[k], x))
 
     velocities: list = [None] * (n + 1)
     if end_kind == "velocity":
@@ -263,8 +263,8 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         b = blocks[k]
         if b[0] == "series":
             velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
-        else:
-            velocities[k] = matvec(b[1], forces[k]) - matvec(b[2], forces[k + 1])
+        else:  # V_k = m11 F_k - m12 F_(k+1) = [m11, m12] @ [F_k; -F_(k+1)]
+            velocities[k] = matvec(b[5], np.concatenate([forces[k], -forces[k + 1]], axis=1))
     extra: dict = {"rcond": rc}
     if keep:
         extra["Me"], extra["N"] = Me_list, N_list
