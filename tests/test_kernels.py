@@ -52,11 +52,14 @@ def test_frequency_last_products():
     assert np.allclose(from_fl(matvec_fl(to_fl(A), to_fl(x))), np.einsum("fij,fj->fi", A, x))
 
 
-@pytest.fixture(params=[(0, None), (2, 5), (8, 3)], ids=["lapack", "small-r-chunked", "fl"])
+@pytest.fixture(
+    params=[(0, None, 0), (2, 5, 0), (8, 3, 0), (2, None, 4), (0, 4, 1)],
+    ids=["lapack", "small-r-chunked", "fl-kernel", "fl-recursion", "fl-r1-chunked"],
+)
 def options(request):
-    small, chunk = request.param
+    small, chunk, fl = request.param
     old = dict(_linalg.OPTIONS)
-    _linalg.OPTIONS.update(small_r=small, chunk_size=chunk)
+    _linalg.OPTIONS.update(small_r=small, chunk_size=chunk, fl_r=fl)
     yield
     _linalg.OPTIONS.clear()
     _linalg.OPTIONS.update(old)

@@ -12,6 +12,9 @@ Also the tuning knobs of the progressive solvers, in :data:`OPTIONS`:
     Largest pivot-block size sent to the frequency-last kernel
     (:mod:`vibropower.solvers.kernels`) instead of LAPACK; LAPACK's per-matrix
     overhead loses to vectorised elimination only for the smallest blocks.
+``"fl_r"``
+    Largest interface size for which the whole EMM recursion runs frequency-last
+    (:mod:`vibropower.solvers.emm_fl`); 0 disables it.
 ``"rcond"``
     Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
 """
@@ -34,7 +37,13 @@ __all__ = [
 ]
 
 #: Tuning knobs of the progressive solvers; see the module docstring.
-OPTIONS: dict = {"chunk_size": None, "memory_budget": 256e6, "small_r": 2, "rcond": True}
+OPTIONS: dict = {
+    "chunk_size": None,
+    "memory_budget": 256e6,
+    "small_r": 2,
+    "fl_r": 3,
+    "rcond": True,
+}
 
 #: Smallest automatic chunk: below this the per-step Python overhead dominates.
 MIN_CHUNK = 64

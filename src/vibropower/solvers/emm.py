@@ -37,6 +37,7 @@ import numpy as np
 from ..errors import NotApplicableError
 from ..substructure import Substructure
 from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
+from .emm_fl import emm_chunk_fl, fl_blocks
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
 
@@ -168,15 +169,22 @@ def emm_chunks(
     for sub in subs:  # raise NotApplicableError before any work if a mobility is missing
         if sub.form != "series":
             sub.mobility()
-    for sl in chunk_slices(nf, _bytes_per_freq(subs, keep), chunk_size):
+    sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    # Small interfaces: the frequency-last recursion (its step arrays are ~3x larger).
+    fl = not keep and max(sizes) <= OPTIONS["fl_r"]
+    get_blocks, factor = (fl_blocks, 3.0) if fl else (emm_blocks, 1.0)
+    for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size):
         cache: dict = {}
         blocks = []
         for sub in subs:  # repeated (periodic) substructures share one set of blocks
             key = id(sub)
             if key not in cache:
-                cache[key] = emm_blocks(sub, sl)
+                cache[key] = get_blocks(sub, sl)
             blocks.append(cache[key])
-        out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
+        if fl:
+            out = emm_chunk_fl(blocks, start_kind, start[sl], end_kind, end[sl], rcond)
+        else:
+            out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
         yield (sl, *out)
 
 

@@ -22,12 +22,13 @@ __all__ = ["to_fl", "from_fl", "eliminate", "solve_fl", "matvec_fl", "matmul_fl"
 
 def to_fl(a: np.ndarray) -> np.ndarray:
     """``(nf, p, q)`` (or ``(nf, p)``) to a contiguous frequency-last ``(p, q, nf)``."""
-    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+    # transpose, not moveaxis: the latter's axis normalisation costs ~5 us per call.
+    return np.ascontiguousarray(a.transpose(1, 2, 0) if a.ndim == 3 else a.T)
 
 
 def from_fl(a: np.ndarray) -> np.ndarray:
     """Frequency-last ``(p, q, nf)`` (or ``(p, nf)``) back to contiguous frequency-first."""
-    return np.ascontiguousarray(np.moveaxis(a, -1, 0))
+    return np.ascontiguousarray(a.transpose(2, 0, 1) if a.ndim == 3 else a.T)
 
 
 def eliminate(M: np.ndarray, r: int, scale: np.ndarray | None = None):
@@ -69,8 +70,15 @@ def eliminate(M: np.ndarray, r: int, scale: np.ndarray | None = None):
         col = np.abs(sub.real)
         col += np.abs(sub.imag)
         if r - j > 1:
-            p = np.argmax(col, axis=0)  # per-frequency pivot row, relative to j
-            if p.any():
+            if r - j == 2:
+                # Two candidates: a masked exchange is cheaper than fancy indexing.
+                swap = col[1] > col[0]
+                if swap.any():
+                    a, b = M[j, j:], M[j + 1, j:]
+                    new_a = np.where(swap, b, a)
+                    M[j + 1, j:] = np.where(swap, a, b)
+                    M[j, j:] = new_a
+            elif (p := np.argmax(col, axis=0)).any():  # per-frequency pivot row from j
                 # Swap row j with row j + p[f] for each frequency f where p[f] != 0;
                 # columns < j of the top rows are already unit vectors and are not read.
                 f = np.nonzero(p)[0]
