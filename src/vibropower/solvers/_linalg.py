@@ -12,6 +12,10 @@ Also the tuning knobs of the progressive solvers, in :data:`OPTIONS`:
     Largest pivot-block size sent to the frequency-last kernel
     (:mod:`vibropower.solvers.kernels`) instead of LAPACK; LAPACK's per-matrix
     overhead loses to vectorised elimination only for the smallest blocks.
+``"max_chunk"``
+    Cap on the automatic chunk for the LAPACK path: step arrays of a few hundred
+    frequencies stay in cache and in malloc's arena (no page faults), which measured
+    5-15 % faster than one big chunk.
 ``"fl_r"``
     Largest interface size for which the whole EMM recursion runs frequency-last
     (:mod:`vibropower.solvers.emm_fl`); 0 disables it.
@@ -42,6 +46,7 @@ OPTIONS: dict = {
     "memory_budget": 256e6,
     "small_r": 2,
     "fl_r": 3,
+    "max_chunk": 512,
     "rcond": True,
 }
 
@@ -162,11 +167,19 @@ def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X, rc
 
 
-def chunk_slices(nf: int, bytes_per_freq: float, chunk_size: int | None = None) -> list[slice]:
-    """Frequency chunks: ``chunk_size`` (or ``OPTIONS``), else from the memory budget."""
+def chunk_slices(
+    nf: int, bytes_per_freq: float, chunk_size: int | None = None, cap: bool = True
+) -> list[slice]:
+    """Frequency chunks: ``chunk_size`` (or ``OPTIONS``), else from the memory budget.
+
+    ``cap`` applies ``OPTIONS["max_chunk"]`` to an automatic size (the frequency-last
+    path prefers long chunks and passes False).
+    """
     size = chunk_size if chunk_size is not None else OPTIONS["chunk_size"]
     if size is None:
         size = int(OPTIONS["memory_budget"] // max(bytes_per_freq, 1.0))
         size = max(MIN_CHUNK, size)
+        if cap and OPTIONS["max_chunk"]:
+            size = min(size, int(OPTIONS["max_chunk"]))
     size = max(1, min(int(size), nf))
     return [slice(i, min(nf, i + size)) for i in range(0, nf, size)]

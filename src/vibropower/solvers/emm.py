@@ -173,7 +173,7 @@ def emm_chunks(
     # Small interfaces: the frequency-last recursion (its step arrays are ~3x larger).
     fl = not keep and max(sizes) <= OPTIONS["fl_r"]
     get_blocks, factor = (fl_blocks, 3.0) if fl else (emm_blocks, 1.0)
-    for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size):
+    for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size, cap=not fl):
         cache: dict = {}
         blocks = []
         for sub in subs:  # repeated (periodic) substructures share one set of blocks
