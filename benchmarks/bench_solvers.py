@@ -104,7 +104,7 @@ def main(argv=None) -> None:
                 chain, bc = random_mobility_chain(20, r, nf_r, pool=pool, seed=r)
                 rows.append(run_case(
                     "random", chain, bc, 20, r, nf_r, reps=3 if r < 200 else 1,
-                    with_direct=r <= 12, with_lmfbs=r <= 12,
+                    with_direct=r <= 4, with_lmfbs=r <= 12,
                     lm_freqs=None if r <= 4 else 50)[0])
                 del chain
         print(f"### BLAS threads = {threads}\n")
