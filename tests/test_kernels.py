@@ -109,3 +109,18 @@ def test_rcond_flags_a_near_singular_step():
     _, _, mats = vp.solvers.solve_emm((a, b), "force", np.ones((3, 1)), "force",
                                       np.zeros((3, 0)))
     assert mats["rcond"][2] < 1e-9 < mats["rcond"][0]
+
+
+@pytest.mark.parametrize("fl", [0, 3])
+def test_exactly_singular_step_raises_singular_system_error(fl):
+    old = dict(_linalg.OPTIONS)
+    _linalg.OPTIONS.update(fl_r=fl, small_r=fl)
+    try:
+        omega = np.array([1.0, 2.0])
+        a = vp.Substructure.from_mobility(omega, np.array([[1.0, 1.0], [1.0, 1.1]]), 1)
+        b = vp.Substructure.from_mobility(omega, np.array([[-1.1]]), 1)
+        with pytest.raises(vp.SingularSystemError):
+            vp.Chain([a, b]).solve(force_in=1.0, velocity_out=0, method="emm")
+    finally:
+        _linalg.OPTIONS.clear()
+        _linalg.OPTIONS.update(old)
