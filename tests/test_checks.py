@@ -41,6 +41,9 @@ def test_near_singular_solve_is_flagged():
     chain = vp.Chain([body], omega=W)
     with pytest.warns(vp.NumericalWarning, match="near-singular"):
         chain.solve(velocity_in=[1, 1, 1], velocity_out=0, method="direct")
+    # case 2: the EMM at interface 1 (three collinear points on a rigid body) is singular
+    with pytest.raises(vp.SingularSystemError, match="case 2"):
+        chain.solve(velocity_in=[1, 1, 1], velocity_out=0, method="emm")
 
 
 def test_imbalance_is_flagged():
