@@ -102,12 +102,10 @@ def _rcond(b: np.ndarray, x: np.ndarray, a: np.ndarray, extra) -> np.ndarray:
     so cancellation is flagged too, which a 1x1 ``a`` would otherwise hide.  All four
     arrays are contiguous, so the norms are cheap.  ``b = 0`` counts as well conditioned.
     """
-    nx = fro(x)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        rc = fro(b) / ((fro(a) + extra) * nx)
-    rc = np.where(np.isnan(rc), 1.0, rc)
-    rc[~np.isfinite(nx)] = 0.0
-    return np.minimum(rc, 1.0)
+        rc = fro(b) / ((fro(a) + extra) * fro(x))
+    # fmin drops NaN: 0/0 (b = 0) counts as well conditioned; a non-finite x gives 0.
+    return np.fmin(rc, 1.0)
 
 
 def schur_step(
@@ -122,7 +120,7 @@ def schur_step(
     ----------
     A : (nf, r, r), contiguous
     B : (nf, r, m), contiguous
-    C : (nf, s, r), contiguous
+    C : (nf, s, r)
     rcond_extra : float or (nf,) array, optional
         When given, an rcond estimate of ``A`` is returned, with this added to ``||A||``
         in its scale (see :func:`_rcond`).

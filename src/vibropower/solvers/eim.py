@@ -45,8 +45,8 @@ def _blocks(sub: Substructure, sl: slice) -> tuple:
 def _impedance_blocks(sub: Substructure, sl: slice) -> tuple:
     Z = sub.impedance()[sl]
     i = sub.n_in
-    z12 = np.ascontiguousarray(Z[:, :i, i:])  # a matmul operand: contiguous
-    return ("impedance", Z[:, :i, :i], z12, Z[:, i:, :i], Z[:, i:, i:], Z[:, :i, :])
+    # Views only: numpy 2's matmul on the strided z12 beats copying it first.
+    return ("impedance", Z[:, :i, :i], Z[:, :i, i:], Z[:, i:, :i], Z[:, i:, i:], Z[:, :i, :])
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:

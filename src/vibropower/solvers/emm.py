@@ -46,15 +46,14 @@ def emm_blocks(sub: Substructure, sl: slice) -> tuple:
     """The partitions of one substructure on a frequency chunk.
 
     ``("series", C)`` or ``("mobility", m11, m12, m21, m22, top)`` with ``top`` the input
-    rows ``[m11, m12]``.  Only ``m12`` is copied to a contiguous array (the left operand
-    of a matmul, which is many times slower on a strided view); the others are views.
+    rows ``[m11, m12]``, all views: no copies.  (numpy 2's matmul on the strided ``m12``
+    view measured faster than copying it first: 192 vs 228 us at nf = 512, r = 6.)
     """
     if sub.form == "series":
         return ("series", sub.compliance()[sl])
     Y = sub.mobility()[sl]
     i = sub.n_in
-    m12 = np.ascontiguousarray(Y[:, :i, i:])
-    return ("mobility", Y[:, :i, :i], m12, Y[:, i:, :i], Y[:, i:, i:], Y[:, :i, :])
+    return ("mobility", Y[:, :i, :i], Y[:, :i, i:], Y[:, i:, :i], Y[:, i:, i:], Y[:, :i, :])
 
 
 def _bytes_per_freq(subs, keep: bool) -> float:
