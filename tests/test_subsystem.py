@@ -47,3 +47,25 @@ def test_combine_rejects_mismatched_terminals():
     a = random_chain(rng, omega, [2, 3], ["mobility"]).substructures[0]
     with pytest.raises(vp.InterfaceError):
         combine([a, a])
+
+
+
+def test_impedance_condensation_when_a_mobility_is_missing():
+    # A rigid mass joining its input and output: Z = j w m [[1, 1], [1, 1]] is singular,
+    # so it has no mobility and the pair is condensed in impedance form.
+    from chains import passive_impedance
+
+    rng = np.random.default_rng(11)
+    omega = np.linspace(10.0, 300.0, 9)
+    Za = 1j * omega[:, None, None] * 2.0 * np.ones((1, 2, 2))
+    a = vp.Substructure.from_impedance(omega, Za, 1, name="a")
+    b = vp.Substructure.from_impedance(omega, passive_impedance(rng, omega, 3), 1, name="b")
+    assert not a.has_form("mobility")
+    ab = combine_pair(a, b)
+    assert ab.form == "impedance"
+    bc = {"velocity_in": [1e-3], "force_out": [1.0, 0.5]}
+    full = vp.Chain([a, b]).solve(**bc, method="direct")
+    red = vp.Chain([ab]).solve(**bc, method="direct")
+    for k_red, k_full in ((1, 1), (2, 3)):
+        assert np.allclose(red.force(k_red), full.force(k_full), rtol=1e-9)
+        assert np.allclose(red.velocity(k_red), full.velocity(k_full), rtol=1e-9)

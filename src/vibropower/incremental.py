@@ -40,8 +40,13 @@ class ChainState:
         ``M_1e`` at this state's first interface, ``(nf, r_1, r_1)``.
     u : numpy.ndarray
         ``N_1 w``: the velocity at the first interface when it carries no force, ``(nf, r_1)``.
+    step : numpy.ndarray or None
+        ``[G | h]`` of this state's first substructure (``F_2 = G F_1 - h``); None for a
+        series element or the bare end.
     parent : ChainState or None
         The state of the chain without ``sub``.
+    end : numpy.ndarray
+        The prescribed end velocity ``w``, ``(nf, r_(n+1))``.
     rcond : numpy.ndarray
         Smallest rcond estimate over the steps so far, ``(nf,)``.
     """
