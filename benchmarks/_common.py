@@ -43,6 +43,19 @@ def machine() -> str:
             f"numpy {np.__version__}, {blas}")
 
 
+def blas_threads(n: int):
+    """Context limiting BLAS to ``n`` threads (threadpoolctl), or a no-op with a note."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        print(f"(threadpoolctl not installed: BLAS threads not limited to {n})",
+              file=sys.stderr)
+        return contextlib.nullcontext()
+    return threadpool_limits(n)
+
+
 def timeit(funcs: dict[str, Callable], repeat: int = 5, min_time: float = 0.0) -> dict:
     """Median seconds per call of each function, runs interleaved round-robin."""
     times: dict[str, list] = {k: [] for k in funcs}

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from _common import machine, random_mobility_chain, table, timeit
+from _common import blas_threads, machine, random_mobility_chain, table, timeit
 
 import vibropower as vp
 from vibropower.incremental import from_chain
@@ -82,10 +82,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
-    from threadpoolctl import threadpool_limits
-
     print(f"Machine: {machine()}\n")
-    with threadpool_limits(1):
+    with blas_threads(1):
         rows = [extend_case(100 if args.quick else 1000, 1000, 7)]
         prow, _ = periodic_case(200 if args.quick else 1000, 3)
     print(table(rows, ["case", "extend s", "one step s", "extend/step", "rel. err P_1"]))

@@ -20,6 +20,7 @@ import argparse
 import sys
 
 from _common import (
+    blas_threads,
     direct,
     floor,
     lmfbs,
@@ -71,15 +72,13 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, nargs="*", default=[1, 2],
                     help="BLAS thread counts to measure (default: 1 2)")
     args = ap.parse_args(argv)
-    from threadpoolctl import threadpool_limits
-
     print(f"Machine: {machine()}\n")
     header = ["case", "n", "r", "nf", "prog s", "floor s", "prog/floor", "lmfbs/prog",
               "direct/prog"]
     linear = {}
     for threads in args.threads:
         rows = []
-        with threadpool_limits(threads):
+        with blas_threads(threads):
             nf_raft = 2000 if args.quick else 10_000
             chain, bc = raft(nf_raft)
             rows.append(run_case("raft", chain, bc, 5, 4, nf_raft, reps=5)[0])
