@@ -63,11 +63,12 @@ def boundary(rng, chain, case):
 def max_rel_diff(a: vp.Result, b: vp.Result) -> dict[str, float]:
     """Largest relative difference between two results in F_k, V_k and P_k.
 
-    Vectors: ``|a - b| / |b|`` per frequency (norm over DOFs).  Powers: ``|dP| / (|F||V|/2)``,
-    the scale on which ``P`` is computed, so that a power that is small by cancellation
-    between F and V is not counted as a large relative error.
+    Vectors: ``|a - b| / |b|`` per frequency (norm over DOFs).  Powers: ``"power"`` is
+    ``|dP| / (|F||V|/2)``, the scale on which ``P`` is computed; ``"power_own"`` is
+    ``|dP| / |P|`` wherever ``|P| > 1e-3 |F||V|/2`` (a power factor above 1e-3; below that
+    P is a near-cancellation between F and V and its relative error grows as 1/factor).
     """
-    out = {"force": 0.0, "velocity": 0.0, "power": 0.0}
+    out = {"force": 0.0, "velocity": 0.0, "power": 0.0, "power_own": 0.0}
     for k in range(1, a.n + 2):
         for key, get in (("force", "force"), ("velocity", "velocity")):
             x, y = getattr(a, get)(k), getattr(b, get)(k)
@@ -78,6 +79,59 @@ def max_rel_diff(a: vp.Result, b: vp.Result) -> dict[str, float]:
         F, V = b.force(k), b.velocity(k)
         if F.shape[1]:
             scale = 0.5 * np.linalg.norm(F, axis=1) * np.linalg.norm(V, axis=1)
-            dp = np.abs(a.power(k) - b.power(k)) / np.maximum(scale, 1e-300)
-            out["power"] = max(out["power"], float(np.max(dp)))
+            err = np.abs(a.power(k) - b.power(k))
+            out["power"] = max(out["power"], float(np.max(err / np.maximum(scale, 1e-300))))
+            # relative to P_k itself, where P_k is not a near-cancellation of F and V
+            own = np.abs(b.power(k)) > 1e-3 * scale
+            if np.any(own):
+                rel = err[own] / np.abs(b.power(k))[own]
+                out["power_own"] = max(out["power_own"], float(np.max(rel)))
     return out
+
+
+def random_model(rng, r_in, r_out, kind):
+    """A physical model with ``r_in`` inputs and ``r_out`` outputs: "beam", "rigid",
+    "isolators" (``r_in == r_out``; massless or not) or "mass" (1 -> 1 or 1 -> 0)."""
+    if kind == "beam":
+        L = rng.uniform(1, 5)
+        # well-spaced distinct terminals, enough modes for a full-rank mobility
+        slots = rng.permutation(np.linspace(0.02, 0.98, 2 * (r_in + r_out) + 2))[: r_in + r_out]
+        xs = list(L * slots)
+        bc = rng.choice(["free-free", "clamped-clamped", "pinned-pinned", "clamped-free"])
+        return vp.Beam(str(bc), L, inputs=xs[:r_in], outputs=xs[r_in:],
+                       n_modes=int(rng.integers(2 * (r_in + r_out) + 4, 40)),
+                       mass=rng.uniform(10, 1000), omega1=rng.uniform(5, 500),
+                       loss_factor=rng.uniform(0.01, 0.1))
+    if kind == "rigid":
+        J = vp.inertia_tensor(*rng.uniform(5, 10, 3), *rng.uniform(-1, 1, 3))
+
+        def term():
+            return vp.Terminal(tuple(rng.uniform(-1, 1, 3)), tuple(rng.normal(size=3)))
+
+        return vp.RigidBody(rng.uniform(1, 100), J, inputs=[term() for _ in range(r_in)],
+                            outputs=[term() for _ in range(r_out)])
+    if kind == "isolators":
+        mass = rng.choice([0.0, 1.0]) * rng.uniform(0.1, 5, r_in)
+        return vp.IsolatorSet(rng.uniform(1e4, 1e7, r_in), rng.uniform(0.05, 0.5), mass)
+    return vp.Mass(rng.uniform(1, 50), ports=1 + (r_out > 0))
+
+
+def random_model_chain(rng, omega, n, blocked=False) -> vp.Chain:
+    """Chain of beams, rigid bodies (<= 6 terminals, never two in a row) and isolators."""
+    models, sizes, prev = [], [int(rng.integers(1, 5))], None
+    for k in range(n):
+        ri = sizes[-1]
+        kinds = ["beam", "isolators"] + (["rigid"] if prev != "rigid" and ri <= 3 else [])
+        kind = str(rng.choice(kinds))
+        if kind == "isolators":
+            ro = ri
+        elif kind == "rigid":
+            ro = int(rng.integers(1, 7 - ri))
+        else:
+            ro = int(rng.integers(1, 5))
+        if blocked and k == n - 1 and kind != "isolators":
+            ro = 0
+        models.append(random_model(rng, ri, ro, kind))
+        sizes.append(ro)
+        prev = kind
+    return vp.Chain(models, omega=omega)

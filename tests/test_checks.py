@@ -56,3 +56,18 @@ def test_imbalance_is_flagged():
     report = forged.check()
     assert not report.ok
     assert "'S1': power balance does not close" in report.messages[0]
+
+
+def test_non_reciprocal_impedance_balances():
+    """A gyroscopic (skew) term makes Z non-symmetric; the balance must still close."""
+    w = W[:, None, None]
+    sym = np.array([[2.0, 0.5], [0.5, 1.0]])
+    skew = np.array([[0.0, 3.0], [-3.0, 0.0]])
+    Z = 1j * w * sym + 4.0 * sym + 1e4 * sym / (1j * w) + 30.0 * skew  # real skew: lossless
+    rotor = vp.Substructure.from_impedance(W, Z, 1, name="rotor")
+    spring = vp.Substructure.from_mobility(W, 1j * w / 2e4 * np.ones((1, 1, 1)), 1, "mount")
+    for method in ("emm", "eim", "direct"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            res = vp.Chain([rotor, spring]).solve(force_in=[1.0], velocity_out=0, method=method)
+        assert res.check().ok

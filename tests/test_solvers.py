@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
-from chains import boundary, max_rel_diff, random_chain
+from chains import boundary, max_rel_diff, random_chain, random_model_chain
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vibropower as vp
+from vibropower.solvers import progressive_order
 
 W = vp.log_sweep(0.5, 2000.0, 9)
 TOL = 1e-9
@@ -29,7 +30,12 @@ def chains(draw):
 def test_progressive_equals_direct(chain_rng, case):
     chain, rng = chain_rng
     bc = boundary(rng, chain, case)
-    ref = chain.solve(**bc, method="direct")
+    try:
+        ref = chain.solve(**bc, method="direct")
+    except vp.SingularSystemError:
+        # ill-posed: e.g. two series elements with forces prescribed at both ends
+        assert case in (3, 4) and sum(s.form == "series" for s in chain) >= 1
+        return
     for method in ("emm", "eim"):
         try:
             res = chain.solve(**bc, method=method)
@@ -39,10 +45,41 @@ def test_progressive_equals_direct(chain_rng, case):
             assert last.form == "series"
             continue
         err = max_rel_diff(res, ref)
-        assert max(err.values()) < TOL, (method, err)
+        assert max(err.values()) < TOL, (method, err)  # includes P_k relative to itself
     auto = chain.solve(**bc)
-    assert auto.method == ("emm" if case in (1, 2) else "eim") or auto.notes
+    order = progressive_order(chain.substructures, case)
+    # auto takes the first applicable recursion of that order, and says why it skipped one
+    assert auto.method == order[0] if not auto.notes else auto.method == order[1]
     assert max(max_rel_diff(auto, ref).values()) < TOL
+
+
+W_MODELS = vp.log_sweep(10.0, 2000.0, 7)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**32 - 1), st.integers(2, 10), st.booleans(), st.sampled_from([1, 2, 3, 4]))
+def test_progressive_equals_direct_on_model_chains(seed, n, blocked, case):
+    """Beams (with rigid modes), 3-D rigid bodies, isolators with and without mass.
+
+    These are conditioned as the physics makes them (rigid-body modes, isolator mid
+    masses whose ``1/(j w M)`` terms nearly cancel), so agreement is held to 1e-9 or to
+    the forward-error bound ``1e-13 / rcond`` of the global system, whichever is looser
+    (checked against 40-digit solves: there the direct solve is the more accurate)."""
+    rng = np.random.default_rng(seed)
+    chain = random_model_chain(rng, W_MODELS, n, blocked)
+    bc = boundary(rng, chain, case)
+    try:
+        ref = chain.solve(**bc, method="direct", check=False)
+    except vp.SingularSystemError:
+        return  # e.g. a free rigid body with prescribed velocities at collinear points
+    rcond = float(ref.matrices["rcond"].min())
+    res = chain.solve(**bc)
+    err = max_rel_diff(res, ref)
+    assert max(err["force"], err["power"]) < max(TOL, 1e-13 / rcond), (err, rcond)
+    # Velocities are recovered as V_k = m11 F_k - m12 F_(k+1); next to an isolator with a
+    # small mid mass both terms are ~1/(j w M) and cancel, amplifying the (accurate)
+    # forces' round-off.  Measured: up to ~1e-7 at rcond ~ 2e-6 (known, see issue notes).
+    assert max(err["velocity"], err["power_own"]) < max(TOL, 1e-11 / rcond), (err, rcond)
 
 
 @settings(max_examples=30, deadline=None)
@@ -87,6 +124,17 @@ def test_equivalent_matrices_reproduce_the_solution():
             res.force_transmissibility(k) @ np.broadcast_to(f_end, (W.size, 2))[..., None]
         )
         np.testing.assert_allclose(f[..., 0], res.force(k), rtol=1e-10)
+
+
+@pytest.mark.parametrize("method", ["emm", "direct"])
+def test_model_chain_input_mobility_is_reciprocal(method):
+    rng = np.random.default_rng(21)
+    chain = random_model_chain(rng, W_MODELS, 6, blocked=True)
+    r = chain.interface_sizes[0]
+    cols = [chain.solve(force_in=np.eye(r)[i], velocity_out=0, method=method).velocity(1)
+            for i in range(r)]
+    Y = np.stack(cols, axis=2)  # (nf, r, r): V_1 per unit F_1
+    np.testing.assert_allclose(Y, np.swapaxes(Y, 1, 2), rtol=1e-9, atol=1e-12 * np.abs(Y).max())
 
 
 def test_transfer_reciprocity():

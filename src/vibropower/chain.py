@@ -99,7 +99,8 @@ class Chain:
         """Validate boundary values and return ``(start_kind, start, end_kind, end)``.
 
         Each value is a vector with one entry per interface DOF (constant over frequency),
-        an ``(nf, r)`` array, or a scalar 0 (for a blocked or free end).
+        an ``(nf, r)`` array, or a scalar: 0 (a blocked or free end, any size) or the one
+        value of a 1-DOF interface.
         """
         r = self.interface_sizes
         nf = self.omega.size
@@ -131,14 +132,18 @@ class Chain:
         Parameters
         ----------
         force_in, velocity_in : array_like, optional
-            ``F_1`` (N) or ``V_1`` (m/s): shape ``(r_1,)``, ``(nf, r_1)`` or scalar.
+            ``F_1`` (N) or ``V_1`` (m/s): shape ``(r_1,)``, ``(nf, r_1)``, or a scalar
+            (0 for any interface, any value for a 1-DOF interface).
         velocity_out, force_out : array_like, optional
             ``V_(n+1)`` or ``F_(n+1)``, likewise; ``velocity_out=0`` for a blocked end.
         method : {"auto", "progressive", "emm", "eim", "direct"}
             ``"auto"`` and ``"progressive"`` use EMM for cases 1-2 and EIM for cases
-            3-4 (as the seed does), falling back to the other progressive solver when a
-            substructure lacks the needed form; ``"auto"`` falls back further to the
-            direct solver.
+            3-4 (as the seed does) when the substructures' own forms allow it equally;
+            otherwise the recursion that inverts fewer substructure matrices goes first
+            (a chain of beams and rigid bodies is solved by EMM in every case, since
+            converting their mobilities to impedances loses digits).  They fall back to
+            the other progressive solver when a substructure lacks the needed form;
+            ``"auto"`` falls back further to the direct solver.
         keep_matrices : bool
             Keep the equivalent matrices (EMM/EIM) and transmissibilities in the result.
         check : bool
@@ -174,6 +179,11 @@ def _vector(label: str, value, size: int, nf: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise BoundaryError(f"{label} must be numbers, got {value!r}") from None
     if v.ndim == 0:
+        if v != 0 and size > 1:
+            raise BoundaryError(
+                f"{label} is the scalar {complex(v)!r} but the interface has {size} DOFs: give "
+                f"{size} values (a scalar is taken only as 0, or for a 1-DOF interface)"
+            )
         v = np.full((nf, size), complex(v))
     elif v.ndim == 1:
         if v.shape[0] != size:

@@ -76,7 +76,8 @@ def _absorbed(sub, f_in, f_out_applied, v_in, v_out):
     if sub.form == "mobility":
         d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(f), sub.matrix, f))
     else:
-        d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(v), np.conj(sub.matrix), v))
+        # f = Z v, so 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
+        d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(v), sub.matrix, v))
     return d, 0.5 * _norm(f) * _norm(v)
 
 

@@ -6,6 +6,9 @@ import numpy as np
 
 from .errors import InputError
 
+#: Most frequencies one sweep may have (memory: a 6x6 matrix per point is 576 bytes).
+MAX_POINTS = 10_000_000
+
 __all__ = ["log_sweep", "linear_sweep", "hz_to_rad", "rad_to_hz", "as_omega"]
 
 
@@ -49,8 +52,8 @@ def _check_range(omega_min: float, omega_max: float, points: int) -> None:
         raise InputError(f"omega_min must be a positive finite number (rad/s), got {omega_min!r}")
     if not (np.isfinite(omega_max) and omega_max >= omega_min):
         raise InputError(f"omega_max must be finite and >= omega_min, got {omega_max!r}")
-    if int(points) != points or points < 1:
-        raise InputError(f"points must be a positive integer, got {points!r}")
+    if int(points) != points or not 1 <= points <= MAX_POINTS:
+        raise InputError(f"points must be an integer in 1..{MAX_POINTS}, got {points!r}")
 
 
 def as_omega(omega: np.ndarray | float, name: str = "omega") -> np.ndarray:

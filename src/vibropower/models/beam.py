@@ -23,6 +23,9 @@ from .modal import modal_mobility
 
 __all__ = ["Beam", "beam_frequency_parameters", "beam_mode_shapes", "BOUNDARY_CONDITIONS"]
 
+#: Most modes a beam may have: far beyond Euler-Bernoulli's validity, and bounded memory.
+MAX_MODES = 10_000
+
 BOUNDARY_CONDITIONS = ("free-free", "clamped-clamped", "pinned-pinned", "clamped-free")
 _ALIASES = {
     "ff": "free-free",
@@ -63,7 +66,11 @@ def _roots(bc: str, n: int) -> tuple[float, ...]:
         f = lambda b: np.cos(b) - _sech(b)  # noqa: E731  cos b cosh b = 1
         centres = (np.arange(1, n + 1) + 0.5) * np.pi
     q = np.pi / 4
-    return tuple(brentq(f, c - q, c + q, xtol=1e-14, rtol=1e-15, maxiter=200) for c in centres)
+    # Beyond b ~ 40 the root is its asymptote (n +- 1/2) pi to within sech(b) < 1e-17.
+    exact = centres > 40.0
+    roots = [brentq(f, c - q, c + q, xtol=1e-14, rtol=1e-15, maxiter=200)
+             for c in centres[~exact]]
+    return tuple(roots) + tuple(centres[exact])
 
 
 def beam_frequency_parameters(bc: str, n: int) -> np.ndarray:
@@ -221,8 +228,10 @@ class Beam:
         bc = _canonical_bc(self.bc)
         L = float(positive(self.length, where, "length"))
         n_modes = self.n_modes
-        if int(n_modes) != n_modes or n_modes < 1:
-            raise InputError(f"{where}: n_modes must be a positive integer, got {n_modes!r}")
+        if int(n_modes) != n_modes or not 1 <= n_modes <= MAX_MODES:
+            raise InputError(
+                f"{where}: n_modes must be an integer in 1..{MAX_MODES}, got {n_modes!r}"
+            )
         _, om1 = self.mass_and_omega1()
         terms = [_terminal(t, where, L) for t in list(self.inputs) + list(self.outputs)]
         if not terms:

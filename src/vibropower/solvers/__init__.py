@@ -32,7 +32,7 @@ def solve_chain(
     case = {("force", "velocity"): 1, ("velocity", "velocity"): 2,
             ("force", "force"): 3, ("velocity", "force"): 4}[(start_kind, end_kind)]
     if method in ("auto", "progressive"):
-        order = ["emm", "eim"] if case in (1, 2) else ["eim", "emm"]
+        order = progressive_order(subs, case)
         if method == "auto":
             order.append("direct")
     else:
@@ -70,6 +70,23 @@ def solve_chain(
             _warn(result)
         return result
     raise NotApplicableError("; ".join(reasons))
+
+
+def progressive_order(subs, case: int) -> list[str]:
+    """Which recursion to try first: the one that inverts fewest substructure matrices.
+
+    The seed uses EMM for cases 1-2 and EIM for 3-4; both recursions here handle all four
+    cases.  Converting a mobility-native model (a beam, a rigid body) to an impedance, or
+    the reverse, inverts a matrix that may be ill-conditioned and loses digits silently,
+    so the recursion that takes the substructures in their own forms goes first; on a tie
+    the seed's choice stands.
+    """
+    need_emm = sum(s.form == "impedance" for s in subs)  # EMM inverts impedances
+    need_eim = sum(s.form == "mobility" for s in subs)  # EIM inverts mobilities
+    seed = ["emm", "eim"] if case in (1, 2) else ["eim", "emm"]
+    if need_emm == need_eim:
+        return seed
+    return ["emm", "eim"] if need_emm < need_eim else ["eim", "emm"]
 
 
 _SINGULAR_HINT = {
