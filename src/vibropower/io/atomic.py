@@ -56,7 +56,9 @@ def atomic_write_all(
 
     Every temporary file is completed first; only then are they renamed onto their
     targets, one ``os.replace`` each.  If any writer fails, every temporary file is
-    removed and no target is touched.
+    removed and no target is touched.  The renames themselves are not one transaction:
+    should one fail (rare, since each stays in its own directory), the targets renamed
+    before it are new, the rest old, and the leftover temporary files are removed.
 
     Parameters
     ----------
@@ -80,14 +82,19 @@ def atomic_write_all(
             tmp.unlink(missing_ok=True)
         raise
     mode = _default_mode()
-    for tmp, path in done:
-        # mkstemp makes the file private (0600); give it the mode a plain open() would,
-        # or keep the mode of the file it replaces.
-        try:
-            os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
-        except OSError:
-            pass
-        os.replace(tmp, path)
+    try:
+        for tmp, path in done:
+            # mkstemp makes the file private (0600); give it the mode a plain open()
+            # would, or keep the mode of the file it replaces.
+            try:
+                os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
+            except OSError:
+                pass
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in done:
+            tmp.unlink(missing_ok=True)
+        raise
     return [path for _, path in done]
 
 
