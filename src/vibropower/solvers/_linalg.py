@@ -19,6 +19,10 @@ Also the tuning knobs of the progressive solvers, in :data:`OPTIONS`:
 ``"fl_r"``
     Largest interface size for which the whole EMM recursion runs frequency-last
     (:mod:`vibropower.solvers.emm_fl`); 0 disables it.
+``"robust_velocity"``
+    Where recovering ``V_k`` from ``S_k``'s inputs cancels (an isolator with a small mid
+    mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
+    (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
 ``"rcond"``
     Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
 """
@@ -48,6 +52,7 @@ OPTIONS: dict = {
     "fl_r": 3,
     "max_chunk": 512,
     "rcond": True,
+    "robust_velocity": True,
 }
 
 #: Smallest automatic chunk: below this the per-step Python overhead dominates.

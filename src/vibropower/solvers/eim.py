@@ -144,6 +144,36 @@ def eim_chunks(
         yield (sl, *out)
 
 
+#: As :data:`vibropower.solvers.emm.CANCELLATION`.
+CANCELLATION = 1e3
+
+
+def _force(b, prev, velocities, k):
+    """``F_k`` from whichever substructure side cancels less.
+
+    ``F_k = z11 V_k + z12 V_(k+1)`` (``S_k``'s inputs) or
+    ``-(z21' V_(k-1) + z22' V_k)`` (``S_(k-1)``'s outputs): equal in exact arithmetic,
+    but an impedance obtained by inverting a stiff or mass-dominated mobility (a beam,
+    a rigid body) makes the first cancel; where that is detected the other side is
+    computed too and the one with less cancellation kept, per frequency.
+    """
+    if not OPTIONS["robust_velocity"]:
+        return matvec(b[5], np.concatenate([velocities[k], velocities[k + 1]], axis=1))
+    t1, t2 = matvec(b[1], velocities[k]), matvec(b[2], velocities[k + 1])
+    f = t1 + t2
+    if prev is None or prev[0] == "series" or f.shape[1] == 0:
+        return f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (fro(t1) + fro(t2)) / fro(f)
+    if not np.any(ratio > CANCELLATION):
+        return f
+    s1, s2 = matvec(prev[3], velocities[k - 1]), matvec(prev[4], velocities[k])
+    other = -(s1 + s2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_other = (fro(s1) + fro(s2)) / fro(other)
+    return np.where((ratio_other < ratio)[:, None], other, f)
+
+
 def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
     n = len(blocks)
     nf, re = end.shape
@@ -230,8 +260,8 @@ def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):
             velocities.append(-matvec(X[k], x))
     for k in range(n):
         b = blocks[k]
-        if b[0] != "series" and forces[k] is None:  # F_k = [z11, z12] @ [V_k; V_(k+1)]
-            forces[k] = matvec(b[5], np.concatenate([velocities[k], velocities[k + 1]], axis=1))
+        if b[0] != "series" and forces[k] is None:
+            forces[k] = _force(b, blocks[k - 1] if k else None, velocities, k)
     if end_kind == "force":
         forces[n] = w
     else:

@@ -187,6 +187,37 @@ def emm_chunks(
         yield (sl, *out)
 
 
+#: Cancellation ratio (sum of term norms over result norm) above which the velocity at an
+#: interface is also recovered from the other side and the better of the two kept.
+CANCELLATION = 1e3
+
+
+def _velocity(b, prev, forces, k):
+    """``V_k``, recovered from whichever substructure side cancels less.
+
+    ``V_k = m11 F_k - m12 F_(k+1)`` (``S_k``'s inputs) or ``m21' F_(k-1) - m22' F_k``
+    (``S_(k-1)``'s outputs) are equal in exact arithmetic.  Next to an isolator with a
+    small mid mass both terms of the first are ~``1/(j w M)`` and cancel, amplifying the
+    forces' round-off; where that is detected (cheap norms) the other side is computed
+    too and, per frequency, the one with less cancellation kept.
+    """
+    if not OPTIONS["robust_velocity"]:
+        return matvec(b[5], np.concatenate([forces[k], -forces[k + 1]], axis=1))
+    t1, t2 = matvec(b[1], forces[k]), matvec(b[2], forces[k + 1])
+    v = t1 - t2
+    if prev is None or prev[0] == "series" or v.shape[1] == 0:
+        return v
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (fro(t1) + fro(t2)) / fro(v)
+    if not np.any(ratio > CANCELLATION):
+        return v
+    s1, s2 = matvec(prev[3], forces[k - 1]), matvec(prev[4], forces[k])
+    other = s1 - s2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_other = (fro(s1) + fro(s2)) / fro(other)
+    return np.where((ratio_other < ratio)[:, None], other, v)
+
+
 def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
     """The EMM recursion on one chunk of pre-extracted :func:`emm_blocks`."""
     n = len(blocks)
@@ -270,8 +301,8 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
         b = blocks[k]
         if b[0] == "series":
             velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
-        else:  # V_k = m11 F_k - m12 F_(k+1) = [m11, m12] @ [F_k; -F_(k+1)]
-            velocities[k] = matvec(b[5], np.concatenate([forces[k], -forces[k + 1]], axis=1))
+        else:
+            velocities[k] = _velocity(b, blocks[k - 1] if k else None, forces, k)
     extra: dict = {"rcond": rc}
     if keep:
         extra["Me"], extra["N"] = Me_list, N_list

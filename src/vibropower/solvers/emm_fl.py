@@ -17,7 +17,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..substructure import Substructure
+from ._linalg import OPTIONS
 from .kernels import eliminate, from_fl, matvec_fl, to_fl
+
+#: As :data:`vibropower.solvers.emm.CANCELLATION`.
+CANCELLATION = 1e3
 
 __all__ = ["fl_blocks", "emm_chunk_fl"]
 
@@ -37,6 +41,28 @@ def _absmax(a: np.ndarray) -> np.ndarray:
         return np.zeros(a.shape[-1])
     flat = a.reshape(-1, a.shape[-1])
     return (np.abs(flat.real) + np.abs(flat.imag)).max(axis=0)
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the leading axis: (p, nf) -> (nf,)."""
+    return np.sqrt((x.real**2 + x.imag**2).sum(axis=0))
+
+
+def _velocity(b, prev, forces, k):
+    """``V_k`` from whichever side cancels less; see :func:`.emm._velocity`."""
+    t1, t2 = matvec_fl(b[1], forces[k]), matvec_fl(b[2], forces[k + 1])
+    v = t1 - t2
+    if not OPTIONS["robust_velocity"] or prev is None or prev[0] == "series" or not v.shape[0]:
+        return v
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (_norm(t1) + _norm(t2)) / _norm(v)
+    if not np.any(ratio > CANCELLATION):
+        return v
+    s1, s2 = matvec_fl(prev[3], forces[k - 1]), matvec_fl(prev[4], forces[k])
+    other = s1 - s2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_other = (_norm(s1) + _norm(s2)) / _norm(other)
+    return np.where(ratio_other < ratio, other, v)
 
 
 def emm_chunk_fl(blocks, start_kind, start, end_kind, end, rcond=True):
@@ -139,9 +165,7 @@ def emm_chunk_fl(blocks, start_kind, start, end_kind, end, rcond=True):
         if b[0] == "series":
             velocities[k] = velocities[k + 1] + matvec_fl(b[1], forces[k])
         else:
-            v = matvec_fl(b[1], forces[k])
-            v -= matvec_fl(b[2], forces[k + 1])
-            velocities[k] = v
+            velocities[k] = _velocity(b, blocks[k - 1] if k else None, forces, k)
     F = [from_fl(f) for f in forces]
     V = [from_fl(v) for v in velocities]
     return F, V, {"rcond": rc}
