@@ -3,6 +3,7 @@
 See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
+from . import incremental, periodic, subsystem, variants
 from .chain import Chain
 from .conventions import P_REF, power_db
 from .errors import (
@@ -35,6 +36,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Chain",
+    "incremental",
+    "periodic",
+    "subsystem",
+    "variants",
     "Substructure",
     "Result",
     "RigidBody",

@@ -122,6 +122,7 @@ class Chain:
         method: Method = "auto",
         keep_matrices: bool = False,
         check: bool = True,
+        chunk_size: int | None = None,
     ):
         """Forces, velocities and power at every interface.
 
@@ -151,6 +152,9 @@ class Chain:
             and warn (:class:`~vibropower.errors.NumericalWarning`, naming the
             substructure and frequencies) when accuracy is in doubt; see
             :meth:`Result.check`.
+        chunk_size : int, optional
+            Frequencies per chunk of the progressive solvers (bounded memory for long
+            sweeps); default automatic, see ``vibropower.solvers.OPTIONS``.
 
         Returns
         -------
@@ -162,8 +166,24 @@ class Chain:
             force_in, velocity_in, velocity_out, force_out
         )
         return solve_chain(
-            self, start_kind, start, end_kind, end, method, keep_matrices, check
+            self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size
         )
+
+    def state(self, velocity_out=0):
+        """The solved downstream state of this chain, ready to extend at the excitation end.
+
+        Adding a substructure in front then costs one recursion step (seed conclusion 6):
+        ``chain.state().extend(new_first_substructure)``; see
+        :class:`vibropower.incremental.ChainState`.
+
+        Parameters
+        ----------
+        velocity_out : array_like
+            Prescribed end velocity ``V_(n+1)`` (seed cases 1 and 2); 0 for a blocked end.
+        """
+        from .incremental import from_chain
+
+        return from_chain(self, velocity_out)
 
 
 def _pick(where: str, a, b, name_a: str, name_b: str):

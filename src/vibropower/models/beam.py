@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ..errors import InputError
 from ..substructure import Substructure
@@ -59,6 +58,7 @@ def _sech(b: float) -> float:
 def _roots(bc: str, n: int) -> tuple[float, ...]:
     if bc == "pinned-pinned":
         return tuple(np.pi * np.arange(1, n + 1))
+    from scipy.optimize import brentq  # scipy.optimize is slow to import; needed rarely
     if bc == "clamped-free":
         f = lambda b: np.cos(b) + _sech(b)  # noqa: E731  cos b cosh b = -1
         centres = (np.arange(1, n + 1) - 0.5) * np.pi

@@ -7,17 +7,19 @@ import warnings
 import numpy as np
 
 from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
+from ._linalg import OPTIONS
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
 
-__all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS"]
+__all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS"]
 
 METHODS = ("auto", "progressive", "emm", "eim", "direct")
 
 
 def solve_chain(
-    chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True
+    chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True,
+    chunk_size=None,
 ):
     """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
 
@@ -42,9 +44,13 @@ def solve_chain(
         try:
             with np.errstate(all="ignore"):
                 if m == "emm":
-                    F, V, mats = solve_emm(subs, start_kind, start, end_kind, end, keep)
+                    F, V, mats = solve_emm(
+                        subs, start_kind, start, end_kind, end, keep, chunk_size=chunk_size
+                    )
                 elif m == "eim":
-                    F, V, mats = solve_eim(subs, start_kind, start, end_kind, end, keep)
+                    F, V, mats = solve_eim(
+                        subs, start_kind, start, end_kind, end, keep, chunk_size=chunk_size
+                    )
                 else:
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
         except NotApplicableError as exc:
