@@ -57,10 +57,16 @@ def solve_chain(
             reasons.append(f"{m}: {exc}")
             continue
         except np.linalg.LinAlgError:
-            raise SingularSystemError(
+            msg = (
                 f"{m}: a matrix to invert is exactly singular at some frequency "
                 f"(case {case}: {_SINGULAR_HINT[case]})"
-            ) from None
+            )
+            if m == order[-1]:
+                raise SingularSystemError("; ".join([*reasons, msg])) from None
+            # a recursion step can be singular where the whole system is not (an
+            # all-zero data block, say): try the next solver, and say so in the notes
+            reasons.append(msg)
+            continue
         result = Result(
             omega=chain.omega,
             forces=tuple(F),
