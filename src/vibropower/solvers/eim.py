@@ -30,6 +30,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..substructure import Substructure
+from ._gather import gather
 from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["solve_eim", "eim_chunks"]
@@ -73,44 +74,13 @@ def solve_eim(
     ``matrices`` holds ``"equivalent_impedance"`` and ``"force_transmissibility"`` when
     ``keep``, and ``"rcond"`` (see :func:`~vibropower.solvers.emm.solve_emm`).
     """
-    nf = end.shape[0]
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces: list = [None] * len(r)
-    velocities: list = [None] * len(r)
     want_rc = OPTIONS["rcond"] if rcond is None else rcond
-    rc_all = np.ones(nf) if want_rc else None
-    Ze_all = T_all = None
-    if keep:
-        Ze_all = [None] * (len(subs) + 1)
-        T_all = [None] * (len(subs) + 1)
-    for sl, F, V, extra in eim_chunks(subs, start_kind, start, end_kind, end, keep,
-                                      chunk_size, want_rc):
-        if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
-            forces, velocities = list(F), list(V)
-        else:
-            for k in range(len(r)):
-                if forces[k] is None:
-                    forces[k] = np.empty((nf, r[k]), dtype=complex)
-                    velocities[k] = np.empty((nf, r[k]), dtype=complex)
-                forces[k][sl] = F[k]
-                velocities[k][sl] = V[k]
-        if want_rc:
-            rc_all[sl] = extra["rcond"]
-        if keep:
-            for k, (Ze, T) in enumerate(zip(extra["Ze"], extra["T"], strict=True)):
-                if Ze is None:
-                    continue
-                if Ze_all[k] is None:
-                    Ze_all[k] = np.empty((nf, *Ze.shape[1:]), dtype=complex)
-                    T_all[k] = np.empty((nf, *T.shape[1:]), dtype=complex)
-                Ze_all[k][sl] = Ze
-                T_all[k][sl] = T
-    matrices: dict = {}
-    if keep:
-        matrices = {"equivalent_impedance": Ze_all, "force_transmissibility": T_all}
-    if want_rc:
-        matrices["rcond"] = rc_all
-    return forces, velocities, matrices
+    chunks = eim_chunks(subs, start_kind, start, end_kind, end, keep, chunk_size, want_rc)
+    sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    return gather(
+        chunks, end.shape[0], sizes, keep, want_rc, ("Ze", "T"),
+        ("equivalent_impedance", "force_transmissibility"),
+    )
 
 
 def eim_chunks(

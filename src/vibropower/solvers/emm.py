@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import NotApplicableError
 from ..substructure import Substructure
+from ._gather import gather
 from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
 from .emm_fl import emm_chunk_fl, fl_blocks
 
@@ -104,44 +105,13 @@ def solve_emm(
         reciprocal condition number over the matrices the recursion inverted (small
         values flag a near-singular, untrustworthy solve).
     """
-    nf = end.shape[0]
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces: list = [None] * len(r)
-    velocities: list = [None] * len(r)
     want_rc = OPTIONS["rcond"] if rcond is None else rcond
-    rc_all = np.ones(nf) if want_rc else None
-    Me_all = N_all = None
-    if keep:
-        Me_all = [None] * (len(subs) + 1)
-        N_all = [None] * (len(subs) + 1)
-    for sl, F, V, extra in emm_chunks(subs, start_kind, start, end_kind, end, keep,
-                                      chunk_size, want_rc):
-        if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
-            forces, velocities = list(F), list(V)
-        else:
-            for k in range(len(r)):
-                if forces[k] is None:
-                    forces[k] = np.empty((nf, r[k]), dtype=complex)
-                    velocities[k] = np.empty((nf, r[k]), dtype=complex)
-                forces[k][sl] = F[k]
-                velocities[k][sl] = V[k]
-        if want_rc:
-            rc_all[sl] = extra["rcond"]
-        if keep:
-            for k, (Me, N) in enumerate(zip(extra["Me"], extra["N"], strict=True)):
-                if Me is None:
-                    continue
-                if Me_all[k] is None:
-                    Me_all[k] = np.empty((nf, *Me.shape[1:]), dtype=complex)
-                    N_all[k] = np.empty((nf, *N.shape[1:]), dtype=complex)
-                Me_all[k][sl] = Me
-                N_all[k][sl] = N
-    matrices: dict = {}
-    if keep:
-        matrices = {"equivalent_mobility": Me_all, "velocity_transmissibility": N_all}
-    if want_rc:
-        matrices["rcond"] = rc_all
-    return forces, velocities, matrices
+    chunks = emm_chunks(subs, start_kind, start, end_kind, end, keep, chunk_size, want_rc)
+    sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    return gather(
+        chunks, end.shape[0], sizes, keep, want_rc, ("Me", "N"),
+        ("equivalent_mobility", "velocity_transmissibility"),
+    )
 
 
 def emm_chunks(
