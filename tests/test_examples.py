@@ -66,6 +66,23 @@ def test_readme_python_tour_runs():
     plt.close("all")
 
 
+def test_readme_study_tour_runs():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    ns: dict = {}
+    exec(compile(_readme_block("python"), "README.md", "exec"), ns)
+    ns["omega"] = ns["vp"].log_sweep(1.0, 2000.0, 200)  # the tour's second block, faster
+    second = (ROOT / "README.md").read_text().split("```python\n")[2].split("```")[0]
+    exec(compile(second, "README.md", "exec"), ns)
+    study, raft = ns["study"], ns["raft"]
+    assert study.transmitted_power(5).shape == (3, 200)
+    direct = raft.solve(force_in=[1.0, 2.0], velocity_out=0, method="direct")
+    np.testing.assert_allclose(ns["p_in"], direct.power(1), rtol=1e-9)
+    np.testing.assert_allclose(study.transmitted_power(5)[0], direct.power(5), rtol=1e-9)
+    assert ns["upper"].n_in == 2 and ns["upper"].n_out == 4
+
+
 def test_readme_model_file_runs(tmp_path, capsys):
     model = tmp_path / "machine.toml"
     model.write_text(_readme_block("toml"))
