@@ -127,9 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vibropower`` command; returns the exit status (0, 1 or 2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    if not any(a in ("raft", "run", "-h", "--help", "--version") for a in argv):
-        # No command: the raft demo, with any options given (`vibropower --points 200`).
-        argv = ["raft", *[a for a in argv if a != "--debug"], *(["--debug"] if debug else [])]
+    rest = [a for a in argv if a != "--debug"]
+    if not rest or rest[0] not in ("raft", "run", "-h", "--help", "--version"):
+        # No command first: the raft demo, with any options given (`vibropower --points
+        # 200`); a later word that happens to be 'run' is an option's value, not a command.
+        argv = ["raft", *rest, *(["--debug"] if debug else [])]
     try:
         args = build_parser().parse_args(argv)
     except _UsageError as exc:
