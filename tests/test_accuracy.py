@@ -54,11 +54,6 @@ def reference_powers(masses, springs, eta, omega):
 
 def natural_frequencies(masses, springs):
     n = len(masses)
-    K = np.zeros((n, n))
-    for k, s in enumerate(springs):
-        K[k, k] += s
-        if k + 1 < n:
-            K[k, k] += 0
     # spring k joins mass k to mass k+1 (the last to ground)
     K = np.zeros((n, n))
     for k, s in enumerate(springs):
