@@ -43,7 +43,8 @@ CASES = [
     ("frequency grids differ",
      lambda: vp.Chain([_mob(2, 1, "a"),
                        vp.Substructure.from_mobility(W * 2, np.eye(1), 1, "b")]),
-     vp.InterfaceError, "'b' has a different frequency grid"),
+     vp.InterfaceError, "'b' has a different frequency grid (5 points, 2..200 rad/s) from "
+                        "substructure 'a'"),
     ("model without a grid", lambda: vp.Chain([vp.Mass(1.0, name="m1")]), vp.InputError,
      "'m1') is a model: give the chain an omega"),
     ("boundary vector of wrong length",

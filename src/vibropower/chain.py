@@ -55,12 +55,13 @@ class Chain:
                     f"substructure {i + 1} is a {type(s).__name__}, not a Substructure or model"
                 )
         ref = built[0].omega if omega is None else omega
+        ref_name = f"substructure {built[0].name!r}" if omega is None else "the chain's omega"
         for s in built:
             if s.omega.shape != ref.shape or not np.allclose(s.omega, ref, rtol=1e-12, atol=0):
                 raise InterfaceError(
                     f"substructure {s.name!r} has a different frequency grid "
                     f"({s.omega.size} points, {s.omega[0]:g}..{s.omega[-1]:g} rad/s) from "
-                    f"the chain ({ref.size} points, {ref[0]:g}..{ref[-1]:g} rad/s)"
+                    f"{ref_name} ({ref.size} points, {ref[0]:g}..{ref[-1]:g} rad/s)"
                 )
         for a, b in zip(built, built[1:], strict=False):
             if a.n_out != b.n_in:
