@@ -117,13 +117,34 @@ def random_mobility_chain(n: int, r: int, nf: int, pool: int | None = None, seed
     return chain, boundary(rng, chain, 1)
 
 
-def progressive(chain, bc) -> Callable:
-    """The progressive EMM solve of case 1 (all interface F and V; powers from them)."""
+def has_numba() -> bool:
+    """Whether the compiled EMM kernel (``vibropower[fast]``) is available."""
+    try:
+        import vibropower.solvers._numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def progressive(chain, bc, numba: bool | None = None) -> Callable:
+    """The progressive EMM solve of case 1 (all interface F and V; powers from them).
+
+    ``numba`` sets ``OPTIONS["numba"]`` for the call (None: leave it as it is).  The
+    first call compiles (or loads the cached) kernel; :func:`timeit` warms up first.
+    """
+    from vibropower.solvers import OPTIONS
+
     kind, start, kind_end, end = chain.boundary_values(**bc)
     subs = chain.substructures
 
     def run():
-        F, V, _ = solve_emm(subs, kind, start, kind_end, end)
+        old = OPTIONS["numba"]
+        if numba is not None:
+            OPTIONS["numba"] = numba
+        try:
+            F, V, _ = solve_emm(subs, kind, start, kind_end, end)
+        finally:
+            OPTIONS["numba"] = old
         return [0.5 * np.real(np.sum(np.conj(f) * v, axis=1)) for f, v in zip(F, V, strict=True)]
 
     return run

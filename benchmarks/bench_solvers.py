@@ -4,7 +4,10 @@ Run ``python benchmarks/bench_solvers.py [--quick] [--threads 1 2]``.  Prints on
 markdown table per BLAS thread count; every ratio is between timings taken in this
 process, interleaved.  Columns:
 
-* ``prog``: the progressive (EMM) solve of case 1, all interface F, V and P;
+* ``prog``: the progressive (EMM) solve of case 1, all interface F, V and P, on the
+  numpy paths (``OPTIONS["numba"] = False``);
+* ``numba``: the same with the compiled kernel (``vibropower[fast]``; ``-`` without
+  numba); its compile time is not counted (warm-up call, and the kernel is cached);
 * ``floor``: n batched ``np.linalg.solve`` on (nf, r, r) with r right-hand sides plus n
   batched (nf, r, r) matmuls, on contiguous arrays;
 * ``lmfbs``, ``direct``: the baselines; ``-`` where they would not fit in memory or time.
@@ -23,6 +26,7 @@ from _common import (
     blas_threads,
     direct,
     floor,
+    has_numba,
     lmfbs,
     machine,
     progressive,
@@ -35,8 +39,11 @@ from _common import (
 
 def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=None,
              floor_its=None, with_lmfbs=True):
-    funcs = {"prog": progressive(chain, bc)}
+    funcs = {"prog": progressive(chain, bc, numba=False)}
     scale = {"prog": 1.0}
+    if has_numba():
+        funcs["numba"] = progressive(chain, bc, numba=True)
+        scale["numba"] = 1.0
     its = floor_its if floor_its is not None and floor_its < n else None
     funcs["floor"] = floor(n, r, nf, its)
     scale["floor"] = n / its if its else 1.0
@@ -53,9 +60,12 @@ def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=N
     t = timeit(funcs, repeat=reps)
     t = {k: v * scale[k] for k, v in t.items()}
     star = lambda k: "*" if scale.get(k, 1.0) != 1.0 else ""  # noqa: E731
-    row = [label, n, r, nf, t["prog"], f"{t['floor']:.3g}{star('floor')}",
-           t["prog"] / t["floor"]]
+    nb = "numba" in t
+    row = [label, n, r, nf, t["prog"], t["numba"] if nb else "-",
+           f"{t['floor']:.3g}{star('floor')}", t["prog"] / t["floor"],
+           t["numba"] / t["floor"] if nb else "-"]
     row += [f"{t['lmfbs'] / t['prog']:.3g}{star('lmfbs')}" if "lmfbs" in t else "-"]
+    row += [f"{t['lmfbs'] / t['numba']:.3g}{star('lmfbs')}" if "lmfbs" in t and nb else "-"]
     row += [f"{t['direct'] / t['prog']:.3g}" if "direct" in t else "-"]
     if check is not None:
         err = check()
@@ -73,8 +83,8 @@ def main(argv=None) -> None:
                     help="BLAS thread counts to measure (default: 1 2)")
     args = ap.parse_args(argv)
     print(f"Machine: {machine()}\n")
-    header = ["case", "n", "r", "nf", "prog s", "floor s", "prog/floor", "lmfbs/prog",
-              "direct/prog"]
+    header = ["case", "n", "r", "nf", "prog s", "numba s", "floor s", "prog/floor",
+              "numba/floor", "lmfbs/prog", "lmfbs/numba", "direct/prog"]
     linear = {}
     for threads in args.threads:
         rows = []
@@ -93,7 +103,7 @@ def main(argv=None) -> None:
                     with_direct=n <= 100, with_lmfbs=n <= 100,
                     lm_freqs=None if n <= 10 else 10, floor_its=1000)
                 rows.append(row)
-                times[n] = t["prog"]
+                times[n] = t.get("numba", t["prog"])
                 del chain
             linear[threads] = times
             rs = [1, 4, 12, 50] if args.quick else [1, 4, 12, 50, 200]
@@ -111,8 +121,9 @@ def main(argv=None) -> None:
         t = linear[threads]
         big = max(t)
         if 1000 in t and big > 1000:
-            print(f"\nlinearity: time(n={big}) / time(n=1000) = {t[big] / t[1000]:.3g} "
-                  f"(ideal {big // 1000})")
+            which = "numba" if has_numba() else "prog"
+            print(f"\nlinearity ({which}): time(n={big}) / time(n=1000) = "
+                  f"{t[big] / t[1000]:.3g} (ideal {big // 1000})")
         print()
 
 

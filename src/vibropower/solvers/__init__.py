@@ -56,11 +56,11 @@ def solve_chain(
         except NotApplicableError as exc:
             reasons.append(f"{m}: {exc}")
             continue
-        except np.linalg.LinAlgError:
-            msg = (
-                f"{m}: a matrix to invert is exactly singular at some frequency "
-                f"(case {case}: {_SINGULAR_HINT[case]})"
-            )
+        except np.linalg.LinAlgError as exc:
+            detail = str(exc)
+            if not detail or detail == "Singular matrix":
+                detail = "a matrix to invert is exactly singular at some frequency"
+            msg = f"{m}: {detail} (case {case}: {_SINGULAR_HINT[case]})"
             if m == order[-1]:
                 raise SingularSystemError("; ".join([*reasons, msg])) from None
             # a recursion step can be singular where the whole system is not (an

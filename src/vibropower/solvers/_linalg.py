@@ -23,6 +23,13 @@ Also the tuning knobs of the progressive solvers, in :data:`OPTIONS`:
     Where recovering ``V_k`` from ``S_k``'s inputs cancels (an isolator with a small mid
     mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
     (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
+``"numba"``
+    Run the EMM recursion (``keep=False``) as one compiled kernel
+    (:mod:`vibropower.solvers._numba`) when numba is installed
+    (``vibropower[fast]``); False forces the numpy paths.
+``"numba_r"``
+    Largest interface size sent to the compiled kernel (its unblocked LU loses to
+    LAPACK on large blocks).
 ``"rcond"``
     Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
 """
@@ -53,6 +60,8 @@ OPTIONS: dict = {
     "max_chunk": 512,
     "rcond": True,
     "robust_velocity": True,
+    "numba": True,
+    "numba_r": 16,
 }
 
 #: Smallest automatic chunk: below this the per-step Python overhead dominates.

@@ -141,6 +141,12 @@ def emm_chunks(
     sizes = [subs[0].n_in] + [s.n_out for s in subs]
     # Small interfaces: the frequency-last recursion (its step arrays are ~3x larger).
     fl = not keep and max(sizes) <= OPTIONS["fl_r"]
+    if not keep and max(sizes) <= OPTIONS["numba_r"] and (jit := _numba()) is not None:
+        for sl in chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size):
+            out = jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
+                                rcond, OPTIONS["robust_velocity"], CANCELLATION)
+            yield (sl, *out)
+        return
     get_blocks, factor = (fl_blocks, 3.0) if fl else (emm_blocks, 1.0)
     for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size, cap=not fl):
         cache: dict = {}
@@ -151,10 +157,38 @@ def emm_chunks(
                 cache[key] = get_blocks(sub, sl)
             blocks.append(cache[key])
         if fl:
-            out = emm_chunk_fl(blocks, start_kind, start[sl], end_kind, end[sl], rcond)
+            try:
+                out = emm_chunk_fl(blocks, start_kind, start[sl], end_kind, end[sl], rcond)
+            except np.linalg.LinAlgError:
+                # The frequency-last kernel does not know which step failed: the general
+                # path on this chunk names the substructure (or re-raise if it passes).
+                general = [emm_blocks(sub, sl) for sub in subs]
+                emm_chunk(general, start_kind, start[sl], end_kind, end[sl], False, False,
+                          names=[s.name for s in subs])
+                raise
         else:
-            out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond)
+            out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
+                            names=[s.name for s in subs])
         yield (sl, *out)
+
+
+_NUMBA: list = []
+
+
+def _numba():
+    """The compiled kernels module, or None (numba missing or ``OPTIONS["numba"]`` off).
+
+    Imported on first use only, so ``import vibropower`` never imports numba.
+    """
+    if not OPTIONS["numba"]:
+        return None
+    if not _NUMBA:
+        try:
+            from . import _numba as mod
+        except ImportError:
+            mod = None
+        _NUMBA.append(mod)
+    return _NUMBA[0]
 
 
 #: Cancellation ratio (sum of term norms over result norm) above which the velocity at an
@@ -188,8 +222,15 @@ def _velocity(b, prev, forces, k):
     return np.where((ratio_other < ratio)[:, None], other, v)
 
 
-def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
-    """The EMM recursion on one chunk of pre-extracted :func:`emm_blocks`."""
+def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True, names=None):
+    """The EMM recursion on one chunk of pre-extracted :func:`emm_blocks`.
+
+    ``names`` (of the substructures) name the one whose step is exactly singular in the
+    :class:`numpy.linalg.LinAlgError` raised then.
+    """
+    def name(k):
+        return repr(names[k]) if names is not None else f"#{k + 1}"
+
     n = len(blocks)
     nf, re = end.shape
     matrix_tail = keep  # carry N_k (keep) or only the vector u_k = N_k w
@@ -226,7 +267,12 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
                 rhs = np.concatenate([m21, tail], axis=2)
             else:
                 rhs = np.ascontiguousarray(m21)
-            Xk, P, rck = schur_step(m22 + Me, rhs, m12, fro(Me) if rcond else None)
+            try:
+                Xk, P, rck = schur_step(m22 + Me, rhs, m12, fro(Me) if rcond else None)
+            except np.linalg.LinAlgError:
+                raise np.linalg.LinAlgError(
+                    f"substructure {name(k)}: its loaded output matrix m22 + M_e is "
+                    "exactly singular at some frequency") from None
             X[k] = Xk
             Me = m11 - P[:, :, :rk]
             tail = P[:, :, rk:]
@@ -243,7 +289,12 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True):
     if start_kind == "force":
         F1 = start
     else:
-        F1, rc1 = solve_rcond(Me, (start - tail_w(tail))[..., None])
+        try:
+            F1, rc1 = solve_rcond(Me, (start - tail_w(tail))[..., None])
+        except np.linalg.LinAlgError:
+            raise np.linalg.LinAlgError(
+                f"substructure {name(0)}: the equivalent mobility at its input "
+                "(interface 1) is exactly singular at some frequency") from None
         F1 = F1[..., 0]
         if rcond:
             np.minimum(rc, rc1, out=rc)

@@ -1,0 +1,383 @@
+"""The whole EMM recursion as one compiled (numba) kernel, frequency loop inside.
+
+Optional: used by :mod:`.emm` when numba is importable (``pip install vibropower[fast]``),
+``OPTIONS["numba"]`` is set, the interfaces are at most ``OPTIONS["numba_r"]`` DOFs and
+the EMMs / VTMs are not kept.  This module imports numba, so it is only ever imported
+lazily (never by ``import vibropower``).
+
+For each frequency the kernel runs, with the formulas of :mod:`.emm`:
+
+* the backward sweep: per mobility substructure ``A = m22 + M_e``, an LU with partial
+  pivoting (by ``|z|``) of ``A`` solving ``A [G | h] = [m21 | u]``, then
+  ``M_e <- m11 - m12 G`` and ``u <- m12 h``; per series element ``M_e <- C + M_e``;
+* the start solve (prescribed ``V_1``: ``M_1e F_1 = V_1 - u_1``), the forward sweep
+  ``F_(k+1) = G_k F_k - h_k`` and the velocity recovery, with the cancellation-guarded
+  rule of :func:`.emm._velocity` (``OPTIONS["robust_velocity"]``).  One difference: the
+  numpy path, once any frequency of a chunk cancels, keeps the better side at every
+  frequency of the chunk; here the other side is computed and compared only at the
+  frequencies that cancel (ratio above ``CANCELLATION``).  Both sides are equal in exact
+  arithmetic, so the two rules differ by round-off only.
+
+The loops run substructure outer, frequency inner; per frequency the kernel stores
+``[G_k | h_k]`` (``sum r_(k+1) (r_k + 1)`` numbers, as the numpy path) plus ``M_e`` and
+``u``, so the caller chunks the frequencies (:func:`bytes_per_freq`).
+
+The rcond estimate has the semantics of the numpy LAPACK path
+(:func:`._linalg._rcond`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
+``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``;
+NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.
+
+An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
+for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
+would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numba.typed import List
+
+__all__ = ["emm_numba", "bytes_per_freq"]
+
+#: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
+#: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
+_FM = {"contract", "reassoc", "arcp"}
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _inv(z):
+    """``1 / z`` as ``conj(z) / |z|^2`` (numba's complex division guards overflow)."""
+    d = 1.0 / (z.real * z.real + z.imag * z.imag)
+    return complex(z.real * d, -z.imag * d)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _abs2(z):
+    return z.real * z.real + z.imag * z.imag
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _lu_solve(A, B, m, nc, X):
+    """Solve ``A[:m, :m] X = B[:m, :nc]`` in place (A, B overwritten); False if singular."""
+    for j in range(m):
+        p = j
+        best = _abs2(A[j, j])
+        for i in range(j + 1, m):
+            a = _abs2(A[i, j])
+            if a > best:
+                best = a
+                p = i
+        if best == 0.0:
+            return False
+        if p != j:
+            for c in range(j, m):
+                t = A[j, c]
+                A[j, c] = A[p, c]
+                A[p, c] = t
+            for c in range(nc):
+                t = B[j, c]
+                B[j, c] = B[p, c]
+                B[p, c] = t
+        inv = _inv(A[j, j])
+        for i in range(j + 1, m):
+            ell = A[i, j] * inv
+            if ell != 0:
+                for c in range(j + 1, m):
+                    A[i, c] -= ell * A[j, c]
+                for c in range(nc):
+                    B[i, c] -= ell * B[j, c]
+    for i in range(m - 1, -1, -1):
+        inv = _inv(A[i, i])
+        for c in range(nc):
+            s = B[i, c]
+            for q in range(i + 1, m):
+                s -= A[i, q] * X[q, c]
+            X[i, c] = s * inv
+    return True
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _emm_kernel(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
+                robust, cancel, Fout, Vout, rc, err):
+    # Substructure outer, frequency inner: each substructure's array is fetched once per
+    # sweep (a typed-list access per frequency and step cost ~0.2 us), and the state
+    # (M_e, u) and the step results [G_k | h_k] are held per frequency.
+    nf = end.shape[0]
+    n = kind.shape[0]
+    rmax = 1
+    for k in range(n + 1):
+        rmax = max(rmax, r[k])
+    off = np.zeros(n + 2, np.int64)
+    for k in range(n + 1):
+        off[k + 1] = off[k] + r[k]
+    xoff = np.zeros(n + 1, np.int64)
+    for k in range(n):
+        xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
+    Xbuf = np.empty((nf, max(xoff[n], 1)), np.complex128)
+    A = np.empty((rmax, rmax), np.complex128)
+    B = np.empty((rmax, rmax + 1), np.complex128)
+    X = np.empty((rmax, rmax + 1), np.complex128)
+    Me = np.zeros((nf, rmax, rmax), np.complex128)
+    u = np.zeros((nf, rmax), np.complex128)
+    t1 = np.empty(rmax, np.complex128)
+    t2 = np.empty(rmax, np.complex128)
+    last = n - 1
+    re_ = r[n]
+    ext = 1 if track else 0
+    for f in range(nf):
+        rc[f] = 1.0
+    # -- backward sweep -------------------------------------------------------------------
+    if not end_force:
+        first = last
+        if track:
+            for f in range(nf):
+                for i in range(re_):
+                    u[f, i] = end[f, i]
+    else:
+        Y = mats[idx[last]]
+        ri = r[last]
+        for f in range(nf):
+            for i in range(ri):
+                for j in range(ri):
+                    Me[f, i, j] = Y[f, i, j]
+                s = 0.0j
+                if track:
+                    for j in range(re_):
+                        s += Y[f, i, ri + j] * end[f, j]
+                u[f, i] = -s
+        first = last - 1
+    for k in range(first, -1, -1):
+        Y = mats[idx[k]]
+        ri = r[k]
+        ro = r[k + 1]
+        if kind[k] == 1:  # series: M_e <- C + M_e
+            for f in range(nf):
+                for i in range(ri):
+                    for j in range(ri):
+                        Me[f, i, j] += Y[f, i, j]
+            continue
+        nc = ri + ext
+        base = xoff[k]
+        for f in range(nf):
+            nA = 0.0
+            nM = 0.0
+            nB = 0.0
+            for i in range(ro):
+                for j in range(ro):
+                    m = Me[f, i, j]
+                    a = Y[f, ri + i, ri + j] + m
+                    A[i, j] = a
+                    nA += _abs2(a)
+                    nM += _abs2(m)
+                for j in range(ri):
+                    b = Y[f, ri + i, j]
+                    B[i, j] = b
+                    nB += _abs2(b)
+                if track:
+                    B[i, ri] = u[f, i]
+                    nB += _abs2(u[f, i])
+            if ro:
+                if not _lu_solve(A, B, ro, nc, X):
+                    err[0] = k
+                    return
+                nX = 0.0
+                for i in range(ro):
+                    for c in range(nc):
+                        x = X[i, c]
+                        Xbuf[f, base + i * (ri + 1) + c] = x
+                        nX += _abs2(x)
+                if want_rc:
+                    val = np.sqrt(nB) / ((np.sqrt(nA) + np.sqrt(nM)) * np.sqrt(nX))
+                    if val < rc[f]:
+                        rc[f] = val
+            # M_e <- m11 - m12 G ; u <- m12 h
+            for i in range(ri):
+                for j in range(ri):
+                    s = Y[f, i, j]
+                    for q in range(ro):
+                        s -= Y[f, i, ri + q] * X[q, j]
+                    Me[f, i, j] = s
+                s = 0.0j
+                if track:
+                    for q in range(ro):
+                        s += Y[f, i, ri + q] * X[q, ri]
+                u[f, i] = s
+    # -- F_1 ------------------------------------------------------------------------------
+    r0 = r[0]
+    for f in range(nf):
+        if start_force:
+            for i in range(r0):
+                Fout[f, i] = start[f, i]
+        elif r0:
+            nA = 0.0
+            nB = 0.0
+            for i in range(r0):
+                for j in range(r0):
+                    A[i, j] = Me[f, i, j]
+                    nA += _abs2(Me[f, i, j])
+                b = start[f, i] - u[f, i]
+                B[i, 0] = b
+                nB += _abs2(b)
+            if not _lu_solve(A, B, r0, 1, X):
+                err[0] = n
+                return
+            nX = 0.0
+            for i in range(r0):
+                Fout[f, i] = X[i, 0]
+                nX += _abs2(X[i, 0])
+            if want_rc:
+                val = np.sqrt(nB) / (np.sqrt(nA) * np.sqrt(nX))
+                if val < rc[f]:
+                    rc[f] = val
+    # -- forward sweep --------------------------------------------------------------------
+    for k in range(n):
+        ri = r[k]
+        ro = r[k + 1]
+        o, o1 = off[k], off[k + 1]
+        base = xoff[k]
+        for f in range(nf):
+            if kind[k] == 1:
+                for i in range(ri):
+                    Fout[f, o1 + i] = Fout[f, o + i]
+            elif k == last and end_force:
+                for i in range(ro):
+                    Fout[f, o1 + i] = end[f, i]
+            else:
+                for i in range(ro):
+                    row = base + i * (ri + 1)
+                    s = -Xbuf[f, row + ri] if track else 0.0j
+                    for q in range(ri):
+                        s += Xbuf[f, row + q] * Fout[f, o + q]
+                    Fout[f, o1 + i] = s
+    # -- velocities -----------------------------------------------------------------------
+    on = off[n]
+    if not end_force:
+        for f in range(nf):
+            for i in range(re_):
+                Vout[f, on + i] = end[f, i]
+    else:
+        Y = mats[idx[last]]
+        ri = r[last]
+        ol = off[last]
+        for f in range(nf):
+            for i in range(re_):
+                s = 0.0j
+                for j in range(ri):
+                    s += Y[f, ri + i, j] * Fout[f, ol + j]
+                for j in range(re_):
+                    s -= Y[f, ri + i, ri + j] * end[f, j]
+                Vout[f, on + i] = s
+    for k in range(n - 1, -1, -1):
+        Y = mats[idx[k]]
+        ri = r[k]
+        ro = r[k + 1]
+        o, o1 = off[k], off[k + 1]
+        if kind[k] == 1:
+            for f in range(nf):
+                for i in range(ri):
+                    s = Vout[f, o1 + i]
+                    for j in range(ri):
+                        s += Y[f, i, j] * Fout[f, o + j]
+                    Vout[f, o + i] = s
+            continue
+        check = robust and k > 0 and ri > 0 and kind[k - 1] == 0
+        P = mats[idx[k - 1]] if k > 0 else Y
+        rp = r[k - 1] if k > 0 else 0
+        op = off[k - 1] if k > 0 else 0
+        for f in range(nf):
+            n1 = 0.0
+            n2 = 0.0
+            nv = 0.0
+            for i in range(ri):
+                a = 0.0j
+                for j in range(ri):
+                    a += Y[f, i, j] * Fout[f, o + j]
+                b = 0.0j
+                for j in range(ro):
+                    b += Y[f, i, ri + j] * Fout[f, o1 + j]
+                Vout[f, o + i] = a - b
+                n1 += _abs2(a)
+                n2 += _abs2(b)
+                nv += _abs2(a - b)
+            if not check:
+                continue
+            ratio = (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv) if nv > 0 else (
+                np.inf if n1 + n2 > 0 else np.nan)
+            if not ratio > cancel:
+                continue
+            # the other side: V_k = m21' F_(k-1) - m22' F_k of S_(k-1)
+            n1 = 0.0
+            n2 = 0.0
+            nv = 0.0
+            for i in range(ri):
+                a = 0.0j
+                for j in range(rp):
+                    a += P[f, rp + i, j] * Fout[f, op + j]
+                b = 0.0j
+                for j in range(ri):
+                    b += P[f, rp + i, rp + j] * Fout[f, o + j]
+                t1[i] = a
+                t2[i] = b
+                n1 += _abs2(a)
+                n2 += _abs2(b)
+                nv += _abs2(a - b)
+            other = (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv) if nv > 0 else (
+                np.inf if n1 + n2 > 0 else np.nan)
+            if other < ratio:
+                for i in range(ri):
+                    Vout[f, o + i] = t1[i] - t2[i]
+
+
+def bytes_per_freq(sizes) -> float:
+    """Kernel storage per frequency: ``[G_k | h_k]``, the state and the outputs."""
+    step = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
+    rmax = max(sizes)
+    return 16.0 * (step + rmax * (rmax + 1) + 2 * sum(sizes))
+
+
+def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel):
+    """EMM on the frequency slice ``sl``; returns ``(forces, velocities, extra)`` as
+    :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
+
+    ``start`` and ``end`` are the chunk's boundary values.  Raises
+    :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot.
+    """
+    n = len(subs)
+    mats = List()
+    slot: dict = {}
+    idx = np.empty(n, np.int64)
+    kind = np.empty(n, np.int64)
+    for k, sub in enumerate(subs):  # repeated (periodic) substructures share one array
+        key = id(sub)
+        if key not in slot:
+            a = sub.compliance() if sub.form == "series" else sub.mobility()
+            slot[key] = len(mats)
+            mats.append(np.ascontiguousarray(a[sl], dtype=np.complex128))
+        idx[k] = slot[key]
+        kind[k] = 1 if sub.form == "series" else 0
+    r = np.asarray(sizes, dtype=np.int64)
+    start = np.ascontiguousarray(start, dtype=np.complex128)
+    end = np.ascontiguousarray(end, dtype=np.complex128)
+    nf = end.shape[0]
+    total = int(r.sum())
+    Fout = np.empty((nf, total), np.complex128)
+    Vout = np.empty((nf, total), np.complex128)
+    rc = np.ones(nf)
+    err = np.full(1, -1, np.int64)
+    track = bool(np.any(end != 0))
+    _emm_kernel(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+                track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
+    if err[0] >= 0:
+        k = int(err[0])
+        if k == n:
+            raise np.linalg.LinAlgError(
+                f"substructure {subs[0].name!r}: the equivalent mobility at its input "
+                "(interface 1) is exactly singular at some frequency")
+        raise np.linalg.LinAlgError(
+            f"substructure {subs[k].name!r}: its loaded output matrix m22 + M_e is "
+            "exactly singular at some frequency")
+    bounds = np.concatenate([[0], np.cumsum(r)])
+    F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
+    V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
+    return F, V, {"rcond": rc if rcond else None}

@@ -1,0 +1,88 @@
+"""The compiled (numba) EMM kernel against the numpy paths and the direct solve."""
+
+import numpy as np
+import pytest
+from chains import boundary, max_rel_diff, random_chain, random_model_chain
+
+import vibropower as vp
+from vibropower.solvers import OPTIONS
+
+pytest.importorskip("numba")
+
+W = vp.log_sweep(0.5, 2000.0, 9)
+TOL = 1e-9
+
+
+def _solve(chain, bc, numba, **kw):
+    old = OPTIONS["numba"]
+    OPTIONS["numba"] = numba
+    try:
+        return chain.solve(**bc, method="emm", **kw)
+    finally:
+        OPTIONS["numba"] = old
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_numba_equals_numpy_and_direct(seed, case):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 12))
+    sizes = list(rng.integers(1, 7, n + 1))
+    kinds = list(rng.choice(["mobility", "impedance", "series"], n))
+    chain = random_chain(rng, W, sizes, kinds, blocked=bool(seed % 3 == 0))
+    bc = boundary(rng, chain, case)
+    try:
+        ref = chain.solve(**bc, method="direct")
+    except vp.SingularSystemError:
+        assert case in (3, 4)
+        return
+    try:
+        fast = _solve(chain, bc, True)
+    except vp.NotApplicableError:
+        assert chain[-1].form == "series"
+        return
+    slow = _solve(chain, bc, False)
+    for res in (fast, slow):
+        err = max_rel_diff(res, ref)
+        assert max(err.values()) < TOL, err
+    assert max(max_rel_diff(fast, slow).values()) < TOL
+    rc_fast, rc_slow = fast.matrices["rcond"], slow.matrices["rcond"]
+    assert rc_fast.shape == rc_slow.shape and np.all((rc_fast > 0) & (rc_fast <= 1))
+    # same estimate up to the small-block kernels' pivot-based one (within a few x)
+    assert np.all(np.abs(np.log10(rc_fast / rc_slow)) < 2)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_numba_on_model_chains_with_isolators(seed):
+    """Beams, rigid bodies, isolators (series) and a blocked end; the robust velocity rule."""
+    rng = np.random.default_rng(100 + seed)
+    chain = random_model_chain(rng, vp.log_sweep(10.0, 2000.0, 7), 6, blocked=seed % 2 == 0)
+    bc = boundary(rng, chain, 1)
+    if chain.interface_sizes[-1] == 0:
+        bc["velocity_out"] = 0
+    fast, slow = _solve(chain, bc, True), _solve(chain, bc, False)
+    assert max(max_rel_diff(fast, slow).values()) < 1e-8
+
+
+def test_numba_is_used_and_chunks_agree():
+    rng = np.random.default_rng(7)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 50), [4, 5, 5, 3, 4],
+                         ["mobility", "series", "impedance", "mobility"])
+    bc = boundary(rng, chain, 2)
+    import sys
+
+    whole = _solve(chain, bc, True)
+    assert "vibropower.solvers._numba" in sys.modules
+    parts = _solve(chain, bc, True, chunk_size=7)
+    assert max(max_rel_diff(parts, whole).values()) < 1e-14
+
+
+def test_numba_singular_step_names_the_substructure():
+    omega = vp.log_sweep(1.0, 10.0, 4)
+    Y = np.zeros((4, 4, 4), complex)  # all-zero mobility: m22 + M_e = 0 at a fixed end
+    subs = [vp.Substructure.from_mobility(omega, Y + np.eye(4), 2, name="good"),
+            vp.Substructure.from_mobility(omega, Y, 2, name="dead")]
+    chain = vp.Chain(subs)
+    for numba in (True, False):
+        with pytest.raises(vp.SingularSystemError, match="'dead'"):
+            _solve(chain, {"force_in": np.ones(2), "velocity_out": 0}, numba)
