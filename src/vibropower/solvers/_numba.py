@@ -18,9 +18,13 @@ For each frequency the kernel runs, with the formulas of :mod:`.emm`:
   frequencies that cancel (ratio above ``CANCELLATION``).  Both sides are equal in exact
   arithmetic, so the two rules differ by round-off only.
 
-The loops run substructure outer, frequency inner; per frequency the kernel stores
-``[G_k | h_k]`` (``sum r_(k+1) (r_k + 1)`` numbers, as the numpy path) plus ``M_e`` and
-``u``, so the caller chunks the frequencies (:func:`bytes_per_freq`).
+Two kernels, equal up to round-off: :func:`_emm_lanes` (default) runs the whole chain
+on a block of ``LANES`` frequencies at a time, with real and imaginary parts in scratch
+arrays whose last, contiguous axis is the frequency (the compiler vectorises the
+complex arithmetic over it; pivoting is per frequency); its scratch is per block
+(``[G_k | h_k]`` for the block), so memory is the outputs alone.  :func:`_emm_kernel`
+runs substructure outer, frequency inner and stores ``[G_k | h_k]`` per frequency (the
+caller chunks, :func:`bytes_per_freq`).
 
 The rcond estimate has the semantics of the numpy LAPACK path
 (:func:`._linalg._rcond`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
@@ -329,11 +333,20 @@ def _emm_kernel(mats, kind, idx, r, start, end, start_force, end_force, track, w
                     Vout[f, o + i] = t1[i] - t2[i]
 
 
+#: Use the lane-blocked kernel :func:`_emm_lanes` (True, measured 5-15 % faster) or
+#: :func:`_emm_kernel` (False: the simpler reference, substructure outer, frequency inner).
+LANES_ON = [True]
+
+
 def bytes_per_freq(sizes) -> float:
-    """Kernel storage per frequency: ``[G_k | h_k]``, the state and the outputs."""
+    """Kernel storage per frequency: the outputs, plus (one frequency at a time kernel)
+    ``[G_k | h_k]`` and the state; the lane kernel's scratch is per block of lanes."""
+    out = 32.0 * sum(sizes)
+    if LANES_ON[0]:
+        return out
     step = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
     rmax = max(sizes)
-    return 16.0 * (step + rmax * (rmax + 1) + 2 * sum(sizes))
+    return out + 16.0 * (step + rmax * (rmax + 1))
 
 
 def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel):
@@ -366,7 +379,8 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
     rc = np.ones(nf)
     err = np.full(1, -1, np.int64)
     track = bool(np.any(end != 0))
-    _emm_kernel(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+    kernel = _emm_lanes if LANES_ON[0] else _emm_kernel
+    kernel(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
                 track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
     if err[0] >= 0:
         k = int(err[0])
@@ -381,3 +395,431 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     return F, V, {"rcond": rc if rcond else None}
+
+
+#: Frequencies per lane block of :func:`_emm_lanes` (AVX-512 holds 8 doubles).
+LANES = 8
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
+               robust, cancel, Fout, Vout, rc, err):
+    """As :func:`_emm_kernel`, on blocks of ``LANES`` frequencies held as the last
+    (contiguous) axis of real and imaginary scratch arrays, so that every complex
+    operation is a short loop over frequencies that the compiler vectorises; pivoting is
+    per frequency (lane)."""
+    W = LANES
+    nf = end.shape[0]
+    n = kind.shape[0]
+    rmax = 1
+    for k in range(n + 1):
+        rmax = max(rmax, r[k])
+    off = np.zeros(n + 2, np.int64)
+    for k in range(n + 1):
+        off[k + 1] = off[k] + r[k]
+    xoff = np.zeros(n + 1, np.int64)
+    for k in range(n):
+        xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
+    Xr = np.empty((max(xoff[n], 1), W))
+    Xi = np.empty((max(xoff[n], 1), W))
+    Ar = np.empty((rmax, rmax, W))
+    Ai = np.empty((rmax, rmax, W))
+    Br = np.empty((rmax, rmax + 1, W))
+    Bi = np.empty((rmax, rmax + 1, W))
+    Sr = np.empty((rmax, rmax + 1, W))  # A^-1 B of the step
+    Si = np.empty((rmax, rmax + 1, W))
+    Cr = np.empty((rmax, rmax, W))  # m12 of the step
+    Ci = np.empty((rmax, rmax, W))
+    Mr = np.zeros((rmax, rmax, W))  # M_e
+    Mi = np.zeros((rmax, rmax, W))
+    ur = np.zeros((rmax, W))
+    ui = np.zeros((rmax, W))
+    total = off[n + 1]
+    Fr = np.empty((max(total, 1), W))
+    Fi = np.empty((max(total, 1), W))
+    Vr = np.empty((max(total, 1), W))
+    Vi = np.empty((max(total, 1), W))
+    t1r = np.empty((rmax, W))
+    t1i = np.empty((rmax, W))
+    fw = np.empty(W, np.int64)
+    nA = np.empty(W)
+    nM = np.empty(W)
+    nB = np.empty(W)
+    nX = np.empty(W)
+    n1 = np.empty(W)
+    n2 = np.empty(W)
+    nv = np.empty(W)
+    ratio = np.empty(W)
+    best = np.empty(W)
+    piv = np.empty(W, np.int64)
+    ivr = np.empty(W)
+    ivi = np.empty(W)
+    sr = np.empty(W)
+    si = np.empty(W)
+    rcw = np.empty(W)
+    last = n - 1
+    re_ = r[n]
+    ext = 1 if track else 0
+    for f0 in range(0, nf, W):
+        for w in range(W):
+            fw[w] = min(f0 + w, nf - 1)  # padded lanes repeat the last frequency
+            rcw[w] = 1.0
+        # -- backward sweep -------------------------------------------------------------
+        if not end_force:
+            first = last
+            for i in range(re_):
+                for j in range(re_):
+                    for w in range(W):
+                        Mr[i, j, w] = 0.0
+                        Mi[i, j, w] = 0.0
+                for w in range(W):
+                    z = end[fw[w], i] if track else 0.0j
+                    ur[i, w] = z.real
+                    ui[i, w] = z.imag
+        else:
+            Y = mats[idx[last]]
+            ri = r[last]
+            for i in range(ri):
+                for j in range(ri):
+                    for w in range(W):
+                        z = Y[fw[w], i, j]
+                        Mr[i, j, w] = z.real
+                        Mi[i, j, w] = z.imag
+                for w in range(W):
+                    s = 0.0j
+                    if track:
+                        for j in range(re_):
+                            s += Y[fw[w], i, ri + j] * end[fw[w], j]
+                    ur[i, w] = -s.real
+                    ui[i, w] = -s.imag
+            first = last - 1
+        for k in range(first, -1, -1):
+            Y = mats[idx[k]]
+            ri = r[k]
+            ro = r[k + 1]
+            if kind[k] == 1:  # series: M_e <- C + M_e
+                for i in range(ri):
+                    for j in range(ri):
+                        for w in range(W):
+                            z = Y[fw[w], i, j]
+                            Mr[i, j, w] += z.real
+                            Mi[i, j, w] += z.imag
+                continue
+            nc = ri + ext
+            for w in range(W):
+                nA[w] = 0.0
+                nM[w] = 0.0
+                nB[w] = 0.0
+            for i in range(ro):
+                for j in range(ro):
+                    for w in range(W):
+                        z = Y[fw[w], ri + i, ri + j]
+                        ar = z.real + Mr[i, j, w]
+                        ai = z.imag + Mi[i, j, w]
+                        Ar[i, j, w] = ar
+                        Ai[i, j, w] = ai
+                        nA[w] += ar * ar + ai * ai
+                        nM[w] += Mr[i, j, w] * Mr[i, j, w] + Mi[i, j, w] * Mi[i, j, w]
+                for j in range(ri):
+                    for w in range(W):
+                        z = Y[fw[w], ri + i, j]
+                        Br[i, j, w] = z.real
+                        Bi[i, j, w] = z.imag
+                        nB[w] += z.real * z.real + z.imag * z.imag
+                if track:
+                    for w in range(W):
+                        Br[i, ri, w] = ur[i, w]
+                        Bi[i, ri, w] = ui[i, w]
+                        nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
+            # LU with partial pivoting per lane, applied to B as it goes
+            for j in range(ro):
+                for w in range(W):
+                    piv[w] = j
+                    best[w] = Ar[j, j, w] * Ar[j, j, w] + Ai[j, j, w] * Ai[j, j, w]
+                for i in range(j + 1, ro):
+                    for w in range(W):
+                        a = Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
+                        if a > best[w]:
+                            best[w] = a
+                            piv[w] = i
+                for w in range(W):
+                    if best[w] == 0.0:
+                        err[0] = k
+                        return
+                    p = piv[w]
+                    if p != j:
+                        for c in range(j, ro):
+                            t = Ar[j, c, w]
+                            Ar[j, c, w] = Ar[p, c, w]
+                            Ar[p, c, w] = t
+                            t = Ai[j, c, w]
+                            Ai[j, c, w] = Ai[p, c, w]
+                            Ai[p, c, w] = t
+                        for c in range(nc):
+                            t = Br[j, c, w]
+                            Br[j, c, w] = Br[p, c, w]
+                            Br[p, c, w] = t
+                            t = Bi[j, c, w]
+                            Bi[j, c, w] = Bi[p, c, w]
+                            Bi[p, c, w] = t
+                    d = 1.0 / best[w]
+                    ivr[w] = Ar[j, j, w] * d
+                    ivi[w] = -Ai[j, j, w] * d
+                for i in range(j + 1, ro):
+                    for w in range(W):
+                        lr = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
+                        li = Ar[i, j, w] * ivi[w] + Ai[i, j, w] * ivr[w]
+                        sr[w] = lr
+                        si[w] = li
+                    for c in range(j + 1, ro):
+                        for w in range(W):
+                            Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
+                            Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
+                    for c in range(nc):
+                        for w in range(W):
+                            Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
+                            Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
+            for i in range(ro - 1, -1, -1):
+                for w in range(W):
+                    d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
+                    ivr[w] = Ar[i, i, w] * d
+                    ivi[w] = -Ai[i, i, w] * d
+                for c in range(nc):
+                    for w in range(W):
+                        sr[w] = Br[i, c, w]
+                        si[w] = Bi[i, c, w]
+                    for q in range(i + 1, ro):
+                        for w in range(W):
+                            sr[w] -= Ar[i, q, w] * Sr[q, c, w] - Ai[i, q, w] * Si[q, c, w]
+                            si[w] -= Ar[i, q, w] * Si[q, c, w] + Ai[i, q, w] * Sr[q, c, w]
+                    for w in range(W):
+                        Sr[i, c, w] = sr[w] * ivr[w] - si[w] * ivi[w]
+                        Si[i, c, w] = sr[w] * ivi[w] + si[w] * ivr[w]
+            if ro:
+                base = xoff[k]
+                for w in range(W):
+                    nX[w] = 0.0
+                for i in range(ro):
+                    for c in range(nc):
+                        row = base + i * (ri + 1) + c
+                        for w in range(W):
+                            Xr[row, w] = Sr[i, c, w]
+                            Xi[row, w] = Si[i, c, w]
+                            nX[w] += Sr[i, c, w] * Sr[i, c, w] + Si[i, c, w] * Si[i, c, w]
+                if want_rc:
+                    for w in range(W):
+                        val = np.sqrt(nB[w]) / (
+                            (np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
+                        if val < rcw[w]:
+                            rcw[w] = val
+            # M_e <- m11 - m12 G ; u <- m12 h
+            for i in range(ri):
+                for q in range(ro):
+                    for w in range(W):
+                        z = Y[fw[w], i, ri + q]
+                        Cr[i, q, w] = z.real
+                        Ci[i, q, w] = z.imag
+            for i in range(ri):
+                for j in range(ri):
+                    for w in range(W):
+                        z = Y[fw[w], i, j]
+                        sr[w] = z.real
+                        si[w] = z.imag
+                    for q in range(ro):
+                        for w in range(W):
+                            sr[w] -= Cr[i, q, w] * Sr[q, j, w] - Ci[i, q, w] * Si[q, j, w]
+                            si[w] -= Cr[i, q, w] * Si[q, j, w] + Ci[i, q, w] * Sr[q, j, w]
+                    for w in range(W):
+                        Mr[i, j, w] = sr[w]
+                        Mi[i, j, w] = si[w]
+                for w in range(W):
+                    sr[w] = 0.0
+                    si[w] = 0.0
+                if track:
+                    for q in range(ro):
+                        for w in range(W):
+                            sr[w] += Cr[i, q, w] * Sr[q, ri, w] - Ci[i, q, w] * Si[q, ri, w]
+                            si[w] += Cr[i, q, w] * Si[q, ri, w] + Ci[i, q, w] * Sr[q, ri, w]
+                for w in range(W):
+                    ur[i, w] = sr[w]
+                    ui[i, w] = si[w]
+        # -- F_1 (per lane, scalar: once per block) ---------------------------------------
+        r0 = r[0]
+        for w in range(W):
+            f = fw[w]
+            if start_force:
+                for i in range(r0):
+                    Fr[i, w] = start[f, i].real
+                    Fi[i, w] = start[f, i].imag
+                continue
+            if not r0:
+                continue
+            A = np.empty((r0, r0), np.complex128)
+            B = np.empty((r0, 1), np.complex128)
+            X = np.empty((r0, 1), np.complex128)
+            a2 = 0.0
+            b2 = 0.0
+            for i in range(r0):
+                for j in range(r0):
+                    z = complex(Mr[i, j, w], Mi[i, j, w])
+                    A[i, j] = z
+                    a2 += _abs2(z)
+                b = start[f, i] - complex(ur[i, w], ui[i, w])
+                B[i, 0] = b
+                b2 += _abs2(b)
+            if not _lu_solve(A, B, r0, 1, X):
+                err[0] = n
+                return
+            x2 = 0.0
+            for i in range(r0):
+                Fr[i, w] = X[i, 0].real
+                Fi[i, w] = X[i, 0].imag
+                x2 += _abs2(X[i, 0])
+            if want_rc:
+                val = np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2))
+                if val < rcw[w]:
+                    rcw[w] = val
+        # -- forward sweep --------------------------------------------------------------
+        for k in range(n):
+            ri = r[k]
+            ro = r[k + 1]
+            o, o1 = off[k], off[k + 1]
+            if kind[k] == 1:
+                for i in range(ri):
+                    for w in range(W):
+                        Fr[o1 + i, w] = Fr[o + i, w]
+                        Fi[o1 + i, w] = Fi[o + i, w]
+            elif k == last and end_force:
+                for i in range(ro):
+                    for w in range(W):
+                        z = end[fw[w], i]
+                        Fr[o1 + i, w] = z.real
+                        Fi[o1 + i, w] = z.imag
+            else:
+                base = xoff[k]
+                for i in range(ro):
+                    row = base + i * (ri + 1)
+                    for w in range(W):
+                        sr[w] = -Xr[row + ri, w] if track else 0.0
+                        si[w] = -Xi[row + ri, w] if track else 0.0
+                    for q in range(ri):
+                        for w in range(W):
+                            sr[w] += Xr[row + q, w] * Fr[o + q, w] - Xi[row + q, w] * Fi[o + q, w]
+                            si[w] += Xr[row + q, w] * Fi[o + q, w] + Xi[row + q, w] * Fr[o + q, w]
+                    for w in range(W):
+                        Fr[o1 + i, w] = sr[w]
+                        Fi[o1 + i, w] = si[w]
+        # -- velocities -----------------------------------------------------------------
+        on = off[n]
+        if not end_force:
+            for i in range(re_):
+                for w in range(W):
+                    z = end[fw[w], i]
+                    Vr[on + i, w] = z.real
+                    Vi[on + i, w] = z.imag
+        else:
+            Y = mats[idx[last]]
+            ri = r[last]
+            ol = off[last]
+            for i in range(re_):
+                for w in range(W):
+                    f = fw[w]
+                    s = 0.0j
+                    for j in range(ri):
+                        s += Y[f, ri + i, j] * complex(Fr[ol + j, w], Fi[ol + j, w])
+                    for j in range(re_):
+                        s -= Y[f, ri + i, ri + j] * end[f, j]
+                    Vr[on + i, w] = s.real
+                    Vi[on + i, w] = s.imag
+        for k in range(n - 1, -1, -1):
+            Y = mats[idx[k]]
+            ri = r[k]
+            ro = r[k + 1]
+            o, o1 = off[k], off[k + 1]
+            if kind[k] == 1:
+                for i in range(ri):
+                    for w in range(W):
+                        sr[w] = Vr[o1 + i, w]
+                        si[w] = Vi[o1 + i, w]
+                    for j in range(ri):
+                        for w in range(W):
+                            z = Y[fw[w], i, j]
+                            sr[w] += z.real * Fr[o + j, w] - z.imag * Fi[o + j, w]
+                            si[w] += z.real * Fi[o + j, w] + z.imag * Fr[o + j, w]
+                    for w in range(W):
+                        Vr[o + i, w] = sr[w]
+                        Vi[o + i, w] = si[w]
+                continue
+            for w in range(W):
+                n1[w] = 0.0
+                n2[w] = 0.0
+                nv[w] = 0.0
+            for i in range(ri):
+                for w in range(W):
+                    ar = 0.0
+                    ai = 0.0
+                    f = fw[w]
+                    for j in range(ri):
+                        z = Y[f, i, j]
+                        ar += z.real * Fr[o + j, w] - z.imag * Fi[o + j, w]
+                        ai += z.real * Fi[o + j, w] + z.imag * Fr[o + j, w]
+                    br = 0.0
+                    bi = 0.0
+                    for j in range(ro):
+                        z = Y[f, i, ri + j]
+                        br += z.real * Fr[o1 + j, w] - z.imag * Fi[o1 + j, w]
+                        bi += z.real * Fi[o1 + j, w] + z.imag * Fr[o1 + j, w]
+                    Vr[o + i, w] = ar - br
+                    Vi[o + i, w] = ai - bi
+                    n1[w] += ar * ar + ai * ai
+                    n2[w] += br * br + bi * bi
+                    nv[w] += (ar - br) * (ar - br) + (ai - bi) * (ai - bi)
+            if not robust or k == 0 or ri == 0 or kind[k - 1] == 1:
+                continue
+            anyc = False
+            for w in range(W):
+                if nv[w] > 0:
+                    ratio[w] = (np.sqrt(n1[w]) + np.sqrt(n2[w])) / np.sqrt(nv[w])
+                else:
+                    ratio[w] = np.inf if n1[w] + n2[w] > 0 else np.nan
+                if ratio[w] > cancel:
+                    anyc = True
+            if not anyc:
+                continue
+            # the other side: V_k = m21' F_(k-1) - m22' F_k of S_(k-1), where it cancels
+            P = mats[idx[k - 1]]
+            rp = r[k - 1]
+            op = off[k - 1]
+            for w in range(W):
+                if not ratio[w] > cancel:
+                    continue
+                f = fw[w]
+                a2 = 0.0
+                b2 = 0.0
+                v2 = 0.0
+                for i in range(ri):
+                    a = 0.0j
+                    for j in range(rp):
+                        a += P[f, rp + i, j] * complex(Fr[op + j, w], Fi[op + j, w])
+                    b = 0.0j
+                    for j in range(ri):
+                        b += P[f, rp + i, rp + j] * complex(Fr[o + j, w], Fi[o + j, w])
+                    t1r[i, w] = (a - b).real
+                    t1i[i, w] = (a - b).imag
+                    a2 += _abs2(a)
+                    b2 += _abs2(b)
+                    v2 += _abs2(a - b)
+                other = (np.sqrt(a2) + np.sqrt(b2)) / np.sqrt(v2) if v2 > 0 else (
+                    np.inf if a2 + b2 > 0 else np.nan)
+                if other < ratio[w]:
+                    for i in range(ri):
+                        Vr[o + i, w] = t1r[i, w]
+                        Vi[o + i, w] = t1i[i, w]
+        # -- out ------------------------------------------------------------------------
+        for w in range(min(W, nf - f0)):
+            f = f0 + w
+            for i in range(total):
+                Fout[f, i] = complex(Fr[i, w], Fi[i, w])
+                Vout[f, i] = complex(Vr[i, w], Vi[i, w])
+            if want_rc:
+                rc[f] = rcw[w]
