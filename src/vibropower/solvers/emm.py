@@ -26,6 +26,12 @@ of the bordered matrix ``[[A_k, m21, u_(k+1)], [m12, m11, 0]]``, which yields
 ``[G_k | h_k] = A_k^-1 [m21 | u_(k+1)]``, ``M_ke`` and ``-u_k`` together.  The chain is
 solved a frequency chunk at a time (see ``OPTIONS`` in :mod:`._linalg`) so that the stored
 ``G_k, h_k`` stay within a memory budget.
+
+With numba installed (``vibropower[fast]``), ``OPTIONS["numba"]`` on, ``keep`` False and
+interfaces up to ``OPTIONS["numba_r"]`` DOFs, the whole recursion runs instead as one
+compiled kernel with the frequency loop inside (:mod:`._numba`, imported on first use).
+An exactly singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure
+on every path.
 """
 
 from __future__ import annotations
