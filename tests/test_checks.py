@@ -71,3 +71,30 @@ def test_non_reciprocal_impedance_balances():
             warnings.simplefilter("error")
             res = vp.Chain([rotor, spring]).solve(force_in=[1.0], velocity_out=0, method=method)
         assert res.check().ok
+
+
+@pytest.mark.parametrize("points", [3, 4])
+@pytest.mark.parametrize("use_numba", [False, True])
+def test_singular_consistent_start_is_flagged_by_every_path(points, use_numba):
+    """Collinear points of a rigid body all moving together: V_1 lies in the range of the
+    singular M_1e, so a solve returns finite but arbitrary forces.  The norm-based rcond
+    ||b|| / (||A|| ||x||) cannot see that; the pivot ratio / probe right-hand side must."""
+    from vibropower.solvers import OPTIONS
+
+    if use_numba:
+        pytest.importorskip("numba")
+    body = vp.RigidBody(10.0, vp.inertia_tensor(1, 1, 1),
+                        inputs=[((x, 0, 0), "z") for x in (-1.0, 0.0, 1.0, 2.0)[:points]],
+                        outputs=[], name="pump")
+    w = vp.log_sweep(1.0, 10.0, 3)  # few frequencies: no exactly zero pivot by luck
+    old = OPTIONS["numba"]
+    OPTIONS["numba"] = use_numba
+    try:
+        res = vp.Chain([body], omega=w).solve(velocity_in=np.ones(points), velocity_out=0,
+                                              method="emm", check=False)
+    except vp.SingularSystemError:
+        return  # flagged as exactly singular: fine too
+    finally:
+        OPTIONS["numba"] = old
+    assert np.all(res.matrices["rcond"] < 1e-12)
+    assert not res.check().ok

@@ -162,13 +162,31 @@ def schur_step(
         X = from_fl(Xf)
         P = from_fl(Sf)
         np.negative(P, out=P)
+        pivots = piv
     else:
-        X = np.linalg.solve(A, B)
+        probe = None
+        if rcond_extra is not None:
+            # One extra right-hand side in general position: ||b|| / (||A|| ||x||) alone
+            # misses a singular but consistent system (b in the range of A), whose
+            # solution is finite but arbitrary; a fixed pseudo-random b has a component
+            # along any near-null direction.
+            probe = np.ascontiguousarray(np.broadcast_to(_probe(r), (nf, r, 1)))
+            X_all = np.linalg.solve(A, np.concatenate([B, probe], axis=2))
+            X = np.ascontiguousarray(X_all[:, :, :m])
+            pivots = _rcond(probe, np.ascontiguousarray(X_all[:, :, m:]), A, 0.0)
+        else:
+            X = np.linalg.solve(A, B)
         P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
     rc = None
     if rcond_extra is not None:
-        rc = _rcond(B, X, A, rcond_extra) if r else np.ones(nf)
+        rc = np.fmin(_rcond(B, X, A, rcond_extra), pivots) if r else np.ones(nf)
     return X, P, rc
+
+
+def _probe(r: int) -> np.ndarray:
+    """A fixed complex vector in general position, shape ``(r, 1)``."""
+    k = np.arange(1, r + 1)
+    return (np.cos(2.3 * k + 0.7) + 1j * np.sin(1.7 * k + 0.3))[:, None]
 
 
 def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -61,6 +61,23 @@ def _abs2(z):
     return z.real * z.real + z.imag * z.imag
 
 
+@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _pivot_ratio(A, m):
+    """``min |U_jj| / max |U_jj|`` of an LU factor held in ``A[:m, :m]``.
+
+    A cheap near-singularity flag that, unlike ``||b|| / (||A|| ||x||)``, does not miss a
+    singular but consistent system (``b`` in the range of ``A``: e.g. three collinear
+    points of a rigid body moving together), whose solution is finite but arbitrary.
+    """
+    lo = np.inf
+    hi = 0.0
+    for j in range(m):
+        a = _abs2(A[j, j])
+        lo = min(lo, a)
+        hi = max(hi, a)
+    return np.sqrt(lo / hi) if hi > 0 else 1.0
+
+
 @njit(cache=True, error_model="numpy", fastmath=_FM)
 def _lu_solve(A, B, m, nc, X):
     """Solve ``A[:m, :m] X = B[:m, :nc]`` in place (A, B overwritten); False if singular."""
@@ -193,6 +210,7 @@ def _emm_kernel(mats, kind, idx, r, start, end, start_force, end_force, track, w
                         nX += _abs2(x)
                 if want_rc:
                     val = np.sqrt(nB) / ((np.sqrt(nA) + np.sqrt(nM)) * np.sqrt(nX))
+                    val = min(val, _pivot_ratio(A, ro))
                     if val < rc[f]:
                         rc[f] = val
             # M_e <- m11 - m12 G ; u <- m12 h
@@ -232,6 +250,7 @@ def _emm_kernel(mats, kind, idx, r, start, end, start_force, end_force, track, w
                 nX += _abs2(X[i, 0])
             if want_rc:
                 val = np.sqrt(nB) / (np.sqrt(nA) * np.sqrt(nX))
+                val = min(val, _pivot_ratio(A, r0))
                 if val < rc[f]:
                     rc[f] = val
     # -- forward sweep --------------------------------------------------------------------
@@ -452,6 +471,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     ratio = np.empty(W)
     best = np.empty(W)
     piv = np.empty(W, np.int64)
+    plo = np.empty(W, np.float64)  # smallest and largest |pivot|^2 per lane
+    phi = np.empty(W, np.float64)
     ivr = np.empty(W)
     ivi = np.empty(W)
     sr = np.empty(W)
@@ -532,6 +553,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         Bi[i, ri, w] = ui[i, w]
                         nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
             # LU with partial pivoting per lane, applied to B as it goes
+            for w in range(W):
+                plo[w] = np.inf
+                phi[w] = 0.0
             for j in range(ro):
                 for w in range(W):
                     piv[w] = j
@@ -546,6 +570,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     if best[w] == 0.0:
                         err[0] = k
                         return
+                    plo[w] = min(plo[w], best[w])
+                    phi[w] = max(phi[w], best[w])
                     p = piv[w]
                     if p != j:
                         for c in range(j, ro):
@@ -610,6 +636,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     for w in range(W):
                         val = np.sqrt(nB[w]) / (
                             (np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
+                        if ro:
+                            val = min(val, np.sqrt(plo[w] / phi[w]))
                         if val < rcw[w]:
                             rcw[w] = val
             # M_e <- m11 - m12 G ; u <- m12 h
@@ -677,6 +705,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 x2 += _abs2(X[i, 0])
             if want_rc:
                 val = np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2))
+                val = min(val, _pivot_ratio(A, r0))
                 if val < rcw[w]:
                     rcw[w] = val
         # -- forward sweep --------------------------------------------------------------
