@@ -13,17 +13,6 @@ W = vp.log_sweep(0.5, 2000.0, 9)
 TOL = 1e-9
 
 
-@pytest.fixture(autouse=True, params=[True, False], ids=["lanes", "scalar"])
-def kernel(request):
-    """Every test on both compiled kernels (lane-blocked and one frequency at a time)."""
-    from vibropower.solvers import _numba
-
-    old = _numba.LANES_ON[0]
-    _numba.LANES_ON[0] = request.param
-    yield request.param
-    _numba.LANES_ON[0] = old
-
-
 def _solve(chain, bc, numba, **kw):
     old = OPTIONS["numba"]
     OPTIONS["numba"] = numba

@@ -18,18 +18,20 @@ For each frequency the kernel runs, with the formulas of :mod:`.emm`:
   frequencies that cancel (ratio above ``CANCELLATION``).  Both sides are equal in exact
   arithmetic, so the two rules differ by round-off only.
 
-Two kernels, equal up to round-off: :func:`_emm_lanes` (default) runs the whole chain
-on a block of ``LANES`` frequencies at a time, with real and imaginary parts in scratch
-arrays whose last, contiguous axis is the frequency (the compiler vectorises the
-complex arithmetic over it; pivoting is per frequency); its scratch is per block
-(``[G_k | h_k]`` for the block), so memory is the outputs alone.  :func:`_emm_kernel`
-runs substructure outer, frequency inner and stores ``[G_k | h_k]`` per frequency (the
-caller chunks, :func:`bytes_per_freq`).
+Layout (why it is fast): the chain is run on a block of ``LANES`` frequencies at a time.
+Inside a block every quantity is held as real and imaginary scratch arrays whose last,
+contiguous axis is the frequency, so each complex operation is a short loop over the
+lanes that the compiler vectorises; row swaps of the pivoting are selects over the lanes,
+done only for rows that some lane pivots on.  A substructure's mobility, frequency-first
+``(nf, d, d)``, is gathered into that layout once per sweep (only the rows a sweep needs);
+the scratch is per block (``[G_k | h_k]`` for the whole chain on ``LANES`` frequencies),
+so memory is the outputs plus a constant.
 
 The rcond estimate has the semantics of the numpy LAPACK path
 (:func:`._linalg._rcond`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
-``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``;
-NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.
+``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``,
+each also capped by the pivot ratio ``min |U_jj| / max |U_jj|``; NaN (``B = 0``) counts
+as 1; the minimum over all, capped at 1, per frequency.
 
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
@@ -118,254 +120,15 @@ def _lu_solve(A, B, m, nc, X):
     return True
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
-def _emm_kernel(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
-                robust, cancel, Fout, Vout, rc, err):
-    # Substructure outer, frequency inner: each substructure's array is fetched once per
-    # sweep (a typed-list access per frequency and step cost ~0.2 us), and the state
-    # (M_e, u) and the step results [G_k | h_k] are held per frequency.
-    nf = end.shape[0]
-    n = kind.shape[0]
-    rmax = 1
-    for k in range(n + 1):
-        rmax = max(rmax, r[k])
-    off = np.zeros(n + 2, np.int64)
-    for k in range(n + 1):
-        off[k + 1] = off[k] + r[k]
-    xoff = np.zeros(n + 1, np.int64)
-    for k in range(n):
-        xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
-    Xbuf = np.empty((nf, max(xoff[n], 1)), np.complex128)
-    A = np.empty((rmax, rmax), np.complex128)
-    B = np.empty((rmax, rmax + 1), np.complex128)
-    X = np.empty((rmax, rmax + 1), np.complex128)
-    Me = np.zeros((nf, rmax, rmax), np.complex128)
-    u = np.zeros((nf, rmax), np.complex128)
-    t1 = np.empty(rmax, np.complex128)
-    t2 = np.empty(rmax, np.complex128)
-    last = n - 1
-    re_ = r[n]
-    ext = 1 if track else 0
-    for f in range(nf):
-        rc[f] = 1.0
-    # -- backward sweep -------------------------------------------------------------------
-    if not end_force:
-        first = last
-        if track:
-            for f in range(nf):
-                for i in range(re_):
-                    u[f, i] = end[f, i]
-    else:
-        Y = mats[idx[last]]
-        ri = r[last]
-        for f in range(nf):
-            for i in range(ri):
-                for j in range(ri):
-                    Me[f, i, j] = Y[f, i, j]
-                s = 0.0j
-                if track:
-                    for j in range(re_):
-                        s += Y[f, i, ri + j] * end[f, j]
-                u[f, i] = -s
-        first = last - 1
-    for k in range(first, -1, -1):
-        Y = mats[idx[k]]
-        ri = r[k]
-        ro = r[k + 1]
-        if kind[k] == 1:  # series: M_e <- C + M_e
-            for f in range(nf):
-                for i in range(ri):
-                    for j in range(ri):
-                        Me[f, i, j] += Y[f, i, j]
-            continue
-        nc = ri + ext
-        base = xoff[k]
-        for f in range(nf):
-            nA = 0.0
-            nM = 0.0
-            nB = 0.0
-            for i in range(ro):
-                for j in range(ro):
-                    m = Me[f, i, j]
-                    a = Y[f, ri + i, ri + j] + m
-                    A[i, j] = a
-                    nA += _abs2(a)
-                    nM += _abs2(m)
-                for j in range(ri):
-                    b = Y[f, ri + i, j]
-                    B[i, j] = b
-                    nB += _abs2(b)
-                if track:
-                    B[i, ri] = u[f, i]
-                    nB += _abs2(u[f, i])
-            if ro:
-                if not _lu_solve(A, B, ro, nc, X):
-                    err[0] = k
-                    return
-                nX = 0.0
-                for i in range(ro):
-                    for c in range(nc):
-                        x = X[i, c]
-                        Xbuf[f, base + i * (ri + 1) + c] = x
-                        nX += _abs2(x)
-                if want_rc:
-                    val = np.sqrt(nB) / ((np.sqrt(nA) + np.sqrt(nM)) * np.sqrt(nX))
-                    val = min(val, _pivot_ratio(A, ro))
-                    if val < rc[f]:
-                        rc[f] = val
-            # M_e <- m11 - m12 G ; u <- m12 h
-            for i in range(ri):
-                for j in range(ri):
-                    s = Y[f, i, j]
-                    for q in range(ro):
-                        s -= Y[f, i, ri + q] * X[q, j]
-                    Me[f, i, j] = s
-                s = 0.0j
-                if track:
-                    for q in range(ro):
-                        s += Y[f, i, ri + q] * X[q, ri]
-                u[f, i] = s
-    # -- F_1 ------------------------------------------------------------------------------
-    r0 = r[0]
-    for f in range(nf):
-        if start_force:
-            for i in range(r0):
-                Fout[f, i] = start[f, i]
-        elif r0:
-            nA = 0.0
-            nB = 0.0
-            for i in range(r0):
-                for j in range(r0):
-                    A[i, j] = Me[f, i, j]
-                    nA += _abs2(Me[f, i, j])
-                b = start[f, i] - u[f, i]
-                B[i, 0] = b
-                nB += _abs2(b)
-            if not _lu_solve(A, B, r0, 1, X):
-                err[0] = n
-                return
-            nX = 0.0
-            for i in range(r0):
-                Fout[f, i] = X[i, 0]
-                nX += _abs2(X[i, 0])
-            if want_rc:
-                val = np.sqrt(nB) / (np.sqrt(nA) * np.sqrt(nX))
-                val = min(val, _pivot_ratio(A, r0))
-                if val < rc[f]:
-                    rc[f] = val
-    # -- forward sweep --------------------------------------------------------------------
-    for k in range(n):
-        ri = r[k]
-        ro = r[k + 1]
-        o, o1 = off[k], off[k + 1]
-        base = xoff[k]
-        for f in range(nf):
-            if kind[k] == 1:
-                for i in range(ri):
-                    Fout[f, o1 + i] = Fout[f, o + i]
-            elif k == last and end_force:
-                for i in range(ro):
-                    Fout[f, o1 + i] = end[f, i]
-            else:
-                for i in range(ro):
-                    row = base + i * (ri + 1)
-                    s = -Xbuf[f, row + ri] if track else 0.0j
-                    for q in range(ri):
-                        s += Xbuf[f, row + q] * Fout[f, o + q]
-                    Fout[f, o1 + i] = s
-    # -- velocities -----------------------------------------------------------------------
-    on = off[n]
-    if not end_force:
-        for f in range(nf):
-            for i in range(re_):
-                Vout[f, on + i] = end[f, i]
-    else:
-        Y = mats[idx[last]]
-        ri = r[last]
-        ol = off[last]
-        for f in range(nf):
-            for i in range(re_):
-                s = 0.0j
-                for j in range(ri):
-                    s += Y[f, ri + i, j] * Fout[f, ol + j]
-                for j in range(re_):
-                    s -= Y[f, ri + i, ri + j] * end[f, j]
-                Vout[f, on + i] = s
-    for k in range(n - 1, -1, -1):
-        Y = mats[idx[k]]
-        ri = r[k]
-        ro = r[k + 1]
-        o, o1 = off[k], off[k + 1]
-        if kind[k] == 1:
-            for f in range(nf):
-                for i in range(ri):
-                    s = Vout[f, o1 + i]
-                    for j in range(ri):
-                        s += Y[f, i, j] * Fout[f, o + j]
-                    Vout[f, o + i] = s
-            continue
-        check = robust and k > 0 and ri > 0 and kind[k - 1] == 0
-        P = mats[idx[k - 1]] if k > 0 else Y
-        rp = r[k - 1] if k > 0 else 0
-        op = off[k - 1] if k > 0 else 0
-        for f in range(nf):
-            n1 = 0.0
-            n2 = 0.0
-            nv = 0.0
-            for i in range(ri):
-                a = 0.0j
-                for j in range(ri):
-                    a += Y[f, i, j] * Fout[f, o + j]
-                b = 0.0j
-                for j in range(ro):
-                    b += Y[f, i, ri + j] * Fout[f, o1 + j]
-                Vout[f, o + i] = a - b
-                n1 += _abs2(a)
-                n2 += _abs2(b)
-                nv += _abs2(a - b)
-            if not check:
-                continue
-            ratio = (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv) if nv > 0 else (
-                np.inf if n1 + n2 > 0 else np.nan)
-            if not ratio > cancel:
-                continue
-            # the other side: V_k = m21' F_(k-1) - m22' F_k of S_(k-1)
-            n1 = 0.0
-            n2 = 0.0
-            nv = 0.0
-            for i in range(ri):
-                a = 0.0j
-                for j in range(rp):
-                    a += P[f, rp + i, j] * Fout[f, op + j]
-                b = 0.0j
-                for j in range(ri):
-                    b += P[f, rp + i, rp + j] * Fout[f, o + j]
-                t1[i] = a
-                t2[i] = b
-                n1 += _abs2(a)
-                n2 += _abs2(b)
-                nv += _abs2(a - b)
-            other = (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv) if nv > 0 else (
-                np.inf if n1 + n2 > 0 else np.nan)
-            if other < ratio:
-                for i in range(ri):
-                    Vout[f, o + i] = t1[i] - t2[i]
-
-
-#: Use the lane-blocked kernel :func:`_emm_lanes` (True, measured 5-15 % faster) or
-#: :func:`_emm_kernel` (False: the simpler reference, substructure outer, frequency inner).
-LANES_ON = [True]
+#: Frequencies per block of :func:`_emm_lanes`.  Measured at r = 6 (n = 100, nf = 1000):
+#: 8 lanes 1.07 us per step and frequency, 16 lanes 0.88-0.95, 32 lanes 0.88-0.95 with
+#: twice the scratch; 16 keeps a block's working set (A, B, gathered rows) within L1/L2.
+LANES = 16
 
 
 def bytes_per_freq(sizes) -> float:
-    """Kernel storage per frequency: the outputs, plus (one frequency at a time kernel)
-    ``[G_k | h_k]`` and the state; the lane kernel's scratch is per block of lanes."""
-    out = 32.0 * sum(sizes)
-    if LANES_ON[0]:
-        return out
-    step = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
-    rmax = max(sizes)
-    return out + 16.0 * (step + rmax * (rmax + 1))
+    """Kernel storage per frequency: the outputs (the scratch is per block of lanes)."""
+    return 32.0 * sum(sizes)
 
 
 def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel):
@@ -398,9 +161,8 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
     rc = np.ones(nf)
     err = np.full(1, -1, np.int64)
     track = bool(np.any(end != 0))
-    kernel = _emm_lanes if LANES_ON[0] else _emm_kernel
-    kernel(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
-                track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
+    _emm_lanes(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+               track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
     if err[0] >= 0:
         k = int(err[0])
         if k == n:
@@ -416,68 +178,173 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
     return F, V, {"rcond": rc if rcond else None}
 
 
-#: Frequencies per lane block of :func:`_emm_lanes` (AVX-512 holds 8 doubles).
-LANES = 8
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _gather_rows(Y, fw, rows, Yr, Yi):
+    """Rows ``:rows`` of ``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost: one
+    strided read and two contiguous stores per element, measured 4x faster at 32 lanes
+    than reading each frequency's rows contiguously and storing with a stride)."""
+    d = Y.shape[1]
+    for i in range(rows):
+        for j in range(d):
+            for w in range(LANES):
+                z = Y[fw[w], i, j]
+                Yr[i, j, w] = z.real
+                Yi[i, j, w] = z.imag
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
+    """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
+    by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
+    ``Xr, Xi[base + i * st + c]``.  ``plo, phi`` get the smallest and largest
+    ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots (0: solved).
+    ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
+    W = LANES
+    best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
+    zero = 0
+    for w in range(W):
+        plo[w] = np.inf
+        phi[w] = 0.0
+    for j in range(m):
+        for w in range(W):
+            piv[w] = j
+            best[w] = Ar[j, j, w] * Ar[j, j, w] + Ai[j, j, w] * Ai[j, j, w]
+        for i in range(j + 1, m):
+            for w in range(W):
+                a = Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
+                if a > best[w]:
+                    best[w] = a
+                    piv[w] = i
+        for w in range(W):
+            zero += best[w] == 0.0
+            plo[w] = min(plo[w], best[w])
+            phi[w] = max(phi[w], best[w])
+        for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
+            need = 0
+            for w in range(W):
+                need += piv[w] == i
+            if need == 0:
+                continue
+            for c in range(j, m):
+                for w in range(W):
+                    s = piv[w] == i
+                    a, b = Ar[j, c, w], Ar[i, c, w]
+                    Ar[j, c, w] = b if s else a
+                    Ar[i, c, w] = a if s else b
+                    a, b = Ai[j, c, w], Ai[i, c, w]
+                    Ai[j, c, w] = b if s else a
+                    Ai[i, c, w] = a if s else b
+            for c in range(nc):
+                for w in range(W):
+                    s = piv[w] == i
+                    a, b = Br[j, c, w], Br[i, c, w]
+                    Br[j, c, w] = b if s else a
+                    Br[i, c, w] = a if s else b
+                    a, b = Bi[j, c, w], Bi[i, c, w]
+                    Bi[j, c, w] = b if s else a
+                    Bi[i, c, w] = a if s else b
+        for w in range(W):
+            d = 1.0 / best[w]
+            ivr[w] = Ar[j, j, w] * d
+            ivi[w] = -Ai[j, j, w] * d
+        for i in range(j + 1, m):
+            for w in range(W):
+                sr[w] = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
+                si[w] = Ar[i, j, w] * ivi[w] + Ai[i, j, w] * ivr[w]
+            for c in range(j + 1, m):
+                for w in range(W):
+                    Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
+                    Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
+            for c in range(nc):
+                for w in range(W):
+                    Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
+                    Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
+    if zero:
+        return zero
+    for i in range(m - 1, -1, -1):  # back substitution
+        for w in range(W):
+            d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
+            ivr[w] = Ar[i, i, w] * d
+            ivi[w] = -Ai[i, i, w] * d
+        for c in range(nc):
+            for w in range(W):
+                sr[w] = Br[i, c, w]
+                si[w] = Bi[i, c, w]
+            for q in range(i + 1, m):
+                row = base + q * st + c
+                for w in range(W):
+                    sr[w] -= Ar[i, q, w] * Xr[row, w] - Ai[i, q, w] * Xi[row, w]
+                    si[w] -= Ar[i, q, w] * Xi[row, w] + Ai[i, q, w] * Xr[row, w]
+            row = base + i * st + c
+            for w in range(W):
+                Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
+                Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
+    return 0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _guard_ratio(n1, n2, nv):
+    """``(|a| + |b|) / |a - b|`` from the squared norms: how much ``a - b`` cancels."""
+    if nv > 0:
+        return (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv)
+    return np.inf if n1 + n2 > 0 else np.nan
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err):
-    """As :func:`_emm_kernel`, on blocks of ``LANES`` frequencies held as the last
-    (contiguous) axis of real and imaginary scratch arrays, so that every complex
-    operation is a short loop over frequencies that the compiler vectorises; pivoting is
-    per frequency (lane)."""
+    """The recursion on blocks of ``LANES`` frequencies (see the module docstring)."""
     W = LANES
     nf = end.shape[0]
     n = kind.shape[0]
     rmax = 1
     for k in range(n + 1):
         rmax = max(rmax, r[k])
+    dmax = 1
+    for Y in mats:
+        dmax = max(dmax, Y.shape[2])
     off = np.zeros(n + 2, np.int64)
     for k in range(n + 1):
         off[k + 1] = off[k] + r[k]
-    xoff = np.zeros(n + 1, np.int64)
+    xoff = np.zeros(n + 1, np.int64)  # [G_k | h_k] of step k: rows of r[k] + 1
     for k in range(n):
         xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
+    total = off[n + 1]
+    Yr = np.empty((rmax, dmax, W))  # the gathered input rows [m11 m12] of a step
+    Yi = np.empty((rmax, dmax, W))
     Xr = np.empty((max(xoff[n], 1), W))
     Xi = np.empty((max(xoff[n], 1), W))
     Ar = np.empty((rmax, rmax, W))
     Ai = np.empty((rmax, rmax, W))
     Br = np.empty((rmax, rmax + 1, W))
     Bi = np.empty((rmax, rmax + 1, W))
-    Sr = np.empty((rmax, rmax + 1, W))  # A^-1 B of the step
-    Si = np.empty((rmax, rmax + 1, W))
-    Cr = np.empty((rmax, rmax, W))  # m12 of the step
-    Ci = np.empty((rmax, rmax, W))
     Mr = np.zeros((rmax, rmax, W))  # M_e
     Mi = np.zeros((rmax, rmax, W))
-    ur = np.zeros((rmax, W))
+    ur = np.zeros((rmax, W))  # u = N w
     ui = np.zeros((rmax, W))
-    total = off[n + 1]
     Fr = np.empty((max(total, 1), W))
     Fi = np.empty((max(total, 1), W))
     Vr = np.empty((max(total, 1), W))
     Vi = np.empty((max(total, 1), W))
-    t1r = np.empty((rmax, W))
-    t1i = np.empty((rmax, W))
-    fw = np.empty(W, np.int64)
+    A1 = np.empty((rmax, rmax), np.complex128)  # the start solve, one lane at a time
+    B1 = np.empty((rmax, 1), np.complex128)
+    X1 = np.empty((rmax, 1), np.complex128)
+    t1 = np.empty(rmax, np.complex128)
+    T = np.empty((5, W))
+    piv = np.empty(W, np.int64)
+    plo = np.empty(W)
+    phi = np.empty(W)
     nA = np.empty(W)
     nM = np.empty(W)
     nB = np.empty(W)
     nX = np.empty(W)
-    n1 = np.empty(W)
-    n2 = np.empty(W)
-    nv = np.empty(W)
     ratio = np.empty(W)
-    best = np.empty(W)
-    piv = np.empty(W, np.int64)
-    plo = np.empty(W, np.float64)  # smallest and largest |pivot|^2 per lane
-    phi = np.empty(W, np.float64)
-    ivr = np.empty(W)
-    ivi = np.empty(W)
     sr = np.empty(W)
     si = np.empty(W)
+    tr = np.empty(W)
+    ti = np.empty(W)
     rcw = np.empty(W)
+    fw = np.empty(W, np.int64)
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
@@ -497,20 +364,19 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     z = end[fw[w], i] if track else 0.0j
                     ur[i, w] = z.real
                     ui[i, w] = z.imag
-        else:
+        else:  # M_ne = m11, u_n = -m12 w
             Y = mats[idx[last]]
             ri = r[last]
-            for i in range(ri):
-                for j in range(ri):
-                    for w in range(W):
-                        z = Y[fw[w], i, j]
-                        Mr[i, j, w] = z.real
-                        Mi[i, j, w] = z.imag
-                for w in range(W):
+            for w in range(W):
+                f = fw[w]
+                for i in range(ri):
+                    for j in range(ri):
+                        Mr[i, j, w] = Y[f, i, j].real
+                        Mi[i, j, w] = Y[f, i, j].imag
                     s = 0.0j
                     if track:
                         for j in range(re_):
-                            s += Y[fw[w], i, ri + j] * end[fw[w], j]
+                            s += Y[f, i, ri + j] * end[f, j]
                     ur[i, w] = -s.real
                     ui[i, w] = -s.imag
             first = last - 1
@@ -527,136 +393,62 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                             Mi[i, j, w] += z.imag
                 continue
             nc = ri + ext
+            # A = m22 + M_e and B = [m21 | u], gathered straight from Y, with their norms
             for w in range(W):
                 nA[w] = 0.0
                 nM[w] = 0.0
                 nB[w] = 0.0
             for i in range(ro):
-                for j in range(ro):
-                    for w in range(W):
-                        z = Y[fw[w], ri + i, ri + j]
-                        ar = z.real + Mr[i, j, w]
-                        ai = z.imag + Mi[i, j, w]
-                        Ar[i, j, w] = ar
-                        Ai[i, j, w] = ai
-                        nA[w] += ar * ar + ai * ai
-                        nM[w] += Mr[i, j, w] * Mr[i, j, w] + Mi[i, j, w] * Mi[i, j, w]
                 for j in range(ri):
                     for w in range(W):
                         z = Y[fw[w], ri + i, j]
                         Br[i, j, w] = z.real
                         Bi[i, j, w] = z.imag
                         nB[w] += z.real * z.real + z.imag * z.imag
+                for j in range(ro):
+                    for w in range(W):
+                        z = Y[fw[w], ri + i, ri + j]
+                        mr, mi = Mr[i, j, w], Mi[i, j, w]
+                        ar = z.real + mr
+                        ai = z.imag + mi
+                        Ar[i, j, w] = ar
+                        Ai[i, j, w] = ai
+                        nA[w] += ar * ar + ai * ai
+                        nM[w] += mr * mr + mi * mi
                 if track:
                     for w in range(W):
                         Br[i, ri, w] = ur[i, w]
                         Bi[i, ri, w] = ui[i, w]
                         nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
-            # LU with partial pivoting per lane, applied to B as it goes
-            for w in range(W):
-                plo[w] = np.inf
-                phi[w] = 0.0
-            for j in range(ro):
-                for w in range(W):
-                    piv[w] = j
-                    best[w] = Ar[j, j, w] * Ar[j, j, w] + Ai[j, j, w] * Ai[j, j, w]
-                for i in range(j + 1, ro):
-                    for w in range(W):
-                        a = Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
-                        if a > best[w]:
-                            best[w] = a
-                            piv[w] = i
-                for w in range(W):
-                    if best[w] == 0.0:
-                        err[0] = k
-                        return
-                    plo[w] = min(plo[w], best[w])
-                    phi[w] = max(phi[w], best[w])
-                    p = piv[w]
-                    if p != j:
-                        for c in range(j, ro):
-                            t = Ar[j, c, w]
-                            Ar[j, c, w] = Ar[p, c, w]
-                            Ar[p, c, w] = t
-                            t = Ai[j, c, w]
-                            Ai[j, c, w] = Ai[p, c, w]
-                            Ai[p, c, w] = t
-                        for c in range(nc):
-                            t = Br[j, c, w]
-                            Br[j, c, w] = Br[p, c, w]
-                            Br[p, c, w] = t
-                            t = Bi[j, c, w]
-                            Bi[j, c, w] = Bi[p, c, w]
-                            Bi[p, c, w] = t
-                    d = 1.0 / best[w]
-                    ivr[w] = Ar[j, j, w] * d
-                    ivi[w] = -Ai[j, j, w] * d
-                for i in range(j + 1, ro):
-                    for w in range(W):
-                        lr = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
-                        li = Ar[i, j, w] * ivi[w] + Ai[i, j, w] * ivr[w]
-                        sr[w] = lr
-                        si[w] = li
-                    for c in range(j + 1, ro):
-                        for w in range(W):
-                            Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
-                            Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
-                    for c in range(nc):
-                        for w in range(W):
-                            Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
-                            Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
-            for i in range(ro - 1, -1, -1):
-                for w in range(W):
-                    d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
-                    ivr[w] = Ar[i, i, w] * d
-                    ivi[w] = -Ai[i, i, w] * d
-                for c in range(nc):
-                    for w in range(W):
-                        sr[w] = Br[i, c, w]
-                        si[w] = Bi[i, c, w]
-                    for q in range(i + 1, ro):
-                        for w in range(W):
-                            sr[w] -= Ar[i, q, w] * Sr[q, c, w] - Ai[i, q, w] * Si[q, c, w]
-                            si[w] -= Ar[i, q, w] * Si[q, c, w] + Ai[i, q, w] * Sr[q, c, w]
-                    for w in range(W):
-                        Sr[i, c, w] = sr[w] * ivr[w] - si[w] * ivi[w]
-                        Si[i, c, w] = sr[w] * ivi[w] + si[w] * ivr[w]
-            if ro:
-                base = xoff[k]
+            base = xoff[k]
+            st = ri + 1
+            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
+                err[0] = k
+                return
+            if want_rc and ro:
                 for w in range(W):
                     nX[w] = 0.0
                 for i in range(ro):
                     for c in range(nc):
-                        row = base + i * (ri + 1) + c
+                        row = base + i * st + c
                         for w in range(W):
-                            Xr[row, w] = Sr[i, c, w]
-                            Xi[row, w] = Si[i, c, w]
-                            nX[w] += Sr[i, c, w] * Sr[i, c, w] + Si[i, c, w] * Si[i, c, w]
-                if want_rc:
-                    for w in range(W):
-                        val = np.sqrt(nB[w]) / (
-                            (np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
-                        if ro:
-                            val = min(val, np.sqrt(plo[w] / phi[w]))
-                        if val < rcw[w]:
-                            rcw[w] = val
+                            nX[w] += Xr[row, w] * Xr[row, w] + Xi[row, w] * Xi[row, w]
+                for w in range(W):
+                    val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
+                    rcw[w] = min(rcw[w], val, np.sqrt(plo[w] / phi[w]))
             # M_e <- m11 - m12 G ; u <- m12 h
-            for i in range(ri):
-                for q in range(ro):
-                    for w in range(W):
-                        z = Y[fw[w], i, ri + q]
-                        Cr[i, q, w] = z.real
-                        Ci[i, q, w] = z.imag
+            _gather_rows(Y, fw, ri, Yr, Yi)
             for i in range(ri):
                 for j in range(ri):
                     for w in range(W):
-                        z = Y[fw[w], i, j]
-                        sr[w] = z.real
-                        si[w] = z.imag
+                        sr[w] = Yr[i, j, w]
+                        si[w] = Yi[i, j, w]
                     for q in range(ro):
+                        row = base + q * st + j
                         for w in range(W):
-                            sr[w] -= Cr[i, q, w] * Sr[q, j, w] - Ci[i, q, w] * Si[q, j, w]
-                            si[w] -= Cr[i, q, w] * Si[q, j, w] + Ci[i, q, w] * Sr[q, j, w]
+                            cr, ci = Yr[i, ri + q, w], Yi[i, ri + q, w]
+                            sr[w] -= cr * Xr[row, w] - ci * Xi[row, w]
+                            si[w] -= cr * Xi[row, w] + ci * Xr[row, w]
                     for w in range(W):
                         Mr[i, j, w] = sr[w]
                         Mi[i, j, w] = si[w]
@@ -665,13 +457,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     si[w] = 0.0
                 if track:
                     for q in range(ro):
+                        row = base + q * st + ri
                         for w in range(W):
-                            sr[w] += Cr[i, q, w] * Sr[q, ri, w] - Ci[i, q, w] * Si[q, ri, w]
-                            si[w] += Cr[i, q, w] * Si[q, ri, w] + Ci[i, q, w] * Sr[q, ri, w]
+                            cr, ci = Yr[i, ri + q, w], Yi[i, ri + q, w]
+                            sr[w] += cr * Xr[row, w] - ci * Xi[row, w]
+                            si[w] += cr * Xi[row, w] + ci * Xr[row, w]
                 for w in range(W):
                     ur[i, w] = sr[w]
                     ui[i, w] = si[w]
-        # -- F_1 (per lane, scalar: once per block) ---------------------------------------
+        # -- F_1 (per lane, scalar: once per block) -------------------------------------
         r0 = r[0]
         for w in range(W):
             f = fw[w]
@@ -682,32 +476,27 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 continue
             if not r0:
                 continue
-            A = np.empty((r0, r0), np.complex128)
-            B = np.empty((r0, 1), np.complex128)
-            X = np.empty((r0, 1), np.complex128)
             a2 = 0.0
             b2 = 0.0
             for i in range(r0):
                 for j in range(r0):
                     z = complex(Mr[i, j, w], Mi[i, j, w])
-                    A[i, j] = z
+                    A1[i, j] = z
                     a2 += _abs2(z)
                 b = start[f, i] - complex(ur[i, w], ui[i, w])
-                B[i, 0] = b
+                B1[i, 0] = b
                 b2 += _abs2(b)
-            if not _lu_solve(A, B, r0, 1, X):
+            if not _lu_solve(A1, B1, r0, 1, X1):
                 err[0] = n
                 return
             x2 = 0.0
             for i in range(r0):
-                Fr[i, w] = X[i, 0].real
-                Fi[i, w] = X[i, 0].imag
-                x2 += _abs2(X[i, 0])
+                Fr[i, w] = X1[i, 0].real
+                Fi[i, w] = X1[i, 0].imag
+                x2 += _abs2(X1[i, 0])
             if want_rc:
                 val = np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2))
-                val = min(val, _pivot_ratio(A, r0))
-                if val < rcw[w]:
-                    rcw[w] = val
+                rcw[w] = min(rcw[w], val, _pivot_ratio(A1, r0))
         # -- forward sweep --------------------------------------------------------------
         for k in range(n):
             ri = r[k]
@@ -733,8 +522,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         si[w] = -Xi[row + ri, w] if track else 0.0
                     for q in range(ri):
                         for w in range(W):
-                            sr[w] += Xr[row + q, w] * Fr[o + q, w] - Xi[row + q, w] * Fi[o + q, w]
-                            si[w] += Xr[row + q, w] * Fi[o + q, w] + Xi[row + q, w] * Fr[o + q, w]
+                            gr, gi = Xr[row + q, w], Xi[row + q, w]
+                            sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
+                            si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
                     for w in range(W):
                         Fr[o1 + i, w] = sr[w]
                         Fi[o1 + i, w] = si[w]
@@ -746,13 +536,13 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     z = end[fw[w], i]
                     Vr[on + i, w] = z.real
                     Vi[on + i, w] = z.imag
-        else:
+        else:  # V_(n+1) = m21 F_n - m22 w of the last substructure
             Y = mats[idx[last]]
             ri = r[last]
             ol = off[last]
-            for i in range(re_):
-                for w in range(W):
-                    f = fw[w]
+            for w in range(W):
+                f = fw[w]
+                for i in range(re_):
                     s = 0.0j
                     for j in range(ri):
                         s += Y[f, ri + i, j] * complex(Fr[ol + j, w], Fi[ol + j, w])
@@ -765,7 +555,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             ri = r[k]
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
-            if kind[k] == 1:
+            if kind[k] == 1:  # V_k = V_(k+1) + C F_k
                 for i in range(ri):
                     for w in range(W):
                         sr[w] = Vr[o1 + i, w]
@@ -779,43 +569,45 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         Vr[o + i, w] = sr[w]
                         Vi[o + i, w] = si[w]
                 continue
+            # V_k = a - b with a = m11 F_k, b = m12 F_(k+1)
+            _gather_rows(Y, fw, ri, Yr, Yi)
             for w in range(W):
-                n1[w] = 0.0
-                n2[w] = 0.0
-                nv[w] = 0.0
+                nA[w] = 0.0  # |a|^2, |b|^2, |a - b|^2
+                nB[w] = 0.0
+                nX[w] = 0.0
             for i in range(ri):
                 for w in range(W):
-                    ar = 0.0
-                    ai = 0.0
-                    f = fw[w]
-                    for j in range(ri):
-                        z = Y[f, i, j]
-                        ar += z.real * Fr[o + j, w] - z.imag * Fi[o + j, w]
-                        ai += z.real * Fi[o + j, w] + z.imag * Fr[o + j, w]
-                    br = 0.0
-                    bi = 0.0
-                    for j in range(ro):
-                        z = Y[f, i, ri + j]
-                        br += z.real * Fr[o1 + j, w] - z.imag * Fi[o1 + j, w]
-                        bi += z.real * Fi[o1 + j, w] + z.imag * Fr[o1 + j, w]
-                    Vr[o + i, w] = ar - br
-                    Vi[o + i, w] = ai - bi
-                    n1[w] += ar * ar + ai * ai
-                    n2[w] += br * br + bi * bi
-                    nv[w] += (ar - br) * (ar - br) + (ai - bi) * (ai - bi)
+                    sr[w] = 0.0
+                    si[w] = 0.0
+                    tr[w] = 0.0
+                    ti[w] = 0.0
+                for j in range(ri):
+                    for w in range(W):
+                        yr, yi = Yr[i, j, w], Yi[i, j, w]
+                        sr[w] += yr * Fr[o + j, w] - yi * Fi[o + j, w]
+                        si[w] += yr * Fi[o + j, w] + yi * Fr[o + j, w]
+                for j in range(ro):
+                    for w in range(W):
+                        yr, yi = Yr[i, ri + j, w], Yi[i, ri + j, w]
+                        tr[w] += yr * Fr[o1 + j, w] - yi * Fi[o1 + j, w]
+                        ti[w] += yr * Fi[o1 + j, w] + yi * Fr[o1 + j, w]
+                for w in range(W):
+                    vr = sr[w] - tr[w]
+                    vi = si[w] - ti[w]
+                    Vr[o + i, w] = vr
+                    Vi[o + i, w] = vi
+                    nA[w] += sr[w] * sr[w] + si[w] * si[w]
+                    nB[w] += tr[w] * tr[w] + ti[w] * ti[w]
+                    nX[w] += vr * vr + vi * vi
             if not robust or k == 0 or ri == 0 or kind[k - 1] == 1:
                 continue
-            anyc = False
+            anyc = 0
             for w in range(W):
-                if nv[w] > 0:
-                    ratio[w] = (np.sqrt(n1[w]) + np.sqrt(n2[w])) / np.sqrt(nv[w])
-                else:
-                    ratio[w] = np.inf if n1[w] + n2[w] > 0 else np.nan
-                if ratio[w] > cancel:
-                    anyc = True
+                ratio[w] = _guard_ratio(nA[w], nB[w], nX[w])
+                anyc += ratio[w] > cancel
             if not anyc:
                 continue
-            # the other side: V_k = m21' F_(k-1) - m22' F_k of S_(k-1), where it cancels
+            # the other side, V_k = m21' F_(k-1) - m22' F_k of S_(k-1), where it cancels
             P = mats[idx[k - 1]]
             rp = r[k - 1]
             op = off[k - 1]
@@ -833,17 +625,14 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     b = 0.0j
                     for j in range(ri):
                         b += P[f, rp + i, rp + j] * complex(Fr[o + j, w], Fi[o + j, w])
-                    t1r[i, w] = (a - b).real
-                    t1i[i, w] = (a - b).imag
+                    t1[i] = a - b
                     a2 += _abs2(a)
                     b2 += _abs2(b)
                     v2 += _abs2(a - b)
-                other = (np.sqrt(a2) + np.sqrt(b2)) / np.sqrt(v2) if v2 > 0 else (
-                    np.inf if a2 + b2 > 0 else np.nan)
-                if other < ratio[w]:
+                if _guard_ratio(a2, b2, v2) < ratio[w]:
                     for i in range(ri):
-                        Vr[o + i, w] = t1r[i, w]
-                        Vi[o + i, w] = t1i[i, w]
+                        Vr[o + i, w] = t1[i].real
+                        Vi[o + i, w] = t1[i].imag
         # -- out ------------------------------------------------------------------------
         for w in range(min(W, nf - f0)):
             f = f0 + w
