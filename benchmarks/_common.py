@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import vibropower as vp  # noqa: E402
+from vibropower.conventions import power  # noqa: E402
 from vibropower.solvers import solve_emm  # noqa: E402
 
 
@@ -145,7 +146,7 @@ def progressive(chain, bc, numba: bool | None = None) -> Callable:
             F, V, _ = solve_emm(subs, kind, start, kind_end, end)
         finally:
             OPTIONS["numba"] = old
-        return [0.5 * np.real(np.sum(np.conj(f) * v, axis=1)) for f, v in zip(F, V, strict=True)]
+        return [power(f, v) for f, v in zip(F, V, strict=True)]
 
     return run
 

@@ -83,3 +83,18 @@ def test_seed_printed_sign_would_fail_the_two_stage_chain():
     # with one stage only (downstream EMM zero) the two forms agree, as the issue says
     one = y(m1) - y(m1) ** 2 / (y(m1) + 0)
     np.testing.assert_allclose(one, y(m1) - y(m1) ** 2 / (y(m1) - 0))
+
+
+def test_power_is_half_real_part_of_force_hermitian_velocity():
+    """P = 1/2 Re(F^H V), on strided views too: a force in quadrature with the velocity
+    carries none, a mass driven at w absorbs none, a damper c absorbs c |V|^2 / 2."""
+    from vibropower.conventions import power
+
+    F = np.array([[1.0, 1j], [2.0, 0.0]])
+    V = np.array([[2.0, 3j], [5j, 0.0]])
+    np.testing.assert_allclose(power(F, V), [0.5 * (2 + 3), 0.0])
+    whole = np.arange(12.0).reshape(3, 4) * (1 + 2j)
+    f, v = whole[:, 1:3], whole[:, ::2]
+    np.testing.assert_allclose(power(f, v), 0.5 * np.real(np.sum(np.conj(f) * v, axis=1)))
+    c, vel = 3.0, np.array([[0.5 + 0.5j]])
+    assert power(c * vel, vel)[0] == pytest.approx(0.5 * c * abs(vel[0, 0]) ** 2)

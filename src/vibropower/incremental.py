@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chain import Chain
+from .conventions import power
 from .errors import InputError, InterfaceError, NotApplicableError
 from .results import Result
 from .solvers._linalg import fro, matvec, schur_step, solve
@@ -95,7 +96,7 @@ class ChainState:
     def input_power(self, force_in=None, velocity_in=None) -> np.ndarray:
         """``P_1 = 1/2 Re(F_1^H V_1)``, W, ``(nf,)``."""
         F, V = self.input(force_in, velocity_in)
-        return 0.5 * np.real(np.sum(np.conj(F) * V, axis=1))
+        return power(F, V)
 
     # -- everything -------------------------------------------------------------------
     def substructures(self) -> list[Substructure]:

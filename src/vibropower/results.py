@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .conventions import power
 from .errors import InputError
 
 __all__ = ["Result"]
@@ -73,7 +74,7 @@ class Result:
     def power(self, k: int) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``."""
         i = self._interface(k)
-        return 0.5 * np.real(np.sum(np.conj(self.forces[i]) * self.velocities[i], axis=1))
+        return power(self.forces[i], self.velocities[i])
 
     def powers(self) -> np.ndarray:
         """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``."""

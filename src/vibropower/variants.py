@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .chain import Chain
+from .conventions import power
 from .errors import InputError
 from .substructure import Model, Substructure
 
@@ -280,5 +281,5 @@ def chain_powers(
         for sl, F, V, _ in run(chain.substructures, kind, start, kind_end, end,
                                chunk_size=chunk_size, rcond=False):
             for k, (f, v) in enumerate(zip(F, V, strict=True)):
-                out[sl, k] = 0.5 * np.real(np.sum(np.conj(f) * v, axis=1))
+                out[sl, k] = power(f, v)
     return out

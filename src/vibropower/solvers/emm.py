@@ -148,7 +148,9 @@ def emm_chunks(
     # Small interfaces: the frequency-last recursion (its step arrays are ~3x larger).
     fl = not keep and max(sizes) <= OPTIONS["fl_r"]
     if not keep and max(sizes) <= OPTIONS["numba_r"] and (jit := _numba()) is not None:
-        for sl in chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size):
+        # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
+        # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
+        for sl in chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False):
             out = jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
                                 rcond, OPTIONS["robust_velocity"], CANCELLATION)
             yield (sl, *out)
