@@ -49,6 +49,8 @@ __all__ = [
     "solve_rcond",
     "chunk_slices",
     "fro",
+    "CANCELLATION",
+    "least_cancelling",
 ]
 
 #: Tuning knobs of the progressive solvers; see the module docstring.
@@ -213,3 +215,45 @@ def chunk_slices(
             size = min(size, int(OPTIONS["max_chunk"]))
     size = max(1, min(int(size), nf))
     return [slice(i, min(nf, i + size)) for i in range(0, nf, size)]
+
+
+#: Cancellation ratio (sum of term norms over result norm) above which an interface value
+#: recovered from one substructure is also recovered from the other and the better kept.
+CANCELLATION = 1e3
+
+
+def least_cancelling(first: tuple, other, norm, column=lambda m: m[:, None]) -> np.ndarray:
+    """A two-term interface value, or per frequency the other side's where that cancels less.
+
+    An interface velocity (EMM) or force (EIM) follows from either substructure next to
+    the interface; the two are equal in exact arithmetic, but the one whose two terms
+    nearly cancel amplifies their round-off (next to an isolator with a small mid mass,
+    or an impedance from inverting a mass-dominated mobility).
+
+    Parameters
+    ----------
+    first : tuple
+        ``(t1, t2, value)``: the value from the first side and its two terms.
+    other : callable
+        Returns the same triple from the other side; called only if some frequency has
+        a cancellation ratio ``(|t1| + |t2|) / |value|`` above :data:`CANCELLATION`.
+    norm : callable
+        Norm per frequency of one vector array (layout of the caller).
+    column : callable
+        Shapes the per-frequency choice ``(nf,)`` to broadcast against ``value``
+        (default: frequency-first ``(nf, r)`` values; identity for frequency-last).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``value``, with the other side's value where its ratio is the smaller.
+    """
+    t1, t2, v = first
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (norm(t1) + norm(t2)) / norm(v)
+    if not np.any(ratio > CANCELLATION):
+        return v
+    s1, s2, o = other()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_other = (norm(s1) + norm(s2)) / norm(o)
+    return np.where(column(ratio_other < ratio), o, v)

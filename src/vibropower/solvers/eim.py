@@ -31,7 +31,16 @@ import numpy as np
 
 from ..substructure import Substructure
 from ._gather import gather
-from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
+from ._linalg import (
+    OPTIONS,
+    chunk_slices,
+    eye,
+    fro,
+    least_cancelling,
+    matvec,
+    schur_step,
+    solve_rcond,
+)
 
 __all__ = ["solve_eim", "eim_chunks"]
 
@@ -114,10 +123,6 @@ def eim_chunks(
         yield (sl, *out)
 
 
-#: As :data:`vibropower.solvers.emm.CANCELLATION`.
-CANCELLATION = 1e3
-
-
 def _force(b, prev, velocities, k):
     """``F_k`` from whichever substructure side cancels less.
 
@@ -130,18 +135,14 @@ def _force(b, prev, velocities, k):
     if not OPTIONS["robust_velocity"]:
         return matvec(b[5], np.concatenate([velocities[k], velocities[k + 1]], axis=1))
     t1, t2 = matvec(b[1], velocities[k]), matvec(b[2], velocities[k + 1])
-    f = t1 + t2
-    if prev is None or prev[0] == "series" or f.shape[1] == 0:
-        return f
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = (fro(t1) + fro(t2)) / fro(f)
-    if not np.any(ratio > CANCELLATION):
-        return f
-    s1, s2 = matvec(prev[3], velocities[k - 1]), matvec(prev[4], velocities[k])
-    other = -(s1 + s2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_other = (fro(s1) + fro(s2)) / fro(other)
-    return np.where((ratio_other < ratio)[:, None], other, f)
+    if prev is None or prev[0] == "series" or t1.shape[1] == 0:
+        return t1 + t2
+
+    def other():
+        s1, s2 = matvec(prev[3], velocities[k - 1]), matvec(prev[4], velocities[k])
+        return s1, s2, -(s1 + s2)
+
+    return least_cancelling((t1, t2, t1 + t2), other, fro)
 
 
 def _chunk(blocks, start_kind, start, end_kind, end, keep, rcond):

@@ -43,7 +43,17 @@ import numpy as np
 from ..errors import NotApplicableError
 from ..substructure import Substructure
 from ._gather import gather
-from ._linalg import OPTIONS, chunk_slices, eye, fro, matvec, schur_step, solve_rcond
+from ._linalg import (
+    CANCELLATION,
+    OPTIONS,
+    chunk_slices,
+    eye,
+    fro,
+    least_cancelling,
+    matvec,
+    schur_step,
+    solve_rcond,
+)
 from .emm_fl import emm_chunk_fl, fl_blocks
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
@@ -199,11 +209,6 @@ def _numba():
     return _NUMBA[0]
 
 
-#: Cancellation ratio (sum of term norms over result norm) above which the velocity at an
-#: interface is also recovered from the other side and the better of the two kept.
-CANCELLATION = 1e3
-
-
 def _velocity(b, prev, forces, k):
     """``V_k``, recovered from whichever substructure side cancels less.
 
@@ -216,18 +221,14 @@ def _velocity(b, prev, forces, k):
     if not OPTIONS["robust_velocity"]:
         return matvec(b[5], np.concatenate([forces[k], -forces[k + 1]], axis=1))
     t1, t2 = matvec(b[1], forces[k]), matvec(b[2], forces[k + 1])
-    v = t1 - t2
-    if prev is None or prev[0] == "series" or v.shape[1] == 0:
-        return v
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = (fro(t1) + fro(t2)) / fro(v)
-    if not np.any(ratio > CANCELLATION):
-        return v
-    s1, s2 = matvec(prev[3], forces[k - 1]), matvec(prev[4], forces[k])
-    other = s1 - s2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_other = (fro(s1) + fro(s2)) / fro(other)
-    return np.where((ratio_other < ratio)[:, None], other, v)
+    if prev is None or prev[0] == "series" or t1.shape[1] == 0:
+        return t1 - t2
+
+    def other():
+        s1, s2 = matvec(prev[3], forces[k - 1]), matvec(prev[4], forces[k])
+        return s1, s2, s1 - s2
+
+    return least_cancelling((t1, t2, t1 - t2), other, fro)
 
 
 def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True, names=None):

@@ -17,11 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..substructure import Substructure
-from ._linalg import OPTIONS
+from ._linalg import OPTIONS, least_cancelling
 from .kernels import eliminate, from_fl, matvec_fl, to_fl
-
-#: As :data:`vibropower.solvers.emm.CANCELLATION`.
-CANCELLATION = 1e3
 
 __all__ = ["fl_blocks", "emm_chunk_fl"]
 
@@ -51,18 +48,14 @@ def _norm(x: np.ndarray) -> np.ndarray:
 def _velocity(b, prev, forces, k):
     """``V_k`` from whichever side cancels less; see :func:`.emm._velocity`."""
     t1, t2 = matvec_fl(b[1], forces[k]), matvec_fl(b[2], forces[k + 1])
-    v = t1 - t2
-    if not OPTIONS["robust_velocity"] or prev is None or prev[0] == "series" or not v.shape[0]:
-        return v
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = (_norm(t1) + _norm(t2)) / _norm(v)
-    if not np.any(ratio > CANCELLATION):
-        return v
-    s1, s2 = matvec_fl(prev[3], forces[k - 1]), matvec_fl(prev[4], forces[k])
-    other = s1 - s2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_other = (_norm(s1) + _norm(s2)) / _norm(other)
-    return np.where(ratio_other < ratio, other, v)
+    if not OPTIONS["robust_velocity"] or prev is None or prev[0] == "series" or not t1.shape[0]:
+        return t1 - t2
+
+    def other():
+        s1, s2 = matvec_fl(prev[3], forces[k - 1]), matvec_fl(prev[4], forces[k])
+        return s1, s2, s1 - s2
+
+    return least_cancelling((t1, t2, t1 - t2), other, _norm, column=lambda m: m)
 
 
 def emm_chunk_fl(blocks, start_kind, start, end_kind, end, rcond=True):
