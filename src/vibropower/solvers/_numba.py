@@ -41,7 +41,10 @@ would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numba.typed import List
 
 __all__ = ["emm_numba", "bytes_per_freq"]
@@ -176,6 +179,53 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     return F, V, {"rcond": rc if rcond else None}
+
+
+@intrinsic
+def _prefetch(typingctx, arr, i):
+    """Hint the CPU to fetch the cache line of ``arr``'s flat element ``i`` (C order) into
+    L2; never faults.  ``llvm.prefetch.p0`` needs opaque pointers (LLVM >= 20, numba >=
+    0.62, as ``vibropower[fast]`` requires)."""
+    if not isinstance(arr, types.Array):
+        return None
+    sig = types.void(arr, types.intp)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+            "llvm.prefetch.p0")
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+        # read, locality 2 (L2), data cache
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+#: Largest mobility size ``d`` whose next block is prefetched: a block is
+#: ``LANES * d^2 * 16`` bytes, and prefetching more than ~64 kB (r = 12: 147 kB) evicted
+#: the working set and measured slower (0.91 -> 1.0x the floor at r = 12).
+PREFETCH_D = 16
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _prefetch_block(Y, f0, rows):
+    """Prefetch rows ``:rows`` of ``Y[f0:f0 + LANES]``, one hint per 64-byte line.
+
+    Issued for the next step while this one computes: a chain of distinct substructures
+    streams its mobilities from memory, and the hardware prefetcher restarts at every
+    step (measured: n = 100 distinct 0.87 -> 0.79x the floor, n = 1000 1.22 -> 0.97x).
+    """
+    nf, d = Y.shape[0], Y.shape[1]
+    if d > PREFETCH_D:
+        return
+    for f in range(f0, min(f0 + LANES, nf)):
+        a = f * d * d
+        for e in range(a, a + rows * d, 4):
+            _prefetch(Y, e)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
@@ -384,6 +434,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             Y = mats[idx[k]]
             ri = r[k]
             ro = r[k + 1]
+            if k > 0:  # the next step's block, while this one computes
+                Yn = mats[idx[k - 1]]
+                _prefetch_block(Yn, f0, Yn.shape[1])
             if kind[k] == 1:  # series: M_e <- C + M_e
                 for i in range(ri):
                     for j in range(ri):
@@ -555,6 +608,11 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             ri = r[k]
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
+            if k > 0:
+                _prefetch_block(mats[idx[k - 1]], f0, r[k - 1])
+            elif f0 + W < nf and first >= 0:  # the next block's first step
+                Yn = mats[idx[first]]
+                _prefetch_block(Yn, f0 + W, Yn.shape[1])
             if kind[k] == 1:  # V_k = V_(k+1) + C F_k
                 for i in range(ri):
                     for w in range(W):
