@@ -99,7 +99,7 @@ def main(argv=None) -> None:
                 pool = None if n <= 100 else 16
                 chain, bc = random_mobility_chain(n, 6, nf, pool=pool)
                 row, t = run_case(
-                    "random", chain, bc, n, 6, nf, reps=3 if n <= 1000 else 1,
+                    "random", chain, bc, n, 6, nf, reps=5 if n <= 1000 else 1,
                     with_direct=n <= 100, with_lmfbs=n <= 100,
                     lm_freqs=None if n <= 10 else 10, floor_its=1000)
                 rows.append(row)

@@ -2,7 +2,9 @@
 
 ``python benchmarks/profile_solver.py [--module path/to/emm.py]``; ``--module`` profiles
 another implementation of ``solve_emm`` (e.g. an older revision extracted with
-``git show <rev>:src/vibropower/solvers/emm.py``).
+``git show <rev>:src/vibropower/solvers/emm.py``); ``--numpy`` profiles the numpy paths
+when the compiled kernel (``vibropower[fast]``) is installed, whose time is otherwise
+one opaque call.
 """
 
 from __future__ import annotations
@@ -26,7 +28,13 @@ def main(argv=None) -> None:
     ap.add_argument("--r", type=int, default=6)
     ap.add_argument("--nf", type=int, default=1000)
     ap.add_argument("--lines", type=int, default=15)
+    ap.add_argument("--numpy", action="store_true",
+                    help="profile the numpy paths (OPTIONS['numba'] = False)")
     args = ap.parse_args(argv)
+    if args.numpy:
+        from vibropower.solvers import OPTIONS
+
+        OPTIONS["numba"] = False
     fn = solve_emm
     if args.module:
         sys.path.insert(0, str(__import__("pathlib").Path(args.module).parent))
