@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import platform
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -58,7 +57,11 @@ def blas_threads(n: int):
 
 
 def timeit(funcs: dict[str, Callable], repeat: int = 5, min_time: float = 0.0) -> dict:
-    """Median seconds per call of each function, runs interleaved round-robin."""
+    """Fastest seconds per call of each function, runs interleaved round-robin.
+
+    The minimum, not the median: on this shared two-core machine load from other users
+    only ever adds time, and the same call varied by up to 1.5x between rounds.
+    """
     times: dict[str, list] = {k: [] for k in funcs}
     for f in funcs.values():  # warm-up (caches, lazy conversions)
         f()
@@ -67,7 +70,7 @@ def timeit(funcs: dict[str, Callable], repeat: int = 5, min_time: float = 0.0) -
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
+    return {k: min(v) for k, v in times.items()}
 
 
 def table(rows: list[list], header: list[str]) -> str:
