@@ -243,6 +243,21 @@ def _gather_rows(Y, fw, rows, Yr, Yi):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
+def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
+    """Swap rows ``j`` and ``i`` (columns ``c0:c1``) on the lanes ``w`` with ``piv[w] == i``,
+    as selects, so the lane loop stays vectorised."""
+    for c in range(c0, c1):
+        for w in range(LANES):
+            s = piv[w] == i
+            a, b = Xr[j, c, w], Xr[i, c, w]
+            Xr[j, c, w] = b if s else a
+            Xr[i, c, w] = a if s else b
+            a, b = Xi[j, c, w], Xi[i, c, w]
+            Xi[j, c, w] = b if s else a
+            Xi[i, c, w] = a if s else b
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
 def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
     by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
@@ -275,24 +290,8 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 need += piv[w] == i
             if need == 0:
                 continue
-            for c in range(j, m):
-                for w in range(W):
-                    s = piv[w] == i
-                    a, b = Ar[j, c, w], Ar[i, c, w]
-                    Ar[j, c, w] = b if s else a
-                    Ar[i, c, w] = a if s else b
-                    a, b = Ai[j, c, w], Ai[i, c, w]
-                    Ai[j, c, w] = b if s else a
-                    Ai[i, c, w] = a if s else b
-            for c in range(nc):
-                for w in range(W):
-                    s = piv[w] == i
-                    a, b = Br[j, c, w], Br[i, c, w]
-                    Br[j, c, w] = b if s else a
-                    Br[i, c, w] = a if s else b
-                    a, b = Bi[j, c, w], Bi[i, c, w]
-                    Bi[j, c, w] = b if s else a
-                    Bi[i, c, w] = a if s else b
+            _swap_rows(Ar, Ai, j, i, j, m, piv)
+            _swap_rows(Br, Bi, j, i, 0, nc, piv)
         for w in range(W):
             d = 1.0 / best[w]
             ivr[w] = Ar[j, j, w] * d
