@@ -86,3 +86,27 @@ def test_numba_singular_step_names_the_substructure():
     for numba in (True, False):
         with pytest.raises(vp.SingularSystemError, match="'dead'"):
             _solve(chain, {"force_in": np.ones(2), "velocity_out": 0}, numba)
+
+
+def test_a_kernel_that_fails_to_build_falls_back_to_numpy_once(monkeypatch):
+    """A numba/LLVM failure (say an incompatible release) warns once, never raises."""
+    from vibropower.solvers import _numba, emm
+
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, W, [2, 3, 2], ["mobility", "mobility"])
+    bc = boundary(rng, chain, 1)
+    ref = _solve(chain, bc, False)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("LLVM ERROR: no such intrinsic\nmore detail")
+
+    monkeypatch.setattr(_numba, "emm_numba", broken)
+    monkeypatch.setattr(emm, "_NUMBA", [])
+    with pytest.warns(RuntimeWarning, match="failed to build here .*no such intrinsic"):
+        got = _solve(chain, bc, True)
+    assert max(max_rel_diff(got, ref).values()) == 0.0
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _solve(chain, bc, True)  # already on the numpy paths: no second warning

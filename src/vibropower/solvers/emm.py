@@ -36,6 +36,7 @@ on every path.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 
 import numpy as np
@@ -160,11 +161,23 @@ def emm_chunks(
     if not keep and max(sizes) <= OPTIONS["numba_r"] and (jit := _numba()) is not None:
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
-        for sl in chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False):
-            out = jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                rcond, OPTIONS["robust_velocity"], CANCELLATION)
-            yield (sl, *out)
-        return
+        slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False)
+
+        def run(sl):
+            return jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
+                                 rcond, OPTIONS["robust_velocity"], CANCELLATION)
+
+        try:  # the first call compiles (or loads the cached kernel)
+            first = run(slices[0])
+        except np.linalg.LinAlgError:
+            raise
+        except Exception as exc:  # numba / LLVM could not build the kernel here
+            _kernel_failed(exc)
+        else:
+            yield (slices[0], *first)
+            for sl in slices[1:]:
+                yield (sl, *run(sl))
+            return
     get_blocks, factor = (fl_blocks, 3.0) if fl else (emm_blocks, 1.0)
     for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size, cap=not fl):
         cache: dict = {}
@@ -191,6 +204,15 @@ def emm_chunks(
 
 
 _NUMBA: list = []
+
+
+def _kernel_failed(exc: Exception) -> None:
+    """Warn once and use the numpy paths from now on (same results, up to round-off)."""
+    warnings.warn(
+        f"vibropower: the compiled kernel (vibropower[fast]) failed to build here "
+        f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+        "using the numpy paths", RuntimeWarning, stacklevel=4)
+    _NUMBA[:] = [None]
 
 
 def _numba():
