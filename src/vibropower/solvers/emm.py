@@ -169,7 +169,7 @@ def emm_chunks(
 
         try:  # the first call compiles (or loads the cached kernel)
             first = run(slices[0])
-        except np.linalg.LinAlgError:
+        except (np.linalg.LinAlgError, MemoryError):  # the solve's, not the build's
             raise
         except Exception as exc:  # numba / LLVM could not build the kernel here
             _kernel_failed(exc)
