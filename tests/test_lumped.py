@@ -88,8 +88,7 @@ def test_seed_printed_sign_would_fail_the_two_stage_chain():
 def test_power_is_half_real_part_of_force_hermitian_velocity():
     """P = 1/2 Re(F^H V), on strided views too: a force in quadrature with the velocity
     carries none, a mass driven at w absorbs none, a damper c absorbs c |V|^2 / 2."""
-    from vibropower.conventions import power
-
+    power = vp.power
     F = np.array([[1.0, 1j], [2.0, 0.0]])
     V = np.array([[2.0, 3j], [5j, 0.0]])
     np.testing.assert_allclose(power(F, V), [0.5 * (2 + 3), 0.0])

@@ -5,7 +5,7 @@ See :mod:`vibropower.conventions` for units, signs and array shapes.
 
 from . import incremental, periodic, subsystem, variants
 from .chain import Chain
-from .conventions import P_REF, power_db
+from .conventions import P_REF, power, power_db
 from .errors import (
     BoundaryError,
     InputError,
@@ -56,6 +56,7 @@ __all__ = [
     "linear_sweep",
     "hz_to_rad",
     "rad_to_hz",
+    "power",
     "power_db",
     "P_REF",
     "VibropowerError",
