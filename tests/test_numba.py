@@ -110,3 +110,18 @@ def test_a_kernel_that_fails_to_build_falls_back_to_numpy_once(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _solve(chain, bc, True)  # already on the numpy paths: no second warning
+
+
+def test_an_empty_sweep_streams_nothing_and_keeps_the_kernel():
+    """nf = 0 through the streaming API is no build failure: no warning, kernel kept."""
+    import warnings
+
+    from vibropower.solvers import emm
+
+    rng = np.random.default_rng(4)
+    chain = random_chain(rng, W, [2, 2, 2], ["mobility", "mobility"])
+    empty = np.zeros((0, 2), complex)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert list(emm.emm_chunks(chain.substructures, "force", empty, "velocity", empty)) == []
+    assert emm._numba() is not None

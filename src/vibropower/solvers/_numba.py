@@ -27,11 +27,15 @@ done only for rows that some lane pivots on.  A substructure's mobility, frequen
 the scratch is per block (``[G_k | h_k]`` for the whole chain on ``LANES`` frequencies),
 so memory is the outputs plus a constant.
 
-The rcond estimate has the semantics of the numpy LAPACK path
-(:func:`._linalg._rcond`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
-``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``,
-each also capped by the pivot ratio ``min |U_jj| / max |U_jj|``; NaN (``B = 0``) counts
-as 1; the minimum over all, capped at 1, per frequency.
+The rcond estimate: per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
+``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``, as
+on the numpy path (:func:`._linalg._rcond`), but each capped by the LU's pivot ratio
+``min |U_jj| / max |U_jj|`` where the numpy path solves an extra probe right-hand side;
+NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.  Both
+catch a singular but consistent step (``B`` in the range of a singular ``A``); the pivot
+ratio can miss ill-conditioning that partial pivoting hides behind unit pivots (a 12x12
+unit triangular ``A`` with cond 9e3 and ``B`` in its range: 0.42 here, 3e-4 there), so
+the two estimates may differ by more than the 2 decades the tests allow in such cases.
 
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
@@ -44,10 +48,15 @@ import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.core import cgutils
+from numba.core.errors import NumbaError
 from numba.extending import intrinsic
 from numba.typed import List
 
-__all__ = ["emm_numba", "bytes_per_freq"]
+__all__ = ["emm_numba", "bytes_per_freq", "BUILD_ERRORS"]
+
+#: What building (compiling, or loading from the cache) the kernel can raise where numba or
+#: LLVM do not support it: caught by :mod:`.emm`, which then falls back to numpy.
+BUILD_ERRORS = (NumbaError, RuntimeError)
 
 #: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
 #: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.

@@ -43,9 +43,9 @@ import numpy as np
 
 from ..errors import NotApplicableError
 from ..substructure import Substructure
+from . import _linalg
 from ._gather import gather
 from ._linalg import (
-    CANCELLATION,
     OPTIONS,
     chunk_slices,
     eye,
@@ -162,16 +162,16 @@ def emm_chunks(
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
         slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False)
+        if not slices:
+            return
 
         def run(sl):
             return jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                 rcond, OPTIONS["robust_velocity"], CANCELLATION)
+                                 rcond, OPTIONS["robust_velocity"], _linalg.CANCELLATION)
 
         try:  # the first call compiles (or loads the cached kernel)
             first = run(slices[0])
-        except (np.linalg.LinAlgError, MemoryError):  # the solve's, not the build's
-            raise
-        except Exception as exc:  # numba / LLVM could not build the kernel here
+        except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
             _kernel_failed(exc)
         else:
             yield (slices[0], *first)
@@ -208,11 +208,11 @@ _NUMBA: list = []
 
 def _kernel_failed(exc: Exception) -> None:
     """Warn once and use the numpy paths from now on (same results, up to round-off)."""
+    _NUMBA[:] = [None]  # first: the warning may be raised as an error (-W error)
     warnings.warn(
         f"vibropower: the compiled kernel (vibropower[fast]) failed to build here "
         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-        "using the numpy paths", RuntimeWarning, stacklevel=4)
-    _NUMBA[:] = [None]
+        "using the numpy paths", RuntimeWarning, stacklevel=2)
 
 
 def _numba():
