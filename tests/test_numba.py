@@ -125,3 +125,24 @@ def test_an_empty_sweep_streams_nothing_and_keeps_the_kernel():
         warnings.simplefilter("error")
         assert list(emm.emm_chunks(chain.substructures, "force", empty, "velocity", empty)) == []
     assert emm._numba() is not None
+
+
+def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
+    """A 12x12 unit triangular m22 (cond ~9e3, every LU pivot 1) with m21 in its range:
+    the pivot ratio says 1 and ||B|| / (||A|| ||X||) is O(1); the probe right-hand side
+    gives ~1 / cond on both paths (it was 0.42 on the kernel before the probe)."""
+    nf, ri, ro = 20, 2, 12
+    omega = vp.log_sweep(1.0, 10.0, nf)
+    rng = np.random.default_rng(0)
+    U = np.eye(ro) - np.triu(np.ones((ro, ro)), 1)
+    Y = np.zeros((nf, ri + ro, ri + ro), complex)
+    Y[:, ri:, ri:] = U
+    Y[:, ri:, :ri] = U @ (rng.normal(size=(ro, ri)) + 1j * rng.normal(size=(ro, ri)))
+    Y[:, :ri, :ri] = 3 * np.eye(ri)
+    Y[:, :ri, ri:] = 0.01 * rng.normal(size=(ri, ro))
+    chain = vp.Chain([vp.Substructure.from_mobility(omega, Y, ri, name="S")])
+    bc = {"force_in": np.ones(ri), "velocity_out": 0}
+    fast, slow = _solve(chain, bc, True), _solve(chain, bc, False)
+    rc_fast, rc_slow = fast.matrices["rcond"], slow.matrices["rcond"]
+    assert np.all(rc_fast < 10 / np.linalg.cond(U))
+    np.testing.assert_allclose(rc_fast, rc_slow, rtol=1e-6)

@@ -27,15 +27,15 @@ done only for rows that some lane pivots on.  A substructure's mobility, frequen
 the scratch is per block (``[G_k | h_k]`` for the whole chain on ``LANES`` frequencies),
 so memory is the outputs plus a constant.
 
-The rcond estimate: per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
-``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``, as
-on the numpy path (:func:`._linalg._rcond`), but each capped by the LU's pivot ratio
-``min |U_jj| / max |U_jj|`` where the numpy path solves an extra probe right-hand side;
-NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.  Both
-catch a singular but consistent step (``B`` in the range of a singular ``A``); the pivot
-ratio can miss ill-conditioning that partial pivoting hides behind unit pivots (a 12x12
-unit triangular ``A`` with cond 9e3 and ``B`` in its range: 0.42 here, 3e-4 there), so
-the two estimates may differ by more than the 2 decades the tests allow in such cases.
+The rcond estimate has the semantics of the numpy LAPACK path
+(:func:`._linalg.schur_step`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
+``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``,
+each with the probe of :func:`._linalg._probe` solved as one more right-hand side,
+``||p|| / (||A|| ||A^-1 p||)``, which catches a singular but consistent step (``B`` in
+the range of a singular ``A``: three collinear rigid-body points moving together);
+additionally capped by the LU's pivot ratio ``min |U_jj| / max |U_jj|`` (as the numpy
+path's small-block kernel); NaN (``B = 0``) counts as 1; the minimum over all, capped at
+1, per frequency.
 
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
@@ -267,13 +267,16 @@ def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
-def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
+def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, probe, Xr, Xi, base, st, Pr, Pi, piv, T, plo,
+                    phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
     by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
-    ``Xr, Xi[base + i * st + c]``.  ``plo, phi`` get the smallest and largest
+    ``Xr, Xi[base + i * st + c]``.  With ``probe``, column ``nc`` of ``B`` (the rcond probe)
+    is solved too, into ``Pr, Pi[i]``.  ``plo, phi`` get the smallest and largest
     ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots (0: solved).
     ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
     W = LANES
+    nb = nc + (1 if probe else 0)
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
     for w in range(W):
@@ -300,7 +303,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             if need == 0:
                 continue
             _swap_rows(Ar, Ai, j, i, j, m, piv)
-            _swap_rows(Br, Bi, j, i, 0, nc, piv)
+            _swap_rows(Br, Bi, j, i, 0, nb, piv)
         for w in range(W):
             d = 1.0 / best[w]
             ivr[w] = Ar[j, j, w] * d
@@ -313,7 +316,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 for w in range(W):
                     Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
                     Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
-            for c in range(nc):
+            for c in range(nb):
                 for w in range(W):
                     Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
                     Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
@@ -324,19 +327,23 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
             ivr[w] = Ar[i, i, w] * d
             ivi[w] = -Ai[i, i, w] * d
-        for c in range(nc):
+        for c in range(nb):
+            if c < nc:  # the step's [G | h], or the probe's solution
+                Dr, Di, o, ds = Xr, Xi, base + c, st
+            else:
+                Dr, Di, o, ds = Pr, Pi, 0, 1
             for w in range(W):
                 sr[w] = Br[i, c, w]
                 si[w] = Bi[i, c, w]
             for q in range(i + 1, m):
-                row = base + q * st + c
+                row = o + q * ds
                 for w in range(W):
-                    sr[w] -= Ar[i, q, w] * Xr[row, w] - Ai[i, q, w] * Xi[row, w]
-                    si[w] -= Ar[i, q, w] * Xi[row, w] + Ai[i, q, w] * Xr[row, w]
-            row = base + i * st + c
+                    sr[w] -= Ar[i, q, w] * Dr[row, w] - Ai[i, q, w] * Di[row, w]
+                    si[w] -= Ar[i, q, w] * Di[row, w] + Ai[i, q, w] * Dr[row, w]
+            row = o + i * ds
             for w in range(W):
-                Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
-                Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
+                Dr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
+                Di[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
     return 0
 
 
@@ -374,8 +381,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     Xi = np.empty((max(xoff[n], 1), W))
     Ar = np.empty((rmax, rmax, W))
     Ai = np.empty((rmax, rmax, W))
-    Br = np.empty((rmax, rmax + 1, W))
-    Bi = np.empty((rmax, rmax + 1, W))
+    Br = np.empty((rmax, rmax + 2, W))  # [m21 | u | probe]
+    Bi = np.empty((rmax, rmax + 2, W))
+    Pr = np.empty((rmax, W))  # the probe's solution
+    Pi = np.empty((rmax, W))
+    pr_ = np.empty(rmax)  # the probe of _linalg._probe: general position, fixed
+    pi_ = np.empty(rmax)
+    for i in range(rmax):
+        pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
+        pi_[i] = np.sin(1.7 * (i + 1) + 0.3)
     Mr = np.zeros((rmax, rmax, W))  # M_e
     Mi = np.zeros((rmax, rmax, W))
     ur = np.zeros((rmax, W))  # u = N w
@@ -385,8 +399,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     Vr = np.empty((max(total, 1), W))
     Vi = np.empty((max(total, 1), W))
     A1 = np.empty((rmax, rmax), np.complex128)  # the start solve, one lane at a time
-    B1 = np.empty((rmax, 1), np.complex128)
-    X1 = np.empty((rmax, 1), np.complex128)
+    B1 = np.empty((rmax, 2), np.complex128)  # [b | probe]
+    X1 = np.empty((rmax, 2), np.complex128)
     t1 = np.empty(rmax, np.complex128)
     T = np.empty((5, W))
     piv = np.empty(W, np.int64)
@@ -481,9 +495,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         Br[i, ri, w] = ur[i, w]
                         Bi[i, ri, w] = ui[i, w]
                         nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
+            if want_rc:
+                for i in range(ro):
+                    for w in range(W):
+                        Br[i, nc, w] = pr_[i]
+                        Bi[i, nc, w] = pi_[i]
             base = xoff[k]
             st = ri + 1
-            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
+            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, want_rc, Xr, Xi, base, st, Pr, Pi,
+                               piv, T, plo, phi):
                 err[0] = k
                 return
             if want_rc and ro:
@@ -494,9 +514,16 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         row = base + i * st + c
                         for w in range(W):
                             nX[w] += Xr[row, w] * Xr[row, w] + Xi[row, w] * Xi[row, w]
+                p2 = 0.0
+                for i in range(ro):
+                    p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
                 for w in range(W):
+                    nv = 0.0
+                    for i in range(ro):
+                        nv += Pr[i, w] * Pr[i, w] + Pi[i, w] * Pi[i, w]
                     val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
-                    rcw[w] = min(rcw[w], val, np.sqrt(plo[w] / phi[w]))
+                    probe = np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv))
+                    rcw[w] = min(rcw[w], val, probe, np.sqrt(plo[w] / phi[w]))
             # M_e <- m11 - m12 G ; u <- m12 h
             _gather_rows(Y, fw, ri, Yr, Yi)
             for i in range(ri):
@@ -546,8 +573,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     a2 += _abs2(z)
                 b = start[f, i] - complex(ur[i, w], ui[i, w])
                 B1[i, 0] = b
+                B1[i, 1] = complex(pr_[i], pi_[i])
                 b2 += _abs2(b)
-            if not _lu_solve(A1, B1, r0, 1, X1):
+            if not _lu_solve(A1, B1, r0, 2 if want_rc else 1, X1):
                 err[0] = n
                 return
             x2 = 0.0
@@ -556,8 +584,14 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 Fi[i, w] = X1[i, 0].imag
                 x2 += _abs2(X1[i, 0])
             if want_rc:
+                p2 = 0.0
+                xp2 = 0.0
+                for i in range(r0):
+                    p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+                    xp2 += _abs2(X1[i, 1])
                 val = np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2))
-                rcw[w] = min(rcw[w], val, _pivot_ratio(A1, r0))
+                probe = np.sqrt(p2) / (np.sqrt(a2) * np.sqrt(xp2))
+                rcw[w] = min(rcw[w], val, probe, _pivot_ratio(A1, r0))
         # -- forward sweep --------------------------------------------------------------
         for k in range(n):
             ri = r[k]
