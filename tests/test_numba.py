@@ -130,7 +130,7 @@ def test_an_empty_sweep_streams_nothing_and_keeps_the_kernel():
 def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
     """A 12x12 unit triangular m22 (cond ~9e3, every LU pivot 1) with m21 in its range:
     the pivot ratio says 1 and ||B|| / (||A|| ||X||) is O(1); the probe right-hand side
-    gives ~1 / cond on both paths (it was 0.42 on the kernel before the probe)."""
+    gives ~1 / cond on both paths (the kernel said 0.42 with the pivot ratio alone)."""
     nf, ri, ro = 20, 2, 12
     omega = vp.log_sweep(1.0, 10.0, nf)
     rng = np.random.default_rng(0)
@@ -145,4 +145,4 @@ def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
     fast, slow = _solve(chain, bc, True), _solve(chain, bc, False)
     rc_fast, rc_slow = fast.matrices["rcond"], slow.matrices["rcond"]
     assert np.all(rc_fast < 10 / np.linalg.cond(U))
-    np.testing.assert_allclose(rc_fast, rc_slow, rtol=1e-6)
+    assert np.all(np.abs(np.log10(rc_fast / rc_slow)) < 1)  # U^-1 p here, A^-1 p there

@@ -30,12 +30,13 @@ so memory is the outputs plus a constant.
 The rcond estimate has the semantics of the numpy LAPACK path
 (:func:`._linalg.schur_step`): per step ``||B|| / ((||A|| + ||M_e||) ||X||)`` (Frobenius,
 ``B = [m21 | u]``, ``X = A^-1 B``), for the start solve ``||b|| / (||M_1e|| ||F_1||)``,
-each with the probe of :func:`._linalg._probe` solved as one more right-hand side,
-``||p|| / (||A|| ||A^-1 p||)``, which catches a singular but consistent step (``B`` in
-the range of a singular ``A``: three collinear rigid-body points moving together);
-additionally capped by the LU's pivot ratio ``min |U_jj| / max |U_jj|`` (as the numpy
-path's small-block kernel); NaN (``B = 0``) counts as 1; the minimum over all, capped at
-1, per frequency.
+each capped by the LU's pivot ratio ``min |U_jj| / max |U_jj|`` and, for blocks larger
+than ``PROBE_R``, by the probe of :func:`._linalg._probe`, ``||p|| / (||A|| ||U^-1 p||)``
+per step (the numpy path solves ``A^-1 p`` in full; ``U^-1 p`` costs half and sees the
+ill-conditioning that partial pivoting hides behind unit pivots, which sits in ``U``) and
+``||p|| / (||A|| ||A^-1 p||)`` for the start solve.  Both catch a singular but consistent
+step (``B`` in the range of a singular ``A``: three collinear rigid-body points moving
+together).  NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.
 
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
@@ -131,6 +132,10 @@ def _lu_solve(A, B, m, nc, X):
             X[i, c] = s * inv
     return True
 
+
+#: Blocks up to this size get the pivot-ratio rcond alone, as on the numpy path
+#: (``OPTIONS["small_r"]``): hidden ill-conditioning needs larger blocks.
+PROBE_R = 2
 
 #: Frequencies per block of :func:`_emm_lanes`.  Measured at r = 6 (n = 100, nf = 1000):
 #: 8 lanes 1.07 us per step and frequency, 16 lanes 0.88-0.95, 32 lanes 0.88-0.95 with
@@ -267,16 +272,14 @@ def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
-def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, probe, Xr, Xi, base, st, Pr, Pi, piv, T, plo,
-                    phi):
+def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
     by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
-    ``Xr, Xi[base + i * st + c]``.  With ``probe``, column ``nc`` of ``B`` (the rcond probe)
-    is solved too, into ``Pr, Pi[i]``.  ``plo, phi`` get the smallest and largest
-    ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots (0: solved).
-    ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
+    ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U``.  ``plo, phi`` get the
+    smallest and largest ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots
+    (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
     W = LANES
-    nb = nc + (1 if probe else 0)
+    nb = nc
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
     for w in range(W):
@@ -328,23 +331,46 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, probe, Xr, Xi, base, st, Pr, Pi, piv,
             ivr[w] = Ar[i, i, w] * d
             ivi[w] = -Ai[i, i, w] * d
         for c in range(nb):
-            if c < nc:  # the step's [G | h], or the probe's solution
-                Dr, Di, o, ds = Xr, Xi, base + c, st
-            else:
-                Dr, Di, o, ds = Pr, Pi, 0, 1
             for w in range(W):
                 sr[w] = Br[i, c, w]
                 si[w] = Bi[i, c, w]
             for q in range(i + 1, m):
-                row = o + q * ds
+                row = base + q * st + c
                 for w in range(W):
-                    sr[w] -= Ar[i, q, w] * Dr[row, w] - Ai[i, q, w] * Di[row, w]
-                    si[w] -= Ar[i, q, w] * Di[row, w] + Ai[i, q, w] * Dr[row, w]
-            row = o + i * ds
+                    sr[w] -= Ar[i, q, w] * Xr[row, w] - Ai[i, q, w] * Xi[row, w]
+                    si[w] -= Ar[i, q, w] * Xi[row, w] + Ai[i, q, w] * Xr[row, w]
+            row = base + i * st + c
             for w in range(W):
-                Dr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
-                Di[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
+                Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
+                Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
     return 0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FM)
+def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
+    """``nv[w] = |U^-1 p|^2`` per lane, ``U`` the LU's upper factor left in ``A``.
+
+    The rcond probe (see the module docstring): one back substitution, half the cost of
+    solving ``A^-1 p`` as a right-hand side (which measured ~8 % of a step at r = 6);
+    ill-conditioning that partial pivoting hides behind unit pivots sits in ``U``.
+    """
+    W = LANES
+    for w in range(W):
+        nv[w] = 0.0
+    for i in range(m - 1, -1, -1):
+        for w in range(W):
+            Pr[i, w] = pr[i]
+            Pi[i, w] = pi[i]
+        for q in range(i + 1, m):
+            for w in range(W):
+                Pr[i, w] -= Ar[i, q, w] * Pr[q, w] - Ai[i, q, w] * Pi[q, w]
+                Pi[i, w] -= Ar[i, q, w] * Pi[q, w] + Ai[i, q, w] * Pr[q, w]
+        for w in range(W):
+            d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
+            sr, si = Pr[i, w], Pi[i, w]
+            Pr[i, w] = (sr * Ar[i, i, w] + si * Ai[i, i, w]) * d
+            Pi[i, w] = (si * Ar[i, i, w] - sr * Ai[i, i, w]) * d
+            nv[w] += Pr[i, w] * Pr[i, w] + Pi[i, w] * Pi[i, w]
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM)
@@ -381,9 +407,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     Xi = np.empty((max(xoff[n], 1), W))
     Ar = np.empty((rmax, rmax, W))
     Ai = np.empty((rmax, rmax, W))
-    Br = np.empty((rmax, rmax + 2, W))  # [m21 | u | probe]
-    Bi = np.empty((rmax, rmax + 2, W))
-    Pr = np.empty((rmax, W))  # the probe's solution
+    Br = np.empty((rmax, rmax + 1, W))  # [m21 | u]
+    Bi = np.empty((rmax, rmax + 1, W))
+    Pr = np.empty((rmax, W))  # U^-1 p, the rcond probe
     Pi = np.empty((rmax, W))
     pr_ = np.empty(rmax)  # the probe of _linalg._probe: general position, fixed
     pi_ = np.empty(rmax)
@@ -410,6 +436,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     nM = np.empty(W)
     nB = np.empty(W)
     nX = np.empty(W)
+    nv = np.empty(W)  # |U^-1 p|^2
     ratio = np.empty(W)
     sr = np.empty(W)
     si = np.empty(W)
@@ -495,15 +522,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         Br[i, ri, w] = ur[i, w]
                         Bi[i, ri, w] = ui[i, w]
                         nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
-            if want_rc:
-                for i in range(ro):
-                    for w in range(W):
-                        Br[i, nc, w] = pr_[i]
-                        Bi[i, nc, w] = pi_[i]
             base = xoff[k]
             st = ri + 1
-            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, want_rc, Xr, Xi, base, st, Pr, Pi,
-                               piv, T, plo, phi):
+            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 err[0] = k
                 return
             if want_rc and ro:
@@ -515,15 +536,16 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                         for w in range(W):
                             nX[w] += Xr[row, w] * Xr[row, w] + Xi[row, w] * Xi[row, w]
                 p2 = 0.0
-                for i in range(ro):
-                    p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
-                for w in range(W):
-                    nv = 0.0
+                if ro > PROBE_R:  # as the numpy path: small blocks by the pivot ratio alone
+                    _lanes_probe_norm2(Ar, Ai, ro, pr_, pi_, Pr, Pi, nv)
                     for i in range(ro):
-                        nv += Pr[i, w] * Pr[i, w] + Pi[i, w] * Pi[i, w]
+                        p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+                for w in range(W):
                     val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
-                    probe = np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv))
-                    rcw[w] = min(rcw[w], val, probe, np.sqrt(plo[w] / phi[w]))
+                    val = min(val, np.sqrt(plo[w] / phi[w]))
+                    if p2 > 0:
+                        val = min(val, np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
+                    rcw[w] = min(rcw[w], val)
             # M_e <- m11 - m12 G ; u <- m12 h
             _gather_rows(Y, fw, ri, Yr, Yi)
             for i in range(ri):
@@ -575,7 +597,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 B1[i, 0] = b
                 B1[i, 1] = complex(pr_[i], pi_[i])
                 b2 += _abs2(b)
-            if not _lu_solve(A1, B1, r0, 2 if want_rc else 1, X1):
+            probe = want_rc and r0 > PROBE_R
+            if not _lu_solve(A1, B1, r0, 2 if probe else 1, X1):
                 err[0] = n
                 return
             x2 = 0.0
@@ -584,14 +607,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 Fi[i, w] = X1[i, 0].imag
                 x2 += _abs2(X1[i, 0])
             if want_rc:
-                p2 = 0.0
-                xp2 = 0.0
-                for i in range(r0):
-                    p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
-                    xp2 += _abs2(X1[i, 1])
-                val = np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2))
-                probe = np.sqrt(p2) / (np.sqrt(a2) * np.sqrt(xp2))
-                rcw[w] = min(rcw[w], val, probe, _pivot_ratio(A1, r0))
+                val = min(np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)), _pivot_ratio(A1, r0))
+                if probe:
+                    p2 = 0.0
+                    xp2 = 0.0
+                    for i in range(r0):
+                        p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+                        xp2 += _abs2(X1[i, 1])
+                    val = min(val, np.sqrt(p2) / (np.sqrt(a2) * np.sqrt(xp2)))
+                rcw[w] = min(rcw[w], val)
         # -- forward sweep --------------------------------------------------------------
         for k in range(n):
             ri = r[k]
