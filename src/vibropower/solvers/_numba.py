@@ -279,7 +279,6 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     smallest and largest ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots
     (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
     W = LANES
-    nb = nc
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
     for w in range(W):
@@ -306,7 +305,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             if need == 0:
                 continue
             _swap_rows(Ar, Ai, j, i, j, m, piv)
-            _swap_rows(Br, Bi, j, i, 0, nb, piv)
+            _swap_rows(Br, Bi, j, i, 0, nc, piv)
         for w in range(W):
             d = 1.0 / best[w]
             ivr[w] = Ar[j, j, w] * d
@@ -319,7 +318,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 for w in range(W):
                     Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
                     Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
-            for c in range(nb):
+            for c in range(nc):
                 for w in range(W):
                     Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
                     Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
@@ -330,7 +329,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
             ivr[w] = Ar[i, i, w] * d
             ivi[w] = -Ai[i, i, w] * d
-        for c in range(nb):
+        for c in range(nc):
             for w in range(W):
                 sr[w] = Br[i, c, w]
                 si[w] = Bi[i, c, w]

@@ -55,6 +55,7 @@ from ._linalg import (
     schur_step,
     solve_rcond,
 )
+from ._sweep import velocity_sweep
 from .emm_fl import emm_chunk_fl, fl_blocks
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
@@ -343,18 +344,7 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True, 
             x = np.concatenate([forces[-1], minus], axis=1) if track else forces[-1]
             forces.append(matvec(X[k], x))
 
-    velocities: list = [None] * (n + 1)
-    if end_kind == "velocity":
-        velocities[n] = w
-    else:
-        m21, m22 = blocks[last][3:5]
-        velocities[n] = matvec(m21, forces[last]) - matvec(m22, w)
-    for k in range(n - 1, -1, -1):
-        b = blocks[k]
-        if b[0] == "series":
-            velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
-        else:
-            velocities[k] = _velocity(b, blocks[k - 1] if k else None, forces, k)
+    velocities = velocity_sweep(blocks, forces, w, end_kind, matvec, _velocity)
     extra: dict = {"rcond": rc}
     if keep:
         extra["Me"], extra["N"] = Me_list, N_list

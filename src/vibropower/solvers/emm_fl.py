@@ -18,6 +18,7 @@ import numpy as np
 
 from ..substructure import Substructure
 from ._linalg import OPTIONS, least_cancelling
+from ._sweep import velocity_sweep
 from .kernels import eliminate, from_fl, matvec_fl, to_fl
 
 __all__ = ["fl_blocks", "emm_chunk_fl"]
@@ -147,18 +148,7 @@ def emm_chunk_fl(blocks, start_kind, start, end_kind, end, rcond=True):
                 f -= X[k][:, rk]
             forces.append(f)
 
-    velocities: list = [None] * (n + 1)
-    if end_kind == "velocity":
-        velocities[n] = w
-    else:
-        m21, m22 = blocks[last][3:5]
-        velocities[n] = matvec_fl(m21, forces[last]) - matvec_fl(m22, w)
-    for k in range(n - 1, -1, -1):
-        b = blocks[k]
-        if b[0] == "series":
-            velocities[k] = velocities[k + 1] + matvec_fl(b[1], forces[k])
-        else:
-            velocities[k] = _velocity(b, blocks[k - 1] if k else None, forces, k)
+    velocities = velocity_sweep(blocks, forces, w, end_kind, matvec_fl, _velocity)
     F = [from_fl(f) for f in forces]
     V = [from_fl(v) for v in velocities]
     return F, V, {"rcond": rc}
