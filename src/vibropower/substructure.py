@@ -24,7 +24,7 @@ import numpy as np
 from .errors import InputError, NotApplicableError
 from .frequency import as_omega
 
-__all__ = ["Substructure", "Model", "Form"]
+__all__ = ["Substructure", "Model", "Form", "default_dofs", "check_dofs", "unique_labels"]
 
 Form = Literal["mobility", "impedance", "series"]
 
@@ -79,6 +79,54 @@ def _inverse_or_raise(mat: np.ndarray, name: str, what: str) -> np.ndarray:
     return np.linalg.solve(mat, eye)
 
 
+def default_dofs(n_in: int, n_out: int) -> tuple[str, ...]:
+    """The default DOF labels ``in1..in{n_in}, out1..out{n_out}``."""
+    return (*(f"in{i + 1}" for i in range(n_in)), *(f"out{i + 1}" for i in range(n_out)))
+
+
+def unique_labels(labels) -> tuple[str, ...]:
+    """Labels made unique by suffixing repeats ``#2``, ``#3``, ... (model-made labels)."""
+    out: list[str] = []
+    seen: dict[str, int] = {}
+    for lab in labels:
+        count = seen.get(lab, 0) + 1
+        seen[lab] = count
+        out.append(lab if count == 1 else f"{lab}#{count}")
+    return tuple(out)
+
+
+def check_dofs(dofs, n: int, name: str) -> tuple[str, ...]:
+    """Validate ``n`` DOF labels: non-empty strings without surrounding blanks, unique.
+
+    A label may contain ``"."``: a reference ``"name.dof"`` splits at the first dot, so it
+    is the substructure *name* that may not contain one (see :mod:`vibropower.dofs`).
+    """
+    if isinstance(dofs, str):
+        raise InputError(f"substructure {name!r}: dofs must be a sequence of labels, not a string")
+    try:
+        labels = tuple(dofs)
+    except TypeError:
+        raise InputError(
+            f"substructure {name!r}: dofs must be a sequence of {n} labels, got {dofs!r}"
+        ) from None
+    if len(labels) != n:
+        raise InputError(
+            f"substructure {name!r}: {len(labels)} DOF labels given for {n} terminal DOFs"
+        )
+    for lab in labels:
+        if not isinstance(lab, str) or not lab or lab != lab.strip():
+            raise InputError(
+                f"substructure {name!r}: DOF label {lab!r} must be a non-empty string "
+                "without leading or trailing blanks"
+            )
+    seen: set[str] = set()
+    for lab in labels:
+        if lab in seen:
+            raise InputError(f"substructure {name!r}: DOF label {lab!r} is used twice")
+        seen.add(lab)
+    return labels
+
+
 @dataclass(frozen=True, eq=False)
 class Substructure:
     """A substructure on a frequency grid, with ``n_in`` input and ``n_out`` output terminals.
@@ -99,6 +147,11 @@ class Substructure:
         Number of input and output terminal DOFs.
     name : str
         Used in messages, plots and result files.
+    dofs : tuple of str
+        One label per terminal DOF, inputs first (``n_in + n_out`` labels; for a series
+        element ``in1..inr`` label its first side and ``out1..outr`` its second).  By
+        default ``in1..in{n_in}, out1..out{n_out}``; models give meaningful ones.  A DOF
+        is referred to as ``"name.label"`` in an :class:`~vibropower.Assembly`.
     """
 
     omega: np.ndarray
@@ -108,11 +161,26 @@ class Substructure:
     n_out: int
     name: str = "substructure"
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    dofs: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        n = self.n_in + self.n_out
+        labels = (
+            default_dofs(self.n_in, self.n_out)
+            if self.dofs is None
+            else check_dofs(self.dofs, n, self.name)
+        )
+        object.__setattr__(self, "dofs", labels)
 
     # -- constructors -----------------------------------------------------------------
     @classmethod
     def from_mobility(
-        cls, omega: np.ndarray, matrix: np.ndarray, n_in: int, name: str = "substructure"
+        cls,
+        omega: np.ndarray,
+        matrix: np.ndarray,
+        n_in: int,
+        name: str = "substructure",
+        dofs=None,
     ) -> Substructure:
         """Substructure from its mobility matrix.
 
@@ -127,19 +195,39 @@ class Substructure:
             The first ``n_in`` terminals are inputs, the rest outputs.
         name : str, optional
             Name for messages and plots.
+        dofs : sequence of str, optional
+            One label per row of ``matrix``; default ``in1..``, ``out1..``.
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> w = np.array([10.0, 100.0])
+        >>> y = 1 / (1j * w * 2.0)[:, None, None] * np.ones((2, 2, 2))  # a 2 kg mass
+        >>> s = vp.Substructure.from_mobility(w, y, 1, name="m", dofs=["top", "bottom"])
+        >>> s.dofs
+        ('top', 'bottom')
         """
-        return cls._from_matrix(omega, matrix, n_in, name, "mobility")
+        return cls._from_matrix(omega, matrix, n_in, name, "mobility", dofs)
 
     @classmethod
     def from_impedance(
-        cls, omega: np.ndarray, matrix: np.ndarray, n_in: int, name: str = "substructure"
+        cls,
+        omega: np.ndarray,
+        matrix: np.ndarray,
+        n_in: int,
+        name: str = "substructure",
+        dofs=None,
     ) -> Substructure:
         """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`."""
-        return cls._from_matrix(omega, matrix, n_in, name, "impedance")
+        return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs)
 
     @classmethod
     def series(
-        cls, omega: np.ndarray, compliance: np.ndarray, name: str = "series"
+        cls,
+        omega: np.ndarray,
+        compliance: np.ndarray,
+        name: str = "series",
+        dofs=None,
     ) -> Substructure:
         """Series element: ``F_(k+1) = F_k``, ``V_k - V_(k+1) = C F_k``.
 
@@ -152,6 +240,9 @@ class Substructure:
             For a spring of complex stiffness ``K*``, ``C = j omega / K*``.
         name : str, optional
             Name for messages and plots.
+        dofs : sequence of str, optional
+            ``2 r`` labels, the first side's then the second's; default ``in1..``,
+            ``out1..``.
         """
         w = as_omega(omega, f"substructure {name!r}: omega")
         c = np.asarray(compliance)
@@ -164,10 +255,10 @@ class Substructure:
             )
         c = _as_matrix_stack(c, w.size, name, "compliance")
         r = c.shape[1]
-        return cls(w, "series", c, r, r, name)
+        return cls(w, "series", c, r, r, name, dofs=dofs)
 
     @classmethod
-    def _from_matrix(cls, omega, matrix, n_in, name, form) -> Substructure:
+    def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:
         w = as_omega(omega, f"substructure {name!r}: omega")
         m = _as_matrix_stack(matrix, w.size, name, form)
         n = m.shape[1]
@@ -175,7 +266,7 @@ class Substructure:
             raise InputError(
                 f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
             )
-        return cls(w, form, m, int(n_in), n - int(n_in), name)
+        return cls(w, form, m, int(n_in), n - int(n_in), name, dofs=dofs)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -188,9 +279,12 @@ class Substructure:
         """Number of terminal DOFs (inputs plus outputs)."""
         return self.n_in + self.n_out
 
-    def renamed(self, name: str) -> Substructure:
-        """The same substructure under another name."""
-        return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out, name)
+    def renamed(self, name: str, dofs=None) -> Substructure:
+        """The same substructure under another name (and, if given, other DOF labels)."""
+        return Substructure(
+            self.omega, self.form, self.matrix, self.n_in, self.n_out, name,
+            dofs=self.dofs if dofs is None else dofs,
+        )
 
     # -- forms ----------------------------------------------------------------------
     def mobility(self) -> np.ndarray:

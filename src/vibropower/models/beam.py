@@ -16,7 +16,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputError
-from ..substructure import Substructure
+from ..substructure import Substructure, unique_labels
 from ._checks import loss_factor, positive
 from .modal import modal_mobility
 
@@ -262,4 +262,7 @@ class Beam:
         zeta = float(positive(self.damping_ratio, where, "damping_ratio", allow_zero=True))
         shapes, freqs = self.modes()
         y = modal_mobility(omega, shapes, freqs, m, zeta, eta)
-        return Substructure.from_mobility(omega, y, len(self.inputs), name=self.name)
+        L = float(self.length)  # validated by modes()
+        terms = [_terminal(t, where, L) for t in list(self.inputs) + list(self.outputs)]
+        dofs = unique_labels(f"{'slope' if k else 'w'}@{x:g}" for x, k in terms)
+        return Substructure.from_mobility(omega, y, len(self.inputs), name=self.name, dofs=dofs)

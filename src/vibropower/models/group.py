@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, NotApplicableError
-from ..substructure import Substructure
+from ..substructure import Substructure, unique_labels
 
 __all__ = ["Group"]
 
@@ -37,8 +37,14 @@ class Group:
             raise InputError(f"group {self.name!r}: needs at least one part")
         subs = [p if isinstance(p, Substructure) else p.substructure(omega) for p in self.parts]
         w = subs[0].omega
+        # a part's DOF "label" becomes "part/label", inputs of all parts first
+        ins = [f"{s.name}/{d}" for s in subs for d in s.dofs[: s.n_in]]
+        outs = [f"{s.name}/{d}" for s in subs for d in s.dofs[s.n_in :]]
+        dofs = unique_labels(ins + outs)
         if all(s.form == "series" for s in subs):
-            return Substructure.series(w, _block_diag([s.compliance() for s in subs]), self.name)
+            return Substructure.series(
+                w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs
+            )
         for form in ("mobility", "impedance"):
             if all(s.has_form(form) for s in subs):
                 mats = [s.mobility() if form == "mobility" else s.impedance() for s in subs]
@@ -48,7 +54,7 @@ class Group:
                     if form == "mobility"
                     else (Substructure.from_impedance)
                 )
-                return make(w, mat, sum(s.n_in for s in subs), name=self.name)
+                return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs)
         raise NotApplicableError(
             f"group {self.name!r}: its parts have no common mobility or impedance form"
         )

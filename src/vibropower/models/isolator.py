@@ -71,15 +71,16 @@ class IsolatorSet:
         kstar, M = self.parameters()
         n = kstar.size
         eye = np.eye(n)
+        dofs = (*(f"top{i + 1}" for i in range(n)), *(f"bottom{i + 1}" for i in range(n)))
         if np.all(M == 0):
             c = 1j * w / kstar[None, :]
-            return Substructure.series(omega, c[:, :, None] * eye, name=self.name)
+            return Substructure.series(omega, c[:, :, None] * eye, name=self.name, dofs=dofs)
         if np.all(M > 0):
             m12 = 1 / (1j * w * M[None, :])
             m11 = 1j * w / (2 * kstar[None, :]) + m12
             diag = lambda v: v[:, :, None] * eye  # noqa: E731
             y = np.block([[diag(m11), diag(m12)], [diag(m12), diag(m11)]])
-            return Substructure.from_mobility(omega, y, n, name=self.name)
+            return Substructure.from_mobility(omega, y, n, name=self.name, dofs=dofs)
         # Dynamic stiffness of 2K* - M - 2K*, mid mass condensed, forces on the ends.
         k2 = 2 * kstar[None, :]
         cross = k2**2 / (2 * k2 - M[None, :] * w**2)
@@ -87,4 +88,4 @@ class IsolatorSet:
         d12 = -cross
         diag = lambda v: v[:, :, None] * eye  # noqa: E731
         z = np.block([[diag(d11), diag(d12)], [diag(d12), diag(d11)]]) / (1j * w[:, :, None])
-        return Substructure.from_impedance(omega, z, n, name=self.name)
+        return Substructure.from_impedance(omega, z, n, name=self.name, dofs=dofs)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..substructure import Substructure
+from ..substructure import Substructure, unique_labels
 from ._checks import positive
 
 __all__ = ["RigidBody", "Terminal", "inertia_tensor"]
@@ -43,10 +43,25 @@ class Terminal:
     direction : str or sequence of 3 floats
         ``"x"``, ``"y"``, ``"z"`` (translation, force), ``"rx"``, ``"ry"``, ``"rz"``
         (rotation, moment), or a vector giving a translation direction (normalised).
+    label : str, optional
+        The DOF label (``"foot1"``); by default direction and position, ``"z@-1,0,0"``.
     """
 
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     direction: str | tuple[float, float, float] = "z"
+    label: str | None = None
+
+    def dof_label(self) -> str:
+        """The label given, else ``"<direction>@<x>,<y>,<z>"``."""
+        if self.label is not None:
+            return self.label
+        d = self.direction
+        dname = d.lower() if isinstance(d, str) else "(" + ",".join(f"{c:g}" for c in d) + ")"
+        try:
+            pos = ",".join(f"{float(c):g}" for c in self.position)
+        except (TypeError, ValueError):
+            pos = str(self.position)
+        return f"{dname}@{pos}"
 
     def participation(self, where: str) -> np.ndarray:
         """Row ``g`` with ``v_terminal = g . [v_cg, Omega]`` and load ``g f`` at the CG."""
@@ -82,8 +97,8 @@ def _terminals(items: Sequence) -> list[Terminal]:
         elif isinstance(t, dict):
             out.append(Terminal(**t))
         else:
-            pos, direction = t
-            out.append(Terminal(tuple(pos), direction))
+            pos, direction, *label = t
+            out.append(Terminal(tuple(pos), direction, *label))
     return out
 
 
@@ -144,4 +159,8 @@ class RigidBody:
         w = np.asarray(omega, dtype=float)
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]
-        return Substructure.from_mobility(w, y, len(_terminals(self.inputs)), name=self.name)
+        terms = _terminals(self.inputs) + _terminals(self.outputs)
+        dofs = unique_labels(t.dof_label() for t in terms)
+        return Substructure.from_mobility(
+            w, y, len(_terminals(self.inputs)), name=self.name, dofs=dofs
+        )
