@@ -4,6 +4,8 @@ See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
 from . import incremental, periodic, subsystem, variants
+from .assembly import Assembly
+from .assembly_result import AssemblyResult
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
@@ -36,6 +38,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Chain",
+    "Assembly",
+    "AssemblyResult",
     "incremental",
     "periodic",
     "subsystem",

@@ -170,6 +170,22 @@ class Chain:
             self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size
         )
 
+    def to_assembly(self, force_in=None, velocity_in=None, velocity_out=None, force_out=None):
+        """The same system as an :class:`~vibropower.Assembly`, end values included.
+
+        ``S_k``'s outputs are joined to ``S_(k+1)``'s inputs; the end values (given as to
+        :meth:`solve`) become forces and prescribed velocities at the end DOFs.  Parts keep
+        their names (repeats get ``#2``, ``#3``; a ``"."`` becomes ``"_"``).  Solving it
+        gives the chain's numbers: ``res.power(f"{name}.{dof}")`` at ``S_k``'s first input
+        DOF is the share of ``P_k`` through that DOF, and ``power_into(name)`` is
+        ``P_k - P_(k+1)``.
+        """
+        from .assembly import chain_assembly
+
+        return chain_assembly(
+            self, self.boundary_values(force_in, velocity_in, velocity_out, force_out)
+        )
+
     def state(self, velocity_out=0):
         """The solved downstream state of this chain, ready to extend at the excitation end.
 

@@ -14,13 +14,13 @@ import numpy as np
 
 from ..substructure import Substructure
 
-__all__ = ["solve_direct", "assemble"]
+__all__ = ["solve_direct", "assemble", "solve_coo", "Triplets"]
 
 #: Above this many unknowns the direct solver goes sparse, one frequency at a time.
 DENSE_LIMIT = 600
 
 
-class _Triplets:
+class Triplets:
     """Blocks of a global matrix as COO triplets with frequency-dependent values."""
 
     def __init__(self, nf: int) -> None:
@@ -60,7 +60,7 @@ def assemble(
     off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * x for x in r])])]
     N = off[-1]
     nf = start.shape[0]
-    T = _Triplets(nf)
+    T = Triplets(nf)
     b = np.zeros((nf, N), dtype=complex)
     F = lambda k: off[k]  # noqa: E731  first column of F_k (0-based interface)
     V = lambda k: off[k] + r[k]  # noqa: E731
@@ -120,8 +120,40 @@ def solve_direct(
     number of the equilibrated global matrix (dense path only).
     """
     (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
-    N = off[-1]
-    nf = b.shape[0]
+    x, rcond = solve_coo(rows, cols, vals, b)
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    forces = [x[:, off[k] : off[k] + r[k]] for k in range(len(r))]
+    velocities = [x[:, off[k] + r[k] : off[k + 1]] for k in range(len(r))]
+    return forces, velocities, ({} if rcond is None else {"rcond": rcond})
+
+
+def solve_coo(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Solve a square system given as COO triplets with values per frequency.
+
+    The system is equilibrated (rows, then columns, to unit max-norm), then solved dense
+    and batched for up to :data:`DENSE_LIMIT` unknowns, else sparse one frequency at a
+    time.
+
+    Parameters
+    ----------
+    rows, cols : numpy.ndarray
+        ``(nnz,)`` indices; duplicates add.
+    vals : numpy.ndarray
+        ``(nf, nnz)`` complex values.
+    b : numpy.ndarray
+        ``(nf, N)`` right-hand side.
+
+    Returns
+    -------
+    x : numpy.ndarray
+        ``(nf, N)``.
+    rcond : numpy.ndarray or None
+        ``(nf,)`` reciprocal 2-norm condition number of the equilibrated matrix (dense
+        path only).
+    """
+    nf, N = b.shape
     tiny = np.finfo(float).tiny
     # equilibrate: rows, then columns, to unit max-norm
     mag = np.abs(vals)
@@ -152,7 +184,4 @@ def solve_direct(
             [spsolve(csc_matrix((vals[f], (rows, cols)), shape=(N, N)), b[f]) for f in range(nf)]
         )
     x = y * dc
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces = [x[:, off[k] : off[k] + r[k]] for k in range(len(r))]
-    velocities = [x[:, off[k] + r[k] : off[k + 1]] for k in range(len(r))]
-    return forces, velocities, ({} if rcond is None else {"rcond": rcond})
+    return x, rcond

@@ -1,0 +1,394 @@
+"""An assembly of substructures joined at labelled DOFs, in any topology.
+
+Substructures are added under unique names; their DOFs are referred to as ``"name.dof"``
+(see :mod:`vibropower.dofs`).  :meth:`Assembly.join` ties two or more DOFs rigidly (equal
+velocities; the forces applied to the joined substructures there sum to the external
+force on the joint), :meth:`Assembly.force` and :meth:`Assembly.velocity` apply sources.
+A DOF that is neither joined, forced nor prescribed is free (no force).
+
+Trees (joints of any size, chains included) are solved progressively from the leaves
+(:mod:`vibropower.solvers.tree`); loops by a sparse direct solve
+(:mod:`vibropower.solvers.assembly_direct`), which is also the yardstick for every
+topology.  Signs and shapes follow :mod:`vibropower.conventions`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .dofs import DofRef, check_name, format_ref, parse_ref
+from .errors import BoundaryError, InputError, InterfaceError
+from .substructure import Model, Substructure
+
+__all__ = ["Assembly", "System", "Node"]
+
+Method = Literal["auto", "progressive", "direct"]
+
+
+@dataclass(frozen=True)
+class Node:
+    """DOFs that move together: a joint, or one unjoined DOF.
+
+    Attributes
+    ----------
+    dofs : tuple of int
+        Global DOF indices (see :class:`System`).
+    force : numpy.ndarray or None
+        External force on the node, N, ``(nf,)``; None for none.
+    velocity : numpy.ndarray or None
+        Prescribed velocity, m/s, ``(nf,)``; None if not prescribed.
+    """
+
+    dofs: tuple[int, ...]
+    force: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """An assembly evaluated on a frequency grid, as the solvers take it.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    parts : tuple of Substructure
+        Named as in the assembly.
+    offsets : tuple of int
+        Global index of each part's first DOF; part ``p``'s DOFs are
+        ``offsets[p] .. offsets[p] + parts[p].n_terminals - 1`` in its own order.
+    nodes : tuple of Node
+        Every global DOF is in exactly one node.
+    node_of : numpy.ndarray
+        ``(N,)`` node index of each global DOF.
+    """
+
+    omega: np.ndarray
+    parts: tuple[Substructure, ...]
+    offsets: tuple[int, ...]
+    nodes: tuple[Node, ...]
+    node_of: np.ndarray
+
+    @property
+    def n_dofs(self) -> int:
+        """Total number of substructure DOFs."""
+        return int(self.node_of.size)
+
+    def part_of(self, g: int) -> int:
+        """Index of the part that owns global DOF ``g``."""
+        return int(np.searchsorted(self.offsets, g, side="right") - 1)
+
+    def ref(self, g: int) -> str:
+        """``"name.dof"`` of global DOF ``g``."""
+        p = self.part_of(g)
+        return format_ref(self.parts[p].name, self.parts[p].dofs[g - self.offsets[p]])
+
+
+class Assembly:
+    """Substructures joined at labelled DOFs: trees, joints of three or more, loops.
+
+    Parameters
+    ----------
+    omega : array_like, optional
+        Angular frequencies, rad/s, ``(nf,)``.  Needed when models (rather than
+        :class:`~vibropower.Substructure` objects) are added; otherwise taken from the
+        substructures, whose grids must agree.
+
+    Examples
+    --------
+    Two masses on one grounded spring, driven at the joint:
+
+    >>> import numpy as np, vibropower as vp
+    >>> asm = vp.Assembly(omega=np.array([10.0, 100.0]))
+    >>> asm.add(vp.Mass(1.0, name="a"))
+    'a'
+    >>> asm.add(vp.Mass(2.0, name="b"))
+    'b'
+    >>> asm.add(vp.Spring(1e4, 0.1, ports=1, name="k"))
+    'k'
+    >>> asm.join("a.in1", "b.in1", "k.in1")
+    >>> asm.force("a.in1", 1.0)
+    >>> res = asm.solve()
+    >>> bool(np.allclose(res.input_power(), res.power_into("k")))
+    True
+    """
+
+    def __init__(self, omega=None) -> None:
+        self.omega = None if omega is None else np.asarray(omega, dtype=float)
+        self._items: dict[str, Substructure | Model] = {}
+        self._joins: list[tuple[tuple[str, str], ...]] = []
+        self._forces: list[tuple[tuple[str, str], object]] = []
+        self._velocities: list[tuple[tuple[str, str], object]] = []
+
+    # -- building -----------------------------------------------------------------------
+    def add(self, part: Substructure | Model, name: str | None = None) -> str:
+        """Add a substructure or model; returns its (unique) name.
+
+        Parameters
+        ----------
+        part : Substructure or Model
+            A model (anything with ``.name`` and ``.substructure(omega)``) is evaluated
+            when the assembly is solved.
+        name : str, optional
+            Name in the assembly (default the part's own ``name``); no ``"."``.
+
+        Raises
+        ------
+        InputError
+            If the name is taken or cannot be used in references.
+        """
+        if not isinstance(part, (Substructure, Model)):
+            raise InputError(
+                f"Assembly.add: expected a Substructure or a model, got {type(part).__name__}"
+            )
+        label = check_name(part.name if name is None else name)
+        if label in self._items:
+            raise InputError(f"Assembly.add: the name {label!r} is already used; pass name=...")
+        self._items[label] = part
+        return label
+
+    def join(self, *refs) -> None:
+        """Join DOFs rigidly: equal velocities, forces summing to the joint's external force.
+
+        ``join(a, b, c, ...)`` joins two or more DOFs into one joint;
+        ``join([a1, a2, ...], [b1, b2, ...])`` joins two equal-length lists pairwise.
+        Joining a DOF that is already in a joint merges the two joints.
+        """
+        if len(refs) == 2 and all(isinstance(r, (list, np.ndarray)) for r in refs):
+            a, b = (list(r) for r in refs)
+            if len(a) != len(b):
+                raise InputError(
+                    f"Assembly.join: the two lists have {len(a)} and {len(b)} DOFs"
+                )
+            for x, y in zip(a, b, strict=True):
+                self.join(x, y)
+            return
+        if len(refs) < 2:
+            raise InputError("Assembly.join: give two or more DOF references")
+        parsed = tuple(self._ref(r, "Assembly.join") for r in refs)
+        if len(set(parsed)) != len(parsed):
+            raise InputError(f"Assembly.join: a DOF is listed twice in {list(refs)!r}")
+        self._joins.append(parsed)
+
+    def force(self, ref: DofRef, value) -> None:
+        """External force at a DOF (on its joint if joined), N: scalar or ``(nf,)``."""
+        self._forces.append((self._ref(ref, "Assembly.force"), value))
+
+    def velocity(self, ref: DofRef, value) -> None:
+        """Prescribed velocity at a DOF (its joint if joined), m/s; 0 grounds it."""
+        self._velocities.append((self._ref(ref, "Assembly.velocity"), value))
+
+    def _ref(self, ref, where: str) -> tuple[str, str]:
+        name, dof = parse_ref(ref)
+        if name not in self._items:
+            known = ", ".join(repr(k) for k in self._items) or "none yet"
+            raise InputError(f"{where}: no substructure named {name!r} (added: {known})")
+        return name, dof
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the parts, in the order they were added."""
+        return tuple(self._items)
+
+    def __repr__(self) -> str:
+        return (
+            f"Assembly({len(self._items)} parts, {len(self._joins)} joins, "
+            f"{len(self._forces)} forces, {len(self._velocities)} velocities)"
+        )
+
+    # -- evaluation ---------------------------------------------------------------------
+    def system(self) -> System:
+        """Evaluate the parts on the grid and resolve references: the solvers' input.
+
+        Raises
+        ------
+        InputError
+            Unknown DOF labels, mismatched grids, conflicting sources (the message names
+            the DOF).
+        """
+        if not self._items:
+            raise InputError("an assembly needs at least one substructure")
+        omega = self._grid()
+        parts: list[Substructure] = []
+        for name, item in self._items.items():
+            sub = item if isinstance(item, Substructure) else item.substructure(omega)
+            if not isinstance(sub, Substructure):
+                raise InputError(f"part {name!r}: its model did not return a Substructure")
+            if sub.omega.shape != omega.shape or not np.allclose(
+                sub.omega, omega, rtol=1e-12, atol=0
+            ):
+                raise InterfaceError(
+                    f"part {name!r} has a different frequency grid ({sub.omega.size} points) "
+                    f"from the assembly's ({omega.size} points)"
+                )
+            parts.append(sub if sub.name == name else sub.renamed(name))
+        offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
+        index = {p.name: i for i, p in enumerate(parts)}
+        lookup = [{d: j for j, d in enumerate(p.dofs)} for p in parts]
+
+        def glob(ref: tuple[str, str]) -> int:
+            name, dof = ref
+            p = index[name]
+            if dof not in lookup[p]:
+                labels = parts[p].dofs
+                shown = ", ".join(labels[:12]) + (" ..." if len(labels) > 12 else "")
+                raise InputError(
+                    f"DOF reference {format_ref(name, dof)!r}: {name!r} has no DOF {dof!r} "
+                    f"(its DOFs: {shown})"
+                )
+            return int(offsets[p]) + lookup[p][dof]
+
+        n = int(offsets[-1])
+        parent = np.arange(n)
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return int(i)
+
+        for joint in self._joins:
+            gs = [glob(r) for r in joint]
+            for g in gs[1:]:
+                a, b = find(gs[0]), find(g)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+        roots = np.array([find(i) for i in range(n)], dtype=int)
+        uniq, node_of = np.unique(roots, return_inverse=True)
+        members: list[list[int]] = [[] for _ in uniq]
+        for g, k in enumerate(node_of):
+            members[k].append(g)
+        nf = omega.size
+        force: dict[int, np.ndarray] = {}
+        velocity: dict[int, np.ndarray] = {}
+        for ref, value in self._forces:
+            k = int(node_of[glob(ref)])
+            spec = _spectrum(value, nf, f"force at {format_ref(*ref)!r}")
+            force[k] = force[k] + spec if k in force else spec
+        for ref, value in self._velocities:
+            k = int(node_of[glob(ref)])
+            spec = _spectrum(value, nf, f"velocity at {format_ref(*ref)!r}")
+            if k in velocity and not np.array_equal(velocity[k], spec):
+                raise BoundaryError(
+                    f"velocity at {format_ref(*ref)!r}: its joint already has a different "
+                    "prescribed velocity"
+                )
+            velocity[k] = spec
+        for k in force:
+            if k in velocity:
+                g = members[k][0]
+                p = int(np.searchsorted(offsets, g, side="right") - 1)
+                where = format_ref(parts[p].name, parts[p].dofs[g - offsets[p]])
+                raise BoundaryError(
+                    f"DOF {where!r} (or its joint) has both a force and a prescribed velocity: "
+                    "a prescribed velocity takes whatever force it needs; give one of them"
+                )
+        nodes = tuple(
+            Node(tuple(m), force.get(k), velocity.get(k)) for k, m in enumerate(members)
+        )
+        return System(omega, tuple(parts), tuple(int(o) for o in offsets[:-1]), nodes,
+                      node_of.astype(int))
+
+    def _grid(self) -> np.ndarray:
+        if self.omega is not None:
+            from .frequency import as_omega
+
+            return as_omega(self.omega, "Assembly omega")
+        for item in self._items.values():
+            if isinstance(item, Substructure):
+                return item.omega
+        raise InputError("the assembly holds only models: give Assembly(omega=...)")
+
+    # -- solving ------------------------------------------------------------------------
+    def solve(
+        self,
+        method: Method = "auto",
+        backend: str = "auto",
+        check: bool = True,
+    ):
+        """Forces, velocities and power at every DOF of every part.
+
+        Parameters
+        ----------
+        method : {"auto", "progressive", "direct"}
+            ``"progressive"`` reduces each subtree to its equivalent mobility at its
+            attachment, from the leaves (trees only: a loop is an error naming its
+            parts); ``"direct"`` solves the whole system at once (sparse for large
+            systems); ``"auto"`` uses progressive on trees and falls back to direct
+            where the recursion does not apply or is in doubt, direct on loops.
+        backend : {"auto", "numpy"}
+            Array backend of the progressive solver (numpy today).
+        check : bool
+            Audit the result (power balance of every part against what the sources
+            deliver, non-finite values, conditioning) and warn
+            (:class:`~vibropower.errors.NumericalWarning`) when it is in doubt.
+
+        Returns
+        -------
+        vibropower.assembly_result.AssemblyResult
+        """
+        from .solvers.assembly_solve import solve_system
+
+        if method not in ("auto", "progressive", "direct"):
+            raise InputError(
+                f"method must be one of auto, progressive, direct, got {method!r}"
+            )
+        if backend not in ("auto", "numpy", "numba"):
+            raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
+        return solve_system(self.system(), method, check)
+
+
+def _spectrum(value, nf: int, what: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=complex)
+    except (TypeError, ValueError):
+        raise BoundaryError(
+            f"{what} must be a number or an (nf,) spectrum, got {value!r}"
+        ) from None
+    if v.ndim == 0:
+        v = np.full(nf, complex(v))
+    elif v.shape != (nf,):
+        raise BoundaryError(f"{what} must be a scalar or have shape ({nf},), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise BoundaryError(f"{what} has non-finite values")
+    return np.ascontiguousarray(v)
+
+
+def chain_assembly(
+    chain, boundary: tuple[str, np.ndarray, str, np.ndarray]
+) -> Assembly:
+    """The :class:`Assembly` of a :class:`~vibropower.Chain` with its end values.
+
+    Parts are named as in the chain (repeats get ``#2``, ``#3``; a ``"."`` becomes
+    ``"_"``); ``S_k``'s outputs are joined to ``S_(k+1)``'s inputs in order.
+    """
+    start_kind, start, end_kind, end = boundary
+    asm = Assembly(chain.omega)
+    names: list[str] = []
+    seen: dict[str, int] = {}
+    for s in chain.substructures:
+        base = s.name.replace(".", "_").strip() or "part"
+        seen[base] = seen.get(base, 0) + 1
+        names.append(asm.add(s, base if seen[base] == 1 else f"{base}#{seen[base]}"))
+    subs = chain.substructures
+    for a, b, na, nb in zip(subs, subs[1:], names, names[1:], strict=False):
+        asm.join([(na, d) for d in a.dofs[a.n_in :]], [(nb, d) for d in b.dofs[: b.n_in]])
+    first, last = subs[0], subs[-1]
+    ends = (
+        (start_kind, start, [(names[0], d) for d in first.dofs[: first.n_in]], 1.0),
+        # F_(n+1) is the force S_n exerts beyond it: the force applied to S_n is -F_(n+1)
+        (end_kind, end, [(names[-1], d) for d in last.dofs[last.n_in :]], -1.0),
+    )
+    for kind, values, refs, sign in ends:
+        for j, ref in enumerate(refs):
+            col = values[:, j]
+            if kind == "force":
+                if np.any(col != 0):
+                    asm.force(ref, sign * col)
+            else:
+                asm.velocity(ref, col)
+    return asm
+

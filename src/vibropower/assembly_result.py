@@ -1,0 +1,172 @@
+"""Results of an assembly solve: force, velocity and power at every labelled DOF."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import power
+from .dofs import format_ref, parse_ref
+from .errors import InputError
+
+__all__ = ["AssemblyResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class AssemblyResult:
+    """Forces, velocities and power at every DOF of a solved :class:`~vibropower.Assembly`.
+
+    Signs follow :mod:`vibropower.conventions`: ``force(ref)`` is the force applied *to*
+    that substructure at that DOF, ``power(ref) = 1/2 Re(conj(f) v)`` the power flowing
+    into it there.
+
+    Attributes
+    ----------
+    system : vibropower.assembly.System
+        What was solved (parts, offsets, nodes).
+    forces, velocities : numpy.ndarray
+        ``(nf, N)``: N, m/s at every global DOF (see :meth:`index`).
+    method : str
+        ``"progressive"`` or ``"direct"``.
+    rcond : numpy.ndarray or None
+        ``(nf,)`` worst reciprocal condition estimate the solver met.
+    notes : tuple of str
+        Why a solver tried first was not used.
+    """
+
+    system: object
+    forces: np.ndarray
+    velocities: np.ndarray
+    method: str
+    rcond: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
+
+    # -- lookup -------------------------------------------------------------------------
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies, rad/s, ``(nf,)``."""
+        return self.system.omega
+
+    @property
+    def frequency_hz(self) -> np.ndarray:
+        """Frequencies, Hz, ``(nf,)``."""
+        return self.system.omega / (2 * np.pi)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Part names, in the order they were added."""
+        return tuple(p.name for p in self.system.parts)
+
+    @property
+    def dofs(self) -> tuple[str, ...]:
+        """``"name.dof"`` of every global DOF, in index order."""
+        return tuple(
+            format_ref(p.name, d) for p in self.system.parts for d in p.dofs
+        )
+
+    def index(self, ref) -> int:
+        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``."""
+        name, dof = parse_ref(ref)
+        for p, off in zip(self.system.parts, self.system.offsets, strict=True):
+            if p.name == name:
+                if dof not in p.dofs:
+                    raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(p.dofs)})")
+                return off + p.dofs.index(dof)
+        raise InputError(f"no substructure named {name!r} in this result ({', '.join(self.names)})")
+
+    def _part(self, name: str) -> int:
+        if name not in self.names:
+            raise InputError(
+                f"no substructure named {name!r} in this result ({', '.join(self.names)})"
+            )
+        return self.names.index(name)
+
+    def part_slice(self, name: str) -> slice:
+        """Global DOF indices of a part, as a slice."""
+        p = self._part(name)
+        off = self.system.offsets[p]
+        return slice(off, off + self.system.parts[p].n_terminals)
+
+    # -- quantities ---------------------------------------------------------------------
+    def force(self, ref) -> np.ndarray:
+        """Force applied to the substructure at that DOF, N, ``(nf,)``."""
+        return self.forces[:, self.index(ref)]
+
+    def velocity(self, ref) -> np.ndarray:
+        """Velocity at that DOF, m/s, ``(nf,)``."""
+        return self.velocities[:, self.index(ref)]
+
+    def power(self, ref) -> np.ndarray:
+        """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``."""
+        g = self.index(ref)
+        return 0.5 * np.real(np.conj(self.forces[:, g]) * self.velocities[:, g])
+
+    def power_into(self, name: str) -> np.ndarray:
+        """Net power into a substructure (what it dissipates), W, ``(nf,)``."""
+        sl = self.part_slice(name)
+        return power(self.forces[:, sl], self.velocities[:, sl])
+
+    def powers(self) -> np.ndarray:
+        """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order."""
+        return np.column_stack([self.power_into(n) for n in self.names])
+
+    def dof_powers(self) -> np.ndarray:
+        """Power at every DOF, W, ``(nf, N)`` in :attr:`dofs` order."""
+        return 0.5 * np.real(np.conj(self.forces) * self.velocities)
+
+    def source_powers(self) -> dict[str, np.ndarray]:
+        """Power each external source delivers, W, keyed by a DOF of its node."""
+        out: dict[str, np.ndarray] = {}
+        for node in self.system.nodes:
+            if node.force is None and node.velocity is None:
+                continue
+            d = list(node.dofs)
+            if node.velocity is not None:
+                reaction = self.forces[:, d].sum(axis=1)  # what the source applies
+                p = 0.5 * np.real(np.conj(reaction) * node.velocity)
+            else:
+                p = 0.5 * np.real(np.conj(node.force) * self.velocities[:, d[0]])
+            out[self.system.ref(d[0])] = p
+        return out
+
+    def input_power(self) -> np.ndarray:
+        """Power delivered by all external sources, W, ``(nf,)``."""
+        total = np.zeros(self.omega.size)
+        for p in self.source_powers().values():
+            total += p
+        return total
+
+    # -- audit --------------------------------------------------------------------------
+    def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
+        """Audit power balance, passivity, finiteness and conditioning.
+
+        Each part's absorbed power is computed from its own matrix and compared with the
+        power through its DOFs; the sources' power is compared with the sum over parts.
+
+        Returns
+        -------
+        vibropower.checks.CheckReport
+        """
+        from . import checks
+        from .assembly_checks import check_assembly
+
+        return check_assembly(
+            self,
+            checks.BALANCE_TOL if balance_tol is None else balance_tol,
+            checks.RCOND_TOL if rcond_tol is None else rcond_tol,
+        )
+
+    def plot_power(self, names=None, ax=None, **kwargs):
+        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`."""
+        from .plotting import plot_parts
+
+        return plot_parts(self, names=names, ax=ax, **kwargs)
+
+    def __repr__(self) -> str:
+        nf = self.omega.size
+        span = f", {self.omega[0]:.4g}..{self.omega[-1]:.4g} rad/s" if nf else ""
+        return (
+            f"AssemblyResult({len(self.names)} parts, {self.forces.shape[1]} DOFs, "
+            f"nf={nf}{span}, method={self.method!r})"
+        )

@@ -1,0 +1,61 @@
+"""Choose and run the solver of an assembly; audit the result.
+
+``"progressive"`` (trees, :mod:`.tree`) or ``"direct"`` (:mod:`.assembly_direct`);
+``"auto"`` takes the progressive solver on a tree and falls back to the direct solve
+where the recursion does not apply, hits an exactly singular step, or gives a result the
+audit doubts (the direct result is then kept if its own audit is clean).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ..errors import NotApplicableError, NumericalWarning, SingularSystemError
+
+__all__ = ["solve_system"]
+
+
+def solve_system(system, method: str = "auto", check: bool = True):
+    """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`."""
+    from ..assembly_result import AssemblyResult
+    from .assembly_direct import solve_assembly_direct
+    from .tree import solve_tree, topology
+
+    notes: list[str] = []
+    topo = topology(system)
+    if topo.loop:
+        names = ", ".join(repr(system.parts[p].name) for p in topo.loop)
+        msg = f"the assembly has a loop through {names}: the progressive solver needs a tree"
+        if method == "progressive":
+            raise NotApplicableError(f"progressive: {msg}; use method='direct' or 'auto'")
+        if method == "auto":
+            notes.append(f"progressive: {msg}")
+    result = None
+    if method != "direct" and not topo.loop:
+        try:
+            with np.errstate(all="ignore"):
+                F, V, rc = solve_tree(system, topo)
+            result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes))
+        except (NotApplicableError, np.linalg.LinAlgError) as exc:
+            detail = str(exc) or "a step is exactly singular at some frequency"
+            if method == "progressive":
+                if isinstance(exc, np.linalg.LinAlgError):
+                    raise SingularSystemError(f"progressive: {detail}") from None
+                raise
+            notes.append(f"progressive: {detail}")
+    if result is not None and method == "auto" and check:
+        report = result.check()
+        if report.ok:
+            return result
+        notes.append("progressive: the audit doubts the result (" + report.messages[0] + ")")
+        result = None
+    if result is None:
+        with np.errstate(all="ignore"):
+            F, V, rc = solve_assembly_direct(system)
+        result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
+    if check:
+        for msg in result.check().messages:
+            warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=3)
+    return result

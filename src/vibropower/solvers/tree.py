@@ -1,0 +1,429 @@
+"""Progressive solve of a tree-shaped assembly, from the leaves (docs/theory.md, "Trees").
+
+Topology.  Joints that couple parts (two or more DOFs, no prescribed velocity) are grouped
+by the set of parts they touch: one *interface* per set, holding its joints in order (a
+chain's r-DOF interface is r joints between the same two parts).  Parts and interfaces
+form a bipartite graph; it must be a forest (no cycle) for this solver.  A DOF with a
+prescribed velocity is decoupled from everything (the source takes any force), so it is
+a load, not a link; an unjoined DOF carries its known external force (0 if free).
+
+Recursion.  Each part ``p`` below the root has one parent interface, at its DOFs ``i``;
+its child interfaces and prescribed DOFs are its loaded DOFs ``L``; the rest, ``e``,
+carry known forces ``F_e``.  A loaded DOF obeys ``v_L = -Y_c f_L + g``, with ``Y_c`` the
+children's combined equivalent mobility (0 at a prescribed DOF) and ``g`` what the
+children and the joints' external forces give (``v0`` at a prescribed DOF).  For a
+mobility ``Y`` with ``A = Y_LL + Y_c``:
+
+    f_L = A^-1 (g - Y_Le F_e) - A^-1 Y_Li f_i
+    M_e = Y_ii - Y_iL A^-1 Y_Li,     u = Y_iL A^-1 (g - Y_Le F_e) + Y_ie F_e
+
+so that ``v_i = M_e f_i + u``: the subtree's equivalent mobility and free velocity at
+its attachment (the chain's EMM step with ``m22 -> Y_LL`` and ``M_e -> Y_c``).  Where
+several subtrees meet at one interface their equivalents combine pairwise as
+
+    Y_ab = Y_b (Y_a + Y_b)^-1 Y_a,   u_ab = u_b + Y_b (Y_a + Y_b)^-1 (u_a - u_b)
+
+with ``f_b = (Y_a + Y_b)^-1 (Y_a f + u_a - u_b)`` of the total force ``f`` into the
+pair kept for the way back.  Only square solves appear.  Impedance parts and series
+elements have their own steps (module functions below).  The root solves its loaded
+DOFs outright; a forward sweep from the root then gives every force, and each part's
+own equation its velocities.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import NotApplicableError
+from ._linalg import fro, matvec, schur_step, solve_rcond
+
+__all__ = ["Topology", "topology", "solve_tree"]
+
+
+@dataclass
+class Interface:
+    """Joints coupling one set of parts; ``local[p]``: part p's DOFs in joint order."""
+
+    joints: list[int]
+    parts: list[int]
+    local: dict[int, list[int]] = field(default_factory=dict)
+    parent: int = -1  # the part above it once rooted
+    children: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Topology:
+    """Interfaces of an assembly, and whether it is a forest.
+
+    Attributes
+    ----------
+    interfaces : list of Interface
+    loop : list of int
+        Parts on a cycle (empty for a forest).
+    order : list of int
+        Parts in pre-order from the roots (rooted forests only).
+    parent_if : dict
+        Part -> index of its parent interface (absent for a root).
+    child_ifs : dict
+        Part -> indices of its child interfaces.
+    """
+
+    interfaces: list[Interface]
+    loop: list[int]
+    order: list[int] = field(default_factory=list)
+    parent_if: dict[int, int] = field(default_factory=dict)
+    child_ifs: dict[int, list[int]] = field(default_factory=dict)
+
+
+def topology(system) -> Topology:
+    """Group the coupling joints into interfaces, find a cycle or root the forest."""
+    n_parts = len(system.parts)
+    groups: dict[tuple[int, ...], Interface] = {}
+    loop: list[int] = []
+    for k, node in enumerate(system.nodes):
+        if node.velocity is not None or len(node.dofs) < 2:
+            continue
+        owners = [system.part_of(g) for g in node.dofs]
+        if len(set(owners)) < len(owners):  # two DOFs of one part tied: a loop
+            loop = loop or sorted(set(owners))
+            continue
+        key = tuple(sorted(owners))
+        itf = groups.setdefault(key, Interface([], list(key)))
+        itf.joints.append(k)
+        for g, p in zip(node.dofs, owners, strict=True):
+            itf.local.setdefault(p, []).append(g - system.offsets[p])
+    interfaces = list(groups.values())
+    adj: list[list[int]] = [[] for _ in range(n_parts + len(interfaces))]
+    for j, itf in enumerate(interfaces):
+        for p in itf.parts:
+            adj[p].append(n_parts + j)
+            adj[n_parts + j].append(p)
+    topo = Topology(interfaces, loop)
+    if loop:
+        return topo
+    seen = [False] * len(adj)
+    for start in _roots(system, adj, n_parts):
+        if seen[start]:
+            continue
+        # iterative DFS; the first edge to a seen vertex that is not the parent closes a cycle
+        parent = {start: -1}
+        stack = [start]
+        seen[start] = True
+        while stack:
+            x = stack.pop()
+            if x < n_parts:
+                topo.order.append(x)
+            for y in adj[x]:
+                if y == parent[x]:
+                    continue
+                if seen[y]:
+                    topo.loop = _cycle_parts(parent, x, y, n_parts)
+                    return topo
+                seen[y] = True
+                parent[y] = x
+                stack.append(y)
+                if y >= n_parts:  # an interface below part x
+                    itf = interfaces[y - n_parts]
+                    itf.parent = x
+                    topo.child_ifs.setdefault(x, []).append(y - n_parts)
+                else:
+                    topo.parent_if[y] = x - n_parts
+                    interfaces[x - n_parts].children.append(y)
+    return topo
+
+
+def _roots(system, adj, n_parts: int) -> list[int]:
+    """Candidate roots, best first: non-series parts with most interfaces."""
+    return sorted(
+        range(n_parts),
+        key=lambda p: (system.parts[p].form == "series", -len(adj[p]), p),
+    )
+
+
+def _cycle_parts(parent: dict, x: int, y: int, n_parts: int) -> list[int]:
+    def path(a):
+        out = []
+        while a != -1:
+            out.append(a)
+            a = parent[a]
+        return out
+
+    px, py = path(x), path(y)
+    common = set(px) & set(py)
+    cyc = [a for a in px if a not in common] + [a for a in py if a not in common]
+    cyc += [a for a in px if a in common][:1]
+    return sorted({a for a in cyc if a < n_parts})
+
+
+@dataclass
+class _Step:
+    """What the way back needs from one part's condensation."""
+
+    kind: str  # "mobility", "impedance", "series"
+    i: list[int]
+    L: list[int]
+    e: list[int]
+    X: np.ndarray | None = None  # mobility: A^-1 [Y_Li | rhs0]; impedance: K^-1 [..]
+    Me: np.ndarray | None = None
+    u: np.ndarray | None = None
+    perm: list[int] | None = None  # series: position in L of the partner of each i DOF
+    Yo: np.ndarray | None = None
+    go: np.ndarray | None = None
+    Ci: np.ndarray | None = None
+    v: np.ndarray | None = None  # impedance: local velocities, set on the way back
+
+
+def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Forces and velocities ``(nf, N)`` at every DOF, and the worst rcond ``(nf,)``.
+
+    Raises
+    ------
+    NotApplicableError
+        A part this recursion cannot condense (a series element whose far side is
+        free or forced, a singular form conversion).
+    numpy.linalg.LinAlgError
+        An exactly singular step.
+    """
+    nf = system.omega.size
+    N = system.n_dofs
+    F = np.zeros((nf, N), dtype=complex)
+    V = np.zeros((nf, N), dtype=complex)
+    rc = np.ones(nf)
+    itfs = topo.interfaces
+    # per-DOF sources: prescribed velocities, known forces
+    v0 = {}
+    for node in system.nodes:
+        if node.velocity is not None:
+            for g in node.dofs:
+                v0[g] = node.velocity
+        elif len(node.dofs) == 1 and node.force is not None:
+            F[:, node.dofs[0]] = node.force
+
+    def ext_force(itf: Interface) -> np.ndarray:
+        out = np.zeros((nf, len(itf.joints)), dtype=complex)
+        for c, k in enumerate(itf.joints):
+            if system.nodes[k].force is not None:
+                out[:, c] = system.nodes[k].force
+        return out
+
+    equiv: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # part -> (M_e, u) at parent itf
+    folds: dict[int, list] = {}  # interface -> pairwise split records
+    combined: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # interface -> (Y_c, g)
+    steps: dict[int, _Step] = {}
+    for p in reversed(topo.order):  # leaves first
+        for j in topo.child_ifs.get(p, []):
+            Yc, u, rec, rcj = _combine([equiv.pop(c) for c in itfs[j].children])
+            np.minimum(rc, rcj, out=rc)
+            folds[j] = rec
+            combined[j] = (Yc, matvec(Yc, ext_force(itfs[j])) + u)
+        step, rcp = _condense(system, p, topo, combined, v0, F)
+        np.minimum(rc, rcp, out=rc)
+        steps[p] = step
+        if p in topo.parent_if:
+            equiv[p] = (step.Me, step.u)
+
+    # forward sweep: forces from the roots down
+    for p in topo.order:
+        st = steps[p]
+        off = system.offsets[p]
+        fi = F[:, [off + a for a in st.i]]
+        fL = _loaded_forces(st, fi, system.parts[p], F, off)
+        F[:, [off + a for a in st.L]] = fL
+        for j in topo.child_ifs.get(p, []):
+            itf = itfs[j]
+            f_here = F[:, [off + a for a in itf.local[p]]]
+            _split(ext_force(itf) - f_here, folds[j], itf, system, F)
+    # velocities from each part's own equation
+    for p in topo.order:
+        _velocities(system, p, steps[p], F, V, v0)
+    return F, V, rc
+
+
+def _combine(items: list[tuple[np.ndarray, np.ndarray]]):
+    """Subtrees in parallel at one interface: pairwise ``Y_b (Y_a + Y_b)^-1 Y_a``."""
+    Ya, ua = items[0]
+    nf = Ya.shape[0]
+    rc = np.ones(nf)
+    records = []
+    for Yb, ub in items[1:]:
+        S = Ya + Yb
+        B = np.concatenate([Ya, (ua - ub)[..., None]], axis=2)
+        X, P, rck = schur_step(np.ascontiguousarray(S), B, Yb, fro(Yb))
+        np.minimum(rc, rck, out=rc)
+        records.append(X)  # f_b = X[..., :r] f + X[..., r]
+        r = Ya.shape[1]
+        Ya, ua = P[:, :, :r], P[:, :, r] + ub
+    return Ya, ua, records, rc
+
+
+def _split(total: np.ndarray, records: list, itf: Interface, system, F: np.ndarray) -> None:
+    """Distribute the total force into an interface's children (the fold undone)."""
+    kids = itf.children
+    f = total
+    for k in range(len(kids) - 1, 0, -1):
+        X = records[k - 1]
+        r = X.shape[1]
+        fk = matvec(X[:, :, :r], f) + X[:, :, r]
+        _scatter(F, system, kids[k], itf.local[kids[k]], fk)
+        f = f - fk
+    _scatter(F, system, kids[0], itf.local[kids[0]], f)
+
+
+def _scatter(F, system, p: int, local: list[int], values: np.ndarray) -> None:
+    off = system.offsets[p]
+    F[:, [off + a for a in local]] = values
+
+
+def _partition(system, p: int, topo: Topology, v0: dict):
+    """Local DOFs of part p: parent-interface ``i``, loaded ``L`` (+ their blocks), ``e``."""
+    sub = system.parts[p]
+    off = system.offsets[p]
+    itfs = topo.interfaces
+    i = itfs[topo.parent_if[p]].local[p] if p in topo.parent_if else []
+    L: list[int] = []
+    blocks: list[tuple[int, int]] = []  # (child interface, start in L)
+    for j in topo.child_ifs.get(p, []):
+        blocks.append((j, len(L)))
+        L.extend(itfs[j].local[p])
+    prescribed = [a for a in range(sub.n_terminals) if off + a in v0]
+    L.extend(prescribed)
+    used = set(i) | set(L)
+    e = [a for a in range(sub.n_terminals) if a not in used]
+    return i, L, e, blocks, prescribed
+
+
+def _load(nf, L, blocks, prescribed, combined, v0, off):
+    """``Y_c`` (block diagonal over child interfaces, 0 at prescribed DOFs) and ``g``."""
+    nL = len(L)
+    Yc = np.zeros((nf, nL, nL), dtype=complex)
+    g = np.zeros((nf, nL), dtype=complex)
+    for j, s in blocks:
+        Y, gj = combined[j]
+        r = Y.shape[1]
+        Yc[:, s : s + r, s : s + r] = Y
+        g[:, s : s + r] = gj
+    s0 = nL - len(prescribed)
+    for c, a in enumerate(prescribed):
+        g[:, s0 + c] = v0[off + a]
+    return Yc, g
+
+
+def _condense(system, p: int, topo: Topology, combined, v0, F):
+    sub = system.parts[p]
+    nf = system.omega.size
+    off = system.offsets[p]
+    i, L, e, blocks, prescribed = _partition(system, p, topo, v0)
+    Yc, g = _load(nf, L, blocks, prescribed, combined, v0, off)
+    Fe = F[:, [off + a for a in e]]
+    if sub.form == "series":
+        return _series_step(sub, i, L, e, Yc, g), np.ones(nf)
+    if sub.form == "impedance":
+        return _impedance_step(sub.matrix, i, L, e, Yc, g, Fe)
+    return _mobility_step(sub.matrix, i, L, e, Yc, g, Fe)
+
+
+def _mobility_step(Y, i, L, e, Yc, g, Fe):
+    nf = Y.shape[0]
+    ni = len(i)
+    st = _Step("mobility", i, L, e)
+    rhs0 = g - matvec(Y[:, L][:, :, e], Fe) if e else g
+    Yie_F = matvec(Y[:, i][:, :, e], Fe) if (e and i) else np.zeros((nf, ni), complex)
+    if not L:
+        st.X = np.zeros((nf, 0, ni + 1), dtype=complex)
+        st.Me, st.u = np.ascontiguousarray(Y[:, i][:, :, i]), Yie_F
+        return st, np.ones(nf)
+    A = np.ascontiguousarray(Y[:, L][:, :, L] + Yc)
+    if not i:
+        X, rck = solve_rcond(A, rhs0[..., None])
+        st.X = X
+        return st, rck
+    B = np.ascontiguousarray(np.concatenate([Y[:, L][:, :, i], rhs0[..., None]], axis=2))
+    X, P, rck = schur_step(A, B, Y[:, i][:, :, L], fro(Yc))
+    st.X = X
+    st.Me = Y[:, i][:, :, i] - P[:, :, :ni]
+    st.u = P[:, :, ni] + Yie_F
+    return st, rck
+
+
+def _impedance_step(Z, i, L, e, Yc, g, Fe):
+    """``f = Z v`` with ``v_L = -Y_c f_L + g``: one square solve for all local velocities.
+
+    Rows ``i``: ``Z_i. v = f_i``; rows ``e``: ``Z_e. v = F_e``; rows ``L``:
+    ``v_L + Y_c Z_L. v = g``.  Works for a singular ``Z`` (a spring) once it is loaded.
+    """
+    nf, n, _ = Z.shape
+    ni = len(i)
+    st = _Step("impedance", i, L, e)
+    K = np.empty((nf, n, n), dtype=complex)
+    K[:, : ni + len(e)] = Z[:, [*i, *e]]
+    if L:
+        K[:, ni + len(e) :] = np.matmul(Yc, Z[:, L])
+        K[:, ni + len(e) :, L] += np.eye(len(L))
+    R = np.zeros((nf, n, ni + 1), dtype=complex)
+    R[:, :ni, :ni] = np.eye(ni)
+    if e:
+        R[:, ni : ni + len(e), ni] = Fe
+    R[:, ni + len(e) :, ni] = g
+    W, rck = solve_rcond(K, R)
+    st.X = W  # local velocities v = W[:, :, :ni] f_i + W[:, :, ni], rows in DOF order
+    if ni:
+        st.Me = W[:, i][:, :, :ni]
+        st.u = W[:, i][:, :, ni]
+    return st, rck
+
+
+def _series_step(sub, i, L, e, Yc, g):
+    """A series element between its parent interface and loads on its other side."""
+    r = sub.n_in
+    side = set(range(r))
+    if not i or (set(i) != side and set(i) != set(range(r, 2 * r))) or e:
+        raise NotApplicableError(
+            f"tree: series element {sub.name!r} must have one side wholly on its parent "
+            "interface and the other wholly loaded (joined or grounded)"
+        )
+    partner = [a + r if a < r else a - r for a in i]
+    perm = [L.index(b) for b in partner]
+    q = [a % r for a in i]
+    C = sub.compliance()
+    st = _Step("series", i, L, e, perm=perm)
+    st.Ci = C[:, q][:, :, q]
+    st.Yo = Yc[:, perm][:, :, perm]
+    st.go = g[:, perm]
+    st.Me = st.Ci + st.Yo
+    st.u = st.go
+    return st
+
+
+def _loaded_forces(st: _Step, fi: np.ndarray, sub, F, off) -> np.ndarray:
+    """Forces on a part's loaded DOFs once its parent-interface force is known."""
+    ni = len(st.i)
+    if st.kind == "mobility":
+        x = st.X[:, :, ni]
+        return x - matvec(st.X[:, :, :ni], fi) if ni else x
+    if st.kind == "series":
+        fL = np.empty((fi.shape[0], len(st.L)), dtype=complex)
+        fL[:, st.perm] = -fi
+        return fL
+    st.v = st.X[:, :, ni] + (matvec(st.X[:, :, :ni], fi) if ni else 0.0)
+    return matvec(sub.matrix[:, st.L], st.v)
+
+
+def _velocities(system, p, st: _Step, F, V, v0) -> None:
+    sub = system.parts[p]
+    off = system.offsets[p]
+    n = sub.n_terminals
+    idx = list(range(off, off + n))
+    if st.kind == "mobility":
+        V[:, idx] = matvec(sub.matrix, F[:, idx])
+    elif st.kind == "impedance":
+        V[:, idx] = st.v
+    else:
+        fi = F[:, [off + a for a in st.i]]
+        vo = matvec(st.Yo, fi) + st.go
+        V[:, [off + a for a in st.i]] = vo + matvec(st.Ci, fi)
+        V[:, [off + st.L[k] for k in st.perm]] = vo
+    for a in range(n):
+        if off + a in v0:
+            V[:, off + a] = v0[off + a]
