@@ -52,8 +52,15 @@ def solve_system(system, method: str = "auto", check: bool = True):
         notes.append("progressive: the audit doubts the result (" + report.messages[0] + ")")
         result = None
     if result is None:
-        with np.errstate(all="ignore"):
-            F, V, rc = solve_assembly_direct(system)
+        try:
+            with np.errstate(all="ignore"):
+                F, V, rc = solve_assembly_direct(system)
+        except np.linalg.LinAlgError:
+            raise SingularSystemError(
+                "; ".join([*notes, "direct: the assembled system is exactly singular at some "
+                           "frequency (a part or group of parts that nothing holds: a free "
+                           "series element, a DOF left undetermined?)"])
+            ) from None
         result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
     if check:
         for msg in result.check().messages:

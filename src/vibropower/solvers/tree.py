@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import NotApplicableError
 from ._linalg import fro, matvec, schur_step, solve_rcond
 
 __all__ = ["Topology", "topology", "solve_tree"]
@@ -135,10 +134,11 @@ def topology(system) -> Topology:
 
 
 def _roots(system, adj, n_parts: int) -> list[int]:
-    """Candidate roots, best first: non-series parts with most interfaces."""
+    """Candidate roots, best first: non-series parts with most interfaces (then by name,
+    so that the root does not depend on the order parts were added)."""
     return sorted(
         range(n_parts),
-        key=lambda p: (system.parts[p].form == "series", -len(adj[p]), p),
+        key=lambda p: (system.parts[p].form == "series", -len(adj[p]), system.parts[p].name),
     )
 
 
@@ -165,14 +165,10 @@ class _Step:
     i: list[int]
     L: list[int]
     e: list[int]
-    X: np.ndarray | None = None  # mobility: A^-1 [Y_Li | rhs0]; impedance: K^-1 [..]
+    X: np.ndarray | None = None  # mobility: A^-1 [Y_Li | rhs0]; else the local K^-1 [..]
     Me: np.ndarray | None = None
     u: np.ndarray | None = None
-    perm: list[int] | None = None  # series: position in L of the partner of each i DOF
-    Yo: np.ndarray | None = None
-    go: np.ndarray | None = None
-    Ci: np.ndarray | None = None
-    v: np.ndarray | None = None  # impedance: local velocities, set on the way back
+    v: np.ndarray | None = None  # impedance, series: local velocities, on the way back
 
 
 def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -214,11 +210,23 @@ def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarr
     steps: dict[int, _Step] = {}
     for p in reversed(topo.order):  # leaves first
         for j in topo.child_ifs.get(p, []):
-            Yc, u, rec, rcj = _combine([equiv.pop(c) for c in itfs[j].children])
+            try:
+                Yc, u, rec, rcj = _combine([equiv.pop(c) for c in itfs[j].children])
+            except np.linalg.LinAlgError:
+                names = ", ".join(repr(system.parts[c].name) for c in itfs[j].children)
+                raise np.linalg.LinAlgError(
+                    f"the subtrees of {names} joined to {system.parts[p].name!r}: the sum of "
+                    "their equivalent mobilities is exactly singular at some frequency") from None
             np.minimum(rc, rcj, out=rc)
             folds[j] = rec
             combined[j] = (Yc, matvec(Yc, ext_force(itfs[j])) + u)
-        step, rcp = _condense(system, p, topo, combined, v0, F)
+        try:
+            step, rcp = _condense(system, p, topo, combined, v0, F)
+        except np.linalg.LinAlgError:
+            raise np.linalg.LinAlgError(
+                f"part {system.parts[p].name!r}: its condensation is exactly singular at some "
+                "frequency (no equivalent mobility at its attachment: a series element with a "
+                "free far side, say)") from None
         np.minimum(rc, rcp, out=rc)
         steps[p] = step
         if p in topo.parent_if:
@@ -318,7 +326,7 @@ def _condense(system, p: int, topo: Topology, combined, v0, F):
     Yc, g = _load(nf, L, blocks, prescribed, combined, v0, off)
     Fe = F[:, [off + a for a in e]]
     if sub.form == "series":
-        return _series_step(sub, i, L, e, Yc, g), np.ones(nf)
+        return _series_step(sub, i, L, e, Yc, g, Fe)
     if sub.form == "impedance":
         return _impedance_step(sub.matrix, i, L, e, Yc, g, Fe)
     return _mobility_step(sub.matrix, i, L, e, Yc, g, Fe)
@@ -374,26 +382,51 @@ def _impedance_step(Z, i, L, e, Yc, g, Fe):
     return st, rck
 
 
-def _series_step(sub, i, L, e, Yc, g):
-    """A series element between its parent interface and loads on its other side."""
+def _series_step(sub, i, L, e, Yc, g, Fe):
+    """A series element, any of its DOFs on the parent interface, loaded or forced.
+
+    Unknowns ``x = [f_in (r), v (2r)]``; the force at DOF ``a`` is ``s_a f_in[a mod r]``
+    (``s_a = -1`` on the second side).  Rows: ``v_in - v_out - C f_in = 0``; ``f_a = f_i``
+    on the parent interface; ``f_a = F_a`` where forced; ``v_L + Y_c f_L = g`` where
+    loaded.  Singular where the element cannot carry a force (a free far side): the
+    caller then falls back to the direct solve.
+    """
+    nf = Yc.shape[0]
     r = sub.n_in
-    side = set(range(r))
-    if not i or (set(i) != side and set(i) != set(range(r, 2 * r))) or e:
-        raise NotApplicableError(
-            f"tree: series element {sub.name!r} must have one side wholly on its parent "
-            "interface and the other wholly loaded (joined or grounded)"
-        )
-    partner = [a + r if a < r else a - r for a in i]
-    perm = [L.index(b) for b in partner]
-    q = [a % r for a in i]
+    ni = len(i)
     C = sub.compliance()
-    st = _Step("series", i, L, e, perm=perm)
-    st.Ci = C[:, q][:, :, q]
-    st.Yo = Yc[:, perm][:, :, perm]
-    st.go = g[:, perm]
-    st.Me = st.Ci + st.Yo
-    st.u = st.go
-    return st
+
+    def force_row(a: int) -> np.ndarray:
+        row = np.zeros(3 * r)
+        row[a % r] = 1.0 if a < r else -1.0
+        return row
+
+    K = np.zeros((nf, 3 * r, 3 * r), dtype=complex)
+    K[:, :r, r : 2 * r] = np.eye(r)
+    K[:, :r, 2 * r :] = -np.eye(r)
+    K[:, :r, :r] = -C
+    rows = [force_row(a) for a in (*i, *e)]
+    if rows:
+        K[:, r : r + len(rows)] = np.array(rows)
+    s0 = r + len(rows)
+    if L:
+        SL = np.array([force_row(a)[:r] for a in L])  # f_L = SL f_in
+        K[:, s0:, :r] = np.matmul(Yc, SL)
+        for m, a in enumerate(L):
+            K[:, s0 + m, r + a] += 1.0
+    R = np.zeros((nf, 3 * r, ni + 1), dtype=complex)
+    R[:, r : r + ni, :ni] = np.eye(ni)
+    if e:
+        R[:, r + ni : s0, ni] = Fe
+    R[:, s0:, ni] = g
+    W, rck = solve_rcond(K, R)
+    st = _Step("series", i, L, e)
+    st.X = W
+    if ni:
+        rows_i = [r + a for a in i]
+        st.Me = W[:, rows_i][:, :, :ni]
+        st.u = W[:, rows_i][:, :, ni]
+    return st, rck
 
 
 def _loaded_forces(st: _Step, fi: np.ndarray, sub, F, off) -> np.ndarray:
@@ -402,11 +435,13 @@ def _loaded_forces(st: _Step, fi: np.ndarray, sub, F, off) -> np.ndarray:
     if st.kind == "mobility":
         x = st.X[:, :, ni]
         return x - matvec(st.X[:, :, :ni], fi) if ni else x
+    x = st.X[:, :, ni] + (matvec(st.X[:, :, :ni], fi) if ni else 0.0)
     if st.kind == "series":
-        fL = np.empty((fi.shape[0], len(st.L)), dtype=complex)
-        fL[:, st.perm] = -fi
-        return fL
-    st.v = st.X[:, :, ni] + (matvec(st.X[:, :, :ni], fi) if ni else 0.0)
+        r = sub.n_in
+        st.v = x[:, r:]
+        sign = np.array([1.0 if a < r else -1.0 for a in st.L])
+        return x[:, [a % r for a in st.L]] * sign
+    st.v = x
     return matvec(sub.matrix[:, st.L], st.v)
 
 
@@ -417,13 +452,8 @@ def _velocities(system, p, st: _Step, F, V, v0) -> None:
     idx = list(range(off, off + n))
     if st.kind == "mobility":
         V[:, idx] = matvec(sub.matrix, F[:, idx])
-    elif st.kind == "impedance":
-        V[:, idx] = st.v
     else:
-        fi = F[:, [off + a for a in st.i]]
-        vo = matvec(st.Yo, fi) + st.go
-        V[:, [off + a for a in st.i]] = vo + matvec(st.Ci, fi)
-        V[:, [off + st.L[k] for k in st.perm]] = vo
+        V[:, idx] = st.v
     for a in range(n):
         if off + a in v0:
             V[:, off + a] = v0[off + a]
