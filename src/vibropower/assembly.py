@@ -64,6 +64,8 @@ class System:
         Every global DOF is in exactly one node.
     node_of : numpy.ndarray
         ``(N,)`` node index of each global DOF.
+    owner : numpy.ndarray
+        ``(N,)`` index of the part that owns each global DOF.
     """
 
     omega: np.ndarray
@@ -71,6 +73,15 @@ class System:
     offsets: tuple[int, ...]
     nodes: tuple[Node, ...]
     node_of: np.ndarray
+    owner: np.ndarray
+
+    @property
+    def part_index(self) -> dict[str, int]:
+        """Part name -> index (built once)."""
+        cache = self.__dict__.setdefault("_part_index", {})
+        if not cache:
+            cache.update({p.name: i for i, p in enumerate(self.parts)})
+        return cache
 
     @property
     def n_dofs(self) -> int:
@@ -79,7 +90,7 @@ class System:
 
     def part_of(self, g: int) -> int:
         """Index of the part that owns global DOF ``g``."""
-        return int(np.searchsorted(self.offsets, g, side="right") - 1)
+        return int(self.owner[g])
 
     def ref(self, g: int) -> str:
         """``"name.dof"`` of global DOF ``g``."""
@@ -289,8 +300,9 @@ class Assembly:
         nodes = tuple(
             Node(tuple(m), force.get(k), velocity.get(k)) for k, m in enumerate(members)
         )
+        owner = np.repeat(np.arange(len(parts)), [p.n_terminals for p in parts])
         return System(omega, tuple(parts), tuple(int(o) for o in offsets[:-1]), nodes,
-                      node_of.astype(int))
+                      node_of.astype(int), owner)
 
     def _grid(self) -> np.ndarray:
         if self.omega is not None:

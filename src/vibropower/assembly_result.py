@@ -68,19 +68,18 @@ class AssemblyResult:
     def index(self, ref) -> int:
         """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``."""
         name, dof = parse_ref(ref)
-        for p, off in zip(self.system.parts, self.system.offsets, strict=True):
-            if p.name == name:
-                if dof not in p.dofs:
-                    raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(p.dofs)})")
-                return off + p.dofs.index(dof)
-        raise InputError(f"no substructure named {name!r} in this result ({', '.join(self.names)})")
+        p = self._part(name)
+        sub = self.system.parts[p]
+        if dof not in sub.dofs:
+            raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(sub.dofs)})")
+        return self.system.offsets[p] + sub.dofs.index(dof)
 
     def _part(self, name: str) -> int:
-        if name not in self.names:
-            raise InputError(
-                f"no substructure named {name!r} in this result ({', '.join(self.names)})"
-            )
-        return self.names.index(name)
+        lookup = self.system.part_index
+        if name not in lookup:
+            shown = ", ".join(self.names[:20]) + (" ..." if len(self.names) > 20 else "")
+            raise InputError(f"no substructure named {name!r} in this result ({shown})")
+        return lookup[name]
 
     def part_slice(self, name: str) -> slice:
         """Global DOF indices of a part, as a slice."""
@@ -109,7 +108,14 @@ class AssemblyResult:
 
     def powers(self) -> np.ndarray:
         """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order."""
-        return np.column_stack([self.power_into(n) for n in self.names])
+        per_dof = self.dof_powers()
+        sizes = np.array([p.n_terminals for p in self.system.parts])
+        offs = np.asarray(self.system.offsets)
+        out = np.zeros((per_dof.shape[0], sizes.size))
+        some = sizes > 0  # reduceat cannot express an empty segment
+        if per_dof.shape[1]:
+            out[:, some] = np.add.reduceat(per_dof, offs[some], axis=1)
+        return out
 
     def dof_powers(self) -> np.ndarray:
         """Power at every DOF, W, ``(nf, N)`` in :attr:`dofs` order."""

@@ -1,6 +1,7 @@
 """Choose and run the solver of an assembly; audit the result.
 
-``"progressive"`` (trees, :mod:`.tree`) or ``"direct"`` (:mod:`.assembly_direct`);
+``"progressive"`` (a path goes to the chain solvers, :mod:`.assembly_chain`; other trees
+to :mod:`.tree`) or ``"direct"`` (:mod:`.assembly_direct`);
 ``"auto"`` takes the progressive solver on a tree and falls back to the direct solve
 where the recursion does not apply, hits an exactly singular step, or gives a result the
 audit doubts (the direct result is then kept if its own audit is clean).
@@ -20,6 +21,7 @@ __all__ = ["solve_system"]
 def solve_system(system, method: str = "auto", check: bool = True):
     """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`."""
     from ..assembly_result import AssemblyResult
+    from .assembly_chain import as_chain, solve_as_chain
     from .assembly_direct import solve_assembly_direct
     from .tree import solve_tree, topology
 
@@ -33,7 +35,15 @@ def solve_system(system, method: str = "auto", check: bool = True):
         if method == "auto":
             notes.append(f"progressive: {msg}")
     result = None
-    if method != "direct" and not topo.loop:
+    chain = as_chain(system, topo) if method != "direct" and not topo.loop else None
+    if chain is not None:
+        try:
+            F, V, rc, used, chain_notes = solve_as_chain(system, chain, method)
+            notes.extend(chain_notes)
+            result = AssemblyResult(system, F, V, used, rc, tuple(notes))
+        except (NotApplicableError, SingularSystemError) as exc:
+            notes.append(f"chain: {exc}")
+    if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
                 F, V, rc = solve_tree(system, topo)
@@ -45,12 +55,13 @@ def solve_system(system, method: str = "auto", check: bool = True):
                     raise SingularSystemError(f"progressive: {detail}") from None
                 raise
             notes.append(f"progressive: {detail}")
+    report = None
     if result is not None and method == "auto" and check:
         report = result.check()
         if report.ok:
             return result
         notes.append("progressive: the audit doubts the result (" + report.messages[0] + ")")
-        result = None
+        result = report = None
     if result is None:
         try:
             with np.errstate(all="ignore"):
@@ -63,6 +74,6 @@ def solve_system(system, method: str = "auto", check: bool = True):
             ) from None
         result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
     if check:
-        for msg in result.check().messages:
+        for msg in (report or result.check()).messages:
             warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=3)
     return result
