@@ -19,6 +19,10 @@ MODELS = sorted((ROOT / "examples").glob("*.toml"))
 
 @pytest.mark.parametrize("model", MODELS, ids=[m.name for m in MODELS])
 def test_model_files_run(model, tmp_path, capsys):
+    if load_model(model).assembly is not None:  # assembly files: tests/test_assembly_files.py
+        assert main(["run", str(model), "--out", str(tmp_path), "--no-plot"]) == 0
+        assert np.all(load_model(model).solve().powers() > -1e-9)
+        return
     assert main(["run", str(model), "--out", str(tmp_path), "--no-plot"]) == 0
     assert (tmp_path / "power.csv").exists() and (tmp_path / "interfaces.npz").exists()
     res = load_model(model).solve()

@@ -299,6 +299,8 @@ def _run_model(args) -> int:
     spec = load_model(args.model)
     result = spec.solve(method=args.method)
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
+    if spec.assembly is not None:
+        return _run_assembly(args, spec, result, out)
     writers = {
         out / "power.csv": power_csv_writer(result),
         out / "interfaces.npz": interfaces_npz_writer(result),
@@ -325,6 +327,52 @@ def _run_model(args) -> int:
         f"{w[0]:g} to {w[-1]:g} rad/s, case {result.case}, solver {result.method}\n"
         f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
         f"at {w[i1]:.4g} rad/s\n"
+        f"wrote {', '.join(p.name for p in written)} to {out}/"
+    )
+    if plot_note:
+        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
+    return 0
+
+
+def _run_assembly(args, spec, result, out: Path) -> int:
+    from .io.atomic import atomic_write_all
+    from .io.output import (
+        dofs_npz_writer,
+        dofs_power_csv_writer,
+        figure_writer,
+        parts_power_csv_writer,
+    )
+
+    writers = {
+        out / "power.csv": parts_power_csv_writer(result),
+        out / "dofs.csv": dofs_power_csv_writer(result),
+        out / "dofs.npz": dofs_npz_writer(result),
+    }
+    fig, plt, plot_note = None, None, None
+    if not args.no_plot:
+        plt = _matplotlib()
+        if plt is None:
+            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
+        else:
+            fig, _, _ = result.plot_power(title=spec.title)
+            writers[out / "power.png"] = figure_writer(fig)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = atomic_write_all(writers)
+    finally:
+        if fig is not None:
+            plt.close(fig)
+    w = result.omega
+    p_in = result.input_power()
+    i1 = int(np.argmax(p_in))
+    shares = result.powers()
+    top = int(np.argmax(np.max(shares, axis=0)))
+    n = len(result.names)
+    print(
+        f"{spec.title}: assembly of {n} substructure{'s' if n != 1 else ''}, {w.size} "
+        f"frequencies {w[0]:g} to {w[-1]:g} rad/s, solver {result.method}\n"
+        f"  input power peak {p_in[i1]:.4g} W ({power_db(p_in[i1]):.1f} dB re 1e-12 W) at "
+        f"{w[i1]:.4g} rad/s; most absorbed by {result.names[top]!r}\n"
         f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:

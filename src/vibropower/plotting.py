@@ -15,7 +15,7 @@ import numpy as np
 from .conventions import power_db
 from .errors import InputError
 
-__all__ = ["plot_power", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
+__all__ = ["plot_power", "plot_parts", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
 
 #: The seed's figures 5-7: (title, [(raft Omega1, interface, line style), ...]).
 RAFT_FIGURES: dict[int, tuple[str, list[tuple[float, int, str]]]] = {
@@ -173,3 +173,37 @@ def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs)
         spectra[rf"$P_{k}$ {what}, $\Omega_1$ = {w1:g} rad/s"] = res.power(k)
         styles.append(style)
     return plot_spectra(omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
+
+
+def plot_parts(result, names=None, ax=None, **kwargs):
+    """Plot the net power into parts of a solved assembly, dB re 1e-12 W.
+
+    Parameters
+    ----------
+    result : vibropower.AssemblyResult
+        A solved assembly.
+    names : sequence of str, optional
+        Parts to draw; default every part that absorbs more than 1e-9 of the sources'
+        peak power somewhere in the sweep (a lossless part absorbs only round-off, which
+        would plot as a comb down to -3000 dB).  The sources' power is drawn first.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into.
+    **kwargs
+        ``title`` (str, shown as plain text) and keywords for ``ax.plot``.
+
+    Returns
+    -------
+    fig, ax, lines
+        As :func:`plot_power`.
+    """
+    title = kwargs.pop("title", None)
+    p_in = result.input_power()
+    if names is None:
+        floor = 1e-9 * float(np.max(np.abs(p_in), initial=0.0))
+        names = [n for n in result.names if np.any(result.power_into(n) > floor)]
+    spectra = {"input (all sources)": p_in}
+    spectra.update({f"into {n}": result.power_into(n) for n in names})
+    styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
+    if title is not None:
+        title = title.replace("$", r"\$")  # a title is text, not mathtext
+    return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title, **kwargs)

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from ..assembly import Assembly
+from ..assembly_result import AssemblyResult
 from ..chain import Chain
 from ..errors import InputError, ModelFileError, VibropowerError
 from ..frequency import hz_to_rad, linear_sweep, log_sweep
@@ -33,13 +35,15 @@ from ..results import Result
 from ..solvers import METHODS
 from ..substructure import Substructure
 from ._fields import REQUIRED, Table, as_complex, type_name
+from .assembly_file import ASSEMBLY_SECTIONS, build_assembly
 
 __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 
 #: Relative tolerance to which a data file's grid must equal the sweep.
 GRID_RTOL = 1e-9
 
-_TOP = ("title", "description", "sweep", "solve", "substructure", "boundary")
+_TOP = ("title", "description", "sweep", "solve", "substructure", "boundary", "join", "force",
+        "velocity")
 _SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing")
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
@@ -127,27 +131,40 @@ class ModelSpec:
         The model file.
     title : str
         Its ``title`` (default: the file name).
-    chain : vibropower.Chain
-        The substructures on the sweep.
+    chain : vibropower.Chain or None
+        The substructures on the sweep (None for an assembly file).
     boundary : dict
         Keyword arguments for :meth:`vibropower.Chain.solve` (``force_in=...`` etc.).
     method : str
         Solver from ``[solve] method`` (default ``"auto"``).
+    assembly : vibropower.Assembly or None
+        For a file with ``[[join]]``, ``[[force]]`` or ``[[velocity]]`` sections.
     """
 
     path: Path
     title: str
-    chain: Chain
+    chain: Chain | None
     boundary: dict = field(default_factory=dict)
     method: str = "auto"
+    assembly: Assembly | None = None
 
     @property
     def omega(self) -> np.ndarray:
-        """The chain's angular frequencies, rad/s."""
+        """The model's angular frequencies, rad/s."""
+        if self.chain is None:
+            return self.assembly.system().omega
         return self.chain.omega
 
-    def solve(self, method: str | None = None) -> Result:
-        """Solve the chain with the file's boundary values (and ``method`` if given)."""
+    @property
+    def n_parts(self) -> int:
+        """Number of substructures."""
+        return len(self.assembly.names) if self.chain is None else len(self.chain)
+
+    def solve(self, method: str | None = None) -> Result | AssemblyResult:
+        """Solve with the file's boundary values or sources (and ``method`` if given)."""
+        if self.assembly is not None:
+            m = method or self.method
+            return self.assembly.solve(method=m if m in ("auto", "direct") else "progressive")
         return self.chain.solve(**self.boundary, method=method or self.method)
 
 
@@ -224,6 +241,14 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         except (ValueError, TypeError, IndexError) as exc:
             # A value the model's own checks let through; still the file's fault.
             raise ModelFileError(f"{where}: invalid value: {exc}") from None
+    if any(key in top for key in ASSEMBLY_SECTIONS):
+        if "boundary" in top:
+            raise ModelFileError(
+                f"{fname}: [boundary] is for a chain; an assembly ([[join]], [[force]], "
+                "[[velocity]]) gives its sources as [[force]] and [[velocity]]"
+            )
+        asm = build_assembly(top, fname, subs, omega)
+        return ModelSpec(path=path, title=title, chain=None, method=method, assembly=asm)
     try:
         chain = Chain(subs)
     except InputError as exc:
@@ -362,7 +387,7 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
 
 
 def _terminal_3d(v: Any, where: str):
-    t = Table(v, where, ("position", "direction"))
+    t = Table(v, where, ("position", "direction", "label"))
     pos = t.numbers("position", [0.0, 0.0, 0.0], scalar=False)
     if np.shape(pos) != (3,):
         raise ModelFileError(f"{where}: position must be 3 numbers [x, y, z] in m, got {pos!r}")
@@ -371,7 +396,8 @@ def _terminal_3d(v: Any, where: str):
         d = tuple(t.numbers("direction", scalar=False))
     elif not isinstance(d, str):
         raise ModelFileError(f"{where}: direction must be a string or 3 numbers, got {d!r}")
-    return (tuple(float(x) for x in pos), d)
+    label = t.string("label", None)
+    return (tuple(float(x) for x in pos), d, *(() if label is None else (label,)))
 
 
 def _terminals_3d(t: Table, key: str, default: Any = REQUIRED) -> list:

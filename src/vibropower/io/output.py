@@ -14,10 +14,22 @@ File formats
     ``P``            float64 ``(nf, n+1)``: ``P_k`` in column ``k-1``, W
     ``names``        unicode ``(n,)``: substructure names in chain order
     ``case``         int, seed boundary case 1-4; ``method``: unicode, the solver used
+
+For an assembly (a model file with ``[[join]]``, ``[[force]]``, ``[[velocity]]``):
+
+``power.csv``
+    ``omega_rad_s,<name>_W,...``: the net power into each substructure (what it absorbs).
+``dofs.csv``
+    ``omega_rad_s,<name.dof>_W,...``: the power into the substructure at every joined,
+    forced or prescribed DOF (header fields with a comma or quote are quoted, RFC 4180).
+``dofs.npz``
+    ``omega`` ``(nf,)``; ``F``, ``V`` complex ``(nf, N)`` at every DOF; ``dofs`` unicode
+    ``(N,)`` (``"name.dof"``); ``names``; ``method``.
 """
 
 from __future__ import annotations
 
+import csv
 import io
 from collections.abc import Callable, Sequence
 from typing import IO
@@ -25,6 +37,9 @@ from typing import IO
 import numpy as np
 
 __all__ = [
+    "parts_power_csv_writer",
+    "dofs_power_csv_writer",
+    "dofs_npz_writer",
     "power_header",
     "csv_writer",
     "power_csv_writer",
@@ -46,10 +61,12 @@ def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
     table = np.asarray(table, dtype=float)
     if table.ndim != 2 or table.shape[1] != len(columns):
         raise ValueError(f"table of shape {table.shape} does not fit {len(columns)} columns")
+    head = io.StringIO()
+    csv.writer(head, lineterminator="").writerow(columns)  # quotes a field only if needed
 
     def write(fh: IO[bytes]) -> None:
         buf = io.StringIO()
-        np.savetxt(buf, table, fmt="%.17g", delimiter=",", header=",".join(columns), comments="")
+        np.savetxt(buf, table, fmt="%.17g", delimiter=",", header=head.getvalue(), comments="")
         fh.write(buf.getvalue().encode("ascii"))
 
     return write
@@ -94,3 +111,43 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
         header = fh.readline().strip().split(",")
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return header, table
+
+
+def parts_power_csv_writer(result) -> Writer:
+    """``omega`` and the net power into each part of an assembly result."""
+    columns = ["omega_rad_s", *(f"{n}_W" for n in result.names)]
+    return csv_writer(columns, np.column_stack([result.omega, result.powers()]))
+
+
+def reported_dofs(result) -> list[int]:
+    """Global indices of the joined, forced or prescribed DOFs of an assembly result."""
+    out = []
+    for node in result.system.nodes:
+        if len(node.dofs) > 1 or node.force is not None or node.velocity is not None:
+            out.extend(node.dofs)
+    return sorted(out)
+
+
+def dofs_power_csv_writer(result) -> Writer:
+    """``omega`` and the power at every joined, forced or prescribed DOF."""
+    idx = reported_dofs(result)
+    refs = result.dofs
+    columns = ["omega_rad_s", *(f"{refs[g]}_W" for g in idx)]
+    return csv_writer(columns, np.column_stack([result.omega, result.dof_powers()[:, idx]]))
+
+
+def dofs_npz_writer(result) -> Writer:
+    """Every DOF's force and velocity of an assembly result, as documented above."""
+    arrays = {
+        "omega": np.asarray(result.omega, dtype=float),
+        "F": np.asarray(result.forces, dtype=complex),
+        "V": np.asarray(result.velocities, dtype=complex),
+        "dofs": np.array(result.dofs, dtype=str),
+        "names": np.array(result.names, dtype=str),
+        "method": np.array(result.method, dtype=str),
+    }
+
+    def write(fh: IO[bytes]) -> None:
+        np.savez(fh, **arrays)
+
+    return write

@@ -44,7 +44,8 @@ class Terminal:
         ``"x"``, ``"y"``, ``"z"`` (translation, force), ``"rx"``, ``"ry"``, ``"rz"``
         (rotation, moment), or a vector giving a translation direction (normalised).
     label : str, optional
-        The DOF label (``"foot1"``); by default direction and position, ``"z@-1,0,0"``.
+        The DOF label (``"foot1"``); by default direction and position, ``"z@(-1 0 0)"``
+        (no commas, so that labels stay whole in CSV headers).
     """
 
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -52,16 +53,16 @@ class Terminal:
     label: str | None = None
 
     def dof_label(self) -> str:
-        """The label given, else ``"<direction>@<x>,<y>,<z>"``."""
+        """The label given, else ``"<direction>@(<x> <y> <z>)"``."""
         if self.label is not None:
             return self.label
         d = self.direction
-        dname = d.lower() if isinstance(d, str) else "(" + ",".join(f"{c:g}" for c in d) + ")"
+        dname = d.lower() if isinstance(d, str) else "(" + " ".join(f"{c:g}" for c in d) + ")"
         try:
-            pos = ",".join(f"{float(c):g}" for c in self.position)
+            pos = " ".join(f"{float(c):g}" for c in self.position)
         except (TypeError, ValueError):
             pos = str(self.position)
-        return f"{dname}@{pos}"
+        return f"{dname}@({pos})"
 
     def participation(self, where: str) -> np.ndarray:
         """Row ``g`` with ``v_terminal = g . [v_cg, Omega]`` and load ``g f`` at the CG."""

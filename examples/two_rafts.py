@@ -1,0 +1,81 @@
+"""Two machines on their own mounts on two rafts on one hull beam: an assembly (a tree).
+
+The same system as ``examples/two_rafts.toml``, in Python.  Run::
+
+    python examples/two_rafts.py [--out DIR] [--points N]
+
+It prints the power each part absorbs at the input-power peak and writes
+``two_rafts.png``: power into each part in dB re 1e-12 W.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+import vibropower as vp
+
+
+def build(omega: np.ndarray) -> vp.Assembly:
+    """The assembly, with the machines' forces applied."""
+    asm = vp.Assembly(omega)
+    machines = {"pump": (800.0, (90.0, 120.0, 90.0), 0.2, 0.5, 2.0e6),
+                "generator": (1600.0, (180.0, 250.0, 180.0), 0.3, 0.6, 4.0e6)}
+    rafts = {"raft1": (2.0, 300.0, 200.0, [0.5, 1.5], [0.2, 1.8], [2.0, 3.0]),
+             "raft2": (2.4, 450.0, 400.0, [0.6, 1.8], [0.2, 2.2], [6.5, 7.5])}
+    asm.add(vp.Beam("clamped-clamped", length=10.0, mass=4000.0, omega1=150.0,
+                    loss_factor=0.02, n_modes=20, inputs=[2.0, 3.0, 6.5, 7.5], name="hull"))
+    for (name, (m, j, h, half, k)), (raft, (L, mr, w1, ins, outs, hull_x)) in zip(
+        machines.items(), rafts.items(), strict=True
+    ):
+        asm.add(vp.RigidBody(
+            mass=m, inertia=vp.inertia_tensor(*j),
+            inputs=[vp.Terminal((0.0, 0.0, h), "z", "drive")],
+            outputs=[vp.Terminal((-half, 0.0, 0.0), "z", "foot1"),
+                     vp.Terminal((half, 0.0, 0.0), "z", "foot2")], name=name))
+        asm.add(vp.IsolatorSet(stiffness=k, loss_factor=0.2, count=2, name=f"{name}_mounts"))
+        asm.add(vp.Beam("free-free", length=L, mass=mr, omega1=w1, loss_factor=0.05,
+                        n_modes=12, inputs=ins, outputs=outs, name=raft))
+        asm.add(vp.IsolatorSet(stiffness=5.0e6, loss_factor=0.3, count=2,
+                               name=f"{raft}_mounts"))
+        asm.join([f"{name}.foot1", f"{name}.foot2"],
+                 [f"{name}_mounts.top1", f"{name}_mounts.top2"])
+        asm.join([f"{name}_mounts.bottom1", f"{name}_mounts.bottom2"],
+                 [f"{raft}.w@{ins[0]:g}", f"{raft}.w@{ins[1]:g}"])
+        asm.join([f"{raft}.w@{outs[0]:g}", f"{raft}.w@{outs[1]:g}"],
+                 [f"{raft}_mounts.top1", f"{raft}_mounts.top2"])
+        asm.join([f"{raft}_mounts.bottom1", f"{raft}_mounts.bottom2"],
+                 [f"hull.w@{hull_x[0]:g}", f"hull.w@{hull_x[1]:g}"])
+    asm.force("pump.drive", 100.0)  # N
+    asm.force("generator.drive", 50.0j)  # in quadrature
+    return asm
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("."), help="folder for the figure")
+    ap.add_argument("--points", type=int, default=600, help="frequencies, 5-3000 rad/s")
+    args = ap.parse_args(argv)
+    omega = vp.log_sweep(5.0, 3000.0, args.points)
+    res = build(omega).solve()
+    i = int(np.argmax(res.input_power()))
+    print(f"{res}: input power peak {res.input_power()[i]:.4g} W at {omega[i]:.4g} rad/s")
+    for name in res.names:
+        print(f"  {name:18s} absorbs {res.power_into(name)[i]:10.4g} W")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, _, _ = res.plot_power(title="Two machines on two rafts on one hull")
+    args.out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out / "two_rafts.png", dpi=120)
+    plt.close(fig)
+    print(f"wrote {args.out / 'two_rafts.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,132 @@
+"""Assembly model files and the CLI: [[join]], [[force]], [[velocity]]; power.csv, dofs.csv."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibropower.cli import main
+from vibropower.errors import ModelFileError
+from vibropower.io.model_file import load_model, parse_model
+from vibropower.io.output import read_power_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "two_rafts.toml"
+
+
+def small(extra: str = "") -> dict:
+    import tomllib
+
+    text = """
+    [sweep]
+    omega_min = 10.0
+    omega_max = 1000.0
+    points = 40
+    [[substructure]]
+    name = "a"
+    type = "mass"
+    mass = 1.0
+    [[substructure]]
+    name = "b"
+    type = "mass"
+    mass = 2.0
+    [[substructure]]
+    name = "k"
+    type = "spring"
+    stiffness = 1e4
+    loss_factor = 0.1
+    ports = 1
+    [[join]]
+    dofs = ["a.in1", "b.in1", "k.in1"]
+    [[force]]
+    dof = "a.in1"
+    value = "1+0.5j"
+    """ + extra
+    return tomllib.loads(text)
+
+
+def test_small_assembly_file_solves_and_balances():
+    spec = parse_model(small())
+    assert spec.chain is None and spec.assembly is not None and spec.n_parts == 3
+    res = spec.solve()
+    assert np.allclose(res.input_power(), res.power_into("k"), rtol=1e-10)
+    assert np.all(res.power_into("k") > 0)
+
+
+@pytest.mark.parametrize("extra, match", [
+    ("[boundary]\nforce_in = 1.0\n", "is for a chain"),
+    ("[[join]]\ndofs = [\"a.in1\"]\n", "join 2: dofs must be an array of two or more"),
+    ("[[join]]\ndofs = [\"a.in1\", \"zz.in1\"]\n", "join 2: .*no substructure named 'zz'"),
+    ("[[force]]\ndof = \"b.nope\"\nvalue = 1\n", "'b' has no DOF 'nope'"),
+    ("[[velocity]]\ndof = \"a.in1\"\nvalue = 0\n", "both a force and a prescribed velocity"),
+    ("[[force]]\ndof = \"b.in1\"\nvalu = 1\n", "unknown key 'valu' .*did you mean 'value'"),
+    ("[[force]]\ndof = \"b.in1\"\nvalue = \"abc\"\n", "force 2: value must be a number"),
+])
+def test_bad_assembly_files_name_the_entry(extra, match):
+    with pytest.raises(ModelFileError, match=match):
+        parse_model(small(extra), "m.toml")
+
+
+def test_dotted_name_refused_in_assembly_file():
+    data = small()
+    data["substructure"][0]["name"] = "a.1"
+    with pytest.raises(ModelFileError, match=r"substructure 1 \('a.1'\): .*contains '.'"):
+        parse_model(data, "m.toml")
+
+
+def test_cli_run_writes_part_and_dof_power(tmp_path, capsys):
+    assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--no-plot"]) == 0
+    header, table = read_power_csv(tmp_path / "power.csv")
+    spec = load_model(EXAMPLE)
+    assert header == ["omega_rad_s", *(f"{n}_W" for n in spec.assembly.names)]
+    res = spec.solve()
+    assert np.array_equal(table[:, 0], res.omega)
+    assert np.allclose(table[:, 1:], res.powers(), rtol=1e-15, atol=0)
+    dheader, dtable = read_power_csv(tmp_path / "dofs.csv")
+    assert dheader[1] == "pump.drive_W" and "hull.w@6.5_W" in dheader
+    col = dheader.index("hull.w@6.5_W")
+    assert np.allclose(dtable[:, col], res.power("hull.w@6.5"), rtol=1e-15, atol=0)
+    with np.load(tmp_path / "dofs.npz", allow_pickle=False) as z:
+        assert z["F"].shape == (res.omega.size, len(res.dofs))
+        assert list(z["dofs"]) == list(res.dofs)
+    out = capsys.readouterr().out
+    assert "assembly of 9 substructures" in out and "power.csv, dofs.csv, dofs.npz" in out
+
+
+def test_python_example_equals_model_file(tmp_path):
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import two_rafts
+    finally:
+        sys.path.pop(0)
+    spec = load_model(EXAMPLE)
+    res_file = spec.solve()
+    res_py = two_rafts.build(res_file.omega).solve()
+    for name in res_file.names:
+        a, b = res_file.power_into(name), res_py.power_into(name)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(res_file.input_power())), name
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "two_rafts.py"),
+                           "--points", "50", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "two_rafts.png").stat().st_size > 10_000
+
+
+def test_plot_of_an_assembly_skips_lossless_parts(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    res = load_model(EXAMPLE).solve()
+    fig, ax, lines = res.plot_power(title="a $ sign")
+    labels = [ln.get_label() for ln in lines]
+    assert labels[0] == "input (all sources)"
+    assert "into pump" not in labels and "into hull" in labels  # rigid machines: lossless
+    ymin = min(np.min(ln.get_ydata()) for ln in lines)
+    assert ymin > -200.0
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
