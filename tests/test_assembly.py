@@ -372,3 +372,27 @@ def test_repr_is_short():
     parts, joins, forces = machines_on_rafts()
     res = build(parts, joins, forces, []).solve()
     assert len(repr(res)) < 200 and "progressive" in repr(res)
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_tree_recursion_on_a_chain_equals_the_chain(case):
+    """The tree step itself (not the path shortcut to the chain solvers) on the raft."""
+    from vibropower.raft import raft_chain
+    from vibropower.solvers.tree import solve_tree, topology
+
+    full = raft_chain(W)
+    chain = vp.Chain(full.substructures[:3]) if case > 1 else full
+    kw = {1: dict(force_in=[1.0, 2.0], velocity_out=0),
+          2: dict(velocity_in=[1e-3, 2e-3], velocity_out=[0, 1e-4, 0, 2e-4j]),
+          3: dict(force_in=[1.0, 2.0], force_out=[0.0, 5.0, 0.0, 1.0j]),
+          4: dict(velocity_in=[1e-3, 0.0], force_out=[0.0, 0.0, 1.0, 0.0])}[case]
+    cres = chain.solve(**kw, method="direct")
+    system = chain.to_assembly(**kw).system()
+    F, V, rc = solve_tree(system, topology(system))
+    from vibropower.assembly_result import AssemblyResult
+
+    res = AssemblyResult(system, F, V, "progressive", rc)
+    scale = np.max(np.abs(cres.powers()))
+    for k, s in enumerate(chain.substructures):
+        assert np.max(np.abs(res.power_into(s.name) - cres.dissipated(k + 1))) <= 1e-10 * scale
+    assert res.check().ok
