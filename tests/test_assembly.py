@@ -396,3 +396,30 @@ def test_tree_recursion_on_a_chain_equals_the_chain(case):
     for k, s in enumerate(chain.substructures):
         assert np.max(np.abs(res.power_into(s.name) - cres.dissipated(k + 1))) <= 1e-10 * scale
     assert res.check().ok
+
+
+def test_tree_backends_agree_and_bad_backend_refused():
+    pytest.importorskip("numba")
+    parts, joins, forces = machines_on_rafts()
+    asm = build(parts, joins, forces, [])
+    a = asm.solve(method="progressive", backend="numpy")
+    b = asm.solve(method="progressive", backend="numba")
+    scale = np.max(np.abs(a.dof_powers()))
+    assert np.max(np.abs(a.dof_powers() - b.dof_powers())) <= 1e-12 * scale
+    assert np.allclose(a.rcond, b.rcond, rtol=0.5)  # the same kind of estimate
+    with pytest.raises(InputError, match="backend must be one of"):
+        asm.solve(backend="gpu")
+
+
+def test_singular_step_named_and_auto_falls_back():
+    # a spring hanging from a mass with its far end free carries no force: the tree step for
+    # it is singular (no equivalent mobility), auto solves directly
+    w = W
+    parts = [vp.Mass(2.0, ports=2, name="m").substructure(w),
+             vp.Spring(1e4, 0.1, ports=2, name="dangling").substructure(w)]
+    joins = [["m.out1", "dangling.in1"]]
+    forces = [("m.in1", np.ones(w.size))]
+    asm = build(parts, joins, forces, [])
+    res = asm.solve()
+    assert res.method == "direct"
+    compare(res, parts, joins, forces, [])

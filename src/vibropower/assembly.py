@@ -331,8 +331,10 @@ class Assembly:
             parts); ``"direct"`` solves the whole system at once (sparse for large
             systems); ``"auto"`` uses progressive on trees and falls back to direct
             where the recursion does not apply or is in doubt, direct on loops.
-        backend : {"auto", "numpy"}
-            Array backend of the progressive solver (numpy today).
+        backend : {"auto", "numpy", "numba"}
+            The tree recursion's small solves: LAPACK (``"numpy"``) or the compiled
+            kernel (``"numba"``, ``vibropower[fast]``); ``"auto"`` takes numba where it is
+            installed.  A path is solved by the chain solvers, which choose their own.
         check : bool
             Audit the result (power balance of every part against what the sources
             deliver, non-finite values, conditioning) and warn
@@ -350,7 +352,7 @@ class Assembly:
             )
         if backend not in ("auto", "numpy", "numba"):
             raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
-        return solve_system(self.system(), method, check)
+        return solve_system(self.system(), method, check, backend)
 
 
 def _spectrum(value, nf: int, what: str) -> np.ndarray:

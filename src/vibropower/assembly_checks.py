@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .checks import CheckReport, _absorbed, _freqs
+from .checks import CheckReport, _freqs
 
 __all__ = ["check_assembly"]
 
@@ -19,30 +19,88 @@ __all__ = ["check_assembly"]
 SCALE_FLOOR = 1e-12
 
 
+def _segment_norms(x: np.ndarray, offsets: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """2-norm of each part's block of DOFs, ``(nf, n_parts)``, without overflow."""
+    mag = np.abs(x)
+    m = np.max(mag, axis=1, initial=0.0)
+    safe = np.where(m > 0, m, 1.0)[:, None]
+    out = np.zeros((x.shape[0], sizes.size))
+    some = sizes > 0
+    if x.shape[1]:
+        out[:, some] = np.sqrt(np.add.reduceat((mag / safe) ** 2, offsets[some], axis=1))
+    return out * safe
+
+
+def _absorbed_own(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``1/2 Re(f^H Y f)``, ``1/2 Re(v^H Z v)`` or ``1/2 Re(f_in^H C f_in)``, ``(nf,)``."""
+    if sub.form == "series":
+        fin = f[:, : sub.n_in]
+        return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(fin),
+                                       np.einsum("fij,fj->fi", sub.matrix, fin)))
+    x = f if sub.form == "mobility" else v
+    # f = Z v: 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
+    return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", sub.matrix, x)))
+
+
+def _joints(result, finite, tol: float, msgs: list[str]) -> None:
+    """Each joint's conditions: equal velocities, forces summing to its external force."""
+    system = result.system
+    F, V = result.forces, result.velocities
+    omega = result.omega
+    joints = [k for k, node in enumerate(system.nodes)
+              if len(node.dofs) > 1 and node.velocity is None]
+    if not joints:
+        return
+    firsts = np.array([system.nodes[k].dofs[0] for k in joints])
+    members = [np.array(system.nodes[k].dofs) for k in joints]
+    order = np.concatenate(members)
+    starts = np.cumsum([0] + [m.size for m in members[:-1]])
+    owner = np.repeat(np.arange(len(joints)), [m.size for m in members])
+    vmax = np.max(np.abs(V), axis=1, initial=0.0)
+    tiny = np.finfo(float).tiny
+    dv = np.abs(V[:, order] - V[:, firsts[owner]])
+    vscale = np.maximum(np.abs(V[:, firsts[owner]]), SCALE_FLOOR * vmax[:, None])
+    v_res = np.max(dv / np.maximum(vscale, tiny), axis=1)
+    ext = np.zeros((F.shape[0], len(joints)), dtype=complex)
+    for c, k in enumerate(joints):
+        if system.nodes[k].force is not None:
+            ext[:, c] = system.nodes[k].force
+    fsum = np.add.reduceat(F[:, order], starts, axis=1)
+    fabs = np.add.reduceat(np.abs(F[:, order]), starts, axis=1) + np.abs(ext)
+    fmax = np.max(fabs, axis=1, initial=0.0)
+    f_res = np.max(np.abs(fsum - ext) / np.maximum(
+        np.maximum(fabs, SCALE_FLOOR * fmax[:, None]), tiny), axis=1)
+    worst = np.where(finite, np.maximum(v_res, f_res), np.inf)
+    bad = worst > tol
+    if np.any(bad):
+        msgs.append(
+            f"joint conditions do not hold (equal velocities, forces summing to the external "
+            f"force; worst residual {np.max(worst):.2g}) at {_freqs(omega, bad)}"
+        )
+
+
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module."""
     system = result.system
     omega = result.omega
     nf, n = omega.size, len(system.parts)
-    resid = np.zeros((nf, n))
     absorbed = np.zeros((nf, n))
     msgs: list[str] = []
-    finite = np.all(np.isfinite(result.forces), axis=1) & np.all(
-        np.isfinite(result.velocities), axis=1
-    )
+    F, V = result.forces, result.velocities
+    finite = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(V), axis=1)
     if not np.all(finite):
         msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
+    offsets = np.asarray(system.offsets, dtype=int)
+    sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
     with np.errstate(over="ignore", invalid="ignore"):
-        scales = np.zeros((nf, n))
+        scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)
         through = result.powers()
         for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
             sl = slice(off, off + sub.n_terminals)
-            f, v = result.forces[:, sl], result.velocities[:, sl]
-            i = sub.n_in
-            absorbed[:, p], scales[:, p] = _absorbed(sub, f[:, :i], f[:, i:], v[:, :i], v[:, i:])
+            absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
         total = np.sum(scales, axis=1)
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
-        resid[:] = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])
+        resid = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])
         resid[~finite] = np.inf
         for p, sub in enumerate(system.parts):
             bad = resid[:, p] > balance_tol
@@ -66,6 +124,8 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 f"the sources' power differs from the power the parts absorb (worst "
                 f"{np.max(overall):.2g} of the assembly's scale) at {_freqs(omega, bad)}"
             )
+    with np.errstate(over="ignore", invalid="ignore"):
+        _joints(result, finite, balance_tol, msgs)
     rcond = result.rcond
     if rcond is not None:
         low = rcond < rcond_tol

@@ -18,7 +18,7 @@ from ..errors import NotApplicableError, NumericalWarning, SingularSystemError
 __all__ = ["solve_system"]
 
 
-def solve_system(system, method: str = "auto", check: bool = True):
+def solve_system(system, method: str = "auto", check: bool = True, backend: str = "auto"):
     """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`."""
     from ..assembly_result import AssemblyResult
     from .assembly_chain import as_chain, solve_as_chain
@@ -46,7 +46,7 @@ def solve_system(system, method: str = "auto", check: bool = True):
     if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
-                F, V, rc = solve_tree(system, topo)
+                F, V, rc = solve_tree(system, topo, backend)
             result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes))
         except (NotApplicableError, np.linalg.LinAlgError) as exc:
             detail = str(exc) or "a step is exactly singular at some frequency"

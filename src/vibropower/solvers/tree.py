@@ -36,9 +36,60 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._linalg import fro, matvec, schur_step, solve_rcond
+from ..errors import InputError
+from ._linalg import OPTIONS, fro, matvec, schur_step, solve_rcond
 
-__all__ = ["Topology", "topology", "solve_tree"]
+__all__ = ["Topology", "topology", "solve_tree", "BACKENDS"]
+
+BACKENDS = ("auto", "numpy", "numba")
+
+#: Largest block the compiled small solve takes (LAPACK wins beyond).
+NUMBA_MAX_R = 16
+
+
+class _Steps:
+    """The two batched solves of the tree step, on numpy/LAPACK or the compiled kernel."""
+
+    def __init__(self, backend: str) -> None:
+        if backend not in BACKENDS:
+            raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        self.kernel = None
+        if backend == "numba" or (backend == "auto" and OPTIONS["numba"]):
+            try:
+                from . import _numba_small
+            except ImportError:
+                if backend == "numba":
+                    raise InputError(
+                        "backend='numba' needs numba: pip install 'vibropower[fast]'"
+                    ) from None
+            else:
+                self.kernel = _numba_small.schur_batch
+        self.backend = "numpy" if self.kernel is None else "numba"
+
+    def schur(self, A, B, C, extra):
+        """``X = A^-1 B``, ``P = C X``, rcond; LinAlgError if exactly singular."""
+        r = A.shape[1]
+        if self.kernel is None or r == 0 or r > NUMBA_MAX_R:
+            return schur_step(A, B, C, extra)
+        from ._linalg import _probe
+
+        nf = A.shape[0]
+        ex = np.broadcast_to(np.asarray(extra, dtype=float), (nf,)).copy()
+        X, P, rc, ok = self.kernel(np.ascontiguousarray(A, dtype=complex),
+                                   np.ascontiguousarray(B, dtype=complex),
+                                   np.ascontiguousarray(C, dtype=complex), ex,
+                                   np.ascontiguousarray(_probe(r)[:, 0]))
+        if not ok:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return X, P, rc
+
+    def solve(self, A, B):
+        """``A^-1 B`` and rcond."""
+        if self.kernel is None or A.shape[1] == 0 or A.shape[1] > NUMBA_MAX_R:
+            return solve_rcond(A, B)
+        C = np.zeros((A.shape[0], 0, A.shape[1]), dtype=complex)
+        X, _, rc = self.schur(A, B, C, 0.0)
+        return X, rc
 
 
 @dataclass
@@ -171,8 +222,14 @@ class _Step:
     v: np.ndarray | None = None  # impedance, series: local velocities, on the way back
 
 
-def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def solve_tree(
+    system, topo: Topology, backend: str = "auto"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forces and velocities ``(nf, N)`` at every DOF, and the worst rcond ``(nf,)``.
+
+    ``backend``: ``"numpy"`` (LAPACK), ``"numba"`` (the compiled small solve,
+    :mod:`._numba_small`) or ``"auto"`` (numba where installed and
+    ``OPTIONS["numba"]`` is on, else numpy).
 
     Raises
     ------
@@ -182,6 +239,7 @@ def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarr
     numpy.linalg.LinAlgError
         An exactly singular step.
     """
+    solver = _Steps(backend)
     nf = system.omega.size
     N = system.n_dofs
     F = np.zeros((nf, N), dtype=complex)
@@ -211,7 +269,7 @@ def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarr
     for p in reversed(topo.order):  # leaves first
         for j in topo.child_ifs.get(p, []):
             try:
-                Yc, u, rec, rcj = _combine([equiv.pop(c) for c in itfs[j].children])
+                Yc, u, rec, rcj = _combine([equiv.pop(c) for c in itfs[j].children], solver)
             except np.linalg.LinAlgError:
                 names = ", ".join(repr(system.parts[c].name) for c in itfs[j].children)
                 raise np.linalg.LinAlgError(
@@ -221,7 +279,7 @@ def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarr
             folds[j] = rec
             combined[j] = (Yc, matvec(Yc, ext_force(itfs[j])) + u)
         try:
-            step, rcp = _condense(system, p, topo, combined, v0, F)
+            step, rcp = _condense(system, p, topo, combined, v0, F, solver)
         except np.linalg.LinAlgError:
             raise np.linalg.LinAlgError(
                 f"part {system.parts[p].name!r}: its condensation is exactly singular at some "
@@ -249,7 +307,7 @@ def solve_tree(system, topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return F, V, rc
 
 
-def _combine(items: list[tuple[np.ndarray, np.ndarray]]):
+def _combine(items: list[tuple[np.ndarray, np.ndarray]], steps: _Steps):
     """Subtrees in parallel at one interface: pairwise ``Y_b (Y_a + Y_b)^-1 Y_a``."""
     Ya, ua = items[0]
     nf = Ya.shape[0]
@@ -258,7 +316,7 @@ def _combine(items: list[tuple[np.ndarray, np.ndarray]]):
     for Yb, ub in items[1:]:
         S = Ya + Yb
         B = np.concatenate([Ya, (ua - ub)[..., None]], axis=2)
-        X, P, rck = schur_step(np.ascontiguousarray(S), B, Yb, fro(Yb))
+        X, P, rck = steps.schur(np.ascontiguousarray(S), B, Yb, fro(Yb))
         np.minimum(rc, rck, out=rc)
         records.append(X)  # f_b = X[..., :r] f + X[..., r]
         r = Ya.shape[1]
@@ -318,7 +376,7 @@ def _load(nf, L, blocks, prescribed, combined, v0, off):
     return Yc, g
 
 
-def _condense(system, p: int, topo: Topology, combined, v0, F):
+def _condense(system, p: int, topo: Topology, combined, v0, F, steps: _Steps):
     sub = system.parts[p]
     nf = system.omega.size
     off = system.offsets[p]
@@ -326,36 +384,55 @@ def _condense(system, p: int, topo: Topology, combined, v0, F):
     Yc, g = _load(nf, L, blocks, prescribed, combined, v0, off)
     Fe = F[:, [off + a for a in e]]
     if sub.form == "series":
-        return _series_step(sub, i, L, e, Yc, g, Fe)
+        return _series_step(sub, i, L, e, Yc, g, Fe, steps)
     if sub.form == "impedance":
-        return _impedance_step(sub.matrix, i, L, e, Yc, g, Fe)
-    return _mobility_step(sub.matrix, i, L, e, Yc, g, Fe)
+        return _impedance_step(sub.matrix, i, L, e, Yc, g, Fe, steps)
+    return _mobility_step(sub.matrix, i, L, e, Yc, g, Fe, steps)
 
 
-def _mobility_step(Y, i, L, e, Yc, g, Fe):
+def _index(idx: list[int]):
+    """A slice where ``idx`` is a contiguous ascending range (a view, no copy), else idx."""
+    if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+        return slice(idx[0], idx[0] + len(idx))
+    return np.asarray(idx, dtype=int)
+
+
+def _block(Y: np.ndarray, rows: list[int], cols: list[int]) -> np.ndarray:
+    """``Y[:, rows][:, :, cols]`` with one gather at most (views for ranges)."""
+    r, c = _index(rows), _index(cols)
+    if isinstance(r, slice) and isinstance(c, slice):
+        return Y[:, r, c]
+    if isinstance(r, slice):
+        return Y[:, r][:, :, c]
+    if isinstance(c, slice):
+        return Y[:, :, c][:, r]
+    return Y[:, r[:, None], c[None, :]]
+
+
+def _mobility_step(Y, i, L, e, Yc, g, Fe, steps: _Steps):
     nf = Y.shape[0]
     ni = len(i)
     st = _Step("mobility", i, L, e)
-    rhs0 = g - matvec(Y[:, L][:, :, e], Fe) if e else g
-    Yie_F = matvec(Y[:, i][:, :, e], Fe) if (e and i) else np.zeros((nf, ni), complex)
+    rhs0 = g - matvec(_block(Y, L, e), Fe) if e else g
+    Yie_F = matvec(_block(Y, i, e), Fe) if (e and i) else np.zeros((nf, ni), complex)
     if not L:
         st.X = np.zeros((nf, 0, ni + 1), dtype=complex)
-        st.Me, st.u = np.ascontiguousarray(Y[:, i][:, :, i]), Yie_F
+        st.Me, st.u = np.ascontiguousarray(_block(Y, i, i)), Yie_F
         return st, np.ones(nf)
-    A = np.ascontiguousarray(Y[:, L][:, :, L] + Yc)
+    A = _block(Y, L, L) + Yc
     if not i:
-        X, rck = solve_rcond(A, rhs0[..., None])
+        X, rck = steps.solve(A, rhs0[..., None])
         st.X = X
         return st, rck
-    B = np.ascontiguousarray(np.concatenate([Y[:, L][:, :, i], rhs0[..., None]], axis=2))
-    X, P, rck = schur_step(A, B, Y[:, i][:, :, L], fro(Yc))
+    B = np.concatenate([_block(Y, L, i), rhs0[..., None]], axis=2)
+    X, P, rck = steps.schur(A, B, _block(Y, i, L), fro(Yc))
     st.X = X
-    st.Me = Y[:, i][:, :, i] - P[:, :, :ni]
+    st.Me = _block(Y, i, i) - P[:, :, :ni]
     st.u = P[:, :, ni] + Yie_F
     return st, rck
 
 
-def _impedance_step(Z, i, L, e, Yc, g, Fe):
+def _impedance_step(Z, i, L, e, Yc, g, Fe, steps: _Steps):
     """``f = Z v`` with ``v_L = -Y_c f_L + g``: one square solve for all local velocities.
 
     Rows ``i``: ``Z_i. v = f_i``; rows ``e``: ``Z_e. v = F_e``; rows ``L``:
@@ -374,7 +451,7 @@ def _impedance_step(Z, i, L, e, Yc, g, Fe):
     if e:
         R[:, ni : ni + len(e), ni] = Fe
     R[:, ni + len(e) :, ni] = g
-    W, rck = solve_rcond(K, R)
+    W, rck = steps.solve(K, R)
     st.X = W  # local velocities v = W[:, :, :ni] f_i + W[:, :, ni], rows in DOF order
     if ni:
         st.Me = W[:, i][:, :, :ni]
@@ -382,7 +459,7 @@ def _impedance_step(Z, i, L, e, Yc, g, Fe):
     return st, rck
 
 
-def _series_step(sub, i, L, e, Yc, g, Fe):
+def _series_step(sub, i, L, e, Yc, g, Fe, steps: _Steps):
     """A series element, any of its DOFs on the parent interface, loaded or forced.
 
     Unknowns ``x = [f_in (r), v (2r)]``; the force at DOF ``a`` is ``s_a f_in[a mod r]``
@@ -419,7 +496,7 @@ def _series_step(sub, i, L, e, Yc, g, Fe):
     if e:
         R[:, r + ni : s0, ni] = Fe
     R[:, s0:, ni] = g
-    W, rck = solve_rcond(K, R)
+    W, rck = steps.solve(K, R)
     st = _Step("series", i, L, e)
     st.X = W
     if ni:
@@ -449,7 +526,7 @@ def _velocities(system, p, st: _Step, F, V, v0) -> None:
     sub = system.parts[p]
     off = system.offsets[p]
     n = sub.n_terminals
-    idx = list(range(off, off + n))
+    idx = slice(off, off + n)
     if st.kind == "mobility":
         V[:, idx] = matvec(sub.matrix, F[:, idx])
     else:
