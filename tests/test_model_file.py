@@ -141,10 +141,20 @@ def test_every_type_is_documented():
             assert f"`{key}`" in doc, (kind, key)
 
 
-def _doc_models():
+def _doc_blocks():
     doc = (ROOT / "docs" / "model-files.md").read_text()
-    blocks = doc.split("```toml\n")[1:]
-    return [b.split("```")[0] for b in blocks if "[boundary]" in b and "file =" not in b]
+    return [b.split("```")[0] for b in doc.split("```toml\n")[1:]]
+
+
+def _doc_models():
+    return [b for b in _doc_blocks() if "[boundary]" in b and "file =" not in b]
+
+
+@pytest.mark.parametrize("text", [b for b in _doc_blocks() if "[[join]]" in b])
+def test_worked_assembly_examples_in_the_docs_run(tmp_path, text):
+    res = _load(tmp_path, text).solve()
+    assert np.all(np.isfinite(res.powers()))
+    assert np.allclose(res.input_power(), res.powers().sum(axis=1), rtol=1e-9)
 
 
 @pytest.mark.parametrize("text", _doc_models())
