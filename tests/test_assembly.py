@@ -107,7 +107,8 @@ def test_chain_to_assembly_same_numbers(case):
 
 # -- trees --------------------------------------------------------------------------------
 def machines_on_rafts():
-    """Two machines on their own mounts on two rafts on one grounded hull beam."""
+    """Two machines on their own mounts on two rafts on one grounded hull beam, and a
+    fender spring on the hull: three branches at the hull, a tree (not a path)."""
     w = W
     parts = []
     for i in (1, 2):
@@ -125,8 +126,9 @@ def machines_on_rafts():
         parts.append(vp.IsolatorSet(stiffness=5e6, loss_factor=0.3, count=2,
                                     name=f"lower{i}").substructure(w))
     parts.append(vp.Beam("clamped-clamped", length=10.0, mass=4000.0, omega1=150.0,
-                         loss_factor=0.02, inputs=[2.0, 3.0, 6.5, 7.5], n_modes=20,
+                         loss_factor=0.02, inputs=[2.0, 3.0, 6.5, 7.5, 5.0], n_modes=20,
                          name="hull").substructure(w))
+    parts.append(vp.Spring(3e6, 0.1, ports=1, name="fender").substructure(w))
     joins = []
     hull = ["w@2", "w@3", "w@6.5", "w@7.5"]
     for i in (1, 2):
@@ -137,6 +139,7 @@ def machines_on_rafts():
                   [f"raft{i}.w@0.2", f"lower{i}.top1"], [f"raft{i}.w@1.8", f"lower{i}.top2"],
                   [f"lower{i}.bottom1", f"hull.{hull[2 * i - 2]}"],
                   [f"lower{i}.bottom2", f"hull.{hull[2 * i - 1]}"]]
+    joins.append(["hull.w@5", "fender.in1"])
     forces = [("machine1.drive", np.full(W.size, 100.0 + 0j)),
               ("machine2.drive", np.full(W.size, 50.0j))]
     return parts, joins, forces
@@ -146,7 +149,7 @@ def test_tree_two_machines_two_rafts_one_hull():
     parts, joins, forces = machines_on_rafts()
     out = both(parts, joins, forces, [])
     res = out["progressive"]
-    assert res.check().ok
+    assert res.check().ok and not res.notes  # the tree recursion, not the path shortcut
     # power balance: sources deliver what the parts absorb; every part is passive
     total = sum(res.power_into(n) for n in res.names)
     assert np.allclose(total, res.input_power(), rtol=1e-10, atol=0)
@@ -423,3 +426,31 @@ def test_singular_step_named_and_auto_falls_back():
     res = asm.solve()
     assert res.method == "direct"
     compare(res, parts, joins, forces, [])
+
+
+def test_auto_falls_back_to_direct_when_the_audit_doubts(monkeypatch):
+    import vibropower.solvers.tree as tree
+
+    parts, joins, forces = machines_on_rafts()
+    asm = build(parts, joins, forces, [])
+    good = asm.solve()
+    assert good.method == "progressive" and good.check().ok
+    real = tree.solve_tree
+
+    def corrupted(*args, **kwargs):
+        F, V, rc = real(*args, **kwargs)
+        V = V.copy()
+        V[3, 1] *= 1.01  # one DOF at one frequency 1 % off: its joint no longer agrees
+        return F, V, rc
+
+    monkeypatch.setattr(tree, "solve_tree", corrupted)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = asm.solve()
+    assert res.method == "direct" and "audit doubts" in res.notes[-1]
+    compare(res, parts, joins, forces, [])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        bad = asm.solve(method="progressive")
+    assert bad.method == "progressive"
+    assert any("joint conditions do not hold" in str(w.message) for w in caught)

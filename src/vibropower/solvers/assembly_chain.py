@@ -83,23 +83,23 @@ def as_chain(system, topo):
         else:
             local = itfs[via[k - 1]].local[p]
             inputs = [local[c] for c in joint_order]
-        if k == n - 1:
+        if sub.form == "series":
+            # a series element's outputs are its inputs' partners, pair by pair
+            r = sub.n_in
+            if sorted(inputs) not in (list(range(r)), list(range(r, 2 * r))):
+                return None
+            outputs = [a + r if a < r else a - r for a in inputs]
+            if k < n - 1:
+                local = itfs[via[k]].local[p]
+                if sorted(outputs) != sorted(local):
+                    return None
+                joint_order = [local.index(b) for b in outputs]
+        elif k == n - 1:
             outputs = [a for a in range(sub.n_terminals) if a not in set(inputs)]
-            joint_order = None
         else:
             local = itfs[via[k]].local[p]
-            if sub.form == "series":
-                r = sub.n_in
-                partner = [a + r if a < r else a - r for a in inputs]
-                if sorted(inputs) not in (list(range(r)), list(range(r, 2 * r))):
-                    return None
-                if sorted(partner) != sorted(local):
-                    return None
-                joint_order = [local.index(b) for b in partner]
-                outputs = partner
-            else:
-                joint_order = list(range(len(local)))
-                outputs = list(local)
+            joint_order = list(range(len(local)))
+            outputs = list(local)
         if len(inputs) + len(outputs) != sub.n_terminals or set(inputs) & set(outputs):
             return None
         # an interior part's DOFs must be its interfaces' only (no free or loaded extras);
