@@ -149,7 +149,12 @@ def test_tree_two_machines_two_rafts_one_hull():
     parts, joins, forces = machines_on_rafts()
     out = both(parts, joins, forces, [])
     res = out["progressive"]
-    assert res.check().ok and not res.notes  # the tree recursion, not the path shortcut
+    assert res.check().ok and not res.notes
+    from vibropower.solvers.assembly_chain import as_chain
+    from vibropower.solvers.tree import topology
+
+    system = build(parts, joins, forces, []).system()
+    assert as_chain(system, topology(system)) is None  # the tree recursion, not a chain
     # power balance: sources deliver what the parts absorb; every part is passive
     total = sum(res.power_into(n) for n in res.names)
     assert np.allclose(total, res.input_power(), rtol=1e-10, atol=0)
