@@ -176,12 +176,27 @@ def solve_coo(
         y = np.linalg.solve(A, b[..., None])[..., 0]
     else:
         rcond = None
-        from scipy.sparse import csc_matrix
-        from scipy.sparse.linalg import spsolve
-
-        # reference path for long chains; one sparse LU per frequency is fine here
-        y = np.stack(
-            [spsolve(csc_matrix((vals[f], (rows, cols)), shape=(N, N)), b[f]) for f in range(nf)]
-        )
+        y = _sparse_solves(rows, cols, vals, b, N)
     x = y * dc
     return x, rcond
+
+
+def _sparse_solves(rows, cols, vals, b, N: int) -> np.ndarray:
+    """One sparse LU per frequency on a pattern built once (duplicates summed)."""
+    from scipy.sparse import csc_matrix, csr_matrix
+    from scipy.sparse.linalg import spsolve
+
+    nf = b.shape[0]
+    # the CSC pattern of the unique (row, col) pairs, and how the triplets sum into it
+    key = cols.astype(np.int64) * N + rows
+    uniq, inv = np.unique(key, return_inverse=True)
+    gather = csr_matrix((np.ones(key.size), (inv, np.arange(key.size))),
+                        shape=(uniq.size, key.size))
+    data = (gather @ vals.T).T  # (nf, nnz): the per-frequency values in CSC order
+    indices = (uniq % N).astype(np.int32)
+    indptr = np.searchsorted(uniq // N, np.arange(N + 1)).astype(np.int32)
+    y = np.empty((nf, N), dtype=complex)
+    for f in range(nf):  # reference path for long chains and loops: one LU per frequency
+        A = csc_matrix((data[f], indices, indptr), shape=(N, N))
+        y[f] = spsolve(A, b[f])
+    return y
