@@ -20,8 +20,8 @@ from _common import blas_threads, machine, random_mobility_chain, table, timeit
 import vibropower as vp
 from vibropower.incremental import from_chain
 from vibropower.periodic import solve_periodic
-from vibropower.solvers._linalg import fro, schur_step
 from vibropower.solvers.emm import emm_blocks
+from vibropower.solvers.step import condense
 
 
 def extend_case(n: int, nf: int, reps: int) -> list:
@@ -34,12 +34,10 @@ def extend_case(n: int, nf: int, reps: int) -> list:
         return s.input_power(force_in=bc["force_in"])
 
     def one_step():
-        # The bare recursion step on the same substructure: blocks, A, one Schur sweep.
-        _, m11, m12, m21, m22, _ = emm_blocks(head, slice(None))
-        Me, u = state.equivalent_mobility, state.u
-        rhs = np.concatenate([m21, u[:, :, None]], axis=2)
-        X, P, _ = schur_step(m22 + Me, rhs, m12, fro(Me))
-        return m11 - P[:, :, :6]
+        # The bare recursion step on the same substructure: blocks, one condensation.
+        st = condense(emm_blocks(head, slice(None)), state.equivalent_mobility,
+                      state.u[:, :, None])
+        return st.equivalent_mobility
 
     t = timeit({"extend": extend, "step": one_step}, repeat=reps)
     ref = chain.solve(**bc, method="emm")

@@ -53,13 +53,13 @@ def test_frequency_last_products():
 
 
 @pytest.fixture(
-    params=[(0, None, 0), (2, 5, 0), (8, 3, 0), (2, None, 4), (0, 4, 1)],
-    ids=["lapack", "small-r-chunked", "fl-kernel", "fl-recursion", "fl-r1-chunked"],
+    params=[(0, None), (2, 5), (8, 3), (2, None), (0, 4)],
+    ids=["lapack", "small-r-chunked", "fl-kernel", "small-r", "lapack-chunked"],
 )
 def options(request):
-    small, chunk, fl = request.param
+    small, chunk = request.param
     old = dict(_linalg.OPTIONS)
-    _linalg.OPTIONS.update(small_r=small, chunk_size=chunk, fl_r=fl)
+    _linalg.OPTIONS.update(small_r=small, chunk_size=chunk)
     yield
     _linalg.OPTIONS.clear()
     _linalg.OPTIONS.update(old)
@@ -111,10 +111,10 @@ def test_rcond_flags_a_near_singular_step():
     assert mats["rcond"][2] < 1e-9 < mats["rcond"][0]
 
 
-@pytest.mark.parametrize("fl", [0, 3])
-def test_exactly_singular_step_raises_singular_system_error(fl):
+@pytest.mark.parametrize("small", [0, 3])
+def test_exactly_singular_step_raises_singular_system_error(small):
     old = dict(_linalg.OPTIONS)
-    _linalg.OPTIONS.update(fl_r=fl, small_r=fl)
+    _linalg.OPTIONS.update(small_r=small)
     try:
         omega = np.array([1.0, 2.0])
         a = vp.Substructure.from_mobility(omega, np.array([[1.0, 1.0], [1.0, 1.1]]), 1)

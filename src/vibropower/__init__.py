@@ -7,6 +7,7 @@ from . import incremental, periodic, subsystem, variants
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
+    BackendError,
     BoundaryError,
     InputError,
     InterfaceError,
@@ -30,6 +31,7 @@ from .models import (
     inertia_tensor,
 )
 from .results import Result
+from .solvers.options import options
 from .substructure import Substructure
 
 __version__ = "0.1.0"
@@ -66,6 +68,8 @@ __all__ = [
     "BoundaryError",
     "SingularSystemError",
     "NotApplicableError",
+    "BackendError",
     "NumericalWarning",
+    "options",
     "__version__",
 ]

@@ -13,6 +13,7 @@ from .substructure import Model, Substructure
 __all__ = ["Chain"]
 
 Method = Literal["auto", "progressive", "emm", "eim", "direct"]
+Backend = Literal["auto", "numpy", "numba"]
 
 
 class Chain:
@@ -124,6 +125,7 @@ class Chain:
         keep_matrices: bool = False,
         check: bool = True,
         chunk_size: int | None = None,
+        backend: Backend = "auto",
     ):
         """Forces, velocities and power at every interface.
 
@@ -156,6 +158,15 @@ class Chain:
         chunk_size : int, optional
             Frequencies per chunk of the progressive solvers (bounded memory for long
             sweeps); default automatic, see ``vibropower.solvers.OPTIONS``.
+        backend : {"auto", "numpy", "numba"}
+            How the progressive recursions run: ``"numba"`` the compiled kernel
+            (``pip install vibropower[fast]``; a
+            :class:`~vibropower.errors.BackendError` if it cannot be used here),
+            ``"numpy"`` never, ``"auto"`` when installed and ``OPTIONS["numba"]`` is on
+            (falling back to numpy, with one warning, if it fails to build).  Solves the
+            kernel does not cover (``keep_matrices``, interfaces over
+            ``OPTIONS["numba_r"]`` DOFs, series elements under EIM) run on numpy under
+            every backend; the direct solver has no backend.
 
         Returns
         -------
@@ -167,7 +178,8 @@ class Chain:
             force_in, velocity_in, velocity_out, force_out
         )
         return solve_chain(
-            self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size
+            self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size,
+            backend,
         )
 
     def state(self, velocity_out=0):

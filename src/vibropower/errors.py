@@ -14,6 +14,7 @@ __all__ = [
     "BoundaryError",
     "SingularSystemError",
     "NotApplicableError",
+    "BackendError",
     "NumericalWarning",
 ]
 
@@ -44,6 +45,10 @@ class SingularSystemError(VibropowerError, ArithmeticError):
 
 class NotApplicableError(VibropowerError):
     """A solver cannot represent a substructure (e.g. EMM and a singular impedance)."""
+
+
+class BackendError(VibropowerError, RuntimeError):
+    """The solver backend asked for (``backend="numba"``) cannot run here."""
 
 
 class NumericalWarning(UserWarning):

@@ -22,8 +22,9 @@ from .chain import Chain
 from .conventions import power
 from .errors import InputError, InterfaceError, NotApplicableError
 from .results import Result
-from .solvers._linalg import fro, matvec, schur_step, solve
+from .solvers._linalg import matvec, solve
 from .solvers.emm import emm_blocks
+from .solvers.step import condense
 from .substructure import Substructure
 
 __all__ = ["ChainState", "prepare", "from_chain"]
@@ -65,7 +66,8 @@ class ChainState:
     def extend(self, sub: Substructure) -> ChainState:
         """The chain with ``sub`` added before the current first substructure.
 
-        One recursion step: ``A = m22 + M_1e``, ``[G | h] = A^-1 [m21 | u]``,
+        One recursion step (:func:`vibropower.solvers.step.condense`, the step every
+        progressive solve runs): ``A = m22 + M_1e``, ``[G | h] = A^-1 [m21 | u]``,
         ``M_0e = m11 - m12 G``, ``u_0 = m12 h``.
         """
         r1 = self.equivalent_mobility.shape[1]
@@ -75,17 +77,11 @@ class ChainState:
             )
         if sub.nf != self.omega.size:
             raise InterfaceError(f"{sub.name!r} has a different frequency grid")
-        b = emm_blocks(sub, slice(None))
-        if b[0] == "series":
-            return ChainState(self.omega, sub, b[1] + self.equivalent_mobility, self.u,
-                              None, self, self.end, self.rcond)
-        _, m11, m12, m21, m22, _ = b
-        rk = m21.shape[2]
-        Me = self.equivalent_mobility
-        rhs = np.concatenate([m21, self.u[:, :, None]], axis=2)
-        X, P, rc = schur_step(m22 + Me, rhs, m12, fro(Me))
-        return ChainState(self.omega, sub, m11 - P[:, :, :rk], P[:, :, rk], X, self,
-                          self.end, np.minimum(self.rcond, rc))
+        st = condense(emm_blocks(sub, slice(None)), self.equivalent_mobility,
+                      self.u[:, :, None])
+        rc = self.rcond if st.rcond is None else np.minimum(self.rcond, st.rcond)
+        return ChainState(self.omega, sub, st.equivalent_mobility, st.tail[:, :, 0],
+                          st.matrix, self, self.end, rc)
 
     # -- end quantities ---------------------------------------------------------------
     def input(self, force_in=None, velocity_in=None) -> tuple[np.ndarray, np.ndarray]:
@@ -128,10 +124,10 @@ class ChainState:
         velocities[-1] = w
         for k in range(len(states) - 1, -1, -1):
             b = emm_blocks(states[k].sub, slice(None))
-            if b[0] == "series":
-                velocities[k] = velocities[k + 1] + matvec(b[1], forces[k])
+            if b.kind == "series":
+                velocities[k] = velocities[k + 1] + matvec(b.compliance, forces[k])
             else:
-                velocities[k] = matvec(b[1], forces[k]) - matvec(b[2], forces[k + 1])
+                velocities[k] = matvec(b.m11, forces[k]) - matvec(b.m12, forces[k + 1])
         chain = Chain([st.sub for st in states])
         return Result(omega=self.omega, forces=tuple(forces), velocities=tuple(velocities),
                       names=chain.names, case=1 if force_in is not None else 2,

@@ -12,10 +12,17 @@ For two mobilities ``a`` (inputs ``i``, outputs ``j``) and ``b`` (inputs ``j``, 
     Y = [[a11 - a12 S^-1 a21,  a12 S^-1 b12],
          [b21 S^-1 a21,        b22 - b21 S^-1 b12]]
 
+This is one progressive step (:func:`vibropower.solvers.step.condense`) through ``a``
+with ``b``'s inputs as the downstream relation, ``v_j = b11 F_j - b12 F_o``: the step's
+equivalent mobility is ``Y11``, its transmitted term ``-Y12`` and its transfer
+``F_j = G f_i - H F_o`` gives ``Y21 = b21 G``, ``Y22 = b22 + b21 H``.
+
 A series element ``C`` simply adds to the adjoining diagonal block
 (``[[C + b11, b12], [b21, b22]]`` before ``b``, ``a22 + C`` after ``a``); two series
 elements add their compliances.  When a mobility is missing the impedances are condensed
-instead (``S = za22 + zb11``, ``Z12 = -za12 S^-1 zb12``, ``Z21 = -zb21 S^-1 za21``).
+instead, by the same step on the dual pair (impedances read as mobilities, see
+:mod:`vibropower.solvers.eim`): the outer interfaces are two apart, so the dual signs
+flip the off-diagonal blocks (``Z12 = -za12 S^-1 zb12``, ``Z21 = -zb21 S^-1 za21``).
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .errors import InputError, InterfaceError, NotApplicableError
-from .solvers._linalg import solve
+from .solvers.step import StepBlocks, condense
 from .substructure import Model, Substructure
 
 __all__ = ["combine", "combine_pair"]
@@ -113,18 +120,21 @@ def _mobility_pair(a: Substructure, b: Substructure) -> np.ndarray:
     if b.form == "series":
         a11, a12, a21, a22 = a.blocks("mobility")
         return np.block([[a11, a12], [a21, a22 + b.compliance()]])
-    a11, a12, a21, a22 = a.blocks("mobility")
-    b11, b12, b21, b22 = b.blocks("mobility")
-    i = a21.shape[2]
-    X = solve(a22 + b11, np.concatenate([a21, b12], axis=2))
-    Xa, Xb = np.ascontiguousarray(X[:, :, :i]), np.ascontiguousarray(X[:, :, i:])
-    return np.block([[a11 - a12 @ Xa, a12 @ Xb], [b21 @ Xa, b22 - b21 @ Xb]])
+    return _pair(a, b, "mobility")
 
 
 def _impedance_pair(a: Substructure, b: Substructure) -> np.ndarray:
-    a11, a12, a21, a22 = a.blocks("impedance")
-    b11, b12, b21, b22 = b.blocks("impedance")
-    i = a21.shape[2]
-    X = solve(a22 + b11, np.concatenate([a21, b12], axis=2))
-    Xa, Xb = np.ascontiguousarray(X[:, :, :i]), np.ascontiguousarray(X[:, :, i:])
-    return np.block([[a11 - a12 @ Xa, -(a12 @ Xb)], [-(b21 @ Xa), b22 - b21 @ Xb]])
+    Y = _pair(a, b, "impedance")
+    i, j = a.n_in, Y.shape[1] - b.n_out  # the dual signs: (-1)^2 across two interfaces
+    Y[:, :i, j:] *= -1.0
+    Y[:, j:, :i] *= -1.0
+    return Y
+
+
+def _pair(a: Substructure, b: Substructure, form: str) -> np.ndarray:
+    """``a`` then ``b`` condensed by one step, both read as mobilities of ``form``."""
+    mat = a.mobility() if form == "mobility" else a.impedance()
+    b11, b12, b21, b22 = b.blocks(form)
+    st = condense(StepBlocks.from_mobility(mat, a.n_in, a.name), b11, -b12, rcond=False)
+    return np.block([[st.equivalent_mobility, -st.tail],
+                     [b21 @ st.transfer, b22 + b21 @ st.source]])

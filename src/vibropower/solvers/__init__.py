@@ -1,4 +1,8 @@
-"""Chain solvers: progressive EMM (section 4), progressive EIM (section 5), direct."""
+"""Chain solvers: progressive EMM (section 4), progressive EIM (section 5), direct.
+
+EIM is EMM on the dual chain (:mod:`.eim`); both run the one step of :mod:`.step`.
+Settings: :data:`OPTIONS` (validated) and :func:`options` (a block's settings).
+"""
 
 from __future__ import annotations
 
@@ -7,29 +11,33 @@ import warnings
 import numpy as np
 
 from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
-from ._linalg import OPTIONS
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
+from .options import BACKENDS, OPTIONS, check_backend, options
 
-__all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS"]
+__all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS",
+           "options", "BACKENDS"]
 
 METHODS = ("auto", "progressive", "emm", "eim", "direct")
 
 
 def solve_chain(
     chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True,
-    chunk_size=None,
+    chunk_size=None, backend="auto",
 ):
     """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
 
     With ``check``, the result's power balance, passivity and conditioning are checked
-    and any doubt is raised as a :class:`~vibropower.errors.NumericalWarning`.
+    and any doubt is raised as a :class:`~vibropower.errors.NumericalWarning`.  The
+    settings are read from :data:`OPTIONS` once, here, and passed to the solvers.
     """
     from ..results import Result
 
     if method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    check_backend(backend)
+    settings = OPTIONS.snapshot()
     subs = chain.substructures
     case = {("force", "velocity"): 1, ("velocity", "velocity"): 2,
             ("force", "force"): 3, ("velocity", "force"): 4}[(start_kind, end_kind)]
@@ -43,14 +51,11 @@ def solve_chain(
     for m in order:
         try:
             with np.errstate(all="ignore"):
-                if m == "emm":
-                    F, V, mats = solve_emm(
-                        subs, start_kind, start, end_kind, end, keep, chunk_size=chunk_size
-                    )
-                elif m == "eim":
-                    F, V, mats = solve_eim(
-                        subs, start_kind, start, end_kind, end, keep, chunk_size=chunk_size
-                    )
+                if m in ("emm", "eim"):
+                    run = solve_emm if m == "emm" else solve_eim
+                    F, V, mats = run(subs, start_kind, start, end_kind, end, keep,
+                                     chunk_size=chunk_size, backend=backend,
+                                     settings=settings)
                 else:
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
         except NotApplicableError as exc:

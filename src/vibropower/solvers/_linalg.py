@@ -1,37 +1,7 @@
 """Batched linear algebra over the frequency axis (leading axis of every array).
 
-Also the tuning knobs of the progressive solvers, in :data:`OPTIONS`:
-
-``"chunk_size"``
-    Frequencies per chunk, or ``None`` to pick it from ``"memory_budget"``.  The
-    recursions store ``O(n r^2)`` numbers per frequency for the back substitution, so a
-    long chain is solved a frequency chunk at a time to bound memory.
-``"memory_budget"``
-    Bytes of recursion storage per chunk when ``chunk_size`` is None.
-``"small_r"``
-    Largest pivot-block size sent to the frequency-last kernel
-    (:mod:`vibropower.solvers.kernels`) instead of LAPACK; LAPACK's per-matrix
-    overhead loses to vectorised elimination only for the smallest blocks.
-``"max_chunk"``
-    Cap on the automatic chunk for the LAPACK path: step arrays of a few hundred
-    frequencies stay in cache and in malloc's arena (no page faults), which measured
-    5-15 % faster than one big chunk.
-``"fl_r"``
-    Largest interface size for which the whole EMM recursion runs frequency-last
-    (:mod:`vibropower.solvers.emm_fl`); 0 disables it.
-``"robust_velocity"``
-    Where recovering ``V_k`` from ``S_k``'s inputs cancels (an isolator with a small mid
-    mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
-    (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
-``"numba"``
-    Run the EMM recursion (``keep=False``) as one compiled kernel
-    (:mod:`vibropower.solvers._numba`) when numba is installed
-    (``vibropower[fast]``); False forces the numpy paths.
-``"numba_r"``
-    Largest interface size sent to the compiled kernel (its unblocked LU loses to
-    LAPACK on large blocks).
-``"rcond"``
-    Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
+The solver settings (:data:`OPTIONS`) live in :mod:`.options`; they are re-exported here
+because callers have long read them from this module.
 """
 
 from __future__ import annotations
@@ -39,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels import eliminate, from_fl, to_fl
+from .options import OPTIONS, Settings
 
 __all__ = [
     "OPTIONS",
@@ -52,19 +23,6 @@ __all__ = [
     "CANCELLATION",
     "least_cancelling",
 ]
-
-#: Tuning knobs of the progressive solvers; see the module docstring.
-OPTIONS: dict = {
-    "chunk_size": None,
-    "memory_budget": 256e6,
-    "small_r": 2,
-    "fl_r": 3,
-    "max_chunk": 512,
-    "rcond": True,
-    "robust_velocity": True,
-    "numba": True,
-    "numba_r": 16,
-}
 
 #: Smallest automatic chunk: below this the per-step Python overhead dominates.
 MIN_CHUNK = 64
@@ -129,6 +87,7 @@ def schur_step(
     B: np.ndarray,
     C: np.ndarray,
     rcond_extra=None,
+    small_r: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """``X = A^-1 B`` and ``P = C X`` for each frequency (one recursion step).
 
@@ -140,6 +99,9 @@ def schur_step(
     rcond_extra : float or (nf,) array, optional
         When given, an rcond estimate of ``A`` is returned, with this added to ``||A||``
         in its scale (see :func:`_rcond`).
+    small_r : int, optional
+        Pivot blocks up to this size are eliminated frequency-last (no LAPACK call);
+        default ``OPTIONS["small_r"]``.
 
     Returns
     -------
@@ -150,7 +112,7 @@ def schur_step(
     if r == 0:
         X = np.zeros((nf, 0, m), dtype=complex)
         P = np.zeros((nf, s, m), dtype=complex)
-    elif r <= OPTIONS["small_r"]:
+    elif r <= (OPTIONS["small_r"] if small_r is None else small_r):
         # Frequency-last Gauss-Jordan on the bordered matrix [[A, B], [C, 0]]: X and
         # -C X in one sweep.
         M = np.zeros((r + s, r + m, nf), dtype=complex)
@@ -200,19 +162,21 @@ def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def chunk_slices(
-    nf: int, bytes_per_freq: float, chunk_size: int | None = None, cap: bool = True
+    nf: int, bytes_per_freq: float, chunk_size: int | None = None, cap: bool = True,
+    settings: Settings | None = None,
 ) -> list[slice]:
-    """Frequency chunks: ``chunk_size`` (or ``OPTIONS``), else from the memory budget.
+    """Frequency chunks: ``chunk_size`` (or the settings'), else from the memory budget.
 
-    ``cap`` applies ``OPTIONS["max_chunk"]`` to an automatic size (the frequency-last
-    path prefers long chunks and passes False).
+    ``cap`` applies ``max_chunk`` to an automatic size (the compiled kernel prefers long
+    chunks and passes False).  ``settings`` default to :data:`OPTIONS` now.
     """
-    size = chunk_size if chunk_size is not None else OPTIONS["chunk_size"]
+    opt = OPTIONS.snapshot() if settings is None else settings
+    size = chunk_size if chunk_size is not None else opt.chunk_size
     if size is None:
-        size = int(OPTIONS["memory_budget"] // max(bytes_per_freq, 1.0))
+        size = int(opt.memory_budget // max(bytes_per_freq, 1.0))
         size = max(MIN_CHUNK, size)
-        if cap and OPTIONS["max_chunk"]:
-            size = min(size, int(OPTIONS["max_chunk"]))
+        if cap and opt.max_chunk:
+            size = min(size, int(opt.max_chunk))
     size = max(1, min(int(size), nf))
     return [slice(i, min(nf, i + size)) for i in range(0, nf, size)]
 

@@ -148,26 +148,28 @@ def bytes_per_freq(sizes) -> float:
     return 32.0 * sum(sizes)
 
 
-def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel):
-    """EMM on the frequency slice ``sl``; returns ``(forces, velocities, extra)`` as
+def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
+              terms=("its loaded output matrix m22 + M_e", "the equivalent mobility")):
+    """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
+    (mobilities and series elements); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
 
     ``start`` and ``end`` are the chunk's boundary values.  Raises
-    :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot.
+    :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
+    (``terms`` word the message for the primal or the dual chain).
     """
-    n = len(subs)
+    n = len(links)
     mats = List()
     slot: dict = {}
     idx = np.empty(n, np.int64)
     kind = np.empty(n, np.int64)
-    for k, sub in enumerate(subs):  # repeated (periodic) substructures share one array
-        key = id(sub)
+    for k, ln in enumerate(links):  # repeated (periodic) substructures share one array
+        key = id(ln.matrix)
         if key not in slot:
-            a = sub.compliance() if sub.form == "series" else sub.mobility()
             slot[key] = len(mats)
-            mats.append(np.ascontiguousarray(a[sl], dtype=np.complex128))
+            mats.append(np.ascontiguousarray(ln.matrix[sl], dtype=np.complex128))
         idx[k] = slot[key]
-        kind[k] = 1 if sub.form == "series" else 0
+        kind[k] = 1 if ln.kind == "series" else 0
     r = np.asarray(sizes, dtype=np.int64)
     start = np.ascontiguousarray(start, dtype=np.complex128)
     end = np.ascontiguousarray(end, dtype=np.complex128)
@@ -184,11 +186,11 @@ def emm_numba(subs, sizes, start_kind, start, end_kind, end, sl, rcond, robust, 
         k = int(err[0])
         if k == n:
             raise np.linalg.LinAlgError(
-                f"substructure {subs[0].name!r}: the equivalent mobility at its input "
+                f"substructure {links[0].name!r}: {terms[1]} at its input "
                 "(interface 1) is exactly singular at some frequency")
         raise np.linalg.LinAlgError(
-            f"substructure {subs[k].name!r}: its loaded output matrix m22 + M_e is "
-            "exactly singular at some frequency")
+            f"substructure {links[k].name!r}: {terms[0]} is exactly singular at some "
+            "frequency")
     bounds = np.concatenate([[0], np.cumsum(r)])
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]

@@ -18,71 +18,86 @@ printed ``[m22 - M_(k+1)e]^-1`` is a sign slip.  A series element (compliance ``
 gives ``M_ke = C + M_(k+1)e``, ``N_k = N_(k+1)``.  For a prescribed end force the last
 substructure starts the recursion with ``M_ne = m11``, ``N_n = -m12``.
 
-Implementation
---------------
-Unless the VTMs are kept, only the vector ``u_k = N_k w`` is carried (one extra column
-instead of ``r_(n+1)``).  Each step is one :func:`~vibropower.solvers._linalg.schur_step`
-of the bordered matrix ``[[A_k, m21, u_(k+1)], [m12, m11, 0]]``, which yields
-``[G_k | h_k] = A_k^-1 [m21 | u_(k+1)]``, ``M_ke`` and ``-u_k`` together.  The chain is
-solved a frequency chunk at a time (see ``OPTIONS`` in :mod:`._linalg`) so that the stored
-``G_k, h_k`` stay within a memory budget.
+This module is the one recursion driver: EIM (:mod:`.eim`) runs it on the dual chain.
+Each step is :func:`.step.condense`; unless the VTMs are kept, only the vector
+``u_k = N_k w`` is carried (one extra column instead of ``r_(n+1)``).  The chain is solved
+a frequency chunk at a time (see :mod:`.options`) so that the stored ``[G_k | h_k]`` stay
+within a memory budget.
 
-With numba installed (``vibropower[fast]``), ``OPTIONS["numba"]`` on, ``keep`` False and
-interfaces up to ``OPTIONS["numba_r"]`` DOFs, the whole recursion runs instead as one
-compiled kernel with the frequency loop inside (:mod:`._numba`, imported on first use).
-An exactly singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure
-on every path.
+Backends: ``"numpy"`` (batched LAPACK and frequency-last elimination for the smallest
+blocks), ``"numba"`` (the whole recursion as one compiled kernel, :mod:`._numba`, for
+``keep=False`` and interfaces up to ``numba_r`` DOFs) and ``"auto"`` (the kernel when numba
+is installed and ``OPTIONS["numba"]`` is on, else numpy; a kernel that fails to build warns
+once and numpy is used from then on).  ``backend="numba"`` without a usable kernel raises
+:class:`~vibropower.errors.BackendError`; solves the kernel does not cover (kept matrices,
+larger interfaces, interface forces, shunts) run on numpy under every backend.  An exactly
+singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure on every
+path.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import NotApplicableError
+from ..errors import BackendError, InputError, NotApplicableError
 from ..substructure import Substructure
 from . import _linalg
 from ._gather import gather
-from ._linalg import (
-    OPTIONS,
-    chunk_slices,
-    eye,
-    fro,
-    least_cancelling,
-    matvec,
-    schur_step,
-    solve_rcond,
-)
-from ._sweep import velocity_sweep
-from .emm_fl import emm_chunk_fl, fl_blocks
+from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
+from .options import OPTIONS, Settings, check_backend
+from .step import Link, StepBlocks, StepResult, condense
 
-__all__ = ["solve_emm", "emm_chunks", "emm_blocks"]
+__all__ = ["solve_emm", "emm_chunks", "emm_blocks", "primal_links", "link_chunks",
+           "solve_links"]
+
+#: Wording of the singular-step errors, by chain (primal EMM, or EIM's dual).
+MOBILITY_TERMS = ("its loaded output matrix m22 + M_e", "the equivalent mobility")
 
 
-def emm_blocks(sub: Substructure, sl: slice) -> tuple:
-    """The partitions of one substructure on a frequency chunk.
-
-    ``("series", C)`` or ``("mobility", m11, m12, m21, m22, top)`` with ``top`` the input
-    rows ``[m11, m12]``, all views: no copies.  (numpy 2's matmul on the strided ``m12``
-    view measured faster than copying it first: 192 vs 228 us at nf = 512, r = 6.)
-    """
+def emm_blocks(sub: Substructure, sl: slice) -> StepBlocks:
+    """The :class:`~.step.StepBlocks` of one substructure on a frequency chunk (views)."""
     if sub.form == "series":
-        return ("series", sub.compliance()[sl])
-    Y = sub.mobility()[sl]
-    i = sub.n_in
-    return ("mobility", Y[:, :i, :i], Y[:, :i, i:], Y[:, i:, :i], Y[:, i:, i:], Y[:, :i, :])
+        return StepBlocks("series", sub.name, compliance=sub.compliance()[sl])
+    return StepBlocks.from_mobility(sub.mobility()[sl], sub.n_in, sub.name)
 
 
-def _bytes_per_freq(subs, keep: bool) -> float:
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    re = r[-1]
+def primal_links(subs: Sequence[Substructure]) -> list[Link]:
+    """The chain as EMM reads it: mobilities (impedances inverted) and series elements.
+
+    Repeated (periodic) substructures share one link, so their blocks are sliced once.
+    Raises :class:`~vibropower.errors.NotApplicableError` before any work if a mobility
+    is missing.
+    """
+    cache: dict = {}
+    links = []
+    for sub in subs:
+        if id(sub) not in cache:
+            if sub.form == "series":
+                cache[id(sub)] = Link("series", sub.compliance(), sub.n_in, sub.name)
+            else:
+                cache[id(sub)] = Link("mobility", sub.mobility(), sub.n_in, sub.name)
+        links.append(cache[id(sub)])
+    return links
+
+
+def _sizes(links: Sequence[Link]) -> list[int]:
+    """Interface sizes ``r_1 .. r_(n+1)``."""
+    out = [links[0].n_in]
+    for ln in links:
+        out.append(ln.matrix.shape[1] - ln.n_in if ln.kind == "mobility" else ln.n_in)
+    return out
+
+
+def _bytes_per_freq(sizes: list[int], keep: bool) -> float:
+    re = sizes[-1]
     tail = re if keep else 1
-    per = sum(r[k + 1] * (r[k] + tail) for k in range(len(subs)))  # stored [G | h]
-    per += 2 * sum(r)  # outputs
+    per = sum(sizes[k + 1] * (sizes[k] + tail) for k in range(len(sizes) - 1))  # [G | h]
+    per += 2 * sum(sizes)  # outputs
     if keep:
-        per += sum(x * (x + re) for x in r)
+        per += sum(x * (x + re) for x in sizes)
     return 16.0 * per
 
 
@@ -95,6 +110,10 @@ def solve_emm(
     keep: bool = False,
     chunk_size: int | None = None,
     rcond: bool | None = None,
+    *,
+    backend: str = "auto",
+    interface_forces: Mapping[int, np.ndarray] | None = None,
+    settings: Settings | None = None,
 ):
     """Solve a chain by the EMM recursion.
 
@@ -109,9 +128,18 @@ def solve_emm(
     keep : bool
         Return the EMMs and VTMs too.
     chunk_size : int, optional
-        Frequencies solved at a time; default from ``OPTIONS`` (memory budget).
+        Frequencies solved at a time; default from the settings (memory budget).
     rcond : bool, optional
-        Return ``matrices["rcond"]``; default ``OPTIONS["rcond"]``.
+        Return ``matrices["rcond"]``; default ``settings.rcond``.
+    backend : {"auto", "numpy", "numba"}
+        See the module docstring.
+    interface_forces : mapping, optional
+        ``{k: Q}``: an external force ``Q`` (``(r_k,)`` or ``(nf, r_k)``) applied at the
+        inner interface ``k`` (``2 <= k <= n``), e.g. a second machine on a raft.
+        ``F_k`` is then the force on ``S_k``; ``S_(k-1)``'s outputs carry ``F_k - Q``
+        (returned as ``matrices["upstream_forces"]``).  Needs ``keep=False``.
+    settings : Settings, optional
+        Frozen solver settings; default :data:`~.options.OPTIONS` now.
 
     Returns
     -------
@@ -123,13 +151,70 @@ def solve_emm(
         reciprocal condition number over the matrices the recursion inverted (small
         values flag a near-singular, untrustworthy solve).
     """
-    want_rc = OPTIONS["rcond"] if rcond is None else rcond
-    chunks = emm_chunks(subs, start_kind, start, end_kind, end, keep, chunk_size, want_rc)
-    sizes = [subs[0].n_in] + [s.n_out for s in subs]
-    return gather(
-        chunks, end.shape[0], sizes, keep, want_rc, ("Me", "N"),
-        ("equivalent_mobility", "velocity_transmissibility"),
-    )
+    opt = OPTIONS.snapshot() if settings is None else settings
+    _check_force_end(subs, end_kind)
+    links = primal_links(subs)
+    return solve_links(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
+                       backend=backend, interface_forces=interface_forces, settings=opt)
+
+
+def _check_force_end(subs, end_kind: str) -> None:
+    if end_kind == "force" and subs[-1].form == "series":
+        raise NotApplicableError(
+            f"EMM: series element {subs[-1].name!r} at a prescribed-force end has no "
+            "equivalent mobility"
+        )
+
+
+def solve_links(
+    links: Sequence[Link],
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+    keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool | None = None,
+    *,
+    backend: str = "auto",
+    interface_forces: Mapping[int, np.ndarray] | None = None,
+    settings: Settings | None = None,
+    terms: tuple[str, str] = MOBILITY_TERMS,
+):
+    """:func:`solve_emm` on prepared links (the primal or the dual chain)."""
+    opt = OPTIONS.snapshot() if settings is None else settings
+    want_rc = opt.rcond if rcond is None else rcond
+    sizes = _sizes(links)
+    forces = _interface_forces(interface_forces, sizes, end.shape[0], keep)
+    chunks = link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, want_rc,
+                         backend=backend, settings=opt, interface_forces=forces, terms=terms)
+    F, V, mats = gather(chunks, end.shape[0], sizes, keep, want_rc, ("Me", "N"),
+                        ("equivalent_mobility", "velocity_transmissibility"))
+    if forces:
+        mats["upstream_forces"] = [f - forces[k] if k in forces else f
+                                   for k, f in enumerate(F)]
+    return F, V, mats
+
+
+def _interface_forces(given, sizes, nf, keep) -> dict[int, np.ndarray]:
+    """``{0-based interface: (nf, r) complex}`` from the 1-based mapping, validated."""
+    if not given:
+        return {}
+    if keep:
+        raise InputError("interface_forces needs keep=False (the VTMs relate only w)")
+    n = len(sizes) - 1
+    out = {}
+    for k, q in given.items():
+        if not isinstance(k, int | np.integer) or not 2 <= k <= n:
+            raise InputError(f"interface_forces: interface {k!r} is not an inner interface "
+                             f"(2..{n}); prescribe end forces as boundary values")
+        try:
+            v = np.broadcast_to(np.asarray(q, dtype=complex), (nf, sizes[k - 1]))
+        except ValueError:
+            raise InputError(f"interface_forces[{k}] must have shape ({sizes[k - 1]},) or "
+                             f"({nf}, {sizes[k - 1]}), got {np.shape(q)}") from None
+        out[int(k) - 1] = v
+    return out
 
 
 def emm_chunks(
@@ -141,66 +226,83 @@ def emm_chunks(
     keep: bool = False,
     chunk_size: int | None = None,
     rcond: bool = True,
+    *,
+    backend: str = "auto",
+    settings: Settings | None = None,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """Solve frequency chunk by chunk, yielding ``(slice, forces, velocities, extra)``.
 
     For streaming reductions over long sweeps (only one chunk is alive at a time).
     ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``.
     """
+    _check_force_end(subs, end_kind)
+    links = primal_links(subs)
+    yield from link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
+                           backend=backend, settings=settings)
+
+
+def link_chunks(
+    links: Sequence[Link],
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+    keep: bool = False,
+    chunk_size: int | None = None,
+    rcond: bool = True,
+    *,
+    backend: str = "auto",
+    settings: Settings | None = None,
+    interface_forces: dict[int, np.ndarray] | None = None,
+    terms: tuple[str, str] = MOBILITY_TERMS,
+) -> Iterator[tuple[slice, list, list, dict]]:
+    """:func:`emm_chunks` on prepared links; the backend is chosen here, once."""
+    opt = OPTIONS.snapshot() if settings is None else settings
+    check_backend(backend)
     nf = end.shape[0]
-    if end_kind == "force" and subs[-1].form == "series":
-        raise NotApplicableError(
-            f"EMM: series element {subs[-1].name!r} at a prescribed-force end has no "
-            "equivalent mobility"
-        )
-    for sub in subs:  # raise NotApplicableError before any work if a mobility is missing
-        if sub.form != "series":
-            sub.mobility()
-    sizes = [subs[0].n_in] + [s.n_out for s in subs]
-    # Small interfaces: the frequency-last recursion (its step arrays are ~3x larger).
-    fl = not keep and max(sizes) <= OPTIONS["fl_r"]
-    if not keep and max(sizes) <= OPTIONS["numba_r"] and (jit := _numba()) is not None:
+    sizes = _sizes(links)
+    forces = interface_forces or {}
+    covered = (not keep and not forces and max(sizes) <= opt.numba_r
+               and all(ln.kind != "shunt" for ln in links))
+    jit = _kernel(backend, opt) if covered else None
+    if backend == "numba" and jit is None and covered:
+        raise BackendError("backend='numba': the compiled kernel is not available here "
+                           "(numba is not installed, or failed to build: "
+                           "pip install vibropower[fast])")
+    if jit is not None:
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
-        slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False)
+        slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False,
+                              settings=opt)
         if not slices:
             return
 
         def run(sl):
-            return jit.emm_numba(subs, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                 rcond, OPTIONS["robust_velocity"], _linalg.CANCELLATION)
+            return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
+                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms)
 
         try:  # the first call compiles (or loads the cached kernel)
             first = run(slices[0])
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
+            if backend == "numba":
+                raise BackendError(f"backend='numba': the compiled kernel failed to build "
+                                   f"here ({type(exc).__name__}: {exc})") from exc
             _kernel_failed(exc)
         else:
             yield (slices[0], *first)
             for sl in slices[1:]:
                 yield (sl, *run(sl))
             return
-    get_blocks, factor = (fl_blocks, 3.0) if fl else (emm_blocks, 1.0)
-    for sl in chunk_slices(nf, factor * _bytes_per_freq(subs, keep), chunk_size, cap=not fl):
+    for sl in chunk_slices(nf, _bytes_per_freq(sizes, keep), chunk_size, settings=opt):
         cache: dict = {}
         blocks = []
-        for sub in subs:  # repeated (periodic) substructures share one set of blocks
-            key = id(sub)
-            if key not in cache:
-                cache[key] = get_blocks(sub, sl)
-            blocks.append(cache[key])
-        if fl:
-            try:
-                out = emm_chunk_fl(blocks, start_kind, start[sl], end_kind, end[sl], rcond)
-            except np.linalg.LinAlgError:
-                # The frequency-last kernel does not know which step failed: the general
-                # path on this chunk names the substructure (or re-raise if it passes).
-                general = [emm_blocks(sub, sl) for sub in subs]
-                emm_chunk(general, start_kind, start[sl], end_kind, end[sl], False, False,
-                          names=[s.name for s in subs])
-                raise
-        else:
-            out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
-                            names=[s.name for s in subs])
+        for ln in links:  # repeated (periodic) substructures share one set of blocks
+            if id(ln) not in cache:
+                cache[id(ln)] = ln.blocks(sl)
+            blocks.append(cache[id(ln)])
+        q = {k: v[sl] for k, v in forces.items()}
+        out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
+                        settings=opt, interface_forces=q, terms=terms)
         yield (sl, *out)
 
 
@@ -216,13 +318,11 @@ def _kernel_failed(exc: Exception) -> None:
         "using the numpy paths", RuntimeWarning, stacklevel=2)
 
 
-def _numba():
-    """The compiled kernels module, or None (numba missing or ``OPTIONS["numba"]`` off).
+def _import_kernel():
+    """The compiled kernel's module, or None if numba is missing or failed to build.
 
     Imported on first use only, so ``import vibropower`` never imports numba.
     """
-    if not OPTIONS["numba"]:
-        return None
     if not _NUMBA:
         try:
             from . import _numba as mod
@@ -232,47 +332,75 @@ def _numba():
     return _NUMBA[0]
 
 
-def _velocity(b, prev, forces, k):
-    """``V_k``, recovered from whichever substructure side cancels less.
+def _numba():
+    """The compiled kernel's module, or None (numba missing or ``OPTIONS["numba"]`` off)."""
+    return _import_kernel() if OPTIONS["numba"] else None
+
+
+def _kernel(backend: str, opt: Settings):
+    """The kernel module to use under ``backend``, or None for the numpy path."""
+    if backend == "numpy" or (backend == "auto" and not opt.numba):
+        return None
+    return _import_kernel()
+
+
+def _velocity(b: StepBlocks, prev: StepBlocks | None, down: list, up: list, k: int,
+              robust: bool) -> np.ndarray:
+    """``V_k`` of a mobility ``S_k``, recovered from whichever side cancels less.
 
     ``V_k = m11 F_k - m12 F_(k+1)`` (``S_k``'s inputs) or ``m21' F_(k-1) - m22' F_k``
     (``S_(k-1)``'s outputs) are equal in exact arithmetic.  Next to an isolator with a
     small mid mass both terms of the first are ~``1/(j w M)`` and cancel, amplifying the
     forces' round-off; where that is detected (cheap norms) the other side is computed
-    too and, per frequency, the one with less cancellation kept.
+    too and, per frequency, the one with less cancellation kept.  ``down[k]`` is the
+    force on ``S_k``'s inputs, ``up[k]`` the one ``S_(k-1)``'s outputs carry (they differ
+    by an interface force only).
     """
-    if not OPTIONS["robust_velocity"]:
-        return matvec(b[5], np.concatenate([forces[k], -forces[k + 1]], axis=1))
-    t1, t2 = matvec(b[1], forces[k]), matvec(b[2], forces[k + 1])
-    if prev is None or prev[0] == "series" or t1.shape[1] == 0:
+    if not robust:
+        return matvec(b.top, np.concatenate([down[k], -up[k + 1]], axis=1))
+    t1, t2 = matvec(b.m11, down[k]), matvec(b.m12, up[k + 1])
+    if prev is None or prev.kind != "mobility" or t1.shape[1] == 0:
         return t1 - t2
 
     def other():
-        s1, s2 = matvec(prev[3], forces[k - 1]), matvec(prev[4], forces[k])
+        s1, s2 = matvec(prev.m21, down[k - 1]), matvec(prev.m22, up[k])
         return s1, s2, s1 - s2
 
     return least_cancelling((t1, t2, t1 - t2), other, fro)
 
 
-def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True, names=None):
-    """The EMM recursion on one chunk of pre-extracted :func:`emm_blocks`.
+def emm_chunk(
+    blocks: Sequence[StepBlocks],
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+    keep: bool = False,
+    rcond: bool = True,
+    *,
+    settings: Settings | None = None,
+    interface_forces: dict[int, np.ndarray] | None = None,
+    terms: tuple[str, str] = MOBILITY_TERMS,
+) -> tuple[list, list, dict]:
+    """The EMM recursion on one chunk of :class:`~.step.StepBlocks`.
 
-    ``names`` (of the substructures) name the one whose step is exactly singular in the
-    :class:`numpy.linalg.LinAlgError` raised then.
+    ``interface_forces`` maps a 0-based inner interface to its external force on this
+    chunk.  An exactly singular step raises :class:`numpy.linalg.LinAlgError` naming its
+    substructure (``terms`` word it for the chain read: primal or dual).
     """
-    def name(k):
-        return repr(names[k]) if names is not None else f"#{k + 1}"
-
+    opt = OPTIONS.snapshot() if settings is None else settings
+    Q = interface_forces or {}
     n = len(blocks)
     nf, re = end.shape
     matrix_tail = keep  # carry N_k (keep) or only the vector u_k = N_k w
-    track = keep or bool(np.any(end != 0))
-    X: list = [None] * n  # [G_k | h_k]: F_(k+1) = G_k F_k - h_k (or - H_k w)
+    track = keep or bool(Q) or bool(np.any(end != 0))
+    steps: list[StepResult | None] = [None] * n
     Me_list: list = [None] * (n + 1)
     N_list: list = [None] * (n + 1)
     rc = np.ones(nf) if rcond else None
     w = end
 
+    # -- start: the downstream relation at the last interface the recursion condenses
     last = n - 1
     if end_kind == "velocity":
         Me = np.zeros((nf, re, re), dtype=complex)
@@ -280,72 +408,69 @@ def emm_chunk(blocks, start_kind, start, end_kind, end, keep=False, rcond=True, 
         first = last
         Me_list[n], N_list[n] = Me, tail
     else:
-        m11, m12 = blocks[last][1:3]
-        Me = m11
-        tail = -m12 if matrix_tail else -matvec(m12, w)[:, :, None]
+        b = blocks[last]
+        Me = b.m11
+        tail = -b.m12 if matrix_tail else -matvec(b.m12, w)[:, :, None]
         first = last - 1
         Me_list[last], N_list[last] = Me, tail
     if not track:
         tail = tail[:, :, :0]
 
+    # -- backward sweep: one step per substructure
     for k in range(first, -1, -1):
-        b = blocks[k]
-        if b[0] == "series":
-            Me = b[1] + Me
-        else:
-            _, m11, m12, m21, m22, _ = b
-            rk = m21.shape[2]
-            if tail.shape[2]:
-                rhs = np.concatenate([m21, tail], axis=2)
-            else:
-                rhs = np.ascontiguousarray(m21)
-            try:
-                Xk, P, rck = schur_step(m22 + Me, rhs, m12, fro(Me) if rcond else None)
-            except np.linalg.LinAlgError:
-                raise np.linalg.LinAlgError(
-                    f"substructure {name(k)}: its loaded output matrix m22 + M_e is "
-                    "exactly singular at some frequency") from None
-            X[k] = Xk
-            Me = m11 - P[:, :, :rk]
-            tail = P[:, :, rk:]
-            if rcond:
-                np.minimum(rc, rck, out=rc)
+        try:
+            st = condense(blocks[k], Me, tail, rcond, Q.get(k + 1), opt.small_r)
+        except np.linalg.LinAlgError:
+            raise np.linalg.LinAlgError(
+                f"substructure {blocks[k].name!r}: {terms[0]} is exactly singular at some "
+                "frequency") from None
+        steps[k] = st
+        Me, tail = st.equivalent_mobility, st.tail
+        if rcond and st.rcond is not None:
+            np.minimum(rc, st.rcond, out=rc)
         if keep:  # otherwise only the step matrices are stored
             Me_list[k], N_list[k] = Me, tail
 
-    def tail_w(t):  # u = N w from a carried tail (matrix or vector)
-        if not track:
-            return np.zeros((nf, t.shape[1]), dtype=complex)
-        return matvec(t, w) if matrix_tail else t[:, :, 0]
-
+    # -- F_1
     if start_kind == "force":
         F1 = start
     else:
+        u1 = (matvec(tail, w) if matrix_tail else tail[:, :, 0]) if track else 0.0
         try:
-            F1, rc1 = solve_rcond(Me, (start - tail_w(tail))[..., None])
+            F1, rc1 = solve_rcond(Me, (start - u1)[..., None])
         except np.linalg.LinAlgError:
             raise np.linalg.LinAlgError(
-                f"substructure {name(0)}: the equivalent mobility at its input "
-                "(interface 1) is exactly singular at some frequency") from None
+                f"substructure {blocks[0].name!r}: {terms[1]} at its input (interface 1) "
+                "is exactly singular at some frequency") from None
         F1 = F1[..., 0]
         if rcond:
             np.minimum(rc, rc1, out=rc)
 
-    # Forward sweep: F_(k+1) = [G_k | h_k] @ [F_k; -1] (or [F_k; -w] with kept VTMs),
-    # one contiguous matvec per step.
+    # -- forward sweep: F_(k+1) = [G_k | h_k] @ [F_k; -1] (or [F_k; -w] with kept VTMs)
     minus = (-w if matrix_tail else -np.ones((nf, 1), complex)) if track else None
-    forces = [F1]
+    down, up = [F1], [F1]  # forces on S_k's inputs, and carried by S_(k-1)'s outputs
     for k in range(n):
-        if blocks[k][0] == "series":
-            forces.append(forces[-1])
-        elif k == last and end_kind == "force":
-            forces.append(w)
-        else:
-            x = np.concatenate([forces[-1], minus], axis=1) if track else forces[-1]
-            forces.append(matvec(X[k], x))
+        f = w if steps[k] is None else steps[k].forward(down[k], minus)
+        up.append(f)
+        down.append(f + Q[k + 1] if k + 1 in Q else f)
 
-    velocities = velocity_sweep(blocks, forces, w, end_kind, matvec, _velocity)
+    # -- velocities, last interface first
+    robust = opt.robust_velocity
+    velocities: list = [None] * (n + 1)
+    if end_kind == "velocity":
+        velocities[n] = w
+    else:
+        b = blocks[last]
+        velocities[n] = matvec(b.m21, down[last]) - matvec(b.m22, w)
+    for k in range(n - 1, -1, -1):
+        b = blocks[k]
+        if b.kind == "series":
+            velocities[k] = velocities[k + 1] + matvec(b.compliance, down[k])
+        elif b.kind == "shunt":  # V_(k+1) = -V_k
+            velocities[k] = -velocities[k + 1]
+        else:
+            velocities[k] = _velocity(b, blocks[k - 1] if k else None, down, up, k, robust)
     extra: dict = {"rcond": rc}
     if keep:
         extra["Me"], extra["N"] = Me_list, N_list
-    return forces, velocities, extra
+    return down, velocities, extra

@@ -1,0 +1,200 @@
+"""Validated tuning settings of the progressive solvers, and the backend choice.
+
+:data:`OPTIONS` is a mapping with a fixed set of keys, each checked on assignment, so a
+typo or a bad value fails where it is made (an :class:`~vibropower.errors.InputError`
+naming the key) instead of being ignored deep inside a solver.  :func:`options` changes
+settings for a block and restores them on exit.  The top-level driver reads the mapping
+once per solve (:meth:`Options.snapshot`) and passes the frozen :class:`Settings` down.
+
+Keys
+----
+``"chunk_size"``
+    Frequencies per chunk, or ``None`` to pick it from ``"memory_budget"``.  The
+    recursions store ``O(n r^2)`` numbers per frequency for the back substitution, so a
+    long chain is solved a frequency chunk at a time to bound memory.
+``"memory_budget"``
+    Bytes of recursion storage per chunk when ``chunk_size`` is None.
+``"small_r"``
+    Largest pivot-block size sent to the frequency-last elimination
+    (:mod:`vibropower.solvers.kernels`) instead of LAPACK; LAPACK's per-matrix
+    overhead loses to vectorised elimination only for the smallest blocks.
+``"max_chunk"``
+    Cap on the automatic chunk for the LAPACK path: step arrays of a few hundred
+    frequencies stay in cache and in malloc's arena (no page faults), which measured
+    5-15 % faster than one big chunk; 0 or None: no cap.
+``"robust_velocity"``
+    Where recovering ``V_k`` from ``S_k``'s inputs cancels (an isolator with a small mid
+    mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
+    (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
+``"numba"``
+    With ``backend="auto"``, run the recursion as one compiled kernel
+    (:mod:`vibropower.solvers._numba`) when numba is installed (``vibropower[fast]``);
+    False means the numpy path.
+``"numba_r"``
+    Largest interface size sent to the compiled kernel (its unblocked LU loses to
+    LAPACK on large blocks).
+``"rcond"``
+    Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, MutableMapping
+from contextlib import contextmanager
+from dataclasses import dataclass, fields
+from typing import Any
+
+from ..errors import InputError
+
+__all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend"]
+
+#: Values of the ``backend`` argument of the solvers.
+BACKENDS = ("auto", "numpy", "numba")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One solve's settings, read once from :data:`OPTIONS` by the top-level driver."""
+
+    chunk_size: int | None = None
+    memory_budget: float = 256e6
+    small_r: int = 2
+    max_chunk: int | None = 512
+    rcond: bool = True
+    robust_velocity: bool = True
+    numba: bool = True
+    numba_r: int = 16
+
+
+def _bool(key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise InputError(f"option {key!r} must be True or False, got {v!r}")
+    return v
+
+
+def _int(low: int, none: bool = False) -> Callable[[str, Any], int | None]:
+    def check(key: str, v: Any) -> int | None:
+        if v is None and none:
+            return None
+        if isinstance(v, bool) or not isinstance(v, int) and not (
+                isinstance(v, float) and v.is_integer()):
+            raise InputError(f"option {key!r} must be an integer >= {low}"
+                             f"{' or None' if none else ''}, got {v!r}")
+        if v < low:
+            raise InputError(f"option {key!r} must be >= {low}, got {v!r}")
+        return int(v)
+    return check
+
+
+def _positive(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+        raise InputError(f"option {key!r} must be a number > 0, got {v!r}")
+    return float(v)
+
+
+_CHECKS: dict[str, Callable[[str, Any], Any]] = {
+    "chunk_size": _int(1, none=True),
+    "memory_budget": _positive,
+    "small_r": _int(0),
+    "max_chunk": _int(0, none=True),
+    "rcond": _bool,
+    "robust_velocity": _bool,
+    "numba": _bool,
+    "numba_r": _int(0),
+}
+_DEFAULTS = {f.name: f.default for f in fields(Settings)}
+
+
+class Options(MutableMapping):
+    """A mapping of the solver settings that refuses unknown keys and bad values.
+
+    Reads and assignments work as on a dict (``OPTIONS["numba"] = False``); deleting a
+    key, or :meth:`clear`, restores its default (the set of keys is fixed).
+    """
+
+    def __init__(self) -> None:
+        self._values = dict(_DEFAULTS)
+
+    def __getitem__(self, key: str) -> Any:
+        try:
+            return self._values[key]
+        except KeyError:
+            raise _unknown(key) from None
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        if key not in _CHECKS:
+            raise _unknown(key)
+        self._values[key] = _CHECKS[key](key, value)
+
+    def __delitem__(self, key: str) -> None:
+        if key not in _DEFAULTS:
+            raise _unknown(key)
+        self._values[key] = _DEFAULTS[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __repr__(self) -> str:
+        return f"Options({self._values!r})"
+
+    def clear(self) -> None:
+        """Restore every default (the keys are fixed, so nothing is removed)."""
+        self._values = dict(_DEFAULTS)
+
+    def update(self, *args, **kwargs) -> None:
+        """As :meth:`dict.update`, validated as a whole: nothing changes if one is bad."""
+        new = dict(*args, **kwargs)
+        checked = {}
+        for k, v in new.items():
+            if k not in _CHECKS:
+                raise _unknown(k)
+            checked[k] = _CHECKS[k](k, v)
+        self._values.update(checked)
+
+    def snapshot(self, **overrides: Any) -> Settings:
+        """The current settings, frozen, with ``overrides`` (validated) applied."""
+        values = dict(self._values)
+        for k, v in overrides.items():
+            if k not in _CHECKS:
+                raise _unknown(k)
+            if v is not None:  # None: keep the process-wide value
+                values[k] = _CHECKS[k](k, v)
+        return Settings(**values)
+
+
+def _unknown(key: Any) -> InputError:
+    return InputError(f"unknown solver option {key!r}; valid options: {', '.join(_DEFAULTS)}")
+
+
+#: The process-wide solver settings; see the module docstring.
+OPTIONS = Options()
+
+
+@contextmanager
+def options(**changes: Any) -> Iterator[Options]:
+    """Change solver settings for a block, restoring the previous ones on exit.
+
+    >>> with vibropower.options(numba=False, chunk_size=128):  # doctest: +SKIP
+    ...     res = chain.solve(force_in=[1.0], velocity_out=0)
+
+    Raises
+    ------
+    InputError
+        For an unknown key or a bad value, before anything changes.
+    """
+    old = dict(OPTIONS)
+    OPTIONS.update(changes)
+    try:
+        yield OPTIONS
+    finally:
+        OPTIONS.update(old)
+
+
+def check_backend(backend: Any) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else an InputError naming it."""
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return backend

@@ -1,0 +1,227 @@
+"""The one recursion core: the step records, interface sources, settings and backends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from chains import boundary, max_rel_diff, random_chain
+
+import vibropower as vp
+from vibropower.solvers import OPTIONS, emm, options, solve_emm
+from vibropower.solvers.step import StepBlocks, condense
+
+W = np.linspace(5.0, 400.0, 9)
+
+
+def _c(rng, *shape):
+    return rng.normal(size=shape) + 1j * rng.normal(size=shape)
+
+
+# -- the step ---------------------------------------------------------------------------
+def test_step_is_the_schur_complement_with_its_transmitted_terms():
+    rng = np.random.default_rng(0)
+    nf, ri, ro = 6, 2, 3
+    Y = _c(rng, nf, ri + ro, ri + ro)
+    Me, u = _c(rng, nf, ro, ro), _c(rng, nf, ro, 1)
+    st = condense(StepBlocks.from_mobility(Y, ri, "S"), Me, u)
+    m11, m12, m21, m22 = Y[:, :ri, :ri], Y[:, :ri, ri:], Y[:, ri:, :ri], Y[:, ri:, ri:]
+    G = np.linalg.solve(m22 + Me, m21)
+    h = np.linalg.solve(m22 + Me, u)
+    np.testing.assert_allclose(st.transfer, G, rtol=1e-12)
+    np.testing.assert_allclose(st.source, h, rtol=1e-12)
+    np.testing.assert_allclose(st.equivalent_mobility, m11 - m12 @ G, rtol=1e-12)
+    np.testing.assert_allclose(st.tail, m12 @ h, rtol=1e-12)
+    assert st.rcond.shape == (nf,) and np.all((st.rcond > 0) & (st.rcond <= 1))
+
+
+def test_shunt_step_is_the_dual_of_a_series_element():
+    """Shunt: V' continues with a sign flip and F'_k + F'_(k+1) = C V'_k."""
+    rng = np.random.default_rng(1)
+    nf, r = 5, 3
+    C, Me, u = _c(rng, nf, r, r), _c(rng, nf, r, r), _c(rng, nf, r, 1)
+    st = condense(StepBlocks("shunt", "C", compliance=C), Me, u)
+    F = _c(rng, nf, r)
+    V = np.einsum("fij,fj->fi", st.equivalent_mobility, F) + st.tail[:, :, 0]
+    F_next = st.forward(F, -np.ones((nf, 1)))
+    V_next = np.einsum("fij,fj->fi", Me, F_next) + u[:, :, 0]  # the downstream relation
+    np.testing.assert_allclose(V_next, -V, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(F + F_next, np.einsum("fij,fj->fi", C, V), rtol=1e-10,
+                               atol=1e-12)
+
+
+def test_schur_step_keeps_its_behaviour():
+    """The primitive other solvers build on: X = A^-1 B, P = C X, rcond."""
+    from vibropower.solvers._linalg import schur_step
+
+    rng = np.random.default_rng(2)
+    for r in (1, 2, 5):
+        A, B, Cm = _c(rng, 4, r, r), _c(rng, 4, r, 2), _c(rng, 4, 3, r)
+        X, P, rc = schur_step(A, B, Cm, 0.0)
+        np.testing.assert_allclose(X, np.linalg.solve(A, B), rtol=1e-10)
+        np.testing.assert_allclose(P, Cm @ np.linalg.solve(A, B), rtol=1e-10)
+        assert rc.shape == (4,)
+
+
+# -- sources at inner interfaces --------------------------------------------------------
+def _residuals(subs, F, Fup, V, Q, kind, start, kind_end, end):
+    """Largest relative residual of every substructure's own equations, the junction
+    balances ``F_k - F_k^up = Q_k`` and the boundary conditions."""
+    out = []
+    mv = lambda a, x: np.einsum("fij,fj->fi", a, x)  # noqa: E731
+    rel = lambda a, b: np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-30)  # noqa: E731
+    for k, s in enumerate(subs):
+        if s.form == "series":
+            out += [rel(Fup[k + 1], F[k]), rel(V[k] - V[k + 1], mv(s.compliance(), F[k]))]
+        else:
+            m11, m12, m21, m22 = s.blocks("mobility")
+            out.append(rel(V[k], mv(m11, F[k]) - mv(m12, Fup[k + 1])))
+            if V[k + 1].shape[1]:
+                out.append(rel(V[k + 1], mv(m21, F[k]) - mv(m22, Fup[k + 1])))
+    for k, q in Q.items():
+        out.append(rel(F[k - 1] - Fup[k - 1], np.broadcast_to(q, F[k - 1].shape)))
+    out.append(rel((F if kind == "force" else V)[0], start))
+    if end.shape[1]:
+        out.append(rel((F if kind_end == "force" else V)[-1], end))
+    return max(out)
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_a_force_at_an_inner_interface(case):
+    rng = np.random.default_rng(20 + case)
+    for _ in range(6):
+        n = int(rng.integers(2, 7))
+        sizes = rng.integers(1, 5, size=n + 1)
+        kinds = list(rng.choice(["mobility", "impedance", "series"], size=n))
+        if case in (3, 4):
+            kinds[-1] = "mobility"  # EMM has no series element at a force end
+        chain = random_chain(rng, W, sizes, kinds)
+        bc = boundary(rng, chain, case)
+        kind, start, kind_end, end = chain.boundary_values(**bc)
+        r = chain.interface_sizes
+        ks = rng.choice(np.arange(2, n + 1), size=min(2, n - 1), replace=False)
+        Q = {int(k): _c(rng, r[k - 1]) for k in ks}
+        subs = chain.substructures
+        F, V, mats = solve_emm(subs, kind, start, kind_end, end, interface_forces=Q)
+        assert _residuals(subs, F, mats["upstream_forces"], V, Q, kind, start, kind_end,
+                          end) < 1e-10
+        # superposition: the chain's own solve plus the sources' solve with zero ends
+        F0, V0, _ = solve_emm(subs, kind, start, kind_end, end)
+        Fq, Vq, _ = solve_emm(subs, kind, 0 * start, kind_end, 0 * end, interface_forces=Q)
+        for k in range(n + 1):
+            np.testing.assert_allclose(F[k], F0[k] + Fq[k], rtol=1e-9, atol=1e-9 * np.max(
+                np.abs(F[k])))
+            np.testing.assert_allclose(V[k], V0[k] + Vq[k], rtol=1e-9, atol=1e-9 * np.max(
+                np.abs(V[k])))
+
+
+def test_zero_interface_force_changes_nothing_and_bad_ones_are_refused():
+    rng = np.random.default_rng(5)
+    chain = random_chain(rng, W, [2, 3, 3, 2], ["mobility", "series", "mobility"])
+    kind, start, kind_end, end = chain.boundary_values(**boundary(rng, chain, 1))
+    subs = chain.substructures
+    F0, V0, _ = solve_emm(subs, kind, start, kind_end, end, backend="numpy")
+    F, V, _ = solve_emm(subs, kind, start, kind_end, end, interface_forces={3: np.zeros(3)})
+    for a, b in zip(F + V, F0 + V0, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    with pytest.raises(vp.InputError, match="interface 1 is not an inner interface"):
+        solve_emm(subs, kind, start, kind_end, end, interface_forces={1: np.ones(2)})
+    with pytest.raises(vp.InputError, match=r"interface_forces\[2\] must have shape \(3,\)"):
+        solve_emm(subs, kind, start, kind_end, end, interface_forces={2: np.ones(2)})
+    with pytest.raises(vp.InputError, match="keep=False"):
+        solve_emm(subs, kind, start, kind_end, end, keep=True, interface_forces={2: 1.0})
+
+
+# -- settings ---------------------------------------------------------------------------
+def test_options_refuse_unknown_keys_and_bad_values():
+    with pytest.raises(vp.InputError, match="unknown solver option 'numbaa'"):
+        OPTIONS["numbaa"] = False
+    with pytest.raises(vp.InputError, match="'numba' must be True or False"):
+        OPTIONS["numba"] = "no"
+    with pytest.raises(vp.InputError, match="'chunk_size' must be >= 1"):
+        OPTIONS["chunk_size"] = 0
+    with pytest.raises(vp.InputError, match="'memory_budget' must be a number > 0"):
+        OPTIONS.update(small_r=3, memory_budget=-1)
+    assert OPTIONS["small_r"] == 2  # a refused update changes nothing
+    with pytest.raises(vp.InputError, match="unknown solver option 'fl_r'"):
+        with options(fl_r=3):
+            pass
+
+
+def test_options_is_a_mapping_and_the_context_manager_restores():
+    before = dict(OPTIONS)
+    assert vp.options is options
+    with options(numba=False, chunk_size=128) as opt:
+        assert opt["numba"] is False and OPTIONS["chunk_size"] == 128
+    assert dict(OPTIONS) == before
+    with pytest.raises(RuntimeError), options(rcond=False):
+        raise RuntimeError("restored on the way out too")
+    assert dict(OPTIONS) == before
+    saved = dict(OPTIONS)
+    OPTIONS["max_chunk"] = 64
+    OPTIONS.clear()  # restores the defaults; the keys stay
+    assert set(OPTIONS) == set(saved) and OPTIONS["max_chunk"] == 512
+    OPTIONS.update(saved)
+    assert dict(OPTIONS) == before
+
+
+def test_settings_are_read_once_per_solve():
+    """A chunk size set in OPTIONS reaches the solver without being passed down."""
+    rng = np.random.default_rng(6)
+    chain = random_chain(rng, np.linspace(5.0, 400.0, 40), [2, 2, 2], ["mobility"] * 2)
+    bc = boundary(rng, chain, 1)
+    seen = []
+    real = emm.emm_chunk
+
+    def spy(blocks, *args, **kwargs):
+        seen.append(blocks[0].m11.shape[0])
+        return real(blocks, *args, **kwargs)
+
+    emm.emm_chunk = spy
+    try:
+        with options(chunk_size=7):
+            chain.solve(**bc, method="emm", backend="numpy")
+    finally:
+        emm.emm_chunk = real
+    assert seen == [7, 7, 7, 7, 7, 5]
+
+
+# -- backends ---------------------------------------------------------------------------
+def test_bad_backend_names_the_argument():
+    rng = np.random.default_rng(7)
+    chain = random_chain(rng, W, [1, 1], ["mobility"])
+    with pytest.raises(vp.InputError, match="backend must be one of auto, numpy, numba, "
+                                            "got 'fast'"):
+        chain.solve(force_in=1.0, velocity_out=0, backend="fast")
+
+
+@pytest.mark.parametrize("method", ["emm", "eim"])
+def test_backends_agree(method):
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(8)
+    chain = random_chain(rng, W, [3, 4, 4, 2], ["mobility", "impedance", "mobility"])
+    bc = boundary(rng, chain, 1 if method == "emm" else 3)
+    ref = chain.solve(**bc, method="direct")
+    with options(numba=False):  # the explicit argument wins over the setting
+        fast = chain.solve(**bc, method=method, backend="numba")
+    slow = chain.solve(**bc, method=method, backend="numpy")
+    for res in (fast, slow):
+        assert max(max_rel_diff(res, ref).values()) < 1e-9
+
+
+def test_numba_backend_without_a_kernel_is_an_error(monkeypatch):
+    monkeypatch.setattr(emm, "_NUMBA", [None])  # as if numba were missing
+    rng = np.random.default_rng(9)
+    chain = random_chain(rng, W, [2, 2], ["mobility"])
+    with pytest.raises(vp.BackendError, match="backend='numba'.*not available"):
+        chain.solve(force_in=np.ones(2), velocity_out=0, backend="numba")
+    res = chain.solve(force_in=np.ones(2), velocity_out=0)  # auto: numpy, silently
+    assert res.method == "emm"
+
+
+def test_numba_backend_on_a_solve_the_kernel_does_not_cover_runs_numpy():
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(10)
+    chain = random_chain(rng, W, [2, 2, 2], ["mobility", "mobility"])
+    bc = boundary(rng, chain, 1)
+    kept = chain.solve(**bc, method="emm", backend="numba", keep_matrices=True)
+    assert kept.equivalent_mobility(1).shape == (W.size, 2, 2)
