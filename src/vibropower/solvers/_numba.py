@@ -382,10 +382,177 @@ def _guard_ratio(n1, n2, nv):
     return np.inf if n1 + n2 > 0 else np.nan
 
 
+#: The phases of :func:`_emm_lanes` are inlined into it at numba-IR level
+#: (``inline="always"``): the compiled loop is the one the single function had, so the
+#: split costs no calls and no speed (measured: ``docs/benchmarks.md``).
+_phase = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+
+
+@_phase
+def _lanes_of(f0, nf, fw, rcw):
+    """The block's frequencies; padded lanes repeat the last one."""
+    for w in range(LANES):
+        fw[w] = min(f0 + w, nf - 1)
+        rcw[w] = 1.0
+
+
+@_phase
+def _end_relation(Y, fw, end, end_force, track, ri, re_, Mr, Mi, ur, ui):
+    """Start of the backward sweep, ``V = M_e F + u`` at the last interface it condenses:
+    ``(0, w)`` at interface n+1 for a prescribed end velocity, ``(m11, -m12 w)`` of the
+    last substructure at interface n for a prescribed end force (``Y`` is its mobility)."""
+    W = LANES
+    if not end_force:
+        for i in range(re_):
+            for j in range(re_):
+                for w in range(W):
+                    Mr[i, j, w] = 0.0
+                    Mi[i, j, w] = 0.0
+            for w in range(W):
+                z = end[fw[w], i] if track else 0.0j
+                ur[i, w] = z.real
+                ui[i, w] = z.imag
+        return
+    for w in range(W):
+        f = fw[w]
+        for i in range(ri):
+            for j in range(ri):
+                Mr[i, j, w] = Y[f, i, j].real
+                Mi[i, j, w] = Y[f, i, j].imag
+            s = 0.0j
+            if track:
+                for j in range(re_):
+                    s += Y[f, i, ri + j] * end[f, j]
+            ur[i, w] = -s.real
+            ui[i, w] = -s.imag
+
+
+@_phase
+def _start_forces(start, start_force, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
+                  want_rc, Fr, Fi, rcw):
+    """``F_1``: given, or from ``M_1e F_1 = V_1 - u_1`` per lane (scalar: once per block).
+    False if ``M_1e`` is exactly singular on some lane."""
+    for w in range(LANES):
+        f = fw[w]
+        if start_force:
+            for i in range(r0):
+                Fr[i, w] = start[f, i].real
+                Fi[i, w] = start[f, i].imag
+            continue
+        if not r0:
+            continue
+        a2 = 0.0
+        b2 = 0.0
+        for i in range(r0):
+            for j in range(r0):
+                z = complex(Mr[i, j, w], Mi[i, j, w])
+                A1[i, j] = z
+                a2 += _abs2(z)
+            b = start[f, i] - complex(ur[i, w], ui[i, w])
+            B1[i, 0] = b
+            B1[i, 1] = complex(pr_[i], pi_[i])
+            b2 += _abs2(b)
+        probe = want_rc and r0 > PROBE_R
+        if not _lu_solve(A1, B1, r0, 2 if probe else 1, X1):
+            return False
+        x2 = 0.0
+        for i in range(r0):
+            Fr[i, w] = X1[i, 0].real
+            Fi[i, w] = X1[i, 0].imag
+            x2 += _abs2(X1[i, 0])
+        if want_rc:
+            val = min(np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)), _pivot_ratio(A1, r0))
+            if probe:
+                p2 = 0.0
+                xp2 = 0.0
+                for i in range(r0):
+                    p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+                    xp2 += _abs2(X1[i, 1])
+                val = min(val, np.sqrt(p2) / (np.sqrt(a2) * np.sqrt(xp2)))
+            rcw[w] = min(rcw[w], val)
+    return True
+
+
+@_phase
+def _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si):
+    """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``;
+    a prescribed end force is copied in)."""
+    W = LANES
+    n = kind.shape[0]
+    last = n - 1
+    for k in range(n):
+        ri = r[k]
+        ro = r[k + 1]
+        o, o1 = off[k], off[k + 1]
+        if kind[k] == 1:
+            for i in range(ri):
+                for w in range(W):
+                    Fr[o1 + i, w] = Fr[o + i, w]
+                    Fi[o1 + i, w] = Fi[o + i, w]
+        elif k == last and end_force:
+            for i in range(ro):
+                for w in range(W):
+                    z = end[fw[w], i]
+                    Fr[o1 + i, w] = z.real
+                    Fi[o1 + i, w] = z.imag
+        else:
+            base = xoff[k]
+            for i in range(ro):
+                row = base + i * (ri + 1)
+                for w in range(W):
+                    sr[w] = -Xr[row + ri, w] if track else 0.0
+                    si[w] = -Xi[row + ri, w] if track else 0.0
+                for q in range(ri):
+                    for w in range(W):
+                        gr, gi = Xr[row + q, w], Xi[row + q, w]
+                        sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
+                        si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
+                for w in range(W):
+                    Fr[o1 + i, w] = sr[w]
+                    Fi[o1 + i, w] = si[w]
+
+
+@_phase
+def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
+    """``V_(n+1)``: prescribed, or ``m21 F_n - m22 w`` of the last substructure."""
+    W = LANES
+    if not end_force:
+        for i in range(re_):
+            for w in range(W):
+                z = end[fw[w], i]
+                Vr[on + i, w] = z.real
+                Vi[on + i, w] = z.imag
+        return
+    for w in range(W):
+        f = fw[w]
+        for i in range(re_):
+            s = 0.0j
+            for j in range(ri):
+                s += Y[f, ri + i, j] * complex(Fr[ol + j, w], Fi[ol + j, w])
+            for j in range(re_):
+                s -= Y[f, ri + i, ri + j] * end[f, j]
+            Vr[on + i, w] = s.real
+            Vi[on + i, w] = s.imag
+
+
+@_phase
+def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
+    """The block's lanes into the frequency-first outputs."""
+    for w in range(min(LANES, nf - f0)):
+        f = f0 + w
+        for i in range(total):
+            Fout[f, i] = complex(Fr[i, w], Fi[i, w])
+            Vout[f, i] = complex(Vr[i, w], Vi[i, w])
+        if want_rc:
+            rc[f] = rcw[w]
+
+
 @njit(cache=True, error_model="numpy", fastmath=_FM)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err):
-    """The recursion on blocks of ``LANES`` frequencies (see the module docstring)."""
+    """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
+    block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
+    solve, the forward sweep, the velocity recovery and the write-out."""
     W = LANES
     nf = end.shape[0]
     n = kind.shape[0]
@@ -448,38 +615,12 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
+    first = last - 1 if end_force else last  # the first substructure the sweep steps
     for f0 in range(0, nf, W):
-        for w in range(W):
-            fw[w] = min(f0 + w, nf - 1)  # padded lanes repeat the last frequency
-            rcw[w] = 1.0
-        # -- backward sweep -------------------------------------------------------------
-        if not end_force:
-            first = last
-            for i in range(re_):
-                for j in range(re_):
-                    for w in range(W):
-                        Mr[i, j, w] = 0.0
-                        Mi[i, j, w] = 0.0
-                for w in range(W):
-                    z = end[fw[w], i] if track else 0.0j
-                    ur[i, w] = z.real
-                    ui[i, w] = z.imag
-        else:  # M_ne = m11, u_n = -m12 w
-            Y = mats[idx[last]]
-            ri = r[last]
-            for w in range(W):
-                f = fw[w]
-                for i in range(ri):
-                    for j in range(ri):
-                        Mr[i, j, w] = Y[f, i, j].real
-                        Mi[i, j, w] = Y[f, i, j].imag
-                    s = 0.0j
-                    if track:
-                        for j in range(re_):
-                            s += Y[f, i, ri + j] * end[f, j]
-                    ur[i, w] = -s.real
-                    ui[i, w] = -s.imag
-            first = last - 1
+        _lanes_of(f0, nf, fw, rcw)
+        # -- backward sweep ---------------------------------------------------------------
+        _end_relation(mats[idx[last]], fw, end, end_force, track, r[last], re_, Mr, Mi,
+                      ur, ui)
         for k in range(first, -1, -1):
             Y = mats[idx[k]]
             ri = r[k]
@@ -576,100 +717,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                 for w in range(W):
                     ur[i, w] = sr[w]
                     ui[i, w] = si[w]
-        # -- F_1 (per lane, scalar: once per block) -------------------------------------
-        r0 = r[0]
-        for w in range(W):
-            f = fw[w]
-            if start_force:
-                for i in range(r0):
-                    Fr[i, w] = start[f, i].real
-                    Fi[i, w] = start[f, i].imag
-                continue
-            if not r0:
-                continue
-            a2 = 0.0
-            b2 = 0.0
-            for i in range(r0):
-                for j in range(r0):
-                    z = complex(Mr[i, j, w], Mi[i, j, w])
-                    A1[i, j] = z
-                    a2 += _abs2(z)
-                b = start[f, i] - complex(ur[i, w], ui[i, w])
-                B1[i, 0] = b
-                B1[i, 1] = complex(pr_[i], pi_[i])
-                b2 += _abs2(b)
-            probe = want_rc and r0 > PROBE_R
-            if not _lu_solve(A1, B1, r0, 2 if probe else 1, X1):
-                err[0] = n
-                return
-            x2 = 0.0
-            for i in range(r0):
-                Fr[i, w] = X1[i, 0].real
-                Fi[i, w] = X1[i, 0].imag
-                x2 += _abs2(X1[i, 0])
-            if want_rc:
-                val = min(np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)), _pivot_ratio(A1, r0))
-                if probe:
-                    p2 = 0.0
-                    xp2 = 0.0
-                    for i in range(r0):
-                        p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
-                        xp2 += _abs2(X1[i, 1])
-                    val = min(val, np.sqrt(p2) / (np.sqrt(a2) * np.sqrt(xp2)))
-                rcw[w] = min(rcw[w], val)
-        # -- forward sweep --------------------------------------------------------------
-        for k in range(n):
-            ri = r[k]
-            ro = r[k + 1]
-            o, o1 = off[k], off[k + 1]
-            if kind[k] == 1:
-                for i in range(ri):
-                    for w in range(W):
-                        Fr[o1 + i, w] = Fr[o + i, w]
-                        Fi[o1 + i, w] = Fi[o + i, w]
-            elif k == last and end_force:
-                for i in range(ro):
-                    for w in range(W):
-                        z = end[fw[w], i]
-                        Fr[o1 + i, w] = z.real
-                        Fi[o1 + i, w] = z.imag
-            else:
-                base = xoff[k]
-                for i in range(ro):
-                    row = base + i * (ri + 1)
-                    for w in range(W):
-                        sr[w] = -Xr[row + ri, w] if track else 0.0
-                        si[w] = -Xi[row + ri, w] if track else 0.0
-                    for q in range(ri):
-                        for w in range(W):
-                            gr, gi = Xr[row + q, w], Xi[row + q, w]
-                            sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
-                            si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
-                    for w in range(W):
-                        Fr[o1 + i, w] = sr[w]
-                        Fi[o1 + i, w] = si[w]
-        # -- velocities -----------------------------------------------------------------
-        on = off[n]
-        if not end_force:
-            for i in range(re_):
-                for w in range(W):
-                    z = end[fw[w], i]
-                    Vr[on + i, w] = z.real
-                    Vi[on + i, w] = z.imag
-        else:  # V_(n+1) = m21 F_n - m22 w of the last substructure
-            Y = mats[idx[last]]
-            ri = r[last]
-            ol = off[last]
-            for w in range(W):
-                f = fw[w]
-                for i in range(re_):
-                    s = 0.0j
-                    for j in range(ri):
-                        s += Y[f, ri + i, j] * complex(Fr[ol + j, w], Fi[ol + j, w])
-                    for j in range(re_):
-                        s -= Y[f, ri + i, ri + j] * end[f, j]
-                    Vr[on + i, w] = s.real
-                    Vi[on + i, w] = s.imag
+        # -- F_1 and the forward sweep ----------------------------------------------------
+        if not _start_forces(start, start_force, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1,
+                             B1, X1, want_rc, Fr, Fi, rcw):
+            err[0] = n
+            return
+        _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si)
+        # -- velocities, last interface first ---------------------------------------------
+        _end_velocity(mats[idx[last]], fw, end, end_force, r[last], re_, off[last], off[n],
+                      Fr, Fi, Vr, Vi)
         for k in range(n - 1, -1, -1):
             Y = mats[idx[k]]
             ri = r[k]
@@ -758,11 +814,4 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     for i in range(ri):
                         Vr[o + i, w] = t1[i].real
                         Vi[o + i, w] = t1[i].imag
-        # -- out ------------------------------------------------------------------------
-        for w in range(min(W, nf - f0)):
-            f = f0 + w
-            for i in range(total):
-                Fout[f, i] = complex(Fr[i, w], Fi[i, w])
-                Vout[f, i] = complex(Vr[i, w], Vi[i, w])
-            if want_rc:
-                rc[f] = rcw[w]
+        _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc)
