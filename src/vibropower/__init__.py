@@ -9,6 +9,7 @@ from .assembly_result import AssemblyResult
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
+    BackendError,
     BoundaryError,
     InputError,
     InterfaceError,
@@ -32,6 +33,7 @@ from .models import (
     inertia_tensor,
 )
 from .results import Result
+from .solvers.options import options
 from .substructure import Substructure
 
 __version__ = "0.1.0"
@@ -70,6 +72,8 @@ __all__ = [
     "BoundaryError",
     "SingularSystemError",
     "NotApplicableError",
+    "BackendError",
     "NumericalWarning",
+    "options",
     "__version__",
 ]
