@@ -1,0 +1,30 @@
+"""Design tools: per-path power contributions, adjoint sensitivities, an optimiser.
+
+* :func:`contributions` splits the power into a substructure by the DOFs it enters by.
+* :class:`MeanPower` is a band-averaged power objective.
+* :func:`gradient` gives the objective and its derivative with respect to every named
+  parameter of ``build(x)`` from one forward and one adjoint solve.
+* :func:`minimize` optimises the parameters with scipy.optimize and that gradient.
+"""
+
+from .adjoint import Evaluation, Sensitivity, chain_sensitivities, evaluate, gradient
+from .contributions import contributions, path_powers
+from .objectives import MeanPower, band_weights
+from .optimize import DesignOptimum, minimize
+from .raft_design import RaftBuild, static_deflections
+
+__all__ = [
+    "contributions",
+    "path_powers",
+    "MeanPower",
+    "band_weights",
+    "gradient",
+    "minimize",
+    "DesignOptimum",
+    "RaftBuild",
+    "static_deflections",
+    "evaluate",
+    "Evaluation",
+    "Sensitivity",
+    "chain_sensitivities",
+]

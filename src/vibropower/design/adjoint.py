@@ -1,0 +1,497 @@
+"""Adjoint sensitivities of a power objective to every substructure matrix, in one solve.
+
+Derivation in ``docs/theory.md`` ("Adjoint sensitivities").  In short: the solved system
+is ``A(p) x = b``; a real objective ``J(x)`` has ``dJ = 2 Re(g^H dx)`` with the Wirtinger
+derivative ``g = dJ/dconj(x)``, so ``dJ/dp = -2 Re(lambda^H (dA/dp) x)`` with the one
+adjoint solve ``A^H lambda = g``.  Every substructure ``s`` enters ``A`` only through its
+own equations ``y_row - M_s y_s = 0`` (``M_s`` its mobility, impedance or compliance and
+``y_s`` the unknowns it multiplies), hence
+
+    dJ = Re sum_ij K_s,ij dM_s,ij,      K_s = 2 conj(lambda_s) y_s^T,
+
+the *kernel* ``K_s = dJ/dM_s`` of :class:`Sensitivity`, an ``(nb, n, n)`` array per
+substructure.  A parameter's derivative is then ``Re sum K_s * dM_s/dp``, from each
+model's matrix alone (:func:`gradient`).
+
+Two adjoint solvers are here:
+
+* ``"progressive"``: the adjoint of a chain is again a chain, of the conjugate
+  transposed mobilities ``Y_s^H`` with the same kinds of end conditions made
+  homogeneous, driven by a force jump ``g_V`` and a velocity jump ``g_F`` at the
+  objective's interfaces.  An EMM recursion with an affine term carries the sources;
+  frequency-vectorised, one small solve per substructure.
+* ``"dense"``: the transposed monolithic system solved densely, batched over frequency.
+  It works for any set of substructure equations plus parameter-free constraint rows
+  (:class:`MonolithicSystem`), which is how an ``Assembly`` of any topology will plug in:
+  it only has to state its rows, unknowns and per-substructure blocks.
+
+Both only run on the frequencies where the objective has weight.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, NotApplicableError
+
+__all__ = [
+    "Sensitivity",
+    "MonolithicSystem",
+    "chain_sensitivities",
+    "chain_system",
+    "dense_adjoint",
+    "gradient",
+    "evaluate",
+    "Evaluation",
+]
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """``dJ/dM`` of one substructure: ``dJ = Re sum(kernel * dM[freq_index])``.
+
+    Attributes
+    ----------
+    index : int
+        0-based position of the substructure in the chain.
+    name : str
+    form : {"mobility", "impedance", "series"}
+        Which matrix ``M`` the kernel is the derivative with respect to (the
+        substructure's own stored form).
+    kernel : numpy.ndarray
+        Complex, shape ``(nb, n, n)`` (units of J per unit of ``M``).
+    freq_index : numpy.ndarray
+        Indices into the sweep of the ``nb`` frequencies with objective weight.
+    """
+
+    index: int
+    name: str
+    form: str
+    kernel: np.ndarray
+    freq_index: np.ndarray
+    _conj: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # vdot conjugates its first argument: keep conj(kernel) flat for a BLAS dot
+        object.__setattr__(self, "_conj", np.conj(self.kernel).ravel())
+
+    def contract(self, dM: np.ndarray) -> float:
+        """``Re sum(kernel * dM)``; ``dM`` is ``(nf, n, n)`` (full sweep) or ``(nb, n, n)``."""
+        d = dM if dM.shape[0] == self.kernel.shape[0] else dM[self.freq_index]
+        return float(np.vdot(self._conj, np.ascontiguousarray(d, dtype=complex).ravel()).real)
+
+
+# -- forward fields -------------------------------------------------------------------------
+def _terminal_fields(result, idx):
+    """Per substructure ``(f_s, v_s)``: forces applied to it and its terminal velocities."""
+    F = [f[idx] for f in result.forces]
+    V = [v[idx] for v in result.velocities]
+    out = []
+    for k in range(len(result.substructures)):
+        out.append((np.concatenate([F[k], -F[k + 1]], axis=1),
+                    np.concatenate([V[k], V[k + 1]], axis=1)))
+    return F, V, out
+
+
+def _kernel(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    # K_ij = 2 conj(left_i) right_j, per frequency
+    return 2.0 * np.conj(left)[:, :, None] * right[:, None, :]
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    if a.shape[-1] == 0:
+        return np.zeros(b.shape, dtype=complex)
+    return np.linalg.solve(a, b)
+
+
+def _ch(m: np.ndarray) -> np.ndarray:
+    return np.conj(np.swapaxes(m, -1, -2))
+
+
+# -- progressive adjoint ---------------------------------------------------------------------
+def _progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_):
+    """Kernels from the adjoint chain (``Y^H``), by an EMM recursion with sources.
+
+    Adjoint interface quantities ``Phi_k`` (force) and ``Psi_k`` (velocity) follow the
+    forward sign convention.  At an interior interface ``k`` the adjoint has the jumps
+    ``Phi_k+ = Phi_k- + gV_k`` and ``Psi_k- = Psi_k+ + gF_k``; downstream of any
+    interface ``Psi = M Phi + c``.
+    """
+    n = len(subs)
+    nb = idx.size
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    mats = []
+    for s in subs:
+        if s.form == "series":
+            mats.append(_ch(s.matrix[idx]))
+        else:
+            mats.append(_ch(s.mobility()[idx]))  # impedance: Y^H = (Z^H)^-1, may raise
+    steps: list = [None] * n
+    if end_kind == "velocity":
+        M = np.zeros((nb, r[n], r[n]), dtype=complex)
+        c = gF[n].copy()  # Psi_(n+1) = gF_(n+1)
+        last = n
+    else:
+        s = subs[n - 1]
+        if s.form == "series":
+            raise NotApplicableError("a series element at a force-prescribed end")
+        p = -gV[n]  # Phi_(n+1) prescribed
+        m = mats[n - 1]
+        ri = r[n - 1]
+        M = m[:, :ri, :ri].copy()
+        c = -np.einsum("fij,fj->fi", m[:, :ri, ri:], p)
+        steps[n - 1] = ("end", p)
+        last = n - 1
+    for j in range(last - 1, -1, -1):
+        if j + 1 < n:  # an interior interface: its sources jump Phi and Psi
+            c = c + np.einsum("fij,fj->fi", M, gV[j + 1]) + gF[j + 1]
+        s = subs[j]
+        if s.form == "series":
+            M = mats[j] + M
+            steps[j] = ("series",)
+            continue
+        ri = r[j]
+        m = mats[j]
+        m11, m12, m21, m22 = m[:, :ri, :ri], m[:, :ri, ri:], m[:, ri:, :ri], m[:, ri:, ri:]
+        X = _solve(m22 + M, np.concatenate([m21, c[:, :, None]], axis=2))
+        X1, x2 = X[:, :, :ri], X[:, :, ri]
+        M = m11 - m12 @ X1
+        c = np.einsum("fij,fj->fi", m12, x2)
+        steps[j] = ("mobility", X1, x2)
+    if start_kind == "force":
+        phi = gV[0].copy()
+    else:
+        phi = _solve(M, (-gF[0] - c)[:, :, None])[:, :, 0]
+    kernels = []
+    Phi_plus = phi
+    for j, s in enumerate(subs):
+        f_s, v_s = fields_[j]
+        kind = steps[j][0]
+        if kind == "mobility":
+            _, X1, x2 = steps[j]
+            Phi_minus = np.einsum("fij,fj->fi", X1, Phi_plus) - x2
+        elif kind == "series":
+            Phi_minus = Phi_plus
+        else:  # prescribed at the force end
+            Phi_minus = steps[j][1]
+        phi_s = np.concatenate([Phi_plus, -Phi_minus], axis=1)
+        if s.form == "mobility":
+            K = _kernel(phi_s, f_s)
+        elif s.form == "impedance":
+            psi_s = np.einsum("fij,fj->fi", mats[j], phi_s)
+            K = -_kernel(psi_s, v_s)
+        else:
+            K = _kernel(Phi_plus, f_s[:, : s.n_in])
+        kernels.append(K)
+        if j + 1 < n:
+            Phi_plus = Phi_minus + gV[j + 1]
+    return kernels
+
+
+# -- dense (monolithic) adjoint --------------------------------------------------------------
+@dataclass
+class MonolithicSystem:
+    """``A x = b`` of substructure equations and constraint rows, at ``nb`` frequencies.
+
+    The generic form the dense adjoint works on.  Each substructure contributes rows
+    ``y_row - M_s y_s = 0``; everything else (continuity, equilibrium, boundary rows) is
+    free of parameters.  An assembly of any topology (unknowns ``f`` and ``v`` per
+    substructure DOF plus its constraint rows) provides the same three things.
+
+    Attributes
+    ----------
+    A : numpy.ndarray
+        ``(nb, N, N)`` complex.
+    x : numpy.ndarray
+        The forward solution, ``(nb, N)``.
+    blocks : list of (int, numpy.ndarray, numpy.ndarray, numpy.ndarray)
+        Per substructure ``(index, rows, cols, signs)``: the rows holding ``-M_s`` and
+        the unknowns ``y_s = signs * x[cols]`` that ``M_s`` multiplies.
+    """
+
+    A: np.ndarray
+    x: np.ndarray
+    blocks: list = field(default_factory=list)
+
+
+def chain_system(result, idx) -> tuple[MonolithicSystem, list[int]]:
+    """The chain's monolithic system (unknowns ``[F_1, V_1, ..., F_(n+1), V_(n+1)]``).
+
+    Returns the system and the offsets of each interface's ``F`` block.
+    """
+    subs = result.substructures
+    nb = idx.size
+    r = [subs[0].n_in] + [s.n_out for s in subs]
+    off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * q for q in r])])]
+    N = off[-1]
+    A = np.zeros((nb, N, N), dtype=complex)
+    x = np.concatenate(
+        [np.concatenate([f[idx], v[idx]], axis=1)
+         for f, v in zip(result.forces, result.velocities, strict=True)], axis=1)
+    Fc = lambda k: np.arange(off[k], off[k] + r[k])  # noqa: E731
+    Vc = lambda k: np.arange(off[k] + r[k], off[k + 1])  # noqa: E731
+
+    def put(rows, cols, block):
+        A[:, rows[:, None], cols[None, :]] += block
+
+    eye = lambda m: np.eye(m)[None]  # noqa: E731
+    row = 0
+    blocks = []
+    for k, s in enumerate(subs):
+        ri, ro = r[k], r[k + 1]
+        if s.form == "series":
+            ra = np.arange(row, row + ro)
+            rb = np.arange(row + ro, row + ro + ri)
+            put(ra, Fc(k + 1), eye(ro))
+            put(ra, Fc(k), -eye(ro))
+            put(rb, Vc(k), eye(ri))
+            put(rb, Vc(k + 1), -eye(ri))
+            put(rb, Fc(k), -s.matrix[idx])
+            blocks.append((k, rb, Fc(k), np.ones(ri)))
+        elif s.form == "mobility":
+            rs = np.arange(row, row + ri + ro)
+            cols_v = np.concatenate([Vc(k), Vc(k + 1)])
+            cols_f = np.concatenate([Fc(k), Fc(k + 1)])
+            signs = np.concatenate([np.ones(ri), -np.ones(ro)])
+            put(rs, cols_v, eye(ri + ro))
+            put(rs, cols_f, -s.matrix[idx] * signs[None, None, :])
+            blocks.append((k, rs, cols_f, signs))
+        else:
+            rs = np.arange(row, row + ri + ro)
+            cols_v = np.concatenate([Vc(k), Vc(k + 1)])
+            cols_f = np.concatenate([Fc(k), Fc(k + 1)])
+            signs = np.concatenate([np.ones(ri), -np.ones(ro)])
+            put(rs, cols_f, eye(ri + ro) * signs[None, None, :])
+            put(rs, cols_v, -s.matrix[idx])
+            blocks.append((k, rs, cols_v, np.ones(ri + ro)))
+        row += ri + ro
+    kind = "force" if result.case in (1, 3) else "velocity"
+    put(np.arange(row, row + r[0]), Fc(0) if kind == "force" else Vc(0), eye(r[0]))
+    row += r[0]
+    n = len(subs)
+    kind_end = "velocity" if result.case in (1, 2) else "force"
+    put(np.arange(row, row + r[n]), Fc(n) if kind_end == "force" else Vc(n), eye(r[n]))
+    row += r[n]
+    assert row == N
+    return MonolithicSystem(A, x, blocks), off
+
+
+def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:
+    """Kernels ``K_s = 2 conj(lambda_s) y_s^T`` from one batched solve ``A^H lambda = g``.
+
+    The matrix is equilibrated first (rows, then columns, to unit max-norm), as the direct
+    solver does: with ``A' = Dr A Dc``, ``A'^H (Dr^-1 lambda) = Dc g``.
+
+    Parameters
+    ----------
+    system : MonolithicSystem
+    g : numpy.ndarray
+        ``dJ/dconj(x)``, shape ``(nb, N)``.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        One kernel per block, in the order of ``system.blocks``.
+    """
+    A = system.A
+    tiny = np.finfo(float).tiny
+    dr = 1.0 / np.maximum(np.abs(A).max(axis=2), tiny)
+    As = A * dr[:, :, None]
+    dc = 1.0 / np.maximum(np.abs(As).max(axis=1), tiny)
+    As = As * dc[:, None, :]
+    nu = np.linalg.solve(_ch(As), (dc * g)[:, :, None])[:, :, 0]
+    lam = dr * nu
+    out = []
+    for _, rows, cols, signs in system.blocks:
+        out.append(_kernel(lam[:, rows], system.x[:, cols] * signs[None, :]))
+    return out
+
+
+# -- entry points -----------------------------------------------------------------------------
+def chain_sensitivities(result, objective, method: str = "auto"):
+    """Objective value and ``dJ/dM_s`` of every substructure of a solved chain.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain (its ``substructures`` are used).
+    objective : MeanPower or compatible
+        Provides ``weights``, ``power_value``, ``sources``, ``chain_rule``.
+    method : {"auto", "progressive", "dense"}
+        Adjoint solver; ``"auto"`` runs the progressive one and falls back to the dense
+        one where it does not apply (a series element at a force end, a singular start).
+
+    Returns
+    -------
+    value : float
+        The objective (W, or dB).
+    sensitivities : list of Sensitivity
+        One per substructure; kernels already include the dB chain rule.
+    """
+    if method not in ("auto", "progressive", "dense"):
+        raise InputError(f"adjoint method must be auto, progressive or dense, got {method!r}")
+    subs = result.substructures
+    if not subs:
+        raise InputError("the result carries no substructures: solve a Chain")
+    w = objective.weights(result.omega)
+    idx = np.nonzero(w)[0]
+    jw = objective.power_value(result)
+    scale = objective.chain_rule(jw)
+    value = objective.value(result)
+    gF, gV = objective.sources(result, idx)
+    start_kind = "force" if result.case in (1, 3) else "velocity"
+    end_kind = "velocity" if result.case in (1, 2) else "force"
+    kernels = None
+    if method in ("auto", "progressive"):
+        try:
+            _, _, fields_ = _terminal_fields(result, idx)
+            with np.errstate(all="ignore"):
+                kernels = _progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_)
+            if not all(np.all(np.isfinite(k)) for k in kernels):
+                raise NotApplicableError("non-finite adjoint")
+        except (NotApplicableError, np.linalg.LinAlgError):
+            if method == "progressive":
+                raise
+            kernels = None
+    if kernels is None:
+        system, off = chain_system(result, idx)
+        g = np.concatenate([np.concatenate([a, b], axis=1) for a, b in zip(gF, gV, strict=True)],
+                           axis=1)
+        kernels = dense_adjoint(system, g)
+    sens = [Sensitivity(k, s.name, s.form, scale * K, idx)
+            for k, (s, K) in enumerate(zip(subs, kernels, strict=True))]
+    return value, sens
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One objective evaluation with its gradient.
+
+    Attributes
+    ----------
+    value : float
+    grad : dict of str to float
+    result : vibropower.Result
+        The forward solve at ``x``.
+    timings : dict of str to float
+        Seconds spent in ``"build"``, ``"solve"``, ``"adjoint"`` and ``"models"`` (the
+        model-only evaluations of the finite-difference derivatives) and
+        ``"contract"``.
+    """
+
+    value: float
+    grad: dict
+    result: object
+    timings: dict
+
+
+def _matrix_change(build, x, name, h, subs_needed):
+    xp, xm = dict(x), dict(x)
+    xp[name] = x[name] + h
+    xm[name] = x[name] - h
+    cp, cm = build(xp), build(xm)
+    out = {}
+    for k in subs_needed:
+        a, b = cp.substructures[k], cm.substructures[k]
+        if a.form != b.form or a.matrix.shape != b.matrix.shape:
+            raise InputError(
+                f"parameter {name!r} changes the form or size of substructure "
+                f"{a.name!r} within +-{h:g}: give it an analytic derivative"
+            )
+        out[k] = (a.matrix, b.matrix)
+    return out
+
+
+def evaluate(
+    build: Callable[[Mapping[str, float]], object],
+    x: Mapping[str, float],
+    objective,
+    *,
+    step: float = 1e-6,
+    adjoint: str = "auto",
+    **solve_kw,
+) -> Evaluation:
+    """Objective, its gradient and the forward result at ``x``; see :func:`gradient`."""
+    x = {k: float(v) for k, v in x.items()}
+    t0 = time.perf_counter()
+    chain = build(x)
+    if not hasattr(chain, "substructures") or not hasattr(chain, "solve"):
+        raise InputError(f"build(x) must return a vibropower.Chain, got {type(chain).__name__}")
+    t1 = time.perf_counter()
+    result = chain.solve(**solve_kw)
+    t2 = time.perf_counter()
+    value, sens = chain_sensitivities(result, objective, adjoint)
+    t3 = time.perf_counter()
+    analytic = {}
+    hook = getattr(build, "matrix_derivatives", None)
+    if hook is not None:
+        analytic = hook(x, chain, sens[0].freq_index)
+    grad: dict[str, float] = {}
+    t_models = t_contract = 0.0
+    for name in x:
+        if name in analytic:
+            tc = time.perf_counter()
+            grad[name] = float(sum(sens[k].contract(dM) for k, dM in analytic[name].items()))
+            t_contract += time.perf_counter() - tc
+            continue
+        h = step * max(abs(x[name]), 1e-3)
+        tm = time.perf_counter()
+        pairs = _matrix_change(build, x, name, h, range(len(sens)))
+        t_models += time.perf_counter() - tm
+        tc = time.perf_counter()
+        total = 0.0
+        for k, (mp, mm) in pairs.items():
+            if mp is mm:  # the model did not change (shared array)
+                continue
+            i = sens[k].freq_index
+            dM = (mp[i] - mm[i]) / (2.0 * h)
+            total += sens[k].contract(dM)
+        grad[name] = total
+        t_contract += time.perf_counter() - tc
+    timings = {"build": t1 - t0, "solve": t2 - t1, "adjoint": t3 - t2,
+               "models": t_models, "contract": t_contract}
+    return Evaluation(value, grad, result, timings)
+
+
+def gradient(
+    build: Callable[[Mapping[str, float]], object],
+    x: Mapping[str, float],
+    objective,
+    *,
+    step: float = 1e-6,
+    adjoint: str = "auto",
+    **solve_kw,
+) -> tuple[float, dict]:
+    """Objective and its gradient with respect to every named parameter, by one adjoint.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(x)`` returns a :class:`~vibropower.Chain` for the parameters ``x``.  It is
+        called once for the solve and, for each parameter without an analytic derivative,
+        twice more to difference the *models' matrices only* (no solve).  If it has a
+        ``matrix_derivatives(x, chain, freq_index)`` attribute returning
+        ``{name: {substructure index: dM (nb, n, n)}}``, those parameters use it.
+    x : mapping of str to float
+        Parameter values (any units; the gradient is per unit of each).
+    objective : MeanPower or compatible
+    step : float
+        Relative step of the central model difference, ``h = step * max(|x|, 1e-3)``.
+    adjoint : {"auto", "progressive", "dense"}
+        Adjoint solver, see :func:`chain_sensitivities`.
+    **solve_kw
+        Passed to :meth:`vibropower.Chain.solve` (boundary values, method, ...).
+
+    Returns
+    -------
+    value : float
+        The objective at ``x``.
+    grad : dict of str to float
+        ``d objective / d x_name``.
+    """
+    ev = evaluate(build, x, objective, step=step, adjoint=adjoint, **solve_kw)
+    return ev.value, ev.grad

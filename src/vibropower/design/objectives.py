@@ -1,0 +1,232 @@
+"""Design objectives: scalar functions of a solved chain, linear in interface powers.
+
+An objective here is a band average of powers ``p = 1/2 Re(conj(F_kj) V_kj)`` through
+chosen interface DOFs, with a sign per DOF, optionally in dB.  Because it is a weighted
+sum of such terms, its Wirtinger derivatives are known in closed form
+(:meth:`MeanPower.sources`), which is all the adjoint needs: any objective following
+the same protocol (``value``, ``sources``, ``chain_rule``) plugs into
+:func:`vibropower.design.gradient` and :func:`vibropower.design.minimize`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conventions import P_REF
+from ..dofs import parse_ref
+from ..errors import InputError
+
+__all__ = ["MeanPower", "band_weights", "Term", "resolve_target"]
+
+
+@dataclass(frozen=True)
+class Term:
+    """``sign * sum_j 1/2 Re(conj(F_kj) V_kj)`` over DOFs ``dofs`` of interface ``k``.
+
+    Attributes
+    ----------
+    interface : int
+        0-based interface index (interface ``k`` of the seed is ``k - 1``).
+    dofs : numpy.ndarray
+        DOF indices within the interface, shape ``(m,)``.
+    sign : float
+        +1 for power into the substructure downstream of the interface, -1 for power into
+        the one upstream of it (through its output DOFs).
+    """
+
+    interface: int
+    dofs: np.ndarray
+    sign: float
+
+
+def band_weights(omega: np.ndarray, band: tuple[float, float] | None) -> np.ndarray:
+    """Weights ``w`` with ``sum_f w_f P_f`` = mean of ``P`` over the band.
+
+    The mean is the trapezoid integral in omega over the sweep points inside the band
+    (edges included), divided by the width those points span: every rad/s weighs alike,
+    whatever the spacing of the sweep (a log sweep is not biased to low frequencies).
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        Sweep, rad/s, shape ``(nf,)``, increasing.
+    band : (float, float) or None
+        ``(omega_lo, omega_hi)`` rad/s; None for the whole sweep.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(nf,)``, non-negative, summing to 1, zero outside the band.
+    """
+    w = np.asarray(omega, dtype=float)
+    if band is None:
+        inside = np.ones(w.size, dtype=bool)
+    else:
+        lo, hi = (float(b) for b in band)
+        if not lo <= hi:
+            raise InputError(f"band must be (omega_lo, omega_hi) with lo <= hi, got {band!r}")
+        tol = 1e-12 * max(abs(hi), 1.0)
+        inside = (w >= lo - tol) & (w <= hi + tol)
+    idx = np.nonzero(inside)[0]
+    if idx.size == 0:
+        raise InputError(f"no sweep frequency lies in the band {band!r} rad/s")
+    out = np.zeros(w.size)
+    if idx.size == 1:
+        out[idx] = 1.0
+        return out
+    wb = w[idx]
+    d = np.diff(wb)
+    tw = np.zeros(idx.size)
+    tw[:-1] += d / 2
+    tw[1:] += d / 2
+    out[idx] = tw / (wb[-1] - wb[0])
+    return out
+
+
+def _find(names: tuple[str, ...], name: str) -> int:
+    hits = [i for i, n in enumerate(names) if n == name]
+    if not hits:
+        raise InputError(f"no substructure named {name!r}; the chain has {', '.join(names)}")
+    if len(hits) > 1:
+        raise InputError(f"{len(hits)} substructures are named {name!r}: refer to an interface")
+    return hits[0]
+
+
+def resolve_target(target, subs, net: bool = False) -> list[Term]:
+    """The power terms a target stands for, in a chain of substructures ``subs``.
+
+    Parameters
+    ----------
+    target : int, str or (str, str)
+        An interface number ``k`` (1..n+1, all its DOFs); a substructure name (the power
+        into it through its input interface, or with ``net`` the net power it absorbs,
+        inputs minus outputs); a DOF reference ``"name.dof"`` or ``(name, dof)`` (the
+        power into that substructure through that one DOF: for an output DOF it is minus
+        the power leaving through it).
+    subs : sequence of Substructure
+        The chain.
+    net : bool
+        For a substructure name: subtract the power leaving through its outputs.
+    """
+    names = tuple(s.name for s in subs)
+    sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    if isinstance(target, (int, np.integer)) and not isinstance(target, bool):
+        k = int(target)
+        if not 1 <= k <= len(subs) + 1:
+            raise InputError(f"interface must be in 1..{len(subs) + 1}, got {k}")
+        return [Term(k - 1, np.arange(sizes[k - 1]), 1.0)]
+    if isinstance(target, str) and "." not in target:
+        i = _find(names, target)
+        terms = [Term(i, np.arange(sizes[i]), 1.0)]
+        if net and sizes[i + 1]:
+            terms.append(Term(i + 1, np.arange(sizes[i + 1]), -1.0))
+        return terms
+    if isinstance(target, (str, tuple)):
+        name, dof = parse_ref(target)
+        i = _find(names, name)
+        s = subs[i]
+        if dof not in s.dofs:
+            raise InputError(
+                f"substructure {name!r} has no DOF {dof!r}; its DOFs are {', '.join(s.dofs)}"
+            )
+        j = s.dofs.index(dof)
+        if j < s.n_in:
+            return [Term(i, np.array([j]), 1.0)]
+        return [Term(i + 1, np.array([j - s.n_in]), -1.0)]
+    raise InputError(f"target must be an interface number, a name or 'name.dof', got {target!r}")
+
+
+@dataclass(frozen=True)
+class MeanPower:
+    """Mean over a band of the power into a substructure, through a DOF or an interface.
+
+    ``J = sum_f w_f sum_terms sign * 1/2 Re(F^H V)`` with the band weights of
+    :func:`band_weights`; with ``db`` the objective is ``10 log10(J / 1e-12 W)``.
+
+    Parameters
+    ----------
+    target : int, str or (str, str)
+        Interface number, substructure name or DOF reference; see :func:`resolve_target`.
+    band : (float, float), optional
+        ``(omega_lo, omega_hi)`` in rad/s; default the whole sweep.
+    db : bool
+        Minimise the level in dB re 1e-12 W rather than the power in W (better scaled
+        for an optimiser; needs ``J > 0``).
+    net : bool
+        For a substructure name: the net power it absorbs (inputs minus outputs).
+
+    Examples
+    --------
+    >>> obj = MeanPower("foundation", band=(20.0, 500.0), db=True)
+    """
+
+    target: int | str | tuple
+    band: tuple[float, float] | None = None
+    db: bool = False
+    net: bool = False
+
+    def terms(self, subs) -> list[Term]:
+        """The power terms of the target in the chain ``subs``."""
+        return resolve_target(self.target, subs, self.net)
+
+    def weights(self, omega: np.ndarray) -> np.ndarray:
+        """Band weights, shape ``(nf,)``."""
+        return band_weights(omega, self.band)
+
+    def power_value(self, result) -> float:
+        """The band mean in W (before any dB conversion)."""
+        w = self.weights(result.omega)
+        total = 0.0
+        for t in self.terms(result.substructures):
+            F = result.forces[t.interface][:, t.dofs]
+            V = result.velocities[t.interface][:, t.dofs]
+            p = 0.5 * np.einsum("ij,ij->i", np.conj(F), V).real
+            total += t.sign * float(w @ p)
+        return total
+
+    def value(self, result) -> float:
+        """The objective of a solved chain: W, or dB re 1e-12 W with ``db``."""
+        j = self.power_value(result)
+        return self._level(j) if self.db else j
+
+    def _level(self, j: float) -> float:
+        if not j > 0:
+            raise InputError(f"objective in dB needs a positive mean power, got {j:g} W")
+        return 10.0 * np.log10(j / P_REF)
+
+    def chain_rule(self, power_value: float) -> float:
+        """``d objective / d J_W``: 1 in W, ``10 / (ln 10 J)`` in dB."""
+        if not self.db:
+            return 1.0
+        self._level(power_value)
+        return 10.0 / (np.log(10.0) * power_value)
+
+    def sources(self, result, idx: np.ndarray) -> tuple[list, list]:
+        """Wirtinger derivatives ``dJ/dconj(F_k)`` and ``dJ/dconj(V_k)`` of the W objective.
+
+        For ``p = 1/2 Re(conj(F) V) = 1/4 (conj(F) V + conj(V) F)``:
+        ``dp/dconj(F) = V / 4`` and ``dp/dconj(V) = F / 4``, and ``dp = 2 Re(g^H dx)``.
+
+        Parameters
+        ----------
+        result : vibropower.Result
+        idx : numpy.ndarray
+            Frequency indices kept (those with non-zero weight), shape ``(nb,)``.
+
+        Returns
+        -------
+        gF, gV : list of numpy.ndarray
+            Per interface, complex, shape ``(nb, r_k)`` (zeros where the target is not).
+        """
+        w = self.weights(result.omega)[idx]
+        gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
+        gV = [np.zeros_like(g) for g in gF]
+        for t in self.terms(result.substructures):
+            F = result.forces[t.interface][idx][:, t.dofs]
+            V = result.velocities[t.interface][idx][:, t.dofs]
+            c = (t.sign * w / 4.0)[:, None]
+            gF[t.interface][:, t.dofs] += c * V
+            gV[t.interface][:, t.dofs] += c * F
+        return gF, gV

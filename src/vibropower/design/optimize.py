@@ -1,0 +1,176 @@
+"""Gradient-based design optimisation on scipy.optimize with the adjoint gradient."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .adjoint import Evaluation, evaluate
+
+__all__ = ["minimize", "DesignOptimum"]
+
+
+@dataclass(frozen=True)
+class DesignOptimum:
+    """The outcome of :func:`minimize`.
+
+    Attributes
+    ----------
+    x : dict of str to float
+        The optimum.
+    value : float
+        The objective there.
+    x0, value0 : dict, float
+        The start and its objective.
+    history : list of (dict, float)
+        Every objective evaluation in order: parameters and value.
+    iterates : list of (dict, float)
+        The optimiser's accepted iterates (one per iteration).
+    result, result0 : vibropower.Result
+        The forward solves at ``x`` and ``x0``.
+    constraints : numpy.ndarray
+        The inequality constraint values at ``x`` (all >= 0 when feasible).
+    success : bool
+    message : str
+    scipy : scipy.optimize.OptimizeResult
+    """
+
+    x: dict
+    value: float
+    x0: dict
+    value0: float
+    history: list
+    iterates: list
+    result: object
+    result0: object
+    constraints: np.ndarray
+    success: bool
+    message: str
+    scipy: object = field(repr=False, default=None)
+
+
+def _constraint_funs(constraints) -> list[tuple[str, Callable]]:
+    out = []
+    for c in constraints:
+        if callable(c):
+            out.append(("ineq", c))
+        elif isinstance(c, Mapping) and callable(c.get("fun")):
+            kind = c.get("type", "ineq")
+            if kind not in ("ineq", "eq"):
+                raise InputError(f"constraint type must be 'ineq' or 'eq', got {kind!r}")
+            out.append((kind, c["fun"]))
+        else:
+            raise InputError(
+                "each constraint must be a callable c(x) >= 0 or a dict {'type', 'fun'}"
+            )
+    return out
+
+
+def minimize(
+    build: Callable[[Mapping[str, float]], object],
+    x0: Mapping[str, float],
+    objective,
+    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
+    constraints: Sequence = (),
+    *,
+    method: str | None = None,
+    options: dict | None = None,
+    adjoint: str = "auto",
+    step: float = 1e-6,
+    **solve_kw,
+) -> DesignOptimum:
+    """Minimise ``objective`` over the named parameters of ``build``.
+
+    Each iteration costs one forward solve, one adjoint solve and the model-only
+    evaluations of :func:`~vibropower.design.gradient`.  Parameters are scaled by their
+    start values (or by 1 where that is 0), so stiffnesses in N/m and positions in m are
+    alike to the optimiser.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(x)`` returns a :class:`~vibropower.Chain`; see :func:`gradient`.
+    x0 : mapping of str to float
+        Start values; their keys are the parameters varied.
+    objective : MeanPower or compatible
+        Use ``db=True`` for a better scaled problem.
+    bounds : mapping of str to (lo, hi), optional
+        Simple bounds (``None`` for unbounded); e.g. positions kept on the raft.
+    constraints : sequence
+        Static constraints on the parameters, cheap to evaluate (no solve): a callable
+        ``c(x) -> array`` feasible where every entry is ``>= 0``, or a dict
+        ``{"type": "ineq" | "eq", "fun": c}``.  Their derivatives are taken by scipy's
+        finite differences (they cost no solve).
+    method : {"SLSQP", "L-BFGS-B", ...}, optional
+        scipy.optimize method; default SLSQP with constraints, L-BFGS-B without.
+    options : dict, optional
+        Passed to scipy.optimize.minimize.
+    adjoint, step : see :func:`gradient`.
+    **solve_kw
+        Passed to :meth:`vibropower.Chain.solve`.
+
+    Returns
+    -------
+    DesignOptimum
+    """
+    from scipy import optimize
+
+    names = list(x0)
+    if not names:
+        raise InputError("minimize needs at least one parameter in x0")
+    start = np.array([float(x0[k]) for k in names])
+    scale = np.where(start != 0, np.abs(start), 1.0)
+    bounds = dict(bounds or {})
+    unknown = set(bounds) - set(names)
+    if unknown:
+        raise InputError(f"bounds given for parameters not in x0: {', '.join(sorted(unknown))}")
+    sb = []
+    for k, s in zip(names, scale, strict=True):
+        lo, hi = bounds.get(k, (None, None))
+        sb.append((None if lo is None else lo / s, None if hi is None else hi / s))
+    cons = _constraint_funs(constraints)
+    if method is None:
+        method = "SLSQP" if cons else "L-BFGS-B"
+
+    def to_x(u: np.ndarray) -> dict:
+        return {k: float(v) for k, v in zip(names, u * scale, strict=True)}
+
+    cache: dict = {}
+    history: list = []
+
+    def run(u: np.ndarray) -> Evaluation:
+        key = u.tobytes()
+        if key not in cache:
+            cache.clear()  # keep one: scipy asks for fun and jac at the same point
+            ev = evaluate(build, to_x(u), objective, step=step, adjoint=adjoint, **solve_kw)
+            cache[key] = ev
+            history.append((to_x(u), ev.value))
+        return cache[key]
+
+    def fun(u):
+        ev = run(np.asarray(u, dtype=float))
+        return ev.value, np.array([ev.grad[k] for k in names]) * scale
+
+    scipy_cons = [{"type": kind, "fun": (lambda u, c=c: np.atleast_1d(c(to_x(u))))}
+                  for kind, c in cons]
+    first = run(start / scale)
+    iterates = [(dict(x0), first.value)]
+
+    def callback(u, *args):
+        iterates.append((to_x(np.asarray(u)), run(np.asarray(u, dtype=float)).value))
+
+    kw = {"constraints": scipy_cons} if cons else {}
+    res = optimize.minimize(fun, start / scale, jac=True, method=method, bounds=sb,
+                            options=options, callback=callback, **kw)
+    best = run(np.asarray(res.x, dtype=float))
+    xbest = to_x(np.asarray(res.x, dtype=float))
+    cvals = (np.concatenate([np.atleast_1d(c(xbest)) for kind, c in cons if kind == "ineq"])
+             if any(kind == "ineq" for kind, _ in cons) else np.zeros(0))
+    return DesignOptimum(
+        x=xbest, value=best.value, x0={k: float(x0[k]) for k in names}, value0=first.value,
+        history=history, iterates=iterates, result=best.result, result0=first.result,
+        constraints=cvals, success=bool(res.success), message=str(res.message), scipy=res,
+    )

@@ -1,0 +1,236 @@
+"""Adjoint gradients against central finite differences of full solves; contributions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from chains import boundary, spd
+
+import vibropower as vp
+from vibropower import design
+from vibropower.design.raft_design import RaftBuild, static_deflections
+from vibropower.raft import raft_parameters, solve_raft
+
+RAFT_X = {
+    "upper_stiffness": 1.67e6,
+    "upper_loss_factor": 0.3,
+    "lower_loss_factor": 0.2,
+    "raft_omega1": 70.0,
+    "raft_mass": 1000.0,
+    **{f"lower_stiffness[{i}]": 4.12e6 for i in range(4)},
+    **{f"lower_positions[{i}]": v for i, v in enumerate((0.3, 2.1, 3.9, 5.7))},
+}
+
+
+def fd_gradient(build, x, objective, solve_kw, rel=1e-5):
+    """Central differences of full solves (2 per parameter)."""
+    out = {}
+    for k, v in x.items():
+        h = rel * max(abs(v), 1e-3)
+        xp, xm = dict(x), dict(x)
+        xp[k], xm[k] = v + h, v - h
+        jp = objective.value(build(xp).solve(**solve_kw))
+        jm = objective.value(build(xm).solve(**solve_kw))
+        out[k] = (jp - jm) / (2 * h)
+    return out
+
+
+def assert_gradients_match(grad, fd, x, tol=1e-5):
+    """Relative agreement per component, where |x_i dJ/dx_i| > 1e-6 of the largest.
+
+    Components are compared on the scale ``x_i dJ/dx_i`` (per relative change of each
+    parameter), since parameters carry different units.
+    """
+    scaled = {k: abs(fd[k] * (x[k] if x[k] != 0 else 1.0)) for k in fd}
+    big = max(scaled.values())
+    worst = 0.0
+    for k in fd:
+        if scaled[k] > 1e-6 * big:
+            err = abs(grad[k] - fd[k]) / abs(fd[k])
+            worst = max(worst, err)
+            assert err < tol, (k, grad[k], fd[k], err)
+    return worst
+
+
+@pytest.fixture(scope="module")
+def raft_build():
+    return RaftBuild(omega=np.geomspace(15.0, 600.0, 600))
+
+
+@pytest.mark.parametrize("db", [False, True])
+@pytest.mark.parametrize("adjoint", ["progressive", "dense"])
+def test_raft_gradient_matches_finite_differences(raft_build, db, adjoint):
+    obj = design.MeanPower("foundation", band=(20.0, 500.0), db=db)
+    value, grad = design.gradient(raft_build, RAFT_X, obj, adjoint=adjoint,
+                                  **raft_build.solve_kw)
+    assert len(grad) >= 10
+    fd = fd_gradient(raft_build, RAFT_X, obj, raft_build.solve_kw)
+    worst = assert_gradients_match(grad, fd, RAFT_X)
+    print(f"raft, db={db}, {adjoint}: worst relative error {worst:.2e}")
+    assert value == pytest.approx(obj.value(raft_build(RAFT_X).solve(**raft_build.solve_kw)))
+
+
+@pytest.mark.parametrize("target", ["raft", "raft.w@2.1", 3, "lower isolators.bottom2"])
+def test_raft_other_targets(raft_build, target):
+    obj = design.MeanPower(target, band=(30.0, 300.0), net=(target == "raft"))
+    x = {k: RAFT_X[k] for k in ("raft_omega1", "lower_stiffness[1]", "lower_positions[2]",
+                                "upper_loss_factor")}
+    _, grad = design.gradient(raft_build, x, obj, **raft_build.solve_kw)
+    fd = fd_gradient(raft_build, x, obj, raft_build.solve_kw)
+    assert_gradients_match(grad, fd, x)
+
+
+def test_progressive_and_dense_adjoints_agree(raft_build):
+    obj = design.MeanPower("foundation", band=(20.0, 500.0))
+    res = raft_build(RAFT_X).solve(**raft_build.solve_kw)
+    _, a = design.chain_sensitivities(res, obj, "progressive")
+    _, b = design.chain_sensitivities(res, obj, "dense")
+    for sa, sb in zip(a, b, strict=True):
+        scale = np.abs(sb.kernel).max()
+        assert np.abs(sa.kernel - sb.kernel).max() <= 1e-8 * scale
+
+
+# -- random chains and trees -----------------------------------------------------------------
+def _random_factors(rng, n_in, n_out):
+    n = n_in + n_out
+    return spd(rng, n, 1.0), spd(rng, n, 20.0), spd(rng, n, 1e4)
+
+
+class RandomChain:
+    """A random passive chain whose substructures scale with named parameters."""
+
+    def __init__(self, seed, sizes, kinds, tree=False):
+        self.rng = np.random.default_rng(seed)
+        self.omega = np.geomspace(5.0, 500.0, 80)
+        self.sizes, self.kinds, self.tree = list(sizes), list(kinds), tree
+        self.parts = []
+        for k, kind in enumerate(kinds):
+            ri, ro = self.sizes[k], self.sizes[k + 1]
+            if kind == "series" and ri != ro:
+                kind = self.kinds[k] = "mobility"
+            self.parts.append((_random_factors(self.rng, ri, ro), self.rng.uniform(0.05, 0.4)))
+        self.x0 = {}
+        for k in range(len(kinds)):
+            self.x0[f"m{k}"] = 1.0 + self.rng.uniform(0, 1)
+            self.x0[f"c{k}"] = 1.0 + self.rng.uniform(0, 1)
+            self.x0[f"k{k}"] = 1.0 + self.rng.uniform(0, 1)
+
+    def _sub(self, k, x, ri, ro, kind, name, factors, eta):
+        w = self.omega[:, None, None]
+        M, C, K = factors
+        if kind == "series":
+            Kr = x[f"k{k}"] * K[:ri, :ri] * (1 + 1j * eta) + 1j * w * x[f"c{k}"] * C[:ri, :ri]
+            return vp.Substructure.series(self.omega, 1j * w * np.linalg.inv(Kr), name=name)
+        Z = 1j * w * x[f"m{k}"] * M + x[f"c{k}"] * C + x[f"k{k}"] * K / (1j * w)
+        if kind == "impedance":
+            return vp.Substructure.from_impedance(self.omega, Z, ri, name=name)
+        return vp.Substructure.from_mobility(self.omega, np.linalg.inv(Z), ri, name=name)
+
+    def __call__(self, x):
+        subs = []
+        for k, kind in enumerate(self.kinds):
+            ri, ro = self.sizes[k], self.sizes[k + 1]
+            factors, eta = self.parts[k]
+            if self.tree and k > 0 and ri >= 2 and kind != "series":
+                # a branching level: two independent parts side by side (a tree)
+                a_in, a_out = 1, ro // 2
+                s1 = self._sub(k, x, a_in, a_out, kind, f"S{k}a",
+                               tuple(m[np.ix_(*[np.r_[0:a_in, ri:ri + a_out]] * 2)]
+                                     for m in factors), eta)
+                s2 = self._sub(k, x, ri - a_in, ro - a_out, kind, f"S{k}b",
+                               tuple(m[np.ix_(*[np.r_[a_in:ri, ri + a_out:ri + ro]] * 2)]
+                                     for m in factors), eta)
+                subs.append(vp.Group([s1, s2], name=f"S{k}").substructure(self.omega))
+            else:
+                subs.append(self._sub(k, x, ri, ro, kind, f"S{k}", factors, eta))
+        return vp.Chain(subs)
+
+
+CHAINS = [
+    (1, [2, 3, 3, 2, 1], ["mobility", "series", "impedance", "mobility"], 1),
+    (2, [1, 2, 2, 3, 0], ["mobility", "series", "mobility", "impedance"], 1),
+    (3, [2, 2, 3, 2], ["impedance", "mobility", "series"], 2),
+    (4, [3, 2, 2, 1], ["mobility", "series", "mobility"], 3),
+    (5, [2, 3, 3, 2, 2], ["mobility", "impedance", "mobility", "series"], 4),
+    (6, [1, 2, 2, 2, 1, 1], ["mobility", "series", "mobility", "mobility", "series"], 3),
+]
+
+
+@pytest.mark.parametrize(("seed", "sizes", "kinds", "case"), CHAINS)
+@pytest.mark.parametrize("tree", [False, True])
+def test_random_chain_and_tree_gradients(seed, sizes, kinds, case, tree):
+    build = RandomChain(seed, sizes, kinds, tree=tree)
+    kw = boundary(np.random.default_rng(seed + 100), build(build.x0), case)
+    n = len(kinds)
+    for target in (2, n, f"S{n - 1}"):
+        obj = design.MeanPower(target, band=(10.0, 300.0), net=isinstance(target, str))
+        for adjoint in ("auto", "dense"):
+            _, grad = design.gradient(build, build.x0, obj, adjoint=adjoint, **kw)
+            fd = fd_gradient(build, build.x0, obj, kw)
+            assert_gradients_match(grad, fd, build.x0)
+
+
+def test_progressive_adjoint_refuses_a_series_force_end():
+    build = RandomChain(3, [2, 3, 2, 2], ["impedance", "mobility", "series"])
+    res = build(build.x0).solve(force_in=[1.0, 0.5], force_out=[0.2, 0.1])
+    obj = design.MeanPower(2)
+    with pytest.raises(vp.NotApplicableError):
+        design.chain_sensitivities(res, obj, "progressive")
+    v, sens = design.chain_sensitivities(res, obj, "auto")  # falls back to dense
+    assert len(sens) == 3 and np.isfinite(v)
+
+
+# -- contributions ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def raft_result():
+    return solve_raft(points=800)
+
+
+@pytest.mark.parametrize("name", ["foundation", "raft", "lower isolators", "machines"])
+@pytest.mark.parametrize("band", [None, (20.0, 500.0)])
+def test_contributions_sum_to_the_power(raft_result, name, band):
+    table = design.contributions(raft_result, name, band=band)
+    k = raft_result.names.index(name) + 1
+    w = design.band_weights(raft_result.omega, band)
+    p_in = float(w @ raft_result.power(k))
+    net = float(w @ raft_result.dissipated(k))
+    mean = np.asarray(table["mean_W"])
+    side = np.asarray(table["side"])
+    assert abs(mean[side == "in"].sum() - p_in) <= 1e-12 * abs(p_in)
+    assert abs(mean.sum() - net) <= 1e-12 * max(abs(net), abs(p_in))
+    assert np.all(np.diff(mean) <= 0)  # sorted, largest first
+
+
+def test_two_lower_mounts_give_power_back_to_the_foundation(raft_result):
+    table = design.contributions(raft_result, "foundation", band=(20.0, 500.0))
+    assert (np.asarray(table["mean_W"]) < 0).sum() == 2
+    assert np.asarray(table["share"]).sum() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_contributions_structured_array_without_pandas(raft_result, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pandas(name, *args, **kwargs):
+        if name == "pandas":
+            raise ImportError(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_pandas)
+    table = design.contributions(raft_result, 5)
+    assert isinstance(table, np.ndarray) and table.dtype.names[:3] == ("path", "side", "mean_W")
+    assert table["mean_W"].sum() == pytest.approx(float(
+        design.band_weights(raft_result.omega, None) @ raft_result.power(5)), rel=1e-12)
+
+
+def test_static_deflection_model():
+    p = raft_parameters()
+    d = static_deflections(p)
+    K = p.lower_stiffness
+    # force and moment balance about x = 0
+    W = 9.80665 * sum(p.machine_masses)
+    assert (K * d).sum() == pytest.approx(W)
+    x = np.array(p.lower_positions)
+    assert (K * d * x).sum() == pytest.approx(9.80665 * sum(
+        m * c for m, c in zip(p.machine_masses, p.machine_cg, strict=True)))
