@@ -444,10 +444,12 @@ def evaluate(
         t_models += time.perf_counter() - tm
         tc = time.perf_counter()
         total = 0.0
+        i = sens[0].freq_index
+        if i.size and i[-1] - i[0] + 1 == i.size:  # a band: a slice, no gather copy
+            i = slice(int(i[0]), int(i[-1]) + 1)
         for k, (mp, mm) in pairs.items():
             if mp is mm:  # the model did not change (shared array)
                 continue
-            i = sens[k].freq_index
             dM = (mp[i] - mm[i]) / (2.0 * h)
             total += sens[k].contract(dM)
         grad[name] = total
