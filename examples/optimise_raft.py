@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     build, x0, bounds, margin, objective = problem()
     t = time.perf_counter()
     opt = design.minimize(build, x0, objective, bounds=bounds, constraints=[margin],
-                          method="SLSQP", options={"maxiter": 200, "ftol": 1e-9},
+                          optimizer="SLSQP", options={"maxiter": 200, "ftol": 1e-9},
                           **build.solve_kw)
     elapsed = time.perf_counter() - t
     print(f"SLSQP: {opt.message} after {len(opt.iterates) - 1} iterations, "

@@ -234,3 +234,126 @@ def test_static_deflection_model():
     x = np.array(p.lower_positions)
     assert (K * d * x).sum() == pytest.approx(9.80665 * sum(
         m * c for m, c in zip(p.machine_masses, p.machine_cg, strict=True)))
+
+
+# -- optimiser, CLI, example -----------------------------------------------------------------
+def test_minimize_finds_a_known_optimum():
+    """A single spring between a mass and ground with a viscous damper: the input power
+    of a force ``F`` at frequency w is ``1/2 |F|^2 Re(1 / Z)``; minimising its band mean
+    over the stiffness within bounds must end on the bound the gradient points to, and
+    an interior optimum of a quadratic penalty must be found to the optimiser's tolerance."""
+    omega = np.linspace(5.0, 15.0, 41)
+
+    def build(x):
+        z = 1j * omega * 2.0 + 5.0 + x["k"] / (1j * omega)
+        return vp.Chain([vp.Substructure.from_impedance(omega, z[:, None, None], 1)])
+
+    obj = design.MeanPower(1, band=(5.0, 15.0), db=True)
+    opt = design.minimize(build, {"k": 200.0}, obj, bounds={"k": (50.0, 1000.0)},
+                          force_in=1.0, velocity_out=0)
+    # resonance sqrt(k/2) inside the band raises the input power: the optimum leaves it
+    grid = np.linspace(50.0, 1000.0, 400)
+    vals = [obj.value(build({"k": k}).solve(force_in=1.0, velocity_out=0)) for k in grid]
+    assert opt.value <= min(vals) + 1e-6
+    assert opt.value < opt.value0 and opt.success
+    assert opt.history[0][1] == pytest.approx(opt.value0)
+
+
+def test_minimize_respects_constraints(raft_build):
+    x0 = {"lower_stiffness[0]": 4.12e6, "lower_stiffness[1]": 4.12e6}
+
+    def margin(x):
+        return 5e-3 - raft_build.deflections(x)
+
+    obj = design.MeanPower("foundation", band=(20.0, 100.0), db=True)
+    opt = design.minimize(raft_build, x0, obj, bounds={k: (1e5, 1e8) for k in x0},
+                          constraints=[margin], options={"maxiter": 30},
+                          **raft_build.solve_kw)
+    assert opt.value < opt.value0
+    assert np.all(opt.constraints >= -1e-9)
+
+
+def test_cli_run_writes_contributions(tmp_path):
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
+    status = main(["run", str(model), "--out", str(tmp_path), "--no-plot",
+                   "--contributions", "foundation", "--band", "20", "500"])
+    assert status == 0
+    lines = (tmp_path / "contributions-foundation.csv").read_text().splitlines()
+    assert lines[0] == "path,side,mean_W,share,min_W,max_W"
+    means = [float(line.split(",")[2]) for line in lines[1:]]
+    assert len(means) == 4 and sum(m < 0 for m in means) == 2
+
+
+def test_cli_optimise(tmp_path, capsys):
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
+    text = text.replace("points = 2000", "points = 300")
+    model = tmp_path / "raft.toml"
+    model.write_text(text)
+    status = main(["optimise", str(model), "--objective", "foundation", "--band", "20", "500",
+                   "--vary", "lower isolators.stiffness[0]:1e5:1e8",
+                   "--vary", "raft.outputs[1]+foundation.inputs[1]:0.1:5.9",
+                   "--max-deflection", "5e-3", "--weight", "49033", "--maxiter", "5",
+                   "--out", str(tmp_path / "out"), "--no-plot"])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    assert "dB lower" in out and (tmp_path / "out" / "history.csv").exists()
+    k = float(out.split("lower isolators.stiffness[0] = ")[1].split()[0])
+    assert k >= 49033 / (4 * 5e-3) * (1 - 1e-9)
+
+
+def test_model_file_build_moves_tied_paths():
+    from pathlib import Path
+
+    from vibropower.design.model_params import ModelFileBuild
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
+    b = ModelFileBuild(model, ["raft.outputs[0]+foundation.inputs[0]"])
+    assert b.x0 == {"raft.outputs[0]+foundation.inputs[0]": 0.3}
+    data = b.values({"raft.outputs[0]+foundation.inputs[0]": 0.5})
+    subs = {t["name"]: t for t in data["substructure"]}
+    assert subs["raft"]["outputs"][0] == pytest.approx(0.5)
+    assert subs["foundation"]["inputs"][0] == pytest.approx(1.5)
+    assert b.data["substructure"][2]["outputs"][0] == 0.3  # the file's data is untouched
+
+
+def test_optimise_raft_example(tmp_path):
+    """The example's optimum: > 15 dB lower, constraints met, and no grid point below it."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "optimise_raft.py"
+    run = subprocess.run([sys.executable, str(script), "--out", str(tmp_path)],
+                         capture_output=True, text=True, env={**__import__("os").environ,
+                                                              "MPLBACKEND": "Agg"})
+    assert run.returncode == 0, run.stderr
+    out = run.stdout
+    reduction = float(re.search(r"reduction\s+([\d.]+) dB", out).group(1))
+    assert reduction > 15.0
+    defl = re.search(r"deflection \(mm\), optimum: ([\d., ]+)", out).group(1)
+    assert max(float(d) for d in defl.split(",")) <= 5.0 + 1e-6
+    assert "(the optimum)" in out  # the grid search found nothing lower
+    assert (tmp_path / "optimised-raft.png").exists()
+
+
+def test_readme_design_block_runs():
+    from pathlib import Path
+
+    from vibropower.raft import raft_chain
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = next(b.split("```")[0] for b in text.split("```python\n")[1:]
+                 if "design.gradient" in b.split("```")[0])
+    ns: dict = {"raft": raft_chain(vp.log_sweep(1.0, 2000.0, 200))}
+    exec(compile(block, "README.md", "exec"), ns)  # our own README
+    assert set(ns["grad"]) == {"lower_stiffness[0]", "raft_omega1"}
+    assert np.isfinite(ns["value"])

@@ -3,7 +3,7 @@
 See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
-from . import incremental, periodic, subsystem, variants
+from . import design, incremental, periodic, subsystem, variants
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
@@ -36,6 +36,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Chain",
+    "design",
     "incremental",
     "periodic",
     "subsystem",

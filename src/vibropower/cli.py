@@ -4,7 +4,8 @@
 
     vibropower                         # the raft demo, as `vibropower raft`
     vibropower raft [--out DIR] [--points N] [--raft-omega1 W ...] [--set NAME=VALUE ...]
-    vibropower run MODEL.toml [--out DIR] [--method M]
+    vibropower run MODEL.toml [--out DIR] [--method M] [--contributions NAME [--band LO HI]]
+    vibropower optimise MODEL.toml --objective TARGET [--band LO HI] --vary PATH[:LO:HI] ...
 
 Exit status: 0 on success, 2 for bad input (one line ``vibropower: error: ...`` on stderr),
 1 for an internal failure; ``--debug`` shows the traceback instead.  Result files are
@@ -118,9 +119,68 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
     m.add_argument(
+        "--contributions",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="also write contributions-NAME.csv: the power into substructure NAME split by "
+        "the DOFs it enters by (repeatable)",
+    )
+    m.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="band of the contributions' means, rad/s (default: the whole sweep)",
+    )
+    m.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
+    _add_optimise_parser(sub)
     return p
+
+
+def _add_optimise_parser(sub) -> None:
+    o = sub.add_parser(
+        "optimise",
+        aliases=["optimize"],
+        help="minimise a band-mean power over named model-file parameters (adjoint gradient)",
+        description="Minimise the mean power into a substructure (or through a DOF or an "
+        "interface) over a band, varying model-file values; SLSQP / L-BFGS-B with the "
+        "adjoint gradient (vibropower.design).",
+    )
+    o.add_argument("model", type=Path, metavar="MODEL.toml", help="the model file")
+    o.add_argument(
+        "--objective",
+        required=True,
+        metavar="TARGET",
+        help="substructure name, 'name.dof' or interface number",
+    )
+    o.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="band, rad/s (default: the whole sweep)")
+    o.add_argument("--watts", action="store_true",
+                   help="minimise the mean power in W rather than its level in dB")
+    o.add_argument(
+        "--vary",
+        action="append",
+        required=True,
+        metavar="PATH[+PATH...][:LO:HI]",
+        help="a parameter: 'name.key' or 'name.key[i]' of a substructure table, paths "
+        "joined by '+' moving together (e.g. 'raft.outputs[0]+foundation.inputs[0]:0.1:5.9')",
+    )
+    o.add_argument("--max-deflection", type=float, default=None, metavar="M",
+                   help="static deflection limit of the varied isolator stiffnesses, m "
+                   "(needs --weight): K >= weight / (isolators in the set * M)")
+    o.add_argument("--weight", type=float, default=None, metavar="N",
+                   help="static weight the varied isolator set carries, N, shared equally")
+    o.add_argument("--maxiter", type=int, default=100, help="optimiser iterations (100)")
+    o.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: ./<model name>-optimised)")
+    o.add_argument("--no-plot", action="store_true", help="do not draw spectra.png")
+    o.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -128,7 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]
-    if not rest or rest[0] not in ("raft", "run", "-h", "--help", "--version"):
+    if not rest or rest[0] not in ("raft", "run", "optimise", "optimize", "-h", "--help",
+                                   "--version"):
         # No command first: the raft demo, with any options given (`vibropower --points
         # 200`); a later word that happens to be 'run' is an option's value, not a command.
         argv = ["raft", *rest, *(["--debug"] if debug else [])]
@@ -142,7 +203,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            status = _run_raft(args) if args.command == "raft" else _run_model(args)
+            run = {"raft": _run_raft, "run": _run_model, "optimise": _run_optimise,
+                   "optimize": _run_optimise}[args.command]
+            status = run(args)
         for w in caught:
             print(f"{PROG}: warning: {_one_line(str(w.message))}", file=sys.stderr)
         return status
@@ -303,6 +366,10 @@ def _run_model(args) -> int:
         out / "power.csv": power_csv_writer(result),
         out / "interfaces.npz": interfaces_npz_writer(result),
     }
+    for name in args.contributions:
+        writers[out / f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+            result, name, None if args.band is None else tuple(args.band)
+        )
     fig, plt, plot_note = None, None, None
     if not args.no_plot:
         plt = _matplotlib()
@@ -329,6 +396,123 @@ def _run_model(args) -> int:
     )
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
+    return 0
+
+
+def _file_part(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _contributions_writer(result, name: str, band):
+    """CSV of :func:`vibropower.design.contributions` (validated now, written later)."""
+    from .design import contributions
+
+    table = contributions(result, name, band=band)
+    cols = ["path", "side", "mean_W", "share", "min_W", "max_W"]
+    rows = [[str(table[c][i]) if c in ("path", "side") else f"{float(table[c][i]):.17g}"
+             for c in cols] for i in range(len(table["path"]))]
+
+    def write(fh) -> None:
+        import csv
+        import io
+
+        text = io.StringIO()
+        w = csv.writer(text, lineterminator="\n")
+        w.writerow(cols)
+        w.writerows(rows)
+        fh.write(text.getvalue().encode("utf-8"))
+
+    return write
+
+
+# -- optimise ------------------------------------------------------------------------------
+def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
+    parts = spec.split(":")
+    if len(parts) == 1:
+        return parts[0].strip(), (None, None)
+    if len(parts) != 3:
+        raise InputError(f"--vary {spec!r}: give PATH or PATH:LO:HI")
+    try:
+        lo, hi = (None if p.strip() == "" else float(p) for p in parts[1:])
+    except ValueError:
+        raise InputError(f"--vary {spec!r}: bounds must be numbers") from None
+    return parts[0].strip(), (lo, hi)
+
+
+def _run_optimise(args) -> int:
+    from .design import MeanPower, minimize
+    from .design.model_params import ModelFileBuild
+    from .io.atomic import atomic_write_all
+    from .io.output import figure_writer
+
+    varied = [_parse_vary(v) for v in args.vary]
+    build = ModelFileBuild(args.model, [name for name, _ in varied])
+    bounds = dict(varied)
+    if (args.max_deflection is None) != (args.weight is None):
+        raise InputError("--max-deflection and --weight go together")
+    if args.max_deflection is not None:
+        if not (args.max_deflection > 0 and args.weight > 0):
+            raise InputError("--max-deflection and --weight must be positive")
+        for name in list(bounds):
+            count = build.isolator_count(name)
+            if count is None:
+                continue
+            k_min = args.weight / (count * args.max_deflection)
+            lo, hi = bounds[name]
+            bounds[name] = (k_min if lo is None else max(lo, k_min), hi)
+    x0 = dict(build.x0)
+    for name, (lo, hi) in bounds.items():  # a start outside its bounds: move it in
+        if lo is not None and x0[name] < lo:
+            x0[name] = lo
+        if hi is not None and x0[name] > hi:
+            x0[name] = hi
+    target: object = args.objective
+    if isinstance(target, str) and target.isdigit():
+        target = int(target)
+    band = None if args.band is None else tuple(args.band)
+    objective = MeanPower(target, band=band, db=not args.watts)
+    opt = minimize(build, x0, objective, bounds=bounds, options={"maxiter": args.maxiter},
+                   **build.solve_kw)
+    unit = "W" if args.watts else "dB re 1e-12 W"
+    start = objective.value(build(build.x0).solve(**build.solve_kw))
+    lines = [
+        f"{build.title}: mean power into {args.objective!s} over "
+        + ("the sweep" if band is None else f"{band[0]:g}-{band[1]:g} rad/s")
+        + f", {len(x0)} parameters, {opt.message} ({len(opt.history)} evaluations)",
+        f"  model file's design {start:.6g} {unit}",
+        f"  optimum             {opt.value:.6g} {unit}"
+        + (f"  ({start - opt.value:.2f} dB lower)" if not args.watts else ""),
+    ]
+    lines += [f"  {k} = {opt.x[k]:.6g} (file {build.x0[k]:.6g})" for k in opt.x]
+    out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-optimised")
+    names = list(opt.x)
+    header = "evaluation," + ",".join(f'"{n}"' for n in names) + ",objective\n"
+    body = "".join(f"{i}," + ",".join(f"{x[n]:.17g}" for n in names) + f",{v:.17g}\n"
+                   for i, (x, v) in enumerate(opt.history))
+    writers = {out / "history.csv": lambda fh: fh.write((header + body).encode("utf-8"))}
+    fig = plt = None
+    if not args.no_plot:
+        plt = _matplotlib()
+        if plt is not None:
+            fig, ax = plt.subplots(figsize=(8, 4.5))
+            for res, label in ((build(build.x0).solve(**build.solve_kw), "model file"),
+                               (opt.result, "optimised")):
+                k = objective.terms(res.substructures)[0].interface + 1
+                ax.semilogx(res.omega, power_db(res.power(k)), label=f"{label}: P{k}")
+            if band is not None:
+                ax.axvspan(*band, color="0.92", zorder=0)
+            ax.set_xlabel("omega (rad/s)")
+            ax.set_ylabel("power (dB re 1e-12 W)")
+            ax.legend()
+            writers[out / "spectra.png"] = figure_writer(fig)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = atomic_write_all(writers)
+    finally:
+        if fig is not None:
+            plt.close(fig)
+    lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
+    print("\n".join(lines))
     return 0
 
 

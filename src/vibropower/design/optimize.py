@@ -76,7 +76,7 @@ def minimize(
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
     constraints: Sequence = (),
     *,
-    method: str | None = None,
+    optimizer: str | None = None,
     options: dict | None = None,
     adjoint: str = "auto",
     step: float = 1e-6,
@@ -104,8 +104,9 @@ def minimize(
         ``c(x) -> array`` feasible where every entry is ``>= 0``, or a dict
         ``{"type": "ineq" | "eq", "fun": c}``.  Their derivatives are taken by scipy's
         finite differences (they cost no solve).
-    method : {"SLSQP", "L-BFGS-B", ...}, optional
-        scipy.optimize method; default SLSQP with constraints, L-BFGS-B without.
+    optimizer : {"SLSQP", "L-BFGS-B", ...}, optional
+        The scipy.optimize method; default SLSQP with constraints, L-BFGS-B without.
+        (``method``, like every other keyword, goes to :meth:`Chain.solve`.)
     options : dict, optional
         Passed to scipy.optimize.minimize.
     adjoint, step : see :func:`gradient`.
@@ -132,8 +133,8 @@ def minimize(
         lo, hi = bounds.get(k, (None, None))
         sb.append((None if lo is None else lo / s, None if hi is None else hi / s))
     cons = _constraint_funs(constraints)
-    if method is None:
-        method = "SLSQP" if cons else "L-BFGS-B"
+    if optimizer is None:
+        optimizer = "SLSQP" if cons else "L-BFGS-B"
 
     def to_x(u: np.ndarray) -> dict:
         return {k: float(v) for k, v in zip(names, u * scale, strict=True)}
@@ -163,7 +164,7 @@ def minimize(
         iterates.append((to_x(np.asarray(u)), run(np.asarray(u, dtype=float)).value))
 
     kw = {"constraints": scipy_cons} if cons else {}
-    res = optimize.minimize(fun, start / scale, jac=True, method=method, bounds=sb,
+    res = optimize.minimize(fun, start / scale, jac=True, method=optimizer, bounds=sb,
                             options=options, callback=callback, **kw)
     best = run(np.asarray(res.x, dtype=float))
     xbest = to_x(np.asarray(res.x, dtype=float))
