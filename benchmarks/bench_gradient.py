@@ -20,7 +20,7 @@ import numpy as np
 from _common import machine, table, timeit
 
 from vibropower import design
-from vibropower.design.adjoint import _matrix_change
+from vibropower.design.adjoint import _model_derivative
 
 X = {
     "upper_stiffness": 1.67e6,
@@ -51,9 +51,7 @@ def main(argv=None) -> int:
         if name in analytic:
             dms[name] = analytic[name]
             continue
-        h = 1e-6 * abs(X[name])
-        pairs = _matrix_change(build, X, name, h, range(len(sens)))
-        dms[name] = {k: (a[idx] - b[idx]) / (2 * h) for k, (a, b) in pairs.items()}
+        dms[name] = _model_derivative(build, X, name, 1e-6 * abs(X[name]), chain, idx)
 
     def contract():
         return {n: sum(sens[k].contract(d) for k, d in per.items()) for n, per in dms.items()}
@@ -62,7 +60,7 @@ def main(argv=None) -> int:
         build.matrix_derivatives(X, chain, idx)
         for name in X:
             if name not in analytic:
-                _matrix_change(build, X, name, 1e-6 * abs(X[name]), range(len(sens)))
+                _model_derivative(build, X, name, 1e-6 * abs(X[name]), chain, idx)
 
     funcs = {
         "one solve (Chain.solve, default)": lambda: chain.solve(**kw),

@@ -357,3 +357,31 @@ def test_readme_design_block_runs():
     exec(compile(block, "README.md", "exec"), ns)  # our own README
     assert set(ns["grad"]) == {"lower_stiffness[0]", "raft_omega1"}
     assert np.isfinite(ns["value"])
+
+
+def test_gradient_is_one_forward_solve_for_all_parameters(raft_build, monkeypatch):
+    calls = []
+    real = vp.Chain.solve
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(vp.Chain, "solve", counting)
+    obj = design.MeanPower("foundation", band=(20.0, 500.0))
+    _, grad = design.gradient(raft_build, RAFT_X, obj, **raft_build.solve_kw)
+    assert len(grad) == 13 and len(calls) == 1  # the adjoint is not a Chain.solve either
+
+
+def test_equal_share_min_stiffness():
+    k = design.equal_share_min_stiffness(49033.0, 4, 5e-3)
+    assert k == pytest.approx(2.45165e6)
+    with pytest.raises(vp.InputError):
+        design.equal_share_min_stiffness(1.0, 0, 5e-3)
+
+
+def test_parameter_changing_the_form_is_refused():
+    build = design.RaftBuild(omega=np.geomspace(20.0, 500.0, 50))
+    obj = design.MeanPower("foundation")
+    with pytest.raises(vp.InputError, match="form or size"):
+        design.gradient(build, {"lower_mass": 0.0}, obj, **build.solve_kw)

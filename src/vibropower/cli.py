@@ -442,6 +442,7 @@ def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
 def _run_optimise(args) -> int:
     from .design import MeanPower, minimize
     from .design.model_params import ModelFileBuild
+    from .design.raft_design import equal_share_min_stiffness
     from .io.atomic import atomic_write_all
     from .io.output import figure_writer
 
@@ -457,7 +458,7 @@ def _run_optimise(args) -> int:
             count = build.isolator_count(name)
             if count is None:
                 continue
-            k_min = args.weight / (count * args.max_deflection)
+            k_min = equal_share_min_stiffness(args.weight, count, args.max_deflection)
             lo, hi = bounds[name]
             bounds[name] = (k_min if lo is None else max(lo, k_min), hi)
     x0 = dict(build.x0)

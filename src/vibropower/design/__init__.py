@@ -11,7 +11,7 @@ from .adjoint import Evaluation, Sensitivity, chain_sensitivities, evaluate, gra
 from .contributions import contributions, path_powers
 from .objectives import MeanPower, band_weights
 from .optimize import DesignOptimum, minimize
-from .raft_design import RaftBuild, static_deflections
+from .raft_design import RaftBuild, equal_share_min_stiffness, static_deflections
 
 __all__ = [
     "contributions",
@@ -23,6 +23,7 @@ __all__ = [
     "DesignOptimum",
     "RaftBuild",
     "static_deflections",
+    "equal_share_min_stiffness",
     "evaluate",
     "Evaluation",
     "Sensitivity",

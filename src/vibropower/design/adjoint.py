@@ -76,13 +76,17 @@ class Sensitivity:
     _conj: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        # vdot conjugates its first argument: keep conj(kernel) flat for a BLAS dot
-        object.__setattr__(self, "_conj", np.conj(self.kernel).ravel())
+        # Re(K d) = Kr dr - Ki di: a real dot of conj(K) and d viewed as float pairs.  A
+        # real einsum, not a BLAS dot: BLAS threads stall on a loaded machine (20 ms
+        # instead of 0.04 ms for the raft, measured).
+        k = np.ascontiguousarray(np.conj(self.kernel))
+        object.__setattr__(self, "_conj", k.view(float).ravel())
 
     def contract(self, dM: np.ndarray) -> float:
         """``Re sum(kernel * dM)``; ``dM`` is ``(nf, n, n)`` (full sweep) or ``(nb, n, n)``."""
         d = dM if dM.shape[0] == self.kernel.shape[0] else dM[self.freq_index]
-        return float(np.vdot(self._conj, np.ascontiguousarray(d, dtype=complex).ravel()).real)
+        d = np.ascontiguousarray(d, dtype=complex)
+        return float(np.einsum("i,i->", self._conj, d.view(float).ravel()))
 
 
 # -- forward fields -------------------------------------------------------------------------
@@ -389,20 +393,39 @@ class Evaluation:
     timings: dict
 
 
-def _matrix_change(build, x, name, h, subs_needed):
-    xp, xm = dict(x), dict(x)
-    xp[name] = x[name] + h
-    xm[name] = x[name] - h
-    cp, cm = build(xp), build(xm)
+def _model_derivative(build, x, name, h, chain, idx) -> dict:
+    """``{k: dM_k/dx_name}`` on the frequencies ``idx`` from the models alone.
+
+    Central differences; where ``x - h`` is outside what the model accepts (a loss
+    factor or a mass at 0), the one-sided second-order difference
+    ``(-3 M(x) + 4 M(x + h) - M(x + 2h)) / 2h``.
+    """
+    def at(value):
+        xs = dict(x)
+        xs[name] = value
+        return build(xs)
+
+    base = chain.substructures
+    try:
+        lo = at(x[name] - h).substructures
+        hi = at(x[name] + h).substructures
+        stencil = ((hi, 1.0), (lo, -1.0))
+    except InputError:
+        hi = at(x[name] + h).substructures
+        hi2 = at(x[name] + 2 * h).substructures
+        stencil = ((base, -3.0), (hi, 4.0), (hi2, -1.0))
     out = {}
-    for k in subs_needed:
-        a, b = cp.substructures[k], cm.substructures[k]
-        if a.form != b.form or a.matrix.shape != b.matrix.shape:
-            raise InputError(
-                f"parameter {name!r} changes the form or size of substructure "
-                f"{a.name!r} within +-{h:g}: give it an analytic derivative"
-            )
-        out[k] = (a.matrix, b.matrix)
+    for k, s in enumerate(base):
+        for other, _ in stencil:
+            o = other[k]
+            if o.form != s.form or o.matrix.shape != s.matrix.shape:
+                raise InputError(
+                    f"parameter {name!r} changes the form or size of substructure "
+                    f"{s.name!r} within {h:g} of {x[name]:g}: give it an analytic derivative"
+                )
+        if all(other[k].matrix is s.matrix for other, _ in stencil):
+            continue  # the model shares its matrix: unchanged
+        out[k] = sum(c * other[k].matrix[idx] for other, c in stencil) / (2.0 * h)
     return out
 
 
@@ -440,19 +463,13 @@ def evaluate(
             continue
         h = step * max(abs(x[name]), 1e-3)
         tm = time.perf_counter()
-        pairs = _matrix_change(build, x, name, h, range(len(sens)))
-        t_models += time.perf_counter() - tm
-        tc = time.perf_counter()
-        total = 0.0
         i = sens[0].freq_index
         if i.size and i[-1] - i[0] + 1 == i.size:  # a band: a slice, no gather copy
             i = slice(int(i[0]), int(i[-1]) + 1)
-        for k, (mp, mm) in pairs.items():
-            if mp is mm:  # the model did not change (shared array)
-                continue
-            dM = (mp[i] - mm[i]) / (2.0 * h)
-            total += sens[k].contract(dM)
-        grad[name] = total
+        dms = _model_derivative(build, x, name, h, chain, i)
+        t_models += time.perf_counter() - tm
+        tc = time.perf_counter()
+        grad[name] = float(sum(sens[k].contract(dM) for k, dM in dms.items()))
         t_contract += time.perf_counter() - tc
     timings = {"build": t1 - t0, "solve": t2 - t1, "adjoint": t3 - t2,
                "models": t_models, "contract": t_contract}

@@ -13,7 +13,7 @@ from ..chain import Chain
 from ..errors import InputError
 from ..raft import RaftParameters, raft_force, raft_models, raft_omega, raft_parameters
 
-__all__ = ["RaftBuild", "static_deflections", "GRAVITY"]
+__all__ = ["RaftBuild", "static_deflections", "equal_share_min_stiffness", "GRAVITY"]
 
 #: Standard gravity, m/s^2.
 GRAVITY = 9.80665
@@ -26,6 +26,31 @@ _PER_ISOLATOR = {
 }
 #: Chain position of each isolator set.
 _SET_INDEX = {"upper": 1, "lower": 3}
+
+
+def equal_share_min_stiffness(weight: float, count: int, max_deflection: float) -> float:
+    """Least isolator stiffness for a static deflection limit, the weight shared equally.
+
+    ``K_min = weight / (count * max_deflection)``: the simple rule (the raft's
+    :func:`static_deflections` shares the load by the isolators' positions instead).
+
+    Parameters
+    ----------
+    weight : float
+        Static load carried by the set, N.
+    count : int
+        Isolators sharing it.
+    max_deflection : float
+        m.
+
+    Returns
+    -------
+    float
+        N/m.
+    """
+    if not (weight > 0 and count >= 1 and max_deflection > 0):
+        raise InputError("weight, count and max_deflection must be positive")
+    return float(weight) / (int(count) * float(max_deflection))
 
 
 def static_deflections(p: RaftParameters, include_raft: bool = False,
