@@ -7,7 +7,7 @@ under the machines' weight at most 5 mm (rigid-raft load share, see
 gradient is the adjoint one (one extra solve per iteration, whatever the number of
 parameters); the optimum is checked by a coarse grid search around it.
 
-    python examples/optimise_raft.py [--out DIR] [--no-grid]
+    python examples/optimise_raft.py [--out DIR] [--no-grid] [--random N]
 
 Writes ``DIR/optimised-raft.png`` (both spectra) and prints the reduction in dB.
 """
@@ -105,10 +105,38 @@ def grid_check(build, opt, bounds, margins, objective, points=5, rel_k=0.3, dx=0
     return best, best_x, count
 
 
+def random_check(build, opt, bounds, margins, objective, count=200, seed=0):
+    """Random designs over the whole box (projected onto the 5 mm limit, spacing kept):
+    the lowest objective among them, for a global sanity check of the local optimum."""
+    rng = np.random.default_rng(seed)
+    kw = build.solve_kw
+    best, tried = np.inf, 0
+    names = list(opt.x)
+    while tried < count:
+        x = {}
+        for k in names:
+            lo, hi = bounds[k]
+            # stiffness log-uniform over its bounds, positions uniform
+            x[k] = float(np.exp(rng.uniform(np.log(lo), np.log(hi))) if "stiffness" in k
+                         else rng.uniform(lo, hi))
+        pos = sorted(x[f"lower_positions[{i}]"] for i in range(N_LOWER))
+        x.update({f"lower_positions[{i}]": v for i, v in enumerate(pos)})
+        x = project(build, x)
+        if any(not lo <= x[k] <= hi for k, (lo, hi) in bounds.items()):
+            continue
+        if np.any(margins(x) < 0):
+            continue
+        tried += 1
+        best = min(best, objective.value(build(x).solve(**kw)))
+    return best, tried
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("optimise-raft-results"))
     ap.add_argument("--no-grid", action="store_true", help="skip the grid-search check")
+    ap.add_argument("--random", type=int, default=200, metavar="N",
+                    help="random feasible designs for the global check (default 200; 0: none)")
     args = ap.parse_args(argv)
 
     build, x0, bounds, margin, objective = problem()
@@ -140,6 +168,12 @@ def main(argv=None) -> int:
                    else f"BELOW the optimum by {opt.value - best:.3g} dB at {best_x}")
         print(f"grid check: {count} feasible designs around the optimum in "
               f"{time.perf_counter() - t:.1f} s; lowest {best:.3f} dB ({verdict})")
+    if args.random > 0:
+        t = time.perf_counter()
+        rbest, tried = random_check(build, opt, bounds, margin, objective, count=args.random)
+        print(f"random check: {tried} feasible designs over the whole box in "
+              f"{time.perf_counter() - t:.1f} s; lowest {rbest:.2f} dB "
+              f"({opt.value - rbest:+.2f} dB against the optimum)")
 
     # both designs on the full benchmark sweep, for the figure
     from vibropower.design.raft_design import RaftBuild

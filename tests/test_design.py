@@ -332,7 +332,7 @@ def test_optimise_raft_example(tmp_path):
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[1] / "examples" / "optimise_raft.py"
-    run = subprocess.run([sys.executable, str(script), "--out", str(tmp_path)],
+    run = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--random", "10"],
                          capture_output=True, text=True, env={**__import__("os").environ,
                                                               "MPLBACKEND": "Agg"})
     assert run.returncode == 0, run.stderr
@@ -342,6 +342,8 @@ def test_optimise_raft_example(tmp_path):
     defl = re.search(r"deflection \(mm\), optimum: ([\d., ]+)", out).group(1)
     assert max(float(d) for d in defl.split(",")) <= 5.0 + 1e-6
     assert "(the optimum)" in out  # the grid search found nothing lower
+    gap = float(re.search(r"\(([-+\d.]+) dB against the optimum\)", out).group(1))
+    assert gap < 0  # no random feasible design beats it
     assert (tmp_path / "optimised-raft.png").exists()
 
 
@@ -385,3 +387,16 @@ def test_parameter_changing_the_form_is_refused():
     obj = design.MeanPower("foundation")
     with pytest.raises(vp.InputError, match="form or size"):
         design.gradient(build, {"lower_mass": 0.0}, obj, **build.solve_kw)
+
+
+def test_parameter_at_the_edge_of_its_range(raft_build):
+    """A loss factor at 0 cannot be differenced centrally (the model refuses -h): the
+    one-sided model stencil must still match a one-sided difference of full solves."""
+    x = {"raft_loss_factor": 0.0, "raft_omega1": 70.0}  # no analytic derivative
+    obj = design.MeanPower("foundation", band=(20.0, 500.0), db=True)
+    _, grad = design.gradient(raft_build, x, obj, **raft_build.solve_kw)
+    h = 1e-5
+    j = [obj.value(raft_build({**x, "raft_loss_factor": i * h}).solve(**raft_build.solve_kw))
+         for i in range(3)]
+    fd = (-3 * j[0] + 4 * j[1] - j[2]) / (2 * h)
+    assert grad["raft_loss_factor"] == pytest.approx(fd, rel=1e-5)
