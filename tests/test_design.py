@@ -400,3 +400,32 @@ def test_parameter_at_the_edge_of_its_range(raft_build):
          for i in range(3)]
     fd = (-3 * j[0] + 4 * j[1] - j[2]) / (2 * h)
     assert grad["raft_loss_factor"] == pytest.approx(fd, rel=1e-5)
+
+
+@pytest.mark.parametrize(("seed", "sizes", "kinds", "case"), CHAINS[:4])
+def test_dense_adjoint_on_an_assembly_layout(seed, sizes, kinds, case):
+    """The dense adjoint on per-substructure unknowns (f, v per terminal DOF plus joint
+    and boundary rows, the layout of an Assembly) gives the chain layout's kernels."""
+    from vibropower.design.adjoint import chain_system, dense_adjoint, substructure_system
+
+    build = RandomChain(seed, sizes, kinds)
+    chain = build(build.x0)
+    res = chain.solve(**boundary(np.random.default_rng(seed + 100), chain, case))
+    obj = design.MeanPower(2, band=(10.0, 300.0))
+    idx = np.nonzero(obj.weights(res.omega))[0]
+    gF, gV = obj.sources(res, idx)
+    sys_c, _ = chain_system(res, idx)
+    g_c = np.concatenate([np.concatenate([a, b], axis=1) for a, b in zip(gF, gV, strict=True)],
+                         axis=1)
+    sys_s, offsets = substructure_system(res, idx)
+    # interface 2 is substructure 2's input: f_in = F_2, v_in = V_2
+    g_s = np.zeros(sys_s.x.shape, dtype=complex)
+    f0, v0 = offsets[1]
+    r = chain.substructures[1].n_in
+    g_s[:, f0:f0 + r], g_s[:, v0:v0 + r] = gF[1], gV[1]
+    nbc = chain.interface_sizes[0] + chain.interface_sizes[-1]
+    resid = np.einsum("fij,fj->fi", sys_s.A, sys_s.x)[:, :-nbc]  # all but the boundary rows
+    scale = np.abs(sys_s.A).max() * np.abs(sys_s.x).max()
+    assert np.abs(resid).max() <= 1e-10 * scale  # the forward fields satisfy the assembly
+    for kc, ks in zip(dense_adjoint(sys_c, g_c), dense_adjoint(sys_s, g_s), strict=True):
+        assert np.abs(kc - ks).max() <= 1e-8 * np.abs(kc).max()

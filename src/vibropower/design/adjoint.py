@@ -24,6 +24,8 @@ Two adjoint solvers are here:
   It works for any set of substructure equations plus parameter-free constraint rows
   (:class:`MonolithicSystem`), which is how an ``Assembly`` of any topology will plug in:
   it only has to state its rows, unknowns and per-substructure blocks.
+  :func:`substructure_system` is a chain in that assembly layout (``f``, ``v`` per
+  substructure DOF, joint rows), :func:`chain_system` the solver's interface layout.
 
 Both only run on the frequencies where the objective has weight.
 """
@@ -43,6 +45,7 @@ __all__ = [
     "MonolithicSystem",
     "chain_sensitivities",
     "chain_system",
+    "substructure_system",
     "dense_adjoint",
     "gradient",
     "evaluate",
@@ -282,6 +285,88 @@ def chain_system(result, idx) -> tuple[MonolithicSystem, list[int]]:
     row += r[n]
     assert row == N
     return MonolithicSystem(A, x, blocks), off
+
+
+def substructure_system(result, idx) -> tuple[MonolithicSystem, list[tuple[int, int]]]:
+    """The chain as an *assembly*: unknowns ``f_s``, ``v_s`` per substructure DOF.
+
+    The layout an :class:`Assembly` of any topology has: every substructure's terminal
+    forces (applied to it) and velocities are unknowns, ``x = [f_1, v_1, f_2, v_2, ...]``;
+    rows are each substructure's own equations (``v - Y f = 0``, ``f - Z v = 0``, or for
+    a series element ``f_in + f_out = 0``, ``v_in - v_out - C f_in = 0``), then the
+    parameter-free constraints: continuity ``v_out,k - v_in,k+1 = 0`` and equilibrium
+    ``f_out,k + f_in,k+1 = 0`` at each joint, and the boundary rows.  Only the joints are
+    chain-specific; :func:`dense_adjoint` works on it unchanged.
+
+    Returns
+    -------
+    system : MonolithicSystem
+    offsets : list of (int, int)
+        Per substructure, the first column of its ``f`` and of its ``v`` block.
+    """
+    subs = result.substructures
+    nb = idx.size
+    sizes = [s.n_in + s.n_out for s in subs]
+    offsets, col = [], 0
+    for n in sizes:
+        offsets.append((col, col + n))
+        col += 2 * n
+    N = col
+    A = np.zeros((nb, N, N), dtype=complex)
+    x = np.zeros((nb, N), dtype=complex)
+    _, _, fields_ = _terminal_fields(result, idx)
+    blocks = []
+    row = 0
+
+    def put(r0, cols, block):
+        rows = np.arange(r0, r0 + block.shape[-2])
+        A[:, rows[:, None], np.asarray(cols)[None, :]] += block
+
+    for k, s in enumerate(subs):
+        f0, v0 = offsets[k]
+        n = sizes[k]
+        x[:, f0:f0 + n], x[:, v0:v0 + n] = fields_[k]
+        fc, vc = np.arange(f0, f0 + n), np.arange(v0, v0 + n)
+        eye = np.eye(n)[None]
+        if s.form == "series":
+            r = s.n_in
+            put(row, fc, np.hstack([np.eye(r), np.eye(r)])[None])  # f_in + f_out = 0
+            row += r
+            put(row, vc, np.hstack([np.eye(r), -np.eye(r)])[None])  # v_in - v_out - C f_in
+            put(row, fc[:r], -s.matrix[idx])
+            blocks.append((k, np.arange(row, row + r), fc[:r], np.ones(r)))
+            row += r
+        elif s.form == "mobility":
+            put(row, vc, eye)
+            put(row, fc, -s.matrix[idx])
+            blocks.append((k, np.arange(row, row + n), fc, np.ones(n)))
+            row += n
+        else:
+            put(row, fc, eye)
+            put(row, vc, -s.matrix[idx])
+            blocks.append((k, np.arange(row, row + n), vc, np.ones(n)))
+            row += n
+    for k in range(len(subs) - 1):  # joints: S_k's outputs to S_(k+1)'s inputs
+        a = subs[k]
+        r = a.n_out
+        out_f = offsets[k][0] + a.n_in + np.arange(r)
+        out_v = offsets[k][1] + a.n_in + np.arange(r)
+        in_f = offsets[k + 1][0] + np.arange(r)
+        in_v = offsets[k + 1][1] + np.arange(r)
+        put(row, np.concatenate([out_v, in_v]), np.hstack([np.eye(r), -np.eye(r)])[None])
+        row += r
+        put(row, np.concatenate([out_f, in_f]), np.hstack([np.eye(r), np.eye(r)])[None])
+        row += r
+    first, last = subs[0], subs[-1]
+    start = offsets[0][0 if result.case in (1, 3) else 1] + np.arange(first.n_in)
+    put(row, start, np.eye(first.n_in)[None])
+    row += first.n_in
+    end = offsets[-1][1 if result.case in (1, 2) else 0] + last.n_in + np.arange(last.n_out)
+    # F_(n+1) = -f_out of the last substructure; the sign does not change A's rank
+    put(row, end, np.eye(last.n_out)[None])
+    row += last.n_out
+    assert row == N
+    return MonolithicSystem(A, x, blocks), offsets
 
 
 def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:
