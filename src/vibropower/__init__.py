@@ -3,7 +3,7 @@
 See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
-from . import incremental, periodic, subsystem, variants
+from . import design, incremental, periodic, subsystem, variants
 from .assembly import Assembly
 from .assembly_result import AssemblyResult
 from .chain import Chain
@@ -42,6 +42,7 @@ __all__ = [
     "Chain",
     "Assembly",
     "AssemblyResult",
+    "design",
     "incremental",
     "periodic",
     "subsystem",
