@@ -58,7 +58,8 @@ def test_planar_formula():
     """Vertical force/velocity with pitch inertia: Y_ij = (1/m + x_i x_j / J) / (j w)."""
     m, J = 2500.0, 414.6
     xs = [-1.0, 0.0, 1.0, 0.4]
-    body = vp.RigidBody(m, vp.inertia_tensor(100.0, J, 100.0),
+    # Jxx, Jzz do not enter; 300 keeps the tensor physical (J_yy <= J_xx + J_zz, issue 10)
+    body = vp.RigidBody(m, vp.inertia_tensor(300.0, J, 300.0),
                         inputs=[((0, 0, 0), "z")], outputs=[((x, 0, 0), "z") for x in xs[1:]])
     Y = body.substructure(W).matrix
     x = np.array([0.0, *xs[1:]])

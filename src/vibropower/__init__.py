@@ -11,6 +11,7 @@ from .errors import (
     InputError,
     InterfaceError,
     ModelFileError,
+    NonFiniteResultError,
     NotApplicableError,
     NumericalWarning,
     SingularSystemError,
@@ -66,6 +67,7 @@ __all__ = [
     "BoundaryError",
     "SingularSystemError",
     "NotApplicableError",
+    "NonFiniteResultError",
     "NumericalWarning",
     "__version__",
 ]

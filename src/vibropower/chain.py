@@ -35,11 +35,18 @@ class Chain:
     """
 
     def __init__(self, substructures: Sequence[Substructure | Model], omega=None) -> None:
+        if isinstance(substructures, (str, bytes)) or not hasattr(substructures, "__iter__"):
+            raise InputError(
+                "substructures must be a sequence of Substructure or models, got "
+                f"{type(substructures).__name__}"
+            )
         subs = list(substructures)
         if not subs:
             raise InputError("a chain needs at least one substructure")
         if omega is not None:
-            omega = np.asarray(omega, dtype=float)
+            from .frequency import as_omega
+
+            omega = as_omega(omega, "the chain's omega")
         built: list[Substructure] = []
         for i, s in enumerate(subs):
             if isinstance(s, Substructure):
@@ -49,10 +56,11 @@ class Chain:
                     raise InputError(
                         f"substructure {i + 1} ({s.name!r}) is a model: give the chain an omega"
                     )
-                built.append(s.substructure(omega))
+                built.append(_evaluate(s, omega, i))
             else:
                 raise InputError(
-                    f"substructure {i + 1} is a {type(s).__name__}, not a Substructure or model"
+                    f"substructure {i + 1} is of type {type(s).__name__}, not a Substructure "
+                    "or model"
                 )
         ref = built[0].omega if omega is None else omega
         ref_name = f"substructure {built[0].name!r}" if omega is None else "the chain's omega"
@@ -187,6 +195,24 @@ class Chain:
         return from_chain(self, velocity_out)
 
 
+def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
+    """``model.substructure(omega)``; a value its own checks let through still names it."""
+    try:
+        sub = model.substructure(omega)
+    except InputError:
+        raise
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError) as exc:
+        name = getattr(model, "name", "?")
+        raise InputError(
+            f"substructure {i + 1} ({name!r}): invalid value: {type(exc).__name__}: {exc}"
+        ) from None
+    if not isinstance(sub, Substructure):
+        raise InputError(
+            f"substructure {i + 1}: its model returned a {type(sub).__name__}, not a Substructure"
+        )
+    return sub
+
+
 def _pick(where: str, a, b, name_a: str, name_b: str):
     if (a is None) == (b is None):
         got = "both" if a is not None else "neither"
@@ -200,6 +226,11 @@ def _vector(label: str, value, size: int, nf: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise BoundaryError(f"{label} must be numbers, got {value!r}") from None
     if v.ndim == 0:
+        if v != 0 and size == 0:
+            raise BoundaryError(
+                f"{label} is {complex(v)!r} but the interface has no DOFs: give [] or 0 "
+                "(there is nothing there to drive or hold)"
+            )
         if v != 0 and size > 1:
             raise BoundaryError(
                 f"{label} is the scalar {complex(v)!r} but the interface has {size} DOFs: give "

@@ -6,6 +6,13 @@ For each substructure the power it absorbs is computed twice: from the interface
 They agree to round-off when the solve is accurate; their difference, relative to
 ``1/2 |f| |v|``, is the balance residual.  A substructure that absorbs negative power is
 non-passive (measured FRFs can be); that is reported, not hidden.
+
+The balance closes for any result that satisfies each substructure's equations to
+round-off, so it cannot see digits lost to cancellation (a stiff spring under a light
+mass, a huge mobility beside a small one).  Where a cheap cancellation indicator says
+digits may be lost, the powers' error is estimated by one step of iterative refinement
+on the monolithic system of :mod:`vibropower.solvers.direct`, its residual taken in
+extended precision (:func:`power_error`); that estimate decides, not the indicator.
 """
 
 from __future__ import annotations
@@ -14,12 +21,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CheckReport", "check_result", "BALANCE_TOL", "RCOND_TOL"]
+__all__ = [
+    "CheckReport",
+    "check_result",
+    "power_error",
+    "doubtful_frequencies",
+    "BALANCE_TOL",
+    "RCOND_TOL",
+    "POWER_TOL",
+    "POWER_FLOOR",
+]
 
 #: Balance residual (relative to 1/2 |f||v|) above which a result is flagged.
 BALANCE_TOL = 1e-6
 #: Reciprocal condition number of an inverted matrix below which a result is flagged.
 RCOND_TOL = 1e-12
+#: Estimated relative error of an interface power above which a result is flagged.
+POWER_TOL = 1e-3
+#: Powers below this fraction of their interface's 1/2 |F||V| count as zero (round-off):
+#: their relative error is measured against that floor.
+POWER_FLOOR = 1e-12
+_EPS = np.finfo(float).eps
 
 
 @dataclass(frozen=True)
@@ -39,6 +61,10 @@ class CheckReport:
     rcond : numpy.ndarray or None
         Shape ``(nf,)``: worst reciprocal condition number the solver met, if it
         reported one.
+    power_error : numpy.ndarray or None
+        Shape ``(nf, n+1)``: estimated relative error of each interface power, where
+        it was estimated (zero elsewhere: no sign of lost digits there); see
+        :func:`power_error`.
     """
 
     ok: bool
@@ -46,6 +72,7 @@ class CheckReport:
     balance_residual: np.ndarray
     absorbed: np.ndarray
     rcond: np.ndarray | None = field(default=None)
+    power_error: np.ndarray | None = field(default=None, repr=False)
 
     def __str__(self) -> str:
         return "ok" if self.ok else "\n".join(self.messages)
@@ -60,9 +87,24 @@ def _freqs(omega: np.ndarray, mask: np.ndarray) -> str:
 
 def _norm(x: np.ndarray) -> np.ndarray:
     """Row 2-norms, scaled so that huge (but finite) values do not overflow."""
-    m = np.max(np.abs(x), axis=1, initial=0.0)
+    # moduli first: a complex division by a subnormal maximum overflows, a real one
+    # does not
+    a = np.abs(x)
+    m = np.max(a, axis=1, initial=0.0)
     safe = np.where(m > 0, m, 1.0)
-    return m * np.linalg.norm(x / safe[:, None], axis=1)
+    return m * np.linalg.norm(a / safe[:, None], axis=1)
+
+
+def _own_size(sub, F1, F2, V1, V2) -> np.ndarray:
+    """``|X| |x|^2``: the size of the terms of ``x^H X x`` in the substructure's own form."""
+    if sub.matrix.shape[1] == 0:
+        return np.zeros(sub.omega.size)
+    size = np.linalg.norm(sub.matrix, axis=(1, 2))
+    if sub.form == "series":
+        return size * _norm(F1) ** 2
+    if sub.form == "mobility":
+        return size * _norm(np.concatenate([F1, F2], axis=1)) ** 2
+    return size * _norm(np.concatenate([V1, V2], axis=1)) ** 2
 
 
 def _absorbed(sub, f_in, f_out_applied, v_in, v_out):
@@ -103,8 +145,15 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     resid = np.zeros((nf, n))
     absorbed = np.zeros((nf, n))
     msgs: list[str] = []
-    with np.errstate(over="ignore", invalid="ignore"):
-        _balance(result, subs, resid, absorbed, msgs, balance_tol)
+    finite = _finite_rows(result)
+    if not np.all(finite):
+        # nothing else is meaningful where a value is NaN or inf: say so first
+        msgs.append(
+            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
+            "invert is singular there, or the values overflow"
+        )
+    with np.errstate(all="ignore"):
+        _balance(result, subs, resid, absorbed, msgs, balance_tol, finite)
     rcond = result.matrices.get("rcond") if result.matrices else None
     if rcond is not None:
         low = rcond < rcond_tol
@@ -113,18 +162,70 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
                 f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
                 f"{_freqs(omega, low)}: results there may have lost most of their digits"
             )
-    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond)
+    err = np.zeros((nf, n + 1))
+    # The recursions eliminate without pivoting across substructures, so cancellation
+    # can cost them every digit while the balance closes; the direct solver pivots and
+    # is the yardstick (its own doubt is the rcond above).
+    if subs and result.method != "direct" and np.any(finite):
+        with np.errstate(all="ignore"):
+            idx = np.nonzero(doubtful_frequencies(result) & finite)[0]
+            if idx.size:
+                err[idx] = power_error(result, idx)
+        off = np.any(err > POWER_TOL, axis=1)
+        if np.any(off):
+            worst = float(np.max(err))
+            at = omega[int(np.argmax(np.max(err, axis=1)))]
+            msgs.append(
+                f"{result.method}: lost digits: interface powers off by up to "
+                f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
+            )
+    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond, err)
 
 
-def _balance(result, subs, resid, absorbed, msgs, balance_tol) -> None:
+def _pct(x: float) -> str:
+    return f"{100 * x:.3g} %" if np.isfinite(x) and x < 10 else f"a factor {x:.3g}"
+
+
+def _power_floor(F, V, fmax, vmax) -> np.ndarray:
+    """Below this a power is round-off: POWER_FLOOR of the chain-scaled 1/2 |F||V|."""
+    return POWER_FLOOR * 0.5 * (fmax * _norm(V) + _norm(F) * vmax)
+
+
+def _scales(result) -> tuple[np.ndarray, np.ndarray]:
+    """The largest force and velocity norm over the interfaces, per frequency."""
+    fmax = np.max([_norm(x) for x in result.forces], axis=0)
+    vmax = np.max([_norm(x) for x in result.velocities], axis=0)
+    return fmax, vmax
+
+
+def _finite_rows(result) -> np.ndarray:
+    ok = np.ones(result.omega.size, dtype=bool)
+    for x in (*result.forces, *result.velocities):
+        ok &= np.all(np.isfinite(x), axis=1)
+    return ok
+
+
+def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite) -> None:
     omega = result.omega
     tiny = np.finfo(float).tiny
+    # Round-off in F_k and V_k is relative to the chain's largest force and velocity,
+    # not to F_k's own size: where a force is itself round-off (a massless element at a
+    # free end), 1/2 |f||v| is ~1e-40 and a 1e-22 W imbalance is no imbalance.
+    fmax, vmax = _scales(result)
     for k, s in enumerate(subs):
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
         d, scale = _absorbed(s, F1, -F2, V1, V2)
         interface = result.dissipated(k + 1)
-        resid[:, k] = np.abs(d - interface) / np.maximum(scale, tiny)
+        noise_p = 0.5 * (fmax * (_norm(V1) + _norm(V2)) + vmax * (_norm(F1) + _norm(F2)))
+        # the own-matrix power 1/2 f^H Y f rounds at |Y||f|^2, more than |f||v| when the
+        # terms of Y f cancel (a rigid mass between two stiff neighbours)
+        noise_d = 0.5 * _own_size(s, F1, F2, V1, V2)
+        noise = 16 * _EPS * (noise_p + noise_d)
+        resid[:, k] = np.where(
+            finite, np.abs(d - interface) / np.maximum(np.maximum(scale, noise / balance_tol),
+                                                       tiny), 0.0
+        )
         absorbed[:, k] = d
         bad = resid[:, k] > balance_tol
         if np.any(bad):
@@ -132,9 +233,185 @@ def _balance(result, subs, resid, absorbed, msgs, balance_tol) -> None:
                 f"substructure {s.name!r}: power balance does not close (worst residual "
                 f"{resid[:, k].max():.2g}) at {_freqs(omega, bad)}"
             )
-        gen = d < -1e-9 * np.maximum(scale, tiny)
+        gen = finite & (d < -np.maximum(1e-9 * np.maximum(scale, tiny), noise))
         if np.any(gen):
             msgs.append(
                 f"substructure {s.name!r} is non-passive: it generates power "
                 f"(down to {d.min():.3g} W) at {_freqs(omega, gen)}"
             )
+
+
+def doubtful_frequencies(result, tol: float = POWER_TOL) -> np.ndarray:
+    """Frequencies where digits may have been lost to cancellation: a cheap indicator.
+
+    For each substructure the ratio of the terms of its equations to their sum,
+    ``|Y||f| / |v|`` (mobility), ``|Z||v| / |f|`` (impedance) or
+    ``(|C||F_k| + |V_(k+1)|) / |V_k|`` (series), times the machine epsilon, is the
+    relative error that cancellation can leave in ``v`` (``f``); times
+    ``1/2 |F_k||V_k| / |P_k|`` it is the power's.  The solver's reciprocal condition
+    estimate enters as ``1 / rcond``.  True where that exceeds ``tol``.
+
+    Parameters
+    ----------
+    result : Result
+        A solved chain.
+    tol : float
+        Relative power error to screen for.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(nf,)``, bool.
+    """
+    nf = result.omega.size
+    tiny = np.finfo(float).tiny
+    lost = np.zeros(nf)
+    with np.errstate(all="ignore"):
+        for k, s in enumerate(result.substructures):
+            F1, F2 = result.forces[k], result.forces[k + 1]
+            V1, V2 = result.velocities[k], result.velocities[k + 1]
+            size = np.linalg.norm(s.matrix, axis=(1, 2)) if s.matrix.shape[1] else np.zeros(nf)
+            if s.form == "series":
+                c = (size * _norm(F1) + _norm(V2)) / np.maximum(_norm(V1), tiny)
+                c = np.where((_norm(V1) == 0) & (size * _norm(F1) + _norm(V2) == 0), 1.0, c)
+            else:
+                f = np.concatenate([F1, -F2], axis=1)
+                v = np.concatenate([V1, V2], axis=1)
+                a, b = (f, v) if s.form == "mobility" else (v, f)
+                num = size * _norm(a)
+                c = np.where(num == 0, 1.0, num / np.maximum(_norm(b), tiny))
+            lost += c
+        rcond = result.matrices.get("rcond") if result.matrices else None
+        if rcond is not None:
+            lost += 1.0 / np.maximum(rcond, tiny)
+        amp = np.ones(nf)
+        fmax, vmax = _scales(result)
+        for F, V in zip(result.forces, result.velocities, strict=True):
+            reactive = 0.5 * _norm(F) * _norm(V)
+            p = np.abs(0.5 * np.einsum("fi,fi->f", np.conj(F), V).real)
+            den = np.maximum(np.maximum(p, _power_floor(F, V, fmax, vmax)), tiny)
+            amp = np.maximum(amp, np.where(reactive == 0, 1.0, reactive / den))
+        est = _EPS * lost * amp
+    return ~np.isfinite(est) | (est > tol)
+
+
+def _restricted(s, idx: np.ndarray):
+    from .substructure import Substructure
+
+    return Substructure(
+        s.omega[idx], s.form, s.matrix[idx], s.n_in, s.n_out, s.name, dofs=s.dofs
+    )
+
+
+def _refine(result, idx: np.ndarray):
+    """One step of iterative refinement at frequencies ``idx``: ``(x, dx, offsets, r)``.
+
+    The residual ``b - A x`` of the monolithic system (boundary values taken from the
+    result itself) is formed in extended precision, so that it is the true residual of
+    the stored result, and ``A dx = b - A x`` is solved after the direct solver's
+    equilibration.  ``dx`` estimates the error of ``x``.
+    """
+    from .solvers.direct import assemble
+
+    subs = tuple(_restricted(s, idx) for s in result.substructures)
+    case = result.case
+    start_kind = "force" if case in (1, 3) else "velocity"
+    end_kind = "velocity" if case in (1, 2) else "force"
+    start = (result.forces[0] if start_kind == "force" else result.velocities[0])[idx]
+    end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])[idx]
+    (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
+    m, N = b.shape
+    x = np.zeros((m, N), dtype=complex)
+    r_sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    for k, rk in enumerate(r_sizes):
+        x[:, off[k] : off[k] + rk] = result.forces[k][idx]
+        x[:, off[k] + rk : off[k + 1]] = result.velocities[k][idx]
+    # residual b - A x from the triplets, in extended precision: O(nnz), no dense A
+    ld = np.clongdouble
+    r = b.astype(ld)
+    np.subtract.at(r.T, rows, vals.T.astype(ld) * x.T[cols].astype(ld))
+    r = r.astype(complex)
+    tiny = np.finfo(float).tiny
+    # equilibrate as the direct solver does: rows, then columns, to unit max-norm
+    mag = np.abs(vals)
+    dr = np.zeros((m, N))
+    np.maximum.at(dr.T, rows, mag.T)
+    dr = 1.0 / np.maximum(dr, tiny)
+    vals = vals * dr[:, rows]
+    dc = np.zeros((m, N))
+    np.maximum.at(dc.T, cols, np.abs(vals).T)
+    dc = 1.0 / np.maximum(dc, tiny)
+    vals = vals * dc[:, cols]
+    rhs = r * dr
+    from .solvers.direct import DENSE_LIMIT
+
+    if N <= DENSE_LIMIT:
+        A = np.zeros((m, N * N), dtype=complex)
+        np.add.at(A.T, rows * N + cols, vals.T)
+        A = A.reshape(m, N, N)
+        try:
+            y = np.linalg.solve(A, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            y = np.stack([_solve_or_inf(A[i], rhs[i]) for i in range(m)])
+    else:
+        import warnings
+
+        from scipy.sparse import csc_matrix
+        from scipy.sparse.linalg import MatrixRankWarning, spsolve
+
+        y = np.empty((m, N), dtype=complex)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MatrixRankWarning)
+            for i in range(m):
+                y[i] = spsolve(csc_matrix((vals[i], (rows, cols)), shape=(N, N)), rhs[i])
+    dx = y * dc
+    return x, dx, off, r_sizes
+
+
+def _solve_or_inf(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.full(b.shape, np.inf, dtype=complex)
+
+
+def power_error(result, idx) -> np.ndarray:
+    """Estimated relative error of every interface power at frequencies ``idx``.
+
+    The error ``dx`` of the forces and velocities comes from one step of iterative
+    refinement (residual in extended precision); the power's, to first order, is
+    ``1/2 (|dF_k||V_k| + |F_k||dV_k|)``, relative to ``max(|P_k|, POWER_FLOOR 1/2
+    |F_k||V_k|)``.  Too costly for every frequency of a long sweep (it builds the dense
+    monolithic system): :func:`check_result` calls it where :func:`doubtful_frequencies`
+    or a low reciprocal condition number says digits may be lost.
+
+    Parameters
+    ----------
+    result : Result
+        A solved chain.
+    idx : array_like of int
+        Frequency indices.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(len(idx), n+1)``; ``inf`` where the refinement fails.
+    """
+    idx = np.asarray(idx, dtype=int)
+    n1 = len(result.forces)
+    if idx.size == 0:
+        return np.zeros((0, n1))
+    tiny = np.finfo(float).tiny
+    with np.errstate(all="ignore"):
+        x, dx, off, r = _refine(result, idx)
+        fmax, vmax = (s[idx] for s in _scales(result))
+        out = np.zeros((idx.size, n1))
+        for k, rk in enumerate(r):
+            F, V = x[:, off[k] : off[k] + rk], x[:, off[k] + rk : off[k + 1]]
+            dF, dV = dx[:, off[k] : off[k] + rk], dx[:, off[k] + rk : off[k + 1]]
+            dp = 0.5 * (_norm(dF) * _norm(V) + _norm(F) * _norm(dV) + _norm(dF) * _norm(dV))
+            p = np.abs(0.5 * np.einsum("fi,fi->f", np.conj(F), V).real)
+            den = np.maximum(np.maximum(p, _power_floor(F, V, fmax, vmax)), tiny)
+            out[:, k] = np.where(dp == 0, 0.0, dp / den)
+    return np.where(np.isnan(out), np.inf, out)
+

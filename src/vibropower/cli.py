@@ -143,8 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             status = _run_raft(args) if args.command == "raft" else _run_model(args)
-        for w in caught:
-            print(f"{PROG}: warning: {_one_line(str(w.message))}", file=sys.stderr)
+        _print_warnings(caught)
         return status
     except KeyboardInterrupt:
         if debug:
@@ -166,6 +165,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
             1,
         )
+
+
+def _print_warnings(caught) -> None:
+    """One line per distinct warning; numpy's raw RuntimeWarnings are not the user's news.
+
+    An overflow or 0/0 inside numpy either leaves a finite result (then it did no harm)
+    or a non-finite one, which the result checks report and the writers refuse.
+    """
+    seen: set[str] = set()
+    for w in caught:
+        if issubclass(w.category, RuntimeWarning):
+            continue
+        line = _one_line(str(w.message))
+        if line not in seen:
+            seen.add(line)
+            print(f"{PROG}: warning: {line}", file=sys.stderr)
 
 
 def _one_line(text: str) -> str:

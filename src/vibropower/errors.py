@@ -14,6 +14,7 @@ __all__ = [
     "BoundaryError",
     "SingularSystemError",
     "NotApplicableError",
+    "NonFiniteResultError",
     "NumericalWarning",
 ]
 
@@ -44,6 +45,10 @@ class SingularSystemError(VibropowerError, ArithmeticError):
 
 class NotApplicableError(VibropowerError):
     """A solver cannot represent a substructure (e.g. EMM and a singular impedance)."""
+
+
+class NonFiniteResultError(VibropowerError, ArithmeticError):
+    """A result holds NaN or inf (overflow, or a singular matrix): it is not written."""
 
 
 class NumericalWarning(UserWarning):

@@ -54,6 +54,11 @@ def _check_range(omega_min: float, omega_max: float, points: int) -> None:
         raise InputError(f"omega_max must be finite and >= omega_min, got {omega_max!r}")
     if int(points) != points or not 1 <= points <= MAX_POINTS:
         raise InputError(f"points must be an integer in 1..{MAX_POINTS}, got {points!r}")
+    if points > 1 and omega_max == omega_min:
+        raise InputError(
+            f"omega_max equals omega_min ({omega_min:g} rad/s) but points = {points}: the grid "
+            "would repeat one frequency; give points = 1 or a wider range"
+        )
 
 
 def as_omega(omega: np.ndarray | float, name: str = "omega") -> np.ndarray:
@@ -64,11 +69,35 @@ def as_omega(omega: np.ndarray | float, name: str = "omega") -> np.ndarray:
     InputError
         If the grid is empty, not 1-D, not finite, or has a non-positive value.
     """
-    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    w = _float_array(omega, name)
     if w.ndim != 1 or w.size == 0:
         raise InputError(f"{name} must be a non-empty 1-D array of rad/s, got shape {w.shape}")
     if not np.all(np.isfinite(w)):
         raise InputError(f"{name} has non-finite values")
     if np.any(w <= 0):
         raise InputError(f"{name} must be > 0 rad/s everywhere (min is {w.min():g})")
+    steps = np.diff(w)
+    if np.any(steps <= 0):
+        # one rule for the API and for data files: a grid is strictly increasing
+        i = int(np.argmax(steps <= 0))
+        what = "repeats" if steps[i] == 0 else "decreases"
+        raise InputError(
+            f"{name} must be strictly increasing: it {what} at index {i + 1} "
+            f"({w[i]:g} then {w[i + 1]:g} rad/s)"
+        )
     return w
+
+
+def _float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float array of at least one dimension, or an InputError naming it."""
+    if isinstance(value, (str, bytes)):
+        raise InputError(f"{name} must be numbers (rad/s), got the string {value!r}")
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf":
+            raise TypeError
+        return np.atleast_1d(arr.astype(float))
+    except (TypeError, ValueError):
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise InputError(f"{name} must be real numbers (rad/s), got {shown}") from None

@@ -43,8 +43,21 @@ class Model(Protocol):
         ...
 
 
-def _as_matrix_stack(matrix: np.ndarray, nf: int, name: str, what: str) -> np.ndarray:
-    m = np.asarray(matrix)
+def _as_matrix_stack(
+    matrix: np.ndarray, nf: int, name: str, what: str, omega: np.ndarray | None = None
+) -> np.ndarray:
+    try:
+        m = np.asarray(matrix)
+        if m.dtype.kind not in "biufc":
+            # strings, objects, None: numbers only (a string of digits is no matrix)
+            raise TypeError
+    except (TypeError, ValueError):
+        kind = type(matrix).__name__
+        if isinstance(matrix, np.ndarray):
+            kind = f"an array of {matrix.dtype}"
+        raise InputError(
+            f"substructure {name!r}: {what} matrix must be an array of numbers, got {kind}"
+        ) from None
     if m.ndim == 2:
         m = np.broadcast_to(m, (nf, *m.shape))
     if m.ndim != 3 or m.shape[0] != nf:
@@ -56,11 +69,27 @@ def _as_matrix_stack(matrix: np.ndarray, nf: int, name: str, what: str) -> np.nd
         raise InputError(f"substructure {name!r}: {what} matrix is not square: {m.shape[1:]}")
     if not np.all(np.isfinite(m)):
         bad = np.unique(np.nonzero(~np.isfinite(m))[0])
+        at = f"index {bad[0]}" if omega is None else f"omega = {omega[bad[0]]:.6g} rad/s"
+        hint = (
+            ": an undamped resonance exactly on the grid? add damping or move the grid"
+            if omega is not None
+            else ""
+        )
         raise InputError(
             f"substructure {name!r}: {what} matrix has non-finite values at "
-            f"{bad.size} frequencies (first at index {bad[0]})"
+            f"{bad.size} frequencies (first at {at}){hint}"
         )
     return np.ascontiguousarray(m, dtype=complex)
+
+
+def _is_count(value) -> bool:
+    """An integer (Python or numpy, or an integral float), not a bool, None or NaN."""
+    if isinstance(value, (bool, np.bool_)) or value is None:
+        return False
+    try:
+        return bool(np.isfinite(value)) and int(value) == value
+    except (TypeError, ValueError, OverflowError):
+        return False
 
 
 def _inverse_or_raise(mat: np.ndarray, name: str, what: str) -> np.ndarray:
@@ -253,16 +282,16 @@ class Substructure:
                 f"substructure {name!r}: compliance of shape {c.shape} is ambiguous; "
                 "give (nf, r, r) or (nf, r)"
             )
-        c = _as_matrix_stack(c, w.size, name, "compliance")
+        c = _as_matrix_stack(c, w.size, name, "compliance", w)
         r = c.shape[1]
         return cls(w, "series", c, r, r, name, dofs=dofs)
 
     @classmethod
     def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:
         w = as_omega(omega, f"substructure {name!r}: omega")
-        m = _as_matrix_stack(matrix, w.size, name, form)
+        m = _as_matrix_stack(matrix, w.size, name, form, w)
         n = m.shape[1]
-        if int(n_in) != n_in or not 0 <= n_in <= n:
+        if not _is_count(n_in) or not 0 <= n_in <= n:
             raise InputError(
                 f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
             )

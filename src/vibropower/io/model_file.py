@@ -176,6 +176,11 @@ def load_model(path: str | Path) -> ModelSpec:
         raise ModelFileError(f"{path}: model file not found") from None
     except OSError as exc:
         raise ModelFileError(f"{path}: cannot read the model file: {exc.strerror}") from None
+    if text.startswith(b"\xef\xbb\xbf"):
+        # tomllib calls a BOM an "invalid statement (line 1, column 1)": say what it is
+        raise ModelFileError(
+            f"{path}: starts with a UTF-8 byte-order mark (BOM): save it as UTF-8 without BOM"
+        )
     try:
         data = tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError as exc:

@@ -24,7 +24,10 @@ from typing import IO
 
 import numpy as np
 
+from ..errors import NonFiniteResultError
+
 __all__ = [
+    "require_finite",
     "power_header",
     "csv_writer",
     "power_csv_writer",
@@ -55,15 +58,51 @@ def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
     return write
 
 
+def require_finite(result) -> None:
+    """Raise :class:`~vibropower.errors.NonFiniteResultError` if ``result`` holds NaN or inf.
+
+    A result file is read by other programs that take ``inf`` for a number: a non-finite
+    value is never written, whatever the warnings said.
+    """
+    named = [(f"F{k + 1}", x) for k, x in enumerate(result.forces)]
+    named += [(f"V{k + 1}", x) for k, x in enumerate(result.velocities)]
+    with np.errstate(all="ignore"):
+        P = result.powers()
+    named += [(f"P{k + 1}", P[:, k : k + 1]) for k in range(P.shape[1])]
+    for name, x in named:
+        bad = ~np.all(np.isfinite(x), axis=1)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise NonFiniteResultError(
+                f"result {name} is not finite (inf or NaN) at {int(bad.sum())} frequencies "
+                f"(first at {result.omega[i]:.6g} rad/s): nothing written; the values "
+                "overflow (scale the boundary values down) or a matrix is singular there"
+            )
+
+
 def power_csv_writer(result, n_interfaces: int | None = None) -> Writer:
-    """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default)."""
+    """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default).
+
+    Raises
+    ------
+    NonFiniteResultError
+        If the result holds NaN or inf.
+    """
+    require_finite(result)
     P = result.powers()
     m = P.shape[1] if n_interfaces is None else int(n_interfaces)
     return csv_writer(power_header(m), np.column_stack([result.omega, P[:, :m]]))
 
 
 def interfaces_npz_writer(result) -> Writer:
-    """The forces, velocities and powers of ``result`` as documented in this module."""
+    """The forces, velocities and powers of ``result`` as documented in this module.
+
+    Raises
+    ------
+    NonFiniteResultError
+        If the result holds NaN or inf.
+    """
+    require_finite(result)
     arrays: dict[str, np.ndarray] = {"omega": np.asarray(result.omega, dtype=float)}
     for k in range(1, result.n + 2):
         arrays[f"F{k}"] = np.asarray(result.force(k), dtype=complex)

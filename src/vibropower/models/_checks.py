@@ -10,7 +10,10 @@ from ..errors import InputError
 def positive(value, model: str, field: str, allow_zero: bool = False) -> np.ndarray:
     """Return ``value`` as a float array, requiring every entry > 0 (or >= 0)."""
     try:
-        arr = np.asarray(value, dtype=float)
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf":
+            raise TypeError  # strings, objects, None: no number
+        arr = arr.astype(float)
     except (TypeError, ValueError):
         raise InputError(f"{model}: {field} must be a number, got {value!r}") from None
     ok = arr >= 0 if allow_zero else arr > 0
@@ -26,3 +29,10 @@ def loss_factor(value, model: str, field: str = "loss_factor") -> np.ndarray:
     if np.any(arr >= 10):
         raise InputError(f"{model}: {field} must be in [0, 10), got {value!r}")
     return arr
+
+
+def scalar(arr: np.ndarray, model: str, field: str) -> float:
+    """The one number of ``arr``, or an InputError saying that one number is needed."""
+    if np.ndim(arr) != 0:
+        raise InputError(f"{model}: {field} must be one number, got shape {np.shape(arr)}")
+    return float(arr)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, NotApplicableError
-from ..substructure import Substructure, unique_labels
+from ..substructure import Model, Substructure, unique_labels
 
 __all__ = ["Group"]
 
@@ -33,8 +33,19 @@ class Group:
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s)."""
+        if isinstance(self.parts, (str, bytes)) or not hasattr(self.parts, "__iter__"):
+            raise InputError(
+                f"group {self.name!r}: parts must be a sequence of models, got "
+                f"{type(self.parts).__name__}"
+            )
         if not self.parts:
             raise InputError(f"group {self.name!r}: needs at least one part")
+        for j, p in enumerate(self.parts):
+            if not isinstance(p, (Substructure, Model)):
+                raise InputError(
+                    f"group {self.name!r}: part {j + 1} is of type {type(p).__name__}, not "
+                    "a Substructure or model"
+                )
         subs = [p if isinstance(p, Substructure) else p.substructure(omega) for p in self.parts]
         w = subs[0].omega
         # a part's DOF "label" becomes "part/label", inputs of all parts first

@@ -52,11 +52,18 @@ class IsolatorSet:
         K = np.atleast_1d(positive(self.stiffness, where, "stiffness"))
         eta = np.atleast_1d(loss_factor(self.loss_factor, where))
         M = np.atleast_1d(positive(self.mass, where, "mass", allow_zero=True))
+        for field, a in (("stiffness", K), ("loss_factor", eta), ("mass", M)):
+            if a.ndim != 1:
+                raise InputError(
+                    f"{where}: {field} must be a number or a 1-D array (one per isolator), "
+                    f"got shape {a.shape}"
+                )
         if any(a.size == 0 for a in (K, eta, M)):
             raise InputError(f"{where}: stiffness, loss_factor and mass must not be empty")
         sizes = {a.size for a in (K, eta, M) if a.size > 1}
         if self.count is not None:
-            if int(self.count) != self.count or self.count < 1:
+            c = self.count
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
                 raise InputError(f"{where}: count must be a positive integer, got {self.count!r}")
             sizes.add(int(self.count))
         if len(sizes) > 1:

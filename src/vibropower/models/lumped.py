@@ -8,13 +8,14 @@ import numpy as np
 
 from ..errors import InputError
 from ..substructure import Substructure
-from ._checks import loss_factor, positive
+from ._checks import loss_factor, positive, scalar
 
 __all__ = ["Mass", "Spring", "Damper"]
 
 
 def _ports(ports: int, where: str) -> int:
-    if ports not in (1, 2):
+    # `1.0 in (1, 2)` and `True in (1, 2)` are both True: test the type too
+    if not isinstance(ports, (int, np.integer)) or isinstance(ports, bool) or ports not in (1, 2):
         raise InputError(f"{where}: ports must be 1 (grounded / end element) or 2, got {ports!r}")
     return ports
 
@@ -44,7 +45,7 @@ class Mass:
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
         where = f"mass {self.name!r}"
-        m = float(positive(self.mass, where, "mass"))
+        m = scalar(positive(self.mass, where, "mass"), where, "mass")
         p = _ports(self.ports, where)
         w = np.asarray(omega, dtype=float)
         y = np.ones((w.size, p, p)) / (1j * w * m)[:, None, None]
@@ -81,9 +82,10 @@ class Spring:
     def compliance(self, omega: np.ndarray) -> np.ndarray:
         """``C = j w / (K* + j w c)``, shape ``(nf,)``, m s^-1 N^-1."""
         where = f"spring {self.name!r}"
-        K = float(positive(self.stiffness, where, "stiffness", allow_zero=True))
-        eta = float(loss_factor(self.loss_factor, where))
-        c = float(positive(self.damping, where, "damping", allow_zero=True))
+        K = scalar(positive(self.stiffness, where, "stiffness", allow_zero=True), where,
+                   "stiffness")
+        eta = scalar(loss_factor(self.loss_factor, where), where, "loss_factor")
+        c = scalar(positive(self.damping, where, "damping", allow_zero=True), where, "damping")
         if K == 0 and c == 0:
             raise InputError(f"{where}: stiffness and damping cannot both be zero")
         w = np.asarray(omega, dtype=float)
@@ -108,5 +110,6 @@ class Damper:
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
-        c = float(positive(self.damping, f"damper {self.name!r}", "damping"))
+        where = f"damper {self.name!r}"
+        c = scalar(positive(self.damping, where, "damping"), where, "damping")
         return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)

@@ -44,9 +44,12 @@ def modal_mobility(
     Om = np.asarray(natural_frequencies, dtype=float)
     zeta = np.asarray(damping_ratios, dtype=float)
     d = Om**2 * (1 + 1j * np.asarray(loss_factors, dtype=float)) - w**2 + 2j * zeta * Om * w
-    g = 1j * w / (np.asarray(modal_masses, dtype=float) * d)  # (nf, p)
-    phi = np.asarray(shapes, dtype=float)
-    return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
+    # an undamped mode exactly on the grid divides by zero: the non-finite entries are
+    # reported by Substructure (naming the frequency), numpy's notes would only repeat it
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = 1j * w / (np.asarray(modal_masses, dtype=float) * d)  # (nf, p)
+        phi = np.asarray(shapes, dtype=float)
+        return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
 
 
 @dataclass(frozen=True)

@@ -141,8 +141,16 @@ class RigidBody:
             raise InputError(f"{where}: inertia must be a finite 3x3 matrix, got shape {J.shape}")
         if not np.allclose(J, J.T, rtol=1e-10, atol=0):
             raise InputError(f"{where}: inertia tensor must be symmetric")
-        if np.any(np.linalg.eigvalsh(J) <= 0):
+        principal = np.linalg.eigvalsh(J)
+        if np.any(principal <= 0):
             raise InputError(f"{where}: inertia tensor must be positive definite")
+        # J_1 <= J_2 + J_3 for any real mass distribution (J_1 = int y^2 + z^2 dm, ...)
+        if principal[2] > (principal[0] + principal[1]) * (1 + 1e-9):
+            raise InputError(
+                f"{where}: principal moments of inertia {', '.join(f'{j:.6g}' for j in principal)}"
+                " kg m^2 violate the triangle inequality (the largest must not exceed the sum "
+                "of the other two): no body has them"
+            )
         terms = _terminals(self.inputs) + _terminals(self.outputs)
         if not terms:
             raise InputError(f"{where}: needs at least one terminal")

@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 
+from ..checks import POWER_TOL as _POWER_TOL
 from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from ._linalg import OPTIONS
 from .direct import solve_direct
@@ -62,6 +63,8 @@ def solve_chain(
                 detail = "a matrix to invert is exactly singular at some frequency"
             msg = f"{m}: {detail} (case {case}: {_SINGULAR_HINT[case]})"
             if m == order[-1]:
+                msg += _where_singular(m, subs, chain.omega, start_kind, start, end_kind, end)
+            if m == order[-1]:
                 raise SingularSystemError("; ".join([*reasons, msg])) from None
             # a recursion step can be singular where the whole system is not (an
             # all-zero data block, say): try the next solver, and say so in the notes
@@ -79,9 +82,55 @@ def solve_chain(
             substructures=subs,
         )
         if check:
-            _warn(result)
+            report = None if _nonfinite(result) else result.check()
+            doubt = _doubt(result, report)
+            if method == "auto" and m != "direct" and doubt:
+                # a doubtful recursion result is not an answer: try the next solver
+                reasons.append(doubt)
+                continue
+            _warn(result, report)
         return result
     raise NotApplicableError("; ".join(reasons))
+
+
+def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
+    """Which frequencies make solver ``m`` singular, found one at a time (error path only)."""
+    from ..checks import _restricted
+
+    solver = {"emm": solve_emm, "eim": solve_eim}.get(m)
+    bad = []
+    for i in range(omega.size):
+        one = np.array([i])
+        try:
+            with np.errstate(all="ignore"):
+                part = tuple(_restricted(s, one) for s in subs)
+                if solver is None:
+                    solve_direct(part, start_kind, start[one], end_kind, end[one])
+                else:
+                    solver(part, start_kind, start[one], end_kind, end[one], False)
+        except (np.linalg.LinAlgError, NotApplicableError):
+            bad.append(i)
+    if not bad:
+        return ""
+    shown = ", ".join(f"{omega[i]:.6g}" for i in bad[:5])
+    more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+    return (
+        f"; singular at {len(bad)} of {omega.size} frequencies ({shown}{more} rad/s): an "
+        "undamped resonance exactly on the grid? add damping or leave that frequency out"
+    )
+
+
+def _nonfinite(result) -> bool:
+    return any(not np.all(np.isfinite(x)) for x in (*result.forces, *result.velocities))
+
+
+def _doubt(result, report) -> str | None:
+    """Why a result is no answer (non-finite, or powers that lost digits), or None."""
+    if report is None:
+        return f"{result.method}: non-finite results (a matrix to invert is singular)"
+    if report.power_error is not None and np.any(report.power_error > _POWER_TOL):
+        return next(m for m in report.messages if "lost digits" in m)
+    return None
 
 
 def progressive_order(subs, case: int) -> list[str]:
@@ -109,7 +158,7 @@ _SINGULAR_HINT = {
 }
 
 
-def _warn(result) -> None:
+def _warn(result, report=None) -> None:
     bad = np.zeros(result.omega.size, dtype=bool)
     for x in (*result.forces, *result.velocities):
         bad |= ~np.all(np.isfinite(x), axis=1)
@@ -122,6 +171,6 @@ def _warn(result) -> None:
             stacklevel=4,
         )
         return
-    report = result.check()
+    report = result.check() if report is None else report
     for msg in report.messages:
         warnings.warn(msg, NumericalWarning, stacklevel=4)
