@@ -264,3 +264,232 @@ def test_item10_numpy_warnings_do_not_leak(tmp_path, capsys):
     err = capsys.readouterr().err
     assert status == 2 and "not finite" in err
     assert "RuntimeWarning" not in err and "overflow encountered" not in err
+
+
+# -- 6: titles are text --------------------------------------------------------------------
+def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
+    named = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
+    text = 'title = "bad $x^$ math"\n' + named
+    out = tmp_path / "o"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(out)]) == 0
+    assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
+    assert "bad $x^$ math" in capsys.readouterr().out
+
+
+# -- 7: deep nesting -----------------------------------------------------------------------
+@pytest.mark.parametrize("deep", ["x = " + "[" * 5000 + "]" * 5000,
+                                  "x = " + "{a = " * 3000 + "1" + "}" * 3000])
+def test_item7_deep_nesting_is_a_clean_error(tmp_path, capsys, deep):
+    path = _write(tmp_path, deep + "\n" + _MASS_MODEL)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "nested too deeply" in _one_error_line(capsys)
+
+
+# -- 8: sizes with a limit -------------------------------------------------------------------
+def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
+    text = _MASS_MODEL.replace('type = "mass"\nmass = 1.0',
+                               'type = "isolators"\nstiffness = 1e5\ncount = 1000000')
+    text = text.replace("force_in = 1.0", "force_in = 0").replace("velocity_out = []",
+                                                                 "velocity_out = 0")
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    line = _one_error_line(capsys)
+    assert "2000000 terminal DOFs" in line and "over the limit of" in line
+    part = "[[substructure.part]]\ntype = 'mass'\nmass = 1.0\n"
+    group = "[[substructure]]\ntype = 'group'\n" + part * 3000
+    sweep = _MASS_MODEL.split("[[substructure]]")[0].replace("points = 5", "points = 200")
+    text = sweep + group + "[boundary]\nforce_in = 0\nvelocity_out = []\n"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "3000 terminal DOFs" in _one_error_line(capsys)
+    with pytest.raises(vp.limits.MemoryLimitError, match="'mounts'"):
+        vp.Chain([vp.IsolatorSet(1e5, count=10**6, name="mounts")], omega=[1.0])
+
+
+def _npz_member(zf, name: str, header: dict, zero_bytes: int) -> None:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, header)
+    with zf.open(name + ".npy", "w", force_zip64=True) as fh:
+        fh.write(buf.getvalue())
+        chunk = bytes(1 << 20)
+        for _ in range(zero_bytes >> 20):
+            fh.write(chunk)
+    assert isinstance(zf, zipfile.ZipFile)
+
+
+def _data_model(tmp_path, npz_name: str) -> Path:
+    return _write(tmp_path, f"""
+[[substructure]]
+type = "mobility"
+file = "{npz_name}"
+n_in = 1
+[boundary]
+force_in = 1.0
+force_out = []
+""")
+
+
+def test_item8_npz_header_claiming_terabytes(tmp_path, capsys):
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "big.npz", "w") as zf:
+        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
+        big = {"descr": "<c16", "fortran_order": False, "shape": (2, 470000, 470000)}
+        _npz_member(zf, "matrix", big, 0)
+    assert main(["run", str(_data_model(tmp_path, "big.npz")), "--out", str(tmp_path / "o")]) == 2
+    line = _one_error_line(capsys)
+    assert "big.npz" in line and "over the limit" in line and "TiB" in line
+
+
+def test_item8_npz_inflating_past_its_header_is_refused_unread(tmp_path, capsys):
+    import time
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "bomb.npz", "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
+        small = {"descr": "<c16", "fortran_order": False, "shape": (2, 1, 1)}
+        _npz_member(zf, "matrix", small, 64 << 20)  # 64 MiB of zeros behind a 32-byte header
+    assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
+    t0 = time.perf_counter()
+    assert main(["run", str(_data_model(tmp_path, "bomb.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert time.perf_counter() - t0 < 0.5  # refused from the zip directory, not inflated
+    assert "inflates to" in _one_error_line(capsys)
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, a)
+    return buf.getvalue()
+
+
+# -- 11: not a regular file --------------------------------------------------------------------
+def test_item11_fifo_is_refused(tmp_path, capsys):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.npz")
+    assert main(["run", str(_data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO (named pipe), not a regular file" in _one_error_line(capsys)
+    os.mkfifo(tmp_path / "model.toml")
+    assert main(["run", str(tmp_path / "model.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO" in _one_error_line(capsys)
+    assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "a directory, not a regular file" in _one_error_line(capsys)
+
+
+# -- 12: SIGTERM and stale temporaries -----------------------------------------------------------
+def test_item12_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
+    import os
+    import signal
+
+    from vibropower.io import output
+
+    real = output.csv_writer
+
+    def killed(columns, table):
+        write = real(columns, table)
+
+        def w(fh):
+            write(fh)
+            os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` half way through the files
+
+        return w
+
+    monkeypatch.setattr(output, "csv_writer", killed)
+    out = tmp_path / "o"
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 143
+    assert "terminated (SIGTERM); no result file was replaced" in _one_error_line(capsys)
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []  # no temporary left behind
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is restored
+
+
+def test_item12_stale_temporaries_are_removed(tmp_path, capsys):
+    import os
+    import time
+
+    out = tmp_path / "o"
+    out.mkdir()
+    dead = 2**22 + 12345  # above the default pid_max: no such process
+    stale = [out / f".raft-70.csv.vp{dead}-x1y2.tmp", tmp_path / f".o.vp{dead}-abcd.new"]
+    stale[0].write_bytes(b"x" * 1000)
+    stale[1].mkdir()
+    legacy = out / ".raft-169.csv.k3j4h5g6.tmp"  # the old naming, an hour old
+    legacy.write_bytes(b"y")
+    old = time.time() - 7200
+    os.utime(legacy, (old, old))
+    fresh = out / ".raft-1200.csv.a1b2c3d4.tmp"  # perhaps another run's, in progress
+    fresh.write_bytes(b"z")
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 0
+    capsys.readouterr()
+    assert not any(p.exists() for p in (*stale, legacy))
+    assert fresh.exists()
+
+
+# -- 13: the result set is replaced whole ----------------------------------------------------------
+_DAMPED_MODEL = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nports = 2").replace(
+    "[boundary]", "[[substructure]]\ntype = 'damper'\ndamping = 3.0\nports = 1\n[boundary]")
+
+
+def _files(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def test_item13_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monkeypatch):
+    from vibropower.io import atomic
+
+    out = tmp_path / "o"
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "notes.txt").write_text("mine")  # a user's file beside the results
+    before = _files(out)
+    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+
+    def interrupted(a, b):
+        raise KeyboardInterrupt  # after every new file is complete, before the swap
+
+    monkeypatch.setattr(atomic, "_exchange", interrupted)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    assert "no result file was replaced" in _one_error_line(capsys)
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "o"]
+    monkeypatch.undo()
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    after = _files(out)
+    assert after["notes.txt"] == b"mine"
+    assert after["power.csv"] != before["power.csv"]
+    assert after["interfaces.npz"] != before["interfaces.npz"]
+
+
+def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsys, monkeypatch):
+    """With a subdirectory in the output, files are renamed one by one: an interrupt then
+    waits for the last rename, and the message says the new set was written."""
+    import os
+    import signal
+
+    out = tmp_path / "o"
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "sub").mkdir()
+    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+    real = os.replace
+    calls = []
+
+    def replace(a, b):
+        calls.append(b)
+        real(a, b)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # between the two renames
+
+    monkeypatch.setattr(os, "replace", replace)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    assert "interrupted; after the result files were written" in _one_error_line(capsys)
+    assert len(calls) == 2
+    monkeypatch.undo()
+    ref = vp.io.load_model(model).solve()
+    _, table = vp.io.read_power_csv(out / "power.csv")
+    with np.load(out / "interfaces.npz") as z:
+        np.testing.assert_array_equal(z["P"], ref.powers())
+    np.testing.assert_array_equal(table[:, 1:], ref.powers())

@@ -197,12 +197,15 @@ class Chain:
 
 def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
     """``model.substructure(omega)``; a value its own checks let through still names it."""
+    from .limits import check_model_memory
+
+    name = getattr(model, "name", "?")
+    check_model_memory(model, omega.size, f"substructure {i + 1} ({name!r})")
     try:
         sub = model.substructure(omega)
     except InputError:
         raise
     except (TypeError, ValueError, AttributeError, IndexError, KeyError) as exc:
-        name = getattr(model, "name", "?")
         raise InputError(
             f"substructure {i + 1} ({name!r}): invalid value: {type(exc).__name__}: {exc}"
         ) from None

@@ -14,6 +14,8 @@ written only after the solve succeeded, each atomically (temporary file, then re
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -140,15 +142,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     debug = bool(getattr(args, "debug", debug))
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught, _sigterm_as_interrupt():
             warnings.simplefilter("always")
             status = _run_raft(args) if args.command == "raft" else _run_model(args)
         _print_warnings(caught)
         return status
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _Terminated
         if debug:
             raise
-        return _fail("interrupted; no result file was replaced", 130)
+        what = "terminated (SIGTERM)" if isinstance(exc, _Terminated) else "interrupted"
+        done = getattr(exc, "vibropower_written", False)
+        # the result set is replaced whole or not at all (io.atomic.atomic_write_set)
+        news = "after the result files were written" if done else "no result file was replaced"
+        return _fail(f"{what}; {news}", 143 if isinstance(exc, _Terminated) else 130)
     except VibropowerError as exc:
         if debug:
             raise
@@ -165,6 +171,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
             1,
         )
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that temporaries are cleaned as for Ctrl-C."""
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Handle SIGTERM like SIGINT for the duration (main thread only; else unchanged)."""
+
+    def handler(signum, frame):
+        raise _Terminated
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _print_warnings(caught) -> None:
@@ -233,7 +261,7 @@ def _parse_sets(items: Sequence[str]) -> dict:
 
 
 def _run_raft(args) -> int:
-    from .io.atomic import atomic_write_all
+    from .io.atomic import atomic_write_set
     from .io.output import figure_writer, power_csv_writer
     from .raft import RAFT_OMEGA1_VALUES, dissipation_shares, raft_parameters, solve_raft
 
@@ -251,7 +279,7 @@ def _run_raft(args) -> int:
     out: Path = args.out
     writers = {}
     for w1, res in results.items():
-        writers[out / f"raft-{w1:g}.csv"] = power_csv_writer(res, n_interfaces=5)
+        writers[f"raft-{w1:g}.csv"] = power_csv_writer(res, n_interfaces=5)
     figs, plot_note = [], None
     if not args.no_plots:
         plt = _matplotlib()
@@ -264,10 +292,9 @@ def _run_raft(args) -> int:
                 if all(c[0] in results for c in curves):
                     fig, _, _ = raft_figure(number, results)
                     figs.append(fig)
-                    writers[out / f"figure{number}.png"] = figure_writer(fig)
+                    writers[f"figure{number}.png"] = figure_writer(fig)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = atomic_write_all(writers)
+        written = atomic_write_set(out, writers)
     finally:
         for fig in figs:
             plt.close(fig)
@@ -307,7 +334,7 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
 
 # -- run -----------------------------------------------------------------------------------
 def _run_model(args) -> int:
-    from .io.atomic import atomic_write_all
+    from .io.atomic import atomic_write_set
     from .io.model_file import load_model
     from .io.output import figure_writer, interfaces_npz_writer, power_csv_writer
 
@@ -315,8 +342,8 @@ def _run_model(args) -> int:
     result = spec.solve(method=args.method)
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
     writers = {
-        out / "power.csv": power_csv_writer(result),
-        out / "interfaces.npz": interfaces_npz_writer(result),
+        "power.csv": power_csv_writer(result),
+        "interfaces.npz": interfaces_npz_writer(result),
     }
     fig, plt, plot_note = None, None, None
     if not args.no_plot:
@@ -325,10 +352,9 @@ def _run_model(args) -> int:
             plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
         else:
             fig, _, _ = result.plot_power(title=spec.title)
-            writers[out / "power.png"] = figure_writer(fig)
+            writers["power.png"] = figure_writer(fig)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = atomic_write_all(writers)
+        written = atomic_write_set(out, writers)
     finally:
         if fig is not None:
             plt.close(fig)

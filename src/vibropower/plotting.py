@@ -38,13 +38,22 @@ def _axes(ax):
     return fig, ax
 
 
+def plain_text(text: str) -> str:
+    """``text`` with ``$`` escaped, so matplotlib draws it as typed, not as mathtext.
+
+    Titles and names come from users and model files: ``"bad $x^$ math"`` is text, not
+    an expression to parse (which fails at draw time, deep inside ``savefig``).
+    """
+    return str(text).replace("$", r"\$")
+
+
 def _label_axes(ax, title: str | None) -> None:
     ax.set_xscale("log")
     ax.set_xlabel(r"angular frequency $\omega$ (rad/s)")
     ax.set_ylabel("power level (dB re 1e-12 W)")
     ax.grid(True, which="both", alpha=0.3)
     if title:
-        ax.set_title(title)
+        ax.set_title(plain_text(title))
     ax.legend()
 
 
@@ -88,9 +97,9 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
         if labels is not None:
             label = labels[i]
         elif k <= result.n:
-            label = f"$P_{{{k}}}$ into {result.names[k - 1]}"
+            label = f"$P_{{{k}}}$ into {plain_text(result.names[k - 1])}"
         else:
-            label = f"$P_{{{k}}}$ out of {result.names[-1]}"
+            label = f"$P_{{{k}}}$ out of {plain_text(result.names[-1])}"
         # Cycle line styles too: equal powers (an undamped S_k) would hide each other.
         style = {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
         (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **style, **kwargs)

@@ -2,24 +2,43 @@
 
 A reader therefore sees either the old complete file or the new complete one, never a
 truncated result, even if the writer fails or is interrupted half way.
+
+:func:`atomic_write_set` replaces the result files of one run *as a set*: they are
+written into a fresh directory beside the output directory, which is then exchanged with
+it in one ``renameat2(RENAME_EXCHANGE)`` (Linux), so a reader sees the old set or the new
+one, never a mix.  Where that is not possible the files are renamed one by one with
+SIGINT and SIGTERM held back, so an interrupt cannot fall between two renames.
+
+Temporary names carry the writer's process id (``.power.csv.vp1234-abcd.tmp``); files and
+directories of that naming whose process is gone are removed by the next write there.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import shutil
+import signal
 import tempfile
-from collections.abc import Callable, Iterator, Mapping
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_write", "atomic_write_all"]
+__all__ = ["atomic_write", "atomic_write_all", "atomic_write_set", "remove_stale_temporaries"]
+
+_PID_TAG = re.compile(r"\.vp(\d+)-[^.]*\.(tmp|new|old)$")
+#: Temporaries of the old naming (no process id) older than this are stale, seconds.
+_LEGACY_AGE = 3600.0
 
 
 @contextlib.contextmanager
 def _temp_beside(path: Path) -> Iterator[tuple[IO[bytes], Path]]:
     # Same directory as the target, so that os.replace is a rename on one file system.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.vp{os.getpid()}-", suffix=".tmp", dir=path.parent
+    )
     tmp_path = Path(tmp)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -71,6 +90,8 @@ def atomic_write_all(
         The targets, in order.
     """
     done: list[tuple[Path, Path]] = []
+    for d in {Path(t).parent for t in writers}:
+        remove_stale_temporaries(d, [Path(t).name for t in writers if Path(t).parent == d])
     try:
         for target, write in writers.items():
             path = Path(target)
@@ -83,19 +104,231 @@ def atomic_write_all(
         raise
     mode = _default_mode()
     try:
-        for tmp, path in done:
-            # mkstemp makes the file private (0600); give it the mode a plain open()
-            # would, or keep the mode of the file it replaces.
-            try:
-                os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
-            except OSError:
-                pass
-            os.replace(tmp, path)
+        # no interrupt between two renames: the set is replaced whole or not at all
+        with _signals_held():
+            for tmp, path in done:
+                # mkstemp makes the file private (0600); give it the mode a plain open()
+                # would, or keep the mode of the file it replaces.
+                try:
+                    os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
+                except OSError:
+                    pass
+                os.replace(tmp, path)
     except BaseException:
         for tmp, _ in done:
             tmp.unlink(missing_ok=True)
         raise
     return [path for _, path in done]
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block is done, then deliver them.
+
+    The held signal goes to the handler that was in place (Ctrl-C's KeyboardInterrupt,
+    the CLI's SIGTERM handler); the exception it raises carries
+    ``vibropower_written = True`` when the block completed, so that the caller does not
+    claim that nothing was replaced.  Outside the main thread, signals cannot be caught
+    and the block runs as is.
+    """
+    held: list[int] = []
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda signum, frame: held.append(signum))
+    except (ValueError, OSError):  # not the main thread
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        yield
+        return
+    completed = False
+    try:
+        yield
+        completed = True
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        if held:
+            _deliver(held[0], old[held[0]], completed)
+
+
+def _deliver(signum: int, handler, completed: bool) -> None:
+    try:
+        if callable(handler):
+            handler(signum, None)
+        elif signum == signal.SIGINT and handler == signal.SIG_DFL:
+            raise KeyboardInterrupt
+        elif handler == signal.SIG_DFL:
+            os.kill(os.getpid(), signum)  # the default action, now that the set is whole
+    except BaseException as exc:
+        exc.vibropower_written = completed  # type: ignore[attr-defined]
+        raise
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # exists, another user's
+    return True
+
+
+def remove_stale_temporaries(directory: str | os.PathLike, names: Sequence[str] = ()) -> int:
+    """Remove temporaries of this module's naming left by writers that are gone.
+
+    ``.NAME.vpPID-XXXX.tmp`` files and ``.NAME.vpPID-XXXX.new`` / ``.old`` directories
+    whose process ``PID`` no longer exists; and, for the target ``names`` given, files of
+    the older naming ``.NAME.XXXXXXXX.tmp`` untouched for an hour.
+
+    Returns
+    -------
+    int
+        How many were removed.
+    """
+    directory = Path(directory)
+    removed = 0
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return 0
+    now = time.time()
+    for e in entries:
+        if not e.name.startswith("."):
+            continue
+        m = _PID_TAG.search(e.name)
+        stale = False
+        if m:
+            stale = not _alive(int(m.group(1)))
+        elif e.name.endswith(".tmp") and any(e.name.startswith(f".{n}.") for n in names):
+            try:
+                stale = now - e.stat(follow_symlinks=False).st_mtime > _LEGACY_AGE
+            except OSError:
+                stale = False
+        if not stale:
+            continue
+        try:
+            if e.is_dir(follow_symlinks=False):
+                shutil.rmtree(e.path)
+            else:
+                os.unlink(e.path)
+            removed += 1
+        except OSError:
+            pass
+    return removed
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    rc = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (22, 38, 95, 18, 16):  # EINVAL, ENOSYS, EOPNOTSUPP, EXDEV, EBUSY
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def atomic_write_set(
+    out: str | os.PathLike, writers: Mapping[str, Callable[[IO[bytes]], None]]
+) -> list[Path]:
+    """Write the files of one result set into directory ``out``, replacing the old set whole.
+
+    The files are written into a fresh directory beside ``out``; the other regular files
+    of ``out`` are hard-linked into it; then the two directories are exchanged atomically
+    and the old one removed.  A reader of ``out`` sees the old set or the new one, never a
+    mix, even if the writer is interrupted or killed.  When ``out`` holds subdirectories
+    (or the platform cannot exchange directories) the files are renamed into ``out`` one
+    by one instead, with SIGINT and SIGTERM held back until the last rename.
+
+    Parameters
+    ----------
+    out : path-like
+        Output directory; created (with its parents) if missing.
+    writers : mapping of str to callable
+        File name in ``out`` -> ``write(fh)`` as in :func:`atomic_write`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in order.
+    """
+    out = Path(out)
+    parent = out.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(parent)
+    if out.is_dir():
+        remove_stale_temporaries(out, list(writers))
+    targets = [out / name for name in writers]
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(20, "not a directory", str(out))
+    others = list(os.scandir(out)) if out.is_dir() else []
+    if any(e.is_dir(follow_symlinks=False) for e in others) or out.is_symlink():
+        out.mkdir(parents=True, exist_ok=True)
+        return atomic_write_all({out / n: w for n, w in writers.items()})
+    new = Path(tempfile.mkdtemp(prefix=f".{out.name}.vp{os.getpid()}-", suffix=".new", dir=parent))
+    try:
+        for name, write in writers.items():
+            with open(new / name, "wb") as fh:
+                write(fh)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(new / name, _default_mode())
+        with _signals_held():
+            if out.is_dir():
+                for e in os.scandir(out):  # again: what is there now
+                    if e.name in writers:
+                        continue
+                    if e.is_dir(follow_symlinks=False):
+                        raise _FallbackError
+                    os.link(e.path, new / e.name, follow_symlinks=False)
+                keep = out.stat().st_mode & 0o7777
+                os.chmod(new, keep)
+                for name in writers:  # a replaced file keeps its mode
+                    old = out / name
+                    if old.is_file() and not old.is_symlink():
+                        os.chmod(new / name, old.stat().st_mode & 0o7777)
+                if not _exchange(new, out):
+                    raise _FallbackError
+            else:
+                os.chmod(new, 0o777 & ~_umask())
+                os.rename(new, out)
+                return targets
+    except _FallbackError:
+        shutil.rmtree(new, ignore_errors=True)
+        return atomic_write_all({out / n: w for n, w in writers.items()})
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
+    # `new` now names the old set (hard links and replaced files): remove it
+    shutil.rmtree(new, ignore_errors=True)
+    return targets
+
+
+class _FallbackError(Exception):
+    """The directory exchange is not possible here: rename file by file."""
+
+
+def _umask() -> int:
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return umask
 
 
 def _default_mode() -> int:

@@ -27,6 +27,7 @@ import numpy as np
 from ..chain import Chain
 from ..errors import InputError, ModelFileError, VibropowerError
 from ..frequency import hz_to_rad, linear_sweep, log_sweep
+from ..limits import MemoryLimitError, check_model_memory
 from ..models import Beam, Damper, Group, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
 from ..models import inertia_tensor as _inertia_tensor
 from ..results import Result
@@ -171,6 +172,7 @@ def load_model(path: str | Path) -> ModelSpec:
     """
     path = Path(path)
     try:
+        _regular_file(path, f"{path}: the model file")
         text = path.read_bytes()
     except FileNotFoundError:
         raise ModelFileError(f"{path}: model file not found") from None
@@ -187,7 +189,28 @@ def load_model(path: str | Path) -> ModelSpec:
         raise ModelFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(f"{path}: invalid TOML: {exc}") from None
-    return parse_model(data, path)
+    except RecursionError:
+        raise ModelFileError(f"{path}: arrays or tables nested too deeply") from None
+    try:
+        return parse_model(data, path)
+    except RecursionError:
+        raise ModelFileError(f"{path}: groups or values nested too deeply") from None
+
+
+def _regular_file(path: Path, what: str) -> None:
+    """Refuse what is not a regular file: reading a FIFO or a device blocks or never ends."""
+    import stat
+
+    mode = path.stat().st_mode  # FileNotFoundError passes through to the caller
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a directory"
+            if stat.S_ISDIR(mode)
+            else "a FIFO (named pipe)"
+            if stat.S_ISFIFO(mode)
+            else "a device or socket"
+        )
+        raise ModelFileError(f"{what} is {kind}, not a regular file")
 
 
 def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
@@ -221,8 +244,9 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
     for i, model in enumerate(models):
         where = f"{fname}: substructure {i + 1} ({model.name!r})"
         try:
+            check_model_memory(model, omega.size, where)
             subs.append(model.substructure(omega))
-        except ModelFileError:
+        except (ModelFileError, MemoryLimitError):
             raise
         except VibropowerError as exc:
             raise ModelFileError(f"{where}: {exc}") from None
@@ -314,6 +338,7 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
     file = base / rel
     where = t.where
     try:
+        _regular_file(file, f"{where}: data file {rel!r}")
         with open(file, "rb") as fh:
             magic = fh.read(6)
         # np.load would take any other bytes for a pickle; say what they really are.
@@ -333,6 +358,9 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
                 f"{', '.join(archive.files) or 'nothing'}; needs 'omega' and 'matrix')"
             )
         try:
+            # shapes and sizes from the headers first: a header may claim terabytes, or
+            # a small archive may inflate to gigabytes of zeros before np.load refuses it
+            _check_npz_headers(file, where, rel)
             w = archive["omega"]
             m = archive["matrix"]
         except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
@@ -364,6 +392,48 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
     if n_in is not None and not 0 <= n_in <= m.shape[1]:
         raise ModelFileError(f"{where}: n_in must be in 0..{m.shape[1]}, got {n_in}")
     return _Data(where, kind, file, w, m.astype(complex), n_in, name)
+
+
+def _npy_header(zf: zipfile.ZipFile, member: str) -> tuple[tuple, np.dtype, int]:
+    """Shape, dtype and declared uncompressed size of one array of an .npz, unread."""
+    info = zf.getinfo(member)
+    with zf.open(member) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy format version {version}")
+    return tuple(shape), dtype, info.file_size
+
+
+def _check_npz_headers(file: Path, where: str, rel: str) -> None:
+    from ..limits import check_memory
+
+    with zipfile.ZipFile(file) as zf:
+        heads = {k: _npy_header(zf, f"{k}.npy") for k in ("omega", "matrix")}
+    (ws, _, _), (ms, md, _) = heads["omega"], heads["matrix"]
+    for key, (shape, dtype, size) in heads.items():
+        if dtype.hasobject:
+            raise ModelFileError(
+                f"{where}: {rel}: '{key}' holds Python objects (a pickle); vibropower reads "
+                "numbers only (allow_pickle=False)"
+            )
+        nbytes = float(np.prod(shape, dtype=float)) * dtype.itemsize
+        # the zip directory's size must agree with the header: else the data are not what
+        # the header says (a bomb, or a forged header)
+        if size > nbytes + 65536:
+            raise ModelFileError(
+                f"{where}: {rel}: '{key}' inflates to {size} bytes but its header declares "
+                f"{shape} of {dtype} ({int(nbytes)} bytes)"
+            )
+        check_memory(4 * nbytes, f"{where}: {rel}: '{key}' of shape {shape}")
+    if len(ws) != 1 or len(ms) != 3 or ms[0] != ws[0] or ms[1] != ms[2]:
+        raise ModelFileError(
+            f"{where}: {rel}: 'matrix' must be a numeric (nf, n, n) array with nf = "
+            f"{ws[0] if len(ws) == 1 else '?'}, got {md} of shape {ms}"
+        )
 
 
 def _terminal_3d(v: Any, where: str):

@@ -53,6 +53,7 @@ def solve_chain(
                         subs, start_kind, start, end_kind, end, keep, chunk_size=chunk_size
                     )
                 else:
+                    _check_direct_memory(subs, chain.omega.size)
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
         except NotApplicableError as exc:
             reasons.append(f"{m}: {exc}")
@@ -91,6 +92,19 @@ def solve_chain(
             _warn(result, report)
         return result
     raise NotApplicableError("; ".join(reasons))
+
+
+def _check_direct_memory(subs, nf: int) -> None:
+    """Refuse a dense direct solve whose (nf, N, N) system would exceed the memory limit."""
+    from ..limits import check_memory, matrix_stack_bytes
+    from .direct import DENSE_LIMIT
+
+    N = 2 * (subs[0].n_in + sum(s.n_out for s in subs))
+    if N <= DENSE_LIMIT:
+        check_memory(
+            matrix_stack_bytes(nf, N, copies=4.0),
+            f"the direct solve ({N} unknowns on {nf} frequencies)",
+        )
 
 
 def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:

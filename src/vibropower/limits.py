@@ -1,0 +1,123 @@
+"""Memory limits: estimate what a model or a sweep needs before allocating it.
+
+A model file with ``count = 1000000`` isolators, or an ``.npz`` whose header claims
+7 TiB, must get a one-line refusal naming the estimate and the limit, not a
+``MemoryError`` (or the machine swapping) half way through.
+
+The limit is :data:`MEMORY_LIMIT` bytes when set, else half the physical memory.
+"""
+
+from __future__ import annotations
+
+import os
+
+from .errors import InputError
+
+__all__ = [
+    "MemoryLimitError",
+    "MEMORY_LIMIT",
+    "memory_limit",
+    "check_memory",
+    "check_model_memory",
+    "model_terminals",
+    "format_bytes",
+]
+
+#: Bytes one model, data file or solve may need; ``None``: half the physical memory.
+MEMORY_LIMIT: int | None = None
+
+#: Bytes per complex128 matrix entry.
+COMPLEX = 16
+
+
+class MemoryLimitError(InputError):
+    """A model, data file or sweep would need more memory than the limit allows."""
+
+
+def memory_limit() -> int:
+    """The limit in bytes: :data:`MEMORY_LIMIT`, else half the physical memory (or 4 GiB)."""
+    if MEMORY_LIMIT is not None:
+        return int(MEMORY_LIMIT)
+    try:
+        phys = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        phys = 8 * 2**30
+    return max(int(phys) // 2, 2**28)
+
+
+def format_bytes(n: float) -> str:
+    """``1.5 GiB`` style."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.3g} PiB"  # pragma: no cover
+
+
+def check_memory(nbytes: float, what: str) -> None:
+    """Raise :class:`MemoryLimitError` if ``nbytes`` exceeds the limit.
+
+    Parameters
+    ----------
+    nbytes : float
+        The estimate, bytes.
+    what : str
+        What needs it, for the message (``"isolator set 'mounts' (2000000 terminals)"``).
+    """
+    limit = memory_limit()
+    if not nbytes <= limit:
+        raise MemoryLimitError(
+            f"{what} needs about {format_bytes(nbytes)} of memory, over the limit of "
+            f"{format_bytes(limit)} (vibropower.limits.MEMORY_LIMIT)"
+        )
+
+
+def matrix_stack_bytes(nf: int, n: int, copies: float = 3.0) -> float:
+    """A ``(nf, n, n)`` complex stack and its working copies, bytes."""
+    return float(nf) * float(n) * float(n) * COMPLEX * copies
+
+
+def model_terminals(model) -> int | None:
+    """Terminal DOFs a model will have, from its parameters alone (None: unknown).
+
+    Cheap: no matrix is built.  Used to refuse a model before evaluating it.
+    """
+    from .models import Group, IsolatorSet
+
+    if isinstance(model, IsolatorSet):
+        import numpy as np
+
+        sizes = [np.size(model.stiffness), np.size(model.loss_factor), np.size(model.mass)]
+        count = model.count if isinstance(model.count, int) else 1
+        return 2 * max(*sizes, count)
+    if isinstance(model, Group):
+        try:
+            parts = [model_terminals(p) for p in model.parts]
+        except TypeError:
+            return None
+        return None if any(p is None for p in parts) else sum(parts)  # type: ignore[misc]
+    n_terms = getattr(model, "n_terminals", None)
+    if isinstance(n_terms, int):
+        return n_terms
+    ports = getattr(model, "ports", None)
+    if isinstance(ports, int):
+        return ports
+    try:
+        return len(model.inputs) + len(model.outputs)
+    except (AttributeError, TypeError):
+        pass
+    shapes = getattr(model, "shapes", None)
+    if shapes is not None:
+        import numpy as np
+
+        return int(np.shape(shapes)[0]) if np.ndim(shapes) == 2 else None
+    return None
+
+
+def check_model_memory(model, nf: int, what: str) -> None:
+    """Refuse ``model`` on ``nf`` frequencies if its matrices would exceed the limit."""
+    n = model_terminals(model)
+    if n is not None:
+        check_memory(
+            matrix_stack_bytes(nf, n), f"{what}: {n} terminal DOFs on {nf} frequencies"
+        )
