@@ -93,7 +93,7 @@ def _fmt(c) -> str:
 
 # -- cases ---------------------------------------------------------------------------
 def raft(nf: int):
-    """The seed's raft (vibropower.raft) on ``nf`` log-spaced frequencies."""
+    """The paper's raft (vibropower.raft) on ``nf`` log-spaced frequencies."""
     from vibropower import raft as r
 
     omega = vp.log_sweep(1.0, 2000.0, nf)

@@ -1,4 +1,4 @@
-"""The floating raft of seed section 6 from Python: solve, check, plot.
+"""The floating raft of the paper's section 6 from Python: solve, check, plot.
 
 Run ``python examples/raft_demo.py [--points N] [--out DIR]``; it writes figure7.png (input
 power against power into the foundation) and prints the power levels at the peaks.
@@ -22,7 +22,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("."), help="where to save figure7.png")
     args = parser.parse_args()
 
-    # The benchmark with every default of benchmarks/raft.md; any value can be overridden.
+    # The benchmark with every default of docs/raft.md; any value can be overridden.
     result = solve_raft(raft_omega1=70.0, points=args.points)
     P = result.powers()  # (nf, 6): P1..P6, W
     omega = result.omega

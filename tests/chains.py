@@ -52,7 +52,7 @@ def random_chain(rng, omega, sizes, kinds, blocked=False) -> vp.Chain:
 
 
 def boundary(rng, chain, case):
-    """Random complex boundary values for seed case 1-4, as ``solve`` keyword arguments."""
+    """Random complex boundary values for the paper's case 1-4, as ``solve`` keyword arguments."""
     r = chain.interface_sizes
     c = lambda m: rng.normal(size=m) + 1j * rng.normal(size=m)  # noqa: E731
     start = {"force_in": c(r[0])} if case in (1, 3) else {"velocity_in": 1e-3 * c(r[0])}

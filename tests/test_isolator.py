@@ -1,4 +1,4 @@
-"""Isolator sets: seed eq. (41), the massless series limit, dissipation."""
+"""Isolator sets: the paper's eq. (41), the massless series limit, dissipation."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,7 @@ W = vp.log_sweep(1.0, 5000.0, 57)
 
 
 def eq41(omega, K, eta, M):
-    """Seed eq. (41) exactly as printed, for one isolator."""
+    """The paper's eq. (41) exactly as printed, for one isolator."""
     Ks = K * (1 + 1j * eta)
     w = omega
     den = (2 * Ks - M * w**2) ** 2 - (2 * Ks) ** 2

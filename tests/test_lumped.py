@@ -1,4 +1,4 @@
-"""Closed forms for lumped elements and the two-stage sign test (seed eqs. 31-34 slip)."""
+"""Closed forms for lumped elements and the two-stage sign test (the paper's eqs. 31-34 slip)."""
 
 import numpy as np
 import pytest
@@ -71,15 +71,15 @@ def test_two_stage_sign(series_last):
     np.testing.assert_allclose(res.velocity(1)[:, 0], y_in, rtol=1e-11)
 
 
-def test_seed_printed_sign_would_fail_the_two_stage_chain():
-    """The seed's eq. (34) as printed gives a different, wrong input mobility."""
+def test_paper_printed_sign_would_fail_the_two_stage_chain():
+    """The paper's eq. (34) as printed gives a different, wrong input mobility."""
     _, y_in, (m1, k1, e1, m2, k2, e2) = _two_stage(False)
     y = lambda m: 1 / (1j * W * m)  # noqa: E731  2-port mass: all blocks equal
     s2 = 1j * W / (k2 * (1 + 1j * e2))
-    M3_seed = y(m2) - y(m2) ** 2 / (y(m2) - s2)
-    M2_seed = 1j * W / (k1 * (1 + 1j * e1)) + M3_seed
-    M1_seed = y(m1) - y(m1) ** 2 / (y(m1) - M2_seed)
-    assert np.max(np.abs(M1_seed - y_in) / np.abs(y_in)) > 0.1
+    M3_paper = y(m2) - y(m2) ** 2 / (y(m2) - s2)
+    M2_paper = 1j * W / (k1 * (1 + 1j * e1)) + M3_paper
+    M1_paper = y(m1) - y(m1) ** 2 / (y(m1) - M2_paper)
+    assert np.max(np.abs(M1_paper - y_in) / np.abs(y_in)) > 0.1
     # with one stage only (downstream EMM zero) the two forms agree, as the issue says
     one = y(m1) - y(m1) ** 2 / (y(m1) + 0)
     np.testing.assert_allclose(one, y(m1) - y(m1) ** 2 / (y(m1) - 0))

@@ -1,4 +1,4 @@
-"""The floating raft benchmark of seed section 6 (benchmarks/raft.md)."""
+"""The floating raft benchmark of the paper's section 6 (docs/raft.md)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def test_chain_shape_and_forms():
     assert np.allclose(freqs[:3], [0.0, 0.0, 70.0])
 
 
-def test_machine_mobility_is_seed_eq_40():
+def test_machine_mobility_is_paper_eq_40():
     w = np.array([3.0, 50.0])
     y = raft_models()[0].substructure(w).mobility() * (1j * w)[:, None, None]
     m, J, b = 2500.0, 414.6, 1.0
@@ -106,7 +106,7 @@ def test_dissipation_shares_balance(results, w1):
 
 
 def test_stiffer_raft_transmits_less_at_high_frequency(results):
-    """Seed figures 5-6: raising the raft's Omega1 lowers P5 at high frequency."""
+    """The paper's figures 5-6: raising the raft's Omega1 lowers P5 at high frequency."""
     hi = {w1: _band(results[w1], 5, 300.0, 2000.0) for w1 in RAFT_OMEGA1_VALUES}
     mean_db = {w1: vp.power_db(np.mean(p)) for w1, p in hi.items()}
     assert mean_db[169.0] < mean_db[70.0]
@@ -116,7 +116,7 @@ def test_stiffer_raft_transmits_less_at_high_frequency(results):
 
 
 def test_input_power_has_one_pronounced_peak_and_p5_varies_more(results):
-    """Seed figure 7: P1 is simple with one pronounced peak, P5 varies strongly."""
+    """The paper's figure 7: P1 is simple with one pronounced peak, P5 varies strongly."""
     res = results[70.0]
     L1, L5 = vp.power_db(res.power(1)), vp.power_db(res.power(5))
     i = int(np.argmax(L1))

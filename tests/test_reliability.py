@@ -493,3 +493,158 @@ def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsy
     with np.load(out / "interfaces.npz") as z:
         np.testing.assert_array_equal(z["P"], ref.powers())
     np.testing.assert_array_equal(table[:, 1:], ref.powers())
+
+
+# -- 14, 15: citations and licence -------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _project_texts():
+    import subprocess
+
+    names = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    for name in names:
+        if name.endswith((".py", ".md", ".toml")):
+            yield name, (ROOT / name).read_text()
+
+
+def test_item14_cited_files_exist_and_the_paper_is_cited(capsys):
+    import re
+
+    for name, text in _project_texts():
+        for ref in re.findall(r"\b(?:docs|benchmarks|examples)/[\w./-]+\.(?:md|toml|py)", text):
+            assert (ROOT / ref).exists(), f"{name} cites {ref}, which does not exist"
+    for name in ("README.md", "docs/theory.md", "docs/raft.md", "src/vibropower/__init__.py"):
+        text = " ".join((ROOT / name).read_text().split())
+        assert "Xiong" in text and "Journal of Sound and Vibration" in text and "2001" in text
+    assert main(["raft", "--help"]) == 0
+    assert "docs/raft.md" in capsys.readouterr().out
+
+
+def test_item14_seed_means_a_random_seed_only():
+    import re
+
+    # the refactored solver files are left to their owners (issue 10 report)
+    others = ("src/vibropower/solvers/", "src/vibropower/incremental.py",
+              "src/vibropower/subsystem.py", "src/vibropower/periodic.py")
+    for name, text in _project_texts():
+        if name.startswith(others):
+            continue
+        for line in text.splitlines():
+            if re.search(r"\bseed'?s?\b", line, re.IGNORECASE):
+                assert re.search(r"rng|random|seed\s*[=%,):]|\(seed\)|\"seed\"|seed = |"
+                                 r"for seed|seed in", line), f"{name}: {line.strip()}"
+
+
+def test_item15_licence():
+    text = (ROOT / "LICENSE").read_text()
+    assert text.startswith("MIT License")
+    assert 'license = "MIT"' in (ROOT / "pyproject.toml").read_text()
+
+
+# -- 16: the command line's rough edges ----------------------------------------------------------
+def test_item16_flag_spellings_are_aliases(tmp_path, capsys):
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main(["run", str(model), "--out", str(tmp_path / "b"), "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "c"), "--points", "8", "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "d"), "--points", "8", "--no-plots"]) == 0
+    for d in "abcd":
+        assert not list((tmp_path / d).glob("*.png"))
+    capsys.readouterr()
+
+
+def test_item16_mistyped_command_suggests(tmp_path, capsys):
+    assert main(["rn", str(tmp_path / "x.toml")]) == 2
+    assert "unknown command 'rn' (did you mean 'run'?)" in _one_error_line(capsys)
+    assert main(["--points", "8", "--out", str(tmp_path / "o"), "--no-plots"]) == 0  # still raft
+
+
+def test_item16_closed_stdout_is_not_an_error(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = (f"{sys.executable} -m vibropower raft --points 30 --no-plots --out {tmp_path / 'o'}"
+           " | head -2")
+    proc = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.stdout.count("\n") == 2
+    assert proc.stderr == "" and proc.returncode == 0
+
+
+def test_item16_run_summary(tmp_path, capsys):
+    model = _write(tmp_path, _MASS_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    assert "m.toml: 1 substructure, 5 frequencies" in capsys.readouterr().out
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    out = capsys.readouterr().out
+    assert "2 substructures" in out and "power into the last substructure, P2 into 'S2'" in out
+
+
+# -- 17: short reprs ----------------------------------------------------------------------------
+def test_item17_reprs_are_short():
+    rng = np.random.default_rng(17)
+    w = vp.log_sweep(1.0, 1000.0, 300)
+    subs = [vp.Mass(float(m), ports=2, name=f"m{i}") for i, m in enumerate(rng.uniform(1, 2, 49))]
+    chain = vp.Chain([*subs, vp.Spring(1e4, 0.1, ports=1, name="ground")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    text = repr(res)
+    assert len(text) < 200, len(text)
+    assert "50 in all" in text and "300 frequencies" in text
+    assert len(repr(res.check())) < 100 and len(repr(chain)) < 1000
+
+
+# -- 18: figures -------------------------------------------------------------------------------
+def test_item18_raft_figures_differ_and_explain_omega1():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vibropower.plotting import raft_figure
+    from vibropower.raft import solve_raft
+
+    results = {w1: solve_raft(raft_omega1=w1, points=30) for w1 in (70.0, 169.0, 1200.0)}
+    titles, styles70 = [], []
+    for number in (5, 6):
+        fig, ax, lines = raft_figure(number, results)
+        titles.append(ax.get_title())
+        styles70 += [ln.get_linestyle() for ln in lines if "= 70 rad/s" in ln.get_label()]
+        assert any("first elastic natural frequency" in t.get_text() for t in ax.texts)
+        plt.close(fig)
+    assert titles[0] != titles[1]
+    assert styles70 == ["-", "-"]
+
+
+def test_item18_zero_power_is_warned_and_keeps_a_sane_axis():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(3.0, ports=1)], omega=[1.0, 10.0, 100.0])
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power"):
+        fig, ax, lines = res.plot_power(interfaces=[1, 3])
+    assert np.min(lines[1].get_ydata()) >= np.min(lines[0].get_ydata()) - 20.0 - 1e-9
+    assert ax.get_ylim()[0] > -1000
+    plt.close(fig)
+
+
+# -- 19: band averages say what they average over -------------------------------------------------
+def test_item19_band_averages_in_the_docs_are_both_given():
+    from vibropower.raft import band_average_db, solve_raft
+
+    text = " ".join((ROOT / "docs" / "raft.md").read_text().split())
+    assert "averaged over log omega" in text and "averaged over omega itself" in text
+    got = {w1: solve_raft(raft_omega1=w1) for w1 in (70.0, 169.0, 1200.0)}
+    log = [band_average_db(got[w1], 5, 300.0, 2000.0, over="log") for w1 in got]
+    lin = [band_average_db(got[w1], 5, 300.0, 2000.0, over="linear") for w1 in got]
+    assert [f"{x:.1f}" for x in log] == ["4.2", "-0.9", "-1.4"]
+    assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
+    assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
+    assert "0.3, -5.1 and -5.5 dB" in text

@@ -1,5 +1,9 @@
 """vibropower: vibrational power flow in coupled structures by progressive EMM/EIM solvers.
 
+"The paper" in this package is Y. P. Xiong, J. T. Xing and W. G. Price, "Power flow
+analysis of complex coupled systems by progressive approaches", Journal of Sound and
+Vibration, 2001; equation, section and case numbers refer to it.
+
 See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 

@@ -137,7 +137,7 @@ class Chain:
 
         Give exactly one of ``force_in`` / ``velocity_in`` (interface 1) and one of
         ``velocity_out`` / ``force_out`` (interface n+1).  The four combinations are the
-        seed's cases 1-4.
+        paper's cases 1-4.
 
         Parameters
         ----------
@@ -148,7 +148,7 @@ class Chain:
             ``V_(n+1)`` or ``F_(n+1)``, likewise; ``velocity_out=0`` for a blocked end.
         method : {"auto", "progressive", "emm", "eim", "direct"}
             ``"auto"`` and ``"progressive"`` use EMM for cases 1-2 and EIM for cases
-            3-4 (as the seed does) when the substructures' own forms allow it equally;
+            3-4 (as the paper does) when the substructures' own forms allow it equally;
             otherwise the recursion that inverts fewer substructure matrices goes first
             (a chain of beams and rigid bodies is solved by EMM in every case, since
             converting their mobilities to impedances loses digits).  They fall back to
@@ -181,14 +181,14 @@ class Chain:
     def state(self, velocity_out=0):
         """The solved downstream state of this chain, ready to extend at the excitation end.
 
-        Adding a substructure in front then costs one recursion step (seed conclusion 6):
+        Adding a substructure in front then costs one recursion step (the paper's conclusion 6):
         ``chain.state().extend(new_first_substructure)``; see
         :class:`vibropower.incremental.ChainState`.
 
         Parameters
         ----------
         velocity_out : array_like
-            Prescribed end velocity ``V_(n+1)`` (seed cases 1 and 2); 0 for a blocked end.
+            Prescribed end velocity ``V_(n+1)`` (the paper's cases 1 and 2); 0 for a blocked end.
         """
         from .incremental import from_chain
 

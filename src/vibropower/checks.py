@@ -77,6 +77,9 @@ class CheckReport:
     def __str__(self) -> str:
         return "ok" if self.ok else "\n".join(self.messages)
 
+    def __repr__(self) -> str:
+        return f"CheckReport(ok={self.ok}, messages={len(self.messages)})"
+
 
 def _freqs(omega: np.ndarray, mask: np.ndarray) -> str:
     idx = np.nonzero(mask)[0]

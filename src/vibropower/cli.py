@@ -32,6 +32,7 @@ from .solvers import METHODS
 __all__ = ["main", "build_parser"]
 
 PROG = "vibropower"
+_COMMANDS = ("raft", "run")
 
 
 class _UsageError(Exception):
@@ -58,9 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "raft",
-        help="the floating raft benchmark of the seed, section 6 (figures 5-7)",
-        description="Run the raft benchmark (benchmarks/raft.md): power spectra CSVs, "
-        "the seed's figures 5-7 and a summary.",
+        help="the floating raft benchmark of the paper, section 6 (figures 5-7)",
+        description="Run the raft benchmark (docs/raft.md): power spectra CSVs, "
+        "the paper's figures 5-7 and a summary.",
     )
     r.add_argument(
         "--out",
@@ -93,7 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(comma-separated for tuples); see vibropower.raft.RaftParameters",
     )
     r.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
-    r.add_argument("--no-plots", action="store_true", help="do not draw figures 5-7")
+    # both spellings on both commands: the names are a contract, the plural was a slip
+    r.add_argument(
+        "--no-plots", "--no-plot", dest="no_plots", action="store_true",
+        help="do not draw figures 5-7",
+    )
     r.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
@@ -118,7 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="solver (default: [solve] method of the file, else auto)",
     )
-    m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
+    m.add_argument(
+        "--no-plot", "--no-plots", dest="no_plot", action="store_true",
+        help="do not draw power.png",
+    )
     m.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
@@ -130,6 +138,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]
+    if rest and not rest[0].startswith("-") and rest[0] not in _COMMANDS:
+        import difflib
+
+        near = difflib.get_close_matches(rest[0], _COMMANDS, n=1, cutoff=0.5)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        return _fail(
+            f"unknown command {rest[0]!r}{hint}; commands: {', '.join(_COMMANDS)} "
+            f"(see '{PROG} --help')",
+            2,
+        )
     if not rest or rest[0] not in ("raft", "run", "-h", "--help", "--version"):
         # No command first: the raft demo, with any options given (`vibropower --points
         # 200`); a later word that happens to be 'run' is an option's value, not a command.
@@ -159,6 +177,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         return _fail(str(exc), 2)
+    except BrokenPipeError:
+        # `vibropower raft | head -2`: the reader has what it wanted; not an error
+        _quiet_stdout()
+        return 0
     except OSError as exc:
         if debug:
             raise
@@ -209,6 +231,21 @@ def _print_warnings(caught) -> None:
         if line not in seen:
             seen.add(line)
             print(f"{PROG}: warning: {line}", file=sys.stderr)
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush does not fail."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _plural(n: int, word: str, plural: str | None = None) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {plural or word + 's'}"
 
 
 def _one_line(text: str) -> str:
@@ -308,7 +345,8 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
     first = next(iter(results.values()))
     w = first.omega
     lines = [
-        f"raft benchmark (seed section 6): {w.size} frequencies, {w[0]:g} to {w[-1]:g} rad/s",
+        f"raft benchmark (the paper's section 6): {_plural(w.size, 'frequency', 'frequencies')}, "
+        f"{w[0]:g} to {w[-1]:g} rad/s",
     ]
     for w1, res in results.items():
         P = res.powers()
@@ -360,13 +398,24 @@ def _run_model(args) -> int:
             plt.close(fig)
     P = result.powers()
     i1 = int(np.argmax(P[:, 0]))
+    n = len(spec.chain)
+    iN = int(np.argmax(P[:, n - 1]))
     w = result.omega
+    last = (
+        f"  power into the last substructure, P{n} into {spec.chain.names[-1]!r}, peak "
+        f"{P[iN, n - 1]:.4g} W ({power_db(P[iN, n - 1]):.1f} dB re 1e-12 W) at "
+        f"{w[iN]:.4g} rad/s\n"
+        if n > 1
+        else ""
+    )
     print(
-        f"{spec.title}: {len(spec.chain)} substructures, {w.size} frequencies "
-        f"{w[0]:g} to {w[-1]:g} rad/s, case {result.case}, solver {result.method}\n"
+        f"{spec.title}: {_plural(n, 'substructure')}, "
+        f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} rad/s, "
+        f"case {result.case}, solver {result.method}\n"
         f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
         f"at {w[i1]:.4g} rad/s\n"
-        f"wrote {', '.join(p.name for p in written)} to {out}/"
+        + last
+        + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)

@@ -15,12 +15,12 @@ Array shapes
 Substructures and signs
 -----------------------
 * A substructure's own mobility (impedance) matrix relates the forces applied **to it**
-  at its terminals, inputs first then outputs, to the terminal velocities (seed eqs. 12,
+  at its terminals, inputs first then outputs, to the terminal velocities (the paper's eqs. 12,
   14, 22)::
 
       [v_in; v_out] = [[m11, m12], [m21, m22]] @ [f_in; f_out]
 
-* Interfaces of a chain of ``n`` substructures are numbered ``1 .. n+1`` as in the seed.
+* Interfaces of a chain of ``n`` substructures are numbered ``1 .. n+1`` as in the paper.
   ``F_k`` is the force that ``S_(k-1)`` exerts on ``S_k`` (``F_1``: the external force on
   ``S_1``; ``F_(n+1)``: the force that ``S_n`` exerts on whatever lies beyond it).  So
   ``S_k`` receives ``f_in = F_k`` and ``f_out = -F_(k+1)`` (Newton's third law).

@@ -17,12 +17,22 @@ from .errors import InputError
 
 __all__ = ["plot_power", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
 
-#: The seed's figures 5-7: (title, [(raft Omega1, interface, line style), ...]).
+#: The paper's figures 5-7: (title, [(raft Omega1, interface, line style), ...]).
+#: Omega1 = 70 rad/s, the reference raft, is solid in every figure.
 RAFT_FIGURES: dict[int, tuple[str, list[tuple[float, int, str]]]] = {
-    5: ("Figure 5: power into the foundation, raft stiffness", [(70.0, 5, "-"), (169.0, 5, "--")]),
-    6: ("Figure 6: power into the foundation, raft stiffness", [(70.0, 5, "--"), (1200.0, 5, "-")]),
+    5: (
+        "Figure 5: power into the foundation, Omega1 = 70 vs 169 rad/s",
+        [(70.0, 5, "-"), (169.0, 5, "--")],
+    ),
+    6: (
+        "Figure 6: power into the foundation, Omega1 = 70 vs 1200 rad/s",
+        [(70.0, 5, "-"), (1200.0, 5, "--")],
+    ),
     7: ("Figure 7: input power and transmitted power", [(70.0, 1, "--"), (70.0, 5, "-")]),
 }
+
+#: Explains Omega1 on each raft figure.
+OMEGA1_NOTE = r"$\Omega_1$: first elastic natural frequency of the raft"
 
 
 _STYLES = ("-", "--", "-.", ":")
@@ -54,7 +64,38 @@ def _label_axes(ax, title: str | None) -> None:
     ax.grid(True, which="both", alpha=0.3)
     if title:
         ax.set_title(plain_text(title))
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+
+
+def _floor(powers) -> float:
+    """20 dB below the smallest positive power drawn (1e-12 W if none): where zeros go.
+
+    A zero, negative or underflowed power has no level; drawing it at the 1e-300 W floor
+    of :func:`~vibropower.conventions.power_db` stretches the axis to -3000 dB.
+    """
+    pos = [np.min(p[p > 0]) for p in map(np.asarray, powers) if np.any(p > 0)]
+    return 0.01 * min(pos) if pos else 1e-12
+
+
+def _levels(p, floor: float, label: str) -> np.ndarray:
+    import warnings
+
+    from .errors import NumericalWarning
+
+    p = np.asarray(p, dtype=float)
+    bad = ~(p > 0)
+    if np.any(bad):
+        what = "carries no power" if np.all(bad) else (
+            f"has zero or negative power at {int(bad.sum())} of {p.size} frequencies"
+        )
+        warnings.warn(
+            f"plot: {label} {what}; drawn at {power_db(floor):.0f} dB (20 dB below the "
+            "lowest level plotted)",
+            NumericalWarning,
+            stacklevel=3,
+        )
+    return power_db(p, floor=floor)
 
 
 def plot_power(result, interfaces=None, ax=None, **kwargs):
@@ -93,6 +134,7 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
         raise InputError(f"plot_power: {len(labels)} labels for {len(interfaces)} interfaces")
     fig, ax = _axes(ax)
     lines = []
+    floor = _floor([result.power(k) for k in interfaces])
     for i, k in enumerate(interfaces):
         if labels is not None:
             label = labels[i]
@@ -102,7 +144,10 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
             label = f"$P_{{{k}}}$ out of {plain_text(result.names[-1])}"
         # Cycle line styles too: equal powers (an undamped S_k) would hide each other.
         style = {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
-        (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **style, **kwargs)
+        (line,) = ax.plot(
+            result.omega, _levels(result.power(k), floor, f"P_{k}"), label=label, **style,
+            **kwargs,
+        )
         lines.append(line)
     _label_axes(ax, title)
     return fig, ax, lines
@@ -140,16 +185,17 @@ def plot_spectra(
     """
     fig, ax = _axes(ax)
     lines = []
+    floor = _floor(powers.values())
     for i, (label, p) in enumerate(powers.items()):
         style = styles[i] if styles is not None else "-"
-        (line,) = ax.plot(omega, power_db(p), style, label=label, **kwargs)
+        (line,) = ax.plot(omega, _levels(p, floor, repr(label)), style, label=label, **kwargs)
         lines.append(line)
     _label_axes(ax, title)
     return fig, ax, lines
 
 
 def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs):
-    """One of the seed's figures 5-7 from raft results keyed by raft ``Omega1`` (rad/s).
+    """One of the paper's figures 5-7 from raft results keyed by raft ``Omega1`` (rad/s).
 
     Parameters
     ----------
@@ -181,4 +227,8 @@ def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs)
         what = "input power" if k == 1 else "into the foundation"
         spectra[rf"$P_{k}$ {what}, $\Omega_1$ = {w1:g} rad/s"] = res.power(k)
         styles.append(style)
-    return plot_spectra(omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
+    fig, ax, lines = plot_spectra(omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
+    if number in (5, 6):
+        ax.text(0.01, 0.01, OMEGA1_NOTE, transform=ax.transAxes, fontsize="small",
+                ha="left", va="bottom")
+    return fig, ax, lines

@@ -1,4 +1,4 @@
-"""The flexible floating raft of seed section 6, exactly as ``benchmarks/raft.md`` defines it.
+"""The flexible floating raft of the paper's section 6, exactly as ``docs/raft.md`` defines it.
 
 Five substructures in a chain, all motion vertical in one plane (plus machine pitch):
 
@@ -11,7 +11,7 @@ Five substructures in a chain, all motion vertical in one plane (plus machine pi
 ========  ==========================================================  ===========
 
 Forces ``f11 = 1 N`` and ``f12 = 2 N`` act at the machine CGs; the foundation is clamped at
-both ends and carries no further outputs, so the chain is the seed's case 1 with
+both ends and carries no further outputs, so the chain is the paper's case 1 with
 ``V_6`` empty.  Every value of the benchmark is a field of :class:`RaftParameters` and can
 be overridden by keyword::
 
@@ -28,12 +28,14 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .chain import Chain
+from .conventions import power_db
 from .errors import InputError
 from .frequency import log_sweep
 from .models import Beam, Group, IsolatorSet, RigidBody, inertia_tensor
 from .results import Result
 
 __all__ = [
+    "band_average_db",
     "RaftParameters",
     "Group",
     "RAFT_OMEGA1_VALUES",
@@ -46,7 +48,7 @@ __all__ = [
     "dissipation_shares",
 ]
 
-#: The three raft fundamental frequencies of the seed's figures 5-7, rad/s.
+#: The three raft fundamental frequencies of the paper's figures 5-7, rad/s.
 RAFT_OMEGA1_VALUES: tuple[float, ...] = (70.0, 169.0, 1200.0)
 
 
@@ -54,25 +56,25 @@ RAFT_OMEGA1_VALUES: tuple[float, ...] = (70.0, 169.0, 1200.0)
 
 @dataclass(frozen=True)
 class RaftParameters:
-    """Every value of the raft benchmark (``benchmarks/raft.md``); SI units, rad/s.
+    """Every value of the raft benchmark (``docs/raft.md``); SI units, rad/s.
 
     Attributes
     ----------
     machine_masses : tuple of float
-        ``m1, m2``, kg (2500 each, seed).
+        ``m1, m2``, kg (2500 each, the paper).
     machine_pitch_inertia : tuple of float
-        ``J1, J2`` about the CG for pitch, kg m^2 (414.6 each, seed).
+        ``J1, J2`` about the CG for pitch, kg m^2 (414.6 each, the paper).
     machine_cg : tuple of float
         Raft x of the machine centres of gravity, m (1.5 and 4.2, assumed).
     mount_offset : float
-        ``b``: each machine sits on mounts at CG - b and CG + b, m (1, seed).
+        ``b``: each machine sits on mounts at CG - b and CG + b, m (1, the paper).
     forces : tuple of complex
-        ``f11, f12`` at the CGs, N (1 and 2, in phase: lambda = 2, seed).
+        ``f11, f12`` at the CGs, N (1 and 2, in phase: lambda = 2, the paper).
     upper_stiffness, upper_loss_factor, upper_mass : float
         Upper isolators ``S_2``: ``K_l`` N/m (1.67e6), ``eta_l`` (0.3), ``M_l`` kg (0).
     raft_length, raft_mass, raft_omega1, raft_loss_factor : float
         Raft ``S_3``: m (6), kg (1000), first elastic natural frequency rad/s (70; the
-        seed also uses 169 and 1200), ``delta`` (0.05).
+        paper also uses 169 and 1200), ``delta`` (0.05).
     raft_modes : int
         Raft modes in the sum, the two rigid-body modes included (30).
     lower_positions : tuple of float
@@ -248,7 +250,7 @@ def solve_raft(
     method: str = "auto",
     **overrides,
 ) -> Result:
-    """Solve the raft: forces at the machine CGs, foundation clamped (seed case 1).
+    """Solve the raft: forces at the machine CGs, foundation clamped (the paper's case 1).
 
     Parameters
     ----------
@@ -256,7 +258,7 @@ def solve_raft(
         Angular frequencies, rad/s (default: 1..2000 rad/s, 2000 log points, or as
         ``omega_min``, ``omega_max``, ``points`` override).
     raft_omega1 : float
-        First elastic natural frequency of the raft, rad/s (70, 169, 1200 in the seed).
+        First elastic natural frequency of the raft, rad/s (70, 169, 1200 in the paper).
     method : str
         Solver, as :meth:`vibropower.Chain.solve` (``"direct"`` for the yardstick).
     **overrides
@@ -272,6 +274,40 @@ def solve_raft(
     w = raft_omega(p) if omega is None else np.asarray(omega, dtype=float)
     chain = Chain(raft_models(p), omega=w)
     return chain.solve(force_in=raft_force(p), velocity_out=0, method=method)
+
+
+def band_average_db(
+    result: Result, k: int, lo: float, hi: float, over: str = "log"
+) -> float:
+    """Band-averaged level of ``P_k`` in dB re 1e-12 W over ``lo <= omega <= hi`` (rad/s).
+
+    Parameters
+    ----------
+    result : Result
+        A raft (or any) solve.
+    k : int
+        Interface.
+    lo, hi : float
+        Band edges, rad/s.
+    over : {"log", "linear"}
+        Average the power (W, not dB) over ``log omega`` (what a log-spaced sweep's plain
+        mean gives; each decade weighs the same) or over ``omega`` (each rad/s weighs the
+        same, which favours the top of the band).  Both by the trapezoid rule.
+
+    Returns
+    -------
+    float
+        ``10 log10(mean P_k / 1e-12 W)``.
+    """
+    if over not in ("log", "linear"):
+        raise InputError(f"over must be 'log' or 'linear', got {over!r}")
+    w = result.omega
+    band = (w >= lo) & (w <= hi)
+    if np.count_nonzero(band) < 2:
+        raise InputError(f"band {lo:g}..{hi:g} rad/s holds fewer than 2 frequencies")
+    p, wb = result.power(k)[band], w[band]
+    x = np.log(wb) if over == "log" else wb
+    return float(power_db(np.trapezoid(p, x) / (x[-1] - x[0])))
 
 
 def dissipation_shares(result: Result) -> np.ndarray:

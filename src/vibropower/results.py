@@ -16,7 +16,7 @@ __all__ = ["Result"]
 class Result:
     """Forces, velocities and power flow at every interface of a solved chain.
 
-    Interfaces are numbered 1..n+1 as in the seed; see :mod:`vibropower.conventions`.
+    Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.conventions`.
 
     Attributes
     ----------
@@ -27,7 +27,7 @@ class Result:
     names : tuple of str
         Substructure names.
     case : int
-        Seed boundary case 1-4.
+        Boundary case 1-4 of the paper.
     method : str
         ``"emm"``, ``"eim"`` or ``"direct"``: the solver that produced this result.
     matrices : dict
@@ -52,6 +52,18 @@ class Result:
     def n(self) -> int:
         """Number of substructures."""
         return len(self.names)
+
+    def __repr__(self) -> str:
+        # short whatever the chain: the arrays are what the accessors are for
+        w = np.asarray(self.omega)
+        grid = f"{w.size} frequencies {w[0]:g}..{w[-1]:g} rad/s" if w.size else "no frequencies"
+        names = ", ".join(map(str, self.names[:4])) + (
+            f", ... ({self.n} in all)" if self.n > 4 else ""
+        )
+        return (
+            f"Result(case={self.case}, method={self.method!r}, {grid}, "
+            f"substructures=[{names}])"
+        )
 
     def _interface(self, k: int) -> int:
         if int(k) != k or not 1 <= k <= self.n + 1:

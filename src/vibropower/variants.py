@@ -258,7 +258,7 @@ def chain_powers(
 ) -> np.ndarray:
     """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W.
 
-    Streams the progressive solve frequency chunk by chunk (EMM for seed cases 1-2, EIM
+    Streams the progressive solve frequency chunk by chunk (EMM for the paper's cases 1-2, EIM
     for 3-4) and keeps only ``P_k``: all ``F_k, V_k`` of a 10^4-substructure chain on
     10^3 frequencies would alone take ~2 GB.
 

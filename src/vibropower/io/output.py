@@ -13,7 +13,7 @@ File formats
     ``V1 .. V{n+1}`` complex128 ``(nf, r_k)``: ``V_k``, m/s
     ``P``            float64 ``(nf, n+1)``: ``P_k`` in column ``k-1``, W
     ``names``        unicode ``(n,)``: substructure names in chain order
-    ``case``         int, seed boundary case 1-4; ``method``: unicode, the solver used
+    ``case``         int, the paper's boundary case 1-4; ``method``: unicode, the solver used
 """
 
 from __future__ import annotations

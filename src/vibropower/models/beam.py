@@ -1,4 +1,4 @@
-"""Euler-Bernoulli beams in bending, as modal substructures (seed eqs. 43-45).
+"""Euler-Bernoulli beams in bending, as modal substructures (the paper's eqs. 43-45).
 
 Mode shapes are normalised so that ``integral_0^1 phi_n(xi)^2 d xi = 1``: every modal mass
 equals the beam mass ``rho A L``.  The textbook ``cosh - sigma sinh`` form cancels
@@ -170,9 +170,9 @@ class Beam:
     youngs_modulus, density, area, second_moment : float, optional
         Pa, kg m^-3, m^2, m^4.
     loss_factor : float
-        Structural loss factor ``delta`` in ``Omega_n^2 (1 + j delta)`` (seed eq. 43e).
+        Structural loss factor ``delta`` in ``Omega_n^2 (1 + j delta)`` (the paper's eq. 43e).
     damping_ratio : float
-        Viscous modal damping ratio (seed eq. 19), may be combined with ``loss_factor``.
+        Viscous modal damping ratio (the paper's eq. 19), may be combined with ``loss_factor``.
     rigid_modes : bool
         Include the rigid-body modes of a free-free beam.
     name : str
@@ -255,7 +255,7 @@ class Beam:
         return shapes, freqs
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), seed eq. (43e)/(45)."""
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), the paper's eq. (43e)/(45)."""
         where = self._where()
         m, _ = self.mass_and_omega1()
         eta = float(loss_factor(self.loss_factor, where))

@@ -1,4 +1,4 @@
-"""Sets of parallel isolators (seed eqs. 41, 42 and the massless limit of section 6)."""
+"""Sets of parallel isolators (the paper's eqs. 41, 42 and the massless limit of section 6)."""
 
 from __future__ import annotations
 
@@ -32,9 +32,9 @@ class IsolatorSet:
 
     Notes
     -----
-    With ``M > 0`` the mobility (seed eq. 41) is
+    With ``M > 0`` the mobility (the paper's eq. 41) is
     ``m11 = m22 = j w / (2 K*) + 1 / (j w M)``, ``m12 = m21 = 1 / (j w M)``.
-    With ``M = 0`` the isolators have no mobility matrix (seed section 6.1); they are a
+    With ``M = 0`` the isolators have no mobility matrix (the paper's section 6.1); they are a
     series element, ``V_k - V_(k+1) = diag(j w / K*) F_k`` and ``F_(k+1) = F_k``.
     A set mixing massless and massive isolators is held as an impedance, which the
     direct solver takes.

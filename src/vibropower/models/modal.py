@@ -1,4 +1,4 @@
-"""Elastic substructure from modal data (seed section 3.2, eqs. 15-23, 43e)."""
+"""Elastic substructure from modal data (the paper's section 3.2, eqs. 15-23, 43e)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def modal_mobility(
     """Modal-sum mobility ``Y_ij = j w sum_p phi_ip phi_jp / (mu_p D_p(w))``.
 
     ``D_p = Omega_p^2 (1 + j eta_p) - w^2 + 2 j zeta_p Omega_p w``: viscous modal damping
-    (seed eq. 19) and structural loss factor (seed eq. 43e) may be combined.
+    (the paper's eq. 19) and structural loss factor (the paper's eq. 43e) may be combined.
 
     Parameters
     ----------
@@ -67,9 +67,9 @@ class ModalSubstructure:
     n_in : int
         Number of input terminals (the first rows of ``shapes``).
     damping_ratios : array_like, optional
-        Viscous modal damping ratios ``zeta_p`` (seed eq. 19), shape ``(p,)`` or scalar.
+        Viscous modal damping ratios ``zeta_p`` (the paper's eq. 19), shape ``(p,)`` or scalar.
     loss_factor : array_like, optional
-        Structural loss factor ``eta`` (seed eq. 43e), shape ``(p,)`` or scalar.
+        Structural loss factor ``eta`` (the paper's eq. 43e), shape ``(p,)`` or scalar.
     name : str
         Name for messages and plots.
     """

@@ -1,4 +1,4 @@
-"""Rigid body in 3-D with any number of terminals (seed section 3.1, eqs. 1-13)."""
+"""Rigid body in 3-D with any number of terminals (the paper's section 3.1, eqs. 1-13)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def inertia_tensor(
 ) -> np.ndarray:
     """Inertia tensor about the centre of gravity from moments and products of inertia.
 
-    Follows the seed's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
+    Follows the paper's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
     products of inertia ``J_xy = integral x y dm``.
 
     Returns
@@ -122,7 +122,7 @@ class RigidBody:
     -----
     With participation rows ``g_i = [u_i, rho_i x u_i]`` for a force along ``u_i`` at
     ``rho_i`` (``[0, u_i]`` for a moment), the mobility is
-    ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is seed eq. (13) written for one
+    ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is the paper's eq. (13) written for one
     direction per terminal.
     """
 
