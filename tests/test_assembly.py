@@ -246,8 +246,8 @@ def test_two_dofs_of_one_part_joined_is_a_loop():
 @st.composite
 def random_tree(draw):
     """A random tree: mobility, impedance and series parts; joints of 2 and more."""
-    seed = draw(st.integers(0, 2**31 - 1))
-    rng = np.random.default_rng(seed)
+    tree_seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(tree_seed)
     n_parts = draw(st.integers(2, 7))
     parts, joins = [], []
     fresh: list[str] = []  # DOFs in no joint yet
@@ -301,7 +301,7 @@ def random_tree(draw):
     velocities += [(r, np.zeros(W.size)) for r in free[half : half + 1]]
     if shared and rng.random() < 0.5:  # a force on a joint too
         forces.append((shared[0], np.full(W.size, 0.3 + 0j)))
-    return parts, joins, forces, velocities, seed
+    return parts, joins, forces, velocities, tree_seed
 
 
 def _pick_hosts(rng, fresh, shared, k):

@@ -1,5 +1,9 @@
 """vibropower: vibrational power flow in coupled structures by progressive EMM/EIM solvers.
 
+"The paper" in this package is Y. P. Xiong, J. T. Xing and W. G. Price, "Power flow
+analysis of complex coupled systems by progressive approaches", Journal of Sound and
+Vibration, 2001; equation, section and case numbers refer to it.
+
 See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
@@ -14,6 +18,7 @@ from .errors import (
     InputError,
     InterfaceError,
     ModelFileError,
+    NonFiniteResultError,
     NotApplicableError,
     NumericalWarning,
     SingularSystemError,
@@ -74,6 +79,7 @@ __all__ = [
     "SingularSystemError",
     "NotApplicableError",
     "BackendError",
+    "NonFiniteResultError",
     "NumericalWarning",
     "options",
     "__version__",

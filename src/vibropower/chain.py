@@ -36,11 +36,18 @@ class Chain:
     """
 
     def __init__(self, substructures: Sequence[Substructure | Model], omega=None) -> None:
+        if isinstance(substructures, (str, bytes)) or not hasattr(substructures, "__iter__"):
+            raise InputError(
+                "substructures must be a sequence of Substructure or models, got "
+                f"{type(substructures).__name__}"
+            )
         subs = list(substructures)
         if not subs:
             raise InputError("a chain needs at least one substructure")
         if omega is not None:
-            omega = np.asarray(omega, dtype=float)
+            from .frequency import as_omega
+
+            omega = as_omega(omega, "the chain's omega")
         built: list[Substructure] = []
         for i, s in enumerate(subs):
             if isinstance(s, Substructure):
@@ -50,10 +57,11 @@ class Chain:
                     raise InputError(
                         f"substructure {i + 1} ({s.name!r}) is a model: give the chain an omega"
                     )
-                built.append(s.substructure(omega))
+                built.append(_evaluate(s, omega, i))
             else:
                 raise InputError(
-                    f"substructure {i + 1} is a {type(s).__name__}, not a Substructure or model"
+                    f"substructure {i + 1} is of type {type(s).__name__}, not a Substructure "
+                    "or model"
                 )
         ref = built[0].omega if omega is None else omega
         ref_name = f"substructure {built[0].name!r}" if omega is None else "the chain's omega"
@@ -131,7 +139,7 @@ class Chain:
 
         Give exactly one of ``force_in`` / ``velocity_in`` (interface 1) and one of
         ``velocity_out`` / ``force_out`` (interface n+1).  The four combinations are the
-        seed's cases 1-4.
+        paper's cases 1-4.
 
         Parameters
         ----------
@@ -142,7 +150,7 @@ class Chain:
             ``V_(n+1)`` or ``F_(n+1)``, likewise; ``velocity_out=0`` for a blocked end.
         method : {"auto", "progressive", "emm", "eim", "direct"}
             ``"auto"`` and ``"progressive"`` use EMM for cases 1-2 and EIM for cases
-            3-4 (as the seed does) when the substructures' own forms allow it equally;
+            3-4 (as the paper does) when the substructures' own forms allow it equally;
             otherwise the recursion that inverts fewer substructure matrices goes first
             (a chain of beams and rigid bodies is solved by EMM in every case, since
             converting their mobilities to impedances loses digits).  They fall back to
@@ -201,18 +209,39 @@ class Chain:
     def state(self, velocity_out=0):
         """The solved downstream state of this chain, ready to extend at the excitation end.
 
-        Adding a substructure in front then costs one recursion step (seed conclusion 6):
+        Adding a substructure in front then costs one recursion step (the paper's conclusion 6):
         ``chain.state().extend(new_first_substructure)``; see
         :class:`vibropower.incremental.ChainState`.
 
         Parameters
         ----------
         velocity_out : array_like
-            Prescribed end velocity ``V_(n+1)`` (seed cases 1 and 2); 0 for a blocked end.
+            Prescribed end velocity ``V_(n+1)`` (the paper's cases 1 and 2); 0 for a blocked end.
         """
         from .incremental import from_chain
 
         return from_chain(self, velocity_out)
+
+
+def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
+    """``model.substructure(omega)``; a value its own checks let through still names it."""
+    from .limits import check_model_memory
+
+    name = getattr(model, "name", "?")
+    check_model_memory(model, omega.size, f"substructure {i + 1} ({name!r})")
+    try:
+        sub = model.substructure(omega)
+    except InputError:
+        raise
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError) as exc:
+        raise InputError(
+            f"substructure {i + 1} ({name!r}): invalid value: {type(exc).__name__}: {exc}"
+        ) from None
+    if not isinstance(sub, Substructure):
+        raise InputError(
+            f"substructure {i + 1}: its model returned a {type(sub).__name__}, not a Substructure"
+        )
+    return sub
 
 
 def _pick(where: str, a, b, name_a: str, name_b: str):
@@ -228,6 +257,11 @@ def _vector(label: str, value, size: int, nf: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise BoundaryError(f"{label} must be numbers, got {value!r}") from None
     if v.ndim == 0:
+        if v != 0 and size == 0:
+            raise BoundaryError(
+                f"{label} is {complex(v)!r} but the interface has no DOFs: give [] or 0 "
+                "(there is nothing there to drive or hold)"
+            )
         if v != 0 and size > 1:
             raise BoundaryError(
                 f"{label} is the scalar {complex(v)!r} but the interface has {size} DOFs: give "

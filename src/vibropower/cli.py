@@ -15,6 +15,8 @@ written only after the solve succeeded, each atomically (temporary file, then re
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -31,6 +33,7 @@ from .solvers import METHODS
 __all__ = ["main", "build_parser"]
 
 PROG = "vibropower"
+_COMMANDS = ("raft", "run", "optimise", "optimize")
 
 
 class _UsageError(Exception):
@@ -57,9 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser(
         "raft",
-        help="the floating raft benchmark of the seed, section 6 (figures 5-7)",
-        description="Run the raft benchmark (benchmarks/raft.md): power spectra CSVs, "
-        "the seed's figures 5-7 and a summary.",
+        help="the floating raft benchmark of the paper, section 6 (figures 5-7)",
+        description="Run the raft benchmark (docs/raft.md): power spectra CSVs, "
+        "the paper's figures 5-7 and a summary.",
     )
     r.add_argument(
         "--out",
@@ -92,7 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(comma-separated for tuples); see vibropower.raft.RaftParameters",
     )
     r.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
-    r.add_argument("--no-plots", action="store_true", help="do not draw figures 5-7")
+    # both spellings on both commands: the names are a contract, the plural was a slip
+    r.add_argument(
+        "--no-plots", "--no-plot", dest="no_plots", action="store_true",
+        help="do not draw figures 5-7",
+    )
     r.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
@@ -117,7 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="solver (default: [solve] method of the file, else auto)",
     )
-    m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
+    m.add_argument(
+        "--no-plot", "--no-plots", dest="no_plot", action="store_true",
+        help="do not draw power.png",
+    )
     m.add_argument(
         "--contributions",
         action="append",
@@ -188,8 +198,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]
-    if not rest or rest[0] not in ("raft", "run", "optimise", "optimize", "-h", "--help",
-                                   "--version"):
+    if rest and not rest[0].startswith("-") and rest[0] not in _COMMANDS:
+        import difflib
+
+        near = difflib.get_close_matches(rest[0], _COMMANDS, n=1, cutoff=0.5)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        return _fail(
+            f"unknown command {rest[0]!r}{hint}; commands: {', '.join(_COMMANDS)} "
+            f"(see '{PROG} --help')",
+            2,
+        )
+    if not rest or rest[0] not in (*_COMMANDS, "-h", "--help", "--version"):
         # No command first: the raft demo, with any options given (`vibropower --points
         # 200`); a later word that happens to be 'run' is an option's value, not a command.
         argv = ["raft", *rest, *(["--debug"] if debug else [])]
@@ -201,22 +220,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     debug = bool(getattr(args, "debug", debug))
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught, _sigterm_as_interrupt():
             warnings.simplefilter("always")
             run = {"raft": _run_raft, "run": _run_model, "optimise": _run_optimise,
                    "optimize": _run_optimise}[args.command]
             status = run(args)
-        for w in caught:
-            print(f"{PROG}: warning: {_one_line(str(w.message))}", file=sys.stderr)
+        _print_warnings(caught)
         return status
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _Terminated
         if debug:
             raise
-        return _fail("interrupted; no result file was replaced", 130)
+        what = "terminated (SIGTERM)" if isinstance(exc, _Terminated) else "interrupted"
+        done = getattr(exc, "vibropower_written", False)
+        # the result set is replaced whole or not at all (io.atomic.atomic_write_set)
+        news = "after the result files were written" if done else "no result file was replaced"
+        return _fail(f"{what}; {news}", 143 if isinstance(exc, _Terminated) else 130)
     except VibropowerError as exc:
         if debug:
             raise
         return _fail(str(exc), 2)
+    except BrokenPipeError:
+        # `vibropower raft | head -2`: the reader has what it wanted; not an error
+        _quiet_stdout()
+        return 0
     except OSError as exc:
         if debug:
             raise
@@ -229,6 +255,59 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
             1,
         )
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that temporaries are cleaned as for Ctrl-C."""
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Handle SIGTERM like SIGINT for the duration (main thread only; else unchanged)."""
+
+    def handler(signum, frame):
+        raise _Terminated
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _print_warnings(caught) -> None:
+    """One line per distinct warning; numpy's raw RuntimeWarnings are not the user's news.
+
+    An overflow or 0/0 inside numpy either leaves a finite result (then it did no harm)
+    or a non-finite one, which the result checks report and the writers refuse.
+    """
+    seen: set[str] = set()
+    for w in caught:
+        if issubclass(w.category, RuntimeWarning):
+            continue
+        line = _one_line(str(w.message))
+        if line not in seen:
+            seen.add(line)
+            print(f"{PROG}: warning: {line}", file=sys.stderr)
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush does not fail."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _plural(n: int, word: str, plural: str | None = None) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {plural or word + 's'}"
 
 
 def _one_line(text: str) -> str:
@@ -281,7 +360,7 @@ def _parse_sets(items: Sequence[str]) -> dict:
 
 
 def _run_raft(args) -> int:
-    from .io.atomic import atomic_write_all
+    from .io.atomic import atomic_write_set
     from .io.output import figure_writer, power_csv_writer
     from .raft import RAFT_OMEGA1_VALUES, dissipation_shares, raft_parameters, solve_raft
 
@@ -299,7 +378,7 @@ def _run_raft(args) -> int:
     out: Path = args.out
     writers = {}
     for w1, res in results.items():
-        writers[out / f"raft-{w1:g}.csv"] = power_csv_writer(res, n_interfaces=5)
+        writers[f"raft-{w1:g}.csv"] = power_csv_writer(res, n_interfaces=5)
     figs, plot_note = [], None
     if not args.no_plots:
         plt = _matplotlib()
@@ -312,10 +391,9 @@ def _run_raft(args) -> int:
                 if all(c[0] in results for c in curves):
                     fig, _, _ = raft_figure(number, results)
                     figs.append(fig)
-                    writers[out / f"figure{number}.png"] = figure_writer(fig)
+                    writers[f"figure{number}.png"] = figure_writer(fig)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = atomic_write_all(writers)
+        written = atomic_write_set(out, writers)
     finally:
         for fig in figs:
             plt.close(fig)
@@ -329,7 +407,8 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
     first = next(iter(results.values()))
     w = first.omega
     lines = [
-        f"raft benchmark (seed section 6): {w.size} frequencies, {w[0]:g} to {w[-1]:g} rad/s",
+        f"raft benchmark (the paper's section 6): {_plural(w.size, 'frequency', 'frequencies')}, "
+        f"{w[0]:g} to {w[-1]:g} rad/s",
     ]
     for w1, res in results.items():
         P = res.powers()
@@ -355,7 +434,7 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
 
 # -- run -----------------------------------------------------------------------------------
 def _run_model(args) -> int:
-    from .io.atomic import atomic_write_all
+    from .io.atomic import atomic_write_set
     from .io.model_file import load_model
     from .io.output import figure_writer, interfaces_npz_writer, power_csv_writer
 
@@ -365,8 +444,8 @@ def _run_model(args) -> int:
     if spec.assembly is not None:
         return _run_assembly(args, spec, result, out)
     writers = {
-        out / "power.csv": power_csv_writer(result),
-        out / "interfaces.npz": interfaces_npz_writer(result),
+        "power.csv": power_csv_writer(result),
+        "interfaces.npz": interfaces_npz_writer(result),
     }
     for name in args.contributions:
         writers[out / f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
@@ -379,22 +458,32 @@ def _run_model(args) -> int:
             plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
         else:
             fig, _, _ = result.plot_power(title=spec.title)
-            writers[out / "power.png"] = figure_writer(fig)
+            writers["power.png"] = figure_writer(fig)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = atomic_write_all(writers)
+        written = atomic_write_set(out, writers)
     finally:
         if fig is not None:
             plt.close(fig)
     P = result.powers()
     i1 = int(np.argmax(P[:, 0]))
+    n = len(spec.chain)
+    iN = int(np.argmax(P[:, n - 1]))
     w = result.omega
+    last = (
+        f"  power into the last substructure, P{n} into {spec.chain.names[-1]!r}, peak "
+        f"{P[iN, n - 1]:.4g} W ({power_db(P[iN, n - 1]):.1f} dB re 1e-12 W) at "
+        f"{w[iN]:.4g} rad/s\n"
+        if n > 1
+        else ""
+    )
     print(
-        f"{spec.title}: {len(spec.chain)} substructures, {w.size} frequencies "
-        f"{w[0]:g} to {w[-1]:g} rad/s, case {result.case}, solver {result.method}\n"
+        f"{spec.title}: {_plural(n, 'substructure')}, "
+        f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} rad/s, "
+        f"case {result.case}, solver {result.method}\n"
         f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
         f"at {w[i1]:.4g} rad/s\n"
-        f"wrote {', '.join(p.name for p in written)} to {out}/"
+        + last
+        + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)

@@ -15,6 +15,7 @@ __all__ = [
     "SingularSystemError",
     "NotApplicableError",
     "BackendError",
+    "NonFiniteResultError",
     "NumericalWarning",
 ]
 
@@ -49,6 +50,10 @@ class NotApplicableError(VibropowerError):
 
 class BackendError(VibropowerError, RuntimeError):
     """The solver backend asked for (``backend="numba"``) cannot run here."""
+
+
+class NonFiniteResultError(VibropowerError, ArithmeticError):
+    """A result holds NaN or inf (overflow, or a singular matrix): it is not written."""
 
 
 class NumericalWarning(UserWarning):

@@ -28,7 +28,7 @@ class Term:
     Attributes
     ----------
     interface : int
-        0-based interface index (interface ``k`` of the seed is ``k - 1``).
+        0-based interface index (interface ``k`` of the paper is ``k - 1``).
     dofs : numpy.ndarray
         DOF indices within the interface, shape ``(m,)``.
     sign : float

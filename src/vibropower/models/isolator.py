@@ -1,4 +1,4 @@
-"""Sets of parallel isolators (seed eqs. 41, 42 and the massless limit of section 6)."""
+"""Sets of parallel isolators (the paper's eqs. 41, 42 and the massless limit of section 6)."""
 
 from __future__ import annotations
 
@@ -32,9 +32,9 @@ class IsolatorSet:
 
     Notes
     -----
-    With ``M > 0`` the mobility (seed eq. 41) is
+    With ``M > 0`` the mobility (the paper's eq. 41) is
     ``m11 = m22 = j w / (2 K*) + 1 / (j w M)``, ``m12 = m21 = 1 / (j w M)``.
-    With ``M = 0`` the isolators have no mobility matrix (seed section 6.1); they are a
+    With ``M = 0`` the isolators have no mobility matrix (the paper's section 6.1); they are a
     series element, ``V_k - V_(k+1) = diag(j w / K*) F_k`` and ``F_(k+1) = F_k``.
     A set mixing massless and massive isolators is held as an impedance, which the
     direct solver takes.
@@ -52,11 +52,18 @@ class IsolatorSet:
         K = np.atleast_1d(positive(self.stiffness, where, "stiffness"))
         eta = np.atleast_1d(loss_factor(self.loss_factor, where))
         M = np.atleast_1d(positive(self.mass, where, "mass", allow_zero=True))
+        for field, a in (("stiffness", K), ("loss_factor", eta), ("mass", M)):
+            if a.ndim != 1:
+                raise InputError(
+                    f"{where}: {field} must be a number or a 1-D array (one per isolator), "
+                    f"got shape {a.shape}"
+                )
         if any(a.size == 0 for a in (K, eta, M)):
             raise InputError(f"{where}: stiffness, loss_factor and mass must not be empty")
         sizes = {a.size for a in (K, eta, M) if a.size > 1}
         if self.count is not None:
-            if int(self.count) != self.count or self.count < 1:
+            c = self.count
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
                 raise InputError(f"{where}: count must be a positive integer, got {self.count!r}")
             sizes.add(int(self.count))
         if len(sizes) > 1:

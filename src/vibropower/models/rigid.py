@@ -1,4 +1,4 @@
-"""Rigid body in 3-D with any number of terminals (seed section 3.1, eqs. 1-13)."""
+"""Rigid body in 3-D with any number of terminals (the paper's section 3.1, eqs. 1-13)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def inertia_tensor(
 ) -> np.ndarray:
     """Inertia tensor about the centre of gravity from moments and products of inertia.
 
-    Follows the seed's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
+    Follows the paper's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
     products of inertia ``J_xy = integral x y dm``.
 
     Returns
@@ -123,7 +123,7 @@ class RigidBody:
     -----
     With participation rows ``g_i = [u_i, rho_i x u_i]`` for a force along ``u_i`` at
     ``rho_i`` (``[0, u_i]`` for a moment), the mobility is
-    ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is seed eq. (13) written for one
+    ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is the paper's eq. (13) written for one
     direction per terminal.
     """
 
@@ -142,8 +142,16 @@ class RigidBody:
             raise InputError(f"{where}: inertia must be a finite 3x3 matrix, got shape {J.shape}")
         if not np.allclose(J, J.T, rtol=1e-10, atol=0):
             raise InputError(f"{where}: inertia tensor must be symmetric")
-        if np.any(np.linalg.eigvalsh(J) <= 0):
+        principal = np.linalg.eigvalsh(J)
+        if np.any(principal <= 0):
             raise InputError(f"{where}: inertia tensor must be positive definite")
+        # J_1 <= J_2 + J_3 for any real mass distribution (J_1 = int y^2 + z^2 dm, ...)
+        if principal[2] > (principal[0] + principal[1]) * (1 + 1e-9):
+            raise InputError(
+                f"{where}: principal moments of inertia {', '.join(f'{j:.6g}' for j in principal)}"
+                " kg m^2 violate the triangle inequality (the largest must not exceed the sum "
+                "of the other two): no body has them"
+            )
         terms = _terminals(self.inputs) + _terminals(self.outputs)
         if not terms:
             raise InputError(f"{where}: needs at least one terminal")

@@ -10,6 +10,7 @@ import warnings
 
 import numpy as np
 
+from ..checks import POWER_TOL as _POWER_TOL
 from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from .direct import solve_direct
 from .eim import solve_eim
@@ -57,6 +58,7 @@ def solve_chain(
                                      chunk_size=chunk_size, backend=backend,
                                      settings=settings)
                 else:
+                    _check_direct_memory(subs, chain.omega.size)
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
         except NotApplicableError as exc:
             reasons.append(f"{m}: {exc}")
@@ -66,6 +68,8 @@ def solve_chain(
             if not detail or detail == "Singular matrix":
                 detail = "a matrix to invert is exactly singular at some frequency"
             msg = f"{m}: {detail} (case {case}: {_SINGULAR_HINT[case]})"
+            if m == order[-1]:
+                msg += _where_singular(m, subs, chain.omega, start_kind, start, end_kind, end)
             if m == order[-1]:
                 raise SingularSystemError("; ".join([*reasons, msg])) from None
             # a recursion step can be singular where the whole system is not (an
@@ -84,9 +88,68 @@ def solve_chain(
             substructures=subs,
         )
         if check:
-            _warn(result)
+            report = None if _nonfinite(result) else result.check()
+            doubt = _doubt(result, report)
+            if method == "auto" and m != "direct" and doubt:
+                # a doubtful recursion result is not an answer: try the next solver
+                reasons.append(doubt)
+                continue
+            _warn(result, report)
         return result
     raise NotApplicableError("; ".join(reasons))
+
+
+def _check_direct_memory(subs, nf: int) -> None:
+    """Refuse a dense direct solve whose (nf, N, N) system would exceed the memory limit."""
+    from ..limits import check_memory, matrix_stack_bytes
+    from .direct import DENSE_LIMIT
+
+    N = 2 * (subs[0].n_in + sum(s.n_out for s in subs))
+    if N <= DENSE_LIMIT:
+        check_memory(
+            matrix_stack_bytes(nf, N, copies=4.0),
+            f"the direct solve ({N} unknowns on {nf} frequencies)",
+        )
+
+
+def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
+    """Which frequencies make solver ``m`` singular, found one at a time (error path only)."""
+    from ..checks import _restricted
+
+    solver = {"emm": solve_emm, "eim": solve_eim}.get(m)
+    bad = []
+    for i in range(omega.size):
+        one = np.array([i])
+        try:
+            with np.errstate(all="ignore"):
+                part = tuple(_restricted(s, one) for s in subs)
+                if solver is None:
+                    solve_direct(part, start_kind, start[one], end_kind, end[one])
+                else:
+                    solver(part, start_kind, start[one], end_kind, end[one], False)
+        except (np.linalg.LinAlgError, NotApplicableError):
+            bad.append(i)
+    if not bad:
+        return ""
+    shown = ", ".join(f"{omega[i]:.6g}" for i in bad[:5])
+    more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+    return (
+        f"; singular at {len(bad)} of {omega.size} frequencies ({shown}{more} rad/s): an "
+        "undamped resonance exactly on the grid? add damping or leave that frequency out"
+    )
+
+
+def _nonfinite(result) -> bool:
+    return any(not np.all(np.isfinite(x)) for x in (*result.forces, *result.velocities))
+
+
+def _doubt(result, report) -> str | None:
+    """Why a result is no answer (non-finite, or powers that lost digits), or None."""
+    if report is None:
+        return f"{result.method}: non-finite results (a matrix to invert is singular)"
+    if report.power_error is not None and np.any(report.power_error > _POWER_TOL):
+        return next(m for m in report.messages if "lost digits" in m)
+    return None
 
 
 def progressive_order(subs, case: int) -> list[str]:
@@ -114,7 +177,7 @@ _SINGULAR_HINT = {
 }
 
 
-def _warn(result) -> None:
+def _warn(result, report=None) -> None:
     bad = np.zeros(result.omega.size, dtype=bool)
     for x in (*result.forces, *result.velocities):
         bad |= ~np.all(np.isfinite(x), axis=1)
@@ -127,6 +190,6 @@ def _warn(result) -> None:
             stacklevel=4,
         )
         return
-    report = result.check()
+    report = result.check() if report is None else report
     for msg in report.messages:
         warnings.warn(msg, NumericalWarning, stacklevel=4)

@@ -1,0 +1,650 @@
+"""Reliability, second round (issue 10): no silent wrong answer, no exit 1, no litter.
+
+Each test reproduces one item of the issue; the item number is in the test's name.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.cli import main
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("vibropower: error: ")
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def _write(tmp_path: Path, text: str, name: str = "m.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# -- 1: a negligible mass beside a spring -----------------------------------------------
+def _tiny_mass_chain():
+    w = np.geomspace(1, 1000, 200)
+    return vp.Chain([vp.Mass(1e-200, ports=2), vp.Spring(1e5, 0.05, ports=1)], omega=w), w
+
+
+def _spring_power(w, K, eta, F=1.0):
+    """1/2 Re(C) |F|^2 for a grounded spring, C = j w / (K (1 + j eta))."""
+    return 0.5 * np.real(1j * w / (K * (1 + 1j * eta))) * abs(F) ** 2
+
+
+def test_item1_negligible_mass_is_not_zero_power():
+    chain, w = _tiny_mass_chain()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(force_in=1.0, velocity_out=[])
+    np.testing.assert_allclose(res.power(1), _spring_power(w, 1e5, 0.05), rtol=1e-9)
+    assert res.power(1)[0] == pytest.approx(2.4938e-7, rel=1e-4)  # the issue: 2.49e-7 W
+    assert res.method == "direct" and "emm" in res.notes[0]
+    # the recursion's own zeros are flagged, not passed
+    emm = chain.solve(force_in=1.0, velocity_out=[], method="emm", check=False)
+    assert not emm.check().ok
+    with pytest.warns(vp.NumericalWarning, match="lost digits"):
+        chain.solve(force_in=1.0, velocity_out=[], method="emm")
+
+
+def test_item1_through_the_cli(tmp_path, capsys):
+    model = _write(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 1000.0
+points = 200
+[[substructure]]
+type = "mass"
+mass = 1e-200
+ports = 2
+[[substructure]]
+type = "spring"
+stiffness = 1e5
+loss_factor = 0.05
+ports = 1
+[boundary]
+force_in = 1.0
+velocity_out = []
+""")
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    _, table = vp.io.read_power_csv(tmp_path / "o" / "power.csv")
+    np.testing.assert_allclose(table[:, 1], _spring_power(table[:, 0], 1e5, 0.05), rtol=1e-9)
+    assert "warning" not in capsys.readouterr().err
+
+
+# -- 2: a stiff spring under a light mass -----------------------------------------------
+def _stiff_chain():
+    w = np.geomspace(1, 1000, 108)
+    return vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e16, 0.01, ports=1)], omega=w), w
+
+
+def test_item2_auto_falls_back_to_direct_when_the_recursion_lost_digits():
+    chain, w = _stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w  # 1/2 Re(Z) |V|^2, Z = j w m + K* / (j w)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        res = chain.solve(velocity_in=1.0, velocity_out=[])
+    assert res.method == "direct"
+    assert "emm: lost digits" in res.notes[0]
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-9)
+
+
+def test_item2_warning_covers_every_frequency_that_is_off():
+    chain, w = _stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w
+    emm = chain.solve(velocity_in=1.0, velocity_out=[], method="emm", check=False)
+    off = np.abs(emm.power(1) - exact) > 1e-3 * exact
+    assert off.sum() > 40  # the recursion really is wrong at many frequencies
+    report = emm.check()
+    flagged = np.any(report.power_error > vp.checks.POWER_TOL, axis=1)
+    assert np.all(flagged[off])
+    msg = next(m for m in report.messages if "lost digits" in m)
+    assert f"at {flagged.sum()} frequencies" in msg
+    with pytest.warns(vp.NumericalWarning, match="emm: lost digits"):
+        chain.solve(velocity_in=1.0, velocity_out=[], method="emm")
+
+
+def test_item2_sound_chains_are_not_flagged():
+    from vibropower.raft import raft_chain
+
+    w = vp.log_sweep(1.0, 2000.0, 300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = raft_chain(w).solve(force_in=[1.0, 2.0], velocity_out=0)
+    assert res.method == "emm"
+    assert not np.any(res.check().power_error)
+
+
+# -- 3: overflow is never written -----------------------------------------------------------
+def test_item3_non_finite_results_are_not_written(tmp_path, capsys):
+    model = _write(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 100.0
+points = 5
+[[substructure]]
+type = "mass"
+mass = 1.0
+ports = 2
+[[substructure]]
+type = "damper"
+damping = 1e-3
+ports = 1
+[boundary]
+force_in = [1e308]
+velocity_out = []
+""")
+    out = tmp_path / "o"
+    assert main(["run", str(model), "--out", str(out)]) == 2
+    line = _one_error_line(capsys)
+    assert "not finite" in line and "nothing written" in line
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_item3_writers_refuse_inf():
+    from vibropower.io.output import interfaces_npz_writer, power_csv_writer
+
+    chain, _ = _tiny_mass_chain()
+    res = chain.solve(force_in=1.0, velocity_out=[], check=False)
+    V1 = np.full_like(res.velocities[0], np.inf)
+    bad = vp.Result(res.omega, res.forces, (V1, *res.velocities[1:]),
+                    res.names, res.case, res.method, substructures=res.substructures)
+    for writer in (power_csv_writer, interfaces_npz_writer):
+        with pytest.raises(vp.NonFiniteResultError, match="V1 is not finite"):
+            writer(bad)
+
+
+# -- 4: check() and NaN -------------------------------------------------------------------
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_item4_check_fails_on_non_finite(value):
+    chain, _ = _tiny_mass_chain()
+    res = chain.solve(force_in=1.0, velocity_out=[], check=False)
+    V = res.velocities[1].copy()
+    V[3] = value
+    bad = vp.Result(res.omega, res.forces, (res.velocities[0], V, *res.velocities[2:]),
+                    res.names, res.case, res.method, substructures=res.substructures)
+    report = bad.check()
+    assert not report.ok
+    assert "non-finite" in report.messages[0] and "1 frequencies" in report.messages[0]
+
+
+# -- 5: a massless element at a free end ----------------------------------------------------
+def test_item5_massless_element_at_a_free_end_balances():
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(100.0, loss_factor=0.1, ports=2)],
+                     omega=np.logspace(0, 2, 5))
+    for method in ("auto", "direct", "emm"):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                res = chain.solve(force_in=1.0, force_out=0, method=method)
+        except vp.NotApplicableError:
+            continue  # emm cannot start from a series element at the end
+        report = res.check()
+        assert report.ok, report.messages
+        assert report.balance_residual.max() < 1e-6
+        # a free massless spring carries no force: no power leaves the mass
+        assert np.all(np.abs(res.power(2)) < 1e-15)
+
+
+# -- 10: more refusals ----------------------------------------------------------------------
+_MASS_MODEL = """
+[sweep]
+omega_min = 1.0
+omega_max = 100.0
+points = 5
+[[substructure]]
+type = "mass"
+mass = 1.0
+[boundary]
+force_in = 1.0
+velocity_out = []
+"""
+
+
+def test_item10_bom_is_named(tmp_path, capsys):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + _MASS_MODEL.encode())
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "byte-order mark (BOM)" in _one_error_line(capsys)
+
+
+def test_item10_degenerate_sweep_is_refused(tmp_path, capsys):
+    with pytest.raises(vp.InputError, match="omega_max equals omega_min"):
+        vp.log_sweep(10.0, 10.0, 5)
+    assert vp.log_sweep(10.0, 10.0, 1).tolist() == [10.0]
+    text = _MASS_MODEL.replace("omega_max = 100.0", "omega_max = 1.0")
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "omega_max equals omega_min" in _one_error_line(capsys)
+
+
+def test_item10_unsorted_grids_one_rule():
+    with pytest.raises(vp.InputError, match="strictly increasing"):
+        vp.Chain([vp.Mass(1.0)], omega=[1.0, 3.0, 2.0])
+    with pytest.raises(vp.InputError, match="strictly increasing"):
+        vp.Substructure.from_mobility([1.0, 1.0], np.eye(1), 1)
+
+
+def test_item10_value_on_an_end_without_dofs():
+    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0, 2.0])
+    with pytest.raises(vp.BoundaryError, match="velocity_out is .* no DOFs"):
+        chain.solve(force_in=1.0, velocity_out=5)
+    chain.solve(force_in=1.0, velocity_out=0)  # 0 (or []) stays valid
+
+
+def test_item10_inertia_triangle_inequality():
+    with pytest.raises(vp.InputError, match="'pump': principal moments .* triangle inequality"):
+        vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 5), inputs=[((0, 0, 0), "z")],
+                     name="pump").substructure(np.array([1.0]))
+    vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 2), inputs=[((0, 0, 0), "z")]).substructure(
+        np.array([1.0]))  # a thin disc: J_zz = J_xx + J_yy is allowed
+
+
+def test_item10_resonance_on_the_grid_names_the_frequency(tmp_path, capsys):
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e4, ports=1)], omega=[50.0, 100.0, 200.0])
+    with pytest.raises(vp.SingularSystemError, match=r"singular at 1 of 3 frequencies \(100 rad"):
+        chain.solve(force_in=1.0, velocity_out=[])
+    modal = vp.ModalSubstructure(np.ones((1, 1)), [100.0], 1.0, 1, name="hull")
+    with pytest.raises(vp.InputError, match=r"'hull'.*\(first at omega = 100 rad/s\)"):
+        vp.Chain([modal], omega=[50.0, 100.0])
+
+
+def test_item10_numpy_warnings_do_not_leak(tmp_path, capsys):
+    text = _MASS_MODEL.replace("mass = 1.0", "mass = 1e-300").replace(
+        "force_in = 1.0", "force_in = 1e300")
+    status = main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and "not finite" in err
+    assert "RuntimeWarning" not in err and "overflow encountered" not in err
+
+
+# -- 6: titles are text --------------------------------------------------------------------
+def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
+    named = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
+    text = 'title = "bad $x^$ math"\n' + named
+    out = tmp_path / "o"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(out)]) == 0
+    assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
+    assert "bad $x^$ math" in capsys.readouterr().out
+
+
+# -- 7: deep nesting -----------------------------------------------------------------------
+@pytest.mark.parametrize("deep", ["x = " + "[" * 5000 + "]" * 5000,
+                                  "x = " + "{a = " * 3000 + "1" + "}" * 3000])
+def test_item7_deep_nesting_is_a_clean_error(tmp_path, capsys, deep):
+    path = _write(tmp_path, deep + "\n" + _MASS_MODEL)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "nested too deeply" in _one_error_line(capsys)
+
+
+# -- 8: sizes with a limit -------------------------------------------------------------------
+def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
+    text = _MASS_MODEL.replace('type = "mass"\nmass = 1.0',
+                               'type = "isolators"\nstiffness = 1e5\ncount = 1000000')
+    text = text.replace("force_in = 1.0", "force_in = 0").replace("velocity_out = []",
+                                                                 "velocity_out = 0")
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    line = _one_error_line(capsys)
+    assert "2000000 terminal DOFs" in line and "over the limit of" in line
+    part = "[[substructure.part]]\ntype = 'mass'\nmass = 1.0\n"
+    group = "[[substructure]]\ntype = 'group'\n" + part * 3000
+    sweep = _MASS_MODEL.split("[[substructure]]")[0].replace("points = 5", "points = 200")
+    text = sweep + group + "[boundary]\nforce_in = 0\nvelocity_out = []\n"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "3000 terminal DOFs" in _one_error_line(capsys)
+    with pytest.raises(vp.limits.MemoryLimitError, match="'mounts'"):
+        vp.Chain([vp.IsolatorSet(1e5, count=10**6, name="mounts")], omega=[1.0])
+
+
+def _npz_member(zf, name: str, header: dict, zero_bytes: int) -> None:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, header)
+    with zf.open(name + ".npy", "w", force_zip64=True) as fh:
+        fh.write(buf.getvalue())
+        chunk = bytes(1 << 20)
+        for _ in range(zero_bytes >> 20):
+            fh.write(chunk)
+    assert isinstance(zf, zipfile.ZipFile)
+
+
+def _data_model(tmp_path, npz_name: str) -> Path:
+    return _write(tmp_path, f"""
+[[substructure]]
+type = "mobility"
+file = "{npz_name}"
+n_in = 1
+[boundary]
+force_in = 1.0
+force_out = []
+""")
+
+
+def test_item8_npz_header_claiming_terabytes(tmp_path, capsys):
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "big.npz", "w") as zf:
+        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
+        big = {"descr": "<c16", "fortran_order": False, "shape": (2, 470000, 470000)}
+        _npz_member(zf, "matrix", big, 0)
+    assert main(["run", str(_data_model(tmp_path, "big.npz")), "--out", str(tmp_path / "o")]) == 2
+    line = _one_error_line(capsys)
+    assert "big.npz" in line and "over the limit" in line and "TiB" in line
+
+
+def test_item8_npz_inflating_past_its_header_is_refused_unread(tmp_path, capsys):
+    import time
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "bomb.npz", "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
+        small = {"descr": "<c16", "fortran_order": False, "shape": (2, 1, 1)}
+        _npz_member(zf, "matrix", small, 64 << 20)  # 64 MiB of zeros behind a 32-byte header
+    assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
+    t0 = time.perf_counter()
+    assert main(["run", str(_data_model(tmp_path, "bomb.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert time.perf_counter() - t0 < 0.5  # refused from the zip directory, not inflated
+    assert "inflates to" in _one_error_line(capsys)
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, a)
+    return buf.getvalue()
+
+
+# -- 11: not a regular file --------------------------------------------------------------------
+def test_item11_fifo_is_refused(tmp_path, capsys):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.npz")
+    assert main(["run", str(_data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO (named pipe), not a regular file" in _one_error_line(capsys)
+    os.mkfifo(tmp_path / "model.toml")
+    assert main(["run", str(tmp_path / "model.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO" in _one_error_line(capsys)
+    assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "a directory, not a regular file" in _one_error_line(capsys)
+
+
+# -- 12: SIGTERM and stale temporaries -----------------------------------------------------------
+def test_item12_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
+    import os
+    import signal
+
+    from vibropower.io import output
+
+    real = output.csv_writer
+
+    def killed(columns, table):
+        write = real(columns, table)
+
+        def w(fh):
+            write(fh)
+            os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` half way through the files
+
+        return w
+
+    monkeypatch.setattr(output, "csv_writer", killed)
+    out = tmp_path / "o"
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 143
+    assert "terminated (SIGTERM); no result file was replaced" in _one_error_line(capsys)
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []  # no temporary left behind
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is restored
+
+
+def test_item12_stale_temporaries_are_removed(tmp_path, capsys):
+    import os
+    import time
+
+    out = tmp_path / "o"
+    out.mkdir()
+    dead = 2**22 + 12345  # above the default pid_max: no such process
+    stale = [out / f".raft-70.csv.vp{dead}-x1y2.tmp", tmp_path / f".o.vp{dead}-abcd.new"]
+    stale[0].write_bytes(b"x" * 1000)
+    stale[1].mkdir()
+    legacy = out / ".raft-169.csv.k3j4h5g6.tmp"  # the old naming, an hour old
+    legacy.write_bytes(b"y")
+    old = time.time() - 7200
+    os.utime(legacy, (old, old))
+    fresh = out / ".raft-1200.csv.a1b2c3d4.tmp"  # perhaps another run's, in progress
+    fresh.write_bytes(b"z")
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 0
+    capsys.readouterr()
+    assert not any(p.exists() for p in (*stale, legacy))
+    assert fresh.exists()
+
+
+# -- 13: the result set is replaced whole ----------------------------------------------------------
+_DAMPED_MODEL = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nports = 2").replace(
+    "[boundary]", "[[substructure]]\ntype = 'damper'\ndamping = 3.0\nports = 1\n[boundary]")
+
+
+def _files(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def test_item13_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monkeypatch):
+    from vibropower.io import atomic
+
+    out = tmp_path / "o"
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "notes.txt").write_text("mine")  # a user's file beside the results
+    before = _files(out)
+    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+
+    def interrupted(a, b):
+        raise KeyboardInterrupt  # after every new file is complete, before the swap
+
+    monkeypatch.setattr(atomic, "_exchange", interrupted)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    assert "no result file was replaced" in _one_error_line(capsys)
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "o"]
+    monkeypatch.undo()
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    after = _files(out)
+    assert after["notes.txt"] == b"mine"
+    assert after["power.csv"] != before["power.csv"]
+    assert after["interfaces.npz"] != before["interfaces.npz"]
+
+
+def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsys, monkeypatch):
+    """With a subdirectory in the output, files are renamed one by one: an interrupt then
+    waits for the last rename, and the message says the new set was written."""
+    import os
+    import signal
+
+    out = tmp_path / "o"
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "sub").mkdir()
+    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+    real = os.replace
+    calls = []
+
+    def replace(a, b):
+        calls.append(b)
+        real(a, b)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # between the two renames
+
+    monkeypatch.setattr(os, "replace", replace)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    assert "interrupted; after the result files were written" in _one_error_line(capsys)
+    assert len(calls) == 2
+    monkeypatch.undo()
+    ref = vp.io.load_model(model).solve()
+    _, table = vp.io.read_power_csv(out / "power.csv")
+    with np.load(out / "interfaces.npz") as z:
+        np.testing.assert_array_equal(z["P"], ref.powers())
+    np.testing.assert_array_equal(table[:, 1:], ref.powers())
+
+
+# -- 14, 15: citations and licence -------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _project_texts():
+    import subprocess
+
+    names = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    for name in names:
+        if name.endswith((".py", ".md", ".toml")):
+            yield name, (ROOT / name).read_text()
+
+
+def test_item14_cited_files_exist_and_the_paper_is_cited(capsys):
+    import re
+
+    for name, text in _project_texts():
+        for ref in re.findall(r"\b(?:docs|benchmarks|examples)/[\w./-]+\.(?:md|toml|py)", text):
+            assert (ROOT / ref).exists(), f"{name} cites {ref}, which does not exist"
+    for name in ("README.md", "docs/theory.md", "docs/raft.md", "src/vibropower/__init__.py"):
+        text = " ".join((ROOT / name).read_text().split())
+        assert "Xiong" in text and "Journal of Sound and Vibration" in text and "2001" in text
+    assert main(["raft", "--help"]) == 0
+    assert "docs/raft.md" in capsys.readouterr().out
+
+
+def test_item14_seed_means_a_random_seed_only():
+    import re
+
+    # the refactored solver files are left to their owners (issue 10 report)
+    others = ("src/vibropower/solvers/", "src/vibropower/incremental.py",
+              "src/vibropower/subsystem.py", "src/vibropower/periodic.py")
+    for name, text in _project_texts():
+        if name.startswith(others):
+            continue
+        for line in text.splitlines():
+            if re.search(r"\bseed'?s?\b", line, re.IGNORECASE):
+                assert re.search(r"rng|random|seed\s*[=%,):]|\(seed\)|\"seed\"|seed = |"
+                                 r"for seed|seed in|\{seed\}", line), f"{name}: {line.strip()}"
+
+
+def test_item15_licence():
+    text = (ROOT / "LICENSE").read_text()
+    assert text.startswith("MIT License")
+    assert 'license = "MIT"' in (ROOT / "pyproject.toml").read_text()
+
+
+# -- 16: the command line's rough edges ----------------------------------------------------------
+def test_item16_flag_spellings_are_aliases(tmp_path, capsys):
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main(["run", str(model), "--out", str(tmp_path / "b"), "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "c"), "--points", "8", "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "d"), "--points", "8", "--no-plots"]) == 0
+    for d in "abcd":
+        assert not list((tmp_path / d).glob("*.png"))
+    capsys.readouterr()
+
+
+def test_item16_mistyped_command_suggests(tmp_path, capsys):
+    assert main(["rn", str(tmp_path / "x.toml")]) == 2
+    assert "unknown command 'rn' (did you mean 'run'?)" in _one_error_line(capsys)
+    assert main(["--points", "8", "--out", str(tmp_path / "o"), "--no-plots"]) == 0  # still raft
+
+
+def test_item16_closed_stdout_is_not_an_error(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = (f"{sys.executable} -m vibropower raft --points 30 --no-plots --out {tmp_path / 'o'}"
+           " | head -2")
+    proc = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.stdout.count("\n") == 2
+    assert proc.stderr == "" and proc.returncode == 0
+
+
+def test_item16_run_summary(tmp_path, capsys):
+    model = _write(tmp_path, _MASS_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    assert "m.toml: 1 substructure, 5 frequencies" in capsys.readouterr().out
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    out = capsys.readouterr().out
+    assert "2 substructures" in out and "power into the last substructure, P2 into 'S2'" in out
+
+
+# -- 17: short reprs ----------------------------------------------------------------------------
+def test_item17_reprs_are_short():
+    rng = np.random.default_rng(17)
+    w = vp.log_sweep(1.0, 1000.0, 300)
+    subs = [vp.Mass(float(m), ports=2, name=f"m{i}") for i, m in enumerate(rng.uniform(1, 2, 49))]
+    chain = vp.Chain([*subs, vp.Spring(1e4, 0.1, ports=1, name="ground")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    text = repr(res)
+    assert len(text) < 200, len(text)
+    assert "50 in all" in text and "300 frequencies" in text
+    assert len(repr(res.check())) < 100 and len(repr(chain)) < 1000
+
+
+# -- 18: figures -------------------------------------------------------------------------------
+def test_item18_raft_figures_differ_and_explain_omega1():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vibropower.plotting import raft_figure
+    from vibropower.raft import solve_raft
+
+    results = {w1: solve_raft(raft_omega1=w1, points=30) for w1 in (70.0, 169.0, 1200.0)}
+    titles, styles70 = [], []
+    for number in (5, 6):
+        fig, ax, lines = raft_figure(number, results)
+        titles.append(ax.get_title())
+        styles70 += [ln.get_linestyle() for ln in lines if "= 70 rad/s" in ln.get_label()]
+        assert any("first elastic natural frequency" in t.get_text() for t in ax.texts)
+        plt.close(fig)
+    assert titles[0] != titles[1]
+    assert styles70 == ["-", "-"]
+
+
+def test_item18_zero_power_is_warned_and_keeps_a_sane_axis():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(3.0, ports=1)], omega=[1.0, 10.0, 100.0])
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power"):
+        fig, ax, lines = res.plot_power(interfaces=[1, 3])
+    assert np.min(lines[1].get_ydata()) >= np.min(lines[0].get_ydata()) - 20.0 - 1e-9
+    assert ax.get_ylim()[0] > -1000
+    plt.close(fig)
+
+
+# -- 19: band averages say what they average over -------------------------------------------------
+def test_item19_band_averages_in_the_docs_are_both_given():
+    from vibropower.raft import band_average_db, solve_raft
+
+    text = " ".join((ROOT / "docs" / "raft.md").read_text().split())
+    assert "averaged over log omega" in text and "averaged over omega itself" in text
+    got = {w1: solve_raft(raft_omega1=w1) for w1 in (70.0, 169.0, 1200.0)}
+    log = [band_average_db(got[w1], 5, 300.0, 2000.0, over="log") for w1 in got]
+    lin = [band_average_db(got[w1], 5, 300.0, 2000.0, over="linear") for w1 in got]
+    assert [f"{x:.1f}" for x in log] == ["4.2", "-0.9", "-1.4"]
+    assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
+    assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
+    assert "0.3, -5.1 and -5.5 dB" in text
