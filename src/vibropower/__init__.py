@@ -20,6 +20,7 @@ from .frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
 from .models import (
     Beam,
     Damper,
+    FEModel,
     Group,
     IsolatorSet,
     Mass,
@@ -47,6 +48,7 @@ __all__ = [
     "inertia_tensor",
     "ModalSubstructure",
     "Beam",
+    "FEModel",
     "Group",
     "IsolatorSet",
     "Mass",

@@ -33,6 +33,7 @@ from ..results import Result
 from ..solvers import METHODS
 from ..substructure import Substructure
 from ._fields import REQUIRED, Table, as_complex, type_name
+from .fe_files import FE_KEYS, fe_from_table
 
 __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 
@@ -79,6 +80,7 @@ TYPES: dict[str, tuple[str, ...]] = {
     "spring": ("stiffness", "loss_factor", "damping", "ports"),
     "damper": ("damping", "ports"),
     "group": ("part",),
+    "fe": FE_KEYS,
 }
 
 _DATA_TYPES = ("mobility", "impedance", "series")
@@ -502,4 +504,5 @@ _BUILDERS = {
     "spring": _spring,
     "damper": _damper,
     "group": _group,
+    "fe": fe_from_table,
 }

@@ -1,0 +1,421 @@
+"""Finite-element models as substructures: modal reduction with residual flexibility.
+
+An FE model is given by its (sparse or dense) mass ``M``, stiffness ``K`` and optionally
+viscous damping ``C`` or a uniform structural loss factor ``eta`` (``K* = K (1 + j eta)``),
+with a label per DOF.  Its terminal DOFs (inputs, then outputs) become the
+substructure's terminals.  Two ways to the terminal mobility:
+
+``method="modal"`` (default)
+    The lowest ``n_modes`` modes by :func:`scipy.sparse.linalg.eigsh` in shift-invert
+    mode about a small negative shift (so a singular ``K``, a free-free body, factorises),
+    mass-normalised.  Modes whose eigenvalue is below ``RIGID_TOL`` times the largest kept
+    one are rigid-body modes (eigenvalue set to 0).  With ``residual=True`` the static
+    flexibility of the truncated *elastic* modes is added at the terminals:
+
+        R = B^T G_e B - sum_(kept elastic) b_n b_n^T / lambda_n,
+
+    where ``G_e = sum_(all elastic) phi_n phi_n^T / lambda_n`` is the elastic (inertia-
+    relief) flexibility.  ``G_e B`` is found from the bordered system
+
+        [[K, M Phi_r], [Phi_r^T M, 0]] [x; c] = [B; 0],
+
+    whose solution satisfies ``K x = (I - M Phi_r Phi_r^T) B`` and ``Phi_r^T M x = 0``:
+    the rigid-body load is removed exactly and ``x`` carries no rigid motion, so nothing
+    cancels (a residual from a shifted solve ``(K - sigma M)^-1`` instead subtracts the
+    rigid terms ``phi phi^T / |sigma|``, far larger than the elastic ones, and loses the
+    residual to round-off).  The truncated modes respond as
+    ``sum b b^T / (lambda - w^2) = R + w^2 R1 + O(w^4 / lambda^3)``; ``R1 = sum b b^T /
+    lambda^2 = X_t^T M X_t`` (``X_t``: the columns of ``G_e B`` with the kept modes taken
+    out) is added too unless ``residual="static"``: for a free-free beam with 30 modes it
+    cuts the error at the 20th elastic mode from ~7 % to under 1 % (tests/test_fe.py).  The
+    residual is damped by ``eta`` like the stiffness, and undamped by ``C``.
+``method="exact"``
+    ``(K (1 + j eta) + j omega C - omega^2 M) x = B f`` solved per frequency with a sparse
+    LU: the reference for small models (a Python loop over frequency, one factorisation
+    each).
+
+Mobility is ``Y = j omega B^T x`` (m s^-1 N^-1 for translations, rad s^-1 (N m)^-1 for
+rotations: the FE model's units).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError, NumericalWarning
+from ..substructure import Substructure
+from ._checks import loss_factor as _loss_factor
+
+__all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam"]
+
+#: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid.
+RIGID_TOL = 1e-10
+
+
+def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
+    if a is None:
+        return None
+    try:
+        m = sp.csc_matrix(a, dtype=float) if not sp.issparse(a) else a.tocsc().astype(float)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {what} must be a real square matrix") from None
+    if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] == 0:
+        raise InputError(f"{where}: {what} must be a real square matrix, got shape {m.shape}")
+    if n is not None and m.shape[0] != n:
+        raise InputError(f"{where}: {what} is {m.shape[0]}x{m.shape[0]} but the model has {n} DOFs")
+    if not np.all(np.isfinite(m.data)):
+        raise InputError(f"{where}: {what} has non-finite entries")
+    asym = abs(m - m.T)
+    scale = abs(m).max()
+    if asym.nnz and asym.max() > 1e-10 * scale:
+        raise InputError(f"{where}: {what} is not symmetric (max |A - A^T| = {asym.max():.3g})")
+    return m
+
+
+@dataclass(frozen=True)
+class _Reduction:
+    """Modal data at the terminals: what :meth:`FEModel.reduce` returns."""
+
+    shapes: np.ndarray  # (n_t, p) mass-normalised modes at the terminals
+    eigenvalues: np.ndarray  # (p,) (rad/s)^2, 0 for rigid-body modes
+    n_rigid: int
+    residual: np.ndarray  # (n_t, n_t) static residual flexibility, m/N
+    residual_inertia: np.ndarray  # (n_t, n_t) sum over truncated modes of b b^T / lambda^2
+    modal_damping: np.ndarray | None  # (p, p) Phi^T C Phi, or None
+
+
+@dataclass(frozen=True)
+class FEModel:
+    """A finite-element model reduced to its terminal DOFs.
+
+    Parameters
+    ----------
+    mass, stiffness : array_like or scipy.sparse matrix
+        ``M`` (kg, kg m^2) and ``K`` (N/m, ...), symmetric, shape ``(N, N)``; ``M``
+        positive definite, ``K`` positive semi-definite (free bodies allowed).
+    damping : array_like or scipy.sparse matrix, optional
+        Viscous damping ``C`` (N s/m), shape ``(N, N)``.
+    loss_factor : float, optional
+        Uniform structural loss factor: ``K* = K (1 + j eta)``, in [0, 10).
+    dofs : sequence of str, optional
+        One label per DOF, length ``N``; default ``"0" .. "N-1"``.
+    inputs, outputs : sequence of str or int
+        Terminal DOFs by label (str) or index (int); inputs first.
+    n_modes : int, optional
+        Modes kept (``method="modal"``), rigid-body modes included; default
+        ``min(N - 1, 30)``.
+    residual : bool or "static"
+        Add the residual flexibility of the truncated modes at the terminals, with its
+        first frequency correction (``True``), alone (``"static"``), or not (``False``).
+    method : {"modal", "exact"}
+        Modal reduction, or a sparse solve per frequency (small models, a reference).
+    shift : float
+        Shift ``sigma`` of the shift-invert eigensolve, (rad/s)^2, < 0 so that a singular
+        ``K`` factorises; modes nearest it (the lowest) are found.
+    name : str
+        Name for messages and plots.
+
+    Notes
+    -----
+    When the sweep passes the highest kept natural frequency a
+    :class:`~vibropower.errors.NumericalWarning` says from where on the truncation
+    error is no longer small.
+
+    Examples
+    --------
+    >>> import numpy as np, vibropower as vp
+    >>> k, m = 1e4, 1.0                       # two masses joined by a spring
+    >>> fe = vp.FEModel(np.eye(2) * m, [[k, -k], [-k, k]], dofs=["a", "b"],
+    ...                 inputs=["a"], outputs=["b"], n_modes=2, name="pair")
+    >>> sub = fe.substructure(np.array([10.0]))
+    >>> sub.dofs
+    ('a', 'b')
+    """
+
+    mass: object
+    stiffness: object
+    damping: object = None
+    loss_factor: float | None = None
+    dofs: Sequence[str] | None = None
+    inputs: Sequence = field(default_factory=tuple)
+    outputs: Sequence = field(default_factory=tuple)
+    n_modes: int | None = None
+    residual: bool | str = True
+    method: str = "modal"
+    shift: float = -1.0
+    name: str = "fe model"
+    _memo: dict = field(default_factory=dict, repr=False, compare=False)
+
+    # -- validation -------------------------------------------------------------------------
+    def _where(self) -> str:
+        return f"FE model {self.name!r}"
+
+    def _matrices(self):
+        if "mats" not in self._memo:
+            where = self._where()
+            K = _square_sparse(self.stiffness, None, where, "stiffness")
+            n = K.shape[0]
+            M = _square_sparse(self.mass, n, where, "mass")
+            C = _square_sparse(self.damping, n, where, "damping")
+            eta = 0.0 if self.loss_factor is None else float(_loss_factor(self.loss_factor, where))
+            self._memo["mats"] = (M, K, C, eta)
+        return self._memo["mats"]
+
+    def labels(self) -> tuple[str, ...]:
+        """All DOF labels, length ``N``."""
+        n = self._matrices()[1].shape[0]
+        if self.dofs is None:
+            return tuple(str(i) for i in range(n))
+        labels = tuple(self.dofs)
+        if len(labels) != n:
+            raise InputError(f"{self._where()}: dofs has {len(labels)} labels for {n} DOFs")
+        if len(set(labels)) != n:
+            raise InputError(f"{self._where()}: dofs has repeated labels")
+        return labels
+
+    def terminals(self) -> tuple[np.ndarray, tuple[str, ...]]:
+        """Indices ``(n_t,)`` of the terminal DOFs (inputs first) and their labels."""
+        labels = self.labels()
+        index = {lab: i for i, lab in enumerate(labels)}
+        out: list[int] = []
+        for key, items in (("inputs", self.inputs), ("outputs", self.outputs)):
+            for t in items:
+                if isinstance(t, (int, np.integer)) and not isinstance(t, bool):
+                    if not 0 <= t < len(labels):
+                        raise InputError(
+                            f"{self._where()}: {key}: DOF index {t} is not in 0..{len(labels) - 1}"
+                        )
+                    out.append(int(t))
+                elif isinstance(t, str) and t in index:
+                    out.append(index[t])
+                else:
+                    raise InputError(f"{self._where()}: {key}: no DOF labelled {t!r}")
+        if not out:
+            raise InputError(f"{self._where()}: needs at least one terminal (inputs/outputs)")
+        if len(set(out)) != len(out):
+            raise InputError(f"{self._where()}: a DOF is used twice as a terminal")
+        idx = np.array(out, dtype=int)
+        return idx, tuple(labels[i] for i in idx)
+
+    # -- modal reduction --------------------------------------------------------------------
+    def reduce(self) -> _Reduction:
+        """Modes at the terminals and the residual flexibility (cached)."""
+        if "red" in self._memo:
+            return self._memo["red"]
+        from scipy.sparse.linalg import ArpackNoConvergence, eigsh, splu
+
+        where = self._where()
+        M, K, C, _ = self._matrices()
+        n = K.shape[0]
+        p = min(n - 1, 30) if self.n_modes is None else self.n_modes
+        if int(p) != p or not 1 <= p < n:
+            raise InputError(f"{where}: n_modes must be an integer in 1..{n - 1}, got {p!r}")
+        p = int(p)
+        if not (np.isfinite(self.shift) and self.shift < 0):
+            raise InputError(f"{where}: shift must be a negative number, got {self.shift!r}")
+        idx, _ = self.terminals()
+        try:
+            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM")
+        except ArpackNoConvergence:
+            raise InputError(f"{where}: the eigensolver did not converge for {p} modes") from None
+        except RuntimeError as exc:  # a singular K - shift M: M not positive definite
+            raise InputError(f"{where}: cannot factorise K - shift M: {exc}") from None
+        order = np.argsort(lam)
+        lam, phi = lam[order], phi[:, order]
+        rigid = lam < RIGID_TOL * max(lam[-1], 0.0)
+        lam = np.where(rigid, 0.0, lam)
+        n_r = int(rigid.sum())
+        b = phi[idx, :]
+        if self.residual:
+            B = sp.csc_matrix(
+                (np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size)
+            )
+            if n_r:
+                # Bordered system: removes the rigid-body load and motion exactly.
+                mr = M @ phi[:, :n_r]
+                A = sp.bmat([[K, sp.csc_matrix(mr)], [sp.csc_matrix(mr.T), None]], format="csc")
+                rhs = sp.vstack([B, sp.csc_matrix((n_r, idx.size))]).toarray()
+            else:
+                A, rhs = K.tocsc(), B.toarray()
+            try:
+                x = splu(A).solve(rhs)[:n]
+            except RuntimeError as exc:
+                raise InputError(
+                    f"{where}: the elastic flexibility is singular ({exc}): a rigid-body mode "
+                    "was not found; raise n_modes or check the constraints"
+                ) from None
+            el = ~rigid
+            # The truncated modes' static response: the kept elastic modes taken out of
+            # the elastic flexibility's columns (M-orthogonal to everything kept).
+            xt = x - phi[:, el] @ (b[:, el] / lam[el]).T
+            R = xt[idx, :]
+            R = 0.5 * (R + R.T)
+            # Their first frequency correction, sum_trunc b b^T / lambda^2 = xt^T M xt:
+            # no second solve, and positive semi-definite by construction.
+            R1 = xt.T @ (M @ xt)
+            R1 = 0.5 * (R1 + R1.T)
+        else:
+            R = R1 = np.zeros((idx.size, idx.size))
+        Cm = None if C is None else phi.T @ (C @ phi)
+        red = _Reduction(b, lam, n_r, R, R1, Cm)
+        self._memo["red"] = red
+        return red
+
+    @property
+    def natural_frequencies(self) -> np.ndarray:
+        """Kept natural frequencies, rad/s, shape ``(p,)`` (0 for rigid-body modes)."""
+        return np.sqrt(self.reduce().eigenvalues)
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def substructure(self, omega: np.ndarray) -> Substructure:
+        """Terminal mobility on ``omega`` (rad/s, shape ``(nf,)``), labelled by the DOFs."""
+        from ..frequency import as_omega
+
+        where = self._where()
+        w = as_omega(omega, f"{where}: omega")
+        if self.method not in ("modal", "exact"):
+            raise InputError(f"{where}: method must be 'modal' or 'exact', got {self.method!r}")
+        if self.residual not in (True, False, "static"):
+            raise InputError(
+                f"{where}: residual must be true, false or 'static', got {self.residual!r}"
+            )
+        idx, labels = self.terminals()
+        n_in = len(self.inputs)
+        y = self._exact(w, idx) if self.method == "exact" else self._modal(w)
+        return Substructure.from_mobility(w, y, n_in, name=self.name, dofs=labels)
+
+    def _modal(self, w: np.ndarray) -> np.ndarray:
+        red = self.reduce()
+        _, _, _, eta = self._matrices()
+        lam_max = red.eigenvalues[-1]
+        above = w**2 > lam_max
+        if np.any(above):
+            warnings.warn(
+                f"{self._where()}: the sweep runs past the highest kept mode "
+                f"({np.sqrt(lam_max):.4g} rad/s) at {int(above.sum())} of {w.size} "
+                "frequencies; the truncation error is not small there (raise n_modes)",
+                NumericalWarning,
+                stacklevel=3,
+            )
+        lam = red.eigenvalues * (1 + 1j * eta)
+        b = red.shapes
+        jw = 1j * w
+        if red.modal_damping is None or _is_diagonal(red.modal_damping):
+            c = 0.0 if red.modal_damping is None else np.diag(red.modal_damping)
+            g = jw[:, None] / (lam - w[:, None] ** 2 + jw[:, None] * c)  # (nf, p)
+            y = np.einsum("ip,fp,jp->fij", b, g, b, optimize=True)
+        else:
+            # Non-proportional damping couples the modes: one (p, p) solve per frequency,
+            # batched over the sweep.
+            D = np.diag(lam)[None] - (w**2)[:, None, None] * np.eye(lam.size)
+            D = D + jw[:, None, None] * red.modal_damping[None]
+            q = np.linalg.solve(D, np.broadcast_to(b.T.astype(complex), (w.size, *b.T.shape)))
+            y = jw[:, None, None] * np.einsum("ip,fpj->fij", b, q)
+        if self.residual:
+            # sum_trunc b b^T / (lambda* - w^2) ~ R0 / (1 + j eta) + w^2 R1 / (1 + j eta)^2
+            # (the static term, then its first correction for the truncated modes' inertia).
+            h = red.residual / (1 + 1j * eta)
+            if self.residual != "static":
+                r1 = red.residual_inertia / (1 + 1j * eta) ** 2
+                h = h[None] + (w**2)[:, None, None] * r1
+            y = y + jw[:, None, None] * h
+        return y
+
+    def _exact(self, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        from scipy.sparse.linalg import splu
+
+        M, K, C, eta = self._matrices()
+        n = K.shape[0]
+        rhs = np.zeros((n, idx.size), dtype=complex)
+        rhs[idx, np.arange(idx.size)] = 1.0
+        Kc = (K * (1 + 1j * eta)).tocsc()
+        y = np.empty((w.size, idx.size, idx.size), dtype=complex)
+        # Reference path: one sparse LU per frequency (small models only).
+        for i, wi in enumerate(w):
+            D = Kc - wi**2 * M
+            if C is not None:
+                D = D + 1j * wi * C
+            try:
+                x = splu(D.tocsc()).solve(rhs)
+            except RuntimeError:
+                raise InputError(
+                    f"{self._where()}: the dynamic stiffness is singular at {wi:g} rad/s "
+                    "(an undamped resonance): add damping"
+                ) from None
+            y[i] = 1j * wi * x[idx, :]
+        return y
+
+
+def _is_diagonal(a: np.ndarray) -> bool:
+    off = a - np.diag(np.diag(a))
+    return bool(np.max(np.abs(off), initial=0.0) <= 1e-12 * np.max(np.abs(a), initial=0.0))
+
+
+def euler_bernoulli_beam(
+    n_elements: int,
+    length: float,
+    youngs_modulus: float,
+    second_moment: float,
+    density: float,
+    area: float,
+) -> tuple[sp.csr_matrix, sp.csr_matrix, tuple[str, ...]]:
+    """Sparse ``M``, ``K`` of a uniform beam in bending from cubic Hermite elements.
+
+    Consistent mass, no supports (a free-free beam: add constraints by removing rows).
+
+    Parameters
+    ----------
+    n_elements : int
+        Number of equal elements, >= 1.
+    length : float
+        Beam length, m.
+    youngs_modulus, second_moment, density, area : float
+        Pa, m^4, kg m^-3, m^2.
+
+    Returns
+    -------
+    M, K : scipy.sparse.csr_matrix
+        Shape ``(2 (n_elements + 1),) * 2``; DOFs node by node, ``w`` (m) then the slope
+        ``dw/dx`` (rad).
+    dofs : tuple of str
+        ``"w@x"`` and ``"slope@x"`` with ``x`` in m (``%g``), as :class:`~vibropower.Beam`
+        labels its terminals.
+    """
+    ne = int(n_elements)
+    if ne != n_elements or ne < 1:
+        raise InputError(
+            f"euler_bernoulli_beam: n_elements must be a positive integer, got {n_elements!r}"
+        )
+    L = float(length)
+    le = L / ne
+    EI, rhoA = float(youngs_modulus) * float(second_moment), float(density) * float(area)
+    ke = EI / le**3 * np.array(
+        [
+            [12, 6 * le, -12, 6 * le],
+            [6 * le, 4 * le**2, -6 * le, 2 * le**2],
+            [-12, -6 * le, 12, -6 * le],
+            [6 * le, 2 * le**2, -6 * le, 4 * le**2],
+        ]
+    )
+    me = rhoA * le / 420 * np.array(
+        [
+            [156, 22 * le, 54, -13 * le],
+            [22 * le, 4 * le**2, 13 * le, -3 * le**2],
+            [54, 13 * le, 156, -22 * le],
+            [-13 * le, -3 * le**2, -22 * le, 4 * le**2],
+        ]
+    )
+    dof = 2 * np.arange(ne)[:, None] + np.arange(4)[None, :]  # (ne, 4) global DOFs
+    rows = np.repeat(dof, 4, axis=1).ravel()
+    cols = np.tile(dof, (1, 4)).ravel()
+    n = 2 * (ne + 1)
+    K = sp.coo_matrix((np.tile(ke.ravel(), ne), (rows, cols)), shape=(n, n)).tocsr()
+    M = sp.coo_matrix((np.tile(me.ravel(), ne), (rows, cols)), shape=(n, n)).tocsr()
+    x = np.linspace(0.0, L, ne + 1)
+    labels = tuple(lab for xi in x for lab in (f"w@{xi:g}", f"slope@{xi:g}"))
+    return M, K, labels

@@ -1,0 +1,187 @@
+"""FE models: modal reduction with residual flexibility against exact condensation and Beam."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.io
+import scipy.sparse as sp
+
+import vibropower as vp
+from vibropower.io.fe_files import read_matrix
+from vibropower.io.model_file import load_model
+from vibropower.models.beam import beam_frequency_parameters
+from vibropower.models.fe import FEModel, euler_bernoulli_beam
+
+L, E, I2, RHO, A = 6.0, 2.1e11, 2e-6, 7850.0, 2e-3
+ETA = 0.02
+INPUTS, OUTPUTS = ["w@0"], ["w@1.8", "slope@6", "w@6"]
+OMEGA_EL = beam_frequency_parameters("free-free", 25) ** 2 * np.sqrt(E * I2 / (RHO * A * L**4))
+
+
+@pytest.fixture(scope="module")
+def beam_fe():
+    M, K, labels = euler_bernoulli_beam(200, L, E, I2, RHO, A)
+    w = np.geomspace(0.05 * OMEGA_EL[0], OMEGA_EL[19], 600)  # up to the 20th elastic mode
+    kw = dict(loss_factor=ETA, dofs=labels, inputs=INPUTS, outputs=OUTPUTS, name="fe beam")
+    ys = {
+        res: FEModel(M, K, n_modes=30, residual=res, **kw).substructure(w).matrix
+        for res in (True, "static", False)
+    }
+    exact = FEModel(M, K, method="exact", **kw).substructure(w).matrix
+    return w, ys, exact, (M, K, labels)
+
+
+def _rel(a, b):
+    """Per-frequency relative error in the Frobenius norm, max over the sweep."""
+    return float(np.max(np.linalg.norm(a - b, axis=(1, 2)) / np.linalg.norm(b, axis=(1, 2))))
+
+
+def test_fe_beam_30_modes_with_residual_matches_exact_condensation(beam_fe):
+    w, ys, exact, _ = beam_fe
+    err = {k: _rel(y, exact) for k, y in ys.items()}
+    print(f"FE 200 elements, 30 modes, max error to omega_20: {err}")
+    # measured: 0.9 % with the residual and its inertia term, 7 % static only, 150 % none
+    assert err[True] < 0.01
+    assert err["static"] > err[True] and err[False] > 0.5
+
+
+def test_fe_beam_matches_analytic_beam_below_20th_mode(beam_fe):
+    w, ys, exact, _ = beam_fe
+    beam = vp.Beam(
+        "free-free", length=L, youngs_modulus=E, density=RHO, area=A, second_moment=I2,
+        inputs=[0.0], outputs=[1.8, (6.0, "slope"), 6.0], n_modes=400, loss_factor=ETA,
+    ).substructure(w)
+    # The analytic beam's slope drive point converges like 1/n_modes (no residual
+    # there), so compare the translations, where 400 modes are exact to ~1e-4.
+    t = [0, 1, 3]
+    err = _rel(ys[True][:, t][:, :, t], beam.matrix[:, t][:, :, t])
+    print(f"FE (30 modes + residual) vs analytic Beam, translations: {err:.3g}")
+    assert err < 0.01
+    assert beam.dofs == ("w@0", "w@1.8", "slope@6", "w@6")
+
+
+def test_rigid_body_modes_and_natural_frequencies(beam_fe):
+    M, K, labels = beam_fe[3]
+    fe = FEModel(M, K, dofs=labels, inputs=INPUTS, n_modes=12)
+    red = fe.reduce()
+    assert red.n_rigid == 2
+    om = fe.natural_frequencies
+    assert np.all(om[:2] == 0)
+    assert np.allclose(om[2:], OMEGA_EL[:10], rtol=1e-5)
+
+
+def test_terminal_labels_and_model_protocol(beam_fe):
+    M, K, labels = beam_fe[3]
+    fe = FEModel(M, K, dofs=labels, inputs=["w@0", 3], outputs=[labels[-2]], n_modes=8)
+    assert isinstance(fe, vp.substructure.Model)
+    s = fe.substructure(np.array([10.0, 20.0]))
+    assert s.dofs == ("w@0", "slope@0.03", "w@6") and s.n_in == 2
+    assert np.allclose(s.matrix, np.swapaxes(s.matrix, 1, 2))  # reciprocity
+
+
+def test_warns_past_highest_kept_mode(beam_fe):
+    M, K, labels = beam_fe[3]
+    fe = FEModel(M, K, dofs=labels, inputs=INPUTS, n_modes=6)
+    with pytest.warns(vp.NumericalWarning, match="past the highest kept mode"):
+        fe.substructure(np.array([10.0, 1.1 * OMEGA_EL[3]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fe.substructure(np.array([10.0, 0.9 * OMEGA_EL[3]]))
+
+
+def _spring_chain(n=10):
+    """n masses in a line, grounded at one end by a spring: no rigid-body mode."""
+    k = 1e5 * (1 + np.arange(n) / n)
+    main = np.append(k[:-1] + k[1:], k[-1])
+    K = sp.diags([main, -k[1:], -k[1:]], [0, -1, 1]).tocsc()
+    M = sp.diags(np.linspace(1.0, 2.0, n)).tocsc()
+    return M, K
+
+
+def test_non_proportional_viscous_damping_against_exact():
+    M, K = _spring_chain()
+    C = sp.csc_matrix(([40.0, 15.0], ([0, 6], [0, 6])), shape=M.shape)  # two dashpots
+    w = np.linspace(5.0, 150.0, 200)
+    kw = dict(damping=C, inputs=[9], outputs=[0, 4])
+    y = FEModel(M, K, n_modes=9, **kw).substructure(w).matrix
+    ex = FEModel(M, K, method="exact", **kw).substructure(w).matrix
+    assert FEModel(M, K, n_modes=9, **kw).reduce().modal_damping is not None
+    # measured 1.0e-3: the one truncated mode's damping coupling is what the residual
+    # (undamped) leaves out
+    assert _rel(y, ex) < 3e-3
+
+
+def test_no_rigid_modes_residual_is_exact_static():
+    M, K = _spring_chain()
+    fe = FEModel(M, K, n_modes=3, inputs=[9], outputs=[2])
+    y = fe.substructure(np.array([1e-3])).matrix[0] / 1e-3j
+    idx = [9, 2]
+    static = np.linalg.inv(K.toarray())[np.ix_(idx, idx)]
+    assert np.allclose(y, static, rtol=1e-8)
+
+
+def test_readers_and_model_file(tmp_path, beam_fe):
+    M, K, labels = euler_bernoulli_beam(20, L, E, I2, RHO, A)
+    scipy.io.mmwrite(tmp_path / "M.mtx", M)
+    sp.save_npz(tmp_path / "K.npz", K)
+    assert (read_matrix(tmp_path / "M.mtx") != M).nnz == 0
+    assert (read_matrix(tmp_path / "K.npz") != K).nnz == 0
+    (tmp_path / "dofs.txt").write_text("# labels\n" + "\n".join(labels) + "\n")
+    text = f"""
+[sweep]
+omega_min = 10.0
+omega_max = {0.9 * OMEGA_EL[5]}
+points = 20
+[[substructure]]
+name = "fe beam"
+type = "fe"
+mass = "M.mtx"
+stiffness = "K.npz"
+dofs = "dofs.txt"
+loss_factor = 0.01
+inputs = ["w@0"]
+outputs = ["w@6"]
+n_modes = 10
+[boundary]
+force_in = [1.0]
+force_out = [0.0]
+"""
+    (tmp_path / "m.toml").write_text(text)
+    spec = load_model(tmp_path / "m.toml")
+    sub = spec.chain[0]
+    ref = FEModel(M, K, loss_factor=0.01, dofs=labels, inputs=["w@0"], outputs=["w@6"],
+                  n_modes=10).substructure(spec.omega)
+    assert sub.dofs == ("w@0", "w@6")
+    assert np.allclose(sub.matrix, ref.matrix, rtol=1e-12)
+    assert np.all(spec.solve().input_power > 0)
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        (dict(inputs=["nope"]), "no DOF labelled 'nope'"),
+        (dict(inputs=[99]), "DOF index 99"),
+        (dict(inputs=[0], n_modes=50), "n_modes must be an integer"),
+        (dict(inputs=[0], residual="yes"), "residual must be"),
+        (dict(inputs=[0], method="fast"), "method must be"),
+        (dict(inputs=[0], loss_factor=-1.0), "loss_factor"),
+        (dict(inputs=[0, 0]), "used twice"),
+    ],
+)
+def test_errors_name_the_field(kw, needle):
+    M, K = _spring_chain()
+    with pytest.raises(vp.InputError, match=needle):
+        FEModel(M, K, **kw).substructure(np.array([1.0]))
+
+
+def test_asymmetric_and_mismatched_matrices():
+    M, K = _spring_chain()
+    Ka = K.tolil()
+    Ka[0, 1] = 5.0
+    with pytest.raises(vp.InputError, match="stiffness is not symmetric"):
+        FEModel(M, Ka, inputs=[0]).substructure(np.array([1.0]))
+    with pytest.raises(vp.InputError, match="mass is 3x3"):
+        FEModel(np.eye(3), K, inputs=[0]).substructure(np.array([1.0]))
