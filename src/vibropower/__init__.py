@@ -4,6 +4,7 @@ See :mod:`vibropower.conventions` for units, signs and array shapes.
 """
 
 from . import incremental, periodic, subsystem, variants
+from .bands import band_power
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
@@ -37,6 +38,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Chain",
+    "band_power",
     "incremental",
     "periodic",
     "subsystem",

@@ -118,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
     m.add_argument(
+        "--bands",
+        choices=("octave", "third-octave"),
+        default=None,
+        help="also write band-averaged powers (IEC 61260-1 base-10 bands) to bands.csv "
+        "and a bar chart bands.png",
+    )
+    m.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
     return p
@@ -311,12 +318,15 @@ def _run_model(args) -> int:
         else:
             fig, _, _ = result.plot_power(title=spec.title)
             writers[out / "power.png"] = figure_writer(fig)
+    band_fig = _band_writers(args, result, spec.title, writers, out, plt)
     try:
         out.mkdir(parents=True, exist_ok=True)
         written = atomic_write_all(writers)
     finally:
         if fig is not None:
             plt.close(fig)
+        if band_fig is not None:
+            plt.close(band_fig)
     P = result.powers()
     i1 = int(np.argmax(P[:, 0]))
     w = result.omega
@@ -330,6 +340,35 @@ def _run_model(args) -> int:
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
     return 0
+
+
+def _band_writers(args, result, title: str, writers: dict, out: Path, plt):
+    """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure."""
+    if getattr(args, "bands", None) is None:
+        return None
+    from .bands import band_power, bands_csv_writer, plot_bands
+    from .io.output import figure_writer, power_header
+
+    P = result.powers()
+    bp = band_power(result.omega, P, args.bands, how="mean")
+    if bp.centres_hz.size == 0:
+        raise InputError(f"--bands {args.bands}: the sweep covers no whole band")
+    names = power_header(P.shape[1])[1:]
+    writers[out / "bands.csv"] = bands_csv_writer(bp, names)
+    if plt is None:
+        return None
+    # Interfaces that carry no power (a blocked end) would be bars at -inf dB.
+    live = [j for j in range(P.shape[1]) if np.any(P[:, j] != 0)]
+    if not live:
+        return None
+    from .bands import BandPower
+
+    sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
+                    bp.coverage, bp.how, bp.labels)
+    fig, _, _ = plot_bands(sub, names=[f"P{j + 1}" for j in live],
+                           title=f"{title}: {args.bands} band mean power")
+    writers[out / "bands.png"] = figure_writer(fig)
+    return fig
 
 
 if __name__ == "__main__":  # pragma: no cover
