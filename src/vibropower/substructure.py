@@ -258,6 +258,32 @@ class Substructure:
         return cls(w, "series", c, r, r, name, dofs=dofs)
 
     @classmethod
+    def from_uff(
+        cls,
+        path,
+        inputs,
+        outputs=(),
+        name: str | None = None,
+        omega=None,
+        reciprocity: bool = False,
+        interpolation: str = "polar",
+    ) -> Substructure:
+        """Mobility from measured FRFs in a universal file (dataset 58, via pyuff).
+
+        Response and reference DOFs are labelled ``"<node>:<dir>"`` (``dir`` in ``x, y,
+        z, rx, ry, rz``; a negative direction flips the entry's sign); displacement,
+        velocity and acceleration FRFs are converted to mobility, Hz to rad/s.  See
+        :func:`vibropower.io.uff.uff_substructure` for every parameter: ``inputs`` and
+        ``outputs`` are labels, ``reciprocity=True`` fills a missing ``Y[i, j]`` from
+        ``Y[j, i]``, ``omega`` (rad/s) resamples the data (magnitude and unwrapped phase
+        by default, ``interpolation="cartesian"`` for real and imaginary parts) and warns
+        where it extrapolates.
+        """
+        from .io.uff import uff_substructure
+
+        return uff_substructure(path, inputs, outputs, name, omega, reciprocity, interpolation)
+
+    @classmethod
     def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:
         w = as_omega(omega, f"substructure {name!r}: omega")
         m = _as_matrix_stack(matrix, w.size, name, form)

@@ -34,6 +34,7 @@ from ..solvers import METHODS
 from ..substructure import Substructure
 from ._fields import REQUIRED, Table, as_complex, type_name
 from .fe_files import FE_KEYS, fe_from_table
+from .uff import UFF_KEYS, uff_from_table
 
 __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 
@@ -81,6 +82,7 @@ TYPES: dict[str, tuple[str, ...]] = {
     "damper": ("damping", "ports"),
     "group": ("part",),
     "fe": FE_KEYS,
+    "uff": UFF_KEYS,
 }
 
 _DATA_TYPES = ("mobility", "impedance", "series")
@@ -208,7 +210,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         for i, entry in enumerate(entries)
     ]
     if omega is None:
-        grids = [m for m in _walk(models) if isinstance(m, _Data)]
+        grids = [m for m in _walk(models) if isinstance(m, _Data) or getattr(m, "is_data", False)]
         if not grids:
             raise ModelFileError(
                 f"{fname}: missing [sweep] table (needed unless a data substructure gives the grid)"
@@ -505,4 +507,5 @@ _BUILDERS = {
     "damper": _damper,
     "group": _group,
     "fe": fe_from_table,
+    "uff": uff_from_table,
 }

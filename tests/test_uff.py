@@ -1,0 +1,172 @@
+"""Universal files (dataset 58): measured FRFs in as mobility, results out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.io.uff import read_uff, resample, write_uff
+
+pyuff = pytest.importorskip("pyuff")
+
+F_HZ = 1.0 + 0.5 * np.arange(300)  # exact in the ASCII header's %13.5e
+W = vp.hz_to_rad(F_HZ)
+# three terminal DOFs; the file measures the third in the -x direction
+LABELS = ["1:z", "2:z", "7:x"]
+FILE_DIRS = [(1, 3), (2, 3), (7, -1)]
+
+
+def _mobility(w, n=3, eta=0.05):
+    """A reciprocal, passive mobility: a modal body with 5 modes at the terminals."""
+    rng = np.random.default_rng(3)
+    shapes = rng.normal(size=(n, 5))
+    m = vp.ModalSubstructure(shapes, [0.0, 60.0, 180.0, 400.0, 900.0], 2.0, n_in=1,
+                             loss_factor=eta)
+    return m.substructure(w).matrix
+
+
+def _write(path, y, pairs=None, binary=0):
+    """Accelerance datasets (Hz), directions as FILE_DIRS, for each (i, j) in pairs."""
+    n = y.shape[1]
+    pairs = [(i, j) for i in range(n) for j in range(n)] if pairs is None else pairs
+    sets = []
+    for i, j in pairs:
+        (rn, rd), (fn, fd) = FILE_DIRS[i], FILE_DIRS[j]
+        sign = np.sign(rd) * np.sign(fd)
+        sets.append(pyuff.prepare_58(
+            binary=binary, func_type=4, rsp_node=rn, rsp_dir=rd, ref_node=fn, ref_dir=fd,
+            data=sign * 1j * W * y[:, i, j], x=F_HZ, id1="test", rsp_ent_name="t",
+            ref_ent_name="t", abscissa_spacing=1, abscissa_spec_data_type=18,
+            ordinate_spec_data_type=12, orddenom_spec_data_type=13,
+        ))
+    path.unlink(missing_ok=True)
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")  # pyuff's "overwrite" garbles 58b
+
+
+def test_accelerance_file_reads_back_as_the_mobility_it_encodes(tmp_path):
+    y = _mobility(W)
+    _write(tmp_path / "s.uff", y)
+    s = vp.Substructure.from_uff(tmp_path / "s.uff", inputs=["1:z"], outputs=["2:z", "7:x"])
+    assert s.dofs == ("1:z", "2:z", "7:x") and s.n_in == 1 and s.name == "s"
+    assert np.array_equal(s.omega, W)
+    err = np.max(np.abs(s.matrix - y) / np.abs(y))
+    print(f"UFF ASCII accelerance -> mobility, max relative error {err:.2e}")
+    assert err < 1e-10
+
+
+def test_one_triangle_is_refused_unless_reciprocity_is_asked(tmp_path):
+    y = _mobility(W)
+    upper = [(i, j) for i in range(3) for j in range(3) if j >= i]
+    _write(tmp_path / "tri.uff", y, upper)
+    with pytest.raises(vp.InputError, match="FRFs missing.*reciprocity=True"):
+        vp.Substructure.from_uff(tmp_path / "tri.uff", inputs=["1:z"], outputs=["2:z", "7:x"])
+    s = vp.Substructure.from_uff(
+        tmp_path / "tri.uff", inputs=["1:z"], outputs=["2:z", "7:x"], reciprocity=True
+    )
+    assert np.max(np.abs(s.matrix - y) / np.abs(y)) < 1e-10
+
+
+def test_chain_from_uff_substructures_equals_chain_from_arrays(tmp_path):
+    y1 = _mobility(W)
+    _write(tmp_path / "a.uff", y1, binary=1)
+    s1 = vp.Substructure.from_uff(tmp_path / "a.uff", ["1:z"], ["2:z", "7:x"])
+    base = vp.Beam("pinned-pinned", length=3.0, mass=50.0, omega1=150.0, inputs=[1.0, 2.0],
+                   loss_factor=0.02).substructure(W)
+    via_uff = vp.Chain([s1, base]).solve(force_in=[1.0], velocity_out=[])
+    direct = vp.Chain([vp.Substructure.from_mobility(W, y1, 1), base]).solve(
+        force_in=[1.0], velocity_out=[]
+    )
+    assert np.allclose(via_uff.powers(), direct.powers(), rtol=1e-12, atol=0)
+
+
+def test_write_uff_substructure_round_trips_bit_for_bit(tmp_path):
+    s = vp.Substructure.from_mobility(W, _mobility(W), 1, name="m", dofs=LABELS)
+    for kind in ("mobility", "accelerance", "receptance"):
+        write_uff(tmp_path / f"{kind}.uff", s, kind=kind)
+        back = vp.Substructure.from_uff(tmp_path / f"{kind}.uff", LABELS[:1], LABELS[1:])
+        if kind == "mobility":
+            assert np.array_equal(back.matrix, s.matrix) and np.array_equal(back.omega, W)
+        else:  # j w and back: one rounding each way
+            assert np.allclose(back.matrix, s.matrix, rtol=1e-15, atol=0)
+
+
+def test_write_uff_of_a_result(tmp_path):
+    beam = vp.Beam("free-free", length=2.0, mass=10.0, omega1=300.0, inputs=[0.0],
+                   outputs=[2.0], loss_factor=0.05)
+    spring = vp.Spring(stiffness=1e5, ports=2)
+    res = vp.Chain([beam, spring], omega=W).solve(force_in=[1.0], velocity_out=[0.0])
+    write_uff(tmp_path / "r.uff", res)
+    sets = pyuff.UFF(str(tmp_path / "r.uff")).read_sets()
+    ids = [s["id1"].strip() for s in sets]
+    assert ids == ["V1 w@0", "F1 w@0", "V2 in1", "F2 in1", "V3 out1", "F3 out1"]
+    assert np.array_equal(sets[2]["data"], res.velocity(2)[:, 0])
+    assert np.array_equal(sets[3]["data"], res.force(2)[:, 0])
+    assert np.allclose(sets[0]["x"], F_HZ, rtol=1e-15, atol=0)
+
+
+def test_resampling_polar_and_cartesian_and_extrapolation_warning(tmp_path):
+    # well resolved peaks (half-power bandwidth eta f >= 3 samples of 0.5 Hz)
+    y = _mobility(W, eta=0.3)
+    _write(tmp_path / "s.uff", y, binary=1)
+    frf = read_uff(tmp_path / "s.uff")
+    fine = vp.hz_to_rad(np.linspace(2.0, 140.0, 777))
+    exact = _mobility(fine, eta=0.3)
+    for how in ("polar", "cartesian"):
+        s = vp.Substructure.from_uff(tmp_path / "s.uff", ["1:z"], ["2:z", "7:x"], omega=fine,
+                                     interpolation=how)
+        err = np.max(np.abs(s.matrix - exact)) / np.max(np.abs(exact))
+        print(f"resampled 0.5 Hz data, {how}: max error {err:.2e} of the peak")
+        assert err < 3e-2, (how, err)  # measured 1.5e-2 (polar), linear interpolation
+    assert np.allclose(resample(frf.omega, y, frf.omega), y, rtol=1e-14, atol=0)
+    # each scheme is exact on what it interpolates linearly
+    w2 = np.array([1.0, 3.0])
+    polar = (np.array([1.0, 3.0]) * np.exp(1j * np.array([0.0, 3.0])))[:, None, None]
+    assert np.allclose(resample(w2, polar, [2.0])[0, 0, 0], 2.0 * np.exp(1.5j), rtol=1e-14)
+    cart = np.array([1.0 + 1j, 3.0 - 1j])[:, None, None]
+    assert np.allclose(resample(w2, cart, [2.0], "cartesian")[0, 0, 0], 2.0, rtol=1e-14)
+    with pytest.warns(vp.NumericalWarning, match="outside the data"):
+        vp.Substructure.from_uff(tmp_path / "s.uff", ["1:z"], omega=vp.hz_to_rad([0.5, 10.0]))
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(vp.InputError, match="not found"):
+        read_uff(tmp_path / "none.uff")
+    y = _mobility(W)
+    _write(tmp_path / "s.uff", y, [(0, 0), (0, 0)])
+    with pytest.raises(vp.InputError, match="appears twice"):
+        read_uff(tmp_path / "s.uff")
+    _write(tmp_path / "s.uff", y, [(0, 0)])
+    with pytest.raises(vp.InputError, match="no FRF involves DOF '9:z'"):
+        vp.Substructure.from_uff(tmp_path / "s.uff", ["9:z"])
+
+
+def test_model_file_type_uff(tmp_path):
+    y = _mobility(W, eta=0.3)  # resolved peaks: resampled onto the sweep, still passive
+    _write(tmp_path / "s.uff", y, binary=1)
+    text = """
+[[substructure]]
+name = "machine (measured)"
+type = "uff"
+file = "s.uff"
+inputs = ["1:z"]
+outputs = ["2:z", "7:x"]
+[[substructure]]
+type = "isolators"
+stiffness = 1e5
+loss_factor = 0.1
+count = 2
+[boundary]
+force_in = [1.0]
+velocity_out = 0
+"""
+    (tmp_path / "m.toml").write_text(text)
+    spec = vp.io.load_model(tmp_path / "m.toml")
+    assert np.array_equal(spec.omega, W)  # the file's grid, no [sweep]
+    assert spec.chain[0].dofs == ("1:z", "2:z", "7:x")
+    assert np.array_equal(spec.chain[0].matrix, vp.Substructure.from_uff(
+        tmp_path / "s.uff", ["1:z"], ["2:z", "7:x"]).matrix)
+    sweep = "[sweep]\nhz_min = 2.0\nhz_max = 100.0\npoints = 50\n"
+    (tmp_path / "m2.toml").write_text(sweep + text)
+    spec2 = vp.io.load_model(tmp_path / "m2.toml")
+    assert spec2.omega.size == 50 and np.all(spec2.solve().input_power > 0)
