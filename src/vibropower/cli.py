@@ -14,6 +14,7 @@ written only after the solve succeeded, each atomically (temporary file, then re
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -118,6 +119,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--no-plot", action="store_true", help="do not draw power.png")
     m.add_argument(
+        "--format",
+        choices=("csv", "netcdf"),
+        default="csv",
+        help="csv (default): power.csv and interfaces.npz; netcdf: results.nc as well "
+        "(xarray layout, docs/data.md; needs vibropower[data])",
+    )
+    m.add_argument(
+        "--unit",
+        choices=("rad/s", "hz"),
+        default=None,
+        help="frequency unit of the CSV files, plots and summary (default: [sweep] unit, "
+        "else hz for an hz_min/hz_max sweep, else rad/s); hz adds a frequency_Hz column",
+    )
+    m.add_argument(
         "--bands",
         choices=("octave", "third-octave"),
         default=None,
@@ -150,8 +165,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             status = _run_raft(args) if args.command == "raft" else _run_model(args)
+        hz = args.command == "run" and getattr(args, "_unit", None) == "hz"
         for w in caught:
-            print(f"{PROG}: warning: {_one_line(str(w.message))}", file=sys.stderr)
+            text = in_hz(str(w.message)) if hz else str(w.message)
+            print(f"{PROG}: warning: {_one_line(text)}", file=sys.stderr)
         return status
     except KeyboardInterrupt:
         if debug:
@@ -305,18 +322,24 @@ def _run_model(args) -> int:
 
     spec = load_model(args.model)
     result = spec.solve(method=args.method)
+    unit = args.unit or spec.unit
+    args._unit = unit  # for the warnings main() prints after the run
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
     writers = {
-        out / "power.csv": power_csv_writer(result),
+        out / "power.csv": power_csv_writer(result, unit=unit),
         out / "interfaces.npz": interfaces_npz_writer(result),
     }
+    if args.format == "netcdf":
+        from .io.export import netcdf_writer
+
+        writers[out / "results.nc"] = netcdf_writer(result)
     fig, plt, plot_note = None, None, None
     if not args.no_plot:
         plt = _matplotlib()
         if plt is None:
             plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
         else:
-            fig, _, _ = result.plot_power(title=spec.title)
+            fig, _, _ = result.plot_power(title=spec.title, unit=unit)
             writers[out / "power.png"] = figure_writer(fig)
     band_fig = _band_writers(args, result, spec.title, writers, out, plt)
     try:
@@ -329,17 +352,38 @@ def _run_model(args) -> int:
             plt.close(band_fig)
     P = result.powers()
     i1 = int(np.argmax(P[:, 0]))
-    w = result.omega
+    w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     print(
         f"{spec.title}: {len(spec.chain)} substructures, {w.size} frequencies "
-        f"{w[0]:g} to {w[-1]:g} rad/s, case {result.case}, solver {result.method}\n"
+        f"{w[0]:g} to {w[-1]:g} {u}, case {result.case}, solver {result.method}\n"
         f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
-        f"at {w[i1]:.4g} rad/s\n"
+        f"at {w[i1]:.4g} {u}\n"
         f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
     return 0
+
+
+_NUM = r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+_RAD_S = re.compile(rf"({_NUM}(?:(?:, | to |\.\.){_NUM})*) rad/s")
+
+
+def in_hz(message: str) -> str:
+    """``message`` with every ``<numbers> rad/s`` restated in Hz (``--unit hz`` warnings).
+
+    >>> in_hz("non-passive at 2 frequencies (6.28319, 12.5664 rad/s)")
+    'non-passive at 2 frequencies (1, 2 Hz)'
+    """
+
+    def convert(m: re.Match) -> str:
+        return re.sub(
+            _NUM,
+            lambda n: f"{float(n.group()) / (2 * np.pi):.6g}",
+            m.group(1),
+        ) + " Hz"
+
+    return _RAD_S.sub(convert, message)
 
 
 def _band_writers(args, result, title: str, writers: dict, out: Path, plt):

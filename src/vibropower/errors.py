@@ -15,6 +15,7 @@ __all__ = [
     "SingularSystemError",
     "NotApplicableError",
     "NumericalWarning",
+    "MissingDependencyError",
 ]
 
 
@@ -48,3 +49,7 @@ class NotApplicableError(VibropowerError):
 
 class NumericalWarning(UserWarning):
     """Results are computed but their accuracy is in doubt (ill-conditioning, imbalance)."""
+
+
+class MissingDependencyError(VibropowerError, ImportError):
+    """An optional package a feature needs is not installed: the message says which extra."""

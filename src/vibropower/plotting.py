@@ -61,7 +61,8 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
     ax : matplotlib.axes.Axes, optional
         Axes to draw into; a new figure is made when omitted.
     **kwargs
-        ``title`` (str), ``labels`` (one legend entry per interface), and any other
+        ``title`` (str), ``labels`` (one legend entry per interface), ``unit``
+        (``"rad/s"``, default, or ``"hz"``: the x axis in Hz), and any other
         keyword passed on to ``ax.plot`` for every line.
 
     Returns
@@ -73,6 +74,7 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
     """
     title = kwargs.pop("title", None)
     labels = kwargs.pop("labels", None)
+    hz = kwargs.pop("unit", "rad/s") == "hz"  # x axis in Hz (the sweep's unit at the edge)
     if interfaces is None:
         interfaces = [
             k
@@ -93,9 +95,12 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
             label = f"$P_{{{k}}}$ out of {result.names[-1]}"
         # Cycle line styles too: equal powers (an undamped S_k) would hide each other.
         style = {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
-        (line,) = ax.plot(result.omega, power_db(result.power(k)), label=label, **style, **kwargs)
+        x = result.omega / (2 * np.pi) if hz else result.omega
+        (line,) = ax.plot(x, power_db(result.power(k)), label=label, **style, **kwargs)
         lines.append(line)
     _label_axes(ax, title)
+    if hz:
+        ax.set_xlabel("frequency $f$ (Hz)")
     return fig, ax, lines
 
 

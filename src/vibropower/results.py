@@ -133,6 +133,36 @@ class Result:
             checks.RCOND_TOL if rcond_tol is None else rcond_tol,
         )
 
+    @property
+    def frequency_hz(self) -> np.ndarray:
+        """The sweep in Hz, ``omega / (2 pi)``, shape ``(nf,)``."""
+        from .frequency import rad_to_hz
+
+        return rad_to_hz(self.omega)
+
+    def to_xarray(self):
+        """An :class:`xarray.Dataset` of powers, forces and velocities, labelled.
+
+        Dims ``frequency``, ``interface``, ``substructure``, ``dof``; coords ``omega``
+        (rad/s), ``frequency_hz``, DOF labels; attrs with units and the method.  See
+        :mod:`vibropower.io.export` (needs the ``data`` extra).
+        """
+        from .io.export import to_xarray
+
+        return to_xarray(self)
+
+    def to_netcdf(self, path, engine: str | None = None):
+        """Write to NetCDF (complex parts split; :func:`vibropower.io.export.read_netcdf`)."""
+        from .io.export import to_netcdf
+
+        return to_netcdf(self, path, engine)
+
+    def to_dataframe(self, what: str = "power"):
+        """A :class:`pandas.DataFrame` of powers (``"power"``) or ``"interfaces"`` data."""
+        from .io.export import to_dataframe
+
+        return to_dataframe(self, what)
+
     def plot_power(self, interfaces=None, ax=None, **kwargs):
         """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`."""
         from .plotting import plot_power

@@ -42,7 +42,7 @@ __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 GRID_RTOL = 1e-9
 
 _TOP = ("title", "description", "sweep", "solve", "substructure", "boundary")
-_SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing")
+_SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing", "unit")
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
 
@@ -137,6 +137,9 @@ class ModelSpec:
         Keyword arguments for :meth:`vibropower.Chain.solve` (``force_in=...`` etc.).
     method : str
         Solver from ``[solve] method`` (default ``"auto"``).
+    unit : str
+        ``"hz"`` or ``"rad/s"``: the frequency unit of result files, plots and summaries
+        (``[sweep] unit``; default ``"hz"`` for an ``hz_min``/``hz_max`` sweep).
     """
 
     path: Path
@@ -144,6 +147,7 @@ class ModelSpec:
     chain: Chain
     boundary: dict = field(default_factory=dict)
     method: str = "auto"
+    unit: str = "rad/s"
 
     @property
     def omega(self) -> np.ndarray:
@@ -237,7 +241,10 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         chain.boundary_values(**boundary)
     except InputError as exc:
         raise ModelFileError(f"{fname}: [boundary]: {exc}") from None
-    return ModelSpec(path=path, title=title, chain=chain, boundary=boundary, method=method)
+    return ModelSpec(
+        path=path, title=title, chain=chain, boundary=boundary, method=method,
+        unit=_sweep_unit(top, fname),
+    )
 
 
 def _walk(models):
@@ -267,6 +274,14 @@ def _sweep(top: Table, fname: str) -> np.ndarray | None:
         return (log_sweep if spacing == "log" else linear_sweep)(float(lo), float(hi), points)
     except InputError as exc:
         raise ModelFileError(f"{t.where}: {exc}") from None
+
+
+def _sweep_unit(top: Table, fname: str) -> str:
+    if "sweep" not in top:
+        return "rad/s"
+    t = Table(top.raw("sweep"), f"{fname}: [sweep]", _SWEEP)
+    default = "hz" if ("hz_min" in t or "hz_max" in t) else "rad/s"
+    return t.string("unit", default, ("rad/s", "hz"))
 
 
 # -- [boundary] ----------------------------------------------------------------------------

@@ -55,11 +55,18 @@ def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
     return write
 
 
-def power_csv_writer(result, n_interfaces: int | None = None) -> Writer:
-    """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default)."""
+def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s") -> Writer:
+    """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default).
+
+    With ``unit="hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+    """
     P = result.powers()
     m = P.shape[1] if n_interfaces is None else int(n_interfaces)
-    return csv_writer(power_header(m), np.column_stack([result.omega, P[:, :m]]))
+    header, cols = power_header(m), [result.omega]
+    if unit == "hz":
+        header.insert(1, "frequency_Hz")
+        cols.append(np.asarray(result.omega, dtype=float) / (2.0 * np.pi))
+    return csv_writer(header, np.column_stack([*cols, P[:, :m]]))
 
 
 def interfaces_npz_writer(result) -> Writer:

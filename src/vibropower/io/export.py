@@ -1,0 +1,221 @@
+"""Results out as labelled data: xarray Datasets, NetCDF files and pandas DataFrames.
+
+xarray, pandas and a NetCDF engine (h5netcdf with h5py, or netCDF4) are optional: the
+``data`` extra, ``pip install "vibropower[data]"``.  Without them these functions raise
+:class:`~vibropower.errors.MissingDependencyError` saying so.
+
+Dataset layout (:func:`to_xarray`)
+----------------------------------
+dims ``frequency`` (``nf``), ``interface`` (``n + 1``), ``substructure`` (``n``) and
+``dof`` (every interface DOF, interface by interface);
+
+coords ``omega`` (rad/s) and ``frequency_hz`` (Hz) on ``frequency``; ``interface``
+(1..n+1); ``substructure`` (names); on ``dof``: ``dof_interface`` (k), ``dof_label`` (the
+labels of ``S_k``'s inputs, the last interface's those of ``S_n``'s outputs) and
+``dof_index`` (0-based position within the interface);
+
+data ``power`` (frequency, interface) W, ``dissipated`` (frequency, substructure) W,
+``force`` and ``velocity`` (frequency, dof) complex N and m/s, peak amplitudes;
+
+attrs ``method``, ``case``, ``notes``, ``convention`` and per variable ``units``.
+
+NetCDF has no complex type: :func:`to_netcdf` stores ``force`` and ``velocity`` as
+``force_real``/``force_imag`` (attribute ``complex_part``) and :func:`read_netcdf` joins
+them again, so every number comes back bit for bit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MissingDependencyError
+
+__all__ = ["to_xarray", "to_netcdf", "read_netcdf", "to_dataframe", "netcdf_writer"]
+
+_COMPLEX = ("force", "velocity")
+
+
+def _xarray():
+    try:
+        import xarray as xr
+    except ImportError:
+        raise MissingDependencyError(
+            "xarray is not installed: pip install 'vibropower[data]' (xarray, pandas, h5netcdf)"
+        ) from None
+    return xr
+
+
+def _pandas():
+    try:
+        import pandas as pd
+    except ImportError:
+        raise MissingDependencyError(
+            "pandas is not installed: pip install 'vibropower[data]' (xarray, pandas, h5netcdf)"
+        ) from None
+    return pd
+
+
+def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
+    ks, labels, idx = [], [], []
+    subs = result.substructures
+    for k in range(1, result.n + 2):
+        r = result.force(k).shape[1]
+        if subs and k <= result.n:
+            labs = subs[k - 1].dofs[:r]
+        elif subs:
+            labs = subs[-1].dofs[subs[-1].n_in:]
+        else:
+            labs = tuple(f"{j + 1}" for j in range(r))
+        ks += [k] * r
+        labels += list(labs)
+        idx += list(range(r))
+    return ks, labels, idx
+
+
+def to_xarray(result):
+    """The result as an :class:`xarray.Dataset` (layout in this module's docstring)."""
+    xr = _xarray()
+    from ..frequency import rad_to_hz
+
+    ks, labels, idx = _dof_labels(result)
+    nf = result.omega.size
+    forces = [np.asarray(f, dtype=complex).reshape(nf, -1) for f in result.forces]
+    velocities = [np.asarray(v, dtype=complex).reshape(nf, -1) for v in result.velocities]
+    F = np.concatenate(forces, axis=1) if ks else np.zeros((nf, 0), complex)
+    V = np.concatenate(velocities, axis=1) if ks else np.zeros((nf, 0), complex)
+    P = result.powers()
+    D = P[:, :-1] - P[:, 1:]
+    ds = xr.Dataset(
+        {
+            "power": (("frequency", "interface"), P, {"units": "W",
+                      "long_name": "P_k = 1/2 Re(F_k^H V_k), power into S_k at interface k"}),
+            "dissipated": (("frequency", "substructure"), D, {"units": "W",
+                           "long_name": "P_k - P_(k+1), power dissipated in S_k"}),
+            "force": (("frequency", "dof"), F, {"units": "N",
+                      "long_name": "F_k, force S_(k-1) exerts on S_k (peak, complex)"}),
+            "velocity": (("frequency", "dof"), V, {"units": "m/s",
+                         "long_name": "V_k, velocity at interface k (peak, complex)"}),
+        },
+        coords={
+            "omega": ("frequency", np.asarray(result.omega, dtype=float),
+                      {"units": "rad/s", "long_name": "angular frequency"}),
+            "frequency_hz": ("frequency", rad_to_hz(result.omega),
+                             {"units": "Hz", "long_name": "frequency"}),
+            "interface": ("interface", np.arange(1, result.n + 2)),
+            "substructure": ("substructure", np.array(result.names, dtype=str)),
+            "dof_interface": ("dof", np.array(ks, dtype=np.int64)),
+            "dof_label": ("dof", np.array(labels, dtype=str)),
+            "dof_index": ("dof", np.array(idx, dtype=np.int64)),
+        },
+        attrs={
+            "method": str(result.method),
+            "case": int(result.case),
+            "notes": "; ".join(result.notes),
+            "convention": "exp(+j omega t), peak amplitudes; see vibropower docs/conventions.md",
+            "source": "vibropower",
+        },
+    )
+    return ds
+
+
+def _split_complex(ds):
+    out = ds.copy()
+    for name in _COMPLEX:
+        var = ds[name]
+        for part, values in (("real", var.values.real), ("imag", var.values.imag)):
+            out[f"{name}_{part}"] = (var.dims, np.ascontiguousarray(values),
+                                     {**var.attrs, "complex_part": part})
+        out = out.drop_vars(name)
+    return out
+
+
+def netcdf_writer(result, engine: str | None = None):
+    """A writer of ``result`` as NetCDF (for :func:`vibropower.io.atomic.atomic_write`)."""
+    ds = _split_complex(to_xarray(result))
+
+    def write(fh) -> None:
+        import tempfile
+
+        # The NetCDF engines write to a path: a scratch file, copied into the atomic one.
+        with tempfile.TemporaryDirectory() as scratch:
+            tmp = Path(scratch) / "result.nc"
+            try:
+                ds.to_netcdf(tmp, engine=engine)
+            except ValueError as exc:  # no engine installed
+                raise MissingDependencyError(
+                    f"cannot write NetCDF ({exc}): pip install 'vibropower[data]' "
+                    "(h5netcdf and h5py, or netCDF4)"
+                ) from None
+            fh.write(tmp.read_bytes())
+
+    return write
+
+
+def to_netcdf(result, path, engine: str | None = None) -> Path:
+    """Write ``result`` to a NetCDF file (atomically); read it back with :func:`read_netcdf`.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+    path : path-like
+    engine : str, optional
+        xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``); default its
+        first available.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from .atomic import atomic_write
+
+    return atomic_write(Path(path), netcdf_writer(result, engine))
+
+
+def read_netcdf(path, engine: str | None = None):
+    """A NetCDF file written by :func:`to_netcdf`, as the Dataset of :func:`to_xarray`."""
+    xr = _xarray()
+    with xr.open_dataset(path, engine=engine) as raw:
+        ds = raw.load()
+    for name in _COMPLEX:
+        re_, im_ = ds[f"{name}_real"], ds[f"{name}_imag"]
+        attrs = {k: v for k, v in re_.attrs.items() if k != "complex_part"}
+        values = re_.values + 1j * im_.values
+        ds = ds.drop_vars([f"{name}_real", f"{name}_imag"])
+        ds[name] = (re_.dims, values, attrs)
+    return ds
+
+
+def to_dataframe(result, what: str = "power"):
+    """The result as a :class:`pandas.DataFrame`.
+
+    Parameters
+    ----------
+    what : {"power", "interfaces"}
+        ``"power"``: one row per frequency, index ``omega_rad_s``, columns
+        ``frequency_Hz, P1_W, ..., P{n+1}_W`` (as ``power.csv``).  ``"interfaces"``: one
+        row per frequency and interface DOF (index ``omega_rad_s, interface, dof``),
+        columns ``force_N`` and ``velocity_m_s`` (complex).
+    """
+    pd = _pandas()
+    from ..errors import InputError
+    from ..frequency import rad_to_hz
+
+    w = np.asarray(result.omega, dtype=float)
+    if what == "power":
+        P = result.powers()
+        data = {"frequency_Hz": rad_to_hz(w)}
+        data.update({f"P{k + 1}_W": P[:, k] for k in range(P.shape[1])})
+        return pd.DataFrame(data, index=pd.Index(w, name="omega_rad_s"))
+    if what == "interfaces":
+        ks, labels, _ = _dof_labels(result)
+        nf = w.size
+        F = np.concatenate([np.asarray(f, complex).reshape(nf, -1) for f in result.forces], 1)
+        V = np.concatenate([np.asarray(v, complex).reshape(nf, -1) for v in result.velocities], 1)
+        index = pd.MultiIndex.from_arrays(
+            [np.repeat(w, len(ks)), np.tile(ks, nf), np.tile(np.array(labels, dtype=object), nf)],
+            names=["omega_rad_s", "interface", "dof"],
+        )
+        return pd.DataFrame({"force_N": F.ravel(), "velocity_m_s": V.ravel()}, index=index)
+    raise InputError(f"to_dataframe: what must be 'power' or 'interfaces', got {what!r}")

@@ -1,0 +1,98 @@
+"""Results out: xarray Dataset, NetCDF round trip bit for bit, pandas DataFrames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.cli import main
+
+xr = pytest.importorskip("xarray")
+pd = pytest.importorskip("pandas")
+
+
+@pytest.fixture(scope="module")
+def result():
+    from vibropower.raft import solve_raft
+
+    return solve_raft(points=60)
+
+
+def test_to_xarray_layout(result):
+    ds = result.to_xarray()
+    assert dict(ds.sizes) == {"frequency": 60, "interface": 6, "substructure": 5, "dof": 18}
+    assert np.array_equal(ds["omega"].values, result.omega)
+    assert np.array_equal(ds["frequency_hz"].values, result.frequency_hz)
+    assert np.array_equal(ds["power"].values, result.powers())
+    assert ds["power"].attrs["units"] == "W" and ds["omega"].attrs["units"] == "rad/s"
+    assert ds.attrs["method"] == result.method and ds.attrs["case"] == result.case
+    f3 = ds["force"].where(ds["dof_interface"] == 3, drop=True)
+    assert np.array_equal(f3.values, result.force(3))
+    assert list(ds["dof_label"].values[:2]) == list(result.substructures[0].dofs[:2])
+    assert np.array_equal(ds["dissipated"].sel(substructure=result.names[2]).values,
+                          result.dissipated(3))
+
+
+def test_netcdf_round_trip_bit_for_bit(tmp_path, result):
+    pytest.importorskip("h5netcdf")
+    from vibropower.io.export import read_netcdf
+
+    path = result.to_netcdf(tmp_path / "r.nc")
+    back = read_netcdf(path)
+    ref = result.to_xarray()
+    for name in ("power", "dissipated", "force", "velocity"):
+        assert back[name].dtype == ref[name].dtype
+        assert np.array_equal(back[name].values, ref[name].values), name
+    for name in ("omega", "frequency_hz", "dof_interface", "dof_index"):
+        assert np.array_equal(back[name].values, ref[name].values), name
+    assert list(back["dof_label"].values) == list(ref["dof_label"].values)
+    assert list(back["substructure"].values) == list(result.names)
+    assert back.attrs["method"] == result.method and back["force"].attrs["units"] == "N"
+
+
+def test_dataframes(result):
+    df = result.to_dataframe()
+    assert df.index.name == "omega_rad_s"
+    assert list(df.columns) == ["frequency_Hz", "P1_W", "P2_W", "P3_W", "P4_W", "P5_W", "P6_W"]
+    assert np.array_equal(df["P5_W"].to_numpy(), result.power(5))
+    long = result.to_dataframe("interfaces")
+    assert long.shape == (60 * 18, 2)
+    row = long.xs((result.omega[7], 2), level=("omega_rad_s", "interface"))
+    assert np.array_equal(row["velocity_m_s"].to_numpy(), result.velocity(2)[7])
+    with pytest.raises(vp.InputError, match="what must be"):
+        result.to_dataframe("nope")
+
+
+def test_missing_package_message(monkeypatch, result):
+    import builtins
+
+    real = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name == "xarray":
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    with pytest.raises(vp.errors.MissingDependencyError, match=r"vibropower\[data\]"):
+        result.to_xarray()
+
+
+def test_cli_format_netcdf(tmp_path):
+    pytest.importorskip("h5netcdf")
+    from vibropower.io.export import read_netcdf
+
+    model = tmp_path / "m.toml"
+    model.write_text(
+        "[sweep]\nomega_min = 1.0\nomega_max = 100.0\npoints = 30\n"
+        '[[substructure]]\ntype = "mass"\nmass = 2.0\nports = 2\n'
+        '[[substructure]]\ntype = "spring"\nstiffness = 1e3\nloss_factor = 0.1\n'
+        "[boundary]\nforce_in = [1.0]\nvelocity_out = 0\n"
+    )
+    assert main(["run", str(model), "--out", str(tmp_path / "r"), "--format", "netcdf",
+                 "--no-plot"]) == 0
+    ds = read_netcdf(tmp_path / "r" / "results.nc")
+    spec = vp.io.load_model(model)
+    assert np.array_equal(ds["power"].values, spec.solve().powers())
+    assert (tmp_path / "r" / "power.csv").exists()
