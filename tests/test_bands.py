@@ -8,6 +8,7 @@ import pytest
 import vibropower as vp
 from vibropower.bands import G, band_edges, band_power, nominal_label
 from vibropower.cli import main
+from vibropower.io import load_model
 
 
 def test_edges_follow_the_iec_61260_1_base_10_formula():
@@ -104,7 +105,7 @@ def test_cli_bands(tmp_path):
     header = (tmp_path / "r" / "bands.csv").read_text().splitlines()[0]
     assert header == "band_Hz,lower_Hz,upper_Hz,coverage,P1_W,P2_W,P3_W"
     table = np.loadtxt(tmp_path / "r" / "bands.csv", delimiter=",", skiprows=1)
-    spec = vp.io.load_model(model)
+    spec = load_model(model)
     ref = band_power(spec.omega, spec.solve().powers(), "third-octave")
     assert np.array_equal(table[:, 4:], ref.values)
     assert (tmp_path / "r" / "bands.png").stat().st_size > 1000

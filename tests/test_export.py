@@ -7,6 +7,7 @@ import pytest
 
 import vibropower as vp
 from vibropower.cli import main
+from vibropower.io import load_model
 
 xr = pytest.importorskip("xarray")
 pd = pytest.importorskip("pandas")
@@ -93,6 +94,6 @@ def test_cli_format_netcdf(tmp_path):
     assert main(["run", str(model), "--out", str(tmp_path / "r"), "--format", "netcdf",
                  "--no-plot"]) == 0
     ds = read_netcdf(tmp_path / "r" / "results.nc")
-    spec = vp.io.load_model(model)
+    spec = load_model(model)
     assert np.array_equal(ds["power"].values, spec.solve().powers())
     assert (tmp_path / "r" / "power.csv").exists()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import vibropower as vp
+from vibropower.io import load_model
 from vibropower.io.uff import read_uff, resample, write_uff
 
 pyuff = pytest.importorskip("pyuff")
@@ -161,12 +162,12 @@ force_in = [1.0]
 velocity_out = 0
 """
     (tmp_path / "m.toml").write_text(text)
-    spec = vp.io.load_model(tmp_path / "m.toml")
+    spec = load_model(tmp_path / "m.toml")
     assert np.array_equal(spec.omega, W)  # the file's grid, no [sweep]
     assert spec.chain[0].dofs == ("1:z", "2:z", "7:x")
     assert np.array_equal(spec.chain[0].matrix, vp.Substructure.from_uff(
         tmp_path / "s.uff", ["1:z"], ["2:z", "7:x"]).matrix)
     sweep = "[sweep]\nhz_min = 2.0\nhz_max = 100.0\npoints = 50\n"
     (tmp_path / "m2.toml").write_text(sweep + text)
-    spec2 = vp.io.load_model(tmp_path / "m2.toml")
+    spec2 = load_model(tmp_path / "m2.toml")
     assert spec2.omega.size == 50 and np.all(spec2.solve().input_power > 0)

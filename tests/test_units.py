@@ -6,6 +6,7 @@ import numpy as np
 
 import vibropower as vp
 from vibropower.cli import in_hz, main
+from vibropower.io import load_model
 from vibropower.io.output import read_power_csv
 
 BODY = """
@@ -65,7 +66,7 @@ def test_rad_sweep_keeps_the_old_columns_and_unit_flags(tmp_path, capsys):
     assert read_power_csv(out / "power.csv")[0][1] == "frequency_Hz"
     out = _run(tmp_path, HZ.replace("points", 'unit = "rad/s"\npoints') + BODY, "--no-plot")
     assert read_power_csv(out / "power.csv")[0][1] == "P1_W"
-    spec = vp.io.load_model(tmp_path / "m.toml")
+    spec = load_model(tmp_path / "m.toml")
     assert spec.unit == "rad/s"
 
 

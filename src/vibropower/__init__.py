@@ -31,6 +31,7 @@ from .models import (
     Terminal,
     inertia_tensor,
 )
+from .random_excitation import random_power
 from .results import Result
 from .substructure import Substructure
 
@@ -39,6 +40,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Chain",
     "band_power",
+    "random_power",
     "incremental",
     "periodic",
     "subsystem",

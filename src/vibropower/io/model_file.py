@@ -236,7 +236,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         chain = Chain(subs)
     except InputError as exc:
         raise ModelFileError(f"{fname}: {exc}") from None
-    boundary = _boundary(top, fname)
+    boundary = _boundary(top, fname, chain, path.parent)
     try:
         chain.boundary_values(**boundary)
     except InputError as exc:
@@ -285,7 +285,7 @@ def _sweep_unit(top: Table, fname: str) -> str:
 
 
 # -- [boundary] ----------------------------------------------------------------------------
-def _boundary(top: Table, fname: str) -> dict:
+def _boundary(top: Table, fname: str, chain: Chain | None = None, base: Path = Path()) -> dict:
     if "boundary" not in top:
         raise ModelFileError(f"{fname}: missing [boundary] table")
     t = Table(top.raw("boundary"), f"{fname}: [boundary]", _BOUNDARY)
@@ -295,13 +295,27 @@ def _boundary(top: Table, fname: str) -> dict:
             continue
         v = t.raw(key)
         where = f"{t.where}: {key}"
-        if isinstance(v, list):
+        if isinstance(v, dict) and chain is not None:
+            out[key] = _spectrum(Table(v, where, ("file",)), key, chain, base)
+        elif isinstance(v, list):
             out[key] = np.array(
                 [as_complex(x, f"{where}[{j}]") for j, x in enumerate(v)], dtype=complex
             )
         else:
             out[key] = np.asarray(as_complex(v, where))
     return out
+
+
+def _spectrum(t: Table, key: str, chain: Chain, base: Path) -> np.ndarray:
+    """``key = { file = "..." }``: a spectrum file on the chain's grid, ``(nf, r)``."""
+    from ..spectra import spectrum_on_grid
+
+    sizes = chain.interface_sizes
+    size = sizes[0] if key.endswith("_in") else sizes[-1]
+    try:
+        return spectrum_on_grid(base / t.string("file"), chain.omega, size)
+    except InputError as exc:
+        raise ModelFileError(f"{t.where}: {exc}") from None
 
 
 # -- [[substructure]] ----------------------------------------------------------------------

@@ -1,0 +1,201 @@
+"""Stationary random excitation: mean power spectral densities from a force CSD matrix.
+
+A chain is driven at its input interface by random forces with cross-spectral density
+matrix ``S_FF`` (``(nf, r_1, r_1)``, Hermitian positive semi-definite), its far end held
+homogeneous (blocked, ``V_(n+1) = 0``, or free, ``F_(n+1) = 0``).  The system is linear,
+so every interface force and velocity is a transfer of the input force,
+``F_k = A_k F_1`` and ``V_k = B_k F_1`` (``(nf, r_k, r_1)``, found by ``r_1`` unit-force
+solves), and the mean power into ``S_k`` per unit bandwidth is
+
+    p_k = 1/2 Re tr(B_k S_FF A_k^H)
+
+(derivation in ``docs/theory.md``).  ``S_FF`` follows the library's peak-amplitude
+convention: a force made of harmonics ``Re(F_m e^{j w_m t})`` with independent random
+phases has ``S_FF(w_m) df = E[F_m F_m^H]``.  The usual one-sided PSD of an analyser,
+``G_FF`` with mean square ``int G df``, is half of it: pass ``convention="rms"`` to give
+``G_FF`` (then ``p_k = Re tr(B_k G_FF A_k^H)``).  Units: ``S_FF`` in N^2/Hz gives ``p_k``
+in W/Hz; integrate over a band with :func:`vibropower.band_power` (``how="integral"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import BoundaryError, InputError
+
+__all__ = ["RandomResult", "random_power", "check_csd"]
+
+
+@dataclass(frozen=True)
+class RandomResult:
+    """Mean power spectral densities of a randomly excited chain.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        rad/s, shape ``(nf,)``.
+    psd : numpy.ndarray
+        ``p_k``: mean power into ``S_k`` through interface ``k`` per unit bandwidth,
+        shape ``(nf, n + 1)`` (column ``k - 1``), W per unit of ``S_FF``'s bandwidth.
+    velocity_csd : tuple of numpy.ndarray
+        ``S_VV,k = B_k S_FF B_k^H``, ``(nf, r_k, r_k)`` per interface, (m/s)^2 per unit
+        bandwidth (same convention as ``S_FF``).
+    force_csd : tuple of numpy.ndarray
+        ``S_FF,k = A_k S_FF A_k^H``, likewise, N^2 per unit bandwidth.
+    names : tuple of str
+        Substructure names.
+    convention : str
+        ``"peak"`` or ``"rms"``, as given.
+    """
+
+    omega: np.ndarray
+    psd: np.ndarray
+    velocity_csd: tuple
+    force_csd: tuple
+    names: tuple
+    convention: str
+
+    @property
+    def frequency_hz(self) -> np.ndarray:
+        """The sweep in Hz, shape ``(nf,)``."""
+        return self.omega / (2 * np.pi)
+
+    def power(self, k: int) -> np.ndarray:
+        """``p_k``, shape ``(nf,)``."""
+        if int(k) != k or not 1 <= k <= self.psd.shape[1]:
+            raise InputError(f"interface must be in 1..{self.psd.shape[1]}, got {k!r}")
+        return self.psd[:, int(k) - 1]
+
+    def dissipated(self, k: int) -> np.ndarray:
+        """Mean power density dissipated in ``S_k``, ``p_k - p_(k+1)``, shape ``(nf,)``."""
+        if int(k) != k or not 1 <= k < self.psd.shape[1]:
+            raise InputError(f"substructure must be in 1..{self.psd.shape[1] - 1}, got {k!r}")
+        return self.psd[:, int(k) - 1] - self.psd[:, int(k)]
+
+
+def check_csd(S, nf: int, r: int, where: str = "S_FF") -> np.ndarray:
+    """Validate a cross-spectral density matrix and return it as ``(nf, r, r)`` complex.
+
+    Accepts ``(nf, r, r)``, ``(r, r)`` (constant), ``(nf,)`` or a scalar (``r == 1``).
+
+    Raises
+    ------
+    InputError
+        If the shape does not fit, or ``S`` is not Hermitian positive semi-definite (to a
+        relative 1e-10) at some frequency.
+    """
+    s = np.asarray(S, dtype=complex)
+    if s.ndim == 0 or (s.ndim == 1 and r == 1 and s.shape[0] == nf):
+        s = np.broadcast_to(s.reshape(-1, 1, 1), (nf, 1, 1)) if r == 1 else s
+    if s.ndim == 2 and s.shape == (r, r):
+        s = np.broadcast_to(s, (nf, r, r))
+    if s.shape != (nf, r, r):
+        raise InputError(
+            f"{where} must have shape (nf, r, r) = ({nf}, {r}, {r}) or ({r}, {r}), got "
+            f"{np.shape(S)}"
+        )
+    if not np.all(np.isfinite(s)):
+        raise InputError(f"{where} has non-finite values")
+    scale = np.max(np.abs(s), axis=(1, 2))
+    herm = np.max(np.abs(s - np.conj(np.swapaxes(s, 1, 2))), axis=(1, 2))
+    if np.any(herm > 1e-10 * scale):
+        i = int(np.argmax(herm - 1e-10 * scale))
+        raise InputError(f"{where} is not Hermitian (at frequency index {i})")
+    lam = np.linalg.eigvalsh(0.5 * (s + np.conj(np.swapaxes(s, 1, 2))))
+    if np.any(lam[:, 0] < -1e-10 * scale):
+        i = int(np.argmin(lam[:, 0] / np.where(scale > 0, scale, 1)))
+        raise InputError(
+            f"{where} is not positive semi-definite (eigenvalue {lam[i, 0]:.3g} at frequency "
+            f"index {i})"
+        )
+    return np.ascontiguousarray(s)
+
+
+def random_power(
+    system,
+    S_FF,
+    at=None,
+    velocity_out=None,
+    force_out=None,
+    method: str = "auto",
+    convention: str = "peak",
+) -> RandomResult:
+    """Mean power spectral density into every substructure under random forces.
+
+    Parameters
+    ----------
+    system : vibropower.Chain
+        The structure.  (An ``Assembly`` may be accepted later, with ``at`` naming the
+        excited DOFs.)
+    S_FF : array_like
+        Force cross-spectral density at the excited DOFs, ``(nf, r, r)`` or ``(r, r)``,
+        Hermitian positive semi-definite; N^2 per unit bandwidth (e.g. N^2/Hz).
+    at : None
+        The excited DOFs; for a chain the input interface's DOFs (``None``).
+    velocity_out, force_out : 0, optional
+        The far end: blocked (``velocity_out=0``, the default) or free (``force_out=0``);
+        it must be homogeneous, since a deterministic end value would add a coherent part.
+    method : str
+        Solver, as :meth:`vibropower.Chain.solve`.
+    convention : {"peak", "rms"}
+        ``S_FF`` of peak amplitudes (``p = 1/2 Re tr(B S A^H)``) or a one-sided RMS PSD
+        (``p = Re tr(B G A^H)``).
+
+    Returns
+    -------
+    RandomResult
+
+    Examples
+    --------
+    >>> import numpy as np, vibropower as vp
+    >>> w = np.array([10.0, 100.0])
+    >>> chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(5.0)], omega=w)
+    >>> rr = vp.random_power(chain, np.ones((2, 1, 1)))   # unit white force, blocked end
+    >>> bool(np.allclose(rr.power(2), rr.power(1)))          # all of it into the damper
+    True
+    """
+    from .chain import Chain
+
+    if not isinstance(system, Chain):
+        raise InputError(
+            f"random_power: system must be a Chain, got {type(system).__name__}"
+        )
+    if at is not None:
+        raise InputError("random_power: a chain is excited at its input interface: give at=None")
+    if convention not in ("peak", "rms"):
+        raise InputError(f"random_power: convention must be 'peak' or 'rms', got {convention!r}")
+    if velocity_out is None and force_out is None:
+        velocity_out = 0
+    end = {"velocity_out": velocity_out} if force_out is None else {"force_out": force_out}
+    if velocity_out is not None and force_out is not None:
+        raise BoundaryError("random_power: give one of velocity_out and force_out, not both")
+    value = np.asarray(next(iter(end.values())), dtype=complex)
+    if np.any(value != 0):
+        raise BoundaryError(
+            "random_power: the far end must be homogeneous (velocity_out=0 or force_out=0)"
+        )
+    r = system.interface_sizes[0]
+    nf = system.omega.size
+    if r == 0:
+        raise InputError("random_power: the chain's input interface has no DOFs")
+    S = check_csd(S_FF, nf, r)
+    # Transfer matrices from the input force: one solve per unit force, each vectorised
+    # over the sweep; the checks run on the first only (they do not depend on the load).
+    cols = [
+        system.solve(force_in=np.eye(r)[j], **end, method=method, check=(j == 0))
+        for j in range(r)
+    ]
+    n_if = len(system) + 1
+    A = [np.stack([c.force(k) for c in cols], axis=-1) for k in range(1, n_if + 1)]
+    B = [np.stack([c.velocity(k) for c in cols], axis=-1) for k in range(1, n_if + 1)]
+    half = 0.5 if convention == "peak" else 1.0
+    # tr(B S A^H) = sum_ijl B_ij S_jl conj(A_il)
+    psd = np.column_stack(
+        [half * np.einsum("fij,fjl,fil->f", b, S, np.conj(a)).real
+         for a, b in zip(A, B, strict=True)]
+    )
+    svv = tuple(np.einsum("fij,fjl,fml->fim", b, S, np.conj(b)) for b in B)
+    sff = tuple(np.einsum("fij,fjl,fml->fim", a, S, np.conj(a)) for a in A)
+    return RandomResult(system.omega, psd, svv, sff, system.names, convention)

@@ -1,0 +1,131 @@
+"""Excitation spectra from files: force or velocity amplitudes over frequency.
+
+A spectrum file gives one complex peak amplitude per DOF at each of its frequencies:
+
+``.csv``
+    A header row, then one row per frequency.  The first column is ``omega_rad_s``
+    (rad/s) or ``frequency_Hz`` (Hz); then either ``r`` columns of real values, or ``2 r``
+    columns in pairs ``<name>_re,<name>_im`` (real and imaginary parts).
+``.npz``
+    ``omega`` (rad/s) or ``frequency_hz`` (Hz), shape ``(nf_data,)``, and ``value``, shape
+    ``(nf_data,)`` or ``(nf_data, r)``, real or complex.  Read with pickles refused.
+
+The values are interpolated onto the analysis grid in real and imaginary parts (a force
+spectrum is a smooth load, not a resonant FRF); a grid equal to the file's (relative
+1e-9) is taken as it is.  Frequencies outside the file's range are refused, not
+extrapolated: an excitation known only over part of the sweep is an input error.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["read_spectrum", "spectrum_on_grid"]
+
+GRID_RTOL = 1e-9
+
+
+def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(omega, value)`` of a spectrum file: rad/s ``(nf,)`` and complex ``(nf, r)``.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    name = path.name
+    if not path.is_file():
+        raise InputError(f"spectrum file {name!r} not found (looked in {path.parent})")
+    if name.endswith(".npz"):
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = set(z.files)
+                key = "omega" if "omega" in files else "frequency_hz"
+                if key not in files or "value" not in files:
+                    raise InputError(
+                        f"spectrum file {name!r} needs arrays 'omega' (or 'frequency_hz') and "
+                        f"'value'; it holds {', '.join(sorted(files)) or 'nothing'}"
+                    )
+                w = np.asarray(z[key], dtype=float)
+                v = np.asarray(z["value"])
+        except InputError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"cannot read spectrum file {name!r}: {exc}") from None
+        if key == "frequency_hz":
+            w = 2 * np.pi * w
+        if v.dtype.kind not in "iufc":
+            raise InputError(f"spectrum file {name!r}: 'value' must be numeric")
+        v = v.astype(complex)
+    elif name.endswith(".csv"):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                header = [h.strip() for h in fh.readline().strip().split(",")]
+            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read spectrum file {name!r}: {exc}") from None
+        if table.shape[1] != len(header) or len(header) < 2:
+            raise InputError(
+                f"spectrum file {name!r}: {len(header)} header names for {table.shape[1]} "
+                "columns (need a frequency column and at least one value column)"
+            )
+        if header[0] not in ("omega_rad_s", "frequency_Hz"):
+            raise InputError(
+                f"spectrum file {name!r}: first column must be omega_rad_s or frequency_Hz, "
+                f"got {header[0]!r}"
+            )
+        w = table[:, 0] * (2 * np.pi if header[0] == "frequency_Hz" else 1.0)
+        cols = header[1:]
+        pairs = len(cols) % 2 == 0 and all(
+            a.endswith("_re") and b.endswith("_im")
+            for a, b in zip(cols[::2], cols[1::2], strict=True)
+        )
+        v = (table[:, 1::2] + 1j * table[:, 2::2]) if pairs else table[:, 1:].astype(complex)
+    else:
+        raise InputError(f"spectrum file {name!r}: give a .csv or .npz file")
+    if v.ndim == 1:
+        v = v[:, None]
+    if w.ndim != 1 or v.ndim != 2 or v.shape[0] != w.size or w.size == 0:
+        raise InputError(
+            f"spectrum file {name!r}: values of shape {v.shape} do not fit {w.size} frequencies"
+        )
+    if not (np.all(np.isfinite(w)) and np.all(w > 0) and np.all(np.diff(w) > 0)):
+        raise InputError(f"spectrum file {name!r}: frequencies must be finite, > 0, increasing")
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"spectrum file {name!r}: values must be finite")
+    return w, v
+
+
+def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = None) -> np.ndarray:
+    """A spectrum file's values on ``omega`` (rad/s): complex ``(nf, r)``.
+
+    ``size``, if given, is the number of DOFs the values must have.
+    """
+    name = Path(path).name
+    w_data, v = read_spectrum(path)
+    omega = np.asarray(omega, dtype=float)
+    if size is not None and v.shape[1] != size:
+        raise InputError(
+            f"spectrum file {name!r} has {v.shape[1]} value columns but the interface has "
+            f"{size} DOFs"
+        )
+    if w_data.shape == omega.shape and np.allclose(w_data, omega, rtol=GRID_RTOL, atol=0):
+        return v
+    lo, hi = w_data[0] * (1 - GRID_RTOL), w_data[-1] * (1 + GRID_RTOL)
+    if omega[0] < lo or omega[-1] > hi:
+        raise InputError(
+            f"spectrum file {name!r} covers {w_data[0]:.6g}..{w_data[-1]:.6g} rad/s, not the "
+            f"sweep's {omega[0]:.6g}..{omega[-1]:.6g} rad/s"
+        )
+    out = np.empty((omega.size, v.shape[1]), dtype=complex)
+    for j in range(v.shape[1]):  # per DOF, each vectorised over frequency
+        out[:, j] = np.interp(omega, w_data, v[:, j].real) + 1j * np.interp(
+            omega, w_data, v[:, j].imag
+        )
+    return out

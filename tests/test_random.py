@@ -1,0 +1,163 @@
+"""Random excitation: the CSD formula against many random-phase harmonic solves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vibropower as vp
+from vibropower.io import load_model
+from vibropower.random_excitation import check_csd, random_power
+
+W = vp.log_sweep(5.0, 800.0, 40)
+
+
+def _chain():
+    machine = vp.RigidBody(
+        mass=200.0, inertia=vp.inertia_tensor(20.0, 20.0, 20.0),
+        inputs=[((0.2, 0.0, 0.0), "z"), ((-0.1, 0.1, 0.0), "z")],
+        outputs=[((-0.5, 0.0, 0.0), "z"), ((0.5, 0.0, 0.0), "z")], name="machine",
+    )
+    mounts = vp.IsolatorSet(stiffness=[4e5, 3e5], loss_factor=0.2, name="mounts")
+    base = vp.Beam("pinned-pinned", length=3.0, mass=80.0, omega1=150.0, inputs=[1.0, 2.0],
+                   loss_factor=0.03, name="base")
+    return vp.Chain([machine, mounts, base], omega=W)
+
+
+def _csd(nf, rng):
+    """A frequency-dependent, partially coherent 2x2 force CSD (N^2/Hz, peak convention)."""
+    L = rng.normal(size=(nf, 2, 2)) + 1j * rng.normal(size=(nf, 2, 2))
+    return np.einsum("fij,fkj->fik", L, np.conj(L))
+
+
+def test_psd_equals_the_mean_of_random_phase_harmonic_solves():
+    chain = _chain()
+    rng = np.random.default_rng(12)
+    S = _csd(W.size, rng)
+    rr = random_power(chain, S)
+    # Monte Carlo: F_1 = L z with S = L L^H and independent unit random-phase z, so that
+    # E[F_1 F_1^H] = S; each realisation is an ordinary harmonic solve, P = 1/2 Re F^H V.
+    Lc = np.linalg.cholesky(S)
+    n = 400
+    samples = np.empty((n, W.size, 4))
+    for m in range(n):
+        z = np.exp(2j * np.pi * rng.random((W.size, 2)))
+        f = np.einsum("fij,fj->fi", Lc, z)
+        samples[m] = chain.solve(force_in=f, velocity_out=0, check=False).powers()
+    mean, sem = samples.mean(axis=0), samples.std(axis=0, ddof=1) / np.sqrt(n)
+    z_score = np.abs(mean - rr.psd) / np.where(sem > 0, sem, 1)
+    worst = float(z_score.max())
+    rel = float(np.max(np.abs(mean - rr.psd)[:, :3] / rr.psd[:, :3]))
+    print(f"PSD vs {n} random-phase solves: max |error| / standard error {worst:.2f}, "
+          f"max relative error {rel:.3g}")
+    assert worst < 5.0  # 160 cells: |z| > 5 has probability ~1e-4 even once
+    assert np.all(rr.psd[:, 3] == 0)  # blocked end: no power out
+
+
+def test_uncorrelated_forces_add_their_powers_and_rms_convention():
+    chain = _chain()
+    rr = random_power(chain, np.diag([2.0, 3.0]))
+    one = chain.solve(force_in=[1.0, 0.0], velocity_out=0).powers()
+    two = chain.solve(force_in=[0.0, 1.0], velocity_out=0).powers()
+    assert np.allclose(rr.psd, 2.0 * one + 3.0 * two, rtol=1e-12, atol=0)
+    rms = random_power(chain, np.diag([1.0, 1.5]), convention="rms")
+    assert np.allclose(rms.psd, rr.psd, rtol=1e-12)
+    assert np.allclose(rr.dissipated(1) + rr.dissipated(2) + rr.dissipated(3), rr.power(1))
+    # velocity CSD at the input: diagonal real, >= 0
+    assert np.all(np.real(np.einsum("fii->fi", rr.velocity_csd[0])) >= 0)
+
+
+def test_free_end_and_band_integral():
+    chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(stiffness=1e4, damping=30.0)], omega=W)
+    rr = random_power(chain, 1.0, force_out=0)  # free far end: nothing dissipates
+    assert np.allclose(rr.psd, 0.0, atol=1e-18)
+    rr = random_power(chain, np.array([[1.0]]))
+    bands = vp.band_power(rr.omega, rr.psd, "octave", how="integral")
+    assert bands.values.shape[1] == 3 and np.all(bands.values[:, 0] > 0)
+
+
+@pytest.mark.parametrize(
+    "S, needle",
+    [
+        (np.array([[1.0, 2.0], [0.0, 1.0]]), "not Hermitian"),
+        (np.array([[1.0, 2.0], [2.0, 1.0]]), "not positive semi-definite"),
+        (np.ones((3, 3)), "must have shape"),
+    ],
+)
+def test_bad_csd(S, needle):
+    with pytest.raises(vp.InputError, match=needle):
+        check_csd(S, 5, 2)
+
+
+def test_bad_end_and_system():
+    chain = _chain()
+    with pytest.raises(vp.BoundaryError, match="homogeneous"):
+        random_power(chain, np.eye(2), velocity_out=[1.0, 0.0])
+    with pytest.raises(vp.InputError, match="must be a Chain"):
+        random_power([1, 2], np.eye(2))
+
+
+# -- spectra from files in model files -------------------------------------------------------
+SPEC_MODEL = """
+[sweep]
+hz_min = 2.0
+hz_max = 100.0
+points = 60
+[[substructure]]
+name = "machine"
+type = "rigid_body"
+mass = 100.0
+inertia = [10.0, 10.0, 10.0]
+inputs = [{ position = [0.1, 0.0, 0.0] }, { position = [-0.2, 0.0, 0.0] }]
+outputs = [{ position = [-0.5, 0.0, 0.0] }, { position = [0.5, 0.0, 0.0] }]
+[[substructure]]
+name = "mounts"
+type = "isolators"
+stiffness = 2e5
+loss_factor = 0.2
+count = 2
+[boundary]
+force_in = { file = "FILE" }
+velocity_out = 0
+"""
+
+
+def _force(f_hz):
+    return np.column_stack([1.0 / (1 + f_hz / 30.0), 0.5j * np.exp(-f_hz / 50.0)])
+
+
+@pytest.mark.parametrize("kind", ["csv", "npz"])
+def test_force_spectrum_from_a_file(tmp_path, kind):
+    f = np.linspace(1.0, 120.0, 300)
+    F = _force(f)
+    if kind == "csv":
+        rows = np.column_stack([f, F[:, 0].real, F[:, 0].imag, F[:, 1].real, F[:, 1].imag])
+        np.savetxt(tmp_path / "force.csv", rows, delimiter=",", fmt="%.17g", comments="",
+                   header="frequency_Hz,F1_re,F1_im,F2_re,F2_im")
+    else:
+        np.savez(tmp_path / "force.npz", omega=2 * np.pi * f, value=F)
+    (tmp_path / "m.toml").write_text(SPEC_MODEL.replace("FILE", f"force.{kind}"))
+    spec = load_model(tmp_path / "m.toml")
+    res = spec.solve()
+    fh = spec.omega / (2 * np.pi)
+    expect = np.column_stack([np.interp(fh, f, F[:, j].real) + 1j * np.interp(fh, f, F[:, j].imag)
+                              for j in range(2)])
+    assert np.allclose(res.force(1), expect, rtol=1e-12, atol=0)
+    direct = spec.chain.solve(force_in=expect, velocity_out=0)
+    assert np.allclose(res.powers(), direct.powers(), rtol=1e-12, atol=0)
+
+
+def test_spectrum_file_errors(tmp_path):
+    f = np.linspace(5.0, 50.0, 20)  # does not cover 2..100 Hz
+    np.savez(tmp_path / "short.npz", frequency_hz=f, value=_force(f))
+    (tmp_path / "m.toml").write_text(SPEC_MODEL.replace("FILE", "short.npz"))
+    with pytest.raises(vp.ModelFileError, match=r"\[boundary\]: force_in: spectrum file "
+                       r"'short.npz' covers"):
+        load_model(tmp_path / "m.toml")
+    np.savez(tmp_path / "one.npz", frequency_hz=np.linspace(1, 200, 9), value=np.ones(9))
+    (tmp_path / "m.toml").write_text(SPEC_MODEL.replace("FILE", "one.npz"))
+    with pytest.raises(vp.ModelFileError, match="1 value columns but the interface has 2"):
+        load_model(tmp_path / "m.toml")
+    (tmp_path / "m.toml").write_text(SPEC_MODEL.replace("FILE", "none.csv"))
+    with pytest.raises(vp.ModelFileError, match="'none.csv' not found"):
+        load_model(tmp_path / "m.toml")
