@@ -161,3 +161,16 @@ def test_spectrum_file_errors(tmp_path):
     (tmp_path / "m.toml").write_text(SPEC_MODEL.replace("FILE", "none.csv"))
     with pytest.raises(vp.ModelFileError, match="'none.csv' not found"):
         load_model(tmp_path / "m.toml")
+
+
+def test_velocity_spectrum_from_a_file(tmp_path):
+    f = np.linspace(1.0, 120.0, 300)
+    v = np.column_stack([1e-3 * np.ones_like(f), 1e-3j * f / 100.0])
+    np.savez(tmp_path / "v.npz", frequency_hz=f, value=v)
+    text = SPEC_MODEL.replace('force_in = { file = "FILE" }', 'velocity_in = { file = "v.npz" }')
+    (tmp_path / "m.toml").write_text(text)
+    spec = load_model(tmp_path / "m.toml")
+    res = spec.solve()
+    fh = spec.omega / (2 * np.pi)
+    assert np.allclose(res.velocity(1)[:, 1], 1e-3j * fh / 100.0, rtol=1e-12)
+    assert res.case == 2

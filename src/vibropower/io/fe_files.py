@@ -55,7 +55,8 @@ def read_matrix(path: str | Path, what: str = "matrix") -> sp.csr_matrix:
             )
     except InputError:
         raise
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, TypeError, IndexError, EOFError, KeyError,
+            zipfile.BadZipFile) as exc:
         raise InputError(f"cannot read {what} file {name!r}: {exc}") from None
     m = sp.csr_matrix(m)
     if np.iscomplexobj(m.data):

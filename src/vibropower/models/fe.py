@@ -89,7 +89,7 @@ class _Reduction:
     modal_damping: np.ndarray | None  # (p, p) Phi^T C Phi, or None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FEModel:
     """A finite-element model reduced to its terminal DOFs.
 
@@ -149,7 +149,7 @@ class FEModel:
     method: str = "modal"
     shift: float = -1.0
     name: str = "fe model"
-    _memo: dict = field(default_factory=dict, repr=False, compare=False)
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # -- validation -------------------------------------------------------------------------
     def _where(self) -> str:
