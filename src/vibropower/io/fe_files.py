@@ -11,14 +11,13 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 
 __all__ = ["read_matrix", "read_labels"]
 
 
-def read_matrix(path: str | Path, what: str = "matrix") -> sp.csr_matrix:
+def read_matrix(path: str | Path, what: str = "matrix"):
     """A real square sparse matrix from ``.mtx`` / ``.mtx.gz`` or a scipy sparse ``.npz``.
 
     Parameters
@@ -38,6 +37,8 @@ def read_matrix(path: str | Path, what: str = "matrix") -> sp.csr_matrix:
     InputError
         If the file is missing, unreadable, complex, or not square.
     """
+    import scipy.sparse as sp  # lazily: loading a model file needs it only for FE types
+
     path = Path(path)
     name = path.name
     if not path.is_file():

@@ -32,7 +32,10 @@ substructure's terminals.  Two ways to the terminal mobility:
 ``method="exact"``
     ``(K (1 + j eta) + j omega C - omega^2 M) x = B f`` solved per frequency with a sparse
     LU: the reference for small models (a Python loop over frequency, one factorisation
-    each).
+    each).  Far below the first elastic mode of a free body this matrix is nearly
+    singular (condition ~ lambda_max / omega^2) and the solve loses digits there (1e-6
+    relative at 0.05 omega_1 for the 200-element beam of the tests); the modal path,
+    which treats rigid-body modes exactly, does not.
 
 Mobility is ``Y = j omega B^T x`` (m s^-1 N^-1 for translations, rad s^-1 (N m)^-1 for
 rotations: the FE model's units).
@@ -43,9 +46,12 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 from ..errors import InputError, NumericalWarning
 from ..substructure import Substructure
@@ -58,6 +64,8 @@ RIGID_TOL = 1e-10
 
 
 def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
+    import scipy.sparse as sp  # lazily: the package imports without scipy.sparse
+
     if a is None:
         return None
     try:
@@ -129,12 +137,14 @@ class FEModel:
     Examples
     --------
     >>> import numpy as np, vibropower as vp
-    >>> k, m = 1e4, 1.0                       # two masses joined by a spring
-    >>> fe = vp.FEModel(np.eye(2) * m, [[k, -k], [-k, k]], dofs=["a", "b"],
-    ...                 inputs=["a"], outputs=["b"], n_modes=2, name="pair")
-    >>> sub = fe.substructure(np.array([10.0]))
-    >>> sub.dofs
-    ('a', 'b')
+    >>> k = 1e4                              # three 1 kg masses joined by two springs
+    >>> K = [[k, -k, 0], [-k, 2 * k, -k], [0, -k, k]]
+    >>> fe = vp.FEModel(np.eye(3), K, dofs=["a", "b", "c"], inputs=["a"], outputs=["c"],
+    ...                 n_modes=2, name="trio")  # rigid mode and 100 rad/s; 173 truncated
+    >>> fe.natural_frequencies.round(6)
+    array([  0., 100.])
+    >>> fe.substructure(np.array([10.0])).dofs
+    ('a', 'c')
     """
 
     mass: object
@@ -207,6 +217,7 @@ class FEModel:
         """Modes at the terminals and the residual flexibility (cached)."""
         if "red" in self._memo:
             return self._memo["red"]
+        import scipy.sparse as sp
         from scipy.sparse.linalg import ArpackNoConvergence, eigsh, splu
 
         where = self._where()
@@ -386,6 +397,8 @@ def euler_bernoulli_beam(
         ``"w@x"`` and ``"slope@x"`` with ``x`` in m (``%g``), as :class:`~vibropower.Beam`
         labels its terminals.
     """
+    import scipy.sparse as sp
+
     ne = int(n_elements)
     if ne != n_elements or ne < 1:
         raise InputError(
