@@ -341,8 +341,9 @@ def _run_model(args) -> int:
         else:
             fig, _, _ = result.plot_power(title=spec.title, unit=unit)
             writers[out / "power.png"] = figure_writer(fig)
-    band_fig = _band_writers(args, result, spec.title, writers, out, plt)
+    band_fig = None
     try:
+        band_fig = _band_writers(args, result, spec.title, writers, out, plt)
         out.mkdir(parents=True, exist_ok=True)
         written = atomic_write_all(writers)
     finally:
