@@ -10,6 +10,7 @@ See :mod:`vibropower.conventions` for units, signs and array shapes.
 from . import design, incremental, periodic, subsystem, variants
 from .assembly import Assembly
 from .assembly_result import AssemblyResult
+from .bands import band_power
 from .chain import Chain
 from .conventions import P_REF, power, power_db
 from .errors import (
@@ -17,6 +18,7 @@ from .errors import (
     BoundaryError,
     InputError,
     InterfaceError,
+    MissingDependencyError,
     ModelFileError,
     NonFiniteResultError,
     NotApplicableError,
@@ -28,6 +30,7 @@ from .frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
 from .models import (
     Beam,
     Damper,
+    FEModel,
     Group,
     IsolatorSet,
     Mass,
@@ -37,6 +40,7 @@ from .models import (
     Terminal,
     inertia_tensor,
 )
+from .random_excitation import random_power
 from .results import Result
 from .solvers.options import options
 from .substructure import Substructure
@@ -48,6 +52,8 @@ __all__ = [
     "Assembly",
     "AssemblyResult",
     "design",
+    "band_power",
+    "random_power",
     "incremental",
     "periodic",
     "subsystem",
@@ -59,6 +65,7 @@ __all__ = [
     "inertia_tensor",
     "ModalSubstructure",
     "Beam",
+    "FEModel",
     "Group",
     "IsolatorSet",
     "Mass",
@@ -74,6 +81,7 @@ __all__ = [
     "VibropowerError",
     "InputError",
     "ModelFileError",
+    "MissingDependencyError",
     "InterfaceError",
     "BoundaryError",
     "SingularSystemError",

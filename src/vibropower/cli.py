@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import re
 import signal
 import sys
 import warnings
@@ -145,6 +146,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="band of the contributions' means, rad/s (default: the whole sweep)",
     )
     m.add_argument(
+        "--format",
+        choices=("csv", "netcdf"),
+        default="csv",
+        help="csv (default): power.csv and interfaces.npz; netcdf: results.nc as well "
+        "(xarray layout, docs/data.md; needs vibropower[data])",
+    )
+    m.add_argument(
+        "--unit",
+        choices=("rad/s", "hz"),
+        default=None,
+        help="frequency unit of the CSV files, plots and summary (default: [sweep] unit, "
+        "else hz for an hz_min/hz_max sweep, else rad/s); hz adds a frequency_Hz column",
+    )
+    m.add_argument(
+        "--bands",
+        choices=("octave", "third-octave"),
+        default=None,
+        help="also write band-averaged powers (IEC 61260-1 base-10 bands) to bands.csv "
+        "and a bar chart bands.png",
+    )
+    m.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
     _add_optimise_parser(sub)
@@ -225,7 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             run = {"raft": _run_raft, "run": _run_model, "optimise": _run_optimise,
                    "optimize": _run_optimise}[args.command]
             status = run(args)
-        _print_warnings(caught)
+        hz = args.command == "run" and getattr(args, "_unit", None) == "hz"
+        _print_warnings(caught, in_hz if hz else None)
         return status
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _Terminated
         if debug:
@@ -279,8 +302,10 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def _print_warnings(caught) -> None:
+def _print_warnings(caught, restate=None) -> None:
     """One line per distinct warning; numpy's raw RuntimeWarnings are not the user's news.
+
+    ``restate`` rewrites each message first (``in_hz`` for a run in Hz).
 
     An overflow or 0/0 inside numpy either leaves a finite result (then it did no harm)
     or a non-finite one, which the result checks report and the writers refuse.
@@ -289,7 +314,8 @@ def _print_warnings(caught) -> None:
     for w in caught:
         if issubclass(w.category, RuntimeWarning):
             continue
-        line = _one_line(str(w.message))
+        text = str(w.message)
+        line = _one_line(restate(text) if restate is not None else text)
         if line not in seen:
             seen.add(line)
             print(f"{PROG}: warning: {line}", file=sys.stderr)
@@ -440,17 +466,80 @@ def _run_model(args) -> int:
 
     spec = load_model(args.model)
     result = spec.solve(method=args.method)
+    unit = args.unit or spec.unit
+    args._unit = unit  # for the warnings main() prints after the run
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
     if spec.assembly is not None:
-        return _run_assembly(args, spec, result, out)
+        return _run_assembly(args, spec, result, out, unit)
     writers = {
-        "power.csv": power_csv_writer(result),
+        "power.csv": power_csv_writer(result, unit=unit),
         "interfaces.npz": interfaces_npz_writer(result),
     }
     for name in args.contributions:
-        writers[out / f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+        writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
         )
+    if args.format == "netcdf":
+        from .io.export import netcdf_writer
+
+        writers["results.nc"] = netcdf_writer(result)
+    fig, plt, plot_note = None, None, None
+    if not args.no_plot:
+        plt = _matplotlib()
+        if plt is None:
+            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
+        else:
+            fig, _, _ = result.plot_power(title=spec.title, unit=unit)
+            writers["power.png"] = figure_writer(fig)
+    band_fig = None
+    try:
+        band_fig = _band_writers(args, result, spec.title, writers, plt)
+        written = atomic_write_set(out, writers)
+    finally:
+        if fig is not None:
+            plt.close(fig)
+        if band_fig is not None:
+            plt.close(band_fig)
+    P = result.powers()
+    i1 = int(np.argmax(P[:, 0]))
+    n = len(spec.chain)
+    iN = int(np.argmax(P[:, n - 1]))
+    w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
+    last = (
+        f"  power into the last substructure, P{n} into {spec.chain.names[-1]!r}, peak "
+        f"{P[iN, n - 1]:.4g} W ({power_db(P[iN, n - 1]):.1f} dB re 1e-12 W) at "
+        f"{w[iN]:.4g} {u}\n"
+        if n > 1
+        else ""
+    )
+    print(
+        f"{spec.title}: {_plural(n, 'substructure')}, "
+        f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
+        f"case {result.case}, solver {result.method}\n"
+        f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
+        f"at {w[i1]:.4g} {u}\n"
+        + last
+        + f"wrote {', '.join(p.name for p in written)} to {out}/"
+    )
+    if plot_note:
+        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
+    return 0
+
+
+def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
+    from .io.atomic import atomic_write_set
+    from .io.output import (
+        dofs_npz_writer,
+        dofs_power_csv_writer,
+        figure_writer,
+        parts_power_csv_writer,
+    )
+
+    writers = {
+        "power.csv": parts_power_csv_writer(result),
+        "dofs.csv": dofs_power_csv_writer(result),
+        "dofs.npz": dofs_npz_writer(result),
+    }
     fig, plt, plot_note = None, None, None
     if not args.no_plot:
         plt = _matplotlib()
@@ -464,71 +553,17 @@ def _run_model(args) -> int:
     finally:
         if fig is not None:
             plt.close(fig)
-    P = result.powers()
-    i1 = int(np.argmax(P[:, 0]))
-    n = len(spec.chain)
-    iN = int(np.argmax(P[:, n - 1]))
-    w = result.omega
-    last = (
-        f"  power into the last substructure, P{n} into {spec.chain.names[-1]!r}, peak "
-        f"{P[iN, n - 1]:.4g} W ({power_db(P[iN, n - 1]):.1f} dB re 1e-12 W) at "
-        f"{w[iN]:.4g} rad/s\n"
-        if n > 1
-        else ""
-    )
-    print(
-        f"{spec.title}: {_plural(n, 'substructure')}, "
-        f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} rad/s, "
-        f"case {result.case}, solver {result.method}\n"
-        f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
-        f"at {w[i1]:.4g} rad/s\n"
-        + last
-        + f"wrote {', '.join(p.name for p in written)} to {out}/"
-    )
-    if plot_note:
-        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
-    return 0
-
-
-def _run_assembly(args, spec, result, out: Path) -> int:
-    from .io.atomic import atomic_write_all
-    from .io.output import (
-        dofs_npz_writer,
-        dofs_power_csv_writer,
-        figure_writer,
-        parts_power_csv_writer,
-    )
-
-    writers = {
-        out / "power.csv": parts_power_csv_writer(result),
-        out / "dofs.csv": dofs_power_csv_writer(result),
-        out / "dofs.npz": dofs_npz_writer(result),
-    }
-    fig, plt, plot_note = None, None, None
-    if not args.no_plot:
-        plt = _matplotlib()
-        if plt is None:
-            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
-        else:
-            fig, _, _ = result.plot_power(title=spec.title)
-            writers[out / "power.png"] = figure_writer(fig)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = atomic_write_all(writers)
-    finally:
-        if fig is not None:
-            plt.close(fig)
-    w = result.omega
+    w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     p_in = result.input_power()
     i1 = int(np.argmax(p_in))
-    shares = result.powers()
-    top = int(np.argmax(np.max(shares, axis=0)))
+    top = int(np.argmax(np.max(result.powers(), axis=0)))
     n = len(result.names)
     print(
-        f"{spec.title}: assembly of {n} substructure{'s' if n != 1 else ''}, {w.size} "
-        f"frequencies {w[0]:g} to {w[-1]:g} rad/s, solver {result.method}\n"
+        f"{spec.title}: assembly of {_plural(n, 'substructure')}, "
+        f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
+        f"solver {result.method}\n"
         f"  input power peak {p_in[i1]:.4g} W ({power_db(p_in[i1]):.1f} dB re 1e-12 W) at "
-        f"{w[i1]:.4g} rad/s; most absorbed by {result.names[top]!r}\n"
+        f"{w[i1]:.4g} {u}; most absorbed by {result.names[top]!r}\n"
         f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
@@ -652,6 +687,56 @@ def _run_optimise(args) -> int:
     lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
     print("\n".join(lines))
     return 0
+
+
+_NUM = r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+_RAD_S = re.compile(rf"({_NUM}(?:(?:, | to |\.\.){_NUM})*) rad/s")
+
+
+def in_hz(message: str) -> str:
+    """``message`` with every ``<numbers> rad/s`` restated in Hz (``--unit hz`` warnings).
+
+    >>> in_hz("non-passive at 2 frequencies (6.28319, 12.5664 rad/s)")
+    'non-passive at 2 frequencies (1, 2 Hz)'
+    """
+
+    def convert(m: re.Match) -> str:
+        return re.sub(
+            _NUM,
+            lambda n: f"{float(n.group()) / (2 * np.pi):.6g}",
+            m.group(1),
+        ) + " Hz"
+
+    return _RAD_S.sub(convert, message)
+
+
+def _band_writers(args, result, title: str, writers: dict, plt):
+    """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure."""
+    if getattr(args, "bands", None) is None:
+        return None
+    from .bands import band_power, bands_csv_writer, plot_bands
+    from .io.output import figure_writer, power_header
+
+    P = result.powers()
+    bp = band_power(result.omega, P, args.bands, how="mean")
+    if bp.centres_hz.size == 0:
+        raise InputError(f"--bands {args.bands}: the sweep covers no whole band")
+    names = power_header(P.shape[1])[1:]
+    writers["bands.csv"] = bands_csv_writer(bp, names)
+    if plt is None:
+        return None
+    # Interfaces that carry no power (a blocked end) would be bars at -inf dB.
+    live = [j for j in range(P.shape[1]) if np.any(P[:, j] != 0)]
+    if not live:
+        return None
+    from .bands import BandPower
+
+    sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
+                    bp.coverage, bp.how, bp.labels)
+    fig, _, _ = plot_bands(sub, names=[f"P{j + 1}" for j in live],
+                           title=f"{title}: {args.bands} band mean power")
+    writers["bands.png"] = figure_writer(fig)
+    return fig
 
 
 if __name__ == "__main__":  # pragma: no cover

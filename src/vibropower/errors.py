@@ -17,6 +17,7 @@ __all__ = [
     "BackendError",
     "NonFiniteResultError",
     "NumericalWarning",
+    "MissingDependencyError",
 ]
 
 
@@ -58,3 +59,7 @@ class NonFiniteResultError(VibropowerError, ArithmeticError):
 
 class NumericalWarning(UserWarning):
     """Results are computed but their accuracy is in doubt (ill-conditioning, imbalance)."""
+
+
+class MissingDependencyError(VibropowerError, ImportError):
+    """An optional package a feature needs is not installed: the message says which extra."""

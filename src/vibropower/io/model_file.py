@@ -37,6 +37,8 @@ from ..solvers import METHODS
 from ..substructure import Substructure
 from ._fields import REQUIRED, Table, as_complex, type_name
 from .assembly_file import ASSEMBLY_SECTIONS, build_assembly
+from .fe_files import FE_KEYS, fe_from_table
+from .uff import UFF_KEYS, uff_from_table
 
 __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 
@@ -45,7 +47,7 @@ GRID_RTOL = 1e-9
 
 _TOP = ("title", "description", "sweep", "solve", "substructure", "boundary", "join", "force",
         "velocity")
-_SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing")
+_SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing", "unit")
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
 
@@ -84,6 +86,8 @@ TYPES: dict[str, tuple[str, ...]] = {
     "spring": ("stiffness", "loss_factor", "damping", "ports"),
     "damper": ("damping", "ports"),
     "group": ("part",),
+    "fe": FE_KEYS,
+    "uff": UFF_KEYS,
 }
 
 _DATA_TYPES = ("mobility", "impedance", "series")
@@ -140,6 +144,9 @@ class ModelSpec:
         Solver from ``[solve] method`` (default ``"auto"``).
     assembly : vibropower.Assembly or None
         For a file with ``[[join]]``, ``[[force]]`` or ``[[velocity]]`` sections.
+    unit : str
+        ``"hz"`` or ``"rad/s"``: the frequency unit of result files, plots and summaries
+        (``[sweep] unit``; default ``"hz"`` for an ``hz_min``/``hz_max`` sweep).
     """
 
     path: Path
@@ -148,6 +155,7 @@ class ModelSpec:
     boundary: dict = field(default_factory=dict)
     method: str = "auto"
     assembly: Assembly | None = None
+    unit: str = "rad/s"
 
     @property
     def omega(self) -> np.ndarray:
@@ -251,7 +259,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         for i, entry in enumerate(entries)
     ]
     if omega is None:
-        grids = [m for m in _walk(models) if isinstance(m, _Data)]
+        grids = [m for m in _walk(models) if isinstance(m, _Data) or getattr(m, "is_data", False)]
         if not grids:
             raise ModelFileError(
                 f"{fname}: missing [sweep] table (needed unless a data substructure gives the grid)"
@@ -277,17 +285,21 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
                 "[[velocity]]) gives its sources as [[force]] and [[velocity]]"
             )
         asm = build_assembly(top, fname, subs, omega)
-        return ModelSpec(path=path, title=title, chain=None, method=method, assembly=asm)
+        return ModelSpec(path=path, title=title, chain=None, method=method, assembly=asm,
+                         unit=_sweep_unit(top, fname))
     try:
         chain = Chain(subs)
     except InputError as exc:
         raise ModelFileError(f"{fname}: {exc}") from None
-    boundary = _boundary(top, fname)
+    boundary = _boundary(top, fname, chain, path.parent)
     try:
         chain.boundary_values(**boundary)
     except InputError as exc:
         raise ModelFileError(f"{fname}: [boundary]: {exc}") from None
-    return ModelSpec(path=path, title=title, chain=chain, boundary=boundary, method=method)
+    return ModelSpec(
+        path=path, title=title, chain=chain, boundary=boundary, method=method,
+        unit=_sweep_unit(top, fname),
+    )
 
 
 def _walk(models):
@@ -319,8 +331,16 @@ def _sweep(top: Table, fname: str) -> np.ndarray | None:
         raise ModelFileError(f"{t.where}: {exc}") from None
 
 
+def _sweep_unit(top: Table, fname: str) -> str:
+    if "sweep" not in top:
+        return "rad/s"
+    t = Table(top.raw("sweep"), f"{fname}: [sweep]", _SWEEP)
+    default = "hz" if ("hz_min" in t or "hz_max" in t) else "rad/s"
+    return t.string("unit", default, ("rad/s", "hz"))
+
+
 # -- [boundary] ----------------------------------------------------------------------------
-def _boundary(top: Table, fname: str) -> dict:
+def _boundary(top: Table, fname: str, chain: Chain | None = None, base: Path = Path()) -> dict:
     if "boundary" not in top:
         raise ModelFileError(f"{fname}: missing [boundary] table")
     t = Table(top.raw("boundary"), f"{fname}: [boundary]", _BOUNDARY)
@@ -330,13 +350,27 @@ def _boundary(top: Table, fname: str) -> dict:
             continue
         v = t.raw(key)
         where = f"{t.where}: {key}"
-        if isinstance(v, list):
+        if isinstance(v, dict) and chain is not None:
+            out[key] = _spectrum(Table(v, where, ("file",)), key, chain, base)
+        elif isinstance(v, list):
             out[key] = np.array(
                 [as_complex(x, f"{where}[{j}]") for j, x in enumerate(v)], dtype=complex
             )
         else:
             out[key] = np.asarray(as_complex(v, where))
     return out
+
+
+def _spectrum(t: Table, key: str, chain: Chain, base: Path) -> np.ndarray:
+    """``key = { file = "..." }``: a spectrum file on the chain's grid, ``(nf, r)``."""
+    from ..spectra import spectrum_on_grid
+
+    sizes = chain.interface_sizes
+    size = sizes[0] if key.endswith("_in") else sizes[-1]
+    try:
+        return spectrum_on_grid(base / t.string("file"), chain.omega, size)
+    except InputError as exc:
+        raise ModelFileError(f"{t.where}: {exc}") from None
 
 
 # -- [[substructure]] ----------------------------------------------------------------------
@@ -603,4 +637,6 @@ _BUILDERS = {
     "spring": _spring,
     "damper": _damper,
     "group": _group,
+    "fe": fe_from_table,
+    "uff": uff_from_table,
 }
