@@ -74,10 +74,16 @@ def main() -> None:
         "chain": lambda: chain.solve(**kw),
         "path": lambda: asm.solve(),
         "tree": lambda: tree.solve(),
+        "chain_nc": lambda: chain.solve(**kw, check=False),
+        "path_nc": lambda: asm.solve(check=False),
+        "tree_nc": lambda: tree.solve(check=False),
     }, repeat=reps)
-    print(f"n = 80, r = 3, nf = {nf}: Chain.solve {t['chain'] * 1e3:.1f} ms")
-    print(f"  path assembly / chain: {t['path'] / t['chain']:.2f}   (target <= 1.5)")
-    print(f"  binary tree / chain:   {t['tree'] / t['chain']:.2f}   (target <= 2)")
+    print(f"n = 80, r = 3, nf = {nf}: Chain.solve {t['chain'] * 1e3:.1f} ms "
+          f"(check=False {t['chain_nc'] * 1e3:.1f} ms)")
+    print(f"  path assembly / chain: {t['path'] / t['chain']:.2f}   (target <= 1.5); "
+          f"check=False: {t['path_nc'] / t['chain_nc']:.2f}")
+    print(f"  binary tree / chain:   {t['tree'] / t['chain']:.2f}   (target <= 2); "
+          f"check=False: {t['tree_nc'] / t['chain_nc']:.2f}")
     print(f"  (methods: path {asm.solve().method}, tree {tree.solve().method})")
 
     sizes = (300, 3000) if args.quick else (1000, 10000)

@@ -130,13 +130,17 @@ def _reordered(sub: Substructure, inputs: list[int], outputs: list[int]) -> Subs
     return Substructure(sub.omega, sub.form, m, len(inputs), len(outputs), sub.name)
 
 
-def solve_as_chain(system, chain_data, method: str):
-    """Solve with the chain solvers; forces and velocities ``(nf, N)``, rcond, method."""
+def solve_as_chain(system, chain_data, method: str, check: bool = True, backend: str = "auto"):
+    """Solve with the chain solvers; forces and velocities ``(nf, N)``, rcond, method.
+
+    With ``check`` the chain's own audit runs too (its lost-digits estimate, and under
+    ``"auto"`` its fallback to the direct solve where the recursion is in doubt).
+    """
     from . import solve_chain
 
     chain, (sk, s, ek, e), layout = chain_data
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
-                      False, False, None)
+                      False, check, None, backend)
     nf = system.omega.size
     F = np.empty((nf, system.n_dofs), dtype=complex)
     V = np.empty((nf, system.n_dofs), dtype=complex)

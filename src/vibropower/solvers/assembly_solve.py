@@ -38,7 +38,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     chain = as_chain(system, topo) if method != "direct" and not topo.loop else None
     if chain is not None:
         try:
-            F, V, rc, used, chain_notes = solve_as_chain(system, chain, method)
+            F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check, backend)
             notes.extend(chain_notes)
             result = AssemblyResult(system, F, V, used, rc, tuple(notes))
         except (NotApplicableError, SingularSystemError) as exc:
