@@ -23,8 +23,9 @@ from .conventions import power
 from .errors import InputError, InterfaceError, NotApplicableError
 from .results import Result
 from .solvers._linalg import matvec, solve
-from .solvers.emm import emm_blocks
-from .solvers.step import condense
+from .solvers.emm import emm_blocks, forward_and_recover
+from .solvers.options import OPTIONS
+from .solvers.step import StepResult, condense
 from .substructure import Substructure
 
 __all__ = ["ChainState", "prepare", "from_chain"]
@@ -112,22 +113,14 @@ class ChainState:
             s = s.parent
         if not states:
             raise InputError("the state has no substructures yet: extend it first")
-        w = self.end
-        forces = [F1]
-        for st in states:
-            if st.step is None:  # series
-                forces.append(forces[-1])
-            else:
-                rk = st.sub.n_in
-                forces.append(matvec(st.step[:, :, :rk], forces[-1]) - st.step[:, :, rk])
-        velocities: list = [None] * (len(states) + 1)
-        velocities[-1] = w
-        for k in range(len(states) - 1, -1, -1):
-            b = emm_blocks(states[k].sub, slice(None))
-            if b.kind == "series":
-                velocities[k] = velocities[k + 1] + matvec(b.compliance, forces[k])
-            else:
-                velocities[k] = matvec(b.m11, forces[k]) - matvec(b.m12, forces[k + 1])
+        # the chain solve's forward sweep and guarded velocity recovery, on the stored steps
+        blocks = [emm_blocks(st.sub, slice(None)) for st in states]
+        steps = [StepResult(st.equivalent_mobility, st.u[:, :, None], st.step, None)
+                 for st in states]
+        nf = self.omega.size
+        forces, velocities = forward_and_recover(
+            blocks, steps, F1, self.end, "velocity", -np.ones((nf, 1), complex), {},
+            OPTIONS["robust_velocity"])
         chain = Chain([st.sub for st in states])
         return Result(omega=self.omega, forces=tuple(forces), velocities=tuple(velocities),
                       names=chain.names, case=1 if force_in is not None else 2,

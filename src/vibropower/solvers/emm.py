@@ -446,22 +446,44 @@ def emm_chunk(
         if rcond:
             np.minimum(rc, rc1, out=rc)
 
-    # -- forward sweep: F_(k+1) = [G_k | h_k] @ [F_k; -1] (or [F_k; -w] with kept VTMs)
     minus = (-w if matrix_tail else -np.ones((nf, 1), complex)) if track else None
+    down, velocities = forward_and_recover(blocks, steps, F1, w, end_kind, minus, Q,
+                                           opt.robust_velocity)
+    extra: dict = {"rcond": rc}
+    if keep:
+        extra["Me"], extra["N"] = Me_list, N_list
+    return down, velocities, extra
+
+
+def forward_and_recover(
+    blocks: Sequence[StepBlocks],
+    steps: Sequence[StepResult | None],
+    F1: np.ndarray,
+    w: np.ndarray,
+    end_kind: str,
+    minus: np.ndarray | None,
+    Q: dict[int, np.ndarray],
+    robust: bool,
+) -> tuple[list, list]:
+    """Every ``F_k`` and ``V_k`` from the stored steps and ``F_1``.
+
+    The forward sweep ``F_(k+1) = [G_k | h_k] @ [F_k; minus]`` (``minus``: ``-1`` or ``-w``
+    columns, None if nothing is carried; ``steps[k]`` None where the end force is
+    prescribed), then the velocities from the last interface back.  Shared by the chain
+    solve and :meth:`vibropower.incremental.ChainState.solve`.
+    """
+    n = len(blocks)
     down, up = [F1], [F1]  # forces on S_k's inputs, and carried by S_(k-1)'s outputs
     for k in range(n):
         f = w if steps[k] is None else steps[k].forward(down[k], minus)
         up.append(f)
         down.append(f + Q[k + 1] if k + 1 in Q else f)
-
-    # -- velocities, last interface first
-    robust = opt.robust_velocity
     velocities: list = [None] * (n + 1)
     if end_kind == "velocity":
         velocities[n] = w
     else:
-        b = blocks[last]
-        velocities[n] = matvec(b.m21, down[last]) - matvec(b.m22, w)
+        b = blocks[n - 1]
+        velocities[n] = matvec(b.m21, down[n - 1]) - matvec(b.m22, w)
     for k in range(n - 1, -1, -1):
         b = blocks[k]
         if b.kind == "series":
@@ -470,7 +492,4 @@ def emm_chunk(
             velocities[k] = -velocities[k + 1]
         else:
             velocities[k] = _velocity(b, blocks[k - 1] if k else None, down, up, k, robust)
-    extra: dict = {"rcond": rc}
-    if keep:
-        extra["Me"], extra["N"] = Me_list, N_list
-    return down, velocities, extra
+    return down, velocities
