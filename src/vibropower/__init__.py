@@ -31,7 +31,7 @@ from .models import (
     inertia_tensor,
 )
 from .results import Result
-from .solvers.options import options
+from .solvers.settings import options
 from .substructure import Substructure
 
 __version__ = "0.1.0"

@@ -24,7 +24,7 @@ from .errors import InputError, InterfaceError, NotApplicableError
 from .results import Result
 from .solvers._linalg import matvec, solve
 from .solvers.emm import emm_blocks, forward_and_recover
-from .solvers.options import OPTIONS
+from .solvers.settings import OPTIONS
 from .solvers.step import StepResult, condense
 from .substructure import Substructure
 

@@ -14,7 +14,7 @@ from ..errors import InputError, NotApplicableError, NumericalWarning, SingularS
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
-from .options import BACKENDS, OPTIONS, check_backend, options
+from .settings import BACKENDS, OPTIONS, check_backend, options
 
 __all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS",
            "options", "BACKENDS"]

@@ -1,6 +1,6 @@
 """Batched linear algebra over the frequency axis (leading axis of every array).
 
-The solver settings (:data:`OPTIONS`) live in :mod:`.options`; they are re-exported here
+The solver settings (:data:`OPTIONS`) live in :mod:`.settings`; they are re-exported here
 because callers have long read them from this module.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels import eliminate, from_fl, to_fl
-from .options import OPTIONS, Settings
+from .settings import OPTIONS, Settings
 
 __all__ = [
     "OPTIONS",

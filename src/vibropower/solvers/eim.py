@@ -28,7 +28,7 @@ import numpy as np
 from ..substructure import Substructure
 from ._gather import gather
 from .emm import link_chunks
-from .options import OPTIONS, Settings
+from .settings import OPTIONS, Settings
 from .step import Link
 
 __all__ = ["solve_eim", "eim_chunks", "dual_links"]

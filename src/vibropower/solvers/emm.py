@@ -21,7 +21,7 @@ substructure starts the recursion with ``M_ne = m11``, ``N_n = -m12``.
 This module is the one recursion driver: EIM (:mod:`.eim`) runs it on the dual chain.
 Each step is :func:`.step.condense`; unless the VTMs are kept, only the vector
 ``u_k = N_k w`` is carried (one extra column instead of ``r_(n+1)``).  The chain is solved
-a frequency chunk at a time (see :mod:`.options`) so that the stored ``[G_k | h_k]`` stay
+a frequency chunk at a time (see :mod:`.settings`) so that the stored ``[G_k | h_k]`` stay
 within a memory budget.
 
 Backends: ``"numpy"`` (batched LAPACK and frequency-last elimination for the smallest
@@ -47,7 +47,7 @@ from ..substructure import Substructure
 from . import _linalg
 from ._gather import gather
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
-from .options import OPTIONS, Settings, check_backend
+from .settings import OPTIONS, Settings, check_backend
 from .step import Link, StepBlocks, StepResult, condense
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks", "primal_links", "link_chunks",
@@ -139,7 +139,7 @@ def solve_emm(
         ``F_k`` is then the force on ``S_k``; ``S_(k-1)``'s outputs carry ``F_k - Q``
         (returned as ``matrices["upstream_forces"]``).  Needs ``keep=False``.
     settings : Settings, optional
-        Frozen solver settings; default :data:`~.options.OPTIONS` now.
+        Frozen solver settings; default :data:`~.settings.OPTIONS` now.
 
     Returns
     -------

@@ -1,5 +1,7 @@
 """Validated tuning settings of the progressive solvers, and the backend choice.
 
+(Module ``settings``, so that ``vibropower.solvers.options`` is the context manager.)
+
 :data:`OPTIONS` is a mapping with a fixed set of keys, each checked on assignment, so a
 typo or a bad value fails where it is made (an :class:`~vibropower.errors.InputError`
 naming the key) instead of being ignored deep inside a solver.  :func:`options` changes
