@@ -42,7 +42,7 @@ from .models import (
 )
 from .random_excitation import random_power
 from .results import Result
-from .solvers.options import options
+from .solvers.settings import options
 from .substructure import Substructure
 
 __version__ = "0.1.0"
