@@ -77,17 +77,23 @@ def both(parts, joins, forces, velocities, methods=("progressive", "direct")):
 
 
 # -- the chain, as an assembly ------------------------------------------------------------
-@pytest.mark.parametrize("case", [1, 2, 3, 4])
-def test_chain_to_assembly_same_numbers(case):
+def raft_case(case: int):
+    """The raft chain and end values for the paper's case 1-4 (cases 2-4 end at the raft's
+    four lower mounting points, its outputs, so that both ends have DOFs)."""
     from vibropower.raft import raft_chain
 
     full = raft_chain(W)
-    # ends at the raft's four lower mounting points (the raft's outputs), for all four cases
     chain = vp.Chain(full.substructures[:3]) if case > 1 else full
     kw = {1: dict(force_in=[1.0, 2.0], velocity_out=0),
           2: dict(velocity_in=[1e-3, 2e-3], velocity_out=[0, 1e-4, 0, 2e-4j]),
           3: dict(force_in=[1.0, 2.0], force_out=[0.0, 5.0, 0.0, 1.0j]),
           4: dict(velocity_in=[1e-3, 0.0], force_out=[0.0, 0.0, 1.0, 0.0])}[case]
+    return chain, kw
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_chain_to_assembly_same_numbers(case):
+    chain, kw = raft_case(case)
     cres = chain.solve(**kw, method="direct")
     asm = chain.to_assembly(**kw)
     for m in ("progressive", "direct", "auto"):
@@ -385,15 +391,9 @@ def test_repr_is_short():
 @pytest.mark.parametrize("case", [1, 2, 3, 4])
 def test_tree_recursion_on_a_chain_equals_the_chain(case):
     """The tree step itself (not the path shortcut to the chain solvers) on the raft."""
-    from vibropower.raft import raft_chain
     from vibropower.solvers.tree import solve_tree, topology
 
-    full = raft_chain(W)
-    chain = vp.Chain(full.substructures[:3]) if case > 1 else full
-    kw = {1: dict(force_in=[1.0, 2.0], velocity_out=0),
-          2: dict(velocity_in=[1e-3, 2e-3], velocity_out=[0, 1e-4, 0, 2e-4j]),
-          3: dict(force_in=[1.0, 2.0], force_out=[0.0, 5.0, 0.0, 1.0j]),
-          4: dict(velocity_in=[1e-3, 0.0], force_out=[0.0, 0.0, 1.0, 0.0])}[case]
+    chain, kw = raft_case(case)
     cres = chain.solve(**kw, method="direct")
     system = chain.to_assembly(**kw).system()
     F, V, rc = solve_tree(system, topology(system))
