@@ -534,7 +534,7 @@ def test_item14_seed_means_a_random_seed_only():
         for line in text.splitlines():
             if re.search(r"\bseed'?s?\b", line, re.IGNORECASE):
                 assert re.search(r"rng|random|seed\s*[=%,):]|\(seed\)|\"seed\"|seed = |"
-                                 r"for seed|seed in", line), f"{name}: {line.strip()}"
+                                 r"for seed|seed in|--seed|\.seed", line), f"{name}: {line.strip()}"
 
 
 def test_item15_licence():
@@ -562,15 +562,23 @@ def test_item16_mistyped_command_suggests(tmp_path, capsys):
 
 
 def test_item16_closed_stdout_is_not_an_error(tmp_path):
+    """As `vibropower raft | head -2` once head has gone: writes to stdout fail (EPIPE)."""
+    import os
     import subprocess
     import sys
 
-    cmd = (f"{sys.executable} -m vibropower raft --points 30 --no-plots --out {tmp_path / 'o'}"
-           " | head -2")
-    proc = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.stdout.count("\n") == 2
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the summary is written
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "vibropower", "raft", "--points", "30", "--no-plots",
+             "--out", str(tmp_path / "o")],
+            stdout=w, stderr=subprocess.PIPE, text=True, timeout=120,
+        )
+    finally:
+        os.close(w)
     assert proc.stderr == "" and proc.returncode == 0
+    assert (tmp_path / "o" / "raft-70.csv").exists()
 
 
 def test_item16_run_summary(tmp_path, capsys):
@@ -648,3 +656,17 @@ def test_item19_band_averages_in_the_docs_are_both_given():
     assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
     assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
     assert "0.3, -5.1 and -5.5 dB" in text
+
+
+def test_fuzz_finds_fixed(tmp_path, capsys):
+    """What the fuzz run found: a vanishing beam length, infinite n_modes, an array method."""
+    beam = vp.Beam("clamped-clamped", 3e-283, inputs=[1e-283], youngs_modulus=2e11,
+                   density=7800.0, area=0.01, second_moment=1e-5, name="b")
+    with pytest.raises(vp.InputError, match="beam 'b'.*out of range"):
+        vp.Chain([beam], omega=[1.0])
+    with pytest.raises(vp.InputError, match="n_modes"):
+        vp.Chain([vp.Beam("free-free", 1.0, inputs=[0.5], mass=1.0, omega1=1.0,
+                          n_modes=float("inf"))], omega=[1.0])
+    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0])
+    with pytest.raises(vp.InputError, match="method must be one of"):
+        chain.solve(force_in=1.0, velocity_out=[], method=np.array(["a", "b"]))

@@ -7,7 +7,7 @@ from typing import Literal
 
 import numpy as np
 
-from .errors import BoundaryError, InputError, InterfaceError
+from .errors import BoundaryError, InputError, InterfaceError, VibropowerError
 from .substructure import Model, Substructure
 
 __all__ = ["Chain"]
@@ -203,9 +203,9 @@ def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
     check_model_memory(model, omega.size, f"substructure {i + 1} ({name!r})")
     try:
         sub = model.substructure(omega)
-    except InputError:
+    except VibropowerError:
         raise
-    except (TypeError, ValueError, AttributeError, IndexError, KeyError) as exc:
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError, ArithmeticError) as exc:
         raise InputError(
             f"substructure {i + 1} ({name!r}): invalid value: {type(exc).__name__}: {exc}"
         ) from None

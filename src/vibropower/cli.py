@@ -6,9 +6,12 @@
     vibropower raft [--out DIR] [--points N] [--raft-omega1 W ...] [--set NAME=VALUE ...]
     vibropower run MODEL.toml [--out DIR] [--method M]
 
-Exit status: 0 on success, 2 for bad input (one line ``vibropower: error: ...`` on stderr),
-1 for an internal failure; ``--debug`` shows the traceback instead.  Result files are
-written only after the solve succeeded, each atomically (temporary file, then rename).
+Exit status: 0 on success (also when stdout is closed early, ``| head``), 2 for bad
+input or a model too large (one line ``vibropower: error: ...`` on stderr), 130 on Ctrl-C,
+143 on SIGTERM, 1 for an internal failure; ``--debug`` shows the traceback instead.
+Result files are written only after the solve succeeded, never with NaN or inf in them,
+and the files of one run replace the previous set as a whole
+(:func:`vibropower.io.atomic.atomic_write_set`).
 """
 
 from __future__ import annotations
@@ -163,6 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings(record=True) as caught, _sigterm_as_interrupt():
             warnings.simplefilter("always")
             status = _run_raft(args) if args.command == "raft" else _run_model(args)
+            sys.stdout.flush()  # a closed pipe (| head) shows here, not at interpreter exit
         _print_warnings(caught)
         return status
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _Terminated
@@ -177,6 +181,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         return _fail(str(exc), 2)
+    except MemoryError:
+        # what the estimates of vibropower.limits did not foresee; still the input's size
+        if debug:
+            raise
+        return _fail(
+            "out of memory: the model or the sweep is too large for this machine (fewer "
+            "points, or smaller models; see vibropower.limits)",
+            2,
+        )
     except BrokenPipeError:
         # `vibropower raft | head -2`: the reader has what it wanted; not an error
         _quiet_stdout()

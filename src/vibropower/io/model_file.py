@@ -84,6 +84,9 @@ TYPES: dict[str, tuple[str, ...]] = {
 
 _DATA_TYPES = ("mobility", "impedance", "series")
 
+#: Built-in errors a model may raise on a value its own checks let through.
+_LEAKS = (ValueError, TypeError, IndexError, KeyError, AttributeError, ArithmeticError)
+
 
 @dataclass(frozen=True)
 class _Data:
@@ -250,7 +253,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             raise
         except VibropowerError as exc:
             raise ModelFileError(f"{where}: {exc}") from None
-        except (ValueError, TypeError, IndexError) as exc:
+        except _LEAKS as exc:
             # A value the model's own checks let through; still the file's fault.
             raise ModelFileError(f"{where}: invalid value: {exc}") from None
     try:

@@ -16,7 +16,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputError
-from ..substructure import Substructure, unique_labels
+from ..substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive
 from .modal import modal_mobility
 
@@ -220,7 +220,16 @@ class Beam:
         A = float(positive(self.area, where, "area"))
         I2 = float(positive(self.second_moment, where, "second_moment"))
         b1 = beam_frequency_parameters(bc, 1)[0]
-        return rho * A * L, b1**2 * np.sqrt(E * I2 / (rho * A * L**4))
+        # in numpy floats: L**4 may underflow (a Python float would raise ZeroDivisionError)
+        with np.errstate(all="ignore"):
+            mass = np.float64(rho) * A * L
+            om1 = b1**2 * np.sqrt(np.float64(E) * I2 / (np.float64(rho) * A)) / np.float64(L) ** 2
+        if not (np.isfinite(mass) and mass > 0 and np.isfinite(om1) and om1 > 0):
+            raise InputError(
+                f"{where}: the section gives mass {mass:g} kg and first natural frequency "
+                f"{om1:g} rad/s: values out of range"
+            )
+        return float(mass), float(om1)
 
     def modes(self) -> tuple[np.ndarray, np.ndarray]:
         """Mode shapes at the terminals ``(n_terminals, p)`` and natural frequencies ``(p,)``."""
@@ -228,7 +237,7 @@ class Beam:
         bc = _canonical_bc(self.bc)
         L = float(positive(self.length, where, "length"))
         n_modes = self.n_modes
-        if int(n_modes) != n_modes or not 1 <= n_modes <= MAX_MODES:
+        if not _is_count(n_modes) or not 1 <= n_modes <= MAX_MODES:
             raise InputError(
                 f"{where}: n_modes must be an integer in 1..{MAX_MODES}, got {n_modes!r}"
             )

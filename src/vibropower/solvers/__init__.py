@@ -29,7 +29,7 @@ def solve_chain(
     """
     from ..results import Result
 
-    if method not in METHODS:
+    if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     subs = chain.substructures
     case = {("force", "velocity"): 1, ("velocity", "velocity"): 2,
