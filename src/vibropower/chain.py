@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from .errors import BoundaryError, InputError, InterfaceError, VibropowerError
 from .substructure import Model, Substructure
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .results import Result
 
 __all__ = ["Chain"]
 
@@ -32,6 +37,21 @@ class Chain:
     InterfaceError
         If ``S_k`` has a different number of outputs than ``S_(k+1)`` has inputs, or the
         frequency grids differ; the message names both substructures.
+
+    Examples
+    --------
+    A 2 kg mass on a grounded spring (``K = 1e4`` N/m, loss factor 0.1), driven by 1 N:
+
+    >>> import numpy as np, vibropower as vp
+    >>> w = np.array([10.0, 70.0, 500.0])
+    >>> chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4, 0.1, ports=1)], omega=w)
+    >>> chain.interface_sizes
+    (1, 1, 0)
+    >>> res = chain.solve(force_in=1.0, velocity_out=[])
+    >>> res.method
+    'emm'
+    >>> bool(np.allclose(res.power(1), res.power(2)))  # the rigid mass absorbs nothing
+    True
     """
 
     def __init__(self, substructures: Sequence[Substructure | Model], omega=None) -> None:
@@ -124,15 +144,15 @@ class Chain:
 
     def solve(
         self,
-        force_in=None,
-        velocity_in=None,
-        velocity_out=None,
-        force_out=None,
+        force_in: ArrayLike | None = None,
+        velocity_in: ArrayLike | None = None,
+        velocity_out: ArrayLike | None = None,
+        force_out: ArrayLike | None = None,
         method: Method = "auto",
         keep_matrices: bool = False,
         check: bool = True,
         chunk_size: int | None = None,
-    ):
+    ) -> Result:
         """Forces, velocities and power at every interface.
 
         Give exactly one of ``force_in`` / ``velocity_in`` (interface 1) and one of
@@ -168,6 +188,22 @@ class Chain:
         Returns
         -------
         vibropower.results.Result
+
+        Raises
+        ------
+        BoundaryError
+            Boundary values missing, doubled, of the wrong length or not finite.
+        SingularSystemError
+            The system is singular at some frequencies (named in the message).
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> w = np.array([10.0, 100.0])
+        >>> chain = vp.Chain([vp.Mass(1.0), ], omega=w)
+        >>> res = chain.solve(force_in=2.0, velocity_out=[])  # a free 1 kg mass
+        >>> np.round(res.velocity(1)[:, 0], 3)  # V = F / (j w m)
+        array([0.-0.2j , 0.-0.02j])
         """
         from .solvers import solve_chain
 

@@ -36,6 +36,12 @@ def log_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
     -------
     numpy.ndarray
         Shape ``(points,)``, rad/s.
+
+    Examples
+    --------
+    >>> import vibropower as vp
+    >>> vp.log_sweep(1.0, 100.0, 3)
+    array([  1.,  10., 100.])
     """
     _check_range(omega_min, omega_max, points)
     return np.geomspace(omega_min, omega_max, int(points))

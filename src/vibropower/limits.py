@@ -95,7 +95,8 @@ def model_terminals(model) -> int | None:
             parts = [model_terminals(p) for p in model.parts]
         except TypeError:
             return None
-        return None if any(p is None for p in parts) else sum(parts)  # type: ignore[misc]
+        known = [p for p in parts if p is not None]
+        return sum(known) if len(known) == len(parts) else None
     n_terms = getattr(model, "n_terminals", None)
     if isinstance(n_terms, int):
         return n_terms

@@ -9,11 +9,19 @@ made, ``(fig, ax, lines)``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .conventions import power_db
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from .results import Result
 
 __all__ = ["plot_power", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
 
@@ -98,7 +106,12 @@ def _levels(p, floor: float, label: str) -> np.ndarray:
     return power_db(p, floor=floor)
 
 
-def plot_power(result, interfaces=None, ax=None, **kwargs):
+def plot_power(
+    result: Result,
+    interfaces: Sequence[int] | None = None,
+    ax: Axes | None = None,
+    **kwargs: Any,
+) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot interface power levels of a solved chain.
 
     Parameters
@@ -120,6 +133,19 @@ def plot_power(result, interfaces=None, ax=None, **kwargs):
     ax : matplotlib.axes.Axes
     lines : list of matplotlib.lines.Line2D
         One per interface, in order.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import numpy as np, vibropower as vp
+    >>> chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4, 0.1, ports=1)],
+    ...                  omega=vp.log_sweep(1.0, 1000.0, 50))
+    >>> fig, ax, lines = chain.solve(force_in=1.0, velocity_out=[]).plot_power(title="m-k")
+    >>> [line.get_label() for line in lines]
+    ['$P_{1}$ into mass', '$P_{2}$ into spring']
+    >>> ax.get_title()
+    'm-k'
     """
     title = kwargs.pop("title", None)
     labels = kwargs.pop("labels", None)

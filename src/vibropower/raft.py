@@ -252,6 +252,7 @@ def solve_raft(
 ) -> Result:
     """Solve the raft: forces at the machine CGs, foundation clamped (the paper's case 1).
 
+
     Parameters
     ----------
     omega : array_like, optional
@@ -269,6 +270,15 @@ def solve_raft(
     vibropower.Result
         ``P_1 .. P_5`` are the powers into machines, upper isolators, raft, lower
         isolators and foundation; ``P_6`` is identically zero (no outputs).
+
+    Examples
+    --------
+    >>> from vibropower.raft import solve_raft
+    >>> res = solve_raft(raft_omega1=70.0, points=50)
+    >>> res.case, res.method, res.powers().shape
+    (1, 'emm', (50, 6))
+    >>> bool((res.power(1) >= res.power(5)).all())  # power only dissipates on the way
+    True
     """
     p = raft_parameters(raft_omega1=raft_omega1, **overrides)
     w = raft_omega(p) if omega is None else np.asarray(omega, dtype=float)

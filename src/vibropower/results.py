@@ -131,11 +131,29 @@ class Result:
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
         """Check power balance, passivity and conditioning; see :mod:`vibropower.checks`.
 
+        Parameters
+        ----------
+        balance_tol : float, optional
+            Relative power-balance residual to flag (default
+            :data:`vibropower.checks.BALANCE_TOL`).
+        rcond_tol : float, optional
+            Reciprocal condition number to flag (default
+            :data:`vibropower.checks.RCOND_TOL`).
+
         Returns
         -------
         vibropower.checks.CheckReport
             ``report.ok`` is False, and ``report.messages`` says where, when accuracy is
-            in doubt or a substructure generates power.
+            in doubt, a value is not finite or a substructure generates power.
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4, 0.1, ports=1)],
+        ...                  omega=np.array([10.0, 100.0]))
+        >>> report = chain.solve(force_in=1.0, velocity_out=[]).check()
+        >>> report.ok, report.messages
+        (True, ())
         """
         from . import checks
 

@@ -24,7 +24,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 __all__ = ["atomic_write", "atomic_write_all", "atomic_write_set", "remove_stale_temporaries"]
 
@@ -132,7 +132,7 @@ def _signals_held() -> Iterator[None]:
     and the block runs as is.
     """
     held: list[int] = []
-    old = {}
+    old: dict[int, Any] = {}
     try:
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda signum, frame: held.append(signum))

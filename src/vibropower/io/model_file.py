@@ -172,6 +172,32 @@ def load_model(path: str | Path) -> ModelSpec:
     ModelFileError
         For any problem with the file or the data it names; the message starts with the
         file name and names the substructure and key at fault.
+    MemoryLimitError
+        If a substructure or a data file would need more memory than the limit
+        (:mod:`vibropower.limits`).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from vibropower.io import load_model
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "m.toml"
+    >>> _ = path.write_text('''
+    ... [sweep]
+    ... omega_min = 10.0
+    ... omega_max = 100.0
+    ... points = 3
+    ... [[substructure]]
+    ... type = "mass"
+    ... mass = 2.0
+    ... [boundary]
+    ... force_in = 1.0
+    ... velocity_out = []
+    ... ''')
+    >>> spec = load_model(path)
+    >>> spec.title, len(spec.chain), spec.omega.size
+    ('m.toml', 1, 3)
+    >>> spec.solve().case
+    1
     """
     path = Path(path)
     try:

@@ -1,0 +1,38 @@
+"""The Examples sections of the main entry points run as doctests (issue 10, item 20)."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "vibropower.chain",
+    "vibropower.frequency",
+    "vibropower.results",
+    "vibropower.raft",
+    "vibropower.plotting",
+    "vibropower.substructure",
+    "vibropower.io.model_file",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_examples_run(name):
+    if name == "vibropower.plotting":
+        pytest.importorskip("matplotlib")
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
+    assert result.attempted > 0  # the module has examples
+
+
+def test_main_entry_points_have_examples():
+    import vibropower as vp
+    from vibropower.io import load_model
+    from vibropower.raft import solve_raft
+
+    for obj in (vp.Chain, vp.Chain.solve, vp.Result.check, vp.log_sweep, vp.plotting.plot_power,
+                vp.Substructure.from_mobility, load_model, solve_raft):
+        assert "Examples\n" in (obj.__doc__ or ""), obj.__qualname__
