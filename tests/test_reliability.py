@@ -670,3 +670,16 @@ def test_fuzz_finds_fixed(tmp_path, capsys):
     chain = vp.Chain([vp.Mass(1.0)], omega=[1.0])
     with pytest.raises(vp.InputError, match="method must be one of"):
         chain.solve(force_in=1.0, velocity_out=[], method=np.array(["a", "b"]))
+
+
+def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeypatch, capsys):
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    before = os.stat(".").st_ino
+    model = _write(tmp_path, _DAMPED_MODEL)
+    assert main(["run", str(model), "--out", ".", "--no-plot"]) == 0
+    capsys.readouterr()
+    assert os.stat(tmp_path).st_ino == before  # the directory we stand in is still ours
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["interfaces.npz", "m.toml",
+                                                          "power.csv"]

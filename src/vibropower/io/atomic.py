@@ -269,8 +269,10 @@ def atomic_write_set(
     list of pathlib.Path
         The files written, in order.
     """
-    out = Path(out)
-    parent = out.absolute().parent
+    out = Path(out).absolute()
+    if out.exists():
+        out = out.resolve()
+    parent = out.parent
     parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(parent)
     if out.is_dir():
@@ -279,7 +281,14 @@ def atomic_write_set(
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "not a directory", str(out))
     others = list(os.scandir(out)) if out.is_dir() else []
-    if any(e.is_dir(follow_symlinks=False) for e in others) or out.is_symlink():
+    try:
+        cwd = Path.cwd().resolve()
+    except OSError:
+        cwd = None
+    # Exchanging the directory a shell (or this process) is in would leave it in the
+    # removed old one: write file by file into the working directory and its ancestors.
+    inside = cwd is not None and (cwd == out or out in cwd.parents)
+    if inside or any(e.is_dir(follow_symlinks=False) for e in others) or out.is_symlink():
         out.mkdir(parents=True, exist_ok=True)
         return atomic_write_all({out / n: w for n, w in writers.items()})
     new = Path(tempfile.mkdtemp(prefix=f".{out.name}.vp{os.getpid()}-", suffix=".new", dir=parent))
