@@ -92,6 +92,9 @@ TYPES: dict[str, tuple[str, ...]] = {
 
 _DATA_TYPES = ("mobility", "impedance", "series")
 
+#: Built-in errors a model may raise on a value its own checks let through.
+_LEAKS = (ValueError, TypeError, IndexError, KeyError, AttributeError, ArithmeticError)
+
 
 @dataclass(frozen=True)
 class _Data:
@@ -194,6 +197,32 @@ def load_model(path: str | Path) -> ModelSpec:
     ModelFileError
         For any problem with the file or the data it names; the message starts with the
         file name and names the substructure and key at fault.
+    MemoryLimitError
+        If a substructure or a data file would need more memory than the limit
+        (:mod:`vibropower.limits`).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from vibropower.io import load_model
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "m.toml"
+    >>> _ = path.write_text('''
+    ... [sweep]
+    ... omega_min = 10.0
+    ... omega_max = 100.0
+    ... points = 3
+    ... [[substructure]]
+    ... type = "mass"
+    ... mass = 2.0
+    ... [boundary]
+    ... force_in = 1.0
+    ... velocity_out = []
+    ... ''')
+    >>> spec = load_model(path)
+    >>> spec.title, len(spec.chain), spec.omega.size
+    ('m.toml', 1, 3)
+    >>> spec.solve().case
+    1
     """
     path = Path(path)
     try:
@@ -275,7 +304,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             raise
         except VibropowerError as exc:
             raise ModelFileError(f"{where}: {exc}") from None
-        except (ValueError, TypeError, IndexError) as exc:
+        except _LEAKS as exc:
             # A value the model's own checks let through; still the file's fault.
             raise ModelFileError(f"{where}: invalid value: {exc}") from None
     if any(key in top for key in ASSEMBLY_SECTIONS):
