@@ -38,11 +38,23 @@ from .substructure import Substructure
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str):
+    # vp.io (vp.io.write_uff, vp.io.load_model) on first use: importing the package stays
+    # as light as before.
+    if name == "io":
+        import importlib
+
+        return importlib.import_module(".io", __name__)
+    raise AttributeError(f"module 'vibropower' has no attribute {name!r}")
+
+
 __all__ = [
     "Chain",
     "band_power",
     "random_power",
     "incremental",
+    "io",
     "periodic",
     "subsystem",
     "variants",
