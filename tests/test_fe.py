@@ -67,6 +67,7 @@ def test_rigid_body_modes_and_natural_frequencies(beam_fe):
     M, K, labels = beam_fe[3]
     fe = FEModel(M, K, dofs=labels, inputs=INPUTS, n_modes=12)
     red = fe.reduce()
+    assert fe._memo["residual_check"] < 1e-8  # measured 6e-10: the bordered solve holds
     assert red.n_rigid == 2
     om = fe.natural_frequencies
     assert np.all(om[:2] == 0)
@@ -185,3 +186,16 @@ def test_asymmetric_and_mismatched_matrices():
         FEModel(M, Ka, inputs=[0]).substructure(np.array([1.0]))
     with pytest.raises(vp.InputError, match="mass is 3x3"):
         FEModel(np.eye(3), K, inputs=[0]).substructure(np.array([1.0]))
+
+
+def test_missing_rigid_mode_is_refused():
+    # a free chain of masses (one rigid mode) with only that mode kept: no elastic mode to
+    # tell the rigid one by, so nothing is flagged rigid and K is singular
+    n = 6
+    k = np.full(n - 1, 1e4)
+    K = sp.diags([np.r_[k, 0] + np.r_[0, k], -k, -k], [0, -1, 1]).tocsc()
+    fe = FEModel(sp.eye(n).tocsc(), K, inputs=[0], n_modes=1)
+    with pytest.raises(vp.InputError, match="all 1 kept modes are rigid-body modes"):
+        fe.substructure(np.array([1.0]))
+    ok = FEModel(sp.eye(n).tocsc(), K, inputs=[0], n_modes=3)
+    assert ok.reduce().n_rigid == 1

@@ -238,6 +238,16 @@ class FEModel:
             raise InputError(f"{where}: cannot factorise K - shift M: {exc}") from None
         order = np.argsort(lam)
         lam, phi = lam[order], phi[:, order]
+        # Scale of the model's eigenvalues (the largest of the full model is about
+        # max K_ii / M_ii): every kept mode below RIGID_TOL of it is rigid, so there is
+        # no elastic mode to tell the rigid ones by.
+        dk, dm = np.abs(K.diagonal()), np.abs(M.diagonal())
+        big = float(np.max(dk[dm > 0] / dm[dm > 0], initial=0.0))
+        if lam[-1] < RIGID_TOL * big:
+            raise InputError(
+                f"{where}: all {p} kept modes are rigid-body modes: n_modes must exceed "
+                "the number of rigid-body modes"
+            )
         rigid = lam < RIGID_TOL * max(lam[-1], 0.0)
         lam = np.where(rigid, 0.0, lam)
         n_r = int(rigid.sum())
@@ -253,13 +263,22 @@ class FEModel:
                 rhs = sp.vstack([B, sp.csc_matrix((n_r, idx.size))]).toarray()
             else:
                 A, rhs = K.tocsc(), B.toarray()
+            singular = (
+                f"{where}: the elastic flexibility is singular: a rigid-body mode (or "
+                "mechanism) was not found among the kept modes; raise n_modes or check the "
+                "constraints"
+            )
             try:
-                x = splu(A).solve(rhs)[:n]
-            except RuntimeError as exc:
-                raise InputError(
-                    f"{where}: the elastic flexibility is singular ({exc}): a rigid-body mode "
-                    "was not found; raise n_modes or check the constraints"
-                ) from None
+                sol = splu(A).solve(rhs)
+            except RuntimeError:
+                raise InputError(singular) from None
+            # A rigid mode left out makes A singular without an exact zero pivot: the
+            # solution is then huge and does not satisfy the equations; check them.
+            resid = np.linalg.norm(A @ sol - rhs) / np.linalg.norm(rhs)
+            self._memo["residual_check"] = resid
+            if not np.all(np.isfinite(sol)) or resid > 1e-6:
+                raise InputError(singular)
+            x = sol[:n]
             el = ~rigid
             # The truncated modes' static response: the kept elastic modes taken out of
             # the elastic flexibility's columns (M-orthogonal to everything kept).
