@@ -199,3 +199,30 @@ def test_missing_rigid_mode_is_refused():
         fe.substructure(np.array([1.0]))
     ok = FEModel(sp.eye(n).tocsc(), K, inputs=[0], n_modes=3)
     assert ok.reduce().n_rigid == 1
+
+
+def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
+    import scipy.linalg
+    from scipy.sparse.linalg import splu
+
+    M, K, labels = beam_fe[3]
+    fe = FEModel(M, K, dofs=labels, inputs=INPUTS, outputs=OUTPUTS, n_modes=30)
+    red = fe.reduce()
+    idx, _ = fe.terminals()
+    lam, phi = scipy.linalg.eigh(K.toarray(), M.toarray())  # all 402 modes, dense
+    b = phi[idx]
+    ref = (b[:, 30:] / lam[30:]) @ b[:, 30:].T  # sum over the truncated modes
+    ref1 = (b[:, 30:] / lam[30:] ** 2) @ b[:, 30:].T
+    err = np.max(np.abs(red.residual - ref)) / np.max(np.abs(ref))
+    err1 = np.max(np.abs(red.residual_inertia - ref1)) / np.max(np.abs(ref1))
+    # For comparison, the residual from a shifted static solve (K - sigma M)^-1 less the
+    # kept modes' shifted terms: the rigid terms 1/|sigma| swamp the elastic flexibility.
+    sigma = -1.0
+    x = splu((K - sigma * M).tocsc()).solve(np.eye(K.shape[0])[:, idx])
+    kept = (red.shapes / (red.eigenvalues - sigma)) @ red.shapes.T
+    shifted = x[idx] - kept
+    err_shift = np.max(np.abs(shifted - ref)) / np.max(np.abs(ref))
+    print(f"residual flexibility vs full eigendecomposition: {err:.2e} (inertia term "
+          f"{err1:.2e}); from a shifted solve: {err_shift:.2e}")
+    assert err < 1e-6 and err1 < 1e-6
+    assert err_shift > 100 * err
