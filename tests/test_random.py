@@ -174,3 +174,13 @@ def test_velocity_spectrum_from_a_file(tmp_path):
     fh = spec.omega / (2 * np.pi)
     assert np.allclose(res.velocity(1)[:, 1], 1e-3j * fh / 100.0, rtol=1e-12)
     assert res.case == 2
+
+
+def test_random_result_exports():
+    pytest.importorskip("xarray")
+    rr = random_power(_chain(), np.eye(2))
+    df = rr.to_dataframe()
+    assert list(df.columns) == ["frequency_Hz", "p1", "p2", "p3", "p4"]
+    assert np.array_equal(df["p3"].to_numpy(), rr.power(3))
+    ds = rr.to_xarray()
+    assert np.array_equal(ds["psd"].values, rr.psd) and ds.attrs["convention"] == "peak"

@@ -68,6 +68,35 @@ class RandomResult:
             raise InputError(f"interface must be in 1..{self.psd.shape[1]}, got {k!r}")
         return self.psd[:, int(k) - 1]
 
+    def to_dataframe(self):
+        """A :class:`pandas.DataFrame`: index ``omega_rad_s``; ``frequency_Hz``, ``p1..``.
+
+        Columns ``p{k}`` hold ``p_k`` (W per unit of ``S_FF``'s bandwidth).
+        """
+        from .io.export import _pandas
+
+        pd = _pandas()
+        data = {"frequency_Hz": self.frequency_hz}
+        data.update({f"p{k + 1}": self.psd[:, k] for k in range(self.psd.shape[1])})
+        return pd.DataFrame(data, index=pd.Index(self.omega, name="omega_rad_s"))
+
+    def to_xarray(self):
+        """An :class:`xarray.Dataset` with ``psd`` (frequency, interface) and the sweep."""
+        from .io.export import _xarray
+
+        xr = _xarray()
+        return xr.Dataset(
+            {"psd": (("frequency", "interface"), self.psd,
+                     {"long_name": "p_k, mean power into S_k per unit bandwidth",
+                      "units": "W per unit bandwidth of S_FF (W/Hz for N^2/Hz)"})},
+            coords={
+                "omega": ("frequency", self.omega, {"units": "rad/s"}),
+                "frequency_hz": ("frequency", self.frequency_hz, {"units": "Hz"}),
+                "interface": ("interface", np.arange(1, self.psd.shape[1] + 1)),
+            },
+            attrs={"convention": self.convention, "substructures": ", ".join(self.names)},
+        )
+
     def dissipated(self, k: int) -> np.ndarray:
         """Mean power density dissipated in ``S_k``, ``p_k - p_(k+1)``, shape ``(nf,)``."""
         if int(k) != k or not 1 <= k < self.psd.shape[1]:
