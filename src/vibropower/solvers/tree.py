@@ -65,6 +65,7 @@ class _Steps:
             else:
                 self.kernel = _numba_small.schur_batch
         self.backend = "numpy" if self.kernel is None else "numba"
+        self._probes: dict[int, np.ndarray] = {}
 
     def schur(self, A, B, C, extra):
         """``X = A^-1 B``, ``P = C X``, rcond; LinAlgError if exactly singular."""
@@ -75,10 +76,12 @@ class _Steps:
 
         nf = A.shape[0]
         ex = np.broadcast_to(np.asarray(extra, dtype=float), (nf,)).copy()
+        if r not in self._probes:  # one per block size, not one per step
+            self._probes[r] = np.ascontiguousarray(_probe(r)[:, 0])
         X, P, rc, ok = self.kernel(np.ascontiguousarray(A, dtype=complex),
                                    np.ascontiguousarray(B, dtype=complex),
                                    np.ascontiguousarray(C, dtype=complex), ex,
-                                   np.ascontiguousarray(_probe(r)[:, 0]))
+                                   self._probes[r])
         if not ok:
             raise np.linalg.LinAlgError("Singular matrix")
         return X, P, rc
