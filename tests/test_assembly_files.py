@@ -130,3 +130,20 @@ def test_plot_of_an_assembly_skips_lossless_parts(tmp_path):
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_cli_bands_for_an_assembly_and_netcdf_refused(tmp_path, capsys):
+    from vibropower.bands import band_power
+
+    assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--no-plot",
+                 "--bands", "third-octave"]) == 0
+    header, table = read_power_csv(tmp_path / "bands.csv")
+    res = load_model(EXAMPLE).solve()
+    assert "hull_W" in header
+    bp = band_power(res.omega, res.powers(), "third-octave", how="mean")
+    col = header.index("hull_W")
+    assert np.allclose(table[:, col], bp.values[:, res.names.index("hull")], rtol=1e-12)
+    assert main(["run", str(EXAMPLE), "--out", str(tmp_path / "nc"), "--no-plot",
+                 "--format", "netcdf"]) == 2
+    assert "not yet for assembly model files" in capsys.readouterr().err
+    assert not (tmp_path / "nc").exists()

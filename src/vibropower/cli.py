@@ -548,6 +548,9 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         parts_power_csv_writer,
     )
 
+    if args.format == "netcdf":
+        raise InputError("--format netcdf: not yet for assembly model files (chains only); "
+                         "dofs.npz holds every force and velocity")
     writers = {
         "power.csv": parts_power_csv_writer(result),
         "dofs.csv": dofs_power_csv_writer(result),
@@ -561,11 +564,15 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         else:
             fig, _, _ = result.plot_power(title=spec.title)
             writers["power.png"] = figure_writer(fig)
+    band_fig = None
     try:
+        band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names)
         written = atomic_write_set(out, writers)
     finally:
         if fig is not None:
             plt.close(fig)
+        if band_fig is not None:
+            plt.close(band_fig)
     w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     p_in = result.input_power()
     i1 = int(np.argmax(p_in))
@@ -723,8 +730,12 @@ def in_hz(message: str) -> str:
     return _RAD_S.sub(convert, message)
 
 
-def _band_writers(args, result, title: str, writers: dict, plt):
-    """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure."""
+def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
+    """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure.
+
+    Columns: the chain's ``P1_W..`` or, with ``labels`` (an assembly's part names), the
+    power into each part, ``<name>_W``.
+    """
     if getattr(args, "bands", None) is None:
         return None
     from .bands import band_power, bands_csv_writer, plot_bands
@@ -734,7 +745,7 @@ def _band_writers(args, result, title: str, writers: dict, plt):
     bp = band_power(result.omega, P, args.bands, how="mean")
     if bp.centres_hz.size == 0:
         raise InputError(f"--bands {args.bands}: the sweep covers no whole band")
-    names = power_header(P.shape[1])[1:]
+    names = power_header(P.shape[1])[1:] if labels is None else [f"{n}_W" for n in labels]
     writers["bands.csv"] = bands_csv_writer(bp, names)
     if plt is None:
         return None
@@ -746,7 +757,8 @@ def _band_writers(args, result, title: str, writers: dict, plt):
 
     sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
                     bp.coverage, bp.how, bp.labels)
-    fig, _, _ = plot_bands(sub, names=[f"P{j + 1}" for j in live],
+    shown = [f"P{j + 1}" if labels is None else labels[j] for j in live]
+    fig, _, _ = plot_bands(sub, names=shown,
                            title=f"{title}: {args.bands} band mean power")
     writers["bands.png"] = figure_writer(fig)
     return fig
