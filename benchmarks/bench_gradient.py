@@ -9,12 +9,21 @@ positions.  "One solve" is the default ``Chain.solve(force_in=..., velocity_out=
 
 Prints the timings, the ratio (forward solve + adjoint + contraction) / one solve, the
 model evaluations on top, and what central finite differences of full solves cost.
+
+Then the same for an assembly: ``examples/two_rafts.py`` (a tree of nine parts, 34 DOFs,
+600 log-spaced frequencies 5-3000 rad/s), objective the mean power into the hull over
+20-500 rad/s in dB, its 14 parameters (mount stiffnesses and loss factors, the rafts'
+omega1, the hull positions of the raft mounts); "one solve" is the default
+``asm.solve()`` (which evaluates the parts' models), and also the solve of the evaluated
+system alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
+from pathlib import Path
 
 import numpy as np
 from _common import machine, table, timeit
@@ -91,7 +100,62 @@ def main(argv=None) -> int:
           f"{1e3 * fd:.0f} ms = {fd / solve:.0f} solves' time "
           f"({fd / t['gradient(), end to end']:.1f} x the adjoint gradient end to end)")
     assert np.isfinite(ratio)
+    assembly(args.repeat)
     return 0
+
+
+def assembly(repeat: int) -> None:
+    """The two-rafts assembly: gradient cost against one default ``asm.solve()``."""
+    from vibropower import log_sweep
+    from vibropower.design.adjoint import _parts
+    from vibropower.design.assembly_adjoint import assembly_sensitivities
+    from vibropower.solvers.assembly_solve import solve_system
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "two_rafts.py"
+    spec = importlib.util.spec_from_file_location("two_rafts", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    omega = log_sweep(5.0, 3000.0, 600)
+    x = dict(mod.PARAMETERS)
+
+    def build(xs):
+        return mod.build(omega, **xs)
+
+    obj = design.MeanPower("hull", band=(20.0, 500.0), db=True)
+    asm = build(x)
+    system = asm.system()
+    result = asm.solve()
+    _, sens = assembly_sensitivities(result, obj)
+    idx = sens[0].freq_index
+    sl = slice(int(idx[0]), int(idx[-1]) + 1)
+    dms = {n: _model_derivative(build, x, n, 1e-6 * abs(x[n]), result.system.parts, sl)
+           for n in x}
+
+    def contract():
+        return {n: sum(sens[k].contract(d) for k, d in per.items()) for n, per in dms.items()}
+
+    funcs = {
+        "one solve (asm.solve(), default)": lambda: asm.solve(),
+        "solve of the evaluated system": lambda: solve_system(system),
+        "adjoint (reduced, the default)": lambda: assembly_sensitivities(result, obj),
+        "adjoint (dense 2N)": lambda: assembly_sensitivities(result, obj, "dense"),
+        "adjoint (sparse per frequency)": lambda: assembly_sensitivities(result, obj, "sparse"),
+        f"contraction, {len(x)} parameters": contract,
+        "build(x) + system(): models evaluated": lambda: _parts(build(x)),
+        "gradient(), end to end": lambda: design.gradient(build, x, obj),
+    }
+    t = timeit(funcs, repeat=repeat)
+    solve = t["one solve (asm.solve(), default)"]
+    bare = t["solve of the evaluated system"]
+    rows = [[k, 1e3 * v, v / solve] for k, v in t.items()]
+    print(f"\ntwo rafts assembly: {len(system.parts)} parts, {system.n_dofs} DOFs, "
+          f"{omega.size} frequencies, {idx.size} in the band, {len(x)} parameters, solver "
+          f"{result.method}\n")
+    print(table(rows, ["step", "ms (fastest)", "/ one solve"]))
+    work = t["adjoint (reduced, the default)"] + t[f"contraction, {len(x)} parameters"]
+    print(f"\ngradient cost without model evaluations: (solve + adjoint + contraction) / solve "
+          f"= {(solve + work) / solve:.2f}; against the evaluated system's solve "
+          f"(bare + adjoint + contraction) / bare = {(bare + work) / bare:.2f}")
 
 
 if __name__ == "__main__":

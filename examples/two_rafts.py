@@ -17,28 +17,53 @@ import numpy as np
 
 import vibropower as vp
 
+#: Design parameters of :func:`build` and their values in examples/two_rafts.toml.
+PARAMETERS = {
+    "pump_mount_stiffness": 2.0e6, "pump_mount_loss_factor": 0.2,     # N/m each, -
+    "generator_mount_stiffness": 4.0e6, "generator_mount_loss_factor": 0.2,
+    "raft1_omega1": 200.0, "raft2_omega1": 400.0,                      # rad/s
+    "raft1_mount_stiffness": 5.0e6, "raft2_mount_stiffness": 5.0e6,
+    "raft1_mount_loss_factor": 0.3, "raft2_mount_loss_factor": 0.3,
+    "raft1_hull_x1": 2.0, "raft1_hull_x2": 3.0,                        # m along the hull
+    "raft2_hull_x1": 6.5, "raft2_hull_x2": 7.5,
+}
 
-def build(omega: np.ndarray) -> vp.Assembly:
-    """The assembly, with the machines' forces applied."""
+
+def build(omega: np.ndarray, **overrides: float) -> vp.Assembly:
+    """The assembly, with the machines' forces applied.
+
+    ``overrides`` change any of :data:`PARAMETERS` (for design studies:
+    ``vp.design.gradient(lambda x: build(omega, **x), x, objective)``).
+    """
+    unknown = set(overrides) - set(PARAMETERS)
+    if unknown:
+        raise KeyError(f"unknown parameters {sorted(unknown)}; known: {list(PARAMETERS)}")
+    p = {**PARAMETERS, **overrides}
     asm = vp.Assembly(omega)
-    machines = {"pump": (800.0, (90.0, 120.0, 90.0), 0.2, 0.5, 2.0e6),
-                "generator": (1600.0, (180.0, 250.0, 180.0), 0.3, 0.6, 4.0e6)}
-    rafts = {"raft1": (2.0, 300.0, 200.0, [0.5, 1.5], [0.2, 1.8], [2.0, 3.0]),
-             "raft2": (2.4, 450.0, 400.0, [0.6, 1.8], [0.2, 2.2], [6.5, 7.5])}
+    machines = {"pump": (800.0, (90.0, 120.0, 90.0), 0.2, 0.5),
+                "generator": (1600.0, (180.0, 250.0, 180.0), 0.3, 0.6)}
+    rafts = {"raft1": (2.0, 300.0, [0.5, 1.5], [0.2, 1.8]),
+             "raft2": (2.4, 450.0, [0.6, 1.8], [0.2, 2.2])}
+    hull_at = {r: [p[f"{r}_hull_x1"], p[f"{r}_hull_x2"]] for r in rafts}
     asm.add(vp.Beam("clamped-clamped", length=10.0, mass=4000.0, omega1=150.0,
-                    loss_factor=0.02, n_modes=20, inputs=[2.0, 3.0, 6.5, 7.5], name="hull"))
-    for (name, (m, j, h, half, k)), (raft, (L, mr, w1, ins, outs, hull_x)) in zip(
+                    loss_factor=0.02, n_modes=20, inputs=[*hull_at["raft1"], *hull_at["raft2"]],
+                    name="hull"))
+    for (name, (m, j, h, half)), (raft, (L, mr, ins, outs)) in zip(
         machines.items(), rafts.items(), strict=True
     ):
+        hull_x = hull_at[raft]
         asm.add(vp.RigidBody(
             mass=m, inertia=vp.inertia_tensor(*j),
             inputs=[vp.Terminal((0.0, 0.0, h), "z", "drive")],
             outputs=[vp.Terminal((-half, 0.0, 0.0), "z", "foot1"),
                      vp.Terminal((half, 0.0, 0.0), "z", "foot2")], name=name))
-        asm.add(vp.IsolatorSet(stiffness=k, loss_factor=0.2, count=2, name=f"{name}_mounts"))
-        asm.add(vp.Beam("free-free", length=L, mass=mr, omega1=w1, loss_factor=0.05,
-                        n_modes=12, inputs=ins, outputs=outs, name=raft))
-        asm.add(vp.IsolatorSet(stiffness=5.0e6, loss_factor=0.3, count=2,
+        asm.add(vp.IsolatorSet(stiffness=p[f"{name}_mount_stiffness"],
+                               loss_factor=p[f"{name}_mount_loss_factor"], count=2,
+                               name=f"{name}_mounts"))
+        asm.add(vp.Beam("free-free", length=L, mass=mr, omega1=p[f"{raft}_omega1"],
+                        loss_factor=0.05, n_modes=12, inputs=ins, outputs=outs, name=raft))
+        asm.add(vp.IsolatorSet(stiffness=p[f"{raft}_mount_stiffness"],
+                               loss_factor=p[f"{raft}_mount_loss_factor"], count=2,
                                name=f"{raft}_mounts"))
         asm.join([f"{name}.foot1", f"{name}.foot2"],
                  [f"{name}_mounts.top1", f"{name}_mounts.top2"])
@@ -46,6 +71,7 @@ def build(omega: np.ndarray) -> vp.Assembly:
                  [f"{raft}.w@{ins[0]:g}", f"{raft}.w@{ins[1]:g}"])
         asm.join([f"{raft}.w@{outs[0]:g}", f"{raft}.w@{outs[1]:g}"],
                  [f"{raft}_mounts.top1", f"{raft}_mounts.top2"])
+        # a beam labels its DOFs f"w@{x:g}", so a moved position keeps its join
         asm.join([f"{raft}_mounts.bottom1", f"{raft}_mounts.bottom2"],
                  [f"hull.w@{hull_x[0]:g}", f"hull.w@{hull_x[1]:g}"])
     asm.force("pump.drive", 100.0)  # N

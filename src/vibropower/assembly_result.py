@@ -143,6 +143,31 @@ class AssemblyResult:
             total += p
         return total
 
+    def contributions(self, name: str, band: tuple[float, float] | None = None):
+        """The power into part ``name`` split by the DOFs it enters through, largest first.
+
+        One row per DOF of the part: the band mean of ``power(name.dof)``, its share of the
+        mean ``power_into(name)`` (the rows sum to it), and its least and greatest value
+        over the band.  A share can be negative: power flowing back out through that DOF.
+        See :func:`vibropower.design.contributions`.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        band : (float, float), optional
+            ``(omega_lo, omega_hi)``, rad/s; default the whole sweep.
+
+        Returns
+        -------
+        pandas.DataFrame or numpy.ndarray
+            Columns ``path, side, mean_W, share, min_W, max_W`` (W; a structured array
+            without pandas).
+        """
+        from .design.contributions import contributions
+
+        return contributions(self, name, band=band)
+
     # -- audit --------------------------------------------------------------------------
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
         """Audit power balance, passivity, finiteness and conditioning.

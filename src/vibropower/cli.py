@@ -415,6 +415,10 @@ def _run_assembly(args, spec, result, out: Path) -> int:
         out / "dofs.csv": dofs_power_csv_writer(result),
         out / "dofs.npz": dofs_npz_writer(result),
     }
+    for name in args.contributions:  # the same table as a chain's, one row per DOF of the part
+        writers[out / f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+            result, name, None if args.band is None else tuple(args.band)
+        )
     fig, plt, plot_note = None, None, None
     if not args.no_plot:
         plt = _matplotlib()

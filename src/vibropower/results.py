@@ -116,6 +116,24 @@ class Result:
         """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
         return self._matrix("force_transmissibility", k, "force transmissibility")
 
+    def contributions(self, k_or_name, band: tuple[float, float] | None = None):
+        """The power into substructure ``k`` (or by name) split by path (terminal DOF).
+
+        See :func:`vibropower.design.contributions`: band means of the power through each
+        terminal DOF, sorted, with shares of ``P_k`` (a share can be negative: power
+        flowing back out through that DOF).
+
+        Parameters
+        ----------
+        k_or_name : int or str
+            Substructure number (1..n) or name.
+        band : (float, float), optional
+            ``(omega_lo, omega_hi)``, rad/s; default the whole sweep.
+        """
+        from .design.contributions import contributions
+
+        return contributions(self, k_or_name, band=band)
+
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
         """Check power balance, passivity and conditioning; see :mod:`vibropower.checks`.
 

@@ -3,11 +3,13 @@
 * :func:`contributions` splits the power into a substructure by the DOFs it enters by.
 * :class:`MeanPower` is a band-averaged power objective.
 * :func:`gradient` gives the objective and its derivative with respect to every named
-  parameter of ``build(x)`` from one forward and one adjoint solve.
+  parameter of ``build(x)`` (a ``Chain`` or an ``Assembly``) from one forward and one
+  adjoint solve.
 * :func:`minimize` optimises the parameters with scipy.optimize and that gradient.
 """
 
 from .adjoint import Evaluation, Sensitivity, chain_sensitivities, evaluate, gradient
+from .assembly_adjoint import assembly_sensitivities
 from .contributions import contributions, path_powers
 from .objectives import MeanPower, band_weights
 from .optimize import DesignOptimum, minimize
@@ -28,4 +30,5 @@ __all__ = [
     "Evaluation",
     "Sensitivity",
     "chain_sensitivities",
+    "assembly_sensitivities",
 ]

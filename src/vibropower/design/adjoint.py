@@ -22,8 +22,8 @@ Two adjoint solvers are here:
   frequency-vectorised, one small solve per substructure.
 * ``"dense"``: the transposed monolithic system solved densely, batched over frequency.
   It works for any set of substructure equations plus parameter-free constraint rows
-  (:class:`MonolithicSystem`), which is how an ``Assembly`` of any topology will plug in:
-  it only has to state its rows, unknowns and per-substructure blocks.
+  (:class:`MonolithicSystem`), which is how an ``Assembly`` of any topology plugs in
+  (:mod:`.assembly_adjoint`, which also has a reduced and a sparse solve of it).
   :func:`substructure_system` is a chain in that assembly layout (``f``, ``v`` per
   substructure DOF, joint rows), :func:`chain_system` the solver's interface layout.
 
@@ -464,7 +464,7 @@ class Evaluation:
     ----------
     value : float
     grad : dict of str to float
-    result : vibropower.Result
+    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
         The forward solve at ``x``.
     timings : dict of str to float
         Seconds spent in ``"build"``, ``"solve"``, ``"adjoint"`` and ``"models"`` (the
@@ -478,26 +478,37 @@ class Evaluation:
     timings: dict
 
 
-def _model_derivative(build, x, name, h, chain, idx) -> dict:
+def _parts(model) -> tuple:
+    """The evaluated substructures of a built model: a Chain's, or an Assembly's parts."""
+    from ..assembly import Assembly
+
+    if isinstance(model, Assembly):
+        return model.system().parts
+    return model.substructures
+
+
+def _model_derivative(build, x, name, h, base, idx) -> dict:
     """``{k: dM_k/dx_name}`` on the frequencies ``idx`` from the models alone.
 
-    Central differences; where ``x - h`` is outside what the model accepts (a loss
-    factor or a mass at 0), the one-sided second-order difference
+    ``base`` are the substructures of ``build(x)`` (a chain's, or an assembly's parts in
+    its system order).  Central differences; where ``x - h`` is outside what the model
+    accepts (a loss factor or a mass at 0), the one-sided second-order difference
     ``(-3 M(x) + 4 M(x + h) - M(x + 2h)) / 2h``.
     """
     def at(value):
         xs = dict(x)
         xs[name] = value
-        return build(xs)
+        return _parts(build(xs))
 
-    base = chain.substructures
+    if hasattr(base, "substructures"):  # a Chain, as before
+        base = base.substructures
     try:
-        lo = at(x[name] - h).substructures
-        hi = at(x[name] + h).substructures
+        lo = at(x[name] - h)
+        hi = at(x[name] + h)
         stencil = ((hi, 1.0), (lo, -1.0))
     except InputError:
-        hi = at(x[name] + h).substructures
-        hi2 = at(x[name] + 2 * h).substructures
+        hi = at(x[name] + h)
+        hi2 = at(x[name] + 2 * h)
         stencil = ((base, -3.0), (hi, 4.0), (hi2, -1.0))
     out = {}
     for k, s in enumerate(base):
@@ -524,15 +535,26 @@ def evaluate(
     **solve_kw,
 ) -> Evaluation:
     """Objective, its gradient and the forward result at ``x``; see :func:`gradient`."""
+    from ..assembly import Assembly
+
     x = {k: float(v) for k, v in x.items()}
     t0 = time.perf_counter()
     chain = build(x)
-    if not hasattr(chain, "substructures") or not hasattr(chain, "solve"):
-        raise InputError(f"build(x) must return a vibropower.Chain, got {type(chain).__name__}")
+    is_assembly = isinstance(chain, Assembly)
+    if not is_assembly and not (hasattr(chain, "substructures") and hasattr(chain, "solve")):
+        raise InputError("build(x) must return a vibropower.Chain or a vibropower.Assembly, "
+                         f"got {type(chain).__name__}")
     t1 = time.perf_counter()
     result = chain.solve(**solve_kw)
     t2 = time.perf_counter()
-    value, sens = chain_sensitivities(result, objective, adjoint)
+    if is_assembly:
+        from .assembly_adjoint import assembly_sensitivities
+
+        value, sens = assembly_sensitivities(result, objective, adjoint)
+        base = result.system.parts  # what was solved, in the system's order
+    else:
+        value, sens = chain_sensitivities(result, objective, adjoint)
+        base = chain.substructures
     t3 = time.perf_counter()
     analytic = {}
     hook = getattr(build, "matrix_derivatives", None)
@@ -551,7 +573,7 @@ def evaluate(
         i = sens[0].freq_index
         if i.size and i[-1] - i[0] + 1 == i.size:  # a band: a slice, no gather copy
             i = slice(int(i[0]), int(i[-1]) + 1)
-        dms = _model_derivative(build, x, name, h, chain, i)
+        dms = _model_derivative(build, x, name, h, base, i)
         t_models += time.perf_counter() - tm
         tc = time.perf_counter()
         grad[name] = float(sum(sens[k].contract(dM) for k, dM in dms.items()))
@@ -575,20 +597,28 @@ def gradient(
     Parameters
     ----------
     build : callable
-        ``build(x)`` returns a :class:`~vibropower.Chain` for the parameters ``x``.  It is
-        called once for the solve and, for each parameter without an analytic derivative,
-        twice more to difference the *models' matrices only* (no solve).  If it has a
-        ``matrix_derivatives(x, chain, freq_index)`` attribute returning
-        ``{name: {substructure index: dM (nb, n, n)}}``, those parameters use it.
+        ``build(x)`` returns a :class:`~vibropower.Chain` or a :class:`~vibropower.Assembly`
+        for the parameters ``x`` (the same topology and sources for every ``x``: only the
+        parts' matrices may depend on it).  It is called once for the solve and, for each
+        parameter without an analytic derivative, twice more to difference the *models'
+        matrices only* (no solve; for an assembly, ``Assembly.system()`` evaluates them).
+        If it has a ``matrix_derivatives(x, model, freq_index)`` attribute returning
+        ``{name: {substructure index: dM (nb, n, n)}}``, those parameters use it (an
+        assembly's substructure index is the part's position in the order added).
     x : mapping of str to float
         Parameter values (any units; the gradient is per unit of each).
     objective : MeanPower or compatible
     step : float
         Relative step of the central model difference, ``h = step * max(|x|, 1e-3)``.
-    adjoint : {"auto", "progressive", "dense"}
-        Adjoint solver, see :func:`chain_sensitivities`.
+    adjoint : {"auto", "progressive", "dense", "sparse"}
+        Adjoint solver: for a chain see :func:`chain_sensitivities`; for an assembly
+        (one solve of its transposed monolithic system) ``"dense"`` (batched),
+        ``"sparse"`` (one sparse LU per frequency) or ``"auto"`` (dense up to
+        ``DENSE_LIMIT`` unknowns), see
+        :func:`~vibropower.design.assembly_adjoint.assembly_sensitivities`.
     **solve_kw
-        Passed to :meth:`vibropower.Chain.solve` (boundary values, method, ...).
+        Passed to :meth:`vibropower.Chain.solve` (boundary values, method, ...) or
+        :meth:`vibropower.Assembly.solve` (``method``, ``backend``, ``check``).
 
     Returns
     -------

@@ -1,4 +1,9 @@
-"""Per-path contributions: the power into a substructure split by the DOFs it enters by."""
+"""Per-path contributions: the power into a substructure split by the DOFs it enters by.
+
+Works on a chain's :class:`~vibropower.Result` (paths: the substructure's terminal DOFs at
+its input and output interfaces) and on an
+:class:`~vibropower.assembly_result.AssemblyResult` (paths: every DOF of the part).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,22 @@ from ..errors import InputError
 from .objectives import band_weights
 
 __all__ = ["contributions", "path_powers"]
+
+
+def _is_assembly(result) -> bool:
+    from ..assembly_result import AssemblyResult
+
+    return isinstance(result, AssemblyResult)
+
+
+def _assembly_paths(result, name):
+    if not isinstance(name, str):
+        raise InputError(f"an assembly's parts are named: give a part name, not {name!r}")
+    sl = result.part_slice(name)
+    sub = result.system.parts[result.system.part_index[name]]
+    p = 0.5 * (np.conj(result.forces[:, sl]) * result.velocities[:, sl]).real
+    sides = ("in",) * sub.n_in + ("out",) * (sub.n_terminals - sub.n_in)
+    return tuple(sub.dofs), sides, p
 
 
 def _index(result, k_or_name) -> int:
@@ -33,11 +54,15 @@ def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np
     power leaving through it).  Input columns sum to ``P_k``; all columns to the net power
     ``P_k - P_(k+1)``.
 
+    For an assembly result, every DOF of the part: ``p_j = power(name.dof)``, summing to
+    ``power_into(name)``; ``sides`` then say whether the DOF is one of the part's own
+    inputs or outputs (``Substructure.n_in``), which implies no direction of flow.
+
     Parameters
     ----------
-    result : vibropower.Result
+    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
     k_or_name : int or str
-        Substructure number (1..n) or name.
+        Substructure number (1..n) or name (an assembly: a part name).
 
     Returns
     -------
@@ -48,6 +73,8 @@ def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np
     powers : numpy.ndarray
         W, shape ``(nf, n_in + n_out)``.
     """
+    if _is_assembly(result):
+        return _assembly_paths(result, k_or_name)
     i = _index(result, k_or_name)
     F_in, V_in = result.forces[i], result.velocities[i]
     F_out, V_out = result.forces[i + 1], result.velocities[i + 1]
@@ -77,11 +104,16 @@ def contributions(result, k_or_name, band: tuple[float, float] | None = None):
     lower mounts give power back over 20-500 rad/s (the foundation is driven at four
     points in different phases, and part of what one mount delivers leaves by another).
 
+    For an assembly result (:meth:`AssemblyResult.contributions
+    <vibropower.assembly_result.AssemblyResult.contributions>`), the rows are every DOF of
+    the part (``power(name.dof)``), they sum to the mean of ``power_into(name)`` (the net
+    power the part absorbs) and ``share`` is of that total.
+
     Parameters
     ----------
-    result : vibropower.Result
+    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
     k_or_name : int or str
-        Substructure number (1..n) or name.
+        Substructure number (1..n) or name; for an assembly, a part name.
     band : (float, float), optional
         ``(omega_lo, omega_hi)`` rad/s.
 
@@ -89,16 +121,20 @@ def contributions(result, k_or_name, band: tuple[float, float] | None = None):
     -------
     pandas.DataFrame or numpy.ndarray
         Columns ``path`` (DOF label), ``side`` (``"in"``/``"out"``), ``mean_W`` (band
-        mean), ``share`` (of the mean input power ``P_k``), ``min_W`` and ``max_W`` (over
-        the band's frequencies); sorted by ``mean_W``, descending.  A DataFrame when
-        pandas is importable (``attrs`` holds ``total_in_W`` and ``net_W``), else a numpy
-        structured array with the same fields.
+        mean), ``share`` (of the mean input power ``P_k``; an assembly: of the mean
+        ``power_into``), ``min_W`` and ``max_W`` (over the band's frequencies); sorted by
+        ``mean_W``, descending.  A DataFrame when pandas is importable (``attrs`` holds
+        ``total_in_W`` and ``net_W``; for an assembly both are the mean ``power_into``),
+        else a numpy structured array with the same fields.
     """
     labels, sides, p = path_powers(result, k_or_name)
     w = band_weights(result.omega, band)
     inside = w > 0
     mean = w @ p
-    total_in = float(sum(m for m, s in zip(mean, sides, strict=True) if s == "in"))
+    if _is_assembly(result):  # the share is of the whole: every DOF counts
+        total_in = float(mean.sum())
+    else:
+        total_in = float(sum(m for m, s in zip(mean, sides, strict=True) if s == "in"))
     share = mean / total_in if total_in != 0 else np.full(mean.shape, np.nan)
     pmin = p[inside].min(axis=0) if p.shape[1] else np.zeros(0)
     pmax = p[inside].max(axis=0) if p.shape[1] else np.zeros(0)

@@ -1,4 +1,4 @@
-"""Design objectives: scalar functions of a solved chain, linear in interface powers.
+"""Design objectives: scalar functions of a solved chain or assembly, linear in DOF powers.
 
 An objective here is a band average of powers ``p = 1/2 Re(conj(F_kj) V_kj)`` through
 chosen interface DOFs, with a sign per DOF, optionally in dB.  Because it is a weighted
@@ -18,7 +18,7 @@ from ..conventions import P_REF
 from ..dofs import parse_ref
 from ..errors import InputError
 
-__all__ = ["MeanPower", "band_weights", "Term", "resolve_target"]
+__all__ = ["MeanPower", "band_weights", "Term", "resolve_target", "assembly_dofs"]
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,42 @@ def resolve_target(target, subs, net: bool = False) -> list[Term]:
     raise InputError(f"target must be an interface number, a name or 'name.dof', got {target!r}")
 
 
+def _is_assembly(result) -> bool:
+    from ..assembly_result import AssemblyResult
+
+    return isinstance(result, AssemblyResult)
+
+
+def assembly_dofs(target, result) -> np.ndarray:
+    """Global DOF indices a target stands for in a solved assembly.
+
+    A part name stands for all its DOFs (their powers sum to ``power_into(name)``, the
+    net power it absorbs); ``"name.dof"`` or ``(name, dof)`` for that one DOF
+    (``power(ref)``).  An interface number has no meaning in an assembly.
+
+    Parameters
+    ----------
+    target : str or (str, str)
+    result : vibropower.assembly_result.AssemblyResult
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(m,)``, int.
+    """
+    if isinstance(target, (int, np.integer)) and not isinstance(target, bool):
+        raise InputError(
+            f"target {target!r}: an interface number applies to a Chain only; for an "
+            "assembly give a part name (power_into) or a DOF reference 'name.dof' (power)"
+        )
+    if isinstance(target, str) and "." not in target:
+        sl = result.part_slice(target)
+        return np.arange(sl.start, sl.stop)
+    if isinstance(target, (str, tuple)):
+        return np.array([result.index(target)])
+    raise InputError(f"target must be a part name or 'name.dof', got {target!r}")
+
+
 @dataclass(frozen=True)
 class MeanPower:
     """Mean over a band of the power into a substructure, through a DOF or an interface.
@@ -149,13 +185,17 @@ class MeanPower:
     ----------
     target : int, str or (str, str)
         Interface number, substructure name or DOF reference; see :func:`resolve_target`.
+        For an :class:`~vibropower.Assembly` (see :func:`assembly_dofs`): a part name is
+        ``power_into(name)`` (all its DOFs: the net power it absorbs), ``"name.dof"`` is
+        ``power(ref)``; an interface number is an error.
     band : (float, float), optional
         ``(omega_lo, omega_hi)`` in rad/s; default the whole sweep.
     db : bool
         Minimise the level in dB re 1e-12 W rather than the power in W (better scaled
         for an optimiser; needs ``J > 0``).
     net : bool
-        For a substructure name: the net power it absorbs (inputs minus outputs).
+        For a substructure name of a chain: the net power it absorbs (inputs minus
+        outputs).  No effect for an assembly, whose part power is always the net.
 
     Examples
     --------
@@ -178,6 +218,11 @@ class MeanPower:
     def power_value(self, result) -> float:
         """The band mean in W (before any dB conversion)."""
         w = self.weights(result.omega)
+        if _is_assembly(result):
+            d = assembly_dofs(self.target, result)
+            p = 0.5 * np.einsum("ij,ij->i", np.conj(result.forces[:, d]),
+                                result.velocities[:, d]).real
+            return float(w @ p)
         total = 0.0
         for t in self.terms(result.substructures):
             F = result.forces[t.interface][:, t.dofs]
@@ -219,8 +264,19 @@ class MeanPower:
         -------
         gF, gV : list of numpy.ndarray
             Per interface, complex, shape ``(nb, r_k)`` (zeros where the target is not).
+            For an assembly result, two arrays ``(nb, N)`` over its global DOFs: the
+            derivatives with respect to the force applied to each part at each DOF and
+            that DOF's velocity.
         """
         w = self.weights(result.omega)[idx]
+        if _is_assembly(result):
+            d = assembly_dofs(self.target, result)
+            gF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+            gV = np.zeros_like(gF)
+            c = (w / 4.0)[:, None]
+            gF[:, d] = c * result.velocities[idx][:, d]
+            gV[:, d] = c * result.forces[idx][:, d]
+            return gF, gV
         gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
         gV = [np.zeros_like(g) for g in gF]
         for t in self.terms(result.substructures):

@@ -29,7 +29,7 @@ class DesignOptimum:
         Every objective evaluation in order: parameters and value.
     iterates : list of (dict, float)
         The optimiser's accepted iterates (one per iteration).
-    result, result0 : vibropower.Result
+    result, result0 : vibropower.Result or vibropower.assembly_result.AssemblyResult
         The forward solves at ``x`` and ``x0``.
     constraints : numpy.ndarray
         The inequality constraint values at ``x`` (all >= 0 when feasible).
@@ -92,7 +92,8 @@ def minimize(
     Parameters
     ----------
     build : callable
-        ``build(x)`` returns a :class:`~vibropower.Chain`; see :func:`gradient`.
+        ``build(x)`` returns a :class:`~vibropower.Chain` or an
+        :class:`~vibropower.Assembly`; see :func:`gradient`.
     x0 : mapping of str to float
         Start values; their keys are the parameters varied.
     objective : MeanPower or compatible
@@ -111,7 +112,7 @@ def minimize(
         Passed to scipy.optimize.minimize.
     adjoint, step : see :func:`gradient`.
     **solve_kw
-        Passed to :meth:`vibropower.Chain.solve`.
+        Passed to :meth:`vibropower.Chain.solve` (or :meth:`vibropower.Assembly.solve`).
 
     Returns
     -------

@@ -1,0 +1,292 @@
+"""The adjoint of an :class:`~vibropower.Assembly` of any topology: one transposed solve.
+
+An assembly's monolithic system (:func:`vibropower.solvers.assembly_direct.assemble_system`)
+has unknowns ``x = [f (N), v (N)]`` (the force applied to each part at each DOF, and the
+DOF's velocity) and rows: each part's own equations in its own form, ``v_p - Y_p f_p = 0``,
+``f_p - Z_p v_p = 0`` or, for a series element, ``f_in + f_out = 0`` and
+``v_in - v_out - C f_in = 0``; then the node rows (continuity, equilibrium, prescribed
+velocities), which hold no parameter.  Every part therefore enters as one
+``y_row - M_p y_p = 0`` block of a :class:`~vibropower.design.adjoint.MonolithicSystem`,
+and ``K_p = 2 conj(lambda_p) y_p^T`` (``lambda`` from ``A^H lambda = g``) is
+``dJ/dM_p``, as for a chain.  The transposed system is solved only on the frequencies
+where the objective has weight: dense and batched up to
+:data:`~vibropower.solvers.direct.DENSE_LIMIT` unknowns, else one sparse LU per frequency.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .adjoint import MonolithicSystem, Sensitivity, _kernel, dense_adjoint
+
+__all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
+
+
+def assembly_blocks(system) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per part ``(index, rows, cols, signs)`` of its ``-M_p`` block in ``assemble_system``.
+
+    The row order is that of :func:`~vibropower.solvers.assembly_direct.assemble_system`
+    (parts in order, each in its own form); ``M_p`` multiplies ``x[cols]``: the part's
+    forces (mobility, and a series element's ``f_in``) or velocities (impedance).
+    """
+    N = system.n_dofs
+    blocks = []
+    row = 0
+    for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
+        n = sub.n_terminals
+        if sub.form == "series":
+            r = sub.n_in
+            row += r  # f_in + f_out = 0: no parameter
+            blocks.append((p, np.arange(row, row + r), np.arange(off, off + r), np.ones(r)))
+            row += r
+        elif sub.form == "mobility":
+            blocks.append((p, np.arange(row, row + n), np.arange(off, off + n), np.ones(n)))
+            row += n
+        else:
+            blocks.append((p, np.arange(row, row + n), N + np.arange(off, off + n),
+                           np.ones(n)))
+            row += n
+    return blocks
+
+
+def _coo(system, idx: np.ndarray):
+    from ..solvers.assembly_direct import assemble_system
+
+    (rows, cols, vals), _ = assemble_system(system)
+    return rows, cols, vals[idx]
+
+
+def assembly_system(result, idx: np.ndarray) -> MonolithicSystem:
+    """The dense monolithic system of a solved assembly on the frequencies ``idx``.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+    idx : numpy.ndarray
+        Sweep indices, ``(nb,)``.
+
+    Returns
+    -------
+    MonolithicSystem
+        ``A`` ``(nb, 2N, 2N)``, ``x = [f, v]`` ``(nb, 2N)``, one block per part.
+    """
+    system = result.system
+    n2 = 2 * system.n_dofs
+    rows, cols, vals = _coo(system, idx)
+    A = np.zeros((idx.size, n2 * n2), dtype=complex)
+    np.add.at(A.T, rows * n2 + cols, vals.T)  # duplicates add, as in the forward solve
+    x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
+    return MonolithicSystem(A.reshape(idx.size, n2, n2), x, assembly_blocks(system))
+
+
+def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
+    """``lambda`` with ``A^H lambda = g`` per frequency by sparse LU, equilibrated as the
+    forward solve is (rows, then columns, to unit max-norm): ``A' = Dr A Dc`` and
+    ``A'^H (Dr^-1 lambda) = Dc g``."""
+    from scipy.sparse import csc_matrix
+    from scipy.sparse.linalg import spsolve
+
+    nb, n2 = g.shape
+    tiny = np.finfo(float).tiny
+    mag = np.abs(vals)
+    dr = np.zeros((nb, n2))
+    np.maximum.at(dr.T, rows, mag.T)
+    dr = 1.0 / np.maximum(dr, tiny)
+    scaled = vals * dr[:, rows]
+    dc = np.zeros((nb, n2))
+    np.maximum.at(dc.T, cols, np.abs(scaled).T)
+    dc = 1.0 / np.maximum(dc, tiny)
+    scaled = scaled * dc[:, cols]
+    lam = np.empty((nb, n2), dtype=complex)
+    for f in range(nb):  # large assemblies only: the cost per frequency is the sparse LU
+        # the conjugate transpose: swap rows and columns, conjugate the values
+        AH = csc_matrix((np.conj(scaled[f]), (cols, rows)), shape=(n2, n2))
+        lam[f] = dr[f] * spsolve(AH, dc[f] * g[f])
+    return lam
+
+
+def _null_basis(system, idx: np.ndarray) -> np.ndarray:
+    """``T`` ``(nb, 2N, N)`` with ``x = T z`` solving every part's own rows identically.
+
+    ``z`` has one entry per DOF: the force at a mobility part's DOF, the velocity at an
+    impedance part's, and for a series element ``f_in`` at its first side's slots and
+    ``v_in`` at its second side's (then ``f_out = -f_in``, ``v_out = v_in - C f_in``).
+    """
+    N = system.n_dofs
+    nb = idx.size
+    T = np.zeros((nb, 2 * N, N), dtype=complex)
+    for sub, off in zip(system.parts, system.offsets, strict=True):
+        n = sub.n_terminals
+        d = np.arange(off, off + n)
+        if sub.form == "series":
+            r = sub.n_in
+            a, b = d[:r], d[r:]  # first side, second side
+            T[:, a, a] = 1.0  # f_in = z_a
+            T[:, b, a] = -1.0  # f_out = -f_in
+            T[:, N + a, b] = 1.0  # v_in = z_b
+            T[:, N + b, b] = 1.0  # v_out = v_in - C f_in
+            T[:, (N + b)[:, None], a[None, :]] = -sub.matrix[idx]
+        elif sub.form == "mobility":
+            T[:, d, d] = 1.0
+            T[:, (N + d)[:, None], d[None, :]] = sub.matrix[idx]
+        else:
+            T[:, N + d, d] = 1.0
+            T[:, d[:, None], d[None, :]] = sub.matrix[idx]
+    return T
+
+
+def _equilibrated_adjoint_solve(R: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``y`` with ``R^H y = h``, batched, equilibrated as the forward solve is (rows, then
+    columns, to unit max-norm: ``R' = Dr R Dc``, ``R'^H (Dr^-1 y) = Dc h``)."""
+    tiny = np.finfo(float).tiny
+    dr = 1.0 / np.maximum(np.abs(R).max(axis=2), tiny)
+    Rs = R * dr[:, :, None]
+    dc = 1.0 / np.maximum(np.abs(Rs).max(axis=1), tiny)
+    Rs = Rs * dc[:, None, :]
+    nu = np.linalg.solve(np.conj(np.swapaxes(Rs, 1, 2)), (dc * h)[:, :, None])[:, :, 0]
+    return dr * nu
+
+
+def _node_rows(system) -> np.ndarray:
+    """``Q`` ``(N, 2N)``: the node rows of :func:`assemble_system`, in its order.
+
+    Per node: ``v_d = v0`` for each DOF if its velocity is prescribed, else
+    ``v_d1 - v_di = 0`` for its other DOFs and ``sum f_d = F``.  Free of parameters and
+    of frequency.
+    """
+    N = system.n_dofs
+    Q = np.zeros((N, 2 * N))
+    row = 0
+    for node in system.nodes:
+        d = node.dofs
+        if node.velocity is not None:
+            for g in d:
+                Q[row, N + g] = 1.0
+                row += 1
+            continue
+        for g in d[1:]:
+            Q[row, N + d[0]] = 1.0
+            Q[row, N + g] = -1.0
+            row += 1
+        Q[row, list(d)] = 1.0
+        row += 1
+    assert row == N
+    return Q
+
+
+def _sparse_rows_times(Q: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``Q @ T`` for ``Q`` with a few +-1 per row (``(m, k)``) and ``T`` ``(nb, k, n)``.
+
+    Row gathers, one per term position: the k-th term of every row that has one, added
+    in place (rows distinct within a pass).  A node of ``m`` DOFs is ``m`` terms, so
+    this is a handful of ``(nb, rows, n)`` gathers instead of a batched product, which
+    is slow for so sparse a left factor and stalls on BLAS threads on a loaded machine.
+    """
+    qr, qc = np.nonzero(Q)
+    first = np.searchsorted(qr, np.arange(Q.shape[0]))
+    pos = np.arange(qr.size) - first[qr]  # each term's position within its row
+    out = None
+    for k in range(int(pos.max()) + 1 if pos.size else 0):
+        sel = pos == k
+        rows, cols = qr[sel], qc[sel]
+        term = T[:, cols, :] * Q[rows, cols][None, :, None]
+        if out is None:  # every row has a first term
+            out = term
+        else:
+            out[:, rows, :] += term
+    return out
+
+
+def _reduced_adjoint(result, idx: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``lambda`` of the full system ``A^H lambda = g`` from an ``N x N`` solve.
+
+    ``A = [P; Q]``: the parts' rows ``P`` (``N`` of them) and the node rows ``Q`` (``N``,
+    constant).  With ``x = T z`` spanning the solutions of ``P x = 0``, ``P T = 0``, so
+    ``T^H A^H lambda = T^H g`` leaves ``(Q T)^H lambda_Q = T^H g``: the node multipliers
+    from one square solve of half the size (an eighth of the LU's work).  The parts'
+    multipliers follow from ``P^H lambda_P = g - Q^H lambda_Q = h`` column by column,
+    where each part's rows hold an identity: ``lambda_p = h[v_p]`` (mobility),
+    ``h[f_p]`` (impedance), ``-h[v_out]`` on a series element's ``C`` rows.  Returned in
+    the row order of :func:`assemble_system` (its part rows; node rows after them).
+    """
+    system = result.system
+    N = system.n_dofs
+    nb = idx.size
+    Q = _node_rows(system)
+    T = _null_basis(system, idx)
+    QT = _sparse_rows_times(Q, T)
+    TH_g = np.conj(np.matmul(np.conj(g)[:, None, :], T)[:, 0, :])  # T^H g, no conj copy of T
+    lam_q = _equilibrated_adjoint_solve(QT, TH_g)
+    h = g - lam_q @ Q  # Q is real: Q^H lambda = Q^T lambda
+    lam = np.zeros((nb, 2 * N), dtype=complex)
+    lam[:, N:] = lam_q
+    row = 0
+    for sub, off in zip(system.parts, system.offsets, strict=True):
+        n = sub.n_terminals
+        if sub.form == "series":
+            r = sub.n_in
+            lam[:, row:row + r] = h[:, off + r:off + n]  # f_in + f_out rows (f_out column)
+            lam[:, row + r:row + n] = -h[:, N + off + r:N + off + n]
+        elif sub.form == "mobility":
+            lam[:, row:row + n] = h[:, N + off:N + off + n]
+        else:
+            lam[:, row:row + n] = h[:, off:off + n]
+        row += n
+    return lam
+
+
+def assembly_sensitivities(result, objective, method: str = "auto"):
+    """Objective value and ``dJ/dM_p`` of every part of a solved assembly.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+    objective : MeanPower or compatible
+        Its ``sources`` give ``(gF, gV)``, each ``(nb, N)`` over the global DOFs.
+    method : {"auto", "reduced", "dense", "sparse"}
+        ``"reduced"``: the node multipliers from one batched ``N x N`` solve, the parts'
+        rows eliminated (:func:`_reduced_adjoint`); ``"dense"``: the full ``2N x 2N``
+        transposed system batched (:func:`~vibropower.design.adjoint.dense_adjoint`);
+        ``"sparse"``: one sparse LU of it per frequency.  ``"auto"``: reduced up to
+        ``DENSE_LIMIT`` unknowns (``2N``), else sparse.
+
+    Returns
+    -------
+    value : float
+    sensitivities : list of Sensitivity
+        One per part, in the system's order (``index`` is the part's index); the kernel
+        is with respect to the part's stored matrix (``Y``, ``Z`` or ``C``) and includes
+        the dB chain rule.
+    """
+    from ..solvers.direct import DENSE_LIMIT
+
+    if method == "progressive":
+        raise InputError("adjoint='progressive' is for chains; an assembly's adjoint is "
+                         "'dense' or 'sparse' (or 'auto')")
+    if method not in ("auto", "reduced", "dense", "sparse"):
+        raise InputError(
+            f"adjoint method must be auto, reduced, dense or sparse, got {method!r}"
+        )
+    system = result.system
+    w = objective.weights(result.omega)
+    idx = np.nonzero(w)[0]
+    scale = objective.chain_rule(objective.power_value(result))
+    value = objective.value(result)
+    gF, gV = objective.sources(result, idx)
+    g = np.concatenate([gF, gV], axis=1)
+    n2 = 2 * system.n_dofs
+    blocks = assembly_blocks(system)
+    if method == "dense":
+        kernels = dense_adjoint(assembly_system(result, idx), g)
+    else:
+        if method == "reduced" or (method == "auto" and n2 <= DENSE_LIMIT):
+            lam = _reduced_adjoint(result, idx, g)
+        else:
+            rows, cols, vals = _coo(system, idx)
+            lam = _sparse_adjoint(rows, cols, vals, g)
+        x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
+        kernels = [_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
+    sens = [Sensitivity(p, system.parts[p].name, system.parts[p].form, scale * K, idx)
+            for (p, _, _, _), K in zip(blocks, kernels, strict=True)]
+    return value, sens
