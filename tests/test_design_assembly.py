@@ -68,16 +68,28 @@ def test_progressive_adjoint_is_refused_for_an_assembly():
                         adjoint="progressive")
 
 
-def test_dense_and_sparse_adjoints_agree():
+def test_reduced_dense_and_sparse_adjoints_agree():
+    """The three solves of the transposed system: the reduced N x N one (the default),
+    the full 2N one batched, one sparse LU per frequency; on a tree with rigid bodies,
+    beams and isolators, on random trees with series and impedance parts, on a loop."""
     from vibropower.design.assembly_adjoint import assembly_sensitivities
 
-    res = TwoRafts()(TWO_RAFTS_X).solve()
-    obj = design.MeanPower("raft1", band=(50.0, 400.0))
-    va, a = assembly_sensitivities(res, obj, "dense")
-    vb, b = assembly_sensitivities(res, obj, "sparse")
-    assert va == vb
-    for sa, sb in zip(a, b, strict=True):
-        assert np.abs(sa.kernel - sb.kernel).max() <= 1e-9 * np.abs(sa.kernel).max()
+    cases = [(TwoRafts()(TWO_RAFTS_X), "raft1"), (Ring()(Ring().x0), "s1")]
+    for seed in range(6):
+        t = RandomTree(seed)
+        cases.append((t(t.x0), t.specs[-1][0]))
+    for asm, target in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = asm.solve()
+        obj = design.MeanPower(target, band=(20.0, 300.0))
+        va, a = assembly_sensitivities(res, obj, "dense")
+        for method in ("reduced", "sparse"):
+            vb, b = assembly_sensitivities(res, obj, method)
+            assert va == vb
+            scale = max(np.abs(s.kernel).max() for s in a)
+            for sa, sb in zip(a, b, strict=True):
+                assert np.abs(sa.kernel - sb.kernel).max() <= 1e-9 * scale, (target, method)
 
 
 # -- (b) random trees --------------------------------------------------------------------------

@@ -9,8 +9,10 @@ velocities), which hold no parameter.  Every part therefore enters as one
 ``y_row - M_p y_p = 0`` block of a :class:`~vibropower.design.adjoint.MonolithicSystem`,
 and ``K_p = 2 conj(lambda_p) y_p^T`` (``lambda`` from ``A^H lambda = g``) is
 ``dJ/dM_p``, as for a chain.  The transposed system is solved only on the frequencies
-where the objective has weight: dense and batched up to
-:data:`~vibropower.solvers.direct.DENSE_LIMIT` unknowns, else one sparse LU per frequency.
+where the objective has weight: by default *reduced* (the parts' rows eliminated, an
+``N x N`` batched solve for the node multipliers, :func:`_reduced_adjoint`) up to
+:data:`~vibropower.solvers.direct.DENSE_LIMIT` unknowns, else one sparse LU per frequency;
+the full ``2N`` dense batched solve is kept as a cross-check.
 """
 
 from __future__ import annotations
@@ -106,34 +108,65 @@ def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
     return lam
 
 
-def _null_basis(system, idx: np.ndarray) -> np.ndarray:
-    """``T`` ``(nb, 2N, N)`` with ``x = T z`` solving every part's own rows identically.
+def _part_bases(system, idx: np.ndarray) -> list[np.ndarray]:
+    """``x = T z`` solving every part's own rows identically, by parts.
 
-    ``z`` has one entry per DOF: the force at a mobility part's DOF, the velocity at an
-    impedance part's, and for a series element ``f_in`` at its first side's slots and
-    ``v_in`` at its second side's (then ``f_out = -f_in``, ``v_out = v_in - C f_in``).
+    ``z`` has one entry per DOF (``z_g`` at DOF ``g``): the force at a mobility part's
+    DOF, the velocity at an impedance part's, and for a series element ``f_in`` at its
+    first side's slots and ``v_in`` at its second side's (then ``f_out = -f_in``,
+    ``v_out = v_in - C f_in``).  ``T`` is block diagonal over the parts: per part its
+    block ``T_p`` ``(nb, 2n, n)``, rows ``[f_p; v_p]``, columns ``z_p``.
     """
-    N = system.n_dofs
-    nb = idx.size
-    T = np.zeros((nb, 2 * N, N), dtype=complex)
-    for sub, off in zip(system.parts, system.offsets, strict=True):
+    out = []
+    for sub in system.parts:
         n = sub.n_terminals
-        d = np.arange(off, off + n)
+        Tp = np.zeros((idx.size, 2 * n, n), dtype=complex)
+        eye = np.eye(n)
         if sub.form == "series":
             r = sub.n_in
-            a, b = d[:r], d[r:]  # first side, second side
-            T[:, a, a] = 1.0  # f_in = z_a
-            T[:, b, a] = -1.0  # f_out = -f_in
-            T[:, N + a, b] = 1.0  # v_in = z_b
-            T[:, N + b, b] = 1.0  # v_out = v_in - C f_in
-            T[:, (N + b)[:, None], a[None, :]] = -sub.matrix[idx]
+            Tp[:, :n, :r] = np.vstack([np.eye(r), -np.eye(r)])  # f_in = z_a, f_out = -f_in
+            Tp[:, n:, r:] = np.vstack([np.eye(r), np.eye(r)])  # v_in = z_b, v_out = v_in ...
+            Tp[:, n + r:, :r] = -sub.matrix[idx]  # ... - C f_in
         elif sub.form == "mobility":
-            T[:, d, d] = 1.0
-            T[:, (N + d)[:, None], d[None, :]] = sub.matrix[idx]
+            Tp[:, :n] = eye
+            Tp[:, n:] = sub.matrix[idx]
         else:
-            T[:, N + d, d] = 1.0
-            T[:, d[:, None], d[None, :]] = sub.matrix[idx]
-    return T
+            Tp[:, :n] = sub.matrix[idx]
+            Tp[:, n:] = eye
+        out.append(Tp)
+    return out
+
+
+def _node_times_basis(system, Q: np.ndarray, bases: list[np.ndarray]) -> np.ndarray:
+    """``Q T`` ``(nb, N, N)`` from the parts' blocks, without forming ``T``.
+
+    A node row's term at a DOF of part ``p`` adds a row of ``T_p`` to the columns
+    ``z_p``: per part, one gather of its terms' rows (an in-place add where the rows are
+    distinct, ``np.add.at`` where a node holds two DOFs of the part, a loop).
+    """
+    N = system.n_dofs
+    nb = bases[0].shape[0] if bases else 0
+    QT = np.zeros((nb, N, N), dtype=complex)
+    qr, qc = np.nonzero(Q)
+    qv = Q[qr, qc]
+    dof = qc % N
+    owner = system.owner[dof]
+    for p, (Tp, off) in enumerate(zip(bases, system.offsets, strict=True)):
+        sel = owner == p
+        if not sel.any():
+            continue
+        n = Tp.shape[2]
+        rows = qr[sel]
+        local = (dof[sel] - off) + np.where(qc[sel] >= N, n, 0)  # row of T_p: f, then v
+        terms = Tp[:, local, :] * qv[sel][None, :, None]
+        cols = slice(off, off + n)
+        if np.unique(rows).size == rows.size:
+            QT[:, rows, cols] += terms
+        else:
+            view = QT[:, :, cols]
+            np.add.at(view, (slice(None), rows), terms)
+            QT[:, :, cols] = view
+    return QT
 
 
 def _equilibrated_adjoint_solve(R: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -175,29 +208,6 @@ def _node_rows(system) -> np.ndarray:
     return Q
 
 
-def _sparse_rows_times(Q: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """``Q @ T`` for ``Q`` with a few +-1 per row (``(m, k)``) and ``T`` ``(nb, k, n)``.
-
-    Row gathers, one per term position: the k-th term of every row that has one, added
-    in place (rows distinct within a pass).  A node of ``m`` DOFs is ``m`` terms, so
-    this is a handful of ``(nb, rows, n)`` gathers instead of a batched product, which
-    is slow for so sparse a left factor and stalls on BLAS threads on a loaded machine.
-    """
-    qr, qc = np.nonzero(Q)
-    first = np.searchsorted(qr, np.arange(Q.shape[0]))
-    pos = np.arange(qr.size) - first[qr]  # each term's position within its row
-    out = None
-    for k in range(int(pos.max()) + 1 if pos.size else 0):
-        sel = pos == k
-        rows, cols = qr[sel], qc[sel]
-        term = T[:, cols, :] * Q[rows, cols][None, :, None]
-        if out is None:  # every row has a first term
-            out = term
-        else:
-            out[:, rows, :] += term
-    return out
-
-
 def _reduced_adjoint(result, idx: np.ndarray, g: np.ndarray) -> np.ndarray:
     """``lambda`` of the full system ``A^H lambda = g`` from an ``N x N`` solve.
 
@@ -214,11 +224,17 @@ def _reduced_adjoint(result, idx: np.ndarray, g: np.ndarray) -> np.ndarray:
     N = system.n_dofs
     nb = idx.size
     Q = _node_rows(system)
-    T = _null_basis(system, idx)
-    QT = _sparse_rows_times(Q, T)
-    TH_g = np.conj(np.matmul(np.conj(g)[:, None, :], T)[:, 0, :])  # T^H g, no conj copy of T
+    bases = _part_bases(system, idx)  # T by parts: it is block diagonal over them
+    QT = _node_times_basis(system, Q, bases)
+    # einsum, not BLAS: these products are small and BLAS threads stall on a loaded
+    # machine (lam_q @ Q took 14 ms against einsum's 1.4 ms, measured)
+    TH_g = np.zeros((nb, N), dtype=complex)  # T^H g, part by part, no conj copy of T
+    for Tp, off in zip(bases, system.offsets, strict=True):
+        n = Tp.shape[2]
+        gp = np.concatenate([g[:, off:off + n], g[:, N + off:N + off + n]], axis=1)
+        TH_g[:, off:off + n] = np.conj(np.einsum("fij,fi->fj", Tp, np.conj(gp)))
     lam_q = _equilibrated_adjoint_solve(QT, TH_g)
-    h = g - lam_q @ Q  # Q is real: Q^H lambda = Q^T lambda
+    h = g - np.einsum("fi,ij->fj", lam_q, Q)  # Q is real: Q^H lambda = Q^T lambda
     lam = np.zeros((nb, 2 * N), dtype=complex)
     lam[:, N:] = lam_q
     row = 0
