@@ -147,3 +147,11 @@ def test_cli_bands_for_an_assembly_and_netcdf_refused(tmp_path, capsys):
                  "--format", "netcdf"]) == 2
     assert "not yet for assembly model files" in capsys.readouterr().err
     assert not (tmp_path / "nc").exists()
+
+
+def test_cli_contributions_for_an_assembly_in_a_relative_out_dir(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(EXAMPLE), "--out", "res", "--no-plot",
+                 "--contributions", "hull"]) == 0
+    assert (tmp_path / "res" / "contributions-hull.csv").is_file()
+    assert not (tmp_path / "res" / "res").exists()

@@ -475,7 +475,7 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
 def _run_model(args) -> int:
     from .io.atomic import atomic_write_set
     from .io.model_file import load_model
-    from .io.output import figure_writer, interfaces_npz_writer, power_csv_writer
+    from .io.output import interfaces_npz_writer, power_csv_writer
 
     spec = load_model(args.model)
     result = spec.solve(method=args.method)
@@ -496,14 +496,7 @@ def _run_model(args) -> int:
         from .io.export import netcdf_writer
 
         writers["results.nc"] = netcdf_writer(result)
-    fig, plt, plot_note = None, None, None
-    if not args.no_plot:
-        plt = _matplotlib()
-        if plt is None:
-            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
-        else:
-            fig, _, _ = result.plot_power(title=spec.title, unit=unit)
-            writers["power.png"] = figure_writer(fig)
+    fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
     band_fig = None
     try:
         band_fig = _band_writers(args, result, spec.title, writers, plt)
@@ -539,12 +532,25 @@ def _run_model(args) -> int:
     return 0
 
 
+def _power_plot(args, result, writers: dict, **kwargs):
+    """``power.png`` into ``writers`` unless ``--no-plot``: ``(fig, plt, note)``."""
+    from .io.output import figure_writer
+
+    if args.no_plot:
+        return None, None, None
+    plt = _matplotlib()
+    if plt is None:
+        return None, None, "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
+    fig, _, _ = result.plot_power(**kwargs)
+    writers["power.png"] = figure_writer(fig)
+    return fig, plt, None
+
+
 def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     from .io.atomic import atomic_write_set
     from .io.output import (
         dofs_npz_writer,
         dofs_power_csv_writer,
-        figure_writer,
         parts_power_csv_writer,
     )
 
@@ -557,17 +563,10 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         "dofs.npz": dofs_npz_writer(result),
     }
     for name in args.contributions:  # the same table as a chain's, one row per DOF of the part
-        writers[out / f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+        writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
         )
-    fig, plt, plot_note = None, None, None
-    if not args.no_plot:
-        plt = _matplotlib()
-        if plt is None:
-            plot_note = "matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
-        else:
-            fig, _, _ = result.plot_power(title=spec.title)
-            writers["power.png"] = figure_writer(fig)
+    fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title)
     band_fig = None
     try:
         band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names)
