@@ -313,6 +313,7 @@ def two_rafts_result():
 def test_assembly_contributions_sum_to_the_power(two_rafts_result, band):
     res = two_rafts_result
     w = design.band_weights(res.omega, band)
+    biggest = max(abs(float(w @ res.power_into(n))) for n in res.names)
     for name in res.names:
         table = res.contributions(name, band=band)
         total = float(w @ res.power_into(name))
@@ -321,7 +322,8 @@ def test_assembly_contributions_sum_to_the_power(two_rafts_result, band):
         assert abs(mean.sum() - total) <= 1e-12 * scale, name
         assert len(mean) == res.system.parts[res.system.part_index[name]].n_terminals
         assert np.all(np.diff(mean) <= 0)  # sorted, largest first
-        assert np.asarray(table["share"]).sum() == pytest.approx(1.0, rel=1e-10)
+        if abs(total) > 1e-9 * biggest:  # a lossless machine absorbs round-off: no shares
+            assert np.asarray(table["share"]).sum() == pytest.approx(1.0, rel=1e-10)
         assert table.attrs["total_in_W"] == pytest.approx(total, rel=1e-12)
     # the hull takes power in through the second raft's mounts and gives some back
     hull = res.contributions("hull", band=(20.0, 500.0))

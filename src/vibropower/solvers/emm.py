@@ -438,6 +438,10 @@ def emm_chunk(
         u1 = (matvec(tail, w) if matrix_tail else tail[:, :, 0]) if track else 0.0
         try:
             F1, rc1 = solve_rcond(Me, (start - u1)[..., None])
+            if np.any(rc1 < np.finfo(float).eps):
+                # no digit left: singular in exact arithmetic (LAPACK's pivot is round-off,
+                # where the compiled LU finds an exact zero); say so, as both paths did
+                raise np.linalg.LinAlgError("singular")
         except np.linalg.LinAlgError:
             raise np.linalg.LinAlgError(
                 f"substructure {blocks[0].name!r}: {terms[1]} at its input (interface 1) "
