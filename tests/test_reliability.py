@@ -484,7 +484,13 @@ def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsy
             os.kill(os.getpid(), signal.SIGINT)  # between the two renames
 
     monkeypatch.setattr(os, "replace", replace)
-    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    # as in a terminal: a shell's background job (CI runners, `cmd &`) inherits SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        status = main(["run", str(model), "--out", str(out), "--no-plot"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert status == 130
     assert "interrupted; after the result files were written" in _one_error_line(capsys)
     assert len(calls) == 2
     monkeypatch.undo()
