@@ -98,32 +98,173 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return m * np.linalg.norm(a / safe[:, None], axis=1)
 
 
-def _own_size(sub, F1, F2, V1, V2) -> np.ndarray:
+def _blocks(xs) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(base, starts)`` if the ``(nf, r_k)`` arrays ``xs`` are the consecutive column
+    blocks of one contiguous ``(nf, sum r_k)`` array (as the compiled kernel returns
+    them), else None."""
+    base = xs[0].base
+    if (not isinstance(base, np.ndarray) or base.ndim != 2 or base.dtype != complex
+            or not base.flags.c_contiguous or base.shape[0] != xs[0].shape[0]):
+        return None
+    addr = base.__array_interface__["data"][0]
+    starts = []
+    col = 0
+    for x in xs:
+        if (x.base is not base or x.strides != base.strides or x.shape[0] != base.shape[0]
+                or x.__array_interface__["data"][0] != addr + col * base.itemsize):
+            return None
+        starts.append(col)
+        col += x.shape[1]
+    if col != base.shape[1] or 0 in (x.shape[1] for x in xs):
+        return None
+    return base, np.array(starts)
+
+
+def _sumsq(xs) -> np.ndarray:
+    """``sum |x|^2`` over each row of each array of ``xs``: shape ``(len(xs), nf)``."""
+    blocks = _blocks(xs)
+    if blocks is not None:
+        # one pass over the whole stack instead of a few per interface
+        base, starts = blocks
+        sq = base.real * base.real
+        sq += base.imag * base.imag
+        return np.add.reduceat(sq, starts, axis=1).T
+    return np.array([np.einsum("fi,fi->f", x.real, x.real)
+                     + np.einsum("fi,fi->f", x.imag, x.imag) for x in xs])
+
+
+def _norms(xs) -> np.ndarray:
+    """:func:`_norm` of each array of ``xs``, shape ``(len(xs), nf)``, in one pass."""
+    s = _sumsq(xs)
+    out = np.sqrt(s)
+    # The plain sum of squares is accurate unless it overflows or its largest term is
+    # subnormal; there (and where a value is NaN or inf) the scaled norm decides.
+    redo = ~(np.isfinite(s) & (s >= 1e-280))
+    for k in np.nonzero(np.any(redo, axis=1))[0]:
+        rows = redo[k]
+        out[k, rows] = _norm(xs[k][rows])
+    return out
+
+
+def _finite(xs) -> np.ndarray:
+    """Rows finite in every array of ``xs``."""
+    blocks = _blocks(xs)
+    if blocks is not None:
+        return np.all(np.isfinite(blocks[0]), axis=1)
+    ok = np.ones(xs[0].shape[0], dtype=bool)
+    for x in xs:
+        ok &= np.all(np.isfinite(x), axis=1)
+    return ok
+
+
+class _Norms:
+    """Each interface's force and velocity norms and power, computed once per check.
+
+    The audit needs them per substructure several times over (balance scale, round-off
+    noise, cancellation indicator, power floor); recomputing them there cost ~8x the
+    solve on an 80-step chain.  Rows are interfaces: ``f[k]`` is ``|F_(k+1)|``, shape
+    ``(n+1, nf)``.
+    """
+
+    def __init__(self, result):
+        F, V = result.forces, result.velocities
+        self.f = _norms(F)
+        self.v = _norms(V)
+        bf, bv = _blocks(F), _blocks(V)
+        if bf is not None and bv is not None and np.array_equal(bf[1], bv[1]):
+            # 1/2 Re(F^H V) of every interface from one product of the stacks
+            prod = bf[0].real * bv[0].real
+            prod += bf[0].imag * bv[0].imag
+            self.p = 0.5 * np.add.reduceat(prod, bf[1], axis=1).T
+        else:
+            from .conventions import power
+
+            self.p = np.array([power(f, v) for f, v in zip(F, V, strict=True)])
+        # the chain's largest force and velocity norm per frequency (see _scales)
+        self.fmax = np.max(self.f, axis=0)
+        self.vmax = np.max(self.v, axis=0)
+        # |[F_k, F_(k+1)]|, |[V_k, V_(k+1)]| of each substructure, (n, nf)
+        self.fj = _joint(self.f[:-1], self.f[1:])
+        self.vj = _joint(self.v[:-1], self.v[1:])
+        self._size: dict[int, np.ndarray] = {}
+
+    def size(self, k: int, sub) -> np.ndarray:
+        """Frobenius norm of substructure ``k``'s own matrix per frequency (cached)."""
+        if k not in self._size:
+            m = sub.matrix
+            if not m.shape[1]:
+                self._size[k] = np.zeros(sub.omega.size)
+            elif m.dtype == complex and m.flags.c_contiguous:
+                # one real dot over the matrix's float view: no |X| temporary
+                mf = m.reshape(m.shape[0], -1).view(float)
+                self._size[k] = np.sqrt(np.einsum("fk,fk->f", mf, mf))
+            else:
+                self._size[k] = np.linalg.norm(m, axis=(1, 2))
+        return self._size[k]
+
+
+def _joint(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The norm of ``[x, y]`` from the norms ``a = |x|``, ``b = |y|``: no concatenation."""
+    s = a * a + b * b
+    out = np.sqrt(s)
+    # hypot scales as _norm does (huge finite norms do not overflow) but costs ~8x:
+    # only where the plain sum over- or underflows
+    redo = ~(np.isfinite(s) & (s >= 1e-280))
+    if np.any(redo):
+        out[redo] = np.hypot(a[redo], b[redo])
+    return out
+
+
+def _own_size(sub, F1, F2, V1, V2, norms: _Norms | None = None, k: int = 0) -> np.ndarray:
     """``|X| |x|^2``: the size of the terms of ``x^H X x`` in the substructure's own form."""
     if sub.matrix.shape[1] == 0:
         return np.zeros(sub.omega.size)
-    size = np.linalg.norm(sub.matrix, axis=(1, 2))
+    if norms is None:
+        size = np.linalg.norm(sub.matrix, axis=(1, 2))
+        nF1, fj, vj = _norm(F1), _joint(_norm(F1), _norm(F2)), _joint(_norm(V1), _norm(V2))
+    else:
+        size = norms.size(k, sub)
+        nF1, fj, vj = norms.f[k], norms.fj[k], norms.vj[k]
     if sub.form == "series":
-        return size * _norm(F1) ** 2
+        return size * nF1**2
     if sub.form == "mobility":
-        return size * _norm(np.concatenate([F1, F2], axis=1)) ** 2
-    return size * _norm(np.concatenate([V1, V2], axis=1)) ** 2
+        return size * fj**2
+    return size * vj**2
 
 
-def _absorbed(sub, f_in, f_out_applied, v_in, v_out):
+def _quad(x1: np.ndarray, x2: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``Re(x^H X x)`` for ``x = [x1, x2]``, by two two-operand einsums."""
+    # the three-operand einsum loops over (f, i, j) without vectorising (~1.7x this);
+    # x is filled into one buffer (the blocks are strided views of the solver's stack)
+    nf, r = x1.shape
+    x = np.empty((nf, r + x2.shape[1]), dtype=complex)
+    x[:, :r] = x1
+    x[:, r:] = x2
+    return np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", X, x)).real
+
+
+def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None,
+              k: int = 0):
     """Power absorbed by ``sub`` from its own matrix, and the scale 1/2 |f||v|."""
+    if norms is None:
+        nf_in = _norm(f_in)
+        fj = _joint(nf_in, _norm(f_out_applied))
+        vj = _joint(_norm(v_in), _norm(v_out))
+    else:
+        # |-F_(k+1)| = |F_(k+1)|
+        nf_in, fj, vj = norms.f[k], norms.fj[k], norms.vj[k]
     if sub.form == "series":
-        d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(f_in), sub.compliance(), f_in))
+        C = sub.compliance()
+        d = 0.5 * np.real(np.einsum("fi,fi->f", np.conj(f_in),
+                                    np.einsum("fij,fj->fi", C, f_in)))
         dv = v_in - v_out
-        return d, 0.5 * _norm(f_in) * _norm(dv)
-    f = np.concatenate([f_in, f_out_applied], axis=1)
-    v = np.concatenate([v_in, v_out], axis=1)
+        return d, 0.5 * nf_in * _norm(dv)
     if sub.form == "mobility":
-        d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(f), sub.matrix, f))
+        d = 0.5 * _quad(f_in, f_out_applied, sub.matrix)
     else:
         # f = Z v, so 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
-        d = 0.5 * np.real(np.einsum("fi,fij,fj->f", np.conj(v), sub.matrix, v))
-    return d, 0.5 * _norm(f) * _norm(v)
+        d = 0.5 * _quad(v_in, v_out, sub.matrix)
+    return d, 0.5 * fj * vj
 
 
 def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL):
@@ -156,7 +297,9 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
             "invert is singular there, or the values overflow"
         )
     with np.errstate(all="ignore"):
-        _balance(result, subs, resid, absorbed, msgs, balance_tol, finite)
+        # every interface norm once, shared by the balance, the indicator and the estimate
+        norms = _Norms(result)
+        _balance(result, subs, resid, absorbed, msgs, balance_tol, finite, norms)
     rcond = result.matrices.get("rcond") if result.matrices else None
     if rcond is not None:
         low = rcond < rcond_tol
@@ -171,9 +314,9 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     # is the yardstick (its own doubt is the rcond above).
     if subs and result.method != "direct" and np.any(finite):
         with np.errstate(all="ignore"):
-            idx = np.nonzero(doubtful_frequencies(result) & finite)[0]
+            idx = np.nonzero(doubtful_frequencies(result, _norms=norms) & finite)[0]
             if idx.size:
-                err[idx] = power_error(result, idx)
+                err[idx] = power_error(result, idx, _norms=norms)
         off = np.any(err > POWER_TOL, axis=1)
         if np.any(off):
             worst = float(np.max(err))
@@ -189,62 +332,76 @@ def _pct(x: float) -> str:
     return f"{100 * x:.3g} %" if np.isfinite(x) and x < 10 else f"a factor {x:.3g}"
 
 
-def _power_floor(F, V, fmax, vmax) -> np.ndarray:
+def _power_floor(F, V, fmax, vmax, nF=None, nV=None) -> np.ndarray:
     """Below this a power is round-off: POWER_FLOOR of the chain-scaled 1/2 |F||V|."""
-    return POWER_FLOOR * 0.5 * (fmax * _norm(V) + _norm(F) * vmax)
+    nF = _norm(F) if nF is None else nF
+    nV = _norm(V) if nV is None else nV
+    return POWER_FLOOR * 0.5 * (fmax * nV + nF * vmax)
 
 
-def _scales(result) -> tuple[np.ndarray, np.ndarray]:
+def _scales(result, norms: _Norms | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The largest force and velocity norm over the interfaces, per frequency."""
+    if norms is not None:
+        return norms.fmax, norms.vmax
     fmax = np.max([_norm(x) for x in result.forces], axis=0)
     vmax = np.max([_norm(x) for x in result.velocities], axis=0)
     return fmax, vmax
 
 
 def _finite_rows(result) -> np.ndarray:
-    ok = np.ones(result.omega.size, dtype=bool)
-    for x in (*result.forces, *result.velocities):
-        ok &= np.all(np.isfinite(x), axis=1)
-    return ok
+    return _finite(result.forces) & _finite(result.velocities)
 
 
-def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite) -> None:
+def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
+             norms: _Norms | None = None) -> None:
     omega = result.omega
     tiny = np.finfo(float).tiny
+    norms = _Norms(result) if norms is None else norms
+    n = len(subs)
+    nf = omega.size
     # Round-off in F_k and V_k is relative to the chain's largest force and velocity,
     # not to F_k's own size: where a force is itself round-off (a massless element at a
     # free end), 1/2 |f||v| is ~1e-40 and a 1e-22 W imbalance is no imbalance.
-    fmax, vmax = _scales(result)
+    fmax, vmax = norms.fmax, norms.vmax
+    d = np.empty((n, nf))
+    scale = np.empty((n, nf))
+    noise_d = np.empty((n, nf))
+    # only the own-matrix power and its size depend on the substructure's form
     for k, s in enumerate(subs):
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
-        d, scale = _absorbed(s, F1, -F2, V1, V2)
-        interface = result.dissipated(k + 1)
-        noise_p = 0.5 * (fmax * (_norm(V1) + _norm(V2)) + vmax * (_norm(F1) + _norm(F2)))
+        d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
         # the own-matrix power 1/2 f^H Y f rounds at |Y||f|^2, more than |f||v| when the
         # terms of Y f cancel (a rigid mass between two stiff neighbours)
-        noise_d = 0.5 * _own_size(s, F1, F2, V1, V2)
-        noise = 16 * _EPS * (noise_p + noise_d)
-        resid[:, k] = np.where(
-            finite, np.abs(d - interface) / np.maximum(np.maximum(scale, noise / balance_tol),
-                                                       tiny), 0.0
-        )
-        absorbed[:, k] = d
-        bad = resid[:, k] > balance_tol
-        if np.any(bad):
+        noise_d[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
+    nF, nV = norms.f, norms.v
+    interface = norms.p[:-1] - norms.p[1:]  # P_k - P_(k+1), as Result.dissipated
+    noise_p = 0.5 * (fmax * (nV[:-1] + nV[1:]) + vmax * (nF[:-1] + nF[1:]))
+    noise = 16 * _EPS * (noise_p + noise_d)
+    res = np.where(
+        finite, np.abs(d - interface) / np.maximum(np.maximum(scale, noise / balance_tol),
+                                                   tiny), 0.0
+    )
+    resid[:, :] = res.T
+    absorbed[:, :] = d.T
+    bad = res > balance_tol
+    gen = finite & (d < -np.maximum(1e-9 * np.maximum(scale, tiny), noise))
+    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
+        s = subs[k]
+        if np.any(bad[k]):
             msgs.append(
                 f"substructure {s.name!r}: power balance does not close (worst residual "
-                f"{resid[:, k].max():.2g}) at {_freqs(omega, bad)}"
+                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
             )
-        gen = finite & (d < -np.maximum(1e-9 * np.maximum(scale, tiny), noise))
-        if np.any(gen):
+        if np.any(gen[k]):
             msgs.append(
                 f"substructure {s.name!r} is non-passive: it generates power "
-                f"(down to {d.min():.3g} W) at {_freqs(omega, gen)}"
+                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
             )
 
 
-def doubtful_frequencies(result, tol: float = POWER_TOL) -> np.ndarray:
+def doubtful_frequencies(result, tol: float = POWER_TOL, *,
+                         _norms: _Norms | None = None) -> np.ndarray:
     """Frequencies where digits may have been lost to cancellation: a cheap indicator.
 
     For each substructure the ratio of the terms of its equations to their sum,
@@ -270,30 +427,32 @@ def doubtful_frequencies(result, tol: float = POWER_TOL) -> np.ndarray:
     tiny = np.finfo(float).tiny
     lost = np.zeros(nf)
     with np.errstate(all="ignore"):
-        for k, s in enumerate(result.substructures):
-            F1, F2 = result.forces[k], result.forces[k + 1]
-            V1, V2 = result.velocities[k], result.velocities[k + 1]
-            size = np.linalg.norm(s.matrix, axis=(1, 2)) if s.matrix.shape[1] else np.zeros(nf)
-            if s.form == "series":
-                c = (size * _norm(F1) + _norm(V2)) / np.maximum(_norm(V1), tiny)
-                c = np.where((_norm(V1) == 0) & (size * _norm(F1) + _norm(V2) == 0), 1.0, c)
-            else:
-                f = np.concatenate([F1, -F2], axis=1)
-                v = np.concatenate([V1, V2], axis=1)
-                a, b = (f, v) if s.form == "mobility" else (v, f)
-                num = size * _norm(a)
-                c = np.where(num == 0, 1.0, num / np.maximum(_norm(b), tiny))
-            lost += c
+        norms = _Norms(result) if _norms is None else _norms
+        nF, nV = norms.f, norms.v
+        subs = result.substructures
+        if subs:
+            # all substructures at once, (n, nf); |[F_k, -F_(k+1)]| = norms.fj[k]
+            size = np.array([norms.size(k, s) for k, s in enumerate(subs)])
+            form = np.array([s.form for s in subs])[:, None]
+            series = form == "series"
+            a = np.where(form == "mobility", norms.fj, norms.vj)
+            b = np.where(form == "mobility", norms.vj, norms.fj)
+            num = size * a
+            c = np.where(num == 0, 1.0, num / np.maximum(b, tiny))
+            num_s = size * nF[:-1] + nV[1:]
+            c_s = num_s / np.maximum(nV[:-1], tiny)
+            c_s = np.where((nV[:-1] == 0) & (num_s == 0), 1.0, c_s)
+            lost += np.sum(np.where(series, c_s, c), axis=0)
         rcond = result.matrices.get("rcond") if result.matrices else None
         if rcond is not None:
             lost += 1.0 / np.maximum(rcond, tiny)
-        amp = np.ones(nf)
-        fmax, vmax = _scales(result)
-        for F, V in zip(result.forces, result.velocities, strict=True):
-            reactive = 0.5 * _norm(F) * _norm(V)
-            p = np.abs(0.5 * np.einsum("fi,fi->f", np.conj(F), V).real)
-            den = np.maximum(np.maximum(p, _power_floor(F, V, fmax, vmax)), tiny)
-            amp = np.maximum(amp, np.where(reactive == 0, 1.0, reactive / den))
+        # all interfaces at once: (n+1, nf)
+        reactive = 0.5 * nF * nV
+        p = np.abs(norms.p)
+        floor = POWER_FLOOR * 0.5 * (norms.fmax * nV + nF * norms.vmax)
+        den = np.maximum(np.maximum(p, floor), tiny)
+        ratio = np.where(reactive == 0, 1.0, reactive / den)
+        amp = np.maximum(1.0, np.max(ratio, axis=0))
         est = _EPS * lost * amp
     return ~np.isfinite(est) | (est > tol)
 
@@ -378,7 +537,7 @@ def _solve_or_inf(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.full(b.shape, np.inf, dtype=complex)
 
 
-def power_error(result, idx) -> np.ndarray:
+def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
     """Estimated relative error of every interface power at frequencies ``idx``.
 
     The error ``dx`` of the forces and velocities comes from one step of iterative
@@ -407,7 +566,7 @@ def power_error(result, idx) -> np.ndarray:
     tiny = np.finfo(float).tiny
     with np.errstate(all="ignore"):
         x, dx, off, r = _refine(result, idx)
-        fmax, vmax = (s[idx] for s in _scales(result))
+        fmax, vmax = (s[idx] for s in _scales(result, _norms))
         out = np.zeros((idx.size, n1))
         for k, rk in enumerate(r):
             F, V = x[:, off[k] : off[k] + rk], x[:, off[k] + rk : off[k + 1]]
