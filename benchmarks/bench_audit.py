@@ -8,6 +8,10 @@ of another revision, e.g. ``git show main:src/vibropower/checks.py > /tmp/old_ch
 that module's ``check_result`` is timed on the same result beside it (``old audit``),
 and both reports are compared (messages and flags must be identical).
 
+The solves run on the compiled kernel (``OPTIONS["numba"] = True``: the cost model of
+``backend="auto"`` would switch to it part-way through the rounds, once the work adds
+up), or on the numpy path with ``--numpy``.
+
 Cases: a chain of 80 random 6x6 mobilities (3-DOF interfaces, 10^3 frequencies) and
 the raft of the paper at its default sweep (2000 frequencies) and at 10^4 frequencies.
 """
@@ -48,7 +52,11 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", help="checks.py of another revision, timed beside")
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--numpy", action="store_true", help="solve on the numpy path")
     args = ap.parse_args(argv)
+    from vibropower.solvers import OPTIONS
+
+    OPTIONS["numba"] = not args.numpy
     old = _load_old(args.old) if args.old else None
     rows = []
     for label, chain, kw in cases():

@@ -4,6 +4,11 @@ Run ``python benchmarks/bench_solvers.py [--quick] [--threads 1 2]``.  Prints on
 markdown table per BLAS thread count; every ratio is between timings taken in this
 process, interleaved.  Columns:
 
+* ``default``: what a user's call costs, timed first: ``chain.solve(...)`` with the
+  default audit (``check=True``) and ``backend="auto"``; ``unchecked`` beside it is the
+  same call with ``check=False``.  Under ``backend="auto"`` the cost model
+  (``OPTIONS["numba_work"]``) decides whether to import numba; once the ``numba``
+  column below has loaded the kernel in this process, auto uses it for every case;
 * ``prog``: the progressive (EMM) solve of case 1, all interface F, V and P, on the
   numpy paths (``OPTIONS["numba"] = False``);
 * ``numba``: the same with the compiled kernel (``vibropower[fast]``; ``-`` without
@@ -39,8 +44,11 @@ from _common import (
 
 def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=None,
              floor_its=None, with_lmfbs=True):
-    funcs = {"prog": progressive(chain, bc, numba=False)}
-    scale = {"prog": 1.0}
+    # the default call first (check on, backend auto), check=False beside it
+    funcs = {"default": lambda: chain.solve(**bc),
+             "unchecked": lambda: chain.solve(**bc, check=False),
+             "prog": progressive(chain, bc, numba=False)}
+    scale = {"default": 1.0, "unchecked": 1.0, "prog": 1.0}
     if has_numba():
         funcs["numba"] = progressive(chain, bc, numba=True)
         scale["numba"] = 1.0
@@ -61,7 +69,8 @@ def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=N
     t = {k: v * scale[k] for k, v in t.items()}
     star = lambda k: "*" if scale.get(k, 1.0) != 1.0 else ""  # noqa: E731
     nb = "numba" in t
-    row = [label, n, r, nf, t["prog"], t["numba"] if nb else "-",
+    row = [label, n, r, nf, t["default"], t["unchecked"], t["default"] / t["unchecked"],
+           t["default"] / t["floor"], t["prog"], t["numba"] if nb else "-",
            f"{t['floor']:.3g}{star('floor')}", t["prog"] / t["floor"],
            t["numba"] / t["floor"] if nb else "-"]
     row += [f"{t['lmfbs'] / t['prog']:.3g}{star('lmfbs')}" if "lmfbs" in t else "-"]
@@ -83,7 +92,8 @@ def main(argv=None) -> None:
                     help="BLAS thread counts to measure (default: 1 2)")
     args = ap.parse_args(argv)
     print(f"Machine: {machine()}\n")
-    header = ["case", "n", "r", "nf", "prog s", "numba s", "floor s", "prog/floor",
+    header = ["case", "n", "r", "nf", "default s", "check=False s", "default/unchecked",
+              "default/floor", "prog s", "numba s", "floor s", "prog/floor",
               "numba/floor", "lmfbs/prog", "lmfbs/numba", "direct/prog"]
     linear = {}
     for threads in args.threads:

@@ -225,3 +225,17 @@ def test_numba_backend_on_a_solve_the_kernel_does_not_cover_runs_numpy():
     bc = boundary(rng, chain, 1)
     kept = chain.solve(**bc, method="emm", backend="numba", keep_matrices=True)
     assert kept.equivalent_mobility(1).shape == (W.size, 2, 2)
+
+
+def test_numba_option_takes_auto_and_a_work_threshold():
+    from vibropower.solvers import OPTIONS, options
+    from vibropower.solvers.settings import Settings
+
+    # the defaults (conftest sets numba_work = 0 for the suite)
+    assert Settings().numba == "auto" and Settings().numba_work > 0
+    with options(numba=True, numba_work=0):
+        assert OPTIONS["numba"] is True and OPTIONS["numba_work"] == 0.0
+    with pytest.raises(vp.InputError, match="'numba_work' must be a number >= 0"):
+        OPTIONS["numba_work"] = -1
+    with pytest.raises(vp.InputError, match="or 'auto'"):
+        OPTIONS["numba"] = "yes"

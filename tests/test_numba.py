@@ -146,3 +146,64 @@ def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
     rc_fast, rc_slow = fast.matrices["rcond"], slow.matrices["rcond"]
     assert np.all(rc_fast < 10 / np.linalg.cond(U))
     assert np.all(np.abs(np.log10(rc_fast / rc_slow)) < 1)  # U^-1 p here, A^-1 p there
+
+
+def test_cost_model_keeps_small_jobs_on_numpy_and_switches_once_it_pays(monkeypatch):
+    """Under numba="auto" the kernel is imported only once the numpy path's work in the
+    process reaches numba_work; once loaded it is used for every covered solve."""
+    import sys
+
+    from vibropower.solvers import emm
+    from vibropower.solvers.settings import OPTIONS as OPTS
+
+    sentinel = object()
+    monkeypatch.setattr(emm, "_NUMBA", [])
+    monkeypatch.delitem(sys.modules, "vibropower.solvers._numba", raising=False)
+    monkeypatch.setattr(emm, "_import_kernel", lambda: sentinel)
+    monkeypatch.setattr(emm, "_AUTO_WORK", [0.0])
+    opt = OPTS.snapshot(numba="auto", numba_work=100.0)
+    assert emm._kernel("auto", opt, 60.0) is None  # 60 < 100: numpy
+    assert emm._kernel("auto", opt, 30.0) is None  # 90 < 100: still numpy
+    assert emm._kernel("auto", opt, 30.0) is sentinel  # 120: it pays now
+    # forcing the kernel (tests, users) bypasses the model; numpy and False never use it
+    monkeypatch.setattr(emm, "_AUTO_WORK", [0.0])
+    assert emm._kernel("auto", OPTS.snapshot(numba=True), 1.0) is sentinel
+    assert emm._kernel("numba", opt, 1.0) is sentinel
+    assert emm._kernel("numpy", opt, 1e30) is None
+    assert emm._kernel("auto", OPTS.snapshot(numba=False), 1e30) is None
+
+
+def test_the_raft_demo_never_imports_numba():
+    import subprocess
+    import sys
+
+    code = ("import sys; from vibropower.raft import solve_raft; solve_raft(); "
+            "assert 'numba' not in sys.modules, 'numba imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_first_compile_is_announced_once_on_stderr(monkeypatch, capsys):
+    from vibropower.solvers import emm
+
+    class Fake:
+        COMPILE_SECONDS = (10, 60)
+
+        @staticmethod
+        def is_cached():
+            return False
+
+    monkeypatch.setattr(emm, "_ANNOUNCED", [])
+    emm._announce_compile(Fake)
+    emm._announce_compile(Fake)
+    err = capsys.readouterr().err
+    assert err.count("vibropower: compiling the solver kernel (first use") == 1
+    Fake.is_cached = staticmethod(lambda: True)
+    monkeypatch.setattr(emm, "_ANNOUNCED", [])
+    emm._announce_compile(Fake)  # cached: nothing to say
+    assert capsys.readouterr().err == ""
+
+
+def test_is_cached_answers_without_compiling():
+    from vibropower.solvers import _numba
+
+    assert _numba.is_cached() in (True, False, None)

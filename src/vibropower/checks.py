@@ -98,26 +98,40 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return m * np.linalg.norm(a / safe[:, None], axis=1)
 
 
-def _blocks(xs) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(base, starts)`` if the ``(nf, r_k)`` arrays ``xs`` are the consecutive column
-    blocks of one contiguous ``(nf, sum r_k)`` array (as the compiled kernel returns
-    them), else None."""
-    base = xs[0].base
+def _blocks(xs) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(base, starts, widths)`` if the ``(nf, r_k)`` arrays ``xs`` are the consecutive
+    column blocks of one contiguous ``(nf, sum r_k)`` array (as the compiled kernel
+    returns them), else None."""
+    base = xs[0].base if xs[0].shape[1] else xs[-1].base
     if (not isinstance(base, np.ndarray) or base.ndim != 2 or base.dtype != complex
             or not base.flags.c_contiguous or base.shape[0] != xs[0].shape[0]):
         return None
     addr = base.__array_interface__["data"][0]
-    starts = []
+    starts, widths = [], []
     col = 0
     for x in xs:
-        if (x.base is not base or x.strides != base.strides or x.shape[0] != base.shape[0]
-                or x.__array_interface__["data"][0] != addr + col * base.itemsize):
+        if x.shape[0] != base.shape[0]:
+            return None
+        # a block of no columns (a free end) holds nothing to check
+        if x.shape[1] and (x.base is not base or x.strides != base.strides
+                           or x.__array_interface__["data"][0] != addr + col * base.itemsize):
             return None
         starts.append(col)
+        widths.append(x.shape[1])
         col += x.shape[1]
-    if col != base.shape[1] or 0 in (x.shape[1] for x in xs):
+    if col != base.shape[1]:
         return None
-    return base, np.array(starts)
+    return base, np.array(starts), np.array(widths)
+
+
+def _segments(a: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Row sums of ``a``'s column segments, shape ``(len(starts), nf)``; 0 for empty ones."""
+    out = np.zeros((starts.size, a.shape[0]))
+    nz = widths > 0
+    if np.any(nz):
+        # reduceat gives an empty segment its first element, not 0: skip those
+        out[nz] = np.add.reduceat(a, starts[nz], axis=1).T
+    return out
 
 
 def _sumsq(xs) -> np.ndarray:
@@ -125,10 +139,10 @@ def _sumsq(xs) -> np.ndarray:
     blocks = _blocks(xs)
     if blocks is not None:
         # one pass over the whole stack instead of a few per interface
-        base, starts = blocks
+        base, starts, widths = blocks
         sq = base.real * base.real
         sq += base.imag * base.imag
-        return np.add.reduceat(sq, starts, axis=1).T
+        return _segments(sq, starts, widths)
     return np.array([np.einsum("fi,fi->f", x.real, x.real)
                      + np.einsum("fi,fi->f", x.imag, x.imag) for x in xs])
 
@@ -171,11 +185,11 @@ class _Norms:
         self.f = _norms(F)
         self.v = _norms(V)
         bf, bv = _blocks(F), _blocks(V)
-        if bf is not None and bv is not None and np.array_equal(bf[1], bv[1]):
+        if bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
             # 1/2 Re(F^H V) of every interface from one product of the stacks
             prod = bf[0].real * bv[0].real
             prod += bf[0].imag * bv[0].imag
-            self.p = 0.5 * np.add.reduceat(prod, bf[1], axis=1).T
+            self.p = 0.5 * _segments(prod, bf[1], bf[2])
         else:
             from .conventions import power
 

@@ -140,7 +140,10 @@ def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
 
 
 def _nonfinite(result) -> bool:
-    return any(not np.all(np.isfinite(x)) for x in (*result.forces, *result.velocities))
+    from ..checks import _finite_rows
+
+    # one pass over the kernel's stacked outputs, not one per interface (~10 % of a solve)
+    return not np.all(_finite_rows(result))
 
 
 def _doubt(result, report) -> str | None:
@@ -178,9 +181,9 @@ _SINGULAR_HINT = {
 
 
 def _warn(result, report=None) -> None:
-    bad = np.zeros(result.omega.size, dtype=bool)
-    for x in (*result.forces, *result.velocities):
-        bad |= ~np.all(np.isfinite(x), axis=1)
+    from ..checks import _finite_rows
+
+    bad = ~_finite_rows(result)
     if np.any(bad):
         idx = np.nonzero(bad)[0]
         warnings.warn(

@@ -143,6 +143,24 @@ PROBE_R = 2
 LANES = 16
 
 
+#: Compile time of the kernel from a clean cache, s: ~10 on the idle machine of
+#: docs/benchmarks.md, 53 with it loaded (2026-12-15); the first-use message quotes it.
+COMPILE_SECONDS = (10, 60)
+
+
+def is_cached() -> bool | None:
+    """Whether the kernel is in numba's on-disk cache (None: cannot tell).
+
+    Reads the cache index of :func:`_emm_lanes`, numba's private API, so any failure
+    means "unknown"; an index of another source revision reads as empty (numba checks
+    the source stamp), i.e. as not cached, which is what numba will then find.
+    """
+    try:
+        return bool(_emm_lanes._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
+        return None
+
+
 def bytes_per_freq(sizes) -> float:
     """Kernel storage per frequency: the outputs (the scratch is per block of lanes)."""
     return 32.0 * sum(sizes)

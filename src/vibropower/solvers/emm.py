@@ -27,8 +27,10 @@ within a memory budget.
 Backends: ``"numpy"`` (batched LAPACK and frequency-last elimination for the smallest
 blocks), ``"numba"`` (the whole recursion as one compiled kernel, :mod:`._numba`, for
 ``keep=False`` and interfaces up to ``numba_r`` DOFs) and ``"auto"`` (the kernel when numba
-is installed and ``OPTIONS["numba"]`` is on, else numpy; a kernel that fails to build warns
-once and numpy is used from then on).  ``backend="numba"`` without a usable kernel raises
+is installed and ``OPTIONS["numba"]`` is on, else numpy; with the default
+``OPTIONS["numba"] = "auto"`` a cost model, :func:`_kernel`, imports numba only once the
+work pays for it; a kernel that fails to build warns once and numpy is used from then on).
+``backend="numba"`` without a usable kernel raises
 :class:`~vibropower.errors.BackendError`; solves the kernel does not cover (kept matrices,
 larger interfaces, interface forces, shunts) run on numpy under every backend.  An exactly
 singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure on every
@@ -37,6 +39,7 @@ path.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 
@@ -264,7 +267,9 @@ def link_chunks(
     forces = interface_forces or {}
     covered = (not keep and not forces and max(sizes) <= opt.numba_r
                and all(ln.kind != "shunt" for ln in links))
-    jit = _kernel(backend, opt) if covered else None
+    # the cost model's work: frequencies x sum of (matrix size)^3 over the steps
+    work = float(nf) * sum(ln.matrix.shape[-1] ** 3 for ln in links) if covered else 0.0
+    jit = _kernel(backend, opt, work) if covered else None
     if backend == "numba" and jit is None and covered:
         raise BackendError("backend='numba': the compiled kernel is not available here "
                            "(numba is not installed, or failed to build: "
@@ -281,6 +286,7 @@ def link_chunks(
             return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
                                  rcond, opt.robust_velocity, _linalg.CANCELLATION, terms)
 
+        _announce_compile(jit)
         try:  # the first call compiles (or loads the cached kernel)
             first = run(slices[0])
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
@@ -337,11 +343,42 @@ def _numba():
     return _import_kernel() if OPTIONS["numba"] else None
 
 
-def _kernel(backend: str, opt: Settings):
-    """The kernel module to use under ``backend``, or None for the numpy path."""
+#: Work the numpy path has done under ``numba="auto"`` in this process (the cost model).
+_AUTO_WORK: list = [0.0]
+
+
+def _kernel(backend: str, opt: Settings, work: float = 0.0):
+    """The kernel module to use under ``backend``, or None for the numpy path.
+
+    Under ``backend="auto"`` with ``numba="auto"`` numba is imported only once the
+    numpy path's work in this process, this solve's ``work`` included, reaches
+    ``opt.numba_work``: importing numba and loading the cached kernel costs ~0.8 s,
+    more than the kernel saves on a small job (the raft demo), but a run of many solves
+    pays it back (rent until the rent equals the price).  Once loaded it is always used.
+    """
     if backend == "numpy" or (backend == "auto" and not opt.numba):
         return None
+    if (backend == "auto" and opt.numba == "auto" and not _NUMBA
+            and f"{__package__}._numba" not in sys.modules):
+        _AUTO_WORK[0] += work
+        if _AUTO_WORK[0] < opt.numba_work:
+            return None
     return _import_kernel()
+
+
+_ANNOUNCED: list = []
+
+
+def _announce_compile(jit) -> None:
+    """Say once on stderr when the kernel is about to be compiled (no cache yet)."""
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED.append(True)
+    cached = getattr(jit, "is_cached", lambda: None)()
+    if cached is False:  # None: unknown (say nothing rather than something wrong)
+        lo, hi = jit.COMPILE_SECONDS
+        print(f"vibropower: compiling the solver kernel (first use, about {lo}-{hi} s; "
+              "cached afterwards)", file=sys.stderr, flush=True)
 
 
 def _velocity(b: StepBlocks, prev: StepBlocks | None, down: list, up: list, k: int,

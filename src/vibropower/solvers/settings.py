@@ -29,9 +29,17 @@ Keys
     mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
     (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
 ``"numba"``
-    With ``backend="auto"``, run the recursion as one compiled kernel
-    (:mod:`vibropower.solvers._numba`) when numba is installed (``vibropower[fast]``);
-    False means the numpy path.
+    With ``backend="auto"``, whether to run the recursion as one compiled kernel
+    (:mod:`vibropower.solvers._numba`): ``"auto"`` (the default) when the kernel is
+    already loaded in this process, or when the numpy path's work so far (this solve
+    included) reaches ``"numba_work"``, so that small jobs never pay numba's import;
+    True whenever numba is installed and the kernel covers the solve; False means the
+    numpy path.
+``"numba_work"``
+    The cost model's threshold for ``numba="auto"``: frequencies times the sum over the
+    steps of the cube of each substructure's matrix size, summed over the process's
+    solves on the numpy path, beyond which importing numba (about 0.8 s, once) is paid
+    back; see ``docs/benchmarks.md``.
 ``"numba_r"``
     Largest interface size sent to the compiled kernel (its unblocked LU loses to
     LAPACK on large blocks).
@@ -64,14 +72,29 @@ class Settings:
     max_chunk: int | None = 512
     rcond: bool = True
     robust_velocity: bool = True
-    numba: bool = True
+    numba: bool | str = "auto"
     numba_r: int = 16
+    numba_work: float = 4e8
 
 
 def _bool(key: str, v: Any) -> bool:
     if not isinstance(v, bool):
         raise InputError(f"option {key!r} must be True or False, got {v!r}")
     return v
+
+
+def _bool_or_auto(key: str, v: Any) -> bool | str:
+    if v == "auto" and isinstance(v, str):
+        return v
+    if not isinstance(v, bool):
+        raise InputError(f"option {key!r} must be True or False, or 'auto', got {v!r}")
+    return v
+
+
+def _nonnegative(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+        raise InputError(f"option {key!r} must be a number >= 0, got {v!r}")
+    return float(v)
 
 
 def _int(low: int, none: bool = False) -> Callable[[str, Any], int | None]:
@@ -101,8 +124,9 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "max_chunk": _int(0, none=True),
     "rcond": _bool,
     "robust_velocity": _bool,
-    "numba": _bool,
+    "numba": _bool_or_auto,
     "numba_r": _int(0),
+    "numba_work": _nonnegative,
 }
 _DEFAULTS = {f.name: f.default for f in fields(Settings)}
 
