@@ -155,3 +155,12 @@ def test_cli_contributions_for_an_assembly_in_a_relative_out_dir(tmp_path, monke
                  "--contributions", "hull"]) == 0
     assert (tmp_path / "res" / "contributions-hull.csv").is_file()
     assert not (tmp_path / "res" / "res").exists()
+
+
+def test_a_small_assembly_never_imports_numba():
+    code = ("import sys; from vibropower.io.model_file import load_model; "
+            f"load_model({str(EXAMPLE)!r}).solve(); print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

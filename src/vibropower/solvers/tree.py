@@ -50,18 +50,21 @@ NUMBA_MAX_R = 16
 class _Steps:
     """The two batched solves of the tree step, on numpy/LAPACK or the compiled kernel."""
 
-    def __init__(self, backend: str) -> None:
+    def __init__(self, backend: str, work: float = 0.0) -> None:
         if backend not in BACKENDS:
             raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         self.kernel = None
-        if backend == "numba" or (backend == "auto" and OPTIONS["numba"]):
+        # the chain solver's cost model: under auto, numba is imported only once the work
+        # done in this process pays for its import (a small job never imports it)
+        from .emm import _kernel
+
+        if backend == "numba" or _kernel(backend, OPTIONS.snapshot(), work) is not None:
             try:
                 from . import _numba_small
             except ImportError:
                 if backend == "numba":
-                    raise InputError(
-                        "backend='numba' needs numba: pip install 'vibropower[fast]'"
-                    ) from None
+                    raise InputError("backend='numba' needs numba, which is not installed here"
+                                     ) from None
             else:
                 self.kernel = _numba_small.schur_batch
         self.backend = "numpy" if self.kernel is None else "numba"
@@ -242,7 +245,9 @@ def solve_tree(
     numpy.linalg.LinAlgError
         An exactly singular step.
     """
-    solver = _Steps(backend)
+    # work as the chain's cost model counts it: frequencies x sum of block sizes cubed
+    work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
+    solver = _Steps(backend, work)
     nf = system.omega.size
     N = system.n_dofs
     F = np.zeros((nf, N), dtype=complex)
