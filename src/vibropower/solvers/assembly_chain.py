@@ -141,16 +141,19 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     chain, (sk, s, ek, e), layout = chain_data
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
                       False, check, None, backend)
-    nf = system.omega.size
-    F = np.empty((nf, system.n_dofs), dtype=complex)
-    V = np.empty((nf, system.n_dofs), dtype=complex)
+    # one gather from the interface columns: global DOF g is column col[g] of the stacked
+    # [F_1 .. F_(n+1)], with sign -1 on a part's outputs (the force applied there is
+    # -F_(k+1)); per-part scatters into (nf, N) cost as much as the solve at N ~ 500
+    starts = np.concatenate([[0], np.cumsum([x.shape[1] for x in res.forces])])
+    col = np.empty(system.n_dofs, dtype=np.int64)
+    sign = np.empty(system.n_dofs)
     for k, (p, inputs, outputs) in enumerate(layout):
         off = system.offsets[p]
-        ins = [off + a for a in inputs]
-        outs = [off + a for a in outputs]
-        F[:, ins] = res.forces[k]
-        V[:, ins] = res.velocities[k]
-        F[:, outs] = -res.forces[k + 1]
-        V[:, outs] = res.velocities[k + 1]
+        for j, a in enumerate(inputs):
+            col[off + a], sign[off + a] = starts[k] + j, 1.0
+        for j, a in enumerate(outputs):
+            col[off + a], sign[off + a] = starts[k + 1] + j, -1.0
+    F = np.concatenate(res.forces, axis=1)[:, col] * sign
+    V = np.concatenate(res.velocities, axis=1)[:, col]
     rc = res.matrices.get("rcond") if res.matrices else None
     return F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes
