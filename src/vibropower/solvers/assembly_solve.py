@@ -40,7 +40,8 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
         try:
             F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check, backend)
             notes.extend(chain_notes)
-            result = AssemblyResult(system, F, V, used, rc, tuple(notes))
+            # audited (and warned about, or solved again directly) by the chain solver
+            return AssemblyResult(system, F, V, used, rc, tuple(notes))
         except (NotApplicableError, SingularSystemError) as exc:
             notes.append(f"chain: {exc}")
     if result is None and method != "direct" and not topo.loop:
