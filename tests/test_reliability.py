@@ -113,6 +113,29 @@ def test_item2_warning_covers_every_frequency_that_is_off():
         chain.solve(velocity_in=1.0, velocity_out=[], method="emm")
 
 
+def test_item2_the_exact_direct_solve_does_not_warn():
+    """Forces of 1e16 N through a rigid mass whose inertia takes 1 N: the mobility rows
+    of the mass made the global matrix near-singular in every scaling (rcond 1e-17)
+    although the solve was exact; its constraint rows, solved with the unknowns scaled
+    to their size, are well conditioned."""
+    chain, w = _stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(velocity_in=1.0, velocity_out=[], method="direct")
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-12)
+    np.testing.assert_allclose(res.power(2), exact, rtol=1e-12)
+    assert np.all(res.matrices["rcond"] > 1e-3)
+    assert res.check().ok
+    # a grounded far end, a prescribed zero velocity: the same
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e16, 0.01, ports=2),
+                      vp.Mass(2.0, ports=2)], omega=w)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(velocity_in=1.0, velocity_out=0, method="direct")
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-12)
+
+
 def test_item2_sound_chains_are_not_flagged():
     from vibropower.raft import raft_chain
 

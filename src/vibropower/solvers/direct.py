@@ -76,6 +76,14 @@ def assemble(
             T.add(row, V(k + 1), -1.0, (ri, ro))
             T.add(row, F(k), -C, (ri, ri))
             row += ri
+        elif s.form == "mobility" and (z := _rigid_impedance(s)) is not None:
+            T.add(row, V(k), 1.0, (ri, ri))  # V_k - V_(k+1) = 0
+            T.add(row, V(k + 1), -1.0, (ri, ro))
+            row += ri
+            T.add(row, V(k + 1), z, (ro, ro))  # m^-1 V_(k+1) - F_k + F_(k+1) = 0
+            T.add(row, F(k), -1.0, (ro, ri))
+            T.add(row, F(k + 1), 1.0, (ro, ro))
+            row += ro
         elif s.form == "mobility":
             m11, m12, m21, m22 = s.blocks("mobility")
             T.add(row, V(k), 1.0, (ri, ri))  # V_k - m11 F_k + m12 F_(k+1) = 0
@@ -107,6 +115,31 @@ def assemble(
     return T.arrays(), b, off
 
 
+def _rigid_impedance(s: Substructure) -> np.ndarray | None:
+    """``m^-1`` of a rigid two-port (all four mobility blocks one matrix ``m``), else None.
+
+    A rigid mass between two terminals has the mobility ``[[m, m], [m, m]]``: its rows
+    ``V_k = m (F_k - F_(k+1))`` and ``V_(k+1) = m (F_k - F_(k+1))`` hold the terminals
+    together only through the bitwise equality of the blocks, so that under a stiff
+    spring (forces of 1e16 N whose difference is the mass's 1 N) one ulp of an entry
+    moves ``V_(k+1)`` by 100 %: ill-conditioned in every scaling.  Written as
+    ``V_k = V_(k+1)`` and ``m^-1 V_(k+1) = F_k - F_(k+1)`` the same equations are well
+    conditioned once the unknowns are scaled to their size (see :func:`solve_coo`).
+    """
+    if s.n_in != s.n_out or s.n_in == 0:
+        return None
+    m11, m12, m21, m22 = s.blocks("mobility")
+    if not (np.array_equal(m11, m12) and np.array_equal(m11, m21)
+            and np.array_equal(m11, m22)):
+        return None
+    with np.errstate(all="ignore"):
+        try:
+            z = np.linalg.inv(m11)
+        except np.linalg.LinAlgError:
+            return None
+    return z if np.all(np.isfinite(z)) else None
+
+
 def solve_direct(
     subs: tuple[Substructure, ...],
     start_kind: str,
@@ -132,9 +165,10 @@ def solve_coo(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Solve a square system given as COO triplets with values per frequency.
 
-    The system is equilibrated (rows, then columns, to unit max-norm), then solved dense
-    and batched for up to :data:`DENSE_LIMIT` unknowns, else sparse one frequency at a
-    time.
+    The system is equilibrated (rows, then columns, to max-norm in [1/2, 1) by powers of
+    two), then solved dense and batched (again with the unknowns scaled to their size
+    where the first rcond is below :data:`RESCALE_BELOW`) for up to :data:`DENSE_LIMIT`
+    unknowns, else sparse one frequency at a time.
 
     Parameters
     ----------
@@ -154,31 +188,79 @@ def solve_coo(
         path only).
     """
     nf, N = b.shape
-    tiny = np.finfo(float).tiny
-    # equilibrate: rows, then columns, to unit max-norm
-    mag = np.abs(vals)
-    dr = np.zeros((nf, N))
-    np.maximum.at(dr.T, rows, mag.T)
-    dr = 1.0 / np.maximum(dr, tiny)
+    # equilibrate: rows, then columns, to max-norm in [1/2, 1), by powers of two (exact)
+    dr = _pow2_scale(_max_at(np.abs(vals), rows, nf, N))
     vals = vals * dr[:, rows]
-    mag = np.abs(vals)
-    dc = np.zeros((nf, N))
-    np.maximum.at(dc.T, cols, mag.T)
-    dc = 1.0 / np.maximum(dc, tiny)
+    dc = _pow2_scale(_max_at(np.abs(vals), cols, nf, N))
     vals = vals * dc[:, cols]
     b = b * dr
     if N <= DENSE_LIMIT:
         A = np.zeros((nf, N * N), dtype=complex)
         np.add.at(A.T, rows * N + cols, vals.T)
         A = A.reshape(nf, N, N)
-        sv = np.linalg.svd(A, compute_uv=False)
-        rcond = sv[:, -1] / np.maximum(sv[:, 0], tiny)
-        y = np.linalg.solve(A, b[..., None])[..., 0]
+        y, rcond = _dense(A, b)
+        low = np.nonzero(rcond < RESCALE_BELOW)[0]
+        if low.size:
+            _rescaled(A[low], b[low], y, rcond, low)
     else:
         rcond = None
         y = _sparse_solves(rows, cols, vals, b, N)
     x = y * dc
     return x, rcond
+
+
+#: Below this rcond a dense solve is repeated with its columns scaled by the solution.
+RESCALE_BELOW = 1e-8
+
+
+def _dense(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched LU solve ``(nf, N)`` and the reciprocal 2-norm condition number ``(nf,)``."""
+    sv = np.linalg.svd(A, compute_uv=False)
+    rcond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
+    return np.linalg.solve(A, b[..., None])[..., 0], rcond
+
+
+def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
+              idx: np.ndarray) -> None:
+    """Solve again with the unknowns scaled to the size of the first solution.
+
+    Forces and velocities of very different sizes (a stiff spring to ground carries
+    1e16 N at 1 m/s) make the equilibrated matrix ill-conditioned in the 2-norm, so that
+    ``eps / rcond`` promises nothing although each unknown may be exact to its own size.
+    Partial pivoting is invariant under a power-of-two column scaling ``A D``, and the
+    error it leaves in ``D^-1 y`` is bounded by ``eps / rcond(A D)``: with ``D`` the size
+    of each unknown (1 where it is zero, e.g. a grounded end's velocity) and the rows
+    equilibrated again, that is the relative error of every unknown.  Where it is the
+    better estimate, its solution and rcond replace the first ones (in place, at
+    ``idx``); a truly near-singular system stays near-singular under any scaling.
+    """
+    with np.errstate(all="ignore"):
+        mag = np.abs(y[idx])
+        ok = np.all(np.isfinite(mag), axis=1)
+        d = _pow2_scale(np.where(mag > 0, mag, 1.0))
+        d = np.where(mag > 0, 1.0 / d, 1.0)  # ~ |y|, a power of two
+        AD = A * d[:, None, :]
+        r = _pow2_scale(np.max(np.abs(AD), axis=2))
+        z, rc = _dense(AD * r[:, :, None], b * r)
+    better = ok & (rc > rcond[idx]) & np.all(np.isfinite(z), axis=1)
+    y[idx[better]] = z[better] * d[better]
+    rcond[idx[better]] = rc[better]
+
+
+def _max_at(mag: np.ndarray, idx: np.ndarray, nf: int, N: int) -> np.ndarray:
+    """Max of ``mag`` (nf, nnz) over the entries with the same ``idx``: (nf, N)."""
+    out = np.zeros((nf, N))
+    np.maximum.at(out.T, idx, mag.T)
+    return out
+
+
+def _pow2_scale(m: np.ndarray) -> np.ndarray:
+    """``2**-e`` with ``m = f 2**e``, ``1/2 <= f < 1``: scales ``m`` into [1/2, 1) exactly.
+
+    A zero (an empty row or column) or non-finite maximum is left unscaled.
+    """
+    _, e = np.frexp(np.where(np.isfinite(m) & (m > 0), m, 1.0))
+    return np.ldexp(1.0, -np.clip(e, -1000, 1000))
 
 
 def _sparse_solves(rows, cols, vals, b, N: int) -> np.ndarray:
