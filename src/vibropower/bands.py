@@ -49,7 +49,19 @@ def _fraction(bands: str) -> int:
 
 
 def nominal_label(f_m: float) -> str:
-    """The nominal mid-band frequency of an exact base-10 third/octave centre, e.g. ``"31.5"``."""
+    """The nominal mid-band frequency of an exact base-10 third/octave centre, e.g. ``"31.5"``.
+
+    Parameters
+    ----------
+    f_m : float
+        An exact base-10 mid-band frequency, Hz (10^(n/10) for a third-octave band n).
+
+    Examples
+    --------
+    >>> from vibropower.bands import nominal_label
+    >>> nominal_label(10 ** 1.5), nominal_label(1000.0)
+    ('31.5', '1000')
+    """
     n = round(10.0 * np.log10(f_m))  # thirds are 10^(n/10) Hz
     value = _NOMINAL_DECADE[n % 10] * 10.0 ** (n // 10 - 1)
     return f"{value:g}"
@@ -268,6 +280,13 @@ def bands_csv_writer(bp: BandPower, names):
     """A writer of ``bands.csv``: ``band_Hz,lower_Hz,upper_Hz,coverage,<names...>``.
 
     ``names`` label the columns of ``bp.values`` (e.g. ``P1_W``); values at ``%.17g``.
+
+    Parameters
+    ----------
+    bp : BandPower
+        Band powers, e.g. from :func:`band_power`.
+    names : sequence of str
+        Column labels of ``bp.values`` flattened per band.
     """
     from .io.output import csv_writer
 

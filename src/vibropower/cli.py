@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import re
 import signal
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import fields
 from pathlib import Path
+from typing import IO, Any, NoReturn
 
 import numpy as np
 
@@ -46,7 +48,7 @@ class _UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     # argparse prints the usage and exits; we want one line and our own exit path.
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         raise _UsageError(message)
 
 
@@ -219,7 +221,13 @@ def _add_optimise_parser(sub) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``vibropower`` command; returns the exit status (0, 1 or 2)."""
+    """Run the ``vibropower`` command; returns the exit status (0, 1 or 2).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name; default ``sys.argv[1:]``.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]
@@ -484,6 +492,10 @@ def _run_model(args) -> int:
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
     if spec.assembly is not None:
         return _run_assembly(args, spec, result, out, unit)
+    from .results import Result
+
+    chain = spec.chain
+    assert chain is not None and isinstance(result, Result)  # a chain file solves to a Result
     writers = {
         "power.csv": power_csv_writer(result, unit=unit),
         "interfaces.npz": interfaces_npz_writer(result),
@@ -508,11 +520,11 @@ def _run_model(args) -> int:
             plt.close(band_fig)
     P = result.powers()
     i1 = int(np.argmax(P[:, 0]))
-    n = len(spec.chain)
+    n = len(chain)
     iN = int(np.argmax(P[:, n - 1]))
     w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     last = (
-        f"  power into the last substructure, P{n} into {spec.chain.names[-1]!r}, peak "
+        f"  power into the last substructure, P{n} into {chain.names[-1]!r}, peak "
         f"{P[iN, n - 1]:.4g} W ({power_db(P[iN, n - 1]):.1f} dB re 1e-12 W) at "
         f"{w[iN]:.4g} {u}\n"
         if n > 1
@@ -662,7 +674,7 @@ def _run_optimise(args) -> int:
             x0[name] = lo
         if hi is not None and x0[name] > hi:
             x0[name] = hi
-    target: object = args.objective
+    target: int | str = args.objective
     if isinstance(target, str) and target.isdigit():
         target = int(target)
     band = None if args.band is None else tuple(args.band)
@@ -685,14 +697,20 @@ def _run_optimise(args) -> int:
     header = "evaluation," + ",".join(f'"{n}"' for n in names) + ",objective\n"
     body = "".join(f"{i}," + ",".join(f"{x[n]:.17g}" for n in names) + f",{v:.17g}\n"
                    for i, (x, v) in enumerate(opt.history))
-    writers = {out / "history.csv": lambda fh: fh.write((header + body).encode("utf-8"))}
+    def history(fh: IO[bytes]) -> None:
+        fh.write((header + body).encode("utf-8"))
+
+    writers: dict[str | os.PathLike, Callable[[IO[bytes]], None]] = {out / "history.csv": history}
     fig = plt = None
     if not args.no_plot:
         plt = _matplotlib()
         if plt is not None:
             fig, ax = plt.subplots(figsize=(8, 4.5))
-            for res, label in ((build(build.x0).solve(**build.solve_kw), "model file"),
-                               (opt.result, "optimised")):
+            curves: list[tuple[Any, str]] = [
+                (build(build.x0).solve(**build.solve_kw), "model file"),
+                (opt.result, "optimised"),
+            ]
+            for res, label in curves:
                 k = objective.terms(res.substructures)[0].interface + 1
                 ax.semilogx(res.omega, power_db(res.power(k)), label=f"{label}: P{k}")
             if band is not None:
@@ -705,7 +723,7 @@ def _run_optimise(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         written = atomic_write_all(writers)
     finally:
-        if fig is not None:
+        if fig is not None and plt is not None:
             plt.close(fig)
     lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
     print("\n".join(lines))

@@ -18,6 +18,13 @@ DofRef = str | tuple[str, str]
 def check_name(name: object, what: str = "substructure name") -> str:
     """Validate a name usable in references: a non-empty string with no ``"."``.
 
+    Parameters
+    ----------
+    name : object
+        The name to check.
+    what : str
+        What it names, for the error message.
+
     Raises
     ------
     InputError
@@ -35,6 +42,11 @@ def check_name(name: object, what: str = "substructure name") -> str:
 
 def parse_ref(ref: object) -> tuple[str, str]:
     """``"name.dof"`` or ``(name, dof)`` to ``(name, dof)``.
+
+    Parameters
+    ----------
+    ref : str or (str, str)
+        ``"name.dof"`` (split at the first ``"."``) or a pair.
 
     Examples
     --------
@@ -61,5 +73,13 @@ def parse_ref(ref: object) -> tuple[str, str]:
 
 
 def format_ref(name: str, dof: str) -> str:
-    """``(name, dof)`` as the string ``"name.dof"``."""
+    """``(name, dof)`` as the string ``"name.dof"``.
+
+    Parameters
+    ----------
+    name : str
+        Substructure (part) name.
+    dof : str
+        DOF label of that part.
+    """
     return f"{name}.{dof}"

@@ -13,12 +13,40 @@ __all__ = ["log_sweep", "linear_sweep", "hz_to_rad", "rad_to_hz", "as_omega"]
 
 
 def hz_to_rad(f_hz: np.ndarray | float) -> np.ndarray:
-    """Convert frequency in Hz to angular frequency in rad/s."""
+    """Convert frequency in Hz to angular frequency in rad/s.
+
+    Parameters
+    ----------
+    f_hz : float or array_like
+        Frequency, Hz.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``2 pi f``, rad/s, same shape.
+
+    Examples
+    --------
+    >>> import vibropower as vp
+    >>> float(vp.hz_to_rad(50.0))
+    314.1592653589793
+    """
     return 2.0 * np.pi * np.asarray(f_hz, dtype=float)
 
 
 def rad_to_hz(omega: np.ndarray | float) -> np.ndarray:
-    """Convert angular frequency in rad/s to Hz."""
+    """Convert angular frequency in rad/s to Hz.
+
+    Parameters
+    ----------
+    omega : float or array_like
+        Angular frequency, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``omega / (2 pi)``, Hz, same shape.
+    """
     return np.asarray(omega, dtype=float) / (2.0 * np.pi)
 
 
@@ -48,7 +76,26 @@ def log_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
 
 
 def linear_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
-    """Linearly spaced angular frequencies, rad/s, shape ``(points,)``."""
+    """Linearly spaced angular frequencies, rad/s, shape ``(points,)``.
+
+    Parameters
+    ----------
+    omega_min, omega_max : float
+        First and last angular frequency, rad/s, ``0 < omega_min <= omega_max``.
+    points : int
+        Number of frequencies, >= 1 (1 only if ``omega_min == omega_max``).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(points,)``, rad/s.
+
+    Examples
+    --------
+    >>> import vibropower as vp
+    >>> vp.linear_sweep(10.0, 30.0, 3)
+    array([10., 20., 30.])
+    """
     _check_range(omega_min, omega_max, points)
     return np.linspace(omega_min, omega_max, int(points))
 
@@ -69,6 +116,18 @@ def _check_range(omega_min: float, omega_max: float, points: int) -> None:
 
 def as_omega(omega: np.ndarray | float, name: str = "omega") -> np.ndarray:
     """Validate an angular-frequency grid and return it as a 1-D float array.
+
+    Parameters
+    ----------
+    omega : float or array_like
+        Angular frequencies, rad/s: positive, finite, strictly increasing.
+    name : str
+        The argument's name in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(nf,)``, float.
 
     Raises
     ------

@@ -35,6 +35,11 @@ __all__ = ["ChainState", "prepare", "from_chain"]
 class ChainState:
     """The solved downstream part of a chain, ready to be extended at its start.
 
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, shape ``(nf,)``.
+
     Attributes
     ----------
     sub : Substructure or None
@@ -70,6 +75,12 @@ class ChainState:
         One recursion step (:func:`vibropower.solvers.step.condense`, the step every
         progressive solve runs): ``A = m22 + M_1e``, ``[G | h] = A^-1 [m21 | u]``,
         ``M_0e = m11 - m12 G``, ``u_0 = m12 h``.
+
+        Parameters
+        ----------
+        sub : Substructure
+            The substructure to put first; its outputs join this state's first
+            interface.
         """
         r1 = self.equivalent_mobility.shape[1]
         if sub.n_out != r1:
@@ -86,42 +97,70 @@ class ChainState:
 
     # -- end quantities ---------------------------------------------------------------
     def input(self, force_in=None, velocity_in=None) -> tuple[np.ndarray, np.ndarray]:
-        """``(F_1, V_1)`` at this state's first interface from one prescribed vector."""
+        """``(F_1, V_1)`` at this state's first interface from one prescribed vector.
+
+        Parameters
+        ----------
+        force_in : array_like, optional
+            ``F_1`` (N), as :meth:`vibropower.Chain.solve` takes it.
+        velocity_in : array_like, optional
+            ``V_1`` (m/s), likewise; give exactly one of the two.
+        """
         F, V = _start(self, force_in, velocity_in)
         return F, V
 
     def input_power(self, force_in=None, velocity_in=None) -> np.ndarray:
-        """``P_1 = 1/2 Re(F_1^H V_1)``, W, ``(nf,)``."""
+        """``P_1 = 1/2 Re(F_1^H V_1)``, W, ``(nf,)``.
+
+        Parameters
+        ----------
+        force_in : array_like, optional
+            ``F_1`` (N), as :meth:`vibropower.Chain.solve` takes it.
+        velocity_in : array_like, optional
+            ``V_1`` (m/s), likewise; give exactly one of the two.
+        """
         F, V = self.input(force_in, velocity_in)
         return power(F, V)
 
     # -- everything -------------------------------------------------------------------
     def substructures(self) -> list[Substructure]:
         """The chain's substructures in order."""
-        out, s = [], self
+        out: list[Substructure] = []
+        s: ChainState | None = self
         while s is not None and s.sub is not None:
             out.append(s.sub)
             s = s.parent
         return out
 
     def solve(self, force_in=None, velocity_in=None) -> Result:
-        """All interface forces, velocities and powers (one forward sweep)."""
+        """All interface forces, velocities and powers (one forward sweep).
+
+        Parameters
+        ----------
+        force_in : array_like, optional
+            ``F_1`` (N), as :meth:`vibropower.Chain.solve` takes it.
+        velocity_in : array_like, optional
+            ``V_1`` (m/s), likewise; give exactly one of the two.
+        """
         F1, _ = _start(self, force_in, velocity_in)
-        states, s = [], self
+        states: list[ChainState] = []
+        subs: list[Substructure] = []
+        s: ChainState | None = self
         while s is not None and s.sub is not None:
             states.append(s)
+            subs.append(s.sub)
             s = s.parent
         if not states:
             raise InputError("the state has no substructures yet: extend it first")
         # the chain solve's forward sweep and guarded velocity recovery, on the stored steps
-        blocks = [emm_blocks(st.sub, slice(None)) for st in states]
+        blocks = [emm_blocks(sub, slice(None)) for sub in subs]
         steps = [StepResult(st.equivalent_mobility, st.u[:, :, None], st.step, None)
                  for st in states]
         nf = self.omega.size
         forces, velocities = forward_and_recover(
             blocks, steps, F1, self.end, "velocity", -np.ones((nf, 1), complex), {},
             OPTIONS["robust_velocity"])
-        chain = Chain([st.sub for st in states])
+        chain = Chain(subs)
         return Result(omega=self.omega, forces=tuple(forces), velocities=tuple(velocities),
                       names=chain.names, case=1 if force_in is not None else 2,
                       method="emm", matrices={"rcond": self.rcond})
@@ -166,7 +205,15 @@ def prepare(omega: np.ndarray, velocity_out) -> ChainState:
 
 
 def from_chain(chain: Chain, velocity_out) -> ChainState:
-    """The state of a whole chain with a prescribed end velocity (seed cases 1 and 2)."""
+    """The state of a whole chain with a prescribed end velocity (seed cases 1 and 2).
+
+    Parameters
+    ----------
+    chain : vibropower.Chain
+        The chain.
+    velocity_out : array_like
+        ``V_(n+1)``, m/s (0 for a blocked end).
+    """
     state = prepare(chain.omega, velocity_out if np.ndim(velocity_out) else
                     np.zeros(chain.interface_sizes[-1]))
     for sub in reversed(chain.substructures):

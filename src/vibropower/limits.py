@@ -46,7 +46,13 @@ def memory_limit() -> int:
 
 
 def format_bytes(n: float) -> str:
-    """``1.5 GiB`` style."""
+    """``1.5 GiB`` style.
+
+    Parameters
+    ----------
+    n : float
+        A number of bytes.
+    """
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if abs(n) < 1024 or unit == "PiB":
             return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
@@ -81,6 +87,11 @@ def model_terminals(model) -> int | None:
     """Terminal DOFs a model will have, from its parameters alone (None: unknown).
 
     Cheap: no matrix is built.  Used to refuse a model before evaluating it.
+
+    Parameters
+    ----------
+    model : object
+        A model of :mod:`vibropower.models`.
     """
     from .models import Group, IsolatorSet
 
@@ -116,7 +127,17 @@ def model_terminals(model) -> int | None:
 
 
 def check_model_memory(model, nf: int, what: str) -> None:
-    """Refuse ``model`` on ``nf`` frequencies if its matrices would exceed the limit."""
+    """Refuse ``model`` on ``nf`` frequencies if its matrices would exceed the limit.
+
+    Parameters
+    ----------
+    model : model or Substructure
+        A model of :mod:`vibropower.models` (or anything with ``substructure``).
+    nf : int
+        Number of frequencies.
+    what : str
+        The model, for the message.
+    """
     n = model_terminals(model)
     if n is not None:
         check_memory(

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .chain import Chain
+from .chain import Chain, Method
 from .errors import InputError
 from .results import Result
 from .substructure import Substructure
@@ -59,6 +59,7 @@ def repeat(cell: Substructure, count: int) -> Substructure:
         if not count:
             break
         power = _flush(combine_pair(power, power, "part"))
+    assert result is not None  # count >= 1: the lowest set bit assigned it
     return result.renamed(f"{cell.name} x {total}")
 
 
@@ -68,7 +69,19 @@ def periodic_chain(
     head: Sequence[Substructure] = (),
     tail: Sequence[Substructure] = (),
 ) -> Chain:
-    """The chain ``head + [cell x count] + tail`` with the periodic part condensed."""
+    """The chain ``head + [cell x count] + tail`` with the periodic part condensed.
+
+    Parameters
+    ----------
+    cell : Substructure
+        One period; outputs as many as inputs.
+    count : int
+        Number of cells, >= 1.
+    head : sequence of Substructure
+        Substructures before the periodic part.
+    tail : sequence of Substructure
+        Substructures after it.
+    """
     return Chain([*head, repeat(cell, count), *tail])
 
 
@@ -77,7 +90,7 @@ def solve_periodic(
     count: int,
     head: Sequence[Substructure] = (),
     tail: Sequence[Substructure] = (),
-    method: str = "auto",
+    method: Method = "auto",
     keep_matrices: bool = False,
     check: bool = True,
     **boundary,

@@ -9,7 +9,7 @@ made, ``(fig, ax, lines)``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -110,6 +110,10 @@ def plot_power(
     result: Result,
     interfaces: Sequence[int] | None = None,
     ax: Axes | None = None,
+    *,
+    title: str | None = None,
+    labels: Sequence[str] | None = None,
+    unit: Literal["rad/s", "hz"] = "rad/s",
     **kwargs: Any,
 ) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot interface power levels of a solved chain.
@@ -123,10 +127,14 @@ def plot_power(
         DOFs except a blocked end (where ``P`` is identically zero).
     ax : matplotlib.axes.Axes, optional
         Axes to draw into; a new figure is made when omitted.
+    title : str, optional
+        Axes title, drawn as typed (``$`` is not mathtext).
+    labels : sequence of str, optional
+        One legend entry per interface drawn; default ``"P_k into <name>"``.
+    unit : {"rad/s", "hz"}
+        Unit of the x axis: angular frequency (default) or frequency in Hz.
     **kwargs
-        ``title`` (str), ``labels`` (one legend entry per interface), ``unit``
-        (``"rad/s"``, default, or ``"hz"``: the x axis in Hz), and any other
-        keyword passed on to ``ax.plot`` for every line.
+        Passed on to ``ax.plot`` for every line (e.g. ``color``, ``linestyle``).
 
     Returns
     -------
@@ -148,9 +156,9 @@ def plot_power(
     >>> ax.get_title()
     'm-k'
     """
-    title = kwargs.pop("title", None)
-    labels = kwargs.pop("labels", None)
-    hz = kwargs.pop("unit", "rad/s") == "hz"  # x axis in Hz (the sweep's unit at the edge)
+    if unit not in ("rad/s", "hz"):
+        raise InputError(f"plot_power: unit must be 'rad/s' or 'hz', got {unit!r}")
+    hz = unit == "hz"  # x axis in Hz (the sweep's unit at the edge)
     if interfaces is None:
         interfaces = [
             k
@@ -171,7 +179,9 @@ def plot_power(
         else:
             label = f"$P_{{{k}}}$ out of {plain_text(result.names[-1])}"
         # Cycle line styles too: equal powers (an undamped S_k) would hide each other.
-        style = {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
+        style: dict[str, Any] = (
+            {} if "linestyle" in kwargs or "ls" in kwargs else {"linestyle": _STYLES[i % 4]}
+        )
         x = result.omega / (2 * np.pi) if hz else result.omega
         (line,) = ax.plot(
             x, _levels(result.power(k), floor, f"P_{k}"), label=label, **style, **kwargs
@@ -186,11 +196,11 @@ def plot_power(
 def plot_spectra(
     omega: np.ndarray,
     powers: Mapping[str, np.ndarray],
-    ax=None,
+    ax: Axes | None = None,
     styles: Sequence[str] | None = None,
     title: str | None = None,
-    **kwargs,
-):
+    **kwargs: Any,
+) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot named power spectra (W) as levels in dB re 1e-12 W.
 
     Parameters
@@ -224,7 +234,9 @@ def plot_spectra(
     return fig, ax, lines
 
 
-def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs):
+def raft_figure(
+    number: int, results: Mapping[float, Result], ax: Axes | None = None, **kwargs: Any
+) -> tuple[Figure, Axes, list[Line2D]]:
     """One of the paper's figures 5-7 from raft results keyed by raft ``Omega1`` (rad/s).
 
     Parameters
@@ -248,7 +260,9 @@ def raft_figure(number: int, results: Mapping[float, object], ax=None, **kwargs)
     if number not in RAFT_FIGURES:
         raise InputError(f"raft figure must be one of 5, 6, 7, got {number!r}")
     title, curves = RAFT_FIGURES[number]
-    spectra, styles, omega = {}, [], None
+    spectra: dict[str, np.ndarray] = {}
+    styles: list[str] = []
+    omega = np.empty(0)
     for w1, k, style in curves:
         if w1 not in results:
             raise InputError(f"raft figure {number} needs the solve for Omega1 = {w1:g} rad/s")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from .chain import Chain
+from .chain import Chain, Method
 from .conventions import power_db
 from .errors import InputError
 from .frequency import log_sweep
@@ -136,6 +136,11 @@ class RaftParameters:
 def raft_parameters(**overrides) -> RaftParameters:
     """The benchmark's :class:`RaftParameters` with ``overrides`` applied.
 
+    Parameters
+    ----------
+    **overrides
+        Fields of :class:`RaftParameters` to change.
+
     Raises
     ------
     InputError
@@ -151,7 +156,15 @@ def raft_parameters(**overrides) -> RaftParameters:
 
 
 def raft_models(params: RaftParameters | None = None, **overrides) -> list:
-    """The five substructure models ``S_1 .. S_5`` of the raft, in chain order."""
+    """The five substructure models ``S_1 .. S_5`` of the raft, in chain order.
+
+    Parameters
+    ----------
+    params : RaftParameters, optional
+        Default :func:`raft_parameters` (the paper's values).
+    **overrides
+        Fields of :class:`RaftParameters` to change, e.g. ``raft_omega1=169.0``.
+    """
     p = params if params is not None else raft_parameters(**overrides)
     if params is not None and overrides:
         p = replace(params, **overrides)
@@ -216,13 +229,29 @@ def raft_models(params: RaftParameters | None = None, **overrides) -> list:
 
 
 def raft_omega(params: RaftParameters | None = None, **overrides) -> np.ndarray:
-    """The benchmark sweep: ``points`` log-spaced frequencies, ``omega_min..omega_max`` rad/s."""
+    """The benchmark sweep: ``points`` log-spaced frequencies, ``omega_min..omega_max`` rad/s.
+
+    Parameters
+    ----------
+    params : RaftParameters, optional
+        Default :func:`raft_parameters` (the paper's values).
+    **overrides
+        Fields of :class:`RaftParameters` to change, e.g. ``raft_omega1=169.0``.
+    """
     p = params if params is not None else raft_parameters(**overrides)
     return log_sweep(p.omega_min, p.omega_max, p.points)
 
 
 def raft_force(params: RaftParameters | None = None, **overrides) -> np.ndarray:
-    """``F_1 = [f11, f12]``, N, shape ``(2,)``."""
+    """``F_1 = [f11, f12]``, N, shape ``(2,)``.
+
+    Parameters
+    ----------
+    params : RaftParameters, optional
+        Default :func:`raft_parameters` (the paper's values).
+    **overrides
+        Fields of :class:`RaftParameters` to change, e.g. ``raft_omega1=169.0``.
+    """
     p = params if params is not None else raft_parameters(**overrides)
     return np.asarray(p.forces, dtype=complex)
 
@@ -247,7 +276,7 @@ def raft_chain(omega: np.ndarray | None = None, raft_omega1: float = 70.0, **ove
 def solve_raft(
     omega: np.ndarray | None = None,
     raft_omega1: float = 70.0,
-    method: str = "auto",
+    method: Method = "auto",
     **overrides,
 ) -> Result:
     """Solve the raft: forces at the machine CGs, foundation clamped (the paper's case 1).
@@ -325,6 +354,11 @@ def dissipation_shares(result: Result) -> np.ndarray:
 
     The powers are integrated over the sweep in omega (trapezoid rule), so the shares
     weigh every rad/s alike; with a blocked end they sum to one.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A raft solve.
 
     Returns
     -------

@@ -20,10 +20,14 @@ in W/Hz; integrate over a band with :func:`vibropower.band_power` (``how="integr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import BoundaryError, InputError
+
+if TYPE_CHECKING:
+    from .chain import Method
 
 __all__ = ["RandomResult", "random_power", "check_csd"]
 
@@ -63,7 +67,13 @@ class RandomResult:
         return self.omega / (2 * np.pi)
 
     def power(self, k: int) -> np.ndarray:
-        """``p_k``, shape ``(nf,)``."""
+        """``p_k``, shape ``(nf,)``.
+
+        Parameters
+        ----------
+        k : int
+            Interface, 1-based.
+        """
         if int(k) != k or not 1 <= k <= self.psd.shape[1]:
             raise InputError(f"interface must be in 1..{self.psd.shape[1]}, got {k!r}")
         return self.psd[:, int(k) - 1]
@@ -98,7 +108,13 @@ class RandomResult:
         )
 
     def dissipated(self, k: int) -> np.ndarray:
-        """Mean power density dissipated in ``S_k``, ``p_k - p_(k+1)``, shape ``(nf,)``."""
+        """Mean power density dissipated in ``S_k``, ``p_k - p_(k+1)``, shape ``(nf,)``.
+
+        Parameters
+        ----------
+        k : int
+            Substructure, 1-based.
+        """
         if int(k) != k or not 1 <= k < self.psd.shape[1]:
             raise InputError(f"substructure must be in 1..{self.psd.shape[1] - 1}, got {k!r}")
         return self.psd[:, int(k) - 1] - self.psd[:, int(k)]
@@ -108,6 +124,17 @@ def check_csd(S, nf: int, r: int, where: str = "S_FF") -> np.ndarray:
     """Validate a cross-spectral density matrix and return it as ``(nf, r, r)`` complex.
 
     Accepts ``(nf, r, r)``, ``(r, r)`` (constant), ``(nf,)`` or a scalar (``r == 1``).
+
+    Parameters
+    ----------
+    S : array_like
+        The cross-spectral density of the input forces, N^2 s/rad.
+    nf : int
+        Number of frequencies.
+    r : int
+        DOFs of the input interface.
+    where : str
+        The argument's name, for messages.
 
     Raises
     ------
@@ -148,7 +175,7 @@ def random_power(
     at=None,
     velocity_out=None,
     force_out=None,
-    method: str = "auto",
+    method: Method = "auto",
     convention: str = "peak",
 ) -> RandomResult:
     """Mean power spectral density into every substructure under random forces.

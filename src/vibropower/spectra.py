@@ -33,6 +33,11 @@ GRID_RTOL = 1e-9
 def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """``(omega, value)`` of a spectrum file: rad/s ``(nf,)`` and complex ``(nf, r)``.
 
+    Parameters
+    ----------
+    path : path-like
+        The spectrum file.
+
     Raises
     ------
     InputError
@@ -106,6 +111,15 @@ def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = Non
     """A spectrum file's values on ``omega`` (rad/s): complex ``(nf, r)``.
 
     ``size``, if given, is the number of DOFs the values must have.
+
+    Parameters
+    ----------
+    path : path-like
+        The spectrum file.
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, shape ``(nf,)``.
+    size : int, optional
+        Number of DOFs the values must have.
     """
     name = Path(path).name
     w_data, v = read_spectrum(path)

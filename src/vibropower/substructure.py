@@ -17,7 +17,7 @@ invert a singular matrix raises :class:`~vibropower.errors.NotApplicableError`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -39,7 +39,18 @@ class Model(Protocol):
     name: str
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Evaluate the model on ``omega`` (rad/s, shape ``(nf,)``)."""
+        """Evaluate the model on ``omega`` (rad/s, shape ``(nf,)``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         ...
 
 
@@ -109,12 +120,26 @@ def _inverse_or_raise(mat: np.ndarray, name: str, what: str) -> np.ndarray:
 
 
 def default_dofs(n_in: int, n_out: int) -> tuple[str, ...]:
-    """The default DOF labels ``in1..in{n_in}, out1..out{n_out}``."""
+    """The default DOF labels ``in1..in{n_in}, out1..out{n_out}``.
+
+    Parameters
+    ----------
+    n_in : int
+        Number of inputs.
+    n_out : int
+        Number of outputs.
+    """
     return (*(f"in{i + 1}" for i in range(n_in)), *(f"out{i + 1}" for i in range(n_out)))
 
 
 def unique_labels(labels) -> tuple[str, ...]:
-    """Labels made unique by suffixing repeats ``#2``, ``#3``, ... (model-made labels)."""
+    """Labels made unique by suffixing repeats ``#2``, ``#3``, ... (model-made labels).
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The labels.
+    """
     out: list[str] = []
     seen: dict[str, int] = {}
     for lab in labels:
@@ -129,6 +154,15 @@ def check_dofs(dofs, n: int, name: str) -> tuple[str, ...]:
 
     A label may contain ``"."``: a reference ``"name.dof"`` splits at the first dot, so it
     is the substructure *name* that may not contain one (see :mod:`vibropower.dofs`).
+
+    Parameters
+    ----------
+    dofs : sequence of str
+        The labels.
+    n : int
+        How many there must be.
+    name : str
+        The substructure, for messages.
     """
     if isinstance(dofs, str):
         raise InputError(f"substructure {name!r}: dofs must be a sequence of labels, not a string")
@@ -190,7 +224,11 @@ class Substructure:
     n_out: int
     name: str = "substructure"
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
-    dofs: tuple[str, ...] | None = None
+    if TYPE_CHECKING:
+        # What readers see: __post_init__ replaces the default None by the default labels.
+        dofs: tuple[str, ...] = None  # type: ignore[assignment]
+    else:
+        dofs: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = self.n_in + self.n_out
@@ -247,7 +285,21 @@ class Substructure:
         name: str = "substructure",
         dofs=None,
     ) -> Substructure:
-        """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`."""
+        """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`.
+
+        Parameters
+        ----------
+        omega : numpy.ndarray
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        matrix : array_like
+            Impedance, N s/m, ``(nf, n, n)``, ``n = n_in + n_out``.
+        n_in : int
+            Number of input DOFs (the first ``n_in`` rows and columns).
+        name : str
+            Name for messages and plots.
+        dofs : sequence of str, optional
+            DOF labels, as :meth:`from_mobility`.
+        """
         return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs)
 
     @classmethod
@@ -307,6 +359,23 @@ class Substructure:
         ``Y[j, i]``, ``omega`` (rad/s) resamples the data (magnitude and unwrapped phase
         by default, ``interpolation="cartesian"`` for real and imaginary parts) and warns
         where it extrapolates.
+
+        Parameters
+        ----------
+        path : path-like
+            The universal file.
+        inputs : sequence of str
+            Input DOF labels ``"<node>:<dir>"``.
+        outputs : sequence of str
+            Output DOF labels.
+        name : str, optional
+            Default the file's stem.
+        omega : array_like, optional
+            Resample onto these angular frequencies, rad/s.
+        reciprocity : bool
+            Fill a missing ``Y[i, j]`` from ``Y[j, i]``.
+        interpolation : {"polar", "cartesian"}
+            Resampling of magnitude and phase, or of real and imaginary parts.
         """
         from .io.uff import uff_substructure
 
@@ -335,7 +404,15 @@ class Substructure:
         return self.n_in + self.n_out
 
     def renamed(self, name: str, dofs=None) -> Substructure:
-        """The same substructure under another name (and, if given, other DOF labels)."""
+        """The same substructure under another name (and, if given, other DOF labels).
+
+        Parameters
+        ----------
+        name : str
+            The new name.
+        dofs : sequence of str, optional
+            New DOF labels.
+        """
         return Substructure(
             self.omega, self.form, self.matrix, self.n_in, self.n_out, name,
             dofs=self.dofs if dofs is None else dofs,
@@ -388,13 +465,25 @@ class Substructure:
         return self.matrix
 
     def blocks(self, form: Literal["mobility", "impedance"]) -> tuple[np.ndarray, ...]:
-        """The four partitions ``(x11, x12, x21, x22)`` of the mobility or impedance."""
+        """The four partitions ``(x11, x12, x21, x22)`` of the mobility or impedance.
+
+        Parameters
+        ----------
+        form : {"mobility", "impedance"}
+            Which matrix to partition.
+        """
         mat = self.mobility() if form == "mobility" else self.impedance()
         i = self.n_in
         return mat[:, :i, :i], mat[:, :i, i:], mat[:, i:, :i], mat[:, i:, i:]
 
     def has_form(self, form: Form) -> bool:
-        """Whether this substructure can be represented in ``form`` without error."""
+        """Whether this substructure can be represented in ``form`` without error.
+
+        Parameters
+        ----------
+        form : {"mobility", "impedance", "series"}
+            The form asked for.
+        """
         if form == self.form:
             return True
         try:

@@ -28,6 +28,7 @@ flip the off-diagonal blocks (``Z12 = -za12 S^-1 zb12``, ``Z21 = -zb21 S^-1 za21
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -92,7 +93,17 @@ def _has_mobility(s: Substructure) -> bool:
 
 
 def combine_pair(a: Substructure, b: Substructure, name: str | None = None) -> Substructure:
-    """Condense ``a`` followed by ``b`` (``a``'s outputs joined to ``b``'s inputs)."""
+    """Condense ``a`` followed by ``b`` (``a``'s outputs joined to ``b``'s inputs).
+
+    Parameters
+    ----------
+    a : Substructure
+        The first substructure.
+    b : Substructure
+        The second; ``b.n_in == a.n_out``.
+    name : str, optional
+        Default ``"<a>+<b>"``.
+    """
     if a.n_out != b.n_in:
         raise InterfaceError(
             f"{a.name!r} has {a.n_out} outputs but {b.name!r} has {b.n_in} inputs"
@@ -131,7 +142,9 @@ def _impedance_pair(a: Substructure, b: Substructure) -> np.ndarray:
     return Y
 
 
-def _pair(a: Substructure, b: Substructure, form: str) -> np.ndarray:
+def _pair(
+    a: Substructure, b: Substructure, form: Literal["mobility", "impedance"]
+) -> np.ndarray:
     """``a`` then ``b`` condensed by one step, both read as mobilities of ``form``."""
     mat = a.mobility() if form == "mobility" else a.impedance()
     b11, b12, b21, b22 = b.blocks(form)

@@ -53,7 +53,13 @@ class SweepResult:
         return self.powers[:, :, 0]
 
     def transmitted_power(self, k: int | None = None) -> np.ndarray:
-        """``P_k`` (default: the last interface with DOFs), ``(n_variants, nf)``."""
+        """``P_k`` (default: the last interface with DOFs), ``(n_variants, nf)``.
+
+        Parameters
+        ----------
+        k : int, optional
+            Interface, 1-based.
+        """
         if k is None:
             nonzero = np.nonzero(np.any(self.powers != 0, axis=(0, 1)))[0]
             k = int(nonzero[-1]) + 1 if nonzero.size else self.powers.shape[2]
@@ -74,6 +80,11 @@ def _evaluate(parts: Sequence, omega: np.ndarray) -> list[Substructure]:
 
 def stack_chains(chains: Sequence[Sequence[Substructure]]) -> Chain:
     """One chain on the concatenated frequency axes of chains of identical topology.
+
+    Parameters
+    ----------
+    chains : sequence of sequences of Substructure
+        The chains, each on its own frequency grid, with the same topology.
 
     Raises
     ------
@@ -215,7 +226,7 @@ def sweep(
 
     n_if = outputs[0][0].shape[2]
     powers = np.empty((len(variants), nf, n_if))
-    values = [] if reduce is not None else None
+    values: list | None = [] if reduce is not None else None
     chunks_per_batch = len(range(0, nf, fchunk))
     for t, ((vs, fs), (p, vals)) in enumerate(zip(tasks, outputs, strict=True)):
         powers[vs, fs] = p

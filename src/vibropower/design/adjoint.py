@@ -35,6 +35,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,18 @@ class Sensitivity:
         object.__setattr__(self, "_conj", k.view(float).ravel())
 
     def contract(self, dM: np.ndarray) -> float:
-        """``Re sum(kernel * dM)``; ``dM`` is ``(nf, n, n)`` (full sweep) or ``(nb, n, n)``."""
+        """``Re sum(kernel * dM)``: the objective's change for a change of the matrix.
+
+        Parameters
+        ----------
+        dM : numpy.ndarray
+            Derivative of the substructure's matrix, ``(nf, n, n)`` (full sweep) or
+            ``(nb, n, n)`` (the kept frequencies).
+
+        Returns
+        -------
+        float
+        """
         d = dM if dM.shape[0] == self.kernel.shape[0] else dM[self.freq_index]
         d = np.ascontiguousarray(d, dtype=complex)
         return float(np.einsum("i,i->", self._conj, d.view(float).ravel()))
@@ -228,7 +240,18 @@ class MonolithicSystem:
 def chain_system(result, idx) -> tuple[MonolithicSystem, list[int]]:
     """The chain's monolithic system (unknowns ``[F_1, V_1, ..., F_(n+1), V_(n+1)]``).
 
-    Returns the system and the offsets of each interface's ``F`` block.
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    idx : numpy.ndarray
+        Frequency indices to build it at, shape ``(nb,)``.
+
+    Returns
+    -------
+    system : MonolithicSystem
+    offsets : list of int
+        The first column of each interface's ``F`` block.
     """
     subs = result.substructures
     nb = idx.size
@@ -297,6 +320,13 @@ def substructure_system(result, idx) -> tuple[MonolithicSystem, list[tuple[int, 
     parameter-free constraints: continuity ``v_out,k - v_in,k+1 = 0`` and equilibrium
     ``f_out,k + f_in,k+1 = 0`` at each joint, and the boundary rows.  Only the joints are
     chain-specific; :func:`dense_adjoint` works on it unchanged.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    idx : numpy.ndarray
+        Frequency indices to build it at, shape ``(nb,)``.
 
     Returns
     -------
@@ -505,7 +535,7 @@ def _model_derivative(build, x, name, h, base, idx) -> dict:
     try:
         lo = at(x[name] - h)
         hi = at(x[name] + h)
-        stencil = ((hi, 1.0), (lo, -1.0))
+        stencil: tuple[tuple[Any, float], ...] = ((hi, 1.0), (lo, -1.0))
     except InputError:
         hi = at(x[name] + h)
         hi2 = at(x[name] + 2 * h)
@@ -534,12 +564,23 @@ def evaluate(
     adjoint: str = "auto",
     **solve_kw,
 ) -> Evaluation:
-    """Objective, its gradient and the forward result at ``x``; see :func:`gradient`."""
+    """Objective, its gradient and the forward result at ``x``; see :func:`gradient`.
+
+    Parameters
+    ----------
+    build, x, objective, step, adjoint, **solve_kw
+        As :func:`gradient`.
+
+    Returns
+    -------
+    Evaluation
+        The value, the gradient, the forward result and the time each stage took.
+    """
     from ..assembly import Assembly
 
     x = {k: float(v) for k, v in x.items()}
     t0 = time.perf_counter()
-    chain = build(x)
+    chain: Any = build(x)  # duck-typed: checked just below
     is_assembly = isinstance(chain, Assembly)
     if not is_assembly and not (hasattr(chain, "substructures") and hasattr(chain, "solve")):
         raise InputError("build(x) must return a vibropower.Chain or a vibropower.Assembly, "
@@ -626,6 +667,26 @@ def gradient(
         The objective at ``x``.
     grad : dict of str to float
         ``d objective / d x_name``.
+
+    Examples
+    --------
+    The mean power into the grounded spring under a two-stage isolator, and its
+    derivative with respect to the upper stiffness (N/m), checked by a central
+    difference of two solves:
+
+    >>> import vibropower as vp
+    >>> from vibropower.design import MeanPower, gradient
+    >>> w = vp.log_sweep(1.0, 1000.0, 60)
+    >>> def build(x):
+    ...     return vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(x["k"], 0.1, ports=2),
+    ...                      vp.Mass(5.0, ports=2), vp.Spring(1e5, 0.1, ports=1)], omega=w)
+    >>> objective = MeanPower(4)  # the power into substructure 4, W, mean over the sweep
+    >>> value, grad = gradient(build, {"k": 1e4}, objective, force_in=1.0, velocity_out=[])
+    >>> def mean(k):
+    ...     return objective.value(build({"k": k}).solve(force_in=1.0, velocity_out=[]))
+    >>> fd = (mean(1e4 + 1.0) - mean(1e4 - 1.0)) / 2.0
+    >>> bool(abs(grad["k"] - fd) < 1e-5 * abs(fd)), bool(abs(value - mean(1e4)) < 1e-15)
+    (True, True)
     """
     ev = evaluate(build, x, objective, step=step, adjoint=adjoint, **solve_kw)
     return ev.value, ev.grad

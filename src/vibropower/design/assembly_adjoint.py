@@ -31,6 +31,11 @@ def assembly_blocks(system) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarra
     The row order is that of :func:`~vibropower.solvers.assembly_direct.assemble_system`
     (parts in order, each in its own form); ``M_p`` multiplies ``x[cols]``: the part's
     forces (mobility, and a series element's ``f_in``) or velocities (impedance).
+
+    Parameters
+    ----------
+    system : vibropower.assembly.AssemblySystem
+        The evaluated assembly (``Assembly.system()``).
     """
     N = system.n_dofs
     blocks = []
@@ -164,7 +169,8 @@ def _node_times_basis(system, Q: np.ndarray, bases: list[np.ndarray]) -> np.ndar
             QT[:, rows, cols] += terms
         else:
             view = QT[:, :, cols]
-            np.add.at(view, (slice(None), rows), terms)
+            # a tuple index is valid for ufunc.at; numpy's stubs allow integer ones only
+            np.add.at(view, (slice(None), rows), terms)  # type: ignore[arg-type]
             QT[:, :, cols] = view
     return QT
 

@@ -151,7 +151,7 @@ def contributions(result, k_or_name, band: tuple[float, float] | None = None):
         import pandas as pd
     except ImportError:
         return table
-    df = pd.DataFrame({name: table[name] for name in table.dtype.names})
+    df = pd.DataFrame({name: table[name] for name in table.dtype.names or ()})
     df.attrs["total_in_W"] = total_in
     df.attrs["net_W"] = float(mean.sum())
     df.attrs["band"] = band

@@ -25,7 +25,13 @@ _PATH = re.compile(r"^(?P<name>[^.]+)\.(?P<key>\w+)(\[(?P<index>\d+)\])?$")
 
 
 def parse_path(path: str) -> tuple[str, str, int | None]:
-    """``"name.key[i]"`` to ``(name, key, i)`` (``i`` None without an index)."""
+    """``"name.key[i]"`` to ``(name, key, i)`` (``i`` None without an index).
+
+    Parameters
+    ----------
+    path : str
+        ``"substructure name.key"`` or ``"name.key[i]"`` (``i`` from 0).
+    """
     m = _PATH.match(path.strip())
     if m is None:
         raise InputError(
@@ -104,7 +110,13 @@ class ModelFileBuild:
         v[index] = value
 
     def values(self, x: Mapping[str, float]) -> dict:
-        """The model data with ``x`` applied (a deep copy)."""
+        """The model data with ``x`` applied (a deep copy).
+
+        Parameters
+        ----------
+        x : mapping of str to float
+            Parameter values by path (``"name.key"`` or ``"name.key[i]"``).
+        """
         data = copy.deepcopy(self.data)
         for p, value in x.items():
             if p not in self.parameters:
@@ -121,7 +133,13 @@ class ModelFileBuild:
         return parse_model(self.values(x), self.path).chain
 
     def isolator_count(self, p: str) -> int | None:
-        """For an isolator-stiffness parameter, how many isolators share the weight."""
+        """For an isolator-stiffness parameter, how many isolators share the weight.
+
+        Parameters
+        ----------
+        p : str
+            A parameter path.
+        """
         name, key, index = self.parameters[p][0]
         t = self._table(self.data, name)
         if t.get("type") != "isolators" or key != "stiffness":

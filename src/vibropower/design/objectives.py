@@ -208,15 +208,33 @@ class MeanPower:
     net: bool = False
 
     def terms(self, subs) -> list[Term]:
-        """The power terms of the target in the chain ``subs``."""
+        """The power terms of the target in the chain ``subs``.
+
+        Parameters
+        ----------
+        subs : sequence of Substructure
+            The chain's substructures.
+        """
         return resolve_target(self.target, subs, self.net)
 
     def weights(self, omega: np.ndarray) -> np.ndarray:
-        """Band weights, shape ``(nf,)``."""
+        """Band weights, shape ``(nf,)``.
+
+        Parameters
+        ----------
+        omega : numpy.ndarray
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        """
         return band_weights(omega, self.band)
 
     def power_value(self, result) -> float:
-        """The band mean in W (before any dB conversion)."""
+        """The band mean in W (before any dB conversion).
+
+        Parameters
+        ----------
+        result : vibropower.Result or AssemblyResult
+            A solved chain or assembly.
+        """
         w = self.weights(result.omega)
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
@@ -232,7 +250,13 @@ class MeanPower:
         return total
 
     def value(self, result) -> float:
-        """The objective of a solved chain: W, or dB re 1e-12 W with ``db``."""
+        """The objective of a solved chain: W, or dB re 1e-12 W with ``db``.
+
+        Parameters
+        ----------
+        result : vibropower.Result or AssemblyResult
+            A solved chain or assembly.
+        """
         j = self.power_value(result)
         return self._level(j) if self.db else j
 
@@ -242,13 +266,21 @@ class MeanPower:
         return 10.0 * np.log10(j / P_REF)
 
     def chain_rule(self, power_value: float) -> float:
-        """``d objective / d J_W``: 1 in W, ``10 / (ln 10 J)`` in dB."""
+        """``d objective / d J_W``: 1 in W, ``10 / (ln 10 J)`` in dB.
+
+        Parameters
+        ----------
+        power_value : float
+            ``J`` in W, from :meth:`power_value`.
+        """
         if not self.db:
             return 1.0
         self._level(power_value)
         return 10.0 / (np.log(10.0) * power_value)
 
-    def sources(self, result, idx: np.ndarray) -> tuple[list, list]:
+    def sources(
+        self, result, idx: np.ndarray
+    ) -> tuple[list[np.ndarray] | np.ndarray, list[np.ndarray] | np.ndarray]:
         """Wirtinger derivatives ``dJ/dconj(F_k)`` and ``dJ/dconj(V_k)`` of the W objective.
 
         For ``p = 1/2 Re(conj(F) V) = 1/4 (conj(F) V + conj(V) F)``:
@@ -271,12 +303,12 @@ class MeanPower:
         w = self.weights(result.omega)[idx]
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
-            gF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
-            gV = np.zeros_like(gF)
+            aF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+            aV = np.zeros_like(aF)
             c = (w / 4.0)[:, None]
-            gF[:, d] = c * result.velocities[idx][:, d]
-            gV[:, d] = c * result.forces[idx][:, d]
-            return gF, gV
+            aF[:, d] = c * result.velocities[idx][:, d]
+            aV[:, d] = c * result.forces[idx][:, d]
+            return aF, aV
         gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
         gV = [np.zeros_like(g) for g in gF]
         for t in self.terms(result.substructures):

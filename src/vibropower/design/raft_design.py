@@ -136,7 +136,13 @@ class RaftBuild:
         return {"force_in": self.force, "velocity_out": 0}
 
     def parameters(self, x: Mapping[str, float]) -> RaftParameters:
-        """The :class:`RaftParameters` for ``x``."""
+        """The :class:`RaftParameters` for ``x``.
+
+        Parameters
+        ----------
+        x : mapping of str to float
+            Values of the design parameters.
+        """
         p = self._base
         names = {f.name for f in fields(RaftParameters)}
         updates: dict = {}
@@ -169,12 +175,30 @@ class RaftBuild:
         return Chain(raft_models(self.parameters(x)), omega=self.omega)
 
     def deflections(self, x: Mapping[str, float], include_raft: bool = False) -> np.ndarray:
-        """Lower isolators' static deflections for ``x``, m; see :func:`static_deflections`."""
+        """Lower isolators' static deflections for ``x``, m; see :func:`static_deflections`.
+
+        Parameters
+        ----------
+        x : mapping of str to float
+            Values of the design parameters.
+        include_raft : bool
+            Also give the upper isolators' deflections under the raft's weight; see
+            :func:`static_deflections`.
+        """
         return static_deflections(self.parameters(x), include_raft)
 
     def matrix_derivatives(self, x: Mapping[str, float], chain: Chain,
                            freq_index: np.ndarray) -> dict:
         """Analytic ``dC/dx`` for isolator stiffnesses and loss factors (massless sets).
+
+        Parameters
+        ----------
+        x : mapping of str to float
+            Values of the design parameters.
+        chain : vibropower.Chain
+            The chain built for ``x``.
+        freq_index : numpy.ndarray
+            Frequency indices the derivatives are needed at, shape ``(nb,)``.
 
         Returns
         -------

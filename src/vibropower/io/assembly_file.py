@@ -34,6 +34,17 @@ ASSEMBLY_SECTIONS = ("join", "force", "velocity")
 def build_assembly(top: Table, fname: str, subs: list, omega: np.ndarray) -> Assembly:
     """An :class:`Assembly` of the evaluated ``subs`` with the file's joins and sources.
 
+    Parameters
+    ----------
+    top : Table
+        The model file's top-level table.
+    fname : str
+        The file name, for messages.
+    subs : list
+        The evaluated substructures, in file order.
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, shape ``(nf,)``.
+
     Raises
     ------
     ModelFileError

@@ -137,8 +137,8 @@ def _signals_held() -> Iterator[None]:
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda signum, frame: held.append(signum))
     except (ValueError, OSError):  # not the main thread
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        for signum, h in old.items():
+            signal.signal(signum, h)
         yield
         return
     completed = False
@@ -146,8 +146,8 @@ def _signals_held() -> Iterator[None]:
         yield
         completed = True
     finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        for signum, h in old.items():
+            signal.signal(signum, h)
         if held:
             _deliver(held[0], old[held[0]], completed)
 
@@ -183,6 +183,13 @@ def remove_stale_temporaries(directory: str | os.PathLike, names: Sequence[str] 
     ``.NAME.vpPID-XXXX.tmp`` files and ``.NAME.vpPID-XXXX.new`` / ``.old`` directories
     whose process ``PID`` no longer exists; and, for the target ``names`` given, files of
     the older naming ``.NAME.XXXXXXXX.tmp`` untouched for an hour.
+
+    Parameters
+    ----------
+    directory : path-like
+        Where to look.
+    names : sequence of str
+        Target file names whose old-style temporaries may also go.
 
     Returns
     -------

@@ -75,7 +75,13 @@ def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
 
 
 def to_xarray(result):
-    """The result as an :class:`xarray.Dataset` (layout in this module's docstring)."""
+    """The result as an :class:`xarray.Dataset` (layout in this module's docstring).
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    """
     xr = _xarray()
     from ..frequency import rad_to_hz
 
@@ -132,7 +138,16 @@ def _split_complex(ds):
 
 
 def netcdf_writer(result, engine: str | None = None):
-    """A writer of ``result`` as NetCDF (for :func:`vibropower.io.atomic.atomic_write`)."""
+    """A writer of ``result`` as NetCDF (for :func:`vibropower.io.atomic.atomic_write`).
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    engine : str, optional
+        xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``); default the
+        first installed.
+    """
     ds = _split_complex(to_xarray(result))
 
     def write(fh) -> None:
@@ -174,7 +189,15 @@ def to_netcdf(result, path, engine: str | None = None) -> Path:
 
 
 def read_netcdf(path, engine: str | None = None):
-    """A NetCDF file written by :func:`to_netcdf`, as the Dataset of :func:`to_xarray`."""
+    """A NetCDF file written by :func:`to_netcdf`, as the Dataset of :func:`to_xarray`.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    engine : str, optional
+        As :func:`netcdf_writer`.
+    """
     xr = _xarray()
     with xr.open_dataset(path, engine=engine) as raw:
         ds = raw.load()
@@ -197,6 +220,8 @@ def to_dataframe(result, what: str = "power"):
         ``frequency_Hz, P1_W, ..., P{n+1}_W`` (as ``power.csv``).  ``"interfaces"``: one
         row per frequency and interface DOF (index ``omega_rad_s, interface, dof``),
         columns ``force_N`` and ``velocity_m_s`` (complex).
+    result : vibropower.Result
+        A solved chain.
     """
     pd = _pandas()
     from ..errors import InputError

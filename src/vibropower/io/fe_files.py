@@ -68,7 +68,13 @@ def read_matrix(path: str | Path, what: str = "matrix"):
 
 
 def read_labels(path: str | Path) -> tuple[str, ...]:
-    """DOF labels from a text file, one per line (blank lines and ``#`` comments skipped)."""
+    """DOF labels from a text file, one per line (blank lines and ``#`` comments skipped).
+
+    Parameters
+    ----------
+    path : path-like
+        The label file.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -20,13 +20,13 @@ import tomllib
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from ..assembly import Assembly
 from ..assembly_result import AssemblyResult
-from ..chain import Chain
+from ..chain import Chain, Method
 from ..errors import InputError, ModelFileError, VibropowerError
 from ..frequency import hz_to_rad, linear_sweep, log_sweep
 from ..limits import MemoryLimitError, check_model_memory
@@ -122,6 +122,7 @@ class _Data:
         make = (
             Substructure.from_mobility if self.kind == "mobility" else Substructure.from_impedance
         )
+        assert self.n_in is not None  # set for every kind but "series"
         return make(omega, self.matrix, self.n_in, name=self.name)
 
 
@@ -156,7 +157,7 @@ class ModelSpec:
     title: str
     chain: Chain | None
     boundary: dict = field(default_factory=dict)
-    method: str = "auto"
+    method: Method = "auto"
     assembly: Assembly | None = None
     unit: str = "rad/s"
 
@@ -164,20 +165,33 @@ class ModelSpec:
     def omega(self) -> np.ndarray:
         """The model's angular frequencies, rad/s."""
         if self.chain is None:
+            assert self.assembly is not None  # a model file is a chain or an assembly
             return self.assembly.system().omega
         return self.chain.omega
 
     @property
     def n_parts(self) -> int:
         """Number of substructures."""
-        return len(self.assembly.names) if self.chain is None else len(self.chain)
+        if self.chain is None:
+            assert self.assembly is not None
+            return len(self.assembly.names)
+        return len(self.chain)
 
-    def solve(self, method: str | None = None) -> Result | AssemblyResult:
-        """Solve with the file's boundary values or sources (and ``method`` if given)."""
+    def solve(self, method: Method | None = None) -> Result | AssemblyResult:
+        """Solve with the file's boundary values or sources (and ``method`` if given).
+
+        Parameters
+        ----------
+        method : str, optional
+            Overrides the file's ``[solve] method``; see :meth:`vibropower.Chain.solve`.
+        """
+        m = method or self.method
         if self.assembly is not None:
-            m = method or self.method
-            return self.assembly.solve(method=m if m in ("auto", "direct") else "progressive")
-        return self.chain.solve(**self.boundary, method=method or self.method)
+            return self.assembly.solve(
+                method="direct" if m == "direct" else "auto" if m == "auto" else "progressive"
+            )
+        assert self.chain is not None
+        return self.chain.solve(**self.boundary, method=m)
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -268,18 +282,27 @@ def _regular_file(path: Path, what: str) -> None:
 
 
 def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
-    """Build a :class:`ModelSpec` from parsed TOML ``data`` (``path``: for messages, data files)."""
+    """Build a :class:`ModelSpec` from parsed TOML ``data`` (``path``: for messages, data files).
+
+    Parameters
+    ----------
+    data : dict
+        The parsed TOML.
+    path : path-like
+        The file, for messages and to find data files beside it.
+    """
     path = Path(path)
     fname = path.name
     top = Table(data, fname, _TOP)
     title = top.string("title", fname)
     top.string("description", "")
     omega = _sweep(top, fname)
-    method = "auto"
+    method: Method = "auto"
     if "solve" in top:
-        method = Table(top.raw("solve"), f"{fname}: [solve]", ("method",)).string(
+        # .string() checks the value against METHODS, the values of Method
+        method = cast(Method, Table(top.raw("solve"), f"{fname}: [solve]", ("method",)).string(
             "method", "auto", METHODS
-        )
+        ))
     entries = top.tables("substructure", None)
     if not entries:
         raise ModelFileError(f"{fname}: no [[substructure]] tables: a chain needs at least one")
@@ -581,7 +604,7 @@ def _beam_terminals(t: Table, key: str) -> list:
     v = t.raw(key, [] if key == "outputs" else REQUIRED)
     if not isinstance(v, list):
         raise ModelFileError(f"{t.where}: {key} must be an array of positions (m)")
-    out = []
+    out: list[float | tuple[float, str]] = []
     for j, x in enumerate(v):
         where = f"{t.where}: {key}[{j}]"
         if isinstance(x, dict):

@@ -32,7 +32,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Sequence
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -55,12 +55,26 @@ Writer = Callable[[IO[bytes]], None]
 
 
 def power_header(n_interfaces: int) -> list[str]:
-    """``["omega_rad_s", "P1_W", ..., "P{n_interfaces}_W"]``."""
+    """``["omega_rad_s", "P1_W", ..., "P{n_interfaces}_W"]``.
+
+    Parameters
+    ----------
+    n_interfaces : int
+        Number of power columns.
+    """
     return ["omega_rad_s", *(f"P{k}_W" for k in range(1, n_interfaces + 1))]
 
 
 def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
-    """A writer of ``table`` (rows of floats) under header ``columns``, at ``%.17g``."""
+    """A writer of ``table`` (rows of floats) under header ``columns``, at ``%.17g``.
+
+    Parameters
+    ----------
+    columns : sequence of str
+        Header names.
+    table : numpy.ndarray
+        Rows of floats, shape ``(rows, len(columns))``.
+    """
     table = np.asarray(table, dtype=float)
     if table.ndim != 2 or table.shape[1] != len(columns):
         raise ValueError(f"table of shape {table.shape} does not fit {len(columns)} columns")
@@ -80,6 +94,11 @@ def require_finite(result) -> None:
 
     A result file is read by other programs that take ``inf`` for a number: a non-finite
     value is never written, whatever the warnings said.
+
+    Parameters
+    ----------
+    result : vibropower.Result or AssemblyResult
+        A solved chain or assembly.
     """
     named = [(f"F{k + 1}", x) for k, x in enumerate(result.forces)]
     named += [(f"V{k + 1}", x) for k, x in enumerate(result.velocities)]
@@ -102,6 +121,15 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
 
     With ``unit="hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
 
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+    n_interfaces : int, optional
+        Number of interfaces written, from the first.
+    unit : {"rad/s", "hz"}
+        Unit of the first column: ``omega_rad_s`` or ``f_Hz``.
+
     Raises
     ------
     NonFiniteResultError
@@ -120,13 +148,18 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
 def interfaces_npz_writer(result) -> Writer:
     """The forces, velocities and powers of ``result`` as documented in this module.
 
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain.
+
     Raises
     ------
     NonFiniteResultError
         If the result holds NaN or inf.
     """
     require_finite(result)
-    arrays: dict[str, np.ndarray] = {"omega": np.asarray(result.omega, dtype=float)}
+    arrays: dict[str, Any] = {"omega": np.asarray(result.omega, dtype=float)}
     for k in range(1, result.n + 2):
         arrays[f"F{k}"] = np.asarray(result.force(k), dtype=complex)
         arrays[f"V{k}"] = np.asarray(result.velocity(k), dtype=complex)
@@ -142,7 +175,15 @@ def interfaces_npz_writer(result) -> Writer:
 
 
 def figure_writer(fig, dpi: int = 120) -> Writer:
-    """A writer of the matplotlib figure ``fig`` as PNG."""
+    """A writer of the matplotlib figure ``fig`` as PNG.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    dpi : int
+        Resolution of the PNG.
+    """
 
     def write(fh: IO[bytes]) -> None:
         fig.savefig(fh, format="png", dpi=dpi)
@@ -151,7 +192,13 @@ def figure_writer(fig, dpi: int = 120) -> Writer:
 
 
 def read_power_csv(path) -> tuple[list[str], np.ndarray]:
-    """Read a power CSV back: ``(header, table)`` with ``table`` of shape ``(nf, columns)``."""
+    """Read a power CSV back: ``(header, table)`` with ``table`` of shape ``(nf, columns)``.
+
+    Parameters
+    ----------
+    path : path-like
+        A ``power.csv`` written by :func:`power_csv_writer`.
+    """
     with open(path, encoding="ascii") as fh:
         header = fh.readline().strip().split(",")
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
@@ -159,7 +206,13 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
 
 
 def parts_power_csv_writer(result) -> Writer:
-    """``omega`` and the net power into each part of an assembly result."""
+    """``omega`` and the net power into each part of an assembly result.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+        A solved assembly.
+    """
     columns = ["omega_rad_s", *(f"{n}_W" for n in result.names)]
     return csv_writer(columns, np.column_stack([result.omega, result.powers()]))
 
@@ -174,7 +227,13 @@ def reported_dofs(result) -> list[int]:
 
 
 def dofs_power_csv_writer(result) -> Writer:
-    """``omega`` and the power at every joined, forced or prescribed DOF."""
+    """``omega`` and the power at every joined, forced or prescribed DOF.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+        A solved assembly.
+    """
     idx = reported_dofs(result)
     refs = result.dofs
     columns = ["omega_rad_s", *(f"{refs[g]}_W" for g in idx)]
@@ -182,8 +241,14 @@ def dofs_power_csv_writer(result) -> Writer:
 
 
 def dofs_npz_writer(result) -> Writer:
-    """Every DOF's force and velocity of an assembly result, as documented above."""
-    arrays = {
+    """Every DOF's force and velocity of an assembly result, as documented above.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+        A solved assembly.
+    """
+    arrays: dict[str, Any] = {
         "omega": np.asarray(result.omega, dtype=float),
         "F": np.asarray(result.forces, dtype=complex),
         "V": np.asarray(result.velocities, dtype=complex),

@@ -94,6 +94,13 @@ class UffFrf:
         A missing ``Y[i, j]`` is taken as the measured ``Y[j, i]`` only with
         ``reciprocity=True`` (Maxwell-Betti: a passive linear structure has a symmetric
         mobility); otherwise any missing entry is an :class:`InputError` naming it.
+
+        Parameters
+        ----------
+        dofs : sequence of str
+            DOF labels ``"<node>:<dir>"``.
+        reciprocity : bool
+            Fill a missing ``Y[i, j]`` from ``Y[j, i]``.
         """
         dofs = list(dofs)
         if len(set(dofs)) != len(dofs):
@@ -132,6 +139,11 @@ class UffFrf:
 
 def read_uff(path: str | Path) -> UffFrf:
     """Read the FRFs (dataset 58, function type 4) of a universal file as mobility.
+
+    Parameters
+    ----------
+    path : path-like
+        The universal file.
 
     Raises
     ------
@@ -210,6 +222,19 @@ def resample(
     its real and imaginary parts, which oscillate); ``"cartesian"`` interpolates the real
     and imaginary parts.  Outside the data's range the end values are held, with a
     :class:`~vibropower.errors.NumericalWarning` saying how many frequencies that is.
+
+    Parameters
+    ----------
+    omega_data : numpy.ndarray
+        The data's angular frequencies, rad/s, ``(nf_data,)``, increasing.
+    matrix : numpy.ndarray
+        Complex ``(nf_data, n, n)``.
+    omega : numpy.ndarray
+        Target angular frequencies, rad/s, ``(nf,)``.
+    interpolation : {"polar", "cartesian"}
+        See above.
+    where : str
+        Context for messages.
     """
     if interpolation not in ("polar", "cartesian"):
         raise InputError(

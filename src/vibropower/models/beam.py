@@ -78,6 +78,13 @@ def beam_frequency_parameters(bc: str, n: int) -> np.ndarray:
 
     ``Omega_n = b_n^2 sqrt(E I / (rho A L^4))``.
 
+    Parameters
+    ----------
+    bc : str
+        Boundary conditions, as :class:`Beam` takes them (``"free-free"``, ...).
+    n : int
+        Number of elastic modes.
+
     Returns
     -------
     numpy.ndarray
@@ -177,6 +184,20 @@ class Beam:
         Include the rigid-body modes of a free-free beam.
     name : str
         Name for messages and plots.
+
+    Examples
+    --------
+    A free-free steel beam 2 m long, 5 kg, first elastic mode at 50 rad/s, driven at
+    0.5 m and connected at 1.5 m; its first elastic frequency parameter is 4.73:
+
+    >>> import numpy as np, vibropower as vp
+    >>> beam = vp.Beam("free-free", 2.0, inputs=[0.5], outputs=[1.5], n_modes=10,
+    ...                mass=5.0, omega1=50.0, loss_factor=0.01)
+    >>> sub = beam.substructure(vp.log_sweep(1.0, 1000.0, 4))
+    >>> sub.n_in, sub.n_out, sub.matrix.shape
+    (1, 1, (4, 2, 2))
+    >>> round(float(vp.models.beam.beam_frequency_parameters("free-free", 1)[0]), 4)
+    4.73
     """
 
     bc: str
@@ -264,7 +285,18 @@ class Beam:
         return shapes, freqs
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), the paper's eq. (43e)/(45)."""
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), the paper's eq. (43e)/(45).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         where = self._where()
         m, _ = self.mass_and_omega1()
         eta = float(loss_factor(self.loss_factor, where))

@@ -303,7 +303,18 @@ class FEModel:
 
     # -- evaluation ---------------------------------------------------------------------------
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Terminal mobility on ``omega`` (rad/s, shape ``(nf,)``), labelled by the DOFs."""
+        """Terminal mobility on ``omega`` (rad/s, shape ``(nf,)``), labelled by the DOFs.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         from ..frequency import as_omega
 
         where = self._where()

@@ -32,7 +32,18 @@ class Group:
     name: str = "group"
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s)."""
+        """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         if isinstance(self.parts, (str, bytes)) or not hasattr(self.parts, "__iter__"):
             raise InputError(
                 f"group {self.name!r}: parts must be a sequence of models, got "
@@ -86,10 +97,12 @@ def _block_diag(mats: list[np.ndarray]) -> np.ndarray:
 def _interleave(mats: list[np.ndarray], subs: list[Substructure]) -> np.ndarray:
     # Reorder the block diagonal so that all inputs come first, then all outputs.
     big = _block_diag(mats)
-    ins, outs, i = [], [], 0
+    ins: list[int] = []
+    outs: list[int] = []
+    i = 0
     for s in subs:
         ins.extend(range(i, i + s.n_in))
         outs.extend(range(i + s.n_in, i + s.n_terminals))
         i += s.n_terminals
-    order = np.array(ins + outs, dtype=int)
+    order = np.array(ins + outs, dtype=np.intp)
     return big[:, order[:, None], order[None, :]]

@@ -73,7 +73,18 @@ class IsolatorSet:
         return kstar, np.broadcast_to(M, (n,)).astype(float)
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series, mobility or impedance form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        """Series, mobility or impedance form on ``omega`` (rad/s, shape ``(nf,)``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         w = np.asarray(omega, dtype=float)[:, None]
         kstar, M = self.parameters()
         n = kstar.size

@@ -36,6 +36,20 @@ class Mass:
         Number of terminals.
     name : str
         Name for messages and plots.
+
+    Examples
+    --------
+    A 2 kg mass on a grounded spring, driven by 1 N: the power flows into the spring's
+    loss, ``P = 1/2 Re(V^* F)`` in W (see :mod:`vibropower.conventions`).
+
+    >>> import numpy as np, vibropower as vp
+    >>> w = np.array([10.0, 100.0])  # rad/s
+    >>> chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4, 0.1, ports=1)], omega=w)
+    >>> res = chain.solve(force_in=1.0, velocity_out=[])
+    >>> bool(np.allclose(res.power(1), res.power(2)))  # a mass dissipates nothing
+    True
+    >>> vp.Mass(2.0).substructure(w).mobility()[:, 0, 0]  # 1 / (j w m)
+    array([0.-0.05j , 0.-0.005j])
     """
 
     mass: float
@@ -43,7 +57,18 @@ class Mass:
     name: str = "mass"
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         where = f"mass {self.name!r}"
         m = scalar(positive(self.mass, where, "mass"), where, "mass")
         p = _ports(self.ports, where)
@@ -71,6 +96,13 @@ class Spring:
         Number of terminals.
     name : str
         Name for messages and plots.
+
+    Examples
+    --------
+    >>> import numpy as np, vibropower as vp
+    >>> s = vp.Spring(1e4, loss_factor=0.1, ports=1)
+    >>> s.compliance(np.array([100.0]))  # j w / (K (1 + j eta)), m s^-1 N^-1
+    array([0.0009901+0.00990099j])
     """
 
     stiffness: float
@@ -80,7 +112,18 @@ class Spring:
     name: str = "spring"
 
     def compliance(self, omega: np.ndarray) -> np.ndarray:
-        """``C = j w / (K* + j w c)``, shape ``(nf,)``, m s^-1 N^-1."""
+        """``C = j w / (K* + j w c)``, shape ``(nf,)``, m s^-1 N^-1.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Complex, shape ``(nf,)``.
+        """
         where = f"spring {self.name!r}"
         K = scalar(positive(self.stiffness, where, "stiffness", allow_zero=True), where,
                    "stiffness")
@@ -92,7 +135,18 @@ class Spring:
         return 1j * w / (K * (1 + 1j * eta) + 1j * w * c)
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         p = _ports(self.ports, f"spring {self.name!r}")
         c = self.compliance(omega)[:, None, None]
         if p == 2:
@@ -102,14 +156,44 @@ class Spring:
 
 @dataclass(frozen=True)
 class Damper:
-    """A viscous damper ``c`` (N s/m): grounded (``ports=1``) or between two terminals."""
+    """A viscous damper ``c`` (N s/m): grounded (``ports=1``) or between two terminals.
+
+    Parameters
+    ----------
+    damping : float
+        ``c``, N s/m, > 0.
+    ports : {1, 2}
+        Number of terminals: 1 grounded (mobility ``1 / c``), 2 a series element.
+    name : str
+        Name for messages and plots.
+
+    Examples
+    --------
+    >>> import numpy as np, vibropower as vp
+    >>> chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(10.0, ports=1)],
+    ...                  omega=np.array([1.0, 10.0]))
+    >>> res = chain.solve(velocity_in=1.0, velocity_out=[])
+    >>> res.power(1)  # 1/2 c |V|^2: all of it dissipated in the damper
+    array([5., 5.])
+    """
 
     damping: float
     ports: int = 2
     name: str = "damper"
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         where = f"damper {self.name!r}"
         c = scalar(positive(self.damping, where, "damping"), where, "damping")
         return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)

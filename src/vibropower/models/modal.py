@@ -17,7 +17,7 @@ def modal_mobility(
     omega: np.ndarray,
     shapes: np.ndarray,
     natural_frequencies: np.ndarray,
-    modal_masses: np.ndarray,
+    modal_masses: np.ndarray | float,
     damping_ratios: np.ndarray | float = 0.0,
     loss_factors: np.ndarray | float = 0.0,
 ) -> np.ndarray:
@@ -83,7 +83,18 @@ class ModalSubstructure:
     name: str = "modal substructure"
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         where = f"modal substructure {self.name!r}"
         phi = np.asarray(self.shapes, dtype=float)
         if phi.ndim != 2 or not np.all(np.isfinite(phi)):

@@ -24,10 +24,25 @@ def inertia_tensor(
     Follows the paper's sign convention: off-diagonal entries are ``-J_xy`` etc., with the
     products of inertia ``J_xy = integral x y dm``.
 
+    Parameters
+    ----------
+    jxx, jyy, jzz : float
+        Moments of inertia about the x, y, z axes through the centre of gravity, kg m^2.
+    jxy, jxz, jyz : float
+        Products of inertia ``integral x y dm`` etc., kg m^2.
+
     Returns
     -------
     numpy.ndarray
         Shape ``(3, 3)``, kg m^2.
+
+    Examples
+    --------
+    >>> import vibropower as vp
+    >>> vp.inertia_tensor(1.0, 2.0, 2.5, jxy=0.1)
+    array([[ 1. , -0.1, -0. ],
+           [-0.1,  2. , -0. ],
+           [-0. , -0. ,  2.5]])
     """
     return np.array([[jxx, -jxy, -jxz], [-jxy, jyy, -jyz], [-jxz, -jyz, jzz]], dtype=float)
 
@@ -65,7 +80,18 @@ class Terminal:
         return f"{dname}@({pos})"
 
     def participation(self, where: str) -> np.ndarray:
-        """Row ``g`` with ``v_terminal = g . [v_cg, Omega]`` and load ``g f`` at the CG."""
+        """Row ``g`` with ``v_terminal = g . [v_cg, Omega]`` and load ``g f`` at the CG.
+
+        Parameters
+        ----------
+        where : str
+            The body, for error messages.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(6,)``: translation then rotation components.
+        """
         p = np.asarray(self.position, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise InputError(f"{where}: position must be 3 finite numbers, got {self.position!r}")
@@ -125,6 +151,21 @@ class RigidBody:
     ``rho_i`` (``[0, u_i]`` for a moment), the mobility is
     ``Y = G diag(m I, J)^-1 G^T / (j omega)``, which is the paper's eq. (13) written for one
     direction per terminal.
+
+    Examples
+    --------
+    A 10 kg machine driven vertically at its CG, standing on two feet 0.5 m either side:
+    each foot moves as the CG does (no pitch from a central force).
+
+    >>> import numpy as np, vibropower as vp
+    >>> body = vp.RigidBody(10.0, vp.inertia_tensor(1.0, 1.5, 2.0),
+    ...                     inputs=[((0.0, 0.0, 0.0), "z")],
+    ...                     outputs=[((-0.5, 0.0, 0.0), "z"), ((0.5, 0.0, 0.0), "z")])
+    >>> sub = body.substructure(np.array([10.0]))
+    >>> sub.dofs
+    ('z@(0 0 0)', 'z@(-0.5 0 0)', 'z@(0.5 0 0)')
+    >>> sub.mobility()[0, 0] * 1j * 10.0 * 10.0  # j w m Y: the first row is 1, 1, 1
+    array([1.+0.j, 1.+0.j, 1.+0.j])
     """
 
     mass: float
@@ -164,7 +205,18 @@ class RigidBody:
         return G @ np.linalg.solve(M6, G.T)
 
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+
+        Returns
+        -------
+        Substructure
+            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
         w = np.asarray(omega, dtype=float)
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]

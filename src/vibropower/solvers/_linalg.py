@@ -158,6 +158,7 @@ def solve_rcond(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     nf = a.shape[0]
     X, _, rc = schur_step(np.ascontiguousarray(a), np.ascontiguousarray(b),
                           np.zeros((nf, 0, a.shape[1]), complex), rcond_extra=0.0)
+    assert rc is not None  # rcond_extra given
     return X, rc
 
 

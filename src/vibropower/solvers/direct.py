@@ -21,7 +21,13 @@ DENSE_LIMIT = 600
 
 
 class Triplets:
-    """Blocks of a global matrix as COO triplets with frequency-dependent values."""
+    """Blocks of a global matrix as COO triplets with frequency-dependent values.
+
+    Parameters
+    ----------
+    nf : int
+        Number of frequencies.
+    """
 
     def __init__(self, nf: int) -> None:
         self.nf = nf
@@ -30,6 +36,17 @@ class Triplets:
         self.vals: list[np.ndarray] = []
 
     def add(self, r0: int, c0: int, block: np.ndarray | float, shape: tuple[int, int]) -> None:
+        """Add ``block`` at row ``r0``, column ``c0``.
+
+        Parameters
+        ----------
+        r0, c0 : int
+            Position of the block's first entry.
+        block : numpy.ndarray or float
+            ``(nf, a, b)`` values, or a scalar: that multiple of the identity.
+        shape : (int, int)
+            ``(a, b)``; an empty block adds nothing.
+        """
         a, b = shape
         if a == 0 or b == 0:
             return
@@ -45,6 +62,7 @@ class Triplets:
         self.vals.append(np.asarray(block).reshape(self.nf, a * b))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rows (nnz,), cols (nnz,), values (nf, nnz))`` of every block added."""
         return np.concatenate(self.rows), np.concatenate(self.cols), np.hstack(self.vals)
 
 
@@ -55,7 +73,21 @@ def assemble(
     end_kind: str,
     end: np.ndarray,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, list[int]]:
-    """Global system as COO ``(rows, cols, values (nf, nnz))``, rhs ``(nf, N)``, offsets."""
+    """Global system as COO ``(rows, cols, values (nf, nnz))``, rhs ``(nf, N)``, offsets.
+
+    Parameters
+    ----------
+    subs : tuple of Substructure
+        The chain.
+    start_kind : {"force", "velocity"}
+        What is prescribed at interface 1.
+    start : numpy.ndarray
+        Its values, ``(nf, r_1)``.
+    end_kind : {"force", "velocity"}
+        What is prescribed at interface n+1.
+    end : numpy.ndarray
+        Its values, ``(nf, r_(n+1))``.
+    """
     r = [subs[0].n_in] + [s.n_out for s in subs]
     off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * x for x in r])])]
     N = off[-1]
@@ -151,6 +183,19 @@ def solve_direct(
 
     ``matrices`` holds ``"rcond"``, shape ``(nf,)``: the reciprocal 2-norm condition
     number of the equilibrated global matrix (dense path only).
+
+    Parameters
+    ----------
+    subs : tuple of Substructure
+        The chain.
+    start_kind : {"force", "velocity"}
+        What is prescribed at interface 1.
+    start : numpy.ndarray
+        Its values, ``(nf, r_1)``.
+    end_kind : {"force", "velocity"}
+        What is prescribed at interface n+1.
+    end : numpy.ndarray
+        Its values, ``(nf, r_(n+1))``.
     """
     (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
     x, rcond = solve_coo(rows, cols, vals, b)

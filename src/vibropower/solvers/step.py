@@ -69,7 +69,17 @@ class StepBlocks:
     @classmethod
     def from_mobility(cls, Y: np.ndarray, n_in: int, name: str) -> StepBlocks:
         """Views of ``Y`` (numpy 2's matmul on the strided ``m12`` view measured faster
-        than copying it first: 192 vs 228 us at nf = 512, r = 6)."""
+        than copying it first: 192 vs 228 us at nf = 512, r = 6).
+
+        Parameters
+        ----------
+        Y : numpy.ndarray
+            Mobility, ``(nf, n, n)``, inputs first.
+        n_in : int
+            Number of inputs.
+        name : str
+            The substructure, for messages.
+        """
         i = n_in
         return cls("mobility", name, Y[:, :i, :i], Y[:, :i, i:], Y[:, i:, :i], Y[:, i:, i:],
                    Y[:, :i, :])
@@ -77,7 +87,9 @@ class StepBlocks:
     @property
     def r_in(self) -> int:
         """Inputs (DOFs of interface k)."""
-        return self.m11.shape[1] if self.kind == "mobility" else self.compliance.shape[1]
+        block = self.m11 if self.kind == "mobility" else self.compliance
+        assert block is not None  # from_mobility / the series and shunt forms set it
+        return block.shape[1]
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +98,18 @@ class Link:
 
     Built once per solve (the primal chain: mobilities and series elements; the dual
     chain: impedances read as mobilities and shunts); :meth:`blocks` slices a chunk.
+
+    Parameters
+    ----------
+    kind : {"mobility", "series", "shunt"}
+        How the recursion reads ``matrix``.
+    matrix : numpy.ndarray
+        The mobility ``(nf, n, n)``, or the compliance ``(nf, r, r)`` of a series element
+        or shunt.
+    n_in : int
+        Number of inputs.
+    name : str
+        The substructure, for messages.
     """
 
     kind: Kind
@@ -94,7 +118,13 @@ class Link:
     name: str
 
     def blocks(self, sl: slice = slice(None)) -> StepBlocks:
-        """The :class:`StepBlocks` of the frequency slice ``sl`` (views)."""
+        """The :class:`StepBlocks` of the frequency slice ``sl`` (views).
+
+        Parameters
+        ----------
+        sl : slice
+            Frequencies of the chunk.
+        """
         if self.kind == "mobility":
             return StepBlocks.from_mobility(self.matrix[sl], self.n_in, self.name)
         return StepBlocks(self.kind, self.name, compliance=self.matrix[sl])
@@ -139,8 +169,20 @@ class StepResult:
         return self.matrix[:, :, self.equivalent_mobility.shape[1]:]
 
     def forward(self, F: np.ndarray, minus_x: np.ndarray | None) -> np.ndarray:
-        """``F_(k+1)`` from ``F_k`` (``minus_x``: ``-1`` or ``-w`` columns, or None when
-        nothing is carried)."""
+        """``F_(k+1)`` from ``F_k``.
+
+        Parameters
+        ----------
+        F : numpy.ndarray
+            ``F_k``, ``(nf, r_k)``.
+        minus_x : numpy.ndarray or None
+            ``-1`` or ``-w`` columns, or None when nothing is carried.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``F_(k+1)``, ``(nf, r_(k+1))``.
+        """
         if self.matrix is None:
             return F
         x = np.concatenate([F, minus_x], axis=1) if minus_x is not None else F
@@ -188,16 +230,20 @@ def condense(
             raise ValueError("an interface force needs the vector tail (keep=False)")
         tail = tail + matvec(Me, force)[:, :, None]
     if b.kind == "series":
+        assert b.compliance is not None
         return StepResult(b.compliance + Me, tail, None, None)
     nf = Me.shape[0]
     m = tail.shape[2]
     if b.kind == "mobility":
+        assert b.m11 is not None and b.m12 is not None and b.m21 is not None
+        assert b.m22 is not None
         rk = b.m21.shape[2]
         rhs = np.concatenate([b.m21, tail], axis=2) if m else np.ascontiguousarray(b.m21)
         X, P, rc = schur_step(b.m22 + Me, rhs, b.m12, fro(Me) if rcond else None, small_r)
         return StepResult(b.m11 - P[:, :, :rk], P[:, :, rk:], X, rc)
     # shunt (the dual of a series element)
     C = b.compliance
+    assert C is not None
     rk = C.shape[1]
     D = np.eye(rk) + np.matmul(Me, C)
     rhs = np.concatenate([Me, tail], axis=2) if m else np.ascontiguousarray(Me)
