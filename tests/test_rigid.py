@@ -30,7 +30,11 @@ def newton_euler(mass, J, points, dirs, rot, forces, omega):
 def test_matches_newton_euler_with_products_of_inertia(seed, n_in, n_out):
     rng = np.random.default_rng(seed)
     mass = rng.uniform(1, 100)
-    J = vp.inertia_tensor(*rng.uniform(5, 10, 3), *rng.uniform(-1.5, 1.5, 3))
+    # principal moments in [5, 10] satisfy the triangle inequality; a random rotation
+    # gives the products of inertia
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    J = q @ np.diag(rng.uniform(5, 10, 3)) @ q.T
+    J = 0.5 * (J + J.T)
     n = n_in + n_out
     points = rng.uniform(-2, 2, (n, 3))
     dirs, rot, terms = [], [], []

@@ -75,11 +75,14 @@ def test_progressive_equals_direct_on_model_chains(seed, n, blocked, case):
     rcond = float(ref.matrices["rcond"].min())
     res = chain.solve(**bc)
     err = max_rel_diff(res, ref)
-    assert max(err["force"], err["power"]) < max(TOL, 1e-13 / rcond), (err, rcond)
+    assert err["force"] < max(TOL, 1e-13 / rcond), (err, rcond)
     # Velocities are recovered as V_k = m11 F_k - m12 F_(k+1); next to an isolator with a
     # small mid mass both terms are ~1/(j w M) and cancel, amplifying the (accurate)
     # forces' round-off.  Measured: up to ~1e-7 at rcond ~ 2e-6 (known, see issue notes).
-    assert max(err["velocity"], err["power_own"]) < max(TOL, 1e-11 / rcond), (err, rcond)
+    # Interface powers are 1/2 Re(F^H V), so they carry the velocities' error (seed=77235,
+    # n = 7, case 3: velocity 1.0e-8, power 2.4e-9 at rcond 1.1e-4, forces 6e-14).
+    assert max(err["velocity"], err["power"], err["power_own"]) < max(TOL, 1e-11 / rcond), \
+        (err, rcond)
 
 
 @settings(max_examples=30, deadline=None)
