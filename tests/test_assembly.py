@@ -440,15 +440,15 @@ def test_auto_falls_back_to_direct_when_the_audit_doubts(monkeypatch):
     asm = build(parts, joins, forces, [])
     good = asm.solve()
     assert good.method == "progressive" and good.check().ok
-    real = tree.solve_tree
+    real = tree.solve_tree_own
 
     def corrupted(*args, **kwargs):
-        F, V, rc = real(*args, **kwargs)
+        F, V, rc, own = real(*args, **kwargs)
         V = V.copy()
         V[3, 1] *= 1.01  # one DOF at one frequency 1 % off: its joint no longer agrees
-        return F, V, rc
+        return F, V, rc, own
 
-    monkeypatch.setattr(tree, "solve_tree", corrupted)
+    monkeypatch.setattr(tree, "solve_tree_own", corrupted)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         res = asm.solve()

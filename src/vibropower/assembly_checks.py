@@ -95,9 +95,13 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     with np.errstate(over="ignore", invalid="ignore"):
         scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)
         through = result.powers()
-        for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
-            sl = slice(off, off + sub.n_terminals)
-            absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
+        own = getattr(result, "own_power", None)
+        if own is not None:  # the same 1/2 Re(f^H Y f), formed by the compiled tree kernel
+            absorbed[:] = own
+        else:
+            for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
+                sl = slice(off, off + sub.n_terminals)
+                absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
         total = np.sum(scales, axis=1)
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
         resid = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])

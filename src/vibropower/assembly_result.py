@@ -33,6 +33,10 @@ class AssemblyResult:
         ``(nf,)`` worst reciprocal condition estimate the solver met.
     notes : tuple of str
         Why a solver tried first was not used.
+    own_power : numpy.ndarray or None
+        ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
+        solved forces, where the compiled tree kernel formed it in the pass that computes
+        ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
     """
 
     system: object
@@ -41,6 +45,7 @@ class AssemblyResult:
     method: str
     rcond: np.ndarray | None = None
     notes: tuple[str, ...] = ()
+    own_power: np.ndarray | None = None
 
     # -- lookup -------------------------------------------------------------------------
     @property

@@ -23,7 +23,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     from ..assembly_result import AssemblyResult
     from .assembly_chain import as_chain, solve_as_chain
     from .assembly_direct import solve_assembly_direct
-    from .tree import solve_tree, topology
+    from .tree import solve_tree_own, topology
 
     notes: list[str] = []
     topo = topology(system)
@@ -47,8 +47,8 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
-                F, V, rc = solve_tree(system, topo, backend)
-            result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes))
+                F, V, rc, own = solve_tree_own(system, topo, backend)
+            result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes), own)
         except (NotApplicableError, np.linalg.LinAlgError) as exc:
             detail = str(exc) or "a step is exactly singular at some frequency"
             if method == "progressive":

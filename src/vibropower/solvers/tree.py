@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ._linalg import OPTIONS, fro, matvec, schur_step, solve_rcond
+from ._linalg import OPTIONS, _probe, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["Topology", "topology", "solve_tree", "BACKENDS"]
 
@@ -245,13 +245,19 @@ def solve_tree(
     numpy.linalg.LinAlgError
         An exactly singular step.
     """
+    F, V, rc, _ = solve_tree_own(system, topo, backend)
+    return F, V, rc
+
+
+def solve_tree_own(system, topo: Topology, backend: str = "auto"):
+    """:func:`solve_tree`, and each part's own-matrix power ``1/2 Re(f^H Y f)`` ``(nf,
+    n_parts)`` where the compiled kernel computed it with the velocities (else None)."""
     # work as the chain's cost model counts it: frequencies x sum of block sizes cubed
     work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
     solver = _Steps(backend, work)
     nf = system.omega.size
     N = system.n_dofs
     F = np.zeros((nf, N), dtype=complex)
-    V = np.zeros((nf, N), dtype=complex)
     rc = np.ones(nf)
     itfs = topo.interfaces
     # per-DOF sources: prescribed velocities, known forces
@@ -262,6 +268,11 @@ def solve_tree(
                 v0[g] = node.velocity
         elif len(node.dofs) == 1 and node.force is not None:
             F[:, node.dofs[0]] = node.force
+    if solver.kernel is not None and all(p.form == "mobility" for p in system.parts):
+        plan = _plan(system, topo, v0)
+        if plan is not None:
+            return _solve_compiled(system, topo, plan, F)
+    V = np.zeros((nf, N), dtype=complex)
 
     def ext_force(itf: Interface) -> np.ndarray:
         out = np.zeros((nf, len(itf.joints)), dtype=complex)
@@ -312,7 +323,117 @@ def solve_tree(
     # velocities from each part's own equation
     for p in topo.order:
         _velocities(system, p, steps[p], F, V, v0)
-    return F, V, rc
+    return F, V, rc, None
+
+
+def _plan(system, topo: Topology, v0: dict):
+    """The tree as flat index arrays for :func:`._numba_small.tree_batch` (see there), or
+    None where a block is larger than the compiled solve takes."""
+    n = len(system.parts)
+    nf = system.omega.size
+    itfs = topo.interfaces
+    i64 = np.int64
+    ptr = {k: [0] for k in ("i", "L", "e", "b")}
+    idx: dict[str, list[int]] = {k: [] for k in ("i", "L", "e", "bif", "bstart")}
+    npres = np.zeros(n, i64)
+    sMe, su, sX = (np.zeros(n, i64) for _ in range(3))
+    size, rmax = 0, 1
+    for p in range(n):
+        i, L, e, blocks, prescribed = _partition(system, p, topo, v0)
+        if max(len(i), len(L)) > NUMBA_MAX_R:
+            return None
+        rmax = max(rmax, len(i), len(L))
+        for key, vals in (("i", i), ("L", L), ("e", e)):
+            idx[key].extend(vals)
+            ptr[key].append(len(idx[key]))
+        for j, s0 in blocks:
+            idx["bif"].append(j)
+            idx["bstart"].append(s0)
+        ptr["b"].append(len(idx["bif"]))
+        npres[p] = len(prescribed)
+        ni, nL = len(i), len(L)
+        sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
+        size += ni * ni + ni + nL * (ni + 1)
+    m = len(itfs)
+    rif, sYc, sg, srec, extoff, hasext, plp = (np.zeros(m, i64) for _ in range(7))
+    cptr, cidx, clp, clocal, plocal = [0], [], [], [], []
+    ext_cols = []
+    for j, itf in enumerate(itfs):
+        r = len(itf.joints)
+        if r > NUMBA_MAX_R:
+            return None
+        rmax = max(rmax, r)
+        rif[j] = r
+        for c in itf.children:
+            cidx.append(c)
+            clp.append(len(clocal))
+            clocal.extend(itf.local[c])
+        cptr.append(len(cidx))
+        plp[j] = len(plocal)
+        plocal.extend(itf.local[itf.parent])
+        forces = [system.nodes[k].force for k in itf.joints]
+        if any(f is not None for f in forces):
+            hasext[j], extoff[j] = 1, len(ext_cols)
+            ext_cols.extend(np.zeros(nf, complex) if f is None else f for f in forces)
+        sYc[j], sg[j], srec[j] = size, size + r * r, size + r * r + r
+        size += r * r + r + (len(itf.children) - 1) * r * (r + 1)
+    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=complex).reshape(-1, nf).T)
+    v0c = np.full(system.n_dofs, -1, i64)
+    cols = []
+    for c, (g, val) in enumerate(v0.items()):
+        v0c[g] = c
+        cols.append(np.broadcast_to(val, (nf,)))
+    V0 = np.ascontiguousarray(np.array(cols, dtype=complex).reshape(-1, nf).T)
+    probes = np.zeros((rmax + 1, rmax), dtype=complex)
+    for r in range(1, rmax + 1):
+        probes[r, :r] = _probe(r)[:, 0]
+    arr = lambda x: np.asarray(x, dtype=i64)  # noqa: E731
+    return dict(
+        post=arr(topo.order[::-1]), moff=arr(system.offsets[:n]),
+        iptr=arr(ptr["i"]), iidx=arr(idx["i"]), Lptr=arr(ptr["L"]), Lidx=arr(idx["L"]),
+        eptr=arr(ptr["e"]), eidx=arr(idx["e"]), npres=npres, bptr=arr(ptr["b"]),
+        bif=arr(idx["bif"]), bstart=arr(idx["bstart"]), rif=rif, cptr=arr(cptr),
+        cidx=arr(cidx), clp=arr(clp), clocal=arr(clocal), plp=plp, plocal=arr(plocal),
+        extoff=extoff, hasext=hasext, EXT=EXT, v0c=v0c, V0=V0, sMe=sMe, su=su, sX=sX,
+        sYc=sYc, sg=sg, srec=srec, stotal=size, probes=probes, rmax=rmax,
+        # a block of up to 16 frequencies whose scratch fits in about 1 MB (one at least):
+        # measured 1.3x faster than 4 or 64 on the 80-part tree of bench_assembly.py
+        lanes=int(max(1, min(16, nf, 2**20 // (16 * max(size, 1))))),
+    )
+
+
+def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
+    """The whole recursion in the compiled kernel (all parts mobilities)."""
+    from numba.typed import List
+
+    from ._numba_small import tree_batch
+
+    mats = List()
+    slot: dict[int, int] = {}
+    midx = np.empty(len(system.parts), np.int64)
+    for p, sub in enumerate(system.parts):  # repeated parts share one array
+        if id(sub.matrix) not in slot:
+            slot[id(sub.matrix)] = len(mats)
+            mats.append(np.ascontiguousarray(sub.matrix, dtype=np.complex128))
+        midx[p] = slot[id(sub.matrix)]
+    nf = F.shape[0]
+    V = np.empty_like(F)
+    rc = np.ones(nf)
+    own = np.zeros((nf, len(system.parts)))
+    err = np.full(2, -1, np.int64)
+    tree_batch(mats, midx, F=F, V=V, rc=rc, absorbed=own, err=err, **plan)
+    if err[0] == 1:
+        itf = topo.interfaces[int(err[1])]
+        names = ", ".join(repr(system.parts[c].name) for c in itf.children)
+        raise np.linalg.LinAlgError(
+            f"the subtrees of {names} joined to {system.parts[itf.parent].name!r}: the sum of "
+            "their equivalent mobilities is exactly singular at some frequency")
+    if err[0] == 2:
+        raise np.linalg.LinAlgError(
+            f"part {system.parts[int(err[1])].name!r}: its condensation is exactly singular at "
+            "some frequency (no equivalent mobility at its attachment: a series element with "
+            "a free far side, say)")
+    return F, V, rc, own
 
 
 def _combine(items: list[tuple[np.ndarray, np.ndarray]], steps: _Steps):
