@@ -228,9 +228,10 @@ class Assembly:
             sub = item if isinstance(item, Substructure) else item.substructure(omega)
             if not isinstance(sub, Substructure):
                 raise InputError(f"part {name!r}: its model did not return a Substructure")
-            if sub.omega.shape != omega.shape or not np.allclose(
-                sub.omega, omega, rtol=1e-12, atol=0
-            ):
+            if sub.omega is not omega and (sub.omega.shape != omega.shape or not (
+                np.array_equal(sub.omega, omega)
+                or np.allclose(sub.omega, omega, rtol=1e-12, atol=0)
+            )):
                 raise InterfaceError(
                     f"part {name!r} has a different frequency grid ({sub.omega.size} points) "
                     f"from the assembly's ({omega.size} points)"
@@ -253,7 +254,7 @@ class Assembly:
             return int(offsets[p]) + lookup[p][dof]
 
         n = int(offsets[-1])
-        parent = np.arange(n)
+        parent = list(range(n))  # a list: numpy scalar indexing costs ~10x in this loop
 
         def find(i: int) -> int:
             while parent[i] != i:

@@ -42,34 +42,44 @@ def _absorbed_own(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
     return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", sub.matrix, x)))
 
 
-def _joints(result, finite, tol: float, msgs: list[str]) -> None:
-    """Each joint's conditions: equal velocities, forces summing to its external force."""
-    system = result.system
-    F, V = result.forces, result.velocities
-    omega = result.omega
+def _joint_members(system):
+    """Coupling joints: members in one array, each joint's start and first DOF, and the
+    external force on each ``(nf, n_joints)``; None if there are none."""
     joints = [k for k, node in enumerate(system.nodes)
               if len(node.dofs) > 1 and node.velocity is None]
     if not joints:
-        return
+        return None
     firsts = np.array([system.nodes[k].dofs[0] for k in joints])
     members = [np.array(system.nodes[k].dofs) for k in joints]
     order = np.concatenate(members)
     starts = np.cumsum([0] + [m.size for m in members[:-1]])
-    owner = np.repeat(np.arange(len(joints)), [m.size for m in members])
+    ext = np.zeros((system.omega.size, len(joints)), dtype=complex)
+    for c, k in enumerate(joints):
+        if system.nodes[k].force is not None:
+            ext[:, c] = system.nodes[k].force
+    return firsts, members, order, starts, ext
+
+
+def _joint_residuals(result, jm):
+    """Per frequency, the worst velocity and force residual over the joints (numpy)."""
+    F, V = result.forces, result.velocities
+    firsts, members, order, starts, ext = jm
+    owner = np.repeat(np.arange(firsts.size), [m.size for m in members])
     vmax = np.max(np.abs(V), axis=1, initial=0.0)
     tiny = np.finfo(float).tiny
     dv = np.abs(V[:, order] - V[:, firsts[owner]])
     vscale = np.maximum(np.abs(V[:, firsts[owner]]), SCALE_FLOOR * vmax[:, None])
     v_res = np.max(dv / np.maximum(vscale, tiny), axis=1)
-    ext = np.zeros((F.shape[0], len(joints)), dtype=complex)
-    for c, k in enumerate(joints):
-        if system.nodes[k].force is not None:
-            ext[:, c] = system.nodes[k].force
     fsum = np.add.reduceat(F[:, order], starts, axis=1)
     fabs = np.add.reduceat(np.abs(F[:, order]), starts, axis=1) + np.abs(ext)
     fmax = np.max(fabs, axis=1, initial=0.0)
     f_res = np.max(np.abs(fsum - ext) / np.maximum(
         np.maximum(fabs, SCALE_FLOOR * fmax[:, None]), tiny), axis=1)
+    return v_res, f_res
+
+
+def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
+    """Each joint's conditions: equal velocities, forces summing to its external force."""
     worst = np.where(finite, np.maximum(v_res, f_res), np.inf)
     bad = worst > tol
     if np.any(bad):
@@ -77,6 +87,31 @@ def _joints(result, finite, tol: float, msgs: list[str]) -> None:
             f"joint conditions do not hold (equal velocities, forces summing to the external "
             f"force; worst residual {np.max(worst):.2g}) at {_freqs(omega, bad)}"
         )
+
+
+def _compiled_passes(result, jm):
+    """``scales``, ``through`` and the joint residuals in one compiled pass (the formulas
+    of the numpy code above; numba is loaded already when a result carries own_power)."""
+    from .solvers._numba_small import audit_batch
+
+    system = result.system
+    nf = result.omega.size
+    n = len(system.parts)
+    offs = np.asarray(system.offsets, dtype=np.int64)
+    sizes = np.array([p.n_terminals for p in system.parts], dtype=np.int64)
+    if jm is None:
+        order = starts = firsts = np.zeros(0, np.int64)
+        ext = np.zeros((nf, 0), complex)
+    else:
+        firsts, _, order, starts, ext = jm
+        starts = np.append(starts, order.size)
+    scales, through = np.empty((nf, n)), np.empty((nf, n))
+    v_res, f_res = np.zeros(nf), np.zeros(nf)
+    audit_batch(np.ascontiguousarray(result.forces), np.ascontiguousarray(result.velocities),
+                offs, sizes, np.asarray(order, np.int64), np.asarray(starts, np.int64),
+                np.asarray(firsts, np.int64), np.ascontiguousarray(ext), SCALE_FLOOR,
+                scales, through, v_res, f_res)
+    return scales, through, v_res, f_res
 
 
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
@@ -92,13 +127,19 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
     offsets = np.asarray(system.offsets, dtype=int)
     sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
-    with np.errstate(over="ignore", invalid="ignore"):
-        scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)
-        through = result.powers()
-        own = getattr(result, "own_power", None)
-        if own is not None:  # the same 1/2 Re(f^H Y f), formed by the compiled tree kernel
+    jm = _joint_members(system)
+    own = getattr(result, "own_power", None)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        if own is not None:
+            # a result of the compiled tree kernel: the same quantities, compiled; its
+            # own-matrix power 1/2 Re(f^H Y f) formed where the kernel computed Y f
+            scales, through, v_res, f_res = _compiled_passes(result, jm)
             absorbed[:] = own
         else:
+            scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)
+            through = result.powers()
+            if jm is not None:
+                v_res, f_res = _joint_residuals(result, jm)
             for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
                 sl = slice(off, off + sub.n_terminals)
                 absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
@@ -106,14 +147,17 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
         resid = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])
         resid[~finite] = np.inf
-        for p, sub in enumerate(system.parts):
-            bad = resid[:, p] > balance_tol
+        over = resid > balance_tol
+        gens = absorbed < -1e-9 * np.maximum(scales, floor[:, None])
+        for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)):
+            sub = system.parts[p]
+            bad = over[:, p]
             if np.any(bad):
                 msgs.append(
                     f"substructure {sub.name!r}: power balance does not close (worst residual "
                     f"{np.max(resid[:, p]):.2g}) at {_freqs(omega, bad)}"
                 )
-            gen = absorbed[:, p] < -1e-9 * np.maximum(scales[:, p], floor)
+            gen = gens[:, p]
             if np.any(gen):
                 msgs.append(
                     f"substructure {sub.name!r} is non-passive: it generates power "
@@ -128,8 +172,8 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 f"the sources' power differs from the power the parts absorb (worst "
                 f"{np.max(overall):.2g} of the assembly's scale) at {_freqs(omega, bad)}"
             )
-    with np.errstate(over="ignore", invalid="ignore"):
-        _joints(result, finite, balance_tol, msgs)
+    if jm is not None:
+        _joints(omega, v_res, f_res, finite, balance_tol, msgs)
     rcond = result.rcond
     if rcond is not None:
         low = rcond < rcond_tol

@@ -142,10 +142,22 @@ class AssemblyResult:
         return out
 
     def input_power(self) -> np.ndarray:
-        """Power delivered by all external sources, W, ``(nf,)``."""
+        """Power delivered by all external sources, W, ``(nf,)``: the sum of
+        :meth:`source_powers`, gathered for all sources at once."""
         total = np.zeros(self.omega.size)
-        for p in self.source_powers().values():
-            total += p
+        nodes = self.system.nodes
+        held = [n for n in nodes if n.velocity is not None]
+        forced = [n for n in nodes if n.velocity is None and n.force is not None]
+        if held:
+            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n in held])
+            starts = np.cumsum([0] + [len(n.dofs) for n in held[:-1]])
+            reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
+            v = np.stack([np.broadcast_to(n.velocity, total.shape) for n in held], axis=1)
+            total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
+        if forced:
+            f = np.stack([np.broadcast_to(n.force, total.shape) for n in forced], axis=1)
+            v = self.velocities[:, [n.dofs[0] for n in forced]]
+            total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
         return total
 
     def contributions(self, name: str, band: tuple[float, float] | None = None):

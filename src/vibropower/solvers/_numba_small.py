@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["schur_batch"]
+__all__ = ["schur_batch", "tree_batch", "audit_batch"]
 
 
 @njit(cache=True)
@@ -431,3 +431,88 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
                 absorbed[f, p] = 0.5 * ab
                 for m in range(nL - npres[p], nL):
                     V[f, off + Lidx[l0 + m]] = V0[f, v0c[off + Lidx[l0 + m]]]
+
+
+# -- the audit's per-DOF passes (assembly_checks), for results of the compiled kernel -----
+
+
+@_tj
+def _mag(z):
+    """``|z|`` without overflow or underflow, and without a libm call (hypot)."""
+    a, b = abs(z.real), abs(z.imag)
+    s = max(a, b)
+    if s == 0.0 or s != s or s == np.inf:
+        return abs(z)
+    a /= s
+    b /= s
+    return s * np.sqrt(a * a + b * b)
+
+
+@_tj
+def _nanmax(best, x):
+    """``max`` that keeps a NaN, as numpy's."""
+    if best != best or x != x:
+        return np.nan
+    return x if x > best else best
+
+
+@_tj
+def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
+                scales, through, vres, fres):
+    """The per-DOF quantities of :func:`vibropower.assembly_checks.check_assembly`, one
+    pass per frequency, with its formulas: per part ``1/2 ||f|| ||v||`` (``scales``) and
+    ``1/2 Re(f^H v)`` (``through``); per frequency the joints' worst velocity residual
+    ``|v_m - v_first| / max(|v_first|, floor max|v|, tiny)`` (``vres``) and force residual
+    ``|sum f - ext| / max(sum |f| + |ext|, floor max(...), tiny)`` (``fres``).  Joint
+    ``k``'s members are ``order[starts[k]:starts[k+1]]``, its first DOF ``firsts[k]``.
+    """
+    nf = F.shape[0]
+    n = sizes.shape[0]
+    nj = firsts.shape[0]
+    tiny = np.finfo(np.float64).tiny
+    fsum = np.empty(nj, dtype=np.complex128)
+    fabs = np.empty(nj)
+    for f in range(nf):
+        vmax = 0.0
+        for p in range(n):
+            o, m = offs[p], sizes[p]
+            sf, sv, pw = 0.0, 0.0, 0.0
+            mf, mv = 0.0, 0.0
+            for a in range(o, o + m):  # scaled 2-norms: the largest component first
+                x, y = F[f, a], V[f, a]
+                mf = max(mf, abs(x.real), abs(x.imag))
+                mv = max(mv, abs(y.real), abs(y.imag))
+                pw += x.real * y.real + x.imag * y.imag
+            for a in range(o, o + m):
+                x, y = F[f, a], V[f, a]
+                if mf > 0.0:
+                    sf += (x.real / mf) ** 2 + (x.imag / mf) ** 2
+                if mv > 0.0:
+                    sv += (y.real / mv) ** 2 + (y.imag / mv) ** 2
+                vmax = _nanmax(vmax, _mag(y))
+            scales[f, p] = 0.5 * (mf * np.sqrt(sf)) * (mv * np.sqrt(sv))
+            through[f, p] = 0.5 * pw
+        if nj == 0:
+            continue
+        worst = 0.0
+        fmax = 0.0
+        for k in range(nj):
+            g0 = firsts[k]
+            v0 = V[f, g0]
+            vs = max(max(_mag(v0), floor * vmax), tiny)
+            acc = 0.0j
+            sa = _mag(ext[f, k])
+            for q in range(starts[k], starts[k + 1]):
+                g = order[q]
+                worst = _nanmax(worst, _mag(V[f, g] - v0) / vs)
+                acc += F[f, g]
+                sa += _mag(F[f, g])
+            fsum[k] = acc
+            fabs[k] = sa
+            fmax = _nanmax(fmax, sa)
+        vres[f] = worst
+        worst = 0.0
+        for k in range(nj):
+            den = max(max(fabs[k], floor * fmax), tiny)
+            worst = _nanmax(worst, _mag(fsum[k] - ext[f, k]) / den)
+        fres[f] = worst

@@ -1,0 +1,277 @@
+"""The compiled tree kernel (all-mobility trees) and the compiled audit passes.
+
+Each is held to the numpy path and to the independent reference solve: the same forces,
+velocities and powers to 1e-10, the same rcond estimate as the compiled small solve it
+replaces, the same warnings, errors and fallbacks, and the same audit (residuals and
+messages) as the numpy audit, clean or corrupted.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_assembly import W, build, compare, passive_mobility
+
+import vibropower as vp
+from vibropower.assembly_checks import _absorbed_own
+from vibropower.assembly_result import AssemblyResult
+from vibropower.errors import NumericalWarning, SingularSystemError
+
+pytest.importorskip("numba")
+
+
+def mob(rng, n, n_in, name):
+    return vp.Substructure.from_mobility(W, passive_mobility(rng, n), n_in, name=name)
+
+
+def binary(n_parts=11, r=2, seed=3, forced_joint=True):
+    """Part k's outputs joined to the inputs of parts 2k+1, 2k+2 (joints of three); the
+    leaves' outputs grounded, one with a nonzero prescribed velocity; forces at the root,
+    at a joint and at an extra DOF of part 1 (a forced DOF inside the tree)."""
+    rng = np.random.default_rng(seed)
+    parts = [mob(rng, 2 * r + (1 if k == 1 else 0), r, f"p{k}") for k in range(n_parts)]
+    joins, velocities = [], []
+    for k in range(n_parts):
+        kids = [c for c in (2 * k + 1, 2 * k + 2) if c < n_parts]
+        for j in range(r):
+            if kids:
+                joins.append([f"p{k}.out{j + 1}", *(f"p{c}.in{j + 1}" for c in kids)])
+            else:
+                v = np.full(W.size, 1e-4j) if (k, j) == (n_parts - 1, 0) else np.zeros(W.size)
+                velocities.append((f"p{k}.out{j + 1}", v))
+    forces = [(f"p0.in{j + 1}", np.full(W.size, 1.0 + 0.5j * j)) for j in range(r)]
+    forces.append((f"p1.out{r + 1}", np.full(W.size, -0.3 + 0j)))
+    if forced_joint:
+        forces.append(("p1.out1", np.full(W.size, 0.2j)))
+    return parts, joins, forces, velocities
+
+
+def solve_both(asm, **kw):
+    a = asm.solve(backend="numba", **kw)
+    b = asm.solve(backend="numpy", **kw)
+    return a, b
+
+
+def _no_plan(monkeypatch):
+    import vibropower.solvers.tree as tree
+
+    monkeypatch.setattr(tree, "_plan", lambda *args: None)
+
+
+def test_binary_tree_compiled_equals_numpy_and_reference(monkeypatch):
+    parts, joins, forces, velocities = binary()
+    asm = build(parts, joins, forces, velocities)
+    a, b = solve_both(asm, method="progressive")
+    assert a.own_power is not None and b.own_power is None  # the compiled kernel ran
+    compare(a, parts, joins, forces, velocities, tol=1e-10)
+    for x, y in ((a.forces, b.forces), (a.velocities, b.velocities)):
+        assert np.max(np.abs(x - y)) <= 1e-10 * np.max(np.abs(y))
+    assert a.check().ok and b.check().ok
+    # the rcond estimate is the compiled small solve's (per step, the same formula)
+    _no_plan(monkeypatch)
+    c = asm.solve(method="progressive", backend="numba")
+    assert c.own_power is None
+    assert np.allclose(a.rcond, c.rcond, rtol=1e-10, atol=0)
+    assert np.max(np.abs(a.forces - c.forces)) <= 1e-12 * np.max(np.abs(c.forces))
+
+
+def test_own_power_is_the_audits_own_matrix_power():
+    parts, joins, forces, velocities = binary()
+    res = build(parts, joins, forces, velocities).solve(backend="numba")
+    sysm = res.system
+    for p, (sub, off) in enumerate(zip(sysm.parts, sysm.offsets, strict=True)):
+        sl = slice(off, off + sub.n_terminals)
+        ref = _absorbed_own(sub, res.forces[:, sl], res.velocities[:, sl])
+        assert np.max(np.abs(res.own_power[:, p] - ref)) <= 1e-12 * np.max(np.abs(ref))
+
+
+def _own(system, F, V):
+    out = np.zeros((F.shape[0], len(system.parts)))
+    for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
+        sl = slice(off, off + sub.n_terminals)
+        out[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
+    return out
+
+
+@pytest.mark.parametrize("corrupt", [None, "v_joint", "f_joint", "v_free", "nan", "sign"])
+def test_compiled_audit_equals_numpy_audit(corrupt):
+    parts, joins, forces, velocities = binary()
+    res = build(parts, joins, forces, velocities).solve(backend="numba")
+    F, V = res.forces.copy(), res.velocities.copy()
+    sysm = res.system
+    if corrupt == "v_joint":
+        V[3, res.index("p2.in1")] *= 1.01
+    elif corrupt == "f_joint":
+        F[5, res.index("p3.in2")] *= 1.01
+    elif corrupt == "v_free":
+        V[2, res.index("p0.in1")] *= 1.001
+    elif corrupt == "nan":
+        V[4, 0] = np.nan
+    elif corrupt == "sign":  # a part that generates power
+        F[6, sysm.offsets[4]: sysm.offsets[5]] *= -1
+    own = _own(sysm, F, V)
+    fast = AssemblyResult(sysm, F, V, "progressive", res.rcond, (), own).check()
+    slow = AssemblyResult(sysm, F, V, "progressive", res.rcond, (), None).check()
+    assert fast.messages == slow.messages
+    assert fast.ok == (corrupt is None)
+    fin = np.isfinite(slow.balance_residual)
+    assert np.array_equal(fin, np.isfinite(fast.balance_residual))
+    assert np.max(np.abs(fast.balance_residual[fin] - slow.balance_residual[fin])) <= 1e-12
+    assert np.array_equal(fast.absorbed, own)
+
+
+def test_compiled_audit_doubt_falls_back_to_direct(monkeypatch):
+    import vibropower.solvers.tree as tree
+
+    parts, joins, forces, velocities = binary()
+    asm = build(parts, joins, forces, velocities)
+    real = tree.solve_tree_own
+
+    def corrupted(*args, **kwargs):
+        F, V, rc, own = real(*args, **kwargs)
+        assert own is not None
+        V = V.copy()
+        V[3, 4] *= 1.01
+        return F, V, rc, own
+
+    monkeypatch.setattr(tree, "solve_tree_own", corrupted)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = asm.solve(backend="numba")
+    assert res.method == "direct" and "audit doubts" in res.notes[-1]
+    compare(res, parts, joins, forces, velocities)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        asm.solve(method="progressive", backend="numba")
+    assert any("joint conditions do not hold" in str(w.message) for w in caught)
+
+
+def near_singular(eps):
+    """A leaf whose grounded block ``Y_LL`` is singular but for ``eps``."""
+    parts, joins, forces, velocities = binary(n_parts=5)
+    leaf = parts[4]
+    Y = leaf.matrix.copy()
+    u = np.array([1.0, 1.0j])
+    Y[:, 2:, 2:] = 1e-3 * (np.outer(u, u.conj())[None] + eps * np.eye(2))
+    parts[4] = vp.Substructure.from_mobility(W, Y, 2, name="p4")
+    return parts, joins, forces, velocities
+
+
+def test_near_singular_warns_as_the_numpy_path():
+    parts, joins, forces, velocities = near_singular(1e-15)
+    asm = build(parts, joins, forces, velocities)
+    seen = []
+    for backend in ("numba", "numpy"):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = asm.solve(method="progressive", backend=backend)
+        assert res.rcond.min() < 1e-12
+        msgs = [str(w.message) for w in caught if issubclass(w.category, NumericalWarning)]
+        assert any("near-singular solve" in m for m in msgs)
+        seen.append([m.split(" (")[0] for m in msgs if "near-singular" not in m])
+    assert seen[0] == seen[1]  # the same parts and joints in doubt
+    ok = near_singular(1e-2)
+    a, b = solve_both(build(*ok), method="progressive")
+    assert a.own_power is not None
+    compare(a, *ok, tol=1e-10)
+
+
+def test_exactly_singular_named_as_numpy_and_auto_goes_direct():
+    rng = np.random.default_rng(5)
+    # a leaf with a zero mobility at its grounded DOF: its condensation is singular
+    parts, joins, forces, velocities = binary(n_parts=5)
+    Y = parts[3].matrix.copy()
+    Y[:, 2:, :] = 0.0
+    Y[:, :, 2:] = 0.0
+    parts[3] = vp.Substructure.from_mobility(W, Y, 2, name="p3")
+    asm = build(parts, joins, forces, velocities)
+    msgs = []
+    for backend in ("numba", "numpy"):
+        with pytest.raises(SingularSystemError, match="'p3': its condensation") as exc:
+            asm.solve(method="progressive", backend=backend)
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
+    # auto tries the direct solve next, which finds the whole system singular (the force
+    # at that grounded DOF is undetermined: for mobility parts the recursion is singular
+    # only where the system is; the fallback itself is tested with the audit above)
+    with pytest.raises(SingularSystemError, match="(?s)progressive: part 'p3'.*direct:"):
+        asm.solve(backend="numba")
+    # two subtrees at one joint whose equivalent mobilities sum to zero
+    a = mob(rng, 2, 1, "a0")  # the root (roots are picked by name among equals)
+    z = np.zeros((W.size, 1, 1), complex)
+    kids = [vp.Substructure.from_mobility(W, z, 1, name=f"k{i}") for i in (1, 2)]
+    asm = build([a, *kids], [["a0.out1", "k1.in1", "k2.in1"]],
+                [("a0.in1", np.ones(W.size))], [])
+    msgs = []
+    for backend in ("numba", "numpy"):
+        with pytest.raises(SingularSystemError, match="sum of their equivalent") as exc:
+            asm.solve(method="progressive", backend=backend)
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
+
+
+@st.composite
+def mobility_tree(draw):
+    """A random tree of mobility parts: joints of two and more, forces at free DOFs and
+    at joints, prescribed velocities (zero and not), several roots' worth of branching."""
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    n_parts = draw(st.integers(2, 9))
+    parts, joins, fresh, shared = [], [], [], []
+    for p in range(n_parts):
+        n = int(rng.integers(1, 6))
+        sub = mob(rng, n, 1, f"p{p}")
+        labels = [f"p{p}.{d}" for d in sub.dofs]
+        if p:
+            k = int(rng.integers(1, min(3, n) + 1))
+            mine = list(rng.choice(labels, size=k, replace=False))
+            if k == 1 and shared and rng.random() < 0.4:
+                hosts = [shared[int(rng.integers(len(shared)))]]
+            else:
+                by: dict[str, list[str]] = {}
+                for ref in fresh:
+                    by.setdefault(ref.split(".")[0], []).append(ref)
+                opts = [v for v in by.values() if len(v) >= k]
+                hosts = list(rng.choice(opts[int(rng.integers(len(opts)))], size=k,
+                                        replace=False)) if opts else []
+                mine = mine if hosts else []
+            for a, b in zip(mine, hosts, strict=True):
+                joins.append([a, b])
+                if b in fresh:
+                    fresh.remove(b)
+                    shared.append(b)
+                shared.append(a)
+            labels = [x for x in labels if x not in mine]
+        parts.append(sub)
+        fresh.extend(labels)
+    rng.shuffle(fresh)
+    nfz = len(fresh)
+    forces = [(r, (rng.standard_normal() + 1j * rng.standard_normal()) * np.ones(W.size))
+              for r in fresh[: max(1, nfz // 2)]]
+    velocities = [(r, np.full(W.size, 1e-4 * rng.standard_normal() + 0j) if rng.random() < 0.5
+                   else np.zeros(W.size)) for r in fresh[max(1, nfz // 2): max(1, nfz // 2) + 2]]
+    if shared and rng.random() < 0.5:
+        forces.append((shared[-1], np.full(W.size, 0.3 - 0.1j)))
+    return parts, joins, forces, velocities
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mobility_tree())
+def test_random_mobility_trees_compiled_equals_numpy_and_reference(tree):
+    parts, joins, forces, velocities = tree
+    asm = build(parts, joins, forces, velocities)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = solve_both(asm, method="auto")
+    if b.method == "direct":  # nothing for the recursion to compare
+        return
+    assert a.method == "progressive"
+    compare(a, parts, joins, forces, velocities, tol=1e-10)
+    for x, y in ((a.forces, b.forces), (a.velocities, b.velocities)):
+        assert np.max(np.abs(x - y)) <= 1e-10 * max(np.max(np.abs(y)), 1e-300)
+    assert a.check().messages == AssemblyResult(
+        a.system, a.forces, a.velocities, a.method, a.rcond).check().messages
