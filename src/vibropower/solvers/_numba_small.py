@@ -443,8 +443,9 @@ def _mag(z):
     s = max(a, b)
     if s == 0.0 or s != s or s == np.inf:
         return abs(z)
-    a /= s
-    b /= s
+    inv = 1.0 / s
+    a *= inv
+    b *= inv
     return s * np.sqrt(a * a + b * b)
 
 
@@ -483,13 +484,19 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 mf = max(mf, abs(x.real), abs(x.imag))
                 mv = max(mv, abs(y.real), abs(y.imag))
                 pw += x.real * y.real + x.imag * y.imag
+            # scaled by the part's largest component (never overflows; mv = inf or NaN
+            # leaves inf or NaN, as numpy's norms do)
+            kf = 1.0 / mf if mf > 0.0 else 0.0
+            kv = 1.0 / mv if mv > 0.0 else 0.0
+            big = 0.0
             for a in range(o, o + m):
                 x, y = F[f, a], V[f, a]
-                if mf > 0.0:
-                    sf += (x.real / mf) ** 2 + (x.imag / mf) ** 2
-                if mv > 0.0:
-                    sv += (y.real / mv) ** 2 + (y.imag / mv) ** 2
-                vmax = _nanmax(vmax, _mag(y))
+                sf += (x.real * kf) ** 2 + (x.imag * kf) ** 2
+                w = (y.real * kv) ** 2 + (y.imag * kv) ** 2
+                sv += w
+                big = _nanmax(big, w)
+            if m:
+                vmax = _nanmax(vmax, mv * np.sqrt(big) if mv > 0.0 else 0.0)
             scales[f, p] = 0.5 * (mf * np.sqrt(sf)) * (mv * np.sqrt(sv))
             through[f, p] = 0.5 * pw
         if nj == 0:
