@@ -275,3 +275,24 @@ def test_random_mobility_trees_compiled_equals_numpy_and_reference(tree):
         assert np.max(np.abs(x - y)) <= 1e-10 * max(np.max(np.abs(y)), 1e-300)
     assert a.check().messages == AssemblyResult(
         a.system, a.forces, a.velocities, a.method, a.rcond).check().messages
+
+
+def test_a_kernel_that_cannot_be_built_falls_back_to_the_numpy_steps(monkeypatch):
+    from numba.core.errors import NumbaError
+
+    import vibropower.solvers._numba_small as small
+
+    parts, joins, forces, velocities = binary()
+    asm = build(parts, joins, forces, velocities)
+    good = asm.solve(backend="numba")
+
+    def broken(*args, **kwargs):
+        raise NumbaError("no LLVM here")
+
+    monkeypatch.setattr(small, "audit_batch", broken)
+    assert good.check().messages == ()  # the numpy audit passes instead
+    monkeypatch.setattr(small, "tree_batch", broken)
+    with pytest.warns(RuntimeWarning, match="compiled tree kernel failed to build"):
+        res = asm.solve(backend="numba")
+    assert res.own_power is None and res.method == "progressive"
+    compare(res, parts, joins, forces, velocities, tol=1e-10)

@@ -130,10 +130,18 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     jm = _joint_members(system)
     own = getattr(result, "own_power", None)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        fast = None
         if own is not None:
             # a result of the compiled tree kernel: the same quantities, compiled; its
             # own-matrix power 1/2 Re(f^H Y f) formed where the kernel computed Y f
-            scales, through, v_res, f_res = _compiled_passes(result, jm)
+            from numba.core.errors import NumbaError
+
+            try:
+                fast = _compiled_passes(result, jm)
+            except NumbaError:  # cannot be built here: the numpy passes below
+                fast = None
+        if fast is not None:
+            scales, through, v_res, f_res = fast
             absorbed[:] = own
         else:
             scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)

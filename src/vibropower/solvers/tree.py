@@ -32,6 +32,7 @@ own equation its velocities.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -271,7 +272,16 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
     if solver.kernel is not None and all(p.form == "mobility" for p in system.parts):
         plan = _plan(system, topo, v0)
         if plan is not None:
-            return _solve_compiled(system, topo, plan, F)
+            from numba.core.errors import NumbaError
+
+            try:
+                return _solve_compiled(system, topo, plan, F)
+            except NumbaError as exc:  # numba or LLVM cannot build it here: the steps
+                warnings.warn(
+                    f"vibropower: the compiled tree kernel failed to build here "
+                    f"({type(exc).__name__}); using the numpy steps", RuntimeWarning,
+                    stacklevel=2)
+                solver = _Steps("numpy")
     V = np.zeros((nf, N), dtype=complex)
 
     def ext_force(itf: Interface) -> np.ndarray:
