@@ -17,6 +17,7 @@ users make (``check`` on, ``method="auto"``, backend chosen automatically).
 from __future__ import annotations
 
 import argparse
+import sys
 import tracemalloc
 
 import numpy as np
@@ -64,12 +65,19 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer rounds")
     args = ap.parse_args()
     nf = 300 if args.quick else 1000
-    reps = 3 if args.quick else 5
+    reps = 3 if args.quick else 9
     print(machine())
     chain, bc = random_mobility_chain(80, 3, nf)
     kw = dict(force_in=bc["force_in"], velocity_out=0)
     asm = chain.to_assembly(**kw)
     tree = binary_tree(chain.substructures, chain.omega)
+    # steady state under the defaults: the backend's cost model imports numba once this
+    # process has done enough work (about 25 of these solves), so the rounds before that
+    # would time the numpy path for some calls and the kernel for others
+    for _ in range(60):
+        if "vibropower.solvers._numba" in sys.modules:
+            break
+        chain.solve(**kw, check=False)
     t = timeit({
         "chain": lambda: chain.solve(**kw),
         "path": lambda: asm.solve(),
