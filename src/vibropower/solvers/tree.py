@@ -361,9 +361,6 @@ def _plan(system, topo: Topology, v0: dict):
             idx["bstart"].append(s0)
         ptr["b"].append(len(idx["bif"]))
         npres[p] = len(prescribed)
-        ni, nL = len(i), len(L)
-        sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
-        size += ni * ni + ni + nL * (ni + 1)
     m = len(itfs)
     rif, sYc, sg, srec, extoff, hasext, plp = (np.zeros(m, i64) for _ in range(7))
     cptr, cidx, clp, clocal, plocal = [0], [], [], [], []
@@ -385,8 +382,18 @@ def _plan(system, topo: Topology, v0: dict):
         if any(f is not None for f in forces):
             hasext[j], extoff[j] = 1, len(ext_cols)
             ext_cols.extend(np.zeros(nf, complex) if f is None else f for f in forces)
-        sYc[j], sg[j], srec[j] = size, size + r * r, size + r * r + r
-        size += r * r + r + (len(itf.children) - 1) * r * (r + 1)
+    # scratch offsets in the order the backward sweep writes them (post-order, each
+    # interface's folds just before its parent's step), so that both sweeps stream
+    # through the scratch (a 10^4-part tree's outgrows L2; the gain there is within this
+    # machine's noise, so this is for locality, not a measured speed-up)
+    for p in topo.order[::-1]:
+        for j in topo.child_ifs.get(p, []):
+            r = int(rif[j])
+            sYc[j], sg[j], srec[j] = size, size + r * r, size + r * r + r
+            size += r * r + r + (len(itfs[j].children) - 1) * r * (r + 1)
+        ni, nL = ptr["i"][p + 1] - ptr["i"][p], ptr["L"][p + 1] - ptr["L"][p]
+        sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
+        size += ni * ni + ni + nL * (ni + 1)
     EXT = np.ascontiguousarray(np.array(ext_cols, dtype=complex).reshape(-1, nf).T)
     v0c = np.full(system.n_dofs, -1, i64)
     cols = []
