@@ -33,6 +33,10 @@ class AssemblyResult:
         ``(nf,)`` worst reciprocal condition estimate the solver met.
     notes : tuple of str
         Why a solver tried first was not used.
+    own_power : numpy.ndarray or None
+        ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
+        solved forces, where the compiled tree kernel formed it in the pass that computes
+        ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
     """
 
     system: object
@@ -41,6 +45,7 @@ class AssemblyResult:
     method: str
     rcond: np.ndarray | None = None
     notes: tuple[str, ...] = ()
+    own_power: np.ndarray | None = None
 
     # -- lookup -------------------------------------------------------------------------
     @property
@@ -137,10 +142,22 @@ class AssemblyResult:
         return out
 
     def input_power(self) -> np.ndarray:
-        """Power delivered by all external sources, W, ``(nf,)``."""
+        """Power delivered by all external sources, W, ``(nf,)``: the sum of
+        :meth:`source_powers`, gathered for all sources at once."""
         total = np.zeros(self.omega.size)
-        for p in self.source_powers().values():
-            total += p
+        nodes = self.system.nodes
+        held = [n for n in nodes if n.velocity is not None]
+        forced = [n for n in nodes if n.velocity is None and n.force is not None]
+        if held:
+            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n in held])
+            starts = np.cumsum([0] + [len(n.dofs) for n in held[:-1]])
+            reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
+            v = np.stack([np.broadcast_to(n.velocity, total.shape) for n in held], axis=1)
+            total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
+        if forced:
+            f = np.stack([np.broadcast_to(n.force, total.shape) for n in forced], axis=1)
+            v = self.velocities[:, [n.dofs[0] for n in forced]]
+            total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
         return total
 
     def contributions(self, name: str, band: tuple[float, float] | None = None):
