@@ -154,6 +154,7 @@ class Chain:
         check: bool = True,
         chunk_size: int | None = None,
         backend: Backend = "auto",
+        workers: int | None = None,
     ) -> Result:
         """Forces, velocities and power at every interface.
 
@@ -195,6 +196,10 @@ class Chain:
             kernel does not cover (``keep_matrices``, interfaces over
             ``OPTIONS["numba_r"]`` DOFs, series elements under EIM) run on numpy under
             every backend; the direct solver has no backend.
+        workers : int, optional
+            Threads the compiled kernel runs on, each on its own range of frequencies
+            (the results do not depend on it); default ``OPTIONS["workers"]``, the cores
+            this process may use; 1 runs it serially.
 
         Returns
         -------
@@ -223,7 +228,7 @@ class Chain:
         )
         return solve_chain(
             self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size,
-            backend,
+            backend, workers,
         )
 
     def to_assembly(self, force_in=None, velocity_in=None, velocity_out=None, force_out=None):

@@ -25,7 +25,7 @@ METHODS = ("auto", "progressive", "emm", "eim", "direct")
 
 def solve_chain(
     chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True,
-    chunk_size=None, backend="auto",
+    chunk_size=None, backend="auto", workers=None,
 ):
     """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
 
@@ -38,7 +38,7 @@ def solve_chain(
     if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     check_backend(backend)
-    settings = OPTIONS.snapshot()
+    settings = OPTIONS.snapshot(workers=workers)
     subs = chain.substructures
     case = {("force", "velocity"): 1, ("velocity", "velocity"): 2,
             ("force", "force"): 3, ("velocity", "force"): 4}[(start_kind, end_kind)]

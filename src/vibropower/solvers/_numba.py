@@ -167,14 +167,17 @@ def bytes_per_freq(sizes) -> float:
 
 
 def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
-              terms=("its loaded output matrix m22 + M_e", "the equivalent mobility")):
+              terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
+              workers=1):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
     (mobilities and series elements); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
 
-    ``start`` and ``end`` are the chunk's boundary values.  Raises
-    :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
-    (``terms`` word the message for the primal or the dual chain).
+    ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
+    disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
+    not depend on it, bit for bit.  Raises :class:`numpy.linalg.LinAlgError` naming the
+    substructure on an exactly zero pivot (``terms`` word the message for the primal or
+    the dual chain).
     """
     n = len(links)
     mats = List()
@@ -196,12 +199,22 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     Fout = np.empty((nf, total), np.complex128)
     Vout = np.empty((nf, total), np.complex128)
     rc = np.ones(nf)
-    err = np.full(1, -1, np.int64)
     track = bool(np.any(end != 0))
-    _emm_lanes(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
-               track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
-    if err[0] >= 0:
-        k = int(err[0])
+    args = (mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+            track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
+    ranges = split(nf, workers)
+    errs = np.full(len(ranges), -1, np.int64)
+    if len(ranges) == 1:
+        _emm_lanes(*args, errs[0:1], 0, nf)
+    else:
+        pool = _pool(len(ranges))
+        jobs = [pool.submit(_emm_lanes, *args, errs[i:i + 1], lo, hi)
+                for i, (lo, hi) in enumerate(ranges)]
+        for job in jobs:
+            job.result()
+    bad = errs[errs >= 0]  # the first range's error: the one a serial run stops at
+    if bad.size:
+        k = int(bad[0])
         if k == n:
             raise np.linalg.LinAlgError(
                 f"substructure {links[0].name!r}: {terms[1]} at its input "
@@ -213,6 +226,32 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     return F, V, {"rcond": rc if rcond else None}
+
+
+#: Fewest lane blocks per worker: below this a thread's start-up and the per-call set-up
+#: cost more than the split saves.
+MIN_BLOCKS = 4
+
+
+def split(nf: int, workers: int) -> list[tuple[int, int]]:
+    """``workers`` (at most) contiguous ranges of ``0:nf``, each starting on a lane block,
+    of whole blocks as evenly as possible, at least :data:`MIN_BLOCKS` each."""
+    blocks = -(-nf // LANES)
+    parts = max(1, min(int(workers), blocks // MIN_BLOCKS))
+    edges = [LANES * (blocks * i // parts) for i in range(parts)] + [nf]
+    return [(edges[i], min(edges[i + 1], nf)) for i in range(parts)]
+
+
+_POOLS: dict = {}
+
+
+def _pool(workers: int):
+    """A thread pool of ``workers`` threads, made once per size and kept."""
+    if workers not in _POOLS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower")
+    return _POOLS[workers]
 
 
 @intrinsic
@@ -565,14 +604,19 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
             rc[f] = rcw[w]
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
-               robust, cancel, Fout, Vout, rc, err):
+               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
-    solve, the forward sweep, the velocity recovery and the write-out."""
+    solve, the forward sweep, the velocity recovery and the write-out.
+
+    Only frequencies ``f_lo:f_hi`` are solved (``f_lo`` a multiple of ``LANES``, so every
+    frequency sits on the lane it would have in one call: the results are bit-identical
+    however the range is split).  The GIL is released, and every scratch array is local:
+    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``)."""
     W = LANES
-    nf = end.shape[0]
+    nf = f_hi
     n = kind.shape[0]
     rmax = 1
     for k in range(n + 1):
@@ -634,7 +678,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     re_ = r[n]
     ext = 1 if track else 0
     first = last - 1 if end_force else last  # the first substructure the sweep steps
-    for f0 in range(0, nf, W):
+    for f0 in range(f_lo, nf, W):
         _lanes_of(f0, nf, fw, rcw)
         # -- backward sweep ---------------------------------------------------------------
         _end_relation(mats[idx[last]], fw, end, end_force, track, r[last], re_, Mr, Mi,

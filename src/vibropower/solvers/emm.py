@@ -284,7 +284,8 @@ def link_chunks(
 
         def run(sl):
             return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms)
+                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
+                                 opt.workers)
 
         _announce_compile(jit)
         try:  # the first call compiles (or loads the cached kernel)

@@ -45,16 +45,31 @@ Keys
     LAPACK on large blocks).
 ``"rcond"``
     Compute the per-frequency conditioning estimate returned as ``matrices["rcond"]``.
+``"workers"``
+    Threads the compiled kernel runs on, each on its own range of frequency blocks
+    (results do not depend on it, bit for bit); default the number of cores this process
+    may use (``os.sched_getaffinity``), 1 the serial kernel.  The numpy path is serial
+    (its LAPACK calls use the BLAS threads).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, MutableMapping
 from contextlib import contextmanager
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from ..errors import InputError
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask), at least 1."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 __all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend"]
 
@@ -75,6 +90,7 @@ class Settings:
     numba: bool | str = "auto"
     numba_r: int = 16
     numba_work: float = 4e8
+    workers: int = field(default_factory=usable_cores)
 
 
 def _bool(key: str, v: Any) -> bool:
@@ -127,8 +143,10 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "numba": _bool_or_auto,
     "numba_r": _int(0),
     "numba_work": _nonnegative,
+    "workers": _int(1),
 }
-_DEFAULTS = {f.name: f.default for f in fields(Settings)}
+_DEFAULTS = {f.name: f.default_factory() if f.default is MISSING else f.default
+             for f in fields(Settings)}
 
 
 class Options(MutableMapping):
