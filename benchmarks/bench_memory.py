@@ -6,7 +6,9 @@
   frequency chunk at a time by :func:`vibropower.variants.sweep` (one variant), keeping
   every interface power;
 * ``chain``: n = 10^4 random substructures (16 distinct, cycled), r = 6, nf = 10^3, all
-  interface powers by :func:`vibropower.variants.chain_powers`.
+  interface powers by :func:`vibropower.variants.chain_powers`;
+* ``power``: the same chain by ``chain.solve(..., keep="power", check=False)`` (target:
+  below 300 MB), and ``power+check``: with the default audit (made chunk by chunk).
 
 Peak RSS is ``ru_maxrss`` of the child process, so it includes the interpreter and numpy
 (about 60 MB) and the inputs.
@@ -48,9 +50,14 @@ def child(case: str, size: int, chunk: int | None) -> dict:
         res = sweep(_raft_variant, [None], omega, force_in=raft.raft_force(), velocity_out=0,
                     frequency_chunk=chunk or 50_000, progress=False)
         p = res.powers[0]
-    else:
+    elif case == "chain":
         chain, bc = random_mobility_chain(size, 6, 1000, pool=16)
         p = chain_powers(chain, **bc, chunk_size=chunk)
+    else:
+        chain, bc = random_mobility_chain(size, 6, 1000, pool=16)
+        t0 = time.perf_counter()  # the solve alone (the chain's build is in the peak)
+        p = chain.solve(**bc, keep="power", check=case == "power+check",
+                        chunk_size=chunk).powers()
     dt = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB
     return {"case": case, "size": size, "seconds": dt, "peak_mb": rss,
@@ -61,6 +68,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--child", nargs=3, metavar=("CASE", "SIZE", "CHUNK"))
+    ap.add_argument("--cases", nargs="*", help="run only these (raft chain power "
+                    "power+check)")
     args = ap.parse_args(argv)
     if args.child:
         case, size, chunk = args.child
@@ -70,13 +79,17 @@ def main(argv=None) -> None:
     from _common import machine, table
 
     cases = [("raft", 100_000 if args.quick else 1_000_000, 0),
-             ("chain", 1000 if args.quick else 10_000, 0)]
+             ("chain", 1000 if args.quick else 10_000, 0),
+             ("power", 1000 if args.quick else 10_000, 0),
+             ("power+check", 1000 if args.quick else 10_000, 0)]
+    if args.cases:
+        cases = [c for c in cases if c[0] in args.cases]
     rows = []
     for case, size, chunk in cases:
         out = subprocess.run([sys.executable, __file__, "--child", case, str(size), str(chunk)],
                              capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        label = f"raft, nf={size}" if case == "raft" else f"chain n={size}, r=6, nf=1000"
+        label = f"raft, nf={size}" if case == "raft" else f"{case} n={size}, r=6, nf=1000"
         rows.append([label, r["seconds"], r["peak_mb"], "yes" if r["peak_mb"] < 1536 else "NO",
                      r["finite"]])
     print(f"Machine: {machine()}\n")

@@ -155,6 +155,7 @@ class Chain:
         chunk_size: int | None = None,
         backend: Backend = "auto",
         workers: int | None = None,
+        keep: Literal["all", "power"] = "all",
     ) -> Result:
         """Forces, velocities and power at every interface.
 
@@ -200,6 +201,14 @@ class Chain:
             Threads the compiled kernel runs on, each on its own range of frequencies
             (the results do not depend on it); default ``OPTIONS["workers"]``, the cores
             this process may use; 1 runs it serially.
+        keep : {"all", "power"}
+            ``"all"``: every ``F_k`` and ``V_k``.  ``"power"``: only the interface powers
+            ``P_k`` (``res.power(k)``, ``res.powers()``, ``res.dissipated(k)``), for long
+            chains whose forces and velocities would not fit in memory: the progressive
+            solve streams frequency chunks and drops each chunk's F and V once its powers
+            (and, with ``check``, its audit) are taken; ``res.force(k)`` and
+            ``res.velocity(k)`` then raise :class:`~vibropower.errors.InputError`.  Not
+            with ``keep_matrices``.
 
         Returns
         -------
@@ -228,7 +237,7 @@ class Chain:
         )
         return solve_chain(
             self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size,
-            backend, workers,
+            backend, workers, keep,
         )
 
     def to_assembly(self, force_in=None, velocity_in=None, velocity_out=None, force_out=None):

@@ -297,31 +297,27 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     -------
     CheckReport
     """
+    rcond = result.matrices.get("rcond") if result.matrices else None
+    return report(result.omega, result.substructures, result.method,
+                  audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
+
+
+def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
+    """The audit's per-frequency findings: ``finite`` ``(nf,)``, and per substructure
+    ``resid``, ``absorbed``, ``bad`` (balance), ``gen`` (non-passive), ``(n, nf)``, and
+    ``err`` ``(nf, n+1)`` (:func:`power_error` where doubtful).
+
+    Every one is a function of its frequency alone, so the findings of frequency chunks,
+    concatenated, are those of the whole sweep: a result that keeps only the powers is
+    audited chunk by chunk as it is solved (:func:`report` words them).
+    """
     subs = result.substructures
-    omega = result.omega
-    nf, n = omega.size, len(subs)
-    resid = np.zeros((nf, n))
-    absorbed = np.zeros((nf, n))
-    msgs: list[str] = []
+    nf, n = result.omega.size, len(subs)
     finite = _finite_rows(result)
-    if not np.all(finite):
-        # nothing else is meaningful where a value is NaN or inf: say so first
-        msgs.append(
-            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
-            "invert is singular there, or the values overflow"
-        )
     with np.errstate(all="ignore"):
         # every interface norm once, shared by the balance, the indicator and the estimate
         norms = _Norms(result)
-        _balance(result, subs, resid, absorbed, msgs, balance_tol, finite, norms)
-    rcond = result.matrices.get("rcond") if result.matrices else None
-    if rcond is not None:
-        low = rcond < rcond_tol
-        if np.any(low):
-            msgs.append(
-                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-                f"{_freqs(omega, low)}: results there may have lost most of their digits"
-            )
+        res, d, bad, gen = _balance(result, subs, balance_tol, finite, norms)
     err = np.zeros((nf, n + 1))
     # The recursions eliminate without pivoting across substructures, so cancellation
     # can cost them every digit while the balance closes; the direct solver pivots and
@@ -331,15 +327,58 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
             idx = np.nonzero(doubtful_frequencies(result, _norms=norms) & finite)[0]
             if idx.size:
                 err[idx] = power_error(result, idx, _norms=norms)
+    return {"finite": finite, "resid": res, "absorbed": d, "bad": bad, "gen": gen,
+            "err": err}
+
+
+def concat_arrays(parts: list[dict]) -> dict:
+    """:func:`audit_arrays` of consecutive frequency chunks, joined into the sweep's."""
+    axis = {"finite": 0, "resid": 1, "absorbed": 1, "bad": 1, "gen": 1, "err": 0}
+    return {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in axis.items()}
+
+
+def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL,
+           rcond_tol: float = RCOND_TOL) -> CheckReport:
+    """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``."""
+    msgs: list[str] = []
+    finite = a["finite"]
+    if not np.all(finite):
+        # nothing else is meaningful where a value is NaN or inf: say so first
+        msgs.append(
+            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
+            "invert is singular there, or the values overflow"
+        )
+    res, d, bad, gen = a["resid"], a["absorbed"], a["bad"], a["gen"]
+    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
+        s = subs[k]
+        if np.any(bad[k]):
+            msgs.append(
+                f"substructure {s.name!r}: power balance does not close (worst residual "
+                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
+            )
+        if np.any(gen[k]):
+            msgs.append(
+                f"substructure {s.name!r} is non-passive: it generates power "
+                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
+            )
+    if rcond is not None:
+        low = rcond < rcond_tol
+        if np.any(low):
+            msgs.append(
+                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
+                f"{_freqs(omega, low)}: results there may have lost most of their digits"
+            )
+    err = a["err"]
+    if subs and method != "direct" and np.any(finite):
         off = np.any(err > POWER_TOL, axis=1)
         if np.any(off):
             worst = float(np.max(err))
             at = omega[int(np.argmax(np.max(err, axis=1)))]
             msgs.append(
-                f"{result.method}: lost digits: interface powers off by up to "
+                f"{method}: lost digits: interface powers off by up to "
                 f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
             )
-    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond, err)
+    return CheckReport(not msgs, tuple(msgs), res.T.copy(), d.T.copy(), rcond, err)
 
 
 def _pct(x: float) -> str:
@@ -366,8 +405,9 @@ def _finite_rows(result) -> np.ndarray:
     return _finite(result.forces) & _finite(result.velocities)
 
 
-def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
-             norms: _Norms | None = None) -> None:
+def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
+    """Per substructure ``(n, nf)``: balance residual, own-matrix power, and the flags
+    ``bad`` (residual above ``balance_tol``) and ``gen`` (generates power)."""
     omega = result.omega
     tiny = np.finfo(float).tiny
     norms = _Norms(result) if norms is None else norms
@@ -396,22 +436,9 @@ def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
         finite, np.abs(d - interface) / np.maximum(np.maximum(scale, noise / balance_tol),
                                                    tiny), 0.0
     )
-    resid[:, :] = res.T
-    absorbed[:, :] = d.T
     bad = res > balance_tol
     gen = finite & (d < -np.maximum(1e-9 * np.maximum(scale, tiny), noise))
-    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
-        s = subs[k]
-        if np.any(bad[k]):
-            msgs.append(
-                f"substructure {s.name!r}: power balance does not close (worst residual "
-                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
-            )
-        if np.any(gen[k]):
-            msgs.append(
-                f"substructure {s.name!r} is non-passive: it generates power "
-                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
-            )
+    return res, d, bad, gen
 
 
 def doubtful_frequencies(result, tol: float = POWER_TOL, *,

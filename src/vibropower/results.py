@@ -36,6 +36,16 @@ class Result:
         Why solvers tried before ``method`` were not applicable.
     substructures : tuple of Substructure
         The chain that was solved, for :meth:`check`.
+    kept : {"all", "power"}
+        What the solve kept (``Chain.solve(keep=...)``): ``"power"`` keeps only the
+        interface powers, ``power_values`` ``(nf, n+1)``; ``forces`` and ``velocities``
+        are then empty and :meth:`force` / :meth:`velocity` raise
+        :class:`~vibropower.errors.InputError`.
+    power_values : numpy.ndarray or None
+        ``P_k`` of every interface, column ``k-1``, when ``kept == "power"``.
+    audit : CheckReport or None
+        With ``kept == "power"``, the audit made while solving (``check=True``): the
+        only one possible, as F and V are gone; :meth:`check` returns it.
     """
 
     omega: np.ndarray
@@ -47,6 +57,9 @@ class Result:
     matrices: dict = field(default_factory=dict)
     notes: tuple = ()
     substructures: tuple = ()
+    kept: str = "all"
+    power_values: np.ndarray | None = field(default=None, repr=False)
+    audit: object = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -75,21 +88,41 @@ class Result:
             raise InputError(f"substructure must be in 1..{self.n}, got {k!r}")
         return int(k) - 1
 
+    def _not_kept(self, what: str) -> InputError:
+        return InputError(
+            f"{what} were not kept: this chain was solved with keep='power' (interface "
+            "powers only); solve with keep='all' (the default) for forces and velocities")
+
     def force(self, k: int) -> np.ndarray:
         """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``."""
-        return self.forces[self._interface(k)]
+        i = self._interface(k)
+        if self.kept == "power":
+            raise self._not_kept("forces")
+        return self.forces[i]
 
     def velocity(self, k: int) -> np.ndarray:
         """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``."""
-        return self.velocities[self._interface(k)]
+        i = self._interface(k)
+        if self.kept == "power":
+            raise self._not_kept("velocities")
+        return self.velocities[i]
 
     def power(self, k: int) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``."""
         i = self._interface(k)
+        if self.power_values is not None:
+            return self.power_values[:, i]
         return power(self.forces[i], self.velocities[i])
 
     def powers(self) -> np.ndarray:
-        """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``."""
+        """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``.
+
+        A new array, or for a ``keep="power"`` result a read-only view of the kept one (a
+        copy of a long chain's powers would double the memory ``keep="power"`` saves)."""
+        if self.power_values is not None:  # keep="power": the array itself, read-only
+            view = self.power_values.view()
+            view.flags.writeable = False
+            return view
         return np.column_stack([self.power(k) for k in range(1, self.n + 2)])
 
     def dissipated(self, k: int) -> np.ndarray:
@@ -175,6 +208,16 @@ class Result:
         """
         from . import checks
 
+        if self.kept == "power":
+            default = balance_tol in (None, checks.BALANCE_TOL) and rcond_tol in (
+                None, checks.RCOND_TOL)
+            if self.audit is None or not default:
+                raise InputError(
+                    "a keep='power' result keeps no forces and velocities to check: its "
+                    "audit is made while solving (check=True, default tolerances)"
+                    + (" and this one was solved with check=False" if self.audit is None
+                       else ""))
+            return self.audit
         return checks.check_result(
             self,
             checks.BALANCE_TOL if balance_tol is None else balance_tol,

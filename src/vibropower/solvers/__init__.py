@@ -25,18 +25,26 @@ METHODS = ("auto", "progressive", "emm", "eim", "direct")
 
 def solve_chain(
     chain, start_kind, start, end_kind, end, method="auto", keep=False, check=True,
-    chunk_size=None, backend="auto", workers=None,
+    chunk_size=None, backend="auto", workers=None, outputs="all",
 ):
     """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
 
     With ``check``, the result's power balance, passivity and conditioning are checked
     and any doubt is raised as a :class:`~vibropower.errors.NumericalWarning`.  The
     settings are read from :data:`OPTIONS` once, here, and passed to the solvers.
+    ``outputs="power"`` (``Chain.solve(keep="power")``) streams the progressive solve
+    frequency chunk by chunk and keeps only the interface powers (and the audit, made
+    per chunk: every finding is per frequency, so it is the whole sweep's).
     """
     from ..results import Result
 
     if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not isinstance(outputs, str) or outputs not in KEEP:
+        raise InputError(f"keep must be one of {', '.join(map(repr, KEEP))}, got "
+                         f"{outputs!r}")
+    if outputs == "power" and keep:
+        raise InputError("keep='power' keeps no equivalent matrices: drop keep_matrices")
     check_backend(backend)
     settings = OPTIONS.snapshot(workers=workers)
     subs = chain.substructures
@@ -51,6 +59,11 @@ def solve_chain(
     reasons = []
     for m in order:
         try:
+            if outputs == "power":
+                result, report, finite = _solve_power(
+                    chain, m, case, start_kind, start, end_kind, end, chunk_size, backend,
+                    settings, check, reasons)
+                raise _Solved
             with np.errstate(all="ignore"):
                 if m in ("emm", "eim"):
                     run = solve_emm if m == "emm" else solve_eim
@@ -60,6 +73,15 @@ def solve_chain(
                 else:
                     _check_direct_memory(subs, chain.omega.size)
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
+        except _Solved:
+            if check:
+                doubt = _doubt(result, report) if np.all(finite) else (
+                    f"{m}: non-finite results (a matrix to invert is singular)")
+                if method == "auto" and m != "direct" and doubt:
+                    reasons.append(doubt)
+                    continue
+                _warn_power(result, report, finite)
+            return result
         except NotApplicableError as exc:
             reasons.append(f"{m}: {exc}")
             continue
@@ -97,6 +119,66 @@ def solve_chain(
             _warn(result, report)
         return result
     raise NotApplicableError("; ".join(reasons))
+
+
+#: Values of ``Chain.solve``'s ``keep``: every F_k and V_k, or the interface powers only.
+KEEP = ("all", "power")
+
+
+class _Solved(Exception):  # noqa: N818 - control flow of solve_chain, never escapes
+    """A ``keep="power"`` solve finished (leaves the solver's error handling)."""
+
+
+def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, backend,
+                 settings, check, reasons):
+    """Solver ``m`` streamed for the powers only: ``(result, report, finite)``."""
+    from .. import checks
+    from ..results import Result
+    from ._gather import gather_power, power_chunk
+    from .eim import eim_chunks
+    from .emm import emm_chunks
+
+    subs = chain.substructures
+    sizes = list(chain.interface_sizes)
+    want_rc = settings.rcond
+    with np.errstate(all="ignore"):
+        if m in ("emm", "eim"):
+            run = emm_chunks if m == "emm" else eim_chunks
+            chunks = run(subs, start_kind, start, end_kind, end, False,
+                         power_chunk(sizes, chunk_size, settings), want_rc, backend=backend,
+                         settings=settings)
+        else:  # the direct solve is for small systems: whole, then reduced
+            _check_direct_memory(subs, chain.omega.size)
+            F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
+            want_rc = "rcond" in mats
+            chunks = iter([(slice(0, chain.omega.size), F, V, mats)])
+        P, rc, found = gather_power(chunks, chain.omega, subs, chain.names, case, m,
+                                    want_rc, check)
+    matrices = {"rcond": rc} if want_rc else {}
+    report = finite = None
+    if check:
+        finite = found["finite"]
+        report = checks.report(chain.omega, subs, m, found, rc)
+    result = Result(omega=chain.omega, forces=(), velocities=(), names=chain.names,
+                    case=case, method=m, matrices=matrices, notes=tuple(reasons),
+                    substructures=subs, kept="power", power_values=P, audit=report)
+    return result, report, finite
+
+
+def _warn_power(result, report, finite) -> None:
+    """:func:`_warn` for a ``keep="power"`` result (its audit was made while solving)."""
+    bad = ~finite
+    if np.any(bad):
+        idx = np.nonzero(bad)[0]
+        warnings.warn(
+            f"{result.method}: non-finite results at {idx.size} frequencies (first "
+            f"{result.omega[idx[0]]:.6g} rad/s): a matrix to invert is singular there",
+            NumericalWarning,
+            stacklevel=4,
+        )
+        return
+    for msg in report.messages:
+        warnings.warn(msg, NumericalWarning, stacklevel=4)
 
 
 def _check_direct_memory(subs, nf: int) -> None:

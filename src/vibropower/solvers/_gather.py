@@ -73,3 +73,66 @@ def gather(
     if want_rc:
         matrices["rcond"] = rc_all
     return forces, velocities, matrices
+
+
+#: Bytes of interface forces and velocities per frequency chunk of a ``keep="power"``
+#: solve (the chunk's F and V live only until its powers and audit are taken).
+POWER_CHUNK_BYTES = 32e6
+
+
+def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
+    """The chunk of a ``keep="power"`` solve: the caller's or the settings', else
+    :data:`POWER_CHUNK_BYTES` of outputs, in whole 16-frequency blocks (at least one)."""
+    if chunk_size is not None or opt.chunk_size is not None:
+        return chunk_size if chunk_size is not None else opt.chunk_size
+    per = 32.0 * max(sum(sizes), 1)
+    return max(16, int(POWER_CHUNK_BYTES // per) // 16 * 16)
+
+
+def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bool,
+                 audit: bool):
+    """Stream ``(slice, forces, velocities, extra)`` chunks keeping only the interface
+    powers ``(nf, n+1)``, the rcond ``(nf,)`` (or None) and, with ``audit``, the
+    :func:`~vibropower.checks.audit_arrays` of every chunk (joined), or None.
+
+    Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
+    the powers plus one chunk, whatever the chain's length.
+    """
+    from ..checks import _blocks, _segments, audit_arrays, concat_arrays
+    from ..conventions import power
+    from ..results import Result
+    from ..substructure import Substructure
+
+    nf, n = omega.size, len(subs)
+    P = np.empty((nf, n + 1))
+    rc = np.ones(nf) if want_rc else None
+    parts = []
+    for sl, F, V, extra in chunks:
+        bf, bv = _blocks(F), _blocks(V)
+        if bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
+            prod = bf[0].real * bv[0].real  # one pass over the stacked outputs
+            prod += bf[0].imag * bv[0].imag
+            P[sl] = 0.5 * _segments(prod, bf[1], bf[2]).T
+        else:
+            for k, (f, v) in enumerate(zip(F, V, strict=True)):
+                P[sl, k] = power(f, v)
+        if want_rc:
+            rc[sl] = extra["rcond"]
+        if audit:
+            cache: dict = {}
+            for s in subs:  # repeated substructures: one view each
+                if id(s) not in cache:
+                    cache[id(s)] = Substructure(s.omega[sl], s.form, s.matrix[sl], s.n_in,
+                                                s.n_out, s.name, dofs=s.dofs)
+            part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
+                          matrices={"rcond": extra["rcond"]} if want_rc else {},
+                          substructures=tuple(cache[id(s)] for s in subs))
+            parts.append(audit_arrays(part))
+        del F, V, extra
+    found = None
+    if audit:
+        found = concat_arrays(parts) if parts else {
+            "finite": np.ones(0, bool), "resid": np.zeros((n, 0)),
+            "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
+            "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
+    return P, rc, found
