@@ -3,10 +3,13 @@
 Run ``python benchmarks/bench_audit.py [--old PATH]``.  For each case it times the
 default ``chain.solve(...)`` (check on, backend auto), the same with ``check=False``, and
 ``Result.check()`` alone on the solved result, interleaved, fastest of the rounds, and
-prints ``default/unchecked`` and ``audit/unchecked``.  With ``--old`` (a ``checks.py``
-of another revision, e.g. ``git show main:src/vibropower/checks.py > /tmp/old_checks.py``)
-that module's ``check_result`` is timed on the same result beside it (``old audit``),
-and both reports are compared (messages and flags must be identical).
+prints ``default/unchecked`` and ``audit/unchecked`` (the audit of the default solve's
+result, with the kernel's norms and own-matrix powers) and ``reads audit/unchecked``
+(the audit of a ``check=False`` result, which reads every matrix itself).  With
+``--old`` (a ``checks.py`` of another revision, e.g.
+``git show main:src/vibropower/checks.py > /tmp/old_checks.py``) that module's
+``check_result`` is timed on the same result beside it (``old audit``), and both reports
+are compared (messages and flags must be identical).
 
 The solves run on the compiled kernel (``OPTIONS["numba"] = True``: the cost model of
 ``backend="auto"`` would switch to it part-way through the rounds, once the work adds
@@ -60,12 +63,24 @@ def main(argv=None) -> None:
     old = _load_old(args.old) if args.old else None
     rows = []
     for label, chain, kw in cases():
-        res = chain.solve(**kw, check=False)
+        # the default solve's result carries the kernel's reads of the matrices (their
+        # norms and own-matrix powers, matrices["own_terms"]); check=False's does not,
+        # so its audit reads every matrix itself ("reads", as before issue 11 item 1)
+        res = chain.solve(**kw)
+        bare = chain.solve(**kw, check=False)
         funcs = {
             "default": lambda chain=chain, kw=kw: chain.solve(**kw),
             "unchecked": lambda chain=chain, kw=kw: chain.solve(**kw, check=False),
             "audit": lambda res=res: checks.check_result(res),
+            "reads": lambda res=bare: checks.check_result(res),
         }
+        a, b = checks.check_result(res), checks.check_result(bare)
+        if not (a.messages == b.messages and a.ok == b.ok
+                and np.array_equal(a.power_error > 0, b.power_error > 0)
+                and np.allclose(a.balance_residual, b.balance_residual, rtol=1e-6,
+                                atol=1e-3 * checks.BALANCE_TOL)):
+            print(f"  {label}: the kernel's terms and the matrix reads give different "
+                  "reports", flush=True)
         if old is not None:
             funcs["old"] = lambda res=res: old.check_result(res)
             a, b = checks.check_result(res), old.check_result(res)
@@ -77,11 +92,12 @@ def main(argv=None) -> None:
                 print(f"  {label}: old and new reports differ", flush=True)
         t = timeit(funcs, repeat=args.repeat)
         row = [label, t["default"], t["unchecked"], t["default"] / t["unchecked"],
-               t["audit"] / t["unchecked"]]
+               t["audit"] / t["unchecked"], t["reads"] / t["unchecked"]]
         row += [t["old"] / t["unchecked"], t["old"] / t["audit"]] if old else ["-", "-"]
         rows.append(row)
     print(table(rows, ["case", "default s", "check=False s", "default/unchecked",
-                       "audit/unchecked", "old audit/unchecked", "old/new audit"]))
+                       "audit/unchecked", "reads audit/unchecked", "old audit/unchecked",
+                       "old/new audit"]))
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ def _same_report(a, b):
     array apart, a chunk's over the kernel's stacked outputs: another summation order)."""
     assert a.ok == b.ok and a.messages == b.messages
     np.testing.assert_allclose(a.balance_residual, b.balance_residual, rtol=0,
-                               atol=1e-9 * vp.checks.BALANCE_TOL)
+                               atol=1e-6 * vp.checks.BALANCE_TOL)
     np.testing.assert_allclose(a.absorbed, b.absorbed, rtol=1e-9,
                                atol=1e-12 * np.max(np.abs(b.absorbed)))
     np.testing.assert_allclose(a.power_error, b.power_error, rtol=1e-6, atol=1e-15)

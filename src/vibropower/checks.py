@@ -201,9 +201,21 @@ class _Norms:
         self.fj = _joint(self.f[:-1], self.f[1:])
         self.vj = _joint(self.v[:-1], self.v[1:])
         self._size: dict[int, np.ndarray] = {}
+        # the compiled kernel's reads of the matrices, made while it solved (solvers.emm:
+        # own_terms): per substructure |Y| and 1/2 Re(x^H Y x), (n, nf), where valid
+        own = result.matrices.get("own_terms") if result.matrices else None
+        self.own = own if own is not None and own[0].shape[1] == result.omega.size else None
+
+    def absorbed(self, k: int):
+        """The kernel's own-matrix power of substructure ``k``, or None (not computed)."""
+        if self.own is not None and self.own[2][k]:
+            return self.own[1][k]
+        return None
 
     def size(self, k: int, sub) -> np.ndarray:
         """Frobenius norm of substructure ``k``'s own matrix per frequency (cached)."""
+        if self.own is not None and self.own[2][k]:
+            return self.own[0][k]
         if k not in self._size:
             m = sub.matrix
             if not m.shape[1]:
@@ -424,7 +436,11 @@ def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
     for k, s in enumerate(subs):
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
-        d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
+        own = norms.absorbed(k)
+        if own is not None:  # computed by the kernel (mobility or impedance form)
+            d[k], scale[k] = own, 0.5 * norms.fj[k] * norms.vj[k]
+        else:
+            d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
         # the own-matrix power 1/2 f^H Y f rounds at |Y||f|^2, more than |f||v| when the
         # terms of Y f cancel (a rigid mass between two stiff neighbours)
         noise_d[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)

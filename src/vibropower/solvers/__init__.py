@@ -69,7 +69,7 @@ def solve_chain(
                     run = solve_emm if m == "emm" else solve_eim
                     F, V, mats = run(subs, start_kind, start, end_kind, end, keep,
                                      chunk_size=chunk_size, backend=backend,
-                                     settings=settings)
+                                     settings=settings, own=check)
                 else:
                     _check_direct_memory(subs, chain.omega.size)
                     F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
@@ -146,7 +146,7 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
             run = emm_chunks if m == "emm" else eim_chunks
             chunks = run(subs, start_kind, start, end_kind, end, False,
                          power_chunk(sizes, chunk_size, settings), want_rc, backend=backend,
-                         settings=settings)
+                         settings=settings, own=check)
         else:  # the direct solve is for small systems: whole, then reduced
             _check_direct_memory(subs, chain.omega.size)
             F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)

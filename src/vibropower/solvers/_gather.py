@@ -47,7 +47,10 @@ def gather(
     velocities: list = [None] * n_if
     rc_all = np.ones(nf) if want_rc else None
     kept: tuple[list, list] = ([None] * n_if, [None] * n_if)
+    own: list = []  # the kernel's audit terms, (n, chunk) pairs
     for sl, F, V, extra in chunks:
+        if "own" in extra:
+            own.append(extra["own"])
         if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
             forces, velocities = list(F), list(V)
         else:
@@ -72,6 +75,9 @@ def gather(
         matrices = {names[0]: kept[0], names[1]: kept[1]}
     if want_rc:
         matrices["rcond"] = rc_all
+    if own and sum(o[0].shape[1] for o in own) == nf:  # every chunk on the kernel
+        matrices["own"] = own[0] if len(own) == 1 else tuple(
+            np.concatenate([o[i] for o in own], axis=1) for i in range(2))
     return forces, velocities, matrices
 
 
@@ -124,9 +130,11 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
                 if id(s) not in cache:
                     cache[id(s)] = Substructure(s.omega[sl], s.form, s.matrix[sl], s.n_in,
                                                 s.n_out, s.name, dofs=s.dofs)
+            mats = {"rcond": extra["rcond"]} if want_rc else {}
+            if "own_terms" in extra:
+                mats["own_terms"] = extra["own_terms"]
             part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
-                          matrices={"rcond": extra["rcond"]} if want_rc else {},
-                          substructures=tuple(cache[id(s)] for s in subs))
+                          matrices=mats, substructures=tuple(cache[id(s)] for s in subs))
             parts.append(audit_arrays(part))
         del F, V, extra
     found = None

@@ -168,16 +168,19 @@ def bytes_per_freq(sizes) -> float:
 
 def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
               terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
-              workers=1):
+              workers=1, own=False):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
     (mobilities and series elements); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
 
     ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
     disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
-    not depend on it, bit for bit.  Raises :class:`numpy.linalg.LinAlgError` naming the
-    substructure on an exactly zero pivot (``terms`` word the message for the primal or
-    the dual chain).
+    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is ``(Sz, Dq)``, each
+    ``(n, nf)``: per mobility link its matrix's Frobenius norm and the power it absorbs by
+    it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the audit's two reads of every
+    matrix, made while the kernel streams it; NaN for series links).  Raises
+    :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
+    (``terms`` word the message for the primal or the dual chain).
     """
     n = len(links)
     mats = List()
@@ -202,13 +205,17 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     track = bool(np.any(end != 0))
     args = (mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
             track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
+    shape = (n, nf) if own else (0, 0)
+    Sz = np.full(shape, np.nan)
+    Dq = np.full(shape, np.nan)
+    tail = (bool(own), Sz, Dq)
     ranges = split(nf, workers)
     errs = np.full(len(ranges), -1, np.int64)
     if len(ranges) == 1:
-        _emm_lanes(*args, errs[0:1], 0, nf)
+        _emm_lanes(*args, errs[0:1], 0, nf, *tail)
     else:
         pool = _pool(len(ranges))
-        jobs = [pool.submit(_emm_lanes, *args, errs[i:i + 1], lo, hi)
+        jobs = [pool.submit(_emm_lanes, *args, errs[i:i + 1], lo, hi, *tail)
                 for i, (lo, hi) in enumerate(ranges)]
         for job in jobs:
             job.result()
@@ -225,7 +232,10 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     bounds = np.concatenate([[0], np.cumsum(r)])
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
-    return F, V, {"rcond": rc if rcond else None}
+    extra = {"rcond": rc if rcond else None}
+    if own:
+        extra["own"] = (Sz, Dq)
+    return F, V, extra
 
 
 #: Fewest lane blocks per worker: below this a thread's start-up and the per-call set-up
@@ -593,6 +603,53 @@ def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
 
 
 @_phase
+def _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi, sr, si,
+               tr, ti, Sz, Dq):
+    """The audit's two reads of mobility ``S_k``'s matrix (:mod:`vibropower.checks`),
+    while the velocity recovery has its rows at hand: ``Sz[k] = |Y|`` (Frobenius) and
+    ``Dq[k] = 1/2 Re(x^H Y x)``, ``x = [F_k, -F_(k+1)]``, the power it absorbs by its own
+    matrix.  ``Yr, Yi`` hold rows ``:ri`` and ``V_k`` is still this side's
+    ``m11 F_k - m12 F_(k+1)`` (the top half of ``Y x``); the bottom rows are gathered here."""
+    W = LANES
+    d = ri + ro
+    for w in range(W):
+        sr[w] = 0.0  # |Y|^2
+        si[w] = 0.0  # Re(x^H Y x)
+    for i in range(ri):
+        for j in range(d):
+            for w in range(W):
+                sr[w] += Yr[i, j, w] * Yr[i, j, w] + Yi[i, j, w] * Yi[i, j, w]
+        for w in range(W):
+            si[w] += Fr[o + i, w] * Vr[o + i, w] + Fi[o + i, w] * Vi[o + i, w]
+    for i in range(ro):
+        for j in range(d):
+            for w in range(W):
+                z = Y[fw[w], ri + i, j]
+                Zr[j, w] = z.real
+                Zi[j, w] = z.imag
+        for w in range(W):
+            tr[w] = 0.0
+            ti[w] = 0.0
+        for j in range(ri):
+            for w in range(W):
+                yr, yi = Zr[j, w], Zi[j, w]
+                sr[w] += yr * yr + yi * yi
+                tr[w] += yr * Fr[o + j, w] - yi * Fi[o + j, w]
+                ti[w] += yr * Fi[o + j, w] + yi * Fr[o + j, w]
+        for j in range(ro):
+            for w in range(W):
+                yr, yi = Zr[ri + j, w], Zi[ri + j, w]
+                sr[w] += yr * yr + yi * yi
+                tr[w] -= yr * Fr[o1 + j, w] - yi * Fi[o1 + j, w]
+                ti[w] -= yr * Fi[o1 + j, w] + yi * Fr[o1 + j, w]
+        for w in range(W):  # x_i = -F_(k+1), i
+            si[w] -= Fr[o1 + i, w] * tr[w] + Fi[o1 + i, w] * ti[w]
+    for w in range(min(W, nf - f0)):
+        Sz[k, f0 + w] = np.sqrt(sr[w])
+        Dq[k, f0 + w] = 0.5 * si[w]
+
+
+@_phase
 def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
     """The block's lanes into the frequency-first outputs."""
     for w in range(min(LANES, nf - f0)):
@@ -606,7 +663,7 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 
 @njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
-               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi):
+               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
     solve, the forward sweep, the velocity recovery and the write-out.
@@ -614,7 +671,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     Only frequencies ``f_lo:f_hi`` are solved (``f_lo`` a multiple of ``LANES``, so every
     frequency sits on the lane it would have in one call: the results are bit-identical
     however the range is split).  The GIL is released, and every scratch array is local:
-    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``)."""
+    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``).  With
+    ``want_own`` the audit's terms of every mobility step go to ``Sz, Dq[k, f]``
+    (:func:`_own_terms`)."""
     W = LANES
     nf = f_hi
     n = kind.shape[0]
@@ -632,6 +691,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
         xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
     total = off[n + 1]
     Yr = np.empty((rmax, dmax, W))  # the gathered input rows [m11 m12] of a step
+    Zr = np.empty((dmax, W))  # one output row [m21 m22] (the audit's terms)
+    Zi = np.empty((dmax, W))
     Yi = np.empty((rmax, dmax, W))
     Xr = np.empty((max(xoff[n], 1), W))
     Xi = np.empty((max(xoff[n], 1), W))
@@ -794,7 +855,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
             if k > 0:
-                _prefetch_block(mats[idx[k - 1]], f0, r[k - 1])
+                Yn = mats[idx[k - 1]]
+                _prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1])
             elif f0 + W < nf and first >= 0:  # the next block's first step
                 Yn = mats[idx[first]]
                 _prefetch_block(Yn, f0 + W, Yn.shape[1])
@@ -842,6 +904,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     nA[w] += sr[w] * sr[w] + si[w] * si[w]
                     nB[w] += tr[w] * tr[w] + ti[w] * ti[w]
                     nX[w] += vr * vr + vi * vi
+            if want_own:
+                _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi,
+                           sr, si, tr, ti, Sz, Dq)
             if not robust or k == 0 or ri == 0 or kind[k - 1] == 1:
                 continue
             anyc = 0

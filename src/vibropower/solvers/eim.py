@@ -27,7 +27,7 @@ import numpy as np
 
 from ..substructure import Substructure
 from ._gather import gather
-from .emm import link_chunks
+from .emm import link_chunks, own_terms
 from .settings import OPTIONS, Settings
 from .step import Link
 
@@ -78,6 +78,7 @@ def solve_eim(
     *,
     backend: str = "auto",
     settings: Settings | None = None,
+    own: bool = False,
 ):
     """Solve a chain by the EIM recursion; arguments and returns as :func:`.emm.solve_emm`.
 
@@ -86,13 +87,16 @@ def solve_eim(
     """
     opt = OPTIONS.snapshot() if settings is None else settings
     want_rc = opt.rcond if rcond is None else rcond
+    links = dual_links(subs, end_kind)
     chunks = eim_chunks(subs, start_kind, start, end_kind, end, keep, chunk_size, want_rc,
-                        backend=backend, settings=opt)
+                        backend=backend, settings=opt, own=own, _links=links)
     sizes = [subs[0].n_in] + [s.n_out for s in subs]
-    return gather(
+    F, V, mats = gather(
         chunks, end.shape[0], sizes, keep, want_rc, ("Ze", "T"),
         ("equivalent_impedance", "force_transmissibility"),
     )
+    own_terms(mats, subs, links)
+    return F, V, mats
 
 
 def eim_chunks(
@@ -107,19 +111,27 @@ def eim_chunks(
     *,
     backend: str = "auto",
     settings: Settings | None = None,
+    own: bool = False,
+    _links: list[Link] | None = None,
 ) -> Iterator[tuple[slice, list, list, dict]]:
-    """As :func:`~vibropower.solvers.emm.emm_chunks`, for EIM: EMM on the dual chain."""
-    links = dual_links(subs, end_kind)
+    """As :func:`~vibropower.solvers.emm.emm_chunks`, for EIM: EMM on the dual chain
+    (the kernel's audit terms are the dual's, which are the impedances' own: the dual's
+    ``x^H Z x`` is the primal's ``v^H Z v``, the sign ``s_k`` cancelling)."""
+    links = dual_links(subs, end_kind) if _links is None else _links
     n = len(subs)
     s = _signs(n + 1)
     # the dual boundary values: force <-> velocity, times s_k (s_0 = 1)
     dual_end = end if s[n] > 0 else -end
     for sl, Fd, Vd, extra in link_chunks(
             links, _SWAP[start_kind], start, _SWAP[end_kind], dual_end, keep, chunk_size,
-            rcond, backend=backend, settings=settings, terms=IMPEDANCE_TERMS):
+            rcond, backend=backend, settings=settings, terms=IMPEDANCE_TERMS, own=own):
         forces = [v if s[k] > 0 else -v for k, v in enumerate(Vd)]
         velocities = [f if s[k] > 0 else -f for k, f in enumerate(Fd)]
         out: dict = {"rcond": extra["rcond"]}
+        if "own" in extra:
+            out["own"] = extra["own"]
+            if _links is None:  # streamed: each chunk says which terms are the audit's
+                own_terms(out, subs, links)
         if keep:
             out["Ze"] = extra["Me"]
             out["T"] = [None if N is None else (N if s[k] * s[n] > 0 else -N)

@@ -117,6 +117,7 @@ def solve_emm(
     backend: str = "auto",
     interface_forces: Mapping[int, np.ndarray] | None = None,
     settings: Settings | None = None,
+    own: bool = False,
 ):
     """Solve a chain by the EMM recursion.
 
@@ -143,6 +144,9 @@ def solve_emm(
         (returned as ``matrices["upstream_forces"]``).  Needs ``keep=False``.
     settings : Settings, optional
         Frozen solver settings; default :data:`~.settings.OPTIONS` now.
+    own : bool
+        Where the compiled kernel runs, return the audit's terms of every substructure
+        in its own form as ``matrices["own_terms"]`` (see :func:`own_terms`).
 
     Returns
     -------
@@ -157,8 +161,27 @@ def solve_emm(
     opt = OPTIONS.snapshot() if settings is None else settings
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
-    return solve_links(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
-                       backend=backend, interface_forces=interface_forces, settings=opt)
+    F, V, mats = solve_links(links, start_kind, start, end_kind, end, keep, chunk_size,
+                             rcond, backend=backend, interface_forces=interface_forces,
+                             settings=opt, own=own)
+    own_terms(mats, subs, links)
+    return F, V, mats
+
+
+def own_valid(subs: Sequence[Substructure], links: Sequence[Link]) -> np.ndarray:
+    """Which links' kernel audit terms are the audit's: a mobility link that is the
+    substructure's own matrix (not an inverted impedance, not a series element)."""
+    return np.array([ln.kind == "mobility" and s.form != "series" and ln.matrix is s.matrix
+                     for s, ln in zip(subs, links, strict=True)], dtype=bool)
+
+
+def own_terms(mats: dict, subs, links) -> None:
+    """Turn the kernel's ``mats["own"] = (Sz, Dq)`` into ``mats["own_terms"] = (Sz, Dq,
+    valid)`` for :mod:`vibropower.checks`: per substructure its matrix's Frobenius norm
+    and the power it absorbs by it, ``(n, nf)`` each, used where ``valid[k]``."""
+    own = mats.pop("own", None)
+    if own is not None:
+        mats["own_terms"] = (*own, own_valid(subs, links))
 
 
 def _check_force_end(subs, end_kind: str) -> None:
@@ -183,6 +206,7 @@ def solve_links(
     interface_forces: Mapping[int, np.ndarray] | None = None,
     settings: Settings | None = None,
     terms: tuple[str, str] = MOBILITY_TERMS,
+    own: bool = False,
 ):
     """:func:`solve_emm` on prepared links (the primal or the dual chain)."""
     opt = OPTIONS.snapshot() if settings is None else settings
@@ -190,7 +214,8 @@ def solve_links(
     sizes = _sizes(links)
     forces = _interface_forces(interface_forces, sizes, end.shape[0], keep)
     chunks = link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, want_rc,
-                         backend=backend, settings=opt, interface_forces=forces, terms=terms)
+                         backend=backend, settings=opt, interface_forces=forces, terms=terms,
+                         own=own)
     F, V, mats = gather(chunks, end.shape[0], sizes, keep, want_rc, ("Me", "N"),
                         ("equivalent_mobility", "velocity_transmissibility"))
     if forces:
@@ -232,16 +257,21 @@ def emm_chunks(
     *,
     backend: str = "auto",
     settings: Settings | None = None,
+    own: bool = False,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """Solve frequency chunk by chunk, yielding ``(slice, forces, velocities, extra)``.
 
     For streaming reductions over long sweeps (only one chunk is alive at a time).
-    ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``.
+    ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``;
+    with ``own``, where the kernel ran, ``"own_terms"`` (:func:`own_terms`).
     """
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
-    yield from link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
-                           backend=backend, settings=settings)
+    for sl, F, V, extra in link_chunks(links, start_kind, start, end_kind, end, keep,
+                                       chunk_size, rcond, backend=backend, settings=settings,
+                                       own=own):
+        own_terms(extra, subs, links)
+        yield sl, F, V, extra
 
 
 def link_chunks(
@@ -258,8 +288,11 @@ def link_chunks(
     settings: Settings | None = None,
     interface_forces: dict[int, np.ndarray] | None = None,
     terms: tuple[str, str] = MOBILITY_TERMS,
+    own: bool = False,
 ) -> Iterator[tuple[slice, list, list, dict]]:
-    """:func:`emm_chunks` on prepared links; the backend is chosen here, once."""
+    """:func:`emm_chunks` on prepared links; the backend is chosen here, once.  With
+    ``own`` the kernel's chunks carry ``extra["own"] = (Sz, Dq)`` (the numpy path's do
+    not: the audit then reads the matrices itself)."""
     opt = OPTIONS.snapshot() if settings is None else settings
     check_backend(backend)
     nf = end.shape[0]
@@ -285,7 +318,7 @@ def link_chunks(
         def run(sl):
             return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
                                  rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
-                                 opt.workers)
+                                 opt.workers, own)
 
         _announce_compile(jit)
         try:  # the first call compiles (or loads the cached kernel)
