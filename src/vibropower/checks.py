@@ -147,9 +147,10 @@ def _sumsq(xs) -> np.ndarray:
                      + np.einsum("fi,fi->f", x.imag, x.imag) for x in xs])
 
 
-def _norms(xs) -> np.ndarray:
-    """:func:`_norm` of each array of ``xs``, shape ``(len(xs), nf)``, in one pass."""
-    s = _sumsq(xs)
+def _norms(xs, s: np.ndarray | None = None) -> np.ndarray:
+    """:func:`_norm` of each array of ``xs``, shape ``(len(xs), nf)``, in one pass (or
+    from their sums of squares ``s``, as the compiled kernel returns them)."""
+    s = _sumsq(xs) if s is None else s
     out = np.sqrt(s)
     # The plain sum of squares is accurate unless it overflows or its largest term is
     # subnormal; there (and where a value is NaN or inf) the scaled norm decides.
@@ -182,10 +183,18 @@ class _Norms:
 
     def __init__(self, result):
         F, V = result.forces, result.velocities
-        self.f = _norms(F)
-        self.v = _norms(V)
-        bf, bv = _blocks(F), _blocks(V)
-        if bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
+        terms = _terms(result)
+        if terms is not None:  # the kernel's sums, taken while it solved
+            self.f = _norms(F, terms[3])
+            self.v = _norms(V, terms[4])
+            self.p = terms[5]
+        else:
+            self.f = _norms(F)
+            self.v = _norms(V)
+        bf, bv = (None, None) if terms is not None else (_blocks(F), _blocks(V))
+        if terms is not None:
+            pass
+        elif bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
             # 1/2 Re(F^H V) of every interface from one product of the stacks
             prod = bf[0].real * bv[0].real
             prod += bf[0].imag * bv[0].imag
@@ -203,8 +212,7 @@ class _Norms:
         self._size: dict[int, np.ndarray] = {}
         # the compiled kernel's reads of the matrices, made while it solved (solvers.emm:
         # own_terms): per substructure |Y| and 1/2 Re(x^H Y x), (n, nf), where valid
-        own = result.matrices.get("own_terms") if result.matrices else None
-        self.own = own if own is not None and own[0].shape[1] == result.omega.size else None
+        self.own = terms
 
     def absorbed(self, k: int):
         """The kernel's own-matrix power of substructure ``k``, or None (not computed)."""
@@ -413,8 +421,28 @@ def _scales(result, norms: _Norms | None = None) -> tuple[np.ndarray, np.ndarray
     return fmax, vmax
 
 
+def _terms(result):
+    """The compiled kernel's audit terms of ``result`` (``solvers.emm.own_terms``), or
+    None: per substructure ``(|Y|, 1/2 Re(x^H Y x), valid)``, per interface
+    ``(|F|^2, |V|^2, P)``."""
+    own = result.matrices.get("own_terms") if result.matrices else None
+    if own is None or own[0].shape[1] != result.omega.size:
+        return None
+    return own
+
+
 def _finite_rows(result) -> np.ndarray:
-    return _finite(result.forces) & _finite(result.velocities)
+    terms = _terms(result)
+    if terms is None:
+        return _finite(result.forces) & _finite(result.velocities)
+    # finite sums of squares mean finite values; a row whose sum is not finite is
+    # scanned (its values may be finite but so large that their squares overflow)
+    ok = np.all(np.isfinite(terms[3]), axis=0) & np.all(np.isfinite(terms[4]), axis=0)
+    bad = np.nonzero(~ok)[0]
+    if bad.size:
+        ok[bad] = (_finite([x[bad] for x in result.forces])
+                   & _finite([x[bad] for x in result.velocities]))
+    return ok
 
 
 def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):

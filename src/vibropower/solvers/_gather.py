@@ -77,7 +77,7 @@ def gather(
         matrices["rcond"] = rc_all
     if own and sum(o[0].shape[1] for o in own) == nf:  # every chunk on the kernel
         matrices["own"] = own[0] if len(own) == 1 else tuple(
-            np.concatenate([o[i] for o in own], axis=1) for i in range(2))
+            np.concatenate([o[i] for o in own], axis=1) for i in range(len(own[0])))
     return forces, velocities, matrices
 
 

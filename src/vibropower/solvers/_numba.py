@@ -175,10 +175,11 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
 
     ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
     disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
-    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is ``(Sz, Dq)``, each
-    ``(n, nf)``: per mobility link its matrix's Frobenius norm and the power it absorbs by
-    it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the audit's two reads of every
-    matrix, made while the kernel streams it; NaN for series links).  Raises
+    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is
+    ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)`` per mobility link its matrix's Frobenius norm
+    and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
+    audit's two reads of every matrix, made while the kernel streams it; NaN for series
+    links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
     :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
     (``terms`` word the message for the primal or the dual chain).
     """
@@ -208,7 +209,9 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     shape = (n, nf) if own else (0, 0)
     Sz = np.full(shape, np.nan)
     Dq = np.full(shape, np.nan)
-    tail = (bool(own), Sz, Dq)
+    shape = (n + 1, nf) if own else (0, 0)
+    If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
+    tail = (bool(own), Sz, Dq, If2, Iv2, Ip)
     ranges = split(nf, workers)
     errs = np.full(len(ranges), -1, np.int64)
     if len(ranges) == 1:
@@ -234,7 +237,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     extra = {"rcond": rc if rcond else None}
     if own:
-        extra["own"] = (Sz, Dq)
+        extra["own"] = (Sz, Dq, If2, Iv2, Ip)
     return F, V, extra
 
 
@@ -650,6 +653,28 @@ def _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi, 
 
 
 @_phase
+def _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip):
+    """The audit's per-interface sums from the block's lanes: ``|F_k|^2``, ``|V_k|^2``
+    and ``P_k = 1/2 Re(F_k^H V_k)`` into ``If2, Iv2, Ip[k, f]``."""
+    W = LANES
+    for k in range(off.shape[0] - 1):
+        for w in range(W):
+            sr[w] = 0.0
+            si[w] = 0.0
+            tr[w] = 0.0
+        for i in range(off[k], off[k + 1]):
+            for w in range(W):
+                fr, fi, vr, vi = Fr[i, w], Fi[i, w], Vr[i, w], Vi[i, w]
+                sr[w] += fr * fr + fi * fi
+                si[w] += vr * vr + vi * vi
+                tr[w] += fr * vr + fi * vi
+        for w in range(min(W, nf - f0)):
+            If2[k, f0 + w] = sr[w]
+            Iv2[k, f0 + w] = si[w]
+            Ip[k, f0 + w] = 0.5 * tr[w]
+
+
+@_phase
 def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
     """The block's lanes into the frequency-first outputs."""
     for w in range(min(LANES, nf - f0)):
@@ -663,7 +688,8 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 
 @njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
-               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq):
+               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
+               Iv2, Ip):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
     solve, the forward sweep, the velocity recovery and the write-out.
@@ -673,7 +699,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     however the range is split).  The GIL is released, and every scratch array is local:
     threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``).  With
     ``want_own`` the audit's terms of every mobility step go to ``Sz, Dq[k, f]``
-    (:func:`_own_terms`)."""
+    (:func:`_own_terms`) and of every interface to ``If2, Iv2, Ip[k, f]``
+    (:func:`_interface_terms`)."""
     W = LANES
     nf = f_hi
     n = kind.shape[0]
@@ -941,4 +968,6 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     for i in range(ri):
                         Vr[o + i, w] = t1[i].real
                         Vi[o + i, w] = t1[i].imag
+        if want_own:
+            _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip)
         _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc)

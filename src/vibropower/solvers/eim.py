@@ -128,8 +128,9 @@ def eim_chunks(
         forces = [v if s[k] > 0 else -v for k, v in enumerate(Vd)]
         velocities = [f if s[k] > 0 else -f for k, f in enumerate(Fd)]
         out: dict = {"rcond": extra["rcond"]}
-        if "own" in extra:
-            out["own"] = extra["own"]
+        if "own" in extra:  # the dual's |F'|, |V'| are the primal's |V|, |F|; P the same
+            Sz, Dq, f2, v2, p = extra["own"]
+            out["own"] = (Sz, Dq, v2, f2, p)
             if _links is None:  # streamed: each chunk says which terms are the audit's
                 own_terms(out, subs, links)
         if keep:

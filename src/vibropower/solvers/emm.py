@@ -176,12 +176,14 @@ def own_valid(subs: Sequence[Substructure], links: Sequence[Link]) -> np.ndarray
 
 
 def own_terms(mats: dict, subs, links) -> None:
-    """Turn the kernel's ``mats["own"] = (Sz, Dq)`` into ``mats["own_terms"] = (Sz, Dq,
-    valid)`` for :mod:`vibropower.checks`: per substructure its matrix's Frobenius norm
-    and the power it absorbs by it, ``(n, nf)`` each, used where ``valid[k]``."""
+    """Turn the kernel's ``mats["own"] = (Sz, Dq, If2, Iv2, Ip)`` into
+    ``mats["own_terms"] = (Sz, Dq, valid, If2, Iv2, Ip)`` for :mod:`vibropower.checks`:
+    per substructure its matrix's Frobenius norm and the power it absorbs by it,
+    ``(n, nf)`` each, used where ``valid[k]``; per interface ``|F_k|^2``, ``|V_k|^2``
+    and ``P_k``, ``(n+1, nf)`` each."""
     own = mats.pop("own", None)
     if own is not None:
-        mats["own_terms"] = (*own, own_valid(subs, links))
+        mats["own_terms"] = (own[0], own[1], own_valid(subs, links), *own[2:])
 
 
 def _check_force_end(subs, end_kind: str) -> None:

@@ -1,0 +1,83 @@
+"""The audit's terms computed by the compiled kernel equal the audit's own reads."""
+
+import numpy as np
+import pytest
+from chains import boundary, random_chain, random_model_chain
+
+import vibropower as vp
+from vibropower import checks
+from vibropower.results import Result
+
+pytest.importorskip("numba")
+
+
+def _bare(res):
+    """The same result without the kernel's terms: the audit reads everything itself."""
+    mats = {k: v for k, v in res.matrices.items() if k != "own_terms"}
+    return Result(res.omega, res.forces, res.velocities, res.names, res.case, res.method,
+                  mats, res.notes, res.substructures)
+
+
+def _compare(res):
+    if "own_terms" not in res.matrices:  # EIM with series elements: numpy path (shunts)
+        assert res.method == "eim" and any(s.form == "series" for s in res.substructures)
+        return
+    a, b = checks.check_result(res), checks.check_result(_bare(res))
+    assert a.ok == b.ok and a.messages == b.messages
+    np.testing.assert_allclose(a.balance_residual, b.balance_residual, rtol=0,
+                               atol=1e-6 * checks.BALANCE_TOL)
+    np.testing.assert_allclose(a.absorbed, b.absorbed, rtol=1e-9,
+                               atol=1e-12 * np.max(np.abs(b.absorbed)))
+    np.testing.assert_array_equal(a.power_error > 0, b.power_error > 0)
+    Sz, Dq, valid, f2, v2, p = res.matrices["own_terms"]
+    for k, s in enumerate(res.substructures):
+        if valid[k]:
+            np.testing.assert_allclose(Sz[k], np.linalg.norm(s.matrix, axis=(1, 2)),
+                                       rtol=1e-13)
+    for k in range(len(res.forces)):
+        np.testing.assert_allclose(np.sqrt(f2[k]), np.linalg.norm(res.forces[k], axis=1),
+                                   rtol=1e-13)
+        np.testing.assert_allclose(np.sqrt(v2[k]),
+                                   np.linalg.norm(res.velocities[k], axis=1), rtol=1e-13)
+        np.testing.assert_allclose(p[k], res.power(k + 1), rtol=1e-11,
+                                   atol=1e-14 * np.max(np.abs(p)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_kernel_terms_give_the_audit_of_the_matrix_reads(seed, case):
+    """Mobility, impedance and series forms; EMM and EIM (the dual's terms)."""
+    rng = np.random.default_rng(50 + seed)
+    n = int(rng.integers(2, 9))
+    sizes = list(rng.integers(1, 6, n + 1))
+    kinds = list(rng.choice(["mobility", "impedance", "series"], n))
+    chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 40), sizes, kinds)
+    bc = boundary(rng, chain, case)
+    for method in ("emm", "eim"):
+        try:
+            res = chain.solve(**bc, method=method, backend="numba", check=True)
+        except (vp.NotApplicableError, vp.SingularSystemError):
+            continue
+        _compare(res)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kernel_terms_on_models_with_isolators_and_doubtful_frequencies(seed):
+    rng = np.random.default_rng(200 + seed)
+    chain = random_model_chain(rng, vp.log_sweep(10.0, 2000.0, 30), 6, blocked=seed % 2 == 0)
+    bc = boundary(rng, chain, 1)
+    if chain.interface_sizes[-1] == 0:
+        bc["velocity_out"] = 0
+    _compare(chain.solve(**bc, backend="numba"))
+
+
+def test_huge_finite_values_are_finite_though_their_squares_overflow():
+    omega = vp.log_sweep(1.0, 10.0, 20)
+    Y = np.tile(np.eye(2, dtype=complex) * (1 + 1j), (20, 1, 1))
+    chain = vp.Chain([vp.Substructure.from_mobility(omega, Y, 1, name="S")])
+    res = chain.solve(force_in=1e200, velocity_out=0, backend="numba", check=False,
+                      keep="all")
+    res = chain.solve(force_in=1e200, velocity_out=0, backend="numba")
+    assert np.all(np.isinf(res.matrices["own_terms"][3][0]))  # |F_1|^2 overflows
+    assert np.all(checks._finite_rows(res))
+    _ = res.check()
