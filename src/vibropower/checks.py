@@ -461,14 +461,18 @@ def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
     scale = np.empty((n, nf))
     noise_d = np.empty((n, nf))
     # only the own-matrix power and its size depend on the substructure's form
-    for k, s in enumerate(subs):
+    valid = np.zeros(n, bool) if norms.own is None else norms.own[2]
+    if np.any(valid):  # computed by the kernel (mobility or impedance form): at once
+        size, own = norms.own[0][valid], norms.own[1][valid]
+        fj, vj = norms.fj[valid], norms.vj[valid]
+        mob = np.array([s.form == "mobility" for s in subs])[valid][:, None]
+        d[valid], scale[valid] = own, 0.5 * fj * vj
+        noise_d[valid] = 0.5 * (size * np.where(mob, fj**2, vj**2))
+    for k in np.nonzero(~valid)[0]:
+        s = subs[k]
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
-        own = norms.absorbed(k)
-        if own is not None:  # computed by the kernel (mobility or impedance form)
-            d[k], scale[k] = own, 0.5 * norms.fj[k] * norms.vj[k]
-        else:
-            d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
+        d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
         # the own-matrix power 1/2 f^H Y f rounds at |Y||f|^2, more than |f||v| when the
         # terms of Y f cancel (a rigid mass between two stiff neighbours)
         noise_d[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
@@ -517,7 +521,10 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
         subs = result.substructures
         if subs:
             # all substructures at once, (n, nf); |[F_k, -F_(k+1)]| = norms.fj[k]
-            size = np.array([norms.size(k, s) for k, s in enumerate(subs)])
+            if norms.own is not None and np.all(norms.own[2]):  # the kernel's, as is
+                size = norms.own[0]
+            else:
+                size = np.array([norms.size(k, s) for k, s in enumerate(subs)])
             form = np.array([s.form for s in subs])[:, None]
             series = form == "series"
             a = np.where(form == "mobility", norms.fj, norms.vj)
