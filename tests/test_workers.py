@@ -81,3 +81,14 @@ def test_workers_option_is_validated_and_defaults_to_the_usable_cores():
     chain = random_chain(rng, vp.log_sweep(1.0, 10.0, 5), [2, 2], ["mobility"])
     with pytest.raises(vp.InputError, match="workers"):
         chain.solve(force_in=np.ones(2), velocity_out=0, workers=0)
+
+
+def test_workers_are_fewer_where_their_scratch_exceeds_the_memory_budget():
+    from vibropower.solvers.emm import _workers
+    from vibropower.solvers.settings import OPTIONS as OPTS
+
+    opt = OPTS.snapshot(workers=2)
+    assert _workers(opt, [6] * 101, 16) == 2  # n = 100, r = 6: 1.4 MB each
+    assert _workers(opt, [6] * 10_001, 16) == 1  # n = 10^4: 139 MB each
+    assert _workers(OPTS.snapshot(workers=2, memory_budget=1e12), [6] * 10_001, 16) == 2
+    assert _workers(OPTS.snapshot(workers=1), [1, 1], 16) == 1

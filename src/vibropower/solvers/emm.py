@@ -317,21 +317,23 @@ def link_chunks(
         if not slices:
             return
 
+        workers = _workers(opt, sizes, jit.LANES)
+
         def run(sl):
             return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
                                  rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
-                                 opt.workers, own)
+                                 workers, own)
 
         _announce_compile(jit)
         try:  # the first call compiles (or loads the cached kernel)
-            first = run(slices[0])
+            first = [run(slices[0])]
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
             if backend == "numba":
                 raise BackendError(f"backend='numba': the compiled kernel failed to build "
                                    f"here ({type(exc).__name__}: {exc})") from exc
             _kernel_failed(exc)
         else:
-            yield (slices[0], *first)
+            yield (slices[0], *first.pop())  # popped: no reference held to its arrays
             for sl in slices[1:]:
                 yield (sl, *run(sl))
             return
@@ -346,6 +348,18 @@ def link_chunks(
         out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
                         settings=opt, interface_forces=q, terms=terms)
         yield (sl, *out)
+
+
+def _workers(opt: Settings, sizes: list[int], lanes: int) -> int:
+    """``opt.workers``, fewer if their kernel scratch would exceed the memory budget.
+
+    Each worker holds ``[G_k | h_k]`` of the whole chain and its lane forces and
+    velocities for ``lanes`` frequencies (108 + 31 MB at n = 10^4, r = 6): on a long
+    chain a second worker would add as much as the budget allows a chunk's outputs.
+    """
+    per = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
+    scratch = 16.0 * lanes * (per + 2 * sum(sizes))
+    return max(1, min(opt.workers, int(opt.memory_budget // max(scratch, 1.0))))
 
 
 _NUMBA: list = []
