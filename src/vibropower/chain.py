@@ -195,8 +195,8 @@ class Chain:
             ``"numpy"`` never, ``"auto"`` when installed and ``OPTIONS["numba"]`` is on
             (falling back to numpy, with one warning, if it fails to build).  Solves the
             kernel does not cover (``keep_matrices``, interfaces over
-            ``OPTIONS["numba_r"]`` DOFs, series elements under EIM) run on numpy under
-            every backend; the direct solver has no backend.
+            ``OPTIONS["numba_r"]`` DOFs) run on numpy under every backend; the direct
+            solver has no backend.
         workers : int, optional
             Threads the compiled kernel runs on, each on its own range of frequencies
             (the results do not depend on it); default ``OPTIONS["workers"]``, the cores

@@ -9,7 +9,10 @@ For each frequency the kernel runs, with the formulas of :mod:`.emm`:
 
 * the backward sweep: per mobility substructure ``A = m22 + M_e``, an LU with partial
   pivoting (by ``|z|``) of ``A`` solving ``A [G | h] = [m21 | u]``, then
-  ``M_e <- m11 - m12 G`` and ``u <- m12 h``; per series element ``M_e <- C + M_e``;
+  ``M_e <- m11 - m12 G`` and ``u <- m12 h``; per series element ``M_e <- C + M_e``; per
+  shunt (EIM's dual of a series element, :mod:`.step`) ``X = (I + M_e C)^-1 [M_e | u]``,
+  ``M_e <- X[:, :r]``, ``u <- -X[:, r]`` (forward ``F_(k+1) = C (X [F_k; -1]) - F_k``,
+  ``V_k = -V_(k+1)``);
 * the start solve (prescribed ``V_1``: ``M_1e F_1 = V_1 - u_1``), the forward sweep
   ``F_(k+1) = G_k F_k - h_k`` and the velocity recovery, with the cancellation-guarded
   rule of :func:`.emm._velocity` (``OPTIONS["robust_velocity"]``).  One difference: the
@@ -170,7 +173,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
               terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
               workers=1, own=False):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
-    (mobilities and series elements); returns ``(forces, velocities, extra)`` as
+    (mobilities, series elements and shunts); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
 
     ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
@@ -194,7 +197,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
             slot[key] = len(mats)
             mats.append(np.ascontiguousarray(ln.matrix[sl], dtype=np.complex128))
         idx[k] = slot[key]
-        kind[k] = 1 if ln.kind == "series" else 0
+        kind[k] = {"series": 1, "shunt": 2}.get(ln.kind, 0)
     r = np.asarray(sizes, dtype=np.int64)
     start = np.ascontiguousarray(start, dtype=np.complex128)
     end = np.ascontiguousarray(end, dtype=np.complex128)
@@ -544,9 +547,94 @@ def _start_forces(start, start_force, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, 
 
 
 @_phase
-def _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si):
-    """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``;
-    a prescribed end force is copied in)."""
+def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, Xr, Xi,
+                piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc, rcw):
+    """A shunt of the dual chain (compliance ``C``, :mod:`.step`): ``X = D^-1 [M_e | u]``
+    with ``D = I + M_e C``, then ``M_e <- X[:, :r]``, ``u <- -X[:, r]``; ``X`` is stored
+    for the forward sweep.  rcond as :func:`._linalg.schur_step` with ``|M_e| |C|`` added
+    to ``|D|``.  Returns the number of exactly zero pivots."""
+    W = LANES
+    nc = ri + 1 if track else ri
+    st = ri + 1
+    nA = np.empty(W)  # (under 30 arguments: a call with more is not inlined)
+    nM = np.empty(W)
+    nB = np.empty(W)
+    nX = np.empty(W)
+    _gather_rows(Y, fw, ri, Yr, Yi)  # C
+    for w in range(W):
+        nA[w] = 0.0
+        nM[w] = 0.0
+        nB[w] = 0.0
+        nX[w] = 0.0  # |C|^2 here, |X|^2 below
+    for i in range(ri):
+        for j in range(ri):
+            for w in range(W):
+                nX[w] += Yr[i, j, w] * Yr[i, j, w] + Yi[i, j, w] * Yi[i, j, w]
+                mr, mi = Mr[i, j, w], Mi[i, j, w]
+                nM[w] += mr * mr + mi * mi
+                Br[i, j, w] = mr
+                Bi[i, j, w] = mi
+        if track:
+            for w in range(W):
+                Br[i, ri, w] = ur[i, w]
+                Bi[i, ri, w] = ui[i, w]
+                nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
+        for j in range(ri):
+            for w in range(W):
+                Ar[i, j, w] = 1.0 if i == j else 0.0
+                Ai[i, j, w] = 0.0
+            for q in range(ri):
+                for w in range(W):
+                    mr, mi = Mr[i, q, w], Mi[i, q, w]
+                    cr, ci = Yr[q, j, w], Yi[q, j, w]
+                    Ar[i, j, w] += mr * cr - mi * ci
+                    Ai[i, j, w] += mr * ci + mi * cr
+            for w in range(W):
+                nA[w] += Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
+    for w in range(W):
+        nB[w] += nM[w]
+        nv[w] = nX[w]  # |C|^2, kept for the rcond
+    if _lanes_lu_solve(Ar, Ai, Br, Bi, ri, nc, Xr, Xi, base, st, piv, T, plo, phi):
+        return 1
+    if want_rc and ri:
+        for w in range(W):
+            nX[w] = 0.0
+        for i in range(ri):
+            for c in range(nc):
+                row = base + i * st + c
+                for w in range(W):
+                    nX[w] += Xr[row, w] * Xr[row, w] + Xi[row, w] * Xi[row, w]
+        for w in range(W):
+            val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w]) * np.sqrt(nv[w]))
+                                    * np.sqrt(nX[w]))
+            val = min(val, np.sqrt(plo[w] / phi[w]))
+            rcw[w] = min(rcw[w], val)
+        if ri > PROBE_R:  # as the numpy path: small blocks by the pivot ratio alone
+            p2 = 0.0
+            for i in range(ri):
+                p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+            _lanes_probe_norm2(Ar, Ai, ri, pr_, pi_, Pr, Pi, nv)
+            for w in range(W):
+                rcw[w] = min(rcw[w], np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
+    for i in range(ri):
+        for j in range(ri):
+            row = base + i * st + j
+            for w in range(W):
+                Mr[i, j, w] = Xr[row, w]
+                Mi[i, j, w] = Xi[row, w]
+        row = base + i * st + ri
+        for w in range(W):
+            ur[i, w] = -Xr[row, w] if track else 0.0
+            ui[i, w] = -Xi[row, w] if track else 0.0
+    return 0
+
+
+@_phase
+def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
+             si, Tr, Ti):
+    """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``, a
+    shunt gives ``C (X F_k - X_u) - F_k`` from its stored ``X = [M_ke | X_u]``; a
+    prescribed end force is copied in)."""
     W = LANES
     n = kind.shape[0]
     last = n - 1
@@ -554,6 +642,35 @@ def _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, 
         ri = r[k]
         ro = r[k + 1]
         o, o1 = off[k], off[k + 1]
+        if kind[k] == 2:
+            base = xoff[k]
+            C = mats[idx[k]]
+            for i in range(ri):  # t = X F_k - X_u, into the row scratch Tr, Ti
+                row = base + i * (ri + 1)
+                for w in range(W):
+                    sr[w] = -Xr[row + ri, w] if track else 0.0
+                    si[w] = -Xi[row + ri, w] if track else 0.0
+                for q in range(ri):
+                    for w in range(W):
+                        gr, gi = Xr[row + q, w], Xi[row + q, w]
+                        sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
+                        si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
+                for w in range(W):
+                    Tr[i, w] = sr[w]
+                    Ti[i, w] = si[w]
+            for i in range(ri):  # F_(k+1) = C t - F_k
+                for w in range(W):
+                    sr[w] = -Fr[o + i, w]
+                    si[w] = -Fi[o + i, w]
+                for q in range(ri):
+                    for w in range(W):
+                        z = C[fw[w], i, q]
+                        sr[w] += z.real * Tr[q, w] - z.imag * Ti[q, w]
+                        si[w] += z.real * Ti[q, w] + z.imag * Tr[q, w]
+                for w in range(W):
+                    Fr[o1 + i, w] = sr[w]
+                    Fi[o1 + i, w] = si[w]
+            continue
         if kind[k] == 1:
             for i in range(ri):
                 for w in range(W):
@@ -786,6 +903,13 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                             Mr[i, j, w] += z.real
                             Mi[i, j, w] += z.imag
                 continue
+            if kind[k] == 2:  # shunt (EIM's series element): M_e <- (I + M_e C)^-1 M_e
+                if _shunt_step(Y, fw, ri, track, xoff[k], Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br,
+                               Bi, Xr, Xi, piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc,
+                               rcw):
+                    err[0] = k
+                    return
+                continue
             nc = ri + ext
             # A = m22 + M_e and B = [m21 | u], gathered straight from Y, with their norms
             for w in range(W):
@@ -872,7 +996,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                              B1, X1, want_rc, Fr, Fi, rcw):
             err[0] = n
             return
-        _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si)
+        _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
+                 si, Pr, Pi)
         # -- velocities, last interface first ---------------------------------------------
         _end_velocity(mats[idx[last]], fw, end, end_force, r[last], re_, off[last], off[n],
                       Fr, Fi, Vr, Vi)
@@ -887,6 +1012,12 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             elif f0 + W < nf and first >= 0:  # the next block's first step
                 Yn = mats[idx[first]]
                 _prefetch_block(Yn, f0 + W, Yn.shape[1])
+            if kind[k] == 2:  # shunt: V_k = -V_(k+1)
+                for i in range(ri):
+                    for w in range(W):
+                        Vr[o + i, w] = -Vr[o1 + i, w]
+                        Vi[o + i, w] = -Vi[o1 + i, w]
+                continue
             if kind[k] == 1:  # V_k = V_(k+1) + C F_k
                 for i in range(ri):
                     for w in range(W):
@@ -934,7 +1065,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             if want_own:
                 _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi,
                            sr, si, tr, ti, Sz, Dq)
-            if not robust or k == 0 or ri == 0 or kind[k - 1] == 1:
+            if not robust or k == 0 or ri == 0 or kind[k - 1] != 0:
                 continue
             anyc = 0
             for w in range(W):

@@ -32,7 +32,7 @@ is installed and ``OPTIONS["numba"]`` is on, else numpy; with the default
 work pays for it; a kernel that fails to build warns once and numpy is used from then on).
 ``backend="numba"`` without a usable kernel raises
 :class:`~vibropower.errors.BackendError`; solves the kernel does not cover (kept matrices,
-larger interfaces, interface forces, shunts) run on numpy under every backend.  An exactly
+larger interfaces, interface forces) run on numpy under every backend.  An exactly
 singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure on every
 path.
 """
@@ -300,8 +300,7 @@ def link_chunks(
     nf = end.shape[0]
     sizes = _sizes(links)
     forces = interface_forces or {}
-    covered = (not keep and not forces and max(sizes) <= opt.numba_r
-               and all(ln.kind != "shunt" for ln in links))
+    covered = not keep and not forces and max(sizes) <= opt.numba_r
     # the cost model's work: frequencies x sum of (matrix size)^3 over the steps
     work = float(nf) * sum(ln.matrix.shape[-1] ** 3 for ln in links) if covered else 0.0
     jit = _kernel(backend, opt, work) if covered else None
