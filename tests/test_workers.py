@@ -92,3 +92,24 @@ def test_workers_are_fewer_where_their_scratch_exceeds_the_memory_budget():
     assert _workers(opt, [6] * 10_001, 16) == 1  # n = 10^4: 139 MB each
     assert _workers(OPTS.snapshot(workers=2, memory_budget=1e12), [6] * 10_001, 16) == 2
     assert _workers(OPTS.snapshot(workers=1), [1, 1], 16) == 1
+
+
+def test_a_forked_child_solves_on_its_own_threads():
+    """The parent's kept thread pool does not exist in a forked child (no deadlock)."""
+    import multiprocessing as mp
+    import sys
+
+    if sys.platform != "linux":
+        pytest.skip("fork start method")
+    rng = np.random.default_rng(9)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 300), [2, 3, 2], ["mobility"] * 2)
+    bc = boundary(rng, chain, 1)
+    ref = chain.solve(**bc, backend="numba", workers=2)  # the parent's pool now exists
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        got = pool.apply_async(_child_powers, (chain, bc)).get(timeout=120)
+    np.testing.assert_array_equal(got, ref.powers())
+
+
+def _child_powers(chain, bc):
+    return chain.solve(**bc, backend="numba", workers=2).powers()

@@ -215,7 +215,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     shape = (n + 1, nf) if own else (0, 0)
     If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
     tail = (bool(own), Sz, Dq, If2, Iv2, Ip)
-    ranges = split(nf, workers)
+    # the first call in a process compiles (or loads) the kernel: on this thread alone
+    ranges = split(nf, workers if _emm_lanes.signatures else 1)
     errs = np.full(len(ranges), -1, np.int64)
     if len(ranges) == 1:
         _emm_lanes(*args, errs[0:1], 0, nf, *tail)
@@ -262,12 +263,17 @@ _POOLS: dict = {}
 
 
 def _pool(workers: int):
-    """A thread pool of ``workers`` threads, made once per size and kept."""
-    if workers not in _POOLS:
+    """A thread pool of ``workers`` threads, made once per size and process and kept
+    (a forked child, e.g. a process pool's worker, has none of its parent's threads:
+    submitting to the parent's pool there would wait forever)."""
+    import os
+
+    key = (os.getpid(), workers)
+    if key not in _POOLS:
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower")
-    return _POOLS[workers]
+        _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower")
+    return _POOLS[key]
 
 
 @intrinsic
