@@ -147,9 +147,10 @@ def _sumsq(xs) -> np.ndarray:
                      + np.einsum("fi,fi->f", x.imag, x.imag) for x in xs])
 
 
-def _norms(xs) -> np.ndarray:
-    """:func:`_norm` of each array of ``xs``, shape ``(len(xs), nf)``, in one pass."""
-    s = _sumsq(xs)
+def _norms(xs, s: np.ndarray | None = None) -> np.ndarray:
+    """:func:`_norm` of each array of ``xs``, shape ``(len(xs), nf)``, in one pass (or
+    from their sums of squares ``s``, as the compiled kernel returns them)."""
+    s = _sumsq(xs) if s is None else s
     out = np.sqrt(s)
     # The plain sum of squares is accurate unless it overflows or its largest term is
     # subnormal; there (and where a value is NaN or inf) the scaled norm decides.
@@ -182,10 +183,18 @@ class _Norms:
 
     def __init__(self, result):
         F, V = result.forces, result.velocities
-        self.f = _norms(F)
-        self.v = _norms(V)
-        bf, bv = _blocks(F), _blocks(V)
-        if bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
+        terms = _terms(result)
+        if terms is not None:  # the kernel's sums, taken while it solved
+            self.f = _norms(F, terms[3])
+            self.v = _norms(V, terms[4])
+            self.p = terms[5]
+        else:
+            self.f = _norms(F)
+            self.v = _norms(V)
+        bf, bv = (None, None) if terms is not None else (_blocks(F), _blocks(V))
+        if terms is not None:
+            pass
+        elif bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
             # 1/2 Re(F^H V) of every interface from one product of the stacks
             prod = bf[0].real * bv[0].real
             prod += bf[0].imag * bv[0].imag
@@ -201,9 +210,20 @@ class _Norms:
         self.fj = _joint(self.f[:-1], self.f[1:])
         self.vj = _joint(self.v[:-1], self.v[1:])
         self._size: dict[int, np.ndarray] = {}
+        # the compiled kernel's reads of the matrices, made while it solved (solvers.emm:
+        # own_terms): per substructure |Y| and 1/2 Re(x^H Y x), (n, nf), where valid
+        self.own = terms
+
+    def absorbed(self, k: int):
+        """The kernel's own-matrix power of substructure ``k``, or None (not computed)."""
+        if self.own is not None and self.own[2][k]:
+            return self.own[1][k]
+        return None
 
     def size(self, k: int, sub) -> np.ndarray:
         """Frobenius norm of substructure ``k``'s own matrix per frequency (cached)."""
+        if self.own is not None and self.own[2][k]:
+            return self.own[0][k]
         if k not in self._size:
             m = sub.matrix
             if not m.shape[1]:
@@ -297,31 +317,27 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     -------
     CheckReport
     """
+    rcond = result.matrices.get("rcond") if result.matrices else None
+    return report(result.omega, result.substructures, result.method,
+                  audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
+
+
+def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
+    """The audit's per-frequency findings: ``finite`` ``(nf,)``, and per substructure
+    ``resid``, ``absorbed``, ``bad`` (balance), ``gen`` (non-passive), ``(n, nf)``, and
+    ``err`` ``(nf, n+1)`` (:func:`power_error` where doubtful).
+
+    Every one is a function of its frequency alone, so the findings of frequency chunks,
+    concatenated, are those of the whole sweep: a result that keeps only the powers is
+    audited chunk by chunk as it is solved (:func:`report` words them).
+    """
     subs = result.substructures
-    omega = result.omega
-    nf, n = omega.size, len(subs)
-    resid = np.zeros((nf, n))
-    absorbed = np.zeros((nf, n))
-    msgs: list[str] = []
+    nf, n = result.omega.size, len(subs)
     finite = _finite_rows(result)
-    if not np.all(finite):
-        # nothing else is meaningful where a value is NaN or inf: say so first
-        msgs.append(
-            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
-            "invert is singular there, or the values overflow"
-        )
     with np.errstate(all="ignore"):
         # every interface norm once, shared by the balance, the indicator and the estimate
         norms = _Norms(result)
-        _balance(result, subs, resid, absorbed, msgs, balance_tol, finite, norms)
-    rcond = result.matrices.get("rcond") if result.matrices else None
-    if rcond is not None:
-        low = rcond < rcond_tol
-        if np.any(low):
-            msgs.append(
-                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-                f"{_freqs(omega, low)}: results there may have lost most of their digits"
-            )
+        res, d, bad, gen = _balance(result, subs, balance_tol, finite, norms)
     err = np.zeros((nf, n + 1))
     # The recursions eliminate without pivoting across substructures, so cancellation
     # can cost them every digit while the balance closes; the direct solver pivots and
@@ -331,15 +347,58 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
             idx = np.nonzero(doubtful_frequencies(result, _norms=norms) & finite)[0]
             if idx.size:
                 err[idx] = power_error(result, idx, _norms=norms)
+    return {"finite": finite, "resid": res, "absorbed": d, "bad": bad, "gen": gen,
+            "err": err}
+
+
+def concat_arrays(parts: list[dict]) -> dict:
+    """:func:`audit_arrays` of consecutive frequency chunks, joined into the sweep's."""
+    axis = {"finite": 0, "resid": 1, "absorbed": 1, "bad": 1, "gen": 1, "err": 0}
+    return {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in axis.items()}
+
+
+def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL,
+           rcond_tol: float = RCOND_TOL) -> CheckReport:
+    """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``."""
+    msgs: list[str] = []
+    finite = a["finite"]
+    if not np.all(finite):
+        # nothing else is meaningful where a value is NaN or inf: say so first
+        msgs.append(
+            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
+            "invert is singular there, or the values overflow"
+        )
+    res, d, bad, gen = a["resid"], a["absorbed"], a["bad"], a["gen"]
+    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
+        s = subs[k]
+        if np.any(bad[k]):
+            msgs.append(
+                f"substructure {s.name!r}: power balance does not close (worst residual "
+                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
+            )
+        if np.any(gen[k]):
+            msgs.append(
+                f"substructure {s.name!r} is non-passive: it generates power "
+                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
+            )
+    if rcond is not None:
+        low = rcond < rcond_tol
+        if np.any(low):
+            msgs.append(
+                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
+                f"{_freqs(omega, low)}: results there may have lost most of their digits"
+            )
+    err = a["err"]
+    if subs and method != "direct" and np.any(finite):
         off = np.any(err > POWER_TOL, axis=1)
         if np.any(off):
             worst = float(np.max(err))
             at = omega[int(np.argmax(np.max(err, axis=1)))]
             msgs.append(
-                f"{result.method}: lost digits: interface powers off by up to "
+                f"{method}: lost digits: interface powers off by up to "
                 f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
             )
-    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond, err)
+    return CheckReport(not msgs, tuple(msgs), res.T.copy(), d.T.copy(), rcond, err)
 
 
 def _pct(x: float) -> str:
@@ -362,12 +421,33 @@ def _scales(result, norms: _Norms | None = None) -> tuple[np.ndarray, np.ndarray
     return fmax, vmax
 
 
+def _terms(result):
+    """The compiled kernel's audit terms of ``result`` (``solvers.emm.own_terms``), or
+    None: per substructure ``(|Y|, 1/2 Re(x^H Y x), valid)``, per interface
+    ``(|F|^2, |V|^2, P)``."""
+    own = result.matrices.get("own_terms") if result.matrices else None
+    if own is None or own[0].shape[1] != result.omega.size:
+        return None
+    return own
+
+
 def _finite_rows(result) -> np.ndarray:
-    return _finite(result.forces) & _finite(result.velocities)
+    terms = _terms(result)
+    if terms is None:
+        return _finite(result.forces) & _finite(result.velocities)
+    # finite sums of squares mean finite values; a row whose sum is not finite is
+    # scanned (its values may be finite but so large that their squares overflow)
+    ok = np.all(np.isfinite(terms[3]), axis=0) & np.all(np.isfinite(terms[4]), axis=0)
+    bad = np.nonzero(~ok)[0]
+    if bad.size:
+        ok[bad] = (_finite([x[bad] for x in result.forces])
+                   & _finite([x[bad] for x in result.velocities]))
+    return ok
 
 
-def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
-             norms: _Norms | None = None) -> None:
+def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
+    """Per substructure ``(n, nf)``: balance residual, own-matrix power, and the flags
+    ``bad`` (residual above ``balance_tol``) and ``gen`` (generates power)."""
     omega = result.omega
     tiny = np.finfo(float).tiny
     norms = _Norms(result) if norms is None else norms
@@ -381,7 +461,15 @@ def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
     scale = np.empty((n, nf))
     noise_d = np.empty((n, nf))
     # only the own-matrix power and its size depend on the substructure's form
-    for k, s in enumerate(subs):
+    valid = np.zeros(n, bool) if norms.own is None else norms.own[2]
+    if np.any(valid):  # computed by the kernel (mobility or impedance form): at once
+        size, own = norms.own[0][valid], norms.own[1][valid]
+        fj, vj = norms.fj[valid], norms.vj[valid]
+        mob = np.array([s.form == "mobility" for s in subs])[valid][:, None]
+        d[valid], scale[valid] = own, 0.5 * fj * vj
+        noise_d[valid] = 0.5 * (size * np.where(mob, fj**2, vj**2))
+    for k in np.nonzero(~valid)[0]:
+        s = subs[k]
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]
         d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
@@ -396,22 +484,9 @@ def _balance(result, subs, resid, absorbed, msgs, balance_tol, finite,
         finite, np.abs(d - interface) / np.maximum(np.maximum(scale, noise / balance_tol),
                                                    tiny), 0.0
     )
-    resid[:, :] = res.T
-    absorbed[:, :] = d.T
     bad = res > balance_tol
     gen = finite & (d < -np.maximum(1e-9 * np.maximum(scale, tiny), noise))
-    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
-        s = subs[k]
-        if np.any(bad[k]):
-            msgs.append(
-                f"substructure {s.name!r}: power balance does not close (worst residual "
-                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
-            )
-        if np.any(gen[k]):
-            msgs.append(
-                f"substructure {s.name!r} is non-passive: it generates power "
-                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
-            )
+    return res, d, bad, gen
 
 
 def doubtful_frequencies(result, tol: float = POWER_TOL, *,
@@ -446,7 +521,10 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
         subs = result.substructures
         if subs:
             # all substructures at once, (n, nf); |[F_k, -F_(k+1)]| = norms.fj[k]
-            size = np.array([norms.size(k, s) for k, s in enumerate(subs)])
+            if norms.own is not None and np.all(norms.own[2]):  # the kernel's, as is
+                size = norms.own[0]
+            else:
+                size = np.array([norms.size(k, s) for k, s in enumerate(subs)])
             form = np.array([s.form for s in subs])[:, None]
             series = form == "series"
             a = np.where(form == "mobility", norms.fj, norms.vj)

@@ -9,7 +9,10 @@ For each frequency the kernel runs, with the formulas of :mod:`.emm`:
 
 * the backward sweep: per mobility substructure ``A = m22 + M_e``, an LU with partial
   pivoting (by ``|z|``) of ``A`` solving ``A [G | h] = [m21 | u]``, then
-  ``M_e <- m11 - m12 G`` and ``u <- m12 h``; per series element ``M_e <- C + M_e``;
+  ``M_e <- m11 - m12 G`` and ``u <- m12 h``; per series element ``M_e <- C + M_e``; per
+  shunt (EIM's dual of a series element, :mod:`.step`) ``X = (I + M_e C)^-1 [M_e | u]``,
+  ``M_e <- X[:, :r]``, ``u <- -X[:, r]`` (forward ``F_(k+1) = C (X [F_k; -1]) - F_k``,
+  ``V_k = -V_(k+1)``);
 * the start solve (prescribed ``V_1``: ``M_1e F_1 = V_1 - u_1``), the forward sweep
   ``F_(k+1) = G_k F_k - h_k`` and the velocity recovery, with the cancellation-guarded
   rule of :func:`.emm._velocity` (``OPTIONS["robust_velocity"]``).  One difference: the
@@ -167,12 +170,19 @@ def bytes_per_freq(sizes) -> float:
 
 
 def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
-              terms=("its loaded output matrix m22 + M_e", "the equivalent mobility")):
+              terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
+              workers=1, own=False):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
-    (mobilities and series elements); returns ``(forces, velocities, extra)`` as
+    (mobilities, series elements and shunts); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
 
-    ``start`` and ``end`` are the chunk's boundary values.  Raises
+    ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
+    disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
+    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is
+    ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)`` per mobility link its matrix's Frobenius norm
+    and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
+    audit's two reads of every matrix, made while the kernel streams it; NaN for series
+    links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
     :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
     (``terms`` word the message for the primal or the dual chain).
     """
@@ -187,7 +197,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
             slot[key] = len(mats)
             mats.append(np.ascontiguousarray(ln.matrix[sl], dtype=np.complex128))
         idx[k] = slot[key]
-        kind[k] = 1 if ln.kind == "series" else 0
+        kind[k] = {"series": 1, "shunt": 2}.get(ln.kind, 0)
     r = np.asarray(sizes, dtype=np.int64)
     start = np.ascontiguousarray(start, dtype=np.complex128)
     end = np.ascontiguousarray(end, dtype=np.complex128)
@@ -196,12 +206,29 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     Fout = np.empty((nf, total), np.complex128)
     Vout = np.empty((nf, total), np.complex128)
     rc = np.ones(nf)
-    err = np.full(1, -1, np.int64)
     track = bool(np.any(end != 0))
-    _emm_lanes(mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
-               track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc, err)
-    if err[0] >= 0:
-        k = int(err[0])
+    args = (mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+            track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
+    shape = (n, nf) if own else (0, 0)
+    Sz = np.full(shape, np.nan)
+    Dq = np.full(shape, np.nan)
+    shape = (n + 1, nf) if own else (0, 0)
+    If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
+    tail = (bool(own), Sz, Dq, If2, Iv2, Ip)
+    # the first call in a process compiles (or loads) the kernel: on this thread alone
+    ranges = split(nf, workers if _emm_lanes.signatures else 1)
+    errs = np.full(len(ranges), -1, np.int64)
+    if len(ranges) == 1:
+        _emm_lanes(*args, errs[0:1], 0, nf, *tail)
+    else:
+        pool = _pool(len(ranges))
+        jobs = [pool.submit(_emm_lanes, *args, errs[i:i + 1], lo, hi, *tail)
+                for i, (lo, hi) in enumerate(ranges)]
+        for job in jobs:
+            job.result()
+    bad = errs[errs >= 0]  # the first range's error: the one a serial run stops at
+    if bad.size:
+        k = int(bad[0])
         if k == n:
             raise np.linalg.LinAlgError(
                 f"substructure {links[0].name!r}: {terms[1]} at its input "
@@ -212,7 +239,41 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     bounds = np.concatenate([[0], np.cumsum(r)])
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
-    return F, V, {"rcond": rc if rcond else None}
+    extra = {"rcond": rc if rcond else None}
+    if own:
+        extra["own"] = (Sz, Dq, If2, Iv2, Ip)
+    return F, V, extra
+
+
+#: Fewest lane blocks per worker: below this a thread's start-up and the per-call set-up
+#: cost more than the split saves.
+MIN_BLOCKS = 4
+
+
+def split(nf: int, workers: int) -> list[tuple[int, int]]:
+    """``workers`` (at most) contiguous ranges of ``0:nf``, each starting on a lane block,
+    of whole blocks as evenly as possible, at least :data:`MIN_BLOCKS` each."""
+    blocks = -(-nf // LANES)
+    parts = max(1, min(int(workers), blocks // MIN_BLOCKS))
+    edges = [LANES * (blocks * i // parts) for i in range(parts)] + [nf]
+    return [(edges[i], min(edges[i + 1], nf)) for i in range(parts)]
+
+
+_POOLS: dict = {}
+
+
+def _pool(workers: int):
+    """A thread pool of ``workers`` threads, made once per size and process and kept
+    (a forked child, e.g. a process pool's worker, has none of its parent's threads:
+    submitting to the parent's pool there would wait forever)."""
+    import os
+
+    key = (os.getpid(), workers)
+    if key not in _POOLS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower")
+    return _POOLS[key]
 
 
 @intrinsic
@@ -492,9 +553,94 @@ def _start_forces(start, start_force, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, 
 
 
 @_phase
-def _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si):
-    """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``;
-    a prescribed end force is copied in)."""
+def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, Xr, Xi,
+                piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc, rcw):
+    """A shunt of the dual chain (compliance ``C``, :mod:`.step`): ``X = D^-1 [M_e | u]``
+    with ``D = I + M_e C``, then ``M_e <- X[:, :r]``, ``u <- -X[:, r]``; ``X`` is stored
+    for the forward sweep.  rcond as :func:`._linalg.schur_step` with ``|M_e| |C|`` added
+    to ``|D|``.  Returns the number of exactly zero pivots."""
+    W = LANES
+    nc = ri + 1 if track else ri
+    st = ri + 1
+    nA = np.empty(W)  # (under 30 arguments: a call with more is not inlined)
+    nM = np.empty(W)
+    nB = np.empty(W)
+    nX = np.empty(W)
+    _gather_rows(Y, fw, ri, Yr, Yi)  # C
+    for w in range(W):
+        nA[w] = 0.0
+        nM[w] = 0.0
+        nB[w] = 0.0
+        nX[w] = 0.0  # |C|^2 here, |X|^2 below
+    for i in range(ri):
+        for j in range(ri):
+            for w in range(W):
+                nX[w] += Yr[i, j, w] * Yr[i, j, w] + Yi[i, j, w] * Yi[i, j, w]
+                mr, mi = Mr[i, j, w], Mi[i, j, w]
+                nM[w] += mr * mr + mi * mi
+                Br[i, j, w] = mr
+                Bi[i, j, w] = mi
+        if track:
+            for w in range(W):
+                Br[i, ri, w] = ur[i, w]
+                Bi[i, ri, w] = ui[i, w]
+                nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
+        for j in range(ri):
+            for w in range(W):
+                Ar[i, j, w] = 1.0 if i == j else 0.0
+                Ai[i, j, w] = 0.0
+            for q in range(ri):
+                for w in range(W):
+                    mr, mi = Mr[i, q, w], Mi[i, q, w]
+                    cr, ci = Yr[q, j, w], Yi[q, j, w]
+                    Ar[i, j, w] += mr * cr - mi * ci
+                    Ai[i, j, w] += mr * ci + mi * cr
+            for w in range(W):
+                nA[w] += Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
+    for w in range(W):
+        nB[w] += nM[w]
+        nv[w] = nX[w]  # |C|^2, kept for the rcond
+    if _lanes_lu_solve(Ar, Ai, Br, Bi, ri, nc, Xr, Xi, base, st, piv, T, plo, phi):
+        return 1
+    if want_rc and ri:
+        for w in range(W):
+            nX[w] = 0.0
+        for i in range(ri):
+            for c in range(nc):
+                row = base + i * st + c
+                for w in range(W):
+                    nX[w] += Xr[row, w] * Xr[row, w] + Xi[row, w] * Xi[row, w]
+        for w in range(W):
+            val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w]) * np.sqrt(nv[w]))
+                                    * np.sqrt(nX[w]))
+            val = min(val, np.sqrt(plo[w] / phi[w]))
+            rcw[w] = min(rcw[w], val)
+        if ri > PROBE_R:  # as the numpy path: small blocks by the pivot ratio alone
+            p2 = 0.0
+            for i in range(ri):
+                p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
+            _lanes_probe_norm2(Ar, Ai, ri, pr_, pi_, Pr, Pi, nv)
+            for w in range(W):
+                rcw[w] = min(rcw[w], np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
+    for i in range(ri):
+        for j in range(ri):
+            row = base + i * st + j
+            for w in range(W):
+                Mr[i, j, w] = Xr[row, w]
+                Mi[i, j, w] = Xi[row, w]
+        row = base + i * st + ri
+        for w in range(W):
+            ur[i, w] = -Xr[row, w] if track else 0.0
+            ui[i, w] = -Xi[row, w] if track else 0.0
+    return 0
+
+
+@_phase
+def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
+             si, Tr, Ti):
+    """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``, a
+    shunt gives ``C (X F_k - X_u) - F_k`` from its stored ``X = [M_ke | X_u]``; a
+    prescribed end force is copied in)."""
     W = LANES
     n = kind.shape[0]
     last = n - 1
@@ -502,6 +648,35 @@ def _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, 
         ri = r[k]
         ro = r[k + 1]
         o, o1 = off[k], off[k + 1]
+        if kind[k] == 2:
+            base = xoff[k]
+            C = mats[idx[k]]
+            for i in range(ri):  # t = X F_k - X_u, into the row scratch Tr, Ti
+                row = base + i * (ri + 1)
+                for w in range(W):
+                    sr[w] = -Xr[row + ri, w] if track else 0.0
+                    si[w] = -Xi[row + ri, w] if track else 0.0
+                for q in range(ri):
+                    for w in range(W):
+                        gr, gi = Xr[row + q, w], Xi[row + q, w]
+                        sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
+                        si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
+                for w in range(W):
+                    Tr[i, w] = sr[w]
+                    Ti[i, w] = si[w]
+            for i in range(ri):  # F_(k+1) = C t - F_k
+                for w in range(W):
+                    sr[w] = -Fr[o + i, w]
+                    si[w] = -Fi[o + i, w]
+                for q in range(ri):
+                    for w in range(W):
+                        z = C[fw[w], i, q]
+                        sr[w] += z.real * Tr[q, w] - z.imag * Ti[q, w]
+                        si[w] += z.real * Ti[q, w] + z.imag * Tr[q, w]
+                for w in range(W):
+                    Fr[o1 + i, w] = sr[w]
+                    Fi[o1 + i, w] = si[w]
+            continue
         if kind[k] == 1:
             for i in range(ri):
                 for w in range(W):
@@ -554,6 +729,75 @@ def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
 
 
 @_phase
+def _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi, sr, si,
+               tr, ti, Sz, Dq):
+    """The audit's two reads of mobility ``S_k``'s matrix (:mod:`vibropower.checks`),
+    while the velocity recovery has its rows at hand: ``Sz[k] = |Y|`` (Frobenius) and
+    ``Dq[k] = 1/2 Re(x^H Y x)``, ``x = [F_k, -F_(k+1)]``, the power it absorbs by its own
+    matrix.  ``Yr, Yi`` hold rows ``:ri`` and ``V_k`` is still this side's
+    ``m11 F_k - m12 F_(k+1)`` (the top half of ``Y x``); the bottom rows are gathered here."""
+    W = LANES
+    d = ri + ro
+    for w in range(W):
+        sr[w] = 0.0  # |Y|^2
+        si[w] = 0.0  # Re(x^H Y x)
+    for i in range(ri):
+        for j in range(d):
+            for w in range(W):
+                sr[w] += Yr[i, j, w] * Yr[i, j, w] + Yi[i, j, w] * Yi[i, j, w]
+        for w in range(W):
+            si[w] += Fr[o + i, w] * Vr[o + i, w] + Fi[o + i, w] * Vi[o + i, w]
+    for i in range(ro):
+        for j in range(d):
+            for w in range(W):
+                z = Y[fw[w], ri + i, j]
+                Zr[j, w] = z.real
+                Zi[j, w] = z.imag
+        for w in range(W):
+            tr[w] = 0.0
+            ti[w] = 0.0
+        for j in range(ri):
+            for w in range(W):
+                yr, yi = Zr[j, w], Zi[j, w]
+                sr[w] += yr * yr + yi * yi
+                tr[w] += yr * Fr[o + j, w] - yi * Fi[o + j, w]
+                ti[w] += yr * Fi[o + j, w] + yi * Fr[o + j, w]
+        for j in range(ro):
+            for w in range(W):
+                yr, yi = Zr[ri + j, w], Zi[ri + j, w]
+                sr[w] += yr * yr + yi * yi
+                tr[w] -= yr * Fr[o1 + j, w] - yi * Fi[o1 + j, w]
+                ti[w] -= yr * Fi[o1 + j, w] + yi * Fr[o1 + j, w]
+        for w in range(W):  # x_i = -F_(k+1), i
+            si[w] -= Fr[o1 + i, w] * tr[w] + Fi[o1 + i, w] * ti[w]
+    for w in range(min(W, nf - f0)):
+        Sz[k, f0 + w] = np.sqrt(sr[w])
+        Dq[k, f0 + w] = 0.5 * si[w]
+
+
+@_phase
+def _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip):
+    """The audit's per-interface sums from the block's lanes: ``|F_k|^2``, ``|V_k|^2``
+    and ``P_k = 1/2 Re(F_k^H V_k)`` into ``If2, Iv2, Ip[k, f]``."""
+    W = LANES
+    for k in range(off.shape[0] - 1):
+        for w in range(W):
+            sr[w] = 0.0
+            si[w] = 0.0
+            tr[w] = 0.0
+        for i in range(off[k], off[k + 1]):
+            for w in range(W):
+                fr, fi, vr, vi = Fr[i, w], Fi[i, w], Vr[i, w], Vi[i, w]
+                sr[w] += fr * fr + fi * fi
+                si[w] += vr * vr + vi * vi
+                tr[w] += fr * vr + fi * vi
+        for w in range(min(W, nf - f0)):
+            If2[k, f0 + w] = sr[w]
+            Iv2[k, f0 + w] = si[w]
+            Ip[k, f0 + w] = 0.5 * tr[w]
+
+
+@_phase
 def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
     """The block's lanes into the frequency-first outputs."""
     for w in range(min(LANES, nf - f0)):
@@ -565,14 +809,23 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
             rc[f] = rcw[w]
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
-               robust, cancel, Fout, Vout, rc, err):
+               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
+               Iv2, Ip):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
-    solve, the forward sweep, the velocity recovery and the write-out."""
+    solve, the forward sweep, the velocity recovery and the write-out.
+
+    Only frequencies ``f_lo:f_hi`` are solved (``f_lo`` a multiple of ``LANES``, so every
+    frequency sits on the lane it would have in one call: the results are bit-identical
+    however the range is split).  The GIL is released, and every scratch array is local:
+    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``).  With
+    ``want_own`` the audit's terms of every mobility step go to ``Sz, Dq[k, f]``
+    (:func:`_own_terms`) and of every interface to ``If2, Iv2, Ip[k, f]``
+    (:func:`_interface_terms`)."""
     W = LANES
-    nf = end.shape[0]
+    nf = f_hi
     n = kind.shape[0]
     rmax = 1
     for k in range(n + 1):
@@ -588,6 +841,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
         xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
     total = off[n + 1]
     Yr = np.empty((rmax, dmax, W))  # the gathered input rows [m11 m12] of a step
+    Zr = np.empty((dmax, W))  # one output row [m21 m22] (the audit's terms)
+    Zi = np.empty((dmax, W))
     Yi = np.empty((rmax, dmax, W))
     Xr = np.empty((max(xoff[n], 1), W))
     Xi = np.empty((max(xoff[n], 1), W))
@@ -634,7 +889,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     re_ = r[n]
     ext = 1 if track else 0
     first = last - 1 if end_force else last  # the first substructure the sweep steps
-    for f0 in range(0, nf, W):
+    for f0 in range(f_lo, nf, W):
         _lanes_of(f0, nf, fw, rcw)
         # -- backward sweep ---------------------------------------------------------------
         _end_relation(mats[idx[last]], fw, end, end_force, track, r[last], re_, Mr, Mi,
@@ -653,6 +908,13 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                             z = Y[fw[w], i, j]
                             Mr[i, j, w] += z.real
                             Mi[i, j, w] += z.imag
+                continue
+            if kind[k] == 2:  # shunt (EIM's series element): M_e <- (I + M_e C)^-1 M_e
+                if _shunt_step(Y, fw, ri, track, xoff[k], Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br,
+                               Bi, Xr, Xi, piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc,
+                               rcw):
+                    err[0] = k
+                    return
                 continue
             nc = ri + ext
             # A = m22 + M_e and B = [m21 | u], gathered straight from Y, with their norms
@@ -740,7 +1002,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                              B1, X1, want_rc, Fr, Fi, rcw):
             err[0] = n
             return
-        _forward(kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr, si)
+        _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
+                 si, Pr, Pi)
         # -- velocities, last interface first ---------------------------------------------
         _end_velocity(mats[idx[last]], fw, end, end_force, r[last], re_, off[last], off[n],
                       Fr, Fi, Vr, Vi)
@@ -750,10 +1013,17 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
             if k > 0:
-                _prefetch_block(mats[idx[k - 1]], f0, r[k - 1])
+                Yn = mats[idx[k - 1]]
+                _prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1])
             elif f0 + W < nf and first >= 0:  # the next block's first step
                 Yn = mats[idx[first]]
                 _prefetch_block(Yn, f0 + W, Yn.shape[1])
+            if kind[k] == 2:  # shunt: V_k = -V_(k+1)
+                for i in range(ri):
+                    for w in range(W):
+                        Vr[o + i, w] = -Vr[o1 + i, w]
+                        Vi[o + i, w] = -Vi[o1 + i, w]
+                continue
             if kind[k] == 1:  # V_k = V_(k+1) + C F_k
                 for i in range(ri):
                     for w in range(W):
@@ -798,7 +1068,10 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     nA[w] += sr[w] * sr[w] + si[w] * si[w]
                     nB[w] += tr[w] * tr[w] + ti[w] * ti[w]
                     nX[w] += vr * vr + vi * vi
-            if not robust or k == 0 or ri == 0 or kind[k - 1] == 1:
+            if want_own:
+                _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi,
+                           sr, si, tr, ti, Sz, Dq)
+            if not robust or k == 0 or ri == 0 or kind[k - 1] != 0:
                 continue
             anyc = 0
             for w in range(W):
@@ -832,4 +1105,6 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     for i in range(ri):
                         Vr[o + i, w] = t1[i].real
                         Vi[o + i, w] = t1[i].imag
+        if want_own:
+            _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip)
         _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc)

@@ -32,7 +32,7 @@ is installed and ``OPTIONS["numba"]`` is on, else numpy; with the default
 work pays for it; a kernel that fails to build warns once and numpy is used from then on).
 ``backend="numba"`` without a usable kernel raises
 :class:`~vibropower.errors.BackendError`; solves the kernel does not cover (kept matrices,
-larger interfaces, interface forces, shunts) run on numpy under every backend.  An exactly
+larger interfaces, interface forces) run on numpy under every backend.  An exactly
 singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure on every
 path.
 """
@@ -117,6 +117,7 @@ def solve_emm(
     backend: str = "auto",
     interface_forces: Mapping[int, np.ndarray] | None = None,
     settings: Settings | None = None,
+    own: bool = False,
 ):
     """Solve a chain by the EMM recursion.
 
@@ -143,6 +144,9 @@ def solve_emm(
         (returned as ``matrices["upstream_forces"]``).  Needs ``keep=False``.
     settings : Settings, optional
         Frozen solver settings; default :data:`~.settings.OPTIONS` now.
+    own : bool
+        Where the compiled kernel runs, return the audit's terms of every substructure
+        in its own form as ``matrices["own_terms"]`` (see :func:`own_terms`).
 
     Returns
     -------
@@ -157,8 +161,29 @@ def solve_emm(
     opt = OPTIONS.snapshot() if settings is None else settings
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
-    return solve_links(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
-                       backend=backend, interface_forces=interface_forces, settings=opt)
+    F, V, mats = solve_links(links, start_kind, start, end_kind, end, keep, chunk_size,
+                             rcond, backend=backend, interface_forces=interface_forces,
+                             settings=opt, own=own)
+    own_terms(mats, subs, links)
+    return F, V, mats
+
+
+def own_valid(subs: Sequence[Substructure], links: Sequence[Link]) -> np.ndarray:
+    """Which links' kernel audit terms are the audit's: a mobility link that is the
+    substructure's own matrix (not an inverted impedance, not a series element)."""
+    return np.array([ln.kind == "mobility" and s.form != "series" and ln.matrix is s.matrix
+                     for s, ln in zip(subs, links, strict=True)], dtype=bool)
+
+
+def own_terms(mats: dict, subs, links) -> None:
+    """Turn the kernel's ``mats["own"] = (Sz, Dq, If2, Iv2, Ip)`` into
+    ``mats["own_terms"] = (Sz, Dq, valid, If2, Iv2, Ip)`` for :mod:`vibropower.checks`:
+    per substructure its matrix's Frobenius norm and the power it absorbs by it,
+    ``(n, nf)`` each, used where ``valid[k]``; per interface ``|F_k|^2``, ``|V_k|^2``
+    and ``P_k``, ``(n+1, nf)`` each."""
+    own = mats.pop("own", None)
+    if own is not None:
+        mats["own_terms"] = (own[0], own[1], own_valid(subs, links), *own[2:])
 
 
 def _check_force_end(subs, end_kind: str) -> None:
@@ -183,6 +208,7 @@ def solve_links(
     interface_forces: Mapping[int, np.ndarray] | None = None,
     settings: Settings | None = None,
     terms: tuple[str, str] = MOBILITY_TERMS,
+    own: bool = False,
 ):
     """:func:`solve_emm` on prepared links (the primal or the dual chain)."""
     opt = OPTIONS.snapshot() if settings is None else settings
@@ -190,7 +216,8 @@ def solve_links(
     sizes = _sizes(links)
     forces = _interface_forces(interface_forces, sizes, end.shape[0], keep)
     chunks = link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, want_rc,
-                         backend=backend, settings=opt, interface_forces=forces, terms=terms)
+                         backend=backend, settings=opt, interface_forces=forces, terms=terms,
+                         own=own)
     F, V, mats = gather(chunks, end.shape[0], sizes, keep, want_rc, ("Me", "N"),
                         ("equivalent_mobility", "velocity_transmissibility"))
     if forces:
@@ -232,16 +259,21 @@ def emm_chunks(
     *,
     backend: str = "auto",
     settings: Settings | None = None,
+    own: bool = False,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """Solve frequency chunk by chunk, yielding ``(slice, forces, velocities, extra)``.
 
     For streaming reductions over long sweeps (only one chunk is alive at a time).
-    ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``.
+    ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``;
+    with ``own``, where the kernel ran, ``"own_terms"`` (:func:`own_terms`).
     """
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
-    yield from link_chunks(links, start_kind, start, end_kind, end, keep, chunk_size, rcond,
-                           backend=backend, settings=settings)
+    for sl, F, V, extra in link_chunks(links, start_kind, start, end_kind, end, keep,
+                                       chunk_size, rcond, backend=backend, settings=settings,
+                                       own=own):
+        own_terms(extra, subs, links)
+        yield sl, F, V, extra
 
 
 def link_chunks(
@@ -258,15 +290,17 @@ def link_chunks(
     settings: Settings | None = None,
     interface_forces: dict[int, np.ndarray] | None = None,
     terms: tuple[str, str] = MOBILITY_TERMS,
+    own: bool = False,
 ) -> Iterator[tuple[slice, list, list, dict]]:
-    """:func:`emm_chunks` on prepared links; the backend is chosen here, once."""
+    """:func:`emm_chunks` on prepared links; the backend is chosen here, once.  With
+    ``own`` the kernel's chunks carry ``extra["own"] = (Sz, Dq)`` (the numpy path's do
+    not: the audit then reads the matrices itself)."""
     opt = OPTIONS.snapshot() if settings is None else settings
     check_backend(backend)
     nf = end.shape[0]
     sizes = _sizes(links)
     forces = interface_forces or {}
-    covered = (not keep and not forces and max(sizes) <= opt.numba_r
-               and all(ln.kind != "shunt" for ln in links))
+    covered = not keep and not forces and max(sizes) <= opt.numba_r
     # the cost model's work: frequencies x sum of (matrix size)^3 over the steps
     work = float(nf) * sum(ln.matrix.shape[-1] ** 3 for ln in links) if covered else 0.0
     jit = _kernel(backend, opt, work) if covered else None
@@ -282,20 +316,23 @@ def link_chunks(
         if not slices:
             return
 
+        workers = _workers(opt, sizes, jit.LANES)
+
         def run(sl):
             return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms)
+                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
+                                 workers, own)
 
         _announce_compile(jit)
         try:  # the first call compiles (or loads the cached kernel)
-            first = run(slices[0])
+            first = [run(slices[0])]
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
             if backend == "numba":
                 raise BackendError(f"backend='numba': the compiled kernel failed to build "
                                    f"here ({type(exc).__name__}: {exc})") from exc
             _kernel_failed(exc)
         else:
-            yield (slices[0], *first)
+            yield (slices[0], *first.pop())  # popped: no reference held to its arrays
             for sl in slices[1:]:
                 yield (sl, *run(sl))
             return
@@ -310,6 +347,18 @@ def link_chunks(
         out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
                         settings=opt, interface_forces=q, terms=terms)
         yield (sl, *out)
+
+
+def _workers(opt: Settings, sizes: list[int], lanes: int) -> int:
+    """``opt.workers``, fewer if their kernel scratch would exceed the memory budget.
+
+    Each worker holds ``[G_k | h_k]`` of the whole chain and its lane forces and
+    velocities for ``lanes`` frequencies (108 + 31 MB at n = 10^4, r = 6): on a long
+    chain a second worker would add as much as the budget allows a chunk's outputs.
+    """
+    per = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
+    scratch = 16.0 * lanes * (per + 2 * sum(sizes))
+    return max(1, min(opt.workers, int(opt.memory_budget // max(scratch, 1.0))))
 
 
 _NUMBA: list = []
