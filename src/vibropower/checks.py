@@ -468,7 +468,7 @@ def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
         mob = np.array([s.form == "mobility" for s in subs])[valid][:, None]
         d[valid], scale[valid] = own, 0.5 * fj * vj
         noise_d[valid] = 0.5 * (size * np.where(mob, fj**2, vj**2))
-    for k in np.nonzero(~valid)[0]:
+    for k in map(int, np.nonzero(~valid)[0]):
         s = subs[k]
         F1, F2 = result.forces[k], result.forces[k + 1]
         V1, V2 = result.velocities[k], result.velocities[k + 1]

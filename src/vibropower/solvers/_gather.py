@@ -60,7 +60,7 @@ def gather(
                     velocities[k] = np.empty((nf, sizes[k]), dtype=complex)
                 forces[k][sl] = F[k]
                 velocities[k][sl] = V[k]
-        if want_rc:
+        if rc_all is not None:
             rc_all[sl] = extra["rcond"]
         if keep:
             for k, pair in enumerate(zip(extra[keys[0]], extra[keys[1]], strict=True)):
@@ -122,7 +122,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
         else:
             for k, (f, v) in enumerate(zip(F, V, strict=True)):
                 P[sl, k] = power(f, v)
-        if want_rc:
+        if rc is not None:
             rc[sl] = extra["rcond"]
         if audit:
             cache: dict = {}

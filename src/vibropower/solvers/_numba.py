@@ -159,7 +159,7 @@ def is_cached() -> bool | None:
     the source stamp), i.e. as not cached, which is what numba will then find.
     """
     try:
-        return bool(_emm_lanes._cache._cache_file._load_index())
+        return bool(_emm_lanes._cache._cache_file._load_index())  # type: ignore[attr-defined]
     except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
         return None
 

@@ -443,7 +443,9 @@ def _velocity(b: StepBlocks, prev: StepBlocks | None, down: list, up: list, k: i
     by an interface force only).
     """
     if not robust:
+        assert b.top is not None  # a mobility step's blocks
         return matvec(b.top, np.concatenate([down[k], -up[k + 1]], axis=1))
+    assert b.m11 is not None and b.m12 is not None
     t1, t2 = matvec(b.m11, down[k]), matvec(b.m12, up[k + 1])
     if prev is None or prev.kind != "mobility" or t1.shape[1] == 0:
         return t1 - t2
@@ -495,6 +497,7 @@ def emm_chunk(
         Me_list[n], N_list[n] = Me, tail
     else:
         b = blocks[last]
+        assert b.m11 is not None and b.m12 is not None  # a force end: a mobility step
         Me = b.m11
         tail = -b.m12 if matrix_tail else -matvec(b.m12, w)[:, :, None]
         first = last - 1
@@ -512,7 +515,7 @@ def emm_chunk(
                 "frequency") from None
         steps[k] = st
         Me, tail = st.equivalent_mobility, st.tail
-        if rcond and st.rcond is not None:
+        if rc is not None and st.rcond is not None:
             np.minimum(rc, st.rcond, out=rc)
         if keep:  # otherwise only the step matrices are stored
             Me_list[k], N_list[k] = Me, tail
@@ -533,7 +536,7 @@ def emm_chunk(
                 f"substructure {blocks[0].name!r}: {terms[1]} at its input (interface 1) "
                 "is exactly singular at some frequency") from None
         F1 = F1[..., 0]
-        if rcond:
+        if rc is not None:
             np.minimum(rc, rc1, out=rc)
 
     minus = (-w if matrix_tail else -np.ones((nf, 1), complex)) if track else None
@@ -565,7 +568,8 @@ def forward_and_recover(
     n = len(blocks)
     down, up = [F1], [F1]  # forces on S_k's inputs, and carried by S_(k-1)'s outputs
     for k in range(n):
-        f = w if steps[k] is None else steps[k].forward(down[k], minus)
+        st = steps[k]
+        f = w if st is None else st.forward(down[k], minus)
         up.append(f)
         down.append(f + Q[k + 1] if k + 1 in Q else f)
     velocities: list = [None] * (n + 1)
@@ -573,10 +577,12 @@ def forward_and_recover(
         velocities[n] = w
     else:
         b = blocks[n - 1]
+        assert b.m21 is not None and b.m22 is not None
         velocities[n] = matvec(b.m21, down[n - 1]) - matvec(b.m22, w)
     for k in range(n - 1, -1, -1):
         b = blocks[k]
         if b.kind == "series":
+            assert b.compliance is not None
             velocities[k] = velocities[k + 1] + matvec(b.compliance, down[k])
         elif b.kind == "shunt":  # V_(k+1) = -V_k
             velocities[k] = -velocities[k + 1]

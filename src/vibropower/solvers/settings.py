@@ -145,8 +145,8 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "numba_work": _nonnegative,
     "workers": _int(1),
 }
-_DEFAULTS = {f.name: f.default_factory() if f.default is MISSING else f.default
-             for f in fields(Settings)}
+_DEFAULTS = {f.name: f.default_factory() if f.default is MISSING  # type: ignore[operator]
+             else f.default for f in fields(Settings)}
 
 
 class Options(MutableMapping):
