@@ -40,8 +40,9 @@ def test_main_entry_points_have_examples():
     from vibropower.io import load_model
     from vibropower.raft import solve_raft
 
-    for obj in (vp.Chain, vp.Chain.solve, vp.Result.check, vp.log_sweep, vp.plotting.plot_power,
-                vp.Substructure.from_mobility, load_model, solve_raft, vp.Mass, vp.Spring,
-                vp.Damper, vp.RigidBody, vp.Beam, vp.inertia_tensor, vp.linear_sweep,
-                vp.hz_to_rad, vp.design.gradient, vp.bands.band_power, vp.bands.nominal_label):
+    for obj in (vp.Chain, vp.Chain.solve, vp.Result, vp.Result.check, vp.log_sweep,
+                vp.plotting.plot_power, vp.Substructure.from_mobility, load_model, solve_raft,
+                vp.Mass, vp.Spring, vp.Damper, vp.RigidBody, vp.Beam, vp.inertia_tensor,
+                vp.linear_sweep, vp.hz_to_rad, vp.design.gradient, vp.bands.band_power,
+                vp.bands.nominal_label):
         assert "Examples\n" in (obj.__doc__ or ""), obj.__qualname__

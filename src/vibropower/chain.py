@@ -131,6 +131,32 @@ class Chain:
         Each value is a vector with one entry per interface DOF (constant over frequency),
         an ``(nf, r)`` array, or a scalar: 0 (a blocked or free end, any size) or the one
         value of a 1-DOF interface.
+
+        Parameters
+        ----------
+        force_in, velocity_in : array_like, optional
+            ``F_1`` (N, the external force on ``S_1``) or ``V_1`` (m/s): exactly one is
+            given, the other None.  Shape ``(r_1,)``, ``(nf, r_1)`` or a scalar as above;
+            complex amplitudes (peak, ``exp(+j omega t)``).
+        velocity_out, force_out : array_like, optional
+            ``V_(n+1)`` (m/s) or ``F_(n+1)`` (N, the force ``S_n`` exerts beyond it):
+            exactly one, likewise, shape ``(r_(n+1),)`` or ``(nf, r_(n+1))``;
+            ``velocity_out=0`` is a blocked end, ``force_out=0`` a free one, ``[]`` an end
+            with no DOFs.
+
+        Returns
+        -------
+        start_kind, end_kind : {"force", "velocity"}
+            What is prescribed at interface 1 and at interface n+1.
+        start, end : numpy.ndarray
+            Contiguous complex ``(nf, r_1)`` and ``(nf, r_(n+1))``.
+
+        Raises
+        ------
+        BoundaryError
+            Neither or both of a pair given, a wrong length or shape, a non-zero scalar
+            for an interface of 0 or several DOFs, values that are not numbers or not
+            finite.
         """
         r = self.interface_sizes
         nf = self.omega.size
@@ -249,6 +275,16 @@ class Chain:
         gives the chain's numbers: ``res.power(f"{name}.{dof}")`` at ``S_k``'s first input
         DOF is the share of ``P_k`` through that DOF, and ``power_into(name)`` is
         ``P_k - P_(k+1)``.
+
+        Parameters
+        ----------
+        force_in, velocity_in, velocity_out, force_out : array_like, optional
+            The end values, one of each pair, exactly as for :meth:`solve` (validated by
+            :meth:`boundary_values`).
+
+        Returns
+        -------
+        vibropower.Assembly
         """
         from .assembly import chain_assembly
 

@@ -46,6 +46,32 @@ class Result:
     audit : CheckReport or None
         With ``kept == "power"``, the audit made while solving (``check=True``): the
         only one possible, as F and V are gone; :meth:`check` returns it.
+
+    Examples
+    --------
+    A 2 kg mass on a grounded spring (``K = 1e4`` N/m, loss factor 0.1) driven by 1 N:
+    interface 1 is the force on the mass, interface 2 the mass on the spring, interface 3
+    the ground (no DOFs).
+
+    >>> import numpy as np, vibropower as vp
+    >>> m, K, eta = 2.0, 1e4, 0.1
+    >>> w = np.array([10.0, 100.0])
+    >>> chain = vp.Chain([vp.Mass(m, ports=2), vp.Spring(K, eta, ports=1)], omega=w)
+    >>> res = chain.solve(force_in=1.0, velocity_out=[])
+    >>> res.force(1).shape, res.velocity(1).shape, res.force(3).shape  # (nf, r_k)
+    ((2, 1), (2, 1), (2, 0))
+    >>> [f"{abs(v):.4g}" for v in res.velocity(1)[:, 0]]  # |V_1|, m/s
+    ['0.001015', '0.00995']
+    >>> [f"{abs(f):.4g}" for f in res.force(2)[:, 0]]  # |F_2|, the spring's force, N
+    ['1.02', '1']
+    >>> Z = 1j * w * m + K * (1 + 1j * eta) / (1j * w)  # mass + spring impedance, N s/m
+    >>> P = 0.5 * np.real(1 / Z)  # the closed form of P_1 = 1/2 Re(F^* V), W
+    >>> [f"{p:.4g}" for p in res.power(1)]
+    ['5.153e-05', '0.000495']
+    >>> bool(np.allclose(res.power(1), P, rtol=1e-12))
+    True
+    >>> bool(np.allclose(res.power(2), P, rtol=1e-12))  # the rigid mass absorbs nothing
+    True
     """
 
     omega: np.ndarray
@@ -94,21 +120,64 @@ class Result:
             "powers only); solve with keep='all' (the default) for forces and velocities")
 
     def force(self, k: int) -> np.ndarray:
-        """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``."""
+        """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``.
+
+        ``F_1`` is the external force on ``S_1``; ``F_(n+1)`` the force ``S_n`` exerts on
+        what lies beyond it.  Complex peak amplitudes; the stored array, not a copy.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If ``k`` is not an interface number, or the solve kept only the powers
+            (``keep="power"``).
+        """
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("forces")
         return self.forces[i]
 
     def velocity(self, k: int) -> np.ndarray:
-        """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``."""
+        """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``.
+
+        Complex peak amplitudes; the stored array, not a copy.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If ``k`` is not an interface number, or the solve kept only the powers
+            (``keep="power"``).
+        """
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("velocities")
         return self.velocities[i]
 
     def power(self, k: int) -> np.ndarray:
-        """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``."""
+        """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``.
+
+        Time-averaged; positive when power flows downstream, into ``S_k`` (``P_(n+1)``
+        into what lies beyond ``S_n``).  Available for ``keep="power"`` results too.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If ``k`` is not an interface number.
+        """
         i = self._interface(k)
         if self.power_values is not None:
             return self.power_values[:, i]
@@ -126,7 +195,20 @@ class Result:
         return np.column_stack([self.power(k) for k in range(1, self.n + 2)])
 
     def dissipated(self, k: int) -> np.ndarray:
-        """Power dissipated in S_k, ``P_k - P_(k+1)``, W, shape ``(nf,)``."""
+        """Power dissipated in S_k, ``P_k - P_(k+1)``, W, shape ``(nf,)``.
+
+        At least 0 (up to round-off) for a passive substructure.
+
+        Parameters
+        ----------
+        k : int
+            Substructure number, ``1 .. n``.
+
+        Raises
+        ------
+        InputError
+            If ``k`` is not a substructure number.
+        """
         i = self._substructure(k)
         return self.power(i + 1) - self.power(i + 2)
 
@@ -146,19 +228,83 @@ class Result:
         return mat
 
     def equivalent_mobility(self, k: int) -> np.ndarray:
-        """EMM ``M_ke``: ``V_k = M_ke F_k + N_k w``, shape ``(nf, r_k, r_k)``."""
+        """EMM ``M_ke``: ``V_k = M_ke F_k + N_k w``, shape ``(nf, r_k, r_k)``.
+
+        m/(N s); ``w`` is the prescribed end vector.  Kept by an EMM solve with
+        ``keep_matrices=True``.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
+            that produces it), ``k`` is not an interface number, or the matrix is not
+            defined at ``k`` for this boundary case.
+        """
         return self._matrix("equivalent_mobility", k, "equivalent mobility")
 
     def velocity_transmissibility(self, k: int) -> np.ndarray:
-        """VTM ``N_k``: ``V_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
+        """VTM ``N_k``: ``V_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``.
+
+        Kept by an EMM solve with ``keep_matrices=True``; see
+        :meth:`equivalent_mobility`.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
+            that produces it), ``k`` is not an interface number, or the matrix is not
+            defined at ``k`` for this boundary case.
+        """
         return self._matrix("velocity_transmissibility", k, "velocity transmissibility")
 
     def equivalent_impedance(self, k: int) -> np.ndarray:
-        """EIM ``Z_ke``: ``F_k = Z_ke V_k + T_k w``, shape ``(nf, r_k, r_k)``."""
+        """EIM ``Z_ke``: ``F_k = Z_ke V_k + T_k w``, shape ``(nf, r_k, r_k)``.
+
+        N s/m; ``w`` is the prescribed end vector.  Kept by an EIM solve with
+        ``keep_matrices=True``.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
+            that produces it), ``k`` is not an interface number, or the matrix is not
+            defined at ``k`` for this boundary case.
+        """
         return self._matrix("equivalent_impedance", k, "equivalent impedance")
 
     def force_transmissibility(self, k: int) -> np.ndarray:
-        """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``."""
+        """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``.
+
+        Kept by an EIM solve with ``keep_matrices=True``; see
+        :meth:`equivalent_impedance`.
+
+        Parameters
+        ----------
+        k : int
+            Interface number, ``1 .. n+1``.
+
+        Raises
+        ------
+        InputError
+            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
+            that produces it), ``k`` is not an interface number, or the matrix is not
+            defined at ``k`` for this boundary case.
+        """
         return self._matrix("force_transmissibility", k, "force transmissibility")
 
     def contributions(self, k_or_name, band: tuple[float, float] | None = None):
@@ -243,19 +389,60 @@ class Result:
         return to_xarray(self)
 
     def to_netcdf(self, path, engine: str | None = None):
-        """Write to NetCDF (complex parts split; :func:`vibropower.io.export.read_netcdf`)."""
+        """Write to NetCDF (complex parts split; :func:`vibropower.io.export.read_netcdf`).
+
+        The dataset of :meth:`to_xarray` (needs the ``data`` extra).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file, written atomically (nothing is left if the write fails).
+        engine : str, optional
+            xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``); default
+            its first available.
+
+        Returns
+        -------
+        pathlib.Path
+        """
         from .io.export import to_netcdf
 
         return to_netcdf(self, path, engine)
 
     def to_dataframe(self, what: str = "power"):
-        """A :class:`pandas.DataFrame` of powers (``"power"``) or ``"interfaces"`` data."""
+        """A :class:`pandas.DataFrame` of powers (``"power"``) or ``"interfaces"`` data.
+
+        Parameters
+        ----------
+        what : {"power", "interfaces"}
+            ``"power"``: one row per frequency, index ``omega_rad_s``, columns
+            ``frequency_Hz, P1_W, ..., P{n+1}_W``.  ``"interfaces"``: one row per
+            frequency and interface DOF (index ``omega_rad_s, interface, dof``), complex
+            columns ``force_N`` and ``velocity_m_s``.  See
+            :func:`vibropower.io.export.to_dataframe`.
+        """
         from .io.export import to_dataframe
 
         return to_dataframe(self, what)
 
     def plot_power(self, interfaces=None, ax=None, **kwargs):
-        """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`."""
+        """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`.
+
+        Parameters
+        ----------
+        interfaces : sequence of int, optional
+            Interfaces ``k`` (1-based) whose ``P_k`` to draw; default every interface
+            with DOFs except a blocked end.
+        ax : matplotlib.axes.Axes, optional
+            Axes to draw into; default a new figure.
+        **kwargs
+            ``title``, ``labels``, ``unit`` and ``ax.plot`` keywords, as for
+            :func:`vibropower.plotting.plot_power`.
+
+        Returns
+        -------
+        (Figure, Axes, list of Line2D)
+        """
         from .plotting import plot_power
 
         return plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
