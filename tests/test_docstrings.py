@@ -27,8 +27,6 @@ PENDING = (
     "vibropower.solvers.assembly_solve.",
     "vibropower.solvers.eim.",
     "vibropower.solvers.emm.",
-    "vibropower.solvers.kernels.",
-    "vibropower.solvers.settings.",
     "vibropower.solvers.solve_chain",
     "vibropower.solvers.tree.",
 )

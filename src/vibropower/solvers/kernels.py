@@ -21,13 +21,36 @@ __all__ = ["to_fl", "from_fl", "eliminate", "solve_fl", "matvec_fl", "matmul_fl"
 
 
 def to_fl(a: np.ndarray) -> np.ndarray:
-    """``(nf, p, q)`` (or ``(nf, p)``) to a contiguous frequency-last ``(p, q, nf)``."""
+    """``(nf, p, q)`` (or ``(nf, p)``) to a contiguous frequency-last ``(p, q, nf)``.
+
+    Parameters
+    ----------
+    a : numpy.ndarray
+        A frequency-first stack of matrices ``(nf, p, q)`` or of vectors ``(nf, p)``, any
+        dtype (kept).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(p, q, nf)`` or ``(p, nf)``, C-contiguous (a copy unless already so laid out).
+    """
     # transpose, not moveaxis: the latter's axis normalisation costs ~5 us per call.
     return np.ascontiguousarray(a.transpose(1, 2, 0) if a.ndim == 3 else a.T)
 
 
 def from_fl(a: np.ndarray) -> np.ndarray:
-    """Frequency-last ``(p, q, nf)`` (or ``(p, nf)``) back to contiguous frequency-first."""
+    """Frequency-last ``(p, q, nf)`` (or ``(p, nf)``) back to contiguous frequency-first.
+
+    Parameters
+    ----------
+    a : numpy.ndarray
+        ``(p, q, nf)`` or ``(p, nf)``, as made by :func:`to_fl`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf, p, q)`` or ``(nf, p)``, C-contiguous.
+    """
     return np.ascontiguousarray(a.transpose(2, 0, 1) if a.ndim == 3 else a.T)
 
 
@@ -108,7 +131,24 @@ def eliminate(M: np.ndarray, r: int, scale: np.ndarray | None = None):
 def solve_fl(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``A^-1 B`` for frequency-last stacks ``A`` (r, r, nf), ``B`` (r, m, nf).
 
-    Returns ``(X, rcond)`` with ``X`` contiguous ``(r, m, nf)``; see :func:`eliminate`.
+    Gauss-Jordan elimination with partial pivoting, vectorised over frequency (for small
+    ``r``; LAPACK is faster on large blocks).  Neither input is modified.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(r, r, nf)``, frequency last, complex or real.
+    B : numpy.ndarray
+        ``(r, m, nf)``, frequency last (promoted with ``A`` to a common dtype).
+
+    Returns
+    -------
+    X : numpy.ndarray
+        ``A^-1 B``, contiguous ``(r, m, nf)``; non-finite where ``A`` is exactly singular
+        (with numpy's RuntimeWarnings unless the caller silences them).
+    rcond : numpy.ndarray
+        ``(nf,)``: smallest over largest pivot magnitude (see :func:`eliminate`), 0 where
+        ``A`` is exactly singular.
     """
     r = A.shape[0]
     M = np.concatenate([A, B], axis=1)
@@ -117,7 +157,21 @@ def solve_fl(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def matvec_fl(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A x`` per frequency: ``A`` (p, q, nf), ``x`` (q, nf) -> (p, nf)."""
+    """``A x`` per frequency: ``A`` (p, q, nf), ``x`` (q, nf) -> (p, nf).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(p, q, nf)``, frequency last.
+    x : numpy.ndarray
+        ``(q, nf)``, frequency last.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(p, nf)``, a new array of the result dtype of ``A`` and ``x`` (zeros if
+        ``q == 0``).
+    """
     if A.shape[1] == 0:
         return np.zeros((A.shape[0], x.shape[-1]), dtype=np.result_type(A, x))
     out = A[:, 0, :] * x[0]
@@ -127,5 +181,18 @@ def matvec_fl(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def matmul_fl(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A B`` per frequency: ``A`` (p, q, nf), ``B`` (q, m, nf) -> (p, m, nf)."""
+    """``A B`` per frequency: ``A`` (p, q, nf), ``B`` (q, m, nf) -> (p, m, nf).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(p, q, nf)``, frequency last.
+    B : numpy.ndarray
+        ``(q, m, nf)``, frequency last.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(p, m, nf)``, a new array.
+    """
     return np.einsum("pqf,qmf->pmf", A, B)

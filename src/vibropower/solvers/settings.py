@@ -79,7 +79,41 @@ BACKENDS = ("auto", "numpy", "numba")
 
 @dataclass(frozen=True)
 class Settings:
-    """One solve's settings, read once from :data:`OPTIONS` by the top-level driver."""
+    """One solve's settings, read once from :data:`OPTIONS` by the top-level driver.
+
+    Made by :meth:`Options.snapshot`, which validates every value; the fields are the
+    keys of :data:`OPTIONS` (the module docstring says what each does).
+
+    Attributes
+    ----------
+    chunk_size : int or None
+        Frequencies per chunk (>= 1); None: chosen from ``memory_budget``.
+    memory_budget : float
+        Bytes of recursion storage per chunk when ``chunk_size`` is None (> 0); default
+        256e6.
+    small_r : int
+        Largest pivot block (>= 0) eliminated by :mod:`vibropower.solvers.kernels`
+        instead of LAPACK; default 2.
+    max_chunk : int or None
+        Cap on the automatic chunk of the numpy (LAPACK) path; 0 or None: no cap;
+        default 512.
+    rcond : bool
+        Compute the per-frequency conditioning estimate ``matrices["rcond"]``; default
+        True.
+    robust_velocity : bool
+        Recover a cancelling ``V_k`` from both sides and keep the better; default True.
+    numba : bool or "auto"
+        Whether ``backend="auto"`` uses the compiled kernel: True when installed,
+        False never, ``"auto"`` (default) once the cost model says it pays.
+    numba_r : int
+        Largest interface size (>= 0) the compiled kernel takes; default 16.
+    numba_work : float
+        The cost model's threshold (>= 0) for ``numba="auto"``: frequencies times the
+        sum of cubed matrix sizes, summed over the process's numpy solves; default 4e8.
+    workers : int
+        Threads of the compiled kernel (>= 1); default the cores this process may use
+        (:data:`OPTIONS` counts them once, at import).
+    """
 
     chunk_size: int | None = None
     memory_budget: float = 256e6
@@ -189,7 +223,20 @@ class Options(MutableMapping):
         self._values = dict(_DEFAULTS)
 
     def update(self, *args, **kwargs) -> None:
-        """As :meth:`dict.update`, validated as a whole: nothing changes if one is bad."""
+        """As :meth:`dict.update`, validated as a whole: nothing changes if one is bad.
+
+        Parameters
+        ----------
+        *args : mapping or iterable of (key, value) pairs, optional
+            At most one, as for :class:`dict`.
+        **kwargs
+            Further ``key=value`` settings.
+
+        Raises
+        ------
+        InputError
+            An unknown key or a bad value (named).
+        """
         new = dict(*args, **kwargs)
         checked = {}
         for k, v in new.items():
@@ -199,7 +246,23 @@ class Options(MutableMapping):
         self._values.update(checked)
 
     def snapshot(self, **overrides: Any) -> Settings:
-        """The current settings, frozen, with ``overrides`` (validated) applied."""
+        """The current settings, frozen, with ``overrides`` (validated) applied.
+
+        Parameters
+        ----------
+        **overrides
+            ``key=value`` for this snapshot only; a value of None keeps the process-wide
+            setting (so ``chunk_size=None`` cannot be forced here).
+
+        Returns
+        -------
+        Settings
+
+        Raises
+        ------
+        InputError
+            An unknown key or a bad value (named).
+        """
         values = dict(self._values)
         for k, v in overrides.items():
             if k not in _CHECKS:
@@ -224,6 +287,17 @@ def options(**changes: Any) -> Iterator[Options]:
     >>> with vibropower.options(numba=False, chunk_size=128):  # doctest: +SKIP
     ...     res = chain.solve(force_in=[1.0], velocity_out=0)
 
+    Parameters
+    ----------
+    **changes
+        ``key=value`` for any key of :data:`OPTIONS` (``chunk_size``, ``numba``, ...),
+        validated as :meth:`Options.update` does.
+
+    Yields
+    ------
+    Options
+        :data:`OPTIONS` itself, changed; every key is restored on exit, also on error.
+
     Raises
     ------
     InputError
@@ -238,7 +312,19 @@ def options(**changes: Any) -> Iterator[Options]:
 
 
 def check_backend(backend: Any) -> str:
-    """``backend`` if it is one of :data:`BACKENDS`, else an InputError naming it."""
+    """``backend`` if it is one of :data:`BACKENDS`, else an InputError naming it.
+
+    Parameters
+    ----------
+    backend : object
+        The ``backend`` argument of a solve: ``"auto"``, ``"numpy"`` or ``"numba"``
+        (only a str passes).
+
+    Returns
+    -------
+    str
+        ``backend``, unchanged.
+    """
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     return backend
