@@ -25,8 +25,6 @@ PENDING = (
     "vibropower.solvers.assembly_chain.",
     "vibropower.solvers.assembly_direct.",
     "vibropower.solvers.assembly_solve.",
-    "vibropower.solvers.eim.",
-    "vibropower.solvers.emm.",
     "vibropower.solvers.solve_chain",
     "vibropower.solvers.tree.",
 )

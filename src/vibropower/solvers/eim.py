@@ -44,6 +44,20 @@ def dual_links(subs: Sequence[Substructure], end_kind: str) -> list[Link]:
 
     Raises :class:`~vibropower.errors.NotApplicableError` before any work if an
     impedance is missing.
+
+    Parameters
+    ----------
+    subs : sequence of Substructure
+        The chain ``S_1 .. S_n`` in order.
+    end_kind : {"force", "velocity"}
+        What is prescribed at interface n+1 (of the primal chain): with ``"velocity"`` a
+        series ``S_n`` enters by its impedance, not as a shunt.
+
+    Returns
+    -------
+    list of Link
+        One per substructure: ``"mobility"`` links hold the impedance ``(nf, n, n)``
+        read as the dual's mobility, ``"shunt"`` links the compliance ``(nf, r, r)``.
     """
     cache: dict = {}
     links = []
@@ -84,6 +98,28 @@ def solve_eim(
 
     ``matrices`` holds ``"equivalent_impedance"`` and ``"force_transmissibility"`` when
     ``keep``, and ``"rcond"`` (see :func:`~vibropower.solvers.emm.solve_emm`).
+
+    Parameters
+    ----------
+    subs : tuple of Substructure
+        The chain, each in impedance or series form (mobilities are inverted).
+    start_kind, start, end_kind, end : optional
+        The primal chain's boundary values, as :func:`.emm.solve_emm`: ``"force"`` or
+        ``"velocity"``, ``(nf, r_1)`` and ``(nf, r_(n+1))``.
+    keep : bool
+        Return the EIMs ``Z_ke`` and FTMs ``T_k`` too.
+    chunk_size, rcond, backend, settings : optional
+        As :func:`.emm.solve_emm` (``rcond`` None: ``settings.rcond``).
+    own : bool
+        Where the compiled kernel runs, return the impedances' audit terms as
+        ``matrices["own_terms"]``.
+
+    Returns
+    -------
+    forces, velocities : list of numpy.ndarray
+        ``F_k`` and ``V_k`` for k = 1..n+1, each ``(nf, r_k)``, in the primal signs.
+    matrices : dict
+        As above.
     """
     opt = OPTIONS.snapshot() if settings is None else settings
     want_rc = opt.rcond if rcond is None else rcond
@@ -116,7 +152,22 @@ def eim_chunks(
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """As :func:`~vibropower.solvers.emm.emm_chunks`, for EIM: EMM on the dual chain
     (the kernel's audit terms are the dual's, which are the impedances' own: the dual's
-    ``x^H Z x`` is the primal's ``v^H Z v``, the sign ``s_k`` cancelling)."""
+    ``x^H Z x`` is the primal's ``v^H Z v``, the sign ``s_k`` cancelling).
+
+    Parameters
+    ----------
+    subs, start_kind, start, end_kind, end, keep : optional
+        As :func:`solve_eim`.
+    chunk_size, rcond, backend, settings, own : optional
+        As :func:`~vibropower.solvers.emm.emm_chunks` (``rcond`` default True).
+
+    Yields
+    ------
+    slice, forces, velocities, extra
+        The chunk's frequency indices, its primal ``F_k`` and ``V_k`` (each
+        ``(nf_chunk, r_k)``) and ``extra``: ``"rcond"``; with ``keep``, per interface
+        ``"Ze"`` and ``"T"``; with ``own``, where the kernel ran, ``"own_terms"``.
+    """
     links = dual_links(subs, end_kind) if _links is None else _links
     n = len(subs)
     s = _signs(n + 1)

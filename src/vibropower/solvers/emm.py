@@ -61,7 +61,15 @@ MOBILITY_TERMS = ("its loaded output matrix m22 + M_e", "the equivalent mobility
 
 
 def emm_blocks(sub: Substructure, sl: slice) -> StepBlocks:
-    """The :class:`~.step.StepBlocks` of one substructure on a frequency chunk (views)."""
+    """The :class:`~.step.StepBlocks` of one substructure on a frequency chunk (views).
+
+    Parameters
+    ----------
+    sub : Substructure
+        In mobility or series form (an impedance is inverted, a copy).
+    sl : slice
+        The chunk's frequency indices, into ``sub.omega``.
+    """
     if sub.form == "series":
         return StepBlocks("series", sub.name, compliance=sub.compliance()[sl])
     return StepBlocks.from_mobility(sub.mobility()[sl], sub.n_in, sub.name)
@@ -73,6 +81,18 @@ def primal_links(subs: Sequence[Substructure]) -> list[Link]:
     Repeated (periodic) substructures share one link, so their blocks are sliced once.
     Raises :class:`~vibropower.errors.NotApplicableError` before any work if a mobility
     is missing.
+
+    Parameters
+    ----------
+    subs : sequence of Substructure
+        The chain ``S_1 .. S_n`` in order.
+
+    Returns
+    -------
+    list of Link
+        One per substructure: ``"series"`` links hold the compliance ``(nf, r, r)``,
+        ``"mobility"`` links the mobility ``(nf, n, n)`` (the substructure's own matrix,
+        or its inverted impedance).
     """
     cache: dict = {}
     links = []
@@ -210,7 +230,33 @@ def solve_links(
     terms: tuple[str, str] = MOBILITY_TERMS,
     own: bool = False,
 ):
-    """:func:`solve_emm` on prepared links (the primal or the dual chain)."""
+    """:func:`solve_emm` on prepared links (the primal or the dual chain).
+
+    Parameters
+    ----------
+    links : sequence of Link
+        The chain as :func:`primal_links` or :func:`.eim.dual_links` make it.
+    start_kind, start, end_kind, end, keep, chunk_size, rcond, backend : optional
+        As :func:`solve_emm`, for the chain the links describe (on the dual chain a
+        ``"force"`` is a prescribed dual force, i.e. a primal velocity).
+    interface_forces : mapping, optional
+        ``{k: Q}``, 1-based inner interfaces ``2 <= k <= n``, ``Q`` of shape ``(r_k,)``
+        or ``(nf, r_k)``, validated here; as :func:`solve_emm`.  Needs ``keep=False``.
+    settings : Settings, optional
+        Frozen solver settings; default :data:`~.settings.OPTIONS` now.
+    terms : (str, str)
+        Wording of the singular-step errors: the loaded output matrix and the
+        equivalent matrix at interface 1; default the primal's (:data:`MOBILITY_TERMS`).
+    own : bool
+        Where the compiled kernel runs, return its audit terms as ``matrices["own"]``
+        ``(Sz, Dq, If2, Iv2, Ip)`` (the caller turns them into ``"own_terms"``,
+        :func:`own_terms`).
+
+    Returns
+    -------
+    forces, velocities, matrices
+        As :func:`solve_emm`; ``"upstream_forces"`` too with ``interface_forces``.
+    """
     opt = OPTIONS.snapshot() if settings is None else settings
     want_rc = opt.rcond if rcond is None else rcond
     sizes = _sizes(links)
@@ -266,6 +312,36 @@ def emm_chunks(
     For streaming reductions over long sweeps (only one chunk is alive at a time).
     ``extra`` has ``"rcond"`` and, with ``keep``, per-interface ``"Me"`` and ``"N"``;
     with ``own``, where the kernel ran, ``"own_terms"`` (:func:`own_terms`).
+
+    Parameters
+    ----------
+    subs, start_kind, start, end_kind, end, keep : optional
+        As :func:`solve_emm`.
+    chunk_size : int, optional
+        Frequencies per chunk; default from ``settings`` (the memory budget).
+    rcond : bool
+        Compute ``extra["rcond"]``, ``(nf_chunk,)``; False gives None there.  Default
+        True (not ``settings.rcond``).
+    backend : {"auto", "numpy", "numba"}
+        As :func:`solve_emm`.
+    settings : Settings, optional
+        Frozen solver settings; default :data:`~.settings.OPTIONS` when iteration starts.
+    own : bool
+        Return the kernel's audit terms, as :func:`solve_emm`.
+
+    Yields
+    ------
+    slice, forces, velocities, extra
+        The chunk's frequency indices, its ``F_k`` and ``V_k`` (``k = 1..n+1``, each
+        ``(nf_chunk, r_k)``) and its ``extra``.
+
+    Raises
+    ------
+    NotApplicableError
+        A series element at a prescribed-force end, or a missing mobility.  As this is a
+        generator, this and the solver's other errors (:class:`numpy.linalg.LinAlgError`,
+        :class:`~vibropower.errors.BackendError`, a bad ``backend``) are raised on the
+        first ``next()``, not at the call.
     """
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
@@ -293,8 +369,31 @@ def link_chunks(
     own: bool = False,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """:func:`emm_chunks` on prepared links; the backend is chosen here, once.  With
-    ``own`` the kernel's chunks carry ``extra["own"] = (Sz, Dq)`` (the numpy path's do
-    not: the audit then reads the matrices itself)."""
+    ``own`` the kernel's chunks carry ``extra["own"] = (Sz, Dq, If2, Iv2, Ip)`` (the
+    numpy path's do not: the audit then reads the matrices itself).
+
+    Parameters
+    ----------
+    links : sequence of Link
+        The chain as :func:`primal_links` or :func:`.eim.dual_links` make it.
+    start_kind, start, end_kind, end, keep : optional
+        As :func:`solve_emm`, for the chain the links describe.
+    chunk_size, rcond, backend, settings : optional
+        As :func:`emm_chunks`.
+    interface_forces : dict, optional
+        Already validated: ``{0-based interface: Q}``, ``Q`` of shape ``(nf, r)`` complex
+        over the whole sweep (what :func:`solve_links` makes of its 1-based mapping);
+        forces the numpy path.  Needs ``keep=False``.
+    terms : (str, str)
+        Wording of the singular-step errors, as :func:`solve_links`.
+    own : bool
+        Return the kernel's audit terms as ``extra["own"]``.
+
+    Yields
+    ------
+    slice, forces, velocities, extra
+        As :func:`emm_chunks`, with ``"own"`` instead of ``"own_terms"``.
+    """
     opt = OPTIONS.snapshot() if settings is None else settings
     check_backend(backend)
     nf = end.shape[0]
