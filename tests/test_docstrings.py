@@ -25,7 +25,6 @@ PENDING = (
     "vibropower.solvers.assembly_chain.",
     "vibropower.solvers.assembly_direct.",
     "vibropower.solvers.assembly_solve.",
-    "vibropower.solvers.solve_chain",
     "vibropower.solvers.tree.",
 )
 

@@ -35,6 +35,47 @@ def solve_chain(
     ``outputs="power"`` (``Chain.solve(keep="power")``) streams the progressive solve
     frequency chunk by chunk and keeps only the interface powers (and the audit, made
     per chunk: every finding is per frequency, so it is the whole sweep's).
+
+    Parameters
+    ----------
+    chain : vibropower.Chain
+        The chain to solve.
+    start_kind, end_kind : {"force", "velocity"}
+        What is prescribed at interface 1 and at interface n+1.
+    start, end : numpy.ndarray
+        The prescribed ``F_1`` or ``V_1`` and ``V_(n+1)`` or ``F_(n+1)``, complex,
+        ``(nf, r_1)`` and ``(nf, r_(n+1))``, as :meth:`~vibropower.Chain.boundary_values`
+        returns them (not validated again).
+    method : {"auto", "progressive", "emm", "eim", "direct"}
+        As :meth:`~vibropower.Chain.solve`.
+    keep : bool
+        Keep the equivalent matrices and transmissibilities: ``Chain.solve``'s
+        ``keep_matrices`` (not its ``keep``, which is ``outputs`` here).
+    check : bool
+        Audit the result and warn (:class:`~vibropower.errors.NumericalWarning`);
+        under ``"auto"`` a doubtful progressive result also moves on to the next solver.
+    chunk_size : int, optional
+        Frequencies per chunk of the progressive solvers; default from :data:`OPTIONS`.
+    backend : {"auto", "numpy", "numba"}
+        As :meth:`~vibropower.Chain.solve`.
+    workers : int, optional
+        Threads of the compiled kernel for this solve; default ``OPTIONS["workers"]``.
+    outputs : {"all", "power"}
+        ``Chain.solve``'s ``keep``: every ``F_k`` and ``V_k``, or the powers only.
+
+    Returns
+    -------
+    vibropower.results.Result
+
+    Raises
+    ------
+    InputError
+        A bad ``method``, ``outputs``, ``backend`` or ``workers``, or ``outputs="power"``
+        with ``keep``.
+    SingularSystemError
+        The last solver tried is singular (the frequencies are named).
+    NotApplicableError
+        No solver tried applies to this chain.
     """
     from ..results import Result
 
