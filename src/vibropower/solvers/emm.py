@@ -383,7 +383,8 @@ def link_chunks(
     interface_forces : dict, optional
         Already validated: ``{0-based interface: Q}``, ``Q`` of shape ``(nf, r)`` complex
         over the whole sweep (what :func:`solve_links` makes of its 1-based mapping);
-        forces the numpy path.  Needs ``keep=False``.
+        forces the numpy path.  Needs ``keep=False``, which is not checked here
+        (:func:`solve_links` checks it).
     terms : (str, str)
         Wording of the singular-step errors, as :func:`solve_links`.
     own : bool
