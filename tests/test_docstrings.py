@@ -22,17 +22,9 @@ PENDING = (
     "vibropower.assembly.",
     "vibropower.assembly_checks.",
     "vibropower.assembly_result.",
-    "vibropower.chain.",
-    "vibropower.checks.",
-    "vibropower.results.",
     "vibropower.solvers.assembly_chain.",
     "vibropower.solvers.assembly_direct.",
     "vibropower.solvers.assembly_solve.",
-    "vibropower.solvers.eim.",
-    "vibropower.solvers.emm.",
-    "vibropower.solvers.kernels.",
-    "vibropower.solvers.settings.",
-    "vibropower.solvers.solve_chain",
     "vibropower.solvers.tree.",
 )
 
