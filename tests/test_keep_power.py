@@ -111,3 +111,15 @@ def test_workers_and_power_only_agree_bit_for_bit():
         b = chain.solve(**bc, keep="power", workers=2)
     np.testing.assert_array_equal(a.powers(), b.powers())
     assert OPTIONS["numba"] == "auto"
+
+
+def test_a_power_only_result_cannot_be_changed_through_its_accessors():
+    rng = np.random.default_rng(1)
+    chain = random_chain(rng, vp.log_sweep(1.0, 10.0, 5), [2, 2, 2], ["mobility"] * 2)
+    res = chain.solve(force_in=np.ones(2), velocity_out=0, keep="power")
+    before = res.powers().copy()
+    p = res.power(2)
+    p[:] = 1e9  # the caller's copy
+    assert np.array_equal(res.powers(), before)
+    with pytest.raises(ValueError, match="read-only"):
+        res.powers()[0, 0] = 1.0

@@ -179,8 +179,8 @@ class Result:
             If ``k`` is not an interface number.
         """
         i = self._interface(k)
-        if self.power_values is not None:
-            return self.power_values[:, i]
+        if self.power_values is not None:  # a copy: the kept array stays the result's
+            return self.power_values[:, i].copy()
         return power(self.forces[i], self.velocities[i])
 
     def powers(self) -> np.ndarray:
