@@ -137,99 +137,159 @@ def schur_batch(A, B, C, extra, probe):
 
 
 # -- the whole tree recursion of mobility parts ---------------------------------------
-# Parts outside, a block of frequencies ("lanes") inside.  Every array crossing a call or
-# bound to a new name costs two atomic reference counts, as much as a 3x3 step: so a part's
-# matrix is fetched from the typed list once per block, the scratch is indexed (never
-# sliced) in the lane loops, and the one helper, the batched solve, is called once per step
-# and block with its loops written out.
+# Parts outside, a block of LANES frequencies inside, with the chain kernel's layout
+# (:mod:`._numba`): every quantity of a block is held as real and imaginary scratch whose
+# last, contiguous axis is the frequency lane, each complex operation a short loop over
+# the lanes that the compiler vectorises, pivot row swaps as selects over the lanes.  A
+# part's mobility is gathered into that layout once per sweep; padded lanes of the last
+# block repeat its last frequency (so no lane sees a spurious zero pivot).
 
-_tj = njit(cache=True, error_model="numpy")
+_FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
+_tj = njit(cache=True, error_model="numpy", fastmath=_FM)
+_inl = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+_tja = njit(cache=True, error_model="numpy")  # the audit: IEEE as numpy's
+
+#: Frequencies per block of :func:`tree_batch` (the chain kernel's width).
+LANES = 16
 
 
-@_tj
-def _solve_lanes(Ab, Bb, Xb, extra, probe, rcb, nl, r, m):
-    """``Xb[l] = Ab[l]^-1 Bb[l]`` (r x r, r x m) for lanes ``l < nl``, lowering ``rcb[l]``
-    to the estimate of :func:`schur_batch`; returns False if one ``Ab[l]`` is exactly
-    singular.  ``Ab`` is overwritten by its LU factors."""
-    perm = np.empty(r, dtype=np.int64)
-    dinv = np.empty(r, dtype=np.complex128)
-    out = np.empty(r, dtype=np.complex128)
+@_inl
+def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
+    """``X = A^-1 B`` (``r x r``, ``r x m``) on every lane, lowering ``rcb`` to the
+    estimate of :func:`schur_batch` (pivot ratio, probe ``pr + i pi``, ``||B|| / ((||A||
+    + ex) ||X||)``); False if one lane's ``A`` is exactly singular.  ``A`` and ``B`` are
+    overwritten (``B``'s column ``m`` holds the probe); ``T``: lane scratch (8 rows)."""
+    W = LANES
+    na, nb, best, ivr, ivi, pmin, pmax, xp = T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7]
     pn = 0.0
     for i in range(r):
-        pn += probe[i].real * probe[i].real + probe[i].imag * probe[i].imag
-    for l in range(nl):
-        na = 0.0
-        for i in range(r):
-            perm[i] = i
-            for c in range(r):
-                v = Ab[l, i, c]
-                na += v.real * v.real + v.imag * v.imag
-        pmin, pmax = np.inf, 0.0
-        for j in range(r):  # LU with partial pivoting (|re| + |im| ranking), as _factor
-            best, pv = -1.0, j
-            for i in range(j, r):
-                a = abs(Ab[l, i, j].real) + abs(Ab[l, i, j].imag)
-                if a > best:
-                    best, pv = a, i
-            if pv != j:
-                for c in range(r):
-                    t = Ab[l, j, c]
-                    Ab[l, j, c] = Ab[l, pv, c]
-                    Ab[l, pv, c] = t
-                t2 = perm[j]
-                perm[j] = perm[pv]
-                perm[pv] = t2
-            d = Ab[l, j, j]
-            a = abs(d)
-            pmin = min(pmin, a)
-            pmax = max(pmax, a)
-            if a == 0.0:
-                return False
-            inv = 1.0 / d
-            dinv[j] = inv
-            for i in range(j + 1, r):
-                li = Ab[l, i, j] * inv
-                Ab[l, i, j] = li
-                for c in range(j + 1, r):
-                    Ab[l, i, c] -= li * Ab[l, j, c]
-        nb, nx, xp = 0.0, 0.0, 0.0
-        for k in range(m + 1):  # the right-hand sides, then the probe
-            for i in range(r):
-                out[i] = Bb[l, perm[i], k] if k < m else probe[perm[i]]
-            for i in range(r):
-                acc = out[i]
-                for c in range(i):
-                    acc -= Ab[l, i, c] * out[c]
-                out[i] = acc
-            for i in range(r - 1, -1, -1):
-                acc = out[i]
-                for c in range(i + 1, r):
-                    acc -= Ab[l, i, c] * out[c]
-                out[i] = acc * dinv[i]
-            if k < m:
-                for i in range(r):
-                    x = out[i]
-                    Xb[l, i, k] = x
-                    b = Bb[l, i, k]
-                    nb += b.real * b.real + b.imag * b.imag
-                    nx += x.real * x.real + x.imag * x.imag
-            else:
-                for i in range(r):
-                    xp += out[i].real * out[i].real + out[i].imag * out[i].imag
-        est = pmin / pmax
-        if xp > 0.0:
-            est = min(est, np.sqrt(pn / xp) / np.sqrt(na))
-        if nx > 0.0 and nb > 0.0:
-            est = min(est, np.sqrt(nb / nx) / (np.sqrt(na) + extra[l]))
-        rcb[l] = min(rcb[l], min(est, 1.0))
+        pn += pr[i] * pr[i] + pi[i] * pi[i]
+    for w in range(W):
+        na[w] = 0.0
+        nb[w] = 0.0
+        pmin[w] = np.inf
+        pmax[w] = 0.0
+        xp[w] = 0.0
+    for i in range(r):
+        for c in range(r):
+            for w in range(W):
+                na[w] += Ar[i, c, w] * Ar[i, c, w] + Ai[i, c, w] * Ai[i, c, w]
+        for c in range(m):
+            for w in range(W):
+                nb[w] += Br[i, c, w] * Br[i, c, w] + Bi[i, c, w] * Bi[i, c, w]
+        for w in range(W):
+            Br[i, m, w] = pr[i]
+            Bi[i, m, w] = pi[i]
+    for j in range(r):  # LU with partial pivoting (|re| + |im| ranking, first maximum)
+        for w in range(W):
+            best[w] = -1.0
+            piv[w] = j
+        for i in range(j, r):
+            for w in range(W):
+                a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
+                if a > best[w]:
+                    best[w] = a
+                    piv[w] = i
+        for i in range(j + 1, r):  # swap rows j and i on the lanes that pivot on i
+            need = 0
+            for w in range(W):
+                need += piv[w] == i
+            if need == 0:
+                continue
+            for c in range(j, r):
+                for w in range(W):
+                    s = piv[w] == i
+                    a, b = Ar[j, c, w], Ar[i, c, w]
+                    Ar[j, c, w] = b if s else a
+                    Ar[i, c, w] = a if s else b
+                    a, b = Ai[j, c, w], Ai[i, c, w]
+                    Ai[j, c, w] = b if s else a
+                    Ai[i, c, w] = a if s else b
+            for c in range(m + 1):
+                for w in range(W):
+                    s = piv[w] == i
+                    a, b = Br[j, c, w], Br[i, c, w]
+                    Br[j, c, w] = b if s else a
+                    Br[i, c, w] = a if s else b
+                    a, b = Bi[j, c, w], Bi[i, c, w]
+                    Bi[j, c, w] = b if s else a
+                    Bi[i, c, w] = a if s else b
+        zero = 0
+        for w in range(W):
+            dr, di = Ar[j, j, w], Ai[j, j, w]
+            d2 = dr * dr + di * di
+            a = np.sqrt(d2)
+            zero += a == 0.0
+            pmin[w] = min(pmin[w], a)
+            pmax[w] = max(pmax[w], a)
+            q = 1.0 / d2
+            ivr[w] = dr * q
+            ivi[w] = -di * q
+        if zero:
+            return False
+        for i in range(j + 1, r):
+            for w in range(W):  # the multiplier, kept in A's lower part
+                xr, xi = Ar[i, j, w], Ai[i, j, w]
+                Ar[i, j, w] = xr * ivr[w] - xi * ivi[w]
+                Ai[i, j, w] = xr * ivi[w] + xi * ivr[w]
+            for c in range(j + 1, r):
+                for w in range(W):
+                    sr, si = Ar[i, j, w], Ai[i, j, w]
+                    Ar[i, c, w] -= sr * Ar[j, c, w] - si * Ai[j, c, w]
+                    Ai[i, c, w] -= sr * Ai[j, c, w] + si * Ar[j, c, w]
+            for c in range(m + 1):
+                for w in range(W):
+                    sr, si = Ar[i, j, w], Ai[i, j, w]
+                    Br[i, c, w] -= sr * Br[j, c, w] - si * Bi[j, c, w]
+                    Bi[i, c, w] -= sr * Bi[j, c, w] + si * Br[j, c, w]
+        for w in range(W):  # 1 / U_jj, for the back substitution
+            Ar[j, j, w] = ivr[w]
+            Ai[j, j, w] = ivi[w]
+    for i in range(r - 1, -1, -1):  # back substitution, the probe as column m
+        for c in range(m + 1):
+            for q in range(i + 1, r):
+                for w in range(W):
+                    Br[i, c, w] -= Ar[i, q, w] * Xr[q, c, w] - Ai[i, q, w] * Xi[q, c, w]
+                    Bi[i, c, w] -= Ar[i, q, w] * Xi[q, c, w] + Ai[i, q, w] * Xr[q, c, w]
+            for w in range(W):
+                sr, si = Br[i, c, w], Bi[i, c, w]
+                Xr[i, c, w] = sr * Ar[i, i, w] - si * Ai[i, i, w]
+                Xi[i, c, w] = sr * Ai[i, i, w] + si * Ar[i, i, w]
+    for w in range(W):
+        best[w] = 0.0  # now |X|^2
+    for i in range(r):
+        for c in range(m):
+            for w in range(W):
+                best[w] += Xr[i, c, w] * Xr[i, c, w] + Xi[i, c, w] * Xi[i, c, w]
+        for w in range(W):
+            xp[w] += Xr[i, m, w] * Xr[i, m, w] + Xi[i, m, w] * Xi[i, m, w]
+    for w in range(W):
+        est = pmin[w] / pmax[w]
+        if xp[w] > 0.0:
+            est = min(est, np.sqrt(pn / xp[w]) / np.sqrt(na[w]))
+        if best[w] > 0.0 and nb[w] > 0.0:
+            est = min(est, np.sqrt(nb[w] / best[w]) / (np.sqrt(na[w]) + ex[w]))
+        rcb[w] = min(rcb[w], min(est, 1.0))
     return True
+
+
+@_inl
+def _gather(Y, fw, Yr, Yi):
+    """``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost)."""
+    d = Y.shape[1]
+    for i in range(d):
+        for j in range(d):
+            for w in range(LANES):
+                z = Y[fw[w], i, j]
+                Yr[i, j, w] = z.real
+                Yi[i, j, w] = z.imag
 
 
 @_tj
 def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres,
                bptr, bif, bstart, rif, cptr, cidx, clp, clocal, plp, plocal,
                extoff, hasext, EXT, v0c, V0, sMe, su, sX, sYc, sg, srec, stotal,
-               probes, rmax, lanes, F, V, rc, absorbed, err):
+               probes, rmax, F, V, rc, absorbed, err):
     """The tree recursion of :mod:`.tree` for parts that are all mobilities.
 
     ``post``: parts leaves first (its reverse is the pre-order of the forward sweep).  Per
@@ -238,28 +298,52 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
     prescribed ones) and forced ones ``eidx[..]``; per interface ``j`` its size ``rif[j]``,
     children ``cidx[cptr[j]:cptr[j+1]]`` with their local DOFs at ``clocal[clp[..]]``, the
     parent's at ``plocal[plp[j]]``, its external forces ``EXT[:, extoff[j]:]``.  ``s*``:
-    offsets into the scratch row of one frequency (``stotal`` entries; ``lanes``
-    frequencies at a time).  Writes ``F`` (known forces given on entry), ``V``, ``rc``
-    (worst estimate per frequency) and ``absorbed`` = ``1/2 Re(f^H Y f)`` per part (the
-    audit's own-matrix power, from the final forces); ``err = [kind, index]`` on an
-    exactly singular step (kind 1: the combination at interface index, 2: the
-    condensation of part index).
+    offsets into the scratch of one lane (``stotal`` entries).  Writes ``F`` (known
+    forces given on entry), ``V``, ``rc`` (worst estimate per frequency) and ``absorbed``
+    = ``1/2 Re(f^H Y f)`` per part (the audit's own-matrix power, from the final forces);
+    ``err = [kind, index]`` on an exactly singular step (kind 1: the combination at
+    interface index, 2: the condensation of part index).
     """
+    W = LANES
     nf = F.shape[0]
     n = post.shape[0]
-    S = np.zeros((lanes, stotal), dtype=np.complex128)
-    Ab = np.empty((lanes, rmax, rmax), dtype=np.complex128)
-    Bb = np.empty((lanes, rmax, rmax + 1), dtype=np.complex128)
-    Xb = np.empty((lanes, rmax, rmax + 1), dtype=np.complex128)
-    ex = np.empty(lanes)
-    rcb = np.empty(lanes)
-    fe = np.empty(max(rmax, 1), dtype=np.complex128)
-    tot = np.empty(rmax, dtype=np.complex128)
-    tmp = np.empty(rmax, dtype=np.complex128)
-    for f0 in range(0, nf, lanes):
-        nl = min(lanes, nf - f0)
-        for l in range(nl):
-            rcb[l] = 1.0
+    d = 1
+    for k in range(len(mats)):
+        d = max(d, mats[k].shape[1])
+    rb = max(rmax, 1)
+    Sr = np.empty((max(stotal, 1), W))
+    Si = np.empty((max(stotal, 1), W))
+    Ar = np.empty((rb, rb, W))
+    Ai = np.empty((rb, rb, W))
+    Br = np.empty((rb, rb + 2, W))
+    Bi = np.empty((rb, rb + 2, W))
+    Xr = np.empty((rb, rb + 2, W))
+    Xi = np.empty((rb, rb + 2, W))
+    Yr = np.empty((d, d, W))
+    Yi = np.empty((d, d, W))
+    Fr = np.empty((d, W))
+    Fi = np.empty((d, W))
+    Vr = np.empty((d, W))
+    Vi = np.empty((d, W))
+    tr = np.empty((rb, W))
+    ti = np.empty((rb, W))
+    xr = np.empty((rb, W))
+    xi = np.empty((rb, W))
+    T = np.empty((8, W))
+    ex = np.empty(W)
+    rcb = np.empty(W)
+    ab = np.empty(W)
+    accr = np.empty(W)
+    acci = np.empty(W)
+    piv = np.empty(W, dtype=np.int64)
+    fw = np.empty(W, dtype=np.int64)
+    pr = probes.real.copy()
+    pi = probes.imag.copy()
+    for f0 in range(0, nf, W):
+        nl = min(W, nf - f0)
+        for w in range(W):
+            fw[w] = min(f0 + w, nf - 1)
+            rcb[w] = 1.0
         # -- backward: leaves first -------------------------------------------------
         for t in range(n):
             p = post[t]
@@ -270,116 +354,196 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
                 r = rif[j]
                 ya, ga = sYc[j], sg[j]
                 c0 = cidx[cptr[j]]
-                for l in range(nl):
-                    for a in range(r * r):
-                        S[l, ya + a] = S[l, sMe[c0] + a]
-                    for a in range(r):
-                        S[l, ga + a] = S[l, su[c0] + a]
+                for a in range(r * r):
+                    for w in range(W):
+                        Sr[ya + a, w] = Sr[sMe[c0] + a, w]
+                        Si[ya + a, w] = Si[sMe[c0] + a, w]
+                for a in range(r):
+                    for w in range(W):
+                        Sr[ga + a, w] = Sr[su[c0] + a, w]
+                        Si[ga + a, w] = Si[su[c0] + a, w]
                 for k in range(1, cptr[j + 1] - cptr[j]):
                     cb = cidx[cptr[j] + k]
                     yb, ub = sMe[cb], su[cb]
-                    for l in range(nl):
-                        nyb = 0.0
-                        for a in range(r):
-                            for b in range(r):
-                                w = S[l, yb + a * r + b]
-                                nyb += w.real * w.real + w.imag * w.imag
-                                Ab[l, a, b] = S[l, ya + a * r + b] + w
-                                Bb[l, a, b] = S[l, ya + a * r + b]
-                            Bb[l, a, r] = S[l, ga + a] - S[l, ub + a]
-                        ex[l] = np.sqrt(nyb)
-                    if not _solve_lanes(Ab, Bb, Xb, ex, probes[r], rcb, nl, r, r + 1):
+                    for w in range(W):
+                        ex[w] = 0.0
+                    for a in range(r):
+                        for b in range(r):
+                            for w in range(W):
+                                yr, yi = Sr[yb + a * r + b, w], Si[yb + a * r + b, w]
+                                ex[w] += yr * yr + yi * yi
+                                Ar[a, b, w] = Sr[ya + a * r + b, w] + yr
+                                Ai[a, b, w] = Si[ya + a * r + b, w] + yi
+                                Br[a, b, w] = Sr[ya + a * r + b, w]
+                                Bi[a, b, w] = Si[ya + a * r + b, w]
+                        for w in range(W):
+                            Br[a, r, w] = Sr[ga + a, w] - Sr[ub + a, w]
+                            Bi[a, r, w] = Si[ga + a, w] - Si[ub + a, w]
+                    for w in range(W):
+                        ex[w] = np.sqrt(ex[w])
+                    if not _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr[r], pi[r], rcb, r,
+                                        r + 1, T, piv):
                         err[0] = 1
                         err[1] = j
                         return
                     rec = srec[j] + (k - 1) * r * (r + 1)
-                    for l in range(nl):
-                        for a in range(r):
-                            for b in range(r + 1):
-                                S[l, rec + a * (r + 1) + b] = Xb[l, a, b]
-                        for a in range(r):  # Y_ab = Y_b X[:, :r], u_ab = Y_b X[:, r] + u_b
-                            for b in range(r + 1):
-                                acc = 0.0j
-                                for c in range(r):
-                                    acc += S[l, yb + a * r + c] * Xb[l, c, b]
-                                if b < r:
-                                    S[l, ya + a * r + b] = acc
-                                else:
-                                    S[l, ga + a] = acc + S[l, ub + a]
+                    for a in range(r):
+                        for b in range(r + 1):
+                            for w in range(W):
+                                Sr[rec + a * (r + 1) + b, w] = Xr[a, b, w]
+                                Si[rec + a * (r + 1) + b, w] = Xi[a, b, w]
+                    for a in range(r):  # Y_ab = Y_b X[:, :r], u_ab = Y_b X[:, r] + u_b
+                        for b in range(r + 1):
+                            for w in range(W):
+                                accr[w] = 0.0
+                                acci[w] = 0.0
+                            for c in range(r):
+                                o = yb + a * r + c
+                                for w in range(W):
+                                    yr, yi = Sr[o, w], Si[o, w]
+                                    accr[w] += yr * Xr[c, b, w] - yi * Xi[c, b, w]
+                                    acci[w] += yr * Xi[c, b, w] + yi * Xr[c, b, w]
+                            o = ya + a * r + b if b < r else ga + a
+                            if b < r:
+                                for w in range(W):
+                                    Sr[o, w] = accr[w]
+                                    Si[o, w] = acci[w]
+                            else:
+                                for w in range(W):
+                                    Sr[o, w] = accr[w] + Sr[ub + a, w]
+                                    Si[o, w] = acci[w] + Si[ub + a, w]
                 if hasext[j]:
-                    for l in range(nl):
-                        for a in range(r):
-                            acc = 0.0j
-                            for b in range(r):
-                                acc += S[l, ya + a * r + b] * EXT[f0 + l, extoff[j] + b]
-                            S[l, ga + a] += acc
+                    for b in range(r):
+                        for w in range(W):
+                            z = EXT[fw[w], extoff[j] + b]
+                            xr[b, w] = z.real
+                            xi[b, w] = z.imag
+                    for a in range(r):
+                        for w in range(W):
+                            accr[w] = 0.0
+                            acci[w] = 0.0
+                        for b in range(r):
+                            o = ya + a * r + b
+                            for w in range(W):
+                                yr, yi = Sr[o, w], Si[o, w]
+                                accr[w] += yr * xr[b, w] - yi * xi[b, w]
+                                acci[w] += yr * xi[b, w] + yi * xr[b, w]
+                        for w in range(W):
+                            Sr[ga + a, w] += accr[w]
+                            Si[ga + a, w] += acci[w]
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             e0, ne = eptr[p], eptr[p + 1] - eptr[p]
             me, uu, x0 = sMe[p], su[p], sX[p]
+            _gather(Y, fw, Yr, Yi)
+            for c in range(ne):  # the known forces
+                for w in range(W):
+                    z = F[fw[w], off + eidx[e0 + c]]
+                    Fr[c, w] = z.real
+                    Fi[c, w] = z.imag
             if nL == 0:
-                for l in range(nl):
-                    f = f0 + l
-                    for a in range(ni):
-                        ia = iidx[i0 + a]
-                        acc = 0.0j
-                        for c in range(ne):
-                            acc += Y[f, ia, eidx[e0 + c]] * F[f, off + eidx[e0 + c]]
-                        S[l, uu + a] = acc
-                        for b in range(ni):
-                            S[l, me + a * ni + b] = Y[f, ia, iidx[i0 + b]]
-                continue
-            for l in range(nl):
-                f = f0 + l
-                for c in range(ne):
-                    fe[c] = F[f, off + eidx[e0 + c]]
-                for a in range(nL):
-                    la = Lidx[l0 + a]
-                    for b in range(nL):
-                        Ab[l, a, b] = Y[f, la, Lidx[l0 + b]]
-                    for b in range(ni):
-                        Bb[l, a, b] = Y[f, la, iidx[i0 + b]]
-                    acc = 0.0j
+                for a in range(ni):
+                    ia = iidx[i0 + a]
+                    for w in range(W):
+                        Sr[uu + a, w] = 0.0
+                        Si[uu + a, w] = 0.0
                     for c in range(ne):
-                        acc += Y[f, la, eidx[e0 + c]] * fe[c]
-                    Bb[l, a, ni] = -acc
-                nyc = 0.0
-                for q in range(bptr[p], bptr[p + 1]):
-                    j = bif[q]
-                    s = bstart[q]
-                    r = rif[j]
-                    for a in range(r):
-                        for b in range(r):
-                            w = S[l, sYc[j] + a * r + b]
-                            nyc += w.real * w.real + w.imag * w.imag
-                            Ab[l, s + a, s + b] += w
-                        Bb[l, s + a, ni] += S[l, sg[j] + a]
-                for m in range(nL - npres[p], nL):
-                    Bb[l, m, ni] += V0[f, v0c[off + Lidx[l0 + m]]]
-                ex[l] = np.sqrt(nyc) if ni > 0 else 0.0
-            if not _solve_lanes(Ab, Bb, Xb, ex, probes[nL], rcb, nl, nL, ni + 1):
+                        ec = eidx[e0 + c]
+                        for w in range(W):
+                            Sr[uu + a, w] += Yr[ia, ec, w] * Fr[c, w] - Yi[ia, ec, w] * Fi[c, w]
+                            Si[uu + a, w] += Yr[ia, ec, w] * Fi[c, w] + Yi[ia, ec, w] * Fr[c, w]
+                    for b in range(ni):
+                        ib = iidx[i0 + b]
+                        for w in range(W):
+                            Sr[me + a * ni + b, w] = Yr[ia, ib, w]
+                            Si[me + a * ni + b, w] = Yi[ia, ib, w]
+                continue
+            for a in range(nL):
+                la = Lidx[l0 + a]
+                for b in range(nL):
+                    lb = Lidx[l0 + b]
+                    for w in range(W):
+                        Ar[a, b, w] = Yr[la, lb, w]
+                        Ai[a, b, w] = Yi[la, lb, w]
+                for b in range(ni):
+                    ib = iidx[i0 + b]
+                    for w in range(W):
+                        Br[a, b, w] = Yr[la, ib, w]
+                        Bi[a, b, w] = Yi[la, ib, w]
+                for w in range(W):
+                    accr[w] = 0.0
+                    acci[w] = 0.0
+                for c in range(ne):
+                    ec = eidx[e0 + c]
+                    for w in range(W):
+                        accr[w] += Yr[la, ec, w] * Fr[c, w] - Yi[la, ec, w] * Fi[c, w]
+                        acci[w] += Yr[la, ec, w] * Fi[c, w] + Yi[la, ec, w] * Fr[c, w]
+                for w in range(W):
+                    Br[a, ni, w] = -accr[w]
+                    Bi[a, ni, w] = -acci[w]
+            for w in range(W):
+                ex[w] = 0.0
+            for q in range(bptr[p], bptr[p + 1]):
+                j = bif[q]
+                s = bstart[q]
+                r = rif[j]
+                yc, gj = sYc[j], sg[j]
+                for a in range(r):
+                    for b in range(r):
+                        for w in range(W):
+                            yr, yi = Sr[yc + a * r + b, w], Si[yc + a * r + b, w]
+                            ex[w] += yr * yr + yi * yi
+                            Ar[s + a, s + b, w] += yr
+                            Ai[s + a, s + b, w] += yi
+                    for w in range(W):
+                        Br[s + a, ni, w] += Sr[gj + a, w]
+                        Bi[s + a, ni, w] += Si[gj + a, w]
+            for m in range(nL - npres[p], nL):
+                col = v0c[off + Lidx[l0 + m]]
+                for w in range(W):
+                    z = V0[fw[w], col]
+                    Br[m, ni, w] += z.real
+                    Bi[m, ni, w] += z.imag
+            for w in range(W):
+                ex[w] = np.sqrt(ex[w]) if ni > 0 else 0.0
+            if not _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr[nL], pi[nL], rcb, nL,
+                                ni + 1, T, piv):
                 err[0] = 2
                 err[1] = p
                 return
-            for l in range(nl):
-                f = f0 + l
-                for a in range(nL):
-                    for b in range(ni + 1):
-                        S[l, x0 + a * (ni + 1) + b] = Xb[l, a, b]
-                for a in range(ni):  # M_e = Y_ii - Y_iL X[:, :ni], u = Y_iL X[:, ni] + Y_ie F_e
-                    ia = iidx[i0 + a]
-                    for b in range(ni + 1):
-                        acc = 0.0j
-                        for m in range(nL):
-                            acc += Y[f, ia, Lidx[l0 + m]] * Xb[l, m, b]
-                        if b < ni:
-                            S[l, me + a * ni + b] = Y[f, ia, iidx[i0 + b]] - acc
-                        else:
-                            for c in range(ne):
-                                acc += Y[f, ia, eidx[e0 + c]] * F[f, off + eidx[e0 + c]]
-                            S[l, uu + a] = acc
-        for l in range(nl):
-            rc[f0 + l] = rcb[l]
+            for a in range(nL):
+                for b in range(ni + 1):
+                    for w in range(W):
+                        Sr[x0 + a * (ni + 1) + b, w] = Xr[a, b, w]
+                        Si[x0 + a * (ni + 1) + b, w] = Xi[a, b, w]
+            for a in range(ni):  # M_e = Y_ii - Y_iL X[:, :ni], u = Y_iL X[:, ni] + Y_ie F_e
+                ia = iidx[i0 + a]
+                for b in range(ni + 1):
+                    for w in range(W):
+                        accr[w] = 0.0
+                        acci[w] = 0.0
+                    for m in range(nL):
+                        lm = Lidx[l0 + m]
+                        for w in range(W):
+                            accr[w] += Yr[ia, lm, w] * Xr[m, b, w] - Yi[ia, lm, w] * Xi[m, b, w]
+                            acci[w] += Yr[ia, lm, w] * Xi[m, b, w] + Yi[ia, lm, w] * Xr[m, b, w]
+                    if b < ni:
+                        ib = iidx[i0 + b]
+                        o = me + a * ni + b
+                        for w in range(W):
+                            Sr[o, w] = Yr[ia, ib, w] - accr[w]
+                            Si[o, w] = Yi[ia, ib, w] - acci[w]
+                    else:
+                        for c in range(ne):
+                            ec = eidx[e0 + c]
+                            for w in range(W):
+                                accr[w] += Yr[ia, ec, w] * Fr[c, w] - Yi[ia, ec, w] * Fi[c, w]
+                                acci[w] += Yr[ia, ec, w] * Fi[c, w] + Yi[ia, ec, w] * Fr[c, w]
+                        for w in range(W):
+                            Sr[uu + a, w] = accr[w]
+                            Si[uu + a, w] = acci[w]
+        for w in range(nl):
+            rc[f0 + w] = rcb[w]
         # -- forward: forces from the roots down, then velocities ---------------------
         for t in range(n - 1, -1, -1):
             p = post[t]
@@ -389,54 +553,97 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             x0 = sX[p]
-            for l in range(nl):
-                f = f0 + l
+            _gather(Y, fw, Yr, Yi)
+            for a in range(nt):  # parent-interface and known forces (the rest overwritten)
+                for w in range(W):
+                    z = F[fw[w], off + a]
+                    Fr[a, w] = z.real
+                    Fi[a, w] = z.imag
+            for m in range(nL):
+                lm = Lidx[l0 + m]
+                row = x0 + m * (ni + 1)
+                for w in range(W):
+                    accr[w] = Sr[row + ni, w]
+                    acci[w] = Si[row + ni, w]
                 for a in range(ni):
-                    tmp[a] = F[f, off + iidx[i0 + a]]
-                for m in range(nL):
-                    acc = S[l, x0 + m * (ni + 1) + ni]
-                    for a in range(ni):
-                        acc -= S[l, x0 + m * (ni + 1) + a] * tmp[a]
-                    F[f, off + Lidx[l0 + m]] = acc
-                for q in range(bptr[p], bptr[p + 1]):
-                    j = bif[q]
-                    r = rif[j]
+                    ia = iidx[i0 + a]
+                    for w in range(W):
+                        accr[w] -= Sr[row + a, w] * Fr[ia, w] - Si[row + a, w] * Fi[ia, w]
+                        acci[w] -= Sr[row + a, w] * Fi[ia, w] + Si[row + a, w] * Fr[ia, w]
+                for w in range(W):
+                    Fr[lm, w] = accr[w]
+                    Fi[lm, w] = acci[w]
+            for q in range(bptr[p], bptr[p + 1]):
+                j = bif[q]
+                r = rif[j]
+                for a in range(r):
+                    pa = plocal[plp[j] + a]
+                    for w in range(W):
+                        tr[a, w] = -Fr[pa, w]
+                        ti[a, w] = -Fi[pa, w]
+                    if hasext[j]:
+                        for w in range(W):
+                            z = EXT[fw[w], extoff[j] + a]
+                            tr[a, w] += z.real
+                            ti[a, w] += z.imag
+                for k in range(cptr[j + 1] - cptr[j] - 1, 0, -1):
+                    rec = srec[j] + (k - 1) * r * (r + 1)
+                    ck = cptr[j] + k
                     for a in range(r):
-                        x = -F[f, off + plocal[plp[j] + a]]
-                        if hasext[j]:
-                            x += EXT[f, extoff[j] + a]
-                        tot[a] = x
-                    for k in range(cptr[j + 1] - cptr[j] - 1, 0, -1):
-                        rec = srec[j] + (k - 1) * r * (r + 1)
-                        ck = cptr[j] + k
-                        for a in range(r):
-                            acc = S[l, rec + a * (r + 1) + r]
-                            for b in range(r):
-                                acc += S[l, rec + a * (r + 1) + b] * tot[b]
-                            tmp[a] = acc
-                        for a in range(r):
-                            F[f, moff[cidx[ck]] + clocal[clp[ck] + a]] = tmp[a]
-                            tot[a] -= tmp[a]
-                    ck = cptr[j]
+                        o = rec + a * (r + 1)
+                        for w in range(W):
+                            xr[a, w] = Sr[o + r, w]
+                            xi[a, w] = Si[o + r, w]
+                        for b in range(r):
+                            for w in range(W):
+                                er, ei = Sr[o + b, w], Si[o + b, w]
+                                xr[a, w] += er * tr[b, w] - ei * ti[b, w]
+                                xi[a, w] += er * ti[b, w] + ei * tr[b, w]
+                    cbase = moff[cidx[ck]]
                     for a in range(r):
-                        F[f, moff[cidx[ck]] + clocal[clp[ck] + a]] = tot[a]
-                ab = 0.0
+                        g = cbase + clocal[clp[ck] + a]
+                        for w in range(nl):
+                            F[f0 + w, g] = complex(xr[a, w], xi[a, w])
+                        for w in range(W):
+                            tr[a, w] -= xr[a, w]
+                            ti[a, w] -= xi[a, w]
+                ck = cptr[j]
+                cbase = moff[cidx[ck]]
+                for a in range(r):
+                    g = cbase + clocal[clp[ck] + a]
+                    for w in range(nl):
+                        F[f0 + w, g] = complex(tr[a, w], ti[a, w])
+            for w in range(W):
+                ab[w] = 0.0
+            for a in range(nt):
+                for w in range(W):
+                    Vr[a, w] = 0.0
+                    Vi[a, w] = 0.0
+                for b in range(nt):
+                    for w in range(W):
+                        Vr[a, w] += Yr[a, b, w] * Fr[b, w] - Yi[a, b, w] * Fi[b, w]
+                        Vi[a, w] += Yr[a, b, w] * Fi[b, w] + Yi[a, b, w] * Fr[b, w]
+                for w in range(W):
+                    ab[w] += Fr[a, w] * Vr[a, w] + Fi[a, w] * Vi[a, w]
+            for m in range(nL - npres[p], nL):
+                lm = Lidx[l0 + m]
+                col = v0c[off + lm]
+                for w in range(W):
+                    z = V0[fw[w], col]
+                    Vr[lm, w] = z.real
+                    Vi[lm, w] = z.imag
+            for w in range(nl):
+                f = f0 + w
+                absorbed[f, p] = 0.5 * ab[w]
                 for a in range(nt):
-                    acc = 0.0j
-                    for b in range(nt):
-                        acc += Y[f, a, b] * F[f, off + b]
-                    V[f, off + a] = acc
-                    x = F[f, off + a]
-                    ab += x.real * acc.real + x.imag * acc.imag
-                absorbed[f, p] = 0.5 * ab
-                for m in range(nL - npres[p], nL):
-                    V[f, off + Lidx[l0 + m]] = V0[f, v0c[off + Lidx[l0 + m]]]
+                    F[f, off + a] = complex(Fr[a, w], Fi[a, w])
+                    V[f, off + a] = complex(Vr[a, w], Vi[a, w])
 
 
 # -- the audit's per-DOF passes (assembly_checks), for results of the compiled kernel -----
 
 
-@_tj
+@_tja
 def _mag(z):
     """``|z|`` without overflow or underflow, and without a libm call (hypot)."""
     a, b = abs(z.real), abs(z.imag)
@@ -449,7 +656,7 @@ def _mag(z):
     return s * np.sqrt(a * a + b * b)
 
 
-@_tj
+@_tja
 def _nanmax(best, x):
     """``max`` that keeps a NaN, as numpy's."""
     if best != best or x != x:
@@ -457,7 +664,7 @@ def _nanmax(best, x):
     return x if x > best else best
 
 
-@_tj
+@_tja
 def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 scales, through, vres, fres):
     """The per-DOF quantities of :func:`vibropower.assembly_checks.check_assembly`, one

@@ -413,9 +413,6 @@ def _plan(system, topo: Topology, v0: dict):
         cidx=arr(cidx), clp=arr(clp), clocal=arr(clocal), plp=plp, plocal=arr(plocal),
         extoff=extoff, hasext=hasext, EXT=EXT, v0c=v0c, V0=V0, sMe=sMe, su=su, sX=sX,
         sYc=sYc, sg=sg, srec=srec, stotal=size, probes=probes, rmax=rmax,
-        # a block of up to 16 frequencies whose scratch fits in about 1 MB (one at least):
-        # 16 was the fastest of 4, 16 and 64 on the 80-part tree of bench_assembly.py
-        lanes=int(max(1, min(16, nf, 2**20 // (16 * max(size, 1))))),
     )
 
 
