@@ -7,7 +7,9 @@ users make (``check`` on, ``method="auto"``, backend chosen automatically).
 * ``path``: 80 random passive 6x6 mobilities (3-DOF interfaces) as a ``Chain`` and as
   ``chain.to_assembly(...)``; the assembly's time over the chain's.
 * ``binary tree``: the same 80 parts as a binary tree (each part's three outputs joined to
-  the inputs of two children: joints of three), over the chain's time.
+  the inputs of two children: joints of three), over the chain's time; and the tree's
+  default over ``Chain.solve(check=False)`` (the bound that holds however cheap the
+  chain's audit becomes).
 * ``O(n)``: a binary tree of 1000 and of 10^4 parts (nf = 50); the time ratio (10 means
   linear).
 * ``loop``: a ring of 250 masses and 250 springs on a mount (1001 DOFs) at 1000
@@ -92,6 +94,8 @@ def main() -> None:
           f"check=False: {t['path_nc'] / t['chain_nc']:.2f}")
     print(f"  binary tree / chain:   {t['tree'] / t['chain']:.2f}   (target <= 2); "
           f"check=False: {t['tree_nc'] / t['chain_nc']:.2f}")
+    print(f"  binary tree / chain check=False: {t['tree'] / t['chain_nc']:.2f}   (target <= 2: "
+          "the tree's default against a chain whose audit costs nothing)")
     print(f"  (methods: path {asm.solve().method}, tree {tree.solve().method})")
 
     sizes = (300, 3000) if args.quick else (1000, 10000)

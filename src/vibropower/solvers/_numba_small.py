@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._numba import _prefetch
+
 __all__ = ["schur_batch", "tree_batch", "audit_batch"]
 
 
@@ -147,7 +149,7 @@ def schur_batch(A, B, C, extra, probe):
 _FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
 _tj = njit(cache=True, error_model="numpy", fastmath=_FM)
 _inl = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
-_tja = njit(cache=True, error_model="numpy")  # the audit: IEEE as numpy's
+_tja = njit(cache=True, error_model="numpy")  # the audit: IEEE, as numpy
 
 #: Frequencies per block of :func:`tree_batch` (the chain kernel's width).
 LANES = 16
@@ -274,6 +276,15 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
 
 
 @_inl
+def _prefetch_block(Y, f0):
+    """Hint the CPU to fetch ``Y[f0:f0 + LANES]`` (one hint per 64-byte line): issued for
+    the next part while this one computes, as the chain kernel does."""
+    nf, d = Y.shape[0], Y.shape[1]
+    for e in range(f0 * d * d, min(f0 + LANES, nf) * d * d, 4):
+        _prefetch(Y, e)
+
+
+@_inl
 def _gather(Y, fw, Yr, Yi):
     """``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost)."""
     d = Y.shape[1]
@@ -349,6 +360,8 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             p = post[t]
             Y = mats[midx[p]]
             off = moff[p]
+            if t + 1 < n:
+                _prefetch_block(mats[midx[post[t + 1]]], f0)
             for q in range(bptr[p], bptr[p + 1]):  # subtrees in parallel at interface j
                 j = bif[q]
                 r = rif[j]
@@ -549,6 +562,8 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             p = post[t]
             Y = mats[midx[p]]
             nt = Y.shape[1]
+            if t > 0:
+                _prefetch_block(mats[midx[post[t - 1]]], f0)
             off = moff[p]
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
