@@ -10,12 +10,30 @@ Imported only when used (numba, ``vibropower[fast]``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
 from ._numba import _prefetch
 
-__all__ = ["schur_batch", "tree_batch", "audit_batch"]
+__all__ = ["schur_batch", "tree_batch", "audit_batch", "is_cached", "COMPILE_SECONDS"]
+
+#: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (about
+#: 15 measured on this shared 2-core machine under load, 2026-12-15); the first-use
+#: message of :func:`.emm._announce_compile` quotes it.
+COMPILE_SECONDS = (10, 60)
+
+
+def is_cached() -> bool | None:
+    """Whether the tree kernel and its audit are in numba's on-disk cache (None: cannot
+    tell), read as :func:`._numba.is_cached` reads the chain kernel's (numba's private
+    cache index, so any failure means "unknown")."""
+    kernels: tuple[Any, ...] = (tree_batch, audit_batch)
+    try:
+        return all(bool(k._cache._cache_file._load_index()) for k in kernels)
+    except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
+        return None
 
 
 @njit(cache=True)

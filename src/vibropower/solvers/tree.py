@@ -416,11 +416,34 @@ def _plan(system, topo: Topology, v0: dict):
     )
 
 
+#: Whether the tree kernel's first compile was announced in this process (its own flag:
+#: the chain kernel's announcement does not cover the tree kernel's compile).
+_ANNOUNCED: list = []
+
+
+def _announce_compile() -> None:
+    """Say once on stderr, with the chain kernel's function and wording
+    (:func:`.emm._announce_compile`), when the tree kernel is about to be compiled."""
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED.append(True)
+    from . import _numba_small, emm
+
+    chain_said = list(emm._ANNOUNCED)  # that function's once-flag is the chain kernel's
+    emm._ANNOUNCED.clear()
+    try:
+        emm._announce_compile(_numba_small)
+    finally:
+        emm._ANNOUNCED[:] = chain_said
+
+
 def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     """The whole recursion in the compiled kernel (all parts mobilities)."""
     from numba.typed import List
 
     from ._numba_small import tree_batch
+
+    _announce_compile()
 
     mats = List()
     slot: dict[int, int] = {}
