@@ -14,6 +14,8 @@ topology.  Signs and shapes follow :mod:`vibropower.conventions`.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from dataclasses import dataclass
 from typing import Literal
 
@@ -240,6 +242,7 @@ class Assembly:
         offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
         index = {p.name: i for i, p in enumerate(parts)}
         lookup = [{d: j for j, d in enumerate(p.dofs)} for p in parts]
+        offs = offsets.tolist()  # list indexing: numpy scalars cost ~10x in these loops
 
         def glob(ref: tuple[str, str]) -> int:
             name, dof = ref
@@ -251,7 +254,7 @@ class Assembly:
                     f"DOF reference {format_ref(name, dof)!r}: {name!r} has no DOF {dof!r} "
                     f"(its DOFs: {shown})"
                 )
-            return int(offsets[p]) + lookup[p][dof]
+            return int(offs[p]) + lookup[p][dof]
 
         n = int(offsets[-1])
         parent = list(range(n))  # a list: numpy scalar indexing costs ~10x in this loop
@@ -271,7 +274,7 @@ class Assembly:
         roots = np.array([find(i) for i in range(n)], dtype=int)
         uniq, node_of = np.unique(roots, return_inverse=True)
         members: list[list[int]] = [[] for _ in uniq]
-        for g, k in enumerate(node_of):
+        for g, k in enumerate(node_of.tolist()):
             members[k].append(g)
         nf = omega.size
         force: dict[int, np.ndarray] = {}
@@ -353,7 +356,26 @@ class Assembly:
             )
         if backend not in ("auto", "numpy", "numba"):
             raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
-        return solve_system(self.system(), method, check, backend)
+        with _gc_paused():
+            return solve_system(self.system(), method, check, backend)
+
+
+@contextlib.contextmanager
+def _gc_paused():
+    """The cyclic garbage collector paused for a block (then restored as it was).
+
+    The set-up of a large tree allocates ~10 small objects per DOF (lists, dicts,
+    tuples) and no cycles; each allocation burst triggered full collections that traverse
+    everything alive, which made the set-up superlinear in the number of parts (a
+    ``[[] for _ in range(n)]`` measured 0.16 s at 10^4 parts, all of it collection).
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _spectrum(value, nf: int, what: str) -> np.ndarray:

@@ -152,10 +152,10 @@ class AssemblyResult:
             idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n in held])
             starts = np.cumsum([0] + [len(n.dofs) for n in held[:-1]])
             reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
-            v = np.stack([np.broadcast_to(n.velocity, total.shape) for n in held], axis=1)
+            v = np.stack([n.velocity for n in held], axis=1)  # (nf,) spectra
             total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
         if forced:
-            f = np.stack([np.broadcast_to(n.force, total.shape) for n in forced], axis=1)
+            f = np.stack([n.force for n in forced], axis=1)
             v = self.velocities[:, [n.dofs[0] for n in forced]]
             total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
         return total

@@ -139,10 +139,11 @@ def topology(system) -> Topology:
     n_parts = len(system.parts)
     groups: dict[tuple[int, ...], Interface] = {}
     loop: list[int] = []
+    owner = system.owner.tolist()  # list indexing: numpy scalars cost ~10x in this loop
     for k, node in enumerate(system.nodes):
         if node.velocity is not None or len(node.dofs) < 2:
             continue
-        owners = [system.part_of(g) for g in node.dofs]
+        owners = [owner[g] for g in node.dofs]
         if len(set(owners)) < len(owners):  # two DOFs of one part tied: a loop
             loop = loop or sorted(set(owners))
             continue
@@ -399,7 +400,7 @@ def _plan(system, topo: Topology, v0: dict):
     cols = []
     for c, (g, val) in enumerate(v0.items()):
         v0c[g] = c
-        cols.append(np.broadcast_to(val, (nf,)))
+        cols.append(val)  # an (nf,) spectrum (Assembly.system)
     V0 = np.ascontiguousarray(np.array(cols, dtype=complex).reshape(-1, nf).T)
     probes = np.zeros((rmax + 1, rmax), dtype=complex)
     for r in range(1, rmax + 1):
