@@ -19,21 +19,14 @@ import vibropower as vp
 #: Modules that other work in progress owns; their gaps are listed in issue 10's
 #: report and are to be closed there (remove an entry when its module is complete).
 PENDING = (
-    "vibropower.assembly.",
-    "vibropower.assembly_checks.",
-    "vibropower.assembly_result.",
     "vibropower.chain.",
     "vibropower.checks.",
     "vibropower.results.",
-    "vibropower.solvers.assembly_chain.",
-    "vibropower.solvers.assembly_direct.",
-    "vibropower.solvers.assembly_solve.",
     "vibropower.solvers.eim.",
     "vibropower.solvers.emm.",
     "vibropower.solvers.kernels.",
     "vibropower.solvers.settings.",
     "vibropower.solvers.solve_chain",
-    "vibropower.solvers.tree.",
 )
 
 _SECTION = re.compile(r"^(Parameters|Other Parameters|Attributes)\n-{3,}\n", re.M)

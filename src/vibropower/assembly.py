@@ -91,11 +91,23 @@ class System:
         return int(self.node_of.size)
 
     def part_of(self, g: int) -> int:
-        """Index of the part that owns global DOF ``g``."""
+        """Index of the part that owns global DOF ``g``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index, ``0 <= g < n_dofs``.
+        """
         return int(self.owner[g])
 
     def ref(self, g: int) -> str:
-        """``"name.dof"`` of global DOF ``g``."""
+        """``"name.dof"`` of global DOF ``g``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index, ``0 <= g < n_dofs``.
+        """
         p = self.part_of(g)
         return format_ref(self.parts[p].name, self.parts[p].dofs[g - self.offsets[p]])
 
@@ -169,6 +181,12 @@ class Assembly:
         ``join(a, b, c, ...)`` joins two or more DOFs into one joint;
         ``join([a1, a2, ...], [b1, b2, ...])`` joins two equal-length lists pairwise.
         Joining a DOF that is already in a joint merges the two joints.
+
+        Parameters
+        ----------
+        *refs : str, tuple of str, or list of them
+            Two or more DOF references (``"name.dof"`` or ``(name, dof)``), or two
+            equal-length lists of them.
         """
         if len(refs) == 2 and all(isinstance(r, (list, np.ndarray)) for r in refs):
             a, b = (list(r) for r in refs)
@@ -187,11 +205,28 @@ class Assembly:
         self._joins.append(parsed)
 
     def force(self, ref: DofRef, value) -> None:
-        """External force at a DOF (on its joint if joined), N: scalar or ``(nf,)``."""
+        """External force at a DOF (on its joint if joined), N: scalar or ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        value : complex or array_like
+            The force, N: a scalar for every frequency or an ``(nf,)`` spectrum.
+            Forces given twice at one joint add.
+        """
         self._forces.append((self._ref(ref, "Assembly.force"), value))
 
     def velocity(self, ref: DofRef, value) -> None:
-        """Prescribed velocity at a DOF (its joint if joined), m/s; 0 grounds it."""
+        """Prescribed velocity at a DOF (its joint if joined), m/s; 0 grounds it.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        value : complex or array_like
+            The velocity, m/s: a scalar for every frequency or an ``(nf,)`` spectrum.
+        """
         self._velocities.append((self._ref(ref, "Assembly.velocity"), value))
 
     def _ref(self, ref, where: str) -> tuple[str, str]:

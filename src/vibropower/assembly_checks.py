@@ -115,7 +115,22 @@ def _compiled_passes(result, jm):
 
 
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
-    """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module."""
+    """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+        The solved assembly.
+    balance_tol : float
+        Largest power-balance (and joint-condition) residual accepted, relative to the
+        scale of the part, joint or assembly.
+    rcond_tol : float
+        Reciprocal condition estimate below which a solve is reported as near-singular.
+
+    Returns
+    -------
+    vibropower.checks.CheckReport
+    """
     system = result.system
     omega = result.omega
     nf, n = omega.size, len(system.parts)

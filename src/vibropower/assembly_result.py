@@ -71,7 +71,13 @@ class AssemblyResult:
         )
 
     def index(self, ref) -> int:
-        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``."""
+        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         name, dof = parse_ref(ref)
         p = self._part(name)
         sub = self.system.parts[p]
@@ -87,27 +93,57 @@ class AssemblyResult:
         return lookup[name]
 
     def part_slice(self, name: str) -> slice:
-        """Global DOF indices of a part, as a slice."""
+        """Global DOF indices of a part, as a slice.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
         p = self._part(name)
         off = self.system.offsets[p]
         return slice(off, off + self.system.parts[p].n_terminals)
 
     # -- quantities ---------------------------------------------------------------------
     def force(self, ref) -> np.ndarray:
-        """Force applied to the substructure at that DOF, N, ``(nf,)``."""
+        """Force applied to the substructure at that DOF, N, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         return self.forces[:, self.index(ref)]
 
     def velocity(self, ref) -> np.ndarray:
-        """Velocity at that DOF, m/s, ``(nf,)``."""
+        """Velocity at that DOF, m/s, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         return self.velocities[:, self.index(ref)]
 
     def power(self, ref) -> np.ndarray:
-        """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``."""
+        """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         g = self.index(ref)
         return 0.5 * np.real(np.conj(self.forces[:, g]) * self.velocities[:, g])
 
     def power_into(self, name: str) -> np.ndarray:
-        """Net power into a substructure (what it dissipates), W, ``(nf,)``."""
+        """Net power into a substructure (what it dissipates), W, ``(nf,)``.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
         sl = self.part_slice(name)
         return power(self.forces[:, sl], self.velocities[:, sl])
 
@@ -192,6 +228,15 @@ class AssemblyResult:
         Each part's absorbed power is computed from its own matrix and compared with the
         power through its DOFs; the sources' power is compared with the sum over parts.
 
+        Parameters
+        ----------
+        balance_tol : float, optional
+            Largest power-balance residual accepted, relative to the part's (or the
+            assembly's) scale; default :data:`vibropower.checks.BALANCE_TOL`.
+        rcond_tol : float, optional
+            Reciprocal condition estimate below which a solve is reported as
+            near-singular; default :data:`vibropower.checks.RCOND_TOL`.
+
         Returns
         -------
         vibropower.checks.CheckReport
@@ -206,7 +251,17 @@ class AssemblyResult:
         )
 
     def plot_power(self, names=None, ax=None, **kwargs):
-        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`."""
+        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`.
+
+        Parameters
+        ----------
+        names : list of str, optional
+            Parts to plot (default: all).
+        ax : matplotlib.axes.Axes, optional
+            Axes to draw on (default: a new figure).
+        **kwargs
+            Passed on to :func:`vibropower.plotting.plot_parts`.
+        """
         from .plotting import plot_parts
 
         return plot_parts(self, names=names, ax=ax, **kwargs)

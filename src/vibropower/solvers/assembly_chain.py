@@ -42,6 +42,13 @@ def as_chain(system, topo):
 
     ``layout[k] = (part index, input DOFs, output DOFs)``, local DOF indices in chain
     order.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    topo : vibropower.solvers.tree.Topology
+        Its interfaces (:func:`vibropower.solvers.tree.topology`).
     """
     from ..chain import Chain
 
@@ -135,6 +142,19 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
 
     With ``check`` the chain's own audit runs too (its lost-digits estimate, and under
     ``"auto"`` its fallback to the direct solve where the recursion is in doubt).
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    chain_data : tuple
+        What :func:`as_chain` returned for it.
+    method : {"auto", "progressive"}
+        ``"auto"`` lets the chain solver fall back to its direct solve.
+    check : bool
+        Run the chain's audit.
+    backend : {"auto", "numpy", "numba"}
+        The chain solver's backend.
     """
     from . import solve_chain
 

@@ -25,7 +25,13 @@ __all__ = ["solve_assembly_direct", "assemble_system"]
 
 
 def assemble_system(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """COO ``(rows, cols, values (nf, nnz))`` and right-hand side ``(nf, 2N)``."""
+    """COO ``(rows, cols, values (nf, nnz))`` and right-hand side ``(nf, 2N)``.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    """
     nf = system.omega.size
     N = system.n_dofs
     T = Triplets(nf)
@@ -84,6 +90,11 @@ def solve_assembly_direct(system) -> tuple[np.ndarray, np.ndarray, np.ndarray | 
 
     ``rcond`` is the reciprocal condition number of the equilibrated global matrix per
     frequency (dense path), else None.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
     """
     (rows, cols, vals), b = assemble_system(system)
     x, rcond = solve_coo(rows, cols, vals, b)

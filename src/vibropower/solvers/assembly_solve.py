@@ -19,7 +19,23 @@ __all__ = ["solve_system"]
 
 
 def solve_system(system, method: str = "auto", check: bool = True, backend: str = "auto"):
-    """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`."""
+    """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    method : {"auto", "progressive", "direct"}
+        As :meth:`vibropower.Assembly.solve`.
+    check : bool
+        Audit the result and warn when it is in doubt.
+    backend : {"auto", "numpy", "numba"}
+        The tree recursion's small solves (chains: the chain solver's backend).
+
+    Returns
+    -------
+    vibropower.assembly_result.AssemblyResult
+    """
     from ..assembly_result import AssemblyResult
     from .assembly_chain import as_chain, solve_as_chain
     from .assembly_direct import solve_assembly_direct

@@ -135,7 +135,13 @@ class Topology:
 
 
 def topology(system) -> Topology:
-    """Group the coupling joints into interfaces, find a cycle or root the forest."""
+    """Group the coupling joints into interfaces, find a cycle or root the forest.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    """
     n_parts = len(system.parts)
     groups: dict[tuple[int, ...], Interface] = {}
     loop: list[int] = []
@@ -235,9 +241,16 @@ def solve_tree(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forces and velocities ``(nf, N)`` at every DOF, and the worst rcond ``(nf,)``.
 
-    ``backend``: ``"numpy"`` (LAPACK), ``"numba"`` (the compiled small solve,
-    :mod:`._numba_small`) or ``"auto"`` (numba where installed and
-    ``OPTIONS["numba"]`` is on, else numpy).
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    topo : Topology
+        Its rooted forest (:func:`topology`; no loop).
+    backend : {"auto", "numpy", "numba"}
+        ``"numpy"`` (LAPACK), ``"numba"`` (the compiled kernel, :mod:`._numba_small`)
+        or ``"auto"`` (numba where installed and the chain's cost model says it pays,
+        else numpy).
 
     Raises
     ------
