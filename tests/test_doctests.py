@@ -16,6 +16,7 @@ MODULES = [
     "vibropower.substructure",
     "vibropower.io.model_file",
     "vibropower.assembly",
+    "vibropower.assembly_result",
     "vibropower.dofs",
     "vibropower.models.lumped",
     "vibropower.models.rigid",

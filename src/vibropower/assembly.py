@@ -382,6 +382,29 @@ class Assembly:
         Returns
         -------
         vibropower.assembly_result.AssemblyResult
+
+        Examples
+        --------
+        A 1 kg mass on two grounded springs (a joint of three), driven by 1 N: its
+        velocity is the force over the sum of the impedances,
+        ``1 / (j w m + k1 (1 + j eta1) / (j w) + k2 (1 + j eta2) / (j w))``:
+
+        >>> import numpy as np, vibropower as vp
+        >>> w = np.array([50.0, 100.0, 200.0])
+        >>> asm = vp.Assembly(omega=w)
+        >>> for part in (vp.Mass(1.0, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k"),
+        ...              vp.Spring(2e4, 0.02, ports=1, name="c")):
+        ...     _ = asm.add(part)
+        >>> asm.join("m.in1", "k.in1", "c.in1")
+        >>> asm.force("m.in1", 1.0)
+        >>> res = asm.solve()
+        >>> res.method
+        'progressive'
+        >>> Z = 1j * w + 1e4 * (1 + 0.1j) / (1j * w) + 2e4 * (1 + 0.02j) / (1j * w)
+        >>> bool(np.allclose(res.velocity("m.in1"), 1 / Z, rtol=1e-12, atol=0))
+        True
+        >>> bool(np.allclose(asm.solve(method="direct").forces, res.forces))
+        True
         """
         from .solvers.assembly_solve import solve_system
 

@@ -37,6 +37,33 @@ class AssemblyResult:
         ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
         solved forces, where the compiled tree kernel formed it in the pass that computes
         ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
+
+    Examples
+    --------
+    A 1 kg mass on two grounded springs, driven by 1 N at 50, 100 and 200 rad/s: the
+    springs dissipate in proportion to their loss stiffness ``k eta`` (1000 and 400 N/m),
+    the mass nothing, and together all that the force delivers.
+
+    >>> import numpy as np, vibropower as vp
+    >>> asm = vp.Assembly(omega=np.array([50.0, 100.0, 200.0]))
+    >>> for part in (vp.Mass(1.0, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k"),
+    ...              vp.Spring(2e4, 0.02, ports=1, name="c")):
+    ...     _ = asm.add(part)
+    >>> asm.join("m.in1", "k.in1", "c.in1")
+    >>> asm.force("m.in1", 1.0)
+    >>> res = asm.solve()
+    >>> res
+    AssemblyResult(3 parts, 3 DOFs, nf=3, 50..200 rad/s, method='progressive')
+    >>> np.round(1e3 * res.power_into("k"), 4)  # mW
+    array([0.033 , 0.1244, 0.9808])
+    >>> np.round(1e3 * res.power_into("c"), 4)
+    array([0.0132, 0.0498, 0.3923])
+    >>> np.round(1e3 * res.input_power(), 4)
+    array([0.0462, 0.1741, 1.3731])
+    >>> bool(np.max(np.abs(res.power_into("m"))) < 1e-15), res.check().ok
+    (True, True)
+    >>> bool(np.allclose(res.force("k.in1") + res.force("c.in1") + res.force("m.in1"), 1.0))
+    True
     """
 
     system: object
