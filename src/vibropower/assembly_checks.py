@@ -172,7 +172,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         resid[~finite] = np.inf
         over = resid > balance_tol
         gens = absorbed < -1e-9 * np.maximum(scales, floor[:, None])
-        for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)):
+        for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)).tolist():
             sub = system.parts[p]
             bad = over[:, p]
             if np.any(bad):

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .conventions import power
 from .dofs import format_ref, parse_ref
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .assembly import System
 
 __all__ = ["AssemblyResult"]
 
@@ -66,7 +70,7 @@ class AssemblyResult:
     True
     """
 
-    system: object
+    system: System
     forces: np.ndarray
     velocities: np.ndarray
     method: str
@@ -193,14 +197,14 @@ class AssemblyResult:
         """Power each external source delivers, W, keyed by a DOF of its node."""
         out: dict[str, np.ndarray] = {}
         for node in self.system.nodes:
-            if node.force is None and node.velocity is None:
-                continue
             d = list(node.dofs)
             if node.velocity is not None:
                 reaction = self.forces[:, d].sum(axis=1)  # what the source applies
                 p = 0.5 * np.real(np.conj(reaction) * node.velocity)
-            else:
+            elif node.force is not None:
                 p = 0.5 * np.real(np.conj(node.force) * self.velocities[:, d[0]])
+            else:
+                continue
             out[self.system.ref(d[0])] = p
         return out
 
@@ -209,17 +213,17 @@ class AssemblyResult:
         :meth:`source_powers`, gathered for all sources at once."""
         total = np.zeros(self.omega.size)
         nodes = self.system.nodes
-        held = [n for n in nodes if n.velocity is not None]
-        forced = [n for n in nodes if n.velocity is None and n.force is not None]
+        held = [(n, n.velocity) for n in nodes if n.velocity is not None]
+        forced = [(n, n.force) for n in nodes if n.velocity is None and n.force is not None]
         if held:
-            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n in held])
-            starts = np.cumsum([0] + [len(n.dofs) for n in held[:-1]])
+            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n, _ in held])
+            starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
             reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
-            v = np.stack([n.velocity for n in held], axis=1)  # (nf,) spectra
+            v = np.stack([vel for _, vel in held], axis=1)  # (nf,) spectra
             total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
         if forced:
-            f = np.stack([n.force for n in forced], axis=1)
-            v = self.velocities[:, [n.dofs[0] for n in forced]]
+            f = np.stack([frc for _, frc in forced], axis=1)
+            v = self.velocities[:, [n.dofs[0] for n, _ in forced]]
             total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
         return total
 

@@ -377,8 +377,12 @@ def _plan(system, topo: Topology, v0: dict):
         npres[p] = len(prescribed)
     m = len(itfs)
     rif, sYc, sg, srec, extoff, hasext, plp = (np.zeros(m, i64) for _ in range(7))
-    cptr, cidx, clp, clocal, plocal = [0], [], [], [], []
-    ext_cols = []
+    cptr: list[int] = [0]
+    cidx: list[int] = []
+    clp: list[int] = []
+    clocal: list[int] = []
+    plocal: list[int] = []
+    ext_cols: list[np.ndarray] = []
     for j, itf in enumerate(itfs):
         r = len(itf.joints)
         if r > NUMBA_MAX_R:
@@ -408,7 +412,7 @@ def _plan(system, topo: Topology, v0: dict):
         ni, nL = ptr["i"][p + 1] - ptr["i"][p], ptr["L"][p + 1] - ptr["L"][p]
         sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
         size += ni * ni + ni + nL * (ni + 1)
-    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=complex).reshape(-1, nf).T)
+    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=np.complex128).reshape(-1, nf).T)
     v0c = np.full(system.n_dofs, -1, i64)
     cols = []
     for c, (g, val) in enumerate(v0.items()):
@@ -689,10 +693,13 @@ def _series_step(sub, i, L, e, Yc, g, Fe, steps: _Steps):
 def _loaded_forces(st: _Step, fi: np.ndarray, sub, F, off) -> np.ndarray:
     """Forces on a part's loaded DOFs once its parent-interface force is known."""
     ni = len(st.i)
+    X = st.X
+    if X is None:  # every step sets it (_mobility_step, _impedance_step, _series_step)
+        raise AssertionError(f"a {st.kind} step without its solve")
     if st.kind == "mobility":
-        x = st.X[:, :, ni]
-        return x - matvec(st.X[:, :, :ni], fi) if ni else x
-    x = st.X[:, :, ni] + (matvec(st.X[:, :, :ni], fi) if ni else 0.0)
+        x = X[:, :, ni]
+        return x - matvec(X[:, :, :ni], fi) if ni else x
+    x = X[:, :, ni] + (matvec(X[:, :, :ni], fi) if ni else 0.0)
     if st.kind == "series":
         r = sub.n_in
         st.v = x[:, r:]
