@@ -16,17 +16,9 @@ import typing
 
 import vibropower as vp
 
-#: Modules that other work in progress owns; their gaps are listed in issue 10's
-#: report and are to be closed there (remove an entry when its module is complete).
-PENDING = (
-    "vibropower.assembly.",
-    "vibropower.assembly_checks.",
-    "vibropower.assembly_result.",
-    "vibropower.solvers.assembly_chain.",
-    "vibropower.solvers.assembly_direct.",
-    "vibropower.solvers.assembly_solve.",
-    "vibropower.solvers.tree.",
-)
+#: Modules exempted while work on them is in progress (none now; add a prefix such as
+#: "vibropower.solvers.tree." only with a note on the issue that will close it).
+PENDING: tuple[str, ...] = ()
 
 _SECTION = re.compile(r"^(Parameters|Other Parameters|Attributes)\n-{3,}\n", re.M)
 

@@ -14,6 +14,8 @@ topology.  Signs and shapes follow :mod:`vibropower.conventions`.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from dataclasses import dataclass
 from typing import Literal
 
@@ -89,11 +91,23 @@ class System:
         return int(self.node_of.size)
 
     def part_of(self, g: int) -> int:
-        """Index of the part that owns global DOF ``g``."""
+        """Index of the part that owns global DOF ``g``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index, ``0 <= g < n_dofs``.
+        """
         return int(self.owner[g])
 
     def ref(self, g: int) -> str:
-        """``"name.dof"`` of global DOF ``g``."""
+        """``"name.dof"`` of global DOF ``g``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index, ``0 <= g < n_dofs``.
+        """
         p = self.part_of(g)
         return format_ref(self.parts[p].name, self.parts[p].dofs[g - self.offsets[p]])
 
@@ -167,6 +181,12 @@ class Assembly:
         ``join(a, b, c, ...)`` joins two or more DOFs into one joint;
         ``join([a1, a2, ...], [b1, b2, ...])`` joins two equal-length lists pairwise.
         Joining a DOF that is already in a joint merges the two joints.
+
+        Parameters
+        ----------
+        *refs : str, tuple of str, or list of them
+            Two or more DOF references (``"name.dof"`` or ``(name, dof)``), or two
+            equal-length lists of them.
         """
         if len(refs) == 2 and all(isinstance(r, (list, np.ndarray)) for r in refs):
             a, b = (list(r) for r in refs)
@@ -185,11 +205,28 @@ class Assembly:
         self._joins.append(parsed)
 
     def force(self, ref: DofRef, value) -> None:
-        """External force at a DOF (on its joint if joined), N: scalar or ``(nf,)``."""
+        """External force at a DOF (on its joint if joined), N: scalar or ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        value : complex or array_like
+            The force, N: a scalar for every frequency or an ``(nf,)`` spectrum.
+            Forces given twice at one joint add.
+        """
         self._forces.append((self._ref(ref, "Assembly.force"), value))
 
     def velocity(self, ref: DofRef, value) -> None:
-        """Prescribed velocity at a DOF (its joint if joined), m/s; 0 grounds it."""
+        """Prescribed velocity at a DOF (its joint if joined), m/s; 0 grounds it.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        value : complex or array_like
+            The velocity, m/s: a scalar for every frequency or an ``(nf,)`` spectrum.
+        """
         self._velocities.append((self._ref(ref, "Assembly.velocity"), value))
 
     def _ref(self, ref, where: str) -> tuple[str, str]:
@@ -240,6 +277,7 @@ class Assembly:
         offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
         index = {p.name: i for i, p in enumerate(parts)}
         lookup = [{d: j for j, d in enumerate(p.dofs)} for p in parts]
+        offs = offsets.tolist()  # list indexing: numpy scalars cost ~10x in these loops
 
         def glob(ref: tuple[str, str]) -> int:
             name, dof = ref
@@ -251,7 +289,7 @@ class Assembly:
                     f"DOF reference {format_ref(name, dof)!r}: {name!r} has no DOF {dof!r} "
                     f"(its DOFs: {shown})"
                 )
-            return int(offsets[p]) + lookup[p][dof]
+            return int(offs[p]) + lookup[p][dof]
 
         n = int(offsets[-1])
         parent = list(range(n))  # a list: numpy scalar indexing costs ~10x in this loop
@@ -271,7 +309,7 @@ class Assembly:
         roots = np.array([find(i) for i in range(n)], dtype=int)
         uniq, node_of = np.unique(roots, return_inverse=True)
         members: list[list[int]] = [[] for _ in uniq]
-        for g, k in enumerate(node_of):
+        for g, k in enumerate(node_of.tolist()):
             members[k].append(g)
         nf = omega.size
         force: dict[int, np.ndarray] = {}
@@ -344,6 +382,29 @@ class Assembly:
         Returns
         -------
         vibropower.assembly_result.AssemblyResult
+
+        Examples
+        --------
+        A 1 kg mass on two grounded springs (a joint of three), driven by 1 N: its
+        velocity is the force over the sum of the impedances,
+        ``1 / (j w m + k1 (1 + j eta1) / (j w) + k2 (1 + j eta2) / (j w))``:
+
+        >>> import numpy as np, vibropower as vp
+        >>> w = np.array([50.0, 100.0, 200.0])
+        >>> asm = vp.Assembly(omega=w)
+        >>> for part in (vp.Mass(1.0, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k"),
+        ...              vp.Spring(2e4, 0.02, ports=1, name="c")):
+        ...     _ = asm.add(part)
+        >>> asm.join("m.in1", "k.in1", "c.in1")
+        >>> asm.force("m.in1", 1.0)
+        >>> res = asm.solve()
+        >>> res.method
+        'progressive'
+        >>> Z = 1j * w + 1e4 * (1 + 0.1j) / (1j * w) + 2e4 * (1 + 0.02j) / (1j * w)
+        >>> bool(np.allclose(res.velocity("m.in1"), 1 / Z, rtol=1e-12, atol=0))
+        True
+        >>> bool(np.allclose(asm.solve(method="direct").forces, res.forces))
+        True
         """
         from .solvers.assembly_solve import solve_system
 
@@ -353,7 +414,26 @@ class Assembly:
             )
         if backend not in ("auto", "numpy", "numba"):
             raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
-        return solve_system(self.system(), method, check, backend)
+        with _gc_paused():
+            return solve_system(self.system(), method, check, backend)
+
+
+@contextlib.contextmanager
+def _gc_paused():
+    """The cyclic garbage collector paused for a block (then restored as it was).
+
+    The set-up of a large tree allocates ~10 small objects per DOF (lists, dicts,
+    tuples) and no cycles; each allocation burst triggered full collections that traverse
+    everything alive, which made the set-up superlinear in the number of parts (a
+    ``[[] for _ in range(n)]`` measured 0.16 s at 10^4 parts, all of it collection).
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _spectrum(value, nf: int, what: str) -> np.ndarray:

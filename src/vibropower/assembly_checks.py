@@ -115,7 +115,22 @@ def _compiled_passes(result, jm):
 
 
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
-    """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module."""
+    """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module.
+
+    Parameters
+    ----------
+    result : vibropower.assembly_result.AssemblyResult
+        The solved assembly.
+    balance_tol : float
+        Largest power-balance (and joint-condition) residual accepted, relative to the
+        scale of the part, joint or assembly.
+    rcond_tol : float
+        Reciprocal condition estimate below which a solve is reported as near-singular.
+
+    Returns
+    -------
+    vibropower.checks.CheckReport
+    """
     system = result.system
     omega = result.omega
     nf, n = omega.size, len(system.parts)
@@ -157,7 +172,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         resid[~finite] = np.inf
         over = resid > balance_tol
         gens = absorbed < -1e-9 * np.maximum(scales, floor[:, None])
-        for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)):
+        for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)).tolist():
             sub = system.parts[p]
             bad = over[:, p]
             if np.any(bad):

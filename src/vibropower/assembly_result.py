@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .conventions import power
 from .dofs import format_ref, parse_ref
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .assembly import System
 
 __all__ = ["AssemblyResult"]
 
@@ -37,9 +41,36 @@ class AssemblyResult:
         ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
         solved forces, where the compiled tree kernel formed it in the pass that computes
         ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
+
+    Examples
+    --------
+    A 1 kg mass on two grounded springs, driven by 1 N at 50, 100 and 200 rad/s: the
+    springs dissipate in proportion to their loss stiffness ``k eta`` (1000 and 400 N/m),
+    the mass nothing, and together all that the force delivers.
+
+    >>> import numpy as np, vibropower as vp
+    >>> asm = vp.Assembly(omega=np.array([50.0, 100.0, 200.0]))
+    >>> for part in (vp.Mass(1.0, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k"),
+    ...              vp.Spring(2e4, 0.02, ports=1, name="c")):
+    ...     _ = asm.add(part)
+    >>> asm.join("m.in1", "k.in1", "c.in1")
+    >>> asm.force("m.in1", 1.0)
+    >>> res = asm.solve()
+    >>> res
+    AssemblyResult(3 parts, 3 DOFs, nf=3, 50..200 rad/s, method='progressive')
+    >>> np.round(1e3 * res.power_into("k"), 4)  # mW
+    array([0.033 , 0.1244, 0.9808])
+    >>> np.round(1e3 * res.power_into("c"), 4)
+    array([0.0132, 0.0498, 0.3923])
+    >>> np.round(1e3 * res.input_power(), 4)
+    array([0.0462, 0.1741, 1.3731])
+    >>> bool(np.max(np.abs(res.power_into("m"))) < 1e-15), res.check().ok
+    (True, True)
+    >>> bool(np.allclose(res.force("k.in1") + res.force("c.in1") + res.force("m.in1"), 1.0))
+    True
     """
 
-    system: object
+    system: System
     forces: np.ndarray
     velocities: np.ndarray
     method: str
@@ -71,7 +102,13 @@ class AssemblyResult:
         )
 
     def index(self, ref) -> int:
-        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``."""
+        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         name, dof = parse_ref(ref)
         p = self._part(name)
         sub = self.system.parts[p]
@@ -87,27 +124,57 @@ class AssemblyResult:
         return lookup[name]
 
     def part_slice(self, name: str) -> slice:
-        """Global DOF indices of a part, as a slice."""
+        """Global DOF indices of a part, as a slice.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
         p = self._part(name)
         off = self.system.offsets[p]
         return slice(off, off + self.system.parts[p].n_terminals)
 
     # -- quantities ---------------------------------------------------------------------
     def force(self, ref) -> np.ndarray:
-        """Force applied to the substructure at that DOF, N, ``(nf,)``."""
+        """Force applied to the substructure at that DOF, N, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         return self.forces[:, self.index(ref)]
 
     def velocity(self, ref) -> np.ndarray:
-        """Velocity at that DOF, m/s, ``(nf,)``."""
+        """Velocity at that DOF, m/s, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         return self.velocities[:, self.index(ref)]
 
     def power(self, ref) -> np.ndarray:
-        """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``."""
+        """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
         g = self.index(ref)
         return 0.5 * np.real(np.conj(self.forces[:, g]) * self.velocities[:, g])
 
     def power_into(self, name: str) -> np.ndarray:
-        """Net power into a substructure (what it dissipates), W, ``(nf,)``."""
+        """Net power into a substructure (what it dissipates), W, ``(nf,)``.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
         sl = self.part_slice(name)
         return power(self.forces[:, sl], self.velocities[:, sl])
 
@@ -130,14 +197,14 @@ class AssemblyResult:
         """Power each external source delivers, W, keyed by a DOF of its node."""
         out: dict[str, np.ndarray] = {}
         for node in self.system.nodes:
-            if node.force is None and node.velocity is None:
-                continue
             d = list(node.dofs)
             if node.velocity is not None:
                 reaction = self.forces[:, d].sum(axis=1)  # what the source applies
                 p = 0.5 * np.real(np.conj(reaction) * node.velocity)
-            else:
+            elif node.force is not None:
                 p = 0.5 * np.real(np.conj(node.force) * self.velocities[:, d[0]])
+            else:
+                continue
             out[self.system.ref(d[0])] = p
         return out
 
@@ -146,17 +213,17 @@ class AssemblyResult:
         :meth:`source_powers`, gathered for all sources at once."""
         total = np.zeros(self.omega.size)
         nodes = self.system.nodes
-        held = [n for n in nodes if n.velocity is not None]
-        forced = [n for n in nodes if n.velocity is None and n.force is not None]
+        held = [(n, n.velocity) for n in nodes if n.velocity is not None]
+        forced = [(n, n.force) for n in nodes if n.velocity is None and n.force is not None]
         if held:
-            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n in held])
-            starts = np.cumsum([0] + [len(n.dofs) for n in held[:-1]])
+            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n, _ in held])
+            starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
             reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
-            v = np.stack([np.broadcast_to(n.velocity, total.shape) for n in held], axis=1)
+            v = np.stack([vel for _, vel in held], axis=1)  # (nf,) spectra
             total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
         if forced:
-            f = np.stack([np.broadcast_to(n.force, total.shape) for n in forced], axis=1)
-            v = self.velocities[:, [n.dofs[0] for n in forced]]
+            f = np.stack([frc for _, frc in forced], axis=1)
+            v = self.velocities[:, [n.dofs[0] for n, _ in forced]]
             total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
         return total
 
@@ -192,6 +259,15 @@ class AssemblyResult:
         Each part's absorbed power is computed from its own matrix and compared with the
         power through its DOFs; the sources' power is compared with the sum over parts.
 
+        Parameters
+        ----------
+        balance_tol : float, optional
+            Largest power-balance residual accepted, relative to the part's (or the
+            assembly's) scale; default :data:`vibropower.checks.BALANCE_TOL`.
+        rcond_tol : float, optional
+            Reciprocal condition estimate below which a solve is reported as
+            near-singular; default :data:`vibropower.checks.RCOND_TOL`.
+
         Returns
         -------
         vibropower.checks.CheckReport
@@ -206,7 +282,17 @@ class AssemblyResult:
         )
 
     def plot_power(self, names=None, ax=None, **kwargs):
-        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`."""
+        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`.
+
+        Parameters
+        ----------
+        names : list of str, optional
+            Parts to plot (default: all).
+        ax : matplotlib.axes.Axes, optional
+            Axes to draw on (default: a new figure).
+        **kwargs
+            Passed on to :func:`vibropower.plotting.plot_parts`.
+        """
         from .plotting import plot_parts
 
         return plot_parts(self, names=names, ax=ax, **kwargs)

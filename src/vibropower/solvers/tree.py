@@ -135,14 +135,21 @@ class Topology:
 
 
 def topology(system) -> Topology:
-    """Group the coupling joints into interfaces, find a cycle or root the forest."""
+    """Group the coupling joints into interfaces, find a cycle or root the forest.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    """
     n_parts = len(system.parts)
     groups: dict[tuple[int, ...], Interface] = {}
     loop: list[int] = []
+    owner = system.owner.tolist()  # list indexing: numpy scalars cost ~10x in this loop
     for k, node in enumerate(system.nodes):
         if node.velocity is not None or len(node.dofs) < 2:
             continue
-        owners = [system.part_of(g) for g in node.dofs]
+        owners = [owner[g] for g in node.dofs]
         if len(set(owners)) < len(owners):  # two DOFs of one part tied: a loop
             loop = loop or sorted(set(owners))
             continue
@@ -234,9 +241,16 @@ def solve_tree(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forces and velocities ``(nf, N)`` at every DOF, and the worst rcond ``(nf,)``.
 
-    ``backend``: ``"numpy"`` (LAPACK), ``"numba"`` (the compiled small solve,
-    :mod:`._numba_small`) or ``"auto"`` (numba where installed and
-    ``OPTIONS["numba"]`` is on, else numpy).
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    topo : Topology
+        Its rooted forest (:func:`topology`; no loop).
+    backend : {"auto", "numpy", "numba"}
+        ``"numpy"`` (LAPACK), ``"numba"`` (the compiled kernel, :mod:`._numba_small`)
+        or ``"auto"`` (numba where installed and the chain's cost model says it pays,
+        else numpy).
 
     Raises
     ------
@@ -363,8 +377,12 @@ def _plan(system, topo: Topology, v0: dict):
         npres[p] = len(prescribed)
     m = len(itfs)
     rif, sYc, sg, srec, extoff, hasext, plp = (np.zeros(m, i64) for _ in range(7))
-    cptr, cidx, clp, clocal, plocal = [0], [], [], [], []
-    ext_cols = []
+    cptr: list[int] = [0]
+    cidx: list[int] = []
+    clp: list[int] = []
+    clocal: list[int] = []
+    plocal: list[int] = []
+    ext_cols: list[np.ndarray] = []
     for j, itf in enumerate(itfs):
         r = len(itf.joints)
         if r > NUMBA_MAX_R:
@@ -394,12 +412,12 @@ def _plan(system, topo: Topology, v0: dict):
         ni, nL = ptr["i"][p + 1] - ptr["i"][p], ptr["L"][p + 1] - ptr["L"][p]
         sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
         size += ni * ni + ni + nL * (ni + 1)
-    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=complex).reshape(-1, nf).T)
+    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=np.complex128).reshape(-1, nf).T)
     v0c = np.full(system.n_dofs, -1, i64)
     cols = []
     for c, (g, val) in enumerate(v0.items()):
         v0c[g] = c
-        cols.append(np.broadcast_to(val, (nf,)))
+        cols.append(val)  # an (nf,) spectrum (Assembly.system)
     V0 = np.ascontiguousarray(np.array(cols, dtype=complex).reshape(-1, nf).T)
     probes = np.zeros((rmax + 1, rmax), dtype=complex)
     for r in range(1, rmax + 1):
@@ -413,10 +431,28 @@ def _plan(system, topo: Topology, v0: dict):
         cidx=arr(cidx), clp=arr(clp), clocal=arr(clocal), plp=plp, plocal=arr(plocal),
         extoff=extoff, hasext=hasext, EXT=EXT, v0c=v0c, V0=V0, sMe=sMe, su=su, sX=sX,
         sYc=sYc, sg=sg, srec=srec, stotal=size, probes=probes, rmax=rmax,
-        # a block of up to 16 frequencies whose scratch fits in about 1 MB (one at least):
-        # 16 was the fastest of 4, 16 and 64 on the 80-part tree of bench_assembly.py
-        lanes=int(max(1, min(16, nf, 2**20 // (16 * max(size, 1))))),
     )
+
+
+#: Whether the tree kernel's first compile was announced in this process (its own flag:
+#: the chain kernel's announcement does not cover the tree kernel's compile).
+_ANNOUNCED: list = []
+
+
+def _announce_compile() -> None:
+    """Say once on stderr, with the chain kernel's function and wording
+    (:func:`.emm._announce_compile`), when the tree kernel is about to be compiled."""
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED.append(True)
+    from . import _numba_small, emm
+
+    chain_said = list(emm._ANNOUNCED)  # that function's once-flag is the chain kernel's
+    emm._ANNOUNCED.clear()
+    try:
+        emm._announce_compile(_numba_small)
+    finally:
+        emm._ANNOUNCED[:] = chain_said
 
 
 def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
@@ -424,6 +460,8 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     from numba.typed import List
 
     from ._numba_small import tree_batch
+
+    _announce_compile()
 
     mats = List()
     slot: dict[int, int] = {}
@@ -655,10 +693,13 @@ def _series_step(sub, i, L, e, Yc, g, Fe, steps: _Steps):
 def _loaded_forces(st: _Step, fi: np.ndarray, sub, F, off) -> np.ndarray:
     """Forces on a part's loaded DOFs once its parent-interface force is known."""
     ni = len(st.i)
+    X = st.X
+    if X is None:  # every step sets it (_mobility_step, _impedance_step, _series_step)
+        raise AssertionError(f"a {st.kind} step without its solve")
     if st.kind == "mobility":
-        x = st.X[:, :, ni]
-        return x - matvec(st.X[:, :, :ni], fi) if ni else x
-    x = st.X[:, :, ni] + (matvec(st.X[:, :, :ni], fi) if ni else 0.0)
+        x = X[:, :, ni]
+        return x - matvec(X[:, :, :ni], fi) if ni else x
+    x = X[:, :, ni] + (matvec(X[:, :, :ni], fi) if ni else 0.0)
     if st.kind == "series":
         r = sub.n_in
         st.v = x[:, r:]
