@@ -320,3 +320,40 @@ def test_first_compile_of_the_tree_kernel_is_announced_once(monkeypatch, capsys)
     monkeypatch.setattr(tree, "_ANNOUNCED", [])
     asm.solve(method="progressive", backend="numba")  # cached: nothing to say
     assert capsys.readouterr().err == ""
+
+
+def test_workers_split_the_frequencies_and_agree_bit_for_bit():
+    """Two threads on disjoint lane blocks (every frequency in the same lane as serially),
+    an odd frequency count."""
+    from vibropower.solvers.tree import _ranges
+
+    nf = 203
+    w = np.geomspace(5.0, 3000.0, nf)
+    rng = np.random.default_rng(11)
+    vary = (1.0 + 0.3 * np.sin(np.arange(nf) / 3.0))[:, None, None]  # real: stays passive
+    parts = [vp.Substructure.from_mobility(w, passive_mobility(rng, 4, 1) * vary, 2,
+                                           name=f"p{k}") for k in range(7)]
+    asm = vp.Assembly(w)
+    for p in parts:
+        asm.add(p)
+    for k in range(7):
+        kids = [c for c in (2 * k + 1, 2 * k + 2) if c < 7]
+        for j in (1, 2):
+            if kids:
+                asm.join(f"p{k}.out{j}", *(f"p{c}.in{j}" for c in kids))
+            else:
+                asm.velocity(f"p{k}.out{j}", 0.0)
+    asm.force("p0.in1", 1.0)
+    asm.force("p2.out2", np.linspace(0.1, 1.0, nf) * 1j)
+    runs = {}
+    for workers in (1, 2):
+        with vp.options(workers=workers):
+            runs[workers] = asm.solve(method="progressive", backend="numba")
+    a, b = runs[1], runs[2]
+    assert a.own_power is not None and b.own_power is not None  # the kernel ran both
+    with vp.options(workers=2):
+        assert len(_ranges(nf, {"stotal": 100})) == 2  # the split really happened
+    for x, y in ((a.forces, b.forces), (a.velocities, b.velocities),
+                 (a.own_power, b.own_power)):
+        assert np.array_equal(x, y)
+    assert a.check().ok and b.check().ok

@@ -165,7 +165,7 @@ def schur_batch(A, B, C, extra, probe):
 # block repeat its last frequency (so no lane sees a spurious zero pivot).
 
 _FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
-_tj = njit(cache=True, error_model="numpy", fastmath=_FM)
+_tj = njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)  # workers: threads
 _inl = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
 _tja = njit(cache=True, error_model="numpy")  # the audit: IEEE, as numpy
 

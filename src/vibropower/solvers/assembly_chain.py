@@ -173,7 +173,23 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
             col[off + a], sign[off + a] = starts[k] + j, 1.0
         for j, a in enumerate(outputs):
             col[off + a], sign[off + a] = starts[k + 1] + j, -1.0
-    F = np.concatenate(res.forces, axis=1)[:, col] * sign
-    V = np.concatenate(res.velocities, axis=1)[:, col]
+    F = np.take(_stacked(res.forces, starts), col, axis=1)
+    F *= sign
+    V = np.take(_stacked(res.velocities, starts), col, axis=1)
     rc = res.matrices.get("rcond") if res.matrices else None
     return F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes
+
+
+def _stacked(blocks: list[np.ndarray], starts: np.ndarray) -> np.ndarray:
+    """``[X_1 .. X_(n+1)]`` as one ``(nf, sum r)`` array: the array the blocks are column
+    views of where they are (the compiled kernel's outputs: no copy), else concatenated."""
+    base = blocks[0].base
+    if (isinstance(base, np.ndarray) and base.ndim == 2 and base.flags.c_contiguous
+            and base.shape == (blocks[0].shape[0], int(starts[-1]))
+            and base.dtype == blocks[0].dtype):
+        at = base.__array_interface__["data"][0]
+        step = base.itemsize
+        if all(b.base is base and b.__array_interface__["data"][0] == at + step * int(c)
+               for b, c in zip(blocks, starts, strict=False)):
+            return base
+    return np.concatenate(blocks, axis=1)

@@ -455,6 +455,18 @@ def _announce_compile() -> None:
         emm._ANNOUNCED[:] = chain_said
 
 
+def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
+    """Frequency ranges for ``OPTIONS["workers"]`` threads (:func:`._numba.split`), fewer
+    where each thread's lane scratch (``stotal`` complex entries per lane) would exceed
+    ``OPTIONS["memory_budget"]``."""
+    from ._numba import LANES, split
+
+    opt = OPTIONS.snapshot()
+    scratch = 16.0 * LANES * max(int(plan["stotal"]), 1)
+    workers = max(1, min(opt.workers, int(opt.memory_budget // scratch)))
+    return split(nf, workers)
+
+
 def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     """The whole recursion in the compiled kernel (all parts mobilities)."""
     from numba.typed import List
@@ -475,8 +487,29 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     V = np.empty_like(F)
     rc = np.ones(nf)
     own = np.zeros((nf, len(system.parts)))
-    err = np.full(2, -1, np.int64)
-    tree_batch(mats, midx, F=F, V=V, rc=rc, absorbed=own, err=err, **plan)
+    # the first call compiles (or loads) the kernel: on this thread alone
+    ranges = _ranges(nf, plan) if getattr(tree_batch, "signatures", None) else [(0, nf)]
+    errs = np.full((len(ranges), 2), -1, np.int64)
+    if len(ranges) == 1:
+        tree_batch(mats, midx, F=F, V=V, rc=rc, absorbed=own, err=errs[0], **plan)
+    else:
+        # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
+        # every frequency is solved in the same lane as serially, so bit for bit the same
+        from ._numba import _pool
+
+        pool = _pool(len(ranges))
+        jobs = []
+        for i, (lo, hi) in enumerate(ranges):
+            part = List()
+            for m in mats:
+                part.append(m[lo:hi])
+            kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
+            jobs.append(pool.submit(tree_batch, part, midx, F=F[lo:hi], V=V[lo:hi],
+                                    rc=rc[lo:hi], absorbed=own[lo:hi], err=errs[i], **kw))
+        for job in jobs:
+            job.result()
+    bad = errs[errs[:, 0] >= 0]
+    err = bad[0] if bad.size else errs[0]  # the first range's error: a serial run's
     if err[0] == 1:
         itf = topo.interfaces[int(err[1])]
         names = ", ".join(repr(system.parts[c].name) for c in itf.children)
