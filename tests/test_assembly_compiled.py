@@ -357,3 +357,12 @@ def test_workers_split_the_frequencies_and_agree_bit_for_bit():
                  (a.own_power, b.own_power)):
         assert np.array_equal(x, y)
     assert a.check().ok and b.check().ok
+    # the compiled audit on threads finds what it finds on one: a joint velocity 1 % off
+    # at frequencies in both ranges
+    b.velocities[[5, 150], asm.system().offsets[3]] *= 1.01
+    reports = {}
+    for workers in (1, 2):
+        with vp.options(workers=workers):
+            reports[workers] = b.check()
+    assert not reports[1].ok and reports[1].messages == reports[2].messages
+    assert "joint conditions" in " ".join(reports[1].messages)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .checks import CheckReport, _freqs
+from .solvers.settings import OPTIONS
 
 __all__ = ["check_assembly"]
 
@@ -107,10 +108,26 @@ def _compiled_passes(result, jm):
         starts = np.append(starts, order.size)
     scales, through = np.empty((nf, n)), np.empty((nf, n))
     v_res, f_res = np.zeros(nf), np.zeros(nf)
-    audit_batch(np.ascontiguousarray(result.forces), np.ascontiguousarray(result.velocities),
-                offs, sizes, np.asarray(order, np.int64), np.asarray(starts, np.int64),
-                np.asarray(firsts, np.int64), np.ascontiguousarray(ext), SCALE_FLOOR,
-                scales, through, v_res, f_res)
+    F, V = np.ascontiguousarray(result.forces), np.ascontiguousarray(result.velocities)
+    ext = np.ascontiguousarray(ext)
+    idx = (offs, sizes, np.asarray(order, np.int64), np.asarray(starts, np.int64),
+           np.asarray(firsts, np.int64))
+    # every frequency on its own: OPTIONS["workers"] threads on disjoint ranges (the
+    # kernel releases the GIL), the same numbers as one pass
+    ranges = [(0, nf)]
+    if getattr(audit_batch, "signatures", None):  # the first call compiles: one thread
+        from .solvers._numba import _pool, split
+
+        ranges = split(nf, OPTIONS["workers"])
+    if len(ranges) == 1:
+        audit_batch(F, V, *idx, ext, SCALE_FLOOR, scales, through, v_res, f_res)
+    else:
+        pool = _pool(len(ranges))
+        jobs = [pool.submit(audit_batch, F[a:b], V[a:b], *idx, ext[a:b], SCALE_FLOOR,
+                            scales[a:b], through[a:b], v_res[a:b], f_res[a:b])
+                for a, b in ranges]
+        for job in jobs:
+            job.result()
     return scales, through, v_res, f_res
 
 

@@ -167,7 +167,7 @@ def schur_batch(A, B, C, extra, probe):
 _FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
 _tj = njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)  # workers: threads
 _inl = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
-_tja = njit(cache=True, error_model="numpy")  # the audit: IEEE, as numpy
+_tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as numpy
 
 #: Frequencies per block of :func:`tree_batch` (the chain kernel's width).
 LANES = 16
