@@ -114,20 +114,13 @@ def _compiled_passes(result, jm):
            np.asarray(firsts, np.int64))
     # every frequency on its own: OPTIONS["workers"] threads on disjoint ranges (the
     # kernel releases the GIL), the same numbers as one pass
-    ranges = [(0, nf)]
-    if getattr(audit_batch, "signatures", None):  # the first call compiles: one thread
-        from .solvers._numba import _pool, split
+    from .solvers._numba import run_all, split
 
-        ranges = split(nf, OPTIONS["workers"])
-    if len(ranges) == 1:
-        audit_batch(F, V, *idx, ext, SCALE_FLOOR, scales, through, v_res, f_res)
-    else:
-        pool = _pool(len(ranges))
-        jobs = [pool.submit(audit_batch, F[a:b], V[a:b], *idx, ext[a:b], SCALE_FLOOR,
-                            scales[a:b], through[a:b], v_res[a:b], f_res[a:b])
-                for a, b in ranges]
-        for job in jobs:
-            job.result()
+    # the first call compiles (or loads) the kernel: on this thread alone
+    ranges = split(nf, OPTIONS["workers"]) if getattr(audit_batch, "signatures", None) \
+        else [(0, nf)]
+    run_all(audit_batch, [((F[a:b], V[a:b], *idx, ext[a:b], SCALE_FLOOR, scales[a:b],
+                            through[a:b], v_res[a:b], f_res[a:b]), {}) for a, b in ranges])
     return scales, through, v_res, f_res
 
 

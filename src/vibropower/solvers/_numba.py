@@ -218,14 +218,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     # the first call in a process compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, workers if _emm_lanes.signatures else 1)
     errs = np.full(len(ranges), -1, np.int64)
-    if len(ranges) == 1:
-        _emm_lanes(*args, errs[0:1], 0, nf, *tail)
-    else:
-        pool = _pool(len(ranges))
-        jobs = [pool.submit(_emm_lanes, *args, errs[i:i + 1], lo, hi, *tail)
-                for i, (lo, hi) in enumerate(ranges)]
-        for job in jobs:
-            job.result()
+    run_all(_emm_lanes, [((*args, errs[i:i + 1], lo, hi, *tail), {})
+                         for i, (lo, hi) in enumerate(ranges)])
     bad = errs[errs >= 0]  # the first range's error: the one a serial run stops at
     if bad.size:
         k = int(bad[0])
@@ -274,6 +268,19 @@ def _pool(workers: int):
 
         _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower")
     return _POOLS[key]
+
+
+def run_all(fn, calls: list) -> None:
+    """``fn(*args, **kwargs)`` for each ``(args, kwargs)`` of ``calls``: inline for one,
+    else on :func:`_pool` threads (``fn`` a GIL-releasing kernel on disjoint ranges);
+    waits for all and re-raises the first exception."""
+    if len(calls) == 1:
+        fn(*calls[0][0], **calls[0][1])
+        return
+    pool = _pool(len(calls))
+    jobs = [pool.submit(fn, *args, **kwargs) for args, kwargs in calls]
+    for job in jobs:
+        job.result()
 
 
 @intrinsic

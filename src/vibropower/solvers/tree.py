@@ -490,24 +490,21 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     # the first call compiles (or loads) the kernel: on this thread alone
     ranges = _ranges(nf, plan) if getattr(tree_batch, "signatures", None) else [(0, nf)]
     errs = np.full((len(ranges), 2), -1, np.int64)
-    if len(ranges) == 1:
-        tree_batch(mats, midx, F=F, V=V, rc=rc, absorbed=own, err=errs[0], **plan)
-    else:
-        # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
-        # every frequency is solved in the same lane as serially, so bit for bit the same
-        from ._numba import _pool
+    # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
+    # every frequency is solved in the same lane as serially, so bit for bit the same
+    from ._numba import run_all
 
-        pool = _pool(len(ranges))
-        jobs = []
-        for i, (lo, hi) in enumerate(ranges):
+    calls = []
+    for i, (lo, hi) in enumerate(ranges):
+        part = mats
+        if len(ranges) > 1:
             part = List()
             for m in mats:
                 part.append(m[lo:hi])
-            kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
-            jobs.append(pool.submit(tree_batch, part, midx, F=F[lo:hi], V=V[lo:hi],
-                                    rc=rc[lo:hi], absorbed=own[lo:hi], err=errs[i], **kw))
-        for job in jobs:
-            job.result()
+        kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
+        calls.append(((part, midx), dict(kw, F=F[lo:hi], V=V[lo:hi], rc=rc[lo:hi],
+                                         absorbed=own[lo:hi], err=errs[i])))
+    run_all(tree_batch, calls)
     bad = errs[errs[:, 0] >= 0]
     err = bad[0] if bad.size else errs[0]  # the first range's error: a serial run's
     if err[0] == 1:
