@@ -81,3 +81,59 @@ def test_huge_finite_values_are_finite_though_their_squares_overflow():
     assert np.all(np.isinf(res.matrices["own_terms"][3][0]))  # |F_1|^2 overflows
     assert np.all(checks._finite_rows(res))
     _ = res.check()
+
+
+def _numpy_arrays(res, monkeypatch):
+    with monkeypatch.context() as m:
+        m.setattr(checks, "_compiled_audit", lambda *a, **k: None)
+        return checks.audit_arrays(res)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_passes_are_the_numpy_audit_bit_for_bit(seed, monkeypatch):
+    """solvers._numba_audit repeats the numpy audit's arithmetic operation for operation
+    on the same kernel terms: every array equal, series and impedance rows included."""
+    rng = np.random.default_rng(400 + seed)
+    n = int(rng.integers(2, 12))
+    sizes = list(rng.integers(1, 6, n + 1))
+    kinds = list(rng.choice(["mobility", "mobility", "impedance", "series"], n))
+    chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 70), sizes, kinds)
+    bc = boundary(rng, chain, 1 + seed % 4)
+    try:
+        res = chain.solve(**bc, method="emm", backend="numba", check=False)
+        res = chain.solve(**bc, method="emm", backend="numba")
+    except (vp.NotApplicableError, vp.SingularSystemError):
+        pytest.skip("not an EMM chain")
+    assert "own_terms" in res.matrices
+    fast = checks._compiled_audit(res, checks.BALANCE_TOL)
+    assert fast is not None
+    slow = _numpy_arrays(res, monkeypatch)
+    for key in slow:
+        np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
+
+
+def test_compiled_passes_leave_overflowing_sums_to_the_numpy_audit():
+    omega = vp.log_sweep(1.0, 10.0, 20)
+    Y = np.tile(np.eye(2, dtype=complex) * (1 + 1j), (20, 1, 1))
+    chain = vp.Chain([vp.Substructure.from_mobility(omega, Y, 1, name="S")])
+    res = chain.solve(force_in=1e200, velocity_out=0, backend="numba")
+    assert checks._compiled_audit(res, checks.BALANCE_TOL) is None
+    res = chain.solve(force_in=1.0, velocity_out=0, backend="numba")
+    assert checks._compiled_audit(res, checks.BALANCE_TOL) is not None
+
+
+def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):
+    """A wrong own-matrix power in one substructure at two frequencies: both audits
+    report the same substructure and frequencies."""
+    rng = np.random.default_rng(7)
+    chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 50), [2, 3, 3, 2],
+                         ["mobility"] * 3)
+    res = chain.solve(force_in=np.ones(2), velocity_out=0, backend="numba")
+    Dq = res.matrices["own_terms"][1]
+    Dq[1, [5, 30]] *= 1.01
+    a = checks.check_result(res)
+    with monkeypatch.context() as m:
+        m.setattr(checks, "_compiled_audit", lambda *a, **k: None)
+        b = checks.check_result(res)
+    assert not a.ok and a.messages == b.messages
+    assert "2 frequencies" in a.messages[0] and repr(res.names[1]) in a.messages[0]

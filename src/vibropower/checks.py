@@ -181,6 +181,17 @@ class _Norms:
     ``(n+1, nf)``.
     """
 
+    @classmethod
+    def of(cls, result, nrm) -> _Norms:
+        """From the compiled pass's ``(f, v, fj, vj, fmax, vmax)``
+        (:func:`.solvers._numba_audit.norms`) and the kernel's terms."""
+        self = cls.__new__(cls)
+        self.f, self.v, self.fj, self.vj, self.fmax, self.vmax = nrm
+        self.own = _terms(result)
+        self.p = self.own[5]
+        self._size = {}
+        return self
+
     def __init__(self, result):
         F, V = result.forces, result.velocities
         terms = _terms(result)
@@ -333,6 +344,9 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
     """
     subs = result.substructures
     nf, n = result.omega.size, len(subs)
+    fast = _compiled_audit(result, balance_tol)
+    if fast is not None:
+        return fast
     finite = _finite_rows(result)
     with np.errstate(all="ignore"):
         # every interface norm once, shared by the balance, the indicator and the estimate
@@ -349,6 +363,55 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
                 err[idx] = power_error(result, idx, _norms=norms)
     return {"finite": finite, "resid": res, "absorbed": d, "bad": bad, "gen": gen,
             "err": err}
+
+
+_FORM = {"mobility": 0, "impedance": 1, "series": 2}
+
+
+def _compiled_audit(result, balance_tol: float) -> dict | None:
+    """:func:`audit_arrays` by the compiled passes of :mod:`.solvers._numba_audit`, or
+    None where they do not apply: no kernel terms (numba not loaded, or the numpy path
+    solved), or a sum not finite or too small to trust (the numpy code scales those)."""
+    terms = _terms(result)
+    subs = result.substructures
+    if terms is None or not subs or result.method == "direct":
+        return None
+    from .solvers import OPTIONS, _numba_audit
+
+    Sz, Dq, valid, If2, Iv2, Ip = terms
+    nf, n = result.omega.size, len(subs)
+    form = np.array([_FORM[s.form] for s in subs], np.int64)
+    rcond = result.matrices.get("rcond") if result.matrices else None
+    rest = np.nonzero(~valid)[0]
+    d_in = scale_in = noised_in = np.empty((n, 0))
+    with np.errstate(all="ignore"):
+        if rest.size:  # series elements and impedances: their matrices are read here
+            nrm = _numba_audit.audit(If2, Iv2, Dq, Sz, valid, form, d_in, d_in, d_in, Ip,
+                                     rcond, balance_tol, POWER_TOL, 1, full=False)
+            if nrm is None:
+                return None
+            norms = _Norms.of(result, nrm[0])
+            d_in, scale_in, noised_in = (np.empty((n, nf)) for _ in range(3))
+            Sz = Sz.copy()
+            for k in map(int, rest):
+                s = subs[k]
+                F1, F2 = result.forces[k], result.forces[k + 1]
+                V1, V2 = result.velocities[k], result.velocities[k + 1]
+                d_in[k], scale_in[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
+                noised_in[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
+                Sz[k] = norms.size(k, s)
+        out = _numba_audit.audit(If2, Iv2, Dq, Sz, np.ascontiguousarray(valid), form,
+                                 d_in, scale_in, noised_in, Ip, rcond, balance_tol,
+                                 POWER_TOL, OPTIONS["workers"])
+        if out is None:
+            return None
+        nrm, (res, d, bad, gen, doubt) = out
+        err = np.zeros((nf, n + 1))
+        idx = np.nonzero(doubt)[0]
+        if idx.size:
+            err[idx] = power_error(result, idx, _norms=_Norms.of(result, nrm))
+    return {"finite": np.ones(nf, bool), "resid": res, "absorbed": d, "bad": bad,
+            "gen": gen, "err": err}
 
 
 def concat_arrays(parts: list[dict]) -> dict:

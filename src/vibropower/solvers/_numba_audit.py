@@ -1,0 +1,252 @@
+"""The chain audit's per-frequency arithmetic (:mod:`vibropower.checks`) as two compiled
+passes over the compiled kernel's audit terms.
+
+Used only where :mod:`._numba` solved the chain with ``own=True`` (so numba is loaded
+already) and every term is finite and of normal size; anywhere else
+:func:`vibropower.checks.audit_arrays` runs its numpy code.  The formulas, and the order
+of every operation, are those of ``checks._Norms``, ``checks._balance`` and
+``checks.doubtful_frequencies``, in IEEE arithmetic (no fast-math), so the findings are
+those of the numpy code; ``tests/test_audit_terms.py`` holds the two side by side.
+
+Arrays are substructure- or interface-first, ``(n, nf)`` and ``(n+1, nf)``, as the kernel
+returns them: the inner loop runs over contiguous frequencies.  Both passes release the
+GIL and take a frequency range, so :func:`._numba.run_all` runs them on the kernel's
+thread pool.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import _numba
+
+__all__ = ["audit", "COMPILE_SECONDS"]
+
+#: Compile time of both passes from a clean cache, s (about; on the idle machine of
+#: docs/benchmarks.md).
+COMPILE_SECONDS = 2
+
+_TINY = np.finfo(float).tiny
+_EPS = np.finfo(float).eps
+#: Below this a sum of squares may have lost digits to underflow (checks._norms).
+_SMALL = 1e-280
+_BIG = np.finfo(float).max
+
+_jit = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi):
+    """Interface norms ``f, v`` (n+1, nf), their chain maxima ``fmax, vmax`` (nf,) and
+    the joint norms ``fj, vj`` (n, nf) on frequencies ``lo:hi``; returns how many sums
+    were not finite or too small to trust (the caller then takes the numpy path).
+
+    Written as plain element loops over contiguous frequencies, selects not branches,
+    so that LLVM vectorises them (sqrt and division included)."""
+    n1 = If2.shape[0]
+    bad = 0
+    for j in range(lo, hi):
+        fmax[j] = 0.0
+        vmax[j] = 0.0
+    for k in range(n1):
+        a_ = If2[k]
+        b_ = Iv2[k]
+        f_ = f[k]
+        v_ = v[k]
+        for j in range(lo, hi):
+            a = a_[j]
+            b = b_[j]
+            # 0, or normal and finite (NaN compares false)
+            ok_a = (a == 0.0) | ((a >= _SMALL) & (a <= _BIG))
+            ok_b = (b == 0.0) | ((b >= _SMALL) & (b <= _BIG))
+            bad += (not ok_a) + (not ok_b)
+            x = math.sqrt(a)
+            y = math.sqrt(b)
+            f_[j] = x
+            v_[j] = y
+            m = fmax[j]
+            fmax[j] = x if x > m else m
+            m = vmax[j]
+            vmax[j] = y if y > m else m
+    hyp = 0
+    for k in range(n1 - 1):
+        f0, f1, v0, v1 = f[k], f[k + 1], v[k], v[k + 1]
+        fj_, vj_ = fj[k], vj[k]
+        for j in range(lo, hi):
+            a, b = f0[j], f1[j]
+            s = a * a + b * b
+            fj_[j] = math.sqrt(s)
+            hyp += (s < _SMALL) | (s > _BIG)
+            a, b = v0[j], v1[j]
+            s = a * a + b * b
+            vj_[j] = math.sqrt(s)
+            hyp += (s < _SMALL) | (s > _BIG)
+    if hyp:  # checks._joint: hypot where the plain sum over- or underflows (rare)
+        for k in range(n1 - 1):
+            for j in range(lo, hi):
+                a, b = f[k, j], f[k + 1, j]
+                s = a * a + b * b
+                if not (s >= _SMALL and s <= _BIG):
+                    fj[k, j] = math.hypot(a, b)
+                a, b = v[k, j], v[k + 1, j]
+                s = a * a + b * b
+                if not (s >= _SMALL and s <= _BIG):
+                    vj[k, j] = math.hypot(a, b)
+    return bad
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, fmax, vmax,
+             rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, lo, hi):
+    """``checks._balance`` and ``checks.doubtful_frequencies`` on ``lo:hi``: per
+    substructure the residual ``res``, own-matrix power ``d`` and flags ``bad``, ``gen``;
+    per frequency ``doubt``.  Rows of ``valid`` substructures come from the kernel's
+    ``Dq, Sz``, the others from ``d_in, scale_in, noised_in`` (and ``Sz``, which the
+    caller filled with their matrices' norms).  ``form``: 0 mobility, 1 impedance,
+    2 series.  ``rcond`` of size 0: not estimated."""
+    n = Dq.shape[0]
+    noise_c = 16 * _EPS
+    floor_c = 1e-12 * 0.5  # checks.POWER_FLOOR * 0.5, in that order
+    for j in range(lo, hi):
+        lost[j] = 0.0
+        amp[j] = 1.0
+    for k in range(n):
+        fk = form[k]
+        fj_, vj_, sz_, ip0, ip1 = fj[k], vj[k], Sz[k], Ip[k], Ip[k + 1]
+        f0, f1, v0, v1 = f[k], f[k + 1], v[k], v[k + 1]
+        res_, d_, bad_, gen_ = res[k], d[k], bad[k], gen[k]
+        if valid[k]:
+            dq_ = Dq[k]
+            for j in range(lo, hi):
+                a_f, a_v = fj_[j], vj_[j]
+                d_[j] = dq_[j]
+                lost[j] += _cost(fk, sz_[j], a_f, a_v, f0[j], v0[j], v1[j])
+            if fk == 0:
+                for j in range(lo, hi):
+                    a_f, a_v = fj_[j], vj_[j]
+                    sc = 0.5 * a_f * a_v
+                    nd = 0.5 * (sz_[j] * (a_f * a_f))
+                    _flags(d_, res_, bad_, gen_, j, sc, nd, ip0[j] - ip1[j], fmax[j],
+                           vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
+            else:
+                for j in range(lo, hi):
+                    a_f, a_v = fj_[j], vj_[j]
+                    sc = 0.5 * a_f * a_v
+                    nd = 0.5 * (sz_[j] * (a_v * a_v))
+                    _flags(d_, res_, bad_, gen_, j, sc, nd, ip0[j] - ip1[j], fmax[j],
+                           vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
+        else:
+            di, si, ni = d_in[k], scale_in[k], noised_in[k]
+            for j in range(lo, hi):
+                d_[j] = di[j]
+                lost[j] += _cost(fk, sz_[j], fj_[j], vj_[j], f0[j], v0[j], v1[j])
+                _flags(d_, res_, bad_, gen_, j, si[j], ni[j], ip0[j] - ip1[j], fmax[j],
+                       vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
+    for k in range(n + 1):
+        f_, v_, ip_ = f[k], v[k], Ip[k]
+        for j in range(lo, hi):
+            x, y = f_[j], v_[j]
+            reactive = 0.5 * x * y
+            fl = floor_c * (fmax[j] * y + x * vmax[j])
+            p = abs(ip_[j])
+            den = p if p > fl else fl
+            den = den if den > _TINY else _TINY
+            ratio = 1.0 if reactive == 0.0 else reactive / den
+            m = amp[j]
+            amp[j] = ratio if ratio > m else m
+    has_rc = rcond.shape[0] > 0
+    for j in range(lo, hi):
+        tot = lost[j]
+        if has_rc:
+            rc = rcond[j]
+            tot += 1.0 / (rc if rc > _TINY else _TINY)
+        est = _EPS * tot * amp[j]
+        doubt[j] = not (est <= ptol)  # NaN and inf are doubtful
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _flags(d_, res_, bad_, gen_, j, sc, nd, inter, fmax, vmax, f0, f1, v0, v1, noise_c,
+           tol):
+    """One residual of checks._balance: ``res``, ``bad``, ``gen`` at ``j``."""
+    dk = d_[j]
+    noise_p = 0.5 * (fmax * (v0 + v1) + vmax * (f0 + f1))
+    noise = noise_c * (noise_p + nd)
+    q = noise / tol
+    den = sc if sc > q else q
+    den = den if den > _TINY else _TINY
+    r = abs(dk - inter) / den
+    res_[j] = r
+    bad_[j] = r > tol
+    g = sc if sc > _TINY else _TINY
+    g = 1e-9 * g
+    g = g if g > noise else noise
+    gen_[j] = dk < -g
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cost(fk, size, a_f, a_v, f0, v0, v1):
+    """One substructure's term of doubtful_frequencies' cancellation indicator."""
+    if fk == 2:
+        num = size * f0 + v1
+        den = v0 if v0 > _TINY else _TINY
+        return 1.0 if (v0 == 0.0) & (num == 0.0) else num / den
+    top = a_f if fk == 0 else a_v
+    low = a_v if fk == 0 else a_f
+    num = size * top
+    den = low if low > _TINY else _TINY
+    return 1.0 if num == 0.0 else num / den
+
+
+@_jit
+def _audit(If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj,
+           fmax, vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, full, lo, hi):
+    """Both passes on ``lo:hi`` (each frequency depends on its own column only; without
+    ``full`` the norms only); returns :func:`_norms`' count (nonzero: the balance was not
+    computed)."""
+    nbad = _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi)
+    if nbad == 0 and full:
+        _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, fmax,
+                 vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, lo, hi)
+    return nbad
+
+
+def audit(If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, rcond, tol: float,
+          ptol: float, workers: int = 1, full: bool = True):
+    """The chain audit's arrays from the kernel's terms, in one compiled call per
+    frequency range: ``(nrm, (res, d, bad, gen, doubt))`` with ``nrm = (f, v, fj, vj,
+    fmax, vmax)`` as ``checks._Norms`` holds them, or None where a sum of squares is not
+    finite or too small to trust (the numpy code scales those).
+
+    ``Dq, Sz`` ``(n, nf)``: the kernel's own-matrix powers and matrix norms, used where
+    ``valid``; elsewhere ``d_in, scale_in, noised_in`` ``(n, nf)`` (the numpy code's
+    values for series elements and impedances, whose norms the caller wrote into
+    ``Sz``); ``form`` 0 mobility, 1 impedance, 2 series; ``If2, Iv2, Ip`` ``(n+1, nf)``;
+    ``rcond`` ``(nf,)`` or None; ``tol`` the balance tolerance, ``ptol`` the power's.
+    Without ``full`` only ``nrm`` is computed (the balance arrays are then garbage).
+    """
+    n1, nf = If2.shape
+    n = n1 - 1
+    f, v = np.empty((n1, nf)), np.empty((n1, nf))
+    fj, vj = np.empty((n, nf)), np.empty((n, nf))
+    fmax, vmax = np.empty(nf), np.empty(nf)
+    res, d = np.empty((n, nf)), np.empty((n, nf))
+    bad, gen = np.empty((n, nf), np.bool_), np.empty((n, nf), np.bool_)
+    doubt = np.empty(nf, np.bool_)
+    lost, amp = np.empty(nf), np.empty(nf)
+    rc = np.empty(0) if rcond is None else np.ascontiguousarray(rcond, dtype=float)
+    args = (If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj,
+            fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost, amp,
+            bool(full))
+    ranges = _numba.split(nf, workers)
+    nbad = np.zeros(len(ranges), np.int64)
+
+    def one(i, lo, hi):
+        nbad[i] = _audit(*args, lo, hi)
+
+    _numba.run_all(one, [((i, lo, hi), {}) for i, (lo, hi) in enumerate(ranges)])
+    if np.any(nbad):
+        return None
+    return (f, v, fj, vj, fmax, vmax), (res, d, bad, gen, doubt)
