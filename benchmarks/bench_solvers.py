@@ -85,13 +85,57 @@ def run_case(label, chain, bc, n, r, nf, *, reps=3, with_direct=True, lm_freqs=N
     return row, t
 
 
+def must_show(threads: int = 1) -> None:
+    """Issue 11's must-show cases, the default call against what it is held to: the floor
+    (n = 60, r = 4 and 6; n = 20, r = 12 and 50; nf = 1000), the ``check=False`` call,
+    a numpy LM-FBS (n = 20, r = 4, 2000 frequencies) and its own time at n = 100 (r = 6,
+    nf = 1000; n = 1000 cycles 16 distinct parts, as the table above)."""
+    from vibropower.solvers import OPTIONS
+
+    rows = []
+    with blas_threads(threads):
+        # the cost model loads the kernel for these sizes anyway; loaded first, so that
+        # no round of the default call runs on numpy before the work adds up
+        warm, wbc = random_mobility_chain(60, 6, 1000)
+        warm.solve(**wbc, backend="numba" if has_numba() else "numpy")
+        for n, r, nf in [(60, 4, 1000), (60, 6, 1000), (60, 4, 3000), (60, 6, 3000),
+                         (20, 12, 1000), (20, 50, 1000)]:
+            chain, bc = random_mobility_chain(n, r, nf, pool=2 if r >= 50 else None, seed=r)
+            t = timeit({"default": lambda: chain.solve(**bc),  # noqa: B023
+                        "unchecked": lambda: chain.solve(**bc, check=False),  # noqa: B023
+                        "floor": floor(n, r, nf)}, repeat=5 if r < 50 else 3)
+            rows.append([f"n={n} r={r} nf={nf}", "default/floor", t["default"] / t["floor"],
+                         "default/unchecked", t["default"] / t["unchecked"],
+                         f"{t['default']:.4g} s"])
+        chain, bc = random_mobility_chain(20, 4, 2000)
+        run_lm, _ = lmfbs(chain, bc)
+        t = timeit({"default": lambda: chain.solve(**bc), "lmfbs": run_lm}, repeat=3)
+        rows.append(["n=20 r=4 nf=2000", "lmfbs/default", t["lmfbs"] / t["default"],
+                     "", "", f"{t['default']:.4g} s"])
+        c100, b100 = random_mobility_chain(100, 6, 1000)
+        c1000, b1000 = random_mobility_chain(1000, 6, 1000, pool=16)
+        t = timeit({"100": lambda: c100.solve(**b100), "1000": lambda: c1000.solve(**b1000)},
+                   repeat=5)
+        rows.append(["r=6 nf=1000", "time(n=1000)/time(n=100)", t["1000"] / t["100"], "",
+                     "", f"{t['1000']:.4g} s"])
+    print(f"### must-show (issue 11), BLAS threads = {threads}, workers = "
+          f"{OPTIONS['workers']}\n")
+    print(table(rows, ["case", "ratio", "value", "ratio", "value", "default"]))
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small cases only (about 1 min)")
+    ap.add_argument("--must-show", action="store_true",
+                    help="issue 11's cases only (the default call's ratios, ~1 min)")
     ap.add_argument("--threads", type=int, nargs="*", default=[1, 2],
                     help="BLAS thread counts to measure (default: 1 2)")
     args = ap.parse_args(argv)
     print(f"Machine: {machine()}\n")
+    if args.must_show:
+        for threads in args.threads:
+            must_show(threads)
+        return
     header = ["case", "n", "r", "nf", "default s", "check=False s", "default/unchecked",
               "default/floor", "prog s", "numba s", "floor s", "prog/floor",
               "numba/floor", "lmfbs/prog", "lmfbs/numba", "direct/prog"]

@@ -122,6 +122,26 @@ def test_compiled_passes_leave_overflowing_sums_to_the_numpy_audit():
     assert checks._compiled_audit(res, checks.BALANCE_TOL) is not None
 
 
+@pytest.mark.parametrize("scale", [1e-150, 1e-145])
+def test_compiled_passes_rescale_underflowing_sums_as_the_numpy_audit(scale, monkeypatch):
+    """Sums of squares below 1e-280 (tiny forces far down a damped chain): the norms are
+    recomputed from the values, here as in the numpy code (to the last bits: the moduli
+    are numba's), with the same findings."""
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 80), [2, 3, 1, 3, 2],
+                         ["mobility", "series", "mobility", "mobility"])
+    res = chain.solve(force_in=scale * np.ones(2), velocity_out=0, backend="numba")
+    f2 = res.matrices["own_terms"][3]
+    assert np.any((f2 > 0) & (f2 < 1e-280))
+    fast = checks._compiled_audit(res, checks.BALANCE_TOL)
+    slow = _numpy_arrays(res, monkeypatch)
+    for key in slow:
+        if slow[key].dtype == bool:
+            np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
+        else:
+            np.testing.assert_allclose(fast[key], slow[key], rtol=1e-14, atol=0, err_msg=key)
+
+
 def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):
     """A wrong own-matrix power in one substructure at two frequencies: both audits
     report the same substructure and frequencies."""

@@ -384,13 +384,21 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     rcond = result.matrices.get("rcond") if result.matrices else None
     rest = np.nonzero(~valid)[0]
     d_in = scale_in = noised_in = np.empty((n, 0))
+    workers = OPTIONS["workers"]
+
+    bf, bv = _blocks(result.forces), _blocks(result.velocities)
+    if bf is None or bv is None:  # not the kernel's stacked outputs
+        return None
+    off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
+    stacks = (bf[0], bv[0], off)
+
+    nrm = None
     with np.errstate(all="ignore"):
         if rest.size:  # series elements and impedances: their matrices are read here
-            nrm = _numba_audit.audit(If2, Iv2, Dq, Sz, valid, form, d_in, d_in, d_in, Ip,
-                                     rcond, balance_tol, POWER_TOL, 1, full=False)
+            nrm = _numba_audit.norms(If2, Iv2, stacks, workers)
             if nrm is None:
                 return None
-            norms = _Norms.of(result, nrm[0])
+            norms = _Norms.of(result, nrm)
             d_in, scale_in, noised_in = (np.empty((n, nf)) for _ in range(3))
             Sz = Sz.copy()
             for k in map(int, rest):
@@ -400,9 +408,9 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
                 d_in[k], scale_in[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
                 noised_in[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
                 Sz[k] = norms.size(k, s)
-        out = _numba_audit.audit(If2, Iv2, Dq, Sz, np.ascontiguousarray(valid), form,
-                                 d_in, scale_in, noised_in, Ip, rcond, balance_tol,
-                                 POWER_TOL, OPTIONS["workers"])
+        out = _numba_audit.audit(If2, Iv2, stacks, Dq, Sz, np.ascontiguousarray(valid),
+                                 form, d_in, scale_in, noised_in, Ip, rcond, balance_tol,
+                                 POWER_TOL, workers, nrm)
         if out is None:
             return None
         nrm, (res, d, bad, gen, doubt) = out

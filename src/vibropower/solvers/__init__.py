@@ -304,9 +304,11 @@ _SINGULAR_HINT = {
 
 
 def _warn(result, report=None) -> None:
+    """Warn of what the audit ``report`` found (made here when None), or of non-finite
+    results (a report is only made of finite ones, so with one there is no scan)."""
     from ..checks import _finite_rows
 
-    bad = ~_finite_rows(result)
+    bad = ~_finite_rows(result) if report is None else np.zeros(0, bool)
     if np.any(bad):
         idx = np.nonzero(bad)[0]
         warnings.warn(

@@ -23,7 +23,7 @@ from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "COMPILE_SECONDS"]
+__all__ = ["audit", "norms", "COMPILE_SECONDS"]
 
 #: Compile time of both passes from a clean cache, s (about; on the idle machine of
 #: docs/benchmarks.md).
@@ -39,15 +39,21 @@ _jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi):
-    """Interface norms ``f, v`` (n+1, nf), their chain maxima ``fmax, vmax`` (nf,) and
-    the joint norms ``fj, vj`` (n, nf) on frequencies ``lo:hi``; returns how many sums
-    were not finite or too small to trust (the caller then takes the numpy path).
+def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
+    """Interface norms ``f, v`` (n+1, nf) and their chain maxima ``fmax, vmax`` (nf,) on
+    frequencies ``lo:hi``; returns ``(non-finite, small)``: how many sums were not finite
+    (the caller then takes the numpy path) and how many were below ``_SMALL`` but not 0
+    (those norms, and those of zero sums, are taken from the values, scaled, as
+    ``checks._norm`` does: squares of tiny values underflow).  ``Fb, Vb``
+    ``(nf, sum r_k)``: the kernel's stacked forces and velocities, interface ``k`` in
+    columns ``off[k]:off[k+1]``.
 
     Written as plain element loops over contiguous frequencies, selects not branches,
     so that LLVM vectorises them (sqrt and division included)."""
     n1 = If2.shape[0]
-    bad = 0
+    nonfinite = 0
+    small = 0
+    zeros = 0
     for j in range(lo, hi):
         fmax[j] = 0.0
         vmax[j] = 0.0
@@ -59,10 +65,9 @@ def _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi):
         for j in range(lo, hi):
             a = a_[j]
             b = b_[j]
-            # 0, or normal and finite (NaN compares false)
-            ok_a = (a == 0.0) | ((a >= _SMALL) & (a <= _BIG))
-            ok_b = (b == 0.0) | ((b >= _SMALL) & (b <= _BIG))
-            bad += (not ok_a) + (not ok_b)
+            nonfinite += (not (a <= _BIG)) + (not (b <= _BIG))  # inf and NaN
+            small += ((a != 0.0) & (a < _SMALL)) + ((b != 0.0) & (b < _SMALL))
+            zeros += (a == 0.0) + (b == 0.0)
             x = math.sqrt(a)
             y = math.sqrt(b)
             f_[j] = x
@@ -71,6 +76,49 @@ def _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi):
             fmax[j] = x if x > m else m
             m = vmax[j]
             vmax[j] = y if y > m else m
+    if small or zeros:
+        # checks._norms: where a sum of squares is below _SMALL (or 0: its squares may
+        # have underflowed) the norm is taken from the values, scaled by their largest
+        fixed = 0
+        for k in range(n1):
+            for j in range(lo, hi):
+                if If2[k, j] < _SMALL:
+                    f[k, j] = _scaled_norm(Fb, j, off[k], off[k + 1])
+                    fixed += 1
+                if Iv2[k, j] < _SMALL:
+                    v[k, j] = _scaled_norm(Vb, j, off[k], off[k + 1])
+                    fixed += 1
+        if fixed:
+            for j in range(lo, hi):
+                fmax[j] = 0.0
+                vmax[j] = 0.0
+            for k in range(n1):
+                for j in range(lo, hi):
+                    fmax[j] = max(fmax[j], f[k, j])
+                    vmax[j] = max(vmax[j], v[k, j])
+    return nonfinite, small
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scaled_norm(X, j, c0, c1):
+    """``checks._norm`` of row ``j``, columns ``c0:c1`` of the complex ``X``: the moduli
+    scaled by their largest before squaring, summed in order (numpy's order for rows of
+    fewer than 8 values)."""
+    m = 0.0
+    for i in range(c0, c1):
+        m = max(m, abs(X[j, i]))
+    safe = m if m > 0 else 1.0
+    t = 0.0
+    for i in range(c0, c1):
+        q = abs(X[j, i]) / safe
+        t += q * q
+    return m * math.sqrt(t)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _joints(f, v, fj, vj, lo, hi):
+    """``checks._joint``: the joint norms ``fj, vj`` (n, nf) of consecutive interfaces."""
+    n1 = f.shape[0]
     hyp = 0
     for k in range(n1 - 1):
         f0, f1, v0, v1 = f[k], f[k + 1], v[k], v[k + 1]
@@ -95,7 +143,6 @@ def _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi):
                 s = a * a + b * b
                 if not (s >= _SMALL and s <= _BIG):
                     vj[k, j] = math.hypot(a, b)
-    return bad
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -201,52 +248,105 @@ def _cost(fk, size, a_f, a_v, f0, v0, v1):
 
 
 @_jit
-def _audit(If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj,
-           fmax, vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, full, lo, hi):
-    """Both passes on ``lo:hi`` (each frequency depends on its own column only; without
-    ``full`` the norms only); returns :func:`_norms`' count (nonzero: the balance was not
-    computed)."""
-    nbad = _norms(If2, Iv2, f, v, fj, vj, fmax, vmax, lo, hi)
-    if nbad == 0 and full:
+def _audit(If2, Iv2, Fb, Vb, off, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f,
+           v, fj, vj, fmax, vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp,
+           stage, lo, hi):
+    """The passes on ``lo:hi`` (each frequency depends on its own column alone): from
+    ``stage`` 0 the norms, then (if every sum was finite) the rest; from ``stage`` 1 the
+    rest only, on the norms given.  Returns the counts of :func:`_norms` (``(0, 0)``
+    from stage 1)."""
+    codes = (0, 0)
+    if stage == 0:
+        codes = _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi)
+        if codes[0]:
+            return codes
+    if stage <= 1:
+        _joints(f, v, fj, vj, lo, hi)
         _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, fmax,
                  vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, lo, hi)
-    return nbad
+    return codes
 
 
-def audit(If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, rcond, tol: float,
-          ptol: float, workers: int = 1, full: bool = True):
+def _ranges(nf: int, workers: int) -> list[tuple[int, int]]:
+    return _numba.split(nf, workers)
+
+
+def norms(If2, Iv2, stacks, workers: int = 1):
+    """``(f, v, fj, vj, fmax, vmax)`` from the kernel's sums of squares, as
+    ``checks._Norms`` holds them, or None if a sum is not finite (the numpy code handles
+    non-finite results).  ``stacks = (Fb, Vb, off)``: the kernel's stacked outputs
+    ``(nf, sum r_k)`` and the interfaces' column offsets, from which the norms whose sums
+    of squares underflow (far down a long damped chain, say) are taken."""
+    n1, nf = If2.shape
+    f, v = np.empty((n1, nf)), np.empty((n1, nf))
+    fj, vj = np.empty((n1 - 1, nf)), np.empty((n1 - 1, nf))
+    fmax, vmax = np.empty(nf), np.empty(nf)
+    ranges = _ranges(nf, workers)
+    codes = np.zeros((len(ranges), 2), np.int64)
+
+    def one(i, lo, hi):
+        codes[i] = _norms_only(If2, Iv2, *stacks, f, v, fmax, vmax, lo, hi)
+
+    _numba.run_all(one, [((i, lo, hi), {}) for i, (lo, hi) in enumerate(ranges)])
+    if np.any(codes[:, 0]):
+        return None
+    _numba.run_all(_joints_only, [((f, v, fj, vj, lo, hi), {}) for lo, hi in ranges])
+    return f, v, fj, vj, fmax, vmax
+
+
+def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, rcond,
+          tol: float, ptol: float, workers: int = 1, nrm=None):
     """The chain audit's arrays from the kernel's terms, in one compiled call per
-    frequency range: ``(nrm, (res, d, bad, gen, doubt))`` with ``nrm = (f, v, fj, vj,
-    fmax, vmax)`` as ``checks._Norms`` holds them, or None where a sum of squares is not
-    finite or too small to trust (the numpy code scales those).
+    frequency range: ``(nrm, (res, d, bad, gen, doubt))``, ``nrm`` as :func:`norms`
+    returns it (computed here unless given), or None if a sum is not finite.
 
     ``Dq, Sz`` ``(n, nf)``: the kernel's own-matrix powers and matrix norms, used where
     ``valid``; elsewhere ``d_in, scale_in, noised_in`` ``(n, nf)`` (the numpy code's
     values for series elements and impedances, whose norms the caller wrote into
     ``Sz``); ``form`` 0 mobility, 1 impedance, 2 series; ``If2, Iv2, Ip`` ``(n+1, nf)``;
-    ``rcond`` ``(nf,)`` or None; ``tol`` the balance tolerance, ``ptol`` the power's.
-    Without ``full`` only ``nrm`` is computed (the balance arrays are then garbage).
+    ``rcond`` ``(nf,)`` or None; ``tol`` the balance tolerance, ``ptol`` the power's;
+    ``stacks`` as :func:`norms`.
     """
     n1, nf = If2.shape
     n = n1 - 1
-    f, v = np.empty((n1, nf)), np.empty((n1, nf))
-    fj, vj = np.empty((n, nf)), np.empty((n, nf))
-    fmax, vmax = np.empty(nf), np.empty(nf)
+    if nrm is None:
+        f, v = np.empty((n1, nf)), np.empty((n1, nf))
+        fj, vj = np.empty((n, nf)), np.empty((n, nf))
+        fmax, vmax = np.empty(nf), np.empty(nf)
+        stage = 0
+    else:
+        f, v, fj, vj, fmax, vmax = nrm
+        stage = 1
     res, d = np.empty((n, nf)), np.empty((n, nf))
     bad, gen = np.empty((n, nf), np.bool_), np.empty((n, nf), np.bool_)
     doubt = np.empty(nf, np.bool_)
     lost, amp = np.empty(nf), np.empty(nf)
     rc = np.empty(0) if rcond is None else np.ascontiguousarray(rcond, dtype=float)
-    args = (If2, Iv2, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj,
-            fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost, amp,
-            bool(full))
-    ranges = _numba.split(nf, workers)
-    nbad = np.zeros(len(ranges), np.int64)
+    args = (If2, Iv2, *stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v,
+            fj, vj, fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost, amp)
+    ranges = _ranges(nf, workers)
+    codes = np.zeros((len(ranges), 2), np.int64)
 
     def one(i, lo, hi):
-        nbad[i] = _audit(*args, lo, hi)
+        codes[i] = _audit(*args, stage, lo, hi)
 
     _numba.run_all(one, [((i, lo, hi), {}) for i, (lo, hi) in enumerate(ranges)])
-    if np.any(nbad):
+    if np.any(codes[:, 0]):
         return None
     return (f, v, fj, vj, fmax, vmax), (res, d, bad, gen, doubt)
+
+
+@_jit
+def _norms_only(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
+    """:func:`_norms` alone (an array of its two counts)."""
+    a, b = _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi)
+    out = np.empty(2, np.int64)
+    out[0] = a
+    out[1] = b
+    return out
+
+
+@_jit
+def _joints_only(f, v, fj, vj, lo, hi):
+    """:func:`_joints` alone."""
+    _joints(f, v, fj, vj, lo, hi)
