@@ -232,20 +232,22 @@ class _Norms:
         return None
 
     def size(self, k: int, sub) -> np.ndarray:
-        """Frobenius norm of substructure ``k``'s own matrix per frequency (cached)."""
+        """Frobenius norm of substructure ``k``'s own matrix per frequency (cached per
+        matrix: the repeated parts of a periodic chain share one array, read once)."""
         if self.own is not None and self.own[2][k]:
             return self.own[0][k]
-        if k not in self._size:
-            m = sub.matrix
+        m = sub.matrix
+        key = id(m)  # the substructures hold their matrices for the audit's lifetime
+        if key not in self._size:
             if not m.shape[1]:
-                self._size[k] = np.zeros(sub.omega.size)
+                self._size[key] = np.zeros(sub.omega.size)
             elif m.dtype == complex and m.flags.c_contiguous:
                 # one real dot over the matrix's float view: no |X| temporary
                 mf = m.reshape(m.shape[0], -1).view(float)
-                self._size[k] = np.sqrt(np.einsum("fk,fk->f", mf, mf))
+                self._size[key] = np.sqrt(np.einsum("fk,fk->f", mf, mf))
             else:
-                self._size[k] = np.linalg.norm(m, axis=(1, 2))
-        return self._size[k]
+                self._size[key] = np.linalg.norm(m, axis=(1, 2))
+        return self._size[key]
 
 
 def _joint(a: np.ndarray, b: np.ndarray) -> np.ndarray:
