@@ -283,11 +283,15 @@ def _quad(x1: np.ndarray, x2: np.ndarray, X: np.ndarray) -> np.ndarray:
     """``Re(x^H X x)`` for ``x = [x1, x2]``, by two two-operand einsums."""
     # the three-operand einsum loops over (f, i, j) without vectorising (~1.7x this);
     # x is filled into one buffer (the blocks are strided views of the solver's stack)
+    from .solvers._linalg import matvec
+
     nf, r = x1.shape
     x = np.empty((nf, r + x2.shape[1]), dtype=complex)
     x[:, :r] = x1
     x[:, r:] = x2
-    return np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", X, x)).real
+    # X x by matvec: einsum for small blocks, batched BLAS above (einsum's complex loop
+    # read a 100 x 100 block at 4 GB/s, 2/3 of the audit at r = 50)
+    return np.einsum("fi,fi->f", np.conj(x), matvec(X, x)).real
 
 
 def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None,
