@@ -53,7 +53,8 @@ def test_plot_power_into_given_axes(raft):
 
 def test_plot_spectra_levels():
     w = np.array([1.0, 10.0, 100.0])
-    _, ax, lines = plot_spectra(w, {"a": np.array([1e-12, 1e-6, 0.0])}, styles=["--"])
+    with pytest.warns(vp.NumericalWarning, match="zero or negative power at 1 of 3"):
+        _, ax, lines = plot_spectra(w, {"a": np.array([1e-12, 1e-6, 0.0])}, styles=["--"])
     assert np.allclose(lines[0].get_ydata()[:2], [0.0, 60.0])
     assert np.isfinite(lines[0].get_ydata()[2])  # zero power is floored, not -inf
     assert lines[0].get_linestyle() == "--"
