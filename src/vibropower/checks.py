@@ -514,6 +514,9 @@ def _finite_rows(result) -> np.ndarray:
         return _finite(result.forces) & _finite(result.velocities)
     # finite sums of squares mean finite values; a row whose sum is not finite is
     # scanned (its values may be finite but so large that their squares overflow)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(np.sum(terms[3]) + np.sum(terms[4])):  # no NaN, no inf: one add
+            return np.ones(result.omega.size, bool)
     ok = np.all(np.isfinite(terms[3]), axis=0) & np.all(np.isfinite(terms[4]), axis=0)
     bad = np.nonzero(~ok)[0]
     if bad.size:
