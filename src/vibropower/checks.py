@@ -475,7 +475,8 @@ def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL
                 f"{method}: lost digits: interface powers off by up to "
                 f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
             )
-    return CheckReport(not msgs, tuple(msgs), res.T.copy(), d.T.copy(), rcond, err)
+    # views, not copies: at n = 10^4 parts and 10^3 frequencies each copy is 80 MB
+    return CheckReport(not msgs, tuple(msgs), res.T, d.T, rcond, err)
 
 
 def _pct(x: float) -> str:
