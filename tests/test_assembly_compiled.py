@@ -314,7 +314,8 @@ def test_first_compile_of_the_tree_kernel_is_announced_once(monkeypatch, capsys)
     asm.solve(method="progressive", backend="numba")
     err = capsys.readouterr().err
     assert first.own_power is not None  # the compiled kernel ran
-    assert err.count("vibropower: compiling the solver kernel (first use, about 10-60 s") == 1
+    lo, hi = small.COMPILE_SECONDS  # the tree kernel's own estimate
+    assert err.count(f"vibropower: compiling the solver kernel (first use, about {lo}-{hi} s") == 1
     assert emm._ANNOUNCED == [True]  # the chain's flag left as it was
     monkeypatch.setattr(small, "is_cached", lambda: True)
     monkeypatch.setattr(tree, "_ANNOUNCED", [])

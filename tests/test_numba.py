@@ -207,3 +207,36 @@ def test_is_cached_answers_without_compiling():
     from vibropower.solvers import _numba
 
     assert _numba.is_cached() in (True, False, None)
+
+
+def test_each_kernel_specialisation_is_announced_once(monkeypatch, capsys):
+    """The kernel compiles only the steps a chain needs (start solve, end force, shunts):
+    each such specialisation that is not cached is announced once, the cached not."""
+    from vibropower.solvers import emm
+
+    cached = {(False, False, False)}
+
+    class Fake:
+        COMPILE_SECONDS = (10, 60)
+
+        @staticmethod
+        def is_cached(which):
+            return which in cached
+
+    monkeypatch.setattr(emm, "_ANNOUNCED", [])
+    for which in [(False, False, False), (True, False, False), (True, False, False),
+                  (True, True, True)]:
+        emm._announce_compile(Fake, which)
+    assert capsys.readouterr().err.count("compiling the solver kernel") == 2
+
+
+def test_specialisations_follow_the_chain():
+    from vibropower.solvers import _numba
+    from vibropower.solvers.step import Link
+
+    y = np.zeros((1, 2, 2), complex)
+    mob, shunt = Link("mobility", y, 1, "a"), Link("shunt", y[:, :1, :1], 1, "b")
+    assert _numba.variant([mob], "force", "velocity") == (False, False, False)
+    assert _numba.variant([mob, shunt], "velocity", "force") == (True, True, True)
+    for which in [(False, False, False), (True, True, True)]:
+        assert _numba.is_cached(which) in (True, False, None)

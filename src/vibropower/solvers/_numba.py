@@ -41,6 +41,13 @@ ill-conditioning that partial pivoting hides behind unit pivots, which sits in `
 step (``B`` in the range of a singular ``A``: three collinear rigid-body points moving
 together).  NaN (``B = 0``) counts as 1; the minimum over all, capped at 1, per frequency.
 
+Compile time (the first use, from a clean cache): the steps a chain may not need (the
+start solve for a prescribed ``V_1``, the end-force steps, the shunt step) are behind
+``x is None`` tests on arguments that are None where not needed, which numba prunes
+before typing; so a chain compiles only the specialisation it runs (:func:`variant`; at
+most 8, in practice the common one), and its helpers are separate cached functions that
+LLVM inlines, not numba-IR inlined ones (see :data:`_inner`).
+
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
 would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
@@ -56,7 +63,7 @@ from numba.core.errors import NumbaError
 from numba.extending import intrinsic
 from numba.typed import List
 
-__all__ = ["emm_numba", "bytes_per_freq", "BUILD_ERRORS"]
+__all__ = ["emm_numba", "bytes_per_freq", "variant", "BUILD_ERRORS"]
 
 #: What building (compiling, or loading from the cache) the kernel can raise where numba or
 #: LLVM do not support it: caught by :mod:`.emm`, which then falls back to numpy.
@@ -66,20 +73,27 @@ BUILD_ERRORS = (NumbaError, RuntimeError)
 #: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
 _FM = {"contract", "reassoc", "arcp"}
 
+#: The kernel's helpers: separate (cached) functions that LLVM inlines (``forceinline``:
+#: measured 3-5 % faster than leaving it to LLVM's cost model, at the same compile time).
+#: Not numba's ``inline="always"``: inlining at numba-IR level re-types the helper
+#: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
+#: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).
+_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True)
 
-@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+
+@_inner
 def _inv(z):
     """``1 / z`` as ``conj(z) / |z|^2`` (numba's complex division guards overflow)."""
     d = 1.0 / (z.real * z.real + z.imag * z.imag)
     return complex(z.real * d, -z.imag * d)
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@_inner
 def _abs2(z):
     return z.real * z.real + z.imag * z.imag
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@_inner
 def _pivot_ratio(A, m):
     """``min |U_jj| / max |U_jj|`` of an LU factor held in ``A[:m, :m]``.
 
@@ -96,7 +110,7 @@ def _pivot_ratio(A, m):
     return np.sqrt(lo / hi) if hi > 0 else 1.0
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _lu_solve(A, B, m, nc, X):
     """Solve ``A[:m, :m] X = B[:m, :nc]`` in place (A, B overwritten); False if singular."""
     for j in range(m):
@@ -146,20 +160,37 @@ PROBE_R = 2
 LANES = 16
 
 
-#: Compile time of the kernel from a clean cache, s: ~10 on the idle machine of
-#: docs/benchmarks.md, 53 with it loaded (2026-12-15); the first-use message quotes it.
-COMPILE_SECONDS = (10, 60)
+#: Compile time of the kernel from a clean cache, s (``benchmarks/bench_compile.py``, to
+#: the first result of a fresh process, 2026-12-15, this 2-core machine at load 1.5-2.8):
+#: 10.7-14.4 for the common specialisation (F_1 and V_(n+1) given, no shunts), 14.9-15.5
+#: for the one with every step; the first-use message quotes it.
+COMPILE_SECONDS = (11, 16)
 
 
-def is_cached() -> bool | None:
-    """Whether the kernel is in numba's on-disk cache (None: cannot tell).
+def variant(links, start_kind: str, end_kind: str) -> tuple[bool, bool, bool]:
+    """Which specialisation of :func:`_emm_lanes` a chain runs: ``(start solve, end
+    force, shunts)``, each compiled in only where needed (see :func:`emm_numba`)."""
+    return (start_kind != "force", end_kind == "force",
+            any(ln.kind == "shunt" for ln in links))
 
-    Reads the cache index of :func:`_emm_lanes`, numba's private API, so any failure
-    means "unknown"; an index of another source revision reads as empty (numba checks
-    the source stamp), i.e. as not cached, which is what numba will then find.
+
+def is_cached(which: tuple[bool, bool, bool] | None = None) -> bool | None:
+    """Whether the kernel (specialisation ``which`` of :func:`variant`; None: any) is in
+    numba's on-disk cache (None: cannot tell).
+
+    Reads the cache index of :func:`_emm_lanes`, numba's private API (keys start with
+    the signature), so any failure means "unknown"; an index of another source revision
+    reads as empty (numba checks the source stamp), i.e. as not cached, which is what
+    numba will then find.
     """
     try:
-        return bool(_emm_lanes._cache._cache_file._load_index())  # type: ignore[attr-defined]
+        index = _emm_lanes._cache._cache_file._load_index()  # type: ignore[attr-defined]
+        if which is None:
+            return bool(index)
+        # the None-or-flag arguments: solve_start, end_force (7th, 8th) and shunts (last)
+        return any(tuple(not isinstance(t, types.NoneType) for t in (k[0][6], k[0][7],
+                                                                     k[0][-1])) == which
+                   for k in index)
     except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
         return None
 
@@ -207,14 +238,21 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     Vout = np.empty((nf, total), np.complex128)
     rc = np.ones(nf)
     track = bool(np.any(end != 0))
-    args = (mats, kind, idx, r, start, end, start_kind == "force", end_kind == "force",
+    # None for "not needed" (a prescribed start force or end velocity, no shunt links):
+    # numba prunes ``x is None`` branches on a None-typed argument before typing, so this
+    # specialisation compiles without the start solve, the end-force steps and the shunt
+    # step (a first use of the common case, F_1 and V_(n+1) given, compiles ~1/3 less)
+    solve_start = None if start_kind == "force" else True
+    end_force = True if end_kind == "force" else None
+    args = (mats, kind, idx, r, start, end, solve_start, end_force,
             track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
     shape = (n, nf) if own else (0, 0)
     Sz = np.full(shape, np.nan)
     Dq = np.full(shape, np.nan)
     shape = (n + 1, nf) if own else (0, 0)
     If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
-    tail = (bool(own), Sz, Dq, If2, Iv2, Ip)
+    shunts = True if np.any(kind == 2) else None
+    tail = (bool(own), Sz, Dq, If2, Iv2, Ip, shunts)
     # the first call in a process compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, workers if _emm_lanes.signatures else 1)
     errs = np.full(len(ranges), -1, np.int64)
@@ -313,7 +351,7 @@ def _prefetch(typingctx, arr, i):
 PREFETCH_D = 16
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _prefetch_block(Y, f0, rows):
     """Prefetch rows ``:rows`` of ``Y[f0:f0 + LANES]``, one hint per 64-byte line.
 
@@ -330,7 +368,7 @@ def _prefetch_block(Y, f0, rows):
             _prefetch(Y, e)
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _gather_rows(Y, fw, rows, Yr, Yi):
     """Rows ``:rows`` of ``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost: one
     strided read and two contiguous stores per element, measured 4x faster at 32 lanes
@@ -344,7 +382,7 @@ def _gather_rows(Y, fw, rows, Yr, Yi):
                 Yi[i, j, w] = z.imag
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
     """Swap rows ``j`` and ``i`` (columns ``c0:c1``) on the lanes ``w`` with ``piv[w] == i``,
     as selects, so the lane loop stays vectorised."""
@@ -359,7 +397,7 @@ def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
             Xi[i, c, w] = a if s else b
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
     by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
@@ -393,7 +431,8 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             if need == 0:
                 continue
             _swap_rows(Ar, Ai, j, i, j, m, piv)
-            _swap_rows(Br, Bi, j, i, 0, nc, piv)
+            _swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
+            # specialisation to compile, not two)
         for w in range(W):
             d = 1.0 / best[w]
             ivr[w] = Ar[j, j, w] * d
@@ -433,7 +472,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     return 0
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
     """``nv[w] = |U^-1 p|^2`` per lane, ``U`` the LU's upper factor left in ``A``.
 
@@ -460,7 +499,7 @@ def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
             nv[w] += Pr[i, w] * Pr[i, w] + Pi[i, w] * Pi[i, w]
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM)
+@_inner
 def _guard_ratio(n1, n2, nv):
     """``(|a| + |b|) / |a - b|`` from the squared norms: how much ``a - b`` cancels."""
     if nv > 0:
@@ -468,10 +507,8 @@ def _guard_ratio(n1, n2, nv):
     return np.inf if n1 + n2 > 0 else np.nan
 
 
-#: The phases of :func:`_emm_lanes` are inlined into it at numba-IR level
-#: (``inline="always"``): the compiled loop is the one the single function had, so the
-#: split costs no calls and no speed (measured: ``docs/benchmarks.md``).
-_phase = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+#: The phases of :func:`_emm_lanes` (helpers too: see :data:`_inner`).
+_phase = _inner
 
 
 @_phase
@@ -488,7 +525,7 @@ def _end_relation(Y, fw, end, end_force, track, ri, re_, Mr, Mi, ur, ui):
     ``(0, w)`` at interface n+1 for a prescribed end velocity, ``(m11, -m12 w)`` of the
     last substructure at interface n for a prescribed end force (``Y`` is its mobility)."""
     W = LANES
-    if not end_force:
+    if end_force is None:
         for i in range(re_):
             for j in range(re_):
                 for w in range(W):
@@ -514,17 +551,22 @@ def _end_relation(Y, fw, end, end_force, track, ri, re_, Mr, Mi, ur, ui):
 
 
 @_phase
-def _start_forces(start, start_force, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
-                  want_rc, Fr, Fi, rcw):
-    """``F_1``: given, or from ``M_1e F_1 = V_1 - u_1`` per lane (scalar: once per block).
-    False if ``M_1e`` is exactly singular on some lane."""
+def _start_given(start, fw, r0, Fr, Fi):
+    """``F_1`` prescribed: copied into the lanes."""
     for w in range(LANES):
         f = fw[w]
-        if start_force:
-            for i in range(r0):
-                Fr[i, w] = start[f, i].real
-                Fi[i, w] = start[f, i].imag
-            continue
+        for i in range(r0):
+            Fr[i, w] = start[f, i].real
+            Fi[i, w] = start[f, i].imag
+
+
+@_phase
+def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, Fr, Fi,
+                  rcw):
+    """``F_1`` from ``M_1e F_1 = V_1 - u_1`` per lane (scalar: once per block), for a
+    prescribed ``V_1``.  False if ``M_1e`` is exactly singular on some lane."""
+    for w in range(LANES):
+        f = fw[w]
         if not r0:
             continue
         a2 = 0.0
@@ -569,7 +611,7 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
     W = LANES
     nc = ri + 1 if track else ri
     st = ri + 1
-    nA = np.empty(W)  # (under 30 arguments: a call with more is not inlined)
+    nA = np.empty(W)  # its own lane scratch (fewer arguments)
     nM = np.empty(W)
     nB = np.empty(W)
     nX = np.empty(W)
@@ -643,10 +685,42 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
 
 
 @_phase
+def _shunt_forward(C, fw, ri, o, o1, base, track, Xr, Xi, Fr, Fi, sr, si, Tr, Ti):
+    """A shunt's forward step ``F_(k+1) = C (X F_k - X_u) - F_k`` from its stored
+    ``X = [M_ke | X_u]`` (rows from ``base``)."""
+    W = LANES
+    for i in range(ri):  # t = X F_k - X_u, into the row scratch Tr, Ti
+        row = base + i * (ri + 1)
+        for w in range(W):
+            sr[w] = -Xr[row + ri, w] if track else 0.0
+            si[w] = -Xi[row + ri, w] if track else 0.0
+        for q in range(ri):
+            for w in range(W):
+                gr, gi = Xr[row + q, w], Xi[row + q, w]
+                sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
+                si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
+        for w in range(W):
+            Tr[i, w] = sr[w]
+            Ti[i, w] = si[w]
+    for i in range(ri):  # F_(k+1) = C t - F_k
+        for w in range(W):
+            sr[w] = -Fr[o + i, w]
+            si[w] = -Fi[o + i, w]
+        for q in range(ri):
+            for w in range(W):
+                z = C[fw[w], i, q]
+                sr[w] += z.real * Tr[q, w] - z.imag * Ti[q, w]
+                si[w] += z.real * Ti[q, w] + z.imag * Tr[q, w]
+        for w in range(W):
+            Fr[o1 + i, w] = sr[w]
+            Fi[o1 + i, w] = si[w]
+
+
+@_phase
 def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
-             si, Tr, Ti):
+             si, Tr, Ti, shunts):
     """The forward sweep ``F_(k+1) = G_k F_k - h_k`` (a series element passes ``F_k``, a
-    shunt gives ``C (X F_k - X_u) - F_k`` from its stored ``X = [M_ke | X_u]``; a
+    shunt gives :func:`_shunt_forward`, compiled only where ``shunts`` is not None; a
     prescribed end force is copied in)."""
     W = LANES
     n = kind.shape[0]
@@ -655,41 +729,16 @@ def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, F
         ri = r[k]
         ro = r[k + 1]
         o, o1 = off[k], off[k + 1]
-        if kind[k] == 2:
-            base = xoff[k]
-            C = mats[idx[k]]
-            for i in range(ri):  # t = X F_k - X_u, into the row scratch Tr, Ti
-                row = base + i * (ri + 1)
-                for w in range(W):
-                    sr[w] = -Xr[row + ri, w] if track else 0.0
-                    si[w] = -Xi[row + ri, w] if track else 0.0
-                for q in range(ri):
-                    for w in range(W):
-                        gr, gi = Xr[row + q, w], Xi[row + q, w]
-                        sr[w] += gr * Fr[o + q, w] - gi * Fi[o + q, w]
-                        si[w] += gr * Fi[o + q, w] + gi * Fr[o + q, w]
-                for w in range(W):
-                    Tr[i, w] = sr[w]
-                    Ti[i, w] = si[w]
-            for i in range(ri):  # F_(k+1) = C t - F_k
-                for w in range(W):
-                    sr[w] = -Fr[o + i, w]
-                    si[w] = -Fi[o + i, w]
-                for q in range(ri):
-                    for w in range(W):
-                        z = C[fw[w], i, q]
-                        sr[w] += z.real * Tr[q, w] - z.imag * Ti[q, w]
-                        si[w] += z.real * Ti[q, w] + z.imag * Tr[q, w]
-                for w in range(W):
-                    Fr[o1 + i, w] = sr[w]
-                    Fi[o1 + i, w] = si[w]
+        if shunts is not None and kind[k] == 2:
+            _shunt_forward(mats[idx[k]], fw, ri, o, o1, xoff[k], track, Xr, Xi, Fr, Fi, sr,
+                           si, Tr, Ti)
             continue
         if kind[k] == 1:
             for i in range(ri):
                 for w in range(W):
                     Fr[o1 + i, w] = Fr[o + i, w]
                     Fi[o1 + i, w] = Fi[o + i, w]
-        elif k == last and end_force:
+        elif end_force is not None and k == last:
             for i in range(ro):
                 for w in range(W):
                     z = end[fw[w], i]
@@ -716,7 +765,7 @@ def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, F
 def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
     """``V_(n+1)``: prescribed, or ``m21 F_n - m22 w`` of the last substructure."""
     W = LANES
-    if not end_force:
+    if end_force is None:
         for i in range(re_):
             for w in range(W):
                 z = end[fw[w], i]
@@ -817,9 +866,9 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
-def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, want_rc,
+def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
-               Iv2, Ip):
+               Iv2, Ip, shunts):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
     solve, the forward sweep, the velocity recovery and the write-out.
@@ -895,7 +944,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
-    first = last - 1 if end_force else last  # the first substructure the sweep steps
+    first = last if end_force is None else last - 1  # the first substructure stepped
     for f0 in range(f_lo, nf, W):
         _lanes_of(f0, nf, fw, rcw)
         # -- backward sweep ---------------------------------------------------------------
@@ -916,7 +965,10 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                             Mr[i, j, w] += z.real
                             Mi[i, j, w] += z.imag
                 continue
-            if kind[k] == 2:  # shunt (EIM's series element): M_e <- (I + M_e C)^-1 M_e
+            # shunt (EIM's series element): M_e <- (I + M_e C)^-1 M_e; with ``shunts`` None
+            # (typed: no shunt in the chain) numba prunes this branch before typing, so
+            # the step is compiled only for the chains that have one
+            if shunts is not None and kind[k] == 2:
                 if _shunt_step(Y, fw, ri, track, xoff[k], Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br,
                                Bi, Xr, Xi, piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc,
                                rcw):
@@ -1005,12 +1057,14 @@ def _emm_lanes(mats, kind, idx, r, start, end, start_force, end_force, track, wa
                     ur[i, w] = sr[w]
                     ui[i, w] = si[w]
         # -- F_1 and the forward sweep ----------------------------------------------------
-        if not _start_forces(start, start_force, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1,
-                             B1, X1, want_rc, Fr, Fi, rcw):
+        if solve_start is None:  # F_1 prescribed (typed None: the solve is pruned)
+            _start_given(start, fw, r[0], Fr, Fi)
+        elif not _start_forces(start, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
+                               want_rc, Fr, Fi, rcw):
             err[0] = n
             return
         _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
-                 si, Pr, Pi)
+                 si, Pr, Pi, shunts)
         # -- velocities, last interface first ---------------------------------------------
         _end_velocity(mats[idx[last]], fw, end, end_force, r[last], re_, off[last], off[n],
                       Fr, Fi, Vr, Vi)

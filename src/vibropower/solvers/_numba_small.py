@@ -19,10 +19,11 @@ from ._numba import _prefetch
 
 __all__ = ["schur_batch", "tree_batch", "audit_batch", "is_cached", "COMPILE_SECONDS"]
 
-#: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (about
-#: 15 measured on this shared 2-core machine under load, 2026-12-15); the first-use
-#: message of :func:`.emm._announce_compile` quotes it.
-COMPILE_SECONDS = (10, 60)
+#: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (to
+#: the first result of a fresh process, ``benchmarks/bench_compile.py``: 10.5-13.5 on this
+#: shared 2-core machine at load 1.5-2.8, 2026-12-15); the first-use message of
+#: :func:`.emm._announce_compile` quotes it.
+COMPILE_SECONDS = (10, 14)
 
 
 def is_cached() -> bool | None:
@@ -166,7 +167,10 @@ def schur_batch(A, B, C, extra, probe):
 
 _FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
 _tj = njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)  # workers: threads
-_inl = njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+# helpers as separate cached functions (LLVM inlines them): numba's inline="always" re-typed
+# _solve_lanes at both call sites and doubled the kernel's compile (19 -> 10 s, same speed;
+# forceinline, as the chain kernel, measured no faster here and ~2 s more to compile)
+_inl = njit(cache=True, error_model="numpy", fastmath=_FM)
 _tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as numpy
 
 #: Frequencies per block of :func:`tree_batch` (the chain kernel's width).

@@ -423,7 +423,7 @@ def link_chunks(
                                  rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
                                  workers, own)
 
-        _announce_compile(jit)
+        _announce_compile(jit, jit.variant(links, start_kind, end_kind))
         try:  # the first call compiles (or loads the cached kernel)
             first = [run(slices[0])]
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
@@ -515,15 +515,18 @@ def _kernel(backend: str, opt: Settings, work: float = 0.0):
     return _import_kernel()
 
 
+#: What :func:`_announce_compile` announced in this process: the kernel specialisations
+#: (:func:`._numba.variant`), or None for a kernel of one specialisation.
 _ANNOUNCED: list = []
 
 
-def _announce_compile(jit) -> None:
-    """Say once on stderr when the kernel is about to be compiled (no cache yet)."""
-    if _ANNOUNCED:
+def _announce_compile(jit, which=None) -> None:
+    """Say once per specialisation ``which`` on stderr when the kernel is about to be
+    compiled (not in the cache yet)."""
+    if which in _ANNOUNCED:
         return
-    _ANNOUNCED.append(True)
-    cached = getattr(jit, "is_cached", lambda: None)()
+    _ANNOUNCED.append(which)
+    cached = getattr(jit, "is_cached", lambda *_: None)(*(() if which is None else (which,)))
     if cached is False:  # None: unknown (say nothing rather than something wrong)
         lo, hi = jit.COMPILE_SECONDS
         print(f"vibropower: compiling the solver kernel (first use, about {lo}-{hi} s; "
