@@ -23,6 +23,17 @@ from vibropower.conventions import power  # noqa: E402
 from vibropower.solvers import solve_emm  # noqa: E402
 
 
+def build_audit_passes() -> None:
+    """Audit by the compiled passes from the first checked kernel solve on, as a process
+    does once its audits have paid for their compile, or at once when numba's cache holds
+    them (``solvers._numba_audit.ready``); like the kernel's, their compile is never timed
+    (warm-up calls)."""
+    if has_numba():
+        from vibropower.solvers import _numba_audit
+
+        _numba_audit.BUILD_WORK = 0.0
+
+
 def machine() -> str:
     """One line describing the machine and the BLAS."""
     try:

@@ -23,7 +23,7 @@ import sys
 import tracemalloc
 
 import numpy as np
-from _common import machine, random_mobility_chain, timeit
+from _common import build_audit_passes, machine, random_mobility_chain, timeit
 
 import vibropower as vp
 
@@ -66,6 +66,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer rounds")
     args = ap.parse_args()
+    build_audit_passes()
     nf = 300 if args.quick else 1000
     reps = 3 if args.quick else 9
     print(machine())

@@ -26,7 +26,7 @@ import importlib.util
 import sys
 
 import numpy as np
-from _common import random_mobility_chain, table, timeit
+from _common import build_audit_passes, random_mobility_chain, table, timeit
 
 import vibropower as vp
 from vibropower import checks
@@ -57,6 +57,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--numpy", action="store_true", help="solve on the numpy path")
     args = ap.parse_args(argv)
+    build_audit_passes()
     from vibropower.solvers import OPTIONS
 
     OPTIONS["numba"] = not args.numpy

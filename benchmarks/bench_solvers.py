@@ -29,6 +29,7 @@ import sys
 
 from _common import (
     blas_threads,
+    build_audit_passes,
     direct,
     floor,
     has_numba,
@@ -131,6 +132,7 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, nargs="*", default=[1, 2],
                     help="BLAS thread counts to measure (default: 1 2)")
     args = ap.parse_args(argv)
+    build_audit_passes()
     print(f"Machine: {machine()}\n")
     if args.must_show:
         for threads in args.threads:

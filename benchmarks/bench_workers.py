@@ -15,7 +15,7 @@ import argparse
 import os
 
 import numpy as np
-from _common import blas_threads, machine, random_mobility_chain, timeit
+from _common import blas_threads, build_audit_passes, machine, random_mobility_chain, timeit
 
 from vibropower.solvers import OPTIONS
 
@@ -28,6 +28,7 @@ def main(argv=None) -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--workers", type=int, default=OPTIONS["workers"])
     args = ap.parse_args(argv)
+    build_audit_passes()
     print(f"Machine: {machine()}")
     print(f"load before: {os.getloadavg()}")
     chain, bc = random_mobility_chain(args.n, args.r, args.nf)

@@ -10,6 +10,17 @@ from vibropower.results import Result
 
 pytest.importorskip("numba")
 
+from types import SimpleNamespace  # noqa: E402
+
+from vibropower.solvers import _numba_audit  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _compiled_passes(monkeypatch):
+    """The compiled passes from the first audit on (a fresh process would audit in numpy
+    until its work pays for their compile: _numba_audit.ready)."""
+    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 0.0)
+
 
 def _bare(res):
     """The same result without the kernel's terms: the audit reads everything itself."""
@@ -157,3 +168,19 @@ def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):
         b = checks.check_result(res)
     assert not a.ok and a.messages == b.messages
     assert "2 frequencies" in a.messages[0] and repr(res.names[1]) in a.messages[0]
+
+
+def test_audit_passes_compile_once_the_audits_would_have_paid_for_it(monkeypatch, capsys):
+    """Rent or buy: not compiled, not cached -> the numpy audit until the process's audit
+    work reaches BUILD_WORK; then compiled, said once on stderr."""
+    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 1e6)
+    monkeypatch.setattr(_numba_audit, "_audit", SimpleNamespace(signatures=[]))
+    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": False})
+    assert not _numba_audit.ready(4e5)
+    assert not _numba_audit.ready(4e5)
+    assert capsys.readouterr().err == ""
+    assert _numba_audit.ready(4e5)
+    assert "compiling the audit's passes" in capsys.readouterr().err
+    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": True})
+    assert _numba_audit.ready(1.0)  # in the cache: loaded, not compiled
+    assert capsys.readouterr().err == ""

@@ -386,6 +386,8 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
 
     Sz, Dq, valid, If2, Iv2, Ip = terms
     nf, n = result.omega.size, len(subs)
+    if not _numba_audit.ready(float(n) * nf):
+        return None
     form = np.array([_FORM[s.form] for s in subs], np.int64)
     rcond = result.matrices.get("rcond") if result.matrices else None
     rest = np.nonzero(~valid)[0]

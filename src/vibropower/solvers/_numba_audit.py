@@ -23,11 +23,20 @@ from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "norms", "COMPILE_SECONDS"]
+__all__ = ["audit", "norms", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
 
-#: Compile time of both passes from a clean cache, s (about; on the idle machine of
-#: docs/benchmarks.md).
-COMPILE_SECONDS = 2
+#: Compile time of the passes from a clean cache, s (about, after the kernel's: 2.2-2.5
+#: on the machine of docs/benchmarks.md).
+COMPILE_SECONDS = (2, 3)
+
+#: Audit work (substructures x frequencies, summed over a process's audits) at which the
+#: passes are compiled, when they are not in the cache yet.  Until then the numpy code
+#: audits (~100 ns per substructure and frequency, ~80 of which the passes save): the
+#: ~2.2 s compile is paid once it would have been saved (rent until the rent equals the
+#: price), so a first use compiles the solver kernel alone.
+BUILD_WORK = 3e7
+
+_STATE = {"work": 0.0, "cached": None}
 
 _TINY = np.finfo(float).tiny
 _EPS = np.finfo(float).eps
@@ -36,9 +45,12 @@ _SMALL = 1e-280
 _BIG = np.finfo(float).max
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
+#: Helpers as separate cached functions that LLVM inlines (as :mod:`._numba`'s: numba's
+#: own IR inlining re-types them in the caller and costs compile time).
+_inner = njit(cache=True, error_model="numpy", forceinline=True)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
     """Interface norms ``f, v`` (n+1, nf) and their chain maxima ``fmax, vmax`` (nf,) on
     frequencies ``lo:hi``; returns ``(non-finite, small)``: how many sums were not finite
@@ -99,7 +111,7 @@ def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
     return nonfinite, small
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _scaled_norm(X, j, c0, c1):
     """``checks._norm`` of row ``j``, columns ``c0:c1`` of the complex ``X``: the moduli
     scaled by their largest before squaring, summed in order (numpy's order for rows of
@@ -115,7 +127,7 @@ def _scaled_norm(X, j, c0, c1):
     return m * math.sqrt(t)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _joints(f, v, fj, vj, lo, hi):
     """``checks._joint``: the joint norms ``fj, vj`` (n, nf) of consecutive interfaces."""
     n1 = f.shape[0]
@@ -145,7 +157,7 @@ def _joints(f, v, fj, vj, lo, hi):
                     vj[k, j] = math.hypot(a, b)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, fmax, vmax,
              rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, lo, hi):
     """``checks._balance`` and ``checks.doubtful_frequencies`` on ``lo:hi``: per
@@ -167,24 +179,15 @@ def _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, f
         res_, d_, bad_, gen_ = res[k], d[k], bad[k], gen[k]
         if valid[k]:
             dq_ = Dq[k]
+            mob = fk == 0
             for j in range(lo, hi):
                 a_f, a_v = fj_[j], vj_[j]
                 d_[j] = dq_[j]
                 lost[j] += _cost(fk, sz_[j], a_f, a_v, f0[j], v0[j], v1[j])
-            if fk == 0:
-                for j in range(lo, hi):
-                    a_f, a_v = fj_[j], vj_[j]
-                    sc = 0.5 * a_f * a_v
-                    nd = 0.5 * (sz_[j] * (a_f * a_f))
-                    _flags(d_, res_, bad_, gen_, j, sc, nd, ip0[j] - ip1[j], fmax[j],
-                           vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
-            else:
-                for j in range(lo, hi):
-                    a_f, a_v = fj_[j], vj_[j]
-                    sc = 0.5 * a_f * a_v
-                    nd = 0.5 * (sz_[j] * (a_v * a_v))
-                    _flags(d_, res_, bad_, gen_, j, sc, nd, ip0[j] - ip1[j], fmax[j],
-                           vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
+                sc = 0.5 * a_f * a_v
+                nd = 0.5 * (sz_[j] * (a_f * a_f if mob else a_v * a_v))
+                _flags(d_, res_, bad_, gen_, j, sc, nd, ip0[j] - ip1[j], fmax[j],
+                       vmax[j], f0[j], f1[j], v0[j], v1[j], noise_c, tol)
         else:
             di, si, ni = d_in[k], scale_in[k], noised_in[k]
             for j in range(lo, hi):
@@ -214,7 +217,7 @@ def _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, f
         doubt[j] = not (est <= ptol)  # NaN and inf are doubtful
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _flags(d_, res_, bad_, gen_, j, sc, nd, inter, fmax, vmax, f0, f1, v0, v1, noise_c,
            tol):
     """One residual of checks._balance: ``res``, ``bad``, ``gen`` at ``j``."""
@@ -233,7 +236,7 @@ def _flags(d_, res_, bad_, gen_, j, sc, nd, inter, fmax, vmax, f0, f1, v0, v1, n
     gen_[j] = dk < -g
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@_inner
 def _cost(fk, size, a_f, a_v, f0, v0, v1):
     """One substructure's term of doubtful_frequencies' cancellation indicator."""
     if fk == 2:
@@ -350,3 +353,33 @@ def _norms_only(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
 def _joints_only(f, v, fj, vj, lo, hi):
     """:func:`_joints` alone."""
     _joints(f, v, fj, vj, lo, hi)
+
+
+def is_cached() -> bool | None:
+    """Whether the passes are in numba's on-disk cache (None: cannot tell); as
+    :func:`._numba.is_cached` (numba's private API)."""
+    try:
+        return bool(_audit._cache._cache_file._load_index())  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
+        return None
+
+
+def ready(work: float) -> bool:
+    """Whether to audit by the compiled passes: compiled in this process already, in the
+    cache (asked once per process), or the process's audits, this one's ``work``
+    included, have reached :data:`BUILD_WORK` (announced on stderr: it compiles now)."""
+    if _audit.signatures:
+        return True
+    if _STATE["cached"] is None:
+        _STATE["cached"] = bool(is_cached())
+    if _STATE["cached"]:
+        return True
+    _STATE["work"] += work
+    if _STATE["work"] < BUILD_WORK:
+        return False
+    import sys
+
+    lo, hi = COMPILE_SECONDS
+    print(f"vibropower: compiling the audit's passes (about {lo}-{hi} s; cached "
+          "afterwards)", file=sys.stderr, flush=True)
+    return True
