@@ -17,6 +17,7 @@ thread pool.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -36,7 +37,7 @@ COMPILE_SECONDS = (2, 3)
 #: price), so a first use compiles the solver kernel alone.
 BUILD_WORK = 3e7
 
-_STATE = {"work": 0.0, "cached": None}
+_STATE: dict[str, Any] = {"work": 0.0, "cached": None}
 
 _TINY = np.finfo(float).tiny
 _EPS = np.finfo(float).eps
