@@ -67,17 +67,24 @@ def blas_threads(n: int):
     return threadpool_limits(n)
 
 
-def timeit(funcs: dict[str, Callable], repeat: int = 5, min_time: float = 0.0) -> dict:
+def timeit(funcs: dict[str, Callable], repeat: int = 5, min_time: float = 0.0,
+           prime: bool = False) -> dict:
     """Fastest seconds per call of each function, runs interleaved round-robin.
 
     The minimum, not the median: on this shared two-core machine load from other users
-    only ever adds time, and the same call varied by up to 1.5x between rounds.
+    only ever adds time, and the same call varied by up to 1.5x between rounds.  With
+    ``prime`` each timed call follows an untimed call of the same function: for calls
+    of hundreds of MB, whichever ran after another function's frees paid fresh pages
+    and cold caches (at r = 50 the call after the floor took 0.5 s more, in whatever
+    order), which a loop of the same call does not.
     """
     times: dict[str, list] = {k: [] for k in funcs}
     for f in funcs.values():  # warm-up (caches, lazy conversions)
         f()
     for _ in range(repeat):
         for k, f in funcs.items():
+            if prime:
+                f()
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)

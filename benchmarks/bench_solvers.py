@@ -104,7 +104,8 @@ def must_show(threads: int = 1) -> None:
             chain, bc = random_mobility_chain(n, r, nf, pool=2 if r >= 50 else None, seed=r)
             t = timeit({"default": lambda: chain.solve(**bc),  # noqa: B023
                         "unchecked": lambda: chain.solve(**bc, check=False),  # noqa: B023
-                        "floor": floor(n, r, nf)}, repeat=5 if r < 50 else 3)
+                        "floor": floor(n, r, nf)}, repeat=5 if r < 50 else 3,
+                       prime=True)
             rows.append([f"n={n} r={r} nf={nf}", "default/floor", t["default"] / t["floor"],
                          "default/unchecked", t["default"] / t["unchecked"],
                          f"{t['default']:.4g} s"])

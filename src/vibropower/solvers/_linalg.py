@@ -94,7 +94,7 @@ def schur_step(
     Parameters
     ----------
     A : (nf, r, r), contiguous
-    B : (nf, r, m), contiguous
+    B : (nf, r, m), contiguous, or a tuple of its column blocks (joined here, once)
     C : (nf, s, r)
     rcond_extra : float or (nf,) array, optional
         When given, an rcond estimate of ``A`` is returned, with this added to ``||A||``
@@ -107,8 +107,17 @@ def schur_step(
     -------
     X : (nf, r, m), P : (nf, s, m), rcond : (nf,) or None
     """
-    nf, r, m = B.shape
+    if isinstance(B, tuple):  # column blocks of B, joined below (with the probe, if any)
+        parts = B
+        B = None
+    else:
+        parts = (B,)
+    nf, r = parts[0].shape[:2]
+    m = sum(p.shape[2] for p in parts)
     s = C.shape[1]
+    if B is None and (r == 0 or r <= (OPTIONS["small_r"] if small_r is None else small_r)
+                      or rcond_extra is None):
+        B = np.concatenate(parts, axis=2) if len(parts) > 1 else np.ascontiguousarray(parts[0])
     if r == 0:
         X = np.zeros((nf, 0, m), dtype=complex)
         P = np.zeros((nf, s, m), dtype=complex)
@@ -134,13 +143,21 @@ def schur_step(
             # misses a singular but consistent system (b in the range of A), whose
             # solution is finite but arbitrary; a fixed pseudo-random b has a component
             # along any near-null direction.
-            probe = np.ascontiguousarray(np.broadcast_to(_probe(r), (nf, r, 1)))
-            X_all = np.linalg.solve(A, np.concatenate([B, probe], axis=2))
-            X = np.ascontiguousarray(X_all[:, :, :m])
-            pivots = _rcond(probe, np.ascontiguousarray(X_all[:, :, m:]), A, 0.0)
+            probe = np.broadcast_to(_probe(r), (nf, r, 1))
+            # one join of the blocks and the probe, and C times all columns: no copies of
+            # X or B (at r = 50 each is 40 MB per step at 10^3 frequencies)
+            B_all = np.concatenate([*parts, probe], axis=2)
+            B = B_all[:, :, :m]
+            X_all = np.linalg.solve(A, B_all)
+            X = X_all[:, :, :m]
+            pivots = _rcond(np.ascontiguousarray(probe), np.ascontiguousarray(X_all[:, :, m:]),
+                            A, 0.0)
+            P_all = np.matmul(C, X_all) if s else np.zeros((nf, 0, m + 1), complex)
+            P = P_all[:, :, :m]
         else:
             X = np.linalg.solve(A, B)
-        P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
+        if probe is None:
+            P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
     rc = None
     if rcond_extra is not None:
         rc = np.fmin(_rcond(B, X, A, rcond_extra), pivots) if r else np.ones(nf)

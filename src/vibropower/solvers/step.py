@@ -238,7 +238,7 @@ def condense(
         assert b.m11 is not None and b.m12 is not None and b.m21 is not None
         assert b.m22 is not None
         rk = b.m21.shape[2]
-        rhs = np.concatenate([b.m21, tail], axis=2) if m else np.ascontiguousarray(b.m21)
+        rhs = (b.m21, tail) if m else b.m21  # joined once by schur_step (with its probe)
         X, P, rc = schur_step(b.m22 + Me, rhs, b.m12, fro(Me) if rcond else None, small_r)
         return StepResult(b.m11 - P[:, :, :rk], P[:, :, rk:], X, rc)
     # shunt (the dual of a series element)
