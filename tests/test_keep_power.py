@@ -123,3 +123,98 @@ def test_a_power_only_result_cannot_be_changed_through_its_accessors():
     assert np.array_equal(res.powers(), before)
     with pytest.raises(ValueError, match="read-only"):
         res.powers()[0, 0] = 1.0
+
+
+def _long_chain(rng, nf=77):
+    """Mobilities, series elements and impedances (EIM's shunts), long enough to cut."""
+    kinds = ["mobility", "series", "impedance", "mobility", "mobility", "mobility", "series",
+             "mobility", "mobility", "impedance", "mobility", "mobility", "series",
+             "mobility"]
+    sizes = [3, 4, 2, 4, 3, 2, 3, 3, 2, 2, 3, 4, 3, 3, 2]
+    return random_chain(rng, vp.log_sweep(1.0, 1000.0, nf), sizes, kinds)
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+@pytest.mark.parametrize("method", ["emm", "eim"])
+def test_the_chain_in_segments_gives_the_one_pass_powers_bit_for_bit(case, method,
+                                                                      monkeypatch):
+    """keep="power" on the kernel cuts the chain into segments (lane scratch of a
+    segment, not of the chain): with segments of ~4 steps the powers, the rcond and the
+    audit are those of one pass over the whole chain, bit for bit, and the powers those of
+    the full solve to round-off."""
+    pytest.importorskip("numba")
+    from vibropower.solvers import emm
+
+    rng = np.random.default_rng(40 + case)
+    chain = _long_chain(rng)
+    bc = boundary(rng, chain, case)
+    out = {}
+    for label, size in (("one", 1e12), ("cut", 2e3)):
+        monkeypatch.setattr(emm, "SEGMENT_BYTES", size)
+        with vp.options(numba=True), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out[label] = [chain.solve(**bc, method=method, keep="power", check=check)
+                          for check in (False, True)]
+    sizes = emm._sizes(emm.primal_links(chain.substructures))
+    assert len(emm.segment_bounds(emm.primal_links(chain.substructures), sizes, 128,
+                                  16)) > 3  # really cut
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = chain.solve(**bc, method=method)
+    for one, cut in zip(out["one"], out["cut"], strict=True):
+        np.testing.assert_array_equal(cut.powers(), one.powers())
+        np.testing.assert_array_equal(cut.matrices["rcond"], one.matrices["rcond"])
+        np.testing.assert_allclose(cut.powers(), full.powers(), rtol=1e-12,
+                                   atol=1e-14 * np.max(np.abs(full.powers())))
+    a, b = out["one"][1].check(), out["cut"][1].check()
+    assert a.messages == b.messages
+    for name in ("balance_residual", "absorbed", "power_error"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    _same_report(b, full.check())
+
+
+def test_segments_are_cut_after_mobilities_only(monkeypatch):
+    from vibropower.solvers import emm
+    from vibropower.solvers.step import Link
+
+    monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e4)
+    y, c = np.zeros((4, 4, 4), complex), np.zeros((4, 2, 2), complex)
+    kinds = ["mobility", "series", "series", "mobility", "shunt", "mobility"] * 20
+    links = [Link(k, y if k == "mobility" else c, 2, f"s{i}") for i, k in enumerate(kinds)]
+    bounds = emm.segment_bounds(links, [2] * (len(links) + 1), 16, 16)
+    assert bounds[0] == 0 and bounds[-1] == len(links) and len(bounds) > 2
+    assert all(a < b for a, b in zip(bounds, bounds[1:], strict=False))
+    assert all(links[b - 1].kind == "mobility" for b in bounds[1:-1])
+
+
+def test_the_backward_sweep_alone_gives_the_relation_at_interface_one():
+    """emm_numba(back=True): V_1 = M_e F_1 + u with the full solve's F_1, V_1."""
+    pytest.importorskip("numba")
+    from vibropower.solvers import _linalg, _numba, emm
+
+    rng = np.random.default_rng(3)
+    chain = _long_chain(rng, nf=40)
+    kind, start, kind_end, end = chain.boundary_values(**boundary(rng, chain, 3))
+    links = emm.primal_links(chain.substructures)
+    sizes = emm._sizes(links)
+    F, V, _ = _numba.emm_numba(links, sizes, kind, start, kind_end, end, slice(None), True,
+                               True, _linalg.CANCELLATION)
+    Me, u = _numba.emm_numba(links, sizes, kind, start, kind_end, end, slice(None), True,
+                             True, _linalg.CANCELLATION, back=True)
+    np.testing.assert_allclose(np.einsum("fij,fj->fi", Me, F[0]) + u, V[0], rtol=1e-10,
+                               atol=1e-12 * np.max(np.abs(V[0])))
+
+
+def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
+    pytest.importorskip("numba")
+    from vibropower.solvers import emm
+
+    monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e3)
+    rng = np.random.default_rng(7)
+    chain = _long_chain(rng, nf=300)
+    bc = boundary(rng, chain, 2)
+    with vp.options(numba=True), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = chain.solve(**bc, keep="power", workers=1, check=False)
+        b = chain.solve(**bc, keep="power", workers=2, check=False)
+    np.testing.assert_array_equal(a.powers(), b.powers())

@@ -182,19 +182,23 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
     subs = chain.substructures
     sizes = list(chain.interface_sizes)
     want_rc = settings.rcond
+    P = np.empty((chain.omega.size, len(subs) + 1))  # the kernel writes its rows in place
     with np.errstate(all="ignore"):
         if m in ("emm", "eim"):
             run = emm_chunks if m == "emm" else eim_chunks
+            # on the kernel: the chain in segments (lane scratch O(segment), not O(n)),
+            # the forces and velocities gathered per chunk only for the audit
             chunks = run(subs, start_kind, start, end_kind, end, False,
                          power_chunk(sizes, chunk_size, settings), want_rc, backend=backend,
-                         settings=settings, own=check)
+                         settings=settings, own=check, power="fv" if check else "only",
+                         power_out=P)
         else:  # the direct solve is for small systems: whole, then reduced
             _check_direct_memory(subs, chain.omega.size)
             F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
             want_rc = "rcond" in mats
             chunks = iter([(slice(0, chain.omega.size), F, V, mats)])
         P, rc, found = gather_power(chunks, chain.omega, subs, chain.names, case, m,
-                                    want_rc, check)
+                                    want_rc, check, out=P)
     matrices = {"rcond": rc} if want_rc else {}
     report = finite = None
     if check:

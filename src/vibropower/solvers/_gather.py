@@ -96,13 +96,17 @@ def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
 
 
 def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bool,
-                 audit: bool):
+                 audit: bool, out: np.ndarray | None = None):
     """Stream ``(slice, forces, velocities, extra)`` chunks keeping only the interface
     powers ``(nf, n+1)``, the rcond ``(nf,)`` (or None) and, with ``audit``, the
     :func:`~vibropower.checks.audit_arrays` of every chunk (joined), or None.
 
     Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
-    the powers plus one chunk, whatever the chain's length.
+    the powers plus one chunk, whatever the chain's length.  A chunk's ``extra["power"]``
+    (the kernel's segmented solve) is taken as its powers; its F and V may then be None
+    (not gathered), and are read only by the audit.  ``out``: the ``(nf, n+1)`` array to
+    fill (the kernel may have written its rows already: ``link_chunks``'s
+    ``power_out``).
     """
     from ..checks import _blocks, _segments, audit_arrays, concat_arrays
     from ..conventions import power
@@ -110,12 +114,16 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     from ..substructure import Substructure
 
     nf, n = omega.size, len(subs)
-    P = np.empty((nf, n + 1))
+    P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
     parts = []
     for sl, F, V, extra in chunks:
-        bf, bv = _blocks(F), _blocks(V)
-        if bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
+        bf = bv = None
+        if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)
+            if extra["power"].base is not P:  # not already written in place
+                P[sl] = extra["power"]
+        elif (bf := _blocks(F)) is not None and (bv := _blocks(V)) is not None \
+                and np.array_equal(bf[2], bv[2]):
             prod = bf[0].real * bv[0].real  # one pass over the stacked outputs
             prod += bf[0].imag * bv[0].imag
             P[sl] = 0.5 * _segments(prod, bf[1], bf[2]).T

@@ -57,11 +57,10 @@ from __future__ import annotations
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+from numba import carray, njit, types
 from numba.core import cgutils
 from numba.core.errors import NumbaError
 from numba.extending import intrinsic
-from numba.typed import List
 
 __all__ = ["emm_numba", "bytes_per_freq", "variant", "BUILD_ERRORS"]
 
@@ -187,9 +186,9 @@ def is_cached(which: tuple[bool, bool, bool] | None = None) -> bool | None:
         index = _emm_lanes._cache._cache_file._load_index()  # type: ignore[attr-defined]
         if which is None:
             return bool(index)
-        # the None-or-flag arguments: solve_start, end_force (7th, 8th) and shunts (last)
-        return any(tuple(not isinstance(t, types.NoneType) for t in (k[0][6], k[0][7],
-                                                                     k[0][-1])) == which
+        names = _emm_lanes.py_func.__code__.co_varnames
+        at = [names.index(a) for a in ("solve_start", "end_force", "shunts")]
+        return any(tuple(not isinstance(k[0][i], types.NoneType) for i in at) == which
                    for k in index)
     except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
         return None
@@ -202,7 +201,7 @@ def bytes_per_freq(sizes) -> float:
 
 def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
               terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
-              workers=1, own=False):
+              workers=1, own=False, back=False, which=None):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
     (mobilities, series elements and shunts); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
@@ -215,18 +214,22 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     audit's two reads of every matrix, made while the kernel streams it; NaN for series
     links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
     :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
-    (``terms`` word the message for the primal or the dual chain).
+    (``terms`` word the message for the primal or the dual chain).  With ``back``, only
+    the backward sweep runs and ``(M_e, u)`` at interface 1 are returned, ``(nf, r_1,
+    r_1)`` and ``(nf, r_1)`` (``V_1 = M_e F_1 + u``: a segment of a ``keep="power"``
+    solve, :func:`.emm.segment_chunks`); ``start`` is then not read.  ``which``: run in
+    that specialisation (:func:`variant`) instead of this chain's own (it must cover it).
     """
     n = len(links)
-    mats = List()
+    keep = []  # the matrices the kernel reads through their addresses: alive until it returns
     slot: dict = {}
     idx = np.empty(n, np.int64)
     kind = np.empty(n, np.int64)
     for k, ln in enumerate(links):  # repeated (periodic) substructures share one array
         key = id(ln.matrix)
         if key not in slot:
-            slot[key] = len(mats)
-            mats.append(np.ascontiguousarray(ln.matrix[sl], dtype=np.complex128))
+            slot[key] = len(keep)
+            keep.append(np.ascontiguousarray(ln.matrix[sl], dtype=np.complex128))
         idx[k] = slot[key]
         kind[k] = {"series": 1, "shunt": 2}.get(ln.kind, 0)
     r = np.asarray(sizes, dtype=np.int64)
@@ -234,16 +237,26 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     end = np.ascontiguousarray(end, dtype=np.complex128)
     nf = end.shape[0]
     total = int(r.sum())
-    Fout = np.empty((nf, total), np.complex128)
-    Vout = np.empty((nf, total), np.complex128)
+    Fout = np.empty((0, 0) if back else (nf, total), np.complex128)
+    Vout = np.empty((0, 0) if back else (nf, total), np.complex128)
+    Meo = np.empty((nf, r[0], r[0]) if back else (0, 0, 0), np.complex128)
+    uo = np.empty((nf, r[0]) if back else (0, 0), np.complex128)
     rc = np.ones(nf)
     track = bool(np.any(end != 0))
     # None for "not needed" (a prescribed start force or end velocity, no shunt links):
     # numba prunes ``x is None`` branches on a None-typed argument before typing, so this
     # specialisation compiles without the start solve, the end-force steps and the shunt
     # step (a first use of the common case, F_1 and V_(n+1) given, compiles ~1/3 less)
-    solve_start = None if start_kind == "force" else True
-    end_force = True if end_kind == "force" else None
+    # ``which`` (:func:`variant`) runs this call in another chain's specialisation (the
+    # flags as bools, read at run time): a segment of a keep="power" solve runs in the
+    # whole chain's, whose compiled code is the one that gives its round-off
+    need = variant(links, start_kind, end_kind)
+    which = need if which is None else which
+    if any(b and not w for b, w in zip(need, which, strict=True)):
+        raise ValueError(f"kernel specialisation {which} cannot run {need}")
+    solve_start = (start_kind != "force") if which[0] else None
+    end_force = (end_kind == "force") if which[1] else None
+    mats = _table(keep)
     args = (mats, kind, idx, r, start, end, solve_start, end_force,
             track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
     shape = (n, nf) if own else (0, 0)
@@ -251,8 +264,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     Dq = np.full(shape, np.nan)
     shape = (n + 1, nf) if own else (0, 0)
     If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
-    shunts = True if np.any(kind == 2) else None
-    tail = (bool(own), Sz, Dq, If2, Iv2, Ip, shunts)
+    shunts = True if which[2] else None
+    tail = (bool(own), Sz, Dq, If2, Iv2, Ip, shunts, Meo, uo)
     # the first call in a process compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, workers if _emm_lanes.signatures else 1)
     errs = np.full(len(ranges), -1, np.int64)
@@ -268,6 +281,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
         raise np.linalg.LinAlgError(
             f"substructure {links[k].name!r}: {terms[0]} is exactly singular at some "
             "frequency")
+    if back:
+        return Meo, uo
     bounds = np.concatenate([[0], np.cumsum(r)])
     F = [Fout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
@@ -343,6 +358,40 @@ def _prefetch(typingctx, arr, i):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def _table(mats: list) -> np.ndarray:
+    """The kernel's view of the chain's distinct matrices: per matrix its address and
+    shape, ``(n, 4)`` int64 (C-contiguous complex arrays, kept alive by the caller).
+
+    Not a ``numba.typed.List``: building one compiles its methods in every process,
+    which measured 60 MB of resident memory and ~0.5 s before the kernel ran.
+    """
+    out = np.empty((len(mats), 4), np.int64)
+    for i, m in enumerate(mats):
+        out[i, 0] = m.ctypes.data
+        out[i, 1:] = m.shape
+    return out
+
+
+@intrinsic
+def _void_ptr(typingctx, addr):
+    """The integer ``addr`` as a ``void*`` (for :func:`numba.carray`)."""
+    if not isinstance(addr, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(addr), codegen
+
+
+@njit(cache=True, forceinline=True)
+def _mat(mats, i):
+    """Matrix ``i`` of :func:`_table`'s ``mats``: a ``(nf, d, d)`` complex C array view
+    of memory the caller owns (no reference counting, unlike a typed list's items)."""
+    return carray(_void_ptr(mats[i, 0]), (mats[i, 1], mats[i, 2], mats[i, 3]),
+                  np.complex128)
 
 
 #: Largest mobility size ``d`` whose next block is prefetched: a block is
@@ -525,7 +574,7 @@ def _end_relation(Y, fw, end, end_force, track, ri, re_, Mr, Mi, ur, ui):
     ``(0, w)`` at interface n+1 for a prescribed end velocity, ``(m11, -m12 w)`` of the
     last substructure at interface n for a prescribed end force (``Y`` is its mobility)."""
     W = LANES
-    if end_force is None:
+    if end_force is None or not end_force:
         for i in range(re_):
             for j in range(re_):
                 for w in range(W):
@@ -730,15 +779,15 @@ def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, F
         ro = r[k + 1]
         o, o1 = off[k], off[k + 1]
         if shunts is not None and kind[k] == 2:
-            _shunt_forward(mats[idx[k]], fw, ri, o, o1, xoff[k], track, Xr, Xi, Fr, Fi, sr,
-                           si, Tr, Ti)
+            _shunt_forward(_mat(mats, idx[k]), fw, ri, o, o1, xoff[k], track, Xr, Xi, Fr, Fi,
+                           sr, si, Tr, Ti)
             continue
         if kind[k] == 1:
             for i in range(ri):
                 for w in range(W):
                     Fr[o1 + i, w] = Fr[o + i, w]
                     Fi[o1 + i, w] = Fi[o + i, w]
-        elif end_force is not None and k == last:
+        elif end_force is not None and end_force and k == last:
             for i in range(ro):
                 for w in range(W):
                     z = end[fw[w], i]
@@ -765,7 +814,7 @@ def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, F
 def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
     """``V_(n+1)``: prescribed, or ``m21 F_n - m22 w`` of the last substructure."""
     W = LANES
-    if end_force is None:
+    if end_force is None or not end_force:
         for i in range(re_):
             for w in range(W):
                 z = end[fw[w], i]
@@ -854,6 +903,18 @@ def _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip):
 
 
 @_phase
+def _write_relation(f0, nf, r0, Mr, Mi, ur, ui, Meo, uo):
+    """The block's ``M_e`` and ``u`` at interface 1 into ``Meo, uo[f]`` (a backward-only
+    call, :func:`emm_numba`'s ``back``)."""
+    for w in range(min(LANES, nf - f0)):
+        f = f0 + w
+        for i in range(r0):
+            for j in range(r0):
+                Meo[f, i, j] = complex(Mr[i, j, w], Mi[i, j, w])
+            uo[f, i] = complex(ur[i, w], ui[i, w])
+
+
+@_phase
 def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
     """The block's lanes into the frequency-first outputs."""
     for w in range(min(LANES, nf - f0)):
@@ -868,7 +929,7 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 @njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
-               Iv2, Ip, shunts):
+               Iv2, Ip, shunts, Meo, uo):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
     solve, the forward sweep, the velocity recovery and the write-out.
@@ -887,8 +948,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
     for k in range(n + 1):
         rmax = max(rmax, r[k])
     dmax = 1
-    for Y in mats:
-        dmax = max(dmax, Y.shape[2])
+    for i in range(mats.shape[0]):
+        dmax = max(dmax, mats[i, 3])
     off = np.zeros(n + 2, np.int64)
     for k in range(n + 1):
         off[k + 1] = off[k] + r[k]
@@ -944,18 +1005,18 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
-    first = last if end_force is None else last - 1  # the first substructure stepped
+    first = last - 1 if end_force is not None and end_force else last  # the first step
     for f0 in range(f_lo, nf, W):
         _lanes_of(f0, nf, fw, rcw)
         # -- backward sweep ---------------------------------------------------------------
-        _end_relation(mats[idx[last]], fw, end, end_force, track, r[last], re_, Mr, Mi,
+        _end_relation(_mat(mats, idx[last]), fw, end, end_force, track, r[last], re_, Mr, Mi,
                       ur, ui)
         for k in range(first, -1, -1):
-            Y = mats[idx[k]]
+            Y = _mat(mats, idx[k])
             ri = r[k]
             ro = r[k + 1]
             if k > 0:  # the next step's block, while this one computes
-                Yn = mats[idx[k - 1]]
+                Yn = _mat(mats, idx[k - 1])
                 _prefetch_block(Yn, f0, Yn.shape[1])
             if kind[k] == 1:  # series: M_e <- C + M_e
                 for i in range(ri):
@@ -1056,8 +1117,11 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                 for w in range(W):
                     ur[i, w] = sr[w]
                     ui[i, w] = si[w]
+        if Meo.shape[0]:  # the backward sweep only: M_e and u at interface 1 out
+            _write_relation(f0, nf, r[0], Mr, Mi, ur, ui, Meo, uo)
+            continue
         # -- F_1 and the forward sweep ----------------------------------------------------
-        if solve_start is None:  # F_1 prescribed (typed None: the solve is pruned)
+        if solve_start is None or not solve_start:  # F_1 prescribed (None: no solve)
             _start_given(start, fw, r[0], Fr, Fi)
         elif not _start_forces(start, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
                                want_rc, Fr, Fi, rcw):
@@ -1066,18 +1130,18 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
         _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
                  si, Pr, Pi, shunts)
         # -- velocities, last interface first ---------------------------------------------
-        _end_velocity(mats[idx[last]], fw, end, end_force, r[last], re_, off[last], off[n],
-                      Fr, Fi, Vr, Vi)
+        _end_velocity(_mat(mats, idx[last]), fw, end, end_force, r[last], re_, off[last],
+                      off[n], Fr, Fi, Vr, Vi)
         for k in range(n - 1, -1, -1):
-            Y = mats[idx[k]]
+            Y = _mat(mats, idx[k])
             ri = r[k]
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
             if k > 0:
-                Yn = mats[idx[k - 1]]
+                Yn = _mat(mats, idx[k - 1])
                 _prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1])
             elif f0 + W < nf and first >= 0:  # the next block's first step
-                Yn = mats[idx[first]]
+                Yn = _mat(mats, idx[first])
                 _prefetch_block(Yn, f0 + W, Yn.shape[1])
             if kind[k] == 2:  # shunt: V_k = -V_(k+1)
                 for i in range(ri):
@@ -1141,7 +1205,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
             if not anyc:
                 continue
             # the other side, V_k = m21' F_(k-1) - m22' F_k of S_(k-1), where it cancels
-            P = mats[idx[k - 1]]
+            P = _mat(mats, idx[k - 1])
             rp = r[k - 1]
             op = off[k - 1]
             for w in range(W):

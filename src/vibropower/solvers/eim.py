@@ -148,6 +148,8 @@ def eim_chunks(
     backend: str = "auto",
     settings: Settings | None = None,
     own: bool = False,
+    power: str | None = None,
+    power_out: np.ndarray | None = None,
     _links: list[Link] | None = None,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """As :func:`~vibropower.solvers.emm.emm_chunks`, for EIM: EMM on the dual chain
@@ -158,8 +160,9 @@ def eim_chunks(
     ----------
     subs, start_kind, start, end_kind, end, keep : optional
         As :func:`solve_eim`.
-    chunk_size, rcond, backend, settings, own : optional
-        As :func:`~vibropower.solvers.emm.emm_chunks` (``rcond`` default True).
+    chunk_size, rcond, backend, settings, own, power, power_out : optional
+        As :func:`~vibropower.solvers.emm.emm_chunks` (``rcond`` default True; the
+        dual's powers are the primal's).
 
     Yields
     ------
@@ -175,10 +178,14 @@ def eim_chunks(
     dual_end = end if s[n] > 0 else -end
     for sl, Fd, Vd, extra in link_chunks(
             links, _SWAP[start_kind], start, _SWAP[end_kind], dual_end, keep, chunk_size,
-            rcond, backend=backend, settings=settings, terms=IMPEDANCE_TERMS, own=own):
-        forces = [v if s[k] > 0 else -v for k, v in enumerate(Vd)]
-        velocities = [f if s[k] > 0 else -f for k, f in enumerate(Fd)]
+            rcond, backend=backend, settings=settings, terms=IMPEDANCE_TERMS, own=own,
+            power=power, power_out=power_out):
+        forces = None if Vd is None else [v if s[k] > 0 else -v for k, v in enumerate(Vd)]
+        velocities = None if Fd is None else [f if s[k] > 0 else -f
+                                              for k, f in enumerate(Fd)]
         out: dict = {"rcond": extra["rcond"]}
+        if "power" in extra:  # 1/2 Re(V'^H F'), the same products: bit for bit the same
+            out["power"] = extra["power"]
         if "own" in extra:  # the dual's |F'|, |V'| are the primal's |V|, |F|; P the same
             Sz, Dq, f2, v2, p = extra["own"]
             out["own"] = (Sz, Dq, v2, f2, p)

@@ -306,6 +306,8 @@ def emm_chunks(
     backend: str = "auto",
     settings: Settings | None = None,
     own: bool = False,
+    power: str | None = None,
+    power_out: np.ndarray | None = None,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """Solve frequency chunk by chunk, yielding ``(slice, forces, velocities, extra)``.
 
@@ -328,6 +330,10 @@ def emm_chunks(
         Frozen solver settings; default :data:`~.settings.OPTIONS` when iteration starts.
     own : bool
         Return the kernel's audit terms, as :func:`solve_emm`.
+    power : {None, "only", "fv"}
+        ``keep="power"``'s streaming, as :func:`link_chunks`.
+    power_out : numpy.ndarray, optional
+        Where the powers go, as :func:`link_chunks`.
 
     Yields
     ------
@@ -347,7 +353,7 @@ def emm_chunks(
     links = primal_links(subs)
     for sl, F, V, extra in link_chunks(links, start_kind, start, end_kind, end, keep,
                                        chunk_size, rcond, backend=backend, settings=settings,
-                                       own=own):
+                                       own=own, power=power, power_out=power_out):
         own_terms(extra, subs, links)
         yield sl, F, V, extra
 
@@ -367,6 +373,8 @@ def link_chunks(
     interface_forces: dict[int, np.ndarray] | None = None,
     terms: tuple[str, str] = MOBILITY_TERMS,
     own: bool = False,
+    power: str | None = None,
+    power_out: np.ndarray | None = None,
 ) -> Iterator[tuple[slice, list, list, dict]]:
     """:func:`emm_chunks` on prepared links; the backend is chosen here, once.  With
     ``own`` the kernel's chunks carry ``extra["own"] = (Sz, Dq, If2, Iv2, Ip)`` (the
@@ -389,6 +397,15 @@ def link_chunks(
         Wording of the singular-step errors, as :func:`solve_links`.
     own : bool
         Return the kernel's audit terms as ``extra["own"]``.
+    power : {None, "only", "fv"}
+        ``keep="power"``: where the kernel runs, solve the chain in segments
+        (:func:`segment_chunks`: its lane scratch is a segment's, not the whole chain's)
+        and add ``extra["power"]``, ``(nf_chunk, n+1)``; with ``"only"`` forces and
+        velocities are not gathered (None), and the chunks are :data:`POWER_LANE_CHUNK`
+        frequencies unless ``chunk_size`` is given.  The numpy path ignores it.
+    power_out : numpy.ndarray, optional
+        ``(nf, n+1)``: with ``power``, where the kernel runs, the powers are written
+        there (``extra["power"]`` is then its chunk's rows, a view): no chunk copy.
 
     Yields
     ------
@@ -411,31 +428,38 @@ def link_chunks(
     if jit is not None:
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
+        numpy_chunk = chunk_size
+        if power == "only":  # no F, V per chunk: enough lane blocks for the workers
+            chunk_size = max(chunk_size or 0, POWER_LANE_CHUNK)
         slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False,
                               settings=opt)
         if not slices:
             return
 
-        workers = _workers(opt, sizes, jit.LANES)
+        workers = _workers(opt, sizes if power is None else None, jit.LANES)
 
         def run(sl):
-            return jit.emm_numba(links, sizes, start_kind, start[sl], end_kind, end[sl], sl,
-                                 rcond, opt.robust_velocity, _linalg.CANCELLATION, terms,
-                                 workers, own)
+            return (sl, *jit.emm_numba(links, sizes, start_kind, start[sl], end_kind,
+                                       end[sl], sl, rcond, opt.robust_velocity,
+                                       _linalg.CANCELLATION, terms, workers, own))
 
         _announce_compile(jit, jit.variant(links, start_kind, end_kind))
+        chunks = (segment_chunks(jit, links, sizes, start_kind, start, end_kind, end,
+                                 slices, rcond, opt, terms, workers, own, power != "only",
+                                 power_out)
+                  if power is not None else (run(sl) for sl in slices))
         try:  # the first call compiles (or loads the cached kernel)
-            first = [run(slices[0])]
+            first = [next(chunks)]
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
             if backend == "numba":
                 raise BackendError(f"backend='numba': the compiled kernel failed to build "
                                    f"here ({type(exc).__name__}: {exc})") from exc
             _kernel_failed(exc)
         else:
-            yield (slices[0], *first.pop())  # popped: no reference held to its arrays
-            for sl in slices[1:]:
-                yield (sl, *run(sl))
+            yield first.pop()  # popped: no reference held to its arrays
+            yield from chunks
             return
+        chunk_size = numpy_chunk
     for sl in chunk_slices(nf, _bytes_per_freq(sizes, keep), chunk_size, settings=opt):
         cache: dict = {}
         blocks = []
@@ -449,13 +473,163 @@ def link_chunks(
         yield (sl, *out)
 
 
-def _workers(opt: Settings, sizes: list[int], lanes: int) -> int:
-    """``opt.workers``, fewer if their kernel scratch would exceed the memory budget.
+#: Frequencies per chunk of a ``keep="power"`` solve without its forces and velocities:
+#: enough lane blocks for two workers (:data:`._numba.MIN_BLOCKS` each); the boundary
+#: relations of a chunk are ``m (r^2 + r) 16`` bytes per frequency.
+POWER_LANE_CHUNK = 128
+
+#: Bytes of one segment's kernel call in a ``keep="power"`` solve: its lane scratch
+#: (``[G_k | h_k]``, ``F``, ``V`` for 16 lanes) and its outputs on the chunk.  Sets the
+#: segment length; the calls' set-up (~0.3 ms each, two per segment and chunk) is what
+#: longer segments save.
+SEGMENT_BYTES = 4e6
+
+
+def segment_bounds(links: Sequence[Link], sizes: list[int], nf: int, lanes: int) -> list[int]:
+    """Interfaces ``0 = b_0 < b_1 < .. < b_m = n`` (0-based) where a ``keep="power"``
+    solve cuts the chain into segments of about :data:`SEGMENT_BYTES` each.
+
+    A cut ``b`` is placed only after a mobility (``links[b - 1]``), whose velocity
+    ``V_(b-1)`` then depends on forces only: every velocity is computed inside one
+    segment's call exactly as in one pass over the whole chain (a series element's needs
+    ``V_(b)``, which the segment's end would give by another formula).
+    """
+    n = len(links)
+    per = [16.0 * lanes * (sizes[k + 1] * (sizes[k] + 1) + 4 * sizes[k]) + 32.0 * nf * sizes[k]
+           for k in range(n)]
+    length = max(4, int(SEGMENT_BYTES // max(sum(per) / max(n, 1), 1.0)))
+    bounds = [0]
+    b = length
+    while b < n - 1:
+        while b < n - 1 and links[b - 1].kind != "mobility":
+            b += 1
+        if b >= n - 1:
+            break
+        bounds.append(b)
+        b += length
+    bounds.append(n)
+    return bounds
+
+
+def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, rcond,
+                   opt: Settings, terms, workers: int, own: bool, fv: bool,
+                   power_out: np.ndarray | None = None):
+    """The kernel's chunks of a ``keep="power"`` solve, the chain in segments.
+
+    Per chunk, segments last to first, a backward-only call (:func:`._numba.emm_numba`'s
+    ``back``) gives ``V_b = M_e F_b + u`` at each cut ``b``; a segment's loaded end is
+    then exactly a series element of compliance ``M_e`` with the end velocity ``u`` (the
+    kernel starts the sweep there with ``M_e``, ``u`` bit for bit).  Then first to last,
+    each segment is solved from the force the previous one found, one step earlier than
+    its cut (so the velocity at the cut has its neighbour for the cancellation guard, as
+    in one pass).  Each interface's F and V, each step's audit terms and the rcond are
+    taken from the one call that computes them as the whole-chain call does, so the
+    powers are the whole chain's bit for bit; the extra cost is one more backward sweep.
+    Memory: the segments' lane scratch, the chunk's cut relations and its powers (and,
+    with ``fv``, its stacked F and V), however long the chain.  The powers go to
+    ``power_out[sl]`` if given.
+    """
+    from ..checks import _segments
+
+    n = len(links)
+    bounds = segment_bounds(links, sizes, slices[0].stop - slices[0].start, jit.LANES)
+    m = len(bounds) - 1
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    robust, cancel = opt.robust_velocity, _linalg.CANCELLATION
+
+    which = jit.variant(links, start_kind, end_kind)  # every call in the chain's code
+
+    def call(seg, seg_sizes, sk, sv, ek, ev, back=False):
+        return jit.emm_numba(seg, seg_sizes, sk, sv, ek, ev, slice(None), rcond and not back,
+                             robust, cancel, terms, workers, own and not back, back, which)
+
+    for sl in slices:
+        nfc = sl.stop - sl.start
+        views: dict = {}
+
+        def local(ln, views=views, sl=sl):  # the chunk's view of a link (shared by repeats)
+            if id(ln) not in views:
+                views[id(ln)] = Link(ln.kind, ln.matrix[sl], ln.n_in, ln.name)
+            return views[id(ln)]
+
+        cuts: list = [None] * (m + 1)
+
+        def tail(j, sl=sl, cuts=cuts, local=local):  # segment j's links, and its end: the
+            # chain's, or the next cut's relation as a series element and a velocity
+            seg = [local(ln) for ln in links[bounds[j]:bounds[j + 1]]]
+            if j + 1 == m:
+                return seg, [], end_kind, end[sl]
+            Me, u = cuts[j + 1]
+            rb = sizes[bounds[j + 1]]
+            return seg + [Link("series", Me, rb, "(cut)")], [rb], "velocity", u
+
+        for j in range(m - 1, 0, -1):
+            seg, more, ek, ev = tail(j)
+            seg_sizes = sizes[bounds[j]:bounds[j + 1] + 1] + more
+            cuts[j] = call(seg, seg_sizes, "force", np.zeros((nfc, sizes[bounds[j]]), complex),
+                           ek, ev, back=True)
+        P = np.empty((nfc, n + 1)) if power_out is None else power_out[sl]
+        rc = np.ones(nfc) if rcond else None
+        Fs = np.empty((nfc, offs[-1] if fv else 0), complex)  # the audit's F and V
+        Vs = np.empty((nfc, offs[-1] if fv else 0), complex)
+        if own:
+            Sz, Dq = np.empty((n, nfc)), np.empty((n, nfc))
+            If2, Iv2, Ip = (np.empty((n + 1, nfc)) for _ in range(3))
+        Fprev = None
+        for j in range(m):
+            lo = bounds[j] - 1 if j else 0  # one step before the cut (see above)
+            seg, more, ek, ev = tail(j)
+            if j:
+                seg = [local(links[lo])] + seg
+            seg_sizes = sizes[lo:bounds[j + 1] + 1] + more
+            sk, sv = (start_kind, start[sl]) if j == 0 else ("force", Fprev)
+            F, V, extra = call(seg, seg_sizes, sk, sv, ek, ev)
+            a = bounds[j]  # interfaces a..b and steps a..b-1 (global) are this call's
+            b = bounds[j + 1] if j + 1 == m else bounds[j + 1] - 1
+            base = F[0].base  # the call's stacked outputs, interface 1 first
+            width = sum(seg_sizes[:b - lo + 1])
+            c0, c1 = offs[a] - offs[lo], offs[b + 1] - offs[lo]
+            fr, fi = base.real[:, :width], base.imag[:, :width]
+            vbase = V[0].base
+            prod = fr * vbase.real[:, :width]
+            prod += fi * vbase.imag[:, :width]
+            starts = (offs[lo:b + 1] - offs[lo])
+            P[:, a:b + 1] = 0.5 * _segments(prod, starts, np.asarray(seg_sizes[:b - lo + 1])
+                                            ).T[:, a - lo:]
+            if fv:
+                Fs[:, offs[a]:offs[b + 1]] = base[:, c0:c1]
+                Vs[:, offs[a]:offs[b + 1]] = vbase[:, c0:c1]
+            if rc is not None:
+                np.minimum(rc, extra["rcond"], out=rc)
+            if own:
+                s_, d_, f2, v2, p_ = extra["own"]
+                hi = min(b, n - 1) if j + 1 == m else b  # the cut's series step: not ours
+                Sz[a:hi + 1] = s_[a - lo:hi - lo + 1]
+                Dq[a:hi + 1] = d_[a - lo:hi - lo + 1]
+                for dst, src in ((If2, f2), (Iv2, v2), (Ip, p_)):
+                    dst[a:b + 1] = src[a - lo:b - lo + 1]
+            if j + 1 < m:  # the force one step before the next cut
+                k = bounds[j + 1] - 1 - lo
+                Fprev = np.ascontiguousarray(F[k])
+            del F, V, extra, base, vbase, prod
+        out: dict = {"rcond": rc, "power": P}
+        if own:
+            out["own"] = (Sz, Dq, If2, Iv2, Ip)
+        Fl = [Fs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
+        Vl = [Vs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
+        yield sl, Fl, Vl, out
+
+
+def _workers(opt: Settings, sizes: list[int] | None, lanes: int) -> int:
+    """``opt.workers``, fewer if their kernel scratch would exceed the memory budget
+    (``sizes`` None: a ``keep="power"`` solve's, whose scratch is a segment's).
 
     Each worker holds ``[G_k | h_k]`` of the whole chain and its lane forces and
     velocities for ``lanes`` frequencies (108 + 31 MB at n = 10^4, r = 6): on a long
     chain a second worker would add as much as the budget allows a chunk's outputs.
     """
+    if sizes is None:
+        return max(1, min(opt.workers, int(opt.memory_budget // SEGMENT_BYTES)))
     per = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
     scratch = 16.0 * lanes * (per + 2 * sum(sizes))
     return max(1, min(opt.workers, int(opt.memory_budget // max(scratch, 1.0))))
