@@ -8,10 +8,12 @@
 * ``chain``: n = 10^4 random substructures (16 distinct, cycled), r = 6, nf = 10^3, all
   interface powers by :func:`vibropower.variants.chain_powers`;
 * ``power``: the same chain by ``chain.solve(..., keep="power", check=False)`` (target:
-  below 300 MB), and ``power+check``: with the default audit (made chunk by chunk).
+  below 300 MB; on the kernel the chain is solved in segments, ``solvers/emm.py:
+  segment_chunks``), and ``power+check``: with the default audit (made chunk by chunk;
+  its report alone holds ``(nf, n)`` and ``(nf, n+1)`` arrays, 260 MB here).
 
 Peak RSS is ``ru_maxrss`` of the child process, so it includes the interpreter and numpy
-(about 60 MB) and the inputs.
+(about 30 MB), numba and the loaded kernel (about 130 MB) and the inputs (about 45 MB).
 """
 
 from __future__ import annotations

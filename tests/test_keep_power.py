@@ -218,3 +218,26 @@ def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
         a = chain.solve(**bc, keep="power", workers=1, check=False)
         b = chain.solve(**bc, keep="power", workers=2, check=False)
     np.testing.assert_array_equal(a.powers(), b.powers())
+
+
+def test_the_chunks_audit_joins_as_concat_arrays():
+    from vibropower import checks
+    from vibropower.solvers._gather import join_audit
+
+    rng = np.random.default_rng(9)
+    chain = random_chain(rng, vp.log_sweep(1.0, 100.0, 25), [2, 3, 2], ["mobility"] * 2)
+    res = chain.solve(**boundary(rng, chain, 1), check=False)
+    lengths = [7, 7, 7, 4]  # n + 1 = 3 interfaces: every frequency axis is the unique one
+    parts = []
+    for lo in range(0, 25, 7):
+        idx = np.arange(lo, min(lo + 7, 25))
+        part = vp.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
+                                 tuple(v[idx] for v in res.velocities), res.names, res.case,
+                                 res.method, substructures=tuple(
+                                     checks._restricted(s, idx) for s in chain.substructures))
+        parts.append(checks.audit_arrays(part))
+    want = checks.concat_arrays([dict(p) for p in parts])
+    got = join_audit(parts, lengths)
+    assert set(got) == set(want)
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key])

@@ -108,7 +108,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     fill (the kernel may have written its rows already: ``link_chunks``'s
     ``power_out``).
     """
-    from ..checks import _blocks, _segments, audit_arrays, concat_arrays
+    from ..checks import _blocks, _segments, audit_arrays
     from ..conventions import power
     from ..results import Result
     from ..substructure import Substructure
@@ -116,7 +116,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     nf, n = omega.size, len(subs)
     P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
-    parts = []
+    parts, lengths = [], []
     for sl, F, V, extra in chunks:
         bf = bv = None
         if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)
@@ -144,11 +144,47 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
                           matrices=mats, substructures=tuple(cache[id(s)] for s in subs))
             parts.append(audit_arrays(part))
+            lengths.append(sl.stop - sl.start)
         del F, V, extra
     found = None
     if audit:
-        found = concat_arrays(parts) if parts else {
+        found = join_audit(parts, lengths) if parts else {
             "finite": np.ones(0, bool), "resid": np.zeros((n, 0)),
             "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
             "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
     return P, rc, found
+
+
+def join_audit(parts: list[dict], lengths: list[int]) -> dict:
+    """:func:`~vibropower.checks.concat_arrays` of the chunks' audit arrays, one array at a
+    time, each chunk's part dropped once joined: the parts and the sweep's arrays are not
+    all alive at once (at n = 10^4, nf = 1000 they are 260 MB each).
+
+    Parameters
+    ----------
+    parts : list of dict
+        :func:`~vibropower.checks.audit_arrays` of consecutive frequency chunks; emptied.
+    lengths : list of int
+        The chunks' frequency counts (each array is joined along its one axis of that
+        length; where that is ambiguous, all are joined by ``concat_arrays``).
+
+    Returns
+    -------
+    dict
+        The sweep's arrays, as ``concat_arrays`` returns them.
+    """
+    from ..checks import concat_arrays
+
+    axes = {}
+    for key, first in parts[0].items():
+        cand = [a for a in range(np.ndim(first))
+                if all(np.shape(p[key])[a] == n for p, n in zip(parts, lengths, strict=True))]
+        if len(cand) != 1:
+            return concat_arrays(parts)
+        axes[key] = cand[0]
+    out = {}
+    for key, axis in axes.items():
+        out[key] = np.concatenate([p[key] for p in parts], axis=axis)
+        for p in parts:
+            del p[key]
+    return out
