@@ -84,7 +84,7 @@ def _rcond(b: np.ndarray, x: np.ndarray, a: np.ndarray, extra) -> np.ndarray:
 
 def schur_step(
     A: np.ndarray,
-    B: np.ndarray,
+    B: np.ndarray | tuple[np.ndarray, ...],
     C: np.ndarray,
     rcond_extra=None,
     small_r: int | None = None,
@@ -107,17 +107,15 @@ def schur_step(
     -------
     X : (nf, r, m), P : (nf, s, m), rcond : (nf,) or None
     """
-    if isinstance(B, tuple):  # column blocks of B, joined below (with the probe, if any)
-        parts = B
-        B = None
-    else:
-        parts = (B,)
+    # column blocks of B are joined below, once (with the probe, if any)
+    parts = B if isinstance(B, tuple) else (B,)
+    Bj: np.ndarray | None = None if isinstance(B, tuple) else B
     nf, r = parts[0].shape[:2]
     m = sum(p.shape[2] for p in parts)
     s = C.shape[1]
-    if B is None and (r == 0 or r <= (OPTIONS["small_r"] if small_r is None else small_r)
+    if Bj is None and (r == 0 or r <= (OPTIONS["small_r"] if small_r is None else small_r)
                       or rcond_extra is None):
-        B = np.concatenate(parts, axis=2) if len(parts) > 1 else np.ascontiguousarray(parts[0])
+        Bj = np.concatenate(parts, axis=2) if len(parts) > 1 else np.ascontiguousarray(parts[0])
     if r == 0:
         X = np.zeros((nf, 0, m), dtype=complex)
         P = np.zeros((nf, s, m), dtype=complex)
@@ -125,8 +123,9 @@ def schur_step(
         # Frequency-last Gauss-Jordan on the bordered matrix [[A, B], [C, 0]]: X and
         # -C X in one sweep.
         M = np.zeros((r + s, r + m, nf), dtype=complex)
+        assert Bj is not None  # joined above
         M[:r, :r] = to_fl(A)
-        M[:r, r:] = to_fl(B)
+        M[:r, r:] = to_fl(Bj)
         M[r:, :r] = to_fl(C)
         Xf, Sf, piv = eliminate(M, r)
         if not np.all(piv > 0):
@@ -147,7 +146,7 @@ def schur_step(
             # one join of the blocks and the probe, and C times all columns: no copies of
             # X or B (at r = 50 each is 40 MB per step at 10^3 frequencies)
             B_all = np.concatenate([*parts, probe], axis=2)
-            B = B_all[:, :, :m]
+            Bj = B_all[:, :, :m]
             X_all = np.linalg.solve(A, B_all)
             X = X_all[:, :, :m]
             pivots = _rcond(np.ascontiguousarray(probe), np.ascontiguousarray(X_all[:, :, m:]),
@@ -155,12 +154,14 @@ def schur_step(
             P_all = np.matmul(C, X_all) if s else np.zeros((nf, 0, m + 1), complex)
             P = P_all[:, :, :m]
         else:
-            X = np.linalg.solve(A, B)
+            assert Bj is not None  # joined above
+            X = np.linalg.solve(A, Bj)
         if probe is None:
             P = np.matmul(C, X) if s else np.zeros((nf, 0, m), complex)
     rc = None
     if rcond_extra is not None:
-        rc = np.fmin(_rcond(B, X, A, rcond_extra), pivots) if r else np.ones(nf)
+        assert Bj is not None  # joined above, or the probe's join
+        rc = np.fmin(_rcond(Bj, X, A, rcond_extra), pivots) if r else np.ones(nf)
     return X, P, rc
 
 
