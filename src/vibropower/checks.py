@@ -377,7 +377,8 @@ _FORM = {"mobility": 0, "impedance": 1, "series": 2}
 def _compiled_audit(result, balance_tol: float) -> dict | None:
     """:func:`audit_arrays` by the compiled passes of :mod:`.solvers._numba_audit`, or
     None where they do not apply: no kernel terms (numba not loaded, or the numpy path
-    solved), or a sum not finite or too small to trust (the numpy code scales those)."""
+    solved), the passes not built yet (:func:`.solvers._numba_audit.ready`), outputs not
+    the kernel's stacks, or a sum of squares that is not finite."""
     terms = _terms(result)
     subs = result.substructures
     if terms is None or not subs or result.method == "direct":
@@ -385,6 +386,7 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     from .solvers import OPTIONS, _numba_audit
 
     Sz, Dq, valid, If2, Iv2, Ip = terms
+    valid = np.ascontiguousarray(valid)
     nf, n = result.omega.size, len(subs)
     if not _numba_audit.ready(float(n) * nf):
         return None
@@ -403,9 +405,12 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     nrm = None
     with np.errstate(all="ignore"):
         if rest.size:  # series elements and impedances: their matrices are read here
-            nrm = _numba_audit.norms(If2, Iv2, stacks, workers)
-            if nrm is None:
+            got = _numba_audit.audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, d_in,
+                                     d_in, Ip, rcond, balance_tol, POWER_TOL, workers,
+                                     norms_only=True)
+            if got is None:
                 return None
+            nrm = got[0]
             norms = _Norms.of(result, nrm)
             d_in, scale_in, noised_in = (np.empty((n, nf)) for _ in range(3))
             Sz = Sz.copy()
@@ -416,12 +421,13 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
                 d_in[k], scale_in[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
                 noised_in[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
                 Sz[k] = norms.size(k, s)
-        out = _numba_audit.audit(If2, Iv2, stacks, Dq, Sz, np.ascontiguousarray(valid),
-                                 form, d_in, scale_in, noised_in, Ip, rcond, balance_tol,
-                                 POWER_TOL, workers, nrm)
+        out = _numba_audit.audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in,
+                                 noised_in, Ip, rcond, balance_tol, POWER_TOL, workers, nrm)
         if out is None:
             return None
-        nrm, (res, d, bad, gen, doubt) = out
+        nrm, found = out
+        assert found is not None  # not norms_only
+        res, d, bad, gen, doubt = found
         err = np.zeros((nf, n + 1))
         idx = np.nonzero(doubt)[0]
         if idx.size:

@@ -24,7 +24,7 @@ from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "norms", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
+__all__ = ["audit", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
 
 #: Compile time of the passes from a clean cache, s (about, after the kernel's: 2.2-2.5
 #: on the machine of docs/benchmarks.md).
@@ -255,61 +255,38 @@ def _cost(fk, size, a_f, a_v, f0, v0, v1):
 def _audit(If2, Iv2, Fb, Vb, off, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f,
            v, fj, vj, fmax, vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp,
            stage, lo, hi):
-    """The passes on ``lo:hi`` (each frequency depends on its own column alone): from
-    ``stage`` 0 the norms, then (if every sum was finite) the rest; from ``stage`` 1 the
-    rest only, on the norms given.  Returns the counts of :func:`_norms` (``(0, 0)``
+    """The passes on ``lo:hi`` (each frequency depends on its own column alone):
+    ``stage`` 0 the norms, then (if every sum was finite) the rest; 1 the rest only, on
+    the norms given; 2 the norms only.  Returns the counts of :func:`_norms` (``(0, 0)``
     from stage 1)."""
     codes = (0, 0)
-    if stage == 0:
+    if stage != 1:
         codes = _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi)
         if codes[0]:
             return codes
-    if stage <= 1:
-        _joints(f, v, fj, vj, lo, hi)
+    _joints(f, v, fj, vj, lo, hi)  # stage 1 recomputes them: cheap, and one code path
+    if stage != 2:
         _balance(Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v, fj, vj, fmax,
                  vmax, rcond, tol, ptol, res, d, bad, gen, doubt, lost, amp, lo, hi)
     return codes
 
 
-def _ranges(nf: int, workers: int) -> list[tuple[int, int]]:
-    return _numba.split(nf, workers)
-
-
-def norms(If2, Iv2, stacks, workers: int = 1):
-    """``(f, v, fj, vj, fmax, vmax)`` from the kernel's sums of squares, as
-    ``checks._Norms`` holds them, or None if a sum is not finite (the numpy code handles
-    non-finite results).  ``stacks = (Fb, Vb, off)``: the kernel's stacked outputs
-    ``(nf, sum r_k)`` and the interfaces' column offsets, from which the norms whose sums
-    of squares underflow (far down a long damped chain, say) are taken."""
-    n1, nf = If2.shape
-    f, v = np.empty((n1, nf)), np.empty((n1, nf))
-    fj, vj = np.empty((n1 - 1, nf)), np.empty((n1 - 1, nf))
-    fmax, vmax = np.empty(nf), np.empty(nf)
-    ranges = _ranges(nf, workers)
-    codes = np.zeros((len(ranges), 2), np.int64)
-
-    def one(i, lo, hi):
-        codes[i] = _norms_only(If2, Iv2, *stacks, f, v, fmax, vmax, lo, hi)
-
-    _numba.run_all(one, [((i, lo, hi), {}) for i, (lo, hi) in enumerate(ranges)])
-    if np.any(codes[:, 0]):
-        return None
-    _numba.run_all(_joints_only, [((f, v, fj, vj, lo, hi), {}) for lo, hi in ranges])
-    return f, v, fj, vj, fmax, vmax
-
-
 def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, rcond,
-          tol: float, ptol: float, workers: int = 1, nrm=None):
+          tol: float, ptol: float, workers: int = 1, nrm=None, norms_only: bool = False):
     """The chain audit's arrays from the kernel's terms, in one compiled call per
-    frequency range: ``(nrm, (res, d, bad, gen, doubt))``, ``nrm`` as :func:`norms`
-    returns it (computed here unless given), or None if a sum is not finite.
+    frequency range: ``(nrm, (res, d, bad, gen, doubt))``, or None if a sum of squares is
+    not finite (the numpy code handles non-finite results).
 
-    ``Dq, Sz`` ``(n, nf)``: the kernel's own-matrix powers and matrix norms, used where
-    ``valid``; elsewhere ``d_in, scale_in, noised_in`` ``(n, nf)`` (the numpy code's
-    values for series elements and impedances, whose norms the caller wrote into
-    ``Sz``); ``form`` 0 mobility, 1 impedance, 2 series; ``If2, Iv2, Ip`` ``(n+1, nf)``;
-    ``rcond`` ``(nf,)`` or None; ``tol`` the balance tolerance, ``ptol`` the power's;
-    ``stacks`` as :func:`norms`.
+    ``nrm = (f, v, fj, vj, fmax, vmax)`` are the norms ``checks._Norms`` holds, computed
+    here unless given; with ``norms_only`` only they are (the second item is then None).
+    ``stacks = (Fb, Vb, off)``: the kernel's stacked outputs ``(nf, sum r_k)`` and the
+    interfaces' column offsets, from which the norms whose sums of squares underflow (far
+    down a long damped chain, say) are taken.  ``Dq, Sz`` ``(n, nf)``: the kernel's
+    own-matrix powers and matrix norms, used where ``valid``; elsewhere ``d_in, scale_in,
+    noised_in`` ``(n, nf)`` (the numpy code's values for series elements and impedances,
+    whose norms the caller wrote into ``Sz``); ``form`` 0 mobility, 1 impedance,
+    2 series; ``If2, Iv2, Ip`` ``(n+1, nf)``; ``rcond`` ``(nf,)`` or None; ``tol`` the
+    balance tolerance, ``ptol`` the power's.
     """
     n1, nf = If2.shape
     n = n1 - 1
@@ -317,18 +294,20 @@ def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, 
         f, v = np.empty((n1, nf)), np.empty((n1, nf))
         fj, vj = np.empty((n, nf)), np.empty((n, nf))
         fmax, vmax = np.empty(nf), np.empty(nf)
-        stage = 0
+        stage = 2 if norms_only else 0
     else:
         f, v, fj, vj, fmax, vmax = nrm
         stage = 1
-    res, d = np.empty((n, nf)), np.empty((n, nf))
-    bad, gen = np.empty((n, nf), np.bool_), np.empty((n, nf), np.bool_)
-    doubt = np.empty(nf, np.bool_)
+    shape = (0, 0) if norms_only else (n, nf)
+    res, d = np.empty(shape), np.empty(shape)
+    bad, gen = np.empty(shape, np.bool_), np.empty(shape, np.bool_)
+    doubt = np.empty(0 if norms_only else nf, np.bool_)
     lost, amp = np.empty(nf), np.empty(nf)
     rc = np.empty(0) if rcond is None else np.ascontiguousarray(rcond, dtype=float)
     args = (If2, Iv2, *stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v,
-            fj, vj, fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost, amp)
-    ranges = _ranges(nf, workers)
+            fj, vj, fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost,
+            amp)
+    ranges = _numba.split(nf, workers)
     codes = np.zeros((len(ranges), 2), np.int64)
 
     def one(i, lo, hi):
@@ -337,23 +316,8 @@ def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, 
     _numba.run_all(one, [((i, lo, hi), {}) for i, (lo, hi) in enumerate(ranges)])
     if np.any(codes[:, 0]):
         return None
-    return (f, v, fj, vj, fmax, vmax), (res, d, bad, gen, doubt)
-
-
-@_jit
-def _norms_only(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
-    """:func:`_norms` alone (an array of its two counts)."""
-    a, b = _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi)
-    out = np.empty(2, np.int64)
-    out[0] = a
-    out[1] = b
-    return out
-
-
-@_jit
-def _joints_only(f, v, fj, vj, lo, hi):
-    """:func:`_joints` alone."""
-    _joints(f, v, fj, vj, lo, hi)
+    nrm = (f, v, fj, vj, fmax, vmax)
+    return nrm, None if norms_only else (res, d, bad, gen, doubt)
 
 
 def is_cached() -> bool | None:
