@@ -492,7 +492,8 @@ def segment_bounds(links: Sequence[Link], sizes: list[int], nf: int, lanes: int)
     A cut ``b`` is placed only after a mobility (``links[b - 1]``), whose velocity
     ``V_(b-1)`` then depends on forces only: every velocity is computed inside one
     segment's call exactly as in one pass over the whole chain (a series element's needs
-    ``V_(b)``, which the segment's end would give by another formula).
+    ``V_(b)``, which the segment's end would give by another formula); and never at an
+    interface of no DOFs.
     """
     n = len(links)
     per = [16.0 * lanes * (sizes[k + 1] * (sizes[k] + 1) + 4 * sizes[k]) + 32.0 * nf * sizes[k]
@@ -501,7 +502,7 @@ def segment_bounds(links: Sequence[Link], sizes: list[int], nf: int, lanes: int)
     bounds = [0]
     b = length
     while b < n - 1:
-        while b < n - 1 and links[b - 1].kind != "mobility":
+        while b < n - 1 and (links[b - 1].kind != "mobility" or sizes[b] == 0):
             b += 1
         if b >= n - 1:
             break
