@@ -184,7 +184,7 @@ class _Norms:
     @classmethod
     def of(cls, result, nrm) -> _Norms:
         """From the compiled pass's ``(f, v, fj, vj, fmax, vmax)``
-        (:func:`.solvers._numba_audit.norms`) and the kernel's terms."""
+        (the first item of :func:`.solvers._numba_audit.audit`) and the kernel's terms."""
         self = cls.__new__(cls)
         self.f, self.v, self.fj, self.vj, self.fmax, self.vmax = nrm
         self.own = _terms(result)
