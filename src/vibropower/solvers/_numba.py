@@ -76,8 +76,10 @@ _FM = {"contract", "reassoc", "arcp"}
 #: measured 3-5 % faster than leaving it to LLVM's cost model, at the same compile time).
 #: Not numba's ``inline="always"``: inlining at numba-IR level re-types the helper
 #: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
-#: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).
-_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True)
+#: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
+#: wrapper: they are called from compiled code only, and each wrapper cost compile time.
+_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True,
+              no_cpython_wrapper=True)
 
 
 @_inner
@@ -269,7 +271,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     # the first call in a process compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, workers if _emm_lanes.signatures else 1)
     errs = np.full(len(ranges), -1, np.int64)
-    run_all(_emm_lanes, [((*args, errs[i:i + 1], lo, hi, *tail), {})
+    dmax = max([1] + [m.shape[1] for m in keep])
+    run_all(_emm_lanes, [((*args, errs[i:i + 1], lo, hi, *tail, *_scratch(r, dmax)), {})
                          for i, (lo, hi) in enumerate(ranges)])
     bad = errs[errs >= 0]  # the first range's error: the one a serial run stops at
     if bad.size:
@@ -290,6 +293,39 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     if own:
         extra["own"] = (Sz, Dq, If2, Iv2, Ip)
     return F, V, extra
+
+
+def _scratch(r: np.ndarray, dmax: int) -> tuple:
+    """One range's lane scratch for :func:`_emm_lanes`, by type (each tuple one numba
+    type): allocated here, not in the kernel, whose every ``np.empty`` and ``np.zeros``
+    of another shape or dtype was one more compiled function (0.9 s of a first use)."""
+    W = LANES
+    n = r.size - 1
+    rmax = max(1, int(r.max()))
+    off = np.zeros(n + 2, np.int64)
+    np.cumsum(r, out=off[1:])
+    xoff = np.zeros(n + 1, np.int64)  # [G_k | h_k] of step k: rows of r[k] + 1
+    np.cumsum(r[1:] * (r[:-1] + 1), out=xoff[1:])
+    xrows = max(int(xoff[n]), 1)
+    rows = max(int(off[n + 1]), 1)
+
+    def e(*shape):
+        return np.empty(shape)
+
+    f3 = (e(rmax, dmax, W), e(rmax, dmax, W),  # the gathered input rows [m11 m12]
+          e(rmax, rmax, W), e(rmax, rmax, W),  # A = m22 + M_e
+          e(rmax, rmax + 1, W), e(rmax, rmax + 1, W),  # B = [m21 | u]
+          np.zeros((rmax, rmax, W)), np.zeros((rmax, rmax, W)))  # M_e
+    f2 = (e(dmax, W), e(dmax, W),  # one output row [m21 m22] (the audit's terms)
+          e(xrows, W), e(xrows, W),  # [G_k | h_k]
+          e(rmax, W), e(rmax, W),  # U^-1 p, the rcond probe
+          np.zeros((rmax, W)), np.zeros((rmax, W)),  # u = N w
+          e(rows, W), e(rows, W), e(rows, W), e(rows, W),  # F, V
+          e(5, W))
+    f1 = (e(rmax), e(rmax), *(e(W) for _ in range(13)))
+    i1 = (off, xoff, np.empty(W, np.int64), np.empty(W, np.int64))
+    c2 = tuple(np.empty((rmax, c), np.complex128) for c in (rmax, 2, 2))  # the start solve
+    return f3, f2, f1, i1, c2, np.empty(rmax, np.complex128)
 
 
 #: Fewest lane blocks per worker: below this a thread's start-up and the per-call set-up
@@ -386,7 +422,7 @@ def _void_ptr(typingctx, addr):
     return types.voidptr(addr), codegen
 
 
-@njit(cache=True, forceinline=True)
+@njit(cache=True, forceinline=True, no_cpython_wrapper=True)
 def _mat(mats, i):
     """Matrix ``i`` of :func:`_table`'s ``mats``: a ``(nf, d, d)`` complex C array view
     of memory the caller owns (no reference counting, unlike a typed list's items)."""
@@ -929,7 +965,7 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 @njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
-               Iv2, Ip, shunts, Meo, uo):
+               Iv2, Ip, shunts, Meo, uo, f3, f2, f1, i1, c2, t1):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
     solve, the forward sweep, the velocity recovery and the write-out.
@@ -944,64 +980,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
     W = LANES
     nf = f_hi
     n = kind.shape[0]
-    rmax = 1
-    for k in range(n + 1):
-        rmax = max(rmax, r[k])
-    dmax = 1
-    for i in range(mats.shape[0]):
-        dmax = max(dmax, mats[i, 3])
-    off = np.zeros(n + 2, np.int64)
-    for k in range(n + 1):
-        off[k + 1] = off[k] + r[k]
-    xoff = np.zeros(n + 1, np.int64)  # [G_k | h_k] of step k: rows of r[k] + 1
-    for k in range(n):
-        xoff[k + 1] = xoff[k] + r[k + 1] * (r[k] + 1)
-    total = off[n + 1]
-    Yr = np.empty((rmax, dmax, W))  # the gathered input rows [m11 m12] of a step
-    Zr = np.empty((dmax, W))  # one output row [m21 m22] (the audit's terms)
-    Zi = np.empty((dmax, W))
-    Yi = np.empty((rmax, dmax, W))
-    Xr = np.empty((max(xoff[n], 1), W))
-    Xi = np.empty((max(xoff[n], 1), W))
-    Ar = np.empty((rmax, rmax, W))
-    Ai = np.empty((rmax, rmax, W))
-    Br = np.empty((rmax, rmax + 1, W))  # [m21 | u]
-    Bi = np.empty((rmax, rmax + 1, W))
-    Pr = np.empty((rmax, W))  # U^-1 p, the rcond probe
-    Pi = np.empty((rmax, W))
-    pr_ = np.empty(rmax)  # the probe of _linalg._probe: general position, fixed
-    pi_ = np.empty(rmax)
-    for i in range(rmax):
+    Yr, Yi, Ar, Ai, Br, Bi, Mr, Mi = f3
+    Zr, Zi, Xr, Xi, Pr, Pi, ur, ui, Fr, Fi, Vr, Vi, T = f2
+    pr_, pi_, plo, phi, nA, nM, nB, nX, nv, ratio, sr, si, tr, ti, rcw = f1
+    off, xoff, piv, fw = i1
+    A1, B1, X1 = c2
+    for i in range(pr_.shape[0]):  # the probe of _linalg._probe: general position, fixed
         pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
         pi_[i] = np.sin(1.7 * (i + 1) + 0.3)
-    Mr = np.zeros((rmax, rmax, W))  # M_e
-    Mi = np.zeros((rmax, rmax, W))
-    ur = np.zeros((rmax, W))  # u = N w
-    ui = np.zeros((rmax, W))
-    Fr = np.empty((max(total, 1), W))
-    Fi = np.empty((max(total, 1), W))
-    Vr = np.empty((max(total, 1), W))
-    Vi = np.empty((max(total, 1), W))
-    A1 = np.empty((rmax, rmax), np.complex128)  # the start solve, one lane at a time
-    B1 = np.empty((rmax, 2), np.complex128)  # [b | probe]
-    X1 = np.empty((rmax, 2), np.complex128)
-    t1 = np.empty(rmax, np.complex128)
-    T = np.empty((5, W))
-    piv = np.empty(W, np.int64)
-    plo = np.empty(W)
-    phi = np.empty(W)
-    nA = np.empty(W)
-    nM = np.empty(W)
-    nB = np.empty(W)
-    nX = np.empty(W)
-    nv = np.empty(W)  # |U^-1 p|^2
-    ratio = np.empty(W)
-    sr = np.empty(W)
-    si = np.empty(W)
-    tr = np.empty(W)
-    ti = np.empty(W)
-    rcw = np.empty(W)
-    fw = np.empty(W, np.int64)
+    total = off[n + 1]
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
