@@ -136,8 +136,8 @@ def test_compiled_passes_leave_overflowing_sums_to_the_numpy_audit():
 @pytest.mark.parametrize("scale", [1e-150, 1e-145])
 def test_compiled_passes_rescale_underflowing_sums_as_the_numpy_audit(scale, monkeypatch):
     """Sums of squares below 1e-280 (tiny forces far down a damped chain): the norms are
-    recomputed from the values, here as in the numpy code (to the last bits: the moduli
-    are numba's), with the same findings."""
+    recomputed from the values, here as in the numpy code (to rounding: the compiled pass
+    scales the parts by the largest, numpy the moduli), with the same findings."""
     rng = np.random.default_rng(3)
     chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 80), [2, 3, 1, 3, 2],
                          ["mobility", "series", "mobility", "mobility"])

@@ -44,6 +44,8 @@ _EPS = np.finfo(float).eps
 #: Below this a sum of squares may have lost digits to underflow (checks._norms).
 _SMALL = 1e-280
 _BIG = np.finfo(float).max
+#: Frequencies per tile of the underflow pass of :func:`_norms`.
+_TILE = 8
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
 #: Helpers as separate cached functions that LLVM inlines (as :mod:`._numba`'s: numba's
@@ -81,8 +83,10 @@ def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
             nonfinite += (not (a <= _BIG)) + (not (b <= _BIG))  # inf and NaN
             small += ((a != 0.0) & (a < _SMALL)) + ((b != 0.0) & (b < _SMALL))
             zeros += (a == 0.0) + (b == 0.0)
-            x = math.sqrt(a)
-            y = math.sqrt(b)
+            # below _SMALL the norm is retaken from the values (below): no sqrt of a
+            # subnormal here, which costs a microcode assist (~100x a plain one)
+            x = math.sqrt(a if a >= _SMALL else 0.0)
+            y = math.sqrt(b if b >= _SMALL else 0.0)
             f_[j] = x
             v_[j] = y
             m = fmax[j]
@@ -92,15 +96,18 @@ def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
     if small or zeros:
         # checks._norms: where a sum of squares is below _SMALL (or 0: its squares may
         # have underflowed) the norm is taken from the values, scaled by their largest
+        # in tiles of frequencies: Fb, Vb are frequency-first, so k inner reads each
+        # row on in order (k outer strode a whole row per value: 0.27 s at n = 1000)
         fixed = 0
-        for k in range(n1):
-            for j in range(lo, hi):
-                if If2[k, j] < _SMALL:
-                    f[k, j] = _scaled_norm(Fb, j, off[k], off[k + 1])
-                    fixed += 1
-                if Iv2[k, j] < _SMALL:
-                    v[k, j] = _scaled_norm(Vb, j, off[k], off[k + 1])
-                    fixed += 1
+        for t in range(lo, hi, _TILE):
+            for k in range(n1):
+                for j in range(t, min(t + _TILE, hi)):
+                    if If2[k, j] < _SMALL:
+                        f[k, j] = _scaled_norm(Fb, j, off[k], off[k + 1])
+                        fixed += 1
+                    if Iv2[k, j] < _SMALL:
+                        v[k, j] = _scaled_norm(Vb, j, off[k], off[k + 1])
+                        fixed += 1
         if fixed:
             for j in range(lo, hi):
                 fmax[j] = 0.0
@@ -114,17 +121,24 @@ def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
 
 @_inner
 def _scaled_norm(X, j, c0, c1):
-    """``checks._norm`` of row ``j``, columns ``c0:c1`` of the complex ``X``: the moduli
-    scaled by their largest before squaring, summed in order (numpy's order for rows of
-    fewer than 8 values)."""
+    """``checks._norm`` of row ``j``, columns ``c0:c1`` of the complex ``X``, to within
+    rounding: the real and imaginary parts scaled by their largest modulus before
+    squaring.  Not numpy's order of operations (``np.abs`` first): numba's complex
+    ``abs`` is not numpy's either (they differ in the last bit), and its ``hypot`` per
+    value made this pass 0.2 s at n = 1000, where half the sums underflow; these norms are
+    the scales of tolerances, for which an ulp does not matter."""
     m = 0.0
     for i in range(c0, c1):
-        m = max(m, abs(X[j, i]))
-    safe = m if m > 0 else 1.0
+        z = X[j, i]
+        m = max(m, abs(z.real), abs(z.imag))
+    if m == 0.0:
+        return 0.0
     t = 0.0
     for i in range(c0, c1):
-        q = abs(X[j, i]) / safe
-        t += q * q
+        z = X[j, i]
+        a = z.real / m
+        b = z.imag / m
+        t += a * a + b * b
     return m * math.sqrt(t)
 
 
