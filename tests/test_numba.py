@@ -240,3 +240,49 @@ def test_specialisations_follow_the_chain():
     assert _numba.variant([mob, shunt], "velocity", "force") == (True, True, True)
     for which in [(False, False, False), (True, True, True)]:
         assert _numba.is_cached(which) in (True, False, None)
+
+
+def _damped_chain(n: int):
+    """n identical one-DOF two-ports passing on a thousandth of the force each, so that
+    the forces far down the chain leave the normal range (below 2.2e-308) and reach 0."""
+    w = vp.log_sweep(10.0, 1000.0, 160)  # 10 lane blocks: two workers' ranges
+    Y = np.tile(np.array([[1.0, 1e-3], [1e-3, 1.0]]) * (1 + 0.1j), (w.size, 1, 1))
+    part = vp.Substructure.from_mobility(w, Y, 1, name="S")
+    return vp.Chain([part] * n)
+
+
+def test_the_kernel_flushes_subnormals_and_restores_the_fp_mode():
+    """Inside the kernel subnormal numbers are flushed to zero (x86 handles them in
+    microcode, ~60x slower): where the numpy path's interface forces are subnormal the
+    kernel's are exactly zero, elsewhere the two agree; the calling thread's and the
+    worker threads' MXCSR is as before, after a result and after an exactly singular
+    step."""
+    import platform
+
+    from vibropower.solvers import _numba
+
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("MXCSR is x86's")
+    chain = _damped_chain(120)
+    bc = {"force_in": 1.0, "velocity_out": 0.0}
+    before = _numba.fp_mode()
+    pool_before = [_numba._pool(2).submit(_numba.fp_mode).result() for _ in range(4)]
+    fast = _solve(chain, bc, True, backend="numba", workers=2, check=False)
+    slow = _solve(chain, bc, False, check=False)
+    f = np.concatenate([np.abs(fast.force(k)) for k in range(1, len(chain) + 2)], axis=1)
+    s = np.concatenate([np.abs(slow.force(k)) for k in range(1, len(chain) + 2)], axis=1)
+    tiny = (s > 0) & (s < np.finfo(float).tiny)
+    assert np.any(tiny)
+    assert np.all(f[tiny] == 0)
+    normal = s > 1e-290
+    np.testing.assert_allclose(f[normal], s[normal], rtol=1e-8)
+    assert _numba.fp_mode() & _numba.FTZ_DAZ == before & _numba.FTZ_DAZ == 0
+    pool_after = [_numba._pool(2).submit(_numba.fp_mode).result() for _ in range(4)]
+    assert [m & _numba.FTZ_DAZ for m in pool_after] == [m & _numba.FTZ_DAZ
+                                                         for m in pool_before]
+    with pytest.raises(vp.SingularSystemError):
+        w = chain.omega[:40]  # one range: on this thread
+        zero = vp.Chain([vp.Substructure.from_mobility(w, np.zeros((40, 2, 2), complex), 1,
+                                                       name="Z")])
+        zero.solve(force_in=1.0, velocity_out=0.0, method="emm", backend="numba")
+    assert _numba.fp_mode() & _numba.FTZ_DAZ == 0

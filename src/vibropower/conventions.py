@@ -34,6 +34,13 @@ Substructures and signs
 Power levels
 ------------
 Power levels are ``10 log10(P / P_REF)`` dB with ``P_REF = 1e-12`` W.
+
+Floating point
+--------------
+IEEE double precision; NaN and inf propagate.  One exception: the compiled chain kernel
+(:mod:`vibropower.solvers._numba`, x86-64) flushes subnormal numbers, below
+``2.2e-308`` in modulus, to zero, because the processor handles them ~60x slower; the
+numpy path keeps them.  Values that small are zero to every physical purpose.
 """
 
 from __future__ import annotations

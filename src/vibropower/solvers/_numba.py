@@ -48,12 +48,22 @@ before typing; so a chain compiles only the specialisation it runs (:func:`varia
 most 8, in practice the common one), and its helpers are separate cached functions that
 LLVM inlines, not numba-IR inlined ones (see :data:`_inner`).
 
+Subnormal numbers (``|x| < 2.2e-308``) are flushed to zero inside the kernel, on x86-64
+(the FTZ and DAZ bits of MXCSR, set on entry and restored on every return, per thread):
+x86 handles them in microcode, ~60x slower per operation.  A long damped chain whose
+responses underflow (the random 1000-step chain of ``benchmarks/bench_solvers.py``:
+its middle 400 interfaces carry exactly zero, a band beside them values below 1e-140)
+otherwise spent a third of its time there.  Values that small are zero to every
+physical purpose; the numpy path keeps IEEE gradual underflow.
+
 An exactly zero pivot stops the kernel and reports the substructure (its index, or ``n``
 for the start solve); the caller raises :class:`numpy.linalg.LinAlgError`, as LAPACK
 would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
 """
 
 from __future__ import annotations
+
+import platform
 
 import numpy as np
 from llvmlite import ir
@@ -394,6 +404,46 @@ def _prefetch(typingctx, arr, i):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+#: MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6) flags.
+FTZ_DAZ = 0x8040
+_X86 = platform.machine().lower() in ("x86_64", "amd64")
+
+
+@intrinsic
+def _fp_mode(typingctx, new):
+    """Set the SSE/AVX control and status register MXCSR to ``new`` if ``new >= 0``;
+    returns its previous value (x86-64; elsewhere a no-op returning 0)."""
+    if not isinstance(new, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        if not _X86:
+            return ir.Constant(i64, 0)
+        i32 = ir.IntType(32)
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p])
+        stmxcsr = builder.module.declare_intrinsic("llvm.x86.sse.stmxcsr", fnty=fnty)
+        ldmxcsr = builder.module.declare_intrinsic("llvm.x86.sse.ldmxcsr", fnty=fnty)
+        slot = cgutils.alloca_once(builder, i32)
+        ptr = builder.bitcast(slot, i8p)
+        builder.call(stmxcsr, [ptr])
+        old = builder.load(slot)
+        with builder.if_then(builder.icmp_signed(">=", args[0], ir.Constant(i64, 0))):
+            builder.store(builder.trunc(args[0], i32), slot)
+            builder.call(ldmxcsr, [ptr])
+        return builder.zext(old, i64)
+
+    return types.int64(new), codegen
+
+
+@njit(cache=True)
+def fp_mode() -> int:
+    """MXCSR of the calling thread (x86-64; elsewhere 0): for tests that the kernel
+    leaves it as it found it."""
+    return _fp_mode(-1)
 
 
 def _table(mats: list) -> np.ndarray:
@@ -989,6 +1039,8 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
         pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
         pi_[i] = np.sin(1.7 * (i + 1) + 0.3)
     total = off[n + 1]
+    csr = _fp_mode(-1)  # subnormals flushed to zero (module docstring); restored on return
+    _fp_mode(csr | FTZ_DAZ)
     last = n - 1
     re_ = r[n]
     ext = 1 if track else 0
@@ -1020,6 +1072,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                 if _shunt_step(Y, fw, ri, track, xoff[k], Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br,
                                Bi, Xr, Xi, piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc,
                                rcw):
+                    _fp_mode(csr)
                     err[0] = k
                     return
                 continue
@@ -1054,6 +1107,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
             base = xoff[k]
             st = ri + 1
             if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
+                _fp_mode(csr)
                 err[0] = k
                 return
             if want_rc and ro:
@@ -1112,6 +1166,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
             _start_given(start, fw, r[0], Fr, Fi)
         elif not _start_forces(start, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
                                want_rc, Fr, Fi, rcw):
+            _fp_mode(csr)
             err[0] = n
             return
         _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
@@ -1220,3 +1275,4 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
         if want_own:
             _interface_terms(off, f0, nf, Fr, Fi, Vr, Vi, sr, si, tr, If2, Iv2, Ip)
         _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc)
+    _fp_mode(csr)
