@@ -172,10 +172,10 @@ LANES = 16
 
 
 #: Compile time of the kernel from a clean cache, s (``benchmarks/bench_compile.py``, to
-#: the first result of a fresh process, 2026-12-15, this 2-core machine at load 1.5-2.8):
-#: 10.7-14.4 for the common specialisation (F_1 and V_(n+1) given, no shunts), 14.9-15.5
+#: the first result of a fresh process, 2026-12-15, this 2-core machine at load 0.9):
+#: 8.5-9.1 for the common specialisation (F_1 and V_(n+1) given, no shunts), 11.7-12.8
 #: for the one with every step; the first-use message quotes it.
-COMPILE_SECONDS = (11, 16)
+COMPILE_SECONDS = (9, 13)
 
 
 def variant(links, start_kind: str, end_kind: str) -> tuple[bool, bool, bool]:
@@ -1022,8 +1022,9 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
 
     Only frequencies ``f_lo:f_hi`` are solved (``f_lo`` a multiple of ``LANES``, so every
     frequency sits on the lane it would have in one call: the results are bit-identical
-    however the range is split).  The GIL is released, and every scratch array is local:
-    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``).  With
+    however the range is split).  The GIL is released, and every scratch array is the
+    range's own (``f3 .. t1``, from :func:`_scratch`): threads run disjoint ranges in
+    parallel (:func:`emm_numba`'s ``workers``).  With
     ``want_own`` the audit's terms of every mobility step go to ``Sz, Dq[k, f]``
     (:func:`_own_terms`) and of every interface to ``If2, Iv2, Ip[k, f]``
     (:func:`_interface_terms`)."""
