@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._numba import _prefetch
+from ._numba import _mat, _prefetch
 
 __all__ = ["schur_batch", "tree_batch", "audit_batch", "is_cached", "COMPILE_SECONDS"]
 
@@ -325,24 +325,26 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
                probes, rmax, F, V, rc, absorbed, err):
     """The tree recursion of :mod:`.tree` for parts that are all mobilities.
 
-    ``post``: parts leaves first (its reverse is the pre-order of the forward sweep).  Per
-    part ``p`` its local parent-interface DOFs ``iidx[iptr[p]:iptr[p+1]]``, loaded DOFs
-    ``Lidx[..]`` (child-interface blocks ``bif``/``bstart`` first, then ``npres[p]``
-    prescribed ones) and forced ones ``eidx[..]``; per interface ``j`` its size ``rif[j]``,
-    children ``cidx[cptr[j]:cptr[j+1]]`` with their local DOFs at ``clocal[clp[..]]``, the
-    parent's at ``plocal[plp[j]]``, its external forces ``EXT[:, extoff[j]:]``.  ``s*``:
-    offsets into the scratch of one lane (``stotal`` entries).  Writes ``F`` (known
-    forces given on entry), ``V``, ``rc`` (worst estimate per frequency) and ``absorbed``
-    = ``1/2 Re(f^H Y f)`` per part (the audit's own-matrix power, from the final forces);
-    ``err = [kind, index]`` on an exactly singular step (kind 1: the combination at
-    interface index, 2: the condensation of part index).
+    ``mats``: the distinct mobilities as :func:`._numba._table`'s address table, part
+    ``p``'s at row ``midx[p]``.  ``post``: parts leaves first (its reverse is the pre-order
+    of the forward sweep).  Per part ``p`` its local parent-interface DOFs
+    ``iidx[iptr[p]:iptr[p+1]]``, loaded DOFs ``Lidx[..]`` (child-interface blocks
+    ``bif``/``bstart`` first, then ``npres[p]`` prescribed ones) and forced ones
+    ``eidx[..]``; per interface ``j`` its size ``rif[j]``, children
+    ``cidx[cptr[j]:cptr[j+1]]`` with their local DOFs at ``clocal[clp[..]]``, the parent's
+    at ``plocal[plp[j]]``, its external forces ``EXT[:, extoff[j]:]``.  ``s*``: offsets into
+    the scratch of one lane (``stotal`` entries).  Writes ``F`` (known forces given on
+    entry), ``V``, ``rc`` (worst estimate per frequency) and ``absorbed`` = ``1/2 Re(f^H Y
+    f)`` per part (the audit's own-matrix power, from the final forces); ``err = [kind,
+    index]`` on an exactly singular step (kind 1: the combination at interface index, 2: the
+    condensation of part index).
     """
     W = LANES
     nf = F.shape[0]
     n = post.shape[0]
     d = 1
-    for k in range(len(mats)):
-        d = max(d, mats[k].shape[1])
+    for k in range(mats.shape[0]):
+        d = max(d, mats[k, 3])
     rb = max(rmax, 1)
     Sr = np.empty((max(stotal, 1), W))
     Si = np.empty((max(stotal, 1), W))
@@ -380,10 +382,10 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
         # -- backward: leaves first -------------------------------------------------
         for t in range(n):
             p = post[t]
-            Y = mats[midx[p]]
+            Y = _mat(mats, midx[p])
             off = moff[p]
             if t + 1 < n:
-                _prefetch_block(mats[midx[post[t + 1]]], f0)
+                _prefetch_block(_mat(mats, midx[post[t + 1]]), f0)
             for q in range(bptr[p], bptr[p + 1]):  # subtrees in parallel at interface j
                 j = bif[q]
                 r = rif[j]
@@ -582,10 +584,10 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
         # -- forward: forces from the roots down, then velocities ---------------------
         for t in range(n - 1, -1, -1):
             p = post[t]
-            Y = mats[midx[p]]
+            Y = _mat(mats, midx[p])
             nt = Y.shape[1]
             if t > 0:
-                _prefetch_block(mats[midx[post[t - 1]]], f0)
+                _prefetch_block(_mat(mats, midx[post[t - 1]]), f0)
             off = moff[p]
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]

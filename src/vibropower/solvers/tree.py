@@ -469,13 +469,14 @@ def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
 
 def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     """The whole recursion in the compiled kernel (all parts mobilities)."""
-    from numba.typed import List
-
+    from ._numba import _table
     from ._numba_small import tree_batch
 
     _announce_compile()
 
-    mats = List()
+    # read through an address table, as the chain kernel's (not a numba typed List: its
+    # methods compile in every process, ~0.3 s of a warm start); alive until it returns
+    mats: list[np.ndarray] = []
     slot: dict[int, int] = {}
     midx = np.empty(len(system.parts), np.int64)
     for p, sub in enumerate(system.parts):  # repeated parts share one array
@@ -496,11 +497,7 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
 
     calls = []
     for i, (lo, hi) in enumerate(ranges):
-        part = mats
-        if len(ranges) > 1:
-            part = List()
-            for m in mats:
-                part.append(m[lo:hi])
+        part = _table([m[lo:hi] for m in mats])
         kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
         calls.append(((part, midx), dict(kw, F=F[lo:hi], V=V[lo:hi], rc=rc[lo:hi],
                                          absorbed=own[lo:hi], err=errs[i])))
