@@ -220,24 +220,27 @@ def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
     np.testing.assert_array_equal(a.powers(), b.powers())
 
 
-def test_the_chunks_audit_joins_as_concat_arrays():
+@pytest.mark.parametrize("step", [7, 2, 3])  # 2 and 3: chunks as long as n and n + 1
+def test_the_chunks_audit_joins_as_concat_arrays(step):
     from vibropower import checks
-    from vibropower.solvers._gather import join_audit
+    from vibropower.solvers._gather import AuditJoin
 
     rng = np.random.default_rng(9)
     chain = random_chain(rng, vp.log_sweep(1.0, 100.0, 25), [2, 3, 2], ["mobility"] * 2)
     res = chain.solve(**boundary(rng, chain, 1), check=False)
-    lengths = [7, 7, 7, 4]  # n + 1 = 3 interfaces: every frequency axis is the unique one
+    join = AuditJoin(25)
     parts = []
-    for lo in range(0, 25, 7):
-        idx = np.arange(lo, min(lo + 7, 25))
+    for lo in range(0, 25, step):
+        idx = np.arange(lo, min(lo + step, 25))
         part = vp.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
                                  tuple(v[idx] for v in res.velocities), res.names, res.case,
                                  res.method, substructures=tuple(
                                      checks._restricted(s, idx) for s in chain.substructures))
         parts.append(checks.audit_arrays(part))
-    want = checks.concat_arrays([dict(p) for p in parts])
-    got = join_audit(parts, lengths)
-    assert set(got) == set(want)
+        join.add(dict(parts[-1]), slice(lo, lo + idx.size))
+    want = checks.concat_arrays(parts)
+    assert set(join.out) == set(want)
     for key in want:
-        np.testing.assert_array_equal(got[key], want[key])
+        np.testing.assert_array_equal(join.out[key], want[key], err_msg=key)
+    whole = checks.audit_arrays(res)
+    np.testing.assert_array_equal(join.out["absorbed"], whole["absorbed"])

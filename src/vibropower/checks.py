@@ -436,10 +436,13 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
             "gen": gen, "err": err}
 
 
+#: The frequency axis of each of :func:`audit_arrays`' arrays.
+AUDIT_AXES = {"finite": 0, "resid": 1, "absorbed": 1, "bad": 1, "gen": 1, "err": 0}
+
+
 def concat_arrays(parts: list[dict]) -> dict:
     """:func:`audit_arrays` of consecutive frequency chunks, joined into the sweep's."""
-    axis = {"finite": 0, "resid": 1, "absorbed": 1, "bad": 1, "gen": 1, "err": 0}
-    return {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in axis.items()}
+    return {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in AUDIT_AXES.items()}
 
 
 def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL,

@@ -116,7 +116,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     nf, n = omega.size, len(subs)
     P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
-    parts, lengths = [], []
+    joined = AuditJoin(nf) if audit else None
     for sl, F, V, extra in chunks:
         bf = bv = None
         if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)
@@ -143,48 +143,50 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
                 mats["own_terms"] = extra["own_terms"]
             part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
                           matrices=mats, substructures=tuple(cache[id(s)] for s in subs))
-            parts.append(audit_arrays(part))
-            lengths.append(sl.stop - sl.start)
+            joined.add(audit_arrays(part), sl)
         del F, V, extra
     found = None
     if audit:
-        found = join_audit(parts, lengths) if parts else {
+        found = joined.out if joined.out is not None else {
             "finite": np.ones(0, bool), "resid": np.zeros((n, 0)),
             "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
             "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
     return P, rc, found
 
 
-def join_audit(parts: list[dict], lengths: list[int]) -> dict:
-    """:func:`~vibropower.checks.concat_arrays` of the chunks' audit arrays, one array at a
-    time, each chunk's part dropped once joined: the parts and the sweep's arrays are not
-    all alive at once (at n = 10^4, nf = 1000 they are 260 MB each).
+class AuditJoin:
+    """The sweep's :func:`~vibropower.checks.audit_arrays`, filled chunk by chunk: each
+    chunk's arrays are written into place as they come and dropped, so the chunks'
+    parts are never all alive beside the joined arrays (at n = 10^4, nf = 1000 each set
+    is 260 MB).
 
     Parameters
     ----------
-    parts : list of dict
-        :func:`~vibropower.checks.audit_arrays` of consecutive frequency chunks; emptied.
-    lengths : list of int
-        The chunks' frequency counts (each array is joined along its one axis of that
-        length; where that is ambiguous, all are joined by ``concat_arrays``).
+    nf : int
+        Frequencies of the sweep.
 
-    Returns
-    -------
-    dict
-        The sweep's arrays, as ``concat_arrays`` returns them.
+    Attributes
+    ----------
+    out : dict or None
+        The joined arrays (None until the first chunk): each of
+        :data:`~vibropower.checks.AUDIT_AXES`, its frequency axis of length ``nf``.
     """
-    from ..checks import concat_arrays
 
-    axes = {}
-    for key, first in parts[0].items():
-        cand = [a for a in range(np.ndim(first))
-                if all(np.shape(p[key])[a] == n for p, n in zip(parts, lengths, strict=True))]
-        if len(cand) != 1:
-            return concat_arrays(parts)
-        axes[key] = cand[0]
-    out = {}
-    for key, axis in axes.items():
-        out[key] = np.concatenate([p[key] for p in parts], axis=axis)
-        for p in parts:
-            del p[key]
-    return out
+    def __init__(self, nf: int) -> None:
+        self.nf = nf
+        self.out: dict | None = None
+
+    def add(self, part: dict, sl: slice) -> None:
+        """Write one chunk's arrays ``part`` (its frequencies ``sl``) into place."""
+        from ..checks import AUDIT_AXES
+
+        if self.out is None:
+            self.out = {}
+            for key, a in part.items():
+                shape = list(np.shape(a))
+                shape[AUDIT_AXES[key]] = self.nf
+                self.out[key] = np.empty(shape, np.asarray(a).dtype)
+        for key, a in part.items():
+            at: list = [slice(None)] * np.ndim(a)
+            at[AUDIT_AXES[key]] = sl
+            self.out[key][tuple(at)] = a
