@@ -158,7 +158,7 @@ class AuditJoin:
     """The sweep's :func:`~vibropower.checks.audit_arrays`, filled chunk by chunk: each
     chunk's arrays are written into place as they come and dropped, so the chunks'
     parts are never all alive beside the joined arrays (at n = 10^4, nf = 1000 each set
-    is 260 MB).
+    is 260 MB); an array that stays zero is never written, so it is never resident.
 
     Parameters
     ----------
@@ -185,8 +185,12 @@ class AuditJoin:
             for key, a in part.items():
                 shape = list(np.shape(a))
                 shape[AUDIT_AXES[key]] = self.nf
-                self.out[key] = np.empty(shape, np.asarray(a).dtype)
+                # zeros: pages the OS maps on first write, so an array that stays zero
+                # (power_error, the flags, where nothing is doubtful) costs no memory
+                self.out[key] = np.zeros(shape, np.asarray(a).dtype)
         for key, a in part.items():
+            if not np.any(a):
+                continue
             at: list = [slice(None)] * np.ndim(a)
             at[AUDIT_AXES[key]] = sl
             self.out[key][tuple(at)] = a
