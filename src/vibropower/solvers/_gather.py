@@ -116,7 +116,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     nf, n = omega.size, len(subs)
     P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
-    joined = AuditJoin(nf) if audit else None
+    joined = AuditJoin(nf)
     for sl, F, V, extra in chunks:
         bf = bv = None
         if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)

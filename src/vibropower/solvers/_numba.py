@@ -64,6 +64,7 @@ would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
 from __future__ import annotations
 
 import platform
+from typing import Any
 
 import numpy as np
 from llvmlite import ir
@@ -88,8 +89,9 @@ _FM = {"contract", "reassoc", "arcp"}
 #: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
 #: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
 #: wrapper: they are called from compiled code only, and each wrapper cost compile time.
-_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True,
-              no_cpython_wrapper=True)
+#: (``no_cpython_wrapper`` is a numba target option its type stubs do not list.)
+_NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True}
+_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **_NO_WRAPPER)
 
 
 @_inner
@@ -443,7 +445,7 @@ def _fp_mode(typingctx, new):
 def fp_mode() -> int:
     """MXCSR of the calling thread (x86-64; elsewhere 0): for tests that the kernel
     leaves it as it found it."""
-    return _fp_mode(-1)
+    return _fp_mode(-1)  # type: ignore[call-arg]  # an intrinsic: typed by numba
 
 
 def _table(mats: list) -> np.ndarray:
@@ -472,7 +474,7 @@ def _void_ptr(typingctx, addr):
     return types.voidptr(addr), codegen
 
 
-@njit(cache=True, forceinline=True, no_cpython_wrapper=True)
+@njit(cache=True, forceinline=True, **_NO_WRAPPER)
 def _mat(mats, i):
     """Matrix ``i`` of :func:`_table`'s ``mats``: a ``(nf, d, d)`` complex C array view
     of memory the caller owns (no reference counting, unlike a typed list's items)."""
