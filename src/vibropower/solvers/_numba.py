@@ -215,7 +215,7 @@ def bytes_per_freq(sizes) -> float:
 
 def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust, cancel,
               terms=("its loaded output matrix m22 + M_e", "the equivalent mobility"),
-              workers=1, own=False, back=False, which=None):
+              workers=1, own=False, back=False, which=None, min_blocks=None):
     """EMM on the frequency slice ``sl`` of the :class:`~.step.Link` chain ``links``
     (mobilities, series elements and shunts); returns ``(forces, velocities, extra)`` as
     :func:`.emm.emm_chunk` (forces and velocities are column views of two arrays).
@@ -233,6 +233,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     r_1)`` and ``(nf, r_1)`` (``V_1 = M_e F_1 + u``: a segment of a ``keep="power"``
     solve, :func:`.emm.segment_chunks`); ``start`` is then not read.  ``which``: run in
     that specialisation (:func:`variant`) instead of this chain's own (it must cover it).
+    ``min_blocks``: fewest lane blocks per worker (None: :data:`MIN_BLOCKS`).
     """
     n = len(links)
     keep = []  # the matrices the kernel reads through their addresses: alive until it returns
@@ -281,7 +282,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     shunts = True if which[2] else None
     tail = (bool(own), Sz, Dq, If2, Iv2, Ip, shunts, Meo, uo)
     # the first call in a process compiles (or loads) the kernel: on this thread alone
-    ranges = split(nf, workers if _emm_lanes.signatures else 1)
+    ranges = split(nf, workers if _emm_lanes.signatures else 1,
+                   MIN_BLOCKS if min_blocks is None else min_blocks)
     errs = np.full(len(ranges), -1, np.int64)
     dmax = max([1] + [m.shape[1] for m in keep])
     run_all(_emm_lanes, [((*args, errs[i:i + 1], lo, hi, *tail, *_scratch(r, dmax)), {})
@@ -345,11 +347,11 @@ def _scratch(r: np.ndarray, dmax: int) -> tuple:
 MIN_BLOCKS = 4
 
 
-def split(nf: int, workers: int) -> list[tuple[int, int]]:
+def split(nf: int, workers: int, min_blocks: int = MIN_BLOCKS) -> list[tuple[int, int]]:
     """``workers`` (at most) contiguous ranges of ``0:nf``, each starting on a lane block,
-    of whole blocks as evenly as possible, at least :data:`MIN_BLOCKS` each."""
+    of whole blocks as evenly as possible, at least ``min_blocks`` each."""
     blocks = -(-nf // LANES)
-    parts = max(1, min(int(workers), blocks // MIN_BLOCKS))
+    parts = max(1, min(int(workers), blocks // max(1, min_blocks)))
     edges = [LANES * (blocks * i // parts) for i in range(parts)] + [nf]
     return [(edges[i], min(edges[i + 1], nf)) for i in range(parts)]
 

@@ -541,8 +541,11 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     which = jit.variant(links, start_kind, end_kind)  # every call in the chain's code
 
     def call(seg, seg_sizes, sk, sv, ek, ev, back=False):
+        # a segment's call does ~100 steps: one lane block per worker pays for its thread
+        # (the audited chunks are a few blocks: their F and V are held for the audit)
         return jit.emm_numba(seg, seg_sizes, sk, sv, ek, ev, slice(None), rcond and not back,
-                             robust, cancel, terms, workers, own and not back, back, which)
+                             robust, cancel, terms, workers, own and not back, back, which,
+                             min_blocks=1)
 
     for sl in slices:
         nfc = sl.stop - sl.start
