@@ -742,7 +742,7 @@ def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, 
 
 @_phase
 def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, Xr, Xi,
-                piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc, rcw):
+                piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc, rcw, nA, nM, nB, nX):
     """A shunt of the dual chain (compliance ``C``, :mod:`.step`): ``X = D^-1 [M_e | u]``
     with ``D = I + M_e C``, then ``M_e <- X[:, :r]``, ``u <- -X[:, r]``; ``X`` is stored
     for the forward sweep.  rcond as :func:`._linalg.schur_step` with ``|M_e| |C|`` added
@@ -750,11 +750,7 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
     W = LANES
     nc = ri + 1 if track else ri
     st = ri + 1
-    nA = np.empty(W)  # its own lane scratch (fewer arguments)
-    nM = np.empty(W)
-    nB = np.empty(W)
-    nX = np.empty(W)
-    _gather_rows(Y, fw, ri, Yr, Yi)  # C
+    _gather_rows(Y, fw, ri, Yr, Yi)  # C (nA .. nX: the kernel's, free between steps)
     for w in range(W):
         nA[w] = 0.0
         nM[w] = 0.0
@@ -1076,7 +1072,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
             if shunts is not None and kind[k] == 2:
                 if _shunt_step(Y, fw, ri, track, xoff[k], Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br,
                                Bi, Xr, Xi, piv, T, plo, phi, nv, Pr, Pi, pr_, pi_, want_rc,
-                               rcw):
+                               rcw, nA, nM, nB, nX):
                     _fp_mode(csr)
                     err[0] = k
                     return
