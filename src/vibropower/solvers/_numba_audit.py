@@ -122,7 +122,7 @@ def _norms(If2, Iv2, Fb, Vb, off, f, v, fmax, vmax, lo, hi):
 @_inner
 def _scaled_norm(X, j, c0, c1):
     """``checks._norm`` of row ``j``, columns ``c0:c1`` of the complex ``X``, to within
-    rounding: the real and imaginary parts scaled by their largest modulus before
+    rounding: the real and imaginary parts scaled by the largest of them before
     squaring.  Not numpy's order of operations (``np.abs`` first): numba's complex
     ``abs`` is not numpy's either (they differ in the last bit), and its ``hypot`` per
     value made this pass 0.2 s at n = 1000, where half the sums underflow; these norms are
