@@ -89,11 +89,13 @@ POWER_CHUNK_BYTES = 32e6
 def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
     """The chunk of a ``keep="power"`` solve: the caller's or the settings', else
     :data:`POWER_CHUNK_BYTES` of outputs, in whole 16-frequency blocks, at least one per
-    worker (``opt.workers``: each runs one block of a segment, ``emm.segment_chunks``)."""
+    worker (``opt.workers``: each runs one block of a segment, ``emm.segment_chunks``)
+    as far as ``opt.memory_budget`` holds their outputs."""
     if chunk_size is not None or opt.chunk_size is not None:
         return chunk_size if chunk_size is not None else opt.chunk_size
     per = 32.0 * max(sum(sizes), 1)
-    return max(16 * max(1, int(opt.workers)), int(POWER_CHUNK_BYTES // per) // 16 * 16)
+    blocks = max(1, min(int(opt.workers), int(opt.memory_budget // (16 * per))))
+    return max(16 * blocks, int(POWER_CHUNK_BYTES // per) // 16 * 16)
 
 
 def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bool,
