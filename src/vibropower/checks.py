@@ -396,11 +396,13 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     d_in = scale_in = noised_in = np.empty((n, 0))
     workers = OPTIONS["workers"]
 
-    bf, bv = _blocks(result.forces), _blocks(result.velocities)
-    if bf is None or bv is None:  # not the kernel's stacked outputs
-        return None
-    off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
-    stacks = (bf[0], bv[0], off)
+    stacks = result.matrices.get("stacks")  # a keep="power" chunk's, given
+    if stacks is None:
+        bf, bv = _blocks(result.forces), _blocks(result.velocities)
+        if bf is None or bv is None:  # not the kernel's stacked outputs
+            return None
+        off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
+        stacks = (bf[0], bv[0], off)
 
     nrm = None
     with np.errstate(all="ignore"):

@@ -144,6 +144,8 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             mats = {"rcond": extra["rcond"]} if want_rc else {}
             if "own_terms" in extra:
                 mats["own_terms"] = extra["own_terms"]
+            if "stacks" in extra:  # F and V as the kernel's stacked arrays (segment_chunks)
+                mats["stacks"] = extra["stacks"]
             part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
                           matrices=mats, substructures=tuple(cache[id(s)] for s in subs))
             joined.add(audit_arrays(part), sl)

@@ -46,6 +46,8 @@ _SMALL = 1e-280
 _BIG = np.finfo(float).max
 #: Frequencies per tile of the underflow pass of :func:`_norms`.
 _TILE = 8
+#: Fewest interface-frequencies a thread of :func:`audit` is given (~0.1 ms of work).
+_MIN_RANGE = 20_000
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
 #: Helpers as separate cached functions that LLVM inlines (as :mod:`._numba`'s: numba's
@@ -321,7 +323,9 @@ def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, 
     args = (If2, Iv2, *stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, f, v,
             fj, vj, fmax, vmax, rc, float(tol), float(ptol), res, d, bad, gen, doubt, lost,
             amp)
-    ranges = _numba.split(nf, workers)
+    # by work, not by lane blocks alone: a keep="power" chunk of 2 blocks at n = 10^4 is
+    # 35 ms of audit, worth a second thread
+    ranges = _numba.split(nf, workers, max(1, -(-_MIN_RANGE // (n1 * _numba.LANES))))
     codes = np.zeros((len(ranges), 2), np.int64)
 
     def one(i, lo, hi):

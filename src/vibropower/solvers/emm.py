@@ -619,6 +619,8 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
         out: dict = {"rcond": rc, "power": P}
         if own:
             out["own"] = (Sz, Dq, If2, Iv2, Ip)
+        if fv:  # the audit reads them as stacks: not rediscovered from 10^4 views
+            out["stacks"] = (Fs, Vs, np.asarray(offs, np.int64))
         Fl = [Fs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
         Vl = [Vs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
         yield sl, Fl, Vl, out
