@@ -244,3 +244,98 @@ def test_the_chunks_audit_joins_as_concat_arrays(step):
         np.testing.assert_array_equal(join.out[key], want[key], err_msg=key)
     whole = checks.audit_arrays(res)
     np.testing.assert_array_equal(join.out["absorbed"], whole["absorbed"])
+
+
+def _mobility_chain(rng, nf=77, n=14):
+    sizes = [3, 4, 2, 4, 3, 2, 3, 3, 2, 2, 3, 4, 3, 3, 2, 3, 4, 2, 3, 3, 2][:n + 1]
+    return random_chain(rng, vp.log_sweep(1.0, 1000.0, nf), sizes, ["mobility"] * n)
+
+
+def _power_solves(chain, bc, monkeypatch, **kw):
+    """``keep="power"`` with the audit from the norms of the values (a chain of
+    mobilities, the default), and with the values themselves (``mode="fv"``), on chains
+    cut into segments of ~4 steps; and how many chunks the first audited from norms."""
+    from vibropower import checks
+    from vibropower.solvers import _numba_audit, emm
+
+    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 0.0)  # the passes, built
+    monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e3)
+    seen = []
+    real = checks.audit_from_norms
+
+    def spy(part, *a):
+        out = real(part, *a)
+        seen.append(out is not None)
+        return out
+
+    monkeypatch.setattr(checks, "audit_from_norms", spy)
+    segments = emm.segment_chunks
+    with vp.options(numba=True, chunk_size=20), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        by_norms = chain.solve(**bc, keep="power", **kw)
+        monkeypatch.setattr(emm, "segment_chunks", lambda *a: segments(
+            *a[:13], "fv" if a[13] == "norms" else a[13], *a[14:]))
+        by_values = chain.solve(**bc, keep="power", **kw)
+    return by_norms, by_values, seen
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_a_chain_of_mobilities_is_audited_from_norms_as_from_its_values(case, monkeypatch):
+    """The kernel's chunks of a chain of mobilities carry the norms of their F and V, not
+    the values (less memory): the audit is the one from the values bit for bit, and the
+    full solve's to round-off.  Tiny boundary values: every sum of squares underflows,
+    so every norm is taken from the values while a segment's are at hand."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(60 + case)
+    chain = _mobility_chain(rng)
+    bc = {k: v * (1e-150 if k in ("force_in", "velocity_in") else 0.0)
+          for k, v in boundary(rng, chain, case).items()} if case == 1 else \
+        boundary(rng, chain, case)
+    by_norms, by_values, seen = _power_solves(chain, bc, monkeypatch)
+    assert seen and all(seen)  # every chunk audited from its norms
+    a, b = by_norms.check(), by_values.check()
+    assert a.messages == b.messages
+    for name in ("balance_residual", "absorbed", "power_error"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    np.testing.assert_array_equal(by_norms.powers(), by_values.powers())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = chain.solve(**bc)
+    _same_report(a, full.check())
+
+
+def test_an_audit_that_needs_the_values_solves_the_chunk_again(monkeypatch):
+    """A chunk whose audit needs its F and V after all (here: values so large that their
+    sums of squares overflow) is solved again with them: the report of the values."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(8)
+    chain = _mobility_chain(rng, nf=50)
+    bc = {"force_in": 3e154 * boundary(rng, chain, 1)["force_in"], "velocity_out": 0}
+    by_norms, by_values, seen = _power_solves(chain, bc, monkeypatch)
+    assert not seen  # no chunk had its norms
+    a, b = by_norms.check(), by_values.check()
+    assert a.messages == b.messages
+    for name in ("balance_residual", "absorbed", "power_error"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    np.testing.assert_array_equal(by_norms.powers(), by_values.powers())
+    assert by_norms.method == "emm" and np.all(np.isfinite(by_norms.powers()))
+
+
+def test_a_doubtful_frequency_is_estimated_from_the_values(monkeypatch):
+    """Where the audit from norms declines (as at a doubtful frequency, whose error
+    estimate re-solves from the values), the chunk is solved again with them."""
+    pytest.importorskip("numba")
+    from vibropower import checks
+
+    rng = np.random.default_rng(9)
+    chain = _mobility_chain(rng, nf=45)
+    bc = boundary(rng, chain, 2)
+    ref, _, _ = _power_solves(chain, bc, monkeypatch)
+    monkeypatch.undo()
+    monkeypatch.setattr(checks, "audit_from_norms", lambda part, *a: None)
+    again, _, seen = _power_solves(chain, bc, monkeypatch)
+    assert seen and not any(seen)
+    a, b = again.check(), ref.check()
+    assert a.messages == b.messages
+    for name in ("balance_residual", "absorbed", "power_error"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

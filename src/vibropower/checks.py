@@ -371,6 +371,15 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
             "err": err}
 
 
+def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> dict | None:
+    """:func:`audit_arrays` of a ``keep="power"`` chunk that holds, instead of its forces
+    and velocities, the kernel's terms and the norms of its values
+    (``result.matrices["norms"]``, ``solvers.emm.segment_chunks``), bit for bit; or None
+    where the audit needs the values themselves (a doubtful frequency, whose error
+    estimate re-solves from them; a step whose terms are not the kernel's)."""
+    return _compiled_audit(result, balance_tol)
+
+
 _FORM = {"mobility": 0, "impedance": 1, "series": 2}
 
 
@@ -397,14 +406,23 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     workers = OPTIONS["workers"]
 
     stacks = result.matrices.get("stacks")  # a keep="power" chunk's, given
-    if stacks is None:
+    given = result.matrices.get("norms")  # or, instead of its values, their norms
+    nrm = None
+    if given is not None:
+        if rest.size:  # their rows are read from the values
+            return None
+        f, v = given
+        # the norms' pass is not run: the stacks are not read
+        stacks = (np.empty((0, 0), complex), np.empty((0, 0), complex), np.zeros(1, np.int64))
+        nrm = (f, v, np.empty((n, nf)), np.empty((n, nf)), np.max(f, axis=0),
+               np.max(v, axis=0))
+    elif stacks is None:
         bf, bv = _blocks(result.forces), _blocks(result.velocities)
         if bf is None or bv is None:  # not the kernel's stacked outputs
             return None
         off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
         stacks = (bf[0], bv[0], off)
 
-    nrm = None
     with np.errstate(all="ignore"):
         if rest.size:  # series elements and impedances: their matrices are read here
             got = _numba_audit.audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, d_in,
@@ -433,6 +451,8 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
         err = np.zeros((nf, n + 1))
         idx = np.nonzero(doubt)[0]
         if idx.size:
+            if given is not None:  # the estimate re-solves from the values
+                return None
             err[idx] = power_error(result, idx, _norms=_Norms.of(result, nrm))
     return {"finite": np.ones(nf, bool), "resid": res, "absorbed": d, "bad": bad,
             "gen": gen, "err": err}

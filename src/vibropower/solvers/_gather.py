@@ -107,11 +107,13 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
     the powers plus one chunk, whatever the chain's length.  A chunk's ``extra["power"]``
     (the kernel's segmented solve) is taken as its powers; its F and V may then be None
-    (not gathered), and are read only by the audit.  ``out``: the ``(nf, n+1)`` array to
-    fill (the kernel may have written its rows already: ``link_chunks``'s
-    ``power_out``).
+    (not gathered), and are read only by the audit.  A chunk with ``extra["norms"]``
+    instead is audited from the norms (:func:`~vibropower.checks.audit_from_norms`), or,
+    where that needs the values, from ``extra["values"]()``: the chunk solved again with
+    them.  ``out``: the ``(nf, n+1)`` array to fill (the kernel may have written its rows
+    already: ``link_chunks``'s ``power_out``).
     """
-    from ..checks import _blocks, _segments, audit_arrays
+    from ..checks import _blocks, _segments, audit_arrays, audit_from_norms
     from ..conventions import power
     from ..results import Result
     from ..substructure import Substructure
@@ -141,14 +143,20 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
                 if id(s) not in cache:
                     cache[id(s)] = Substructure(s.omega[sl], s.form, s.matrix[sl], s.n_in,
                                                 s.n_out, s.name, dofs=s.dofs)
-            mats = {"rcond": extra["rcond"]} if want_rc else {}
-            if "own_terms" in extra:
-                mats["own_terms"] = extra["own_terms"]
-            if "stacks" in extra:  # F and V as the kernel's stacked arrays (segment_chunks)
-                mats["stacks"] = extra["stacks"]
-            part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
-                          matrices=mats, substructures=tuple(cache[id(s)] for s in subs))
-            joined.add(audit_arrays(part), sl)
+            views = tuple(cache[id(s)] for s in subs)
+            found = None
+            if "norms" in extra:  # no F and V: the audit from the kernel's norms
+                part = Result(omega[sl], (), (), names, case, method,
+                              matrices=_audit_inputs(extra, want_rc), substructures=views)
+                found = audit_from_norms(part)
+            if found is None:
+                if "values" in extra and F is None:  # the chunk again, with its values
+                    _, F, V, extra = extra["values"]()
+                part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
+                              matrices=_audit_inputs(extra, want_rc), substructures=views)
+                found = audit_arrays(part)
+            joined.add(found, sl)
+            del part, found
         del F, V, extra
     found = None
     if audit:
@@ -157,6 +165,16 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
             "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
     return P, rc, found
+
+
+def _audit_inputs(extra: dict, want_rc: bool) -> dict:
+    """The ``matrices`` of a chunk's :class:`~vibropower.results.Result` that the audit
+    reads: the rcond, the kernel's terms and its stacked F and V, or their norms."""
+    mats = {"rcond": extra["rcond"]} if want_rc else {}
+    for key in ("own_terms", "stacks", "norms"):  # stacks, norms: segment_chunks'
+        if key in extra:
+            mats[key] = extra[key]
+    return mats
 
 
 class AuditJoin:

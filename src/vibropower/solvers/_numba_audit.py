@@ -24,7 +24,7 @@ from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
+__all__ = ["audit", "interface_norms", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
 
 #: Compile time of the passes from a clean cache, s (about, after the kernel's: 2.2-2.5
 #: on the machine of docs/benchmarks.md).
@@ -336,6 +336,19 @@ def audit(If2, Iv2, stacks, Dq, Sz, valid, form, d_in, scale_in, noised_in, Ip, 
         return None
     nrm = (f, v, fj, vj, fmax, vmax)
     return nrm, None if norms_only else (res, d, bad, gen, doubt)
+
+
+def interface_norms(If2, Iv2, stacks, workers: int = 1):
+    """The interfaces' force and velocity norms ``(f, v)``, each ``(m, nf)``, from the
+    kernel's sums of squares ``If2, Iv2`` ``(m, nf)`` and, where those underflow, its
+    stacked values ``stacks = (Fb, Vb, off)`` (``off`` of length ``m + 1``): the norms of
+    :func:`audit`, bit for bit, for a ``keep="power"`` segment whose values are dropped
+    once they are taken (:func:`.emm.segment_chunks`).  None if a sum is not finite."""
+    m, nf = If2.shape
+    none = np.empty((0, nf))  # not read by the norms: of the types the passes take
+    got = audit(If2, Iv2, stacks, none, none, np.ones(0, np.bool_), np.zeros(0, np.int64),
+                none, none, none, If2, None, 0.0, 0.0, workers, norms_only=True)
+    return None if got is None else got[0][:2]
 
 
 def is_cached() -> bool | None:

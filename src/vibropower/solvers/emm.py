@@ -331,7 +331,9 @@ def emm_chunks(
     own : bool
         Return the kernel's audit terms, as :func:`solve_emm`.
     power : {None, "only", "fv"}
-        ``keep="power"``'s streaming, as :func:`link_chunks`.
+        ``keep="power"``'s streaming, as :func:`link_chunks`; with ``own``, ``"fv"``
+        becomes ``"norms"`` where every step's audit terms are the kernel's (a chain of
+        mobilities): the chunks then carry the norms of their F and V, not the values.
     power_out : numpy.ndarray, optional
         Where the powers go, as :func:`link_chunks`.
 
@@ -351,11 +353,27 @@ def emm_chunks(
     """
     _check_force_end(subs, end_kind)
     links = primal_links(subs)
+    if power == "fv" and own and np.all(own_valid(subs, links)):
+        # every step's audit terms are the kernel's: the audit needs the values' norms
+        # only (segment_chunks), not the chunk's F and V
+        power = "norms"
     for sl, F, V, extra in link_chunks(links, start_kind, start, end_kind, end, keep,
                                        chunk_size, rcond, backend=backend, settings=settings,
                                        own=own, power=power, power_out=power_out):
         own_terms(extra, subs, links)
+        if "values" in extra:
+            extra["values"] = _owned(extra["values"], subs, links)
         yield sl, F, V, extra
+
+
+def _owned(values, subs, links):
+    """``segment_chunks``' ``extra["values"]``, its audit terms made the audit's
+    (:func:`own_terms`)."""
+    def again():
+        sl, F, V, extra = values()
+        own_terms(extra, subs, links)
+        return sl, F, V, extra
+    return again
 
 
 def link_chunks(
@@ -397,12 +415,14 @@ def link_chunks(
         Wording of the singular-step errors, as :func:`solve_links`.
     own : bool
         Return the kernel's audit terms as ``extra["own"]``.
-    power : {None, "only", "fv"}
+    power : {None, "only", "fv", "norms"}
         ``keep="power"``: where the kernel runs, solve the chain in segments
         (:func:`segment_chunks`: its lane scratch is a segment's, not the whole chain's)
-        and add ``extra["power"]``, ``(nf_chunk, n+1)``; with ``"only"`` forces and
-        velocities are not gathered (None), and the chunks are :data:`POWER_LANE_CHUNK`
-        frequencies unless ``chunk_size`` is given.  The numpy path ignores it.
+        and add ``extra["power"]``, ``(nf_chunk, n+1)``; with ``"only"`` and ``"norms"``
+        forces and velocities are not gathered (None; ``"norms"`` gathers their norms,
+        :func:`segment_chunks`), and with ``"only"`` the chunks are
+        :data:`POWER_LANE_CHUNK` frequencies unless ``chunk_size`` is given.  The numpy
+        path ignores it.
     power_out : numpy.ndarray, optional
         ``(nf, n+1)``: with ``power``, where the kernel runs, the powers are written
         there (``extra["power"]`` is then its chunk's rows, a view): no chunk copy.
@@ -445,8 +465,7 @@ def link_chunks(
 
         _announce_compile(jit, jit.variant(links, start_kind, end_kind))
         chunks = (segment_chunks(jit, links, sizes, start_kind, start, end_kind, end,
-                                 slices, rcond, opt, terms, workers, own, power != "only",
-                                 power_out)
+                                 slices, rcond, opt, terms, workers, own, power, power_out)
                   if power is not None else (run(sl) for sl in slices))
         try:  # the first call compiles (or loads the cached kernel)
             first = [next(chunks)]
@@ -513,7 +532,7 @@ def segment_bounds(links: Sequence[Link], sizes: list[int], nf: int, lanes: int)
 
 
 def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, rcond,
-                   opt: Settings, terms, workers: int, own: bool, fv: bool,
+                   opt: Settings, terms, workers: int, own: bool, mode: str = "fv",
                    power_out: np.ndarray | None = None):
     """The kernel's chunks of a ``keep="power"`` solve, the chain in segments.
 
@@ -527,8 +546,16 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     taken from the one call that computes them as the whole-chain call does, so the
     powers are the whole chain's bit for bit; the extra cost is one more backward sweep.
     Memory: the segments' lane scratch, the chunk's cut relations and its powers (and,
-    with ``fv``, its stacked F and V), however long the chain.  The powers go to
+    with ``mode="fv"``, its stacked F and V), however long the chain.  The powers go to
     ``power_out[sl]`` if given.
+
+    ``mode``, with ``own``: ``"fv"`` yields the chunk's F and V (as ``extra["stacks"]``
+    too) for the audit; ``"norms"`` yields instead their norms ``extra["norms"] = (f, v)``
+    ``(n+1, nf_chunk)``, taken from each segment's values as it is solved
+    (:func:`._numba_audit.interface_norms`, once the audit's passes are built; ``"fv"``
+    until then), and ``extra["values"]``, which solves the chunk again in ``"fv"`` mode
+    for an audit that needs the values after all (a doubtful frequency, a sum that is not
+    finite).  ``"only"``: neither.
     """
     from ..checks import _segments
 
@@ -539,6 +566,14 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     robust, cancel = opt.robust_velocity, _linalg.CANCELLATION
 
     which = jit.variant(links, start_kind, end_kind)  # every call in the chain's code
+    if mode == "norms":  # the norms need the audit's passes (rent or buy, as the audit)
+        from . import _numba_audit
+
+        nf_all = end.shape[0]
+        if not (own and _numba_audit.ready(float(n) * nf_all)):
+            mode = "fv"
+    fv = mode == "fv"
+    norms = mode == "norms"
 
     def call(seg, seg_sizes, sk, sv, ek, ev, back=False):
         # a segment's call does ~100 steps: one lane block per worker pays for its thread
@@ -579,6 +614,9 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
         if own:
             Sz, Dq = np.empty((n, nfc)), np.empty((n, nfc))
             If2, Iv2, Ip = (np.empty((n + 1, nfc)) for _ in range(3))
+        if norms:
+            fN, vN = np.empty((n + 1, nfc)), np.empty((n + 1, nfc))
+            norms_ok = True
         Fprev = None
         for j in range(m):
             lo = bounds[j] - 1 if j else 0  # one step before the cut (see above)
@@ -612,6 +650,15 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
                 Dq[a:hi + 1] = d_[a - lo:hi - lo + 1]
                 for dst, src in ((If2, f2), (Iv2, v2), (Ip, p_)):
                     dst[a:b + 1] = src[a - lo:b - lo + 1]
+            if norms and norms_ok:  # from this call's values, before they are dropped
+                rows = slice(a - lo, b - lo + 1)  # interfaces a..b, their columns here
+                cols = np.ascontiguousarray(offs[a:b + 2] - offs[lo], dtype=np.int64)
+                got = _numba_audit.interface_norms(f2[rows], v2[rows], (base, vbase, cols),
+                                                   workers)
+                if got is None:  # a sum not finite: the audit takes the values
+                    norms_ok = False
+                else:
+                    fN[a:b + 1], vN[a:b + 1] = got
             if j + 1 < m:  # the force one step before the next cut
                 k = bounds[j + 1] - 1 - lo
                 Fprev = np.ascontiguousarray(F[k])
@@ -621,6 +668,15 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
             out["own"] = (Sz, Dq, If2, Iv2, Ip)
         if fv:  # the audit reads them as stacks: not rediscovered from 10^4 views
             out["stacks"] = (Fs, Vs, np.asarray(offs, np.int64))
+        if norms:
+            if norms_ok:
+                out["norms"] = (fN, vN)
+
+            def values(sl=sl):  # the chunk again, its F and V kept
+                return next(segment_chunks(jit, links, sizes, start_kind, start, end_kind,
+                                           end, [sl], rcond, opt, terms, workers, own, "fv"))
+
+            out["values"] = values
         Fl = [Fs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
         Vl = [Vs[:, offs[k]:offs[k + 1]] for k in range(n + 1)] if fv else None
         yield sl, Fl, Vl, out
