@@ -286,3 +286,35 @@ def test_the_kernel_flushes_subnormals_and_restores_the_fp_mode():
                                                        name="Z")])
         zero.solve(force_in=1.0, velocity_out=0.0, method="emm", backend="numba")
     assert _numba.fp_mode() & _numba.FTZ_DAZ == 0
+
+
+@pytest.mark.parametrize("scale", [1e-160, 1e-250, 1e160, 1e250])
+@pytest.mark.parametrize("method", ["emm", "eim"])
+def test_the_kernel_solves_matrices_of_any_scale(scale, method):
+    """Mobilities scaled by ``scale`` (the forces prescribed as before): every velocity
+    and power scales by it.  The kernel's pivots are ranked and inverted without
+    ``|pivot|^2``, which underflows (to an 'exactly singular' pivot, under flush to zero)
+    or overflows beyond about 1e+-154; and one tiny frequency among normal ones."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(4)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 40), [3, 4, 2, 4, 3],
+                         ["mobility"] * 4)
+    bc = {"force_in": boundary(rng, chain, 1)["force_in"], "velocity_out": 0}
+    ref = chain.solve(**bc, backend="numpy", method="emm", check=False).powers()
+    scaled = vp.Chain([vp.Substructure.from_mobility(s.omega, s.matrix * scale, s.n_in,
+                                                     name=s.name)
+                       for s in chain.substructures])
+    got = scaled.solve(**bc, backend="numba", method=method, check=False)
+    assert got.method == method
+    np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
+                               atol=1e-14 * np.max(np.abs(ref)))
+    # one frequency scaled: the reviewer's case, where F_1 = 0 came back unflagged
+    w = np.array([10.0, 20.0, 30.0])
+    Y = np.tile(np.array([[2.0, 0.5], [0.5, 1.0]]) * (0.3 - 1j), (3, 1, 1))
+    Y[1] *= scale
+    one = vp.Chain([vp.Substructure.from_mobility(w, Y, 1, name="A")])
+    res = one.solve(force_in=1.0, velocity_out=0, backend="numba", method=method)
+    np.testing.assert_allclose(res.force(1)[:, 0], 1.0, rtol=1e-14)
+    y = Y[0]  # V_2 = 0: F_2 = Y21/Y22 F_1 (taken unscaled: Y12 Y21 would underflow)
+    blocked = (y[0, 0] - y[0, 1] * y[1, 0] / y[1, 1]) * np.array([1.0, scale, 1.0])
+    np.testing.assert_allclose(res.power(1), 0.5 * np.real(blocked), rtol=1e-13)

@@ -96,9 +96,13 @@ _inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, *
 
 @_inner
 def _inv(z):
-    """``1 / z`` as ``conj(z) / |z|^2`` (numba's complex division guards overflow)."""
-    d = 1.0 / (z.real * z.real + z.imag * z.imag)
-    return complex(z.real * d, -z.imag * d)
+    """``1 / z`` as ``conj(z) / |z|^2``, ``z`` scaled by ``|Re z| + |Im z|`` first:
+    ``|z|^2`` itself under- or overflows beyond ``|z|`` of about 1e-154 and 1e154."""
+    t = 1.0 / (abs(z.real) + abs(z.imag))
+    a = z.real * t
+    b = z.imag * t
+    d = t / (a * a + b * b)
+    return complex(a * d, -b * d)
 
 
 @_inner
@@ -117,10 +121,10 @@ def _pivot_ratio(A, m):
     lo = np.inf
     hi = 0.0
     for j in range(m):
-        a = _abs2(A[j, j])
+        a = abs(A[j, j])  # a hypot: no square to under- or overflow
         lo = min(lo, a)
         hi = max(hi, a)
-    return np.sqrt(lo / hi) if hi > 0 else 1.0
+    return lo / hi if hi > 0 else 1.0
 
 
 @_inner
@@ -128,9 +132,9 @@ def _lu_solve(A, B, m, nc, X):
     """Solve ``A[:m, :m] X = B[:m, :nc]`` in place (A, B overwritten); False if singular."""
     for j in range(m):
         p = j
-        best = _abs2(A[j, j])
+        best = abs(A[j, j].real) + abs(A[j, j].imag)  # LAPACK's ranking: no squares
         for i in range(j + 1, m):
-            a = _abs2(A[i, j])
+            a = abs(A[i, j].real) + abs(A[i, j].imag)
             if a > best:
                 best = a
                 p = i
@@ -539,9 +543,11 @@ def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
 @_inner
 def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
-    by LU with partial pivoting per lane; ``X`` row ``i`` column ``c`` goes to
+    by LU with partial pivoting per lane (ranked by ``|re| + |im|``, as LAPACK; each
+    pivot scaled by that before its reciprocal, so no ``|pivot|^2`` under- or overflows
+    however large or small the matrix); ``X`` row ``i`` column ``c`` goes to
     ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U``.  ``plo, phi`` get the
-    smallest and largest ``|pivot|^2`` per lane.  Returns the number of exactly zero pivots
+    smallest and largest ``|pivot|`` per lane.  Returns the number of exactly zero pivots
     (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
     W = LANES
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
@@ -552,17 +558,15 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     for j in range(m):
         for w in range(W):
             piv[w] = j
-            best[w] = Ar[j, j, w] * Ar[j, j, w] + Ai[j, j, w] * Ai[j, j, w]
+            best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
         for i in range(j + 1, m):
             for w in range(W):
-                a = Ar[i, j, w] * Ar[i, j, w] + Ai[i, j, w] * Ai[i, j, w]
+                a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
                 if a > best[w]:
                     best[w] = a
                     piv[w] = i
         for w in range(W):
             zero += best[w] == 0.0
-            plo[w] = min(plo[w], best[w])
-            phi[w] = max(phi[w], best[w])
         for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
             need = 0
             for w in range(W):
@@ -572,10 +576,17 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
             _swap_rows(Ar, Ai, j, i, j, m, piv)
             _swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
             # specialisation to compile, not two)
-        for w in range(W):
-            d = 1.0 / best[w]
-            ivr[w] = Ar[j, j, w] * d
-            ivi[w] = -Ai[j, j, w] * d
+        for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
+            t = 1.0 / best[w]
+            a = Ar[j, j, w] * t
+            b = Ai[j, j, w] * t
+            q = a * a + b * b  # in [1/2, 1]
+            mod = best[w] * np.sqrt(q)
+            plo[w] = min(plo[w], mod)
+            phi[w] = max(phi[w], mod)
+            d = t / q
+            ivr[w] = a * d
+            ivi[w] = -b * d
         for i in range(j + 1, m):
             for w in range(W):
                 sr[w] = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
@@ -591,10 +602,13 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     if zero:
         return zero
     for i in range(m - 1, -1, -1):  # back substitution
-        for w in range(W):
-            d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
-            ivr[w] = Ar[i, i, w] * d
-            ivi[w] = -Ai[i, i, w] * d
+        for w in range(W):  # 1 / U_ii, scaled as above
+            t = 1.0 / (abs(Ar[i, i, w]) + abs(Ai[i, i, w]))
+            a = Ar[i, i, w] * t
+            b = Ai[i, i, w] * t
+            d = t / (a * a + b * b)
+            ivr[w] = a * d
+            ivi[w] = -b * d
         for c in range(nc):
             for w in range(W):
                 sr[w] = Br[i, c, w]
@@ -630,11 +644,14 @@ def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
             for w in range(W):
                 Pr[i, w] -= Ar[i, q, w] * Pr[q, w] - Ai[i, q, w] * Pi[q, w]
                 Pi[i, w] -= Ar[i, q, w] * Pi[q, w] + Ai[i, q, w] * Pr[q, w]
-        for w in range(W):
-            d = 1.0 / (Ar[i, i, w] * Ar[i, i, w] + Ai[i, i, w] * Ai[i, i, w])
+        for w in range(W):  # (sr + i si) / U_ii, U_ii scaled as in _lanes_lu_solve
+            t = 1.0 / (abs(Ar[i, i, w]) + abs(Ai[i, i, w]))
+            a = Ar[i, i, w] * t
+            b = Ai[i, i, w] * t
+            d = t / (a * a + b * b)
             sr, si = Pr[i, w], Pi[i, w]
-            Pr[i, w] = (sr * Ar[i, i, w] + si * Ai[i, i, w]) * d
-            Pi[i, w] = (si * Ar[i, i, w] - sr * Ai[i, i, w]) * d
+            Pr[i, w] = (sr * a + si * b) * d
+            Pi[i, w] = (si * a - sr * b) * d
             nv[w] += Pr[i, w] * Pr[i, w] + Pi[i, w] * Pi[i, w]
 
 
@@ -797,7 +814,7 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
         for w in range(W):
             val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w]) * np.sqrt(nv[w]))
                                     * np.sqrt(nX[w]))
-            val = min(val, np.sqrt(plo[w] / phi[w]))
+            val = min(val, plo[w] / phi[w])
             rcw[w] = min(rcw[w], val)
         if ri > PROBE_R:  # as the numpy path: small blocks by the pivot ratio alone
             p2 = 0.0
@@ -1126,7 +1143,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                         p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
                 for w in range(W):
                     val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
-                    val = min(val, np.sqrt(plo[w] / phi[w]))
+                    val = min(val, plo[w] / phi[w])
                     if p2 > 0:
                         val = min(val, np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
                     rcw[w] = min(rcw[w], val)

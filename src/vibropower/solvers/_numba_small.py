@@ -239,14 +239,16 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
                     Bi[j, c, w] = b if s else a
                     Bi[i, c, w] = a if s else b
         zero = 0
-        for w in range(W):
-            dr, di = Ar[j, j, w], Ai[j, j, w]
-            d2 = dr * dr + di * di
-            a = np.sqrt(d2)
-            zero += a == 0.0
+        for w in range(W):  # 1 / U_jj, scaled by |re| + |im| first (no square of it
+            # to under- or overflow, however small or large the matrix)
+            t = 1.0 / best[w]
+            dr, di = Ar[j, j, w] * t, Ai[j, j, w] * t
+            d2 = dr * dr + di * di  # in [1/2, 1]
+            a = best[w] * np.sqrt(d2)
+            zero += best[w] == 0.0  # (a is NaN there)
             pmin[w] = min(pmin[w], a)
             pmax[w] = max(pmax[w], a)
-            q = 1.0 / d2
+            q = t / d2
             ivr[w] = dr * q
             ivi[w] = -di * q
         if zero:
