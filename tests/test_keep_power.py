@@ -339,3 +339,46 @@ def test_a_doubtful_frequency_is_estimated_from_the_values(monkeypatch):
     assert a.messages == b.messages
     for name in ("balance_residual", "absorbed", "power_error"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+@pytest.mark.parametrize("bad", ["3", 0, -5, 2.5, True])
+def test_a_bad_chunk_size_is_refused_in_one_line(bad):
+    rng = np.random.default_rng(1)
+    chain = random_chain(rng, vp.log_sweep(1.0, 10.0, 5), [2, 2, 2], ["mobility"] * 2)
+    for kw in ({}, {"keep": "power"}, {"keep": "power", "check": False}):
+        with pytest.raises(vp.InputError, match="chunk_size must be an integer >= 1"):
+            chain.solve(force_in=np.ones(2), velocity_out=0, chunk_size=bad, **kw)
+
+
+@pytest.mark.parametrize("numba", [True, False])
+@pytest.mark.parametrize("check", [True, False])
+def test_power_only_chunks_are_the_callers_or_within_the_budget(numba, check, monkeypatch):
+    """The caller's ``chunk_size`` is the chunk on every path; without it the numpy path
+    chunks a power-only solve as the full one, within ``memory_budget`` (its recursion
+    storage, not only its outputs, sets the chunk)."""
+    if numba:
+        pytest.importorskip("numba")
+    from vibropower.solvers import emm
+
+    rng = np.random.default_rng(2)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 300), [4, 4, 4, 4],
+                         ["mobility"] * 3)
+    bc = boundary(rng, chain, 1)
+    real = emm.chunk_slices
+    seen = []
+
+    def spy(*a, **kw):
+        out = real(*a, **kw)
+        seen.append([s.stop - s.start for s in out])
+        return out
+
+    monkeypatch.setattr(emm, "chunk_slices", spy)
+    with vp.options(numba=numba):
+        chain.solve(**bc, keep="power", check=check, chunk_size=17)
+        assert seen[-1][:-1] == [17] * 17
+        if not numba:
+            with vp.options(memory_budget=2e4):
+                chain.solve(**bc, keep="power", check=check)
+                power = seen[-1]
+                chain.solve(**bc, check=check)
+                assert power == seen[-1] and len(power) > 1

@@ -70,8 +70,8 @@ def solve_chain(
     Raises
     ------
     InputError
-        A bad ``method``, ``outputs``, ``backend`` or ``workers``, or ``outputs="power"``
-        with ``keep``.
+        A bad ``method``, ``outputs``, ``backend``, ``workers`` or ``chunk_size``, or
+        ``outputs="power"`` with ``keep``.
     SingularSystemError
         The last solver tried is singular (the frequencies are named).
     NotApplicableError
@@ -86,6 +86,12 @@ def solve_chain(
                          f"{outputs!r}")
     if outputs == "power" and keep:
         raise InputError("keep='power' keeps no equivalent matrices: drop keep_matrices")
+    if chunk_size is not None:
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int | np.integer) \
+                or chunk_size < 1:
+            raise InputError(f"chunk_size must be an integer >= 1 or None, got "
+                             f"{chunk_size!r}")
+        chunk_size = int(chunk_size)
     check_backend(backend)
     settings = OPTIONS.snapshot(workers=workers)
     subs = chain.substructures
@@ -175,12 +181,11 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
     """Solver ``m`` streamed for the powers only: ``(result, report, finite)``."""
     from .. import checks
     from ..results import Result
-    from ._gather import gather_power, power_chunk
+    from ._gather import gather_power
     from .eim import eim_chunks
     from .emm import emm_chunks
 
     subs = chain.substructures
-    sizes = list(chain.interface_sizes)
     want_rc = settings.rcond
     P = np.empty((chain.omega.size, len(subs) + 1))  # the kernel writes its rows in place
     with np.errstate(all="ignore"):
@@ -188,8 +193,8 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
             run = emm_chunks if m == "emm" else eim_chunks
             # on the kernel: the chain in segments (lane scratch O(segment), not O(n)),
             # the forces and velocities gathered per chunk only for the audit
-            chunks = run(subs, start_kind, start, end_kind, end, False,
-                         power_chunk(sizes, chunk_size, settings), want_rc, backend=backend,
+            chunks = run(subs, start_kind, start, end_kind, end, False, chunk_size,
+                         want_rc, backend=backend,
                          settings=settings, own=check, power="fv" if check else "only",
                          power_out=P)
         else:  # the direct solve is for small systems: whole, then reduced

@@ -87,7 +87,8 @@ POWER_CHUNK_BYTES = 32e6
 
 
 def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
-    """The chunk of a ``keep="power"`` solve: the caller's or the settings', else
+    """The chunk of a ``keep="power"`` solve on the kernel whose audit holds the chunk's
+    F and V (or their norms, ``emm.segment_chunks``): the caller's or the settings', else
     :data:`POWER_CHUNK_BYTES` of outputs, in whole 16-frequency blocks, at least one per
     worker (``opt.workers``: each runs one block of a segment, ``emm.segment_chunks``)
     as far as ``opt.memory_budget`` holds their outputs."""

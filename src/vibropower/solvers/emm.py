@@ -48,7 +48,7 @@ import numpy as np
 from ..errors import BackendError, InputError, NotApplicableError
 from ..substructure import Substructure
 from . import _linalg
-from ._gather import gather
+from ._gather import gather, power_chunk
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
 from .settings import OPTIONS, Settings, check_backend
 from .step import Link, StepBlocks, StepResult, condense
@@ -420,9 +420,10 @@ def link_chunks(
         (:func:`segment_chunks`: its lane scratch is a segment's, not the whole chain's)
         and add ``extra["power"]``, ``(nf_chunk, n+1)``; with ``"only"`` and ``"norms"``
         forces and velocities are not gathered (None; ``"norms"`` gathers their norms,
-        :func:`segment_chunks`), and with ``"only"`` the chunks are
-        :data:`POWER_LANE_CHUNK` frequencies unless ``chunk_size`` is given.  The numpy
-        path ignores it.
+        :func:`segment_chunks`).  Unless ``chunk_size`` (or ``settings.chunk_size``) is
+        given, the chunks are :data:`POWER_LANE_CHUNK` frequencies with ``"only"`` and
+        :func:`._gather.power_chunk`'s otherwise.  The numpy path ignores it (its chunks
+        are ``keep="all"``'s, within the memory budget).
     power_out : numpy.ndarray, optional
         ``(nf, n+1)``: with ``power``, where the kernel runs, the powers are written
         there (``extra["power"]`` is then its chunk's rows, a view): no chunk copy.
@@ -449,8 +450,11 @@ def link_chunks(
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
         numpy_chunk = chunk_size
-        if power == "only":  # no F, V per chunk: enough lane blocks for the workers
-            chunk_size = max(chunk_size or 0, POWER_LANE_CHUNK)
+        if power is not None and chunk_size is None and opt.chunk_size is None:
+            # no F, V per chunk ("only"): enough lane blocks for the workers; else the
+            # F and V (or their norms) the audit holds set it (_gather.power_chunk)
+            chunk_size = (POWER_LANE_CHUNK if power == "only"
+                          else power_chunk(sizes, None, opt))
         slices = chunk_slices(nf, jit.bytes_per_freq(sizes), chunk_size, cap=False,
                               settings=opt)
         if not slices:
