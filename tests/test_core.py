@@ -239,3 +239,27 @@ def test_numba_option_takes_auto_and_a_work_threshold():
         OPTIONS["numba_work"] = -1
     with pytest.raises(vp.InputError, match="or 'auto'"):
         OPTIONS["numba"] = "yes"
+
+
+def test_a_substructure_keeps_its_own_read_only_copy_of_the_callers_arrays():
+    """Refilling one buffer in a loop (a common pattern) must not change the parts built
+    from it; and a part's matrix cannot be changed behind its cached inverses."""
+    w = np.array([10.0, 20.0, 30.0])
+    buf = np.empty((3, 2, 2), complex)
+    parts = []
+    for m in (1.0, 2.0, 3.0):
+        buf[:] = 1 / (1j * w[:, None, None] * m)
+        parts.append(vp.Substructure.from_mobility(w, buf, 1, name=f"m{m:g}"))
+    for m, s in zip((1.0, 2.0, 3.0), parts, strict=True):
+        np.testing.assert_allclose(s.matrix[:, 0, 0], 1 / (1j * w * m))
+    c = np.ones((3, 1, 1), complex)
+    series = vp.Substructure.series(w, c, name="c")
+    c[:] = 2.0
+    assert np.all(series.matrix == 1.0)
+    s = parts[0]
+    w[0] = 5.0  # the caller's grid, too
+    assert s.omega[0] == 10.0
+    with pytest.raises(ValueError, match="read-only"):
+        s.matrix[0, 0, 0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        s.omega[0] = 1.0

@@ -90,7 +90,18 @@ def _as_matrix_stack(
             f"substructure {name!r}: {what} matrix has non-finite values at "
             f"{bad.size} frequencies (first at {at}){hint}"
         )
-    return np.ascontiguousarray(m, dtype=complex)
+    return _owned(np.ascontiguousarray(m, dtype=complex), matrix)
+
+
+def _owned(a: np.ndarray, source) -> np.ndarray:
+    """``a`` as a substructure keeps it: copied if it shares memory with the caller's
+    ``source`` (refilling one buffer in a loop must not change the substructures built
+    from it), and read-only (its cached inverses, and every chain holding it, assume it
+    never changes)."""
+    if isinstance(source, np.ndarray) and np.may_share_memory(a, source):
+        a = a.copy()
+    a.flags.writeable = False
+    return a
 
 
 def _is_count(value) -> bool:
@@ -325,7 +336,7 @@ class Substructure:
             ``2 r`` labels, the first side's then the second's; default ``in1..``,
             ``out1..``.
         """
-        w = as_omega(omega, f"substructure {name!r}: omega")
+        w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         c = np.asarray(compliance)
         if c.ndim == 2 and c.shape[0] == w.size and c.shape[0] != c.shape[1]:
             c = c[:, :, None] * np.eye(c.shape[1])
@@ -383,7 +394,7 @@ class Substructure:
 
     @classmethod
     def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:
-        w = as_omega(omega, f"substructure {name!r}: omega")
+        w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         m = _as_matrix_stack(matrix, w.size, name, form, w)
         n = m.shape[1]
         if not _is_count(n_in) or not 0 <= n_in <= n:
