@@ -382,3 +382,24 @@ def test_power_only_chunks_are_the_callers_or_within_the_budget(numba, check, mo
                 power = seen[-1]
                 chain.solve(**bc, check=check)
                 assert power == seen[-1] and len(power) > 1
+
+
+def test_a_power_only_result_plots_as_the_full_one_and_refuses_bad_interfaces():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 30), [3, 3, 3, 0],
+                         ["mobility"] * 3)
+    bc = {"force_in": np.ones(3), "velocity_out": np.zeros(0)}
+    full, power = _pair(chain, bc)
+    assert power.interface_sizes() == full.interface_sizes() == (3, 3, 3, 0)
+    got, want = power.plot_power()[2], full.plot_power()[2]
+    assert [x.get_label() for x in got] == [x.get_label() for x in want]
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a.get_ydata(), b.get_ydata(), rtol=1e-12)
+    for bad in ("a", True, 1.5, 0, 5):
+        with pytest.raises(vp.InputError, match=r"interface must be in 1\.\.4"):
+            power.power(bad)
+        with pytest.raises(vp.InputError, match=r"substructure must be in 1\.\.3"):
+            full.dissipated(bad if bad != 5 else 4)

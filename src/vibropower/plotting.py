@@ -160,10 +160,11 @@ def plot_power(
         raise InputError(f"plot_power: unit must be 'rad/s' or 'hz', got {unit!r}")
     hz = unit == "hz"  # x axis in Hz (the sweep's unit at the edge)
     if interfaces is None:
+        sizes = result.interface_sizes()  # a keep="power" result's too: no forces read
         interfaces = [
             k
             for k in range(1, result.n + 2)
-            if result.force(k).shape[1] and np.any(result.power(k) != 0)
+            if sizes[k - 1] and np.any(result.power(k) != 0)
         ]
     interfaces = list(interfaces)
     if labels is not None and len(labels) != len(interfaces):

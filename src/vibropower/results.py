@@ -105,14 +105,18 @@ class Result:
         )
 
     def _interface(self, k: int) -> int:
-        if int(k) != k or not 1 <= k <= self.n + 1:
-            raise InputError(f"interface must be in 1..{self.n + 1}, got {k!r}")
-        return int(k) - 1
+        return _index(k, self.n + 1, "interface")
 
     def _substructure(self, k: int) -> int:
-        if int(k) != k or not 1 <= k <= self.n:
-            raise InputError(f"substructure must be in 1..{self.n}, got {k!r}")
-        return int(k) - 1
+        return _index(k, self.n, "substructure")
+
+    def interface_sizes(self) -> tuple[int, ...]:
+        """DOFs ``r_k`` of every interface ``k = 1..n+1`` (also of a ``keep="power"``
+        result, from its substructures)."""
+        if self.forces:
+            return tuple(f.shape[1] for f in self.forces)
+        subs = self.substructures
+        return (subs[0].n_in, *(s.n_out for s in subs)) if subs else ()
 
     def _not_kept(self, what: str) -> InputError:
         return InputError(
@@ -451,3 +455,12 @@ class Result:
 def hint_method(key: str) -> str:
     """The solver that produces a kept matrix."""
     return "emm" if key in ("equivalent_mobility", "velocity_transmissibility") else "eim"
+
+
+def _index(k, top: int, what: str) -> int:
+    """1-based ``k`` (an integer, not a bool) in ``1..top`` as a 0-based index."""
+    ok = not isinstance(k, bool | np.bool_) and isinstance(k, int | np.integer | float) \
+        and float(k).is_integer() and 1 <= k <= top
+    if not ok:
+        raise InputError(f"{what} must be in 1..{top}, got {k!r}")
+    return int(k) - 1
