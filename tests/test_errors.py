@@ -141,6 +141,29 @@ CASES = [
     ("matrices not kept",
      lambda: _chain2().solve(force_in=[1.0], velocity_out=0).equivalent_mobility(1),
      vp.InputError, "solve with keep_matrices=True"),
+    # found by a review (session 7): raw TypeError / ValueError before
+    ("interface given as a string",
+     lambda: _chain2().solve(force_in=[1.0], velocity_out=0).power("a"), vp.InputError,
+     "interface must be in 1..3, got 'a'"),
+    ("chunk_size a string",
+     lambda: _chain2().solve(force_in=[1.0], velocity_out=0, chunk_size="3"), vp.InputError,
+     "chunk_size must be an integer >= 1 or None, got '3'"),
+    ("beam inputs a string",
+     lambda: vp.Chain([vp.Beam("free-free", 1.0, inputs="abc", mass=1.0, omega1=10.0,
+                               name="b")], omega=W), vp.InputError,
+     "beam 'b': inputs must be a sequence of terminals (e.g. [0.5]), got 'abc'"),
+    ("beam terminal malformed",
+     lambda: vp.Beam("free-free", 1.0, inputs=[(0.1, "slope", 3)], mass=1.0,
+                     omega1=10.0, name="b").substructure(W), vp.InputError,
+     "beam 'b': a terminal must be a position x (m) or (x, 'slope')"),
+    ("rigid body inputs one Terminal",
+     lambda: vp.RigidBody(1.0, np.eye(3), inputs=vp.Terminal((0, 0, 0)), name="r"
+                          ).substructure(W), vp.InputError,
+     "rigid body 'r': inputs must be a sequence of terminals"),
+    ("terminal position a string",
+     lambda: vp.RigidBody(1.0, np.eye(3), inputs=[vp.Terminal("abc")], name="r"
+                          ).substructure(W), vp.InputError,
+     "rigid body 'r', terminal 1: position must be 3 finite numbers, got 'abc'"),
 ]
 
 

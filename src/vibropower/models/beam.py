@@ -138,16 +138,29 @@ def beam_mode_shapes(bc: str, n: int, xi: np.ndarray, derivative: int = 0) -> np
 
 
 def _terminal(t, where: str, length: float) -> tuple[float, int]:
-    if isinstance(t, (int, float, np.floating, np.integer)):
+    if isinstance(t, (int, float, np.floating, np.integer)) and not isinstance(t, bool):
         x, kind = float(t), "w"
     else:
-        x, kind = t
-        x = float(x)
+        try:
+            x, kind = t
+            x = float(x)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: a terminal must be a position x (m) or (x, "
+                             f"'slope'), got {t!r}") from None
     if kind not in ("w", "slope"):
         raise InputError(f"{where}: terminal kind must be 'w' or 'slope', got {kind!r}")
     if not (np.isfinite(x) and -1e-12 * length <= x <= length * (1 + 1e-12)):
         raise InputError(f"{where}: terminal at x = {x:g} m is off the beam (0..{length:g} m)")
     return min(max(x, 0.0), length), int(kind == "slope")
+
+
+def _sequence(items, where: str, what: str) -> list:
+    """``inputs`` or ``outputs`` as a list: a sequence of terminals, not one terminal, a
+    string or a number."""
+    if isinstance(items, str | bytes) or not isinstance(items, Sequence | np.ndarray):
+        raise InputError(f"{where}: {what} must be a sequence of terminals (e.g. [0.5]), "
+                         f"got {items!r}")
+    return list(items)
 
 
 @dataclass(frozen=True)
@@ -263,7 +276,8 @@ class Beam:
                 f"{where}: n_modes must be an integer in 1..{MAX_MODES}, got {n_modes!r}"
             )
         _, om1 = self.mass_and_omega1()
-        terms = [_terminal(t, where, L) for t in list(self.inputs) + list(self.outputs)]
+        terms = [_terminal(t, where, L) for t in _sequence(self.inputs, where, "inputs")
+                 + _sequence(self.outputs, where, "outputs")]
         if not terms:
             raise InputError(f"{where}: needs at least one terminal")
         xs = np.array([t[0] for t in terms]) / L
@@ -304,6 +318,7 @@ class Beam:
         shapes, freqs = self.modes()
         y = modal_mobility(omega, shapes, freqs, m, zeta, eta)
         L = float(self.length)  # validated by modes()
-        terms = [_terminal(t, where, L) for t in list(self.inputs) + list(self.outputs)]
+        terms = [_terminal(t, where, L) for t in _sequence(self.inputs, where, "inputs")
+                 + _sequence(self.outputs, where, "outputs")]
         dofs = unique_labels(f"{'slope' if k else 'w'}@{x:g}" for x, k in terms)
         return Substructure.from_mobility(omega, y, len(self.inputs), name=self.name, dofs=dofs)

@@ -92,7 +92,10 @@ class Terminal:
         numpy.ndarray
             Shape ``(6,)``: translation then rotation components.
         """
-        p = np.asarray(self.position, dtype=float)
+        try:
+            p = np.asarray(self.position, dtype=float)
+        except (TypeError, ValueError):
+            p = np.full(1, np.nan)  # refused below, in one line
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise InputError(f"{where}: position must be 3 finite numbers, got {self.position!r}")
         d = self.direction
@@ -107,7 +110,10 @@ class Terminal:
                     f"{where}: direction must be x, y, z, rx, ry, rz or a vector, got {d!r}"
                 )
         else:
-            u = np.asarray(d, dtype=float)
+            try:
+                u = np.asarray(d, dtype=float)
+            except (TypeError, ValueError):
+                u = np.zeros(0)  # refused below, in one line
             nrm = np.linalg.norm(u) if u.shape == (3,) else 0.0
             if not np.isfinite(nrm) or nrm == 0:
                 raise InputError(f"{where}: direction vector must be 3 numbers, not all zero")
@@ -116,16 +122,26 @@ class Terminal:
         return np.concatenate([u, np.cross(p, u)])
 
 
-def _terminals(items: Sequence) -> list[Terminal]:
+def _terminals(items: Sequence, where: str = "rigid body", what: str = "terminals"
+               ) -> list[Terminal]:
+    """``inputs`` or ``outputs`` as Terminals: each a Terminal, a dict of its fields or
+    ``(position, direction[, label])``."""
+    if isinstance(items, str | bytes | Terminal) or not isinstance(items,
+                                                                  Sequence | np.ndarray):
+        raise InputError(f"{where}: {what} must be a sequence of terminals, got {items!r}")
     out = []
     for t in items:
-        if isinstance(t, Terminal):
-            out.append(t)
-        elif isinstance(t, dict):
-            out.append(Terminal(**t))
-        else:
-            pos, direction, *label = t
-            out.append(Terminal(tuple(pos), direction, *label))
+        try:
+            if isinstance(t, Terminal):
+                out.append(t)
+            elif isinstance(t, dict):
+                out.append(Terminal(**t))
+            else:
+                pos, direction, *label = t
+                out.append(Terminal(tuple(pos), direction, *label))
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: a terminal must be a Terminal, a dict of its fields "
+                             f"or (position, direction[, label]), got {t!r}") from None
     return out
 
 
@@ -193,7 +209,8 @@ class RigidBody:
                 " kg m^2 violate the triangle inequality (the largest must not exceed the sum "
                 "of the other two): no body has them"
             )
-        terms = _terminals(self.inputs) + _terminals(self.outputs)
+        terms = (_terminals(self.inputs, where, "inputs")
+                 + _terminals(self.outputs, where, "outputs"))
         if not terms:
             raise InputError(f"{where}: needs at least one terminal")
         G = np.array(
@@ -220,8 +237,8 @@ class RigidBody:
         w = np.asarray(omega, dtype=float)
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]
-        terms = _terminals(self.inputs) + _terminals(self.outputs)
+        where = f"rigid body {self.name!r}"
+        ins = _terminals(self.inputs, where, "inputs")
+        terms = ins + _terminals(self.outputs, where, "outputs")
         dofs = unique_labels(t.dof_label() for t in terms)
-        return Substructure.from_mobility(
-            w, y, len(_terminals(self.inputs)), name=self.name, dofs=dofs
-        )
+        return Substructure.from_mobility(w, y, len(ins), name=self.name, dofs=dofs)
