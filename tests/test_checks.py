@@ -98,3 +98,23 @@ def test_singular_consistent_start_is_flagged_by_every_path(points, use_numba):
         OPTIONS["numba"] = old
     assert np.all(res.matrices["rcond"] < 1e-12)
     assert not res.check().ok
+
+
+def test_the_direct_solve_is_screened_for_lost_digits_too():
+    """A nearly rigid part (mobility [[1, 1], [1, 1 + 1e-14]]): V_1 is two terms of
+    size 1 that cancel to 1e-14.  The direct solve's error is small in norm but not in
+    V_1 (its power is 1.1 % off the exact answer of the stored data, 4.996e-15 W): it is
+    flagged as the recursions are, not taken as the yardstick unflagged."""
+    w = np.array([10.0, 20.0, 30.0])
+    Y = np.tile(np.array([[2.0, 0.5], [0.5, 1.0]]) * (1 + 0.1j), (3, 1, 1))
+    Y[1] = np.array([[1.0, 1.0], [1.0, 1.0 + 1e-14]]) * (1 + 0.1j)
+    chain = vp.Chain([vp.Substructure.from_mobility(w, Y, 1, name="rigid")])
+    d = (1.0 + 1e-14) - 1.0  # the stored Y22 - 1, exactly
+    exact = 0.5 * d / (1.0 + d)  # 1/2 Re((Y11 - Y12 Y21 / Y22) F_1), no cancellation
+    with pytest.warns(vp.NumericalWarning, match=r"direct: lost digits.*at 1 frequencies "
+                      r"\(20 rad/s\)"):
+        res = chain.solve(force_in=1.0, velocity_out=0, method="direct")
+    err = res.check().power_error[1, 0]
+    true = abs(res.power(1)[1] - exact) / exact
+    assert true > 1e-3 and 0.3 * true < err < 3 * true  # the estimate is of the true error
+    assert np.all(res.check().power_error[[0, 2]] < 1e-12)

@@ -360,9 +360,11 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
         res, d, bad, gen = _balance(result, subs, balance_tol, finite, norms)
     err = np.zeros((nf, n + 1))
     # The recursions eliminate without pivoting across substructures, so cancellation
-    # can cost them every digit while the balance closes; the direct solver pivots and
-    # is the yardstick (its own doubt is the rcond above).
-    if subs and result.method != "direct" and np.any(finite):
+    # can cost them every digit while the balance closes.  The direct solver pivots, so
+    # its error is small in norm; but a small value (a velocity of terms that cancel)
+    # can still have lost its digits: the indicator screens every solver alike, and
+    # the refinement of power_error measures what each really lost.
+    if subs and np.any(finite):
         with np.errstate(all="ignore"):
             idx = np.nonzero(doubtful_frequencies(result, _norms=norms) & finite)[0]
             if idx.size:
@@ -499,7 +501,7 @@ def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL
                 f"{_freqs(omega, low)}: results there may have lost most of their digits"
             )
     err = a["err"]
-    if subs and method != "direct" and np.any(finite):
+    if subs and np.any(finite):
         off = np.any(err > POWER_TOL, axis=1)
         if np.any(off):
             worst = float(np.max(err))
