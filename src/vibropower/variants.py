@@ -21,6 +21,7 @@ import numpy as np
 from .chain import Chain
 from .conventions import power
 from .errors import InputError
+from .solvers.settings import count_argument
 from .substructure import Model, Substructure
 
 __all__ = ["sweep", "SweepResult", "stack_chains", "chain_powers"]
@@ -190,7 +191,9 @@ def sweep(
     if not variants:
         raise InputError("sweep needs at least one variant")
     nf = omega.size
-    fchunk = nf if frequency_chunk is None else max(1, min(int(frequency_chunk), nf))
+    frequency_chunk = count_argument(frequency_chunk, "frequency_chunk")
+    batch_size = count_argument(batch_size, "batch_size")
+    fchunk = nf if frequency_chunk is None else max(1, min(frequency_chunk, nf))
     if batch_size is None:
         batch_size = max(1, BATCH_FREQUENCIES // fchunk)
     boundary = {k: v for k, v in (("force_in", force_in), ("velocity_in", velocity_in),
@@ -287,6 +290,7 @@ def chain_powers(
     kind, start, kind_end, end = chain.boundary_values(force_in, velocity_in, velocity_out,
                                                        force_out)
     run = emm_chunks if kind_end == "velocity" else eim_chunks
+    chunk_size = count_argument(chunk_size, "chunk_size")
     out = np.empty((chain.omega.size, len(chain) + 1))
     with np.errstate(all="ignore"):
         for sl, F, V, _ in run(chain.substructures, kind, start, kind_end, end,

@@ -15,7 +15,7 @@ from ..errors import InputError, NotApplicableError, NumericalWarning, SingularS
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
-from .settings import BACKENDS, OPTIONS, check_backend, options
+from .settings import BACKENDS, OPTIONS, check_backend, count_argument, options
 
 __all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS",
            "options", "BACKENDS"]
@@ -86,12 +86,7 @@ def solve_chain(
                          f"{outputs!r}")
     if outputs == "power" and keep:
         raise InputError("keep='power' keeps no equivalent matrices: drop keep_matrices")
-    if chunk_size is not None:
-        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int | np.integer) \
-                or chunk_size < 1:
-            raise InputError(f"chunk_size must be an integer >= 1 or None, got "
-                             f"{chunk_size!r}")
-        chunk_size = int(chunk_size)
+    chunk_size = count_argument(chunk_size, "chunk_size")
     check_backend(backend)
     settings = OPTIONS.snapshot(workers=workers)
     subs = chain.substructures
