@@ -184,3 +184,23 @@ def test_audit_passes_compile_once_the_audits_would_have_paid_for_it(monkeypatch
     monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": True})
     assert _numba_audit.ready(1.0)  # in the cache: loaded, not compiled
     assert capsys.readouterr().err == ""
+
+
+def test_a_power_only_solve_counts_its_audit_work_once_up_front(monkeypatch):
+    """A ``keep="power"`` solve audits chunk by chunk, where the numpy audit's fixed
+    work per call (CALL_WORK per substructure) dominates: its whole audit work is
+    counted before the first chunk, so a solve whose audits would pay for the passes
+    builds them at once (not after half its chunks), and no chunk counts twice."""
+    from vibropower.solvers import emm
+
+    rng = np.random.default_rng(5)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 64), [3] * 9, ["mobility"] * 8)
+    bc = boundary(rng, chain, 1)
+    monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e3)
+    monkeypatch.setattr(_numba_audit, "_audit", SimpleNamespace(signatures=[]))
+    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": False})
+    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 1e9)
+    with vp.options(numba=True):
+        chain.solve(**bc, keep="power", chunk_size=16)  # 4 chunks, not built
+    assert _numba_audit._STATE["work"] == _numba_audit.work(8, 64, 4) == 8 * (64 + 4 * 160)
+    assert _numba_audit.work(8, 64, 4) > 8 * 64 * 10  # the calls' work dominates here

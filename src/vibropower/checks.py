@@ -399,7 +399,8 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     Sz, Dq, valid, If2, Iv2, Ip = terms
     valid = np.ascontiguousarray(valid)
     nf, n = result.omega.size, len(subs)
-    if not _numba_audit.ready(float(n) * nf):
+    if not _numba_audit.ready(_numba_audit.work(n, nf),
+                              count=not (result.matrices or {}).get("counted")):
         return None
     form = np.array([_FORM[s.form] for s in subs], np.int64)
     rcond = result.matrices.get("rcond") if result.matrices else None

@@ -172,7 +172,7 @@ def _audit_inputs(extra: dict, want_rc: bool) -> dict:
     """The ``matrices`` of a chunk's :class:`~vibropower.results.Result` that the audit
     reads: the rcond, the kernel's terms and its stacked F and V, or their norms."""
     mats = {"rcond": extra["rcond"]} if want_rc else {}
-    for key in ("own_terms", "stacks", "norms"):  # stacks, norms: segment_chunks'
+    for key in ("own_terms", "stacks", "norms", "counted"):  # but own_terms: segment_chunks'
         if key in extra:
             mats[key] = extra[key]
     return mats

@@ -24,18 +24,26 @@ from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "interface_norms", "ready", "is_cached", "COMPILE_SECONDS", "BUILD_WORK"]
+__all__ = ["audit", "interface_norms", "ready", "work", "is_cached", "COMPILE_SECONDS",
+           "BUILD_WORK", "CALL_WORK"]
 
 #: Compile time of the passes from a clean cache, s (about, after the kernel's: 2.2-2.5
 #: on the machine of docs/benchmarks.md).
 COMPILE_SECONDS = (2, 3)
 
-#: Audit work (substructures x frequencies, summed over a process's audits) at which the
-#: passes are compiled, when they are not in the cache yet.  Until then the numpy code
-#: audits (~100 ns per substructure and frequency, ~80 of which the passes save): the
-#: ~2.2 s compile is paid once it would have been saved (rent until the rent equals the
-#: price), so a first use compiles the solver kernel alone.
+#: Audit work (substructures x frequencies, summed over a process's audits: see
+#: :func:`work`) at which the passes are compiled, when they are not in the cache yet.
+#: Until then the numpy code audits (~200-250 ns per substructure and frequency, ~100 of
+#: which the passes save): the ~2.2 s compile is paid once it would have been saved
+#: (rent until the rent equals the price), so a first use compiles the solver kernel
+#: alone.
 BUILD_WORK = 3e7
+
+#: The numpy audit's fixed work per call and substructure, in frequencies' worth of
+#: :data:`BUILD_WORK`'s units: a ``keep="power"`` solve audits one chunk of ~32
+#: frequencies per call, and there the passes save ~6x as much per substructure and
+#: frequency as on one call over a whole sweep (n = 2000, nf = 256: 630 against ~105 ns).
+CALL_WORK = 160
 
 _STATE: dict[str, Any] = {"work": 0.0, "cached": None}
 
@@ -360,16 +368,26 @@ def is_cached() -> bool | None:
         return None
 
 
-def ready(work: float) -> bool:
+def work(n: int, nf: int, calls: int = 1) -> float:
+    """The numpy audit's work, in :data:`BUILD_WORK`'s units, of ``calls`` audits of
+    ``n`` substructures over ``nf`` frequencies in all."""
+    return float(n) * (nf + CALL_WORK * calls)
+
+
+def ready(work: float, count: bool = True) -> bool:
     """Whether to audit by the compiled passes: compiled in this process already, in the
     cache (asked once per process), or the process's audits, this one's ``work``
-    included, have reached :data:`BUILD_WORK` (announced on stderr: it compiles now)."""
+    included, have reached :data:`BUILD_WORK` (announced on stderr: it compiles now).
+    ``count=False``: this audit's work was counted already (a ``keep="power"`` solve
+    counts all its chunks' up front, :func:`.emm.segment_chunks`)."""
     if _audit.signatures:
         return True
     if _STATE["cached"] is None:
         _STATE["cached"] = bool(is_cached())
     if _STATE["cached"]:
         return True
+    if not count:
+        return False
     _STATE["work"] += work
     if _STATE["work"] < BUILD_WORK:
         return False

@@ -570,12 +570,15 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     robust, cancel = opt.robust_velocity, _linalg.CANCELLATION
 
     which = jit.variant(links, start_kind, end_kind)  # every call in the chain's code
-    if mode == "norms":  # the norms need the audit's passes (rent or buy, as the audit)
+    counted = mode == "norms" and own
+    if counted:  # the norms need the audit's passes: rent or buy, for all the chunks
         from . import _numba_audit
 
-        nf_all = end.shape[0]
-        if not (own and _numba_audit.ready(float(n) * nf_all)):
+        nf_all = sum(sl.stop - sl.start for sl in slices)
+        if not _numba_audit.ready(_numba_audit.work(n, nf_all, len(slices))):
             mode = "fv"
+    elif mode == "norms":
+        mode = "fv"
     fv = mode == "fv"
     norms = mode == "norms"
 
@@ -670,6 +673,8 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
         out: dict = {"rcond": rc, "power": P}
         if own:
             out["own"] = (Sz, Dq, If2, Iv2, Ip)
+        if counted:  # this chunk's audit work is counted already (_numba_audit.ready)
+            out["counted"] = True
         if fv:  # the audit reads them as stacks: not rediscovered from 10^4 views
             out["stacks"] = (Fs, Vs, np.asarray(offs, np.int64))
         if norms:
