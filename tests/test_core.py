@@ -263,3 +263,26 @@ def test_a_substructure_keeps_its_own_read_only_copy_of_the_callers_arrays():
         s.matrix[0, 0, 0] = 1.0
     with pytest.raises(ValueError, match="read-only"):
         s.omega[0] = 1.0
+
+
+@pytest.mark.parametrize("scale", [1e-160, 1e160])
+def test_the_numpy_path_flags_nothing_for_units(scale):
+    """Mobilities scaled by 1e+-160: the same powers times the scale, and no warning
+    (the rcond's norms were sums of squares, which under- or overflowed: 'near-singular
+    solve, reciprocal condition down to 0' at every frequency)."""
+    import warnings
+
+    rng = np.random.default_rng(4)
+    chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 40), [3, 4, 2, 4, 3],
+                         ["mobility"] * 4)
+    bc = {"force_in": boundary(rng, chain, 1)["force_in"], "velocity_out": 0}
+    with options(numba=False):
+        ref = chain.solve(**bc, method="emm").powers()
+        scaled = vp.Chain([vp.Substructure.from_mobility(s.omega, s.matrix * scale, s.n_in,
+                                                         name=s.name)
+                           for s in chain.substructures])
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            got = scaled.solve(**bc, method="emm")
+    np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
+                               atol=1e-14 * np.max(np.abs(ref)))

@@ -61,10 +61,27 @@ def fro(a: np.ndarray) -> np.ndarray:
         return np.zeros(nf)
     if a.flags.c_contiguous:
         v = a.view(float).reshape(nf, -1)
-        return np.sqrt(np.einsum("fk,fk->f", v, v))
-    # A strided block of a larger matrix: no copy, einsum reads it in place.
-    re, im = a.real, a.imag
-    return np.sqrt(np.einsum("fij,fij->f", re, re) + np.einsum("fij,fij->f", im, im))
+        s = np.einsum("fk,fk->f", v, v)
+    else:
+        # A strided block of a larger matrix: no copy, einsum reads it in place.
+        re, im = a.real, a.imag
+        s = np.einsum("fij,fij->f", re, re) + np.einsum("fij,fij->f", im, im)
+    out = np.sqrt(s)
+    # Squares under- or overflow beyond |a| of about 1e-154 and 1e154 (or are 0 where
+    # every square underflowed): those frequencies are taken again, scaled by their
+    # largest part, so that a ratio of norms (the rcond) does not depend on units.
+    redo = np.nonzero(~((s >= _SMALL) & (s <= _BIG)))[0]
+    if redo.size:
+        x = np.abs(a[redo].reshape(redo.size, -1).view(float) if a.dtype == complex
+                   else a[redo].reshape(redo.size, -1))
+        m = np.max(x, axis=1, initial=0.0)
+        x /= np.where(m > 0, m, 1.0)[:, None]
+        out[redo] = m * np.sqrt(np.einsum("fk,fk->f", x, x))
+    return out
+
+
+#: Where a sum of squares is taken again, scaled (:func:`fro`).
+_SMALL, _BIG = 1e-280, 1e280
 
 
 def _rcond(b: np.ndarray, x: np.ndarray, a: np.ndarray, extra) -> np.ndarray:
