@@ -164,3 +164,23 @@ def test_a_small_assembly_never_imports_numba():
                          timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_cli_run_in_hz_gives_assembly_files_a_frequency_column(tmp_path):
+    """--unit hz: frequency_Hz after omega_rad_s in power.csv and dofs.csv, and the plot
+    drawn in Hz, as for chain files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--unit", "hz"]) == 0
+    for name in ("power.csv", "dofs.csv"):
+        header, table = read_power_csv(tmp_path / name)
+        assert header[:2] == ["omega_rad_s", "frequency_Hz"], name
+        np.testing.assert_allclose(table[:, 1], table[:, 0] / (2 * np.pi), rtol=1e-15)
+    assert (tmp_path / "power.png").exists()
+    from vibropower.plotting import plot_spectra
+
+    _, ax, lines = plot_spectra(np.array([2 * np.pi, 4 * np.pi]), {"a": np.ones(2)},
+                                unit="hz")
+    np.testing.assert_allclose(lines[0].get_xdata(), [1.0, 2.0])
+    assert "Hz" in ax.get_xlabel()

@@ -570,15 +570,15 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         raise InputError("--format netcdf: not yet for assembly model files (chains only); "
                          "dofs.npz holds every force and velocity")
     writers = {
-        "power.csv": parts_power_csv_writer(result),
-        "dofs.csv": dofs_power_csv_writer(result),
+        "power.csv": parts_power_csv_writer(result, unit=unit),
+        "dofs.csv": dofs_power_csv_writer(result, unit=unit),
         "dofs.npz": dofs_npz_writer(result),
     }
     for name in args.contributions:  # the same table as a chain's, one row per DOF of the part
         writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
         )
-    fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title)
+    fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
     band_fig = None
     try:
         band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names)

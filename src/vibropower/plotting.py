@@ -200,6 +200,7 @@ def plot_spectra(
     ax: Axes | None = None,
     styles: Sequence[str] | None = None,
     title: str | None = None,
+    unit: Literal["rad/s", "hz"] = "rad/s",
     **kwargs: Any,
 ) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot named power spectra (W) as levels in dB re 1e-12 W.
@@ -216,6 +217,8 @@ def plot_spectra(
         Line style per spectrum (e.g. ``"-"``, ``"--"``).
     title : str, optional
         Axes title.
+    unit : {"rad/s", "hz"}
+        Frequency axis: angular frequency (default) or Hz.
     **kwargs
         Passed to ``ax.plot``.
 
@@ -224,14 +227,19 @@ def plot_spectra(
     fig, ax, lines
         As :func:`plot_power`.
     """
+    if unit not in ("rad/s", "hz"):
+        raise InputError(f"plot_spectra: unit must be 'rad/s' or 'hz', got {unit!r}")
     fig, ax = _axes(ax)
     lines = []
     floor = _floor(powers.values())
+    x = np.asarray(omega, dtype=float) / (2 * np.pi) if unit == "hz" else omega
     for i, (label, p) in enumerate(powers.items()):
         style = styles[i] if styles is not None else "-"
-        (line,) = ax.plot(omega, _levels(p, floor, repr(label)), style, label=label, **kwargs)
+        (line,) = ax.plot(x, _levels(p, floor, repr(label)), style, label=label, **kwargs)
         lines.append(line)
     _label_axes(ax, title)
+    if unit == "hz":
+        ax.set_xlabel("frequency $f$ (Hz)")
     return fig, ax, lines
 
 
@@ -293,7 +301,8 @@ def plot_parts(result, names=None, ax=None, **kwargs):
     ax : matplotlib.axes.Axes, optional
         Axes to draw into.
     **kwargs
-        ``title`` (str, shown as plain text) and keywords for ``ax.plot``.
+        ``title`` (str, shown as plain text), ``unit`` (``"rad/s"`` or ``"hz"``, as
+        :func:`plot_spectra`) and keywords for ``ax.plot``.
 
     Returns
     -------

@@ -138,10 +138,8 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
     require_finite(result)
     P = result.powers()
     m = P.shape[1] if n_interfaces is None else int(n_interfaces)
-    header, cols = power_header(m), [result.omega]
-    if unit == "hz":
-        header.insert(1, "frequency_Hz")
-        cols.append(np.asarray(result.omega, dtype=float) / (2.0 * np.pi))
+    head, cols = _frequency_columns(result.omega, unit)
+    header = [*head, *power_header(m)[1:]]
     return csv_writer(header, np.column_stack([*cols, P[:, :m]]))
 
 
@@ -205,16 +203,27 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
     return header, table
 
 
-def parts_power_csv_writer(result) -> Writer:
+def _frequency_columns(omega: np.ndarray, unit: str) -> tuple[list[str], list[np.ndarray]]:
+    """``omega_rad_s``, and with ``unit="hz"`` ``frequency_Hz`` after it."""
+    if unit == "hz":
+        w = np.asarray(omega, dtype=float)
+        return ["omega_rad_s", "frequency_Hz"], [w, w / (2.0 * np.pi)]
+    return ["omega_rad_s"], [omega]
+
+
+def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     """``omega`` and the net power into each part of an assembly result.
 
     Parameters
     ----------
     result : vibropower.assembly_result.AssemblyResult
         A solved assembly.
+    unit : {"rad/s", "hz"}
+        With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
     """
-    columns = ["omega_rad_s", *(f"{n}_W" for n in result.names)]
-    return csv_writer(columns, np.column_stack([result.omega, result.powers()]))
+    head, cols = _frequency_columns(result.omega, unit)
+    columns = [*head, *(f"{n}_W" for n in result.names)]
+    return csv_writer(columns, np.column_stack([*cols, result.powers()]))
 
 
 def reported_dofs(result) -> list[int]:
@@ -226,18 +235,21 @@ def reported_dofs(result) -> list[int]:
     return sorted(out)
 
 
-def dofs_power_csv_writer(result) -> Writer:
+def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     """``omega`` and the power at every joined, forced or prescribed DOF.
 
     Parameters
     ----------
     result : vibropower.assembly_result.AssemblyResult
         A solved assembly.
+    unit : {"rad/s", "hz"}
+        With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
     """
     idx = reported_dofs(result)
     refs = result.dofs
-    columns = ["omega_rad_s", *(f"{refs[g]}_W" for g in idx)]
-    return csv_writer(columns, np.column_stack([result.omega, result.dof_powers()[:, idx]]))
+    head, cols = _frequency_columns(result.omega, unit)
+    columns = [*head, *(f"{refs[g]}_W" for g in idx)]
+    return csv_writer(columns, np.column_stack([*cols, result.dof_powers()[:, idx]]))
 
 
 def dofs_npz_writer(result) -> Writer:
