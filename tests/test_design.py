@@ -309,6 +309,47 @@ def test_cli_optimise(tmp_path, capsys):
     assert k >= 49033 / (4 * 5e-3) * (1 - 1e-9)
 
 
+@pytest.mark.parametrize("vary, message", [
+    ("lower isolators.stiffness[9]:1e5:1e8",
+     "lower isolators has count = 4, so the index must be in 0..3"),
+    ("lower isolators.stiffness[0]:1e8:1e5", "the lower bound must not exceed the upper"),
+    ("raft.stiffness:1e5:1e8", "substructure 'raft' has no key 'stiffness'"),
+])
+def test_cli_optimise_refuses_bad_vary_in_one_line(vary, message, tmp_path, capsys):
+    """Exit 2 naming the --vary path (an index past count and reversed bounds were
+    internal errors, exit 1)."""
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
+    status = main(["optimise", str(model), "--objective", "foundation", "--vary", vary,
+                   "--out", str(tmp_path / "out"), "--no-plot"])
+    err = capsys.readouterr().err
+    assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_model_file_build_names_unnamed_parts_as_the_model_file_does(tmp_path):
+    """Unnamed [[substructure]] tables are S1, S2, ... (as `run` and --objective name
+    them); an assembly file is refused in one line."""
+    from pathlib import Path
+
+    from vibropower.design.model_params import ModelFileBuild
+
+    root = Path(__file__).resolve().parents[1] / "examples"
+    text = "\n".join(line for line in (root / "machine_on_mounts.toml").read_text()
+                      .splitlines() if not line.startswith("name ="))
+    model = tmp_path / "unnamed.toml"
+    model.write_text(text)
+    b = ModelFileBuild(model, ["S2.stiffness"])
+    assert b.x0["S2.stiffness"] > 0
+    assert b({"S2.stiffness": 2 * b.x0["S2.stiffness"]}).names[1] == "S2"
+    with pytest.raises(vp.InputError, match="an assembly model file; the optimiser takes "
+                       "chain files only"):
+        ModelFileBuild(root / "two_rafts.toml", ["mounts.stiffness"])
+
+
 def test_model_file_build_moves_tied_paths():
     from pathlib import Path
 

@@ -643,6 +643,8 @@ def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
         lo, hi = (None if p.strip() == "" else float(p) for p in parts[1:])
     except ValueError:
         raise InputError(f"--vary {spec!r}: bounds must be numbers") from None
+    if lo is not None and hi is not None and not lo <= hi:
+        raise InputError(f"--vary {spec!r}: the lower bound must not exceed the upper")
     return parts[0].strip(), (lo, hi)
 
 
@@ -668,6 +670,9 @@ def _run_optimise(args) -> int:
             k_min = equal_share_min_stiffness(args.weight, count, args.max_deflection)
             lo, hi = bounds[name]
             bounds[name] = (k_min if lo is None else max(lo, k_min), hi)
+            if hi is not None and bounds[name][0] > hi:
+                raise InputError(f"--vary {name}: --max-deflection needs a stiffness of at "
+                                 f"least {k_min:.6g}, above the upper bound {hi:g}")
     x0 = dict(build.x0)
     for name, (lo, hi) in bounds.items():  # a start outside its bounds: move it in
         if lo is not None and x0[name] < lo:

@@ -64,6 +64,10 @@ class ModelFileBuild:
 
         self.path = Path(model)
         spec = load_model(self.path)  # checks the file once, with its own messages
+        if spec.assembly is not None:
+            raise InputError(f"{self.path.name}: an assembly model file; the optimiser "
+                             "takes chain files only (vibropower.design.minimize takes "
+                             "an Assembly from Python)")
         self.data = tomllib.loads(self.path.read_text(encoding="utf-8"))
         self.title = spec.title
         self.solve_kw = {**spec.boundary, "method": spec.method}
@@ -74,10 +78,12 @@ class ModelFileBuild:
         self.x0 = {p: v[0] for p, v in self._base.items()}
 
     def _table(self, data: dict, name: str) -> dict:
-        for t in data.get("substructure", []):
-            if t.get("name") == name:
+        tables = data.get("substructure", [])
+        # an unnamed table is S1, S2, ... by its place, as the model file names it
+        names = [t.get("name", f"S{i + 1}") for i, t in enumerate(tables)]
+        for t, own in zip(tables, names, strict=True):
+            if own == name:
                 return t
-        names = [t.get("name") for t in data.get("substructure", [])]
         raise InputError(f"{self.path.name}: no substructure named {name!r} (have {names})")
 
     def _get(self, data, name, key, index) -> float:
@@ -89,8 +95,15 @@ class ModelFileBuild:
             if isinstance(v, list):
                 raise InputError(f"{name}.{key} is a list: give an index, {name}.{key}[i]")
             return float(v)
-        if not isinstance(v, list):
-            return float(v)  # a scalar shared by all: element i is the scalar
+        if not isinstance(v, list):  # a scalar shared by all count: element i is it
+            count = t.get("count")
+            if isinstance(count, bool) or not isinstance(count, int):
+                raise InputError(f"{name}.{key} is a scalar and {name} has no count: "
+                                 f"vary {name}.{key} itself")
+            if not 0 <= index < count:
+                raise InputError(f"{name}.{key}[{index}]: {name} has count = {count}, so "
+                                 f"the index must be in 0..{count - 1}")
+            return float(v)
         if not 0 <= index < len(v) or isinstance(v[index], (dict, list)):
             raise InputError(f"{name}.{key}[{index}] is not a number in the file")
         return float(v[index])
