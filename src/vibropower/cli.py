@@ -669,8 +669,9 @@ def _run_optimise(args) -> int:
                 continue
             k_min = equal_share_min_stiffness(args.weight, count, args.max_deflection)
             lo, hi = bounds[name]
-            bounds[name] = (k_min if lo is None else max(lo, k_min), hi)
-            if hi is not None and bounds[name][0] > hi:
+            lo = k_min if lo is None else max(lo, k_min)
+            bounds[name] = (lo, hi)
+            if hi is not None and lo > hi:
                 raise InputError(f"--vary {name}: --max-deflection needs a stiffness of at "
                                  f"least {k_min:.6g}, above the upper bound {hi:g}")
     x0 = dict(build.x0)
