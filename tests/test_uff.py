@@ -171,3 +171,37 @@ velocity_out = 0
     (tmp_path / "m2.toml").write_text(sweep + text)
     spec2 = load_model(tmp_path / "m2.toml")
     assert spec2.omega.size == 50 and np.all(spec2.solve().input_power > 0)
+
+
+def test_a_substructure_with_any_labels_reads_back(tmp_path):
+    """Labels that are not '<node>:<dir>' (the defaults in1, out1) are written as scalar
+    DOFs with the label in the id line, and read back under it (they were refused:
+    'UFF direction code 0 is not one of +-1..6', naming neither file nor dataset)."""
+    s = vp.Substructure.from_mobility(W, _mobility(W), 1, name="m",
+                                      dofs=["in1", "out 1", "3:z"])
+    write_uff(tmp_path / "m.uff", s)
+    back = vp.Substructure.from_uff(tmp_path / "m.uff", ["in1"], ["out 1", "3:z"])
+    assert back.dofs == s.dofs and np.array_equal(back.matrix, s.matrix)
+
+
+def test_the_dc_line_is_left_out(tmp_path):
+    """A file whose grid starts at 0 Hz (an FFT-based measurement's DC line): read from
+    its first line above 0 Hz, and resampled onto a grid inside it."""
+    f = 0.5 * np.arange(200)
+    w = vp.hz_to_rad(f[1:])
+    y = _mobility(w)
+    sets = [pyuff.prepare_58(
+        binary=1, func_type=4, rsp_node=rn, rsp_dir=rd, ref_node=fn, ref_dir=fd,
+        data=np.concatenate([[0.0], y[:, i, j] * np.sign(rd) * np.sign(fd)]), x=f,
+        id1="dc", rsp_ent_name="t", ref_ent_name="t", abscissa_spacing=1,
+        abscissa_spec_data_type=18, ordinate_spec_data_type=11, orddenom_spec_data_type=13)
+        for i, (rn, rd) in enumerate(FILE_DIRS) for j, (fn, fd) in enumerate(FILE_DIRS)]
+    path = tmp_path / "dc.uff"
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")
+    frf = read_uff(path)
+    np.testing.assert_allclose(frf.omega, w, rtol=1e-15)
+    s = vp.Substructure.from_uff(path, LABELS[:1], LABELS[1:])
+    np.testing.assert_array_equal(s.matrix, y)
+    target = vp.hz_to_rad(np.linspace(5.0, 90.0, 30))
+    s = vp.Substructure.from_uff(path, LABELS[:1], LABELS[1:], omega=target)
+    assert s.nf == 30

@@ -9,7 +9,10 @@ Reading (:func:`read_uff`, :meth:`vibropower.Substructure.from_uff`)
     ordinate (specific data type 8 displacement, 11 velocity, 12 acceleration) is
     converted to mobility ``V / F`` with ``exp(+j omega t)``: ``Y = j omega H`` from a
     receptance, ``Y = A / (j omega)`` from an accelerance.  Values are taken as SI (m,
-    m/s, m/s^2 per N): unit exponents in the file are not applied.
+    m/s, m/s^2 per N): unit exponents in the file are not applied.  A first line at
+    0 Hz (the DC line of an FFT-based measurement) is left out: grids are > 0 Hz.  A
+    scalar DOF (direction code 0) is labelled as :func:`write_uff` wrote it (the label
+    in the id line, so a written substructure reads back), else by its node alone.
 Writing (:func:`write_uff`)
     A substructure's mobility (function type 4, velocity over force), or a result's
     interface velocities and forces (function type 0, general: pyuff writes no type 12
@@ -50,12 +53,23 @@ def _pyuff():
     return pyuff
 
 
-def label(node: int, direction: int) -> tuple[str, float]:
-    """``("<node>:<dir>", sign)`` of a UFF node and direction code (sign -1 for negative)."""
+def label(node: int, direction: int, where: str = "universal file",
+          written: str | None = None) -> tuple[str, float]:
+    """``("<node>:<dir>", sign)`` of a UFF node and direction code (sign -1 for negative).
+
+    Direction code 0 (scalar) is labelled ``written`` (the label :func:`write_uff` kept
+    in the dataset's id line) or else ``"<node>"``."""
+    if int(direction) == 0:
+        return (str(int(node)) if written is None else written), 1.0
     d = abs(int(direction))
     if d not in DIRECTIONS:
-        raise InputError(f"UFF direction code {direction!r} is not one of +-1..6 (x..rz)")
+        raise InputError(f"{where}: UFF direction code {direction!r} is not one of 0 "
+                         "(scalar) or +-1..6 (x..rz)")
     return f"{int(node)}:{DIRECTIONS[d]}", (-1.0 if direction < 0 else 1.0)
+
+
+#: The id line :func:`write_uff` gives a substructure's FRF: ``"name: rsp / ref"``.
+_ID = re.compile(r"^.*: (?P<rsp>[^/]+) / (?P<ref>[^/]+)$")
 
 
 def parse_label(text: str) -> tuple[int, int]:
@@ -188,8 +202,11 @@ def read_uff(path: str | Path) -> UffFrf:
         x = np.asarray(s["x"], dtype=float)
         if x.shape != x0.shape or not np.allclose(x, x0, rtol=GRID_RTOL, atol=0):
             raise InputError(f"{where}: its frequencies differ from the first FRF's")
-        rsp, s_rsp = label(s["rsp_node"], s["rsp_dir"])
-        ref, s_ref = label(s["ref_node"], s["ref_dir"])
+        m = _ID.match(str(s.get("id1", "")).strip())  # the labels vibropower wrote
+        rsp, s_rsp = label(s["rsp_node"], s["rsp_dir"], where,
+                           m.group("rsp").strip() if m else None)
+        ref, s_ref = label(s["ref_node"], s["ref_dir"], where,
+                           m.group("ref").strip() if m else None)
         if (rsp, ref) in entries:
             raise InputError(f"{where}: response {rsp!r} / reference {ref!r} appears twice")
         data = np.asarray(s["data"], dtype=complex)
@@ -199,6 +216,10 @@ def read_uff(path: str | Path) -> UffFrf:
         elif kind == "acceleration":
             data = data / jw
         entries[(rsp, ref)] = s_rsp * s_ref * data
+    dc = int(np.argmax(x0 != 0.0)) if x0.size and x0[0] == 0.0 else 0
+    if dc:  # the 0 Hz (DC) line of an FFT-based measurement: the grid is > 0 Hz here
+        x0 = x0[dc:]
+        entries = {key: v[dc:] for key, v in entries.items()}
     try:
         w = as_omega(hz_to_rad(x0), f"{name}: frequencies")
     except InputError:
