@@ -71,6 +71,24 @@ def test_bad_assembly_files_name_the_entry(extra, match):
         parse_model(small(extra), "m.toml")
 
 
+def test_an_assembly_file_with_no_source_is_refused(tmp_path, capsys):
+    """No [[force]] and no [[velocity]]: exit 2 in one line, no files (it wrote all-zero
+    results and a summary of 'input power peak 0 W (-2880.0 dB)')."""
+    data = small()
+    del data["force"]
+    with pytest.raises(ModelFileError, match="m.toml: no \\[\\[force\\]\\] or "
+                       "\\[\\[velocity\\]\\]: nothing drives the assembly"):
+        parse_model(data, "m.toml")
+    import re
+
+    model = tmp_path / "quiet.toml"  # the example without its [[force]] tables
+    model.write_text(re.sub(r"\[\[force\]\]\n(?:(?!\[).*\n)*", "", EXAMPLE.read_text()))
+    status = main(["run", str(model), "--out", str(tmp_path / "out"), "--no-plot"])
+    err = capsys.readouterr().err
+    assert status == 2 and "nothing drives the assembly" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
 def test_dotted_name_refused_in_assembly_file():
     data = small()
     data["substructure"][0]["name"] = "a.1"
