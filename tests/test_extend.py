@@ -44,3 +44,19 @@ def test_states_are_persistent():
     assert len(b.substructures()) == 3
     with pytest.raises(vp.InterfaceError):
         prepare(omega, np.zeros(3)).extend(s[0])
+
+
+def test_a_state_takes_the_end_velocity_as_solve_does_and_its_result_checks():
+    """``Chain.state(velocity_out=1e-3)`` at a 1-DOF end: the scalar is the end's value
+    (it was taken as a blocked end, silently); and the state's result carries its
+    substructures, so ``check()`` audits it (it raised a raw broadcasting error)."""
+    w = np.linspace(20.0, 200.0, 9)
+    chain = random_chain(np.random.default_rng(3), w, [2, 3, 2, 1],
+                         ["mobility", "impedance", "mobility"])
+    got = chain.state(velocity_out=1e-3).solve(force_in=[1, 1j])
+    want = chain.solve(force_in=[1, 1j], velocity_out=1e-3, method="emm")
+    np.testing.assert_allclose(got.velocity(4), 1e-3)
+    np.testing.assert_allclose(got.powers(), want.powers(), rtol=1e-12, atol=1e-18)
+    report = got.check()
+    assert report.ok and report.balance_residual.shape == (9, 3)
+    assert got.substructures == chain.substructures

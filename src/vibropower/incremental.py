@@ -163,7 +163,8 @@ class ChainState:
         chain = Chain(subs)
         return Result(omega=self.omega, forces=tuple(forces), velocities=tuple(velocities),
                       names=chain.names, case=1 if force_in is not None else 2,
-                      method="emm", matrices={"rcond": self.rcond})
+                      method="emm", matrices={"rcond": self.rcond},
+                      substructures=chain.substructures)
 
 
 def _start(state: ChainState, force_in, velocity_in):
@@ -212,10 +213,13 @@ def from_chain(chain: Chain, velocity_out) -> ChainState:
     chain : vibropower.Chain
         The chain.
     velocity_out : array_like
-        ``V_(n+1)``, m/s (0 for a blocked end).
+        ``V_(n+1)``, m/s (0 for a blocked end), as :meth:`vibropower.Chain.solve` takes
+        it (a scalar for every DOF of the end, ``(r,)`` or ``(nf, r)``).
     """
-    state = prepare(chain.omega, velocity_out if np.ndim(velocity_out) else
-                    np.zeros(chain.interface_sizes[-1]))
+    r = chain.interface_sizes
+    # validated and shaped as a solve would (a scalar was taken as 0 before)
+    end = chain.boundary_values(np.zeros(r[0]), None, velocity_out, None)[3]
+    state = prepare(chain.omega, end)
     for sub in reversed(chain.substructures):
         state = state.extend(sub)
     return state
