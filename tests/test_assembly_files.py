@@ -202,3 +202,17 @@ def test_cli_run_in_hz_gives_assembly_files_a_frequency_column(tmp_path):
                                 unit="hz")
     np.testing.assert_allclose(lines[0].get_xdata(), [1.0, 2.0])
     assert "Hz" in ax.get_xlabel()
+
+
+def test_part_names_with_any_text_are_written_and_read_back(tmp_path):
+    """Non-ASCII names (they ended the run with 'internal error: UnicodeEncodeError') and
+    a comma in a name (quoted in the header; read back by split(',') as two names)."""
+    text = EXAMPLE.read_text()
+    text = text.replace('"pump"', '"pümp, fwd"').replace('"pump.', '"pümp, fwd.')
+    model = tmp_path / "u.toml"
+    model.write_text(text, encoding="utf-8")
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--bands", "octave"]) == 0
+    header, table = read_power_csv(tmp_path / "o" / "power.csv")
+    assert header[1] == "pümp, fwd_W" and len(header) == table.shape[1]
+    assert "pümp, fwd_W" in (tmp_path / "o" / "bands.csv").read_text(encoding="utf-8")

@@ -713,3 +713,15 @@ def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeyp
     assert os.stat(tmp_path).st_ino == before  # the directory we stand in is still ours
     assert sorted(p.name for p in tmp_path.iterdir()) == ["interfaces.npz", "m.toml",
                                                           "power.csv"]
+
+
+def test_a_spectrum_csv_with_a_bom_reads(tmp_path):
+    """Excel's "CSV UTF-8" starts with a BOM: it was refused as "first column must be
+    omega_rad_s or frequency_Hz, got '\\ufefffrequency_Hz'"."""
+    from vibropower.spectra import read_spectrum
+
+    path = tmp_path / "force.csv"
+    path.write_bytes("\ufefffrequency_Hz,F1_re,F1_im\n1,2,3\n2,4,5\n".encode())
+    omega, value = read_spectrum(path)
+    np.testing.assert_allclose(omega, vp.hz_to_rad([1.0, 2.0]))
+    np.testing.assert_allclose(value[:, 0], [2 + 3j, 4 + 5j])

@@ -70,7 +70,8 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         v = v.astype(complex)
     elif name.endswith(".csv"):
         try:
-            with open(path, encoding="utf-8") as fh:
+            # utf-8-sig: a BOM (Excel's "CSV UTF-8") is no part of the first name
+            with open(path, encoding="utf-8-sig") as fh:
                 header = [h.strip() for h in fh.readline().strip().split(",")]
             table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
         except (OSError, ValueError, UnicodeDecodeError) as exc:

@@ -66,7 +66,8 @@ def power_header(n_interfaces: int) -> list[str]:
 
 
 def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
-    """A writer of ``table`` (rows of floats) under header ``columns``, at ``%.17g``.
+    """A writer of ``table`` (rows of floats) under header ``columns``, at ``%.17g``,
+    UTF-8 (part names in the header may be any text; the numbers are ASCII).
 
     Parameters
     ----------
@@ -84,7 +85,7 @@ def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
     def write(fh: IO[bytes]) -> None:
         buf = io.StringIO()
         np.savetxt(buf, table, fmt="%.17g", delimiter=",", header=head.getvalue(), comments="")
-        fh.write(buf.getvalue().encode("ascii"))
+        fh.write(buf.getvalue().encode("utf-8"))
 
     return write
 
@@ -128,7 +129,7 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
     n_interfaces : int, optional
         Number of interfaces written, from the first.
     unit : {"rad/s", "hz"}
-        Unit of the first column: ``omega_rad_s`` or ``f_Hz``.
+        With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
 
     Raises
     ------
@@ -197,8 +198,8 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
     path : path-like
         A ``power.csv`` written by :func:`power_csv_writer`.
     """
-    with open(path, encoding="ascii") as fh:
-        header = fh.readline().strip().split(",")
+    with open(path, encoding="utf-8-sig", newline="") as fh:
+        header = next(csv.reader(fh))  # quoted names (a comma in a part's) as written
     table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return header, table
 
