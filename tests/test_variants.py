@@ -78,3 +78,8 @@ def test_chain_powers_streams_chunks():
         ref = chain.solve(**bc, method="direct").powers()
         got = chain_powers(chain, **bc, chunk_size=7)
         assert np.allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    # a prescribed end force on a chain with no impedance (EIM does not apply): direct
+    msd = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4), vp.Damper(30.0)], omega=OMEGA)
+    got = chain_powers(msd, force_in=1.0, force_out=0)
+    ref = msd.solve(force_in=1.0, force_out=0).powers()
+    assert np.allclose(got, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())

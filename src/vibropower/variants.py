@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from .chain import Chain
-from .conventions import power
 from .errors import InputError
 from .solvers.settings import count_argument
 from .substructure import Model, Substructure
@@ -270,11 +269,13 @@ def chain_powers(
     force_out=None,
     chunk_size: int | None = None,
 ) -> np.ndarray:
-    """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W.
+    """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W (read-only).
 
-    Streams the progressive solve frequency chunk by chunk (EMM for the paper's cases 1-2, EIM
-    for 3-4) and keeps only ``P_k``: all ``F_k, V_k`` of a 10^4-substructure chain on
-    10^3 frequencies would alone take ~2 GB.
+    ``chain.solve(..., keep="power", check=False)``: the solve streamed frequency chunk
+    by chunk (and on the compiled kernel the chain in segments), keeping only ``P_k``:
+    all ``F_k, V_k`` of a 10^4-substructure chain on 10^3 frequencies would alone take
+    ~2 GB.  The solver is chosen as by ``Chain.solve`` (the direct solve where no
+    progressive one applies, e.g. a prescribed end force on a chain with no impedance).
 
     Parameters
     ----------
@@ -284,17 +285,6 @@ def chain_powers(
     chunk_size : int, optional
         Frequencies per chunk (default from the solvers' memory budget).
     """
-    from .solvers.eim import eim_chunks
-    from .solvers.emm import emm_chunks
-
-    kind, start, kind_end, end = chain.boundary_values(force_in, velocity_in, velocity_out,
-                                                       force_out)
-    run = emm_chunks if kind_end == "velocity" else eim_chunks
-    chunk_size = count_argument(chunk_size, "chunk_size")
-    out = np.empty((chain.omega.size, len(chain) + 1))
-    with np.errstate(all="ignore"):
-        for sl, F, V, _ in run(chain.substructures, kind, start, kind_end, end,
-                               chunk_size=chunk_size, rcond=False):
-            for k, (f, v) in enumerate(zip(F, V, strict=True)):
-                out[sl, k] = power(f, v)
-    return out
+    return chain.solve(force_in=force_in, velocity_in=velocity_in, velocity_out=velocity_out,
+                       force_out=force_out, keep="power", check=False,
+                       chunk_size=chunk_size).powers()
