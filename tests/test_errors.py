@@ -153,6 +153,8 @@ CASES = [
                                [None], W, force_in=1.0, velocity_out=0,
                                frequency_chunk="a"), vp.InputError,
      "frequency_chunk must be an integer >= 1 or None, got 'a'"),
+    ("one point for a range", lambda: vp.log_sweep(1.0, 100.0, 1), vp.InputError,
+     "points = 1 but omega_max (100) differs from omega_min (1 rad/s)"),
     ("beam inputs a string",
      lambda: vp.Chain([vp.Beam("free-free", 1.0, inputs="abc", mass=1.0, omega1=10.0,
                                name="b")], omega=W), vp.InputError,

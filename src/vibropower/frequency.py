@@ -58,7 +58,7 @@ def log_sweep(omega_min: float, omega_max: float, points: int) -> np.ndarray:
     omega_min, omega_max : float
         First and last angular frequency, rad/s, ``0 < omega_min <= omega_max``.
     points : int
-        Number of frequencies, >= 1.
+        Number of frequencies, >= 1 (1 only if ``omega_min == omega_max``).
 
     Returns
     -------
@@ -111,6 +111,12 @@ def _check_range(omega_min: float, omega_max: float, points: int) -> None:
         raise InputError(
             f"omega_max equals omega_min ({omega_min:g} rad/s) but points = {points}: the grid "
             "would repeat one frequency; give points = 1 or a wider range"
+        )
+    if points == 1 and omega_max != omega_min:
+        raise InputError(
+            f"points = 1 but omega_max ({omega_max:g}) differs from omega_min "
+            f"({omega_min:g} rad/s): one point is a sweep of one frequency; give "
+            "omega_max = omega_min or more points"
         )
 
 
