@@ -97,3 +97,19 @@ def test_cli_format_netcdf(tmp_path):
     spec = load_model(model)
     assert np.array_equal(ds["power"].values, spec.solve().powers())
     assert (tmp_path / "r" / "power.csv").exists()
+
+
+def test_netcdf_bad_engine_and_missing_directory_are_named(tmp_path):
+    """A mistyped engine was a MissingDependencyError ('pip install vibropower[data]'),
+    and a missing directory a FileNotFoundError naming the hidden temporary file."""
+    pytest.importorskip("xarray")
+    from vibropower.io.export import to_netcdf
+
+    chain = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4, ports=1)],
+                     omega=vp.log_sweep(10.0, 1000.0, 5))
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    with pytest.raises(vp.InputError, match="engine 'h5netcdff' is not one xarray"):
+        to_netcdf(res, tmp_path / "x.nc", engine="h5netcdff")
+    with pytest.raises(vp.InputError, match="its directory .*nodir' does not exist"):
+        to_netcdf(res, tmp_path / "nodir" / "x.nc")
+    assert list(tmp_path.iterdir()) == []

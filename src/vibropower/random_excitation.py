@@ -128,7 +128,8 @@ def check_csd(S, nf: int, r: int, where: str = "S_FF") -> np.ndarray:
     Parameters
     ----------
     S : array_like
-        The cross-spectral density of the input forces, N^2 s/rad.
+        The cross-spectral density of the input forces, N^2 per unit bandwidth (e.g.
+        N^2/Hz; the powers are then W/Hz).
     nf : int
         Number of frequencies.
     r : int

@@ -26,6 +26,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from ..errors import InputError
+
 __all__ = ["atomic_write", "atomic_write_all", "atomic_write_set", "remove_stale_temporaries"]
 
 _PID_TAG = re.compile(r"\.vp(\d+)-[^.]*\.(tmp|new|old)$")
@@ -90,6 +92,10 @@ def atomic_write_all(
         The targets, in order.
     """
     done: list[tuple[Path, Path]] = []
+    for t in writers:
+        if not Path(t).parent.is_dir():  # else the OS names the hidden temporary file
+            raise InputError(f"cannot write {str(t)!r}: its directory "
+                             f"{str(Path(t).parent)!r} does not exist")
     for d in {Path(t).parent for t in writers}:
         remove_stale_temporaries(d, [Path(t).name for t in writers if Path(t).parent == d])
     try:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MissingDependencyError
+from ..errors import InputError, MissingDependencyError
 
 __all__ = ["to_xarray", "to_netcdf", "read_netcdf", "to_dataframe", "netcdf_writer"]
 
@@ -158,7 +158,11 @@ def netcdf_writer(result, engine: str | None = None):
             tmp = Path(scratch) / "result.nc"
             try:
                 ds.to_netcdf(tmp, engine=engine)
-            except ValueError as exc:  # no engine installed
+            except ValueError as exc:  # no engine installed, or not one xarray knows
+                if engine is not None and "unrecognized engine" in str(exc):
+                    raise InputError(f"to_netcdf: engine {engine!r} is not one xarray "
+                                     "writes NetCDF with (h5netcdf, netcdf4, scipy)"
+                                     ) from None
                 raise MissingDependencyError(
                     f"cannot write NetCDF ({exc}): pip install 'vibropower[data]' "
                     "(h5netcdf and h5py, or netCDF4)"
