@@ -6,11 +6,13 @@
   frequency chunk at a time by :func:`vibropower.variants.sweep` (one variant), keeping
   every interface power;
 * ``chain``: n = 10^4 random substructures (16 distinct, cycled), r = 6, nf = 10^3, all
-  interface powers by :func:`vibropower.variants.chain_powers`;
+  interface powers by :func:`vibropower.variants.chain_powers` (now ``keep="power",
+  check=False``, as ``power``);
 * ``power``: the same chain by ``chain.solve(..., keep="power", check=False)`` (target:
   below 300 MB; on the kernel the chain is solved in segments, ``solvers/emm.py:
-  segment_chunks``), and ``power+check``: with the default audit (made chunk by chunk;
-  its report alone holds ``(nf, n)`` and ``(nf, n+1)`` arrays, 260 MB here).
+  segment_chunks``), and ``power+check``: with the default audit (made chunk by chunk
+  from the norms of each chunk's F and V; its report alone holds two ``(nf, n)`` arrays,
+  160 MB here).
 
 Peak RSS is ``ru_maxrss`` of the child process, so it includes the interpreter and numpy
 (about 30 MB), numba and the loaded kernel (about 130 MB) and the inputs (about 45 MB).
