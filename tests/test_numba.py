@@ -306,6 +306,9 @@ def test_the_kernel_solves_matrices_of_any_scale(scale, method):
                        for s in chain.substructures])
     got = scaled.solve(**bc, backend="numba", method=method, check=False)
     assert got.method == method
+    # the rcond's norm ratio is NaN there (sums of squares under- and overflow): the
+    # pivot ratio stays, where the NaN made it 1 ("well conditioned") before
+    assert np.all(got.matrices["rcond"] < 1.0)
     np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
                                atol=1e-14 * np.max(np.abs(ref)))
     # one frequency scaled: the reviewer's case, where F_1 = 0 came back unflagged

@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import InputError, InterfaceError, NotApplicableError
 from .solvers.step import StepBlocks, condense
-from .substructure import Model, Substructure
+from .substructure import Model, Substructure, unique_labels
 
 __all__ = ["combine", "combine_pair"]
 
@@ -112,12 +112,16 @@ def combine_pair(a: Substructure, b: Substructure, name: str | None = None) -> S
         raise InterfaceError(f"{a.name!r} and {b.name!r} have different frequency grids")
     label = name if name is not None else f"{a.name}+{b.name}"
     w = a.omega
+    # the outer DOFs keep their labels: a's inputs, b's outputs
+    dofs = unique_labels([*a.dofs[:a.n_in], *b.dofs[b.n_in:]])
     if a.form == "series" and b.form == "series":
-        return Substructure.series(w, a.compliance() + b.compliance(), name=label)
+        return Substructure.series(w, a.compliance() + b.compliance(), name=label, dofs=dofs)
     if _has_mobility(a) and _has_mobility(b):
-        return Substructure.from_mobility(w, _mobility_pair(a, b), a.n_in, name=label)
+        return Substructure.from_mobility(w, _mobility_pair(a, b), a.n_in, name=label,
+                                          dofs=dofs)
     if a.has_form("impedance") and b.has_form("impedance"):
-        return Substructure.from_impedance(w, _impedance_pair(a, b), a.n_in, name=label)
+        return Substructure.from_impedance(w, _impedance_pair(a, b), a.n_in, name=label,
+                                           dofs=dofs)
     raise NotApplicableError(
         f"cannot condense {a.name!r} and {b.name!r}: neither both mobilities nor both "
         "impedances exist"

@@ -68,6 +68,11 @@ def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
 
     if a is None:
         return None
+    kind = a.dtype.kind if sp.issparse(a) else getattr(np.asarray(a), "dtype", np.dtype(float)).kind
+    if kind == "c":  # a cast to float would drop it, with only numpy's ComplexWarning
+        raise InputError(f"{where}: {what} must be real; give hysteretic damping as "
+                         "loss_factor= (the stiffness times 1 + j loss_factor) or viscous "
+                         "damping as damping=")
     try:
         m = sp.csc_matrix(a, dtype=float) if not sp.issparse(a) else a.tocsc().astype(float)
     except (TypeError, ValueError):

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, NotApplicableError
+from ..errors import InputError, InterfaceError, NotApplicableError
+from ..frequency import as_omega
 from ..substructure import Model, Substructure, unique_labels
 
 __all__ = ["Group"]
@@ -57,8 +58,14 @@ class Group:
                     f"group {self.name!r}: part {j + 1} is of type {type(p).__name__}, not "
                     "a Substructure or model"
                 )
-        subs = [p if isinstance(p, Substructure) else p.substructure(omega) for p in self.parts]
-        w = subs[0].omega
+        w = as_omega(omega, f"group {self.name!r}: omega")
+        subs = [p if isinstance(p, Substructure) else p.substructure(w) for p in self.parts]
+        for s in subs:  # a data part on another grid: its numbers belong to other frequencies
+            if s.omega.shape != w.shape or not np.allclose(s.omega, w, rtol=1e-12, atol=0):
+                raise InterfaceError(
+                    f"group {self.name!r}: part {s.name!r} is on a different frequency grid "
+                    f"({s.nf} points, {s.omega[0]:.6g}..{s.omega[-1]:.6g} rad/s) than the "
+                    f"group's ({w.size} points, {w[0]:.6g}..{w[-1]:.6g} rad/s)")
         # a part's DOF "label" becomes "part/label", inputs of all parts first
         ins = [f"{s.name}/{d}" for s in subs for d in s.dofs[: s.n_in]]
         outs = [f"{s.name}/{d}" for s in subs for d in s.dofs[s.n_in :]]

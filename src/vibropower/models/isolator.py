@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..frequency import as_omega
 from ..substructure import Substructure
 from ._checks import loss_factor, positive
 
@@ -85,7 +86,7 @@ class IsolatorSet:
         Substructure
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
-        w = np.asarray(omega, dtype=float)[:, None]
+        w = as_omega(omega, f"isolator set {self.name!r}: omega")[:, None]
         kstar, M = self.parameters()
         n = kstar.size
         eye = np.eye(n)

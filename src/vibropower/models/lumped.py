@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..frequency import as_omega
 from ..substructure import Substructure
 from ._checks import loss_factor, positive, scalar
 
@@ -72,7 +73,7 @@ class Mass:
         where = f"mass {self.name!r}"
         m = scalar(positive(self.mass, where, "mass"), where, "mass")
         p = _ports(self.ports, where)
-        w = np.asarray(omega, dtype=float)
+        w = as_omega(omega, f"{where}: omega")
         y = np.ones((w.size, p, p)) / (1j * w * m)[:, None, None]
         return Substructure.from_mobility(w, y, 1, name=self.name)
 
@@ -131,7 +132,7 @@ class Spring:
         c = scalar(positive(self.damping, where, "damping", allow_zero=True), where, "damping")
         if K == 0 and c == 0:
             raise InputError(f"{where}: stiffness and damping cannot both be zero")
-        w = np.asarray(omega, dtype=float)
+        w = as_omega(omega, f"{where}: omega")
         return 1j * w / (K * (1 + 1j * eta) + 1j * w * c)
 
     def substructure(self, omega: np.ndarray) -> Substructure:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..frequency import as_omega
 from ..substructure import Substructure
 from ._checks import loss_factor, positive
 
@@ -96,17 +97,34 @@ class ModalSubstructure:
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
         where = f"modal substructure {self.name!r}"
-        phi = np.asarray(self.shapes, dtype=float)
+        omega = as_omega(omega, f"{where}: omega")
+        try:
+            raw = np.asarray(self.shapes)
+            if raw.dtype.kind == "c":  # the cast would keep the real parts, silently
+                raise TypeError
+            phi = raw.astype(float)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: shapes must be a real (n_terminals, p) array of "
+                             "numbers (real, mass-normalisable mode shapes)") from None
         if phi.ndim != 2 or not np.all(np.isfinite(phi)):
             raise InputError(f"{where}: shapes must be a finite (n_terminals, p) array")
         p = phi.shape[1]
         Om = positive(self.natural_frequencies, where, "natural_frequencies", allow_zero=True)
         if Om.shape != (p,):
             raise InputError(f"{where}: natural_frequencies must have {p} entries, got {Om.shape}")
-        mu = np.broadcast_to(positive(self.modal_masses, where, "modal_masses"), (p,))
-        zeta = np.broadcast_to(
-            positive(self.damping_ratios, where, "damping_ratios", allow_zero=True), (p,)
-        )
-        eta = np.broadcast_to(loss_factor(self.loss_factor, where), (p,))
+        mu = _per_mode(positive(self.modal_masses, where, "modal_masses"), p, where,
+                       "modal_masses")
+        zeta = _per_mode(positive(self.damping_ratios, where, "damping_ratios",
+                                  allow_zero=True), p, where, "damping_ratios")
+        eta = _per_mode(loss_factor(self.loss_factor, where), p, where, "loss_factor")
         y = modal_mobility(omega, phi, Om, mu, zeta, eta)
         return Substructure.from_mobility(omega, y, self.n_in, name=self.name)
+
+
+def _per_mode(value: np.ndarray, p: int, where: str, what: str) -> np.ndarray:
+    """One number for every mode, or one per mode (``p``)."""
+    v = np.asarray(value)
+    if v.size != 1 and v.shape != (p,):
+        raise InputError(f"{where}: {what} must be one number or {p} (one per mode), got "
+                         f"shape {v.shape}")
+    return np.broadcast_to(v.reshape(-1) if v.size == 1 else v, (p,))

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..frequency import as_omega
 from ..substructure import Substructure, unique_labels
 from ._checks import positive
 
@@ -234,7 +235,7 @@ class RigidBody:
         Substructure
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
-        w = np.asarray(omega, dtype=float)
+        w = as_omega(omega, f"rigid body {self.name!r}: omega")
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]
         where = f"rigid body {self.name!r}"

@@ -814,7 +814,10 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
         for w in range(W):
             val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w]) * np.sqrt(nv[w]))
                                     * np.sqrt(nX[w]))
-            val = min(val, plo[w] / phi[w])
+            # the pivot ratio first: min(x, NaN) is x, so a norm ratio that is NaN (its
+            # sums of squares under- and overflowing at once, matrices beyond ~1e+-154)
+            # drops out and the scale-free pivot ratio stays
+            val = min(plo[w] / phi[w], val)
             rcw[w] = min(rcw[w], val)
         if ri > PROBE_R:  # as the numpy path: small blocks by the pivot ratio alone
             p2 = 0.0
@@ -1143,7 +1146,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                         p2 += pr_[i] * pr_[i] + pi_[i] * pi_[i]
                 for w in range(W):
                     val = np.sqrt(nB[w]) / ((np.sqrt(nA[w]) + np.sqrt(nM[w])) * np.sqrt(nX[w]))
-                    val = min(val, plo[w] / phi[w])
+                    val = min(plo[w] / phi[w], val)  # NaN norms drop out (_shunt_step)
                     if p2 > 0:
                         val = min(val, np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
                     rcw[w] = min(rcw[w], val)
