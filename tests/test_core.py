@@ -263,6 +263,23 @@ def test_a_substructure_keeps_its_own_read_only_copy_of_the_callers_arrays():
         s.matrix[0, 0, 0] = 1.0
     with pytest.raises(ValueError, match="read-only"):
         s.omega[0] = 1.0
+    # an array-like read in place is copied too, and the caller's buffer stays theirs
+    class Frf:
+        def __init__(self, b):
+            self.b = b
+
+        def __array__(self, dtype=None, copy=None):
+            return self.b
+
+    mine = np.ones((3, 2, 2), complex)
+    s = vp.Substructure.from_mobility(w, Frf(mine), 1)
+    mine[0, 0, 0] = 5.0
+    assert s.matrix[0, 0, 0] == 1.0 and mine.flags.writeable
+    # memory nothing can change is shared: one read-only matrix, many parts
+    frozen = np.ones((3, 2, 2), complex)
+    frozen.flags.writeable = False
+    parts = [vp.Substructure.from_mobility(w, frozen, 1, name=f"p{i}") for i in range(3)]
+    assert all(np.shares_memory(p.matrix, frozen) for p in parts)
 
 
 @pytest.mark.parametrize("scale", [1e-160, 1e160])

@@ -94,14 +94,31 @@ def _as_matrix_stack(
 
 
 def _owned(a: np.ndarray, source) -> np.ndarray:
-    """``a`` as a substructure keeps it: copied if it shares memory with the caller's
-    ``source`` (refilling one buffer in a loop must not change the substructures built
-    from it), and read-only (its cached inverses, and every chain holding it, assume it
-    never changes)."""
-    if isinstance(source, np.ndarray) and np.may_share_memory(a, source):
+    """``a`` as a substructure keeps it: read-only (its cached inverses, and every chain
+    holding it, assume it never changes), and copied if it shares memory with the
+    caller's ``source`` (an array, or any array-like numpy reads in place) unless that
+    memory cannot change: refilling one buffer in a loop must not change the parts built
+    from it, while one read-only matrix may be shared by many parts."""
+    try:
+        src = np.asarray(source)
+    except Exception:  # noqa: BLE001 - converted already to a; nothing shared then
+        src = None
+    if src is not None and np.may_share_memory(a, src) and not _frozen(src):
+        a = a.copy()
+    elif a.base is not None and not _frozen(a):  # a view of memory that is not ours
         a = a.copy()
     a.flags.writeable = False
     return a
+
+
+def _frozen(a: np.ndarray) -> bool:
+    """Whether nothing can write into ``a``'s memory: read-only down to its owner."""
+    x: object = a
+    while isinstance(x, np.ndarray):
+        if x.flags.writeable:
+            return False
+        x = x.base
+    return x is None or isinstance(x, bytes)
 
 
 def _is_count(value) -> bool:
@@ -268,7 +285,9 @@ class Substructure:
             Angular frequencies, rad/s, shape ``(nf,)``.
         matrix : array_like
             Mobility, m s^-1 N^-1, shape ``(nf, n, n)`` (or ``(n, n)``, constant over
-            frequency); forces applied to the substructure, inputs first.
+            frequency); forces applied to the substructure, inputs first.  Kept as a
+            read-only copy (a read-only array, which nothing can change, is shared
+            instead: many parts can hold one matrix).
         n_in : int
             The first ``n_in`` terminals are inputs, the rest outputs.
         name : str, optional
