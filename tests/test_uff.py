@@ -205,3 +205,19 @@ def test_the_dc_line_is_left_out(tmp_path):
     target = vp.hz_to_rad(np.linspace(5.0, 90.0, 30))
     s = vp.Substructure.from_uff(path, LABELS[:1], LABELS[1:], omega=target)
     assert s.nf == 30
+
+
+def test_long_names_and_labels_in_the_id_line(tmp_path):
+    """The id line is 80 characters: a long part name is shortened so the labels read
+    back whole (a cut label read back as another DOF), and labels that cannot fit, or
+    hold a '/', are refused at writing."""
+    s = vp.Substructure.from_mobility(W, _mobility(W), 1, name="x" * 70,
+                                      dofs=["flange_left_bolt", "flange_right", "3:z"])
+    write_uff(tmp_path / "m.uff", s)
+    back = vp.Substructure.from_uff(tmp_path / "m.uff", ["flange_left_bolt"],
+                                    ["flange_right", "3:z"])
+    assert back.dofs == s.dofs and np.array_equal(back.matrix, s.matrix)
+    bad = vp.Substructure.from_mobility(W, _mobility(W), 1, dofs=["a/b", "c", "3:z"])
+    with pytest.raises(vp.InputError, match="do not fit a UFF id line"):
+        write_uff(tmp_path / "bad.uff", bad)
+    assert not (tmp_path / "bad.uff").exists()

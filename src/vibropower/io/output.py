@@ -199,9 +199,10 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
         A ``power.csv`` written by :func:`power_csv_writer`.
     """
     with open(path, encoding="utf-8-sig", newline="") as fh:
-        header = next(csv.reader(fh))  # quoted names (a comma in a part's) as written
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return header, table
+        rows = csv.reader(fh)  # quoted names (a comma, a line break) as written
+        header = next(rows)
+        table = np.array([[float(v) for v in row] for row in rows if row], dtype=float)
+    return header, table.reshape(-1, len(header))
 
 
 def _frequency_columns(omega: np.ndarray, unit: str) -> tuple[list[str], list[np.ndarray]]:

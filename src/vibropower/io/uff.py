@@ -180,6 +180,8 @@ def read_uff(path: str | Path) -> UffFrf:
     if not frfs:
         raise InputError(f"universal file {name!r} holds no dataset 58 FRF (function type 4)")
     x0 = np.asarray(frfs[0]["x"], dtype=float)
+    # a first line at 0 Hz (an FFT's DC line) is left out before any j omega conversion
+    dc = int(np.argmax(x0 != 0.0)) if x0.size and x0[0] == 0.0 else 0
     entries: dict = {}
     for k, s in enumerate(frfs):
         where = f"{name}: FRF {k + 1}"
@@ -209,17 +211,14 @@ def read_uff(path: str | Path) -> UffFrf:
                            m.group("ref").strip() if m else None)
         if (rsp, ref) in entries:
             raise InputError(f"{where}: response {rsp!r} / reference {ref!r} appears twice")
-        data = np.asarray(s["data"], dtype=complex)
-        jw = 1j * hz_to_rad(x0)
+        data = np.asarray(s["data"], dtype=complex)[dc:]
+        jw = 1j * hz_to_rad(x0[dc:])
         if kind == "displacement":
             data = data * jw
         elif kind == "acceleration":
             data = data / jw
         entries[(rsp, ref)] = s_rsp * s_ref * data
-    dc = int(np.argmax(x0 != 0.0)) if x0.size and x0[0] == 0.0 else 0
-    if dc:  # the 0 Hz (DC) line of an FFT-based measurement: the grid is > 0 Hz here
-        x0 = x0[dc:]
-        entries = {key: v[dc:] for key, v in entries.items()}
+    x0 = x0[dc:]
     try:
         w = as_omega(hz_to_rad(x0), f"{name}: frequencies")
     except InputError:
@@ -347,6 +346,17 @@ def _node_dir(lab: str, fallback_node: int) -> tuple[int, int]:
         return fallback_node, 0  # scalar direction: the label goes into the id line
 
 
+def _id_line(name: str, rsp: str, ref: str, scalar: bool) -> str:
+    """The dataset's id line ``"name: rsp / ref"`` (80 characters), the name shortened
+    first; where a DOF is scalar its label must read back whole (:func:`read_uff`)."""
+    tail = f": {rsp} / {ref}"
+    if scalar and ("/" in rsp or "/" in ref or len(tail) > 80):
+        raise InputError(
+            f"write_uff: DOF labels {rsp!r} / {ref!r} do not fit a UFF id line (80 "
+            "characters, no '/'): use '<node>:<dir>' labels or shorter ones")
+    return (name[:max(0, 80 - len(tail))] + tail)[:80]
+
+
 def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
     """Write a substructure's FRFs or a result's interface spectra as dataset 58.
 
@@ -403,7 +413,8 @@ def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
                     pyuff.prepare_58(
                         func_type=4, rsp_node=rn, rsp_dir=rd, ref_node=fn, ref_dir=fd,
                         data=y[:, i, j] * factor, x=x,
-                        id1=f"{obj.name}: {obj.dofs[i]} / {obj.dofs[j]}"[:80],
+                        id1=_id_line(obj.name, obj.dofs[i], obj.dofs[j],
+                                     scalar=rd == 0 or fd == 0),
                         ordinate_spec_data_type=code, orddenom_spec_data_type=13, **common,
                     )
                 )
