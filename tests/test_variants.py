@@ -81,5 +81,6 @@ def test_chain_powers_streams_chunks():
     # a prescribed end force on a chain with no impedance (EIM does not apply): direct
     msd = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4), vp.Damper(30.0)], omega=OMEGA)
     got = chain_powers(msd, force_in=1.0, force_out=0)
+    assert got.flags.writeable  # as before: the caller's array
     ref = msd.solve(force_in=1.0, force_out=0).powers()
     assert np.allclose(got, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())

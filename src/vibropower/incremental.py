@@ -214,7 +214,8 @@ def from_chain(chain: Chain, velocity_out) -> ChainState:
         The chain.
     velocity_out : array_like
         ``V_(n+1)``, m/s (0 for a blocked end), as :meth:`vibropower.Chain.solve` takes
-        it (a scalar for every DOF of the end, ``(r,)`` or ``(nf, r)``).
+        it: ``(r,)`` or ``(nf, r)``, or a scalar (0 for any end, any value for an end of
+        one DOF).
     """
     r = chain.interface_sizes
     # validated and shaped as a solve would (a scalar was taken as 0 before)

@@ -459,8 +459,9 @@ def hint_method(key: str) -> str:
 
 def _index(k, top: int, what: str) -> int:
     """1-based ``k`` (an integer, not a bool) in ``1..top`` as a 0-based index."""
-    ok = not isinstance(k, bool | np.bool_) and isinstance(k, int | np.integer | float) \
-        and float(k).is_integer() and 1 <= k <= top
+    ok = not isinstance(k, bool | np.bool_) and isinstance(k, int | np.integer | float |
+                                                           np.floating) \
+        and 1 <= k <= top and float(k).is_integer()  # range first: no float(10**400)
     if not ok:
         raise InputError(f"{what} must be in 1..{top}, got {k!r}")
     return int(k) - 1

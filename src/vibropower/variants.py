@@ -269,7 +269,7 @@ def chain_powers(
     force_out=None,
     chunk_size: int | None = None,
 ) -> np.ndarray:
-    """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W (read-only).
+    """Interface powers of a long chain in bounded memory, ``(nf, n + 1)`` W.
 
     ``chain.solve(..., keep="power", check=False)``: the solve streamed frequency chunk
     by chunk (and on the compiled kernel the chain in segments), keeping only ``P_k``:
@@ -285,6 +285,7 @@ def chain_powers(
     chunk_size : int, optional
         Frequencies per chunk (default from the solvers' memory budget).
     """
-    return chain.solve(force_in=force_in, velocity_in=velocity_in, velocity_out=velocity_out,
-                       force_out=force_out, keep="power", check=False,
-                       chunk_size=chunk_size).powers()
+    res = chain.solve(force_in=force_in, velocity_in=velocity_in, velocity_out=velocity_out,
+                      force_out=force_out, keep="power", check=False, chunk_size=chunk_size)
+    assert res.power_values is not None  # a keep="power" result holds them
+    return res.power_values  # the caller's alone (the result is dropped): writeable, no copy
