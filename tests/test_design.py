@@ -470,3 +470,25 @@ def test_dense_adjoint_on_an_assembly_layout(seed, sizes, kinds, case):
     assert np.abs(resid).max() <= 1e-10 * scale  # the forward fields satisfy the assembly
     for kc, ks in zip(dense_adjoint(sys_c, g_c), dense_adjoint(sys_s, g_s), strict=True):
         assert np.abs(kc - ks).max() <= 1e-8 * np.abs(kc).max()
+
+
+def test_objectives_and_contributions_on_a_power_only_result():
+    """MeanPower of whole interfaces reads a keep="power" result's powers (it raised
+    IndexError); per-DOF paths need F and V and say so in one line."""
+    from vibropower.raft import raft_chain, raft_force
+
+    chain = raft_chain(vp.log_sweep(1.0, 2000.0, 50))
+    full = chain.solve(force_in=raft_force(), velocity_out=0)
+    power = chain.solve(force_in=raft_force(), velocity_out=0, keep="power")
+    for target in ("foundation", 3):
+        objective = vp.design.MeanPower(target, band=(10.0, 500.0))
+        assert objective.value(power) == pytest.approx(objective.value(full), rel=1e-12)
+    with pytest.raises(vp.InputError, match="were not kept: this chain was solved with "
+                       "keep='power'"):
+        power.contributions("foundation")
+
+
+def test_a_numpy_integer_count_meets_the_memory_limit():
+    with pytest.raises(vp.MemoryLimitError, match="terminal DOFs"):
+        vp.Chain([vp.IsolatorSet(1e6, count=np.int64(10**6)), vp.Spring(1.0, ports=1)],
+                 omega=vp.log_sweep(1.0, 1000.0, 2000))

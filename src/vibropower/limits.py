@@ -99,7 +99,8 @@ def model_terminals(model) -> int | None:
         import numpy as np
 
         sizes = [np.size(model.stiffness), np.size(model.loss_factor), np.size(model.mass)]
-        count = model.count if isinstance(model.count, int) else 1
+        count = (int(model.count) if isinstance(model.count, int | np.integer)
+                 and not isinstance(model.count, bool) else 1)
         return 2 * max(*sizes, count)
     if isinstance(model, Group):
         try:

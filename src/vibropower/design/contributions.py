@@ -76,6 +76,8 @@ def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np
     if _is_assembly(result):
         return _assembly_paths(result, k_or_name)
     i = _index(result, k_or_name)
+    if getattr(result, "kept", "all") == "power":  # per-DOF powers need F and V
+        raise result._not_kept("forces and velocities (the paths' powers need them)")
     F_in, V_in = result.forces[i], result.velocities[i]
     F_out, V_out = result.forces[i + 1], result.velocities[i + 1]
     p_in = 0.5 * (np.conj(F_in) * V_in).real

@@ -242,10 +242,18 @@ class MeanPower:
                                 result.velocities[:, d]).real
             return float(w @ p)
         total = 0.0
+        power_only = getattr(result, "kept", "all") == "power"
+        sizes = result.interface_sizes() if power_only else ()
         for t in self.terms(result.substructures):
-            F = result.forces[t.interface][:, t.dofs]
-            V = result.velocities[t.interface][:, t.dofs]
-            p = 0.5 * np.einsum("ij,ij->i", np.conj(F), V).real
+            if power_only:  # a whole interface's power is kept; a DOF's is not
+                if sorted(np.asarray(t.dofs).tolist()) != list(range(sizes[t.interface])):
+                    raise result._not_kept(f"forces and velocities (the power through "
+                                           f"{self.target!r} alone needs them)")
+                p = result.power(t.interface + 1)
+            else:
+                F = result.forces[t.interface][:, t.dofs]
+                V = result.velocities[t.interface][:, t.dofs]
+                p = 0.5 * np.einsum("ij,ij->i", np.conj(F), V).real
             total += t.sign * float(w @ p)
         return total
 
