@@ -489,6 +489,8 @@ def test_objectives_and_contributions_on_a_power_only_result():
 
 
 def test_a_numpy_integer_count_meets_the_memory_limit():
-    with pytest.raises(vp.MemoryLimitError, match="terminal DOFs"):
+    from vibropower.errors import MemoryLimitError
+
+    with pytest.raises(MemoryLimitError, match="terminal DOFs"):
         vp.Chain([vp.IsolatorSet(1e6, count=np.int64(10**6)), vp.Spring(1.0, ports=1)],
                  omega=vp.log_sweep(1.0, 1000.0, 2000))
