@@ -489,7 +489,7 @@ def test_objectives_and_contributions_on_a_power_only_result():
 
 
 def test_a_numpy_integer_count_meets_the_memory_limit():
-    from vibropower.errors import MemoryLimitError
+    from vibropower.limits import MemoryLimitError
 
     with pytest.raises(MemoryLimitError, match="terminal DOFs"):
         vp.Chain([vp.IsolatorSet(1e6, count=np.int64(10**6)), vp.Spring(1.0, ports=1)],
