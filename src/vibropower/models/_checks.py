@@ -11,8 +11,8 @@ def positive(value, model: str, field: str, allow_zero: bool = False) -> np.ndar
     """Return ``value`` as a float array, requiring every entry > 0 (or >= 0)."""
     try:
         arr = np.asarray(value)
-        if arr.dtype.kind not in "biuf":
-            raise TypeError  # strings, objects, None: no number
+        if arr.dtype.kind not in "iuf":
+            raise TypeError  # strings, objects, None, booleans: no number
         arr = arr.astype(float)
     except (TypeError, ValueError):
         raise InputError(f"{model}: {field} must be a number, got {value!r}") from None

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import InputError
 from ..frequency import as_omega
 from ..substructure import Substructure, unique_labels
-from ._checks import positive
+from ._checks import positive, scalar
 
 __all__ = ["RigidBody", "Terminal", "inertia_tensor"]
 
@@ -194,8 +194,12 @@ class RigidBody:
     def static_mobility(self) -> np.ndarray:
         """Frequency-independent part ``G M6^-1 G^T`` (``Y = that / (j omega)``)."""
         where = f"rigid body {self.name!r}"
-        m = float(positive(self.mass, where, "mass"))
-        J = np.asarray(self.inertia, dtype=float)
+        m = scalar(positive(self.mass, where, "mass"), where, "mass")
+        try:
+            J = np.asarray(self.inertia, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: inertia must be a finite 3x3 matrix of numbers, got "
+                             f"{self.inertia!r}") from None
         if J.shape != (3, 3) or not np.all(np.isfinite(J)):
             raise InputError(f"{where}: inertia must be a finite 3x3 matrix, got shape {J.shape}")
         if not np.allclose(J, J.T, rtol=1e-10, atol=0):
