@@ -69,3 +69,17 @@ def test_impedance_condensation_when_a_mobility_is_missing():
     for k_red, k_full in ((1, 1), (2, 3)):
         assert np.allclose(red.force(k_red), full.force(k_full), rtol=1e-9)
         assert np.allclose(red.velocity(k_red), full.velocity(k_full), rtol=1e-9)
+
+
+def test_combine_keeps_the_outer_dof_labels():
+    """The condensed part's DOFs are the first part's inputs and the last's outputs, by
+    label ('name.dof' references and objectives on a condensed chain rely on them)."""
+    from vibropower.raft import raft_models
+    from vibropower.subsystem import combine
+
+    models = raft_models()[1:4]
+    w = vp.log_sweep(1.0, 2000.0, 20)
+    parts = [m.substructure(w) for m in models]
+    c = combine(models, omega=w)
+    assert c.dofs == (*parts[0].dofs[:parts[0].n_in], *parts[-1].dofs[parts[-1].n_in:])
+    assert c.dofs[0] == "top1" and c.dofs[-1] == "bottom4"
