@@ -228,6 +228,9 @@ class FEModel:
         where = self._where()
         M, K, C, _ = self._matrices()
         n = K.shape[0]
+        if n < 2:  # eigsh takes fewer modes than DOFs: one DOF has no modal reduction
+            raise InputError(f"{where}: a model of one DOF has no modal reduction: use "
+                             "method='exact'")
         p = min(n - 1, 30) if self.n_modes is None else self.n_modes
         if int(p) != p or not 1 <= p < n:
             raise InputError(f"{where}: n_modes must be an integer in 1..{n - 1}, got {p!r}")

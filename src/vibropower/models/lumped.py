@@ -197,4 +197,5 @@ class Damper:
         """
         where = f"damper {self.name!r}"
         c = scalar(positive(self.damping, where, "damping"), where, "damping")
+        as_omega(omega, f"{where}: omega")  # named as the damper, not as the spring below
         return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)
