@@ -303,3 +303,21 @@ def test_the_numpy_path_flags_nothing_for_units(scale):
             got = scaled.solve(**bc, method="emm")
     np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
                                atol=1e-14 * np.max(np.abs(ref)))
+
+
+def test_power_csv_rows_of_the_wrong_width_are_refused(tmp_path):
+    from vibropower.io.output import read_power_csv
+
+    path = tmp_path / "p.csv"
+    path.write_text("omega_rad_s,P1_W\n1,2,3\n4,5,6\n")
+    with pytest.raises(vp.InputError, match="row 2 has 3 values for 2 columns"):
+        read_power_csv(path)
+    path.write_text("")
+    with pytest.raises(vp.InputError, match="empty"):
+        read_power_csv(path)
+
+
+def test_a_complex_inertia_is_refused():
+    body = vp.RigidBody(1.0, np.eye(3) * (1 + 0.1j), inputs=[((0, 0, 0), "z")], name="r")
+    with pytest.raises(vp.InputError, match="inertia must be a finite 3x3 matrix"):
+        body.substructure(np.array([1.0, 2.0]))

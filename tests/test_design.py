@@ -494,3 +494,11 @@ def test_a_numpy_integer_count_meets_the_memory_limit():
     with pytest.raises(MemoryLimitError, match="terminal DOFs"):
         vp.Chain([vp.IsolatorSet(1e6, count=np.int64(10**6)), vp.Spring(1.0, ports=1)],
                  omega=vp.log_sweep(1.0, 1000.0, 2000))
+
+
+def test_sensitivities_of_a_power_only_result_say_what_is_missing():
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"), vp.Spring(1e4, name="k"),
+                      vp.Damper(30.0, name="d")], omega=vp.log_sweep(1.0, 100.0, 20))
+    res = chain.solve(force_in=1.0, velocity_out=0, keep="power")
+    with pytest.raises(vp.InputError, match="sensitivities need them"):
+        vp.design.chain_sensitivities(res, vp.design.MeanPower("k"))

@@ -321,3 +321,18 @@ def test_the_kernel_solves_matrices_of_any_scale(scale, method):
     y = Y[0]  # V_2 = 0: F_2 = Y21/Y22 F_1 (taken unscaled: Y12 Y21 would underflow)
     blocked = (y[0, 0] - y[0, 1] * y[1, 0] / y[1, 1]) * np.array([1.0, scale, 1.0])
     np.testing.assert_allclose(res.power(1), 0.5 * np.real(blocked), rtol=1e-13)
+
+
+def test_the_start_solve_keeps_its_rcond_at_any_scale():
+    """A prescribed V_1 (the start solve): a nearly singular part flags the same rcond at
+    scale 1e160 as at 1 (a NaN norm ratio made it 1.0 there)."""
+    w = np.array([10.0, 20.0, 30.0, 40.0])
+    base = np.array([[1, 1, 0], [1, 1 + 1e-13, 0], [0, 0, 1]]) * (0.3 - 1j)
+    rc = []
+    for scale in (1.0, 1e160):
+        chain = vp.Chain([vp.Substructure.from_mobility(w, np.tile(base * scale, (4, 1, 1)),
+                                                        2, name="A")])
+        res = chain.solve(velocity_in=np.array([1.0, 2.0]) * scale, velocity_out=0,
+                          backend="numba", method="emm", check=False)
+        rc.append(res.matrices["rcond"].min())
+    assert rc[0] < 1e-10 and rc[1] < 1e-6

@@ -221,3 +221,20 @@ def test_long_names_and_labels_in_the_id_line(tmp_path):
     with pytest.raises(vp.InputError, match="do not fit a UFF id line"):
         write_uff(tmp_path / "bad.uff", bad)
     assert not (tmp_path / "bad.uff").exists()
+
+
+def test_third_party_id_lines_do_not_rename_scalar_dofs(tmp_path):
+    """Only vibropower's own files carry labels in the id line: a third-party scalar DOF
+    is its node number, whatever its id line says; labels with ': ' are refused."""
+    sets = [pyuff.prepare_58(
+        binary=1, func_type=4, rsp_node=n, rsp_dir=0, ref_node=1, ref_dir=0,
+        data=np.ones(F_HZ.size, complex), x=F_HZ, id1="Test 3: velocity / force",
+        rsp_ent_name="rig", ref_ent_name="rig", abscissa_spacing=1,
+        abscissa_spec_data_type=18, ordinate_spec_data_type=11, orddenom_spec_data_type=13)
+        for n in (1, 2)]
+    path = tmp_path / "rig.uff"
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")
+    assert set(read_uff(path).labels) == {"1", "2"}
+    bad = vp.Substructure.from_mobility(W, _mobility(W), 1, dofs=["p: 1", "q", "3:z"])
+    with pytest.raises(vp.InputError, match="do not fit a UFF id line"):
+        write_uff(tmp_path / "bad.uff", bad)

@@ -107,12 +107,17 @@ def _owned(a: np.ndarray, source) -> np.ndarray:
         a = a.copy()
     elif a.base is not None and not _frozen(a):  # a view of memory that is not ours
         a = a.copy()
+    elif _frozen(a) and src is not None and np.may_share_memory(a, src):
+        # shared: our own read-only view (its flag is ours, not the caller's array's)
+        a = a.view()
     a.flags.writeable = False
     return a
 
 
 def _frozen(a: np.ndarray) -> bool:
-    """Whether nothing can write into ``a``'s memory: read-only down to its owner."""
+    """Whether nothing can write into ``a``'s memory: read-only down to its owner.  (An
+    owner array can be made writeable again by whoever holds it: a caller who does so
+    and writes has changed the matrix of every part built on it, as documented.)"""
     x: object = a
     while isinstance(x, np.ndarray):
         if x.flags.writeable:
@@ -286,8 +291,8 @@ class Substructure:
         matrix : array_like
             Mobility, m s^-1 N^-1, shape ``(nf, n, n)`` (or ``(n, n)``, constant over
             frequency); forces applied to the substructure, inputs first.  Kept as a
-            read-only copy (a read-only array, which nothing can change, is shared
-            instead: many parts can hold one matrix).
+            read-only copy; a read-only array is shared instead (many parts can hold
+            one matrix), so do not make it writeable again.
         n_in : int
             The first ``n_in`` terminals are inputs, the rest outputs.
         name : str, optional

@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import InputError, InterfaceError, NotApplicableError
 from .solvers.step import StepBlocks, condense
-from .substructure import Model, Substructure, unique_labels
+from .substructure import Model, Substructure
 
 __all__ = ["combine", "combine_pair"]
 
@@ -112,8 +112,9 @@ def combine_pair(a: Substructure, b: Substructure, name: str | None = None) -> S
         raise InterfaceError(f"{a.name!r} and {b.name!r} have different frequency grids")
     label = name if name is not None else f"{a.name}+{b.name}"
     w = a.omega
-    # the outer DOFs keep their labels: a's inputs, b's outputs
-    dofs = unique_labels([*a.dofs[:a.n_in], *b.dofs[b.n_in:]])
+    # the outer DOFs keep their labels (a's inputs, b's outputs) where they are distinct
+    outer = [*a.dofs[:a.n_in], *b.dofs[b.n_in:]]
+    dofs = outer if len(set(outer)) == len(outer) else None
     if a.form == "series" and b.form == "series":
         return Substructure.series(w, a.compliance() + b.compliance(), name=label, dofs=dofs)
     if _has_mobility(a) and _has_mobility(b):

@@ -317,6 +317,8 @@ class MeanPower:
             aF[:, d] = c * result.velocities[idx][:, d]
             aV[:, d] = c * result.forces[idx][:, d]
             return aF, aV
+        if getattr(result, "kept", "all") == "power":  # the adjoint's sources are F, V
+            raise result._not_kept("forces and velocities (sensitivities need them)")
         gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
         gV = [np.zeros_like(g) for g in gF]
         for t in self.terms(result.substructures):

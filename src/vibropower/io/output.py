@@ -32,11 +32,12 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from ..errors import NonFiniteResultError
+from ..errors import InputError, NonFiniteResultError
 
 __all__ = [
     "parts_power_csv_writer",
@@ -198,11 +199,25 @@ def read_power_csv(path) -> tuple[list[str], np.ndarray]:
     path : path-like
         A ``power.csv`` written by :func:`power_csv_writer`.
     """
+    name = Path(path).name
     with open(path, encoding="utf-8-sig", newline="") as fh:
         rows = csv.reader(fh)  # quoted names (a comma, a line break) as written
-        header = next(rows)
-        table = np.array([[float(v) for v in row] for row in rows if row], dtype=float)
-    return header, table.reshape(-1, len(header))
+        header = next(rows, None)
+        if not header:
+            raise InputError(f"{name}: empty, no header line")
+        table = []
+        for i, row in enumerate(rows, start=2):
+            if not any(v.strip() for v in row):
+                continue
+            if len(row) != len(header):
+                raise InputError(f"{name}: row {i} has {len(row)} values for "
+                                 f"{len(header)} columns")
+            try:
+                table.append([float(v) for v in row])
+            except ValueError:
+                raise InputError(f"{name}: row {i} holds a value that is not a number"
+                                 ) from None
+    return header, np.array(table, dtype=float).reshape(-1, len(header))
 
 
 def _frequency_columns(omega: np.ndarray, unit: str) -> tuple[list[str], list[np.ndarray]]:

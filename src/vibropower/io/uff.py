@@ -204,7 +204,9 @@ def read_uff(path: str | Path) -> UffFrf:
         x = np.asarray(s["x"], dtype=float)
         if x.shape != x0.shape or not np.allclose(x, x0, rtol=GRID_RTOL, atol=0):
             raise InputError(f"{where}: its frequencies differ from the first FRF's")
-        m = _ID.match(str(s.get("id1", "")).strip())  # the labels vibropower wrote
+        # the labels of a scalar DOF, where vibropower wrote them (its entity name)
+        mine = str(s.get("rsp_ent_name", "")).strip() == "vibropower"
+        m = _ID.match(str(s.get("id1", "")).strip()) if mine else None
         rsp, s_rsp = label(s["rsp_node"], s["rsp_dir"], where,
                            m.group("rsp").strip() if m else None)
         ref, s_ref = label(s["ref_node"], s["ref_dir"], where,
@@ -350,10 +352,11 @@ def _id_line(name: str, rsp: str, ref: str, scalar: bool) -> str:
     """The dataset's id line ``"name: rsp / ref"`` (80 characters), the name shortened
     first; where a DOF is scalar its label must read back whole (:func:`read_uff`)."""
     tail = f": {rsp} / {ref}"
-    if scalar and ("/" in rsp or "/" in ref or len(tail) > 80):
+    if scalar and any(c in lab for lab in (rsp, ref) for c in ("/", ": ")) \
+            or scalar and len(tail) > 80:
         raise InputError(
             f"write_uff: DOF labels {rsp!r} / {ref!r} do not fit a UFF id line (80 "
-            "characters, no '/'): use '<node>:<dir>' labels or shorter ones")
+            "characters, no '/' or ': '): use '<node>:<dir>' labels or shorter ones")
     return (name[:max(0, 80 - len(tail))] + tail)[:80]
 
 

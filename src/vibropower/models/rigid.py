@@ -196,6 +196,8 @@ class RigidBody:
         where = f"rigid body {self.name!r}"
         m = scalar(positive(self.mass, where, "mass"), where, "mass")
         try:
+            if np.iscomplexobj(self.inertia):  # the cast would keep the real part, silently
+                raise TypeError
             J = np.asarray(self.inertia, dtype=float)
         except (TypeError, ValueError):
             raise InputError(f"{where}: inertia must be a finite 3x3 matrix of numbers, got "

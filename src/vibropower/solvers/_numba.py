@@ -745,7 +745,8 @@ def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, 
             Fi[i, w] = X1[i, 0].imag
             x2 += _abs2(X1[i, 0])
         if want_rc:
-            val = min(np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)), _pivot_ratio(A1, r0))
+            # the pivot ratio first: a NaN norm ratio (beyond ~1e+-154) drops out
+            val = min(_pivot_ratio(A1, r0), np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)))
             if probe:
                 p2 = 0.0
                 xp2 = 0.0
