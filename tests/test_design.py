@@ -502,3 +502,13 @@ def test_sensitivities_of_a_power_only_result_say_what_is_missing():
     res = chain.solve(force_in=1.0, velocity_out=0, keep="power")
     with pytest.raises(vp.InputError, match="sensitivities need them"):
         vp.design.chain_sensitivities(res, vp.design.MeanPower("k"))
+
+
+@pytest.mark.parametrize("bad", [True, float("nan"), 2.5, 9])
+def test_contributions_refuse_a_bad_substructure_in_one_line(bad):
+    from vibropower.raft import raft_chain, raft_force
+
+    res = raft_chain(vp.log_sweep(1.0, 2000.0, 20)).solve(force_in=raft_force(),
+                                                          velocity_out=0)
+    with pytest.raises(vp.InputError, match=r"substructure must be a name or in 1\.\.5"):
+        res.contributions(bad)

@@ -40,10 +40,12 @@ def _index(result, k_or_name) -> int:
                 f"{len(hits)} substructures named {k_or_name!r}; the chain has {', '.join(names)}"
             )
         return hits[0]
-    k = int(k_or_name)
-    if k != k_or_name or not 1 <= k <= len(names):
+    ok = not isinstance(k_or_name, bool | np.bool_) and isinstance(
+        k_or_name, int | np.integer | float | np.floating) and 1 <= k_or_name <= len(names) \
+        and float(k_or_name).is_integer()
+    if not ok:
         raise InputError(f"substructure must be a name or in 1..{len(names)}, got {k_or_name!r}")
-    return k - 1
+    return int(k_or_name) - 1
 
 
 def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray]:

@@ -182,7 +182,7 @@ class RaftBuild:
         x : mapping of str to float
             Values of the design parameters.
         include_raft : bool
-            Also give the upper isolators' deflections under the raft's weight; see
+            Add the raft's own weight to the lower isolators' load; see
             :func:`static_deflections`.
         """
         return static_deflections(self.parameters(x), include_raft)
