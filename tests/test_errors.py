@@ -174,6 +174,10 @@ CASES = [
                        vp.Mass(1.0, ports=2, name="m2").substructure(2 * W)], name="g"
                       ).substructure(W), vp.InterfaceError,
      "group 'g': part 'm2' is on a different frequency grid"),
+    ("FE inputs a string",
+     lambda: vp.FEModel(np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]]), inputs="ab",
+                        outputs=[1], method="exact", name="fe").substructure(W),
+     vp.InputError, "FE model 'fe': inputs must be a sequence of DOF indices or labels"),
     ("beam inputs a string",
      lambda: vp.Chain([vp.Beam("free-free", 1.0, inputs="abc", mass=1.0, omega1=10.0,
                                name="b")], omega=W), vp.InputError,

@@ -199,6 +199,10 @@ class FEModel:
         index = {lab: i for i, lab in enumerate(labels)}
         out: list[int] = []
         for key, items in (("inputs", self.inputs), ("outputs", self.outputs)):
+            if isinstance(items, str | bytes) or not hasattr(items, "__iter__"):
+                # a string is no sequence of labels here: "ab" is not ["a", "b"]
+                raise InputError(f"{self._where()}: {key} must be a sequence of DOF "
+                                 f"indices or labels (e.g. [0] or ['tip']), got {items!r}")
             for t in items:
                 if isinstance(t, (int, np.integer)) and not isinstance(t, bool):
                     if not 0 <= t < len(labels):
