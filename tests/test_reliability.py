@@ -725,3 +725,14 @@ def test_a_spectrum_csv_with_a_bom_reads(tmp_path):
     omega, value = read_spectrum(path)
     np.testing.assert_allclose(omega, vp.hz_to_rad([1.0, 2.0]))
     np.testing.assert_allclose(value[:, 0], [2 + 3j, 4 + 5j])
+
+
+def test_the_memory_estimate_counts_modes(monkeypatch):
+    """A beam of two terminals and 10^4 modes built 265 MB under a 10 MB limit: the
+    estimate counted terminals only."""
+    import vibropower.limits as limits
+
+    monkeypatch.setattr(limits, "MEMORY_LIMIT", 10_000_000)
+    with pytest.raises(limits.MemoryLimitError, match="2 terminal DOFs and 10000 modes"):
+        vp.Chain([vp.Beam("free-free", 2.0, inputs=[0.5], outputs=[1.5], n_modes=10_000,
+                          mass=5.0, omega1=50.0)], omega=vp.log_sweep(1.0, 1000.0, 500))

@@ -141,6 +141,30 @@ def check_model_memory(model, nf: int, what: str) -> None:
     """
     n = model_terminals(model)
     if n is not None:
-        check_memory(
-            matrix_stack_bytes(nf, n), f"{what}: {n} terminal DOFs on {nf} frequencies"
-        )
+        p = model_modes(model)
+        if p:  # the modal sum's (nf, p) factors and its (nf, n, p) intermediate
+            check_memory(matrix_stack_bytes(nf, n) + float(nf) * p * COMPLEX * (3 + n),
+                         f"{what}: {n} terminal DOFs and {p} modes on {nf} frequencies")
+        else:
+            check_memory(
+                matrix_stack_bytes(nf, n), f"{what}: {n} terminal DOFs on {nf} frequencies"
+            )
+
+
+def model_modes(model) -> int:
+    """Modes a model sums over, from its parameters alone (0: none, or unknown).
+
+    Parameters
+    ----------
+    model : object
+        A model of :mod:`vibropower.models`.
+    """
+    import numpy as np
+
+    p = getattr(model, "n_modes", None)
+    if isinstance(p, int | np.integer) and not isinstance(p, bool) and p > 0:
+        return int(p)
+    shapes = getattr(model, "shapes", None)
+    if shapes is not None and np.ndim(shapes) == 2:
+        return int(np.shape(shapes)[1])
+    return 0
