@@ -19,7 +19,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import vibropower as vp  # noqa: E402
-from vibropower.conventions import power  # noqa: E402
+from vibropower.core.conventions import power  # noqa: E402
 from vibropower.solvers import solve_emm  # noqa: E402
 
 
@@ -111,9 +111,8 @@ def _fmt(c) -> str:
 
 # -- cases ---------------------------------------------------------------------------
 def raft(nf: int):
-    """The paper's raft (vibropower.raft) on ``nf`` log-spaced frequencies."""
-    from vibropower import raft as r
-
+    """The paper's raft (vibropower.studies.raft) on ``nf`` log-spaced frequencies."""
+    from vibropower.studies import raft as r
     omega = vp.log_sweep(1.0, 2000.0, nf)
     chain = r.raft_chain(omega)
     return chain, {"force_in": r.raft_force(), "velocity_out": 0}

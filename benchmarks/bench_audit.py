@@ -7,7 +7,7 @@ prints ``default/unchecked`` and ``audit/unchecked`` (the audit of the default s
 result, with the kernel's norms and own-matrix powers) and ``reads audit/unchecked``
 (the audit of a ``check=False`` result, which reads every matrix itself).  With
 ``--old`` (a ``checks.py`` of another revision, e.g.
-``git show main:src/vibropower/checks.py > /tmp/old_checks.py``) that module's
+``git show main:src/vibropower/audit/checks.py > /tmp/old_checks.py``) that module's
 ``check_result`` is timed on the same result beside it (``old audit``), and both reports
 are compared (messages and flags must be identical).
 
@@ -29,8 +29,8 @@ import numpy as np
 from _common import build_audit_passes, random_mobility_chain, table, timeit
 
 import vibropower as vp
-from vibropower import checks
-from vibropower.raft import raft_chain, raft_force
+from vibropower.audit import checks
+from vibropower.studies.raft import raft_chain, raft_force
 
 
 def _load_old(path: str):

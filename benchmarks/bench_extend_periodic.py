@@ -18,10 +18,10 @@ import numpy as np
 from _common import blas_threads, machine, random_mobility_chain, table, timeit
 
 import vibropower as vp
-from vibropower.incremental import from_chain
-from vibropower.periodic import solve_periodic
 from vibropower.solvers.emm import emm_blocks
+from vibropower.solvers.incremental import from_chain
 from vibropower.solvers.step import condense
+from vibropower.studies.periodic import solve_periodic
 
 
 def extend_case(n: int, nf: int, reps: int) -> list:

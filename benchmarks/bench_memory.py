@@ -3,10 +3,10 @@
 ``python benchmarks/bench_memory.py [--quick]``.  Cases (target: below 1.5 GB each):
 
 * ``raft``: the raft at 10^6 frequencies (10^5 with --quick), models evaluated and solved a
-  frequency chunk at a time by :func:`vibropower.variants.sweep` (one variant), keeping
+  frequency chunk at a time by :func:`vibropower.studies.variants.sweep` (one variant), keeping
   every interface power;
 * ``chain``: n = 10^4 random substructures (16 distinct, cycled), r = 6, nf = 10^3, all
-  interface powers by :func:`vibropower.variants.chain_powers` (now ``keep="power",
+  interface powers by :func:`vibropower.studies.variants.chain_powers` (now ``keep="power",
   check=False``, as ``power``);
 * ``power``: the same chain by ``chain.solve(..., keep="power", check=False)`` (target:
   below 300 MB; on the kernel the chain is solved in segments, ``solvers/emm.py:
@@ -32,8 +32,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def _raft_variant(_):
-    from vibropower import raft
-
+    from vibropower.studies import raft
     return raft.raft_models()
 
 
@@ -44,12 +43,11 @@ def child(case: str, size: int, chunk: int | None) -> dict:
     from _common import random_mobility_chain
 
     import vibropower as vp
-    from vibropower.variants import chain_powers, sweep
+    from vibropower.studies.variants import chain_powers, sweep
 
     t0 = time.perf_counter()
     if case == "raft":
-        from vibropower import raft
-
+        from vibropower.studies import raft
         omega = vp.log_sweep(1.0, 2000.0, size)
         res = sweep(_raft_variant, [None], omega, force_in=raft.raft_force(), velocity_out=0,
                     frequency_chunk=chunk or 50_000, progress=False)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from _common import blas_threads, has_numba, machine, random_mobility_chain, table, timeit
 
-from vibropower.conventions import power
+from vibropower.core.conventions import power
 from vibropower.solvers import options, solve_emm
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import vibropower as vp
-from vibropower.cli import main
+from vibropower.app.cli import main
 
 SWEEP = "[sweep]\nomega_min = 2.0\nomega_max = 200.0\npoints = 7\n"
 

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from vibropower import design
-from vibropower.conventions import power_db
-from vibropower.raft import raft_omega, raft_parameters
+from vibropower.core.conventions import power_db
+from vibropower.studies.raft import raft_omega, raft_parameters
 
 BAND = (20.0, 500.0)
 MAX_DEFLECTION = 5e-3  # m

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import vibropower as vp
-from vibropower.raft import dissipation_shares, raft_chain, raft_force, solve_raft
+from vibropower.studies.raft import dissipation_shares, raft_chain, raft_force, solve_raft
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vibropower as vp
-from vibropower.errors import InputError, NotApplicableError, SingularSystemError
+from vibropower.core.errors import InputError, NotApplicableError, SingularSystemError
 
 W = np.geomspace(5.0, 3000.0, 17)
 
@@ -80,7 +80,7 @@ def both(parts, joins, forces, velocities, methods=("progressive", "direct")):
 def raft_case(case: int):
     """The raft chain and end values for the paper's case 1-4 (cases 2-4 end at the raft's
     four lower mounting points, its outputs, so that both ends have DOFs)."""
-    from vibropower.raft import raft_chain
+    from vibropower.studies.raft import raft_chain
 
     full = raft_chain(W)
     chain = vp.Chain(full.substructures[:3]) if case > 1 else full
@@ -397,7 +397,7 @@ def test_tree_recursion_on_a_chain_equals_the_chain(case):
     cres = chain.solve(**kw, method="direct")
     system = chain.to_assembly(**kw).system()
     F, V, rc = solve_tree(system, topology(system))
-    from vibropower.assembly_result import AssemblyResult
+    from vibropower.systems.assembly_result import AssemblyResult
 
     res = AssemblyResult(system, F, V, "progressive", rc)
     scale = np.max(np.abs(cres.powers()))

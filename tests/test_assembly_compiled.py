@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 from test_assembly import W, build, compare, passive_mobility
 
 import vibropower as vp
-from vibropower.assembly_checks import _absorbed_own
-from vibropower.assembly_result import AssemblyResult
-from vibropower.errors import NumericalWarning, SingularSystemError
+from vibropower.audit.assembly_checks import _absorbed_own
+from vibropower.core.errors import NumericalWarning, SingularSystemError
+from vibropower.systems.assembly_result import AssemblyResult
 
 pytest.importorskip("numba")
 

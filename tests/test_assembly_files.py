@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vibropower.cli import main
-from vibropower.errors import ModelFileError
+from vibropower.app.cli import main
+from vibropower.core.errors import ModelFileError
 from vibropower.io.model_file import load_model, parse_model
 from vibropower.io.output import read_power_csv
 
@@ -151,7 +151,7 @@ def test_plot_of_an_assembly_skips_lossless_parts(tmp_path):
 
 
 def test_cli_bands_for_an_assembly_and_netcdf_refused(tmp_path, capsys):
-    from vibropower.bands import band_power
+    from vibropower.studies.bands import band_power
 
     assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--no-plot",
                  "--bands", "third-octave"]) == 0
@@ -196,7 +196,7 @@ def test_cli_run_in_hz_gives_assembly_files_a_frequency_column(tmp_path):
         assert header[:2] == ["omega_rad_s", "frequency_Hz"], name
         np.testing.assert_allclose(table[:, 1], table[:, 0] / (2 * np.pi), rtol=1e-15)
     assert (tmp_path / "power.png").exists()
-    from vibropower.plotting import plot_spectra
+    from vibropower.app.plotting import plot_spectra
 
     _, ax, lines = plot_spectra(np.array([2 * np.pi, 4 * np.pi]), {"a": np.ones(2)},
                                 unit="hz")

@@ -5,8 +5,8 @@ import pytest
 from chains import boundary, random_chain, random_model_chain
 
 import vibropower as vp
-from vibropower import checks
-from vibropower.results import Result
+from vibropower.audit import checks
+from vibropower.systems.results import Result
 
 pytest.importorskip("numba")
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import vibropower as vp
-from vibropower.bands import G, band_edges, band_power, nominal_label
-from vibropower.cli import main
+from vibropower.app.cli import main
 from vibropower.io import load_model
+from vibropower.studies.bands import G, band_edges, band_power, nominal_label
 
 
 def test_edges_follow_the_iec_61260_1_base_10_formula():

@@ -10,9 +10,9 @@ import pytest
 from chains import boundary, random_chain
 
 import vibropower as vp
-from vibropower.cli import main
+from vibropower.app.cli import main
 from vibropower.io.output import read_power_csv
-from vibropower.raft import solve_raft
+from vibropower.studies.raft import solve_raft
 
 ROOT = Path(__file__).resolve().parents[1]
 RAFT_TOML = ROOT / "examples" / "raft.toml"

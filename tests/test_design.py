@@ -9,7 +9,7 @@ from chains import boundary, spd
 import vibropower as vp
 from vibropower import design
 from vibropower.design.raft_design import RaftBuild, static_deflections
-from vibropower.raft import raft_parameters, solve_raft
+from vibropower.studies.raft import raft_parameters, solve_raft
 
 RAFT_X = {
     "upper_stiffness": 1.67e6,
@@ -276,7 +276,7 @@ def test_minimize_respects_constraints(raft_build):
 def test_cli_run_writes_contributions(tmp_path):
     from pathlib import Path
 
-    from vibropower.cli import main
+    from vibropower.app.cli import main
 
     model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
     status = main(["run", str(model), "--out", str(tmp_path), "--no-plot",
@@ -291,7 +291,7 @@ def test_cli_run_writes_contributions(tmp_path):
 def test_cli_optimise(tmp_path, capsys):
     from pathlib import Path
 
-    from vibropower.cli import main
+    from vibropower.app.cli import main
 
     text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
     text = text.replace("points = 2000", "points = 300")
@@ -320,7 +320,7 @@ def test_cli_optimise_refuses_bad_vary_in_one_line(vary, message, tmp_path, caps
     internal errors, exit 1)."""
     from pathlib import Path
 
-    from vibropower.cli import main
+    from vibropower.app.cli import main
 
     model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
     status = main(["optimise", str(model), "--objective", "foundation", "--vary", vary,
@@ -391,7 +391,7 @@ def test_optimise_raft_example(tmp_path):
 def test_readme_design_block_runs():
     from pathlib import Path
 
-    from vibropower.raft import raft_chain
+    from vibropower.studies.raft import raft_chain
 
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     block = next(b.split("```")[0] for b in text.split("```python\n")[1:]
@@ -475,7 +475,7 @@ def test_dense_adjoint_on_an_assembly_layout(seed, sizes, kinds, case):
 def test_objectives_and_contributions_on_a_power_only_result():
     """MeanPower of whole interfaces reads a keep="power" result's powers (it raised
     IndexError); per-DOF paths need F and V and say so in one line."""
-    from vibropower.raft import raft_chain, raft_force
+    from vibropower.studies.raft import raft_chain, raft_force
 
     chain = raft_chain(vp.log_sweep(1.0, 2000.0, 50))
     full = chain.solve(force_in=raft_force(), velocity_out=0)
@@ -489,7 +489,7 @@ def test_objectives_and_contributions_on_a_power_only_result():
 
 
 def test_a_numpy_integer_count_meets_the_memory_limit():
-    from vibropower.limits import MemoryLimitError
+    from vibropower.core.limits import MemoryLimitError
 
     with pytest.raises(MemoryLimitError, match="terminal DOFs"):
         vp.Chain([vp.IsolatorSet(1e6, count=np.int64(10**6)), vp.Spring(1.0, ports=1)],
@@ -506,7 +506,7 @@ def test_sensitivities_of_a_power_only_result_say_what_is_missing():
 
 @pytest.mark.parametrize("bad", [True, float("nan"), 2.5, 9])
 def test_contributions_refuse_a_bad_substructure_in_one_line(bad):
-    from vibropower.raft import raft_chain, raft_force
+    from vibropower.studies.raft import raft_chain, raft_force
 
     res = raft_chain(vp.log_sweep(1.0, 2000.0, 20)).solve(force_in=raft_force(),
                                                           velocity_out=0)

@@ -331,7 +331,7 @@ def test_assembly_contributions_sum_to_the_power(two_rafts_result, band):
 
 
 def test_chain_result_contributions_method(two_rafts_result):
-    from vibropower.raft import solve_raft
+    from vibropower.studies.raft import solve_raft
 
     res = solve_raft(points=200)
     a = res.contributions("foundation", band=(20.0, 500.0))
@@ -342,7 +342,7 @@ def test_chain_result_contributions_method(two_rafts_result):
 
 
 def test_cli_run_assembly_writes_contributions(tmp_path):
-    from vibropower.cli import main
+    from vibropower.app.cli import main
 
     model = ROOT / "examples" / "two_rafts.toml"
     status = main(["run", str(model), "--out", str(tmp_path), "--no-plot",

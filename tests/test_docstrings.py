@@ -117,4 +117,5 @@ def test_every_public_parameter_is_documented():
 def test_public_objects_are_found():
     quals = [q for q, _ in _public_objects()]
     assert len(quals) > 250
-    assert "vibropower.chain.Chain.solve" in quals and "vibropower.models.lumped.Mass" in quals
+    assert "vibropower.systems.chain.Chain.solve" in quals
+    assert "vibropower.models.lumped.Mass" in quals

@@ -8,27 +8,27 @@ import importlib
 import pytest
 
 MODULES = [
-    "vibropower.chain",
-    "vibropower.frequency",
-    "vibropower.results",
-    "vibropower.raft",
-    "vibropower.plotting",
-    "vibropower.substructure",
+    "vibropower.systems.chain",
+    "vibropower.core.frequency",
+    "vibropower.systems.results",
+    "vibropower.studies.raft",
+    "vibropower.app.plotting",
+    "vibropower.core.substructure",
     "vibropower.io.model_file",
-    "vibropower.assembly",
-    "vibropower.assembly_result",
-    "vibropower.dofs",
+    "vibropower.systems.assembly",
+    "vibropower.systems.assembly_result",
+    "vibropower.core.dofs",
     "vibropower.models.lumped",
     "vibropower.models.rigid",
     "vibropower.models.beam",
-    "vibropower.bands",
+    "vibropower.studies.bands",
     "vibropower.design.adjoint",
 ]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_examples_run(name):
-    if name == "vibropower.plotting":
+    if name == "vibropower.app.plotting":
         pytest.importorskip("matplotlib")
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
@@ -38,12 +38,14 @@ def test_examples_run(name):
 
 def test_main_entry_points_have_examples():
     import vibropower as vp
+    from vibropower.app import plotting
     from vibropower.io import load_model
-    from vibropower.raft import solve_raft
+    from vibropower.studies import bands
+    from vibropower.studies.raft import solve_raft
 
     for obj in (vp.Chain, vp.Chain.solve, vp.Result, vp.Result.check, vp.log_sweep,
-                vp.plotting.plot_power, vp.Substructure.from_mobility, load_model, solve_raft,
+                plotting.plot_power, vp.Substructure.from_mobility, load_model, solve_raft,
                 vp.Mass, vp.Spring, vp.Damper, vp.RigidBody, vp.Beam, vp.inertia_tensor,
-                vp.linear_sweep, vp.hz_to_rad, vp.design.gradient, vp.bands.band_power,
-                vp.bands.nominal_label):
+                vp.linear_sweep, vp.hz_to_rad, vp.design.gradient, bands.band_power,
+                bands.nominal_label):
         assert "Examples\n" in (obj.__doc__ or ""), obj.__qualname__

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vibropower.cli import main
+from vibropower.app.cli import main
 from vibropower.io.model_file import load_model
 
 ROOT = Path(__file__).resolve().parents[1]

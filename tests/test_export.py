@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import vibropower as vp
-from vibropower.cli import main
+from vibropower.app.cli import main
 from vibropower.io import load_model
 
 xr = pytest.importorskip("xarray")
@@ -15,7 +15,7 @@ pd = pytest.importorskip("pandas")
 
 @pytest.fixture(scope="module")
 def result():
-    from vibropower.raft import solve_raft
+    from vibropower.studies.raft import solve_raft
 
     return solve_raft(points=60)
 
@@ -76,7 +76,7 @@ def test_missing_package_message(monkeypatch, result):
         return real(name, *a, **k)
 
     monkeypatch.setattr(builtins, "__import__", fake)
-    with pytest.raises(vp.errors.MissingDependencyError, match=r"vibropower\[data\]"):
+    with pytest.raises(vp.core.errors.MissingDependencyError, match=r"vibropower\[data\]"):
         result.to_xarray()
 
 

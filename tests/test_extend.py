@@ -7,7 +7,7 @@ import pytest
 from chains import boundary, max_rel_diff, random_chain
 
 import vibropower as vp
-from vibropower.incremental import from_chain, prepare
+from vibropower.solvers.incremental import from_chain, prepare
 
 
 @pytest.mark.parametrize("blocked", [False, True])

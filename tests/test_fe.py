@@ -77,7 +77,7 @@ def test_rigid_body_modes_and_natural_frequencies(beam_fe):
 def test_terminal_labels_and_model_protocol(beam_fe):
     M, K, labels = beam_fe[3]
     fe = FEModel(M, K, dofs=labels, inputs=["w@0", 3], outputs=[labels[-2]], n_modes=8)
-    assert isinstance(fe, vp.substructure.Model)
+    assert isinstance(fe, vp.core.substructure.Model)
     s = fe.substructure(np.array([10.0, 20.0]))
     assert s.dofs == ("w@0", "slope@0.03", "w@6") and s.n_in == 2
     assert np.allclose(s.matrix, np.swapaxes(s.matrix, 1, 2))  # reciprocity

@@ -21,7 +21,7 @@ def _same_report(a, b):
     array apart, a chunk's over the kernel's stacked outputs: another summation order)."""
     assert a.ok == b.ok and a.messages == b.messages
     np.testing.assert_allclose(a.balance_residual, b.balance_residual, rtol=0,
-                               atol=1e-6 * vp.checks.BALANCE_TOL)
+                               atol=1e-6 * vp.audit.checks.BALANCE_TOL)
     np.testing.assert_allclose(a.absorbed, b.absorbed, rtol=1e-9,
                                atol=1e-12 * np.max(np.abs(b.absorbed)))
     np.testing.assert_allclose(a.power_error, b.power_error, rtol=1e-6, atol=1e-15)
@@ -222,7 +222,7 @@ def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
 
 @pytest.mark.parametrize("step", [7, 2, 3])  # 2 and 3: chunks as long as n and n + 1
 def test_the_chunks_audit_joins_as_concat_arrays(step):
-    from vibropower import checks
+    from vibropower.audit import checks
     from vibropower.solvers._gather import AuditJoin
 
     rng = np.random.default_rng(9)
@@ -232,7 +232,7 @@ def test_the_chunks_audit_joins_as_concat_arrays(step):
     parts = []
     for lo in range(0, 25, step):
         idx = np.arange(lo, min(lo + step, 25))
-        part = vp.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
+        part = vp.systems.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
                                  tuple(v[idx] for v in res.velocities), res.names, res.case,
                                  res.method, substructures=tuple(
                                      checks._restricted(s, idx) for s in chain.substructures))
@@ -255,7 +255,7 @@ def _power_solves(chain, bc, monkeypatch, **kw):
     """``keep="power"`` with the audit from the norms of the values (a chain of
     mobilities, the default), and with the values themselves (``mode="fv"``), on chains
     cut into segments of ~4 steps; and how many chunks the first audited from norms."""
-    from vibropower import checks
+    from vibropower.audit import checks
     from vibropower.solvers import _numba_audit, emm
 
     monkeypatch.setattr(_numba_audit, "BUILD_WORK", 0.0)  # the passes, built
@@ -325,8 +325,7 @@ def test_a_doubtful_frequency_is_estimated_from_the_values(monkeypatch):
     """Where the audit from norms declines (as at a doubtful frequency, whose error
     estimate re-solves from the values), the chunk is solved again with them."""
     pytest.importorskip("numba")
-    from vibropower import checks
-
+    from vibropower.audit import checks
     rng = np.random.default_rng(9)
     chain = _mobility_chain(rng, nf=45)
     bc = boundary(rng, chain, 2)

@@ -167,7 +167,7 @@ def test_worked_examples_in_the_docs_run(tmp_path, text):
 def test_group_and_raft_example():
     spec = load_model(ROOT / "examples" / "raft.toml")
     assert spec.chain.interface_sizes == (2, 4, 4, 4, 4, 0)
-    from vibropower.raft import solve_raft
+    from vibropower.studies.raft import solve_raft
 
     ref = solve_raft()
     assert np.array_equal(spec.solve().powers(), ref.powers())

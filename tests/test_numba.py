@@ -177,7 +177,7 @@ def test_the_raft_demo_never_imports_numba():
     import subprocess
     import sys
 
-    code = ("import sys; from vibropower.raft import solve_raft; solve_raft(); "
+    code = ("import sys; from vibropower.studies.raft import solve_raft; solve_raft(); "
             "assert 'numba' not in sys.modules, 'numba imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -7,7 +7,7 @@ import pytest
 from chains import passive_impedance
 
 import vibropower as vp
-from vibropower.periodic import repeat, solve_periodic
+from vibropower.studies.periodic import repeat, solve_periodic
 
 
 def _cell(omega):

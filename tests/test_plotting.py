@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import vibropower as vp
-from vibropower.plotting import plot_power, plot_spectra, raft_figure
-from vibropower.raft import solve_raft
+from vibropower.app.plotting import plot_power, plot_spectra, raft_figure
+from vibropower.studies.raft import solve_raft
 
 mpl = pytest.importorskip("matplotlib")
 mpl.use("Agg")

@@ -7,7 +7,7 @@ import pytest
 from chains import max_rel_diff
 
 import vibropower as vp
-from vibropower.raft import (
+from vibropower.studies.raft import (
     RAFT_OMEGA1_VALUES,
     Group,
     RaftParameters,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vibropower.models.beam import beam_frequency_parameters, beam_mode_shapes
-from vibropower.raft import solve_raft
+from vibropower.studies.raft import solve_raft
 
 W = np.geomspace(1.0, 2000.0, 60)
 

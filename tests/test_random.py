@@ -7,7 +7,7 @@ import pytest
 
 import vibropower as vp
 from vibropower.io import load_model
-from vibropower.random_excitation import check_csd, random_power
+from vibropower.studies.random_excitation import check_csd, random_power
 
 W = vp.log_sweep(5.0, 800.0, 40)
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import vibropower as vp
-from vibropower.cli import main
+from vibropower.app.cli import main
 
 
 def _one_error_line(capsys) -> str:
@@ -105,7 +105,7 @@ def test_item2_warning_covers_every_frequency_that_is_off():
     off = np.abs(emm.power(1) - exact) > 1e-3 * exact
     assert off.sum() > 40  # the recursion really is wrong at many frequencies
     report = emm.check()
-    flagged = np.any(report.power_error > vp.checks.POWER_TOL, axis=1)
+    flagged = np.any(report.power_error > vp.audit.checks.POWER_TOL, axis=1)
     assert np.all(flagged[off])
     msg = next(m for m in report.messages if "lost digits" in m)
     assert f"at {flagged.sum()} frequencies" in msg
@@ -137,7 +137,7 @@ def test_item2_the_exact_direct_solve_does_not_warn():
 
 
 def test_item2_sound_chains_are_not_flagged():
-    from vibropower.raft import raft_chain
+    from vibropower.studies.raft import raft_chain
 
     w = vp.log_sweep(1.0, 2000.0, 300)
     with warnings.catch_warnings():
@@ -323,7 +323,7 @@ def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
     text = sweep + group + "[boundary]\nforce_in = 0\nvelocity_out = []\n"
     assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
     assert "3000 terminal DOFs" in _one_error_line(capsys)
-    with pytest.raises(vp.limits.MemoryLimitError, match="'mounts'"):
+    with pytest.raises(vp.core.limits.MemoryLimitError, match="'mounts'"):
         vp.Chain([vp.IsolatorSet(1e5, count=10**6, name="mounts")], omega=[1.0])
 
 
@@ -555,8 +555,8 @@ def test_item14_seed_means_a_random_seed_only():
     import re
 
     # the refactored solver files are left to their owners (issue 10 report)
-    others = ("src/vibropower/solvers/", "src/vibropower/incremental.py",
-              "src/vibropower/subsystem.py", "src/vibropower/periodic.py")
+    others = ("src/vibropower/solvers/", "src/vibropower/solvers/incremental.py",
+              "src/vibropower/solvers/subsystem.py", "src/vibropower/studies/periodic.py")
     for name, text in _project_texts():
         if name.startswith(others):
             continue
@@ -642,8 +642,8 @@ def test_item18_raft_figures_differ_and_explain_omega1():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vibropower.plotting import raft_figure
-    from vibropower.raft import solve_raft
+    from vibropower.app.plotting import raft_figure
+    from vibropower.studies.raft import solve_raft
 
     results = {w1: solve_raft(raft_omega1=w1, points=30) for w1 in (70.0, 169.0, 1200.0)}
     titles, styles70 = [], []
@@ -675,7 +675,7 @@ def test_item18_zero_power_is_warned_and_keeps_a_sane_axis():
 
 # -- 19: band averages say what they average over -------------------------------------------------
 def test_item19_band_averages_in_the_docs_are_both_given():
-    from vibropower.raft import band_average_db, solve_raft
+    from vibropower.studies.raft import band_average_db, solve_raft
 
     text = " ".join((ROOT / "docs" / "raft.md").read_text().split())
     assert "averaged over log omega" in text and "averaged over omega itself" in text
@@ -718,7 +718,7 @@ def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeyp
 def test_a_spectrum_csv_with_a_bom_reads(tmp_path):
     """Excel's "CSV UTF-8" starts with a BOM: it was refused as "first column must be
     omega_rad_s or frequency_Hz, got '\\ufefffrequency_Hz'"."""
-    from vibropower.spectra import read_spectrum
+    from vibropower.core.spectra import read_spectrum
 
     path = tmp_path / "force.csv"
     path.write_bytes("\ufefffrequency_Hz,F1_re,F1_im\n1,2,3\n2,4,5\n".encode())
@@ -730,7 +730,7 @@ def test_a_spectrum_csv_with_a_bom_reads(tmp_path):
 def test_the_memory_estimate_counts_modes(monkeypatch):
     """A beam of two terminals and 10^4 modes built 265 MB under a 10 MB limit: the
     estimate counted terminals only."""
-    import vibropower.limits as limits
+    import vibropower.core.limits as limits
 
     monkeypatch.setattr(limits, "MEMORY_LIMIT", 10_000_000)
     with pytest.raises(limits.MemoryLimitError, match="2 terminal DOFs and 10000 modes"):

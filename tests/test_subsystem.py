@@ -7,7 +7,7 @@ import pytest
 from chains import boundary, random_chain
 
 import vibropower as vp
-from vibropower.subsystem import combine, combine_pair
+from vibropower.solvers.subsystem import combine, combine_pair
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -74,8 +74,8 @@ def test_impedance_condensation_when_a_mobility_is_missing():
 def test_combine_keeps_the_outer_dof_labels():
     """The condensed part's DOFs are the first part's inputs and the last's outputs, by
     label ('name.dof' references and objectives on a condensed chain rely on them)."""
-    from vibropower.raft import raft_models
-    from vibropower.subsystem import combine
+    from vibropower.solvers.subsystem import combine
+    from vibropower.studies.raft import raft_models
 
     models = raft_models()[1:4]
     w = vp.log_sweep(1.0, 2000.0, 20)

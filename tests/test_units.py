@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import vibropower as vp
-from vibropower.cli import in_hz, main
+from vibropower.app.cli import in_hz, main
 from vibropower.io import load_model
 from vibropower.io.output import read_power_csv
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import vibropower as vp
-from vibropower.variants import stack_chains, sweep
+from vibropower.studies.variants import stack_chains, sweep
 
 OMEGA = np.linspace(5.0, 300.0, 40)
 
@@ -69,7 +69,7 @@ def test_sweep_on_a_dask_cluster():
 def test_chain_powers_streams_chunks():
     from chains import boundary, random_chain
 
-    from vibropower.variants import chain_powers
+    from vibropower.studies.variants import chain_powers
 
     rng = np.random.default_rng(4)
     chain = random_chain(rng, OMEGA, [2, 3, 3, 2], ["mobility", "series", "impedance"])

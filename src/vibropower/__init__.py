@@ -4,16 +4,15 @@
 analysis of complex coupled systems by progressive approaches", Journal of Sound and
 Vibration, 2001; equation, section and case numbers refer to it.
 
-See :mod:`vibropower.conventions` for units, signs and array shapes.
+See :mod:`vibropower.core.conventions` for units, signs and array shapes.
 """
 
-from . import design, incremental, periodic, subsystem, variants
-from .assembly import Assembly
-from .assembly_result import AssemblyResult
-from .bands import band_power
-from .chain import Chain
-from .conventions import P_REF, power, power_db
-from .errors import (
+from . import (
+    _moved,  # noqa: F401  (first: old module paths resolve from here on)
+    design,
+)
+from .core.conventions import P_REF, power, power_db
+from .core.errors import (
     BackendError,
     BoundaryError,
     InputError,
@@ -26,7 +25,8 @@ from .errors import (
     SingularSystemError,
     VibropowerError,
 )
-from .frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
+from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
+from .core.substructure import Substructure
 from .models import (
     Beam,
     Damper,
@@ -40,21 +40,27 @@ from .models import (
     Terminal,
     inertia_tensor,
 )
-from .random_excitation import random_power
-from .results import Result
+from .solvers import incremental, subsystem
 from .solvers.settings import options
-from .substructure import Substructure
+from .studies import periodic, raft, variants
+from .studies.bands import band_power
+from .studies.random_excitation import random_power
+from .systems.assembly import Assembly
+from .systems.assembly_result import AssemblyResult
+from .systems.chain import Chain
+from .systems.results import Result
 
 __version__ = "0.1.0"
 
 
 def __getattr__(name: str):
     # vp.io (vp.io.write_uff, vp.io.load_model) on first use: importing the package stays
-    # as light as before.
-    if name == "io":
-        import importlib
+    # as light as before.  An old module name (vp.plotting, vp.checks) is its new module,
+    # with the DeprecationWarning of vibropower._moved.
+    import importlib
 
-        return importlib.import_module(".io", __name__)
+    if name == "io" or f"{__name__}.{name}" in _moved.MOVED:
+        return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'vibropower' has no attribute {name!r}")
 
 
@@ -68,6 +74,7 @@ __all__ = [
     "incremental",
     "io",
     "periodic",
+    "raft",
     "subsystem",
     "variants",
     "Substructure",

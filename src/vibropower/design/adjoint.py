@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, NotApplicableError
+from ..core.errors import InputError, NotApplicableError
 
 __all__ = [
     "Sensitivity",
@@ -494,7 +494,7 @@ class Evaluation:
     ----------
     value : float
     grad : dict of str to float
-    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
+    result : vibropower.Result or vibropower.systems.assembly_result.AssemblyResult
         The forward solve at ``x``.
     timings : dict of str to float
         Seconds spent in ``"build"``, ``"solve"``, ``"adjoint"`` and ``"models"`` (the
@@ -510,7 +510,7 @@ class Evaluation:
 
 def _parts(model) -> tuple:
     """The evaluated substructures of a built model: a Chain's, or an Assembly's parts."""
-    from ..assembly import Assembly
+    from ..systems.assembly import Assembly
 
     if isinstance(model, Assembly):
         return model.system().parts
@@ -576,7 +576,7 @@ def evaluate(
     Evaluation
         The value, the gradient, the forward result and the time each stage took.
     """
-    from ..assembly import Assembly
+    from ..systems.assembly import Assembly
 
     x = {k: float(v) for k, v in x.items()}
     t0 = time.perf_counter()

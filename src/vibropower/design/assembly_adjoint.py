@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .adjoint import MonolithicSystem, Sensitivity, _kernel, dense_adjoint
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
@@ -34,7 +34,7 @@ def assembly_blocks(system) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarra
 
     Parameters
     ----------
-    system : vibropower.assembly.AssemblySystem
+    system : vibropower.systems.assembly.AssemblySystem
         The evaluated assembly (``Assembly.system()``).
     """
     N = system.n_dofs
@@ -69,7 +69,7 @@ def assembly_system(result, idx: np.ndarray) -> MonolithicSystem:
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
     idx : numpy.ndarray
         Sweep indices, ``(nb,)``.
 
@@ -263,7 +263,7 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
     objective : MeanPower or compatible
         Its ``sources`` give ``(gF, gV)``, each ``(nb, N)`` over the global DOFs.
     method : {"auto", "reduced", "dense", "sparse"}

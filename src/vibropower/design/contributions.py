@@ -2,21 +2,21 @@
 
 Works on a chain's :class:`~vibropower.Result` (paths: the substructure's terminal DOFs at
 its input and output interfaces) and on an
-:class:`~vibropower.assembly_result.AssemblyResult` (paths: every DOF of the part).
+:class:`~vibropower.systems.assembly_result.AssemblyResult` (paths: every DOF of the part).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .objectives import band_weights
 
 __all__ = ["contributions", "path_powers"]
 
 
 def _is_assembly(result) -> bool:
-    from ..assembly_result import AssemblyResult
+    from ..systems.assembly_result import AssemblyResult
 
     return isinstance(result, AssemblyResult)
 
@@ -62,7 +62,7 @@ def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np
 
     Parameters
     ----------
-    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
+    result : vibropower.Result or vibropower.systems.assembly_result.AssemblyResult
     k_or_name : int or str
         Substructure number (1..n) or name (an assembly: a part name).
 
@@ -109,13 +109,13 @@ def contributions(result, k_or_name, band: tuple[float, float] | None = None):
     points in different phases, and part of what one mount delivers leaves by another).
 
     For an assembly result (:meth:`AssemblyResult.contributions
-    <vibropower.assembly_result.AssemblyResult.contributions>`), the rows are every DOF of
+    <vibropower.systems.assembly_result.AssemblyResult.contributions>`), the rows are every DOF of
     the part (``power(name.dof)``), they sum to the mean of ``power_into(name)`` (the net
     power the part absorbs) and ``share`` is of that total.
 
     Parameters
     ----------
-    result : vibropower.Result or vibropower.assembly_result.AssemblyResult
+    result : vibropower.Result or vibropower.systems.assembly_result.AssemblyResult
     k_or_name : int or str
         Substructure number (1..n) or name; for an assembly, a part name.
     band : (float, float), optional

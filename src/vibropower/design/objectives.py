@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conventions import P_REF
-from ..dofs import parse_ref
-from ..errors import InputError
+from ..core.conventions import P_REF
+from ..core.dofs import parse_ref
+from ..core.errors import InputError
 
 __all__ = ["MeanPower", "band_weights", "Term", "resolve_target", "assembly_dofs"]
 
@@ -139,7 +139,7 @@ def resolve_target(target, subs, net: bool = False) -> list[Term]:
 
 
 def _is_assembly(result) -> bool:
-    from ..assembly_result import AssemblyResult
+    from ..systems.assembly_result import AssemblyResult
 
     return isinstance(result, AssemblyResult)
 
@@ -154,7 +154,7 @@ def assembly_dofs(target, result) -> np.ndarray:
     Parameters
     ----------
     target : str or (str, str)
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
 
     Returns
     -------

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .adjoint import Evaluation, evaluate
 
 __all__ = ["minimize", "DesignOptimum"]
@@ -29,7 +29,7 @@ class DesignOptimum:
         Every objective evaluation in order: parameters and value.
     iterates : list of (dict, float)
         The optimiser's accepted iterates (one per iteration).
-    result, result0 : vibropower.Result or vibropower.assembly_result.AssemblyResult
+    result, result0 : vibropower.Result or vibropower.systems.assembly_result.AssemblyResult
         The forward solves at ``x`` and ``x0``.
     constraints : numpy.ndarray
         The inequality constraint values at ``x`` (all >= 0 when feasible).

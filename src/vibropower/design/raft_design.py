@@ -9,9 +9,9 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ..chain import Chain
-from ..errors import InputError
-from ..raft import RaftParameters, raft_force, raft_models, raft_omega, raft_parameters
+from ..core.errors import InputError
+from ..studies.raft import RaftParameters, raft_force, raft_models, raft_omega, raft_parameters
+from ..systems.chain import Chain
 
 __all__ = ["RaftBuild", "static_deflections", "equal_share_min_stiffness", "GRAVITY"]
 
@@ -95,7 +95,7 @@ def static_deflections(p: RaftParameters, include_raft: bool = False,
 class RaftBuild:
     """``build(x)`` for :func:`vibropower.design.gradient`: the raft chain for parameters x.
 
-    Parameter names are the scalar fields of :class:`~vibropower.raft.RaftParameters`
+    Parameter names are the scalar fields of :class:`~vibropower.studies.raft.RaftParameters`
     (``"raft_omega1"``, ``"raft_mass"``, ``"upper_stiffness"``, ...) or one element of a
     tuple field, ``"lower_positions[2]"``; the per-isolator fields (``lower_stiffness``,
     ``lower_loss_factor``, ``lower_mass`` and the upper ones) may be indexed too,

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ModelFileError
+from ..core.errors import ModelFileError
 
 __all__ = ["Table", "REQUIRED", "type_name", "as_complex"]
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..assembly import Assembly
-from ..errors import InputError, ModelFileError
+from ..core.errors import InputError, ModelFileError
+from ..systems.assembly import Assembly
 from ._fields import Table, as_complex, type_name
 
 __all__ = ["ASSEMBLY_SECTIONS", "build_assembly"]

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 __all__ = ["atomic_write", "atomic_write_all", "atomic_write_set", "remove_stale_temporaries"]
 

@@ -2,7 +2,7 @@
 
 xarray, pandas and a NetCDF engine (h5netcdf with h5py, or netCDF4) are optional: the
 ``data`` extra, ``pip install "vibropower[data]"``.  Without them these functions raise
-:class:`~vibropower.errors.MissingDependencyError` saying so.
+:class:`~vibropower.core.errors.MissingDependencyError` saying so.
 
 Dataset layout (:func:`to_xarray`)
 ----------------------------------
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, MissingDependencyError
+from ..core.errors import InputError, MissingDependencyError
 
 __all__ = ["to_xarray", "to_netcdf", "read_netcdf", "to_dataframe", "netcdf_writer"]
 
@@ -83,7 +83,7 @@ def to_xarray(result):
         A solved chain.
     """
     xr = _xarray()
-    from ..frequency import rad_to_hz
+    from ..core.frequency import rad_to_hz
 
     ks, labels, idx = _dof_labels(result)
     nf = result.omega.size
@@ -228,8 +228,8 @@ def to_dataframe(result, what: str = "power"):
         A solved chain.
     """
     pd = _pandas()
-    from ..errors import InputError
-    from ..frequency import rad_to_hz
+    from ..core.errors import InputError
+    from ..core.frequency import rad_to_hz
 
     w = np.asarray(result.omega, dtype=float)
     if what == "power":

@@ -1,7 +1,7 @@
 """Reading FE matrices: Matrix Market (``.mtx``, ``.mtx.gz``) and scipy sparse ``.npz``.
 
 Both are read by scipy (:func:`scipy.io.mmread`, :func:`scipy.sparse.load_npz`, which
-refuses pickles); every failure is an :class:`~vibropower.errors.InputError` naming the
+refuses pickles); every failure is an :class:`~vibropower.core.errors.InputError` naming the
 file.
 """
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 __all__ = ["read_matrix", "read_labels"]
 
@@ -106,7 +106,7 @@ FE_KEYS = (
 
 
 def _terminal_list(t, key: str, default) -> list:
-    from ..errors import ModelFileError
+    from ..core.errors import ModelFileError
 
     v = t.raw(key, default)
     ok = isinstance(v, list) and all(
@@ -125,7 +125,7 @@ def fe_from_table(t, name: str, base: Path, kind: str = "fe"):
     ``t`` is the substructure's :class:`vibropower.io._fields.Table`; file names are
     relative to ``base``.  See ``docs/model-files.md``.
     """
-    from ..errors import ModelFileError
+    from ..core.errors import ModelFileError
     from ..models.fe import FEModel
     from ._fields import REQUIRED
 

@@ -11,7 +11,7 @@ substructure type.  In short::
 
 The file is parsed with :mod:`tomllib`; ``.npz`` data are read with pickles refused, and
 nothing in a model file is ever evaluated as code.  Every problem raises
-:class:`~vibropower.errors.ModelFileError` naming the file, the substructure and the key.
+:class:`~vibropower.core.errors.ModelFileError` naming the file, the substructure and the key.
 """
 
 from __future__ import annotations
@@ -24,17 +24,17 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..assembly import Assembly
-from ..assembly_result import AssemblyResult
-from ..chain import Chain, Method
-from ..errors import InputError, ModelFileError, VibropowerError
-from ..frequency import hz_to_rad, linear_sweep, log_sweep
-from ..limits import MemoryLimitError, check_model_memory
+from ..core.errors import InputError, ModelFileError, VibropowerError
+from ..core.frequency import hz_to_rad, linear_sweep, log_sweep
+from ..core.limits import MemoryLimitError, check_model_memory
+from ..core.substructure import Substructure
 from ..models import Beam, Damper, Group, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
 from ..models import inertia_tensor as _inertia_tensor
-from ..results import Result
 from ..solvers import METHODS
-from ..substructure import Substructure
+from ..systems.assembly import Assembly
+from ..systems.assembly_result import AssemblyResult
+from ..systems.chain import Chain, Method
+from ..systems.results import Result
 from ._fields import REQUIRED, Table, as_complex, type_name
 from .assembly_file import ASSEMBLY_SECTIONS, build_assembly
 from .fe_files import FE_KEYS, fe_from_table
@@ -213,7 +213,7 @@ def load_model(path: str | Path) -> ModelSpec:
         file name and names the substructure and key at fault.
     MemoryLimitError
         If a substructure or a data file would need more memory than the limit
-        (:mod:`vibropower.limits`).
+        (:mod:`vibropower.core.limits`).
 
     Examples
     --------
@@ -415,7 +415,7 @@ def _boundary(top: Table, fname: str, chain: Chain | None = None, base: Path = P
 
 def _spectrum(t: Table, key: str, chain: Chain, base: Path) -> np.ndarray:
     """``key = { file = "..." }``: a spectrum file on the chain's grid, ``(nf, r)``."""
-    from ..spectra import spectrum_on_grid
+    from ..core.spectra import spectrum_on_grid
 
     sizes = chain.interface_sizes
     size = sizes[0] if key.endswith("_in") else sizes[-1]
@@ -520,7 +520,7 @@ def _npy_header(zf: zipfile.ZipFile, member: str) -> tuple[tuple, np.dtype, int]
 
 
 def _check_npz_headers(file: Path, where: str, rel: str) -> None:
-    from ..limits import check_memory
+    from ..core.limits import check_memory
 
     with zipfile.ZipFile(file) as zf:
         heads = {k: _npy_header(zf, f"{k}.npy") for k in ("omega", "matrix")}

@@ -37,7 +37,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..errors import InputError, NonFiniteResultError
+from ..core.errors import InputError, NonFiniteResultError
 
 __all__ = [
     "parts_power_csv_writer",
@@ -92,7 +92,7 @@ def csv_writer(columns: Sequence[str], table: np.ndarray) -> Writer:
 
 
 def require_finite(result) -> None:
-    """Raise :class:`~vibropower.errors.NonFiniteResultError` if ``result`` holds NaN or inf.
+    """Raise :class:`~vibropower.core.errors.NonFiniteResultError` if ``result`` holds NaN or inf.
 
     A result file is read by other programs that take ``inf`` for a number: a non-finite
     value is never written, whatever the warnings said.
@@ -233,7 +233,7 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
         A solved assembly.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
@@ -257,7 +257,7 @@ def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
         A solved assembly.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
@@ -274,7 +274,7 @@ def dofs_npz_writer(result) -> Writer:
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
         A solved assembly.
     """
     arrays: dict[str, Any] = {

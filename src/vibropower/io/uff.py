@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, NumericalWarning
-from ..frequency import as_omega, hz_to_rad, rad_to_hz
+from ..core.errors import InputError, NumericalWarning
+from ..core.frequency import as_omega, hz_to_rad, rad_to_hz
 
 __all__ = ["read_uff", "UffFrf", "uff_substructure", "resample", "write_uff", "DIRECTIONS"]
 
@@ -243,7 +243,7 @@ def resample(
     frequency (an FRF's magnitude and phase vary more smoothly between resonances than
     its real and imaginary parts, which oscillate); ``"cartesian"`` interpolates the real
     and imaginary parts.  Outside the data's range the end values are held, with a
-    :class:`~vibropower.errors.NumericalWarning` saying how many frequencies that is.
+    :class:`~vibropower.core.errors.NumericalWarning` saying how many frequencies that is.
 
     Parameters
     ----------
@@ -323,7 +323,7 @@ def uff_substructure(
     vibropower.Substructure
         Form ``"mobility"``, ``n_in = len(inputs)``.
     """
-    from ..substructure import Substructure
+    from ..core.substructure import Substructure
 
     frf = read_uff(path)
     dofs = [*inputs, *outputs]
@@ -385,8 +385,8 @@ def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
     -------
     pathlib.Path
     """
-    from ..results import Result
-    from ..substructure import Substructure
+    from ..core.substructure import Substructure
+    from ..systems.results import Result
     from .atomic import atomic_write
 
     pyuff = _pyuff()
@@ -489,7 +489,7 @@ class UffModel:
         return self.frf.omega
 
     def substructure(self, omega: np.ndarray):
-        from ..substructure import Substructure
+        from ..core.substructure import Substructure
 
         y = self.frf.matrix(self.dofs, reciprocity=self.reciprocity)
         w = self.frf.omega
@@ -502,7 +502,7 @@ class UffModel:
 def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
     """The model-file type ``uff`` (``t``: the substructure's table; files relative to
     ``base``); see ``docs/model-files.md``."""
-    from ..errors import ModelFileError
+    from ..core.errors import ModelFileError
     from ._fields import REQUIRED
 
     lists = {}

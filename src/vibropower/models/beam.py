@@ -15,8 +15,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import InputError
-from ..substructure import Substructure, _is_count, unique_labels
+from ..core.errors import InputError
+from ..core.substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive
 from .modal import modal_mobility
 

@@ -53,8 +53,8 @@ import numpy as np
 if TYPE_CHECKING:
     import scipy.sparse as sp
 
-from ..errors import InputError, NumericalWarning
-from ..substructure import Substructure
+from ..core.errors import InputError, NumericalWarning
+from ..core.substructure import Substructure
 from ._checks import loss_factor as _loss_factor
 
 __all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam"]
@@ -136,7 +136,7 @@ class FEModel:
     Notes
     -----
     When the sweep passes the highest kept natural frequency a
-    :class:`~vibropower.errors.NumericalWarning` says from where on the truncation
+    :class:`~vibropower.core.errors.NumericalWarning` says from where on the truncation
     error is no longer small.
 
     Examples
@@ -327,7 +327,7 @@ class FEModel:
         Substructure
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
-        from ..frequency import as_omega
+        from ..core.frequency import as_omega
 
         where = self._where()
         w = as_omega(omega, f"{where}: omega")

@@ -7,9 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, InterfaceError, NotApplicableError
-from ..frequency import as_omega
-from ..substructure import Model, Substructure, unique_labels
+from ..core.errors import InputError, InterfaceError, NotApplicableError
+from ..core.frequency import as_omega
+from ..core.limits import model_terminals
+from ..core.substructure import Model, Substructure, unique_labels
 
 __all__ = ["Group"]
 
@@ -31,6 +32,19 @@ class Group:
 
     parts: Sequence
     name: str = "group"
+
+    @property
+    def n_terminals(self) -> int | None:
+        """Terminal DOFs of all parts, from their parameters alone (None: not known).
+
+        What :func:`vibropower.core.limits.model_terminals` reads for the memory estimate.
+        """
+        try:
+            parts = [model_terminals(p) for p in self.parts]
+        except TypeError:
+            return None
+        known = [p for p in parts if p is not None]
+        return sum(known) if len(known) == len(parts) else None
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s).

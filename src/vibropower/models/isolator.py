@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..frequency import as_omega
-from ..substructure import Substructure
+from ..core.errors import InputError
+from ..core.frequency import as_omega
+from ..core.substructure import Substructure
 from ._checks import loss_factor, positive
 
 __all__ = ["IsolatorSet"]
@@ -46,6 +46,17 @@ class IsolatorSet:
     mass: float | np.ndarray = 0.0
     count: int | None = None
     name: str = "isolators"
+
+    @property
+    def n_terminals(self) -> int:
+        """Terminal DOFs, two per isolator, from the parameters alone (no matrix built).
+
+        What :func:`vibropower.core.limits.model_terminals` reads for the memory estimate.
+        """
+        sizes = [np.size(self.stiffness), np.size(self.loss_factor), np.size(self.mass)]
+        c = self.count
+        count = int(c) if isinstance(c, int | np.integer) and not isinstance(c, bool) else 1
+        return 2 * max(*sizes, count)
 
     def parameters(self) -> tuple[np.ndarray, np.ndarray]:
         """Complex stiffness ``K*`` and middle mass ``M``, each shape ``(N,)``."""

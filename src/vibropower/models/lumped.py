@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..frequency import as_omega
-from ..substructure import Substructure
+from ..core.errors import InputError
+from ..core.frequency import as_omega
+from ..core.substructure import Substructure
 from ._checks import loss_factor, positive, scalar
 
 __all__ = ["Mass", "Spring", "Damper"]
@@ -41,7 +41,7 @@ class Mass:
     Examples
     --------
     A 2 kg mass on a grounded spring, driven by 1 N: the power flows into the spring's
-    loss, ``P = 1/2 Re(V^* F)`` in W (see :mod:`vibropower.conventions`).
+    loss, ``P = 1/2 Re(V^* F)`` in W (see :mod:`vibropower.core.conventions`).
 
     >>> import numpy as np, vibropower as vp
     >>> w = np.array([10.0, 100.0])  # rad/s

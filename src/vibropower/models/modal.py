@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..frequency import as_omega
-from ..substructure import Substructure
+from ..core.errors import InputError
+from ..core.frequency import as_omega
+from ..core.substructure import Substructure
 from ._checks import loss_factor, positive
 
 __all__ = ["ModalSubstructure", "modal_mobility"]

@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
-from ..frequency import as_omega
-from ..substructure import Substructure, unique_labels
+from ..core.errors import InputError
+from ..core.frequency import as_omega
+from ..core.substructure import Substructure, unique_labels
 from ._checks import positive, scalar
 
 __all__ = ["RigidBody", "Terminal", "inertia_tensor"]

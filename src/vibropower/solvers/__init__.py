@@ -10,8 +10,8 @@ import warnings
 
 import numpy as np
 
-from ..checks import POWER_TOL as _POWER_TOL
-from ..errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
+from ..audit.checks import POWER_TOL as _POWER_TOL
+from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
@@ -30,7 +30,7 @@ def solve_chain(
     """Solve ``chain`` with the given boundary values; see :meth:`vibropower.Chain.solve`.
 
     With ``check``, the result's power balance, passivity and conditioning are checked
-    and any doubt is raised as a :class:`~vibropower.errors.NumericalWarning`.  The
+    and any doubt is raised as a :class:`~vibropower.core.errors.NumericalWarning`.  The
     settings are read from :data:`OPTIONS` once, here, and passed to the solvers.
     ``outputs="power"`` (``Chain.solve(keep="power")``) streams the progressive solve
     frequency chunk by chunk and keeps only the interface powers (and the audit, made
@@ -52,7 +52,7 @@ def solve_chain(
         Keep the equivalent matrices and transmissibilities: ``Chain.solve``'s
         ``keep_matrices`` (not its ``keep``, which is ``outputs`` here).
     check : bool
-        Audit the result and warn (:class:`~vibropower.errors.NumericalWarning`);
+        Audit the result and warn (:class:`~vibropower.core.errors.NumericalWarning`);
         under ``"auto"`` a doubtful progressive result also moves on to the next solver.
     chunk_size : int, optional
         Frequencies per chunk of the progressive solvers; default from :data:`OPTIONS`.
@@ -65,7 +65,7 @@ def solve_chain(
 
     Returns
     -------
-    vibropower.results.Result
+    vibropower.systems.results.Result
 
     Raises
     ------
@@ -77,7 +77,7 @@ def solve_chain(
     NotApplicableError
         No solver tried applies to this chain.
     """
-    from ..results import Result
+    from ..systems.results import Result
 
     if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -174,8 +174,8 @@ class _Solved(Exception):  # noqa: N818 - control flow of solve_chain, never esc
 def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, backend,
                  settings, check, reasons):
     """Solver ``m`` streamed for the powers only: ``(result, report, finite)``."""
-    from .. import checks
-    from ..results import Result
+    from ..audit import checks
+    from ..systems.results import Result
     from ._gather import gather_power
     from .eim import eim_chunks
     from .emm import emm_chunks
@@ -228,7 +228,7 @@ def _warn_power(result, report, finite) -> None:
 
 def _check_direct_memory(subs, nf: int) -> None:
     """Refuse a dense direct solve whose (nf, N, N) system would exceed the memory limit."""
-    from ..limits import check_memory, matrix_stack_bytes
+    from ..core.limits import check_memory, matrix_stack_bytes
     from .direct import DENSE_LIMIT
 
     N = 2 * (subs[0].n_in + sum(s.n_out for s in subs))
@@ -241,7 +241,7 @@ def _check_direct_memory(subs, nf: int) -> None:
 
 def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
     """Which frequencies make solver ``m`` singular, found one at a time (error path only)."""
-    from ..checks import _restricted
+    from ..audit.checks import _restricted
 
     solver = {"emm": solve_emm, "eim": solve_eim}.get(m)
     bad = []
@@ -267,7 +267,7 @@ def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
 
 
 def _nonfinite(result) -> bool:
-    from ..checks import _finite_rows
+    from ..audit.checks import _finite_rows
 
     # one pass over the kernel's stacked outputs, not one per interface (~10 % of a solve)
     return not np.all(_finite_rows(result))
@@ -310,7 +310,7 @@ _SINGULAR_HINT = {
 def _warn(result, report=None) -> None:
     """Warn of what the audit ``report`` found (made here when None), or of non-finite
     results (a report is only made of finite ones, so with one there is no scan)."""
-    from ..checks import _finite_rows
+    from ..audit.checks import _finite_rows
 
     bad = ~_finite_rows(result) if report is None else np.zeros(0, bool)
     if np.any(bad):

@@ -103,21 +103,21 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
                  audit: bool, out: np.ndarray | None = None):
     """Stream ``(slice, forces, velocities, extra)`` chunks keeping only the interface
     powers ``(nf, n+1)``, the rcond ``(nf,)`` (or None) and, with ``audit``, the
-    :func:`~vibropower.checks.audit_arrays` of every chunk (joined), or None.
+    :func:`~vibropower.audit.checks.audit_arrays` of every chunk (joined), or None.
 
     Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
     the powers plus one chunk, whatever the chain's length.  A chunk's ``extra["power"]``
     (the kernel's segmented solve) is taken as its powers; its F and V may then be None
     (not gathered), and are read only by the audit.  A chunk with ``extra["norms"]``
-    instead is audited from the norms (:func:`~vibropower.checks.audit_from_norms`), or,
+    instead is audited from the norms (:func:`~vibropower.audit.checks.audit_from_norms`), or,
     where that needs the values, from ``extra["values"]()``: the chunk solved again with
     them.  ``out``: the ``(nf, n+1)`` array to fill (the kernel may have written its rows
     already: ``link_chunks``'s ``power_out``).
     """
-    from ..checks import _blocks, _segments, audit_arrays, audit_from_norms
-    from ..conventions import power
-    from ..results import Result
-    from ..substructure import Substructure
+    from ..audit.checks import _blocks, _segments, audit_arrays, audit_from_norms
+    from ..core.conventions import power
+    from ..core.substructure import Substructure
+    from ..systems.results import Result
 
     nf, n = omega.size, len(subs)
     P = np.empty((nf, n + 1)) if out is None else out
@@ -169,7 +169,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
 
 
 def _audit_inputs(extra: dict, want_rc: bool) -> dict:
-    """The ``matrices`` of a chunk's :class:`~vibropower.results.Result` that the audit
+    """The ``matrices`` of a chunk's :class:`~vibropower.systems.results.Result` that the audit
     reads: the rcond, the kernel's terms and its stacked F and V, or their norms."""
     mats = {"rcond": extra["rcond"]} if want_rc else {}
     for key in ("own_terms", "stacks", "norms", "counted"):  # but own_terms: segment_chunks'
@@ -179,7 +179,7 @@ def _audit_inputs(extra: dict, want_rc: bool) -> dict:
 
 
 class AuditJoin:
-    """The sweep's :func:`~vibropower.checks.audit_arrays`, filled chunk by chunk: each
+    """The sweep's :func:`~vibropower.audit.checks.audit_arrays`, filled chunk by chunk: each
     chunk's arrays are written into place as they come and dropped, so the chunks'
     parts are never all alive beside the joined arrays (at n = 10^4, nf = 1000 each set
     is 260 MB); an array that stays zero is never written, so it is never resident.
@@ -193,7 +193,7 @@ class AuditJoin:
     ----------
     out : dict or None
         The joined arrays (None until the first chunk): each of
-        :data:`~vibropower.checks.AUDIT_AXES`, its frequency axis of length ``nf``.
+        :data:`~vibropower.audit.checks.AUDIT_AXES`, its frequency axis of length ``nf``.
     """
 
     def __init__(self, nf: int) -> None:
@@ -202,7 +202,7 @@ class AuditJoin:
 
     def add(self, part: dict, sl: slice) -> None:
         """Write one chunk's arrays ``part`` (its frequencies ``sl``) into place."""
-        from ..checks import AUDIT_AXES
+        from ..audit.checks import AUDIT_AXES
 
         if self.out is None:
             self.out = {}

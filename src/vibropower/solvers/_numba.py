@@ -943,7 +943,7 @@ def _end_velocity(Y, fw, end, end_force, ri, re_, ol, on, Fr, Fi, Vr, Vi):
 @_phase
 def _own_terms(Y, fw, f0, nf, k, ri, ro, o, o1, Yr, Yi, Zr, Zi, Fr, Fi, Vr, Vi, sr, si,
                tr, ti, Sz, Dq):
-    """The audit's two reads of mobility ``S_k``'s matrix (:mod:`vibropower.checks`),
+    """The audit's two reads of mobility ``S_k``'s matrix (:mod:`vibropower.audit.checks`),
     while the velocity recovery has its rows at hand: ``Sz[k] = |Y|`` (Frobenius) and
     ``Dq[k] = 1/2 Re(x^H Y x)``, ``x = [F_k, -F_(k+1)]``, the power it absorbs by its own
     matrix.  ``Yr, Yi`` hold rows ``:ri`` and ``V_k`` is still this side's

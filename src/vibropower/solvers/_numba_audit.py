@@ -1,9 +1,9 @@
-"""The chain audit's per-frequency arithmetic (:mod:`vibropower.checks`) as two compiled
+"""The chain audit's per-frequency arithmetic (:mod:`vibropower.audit.checks`) as two compiled
 passes over the compiled kernel's audit terms.
 
 Used only where :mod:`._numba` solved the chain with ``own=True`` (so numba is loaded
 already) and every term is finite and of normal size; anywhere else
-:func:`vibropower.checks.audit_arrays` runs its numpy code.  The formulas, and the order
+:func:`vibropower.audit.checks.audit_arrays` runs its numpy code.  The formulas, and the order
 of every operation, are those of ``checks._Norms``, ``checks._balance`` and
 ``checks.doubtful_frequencies``, in IEEE arithmetic (no fast-math), so the findings are
 those of the numpy code; ``tests/test_audit_terms.py`` holds the two side by side.

@@ -708,7 +708,7 @@ def _nanmax(best, x):
 @_tja
 def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 scales, through, vres, fres):
-    """The per-DOF quantities of :func:`vibropower.assembly_checks.check_assembly`, one
+    """The per-DOF quantities of :func:`vibropower.audit.assembly_checks.check_assembly`, one
     pass per frequency, with its formulas: per part ``1/2 ||f|| ||v||`` (``scales``) and
     ``1/2 Re(f^H v)`` (``through``); per frequency the joints' worst velocity residual
     ``|v_m - v_first| / max(|v_first|, floor max|v|, tiny)`` (``vres``) and force residual

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..substructure import Substructure
+from ..core.substructure import Substructure
 
 __all__ = ["as_chain", "solve_as_chain"]
 
@@ -45,12 +45,12 @@ def as_chain(system, topo):
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     topo : vibropower.solvers.tree.Topology
         Its interfaces (:func:`vibropower.solvers.tree.topology`).
     """
-    from ..chain import Chain
+    from ..systems.chain import Chain
 
     n = len(system.parts)
     itfs = topo.interfaces
@@ -145,7 +145,7 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     chain_data : tuple
         What :func:`as_chain` returned for it.

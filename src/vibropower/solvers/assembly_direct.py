@@ -29,7 +29,7 @@ def assemble_system(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], 
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     """
     nf = system.omega.size
@@ -93,7 +93,7 @@ def solve_assembly_direct(system) -> tuple[np.ndarray, np.ndarray, np.ndarray | 
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     """
     (rows, cols, vals), b = assemble_system(system)

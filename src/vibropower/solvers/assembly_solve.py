@@ -13,17 +13,17 @@ import warnings
 
 import numpy as np
 
-from ..errors import NotApplicableError, NumericalWarning, SingularSystemError
+from ..core.errors import NotApplicableError, NumericalWarning, SingularSystemError
 
 __all__ = ["solve_system"]
 
 
 def solve_system(system, method: str = "auto", check: bool = True, backend: str = "auto"):
-    """Solve an :class:`~vibropower.assembly.System`; see :meth:`vibropower.Assembly.solve`.
+    """Solve an :class:`~vibropower.systems.assembly.System`; see :meth:`vibropower.Assembly.solve`.
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     method : {"auto", "progressive", "direct"}
         As :meth:`vibropower.Assembly.solve`.
@@ -34,9 +34,9 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
 
     Returns
     -------
-    vibropower.assembly_result.AssemblyResult
+    vibropower.systems.assembly_result.AssemblyResult
     """
-    from ..assembly_result import AssemblyResult
+    from ..systems.assembly_result import AssemblyResult
     from .assembly_chain import as_chain, solve_as_chain
     from .assembly_direct import solve_assembly_direct
     from .tree import solve_tree_own, topology

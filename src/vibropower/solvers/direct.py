@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..substructure import Substructure
+from ..core.substructure import Substructure
 
 __all__ = ["solve_direct", "assemble", "solve_coo", "Triplets"]
 

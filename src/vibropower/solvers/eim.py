@@ -25,7 +25,7 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from ..substructure import Substructure
+from ..core.substructure import Substructure
 from ._gather import gather
 from .emm import link_chunks, own_terms
 from .settings import OPTIONS, Settings
@@ -42,7 +42,7 @@ _SWAP = {"force": "velocity", "velocity": "force"}
 def dual_links(subs: Sequence[Substructure], end_kind: str) -> list[Link]:
     """The dual chain: impedances read as mobilities, series elements as shunts.
 
-    Raises :class:`~vibropower.errors.NotApplicableError` before any work if an
+    Raises :class:`~vibropower.core.errors.NotApplicableError` before any work if an
     impedance is missing.
 
     Parameters

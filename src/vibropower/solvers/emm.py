@@ -31,7 +31,7 @@ is installed and ``OPTIONS["numba"]`` is on, else numpy; with the default
 ``OPTIONS["numba"] = "auto"`` a cost model, :func:`_kernel`, imports numba only once the
 work pays for it; a kernel that fails to build warns once and numpy is used from then on).
 ``backend="numba"`` without a usable kernel raises
-:class:`~vibropower.errors.BackendError`; solves the kernel does not cover (kept matrices,
+:class:`~vibropower.core.errors.BackendError`; solves the kernel does not cover (kept matrices,
 larger interfaces, interface forces) run on numpy under every backend.  An exactly
 singular step raises :class:`numpy.linalg.LinAlgError` naming the substructure on every
 path.
@@ -45,8 +45,8 @@ from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import BackendError, InputError, NotApplicableError
-from ..substructure import Substructure
+from ..core.errors import BackendError, InputError, NotApplicableError
+from ..core.substructure import Substructure
 from . import _linalg
 from ._gather import gather, power_chunk
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
@@ -79,7 +79,7 @@ def primal_links(subs: Sequence[Substructure]) -> list[Link]:
     """The chain as EMM reads it: mobilities (impedances inverted) and series elements.
 
     Repeated (periodic) substructures share one link, so their blocks are sliced once.
-    Raises :class:`~vibropower.errors.NotApplicableError` before any work if a mobility
+    Raises :class:`~vibropower.core.errors.NotApplicableError` before any work if a mobility
     is missing.
 
     Parameters
@@ -197,7 +197,7 @@ def own_valid(subs: Sequence[Substructure], links: Sequence[Link]) -> np.ndarray
 
 def own_terms(mats: dict, subs, links) -> None:
     """Turn the kernel's ``mats["own"] = (Sz, Dq, If2, Iv2, Ip)`` into
-    ``mats["own_terms"] = (Sz, Dq, valid, If2, Iv2, Ip)`` for :mod:`vibropower.checks`:
+    ``mats["own_terms"] = (Sz, Dq, valid, If2, Iv2, Ip)`` for :mod:`vibropower.audit.checks`:
     per substructure its matrix's Frobenius norm and the power it absorbs by it,
     ``(n, nf)`` each, used where ``valid[k]``; per interface ``|F_k|^2``, ``|V_k|^2``
     and ``P_k``, ``(n+1, nf)`` each."""
@@ -348,7 +348,7 @@ def emm_chunks(
     NotApplicableError
         A series element at a prescribed-force end, or a missing mobility.  As this is a
         generator, this and the solver's other errors (:class:`numpy.linalg.LinAlgError`,
-        :class:`~vibropower.errors.BackendError`, a bad ``backend``) are raised on the
+        :class:`~vibropower.core.errors.BackendError`, a bad ``backend``) are raised on the
         first ``next()``, not at the call.
     """
     _check_force_end(subs, end_kind)
@@ -561,7 +561,7 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     for an audit that needs the values after all (a doubtful frequency, a sum that is not
     finite).  ``"only"``: neither.
     """
-    from ..checks import _segments
+    from ..audit.checks import _segments
 
     n = len(links)
     bounds = segment_bounds(links, sizes, slices[0].stop - slices[0].start, jit.LANES)
@@ -911,7 +911,7 @@ def forward_and_recover(
     The forward sweep ``F_(k+1) = [G_k | h_k] @ [F_k; minus]`` (``minus``: ``-1`` or ``-w``
     columns, None if nothing is carried; ``steps[k]`` None where the end force is
     prescribed), then the velocities from the last interface back.  Shared by the chain
-    solve and :meth:`vibropower.incremental.ChainState.solve`.
+    solve and :meth:`vibropower.solvers.incremental.ChainState.solve`.
     """
     n = len(blocks)
     down, up = [F1], [F1]  # forces on S_k's inputs, and carried by S_(k-1)'s outputs

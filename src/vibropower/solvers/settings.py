@@ -3,7 +3,7 @@
 (Module ``settings``, so that ``vibropower.solvers.options`` is the context manager.)
 
 :data:`OPTIONS` is a mapping with a fixed set of keys, each checked on assignment, so a
-typo or a bad value fails where it is made (an :class:`~vibropower.errors.InputError`
+typo or a bad value fails where it is made (an :class:`~vibropower.core.errors.InputError`
 naming the key) instead of being ignored deep inside a solver.  :func:`options` changes
 settings for a block and restores them on exit.  The top-level driver reads the mapping
 once per solve (:meth:`Options.snapshot`) and passes the frozen :class:`Settings` down.
@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def usable_cores() -> int:

@@ -1,8 +1,9 @@
 """One progressive step: condense the interface at a substructure's outputs.
 
 Everything progressive in vibropower (the EMM chain solve, EIM as EMM on the dual chain,
-:meth:`vibropower.incremental.ChainState.extend`, :func:`vibropower.subsystem.combine`
-and so :mod:`vibropower.periodic`) is this one step, applied to typed records.
+:meth:`vibropower.solvers.incremental.ChainState.extend`,
+:func:`vibropower.solvers.subsystem.combine`
+and so :mod:`vibropower.studies.periodic`) is this one step, applied to typed records.
 
 For ``S_k`` in mobility form (``f_in = F_k``, ``f_out = -F_(k+1)``) and the downstream
 relation ``V_(k+1) = M_(k+1)e F_(k+1) + U_(k+1) x`` (``U x``: the velocity the rest of the

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ._linalg import OPTIONS, _probe, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["Topology", "topology", "solve_tree", "BACKENDS"]
@@ -139,7 +139,7 @@ def topology(system) -> Topology:
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     """
     n_parts = len(system.parts)
@@ -243,7 +243,7 @@ def solve_tree(
 
     Parameters
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     topo : Topology
         Its rooted forest (:func:`topology`; no loop).

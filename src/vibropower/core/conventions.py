@@ -3,7 +3,7 @@
 Units and time dependence
 -------------------------
 * SI units throughout: N, m, s, kg, W.  Angular frequency ``omega`` is in rad/s;
-  helpers in :mod:`vibropower.frequency` convert from and to Hz at the edges.
+  helpers in :mod:`vibropower.core.frequency` convert from and to Hz at the edges.
 * Harmonic time dependence ``exp(+j omega t)``; all amplitudes are peak (not RMS).
 * Mobility ``Y = V / F``, impedance ``Z = F / V``.
 

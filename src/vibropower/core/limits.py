@@ -74,7 +74,7 @@ def check_memory(nbytes: float, what: str) -> None:
     if not nbytes <= limit:
         raise MemoryLimitError(
             f"{what} needs about {format_bytes(nbytes)} of memory, over the limit of "
-            f"{format_bytes(limit)} (vibropower.limits.MEMORY_LIMIT)"
+            f"{format_bytes(limit)} (vibropower.core.limits.MEMORY_LIMIT)"
         )
 
 
@@ -93,25 +93,12 @@ def model_terminals(model) -> int | None:
     model : object
         A model of :mod:`vibropower.models`.
     """
-    from .models import Group, IsolatorSet
-
-    if isinstance(model, IsolatorSet):
-        import numpy as np
-
-        sizes = [np.size(model.stiffness), np.size(model.loss_factor), np.size(model.mass)]
-        count = (int(model.count) if isinstance(model.count, int | np.integer)
-                 and not isinstance(model.count, bool) else 1)
-        return 2 * max(*sizes, count)
-    if isinstance(model, Group):
-        try:
-            parts = [model_terminals(p) for p in model.parts]
-        except TypeError:
-            return None
-        known = [p for p in parts if p is not None]
-        return sum(known) if len(known) == len(parts) else None
+    # a model that knows its size says so (IsolatorSet, Group, Substructure, Plate ...)
     n_terms = getattr(model, "n_terminals", None)
     if isinstance(n_terms, int):
         return n_terms
+    if isinstance(getattr(type(model), "n_terminals", None), property):
+        return None  # it knows it cannot tell
     ports = getattr(model, "ports", None)
     if isinstance(ports, int):
         return ports

@@ -211,7 +211,7 @@ class _Norms:
             prod += bf[0].imag * bv[0].imag
             self.p = 0.5 * _segments(prod, bf[1], bf[2])
         else:
-            from .conventions import power
+            from ..core.conventions import power
 
             self.p = np.array([power(f, v) for f, v in zip(F, V, strict=True)])
         # the chain's largest force and velocity norm per frequency (see _scales)
@@ -283,7 +283,7 @@ def _quad(x1: np.ndarray, x2: np.ndarray, X: np.ndarray) -> np.ndarray:
     """``Re(x^H X x)`` for ``x = [x1, x2]``, by two two-operand einsums."""
     # the three-operand einsum loops over (f, i, j) without vectorising (~1.7x this);
     # x is filled into one buffer (the blocks are strided views of the solver's stack)
-    from .solvers._linalg import matvec
+    from ..solvers._linalg import matvec
 
     nf, r = x1.shape
     x = np.empty((nf, r + x2.shape[1]), dtype=complex)
@@ -319,7 +319,7 @@ def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None
 
 
 def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL):
-    """Check a :class:`~vibropower.results.Result` for imbalance and non-passivity.
+    """Check a :class:`~vibropower.systems.results.Result` for imbalance and non-passivity.
 
     Parameters
     ----------
@@ -394,7 +394,7 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
     subs = result.substructures
     if terms is None or not subs or result.method == "direct":
         return None
-    from .solvers import OPTIONS, _numba_audit
+    from ..solvers import OPTIONS, _numba_audit
 
     Sz, Dq, valid, If2, Iv2, Ip = terms
     valid = np.ascontiguousarray(valid)
@@ -667,7 +667,7 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
 
 
 def _restricted(s, idx: np.ndarray):
-    from .substructure import Substructure
+    from ..core.substructure import Substructure
 
     return Substructure(
         s.omega[idx], s.form, s.matrix[idx], s.n_in, s.n_out, s.name, dofs=s.dofs
@@ -682,7 +682,7 @@ def _refine(result, idx: np.ndarray):
     the stored result, and ``A dx = b - A x`` is solved after the direct solver's
     equilibration.  ``dx`` estimates the error of ``x``.
     """
-    from .solvers.direct import assemble
+    from ..solvers.direct import assemble
 
     subs = tuple(_restricted(s, idx) for s in result.substructures)
     case = result.case
@@ -714,7 +714,7 @@ def _refine(result, idx: np.ndarray):
     dc = 1.0 / np.maximum(dc, tiny)
     vals = vals * dc[:, cols]
     rhs = r * dr
-    from .solvers.direct import DENSE_LIMIT
+    from ..solvers.direct import DENSE_LIMIT
 
     if N <= DENSE_LIMIT:
         A = np.zeros((m, N * N), dtype=complex)

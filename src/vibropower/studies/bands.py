@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, NumericalWarning
-from .frequency import as_omega, rad_to_hz
+from ..core.errors import InputError, NumericalWarning
+from ..core.frequency import as_omega, rad_to_hz
 
 __all__ = [
     "BANDS",
@@ -58,7 +58,7 @@ def nominal_label(f_m: float) -> str:
 
     Examples
     --------
-    >>> from vibropower.bands import nominal_label
+    >>> from vibropower.studies.bands import nominal_label
     >>> nominal_label(10 ** 1.5), nominal_label(1000.0)
     ('31.5', '1000')
     """
@@ -159,7 +159,7 @@ def band_power(
     bands that overlap the sweep only in part are returned too: their integral is over the
     covered part only and their mean divides it by the covered width (no extrapolation);
     ``BandPower.coverage`` tells which.  A band holding fewer than two sweep points is
-    interpolated between its neighbours: a :class:`~vibropower.errors.NumericalWarning`
+    interpolated between its neighbours: a :class:`~vibropower.core.errors.NumericalWarning`
     says the sweep is too coarse for it.
 
     Parameters
@@ -245,7 +245,7 @@ def plot_bands(bp: BandPower, names=None, ax=None, title: str | None = None):
     """
     import matplotlib.pyplot as plt
 
-    from .conventions import power_db
+    from ..core.conventions import power_db
 
     if ax is None:
         fig, ax = plt.subplots(figsize=(8.0, 4.5), layout="constrained")
@@ -288,7 +288,7 @@ def bands_csv_writer(bp: BandPower, names):
     names : sequence of str
         Column labels of ``bp.values`` flattened per band.
     """
-    from .io.output import csv_writer
+    from ..io.output import csv_writer
 
     vals = bp.values.reshape(bp.values.shape[0], -1)
     table = np.column_stack([bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.coverage, vals])

@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from .errors import BoundaryError, InputError, InterfaceError, VibropowerError
-from .substructure import Model, Substructure
+from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerError
+from ..core.substructure import Model, Substructure
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -65,7 +65,7 @@ class Chain:
         if not subs:
             raise InputError("a chain needs at least one substructure")
         if omega is not None:
-            from .frequency import as_omega
+            from ..core.frequency import as_omega
 
             omega = as_omega(omega, "the chain's omega")
         built: list[Substructure] = []
@@ -208,7 +208,7 @@ class Chain:
             Keep the equivalent matrices (EMM/EIM) and transmissibilities in the result.
         check : bool
             Check the power balance of every substructure, passivity and conditioning,
-            and warn (:class:`~vibropower.errors.NumericalWarning`, naming the
+            and warn (:class:`~vibropower.core.errors.NumericalWarning`, naming the
             substructure and frequencies) when accuracy is in doubt; see
             :meth:`Result.check`.
         chunk_size : int, optional
@@ -217,7 +217,7 @@ class Chain:
         backend : {"auto", "numpy", "numba"}
             How the progressive recursions run: ``"numba"`` the compiled kernel
             (``pip install vibropower[fast]``; a
-            :class:`~vibropower.errors.BackendError` if it cannot be used here),
+            :class:`~vibropower.core.errors.BackendError` if it cannot be used here),
             ``"numpy"`` never, ``"auto"`` when installed and ``OPTIONS["numba"]`` is on
             (falling back to numpy, with one warning, if it fails to build).  Solves the
             kernel does not cover (``keep_matrices``, interfaces over
@@ -233,12 +233,12 @@ class Chain:
             chains whose forces and velocities would not fit in memory: the progressive
             solve streams frequency chunks and drops each chunk's F and V once its powers
             (and, with ``check``, its audit) are taken; ``res.force(k)`` and
-            ``res.velocity(k)`` then raise :class:`~vibropower.errors.InputError`.  Not
+            ``res.velocity(k)`` then raise :class:`~vibropower.core.errors.InputError`.  Not
             with ``keep_matrices``.
 
         Returns
         -------
-        vibropower.results.Result
+        vibropower.systems.results.Result
 
         Raises
         ------
@@ -256,7 +256,7 @@ class Chain:
         >>> np.round(res.velocity(1)[:, 0], 3)  # V = F / (j w m)
         array([0.-0.2j , 0.-0.02j])
         """
-        from .solvers import solve_chain
+        from ..solvers import solve_chain
 
         start_kind, start, end_kind, end = self.boundary_values(
             force_in, velocity_in, velocity_out, force_out
@@ -297,21 +297,21 @@ class Chain:
 
         Adding a substructure in front then costs one recursion step (the paper's conclusion 6):
         ``chain.state().extend(new_first_substructure)``; see
-        :class:`vibropower.incremental.ChainState`.
+        :class:`vibropower.solvers.incremental.ChainState`.
 
         Parameters
         ----------
         velocity_out : array_like
             Prescribed end velocity ``V_(n+1)`` (the paper's cases 1 and 2); 0 for a blocked end.
         """
-        from .incremental import from_chain
+        from ..solvers.incremental import from_chain
 
         return from_chain(self, velocity_out)
 
 
 def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
     """``model.substructure(omega)``; a value its own checks let through still names it."""
-    from .limits import check_model_memory
+    from ..core.limits import check_model_memory
 
     name = getattr(model, "name", "?")
     check_model_memory(model, omega.size, f"substructure {i + 1} ({name!r})")

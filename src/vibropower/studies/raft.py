@@ -15,7 +15,7 @@ both ends and carries no further outputs, so the chain is the paper's case 1 wit
 ``V_6`` empty.  Every value of the benchmark is a field of :class:`RaftParameters` and can
 be overridden by keyword::
 
-    import vibropower.raft as raft
+    import vibropower.studies.raft as raft
     res = raft.solve_raft(raft_omega1=169.0)
     res = raft.solve_raft(raft_omega1=70.0, lower_stiffness=2e6, points=500)
 """
@@ -27,12 +27,12 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from .chain import Chain, Method
-from .conventions import power_db
-from .errors import InputError
-from .frequency import log_sweep
-from .models import Beam, Group, IsolatorSet, RigidBody, inertia_tensor
-from .results import Result
+from ..core.conventions import power_db
+from ..core.errors import InputError
+from ..core.frequency import log_sweep
+from ..models import Beam, Group, IsolatorSet, RigidBody, inertia_tensor
+from ..systems.chain import Chain, Method
+from ..systems.results import Result
 
 __all__ = [
     "band_average_db",
@@ -302,7 +302,7 @@ def solve_raft(
 
     Examples
     --------
-    >>> from vibropower.raft import solve_raft
+    >>> from vibropower.studies.raft import solve_raft
     >>> res = solve_raft(raft_omega1=70.0, points=50)
     >>> res.case, res.method, res.powers().shape
     (1, 'emm', (50, 6))

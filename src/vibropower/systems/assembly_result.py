@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .conventions import power
-from .dofs import format_ref, parse_ref
-from .errors import InputError
+from ..core.conventions import power
+from ..core.dofs import format_ref, parse_ref
+from ..core.errors import InputError
 
 if TYPE_CHECKING:
     from .assembly import System
@@ -21,13 +21,13 @@ __all__ = ["AssemblyResult"]
 class AssemblyResult:
     """Forces, velocities and power at every DOF of a solved :class:`~vibropower.Assembly`.
 
-    Signs follow :mod:`vibropower.conventions`: ``force(ref)`` is the force applied *to*
+    Signs follow :mod:`vibropower.core.conventions`: ``force(ref)`` is the force applied *to*
     that substructure at that DOF, ``power(ref) = 1/2 Re(conj(f) v)`` the power flowing
     into it there.
 
     Attributes
     ----------
-    system : vibropower.assembly.System
+    system : vibropower.systems.assembly.System
         What was solved (parts, offsets, nodes).
     forces, velocities : numpy.ndarray
         ``(nf, N)``: N, m/s at every global DOF (see :meth:`index`).
@@ -248,7 +248,7 @@ class AssemblyResult:
             Columns ``path, side, mean_W, share, min_W, max_W`` (W; a structured array
             without pandas).
         """
-        from .design.contributions import contributions
+        from ..design.contributions import contributions
 
         return contributions(self, name, band=band)
 
@@ -263,17 +263,17 @@ class AssemblyResult:
         ----------
         balance_tol : float, optional
             Largest power-balance residual accepted, relative to the part's (or the
-            assembly's) scale; default :data:`vibropower.checks.BALANCE_TOL`.
+            assembly's) scale; default :data:`vibropower.audit.checks.BALANCE_TOL`.
         rcond_tol : float, optional
             Reciprocal condition estimate below which a solve is reported as
-            near-singular; default :data:`vibropower.checks.RCOND_TOL`.
+            near-singular; default :data:`vibropower.audit.checks.RCOND_TOL`.
 
         Returns
         -------
-        vibropower.checks.CheckReport
+        vibropower.audit.checks.CheckReport
         """
-        from . import checks
-        from .assembly_checks import check_assembly
+        from ..audit import checks
+        from ..audit.assembly_checks import check_assembly
 
         return check_assembly(
             self,
@@ -282,7 +282,7 @@ class AssemblyResult:
         )
 
     def plot_power(self, names=None, ax=None, **kwargs):
-        """Power into each part in dB re 1e-12 W; see :func:`vibropower.plotting.plot_parts`.
+        """Power into each part in dB re 1e-12 W; see :func:`vibropower.app.plotting.plot_parts`.
 
         Parameters
         ----------
@@ -291,9 +291,9 @@ class AssemblyResult:
         ax : matplotlib.axes.Axes, optional
             Axes to draw on (default: a new figure).
         **kwargs
-            Passed on to :func:`vibropower.plotting.plot_parts`.
+            Passed on to :func:`vibropower.app.plotting.plot_parts`.
         """
-        from .plotting import plot_parts
+        from ..app.plotting import plot_parts
 
         return plot_parts(self, names=names, ax=ax, **kwargs)
 

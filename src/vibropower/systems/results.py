@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conventions import power
-from .errors import InputError
+from ..core.conventions import power
+from ..core.errors import InputError
 
 __all__ = ["Result"]
 
@@ -16,7 +16,7 @@ __all__ = ["Result"]
 class Result:
     """Forces, velocities and power flow at every interface of a solved chain.
 
-    Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.conventions`.
+    Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.core.conventions`.
 
     Attributes
     ----------
@@ -40,7 +40,7 @@ class Result:
         What the solve kept (``Chain.solve(keep=...)``): ``"power"`` keeps only the
         interface powers, ``power_values`` ``(nf, n+1)``; ``forces`` and ``velocities``
         are then empty and :meth:`force` / :meth:`velocity` raise
-        :class:`~vibropower.errors.InputError`.
+        :class:`~vibropower.core.errors.InputError`.
     power_values : numpy.ndarray or None
         ``P_k`` of every interface, column ``k-1``, when ``kept == "power"``.
     audit : CheckReport or None
@@ -325,25 +325,25 @@ class Result:
         band : (float, float), optional
             ``(omega_lo, omega_hi)``, rad/s; default the whole sweep.
         """
-        from .design.contributions import contributions
+        from ..design.contributions import contributions
 
         return contributions(self, k_or_name, band=band)
 
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
-        """Check power balance, passivity and conditioning; see :mod:`vibropower.checks`.
+        """Check power balance, passivity and conditioning; see :mod:`vibropower.audit.checks`.
 
         Parameters
         ----------
         balance_tol : float, optional
             Relative power-balance residual to flag (default
-            :data:`vibropower.checks.BALANCE_TOL`).
+            :data:`vibropower.audit.checks.BALANCE_TOL`).
         rcond_tol : float, optional
             Reciprocal condition number to flag (default
-            :data:`vibropower.checks.RCOND_TOL`).
+            :data:`vibropower.audit.checks.RCOND_TOL`).
 
         Returns
         -------
-        vibropower.checks.CheckReport
+        vibropower.audit.checks.CheckReport
             ``report.ok`` is False, and ``report.messages`` says where, when accuracy is
             in doubt, a value is not finite or a substructure generates power.
 
@@ -356,7 +356,7 @@ class Result:
         >>> report.ok, report.messages
         (True, ())
         """
-        from . import checks
+        from ..audit import checks
 
         if self.kept == "power":
             default = balance_tol in (None, checks.BALANCE_TOL) and rcond_tol in (
@@ -377,7 +377,7 @@ class Result:
     @property
     def frequency_hz(self) -> np.ndarray:
         """The sweep in Hz, ``omega / (2 pi)``, shape ``(nf,)``."""
-        from .frequency import rad_to_hz
+        from ..core.frequency import rad_to_hz
 
         return rad_to_hz(self.omega)
 
@@ -388,7 +388,7 @@ class Result:
         (rad/s), ``frequency_hz``, DOF labels; attrs with units and the method.  See
         :mod:`vibropower.io.export` (needs the ``data`` extra).
         """
-        from .io.export import to_xarray
+        from ..io.export import to_xarray
 
         return to_xarray(self)
 
@@ -409,7 +409,7 @@ class Result:
         -------
         pathlib.Path
         """
-        from .io.export import to_netcdf
+        from ..io.export import to_netcdf
 
         return to_netcdf(self, path, engine)
 
@@ -425,12 +425,12 @@ class Result:
             columns ``force_N`` and ``velocity_m_s``.  See
             :func:`vibropower.io.export.to_dataframe`.
         """
-        from .io.export import to_dataframe
+        from ..io.export import to_dataframe
 
         return to_dataframe(self, what)
 
     def plot_power(self, interfaces=None, ax=None, **kwargs):
-        """Plot power levels in dB re 1e-12 W; see :func:`vibropower.plotting.plot_power`.
+        """Plot power levels in dB re 1e-12 W; see :func:`vibropower.app.plotting.plot_power`.
 
         Parameters
         ----------
@@ -441,13 +441,13 @@ class Result:
             Axes to draw into; default a new figure.
         **kwargs
             ``title``, ``labels``, ``unit`` and ``ax.plot`` keywords, as for
-            :func:`vibropower.plotting.plot_power`.
+            :func:`vibropower.app.plotting.plot_power`.
 
         Returns
         -------
         (Figure, Axes, list of Line2D)
         """
-        from .plotting import plot_power
+        from ..app.plotting import plot_power
 
         return plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
 

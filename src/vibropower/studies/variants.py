@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from .chain import Chain
-from .errors import InputError
-from .solvers.settings import count_argument
-from .substructure import Model, Substructure
+from ..core.errors import InputError
+from ..core.substructure import Model, Substructure
+from ..solvers.settings import count_argument
+from ..systems.chain import Chain
 
 __all__ = ["sweep", "SweepResult", "stack_chains", "chain_powers"]
 
@@ -128,7 +128,7 @@ def _solve_task(build, variants, omega, boundary, method, reduce):
 
 
 def _slice_result(res, chain, sl):
-    from .results import Result
+    from ..systems.results import Result
 
     return Result(omega=chain.omega, forces=tuple(f[sl] for f in res.forces),
                   velocities=tuple(v[sl] for v in res.velocities), names=res.names,

@@ -24,10 +24,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import BoundaryError, InputError
+from ..core.errors import BoundaryError, InputError
 
 if TYPE_CHECKING:
-    from .chain import Method
+    from ..systems.chain import Method
 
 __all__ = ["RandomResult", "random_power", "check_csd"]
 
@@ -83,7 +83,7 @@ class RandomResult:
 
         Columns ``p{k}`` hold ``p_k`` (W per unit of ``S_FF``'s bandwidth).
         """
-        from .io.export import _pandas
+        from ..io.export import _pandas
 
         pd = _pandas()
         data = {"frequency_Hz": self.frequency_hz}
@@ -92,7 +92,7 @@ class RandomResult:
 
     def to_xarray(self):
         """An :class:`xarray.Dataset` with ``psd`` (frequency, interface) and the sweep."""
-        from .io.export import _xarray
+        from ..io.export import _xarray
 
         xr = _xarray()
         return xr.Dataset(
@@ -213,7 +213,7 @@ def random_power(
     >>> bool(np.allclose(rr.power(2), rr.power(1)))          # all of it into the damper
     True
     """
-    from .chain import Chain
+    from ..systems.chain import Chain
 
     if not isinstance(system, Chain):
         raise InputError(

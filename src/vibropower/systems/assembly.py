@@ -1,7 +1,7 @@
 """An assembly of substructures joined at labelled DOFs, in any topology.
 
 Substructures are added under unique names; their DOFs are referred to as ``"name.dof"``
-(see :mod:`vibropower.dofs`).  :meth:`Assembly.join` ties two or more DOFs rigidly (equal
+(see :mod:`vibropower.core.dofs`).  :meth:`Assembly.join` ties two or more DOFs rigidly (equal
 velocities; the forces applied to the joined substructures there sum to the external
 force on the joint), :meth:`Assembly.force` and :meth:`Assembly.velocity` apply sources.
 A DOF that is neither joined, forced nor prescribed is free (no force).
@@ -9,7 +9,7 @@ A DOF that is neither joined, forced nor prescribed is free (no force).
 Trees (joints of any size, chains included) are solved progressively from the leaves
 (:mod:`vibropower.solvers.tree`); loops by a sparse direct solve
 (:mod:`vibropower.solvers.assembly_direct`), which is also the yardstick for every
-topology.  Signs and shapes follow :mod:`vibropower.conventions`.
+topology.  Signs and shapes follow :mod:`vibropower.core.conventions`.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from typing import Literal
 
 import numpy as np
 
-from .dofs import DofRef, check_name, format_ref, parse_ref
-from .errors import BoundaryError, InputError, InterfaceError
-from .substructure import Model, Substructure
+from ..core.dofs import DofRef, check_name, format_ref, parse_ref
+from ..core.errors import BoundaryError, InputError, InterfaceError
+from ..core.substructure import Model, Substructure
 
 __all__ = ["Assembly", "System", "Node"]
 
@@ -345,7 +345,7 @@ class Assembly:
 
     def _grid(self) -> np.ndarray:
         if self.omega is not None:
-            from .frequency import as_omega
+            from ..core.frequency import as_omega
 
             return as_omega(self.omega, "Assembly omega")
         for item in self._items.values():
@@ -377,11 +377,11 @@ class Assembly:
         check : bool
             Audit the result (power balance of every part against what the sources
             deliver, non-finite values, conditioning) and warn
-            (:class:`~vibropower.errors.NumericalWarning`) when it is in doubt.
+            (:class:`~vibropower.core.errors.NumericalWarning`) when it is in doubt.
 
         Returns
         -------
-        vibropower.assembly_result.AssemblyResult
+        vibropower.systems.assembly_result.AssemblyResult
 
         Examples
         --------
@@ -406,7 +406,7 @@ class Assembly:
         >>> bool(np.allclose(asm.solve(method="direct").forces, res.forces))
         True
         """
-        from .solvers.assembly_solve import solve_system
+        from ..solvers.assembly_solve import solve_system
 
         if method not in ("auto", "progressive", "direct"):
             raise InputError(

@@ -1,6 +1,6 @@
 """The audit of an assembly result: power balance per part and overall, passivity, rcond.
 
-As for chains (:mod:`vibropower.checks`), each part's absorbed power is computed twice:
+As for chains (:mod:`vibropower.audit.checks`), each part's absorbed power is computed twice:
 from its own matrix and the solved forces (velocities), and from the power through its
 DOFs; and what the sources deliver must equal the sum of what the parts absorb.  A
 residual is relative to ``1/2 |f| |v|`` of the part, floored at ``1e-12`` of the whole
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..solvers.settings import OPTIONS
 from .checks import CheckReport, _freqs
-from .solvers.settings import OPTIONS
 
 __all__ = ["check_assembly"]
 
@@ -93,7 +93,7 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
 def _compiled_passes(result, jm):
     """``scales``, ``through`` and the joint residuals in one compiled pass (the formulas
     of the numpy code above; numba is loaded already when a result carries own_power)."""
-    from .solvers._numba_small import audit_batch
+    from ..solvers._numba_small import audit_batch
 
     system = result.system
     nf = result.omega.size
@@ -114,7 +114,7 @@ def _compiled_passes(result, jm):
            np.asarray(firsts, np.int64))
     # every frequency on its own: OPTIONS["workers"] threads on disjoint ranges (the
     # kernel releases the GIL), the same numbers as one pass
-    from .solvers._numba import run_all, split
+    from ..solvers._numba import run_all, split
 
     # the first call compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, OPTIONS["workers"]) if getattr(audit_batch, "signatures", None) \
@@ -125,11 +125,11 @@ def _compiled_passes(result, jm):
 
 
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
-    """Check an :class:`~vibropower.assembly_result.AssemblyResult`; see the module.
+    """Check an :class:`~vibropower.systems.assembly_result.AssemblyResult`; see the module.
 
     Parameters
     ----------
-    result : vibropower.assembly_result.AssemblyResult
+    result : vibropower.systems.assembly_result.AssemblyResult
         The solved assembly.
     balance_tol : float
         Largest power-balance (and joint-condition) residual accepted, relative to the
@@ -139,7 +139,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
 
     Returns
     -------
-    vibropower.checks.CheckReport
+    vibropower.audit.checks.CheckReport
     """
     system = result.system
     omega = result.omega

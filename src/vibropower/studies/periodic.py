@@ -15,11 +15,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .chain import Chain, Method
-from .errors import InputError
-from .results import Result
-from .substructure import Substructure
-from .subsystem import combine_pair
+from ..core.errors import InputError
+from ..core.substructure import Substructure
+from ..solvers.subsystem import combine_pair
+from ..systems.chain import Chain, Method
+from ..systems.results import Result
 
 __all__ = ["repeat", "periodic_chain", "solve_periodic"]
 

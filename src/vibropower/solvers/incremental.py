@@ -18,15 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .chain import Chain
-from .conventions import power
-from .errors import InputError, InterfaceError, NotApplicableError
-from .results import Result
-from .solvers._linalg import matvec, solve
-from .solvers.emm import emm_blocks, forward_and_recover
-from .solvers.settings import OPTIONS
-from .solvers.step import StepResult, condense
-from .substructure import Substructure
+from ..core.conventions import power
+from ..core.errors import InputError, InterfaceError, NotApplicableError
+from ..core.substructure import Substructure
+from ..systems.chain import Chain
+from ..systems.results import Result
+from ._linalg import matvec, solve
+from .emm import emm_blocks, forward_and_recover
+from .settings import OPTIONS
+from .step import StepResult, condense
 
 __all__ = ["ChainState", "prepare", "from_chain"]
 

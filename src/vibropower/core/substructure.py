@@ -1,6 +1,6 @@
 """A substructure: a named block with input and output terminals on a frequency grid.
 
-A substructure is held in one of three forms (see :mod:`vibropower.conventions`):
+A substructure is held in one of three forms (see :mod:`vibropower.core.conventions`):
 
 ``"mobility"``
     ``[v_in; v_out] = Y [f_in; f_out]``, ``Y`` of shape ``(nf, n, n)``.
@@ -11,7 +11,7 @@ A substructure is held in one of three forms (see :mod:`vibropower.conventions`)
     ``F_(k+1) = F_k`` and ``V_k - V_(k+1) = C F_k``, ``C`` of shape ``(nf, r, r)``.
 
 The other forms are derived on request with square solves; a conversion that would
-invert a singular matrix raises :class:`~vibropower.errors.NotApplicableError`.
+invert a singular matrix raises :class:`~vibropower.core.errors.NotApplicableError`.
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def check_dofs(dofs, n: int, name: str) -> tuple[str, ...]:
     """Validate ``n`` DOF labels: non-empty strings without surrounding blanks, unique.
 
     A label may contain ``"."``: a reference ``"name.dof"`` splits at the first dot, so it
-    is the substructure *name* that may not contain one (see :mod:`vibropower.dofs`).
+    is the substructure *name* that may not contain one (see :mod:`vibropower.core.dofs`).
 
     Parameters
     ----------
@@ -412,7 +412,7 @@ class Substructure:
         interpolation : {"polar", "cartesian"}
             Resampling of magnitude and phase, or of real and imaginary parts.
         """
-        from .io.uff import uff_substructure
+        from ..io.uff import uff_substructure
 
         return uff_substructure(path, inputs, outputs, name, omega, reciprocity, interpolation)
 

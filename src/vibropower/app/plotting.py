@@ -13,15 +13,15 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from .conventions import power_db
-from .errors import InputError
+from ..core.conventions import power_db
+from ..core.errors import InputError
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from .results import Result
+    from ..systems.results import Result
 
 __all__ = ["plot_power", "plot_parts", "plot_spectra", "raft_figure", "RAFT_FIGURES"]
 
@@ -80,7 +80,7 @@ def _floor(powers) -> float:
     """20 dB below the smallest positive power drawn (1e-12 W if none): where zeros go.
 
     A zero, negative or underflowed power has no level; drawing it at the 1e-300 W floor
-    of :func:`~vibropower.conventions.power_db` stretches the axis to -3000 dB.
+    of :func:`~vibropower.core.conventions.power_db` stretches the axis to -3000 dB.
     """
     pos = [np.min(p[p > 0]) for p in map(np.asarray, powers) if np.any(p > 0)]
     return 0.01 * min(pos) if pos else 1e-12
@@ -89,7 +89,7 @@ def _floor(powers) -> float:
 def _levels(p, floor: float, label: str) -> np.ndarray:
     import warnings
 
-    from .errors import NumericalWarning
+    from ..core.errors import NumericalWarning
 
     p = np.asarray(p, dtype=float)
     bad = ~(p > 0)
@@ -254,7 +254,7 @@ def raft_figure(
         Figure 5: ``P_5`` for ``Omega1`` = 70 and 169; figure 6: ``P_5`` for 70 and 1200;
         figure 7: ``P_1`` and ``P_5`` for 70 rad/s.
     results : mapping of float to vibropower.Result
-        Raft solves (see :func:`vibropower.raft.solve_raft`), which must include the
+        Raft solves (see :func:`vibropower.studies.raft.solve_raft`), which must include the
         ``Omega1`` values the figure needs.
     ax : matplotlib.axes.Axes, optional
         Axes to draw into.

@@ -31,10 +31,10 @@ from typing import IO, Any, NoReturn
 
 import numpy as np
 
-from . import __version__
-from .conventions import power_db
-from .errors import InputError, VibropowerError
-from .solvers import METHODS
+from .. import __version__
+from ..core.conventions import power_db
+from ..core.errors import InputError, VibropowerError
+from ..solvers import METHODS
 
 __all__ = ["main", "build_parser"]
 
@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=VALUE",
         help="override a benchmark value, e.g. --set lower_stiffness=2e6 "
-        "(comma-separated for tuples); see vibropower.raft.RaftParameters",
+        "(comma-separated for tuples); see vibropower.studies.raft.RaftParameters",
     )
     r.add_argument("--method", choices=METHODS, default="auto", help="solver (default auto)")
     # both spellings on both commands: the names are a contract, the plural was a slip
@@ -275,12 +275,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         return _fail(str(exc), 2)
     except MemoryError:
-        # what the estimates of vibropower.limits did not foresee; still the input's size
+        # what the estimates of vibropower.core.limits did not foresee; still the input's size
         if debug:
             raise
         return _fail(
             "out of memory: the model or the sweep is too large for this machine (fewer "
-            "points, or smaller models; see vibropower.limits)",
+            "points, or smaller models; see vibropower.core.limits)",
             2,
         )
     except BrokenPipeError:
@@ -380,7 +380,7 @@ def _matplotlib():
 
 # -- raft ----------------------------------------------------------------------------------
 def _parse_sets(items: Sequence[str]) -> dict:
-    from .raft import RaftParameters
+    from ..studies.raft import RaftParameters
 
     defaults = {f.name: f.default for f in fields(RaftParameters)}
     out: dict = {}
@@ -390,7 +390,7 @@ def _parse_sets(items: Sequence[str]) -> dict:
         if not sep:
             raise InputError(f"--set needs NAME=VALUE, got {item!r}")
         if name not in defaults:
-            from .raft import raft_parameters
+            from ..studies.raft import raft_parameters
 
             raft_parameters(**{name: None})  # raises, naming the nearest valid name
         default = defaults[name]
@@ -407,9 +407,9 @@ def _parse_sets(items: Sequence[str]) -> dict:
 
 
 def _run_raft(args) -> int:
-    from .io.atomic import atomic_write_set
-    from .io.output import figure_writer, power_csv_writer
-    from .raft import RAFT_OMEGA1_VALUES, dissipation_shares, raft_parameters, solve_raft
+    from ..io.atomic import atomic_write_set
+    from ..io.output import figure_writer, power_csv_writer
+    from ..studies.raft import RAFT_OMEGA1_VALUES, dissipation_shares, raft_parameters, solve_raft
 
     overrides = _parse_sets(args.set)
     if args.points is not None:
@@ -481,9 +481,9 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
 
 # -- run -----------------------------------------------------------------------------------
 def _run_model(args) -> int:
-    from .io.atomic import atomic_write_set
-    from .io.model_file import load_model
-    from .io.output import interfaces_npz_writer, power_csv_writer
+    from ..io.atomic import atomic_write_set
+    from ..io.model_file import load_model
+    from ..io.output import interfaces_npz_writer, power_csv_writer
 
     spec = load_model(args.model)
     result = spec.solve(method=args.method)
@@ -492,7 +492,7 @@ def _run_model(args) -> int:
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
     if spec.assembly is not None:
         return _run_assembly(args, spec, result, out, unit)
-    from .results import Result
+    from ..systems.results import Result
 
     chain = spec.chain
     assert chain is not None and isinstance(result, Result)  # a chain file solves to a Result
@@ -505,7 +505,7 @@ def _run_model(args) -> int:
             result, name, None if args.band is None else tuple(args.band)
         )
     if args.format == "netcdf":
-        from .io.export import netcdf_writer
+        from ..io.export import netcdf_writer
 
         writers["results.nc"] = netcdf_writer(result)
     fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
@@ -546,7 +546,7 @@ def _run_model(args) -> int:
 
 def _power_plot(args, result, writers: dict, **kwargs):
     """``power.png`` into ``writers`` unless ``--no-plot``: ``(fig, plt, note)``."""
-    from .io.output import figure_writer
+    from ..io.output import figure_writer
 
     if args.no_plot:
         return None, None, None
@@ -559,8 +559,8 @@ def _power_plot(args, result, writers: dict, **kwargs):
 
 
 def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
-    from .io.atomic import atomic_write_set
-    from .io.output import (
+    from ..io.atomic import atomic_write_set
+    from ..io.output import (
         dofs_npz_writer,
         dofs_power_csv_writer,
         parts_power_csv_writer,
@@ -612,7 +612,7 @@ def _file_part(name: str) -> str:
 
 def _contributions_writer(result, name: str, band):
     """CSV of :func:`vibropower.design.contributions` (validated now, written later)."""
-    from .design import contributions
+    from ..design import contributions
 
     table = contributions(result, name, band=band)
     cols = ["path", "side", "mean_W", "share", "min_W", "max_W"]
@@ -649,11 +649,11 @@ def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
 
 
 def _run_optimise(args) -> int:
-    from .design import MeanPower, minimize
-    from .design.model_params import ModelFileBuild
-    from .design.raft_design import equal_share_min_stiffness
-    from .io.atomic import atomic_write_all
-    from .io.output import figure_writer
+    from ..design import MeanPower, minimize
+    from ..design.model_params import ModelFileBuild
+    from ..design.raft_design import equal_share_min_stiffness
+    from ..io.atomic import atomic_write_all
+    from ..io.output import figure_writer
 
     varied = [_parse_vary(v) for v in args.vary]
     build = ModelFileBuild(args.model, [name for name, _ in varied])
@@ -765,8 +765,8 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     """
     if getattr(args, "bands", None) is None:
         return None
-    from .bands import band_power, bands_csv_writer, plot_bands
-    from .io.output import figure_writer, power_header
+    from ..io.output import figure_writer, power_header
+    from ..studies.bands import band_power, bands_csv_writer, plot_bands
 
     P = result.powers()
     bp = band_power(result.omega, P, args.bands, how="mean")
@@ -780,7 +780,7 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     live = [j for j in range(P.shape[1]) if np.any(P[:, j] != 0)]
     if not live:
         return None
-    from .bands import BandPower
+    from ..studies.bands import BandPower
 
     sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
                     bp.coverage, bp.how, bp.labels)

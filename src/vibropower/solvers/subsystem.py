@@ -32,9 +32,9 @@ from typing import Literal
 
 import numpy as np
 
-from .errors import InputError, InterfaceError, NotApplicableError
-from .solvers.step import StepBlocks, condense
-from .substructure import Model, Substructure
+from ..core.errors import InputError, InterfaceError, NotApplicableError
+from ..core.substructure import Model, Substructure
+from .step import StepBlocks, condense
 
 __all__ = ["combine", "combine_pair"]
 
