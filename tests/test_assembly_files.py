@@ -100,10 +100,11 @@ def test_cli_run_writes_part_and_dof_power(tmp_path, capsys):
     assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--no-plot"]) == 0
     header, table = read_power_csv(tmp_path / "power.csv")
     spec = load_model(EXAMPLE)
-    assert header == ["omega_rad_s", *(f"{n}_W" for n in spec.assembly.names)]
+    assert header == ["omega_rad_s", "input_power_W", *(f"{n}_W" for n in spec.assembly.names)]
     res = spec.solve()
     assert np.array_equal(table[:, 0], res.omega)
-    assert np.allclose(table[:, 1:], res.powers(), rtol=1e-15, atol=0)
+    assert np.allclose(table[:, 1], res.input_power(), rtol=1e-15, atol=0)
+    assert np.allclose(table[:, 2:], res.powers(), rtol=1e-15, atol=0)
     dheader, dtable = read_power_csv(tmp_path / "dofs.csv")
     assert dheader[1] == "pump.drive_W" and "hull.w@6.5_W" in dheader
     col = dheader.index("hull.w@6.5_W")
@@ -150,7 +151,7 @@ def test_plot_of_an_assembly_skips_lossless_parts(tmp_path):
     plt.close(fig)
 
 
-def test_cli_bands_for_an_assembly_and_netcdf_refused(tmp_path, capsys):
+def test_cli_bands_and_netcdf_for_an_assembly(tmp_path, capsys):
     from vibropower.studies.bands import band_power
 
     assert main(["run", str(EXAMPLE), "--out", str(tmp_path), "--no-plot",
@@ -161,10 +162,31 @@ def test_cli_bands_for_an_assembly_and_netcdf_refused(tmp_path, capsys):
     bp = band_power(res.omega, res.powers(), "third-octave", how="mean")
     col = header.index("hull_W")
     assert np.allclose(table[:, col], bp.values[:, res.names.index("hull")], rtol=1e-12)
+    pytest.importorskip("h5netcdf")
+    from vibropower.io.export import read_netcdf
+
     assert main(["run", str(EXAMPLE), "--out", str(tmp_path / "nc"), "--no-plot",
-                 "--format", "netcdf"]) == 2
-    assert "not yet for assembly model files" in capsys.readouterr().err
-    assert not (tmp_path / "nc").exists()
+                 "--format", "netcdf"]) == 0
+    back = read_netcdf(tmp_path / "nc" / "results.nc")
+    assert back.attrs["kind"] == "assembly" and list(back["part"].values) == list(res.names)
+    assert np.array_equal(back["power_into"].values, res.powers())
+    assert "highest peak absorbed power" in capsys.readouterr().out
+
+
+def test_an_overflowing_assembly_file_writes_nothing(tmp_path, capsys):
+    """value = 1e160 N: F and V overflow to inf/NaN; exit 2 naming it, no file (issue 21,
+    item 1: it exited 0 with inf in power.csv and dofs.csv)."""
+    text = EXAMPLE.read_text()
+    import re
+
+    big, n = re.subn(r"(\[\[force\]\][^\[]*?value\s*=\s*)[-+0-9.eE]+", r"\g<1>1e160", text)
+    assert n >= 1
+    model = tmp_path / "big.toml"
+    model.write_text(big)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert "not finite" in err and "nothing written" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_contributions_for_an_assembly_in_a_relative_out_dir(tmp_path, monkeypatch, capsys):
@@ -214,5 +236,5 @@ def test_part_names_with_any_text_are_written_and_read_back(tmp_path):
     assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot",
                  "--bands", "octave"]) == 0
     header, table = read_power_csv(tmp_path / "o" / "power.csv")
-    assert header[1] == "pümp, fwd_W" and len(header) == table.shape[1]
+    assert header[2] == "pümp, fwd_W" and len(header) == table.shape[1]
     assert "pümp, fwd_W" in (tmp_path / "o" / "bands.csv").read_text(encoding="utf-8")

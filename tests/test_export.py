@@ -113,3 +113,60 @@ def test_netcdf_bad_engine_and_missing_directory_are_named(tmp_path):
     with pytest.raises(vp.InputError, match="its directory .*nodir' does not exist"):
         to_netcdf(res, tmp_path / "nodir" / "x.nc")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module")
+def tree_result():
+    """Two machines on two rafts on one hull: a tree, not a path (examples/two_rafts.toml)."""
+    from pathlib import Path
+
+    res = load_model(Path(__file__).parents[1] / "examples" / "two_rafts.toml").solve()
+    assert res.method == "progressive"
+    return res
+
+
+def test_an_assembly_dataset_is_over_its_dofs_and_parts(tree_result):
+    res = tree_result
+    ds = res.to_xarray()
+    assert dict(ds.sizes) == {"frequency": res.omega.size, "dof": len(res.dofs),
+                              "part": len(res.names)}
+    assert list(ds["dof"].values) == list(res.dofs)
+    assert np.array_equal(ds["force"].sel(dof="hull.w@6.5").values, res.force("hull.w@6.5"))
+    hull = res.names.index("hull")
+    assert np.array_equal(ds["power_into"].sel(part="hull").values, res.powers()[:, hull])
+    np.testing.assert_allclose(ds["power_into"].sel(part="hull").values, res.power_into("hull"),
+                               rtol=1e-12, atol=0)
+    assert np.array_equal(ds["input_power"].values, res.input_power())
+    # each DOF's part, and the parts' power as the sum over their DOFs
+    by_part = ds["power"].groupby("dof_part").sum().sel(dof_part=list(res.names))
+    np.testing.assert_allclose(by_part.values, res.powers(), rtol=1e-12,
+                               atol=1e-12 * np.abs(res.powers()).max())
+    assert ds.attrs["kind"] == "assembly" and ds.attrs["method"] == res.method
+
+
+def test_an_assembly_netcdf_round_trip_is_bit_for_bit(tmp_path, tree_result):
+    pytest.importorskip("h5netcdf")
+    from vibropower.io.export import read_netcdf
+
+    res = tree_result
+    back = read_netcdf(res.to_netcdf(tmp_path / "a.nc"))
+    ref = res.to_xarray()
+    for name in ("force", "velocity", "power", "power_into", "input_power", "omega"):
+        assert back[name].dtype == ref[name].dtype, name
+        assert np.array_equal(back[name].values, ref[name].values), name
+    for name in ("dof", "dof_part", "part"):
+        assert list(back[name].values) == list(ref[name].values), name
+
+
+def test_assembly_dataframes(tree_result):
+    res = tree_result
+    df = res.to_dataframe()
+    assert list(df.columns) == ["frequency_Hz", "input_power_W", *(f"{n}_W" for n in res.names)]
+    assert np.array_equal(df["hull_W"].to_numpy(), res.powers()[:, res.names.index("hull")])
+    long = res.to_dataframe("dofs")
+    assert long.shape == (res.omega.size * len(res.dofs), 3)
+    row = long.loc[(res.omega[3], "pump.drive")]
+    assert row["force_N"] == res.force("pump.drive")[3]
+    assert row["power_W"] == res.power("pump.drive")[3]
+    with pytest.raises(vp.InputError, match="'power' or 'dofs'"):
+        res.to_dataframe("interfaces")

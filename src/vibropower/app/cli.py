@@ -566,14 +566,15 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         parts_power_csv_writer,
     )
 
-    if args.format == "netcdf":
-        raise InputError("--format netcdf: not yet for assembly model files (chains only); "
-                         "dofs.npz holds every force and velocity")
     writers = {
         "power.csv": parts_power_csv_writer(result, unit=unit),
         "dofs.csv": dofs_power_csv_writer(result, unit=unit),
         "dofs.npz": dofs_npz_writer(result),
     }
+    if args.format == "netcdf":
+        from ..io.export import netcdf_writer
+
+        writers["results.nc"] = netcdf_writer(result)
     for name in args.contributions:  # the same table as a chain's, one row per DOF of the part
         writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
@@ -591,14 +592,19 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     p_in = result.input_power()
     i1 = int(np.argmax(p_in))
-    top = int(np.argmax(np.max(result.powers(), axis=0)))
+    absorbed = result.powers()
+    top = int(np.argmax(np.max(absorbed, axis=0)))
+    it = int(np.argmax(absorbed[:, top]))
     n = len(result.names)
     print(
         f"{spec.title}: assembly of {_plural(n, 'substructure')}, "
         f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
         f"solver {result.method}\n"
         f"  input power peak {p_in[i1]:.4g} W ({power_db(p_in[i1]):.1f} dB re 1e-12 W) at "
-        f"{w[i1]:.4g} {u}; most absorbed by {result.names[top]!r}\n"
+        f"{w[i1]:.4g} {u}\n"
+        f"  highest peak absorbed power: {result.names[top]!r}, {absorbed[it, top]:.4g} W "
+        f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u} "
+        "(peaks over the sweep)\n"
         f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:

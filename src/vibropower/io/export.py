@@ -19,6 +19,15 @@ data ``power`` (frequency, interface) W, ``dissipated`` (frequency, substructure
 
 attrs ``method``, ``case``, ``notes``, ``convention`` and per variable ``units``.
 
+For an assembly result (:class:`~vibropower.systems.assembly_result.AssemblyResult`) the
+dataset is over its DOFs: dims ``frequency``, ``dof`` (every part DOF, ``"name.dof"``,
+the :attr:`~vibropower.systems.assembly_result.AssemblyResult.dofs` order) and ``part``;
+coords ``omega``, ``frequency_hz``, ``dof`` (the labels), ``dof_part`` (each DOF's part)
+and ``part`` (names); data ``force`` and ``velocity`` (frequency, dof) complex, ``power``
+(frequency, dof) W into the part at that DOF, ``power_into`` (frequency, part) W and
+``input_power`` (frequency) W; attrs ``kind = "assembly"``, ``method``, ``notes``,
+``convention``.
+
 NetCDF has no complex type: :func:`to_netcdf` stores ``force`` and ``velocity`` as
 ``force_real``/``force_imag`` (attribute ``complex_part``) and :func:`read_netcdf` joins
 them again, so every number comes back bit for bit.
@@ -31,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError, MissingDependencyError
+from ..core.frequency import rad_to_hz
 
 __all__ = ["to_xarray", "to_netcdf", "read_netcdf", "to_dataframe", "netcdf_writer"]
 
@@ -74,16 +84,70 @@ def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
     return ks, labels, idx
 
 
+def _is_assembly(result) -> bool:
+    # duck-typed: io stands above systems, but naming the class here would add an import
+    return hasattr(result, "system") and hasattr(result, "dof_powers")
+
+
+def _dof_parts(result) -> np.ndarray:
+    sizes = [p.n_terminals for p in result.system.parts]
+    return np.repeat(np.array(result.names, dtype=str), sizes)
+
+
+def _common_coords(omega) -> dict:
+    w = np.asarray(omega, dtype=float)
+    return {
+        "omega": ("frequency", w, {"units": "rad/s", "long_name": "angular frequency"}),
+        "frequency_hz": ("frequency", rad_to_hz(w), {"units": "Hz", "long_name": "frequency"}),
+    }
+
+
+_CONVENTION = "exp(+j omega t), peak amplitudes; see vibropower docs/conventions.md"
+
+
+def _assembly_xarray(result, xr):
+    F = np.asarray(result.forces, dtype=complex)
+    V = np.asarray(result.velocities, dtype=complex)
+    return xr.Dataset(
+        {
+            "force": (("frequency", "dof"), F, {"units": "N",
+                      "long_name": "force applied to the part at the DOF (peak, complex)"}),
+            "velocity": (("frequency", "dof"), V, {"units": "m/s",
+                         "long_name": "velocity at the DOF (peak, complex)"}),
+            "power": (("frequency", "dof"), result.dof_powers(), {"units": "W",
+                      "long_name": "1/2 Re(conj(f) v), power into the part at the DOF"}),
+            "power_into": (("frequency", "part"), result.powers(), {"units": "W",
+                           "long_name": "net power into the part"}),
+            "input_power": (("frequency",), result.input_power(), {"units": "W",
+                            "long_name": "power delivered by all external sources"}),
+        },
+        coords={
+            **_common_coords(result.omega),
+            "dof": ("dof", np.array(result.dofs, dtype=str)),
+            "dof_part": ("dof", _dof_parts(result)),
+            "part": ("part", np.array(result.names, dtype=str)),
+        },
+        attrs={
+            "kind": "assembly",
+            "method": str(result.method),
+            "notes": "; ".join(result.notes),
+            "convention": _CONVENTION,
+            "source": "vibropower",
+        },
+    )
+
+
 def to_xarray(result):
     """The result as an :class:`xarray.Dataset` (layout in this module's docstring).
 
     Parameters
     ----------
-    result : vibropower.Result
-        A solved chain.
+    result : vibropower.Result or vibropower.AssemblyResult
+        A solved chain (over interfaces) or assembly (over DOFs).
     """
     xr = _xarray()
-    from ..core.frequency import rad_to_hz
+    if _is_assembly(result):
+        return _assembly_xarray(result, xr)
 
     ks, labels, idx = _dof_labels(result)
     nf = result.omega.size
@@ -119,7 +183,7 @@ def to_xarray(result):
             "method": str(result.method),
             "case": int(result.case),
             "notes": "; ".join(result.notes),
-            "convention": "exp(+j omega t), peak amplitudes; see vibropower docs/conventions.md",
+            "convention": _CONVENTION,
             "source": "vibropower",
         },
     )
@@ -224,14 +288,16 @@ def to_dataframe(result, what: str = "power"):
         ``frequency_Hz, P1_W, ..., P{n+1}_W`` (as ``power.csv``).  ``"interfaces"``: one
         row per frequency and interface DOF (index ``omega_rad_s, interface, dof``),
         columns ``force_N`` and ``velocity_m_s`` (complex).
-    result : vibropower.Result
-        A solved chain.
+    result : vibropower.Result or vibropower.AssemblyResult
+        A solved chain or assembly.  For an assembly ``"power"`` has the columns
+        ``frequency_Hz, input_power_W`` and ``<part>_W`` (net power into each part), and
+        ``what="dofs"`` gives one row per frequency and DOF (index ``omega_rad_s, dof``),
+        columns ``force_N``, ``velocity_m_s`` (complex) and ``power_W``.
     """
     pd = _pandas()
-    from ..core.errors import InputError
-    from ..core.frequency import rad_to_hz
-
     w = np.asarray(result.omega, dtype=float)
+    if _is_assembly(result):
+        return _assembly_dataframe(result, what, pd, w)
     if what == "power":
         P = result.powers()
         data = {"frequency_Hz": rad_to_hz(w)}
@@ -248,3 +314,20 @@ def to_dataframe(result, what: str = "power"):
         )
         return pd.DataFrame({"force_N": F.ravel(), "velocity_m_s": V.ravel()}, index=index)
     raise InputError(f"to_dataframe: what must be 'power' or 'interfaces', got {what!r}")
+
+
+def _assembly_dataframe(result, what: str, pd, w: np.ndarray):
+    if what == "power":
+        data = {"frequency_Hz": rad_to_hz(w), "input_power_W": result.input_power()}
+        data.update({f"{n}_W": p for n, p in zip(result.names, result.powers().T,
+                                                  strict=True)})
+        return pd.DataFrame(data, index=pd.Index(w, name="omega_rad_s"))
+    if what == "dofs":
+        dofs = np.array(result.dofs, dtype=object)
+        index = pd.MultiIndex.from_arrays([np.repeat(w, dofs.size), np.tile(dofs, w.size)],
+                                          names=["omega_rad_s", "dof"])
+        return pd.DataFrame({"force_N": np.asarray(result.forces, complex).ravel(),
+                             "velocity_m_s": np.asarray(result.velocities, complex).ravel(),
+                             "power_W": result.dof_powers().ravel()}, index=index)
+    raise InputError(f"to_dataframe: what must be 'power' or 'dofs' for an assembly, "
+                     f"got {what!r}")

@@ -102,11 +102,18 @@ def require_finite(result) -> None:
     result : vibropower.Result or AssemblyResult
         A solved chain or assembly.
     """
-    named = [(f"F{k + 1}", x) for k, x in enumerate(result.forces)]
-    named += [(f"V{k + 1}", x) for k, x in enumerate(result.velocities)]
     with np.errstate(all="ignore"):
         P = result.powers()
-    named += [(f"P{k + 1}", P[:, k : k + 1]) for k in range(P.shape[1])]
+    if hasattr(result, "system"):  # an assembly: (nf, N) arrays over its DOFs
+        refs = result.dofs
+        named = [(f"F at {refs[j]}", result.forces[:, j : j + 1]) for j in range(len(refs))]
+        named += [(f"V at {refs[j]}", result.velocities[:, j : j + 1])
+                  for j in range(len(refs))]
+        named += [(f"power into {n!r}", P[:, k : k + 1]) for k, n in enumerate(result.names)]
+    else:
+        named = [(f"F{k + 1}", x) for k, x in enumerate(result.forces)]
+        named += [(f"V{k + 1}", x) for k, x in enumerate(result.velocities)]
+        named += [(f"P{k + 1}", P[:, k : k + 1]) for k in range(P.shape[1])]
     for name, x in named:
         bad = ~np.all(np.isfinite(x), axis=1)
         if np.any(bad):
@@ -229,7 +236,10 @@ def _frequency_columns(omega: np.ndarray, unit: str) -> tuple[list[str], list[np
 
 
 def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
-    """``omega`` and the net power into each part of an assembly result.
+    """``omega``, the input power and the net power into each part of an assembly result.
+
+    Columns ``omega_rad_s[, frequency_Hz], input_power_W, <part>_W ...``: the power all
+    external sources deliver, then each part's in :attr:`names` order.
 
     Parameters
     ----------
@@ -237,10 +247,16 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
         A solved assembly.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+
+    Raises
+    ------
+    NonFiniteResultError
+        If the result holds NaN or inf.
     """
+    require_finite(result)
     head, cols = _frequency_columns(result.omega, unit)
-    columns = [*head, *(f"{n}_W" for n in result.names)]
-    return csv_writer(columns, np.column_stack([*cols, result.powers()]))
+    columns = [*head, "input_power_W", *(f"{n}_W" for n in result.names)]
+    return csv_writer(columns, np.column_stack([*cols, result.input_power(), result.powers()]))
 
 
 def reported_dofs(result) -> list[int]:
@@ -262,6 +278,7 @@ def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
     """
+    require_finite(result)
     idx = reported_dofs(result)
     refs = result.dofs
     head, cols = _frequency_columns(result.omega, unit)

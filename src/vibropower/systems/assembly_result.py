@@ -281,6 +281,52 @@ class AssemblyResult:
             checks.RCOND_TOL if rcond_tol is None else rcond_tol,
         )
 
+    def to_xarray(self):
+        """An :class:`xarray.Dataset` over every DOF and part, labelled.
+
+        Dims ``frequency``, ``dof``, ``part``: ``force``, ``velocity``, ``power`` per DOF,
+        ``power_into`` per part, ``input_power``; see :mod:`vibropower.io.export` (needs
+        the ``data`` extra).
+        """
+        from ..io.export import to_xarray
+
+        return to_xarray(self)
+
+    def to_netcdf(self, path, engine: str | None = None):
+        """Write the dataset of :meth:`to_xarray` to NetCDF, atomically.
+
+        Complex parts are stored split; :func:`vibropower.io.export.read_netcdf` joins
+        them, bit for bit.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file (nothing is left if the write fails).
+        engine : str, optional
+            xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``).
+
+        Returns
+        -------
+        pathlib.Path
+        """
+        from ..io.export import to_netcdf
+
+        return to_netcdf(self, path, engine)
+
+    def to_dataframe(self, what: str = "power"):
+        """A :class:`pandas.DataFrame`: ``"power"`` per frequency or ``"dofs"`` per DOF.
+
+        Parameters
+        ----------
+        what : {"power", "dofs"}
+            ``"power"``: index ``omega_rad_s``, columns ``frequency_Hz, input_power_W`` and
+            ``<part>_W``.  ``"dofs"``: index ``omega_rad_s, dof``, columns ``force_N``,
+            ``velocity_m_s`` (complex) and ``power_W``.
+        """
+        from ..io.export import to_dataframe
+
+        return to_dataframe(self, what)
+
     def plot_power(self, names=None, ax=None, **kwargs):
         """Power into each part in dB re 1e-12 W; see :func:`vibropower.app.plotting.plot_parts`.
 
