@@ -21,6 +21,7 @@ MODULES = [
     "vibropower.models.lumped",
     "vibropower.models.rigid",
     "vibropower.models.beam",
+    "vibropower.models.plate",
     "vibropower.bands",
     "vibropower.design.adjoint",
 ]

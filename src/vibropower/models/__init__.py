@@ -6,6 +6,7 @@ from .group import Group
 from .isolator import IsolatorSet
 from .lumped import Damper, Mass, Spring
 from .modal import ModalSubstructure
+from .plate import Plate
 from .rigid import RigidBody, Terminal, inertia_tensor
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "Mass",
     "Spring",
     "ModalSubstructure",
+    "Plate",
     "RigidBody",
     "Terminal",
     "inertia_tensor",
