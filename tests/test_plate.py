@@ -10,6 +10,7 @@ import pytest
 
 import vibropower as vp
 from vibropower.bands import band_power
+from vibropower.io.model_file import load_model
 
 # A 2 x 1.5 x 0.01 m steel plate
 STEEL = dict(lx=2.0, ly=1.5, thickness=0.01, youngs_modulus=2.1e11, density=7850.0,
@@ -214,6 +215,84 @@ def test_plate_in_an_assembly():
     total = res.power_into("deck") + res.power_into("mount") + res.power_into("box")
     np.testing.assert_allclose(res.input_power(), total, rtol=1e-9)
     assert np.all(res.power_into("deck") > 0)
+
+
+MODEL = """
+title = "machine on a mount on a plate"
+[sweep]
+hz_min = 5.0
+hz_max = 500.0
+points = 120
+
+[[substructure]]
+name = "machine"
+type = "mass"
+mass = 20.0
+ports = 2
+
+[[substructure]]
+name = "mount"
+type = "spring"
+stiffness = 1e5
+loss_factor = 0.1
+
+[[substructure]]
+name = "deck"
+type = "plate"
+lx = 2.0
+ly = 1.5
+thickness = 0.01
+youngs_modulus = 2.1e11
+density = 7850.0
+poisson = 0.3
+loss_factor = 0.05
+inputs = [[0.83, 0.67]]
+n_modes = 80
+residual = "static"
+
+[boundary]
+force_in = 1.0
+velocity_out = []
+"""
+
+
+def test_model_file_plate(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(MODEL)
+    spec = load_model(path)
+    assert spec.chain[2].dofs == ("w@(0.83 0.67)",)
+    res = spec.solve()
+    w = spec.omega
+    plate = vp.Plate(**STEEL, loss_factor=0.05, inputs=[P1], n_modes=80, residual="static")
+    chain = vp.Chain([vp.Mass(20.0, ports=2), vp.Spring(1e5, 0.1), plate], omega=w)
+    np.testing.assert_allclose(res.powers(), chain.solve(force_in=1.0, velocity_out=[])
+                               .powers(), rtol=1e-12)
+
+
+@pytest.mark.parametrize("line, match", [
+    ("thicknes = 0.01", r"unknown key 'thicknes' \(did you mean 'thickness'\?\)"),
+    ("inputs = [[2.5, 0.3]]", r"'deck'.*inputs\[0\] at \(x, y\) = \(2\.5, 0\.3\) m is off"),
+    ("inputs = [0.5]", r"inputs\[0\] must be a point \[x, y\] in m"),
+    ("inputs = [[0.5, true]]", r"inputs\[0\] must be a point"),
+    ("outputs = 3", "outputs must be an array of points"),
+    ('residual = "yes"', "residual must be true, false or \"static\""),
+    ("n_modes = 0", "n_modes must be an integer in 1..10000"),
+    ("n_modes = 2.5", "n_modes must be an integer"),
+    ("lx = -2.0", "lx must be finite and > 0"),
+    ('density = "steel"', "density must be a number"),
+    ("poisson = 0.5", r"poisson must be in \(-1, 0\.5\)"),
+    ("loss_factor = 12.0", r"loss_factor must be in \[0, 10\)"),
+])
+def test_model_file_refuses_bad_plates(tmp_path, line, match):
+    key = line.split(" =")[0]
+    head, deck = MODEL.split('name = "deck"')
+    deck = "\n".join(ln for ln in deck.splitlines() if not ln.startswith(key + " ="))
+    text = head + 'name = "deck"\n' + line + deck
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    with pytest.raises(vp.ModelFileError, match=match) as info:
+        load_model(path)
+    assert "\n" not in str(info.value) and str(info.value).startswith("m.toml")
 
 
 @pytest.mark.parametrize("kw, match", [

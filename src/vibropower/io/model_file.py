@@ -32,6 +32,7 @@ from ..frequency import hz_to_rad, linear_sweep, log_sweep
 from ..limits import MemoryLimitError, check_model_memory
 from ..models import Beam, Damper, Group, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
 from ..models import inertia_tensor as _inertia_tensor
+from ..models.plate import PLATE_KEYS, plate_from_table
 from ..results import Result
 from ..solvers import METHODS
 from ..substructure import Substructure
@@ -88,6 +89,7 @@ TYPES: dict[str, tuple[str, ...]] = {
     "group": ("part",),
     "fe": FE_KEYS,
     "uff": UFF_KEYS,
+    "plate": PLATE_KEYS,
 }
 
 _DATA_TYPES = ("mobility", "impedance", "series")
@@ -691,4 +693,5 @@ _BUILDERS = {
     "group": _group,
     "fe": fe_from_table,
     "uff": uff_from_table,
+    "plate": plate_from_table,
 }
