@@ -160,6 +160,15 @@ def test_static_flexibility_closed_form():
     # the driving points: the brute sum falls short by its 1/N tail, 0.2 %
     assert np.all(np.abs(np.diag(brute) / np.diag(G) - 1) < 3e-3)
     assert np.all(np.diag(brute) < np.diag(G))
+    # R1 = sum over the truncated modes of phi phi / w^4 (terms ~ 1/k^8): a direct sum
+    # over 1.7 million modes leaves ~1e-9 of it, for a plate longer along x or along y
+    for lx, ly in ((2.0, 1.5), (1.5, 2.0)):
+        pts = [(x * lx / 2.0, y * ly / 1.5) for x, y in (P1, P2, P3)]
+        plate = vp.Plate(lx, ly, 0.01, 2.1e11, 7850.0, inputs=pts, n_modes=1000)
+        _, R1 = plate.residual_flexibility()
+        phi, wmn = textbook_modes(pts, 1300 * 1300, lx=lx, ly=ly, nmax=1300)
+        direct = (phi[:, 1000:] / wmn[1000:] ** 4) @ phi[:, 1000:].T
+        assert np.abs(R1 - direct).max() < 1e-8 * np.abs(R1).max()
     # residual of the kept modes: what the modes 61.. add, positive semi-definite
     R0, R1 = vp.Plate(**STEEL, inputs=[P1, P2, P3], n_modes=60).residual_flexibility()
     assert np.linalg.eigvalsh(R0).min() > 0 and np.linalg.eigvalsh(R1).min() > 0

@@ -181,9 +181,12 @@ class Plate:
     points at different ``v``; ``200`` times the largest kept ``m`` are summed, and the
     ``1/m^3`` tail is added in closed form at coincident points.  ``G1 = sum phi phi^T /
     omega^4`` is the same series with ``(k_m^2 - d^2/dv^2)^4`` (terms ``1 / m^7``), times
-    ``rho h / D``.  ``R1 = G1 - sum_(kept)`` loses about ``6 log10`` (kept ``m`` / first
-    ``m``) digits to cancellation: a 1e-3 relative error at the 10 000-mode bound, on a
-    correction term.
+    ``rho h / D``.  ``G1 - sum_(kept)`` would cancel up to ``6 log10`` (kept ``n``)
+    digits (a 1e-3 error at 10 000 modes), so ``R1`` is taken order by order in ``m``:
+    from the series above the largest kept ``m`` and where few of an order's modes are
+    kept, and by summing the truncated ``n`` directly (terms ``1 / n^8``) where many are.
+    ``R1`` agrees with a direct sum over a million truncated modes to 1e-9; ``R0`` with
+    one over five million to that sum's own ``1/N`` tail (``tests/test_plate.py``).
 
     Kirchhoff theory holds while the bending wavelength ``2 pi (D / (rho h
     omega^2))^(1/4)`` is well above the thickness (say 6 h).
@@ -382,9 +385,14 @@ class Plate:
         return shapes, om
 
     # -- flexibility --------------------------------------------------------------------
-    def _all_modes_flexibility(self, m_kept: int) -> tuple[np.ndarray, np.ndarray]:
-        """``G0 = sum_(all) phi phi^T / omega^2`` and ``G1 = sum phi phi^T / omega^4`` at the
-        terminals, ``(n_t, n_t)`` each, from the single series (see the class Notes)."""
+    def _series(self, m_kept: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The single series of the class Notes at the terminals.
+
+        Returns ``G0 = sum phi phi^T / omega^2`` over all modes ``(n_t, n_t)``; ``G1 = sum
+        phi phi^T / omega^4`` over the modes of order ``> m_kept`` along the shorter side
+        (all orders along the other), ``(n_t, n_t)``; and the terms of ``G1`` of orders
+        ``1 .. m_kept``, ``(m_kept, n_t, n_t)``.
+        """
         lx, ly, _ = self._sizes()
         xy, _ = self.terminals()
         if lx <= ly:
@@ -397,31 +405,35 @@ class Plate:
         M = max(256, _SERIES_FACTOR * int(m_kept))
         s0 = np.zeros(iu.size)
         s1 = np.zeros(iu.size)
+        low = np.zeros((int(m_kept), iu.size))
         # far images (|j| >= 2) matter only for the first m: e^(-2 k_m b) <= e^(-2 pi m)
         near = 16
         chunk = max(1, min(4096, 2**18 // max(iu.size, 1)))  # ~2 MiB arrays
         starts = [(1, near + 1, 8)] + [(s, min(s + chunk, M + 1), 1)
                                        for s in range(near + 1, M + 1, chunk)]
         for lo, hi, images in starts:
-            k = np.arange(lo, hi) * np.pi / a
+            order = np.arange(lo, hi)
+            k = order * np.pi / a
             g2, g4 = _line_green(k, vi, vj, b, images)
             w = np.sin(np.outer(k, ui)) * np.sin(np.outer(k, uj)) * (2 / a)
             s0 += (w * g2).sum(axis=0)
-            s1 += (w * g4).sum(axis=0)
+            above = order > m_kept
+            s1 += (w[above] * g4[above]).sum(axis=0)
+            low[order[~above] - 1] = w[~above] * g4[~above]
         # the 1/m^3 tail at coincident interior points: sin^2 averages 1/2, and
         # sum_(m > M) m^-3 = 1 / (2 (M + 1/2)^2) + O(M^-5)
         same = (ui == uj) & (vi == vj) & (ui > 0) & (ui < a) & (vi > 0) & (vi < b)
         s0[same] += (2 / a) * (a / np.pi) ** 3 / 8 / (2 * (M + 0.5) ** 2)
         D = self.bending_stiffness
         edge = _on_edge(xy, lx, ly)
-        out = []
-        for s, scale in ((s0, 1 / D), (s1, self.surface_density / D**2)):
-            g = np.zeros((nt, nt))
-            g[iu, ju] = s * scale
-            g[ju, iu] = s * scale
-            g[edge, :] = g[:, edge] = 0.0
-            out.append(g)
-        return out[0], out[1]
+        scale1 = self.surface_density / D**2
+        out = np.zeros((2 + int(m_kept), nt, nt))
+        for i, vals in enumerate([s0 / D, s1 * scale1, *(low * scale1)]):
+            out[i, iu, ju] = vals
+            out[i, ju, iu] = vals
+        out[:, edge, :] = 0.0
+        out[:, :, edge] = 0.0
+        return out[0], out[1], out[2:]
 
     def static_flexibility(self) -> np.ndarray:
         """Static flexibility of the plate at the terminals (all modes), m/N, ``(n_t, n_t)``.
@@ -430,7 +442,7 @@ class Plate:
         ``sum_mn phi_mn(i) phi_mn(j) / omega_mn^2``, by the single series of the Notes
         (e.g. ``0.0116 a^2 / D`` at the centre of a square plate of side ``a``).
         """
-        return self._all_modes_flexibility(0)[0]
+        return self._series(0)[0]
 
     def residual_flexibility(self, omega_max: float | None = None
                              ) -> tuple[np.ndarray, np.ndarray]:
@@ -445,13 +457,34 @@ class Plate:
             Top of the sweep, rad/s: needed (only) when ``n_modes`` is None.
         """
         lx, ly, _ = self._sizes()
+        xy, _ = self.terminals()
         shapes, om = self.modes(omega_max)
         m, n = self.mode_indices(omega_max)
-        m_kept = int((m if lx <= ly else n).max())
-        G0, G1 = self._all_modes_flexibility(m_kept)
-        l2 = om**2
-        R0 = G0 - (shapes / l2) @ shapes.T
-        R1 = G1 - (shapes / l2**2) @ shapes.T
+        ia = m if lx <= ly else n  # orders along the shorter side
+        a, b = min(lx, ly), max(lx, ly)
+        m_kept = int(ia.max())
+        G0, G1, G1_low = self._series(m_kept)
+        R0 = G0 - (shapes / om**2) @ shapes.T
+        # R1 order by order along the shorter side (its kept modes have orders 1..N along
+        # the other).  Above m_kept: the series.  Where q_N = N pi / b >= k = ia pi / a the
+        # truncated terms fall like 1 / n^8 from the start: summed directly to n = 20 N +
+        # 20, they leave ~1e-8 of them, whereas the series minus the kept modes would
+        # cancel up to ~6 log10(N) digits.  Elsewhere few of that order's terms are kept
+        # and the series minus them loses little.
+        kept = np.bincount(ia, minlength=m_kept + 1)[1:]
+        direct = kept / b >= np.arange(1, m_kept + 1) / a
+        count = np.where(direct, 19 * kept + 20, 0)
+        ta = np.repeat(np.arange(1, m_kept + 1), count)
+        tb = np.repeat(kept, count) + 1 + (np.arange(count.sum()) - np.repeat(
+            np.cumsum(count) - count, count))
+        tm, tn = (ta, tb) if lx <= ly else (tb, ta)
+        phi = 2.0 / np.sqrt(self.mass) * (np.sin(np.pi * np.outer(xy[:, 0], tm) / lx)
+                                          * np.sin(np.pi * np.outer(xy[:, 1], tn) / ly))
+        phi[_on_edge(xy, lx, ly)] = 0.0
+        omt = self._wave_speed() * ((tm * np.pi / lx) ** 2 + (tn * np.pi / ly) ** 2)
+        by_series = ~direct[ia - 1]  # kept modes of the orders done by the series
+        R1 = (G1 + G1_low[~direct].sum(axis=0) + (phi / omt**4) @ phi.T
+              - (shapes * (by_series / om**4)) @ shapes.T)
         return 0.5 * (R0 + R0.T), 0.5 * (R1 + R1.T)
 
     # -- evaluation ---------------------------------------------------------------------
