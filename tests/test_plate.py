@@ -340,10 +340,24 @@ def test_automatic_modes_follow_the_sweep():
     with pytest.raises(vp.InputError, match="n_modes=None picks the modes from the sweep"):
         plate.natural_frequencies()
     # a sweep beyond what 10 000 modes cover: bounded, with the warning
-    big = vp.Plate(0.5, 0.5, 0.002, 2.1e11, 7850.0, inputs=[(0.2, 0.3)])
+    big = vp.Plate(0.5, 0.5, 0.0005, 2.1e11, 7850.0, inputs=[(0.2, 0.3)])
     assert big.natural_frequencies(1e8).size == 10_000
     with pytest.warns(vp.NumericalWarning, match="runs past the highest kept mode"):
-        big.substructure(np.array([1e3, 5e6]))
+        big.substructure(np.array([1e3, 1e6]))
+
+
+def test_thick_plate_warns():
+    """Bending wavelength 2 pi (D / (m'' w^2))^(1/4) under 6 h: Kirchhoff is doubtful."""
+    plate = vp.Plate(**STEEL, inputs=[P1], n_modes=50)
+    w_thin = (2 * np.pi / (6 * 0.01)) ** 2 * np.sqrt(D / MPP)  # 27 kHz
+    with pytest.warns(vp.NumericalWarning) as rec:  # and: past the highest kept mode
+        plate.substructure(np.array([10.0, 1.01 * w_thin]))
+    assert any("under 6 thicknesses" in str(r.message) for r in rec)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        vp.Plate(**STEEL, inputs=[P1]).substructure(np.array([10.0, 0.99 * w_thin]))
 
 
 def test_memory_estimate_and_bounded_working_memory(monkeypatch):

@@ -28,6 +28,9 @@ MAX_MODES = 10_000
 #: ``n_modes=None`` keeps every mode with ``omega_mn <= AUTO_MODE_FACTOR * max(omega)``.
 AUTO_MODE_FACTOR = 3.0
 
+#: A warning when the bending wavelength on the sweep is under this many thicknesses.
+THIN = 6.0
+
 #: Complex entries of one block of the modal sum, ``nf * modes * (n + 3)`` (8 MiB): the
 #: sum runs over blocks of modes, so its working memory stays bounded whatever ``n_modes``.
 _BLOCK = 2**19
@@ -189,7 +192,9 @@ class Plate:
     one over five million to that sum's own ``1/N`` tail (``tests/test_plate.py``).
 
     Kirchhoff theory holds while the bending wavelength ``2 pi (D / (rho h
-    omega^2))^(1/4)`` is well above the thickness (say 6 h).
+    omega^2))^(1/4)`` is well above the thickness: a
+    :class:`~vibropower.errors.NumericalWarning` says when the sweep takes it under 6 h
+    (``THIN``), and another when the sweep runs past the highest kept mode.
 
     Examples
     --------
@@ -286,7 +291,7 @@ class Plate:
 
     # -- modes --------------------------------------------------------------------------
     def _wave_speed(self) -> float:
-        """``sqrt(D / (rho h))``, m^2/s: ``omega_mn = it * k_mn^2``."""
+        """``sqrt(D / (rho h))``, m^2/s: ``omega_mn`` is this times ``k_mn^2``."""
         return float(np.sqrt(self.bending_stiffness / self.surface_density))
 
     def _count(self, k2: float) -> int:
@@ -308,7 +313,7 @@ class Plate:
         nmax = np.floor(np.sqrt(np.maximum(k2 - (m * np.pi / lx) ** 2, 0.0)) * ly / np.pi)
         nmax = nmax.astype(int)
         mm = np.repeat(m, nmax)
-        nn = np.concatenate([np.arange(1, c + 1) for c in nmax]) if mm.size else mm
+        nn = np.arange(mm.size) - np.repeat(np.cumsum(nmax) - nmax, nmax) + 1  # 1..nmax
         kk = (mm * np.pi / lx) ** 2 + (nn * np.pi / ly) ** 2
         order = np.lexsort((nn, mm, kk))[:p]
         return mm[order], nn[order]
@@ -516,6 +521,15 @@ class Plate:
                 f"{where}: the sweep runs past the highest kept mode ({om[-1]:.4g} rad/s) at "
                 f"{int((w > om[-1]).sum())} of {w.size} frequencies; the truncation error "
                 "is not small there (raise n_modes)",
+                NumericalWarning,
+                stacklevel=2,
+            )
+        wavelength = 2 * np.pi * np.sqrt(self._wave_speed() / w[-1])
+        if wavelength < THIN * self._sizes()[2]:
+            warnings.warn(
+                f"{where}: at {w[-1]:.4g} rad/s the bending wavelength ({wavelength:.3g} m) "
+                f"is under {THIN:g} thicknesses: thin-plate (Kirchhoff) theory overestimates "
+                "the stiffness there (shear and rotary inertia are left out)",
                 NumericalWarning,
                 stacklevel=2,
             )
