@@ -71,8 +71,13 @@ def test_labels_and_terminals():
 @pytest.mark.parametrize("point", [P1, (1.23, 0.61)])
 def test_band_mean_is_the_infinite_plate_mobility(point):
     """Third-octave band means of Re(Y) from 500 Hz to 3.15 kHz within 1 dB of
-    1 / (8 sqrt(D m'')), at points 0.6 m (1.4 bending wavelengths at 500 Hz) or more from
-    the edges."""
+    1 / (8 sqrt(D m'')) (measured: at most 0.53 and 0.46 dB at these points).
+
+    A single point is a statistical sample: the edges' reflections make the band means
+    scatter about the infinite-plate value, more within a bending wavelength or so of an
+    edge (0.44 m at 500 Hz).  Of five points tried, (0.7, 0.45) gives -1.74 dB at 500 Hz
+    and (0.61, 0.9) -1.05 dB at 630 Hz; the other three stay within 0.85 dB.
+    """
     plate = vp.Plate(**STEEL, loss_factor=0.05, inputs=[point])
     f = np.arange(440.0, 3600.0, 0.25)  # Hz: half-power bandwidth >= 22 Hz
     w = vp.hz_to_rad(f)
