@@ -21,6 +21,7 @@ MODULES = [
     "vibropower.models.lumped",
     "vibropower.models.rigid",
     "vibropower.models.beam",
+    "vibropower.models.plate",
     "vibropower.studies.bands",
     "vibropower.design.adjoint",
 ]
