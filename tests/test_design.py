@@ -512,3 +512,37 @@ def test_contributions_refuse_a_bad_substructure_in_one_line(bad):
                                                           velocity_out=0)
     with pytest.raises(vp.InputError, match=r"substructure must be a name or in 1\.\.5"):
         res.contributions(bad)
+
+
+def test_cli_optimise_in_watts_reaches_the_optimum_in_db(tmp_path, capsys):
+    """Issue 21 item 5: a mean power of ~1e-7 W fell under L-BFGS-B's absolute tolerances,
+    so `--watts` stopped at the start (1 evaluation) and printed the file's design as the
+    optimum.  The objective is now scaled (and the run restarted where it fell by
+    decades): W and dB runs end on the same bounded optimum."""
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
+    model = tmp_path / "raft.toml"
+    model.write_text(text.replace("points = 2000", "points = 300"))
+    names = ("lower isolators.stiffness[0]", "upper isolators.stiffness")
+    runs = {}
+    for unit in ("dB", "W"):
+        out = tmp_path / unit
+        status = main(["optimise", str(model), "--objective", "foundation", "--band", "20",
+                       "500", "--vary", f"{names[0]}:1e5:1e8", "--vary", f"{names[1]}:1e4:1e7",
+                       "--out", str(out), "--no-plot", *(["--watts"] if unit == "W" else [])])
+        text_out = capsys.readouterr().out
+        assert status == 0, text_out
+        rows = (out / "history.csv").read_text().splitlines()[1:]
+        x = {n: float(text_out.split(f"{n} = ")[1].split()[0]) for n in names}
+        value = float(text_out.split("optimum")[1].split()[0])
+        runs[unit] = (x, value if unit == "dB" else vp.power_db(value), len(rows))
+    (xd, vd, nd), (xw, vw, nw) = runs["dB"], runs["W"]
+    print(f"optimum in dB: {xd}, {vd:.4f} dB ({nd} evaluations); "
+          f"in W: {xw}, {vw:.4f} dB ({nw} evaluations)")
+    assert nw > 2  # more than the start and one step
+    for n in names:
+        assert xw[n] == pytest.approx(xd[n], rel=1e-3), n
+    assert abs(vw - vd) < 0.01  # dB

@@ -12,6 +12,9 @@ from .adjoint import Evaluation, evaluate
 
 __all__ = ["minimize", "DesignOptimum"]
 
+#: Restarts of a run that ended far below its objective's scale (see :func:`minimize`).
+_RESTARTS = 8
+
 
 @dataclass(frozen=True)
 class DesignOptimum:
@@ -87,7 +90,12 @@ def minimize(
     Each iteration costs one forward solve, one adjoint solve and the model-only
     evaluations of :func:`~vibropower.design.gradient`.  Parameters are scaled by their
     start values (or by 1 where that is 0), so stiffnesses in N/m and positions in m are
-    alike to the optimiser.
+    alike to the optimiser.  An objective whose start value is below 1 in magnitude (a
+    mean power in W, ~1e-7) is divided by that magnitude, so that it starts at +-1: the
+    optimisers' absolute tolerances (L-BFGS-B's ``gtol`` of 1e-5) would otherwise stop
+    them at the start.  A run that ends more than ten times below that scale is
+    restarted from its end with the scale of its end value (up to 8 times, within
+    ``maxiter`` in all), so that a run in W ends where the same run in dB does.
 
     Parameters
     ----------
@@ -152,21 +160,46 @@ def minimize(
             history.append((to_x(u), ev.value))
         return cache[key]
 
-    def fun(u):
-        ev = run(np.asarray(u, dtype=float))
-        return ev.value, np.array([ev.grad[k] for k in names]) * scale
-
     scipy_cons = [{"type": kind, "fun": (lambda u, c=c: np.atleast_1d(c(to_x(u))))}
                   for kind, c in cons]
     first = run(start / scale)
+    # The objective as the optimiser sees it: divided by its magnitude where that is
+    # below 1 (a power in W), so that the optimisers' absolute tolerances mean something.
+    # A power falls by decades on the way (1e-7 W to 1e-11 W on the raft): a run that
+    # ends far below its scale is restarted there, with the scale of its end value.
+    scale_f = [1.0]
+
+    def rescale(value: float) -> bool:
+        f = abs(float(value))
+        new = f if 0.0 < f < 1.0 else 1.0
+        changed = new < 0.1 * scale_f[0]
+        scale_f[0] = new
+        return changed
+
+    def fun(u):
+        ev = run(np.asarray(u, dtype=float))
+        fs = scale_f[0]
+        return ev.value / fs, np.array([ev.grad[k] for k in names]) * scale / fs
+
     iterates = [(dict(x0), first.value)]
 
     def callback(u, *args):
         iterates.append((to_x(np.asarray(u)), run(np.asarray(u, dtype=float)).value))
 
     kw = {"constraints": scipy_cons} if cons else {}
-    res = optimize.minimize(fun, start / scale, jac=True, method=optimizer, bounds=sb,
-                            options=options, callback=callback, **kw)
+    opts = dict(options or {})
+    budget = opts.get("maxiter")
+    u = start / scale
+    rescale(first.value)
+    for _ in range(_RESTARTS + 1):
+        res = optimize.minimize(fun, u, jac=True, method=optimizer, bounds=sb,
+                                options=opts, callback=callback, **kw)
+        u = np.asarray(res.x, dtype=float)
+        if budget is not None:
+            budget -= int(getattr(res, "nit", budget))
+            opts["maxiter"] = budget
+        if (budget is not None and budget <= 0) or not rescale(run(u).value):
+            break
     best = run(np.asarray(res.x, dtype=float))
     xbest = to_x(np.asarray(res.x, dtype=float))
     cvals = (np.concatenate([np.atleast_1d(c(xbest)) for kind, c in cons if kind == "ineq"])
