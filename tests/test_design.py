@@ -546,3 +546,57 @@ def test_cli_optimise_in_watts_reaches_the_optimum_in_db(tmp_path, capsys):
     for n in names:
         assert xw[n] == pytest.approx(xd[n], rel=1e-3), n
     assert abs(vw - vd) < 0.01  # dB
+
+
+def _two_stage(k, omega=None):
+    w = vp.log_sweep(1.0, 1000.0, 60) if omega is None else omega
+    return vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(k, 0.1, ports=2),
+                     vp.Mass(5.0, ports=2), vp.Spring(1e5, 0.1, ports=1)], omega=w)
+
+
+TWO_STAGE_KW = {"force_in": 1.0, "velocity_out": []}
+
+
+def test_gradient_refuses_a_build_whose_grid_sources_or_matrices_move_with_x():
+    """Issue 21 item 7: only the parts' matrices may depend on x; a grid, sources or
+    random noise that did gave a gradient off by 100x, and step=0 gave NaN.  The three
+    builds gradient() already makes are compared and what differs is refused."""
+    obj = design.MeanPower(4)
+    x = {"k": 1e4}
+
+    def grid(x):
+        return _two_stage(1e4, vp.log_sweep(1.0, 1000.0 * x["k"] / 1e4, 60))
+
+    with pytest.raises(vp.InputError, match="parameter 'k': build.x. at k = 9999.99 has a "
+                       "different frequency grid from build.x. at k = 10000"):
+        design.gradient(grid, x, obj, **TWO_STAGE_KW)
+
+    rng = np.random.default_rng(1)
+
+    def noisy(x):  # 1e-4 relative noise on the stiffness: the gradient 100x off
+        return _two_stage(x["k"] * (1 + 1e-4 * rng.normal()))
+
+    with pytest.raises(vp.InputError, match="substructure 'spring' is not a smooth function"):
+        design.gradient(noisy, x, obj, **TWO_STAGE_KW)
+
+    w = vp.log_sweep(1.0, 1000.0, 60)
+
+    def sources(x):
+        a = vp.Assembly(omega=w)
+        a.add(vp.Mass(2.0, name="m"))
+        a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
+        a.join("m.in1", "s.in1")
+        a.force("m.in1", x["k"] / 1e4)
+        return a
+
+    with pytest.raises(vp.InputError, match="other forces or prescribed velocities than at "
+                       "k = 10000: only the parts' matrices may depend"):
+        design.gradient(sources, x, design.MeanPower("s"))
+    for step in (0.0, -1e-6, float("nan"), True):
+        with pytest.raises(vp.InputError, match="step must be a finite number > 0"):
+            design.gradient(lambda x: _two_stage(x["k"]), x, obj, step=step, **TWO_STAGE_KW)
+    # a smooth build still passes, at the default step and a coarse one
+    for step in (1e-6, 1e-2):
+        _, g = design.gradient(lambda x: _two_stage(x["k"]), x, obj, step=step,
+                               **TWO_STAGE_KW)
+        assert np.isfinite(g["k"])

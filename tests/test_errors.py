@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import vibropower as vp
+import vibropower.design  # noqa: F401  (vp.design)
 
 W = vp.log_sweep(1.0, 100.0, 5)
 
@@ -23,6 +24,31 @@ def _nan_matrix():
     m = np.ones((W.size, 2, 2), complex)
     m[3, 0, 1] = np.nan
     return vp.Substructure.from_mobility(W, m, 1, name="fe export")
+
+
+def _two_stage(k, omega=W):
+    return vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(k, 0.1, ports=2),
+                     vp.Mass(5.0, ports=2), vp.Spring(1e5, 0.1, ports=1)], omega=omega)
+
+
+def _gradient(build, x=None, objective=None, **kw):
+    return vp.design.gradient(build, {"k": 1e4} if x is None else x,
+                              vp.design.MeanPower(4) if objective is None else objective,
+                              force_in=1.0, velocity_out=[], **kw)
+
+
+def _noisy_build():
+    rng = np.random.default_rng(1)
+    return lambda x: _two_stage(x["k"] * (1 + 1e-4 * rng.normal()))
+
+
+def _sources_build(x):
+    a = vp.Assembly(omega=W)
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", x["k"] / 1e4)
+    return a
 
 
 # (kind of bad input, call, exception, text the message must contain)
@@ -194,6 +220,21 @@ CASES = [
      lambda: vp.RigidBody(1.0, np.eye(3), inputs=[vp.Terminal("abc")], name="r"
                           ).substructure(W), vp.InputError,
      "rigid body 'r', terminal 1: position must be 3 finite numbers, got 'abc'"),
+    ("design build whose grid depends on x",
+     lambda: _gradient(lambda x: _two_stage(1e4, W * x["k"] / 1e4)), vp.InputError,
+     "parameter 'k': build(x) at k = 9999.99 has a different frequency grid from build(x) "
+     "at k = 10000: only the parts' matrices may depend on the parameters"),
+    ("design build whose sources depend on x",
+     lambda: vp.design.gradient(_sources_build, {"k": 1e4}, vp.design.MeanPower("s")),
+     vp.InputError, "parameter 'k': build(x) at k = 9999.99 has other forces or prescribed "
+     "velocities than at k = 10000"),
+    ("design build with random noise",
+     lambda: _gradient(_noisy_build()), vp.InputError,
+     "parameter 'k': substructure 'spring' is not a smooth function of it between build(x) "
+     "calls"),
+    ("design gradient step 0", lambda: _gradient(lambda x: _two_stage(x["k"]), step=0.0),
+     vp.InputError, "step must be a finite number > 0 (the relative step of the models' "
+     "difference), got 0.0"),
 ]
 
 

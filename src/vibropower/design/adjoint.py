@@ -510,38 +510,94 @@ class Evaluation:
 
 def _parts(model) -> tuple:
     """The evaluated substructures of a built model: a Chain's, or an Assembly's parts."""
+    return _evaluated(model)[0]
+
+
+def _evaluated(model) -> tuple:
+    """``(parts, omega, sources)`` of a built model: what the solve takes from it.
+
+    ``sources`` are an assembly's nodes with a force or a prescribed velocity, ``(dofs,
+    force, velocity)`` each; a chain's boundary values are the solve's keywords, so it
+    has none here."""
     from ..assembly import Assembly
 
     if isinstance(model, Assembly):
-        return model.system().parts
-    return model.substructures
+        system = model.system()
+        return system.parts, system.omega, _sources(system)
+    return tuple(model.substructures), np.asarray(model.omega), ()
 
 
-def _model_derivative(build, x, name, h, base, idx) -> dict:
+def _sources(system) -> tuple:
+    return tuple((n.dofs, n.force, n.velocity) for n in system.nodes
+                 if n.force is not None or n.velocity is not None)
+
+
+def _same(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=1e-12, atol=0))
+
+
+def _check_unchanged(name, value, x0, base, other) -> None:
+    """Refuse a build whose grid, parts or sources moved with parameter ``name``: the
+    gradient differences the parts' matrices only (one line, naming what changed)."""
+    parts, omega, sources = base
+    o_parts, o_omega, o_sources = other
+    where = f"parameter {name!r}: build(x) at {name} = {value:.10g}"
+    at_x = f"at {name} = {x0:.10g}"
+    tail = "only the parts' matrices may depend on the parameters"
+    if not _same(o_omega, omega):
+        raise InputError(f"{where} has a different frequency grid from build(x) {at_x}: "
+                         f"{tail}")
+    if [p.name for p in o_parts] != [p.name for p in parts]:
+        raise InputError(f"{where} has other parts ({', '.join(p.name for p in o_parts)}) "
+                         f"than {at_x}: {tail}")
+    if len(o_sources) != len(sources) or any(
+            a[0] != b[0] or not _same(a[1], b[1]) or not _same(a[2], b[2])
+            for a, b in zip(o_sources, sources, strict=True)):
+        raise InputError(f"{where} has other forces or prescribed velocities than {at_x}: "
+                         f"{tail}")
+
+
+def _model_derivative(build, x, name, h, base, idx, step: float = 1e-6) -> dict:
     """``{k: dM_k/dx_name}`` on the frequencies ``idx`` from the models alone.
 
-    ``base`` are the substructures of ``build(x)`` (a chain's, or an assembly's parts in
-    its system order).  Central differences; where ``x - h`` is outside what the model
-    accepts (a loss factor or a mass at 0), the one-sided second-order difference
-    ``(-3 M(x) + 4 M(x + h) - M(x + 2h)) / 2h``.
+    ``base`` is what :func:`_evaluated` gives for ``build(x)`` (or, as before, its
+    substructures alone, or the chain).  Central differences; where ``x - h`` is outside
+    what the model accepts (a loss factor or a mass at 0), the one-sided second-order
+    difference ``(-3 M(x) + 4 M(x + h) - M(x + 2h)) / 2h``.  Every build must have the
+    base's grid, parts and sources, and each part's matrix must vary smoothly over the
+    stencil (a second difference small against the first): a build that is random or
+    changes between calls is refused rather than differenced.
     """
     def at(value):
         xs = dict(x)
         xs[name] = value
-        return _parts(build(xs))
+        ev = _evaluated(build(xs))
+        if full:
+            _check_unchanged(name, value, x[name], base, ev)
+        return ev[0]
 
     if hasattr(base, "substructures"):  # a Chain, as before
-        base = base.substructures
+        base = _evaluated(base)
+    full = isinstance(base, tuple) and len(base) == 3 and isinstance(base[0], tuple)
+    parts = base[0] if full else base
     try:
         lo = at(x[name] - h)
         hi = at(x[name] + h)
         stencil: tuple[tuple[Any, float], ...] = ((hi, 1.0), (lo, -1.0))
-    except InputError:
+        second = ((hi, 1.0), (parts, -2.0), (lo, 1.0))
+    except InputError as exc:
+        if str(exc).startswith(f"parameter {name!r}: build(x)"):
+            raise
         hi = at(x[name] + h)
         hi2 = at(x[name] + 2 * h)
-        stencil = ((base, -3.0), (hi, 4.0), (hi2, -1.0))
+        stencil = ((parts, -3.0), (hi, 4.0), (hi2, -1.0))
+        second = ((parts, 1.0), (hi, -2.0), (hi2, 1.0))
     out = {}
-    for k, s in enumerate(base):
+    eps = np.finfo(float).eps
+    for k, s in enumerate(parts):
         for other, _ in stencil:
             o = other[k]
             if o.form != s.form or o.matrix.shape != s.matrix.shape:
@@ -551,7 +607,21 @@ def _model_derivative(build, x, name, h, base, idx) -> dict:
                 )
         if all(other[k].matrix is s.matrix for other, _ in stencil):
             continue  # the model shares its matrix: unchanged
-        out[k] = sum(c * other[k].matrix[idx] for other, c in stencil) / (2.0 * h)
+        d = sum(c * other[k].matrix[idx] for other, c in stencil) / (2.0 * h)
+        # smooth in x: the second difference is O(h) of the first; noise makes it O(1)
+        d1 = 2.0 * h * float(np.max(np.abs(d), initial=0.0))
+        d2 = float(np.max(np.abs(sum(c * other[k].matrix[idx] for other, c in second)),
+                          initial=0.0))
+        floor = 64 * eps * max(float(np.max(np.abs(o[k].matrix[idx]), initial=0.0))
+                               for o, _ in second)
+        if d2 > max(0.1, 10.0 * step) * d1 + floor:
+            raise InputError(
+                f"parameter {name!r}: substructure {s.name!r} is not a smooth function of "
+                f"it between build(x) calls (second difference {d2 / max(d1, floor):.2g} "
+                f"of the first over a step of {h:g}): a build with random noise or state "
+                "gives no derivative"
+            )
+        out[k] = d
     return out
 
 
@@ -578,6 +648,12 @@ def evaluate(
     """
     from ..assembly import Assembly
 
+    if isinstance(step, bool) or not isinstance(step, (int, float, np.floating,
+                                                       np.integer)) or not step > 0 \
+            or not np.isfinite(step):
+        raise InputError(f"step must be a finite number > 0 (the relative step of the "
+                         f"models' difference), got {step!r}")
+    step = float(step)
     x = {k: float(v) for k, v in x.items()}
     t0 = time.perf_counter()
     chain: Any = build(x)  # duck-typed: checked just below
@@ -592,10 +668,11 @@ def evaluate(
         from .assembly_adjoint import assembly_sensitivities
 
         value, sens = assembly_sensitivities(result, objective, adjoint)
-        base = result.system.parts  # what was solved, in the system's order
+        # what was solved, in the system's order
+        base = (result.system.parts, result.system.omega, _sources(result.system))
     else:
         value, sens = chain_sensitivities(result, objective, adjoint)
-        base = chain.substructures
+        base = (tuple(chain.substructures), np.asarray(chain.omega), ())
     t3 = time.perf_counter()
     analytic = {}
     hook = getattr(build, "matrix_derivatives", None)
@@ -614,7 +691,7 @@ def evaluate(
         i = sens[0].freq_index
         if i.size and i[-1] - i[0] + 1 == i.size:  # a band: a slice, no gather copy
             i = slice(int(i[0]), int(i[-1]) + 1)
-        dms = _model_derivative(build, x, name, h, base, i)
+        dms = _model_derivative(build, x, name, h, base, i, step)
         t_models += time.perf_counter() - tm
         tc = time.perf_counter()
         grad[name] = float(sum(sens[k].contract(dM) for k, dM in dms.items()))
