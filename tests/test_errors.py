@@ -235,6 +235,25 @@ CASES = [
     ("design gradient step 0", lambda: _gradient(lambda x: _two_stage(x["k"]), step=0.0),
      vp.InputError, "step must be a finite number > 0 (the relative step of the models' "
      "difference), got 0.0"),
+    ("design x not a mapping", lambda: _gradient(lambda x: _two_stage(x["k"]), x=[1e4]),
+     vp.InputError, "x must be a mapping of parameter names to numbers (e.g. {'k': 1e4}), "
+     "got list"),
+    ("design x a string", lambda: _gradient(lambda x: _two_stage(x["k"]), x={"k": "1e4"}),
+     vp.InputError, "x['k'] must be a finite number, got '1e4'"),
+    ("design objective a string",
+     lambda: _gradient(lambda x: _two_stage(x["k"]), objective="power"), vp.InputError,
+     "objective must be a vibropower.design.MeanPower (or an object with weights, "
+     "power_value, value, chain_rule, sources), got str 'power'"),
+    ("design unknown optimizer",
+     lambda: vp.design.minimize(lambda x: _two_stage(x["k"]), {"k": 1e4},
+                                vp.design.MeanPower(4), optimizer="bogus", force_in=1.0,
+                                velocity_out=[]), vp.InputError,
+     "optimizer must be one of Nelder-Mead, Powell, CG, BFGS"),
+    ("design bounds NaN",
+     lambda: vp.design.minimize(lambda x: _two_stage(x["k"]), {"k": 1e4},
+                                vp.design.MeanPower(4), bounds={"k": (float("nan"), 1e5)},
+                                force_in=1.0, velocity_out=[]), vp.InputError,
+     "bounds['k'] must be (lo, hi) with numbers lo <= hi or None, got (nan, 100000.0)"),
 ]
 
 

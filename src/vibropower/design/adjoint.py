@@ -625,6 +625,42 @@ def _model_derivative(build, x, name, h, base, idx, step: float = 1e-6) -> dict:
     return out
 
 
+#: What :func:`gradient` calls on an objective (:class:`~.objectives.MeanPower`'s protocol).
+_OBJECTIVE_METHODS = ("weights", "power_value", "value", "chain_rule", "sources")
+
+
+def check_objective(objective) -> None:
+    """Refuse what is not an objective (a string, a number) in one line."""
+    missing = [m for m in _OBJECTIVE_METHODS if not callable(getattr(objective, m, None))]
+    if missing:
+        shown = repr(objective) if isinstance(objective, (str, int, float)) else ""
+        raise InputError(
+            "objective must be a vibropower.design.MeanPower (or an object with "
+            f"{', '.join(_OBJECTIVE_METHODS)}), got {type(objective).__name__} {shown}".rstrip()
+        )
+
+
+def check_parameters(x, what: str = "x") -> dict:
+    """``x`` as a dict of floats, or a one-line error: not a mapping, a value not a
+    finite number."""
+    if not isinstance(x, Mapping):
+        raise InputError(f"{what} must be a mapping of parameter names to numbers (e.g. "
+                         f"{{'k': 1e4}}), got {type(x).__name__}")
+    out = {}
+    for k, v in x.items():
+        f = None
+        if not isinstance(v, (bool, np.bool_, str, bytes)) and np.ndim(v) == 0 \
+                and not np.iscomplexobj(v):
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                f = None
+        if f is None or not np.isfinite(f):
+            raise InputError(f"{what}[{k!r}] must be a finite number, got {v!r}")
+        out[k] = f
+    return out
+
+
 def evaluate(
     build: Callable[[Mapping[str, float]], object],
     x: Mapping[str, float],
@@ -654,7 +690,11 @@ def evaluate(
         raise InputError(f"step must be a finite number > 0 (the relative step of the "
                          f"models' difference), got {step!r}")
     step = float(step)
-    x = {k: float(v) for k, v in x.items()}
+    x = check_parameters(x)
+    check_objective(objective)
+    if not callable(build):
+        raise InputError(f"build must be a callable build(x) returning a Chain or an "
+                         f"Assembly, got {type(build).__name__}")
     t0 = time.perf_counter()
     chain: Any = build(x)  # duck-typed: checked just below
     is_assembly = isinstance(chain, Assembly)

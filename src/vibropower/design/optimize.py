@@ -8,10 +8,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .adjoint import Evaluation, evaluate
+from .adjoint import Evaluation, check_objective, check_parameters, evaluate
 
 __all__ = ["minimize", "DesignOptimum"]
 
+#: The methods of scipy.optimize.minimize (compared as scipy does, ignoring case).
+OPTIMIZERS = ("Nelder-Mead", "Powell", "CG", "BFGS", "Newton-CG", "L-BFGS-B", "TNC",
+              "COBYLA", "COBYQA", "SLSQP", "trust-constr", "dogleg", "trust-ncg",
+              "trust-exact", "trust-krylov")
 #: Restarts of a run that ended far below its objective's scale (see :func:`minimize`).
 _RESTARTS = 8
 
@@ -128,6 +132,13 @@ def minimize(
     """
     from scipy import optimize
 
+    x0 = check_parameters(x0, "x0")
+    check_objective(objective)
+    if optimizer is not None and not callable(optimizer) and (
+            not isinstance(optimizer, str)
+            or optimizer.lower() not in {m.lower() for m in OPTIMIZERS}):
+        raise InputError(f"optimizer must be one of {', '.join(OPTIMIZERS)} (or a "
+                         f"callable), got {optimizer!r}")
     names = list(x0)
     if not names:
         raise InputError("minimize needs at least one parameter in x0")
@@ -139,7 +150,15 @@ def minimize(
         raise InputError(f"bounds given for parameters not in x0: {', '.join(sorted(unknown))}")
     sb = []
     for k, s in zip(names, scale, strict=True):
-        lo, hi = bounds.get(k, (None, None))
+        pair = bounds.get(k, (None, None))
+        try:
+            lo, hi = (None if b is None else float(b) for b in pair)
+        except (TypeError, ValueError):
+            lo = hi = np.nan
+        if (lo is not None and np.isnan(lo)) or (hi is not None and np.isnan(hi)) or (
+                lo is not None and hi is not None and not lo <= hi):
+            raise InputError(f"bounds[{k!r}] must be (lo, hi) with numbers lo <= hi or "
+                             f"None, got {pair!r}")
         sb.append((None if lo is None else lo / s, None if hi is None else hi / s))
     cons = _constraint_funs(constraints)
     if optimizer is None:
