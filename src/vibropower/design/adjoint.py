@@ -617,9 +617,10 @@ def _model_derivative(build, x, name, h, base, idx, step: float = 1e-6) -> dict:
         if d2 > max(0.1, 10.0 * step) * d1 + floor:
             raise InputError(
                 f"parameter {name!r}: substructure {s.name!r} is not a smooth function of "
-                f"it between build(x) calls (second difference {d2 / max(d1, floor):.2g} "
-                f"of the first over a step of {h:g}): a build with random noise or state "
-                "gives no derivative"
+                f"it between build(x) calls at {name} = {x[name]:.6g} (second difference "
+                f"{d2 / max(d1, floor):.2g} of the first over a step of {h:g}): a build "
+                "with random noise or state gives no derivative (or the step is too "
+                "coarse there)"
             )
         out[k] = d
     return out
