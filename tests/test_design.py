@@ -600,3 +600,41 @@ def test_gradient_refuses_a_build_whose_grid_sources_or_matrices_move_with_x():
         _, g = design.gradient(lambda x: _two_stage(x["k"]), x, obj, step=step,
                                **TWO_STAGE_KW)
         assert np.isfinite(g["k"])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--vary", "upper isolators.type"],
+     "raft.toml: upper isolators.type is 'isolators', not a number: only numeric values "
+     "can be varied"),
+    (["--vary", "raft.inputs[0]"],
+     "the optimiser tried raft.inputs[0] = -2 (file 0.5), which the model refuses: "),
+    (["--vary", "raft.inputs[0]:7:8"],
+     "the start moved into the --vary bounds, raft.inputs[0] = 7 (file 0.5), is refused"),
+    (["--vary", "upper isolators.stiffness:nan:1e7"],
+     "bounds must be finite numbers (leave one empty for no bound)"),
+    (["--vary", "upper isolators.stiffness:1e4:inf"], "bounds must be finite numbers"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--max-deflection", "5e-3",
+      "--weight", "inf"], "--weight must be a finite number > 0, got inf"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--max-deflection", "nan",
+      "--weight", "1"], "--max-deflection must be a finite number > 0, got nan"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--maxiter", "-5"],
+     "--maxiter must be an integer >= 1, got -5"),
+    (["--vary", "raft.omega1:10:100", "--max-deflection", "5e-3", "--weight", "49033"],
+     "--max-deflection limits isolator stiffnesses, and no --vary is one"),
+    (["--vary", "raft.omega1:10:100", "--vary", "raft.omega1"],
+     "--vary 'raft.omega1' is given twice"),
+])
+def test_cli_optimise_refuses_bad_options_in_one_line(extra, message, tmp_path, capsys):
+    """Issue 21 item 11: a string value was exit 1, an unbounded parameter died naming a
+    value not in the file, NaN bounds, --weight inf and --maxiter -5 were taken and
+    --max-deflection on no isolator was ignored.  Each is exit 2 with one line."""
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
+    status = main(["optimise", str(model), "--objective", "foundation", *extra,
+                   "--out", str(tmp_path / "out"), "--no-plot"])
+    err = capsys.readouterr().err
+    assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()

@@ -643,6 +643,9 @@ def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
         lo, hi = (None if p.strip() == "" else float(p) for p in parts[1:])
     except ValueError:
         raise InputError(f"--vary {spec!r}: bounds must be numbers") from None
+    if any(b is not None and not np.isfinite(b) for b in (lo, hi)):
+        raise InputError(f"--vary {spec!r}: bounds must be finite numbers (leave one "
+                         "empty for no bound)")
     if lo is not None and hi is not None and not lo <= hi:
         raise InputError(f"--vary {spec!r}: the lower bound must not exceed the upper")
     return parts[0].strip(), (lo, hi)
@@ -651,20 +654,36 @@ def _parse_vary(spec: str) -> tuple[str, tuple[float | None, float | None]]:
 def _run_optimise(args) -> int:
     from .design import MeanPower, minimize
     from .design.model_params import ModelFileBuild
+    from .design.optimize import OutsideModelError
     from .design.raft_design import equal_share_min_stiffness
     from .io.atomic import atomic_write_all
     from .io.output import figure_writer
 
+    if args.maxiter < 1:
+        raise InputError(f"--maxiter must be an integer >= 1, got {args.maxiter}")
     varied = [_parse_vary(v) for v in args.vary]
+    seen: set[str] = set()
+    for name, _ in varied:
+        if name in seen:
+            raise InputError(f"--vary {name!r} is given twice")
+        seen.add(name)
     build = ModelFileBuild(args.model, [name for name, _ in varied])
     bounds = dict(varied)
     if (args.max_deflection is None) != (args.weight is None):
         raise InputError("--max-deflection and --weight go together")
     if args.max_deflection is not None:
-        if not (args.max_deflection > 0 and args.weight > 0):
-            raise InputError("--max-deflection and --weight must be positive")
+        for opt_name, v in (("--max-deflection", args.max_deflection),
+                            ("--weight", args.weight)):
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{opt_name} must be a finite number > 0, got {v:g}")
+        counts = {name: build.isolator_count(name) for name in bounds}
+        if all(c is None for c in counts.values()):
+            raise InputError(
+                "--max-deflection limits isolator stiffnesses, and no --vary is one "
+                f"('<isolator set>.stiffness' or '.stiffness[i]'; varied: "
+                f"{', '.join(bounds)})")
         for name in list(bounds):
-            count = build.isolator_count(name)
+            count = counts[name]
             if count is None:
                 continue
             k_min = equal_share_min_stiffness(args.weight, count, args.max_deflection)
@@ -685,8 +704,24 @@ def _run_optimise(args) -> int:
         target = int(target)
     band = None if args.band is None else tuple(args.band)
     objective = MeanPower(target, band=band, db=not args.watts)
-    opt = minimize(build, x0, objective, bounds=bounds, options={"maxiter": args.maxiter},
-                   **build.solve_kw)
+    try:
+        opt = minimize(build, x0, objective, bounds=bounds, options={"maxiter": args.maxiter},
+                       **build.solve_kw)
+    except OutsideModelError as exc:  # say it in --vary terms, naming the file's values
+        moved = {k: v for k, v in exc.x.items() if v != build.x0[k]} or exc.x
+        at = ", ".join(f"{k} = {v:.6g} (file {build.x0[k]:.6g})" for k, v in moved.items())
+        loose = [k for k in moved if None in bounds.get(k, (None, None))] or list(moved)
+        hint = " or ".join(f"'{k}:LO:HI'" for k in loose)
+        raise InputError(f"the optimiser tried {at}, which the model refuses: "
+                         f"{exc.reason}; give --vary {hint} bounds within what the model "
+                         "accepts") from None
+    except InputError as exc:
+        clipped = {k: v for k, v in x0.items() if v != build.x0[k]}
+        if not clipped:
+            raise
+        at = ", ".join(f"{k} = {v:.6g} (file {build.x0[k]:.6g})" for k, v in clipped.items())
+        raise InputError(f"the start moved into the --vary bounds, {at}, is refused by the "
+                         f"model: {exc}") from None
     unit = "W" if args.watts else "dB re 1e-12 W"
     start = objective.value(build(build.x0).solve(**build.solve_kw))
     lines = [

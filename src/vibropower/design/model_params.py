@@ -86,6 +86,14 @@ class ModelFileBuild:
                 return t
         raise InputError(f"{self.path.name}: no substructure named {name!r} (have {names})")
 
+    def _number(self, path: str, v) -> float:
+        """A file value the optimiser may vary: a number (not a string, table or bool)."""
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            shown = repr(v) if isinstance(v, (str, bool)) else f"a {type(v).__name__}"
+            raise InputError(f"{self.path.name}: {path} is {shown}, not a number: only "
+                             "numeric values can be varied")
+        return float(v)
+
     def _get(self, data, name, key, index) -> float:
         t = self._table(data, name)
         if key not in t:
@@ -94,7 +102,7 @@ class ModelFileBuild:
         if index is None:
             if isinstance(v, list):
                 raise InputError(f"{name}.{key} is a list: give an index, {name}.{key}[i]")
-            return float(v)
+            return self._number(f"{name}.{key}", v)
         if not isinstance(v, list):  # a scalar shared by all count: element i is it
             count = t.get("count")
             if isinstance(count, bool) or not isinstance(count, int):
@@ -103,10 +111,10 @@ class ModelFileBuild:
             if not 0 <= index < count:
                 raise InputError(f"{name}.{key}[{index}]: {name} has count = {count}, so "
                                  f"the index must be in 0..{count - 1}")
-            return float(v)
+            return self._number(f"{name}.{key}", v)
         if not 0 <= index < len(v) or isinstance(v[index], (dict, list)):
             raise InputError(f"{name}.{key}[{index}] is not a number in the file")
-        return float(v[index])
+        return self._number(f"{name}.{key}[{index}]", v[index])
 
     def _set(self, data, name, key, index, value) -> None:
         t = self._table(data, name)

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import InputError
 from .adjoint import Evaluation, check_objective, check_parameters, evaluate
 
-__all__ = ["minimize", "DesignOptimum"]
+__all__ = ["minimize", "DesignOptimum", "OutsideModelError"]
 
 #: The methods of scipy.optimize.minimize (compared as scipy does, ignoring case).
 OPTIMIZERS = ("Nelder-Mead", "Powell", "CG", "BFGS", "Newton-CG", "L-BFGS-B", "TNC",
@@ -57,6 +57,25 @@ class DesignOptimum:
     success: bool
     message: str
     scipy: object = field(repr=False, default=None)
+
+
+class OutsideModelError(InputError):
+    """The optimiser stepped to parameters that ``build`` (or the objective) refuses.
+
+    Attributes
+    ----------
+    x : dict of str to float
+        The parameters it tried.
+    reason : InputError
+        What was refused there.
+    """
+
+    def __init__(self, x: dict, reason: InputError) -> None:
+        self.x = x
+        self.reason = reason
+        at = ", ".join(f"{k} = {v:.6g}" for k, v in x.items())
+        super().__init__(f"minimize: the optimiser tried {at}, which the model refuses: "
+                         f"{reason}; give bounds within what the model accepts")
 
 
 def _constraint_funs(constraints) -> list[tuple[str, Callable]]:
@@ -129,6 +148,13 @@ def minimize(
     Returns
     -------
     DesignOptimum
+
+    Raises
+    ------
+    OutsideModelError
+        An :class:`~vibropower.InputError` from ``build`` or the objective at a point the
+        optimiser stepped to (not the start): the message names the point; bound the
+        parameters to what the model accepts.
     """
     from scipy import optimize
 
@@ -174,7 +200,13 @@ def minimize(
         key = u.tobytes()
         if key not in cache:
             cache.clear()  # keep one: scipy asks for fun and jac at the same point
-            ev = evaluate(build, to_x(u), objective, step=step, adjoint=adjoint, **solve_kw)
+            try:
+                ev = evaluate(build, to_x(u), objective, step=step, adjoint=adjoint,
+                              **solve_kw)
+            except InputError as exc:
+                if not history:  # the start: the caller's own values
+                    raise
+                raise OutsideModelError(to_x(u), exc) from None
             cache[key] = ev
             history.append((to_x(u), ev.value))
         return cache[key]
