@@ -238,3 +238,120 @@ def test_third_party_id_lines_do_not_rename_scalar_dofs(tmp_path):
     bad = vp.Substructure.from_mobility(W, _mobility(W), 1, dofs=["p: 1", "q", "3:z"])
     with pytest.raises(vp.InputError, match="do not fit a UFF id line"):
         write_uff(tmp_path / "bad.uff", bad)
+
+
+def _frf_set(y, k=0, binary=0, kind=12, **fields):
+    """One dataset 58 of DOF pair (k, k) of ``y`` (mobility), as ``kind`` (8, 11, 12)."""
+    (rn, rd) = FILE_DIRS[k]
+    jw = 1j * W
+    data = {8: y[:, k, k] / jw, 11: y[:, k, k], 12: jw * y[:, k, k]}[kind]
+    base = dict(binary=binary, func_type=4, rsp_node=rn, rsp_dir=rd, ref_node=rn,
+                ref_dir=rd, data=data, x=F_HZ, id1="units", rsp_ent_name="t",
+                ref_ent_name="t", abscissa_spacing=1, abscissa_spec_data_type=18,
+                ordinate_spec_data_type=kind, orddenom_spec_data_type=13)
+    base.update(fields)
+    return pyuff.prepare_58(**base)
+
+
+def _write_sets(path, sets):
+    path.unlink(missing_ok=True)
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")
+    return path
+
+
+@pytest.mark.parametrize("kind, factor, labels", [
+    (12, 1 / 9.80665, {"ordinate_axis_units_lab": "g"}),  # accelerance in g/N
+    (12, 1 / 9.80665, {"ordinate_axis_units_lab": "g/N"}),
+    (11, 1e3, {"ordinate_axis_units_lab": "mm/s"}),
+    (8, 1e3, {"ordinate_axis_units_lab": "mm", "orddenom_axis_units_lab": "N"}),
+    (11, 1e3 * 4.4482216152605, {"ordinate_axis_units_lab": "mm/s",
+                                 "orddenom_axis_units_lab": "lbf"}),
+    (12, 1.0, {"ordinate_axis_units_lab": "m/s^2", "orddenom_axis_units_lab": "N"}),
+])
+def test_axis_unit_labels_are_applied(tmp_path, kind, factor, labels):
+    """Issue 21 item 6: a file in g, mm or mm/s (its dataset 58's unit labels) was read
+    as SI, 9.8x or 1000x off.  ``factor``: file value per SI value."""
+    y = _mobility(W)
+    s = _frf_set(y, kind=kind, **labels)
+    s["data"] = s["data"] * factor
+    path = _write_sets(tmp_path / "u.uff", [s])
+    got = read_uff(path).entries[("1:z", "1:z")]
+    err = np.max(np.abs(got - y[:, 0, 0]) / np.abs(y[:, 0, 0]))
+    assert err < 1e-10, (labels, err)
+
+
+def test_dataset_164_units_are_applied(tmp_path):
+    """A dataset 164 (mm, milli newton: length and force factors 1000) states the file's
+    unit system: mobility in (mm/s)/mN is (m/s)/N as is, mm/s per N 1000x; a later 164
+    (SI) applies to the datasets after it."""
+    y = _mobility(W)
+    mm_mn = pyuff.prepare_164(units_code=5, units_description="mm/mN", temp_mode=1,
+                              length=1000.0, force=1000.0, temp=1.0, temp_offset=273.15)
+    mm_n = pyuff.prepare_164(units_code=9, units_description="mm/N", temp_mode=1,
+                             length=1000.0, force=1.0, temp=1.0, temp_offset=273.15)
+    si = pyuff.prepare_164(units_code=1, units_description="SI", temp_mode=1,
+                           length=1.0, force=1.0, temp=1.0, temp_offset=273.15)
+    a = _frf_set(y, 0, kind=11)  # (mm/s)/mN = (m/s)/N: unchanged
+    b = _frf_set(y, 1, kind=11)
+    b["data"] = b["data"] * 1e3  # (mm/s)/N
+    c = _frf_set(y, 2, kind=12)  # SI again
+    path = _write_sets(tmp_path / "u.uff", [mm_mn, a, mm_n, b, si, c])
+    frf = read_uff(path)
+    for k, lab in enumerate(LABELS):
+        got = frf.entries[(lab, lab)]  # the -x direction flips both signs
+        assert np.allclose(got, y[:, k, k], rtol=1e-10, atol=0), lab
+
+
+@pytest.mark.parametrize("labels, message", [
+    ({"ordinate_axis_units_lab": "furlong/s"},
+     "ordinate unit 'furlong/s' is not one vibropower knows"),
+    ({"ordinate_axis_units_lab": "g"},
+     "ordinate unit 'g' is a unit of acceleration, but ordinate_spec_data_type 11 says "
+     "velocity"),
+    ({"orddenom_axis_units_lab": "V"}, "denominator unit 'V' is not a force unit"),
+    ({"abscissa_axis_units_lab": "rpm"}, "abscissa unit 'rpm' is not a frequency unit"),
+])
+def test_unknown_or_mismatched_units_are_refused_naming_them(tmp_path, labels, message):
+    y = _mobility(W)
+    path = _write_sets(tmp_path / "u.uff", [_frf_set(y, kind=11, **labels)])
+    with pytest.raises(vp.InputError, match=f"u.uff: FRF 1: {message}"):
+        read_uff(path)
+
+
+def test_magnitude_only_frfs_are_refused(tmp_path):
+    """Real ordinates (ord_data_type 4, a magnitude-only export) were read as zero phase:
+    109 % off on this mobility."""
+    y = _mobility(W)
+    s = _frf_set(y, kind=11)
+    s["data"] = np.abs(s["data"])
+    path = _write_sets(tmp_path / "u.uff", [s])
+    assert pyuff.UFF(str(path)).read_sets()["ord_data_type"] == 4
+    with pytest.raises(vp.InputError, match="FRF 1: its ordinates are real .ord_data_type 4.: "
+                       "an FRF needs magnitude and phase"):
+        read_uff(path)
+
+
+@pytest.mark.parametrize("binary", [0, 1])
+def test_truncated_datasets_are_refused(tmp_path, binary):
+    """A dataset cut short (its header says 300 points) was read as the points it held."""
+    y = _mobility(W)
+    path = _write_sets(tmp_path / "u.uff", [_frf_set(y, binary=binary, kind=11)])
+    raw = path.read_bytes()
+    if binary:  # drop the last 10 points' 16 bytes each, keep the end marker
+        end = raw.rindex(b"    -1")
+        cut = raw[:end - 160] + raw[end:]
+    else:  # two points per line of four numbers: drop the last 5 lines
+        lines = raw.decode().splitlines(keepends=True)
+        cut = "".join(lines[:-6] + lines[-1:]).encode()
+    path.write_bytes(cut)
+    with pytest.raises(vp.InputError, match="FRF 1: the dataset holds 290 points but its "
+                       "header says 300: the file is truncated"):
+        read_uff(path)
+
+
+def test_an_abscissa_in_rad_s_is_applied(tmp_path):
+    y = _mobility(W)
+    s = _frf_set(y, binary=1, kind=11, abscissa_axis_units_lab="rad/s", abscissa_spacing=0)
+    s["x"] = W
+    frf = read_uff(_write_sets(tmp_path / "u.uff", [s]))
+    np.testing.assert_allclose(frf.omega, W, rtol=1e-12)

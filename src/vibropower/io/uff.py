@@ -8,8 +8,15 @@ Reading (:func:`read_uff`, :meth:`vibropower.Substructure.from_uff`)
     the sign of the entry so that every label means the positive direction.  The
     ordinate (specific data type 8 displacement, 11 velocity, 12 acceleration) is
     converted to mobility ``V / F`` with ``exp(+j omega t)``: ``Y = j omega H`` from a
-    receptance, ``Y = A / (j omega)`` from an accelerance.  Values are taken as SI (m,
-    m/s, m/s^2 per N): unit exponents in the file are not applied.  A first line at
+    receptance, ``Y = A / (j omega)`` from an accelerance.  Units are applied where the
+    file states them (:func:`frf_units`): a dataset's axis unit labels (``g``, ``mm/s``,
+    ``m/s^2``, ``lbf``, ``g/N`` ...; ``NONE`` or blank for none) first, else the unit
+    system of the last dataset 164 before it (file values divided by its length and
+    force factors), else SI; a label vibropower does not know, or one whose quantity
+    is not the dataset's, is refused, naming it.  Ordinates must be complex
+    (``ord_data_type`` 5 or 6): real ones (2 or 4, a magnitude-only export) are
+    refused, as is a dataset holding fewer or more points than its header says (a
+    truncated file).  A first line at
     0 Hz (the DC line of an FFT-based measurement) is left out: grids are > 0 Hz.  A
     scalar DOF (direction code 0) is labelled as :func:`write_uff` wrote it (the label
     in the id line, so a written substructure reads back), else by its node alone.
@@ -41,6 +48,34 @@ _CODES = {v: k for k, v in DIRECTIONS.items()}
 _ORDINATE = {8: "displacement", 11: "velocity", 12: "acceleration"}
 #: Relative tolerance to which the datasets of one file must share a frequency grid.
 GRID_RTOL = 1e-9
+
+#: Standard gravity, m/s^2 (an ordinate in g).
+G_N = 9.80665
+#: Length units of axis labels, m.
+_LENGTHS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "micron": 1e-6, "nm": 1e-9,
+            "in": 0.0254, "inch": 0.0254, "ft": 0.3048}
+#: Force units of axis labels, N.
+_FORCES = {"n": 1.0, "kn": 1e3, "mn": 1e-3, "lbf": 4.4482216152605, "lb": 4.4482216152605,
+           "kgf": G_N}
+
+
+def _numerators() -> dict:
+    """Axis labels of a response: label -> (quantity, factor to SI)."""
+    out = {}
+    for name, f in _LENGTHS.items():
+        out[name] = ("displacement", f)
+        for per_s in ("/s", "/sec", "s^-1"):
+            out[name + per_s] = ("velocity", f)
+        for per_s2 in ("/s^2", "/s2", "/s/s", "/sec^2", "/sec2", "s^-2"):
+            out[name + per_s2] = ("acceleration", f)
+    for g in ("g", "gn", "g0"):
+        out[g] = ("acceleration", G_N)
+    return out
+
+
+_NUMERATORS = _numerators()
+#: Abscissa labels of a frequency axis: label -> factor to Hz.
+_FREQUENCIES = {"hz": 1.0, "1/s": 1.0, "khz": 1e3, "rad/s": 1.0 / (2.0 * np.pi)}
 
 
 def _pyuff():
@@ -151,6 +186,80 @@ class UffFrf:
         return y
 
 
+def _normal(label) -> str:
+    """An axis unit label, comparable: lower case, no blanks or brackets, ``**`` and
+    ``²`` as ``^2``, ``µ`` as ``u``; ``""`` for none (blank or ``NONE``)."""
+    t = str(label if label is not None else "").strip()
+    t = t.replace("**", "^").replace("\u00b2", "^2").replace("\u00b5", "u")
+    t = t.replace("\u03bc", "u")
+    t = "".join(c for c in t if not c.isspace() and c not in "()[]").lower()
+    return "" if t in ("", "none") else t
+
+
+def frf_units(s: dict, system: dict | None, where: str) -> tuple[float, float]:
+    """``(factor, abscissa factor)``: an FRF dataset's ordinate times ``factor`` is in
+    SI (m, m/s or m/s^2 per N), its abscissa times the other in Hz.
+
+    Parameters
+    ----------
+    s : dict
+        The dataset 58, as pyuff reads it.
+    system : dict or None
+        The last dataset 164 before it (its ``length`` and ``force`` factors: a file
+        value divided by them is SI), or None.
+    where : str
+        Context for messages.
+    """
+    kind = _ORDINATE[s.get("ordinate_spec_data_type")]
+    num_lab = _normal(s.get("ordinate_axis_units_lab"))
+    den_lab = _normal(s.get("orddenom_axis_units_lab"))
+    raw_num = str(s.get("ordinate_axis_units_lab", "")).strip()
+    raw_den = str(s.get("orddenom_axis_units_lab", "")).strip()
+    if "/" in num_lab and num_lab not in _NUMERATORS:  # a whole FRF unit, 'g/N'
+        head, _, tail = num_lab.rpartition("/")
+        if tail in _FORCES and head in _NUMERATORS:
+            if den_lab and den_lab != tail:
+                raise InputError(f"{where}: the ordinate's unit {raw_num!r} has a force "
+                                 f"other than the denominator's {raw_den!r}")
+            num_lab, den_lab = head, tail
+    length = force = 1.0  # the dataset 164's factors: file value / factor = SI
+    if system is not None:
+        try:
+            length, force = float(system["length"]), float(system["force"])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{where}: its dataset 164 (units) has no length and force "
+                             "factors") from None
+        if not (np.isfinite(length) and length > 0 and np.isfinite(force) and force > 0):
+            raise InputError(f"{where}: its dataset 164 (units) has length factor "
+                             f"{length:g} and force factor {force:g}: they must be > 0")
+    if num_lab:
+        if num_lab not in _NUMERATORS:
+            raise InputError(
+                f"{where}: ordinate unit {raw_num!r} is not one vibropower knows (a length "
+                "m, mm, um, in, ft; per s for a velocity, per s^2 or g for an "
+                "acceleration): convert the file to SI, or relabel it")
+        what, f_num = _NUMERATORS[num_lab]
+        if what != kind:
+            raise InputError(
+                f"{where}: ordinate unit {raw_num!r} is a unit of {what}, but "
+                f"ordinate_spec_data_type {s.get('ordinate_spec_data_type')} says {kind}")
+    else:
+        f_num = 1.0 / length
+    if den_lab:
+        if den_lab not in _FORCES:
+            raise InputError(f"{where}: denominator unit {raw_den!r} is not a force unit "
+                             "vibropower knows (N, kN, mN, lbf, kgf)")
+        f_den = _FORCES[den_lab]
+    else:
+        f_den = 1.0 / force
+    ab_lab = _normal(s.get("abscissa_axis_units_lab"))
+    if ab_lab and ab_lab not in _FREQUENCIES:
+        raise InputError(
+            f"{where}: abscissa unit {str(s.get('abscissa_axis_units_lab')).strip()!r} is "
+            "not a frequency unit vibropower knows (Hz, kHz, rad/s)")
+    return f_num / f_den, _FREQUENCIES.get(ab_lab, 1.0)
+
+
 def read_uff(path: str | Path) -> UffFrf:
     """Read the FRFs (dataset 58, function type 4) of a universal file as mobility.
 
@@ -163,7 +272,9 @@ def read_uff(path: str | Path) -> UffFrf:
     ------
     InputError
         If the file is missing or unreadable, holds no FRF, an FRF's abscissa is not
-        frequency or its denominator not force, the grids differ, or an entry repeats.
+        frequency or its denominator not force, the grids differ, or an entry repeats;
+        if an FRF is real-valued, holds fewer or more points than its header says, or
+        states a unit vibropower does not know or one of another quantity.
     """
     path = Path(path)
     name = path.name
@@ -176,14 +287,36 @@ def read_uff(path: str | Path) -> UffFrf:
         raise InputError(f"cannot read universal file {name!r}: {exc}") from None
     if isinstance(sets, dict):
         sets = [sets]
-    frfs = [s for s in sets if s.get("type") == 58 and s.get("func_type") == 4]
+    # each FRF with the unit system (dataset 164) in force where it stands
+    frfs, systems = [], []
+    system = None
+    for s in sets:
+        if s.get("type") == 164:
+            system = s
+        elif s.get("type") == 58 and s.get("func_type") == 4:
+            frfs.append(s)
+            systems.append(system)
     if not frfs:
         raise InputError(f"universal file {name!r} holds no dataset 58 FRF (function type 4)")
+    for k, s in enumerate(frfs):  # before any use of the grid: a short one misleads
+        where = f"{name}: FRF {k + 1}"
+        if s.get("ord_data_type") not in (5, 6):
+            raise InputError(
+                f"{where}: its ordinates are real (ord_data_type {s.get('ord_data_type')}): "
+                "an FRF needs magnitude and phase, complex values (ord_data_type 5 or 6); "
+                "a magnitude-only export cannot be read as mobility")
+        n_data = np.asarray(s["data"]).size
+        n_head = s.get("num_pts")
+        if n_head is not None and n_data != int(n_head):
+            raise InputError(
+                f"{where}: the dataset holds {n_data} points but its header says "
+                f"{int(n_head)}: the file is {'truncated' if n_data < n_head else 'damaged'}")
     x0 = np.asarray(frfs[0]["x"], dtype=float)
     # a first line at 0 Hz (an FFT's DC line) is left out before any j omega conversion
     dc = int(np.argmax(x0 != 0.0)) if x0.size and x0[0] == 0.0 else 0
     entries: dict = {}
-    for k, s in enumerate(frfs):
+    hz0 = None
+    for k, (s, system) in enumerate(zip(frfs, systems, strict=True)):
         where = f"{name}: FRF {k + 1}"
         if s.get("abscissa_spec_data_type") != 18:
             raise InputError(
@@ -201,8 +334,11 @@ def read_uff(path: str | Path) -> UffFrf:
                 f"{where}: ordinate_spec_data_type is {s.get('ordinate_spec_data_type')}; "
                 "need 8 (displacement), 11 (velocity) or 12 (acceleration)"
             )
+        factor, hz = frf_units(s, system, where)
+        if hz0 is None:
+            hz0 = hz
         x = np.asarray(s["x"], dtype=float)
-        if x.shape != x0.shape or not np.allclose(x, x0, rtol=GRID_RTOL, atol=0):
+        if x.shape != x0.shape or not np.allclose(x * hz, x0 * hz0, rtol=GRID_RTOL, atol=0):
             raise InputError(f"{where}: its frequencies differ from the first FRF's")
         # the labels of a scalar DOF, where vibropower wrote them (its entity name)
         mine = str(s.get("rsp_ent_name", "")).strip() == "vibropower"
@@ -213,14 +349,14 @@ def read_uff(path: str | Path) -> UffFrf:
                            m.group("ref").strip() if m else None)
         if (rsp, ref) in entries:
             raise InputError(f"{where}: response {rsp!r} / reference {ref!r} appears twice")
-        data = np.asarray(s["data"], dtype=complex)[dc:]
-        jw = 1j * hz_to_rad(x0[dc:])
+        data = factor * np.asarray(s["data"], dtype=complex)[dc:]
+        jw = 1j * hz_to_rad(hz0 * x0[dc:])
         if kind == "displacement":
             data = data * jw
         elif kind == "acceleration":
             data = data / jw
         entries[(rsp, ref)] = s_rsp * s_ref * data
-    x0 = x0[dc:]
+    x0 = x0[dc:] * (1.0 if hz0 is None else hz0)
     try:
         w = as_omega(hz_to_rad(x0), f"{name}: frequencies")
     except InputError:
