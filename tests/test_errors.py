@@ -8,6 +8,7 @@ import pytest
 
 import vibropower as vp
 import vibropower.design  # noqa: F401  (vp.design)
+import vibropower.io.uff  # noqa: F401  (vp.io.uff)
 
 W = vp.log_sweep(1.0, 100.0, 5)
 
@@ -49,6 +50,25 @@ def _sources_build(x):
     a.join("m.in1", "s.in1")
     a.force("m.in1", x["k"] / 1e4)
     return a
+
+
+def _uff(tmp=[]):  # noqa: B006  (one file for every UFF case)
+    """A small universal file of one mobility, written once."""
+    import tempfile
+    from pathlib import Path
+
+    from vibropower.io.uff import write_uff
+
+    if not tmp:
+        import atexit
+        import shutil
+
+        tmp.append(Path(tempfile.mkdtemp()) / "s.uff")
+        atexit.register(shutil.rmtree, tmp[0].parent, True)
+        write_uff(tmp[0], vp.Substructure.from_mobility(
+            W, np.broadcast_to(np.eye(2, dtype=complex), (W.size, 2, 2)), 1, "s",
+            dofs=["1:z", "2:z"]))
+    return tmp[0]
 
 
 # (kind of bad input, call, exception, text the message must contain)
@@ -254,6 +274,27 @@ CASES = [
                                 vp.design.MeanPower(4), bounds={"k": (float("nan"), 1e5)},
                                 force_in=1.0, velocity_out=[]), vp.InputError,
      "bounds['k'] must be (lo, hi) with numbers lo <= hi or None, got (nan, 100000.0)"),
+    ("UFF path None", lambda: vp.io.uff.read_uff(None), vp.InputError,
+     "read_uff: the path must be a file name (str or path-like), got NoneType"),
+    ("UFF inputs a string", lambda: vp.Substructure.from_uff(_uff(), "1:z"), vp.InputError,
+     "s.uff: inputs must be a sequence of DOF labels (e.g. ['1:z']), got '1:z'"),
+    ("UFF outputs None", lambda: vp.Substructure.from_uff(_uff(), ["1:z"], None),
+     vp.InputError, "s.uff: outputs must be a sequence of DOF labels (e.g. ['1:z']), got None"),
+    ("UFF matrix DOFs a number", lambda: vp.io.uff.read_uff(_uff()).matrix(5), vp.InputError,
+     "s.uff: dofs must be a sequence of DOF labels (e.g. ['1:z']), got 5"),
+    ("UFF reciprocity a string",
+     lambda: vp.Substructure.from_uff(_uff(), ["1:z"], reciprocity="yes"), vp.InputError,
+     "s.uff: reciprocity must be True or False, got 'yes'"),
+    ("UFF resample of the wrong shape",
+     lambda: vp.io.uff.resample(W, np.ones((3, 2, 2)), W), vp.InputError,
+     "resample: matrix must have shape (nf_data, n, n) with nf_data = 5 (one per "
+     "omega_data), got (3, 2, 2)"),
+    ("UFF write kind a list", lambda: vp.io.uff.write_uff(_uff(), _mob(), kind=[]),
+     vp.InputError, "write_uff: kind must be one of mobility, accelerance, receptance, got []"),
+    ("UFF write binary a string", lambda: vp.io.uff.write_uff(_uff(), _mob(), binary="no"),
+     vp.InputError, "write_uff: binary must be True or False, got 'no'"),
+    ("UFF write to a directory", lambda: vp.io.uff.write_uff(_uff().parent, _mob()),
+     vp.InputError, "is a directory: give a file name"),
 ]
 
 

@@ -115,6 +115,31 @@ def parse_label(text: str) -> tuple[int, int]:
     return int(m.group(1)), _CODES[m.group(2)]
 
 
+def _as_path(path, where: str) -> Path:
+    if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
+        try:
+            return Path(path.decode() if isinstance(path, bytes) else path)
+        except (TypeError, ValueError, UnicodeDecodeError):
+            pass
+    raise InputError(f"{where}: the path must be a file name (str or path-like), got "
+                     f"{type(path).__name__}")
+
+
+def _labels(value, what: str, where: str) -> list:
+    """A sequence of DOF labels (strings), or a one-line error (a bare string is one)."""
+    if isinstance(value, str) or not isinstance(value, (list, tuple, np.ndarray)) or not all(
+            isinstance(v, str) for v in value):
+        raise InputError(f"{where}: {what} must be a sequence of DOF labels (e.g. "
+                         f"['1:z']), got {value!r}"[:200])
+    return list(value)
+
+
+def _flag(value, what: str, where: str) -> bool:
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, int) and value in (0, 1)):
+        return bool(value)
+    raise InputError(f"{where}: {what} must be True or False, got {value!r}")
+
+
 @dataclass(frozen=True)
 class UffFrf:
     """The FRFs of one universal file, as mobility.
@@ -151,7 +176,8 @@ class UffFrf:
         reciprocity : bool
             Fill a missing ``Y[i, j]`` from ``Y[j, i]``.
         """
-        dofs = list(dofs)
+        dofs = _labels(dofs, "dofs", self.path.name)
+        reciprocity = _flag(reciprocity, "reciprocity", self.path.name)
         if len(set(dofs)) != len(dofs):
             raise InputError(f"{self.path.name}: a DOF is given twice in {dofs}")
         known = set(self.labels)
@@ -276,7 +302,7 @@ def read_uff(path: str | Path) -> UffFrf:
         if an FRF is real-valued, holds fewer or more points than its header says, or
         states a unit vibropower does not know or one of another quantity.
     """
-    path = Path(path)
+    path = _as_path(path, "read_uff")
     name = path.name
     if not path.is_file():
         raise InputError(f"universal file {name!r} not found (looked in {path.parent})")
@@ -399,6 +425,14 @@ def resample(
             f"{where}: interpolation must be 'polar' or 'cartesian', got {interpolation!r}"
         )
     w = as_omega(omega, f"{where}: omega")
+    omega_data = as_omega(omega_data, f"{where}: omega_data")
+    try:
+        matrix = np.asarray(matrix, dtype=complex)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: matrix must be an array of numbers") from None
+    if matrix.ndim != 3 or matrix.shape[0] != omega_data.size:
+        raise InputError(f"{where}: matrix must have shape (nf_data, n, n) with nf_data = "
+                         f"{omega_data.size} (one per omega_data), got {matrix.shape}")
     out = (w < omega_data[0] * (1 - GRID_RTOL)) | (w > omega_data[-1] * (1 + GRID_RTOL))
     if np.any(out):
         warnings.warn(
@@ -462,7 +496,9 @@ def uff_substructure(
     from ..substructure import Substructure
 
     frf = read_uff(path)
-    dofs = [*inputs, *outputs]
+    dofs = [*_labels(inputs, "inputs", frf.path.name),
+            *_labels(list(outputs) if isinstance(outputs, tuple) else outputs, "outputs",
+                     frf.path.name)]
     if not dofs:
         raise InputError(f"{frf.path.name}: give at least one terminal in inputs/outputs")
     y = frf.matrix(dofs, reciprocity=reciprocity)
@@ -526,7 +562,10 @@ def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
     from .atomic import atomic_write
 
     pyuff = _pyuff()
-    path = Path(path)
+    path = _as_path(path, "write_uff")
+    binary = _flag(binary, "binary", "write_uff")
+    if path.is_dir():
+        raise InputError(f"write_uff: {str(path)!r} is a directory: give a file name")
     sets = []
     common = dict(
         binary=int(bool(binary)),
@@ -537,7 +576,7 @@ def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
     )
     if isinstance(obj, Substructure):
         conv = {"mobility": (11, 1), "accelerance": (12, 1j), "receptance": (8, -1j)}
-        if kind not in conv:
+        if not isinstance(kind, str) or kind not in conv:
             raise InputError(f"write_uff: kind must be one of {', '.join(conv)}, got {kind!r}")
         code, power = conv[kind]
         w = obj.omega
