@@ -355,3 +355,20 @@ def test_an_abscissa_in_rad_s_is_applied(tmp_path):
     s["x"] = W
     frf = read_uff(_write_sets(tmp_path / "u.uff", [s]))
     np.testing.assert_allclose(frf.omega, W, rtol=1e-12)
+
+
+def test_a_directory_or_fifo_is_named_as_such(tmp_path):
+    """Issue 21 item 15: a directory or a FIFO given as the universal file was 'not
+    found'; it is named for what it is (a FIFO is not opened: reading it blocks)."""
+    import os
+
+    (tmp_path / "d.uff").mkdir()
+    with pytest.raises(vp.InputError, match="d.uff' is a directory, not a regular file"):
+        read_uff(tmp_path / "d.uff")
+    if hasattr(os, "mkfifo"):
+        os.mkfifo(tmp_path / "p.uff")
+        with pytest.raises(vp.InputError, match="p.uff' is a FIFO .named pipe., not a "
+                           "regular file"):
+            read_uff(tmp_path / "p.uff")
+    with pytest.raises(vp.InputError, match="universal file 'none.uff' not found"):
+        read_uff(tmp_path / "none.uff")

@@ -305,7 +305,16 @@ def read_uff(path: str | Path) -> UffFrf:
     path = _as_path(path, "read_uff")
     name = path.name
     if not path.is_file():
-        raise InputError(f"universal file {name!r} not found (looked in {path.parent})")
+        import stat
+
+        try:
+            mode = path.stat().st_mode
+        except OSError:
+            raise InputError(
+                f"universal file {name!r} not found (looked in {path.parent})") from None
+        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)"
+                if stat.S_ISFIFO(mode) else "a device or socket")
+        raise InputError(f"universal file {str(path)!r} is {kind}, not a regular file")
     pyuff = _pyuff()
     try:
         sets = pyuff.UFF(str(path)).read_sets()
