@@ -638,3 +638,27 @@ def test_cli_optimise_refuses_bad_options_in_one_line(extra, message, tmp_path, 
     err = capsys.readouterr().err
     assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_contributions_whose_file_names_coincide_are_refused(tmp_path, capsys):
+    """Issue 21 item 8: 'lower isolators' and 'lower_isolators' both became
+    contributions-lower_isolators.csv, one silently missing; now exit 2 naming both
+    (the same name twice is one file, as before)."""
+    from pathlib import Path
+
+    from vibropower.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
+    model = tmp_path / "raft.toml"
+    model.write_text(text.replace('name = "foundation"', 'name = "lower_isolators"')
+                     .replace("points = 2000", "points = 50"))
+    status = main(["run", str(model), "--out", str(tmp_path / "out"), "--no-plot",
+                   "--contributions", "lower isolators", "--contributions", "lower_isolators"])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert ("--contributions 'lower isolators' and 'lower_isolators' would both be written "
+            "to contributions-lower_isolators.csv") in err
+    assert not (tmp_path / "out").exists()
+    status = main(["run", str(model), "--out", str(tmp_path / "out"), "--no-plot",
+                   "--contributions", "lower_isolators", "--contributions", "lower_isolators"])
+    assert status == 0 and (tmp_path / "out" / "contributions-lower_isolators.csv").exists()

@@ -500,8 +500,8 @@ def _run_model(args) -> int:
         "power.csv": power_csv_writer(result, unit=unit),
         "interfaces.npz": interfaces_npz_writer(result),
     }
-    for name in args.contributions:
-        writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+    for name, file in _contribution_files(args.contributions).items():
+        writers[file] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
         )
     if args.format == "netcdf":
@@ -574,8 +574,9 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         "dofs.csv": dofs_power_csv_writer(result, unit=unit),
         "dofs.npz": dofs_npz_writer(result),
     }
-    for name in args.contributions:  # the same table as a chain's, one row per DOF of the part
-        writers[f"contributions-{_file_part(name)}.csv"] = _contributions_writer(
+    # the same table as a chain's, one row per DOF of the part
+    for name, file in _contribution_files(args.contributions).items():
+        writers[file] = _contributions_writer(
             result, name, None if args.band is None else tuple(args.band)
         )
     fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
@@ -608,6 +609,21 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
 
 def _file_part(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _contribution_files(names) -> dict[str, str]:
+    """``--contributions`` name -> ``contributions-<name>.csv``; two names whose file
+    names coincide (``'a b'`` and ``'a_b'``) are refused: one file would be lost."""
+    files: dict[str, str] = {}
+    for name in names:
+        file = f"contributions-{_file_part(name)}.csv"
+        other = next((n for n, f in files.items() if f == file and n != name), None)
+        if other is not None:
+            raise InputError(
+                f"--contributions {other!r} and {name!r} would both be written to {file}: "
+                "give one of them per run (or --out another directory)")
+        files[name] = file
+    return files
 
 
 def _contributions_writer(result, name: str, band):
