@@ -236,7 +236,7 @@ def frf_units(s: dict, system: dict | None, where: str) -> tuple[float, float]:
     where : str
         Context for messages.
     """
-    kind = _ORDINATE[s.get("ordinate_spec_data_type")]
+    kind = _ORDINATE.get(int(s.get("ordinate_spec_data_type") or 0), "")
     num_lab = _normal(s.get("ordinate_axis_units_lab"))
     den_lab = _normal(s.get("orddenom_axis_units_lab"))
     raw_num = str(s.get("ordinate_axis_units_lab", "")).strip()
@@ -312,9 +312,9 @@ def read_uff(path: str | Path) -> UffFrf:
         except OSError:
             raise InputError(
                 f"universal file {name!r} not found (looked in {path.parent})") from None
-        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)"
+        what = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)"
                 if stat.S_ISFIFO(mode) else "a device or socket")
-        raise InputError(f"universal file {str(path)!r} is {kind}, not a regular file")
+        raise InputError(f"universal file {str(path)!r} is {what}, not a regular file")
     pyuff = _pyuff()
     try:
         sets = pyuff.UFF(str(path)).read_sets()
