@@ -607,7 +607,7 @@ def test_gradient_refuses_a_build_whose_grid_sources_or_matrices_move_with_x():
      "raft.toml: upper isolators.type is 'isolators', not a number: only numeric values "
      "can be varied"),
     (["--vary", "raft.inputs[0]"],
-     "the optimiser tried raft.inputs[0] = -2 (file 0.5), which the model refuses: "),
+     "the optimiser tried raft.inputs[0] = -2 (file 0.5), where the model fails: "),
     (["--vary", "raft.inputs[0]:7:8"],
      "the start moved into the --vary bounds, raft.inputs[0] = 7 (file 0.5), is refused"),
     (["--vary", "upper isolators.stiffness:nan:1e7"],

@@ -728,7 +728,7 @@ def _run_optimise(args) -> int:
         at = ", ".join(f"{k} = {v:.6g} (file {build.x0[k]:.6g})" for k, v in moved.items())
         loose = [k for k in moved if None in bounds.get(k, (None, None))] or list(moved)
         hint = " or ".join(f"'{k}:LO:HI'" for k in loose)
-        raise InputError(f"the optimiser tried {at}, which the model refuses: "
+        raise InputError(f"the optimiser tried {at}, where the model fails: "
                          f"{exc.reason}; give --vary {hint} bounds within what the model "
                          "accepts") from None
     except InputError as exc:

@@ -74,7 +74,7 @@ class OutsideModelError(InputError):
         self.x = x
         self.reason = reason
         at = ", ".join(f"{k} = {v:.6g}" for k, v in x.items())
-        super().__init__(f"minimize: the optimiser tried {at}, which the model refuses: "
+        super().__init__(f"minimize: the optimiser tried {at}, where the model fails: "
                          f"{reason}; give bounds within what the model accepts")
 
 
