@@ -512,3 +512,153 @@ def test_contributions_refuse_a_bad_substructure_in_one_line(bad):
                                                           velocity_out=0)
     with pytest.raises(vp.InputError, match=r"substructure must be a name or in 1\.\.5"):
         res.contributions(bad)
+
+
+def test_cli_optimise_in_watts_reaches_the_optimum_in_db(tmp_path, capsys):
+    """Issue 21 item 5: a mean power of ~1e-7 W fell under L-BFGS-B's absolute tolerances,
+    so `--watts` stopped at the start (1 evaluation) and printed the file's design as the
+    optimum.  The objective is now scaled (and the run restarted where it fell by
+    decades): W and dB runs end on the same bounded optimum."""
+    from pathlib import Path
+
+    from vibropower.app.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
+    model = tmp_path / "raft.toml"
+    model.write_text(text.replace("points = 2000", "points = 300"))
+    names = ("lower isolators.stiffness[0]", "upper isolators.stiffness")
+    runs = {}
+    for unit in ("dB", "W"):
+        out = tmp_path / unit
+        status = main(["optimise", str(model), "--objective", "foundation", "--band", "20",
+                       "500", "--vary", f"{names[0]}:1e5:1e8", "--vary", f"{names[1]}:1e4:1e7",
+                       "--out", str(out), "--no-plot", *(["--watts"] if unit == "W" else [])])
+        text_out = capsys.readouterr().out
+        assert status == 0, text_out
+        rows = (out / "history.csv").read_text().splitlines()[1:]
+        x = {n: float(text_out.split(f"{n} = ")[1].split()[0]) for n in names}
+        value = float(text_out.split("optimum")[1].split()[0])
+        runs[unit] = (x, value if unit == "dB" else vp.power_db(value), len(rows))
+    (xd, vd, nd), (xw, vw, nw) = runs["dB"], runs["W"]
+    print(f"optimum in dB: {xd}, {vd:.4f} dB ({nd} evaluations); "
+          f"in W: {xw}, {vw:.4f} dB ({nw} evaluations)")
+    assert nw > 2  # more than the start and one step
+    for n in names:
+        assert xw[n] == pytest.approx(xd[n], rel=1e-3), n
+    assert abs(vw - vd) < 0.01  # dB
+
+
+def _two_stage(k, omega=None):
+    w = vp.log_sweep(1.0, 1000.0, 60) if omega is None else omega
+    return vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(k, 0.1, ports=2),
+                     vp.Mass(5.0, ports=2), vp.Spring(1e5, 0.1, ports=1)], omega=w)
+
+
+TWO_STAGE_KW = {"force_in": 1.0, "velocity_out": []}
+
+
+def test_gradient_refuses_a_build_whose_grid_sources_or_matrices_move_with_x():
+    """Issue 21 item 7: only the parts' matrices may depend on x; a grid, sources or
+    random noise that did gave a gradient off by 100x, and step=0 gave NaN.  The three
+    builds gradient() already makes are compared and what differs is refused."""
+    obj = design.MeanPower(4)
+    x = {"k": 1e4}
+
+    def grid(x):
+        return _two_stage(1e4, vp.log_sweep(1.0, 1000.0 * x["k"] / 1e4, 60))
+
+    with pytest.raises(vp.InputError, match="parameter 'k': build.x. at k = 9999.99 has a "
+                       "different frequency grid from build.x. at k = 10000"):
+        design.gradient(grid, x, obj, **TWO_STAGE_KW)
+
+    rng = np.random.default_rng(1)
+
+    def noisy(x):  # 1e-4 relative noise on the stiffness: the gradient 100x off
+        return _two_stage(x["k"] * (1 + 1e-4 * rng.normal()))
+
+    with pytest.raises(vp.InputError, match="substructure 'spring' is not a smooth function"):
+        design.gradient(noisy, x, obj, **TWO_STAGE_KW)
+
+    w = vp.log_sweep(1.0, 1000.0, 60)
+
+    def sources(x):
+        a = vp.Assembly(omega=w)
+        a.add(vp.Mass(2.0, name="m"))
+        a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
+        a.join("m.in1", "s.in1")
+        a.force("m.in1", x["k"] / 1e4)
+        return a
+
+    with pytest.raises(vp.InputError, match="other forces or prescribed velocities than at "
+                       "k = 10000: only the parts' matrices may depend"):
+        design.gradient(sources, x, design.MeanPower("s"))
+    for step in (0.0, -1e-6, float("nan"), True):
+        with pytest.raises(vp.InputError, match="step must be a finite number > 0"):
+            design.gradient(lambda x: _two_stage(x["k"]), x, obj, step=step, **TWO_STAGE_KW)
+    # a smooth build still passes, at the default step and a coarse one
+    for step in (1e-6, 1e-2):
+        _, g = design.gradient(lambda x: _two_stage(x["k"]), x, obj, step=step,
+                               **TWO_STAGE_KW)
+        assert np.isfinite(g["k"])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--vary", "upper isolators.type"],
+     "raft.toml: upper isolators.type is 'isolators', not a number: only numeric values "
+     "can be varied"),
+    (["--vary", "raft.inputs[0]"],
+     "the optimiser tried raft.inputs[0] = -2 (file 0.5), where the model fails: "),
+    (["--vary", "raft.inputs[0]:7:8"],
+     "the start moved into the --vary bounds, raft.inputs[0] = 7 (file 0.5), is refused"),
+    (["--vary", "upper isolators.stiffness:nan:1e7"],
+     "bounds must be finite numbers (leave one empty for no bound)"),
+    (["--vary", "upper isolators.stiffness:1e4:inf"], "bounds must be finite numbers"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--max-deflection", "5e-3",
+      "--weight", "inf"], "--weight must be a finite number > 0, got inf"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--max-deflection", "nan",
+      "--weight", "1"], "--max-deflection must be a finite number > 0, got nan"),
+    (["--vary", "upper isolators.stiffness:1e4:1e7", "--maxiter", "-5"],
+     "--maxiter must be an integer >= 1, got -5"),
+    (["--vary", "raft.omega1:10:100", "--max-deflection", "5e-3", "--weight", "49033"],
+     "--max-deflection limits isolator stiffnesses, and no --vary is one"),
+    (["--vary", "raft.omega1:10:100", "--vary", "raft.omega1"],
+     "--vary 'raft.omega1' is given twice"),
+])
+def test_cli_optimise_refuses_bad_options_in_one_line(extra, message, tmp_path, capsys):
+    """Issue 21 item 11: a string value was exit 1, an unbounded parameter died naming a
+    value not in the file, NaN bounds, --weight inf and --maxiter -5 were taken and
+    --max-deflection on no isolator was ignored.  Each is exit 2 with one line."""
+    from pathlib import Path
+
+    from vibropower.app.cli import main
+
+    model = Path(__file__).resolve().parents[1] / "examples" / "raft.toml"
+    status = main(["optimise", str(model), "--objective", "foundation", *extra,
+                   "--out", str(tmp_path / "out"), "--no-plot"])
+    err = capsys.readouterr().err
+    assert status == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_contributions_whose_file_names_coincide_are_refused(tmp_path, capsys):
+    """Issue 21 item 8: 'lower isolators' and 'lower_isolators' both became
+    contributions-lower_isolators.csv, one silently missing; now exit 2 naming both
+    (the same name twice is one file, as before)."""
+    from pathlib import Path
+
+    from vibropower.app.cli import main
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "raft.toml").read_text()
+    model = tmp_path / "raft.toml"
+    model.write_text(text.replace('name = "foundation"', 'name = "lower_isolators"')
+                     .replace("points = 2000", "points = 50"))
+    status = main(["run", str(model), "--out", str(tmp_path / "out"), "--no-plot",
+                   "--contributions", "lower isolators", "--contributions", "lower_isolators"])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert ("--contributions 'lower isolators' and 'lower_isolators' would both be written "
+            "to contributions-lower_isolators.csv") in err
+    assert not (tmp_path / "out").exists()
+    status = main(["run", str(model), "--out", str(tmp_path / "out"), "--no-plot",
+                   "--contributions", "lower_isolators", "--contributions", "lower_isolators"])
+    assert status == 0 and (tmp_path / "out" / "contributions-lower_isolators.csv").exists()

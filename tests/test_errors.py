@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 import vibropower as vp
+import vibropower.design  # noqa: F401  (vp.design)
+import vibropower.io.uff  # noqa: F401  (vp.io.uff)
 
 W = vp.log_sweep(1.0, 100.0, 5)
 
@@ -23,6 +25,50 @@ def _nan_matrix():
     m = np.ones((W.size, 2, 2), complex)
     m[3, 0, 1] = np.nan
     return vp.Substructure.from_mobility(W, m, 1, name="fe export")
+
+
+def _two_stage(k, omega=W):
+    return vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(k, 0.1, ports=2),
+                     vp.Mass(5.0, ports=2), vp.Spring(1e5, 0.1, ports=1)], omega=omega)
+
+
+def _gradient(build, x=None, objective=None, **kw):
+    return vp.design.gradient(build, {"k": 1e4} if x is None else x,
+                              vp.design.MeanPower(4) if objective is None else objective,
+                              force_in=1.0, velocity_out=[], **kw)
+
+
+def _noisy_build():
+    rng = np.random.default_rng(1)
+    return lambda x: _two_stage(x["k"] * (1 + 1e-4 * rng.normal()))
+
+
+def _sources_build(x):
+    a = vp.Assembly(omega=W)
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", x["k"] / 1e4)
+    return a
+
+
+def _uff(tmp=[]):  # noqa: B006  (one file for every UFF case)
+    """A small universal file of one mobility, written once."""
+    import tempfile
+    from pathlib import Path
+
+    from vibropower.io.uff import write_uff
+
+    if not tmp:
+        import atexit
+        import shutil
+
+        tmp.append(Path(tempfile.mkdtemp()) / "s.uff")
+        atexit.register(shutil.rmtree, tmp[0].parent, True)
+        write_uff(tmp[0], vp.Substructure.from_mobility(
+            W, np.broadcast_to(np.eye(2, dtype=complex), (W.size, 2, 2)), 1, "s",
+            dofs=["1:z", "2:z"]))
+    return tmp[0]
 
 
 # (kind of bad input, call, exception, text the message must contain)
@@ -194,6 +240,61 @@ CASES = [
      lambda: vp.RigidBody(1.0, np.eye(3), inputs=[vp.Terminal("abc")], name="r"
                           ).substructure(W), vp.InputError,
      "rigid body 'r', terminal 1: position must be 3 finite numbers, got 'abc'"),
+    ("design build whose grid depends on x",
+     lambda: _gradient(lambda x: _two_stage(1e4, W * x["k"] / 1e4)), vp.InputError,
+     "parameter 'k': build(x) at k = 9999.99 has a different frequency grid from build(x) "
+     "at k = 10000: only the parts' matrices may depend on the parameters"),
+    ("design build whose sources depend on x",
+     lambda: vp.design.gradient(_sources_build, {"k": 1e4}, vp.design.MeanPower("s")),
+     vp.InputError, "parameter 'k': build(x) at k = 9999.99 has other forces or prescribed "
+     "velocities than at k = 10000"),
+    ("design build with random noise",
+     lambda: _gradient(_noisy_build()), vp.InputError,
+     "parameter 'k': substructure 'spring' is not a smooth function of it between build(x) "
+     "calls"),
+    ("design gradient step 0", lambda: _gradient(lambda x: _two_stage(x["k"]), step=0.0),
+     vp.InputError, "step must be a finite number > 0 (the relative step of the models' "
+     "difference), got 0.0"),
+    ("design x not a mapping", lambda: _gradient(lambda x: _two_stage(x["k"]), x=[1e4]),
+     vp.InputError, "x must be a mapping of parameter names to numbers (e.g. {'k': 1e4}), "
+     "got list"),
+    ("design x a string", lambda: _gradient(lambda x: _two_stage(x["k"]), x={"k": "1e4"}),
+     vp.InputError, "x['k'] must be a finite number, got '1e4'"),
+    ("design objective a string",
+     lambda: _gradient(lambda x: _two_stage(x["k"]), objective="power"), vp.InputError,
+     "objective must be a vibropower.design.MeanPower (or an object with weights, "
+     "power_value, value, chain_rule, sources), got str 'power'"),
+    ("design unknown optimizer",
+     lambda: vp.design.minimize(lambda x: _two_stage(x["k"]), {"k": 1e4},
+                                vp.design.MeanPower(4), optimizer="bogus", force_in=1.0,
+                                velocity_out=[]), vp.InputError,
+     "optimizer must be one of Nelder-Mead, Powell, CG, BFGS"),
+    ("design bounds NaN",
+     lambda: vp.design.minimize(lambda x: _two_stage(x["k"]), {"k": 1e4},
+                                vp.design.MeanPower(4), bounds={"k": (float("nan"), 1e5)},
+                                force_in=1.0, velocity_out=[]), vp.InputError,
+     "bounds['k'] must be (lo, hi) with numbers lo <= hi or None, got (nan, 100000.0)"),
+    ("UFF path None", lambda: vp.io.uff.read_uff(None), vp.InputError,
+     "read_uff: the path must be a file name (str or path-like), got NoneType"),
+    ("UFF inputs a string", lambda: vp.Substructure.from_uff(_uff(), "1:z"), vp.InputError,
+     "s.uff: inputs must be a sequence of DOF labels (e.g. ['1:z']), got '1:z'"),
+    ("UFF outputs None", lambda: vp.Substructure.from_uff(_uff(), ["1:z"], None),
+     vp.InputError, "s.uff: outputs must be a sequence of DOF labels (e.g. ['1:z']), got None"),
+    ("UFF matrix DOFs a number", lambda: vp.io.uff.read_uff(_uff()).matrix(5), vp.InputError,
+     "s.uff: dofs must be a sequence of DOF labels (e.g. ['1:z']), got 5"),
+    ("UFF reciprocity a string",
+     lambda: vp.Substructure.from_uff(_uff(), ["1:z"], reciprocity="yes"), vp.InputError,
+     "s.uff: reciprocity must be True or False, got 'yes'"),
+    ("UFF resample of the wrong shape",
+     lambda: vp.io.uff.resample(W, np.ones((3, 2, 2)), W), vp.InputError,
+     "resample: matrix must have shape (nf_data, n, n) with nf_data = 5 (one per "
+     "omega_data), got (3, 2, 2)"),
+    ("UFF write kind a list", lambda: vp.io.uff.write_uff(_uff(), _mob(), kind=[]),
+     vp.InputError, "write_uff: kind must be one of mobility, accelerance, receptance, got []"),
+    ("UFF write binary a string", lambda: vp.io.uff.write_uff(_uff(), _mob(), binary="no"),
+     vp.InputError, "write_uff: binary must be True or False, got 'no'"),
+    ("UFF write to a directory", lambda: vp.io.uff.write_uff(_uff().parent, _mob()),
+     vp.InputError, "is a directory: give a file name"),
 ]
 
 
