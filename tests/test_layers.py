@@ -20,6 +20,7 @@ def test_an_old_module_path_is_the_new_module_with_a_deprecation_warning(old):
     with pytest.warns(DeprecationWarning, match=f"{old} has moved to {MOVED[old]}"):
         got = importlib.import_module(old)
     assert got is new
+    assert new.__spec__.name == MOVED[old]  # its own spec, not the old name's
     with warnings.catch_warnings():  # once imported, the old name is simply there
         warnings.simplefilter("error")
         assert importlib.import_module(old) is new

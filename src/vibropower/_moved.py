@@ -38,10 +38,14 @@ class _Alias(importlib.abc.Loader):
     def create_module(self, spec):  # the module at its new place, not a copy
         warnings.warn(f"{spec.name} has moved to {self.new}; import it from there",
                       DeprecationWarning, stacklevel=2)
-        return importlib.import_module(self.new)
+        module = importlib.import_module(self.new)
+        self.spec = module.__spec__
+        return module
 
     def exec_module(self, module) -> None:
-        pass
+        # the import system stamped the old name's spec on the module: its own goes back,
+        # or its relative imports would resolve against the old package
+        module.__spec__ = self.spec
 
 
 class _MovedFinder(importlib.abc.MetaPathFinder):
