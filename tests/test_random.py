@@ -184,3 +184,78 @@ def test_random_result_exports():
     assert np.array_equal(df["p3"].to_numpy(), rr.power(3))
     ds = rr.to_xarray()
     assert np.array_equal(ds["psd"].values, rr.psd) and ds.attrs["convention"] == "peak"
+
+
+# -- assemblies: a CSD at any set of DOFs ------------------------------------------------
+def _tree(omega):
+    """A machine on two mounts on a beam, a second branch (a fender) on the beam: a tree."""
+    asm = vp.Assembly(omega)
+    asm.add(vp.RigidBody(mass=300.0, inertia=vp.inertia_tensor(30, 40, 30), name="pump",
+                         inputs=[vp.Terminal((0.1, 0, 0.2), "z", "drive"),
+                                 vp.Terminal((-0.2, 0, 0.2), "z", "aux")],
+                         outputs=[vp.Terminal((-0.5, 0, 0), "z", "foot1"),
+                                  vp.Terminal((0.5, 0, 0), "z", "foot2")]))
+    asm.add(vp.IsolatorSet(stiffness=[8e5, 6e5], loss_factor=0.2, name="mounts"))
+    asm.add(vp.Beam("clamped-clamped", length=6.0, mass=900.0, omega1=120.0, n_modes=20,
+                    loss_factor=0.02, inputs=[2.0, 3.0, 5.0], name="hull"))
+    asm.add(vp.Spring(5e5, 0.1, ports=1, name="fender"))
+    asm.join(["pump.foot1", "pump.foot2"], ["mounts.top1", "mounts.top2"])
+    asm.join(["mounts.bottom1", "mounts.bottom2"], ["hull.w@2", "hull.w@3"])
+    asm.join("hull.w@5", "fender.in1")
+    return asm
+
+
+def test_assembly_random_power_is_the_eigen_sum_of_harmonic_solves():
+    """Rank-2 S_FF = sum_k lam_k u_k u_k^H at two DOFs: every mean power density equals
+    sum_k lam_k P(u_k), P(u) the harmonic power with forces u at those DOFs (issue 20)."""
+    rng = np.random.default_rng(5)
+    at = ["pump.drive", "hull.w@5"]
+    U = np.linalg.qr(rng.normal(size=(W.size, 2, 2)) + 1j * rng.normal(size=(W.size, 2, 2)))[0]
+    lam = np.abs(rng.normal(size=(W.size, 2))) + 0.1
+    S = np.einsum("fik,fk,fjk->fij", U, lam, np.conj(U))
+    rr = random_power(_tree(W), S, at=at)
+    assert rr.psd.shape == (W.size, len(rr.dofs)) and rr.at == tuple(at)
+    ref_dof = np.zeros_like(rr.psd)
+    ref_in = np.zeros(W.size)
+    for k in range(2):
+        asm = _tree(W)
+        for j, ref in enumerate(at):
+            asm.force(ref, U[:, j, k])
+        res = asm.solve(method="direct")  # an independent path: the sparse direct solve
+        ref_dof += lam[:, k, None] * res.dof_powers()
+        ref_in += lam[:, k] * res.input_power()
+    scale = np.abs(ref_dof).max()
+    np.testing.assert_allclose(rr.psd, ref_dof, rtol=1e-10, atol=1e-10 * scale)
+    np.testing.assert_allclose(rr.input_power(), ref_in, rtol=1e-10)
+    for name in rr.names:
+        sl = res.part_slice(name)
+        np.testing.assert_allclose(rr.power_into(name), ref_dof[:, sl].sum(1), rtol=1e-10,
+                                   atol=1e-10 * scale)
+    np.testing.assert_allclose(rr.power("hull.w@2"), ref_dof[:, res.index("hull.w@2")],
+                               rtol=1e-10, atol=1e-10 * scale)
+    # the sources' power goes into the parts, and the rigid pump absorbs none of it
+    np.testing.assert_allclose(rr.powers().sum(1), rr.input_power(), rtol=1e-8)
+    assert np.all(rr.power_into("hull") > 0) and np.all(rr.velocity_psd >= 0)
+    # rms: a one-sided G_FF = S / 2 gives the same densities
+    rms = random_power(_tree(W), S / 2, at=at, convention="rms")
+    np.testing.assert_allclose(rms.psd, rr.psd, rtol=1e-12, atol=1e-14 * scale)
+
+
+def test_assembly_random_power_refuses_what_does_not_fit():
+    asm = _tree(W)
+    S = np.eye(2)
+    with pytest.raises(vp.InputError, match="at="):
+        random_power(asm, S)
+    with pytest.raises(vp.InputError, match="no DOF 'w@9'"):
+        random_power(asm, S, at=["pump.drive", "hull.w@9"])
+    with pytest.raises(vp.InputError, match="listed twice"):
+        random_power(asm, S, at=["pump.drive", "pump.drive"])
+    with pytest.raises(vp.InputError, match=r"shape \(nf, r, r\)"):
+        random_power(asm, np.eye(3), at=["pump.drive", "pump.aux"])
+    with pytest.raises(vp.BoundaryError, match="velocity_out"):
+        random_power(asm, S, at=["pump.drive", "pump.aux"], velocity_out=0)
+    with pytest.raises(vp.InputError, match="method"):
+        random_power(asm, S, at=["pump.drive", "pump.aux"], method="emm")
+    asm.force("pump.drive", 1.0)
+    with pytest.raises(vp.BoundaryError, match="own force at 'pump.drive'"):
+        random_power(asm, S, at=["pump.drive", "pump.aux"])

@@ -1,6 +1,7 @@
 """Stationary random excitation: mean power spectral densities from a force CSD matrix.
 
-A chain is driven at its input interface by random forces with cross-spectral density
+A chain is driven at its input interface (an assembly at any set of DOFs, ``at=``) by
+random forces with cross-spectral density
 matrix ``S_FF`` (``(nf, r_1, r_1)``, Hermitian positive semi-definite), its far end held
 homogeneous (blocked, ``V_(n+1) = 0``, or free, ``F_(n+1) = 0``).  The system is linear,
 so every interface force and velocity is a transfer of the input force,
@@ -19,17 +20,18 @@ in W/Hz; integrate over a band with :func:`vibropower.band_power` (``how="integr
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.errors import BoundaryError, InputError
+from ..solvers.assembly_solve import solve_system
+from ..systems.assembly import Assembly
+from ..systems.assembly_result import AssemblyResult
+from ..systems.chain import Chain, Method
 
-if TYPE_CHECKING:
-    from ..systems.chain import Method
-
-__all__ = ["RandomResult", "random_power", "check_csd"]
+__all__ = ["RandomResult", "AssemblyRandomResult", "random_power", "check_csd"]
 
 
 @dataclass(frozen=True)
@@ -183,26 +185,30 @@ def random_power(
 
     Parameters
     ----------
-    system : vibropower.Chain
-        The structure.  (An ``Assembly`` may be accepted later, with ``at`` naming the
-        excited DOFs.)
+    system : vibropower.Chain or vibropower.Assembly
+        The structure.  An assembly is driven only by the random forces: its own forces
+        must be absent and its prescribed velocities zero (grounds).
     S_FF : array_like
         Force cross-spectral density at the excited DOFs, ``(nf, r, r)`` or ``(r, r)``,
         Hermitian positive semi-definite; N^2 per unit bandwidth (e.g. N^2/Hz).
-    at : None
-        The excited DOFs; for a chain the input interface's DOFs (``None``).
+    at : sequence of str, optional
+        The excited DOFs: for a chain its input interface's (``None``); for an assembly
+        the ``r`` DOF references (``"name.dof"``) that ``S_FF``'s rows and columns stand
+        for, in that order.
     velocity_out, force_out : 0, optional
         The far end: blocked (``velocity_out=0``, the default) or free (``force_out=0``);
         it must be homogeneous, since a deterministic end value would add a coherent part.
     method : str
-        Solver, as :meth:`vibropower.Chain.solve`.
+        Solver, as :meth:`vibropower.Chain.solve` (or :meth:`vibropower.Assembly.solve`).
     convention : {"peak", "rms"}
         ``S_FF`` of peak amplitudes (``p = 1/2 Re tr(B S A^H)``) or a one-sided RMS PSD
         (``p = Re tr(B G A^H)``).
 
     Returns
     -------
-    RandomResult
+    RandomResult or AssemblyRandomResult
+        For a chain, by interface; for an assembly, by DOF and part
+        (:class:`AssemblyRandomResult`).
 
     Examples
     --------
@@ -213,16 +219,19 @@ def random_power(
     >>> bool(np.allclose(rr.power(2), rr.power(1)))          # all of it into the damper
     True
     """
-    from ..systems.chain import Chain
-
+    if convention not in ("peak", "rms"):
+        raise InputError(f"random_power: convention must be 'peak' or 'rms', got {convention!r}")
+    if isinstance(system, Assembly):
+        if velocity_out is not None or force_out is not None:
+            raise BoundaryError("random_power: an assembly's boundaries are its own "
+                                "(Assembly.velocity(ref, 0)); give no velocity_out or force_out")
+        return _random_assembly(system, S_FF, at, method, convention)
     if not isinstance(system, Chain):
         raise InputError(
-            f"random_power: system must be a Chain, got {type(system).__name__}"
+            f"random_power: system must be a Chain or an Assembly, got {type(system).__name__}"
         )
     if at is not None:
         raise InputError("random_power: a chain is excited at its input interface: give at=None")
-    if convention not in ("peak", "rms"):
-        raise InputError(f"random_power: convention must be 'peak' or 'rms', got {convention!r}")
     if velocity_out is None and force_out is None:
         velocity_out = 0
     end = {"velocity_out": velocity_out} if force_out is None else {"force_out": force_out}
@@ -256,3 +265,122 @@ def random_power(
     svv = tuple(np.einsum("fij,fjl,fml->fim", b, S, np.conj(b)) for b in B)
     sff = tuple(np.einsum("fij,fjl,fml->fim", a, S, np.conj(a)) for a in A)
     return RandomResult(system.omega, psd, svv, sff, system.names, convention)
+
+
+@dataclass(frozen=True, eq=False)
+class AssemblyRandomResult:
+    """Mean power spectral densities of a randomly excited assembly, by DOF and part.
+
+    The accessors are those of :class:`~vibropower.AssemblyResult`, as mean densities:
+    W per unit of ``S_FF``'s bandwidth (W/Hz for N^2/Hz).
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    psd : numpy.ndarray
+        ``(nf, N)``: mean power into the part at every DOF, ``1/2 Re (B S_FF A^H)_dd``
+        with ``A``, ``B`` the ``(nf, N, r)`` force and velocity transfers from the excited
+        DOFs (``Re`` without the 1/2 for ``convention="rms"``).
+    velocity_psd : numpy.ndarray
+        ``(nf, N)``: ``(B S_FF B^H)_dd``, (m/s)^2 per unit bandwidth.
+    input_psd : numpy.ndarray
+        ``(nf,)``: power the random forces deliver, ``1/2 Re tr(B_at S_FF)``.
+    at : tuple of str
+        The excited DOFs, in ``S_FF``'s order.
+    layout : vibropower.AssemblyResult
+        The first unit-force solve: the DOF and part lookup (and its audit).
+    convention : str
+        ``"peak"`` or ``"rms"``.
+    """
+
+    omega: np.ndarray
+    psd: np.ndarray
+    velocity_psd: np.ndarray
+    input_psd: np.ndarray
+    at: tuple[str, ...]
+    layout: AssemblyResult
+    convention: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Part names."""
+        return self.layout.names
+
+    @property
+    def dofs(self) -> tuple[str, ...]:
+        """Every DOF reference ``"name.dof"``, in the order of the columns of :attr:`psd`."""
+        return self.layout.dofs
+
+    def power(self, ref) -> np.ndarray:
+        """Mean power density into the part at a DOF, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference, ``"name.dof"`` or ``(name, dof)``.
+        """
+        return self.psd[:, self.layout.index(ref)]
+
+    def power_into(self, name: str) -> np.ndarray:
+        """Mean power density into a part (the sum over its DOFs), ``(nf,)``.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
+        return self.psd[:, self.layout.part_slice(name)].sum(axis=1)
+
+    def powers(self) -> np.ndarray:
+        """Mean power density into every part, ``(nf, n_parts)`` in :attr:`names` order."""
+        return np.column_stack([self.power_into(n) for n in self.names])
+
+    def input_power(self) -> np.ndarray:
+        """Mean power density the random forces deliver, ``(nf,)``."""
+        return self.input_psd
+
+
+def _random_assembly(asm: Assembly, S_FF, at, method, convention: str):
+    if method not in ("auto", "progressive", "direct"):
+        raise InputError(f"random_power: method must be one of auto, progressive, direct for "
+                         f"an assembly, got {method!r}")
+    system = asm.system()
+    if at is None or isinstance(at, str) or not hasattr(at, "__iter__"):
+        raise InputError("random_power: give at=[DOF references] for an assembly, one per "
+                         f"row of S_FF, got {at!r}")
+    refs = tuple(at)
+    if not refs:
+        raise InputError("random_power: at names no DOF")
+    idx = [system.index(r) for r in refs]
+    if len(set(idx)) != len(idx):
+        raise InputError(f"random_power: a DOF is listed twice in at={list(refs)!r}")
+    for node in system.nodes:
+        where = system.ref(node.dofs[0])
+        if node.force is not None and np.any(node.force != 0):
+            raise BoundaryError(
+                f"random_power: the assembly has its own force at {where!r}: a deterministic "
+                "load would add a coherent part; make it part of S_FF or remove it")
+        if node.velocity is not None and np.any(node.velocity != 0):
+            raise BoundaryError(
+                f"random_power: the assembly prescribes a velocity at {where!r}: only "
+                "zero velocities (grounds) go with random forces")
+    nf, r = system.omega.size, len(refs)
+    S = check_csd(S_FF, nf, r)
+    node_of = system.node_of
+    unit = np.ones(nf, dtype=complex)
+    cols = []
+    for j, g in enumerate(idx):  # one unit-force solve per excited DOF, over the sweep
+        nodes = tuple(dataclasses.replace(n, force=unit if k == node_of[g] else None)
+                      for k, n in enumerate(system.nodes))
+        cols.append(solve_system(dataclasses.replace(system, nodes=nodes), method,
+                                 check=(j == 0), backend="auto"))
+    A = np.stack([c.forces for c in cols], axis=-1)  # (nf, N, r)
+    B = np.stack([c.velocities for c in cols], axis=-1)
+    half = 0.5 if convention == "peak" else 1.0
+    BS = np.einsum("fdj,fjl->fdl", B, S)
+    psd = half * np.einsum("fdl,fdl->fd", BS, np.conj(A)).real
+    vpsd = np.einsum("fdl,fdl->fd", BS, np.conj(B)).real
+    # the sources' power: the random forces times the velocities of their nodes
+    p_in = half * np.einsum("fjj->f", BS[:, idx, :]).real  # 1/2 Re tr(B_at S)
+    return AssemblyRandomResult(system.omega, psd, vpsd, p_in, refs, cols[0], convention)

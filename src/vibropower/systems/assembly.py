@@ -100,6 +100,30 @@ class System:
         """
         return int(self.owner[g])
 
+    def index(self, ref) -> int:
+        """Global index of a DOF reference ``"name.dof"`` or ``(name, dof)``.
+
+        Parameters
+        ----------
+        ref : str or tuple of str
+            A DOF reference.
+
+        Raises
+        ------
+        InputError
+            An unknown part or DOF, naming the known ones.
+        """
+        name, dof = parse_ref(ref)
+        lookup = self.part_index
+        if name not in lookup:
+            names = [p.name for p in self.parts]
+            shown = ", ".join(names[:20]) + (" ..." if len(names) > 20 else "")
+            raise InputError(f"no substructure named {name!r} in this result ({shown})")
+        sub = self.parts[lookup[name]]
+        if dof not in sub.dofs:
+            raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(sub.dofs)})")
+        return self.offsets[lookup[name]] + sub.dofs.index(dof)
+
     def ref(self, g: int) -> str:
         """``"name.dof"`` of global DOF ``g``.
 

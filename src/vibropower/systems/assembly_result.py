@@ -109,12 +109,7 @@ class AssemblyResult:
         ref : str or tuple of str
             A DOF reference, ``"name.dof"`` or ``(name, dof)``.
         """
-        name, dof = parse_ref(ref)
-        p = self._part(name)
-        sub = self.system.parts[p]
-        if dof not in sub.dofs:
-            raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(sub.dofs)})")
-        return self.system.offsets[p] + sub.dofs.index(dof)
+        return self.system.index(ref)
 
     def _part(self, name: str) -> int:
         lookup = self.system.part_index
