@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.conventions import power
-from ..core.dofs import format_ref, parse_ref
+from ..core.dofs import format_ref
 from ..core.errors import InputError
 
 if TYPE_CHECKING:
