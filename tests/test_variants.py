@@ -84,3 +84,60 @@ def test_chain_powers_streams_chunks():
     assert got.flags.writeable  # as before: the caller's array
     ref = msd.solve(force_in=1.0, force_out=0).powers()
     assert np.allclose(got, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())
+
+
+# -- assemblies -----------------------------------------------------------------------
+def build_assembly(stiffness):
+    """A machine on two mounts on a beam with a grounded fender: a tree; mounts vary."""
+    asm = vp.Assembly(OMEGA)
+    asm.add(vp.RigidBody(mass=300.0, inertia=vp.inertia_tensor(30, 40, 30), name="pump",
+                         inputs=[vp.Terminal((0.1, 0, 0.2), "z", "drive")],
+                         outputs=[vp.Terminal((-0.5, 0, 0), "z", "foot1"),
+                                  vp.Terminal((0.5, 0, 0), "z", "foot2")]))
+    asm.add(vp.IsolatorSet(stiffness=stiffness, loss_factor=0.2, count=2, name="mounts"))
+    asm.add(vp.Beam("free-free", length=4.0, mass=500.0, omega1=80.0, n_modes=10,
+                    loss_factor=0.03, inputs=[1.0, 3.0, 2.0], name="raft"))
+    asm.add(vp.Spring(2e6, 0.1, ports=2, name="fender"))
+    asm.join(["pump.foot1", "pump.foot2"], ["mounts.top1", "mounts.top2"])
+    asm.join(["mounts.bottom1", "mounts.bottom2"], ["raft.w@1", "raft.w@3"])
+    asm.join("raft.w@2", "fender.in1")
+    asm.velocity("fender.out1", 0)
+    asm.force("pump.drive", 100.0)
+    return asm
+
+
+@pytest.mark.parametrize("batch, chunk", [(None, None), (2, 7)])
+def test_an_assembly_sweep_matches_one_by_one(batch, chunk):
+    ones = [build_assembly(k).solve() for k in VARIANTS]
+    out = sweep(build_assembly, VARIANTS, OMEGA, batch_size=batch, frequency_chunk=chunk,
+                progress=False, reduce=lambda res: res.velocity("raft.w@2"))
+    assert out.names == ones[0].names and out.powers.shape == (len(VARIANTS), OMEGA.size, 5)
+    scale = max(np.abs(r.input_power()).max() for r in ones)
+    for v, res in enumerate(ones):
+        np.testing.assert_allclose(out.input_power[v], res.input_power(), rtol=1e-10)
+        for name in res.names:
+            np.testing.assert_allclose(out.power_into(name)[v], res.powers()[
+                :, res.names.index(name)], rtol=1e-9, atol=1e-12 * scale)
+        got = np.concatenate(out.values[v]) if chunk else out.values[v]
+        np.testing.assert_allclose(got, res.velocity("raft.w@2"), rtol=1e-10)
+    # softer mounts, less power into the fender at the top of the sweep
+    top = out.power_into("fender")[:, -5:].mean(axis=1)
+    assert top[0] < top[-1]
+
+
+def test_an_assembly_sweep_refuses_what_does_not_fit():
+    with pytest.raises(vp.InputError, match="its own loads"):
+        sweep(build_assembly, VARIANTS[:2], OMEGA, force_in=[1.0], progress=False)
+    with pytest.raises(vp.InputError, match="another frequency grid"):
+        sweep(build_assembly, VARIANTS[:2], OMEGA[:-1], progress=False)
+
+    def other(k):
+        asm = build_assembly(k)
+        if k > 2e5:
+            asm.force("raft.w@2", 1.0)  # a load the first variant does not have
+        return asm
+
+    with pytest.raises(vp.InputError, match="variant 2 differs"):
+        sweep(other, VARIANTS[:2], OMEGA, progress=False)
+    with pytest.raises(vp.InputError, match="chain sweep"):
+        sweep(build, VARIANTS[:1], OMEGA, **BC, progress=False).power_into("base")

@@ -1,4 +1,4 @@
-"""Design sweeps: many variants of one chain, solved in frequency-batched form.
+"""Design sweeps: many variants of one chain or assembly, solved in frequency-batched form.
 
 Variants of a design (a stiffer raft, softer mounts, ...) usually share the chain's
 topology: the same interface sizes and substructure forms.  Rather than solving them one
@@ -8,6 +8,10 @@ by one, :func:`sweep` stacks a batch of variants along the frequency axis, so a 
 with a tqdm progress bar, or, given a ``dask.distributed.Client``, as tasks on its
 cluster (``pip install vibropower[dask]``); every task is a batch of variants times a
 chunk of frequencies, so a study with few variants but a huge sweep spreads too.
+
+A ``build`` that returns an :class:`~vibropower.Assembly` (any topology, its own loads)
+is batched the same way: the variants' evaluated systems are stacked along frequency
+into one system and solved once (:func:`stack_systems`).
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.substructure import Model, Substructure
+from ..solvers.assembly_solve import solve_system
 from ..solvers.settings import count_argument
+from ..systems.assembly import Assembly, Node, System
+from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain
 
-__all__ = ["sweep", "SweepResult", "stack_chains", "chain_powers"]
+__all__ = ["sweep", "SweepResult", "stack_chains", "stack_systems", "chain_powers"]
 
 #: Stacked frequencies per task when ``batch_size`` is not given.
 BATCH_FREQUENCIES = 16384
@@ -38,19 +45,39 @@ class SweepResult:
     omega : numpy.ndarray
         ``(nf,)`` rad/s.
     powers : numpy.ndarray
-        ``(n_variants, nf, n + 1)`` W; ``powers[v, :, k - 1]`` is ``P_k`` of variant v.
+        Chains: ``(n_variants, nf, n + 1)`` W; ``powers[v, :, k - 1]`` is ``P_k`` of
+        variant v.  Assemblies: ``(n_variants, nf, 1 + n_parts)`` W, the input power
+        (all sources) then the net power into each part in :attr:`names` order.
     values : list or None
         ``reduce(result)`` of every variant when a ``reduce`` function was given.
+    names : tuple of str or None
+        An assembly sweep's part names (None for a chain sweep).
     """
 
     omega: np.ndarray
     powers: np.ndarray
     values: list | None = None
+    names: tuple[str, ...] | None = None
 
     @property
     def input_power(self) -> np.ndarray:
-        """``P_1`` of every variant, ``(n_variants, nf)``."""
+        """Power the sources deliver in every variant (a chain's ``P_1``), ``(n_variants, nf)``."""
         return self.powers[:, :, 0]
+
+    def power_into(self, name: str) -> np.ndarray:
+        """Net power into a part of an assembly sweep, ``(n_variants, nf)`` W.
+
+        Parameters
+        ----------
+        name : str
+            Part name.
+        """
+        if self.names is None:
+            raise InputError("power_into: a chain sweep is by interface; use "
+                             "transmitted_power(k)")
+        if name not in self.names:
+            raise InputError(f"power_into: no part named {name!r} ({', '.join(self.names)})")
+        return self.powers[:, :, 1 + self.names.index(name)]
 
     def transmitted_power(self, k: int | None = None) -> np.ndarray:
         """``P_k`` (default: the last interface with DOFs), ``(n_variants, nf)``.
@@ -104,9 +131,96 @@ def stack_chains(chains: Sequence[Sequence[Substructure]]) -> Chain:
     return Chain(subs)
 
 
+def _signature(system: System) -> tuple:
+    return (tuple((p.name, p.form, p.n_in, p.n_out, p.dofs) for p in system.parts),
+            tuple((n.dofs, n.force is None, n.velocity is None) for n in system.nodes))
+
+
+def stack_systems(systems: Sequence[System]) -> System:
+    """One system on the concatenated frequency axes of systems of identical topology.
+
+    Parameters
+    ----------
+    systems : sequence of vibropower.systems.assembly.System
+        Evaluated assemblies (:meth:`vibropower.Assembly.system`) with the same parts,
+        DOFs, joints and kinds of load; the matrices and load values may differ.
+
+    Raises
+    ------
+    InputError
+        If the systems differ in topology, forms or loads.
+    """
+    first = systems[0]
+    sig = _signature(first)
+    for k, other in enumerate(systems[1:], start=2):
+        if _signature(other) != sig:
+            raise InputError(f"variant {k} differs from variant 1 in its parts, DOFs, joints "
+                             "or kinds of load: assemblies must share a topology to be stacked")
+    omega = np.concatenate([s.omega for s in systems])
+
+    def cat(values):
+        return None if values[0] is None else np.concatenate(values)
+
+    parts = tuple(
+        Substructure(omega, p.form, np.concatenate([s.parts[i].matrix for s in systems]),
+                     p.n_in, p.n_out, p.name, dofs=p.dofs)
+        for i, p in enumerate(first.parts))
+    nodes = tuple(Node(n.dofs, cat([s.nodes[i].force for s in systems]),
+                       cat([s.nodes[i].velocity for s in systems]))
+                  for i, n in enumerate(first.nodes))
+    return System(omega, parts, first.offsets, nodes, first.node_of, first.owner)
+
+
+def _frequency_slice(system: System, sl: slice) -> System:
+    parts = tuple(Substructure(system.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
+                               p.name, dofs=p.dofs) for p in system.parts)
+    nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
+                       None if n.velocity is None else n.velocity[sl]) for n in system.nodes)
+    return System(system.omega[sl], parts, system.offsets, nodes, system.node_of,
+                  system.owner)
+
+
+def _assembly_task(models, omega, boundary, method, reduce):
+    """Assembly variants on a chunk of frequencies: one stacked solve -> (powers, values)."""
+    if boundary:
+        raise InputError(f"sweep: an assembly carries its own loads; give no "
+                         f"{', '.join(sorted(boundary))}")
+    if method not in ("auto", "progressive", "direct"):
+        raise InputError(f"sweep: method must be auto, progressive or direct for assemblies, "
+                         f"got {method!r}")
+    systems = []
+    for k, asm in enumerate(models, start=1):
+        if not isinstance(asm, Assembly):
+            raise InputError(f"build returned a {type(asm).__name__} for one variant and an "
+                             "Assembly for another")
+        full = asm.system()
+        i0 = int(np.searchsorted(full.omega, omega[0])) if omega.size else 0
+        sl = slice(i0, i0 + omega.size)
+        if not np.array_equal(full.omega[sl], omega):
+            raise InputError(f"sweep: variant {k}'s assembly is on another frequency grid "
+                             f"({full.omega.size} points) than the sweep's omega")
+        systems.append(_frequency_slice(full, sl))
+    stacked = stack_systems(systems)
+    res = solve_system(stacked, method, check=True, backend="auto")
+    nf, b = omega.size, len(models)
+    table = np.concatenate([res.input_power()[:, None], res.powers()], axis=1)
+    values = None
+    if reduce is not None:
+        values = []
+        for i in range(b):
+            sl = slice(i * nf, (i + 1) * nf)
+            values.append(reduce(AssemblyResult(
+                _frequency_slice(stacked, sl), res.forces[sl], res.velocities[sl], res.method,
+                None if res.rcond is None else res.rcond[sl], res.notes)))
+    return table.reshape(b, nf, -1), values
+
+
 def _solve_task(build, variants, omega, boundary, method, reduce):
     """One task: a batch of variants on a chunk of frequencies -> (powers, values)."""
-    chains = [_evaluate(build(v), omega) for v in variants]
+    models = [build(v) for v in variants]
+    if any(isinstance(m, Assembly) for m in models):
+        return _assembly_task(models, omega, boundary, method, reduce)
+    chains = [_evaluate(m, omega) for m in models]
     stacked = stack_chains(chains)
     nf = omega.size
     bc = {}
@@ -159,8 +273,10 @@ def sweep(
     ----------
     build : callable
         ``build(variant)`` returns the chain's substructures or models (in order) for one
-        variant; models are evaluated on each frequency chunk.  With a Dask client it
-        must be picklable (a module-level function).
+        variant, models evaluated on each frequency chunk; or an
+        :class:`~vibropower.Assembly` on the grid ``omega`` with its own loads (no
+        boundary arguments then), the variants sharing its topology.  With a Dask client
+        it must be picklable (a module-level function).
     variants : sequence
         Anything ``build`` accepts, e.g. dicts of parameters.
     omega : array_like
@@ -168,7 +284,7 @@ def sweep(
     force_in, velocity_in, velocity_out, force_out
         Boundary values as for :meth:`vibropower.Chain.solve` (vectors, or ``(nf, r)``).
     method : str
-        Solver, as :meth:`vibropower.Chain.solve`.
+        Solver, as :meth:`vibropower.Chain.solve` (or :meth:`vibropower.Assembly.solve`).
     batch_size : int, optional
         Variants per task (default: about ``BATCH_FREQUENCIES`` stacked frequencies).
     frequency_chunk : int, optional
@@ -178,8 +294,9 @@ def sweep(
     client : dask.distributed.Client, optional
         Run the tasks on this cluster instead of in this process.
     reduce : callable, optional
-        ``reduce(result)`` per variant (a :class:`~vibropower.Result` on ``omega``),
-        collected in ``SweepResult.values``; with frequency chunks it sees one chunk.
+        ``reduce(result)`` per variant (a :class:`~vibropower.Result`, or an
+        :class:`~vibropower.AssemblyResult`, on ``omega``), collected in
+        ``SweepResult.values``; with frequency chunks it sees one chunk.
 
     Returns
     -------
@@ -208,6 +325,14 @@ def sweep(
         bc = {k: (np.asarray(v)[fs] if np.ndim(v) == 2 else v) for k, v in boundary.items()}
         return build, variants[vs], omega[fs], bc, method, reduce
 
+    names = None
+    probe = build(variants[0])
+    if isinstance(probe, Assembly):
+        names = probe.names
+        grid = probe.grid()
+        if grid.shape != omega.shape or not np.array_equal(grid, omega):
+            raise InputError(f"sweep: the assembly is on another frequency grid "
+                             f"({grid.size} points) than the sweep's omega ({nf} points)")
     show = len(tasks) > 4 if progress is None else progress
     outputs: list = [None] * len(tasks)
     bar = _bar(len(tasks), show)
@@ -239,7 +364,7 @@ def sweep(
                 values[vs.start + i].append(v)
     if values is not None and chunks_per_batch == 1:
         values = [v[0] for v in values]
-    return SweepResult(omega=omega, powers=powers, values=values)
+    return SweepResult(omega=omega, powers=powers, values=values, names=names)
 
 
 class _NoBar:

@@ -283,7 +283,7 @@ class Assembly:
         """
         if not self._items:
             raise InputError("an assembly needs at least one substructure")
-        omega = self._grid()
+        omega = self.grid()
         parts: list[Substructure] = []
         for name, item in self._items.items():
             sub = item if isinstance(item, Substructure) else item.substructure(omega)
@@ -367,7 +367,11 @@ class Assembly:
         return System(omega, tuple(parts), tuple(int(o) for o in offsets[:-1]), nodes,
                       node_of.astype(int), owner)
 
-    def _grid(self) -> np.ndarray:
+    def grid(self) -> np.ndarray:
+        """The frequency grid the assembly is evaluated on, rad/s, ``(nf,)``.
+
+        ``omega`` as given, else the grid of its first :class:`~vibropower.Substructure`.
+        """
         if self.omega is not None:
             from ..core.frequency import as_omega
 
