@@ -321,3 +321,48 @@ def test_a_complex_inertia_is_refused():
     body = vp.RigidBody(1.0, np.eye(3) * (1 + 0.1j), inputs=[((0, 0, 0), "z")], name="r")
     with pytest.raises(vp.InputError, match="inertia must be a finite 3x3 matrix"):
         body.substructure(np.array([1.0, 2.0]))
+
+
+# -- one vocabulary on chain and assembly results (issue 20, item 2) -------------------
+def _mass_on_spring():
+    w = np.array([10.0, 100.0, 300.0])
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k")],
+                     omega=w)
+    return chain, w
+
+
+def test_a_chain_result_speaks_the_assembly_results_words():
+    chain, w = _mass_on_spring()
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    asm = chain.to_assembly(force_in=1.0, velocity_out=[]).solve()
+    for ref in ("m.in1", "m.out1", "k.in1"):
+        np.testing.assert_allclose(res.force(ref), asm.force(ref), rtol=1e-12)
+        np.testing.assert_allclose(res.velocity(ref), asm.velocity(ref), rtol=1e-12)
+        np.testing.assert_allclose(res.power(ref), asm.power(ref), rtol=1e-12, atol=1e-18)
+    for name in ("m", "k"):
+        np.testing.assert_allclose(res.power_into(name), asm.power_into(name), rtol=1e-10,
+                                   atol=1e-15)
+    np.testing.assert_allclose(res.power_into(2), res.dissipated(2), rtol=0)
+    # the output force on S_1 is minus the interface force S_1 exerts on S_2
+    np.testing.assert_array_equal(res.force("m.out1"), -res.force(2)[:, 0])
+    # input_power: called, as on the assembly result, or read as before
+    np.testing.assert_allclose(res.input_power(), asm.input_power(), rtol=1e-12)
+    assert type(res.input_power()) is np.ndarray
+    np.testing.assert_array_equal(res.input_power, res.power(1))
+    assert type(res.input_power * 2) is np.ndarray
+    with pytest.raises(vp.InputError, match="no substructure named 'x'"):
+        res.power("x.in1")
+    with pytest.raises(vp.InputError, match="has no DOF 'in9'"):
+        res.force("m.in9")
+    with pytest.raises(vp.InputError, match="no substructure named 'q'"):
+        res.power_into("q")
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_chain_result_says_which_backend_ran(backend):
+    chain, _ = _mass_on_spring()
+    assert chain.solve(force_in=1.0, velocity_out=[], backend=backend).backend == backend
+    kept = chain.solve(force_in=1.0, velocity_out=[], backend=backend, keep="power")
+    assert kept.backend == backend
+    direct = chain.solve(force_in=1.0, velocity_out=[], method="direct")
+    assert direct.backend == "numpy" and "backend" not in direct.matrices

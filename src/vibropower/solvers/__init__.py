@@ -140,6 +140,7 @@ def solve_chain(
             # all-zero data block, say): try the next solver, and say so in the notes
             reasons.append(msg)
             continue
+        ran = mats.pop("backend", "numpy")  # the direct solve: numpy and LAPACK
         result = Result(
             omega=chain.omega,
             forces=tuple(F),
@@ -150,6 +151,7 @@ def solve_chain(
             matrices=mats,
             notes=tuple(reasons),
             substructures=subs,
+            backend=ran,
         )
         if check:
             report = None if _nonfinite(result) else result.check()
@@ -197,16 +199,19 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
             F, V, mats = solve_direct(subs, start_kind, start, end_kind, end)
             want_rc = "rcond" in mats
             chunks = iter([(slice(0, chain.omega.size), F, V, mats)])
-        P, rc, found = gather_power(chunks, chain.omega, subs, chain.names, case, m,
-                                    want_rc, check, out=P)
+        P, rc, found, ran = gather_power(chunks, chain.omega, subs, chain.names, case, m,
+                                         want_rc, check, out=P)
     matrices = {"rcond": rc} if want_rc else {}
     report = finite = None
     if check:
         finite = found["finite"]
         report = checks.report(chain.omega, subs, m, found, rc)
+    if m == "direct":
+        ran = "numpy"
     result = Result(omega=chain.omega, forces=(), velocities=(), names=chain.names,
                     case=case, method=m, matrices=matrices, notes=tuple(reasons),
-                    substructures=subs, kept="power", power_values=P, audit=report)
+                    substructures=subs, kept="power", power_values=P, audit=report,
+                    backend=ran)
     return result, report, finite
 
 

@@ -48,7 +48,9 @@ def gather(
     rc_all = np.ones(nf) if want_rc else None
     kept: tuple[list, list] = ([None] * n_if, [None] * n_if)
     own: list = []  # the kernel's audit terms, (n, chunk) pairs
+    backend = "numpy"
     for sl, F, V, extra in chunks:
+        backend = extra.get("backend", backend)
         if "own" in extra:
             own.append(extra["own"])
         if sl.start == 0 and sl.stop == nf:  # one chunk: keep its arrays, no copies
@@ -75,6 +77,7 @@ def gather(
         matrices = {names[0]: kept[0], names[1]: kept[1]}
     if want_rc:
         matrices["rcond"] = rc_all
+    matrices["backend"] = backend
     if own and sum(o[0].shape[1] for o in own) == nf:  # every chunk on the kernel
         matrices["own"] = own[0] if len(own) == 1 else tuple(
             np.concatenate([o[i] for o in own], axis=1) for i in range(len(own[0])))
@@ -123,7 +126,9 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
     joined = AuditJoin(nf)
+    backend = "numpy"
     for sl, F, V, extra in chunks:
+        backend = extra.get("backend", backend)
         bf = bv = None
         if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)
             if extra["power"].base is not P:  # not already written in place
@@ -165,7 +170,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             "finite": np.ones(0, bool), "resid": np.zeros((n, 0)),
             "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
             "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
-    return P, rc, found
+    return P, rc, found, backend
 
 
 def _audit_inputs(extra: dict, want_rc: bool) -> dict:

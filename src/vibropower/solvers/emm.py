@@ -479,8 +479,9 @@ def link_chunks(
                                    f"here ({type(exc).__name__}: {exc})") from exc
             _kernel_failed(exc)
         else:
-            yield first.pop()  # popped: no reference held to its arrays
-            yield from chunks
+            yield _ran(first.pop(), "numba")  # popped: no reference held to its arrays
+            for chunk in chunks:
+                yield _ran(chunk, "numba")
             return
         chunk_size = numpy_chunk
     for sl in chunk_slices(nf, _bytes_per_freq(sizes, keep), chunk_size, settings=opt):
@@ -493,7 +494,13 @@ def link_chunks(
         q = {k: v[sl] for k, v in forces.items()}
         out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
                         settings=opt, interface_forces=q, terms=terms)
-        yield (sl, *out)
+        yield _ran((sl, *out), "numpy")
+
+
+def _ran(chunk: tuple, backend: str) -> tuple:
+    """A chunk ``(slice, forces, velocities, extra)`` with ``extra["backend"]`` said."""
+    chunk[3]["backend"] = backend
+    return chunk
 
 
 #: Frequencies per chunk of a ``keep="power"`` solve without its forces and velocities:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.conventions import power
+from ..core.dofs import parse_ref
 from ..core.errors import InputError
 
 __all__ = ["Result"]
@@ -30,6 +31,9 @@ class Result:
         Boundary case 1-4 of the paper.
     method : str
         ``"emm"``, ``"eim"`` or ``"direct"``: the solver that produced this result.
+    backend : str
+        What ran the solve: ``"numpy"`` (numpy and LAPACK) or ``"numba"`` (the compiled
+        kernel).
     matrices : dict
         Equivalent matrices and transmissibilities when the solve kept them.
     notes : tuple of str
@@ -86,6 +90,7 @@ class Result:
     kept: str = "all"
     power_values: np.ndarray | None = field(default=None, repr=False)
     audit: object = field(default=None, repr=False)
+    backend: str = "numpy"
 
     @property
     def n(self) -> int:
@@ -123,16 +128,39 @@ class Result:
             f"{what} were not kept: this chain was solved with keep='power' (interface "
             "powers only); solve with keep='all' (the default) for forces and velocities")
 
-    def force(self, k: int) -> np.ndarray:
-        """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``.
+    def _dof(self, ref) -> tuple[int, int, float]:
+        """A DOF reference ``"name.dof"`` as ``(interface index, column, sign)``: the force
+        applied *to* the named substructure there is ``sign * F_k[:, column]``."""
+        name, dof = parse_ref(ref)
+        hits = [i for i, n in enumerate(self.names) if n == name]
+        if len(hits) != 1:
+            raise InputError(
+                f"{'no' if not hits else 'more than one'} substructure named {name!r} in "
+                f"this chain ({', '.join(map(str, self.names[:20]))})")
+        i = hits[0]
+        if not self.substructures:
+            raise InputError("this result holds no substructures to look DOF labels up in")
+        sub = self.substructures[i]
+        if dof not in sub.dofs:
+            raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(sub.dofs)})")
+        j = sub.dofs.index(dof)
+        # S_k's inputs are interface k; its outputs interface k+1, where F_(k+1) is the
+        # force S_k exerts, so the force on S_k is -F_(k+1)
+        return (i, j, 1.0) if j < sub.n_in else (i + 1, j - sub.n_in, -1.0)
+
+    def force(self, k) -> np.ndarray:
+        """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``; or at one DOF.
 
         ``F_1`` is the external force on ``S_1``; ``F_(n+1)`` the force ``S_n`` exerts on
         what lies beyond it.  Complex peak amplitudes; the stored array, not a copy.
+        Given a DOF reference ``"name.dof"`` instead, the force applied *to* that
+        substructure at that DOF, ``(nf,)``, as :meth:`vibropower.AssemblyResult.force`
+        (at an output DOF of ``S_k``, ``-F_(k+1)`` there).
 
         Parameters
         ----------
-        k : int
-            Interface number, ``1 .. n+1``.
+        k : int or str
+            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
 
         Raises
         ------
@@ -140,20 +168,26 @@ class Result:
             If ``k`` is not an interface number, or the solve kept only the powers
             (``keep="power"``).
         """
+        if _is_ref(k):
+            i, j, sign = self._dof(k)
+            if self.kept == "power":
+                raise self._not_kept("forces")
+            return sign * self.forces[i][:, j]
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("forces")
         return self.forces[i]
 
-    def velocity(self, k: int) -> np.ndarray:
-        """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``.
+    def velocity(self, k) -> np.ndarray:
+        """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``; or at one DOF.
 
-        Complex peak amplitudes; the stored array, not a copy.
+        Complex peak amplitudes; the stored array, not a copy.  Given a DOF reference
+        ``"name.dof"``, the velocity there, ``(nf,)``.
 
         Parameters
         ----------
-        k : int
-            Interface number, ``1 .. n+1``.
+        k : int or str
+            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
 
         Raises
         ------
@@ -161,27 +195,36 @@ class Result:
             If ``k`` is not an interface number, or the solve kept only the powers
             (``keep="power"``).
         """
+        if _is_ref(k):
+            i, j, _ = self._dof(k)
+            if self.kept == "power":
+                raise self._not_kept("velocities")
+            return self.velocities[i][:, j]
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("velocities")
         return self.velocities[i]
 
-    def power(self, k: int) -> np.ndarray:
+    def power(self, k) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``.
 
         Time-averaged; positive when power flows downstream, into ``S_k`` (``P_(n+1)``
         into what lies beyond ``S_n``).  Available for ``keep="power"`` results too.
+        Given a DOF reference ``"name.dof"``, the power into that substructure at that
+        DOF, ``1/2 Re(conj(f) v)`` (not for ``keep="power"`` results).
 
         Parameters
         ----------
-        k : int
-            Interface number, ``1 .. n+1``.
+        k : int or str
+            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
 
         Raises
         ------
         InputError
             If ``k`` is not an interface number.
         """
+        if _is_ref(k):
+            return power(self.force(k)[:, None], self.velocity(k)[:, None])
         i = self._interface(k)
         if self.power_values is not None:  # a copy: the kept array stays the result's
             return self.power_values[:, i].copy()
@@ -216,10 +259,33 @@ class Result:
         i = self._substructure(k)
         return self.power(i + 1) - self.power(i + 2)
 
+    def power_into(self, k_or_name) -> np.ndarray:
+        """Net power into a substructure, ``P_k - P_(k+1)``, W, ``(nf,)``.
+
+        The assembly result's word for :meth:`dissipated`: what the substructure absorbs.
+
+        Parameters
+        ----------
+        k_or_name : int or str
+            Substructure number, ``1 .. n``, or name.
+        """
+        if isinstance(k_or_name, str):
+            hits = [i for i, n in enumerate(self.names) if n == k_or_name]
+            if len(hits) != 1:
+                raise InputError(
+                    f"{'no' if not hits else 'more than one'} substructure named "
+                    f"{k_or_name!r} in this chain ({', '.join(map(str, self.names[:20]))})")
+            k_or_name = hits[0] + 1
+        return self.dissipated(k_or_name)
+
     @property
     def input_power(self) -> np.ndarray:
-        """``P_1``, W, shape ``(nf,)``."""
-        return self.power(1)
+        """``P_1``, W, shape ``(nf,)``: the power the start of the chain takes in.
+
+        Call it, ``res.input_power()``, as on an assembly result; ``res.input_power``
+        without the call still gives the same array (the spelling before 0.2).
+        """
+        return self.power(1).view(_CallableSpectrum)
 
     def _matrix(self, key: str, k: int, hint: str) -> np.ndarray:
         if key not in self.matrices:
@@ -455,6 +521,27 @@ class Result:
 def hint_method(key: str) -> str:
     """The solver that produces a kept matrix."""
     return "emm" if key in ("equivalent_mobility", "velocity_transmissibility") else "eim"
+
+
+def _is_ref(k) -> bool:
+    """A DOF reference (``"name.dof"`` or ``(name, dof)``) rather than an interface."""
+    return isinstance(k, tuple) or (isinstance(k, str) and "." in k)
+
+
+class _CallableSpectrum(np.ndarray):
+    """A ``(nf,)`` spectrum that is also its own getter: ``x()`` is ``x`` as an ndarray.
+
+    Lets ``Result.input_power`` (a property before 0.2) be called as the assembly
+    result's method is, with either spelling giving the numbers; arithmetic on it gives
+    plain arrays.
+    """
+
+    def __call__(self) -> np.ndarray:
+        return self.view(np.ndarray)
+
+    def __array_wrap__(self, arr, context=None, return_scalar=False):
+        arr = np.asarray(arr)
+        return arr[()] if return_scalar else arr
 
 
 def _index(k, top: int, what: str) -> int:
