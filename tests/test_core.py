@@ -366,3 +366,20 @@ def test_a_chain_result_says_which_backend_ran(backend):
     assert kept.backend == backend
     direct = chain.solve(force_in=1.0, velocity_out=[], method="direct")
     assert direct.backend == "numpy" and "backend" not in direct.matrices
+
+
+def test_a_missing_kernel_is_a_backend_error_on_assemblies_as_on_chains(monkeypatch):
+    """backend='numba' where the kernel cannot be imported: BackendError on both paths
+    (the tree path raised InputError)."""
+    import sys
+
+    w = np.array([10.0, 100.0])
+    asm = vp.Assembly(w)
+    for part in (vp.Mass(1.0, name="m"), vp.Spring(1e4, 0.1, ports=1, name="k"),
+                 vp.Spring(2e4, 0.02, ports=1, name="c")):
+        asm.add(part)
+    asm.join("m.in1", "k.in1", "c.in1")
+    asm.force("m.in1", 1.0)
+    monkeypatch.setitem(sys.modules, "vibropower.solvers._numba_small", None)
+    with pytest.raises(vp.BackendError, match="backend='numba'"):
+        asm.solve(method="progressive", backend="numba")

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import BackendError, InputError
 from ._linalg import OPTIONS, _probe, fro, matvec, schur_step, solve_rcond
 
 __all__ = ["Topology", "topology", "solve_tree", "BACKENDS"]
@@ -64,8 +64,9 @@ class _Steps:
                 from . import _numba_small
             except ImportError:
                 if backend == "numba":
-                    raise InputError("backend='numba' needs numba, which is not installed here"
-                                     ) from None
+                    raise BackendError("backend='numba': the compiled kernel is not available "
+                                       "here (numba is not installed: pip install "
+                                       "vibropower[fast])") from None
             else:
                 self.kernel = _numba_small.schur_batch
         self.backend = "numpy" if self.kernel is None else "numba"
