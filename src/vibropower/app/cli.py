@@ -39,7 +39,7 @@ from ..solvers import METHODS
 __all__ = ["main", "build_parser"]
 
 PROG = "vibropower"
-_COMMANDS = ("raft", "run", "optimise", "optimize")
+_COMMANDS = ("raft", "run", "dofs", "optimise", "optimize")
 
 
 class _UsageError(Exception):
@@ -175,7 +175,41 @@ def build_parser() -> argparse.ArgumentParser:
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
     _add_optimise_parser(sub)
+    d = sub.add_parser(
+        "dofs",
+        help="list every substructure's DOF labels in a model file",
+        description="List the DOF labels of every substructure of a model file, inputs "
+        "and outputs (and for a chain file the interfaces they make): the names that "
+        "'name.dof' references, [[join]], [[force]], --objective and --contributions take.",
+    )
+    d.add_argument("model", type=Path, metavar="MODEL.toml", help="the model file")
+    d.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
+    )
     return p
+
+
+def _run_dofs(args) -> int:
+    from ..io.model_file import load_model
+
+    spec = load_model(args.model)
+    if spec.chain is not None:
+        parts = spec.chain.substructures
+        print(f"{spec.title}: chain of {_plural(len(parts), 'substructure')} "
+              f"(interfaces 1..{len(parts) + 1})")
+    else:
+        assert spec.assembly is not None  # a model file is a chain or an assembly
+        parts = spec.assembly.system().parts
+        print(f"{spec.title}: assembly of {_plural(len(parts), 'substructure')}")
+    for k, sub in enumerate(parts, start=1):
+        ins, outs = sub.dofs[: sub.n_in], sub.dofs[sub.n_in :]
+        where = (f" (interface {k})", f" (interface {k + 1})") if spec.chain else ("", "")
+        print(f"  {sub.name}: inputs{where[0]}: {', '.join(ins) or '-'}; "
+              f"outputs{where[1]}: {', '.join(outs) or '-'}")
+    first = next((p for p in parts if p.dofs), None)
+    if first is not None:
+        print(f"a DOF is referenced as 'name.dof', e.g. '{first.name}.{first.dofs[0]}'")
+    return 0
 
 
 def _add_optimise_parser(sub) -> None:
@@ -255,8 +289,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught, _sigterm_as_interrupt():
             warnings.simplefilter("always")
-            run = {"raft": _run_raft, "run": _run_model, "optimise": _run_optimise,
-                   "optimize": _run_optimise}[args.command]
+            run = {"raft": _run_raft, "run": _run_model, "dofs": _run_dofs,
+                   "optimise": _run_optimise, "optimize": _run_optimise}[args.command]
             status = run(args)
             sys.stdout.flush()  # a closed pipe (| head) shows here, not at interpreter exit
         hz = args.command == "run" and getattr(args, "_unit", None) == "hz"
