@@ -316,3 +316,29 @@ if __name__ == "__main__":
             call()
         except vp.VibropowerError as e:
             print(f"| {kind} | `{type(e).__name__}` | {str(e).replace('|', '/')} |")
+
+
+# -- names and labels are one line of printable text (issue 21, item 12) ----------------
+@pytest.mark.parametrize("name", ["a\nb", "tab\there", "nul\x00", "bell\x07"])
+def test_a_name_with_a_control_character_is_refused(name):
+    w = np.array([10.0, 100.0])
+    with pytest.raises(vp.InputError, match="control character U\\+00"):
+        vp.Mass(1.0, name=name).substructure(w)
+    asm = vp.Assembly(w)
+    with pytest.raises(vp.InputError, match="control character"):
+        asm.add(vp.Mass(1.0), name=name)
+    with pytest.raises(vp.InputError, match="DOF label .*control character"):
+        vp.Substructure.from_mobility(w, np.ones((2, 1, 1)), 1, dofs=[name])
+
+
+def test_a_model_file_part_name_with_a_newline_is_exit_2(tmp_path, capsys):
+    from vibropower.app.cli import main
+
+    model = tmp_path / "m.toml"
+    model.write_text('[sweep]\nomega_min = 1.0\nomega_max = 10.0\npoints = 5\n'
+                     '[[substructure]]\nname = "a\\nb"\ntype = "mass"\nmass = 1.0\nports = 1\n'
+                     '[boundary]\nforce_in = [1.0]\nvelocity_out = []\n')
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "control character U+000A" in err[0]
+    assert not (tmp_path / "o").exists()

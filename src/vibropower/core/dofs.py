@@ -7,6 +7,8 @@ but a substructure name used in an :class:`~vibropower.Assembly` may not.
 
 from __future__ import annotations
 
+import unicodedata
+
 from .errors import InputError
 
 __all__ = ["DofRef", "parse_ref", "check_name", "format_ref"]
@@ -37,7 +39,32 @@ def check_name(name: object, what: str = "substructure name") -> str:
             f"{what} {name!r} contains '.', which separates name and DOF in a reference "
             "'name.dof': rename it"
         )
+    check_printable(name, what)
     return name
+
+
+def check_printable(text: str, what: str) -> None:
+    """Refuse a name or label holding a control character (a newline, a tab, U+0000 ...).
+
+    Names and labels become CSV headers, plot legends and one-line messages; a newline in
+    one splits a header row in two for every program that reads lines.
+
+    Parameters
+    ----------
+    text : str
+        The name or label.
+    what : str
+        What it is, for the message.
+
+    Raises
+    ------
+    InputError
+        Naming the character.
+    """
+    bad = next((c for c in text if unicodedata.category(c).startswith("C")), None)
+    if bad is not None:
+        raise InputError(f"{what} {text!r} contains the control character U+{ord(bad):04X}: "
+                         "names and labels are one line of printable text")
 
 
 def parse_ref(ref: object) -> tuple[str, str]:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from .dofs import check_printable
 from .errors import InputError, NotApplicableError
 from .frequency import as_omega
 
@@ -215,6 +216,7 @@ def check_dofs(dofs, n: int, name: str) -> tuple[str, ...]:
                 f"substructure {name!r}: DOF label {lab!r} must be a non-empty string "
                 "without leading or trailing blanks"
             )
+        check_printable(lab, f"substructure {name!r}: DOF label")
     seen: set[str] = set()
     for lab in labels:
         if lab in seen:
@@ -264,6 +266,8 @@ class Substructure:
         dofs: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.name, str):
+            check_printable(self.name, "substructure name")
         n = self.n_in + self.n_out
         labels = (
             default_dofs(self.n_in, self.n_out)
