@@ -148,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs=2,
         default=None,
         metavar=("LO", "HI"),
-        help="band of the contributions' means, rad/s (default: the whole sweep)",
+        help="band of the contributions' means, in the run's unit: Hz in a Hz run "
+        "(--unit hz or an hz_min/hz_max sweep), else rad/s (default: the whole sweep)",
     )
     m.add_argument(
         "--format",
@@ -536,7 +537,7 @@ def _run_model(args) -> int:
     }
     for name, file in _contribution_files(args.contributions).items():
         writers[file] = _contributions_writer(
-            result, name, None if args.band is None else tuple(args.band)
+            result, name, _band_rad(args.band, unit)
         )
     if args.format == "netcdf":
         from ..io.export import netcdf_writer
@@ -571,6 +572,7 @@ def _run_model(args) -> int:
         f"  input power P1 peak {P[i1, 0]:.4g} W ({power_db(P[i1, 0]):.1f} dB re 1e-12 W) "
         f"at {w[i1]:.4g} {u}\n"
         + last
+        + _band_note(args, unit)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
@@ -612,7 +614,7 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     # the same table as a chain's, one row per DOF of the part
     for name, file in _contribution_files(args.contributions).items():
         writers[file] = _contributions_writer(
-            result, name, None if args.band is None else tuple(args.band)
+            result, name, _band_rad(args.band, unit)
         )
     fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
     band_fig = None
@@ -640,7 +642,8 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         f"  highest peak absorbed power: {result.names[top]!r}, {absorbed[it, top]:.4g} W "
         f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u} "
         "(peaks over the sweep)\n"
-        f"wrote {', '.join(p.name for p in written)} to {out}/"
+        + _band_note(args, unit)
+        + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     if plot_note:
         print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
@@ -664,6 +667,24 @@ def _contribution_files(names) -> dict[str, str]:
                 "give one of them per run (or --out another directory)")
         files[name] = file
     return files
+
+
+def _band_rad(band, unit: str) -> tuple[float, float] | None:
+    """``--band LO HI`` of ``run``, given in the run's unit, as rad/s (None: the sweep)."""
+    if band is None:
+        return None
+    lo, hi = (float(b) for b in band)
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+        raise InputError(f"--band {band[0]:g} {band[1]:g}: give 0 <= LO < HI, finite")
+    scale = 2 * np.pi if unit == "hz" else 1.0
+    return lo * scale, hi * scale
+
+
+def _band_note(args, unit: str) -> str:
+    if args.band is None or not args.contributions:
+        return ""
+    u = "Hz" if unit == "hz" else "rad/s"
+    return f"  contributions: band means over {args.band[0]:g}-{args.band[1]:g} {u}\n"
 
 
 def _contributions_writer(result, name: str, band):
