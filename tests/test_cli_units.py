@@ -57,3 +57,35 @@ def test_run_band_is_in_the_runs_unit(tmp_path, capsys):
     assert main(["run", str(model), "--out", str(tmp_path / "bad"), "--no-plot",
                  "--contributions", "mounts", "--band", "20", "5"]) == 2
     assert "--band 20 5: give 0 <= LO < HI" in capsys.readouterr().err
+
+
+def test_assembly_bands_png_leaves_out_parts_that_absorb_only_round_off(tmp_path, monkeypatch):
+    """The rigid pump and generator absorb round-off only: bars down to -2900 dB were drawn
+    for them (issue 21, item 17); the parts drawn are those power.png draws."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vibropower.app import plotting
+
+    drawn = {}
+    res = load_model(EXAMPLES / "two_rafts.toml").solve()
+    parts = plotting.absorbing_parts(res)
+    assert "pump" not in parts and "generator" not in parts and "hull" in parts
+    import vibropower.studies.bands as bands
+
+    def spy(bp, names=None, **kw):
+        drawn["names"] = list(names)
+        drawn["values"] = bp.values
+        return original(bp, names=names, **kw)
+
+    original = bands.plot_bands
+    monkeypatch.setattr(bands, "plot_bands", spy)
+    assert main(["run", str(EXAMPLES / "two_rafts.toml"), "--out", str(tmp_path),
+                 "--bands", "third-octave"]) == 0
+    assert drawn["names"] == parts
+    from vibropower.core.conventions import power_db
+
+    assert power_db(drawn["values"]).min() > -100.0
+    plt.close("all")

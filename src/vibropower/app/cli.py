@@ -888,8 +888,15 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     writers["bands.csv"] = bands_csv_writer(bp, names)
     if plt is None:
         return None
-    # Interfaces that carry no power (a blocked end) would be bars at -inf dB.
-    live = [j for j in range(P.shape[1]) if np.any(P[:, j] != 0)]
+    # Interfaces that carry no power (a blocked end) would be bars at -inf dB, lossless
+    # parts of an assembly bars of round-off down to -3000 dB: as power.png, not drawn
+    if labels is None:
+        live = [j for j in range(P.shape[1]) if np.any(P[:, j] != 0)]
+    else:
+        from .plotting import absorbing_parts
+
+        shown_parts = set(absorbing_parts(result))
+        live = [j for j, n in enumerate(labels) if n in shown_parts]
     if not live:
         return None
     from ..studies.bands import BandPower

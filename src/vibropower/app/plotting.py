@@ -287,6 +287,23 @@ def raft_figure(
     return fig, ax, lines
 
 
+def absorbing_parts(result, rel: float = 1e-9) -> list[str]:
+    """The parts of an assembly result that absorb more than ``rel`` of the sources' peak
+    power somewhere in the sweep: what a reader can use in a plot (a lossless part absorbs
+    only round-off, a comb down to -3000 dB).
+
+    Parameters
+    ----------
+    result : vibropower.AssemblyResult
+        A solved assembly.
+    rel : float
+        The floor, relative to the peak of :meth:`~vibropower.AssemblyResult.input_power`.
+    """
+    floor = rel * float(np.max(np.abs(result.input_power()), initial=0.0))
+    absorbed = result.powers()
+    return [n for j, n in enumerate(result.names) if np.any(absorbed[:, j] > floor)]
+
+
 def plot_parts(result, names=None, ax=None, **kwargs):
     """Plot the net power into parts of a solved assembly, dB re 1e-12 W.
 
@@ -312,8 +329,7 @@ def plot_parts(result, names=None, ax=None, **kwargs):
     title = kwargs.pop("title", None)
     p_in = result.input_power()
     if names is None:
-        floor = 1e-9 * float(np.max(np.abs(p_in), initial=0.0))
-        names = [n for n in result.names if np.any(result.power_into(n) > floor)]
+        names = absorbing_parts(result)
     spectra = {"input (all sources)": p_in}
     spectra.update({f"into {n}": result.power_into(n) for n in names})
     styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
