@@ -226,3 +226,12 @@ def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
           f"{err1:.2e}); from a shifted solve: {err_shift:.2e}")
     assert err < 1e-6 and err1 < 1e-6
     assert err_shift > 100 * err
+
+
+def test_modal_reduction_is_reproducible(beam_fe):
+    # ARPACK's own start vector is random: two builds differed by up to 1e-5
+    M, K, labels = beam_fe[3]
+    w = beam_fe[0]
+    ys = [FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=INPUTS, outputs=OUTPUTS,
+                  n_modes=30).substructure(w).matrix for _ in range(3)]
+    assert np.array_equal(ys[0], ys[1]) and np.array_equal(ys[0], ys[2])

@@ -57,10 +57,25 @@ from ..errors import InputError, NumericalWarning
 from ..substructure import Substructure
 from ._checks import loss_factor as _loss_factor
 
-__all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam"]
+__all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam", "start_vector"]
 
 #: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid.
 RIGID_TOL = 1e-10
+
+
+def start_vector(n: int) -> np.ndarray:
+    """The eigensolver's fixed start vector, shape ``(n,)``: ``0.5 + frac(i g)``, ``i = 1..n``.
+
+    ``g`` is the golden ratio's fractional part: entries in [0.5, 1.5) with no symmetry a
+    mode shape could be orthogonal to (a vector of ones is orthogonal to every
+    antisymmetric mode of a symmetric structure, which Lanczos would then miss).
+
+    Parameters
+    ----------
+    n : int
+        Number of DOFs.
+    """
+    return 0.5 + np.modf(np.arange(1, n + 1) * 0.6180339887498949)[0]
 
 
 def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
@@ -135,6 +150,10 @@ class FEModel:
 
     Notes
     -----
+    The eigensolver (ARPACK through :func:`scipy.sparse.linalg.eigsh`) starts from a
+    fixed vector (:func:`start_vector`), not ARPACK's random one, so two builds of one
+    model give the same modes bit for bit.
+
     When the sweep passes the highest kept natural frequency a
     :class:`~vibropower.errors.NumericalWarning` says from where on the truncation
     error is no longer small.
@@ -243,7 +262,8 @@ class FEModel:
             raise InputError(f"{where}: shift must be a negative number, got {self.shift!r}")
         idx, _ = self.terminals()
         try:
-            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM")
+            # a fixed start vector: ARPACK's own is random, two builds would differ
+            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM", v0=start_vector(n))
         except ArpackNoConvergence:
             raise InputError(f"{where}: the eigensolver did not converge for {p} modes") from None
         except RuntimeError as exc:  # a singular K - shift M: M not positive definite
