@@ -228,6 +228,46 @@ def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
     assert err_shift > 100 * err
 
 
+def _split_chain(k_mid):
+    """Six unit masses: two free trios joined by a spring k_mid (negative: indefinite K)."""
+    k = np.array([1e4, 1e4, k_mid, 1e4, 1e4])
+    K = sp.diags([np.r_[k, 0] + np.r_[0, k], -k, -k], [0, -1, 1]).tocsc()
+    return sp.eye(6).tocsc(), K
+
+
+@pytest.mark.parametrize("k_mid", [-0.3, -300.0])
+def test_indefinite_stiffness_is_refused(k_mid):
+    # -0.3 N/m gives the eigenvalue -0.2 (rad/s)^2, which was taken for a rigid-body mode;
+    # -300 N/m gives -207, farther below the shift than the modes nearest it
+    M, K = _split_chain(k_mid)
+    eig = np.linalg.eigvalsh(K.toarray())[0]
+    assert eig < -0.19
+    for method in ("modal", "exact"):
+        fe = FEModel(M, K, inputs=[0], n_modes=4, method=method, name="split")
+        with pytest.raises(vp.InputError, match=r"FE model 'split': stiffness is not "
+                           rf"positive semi-definite: it has the eigenvalue {eig:.4g} ") as info:
+            fe.substructure(np.array([1.0]))
+        assert "\n" not in str(info.value)
+    ok = FEModel(*_split_chain(0.3), inputs=[0], n_modes=4)
+    assert ok.reduce().n_rigid == 1
+
+
+@pytest.mark.parametrize("lumped", [True, False])
+def test_indefinite_mass_is_refused(lumped):
+    M, K = _spring_chain()
+    Md = M.toarray()
+    if lumped:
+        Md[3, 3] = -0.5
+    else:  # positive diagonal, a negative eigenvalue: 1.4 - 1.6 = -0.2
+        Md[3, 4] = Md[4, 3] = 1.6
+    for method in ("modal", "exact"):
+        fe = FEModel(Md, K, inputs=[0], n_modes=4, method=method, name="chain")
+        with pytest.raises(vp.InputError, match="FE model 'chain': mass is not positive "
+                           "definite: it has the eigenvalue -0.") as info:
+            fe.substructure(np.array([1.0]))
+        assert "\n" not in str(info.value)
+
+
 def test_modal_reduction_is_reproducible(beam_fe):
     # ARPACK's own start vector is random: two builds differed by up to 1e-5
     M, K, labels = beam_fe[3]

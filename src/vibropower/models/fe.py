@@ -59,7 +59,8 @@ from ._checks import loss_factor as _loss_factor
 
 __all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam", "start_vector"]
 
-#: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid.
+#: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid; a
+#: negative eigenvalue beyond it (of ``K``, or of ``M`` relative to its largest) is an error.
 RIGID_TOL = 1e-10
 
 
@@ -76,6 +77,80 @@ def start_vector(n: int) -> np.ndarray:
         Number of DOFs.
     """
     return 0.5 + np.modf(np.arange(1, n + 1) * 0.6180339887498949)[0]
+
+
+def _indefinite(where: str, what: str, value: float, scale: str) -> InputError:
+    return InputError(
+        f"{where}: {what} is not positive {'semi-' if what == 'stiffness' else ''}definite: "
+        f"it has the eigenvalue {value:.4g} ({scale})"
+    )
+
+
+def _symmetric_factor(A):
+    """``A = L D L^T`` by SuperLU with diagonal pivots only: (the factor, the number of
+    negative pivots = of negative eigenvalues, Sylvester), or (None, 0) where that
+    factorisation does not exist (a zero pivot) or pivoted off the diagonal."""
+    from scipy.sparse.linalg import splu
+
+    try:
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    except RuntimeError:
+        return None, 0
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return None, 0
+    return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
+
+
+def _dense_ok(n: int) -> bool:
+    return n <= 2000  # a dense eigensolve of this size takes about a second
+
+
+def _check_mass(M, where: str) -> None:
+    """Refuse a mass matrix with a negative eigenvalue beyond RIGID_TOL of its largest."""
+    import scipy.sparse as sp
+
+    n = M.shape[0]
+    scale = float(np.max(np.abs(M.diagonal()), initial=0.0))
+    if scale == 0:
+        raise InputError(f"{where}: mass is zero on its diagonal")
+    off = M - sp.diags(M.diagonal())
+    if off.count_nonzero() == 0:  # lumped: the eigenvalues are the diagonal
+        lo = float(M.diagonal().min())
+    else:
+        # M + tol I has a negative pivot iff M has an eigenvalue below -tol: one
+        # factorisation; the eigenvalue itself is found only to name it.
+        tol = RIGID_TOL * scale
+        _, neg = _symmetric_factor((M + tol * sp.eye(n)).tocsc())
+        if not neg:
+            return
+        if _dense_ok(n):
+            import scipy.linalg
+
+            lo = float(scipy.linalg.eigvalsh(M.toarray(), subset_by_index=[0, 0])[0])
+        else:
+            from scipy.sparse.linalg import eigsh
+
+            lo = float(eigsh(M, k=1, which="SA", v0=start_vector(n))[0][0])
+    if lo < -RIGID_TOL * scale:
+        raise _indefinite(where, "mass", lo, f"its largest diagonal entry is {scale:.4g}")
+
+
+def _lowest_eigenvalue(K, M, shift: float, op) -> float:
+    """The eigenvalue of ``K phi = lambda M phi`` below ``shift`` nearest it (the
+    lowest one for a small model), ``(rad/s)^2``: to name it in a message."""
+    n = K.shape[0]
+    if _dense_ok(n):
+        import scipy.linalg
+
+        return float(scipy.linalg.eigh(K.toarray(), M.toarray(), eigvals_only=True,
+                                       subset_by_index=[0, 0])[0])
+    from scipy.sparse.linalg import LinearOperator, eigsh
+
+    opinv = None if op is None else LinearOperator((n, n), matvec=op.solve, dtype=float)
+    # which="SA" of 1 / (lambda - shift): the most negative, lambda just below the shift
+    return float(eigsh(K, k=1, M=M, sigma=shift, which="SA", OPinv=opinv,
+                       v0=start_vector(n))[0][0])
 
 
 def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
@@ -152,7 +227,9 @@ class FEModel:
     -----
     The eigensolver (ARPACK through :func:`scipy.sparse.linalg.eigsh`) starts from a
     fixed vector (:func:`start_vector`), not ARPACK's random one, so two builds of one
-    model give the same modes bit for bit.
+    model give the same modes bit for bit.  ``M`` must be positive definite and ``K``
+    positive semi-definite: a negative eigenvalue of either (beyond ``RIGID_TOL`` of
+    the largest) is an :class:`~vibropower.errors.InputError` naming it.
 
     When the sweep passes the highest kept natural frequency a
     :class:`~vibropower.errors.NumericalWarning` says from where on the truncation
@@ -240,13 +317,46 @@ class FEModel:
         idx = np.array(out, dtype=int)
         return idx, tuple(labels[i] for i in idx)
 
+    def _definite(self):
+        """Refuse an indefinite ``M`` or ``K`` (cached): (the LDL^T of ``K - shift M`` or
+        None, the model's eigenvalue scale ``max K_ii / M_ii``)."""
+        if "definite" not in self._memo:
+            M, K, _, _ = self._matrices()
+            where = self._where()
+            if not (np.isfinite(self.shift) and self.shift < 0):
+                raise InputError(f"{where}: shift must be a negative number, got {self.shift!r}")
+            # Scale of the model's eigenvalues (the largest of the full model is about
+            # max K_ii / M_ii): every kept mode below RIGID_TOL of it is rigid, so there
+            # is no elastic mode to tell the rigid ones by.
+            dk, dm = np.abs(K.diagonal()), np.abs(M.diagonal())
+            big = float(np.max(dk[dm > 0] / dm[dm > 0], initial=0.0))
+            _check_mass(M, where)
+            # One LDL^T of K - shift M serves the eigensolver and, by Sylvester's law of
+            # inertia, counts the eigenvalues below the shift: any is a negative one of K,
+            # which the modes nearest the shift need not include.
+            shift = self.shift
+            op, below = _symmetric_factor((K - shift * M).tocsc())
+            if not below and self.method == "exact" and big > 0:
+                # no eigensolve to show an eigenvalue between the shift and 0: count
+                # those below -RIGID_TOL big as well (what the modal path refuses)
+                shift = -RIGID_TOL * big
+                _, below = _symmetric_factor((K - shift * M).tocsc())
+                op = None
+            if below:
+                lo = _lowest_eigenvalue(K, M, shift, op)
+                if lo < -RIGID_TOL * big:
+                    raise _indefinite(where, "stiffness", lo, "(rad/s)^2; the model's "
+                                      f"largest is about {big:.4g}")
+            self._memo["definite"] = (op, big)
+        return self._memo["definite"]
+
     # -- modal reduction --------------------------------------------------------------------
     def reduce(self) -> _Reduction:
         """Modes at the terminals and the residual flexibility (cached)."""
         if "red" in self._memo:
             return self._memo["red"]
         import scipy.sparse as sp
-        from scipy.sparse.linalg import ArpackNoConvergence, eigsh, splu
+        from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh, splu
 
         where = self._where()
         M, K, C, _ = self._matrices()
@@ -258,28 +368,29 @@ class FEModel:
         if int(p) != p or not 1 <= p < n:
             raise InputError(f"{where}: n_modes must be an integer in 1..{n - 1}, got {p!r}")
         p = int(p)
-        if not (np.isfinite(self.shift) and self.shift < 0):
-            raise InputError(f"{where}: shift must be a negative number, got {self.shift!r}")
         idx, _ = self.terminals()
+        op, big = self._definite()
         try:
             # a fixed start vector: ARPACK's own is random, two builds would differ
-            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM", v0=start_vector(n))
+            opinv = None if op is None else LinearOperator((n, n), matvec=op.solve, dtype=float)
+            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM", OPinv=opinv,
+                             v0=start_vector(n))
         except ArpackNoConvergence:
             raise InputError(f"{where}: the eigensolver did not converge for {p} modes") from None
         except RuntimeError as exc:  # a singular K - shift M: M not positive definite
             raise InputError(f"{where}: cannot factorise K - shift M: {exc}") from None
+        self._memo["definite"] = (None, big)  # the factor's memory is not needed again
         order = np.argsort(lam)
         lam, phi = lam[order], phi[:, order]
-        # Scale of the model's eigenvalues (the largest of the full model is about
-        # max K_ii / M_ii): every kept mode below RIGID_TOL of it is rigid, so there is
-        # no elastic mode to tell the rigid ones by.
-        dk, dm = np.abs(K.diagonal()), np.abs(M.diagonal())
-        big = float(np.max(dk[dm > 0] / dm[dm > 0], initial=0.0))
-        if lam[-1] < RIGID_TOL * big:
+        if lam[-1] < RIGID_TOL * big and lam[0] > -RIGID_TOL * big:
             raise InputError(
                 f"{where}: all {p} kept modes are rigid-body modes: n_modes must exceed "
                 "the number of rigid-body modes"
             )
+        if lam[0] < -RIGID_TOL * max(lam[-1], 0.0):
+            # not a rigid-body mode (which is 0 to round-off) but a negative eigenvalue
+            raise _indefinite(where, "stiffness", float(lam[0]),
+                              f"(rad/s)^2; the largest kept is {lam[-1]:.4g}")
         rigid = lam < RIGID_TOL * max(lam[-1], 0.0)
         lam = np.where(rigid, 0.0, lam)
         n_r = int(rigid.sum())
@@ -403,6 +514,7 @@ class FEModel:
         from scipy.sparse.linalg import splu
 
         M, K, C, eta = self._matrices()
+        self._definite()
         n = K.shape[0]
         rhs = np.zeros((n, idx.size), dtype=complex)
         rhs[idx, np.arange(idx.size)] = 1.0
