@@ -110,8 +110,9 @@ def test_non_proportional_viscous_damping_against_exact():
     y = FEModel(M, K, n_modes=9, **kw).substructure(w).matrix
     ex = FEModel(M, K, method="exact", **kw).substructure(w).matrix
     assert FEModel(M, K, n_modes=9, **kw).reduce().modal_damping is not None
-    # measured 1.0e-3: the one truncated mode's damping coupling is what the residual
-    # (undamped) leaves out
+    # measured 1.0e-3: the damping coupling of the one truncated mode to the kept ones is
+    # what the residual leaves out (its own damping, carried in the residual, changes
+    # the error by 5e-6 here)
     assert _rel(y, ex) < 3e-3
 
 
@@ -275,3 +276,186 @@ def test_modal_reduction_is_reproducible(beam_fe):
     ys = [FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=INPUTS, outputs=OUTPUTS,
                   n_modes=30).substructure(w).matrix for _ in range(3)]
     assert np.array_equal(ys[0], ys[1]) and np.array_equal(ys[0], ys[2])
+
+
+# -- issue 24: modal damping and the damped residual -------------------------------------
+# The outside benchmark (Sandia ForceFinder's beam system A): two aluminium beams of 8
+# Euler-Bernoulli elements, the source grounded at both ends by stiff springs, joined to
+# the receiver by springs at two node pairs, 2 % modal viscous damping on every mode of
+# each beam.  The ground springs make two 29.4 kHz modes that carry most of the power
+# put in at a grounded end: truncated, their damping must come through the residual.
+BL, BE, BRHO, BB, BH = 4.0, 69.8e9, 2700.0, 0.02, 0.015
+SRC_T = ["w@0", "w@1", "slope@1", "w@1.5", "slope@1.5"]  # drive, then the connectors
+REC_T = ["w@1.5", "slope@1.5", "w@2", "slope@2"]
+CONNECTORS = [("w@1", "w@1.5", 1e9), ("slope@1", "slope@1.5", 110.0),
+              ("w@1.5", "w@2", 1e9), ("slope@1.5", "slope@2", 110.0)]
+
+
+def _modal_damping_matrix(K, M, zeta=0.02):
+    """The benchmark's C = M Phi diag(2 zeta omega_n) Phi^T M (mass-normalised Phi)."""
+    import scipy.linalg
+
+    lam, phi = scipy.linalg.eigh(K, M)
+    mp = M @ phi
+    return (mp * (2 * zeta * np.sqrt(np.clip(lam, 0, None)))) @ mp.T, np.sqrt(np.abs(lam))
+
+
+@pytest.fixture(scope="module")
+def benchmark():
+    M, K, labels = euler_bernoulli_beam(8, BL, BE, BB * BH**3 / 12, BRHO, BB * BH)
+    M, K = M.toarray(), K.toarray()
+    Ks = K.copy()
+    for i, k in ((0, 1e9), (1, 1e2), (-2, 1e9), (-1, 1e2)):  # ground springs, both ends
+        Ks[i, i] += k
+    Cs, wn_s = _modal_damping_matrix(Ks, M)
+    Cr, _ = _modal_damping_matrix(K, M)
+    w = 2 * np.pi * np.geomspace(1.0, 200.0, 300)
+
+    def input_power(source, receiver):
+        a = vp.Assembly(w)
+        a.add(FEModel(M, Ks, dofs=labels, inputs=SRC_T, name="source", **source), "source")
+        a.add(FEModel(M, K, dofs=labels, inputs=REC_T, name="receiver", **receiver),
+              "receiver")
+        for i, (s, r, k) in enumerate(CONNECTORS):
+            sub = vp.Spring(k, ports=2, name=f"c{i}").substructure(w)
+            a.add(sub, f"c{i}")
+            a.join(f"source.{s}", f"c{i}.{sub.dofs[0]}")
+            a.join(f"receiver.{r}", f"c{i}.{sub.dofs[1]}")
+        a.force("source.w@0", np.ones(w.size))  # 1 N at the grounded end
+        return a.solve().input_power()
+
+    exact = input_power(dict(method="exact", damping=Cs), dict(method="exact", damping=Cr))
+    return dict(M=M, K=K, Ks=Ks, Cs=Cs, Cr=Cr, wn_s=wn_s, labels=labels, w=w,
+                input_power=input_power, exact=exact)
+
+
+def test_benchmark_assembly_matches_one_global_fe_model(benchmark):
+    b = benchmark
+    M, n = b["M"], b["M"].shape[0]
+    Mg = np.block([[M, 0 * M], [0 * M, M]])
+    Kg = np.block([[b["Ks"], 0 * M], [0 * M, b["K"]]])
+    Cg = np.block([[b["Cs"], 0 * M], [0 * M, b["Cr"]]])
+    for s, r, k in CONNECTORS:
+        i, j = b["labels"].index(s), n + b["labels"].index(r)
+        Kg[np.ix_([i, j], [i, j])] += k * np.array([[1, -1], [-1, 1]])
+    y = FEModel(Mg, Kg, damping=Cg, inputs=[0], method="exact").substructure(b["w"]).matrix
+    p = 0.5 * y[:, 0, 0].real
+    assert np.max(np.abs(b["exact"] / p - 1)) < 1e-6  # measured 4e-9
+    assert b["wn_s"][-2] / (2 * np.pi) == pytest.approx(29436, rel=1e-3)  # the spring modes
+
+
+@pytest.mark.parametrize("n_modes", [17, 16])  # one, then both ground-spring modes truncated
+def test_benchmark_damped_residual_keeps_the_truncated_modes_dissipation(benchmark, n_modes):
+    b = benchmark
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)  # the receiver's 12 modes
+        p = b["input_power"](dict(damping=b["Cs"], n_modes=n_modes),
+                             dict(damping=b["Cr"], n_modes=12))
+        pz = b["input_power"](dict(damping_ratio=0.02, n_modes=n_modes),
+                              dict(damping_ratio=0.02, n_modes=12))
+    err = np.max(np.abs(p / b["exact"] - 1))
+    err_z = np.max(np.abs(pz / b["exact"] - 1))
+    err_cz = np.max(np.abs(pz / p - 1))
+    print(f"benchmark, source {n_modes} modes: input power vs exact {err:.2e} (damping=C), "
+          f"{err_z:.2e} (damping_ratio); damping_ratio vs C {err_cz:.2e}")
+    # measured 3.4e-3 for both (the receiver's truncation), damping_ratio within 6e-7 of
+    # C; before the damped residual the power was 48 % (17 modes) and 97 % (16) low at
+    # the worst frequency
+    assert err < 0.01 and err_z < 0.01
+    # the truncated modes really carry the power: without the residual's damping the
+    # drive point's Re Y keeps only 52 % (17 modes) or 4 % (16) of itself somewhere
+    fe = FEModel(b["M"], b["Ks"], damping=b["Cs"], dofs=b["labels"], inputs=SRC_T,
+                 n_modes=n_modes)
+    red = fe.reduce()
+    w = b["w"]
+    y = fe.substructure(w).matrix[:, 0, 0]
+    undamped = y - w**2 * red.residual_damping[0, 0]
+    frac = undamped.real / y.real
+    print(f"kept modes alone: {frac.min():.3f}..{frac.max():.3f} of the drive point's Re Y")
+    assert np.min(frac) < 0.6
+
+
+def test_damping_ratio_residual_is_exact_when_the_terminals_span_the_truncated_modes(benchmark):
+    # 16 of the source's 18 modes kept: its 5 terminals span the 2 truncated modes, so the
+    # Rayleigh-Ritz estimate of sum b b^T 2 zeta / omega^3 is exact
+    b = benchmark
+    kw = dict(dofs=b["labels"], inputs=SRC_T, n_modes=16)
+    red_c = FEModel(b["M"], b["Ks"], damping=b["Cs"], **kw).reduce()
+    red_z = FEModel(b["M"], b["Ks"], damping_ratio=0.02, **kw).reduce()
+    d = np.max(np.abs(red_z.residual_damping - red_c.residual_damping))
+    assert d < 1e-6 * np.max(np.abs(red_c.residual_damping))
+    assert np.allclose(np.diag(red_z.modal_damping), np.diag(red_c.modal_damping), rtol=1e-8)
+
+
+def test_residual_damping_against_the_full_eigendecomposition(beam_fe):
+    import scipy.linalg
+
+    M, K, labels = beam_fe[3]
+    lam, phi = scipy.linalg.eigh(K.toarray(), M.toarray())  # all 402 modes, dense
+    lam[:2] = 0.0
+    zeta = 0.02
+    mp = M @ phi
+    C = (mp * (2 * zeta * np.sqrt(lam))) @ mp.T  # 2 % on every mode
+    kw = dict(dofs=labels, inputs=INPUTS, outputs=OUTPUTS, n_modes=30)
+    red_c = FEModel(M, K, damping=C, **kw).reduce()
+    red_z = FEModel(M, K, damping_ratio=zeta, **kw).reduce()
+    idx, _ = FEModel(M, K, **kw).terminals()
+    bt, lt = phi[idx, 30:], lam[30:]
+    ref = (bt * (2 * zeta / lt**1.5)) @ bt.T  # sum over the 372 truncated modes
+    err_c = np.max(np.abs(red_c.residual_damping - ref)) / np.max(np.abs(ref))
+    # the Ritz estimate on the span of the 4 terminal residual vectors bounds it from
+    # above (Loewner order) and is close where few truncated modes dominate
+    diff = np.linalg.eigvalsh(red_z.residual_damping - ref)
+    err_z = np.max(np.abs(red_z.residual_damping - ref)) / np.max(np.abs(ref))
+    print(f"residual damping vs all modes: from C {err_c:.2e}, from damping_ratio {err_z:.2e}")
+    assert err_c < 1e-6
+    assert diff.min() > -1e-9 * np.max(np.abs(ref))
+    assert err_z < 0.1  # measured 5.8e-2
+
+
+def test_damping_ratio_matches_its_modal_damping_matrix(beam_fe):
+    # kept modes exactly, truncated through the residual: against the exact solve with
+    # C = M Phi diag(2 zeta omega) Phi^T M, which the exact path builds itself
+    w, _, _, (M, K, labels) = beam_fe
+    kw = dict(dofs=labels, inputs=INPUTS, outputs=OUTPUTS)
+    fe = FEModel(M, K, damping_ratio=0.02, n_modes=30, **kw)
+    w = w[w < 0.2 * np.sqrt(fe.reduce().lowest_truncated)]  # below the residual's warning
+    y = fe.substructure(w).matrix
+    ex = FEModel(M, K, damping_ratio=0.02, method="exact", **kw).substructure(w).matrix
+    err = _rel(y, ex)
+    print(f"damping_ratio=0.02, 30 modes + damped residual vs exact: {err:.2e}")
+    assert err < 0.01
+
+
+def test_damped_residual_warns_near_the_lowest_truncated_mode():
+    M, K = _spring_chain()
+    fe = FEModel(M, K, damping_ratio=0.02, n_modes=6, inputs=[9], outputs=[0])
+    wt = np.sqrt(fe.reduce().lowest_truncated)
+    assert wt > fe.natural_frequencies[-1]
+    with pytest.warns(vp.NumericalWarning, match="of the lowest truncated mode"):
+        fe.substructure(np.array([1.0, 0.3 * wt]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fe.substructure(np.array([1.0, 0.15 * wt]))
+        # no viscous damping in the residual: nothing to warn about
+        FEModel(M, K, loss_factor=0.02, n_modes=6, inputs=[9]).substructure(
+            np.array([1.0, 0.3 * wt]))
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        (dict(damping_ratio=0.02, loss_factor=0.01), "damping_ratio cannot be combined"),
+        (dict(damping_ratio=0.02, damping=np.eye(10)), "damping_ratio cannot be combined"),
+        (dict(damping_ratio=-0.1), "damping_ratio must be finite and >= 0"),
+        (dict(damping_ratio=[0.01, 0.02]), "damping_ratio must be one number or 4"),
+        (dict(damping_ratio="2%"), "damping_ratio must be a number"),
+        (dict(damping_ratio=[0.01] * 10, method="exact"), "damping_ratio must be one number "
+         "with method='exact'"),
+    ],
+)
+def test_damping_ratio_refusals(kw, needle):
+    M, K = _spring_chain()
+    with pytest.raises(vp.InputError, match=needle) as info:
+        FEModel(M, K, inputs=[0], n_modes=4, name="chain", **kw).substructure(np.array([1.0]))
+    assert str(info.value).startswith("FE model 'chain': ") and "\n" not in str(info.value)

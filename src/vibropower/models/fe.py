@@ -1,9 +1,10 @@
 """Finite-element models as substructures: modal reduction with residual flexibility.
 
 An FE model is given by its (sparse or dense) mass ``M``, stiffness ``K`` and optionally
-viscous damping ``C`` or a uniform structural loss factor ``eta`` (``K* = K (1 + j eta)``),
-with a label per DOF.  Its terminal DOFs (inputs, then outputs) become the
-substructure's terminals.  Two ways to the terminal mobility:
+viscous damping ``C``, a uniform structural loss factor ``eta`` (``K* = K (1 + j eta)``)
+or a viscous modal damping ratio ``zeta`` per mode, with a label per DOF.  Its terminal
+DOFs (inputs, then outputs) become the substructure's terminals.  Two ways to the
+terminal mobility:
 
 ``method="modal"`` (default)
     The lowest ``n_modes`` modes by :func:`scipy.sparse.linalg.eigsh` in shift-invert
@@ -28,10 +29,14 @@ substructure's terminals.  Two ways to the terminal mobility:
     lambda^2 = X_t^T M X_t`` (``X_t``: the columns of ``G_e B`` with the kept modes taken
     out) is added too unless ``residual="static"``: for a free-free beam with 30 modes it
     cuts the error at the 20th elastic mode from ~7 % to under 1 % (tests/test_fe.py).  The
-    residual is damped by ``eta`` like the stiffness, and undamped by ``C``.
+    residual is damped by ``eta`` like the stiffness; viscous damping enters it to first
+    order in frequency, ``- j w D`` with ``D = X_t^T C X_t`` (``sum b b^T 2 zeta / omega^3``
+    for proportional damping; with ``damping_ratio`` a Rayleigh-Ritz estimate of it on
+    the span of ``X_t``): docs/theory.md, "FE models: the damped residual".
 ``method="exact"``
     ``(K (1 + j eta) + j omega C - omega^2 M) x = B f`` solved per frequency with a sparse
-    LU: the reference for small models (a Python loop over frequency, one factorisation
+    LU (with ``damping_ratio``, ``C = M Phi diag(2 zeta omega_n) Phi^T M`` from all modes):
+    the reference for small models (a Python loop over frequency, one factorisation
     each).  Far below the first elastic mode of a free body this matrix is nearly
     singular (condition ~ lambda_max / omega^2) and the solve loses digits there (1e-6
     relative at 0.05 omega_1 for the 200-element beam of the tests); the modal path,
@@ -56,12 +61,17 @@ if TYPE_CHECKING:
 from ..errors import InputError, NumericalWarning
 from ..substructure import Substructure
 from ._checks import loss_factor as _loss_factor
+from ._checks import positive as _positive
 
-__all__ = ["FEModel", "RIGID_TOL", "euler_bernoulli_beam", "start_vector"]
+__all__ = ["FEModel", "RIGID_TOL", "RESIDUAL_RATIO", "euler_bernoulli_beam", "start_vector"]
 
 #: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid; a
 #: negative eigenvalue beyond it (of ``K``, or of ``M`` relative to its largest) is an error.
 RIGID_TOL = 1e-10
+
+#: The damped residual warns when the sweep reaches this fraction of the lowest truncated
+#: natural frequency: the truncated modes' dissipation is then low by up to 2 * 0.2^2 = 8 %.
+RESIDUAL_RATIO = 0.2
 
 
 def start_vector(n: int) -> np.ndarray:
@@ -77,6 +87,10 @@ def start_vector(n: int) -> np.ndarray:
         Number of DOFs.
     """
     return 0.5 + np.modf(np.arange(1, n + 1) * 0.6180339887498949)[0]
+
+
+def _sym(a: np.ndarray) -> np.ndarray:
+    return 0.5 * (a + a.T)
 
 
 def _indefinite(where: str, what: str, value: float, scale: str) -> InputError:
@@ -153,6 +167,39 @@ def _lowest_eigenvalue(K, M, shift: float, op) -> float:
                        v0=start_vector(n))[0][0])
 
 
+def _highest_eigenvalue(K, M) -> float:
+    """The largest eigenvalue, (rad/s)^2, when ``n_modes = N - 1`` leaves one mode out."""
+    import scipy.linalg
+
+    try:
+        return float(scipy.linalg.eigh(K.toarray(), M.toarray(), eigvals_only=True,
+                                       subset_by_index=[K.shape[0] - 1] * 2)[0])
+    except np.linalg.LinAlgError:  # a singular M: the truncated mode is at infinity
+        return float("inf")
+
+
+def _ritz_sqrt(R: np.ndarray, R1: np.ndarray) -> np.ndarray:
+    """``sum_trunc b b^T / omega^3`` at the terminals, by Rayleigh-Ritz on span(X_t).
+
+    ``R = X_t^T K X_t`` and ``R1 = X_t^T M X_t`` (``n_t x n_t``) are the truncated
+    modes' static flexibility and inertia term.  On an M-orthonormal basis ``Q`` of
+    span(X_t) (from ``R1``'s eigenvectors, the near-null ones dropped) the projected
+    stiffness is ``Q^T K Q = W mu W^T``, and ``X_t^T M Q W mu^(1/2) W^T Q^T M X_t``
+    estimates ``X_t^T M (M^-1 K)^(1/2) X_t = sum b b^T / omega^3``: exact when span(X_t)
+    holds the truncated modes that reach the terminals, an upper bound otherwise
+    (Jensen's operator inequality: the square root is operator concave).
+    """
+    s, U = np.linalg.eigh(R1)
+    keep = s > 1e-12 * max(float(s.max(initial=0.0)), 0.0)
+    if not np.any(keep):
+        return np.zeros_like(R)
+    U, s = U[:, keep], s[keep]
+    T = U / np.sqrt(s)  # Q = X_t T is M-orthonormal
+    mu, W = np.linalg.eigh(_sym(T.T @ R @ T))
+    Z = (U * np.sqrt(s)) @ W  # X_t^T M Q W = R1 T W
+    return _sym((Z * np.sqrt(np.clip(mu, 0.0, None))) @ Z.T)
+
+
 def _square_sparse(a, n: int | None, where: str, what: str) -> sp.csc_matrix:
     import scipy.sparse as sp  # lazily: the package imports without scipy.sparse
 
@@ -189,7 +236,9 @@ class _Reduction:
     n_rigid: int
     residual: np.ndarray  # (n_t, n_t) static residual flexibility, m/N
     residual_inertia: np.ndarray  # (n_t, n_t) sum over truncated modes of b b^T / lambda^2
-    modal_damping: np.ndarray | None  # (p, p) Phi^T C Phi, or None
+    modal_damping: np.ndarray | None  # (p, p) Phi^T C Phi or diag(2 zeta omega_n), or None
+    residual_damping: np.ndarray | None  # (n_t, n_t) sum_trunc b b^T c / lambda^2, m s/N
+    lowest_truncated: float  # the lowest truncated eigenvalue, (rad/s)^2
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,6 +254,13 @@ class FEModel:
         Viscous damping ``C`` (N s/m), shape ``(N, N)``.
     loss_factor : float, optional
         Uniform structural loss factor: ``K* = K (1 + j eta)``, in [0, 10).
+    damping_ratio : float or array_like, optional
+        Viscous modal damping ratio ``zeta`` (-), >= 0: one number for every mode, or
+        ``n_modes`` numbers, one per kept mode (the truncated modes then take the last).
+        Each kept mode gets the modal damping ``2 zeta omega_n`` (rigid-body modes none),
+        the truncated ones theirs through the residual (see Notes).  Not with
+        ``damping`` or ``loss_factor``; with ``method="exact"`` one number only (the
+        exact path builds ``C = M Phi diag(2 zeta omega_n) Phi^T M`` from all modes).
     dofs : sequence of str, optional
         One label per DOF, length ``N``; default ``"0" .. "N-1"``.
     inputs, outputs : sequence of str or int
@@ -231,9 +287,14 @@ class FEModel:
     positive semi-definite: a negative eigenvalue of either (beyond ``RIGID_TOL`` of
     the largest) is an :class:`~vibropower.errors.InputError` naming it.
 
-    When the sweep passes the highest kept natural frequency a
-    :class:`~vibropower.errors.NumericalWarning` says from where on the truncation
-    error is no longer small.
+    With viscous damping (``damping`` or ``damping_ratio``) and ``residual=True`` the
+    truncated modes' damping is carried in the residual to first order in frequency
+    (docs/theory.md, "FE models: the damped residual").  A
+    :class:`~vibropower.errors.NumericalWarning` says when the sweep passes the highest
+    kept natural frequency (the truncation error is no longer small from there), and
+    when it reaches ``RESIDUAL_RATIO`` of the lowest truncated one (the residual's
+    damping then underestimates the truncated modes' dissipation by up to
+    ``2 (omega / omega_(p+1))^2``).
 
     Examples
     --------
@@ -260,6 +321,7 @@ class FEModel:
     method: str = "modal"
     shift: float = -1.0
     name: str = "fe model"
+    damping_ratio: object = None
     _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # -- validation -------------------------------------------------------------------------
@@ -317,6 +379,20 @@ class FEModel:
         idx = np.array(out, dtype=int)
         return idx, tuple(labels[i] for i in idx)
 
+    def _zeta(self) -> np.ndarray | None:
+        """The damping ratios as given, ``()`` or ``(n_modes,)``, checked; None if none."""
+        if self.damping_ratio is None:
+            return None
+        where = self._where()
+        if self.damping is not None or self.loss_factor is not None:
+            raise InputError(f"{where}: damping_ratio cannot be combined with damping or "
+                             "loss_factor: give one damping model")
+        z = _positive(self.damping_ratio, where, "damping_ratio", allow_zero=True)
+        if z.ndim > 1:
+            raise InputError(f"{where}: damping_ratio must be one number or one per kept "
+                             f"mode, got shape {z.shape}")
+        return z
+
     def _definite(self):
         """Refuse an indefinite ``M`` or ``K`` (cached): (the LDL^T of ``K - shift M`` or
         None, the model's eigenvalue scale ``max K_ii / M_ii``)."""
@@ -360,6 +436,7 @@ class FEModel:
 
         where = self._where()
         M, K, C, _ = self._matrices()
+        zeta = self._zeta()
         n = K.shape[0]
         if n < 2:  # eigsh takes fewer modes than DOFs: one DOF has no modal reduction
             raise InputError(f"{where}: a model of one DOF has no modal reduction: use "
@@ -368,12 +445,17 @@ class FEModel:
         if int(p) != p or not 1 <= p < n:
             raise InputError(f"{where}: n_modes must be an integer in 1..{n - 1}, got {p!r}")
         p = int(p)
+        if zeta is not None and zeta.ndim == 1 and zeta.size != p:
+            raise InputError(f"{where}: damping_ratio must be one number or {p} (one per "
+                             f"kept mode), got {zeta.size}")
         idx, _ = self.terminals()
         op, big = self._definite()
+        # One mode more than kept: the lowest truncated eigenvalue bounds the residual's
+        # error (_modal's warning).  A fixed start vector: ARPACK's is random.
+        k = p + 1 if p + 1 < n else p
         try:
-            # a fixed start vector: ARPACK's own is random, two builds would differ
             opinv = None if op is None else LinearOperator((n, n), matvec=op.solve, dtype=float)
-            lam, phi = eigsh(K, k=p, M=M, sigma=self.shift, which="LM", OPinv=opinv,
+            lam, phi = eigsh(K, k=k, M=M, sigma=self.shift, which="LM", OPinv=opinv,
                              v0=start_vector(n))
         except ArpackNoConvergence:
             raise InputError(f"{where}: the eigensolver did not converge for {p} modes") from None
@@ -382,6 +464,11 @@ class FEModel:
         self._memo["definite"] = (None, big)  # the factor's memory is not needed again
         order = np.argsort(lam)
         lam, phi = lam[order], phi[:, order]
+        if k > p:
+            lam_next = float(lam[p])
+            lam, phi = lam[:p], phi[:, :p]
+        else:  # all but one mode kept: the last eigenvalue from a dense solve
+            lam_next = _highest_eigenvalue(K, M)
         if lam[-1] < RIGID_TOL * big and lam[0] > -RIGID_TOL * big:
             raise InputError(
                 f"{where}: all {p} kept modes are rigid-body modes: n_modes must exceed "
@@ -395,6 +482,14 @@ class FEModel:
         lam = np.where(rigid, 0.0, lam)
         n_r = int(rigid.sum())
         b = phi[idx, :]
+        # Damping of the kept modes, Phi^T C Phi (p, p), or 2 zeta omega_n (diagonal).
+        if C is not None:
+            Cm = phi.T @ (C @ phi)
+        elif zeta is not None:
+            Cm = np.diag(2 * np.broadcast_to(zeta, (p,)) * np.sqrt(lam))
+        else:
+            Cm = None
+        D = None
         if self.residual:
             B = sp.csc_matrix(
                 (np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size)
@@ -426,16 +521,22 @@ class FEModel:
             # The truncated modes' static response: the kept elastic modes taken out of
             # the elastic flexibility's columns (M-orthogonal to everything kept).
             xt = x - phi[:, el] @ (b[:, el] / lam[el]).T
-            R = xt[idx, :]
-            R = 0.5 * (R + R.T)
+            R = _sym(xt[idx, :])
             # Their first frequency correction, sum_trunc b b^T / lambda^2 = xt^T M xt:
             # no second solve, and positive semi-definite by construction.
-            R1 = xt.T @ (M @ xt)
-            R1 = 0.5 * (R1 + R1.T)
+            R1 = _sym(xt.T @ (M @ xt))
+            # Their damping to first order, sum_trunc b_r b_s^T c_rs / (lambda_r lambda_s)
+            # = xt^T C xt: exact for the truncated block of Phi^T C Phi (its coupling to
+            # the kept modes is dropped).  With damping ratios, c_rr = 2 zeta omega_r
+            # needs omega_r^-3, no solve gives it: a Rayleigh-Ritz estimate on the span
+            # of xt, which bounds it from above (docs/theory.md).
+            if C is not None:
+                D = _sym(xt.T @ (C @ xt))
+            elif zeta is not None:
+                D = 2 * float(np.reshape(zeta, -1)[-1]) * _ritz_sqrt(R, R1)
         else:
             R = R1 = np.zeros((idx.size, idx.size))
-        Cm = None if C is None else phi.T @ (C @ phi)
-        red = _Reduction(b, lam, n_r, R, R1, Cm)
+        red = _Reduction(b, lam, n_r, R, R1, Cm, D, lam_next)
         self._memo["red"] = red
         return red
 
@@ -501,21 +602,48 @@ class FEModel:
             q = np.linalg.solve(D, np.broadcast_to(b.T.astype(complex), (w.size, *b.T.shape)))
             y = jw[:, None, None] * np.einsum("ip,fpj->fij", b, q)
         if self.residual:
-            # sum_trunc b b^T / (lambda* - w^2) ~ R0 / (1 + j eta) + w^2 R1 / (1 + j eta)^2
-            # (the static term, then its first correction for the truncated modes' inertia).
+            # sum_trunc b b^T / (lambda* - w^2 + j w c) ~ R0 / (1 + j eta) + (w^2 R1 -
+            # j w D) / (1 + j eta)^2: the static term, then the first corrections for the
+            # truncated modes' inertia and (viscous) damping.  D enters the mobility
+            # j w h as + w^2 D: positive real, dissipative under exp(+j w t).
             h = red.residual / (1 + 1j * eta)
             if self.residual != "static":
                 r1 = red.residual_inertia / (1 + 1j * eta) ** 2
                 h = h[None] + (w**2)[:, None, None] * r1
+                if red.residual_damping is not None:
+                    d = red.residual_damping / (1 + 1j * eta) ** 2
+                    h = h - jw[:, None, None] * d
+                    self._warn_residual_damping(w, red)
             y = y + jw[:, None, None] * h
         return y
+
+    def _warn_residual_damping(self, w: np.ndarray, red: _Reduction) -> None:
+        """Warn where the damped residual's dropped higher-order terms are not small."""
+        if not np.any(red.residual_damping):
+            return
+        wt = float(np.sqrt(red.lowest_truncated))
+        ratio = float(w.max()) / wt
+        if ratio > RESIDUAL_RATIO:
+            # per truncated mode the first-order term's dissipation is low by the factor
+            # (1 - r^2)^2 + (2 zeta r)^2, r = omega / omega_n: by up to 2 r^2
+            warnings.warn(
+                f"{self._where()}: the sweep reaches {ratio:.2g} of the lowest truncated "
+                f"mode ({wt:.4g} rad/s): the residual's damping, first order in "
+                f"frequency, is low by up to {min(2 * ratio**2, 1.0):.0%} there "
+                "(raise n_modes)",
+                NumericalWarning,
+                stacklevel=4,
+            )
 
     def _exact(self, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
         from scipy.sparse.linalg import splu
 
         M, K, C, eta = self._matrices()
+        zeta = self._zeta()
         self._definite()
         n = K.shape[0]
+        if zeta is not None:
+            C = self._modal_damping_matrix(M, K, zeta)
         rhs = np.zeros((n, idx.size), dtype=complex)
         rhs[idx, np.arange(idx.size)] = 1.0
         Kc = (K * (1 + 1j * eta)).tocsc()
@@ -534,6 +662,19 @@ class FEModel:
                 ) from None
             y[i] = 1j * wi * x[idx, :]
         return y
+
+    def _modal_damping_matrix(self, M, K, zeta: np.ndarray):
+        """``C = M Phi diag(2 zeta omega_n) Phi^T M`` from all modes (dense: small models)."""
+        import scipy.linalg
+        import scipy.sparse as sp
+
+        if zeta.ndim:
+            raise InputError(f"{self._where()}: damping_ratio must be one number with "
+                             "method='exact' (it damps all modes)")
+        lam, phi = scipy.linalg.eigh(K.toarray(), M.toarray())
+        mp = M @ phi
+        c = 2 * float(zeta) * np.sqrt(np.clip(lam, 0.0, None))
+        return sp.csc_matrix(_sym((mp * c) @ mp.T))
 
 
 def _is_diagonal(a: np.ndarray) -> bool:
