@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -459,3 +460,63 @@ def test_damping_ratio_refusals(kw, needle):
     with pytest.raises(vp.InputError, match=needle) as info:
         FEModel(M, K, inputs=[0], n_modes=4, name="chain", **kw).substructure(np.array([1.0]))
     assert str(info.value).startswith("FE model 'chain': ") and "\n" not in str(info.value)
+
+
+def test_modal_substructure_dofs():
+    w = np.array([10.0, 50.0])
+    body = vp.ModalSubstructure([[1.0, 0.8], [1.0, -1.2]], [0.0, 120.0], [40.0, 20.0], 1,
+                                damping_ratios=0.02, name="plate", dofs=["hub.z", "rim.z"])
+    s = body.substructure(w)
+    assert s.dofs == ("hub.z", "rim.z")
+    a = vp.Assembly(w)
+    a.add(s, "plate")
+    a.force("plate.hub.z", [1.0, 1.0])
+    assert np.all(a.solve().power("plate.hub.z") > 0)
+    with pytest.raises(vp.InputError, match="'plate': dofs has 1 labels for 2 terminals"):
+        vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="plate",
+                             dofs=["a"]).substructure(w)
+    with pytest.raises(vp.InputError, match="'plate': dofs must be a sequence of labels"):
+        vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="plate",
+                             dofs="ab").substructure(w)
+
+
+def test_model_file_keys_modal_dofs_and_fe_damping_ratio(tmp_path):
+    M, K = _spring_chain()
+    scipy.io.mmwrite(tmp_path / "M.mtx", M)
+    scipy.io.mmwrite(tmp_path / "K.mtx", K)
+    sweep = "[sweep]\nomega_min = 5.0\nomega_max = 50.0\npoints = 5\n"
+    bnd = "[boundary]\nforce_in = [1.0]\nforce_out = [0.0]\n"
+    fe = ('[[substructure]]\nname = "chain"\ntype = "fe"\nmass = "M.mtx"\nstiffness = '
+          '"K.mtx"\ninputs = [9]\noutputs = [0]\nn_modes = 6\n')
+    modal = ('[[substructure]]\nname = "plate"\ntype = "modal"\nshapes = [[1.0, 0.8], '
+             '[1.0, -1.2]]\nnatural_frequencies = [0.0, 120.0]\nmodal_masses = [40.0, 20.0]'
+             '\nn_in = 1\ndamping_ratios = 0.02\n')
+    (tmp_path / "m.toml").write_text(sweep + modal + 'dofs = ["hub.z", "rim.z"]\n' + fe
+                                     + "damping_ratio = [0.01, 0.01, 0.02, 0.02, 0.03, 0.03]\n"
+                                     + bnd)
+    spec = load_model(tmp_path / "m.toml")
+    assert spec.chain[0].dofs == ("hub.z", "rim.z")
+    ref = FEModel(M, K, damping_ratio=[0.01, 0.01, 0.02, 0.02, 0.03, 0.03], inputs=[9],
+                  outputs=[0], n_modes=6).substructure(spec.omega)
+    assert np.allclose(spec.chain[1].matrix, ref.matrix, rtol=1e-12)
+    bad = {
+        'dofs = "hub.z"\n': "substructure 1 ('plate'): dofs must be an array of labels",
+        'dofs = ["a"]\n': "substructure 1 ('plate'): modal substructure 'plate': dofs has 1 "
+                          "labels",
+    }
+    for key, needle in bad.items():
+        (tmp_path / "m.toml").write_text(sweep + modal + key + fe + bnd)
+        with pytest.raises(vp.ModelFileError, match=re.escape(needle)):
+            load_model(tmp_path / "m.toml")
+    bad = {
+        "damping_ratio = 0.02\nloss_factor = 0.01\n": "substructure 2 ('chain'): "
+        "damping_ratio cannot be combined with loss_factor",
+        'damping_ratio = "2%"\n': "substructure 2 ('chain'): damping_ratio must be a number",
+        "damping_ratio = [0.01, 0.02]\n": "substructure 2 ('chain'): FE model 'chain': "
+        "damping_ratio must be one number or 6",
+    }
+    for key, needle in bad.items():
+        (tmp_path / "m.toml").write_text(sweep + modal + fe + key + bnd)
+        with pytest.raises(vp.ModelFileError, match=re.escape(needle)) as info:
+            load_model(tmp_path / "m.toml")
+        assert "\n" not in str(info.value)

@@ -95,6 +95,7 @@ FE_KEYS = (
     "stiffness",
     "damping",
     "loss_factor",
+    "damping_ratio",
     "dofs",
     "inputs",
     "outputs",
@@ -148,6 +149,11 @@ def fe_from_table(t, name: str, base: Path, kind: str = "fe"):
         raise
     except InputError as exc:
         raise ModelFileError(f"{t.where}: {exc}") from None
+    if "damping_ratio" in t:
+        other = [key for key in ("damping", "loss_factor") if key in t]
+        if other:
+            raise ModelFileError(f"{t.where}: damping_ratio cannot be combined with "
+                                 f"{other[0]}: give one damping model")
     residual = t.raw("residual", True)
     if residual not in (True, False, "static"):
         raise ModelFileError(
@@ -158,6 +164,7 @@ def fe_from_table(t, name: str, base: Path, kind: str = "fe"):
         stiffness=mats["stiffness"],
         damping=mats.get("damping"),
         loss_factor=t.number("loss_factor", None),
+        damping_ratio=t.numbers("damping_ratio", None),
         dofs=dofs,
         inputs=_terminal_list(t, "inputs", REQUIRED),
         outputs=_terminal_list(t, "outputs", []),

@@ -64,6 +64,7 @@ TYPES: dict[str, tuple[str, ...]] = {
         "n_in",
         "damping_ratios",
         "loss_factor",
+        "dofs",
     ),
     "beam": (
         "bc",
@@ -589,6 +590,10 @@ def _rigid(t: Table, name: str, base: Path, kind: str) -> RigidBody:
 
 
 def _modal(t: Table, name: str, base: Path, kind: str) -> ModalSubstructure:
+    dofs = t.raw("dofs", None)
+    if dofs is not None and not (isinstance(dofs, list) and all(isinstance(x, str) for x in dofs)):
+        raise ModelFileError(f"{t.where}: dofs must be an array of labels (strings), one per "
+                             f"row of shapes, got {dofs!r}")
     return ModalSubstructure(
         shapes=t.matrix("shapes"),
         natural_frequencies=t.numbers("natural_frequencies", scalar=False),
@@ -597,6 +602,7 @@ def _modal(t: Table, name: str, base: Path, kind: str) -> ModalSubstructure:
         damping_ratios=t.numbers("damping_ratios", 0.0),
         loss_factor=t.numbers("loss_factor", 0.0),
         name=name,
+        dofs=dofs,
     )
 
 

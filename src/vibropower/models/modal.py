@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +74,17 @@ class ModalSubstructure:
         Structural loss factor ``eta`` (the paper's eq. 43e), shape ``(p,)`` or scalar.
     name : str
         Name for messages and plots.
+    dofs : sequence of str, optional
+        One label per terminal (row of ``shapes``), inputs first, e.g. the FE or test
+        DOFs the shapes were taken at; default ``in1..``, ``out1..``.
+
+    Examples
+    --------
+    >>> import numpy as np, vibropower as vp
+    >>> body = vp.ModalSubstructure([[1.0, 0.8], [1.0, -1.2]], [0.0, 120.0], [40.0, 20.0],
+    ...                             n_in=1, damping_ratios=0.02, dofs=["hub.z", "rim.z"])
+    >>> body.substructure(np.array([50.0])).dofs
+    ('hub.z', 'rim.z')
     """
 
     shapes: np.ndarray
@@ -82,6 +94,7 @@ class ModalSubstructure:
     damping_ratios: np.ndarray | float = 0.0
     loss_factor: np.ndarray | float = 0.0
     name: str = "modal substructure"
+    dofs: Sequence[str] | None = None
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
@@ -117,8 +130,15 @@ class ModalSubstructure:
         zeta = _per_mode(positive(self.damping_ratios, where, "damping_ratios",
                                   allow_zero=True), p, where, "damping_ratios")
         eta = _per_mode(loss_factor(self.loss_factor, where), p, where, "loss_factor")
+        if self.dofs is not None:
+            if isinstance(self.dofs, str | bytes) or not hasattr(self.dofs, "__len__"):
+                raise InputError(f"{where}: dofs must be a sequence of labels (e.g. "
+                                 f"['hub.z', 'rim.z']), got {self.dofs!r}")
+            if len(self.dofs) != phi.shape[0]:
+                raise InputError(f"{where}: dofs has {len(self.dofs)} labels for "
+                                 f"{phi.shape[0]} terminals (rows of shapes)")
         y = modal_mobility(omega, phi, Om, mu, zeta, eta)
-        return Substructure.from_mobility(omega, y, self.n_in, name=self.name)
+        return Substructure.from_mobility(omega, y, self.n_in, name=self.name, dofs=self.dofs)
 
 
 def _per_mode(value: np.ndarray, p: int, where: str, what: str) -> np.ndarray:
