@@ -194,6 +194,23 @@ CASES = [
      lambda: vp.RigidBody(1.0, np.eye(3), inputs=[vp.Terminal("abc")], name="r"
                           ).substructure(W), vp.InputError,
      "rigid body 'r', terminal 1: position must be 3 finite numbers, got 'abc'"),
+    ("FE damping ratio with a loss factor",
+     lambda: vp.FEModel(np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]]), damping_ratio=0.02,
+                        loss_factor=0.01, inputs=[0], method="exact", name="fe"
+                        ).substructure(W), vp.InputError,
+     "FE model 'fe': damping_ratio cannot be combined with damping or loss_factor"),
+    ("FE stiffness indefinite",
+     lambda: vp.FEModel(np.eye(2), np.array([[1.0, 3.0], [3.0, 1.0]]), inputs=[0],
+                        method="exact", name="fe").substructure(W), vp.InputError,
+     "FE model 'fe': stiffness is not positive semi-definite: it has the eigenvalue -2 "),
+    ("FE mass indefinite",
+     lambda: vp.FEModel(np.array([[1.0, 2.0], [2.0, 1.0]]), np.array([[2.0, -1.0], [-1.0, 2.0]]),
+                        inputs=[0], name="fe").substructure(W), vp.InputError,
+     "FE model 'fe': mass is not positive definite: it has the eigenvalue -1 "),
+    ("modal labels of the wrong length",
+     lambda: vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="md", dofs=["a"]
+                                  ).substructure(W), vp.InputError,
+     "modal substructure 'md': dofs has 1 labels for 2 terminals (rows of shapes)"),
 ]
 
 

@@ -421,8 +421,8 @@ class FEModel:
             if below:
                 lo = _lowest_eigenvalue(K, M, shift, op)
                 if lo < -RIGID_TOL * big:
-                    raise _indefinite(where, "stiffness", lo, "(rad/s)^2; the model's "
-                                      f"largest is about {big:.4g}")
+                    raise _indefinite(where, "stiffness", lo,
+                                      f"(rad/s)^2; max K_ii / M_ii is {big:.4g}")
             self._memo["definite"] = (op, big)
         return self._memo["definite"]
 
