@@ -423,7 +423,8 @@ class FEModel:
                 if lo < -RIGID_TOL * big:
                     raise _indefinite(where, "stiffness", lo,
                                       f"(rad/s)^2; max K_ii / M_ii is {big:.4g}")
-            self._memo["definite"] = (op, big)
+            # the factor is kept for the eigensolve only (reduce drops it after)
+            self._memo["definite"] = (op if self.method == "modal" else None, big)
         return self._memo["definite"]
 
     # -- modal reduction --------------------------------------------------------------------
