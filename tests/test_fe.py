@@ -270,6 +270,17 @@ def test_indefinite_mass_is_refused(lumped):
         assert "\n" not in str(info.value)
 
 
+def test_rigid_modes_of_an_ill_conditioned_beam_are_round_off_not_negative():
+    # 60 m in 3000 elements: max K_ii / M_ii = 7e13, and the rigid-body eigenvalues come
+    # out at -1e-4 (rad/s)^2, above RIGID_TOL of the 40th mode (4e-5): round-off, not an
+    # indefinite stiffness; the first elastic mode (1.033 (rad/s)^2) stays elastic
+    M, K, labels = euler_bernoulli_beam(3000, 60.0, E, I2, RHO, A)
+    red = FEModel(M, K, dofs=labels, inputs=["w@0"], n_modes=40, residual=False).reduce()
+    assert red.n_rigid == 2
+    exact = (beam_frequency_parameters("free-free", 1)[0] / 60.0) ** 4 * E * I2 / (RHO * A)
+    assert red.eigenvalues[2] == pytest.approx(exact, rel=1e-3)  # the FE discretisation
+
+
 def test_modal_reduction_is_reproducible(beam_fe):
     # ARPACK's own start vector is random: two builds differed by up to 1e-5
     M, K, labels = beam_fe[3]

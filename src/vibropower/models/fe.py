@@ -69,6 +69,10 @@ __all__ = ["FEModel", "RIGID_TOL", "RESIDUAL_RATIO", "euler_bernoulli_beam", "st
 #: negative eigenvalue beyond it (of ``K``, or of ``M`` relative to its largest) is an error.
 RIGID_TOL = 1e-10
 
+# An eigenvalue within this times max K_ii / M_ii of 0 is round-off (about 5 eps: the
+# error of a Rayleigh quotient phi^T K phi / phi^T M phi).
+_ROUNDOFF = 1e-15
+
 #: The damped residual warns when the sweep reaches this fraction of the lowest truncated
 #: natural frequency: the truncated modes' dissipation is then low by up to 2 * 0.2^2 = 8 %.
 RESIDUAL_RATIO = 0.2
@@ -475,11 +479,14 @@ class FEModel:
                 f"{where}: all {p} kept modes are rigid-body modes: n_modes must exceed "
                 "the number of rigid-body modes"
             )
-        if lam[0] < -RIGID_TOL * max(lam[-1], 0.0):
-            # not a rigid-body mode (which is 0 to round-off) but a negative eigenvalue
+        # A rigid-body mode is 0 to round-off, which is about eps max K_ii / M_ii whatever
+        # the kept modes: below RIGID_TOL of the largest kept one, or that round-off.
+        tol = max(RIGID_TOL * max(lam[-1], 0.0), _ROUNDOFF * big)
+        if lam[0] < -tol:
+            # not a rigid-body mode but a negative eigenvalue
             raise _indefinite(where, "stiffness", float(lam[0]),
                               f"(rad/s)^2; the largest kept is {lam[-1]:.4g}")
-        rigid = lam < RIGID_TOL * max(lam[-1], 0.0)
+        rigid = lam < tol
         lam = np.where(rigid, 0.0, lam)
         n_r = int(rigid.sum())
         b = phi[idx, :]
