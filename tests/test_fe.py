@@ -431,7 +431,8 @@ def test_damping_ratio_matches_its_modal_damping_matrix(beam_fe):
     w, _, _, (M, K, labels) = beam_fe
     kw = dict(dofs=labels, inputs=INPUTS, outputs=OUTPUTS)
     fe = FEModel(M, K, damping_ratio=0.02, n_modes=30, **kw)
-    w = w[w < 0.2 * np.sqrt(fe.reduce().lowest_truncated)]  # below the residual's warning
+    w = w[w < 0.2 * np.sqrt(fe.reduce().lowest_truncated)][::8]  # below its warning; the
+    # exact path solves a dense system at every frequency: 40 of them
     y = fe.substructure(w).matrix
     ex = FEModel(M, K, damping_ratio=0.02, method="exact", **kw).substructure(w).matrix
     err = _rel(y, ex)

@@ -656,14 +656,19 @@ class FEModel:
         rhs[idx, np.arange(idx.size)] = 1.0
         Kc = (K * (1 + 1j * eta)).tocsc()
         y = np.empty((w.size, idx.size, idx.size), dtype=complex)
-        # Reference path: one sparse LU per frequency (small models only).
+        # A dense C (a modal damping matrix) fills the LU: LAPACK on the dense matrix is
+        # then some 100 times faster than SuperLU.
+        dense = C is not None and C.nnz > 0.1 * n * n and n <= 4000
+        if dense:
+            Kc, M, C = Kc.toarray(), M.toarray(), C.toarray()
+        # Reference path: one LU per frequency (small models only).
         for i, wi in enumerate(w):
             D = Kc - wi**2 * M
             if C is not None:
                 D = D + 1j * wi * C
             try:
-                x = splu(D.tocsc()).solve(rhs)
-            except RuntimeError:
+                x = np.linalg.solve(D, rhs) if dense else splu(D.tocsc()).solve(rhs)
+            except (RuntimeError, np.linalg.LinAlgError):
                 raise InputError(
                     f"{self._where()}: the dynamic stiffness is singular at {wi:g} rad/s "
                     "(an undamped resonance): add damping"
