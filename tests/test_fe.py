@@ -254,6 +254,20 @@ def test_indefinite_stiffness_is_refused(k_mid):
     assert ok.reduce().n_rigid == 1
 
 
+def test_indefinite_stiffness_of_a_large_model_is_refused():
+    # 3002 DOFs (the eigenvalue is then found by eigsh, not densely), a -1e6 N/m spring
+    # to ground: the eigenvalue -1.35e5 (rad/s)^2 is 3e-12 of max K_ii / M_ii (4e16, the
+    # rotations), within RIGID_TOL of it but far beyond round-off; the exact path let
+    # it through
+    M, K, labels = euler_bernoulli_beam(1500, L, E, I2, RHO, A)
+    K = K + sp.csr_matrix(([-1e6], ([0], [0])), shape=K.shape)
+    for method in ("modal", "exact"):
+        fe = FEModel(M, K, dofs=labels, inputs=["w@0"], n_modes=10, method=method, name="b")
+        with pytest.raises(vp.InputError, match=r"FE model 'b': stiffness is not positive "
+                           r"semi-definite: it has the eigenvalue -1.35e\+05 "):
+            fe.substructure(np.array([10.0]))
+
+
 @pytest.mark.parametrize("lumped", [True, False])
 def test_indefinite_mass_is_refused(lumped):
     M, K = _spring_chain()

@@ -149,7 +149,12 @@ def _check_mass(M, where: str) -> None:
         else:
             from scipy.sparse.linalg import eigsh
 
-            lo = float(eigsh(M, k=1, which="SA", v0=start_vector(n))[0][0])
+            try:
+                lo = float(eigsh(M, k=1, which="SA", v0=start_vector(n))[0][0])
+            except RuntimeError:  # not found: the count alone says it is there
+                raise InputError(f"{where}: mass is not positive definite: {neg} "
+                                 f"eigenvalue(s) below {-tol:.4g} (an L D L^T inertia "
+                                 "count)") from None
     if lo < -RIGID_TOL * scale:
         raise _indefinite(where, "mass", lo, f"its largest diagonal entry is {scale:.4g}")
 
@@ -416,15 +421,26 @@ class FEModel:
             # which the modes nearest the shift need not include.
             shift = self.shift
             op, below = _symmetric_factor((K - shift * M).tocsc())
+            # An eigenvalue is negative beyond round-off below -_ROUNDOFF big (what the
+            # modal path refuses too; RIGID_TOL big would let -1e5 pass in a model whose
+            # rotations make max K_ii / M_ii 1e17).
+            floor = _ROUNDOFF * big
             if not below and self.method == "exact" and big > 0:
                 # no eigensolve to show an eigenvalue between the shift and 0: count
-                # those below -RIGID_TOL big as well (what the modal path refuses)
-                shift = -RIGID_TOL * big
+                # those below -floor as well
+                shift = -floor
                 _, below = _symmetric_factor((K - shift * M).tocsc())
                 op = None
             if below:
-                lo = _lowest_eigenvalue(K, M, shift, op)
-                if lo < -RIGID_TOL * big:
+                try:
+                    lo = _lowest_eigenvalue(K, M, shift, op)
+                except (RuntimeError, ArithmeticError, np.linalg.LinAlgError):
+                    lo = None  # it could not be found: the count alone says it is there
+                if lo is None and shift < -floor:
+                    raise InputError(f"{where}: stiffness is not positive semi-definite: "
+                                     f"{below} eigenvalue(s) below {shift:.4g} (rad/s)^2 "
+                                     "(an L D L^T inertia count)")
+                if lo is not None and lo < -floor:
                     raise _indefinite(where, "stiffness", lo,
                                       f"(rad/s)^2; max K_ii / M_ii is {big:.4g}")
             # the factor is kept for the eigensolve only (reduce drops it after)
