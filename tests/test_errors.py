@@ -295,6 +295,23 @@ CASES = [
      vp.InputError, "write_uff: binary must be True or False, got 'no'"),
     ("UFF write to a directory", lambda: vp.io.uff.write_uff(_uff().parent, _mob()),
      vp.InputError, "is a directory: give a file name"),
+    ("FE damping ratio with a loss factor",
+     lambda: vp.FEModel(np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]]), damping_ratio=0.02,
+                        loss_factor=0.01, inputs=[0], method="exact", name="fe"
+                        ).substructure(W), vp.InputError,
+     "FE model 'fe': damping_ratio cannot be combined with damping or loss_factor"),
+    ("FE stiffness indefinite",
+     lambda: vp.FEModel(np.eye(2), np.array([[1.0, 3.0], [3.0, 1.0]]), inputs=[0],
+                        method="exact", name="fe").substructure(W), vp.InputError,
+     "FE model 'fe': stiffness is not positive semi-definite: it has the eigenvalue -2 "),
+    ("FE mass indefinite",
+     lambda: vp.FEModel(np.array([[1.0, 2.0], [2.0, 1.0]]), np.array([[2.0, -1.0], [-1.0, 2.0]]),
+                        inputs=[0], name="fe").substructure(W), vp.InputError,
+     "FE model 'fe': mass is not positive definite: it has the eigenvalue -1 "),
+    ("modal labels of the wrong length",
+     lambda: vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="md", dofs=["a"]
+                                  ).substructure(W), vp.InputError,
+     "modal substructure 'md': dofs has 1 labels for 2 terminals (rows of shapes)"),
 ]
 
 
