@@ -359,3 +359,15 @@ def test_a_model_file_part_name_with_a_newline_is_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "control character U+000A" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_bad_grids_and_csds_and_mode_counts_are_input_errors():
+    """Raw ValueErrors before (issue 21, item 13)."""
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(5.0)], omega=np.array([10.0, 100.0]))
+    with pytest.raises(vp.InputError, match="Assembly omega must be real numbers"):
+        vp.Assembly(["a", "b"])
+    with pytest.raises(vp.InputError, match="S_FF must be numbers"):
+        vp.random_power(chain, "abc")
+    with pytest.raises(vp.InputError, match="n_modes must be an integer in 1..2, got 'two'"):
+        vp.FEModel(np.eye(3), np.diag([1.0, 2.0, 3.0]), n_modes="two", inputs=[0],
+                   outputs=[1]).substructure(np.array([1.0, 2.0]))

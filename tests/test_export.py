@@ -170,3 +170,27 @@ def test_assembly_dataframes(tree_result):
     assert row["power_W"] == res.power("pump.drive")[3]
     with pytest.raises(vp.InputError, match="'power' or 'dofs'"):
         res.to_dataframe("interfaces")
+
+
+def test_netcdf_paths_and_files_that_are_not_its_own_are_refused_in_one_line(tmp_path, result):
+    """Raw TypeError, FileNotFoundError, ValueError and OSError before (issue 21, item 13)."""
+    pytest.importorskip("h5netcdf")
+    from vibropower.io.export import read_netcdf
+
+    (tmp_path / "text.nc").write_text("hello")
+    xr.Dataset({"a": ("x", np.ones(3))}).to_netcdf(tmp_path / "foreign.nc", engine="h5netcdf")
+    for call, match in [
+        (lambda: result.to_netcdf(None), "give a file name"),
+        (lambda: result.to_netcdf(tmp_path), "is a directory"),
+        (lambda: read_netcdf(tmp_path / "nope.nc"), "not found"),
+        (lambda: read_netcdf(tmp_path), "is a directory"),
+        (lambda: read_netcdf(tmp_path / "text.nc"), "not a NetCDF file xarray can read"),
+        (lambda: read_netcdf(tmp_path / "foreign.nc"), "not written by vibropower"),
+    ]:
+        with pytest.raises(vp.InputError, match=match):
+            call()
+    # a name of 253 characters: its temporary's name no longer passes the 255 limit
+    long = tmp_path / ("r" * 250 + ".nc")
+    assert read_netcdf(result.to_netcdf(long))["power"].shape == (60, 6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["text.nc", "foreign.nc", long.name])

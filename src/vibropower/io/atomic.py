@@ -39,7 +39,7 @@ _LEGACY_AGE = 3600.0
 def _temp_beside(path: Path) -> Iterator[tuple[IO[bytes], Path]]:
     # Same directory as the target, so that os.replace is a rename on one file system.
     fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.vp{os.getpid()}-", suffix=".tmp", dir=path.parent
+        prefix=f".{_short(path.name)}.vp{os.getpid()}-", suffix=".tmp", dir=path.parent
     )
     tmp_path = Path(tmp)
     try:
@@ -50,6 +50,13 @@ def _temp_beside(path: Path) -> Iterator[tuple[IO[bytes], Path]]:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def _short(name: str) -> str:
+    """A target's name as its temporary carries it: whole, or cut where the temporary's
+    extra ~30 bytes would pass the file system's 255 (a 253-character name was refused
+    for its temporary's length)."""
+    return name if len(name.encode()) <= 200 else name.encode()[:100].decode(errors="ignore")
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
@@ -93,6 +100,10 @@ def atomic_write_all(
     """
     done: list[tuple[Path, Path]] = []
     for t in writers:
+        if not isinstance(t, str | os.PathLike):
+            raise InputError(f"cannot write to {t!r}: give a file name (str or path-like)")
+        if Path(t).is_dir():
+            raise InputError(f"cannot write {str(t)!r}: it is a directory; give a file name")
         if not Path(t).parent.is_dir():  # else the OS names the hidden temporary file
             raise InputError(f"cannot write {str(t)!r}: its directory "
                              f"{str(Path(t).parent)!r} does not exist")
@@ -304,7 +315,8 @@ def atomic_write_set(
     if inside or any(e.is_dir(follow_symlinks=False) for e in others) or out.is_symlink():
         out.mkdir(parents=True, exist_ok=True)
         return atomic_write_all({out / n: w for n, w in writers.items()})
-    new = Path(tempfile.mkdtemp(prefix=f".{out.name}.vp{os.getpid()}-", suffix=".new", dir=parent))
+    new = Path(tempfile.mkdtemp(prefix=f".{_short(out.name)}.vp{os.getpid()}-", suffix=".new",
+                                dir=parent))
     try:
         for name, write in writers.items():
             with open(new / name, "wb") as fh:

@@ -35,6 +35,7 @@ them again, so every number comes back bit for bit.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -253,6 +254,8 @@ def to_netcdf(result, path, engine: str | None = None) -> Path:
     """
     from .atomic import atomic_write
 
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"to_netcdf: give a file name (str or path-like), got {path!r}")
     return atomic_write(Path(path), netcdf_writer(result, engine))
 
 
@@ -267,8 +270,22 @@ def read_netcdf(path, engine: str | None = None):
         As :func:`netcdf_writer`.
     """
     xr = _xarray()
-    with xr.open_dataset(path, engine=engine) as raw:
-        ds = raw.load()
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"read_netcdf: give a file name (str or path-like), got {path!r}")
+    if not Path(path).exists():
+        raise InputError(f"read_netcdf: {str(path)!r} not found")
+    if Path(path).is_dir():
+        raise InputError(f"read_netcdf: {str(path)!r} is a directory, not a NetCDF file")
+    try:
+        with xr.open_dataset(path, engine=engine) as raw:
+            ds = raw.load()
+    except (ValueError, OSError) as exc:
+        raise InputError(f"read_netcdf: {str(path)!r} is not a NetCDF file xarray can read "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+    missing = [f"{n}_{p}" for n in _COMPLEX for p in ("real", "imag") if f"{n}_{p}" not in ds]
+    if missing or ds.attrs.get("source") != "vibropower":
+        raise InputError(f"read_netcdf: {str(path)!r} was not written by vibropower's "
+                         f"to_netcdf (no {', '.join(missing) or 'source = vibropower'})")
     for name in _COMPLEX:
         re_, im_ = ds[f"{name}_real"], ds[f"{name}_imag"]
         attrs = {k: v for k, v in re_.attrs.items() if k != "complex_part"}

@@ -463,7 +463,8 @@ class FEModel:
             raise InputError(f"{where}: a model of one DOF has no modal reduction: use "
                              "method='exact'")
         p = min(n - 1, 30) if self.n_modes is None else self.n_modes
-        if int(p) != p or not 1 <= p < n:
+        if isinstance(p, bool) or not isinstance(p, int | np.integer | float) \
+                or not np.isfinite(p) or int(p) != p or not 1 <= p < n:
             raise InputError(f"{where}: n_modes must be an integer in 1..{n - 1}, got {p!r}")
         p = int(p)
         if zeta is not None and zeta.ndim == 1 and zeta.size != p:

@@ -145,7 +145,11 @@ def check_csd(S, nf: int, r: int, where: str = "S_FF") -> np.ndarray:
         If the shape does not fit, or ``S`` is not Hermitian positive semi-definite (to a
         relative 1e-10) at some frequency.
     """
-    s = np.asarray(S, dtype=complex)
+    try:
+        s = np.asarray(S, dtype=complex)
+    except (TypeError, ValueError):
+        raise InputError(f"{where} must be numbers (a CSD matrix, N^2 per unit bandwidth), "
+                         f"got {S!r:.60}") from None
     if s.ndim == 0 or (s.ndim == 1 and r == 1 and s.shape[0] == nf):
         s = np.broadcast_to(s.reshape(-1, 1, 1), (nf, 1, 1)) if r == 1 else s
     if s.ndim == 2 and s.shape == (r, r):

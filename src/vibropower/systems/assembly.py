@@ -23,6 +23,7 @@ import numpy as np
 
 from ..core.dofs import DofRef, check_name, format_ref, parse_ref
 from ..core.errors import BoundaryError, InputError, InterfaceError
+from ..core.frequency import as_omega
 from ..core.substructure import Model, Substructure
 
 __all__ = ["Assembly", "System", "Node"]
@@ -166,7 +167,8 @@ class Assembly:
     """
 
     def __init__(self, omega=None) -> None:
-        self.omega = None if omega is None else np.asarray(omega, dtype=float)
+        # checked now: a bad grid is the caller's mistake here, not at the first solve
+        self.omega = None if omega is None else as_omega(omega, "Assembly omega")
         self._items: dict[str, Substructure | Model] = {}
         self._joins: list[tuple[tuple[str, str], ...]] = []
         self._forces: list[tuple[tuple[str, str], object]] = []
@@ -373,9 +375,7 @@ class Assembly:
         ``omega`` as given, else the grid of its first :class:`~vibropower.Substructure`.
         """
         if self.omega is not None:
-            from ..core.frequency import as_omega
-
-            return as_omega(self.omega, "Assembly omega")
+            return self.omega
         for item in self._items.values():
             if isinstance(item, Substructure):
                 return item.omega
