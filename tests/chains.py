@@ -1,4 +1,5 @@
-"""Random passive chains for the solver tests (importable by several test modules)."""
+"""Chains for the solver tests (importable by several test modules): random passive chains,
+and the two small chains that a recursion alone got wrong (reliability round 2, items 1, 2)."""
 
 from __future__ import annotations
 
@@ -135,3 +136,21 @@ def random_model_chain(rng, omega, n, blocked=False) -> vp.Chain:
         sizes.append(ro)
         prev = kind
     return vp.Chain(models, omega=omega)
+
+
+# -- two chains that lose digits in the recursion (reliability round 2, items 1 and 2) ------
+def tiny_mass_chain():
+    """A negligible mass (1e-200 kg) beside a grounded spring, and its grid."""
+    w = np.geomspace(1, 1000, 200)
+    return vp.Chain([vp.Mass(1e-200, ports=2), vp.Spring(1e5, 0.05, ports=1)], omega=w), w
+
+
+def spring_power(w, K, eta, F=1.0):
+    """1/2 Re(C) |F|^2 for a grounded spring, C = j w / (K (1 + j eta))."""
+    return 0.5 * np.real(1j * w / (K * (1 + 1j * eta))) * abs(F) ** 2
+
+
+def stiff_chain():
+    """A stiff spring (1e16 N/m) under a light mass (1 kg), and its grid."""
+    w = np.geomspace(1, 1000, 108)
+    return vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e16, 0.01, ports=1)], omega=w), w

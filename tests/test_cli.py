@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from chains import boundary, random_chain
+from model_runs import one_error_line
 
 import vibropower as vp
 from vibropower.app.cli import main
@@ -17,15 +18,6 @@ from vibropower.studies.raft import solve_raft
 ROOT = Path(__file__).resolve().parents[1]
 RAFT_TOML = ROOT / "examples" / "raft.toml"
 RAFT_HEADER = ["omega_rad_s", "P1_W", "P2_W", "P3_W", "P4_W", "P5_W"]
-
-
-def _one_error_line(capsys) -> str:
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibropower: error: ")
-    assert "Traceback" not in err
-    return lines[0]
 
 
 # -- vibropower raft -----------------------------------------------------------------------
@@ -95,17 +87,17 @@ def test_raft_options(tmp_path, capsys):
     assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
     capsys.readouterr()
     assert main(["raft", "--out", str(out), "--set", "lower_stifness=2e6"]) == 2
-    assert "did you mean 'lower_stiffness'" in _one_error_line(capsys)
+    assert "did you mean 'lower_stiffness'" in one_error_line(capsys)
     assert main(["raft", "--out", str(tmp_path / "p"), "--points", "0"]) == 2
-    assert "--points" in _one_error_line(capsys)
+    assert "--points" in one_error_line(capsys)
     assert not (tmp_path / "p").exists()
 
 
 def test_usage_errors_help_and_version(capsys):
     assert main(["frobnicate"]) == 2
-    assert "frobnicate" in _one_error_line(capsys)
+    assert "frobnicate" in one_error_line(capsys)
     assert main(["raft", "--points", "many"]) == 2
-    _one_error_line(capsys)
+    one_error_line(capsys)
     assert main(["--help"]) == 0
     assert "raft" in capsys.readouterr().out
     assert main(["--version"]) == 0
@@ -231,7 +223,7 @@ def test_bad_model_exits_2_with_one_line_and_no_files(tmp_path, capsys, kind):
     path.write_text(text)
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    line = _one_error_line(capsys)
+    line = one_error_line(capsys)
     assert "bad.toml" in line
     assert needle in line
     assert not out.exists()
@@ -245,22 +237,22 @@ def test_bad_data_files(tmp_path, capsys):
     cases.append("not found")
     for needle in cases:
         assert main(["run", str(path), "--out", str(out)]) == 2
-        assert needle in _one_error_line(capsys)
+        assert needle in one_error_line(capsys)
     (tmp_path / "s2.npz").write_bytes(b"garbage, not a zip archive")
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "'s2.npz' is not an .npz archive" in _one_error_line(capsys)
+    assert "'s2.npz' is not an .npz archive" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, mobility=chain[1].matrix)
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "lacks array 'matrix'" in _one_error_line(capsys)
+    assert "lacks array 'matrix'" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=chain[1].matrix[:, :, :2])
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "'matrix' must be a numeric (nf, n, n)" in _one_error_line(capsys)
+    assert "'matrix' must be a numeric (nf, n, n)" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega * 1.01, matrix=chain[1].matrix)
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "differs from the chain" in _one_error_line(capsys)
+    assert "differs from the chain" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=np.array([None] * 3, dtype=object))
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "s2.npz" in _one_error_line(capsys)
+    assert "s2.npz" in one_error_line(capsys)
     assert not out.exists()
 
 
@@ -278,7 +270,7 @@ def test_failed_run_keeps_previous_results(tmp_path, capsys):
 
 def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
-    assert "model file not found" in _one_error_line(capsys)
+    assert "model file not found" in one_error_line(capsys)
 
     def boom(*a, **k):
         raise RuntimeError("kaboom")
@@ -287,7 +279,7 @@ def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
     model = tmp_path / "raft.toml"
     shutil.copy(RAFT_TOML, model)
     assert main(["run", str(model), "--out", str(tmp_path / "o")]) == 1
-    line = _one_error_line(capsys)
+    line = one_error_line(capsys)
     assert "internal error" in line and "kaboom" in line
     with pytest.raises(RuntimeError, match="kaboom"):
         main(["run", str(model), "--out", str(tmp_path / "o"), "--debug"])
@@ -298,7 +290,7 @@ def test_unwritable_output_is_a_clean_error(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     assert main(["run", str(RAFT_TOML), "--out", str(blocker / "sub"), "--no-plot"]) == 2
-    assert "cannot write" in _one_error_line(capsys)
+    assert "cannot write" in one_error_line(capsys)
     assert blocker.read_text() == "not a directory"
 
 

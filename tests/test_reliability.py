@@ -10,43 +10,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from chains import spring_power, stiff_chain, tiny_mass_chain
+from model_runs import DAMPED_MODEL, MASS_MODEL, data_model, one_error_line, write_model
 
 import vibropower as vp
 from vibropower.app.cli import main
 
 
-def _one_error_line(capsys) -> str:
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibropower: error: ")
-    assert "Traceback" not in err
-    return lines[0]
-
-
-def _write(tmp_path: Path, text: str, name: str = "m.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 # -- 1: a negligible mass beside a spring -----------------------------------------------
-def _tiny_mass_chain():
-    w = np.geomspace(1, 1000, 200)
-    return vp.Chain([vp.Mass(1e-200, ports=2), vp.Spring(1e5, 0.05, ports=1)], omega=w), w
-
-
-def _spring_power(w, K, eta, F=1.0):
-    """1/2 Re(C) |F|^2 for a grounded spring, C = j w / (K (1 + j eta))."""
-    return 0.5 * np.real(1j * w / (K * (1 + 1j * eta))) * abs(F) ** 2
-
-
 def test_item1_negligible_mass_is_not_zero_power():
-    chain, w = _tiny_mass_chain()
+    chain, w = tiny_mass_chain()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         res = chain.solve(force_in=1.0, velocity_out=[])
-    np.testing.assert_allclose(res.power(1), _spring_power(w, 1e5, 0.05), rtol=1e-9)
+    np.testing.assert_allclose(res.power(1), spring_power(w, 1e5, 0.05), rtol=1e-9)
     assert res.power(1)[0] == pytest.approx(2.4938e-7, rel=1e-4)  # the issue: 2.49e-7 W
     assert res.method == "direct" and "emm" in res.notes[0]
     # the recursion's own zeros are flagged, not passed
@@ -57,7 +34,7 @@ def test_item1_negligible_mass_is_not_zero_power():
 
 
 def test_item1_through_the_cli(tmp_path, capsys):
-    model = _write(tmp_path, """
+    model = write_model(tmp_path, """
 [sweep]
 omega_min = 1.0
 omega_max = 1000.0
@@ -77,18 +54,13 @@ velocity_out = []
 """)
     assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     _, table = vp.io.read_power_csv(tmp_path / "o" / "power.csv")
-    np.testing.assert_allclose(table[:, 1], _spring_power(table[:, 0], 1e5, 0.05), rtol=1e-9)
+    np.testing.assert_allclose(table[:, 1], spring_power(table[:, 0], 1e5, 0.05), rtol=1e-9)
     assert "warning" not in capsys.readouterr().err
 
 
 # -- 2: a stiff spring under a light mass -----------------------------------------------
-def _stiff_chain():
-    w = np.geomspace(1, 1000, 108)
-    return vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e16, 0.01, ports=1)], omega=w), w
-
-
 def test_item2_auto_falls_back_to_direct_when_the_recursion_lost_digits():
-    chain, w = _stiff_chain()
+    chain, w = stiff_chain()
     exact = 0.5 * 1e16 * 0.01 / w  # 1/2 Re(Z) |V|^2, Z = j w m + K* / (j w)
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
@@ -99,7 +71,7 @@ def test_item2_auto_falls_back_to_direct_when_the_recursion_lost_digits():
 
 
 def test_item2_warning_covers_every_frequency_that_is_off():
-    chain, w = _stiff_chain()
+    chain, w = stiff_chain()
     exact = 0.5 * 1e16 * 0.01 / w
     emm = chain.solve(velocity_in=1.0, velocity_out=[], method="emm", check=False)
     off = np.abs(emm.power(1) - exact) > 1e-3 * exact
@@ -118,7 +90,7 @@ def test_item2_the_exact_direct_solve_does_not_warn():
     of the mass made the global matrix near-singular in every scaling (rcond 1e-17)
     although the solve was exact; its constraint rows, solved with the unknowns scaled
     to their size, are well conditioned."""
-    chain, w = _stiff_chain()
+    chain, w = stiff_chain()
     exact = 0.5 * 1e16 * 0.01 / w
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -149,7 +121,7 @@ def test_item2_sound_chains_are_not_flagged():
 
 # -- 3: overflow is never written -----------------------------------------------------------
 def test_item3_non_finite_results_are_not_written(tmp_path, capsys):
-    model = _write(tmp_path, """
+    model = write_model(tmp_path, """
 [sweep]
 omega_min = 1.0
 omega_max = 100.0
@@ -168,7 +140,7 @@ velocity_out = []
 """)
     out = tmp_path / "o"
     assert main(["run", str(model), "--out", str(out)]) == 2
-    line = _one_error_line(capsys)
+    line = one_error_line(capsys)
     assert "not finite" in line and "nothing written" in line
     assert not out.exists() or not any(out.iterdir())
 
@@ -176,7 +148,7 @@ velocity_out = []
 def test_item3_writers_refuse_inf():
     from vibropower.io.output import interfaces_npz_writer, power_csv_writer
 
-    chain, _ = _tiny_mass_chain()
+    chain, _ = tiny_mass_chain()
     res = chain.solve(force_in=1.0, velocity_out=[], check=False)
     V1 = np.full_like(res.velocities[0], np.inf)
     bad = vp.Result(res.omega, res.forces, (V1, *res.velocities[1:]),
@@ -189,7 +161,7 @@ def test_item3_writers_refuse_inf():
 # -- 4: check() and NaN -------------------------------------------------------------------
 @pytest.mark.parametrize("value", [np.nan, np.inf])
 def test_item4_check_fails_on_non_finite(value):
-    chain, _ = _tiny_mass_chain()
+    chain, _ = tiny_mass_chain()
     res = chain.solve(force_in=1.0, velocity_out=[], check=False)
     V = res.velocities[1].copy()
     V[3] = value
@@ -219,34 +191,20 @@ def test_item5_massless_element_at_a_free_end_balances():
 
 
 # -- 10: more refusals ----------------------------------------------------------------------
-_MASS_MODEL = """
-[sweep]
-omega_min = 1.0
-omega_max = 100.0
-points = 5
-[[substructure]]
-type = "mass"
-mass = 1.0
-[boundary]
-force_in = 1.0
-velocity_out = []
-"""
-
-
 def test_item10_bom_is_named(tmp_path, capsys):
     path = tmp_path / "bom.toml"
-    path.write_bytes(b"\xef\xbb\xbf" + _MASS_MODEL.encode())
+    path.write_bytes(b"\xef\xbb\xbf" + MASS_MODEL.encode())
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "byte-order mark (BOM)" in _one_error_line(capsys)
+    assert "byte-order mark (BOM)" in one_error_line(capsys)
 
 
 def test_item10_degenerate_sweep_is_refused(tmp_path, capsys):
     with pytest.raises(vp.InputError, match="omega_max equals omega_min"):
         vp.log_sweep(10.0, 10.0, 5)
     assert vp.log_sweep(10.0, 10.0, 1).tolist() == [10.0]
-    text = _MASS_MODEL.replace("omega_max = 100.0", "omega_max = 1.0")
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    assert "omega_max equals omega_min" in _one_error_line(capsys)
+    text = MASS_MODEL.replace("omega_max = 100.0", "omega_max = 1.0")
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "omega_max equals omega_min" in one_error_line(capsys)
 
 
 def test_item10_unsorted_grids_one_rule():
@@ -281,9 +239,9 @@ def test_item10_resonance_on_the_grid_names_the_frequency(tmp_path, capsys):
 
 
 def test_item10_numpy_warnings_do_not_leak(tmp_path, capsys):
-    text = _MASS_MODEL.replace("mass = 1.0", "mass = 1e-300").replace(
+    text = MASS_MODEL.replace("mass = 1.0", "mass = 1e-300").replace(
         "force_in = 1.0", "force_in = 1e300")
-    status = main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")])
+    status = main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert status == 2 and "not finite" in err
     assert "RuntimeWarning" not in err and "overflow encountered" not in err
@@ -291,10 +249,10 @@ def test_item10_numpy_warnings_do_not_leak(tmp_path, capsys):
 
 # -- 6: titles are text --------------------------------------------------------------------
 def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
-    named = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
+    named = MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
     text = 'title = "bad $x^$ math"\n' + named
     out = tmp_path / "o"
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(out)]) == 0
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(out)]) == 0
     assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
     assert "bad $x^$ math" in capsys.readouterr().out
 
@@ -303,26 +261,26 @@ def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
 @pytest.mark.parametrize("deep", ["x = " + "[" * 5000 + "]" * 5000,
                                   "x = " + "{a = " * 3000 + "1" + "}" * 3000])
 def test_item7_deep_nesting_is_a_clean_error(tmp_path, capsys, deep):
-    path = _write(tmp_path, deep + "\n" + _MASS_MODEL)
+    path = write_model(tmp_path, deep + "\n" + MASS_MODEL)
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "nested too deeply" in _one_error_line(capsys)
+    assert "nested too deeply" in one_error_line(capsys)
 
 
 # -- 8: sizes with a limit -------------------------------------------------------------------
 def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
-    text = _MASS_MODEL.replace('type = "mass"\nmass = 1.0',
+    text = MASS_MODEL.replace('type = "mass"\nmass = 1.0',
                                'type = "isolators"\nstiffness = 1e5\ncount = 1000000')
     text = text.replace("force_in = 1.0", "force_in = 0").replace("velocity_out = []",
                                                                  "velocity_out = 0")
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    line = _one_error_line(capsys)
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    line = one_error_line(capsys)
     assert "2000000 terminal DOFs" in line and "over the limit of" in line
     part = "[[substructure.part]]\ntype = 'mass'\nmass = 1.0\n"
     group = "[[substructure]]\ntype = 'group'\n" + part * 3000
-    sweep = _MASS_MODEL.split("[[substructure]]")[0].replace("points = 5", "points = 200")
+    sweep = MASS_MODEL.split("[[substructure]]")[0].replace("points = 5", "points = 200")
     text = sweep + group + "[boundary]\nforce_in = 0\nvelocity_out = []\n"
-    assert main(["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    assert "3000 terminal DOFs" in _one_error_line(capsys)
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "3000 terminal DOFs" in one_error_line(capsys)
     with pytest.raises(vp.core.limits.MemoryLimitError, match="'mounts'"):
         vp.Chain([vp.IsolatorSet(1e5, count=10**6, name="mounts")], omega=[1.0])
 
@@ -341,18 +299,6 @@ def _npz_member(zf, name: str, header: dict, zero_bytes: int) -> None:
     assert isinstance(zf, zipfile.ZipFile)
 
 
-def _data_model(tmp_path, npz_name: str) -> Path:
-    return _write(tmp_path, f"""
-[[substructure]]
-type = "mobility"
-file = "{npz_name}"
-n_in = 1
-[boundary]
-force_in = 1.0
-force_out = []
-""")
-
-
 def test_item8_npz_header_claiming_terabytes(tmp_path, capsys):
     import zipfile
 
@@ -360,8 +306,8 @@ def test_item8_npz_header_claiming_terabytes(tmp_path, capsys):
         zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
         big = {"descr": "<c16", "fortran_order": False, "shape": (2, 470000, 470000)}
         _npz_member(zf, "matrix", big, 0)
-    assert main(["run", str(_data_model(tmp_path, "big.npz")), "--out", str(tmp_path / "o")]) == 2
-    line = _one_error_line(capsys)
+    assert main(["run", str(data_model(tmp_path, "big.npz")), "--out", str(tmp_path / "o")]) == 2
+    line = one_error_line(capsys)
     assert "big.npz" in line and "over the limit" in line and "TiB" in line
 
 
@@ -375,9 +321,9 @@ def test_item8_npz_inflating_past_its_header_is_refused_unread(tmp_path, capsys)
         _npz_member(zf, "matrix", small, 64 << 20)  # 64 MiB of zeros behind a 32-byte header
     assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
     t0 = time.perf_counter()
-    assert main(["run", str(_data_model(tmp_path, "bomb.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert main(["run", str(data_model(tmp_path, "bomb.npz")), "--out", str(tmp_path / "o")]) == 2
     assert time.perf_counter() - t0 < 0.5  # refused from the zip directory, not inflated
-    assert "inflates to" in _one_error_line(capsys)
+    assert "inflates to" in one_error_line(capsys)
 
 
 def _npy_bytes(a: np.ndarray) -> bytes:
@@ -393,13 +339,13 @@ def test_item11_fifo_is_refused(tmp_path, capsys):
     import os
 
     os.mkfifo(tmp_path / "pipe.npz")
-    assert main(["run", str(_data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
-    assert "FIFO (named pipe), not a regular file" in _one_error_line(capsys)
+    assert main(["run", str(data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO (named pipe), not a regular file" in one_error_line(capsys)
     os.mkfifo(tmp_path / "model.toml")
     assert main(["run", str(tmp_path / "model.toml"), "--out", str(tmp_path / "o")]) == 2
-    assert "FIFO" in _one_error_line(capsys)
+    assert "FIFO" in one_error_line(capsys)
     assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
-    assert "a directory, not a regular file" in _one_error_line(capsys)
+    assert "a directory, not a regular file" in one_error_line(capsys)
 
 
 # -- 12: SIGTERM and stale temporaries -----------------------------------------------------------
@@ -423,7 +369,7 @@ def test_item12_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(output, "csv_writer", killed)
     out = tmp_path / "o"
     assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 143
-    assert "terminated (SIGTERM); no result file was replaced" in _one_error_line(capsys)
+    assert "terminated (SIGTERM); no result file was replaced" in one_error_line(capsys)
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir()] == []  # no temporary left behind
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is restored
@@ -452,10 +398,6 @@ def test_item12_stale_temporaries_are_removed(tmp_path, capsys):
 
 
 # -- 13: the result set is replaced whole ----------------------------------------------------------
-_DAMPED_MODEL = _MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nports = 2").replace(
-    "[boundary]", "[[substructure]]\ntype = 'damper'\ndamping = 3.0\nports = 1\n[boundary]")
-
-
 def _files(d: Path) -> dict:
     return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
 
@@ -464,18 +406,18 @@ def test_item13_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monke
     from vibropower.io import atomic
 
     out = tmp_path / "o"
-    model = _write(tmp_path, _DAMPED_MODEL)
+    model = write_model(tmp_path, DAMPED_MODEL)
     assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
     (out / "notes.txt").write_text("mine")  # a user's file beside the results
     before = _files(out)
-    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+    model.write_text(DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
 
     def interrupted(a, b):
         raise KeyboardInterrupt  # after every new file is complete, before the swap
 
     monkeypatch.setattr(atomic, "_exchange", interrupted)
     assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
-    assert "no result file was replaced" in _one_error_line(capsys)
+    assert "no result file was replaced" in one_error_line(capsys)
     assert _files(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "o"]
     monkeypatch.undo()
@@ -493,10 +435,10 @@ def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsy
     import signal
 
     out = tmp_path / "o"
-    model = _write(tmp_path, _DAMPED_MODEL)
+    model = write_model(tmp_path, DAMPED_MODEL)
     assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
     (out / "sub").mkdir()
-    model.write_text(_DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+    model.write_text(DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
     real = os.replace
     calls = []
 
@@ -514,7 +456,7 @@ def test_item13_held_interrupt_between_renames_is_reported_truly(tmp_path, capsy
     finally:
         signal.signal(signal.SIGINT, previous)
     assert status == 130
-    assert "interrupted; after the result files were written" in _one_error_line(capsys)
+    assert "interrupted; after the result files were written" in one_error_line(capsys)
     assert len(calls) == 2
     monkeypatch.undo()
     ref = vp.io.load_model(model).solve()
@@ -575,7 +517,7 @@ def test_item15_licence():
 
 # -- 16: the command line's rough edges ----------------------------------------------------------
 def test_item16_flag_spellings_are_aliases(tmp_path, capsys):
-    model = _write(tmp_path, _DAMPED_MODEL)
+    model = write_model(tmp_path, DAMPED_MODEL)
     assert main(["run", str(model), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
     assert main(["run", str(model), "--out", str(tmp_path / "b"), "--no-plot"]) == 0
     assert main(["raft", "--out", str(tmp_path / "c"), "--points", "8", "--no-plot"]) == 0
@@ -587,7 +529,7 @@ def test_item16_flag_spellings_are_aliases(tmp_path, capsys):
 
 def test_item16_mistyped_command_suggests(tmp_path, capsys):
     assert main(["rn", str(tmp_path / "x.toml")]) == 2
-    assert "unknown command 'rn' (did you mean 'run'?)" in _one_error_line(capsys)
+    assert "unknown command 'rn' (did you mean 'run'?)" in one_error_line(capsys)
     assert main(["--points", "8", "--out", str(tmp_path / "o"), "--no-plots"]) == 0  # still raft
 
 
@@ -612,10 +554,10 @@ def test_item16_closed_stdout_is_not_an_error(tmp_path):
 
 
 def test_item16_run_summary(tmp_path, capsys):
-    model = _write(tmp_path, _MASS_MODEL)
+    model = write_model(tmp_path, MASS_MODEL)
     assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     assert "m.toml: 1 substructure, 5 frequencies" in capsys.readouterr().out
-    model = _write(tmp_path, _DAMPED_MODEL)
+    model = write_model(tmp_path, DAMPED_MODEL)
     assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     out = capsys.readouterr().out
     assert "2 substructures" in out and "power into the last substructure, P2 into 'S2'" in out
@@ -707,7 +649,7 @@ def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeyp
 
     monkeypatch.chdir(tmp_path)
     before = os.stat(".").st_ino
-    model = _write(tmp_path, _DAMPED_MODEL)
+    model = write_model(tmp_path, DAMPED_MODEL)
     assert main(["run", str(model), "--out", ".", "--no-plot"]) == 0
     capsys.readouterr()
     assert os.stat(tmp_path).st_ino == before  # the directory we stand in is still ours
