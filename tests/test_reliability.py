@@ -18,21 +18,6 @@ from vibropower.app.cli import main
 
 
 # -- 1: a negligible mass beside a spring -----------------------------------------------
-def test_item1_negligible_mass_is_not_zero_power():
-    chain, w = tiny_mass_chain()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        res = chain.solve(force_in=1.0, velocity_out=[])
-    np.testing.assert_allclose(res.power(1), spring_power(w, 1e5, 0.05), rtol=1e-9)
-    assert res.power(1)[0] == pytest.approx(2.4938e-7, rel=1e-4)  # the issue: 2.49e-7 W
-    assert res.method == "direct" and "emm" in res.notes[0]
-    # the recursion's own zeros are flagged, not passed
-    emm = chain.solve(force_in=1.0, velocity_out=[], method="emm", check=False)
-    assert not emm.check().ok
-    with pytest.warns(vp.NumericalWarning, match="lost digits"):
-        chain.solve(force_in=1.0, velocity_out=[], method="emm")
-
-
 def test_item1_through_the_cli(tmp_path, capsys):
     model = write_model(tmp_path, """
 [sweep]
@@ -59,17 +44,6 @@ velocity_out = []
 
 
 # -- 2: a stiff spring under a light mass -----------------------------------------------
-def test_item2_auto_falls_back_to_direct_when_the_recursion_lost_digits():
-    chain, w = stiff_chain()
-    exact = 0.5 * 1e16 * 0.01 / w  # 1/2 Re(Z) |V|^2, Z = j w m + K* / (j w)
-    with warnings.catch_warnings(record=True):
-        warnings.simplefilter("always")
-        res = chain.solve(velocity_in=1.0, velocity_out=[])
-    assert res.method == "direct"
-    assert "emm: lost digits" in res.notes[0]
-    np.testing.assert_allclose(res.power(1), exact, rtol=1e-9)
-
-
 def test_item2_warning_covers_every_frequency_that_is_off():
     chain, w = stiff_chain()
     exact = 0.5 * 1e16 * 0.01 / w
@@ -173,23 +147,6 @@ def test_item4_check_fails_on_non_finite(value):
 
 
 # -- 5: a massless element at a free end ----------------------------------------------------
-def test_item5_massless_element_at_a_free_end_balances():
-    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(100.0, loss_factor=0.1, ports=2)],
-                     omega=np.logspace(0, 2, 5))
-    for method in ("auto", "direct", "emm"):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")
-                res = chain.solve(force_in=1.0, force_out=0, method=method)
-        except vp.NotApplicableError:
-            continue  # emm cannot start from a series element at the end
-        report = res.check()
-        assert report.ok, report.messages
-        assert report.balance_residual.max() < 1e-6
-        # a free massless spring carries no force: no power leaves the mass
-        assert np.all(np.abs(res.power(2)) < 1e-15)
-
-
 # -- 10: more refusals ----------------------------------------------------------------------
 def test_item10_bom_is_named(tmp_path, capsys):
     path = tmp_path / "bom.toml"

@@ -1,8 +1,18 @@
 """Progressive EMM/EIM against the direct solve on random passive chains; physics checks."""
 
+import warnings
+
 import numpy as np
 import pytest
-from chains import boundary, max_rel_diff, random_chain, random_model_chain
+from chains import (
+    boundary,
+    max_rel_diff,
+    random_chain,
+    random_model_chain,
+    spring_power,
+    stiff_chain,
+    tiny_mass_chain,
+)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -194,3 +204,51 @@ def test_boundary_errors(kwargs, msg):
     chain = random_chain(rng, W, [2, 2, 1], ["mobility", "mobility"])
     with pytest.raises(vp.BoundaryError, match=msg):
         chain.solve(**kwargs)
+
+
+# -- where the recursion loses digits, auto solves directly (issue 10) ---------------------
+def test_negligible_mass_beside_a_spring_is_not_zero_power():
+    """A 1e-200 kg mass on a spring: the recursion gave zero power (reliability
+    round 2, item 1)."""
+    chain, w = tiny_mass_chain()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(force_in=1.0, velocity_out=[])
+    np.testing.assert_allclose(res.power(1), spring_power(w, 1e5, 0.05), rtol=1e-9)
+    assert res.power(1)[0] == pytest.approx(2.4938e-7, rel=1e-4)  # the issue: 2.49e-7 W
+    assert res.method == "direct" and "emm" in res.notes[0]
+    # the recursion's own zeros are flagged, not passed
+    emm = chain.solve(force_in=1.0, velocity_out=[], method="emm", check=False)
+    assert not emm.check().ok
+    with pytest.warns(vp.NumericalWarning, match="lost digits"):
+        chain.solve(force_in=1.0, velocity_out=[], method="emm")
+
+
+def test_auto_falls_back_to_direct_when_the_recursion_lost_digits():
+    """A 1e16 N/m spring under a 1 kg mass (reliability round 2, item 2)."""
+    chain, w = stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w  # 1/2 Re(Z) |V|^2, Z = j w m + K* / (j w)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        res = chain.solve(velocity_in=1.0, velocity_out=[])
+    assert res.method == "direct"
+    assert "emm: lost digits" in res.notes[0]
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-9)
+
+
+def test_massless_element_at_a_free_end_balances():
+    """A spring left free at the far end, by every method (reliability round 2, item 5)."""
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(100.0, loss_factor=0.1, ports=2)],
+                     omega=np.logspace(0, 2, 5))
+    for method in ("auto", "direct", "emm"):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                res = chain.solve(force_in=1.0, force_out=0, method=method)
+        except vp.NotApplicableError:
+            continue  # emm cannot start from a series element at the end
+        report = res.check()
+        assert report.ok, report.messages
+        assert report.balance_residual.max() < 1e-6
+        # a free massless spring carries no force: no power leaves the mass
+        assert np.all(np.abs(res.power(2)) < 1e-15)
