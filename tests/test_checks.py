@@ -4,7 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
-from chains import boundary, random_chain
+from chains import boundary, random_chain, stiff_chain, tiny_mass_chain
 
 import vibropower as vp
 
@@ -118,3 +118,72 @@ def test_the_direct_solve_is_screened_for_lost_digits_too():
     true = abs(res.power(1)[1] - exact) / exact
     assert true > 1e-3 and 0.3 * true < err < 3 * true  # the estimate is of the true error
     assert np.all(res.check().power_error[[0, 2]] < 1e-12)
+
+
+# -- lost digits and non-finite results (issue 10) --------------------------------------
+def test_lost_digits_warning_covers_every_frequency_that_is_off():
+    """The stiff chain's recursion is off at many frequencies: the audit flags every
+    one and says how many (reliability round 2, item 2)."""
+    chain, w = stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w
+    emm = chain.solve(velocity_in=1.0, velocity_out=[], method="emm", check=False)
+    off = np.abs(emm.power(1) - exact) > 1e-3 * exact
+    assert off.sum() > 40  # the recursion really is wrong at many frequencies
+    report = emm.check()
+    flagged = np.any(report.power_error > vp.audit.checks.POWER_TOL, axis=1)
+    assert np.all(flagged[off])
+    msg = next(m for m in report.messages if "lost digits" in m)
+    assert f"at {flagged.sum()} frequencies" in msg
+    with pytest.warns(vp.NumericalWarning, match="emm: lost digits"):
+        chain.solve(velocity_in=1.0, velocity_out=[], method="emm")
+
+
+def test_exact_direct_solve_of_a_stiff_chain_does_not_warn():
+    """Forces of 1e16 N through a rigid mass whose inertia takes 1 N: the mobility rows
+    of the mass made the global matrix near-singular in every scaling (rcond 1e-17)
+    although the solve was exact; its constraint rows, solved with the unknowns scaled
+    to their size, are well conditioned.  (Reliability round 2, item 2.)"""
+    chain, w = stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(velocity_in=1.0, velocity_out=[], method="direct")
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-12)
+    np.testing.assert_allclose(res.power(2), exact, rtol=1e-12)
+    assert np.all(res.matrices["rcond"] > 1e-3)
+    assert res.check().ok
+    # a grounded far end, a prescribed zero velocity: the same
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e16, 0.01, ports=2),
+                      vp.Mass(2.0, ports=2)], omega=w)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = chain.solve(velocity_in=1.0, velocity_out=0, method="direct")
+    np.testing.assert_allclose(res.power(1), exact, rtol=1e-12)
+
+
+def test_sound_chains_are_not_flagged():
+    """The lost-digits audit leaves a sound chain, the raft, alone (reliability round 2,
+    item 2)."""
+    from vibropower.studies.raft import raft_chain
+
+    w = vp.log_sweep(1.0, 2000.0, 300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = raft_chain(w).solve(force_in=[1.0, 2.0], velocity_out=0)
+    assert res.method == "emm"
+    assert not np.any(res.check().power_error)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_check_fails_on_non_finite(value):
+    """A NaN or inf velocity fails check(), counted by frequency (reliability round 2,
+    item 4)."""
+    chain, _ = tiny_mass_chain()
+    res = chain.solve(force_in=1.0, velocity_out=[], check=False)
+    V = res.velocities[1].copy()
+    V[3] = value
+    bad = vp.Result(res.omega, res.forces, (res.velocities[0], V, *res.velocities[2:]),
+                    res.names, res.case, res.method, substructures=res.substructures)
+    report = bad.check()
+    assert not report.ok
+    assert "non-finite" in report.messages[0] and "1 frequencies" in report.messages[0]
