@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from chains import boundary, random_chain
-from model_runs import one_error_line
+from chains import boundary, random_chain, spring_power, tiny_mass_chain
+from model_runs import DAMPED_MODEL, MASS_MODEL, one_error_line, write_model
 
 import vibropower as vp
 from vibropower.app.cli import main
@@ -310,3 +310,136 @@ def test_numerical_warnings_become_one_line_each(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["vibropower: warning: accuracy in doubt at 3 frequencies"]
     assert (tmp_path / "power.csv").exists()
+
+
+# -- no silent wrong answer, no exit 1, no litter (issue 10) -------------------------------
+def test_run_of_a_negligible_mass_gives_the_spring_power(tmp_path, capsys):
+    """A 1e-200 kg mass beside a spring, from a model file: no zero power, no warning
+    (reliability round 2, item 1)."""
+    model = write_model(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 1000.0
+points = 200
+[[substructure]]
+type = "mass"
+mass = 1e-200
+ports = 2
+[[substructure]]
+type = "spring"
+stiffness = 1e5
+loss_factor = 0.05
+ports = 1
+[boundary]
+force_in = 1.0
+velocity_out = []
+""")
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    _, table = vp.io.read_power_csv(tmp_path / "o" / "power.csv")
+    np.testing.assert_allclose(table[:, 1], spring_power(table[:, 0], 1e5, 0.05), rtol=1e-9)
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_non_finite_results_are_not_written(tmp_path, capsys):
+    """An overflowing force: exit 2 and no file, not a CSV of inf (reliability round 2,
+    item 3)."""
+    model = write_model(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 100.0
+points = 5
+[[substructure]]
+type = "mass"
+mass = 1.0
+ports = 2
+[[substructure]]
+type = "damper"
+damping = 1e-3
+ports = 1
+[boundary]
+force_in = [1e308]
+velocity_out = []
+""")
+    out = tmp_path / "o"
+    assert main(["run", str(model), "--out", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert "not finite" in line and "nothing written" in line
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_writers_refuse_inf():
+    """The result writers themselves refuse a non-finite result (reliability round 2,
+    item 3)."""
+    from vibropower.io.output import interfaces_npz_writer, power_csv_writer
+
+    chain, _ = tiny_mass_chain()
+    res = chain.solve(force_in=1.0, velocity_out=[], check=False)
+    V1 = np.full_like(res.velocities[0], np.inf)
+    bad = vp.Result(res.omega, res.forces, (V1, *res.velocities[1:]),
+                    res.names, res.case, res.method, substructures=res.substructures)
+    for writer in (power_csv_writer, interfaces_npz_writer):
+        with pytest.raises(vp.NonFiniteResultError, match="V1 is not finite"):
+            writer(bad)
+
+
+def test_numpy_warnings_do_not_leak(tmp_path, capsys):
+    """An overflow inside the solve is one error line, not numpy's RuntimeWarnings
+    (reliability round 2, item 10)."""
+    text = MASS_MODEL.replace("mass = 1.0", "mass = 1e-300").replace(
+        "force_in = 1.0", "force_in = 1e300")
+    status = main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and "not finite" in err
+    assert "RuntimeWarning" not in err and "overflow encountered" not in err
+
+
+def test_no_plot_flag_spellings_are_aliases(tmp_path, capsys):
+    """--no-plot and --no-plots both work for run and raft (reliability round 2, item 16)."""
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main(["run", str(model), "--out", str(tmp_path / "b"), "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "c"), "--points", "8", "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "d"), "--points", "8", "--no-plots"]) == 0
+    for d in "abcd":
+        assert not list((tmp_path / d).glob("*.png"))
+    capsys.readouterr()
+
+
+def test_mistyped_command_suggests(tmp_path, capsys):
+    """A near miss of a command name is named, with the command meant (reliability
+    round 2, item 16)."""
+    assert main(["rn", str(tmp_path / "x.toml")]) == 2
+    assert "unknown command 'rn' (did you mean 'run'?)" in one_error_line(capsys)
+    assert main(["--points", "8", "--out", str(tmp_path / "o"), "--no-plots"]) == 0  # still raft
+
+
+def test_closed_stdout_is_not_an_error(tmp_path):
+    """As `vibropower raft | head -2` once head has gone: writes to stdout fail (EPIPE).
+    (Reliability round 2, item 16.)"""
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the summary is written
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "vibropower", "raft", "--points", "30", "--no-plots",
+             "--out", str(tmp_path / "o")],
+            stdout=w, stderr=subprocess.PIPE, text=True, timeout=120,
+        )
+    finally:
+        os.close(w)
+    assert proc.stderr == "" and proc.returncode == 0
+    assert (tmp_path / "o" / "raft-70.csv").exists()
+
+
+def test_run_prints_a_summary_of_the_model(tmp_path, capsys):
+    """The model's size and what P_k the files hold (reliability round 2, item 16)."""
+    model = write_model(tmp_path, MASS_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    assert "m.toml: 1 substructure, 5 frequencies" in capsys.readouterr().out
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    out = capsys.readouterr().out
+    assert "2 substructures" in out and "power into the last substructure, P2 into 'S2'" in out
