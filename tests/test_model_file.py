@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from model_runs import MASS_MODEL, data_model, one_error_line, write_model
 
 import vibropower as vp
+from vibropower.app.cli import main
 from vibropower.io.atomic import atomic_write, atomic_write_all
 from vibropower.io.model_file import TYPES, load_model, parse_model
 
@@ -404,3 +406,49 @@ def _get(obj, path):
     for key in path:
         obj = obj[key]
     return obj
+
+
+# -- files the reader must refuse cleanly (issue 10) ---------------------------------------
+def test_bom_is_named(tmp_path, capsys):
+    """A model file saved with a byte-order mark: the error says so (reliability round 2,
+    item 10)."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + MASS_MODEL.encode())
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "byte-order mark (BOM)" in one_error_line(capsys)
+
+
+def test_degenerate_sweep_is_refused(tmp_path, capsys):
+    """omega_max equal to omega_min, in log_sweep and in a model file (reliability round 2,
+    item 10)."""
+    with pytest.raises(vp.InputError, match="omega_max equals omega_min"):
+        vp.log_sweep(10.0, 10.0, 5)
+    assert vp.log_sweep(10.0, 10.0, 1).tolist() == [10.0]
+    text = MASS_MODEL.replace("omega_max = 100.0", "omega_max = 1.0")
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    assert "omega_max equals omega_min" in one_error_line(capsys)
+
+
+@pytest.mark.parametrize("deep", ["x = " + "[" * 5000 + "]" * 5000,
+                                  "x = " + "{a = " * 3000 + "1" + "}" * 3000])
+def test_deep_nesting_is_a_clean_error(tmp_path, capsys, deep):
+    """Arrays or tables nested thousands deep: one clean error line (reliability round 2,
+    item 7)."""
+    path = write_model(tmp_path, deep + "\n" + MASS_MODEL)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "nested too deeply" in one_error_line(capsys)
+
+
+def test_fifo_or_directory_is_refused(tmp_path, capsys):
+    """A named pipe or a directory where a file should be is refused as what it is
+    (reliability round 2, item 11)."""
+    import os
+
+    os.mkfifo(tmp_path / "pipe.npz")
+    assert main(["run", str(data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO (named pipe), not a regular file" in one_error_line(capsys)
+    os.mkfifo(tmp_path / "model.toml")
+    assert main(["run", str(tmp_path / "model.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "FIFO" in one_error_line(capsys)
+    assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "a directory, not a regular file" in one_error_line(capsys)

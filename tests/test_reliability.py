@@ -21,22 +21,6 @@ from vibropower.app.cli import main
 # -- 4: check() and NaN -------------------------------------------------------------------
 # -- 5: a massless element at a free end ----------------------------------------------------
 # -- 10: more refusals ----------------------------------------------------------------------
-def test_item10_bom_is_named(tmp_path, capsys):
-    path = tmp_path / "bom.toml"
-    path.write_bytes(b"\xef\xbb\xbf" + MASS_MODEL.encode())
-    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "byte-order mark (BOM)" in one_error_line(capsys)
-
-
-def test_item10_degenerate_sweep_is_refused(tmp_path, capsys):
-    with pytest.raises(vp.InputError, match="omega_max equals omega_min"):
-        vp.log_sweep(10.0, 10.0, 5)
-    assert vp.log_sweep(10.0, 10.0, 1).tolist() == [10.0]
-    text = MASS_MODEL.replace("omega_max = 100.0", "omega_max = 1.0")
-    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    assert "omega_max equals omega_min" in one_error_line(capsys)
-
-
 def test_item10_unsorted_grids_one_rule():
     with pytest.raises(vp.InputError, match="strictly increasing"):
         vp.Chain([vp.Mass(1.0)], omega=[1.0, 3.0, 2.0])
@@ -79,14 +63,6 @@ def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
 
 
 # -- 7: deep nesting -----------------------------------------------------------------------
-@pytest.mark.parametrize("deep", ["x = " + "[" * 5000 + "]" * 5000,
-                                  "x = " + "{a = " * 3000 + "1" + "}" * 3000])
-def test_item7_deep_nesting_is_a_clean_error(tmp_path, capsys, deep):
-    path = write_model(tmp_path, deep + "\n" + MASS_MODEL)
-    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "nested too deeply" in one_error_line(capsys)
-
-
 # -- 8: sizes with a limit -------------------------------------------------------------------
 def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
     text = MASS_MODEL.replace('type = "mass"\nmass = 1.0',
@@ -156,19 +132,6 @@ def _npy_bytes(a: np.ndarray) -> bytes:
 
 
 # -- 11: not a regular file --------------------------------------------------------------------
-def test_item11_fifo_is_refused(tmp_path, capsys):
-    import os
-
-    os.mkfifo(tmp_path / "pipe.npz")
-    assert main(["run", str(data_model(tmp_path, "pipe.npz")), "--out", str(tmp_path / "o")]) == 2
-    assert "FIFO (named pipe), not a regular file" in one_error_line(capsys)
-    os.mkfifo(tmp_path / "model.toml")
-    assert main(["run", str(tmp_path / "model.toml"), "--out", str(tmp_path / "o")]) == 2
-    assert "FIFO" in one_error_line(capsys)
-    assert main(["run", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
-    assert "a directory, not a regular file" in one_error_line(capsys)
-
-
 # -- 12: SIGTERM and stale temporaries -----------------------------------------------------------
 def test_item12_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
     import os
