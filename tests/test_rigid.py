@@ -1,6 +1,7 @@
 """Rigid bodies in 3-D against an independent Newton-Euler solve."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -85,3 +86,13 @@ def test_three_direction_formula():
 
     block = np.eye(3) / m - skew(r[0]) @ np.linalg.solve(J, skew(r[1]))
     np.testing.assert_allclose(Y[:, :3, 3:], block[None] / (1j * W)[:, None, None], rtol=1e-12)
+
+
+def test_principal_moments_must_satisfy_the_triangle_inequality():
+    """An impossible inertia tensor is refused by the body's name; a thin disc, at the
+    limit, is allowed (reliability round 2, item 10)."""
+    with pytest.raises(vp.InputError, match="'pump': principal moments .* triangle inequality"):
+        vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 5), inputs=[((0, 0, 0), "z")],
+                     name="pump").substructure(np.array([1.0]))
+    vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 2), inputs=[((0, 0, 0), "z")]).substructure(
+        np.array([1.0]))  # a thin disc: J_zz = J_xx + J_yy is allowed
