@@ -308,6 +308,51 @@ def test_error_names_the_culprit(kind, call, exc, text):
     assert isinstance(info.value, vp.VibropowerError)
 
 
+# -- more refusals (issue 10) -------------------------------------------------------------
+def test_unsorted_grids_are_refused_by_one_rule():
+    """A chain's grid and a substructure's grid: the same rule, the same words
+    (reliability round 2, item 10)."""
+    with pytest.raises(vp.InputError, match="strictly increasing"):
+        vp.Chain([vp.Mass(1.0)], omega=[1.0, 3.0, 2.0])
+    with pytest.raises(vp.InputError, match="strictly increasing"):
+        vp.Substructure.from_mobility([1.0, 1.0], np.eye(1), 1)
+
+
+def test_value_on_an_end_without_dofs_is_refused():
+    """A non-zero value at a blocked end is an error, not ignored (reliability round 2,
+    item 10)."""
+    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0, 2.0])
+    with pytest.raises(vp.BoundaryError, match="velocity_out is .* no DOFs"):
+        chain.solve(force_in=1.0, velocity_out=5)
+    chain.solve(force_in=1.0, velocity_out=0)  # 0 (or []) stays valid
+
+
+def test_resonance_on_the_grid_names_the_frequency(tmp_path, capsys):
+    """An undamped resonance exactly on a grid point: the error says which frequency
+    (reliability round 2, item 10)."""
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e4, ports=1)], omega=[50.0, 100.0, 200.0])
+    with pytest.raises(vp.SingularSystemError, match=r"singular at 1 of 3 frequencies \(100 rad"):
+        chain.solve(force_in=1.0, velocity_out=[])
+    modal = vp.ModalSubstructure(np.ones((1, 1)), [100.0], 1.0, 1, name="hull")
+    with pytest.raises(vp.InputError, match=r"'hull'.*\(first at omega = 100 rad/s\)"):
+        vp.Chain([modal], omega=[50.0, 100.0])
+
+
+def test_what_the_fuzz_run_found_is_refused(tmp_path, capsys):
+    """What the fuzz run found: a vanishing beam length, infinite n_modes, an array method.
+    (Issue 10, benchmarks/fuzz.py.)"""
+    beam = vp.Beam("clamped-clamped", 3e-283, inputs=[1e-283], youngs_modulus=2e11,
+                   density=7800.0, area=0.01, second_moment=1e-5, name="b")
+    with pytest.raises(vp.InputError, match="beam 'b'.*out of range"):
+        vp.Chain([beam], omega=[1.0])
+    with pytest.raises(vp.InputError, match="n_modes"):
+        vp.Chain([vp.Beam("free-free", 1.0, inputs=[0.5], mass=1.0, omega1=1.0,
+                          n_modes=float("inf"))], omega=[1.0])
+    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0])
+    with pytest.raises(vp.InputError, match="method must be one of"):
+        chain.solve(force_in=1.0, velocity_out=[], method=np.array(["a", "b"]))
+
+
 if __name__ == "__main__":
     print("| bad input (Python API) | exception | message |")
     print("|---|---|---|")

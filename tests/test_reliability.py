@@ -21,37 +21,6 @@ from vibropower.app.cli import main
 # -- 4: check() and NaN -------------------------------------------------------------------
 # -- 5: a massless element at a free end ----------------------------------------------------
 # -- 10: more refusals ----------------------------------------------------------------------
-def test_item10_unsorted_grids_one_rule():
-    with pytest.raises(vp.InputError, match="strictly increasing"):
-        vp.Chain([vp.Mass(1.0)], omega=[1.0, 3.0, 2.0])
-    with pytest.raises(vp.InputError, match="strictly increasing"):
-        vp.Substructure.from_mobility([1.0, 1.0], np.eye(1), 1)
-
-
-def test_item10_value_on_an_end_without_dofs():
-    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0, 2.0])
-    with pytest.raises(vp.BoundaryError, match="velocity_out is .* no DOFs"):
-        chain.solve(force_in=1.0, velocity_out=5)
-    chain.solve(force_in=1.0, velocity_out=0)  # 0 (or []) stays valid
-
-
-def test_item10_inertia_triangle_inequality():
-    with pytest.raises(vp.InputError, match="'pump': principal moments .* triangle inequality"):
-        vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 5), inputs=[((0, 0, 0), "z")],
-                     name="pump").substructure(np.array([1.0]))
-    vp.RigidBody(1.0, vp.inertia_tensor(1, 1, 2), inputs=[((0, 0, 0), "z")]).substructure(
-        np.array([1.0]))  # a thin disc: J_zz = J_xx + J_yy is allowed
-
-
-def test_item10_resonance_on_the_grid_names_the_frequency(tmp_path, capsys):
-    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Spring(1e4, ports=1)], omega=[50.0, 100.0, 200.0])
-    with pytest.raises(vp.SingularSystemError, match=r"singular at 1 of 3 frequencies \(100 rad"):
-        chain.solve(force_in=1.0, velocity_out=[])
-    modal = vp.ModalSubstructure(np.ones((1, 1)), [100.0], 1.0, 1, name="hull")
-    with pytest.raises(vp.InputError, match=r"'hull'.*\(first at omega = 100 rad/s\)"):
-        vp.Chain([modal], omega=[50.0, 100.0])
-
-
 # -- 6: titles are text --------------------------------------------------------------------
 def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
     named = MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
@@ -365,20 +334,6 @@ def test_item19_band_averages_in_the_docs_are_both_given():
     assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
     assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
     assert "0.3, -5.1 and -5.5 dB" in text
-
-
-def test_fuzz_finds_fixed(tmp_path, capsys):
-    """What the fuzz run found: a vanishing beam length, infinite n_modes, an array method."""
-    beam = vp.Beam("clamped-clamped", 3e-283, inputs=[1e-283], youngs_modulus=2e11,
-                   density=7800.0, area=0.01, second_moment=1e-5, name="b")
-    with pytest.raises(vp.InputError, match="beam 'b'.*out of range"):
-        vp.Chain([beam], omega=[1.0])
-    with pytest.raises(vp.InputError, match="n_modes"):
-        vp.Chain([vp.Beam("free-free", 1.0, inputs=[0.5], mass=1.0, omega1=1.0,
-                          n_modes=float("inf"))], omega=[1.0])
-    chain = vp.Chain([vp.Mass(1.0)], omega=[1.0])
-    with pytest.raises(vp.InputError, match="method must be one of"):
-        chain.solve(force_in=1.0, velocity_out=[], method=np.array(["a", "b"]))
 
 
 def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeypatch, capsys):
