@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from model_runs import MASS_MODEL, write_model
 
 import vibropower as vp
+from vibropower.app.cli import main
 from vibropower.app.plotting import plot_power, plot_spectra, raft_figure
 from vibropower.studies.raft import solve_raft
 
@@ -77,3 +79,42 @@ def test_raft_figure_needs_its_solves(raft):
         raft_figure(6, {70.0: raft[70.0]})
     with pytest.raises(vp.InputError):
         raft_figure(8, raft)
+
+
+# -- titles, figures 5 and 6, zero power (issue 10) ----------------------------------------
+def test_mathtext_in_a_title_is_text(tmp_path, capsys):
+    """A '$' in a model's title or a part's name is drawn as text, not parsed as
+    mathtext (reliability round 2, item 6)."""
+    named = MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
+    text = 'title = "bad $x^$ math"\n' + named
+    out = tmp_path / "o"
+    assert main(["run", str(write_model(tmp_path, text)), "--out", str(out)]) == 0
+    assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
+    assert "bad $x^$ math" in capsys.readouterr().out
+
+
+def test_raft_figures_differ_and_explain_omega1():
+    """Figures 5 and 6 have their own titles, the same line styles, and say what Omega1 is
+    (reliability round 2, item 18)."""
+    results = {w1: solve_raft(raft_omega1=w1, points=30) for w1 in (70.0, 169.0, 1200.0)}
+    titles, styles70 = [], []
+    for number in (5, 6):
+        fig, ax, lines = raft_figure(number, results)
+        titles.append(ax.get_title())
+        styles70 += [ln.get_linestyle() for ln in lines if "= 70 rad/s" in ln.get_label()]
+        assert any("first elastic natural frequency" in t.get_text() for t in ax.texts)
+        plt.close(fig)
+    assert titles[0] != titles[1]
+    assert styles70 == ["-", "-"]
+
+
+def test_zero_power_is_warned_and_keeps_a_sane_axis():
+    """An interface with no power is warned about and does not stretch the dB axis
+    (reliability round 2, item 18)."""
+    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(3.0, ports=1)], omega=[1.0, 10.0, 100.0])
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power"):
+        fig, ax, lines = res.plot_power(interfaces=[1, 3])
+    assert np.min(lines[1].get_ydata()) >= np.min(lines[0].get_ydata()) - 20.0 - 1e-9
+    assert ax.get_ylim()[0] > -1000
+    plt.close(fig)

@@ -22,15 +22,6 @@ from vibropower.app.cli import main
 # -- 5: a massless element at a free end ----------------------------------------------------
 # -- 10: more refusals ----------------------------------------------------------------------
 # -- 6: titles are text --------------------------------------------------------------------
-def test_item6_mathtext_in_a_title_is_text(tmp_path, capsys):
-    named = MASS_MODEL.replace("mass = 1.0", "mass = 1.0\nname = '$a$^'")
-    text = 'title = "bad $x^$ math"\n' + named
-    out = tmp_path / "o"
-    assert main(["run", str(write_model(tmp_path, text)), "--out", str(out)]) == 0
-    assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
-    assert "bad $x^$ math" in capsys.readouterr().out
-
-
 # -- 7: deep nesting -----------------------------------------------------------------------
 # -- 8: sizes with a limit -------------------------------------------------------------------
 def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
@@ -283,44 +274,6 @@ def test_item17_reprs_are_short():
 
 
 # -- 18: figures -------------------------------------------------------------------------------
-def test_item18_raft_figures_differ_and_explain_omega1():
-    pytest.importorskip("matplotlib")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from vibropower.app.plotting import raft_figure
-    from vibropower.studies.raft import solve_raft
-
-    results = {w1: solve_raft(raft_omega1=w1, points=30) for w1 in (70.0, 169.0, 1200.0)}
-    titles, styles70 = [], []
-    for number in (5, 6):
-        fig, ax, lines = raft_figure(number, results)
-        titles.append(ax.get_title())
-        styles70 += [ln.get_linestyle() for ln in lines if "= 70 rad/s" in ln.get_label()]
-        assert any("first elastic natural frequency" in t.get_text() for t in ax.texts)
-        plt.close(fig)
-    assert titles[0] != titles[1]
-    assert styles70 == ["-", "-"]
-
-
-def test_item18_zero_power_is_warned_and_keeps_a_sane_axis():
-    pytest.importorskip("matplotlib")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(3.0, ports=1)], omega=[1.0, 10.0, 100.0])
-    res = chain.solve(force_in=1.0, velocity_out=[])
-    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power"):
-        fig, ax, lines = res.plot_power(interfaces=[1, 3])
-    assert np.min(lines[1].get_ydata()) >= np.min(lines[0].get_ydata()) - 20.0 - 1e-9
-    assert ax.get_ylim()[0] > -1000
-    plt.close(fig)
-
-
 # -- 19: band averages say what they average over -------------------------------------------------
 def test_item19_band_averages_in_the_docs_are_both_given():
     from vibropower.studies.raft import band_average_db, solve_raft
