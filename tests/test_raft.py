@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from chains import max_rel_diff
@@ -11,6 +13,7 @@ from vibropower.studies.raft import (
     RAFT_OMEGA1_VALUES,
     Group,
     RaftParameters,
+    band_average_db,
     dissipation_shares,
     raft_chain,
     raft_force,
@@ -18,6 +21,8 @@ from vibropower.studies.raft import (
     raft_parameters,
     solve_raft,
 )
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -170,3 +175,17 @@ def test_group_forms():
         Group([sp, vp.Mass(3.0, ports=2)]).substructure(w)
     with pytest.raises(vp.InputError):
         Group([]).substructure(w)
+
+
+def test_band_averages_in_the_docs_are_both_given():
+    """docs/raft.md quotes the band averages over log omega and over omega, and the
+    quoted numbers are the solver's (reliability round 2, item 19)."""
+    text = " ".join((ROOT / "docs" / "raft.md").read_text().split())
+    assert "averaged over log omega" in text and "averaged over omega itself" in text
+    got = {w1: solve_raft(raft_omega1=w1) for w1 in (70.0, 169.0, 1200.0)}
+    log = [band_average_db(got[w1], 5, 300.0, 2000.0, over="log") for w1 in got]
+    lin = [band_average_db(got[w1], 5, 300.0, 2000.0, over="linear") for w1 in got]
+    assert [f"{x:.1f}" for x in log] == ["4.2", "-0.9", "-1.4"]
+    assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
+    assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
+    assert "0.3, -5.1 and -5.5 dB" in text

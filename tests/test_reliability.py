@@ -275,20 +275,6 @@ def test_item17_reprs_are_short():
 
 # -- 18: figures -------------------------------------------------------------------------------
 # -- 19: band averages say what they average over -------------------------------------------------
-def test_item19_band_averages_in_the_docs_are_both_given():
-    from vibropower.studies.raft import band_average_db, solve_raft
-
-    text = " ".join((ROOT / "docs" / "raft.md").read_text().split())
-    assert "averaged over log omega" in text and "averaged over omega itself" in text
-    got = {w1: solve_raft(raft_omega1=w1) for w1 in (70.0, 169.0, 1200.0)}
-    log = [band_average_db(got[w1], 5, 300.0, 2000.0, over="log") for w1 in got]
-    lin = [band_average_db(got[w1], 5, 300.0, 2000.0, over="linear") for w1 in got]
-    assert [f"{x:.1f}" for x in log] == ["4.2", "-0.9", "-1.4"]
-    assert [f"{x:.1f}" for x in lin] == ["0.3", "-5.1", "-5.5"]
-    assert "4.2 dB (Omega1 = 70), -0.9 dB (169) and -1.4 dB" in text
-    assert "0.3, -5.1 and -5.5 dB" in text
-
-
 def test_item13_output_in_the_working_directory_is_not_swapped(tmp_path, monkeypatch, capsys):
     import os
 
