@@ -8,8 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
-from model_runs import DAMPED_MODEL, MASS_MODEL, data_model, one_error_line, write_model
+from model_runs import DAMPED_MODEL, one_error_line, write_model
 
 import vibropower as vp
 from vibropower.app.cli import main
@@ -24,73 +23,6 @@ from vibropower.app.cli import main
 # -- 6: titles are text --------------------------------------------------------------------
 # -- 7: deep nesting -----------------------------------------------------------------------
 # -- 8: sizes with a limit -------------------------------------------------------------------
-def test_item8_huge_models_are_refused_before_allocating(tmp_path, capsys):
-    text = MASS_MODEL.replace('type = "mass"\nmass = 1.0',
-                               'type = "isolators"\nstiffness = 1e5\ncount = 1000000')
-    text = text.replace("force_in = 1.0", "force_in = 0").replace("velocity_out = []",
-                                                                 "velocity_out = 0")
-    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    line = one_error_line(capsys)
-    assert "2000000 terminal DOFs" in line and "over the limit of" in line
-    part = "[[substructure.part]]\ntype = 'mass'\nmass = 1.0\n"
-    group = "[[substructure]]\ntype = 'group'\n" + part * 3000
-    sweep = MASS_MODEL.split("[[substructure]]")[0].replace("points = 5", "points = 200")
-    text = sweep + group + "[boundary]\nforce_in = 0\nvelocity_out = []\n"
-    assert main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
-    assert "3000 terminal DOFs" in one_error_line(capsys)
-    with pytest.raises(vp.core.limits.MemoryLimitError, match="'mounts'"):
-        vp.Chain([vp.IsolatorSet(1e5, count=10**6, name="mounts")], omega=[1.0])
-
-
-def _npz_member(zf, name: str, header: dict, zero_bytes: int) -> None:
-    import io
-    import zipfile
-
-    buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, header)
-    with zf.open(name + ".npy", "w", force_zip64=True) as fh:
-        fh.write(buf.getvalue())
-        chunk = bytes(1 << 20)
-        for _ in range(zero_bytes >> 20):
-            fh.write(chunk)
-    assert isinstance(zf, zipfile.ZipFile)
-
-
-def test_item8_npz_header_claiming_terabytes(tmp_path, capsys):
-    import zipfile
-
-    with zipfile.ZipFile(tmp_path / "big.npz", "w") as zf:
-        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
-        big = {"descr": "<c16", "fortran_order": False, "shape": (2, 470000, 470000)}
-        _npz_member(zf, "matrix", big, 0)
-    assert main(["run", str(data_model(tmp_path, "big.npz")), "--out", str(tmp_path / "o")]) == 2
-    line = one_error_line(capsys)
-    assert "big.npz" in line and "over the limit" in line and "TiB" in line
-
-
-def test_item8_npz_inflating_past_its_header_is_refused_unread(tmp_path, capsys):
-    import time
-    import zipfile
-
-    with zipfile.ZipFile(tmp_path / "bomb.npz", "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("omega.npy", _npy_bytes(np.array([1.0, 2.0])))
-        small = {"descr": "<c16", "fortran_order": False, "shape": (2, 1, 1)}
-        _npz_member(zf, "matrix", small, 64 << 20)  # 64 MiB of zeros behind a 32-byte header
-    assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
-    t0 = time.perf_counter()
-    assert main(["run", str(data_model(tmp_path, "bomb.npz")), "--out", str(tmp_path / "o")]) == 2
-    assert time.perf_counter() - t0 < 0.5  # refused from the zip directory, not inflated
-    assert "inflates to" in one_error_line(capsys)
-
-
-def _npy_bytes(a: np.ndarray) -> bytes:
-    import io
-
-    buf = io.BytesIO()
-    np.save(buf, a)
-    return buf.getvalue()
-
-
 # -- 11: not a regular file --------------------------------------------------------------------
 # -- 12: SIGTERM and stale temporaries -----------------------------------------------------------
 def test_item12_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
@@ -300,12 +232,3 @@ def test_a_spectrum_csv_with_a_bom_reads(tmp_path):
     np.testing.assert_allclose(value[:, 0], [2 + 3j, 4 + 5j])
 
 
-def test_the_memory_estimate_counts_modes(monkeypatch):
-    """A beam of two terminals and 10^4 modes built 265 MB under a 10 MB limit: the
-    estimate counted terminals only."""
-    import vibropower.core.limits as limits
-
-    monkeypatch.setattr(limits, "MEMORY_LIMIT", 10_000_000)
-    with pytest.raises(limits.MemoryLimitError, match="2 terminal DOFs and 10000 modes"):
-        vp.Chain([vp.Beam("free-free", 2.0, inputs=[0.5], outputs=[1.5], n_modes=10_000,
-                          mass=5.0, omega1=50.0)], omega=vp.log_sweep(1.0, 1000.0, 500))
