@@ -1,0 +1,153 @@
+"""Result sets replaced whole (io.atomic): interrupts, SIGTERM, stale temporaries.
+
+A run writes its files beside the output directory and swaps them in at the end; an
+interrupt before the swap leaves the old set as it was, one after it says so truly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from model_runs import DAMPED_MODEL, one_error_line, write_model
+
+import vibropower as vp
+from vibropower.app.cli import main
+
+
+def _files(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def test_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monkeypatch):
+    """Ctrl-C after every new file is complete but before the swap (reliability round 2,
+    item 13)."""
+    from vibropower.io import atomic
+
+    out = tmp_path / "o"
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "notes.txt").write_text("mine")  # a user's file beside the results
+    before = _files(out)
+    model.write_text(DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+
+    def interrupted(a, b):
+        raise KeyboardInterrupt  # after every new file is complete, before the swap
+
+    monkeypatch.setattr(atomic, "_exchange", interrupted)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
+    assert "no result file was replaced" in one_error_line(capsys)
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.toml", "o"]
+    monkeypatch.undo()
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    after = _files(out)
+    assert after["notes.txt"] == b"mine"
+    assert after["power.csv"] != before["power.csv"]
+    assert after["interfaces.npz"] != before["interfaces.npz"]
+
+
+def test_held_interrupt_between_renames_is_reported_truly(tmp_path, capsys, monkeypatch):
+    """With a subdirectory in the output, files are renamed one by one: an interrupt then
+    waits for the last rename, and the message says the new set was written.
+    (Reliability round 2, item 13.)"""
+    import os
+    import signal
+
+    out = tmp_path / "o"
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    (out / "sub").mkdir()
+    model.write_text(DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
+    real = os.replace
+    calls = []
+
+    def replace(a, b):
+        calls.append(b)
+        real(a, b)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # between the two renames
+
+    monkeypatch.setattr(os, "replace", replace)
+    # as in a terminal: a shell's background job (CI runners, `cmd &`) inherits SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        status = main(["run", str(model), "--out", str(out), "--no-plot"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert status == 130
+    assert "interrupted; after the result files were written" in one_error_line(capsys)
+    assert len(calls) == 2
+    monkeypatch.undo()
+    ref = vp.io.load_model(model).solve()
+    _, table = vp.io.read_power_csv(out / "power.csv")
+    with np.load(out / "interfaces.npz") as z:
+        np.testing.assert_array_equal(z["P"], ref.powers())
+    np.testing.assert_array_equal(table[:, 1:], ref.powers())
+
+
+def test_output_in_the_working_directory_is_not_swapped(tmp_path, monkeypatch, capsys):
+    """`--out .`: the directory a user stands in (or an ancestor) is written file by
+    file, never swapped out from under them (a later fix to reliability round 2, item 13)."""
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    before = os.stat(".").st_ino
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", ".", "--no-plot"]) == 0
+    capsys.readouterr()
+    assert os.stat(tmp_path).st_ino == before  # the directory we stand in is still ours
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["interfaces.npz", "m.toml",
+                                                          "power.csv"]
+
+
+def test_sigterm_is_handled_like_sigint(tmp_path, capsys, monkeypatch):
+    """`kill PID` half way through the files: exit 143, nothing replaced, nothing left
+    behind (reliability round 2, item 12)."""
+    import os
+    import signal
+
+    from vibropower.io import output
+
+    real = output.csv_writer
+
+    def killed(columns, table):
+        write = real(columns, table)
+
+        def w(fh):
+            write(fh)
+            os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` half way through the files
+
+        return w
+
+    monkeypatch.setattr(output, "csv_writer", killed)
+    out = tmp_path / "o"
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 143
+    assert "terminated (SIGTERM); no result file was replaced" in one_error_line(capsys)
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []  # no temporary left behind
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is restored
+
+
+def test_stale_temporaries_are_removed(tmp_path, capsys):
+    """Temporaries of dead runs, and old ones of the former naming, are removed; a fresh
+    one, perhaps another run's, is left (reliability round 2, item 12)."""
+    import os
+    import time
+
+    out = tmp_path / "o"
+    out.mkdir()
+    dead = 2**22 + 12345  # above the default pid_max: no such process
+    stale = [out / f".raft-70.csv.vp{dead}-x1y2.tmp", tmp_path / f".o.vp{dead}-abcd.new"]
+    stale[0].write_bytes(b"x" * 1000)
+    stale[1].mkdir()
+    legacy = out / ".raft-169.csv.k3j4h5g6.tmp"  # the old naming, an hour old
+    legacy.write_bytes(b"y")
+    old = time.time() - 7200
+    os.utime(legacy, (old, old))
+    fresh = out / ".raft-1200.csv.a1b2c3d4.tmp"  # perhaps another run's, in progress
+    fresh.write_bytes(b"z")
+    assert main(["raft", "--out", str(out), "--points", "20", "--no-plots"]) == 0
+    capsys.readouterr()
+    assert not any(p.exists() for p in (*stale, legacy))
+    assert fresh.exists()
