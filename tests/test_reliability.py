@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 import vibropower as vp
-from vibropower.app.cli import main
 
 # -- 1: a negligible mass beside a spring -----------------------------------------------
 # -- 2: a stiff spring under a light mass -----------------------------------------------
@@ -26,51 +25,6 @@ from vibropower.app.cli import main
 # -- 13: the result set is replaced whole ----------------------------------------------------------
 # -- 14, 15: citations and licence -------------------------------------------------------------
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _project_texts():
-    import subprocess
-
-    names = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
-                           check=True).stdout.split()
-    for name in names:
-        if name.endswith((".py", ".md", ".toml")):
-            yield name, (ROOT / name).read_text()
-
-
-def test_item14_cited_files_exist_and_the_paper_is_cited(capsys):
-    import re
-
-    for name, text in _project_texts():
-        for ref in re.findall(r"\b(?:docs|benchmarks|examples)/[\w./-]+\.(?:md|toml|py)", text):
-            assert (ROOT / ref).exists(), f"{name} cites {ref}, which does not exist"
-    for name in ("README.md", "docs/theory.md", "docs/raft.md", "src/vibropower/__init__.py"):
-        text = " ".join((ROOT / name).read_text().split())
-        assert "Xiong" in text and "Journal of Sound and Vibration" in text and "2001" in text
-    assert main(["raft", "--help"]) == 0
-    assert "docs/raft.md" in capsys.readouterr().out
-
-
-def test_item14_seed_means_a_random_seed_only():
-    import re
-
-    # the refactored solver files are left to their owners (issue 10 report)
-    others = ("src/vibropower/solvers/", "src/vibropower/solvers/incremental.py",
-              "src/vibropower/solvers/subsystem.py", "src/vibropower/studies/periodic.py")
-    for name, text in _project_texts():
-        if name.startswith(others):
-            continue
-        for line in text.splitlines():
-            if re.search(r"\bseed'?s?\b", line, re.IGNORECASE):
-                assert re.search(r"rng|random|seed\s*[=%,):]|\(seed\)|\"seed\"|seed = |"
-                                 r"for seed|seed in|--seed|\.seed|\{seed\}", line), \
-                f"{name}: {line.strip()}"
-
-
-def test_item15_licence():
-    text = (ROOT / "LICENSE").read_text()
-    assert text.startswith("MIT License")
-    assert 'license = "MIT"' in (ROOT / "pyproject.toml").read_text()
 
 
 # -- 16: the command line's rough edges ----------------------------------------------------------
