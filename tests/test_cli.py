@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from chains import boundary, random_chain
+from chains import boundary, random_chain, spring_power, tiny_mass_chain
+from model_runs import DAMPED_MODEL, MASS_MODEL, one_error_line, write_model
 
 import vibropower as vp
 from vibropower.app.cli import main
@@ -17,15 +18,6 @@ from vibropower.studies.raft import solve_raft
 ROOT = Path(__file__).resolve().parents[1]
 RAFT_TOML = ROOT / "examples" / "raft.toml"
 RAFT_HEADER = ["omega_rad_s", "P1_W", "P2_W", "P3_W", "P4_W", "P5_W"]
-
-
-def _one_error_line(capsys) -> str:
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("vibropower: error: ")
-    assert "Traceback" not in err
-    return lines[0]
 
 
 # -- vibropower raft -----------------------------------------------------------------------
@@ -95,17 +87,17 @@ def test_raft_options(tmp_path, capsys):
     assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
     capsys.readouterr()
     assert main(["raft", "--out", str(out), "--set", "lower_stifness=2e6"]) == 2
-    assert "did you mean 'lower_stiffness'" in _one_error_line(capsys)
+    assert "did you mean 'lower_stiffness'" in one_error_line(capsys)
     assert main(["raft", "--out", str(tmp_path / "p"), "--points", "0"]) == 2
-    assert "--points" in _one_error_line(capsys)
+    assert "--points" in one_error_line(capsys)
     assert not (tmp_path / "p").exists()
 
 
 def test_usage_errors_help_and_version(capsys):
     assert main(["frobnicate"]) == 2
-    assert "frobnicate" in _one_error_line(capsys)
+    assert "frobnicate" in one_error_line(capsys)
     assert main(["raft", "--points", "many"]) == 2
-    _one_error_line(capsys)
+    one_error_line(capsys)
     assert main(["--help"]) == 0
     assert "raft" in capsys.readouterr().out
     assert main(["--version"]) == 0
@@ -231,7 +223,7 @@ def test_bad_model_exits_2_with_one_line_and_no_files(tmp_path, capsys, kind):
     path.write_text(text)
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    line = _one_error_line(capsys)
+    line = one_error_line(capsys)
     assert "bad.toml" in line
     assert needle in line
     assert not out.exists()
@@ -245,22 +237,22 @@ def test_bad_data_files(tmp_path, capsys):
     cases.append("not found")
     for needle in cases:
         assert main(["run", str(path), "--out", str(out)]) == 2
-        assert needle in _one_error_line(capsys)
+        assert needle in one_error_line(capsys)
     (tmp_path / "s2.npz").write_bytes(b"garbage, not a zip archive")
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "'s2.npz' is not an .npz archive" in _one_error_line(capsys)
+    assert "'s2.npz' is not an .npz archive" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, mobility=chain[1].matrix)
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "lacks array 'matrix'" in _one_error_line(capsys)
+    assert "lacks array 'matrix'" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=chain[1].matrix[:, :, :2])
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "'matrix' must be a numeric (nf, n, n)" in _one_error_line(capsys)
+    assert "'matrix' must be a numeric (nf, n, n)" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega * 1.01, matrix=chain[1].matrix)
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "differs from the chain" in _one_error_line(capsys)
+    assert "differs from the chain" in one_error_line(capsys)
     np.savez(tmp_path / "s2.npz", omega=chain.omega, matrix=np.array([None] * 3, dtype=object))
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "s2.npz" in _one_error_line(capsys)
+    assert "s2.npz" in one_error_line(capsys)
     assert not out.exists()
 
 
@@ -278,7 +270,7 @@ def test_failed_run_keeps_previous_results(tmp_path, capsys):
 
 def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
-    assert "model file not found" in _one_error_line(capsys)
+    assert "model file not found" in one_error_line(capsys)
 
     def boom(*a, **k):
         raise RuntimeError("kaboom")
@@ -287,7 +279,7 @@ def test_missing_model_file_and_internal_error(tmp_path, capsys, monkeypatch):
     model = tmp_path / "raft.toml"
     shutil.copy(RAFT_TOML, model)
     assert main(["run", str(model), "--out", str(tmp_path / "o")]) == 1
-    line = _one_error_line(capsys)
+    line = one_error_line(capsys)
     assert "internal error" in line and "kaboom" in line
     with pytest.raises(RuntimeError, match="kaboom"):
         main(["run", str(model), "--out", str(tmp_path / "o"), "--debug"])
@@ -298,7 +290,7 @@ def test_unwritable_output_is_a_clean_error(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     assert main(["run", str(RAFT_TOML), "--out", str(blocker / "sub"), "--no-plot"]) == 2
-    assert "cannot write" in _one_error_line(capsys)
+    assert "cannot write" in one_error_line(capsys)
     assert blocker.read_text() == "not a directory"
 
 
@@ -318,3 +310,136 @@ def test_numerical_warnings_become_one_line_each(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["vibropower: warning: accuracy in doubt at 3 frequencies"]
     assert (tmp_path / "power.csv").exists()
+
+
+# -- no silent wrong answer, no exit 1, no litter (issue 10) -------------------------------
+def test_run_of_a_negligible_mass_gives_the_spring_power(tmp_path, capsys):
+    """A 1e-200 kg mass beside a spring, from a model file: no zero power, no warning
+    (reliability round 2, item 1)."""
+    model = write_model(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 1000.0
+points = 200
+[[substructure]]
+type = "mass"
+mass = 1e-200
+ports = 2
+[[substructure]]
+type = "spring"
+stiffness = 1e5
+loss_factor = 0.05
+ports = 1
+[boundary]
+force_in = 1.0
+velocity_out = []
+""")
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    _, table = vp.io.read_power_csv(tmp_path / "o" / "power.csv")
+    np.testing.assert_allclose(table[:, 1], spring_power(table[:, 0], 1e5, 0.05), rtol=1e-9)
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_non_finite_results_are_not_written(tmp_path, capsys):
+    """An overflowing force: exit 2 and no file, not a CSV of inf (reliability round 2,
+    item 3)."""
+    model = write_model(tmp_path, """
+[sweep]
+omega_min = 1.0
+omega_max = 100.0
+points = 5
+[[substructure]]
+type = "mass"
+mass = 1.0
+ports = 2
+[[substructure]]
+type = "damper"
+damping = 1e-3
+ports = 1
+[boundary]
+force_in = [1e308]
+velocity_out = []
+""")
+    out = tmp_path / "o"
+    assert main(["run", str(model), "--out", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert "not finite" in line and "nothing written" in line
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_writers_refuse_inf():
+    """The result writers themselves refuse a non-finite result (reliability round 2,
+    item 3)."""
+    from vibropower.io.output import interfaces_npz_writer, power_csv_writer
+
+    chain, _ = tiny_mass_chain()
+    res = chain.solve(force_in=1.0, velocity_out=[], check=False)
+    V1 = np.full_like(res.velocities[0], np.inf)
+    bad = vp.Result(res.omega, res.forces, (V1, *res.velocities[1:]),
+                    res.names, res.case, res.method, substructures=res.substructures)
+    for writer in (power_csv_writer, interfaces_npz_writer):
+        with pytest.raises(vp.NonFiniteResultError, match="V1 is not finite"):
+            writer(bad)
+
+
+def test_numpy_warnings_do_not_leak(tmp_path, capsys):
+    """An overflow inside the solve is one error line, not numpy's RuntimeWarnings
+    (reliability round 2, item 10)."""
+    text = MASS_MODEL.replace("mass = 1.0", "mass = 1e-300").replace(
+        "force_in = 1.0", "force_in = 1e300")
+    status = main(["run", str(write_model(tmp_path, text)), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and "not finite" in err
+    assert "RuntimeWarning" not in err and "overflow encountered" not in err
+
+
+def test_no_plot_flag_spellings_are_aliases(tmp_path, capsys):
+    """--no-plot and --no-plots both work for run and raft (reliability round 2, item 16)."""
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main(["run", str(model), "--out", str(tmp_path / "b"), "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "c"), "--points", "8", "--no-plot"]) == 0
+    assert main(["raft", "--out", str(tmp_path / "d"), "--points", "8", "--no-plots"]) == 0
+    for d in "abcd":
+        assert not list((tmp_path / d).glob("*.png"))
+    capsys.readouterr()
+
+
+def test_mistyped_command_suggests(tmp_path, capsys):
+    """A near miss of a command name is named, with the command meant (reliability
+    round 2, item 16)."""
+    assert main(["rn", str(tmp_path / "x.toml")]) == 2
+    assert "unknown command 'rn' (did you mean 'run'?)" in one_error_line(capsys)
+    assert main(["--points", "8", "--out", str(tmp_path / "o"), "--no-plots"]) == 0  # still raft
+
+
+def test_closed_stdout_is_not_an_error(tmp_path):
+    """As `vibropower raft | head -2` once head has gone: writes to stdout fail (EPIPE).
+    (Reliability round 2, item 16.)"""
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the summary is written
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "vibropower", "raft", "--points", "30", "--no-plots",
+             "--out", str(tmp_path / "o")],
+            stdout=w, stderr=subprocess.PIPE, text=True, timeout=120,
+        )
+    finally:
+        os.close(w)
+    assert proc.stderr == "" and proc.returncode == 0
+    assert (tmp_path / "o" / "raft-70.csv").exists()
+
+
+def test_run_prints_a_summary_of_the_model(tmp_path, capsys):
+    """The model's size and what P_k the files hold (reliability round 2, item 16)."""
+    model = write_model(tmp_path, MASS_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    assert "m.toml: 1 substructure, 5 frequencies" in capsys.readouterr().out
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot"]) == 0
+    out = capsys.readouterr().out
+    assert "2 substructures" in out and "power into the last substructure, P2 into 'S2'" in out
