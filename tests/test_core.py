@@ -380,6 +380,10 @@ def test_a_missing_kernel_is_a_backend_error_on_assemblies_as_on_chains(monkeypa
         asm.add(part)
     asm.join("m.in1", "k.in1", "c.in1")
     asm.force("m.in1", 1.0)
+    import vibropower.solvers
+
+    # as if numba were not installed: the module cannot be imported, even if it was
     monkeypatch.setitem(sys.modules, "vibropower.solvers._numba_small", None)
+    monkeypatch.delattr(vibropower.solvers, "_numba_small", raising=False)
     with pytest.raises(vp.BackendError, match="backend='numba'"):
         asm.solve(method="progressive", backend="numba")
