@@ -387,3 +387,25 @@ def test_a_missing_kernel_is_a_backend_error_on_assemblies_as_on_chains(monkeypa
     monkeypatch.delattr(vibropower.solvers, "_numba_small", raising=False)
     with pytest.raises(vp.BackendError, match="backend='numba'"):
         asm.solve(method="progressive", backend="numba")
+
+
+def test_a_nearly_rigid_parts_absorbed_power_is_its_own_not_a_difference():
+    """A 1e14 N/m spring between masses: the power it absorbs is ~1e-14 of what passes
+    through it, so P_k - P_(k+1) kept few digits (13 % off at 0.1 rad/s, unflagged; issue
+    21, item 4).  The part's own 1/2 Re(f^H C f) is the closed form to round-off, in the
+    chain and the assembly result alike."""
+    w = np.geomspace(0.1, 1000.0, 6)
+    k, eta = 1e14, 0.01
+    chain = vp.Chain([vp.Mass(1.0, ports=2, name="m1"), vp.Spring(k, eta, ports=2, name="s"),
+                      vp.Mass(2.0, ports=2, name="m2"), vp.Damper(100.0, name="d")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=0)
+    through = res.force(2)[:, 0]
+    exact = 0.5 * np.real(1j * w / (k * (1 + 1j * eta))) * np.abs(through) ** 2
+    difference = res.power(2) - res.power(3)
+    assert np.max(np.abs(difference / exact - 1)) > 1e-2  # what it was
+    np.testing.assert_allclose(res.dissipated(2), exact, rtol=1e-12)
+    asm = chain.to_assembly(force_in=1.0, velocity_out=0).solve()
+    np.testing.assert_allclose(asm.power_into("s"), exact, rtol=1e-12)
+    np.testing.assert_allclose(asm.powers()[:, asm.names.index("s")], exact, rtol=1e-12)
+    # the rest still balances: the damper takes what the source gives, less the spring's
+    np.testing.assert_allclose(res.dissipated(4), res.power(1) - exact, rtol=1e-12)

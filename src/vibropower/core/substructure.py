@@ -497,6 +497,31 @@ class Substructure:
                 self._cache["impedance"] = _inverse_or_raise(self.matrix, self.name, "impedance")
         return self._cache["impedance"]
 
+    def absorbed_power(self, forces: np.ndarray) -> np.ndarray | None:
+        """Power absorbed, W, ``(nf,)``, from this substructure's own matrix.
+
+        ``1/2 Re(f^H Y f)`` for the forces ``f`` applied to it at all its terminals
+        (mobility form), ``1/2 Re(f^H C f)`` for the force ``f`` through a series element
+        (its input forces).  Accurate where the difference of the powers in and out is
+        not: a nearly rigid part (a 1e14 N/m spring) absorbs a small difference of two
+        large transmitted powers, of which round-off leaves only a few digits.  None for
+        the impedance form, whose quadratic form ``1/2 Re(v^H Z v)`` takes the same
+        difference (of velocities).
+
+        Parameters
+        ----------
+        forces : numpy.ndarray
+            ``(nf, n)`` complex: the forces applied *to* the substructure at its terminals,
+            inputs then outputs (for a series element the first ``n_in`` columns are used).
+        """
+        if self.form == "impedance":
+            return None
+        f = np.asarray(forces, dtype=complex)
+        if self.form == "series":
+            f = f[:, : self.n_in]
+        Yf = np.einsum("fij,fj->fi", self.matrix, f)
+        return 0.5 * np.einsum("fi,fi->f", np.conj(f), Yf).real
+
     def compliance(self) -> np.ndarray:
         """Series compliance ``C``, shape ``(nf, r, r)`` (series elements only)."""
         if self.form != "series":

@@ -157,13 +157,15 @@ def to_xarray(result):
     F = np.concatenate(forces, axis=1) if ks else np.zeros((nf, 0), complex)
     V = np.concatenate(velocities, axis=1) if ks else np.zeros((nf, 0), complex)
     P = result.powers()
-    D = P[:, :-1] - P[:, 1:]
+    D = (np.column_stack([result.dissipated(k) for k in range(1, result.n + 1)])
+         if result.n else np.zeros((nf, 0)))
     ds = xr.Dataset(
         {
             "power": (("frequency", "interface"), P, {"units": "W",
                       "long_name": "P_k = 1/2 Re(F_k^H V_k), power into S_k at interface k"}),
             "dissipated": (("frequency", "substructure"), D, {"units": "W",
-                           "long_name": "P_k - P_(k+1), power dissipated in S_k"}),
+                           "long_name": "power dissipated in S_k, P_k - P_(k+1) "
+                           "(from its own matrix where that is accurate)"}),
             "force": (("frequency", "dof"), F, {"units": "N",
                       "long_name": "F_k, force S_(k-1) exerts on S_k (peak, complex)"}),
             "velocity": (("frequency", "dof"), V, {"units": "m/s",

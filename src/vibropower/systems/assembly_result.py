@@ -171,10 +171,15 @@ class AssemblyResult:
             Part name.
         """
         sl = self.part_slice(name)
-        return power(self.forces[:, sl], self.velocities[:, sl])
+        own = self.system.parts[self._part(name)].absorbed_power(self.forces[:, sl])
+        return power(self.forces[:, sl], self.velocities[:, sl]) if own is None else own
 
     def powers(self) -> np.ndarray:
-        """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order."""
+        """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order.
+
+        As :meth:`power_into`: from each part's own matrix where its form gives it
+        accurately (:meth:`~vibropower.Substructure.absorbed_power`), else the sum of its
+        DOFs' powers."""
         per_dof = self.dof_powers()
         sizes = np.array([p.n_terminals for p in self.system.parts])
         offs = np.asarray(self.system.offsets)
@@ -182,6 +187,11 @@ class AssemblyResult:
         some = sizes > 0  # reduceat cannot express an empty segment
         if per_dof.shape[1]:
             out[:, some] = np.add.reduceat(per_dof, offs[some], axis=1)
+        for j, part in enumerate(self.system.parts):
+            sl = slice(offs[j], offs[j] + sizes[j])
+            own = part.absorbed_power(self.forces[:, sl]) if sizes[j] else None
+            if own is not None:
+                out[:, j] = own
         return out
 
     def dof_powers(self) -> np.ndarray:

@@ -242,9 +242,13 @@ class Result:
         return np.column_stack([self.power(k) for k in range(1, self.n + 2)])
 
     def dissipated(self, k: int) -> np.ndarray:
-        """Power dissipated in S_k, ``P_k - P_(k+1)``, W, shape ``(nf,)``.
+        """Power dissipated in S_k, W, shape ``(nf,)``: ``P_k - P_(k+1)``, to round-off.
 
-        At least 0 (up to round-off) for a passive substructure.
+        At least 0 (up to round-off) for a passive substructure.  Taken from ``S_k``'s own
+        matrix and forces where its form gives it accurately
+        (:meth:`~vibropower.Substructure.absorbed_power`: mobility and series forms), so
+        that a nearly rigid part's small share is not the difference of two large
+        transmitted powers; else, and for a ``keep="power"`` result, the difference.
 
         Parameters
         ----------
@@ -257,6 +261,12 @@ class Result:
             If ``k`` is not a substructure number.
         """
         i = self._substructure(k)
+        if self.kept != "power" and self.substructures:
+            sub = self.substructures[i]
+            f = np.concatenate([self.forces[i], -self.forces[i + 1]], axis=1)
+            own = sub.absorbed_power(f)
+            if own is not None:
+                return own
         return self.power(i + 1) - self.power(i + 2)
 
     def power_into(self, k_or_name) -> np.ndarray:
