@@ -194,3 +194,37 @@ def test_netcdf_paths_and_files_that_are_not_its_own_are_refused_in_one_line(tmp
     assert read_netcdf(result.to_netcdf(long))["power"].shape == (60, 6)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["text.nc", "foreign.nc", long.name])
+
+
+def test_an_assembly_solved_for_its_powers_only_equals_the_full_solve(tmp_path, tree_result):
+    """keep='power' on a tree assembly, in chunks: every power the full solve gives, bit for
+    bit, its audit the chunks' joined; forces and velocities refused (issue 20, item 3)."""
+    from pathlib import Path
+
+    from vibropower.io.export import read_netcdf
+
+    spec = load_model(Path(__file__).parents[1] / "examples" / "two_rafts.toml")
+    full = tree_result
+    kept = spec.assembly.solve(keep="power", chunk_size=64)  # 600 lines: 10 chunks
+    assert kept.kept == "power" and kept.method == full.method == "progressive"
+    np.testing.assert_array_equal(kept.dof_powers(), full.dof_powers())
+    np.testing.assert_array_equal(kept.powers(), full.powers())
+    np.testing.assert_array_equal(kept.input_power(), full.input_power())
+    np.testing.assert_array_equal(kept.power("hull.w@6.5"), full.power("hull.w@6.5"))
+    np.testing.assert_array_equal(kept.power_into("hull"), full.power_into("hull"))
+    report, ref = kept.check(), full.check()
+    assert report.ok and ref.ok
+    np.testing.assert_array_equal(report.balance_residual, ref.balance_residual)
+    with pytest.raises(vp.InputError, match="forces were not kept.*keep='power'"):
+        kept.force("pump.drive")
+    with pytest.raises(vp.InputError, match="velocities were not kept"):
+        kept.velocity("pump.drive")
+    with pytest.raises(vp.InputError, match="no audit"):
+        spec.assembly.solve(keep="power", check=False).check()
+    with pytest.raises(vp.InputError, match="keep must be 'all' or 'power'"):
+        spec.assembly.solve(keep="interfaces")
+    with pytest.raises(vp.InputError, match="chunk_size must be an integer >= 1"):
+        spec.assembly.solve(keep="power", chunk_size=0)
+    pytest.importorskip("h5netcdf")
+    back = read_netcdf(kept.to_netcdf(tmp_path / "p.nc"))
+    assert "force" not in back and np.array_equal(back["power_into"].values, full.powers())

@@ -10,6 +10,9 @@ The limit is :data:`MEMORY_LIMIT` bytes when set, else half the physical memory.
 from __future__ import annotations
 
 import os
+from typing import Any
+
+import numpy as np
 
 from .errors import InputError
 
@@ -21,6 +24,7 @@ __all__ = [
     "check_model_memory",
     "model_terminals",
     "format_bytes",
+    "count_argument",
 ]
 
 #: Bytes one model, data file or solve may need; ``None``: half the physical memory.
@@ -108,7 +112,6 @@ def model_terminals(model) -> int | None:
         pass
     shapes = getattr(model, "shapes", None)
     if shapes is not None:
-        import numpy as np
 
         return int(np.shape(shapes)[0]) if np.ndim(shapes) == 2 else None
     return None
@@ -146,8 +149,6 @@ def model_modes(model) -> int:
     model : object
         A model of :mod:`vibropower.models`.
     """
-    import numpy as np
-
     p = getattr(model, "n_modes", None)
     if isinstance(p, int | np.integer) and not isinstance(p, bool) and p > 0:
         return int(p)
@@ -155,3 +156,20 @@ def model_modes(model) -> int:
     if shapes is not None and np.ndim(shapes) == 2:
         return int(np.shape(shapes)[1])
     return 0
+
+
+def count_argument(value: Any, name: str, low: int = 1) -> int | None:
+    """A keyword argument that is a count (``chunk_size=``, ``batch_size=``, ...): None,
+    or an integer (Python or numpy, not a bool) ``>= low``, as an int.
+
+    Raises
+    ------
+    InputError
+        Naming the argument, in one line.
+    """
+    if value is None:
+        return None
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) \
+            or value < low:
+        raise InputError(f"{name} must be an integer >= {low} or None, got {value!r}")
+    return int(value)

@@ -107,14 +107,18 @@ _CONVENTION = "exp(+j omega t), peak amplitudes; see vibropower docs/conventions
 
 
 def _assembly_xarray(result, xr):
-    F = np.asarray(result.forces, dtype=complex)
-    V = np.asarray(result.velocities, dtype=complex)
+    values = {}
+    if getattr(result, "kept", "all") != "power":  # keep="power": the powers only
+        values = {
+            "force": (("frequency", "dof"), np.asarray(result.forces, dtype=complex),
+                      {"units": "N",
+                       "long_name": "force applied to the part at the DOF (peak, complex)"}),
+            "velocity": (("frequency", "dof"), np.asarray(result.velocities, dtype=complex),
+                         {"units": "m/s", "long_name": "velocity at the DOF (peak, complex)"}),
+        }
     return xr.Dataset(
         {
-            "force": (("frequency", "dof"), F, {"units": "N",
-                      "long_name": "force applied to the part at the DOF (peak, complex)"}),
-            "velocity": (("frequency", "dof"), V, {"units": "m/s",
-                         "long_name": "velocity at the DOF (peak, complex)"}),
+            **values,
             "power": (("frequency", "dof"), result.dof_powers(), {"units": "W",
                       "long_name": "1/2 Re(conj(f) v), power into the part at the DOF"}),
             "power_into": (("frequency", "part"), result.powers(), {"units": "W",
@@ -196,6 +200,8 @@ def to_xarray(result):
 def _split_complex(ds):
     out = ds.copy()
     for name in _COMPLEX:
+        if name not in ds:  # a keep="power" result: the powers only
+            continue
         var = ds[name]
         for part, values in (("real", var.values.real), ("imag", var.values.imag)):
             out[f"{name}_{part}"] = (var.dims, np.ascontiguousarray(values),
@@ -284,11 +290,12 @@ def read_netcdf(path, engine: str | None = None):
     except (ValueError, OSError) as exc:
         raise InputError(f"read_netcdf: {str(path)!r} is not a NetCDF file xarray can read "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
-    missing = [f"{n}_{p}" for n in _COMPLEX for p in ("real", "imag") if f"{n}_{p}" not in ds]
-    if missing or ds.attrs.get("source") != "vibropower":
+    if ds.attrs.get("source") != "vibropower" or "power" not in ds:
         raise InputError(f"read_netcdf: {str(path)!r} was not written by vibropower's "
-                         f"to_netcdf (no {', '.join(missing) or 'source = vibropower'})")
+                         "to_netcdf (no attribute source = vibropower, or no power)")
     for name in _COMPLEX:
+        if f"{name}_real" not in ds:  # written from a keep="power" result
+            continue
         re_, im_ = ds[f"{name}_real"], ds[f"{name}_imag"]
         attrs = {k: v for k, v in re_.attrs.items() if k != "complex_part"}
         values = re_.values + 1j * im_.values

@@ -12,10 +12,11 @@ import numpy as np
 
 from ..audit.checks import POWER_TOL as _POWER_TOL
 from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
+from ..core.limits import count_argument
 from .direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
-from .settings import BACKENDS, OPTIONS, check_backend, count_argument, options
+from .settings import BACKENDS, OPTIONS, check_backend, options
 
 __all__ = ["solve_chain", "solve_emm", "solve_eim", "solve_direct", "METHODS", "OPTIONS",
            "options", "BACKENDS"]

@@ -59,8 +59,6 @@ from contextlib import contextmanager
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-import numpy as np
-
 from ..core.errors import InputError
 
 
@@ -161,23 +159,6 @@ def _int(low: int, none: bool = False) -> Callable[[str, Any], int | None]:
             raise InputError(f"option {key!r} must be >= {low}, got {v!r}")
         return int(v)
     return check
-
-
-def count_argument(value: Any, name: str, low: int = 1) -> int | None:
-    """A keyword argument that is a count (``chunk_size=``, ``batch_size=``, ...): None,
-    or an integer (Python or numpy, not a bool) ``>= low``, as an int.
-
-    Raises
-    ------
-    InputError
-        Naming the argument, in one line.
-    """
-    if value is None:
-        return None
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) \
-            or value < low:
-        raise InputError(f"{name} must be an integer >= {low} or None, got {value!r}")
-    return int(value)
 
 
 def _positive(key: str, v: Any) -> float:

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure
 from ..solvers.assembly_solve import solve_system
-from ..solvers.settings import count_argument
 from ..systems.assembly import Assembly, Node, System
 from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain
@@ -171,15 +171,6 @@ def stack_systems(systems: Sequence[System]) -> System:
     return System(omega, parts, first.offsets, nodes, first.node_of, first.owner)
 
 
-def _frequency_slice(system: System, sl: slice) -> System:
-    parts = tuple(Substructure(system.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
-                               p.name, dofs=p.dofs) for p in system.parts)
-    nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
-                       None if n.velocity is None else n.velocity[sl]) for n in system.nodes)
-    return System(system.omega[sl], parts, system.offsets, nodes, system.node_of,
-                  system.owner)
-
-
 def _assembly_task(models, omega, boundary, method, reduce):
     """Assembly variants on a chunk of frequencies: one stacked solve -> (powers, values)."""
     if boundary:
@@ -199,7 +190,7 @@ def _assembly_task(models, omega, boundary, method, reduce):
         if not np.array_equal(full.omega[sl], omega):
             raise InputError(f"sweep: variant {k}'s assembly is on another frequency grid "
                              f"({full.omega.size} points) than the sweep's omega")
-        systems.append(_frequency_slice(full, sl))
+        systems.append(full.frequency_slice(sl))
     stacked = stack_systems(systems)
     res = solve_system(stacked, method, check=True, backend="auto")
     nf, b = omega.size, len(models)
@@ -210,7 +201,7 @@ def _assembly_task(models, omega, boundary, method, reduce):
         for i in range(b):
             sl = slice(i * nf, (i + 1) * nf)
             values.append(reduce(AssemblyResult(
-                _frequency_slice(stacked, sl), res.forces[sl], res.velocities[sl], res.method,
+                stacked.frequency_slice(sl), res.forces[sl], res.velocities[sl], res.method,
                 None if res.rcond is None else res.rcond[sl], res.notes)))
     return table.reshape(b, nf, -1), values
 

@@ -24,6 +24,7 @@ import numpy as np
 from ..core.dofs import DofRef, check_name, format_ref, parse_ref
 from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.frequency import as_omega
+from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure
 
 __all__ = ["Assembly", "System", "Node"]
@@ -124,6 +125,21 @@ class System:
         if dof not in sub.dofs:
             raise InputError(f"{name!r} has no DOF {dof!r} (its DOFs: {', '.join(sub.dofs)})")
         return self.offsets[lookup[name]] + sub.dofs.index(dof)
+
+    def frequency_slice(self, sl: slice) -> System:
+        """The same system on the frequencies ``omega[sl]`` (views of the matrices).
+
+        Parameters
+        ----------
+        sl : slice
+            Which frequencies.
+        """
+        parts = tuple(Substructure(self.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
+                                   p.name, dofs=p.dofs) for p in self.parts)
+        nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
+                           None if n.velocity is None else n.velocity[sl])
+                      for n in self.nodes)
+        return System(self.omega[sl], parts, self.offsets, nodes, self.node_of, self.owner)
 
     def ref(self, g: int) -> str:
         """``"name.dof"`` of global DOF ``g``.
@@ -387,6 +403,8 @@ class Assembly:
         method: Method = "auto",
         backend: str = "auto",
         check: bool = True,
+        keep: str = "all",
+        chunk_size: int | None = None,
     ):
         """Forces, velocities and power at every DOF of every part.
 
@@ -406,6 +424,15 @@ class Assembly:
             Audit the result (power balance of every part against what the sources
             deliver, non-finite values, conditioning) and warn
             (:class:`~vibropower.core.errors.NumericalWarning`) when it is in doubt.
+        keep : {"all", "power"}
+            ``"power"`` solves frequency chunk by chunk and keeps only the powers (per DOF,
+            per part, the sources'), as ``Chain.solve(keep="power")``: memory for the
+            powers and one chunk's forces and velocities.  Each chunk is solved and
+            audited as a whole sweep would be (a fallback under ``"auto"`` is per chunk,
+            and said in ``notes``); ``check()`` gives the chunks' audits joined.
+        chunk_size : int, optional
+            Frequencies per chunk with ``keep="power"``; default
+            :data:`POWER_CHUNK_BYTES` of forces and velocities.
 
         Returns
         -------
@@ -442,8 +469,64 @@ class Assembly:
             )
         if backend not in ("auto", "numpy", "numba"):
             raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
+        if keep not in ("all", "power"):
+            raise InputError(f"keep must be 'all' or 'power', got {keep!r}")
+        chunk_size = count_argument(chunk_size, "chunk_size")
         with _gc_paused():
-            return solve_system(self.system(), method, check, backend)
+            system = self.system()
+            if keep == "all":
+                return solve_system(system, method, check, backend)
+            return _solve_power(system, method, check, backend, chunk_size)
+
+
+#: Bytes of forces and velocities per frequency chunk of ``Assembly.solve(keep="power")``.
+POWER_CHUNK_BYTES = 32e6
+
+
+def _solve_power(system: System, method, check: bool, backend, chunk_size):
+    """``keep="power"``: the system chunk by chunk, only its powers (and audits) kept."""
+    from ..solvers.assembly_solve import solve_system
+
+    nf, N = system.omega.size, system.n_dofs
+    step = chunk_size or max(1, int(POWER_CHUNK_BYTES // (32.0 * max(N, 1))))
+    dof_p, part_p = np.empty((nf, N)), np.empty((nf, len(system.parts)))
+    p_in, rc = np.empty(nf), np.ones(nf)
+    methods: list[str] = []
+    notes: list[str] = []
+    reports = []
+    for i in range(0, nf, step):
+        sl = slice(i, min(nf, i + step))
+        part = solve_system(system.frequency_slice(sl), method, check, backend)
+        dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.powers(), part.input_power()
+        if part.rcond is not None:
+            rc[sl] = part.rcond
+        methods.append(part.method)
+        notes.extend(n for n in part.notes if n not in notes)
+        if check:
+            reports.append(part.check())
+    used = sorted(set(methods))
+    from .assembly_result import AssemblyResult
+
+    empty = np.zeros((nf, 0), dtype=complex)
+    return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else
+                          " and ".join(used) + " (by frequency chunk)", rc, tuple(notes),
+                          kept="power", power_values=(dof_p, part_p, p_in),
+                          audit=_joined(reports) if reports else None)
+
+
+def _joined(reports):
+    """The chunks' audit reports as one over the sweep (per-frequency arrays joined)."""
+    import dataclasses
+
+    def cat(name):
+        arrays = [getattr(r, name) for r in reports]
+        return None if any(a is None for a in arrays) else np.concatenate(arrays)
+
+    return dataclasses.replace(
+        reports[0], ok=all(r.ok for r in reports),
+        messages=tuple(m for r in reports for m in r.messages),
+        balance_residual=cat("balance_residual"), absorbed=cat("absorbed"),
+        rcond=cat("rcond"), power_error=cat("power_error"))
 
 
 @contextlib.contextmanager

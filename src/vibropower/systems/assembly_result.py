@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -41,6 +41,16 @@ class AssemblyResult:
         ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
         solved forces, where the compiled tree kernel formed it in the pass that computes
         ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
+    kept : {"all", "power"}
+        What the solve kept (``Assembly.solve(keep=...)``): with ``"power"``, ``forces``
+        and ``velocities`` are empty, :meth:`force` and :meth:`velocity` raise, and the
+        powers are read from ``power_values``.
+    power_values : tuple of numpy.ndarray or None
+        With ``kept == "power"``: the powers per DOF ``(nf, N)``, per part
+        ``(nf, n_parts)`` and of the sources ``(nf,)``.
+    audit : CheckReport or None
+        With ``kept == "power"`` and ``check=True``: the audit made while solving,
+        which :meth:`check` returns.
 
     Examples
     --------
@@ -77,6 +87,9 @@ class AssemblyResult:
     rcond: np.ndarray | None = None
     notes: tuple[str, ...] = ()
     own_power: np.ndarray | None = None
+    kept: str = "all"
+    power_values: tuple | None = field(default=None, repr=False)
+    audit: object = field(default=None, repr=False)
 
     # -- lookup -------------------------------------------------------------------------
     @property
@@ -139,7 +152,15 @@ class AssemblyResult:
         ref : str or tuple of str
             A DOF reference, ``"name.dof"`` or ``(name, dof)``.
         """
-        return self.forces[:, self.index(ref)]
+        g = self.index(ref)
+        self._need_values("forces")
+        return self.forces[:, g]
+
+    def _need_values(self, what: str) -> None:
+        if self.kept == "power":
+            raise InputError(
+                f"{what} were not kept: this assembly was solved with keep='power' (powers "
+                "only); solve with keep='all' (the default) for forces and velocities")
 
     def velocity(self, ref) -> np.ndarray:
         """Velocity at that DOF, m/s, ``(nf,)``.
@@ -149,7 +170,9 @@ class AssemblyResult:
         ref : str or tuple of str
             A DOF reference, ``"name.dof"`` or ``(name, dof)``.
         """
-        return self.velocities[:, self.index(ref)]
+        g = self.index(ref)
+        self._need_values("velocities")
+        return self.velocities[:, g]
 
     def power(self, ref) -> np.ndarray:
         """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``.
@@ -160,6 +183,8 @@ class AssemblyResult:
             A DOF reference, ``"name.dof"`` or ``(name, dof)``.
         """
         g = self.index(ref)
+        if self.power_values is not None:
+            return self.power_values[0][:, g].copy()
         return 0.5 * np.real(np.conj(self.forces[:, g]) * self.velocities[:, g])
 
     def power_into(self, name: str) -> np.ndarray:
@@ -171,6 +196,8 @@ class AssemblyResult:
             Part name.
         """
         sl = self.part_slice(name)
+        if self.power_values is not None:
+            return self.power_values[1][:, self._part(name)].copy()
         own = self.system.parts[self._part(name)].absorbed_power(self.forces[:, sl])
         return power(self.forces[:, sl], self.velocities[:, sl]) if own is None else own
 
@@ -180,6 +207,8 @@ class AssemblyResult:
         As :meth:`power_into`: from each part's own matrix where its form gives it
         accurately (:meth:`~vibropower.Substructure.absorbed_power`), else the sum of its
         DOFs' powers."""
+        if self.power_values is not None:
+            return self.power_values[1].copy()
         per_dof = self.dof_powers()
         sizes = np.array([p.n_terminals for p in self.system.parts])
         offs = np.asarray(self.system.offsets)
@@ -196,10 +225,13 @@ class AssemblyResult:
 
     def dof_powers(self) -> np.ndarray:
         """Power at every DOF, W, ``(nf, N)`` in :attr:`dofs` order."""
+        if self.power_values is not None:
+            return self.power_values[0].copy()
         return 0.5 * np.real(np.conj(self.forces) * self.velocities)
 
     def source_powers(self) -> dict[str, np.ndarray]:
         """Power each external source delivers, W, keyed by a DOF of its node."""
+        self._need_values("forces and velocities")
         out: dict[str, np.ndarray] = {}
         for node in self.system.nodes:
             d = list(node.dofs)
@@ -216,6 +248,8 @@ class AssemblyResult:
     def input_power(self) -> np.ndarray:
         """Power delivered by all external sources, W, ``(nf,)``: the sum of
         :meth:`source_powers`, gathered for all sources at once."""
+        if self.power_values is not None:
+            return self.power_values[2].copy()
         total = np.zeros(self.omega.size)
         nodes = self.system.nodes
         held = [(n, n.velocity) for n in nodes if n.velocity is not None]
@@ -277,6 +311,11 @@ class AssemblyResult:
         -------
         vibropower.audit.checks.CheckReport
         """
+        if self.kept == "power":  # F and V are gone: the audit made while solving
+            if self.audit is None:
+                raise InputError("this keep='power' assembly was solved with check=False: "
+                                 "there is no audit to give; solve with check=True")
+            return self.audit
         from ..audit import checks
         from ..audit.assembly_checks import check_assembly
 
@@ -352,6 +391,6 @@ class AssemblyResult:
         nf = self.omega.size
         span = f", {self.omega[0]:.4g}..{self.omega[-1]:.4g} rad/s" if nf else ""
         return (
-            f"AssemblyResult({len(self.names)} parts, {self.forces.shape[1]} DOFs, "
+            f"AssemblyResult({len(self.names)} parts, {self.system.n_dofs} DOFs, "
             f"nf={nf}{span}, method={self.method!r})"
         )
