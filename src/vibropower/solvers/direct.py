@@ -3,12 +3,17 @@
 Unknowns ``x = [F_1, V_1, F_2, V_2, ..., F_(n+1), V_(n+1)]``.  Each substructure
 contributes ``r_k + r_(k+1)`` equations in its own form (mobility, impedance or series),
 each end one block of boundary equations.  The square system is equilibrated (rows, then
-columns, scaled to unit max-norm) and solved: dense and batched over frequency for small
-systems, sparse (block-banded) one frequency at a time for long chains.  It shares no
+columns, scaled to unit max-norm) and solved: dense for small systems (one LU per
+frequency, with LAPACK's 1-norm condition estimate from it), sparse (block-banded) one
+frequency at a time for long chains.  It shares no
 code with the recursions.
 """
 
 from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -181,8 +186,9 @@ def solve_direct(
 ):
     """Solve the assembled chain; returns ``(forces, velocities, matrices)``.
 
-    ``matrices`` holds ``"rcond"``, shape ``(nf,)``: the reciprocal 2-norm condition
-    number of the equilibrated global matrix (dense path only).
+    ``matrices`` holds ``"rcond"``, shape ``(nf,)``: LAPACK's estimate of the reciprocal
+    1-norm condition number of the equilibrated global matrix (dense path only; see
+    :func:`solve_coo`).
 
     Parameters
     ----------
@@ -211,9 +217,9 @@ def solve_coo(
     """Solve a square system given as COO triplets with values per frequency.
 
     The system is equilibrated (rows, then columns, to max-norm in [1/2, 1) by powers of
-    two), then solved dense and batched (again with the unknowns scaled to their size
-    where the first rcond is below :data:`RESCALE_BELOW`) for up to :data:`DENSE_LIMIT`
-    unknowns, else sparse one frequency at a time.
+    two), then solved dense, one LU per frequency, for up to :data:`DENSE_LIMIT` unknowns
+    (again with the unknowns scaled to their size where the first rcond is below
+    :data:`RESCALE_BELOW`), else sparse one frequency at a time.
 
     Parameters
     ----------
@@ -229,7 +235,8 @@ def solve_coo(
     x : numpy.ndarray
         ``(nf, N)``.
     rcond : numpy.ndarray or None
-        ``(nf,)`` reciprocal 2-norm condition number of the equilibrated matrix (dense
+        ``(nf,)`` LAPACK's estimate (``?gecon``, from the LU) of the reciprocal 1-norm
+        condition number ``1 / (||A||_1 ||A^-1||_1)`` of the equilibrated matrix (dense
         path only).
     """
     nf, N = b.shape
@@ -240,13 +247,17 @@ def solve_coo(
     vals = vals * dc[:, cols]
     b = b * dr
     if N <= DENSE_LIMIT:
-        A = np.zeros((nf, N * N), dtype=complex)
-        np.add.at(A.T, rows * N + cols, vals.T)
-        A = A.reshape(nf, N, N)
-        y, rcond = _dense(A, b)
+        pattern = _Pattern(rows, cols, N, vals)
+        y = np.empty((nf, N), dtype=complex)
+        rcond = np.empty(nf)
+        # a chunk of frequencies at a time: the dense (chunk, N, N) stack stays small
+        step = max(1, int(DENSE_CHUNK_BYTES // (16 * N * N)))
+        for lo in range(0, nf, step):
+            sl = slice(lo, min(nf, lo + step))
+            y[sl], rcond[sl] = _dense(pattern.dense_t(sl), b[sl], pattern.norm1(sl))
         low = np.nonzero(rcond < RESCALE_BELOW)[0]
         if low.size:
-            _rescaled(A[low], b[low], y, rcond, low)
+            _rescaled(pattern.dense_t(low).transpose(0, 2, 1), b[low], y, rcond, low)
     else:
         rcond = None
         y = _sparse_solves(rows, cols, vals, b, N)
@@ -257,12 +268,99 @@ def solve_coo(
 #: Below this rcond a dense solve is repeated with its columns scaled by the solution.
 RESCALE_BELOW = 1e-8
 
+#: Bytes of the dense matrices built at once by :func:`solve_coo` (a chunk of frequencies).
+DENSE_CHUNK_BYTES = 16e6
 
-def _dense(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Batched LU solve ``(nf, N)`` and the reciprocal 2-norm condition number ``(nf,)``."""
-    sv = np.linalg.svd(A, compute_uv=False)
-    rcond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
-    return np.linalg.solve(A, b[..., None])[..., 0], rcond
+
+class _Pattern:
+    """The unique entries of a COO pattern, summed per frequency, and dense matrices.
+
+    Parameters
+    ----------
+    rows, cols : numpy.ndarray
+        ``(nnz,)`` indices; duplicates add.
+    N : int
+        Matrix size.
+    vals : numpy.ndarray
+        ``(nf, nnz)`` values.
+    """
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, N: int, vals: np.ndarray) -> None:
+        from scipy.sparse import csr_matrix
+
+        key = rows.astype(np.int64) * N + cols
+        self.key, inv = np.unique(key, return_inverse=True)
+        self.N = N
+        gather = csr_matrix((np.ones(key.size), (inv.ravel(), np.arange(key.size))),
+                            shape=(self.key.size, key.size))
+        self.data = np.ascontiguousarray((gather @ vals.T).T)  # (nf, nnz unique), summed
+        self._cols = (self.key % N).astype(np.int64)
+        self._key_t = self._cols * N + self.key // N  # where A[i, j] is in A^T, C order
+
+    def dense_t(self, idx) -> np.ndarray:
+        """``A^T`` at frequencies ``idx`` (slice or indices), ``(m, N, N)`` C-contiguous:
+        each ``[f].T`` is ``A`` in Fortran order, as LAPACK takes it (no copy)."""
+        data = self.data[idx]
+        At = np.zeros((data.shape[0], self.N * self.N), dtype=complex)
+        At[:, self._key_t] = data
+        return At.reshape(-1, self.N, self.N)
+
+    def norm1(self, idx) -> np.ndarray:
+        """``||A||_1`` (largest column sum of moduli) at frequencies ``idx``: ``(m,)``."""
+        mag = np.abs(self.data[idx])
+        return _max_or_sum_at(mag, self._cols, self.N, np.add).max(axis=1, initial=0.0)
+
+
+def _dense(At: np.ndarray, b: np.ndarray, anorm: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """One LU per frequency: the solution ``(m, N)`` and LAPACK's rcond estimate ``(m,)``.
+
+    ``zgetrf`` factors each matrix, ``zgecon`` estimates its reciprocal 1-norm condition
+    number from the factors (Higham's estimator: a few O(N^2) triangular solves, so the
+    estimate costs a fraction of the factorisation, where the SVD it replaces cost 6x
+    the solve), ``zgetrs`` solves.  LAPACK has no batched form of these calls, so they
+    run in a loop over frequency: at N = 96 the loop's call overhead is ~10 % of the
+    factorisations.  Each ``A`` is factored in place, as the Fortran-ordered view of
+    the C-ordered ``A^T`` it is given as (no copy).  It is ``A`` that is factored with
+    partial (row) pivoting, not ``A^T``: the two solutions differ, and column pivoting
+    of the equilibrated chain systems lost a decade (1.4e-12 against 1e-13 in the
+    raft's powers).  The BLAS runs on one thread meanwhile (:func:`_one_blas_thread`).
+
+    Parameters
+    ----------
+    At : numpy.ndarray
+        ``(m, N, N)`` complex: the transposes ``A^T``; overwritten by the factors where
+        C-contiguous complex.
+    b : numpy.ndarray
+        ``(m, N)``.
+    anorm : numpy.ndarray, optional
+        ``(m,)`` 1-norms of ``A`` (largest column sums of moduli), computed if not given.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        An exactly singular matrix (a zero pivot), as ``numpy.linalg.solve``.
+    """
+    from scipy.linalg.lapack import zgecon, zgetrf, zgetrs
+
+    At = np.ascontiguousarray(At, dtype=complex)
+    m, N = b.shape
+    if anorm is None:
+        anorm = np.abs(At).sum(axis=2).max(axis=1, initial=0.0)
+    y = np.empty((m, N), dtype=complex)
+    rc = np.zeros(m)
+    finite = np.isfinite(anorm)
+    with _one_blas_thread():
+        for f in range(m):
+            lu, piv, info = zgetrf(At[f].T, overwrite_a=True)
+            if info > 0 and finite[f]:
+                raise np.linalg.LinAlgError("Singular matrix")
+            if not finite[f]:  # non-finite data: no solution, rcond 0 (flagged)
+                y[f] = np.nan
+                continue
+            rc[f] = zgecon(lu, anorm[f], norm="1")[0]
+            y[f] = zgetrs(lu, piv, b[f])[0]
+    return y, np.nan_to_num(rc, nan=0.0)
 
 
 def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
@@ -270,7 +368,7 @@ def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
     """Solve again with the unknowns scaled to the size of the first solution.
 
     Forces and velocities of very different sizes (a stiff spring to ground carries
-    1e16 N at 1 m/s) make the equilibrated matrix ill-conditioned in the 2-norm, so that
+    1e16 N at 1 m/s) make the equilibrated matrix ill-conditioned, so that
     ``eps / rcond`` promises nothing although each unknown may be exact to its own size.
     Partial pivoting is invariant under a power-of-two column scaling ``A D``, and the
     error it leaves in ``D^-1 y`` is bounded by ``eps / rcond(A D)``: with ``D`` the size
@@ -286,7 +384,7 @@ def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
         d = np.where(mag > 0, 1.0 / d, 1.0)  # ~ |y|, a power of two
         AD = A * d[:, None, :]
         r = _pow2_scale(np.max(np.abs(AD), axis=2))
-        z, rc = _dense(AD * r[:, :, None], b * r)
+        z, rc = _dense((AD * r[:, :, None]).transpose(0, 2, 1), b * r)
     better = ok & (rc > rcond[idx]) & np.all(np.isfinite(z), axis=1)
     y[idx[better]] = z[better] * d[better]
     rcond[idx[better]] = rc[better]
@@ -294,9 +392,78 @@ def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
 
 def _max_at(mag: np.ndarray, idx: np.ndarray, nf: int, N: int) -> np.ndarray:
     """Max of ``mag`` (nf, nnz) over the entries with the same ``idx``: (nf, N)."""
-    out = np.zeros((nf, N))
-    np.maximum.at(out.T, idx, mag.T)
+    return _max_or_sum_at(mag, idx, N, np.maximum)
+
+
+def _max_or_sum_at(mag: np.ndarray, idx: np.ndarray, N: int, ufunc) -> np.ndarray:
+    """``ufunc`` (np.maximum or np.add) of ``mag`` (nf, nnz) over the entries with the
+    same ``idx``: (nf, N), 0 where no entry.  Sorted and reduced in one call per segment
+    boundary (``ufunc.at`` is ~10x slower)."""
+    out = np.zeros((mag.shape[0], N))
+    if idx.size == 0:
+        return out
+    order = np.argsort(idx, kind="stable")
+    s = idx[order]
+    starts = np.flatnonzero(np.concatenate([[True], s[1:] != s[:-1]]))
+    out[:, s[starts]] = ufunc.reduceat(mag[:, order], starts, axis=1)
     return out
+
+
+_SET_THREADS: list = []
+_BLAS_LOCK = threading.Lock()
+_BLAS_DEPTH = [0, []]  # threads inside _one_blas_thread, the counts to restore
+
+
+def _blas_set_threads() -> list:
+    """``openblas_set_num_threads_local`` of every OpenBLAS loaded in this process
+    (numpy's and scipy's are separate libraries), found once; [] where there is none."""
+    if _SET_THREADS:
+        return _SET_THREADS[0]
+    found = []
+    try:
+        import ctypes
+
+        import scipy.linalg.lapack  # noqa: F401  loads scipy's BLAS, the one used here
+
+        with open("/proc/self/maps") as maps:
+            paths = sorted({line.split()[-1] for line in maps
+                            if "openblas" in line.rsplit("/", 1)[-1].lower()})
+        for path in paths:
+            fn = getattr(ctypes.CDLL(path), "openblas_set_num_threads_local", None)
+            if fn is not None:
+                fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+                found.append(fn)
+    except (OSError, ImportError, AttributeError):  # not Linux, or not OpenBLAS
+        found = []
+    _SET_THREADS.append(found)
+    return found
+
+
+@contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """OpenBLAS on one thread meanwhile (restored after); a no-op for other BLAS.
+
+    The per-frequency factorisations are small (N <= 600): OpenBLAS threads a
+    ``zgetrf`` once ``N^2 >= 10^4``, and with the machine's cores busy its spinning
+    threads made each call 2-40x slower (measured on 2 shared cores, N = 100..160: 0.11
+    -> 1.1 s and 0.18 -> 6.5 s for the same 200 factorisations; the SVD this replaced,
+    threaded at any size, 5-8x), never faster.  In the OpenBLAS builds of numpy and
+    scipy (0.3.31) the setting holds for the whole process, so nested and concurrent
+    uses share one count and the last to leave restores it.
+    """
+    fns = _blas_set_threads()
+    with _BLAS_LOCK:
+        if _BLAS_DEPTH[0] == 0:
+            _BLAS_DEPTH[1] = [fn(1) for fn in fns]
+        _BLAS_DEPTH[0] += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS_DEPTH[0] -= 1
+            if _BLAS_DEPTH[0] == 0:
+                for fn, old in zip(fns, _BLAS_DEPTH[1], strict=True):
+                    fn(old)
 
 
 def _pow2_scale(m: np.ndarray) -> np.ndarray:
