@@ -4,7 +4,16 @@
 to :mod:`.tree`) or ``"direct"`` (:mod:`.assembly_direct`);
 ``"auto"`` takes the progressive solver on a tree and falls back to the direct solve
 where the recursion does not apply, hits an exactly singular step, or gives a result the
-audit doubts (the direct result is then kept if its own audit is clean).
+audit doubts (the direct result is then kept if its own audit is clean).  Every fallback
+is in the result's ``notes`` and its ``method``.
+
+The path taken depends on the system and the options only.  The audit's doubts (lost
+digits, estimated) sit at thresholds that round-off crosses, and the numpy and compiled
+paths round differently (of 1598 random model chains, 5 fell back on one backend and not
+the other: estimated power errors 3.3e-4 against 2.5e-3 around the 1e-3 tolerance).  The
+backend of ``backend="auto"`` is therefore chosen here from this solve's own work
+(:func:`resolve_backend`), not by the chain solver's process-wide cost model, which
+counts what the process solved before.
 """
 
 from __future__ import annotations
@@ -13,9 +22,39 @@ import warnings
 
 import numpy as np
 
-from ..errors import NotApplicableError, NumericalWarning, SingularSystemError
+from ..errors import BackendError, NotApplicableError, NumericalWarning, SingularSystemError
+from .settings import OPTIONS, backend_for_work
 
-__all__ = ["solve_system"]
+__all__ = ["solve_system", "resolve_backend"]
+
+
+def resolve_backend(system, method: str, backend: str) -> str:
+    """``backend``, or for ``"auto"`` the one the options give for this system alone.
+
+    :func:`.settings.backend_for_work` of this solve's work (frequencies times the sum
+    of the parts' sizes cubed, the chain cost model's measure).  Never what earlier
+    solves in this process did: the chain solver's cost model switches to the kernel
+    once the process's solves add up, which made ``"auto"`` fall back to the direct
+    solve in some processes and not in others.  ``method="direct"`` needs none.
+
+    Parameters
+    ----------
+    system : vibropower.assembly.System
+        The evaluated assembly.
+    method : {"auto", "progressive", "direct"}
+        The solve's method.
+    backend : {"auto", "numpy", "numba"}
+        As :meth:`vibropower.Assembly.solve`.
+
+    Returns
+    -------
+    str
+        ``"numpy"`` or ``"numba"`` (or ``backend`` itself when not ``"auto"``).
+    """
+    if backend != "auto" or method == "direct":
+        return backend
+    work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
+    return backend_for_work(work, OPTIONS.snapshot())
 
 
 def solve_system(system, method: str = "auto", check: bool = True, backend: str = "auto"):
@@ -30,7 +69,8 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     check : bool
         Audit the result and warn when it is in doubt.
     backend : {"auto", "numpy", "numba"}
-        The tree recursion's small solves (chains: the chain solver's backend).
+        The tree recursion's small solves (chains: the chain solver's backend);
+        ``"auto"``: :func:`resolve_backend`.
 
     Returns
     -------
@@ -42,6 +82,8 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     from .tree import solve_tree_own, topology
 
     notes: list[str] = []
+    chosen = backend == "auto"
+    backend = resolve_backend(system, method, backend)
     topo = topology(system)
     if topo.loop:
         names = ", ".join(repr(system.parts[p].name) for p in topo.loop)
@@ -54,7 +96,20 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     chain = as_chain(system, topo) if method != "direct" and not topo.loop else None
     if chain is not None:
         try:
-            F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check, backend)
+            try:
+                F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check,
+                                                             backend)
+            except BackendError as exc:
+                if not chosen:
+                    raise
+                # the kernel failed to build here: warn once and solve on numpy, as the
+                # chain solver does under backend="auto"
+                from .emm import _kernel_failed
+
+                _kernel_failed(exc)
+                backend = "numpy"
+                F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check,
+                                                             backend)
             notes.extend(chain_notes)
             # audited (and warned about, or solved again directly) by the chain solver
             return AssemblyResult(system, F, V, used, rc, tuple(notes))

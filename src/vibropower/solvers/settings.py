@@ -34,7 +34,9 @@ Keys
     already loaded in this process, or when the numpy path's work so far (this solve
     included) reaches ``"numba_work"``, so that small jobs never pay numba's import;
     True whenever numba is installed and the kernel covers the solve; False means the
-    numpy path.
+    numpy path.  An assembly's solve under ``backend="auto"`` counts its own work only
+    (:func:`backend_for_work`): which solver it takes, and any fallback, must not
+    depend on what the process solved before.
 ``"numba_work"``
     The cost model's threshold for ``numba="auto"``: frequencies times the sum over the
     steps of the cube of each substructure's matrix size, summed over the process's
@@ -73,7 +75,8 @@ def usable_cores() -> int:
     except (AttributeError, OSError):  # not on Linux
         return max(1, os.cpu_count() or 1)
 
-__all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend"]
+__all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend",
+           "backend_for_work"]
 
 #: Values of the ``backend`` argument of the solvers.
 BACKENDS = ("auto", "numpy", "numba")
@@ -347,3 +350,41 @@ def check_backend(backend: Any) -> str:
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     return backend
+
+
+def backend_for_work(work: float, settings: Settings) -> str:
+    """The backend of ``backend="auto"`` for a solve of ``work``, from the settings alone.
+
+    ``settings.numba``: False, ``"numpy"``; True, ``"numba"`` where the compiled kernels
+    import; ``"auto"``, ``"numba"`` where they import and ``work`` reaches
+    ``settings.numba_work``, else ``"numpy"``.  Unlike the chain solver's cost model
+    (``vibropower.solvers.emm._kernel``), nothing here counts earlier solves, so that
+    the same system with the same options takes the same path in any process (a
+    kernel that failed to build in this process counts as not installed: it warned).
+
+    Parameters
+    ----------
+    work : float
+        Frequencies times the sum over the parts (or steps) of the cube of each one's
+        matrix size.
+    settings : Settings
+        The solve's settings (:meth:`Options.snapshot`).
+
+    Returns
+    -------
+    str
+        ``"numpy"`` or ``"numba"``.
+    """
+    if not settings.numba:
+        return "numpy"
+    if settings.numba == "auto" and work < settings.numba_work:
+        return "numpy"
+    from .emm import _import_kernel
+
+    if _import_kernel() is None:  # numba missing, or its build failed here
+        return "numpy"
+    try:
+        from . import _numba_small  # noqa: F401  the tree kernel
+    except ImportError:
+        return "numpy"
+    return "numba"
