@@ -18,3 +18,4 @@ if os.environ.get("CI"):
 from vibropower.solvers import OPTIONS  # noqa: E402
 
 OPTIONS["numba_work"] = 0
+OPTIONS["numba_solve_work"] = 0  # the same for an assembly solve (counted per solve)

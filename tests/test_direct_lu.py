@@ -173,15 +173,14 @@ def borderline():
     return space["asm"], space["chain"]
 
 
-@pytest.mark.parametrize("numba_work", [0.0, 4e8])  # the suite's (conftest), the default
-def test_auto_takes_the_same_path_whatever_the_process_solved_before(monkeypatch,
-                                                                     numba_work):
+@pytest.mark.parametrize("work", [0.0, 2e6])  # the suite's (conftest), the default
+def test_auto_takes_the_same_path_whatever_the_process_solved_before(monkeypatch, work):
     import warnings
 
     from vibropower.solvers import OPTIONS, emm, options
 
     asm, chain = borderline()
-    with warnings.catch_warnings(), options(numba_work=numba_work):
+    with warnings.catch_warnings(), options(numba_solve_work=work, numba_work=4e8):
         warnings.simplefilter("ignore", vp.NumericalWarning)
         first = asm.solve()
         paths = [(first.method, first.notes)]
@@ -215,8 +214,9 @@ def test_auto_backend_from_the_options_and_this_solve_alone():
     from vibropower.solvers.settings import OPTIONS, backend_for_work, options
 
     assert backend_for_work(1e30, OPTIONS.snapshot(numba=False)) == "numpy"
-    assert backend_for_work(1e8, OPTIONS.snapshot(numba="auto", numba_work=4e8)) == "numpy"
-    with options(numba_work=0.0):
+    assert backend_for_work(1e6, OPTIONS.snapshot(numba="auto", numba_solve_work=2e6,
+                                                  numba_work=0.0)) == "numpy"
+    with options(numba_solve_work=0.0):
         expect = "numba" if _has_numba() else "numpy"
         assert backend_for_work(1.0, OPTIONS.snapshot()) == expect
 

@@ -34,14 +34,21 @@ Keys
     already loaded in this process, or when the numpy path's work so far (this solve
     included) reaches ``"numba_work"``, so that small jobs never pay numba's import;
     True whenever numba is installed and the kernel covers the solve; False means the
-    numpy path.  An assembly's solve under ``backend="auto"`` counts its own work only
-    (:func:`backend_for_work`): which solver it takes, and any fallback, must not
-    depend on what the process solved before.
+    numpy path.  An assembly's solve under ``backend="auto"`` counts its own work only,
+    against ``"numba_solve_work"`` (:func:`backend_for_work`): which solver it takes,
+    and any fallback, must not depend on what the process solved before.
 ``"numba_work"``
     The cost model's threshold for ``numba="auto"``: frequencies times the sum over the
     steps of the cube of each substructure's matrix size, summed over the process's
     solves on the numpy path, beyond which importing numba (about 0.8 s, once) is paid
     back; see ``docs/benchmarks.md``.
+``"numba_solve_work"``
+    With ``numba="auto"``, the work (as ``"numba_work"`` counts it) from which one
+    assembly solve under ``backend="auto"`` runs on the compiled kernels, whatever the
+    process solved before: the numpy and compiled paths round differently, and the
+    audit's fallback thresholds must see the same numbers in every process.  Below it
+    a solve takes milliseconds on numpy (the two-rafts example: 3e5); above it the
+    kernels save more per solve and a study of a few solves repays numba's import.
 ``"numba_r"``
     Largest interface size sent to the compiled kernel (its unblocked LU loses to
     LAPACK on large blocks).
@@ -115,6 +122,10 @@ class Settings:
     numba_work : float
         The cost model's threshold (>= 0) for ``numba="auto"``: frequencies times the
         sum of cubed matrix sizes, summed over the process's numpy solves; default 4e8.
+    numba_solve_work : float
+        The same measure for one assembly solve alone (>= 0), from which
+        ``backend="auto"`` takes the compiled kernels (:func:`backend_for_work`);
+        default 2e6.
     workers : int
         Threads of the compiled kernel (>= 1); default the cores this process may use
         (:data:`OPTIONS` counts them once, at import).
@@ -129,6 +140,7 @@ class Settings:
     numba: bool | str = "auto"
     numba_r: int = 16
     numba_work: float = 4e8
+    numba_solve_work: float = 2e6
     workers: int = field(default_factory=usable_cores)
 
 
@@ -199,6 +211,7 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "numba": _bool_or_auto,
     "numba_r": _int(0),
     "numba_work": _nonnegative,
+    "numba_solve_work": _nonnegative,
     "workers": _int(1),
 }
 _DEFAULTS = {f.name: f.default_factory() if f.default is MISSING  # type: ignore[operator]
@@ -357,7 +370,7 @@ def backend_for_work(work: float, settings: Settings) -> str:
 
     ``settings.numba``: False, ``"numpy"``; True, ``"numba"`` where the compiled kernels
     import; ``"auto"``, ``"numba"`` where they import and ``work`` reaches
-    ``settings.numba_work``, else ``"numpy"``.  Unlike the chain solver's cost model
+    ``settings.numba_solve_work``, else ``"numpy"``.  Unlike the chain solver's cost model
     (``vibropower.solvers.emm._kernel``), nothing here counts earlier solves, so that
     the same system with the same options takes the same path in any process (a
     kernel that failed to build in this process counts as not installed: it warned).
@@ -377,7 +390,7 @@ def backend_for_work(work: float, settings: Settings) -> str:
     """
     if not settings.numba:
         return "numpy"
-    if settings.numba == "auto" and work < settings.numba_work:
+    if settings.numba == "auto" and work < settings.numba_solve_work:
         return "numpy"
     from .emm import _import_kernel
 
