@@ -411,7 +411,13 @@ def _max_or_sum_at(mag: np.ndarray, idx: np.ndarray, N: int, ufunc) -> np.ndarra
 
 _SET_THREADS: list = []
 _BLAS_LOCK = threading.Lock()
-_BLAS_DEPTH = [0, []]  # threads inside _one_blas_thread, the counts to restore
+
+
+class _BlasState:
+    """Callers inside :func:`_one_blas_thread`, and the thread counts to restore."""
+
+    depth = 0
+    saved: list[int] = []
 
 
 def _blas_set_threads() -> list:
@@ -453,16 +459,16 @@ def _one_blas_thread() -> Iterator[None]:
     """
     fns = _blas_set_threads()
     with _BLAS_LOCK:
-        if _BLAS_DEPTH[0] == 0:
-            _BLAS_DEPTH[1] = [fn(1) for fn in fns]
-        _BLAS_DEPTH[0] += 1
+        if _BlasState.depth == 0:
+            _BlasState.saved = [fn(1) for fn in fns]
+        _BlasState.depth += 1
     try:
         yield
     finally:
         with _BLAS_LOCK:
-            _BLAS_DEPTH[0] -= 1
-            if _BLAS_DEPTH[0] == 0:
-                for fn, old in zip(fns, _BLAS_DEPTH[1], strict=True):
+            _BlasState.depth -= 1
+            if _BlasState.depth == 0:
+                for fn, old in zip(fns, _BlasState.saved, strict=True):
                     fn(old)
 
 
