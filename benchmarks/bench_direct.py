@@ -6,8 +6,9 @@ timings taken in this process, interleaved (fastest of the rounds).
 * ``loop``: ``n`` random passive 6x6 mobilities (3-DOF interfaces) in a ring, a force
   on one part: ``method="direct"`` (a loop has no other); against the same parts joined
   as a path (its far end grounded; ``method="progressive"``: the chain solver) and as a
-  binary tree (the tree solver).  n = 8 is 48 DOFs (96 unknowns in the full system,
-  48 in the reduced one it now solves), n = 17 is 102 DOFs; 1000 frequencies.
+  binary tree (the tree solver), on the numpy path and on the compiled kernels.  n = 8
+  is 48 DOFs (96 unknowns in the full system, 48 in the reduced one it now solves),
+  n = 17 is 102 DOFs; 1000 frequencies.
 * ``--old REV``: the same loop by ``REV``'s ``solvers/direct.py`` (``git show``) on
   the full system, as that revision solved it (its SVD condition estimate), in this
   process: the before/after ratio.
@@ -28,7 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _common import blas_threads, machine, random_mobility_chain, timeit
+from _common import blas_threads, has_numba, machine, random_mobility_chain, timeit
 
 import vibropower as vp
 from vibropower.solvers import direct
@@ -119,12 +120,19 @@ def main() -> None:
         sys_loop = loop.system()
         funcs = {
             "direct": lambda loop=loop: loop.solve(method="direct"),
-            "path": lambda path=path: path.solve(method="progressive"),
-            "tree": lambda tree=tree: tree.solve(method="progressive"),
+            "path": lambda path=path: path.solve(method="progressive", backend="numpy"),
+            "tree": lambda tree=tree: tree.solve(method="progressive", backend="numpy"),
             "direct_nc": lambda loop=loop: loop.solve(method="direct", check=False),
-            "path_nc": lambda path=path: path.solve(method="progressive", check=False),
-            "tree_nc": lambda tree=tree: tree.solve(method="progressive", check=False),
+            "path_nc": lambda path=path: path.solve(method="progressive", check=False,
+                                                    backend="numpy"),
+            "tree_nc": lambda tree=tree: tree.solve(method="progressive", check=False,
+                                                    backend="numpy"),
         }
+        if has_numba():
+            funcs["path_k"] = lambda path=path: path.solve(method="progressive",
+                                                           backend="numba")
+            funcs["tree_k"] = lambda tree=tree: tree.solve(method="progressive",
+                                                           backend="numba")
         if old is not None:
             funcs["old"] = lambda s=sys_loop: old_solve(old, s)
         t = timeit(funcs, repeat=reps)
@@ -136,7 +144,11 @@ def main() -> None:
         print(f"  direct / path: {t['direct'] / t['path']:.1f} (check=False "
               f"{t['direct_nc'] / t['path_nc']:.1f});  direct / tree: "
               f"{t['direct'] / t['tree']:.1f} (check=False {t['direct_nc'] / t['tree_nc']:.1f})"
-              "   (target <= 10)")
+              "   (target <= 10; progressive on numpy)")
+        if "path_k" in t:
+            print(f"  on the compiled kernels: path {t['path_k'] * 1e3:.1f} ms, tree "
+                  f"{t['tree_k'] * 1e3:.1f} ms; direct / path {t['direct'] / t['path_k']:.1f}, "
+                  f"direct / tree {t['direct'] / t['tree_k']:.1f}")
         if old is not None:
             print(f"  old direct (solve only) / path check=False: {t['old'] / t['path_nc']:.0f};"
                   f"  old / new (check=False): {t['old'] / t['direct_nc']:.1f}")

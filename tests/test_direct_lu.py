@@ -227,3 +227,19 @@ def _has_numba() -> bool:
     except ImportError:
         return False
     return True
+
+
+def test_dense_solve_on_workers_equals_one_worker_bit_for_bit():
+    from vibropower.solvers import options
+
+    rng = np.random.default_rng(11)
+    nf, N, nnz = 300, 20, 150
+    rows = np.r_[np.arange(N), rng.integers(0, N, nnz)]
+    cols = np.r_[np.arange(N), rng.integers(0, N, nnz)]
+    vals = rng.normal(size=(nf, rows.size)) + 1j * rng.normal(size=(nf, rows.size))
+    b = rng.normal(size=(nf, N)) + 0j
+    with options(workers=1):
+        one = direct.solve_coo(rows, cols, vals, b)
+    with options(workers=2):
+        two = direct.solve_coo(rows, cols, vals, b)
+    assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1])

@@ -18,6 +18,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from ..substructure import Substructure
+from .settings import OPTIONS
 
 __all__ = ["solve_direct", "assemble", "solve_coo", "Triplets"]
 
@@ -217,9 +218,10 @@ def solve_coo(
     """Solve a square system given as COO triplets with values per frequency.
 
     The system is equilibrated (rows, then columns, to max-norm in [1/2, 1) by powers of
-    two), then solved dense, one LU per frequency, for up to :data:`DENSE_LIMIT` unknowns
-    (again with the unknowns scaled to their size where the first rcond is below
-    :data:`RESCALE_BELOW`), else sparse one frequency at a time.
+    two), then solved dense, one LU per frequency (on ``OPTIONS["workers"]`` threads),
+    for up to :data:`DENSE_LIMIT` unknowns (again with the unknowns scaled to their size
+    where the first rcond is below :data:`RESCALE_BELOW`), else sparse one frequency at
+    a time.
 
     Parameters
     ----------
@@ -250,11 +252,22 @@ def solve_coo(
         pattern = _Pattern(rows, cols, N, vals)
         y = np.empty((nf, N), dtype=complex)
         rcond = np.empty(nf)
-        # a chunk of frequencies at a time: the dense (chunk, N, N) stack stays small
-        step = max(1, int(DENSE_CHUNK_BYTES // (16 * N * N)))
-        for lo in range(0, nf, step):
-            sl = slice(lo, min(nf, lo + step))
+        # a chunk of frequencies at a time (the dense (chunk, N, N) stack stays small),
+        # the chunks on OPTIONS["workers"] threads: LAPACK releases the GIL, and each
+        # frequency is factored alone on one BLAS thread, so bit for bit as serially
+        workers = max(1, min(OPTIONS["workers"], nf))
+        step = max(1, min(int(DENSE_CHUNK_BYTES // (16 * N * N)), -(-nf // workers)))
+        slices = [slice(lo, min(nf, lo + step)) for lo in range(0, nf, step)]
+
+        def run(sl: slice) -> None:
             y[sl], rcond[sl] = _dense(pattern.dense_t(sl), b[sl], pattern.norm1(sl))
+
+        with _one_blas_thread():
+            if workers == 1 or len(slices) == 1:
+                for sl in slices:
+                    run(sl)
+            else:
+                list(_pool(min(workers, len(slices))).map(run, slices))
         low = np.nonzero(rcond < RESCALE_BELOW)[0]
         if low.size:
             _rescaled(pattern.dense_t(low).transpose(0, 2, 1), b[low], y, rcond, low)
@@ -407,6 +420,21 @@ def _max_or_sum_at(mag: np.ndarray, idx: np.ndarray, N: int, ufunc) -> np.ndarra
     starts = np.flatnonzero(np.concatenate([[True], s[1:] != s[:-1]]))
     out[:, s[starts]] = ufunc.reduceat(mag[:, order], starts, axis=1)
     return out
+
+
+_POOLS: dict = {}
+
+
+def _pool(workers: int):
+    """A thread pool of ``workers`` threads, made once per size and process (a forked
+    child has none of its parent's threads)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    key = (os.getpid(), workers)
+    if key not in _POOLS:
+        _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="vibropower-lu")
+    return _POOLS[key]
 
 
 _SET_THREADS: list = []

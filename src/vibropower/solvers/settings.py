@@ -58,7 +58,9 @@ Keys
     Threads the compiled kernel runs on, each on its own range of frequency blocks
     (results do not depend on it, bit for bit); default the number of cores this process
     may use (``os.sched_getaffinity``), 1 the serial kernel.  The numpy path is serial
-    (its LAPACK calls use the BLAS threads).
+    (its LAPACK calls use the BLAS threads).  The dense direct solve runs its
+    per-frequency factorisations on as many threads, each on one BLAS thread (results
+    bit for bit those of one worker).
 """
 
 from __future__ import annotations
