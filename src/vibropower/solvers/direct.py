@@ -256,7 +256,9 @@ def solve_coo(
         # the chunks on OPTIONS["workers"] threads: LAPACK releases the GIL, and each
         # frequency is factored alone on one BLAS thread, so bit for bit as serially
         workers = max(1, min(OPTIONS["workers"], nf))
-        step = max(1, min(int(DENSE_CHUNK_BYTES // (16 * N * N)), -(-nf // workers)))
+        most = max(1, int(DENSE_CHUNK_BYTES // (16 * N * N)))
+        chunks = workers * -(-nf // (workers * most))  # a multiple of the workers
+        step = -(-nf // chunks)
         slices = [slice(lo, min(nf, lo + step)) for lo in range(0, nf, step)]
 
         def run(sl: slice) -> None:
