@@ -5,8 +5,7 @@ contributes ``r_k + r_(k+1)`` equations in its own form (mobility, impedance or 
 each end one block of boundary equations.  The square system is equilibrated (rows, then
 columns, scaled to unit max-norm) and solved: dense for small systems (one LU per
 frequency, with LAPACK's 1-norm condition estimate from it), sparse (block-banded) one
-frequency at a time for long chains.  It shares no
-code with the recursions.
+frequency at a time for long chains.  It shares no code with the recursions.
 """
 
 from __future__ import annotations
