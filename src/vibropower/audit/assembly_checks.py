@@ -170,7 +170,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
             absorbed[:] = own
         else:
             scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)
-            through = result.powers()
+            through = result.power_through()  # the DOFs' sums, not the own values
             if jm is not None:
                 v_res, f_res = _joint_residuals(result, jm)
             for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):

@@ -34,12 +34,21 @@ Keys
     already loaded in this process, or when the numpy path's work so far (this solve
     included) reaches ``"numba_work"``, so that small jobs never pay numba's import;
     True whenever numba is installed and the kernel covers the solve; False means the
-    numpy path.
+    numpy path.  An assembly's solve under ``backend="auto"`` counts its own work only,
+    against ``"numba_solve_work"`` (:func:`backend_for_work`): which solver it takes,
+    and any fallback, must not depend on what the process solved before.
 ``"numba_work"``
     The cost model's threshold for ``numba="auto"``: frequencies times the sum over the
     steps of the cube of each substructure's matrix size, summed over the process's
     solves on the numpy path, beyond which importing numba (about 0.8 s, once) is paid
     back; see ``docs/benchmarks.md``.
+``"numba_solve_work"``
+    With ``numba="auto"``, the work (as ``"numba_work"`` counts it) from which one
+    assembly solve under ``backend="auto"`` runs on the compiled kernels, whatever the
+    process solved before: the numpy and compiled paths round differently, and the
+    audit's fallback thresholds must see the same numbers in every process.  Below it
+    a solve takes milliseconds on numpy (the two-rafts example: 3e5); above it the
+    kernels save more per solve and a study of a few solves repays numba's import.
 ``"numba_r"``
     Largest interface size sent to the compiled kernel (its unblocked LU loses to
     LAPACK on large blocks).
@@ -49,7 +58,9 @@ Keys
     Threads the compiled kernel runs on, each on its own range of frequency blocks
     (results do not depend on it, bit for bit); default the number of cores this process
     may use (``os.sched_getaffinity``), 1 the serial kernel.  The numpy path is serial
-    (its LAPACK calls use the BLAS threads).
+    (its LAPACK calls use the BLAS threads).  The dense direct solve runs its
+    per-frequency factorisations on as many threads, each on one BLAS thread (results
+    bit for bit those of one worker).
 """
 
 from __future__ import annotations
@@ -71,7 +82,8 @@ def usable_cores() -> int:
     except (AttributeError, OSError):  # not on Linux
         return max(1, os.cpu_count() or 1)
 
-__all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend"]
+__all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend",
+           "backend_for_work"]
 
 #: Values of the ``backend`` argument of the solvers.
 BACKENDS = ("auto", "numpy", "numba")
@@ -110,6 +122,10 @@ class Settings:
     numba_work : float
         The cost model's threshold (>= 0) for ``numba="auto"``: frequencies times the
         sum of cubed matrix sizes, summed over the process's numpy solves; default 4e8.
+    numba_solve_work : float
+        The same measure for one assembly solve alone (>= 0), from which
+        ``backend="auto"`` takes the compiled kernels (:func:`backend_for_work`);
+        default 2e6.
     workers : int
         Threads of the compiled kernel (>= 1); default the cores this process may use
         (:data:`OPTIONS` counts them once, at import).
@@ -124,6 +140,7 @@ class Settings:
     numba: bool | str = "auto"
     numba_r: int = 16
     numba_work: float = 4e8
+    numba_solve_work: float = 2e6
     workers: int = field(default_factory=usable_cores)
 
 
@@ -177,6 +194,7 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "numba": _bool_or_auto,
     "numba_r": _int(0),
     "numba_work": _nonnegative,
+    "numba_solve_work": _nonnegative,
     "workers": _int(1),
 }
 _DEFAULTS = {f.name: f.default_factory() if f.default is MISSING  # type: ignore[operator]
@@ -328,3 +346,41 @@ def check_backend(backend: Any) -> str:
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     return backend
+
+
+def backend_for_work(work: float, settings: Settings) -> str:
+    """The backend of ``backend="auto"`` for a solve of ``work``, from the settings alone.
+
+    ``settings.numba``: False, ``"numpy"``; True, ``"numba"`` where the compiled kernels
+    import; ``"auto"``, ``"numba"`` where they import and ``work`` reaches
+    ``settings.numba_solve_work``, else ``"numpy"``.  Unlike the chain solver's cost model
+    (``vibropower.solvers.emm._kernel``), nothing here counts earlier solves, so that
+    the same system with the same options takes the same path in any process (a
+    kernel that failed to build in this process counts as not installed: it warned).
+
+    Parameters
+    ----------
+    work : float
+        Frequencies times the sum over the parts (or steps) of the cube of each one's
+        matrix size.
+    settings : Settings
+        The solve's settings (:meth:`Options.snapshot`).
+
+    Returns
+    -------
+    str
+        ``"numpy"`` or ``"numba"``.
+    """
+    if not settings.numba:
+        return "numpy"
+    if settings.numba == "auto" and work < settings.numba_solve_work:
+        return "numpy"
+    from .emm import _import_kernel
+
+    if _import_kernel() is None:  # numba missing, or its build failed here
+        return "numpy"
+    try:
+        from . import _numba_small  # noqa: F401  the tree kernel
+    except ImportError:
+        return "numpy"
+    return "numba"

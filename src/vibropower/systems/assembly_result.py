@@ -206,9 +206,21 @@ class AssemblyResult:
 
         As :meth:`power_into`: from each part's own matrix where its form gives it
         accurately (:meth:`~vibropower.Substructure.absorbed_power`), else the sum of its
-        DOFs' powers."""
+        DOFs' powers (:meth:`power_through`)."""
         if self.power_values is not None:
             return self.power_values[1].copy()
+        out = self.power_through()
+        offs, sizes = self.system.offsets, [p.n_terminals for p in self.system.parts]
+        for j, part in enumerate(self.system.parts):
+            sl = slice(offs[j], offs[j] + sizes[j])
+            own = part.absorbed_power(self.forces[:, sl]) if sizes[j] else None
+            if own is not None:
+                out[:, j] = own
+        return out
+
+    def power_through(self) -> np.ndarray:
+        """Net power through every part's DOFs, the sum of :meth:`dof_powers` per part, W,
+        ``(nf, n_parts)``: what the audit holds against the part's own-matrix value."""
         per_dof = self.dof_powers()
         sizes = np.array([p.n_terminals for p in self.system.parts])
         offs = np.asarray(self.system.offsets)
@@ -216,11 +228,6 @@ class AssemblyResult:
         some = sizes > 0  # reduceat cannot express an empty segment
         if per_dof.shape[1]:
             out[:, some] = np.add.reduceat(per_dof, offs[some], axis=1)
-        for j, part in enumerate(self.system.parts):
-            sl = slice(offs[j], offs[j] + sizes[j])
-            own = part.absorbed_power(self.forces[:, sl]) if sizes[j] else None
-            if own is not None:
-                out[:, j] = own
         return out
 
     def dof_powers(self) -> np.ndarray:
