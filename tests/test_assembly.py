@@ -443,10 +443,10 @@ def test_auto_falls_back_to_direct_when_the_audit_doubts(monkeypatch):
     real = tree.solve_tree_own
 
     def corrupted(*args, **kwargs):
-        F, V, rc, own = real(*args, **kwargs)
+        F, V, rc, own, ran = real(*args, **kwargs)
         V = V.copy()
         V[3, 1] *= 1.01  # one DOF at one frequency 1 % off: its joint no longer agrees
-        return F, V, rc, own
+        return F, V, rc, own, ran
 
     monkeypatch.setattr(tree, "solve_tree_own", corrupted)
     with warnings.catch_warnings():

@@ -132,11 +132,11 @@ def test_compiled_audit_doubt_falls_back_to_direct(monkeypatch):
     real = tree.solve_tree_own
 
     def corrupted(*args, **kwargs):
-        F, V, rc, own = real(*args, **kwargs)
+        F, V, rc, own, ran = real(*args, **kwargs)
         assert own is not None
         V = V.copy()
         V[3, 4] *= 1.01
-        return F, V, rc, own
+        return F, V, rc, own, ran
 
     monkeypatch.setattr(tree, "solve_tree_own", corrupted)
     with warnings.catch_warnings():

@@ -409,3 +409,19 @@ def test_a_nearly_rigid_parts_absorbed_power_is_its_own_not_a_difference():
     np.testing.assert_allclose(asm.powers()[:, asm.names.index("s")], exact, rtol=1e-12)
     # the rest still balances: the damper takes what the source gives, less the spring's
     np.testing.assert_allclose(res.dissipated(4), res.power(1) - exact, rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_an_assembly_result_says_which_backend_ran(backend):
+    """A tree (the two rafts), a path (solved as a chain) and the direct solve."""
+    from pathlib import Path
+
+    from vibropower.io import load_model
+
+    tree = load_model(Path(__file__).parents[1] / "examples" / "two_rafts.toml").assembly
+    assert tree.solve(backend=backend).backend == backend
+    assert tree.solve(backend=backend, keep="power", chunk_size=200).backend == backend
+    assert tree.solve(method="direct").backend == "numpy"
+    chain, _ = _mass_on_spring()
+    path = chain.to_assembly(force_in=1.0, velocity_out=[])
+    assert path.solve(backend=backend).backend == backend

@@ -177,7 +177,8 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     F *= sign
     V = np.take(_stacked(res.velocities, starts), col, axis=1)
     rc = res.matrices.get("rcond") if res.matrices else None
-    return F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes
+    return (F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes,
+            res.backend)
 
 
 def _stacked(blocks: list[np.ndarray], starts: np.ndarray) -> np.ndarray:

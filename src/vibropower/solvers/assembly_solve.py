@@ -97,8 +97,8 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     if chain is not None:
         try:
             try:
-                F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check,
-                                                             backend)
+                F, V, rc, used, chain_notes, ran = solve_as_chain(system, chain, method,
+                                                                  check, backend)
             except BackendError as exc:
                 if not chosen:
                     raise
@@ -108,18 +108,19 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
 
                 _kernel_failed(exc)
                 backend = "numpy"
-                F, V, rc, used, chain_notes = solve_as_chain(system, chain, method, check,
-                                                             backend)
+                F, V, rc, used, chain_notes, ran = solve_as_chain(system, chain, method,
+                                                                  check, backend)
             notes.extend(chain_notes)
             # audited (and warned about, or solved again directly) by the chain solver
-            return AssemblyResult(system, F, V, used, rc, tuple(notes))
+            return AssemblyResult(system, F, V, used, rc, tuple(notes), backend=ran)
         except (NotApplicableError, SingularSystemError) as exc:
             notes.append(f"chain: {exc}")
     if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
-                F, V, rc, own = solve_tree_own(system, topo, backend)
-            result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes), own)
+                F, V, rc, own, ran = solve_tree_own(system, topo, backend)
+            result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes), own,
+                                    backend=ran)
         except (NotApplicableError, np.linalg.LinAlgError) as exc:
             detail = str(exc) or "a step is exactly singular at some frequency"
             if method == "progressive":

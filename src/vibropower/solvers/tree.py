@@ -261,13 +261,14 @@ def solve_tree(
     numpy.linalg.LinAlgError
         An exactly singular step.
     """
-    F, V, rc, _ = solve_tree_own(system, topo, backend)
+    F, V, rc, _, _ = solve_tree_own(system, topo, backend)
     return F, V, rc
 
 
 def solve_tree_own(system, topo: Topology, backend: str = "auto"):
     """:func:`solve_tree`, and each part's own-matrix power ``1/2 Re(f^H Y f)`` ``(nf,
-    n_parts)`` where the compiled kernel computed it with the velocities (else None)."""
+    n_parts)`` where the compiled kernel computed it with the velocities (else None), and
+    the backend that ran: ``(F, V, rcond, own, backend)``."""
     # work as the chain's cost model counts it: frequencies x sum of block sizes cubed
     work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
     solver = _Steps(backend, work)
@@ -290,7 +291,7 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
             from numba.core.errors import NumbaError
 
             try:
-                return _solve_compiled(system, topo, plan, F)
+                return (*_solve_compiled(system, topo, plan, F), "numba")
             except NumbaError as exc:  # numba or LLVM cannot build it here: the steps
                 warnings.warn(
                     f"vibropower: the compiled tree kernel failed to build here "
@@ -348,7 +349,7 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
     # velocities from each part's own equation
     for p in topo.order:
         _velocities(system, p, steps[p], F, V, v0)
-    return F, V, rc, None
+    return F, V, rc, None, solver.backend
 
 
 def _plan(system, topo: Topology, v0: dict):

@@ -492,6 +492,7 @@ def _solve_power(system: System, method, check: bool, backend, chunk_size):
     dof_p, part_p = np.empty((nf, N)), np.empty((nf, len(system.parts)))
     p_in, rc = np.empty(nf), np.ones(nf)
     methods: list[str] = []
+    backends: list[str] = []
     notes: list[str] = []
     reports = []
     for i in range(0, nf, step):
@@ -501,6 +502,7 @@ def _solve_power(system: System, method, check: bool, backend, chunk_size):
         if part.rcond is not None:
             rc[sl] = part.rcond
         methods.append(part.method)
+        backends.append(part.backend)
         notes.extend(n for n in part.notes if n not in notes)
         if check:
             reports.append(part.check())
@@ -510,6 +512,7 @@ def _solve_power(system: System, method, check: bool, backend, chunk_size):
     empty = np.zeros((nf, 0), dtype=complex)
     return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else
                           " and ".join(used) + " (by frequency chunk)", rc, tuple(notes),
+                          backend=" and ".join(sorted(set(backends))),
                           kept="power", power_values=(dof_p, part_p, p_in),
                           audit=_joined(reports) if reports else None)
 

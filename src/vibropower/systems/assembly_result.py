@@ -41,6 +41,9 @@ class AssemblyResult:
         ``(nf, n_parts)``: each part's ``1/2 Re(f^H Y f)`` from its own matrix and the
         solved forces, where the compiled tree kernel formed it in the pass that computes
         ``Y f`` (the audit then reads it instead of forming ``Y f`` again); else None.
+    backend : str
+        What ran the solve: ``"numpy"`` (numpy, LAPACK, scipy.sparse) or ``"numba"`` (the
+        compiled kernels).
     kept : {"all", "power"}
         What the solve kept (``Assembly.solve(keep=...)``): with ``"power"``, ``forces``
         and ``velocities`` are empty, :meth:`force` and :meth:`velocity` raise, and the
@@ -87,6 +90,7 @@ class AssemblyResult:
     rcond: np.ndarray | None = None
     notes: tuple[str, ...] = ()
     own_power: np.ndarray | None = None
+    backend: str = "numpy"
     kept: str = "all"
     power_values: tuple | None = field(default=None, repr=False)
     audit: object = field(default=None, repr=False)
