@@ -162,6 +162,15 @@ def count_argument(value: Any, name: str, low: int = 1) -> int | None:
     """A keyword argument that is a count (``chunk_size=``, ``batch_size=``, ...): None,
     or an integer (Python or numpy, not a bool) ``>= low``, as an int.
 
+    Parameters
+    ----------
+    value : object
+        What the caller gave.
+    name : str
+        The argument's name, for the message.
+    low : int
+        The least count accepted.
+
     Raises
     ------
     InputError
