@@ -128,16 +128,20 @@ class Result:
             f"{what} were not kept: this chain was solved with keep='power' (interface "
             "powers only); solve with keep='all' (the default) for forces and velocities")
 
-    def _dof(self, ref) -> tuple[int, int, float]:
-        """A DOF reference ``"name.dof"`` as ``(interface index, column, sign)``: the force
-        applied *to* the named substructure there is ``sign * F_k[:, column]``."""
-        name, dof = parse_ref(ref)
+    def _by_name(self, name: str) -> int:
+        """0-based index of the one substructure named ``name``."""
         hits = [i for i, n in enumerate(self.names) if n == name]
         if len(hits) != 1:
             raise InputError(
                 f"{'no' if not hits else 'more than one'} substructure named {name!r} in "
                 f"this chain ({', '.join(map(str, self.names[:20]))})")
-        i = hits[0]
+        return hits[0]
+
+    def _dof(self, ref) -> tuple[int, int, float]:
+        """A DOF reference ``"name.dof"`` as ``(interface index, column, sign)``: the force
+        applied *to* the named substructure there is ``sign * F_k[:, column]``."""
+        name, dof = parse_ref(ref)
+        i = self._by_name(name)
         if not self.substructures:
             raise InputError("this result holds no substructures to look DOF labels up in")
         sub = self.substructures[i]
@@ -280,12 +284,7 @@ class Result:
             Substructure number, ``1 .. n``, or name.
         """
         if isinstance(k_or_name, str):
-            hits = [i for i, n in enumerate(self.names) if n == k_or_name]
-            if len(hits) != 1:
-                raise InputError(
-                    f"{'no' if not hits else 'more than one'} substructure named "
-                    f"{k_or_name!r} in this chain ({', '.join(map(str, self.names[:20]))})")
-            k_or_name = hits[0] + 1
+            k_or_name = self._by_name(k_or_name) + 1
         return self.dissipated(k_or_name)
 
     @property
