@@ -97,3 +97,31 @@ def test_the_memory_estimate_counts_modes(monkeypatch):
     with pytest.raises(limits.MemoryLimitError, match="2 terminal DOFs and 10000 modes"):
         vp.Chain([vp.Beam("free-free", 2.0, inputs=[0.5], outputs=[1.5], n_modes=10_000,
                           mass=5.0, omega1=50.0)], omega=vp.log_sweep(1.0, 1000.0, 500))
+
+
+def test_an_mtx_header_claiming_more_than_fits_is_refused_before_reading(tmp_path,
+                                                                          monkeypatch):
+    """A 3-line .mtx claiming 1e8 DOFs read for minutes at 17 GB (issue 21, item 10)."""
+    import scipy.io
+
+    from vibropower.core.limits import MemoryLimitError
+    from vibropower.io.fe_files import read_matrix
+
+    big = tmp_path / "k.mtx"
+    big.write_text("%%MatrixMarket matrix coordinate real symmetric\n"
+                   "100000000 100000000 10000000000\n1 1 1.0\n")
+    dense = tmp_path / "m.mtx"
+    dense.write_text("%%MatrixMarket matrix array real general\n200000 200000\n1.0\n")
+    real = scipy.io.mmread
+
+    def unread(*a, **k):
+        raise AssertionError("the body was read")
+
+    monkeypatch.setattr(scipy.io, "mmread", unread)  # refused from the header alone
+    for path in (big, dense):
+        with pytest.raises(MemoryLimitError, match=rf"stiffness file '{path.name}' \("):
+            read_matrix(path, "stiffness")
+    monkeypatch.setattr(scipy.io, "mmread", real)
+    ok = tmp_path / "ok.mtx"
+    ok.write_text("%%MatrixMarket matrix coordinate real symmetric\n2 2 2\n1 1 2.0\n2 2 3.0\n")
+    assert read_matrix(ok, "stiffness").toarray().tolist() == [[2.0, 0.0], [0.0, 3.0]]

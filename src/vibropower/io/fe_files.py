@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.limits import check_memory
 
 __all__ = ["read_matrix", "read_labels"]
 
@@ -45,8 +46,15 @@ def read_matrix(path: str | Path, what: str = "matrix"):
         raise InputError(f"{what} file {name!r} not found (looked in {path.parent})")
     try:
         if name.endswith((".mtx", ".mtx.gz", ".mm")):
-            from scipy.io import mmread
+            from scipy.io import mminfo, mmread
 
+            # the header's declared size first: a 3-line file claiming 1e8 DOFs read for
+            # minutes at 17 GB before anything said no
+            rows, cols, entries, fmt, _, symmetry = mminfo(path)
+            nbytes = (16.0 * rows * cols if fmt == "array" else
+                      24.0 * entries * (1 if symmetry == "general" else 2) + 8.0 * rows)
+            check_memory(nbytes, f"{what} file {name!r} ({rows} x {cols}, {entries} "
+                         "entries declared)")
             m = mmread(path)
         elif name.endswith(".npz"):
             m = sp.load_npz(path)
