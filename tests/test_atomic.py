@@ -20,8 +20,10 @@ def _files(d: Path) -> dict:
 
 
 def test_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monkeypatch):
-    """Ctrl-C after every new file is complete but before the swap (reliability round 2,
-    item 13)."""
+    """Ctrl-C after every new file is complete but before the renames (reliability round
+    2, item 13)."""
+    import contextlib
+
     from vibropower.io import atomic
 
     out = tmp_path / "o"
@@ -31,10 +33,12 @@ def test_interrupted_run_leaves_the_old_set_whole(tmp_path, capsys, monkeypatch)
     before = _files(out)
     model.write_text(DAMPED_MODEL.replace("mass = 1.0", "mass = 2.0"))
 
-    def interrupted(a, b):
-        raise KeyboardInterrupt  # after every new file is complete, before the swap
+    @contextlib.contextmanager
+    def interrupted():
+        raise KeyboardInterrupt  # after every new file is complete, before the renames
+        yield
 
-    monkeypatch.setattr(atomic, "_exchange", interrupted)
+    monkeypatch.setattr(atomic, "_signals_held", interrupted)
     assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 130
     assert "no result file was replaced" in one_error_line(capsys)
     assert _files(out) == before
@@ -151,3 +155,40 @@ def test_stale_temporaries_are_removed(tmp_path, capsys):
     capsys.readouterr()
     assert not any(p.exists() for p in (*stale, legacy))
     assert fresh.exists()
+
+
+def test_a_result_set_leaves_other_programs_files_and_shells_alone(tmp_path, capsys,
+                                                                    monkeypatch):
+    """Files another program creates in --out during the run stay, and the directory is
+    the same one (a shell standing in it is not left in a deleted copy); a writable --out
+    under a read-only parent is written (issue 21, item 14)."""
+    import os
+    import stat
+
+    from vibropower.io import atomic
+
+    out = tmp_path / "o"
+    model = write_model(tmp_path, DAMPED_MODEL)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    inode = os.stat(out).st_ino
+    real = atomic.atomic_write_all
+
+    def meanwhile(writers):  # another program writes while the set is being written
+        (out / "other.log").write_text("theirs")
+        return real(writers)
+
+    monkeypatch.setattr(atomic, "atomic_write_all", meanwhile)
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    monkeypatch.undo()
+    assert (out / "other.log").read_text() == "theirs"
+    assert os.stat(out).st_ino == inode
+    assert sorted(p.name for p in out.iterdir()) == ["interfaces.npz", "other.log",
+                                                     "power.csv"]
+    if os.geteuid() == 0:
+        return  # root writes under a read-only parent anyway: nothing to show
+    tmp_path.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+    finally:
+        tmp_path.chmod(stat.S_IRWXU)
+    capsys.readouterr()

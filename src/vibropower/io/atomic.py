@@ -3,11 +3,10 @@
 A reader therefore sees either the old complete file or the new complete one, never a
 truncated result, even if the writer fails or is interrupted half way.
 
-:func:`atomic_write_set` replaces the result files of one run *as a set*: they are
-written into a fresh directory beside the output directory, which is then exchanged with
-it in one ``renameat2(RENAME_EXCHANGE)`` (Linux), so a reader sees the old set or the new
-one, never a mix.  Where that is not possible the files are renamed one by one with
-SIGINT and SIGTERM held back, so an interrupt cannot fall between two renames.
+:func:`atomic_write_set` replaces the result files of one run *as a set*: every file
+is completed as a temporary in the output directory first, then they are renamed onto
+their targets with SIGINT and SIGTERM held back, so an interrupt cannot fall between two
+renames; nothing else in the directory is touched.
 
 Temporary names carry the writer's process id (``.power.csv.vp1234-abcd.tmp``); files and
 directories of that naming whose process is gone are removed by the next write there.
@@ -245,46 +244,24 @@ def remove_stale_temporaries(directory: str | os.PathLike, names: Sequence[str] 
     return removed
 
 
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
-    import ctypes
-    import ctypes.util
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        fn = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    at_fdcwd, rename_exchange = -100, 2
-    rc = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
-    if rc == 0:
-        return True
-    err = ctypes.get_errno()
-    if err in (22, 38, 95, 18, 16):  # EINVAL, ENOSYS, EOPNOTSUPP, EXDEV, EBUSY
-        return False
-    raise OSError(err, os.strerror(err), str(b))
-
-
 def atomic_write_set(
     out: str | os.PathLike, writers: Mapping[str, Callable[[IO[bytes]], None]]
 ) -> list[Path]:
     """Write the files of one result set into directory ``out``, replacing the old set whole.
 
-    The files are written into a fresh directory beside ``out``; the other regular files
-    of ``out`` are hard-linked into it; then the two directories are exchanged atomically
-    and the old one removed.  A reader of ``out`` sees the old set or the new one, never a
-    mix, even if the writer is interrupted or killed.  When ``out`` holds subdirectories
-    (or the platform cannot exchange directories) the files are renamed into ``out`` one
-    by one instead, with SIGINT and SIGTERM held back until the last rename.
+    Every file is completed as a temporary beside its target first; only then are they
+    renamed onto their targets, with SIGINT and SIGTERM held back until the last rename
+    (:func:`atomic_write_all`).  An interrupt or a failure before that leaves the old set
+    whole; after it, the new set is whole.  Nothing else in ``out`` is touched: files
+    other programs create there during the run stay, and a shell whose working directory
+    is ``out`` stays in it.  (A reader listing ``out`` during the microseconds of the
+    renames may see some new files beside old ones.)
 
     Parameters
     ----------
     out : path-like
-        Output directory; created (with its parents) if missing.
+        Output directory; created (with its parents) if missing, and removed again if the
+        set then fails to be written.
     writers : mapping of str to callable
         File name in ``out`` -> ``write(fh)`` as in :func:`atomic_write`.
 
@@ -294,75 +271,18 @@ def atomic_write_set(
         The files written, in order.
     """
     out = Path(out).absolute()
-    if out.exists():
-        out = out.resolve()
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(parent)
-    if out.is_dir():
-        remove_stale_temporaries(out, list(writers))
-    targets = [out / name for name in writers]
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(20, "not a directory", str(out))
-    others = list(os.scandir(out)) if out.is_dir() else []
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out.parent)  # dead runs' leftovers beside it (.new, .old)
     try:
-        cwd = Path.cwd().resolve()
-    except OSError:
-        cwd = None
-    # Exchanging the directory a shell (or this process) is in would leave it in the
-    # removed old one: write file by file into the working directory and its ancestors.
-    inside = cwd is not None and (cwd == out or out in cwd.parents)
-    if inside or any(e.is_dir(follow_symlinks=False) for e in others) or out.is_symlink():
-        out.mkdir(parents=True, exist_ok=True)
-        return atomic_write_all({out / n: w for n, w in writers.items()})
-    new = Path(tempfile.mkdtemp(prefix=f".{_short(out.name)}.vp{os.getpid()}-", suffix=".new",
-                                dir=parent))
-    try:
-        for name, write in writers.items():
-            with open(new / name, "wb") as fh:
-                write(fh)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(new / name, _default_mode())
-        with _signals_held():
-            if out.is_dir():
-                for e in os.scandir(out):  # again: what is there now
-                    if e.name in writers:
-                        continue
-                    if e.is_dir(follow_symlinks=False):
-                        raise _FallbackError
-                    os.link(e.path, new / e.name, follow_symlinks=False)
-                keep = out.stat().st_mode & 0o7777
-                os.chmod(new, keep)
-                for name in writers:  # a replaced file keeps its mode
-                    old = out / name
-                    if old.is_file() and not old.is_symlink():
-                        os.chmod(new / name, old.stat().st_mode & 0o7777)
-                if not _exchange(new, out):
-                    raise _FallbackError
-            else:
-                os.chmod(new, 0o777 & ~_umask())
-                os.rename(new, out)
-                return targets
-    except _FallbackError:
-        shutil.rmtree(new, ignore_errors=True)
-        return atomic_write_all({out / n: w for n, w in writers.items()})
+        return atomic_write_all({out / name: w for name, w in writers.items()})
     except BaseException:
-        shutil.rmtree(new, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if still empty: nobody else's file goes with it
         raise
-    # `new` now names the old set (hard links and replaced files): remove it
-    shutil.rmtree(new, ignore_errors=True)
-    return targets
-
-
-class _FallbackError(Exception):
-    """The directory exchange is not possible here: rename file by file."""
-
-
-def _umask() -> int:
-    umask = os.umask(0o022)
-    os.umask(umask)
-    return umask
 
 
 def _default_mode() -> int:
