@@ -416,3 +416,30 @@ def test_bad_grids_and_csds_and_mode_counts_are_input_errors():
     with pytest.raises(vp.InputError, match="n_modes must be an integer in 1..2, got 'two'"):
         vp.FEModel(np.eye(3), np.diag([1.0, 2.0, 3.0]), n_modes="two", inputs=[0],
                    outputs=[1]).substructure(np.array([1.0, 2.0]))
+
+
+def test_unclear_assembly_and_band_inputs_say_what_is_wrong(tmp_path, capsys):
+    """Issue 21, item 15: a boolean force taken as 1 N, a grid mismatch without ranges,
+    NaN bands from NaN powers, method 'emm' on an assembly file run as progressive."""
+    from pathlib import Path
+
+    from vibropower.app.cli import main
+
+    w = np.array([10.0, 100.0])
+    asm = vp.Assembly(w)
+    asm.add(vp.Mass(1.0, name="m"))
+    asm.force("m.in1", True)
+    with pytest.raises(vp.BoundaryError, match="a boolean is no force or velocity"):
+        asm.solve()
+    asm = vp.Assembly(w)
+    asm.add(vp.Substructure.from_mobility(np.array([1.0, 2.0, 3.0]), np.ones((3, 1, 1)), 1,
+                                          name="d"))
+    with pytest.raises(vp.InterfaceError, match=r"\(3 points, 1..3 rad/s\) from the "
+                       r"assembly's \(2 points, 10..100 rad/s\)"):
+        asm.system()
+    with pytest.raises(vp.InputError, match="not finite .* at 1 frequencies"):
+        vp.band_power(vp.log_sweep(10.0, 1000.0, 50), np.r_[np.ones(49), np.nan])
+    model = Path(__file__).parents[1] / "examples" / "two_rafts.toml"
+    assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--method", "emm"]) == 2
+    assert "method 'emm' is a chain solver; an assembly file takes" in capsys.readouterr().err

@@ -190,6 +190,10 @@ class ModelSpec:
         """
         m = method or self.method
         if self.assembly is not None:
+            if m in ("emm", "eim"):
+                raise InputError(
+                    f"{self.path.name}: method {m!r} is a chain solver; an assembly file "
+                    "takes 'auto', 'progressive' or 'direct'")
             return self.assembly.solve(
                 method="direct" if m == "direct" else "auto" if m == "auto" else "progressive"
             )

@@ -193,6 +193,11 @@ def band_power(
         raise InputError(
             f"band_power: power must have shape (nf, ...) with nf = {w.size}, got {p.shape}"
         )
+    bad = ~np.all(np.isfinite(p.reshape(w.size, -1)), axis=1)
+    if np.any(bad):
+        raise InputError(f"band_power: power is not finite (inf or NaN) at {int(bad.sum())} "
+                         f"frequencies (first {w[np.argmax(bad)]:.6g} rad/s): its bands would "
+                         "be too")
     if how not in ("mean", "integral"):
         raise InputError(f"band_power: how must be 'mean' or 'integral', got {how!r}")
     if partial not in ("drop", "keep"):

@@ -312,8 +312,8 @@ class Assembly:
                 or np.allclose(sub.omega, omega, rtol=1e-12, atol=0)
             )):
                 raise InterfaceError(
-                    f"part {name!r} has a different frequency grid ({sub.omega.size} points) "
-                    f"from the assembly's ({omega.size} points)"
+                    f"part {name!r} has a different frequency grid ({_span(sub.omega)}) from "
+                    f"the assembly's ({_span(omega)})"
                 )
             parts.append(sub if sub.name == name else sub.renamed(name))
         offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
@@ -550,7 +550,18 @@ def _gc_paused():
             gc.enable()
 
 
+def _span(w: np.ndarray) -> str:
+    return (f"{w.size} points, {w[0]:.6g}..{w[-1]:.6g} rad/s" if w.size else "no points")
+
+
 def _spectrum(value, nf: int, what: str) -> np.ndarray:
+    try:
+        boolean = np.asarray(value).dtype.kind == "b"
+    except (TypeError, ValueError):
+        boolean = False
+    if boolean:
+        raise BoundaryError(f"{what} must be a number or an (nf,) spectrum, got {value!r} "
+                            "(a boolean is no force or velocity)")
     try:
         v = np.asarray(value, dtype=complex)
     except (TypeError, ValueError):
