@@ -187,3 +187,25 @@ def test_check_fails_on_non_finite(value):
     report = bad.check()
     assert not report.ok
     assert "non-finite" in report.messages[0] and "1 frequencies" in report.messages[0]
+
+
+def test_powers_that_overflow_fail_the_audit_on_chains_and_assemblies():
+    """A 1e160 N drive on a damper: F and V finite, 1/2 Re(F^H V) inf; inf - inf is NaN and
+    passed every tolerance, so check().ok was True (issue 21, item 1)."""
+    w = np.array([10.0, 100.0])
+    chain = vp.Chain([vp.Damper(1.0, name="d")], omega=w)
+    asm = vp.Assembly(w)
+    for part in (vp.Damper(1.0, ports=1, name="d"), vp.Mass(1.0, name="m"),
+                 vp.Spring(1.0, 0.1, ports=1, name="s")):
+        asm.add(part)
+    asm.join("d.in1", "m.in1", "s.in1")
+    asm.force("d.in1", 1e160)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        results = [chain.solve(force_in=1e160, velocity_out=0), asm.solve()]
+    for res in results:
+        report = res.check()
+        assert not report.ok
+        assert report.messages[0].startswith("the powers overflow")
+    with pytest.warns(vp.NumericalWarning, match="the powers overflow"):
+        chain.solve(force_in=1e160, velocity_out=0)

@@ -150,6 +150,11 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     finite = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(V), axis=1)
     if not np.all(finite):
         msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        over = finite & ~np.all(np.isfinite(result.power_through()), axis=1)
+    if np.any(over):
+        msgs.append(f"the powers overflow (the forces and velocities are finite, their "
+                    f"products are not) at {_freqs(omega, over)}: scale the sources down")
     offsets = np.asarray(system.offsets, dtype=int)
     sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
     jm = _joint_members(system)
@@ -178,8 +183,10 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
         total = np.sum(scales, axis=1)
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
-        resid = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])
+        with np.errstate(invalid="ignore"):  # inf - inf: an overflow, not a balance
+            resid = np.abs(absorbed - through) / np.maximum(scales, floor[:, None])
         resid[~finite] = np.inf
+        resid[np.isnan(resid)] = np.inf  # NaN is a failure, as in the chain audit
         over = resid > balance_tol
         gens = absorbed < -1e-9 * np.maximum(scales, floor[:, None])
         for p in np.flatnonzero(np.any(over, axis=0) | np.any(gens, axis=0)).tolist():
@@ -197,8 +204,9 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                     f"(down to {absorbed[:, p].min():.3g} W) at {_freqs(omega, gen)}"
                 )
         sources = result.input_power()
-        overall = np.abs(sources - np.sum(through, axis=1)) / np.maximum(total, floor)
-        overall[~finite] = np.inf
+        with np.errstate(invalid="ignore"):
+            overall = np.abs(sources - np.sum(through, axis=1)) / np.maximum(total, floor)
+        overall[~finite | np.isnan(overall)] = np.inf
         bad = overall > balance_tol
         if np.any(bad):
             msgs.append(

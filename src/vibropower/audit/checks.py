@@ -17,7 +17,7 @@ extended precision (:func:`power_error`); that estimate decides, not the indicat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -335,8 +335,36 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     CheckReport
     """
     rcond = result.matrices.get("rcond") if result.matrices else None
-    return report(result.omega, result.substructures, result.method,
-                  audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
+    found = report(result.omega, result.substructures, result.method,
+                   audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
+    return with_power_overflow(found, result.omega, result.powers(),
+                               _finite_rows(result))
+
+
+def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarray,
+                        finite: np.ndarray) -> CheckReport:
+    """``found``, failed where the powers overflow although F and V are finite.
+
+    ``1/2 Re(F^H V)`` of finite values can be inf (a 1e160 N drive): no balance then
+    means anything, and ``inf - inf`` is NaN, which no tolerance test catches.
+
+    Parameters
+    ----------
+    found : CheckReport
+        The audit so far.
+    omega : numpy.ndarray
+        ``(nf,)`` rad/s.
+    powers : numpy.ndarray
+        ``(nf, m)`` W: the result's powers (interfaces, or parts).
+    finite : numpy.ndarray
+        ``(nf,)``: where the forces and velocities are finite (already reported).
+    """
+    over = finite & ~np.all(np.isfinite(powers), axis=1)
+    if not np.any(over):
+        return found
+    msg = (f"the powers overflow (the forces and velocities are finite, their products "
+           f"are not) at {_freqs(omega, over)}: scale the sources down")
+    return replace(found, ok=False, messages=(msg, *found.messages))
 
 
 def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
