@@ -337,7 +337,13 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     rcond = result.matrices.get("rcond") if result.matrices else None
     found = report(result.omega, result.substructures, result.method,
                    audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
-    return with_power_overflow(found, result.omega, result.powers(),
+    terms = _terms(result)
+    # the kernel formed every interface power with its terms: no second pass over F, V
+    powers = result.powers().T if terms is None else terms[5]
+    with np.errstate(invalid="ignore"):
+        if np.isfinite(np.sum(powers)):  # one add: no inf, no NaN anywhere
+            return found
+    return with_power_overflow(found, result.omega, np.asarray(powers).T,
                                _finite_rows(result))
 
 
