@@ -443,3 +443,29 @@ def test_unclear_assembly_and_band_inputs_say_what_is_wrong(tmp_path, capsys):
     assert main(["run", str(model), "--out", str(tmp_path / "o"), "--no-plot",
                  "--method", "emm"]) == 2
     assert "method 'emm' is a chain solver; an assembly file takes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["directory", "fifo"])
+def test_fe_and_spectrum_paths_that_are_no_regular_file_say_what_they_are(tmp_path, kind):
+    """They said 'not found' (issue 21, item 15); a FIFO is never opened (it would block)."""
+    import os
+    import re
+
+    from vibropower.core.spectra import read_spectrum
+    from vibropower.io.fe_files import read_matrix
+
+    path = tmp_path / "k.mtx"
+    if kind == "directory":
+        path.mkdir()
+        said = "a directory"
+    else:
+        os.mkfifo(path)
+        said = "a FIFO (named pipe)"
+    said = re.escape(said)
+    with pytest.raises(vp.InputError, match=f"stiffness file .*k.mtx' is {said}, not a "
+                       "regular file"):
+        read_matrix(path, "stiffness")
+    with pytest.raises(vp.InputError, match=f"spectrum file .*k.mtx' is {said}"):
+        read_spectrum(path)
+    with pytest.raises(vp.InputError, match="stiffness file 'none.mtx' not found"):
+        read_matrix(tmp_path / "none.mtx", "stiffness")

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .files import special_kind
 
 __all__ = ["read_spectrum", "spectrum_on_grid"]
 
@@ -45,8 +46,12 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     path = Path(path)
     name = path.name
-    if not path.is_file():
-        raise InputError(f"spectrum file {name!r} not found (looked in {path.parent})")
+    try:
+        kind = special_kind(path)
+    except OSError:
+        raise InputError(f"spectrum file {name!r} not found (looked in {path.parent})") from None
+    if kind is not None:
+        raise InputError(f"spectrum file {str(path)!r} is {kind}, not a regular file")
     if name.endswith(".npz"):
         try:
             with np.load(path, allow_pickle=False) as z:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.files import special_kind
 from ..core.limits import check_memory
 
 __all__ = ["read_matrix", "read_labels"]
@@ -42,8 +43,12 @@ def read_matrix(path: str | Path, what: str = "matrix"):
 
     path = Path(path)
     name = path.name
-    if not path.is_file():
-        raise InputError(f"{what} file {name!r} not found (looked in {path.parent})")
+    try:
+        kind = special_kind(path)
+    except OSError:
+        raise InputError(f"{what} file {name!r} not found (looked in {path.parent})") from None
+    if kind is not None:
+        raise InputError(f"{what} file {str(path)!r} is {kind}, not a regular file")
     try:
         if name.endswith((".mtx", ".mtx.gz", ".mm")):
             from scipy.io import mminfo, mmread

@@ -25,6 +25,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..core.errors import InputError, ModelFileError, VibropowerError
+from ..core.files import special_kind
 from ..core.frequency import hz_to_rad, linear_sweep, log_sweep
 from ..core.limits import MemoryLimitError, check_model_memory
 from ..core.substructure import Substructure
@@ -274,17 +275,8 @@ def load_model(path: str | Path) -> ModelSpec:
 
 def _regular_file(path: Path, what: str) -> None:
     """Refuse what is not a regular file: reading a FIFO or a device blocks or never ends."""
-    import stat
-
-    mode = path.stat().st_mode  # FileNotFoundError passes through to the caller
-    if not stat.S_ISREG(mode):
-        kind = (
-            "a directory"
-            if stat.S_ISDIR(mode)
-            else "a FIFO (named pipe)"
-            if stat.S_ISFIFO(mode)
-            else "a device or socket"
-        )
+    kind = special_kind(path)  # FileNotFoundError passes through to the caller
+    if kind is not None:
         raise ModelFileError(f"{what} is {kind}, not a regular file")
 
 

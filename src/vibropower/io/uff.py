@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError, NumericalWarning
+from ..core.files import special_kind
 from ..core.frequency import as_omega, hz_to_rad, rad_to_hz
 
 __all__ = ["read_uff", "UffFrf", "uff_substructure", "resample", "write_uff", "DIRECTIONS"]
@@ -304,17 +305,12 @@ def read_uff(path: str | Path) -> UffFrf:
     """
     path = _as_path(path, "read_uff")
     name = path.name
-    if not path.is_file():
-        import stat
-
-        try:
-            mode = path.stat().st_mode
-        except OSError:
-            raise InputError(
-                f"universal file {name!r} not found (looked in {path.parent})") from None
-        what = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)"
-                if stat.S_ISFIFO(mode) else "a device or socket")
-        raise InputError(f"universal file {str(path)!r} is {what}, not a regular file")
+    try:
+        kind = special_kind(path)
+    except OSError:
+        raise InputError(f"universal file {name!r} not found (looked in {path.parent})") from None
+    if kind is not None:
+        raise InputError(f"universal file {str(path)!r} is {kind}, not a regular file")
     pyuff = _pyuff()
     try:
         sets = pyuff.UFF(str(path)).read_sets()
