@@ -469,3 +469,18 @@ def test_fe_and_spectrum_paths_that_are_no_regular_file_say_what_they_are(tmp_pa
         read_spectrum(path)
     with pytest.raises(vp.InputError, match="stiffness file 'none.mtx' not found"):
         read_matrix(tmp_path / "none.mtx", "stiffness")
+
+
+def test_an_undamped_resonance_on_an_assemblys_grid_is_named():
+    """An undamped mass on a spring driven at sqrt(k/m) = 100 rad/s: the singular solve said
+    'at some frequency' (issue 21, item 15)."""
+    w = np.array([50.0, 100.0, 150.0, 200.0])
+    asm = vp.Assembly(w)
+    asm.add(vp.Mass(1.0, name="m"))
+    asm.add(vp.Spring(1e4, 0.0, ports=1, name="k"))
+    asm.join("m.in1", "k.in1")
+    asm.force("m.in1", 1.0)
+    for method in ("auto", "direct"):
+        with pytest.raises(vp.SingularSystemError, match=r"exactly singular at 100 rad/s "
+                           r"\(an undamped resonance on the grid"):
+            asm.solve(method=method)

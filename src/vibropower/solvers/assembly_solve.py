@@ -140,13 +140,35 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
             with np.errstate(all="ignore"):
                 F, V, rc = solve_assembly_direct(system)
         except np.linalg.LinAlgError:
+            at = _singular_frequencies(system, solve_assembly_direct)
+            where = ", ".join(f"{system.omega[i]:.6g}" for i in at[:5]) + (
+                f" and {len(at) - 5} more" if len(at) > 5 else "")
             raise SingularSystemError(
-                "; ".join([*notes, "direct: the assembled system is exactly singular at some "
-                           "frequency (a part or group of parts that nothing holds: a free "
-                           "series element, a DOF left undetermined?)"])
+                "; ".join([*notes, f"direct: the assembled system is exactly singular at "
+                           f"{where} rad/s (an undamped resonance on the grid, or a part or "
+                           "group of parts that nothing holds: a free series element, a DOF "
+                           "left undetermined?)"])
             ) from None
         result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
     if check:
         for msg in (report or result.check()).messages:
             warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=3)
     return result
+
+
+def _singular_frequencies(system, solve, lo: int = 0, hi: int | None = None) -> list[int]:
+    """The frequencies at which ``solve`` finds ``system`` exactly singular, by bisection:
+    a few solves of halving chunks, only on the error path."""
+    hi = system.omega.size if hi is None else hi
+    if hi <= lo:
+        return []
+    try:
+        with np.errstate(all="ignore"):
+            solve(system.frequency_slice(slice(lo, hi)))
+        return []
+    except np.linalg.LinAlgError:
+        if hi - lo == 1:
+            return [lo]
+    mid = (lo + hi) // 2
+    return (_singular_frequencies(system, solve, lo, mid)
+            + _singular_frequencies(system, solve, mid, hi))
