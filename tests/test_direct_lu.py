@@ -243,3 +243,34 @@ def test_dense_solve_on_workers_equals_one_worker_bit_for_bit():
     with options(workers=2):
         two = direct.solve_coo(rows, cols, vals, b)
     assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1])
+
+
+def test_the_sparse_path_estimates_the_condition_too():
+    """Above DENSE_LIMIT unknowns the sparse LU reported no rcond at all, so a near-singular
+    loop (23 % off at 1604 unknowns) went unflagged (issue 21, item 2)."""
+    rng = np.random.default_rng(7)
+    N, nf = direct.DENSE_LIMIT + 50, 3
+    # a banded sparse matrix, then one frequency made nearly singular, one exactly
+    offsets = (-2, -1, 0, 1, 2)
+    rows = np.concatenate([np.arange(max(0, -k), N - max(0, k)) for k in offsets])
+    cols = np.concatenate([np.arange(max(0, k), N - max(0, -k)) for k in offsets])
+    vals = rng.normal(size=(nf, rows.size)) + 1j * rng.normal(size=(nf, rows.size))
+    vals[:, rows == cols] += 8.0  # diagonally dominant: well conditioned
+    A = np.zeros((nf, N, N), complex)
+    for f in range(nf):
+        np.add.at(A[f], (rows, cols), vals[f])
+    # frequency 1: one row scaled to 1e-13 of the others (a near-null direction)
+    near = rows == 5
+    vals[1, near] *= 1e-13
+    A[1, 5] *= 1e-13
+    vals[2, (rows == 7) | (cols == 7)] = 0.0  # row and column 7 empty: exactly singular
+    b = rng.normal(size=(nf, N)) + 1j * rng.normal(size=(nf, N))
+    x, rc = direct._sparse_solves(rows, cols, vals, b, N)
+    np.testing.assert_allclose(x[0], np.linalg.solve(A[0], b[0]), rtol=1e-10, atol=1e-12)
+    ratio = rc[:2] / true_rcond1(A[:2])
+    assert np.all(ratio > 0.5) and np.all(ratio < 10), ratio
+    assert rc[0] > 1e-3 and rc[1] < 1e-12  # the near-singular one is flagged
+    assert rc[2] == 0.0 and np.all(np.isnan(x[2]))  # the singular one: NaN, rcond 0
+    # through solve_coo (equilibrated), the estimate is returned, not None
+    _, rc_coo = direct.solve_coo(rows, cols, vals[:2], b[:2])
+    assert rc_coo is not None and rc_coo.shape == (2,) and rc_coo[0] > 1e-3

@@ -236,9 +236,9 @@ def solve_coo(
     x : numpy.ndarray
         ``(nf, N)``.
     rcond : numpy.ndarray or None
-        ``(nf,)`` LAPACK's estimate (``?gecon``, from the LU) of the reciprocal 1-norm
-        condition number ``1 / (||A||_1 ||A^-1||_1)`` of the equilibrated matrix (dense
-        path only).
+        ``(nf,)`` the estimate of the reciprocal 1-norm condition number
+        ``1 / (||A||_1 ||A^-1||_1)`` of the equilibrated matrix: LAPACK's (``?gecon``,
+        from the LU) on the dense path, Hager and Higham's on the sparse one.
     """
     nf, N = b.shape
     # equilibrate: rows, then columns, to max-norm in [1/2, 1), by powers of two (exact)
@@ -273,8 +273,7 @@ def solve_coo(
         if low.size:
             _rescaled(pattern.dense_t(low).transpose(0, 2, 1), b[low], y, rcond, low)
     else:
-        rcond = None
-        y = _sparse_solves(rows, cols, vals, b, N)
+        y, rcond = _sparse_solves(rows, cols, vals, b, N)
     x = y * dc
     return x, rcond
 
@@ -510,10 +509,15 @@ def _pow2_scale(m: np.ndarray) -> np.ndarray:
     return np.ldexp(1.0, -np.clip(e, -1000, 1000))
 
 
-def _sparse_solves(rows, cols, vals, b, N: int) -> np.ndarray:
-    """One sparse LU per frequency on a pattern built once (duplicates summed)."""
+def _sparse_solves(rows, cols, vals, b, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """One sparse LU per frequency on a pattern built once (duplicates summed): the
+    solution ``(nf, N)`` and the reciprocal 1-norm condition estimate ``(nf,)``,
+    ``1 / (||A||_1 est(||A^-1||_1))``, the inverse's norm by Hager and Higham's estimator
+    (:func:`scipy.sparse.linalg.onenormest`) on solves with the LU, so that a
+    near-singular system (an undamped resonance just off the grid) is flagged here as on
+    the dense path.  An exactly singular frequency gives NaN and rcond 0 (flagged)."""
     from scipy.sparse import csc_matrix, csr_matrix
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse.linalg import LinearOperator, onenormest, splu
 
     nf = b.shape[0]
     # the CSC pattern of the unique (row, col) pairs, and how the triplets sum into it
@@ -521,11 +525,23 @@ def _sparse_solves(rows, cols, vals, b, N: int) -> np.ndarray:
     uniq, inv = np.unique(key, return_inverse=True)
     gather = csr_matrix((np.ones(key.size), (inv, np.arange(key.size))),
                         shape=(uniq.size, key.size))
-    data = (gather @ vals.T).T  # (nf, nnz): the per-frequency values in CSC order
+    data = np.ascontiguousarray((gather @ vals.T).T)  # (nf, nnz) values in CSC order
     indices = (uniq % N).astype(np.int32)
     indptr = np.searchsorted(uniq // N, np.arange(N + 1)).astype(np.int32)
+    col_of = np.repeat(np.arange(N), np.diff(indptr))
     y = np.empty((nf, N), dtype=complex)
+    rc = np.zeros(nf)
     for f in range(nf):  # reference path for long chains and loops: one LU per frequency
         A = csc_matrix((data[f], indices, indptr), shape=(N, N))
-        y[f] = spsolve(A, b[f])
-    return y
+        try:
+            lu = splu(A)
+        except RuntimeError:  # exactly singular
+            y[f] = np.nan
+            continue
+        y[f] = lu.solve(np.ascontiguousarray(b[f]))
+        inverse = LinearOperator((N, N), dtype=complex, matvec=lu.solve,
+                                 rmatvec=lambda x, lu=lu: lu.solve(x, trans="H"))
+        norm_a = np.bincount(col_of, np.abs(data[f]), minlength=N).max(initial=0.0)
+        with np.errstate(all="ignore"):
+            rc[f] = 1.0 / (norm_a * onenormest(inverse, t=1))  # t = 1: as LAPACK's ?lacon
+    return y, np.nan_to_num(rc, nan=0.0, posinf=0.0)
