@@ -26,12 +26,12 @@ from vibropower.solvers import solve_emm  # noqa: E402
 def build_audit_passes() -> None:
     """Audit by the compiled passes from the first checked kernel solve on, as a process
     does once its audits have paid for their compile, or at once when numba's cache holds
-    them (``solvers._numba_audit.ready``); like the kernel's, their compile is never timed
+    them (``NumbaBackend.audit_ready``); like the kernel's, their compile is never timed
     (warm-up calls)."""
     if has_numba():
-        from vibropower.solvers import _numba_audit
+        from vibropower.solvers import OPTIONS
 
-        _numba_audit.BUILD_WORK = 0.0
+        OPTIONS["cost_model"].audit_price = 0.0
 
 
 def machine() -> str:

@@ -16,6 +16,21 @@ if os.environ.get("CI"):
 # run the numpy path under backend="auto".  The cost model has its own tests
 # (test_numba.py), and the numpy path is forced where a test compares the two.
 from vibropower.solvers import OPTIONS  # noqa: E402
+from vibropower.solvers.backends import CostModel  # noqa: E402
 
-OPTIONS["numba_work"] = 0
+OPTIONS["cost_model"] = CostModel(price=0.0)  # buys the kernel at once
 OPTIONS["numba_solve_work"] = 0  # the same for an assembly solve (counted per solve)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def fresh_numba(monkeypatch):
+    """A fresh compiled backend in the registry (its import, failure and announcement
+    state as in a new process), restored afterwards."""
+    from vibropower.solvers import backends
+
+    fresh = backends.NumbaBackend()
+    monkeypatch.setitem(backends._REGISTRY, "numba", fresh)
+    return fresh

@@ -298,17 +298,16 @@ def test_a_kernel_that_cannot_be_built_falls_back_to_the_numpy_steps(monkeypatch
     compare(res, parts, joins, forces, velocities, tol=1e-10)
 
 
-def test_first_compile_of_the_tree_kernel_is_announced_once(monkeypatch, capsys):
+def test_first_compile_of_the_tree_kernel_is_announced_once(monkeypatch, capsys,
+                                                           fresh_numba):
     """The chain kernel's message, once, when the tree kernel is not cached yet; not when
     it is; and its flag is its own (the chain's announcement does not silence it)."""
+    import vibropower.solvers._numba as chain_kernel
     import vibropower.solvers._numba_small as small
-    import vibropower.solvers.emm as emm
-    import vibropower.solvers.tree as tree
 
     asm = build(*binary())
     monkeypatch.setattr(small, "is_cached", lambda: False)
-    monkeypatch.setattr(tree, "_ANNOUNCED", [])
-    monkeypatch.setattr(emm, "_ANNOUNCED", [True])  # the chain kernel has spoken already
+    fresh_numba.announce(chain_kernel)  # the chain kernel has spoken already (cached)
     capsys.readouterr()
     first = asm.solve(method="progressive", backend="numba")
     asm.solve(method="progressive", backend="numba")
@@ -316,9 +315,8 @@ def test_first_compile_of_the_tree_kernel_is_announced_once(monkeypatch, capsys)
     assert first.own_power is not None  # the compiled kernel ran
     lo, hi = small.COMPILE_SECONDS  # the tree kernel's own estimate
     assert err.count(f"vibropower: compiling the solver kernel (first use, about {lo}-{hi} s") == 1
-    assert emm._ANNOUNCED == [True]  # the chain's flag left as it was
     monkeypatch.setattr(small, "is_cached", lambda: True)
-    monkeypatch.setattr(tree, "_ANNOUNCED", [])
+    monkeypatch.setitem(vp.solvers.backends._REGISTRY, "numba", type(fresh_numba)())
     asm.solve(method="progressive", backend="numba")  # cached: nothing to say
     assert capsys.readouterr().err == ""
 

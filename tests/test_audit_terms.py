@@ -18,8 +18,11 @@ from vibropower.solvers import _numba_audit  # noqa: E402
 @pytest.fixture(autouse=True)
 def _compiled_passes(monkeypatch):
     """The compiled passes from the first audit on (a fresh process would audit in numpy
-    until its work pays for their compile: _numba_audit.ready)."""
-    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 0.0)
+    until its work pays for their compile: NumbaBackend.audit_ready)."""
+    from vibropower.solvers import OPTIONS
+    from vibropower.solvers.backends import CostModel
+
+    monkeypatch.setitem(OPTIONS._values, "cost_model", CostModel(price=0, audit_price=0))
 
 
 def _bare(res):
@@ -172,17 +175,21 @@ def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):
 
 def test_audit_passes_compile_once_the_audits_would_have_paid_for_it(monkeypatch, capsys):
     """Rent or buy: not compiled, not cached -> the numpy audit until the process's audit
-    work reaches BUILD_WORK; then compiled, said once on stderr."""
-    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 1e6)
+    work reaches the cost model's audit price; then compiled, said once on stderr."""
+    from vibropower.solvers.backends import CostModel, NumbaBackend
+
+    cost = CostModel(audit_price=1e6)
     monkeypatch.setattr(_numba_audit, "_audit", SimpleNamespace(signatures=[]))
-    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": False})
-    assert not _numba_audit.ready(4e5)
-    assert not _numba_audit.ready(4e5)
+    numba = NumbaBackend()
+    numba._audit_cached = False
+    assert not numba.audit_ready(4e5, cost)
+    assert not numba.audit_ready(4e5, cost)
     assert capsys.readouterr().err == ""
-    assert _numba_audit.ready(4e5)
+    assert numba.audit_ready(4e5, cost)
     assert "compiling the audit's passes" in capsys.readouterr().err
-    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": True})
-    assert _numba_audit.ready(1.0)  # in the cache: loaded, not compiled
+    numba = NumbaBackend()
+    numba._audit_cached = True
+    assert numba.audit_ready(1.0, CostModel())  # in the cache: loaded, not compiled
     assert capsys.readouterr().err == ""
 
 
@@ -197,10 +204,12 @@ def test_a_power_only_solve_counts_its_audit_work_once_up_front(monkeypatch):
     chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 64), [3] * 9, ["mobility"] * 8)
     bc = boundary(rng, chain, 1)
     monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e3)
+    from vibropower.solvers.backends import CostModel
+
     monkeypatch.setattr(_numba_audit, "_audit", SimpleNamespace(signatures=[]))
-    monkeypatch.setattr(_numba_audit, "_STATE", {"work": 0.0, "cached": False})
-    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 1e9)
-    with vp.options(numba=True):
+    monkeypatch.setattr(vp.solvers.backends.get("numba"), "_audit_cached", False)
+    cost = CostModel(price=0, audit_price=1e9)
+    with vp.options(numba=True, cost_model=cost):
         chain.solve(**bc, keep="power", chunk_size=16)  # 4 chunks, not built
-    assert _numba_audit._STATE["work"] == _numba_audit.work(8, 64, 4) == 8 * (64 + 4 * 160)
+    assert cost.audit_rent == _numba_audit.work(8, 64, 4) == 8 * (64 + 4 * 160)
     assert _numba_audit.work(8, 64, 4) > 8 * 64 * 10  # the calls' work dominates here

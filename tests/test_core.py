@@ -208,8 +208,8 @@ def test_backends_agree(method):
         assert max(max_rel_diff(res, ref).values()) < 1e-9
 
 
-def test_numba_backend_without_a_kernel_is_an_error(monkeypatch):
-    monkeypatch.setattr(emm, "_NUMBA", [None])  # as if numba were missing
+def test_numba_backend_without_a_kernel_is_an_error(monkeypatch, fresh_numba):
+    monkeypatch.setattr(fresh_numba, "_broken", True)  # as if numba were missing
     rng = np.random.default_rng(9)
     chain = random_chain(rng, W, [2, 2], ["mobility"])
     with pytest.raises(vp.BackendError, match="backend='numba'.*not available"):
@@ -229,13 +229,15 @@ def test_numba_backend_on_a_solve_the_kernel_does_not_cover_runs_numpy():
 
 def test_numba_option_takes_auto_and_a_work_threshold():
     from vibropower.solvers import OPTIONS, options
+    from vibropower.solvers.backends import CostModel
     from vibropower.solvers.settings import Settings
 
-    # the defaults (conftest sets numba_work = 0 for the suite)
-    assert Settings().numba == "auto" and Settings().numba_work > 0
-    with options(numba=True, numba_work=0):
-        assert OPTIONS["numba"] is True and OPTIONS["numba_work"] == 0.0
-    with pytest.raises(vp.InputError, match="'numba_work' must be a number >= 0"):
+    # the defaults (conftest sets a price of 0 for the suite)
+    assert Settings().numba == "auto" and Settings().cost_model.price > 0
+    with options(numba=True, cost_model=CostModel(price=0)):
+        assert OPTIONS["numba"] is True and OPTIONS["cost_model"].price == 0.0
+    with pytest.raises(vp.InputError, match="'numba_work' must be a number >= 0"), \
+            pytest.warns(DeprecationWarning):
         OPTIONS["numba_work"] = -1
     with pytest.raises(vp.InputError, match="or 'auto'"):
         OPTIONS["numba"] = "yes"
@@ -368,7 +370,8 @@ def test_a_chain_result_says_which_backend_ran(backend):
     assert direct.backend == "numpy" and "backend" not in direct.matrices
 
 
-def test_a_missing_kernel_is_a_backend_error_on_assemblies_as_on_chains(monkeypatch):
+def test_a_missing_kernel_is_a_backend_error_on_assemblies_as_on_chains(monkeypatch,
+                                                                       fresh_numba):
     """backend='numba' where the kernel cannot be imported: BackendError on both paths
     (the tree path raised InputError)."""
     import sys

@@ -177,16 +177,18 @@ def borderline():
 def test_auto_takes_the_same_path_whatever_the_process_solved_before(monkeypatch, work):
     import warnings
 
-    from vibropower.solvers import OPTIONS, emm, options
+    from vibropower.solvers import OPTIONS, backends, options
+    from vibropower.solvers.backends import CostModel
 
     asm, chain = borderline()
-    with warnings.catch_warnings(), options(numba_solve_work=work, numba_work=4e8):
+    cost = CostModel()
+    with warnings.catch_warnings(), options(numba_solve_work=work, cost_model=cost):
         warnings.simplefilter("ignore", vp.NumericalWarning)
         first = asm.solve()
         paths = [(first.method, first.notes)]
-        # the state earlier solves leave: the cost model past its threshold, the kernel in
-        monkeypatch.setattr(emm, "_AUTO_WORK", [1e30])
-        if emm._import_kernel() is not None:
+        # the state earlier solves leave: the cost model past its price, the kernel in
+        cost.pay(1e30)
+        if backends.get("numba").available():
             other = random_model_chain(np.random.default_rng(5), chain.omega, 4)
             other.solve(**boundary(np.random.default_rng(5), other, 1), backend="numba",
                         check=False)
@@ -196,7 +198,7 @@ def test_auto_takes_the_same_path_whatever_the_process_solved_before(monkeypatch
         res = asm.solve(method="direct")
         res = asm.solve()
         paths.append((res.method, res.notes))
-        opts = dict(OPTIONS)  # the same options in a fresh process
+        opts = {k: v for k, v in OPTIONS.items() if k != "cost_model"}  # in a fresh process
     assert all(p == paths[0] for p in paths), paths
     if paths[0][0] == "direct":  # a fallback is always said
         assert paths[0][1]
@@ -214,8 +216,10 @@ def test_auto_backend_from_the_options_and_this_solve_alone():
     from vibropower.solvers.settings import OPTIONS, backend_for_work, options
 
     assert backend_for_work(1e30, OPTIONS.snapshot(numba=False)) == "numpy"
+    from vibropower.solvers.backends import CostModel
+
     assert backend_for_work(1e6, OPTIONS.snapshot(numba="auto", numba_solve_work=2e6,
-                                                  numba_work=0.0)) == "numpy"
+                                                  cost_model=CostModel(price=0))) == "numpy"
     with options(numba_solve_work=0.0):
         expect = "numba" if _has_numba() else "numpy"
         assert backend_for_work(1.0, OPTIONS.snapshot()) == expect

@@ -256,9 +256,11 @@ def _power_solves(chain, bc, monkeypatch, **kw):
     mobilities, the default), and with the values themselves (``mode="fv"``), on chains
     cut into segments of ~4 steps; and how many chunks the first audited from norms."""
     from vibropower.audit import checks
-    from vibropower.solvers import _numba_audit, emm
+    from vibropower.solvers import OPTIONS, emm
+    from vibropower.solvers.backends import CostModel
 
-    monkeypatch.setattr(_numba_audit, "BUILD_WORK", 0.0)  # the passes, built
+    # the passes, built
+    monkeypatch.setitem(OPTIONS._values, "cost_model", CostModel(price=0, audit_price=0))
     monkeypatch.setattr(emm, "SEGMENT_BYTES", 2e3)
     seen = []
     real = checks.audit_from_norms

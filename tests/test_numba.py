@@ -88,9 +88,9 @@ def test_numba_singular_step_names_the_substructure():
             _solve(chain, {"force_in": np.ones(2), "velocity_out": 0}, numba)
 
 
-def test_a_kernel_that_fails_to_build_falls_back_to_numpy_once(monkeypatch):
+def test_a_kernel_that_fails_to_build_falls_back_to_numpy_once(monkeypatch, fresh_numba):
     """A numba/LLVM failure (say an incompatible release) warns once, never raises."""
-    from vibropower.solvers import _numba, emm
+    from vibropower.solvers import _numba
 
     rng = np.random.default_rng(3)
     chain = random_chain(rng, W, [2, 3, 2], ["mobility", "mobility"])
@@ -101,7 +101,6 @@ def test_a_kernel_that_fails_to_build_falls_back_to_numpy_once(monkeypatch):
         raise RuntimeError("LLVM ERROR: no such intrinsic\nmore detail")
 
     monkeypatch.setattr(_numba, "emm_numba", broken)
-    monkeypatch.setattr(emm, "_NUMBA", [])
     with pytest.warns(RuntimeWarning, match="failed to build here .*no such intrinsic"):
         got = _solve(chain, bc, True)
     assert max(max_rel_diff(got, ref).values()) == 0.0
@@ -116,7 +115,7 @@ def test_an_empty_sweep_streams_nothing_and_keeps_the_kernel():
     """nf = 0 through the streaming API is no build failure: no warning, kernel kept."""
     import warnings
 
-    from vibropower.solvers import emm
+    from vibropower.solvers import backends, emm
 
     rng = np.random.default_rng(4)
     chain = random_chain(rng, W, [2, 2, 2], ["mobility", "mobility"])
@@ -124,7 +123,7 @@ def test_an_empty_sweep_streams_nothing_and_keeps_the_kernel():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert list(emm.emm_chunks(chain.substructures, "force", empty, "velocity", empty)) == []
-    assert emm._numba() is not None
+    assert backends.get("numba").available()
 
 
 def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
@@ -148,29 +147,75 @@ def test_rcond_sees_ill_conditioning_that_unit_pivots_hide():
     assert np.all(np.abs(np.log10(rc_fast / rc_slow)) < 1)  # U^-1 p here, A^-1 p there
 
 
-def test_cost_model_keeps_small_jobs_on_numpy_and_switches_once_it_pays(monkeypatch):
-    """Under numba="auto" the kernel is imported only once the numpy path's work in the
-    process reaches numba_work; once loaded it is used for every covered solve."""
-    import sys
-
-    from vibropower.solvers import emm
+def test_cost_model_rents_measured_time_and_buys_once_it_pays(monkeypatch, fresh_numba):
+    """Under numba="auto" a chain runs on numpy until the measured numpy time paid, with
+    this solve's predicted time added, reaches the price; then (and once loaded) the
+    kernel.  Forcing, numpy and numba=False bypass the model."""
+    from vibropower.solvers import backends
+    from vibropower.solvers.backends import CostModel, Job
     from vibropower.solvers.settings import OPTIONS as OPTS
 
-    sentinel = object()
-    monkeypatch.setattr(emm, "_NUMBA", [])
-    monkeypatch.delitem(sys.modules, "vibropower.solvers._numba", raising=False)
-    monkeypatch.setattr(emm, "_import_kernel", lambda: sentinel)
-    monkeypatch.setattr(emm, "_AUTO_WORK", [0.0])
-    opt = OPTS.snapshot(numba="auto", numba_work=100.0)
-    assert emm._kernel("auto", opt, 60.0) is None  # 60 < 100: numpy
-    assert emm._kernel("auto", opt, 30.0) is None  # 90 < 100: still numpy
-    assert emm._kernel("auto", opt, 30.0) is sentinel  # 120: it pays now
-    # forcing the kernel (tests, users) bypasses the model; numpy and False never use it
-    monkeypatch.setattr(emm, "_AUTO_WORK", [0.0])
-    assert emm._kernel("auto", OPTS.snapshot(numba=True), 1.0) is sentinel
-    assert emm._kernel("numba", opt, 1.0) is sentinel
-    assert emm._kernel("numpy", opt, 1e30) is None
-    assert emm._kernel("auto", OPTS.snapshot(numba=False), 1e30) is None
+    monkeypatch.setattr(fresh_numba, "loaded", lambda: False)
+    cost = CostModel(price=1.0, per_cube=0.0, per_step=1e-3)  # 1 ms per step-frequency
+    opt = OPTS.snapshot(numba="auto", cost_model=cost)
+    job = Job("chain", 100, (4, 4))  # predicted 0.2 s
+    assert backends.choose("auto", job, opt).name == "numpy"
+    cost.pay(0.5)
+    assert backends.choose("auto", job, opt).name == "numpy"  # 0.5 + 0.2 < 1
+    cost.pay(0.35)
+    assert cost.rent == pytest.approx(0.85)
+    assert backends.choose("auto", job, opt).name == "numba"  # 0.85 + 0.2 >= 1: it pays
+    assert "kernel" in cost.bought
+    assert backends.choose("auto", Job("chain", 1, (2,)), opt).name == "numba"  # bought
+    # a job predicted to cost more than the price buys at once; the state is the model's
+    fresh = CostModel(price=1.0, per_cube=0.0, per_step=1e-3)
+    big = OPTS.snapshot(numba="auto", cost_model=fresh)
+    assert backends.choose("auto", Job("chain", 1000, (4,)), big).name == "numba"
+    small = OPTS.snapshot(numba="auto", cost_model=CostModel(price=1.0))
+    assert backends.choose("auto", Job("chain", 10, (4,)), small).name == "numpy"
+    # forcing the kernel bypasses the model; numpy and False never use it
+    assert backends.choose("auto", job, OPTS.snapshot(numba=True, cost_model=CostModel())
+                           ).name == "numba"
+    assert backends.choose("numba", job, small).name == "numba"
+    assert backends.choose("numpy", Job("chain", 10**9, (16,)), small).name == "numpy"
+    assert backends.choose("auto", Job("chain", 10**9, (16,)),
+                           OPTS.snapshot(numba=False)).name == "numpy"
+
+
+def test_the_chain_pays_measured_numpy_time_as_rent(monkeypatch, fresh_numba):
+    """A chain solved on numpy under auto adds its wall time to the cost model's rent;
+    an explicit backend="numpy" pays none (it asked for numpy)."""
+    from vibropower.solvers import options
+    from vibropower.solvers.backends import CostModel
+
+    monkeypatch.setattr(fresh_numba, "loaded", lambda: False)  # as in a fresh process
+    rng = np.random.default_rng(7)
+    chain = random_chain(rng, W, [2, 3, 2], ["mobility", "mobility"])
+    bc = boundary(rng, chain, 1)
+    cost = CostModel(price=1e9)
+    with options(cost_model=cost):
+        res = chain.solve(**bc, check=False)
+        assert res.backend == "numpy" and cost.rent > 0
+        paid = cost.rent
+        chain.solve(**bc, check=False, backend="numpy")
+        assert cost.rent == paid
+
+
+def test_the_cost_model_refuses_bad_prices_and_options_refuse_other_objects():
+    from vibropower.solvers import OPTIONS
+    from vibropower.solvers.backends import CostModel
+
+    with pytest.raises(vp.InputError, match="CostModel: price must be a number >= 0"):
+        CostModel(price=-1)
+    with pytest.raises(vp.InputError, match="'cost_model' must be a vibropower.solvers"):
+        OPTIONS["cost_model"] = 4e8
+
+
+def test_the_deprecated_work_threshold_becomes_a_price(monkeypatch):
+    from vibropower.solvers import OPTIONS, options
+
+    with pytest.warns(DeprecationWarning, match="numba_work"), options(numba_work=4e8):
+        assert OPTIONS["cost_model"].price == pytest.approx(0.8)
 
 
 def test_the_raft_demo_never_imports_numba():
@@ -183,23 +228,23 @@ def test_the_raft_demo_never_imports_numba():
 
 
 def test_first_compile_is_announced_once_on_stderr(monkeypatch, capsys):
-    from vibropower.solvers import emm
+    from vibropower.solvers import backends
 
     class Fake:
+        __name__ = "fake"
         COMPILE_SECONDS = (10, 60)
 
         @staticmethod
         def is_cached():
             return False
 
-    monkeypatch.setattr(emm, "_ANNOUNCED", [])
-    emm._announce_compile(Fake)
-    emm._announce_compile(Fake)
+    numba = backends.NumbaBackend()
+    numba.announce(Fake)
+    numba.announce(Fake)
     err = capsys.readouterr().err
     assert err.count("vibropower: compiling the solver kernel (first use") == 1
     Fake.is_cached = staticmethod(lambda: True)
-    monkeypatch.setattr(emm, "_ANNOUNCED", [])
-    emm._announce_compile(Fake)  # cached: nothing to say
+    backends.NumbaBackend().announce(Fake)  # cached: nothing to say
     assert capsys.readouterr().err == ""
 
 
@@ -212,21 +257,22 @@ def test_is_cached_answers_without_compiling():
 def test_each_kernel_specialisation_is_announced_once(monkeypatch, capsys):
     """The kernel compiles only the steps a chain needs (start solve, end force, shunts):
     each such specialisation that is not cached is announced once, the cached not."""
-    from vibropower.solvers import emm
+    from vibropower.solvers import backends
 
     cached = {(False, False, False)}
 
     class Fake:
+        __name__ = "fake"
         COMPILE_SECONDS = (10, 60)
 
         @staticmethod
         def is_cached(which):
             return which in cached
 
-    monkeypatch.setattr(emm, "_ANNOUNCED", [])
+    numba = backends.NumbaBackend()
     for which in [(False, False, False), (True, False, False), (True, False, False),
                   (True, True, True)]:
-        emm._announce_compile(Fake, which)
+        numba.announce(Fake, which)
     assert capsys.readouterr().err.count("compiling the solver kernel") == 2
 
 

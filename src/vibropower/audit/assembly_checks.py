@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..solvers import backends
 from ..solvers.settings import OPTIONS
 from .checks import CheckReport, _freqs
 
@@ -93,8 +94,10 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
 def _compiled_passes(result, jm):
     """``scales``, ``through`` and the joint residuals in one compiled pass (the formulas
     of the numpy code above; numba is loaded already when a result carries own_power)."""
-    from ..solvers._numba_small import audit_batch
-
+    numba = backends.get("numba")
+    small, chain = numba.small(), numba.chain()
+    assert small is not None and chain is not None  # own_power came from the kernel
+    audit_batch, run_all, split = small.audit_batch, chain.run_all, chain.split
     system = result.system
     nf = result.omega.size
     n = len(system.parts)
@@ -114,8 +117,6 @@ def _compiled_passes(result, jm):
            np.asarray(firsts, np.int64))
     # every frequency on its own: OPTIONS["workers"] threads on disjoint ranges (the
     # kernel releases the GIL), the same numbers as one pass
-    from ..solvers._numba import run_all, split
-
     # the first call compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, OPTIONS["workers"]) if getattr(audit_batch, "signatures", None) \
         else [(0, nf)]

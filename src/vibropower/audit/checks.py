@@ -422,19 +422,22 @@ _FORM = {"mobility": 0, "impedance": 1, "series": 2}
 def _compiled_audit(result, balance_tol: float) -> dict | None:
     """:func:`audit_arrays` by the compiled passes of :mod:`.solvers._numba_audit`, or
     None where they do not apply: no kernel terms (numba not loaded, or the numpy path
-    solved), the passes not built yet (:func:`.solvers._numba_audit.ready`), outputs not
-    the kernel's stacks, or a sum of squares that is not finite."""
+    solved), the passes not built yet (:meth:`.solvers.backends.NumbaBackend.audit_ready`),
+    outputs not the kernel's stacks, or a sum of squares that is not finite."""
     terms = _terms(result)
     subs = result.substructures
     if terms is None or not subs or result.method == "direct":
         return None
-    from ..solvers import OPTIONS, _numba_audit
+    from ..solvers import OPTIONS, backends
 
+    numba = backends.get("numba")
+    _numba_audit = numba.audit()
     Sz, Dq, valid, If2, Iv2, Ip = terms
     valid = np.ascontiguousarray(valid)
     nf, n = result.omega.size, len(subs)
-    if not _numba_audit.ready(_numba_audit.work(n, nf),
-                              count=not (result.matrices or {}).get("counted")):
+    if _numba_audit is None or not numba.audit_ready(
+            _numba_audit.work(n, nf), OPTIONS["cost_model"],
+            count=not (result.matrices or {}).get("counted")):
         return None
     form = np.array([_FORM[s.form] for s in subs], np.int64)
     rcond = result.matrices.get("rcond") if result.matrices else None

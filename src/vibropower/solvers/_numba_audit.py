@@ -17,35 +17,26 @@ thread pool.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numba import njit
 
 from . import _numba
 
-__all__ = ["audit", "interface_norms", "ready", "work", "is_cached", "COMPILE_SECONDS",
-           "BUILD_WORK", "CALL_WORK"]
+__all__ = ["audit", "interface_norms", "compiled", "work", "is_cached", "COMPILE_SECONDS",
+           "CALL_WORK"]
 
 #: Compile time of the passes from a clean cache, s (about, after the kernel's: 2.2-2.5
 #: on the machine of docs/benchmarks.md).
 COMPILE_SECONDS = (2, 3)
 
-#: Audit work (substructures x frequencies, summed over a process's audits: see
-#: :func:`work`) at which the passes are compiled, when they are not in the cache yet.
-#: Until then the numpy code audits (~200-250 ns per substructure and frequency, ~100 of
-#: which the passes save): the ~2.2 s compile is paid once it would have been saved
-#: (rent until the rent equals the price), so a first use compiles the solver kernel
-#: alone.
-BUILD_WORK = 3e7
-
-#: The numpy audit's fixed work per call and substructure, in frequencies' worth of
-#: :data:`BUILD_WORK`'s units: a ``keep="power"`` solve audits one chunk of ~32
+#: The numpy audit's fixed work per call and substructure, in frequencies' worth of the
+#: units of :attr:`vibropower.solvers.backends.CostModel.audit_price` (substructures times
+#: frequencies; the cost model decides when the passes are compiled): a ``keep="power"``
+#: solve audits one chunk of ~32
 #: frequencies per call, and there the passes save ~6x as much per substructure and
 #: frequency as on one call over a whole sweep (n = 2000, nf = 256: 630 against ~105 ns).
 CALL_WORK = 160
-
-_STATE: dict[str, Any] = {"work": 0.0, "cached": None}
 
 _TINY = np.finfo(float).tiny
 _EPS = np.finfo(float).eps
@@ -369,31 +360,11 @@ def is_cached() -> bool | None:
 
 
 def work(n: int, nf: int, calls: int = 1) -> float:
-    """The numpy audit's work, in :data:`BUILD_WORK`'s units, of ``calls`` audits of
+    """The numpy audit's work, in cost-model audit units, of ``calls`` audits of
     ``n`` substructures over ``nf`` frequencies in all."""
     return float(n) * (nf + CALL_WORK * calls)
 
 
-def ready(work: float, count: bool = True) -> bool:
-    """Whether to audit by the compiled passes: compiled in this process already, in the
-    cache (asked once per process), or the process's audits, this one's ``work``
-    included, have reached :data:`BUILD_WORK` (announced on stderr: it compiles now).
-    ``count=False``: this audit's work was counted already (a ``keep="power"`` solve
-    counts all its chunks' up front, :func:`.emm.segment_chunks`)."""
-    if _audit.signatures:
-        return True
-    if _STATE["cached"] is None:
-        _STATE["cached"] = bool(is_cached())
-    if _STATE["cached"]:
-        return True
-    if not count:
-        return False
-    _STATE["work"] += work
-    if _STATE["work"] < BUILD_WORK:
-        return False
-    import sys
-
-    lo, hi = COMPILE_SECONDS
-    print(f"vibropower: compiling the audit's passes (about {lo}-{hi} s; cached "
-          "afterwards)", file=sys.stderr, flush=True)
-    return True
+def compiled() -> bool:
+    """Whether the passes are compiled in this process already."""
+    return bool(_audit.signatures)

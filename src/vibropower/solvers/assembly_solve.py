@@ -23,7 +23,8 @@ import warnings
 import numpy as np
 
 from ..core.errors import BackendError, NotApplicableError, NumericalWarning, SingularSystemError
-from .settings import OPTIONS, backend_for_work
+from . import backends
+from .settings import OPTIONS
 
 __all__ = ["solve_system", "resolve_backend"]
 
@@ -31,8 +32,8 @@ __all__ = ["solve_system", "resolve_backend"]
 def resolve_backend(system, method: str, backend: str) -> str:
     """``backend``, or for ``"auto"`` the one the options give for this system alone.
 
-    :func:`.settings.backend_for_work` of this solve's work (frequencies times the sum
-    of the parts' sizes cubed, the chain cost model's measure).  Never what earlier
+    :func:`.backends.choose` of an assembly job: this solve's work (frequencies times
+    the sum of the parts' sizes cubed) against ``OPTIONS["numba_solve_work"]``.  Never what earlier
     solves in this process did: the chain solver's cost model switches to the kernel
     once the process's solves add up, which made ``"auto"`` fall back to the direct
     solve in some processes and not in others.  ``method="direct"`` needs none.
@@ -53,8 +54,8 @@ def resolve_backend(system, method: str, backend: str) -> str:
     """
     if backend != "auto" or method == "direct":
         return backend
-    work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
-    return backend_for_work(work, OPTIONS.snapshot())
+    job = backends.Job("assembly", system.omega.size, tuple(p.n_terminals for p in system.parts))
+    return backends.choose("auto", job, OPTIONS.snapshot()).name
 
 
 def solve_system(system, method: str = "auto", check: bool = True, backend: str = "auto"):
@@ -104,9 +105,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
                     raise
                 # the kernel failed to build here: warn once and solve on numpy, as the
                 # chain solver does under backend="auto"
-                from .emm import _kernel_failed
-
-                _kernel_failed(exc)
+                backends.get("numba").failed(exc)
                 backend = "numpy"
                 F, V, rc, used, chain_notes, ran = solve_as_chain(system, chain, method,
                                                                   check, backend)

@@ -28,8 +28,9 @@ Backends: ``"numpy"`` (batched LAPACK and frequency-last elimination for the sma
 blocks), ``"numba"`` (the whole recursion as one compiled kernel, :mod:`._numba`, for
 ``keep=False`` and interfaces up to ``numba_r`` DOFs) and ``"auto"`` (the kernel when numba
 is installed and ``OPTIONS["numba"]`` is on, else numpy; with the default
-``OPTIONS["numba"] = "auto"`` a cost model, :func:`_kernel`, imports numba only once the
-work pays for it; a kernel that fails to build warns once and numpy is used from then on).
+``OPTIONS["numba"] = "auto"`` the cost model of :mod:`.backends` imports numba only once
+the measured numpy time pays for it; a kernel that fails to build warns once and numpy is
+used from then on).
 ``backend="numba"`` without a usable kernel raises
 :class:`~vibropower.core.errors.BackendError`; solves the kernel does not cover (kept matrices,
 larger interfaces, interface forces) run on numpy under every backend.  An exactly
@@ -39,15 +40,14 @@ path.
 
 from __future__ import annotations
 
-import sys
-import warnings
+import time
 from collections.abc import Iterator, Mapping, Sequence
 
 import numpy as np
 
 from ..core.errors import BackendError, InputError, NotApplicableError
 from ..core.substructure import Substructure
-from . import _linalg
+from . import _linalg, backends
 from ._gather import gather, power_chunk
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
 from .settings import OPTIONS, Settings, check_backend
@@ -439,13 +439,8 @@ def link_chunks(
     sizes = _sizes(links)
     forces = interface_forces or {}
     covered = not keep and not forces and max(sizes) <= opt.numba_r
-    # the cost model's work: frequencies x sum of (matrix size)^3 over the steps
-    work = float(nf) * sum(ln.matrix.shape[-1] ** 3 for ln in links) if covered else 0.0
-    jit = _kernel(backend, opt, work) if covered else None
-    if backend == "numba" and jit is None and covered:
-        raise BackendError("backend='numba': the compiled kernel is not available here "
-                           "(numba is not installed, or failed to build: "
-                           "pip install vibropower[fast])")
+    jit = (_kernel(backend, opt, nf, [ln.matrix.shape[-1] for ln in links]) if covered
+           else None)
     if jit is not None:
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
@@ -467,7 +462,7 @@ def link_chunks(
                                        end[sl], sl, rcond, opt.robust_velocity,
                                        _linalg.CANCELLATION, terms, workers, own))
 
-        _announce_compile(jit, jit.variant(links, start_kind, end_kind))
+        backends.get("numba").announce(jit, jit.variant(links, start_kind, end_kind))
         chunks = (segment_chunks(jit, links, sizes, start_kind, start, end_kind, end,
                                  slices, rcond, opt, terms, workers, own, power, power_out)
                   if power is not None else (run(sl) for sl in slices))
@@ -477,14 +472,16 @@ def link_chunks(
             if backend == "numba":
                 raise BackendError(f"backend='numba': the compiled kernel failed to build "
                                    f"here ({type(exc).__name__}: {exc})") from exc
-            _kernel_failed(exc)
+            backends.get("numba").failed(exc)
         else:
             yield _ran(first.pop(), "numba")  # popped: no reference held to its arrays
             for chunk in chunks:
                 yield _ran(chunk, "numba")
             return
         chunk_size = numpy_chunk
+    rent = covered and backend == "auto"  # the cost model's rent: measured, per chunk
     for sl in chunk_slices(nf, _bytes_per_freq(sizes, keep), chunk_size, settings=opt):
+        t0 = time.perf_counter()
         cache: dict = {}
         blocks = []
         for ln in links:  # repeated (periodic) substructures share one set of blocks
@@ -494,6 +491,8 @@ def link_chunks(
         q = {k: v[sl] for k, v in forces.items()}
         out = emm_chunk(blocks, start_kind, start[sl], end_kind, end[sl], keep, rcond,
                         settings=opt, interface_forces=q, terms=terms)
+        if rent:
+            opt.cost_model.pay(time.perf_counter() - t0)
         yield _ran((sl, *out), "numpy")
 
 
@@ -579,10 +578,11 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     which = jit.variant(links, start_kind, end_kind)  # every call in the chain's code
     counted = mode == "norms" and own
     if counted:  # the norms need the audit's passes: rent or buy, for all the chunks
-        from . import _numba_audit
-
+        numba = backends.get("numba")
+        _numba_audit = numba.audit()
         nf_all = sum(sl.stop - sl.start for sl in slices)
-        if not _numba_audit.ready(_numba_audit.work(n, nf_all, len(slices))):
+        if _numba_audit is None or not numba.audit_ready(
+                _numba_audit.work(n, nf_all, len(slices)), opt.cost_model):
             mode = "fv"
     elif mode == "norms":
         mode = "fv"
@@ -667,6 +667,7 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
             if norms and norms_ok:  # from this call's values, before they are dropped
                 rows = slice(a - lo, b - lo + 1)  # interfaces a..b, their columns here
                 cols = np.ascontiguousarray(offs[a:b + 2] - offs[lo], dtype=np.int64)
+                assert _numba_audit is not None  # norms: the passes were ready
                 got = _numba_audit.interface_norms(f2[rows], v2[rows], (base, vbase, cols),
                                                    workers)
                 if got is None:  # a sum not finite: the audit takes the values
@@ -680,7 +681,7 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
         out: dict = {"rcond": rc, "power": P}
         if own:
             out["own"] = (Sz, Dq, If2, Iv2, Ip)
-        if counted:  # this chunk's audit work is counted already (_numba_audit.ready)
+        if counted:  # this chunk's audit work is counted already (audit_ready)
             out["counted"] = True
         if fv:  # the audit reads them as stacks: not rediscovered from 10^4 views
             out["stacks"] = (Fs, Vs, np.asarray(offs, np.int64))
@@ -713,76 +714,10 @@ def _workers(opt: Settings, sizes: list[int] | None, lanes: int) -> int:
     return max(1, min(opt.workers, int(opt.memory_budget // max(scratch, 1.0))))
 
 
-_NUMBA: list = []
-
-
-def _kernel_failed(exc: Exception) -> None:
-    """Warn once and use the numpy paths from now on (same results, up to round-off)."""
-    _NUMBA[:] = [None]  # first: the warning may be raised as an error (-W error)
-    warnings.warn(
-        f"vibropower: the compiled kernel (vibropower[fast]) failed to build here "
-        f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-        "using the numpy paths", RuntimeWarning, stacklevel=2)
-
-
-def _import_kernel():
-    """The compiled kernel's module, or None if numba is missing or failed to build.
-
-    Imported on first use only, so ``import vibropower`` never imports numba.
-    """
-    if not _NUMBA:
-        try:
-            from . import _numba as mod
-        except ImportError:
-            mod = None
-        _NUMBA.append(mod)
-    return _NUMBA[0]
-
-
-def _numba():
-    """The compiled kernel's module, or None (numba missing or ``OPTIONS["numba"]`` off)."""
-    return _import_kernel() if OPTIONS["numba"] else None
-
-
-#: Work the numpy path has done under ``numba="auto"`` in this process (the cost model).
-_AUTO_WORK: list = [0.0]
-
-
-def _kernel(backend: str, opt: Settings, work: float = 0.0):
-    """The kernel module to use under ``backend``, or None for the numpy path.
-
-    Under ``backend="auto"`` with ``numba="auto"`` numba is imported only once the
-    numpy path's work in this process, this solve's ``work`` included, reaches
-    ``opt.numba_work``: importing numba and loading the cached kernel costs ~0.8 s,
-    more than the kernel saves on a small job (the raft demo), but a run of many solves
-    pays it back (rent until the rent equals the price).  Once loaded it is always used.
-    """
-    if backend == "numpy" or (backend == "auto" and not opt.numba):
-        return None
-    if (backend == "auto" and opt.numba == "auto" and not _NUMBA
-            and f"{__package__}._numba" not in sys.modules):
-        _AUTO_WORK[0] += work
-        if _AUTO_WORK[0] < opt.numba_work:
-            return None
-    return _import_kernel()
-
-
-#: What :func:`_announce_compile` announced in this process: the kernel specialisations
-#: (:func:`._numba.variant`), or None for a kernel of one specialisation.
-_ANNOUNCED: list = []
-
-
-def _announce_compile(jit, which=None) -> None:
-    """Say once per specialisation ``which`` on stderr when the kernel is about to be
-    compiled (not in the cache yet)."""
-    if which in _ANNOUNCED:
-        return
-    _ANNOUNCED.append(which)
-    cached = getattr(jit, "is_cached", lambda *_: None)(*(() if which is None else (which,)))
-    if cached is False:  # None: unknown (say nothing rather than something wrong)
-        lo, hi = jit.COMPILE_SECONDS
-        print(f"vibropower: compiling the solver kernel (first use, about {lo}-{hi} s; "
-              "cached afterwards)", file=sys.stderr, flush=True)
+def _kernel(backend: str, opt: Settings, nf: int, sizes: list[int]):
+    """The chain kernel's module under ``backend``, or None for the numpy path: the
+    backend layer's choice (:func:`.backends.choose`) for this chain's steps."""
+    return backends.choose(backend, backends.Job("chain", nf, tuple(sizes)), opt).chain()
 
 
 def _velocity(b: StepBlocks, prev: StepBlocks | None, down: list, up: list, k: int,

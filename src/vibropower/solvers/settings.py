@@ -29,26 +29,30 @@ Keys
     mass), recover it from ``S_(k-1)``'s outputs too and keep the better, per frequency
     (costs 3-8 % of a solve; gains up to ~4 digits in such velocities).
 ``"numba"``
-    With ``backend="auto"``, whether to run the recursion as one compiled kernel
-    (:mod:`vibropower.solvers._numba`): ``"auto"`` (the default) when the kernel is
-    already loaded in this process, or when the numpy path's work so far (this solve
-    included) reaches ``"numba_work"``, so that small jobs never pay numba's import;
-    True whenever numba is installed and the kernel covers the solve; False means the
-    numpy path.  An assembly's solve under ``backend="auto"`` counts its own work only,
-    against ``"numba_solve_work"`` (:func:`backend_for_work`): which solver it takes,
-    and any fallback, must not depend on what the process solved before.
+    With ``backend="auto"``, whether to run on the compiled kernels
+    (:mod:`vibropower.solvers.backends`): ``"auto"`` (the default) when the cost model
+    says they pay (``"cost_model"``), so that small jobs never pay numba's import; True
+    whenever numba is installed and the kernel covers the solve; False means the numpy
+    path.  An assembly's solve under ``backend="auto"`` counts its own work only,
+    against ``"numba_solve_work"``: which solver it takes, and any fallback, must not
+    depend on what the process solved before.
+``"cost_model"``
+    The :class:`~vibropower.solvers.backends.CostModel` of ``numba="auto"`` for chains:
+    rent (the measured wall time of the numpy recursion) or buy (numba's import, ~0.8 s),
+    its state held in the instance; assign a new one for a fresh count, or
+    ``CostModel(price=0)`` to buy at once.
 ``"numba_work"``
-    The cost model's threshold for ``numba="auto"``: frequencies times the sum over the
-    steps of the cube of each substructure's matrix size, summed over the process's
-    solves on the numpy path, beyond which importing numba (about 0.8 s, once) is paid
-    back; see ``docs/benchmarks.md``.
+    Deprecated (a ``DeprecationWarning``): the old cost model's threshold in units of
+    work (frequencies times the sum of cubed matrix sizes).  Assigning it sets
+    ``"cost_model"`` to ``CostModel(price=numba_work * 2e-9)``, the seconds it stood for.
 ``"numba_solve_work"``
-    With ``numba="auto"``, the work (as ``"numba_work"`` counts it) from which one
-    assembly solve under ``backend="auto"`` runs on the compiled kernels, whatever the
-    process solved before: the numpy and compiled paths round differently, and the
-    audit's fallback thresholds must see the same numbers in every process.  Below it
-    a solve takes milliseconds on numpy (the two-rafts example: 3e5); above it the
-    kernels save more per solve and a study of a few solves repays numba's import.
+    With ``numba="auto"``, the work (frequencies times the sum over the parts of the cube
+    of each one's matrix size) from which one assembly solve under ``backend="auto"``
+    runs on the compiled kernels, whatever the process solved before: the numpy and
+    compiled paths round differently, and the audit's fallback thresholds must see the
+    same numbers in every process.  Below it a solve takes milliseconds on numpy (the
+    two-rafts example: 3e5); above it the kernels save more per solve and a study of a
+    few solves repays numba's import.
 ``"numba_r"``
     Largest interface size sent to the compiled kernel (its unblocked LU loses to
     LAPACK on large blocks).
@@ -71,6 +75,8 @@ from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from ..core.errors import InputError
+from . import backends
+from .backends.cost import CostModel
 
 
 def usable_cores() -> int:
@@ -85,7 +91,8 @@ def usable_cores() -> int:
 __all__ = ["OPTIONS", "Options", "Settings", "options", "BACKENDS", "check_backend",
            "backend_for_work"]
 
-#: Values of the ``backend`` argument of the solvers.
+#: Values of the ``backend`` argument of the solvers when the package is imported (the
+#: registry, :func:`vibropower.solvers.backends.names`, may hold more later).
 BACKENDS = ("auto", "numpy", "numba")
 
 
@@ -119,9 +126,9 @@ class Settings:
         False never, ``"auto"`` (default) once the cost model says it pays.
     numba_r : int
         Largest interface size (>= 0) the compiled kernel takes; default 16.
-    numba_work : float
-        The cost model's threshold (>= 0) for ``numba="auto"``: frequencies times the
-        sum of cubed matrix sizes, summed over the process's numpy solves; default 4e8.
+    cost_model : CostModel
+        Rent or buy of the compiled chain kernel under ``numba="auto"``
+        (:class:`~vibropower.solvers.backends.CostModel`); default one per process.
     numba_solve_work : float
         The same measure for one assembly solve alone (>= 0), from which
         ``backend="auto"`` takes the compiled kernels (:func:`backend_for_work`);
@@ -139,7 +146,7 @@ class Settings:
     robust_velocity: bool = True
     numba: bool | str = "auto"
     numba_r: int = 16
-    numba_work: float = 4e8
+    cost_model: CostModel = field(default_factory=CostModel)
     numba_solve_work: float = 2e6
     workers: int = field(default_factory=usable_cores)
 
@@ -178,6 +185,29 @@ def _int(low: int, none: bool = False) -> Callable[[str, Any], int | None]:
     return check
 
 
+def _cost_model(key: str, v: Any) -> CostModel:
+    if not isinstance(v, CostModel):
+        raise InputError(f"option {key!r} must be a vibropower.solvers.backends.CostModel, "
+                         f"got {v!r}")
+    return v
+
+
+#: Seconds a unit of the deprecated ``numba_work`` stood for (the old model's rate).
+_WORK_SECONDS = 2e-9
+
+
+def _translate(key: str, value: Any) -> tuple[str, Any]:
+    """The deprecated ``numba_work`` as the ``cost_model`` it stands for."""
+    if key != "numba_work":
+        return key, value
+    import warnings
+
+    warnings.warn("OPTIONS['numba_work'] is deprecated: set OPTIONS['cost_model'] = "
+                  "CostModel(price=seconds) (vibropower.solvers.backends)",
+                  DeprecationWarning, stacklevel=4)
+    return "cost_model", CostModel(price=_nonnegative(key, value) * _WORK_SECONDS)
+
+
 def _positive(key: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
         raise InputError(f"option {key!r} must be a number > 0, got {v!r}")
@@ -193,7 +223,7 @@ _CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "robust_velocity": _bool,
     "numba": _bool_or_auto,
     "numba_r": _int(0),
-    "numba_work": _nonnegative,
+    "cost_model": _cost_model,
     "numba_solve_work": _nonnegative,
     "workers": _int(1),
 }
@@ -218,6 +248,7 @@ class Options(MutableMapping):
             raise _unknown(key) from None
 
     def __setitem__(self, key: str, value: Any) -> None:
+        key, value = _translate(key, value)
         if key not in _CHECKS:
             raise _unknown(key)
         self._values[key] = _CHECKS[key](key, value)
@@ -257,7 +288,7 @@ class Options(MutableMapping):
         """
         new = dict(*args, **kwargs)
         checked = {}
-        for k, v in new.items():
+        for k, v in (_translate(*kv) for kv in new.items()):
             if k not in _CHECKS:
                 raise _unknown(k)
             checked[k] = _CHECKS[k](k, v)
@@ -282,7 +313,7 @@ class Options(MutableMapping):
             An unknown key or a bad value (named).
         """
         values = dict(self._values)
-        for k, v in overrides.items():
+        for k, v in (_translate(*kv) for kv in overrides.items()):
             if k not in _CHECKS:
                 raise _unknown(k)
             if v is not None:  # None: keep the process-wide value
@@ -330,33 +361,32 @@ def options(**changes: Any) -> Iterator[Options]:
 
 
 def check_backend(backend: Any) -> str:
-    """``backend`` if it is one of :data:`BACKENDS`, else an InputError naming it.
+    """``backend`` if it is ``"auto"`` or a registered backend, else an InputError naming it.
 
     Parameters
     ----------
     backend : object
-        The ``backend`` argument of a solve: ``"auto"``, ``"numpy"`` or ``"numba"``
-        (only a str passes).
+        The ``backend`` argument of a solve: ``"auto"``, ``"numpy"``, ``"numba"`` or a
+        backend added by :func:`vibropower.solvers.backends.register` (only a str passes).
 
     Returns
     -------
     str
         ``backend``, unchanged.
     """
-    if not isinstance(backend, str) or backend not in BACKENDS:
-        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if not isinstance(backend, str) or backend not in backends.names():
+        raise InputError(f"backend must be one of {', '.join(backends.names())}, "
+                         f"got {backend!r}")
     return backend
 
 
 def backend_for_work(work: float, settings: Settings) -> str:
-    """The backend of ``backend="auto"`` for a solve of ``work``, from the settings alone.
+    """The backend of ``backend="auto"`` for one assembly solve of ``work``.
 
-    ``settings.numba``: False, ``"numpy"``; True, ``"numba"`` where the compiled kernels
-    import; ``"auto"``, ``"numba"`` where they import and ``work`` reaches
-    ``settings.numba_solve_work``, else ``"numpy"``.  Unlike the chain solver's cost model
-    (``vibropower.solvers.emm._kernel``), nothing here counts earlier solves, so that
-    the same system with the same options takes the same path in any process (a
-    kernel that failed to build in this process counts as not installed: it warned).
+    :func:`vibropower.solvers.backends.choose` of an assembly job: from the settings and
+    this solve alone, so that the same system with the same options takes the same path
+    in any process (a kernel that failed to build in this process counts as not
+    installed: it warned).
 
     Parameters
     ----------
@@ -371,16 +401,4 @@ def backend_for_work(work: float, settings: Settings) -> str:
     str
         ``"numpy"`` or ``"numba"``.
     """
-    if not settings.numba:
-        return "numpy"
-    if settings.numba == "auto" and work < settings.numba_solve_work:
-        return "numpy"
-    from .emm import _import_kernel
-
-    if _import_kernel() is None:  # numba missing, or its build failed here
-        return "numpy"
-    try:
-        from . import _numba_small  # noqa: F401  the tree kernel
-    except ImportError:
-        return "numpy"
-    return "numba"
+    return backends.choose("auto", backends.Job("assembly", given_work=work), settings).name

@@ -37,12 +37,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import BackendError, InputError
+from ..core.errors import InputError
+from . import backends
 from ._linalg import OPTIONS, _probe, fro, matvec, schur_step, solve_rcond
 
-__all__ = ["Topology", "topology", "solve_tree", "BACKENDS"]
-
-BACKENDS = ("auto", "numpy", "numba")
+__all__ = ["Topology", "topology", "solve_tree"]
 
 #: Largest block the compiled small solve takes (LAPACK wins beyond).
 NUMBA_MAX_R = 16
@@ -51,24 +50,14 @@ NUMBA_MAX_R = 16
 class _Steps:
     """The two batched solves of the tree step, on numpy/LAPACK or the compiled kernel."""
 
-    def __init__(self, backend: str, work: float = 0.0) -> None:
-        if backend not in BACKENDS:
-            raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-        self.kernel = None
-        # the chain solver's cost model: under auto, numba is imported only once the work
-        # done in this process pays for its import (a small job never imports it)
-        from .emm import _kernel
-
-        if backend == "numba" or _kernel(backend, OPTIONS.snapshot(), work) is not None:
-            try:
-                from . import _numba_small
-            except ImportError:
-                if backend == "numba":
-                    raise BackendError("backend='numba': the compiled kernel is not available "
-                                       "here (numba is not installed: pip install "
-                                       "vibropower[fast])") from None
-            else:
-                self.kernel = _numba_small.schur_batch
+    def __init__(self, backend: str, sizes: tuple[int, ...] = (), nf: int = 0) -> None:
+        if backend not in backends.names():
+            raise InputError(f"backend must be one of {', '.join(backends.names())}, "
+                             f"got {backend!r}")
+        chosen = backends.choose(backend, backends.Job("assembly", nf, sizes),
+                                 OPTIONS.snapshot())
+        small = chosen.small()
+        self.kernel = None if small is None else small.schur_batch
         self.backend = "numpy" if self.kernel is None else "numba"
         self._probes: dict[int, np.ndarray] = {}
 
@@ -269,9 +258,7 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
     """:func:`solve_tree`, and each part's own-matrix power ``1/2 Re(f^H Y f)`` ``(nf,
     n_parts)`` where the compiled kernel computed it with the velocities (else None), and
     the backend that ran: ``(F, V, rcond, own, backend)``."""
-    # work as the chain's cost model counts it: frequencies x sum of block sizes cubed
-    work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
-    solver = _Steps(backend, work)
+    solver = _Steps(backend, tuple(p.n_terminals for p in system.parts), system.omega.size)
     nf = system.omega.size
     N = system.n_dofs
     F = np.zeros((nf, N), dtype=complex)
@@ -436,33 +423,13 @@ def _plan(system, topo: Topology, v0: dict):
     )
 
 
-#: Whether the tree kernel's first compile was announced in this process (its own flag:
-#: the chain kernel's announcement does not cover the tree kernel's compile).
-_ANNOUNCED: list = []
-
-
-def _announce_compile() -> None:
-    """Say once on stderr, with the chain kernel's function and wording
-    (:func:`.emm._announce_compile`), when the tree kernel is about to be compiled."""
-    if _ANNOUNCED:
-        return
-    _ANNOUNCED.append(True)
-    from . import _numba_small, emm
-
-    chain_said = list(emm._ANNOUNCED)  # that function's once-flag is the chain kernel's
-    emm._ANNOUNCED.clear()
-    try:
-        emm._announce_compile(_numba_small)
-    finally:
-        emm._ANNOUNCED[:] = chain_said
-
-
 def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
     """Frequency ranges for ``OPTIONS["workers"]`` threads (:func:`._numba.split`), fewer
     where each thread's lane scratch (``stotal`` complex entries per lane) would exceed
     ``OPTIONS["memory_budget"]``."""
-    from ._numba import LANES, split
-
+    chain = backends.get("numba").chain()
+    assert chain is not None
+    LANES, split = chain.LANES, chain.split
     opt = OPTIONS.snapshot()
     scratch = 16.0 * LANES * max(int(plan["stotal"]), 1)
     workers = max(1, min(opt.workers, int(opt.memory_budget // scratch)))
@@ -471,10 +438,11 @@ def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
 
 def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     """The whole recursion in the compiled kernel (all parts mobilities)."""
-    from ._numba import _table
-    from ._numba_small import tree_batch
-
-    _announce_compile()
+    numba = backends.get("numba")
+    small, chain = numba.small(), numba.chain()
+    assert small is not None and chain is not None  # chosen: the kernels import
+    tree_batch, _table = small.tree_batch, chain._table
+    numba.announce(small)
 
     # read through an address table, as the chain kernel's (not a numba typed List: its
     # methods compile in every process, ~0.3 s of a warm start); alive until it returns
@@ -495,8 +463,7 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     errs = np.full((len(ranges), 2), -1, np.int64)
     # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
     # every frequency is solved in the same lane as serially, so bit for bit the same
-    from ._numba import run_all
-
+    run_all = chain.run_all
     calls = []
     for i, (lo, hi) in enumerate(ranges):
         part = _table([m[lo:hi] for m in mats])
