@@ -365,3 +365,38 @@ def test_workers_split_the_frequencies_and_agree_bit_for_bit():
             reports[workers] = b.check()
     assert not reports[1].ok and reports[1].messages == reports[2].messages
     assert "joint conditions" in " ".join(reports[1].messages)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("ulps", [3, 70])
+def test_a_tree_near_an_undamped_resonance_is_flagged_not_silently_wrong(backend, ulps):
+    """A mass and two grounded springs at one joint (a tree, not a path), driven a few
+    ulp off sqrt((k1 + k2) / m): the root's Y_LL + Y_c cancels.  Its solve reported
+    rcond 1 (a 1x1 block is perfectly conditioned relative to itself) and the velocity
+    was 18 % off with no warning (issue 21, item 2); the rcond now carries ||Y_c|| in
+    its scale, as the chain's steps do, so the audit flags it and auto falls back."""
+    from fractions import Fraction
+
+    if backend == "numba":
+        pytest.importorskip("numba")
+    m, k1, k2 = 1.0, 1e4, 3e3
+    w0 = np.sqrt((k1 + k2) / m)
+    omega = np.array([10.0, w0 + ulps * np.spacing(w0)])
+    wq = Fraction(float(omega[1]))  # the exact velocity at the grid's float omega
+    exact = 1.0 / (1j * float((wq * wq * Fraction(m) - Fraction(k1) - Fraction(k2)) / wq))
+    asm = vp.Assembly(omega)
+    for part in (vp.Mass(m, name="c"), vp.Spring(k1, ports=1, name="s1"),
+                 vp.Spring(k2, ports=1, name="s2")):
+        asm.add(part)
+    asm.join("c.in1", "s1.in1", "s2.in1")
+    asm.force("c.in1", 1.0)
+    with pytest.warns(NumericalWarning, match="near-singular solve"):
+        res = asm.solve(method="progressive", backend=backend)
+    assert res.backend == backend
+    err = abs(res.velocity("c.in1")[1] / exact - 1)
+    assert res.rcond[1] < 1e-12 and res.rcond[0] > 1e-3  # only the resonance
+    assert np.finfo(float).eps / res.rcond[1] > min(err, 1e-3)  # the bound covers it
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        auto = asm.solve(backend=backend)
+    assert auto.method == "direct" and "near-singular" in auto.notes[0]

@@ -18,7 +18,10 @@ def _pair(chain, bc, **kw):
 
 def _same_report(a, b):
     """Same findings; the numbers to round-off (the whole-sweep audit sums each interface
-    array apart, a chunk's over the kernel's stacked outputs: another summation order)."""
+    array apart, a chunk's over the kernel's stacked outputs: another summation order).
+    A keep="power" report ``a`` holds the per-frequency summaries of a full one."""
+    if a.balance_residual.shape[1] == 1 and b.balance_residual.shape[1] != 1:
+        b = vp.audit.checks.summarise(b)
     assert a.ok == b.ok and a.messages == b.messages
     np.testing.assert_allclose(a.balance_residual, b.balance_residual, rtol=0,
                                atol=1e-6 * vp.audit.checks.BALANCE_TOL)
@@ -221,29 +224,41 @@ def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
 
 
 @pytest.mark.parametrize("step", [7, 2, 3])  # 2 and 3: chunks as long as n and n + 1
-def test_the_chunks_audit_joins_as_concat_arrays(step):
+def test_the_chunks_audit_summary_reports_as_the_whole_sweeps_audit(step):
+    """Chunk by chunk, the summary holds no (n, nf) array (at n = 10^4, nf = 10^3 the
+    residuals and absorbed powers were 160 MB of a keep="power" solve's 470 MB; issue 21,
+    item 21), and its report says what the whole sweep's says, with the per-frequency
+    summaries of its arrays."""
     from vibropower.audit import checks
-    from vibropower.solvers._gather import AuditJoin
 
     rng = np.random.default_rng(9)
-    chain = random_chain(rng, vp.log_sweep(1.0, 100.0, 25), [2, 3, 2], ["mobility"] * 2)
+    nf = 25
+    chain = random_chain(rng, vp.log_sweep(1.0, 100.0, nf), [2, 3, 2, 2], ["mobility"] * 3)
     res = chain.solve(**boundary(rng, chain, 1), check=False)
-    join = AuditJoin(25)
-    parts = []
-    for lo in range(0, 25, step):
-        idx = np.arange(lo, min(lo + step, 25))
+    # corrupt a few values so that something is flagged (balance, passivity)
+    forces = [f.copy() for f in res.forces]
+    forces[1][[3, 11, 20]] *= 1.05
+    res = vp.systems.results.Result(res.omega, tuple(forces), res.velocities, res.names,
+                                    res.case, res.method, substructures=chain.substructures)
+    summary = checks.AuditSummary(nf, 3)
+    for lo in range(0, nf, step):
+        idx = np.arange(lo, min(lo + step, nf))
         part = vp.systems.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
                                  tuple(v[idx] for v in res.velocities), res.names, res.case,
                                  res.method, substructures=tuple(
                                      checks._restricted(s, idx) for s in chain.substructures))
-        parts.append(checks.audit_arrays(part))
-        join.add(dict(parts[-1]), slice(lo, lo + idx.size))
-    want = checks.concat_arrays(parts)
-    assert set(join.out) == set(want)
-    for key in want:
-        np.testing.assert_array_equal(join.out[key], want[key], err_msg=key)
-    whole = checks.audit_arrays(res)
-    np.testing.assert_array_equal(join.out["absorbed"], whole["absorbed"])
+        summary.add(checks.audit_arrays(part), slice(lo, lo + idx.size))
+    got = checks.report(res.omega, chain.substructures, res.method, summary, None)
+    want = checks.summarise(checks.report(res.omega, chain.substructures, res.method,
+                                          checks.audit_arrays(res), None))
+    assert not want.ok and got.messages == want.messages
+    for name in ("balance_residual", "absorbed", "power_error"):
+        assert getattr(got, name).shape == (nf, 1)
+        # each chunk's own sums: the whole sweep's to round-off
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12,
+                                   atol=1e-30, err_msg=name)
+    held = [v for v in vars(summary).values() if isinstance(v, np.ndarray)]
+    assert max(a.size for a in held) <= nf  # nothing of n x nf
 
 
 def _mobility_chain(rng, nf=77, n=14):

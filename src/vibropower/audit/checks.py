@@ -65,6 +65,13 @@ class CheckReport:
         Shape ``(nf, n+1)``: estimated relative error of each interface power, where
         it was estimated (zero elsewhere: no sign of lost digits there); see
         :func:`power_error`.
+
+    Notes
+    -----
+    The audit of a ``keep="power"`` solve keeps per-frequency summaries instead
+    (:func:`summarise`): ``balance_residual`` ``(nf, 1)`` the largest over the
+    substructures, ``absorbed`` ``(nf, 1)`` their sum, ``power_error`` ``(nf, 1)`` the
+    largest over the interfaces; its messages are those of the full audit.
     """
 
     ok: bool
@@ -82,7 +89,8 @@ class CheckReport:
 
 
 def _freqs(omega: np.ndarray, mask: np.ndarray) -> str:
-    idx = np.nonzero(mask)[0]
+    """``"N frequencies (w1, ... rad/s)"`` of a boolean ``mask`` or an index array."""
+    idx = np.nonzero(mask)[0] if mask.dtype == bool else mask
     shown = ", ".join(f"{omega[i]:.6g}" for i in idx[:5])
     more = f" and {idx.size - 5} more" if idx.size > 5 else ""
     return f"{idx.size} frequencies ({shown}{more} rad/s)"
@@ -498,38 +506,88 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
             "gen": gen, "err": err}
 
 
-#: The frequency axis of each of :func:`audit_arrays`' arrays.
-AUDIT_AXES = {"finite": 0, "resid": 1, "absorbed": 1, "bad": 1, "gen": 1, "err": 0}
+class AuditSummary:
+    """The audit of a ``keep="power"`` solve, summarised chunk by chunk: the findings of
+    :func:`audit_arrays` without its ``(n, nf)`` arrays (at n = 10^4, nf = 10^3 the
+    residuals and absorbed powers alone are 160 MB), so that :func:`report` gives the
+    same messages and per-frequency summaries (:func:`summarise`).
+
+    Parameters
+    ----------
+    nf, n : int
+        Frequencies of the sweep, substructures of the chain.
+
+    Attributes
+    ----------
+    finite : numpy.ndarray
+        ``(nf,)``: rows whose forces and velocities are finite.
+    res_max, d_min : numpy.ndarray
+        ``(n,)``: each substructure's largest balance residual and smallest absorbed
+        power over the sweep (NaN propagates, as in :func:`report`).
+    bad, gen : dict
+        ``{k: [frequency indices]}`` of each flagged substructure (balance, passivity).
+    worst_resid, total_absorbed, worst_error : numpy.ndarray
+        ``(nf,)``: per frequency the largest residual, the absorbed power summed over the
+        substructures, and the largest estimated interface power error.
+    """
+
+    def __init__(self, nf: int, n: int) -> None:
+        self.finite = np.ones(nf, bool)
+        self.res_max = np.full(n, -np.inf)
+        self.d_min = np.full(n, np.inf)
+        self.bad: dict[int, list[np.ndarray]] = {}
+        self.gen: dict[int, list[np.ndarray]] = {}
+        self.worst_resid = np.zeros(nf)
+        self.total_absorbed = np.zeros(nf)
+        self.worst_error = np.zeros(nf)
+
+    def add(self, part: dict, sl: slice) -> None:
+        """Take one chunk's :func:`audit_arrays` ``part`` (its frequencies ``sl``).
+
+        Parameters
+        ----------
+        part : dict
+            :func:`audit_arrays` of the chunk.
+        sl : slice
+            The chunk's frequencies in the sweep.
+        """
+        res, d = part["resid"], part["absorbed"]
+        self.finite[sl] = part["finite"]
+        if res.shape[1]:
+            with np.errstate(invalid="ignore"):
+                self.res_max = np.maximum(self.res_max, np.max(res, axis=1))
+                self.d_min = np.minimum(self.d_min, np.min(d, axis=1))
+            if res.shape[0]:
+                self.worst_resid[sl] = np.max(res, axis=0)
+                self.total_absorbed[sl] = np.sum(d, axis=0)
+        for flags, into in ((part["bad"], self.bad), (part["gen"], self.gen)):
+            for k in np.nonzero(np.any(flags, axis=1))[0]:
+                into.setdefault(int(k), []).append(np.nonzero(flags[k])[0] + sl.start)
+        err = part["err"]
+        if err.size:
+            self.worst_error[sl] = np.max(err, axis=1)
 
 
-def concat_arrays(parts: list[dict]) -> dict:
-    """:func:`audit_arrays` of consecutive frequency chunks, joined into the sweep's."""
-    return {k: np.concatenate([p[k] for p in parts], axis=a) for k, a in AUDIT_AXES.items()}
-
-
-def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL,
-           rcond_tol: float = RCOND_TOL) -> CheckReport:
-    """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``."""
+def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_error):
+    """The audit's lines: ``flagged`` is ``[(k, res_max, bad_idx, d_min, gen_idx)]``."""
     msgs: list[str] = []
-    finite = a["finite"]
     if not np.all(finite):
         # nothing else is meaningful where a value is NaN or inf: say so first
         msgs.append(
             f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
             "invert is singular there, or the values overflow"
         )
-    res, d, bad, gen = a["resid"], a["absorbed"], a["bad"], a["gen"]
-    for k in np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]:
-        s = subs[k]
-        if np.any(bad[k]):
+    for k, res_max, bad_idx, d_min, gen_idx in flagged:
+        name = subs[k].name
+        if bad_idx.size:
             msgs.append(
-                f"substructure {s.name!r}: power balance does not close (worst residual "
-                f"{res[k].max():.2g}) at {_freqs(omega, bad[k])}"
+                f"substructure {name!r}: power balance does not close (worst residual "
+                f"{res_max:.2g}) at {_freqs(omega, bad_idx)}"
             )
-        if np.any(gen[k]):
+        if gen_idx.size:
             msgs.append(
-                f"substructure {s.name!r} is non-passive: it generates power "
-                f"(down to {d[k].min():.3g} W) at {_freqs(omega, gen[k])}"
+                f"substructure {name!r} is non-passive: it generates power "
+                f"(down to {d_min:.3g} W) at {_freqs(omega, gen_idx)}"
             )
     if rcond is not None:
         low = rcond < rcond_tol
@@ -538,18 +596,66 @@ def report(omega, subs, method, a: dict, rcond, balance_tol: float = BALANCE_TOL
                 f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
                 f"{_freqs(omega, low)}: results there may have lost most of their digits"
             )
-    err = a["err"]
     if subs and np.any(finite):
-        off = np.any(err > POWER_TOL, axis=1)
+        off = worst_error > POWER_TOL
         if np.any(off):
-            worst = float(np.max(err))
-            at = omega[int(np.argmax(np.max(err, axis=1)))]
+            worst = float(np.max(worst_error))
+            at = omega[int(np.argmax(worst_error))]
             msgs.append(
                 f"{method}: lost digits: interface powers off by up to "
                 f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
             )
+    return msgs
+
+
+def report(omega, subs, method, a: dict | AuditSummary, rcond,
+           balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL) -> CheckReport:
+    """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``, or of an
+    :class:`AuditSummary` (its arrays then the per-frequency summaries of
+    :func:`summarise`)."""
+    if isinstance(a, AuditSummary):
+        none = np.zeros(0, np.int64)
+        flagged = [(k, a.res_max[k], np.concatenate(a.bad.get(k, [none])), a.d_min[k],
+                    np.concatenate(a.gen.get(k, [none]))) for k in sorted({*a.bad, *a.gen})]
+        msgs = _messages(omega, subs, method, a.finite, flagged, rcond, rcond_tol,
+                         a.worst_error)
+        return CheckReport(not msgs, tuple(msgs), a.worst_resid[:, None],
+                           a.total_absorbed[:, None], rcond, a.worst_error[:, None])
+    res, d, bad, gen = a["resid"], a["absorbed"], a["bad"], a["gen"]
+    rows = np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]
+    flagged = [(int(k), res[k].max(), np.nonzero(bad[k])[0], d[k].min(),
+                np.nonzero(gen[k])[0]) for k in rows]
+    err = a["err"]
+    worst = np.max(err, axis=1) if err.shape[1] else np.zeros(err.shape[0])
+    msgs = _messages(omega, subs, method, a["finite"], flagged, rcond, rcond_tol, worst)
     # views, not copies: at n = 10^4 parts and 10^3 frequencies each copy is 80 MB
     return CheckReport(not msgs, tuple(msgs), res.T, d.T, rcond, err)
+
+
+def summarise(report: CheckReport) -> CheckReport:
+    """``report`` with its arrays summarised per frequency, as a ``keep="power"``
+    solve's audit gives them: ``balance_residual`` ``(nf, 1)`` the largest over the
+    substructures, ``absorbed`` ``(nf, 1)`` their sum, ``power_error`` ``(nf, 1)`` the
+    largest over the interfaces.
+
+    Parameters
+    ----------
+    report : CheckReport
+        A full audit (:meth:`vibropower.systems.results.Result.check`).
+
+    Returns
+    -------
+    CheckReport
+        The same ``ok``, messages and rcond.
+    """
+    def worst(x):
+        if x is None:
+            return None
+        return (np.max(x, axis=1) if x.shape[1] else np.zeros(x.shape[0]))[:, None]
+
+    return replace(report, balance_residual=worst(report.balance_residual),
+                   absorbed=np.sum(report.absorbed, axis=1)[:, None],
+                   power_error=worst(report.power_error))
 
 
 def _pct(x: float) -> str:

@@ -205,7 +205,7 @@ def _solve_power(chain, m, case, start_kind, start, end_kind, end, chunk_size, b
     matrices = {"rcond": rc} if want_rc else {}
     report = finite = None
     if check:
-        finite = found["finite"]
+        finite = found.finite
         report = checks.report(chain.omega, subs, m, found, rc)
     if m == "direct":
         ran = "numpy"

@@ -88,25 +88,36 @@ def gather(
 #: solve (the chunk's F and V live only until its powers and audit are taken).
 POWER_CHUNK_BYTES = 32e6
 
+#: Bytes of a ``keep="power"`` chunk's audit terms and findings (about 14 arrays of one
+#: float per substructure and frequency: the kernel's terms, the norms, the audit's
+#: arrays), bounding the chunk too: at n = 10^4 a chunk of 32 frequencies held 31 MB of
+#: them, 16 frequencies 16 MB (peak RSS 320 against 300 MB, issue 21, item 21).
+POWER_AUDIT_BYTES = 16e6
+AUDIT_BYTES_PER_PART = 112.0
+
 
 def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
     """The chunk of a ``keep="power"`` solve on the kernel whose audit holds the chunk's
     F and V (or their norms, ``emm.segment_chunks``): the caller's or the settings', else
     :data:`POWER_CHUNK_BYTES` of outputs, in whole 16-frequency blocks, at least one per
     worker (``opt.workers``: each runs one block of a segment, ``emm.segment_chunks``)
-    as far as ``opt.memory_budget`` holds their outputs."""
+    as far as ``opt.memory_budget`` holds their outputs, and at most
+    :data:`POWER_AUDIT_BYTES` of audit terms (at least one block)."""
     if chunk_size is not None or opt.chunk_size is not None:
         return chunk_size if chunk_size is not None else opt.chunk_size
     per = 32.0 * max(sum(sizes), 1)
     blocks = max(1, min(int(opt.workers), int(opt.memory_budget // (16 * per))))
-    return max(16 * blocks, int(POWER_CHUNK_BYTES // per) // 16 * 16)
+    audit = int(POWER_AUDIT_BYTES // (AUDIT_BYTES_PER_PART * max(len(sizes) - 1, 1)))
+    return max(16, min(max(16 * blocks, int(POWER_CHUNK_BYTES // per) // 16 * 16),
+                       audit // 16 * 16))
 
 
 def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bool,
                  audit: bool, out: np.ndarray | None = None):
     """Stream ``(slice, forces, velocities, extra)`` chunks keeping only the interface
     powers ``(nf, n+1)``, the rcond ``(nf,)`` (or None) and, with ``audit``, the
-    :func:`~vibropower.audit.checks.audit_arrays` of every chunk (joined), or None.
+    :class:`~vibropower.audit.checks.AuditSummary` of every chunk's
+    :func:`~vibropower.audit.checks.audit_arrays`, or None.
 
     Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
     the powers plus one chunk, whatever the chain's length.  A chunk's ``extra["power"]``
@@ -117,7 +128,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     them.  ``out``: the ``(nf, n+1)`` array to fill (the kernel may have written its rows
     already: ``link_chunks``'s ``power_out``).
     """
-    from ..audit.checks import _blocks, _segments, audit_arrays, audit_from_norms
+    from ..audit.checks import AuditSummary, _blocks, _segments, audit_arrays, audit_from_norms
     from ..core.conventions import power
     from ..core.substructure import Substructure
     from ..systems.results import Result
@@ -125,7 +136,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
     nf, n = omega.size, len(subs)
     P = np.empty((nf, n + 1)) if out is None else out
     rc = np.ones(nf) if want_rc else None
-    joined = AuditJoin(nf)
+    joined = AuditSummary(nf, n)
     backend = "numpy"
     for sl, F, V, extra in chunks:
         backend = extra.get("backend", backend)
@@ -164,13 +175,7 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             joined.add(found, sl)
             del part, found
         del F, V, extra
-    found = None
-    if audit:
-        found = joined.out if joined.out is not None else {
-            "finite": np.ones(0, bool), "resid": np.zeros((n, 0)),
-            "absorbed": np.zeros((n, 0)), "bad": np.zeros((n, 0), bool),
-            "gen": np.zeros((n, 0), bool), "err": np.zeros((0, n + 1))}
-    return P, rc, found, backend
+    return P, rc, joined if audit else None, backend
 
 
 def _audit_inputs(extra: dict, want_rc: bool) -> dict:
@@ -181,45 +186,3 @@ def _audit_inputs(extra: dict, want_rc: bool) -> dict:
         if key in extra:
             mats[key] = extra[key]
     return mats
-
-
-class AuditJoin:
-    """The sweep's :func:`~vibropower.audit.checks.audit_arrays`, filled chunk by chunk: each
-    chunk's arrays are written into place as they come and dropped, so the chunks'
-    parts are never all alive beside the joined arrays (at n = 10^4, nf = 1000 each set
-    is 260 MB); an array that stays zero is never written, so it is never resident.
-
-    Parameters
-    ----------
-    nf : int
-        Frequencies of the sweep.
-
-    Attributes
-    ----------
-    out : dict or None
-        The joined arrays (None until the first chunk): each of
-        :data:`~vibropower.audit.checks.AUDIT_AXES`, its frequency axis of length ``nf``.
-    """
-
-    def __init__(self, nf: int) -> None:
-        self.nf = nf
-        self.out: dict | None = None
-
-    def add(self, part: dict, sl: slice) -> None:
-        """Write one chunk's arrays ``part`` (its frequencies ``sl``) into place."""
-        from ..audit.checks import AUDIT_AXES
-
-        if self.out is None:
-            self.out = {}
-            for key, a in part.items():
-                shape = list(np.shape(a))
-                shape[AUDIT_AXES[key]] = self.nf
-                # zeros: pages the OS maps on first write, so an array that stays zero
-                # (power_error, the flags, where nothing is doubtful) costs no memory
-                self.out[key] = np.zeros(shape, np.asarray(a).dtype)
-        for key, a in part.items():
-            if not np.any(a):
-                continue
-            at: list = [slice(None)] * np.ndim(a)
-            at[AUDIT_AXES[key]] = sl
-            self.out[key][tuple(at)] = a

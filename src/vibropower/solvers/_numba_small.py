@@ -544,7 +544,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
                     Br[m, ni, w] += z.real
                     Bi[m, ni, w] += z.imag
             for w in range(W):
-                ex[w] = np.sqrt(ex[w]) if ni > 0 else 0.0
+                ex[w] = np.sqrt(ex[w])  # the root's Y_LL + Y_c cancels too
             if not _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr[nL], pi[nL], rcb, nL,
                                 ni + 1, T, piv):
                 err[0] = 2

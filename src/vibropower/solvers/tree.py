@@ -39,7 +39,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from . import backends
-from ._linalg import OPTIONS, _probe, fro, matvec, schur_step, solve_rcond
+from ._linalg import OPTIONS, _probe, fro, matvec, schur_step
 
 __all__ = ["Topology", "topology", "solve_tree"]
 
@@ -80,12 +80,16 @@ class _Steps:
             raise np.linalg.LinAlgError("Singular matrix")
         return X, P, rc
 
-    def solve(self, A, B):
-        """``A^-1 B`` and rcond."""
+    def solve(self, A, B, extra=0.0):
+        """``A^-1 B`` and rcond, ``extra`` added to ``||A||`` in its scale (the norm of
+        what was added to form ``A``, so that cancellation is flagged)."""
         if self.kernel is None or A.shape[1] == 0 or A.shape[1] > NUMBA_MAX_R:
-            return solve_rcond(A, B)
+            nf = A.shape[0]
+            X, _, rc = schur_step(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                                  np.zeros((nf, 0, A.shape[1]), complex), extra)
+            return X, rc
         C = np.zeros((A.shape[0], 0, A.shape[1]), dtype=complex)
-        X, _, rc = self.schur(A, B, C, 0.0)
+        X, _, rc = self.schur(A, B, C, extra)
         return X, rc
 
 
@@ -600,8 +604,8 @@ def _mobility_step(Y, i, L, e, Yc, g, Fe, steps: _Steps):
         st.Me, st.u = np.ascontiguousarray(_block(Y, i, i)), Yie_F
         return st, np.ones(nf)
     A = _block(Y, L, L) + Yc
-    if not i:
-        X, rck = steps.solve(A, rhs0[..., None])
+    if not i:  # the root: Y_LL + Y_c cancels near a resonance of the whole system
+        X, rck = steps.solve(A, rhs0[..., None], fro(Yc))
         st.X = X
         return st, rck
     B = np.concatenate([_block(Y, L, i), rhs0[..., None]], axis=2)

@@ -62,8 +62,8 @@ class CostModel:
     """
 
     price: float = 0.8
-    per_cube: float = 5.6e-10
-    per_step: float = 1.1e-6
+    per_cube: float = 6e-10
+    per_step: float = 1.4e-6
     audit_price: float = 3e7
     rent: float = 0.0
     audit_rent: float = 0.0
