@@ -109,7 +109,7 @@ def assembly(repeat: int) -> None:
     from vibropower import log_sweep
     from vibropower.design.adjoint import _parts
     from vibropower.design.assembly_adjoint import assembly_sensitivities
-    from vibropower.solvers.assembly_solve import solve_system
+    from vibropower.engine.assembly import solve_system
 
     path = Path(__file__).resolve().parents[1] / "examples" / "two_rafts.py"
     spec = importlib.util.spec_from_file_location("two_rafts", path)

@@ -156,7 +156,7 @@ def test_tree_two_machines_two_rafts_one_hull():
     out = both(parts, joins, forces, [])
     res = out["progressive"]
     assert res.check().ok and not res.notes
-    from vibropower.solvers.assembly_chain import as_chain
+    from vibropower.engine.assembly_chain import as_chain
     from vibropower.solvers.tree import topology
 
     system = build(parts, joins, forces, []).system()

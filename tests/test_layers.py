@@ -49,3 +49,89 @@ def test_models_say_their_own_size_for_the_memory_estimate():
     group = vp.Group([vp.IsolatorSet(1e6, count=2), vp.Mass(1.0)])
     assert group.n_terminals == 4 + model_terminals(vp.Mass(1.0))
     assert vp.Group([object()]).n_terminals is None  # a part of unknown size
+
+
+def test_every_provider_slot_is_filled_once_vibropower_is_imported():
+    """The lower layers call what the higher ones provide through the slots of
+    core/providers.py (no import reaches upward); importing the package fills each."""
+    from vibropower.core import providers
+
+    empty = [name for name, slot in providers.SLOTS.items() if not slot.provided]
+    assert not empty, empty
+    assert vp.solvers.solve_chain is providers.solve_chain  # the old name is the slot
+
+
+def test_an_empty_slot_names_its_provider():
+    from vibropower.core.providers import Provided
+
+    slot = Provided("Thing.do", "vibropower.somewhere")
+    with pytest.raises(RuntimeError, match="Thing.do is provided by vibropower.somewhere"):
+        slot()
+    assert slot.provide(len) is len and slot([1, 2]) == 2
+
+
+def test_no_import_cycle_but_the_documented_pair():
+    """Function-local and TYPE_CHECKING imports included (grimp reads every import
+    statement): the only cycle is the one pair inside design (docs/architecture.md)."""
+    grimp = pytest.importorskip("grimp")
+    graph = grimp.build_graph("vibropower", cache_dir=None)
+    mods = sorted(graph.modules)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    cycles = []
+
+    def visit(v):  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.find_modules_directly_imported_by(v):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for m in mods:
+        if m not in index:
+            visit(m)
+    assert cycles == [["vibropower.design.adjoint", "vibropower.design.assembly_adjoint"]]
+
+
+def test_the_audits_warnings_point_at_the_callers_line():
+    """Through the providers' slots the audit's NumericalWarnings still name the line
+    that called solve() (a frame more would name vibropower's own code)."""
+    import inspect
+
+    import numpy as np
+
+    m, k = 1.0, 1e4
+    w0 = np.sqrt(k / m)
+    omega = np.array([10.0, w0 + 2 * np.spacing(w0)])  # an undamped resonance: flagged
+    chain = vp.Chain([vp.Mass(m, ports=2), vp.Spring(k, 0.0, ports=1)], omega=omega)
+    asm = vp.Assembly(omega)  # c on two springs of k / 2: the same resonance
+    for part in (vp.Mass(m, name="c"), vp.Spring(k / 2, ports=1, name="s1"),
+                 vp.Spring(k / 2, ports=1, name="s2")):
+        asm.add(part)
+    asm.join("c.in1", "s1.in1", "s2.in1")
+    asm.force("c.in1", 1.0)
+    calls = [lambda: chain.solve(force_in=1.0, velocity_out=[], method="progressive"),
+             lambda: chain.solve(force_in=1.0, velocity_out=[], keep="power"),
+             lambda: asm.solve(method="progressive")]
+    for call in calls:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            call()
+        assert caught, inspect.getsource(call)
+        assert {w.filename for w in caught} == {__file__}

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vibropower as vp
-from vibropower.solvers import progressive_order
+from vibropower.engine.chain import progressive_order
 
 W = vp.log_sweep(0.5, 2000.0, 9)
 TOL = 1e-9

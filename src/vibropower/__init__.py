@@ -10,7 +10,13 @@ See :mod:`vibropower.core.conventions` for units, signs and array shapes.
 from . import (
     _moved,  # noqa: F401  (first: old module paths resolve from here on)
     design,
+    engine,  # noqa: F401  (Chain.solve, Assembly.solve: vibropower.core.providers)
 )
+
+# the composition root: the providers of vibropower.core.providers' slots, imported so
+# that the lower layers' check(), to_netcdf(), plot_power(), from_uff() find them
+from .app import plotting as _plotting  # noqa: F401
+from .audit import assembly_checks as _assembly_checks  # noqa: F401
 from .core.conventions import P_REF, power, power_db
 from .core.errors import (
     BackendError,
@@ -27,6 +33,8 @@ from .core.errors import (
 )
 from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
 from .core.substructure import Substructure
+from .io import export as _export  # noqa: F401
+from .io import uff as _uff  # noqa: F401
 from .models import (
     Beam,
     Damper,

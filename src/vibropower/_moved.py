@@ -23,6 +23,8 @@ MOVED: dict[str, str] = {
         "chain": "systems.chain", "assembly": "systems.assembly",
         "results": "systems.results", "assembly_result": "systems.assembly_result",
         "subsystem": "solvers.subsystem", "incremental": "solvers.incremental",
+        "solvers.assembly_solve": "engine.assembly",
+        "solvers.assembly_chain": "engine.assembly_chain",
         "checks": "audit.checks", "assembly_checks": "audit.assembly_checks",
         "bands": "studies.bands", "periodic": "studies.periodic",
         "variants": "studies.variants", "random_excitation": "studies.random_excitation",

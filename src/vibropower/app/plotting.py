@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from ..core import providers
 from ..core.conventions import power_db
 from ..core.errors import InputError
 
@@ -334,3 +335,8 @@ def plot_parts(result, names=None, ax=None, **kwargs):
     spectra.update({f"into {n}": result.power_into(n) for n in names})
     styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
     return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
+
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.plot_power.provide(plot_power)
+providers.plot_parts.provide(plot_parts)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core import providers
 from ..solvers import backends
 from ..solvers.settings import OPTIONS
 from .checks import CheckReport, _freqs
@@ -225,3 +226,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 f"{_freqs(omega, low)}: results there may have lost most of their digits"
             )
     return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond)
+
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.check_assembly.provide(check_assembly)

@@ -21,6 +21,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..core import providers
+from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
+from ..solvers._gather import segment_sums, stacked_blocks
+
 __all__ = [
     "CheckReport",
     "check_result",
@@ -32,15 +36,6 @@ __all__ = [
     "POWER_FLOOR",
 ]
 
-#: Balance residual (relative to 1/2 |f||v|) above which a result is flagged.
-BALANCE_TOL = 1e-6
-#: Reciprocal condition number of an inverted matrix below which a result is flagged.
-RCOND_TOL = 1e-12
-#: Estimated relative error of an interface power above which a result is flagged.
-POWER_TOL = 1e-3
-#: Powers below this fraction of their interface's 1/2 |F||V| count as zero (round-off):
-#: their relative error is measured against that floor.
-POWER_FLOOR = 1e-12
 _EPS = np.finfo(float).eps
 
 
@@ -106,51 +101,15 @@ def _norm(x: np.ndarray) -> np.ndarray:
     return m * np.linalg.norm(a / safe[:, None], axis=1)
 
 
-def _blocks(xs) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``(base, starts, widths)`` if the ``(nf, r_k)`` arrays ``xs`` are the consecutive
-    column blocks of one contiguous ``(nf, sum r_k)`` array (as the compiled kernel
-    returns them), else None."""
-    base = xs[0].base if xs[0].shape[1] else xs[-1].base
-    if (not isinstance(base, np.ndarray) or base.ndim != 2 or base.dtype != complex
-            or not base.flags.c_contiguous or base.shape[0] != xs[0].shape[0]):
-        return None
-    addr = base.__array_interface__["data"][0]
-    starts, widths = [], []
-    col = 0
-    for x in xs:
-        if x.shape[0] != base.shape[0]:
-            return None
-        # a block of no columns (a free end) holds nothing to check
-        if x.shape[1] and (x.base is not base or x.strides != base.strides
-                           or x.__array_interface__["data"][0] != addr + col * base.itemsize):
-            return None
-        starts.append(col)
-        widths.append(x.shape[1])
-        col += x.shape[1]
-    if col != base.shape[1]:
-        return None
-    return base, np.array(starts), np.array(widths)
-
-
-def _segments(a: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """Row sums of ``a``'s column segments, shape ``(len(starts), nf)``; 0 for empty ones."""
-    out = np.zeros((starts.size, a.shape[0]))
-    nz = widths > 0
-    if np.any(nz):
-        # reduceat gives an empty segment its first element, not 0: skip those
-        out[nz] = np.add.reduceat(a, starts[nz], axis=1).T
-    return out
-
-
 def _sumsq(xs) -> np.ndarray:
     """``sum |x|^2`` over each row of each array of ``xs``: shape ``(len(xs), nf)``."""
-    blocks = _blocks(xs)
+    blocks = stacked_blocks(xs)
     if blocks is not None:
         # one pass over the whole stack instead of a few per interface
         base, starts, widths = blocks
         sq = base.real * base.real
         sq += base.imag * base.imag
-        return _segments(sq, starts, widths)
+        return segment_sums(sq, starts, widths)
     return np.array([np.einsum("fi,fi->f", x.real, x.real)
                      + np.einsum("fi,fi->f", x.imag, x.imag) for x in xs])
 
@@ -171,7 +130,7 @@ def _norms(xs, s: np.ndarray | None = None) -> np.ndarray:
 
 def _finite(xs) -> np.ndarray:
     """Rows finite in every array of ``xs``."""
-    blocks = _blocks(xs)
+    blocks = stacked_blocks(xs)
     if blocks is not None:
         return np.all(np.isfinite(blocks[0]), axis=1)
     ok = np.ones(xs[0].shape[0], dtype=bool)
@@ -210,14 +169,14 @@ class _Norms:
         else:
             self.f = _norms(F)
             self.v = _norms(V)
-        bf, bv = (None, None) if terms is not None else (_blocks(F), _blocks(V))
+        bf, bv = (None, None) if terms is not None else (stacked_blocks(F), stacked_blocks(V))
         if terms is not None:
             pass
         elif bf is not None and bv is not None and np.array_equal(bf[2], bv[2]):
             # 1/2 Re(F^H V) of every interface from one product of the stacks
             prod = bf[0].real * bv[0].real
             prod += bf[0].imag * bv[0].imag
-            self.p = 0.5 * _segments(prod, bf[1], bf[2])
+            self.p = 0.5 * segment_sums(prod, bf[1], bf[2])
         else:
             from ..core.conventions import power
 
@@ -465,7 +424,7 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
         nrm = (f, v, np.empty((n, nf)), np.empty((n, nf)), np.max(f, axis=0),
                np.max(v, axis=0))
     elif stacks is None:
-        bf, bv = _blocks(result.forces), _blocks(result.velocities)
+        bf, bv = stacked_blocks(result.forces), stacked_blocks(result.velocities)
         if bf is None or bv is None:  # not the kernel's stacked outputs
             return None
         off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
@@ -929,3 +888,6 @@ def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
             out[:, k] = np.where(dp == 0, 0.0, dp / den)
     return np.where(np.isnan(out), np.inf, out)
 
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.check_chain.provide(check_result)

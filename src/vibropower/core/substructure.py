@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from . import providers
 from .dofs import check_printable
 from .errors import InputError, NotApplicableError
 from .frequency import as_omega
@@ -416,9 +417,8 @@ class Substructure:
         interpolation : {"polar", "cartesian"}
             Resampling of magnitude and phase, or of real and imaginary parts.
         """
-        from ..io.uff import uff_substructure
-
-        return uff_substructure(path, inputs, outputs, name, omega, reciprocity, interpolation)
+        return providers.uff_substructure(  # vibropower.io.uff.uff_substructure
+            path, inputs, outputs, name, omega, reciprocity, interpolation)
 
     @classmethod
     def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:

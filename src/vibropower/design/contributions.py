@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import InputError
 from .objectives import band_weights
 
@@ -160,3 +161,7 @@ def contributions(result, k_or_name, band: tuple[float, float] | None = None):
     df.attrs["net_W"] = float(mean.sum())
     df.attrs["band"] = band
     return df
+
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.contributions.provide(contributions)

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import InputError, MissingDependencyError
 from ..core.frequency import rad_to_hz
 
@@ -357,3 +358,9 @@ def _assembly_dataframe(result, what: str, pd, w: np.ndarray):
                              "power_W": result.dof_powers().ravel()}, index=index)
     raise InputError(f"to_dataframe: what must be 'power' or 'dofs' for an assembly, "
                      f"got {what!r}")
+
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.to_xarray.provide(to_xarray)
+providers.to_netcdf.provide(to_netcdf)
+providers.to_dataframe.provide(to_dataframe)

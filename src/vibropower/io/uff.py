@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import InputError, NumericalWarning
 from ..core.files import special_kind
 from ..core.frequency import as_omega, hz_to_rad, rad_to_hz
@@ -703,3 +704,7 @@ def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
     except InputError as exc:
         raise ModelFileError(f"{t.where}: {exc}") from None
     return model
+
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.uff_substructure.provide(uff_substructure)

@@ -112,77 +112,37 @@ def power_chunk(sizes: list[int], chunk_size: int | None, opt) -> int | None:
                        audit // 16 * 16))
 
 
-def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bool,
-                 audit: bool, out: np.ndarray | None = None):
-    """Stream ``(slice, forces, velocities, extra)`` chunks keeping only the interface
-    powers ``(nf, n+1)``, the rcond ``(nf,)`` (or None) and, with ``audit``, the
-    :class:`~vibropower.audit.checks.AuditSummary` of every chunk's
-    :func:`~vibropower.audit.checks.audit_arrays`, or None.
-
-    Each chunk's F and V are dropped once its powers (and audit) are taken, so memory is
-    the powers plus one chunk, whatever the chain's length.  A chunk's ``extra["power"]``
-    (the kernel's segmented solve) is taken as its powers; its F and V may then be None
-    (not gathered), and are read only by the audit.  A chunk with ``extra["norms"]``
-    instead is audited from the norms (:func:`~vibropower.audit.checks.audit_from_norms`), or,
-    where that needs the values, from ``extra["values"]()``: the chunk solved again with
-    them.  ``out``: the ``(nf, n+1)`` array to fill (the kernel may have written its rows
-    already: ``link_chunks``'s ``power_out``).
-    """
-    from ..audit.checks import AuditSummary, _blocks, _segments, audit_arrays, audit_from_norms
-    from ..core.conventions import power
-    from ..core.substructure import Substructure
-    from ..systems.results import Result
-
-    nf, n = omega.size, len(subs)
-    P = np.empty((nf, n + 1)) if out is None else out
-    rc = np.ones(nf) if want_rc else None
-    joined = AuditSummary(nf, n)
-    backend = "numpy"
-    for sl, F, V, extra in chunks:
-        backend = extra.get("backend", backend)
-        bf = bv = None
-        if "power" in extra:  # the kernel's segments took them (emm.segment_chunks)
-            if extra["power"].base is not P:  # not already written in place
-                P[sl] = extra["power"]
-        elif (bf := _blocks(F)) is not None and (bv := _blocks(V)) is not None \
-                and np.array_equal(bf[2], bv[2]):
-            prod = bf[0].real * bv[0].real  # one pass over the stacked outputs
-            prod += bf[0].imag * bv[0].imag
-            P[sl] = 0.5 * _segments(prod, bf[1], bf[2]).T
-        else:
-            for k, (f, v) in enumerate(zip(F, V, strict=True)):
-                P[sl, k] = power(f, v)
-        if rc is not None:
-            rc[sl] = extra["rcond"]
-        if audit:
-            cache: dict = {}
-            for s in subs:  # repeated substructures: one view each
-                if id(s) not in cache:
-                    cache[id(s)] = Substructure(s.omega[sl], s.form, s.matrix[sl], s.n_in,
-                                                s.n_out, s.name, dofs=s.dofs)
-            views = tuple(cache[id(s)] for s in subs)
-            found = None
-            if "norms" in extra:  # no F and V: the audit from the kernel's norms
-                part = Result(omega[sl], (), (), names, case, method,
-                              matrices=_audit_inputs(extra, want_rc), substructures=views)
-                found = audit_from_norms(part)
-            if found is None:
-                if "values" in extra and F is None:  # the chunk again, with its values
-                    _, F, V, extra = extra["values"]()
-                part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
-                              matrices=_audit_inputs(extra, want_rc), substructures=views)
-                found = audit_arrays(part)
-            joined.add(found, sl)
-            del part, found
-        del F, V, extra
-    return P, rc, joined if audit else None, backend
+def stacked_blocks(xs) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(base, starts, widths)`` if the ``(nf, r_k)`` arrays ``xs`` are the consecutive
+    column blocks of one contiguous ``(nf, sum r_k)`` array (as the compiled kernel
+    returns them), else None."""
+    base = xs[0].base if xs[0].shape[1] else xs[-1].base
+    if (not isinstance(base, np.ndarray) or base.ndim != 2 or base.dtype != complex
+            or not base.flags.c_contiguous or base.shape[0] != xs[0].shape[0]):
+        return None
+    addr = base.__array_interface__["data"][0]
+    starts, widths = [], []
+    col = 0
+    for x in xs:
+        if x.shape[0] != base.shape[0]:
+            return None
+        # a block of no columns (a free end) holds nothing to check
+        if x.shape[1] and (x.base is not base or x.strides != base.strides
+                           or x.__array_interface__["data"][0] != addr + col * base.itemsize):
+            return None
+        starts.append(col)
+        widths.append(x.shape[1])
+        col += x.shape[1]
+    if col != base.shape[1]:
+        return None
+    return base, np.array(starts), np.array(widths)
 
 
-def _audit_inputs(extra: dict, want_rc: bool) -> dict:
-    """The ``matrices`` of a chunk's :class:`~vibropower.systems.results.Result` that the audit
-    reads: the rcond, the kernel's terms and its stacked F and V, or their norms."""
-    mats = {"rcond": extra["rcond"]} if want_rc else {}
-    for key in ("own_terms", "stacks", "norms", "counted"):  # but own_terms: segment_chunks'
-        if key in extra:
-            mats[key] = extra[key]
-    return mats
+def segment_sums(a: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Row sums of ``a``'s column segments, shape ``(len(starts), nf)``; 0 for empty ones."""
+    out = np.zeros((starts.size, a.shape[0]))
+    nz = widths > 0
+    if np.any(nz):
+        # reduceat gives an empty segment its first element, not 0: skip those
+        out[nz] = np.add.reduceat(a, starts[nz], axis=1).T
+    return out

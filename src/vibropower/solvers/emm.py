@@ -48,7 +48,7 @@ import numpy as np
 from ..core.errors import BackendError, InputError, NotApplicableError
 from ..core.substructure import Substructure
 from . import _linalg, backends
-from ._gather import gather, power_chunk
+from ._gather import gather, power_chunk, segment_sums
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
 from .settings import OPTIONS, Settings, check_backend
 from .step import Link, StepBlocks, StepResult, condense
@@ -567,8 +567,6 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
     for an audit that needs the values after all (a doubtful frequency, a sum that is not
     finite).  ``"only"``: neither.
     """
-    from ..audit.checks import _segments
-
     n = len(links)
     bounds = segment_bounds(links, sizes, slices[0].stop - slices[0].start, jit.LANES)
     m = len(bounds) - 1
@@ -650,7 +648,7 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
             prod = fr * vbase.real[:, :width]
             prod += fi * vbase.imag[:, :width]
             starts = (offs[lo:b + 1] - offs[lo])
-            P[:, a:b + 1] = 0.5 * _segments(prod, starts, np.asarray(seg_sizes[:b - lo + 1])
+            P[:, a:b + 1] = 0.5 * segment_sums(prod, starts, np.asarray(seg_sizes[:b - lo + 1])
                                             ).T[:, a - lo:]
             if fv:
                 Fs[:, offs[a]:offs[b + 1]] = base[:, c0:c1]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import providers
 from ..core.conventions import power
 from ..core.errors import InputError, InterfaceError, NotApplicableError
 from ..core.substructure import Substructure
@@ -225,3 +226,6 @@ def from_chain(chain: Chain, velocity_out) -> ChainState:
         state = state.extend(sub)
     return state
 
+
+# fills the slots of vibropower.core.providers (the lower layers call them)
+providers.incremental.provide(from_chain)

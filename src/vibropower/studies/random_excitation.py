@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import BoundaryError, InputError
-from ..solvers.assembly_solve import solve_system
+from ..engine.assembly import solve_system
 from ..systems.assembly import Assembly
 from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain, Method

@@ -25,7 +25,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure
-from ..solvers.assembly_solve import solve_system
+from ..engine.assembly import solve_system
 from ..systems.assembly import Assembly, Node, System
 from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain

@@ -7,12 +7,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core import providers
 from ..core.conventions import power
 from ..core.dofs import format_ref
 from ..core.errors import InputError
+from ..core.tolerances import BALANCE_TOL, RCOND_TOL
 
 if TYPE_CHECKING:
-    from .assembly import System
+    from .system import System
 
 __all__ = ["AssemblyResult"]
 
@@ -298,9 +300,7 @@ class AssemblyResult:
             Columns ``path, side, mean_W, share, min_W, max_W`` (W; a structured array
             without pandas).
         """
-        from ..design.contributions import contributions
-
-        return contributions(self, name, band=band)
+        return providers.contributions(self, name, band=band)
 
     # -- audit --------------------------------------------------------------------------
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
@@ -327,13 +327,10 @@ class AssemblyResult:
                 raise InputError("this keep='power' assembly was solved with check=False: "
                                  "there is no audit to give; solve with check=True")
             return self.audit
-        from ..audit import checks
-        from ..audit.assembly_checks import check_assembly
-
-        return check_assembly(
+        return providers.check_assembly(  # vibropower.audit.assembly_checks
             self,
-            checks.BALANCE_TOL if balance_tol is None else balance_tol,
-            checks.RCOND_TOL if rcond_tol is None else rcond_tol,
+            BALANCE_TOL if balance_tol is None else balance_tol,
+            RCOND_TOL if rcond_tol is None else rcond_tol,
         )
 
     def to_xarray(self):
@@ -343,9 +340,7 @@ class AssemblyResult:
         ``power_into`` per part, ``input_power``; see :mod:`vibropower.io.export` (needs
         the ``data`` extra).
         """
-        from ..io.export import to_xarray
-
-        return to_xarray(self)
+        return providers.to_xarray(self)
 
     def to_netcdf(self, path, engine: str | None = None):
         """Write the dataset of :meth:`to_xarray` to NetCDF, atomically.
@@ -364,9 +359,7 @@ class AssemblyResult:
         -------
         pathlib.Path
         """
-        from ..io.export import to_netcdf
-
-        return to_netcdf(self, path, engine)
+        return providers.to_netcdf(self, path, engine)
 
     def to_dataframe(self, what: str = "power"):
         """A :class:`pandas.DataFrame`: ``"power"`` per frequency or ``"dofs"`` per DOF.
@@ -378,9 +371,7 @@ class AssemblyResult:
             ``<part>_W``.  ``"dofs"``: index ``omega_rad_s, dof``, columns ``force_N``,
             ``velocity_m_s`` (complex) and ``power_W``.
         """
-        from ..io.export import to_dataframe
-
-        return to_dataframe(self, what)
+        return providers.to_dataframe(self, what)
 
     def plot_power(self, names=None, ax=None, **kwargs):
         """Power into each part in dB re 1e-12 W; see :func:`vibropower.app.plotting.plot_parts`.
@@ -394,9 +385,7 @@ class AssemblyResult:
         **kwargs
             Passed on to :func:`vibropower.app.plotting.plot_parts`.
         """
-        from ..app.plotting import plot_parts
-
-        return plot_parts(self, names=names, ax=ax, **kwargs)
+        return providers.plot_parts(self, names=names, ax=ax, **kwargs)
 
     def __repr__(self) -> str:
         nf = self.omega.size

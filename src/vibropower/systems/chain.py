@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerError
 from ..core.substructure import Model, Substructure
 
@@ -256,12 +257,10 @@ class Chain:
         >>> np.round(res.velocity(1)[:, 0], 3)  # V = F / (j w m)
         array([0.-0.2j , 0.-0.02j])
         """
-        from ..solvers import solve_chain
-
         start_kind, start, end_kind, end = self.boundary_values(
             force_in, velocity_in, velocity_out, force_out
         )
-        return solve_chain(
+        return providers.solve_chain(  # vibropower.engine.chain.solve_chain
             self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size,
             backend, workers, keep,
         )
@@ -304,9 +303,7 @@ class Chain:
         velocity_out : array_like
             Prescribed end velocity ``V_(n+1)`` (the paper's cases 1 and 2); 0 for a blocked end.
         """
-        from ..solvers.incremental import from_chain
-
-        return from_chain(self, velocity_out)
+        return providers.incremental(self, velocity_out)  # solvers.incremental.from_chain
 
 
 def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:

@@ -6,9 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import providers
 from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
+from ..core.tolerances import BALANCE_TOL, RCOND_TOL
 
 __all__ = ["Result"]
 
@@ -400,9 +402,7 @@ class Result:
         band : (float, float), optional
             ``(omega_lo, omega_hi)``, rad/s; default the whole sweep.
         """
-        from ..design.contributions import contributions
-
-        return contributions(self, k_or_name, band=band)
+        return providers.contributions(self, k_or_name, band=band)
 
     def check(self, balance_tol: float | None = None, rcond_tol: float | None = None):
         """Check power balance, passivity and conditioning; see :mod:`vibropower.audit.checks`.
@@ -431,11 +431,8 @@ class Result:
         >>> report.ok, report.messages
         (True, ())
         """
-        from ..audit import checks
-
         if self.kept == "power":
-            default = balance_tol in (None, checks.BALANCE_TOL) and rcond_tol in (
-                None, checks.RCOND_TOL)
+            default = balance_tol in (None, BALANCE_TOL) and rcond_tol in (None, RCOND_TOL)
             if self.audit is None or not default:
                 raise InputError(
                     "a keep='power' result keeps no forces and velocities to check: its "
@@ -443,10 +440,10 @@ class Result:
                     + (" and this one was solved with check=False" if self.audit is None
                        else ""))
             return self.audit
-        return checks.check_result(
+        return providers.check_chain(  # vibropower.audit.checks.check_result
             self,
-            checks.BALANCE_TOL if balance_tol is None else balance_tol,
-            checks.RCOND_TOL if rcond_tol is None else rcond_tol,
+            BALANCE_TOL if balance_tol is None else balance_tol,
+            RCOND_TOL if rcond_tol is None else rcond_tol,
         )
 
     @property
@@ -463,9 +460,7 @@ class Result:
         (rad/s), ``frequency_hz``, DOF labels; attrs with units and the method.  See
         :mod:`vibropower.io.export` (needs the ``data`` extra).
         """
-        from ..io.export import to_xarray
-
-        return to_xarray(self)
+        return providers.to_xarray(self)
 
     def to_netcdf(self, path, engine: str | None = None):
         """Write to NetCDF (complex parts split; :func:`vibropower.io.export.read_netcdf`).
@@ -484,9 +479,7 @@ class Result:
         -------
         pathlib.Path
         """
-        from ..io.export import to_netcdf
-
-        return to_netcdf(self, path, engine)
+        return providers.to_netcdf(self, path, engine)
 
     def to_dataframe(self, what: str = "power"):
         """A :class:`pandas.DataFrame` of powers (``"power"``) or ``"interfaces"`` data.
@@ -500,9 +493,7 @@ class Result:
             columns ``force_N`` and ``velocity_m_s``.  See
             :func:`vibropower.io.export.to_dataframe`.
         """
-        from ..io.export import to_dataframe
-
-        return to_dataframe(self, what)
+        return providers.to_dataframe(self, what)
 
     def plot_power(self, interfaces=None, ax=None, **kwargs):
         """Plot power levels in dB re 1e-12 W; see :func:`vibropower.app.plotting.plot_power`.
@@ -522,9 +513,7 @@ class Result:
         -------
         (Figure, Axes, list of Line2D)
         """
-        from ..app.plotting import plot_power
-
-        return plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
+        return providers.plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
 
 
 def hint_method(key: str) -> str:

@@ -89,21 +89,16 @@ class Backend:
         return None
 
     def audit_ready(self, work: float, cost: CostModel, count: bool = True) -> bool:
-        """Whether :meth:`audit`'s passes run now (rent or buy of their compile).
+        """Whether :meth:`audit`'s passes run now; never for a backend without them.
 
         Parameters
         ----------
         work : float
-            This audit's work (``audit().work(n, nf, calls)``).
+            The audit's work, in the units of ``cost.audit_price``.
         cost : CostModel
-            The solve's (``settings.cost_model``).
+            Prices their compile (rent or buy).
         count : bool
-            False: this audit's work was counted already (a ``keep="power"`` solve
-            counts all its chunks' up front).
-
-        Returns
-        -------
-        bool
+            Whether to add ``work`` to ``cost``'s rent.
         """
         return False
 

@@ -1,7 +1,8 @@
 """Choose and run the solver of an assembly; audit the result.
 
 ``"progressive"`` (a path goes to the chain solvers, :mod:`.assembly_chain`; other trees
-to :mod:`.tree`) or ``"direct"`` (:mod:`.assembly_direct`);
+to :mod:`vibropower.solvers.tree`) or ``"direct"``
+(:mod:`vibropower.solvers.assembly_direct`);
 ``"auto"`` takes the progressive solver on a tree and falls back to the direct solve
 where the recursion does not apply, hits an exactly singular step, or gives a result the
 audit doubts (the direct result is then kept if its own audit is clean).  Every fallback
@@ -12,8 +13,8 @@ digits, estimated) sit at thresholds that round-off crosses, and the numpy and c
 paths round differently (of 1598 random model chains, 5 fell back on one backend and not
 the other: estimated power errors 3.3e-4 against 2.5e-3 around the 1e-3 tolerance).  The
 backend of ``backend="auto"`` is therefore chosen here from this solve's own work
-(:func:`resolve_backend`), not by the chain solver's process-wide cost model, which
-counts what the process solved before.
+(:func:`resolve_backend`), not by the cost model's rent, which counts what the process
+solved before.
 """
 
 from __future__ import annotations
@@ -22,9 +23,13 @@ import warnings
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import BackendError, NotApplicableError, NumericalWarning, SingularSystemError
-from . import backends
-from .settings import OPTIONS
+from ..solvers import backends, tree
+from ..solvers.assembly_direct import solve_assembly_direct
+from ..solvers.settings import OPTIONS
+from ..systems.assembly_result import AssemblyResult
+from .assembly_chain import as_chain, solve_as_chain
 
 __all__ = ["solve_system", "resolve_backend"]
 
@@ -32,11 +37,11 @@ __all__ = ["solve_system", "resolve_backend"]
 def resolve_backend(system, method: str, backend: str) -> str:
     """``backend``, or for ``"auto"`` the one the options give for this system alone.
 
-    :func:`.backends.choose` of an assembly job: this solve's work (frequencies times
-    the sum of the parts' sizes cubed) against ``OPTIONS["numba_solve_work"]``.  Never what earlier
-    solves in this process did: the chain solver's cost model switches to the kernel
-    once the process's solves add up, which made ``"auto"`` fall back to the direct
-    solve in some processes and not in others.  ``method="direct"`` needs none.
+    :func:`vibropower.solvers.backends.choose` of an assembly job: this solve's work
+    (frequencies times the sum of the parts' sizes cubed) against
+    ``OPTIONS["numba_solve_work"]``.  Never what earlier solves in this process did (the
+    cost model's rent), which made ``"auto"`` fall back to the direct solve in some
+    processes and not in others.  ``method="direct"`` needs none.
 
     Parameters
     ----------
@@ -77,15 +82,10 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     -------
     vibropower.systems.assembly_result.AssemblyResult
     """
-    from ..systems.assembly_result import AssemblyResult
-    from .assembly_chain import as_chain, solve_as_chain
-    from .assembly_direct import solve_assembly_direct
-    from .tree import solve_tree_own, topology
-
     notes: list[str] = []
     chosen = backend == "auto"
     backend = resolve_backend(system, method, backend)
-    topo = topology(system)
+    topo = tree.topology(system)
     if topo.loop:
         names = ", ".join(repr(system.parts[p].name) for p in topo.loop)
         msg = f"the assembly has a loop through {names}: the progressive solver needs a tree"
@@ -117,7 +117,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
-                F, V, rc, own, ran = solve_tree_own(system, topo, backend)
+                F, V, rc, own, ran = tree.solve_tree_own(system, topo, backend)
             result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes), own,
                                     backend=ran)
         except (NotApplicableError, np.linalg.LinAlgError) as exc:
@@ -151,7 +151,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
         result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
     if check:
         for msg in (report or result.check()).messages:
-            warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=3)
+            warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=4)
     return result
 
 
@@ -171,3 +171,6 @@ def _singular_frequencies(system, solve, lo: int = 0, hi: int | None = None) -> 
     mid = (lo + hi) // 2
     return (_singular_frequencies(system, solve, lo, mid)
             + _singular_frequencies(system, solve, mid, hi))
+
+
+providers.solve_assembly.provide(solve_system)

@@ -5,7 +5,7 @@ interface joins two parts, joint by joint), every part's DOFs are exactly its tw
 interfaces' (the ends' other DOFs excepted), no joint carries an external force, and the
 sources at each end are all forces (free counts as a zero force) or all prescribed
 velocities.  Each part's matrix is then reordered to ``[inputs, outputs]`` and the chain
-solved by :func:`~vibropower.solvers.solve_chain` (the compiled EMM kernel where it
+solved by :func:`~vibropower.engine.chain.solve_chain` (the compiled EMM kernel where it
 runs); the interface values are mapped back to the parts' DOFs.
 """
 
@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.substructure import Substructure
+from ..systems.chain import Chain
+from .chain import solve_chain
 
 __all__ = ["as_chain", "solve_as_chain"]
 
@@ -50,8 +52,6 @@ def as_chain(system, topo):
     topo : vibropower.solvers.tree.Topology
         Its interfaces (:func:`vibropower.solvers.tree.topology`).
     """
-    from ..systems.chain import Chain
-
     n = len(system.parts)
     itfs = topo.interfaces
     if any(len(itf.parts) != 2 for itf in itfs) or len(itfs) != n - 1:
@@ -156,8 +156,6 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     backend : {"auto", "numpy", "numba"}
         The chain solver's backend.
     """
-    from . import solve_chain
-
     chain, (sk, s, ek, e), layout = chain_data
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
                       False, check, None, backend)
