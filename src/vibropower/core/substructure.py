@@ -16,6 +16,7 @@ invert a singular matrix raises :class:`~vibropower.core.errors.NotApplicableErr
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
@@ -452,10 +453,13 @@ class Substructure:
         dofs : sequence of str, optional
             New DOF labels.
         """
-        return Substructure(
-            self.omega, self.form, self.matrix, self.n_in, self.n_out, name,
-            dofs=self.dofs if dofs is None else dofs,
-        )
+        if dofs is not None:
+            return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out,
+                                name, dofs=dofs)
+        # the same validated arrays and labels: only the name is new (an assembly renames
+        # every part on every solve: 11 ms of an 80-part tree's 70 ms revalidated labels)
+        check_printable(name, "substructure name")
+        return replace_name(self, name)
 
     # -- forms ----------------------------------------------------------------------
     def mobility(self) -> np.ndarray:
@@ -566,3 +570,12 @@ class Substructure:
             f"Substructure(name={self.name!r}, form={self.form!r}, n_in={self.n_in}, "
             f"n_out={self.n_out}, nf={self.nf})"
         )
+
+
+def replace_name(sub: Substructure, name: str) -> Substructure:
+    """``sub`` under ``name``, sharing its validated grid, matrix, labels and converted
+    forms (the cache of its other form: they do not depend on the name), without
+    validating them again."""
+    new = copy.copy(sub)  # shallow: the cache dict is shared on purpose
+    object.__setattr__(new, "name", name)
+    return new
