@@ -97,6 +97,10 @@ def test_huge_finite_values_are_finite_though_their_squares_overflow():
     _ = res.check()
 
 
+#: The fields of an audit's Findings.
+_FIELDS = ("finite", "resid", "absorbed", "bad", "gen", "err")
+
+
 def _numpy_arrays(res, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(checks, "_compiled_audit", lambda *a, **k: None)
@@ -122,8 +126,8 @@ def test_compiled_passes_are_the_numpy_audit_bit_for_bit(seed, monkeypatch):
     fast = checks._compiled_audit(res, checks.BALANCE_TOL)
     assert fast is not None
     slow = _numpy_arrays(res, monkeypatch)
-    for key in slow:
-        np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
+    for key in _FIELDS:
+        np.testing.assert_array_equal(getattr(fast, key), getattr(slow, key), err_msg=key)
 
 
 def test_compiled_passes_leave_overflowing_sums_to_the_numpy_audit():
@@ -149,11 +153,12 @@ def test_compiled_passes_rescale_underflowing_sums_as_the_numpy_audit(scale, mon
     assert np.any((f2 > 0) & (f2 < 1e-280))
     fast = checks._compiled_audit(res, checks.BALANCE_TOL)
     slow = _numpy_arrays(res, monkeypatch)
-    for key in slow:
-        if slow[key].dtype == bool:
-            np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
+    for key in _FIELDS:
+        f, w = getattr(fast, key), getattr(slow, key)
+        if w.dtype == bool:
+            np.testing.assert_array_equal(f, w, err_msg=key)
         else:
-            np.testing.assert_allclose(fast[key], slow[key], rtol=1e-14, atol=0, err_msg=key)
+            np.testing.assert_allclose(f, w, rtol=1e-14, atol=0, err_msg=key)
 
 
 def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):

@@ -340,7 +340,31 @@ def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarra
     return replace(found, ok=False, messages=(msg, *found.messages))
 
 
-def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
+@dataclass(frozen=True)
+class Findings:
+    """The audit's per-frequency findings (:func:`audit_arrays`), before they are worded.
+
+    Attributes
+    ----------
+    finite : numpy.ndarray
+        ``(nf,)``: rows whose forces and velocities are finite.
+    resid, absorbed : numpy.ndarray
+        ``(n, nf)``: each substructure's balance residual and its own absorbed power, W.
+    bad, gen : numpy.ndarray
+        ``(n, nf)`` bool: the balance does not close; the substructure generates power.
+    err : numpy.ndarray
+        ``(nf, n+1)``: estimated relative error of each interface power where doubtful.
+    """
+
+    finite: np.ndarray
+    resid: np.ndarray
+    absorbed: np.ndarray
+    bad: np.ndarray
+    gen: np.ndarray
+    err: np.ndarray
+
+
+def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
     """The audit's per-frequency findings: ``finite`` ``(nf,)``, and per substructure
     ``resid``, ``absorbed``, ``bad`` (balance), ``gen`` (non-passive), ``(n, nf)``, and
     ``err`` ``(nf, n+1)`` (:func:`power_error` where doubtful).
@@ -370,11 +394,10 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> dict:
             idx = np.nonzero(doubtful_frequencies(result, _norms=norms) & finite)[0]
             if idx.size:
                 err[idx] = power_error(result, idx, _norms=norms)
-    return {"finite": finite, "resid": res, "absorbed": d, "bad": bad, "gen": gen,
-            "err": err}
+    return Findings(finite, res, d, bad, gen, err)
 
 
-def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> dict | None:
+def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> Findings | None:
     """:func:`audit_arrays` of a ``keep="power"`` chunk that holds, instead of its forces
     and velocities, the kernel's terms and the norms of its values
     (``result.matrices["norms"]``, ``solvers.emm.segment_chunks``), bit for bit; or None
@@ -386,7 +409,7 @@ def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> dict | None:
 _FORM = {"mobility": 0, "impedance": 1, "series": 2}
 
 
-def _compiled_audit(result, balance_tol: float) -> dict | None:
+def _compiled_audit(result, balance_tol: float) -> Findings | None:
     """:func:`audit_arrays` by the compiled passes of :mod:`.solvers._numba_audit`, or
     None where they do not apply: no kernel terms (numba not loaded, or the numpy path
     solved), the passes not built yet (:meth:`.solvers.backends.NumbaBackend.audit_ready`),
@@ -461,8 +484,7 @@ def _compiled_audit(result, balance_tol: float) -> dict | None:
             if given is not None:  # the estimate re-solves from the values
                 return None
             err[idx] = power_error(result, idx, _norms=_Norms.of(result, nrm))
-    return {"finite": np.ones(nf, bool), "resid": res, "absorbed": d, "bad": bad,
-            "gen": gen, "err": err}
+    return Findings(np.ones(nf, bool), res, d, bad, gen, err)
 
 
 class AuditSummary:
@@ -500,18 +522,18 @@ class AuditSummary:
         self.total_absorbed = np.zeros(nf)
         self.worst_error = np.zeros(nf)
 
-    def add(self, part: dict, sl: slice) -> None:
+    def add(self, part: Findings, sl: slice) -> None:
         """Take one chunk's :func:`audit_arrays` ``part`` (its frequencies ``sl``).
 
         Parameters
         ----------
-        part : dict
+        part : Findings
             :func:`audit_arrays` of the chunk.
         sl : slice
             The chunk's frequencies in the sweep.
         """
-        res, d = part["resid"], part["absorbed"]
-        self.finite[sl] = part["finite"]
+        res, d = part.resid, part.absorbed
+        self.finite[sl] = part.finite
         if res.shape[1]:
             with np.errstate(invalid="ignore"):
                 self.res_max = np.maximum(self.res_max, np.max(res, axis=1))
@@ -519,10 +541,10 @@ class AuditSummary:
             if res.shape[0]:
                 self.worst_resid[sl] = np.max(res, axis=0)
                 self.total_absorbed[sl] = np.sum(d, axis=0)
-        for flags, into in ((part["bad"], self.bad), (part["gen"], self.gen)):
+        for flags, into in ((part.bad, self.bad), (part.gen, self.gen)):
             for k in np.nonzero(np.any(flags, axis=1))[0]:
                 into.setdefault(int(k), []).append(np.nonzero(flags[k])[0] + sl.start)
-        err = part["err"]
+        err = part.err
         if err.size:
             self.worst_error[sl] = np.max(err, axis=1)
 
@@ -567,7 +589,7 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
     return msgs
 
 
-def report(omega, subs, method, a: dict | AuditSummary, rcond,
+def report(omega, subs, method, a: Findings | AuditSummary, rcond,
            balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL) -> CheckReport:
     """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``, or of an
     :class:`AuditSummary` (its arrays then the per-frequency summaries of
@@ -580,13 +602,13 @@ def report(omega, subs, method, a: dict | AuditSummary, rcond,
                          a.worst_error)
         return CheckReport(not msgs, tuple(msgs), a.worst_resid[:, None],
                            a.total_absorbed[:, None], rcond, a.worst_error[:, None])
-    res, d, bad, gen = a["resid"], a["absorbed"], a["bad"], a["gen"]
+    res, d, bad, gen = a.resid, a.absorbed, a.bad, a.gen
     rows = np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]
     flagged = [(int(k), res[k].max(), np.nonzero(bad[k])[0], d[k].min(),
                 np.nonzero(gen[k])[0]) for k in rows]
-    err = a["err"]
+    err = a.err
     worst = np.max(err, axis=1) if err.shape[1] else np.zeros(err.shape[0])
-    msgs = _messages(omega, subs, method, a["finite"], flagged, rcond, rcond_tol, worst)
+    msgs = _messages(omega, subs, method, a.finite, flagged, rcond, rcond_tol, worst)
     # views, not copies: at n = 10^4 parts and 10^3 frequencies each copy is 80 MB
     return CheckReport(not msgs, tuple(msgs), res.T, d.T, rcond, err)
 

@@ -6,6 +6,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from .terms import KernelTerms
+
 __all__ = ["gather"]
 
 
@@ -79,8 +81,8 @@ def gather(
         matrices["rcond"] = rc_all
     matrices["backend"] = backend
     if own and sum(o[0].shape[1] for o in own) == nf:  # every chunk on the kernel
-        matrices["own"] = own[0] if len(own) == 1 else tuple(
-            np.concatenate([o[i] for o in own], axis=1) for i in range(len(own[0])))
+        matrices["own"] = own[0] if len(own) == 1 else KernelTerms(*(
+            np.concatenate([o[i] for o in own], axis=1) for i in range(len(own[0]))))
     return forces, velocities, matrices
 
 

@@ -73,6 +73,8 @@ from numba.core import cgutils
 from numba.core.errors import NumbaError
 from numba.extending import intrinsic
 
+from .terms import KernelTerms
+
 __all__ = ["emm_numba", "bytes_per_freq", "variant", "BUILD_ERRORS"]
 
 #: What building (compiling, or loading from the cache) the kernel can raise where numba or
@@ -226,8 +228,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
 
     ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
     disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
-    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is
-    ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)`` per mobility link its matrix's Frobenius norm
+    not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is the
+    :class:`~vibropower.solvers.terms.KernelTerms` ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)`` per mobility link its matrix's Frobenius norm
     and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
     audit's two reads of every matrix, made while the kernel streams it; NaN for series
     links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
@@ -309,7 +311,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     V = [Vout[:, bounds[k]:bounds[k + 1]] for k in range(n + 1)]
     extra = {"rcond": rc if rcond else None}
     if own:
-        extra["own"] = (Sz, Dq, If2, Iv2, Ip)
+        extra["own"] = KernelTerms(Sz, Dq, If2, Iv2, Ip)
     return F, V, extra
 
 

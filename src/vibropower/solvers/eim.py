@@ -30,6 +30,7 @@ from ._gather import gather
 from .emm import link_chunks, own_terms
 from .settings import OPTIONS, Settings
 from .step import Link
+from .terms import KernelTerms
 
 __all__ = ["solve_eim", "eim_chunks", "dual_links"]
 
@@ -188,7 +189,7 @@ def eim_chunks(
             out["power"] = extra["power"]
         if "own" in extra:  # the dual's |F'|, |V'| are the primal's |V|, |F|; P the same
             Sz, Dq, f2, v2, p = extra["own"]
-            out["own"] = (Sz, Dq, v2, f2, p)
+            out["own"] = KernelTerms(Sz, Dq, v2, f2, p)
             if _links is None:  # streamed: each chunk says which terms are the audit's
                 own_terms(out, subs, links)
         if keep:

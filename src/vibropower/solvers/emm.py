@@ -52,6 +52,7 @@ from ._gather import gather, power_chunk, segment_sums
 from ._linalg import chunk_slices, eye, fro, least_cancelling, matvec, solve_rcond
 from .settings import OPTIONS, Settings, check_backend
 from .step import Link, StepBlocks, StepResult, condense
+from .terms import AuditTerms, KernelTerms
 
 __all__ = ["solve_emm", "emm_chunks", "emm_blocks", "primal_links", "link_chunks",
            "solve_links"]
@@ -196,14 +197,13 @@ def own_valid(subs: Sequence[Substructure], links: Sequence[Link]) -> np.ndarray
 
 
 def own_terms(mats: dict, subs, links) -> None:
-    """Turn the kernel's ``mats["own"] = (Sz, Dq, If2, Iv2, Ip)`` into
-    ``mats["own_terms"] = (Sz, Dq, valid, If2, Iv2, Ip)`` for :mod:`vibropower.audit.checks`:
-    per substructure its matrix's Frobenius norm and the power it absorbs by it,
-    ``(n, nf)`` each, used where ``valid[k]``; per interface ``|F_k|^2``, ``|V_k|^2``
-    and ``P_k``, ``(n+1, nf)`` each."""
+    """Turn the kernel's ``mats["own"]`` (:class:`.terms.KernelTerms`) into
+    ``mats["own_terms"]`` (:class:`.terms.AuditTerms`, with which substructures' own
+    powers are valid) for :mod:`vibropower.audit.checks`."""
     own = mats.pop("own", None)
     if own is not None:
-        mats["own_terms"] = (own[0], own[1], own_valid(subs, links), *own[2:])
+        mats["own_terms"] = AuditTerms(own.size, own.own, own_valid(subs, links), own.f2,
+                                       own.v2, own.p)
 
 
 def _check_force_end(subs, end_kind: str) -> None:
@@ -678,7 +678,7 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
             del F, V, extra, base, vbase, prod
         out: dict = {"rcond": rc, "power": P}
         if own:
-            out["own"] = (Sz, Dq, If2, Iv2, Ip)
+            out["own"] = KernelTerms(Sz, Dq, If2, Iv2, Ip)
         if counted:  # this chunk's audit work is counted already (audit_ready)
             out["counted"] = True
         if fv:  # the audit reads them as stacks: not rediscovered from 10^4 views
