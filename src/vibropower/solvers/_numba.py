@@ -229,8 +229,8 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     ``start`` and ``end`` are the chunk's boundary values.  ``workers`` threads solve
     disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
     not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is the
-    :class:`~vibropower.solvers.terms.KernelTerms` ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)`` per mobility link its matrix's Frobenius norm
-    and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
+    :class:`~vibropower.solvers.terms.KernelTerms` ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)``
+    per mobility link its matrix's Frobenius norm and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
     audit's two reads of every matrix, made while the kernel streams it; NaN for series
     links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
     :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
