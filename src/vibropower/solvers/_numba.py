@@ -230,9 +230,10 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     disjoint ranges of whole lane blocks (the kernel releases the GIL), so the result does
     not depend on it, bit for bit.  With ``own``, ``extra["own"]`` is the
     :class:`~vibropower.solvers.terms.KernelTerms` ``(Sz, Dq, If2, Iv2, Ip)``: ``(n, nf)``
-    per mobility link its matrix's Frobenius norm and the power it absorbs by it, ``1/2 Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the
-    audit's two reads of every matrix, made while the kernel streams it; NaN for series
-    links), and ``(n+1, nf)`` per interface ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
+    per mobility link its matrix's Frobenius norm and the power it absorbs by it, ``1/2
+    Re(x^H Y x)`` with ``x = [F_k, -F_(k+1)]`` (the audit's two reads of every matrix, made
+    while the kernel streams it; NaN for series links), and ``(n+1, nf)`` per interface
+    ``|F_k|^2``, ``|V_k|^2`` and ``P_k``.  Raises
     :class:`numpy.linalg.LinAlgError` naming the substructure on an exactly zero pivot
     (``terms`` word the message for the primal or the dual chain).  With ``back``, only
     the backward sweep runs and ``(M_e, u)`` at interface 1 are returned, ``(nf, r_1,
