@@ -22,7 +22,9 @@ from .core.errors import (
     NonFiniteResultError,
     NotApplicableError,
     NumericalWarning,
+    ParameterError,
     SingularSystemError,
+    UncertaintyError,
     VibropowerError,
 )
 from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
@@ -110,6 +112,8 @@ __all__ = [
     "BackendError",
     "NonFiniteResultError",
     "NumericalWarning",
+    "ParameterError",
+    "UncertaintyError",
     "options",
     "__version__",
 ]

@@ -18,6 +18,8 @@ __all__ = [
     "NonFiniteResultError",
     "NumericalWarning",
     "MissingDependencyError",
+    "ParameterError",
+    "UncertaintyError",
 ]
 
 
@@ -39,6 +41,14 @@ class InterfaceError(InputError):
 
 class BoundaryError(InputError):
     """Boundary values are missing, doubled or of the wrong length."""
+
+
+class ParameterError(InputError):
+    """A named parameter is not one the model has (a derivative, a tolerance): says which."""
+
+
+class UncertaintyError(InputError):
+    """An uncertainty input is invalid (variance < 0, coherence outside [0, 1], no samples)."""
 
 
 class SingularSystemError(VibropowerError, ArithmeticError):

@@ -18,7 +18,8 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive
-from .modal import modal_mobility
+from ._derivatives import choose, index_of
+from .modal import modal_mobility, modal_sum, modal_term_derivatives
 
 __all__ = ["Beam", "beam_frequency_parameters", "beam_mode_shapes", "BOUNDARY_CONDITIONS"]
 
@@ -105,8 +106,9 @@ def beam_mode_shapes(bc: str, n: int, xi: np.ndarray, derivative: int = 0) -> np
         Number of elastic modes.
     xi : array_like
         Positions in ``[0, 1]``, shape ``(m,)``.
-    derivative : {0, 1}
-        0 for ``phi``, 1 for ``d phi / d xi`` (divide by ``L`` for the slope per metre).
+    derivative : {0, 1, 2}
+        0 for ``phi``, 1 for ``d phi / d xi`` (divide by ``L`` for the slope per metre),
+        2 for ``d^2 phi / d xi^2``.
 
     Returns
     -------
@@ -117,6 +119,8 @@ def beam_mode_shapes(bc: str, n: int, xi: np.ndarray, derivative: int = 0) -> np
     x = np.asarray(xi, dtype=float)[:, None]
     b = beam_frequency_parameters(bc, n)[None, :]
     if bc == "pinned-pinned":
+        if derivative == 2:
+            return -np.sqrt(2) * b**2 * np.sin(b * x)
         if derivative:
             return np.sqrt(2) * b * np.cos(b * x)
         return np.sqrt(2) * np.sin(b * x)
@@ -132,6 +136,8 @@ def beam_mode_shapes(bc: str, n: int, xi: np.ndarray, derivative: int = 0) -> np
         grow = (c - s - e) * np.exp(b * (x - 1)) / den
     decay = (1 + sigma) / 2 * np.exp(-b * x)
     sign = 1.0 if bc == "free-free" else -1.0  # cos and sin terms flip for clamped ends
+    if derivative == 2:
+        return b**2 * (grow + decay - sign * (np.cos(b * x) - sigma * np.sin(b * x)))
     if derivative:
         return b * (grow - decay - sign * (np.sin(b * x) + sigma * np.cos(b * x)))
     return grow + decay + sign * (np.cos(b * x) - sigma * np.sin(b * x))
@@ -322,3 +328,116 @@ class Beam:
                  + _sequence(self.outputs, where, "outputs")]
         dofs = unique_labels(f"{'slope' if k else 'w'}@{x:g}" for x, k in terms)
         return Substructure.from_mobility(omega, y, len(self.inputs), name=self.name, dofs=dofs)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``mass`` and ``omega1`` (or the
+        section's ``youngs_modulus``, ``density``, ``area``, ``second_moment``, as
+        given), ``length``, ``loss_factor``, ``damping_ratio`` and every terminal's
+        position, ``inputs[k]`` and ``outputs[k]`` (m)."""
+        where = self._where()
+        if self.mass is not None and self.omega1 is not None:
+            names = ["mass", "omega1"]
+        else:
+            names = ["youngs_modulus", "density", "area", "second_moment"]
+        names += ["length", "loss_factor", "damping_ratio"]
+        names += [f"inputs[{k}]" for k in range(len(_sequence(self.inputs, where, "inputs")))]
+        names += [f"outputs[{k}]"
+                  for k in range(len(_sequence(self.outputs, where, "outputs")))]
+        return tuple(names)
+
+    def _shape_derivative(self, row: int | None) -> np.ndarray:
+        """``d shapes`` ``(n_terminals, p)``: for the position of terminal ``row``, or for
+        the length (``row`` None, the terminals' positions held)."""
+        where = self._where()
+        bc = _canonical_bc(self.bc)
+        L = float(self.length)
+        terms = [_terminal(t, where, L) for t in _sequence(self.inputs, where, "inputs")
+                 + _sequence(self.outputs, where, "outputs")]
+        xs = np.array([t[0] for t in terms]) / L
+        slope = np.array([t[1] for t in terms], dtype=bool)
+        n_rigid = 2 if (bc == "free-free" and self.rigid_modes) else 0
+        n_el = int(self.n_modes) - n_rigid
+        d1 = beam_mode_shapes(bc, n_el, xs, derivative=1)
+        d2 = beam_mode_shapes(bc, n_el, xs, derivative=2)
+        if row is None:  # d/dL at fixed x: dxi/dL = -xi / L
+            el = np.where(slope[:, None], -d2 * xs[:, None] / L**2 - d1 / L**2,
+                          -d1 * xs[:, None] / L)
+            pitch = np.where(slope, -np.sqrt(12) / L**2, -np.sqrt(12) * xs / L)
+        else:  # d/dx of terminal row only
+            el = np.zeros_like(d1)
+            el[row] = d2[row] / L**2 if slope[row] else d1[row] / L
+            pitch = np.zeros(xs.size)
+            pitch[row] = 0.0 if slope[row] else np.sqrt(12) / L
+        if n_rigid:
+            el = np.column_stack([np.zeros(xs.size), pitch, el])
+        return el
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the mobility with respect to the beam's own parameters.
+
+        ``Y = sum_p phi_p phi_p^T g_p`` with ``g_p = j w / (m D_p)`` and ``Omega_p =
+        omega1 (b_p / b_1)^2``: ``dY/dm = -Y / m``; ``omega1`` scales every
+        ``Omega_p``; the section enters through ``m = rho A L`` and ``omega1 = b_1^2
+        sqrt(E I / (rho A)) / L^2``; a terminal position moves its row of shapes by
+        ``phi'(xi) / L`` (``phi''(xi) / L^2`` for a slope); the length moves every
+        ``xi = x / L``.  The mode count is held (``n_modes`` is an integer).
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        where = self._where()
+        names = choose(params, self.parameter_names(), where)
+        sub = self.substructure(omega)  # validates every field
+        Y = sub.matrix
+        m, om1 = self.mass_and_omega1()
+        eta = float(self.loss_factor)
+        zeta = float(self.damping_ratio)
+        shapes, freqs = self.modes()
+        p = freqs.size
+        t = modal_term_derivatives(sub.omega, freqs, np.full(p, m), np.full(p, zeta),
+                                   np.full(p, eta))
+        cache: dict = {}
+
+        def d_om1() -> np.ndarray:  # dY / d omega1
+            if "om1" not in cache:
+                cache["om1"] = modal_sum(shapes, t["natural_frequencies"] * (freqs / om1))
+            return cache["om1"]
+
+        n_in = len(_sequence(self.inputs, where, "inputs"))
+        section = {"youngs_modulus": (0.0, 0.5), "second_moment": (0.0, 0.5),
+                   "density": (1.0, -0.5), "area": (1.0, -0.5)}  # (dln m, dln omega1)
+        out = {}
+        for name in names:
+            if name == "mass":
+                d = -Y / m
+            elif name == "omega1":
+                d = d_om1()
+            elif name in section:
+                a, b = section[name]
+                v = float(getattr(self, name))
+                d = (-Y * a + d_om1() * om1 * b) / v
+            elif name == "loss_factor":
+                d = modal_sum(shapes, t["loss_factor"])
+            elif name == "damping_ratio":
+                d = modal_sum(shapes, t["damping_ratios"])
+            elif name == "length":
+                d = modal_sum(shapes, t["g"], self._shape_derivative(None))
+                if self.mass is None or self.omega1 is None:  # m ~ L, omega1 ~ L^-2
+                    L = float(self.length)
+                    d = d + (-Y + d_om1() * om1 * -2.0) / L
+            else:
+                k = index_of(name)
+                assert k is not None
+                row = k + (n_in if name.startswith("outputs") else 0)
+                d = modal_sum(shapes, t["g"], self._shape_derivative(row))
+            out[name] = np.asarray(d, dtype=complex)
+        return out

@@ -11,6 +11,7 @@ from ..core.errors import InputError, InterfaceError, NotApplicableError
 from ..core.frequency import as_omega
 from ..core.limits import model_terminals
 from ..core.substructure import Model, Substructure, unique_labels
+from ._derivatives import choose
 
 __all__ = ["Group"]
 
@@ -101,6 +102,56 @@ class Group:
         raise NotApplicableError(
             f"group {self.name!r}: its parts have no common mobility or impedance form"
         )
+
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Its parts' parameters, ``"parts[j].name"`` (``j`` from 0, the part's own name
+        from its ``parameter_names``); a part given as a Substructure has none."""
+        return tuple(n for j, p in enumerate(self.parts) for n in _part_names(p, j))
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the group's stored matrix with respect to its parts' parameters.
+
+        The part's derivative (:meth:`derivatives` of its model) in the part's block,
+        converted to the group's form when the part stores the other one
+        (``dY = -Y dZ Y``, ``dZ = -Z dY Z``); zero elsewhere.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        names = choose(params, self.parameter_names(), f"group {self.name!r}")
+        group = self.substructure(omega)
+        w = group.omega
+        subs = [p if isinstance(p, Substructure) else p.substructure(w) for p in self.parts]
+        out = {}
+        for name in names:
+            j = int(name[len("parts["):name.index("]")])
+            key = name[name.index("].") + 2:]
+            d = self.parts[j].derivatives(w, [key])[key]
+            s = subs[j]
+            if group.form != s.form:
+                own = s.mobility() if group.form == "mobility" else s.impedance()
+                d = -own @ d @ own
+            mats = [np.zeros_like(q.matrix, dtype=complex) for q in subs]
+            mats[j] = d
+            out[name] = _block_diag(mats) if group.form == "series" \
+                else _interleave(mats, subs)
+        return out
+
+def _part_names(part, j: int) -> list[str]:
+    names = getattr(part, "parameter_names", None)
+    if names is None or not callable(getattr(part, "derivatives", None)):
+        return []
+    return [f"parts[{j}].{k}" for k in names()]
 
 
 def _block_diag(mats: list[np.ndarray]) -> np.ndarray:

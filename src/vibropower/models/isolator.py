@@ -10,6 +10,7 @@ from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
 from ._checks import loss_factor, positive
+from ._derivatives import choose, element_names, index_of
 
 __all__ = ["IsolatorSet"]
 
@@ -119,3 +120,92 @@ class IsolatorSet:
         diag = lambda v: v[:, :, None] * eye  # noqa: E731
         z = np.block([[diag(d11), diag(d12)], [diag(d12), diag(d11)]]) / (1j * w[:, :, None])
         return Substructure.from_impedance(omega, z, n, name=self.name, dofs=dofs)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``stiffness``, ``loss_factor``,
+        ``mass``, each as stored (``"stiffness"`` for one shared value, ``"stiffness[i]"``
+        per isolator for an array); ``mass`` not for a massless set (a series element: a
+        mass leaving 0 changes the form)."""
+        kstar, M = self.parameters()
+        names = element_names("stiffness", self.stiffness)
+        names += element_names("loss_factor", self.loss_factor)
+        if not np.all(M == 0):  # a massless isolator's mass: the form would change
+            names += [n for n, m in zip(element_names("mass", self.mass),
+                                        np.broadcast_to(M, (np.size(self.mass),)),
+                                        strict=True) if m > 0]
+        return tuple(names)
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the stored matrix with respect to the set's own parameters.
+
+        Per isolator ``i`` the stored entries depend on ``K*_i = K_i (1 + j eta_i)`` and
+        ``M_i`` only, so each derivative is that of isolator ``i``'s entries (a sum over
+        the isolators for a shared scalar): massless, ``dC/dK* = -C / K*``; with masses,
+        ``d m11 / dK* = -j w / (2 K*^2)`` and ``d m12 / dM = -m12 / M``; mixed, the
+        condensed impedance's ``d cross / dk2 = 2 k2 (k2 - M w^2) / (2 k2 - M w^2)^2``
+        (``k2 = 2 K*``) and ``d cross / dM = k2^2 w^2 / (2 k2 - M w^2)^2``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
+            :meth:`substructure` stores (same form), per unit of the parameter.
+        """
+        names = choose(params, self.parameter_names(), f"isolator set {self.name!r}")
+        sub = self.substructure(omega)
+        w = np.asarray(sub.omega, dtype=float)[:, None]
+        kstar, M = self.parameters()
+        n = kstar.size
+        K = np.broadcast_to(np.atleast_1d(np.asarray(self.stiffness, float)), (n,))
+        eta = np.broadcast_to(np.atleast_1d(np.asarray(self.loss_factor, float)), (n,))
+        # per isolator: d(entries)/dK*_i and d/dM_i, as (nf, n) diagonals of the blocks
+        if sub.form == "series":
+            dk = [-(1j * w / kstar[None, :]) / kstar[None, :]]  # the one block C
+            dm = None
+        elif sub.form == "mobility":
+            dk = [-1j * w / (2 * kstar[None, :] ** 2), np.zeros((w.size, n))]  # m11, m12
+            m12 = 1 / (1j * w * M[None, :])
+            dm = [-m12 / M[None, :], -m12 / M[None, :]]
+        else:
+            k2 = 2 * kstar[None, :]
+            den = (2 * k2 - M[None, :] * w**2) ** 2
+            dcross_k2 = 2 * k2 * (k2 - M[None, :] * w**2) / den
+            dcross_m = k2**2 * w**2 / den
+            jw = 1j * w
+            # d11 = k2 - cross, d12 = -cross, over j w; dk2/dK* = 2
+            dk = [2 * (1 - dcross_k2) / jw, -2 * dcross_k2 / jw]
+            dm = [-dcross_m / jw, -dcross_m / jw]
+        dkstar = {"stiffness": (1 + 1j * eta), "loss_factor": 1j * K}
+        out = {}
+        for name in names:
+            field = name.split("[")[0]
+            i = index_of(name)
+            mask = np.zeros(n)
+            if i is None:
+                mask[:] = 1.0
+            else:
+                mask[i] = 1.0
+            if field == "mass":
+                assert dm is not None
+                diags = [d * mask[None, :] for d in dm]
+            else:
+                diags = [d * (dkstar[field] * mask)[None, :] for d in dk]
+            out[name] = _blocks(diags, sub.form)
+        return out
+
+
+def _blocks(diags: list[np.ndarray], form: str) -> np.ndarray:
+    """The stored matrix's layout from per-isolator diagonals: one block (series) or
+    ``[[d11, d12], [d12, d11]]``."""
+    eye = np.eye(diags[0].shape[1])
+    diag = lambda v: v[:, :, None] * eye  # noqa: E731
+    if form == "series":
+        return diag(diags[0])
+    return np.block([[diag(diags[0]), diag(diags[1])], [diag(diags[1]), diag(diags[0])]])

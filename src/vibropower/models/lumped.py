@@ -10,6 +10,7 @@ from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
 from ._checks import loss_factor, positive, scalar
+from ._derivatives import choose
 
 __all__ = ["Mass", "Spring", "Damper"]
 
@@ -76,6 +77,30 @@ class Mass:
         w = as_omega(omega, f"{where}: omega")
         y = np.ones((w.size, p, p)) / (1j * w * m)[:, None, None]
         return Substructure.from_mobility(w, y, 1, name=self.name)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``("mass",)``."""
+        return ("mass",)
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivative of the mobility with respect to ``mass``: ``dY/dm = -Y / m``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Which of ``"mass"`` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
+            :meth:`substructure` stores (same form), per unit of the parameter.
+        """
+        sub = self.substructure(omega)
+        choose(params, self.parameter_names(), f"mass {self.name!r}")
+        return {"mass": -sub.matrix / float(self.mass)}
 
 
 @dataclass(frozen=True)
@@ -154,6 +179,38 @@ class Spring:
             return Substructure.series(omega, c, name=self.name)
         return Substructure.from_mobility(omega, c, 1, name=self.name)
 
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates."""
+        return ("stiffness", "loss_factor", "damping")
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the compliance (or grounded mobility) ``C = j w / (K* + j w c)``.
+
+        ``dC/dK = -C^2 (1 + j eta) / (j w)``, ``dC/deta = -C^2 j K / (j w)``,
+        ``dC/dc = -C^2``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Which of ``"stiffness"``, ``"loss_factor"``, ``"damping"`` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
+            :meth:`substructure` stores (same form), per unit of the parameter.
+        """
+        where = f"spring {self.name!r}"
+        names = choose(params, self.parameter_names(), where)
+        c = self.substructure(omega).matrix  # (nf, 1, 1) or (nf, 1, 1) series
+        jw = 1j * np.asarray(omega, dtype=float)[:, None, None]
+        K, eta = float(self.stiffness), float(self.loss_factor)
+        d = {"stiffness": -c * c * (1 + 1j * eta) / jw, "loss_factor": -c * c * 1j * K / jw,
+             "damping": -c * c}
+        return {k: d[k] for k in names}
+
 
 @dataclass(frozen=True)
 class Damper:
@@ -199,3 +256,27 @@ class Damper:
         c = scalar(positive(self.damping, where, "damping"), where, "damping")
         as_omega(omega, f"{where}: omega")  # named as the damper, not as the spring below
         return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``("damping",)``."""
+        return ("damping",)
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivative of the compliance ``1 / c`` (or grounded mobility): ``-1 / c^2``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Which of ``"damping"`` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
+            :meth:`substructure` stores (same form), per unit of the parameter.
+        """
+        c = self.substructure(omega).matrix
+        choose(params, self.parameter_names(), f"damper {self.name!r}")
+        return {"damping": -c * c}

@@ -11,6 +11,7 @@ from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
 from ._checks import loss_factor, positive
+from ._derivatives import choose, element_names, index_of
 
 __all__ = ["ModalSubstructure", "modal_mobility"]
 
@@ -52,6 +53,66 @@ def modal_mobility(
         g = 1j * w / (np.asarray(modal_masses, dtype=float) * d)  # (nf, p)
         phi = np.asarray(shapes, dtype=float)
         return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
+
+
+def modal_term_derivatives(
+    omega: np.ndarray,
+    natural_frequencies: np.ndarray,
+    modal_masses: np.ndarray,
+    damping_ratios: np.ndarray,
+    loss_factors: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Derivatives of each mode's factor ``g_p = j w / (mu_p D_p)`` of :func:`modal_mobility`.
+
+    ``Y = sum_p phi_p phi_p^T g_p``, so a modal parameter of mode ``p`` changes ``Y`` by
+    ``phi_p phi_p^T dg_p``.  With ``D = Omega^2 (1 + j eta) - w^2 + 2 j zeta Omega w``:
+    ``dg/dmu = -g / mu``, ``dg/dOmega = -g (2 Omega (1 + j eta) + 2 j zeta w) / D``,
+    ``dg/deta = -g j Omega^2 / D``, ``dg/dzeta = -g 2 j Omega w / D``.
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        ``(nf,)``, rad/s.
+    natural_frequencies, modal_masses, damping_ratios, loss_factors : numpy.ndarray
+        ``(p,)`` each; rad/s, kg, -, -.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``"g"`` and its derivatives ``"modal_masses"``, ``"natural_frequencies"``,
+        ``"loss_factor"``, ``"damping_ratios"``, each ``(nf, p)`` complex.
+    """
+    w = np.asarray(omega, dtype=float)[:, None]
+    Om = np.asarray(natural_frequencies, dtype=float)[None, :]
+    mu = np.asarray(modal_masses, dtype=float)[None, :]
+    zeta = np.asarray(damping_ratios, dtype=float)[None, :]
+    eta = np.asarray(loss_factors, dtype=float)[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = Om**2 * (1 + 1j * eta) - w**2 + 2j * zeta * Om * w
+        g = 1j * w / (mu * d)
+        return {"g": g, "modal_masses": -g / mu,
+                "natural_frequencies": -g * (2 * Om * (1 + 1j * eta) + 2j * zeta * w) / d,
+                "loss_factor": -g * 1j * Om**2 / d,
+                "damping_ratios": -g * 2j * Om * w / d}
+
+
+def modal_sum(phi: np.ndarray, g: np.ndarray, dphi: np.ndarray | None = None) -> np.ndarray:
+    """``sum_p phi_ip phi_jp g_fp`` ``(nf, n, n)``; with ``dphi``, the derivative of that
+    sum for shapes moving as ``dphi`` (``dphi phi^T + phi dphi^T`` weighted by ``g``).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray
+        ``(n, p)``.
+    g : numpy.ndarray
+        ``(nf, p)``.
+    dphi : numpy.ndarray, optional
+        ``(n, p)``.
+    """
+    if dphi is None:
+        return np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
+    half = np.einsum("ip,fp,jp->fij", dphi, g, phi, optimize=True)
+    return half + np.swapaxes(half, 1, 2)
 
 
 @dataclass(frozen=True)
@@ -139,6 +200,55 @@ class ModalSubstructure:
                                  f"{phi.shape[0]} terminals (rows of shapes)")
         y = modal_mobility(omega, phi, Om, mu, zeta, eta)
         return Substructure.from_mobility(omega, y, self.n_in, name=self.name, dofs=self.dofs)
+
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates, as stored: ``natural_frequencies[p]``,
+        ``modal_masses`` (or ``modal_masses[p]``), ``damping_ratios`` (or ``[p]``),
+        ``loss_factor`` (or ``[p]``).  Not the shapes."""
+        p = np.size(self.natural_frequencies)
+        return tuple([f"natural_frequencies[{i}]" for i in range(p)]
+                     + element_names("modal_masses", self.modal_masses)
+                     + element_names("damping_ratios", self.damping_ratios)
+                     + element_names("loss_factor", self.loss_factor))
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the mobility with respect to the modal parameters.
+
+        A parameter of mode ``p`` gives ``phi_p phi_p^T dg_p`` (see
+        :func:`modal_term_derivatives`); a scalar shared by all modes the sum over them.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        where = f"modal substructure {self.name!r}"
+        names = choose(params, self.parameter_names(), where)
+        sub = self.substructure(omega)  # validates every field
+        phi = np.asarray(self.shapes, dtype=float)
+        p = phi.shape[1]
+        per = lambda v: np.broadcast_to(np.asarray(v, float).reshape(-1), (p,))  # noqa: E731
+        terms = modal_term_derivatives(sub.omega, per(self.natural_frequencies),
+                                       per(self.modal_masses), per(self.damping_ratios),
+                                       per(self.loss_factor))
+        out = {}
+        for name in names:
+            field = name.split("[")[0]
+            i = index_of(name)
+            dg = terms[field]
+            if i is None:
+                out[name] = modal_sum(phi, dg)
+            else:
+                out[name] = np.outer(phi[:, i], phi[:, i])[None] * dg[:, i, None, None]
+        return out
 
 
 def _per_mode(value: np.ndarray, p: int, where: str, what: str) -> np.ndarray:

@@ -18,6 +18,7 @@ from ..core.errors import InputError, ModelFileError, NumericalWarning
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive, scalar
+from ._derivatives import choose
 from .modal import modal_mobility
 
 __all__ = ["Plate", "PLATE_KEYS", "plate_from_table", "MAX_MODES", "AUTO_MODE_FACTOR"]
@@ -545,6 +546,80 @@ class Plate:
             y += 1j * w[:, None, None] * h
         y = 0.5 * (y + np.swapaxes(y, 1, 2))  # reciprocal to the last bit
         return Substructure.from_mobility(w, y, len(self.inputs), name=self.name, dofs=labels)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``youngs_modulus``, ``density``,
+        ``thickness``, ``poisson`` and ``loss_factor`` (not ``lx``, ``ly`` or the
+        terminal positions: they move the residual series, left to a difference)."""
+        return ("youngs_modulus", "density", "thickness", "poisson", "loss_factor")
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the mobility, the kept modes held (as for a fixed ``n_modes``).
+
+        Each parameter scales the pieces by a power: with ``c = 1 + j eta``, a mode's
+        term ``j w phi phi^T / (Omega^2 c - w^2)`` and the residual ``j w (R0 / c + w^2
+        R1 / c^2)``, ``phi phi^T ~ 1 / (rho h)``, ``Omega^2 ~ D / (rho h)``, ``R0 ~ 1 /
+        D`` and ``R1 ~ rho h / D^2`` with ``D = E h^3 / (12 (1 - nu^2))``; so
+        ``d ln(phi phi^T, Omega^2, R0, R1)`` is ``(0, 1, -1, -2) / E`` for ``E``,
+        ``(-1, -1, 0, 1) / rho``, ``(-1, 2, -3, -5) / h`` and ``(0, 1, -1, -2) q`` for
+        ``nu`` (``q = 2 nu / (1 - nu^2)``).  ``eta`` enters through ``c`` alone.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        where = self._where()
+        names = choose(params, self.parameter_names(), where)
+        sub = self.substructure(omega)  # validates every field (and warns as it does)
+        w = sub.omega
+        eta = float(self.loss_factor)
+        c = 1 + 1j * eta
+        shapes, om = self.modes(float(w[-1]))
+        nt, p = shapes.shape
+        if self.residual:
+            R0, R1 = self.residual_flexibility(float(w[-1]))
+            if self.residual == "static":
+                R1 = np.zeros_like(R1)
+        else:
+            R0 = R1 = np.zeros((nt, nt))
+        nu, h = float(self.poisson), float(self.thickness)
+        q = 2 * nu / (1 - nu**2)
+        logs = {"youngs_modulus": np.array([0.0, 1.0, -1.0, -2.0]) / float(self.youngs_modulus),
+                "density": np.array([-1.0, -1.0, 0.0, 1.0]) / float(self.density),
+                "thickness": np.array([-1.0, 2.0, -3.0, -5.0]) / h,
+                "poisson": np.array([0.0, 1.0, -1.0, -2.0]) * q}
+        jw = 1j * w[:, None]
+        w2 = (w**2)[:, None, None]
+        block = max(1, min(p, _BLOCK // (w.size * (nt + 3))))
+        out = {}
+        for name in names:
+            y = np.zeros((w.size, nt, nt), dtype=complex)
+            for s0 in range(0, p, block):
+                o2 = om[s0:s0 + block][None, :] ** 2
+                D = o2 * c - w[:, None] ** 2
+                if name == "loss_factor":
+                    g = jw * (-1j * o2) / D**2
+                else:
+                    a, b, _, _ = logs[name]
+                    g = jw * (a - b * o2 * c / D) / D
+                phi = shapes[:, s0:s0 + block]
+                y += np.einsum("ip,fp,jp->fij", phi, g, phi, optimize=True)
+            if name == "loss_factor":
+                res = -1j * R0[None] / c**2 - 2j * w2 * R1[None] / c**3
+            else:
+                _, _, r0, r1 = logs[name]
+                res = r0 * R0[None] / c + w2 * r1 * R1[None] / c**2
+            y += 1j * w[:, None, None] * res
+            out[name] = 0.5 * (y + np.swapaxes(y, 1, 2))
+        return out
 
 
 # -- model files --------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure, unique_labels
 from ._checks import positive, scalar
+from ._derivatives import choose
 
 __all__ = ["RigidBody", "Terminal", "inertia_tensor"]
 
@@ -249,3 +250,74 @@ class RigidBody:
         terms = ins + _terminals(self.outputs, where, "outputs")
         dofs = unique_labels(t.dof_label() for t in terms)
         return Substructure.from_mobility(w, y, len(ins), name=self.name, dofs=dofs)
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``mass``, the six independent entries
+        of the inertia tensor ``inertia[i,j]`` (``i <= j``; an off-diagonal one moves
+        ``J_ij`` and ``J_ji`` together, keeping the tensor symmetric) and the position
+        coordinates of every translation terminal, ``inputs[k].position[c]`` and
+        ``outputs[k].position[c]`` (``c`` 0, 1, 2 for x, y, z, m)."""
+        where = f"rigid body {self.name!r}"
+        names = ["mass"] + [f"inertia[{i},{j}]" for i in range(3) for j in range(i, 3)]
+        for side in ("inputs", "outputs"):
+            for k, t in enumerate(_terminals(getattr(self, side), where, side)):
+                if not (isinstance(t.direction, str) and t.direction.lower().startswith("r")):
+                    names += [f"{side}[{k}].position[{c}]" for c in range(3)]
+        return tuple(names)
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the mobility ``Y = G M6^-1 G^T / (j w)``.
+
+        ``dY = -G M6^-1 dM6 M6^-1 G^T / (j w)`` for the mass and the inertia entries;
+        a terminal's participation row ``g = [u, rho x u]`` moves with its position as
+        ``dg/drho_c = [0, e_c x u]``, so ``dY = (dG M6^-1 G^T + G M6^-1 dG^T) / (j w)``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        where = f"rigid body {self.name!r}"
+        names = choose(params, self.parameter_names(), where)
+        w = as_omega(omega, f"{where}: omega")
+        self.static_mobility()  # validates every field
+        m = float(self.mass)
+        J = np.asarray(self.inertia, dtype=float)
+        terms = (_terminals(self.inputs, where, "inputs")
+                 + _terminals(self.outputs, where, "outputs"))
+        n_in = len(_terminals(self.inputs, where, "inputs"))
+        G = np.array([t.participation(where) for t in terms])
+        M6 = np.zeros((6, 6))
+        M6[:3, :3] = m * np.eye(3)
+        M6[3:, 3:] = J
+        A = np.linalg.solve(M6, G.T)  # M6^-1 G^T, (6, n)
+        scale = 1.0 / (1j * w)[:, None, None]
+        out = {}
+        for name in names:
+            dM6 = np.zeros((6, 6))
+            if name == "mass":
+                dM6[:3, :3] = np.eye(3)
+                ds = -A.T @ dM6 @ A
+            elif name.startswith("inertia["):
+                i, j = (int(c) for c in name[len("inertia["):-1].split(","))
+                dM6[3 + i, 3 + j] = dM6[3 + j, 3 + i] = 1.0
+                ds = -A.T @ dM6 @ A
+            else:
+                side, rest = name.split("[", 1)
+                k = int(rest.split("]", 1)[0])
+                c = int(name[-2])
+                row = k + (n_in if side == "outputs" else 0)
+                t = terms[row]
+                g = t.participation(where)
+                dG = np.zeros_like(G)
+                dG[row, 3:] = np.cross(np.eye(3)[c], g[:3])  # u is g[:3]
+                ds = dG @ A + A.T @ dG.T
+            out[name] = ds[None, :, :] * scale
+        return out

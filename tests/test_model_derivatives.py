@@ -1,0 +1,114 @@
+"""Every model's analytic ``derivatives(omega)`` against a central difference of its matrix.
+
+The difference is of ``substructure(omega).matrix`` itself (the stored form), at a
+relative step of 1e-6; the analytic derivative must match it to 1e-6 of its largest
+entry (a difference of that step is good to about 1e-9 here, so a wrong factor, sign or
+missing term fails by orders of magnitude).
+"""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import vibropower as vp
+from vibropower.models._derivatives import get_parameter, with_parameter
+
+W = vp.log_sweep(5.0, 2000.0, 50)
+
+
+def central(model, name, rel=1e-6, omega=W):
+    """``dM/dp`` by central differences (one-sided second order at a parameter of 0)."""
+    v = get_parameter(model, name)
+    h = rel * abs(v) if v else rel
+
+    def at(x):
+        return with_parameter(model, name, x).substructure(omega).matrix
+
+    if v == 0:
+        return (-3 * at(v) + 4 * at(v + h) - at(v + 2 * h)) / (2 * h)
+    return (at(v + h) - at(v - h)) / (2 * h)
+
+
+MODELS = {
+    "mass": vp.Mass(2.0, ports=2),
+    "spring": vp.Spring(1e4, 0.1, damping=3.0, ports=2),
+    "grounded spring": vp.Spring(1e4, 0.1, damping=3.0, ports=1),
+    "damper": vp.Damper(5.0),
+    "isolators, massless": vp.IsolatorSet(1e5, 0.1, count=3),
+    "isolators, with masses": vp.IsolatorSet([1e5, 2e5], [0.1, 0.2], [1.0, 2.0]),
+    "isolators, mixed": vp.IsolatorSet([1e5, 2e5], 0.1, [0.0, 2.0]),
+    "rigid body": vp.RigidBody(
+        10.0, vp.inertia_tensor(1.0, 1.5, 2.0, jxy=0.1),
+        inputs=[((0.1, 0.2, 0.0), "z")],
+        outputs=[((-0.5, 0.0, 0.1), "z"), ((0.5, 0.1, 0.0), (0, 1, 1)), ((0, 0, 0), "rx")]),
+    "beam, free-free": vp.Beam("free-free", 2.0, inputs=[0.5], outputs=[1.5, (1.0, "slope")],
+                               n_modes=10, mass=5.0, omega1=50.0, loss_factor=0.01,
+                               damping_ratio=0.01),
+    "beam, section": vp.Beam("clamped-clamped", 2.0, inputs=[0.5], outputs=[(1.5, "slope")],
+                             n_modes=8, youngs_modulus=2e11, density=7800.0, area=1e-3,
+                             second_moment=1e-7, loss_factor=0.02),
+    "beam, pinned": vp.Beam("pinned-pinned", 2.0, inputs=[0.5], outputs=[(1.5, "slope")],
+                            n_modes=8, mass=3.0, omega1=40.0, loss_factor=0.02),
+    "beam, cantilever": vp.Beam("clamped-free", 2.0, inputs=[0.5], outputs=[(1.5, "slope")],
+                                n_modes=8, mass=3.0, omega1=40.0, loss_factor=0.02),
+    "modal": vp.ModalSubstructure([[1.0, 0.8], [1.0, -1.2]], [0.0, 120.0], [40.0, 20.0],
+                                  n_in=1, damping_ratios=0.02, loss_factor=[0.01, 0.02]),
+    "plate": vp.Plate(1.2, 0.9, 0.005, 2e11, 7800.0, 0.3, 0.02, inputs=[(0.3, 0.4)],
+                      outputs=[(0.8, 0.5)], n_modes=40),
+    "group, impedance": vp.Group([vp.Mass(2.0, ports=1, name="a"),
+                                  vp.IsolatorSet([1e5, 2e5], 0.1, [0.0, 2.0], name="b")]),
+    "group, series": vp.Group([vp.Spring(1e4, 0.1, name="a"),
+                               vp.IsolatorSet(1e5, 0.1, count=2, name="b")]),
+}
+
+
+def worst_error(model, omega=W, rel=1e-6) -> float:
+    """Largest error of any derivative, relative to the larger of its own largest entry
+    and 1e-6 of the matrix per unit of the parameter (a derivative that is exactly 0,
+    a force's position along its own line, is then compared with that floor)."""
+    d = model.derivatives(omega)
+    assert set(d) == set(model.parameter_names())
+    scale = np.max(np.abs(model.substructure(omega).matrix))
+    worst = 0.0
+    for name, dm in d.items():
+        fd = central(model, name, rel, omega=omega)
+        assert dm.shape == fd.shape == model.substructure(omega).matrix.shape
+        floor = 1e-6 * scale / max(abs(get_parameter(model, name)), 1e-3)
+        worst = max(worst, float(np.max(np.abs(dm - fd)) / max(np.max(np.abs(fd)), floor)))
+    return worst
+
+
+@pytest.mark.parametrize("key", sorted(MODELS))
+def test_analytic_derivatives_match_central_differences_of_the_matrix(key):
+    assert worst_error(MODELS[key]) < 1e-6
+
+
+def test_a_plate_with_its_modes_picked_from_the_sweep_holds_them():
+    plate = vp.Plate(1.0, 0.7, 0.004, 7e10, 2700.0, 0.33, 0.01, inputs=[(0.3, 0.2)],
+                     outputs=[(0.6, 0.5)], n_modes=None)
+    assert worst_error(plate, vp.log_sweep(10.0, 800.0, 30)) < 1e-6
+
+
+def test_only_the_asked_parameters_are_returned_and_an_unknown_one_says_did_you_mean():
+    s = vp.Spring(1e4, 0.1)
+    assert set(s.derivatives(W, ["stiffness"])) == {"stiffness"}
+    with pytest.raises(vp.ParameterError, match=r"no parameter 'stifness'.*did you mean "
+                                                r"'stiffness'\?"):
+        s.derivatives(W, "stifness")
+    assert issubclass(vp.ParameterError, vp.InputError)
+
+
+def test_a_massless_isolator_offers_no_mass_derivative():
+    names = vp.IsolatorSet([1e5, 2e5], 0.1, [0.0, 2.0]).parameter_names()
+    assert "mass[1]" in names and "mass[0]" not in names
+    assert "mass" not in vp.IsolatorSet(1e5, count=2).parameter_names()
+
+
+@given(k=st.floats(1e2, 1e8), eta=st.floats(0.01, 2.0),
+       r=st.one_of(st.just(0.0), st.floats(0.01, 2.0)))
+def test_a_spring_derivatives_hold_over_its_parameter_range(k, eta, r):
+    # the damping scaled to the stiffness (j w c ~ r K at 100 rad/s): a parameter that
+    # moves C by 1e-12 of itself has a difference made of round-off alone
+    spring = vp.Spring(k, eta, damping=r * k / 100.0, ports=2)
+    assert worst_error(spring, W[::5], rel=1e-5) < 1e-6
