@@ -8,7 +8,11 @@ positions.  "One solve" is the default ``Chain.solve(force_in=..., velocity_out=
     python benchmarks/bench_gradient.py [--repeat 5]
 
 Prints the timings, the ratio (forward solve + adjoint + contraction) / one solve, the
-model evaluations on top, and what central finite differences of full solves cost.
+model evaluations on top, and what central finite differences of full solves cost; then
+``gradient()`` end to end with the models' analytic derivatives (the default now,
+``RaftBuild.model_parameters``) against the models differenced as before (a build
+without that hook: two model evaluations per parameter), for the 13 parameters and for
+the first 10 of them, each as a ratio to one solve and as a speed-up.
 
 Then the same for an assembly: ``examples/two_rafts.py`` (a tree of nine parts, 34 DOFs,
 600 log-spaced frequencies 5-3000 rad/s), objective the mean power into the hull over
@@ -30,6 +34,19 @@ from _common import machine, table, timeit
 
 from vibropower import design
 from vibropower.design.adjoint import _model_derivative
+
+
+class Differenced:
+    """The raft build without ``model_parameters``: the gradient before the models'
+    analytic derivatives (the isolator hook kept, every other parameter differenced)."""
+
+    def __init__(self, build) -> None:
+        self.build = build
+        self.matrix_derivatives = build.matrix_derivatives
+
+    def __call__(self, x):
+        return self.build(x)
+
 
 X = {
     "upper_stiffness": 1.67e6,
@@ -79,7 +96,13 @@ def main(argv=None) -> int:
         "build(x): models evaluated": lambda: build(X),
         "model-only differences (6 of 13 parameters)": models,
         "gradient(), end to end": lambda: design.gradient(build, X, obj, **kw),
+        "gradient(), models differenced": lambda: design.gradient(Differenced(build), X, obj,
+                                                                  **kw),
+        "gradient(), first 10, end to end": lambda: design.gradient(build, X10, obj, **kw),
+        "gradient(), first 10, models differenced":
+            lambda: design.gradient(Differenced(build), X10, obj, **kw),
     }
+    X10 = dict(list(X.items())[:10])
     t = timeit(funcs, repeat=args.repeat)
     solve = t["one solve (Chain.solve, default)"]
     rows = [[k, 1e3 * v, v / solve] for k, v in t.items()]
@@ -99,6 +122,16 @@ def main(argv=None) -> int:
     print(f"central finite differences of full solves: {2 * len(X)} builds + solves, "
           f"{1e3 * fd:.0f} ms = {fd / solve:.0f} solves' time "
           f"({fd / t['gradient(), end to end']:.1f} x the adjoint gradient end to end)")
+    for label, n in (("", len(X)), ("first 10, ", 10)):
+        new = t[f"gradient(), {label}end to end"]
+        old = t[f"gradient(), {label}models differenced"]
+        print(f"gradient of {n} parameters: {new / solve:.2f} solves' time with the models' "
+              f"analytic derivatives, {old / solve:.2f} with the models differenced: "
+              f"{old / new:.1f} x faster")
+    g_new = design.gradient(build, X, obj, **kw)[1]
+    g_old = design.gradient(Differenced(build), X, obj, **kw)[1]
+    rel = max(abs(g_new[k] - g_old[k]) / abs(g_old[k]) for k in X)
+    print(f"largest relative difference between the two gradients: {rel:.1e}")
     assert np.isfinite(ratio)
     assembly(args.repeat)
     return 0

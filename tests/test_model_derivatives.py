@@ -112,3 +112,71 @@ def test_a_spring_derivatives_hold_over_its_parameter_range(k, eta, r):
     # moves C by 1e-12 of itself has a difference made of round-off alone
     spring = vp.Spring(k, eta, damping=r * k / 100.0, ports=2)
     assert worst_error(spring, W[::5], rel=1e-5) < 1e-6
+
+
+# -- design.gradient takes them ------------------------------------------------------------
+RAFT_X = {
+    "upper_stiffness": 1.67e6, "upper_loss_factor": 0.3, "lower_loss_factor": 0.2,
+    "raft_omega1": 70.0, "raft_mass": 1000.0, "raft_length": 6.0,
+    "lower_stiffness[1]": 4.12e6, "lower_positions[0]": 0.3, "lower_positions[2]": 3.9,
+    "mount_offset": 1.0, "machine_masses[0]": 2500.0, "machine_pitch_inertia[1]": 414.6,
+    "machine_cg[0]": 1.5, "raft_offset": 1.0, "foundation_omega1": 120.0,
+}
+
+
+class Counted:
+    """A build that counts its calls; ``hooks`` False hides the analytic ones."""
+
+    def __init__(self, build, hooks=True):
+        self.build, self.calls = build, 0
+        self.matrix_derivatives = build.matrix_derivatives
+        if hooks:
+            self.model_parameters = build.model_parameters
+
+    def __call__(self, x):
+        self.calls += 1
+        return self.build(x)
+
+
+def test_the_raft_gradient_from_the_models_derivatives_equals_the_models_differenced():
+    build = vp.design.RaftBuild(omega=vp.log_sweep(10.0, 800.0, 300))
+    obj = vp.design.MeanPower("foundation", band=(20.0, 500.0), db=True)
+    fast, slow = Counted(build), Counted(build, hooks=False)
+    v1, g1 = vp.design.gradient(fast, RAFT_X, obj, **build.solve_kw)
+    v2, g2 = vp.design.gradient(slow, RAFT_X, obj, **build.solve_kw)
+    assert v1 == v2
+    for k in RAFT_X:  # the difference of the models is good to ~1e-8 here
+        assert abs(g1[k] - g2[k]) <= 1e-6 * abs(g2[k]), k
+    assert fast.calls == 1  # every parameter analytic: the models are not rebuilt
+    assert slow.calls == 1 + 2 * (len(RAFT_X) - 4)  # 4 of them have the isolator hook
+
+
+def test_an_assembly_build_with_model_parameters_uses_the_models_derivatives():
+    w = vp.log_sweep(5.0, 500.0, 80)
+
+    def make(x):
+        a = vp.Assembly(omega=w)
+        a.add(vp.Mass(x["m"], name="m"))
+        a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
+        a.join("m.in1", "s.in1")
+        a.force("m.in1", 1.0)
+        return a
+
+    class Build:
+        calls = 0
+
+        def __call__(self, x):
+            self.calls += 1
+            return make(x)
+
+        def model_parameters(self, x):
+            return {"m": [(0, "mass", 1.0)], "k": [(1, "stiffness", 1.0)]}
+
+    x = {"m": 2.0, "k": 1e4}
+    obj = vp.design.MeanPower("s", band=(20.0, 200.0))
+    b = Build()
+    _, g = vp.design.gradient(b, x, obj)
+    _, g_fd = vp.design.gradient(make, x, obj)
+    assert b.calls == 1
+    for k in x:
+        assert abs(g[k] - g_fd[k]) <= 1e-6 * abs(g_fd[k])

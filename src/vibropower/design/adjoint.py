@@ -51,6 +51,7 @@ __all__ = [
     "gradient",
     "evaluate",
     "Evaluation",
+    "model_field_derivatives",
 ]
 
 
@@ -626,6 +627,75 @@ def _model_derivative(build, x, name, h, base, idx, step: float = 1e-6) -> dict:
     return out
 
 
+def _whole_grid(model) -> bool:
+    """A model whose matrix at one frequency depends on the whole sweep (a plate picking
+    its modes from the top frequency): its derivatives are taken on the whole grid."""
+    from ..models import Group, Plate
+
+    if isinstance(model, Plate):
+        return model.n_modes is None
+    if isinstance(model, Group):
+        return any(_whole_grid(p) for p in model.parts)
+    return False
+
+
+def model_field_derivatives(models, fields: Mapping, omega: np.ndarray,
+                            freq_index: np.ndarray) -> dict:
+    """``{name: {part: dM (nb, n, n)}}`` from the models' own analytic derivatives.
+
+    Parameters
+    ----------
+    models : sequence
+        What each part was given as (``Chain.models``, ``Assembly.models``): a model
+        with ``derivatives(omega, params)``, or a Substructure (no derivatives).
+    fields : mapping of str to list of (int, str, float)
+        Per design parameter the model fields it moves: ``(part index, the model's
+        parameter name, d field / d parameter)``.
+    omega : numpy.ndarray
+        The sweep, rad/s, ``(nf,)``.
+    freq_index : numpy.ndarray
+        The frequencies the adjoint kept, ``(nb,)``.
+
+    Returns
+    -------
+    dict
+        Only the parameters every field of which its model differentiates; the others
+        are left to the difference of the models.
+    """
+    usable: dict[str, list] = {}
+    for name, entries in fields.items():
+        ok = bool(entries)
+        for k, key, _ in entries:
+            m = models[k] if 0 <= k < len(models) else None
+            names = getattr(m, "parameter_names", None)
+            if m is None or names is None or not callable(getattr(m, "derivatives", None)) \
+                    or key not in names():
+                ok = False
+                break
+        if ok:
+            usable[name] = entries
+    per_part: dict[int, set] = {}
+    for entries in usable.values():
+        for k, key, _ in entries:
+            per_part.setdefault(k, set()).add(key)
+    idx = np.asarray(freq_index)
+    dm: dict[int, dict] = {}
+    for k, keys in per_part.items():
+        m = models[k]
+        if _whole_grid(m):
+            dm[k] = {key: d[idx] for key, d in m.derivatives(omega, sorted(keys)).items()}
+        else:
+            dm[k] = m.derivatives(omega[idx], sorted(keys))
+    out: dict = {}
+    for name, entries in usable.items():
+        per: dict = {}
+        for k, key, coef in entries:
+            term = coef * dm[k][key]
+            per[k] = term if k not in per else per[k] + term
+        out[name] = per
+    return out
+
+
 #: What :func:`gradient` calls on an objective (:class:`~.objectives.MeanPower`'s protocol).
 _OBJECTIVE_METHODS = ("weights", "power_value", "value", "chain_rule", "sources")
 
@@ -719,8 +789,17 @@ def evaluate(
     hook = getattr(build, "matrix_derivatives", None)
     if hook is not None:
         analytic = hook(x, chain, sens[0].freq_index)
+    t_models = 0.0
+    fields = getattr(build, "model_parameters", None)
+    if fields is not None:
+        tm = time.perf_counter()
+        wanted = {n: e for n, e in fields(x).items() if n in x and n not in analytic}
+        grid = np.asarray(result.system.omega if is_assembly else chain.omega)
+        analytic.update(model_field_derivatives(chain.models, wanted, grid,
+                                                sens[0].freq_index))
+        t_models += time.perf_counter() - tm
     grad: dict[str, float] = {}
-    t_models = t_contract = 0.0
+    t_contract = 0.0
     for name in x:
         if name in analytic:
             tc = time.perf_counter()
@@ -763,7 +842,11 @@ def gradient(
         matrices only* (no solve; for an assembly, ``Assembly.system()`` evaluates them).
         If it has a ``matrix_derivatives(x, model, freq_index)`` attribute returning
         ``{name: {substructure index: dM (nb, n, n)}}``, those parameters use it (an
-        assembly's substructure index is the part's position in the order added).
+        assembly's substructure index is the part's position in the order added).  If
+        it has a ``model_parameters(x)`` attribute returning ``{name: [(part index,
+        field, coefficient), ...]}`` (the model fields a parameter moves, each by
+        ``coefficient`` per unit of it, e.g. ``[(2, "outputs[0]", 1.0)]``), those
+        parameters use the models' own analytic ``derivatives`` (no rebuild).
     x : mapping of str to float
         Parameter values (any units; the gradient is per unit of each).
     objective : MeanPower or compatible

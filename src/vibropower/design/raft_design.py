@@ -113,8 +113,11 @@ class RaftBuild:
     The isolators' stiffness and loss factor have analytic derivatives
     (:meth:`matrix_derivatives`): massless isolators are a series compliance
     ``C_i = j w / (K_i (1 + j eta_i))``, so ``dC_i/dK_i = -C_i / K_i`` and
-    ``dC_i/deta_i = -j C_i / (1 + j eta_i)``.  Every other parameter is differenced on
-    the models alone.
+    ``dC_i/deta_i = -j C_i / (1 + j eta_i)``.  Every other parameter that only moves
+    model fields (the beams' masses, frequencies, loss factors, lengths, the mount
+    positions, the machines' masses and inertias) takes the models' own analytic
+    ``derivatives`` (:meth:`model_parameters` says which fields it moves); the rest
+    (``forces``, the mode counts) is differenced on the models alone.
     """
 
     omega: np.ndarray | None = None
@@ -187,6 +190,31 @@ class RaftBuild:
         """
         return static_deflections(self.parameters(x), include_raft)
 
+    def model_parameters(self, x: Mapping[str, float]) -> dict:
+        """Which model fields each parameter moves, for the models' analytic derivatives.
+
+        Parameters
+        ----------
+        x : mapping of str to float
+            Values of the design parameters.
+
+        Returns
+        -------
+        dict
+            ``{name: [(chain index, model parameter, d field / d name), ...]}`` for every
+            parameter of ``x`` that only moves model fields (not ``forces``, not the
+            mode counts, not the sweep).
+        """
+        p = self.parameters(x)
+        out: dict = {}
+        for key in x:
+            m = _INDEXED.match(key)
+            name, i = (m.group(1), int(m.group(2))) if m else (key, None)
+            entries = _raft_fields(p, name, i)
+            if entries:
+                out[key] = entries
+        return out
+
     def matrix_derivatives(self, x: Mapping[str, float], chain: Chain,
                            freq_index: np.ndarray) -> dict:
         """Analytic ``dC/dx`` for isolator stiffnesses and loss factors (massless sets).
@@ -232,3 +260,43 @@ class RaftBuild:
                 d = d * mask[None, :]
             out[key] = {k: d[:, :, None] * np.eye(r)[None]}
         return out
+
+
+#: Scalar fields of the raft beam (chain index 2) and of the foundation (4).
+_BEAM_FIELDS = {"raft": 2, "foundation": 4}
+
+
+def _raft_fields(p: RaftParameters, name: str, i: int | None) -> list:
+    """``[(chain index, model parameter, coefficient)]`` that ``name`` (element ``i``)
+    moves, or ``[]``."""
+    if name in _PER_ISOLATOR:
+        k = _SET_INDEX[_PER_ISOLATOR[name]]
+        field_ = name.split("_", 1)[1]
+        value = getattr(p, name)
+        if not isinstance(value, tuple):
+            return [(k, field_, 1.0)]
+        if i is not None:
+            return [(k, f"{field_}[{i}]", 1.0)]
+        return [(k, f"{field_}[{j}]", 1.0) for j in range(len(value))]
+    beam, _, field_ = name.partition("_")
+    if beam in _BEAM_FIELDS and field_ in ("mass", "omega1", "loss_factor", "length"):
+        return [(_BEAM_FIELDS[beam], field_, 1.0)]
+    n_low = len(p.lower_positions)
+    if name == "lower_positions" and i is not None:
+        return [(2, f"outputs[{i}]", 1.0), (4, f"inputs[{i}]", 1.0)]
+    if name == "raft_offset":
+        return [(4, f"inputs[{j}]", 1.0) for j in range(n_low)]
+    if name == "machine_cg" and i is not None:
+        return [(2, f"inputs[{2 * i}]", 1.0), (2, f"inputs[{2 * i + 1}]", 1.0)]
+    if name == "machine_masses" and i is not None:
+        return [(0, f"parts[{i}].mass", 1.0)]
+    if name == "machine_pitch_inertia" and i is not None:
+        return [(0, f"parts[{i}].inertia[{a},{a}]", 1.0) for a in range(3)]
+    if name == "mount_offset":
+        out = []
+        for j in range(len(p.machine_cg)):
+            out += [(2, f"inputs[{2 * j}]", -1.0), (2, f"inputs[{2 * j + 1}]", 1.0),
+                    (0, f"parts[{j}].outputs[0].position[0]", -1.0),
+                    (0, f"parts[{j}].outputs[1].position[0]", 1.0)]
+        return out
+    return []

@@ -283,6 +283,11 @@ class Assembly:
         """Names of the parts, in the order they were added."""
         return tuple(self._items)
 
+    @property
+    def models(self) -> tuple[Substructure | Model, ...]:
+        """The parts as added (models or Substructures), in the order added."""
+        return tuple(self._items.values())
+
     def __repr__(self) -> str:
         return (
             f"Assembly({len(self._items)} parts, {len(self._joins)} joins, "

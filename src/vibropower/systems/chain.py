@@ -99,6 +99,9 @@ class Chain:
                     f"{b.name!r}, has {b.n_in} inputs"
                 )
         self.substructures: tuple[Substructure, ...] = tuple(built)
+        #: What each position was given as (a model, or the Substructure itself): the
+        #: models' own derivatives (``derivatives(omega)``) serve the adjoint gradient.
+        self.models: tuple[Substructure | Model, ...] = tuple(subs)
         self.omega: np.ndarray = np.asarray(ref, dtype=float)
 
     # -- structure --------------------------------------------------------------------
