@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from .dofs import check_printable
-from .errors import InputError, NotApplicableError
+from .errors import InputError, NotApplicableError, UncertaintyError
 from .frequency import as_omega
 
 __all__ = ["Substructure", "Model", "Form", "default_dofs", "check_dofs", "unique_labels"]
@@ -153,6 +153,34 @@ def _inverse_or_raise(mat: np.ndarray, name: str, what: str) -> np.ndarray:
     return np.linalg.solve(mat, eye)
 
 
+def check_variance(variance, matrix: np.ndarray, name: str) -> np.ndarray:
+    """``variance`` as a read-only real array of ``matrix``'s shape, or a one-line
+    :class:`~vibropower.core.errors.UncertaintyError` (complex, negative, non-finite or
+    of another shape)."""
+    try:
+        v = np.asarray(variance)
+        if v.dtype.kind not in "biuf":
+            raise TypeError
+        v = np.broadcast_to(v.astype(float), matrix.shape)
+    except (TypeError, ValueError):
+        shown = f"shape {np.shape(variance)}" if hasattr(variance, "shape") else \
+            type(variance).__name__
+        raise UncertaintyError(f"substructure {name!r}: variance must be real numbers of "
+                               f"the matrix's shape {matrix.shape} (or broadcast to it), "
+                               f"got {shown}") from None
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        bad = ~(np.isfinite(v) & (v >= 0))
+        f = int(np.argwhere(bad)[0][0])
+        raise UncertaintyError(f"substructure {name!r}: variance must be finite and >= 0 "
+                               f"(E|dM|^2), got {v[bad].flat[0]!r} at frequency index {f}")
+    if isinstance(variance, np.ndarray) and variance.dtype == float and \
+            variance.shape == matrix.shape and _frozen(variance):
+        return variance  # nothing can change it (a renamed part's): shared, not copied
+    v = np.array(v)
+    v.flags.writeable = False
+    return v
+
+
 def default_dofs(n_in: int, n_out: int) -> tuple[str, ...]:
     """The default DOF labels ``in1..in{n_in}, out1..out{n_out}``.
 
@@ -250,6 +278,13 @@ class Substructure:
         element ``in1..inr`` label its first side and ``out1..outr`` its second).  By
         default ``in1..in{n_in}, out1..out{n_out}``; models give meaningful ones.  A DOF
         is referred to as ``"name.label"`` in an :class:`~vibropower.Assembly`.
+    variance : numpy.ndarray or None
+        The uncertainty of ``matrix`` (measured FRFs): real, ``matrix``'s shape, the
+        variance ``E|dM_ij|^2`` of a circular complex error of each entry at each
+        frequency, independent across entries and frequencies; None when exact.  It
+        belongs to the stored form: :meth:`renamed` and a frequency slice keep it, the
+        derived forms (:meth:`mobility` of an impedance, ...) do not carry it.  See
+        :mod:`vibropower.uncertainty`.
     """
 
     omega: np.ndarray
@@ -264,6 +299,7 @@ class Substructure:
         dofs: tuple[str, ...] = None  # type: ignore[assignment]
     else:
         dofs: tuple[str, ...] | None = None
+    variance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.name, str):
@@ -275,6 +311,9 @@ class Substructure:
             else check_dofs(self.dofs, n, self.name)
         )
         object.__setattr__(self, "dofs", labels)
+        if self.variance is not None:
+            object.__setattr__(self, "variance", check_variance(self.variance, self.matrix,
+                                                                self.name))
 
     # -- constructors -----------------------------------------------------------------
     @classmethod
@@ -285,6 +324,7 @@ class Substructure:
         n_in: int,
         name: str = "substructure",
         dofs=None,
+        variance=None,
     ) -> Substructure:
         """Substructure from its mobility matrix.
 
@@ -303,6 +343,11 @@ class Substructure:
             Name for messages and plots.
         dofs : sequence of str, optional
             One label per row of ``matrix``; default ``in1..``, ``out1..``.
+        variance : array_like, optional
+            ``E|dY_ij|^2`` of each entry, (m s^-1 N^-1)^2, real >= 0, shape ``(nf, n, n)``
+            (or ``(n, n)``, or a scalar): a circular complex error, independent across
+            entries and frequencies (see :mod:`vibropower.uncertainty` for estimates
+            from coherence or repeated measurements).
 
         Examples
         --------
@@ -313,7 +358,7 @@ class Substructure:
         >>> s.dofs
         ('top', 'bottom')
         """
-        return cls._from_matrix(omega, matrix, n_in, name, "mobility", dofs)
+        return cls._from_matrix(omega, matrix, n_in, name, "mobility", dofs, variance)
 
     @classmethod
     def from_impedance(
@@ -323,6 +368,7 @@ class Substructure:
         n_in: int,
         name: str = "substructure",
         dofs=None,
+        variance=None,
     ) -> Substructure:
         """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`.
 
@@ -338,8 +384,10 @@ class Substructure:
             Name for messages and plots.
         dofs : sequence of str, optional
             DOF labels, as :meth:`from_mobility`.
+        variance : array_like, optional
+            ``E|dZ_ij|^2``, (N s m^-1)^2, as :meth:`from_mobility`.
         """
-        return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs)
+        return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs, variance)
 
     @classmethod
     def series(
@@ -348,6 +396,7 @@ class Substructure:
         compliance: np.ndarray,
         name: str = "series",
         dofs=None,
+        variance=None,
     ) -> Substructure:
         """Series element: ``F_(k+1) = F_k``, ``V_k - V_(k+1) = C F_k``.
 
@@ -363,6 +412,8 @@ class Substructure:
         dofs : sequence of str, optional
             ``2 r`` labels, the first side's then the second's; default ``in1..``,
             ``out1..``.
+        variance : array_like, optional
+            ``E|dC_ij|^2`` of the ``(nf, r, r)`` compliance, as :meth:`from_mobility`.
         """
         w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         c = np.asarray(compliance)
@@ -375,7 +426,7 @@ class Substructure:
             )
         c = _as_matrix_stack(c, w.size, name, "compliance", w)
         r = c.shape[1]
-        return cls(w, "series", c, r, r, name, dofs=dofs)
+        return cls(w, "series", c, r, r, name, dofs=dofs, variance=variance)
 
     @classmethod
     def from_uff(
@@ -387,6 +438,7 @@ class Substructure:
         omega=None,
         reciprocity: bool = False,
         interpolation: str = "polar",
+        variance=None,
     ) -> Substructure:
         """Mobility from measured FRFs in a universal file (dataset 58, via pyuff).
 
@@ -415,13 +467,18 @@ class Substructure:
             Fill a missing ``Y[i, j]`` from ``Y[j, i]``.
         interpolation : {"polar", "cartesian"}
             Resampling of magnitude and phase, or of real and imaginary parts.
+        variance : array_like, optional
+            ``E|dY_ij|^2`` on the substructure's grid (after any resampling), in its
+            DOF order, as :meth:`from_mobility`.
         """
         from ..io.uff import uff_substructure
 
-        return uff_substructure(path, inputs, outputs, name, omega, reciprocity, interpolation)
+        sub = uff_substructure(path, inputs, outputs, name, omega, reciprocity, interpolation)
+        return sub if variance is None else sub.with_variance(variance)
 
     @classmethod
-    def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None) -> Substructure:
+    def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None,
+                     variance=None) -> Substructure:
         w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         m = _as_matrix_stack(matrix, w.size, name, form, w)
         n = m.shape[1]
@@ -429,7 +486,7 @@ class Substructure:
             raise InputError(
                 f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
             )
-        return cls(w, form, m, int(n_in), n - int(n_in), name, dofs=dofs)
+        return cls(w, form, m, int(n_in), n - int(n_in), name, dofs=dofs, variance=variance)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -454,8 +511,19 @@ class Substructure:
         """
         return Substructure(
             self.omega, self.form, self.matrix, self.n_in, self.n_out, name,
-            dofs=self.dofs if dofs is None else dofs,
+            dofs=self.dofs if dofs is None else dofs, variance=self.variance,
         )
+
+    def with_variance(self, variance) -> Substructure:
+        """The same substructure with the variance of its stored matrix set (None: exact).
+
+        Parameters
+        ----------
+        variance : array_like or None
+            ``E|dM_ij|^2`` of each stored entry, as :meth:`from_mobility` takes it.
+        """
+        return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out,
+                            self.name, dofs=self.dofs, variance=variance)
 
     # -- forms ----------------------------------------------------------------------
     def mobility(self) -> np.ndarray:

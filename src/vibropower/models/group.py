@@ -87,7 +87,8 @@ class Group:
         dofs = unique_labels(ins + outs)
         if all(s.form == "series" for s in subs):
             return Substructure.series(
-                w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs
+                w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs,
+                variance=_variances(subs, "series", _block_diag),
             )
         for form in ("mobility", "impedance"):
             if all(s.has_form(form) for s in subs):
@@ -98,7 +99,9 @@ class Group:
                     if form == "mobility"
                     else (Substructure.from_impedance)
                 )
-                return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs)
+                var = _variances(subs, form, lambda m: _interleave(m, subs))
+                return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs,
+                            variance=var)
         raise NotApplicableError(
             f"group {self.name!r}: its parts have no common mobility or impedance form"
         )
@@ -146,6 +149,18 @@ class Group:
             out[name] = _block_diag(mats) if group.form == "series" \
                 else _interleave(mats, subs)
         return out
+
+def _variances(subs: list[Substructure], form: str, place) -> np.ndarray | None:
+    """The parts' variances in the group's layout, when every part that has one stores
+    the group's form (a converted matrix's entries are no longer the measured ones: its
+    variance is dropped, and so, with it, the group's); None otherwise."""
+    if all(s.variance is None for s in subs):
+        return None
+    if any(s.variance is not None and s.form != form for s in subs):
+        return None
+    return place([np.zeros(s.matrix.shape) if s.variance is None else s.variance
+                  for s in subs]).real
+
 
 def _part_names(part, j: int) -> list[str]:
     names = getattr(part, "parameter_names", None)
