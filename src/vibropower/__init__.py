@@ -10,6 +10,7 @@ See :mod:`vibropower.core.conventions` for units, signs and array shapes.
 from . import (
     _moved,  # noqa: F401  (first: old module paths resolve from here on)
     design,
+    uncertainty,
 )
 from .core.conventions import P_REF, power, power_db
 from .core.errors import (
@@ -72,6 +73,7 @@ __all__ = [
     "Assembly",
     "AssemblyResult",
     "design",
+    "uncertainty",
     "band_power",
     "random_power",
     "incremental",

@@ -135,7 +135,9 @@ class System:
             Which frequencies.
         """
         parts = tuple(Substructure(self.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
-                                   p.name, dofs=p.dofs) for p in self.parts)
+                                   p.name, dofs=p.dofs,
+                                   variance=None if p.variance is None else p.variance[sl])
+                      for p in self.parts)
         nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
                            None if n.velocity is None else n.velocity[sl])
                       for n in self.nodes)
@@ -282,6 +284,25 @@ class Assembly:
     def names(self) -> tuple[str, ...]:
         """Names of the parts, in the order they were added."""
         return tuple(self._items)
+
+    def replaced(self, parts) -> Assembly:
+        """A copy with some parts replaced (same names, joins, forces and velocities).
+
+        Parameters
+        ----------
+        parts : mapping of str to Substructure or Model
+            New part by name; each name must be one of :attr:`names`.
+        """
+        for name in parts:
+            if name not in self._items:
+                raise InputError(f"Assembly.replaced: no part named {name!r} (parts: "
+                                 f"{', '.join(self._items)})")
+        new = Assembly(self.omega)
+        new._items = {k: parts.get(k, v) for k, v in self._items.items()}
+        new._joins = list(self._joins)
+        new._forces = list(self._forces)
+        new._velocities = list(self._velocities)
+        return new
 
     @property
     def models(self) -> tuple[Substructure | Model, ...]:

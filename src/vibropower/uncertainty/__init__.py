@@ -1,0 +1,27 @@
+"""Uncertainty carried to the answer: measured-FRF noise and part tolerances to powers.
+
+Inputs: a part's matrix variance (``Substructure.from_mobility(..., variance=V)``, ``V =
+E|dY_ij|^2`` of a circular complex error per entry and frequency, from
+:func:`variance_from_coherence` or :func:`variance_from_sets`) and absolute standard
+deviations of model parameters.  Outputs, to first order through the adjoint
+(:func:`power_std`, :func:`power_into_std`, :func:`input_power_std`,
+:func:`objective_std`) or by :func:`monte_carlo`.  See docs/uncertainty.md.
+
+The standard deviations are functions of a result, not methods of it: the result types
+live in a lower layer (``systems``) than the adjoint (``design``) they need.
+"""
+
+from ..core.frf_noise import variance_from_coherence, variance_from_sets
+from .first_order import input_power_std, objective_std, power_into_std, power_std
+from .monte_carlo import MonteCarlo, monte_carlo
+
+__all__ = [
+    "variance_from_coherence",
+    "variance_from_sets",
+    "power_std",
+    "power_into_std",
+    "input_power_std",
+    "objective_std",
+    "monte_carlo",
+    "MonteCarlo",
+]

@@ -1,0 +1,316 @@
+"""First-order (linear) propagation of matrix-entry variances and parameter tolerances.
+
+Every power ``P_f`` at one frequency is a function of the parts' matrices at that
+frequency only, so one adjoint solve with unit weight on every line gives, at each
+frequency, the kernel ``K_p = dP_f / dM_p(f)`` of every part (the adjoint of
+:mod:`vibropower.design.assembly_adjoint` or of a chain): ``dP_f = Re sum_ij K_p,ij
+dM_p,ij``.  For a circular complex error of variance ``V = E|dM|^2`` (real and imaginary
+parts ``V / 2`` each), independent across entries and frequencies,
+
+    Var P_f = 1/2 sum_p sum_ij |K_p,ij(f)|^2 V_p,ij(f),
+
+and a model parameter ``x`` of standard deviation ``sigma`` adds ``(sigma Re sum_ij
+K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
+:meth:`derivatives`.  See docs/theory.md, "Uncertainty to first order".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import InputError, UncertaintyError
+from ..design.objectives import MeanPower
+from ..models._derivatives import choose
+
+__all__ = ["power_std", "power_into_std", "input_power_std", "objective_std",
+           "check_sigma"]
+
+
+@dataclass(frozen=True)
+class _Lines:
+    """``P_f = sum_d sign_d 1/2 Re(conj(f_d) v_d)`` at every line of an assembly, as an
+    objective of unit weight per line (the adjoint's protocol)."""
+
+    dofs: np.ndarray
+    signs: np.ndarray
+
+    def weights(self, omega: np.ndarray) -> np.ndarray:
+        return np.ones(np.size(omega))
+
+    def spectrum(self, result) -> np.ndarray:
+        f, v = result.forces[:, self.dofs], result.velocities[:, self.dofs]
+        return 0.5 * np.real(np.conj(f) * v) @ self.signs
+
+    def power_value(self, result) -> float:
+        return float(self.spectrum(result).sum())
+
+    def value(self, result) -> float:
+        return self.power_value(result)
+
+    def chain_rule(self, power_value: float) -> float:
+        return 1.0
+
+    def sources(self, result, idx: np.ndarray):
+        aF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+        aV = np.zeros_like(aF)
+        c = self.signs[None, :] / 4.0
+        aF[:, self.dofs] = c * result.velocities[idx][:, self.dofs]
+        aV[:, self.dofs] = c * result.forces[idx][:, self.dofs]
+        return aF, aV
+
+
+@dataclass(frozen=True)
+class _ChainLines(MeanPower):
+    """A chain's :class:`~vibropower.design.MeanPower` target at unit weight per line."""
+
+    def weights(self, omega: np.ndarray) -> np.ndarray:
+        return np.ones(np.size(omega))
+
+
+def _is_assembly_result(obj) -> bool:
+    from ..systems.assembly_result import AssemblyResult
+
+    return isinstance(obj, AssemblyResult)
+
+
+def _solved(system, solve_kw):
+    """``(result, models, names)``: the result, and the parts as given (models) when the
+    system itself (an Assembly or a Chain) was given, else None."""
+    from ..systems.assembly import Assembly
+    from ..systems.chain import Chain
+
+    if isinstance(system, Assembly):
+        return system.solve(**solve_kw), system.models, system.names
+    if isinstance(system, Chain):
+        return (system.solve(**solve_kw), system.models,
+                tuple(s.name for s in system.substructures))
+    if solve_kw:
+        raise InputError(f"solve keywords ({', '.join(solve_kw)}) need an Assembly or a "
+                         "Chain to solve, not a result")
+    if _is_assembly_result(system) or hasattr(system, "substructures"):
+        return system, None, None
+    raise InputError("give a solved result (AssemblyResult or Result), an Assembly or a "
+                     f"Chain, got {type(system).__name__}")
+
+
+def _objective(result, ref, kind: str):
+    """The per-line objective for ``ref``: ``kind`` "dof", "into" or "input"."""
+    if _is_assembly_result(result):
+        if kind == "input":
+            nodes = [n for n in result.system.nodes
+                     if n.force is not None or n.velocity is not None]
+            dofs = np.array([d for n in nodes for d in n.dofs], dtype=int)
+        elif kind == "into":
+            sl = result.part_slice(ref)
+            dofs = np.arange(sl.start, sl.stop)
+        else:
+            dofs = np.array([result.index(ref)])
+        return _Lines(dofs, np.ones(dofs.size))
+    if kind == "input":
+        return _ChainLines(1)
+    return _ChainLines(ref, net=kind == "into")
+
+
+def _parts(result) -> tuple:
+    return result.system.parts if _is_assembly_result(result) else result.substructures
+
+
+def _kernels(result, objective, adjoint: str) -> list:
+    from ..design.adjoint import chain_sensitivities
+    from ..design.assembly_adjoint import assembly_sensitivities
+
+    if _is_assembly_result(result):
+        return assembly_sensitivities(result, objective, adjoint)[1]
+    return chain_sensitivities(result, objective, adjoint)[1]
+
+
+def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
+    """``sigma`` as ``{name: float >= 0}``; a name not in ``known`` is a one-line
+    :class:`~vibropower.core.errors.ParameterError` with "did you mean".
+
+    Parameters
+    ----------
+    sigma : mapping of str to float or None
+        Absolute standard deviations, each in its parameter's unit.
+    known : sequence of str, optional
+        The names allowed.
+    what : str
+        How to name ``sigma`` in messages.
+    """
+    if sigma is None:
+        return {}
+    if not isinstance(sigma, Mapping):
+        raise UncertaintyError(f"{what} must be a mapping of parameter names to standard "
+                               f"deviations, got {type(sigma).__name__}")
+    out = {}
+    for k, v in sigma.items():
+        if known is not None:
+            choose([k], list(known), what)
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            f = float("nan")
+        if isinstance(v, bool) or not (np.isfinite(f) and f >= 0):
+            raise UncertaintyError(f"{what}[{k!r}] must be a standard deviation >= 0 (an "
+                                   f"absolute one, in the parameter's unit), got {v!r}")
+        out[k] = f
+    return out
+
+
+def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarray:
+    """``Var P_f`` ``(nf,)`` from the kernels of every part."""
+    nf = result.omega.size
+    var = np.zeros(nf)
+    parts = _parts(result)
+    if frf:
+        for s in kernels:
+            v = parts[s.index].variance
+            if v is not None:
+                k2 = np.abs(s.kernel) ** 2
+                var[s.freq_index] += 0.5 * np.einsum("fij,fij->f", k2, v[s.freq_index])
+    if tolerances:
+        if models is None:
+            raise InputError("tolerances need the models: give the Assembly or the Chain "
+                             "(with the solve keywords), not a result")
+        by_name = {n: i for i, n in enumerate(names)}
+        keys = []
+        for ref in tolerances:
+            part, _, param = ref.partition(".")
+            if part not in by_name:
+                choose([part], list(names), "tolerances: part")
+            m = models[by_name[part]]
+            known = m.parameter_names() if hasattr(m, "parameter_names") else ()
+            choose([param], list(known), f"tolerances: part {part!r}")
+            keys.append((by_name[part], param, tolerances[ref]))
+        omega = np.asarray(result.omega)
+        for p, param, sigma in keys:
+            s = kernels[p]
+            dm = models[p].derivatives(omega, [param])[param][s.freq_index]
+            dp = np.einsum("fij,fij->f", s.kernel, dm).real
+            var[s.freq_index] += (sigma * dp) ** 2
+    return var
+
+
+def _std(system, ref, kind, tolerances, frf, adjoint, solve_kw) -> np.ndarray:
+    result, models, names = _solved(system, solve_kw)
+    tol = check_sigma(tolerances, what="tolerances")
+    objective = _objective(result, ref, kind)
+    kernels = _kernels(result, objective, adjoint)
+    return np.sqrt(_variance(result, kernels, frf, tol, models, names))
+
+
+def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = "auto",
+              **solve_kw) -> np.ndarray:
+    """Standard deviation of ``res.power(ref)``, W, ``(nf,)``, to first order.
+
+    Parameters
+    ----------
+    system : AssemblyResult, Result, Assembly or Chain
+        A solved result (the parts' matrix variances only), or the system to solve with
+        ``solve_kw`` (then ``tolerances`` may be given too).
+    ref : str or tuple of str
+        For an assembly the DOF, ``"name.dof"`` (:meth:`AssemblyResult.power`); for a
+        chain a :class:`~vibropower.design.MeanPower` target (interface number,
+        substructure name or DOF).
+    tolerances : mapping of str to float, optional
+        ``{"part.parameter": sigma}``: absolute standard deviations of model parameters
+        (named as the model's ``parameter_names()``, e.g. ``"mount.stiffness"``),
+        independent of each other and of the FRF noise.
+    frf : bool
+        Include the parts' matrix variances (:attr:`Substructure.variance`).
+    adjoint : str
+        The adjoint solver, as :func:`vibropower.design.gradient` takes it.
+    **solve_kw
+        For ``Assembly.solve`` or ``Chain.solve``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf,)``, W.
+    """
+    return _std(system, ref, "dof", tolerances, frf, adjoint, solve_kw)
+
+
+def power_into_std(system, name, *, tolerances=None, frf: bool = True,
+                   adjoint: str = "auto", **solve_kw) -> np.ndarray:
+    """Standard deviation of ``res.power_into(name)`` (net power into a part), W, ``(nf,)``.
+
+    Parameters
+    ----------
+    system, tolerances, frf, adjoint, **solve_kw
+        As :func:`power_std`.
+    name : str
+        The part (for a chain, the substructure: its net absorbed power).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf,)``, W.
+    """
+    return _std(system, name, "into", tolerances, frf, adjoint, solve_kw)
+
+
+def input_power_std(system, *, tolerances=None, frf: bool = True, adjoint: str = "auto",
+                    **solve_kw) -> np.ndarray:
+    """Standard deviation of ``res.input_power()``, W, ``(nf,)``.
+
+    Parameters
+    ----------
+    system, tolerances, frf, adjoint, **solve_kw
+        As :func:`power_std`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf,)``, W.
+    """
+    return _std(system, None, "input", tolerances, frf, adjoint, solve_kw)
+
+
+def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_kw
+                  ) -> tuple[float, float]:
+    """A design objective and its standard deviation under parameter tolerances.
+
+    ``Var J = sum_x (dJ/dx sigma_x)^2 + 1/2 sum_p sum_f,ij |dJ/dM_p,ij(f)|^2 V_p,ij(f)``:
+    the gradient of :func:`vibropower.design.gradient` (the models' analytic derivatives
+    where the build says which fields a parameter moves) and, with ``frf``, the measured
+    parts' variances, the lines independent.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(x)`` returning a Chain or an Assembly, as :func:`~vibropower.design.gradient`.
+    x : mapping of str to float
+        The nominal parameters.
+    objective : vibropower.design.MeanPower or compatible
+    sigma : mapping of str to float, optional
+        Absolute standard deviations of (some of) the parameters of ``x``, independent.
+    frf : bool
+        Add the parts' matrix variances.
+    **solve_kw
+        Passed to the gradient (``step``, ``adjoint``) and the solve.
+
+    Returns
+    -------
+    value : float
+        The objective at ``x``.
+    std : float
+        Its first-order standard deviation, in the objective's unit (W or dB).
+    """
+    from ..design.adjoint import evaluate
+
+    sig = check_sigma(sigma, list(x))
+    ev = evaluate(build, x, objective, **solve_kw)
+    var = sum((ev.grad[k] * s) ** 2 for k, s in sig.items())
+    parts = _parts(ev.result)
+    if frf and any(p.variance is not None for p in parts):
+        adjoint = solve_kw.get("adjoint", "auto")
+        for s in _kernels(ev.result, objective, adjoint):
+            v = parts[s.index].variance
+            if v is not None:
+                var += 0.5 * float(np.sum(np.abs(s.kernel) ** 2 * v[s.freq_index]))
+    return ev.value, float(np.sqrt(var))
+

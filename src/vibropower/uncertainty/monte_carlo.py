@@ -1,0 +1,212 @@
+"""Monte Carlo: the reference for first order, and for what it misses (large spreads)."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import InputError, NumericalWarning, UncertaintyError
+from ..core.substructure import Substructure
+from ..models._derivatives import choose, get_parameter, with_parameter
+from .first_order import check_sigma
+
+__all__ = ["MonteCarlo", "monte_carlo"]
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """The draws of :func:`monte_carlo`.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        ``(nf,)``, rad/s.
+    powers : dict of str to numpy.ndarray
+        Per reference asked for, ``(samples, nf)`` W: ``power(ref)`` for ``"name.dof"``,
+        ``power_into(name)`` for a part name, ``input_power()`` for ``"input"``.
+    values : numpy.ndarray or None
+        ``(samples,)``: the objective per draw, when one was given.
+    """
+
+    omega: np.ndarray
+    powers: dict = field(default_factory=dict)
+    values: np.ndarray | None = None
+
+    def std(self, ref: str) -> np.ndarray:
+        """Sample standard deviation of a power over the draws, W, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str
+            One of the references of :attr:`powers`.
+        """
+        return self.powers[ref].std(axis=0, ddof=1)
+
+    def mean(self, ref: str) -> np.ndarray:
+        """Sample mean of a power over the draws, W, ``(nf,)``.
+
+        Parameters
+        ----------
+        ref : str
+            One of the references of :attr:`powers`.
+        """
+        return self.powers[ref].mean(axis=0)
+
+
+def _noisy(sub: Substructure, rng: np.random.Generator) -> Substructure:
+    """``sub`` with a circular complex normal error of its variance added."""
+    assert sub.variance is not None
+    s = np.sqrt(sub.variance / 2.0)
+    d = s * (rng.standard_normal(s.shape) + 1j * rng.standard_normal(s.shape))
+    return Substructure(sub.omega, sub.form, sub.matrix + d, sub.n_in, sub.n_out, sub.name,
+                        dofs=sub.dofs)
+
+
+def _read(result, ref: str) -> np.ndarray:
+    from ..systems.assembly_result import AssemblyResult
+
+    if ref == "input":
+        return result.input_power()
+    if isinstance(result, AssemblyResult):
+        return result.power(ref) if "." in ref else result.power_into(ref)
+    return result.power_into(ref) if "." not in ref else result.power(ref)
+
+
+def monte_carlo(
+    system,
+    samples: int = 1000,
+    *,
+    seed: int | None = None,
+    refs: Sequence[str] = (),
+    tolerances: Mapping[str, float] | None = None,
+    frf: bool = True,
+    x: Mapping[str, float] | None = None,
+    sigma: Mapping[str, float] | None = None,
+    objective=None,
+    **solve_kw,
+) -> MonteCarlo:
+    """Draw the uncertain inputs ``samples`` times, solve each draw, keep the powers.
+
+    Every draw adds to each part that has a :attr:`~vibropower.Substructure.variance` a
+    circular complex normal error of that variance (``frf``), and to each parameter a
+    normal deviate of its standard deviation: model fields by ``tolerances`` for an
+    Assembly or a Chain, design parameters by ``sigma`` for a ``build`` (then ``x`` is
+    the nominal point).  One draw at a time (each a full solve); no loop over frequency.
+    The draws' audit warnings (:class:`~vibropower.NumericalWarning`) are not shown: a
+    noisy draw of a lightly damped part is often non-passive at some lines.
+
+    Parameters
+    ----------
+    system : Assembly, Chain or callable
+        What to draw; a callable is ``build(x)`` returning a Chain or an Assembly.
+    samples : int
+        Number of draws, >= 1.
+    seed : int, optional
+        For :func:`numpy.random.default_rng`: the same seed gives the same draws.
+    refs : sequence of str
+        Powers to keep: ``"name.dof"``, a part name (net power into it), ``"input"``.
+    tolerances : mapping of str to float, optional
+        ``{"part.parameter": sigma}``, as :func:`~vibropower.uncertainty.power_std`.
+    frf : bool
+        Draw the parts' matrix errors.
+    x : mapping of str to float, optional
+        The nominal parameters of a ``build``.
+    sigma : mapping of str to float, optional
+        Their absolute standard deviations.
+    objective : MeanPower or compatible, optional
+        Also keep ``objective.value(result)`` per draw.
+    **solve_kw
+        For ``solve`` (a chain's boundary values, ``method``, ...).
+
+    Returns
+    -------
+    MonteCarlo
+    """
+    from ..systems.assembly import Assembly
+    from ..systems.chain import Chain
+
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise UncertaintyError(f"samples must be an integer >= 1, got {samples!r}")
+    rng = np.random.default_rng(seed)
+    make: Callable[[], object]
+    if callable(system) and not isinstance(system, (Assembly, Chain)):
+        if x is None:
+            raise InputError("monte_carlo(build, ...) needs the nominal parameters x")
+        sig = check_sigma(sigma, list(x))
+        if tolerances:
+            raise InputError("tolerances name model fields of an Assembly or a Chain; for "
+                             "a build give sigma on its parameters")
+        build = system
+
+        def make():
+            xs = dict(x)
+            for k, s in sig.items():
+                xs[k] = x[k] + s * rng.standard_normal()
+            return _with_frf_noise(build(xs), rng, frf)
+    elif isinstance(system, (Assembly, Chain)):
+        if sigma:
+            raise InputError("sigma names a build's parameters; for an Assembly or a Chain "
+                             "give tolerances on its parts' fields, 'part.parameter'")
+        tol = check_sigma(tolerances, what="tolerances")
+        names = system.names if isinstance(system, Assembly) else \
+            tuple(s.name for s in system.substructures)
+        models = system.models
+        draws = []
+        for ref, s in tol.items():
+            part, _, param = ref.partition(".")
+            choose([part], list(names), "tolerances: part")
+            k = names.index(part)
+            m = models[k]
+            known = m.parameter_names() if hasattr(m, "parameter_names") else ()
+            choose([param], list(known), f"tolerances: part {part!r}")
+            draws.append((k, param, get_parameter(m, param), s))
+
+        def make():
+            new = list(models)
+            for k, param, v0, s in draws:
+                new[k] = with_parameter(new[k], param, v0 + s * rng.standard_normal())
+            if isinstance(system, Assembly):
+                return _with_frf_noise(system.replaced(dict(zip(names, new, strict=True))),
+                                       rng, frf)
+            return _with_frf_noise(Chain(new, omega=system.omega), rng, frf)
+    else:
+        raise InputError("monte_carlo draws an Assembly, a Chain or a build(x), got "
+                         f"{type(system).__name__}")
+    refs = list(refs)
+    powers: dict[str, list] = {r: [] for r in refs}
+    values = []
+    omega = None
+    for _ in range(int(samples)):
+        with warnings.catch_warnings():
+            # a draw is perturbed on purpose: a lightly damped measured part drawn
+            # non-passive at a line is what the noise does, not a finding on the model
+            warnings.simplefilter("ignore", NumericalWarning)
+            res = make().solve(**solve_kw)
+        omega = res.omega
+        for r in refs:
+            powers[r].append(_read(res, r))
+        if objective is not None:
+            values.append(objective.value(res))
+    return MonteCarlo(np.asarray(omega), {r: np.array(v) for r, v in powers.items()},
+                      np.array(values) if objective is not None else None)
+
+
+def _with_frf_noise(system, rng: np.random.Generator, frf: bool):
+    """The system with every measured part (a Substructure with a variance) redrawn."""
+    from ..systems.assembly import Assembly
+    from ..systems.chain import Chain
+
+    if not frf:
+        return system
+    if isinstance(system, Assembly):
+        new = {n: _noisy(m, rng) for n, m in zip(system.names, system.models, strict=True)
+               if isinstance(m, Substructure) and m.variance is not None}
+        return system.replaced(new) if new else system
+    assert isinstance(system, Chain)
+    if not any(s.variance is not None for s in system.substructures):
+        return system
+    return Chain([_noisy(s, rng) if s.variance is not None else s
+                  for s in system.substructures])
