@@ -176,7 +176,9 @@ def assembly(repeat: int) -> None:
         f"contraction, {len(x)} parameters": contract,
         "build(x) + system(): models evaluated": lambda: _parts(build(x)),
         "gradient(), end to end": lambda: design.gradient(build, x, obj),
+        "gradient(), models' analytic derivatives": lambda: design.gradient(fast, x, obj),
     }
+    fast = mod.Build(omega)
     t = timeit(funcs, repeat=repeat)
     solve = t["one solve (asm.solve(), default)"]
     bare = t["solve of the evaluated system"]
@@ -189,6 +191,15 @@ def assembly(repeat: int) -> None:
     print(f"\ngradient cost without model evaluations: (solve + adjoint + contraction) / solve "
           f"= {(solve + work) / solve:.2f}; against the evaluated system's solve "
           f"(bare + adjoint + contraction) / bare = {(bare + work) / bare:.2f}")
+    new = t["gradient(), models' analytic derivatives"]
+    old = t["gradient(), end to end"]
+    print(f"gradient of {len(x)} parameters: {new / solve:.2f} solves' time with the models' "
+          f"analytic derivatives (examples/two_rafts.py model_parameters), {old / solve:.2f} "
+          f"with the models differenced: {old / new:.1f} x faster")
+    g_new = design.gradient(fast, x, obj)[1]
+    g_old = design.gradient(build, x, obj)[1]
+    rel = max(abs(g_new[k] - g_old[k]) / abs(g_old[k]) for k in x)
+    print(f"largest relative difference between the two gradients: {rel:.1e}")
 
 
 if __name__ == "__main__":

@@ -79,6 +79,42 @@ def build(omega: np.ndarray, **overrides: float) -> vp.Assembly:
     return asm
 
 
+#: Position of each part in the order :func:`build` adds them.
+PARTS = ("hull", "pump", "pump_mounts", "raft1", "raft1_mounts",
+         "generator", "generator_mounts", "raft2", "raft2_mounts")
+
+
+def model_parameters(x) -> dict:
+    """Which model fields each of :data:`PARAMETERS` moves, ``{name: [(part, field, 1)]}``:
+    for ``vp.design.gradient``, whose build then takes the models' analytic derivatives
+    (``build.model_parameters = model_parameters``)."""
+    out = {}
+    for key in x:
+        head, _, rest = key.partition("_")
+        if rest in ("mount_stiffness", "mount_loss_factor"):
+            field = rest.removeprefix("mount_")
+            out[key] = [(PARTS.index(f"{head}_mounts"), field, 1.0)]
+        elif rest == "omega1":
+            out[key] = [(PARTS.index(head), "omega1", 1.0)]
+        elif rest in ("hull_x1", "hull_x2"):
+            k = 2 * (head == "raft2") + (rest == "hull_x2")
+            out[key] = [(0, f"inputs[{k}]", 1.0)]
+    return out
+
+
+class Build:
+    """``build(x)`` on a fixed sweep, with :func:`model_parameters` for the gradient."""
+
+    def __init__(self, omega: np.ndarray) -> None:
+        self.omega = omega
+
+    def __call__(self, x) -> vp.Assembly:
+        return build(self.omega, **x)
+
+    def model_parameters(self, x) -> dict:
+        return model_parameters(x)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("."), help="folder for the figure")

@@ -180,3 +180,21 @@ def test_an_assembly_build_with_model_parameters_uses_the_models_derivatives():
     assert b.calls == 1
     for k in x:
         assert abs(g[k] - g_fd[k]) <= 1e-6 * abs(g_fd[k])
+
+
+def test_the_two_rafts_gradient_from_the_models_derivatives_equals_the_models_differenced():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "two_rafts.py"
+    spec = importlib.util.spec_from_file_location("two_rafts_example", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    w = vp.log_sweep(5.0, 3000.0, 150)
+    obj = vp.design.MeanPower("hull", band=(20.0, 500.0), db=True)
+    x = dict(mod.PARAMETERS)
+    _, fast = vp.design.gradient(mod.Build(w), x, obj)
+    _, slow = vp.design.gradient(lambda xs: mod.build(w, **xs), x, obj)
+    assert set(mod.model_parameters(x)) == set(x)
+    for k in x:
+        assert abs(fast[k] - slow[k]) <= 1e-6 * abs(slow[k]), k
