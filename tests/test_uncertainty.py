@@ -76,28 +76,59 @@ def test_zero_variance_and_zero_tolerance_give_zero_std():
 
 
 # -- first order against Monte Carlo -------------------------------------------------------
-def test_first_order_agrees_with_monte_carlo_on_a_small_assembly():
-    a = mounted(frame(0.01))
-    tol = {"m1.stiffness": 4e3, "m2.loss_factor": 0.002}
-    refs = ["m1", "m2", "frame.a", "input"]
-    mc = vu.monte_carlo(a, 1500, seed=3, refs=refs, tolerances=tol)
-    first = {"m1": vu.power_into_std(a, "m1", tolerances=tol),
-             "m2": vu.power_into_std(a, "m2", tolerances=tol),
-             "frame.a": vu.power_std(a, "frame.a", tolerances=tol),
-             "input": vu.input_power_std(a, tolerances=tol)}
-    for r in refs:
+TOL = {"m1.stiffness": 1.5e3, "m2.loss_factor": 7e-4}
+REFS = ["m1", "m2", "frame.a", "input"]
+
+
+@pytest.fixture(scope="module")
+def draws():
+    """1500 Monte Carlo draws of the mounted frame: 0.3 % FRF noise, 0.75 % on a mount's
+    stiffness, 0.0007 on the other's loss factor.  (At 1 % noise and 2 % stiffness the
+    first order is already up to 10 % low in the lowest octave band, 19 % in the highest
+    for the tolerances alone: resonances moving through the band, what Monte Carlo is
+    for.)"""
+    a = mounted(frame(0.003))
+    return a, vu.monte_carlo(a, 1500, seed=3, refs=REFS, tolerances=TOL)
+
+
+def test_first_order_agrees_with_monte_carlo_on_a_small_assembly(draws):
+    a, mc = draws
+    first = {"m1": vu.power_into_std(a, "m1", tolerances=TOL),
+             "m2": vu.power_into_std(a, "m2", tolerances=TOL),
+             "frame.a": vu.power_std(a, "frame.a", tolerances=TOL),
+             "input": vu.input_power_std(a, tolerances=TOL)}
+    nominal = a.solve()
+    for r in REFS:
         ratio = first[r] / mc.std(r)
         # sampling error of a std from 1500 draws: 1.8 % (1 sigma)
         assert np.median(np.abs(ratio - 1)) < 0.03, r
         assert np.mean(np.abs(ratio - 1) < 0.06) > 0.9, r
         assert np.all(np.abs(ratio - 1) < 0.15), r
-        nominal = a.solve()
         value = nominal.input_power() if r == "input" else (
             nominal.power(r) if "." in r else nominal.power_into(r))
         # the draws are centred on the nominal power: to the standard error of their
         # mean on most lines (a second-order bias, ~sigma^2, shows at a few)
         z = np.abs(mc.mean(r) - value) / (mc.std(r) / np.sqrt(1500))
         assert np.median(z) < 2, r
+
+
+def test_band_std_agrees_with_the_spread_of_the_drawn_band_values(draws):
+    # FRF noise independent across lines, tolerances the same at every line: the band
+    # std is neither the sum nor the root-sum-square of the lines' alone
+    a, mc = draws
+    for r in ("m1", "input"):
+        bp, std = vu.band_power_std(a, r, "octave", tolerances=TOL)
+        drawn = vp.band_power(mc.omega, mc.powers[r].T, "octave").values  # (nb, samples)
+        np.testing.assert_allclose(bp.values, vp.band_power(mc.omega, a.solve().input_power()
+                                                            if r == "input" else
+                                                            a.solve().power_into(r),
+                                                            "octave").values)
+        ratio = std / drawn.std(axis=1, ddof=1)
+        assert np.all(np.abs(ratio - 1) < 0.08), (r, ratio)
+    _, both = vu.band_power_std(a, "m1", "octave", tolerances=TOL)
+    _, frf_only = vu.band_power_std(a, "m1", "octave", tolerances={})
+    _, tol_only = vu.band_power_std(a, "m1", "octave", tolerances=TOL, frf=False)
+    np.testing.assert_allclose(np.hypot(frf_only, tol_only), both, rtol=1e-12)
 
 
 def test_a_result_alone_gives_the_frf_part_and_a_chain_the_same_as_its_assembly():

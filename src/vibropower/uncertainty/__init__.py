@@ -12,7 +12,13 @@ live in a lower layer (``systems``) than the adjoint (``design``) they need.
 """
 
 from ..core.frf_noise import variance_from_coherence, variance_from_sets
-from .first_order import input_power_std, objective_std, power_into_std, power_std
+from .first_order import (
+    band_power_std,
+    input_power_std,
+    objective_std,
+    power_into_std,
+    power_std,
+)
 from .monte_carlo import MonteCarlo, monte_carlo
 
 __all__ = [
@@ -21,6 +27,7 @@ __all__ = [
     "power_std",
     "power_into_std",
     "input_power_std",
+    "band_power_std",
     "objective_std",
     "monte_carlo",
     "MonteCarlo",

@@ -25,8 +25,8 @@ from ..core.errors import InputError, UncertaintyError
 from ..design.objectives import MeanPower
 from ..models._derivatives import choose
 
-__all__ = ["power_std", "power_into_std", "input_power_std", "objective_std",
-           "check_sigma"]
+__all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
+           "objective_std", "check_sigma"]
 
 
 @dataclass(frozen=True)
@@ -160,8 +160,8 @@ def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
     return out
 
 
-def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarray:
-    """``Var P_f`` ``(nf,)`` from the kernels of every part."""
+def _pieces(result, kernels, frf: bool, tolerances, models, names):
+    """``(Var P_f from the FRF noise (nf,), [(sigma_x, dP_f/dx (nf,)), ...])``."""
     nf = result.omega.size
     var = np.zeros(nf)
     parts = _parts(result)
@@ -171,6 +171,7 @@ def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarr
             if v is not None:
                 k2 = np.abs(s.kernel) ** 2
                 var[s.freq_index] += 0.5 * np.einsum("fij,fij->f", k2, v[s.freq_index])
+    lines = []
     if tolerances:
         if models is None:
             raise InputError("tolerances need the models: give the Assembly or the Chain "
@@ -189,8 +190,17 @@ def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarr
         for p, param, sigma in keys:
             s = kernels[p]
             dm = models[p].derivatives(omega, [param])[param][s.freq_index]
-            dp = np.einsum("fij,fij->f", s.kernel, dm).real
-            var[s.freq_index] += (sigma * dp) ** 2
+            dp = np.zeros(nf)
+            dp[s.freq_index] = np.einsum("fij,fij->f", s.kernel, dm).real
+            lines.append((sigma, dp))
+    return var, lines
+
+
+def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarray:
+    """``Var P_f`` ``(nf,)`` from the kernels of every part."""
+    var, lines = _pieces(result, kernels, frf, tolerances, models, names)
+    for sigma, dp in lines:
+        var = var + (sigma * dp) ** 2
     return var
 
 
@@ -200,6 +210,56 @@ def _std(system, ref, kind, tolerances, frf, adjoint, solve_kw) -> np.ndarray:
     objective = _objective(result, ref, kind)
     kernels = _kernels(result, objective, adjoint)
     return np.sqrt(_variance(result, kernels, frf, tol, models, names))
+
+
+def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", *,
+                   tolerances=None, frf: bool = True, adjoint: str = "auto", **solve_kw):
+    """Octave or third-octave band values of a power and their standard deviations.
+
+    A band value is linear in the spectrum, ``P_b = sum_f L_bf P_f`` (the exact
+    piecewise-linear integral of :func:`vibropower.band_power`), so to first order the FRF
+    noise, independent across lines, gives ``sum_f L_bf^2 Var_frf P_f`` and a parameter,
+    the same at every line, ``(sigma sum_f L_bf dP_f/dx)^2``.
+
+    Parameters
+    ----------
+    system, tolerances, frf, adjoint, **solve_kw
+        As :func:`power_std`.
+    ref : str
+        ``"name.dof"`` (``power``), a part name (``power_into``) or ``"input"``.
+    bands : {"third-octave", "octave"}
+    how : {"mean", "integral"}
+        As :func:`vibropower.band_power` (bands wholly inside the sweep).
+
+    Returns
+    -------
+    bands : vibropower.studies.bands.BandPower
+        The nominal band values (W, or W Hz for ``"integral"``).
+    std : numpy.ndarray
+        ``(nb,)``, their standard deviations, same unit.
+    """
+    import warnings
+
+    from ..core.errors import NumericalWarning
+    from ..studies.bands import band_power
+
+    result, models, names = _solved(system, solve_kw)
+    tol = check_sigma(tolerances, what="tolerances")
+    kind = "input" if ref == "input" else ("dof" if "." in str(ref) else "into")
+    objective = _objective(result, ref, kind)
+    kernels = _kernels(result, objective, adjoint)
+    var, lines = _pieces(result, kernels, frf, tol, models, names)
+    nominal = (result.input_power() if kind == "input" else
+               result.power(ref) if kind == "dof" else result.power_into(ref))
+    omega = np.asarray(result.omega)
+    bp = band_power(omega, nominal, bands, how)
+    with warnings.catch_warnings():  # the same sweep: any sparse-band note was given above
+        warnings.simplefilter("ignore", NumericalWarning)
+        L = band_power(omega, np.eye(omega.size), bands, how).values  # (nb, nf)
+    vb = (L**2) @ var
+    for sigma, dp in lines:
+        vb = vb + (sigma * (L @ dp)) ** 2
+    return bp, np.sqrt(vb)
 
 
 def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = "auto",
