@@ -90,6 +90,18 @@ def test_a_plate_with_its_modes_picked_from_the_sweep_holds_them():
     assert worst_error(plate, vp.log_sweep(10.0, 800.0, 30)) < 1e-6
 
 
+def test_an_fe_model_differentiates_its_loss_factor_and_says_so_only_where_cheap():
+    from vibropower.models.fe import euler_bernoulli_beam
+
+    M, K, labels = euler_bernoulli_beam(40, 6.0, 2e11, 1e-6, 7800.0, 1e-3)
+    kw = dict(dofs=labels, inputs=["w@0"], outputs=["w@3", "slope@6"], n_modes=12)
+    for res in (True, "static", False):
+        fe = vp.FEModel(M, K, loss_factor=0.02, residual=res, **kw)
+        assert fe.parameter_names() == ("loss_factor",)
+        assert worst_error(fe, vp.log_sweep(5.0, 300.0, 40)) < 1e-6
+    assert vp.FEModel(M, K, loss_factor=0.02, method="exact", **kw).parameter_names() == ()
+
+
 def test_only_the_asked_parameters_are_returned_and_an_unknown_one_says_did_you_mean():
     s = vp.Spring(1e4, 0.1)
     assert set(s.derivatives(W, ["stiffness"])) == {"stiffness"}

@@ -642,6 +642,62 @@ class FEModel:
             y = y + jw[:, None, None] * h
         return y
 
+    def parameter_names(self) -> tuple[str, ...]:
+        """What :meth:`derivatives` differentiates: ``("loss_factor",)`` for the modal
+        method with proportional (or no) damping, where it is cheap; nothing otherwise
+        (the matrices' entries are left to a difference of the model)."""
+        if self.method != "modal":
+            return ()
+        red = self.reduce()
+        if red.modal_damping is not None and not _is_diagonal(red.modal_damping):
+            return ()
+        return ("loss_factor",)
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivative of the modal mobility with respect to the structural loss factor.
+
+        With ``c = 1 + j eta``, each kept mode's ``g = j w / (lambda c - w^2 + j w c_p)``
+        gives ``dg/deta = -g j lambda / (lambda c - w^2 + j w c_p)``, and the residual
+        ``j w (R0 / c + (w^2 R1 - j w D) / c^2)`` gives ``j w (-j R0 / c^2 - 2 j (w^2 R1 -
+        j w D) / c^3)``; the reduction (modes, residuals) does not depend on ``eta``.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        from ._derivatives import choose
+
+        names = choose(params, self.parameter_names(), self._where())
+        sub = self.substructure(omega)  # validates every field (and warns as it does)
+        w = sub.omega
+        red = self.reduce()
+        _, _, _, eta = self._matrices()
+        c = 1 + 1j * eta
+        lam = red.eigenvalues
+        b = red.shapes
+        jw = 1j * w
+        cp = 0.0 if red.modal_damping is None else np.diag(red.modal_damping)
+        den = lam * c - w[:, None] ** 2 + jw[:, None] * cp
+        dg = -(jw[:, None] / den) * 1j * lam / den
+        dy = np.einsum("ip,fp,jp->fij", b, dg, b, optimize=True)
+        if self.residual:
+            dh = -1j * red.residual / c**2
+            if self.residual != "static":
+                r1 = (w**2)[:, None, None] * red.residual_inertia
+                if red.residual_damping is not None:
+                    r1 = r1 - jw[:, None, None] * red.residual_damping
+                dh = dh[None] - 2j * r1 / c**3
+            dy = dy + jw[:, None, None] * dh
+        return {name: dy for name in names}
+
     def _warn_residual_damping(self, w: np.ndarray, red: _Reduction) -> None:
         """Warn where the damped residual's dropped higher-order terms are not small."""
         if not np.any(red.residual_damping):
