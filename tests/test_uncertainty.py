@@ -261,3 +261,22 @@ def test_bad_uncertainty_inputs_get_one_line_errors():
         vu.objective_std(lambda x: a, {"k1": 1.0}, vp.design.MeanPower("m1"), {"k": 1.0})
     for err in (vp.UncertaintyError, vp.ParameterError):
         assert issubclass(err, vp.InputError)
+
+
+def test_a_chain_monte_carlo_and_band_std_take_dof_references():
+    Y = frame().matrix[:, :2, :2]
+    part = vp.Substructure.from_mobility(W, Y, 1, name="p", dofs=["a", "b"],
+                                         variance=(0.003 * np.abs(Y)) ** 2)
+    chain = vp.Chain([part, vp.Spring(2e5, 0.1, ports=1, name="k")], omega=W)
+    kw = {"force_in": 2.0, "velocity_out": []}
+    mc = vu.monte_carlo(chain, 800, seed=2, refs=["p.b", "k", "input"], **kw)
+    res = chain.solve(**kw)
+    # the power into the spring is what leaves the part through its output DOF
+    np.testing.assert_allclose(mc.powers["k"], -mc.powers["p.b"], rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(vu.power_std(chain, "p.b", **kw),
+                               vu.power_into_std(res, "k"), rtol=1e-9)
+    ratio = vu.power_std(res, "p.b") / mc.std("p.b")
+    assert np.median(np.abs(ratio - 1)) < 0.05
+    bp, std = vu.band_power_std(res, "p.b", "octave")
+    np.testing.assert_allclose(bp.values, -vp.band_power(W, res.power_into("k"),
+                                                         "octave").values, rtol=1e-9)

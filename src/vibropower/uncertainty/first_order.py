@@ -114,6 +114,26 @@ def _objective(result, ref, kind: str):
     return _ChainLines(ref, net=kind == "into")
 
 
+def spectrum(result, ref, kind: str) -> np.ndarray:
+    """The nominal ``P_f`` ``(nf,)`` of :func:`_objective`'s target, chain or assembly."""
+    obj = _objective(result, ref, kind)
+    if isinstance(obj, _Lines):
+        return obj.spectrum(result)
+    total = np.zeros(result.omega.size)
+    for t in obj.terms(result.substructures):
+        F = result.forces[t.interface][:, t.dofs]
+        V = result.velocities[t.interface][:, t.dofs]
+        total += t.sign * 0.5 * np.real(np.conj(F) * V).sum(axis=1)
+    return total
+
+
+def kind_of(ref) -> str:
+    """``"input"``, ``"dof"`` (``"name.dof"``) or ``"into"`` (a part name)."""
+    if ref == "input":
+        return "input"
+    return "dof" if isinstance(ref, tuple) or "." in str(ref) else "into"
+
+
 def _parts(result) -> tuple:
     return result.system.parts if _is_assembly_result(result) else result.substructures
 
@@ -245,12 +265,11 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
 
     result, models, names = _solved(system, solve_kw)
     tol = check_sigma(tolerances, what="tolerances")
-    kind = "input" if ref == "input" else ("dof" if "." in str(ref) else "into")
+    kind = kind_of(ref)
     objective = _objective(result, ref, kind)
     kernels = _kernels(result, objective, adjoint)
     var, lines = _pieces(result, kernels, frf, tol, models, names)
-    nominal = (result.input_power() if kind == "input" else
-               result.power(ref) if kind == "dof" else result.power_into(ref))
+    nominal = spectrum(result, ref, kind)
     omega = np.asarray(result.omega)
     bp = band_power(omega, nominal, bands, how)
     with warnings.catch_warnings():  # the same sweep: any sparse-band note was given above

@@ -11,7 +11,7 @@ import numpy as np
 from ..core.errors import InputError, NumericalWarning, UncertaintyError
 from ..core.substructure import Substructure
 from ..models._derivatives import choose, get_parameter, with_parameter
-from .first_order import check_sigma
+from .first_order import check_sigma, kind_of, spectrum
 
 __all__ = ["MonteCarlo", "monte_carlo"]
 
@@ -72,7 +72,7 @@ def _read(result, ref: str) -> np.ndarray:
         return result.input_power()
     if isinstance(result, AssemblyResult):
         return result.power(ref) if "." in ref else result.power_into(ref)
-    return result.power_into(ref) if "." not in ref else result.power(ref)
+    return spectrum(result, ref, kind_of(ref))
 
 
 def monte_carlo(
