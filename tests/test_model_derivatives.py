@@ -210,3 +210,32 @@ def test_the_two_rafts_gradient_from_the_models_derivatives_equals_the_models_di
     assert set(mod.model_parameters(x)) == set(x)
     for k in x:
         assert abs(fast[k] - slow[k]) <= 1e-6 * abs(slow[k]), k
+
+
+def test_a_group_holding_measured_data_is_differentiated_on_the_whole_grid():
+    # the band's frequencies alone would not match the data part's grid
+    w = vp.log_sweep(5.0, 500.0, 60)
+    data = vp.Substructure.from_mobility(w, np.ones((w.size, 1, 1)) * 1e-4 * (1 + 1j), 1,
+                                         name="data")
+
+    def make(x):
+        g = vp.Group([data, vp.Mass(x["m"], name="m")], name="g")
+        a = vp.Assembly(omega=w)
+        a.add(g)
+        a.add(vp.Spring(1e4, 0.1, ports=1, name="s"))
+        a.join("g.m/in1", "s.in1")
+        a.force("g.m/in1", 1.0)
+        a.force("g.data/in1", 1.0)
+        return a
+
+    class Build:
+        def __call__(self, x):
+            return make(x)
+
+        def model_parameters(self, x):
+            return {"m": [(0, "parts[1].mass", 1.0)]}
+
+    obj = vp.design.MeanPower("s", band=(20.0, 200.0))
+    _, g = vp.design.gradient(Build(), {"m": 2.0}, obj)
+    _, g_fd = vp.design.gradient(make, {"m": 2.0}, obj)
+    assert abs(g["m"] - g_fd["m"]) <= 1e-6 * abs(g_fd["m"])

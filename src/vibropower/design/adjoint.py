@@ -630,12 +630,13 @@ def _model_derivative(build, x, name, h, base, idx, step: float = 1e-6) -> dict:
 def _whole_grid(model) -> bool:
     """A model whose matrix at one frequency depends on the whole sweep (a plate picking
     its modes from the top frequency): its derivatives are taken on the whole grid."""
+    from ..core.substructure import Substructure
     from ..models import Group, Plate
 
     if isinstance(model, Plate):
         return model.n_modes is None
-    if isinstance(model, Group):
-        return any(_whole_grid(p) for p in model.parts)
+    if isinstance(model, Group):  # a data part lives on the whole grid only
+        return any(isinstance(p, Substructure) or _whole_grid(p) for p in model.parts)
     return False
 
 
