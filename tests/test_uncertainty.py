@@ -66,6 +66,28 @@ def test_an_uncertain_mass_on_a_damper_has_the_closed_form_derivative():
                                rtol=1e-10)
 
 
+@settings(max_examples=25, deadline=None)
+@given(m=st.floats(0.1, 100.0), c=st.floats(1.0, 1e3), F=st.floats(0.01, 100.0),
+       rel=st.floats(0.0, 0.2), noise=st.floats(0.0, 0.05))
+def test_mass_on_a_measured_damper_first_order_is_the_closed_form(m, c, F, rel, noise):
+    # a grounded damper measured with noise V under a mass of tolerance sigma_m:
+    # P = 1/2 F^2 Re(Y), Y = 1 / (c + j w m); dP/dm closed form, and the damper's
+    # mobility 1/c enters Y = 1 / (1/y_d + j w m) with dY/dy_d = Y^2 / y_d^2
+    y_d = np.full((W.size, 1, 1), 1.0 / c, dtype=complex)
+    V = (noise / c) ** 2 * np.ones((W.size, 1, 1))
+    a = vp.Assembly(omega=W)
+    a.add(vp.Mass(m, name="m"))
+    a.add(vp.Substructure.from_mobility(W, y_d, 1, name="d", variance=V))
+    a.join("m.in1", "d.in1")
+    a.force("m.in1", F)
+    std = vu.input_power_std(a, tolerances={"m.mass": rel * m})
+    Y = 1.0 / (c + 1j * W * m)
+    dP_dm = -0.5 * F**2 * c * 2 * W**2 * m / (c**2 + W**2 * m**2) ** 2
+    dY_dyd = Y**2 * c**2
+    var = (rel * m * dP_dm) ** 2 + (0.5 * F**2) ** 2 * np.abs(dY_dyd) ** 2 * V[:, 0, 0] / 2
+    np.testing.assert_allclose(std, np.sqrt(var), rtol=1e-9, atol=1e-300)
+
+
 def test_zero_variance_and_zero_tolerance_give_zero_std():
     part = frame(0.0)
     assert np.all(part.variance == 0)
