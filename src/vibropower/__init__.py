@@ -11,6 +11,7 @@ from . import (
     _moved,  # noqa: F401  (first: old module paths resolve from here on)
     design,
     engine,  # noqa: F401  (Chain.solve, Assembly.solve: vibropower.core.providers)
+    uncertainty,
 )
 
 # the composition root: the providers of vibropower.core.providers' slots, imported so
@@ -28,7 +29,9 @@ from .core.errors import (
     NonFiniteResultError,
     NotApplicableError,
     NumericalWarning,
+    ParameterError,
     SingularSystemError,
+    UncertaintyError,
     VibropowerError,
 )
 from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
@@ -78,6 +81,7 @@ __all__ = [
     "Assembly",
     "AssemblyResult",
     "design",
+    "uncertainty",
     "band_power",
     "random_power",
     "incremental",
@@ -118,6 +122,8 @@ __all__ = [
     "BackendError",
     "NonFiniteResultError",
     "NumericalWarning",
+    "ParameterError",
+    "UncertaintyError",
     "options",
     "__version__",
 ]

@@ -11,6 +11,7 @@ from ..core.errors import InputError, InterfaceError, NotApplicableError
 from ..core.frequency import as_omega
 from ..core.limits import model_terminals
 from ..core.substructure import Model, Substructure, unique_labels
+from ._derivatives import choose
 
 __all__ = ["Group"]
 
@@ -86,7 +87,8 @@ class Group:
         dofs = unique_labels(ins + outs)
         if all(s.form == "series" for s in subs):
             return Substructure.series(
-                w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs
+                w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs,
+                variance=_variances(subs, "series", _block_diag),
             )
         for form in ("mobility", "impedance"):
             if all(s.has_form(form) for s in subs):
@@ -97,10 +99,74 @@ class Group:
                     if form == "mobility"
                     else (Substructure.from_impedance)
                 )
-                return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs)
+                var = _variances(subs, form, lambda m: _interleave(m, subs))
+                return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs,
+                            variance=var)
         raise NotApplicableError(
             f"group {self.name!r}: its parts have no common mobility or impedance form"
         )
+
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Its parts' parameters, ``"parts[j].name"`` (``j`` from 0, the part's own name
+        from its ``parameter_names``); a part given as a Substructure has none."""
+        return tuple(n for j, p in enumerate(self.parts) for n in _part_names(p, j))
+
+    def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
+        """Derivatives of the group's stored matrix with respect to its parts' parameters.
+
+        The part's derivative (:meth:`derivatives` of its model) in the part's block,
+        converted to the group's form when the part stores the other one
+        (``dY = -Y dZ Y``, ``dZ = -Z dY Z``); zero elsewhere.
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies, rad/s, shape ``(nf,)``.
+        params : str or sequence of str, optional
+            Names from :meth:`parameter_names` (default all).
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{name: dM/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
+        """
+        names = choose(params, self.parameter_names(), f"group {self.name!r}")
+        group = self.substructure(omega)
+        w = group.omega
+        subs = [p if isinstance(p, Substructure) else p.substructure(w) for p in self.parts]
+        out = {}
+        for name in names:
+            j = int(name[len("parts["):name.index("]")])
+            key = name[name.index("].") + 2:]
+            d = self.parts[j].derivatives(w, [key])[key]
+            s = subs[j]
+            if group.form != s.form:
+                own = s.mobility() if group.form == "mobility" else s.impedance()
+                d = -own @ d @ own
+            mats = [np.zeros_like(q.matrix, dtype=complex) for q in subs]
+            mats[j] = d
+            out[name] = _block_diag(mats) if group.form == "series" \
+                else _interleave(mats, subs)
+        return out
+
+def _variances(subs: list[Substructure], form: str, place) -> np.ndarray | None:
+    """The parts' variances in the group's layout, when every part that has one stores
+    the group's form (a converted matrix's entries are no longer the measured ones: its
+    variance is dropped, and so, with it, the group's); None otherwise."""
+    if all(s.variance is None for s in subs):
+        return None
+    if any(s.variance is not None and s.form != form for s in subs):
+        return None
+    return place([np.zeros(s.matrix.shape) if s.variance is None else s.variance
+                  for s in subs]).real
+
+
+def _part_names(part, j: int) -> list[str]:
+    names = getattr(part, "parameter_names", None)
+    if names is None or not callable(getattr(part, "derivatives", None)):
+        return []
+    return [f"parts[{j}].{k}" for k in names()]
 
 
 def _block_diag(mats: list[np.ndarray]) -> np.ndarray:

@@ -164,6 +164,30 @@ class Assembly:
         """Names of the parts, in the order they were added."""
         return tuple(self._items)
 
+    def replaced(self, parts) -> Assembly:
+        """A copy with some parts replaced (same names, joins, forces and velocities).
+
+        Parameters
+        ----------
+        parts : mapping of str to Substructure or Model
+            New part by name; each name must be one of :attr:`names`.
+        """
+        for name in parts:
+            if name not in self._items:
+                raise InputError(f"Assembly.replaced: no part named {name!r} (parts: "
+                                 f"{', '.join(self._items)})")
+        new = Assembly(self.omega)
+        new._items = {k: parts.get(k, v) for k, v in self._items.items()}
+        new._joins = list(self._joins)
+        new._forces = list(self._forces)
+        new._velocities = list(self._velocities)
+        return new
+
+    @property
+    def models(self) -> tuple[Substructure | Model, ...]:
+        """The parts as added (models or Substructures), in the order added."""
+        return tuple(self._items.values())
+
     def __repr__(self) -> str:
         return (
             f"Assembly({len(self._items)} parts, {len(self._joins)} joins, "

@@ -122,7 +122,9 @@ class System:
             Which frequencies.
         """
         parts = tuple(Substructure(self.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
-                                   p.name, dofs=p.dofs) for p in self.parts)
+                                   p.name, dofs=p.dofs,
+                                   variance=None if p.variance is None else p.variance[sl])
+                      for p in self.parts)
         nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
                            None if n.velocity is None else n.velocity[sl])
                       for n in self.nodes)
