@@ -26,6 +26,7 @@ from .core.errors import (
     VibropowerError,
 )
 from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
+from .core.measured import FRF, CrossSpectrum, Spectrum
 from .core.substructure import Substructure
 from .models import (
     Beam,
@@ -79,6 +80,9 @@ __all__ = [
     "subsystem",
     "variants",
     "Substructure",
+    "FRF",
+    "Spectrum",
+    "CrossSpectrum",
     "Result",
     "RigidBody",
     "Terminal",

@@ -26,7 +26,7 @@ import numpy as np
 from .errors import InputError
 from .files import special_kind
 
-__all__ = ["read_spectrum", "spectrum_on_grid"]
+__all__ = ["read_spectrum", "read_labelled_spectrum", "spectrum_on_grid"]
 
 GRID_RTOL = 1e-9
 
@@ -44,8 +44,28 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     InputError
         Naming the file and what is wrong with it.
     """
+    w, v, _ = read_labelled_spectrum(path)
+    return w, v
+
+
+def read_labelled_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(omega, value, names)`` of a spectrum file, as :func:`read_spectrum`, with a name
+    per value column: a CSV's column names (a pair ``<name>_re,<name>_im`` gives
+    ``<name>``), an ``.npz``'s string array ``dofs`` or else ``"1"``, ``"2"``, ...
+
+    Parameters
+    ----------
+    path : path-like
+        The spectrum file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
     path = Path(path)
     name = path.name
+    names: list[str] | None = None
     try:
         kind = special_kind(path)
     except OSError:
@@ -64,6 +84,8 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                     )
                 w = np.asarray(z[key], dtype=float)
                 v = np.asarray(z["value"])
+                names = ([str(d) for d in np.atleast_1d(z["dofs"])] if "dofs" in files
+                         else None)
         except InputError:
             raise
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -98,6 +120,7 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             for a, b in zip(cols[::2], cols[1::2], strict=True)
         )
         v = (table[:, 1::2] + 1j * table[:, 2::2]) if pairs else table[:, 1:].astype(complex)
+        names = [c[:-3] for c in cols[::2]] if pairs else cols
     else:
         raise InputError(f"spectrum file {name!r}: give a .csv or .npz file")
     if v.ndim == 1:
@@ -110,7 +133,9 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"spectrum file {name!r}: frequencies must be finite, > 0, increasing")
     if not np.all(np.isfinite(v)):
         raise InputError(f"spectrum file {name!r}: values must be finite")
-    return w, v
+    if names is None or len(names) != v.shape[1]:
+        names = [str(j + 1) for j in range(v.shape[1])]
+    return w, v, names
 
 
 def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = None) -> np.ndarray:

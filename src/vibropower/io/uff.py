@@ -41,7 +41,8 @@ from ..core.errors import InputError, NumericalWarning
 from ..core.files import special_kind
 from ..core.frequency import as_omega, hz_to_rad, rad_to_hz
 
-__all__ = ["read_uff", "UffFrf", "uff_substructure", "resample", "write_uff", "DIRECTIONS"]
+__all__ = ["read_uff", "UffFrf", "uff_substructure", "uff_frf", "resample", "write_uff",
+           "DIRECTIONS"]
 
 #: UFF direction codes 1..6 and their label names.
 DIRECTIONS = {1: "x", 2: "y", 3: "z", 4: "rx", 5: "ry", 6: "rz"}
@@ -210,6 +211,38 @@ class UffFrf:
                 f"{self.path.name}: {len(missing)} FRFs missing, first response {a!r} / "
                 f"reference {b!r}{hint}"
             )
+        return y
+
+
+    def rectangular(self, responses, references) -> np.ndarray:
+        """Mobility ``(nf, n_resp, n_ref)``: row ``i`` response ``responses[i]``, column
+        ``j`` reference ``references[j]``; every entry must be in the file (a missing one
+        is an :class:`InputError` naming it and how many are missing).
+
+        Parameters
+        ----------
+        responses, references : sequence of str
+            DOF labels ``"<node>:<dir>"``.
+        """
+        name = self.path.name
+        rsp = _labels(responses, "responses", name)
+        ref = _labels(references, "references", name)
+        for what, labs in (("response", rsp), ("reference", ref)):
+            have = {pair[0 if what == "response" else 1] for pair in self.entries}
+            unknown = [lab for lab in labs if lab not in have]
+            if unknown:
+                raise InputError(
+                    f"{name}: no FRF has {what} {', '.join(map(repr, unknown))} (its "
+                    f"{what}s are {', '.join(sorted(have))})"[:300])
+        missing = [(a, b) for a in rsp for b in ref if (a, b) not in self.entries]
+        if missing:
+            a, b = missing[0]
+            raise InputError(f"{name}: {len(missing)} FRFs missing, first response {a!r} / "
+                             f"reference {b!r}")
+        y = np.empty((self.omega.size, len(rsp), len(ref)), dtype=complex)
+        for i, a in enumerate(rsp):
+            for j, b in enumerate(ref):
+                y[:, i, j] = self.entries[(a, b)]
         return y
 
 
@@ -404,7 +437,7 @@ def resample(
     interpolation: str = "polar",
     where: str = "resample",
 ) -> np.ndarray:
-    """A complex ``(nf_data, n, n)`` stack interpolated onto ``omega`` (rad/s).
+    """A complex ``(nf_data, n, m)`` stack interpolated onto ``omega`` (rad/s).
 
     ``interpolation="polar"`` interpolates magnitude and unwrapped phase linearly in
     frequency (an FRF's magnitude and phase vary more smoothly between resonances than
@@ -417,7 +450,7 @@ def resample(
     omega_data : numpy.ndarray
         The data's angular frequencies, rad/s, ``(nf_data,)``, increasing.
     matrix : numpy.ndarray
-        Complex ``(nf_data, n, n)``.
+        Complex ``(nf_data, n, m)``.
     omega : numpy.ndarray
         Target angular frequencies, rad/s, ``(nf,)``.
     interpolation : {"polar", "cartesian"}
@@ -516,6 +549,32 @@ def uff_substructure(
     return Substructure.from_mobility(
         w, y, len(inputs), name=frf.path.stem if name is None else name, dofs=dofs
     )
+
+
+def uff_frf(path, responses, references, omega=None, interpolation: str = "polar"):
+    """``(omega, H, responses, references, stem)``: a universal file's FRFs as a
+    rectangular mobility, for :meth:`vibropower.FRF.from_uff`.
+
+    Parameters
+    ----------
+    path : path-like
+        The universal file.
+    responses, references : sequence of str
+        Labels of the rows and columns.
+    omega : array_like, optional
+        Resample onto this grid, rad/s (see :func:`resample`); default the file's.
+    interpolation : {"polar", "cartesian"}
+        How to resample.
+    """
+    frf = read_uff(path)
+    y = frf.rectangular(responses, references)
+    w = frf.omega
+    if omega is not None:
+        target = as_omega(omega, f"{frf.path.name}: omega")
+        if target.shape != w.shape or not np.allclose(target, w, rtol=GRID_RTOL, atol=0):
+            y = resample(w, y, target, interpolation, where=frf.path.name)
+        w = target
+    return w, y, list(responses), list(references), frf.path.stem
 
 
 def _node_dir(lab: str, fallback_node: int) -> tuple[int, int]:
