@@ -44,6 +44,7 @@ from .models import (
 )
 from .solvers import incremental, subsystem
 from .solvers.settings import options
+from .sources import BlockedForces, Validation, blocked_forces
 from .studies import periodic, raft, variants
 from .studies.bands import band_power
 from .studies.random_excitation import random_power
@@ -83,6 +84,9 @@ __all__ = [
     "FRF",
     "Spectrum",
     "CrossSpectrum",
+    "blocked_forces",
+    "BlockedForces",
+    "Validation",
     "Result",
     "RigidBody",
     "Terminal",

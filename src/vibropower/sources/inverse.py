@@ -1,0 +1,531 @@
+"""Blocked (or interface) forces from operational responses: the regularised inverse.
+
+At every frequency the ``m`` indicator responses ``u`` and the ``m x n`` FRF matrix ``H``
+from the ``n`` force DOFs to the indicators give the forces ``f`` that explain them,
+``H f = u``, in the least-squares sense, filtered through the SVD ``H = U diag(s) V^H``:
+
+    f = V diag(phi_i / s_i) U^H u,      S_ff = T S_uu T^H with T = V diag(phi_i / s_i) U^H,
+
+with filter factors ``phi_i = 1`` (no regularisation: the pseudo-inverse),
+``s_i^2 / (s_i^2 + lambda^2)`` (Tikhonov) or ``1`` for the ``r`` largest singular values
+and ``0`` for the rest (truncated SVD).  The parameter (``lambda`` or ``r``) is chosen per
+frequency by generalised cross-validation, the L-curve's corner or k-fold
+cross-validation over the indicators, all evaluated from the one SVD on a grid of
+candidates, batched over frequency; the formulas are in docs/theory.md ("Blocked forces:
+the regularised inverse").
+
+The same engine is classical matrix-inverse TPA: with ``H`` the passive side's FRFs from
+the interface DOFs to responses on it, ``f`` are the interface forces.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import InputError, NumericalWarning, SingularSystemError
+from ..core.frequency import rad_to_hz
+from ..core.measured import FRF, CrossSpectrum, Spectrum, check_grids
+from ..studies.bands import band_power
+
+__all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "N_CANDIDATES",
+           "FOLDS", "RULES", "RGCV_GAMMA"]
+
+#: Condition number of the indicator FRF matrix above which a NumericalWarning is given.
+CONDITION_LIMIT = 100.0
+#: Candidate Tikhonov parameters per frequency, log-spaced from below s_min to s_max.
+N_CANDIDATES = 80
+#: Folds of the k-fold cross-validation (fewer if there are fewer indicators).
+FOLDS = 5
+#: Parameter rules.
+RULES = ("gcv", "rgcv", "lcurve", "kfold")
+#: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
+#: regularisation when the residual has few degrees of freedom.
+RGCV_GAMMA = 0.1
+_REGULARISATIONS = ("tikhonov", "tsvd", None)
+_EPS = np.finfo(float).eps
+
+
+@dataclass(frozen=True)
+class Validation:
+    """On-board validation (ISO 20270): responses at held-out indicator DOFs, predicted
+    from the forces, against their measured values.
+
+    Attributes
+    ----------
+    dofs : tuple of str
+        The held-out (validation) DOFs.
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    predicted, measured : numpy.ndarray
+        Complex ``(nf, nv)`` velocities (m/s), or for cross-spectra the real auto-spectra
+        ``(nf, nv)``.
+    error : numpy.ndarray
+        ``(nf, nv)``: ``|measured - predicted|^2`` (for cross-spectra the auto-spectrum of
+        the difference, ``diag(B S B^H)`` with ``B = [I, -H_v T]`` over the validation and
+        indicator DOFs; it needs their cross-terms in the measured cross-spectrum).
+    bands : tuple of str
+        Nominal third-octave mid-band frequencies, Hz (bands the sweep covers, in part
+        at its ends).
+    centres_hz : numpy.ndarray
+        Exact mid-band frequencies, Hz, ``(nb,)``.
+    error_db : numpy.ndarray
+        ``(nb, nv)``: ``10 log10`` of the band mean error over the band mean measured
+        auto-spectrum, dB (-20 dB: the error's energy is 1 % of the response's).
+    level_db : numpy.ndarray
+        ``(nb, nv)``: predicted minus measured band level, dB.
+    """
+
+    dofs: tuple[str, ...]
+    omega: np.ndarray
+    predicted: np.ndarray
+    measured: np.ndarray
+    error: np.ndarray
+    bands: tuple[str, ...]
+    centres_hz: np.ndarray
+    error_db: np.ndarray
+    level_db: np.ndarray
+
+    @property
+    def total_error_db(self) -> np.ndarray:
+        """``(nv,)``: the error over the whole sweep, dB re the measured response."""
+        meas = np.sum(_auto(self.measured), axis=0)
+        return _db(np.sum(self.error, axis=0), meas)
+
+    def table(self) -> str:
+        """The validation per band: one row per band, error and level difference per DOF, dB."""
+        head = ["band_Hz", *(f"{d} error_dB" for d in self.dofs),
+                *(f"{d} level_dB" for d in self.dofs)]
+        rows = [",".join(head)]
+        for b, lab in enumerate(self.bands):
+            vals = [*self.error_db[b], *self.level_db[b]]
+            rows.append(",".join([lab, *(f"{v:.2f}" for v in vals)]))
+        return "\n".join(rows)
+
+
+@dataclass(frozen=True)
+class BlockedForces:
+    """Forces found from responses by :func:`blocked_forces`.
+
+    Attributes
+    ----------
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    dofs : tuple of str
+        The force DOFs (the FRF's references).
+    values : numpy.ndarray
+        Complex ``(nf, n)`` forces, N (peak amplitudes), or the ``(nf, n, n)`` force
+        cross-spectrum ``S_ff`` when the responses were a cross-spectrum.
+    regularisation : str or None
+        ``"tikhonov"``, ``"tsvd"`` or None.
+    rule : str or None
+        How the parameter was chosen: ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``,
+        ``"given"`` or None (no regularisation).
+    parameter : numpy.ndarray
+        ``(nf,)``: Tikhonov's ``lambda`` (in the FRF's unit, m s^-1 N^-1), the number of
+        singular values kept for TSVD, 0 without regularisation.
+    condition : numpy.ndarray
+        ``(nf,)``: condition number ``s_max / s_min`` of the indicator FRF matrix
+        (inf where it is rank-deficient).
+    kept : numpy.ndarray
+        ``(nf,)`` int: singular values kept (Tikhonov: those with ``s_i >= lambda``,
+        whose filter factor is at least 1/2).
+    singular_values : numpy.ndarray
+        ``(nf, min(m, n))``, decreasing.
+    indicators : tuple of str
+        The response DOFs inverted (the FRF's responses less the validation DOFs).
+    validation : Validation or None
+        The on-board validation, if DOFs were held out.
+    """
+
+    omega: np.ndarray
+    dofs: tuple[str, ...]
+    values: np.ndarray
+    regularisation: str | None
+    rule: str | None
+    parameter: np.ndarray
+    condition: np.ndarray
+    kept: np.ndarray
+    singular_values: np.ndarray
+    indicators: tuple[str, ...]
+    validation: Validation | None = None
+
+    @property
+    def cross(self) -> bool:
+        """Whether :attr:`values` is a cross-spectrum ``(nf, n, n)``."""
+        return self.values.ndim == 3
+
+    def spectrum(self) -> Spectrum | CrossSpectrum:
+        """The forces as a force :class:`~vibropower.Spectrum` (or a cross-spectrum)."""
+        kind = CrossSpectrum if self.cross else Spectrum
+        return kind(self.omega, self.values, self.dofs, "force", "blocked forces")
+
+    def predict(self, frf: FRF) -> Spectrum | CrossSpectrum:
+        """The responses these forces give through ``frf`` (velocities at its responses).
+
+        Parameters
+        ----------
+        frf : vibropower.FRF
+            FRFs whose references include every one of :attr:`dofs`, on the same grid.
+        """
+        if not isinstance(frf, FRF):
+            raise InputError(f"predict: frf must be a vibropower.FRF, got {type(frf).__name__}")
+        check_grids(frf.omega, self.omega, f"FRF {frf.name!r}", "the blocked forces")
+        h = frf.select(references=self.dofs).H
+        if self.cross:
+            return CrossSpectrum(self.omega, h @ self.values @ h.conj().transpose(0, 2, 1),
+                                 frf.responses, name="predicted")
+        return Spectrum(self.omega, np.einsum("fij,fj->fi", h, self.values), frf.responses,
+                        name="predicted")
+
+
+def _auto(x: np.ndarray) -> np.ndarray:
+    return np.abs(x) ** 2 if np.iscomplexobj(x) else x
+
+
+def _db(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 10.0 * np.log10(num / den)
+
+
+def _band(omega: np.ndarray, mask: np.ndarray) -> str:
+    f = rad_to_hz(omega[mask])
+    return f"{f[0]:.4g}..{f[-1]:.4g} Hz ({int(mask.sum())} of {omega.size} frequencies)"
+
+
+def _labels(value, what: str) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+        raise InputError(f"blocked_forces: {what} must be a sequence of DOF labels, got "
+                         f"{value!r}"[:200])
+    out = tuple(value)
+    if len(set(out)) != len(out):
+        raise InputError(f"blocked_forces: {what} names a DOF twice: {list(out)}"[:200])
+    return out
+
+
+def _filters_tikhonov(s: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """``s^2 / (s^2 + lambda^2)``: ``s`` ``(nf, k)``, ``lam`` ``(nf, G)`` -> ``(nf, G, k)``."""
+    s2 = s[:, None, :] ** 2
+    return s2 / (s2 + lam[:, :, None] ** 2)
+
+
+def _kfold_scores(phi, U, u, cross: bool, folds: int) -> np.ndarray:
+    """Held-out squared residuals ``(nf, G)`` of the linear smoother ``A = U phi U^H``.
+
+    For a fold ``I`` of indicator rows the residual the fit without them leaves there is
+    ``(I - A_II)^-1 (u_I - (A u)_I)`` (exact for Tikhonov, where the refit is the same
+    ridge problem; the usual approximation for TSVD).  With a cross-spectrum the score is
+    the trace of that residual's cross-spectrum, ``X S X^H``, ``X = (I - A_II)^-1 (I - A)_I``.
+    """
+    nf, G, k = phi.shape
+    m = U.shape[1]
+    score = np.zeros((nf, G))
+    Uh = U.conj().transpose(0, 2, 1)  # (nf, k, m)
+    for j in range(folds):  # a few folds, each batched over frequency and candidates
+        rows = np.arange(j, m, folds)
+        UI = U[:, rows, :]  # (nf, q, k)
+        # (I - A)_{I,:} = E_I - U_I phi U^H, (nf, G, q, m)
+        rest = -np.einsum("fqk,fgk,fkm->fgqm", UI, phi, Uh)
+        rest[:, :, np.arange(rows.size), rows] += 1.0
+        lhs = rest[:, :, :, rows]  # I - A_II, (nf, G, q, q)
+        lhs = lhs + 1e-13 * np.eye(rows.size)  # A_II = I exactly (phi = 1, m = n) stays finite
+        X = np.linalg.solve(lhs, rest)  # (nf, G, q, m)
+        if cross:
+            score += np.einsum("fgqm,fmn,fgqn->fg", X, u, X.conj()).real
+        else:
+            score += np.sum(np.abs(np.einsum("fgqm,fm->fgq", X, u)) ** 2, axis=-1)
+    return score
+
+
+def _tikhonov_rule(rule, s, b2, rho0, m, U, u, cross):
+    """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values."""
+    nf, k = s.shape
+    smax = s[:, 0]
+    lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS)
+    t = np.linspace(0.0, 1.0, N_CANDIDATES)
+    lam = lo[:, None] * (smax / lo)[:, None] ** t[None, :]  # (nf, G), log-spaced
+    phi = _filters_tikhonov(s, lam)
+    rho = np.sum((1 - phi) ** 2 * b2[:, None, :], axis=-1) + rho0[:, None]
+    if rule in ("gcv", "rgcv"):
+        score = rho / (m - np.sum(phi, axis=-1)) ** 2
+        if rule == "rgcv":  # robust GCV: times gamma + (1 - gamma) tr(A^2) / m
+            score = score * (RGCV_GAMMA + (1 - RGCV_GAMMA) * np.sum(phi**2, axis=-1) / m)
+    elif rule == "lcurve":
+        # the corner of the L-curve (log ||r||, log ||f||) traced along the candidates:
+        # its curvature (x' y'' - x'' y') / (x'^2 + y'^2)^(3/2) by central differences
+        # (a curvature does not depend on how the curve is parametrised), largest at the
+        # corner; where the curve stands still (lambda far below s_min or above s_max)
+        # the differences are round-off and are not taken
+        eta = np.sum(phi**2 * b2[:, None, :] / s[:, None, :] ** 2, axis=-1)
+        x = 0.5 * np.log(np.maximum(rho, 1e-300))
+        y = 0.5 * np.log(np.maximum(eta, 1e-300))
+        dx, dy = np.gradient(x, axis=1), np.gradient(y, axis=1)
+        ddx, ddy = np.gradient(dx, axis=1), np.gradient(dy, axis=1)
+        speed = np.hypot(dx, dy)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = (dx * ddy - ddx * dy) / speed**3
+        still = speed < 1e-3 * np.max(speed, axis=1, keepdims=True)
+        still[:, :2] = still[:, -2:] = True
+        score = -np.where(still | ~np.isfinite(kappa), -np.inf, kappa)
+    else:
+        score = _kfold_scores(phi, U, u, cross, min(FOLDS, m))
+    score = np.where(np.isfinite(score), score, np.inf)
+    return lam[np.arange(nf), np.argmin(score, axis=1)]
+
+
+def _tsvd_rule(rule, s, b2, rho0, m, U, u, cross, usable):
+    """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``."""
+    nf, k = s.shape
+    r = np.arange(1, k + 1)
+    phi = (np.arange(k)[None, :] < r[:, None]).astype(float)  # (G = k, k)
+    phi = np.broadcast_to(phi, (nf, k, k))
+    rho = np.sum((1 - phi) * b2[:, None, :], axis=-1) + rho0[:, None]  # (nf, k)
+    if rule in ("gcv", "rgcv"):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = rho / (m - r[None, :]).astype(float) ** 2
+        score[:, r >= m] = np.inf  # no residual degree of freedom left: undefined
+        if rule == "rgcv":
+            score = score * (RGCV_GAMMA + (1 - RGCV_GAMMA) * r[None, :] / m)
+    elif rule == "lcurve":
+        eta = np.cumsum(b2 / s**2, axis=1)
+        x, y = 0.5 * np.log(np.maximum(rho, 1e-300)), 0.5 * np.log(eta)
+        score = np.full((nf, k), np.inf)
+        if k >= 3:  # Menger curvature at the inner points, the corner the largest turn
+            ax, ay = x[:, 1:-1] - x[:, :-2], y[:, 1:-1] - y[:, :-2]
+            bx, by = x[:, 2:] - x[:, 1:-1], y[:, 2:] - y[:, 1:-1]
+            cross_z = ax * by - ay * bx
+            norm = (np.hypot(ax, ay) * np.hypot(bx, by) * np.hypot(ax + bx, ay + by))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                # from large residual to large norm the corner turns clockwise: the
+                # most negative turn is the largest curvature
+                score[:, 1:-1] = 2 * cross_z / norm
+        else:
+            score[:, -1] = 0.0
+    else:
+        score = _kfold_scores(phi, U, u, cross, min(FOLDS, m))
+    score = np.where(np.isfinite(score) & usable, score, np.inf)
+    best = np.argmin(score, axis=1)
+    none = ~np.isfinite(score[np.arange(nf), best])
+    best[none] = np.maximum(np.sum(usable[none], axis=1) - 1, 0)  # every usable one
+    return r[best]
+
+
+def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
+                   regularisation: str | None = "tikhonov", parameter=None,
+                   validate=None, condition_limit: float = CONDITION_LIMIT) -> BlockedForces:
+    """Forces at the FRF's references from responses at its responses, per frequency.
+
+    One SVD of the indicator FRF matrix per frequency (batched over the sweep), its
+    inverse filtered by ``regularisation`` with the parameter chosen per frequency:
+    docs/theory.md ("Blocked forces: the regularised inverse") states the formulas.
+    The FRFs of the in-situ (ISO 20270) method go from the source-receiver interface to
+    indicator DOFs, measured with the source installed; the same call with the passive
+    side's FRFs is classical matrix-inverse TPA (interface forces).
+
+    Parameters
+    ----------
+    frf : vibropower.FRF
+        FRFs from the force DOFs (its references) to the indicators and validation DOFs
+        (its responses).
+    responses : vibropower.Spectrum or vibropower.CrossSpectrum
+        Operational velocities at (at least) the FRF's responses, on the same grid: a
+        spectrum gives forces ``(nf, n)``, a cross-spectrum the force cross-spectrum
+        ``S_ff = T S_uu T^H``.
+    regularisation : {"tikhonov", "tsvd", None}
+        Tikhonov (default), truncated SVD, or none (the pseudo-inverse; an FRF matrix of
+        lower rank than ``min(m, n)`` is then a :class:`SingularSystemError`).
+    parameter : {"gcv", "rgcv", "lcurve", "kfold"} or float or int, optional
+        How to choose the parameter per frequency (default ``"gcv"``): generalised
+        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner, or
+        k-fold cross-validation over the indicators (:data:`FOLDS` folds); or a number:
+        Tikhonov's ``lambda`` relative to the largest singular value at each frequency
+        (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
+        without regularisation.
+    validate : sequence of str, optional
+        Response DOFs of ``frf`` held out of the inverse and predicted from the forces
+        (on-board validation, :class:`Validation`).
+    condition_limit : float
+        A :class:`NumericalWarning` names the band where the indicator FRF matrix's
+        condition number passes it (default :data:`CONDITION_LIMIT`).
+
+    Returns
+    -------
+    BlockedForces
+
+    Raises
+    ------
+    InputError
+        Grids that differ, labels the FRF or the responses do not have, a parameter
+        that does not fit the regularisation.
+    SingularSystemError
+        Without regularisation, a rank-deficient FRF matrix (naming the band); with any,
+        an FRF matrix of zeros at some frequency.
+    """
+    if not isinstance(frf, FRF):
+        raise InputError(f"blocked_forces: frf must be a vibropower.FRF, got "
+                         f"{type(frf).__name__}")
+    if not isinstance(responses, (Spectrum, CrossSpectrum)):
+        raise InputError("blocked_forces: responses must be a vibropower.Spectrum or "
+                         f"CrossSpectrum, got {type(responses).__name__}")
+    if responses.quantity != "velocity":
+        raise InputError(f"blocked_forces: responses {responses.name!r} are {responses.quantity}"
+                         "s: give the measured responses (velocity, acceleration or "
+                         "displacement)")
+    if regularisation not in _REGULARISATIONS:
+        raise InputError("blocked_forces: regularisation must be 'tikhonov', 'tsvd' or None, "
+                         f"got {regularisation!r}")
+    if not (isinstance(condition_limit, (int, float)) and not isinstance(condition_limit, bool)
+            and condition_limit >= 1):
+        raise InputError(f"blocked_forces: condition_limit must be a number >= 1, got "
+                         f"{condition_limit!r}")
+    rule, given = _parameter(regularisation, parameter)
+    check_grids(frf.omega, responses.omega, f"FRF {frf.name!r}", f"responses {responses.name!r}")
+    held = _labels(validate, "validate")
+    unknown = [d for d in held if d not in frf.responses]
+    if unknown:
+        raise InputError(f"blocked_forces: validate names {', '.join(map(repr, unknown))}, not "
+                         f"a response of FRF {frf.name!r} ({', '.join(frf.responses)})"[:300])
+    missing = [d for d in frf.responses if d not in responses.dofs]
+    if missing:
+        raise InputError(f"blocked_forces: responses {responses.name!r} lack the FRF's "
+                         f"response DOFs {', '.join(map(repr, missing))}"[:300])
+    indicators = tuple(d for d in frf.responses if d not in held)
+    if not indicators:
+        raise InputError("blocked_forces: every response DOF is held out for validation: "
+                         "keep some as indicators")
+    cross = isinstance(responses, CrossSpectrum)
+    w = frf.omega
+    H = frf.select(responses=indicators).H  # (nf, m, n)
+    nf, m, n = H.shape
+    idx = responses.index(indicators)
+    u = responses.values[:, idx][:, :, idx] if cross else responses.values[:, idx]
+    if rule == "kfold" and m < 2:
+        raise InputError("blocked_forces: parameter='kfold' needs at least 2 indicators")
+    if m < n:
+        warnings.warn(f"blocked_forces: {m} indicators for {n} forces: under-determined, the "
+                      "forces are the smallest-norm ones that fit and need not be the true "
+                      "ones; measure at least as many indicators as forces (ISO 20270: more)",
+                      NumericalWarning, stacklevel=2)
+
+    U, s, Vh = np.linalg.svd(H, full_matrices=False)  # one SVD per frequency, batched
+    k = s.shape[1]
+    smax = s[:, 0]
+    zero = smax == 0
+    if np.any(zero):
+        raise SingularSystemError(f"blocked_forces: FRF {frf.name!r} is zero over "
+                                  f"{_band(w, zero)}: nothing can be inverted there")
+    usable = s > max(m, n) * _EPS * smax[:, None]
+    with np.errstate(divide="ignore"):
+        condition = np.where(usable[:, -1], smax / s[:, -1], np.inf)
+    Uh = U.conj().transpose(0, 2, 1)
+    if cross:
+        beta = Uh @ u @ U  # (nf, k, k)
+        b2 = np.diagonal(beta, axis1=1, axis2=2).real
+        total = np.trace(u, axis1=1, axis2=2).real
+    else:
+        beta = np.einsum("fkm,fm->fk", Uh, u)
+        b2 = np.abs(beta) ** 2
+        total = np.sum(np.abs(u) ** 2, axis=1)
+    rho0 = np.maximum(total - np.sum(b2, axis=1), 0.0)  # the part no force can explain
+
+    if regularisation is None:
+        deficient = ~usable[:, -1]
+        if np.any(deficient):
+            raise SingularSystemError(
+                f"blocked_forces: FRF {frf.name!r} has rank < {k} over {_band(w, deficient)}:"
+                " the forces are not determined there; regularise (tikhonov or tsvd)")
+        phi = np.ones((nf, k))
+        param = np.zeros(nf)
+        kept = np.full(nf, k)
+    elif regularisation == "tikhonov":
+        lam = (given * smax if rule == "given"
+               else _tikhonov_rule(rule, s, b2, rho0, m, U, u, cross))
+        phi = s**2 / (s**2 + lam[:, None] ** 2)
+        param = lam
+        kept = np.sum(s >= lam[:, None], axis=1)
+    else:
+        if rule == "given":
+            if given > k:
+                raise InputError(f"blocked_forces: parameter {given} keeps more singular "
+                                 f"values than the {k} there are (min(m, n))")
+            r = np.full(nf, int(given))
+        else:
+            r = _tsvd_rule(rule, s, b2, rho0, m, U, u, cross, usable)
+        phi = (np.arange(k)[None, :] < r[:, None]).astype(float)
+        param = r.astype(float)
+        kept = r
+    gain = np.divide(phi, s, out=np.zeros_like(s), where=phi > 0)  # phi_i / s_i
+    T = np.einsum("fnk,fk,fkm->fnm", Vh.conj().transpose(0, 2, 1), gain, Uh)  # (nf, n, m)
+    values = (T @ u @ T.conj().transpose(0, 2, 1)) if cross else np.einsum("fnm,fm->fn", T, u)
+
+    ill = condition > condition_limit
+    if np.any(ill):
+        how = ("no regularisation: noise is amplified up to that factor" if regularisation is None
+               else f"{regularisation} regularisation applied")
+        warnings.warn(f"blocked_forces: the indicator FRF matrix's condition number exceeds "
+                      f"{condition_limit:g} (up to {np.max(condition):.3g}) over "
+                      f"{_band(w, ill)}; {how}", NumericalWarning, stacklevel=2)
+
+    validation = _validate(frf, responses, held, indicators, T, values, cross) if held else None
+    return BlockedForces(w, frf.references, values, regularisation, rule, param, condition,
+                         np.asarray(kept, dtype=int), s, indicators, validation)
+
+
+def _parameter(regularisation, parameter):
+    """``(rule, number)``; a one-line error for one that does not fit."""
+    if regularisation is None:
+        if parameter is not None:
+            raise InputError(f"blocked_forces: parameter {parameter!r} given without "
+                             "regularisation: choose regularisation='tikhonov' or 'tsvd'")
+        return None, None
+    if parameter is None:
+        return "gcv", None
+    if isinstance(parameter, str):
+        if parameter not in RULES:
+            raise InputError(f"blocked_forces: parameter must be one of {', '.join(RULES)} or "
+                             f"a number, got {parameter!r}")
+        return parameter, None
+    ok = isinstance(parameter, (int, float, np.integer, np.floating)) and not isinstance(
+        parameter, (bool, np.bool_)) and np.isfinite(parameter) and parameter > 0
+    if regularisation == "tsvd" and not (ok and float(parameter).is_integer()):
+        raise InputError("blocked_forces: with tsvd, a number parameter is the count of "
+                         f"singular values kept, an integer >= 1, got {parameter!r}")
+    if not ok:
+        raise InputError("blocked_forces: with tikhonov, a number parameter is lambda "
+                         f"relative to the largest singular value, > 0, got {parameter!r}")
+    return "given", float(parameter)
+
+
+def _validate(frf, responses, held, indicators, T, values, cross) -> Validation:
+    w = frf.omega
+    Hv = frf.select(responses=held).H  # (nf, nv, n)
+    nv = len(held)
+    if cross:
+        both = responses.index([*held, *indicators])
+        S = responses.values[:, both][:, :, both]
+        B = np.concatenate([np.broadcast_to(np.eye(nv), (w.size, nv, nv)), -(Hv @ T)], axis=2)
+        error = np.diagonal(B @ S @ B.conj().transpose(0, 2, 1), axis1=1, axis2=2).real
+        predicted = np.diagonal(Hv @ values @ Hv.conj().transpose(0, 2, 1), axis1=1,
+                                axis2=2).real
+        measured = np.diagonal(S[:, :nv, :nv], axis1=1, axis2=2).real
+    else:
+        measured = responses.values[:, responses.index(held)]
+        predicted = np.einsum("fvn,fn->fv", Hv, values)
+        error = np.abs(measured - predicted) ** 2
+    if w.size >= 2:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericalWarning)  # a band between two points
+            e = band_power(w, error, "third-octave", partial="keep")
+            mb = band_power(w, _auto(measured), "third-octave", partial="keep")
+            pb = band_power(w, _auto(predicted), "third-octave", partial="keep")
+        bands, centres = e.labels, e.centres_hz
+        error_db, level_db = _db(e.values, mb.values), _db(pb.values, mb.values)
+    else:
+        bands, centres = (), np.empty(0)
+        error_db = level_db = np.empty((0, nv))
+    return Validation(held, w, predicted, measured, np.maximum(error, 0.0), bands, centres,
+                      error_db, level_db)

@@ -1,0 +1,283 @@
+"""Blocked forces from operational responses (issue 22, item 2): the regularised inverse.
+
+Synthetic systems whose true forces are known: a random passive modal structure
+(indicators and interface DOFs of one body), and FRF matrices built from a prescribed
+singular-value spectrum, so that the conditioning is what the test says.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vibropower as vp
+
+W = vp.hz_to_rad(np.geomspace(20.0, 2000.0, 240))
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Warnings off: for calls whose warnings another test checks."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        yield
+
+
+def _passive(w, n_ind, n_c, seed=0, n_modes=14, eta=0.04):
+    """FRF from n_c interface DOFs to n_ind indicators of a passive modal body, and the
+    indicator-to-indicator block too (for held-out DOFs)."""
+    rng = np.random.default_rng(seed)
+    n = n_ind + n_c
+    shapes = rng.normal(size=(n, n_modes))
+    wr = np.geomspace(60.0, 3.0 * w[-1], n_modes)
+    den = wr**2 - w[:, None] ** 2 + 1j * eta * wr**2
+    y = 1j * w[:, None, None] * np.einsum("im,fm,jm->fij", shapes, 1 / den, shapes)
+    ind = [f"i{k}" for k in range(n_ind)]
+    ref = [f"c{k}" for k in range(n_c)]
+    return vp.FRF(w, y[:, :n_ind, n_ind:], ind, ref, name="installed")
+
+
+def _designed(w, m, s, seed=0, n=None):
+    """An m x n FRF ``U diag(s) V^H`` (n = len(s) by default) with random orthonormal
+    columns U, V per frequency: its singular values are s."""
+    rng = np.random.default_rng(seed)
+    k = len(s)
+    n = k if n is None else n
+
+    def unitary(rows):
+        z = rng.normal(size=(w.size, rows, k)) + 1j * rng.normal(size=(w.size, rows, k))
+        return np.linalg.qr(z)[0]
+
+    h = np.einsum("fik,k,fjk->fij", unitary(m), np.asarray(s, float), unitary(n).conj())
+    return vp.FRF(w, h, [f"i{k}" for k in range(m)], [f"c{k}" for k in range(n)])
+
+
+def _forces(w, n, seed=1):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(w.size, n)) + 1j * rng.normal(size=(w.size, n))
+
+
+def _responses(frf, f, snr_db=None, seed=2):
+    u = np.einsum("fij,fj->fi", frf.H, f)
+    if snr_db is not None:  # complex Gaussian noise, per frequency relative to the rms
+        rng = np.random.default_rng(seed)
+        sigma = np.sqrt(np.mean(np.abs(u) ** 2, axis=1, keepdims=True)) * 10 ** (-snr_db / 20)
+        u = u + sigma * (rng.normal(size=u.shape) + 1j * rng.normal(size=u.shape)) / np.sqrt(2)
+    return vp.Spectrum(frf.omega, u, frf.responses, name="operational")
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b, axis=tuple(range(1, a.ndim))) / np.linalg.norm(
+        b, axis=tuple(range(1, b.ndim)))
+
+
+def test_noiseless_blocked_forces_of_a_passive_structure_are_recovered_exactly():
+    frf = _passive(W, 8, 4)
+    f = _forces(W, 4)
+    u = _responses(frf, f)
+    with _quiet():
+        exact = vp.blocked_forces(frf, u, regularisation=None)
+        every = vp.blocked_forces(frf, u, regularisation="tsvd", parameter=4)
+        gcv = vp.blocked_forces(frf, u)  # Tikhonov, lambda by GCV
+    e0, e1, e2 = (float(np.max(_rel(b.values, f))) for b in (exact, every, gcv))
+    print(f"noiseless recovery (cond up to {exact.condition.max():.3g}): pseudo-inverse "
+          f"{e0:.2e}, TSVD keeping all {e1:.2e}, Tikhonov/GCV {e2:.2e}")
+    assert e0 < 1e-10 and e1 < 1e-10
+    assert e2 < 1e-6  # GCV goes to the bottom of its grid, 1e-4 s_min: a 1e-8 bias
+    assert exact.dofs == ("c0", "c1", "c2", "c3") and exact.values.shape == (W.size, 4)
+    assert np.all(exact.kept == 4) and np.all(exact.parameter == 0)
+    assert np.allclose(exact.condition, exact.singular_values[:, 0] / exact.singular_values[:, -1])
+
+
+@pytest.mark.parametrize("regularisation, rule", [
+    ("tikhonov", "gcv"), ("tikhonov", "rgcv"), ("tikhonov", "lcurve"), ("tikhonov", "kfold"),
+    ("tsvd", "gcv"), ("tsvd", "rgcv"), ("tsvd", "lcurve"), ("tsvd", "kfold"),
+])
+def test_regularisation_beats_the_plain_inverse_on_an_ill_conditioned_case(regularisation, rule):
+    frf = _designed(W, 8, [1.0, 0.3, 3e-2, 1e-3])  # condition number 1000
+    f = _forces(W, 4)
+    plain, chosen = [], []
+    for draw in range(4):
+        u = _responses(frf, f, snr_db=20, seed=draw)
+        with _quiet():
+            plain.append(_rel(vp.blocked_forces(frf, u, None).values, f))
+            res = vp.blocked_forces(frf, u, regularisation, rule)
+            chosen.append(_rel(res.values, f))
+    plain, chosen = np.concatenate(plain), np.concatenate(chosen)
+    print(f"20 dB SNR, cond 1e3, {regularisation}/{rule}: relative force error median "
+          f"{np.median(chosen):.3f} (plain {np.median(plain):.1f}), rms "
+          f"{np.sqrt(np.mean(chosen**2)):.2f} (plain {np.sqrt(np.mean(plain**2)):.1f})")
+    assert np.median(chosen) < 0.1 * np.median(plain)
+    assert np.sqrt(np.mean(chosen**2)) < 0.5 * np.sqrt(np.mean(plain**2))
+    assert res.rule == rule and np.all(res.kept <= 4)
+
+
+def test_tsvd_keeps_the_singular_values_above_the_noise():
+    frf = _designed(W, 10, [1.0, 0.5, 0.2, 1e-6, 1e-7], seed=4)
+    u = _responses(frf, _forces(W, 5), snr_db=40)
+    with _quiet():
+        given_ = vp.blocked_forces(frf, u, "tsvd", 3)
+        corner = vp.blocked_forces(frf, u, "tsvd", "lcurve")
+        gcv = vp.blocked_forces(frf, u, "tsvd", "gcv")
+        robust = vp.blocked_forces(frf, u, "tsvd", "rgcv")
+        tik = vp.blocked_forces(frf, u, "tikhonov", "gcv")
+    counts = {name: np.bincount(r.kept, minlength=6)[1:].tolist()
+              for name, r in (("lcurve", corner), ("gcv", gcv), ("rgcv", robust),
+                              ("tikhonov gcv", tik))}
+    print(f"singular values kept (1..5) over {W.size} frequencies: {counts}")
+    assert np.all(given_.kept == 3) and np.all(given_.parameter == 3)
+    assert np.all(corner.kept == 3)
+    # GCV never keeps fewer than the three that carry signal; with 7 residual degrees of
+    # freedom its estimate of the noise varies, so now and then it keeps a fourth
+    assert np.all(gcv.kept >= 3) and np.mean(gcv.kept == 3) > 0.75
+    assert np.all(tik.kept >= 3) and np.mean(tik.kept == 3) > 0.75
+    # robust GCV weighs against the extra ones: fewer frequencies keep a fourth or fifth
+    # (and where the forces hardly excite the third it may drop that one too)
+    assert np.mean(robust.kept == 3) > 0.9 and np.sum(robust.kept > 3) < 0.6 * np.sum(gcv.kept > 3)
+
+
+@pytest.mark.parametrize("regularisation, rule", [
+    ("tikhonov", "gcv"), ("tikhonov", "rgcv"), ("tikhonov", "lcurve"), ("tikhonov", "kfold"),
+    ("tsvd", "gcv"), ("tsvd", "kfold"), (None, None),
+])
+def test_the_cross_spectrum_route_equals_the_harmonic_route_for_a_rank_one_csd(
+        regularisation, rule):
+    frf = _passive(W, 9, 4, seed=5)
+    f = _forces(W, 4, seed=6)
+    u = _responses(frf, f, snr_db=30)
+    with _quiet():
+        one = vp.blocked_forces(frf, u, regularisation, rule, validate=["i3", "i7"])
+        csd = vp.blocked_forces(frf, u.cross(), regularisation, rule, validate=["i3", "i7"])
+    ff = one.values[:, :, None] * one.values[:, None, :].conj()
+    err = float(np.max(_rel(csd.values, ff)))
+    assert csd.cross and not one.cross
+    assert err < 1e-9
+    assert np.array_equal(csd.kept, one.kept)
+    assert np.allclose(csd.parameter, one.parameter, rtol=1e-9)
+    assert np.allclose(csd.validation.error, one.validation.error, rtol=1e-7,
+                       atol=1e-12 * np.max(one.validation.error))
+    assert np.allclose(csd.validation.error_db, one.validation.error_db, atol=1e-6)
+
+
+def test_a_partially_coherent_force_csd_is_recovered_from_the_response_csd():
+    frf = _passive(W, 8, 3, seed=7)
+    rng = np.random.default_rng(8)
+    L = rng.normal(size=(W.size, 3, 2)) + 1j * rng.normal(size=(W.size, 3, 2))
+    sff = L @ L.conj().transpose(0, 2, 1)  # rank 2 of 3: partially coherent
+    suu = frf.H @ sff @ frf.H.conj().transpose(0, 2, 1)
+    with _quiet():
+        got = vp.blocked_forces(frf, vp.CrossSpectrum(W, suu, frf.responses), None)
+    assert float(np.max(_rel(got.values, sff))) < 1e-9
+    assert isinstance(got.spectrum(), vp.CrossSpectrum) and got.spectrum().quantity == "force"
+
+
+def test_on_board_validation_is_small_at_held_out_indicators():
+    frf = _passive(W, 10, 4, seed=9)
+    f = _forces(W, 4)
+    with _quiet():
+        clean = vp.blocked_forces(frf, _responses(frf, f), None, validate=["i2", "i8"])
+        noisy = vp.blocked_forces(frf, _responses(frf, f, snr_db=30), validate=["i2", "i8"])
+    v = clean.validation
+    assert v.dofs == ("i2", "i8") and clean.indicators == tuple(
+        f"i{k}" for k in (0, 1, 3, 4, 5, 6, 7, 9))
+    assert np.all(v.error_db < -200) and np.all(np.abs(v.level_db) < 1e-8)
+    nv = noisy.validation
+    print(f"validation at 30 dB SNR, per third-octave band: error {nv.error_db.min():.1f}.."
+          f"{nv.error_db.max():.1f} dB, level difference up to "
+          f"{np.abs(nv.level_db).max():.2f} dB over {len(nv.bands)} bands")
+    assert nv.bands[0] == "20" and len(nv.bands) == len(nv.centres_hz) == nv.error_db.shape[0]
+    assert np.all(nv.error_db < -10) and np.all(np.abs(nv.level_db) < 1.0)
+    assert np.all(nv.total_error_db < -20)
+    rows = nv.table().splitlines()
+    assert rows[0].startswith("band_Hz,i2 error_dB,i8 error_dB") and len(rows) == 1 + len(nv.bands)
+
+
+def test_the_forces_predict_responses_on_another_structure():
+    frf = _passive(W, 8, 3, seed=10)
+    other = _passive(W, 5, 3, seed=11)
+    f = _forces(W, 3)
+    with _quiet():
+        bf = vp.blocked_forces(frf, _responses(frf, f), None)
+    pred = bf.predict(other)
+    assert pred.dofs == other.responses
+    assert np.max(_rel(pred.values, np.einsum("fij,fj->fi", other.H, f))) < 1e-10
+
+
+def _refusal(call, culprit, exc=vp.InputError):
+    with _quiet(), pytest.raises(exc) as info:
+        call()
+    msg = str(info.value)
+    assert "\n" not in msg and culprit in msg, msg
+
+
+def test_bad_inverse_inputs_are_refused_in_one_line():
+    frf = _passive(W, 6, 3)
+    u = _responses(frf, _forces(W, 3))
+    shifted = vp.Spectrum(W * 1.01, u.values, u.dofs, name="shifted")
+    _refusal(lambda: vp.blocked_forces(frf, shifted), "frequency grids of FRF 'installed'")
+    _refusal(lambda: vp.blocked_forces(frf, u, validate=["i1", "x9"]), "'x9'")
+    _refusal(lambda: vp.blocked_forces(frf, u.select(["i0", "i1", "i2"])), "'i3', 'i4', 'i5'")
+    _refusal(lambda: vp.blocked_forces(frf, u, None, "gcv"), "without regularisation")
+    _refusal(lambda: vp.blocked_forces(frf, u, "tsvd", 1.5), "integer >= 1")
+    _refusal(lambda: vp.blocked_forces(frf, u, "tsvd", 4), "more singular values")
+    _refusal(lambda: vp.blocked_forces(frf, u, "tikhonov", -1.0), "> 0")
+    _refusal(lambda: vp.blocked_forces(frf, u, "ridge"), "regularisation must be")
+    _refusal(lambda: vp.blocked_forces(frf, u, parameter="aic"), "gcv, rgcv, lcurve, kfold")
+    _refusal(lambda: vp.blocked_forces(frf, vp.Spectrum(W, u.values, u.dofs, "force")),
+             "forces")
+    _refusal(lambda: vp.blocked_forces(frf, u, validate=list(frf.responses)), "keep some")
+    _refusal(lambda: vp.blocked_forces(u, u), "frf must be a vibropower.FRF")
+
+
+def test_a_rank_deficient_frf_is_singular_without_regularisation_only():
+    frf = _designed(W, 6, [1.0, 0.5, 0.0])
+    u = _responses(frf, _forces(W, 3))
+    _refusal(lambda: vp.blocked_forces(frf, u, None), "rank < 3 over", vp.SingularSystemError)
+    with _quiet():
+        res = vp.blocked_forces(frf, u, "tsvd", "gcv")
+    assert np.all(res.kept == 2) and np.all(np.isinf(res.condition))
+
+
+def test_under_determined_and_ill_conditioned_inverses_warn():
+    frf = _designed(W, 3, [1.0, 0.5, 0.2], n=4)  # 3 indicators for 4 forces
+    u = _responses(frf, _forces(W, 4))
+    with pytest.warns(vp.NumericalWarning, match="3 indicators for 4 forces: under-determined"):
+        vp.blocked_forces(frf, u)
+    ill = _designed(W, 8, [1.0, 0.1, 1e-3])
+    u = _responses(ill, _forces(W, 3))
+    with pytest.warns(vp.NumericalWarning, match=r"condition number exceeds 100 \(up to 1e\+03\)"
+                      r" over 20\.\.2000 Hz \(240 of 240"):
+        vp.blocked_forces(ill, u, None)
+    with warnings.catch_warnings():  # a well-conditioned, over-determined case is quiet
+        warnings.simplefilter("error")
+        good = _designed(W, 8, [1.0, 0.5, 0.2])
+        vp.blocked_forces(good, _responses(good, _forces(W, 3)))
+        vp.blocked_forces(ill, u, None, condition_limit=2e3)
+
+
+@settings(max_examples=25, deadline=None)
+@given(m=st.integers(1, 7), n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1),
+       rule=st.sampled_from(["gcv", "rgcv", "lcurve", "kfold"]))
+def test_regularised_forces_never_fit_worse_than_no_force(m, n, seed, rule):
+    # the filtered solution's residual is at most ||u|| (phi in [0, 1]) and the force CSD
+    # it gives is Hermitian positive semi-definite, for any shape and any chosen parameter
+    if rule == "kfold" and m < 2:
+        m = 2
+    rng = np.random.default_rng(seed)
+    w = W[:6]
+    h = rng.normal(size=(6, m, n)) + 1j * rng.normal(size=(6, m, n))
+    frf = vp.FRF(w, h, [f"i{k}" for k in range(m)], [f"c{k}" for k in range(n)])
+    u = vp.Spectrum(w, rng.normal(size=(6, m)) + 1j * rng.normal(size=(6, m)), frf.responses)
+    with _quiet():
+        res = vp.blocked_forces(frf, u, parameter=rule)
+        csd = vp.blocked_forces(frf, u.cross(), parameter=rule)
+    resid = np.linalg.norm(np.einsum("fij,fj->fi", h, res.values) - u.values, axis=1)
+    assert np.all(resid <= np.linalg.norm(u.values, axis=1) * (1 + 1e-12))
+    ev = np.linalg.eigvalsh(csd.values)
+    assert np.all(ev >= -1e-10 * np.max(np.abs(ev)))
+    assert np.all((res.kept >= 0) & (res.kept <= min(m, n)))
