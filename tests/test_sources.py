@@ -281,3 +281,45 @@ def test_regularised_forces_never_fit_worse_than_no_force(m, n, seed, rule):
     ev = np.linalg.eigvalsh(csd.values)
     assert np.all(ev >= -1e-10 * np.max(np.abs(ev)))
     assert np.all((res.kept >= 0) & (res.kept <= min(m, n)))
+
+
+def test_in_situ_blocked_forces_of_a_plate_source_from_an_assembly_solve():
+    # ISO 20270's premise through vibropower's own forward solve: a source plate driven
+    # at two internal points the inverse never sees, joined at four feet to a receiver
+    # plate; the receiver's responses at 8 indicators and the assembly's FRFs from the
+    # four interface DOFs to them give the source's blocked forces, Y_cc^-1 Y_cd F_d of
+    # its free mobility (the forces that hold its feet still)
+    w = vp.hz_to_rad(np.geomspace(20.0, 500.0, 120))
+    feet = [(0.1, 0.1), (0.5, 0.1), (0.1, 0.3), (0.5, 0.3)]
+    src = vp.Plate(0.6, 0.4, 0.008, 2.1e11, 7850.0, 0.3, 0.02, inputs=[(0.23, 0.17),
+                   (0.41, 0.26)], outputs=feet, name="src")
+    indicators = [(0.62, 0.45), (1.2, 0.42), (0.8, 0.8), (1.0, 0.3), (0.55, 0.75),
+                  (1.3, 0.66), (0.9, 0.6), (0.75, 0.35)]
+    recv = vp.Plate(2.0, 1.5, 0.012, 2.1e11, 7850.0, 0.3, 0.03,
+                    inputs=[(0.7, 0.5), (1.1, 0.5), (0.7, 0.7), (1.1, 0.7), *indicators],
+                    name="recv")
+    s, r = src.substructure(w), recv.substructure(w)
+    drives, interface, ind = s.dofs[:2], s.dofs[2:], r.dofs[4:]
+
+    def responses(loads):
+        asm = vp.Assembly(w)
+        asm.add(src)
+        asm.add(recv)
+        asm.join([f"src.{d}" for d in interface], [f"recv.{d}" for d in r.dofs[:4]])
+        for ref, value in loads:
+            asm.force(ref, value)
+        res = asm.solve(backend="numpy")
+        return np.column_stack([res.velocity(f"recv.{d}") for d in ind])
+
+    F = _forces(w, 2, seed=12)
+    u = responses([(f"src.{d}", F[:, k]) for k, d in enumerate(drives)])
+    H = np.stack([responses([(f"src.{c}", 1.0)]) for c in interface], axis=2)
+    Y = s.mobility()
+    true = np.linalg.solve(Y[:, 2:, 2:], (Y[:, 2:, :2] @ F[:, :, None]))[..., 0]
+    with _quiet():
+        got = vp.blocked_forces(vp.FRF(w, H, ind, interface), vp.Spectrum(w, u, ind), None)
+    err = float(np.max(_rel(got.values, true)))
+    print(f"in-situ blocked forces of a plate source against Y_cc^-1 Y_cd F: {err:.2e} "
+          f"(condition number {got.condition.min():.3g}..{got.condition.max():.3g})")
+    assert err < 1e-8
+    assert got.dofs == interface
