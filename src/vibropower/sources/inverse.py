@@ -37,6 +37,8 @@ __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "
 CONDITION_LIMIT = 100.0
 #: Candidate Tikhonov parameters per frequency, log-spaced from below s_min to s_max.
 N_CANDIDATES = 80
+#: Numbers in the work arrays of one block of frequencies while a parameter is chosen.
+BLOCK_ELEMENTS = 2**21
 #: Folds of the k-fold cross-validation (fewer if there are fewer indicators).
 FOLDS = 5
 #: Parameter rules.
@@ -219,29 +221,50 @@ def _kfold_scores(phi, U, u, cross: bool, folds: int) -> np.ndarray:
     For a fold ``I`` of indicator rows the residual the fit without them leaves there is
     ``(I - A_II)^-1 (u_I - (A u)_I)`` (exact for Tikhonov, where the refit is the same
     ridge problem; the usual approximation for TSVD).  With a cross-spectrum the score is
-    the trace of that residual's cross-spectrum, ``X S X^H``, ``X = (I - A_II)^-1 (I - A)_I``.
+    the trace of that residual's cross-spectrum, ``L^-1 C L^-H`` with ``L = I - A_II`` and
+    ``C = (I - A)_I S (I - A)_I^H``, formed from ``U^H S`` without any ``m x m`` product.
     """
     nf, G, k = phi.shape
     m = U.shape[1]
     score = np.zeros((nf, G))
     Uh = U.conj().transpose(0, 2, 1)  # (nf, k, m)
+    if cross:
+        UhS = Uh @ u  # (nf, k, m)
+        B = UhS @ U  # U^H S U, (nf, k, k)
+    else:
+        beta = np.einsum("fkm,fm->fk", Uh, u)
     for j in range(folds):  # a few folds, each batched over frequency and candidates
         rows = np.arange(j, m, folds)
-        UI = U[:, rows, :]  # (nf, q, k)
-        # (I - A)_{I,:} = E_I - U_I phi U^H, (nf, G, q, m)
-        rest = -np.einsum("fqk,fgk,fkm->fgqm", UI, phi, Uh)
-        rest[:, :, np.arange(rows.size), rows] += 1.0
-        lhs = rest[:, :, :, rows]  # I - A_II, (nf, G, q, q)
-        lhs = lhs + 1e-13 * np.eye(rows.size)  # A_II = I exactly (phi = 1, m = n) stays finite
-        X = np.linalg.solve(lhs, rest)  # (nf, G, q, m)
+        q = rows.size
+        UI = U[:, None, rows, :]  # (nf, 1, q, k)
+        UIphi = UI * phi[:, :, None, :]  # U_I phi, (nf, G, q, k)
+        L = np.eye(q) - UIphi @ UI.conj().transpose(0, 1, 3, 2)  # I - A_II, (nf, G, q, q)
+        L = L + 1e-13 * np.eye(q)  # A_II = I exactly (phi = 1, m = n) stays finite
         if cross:
-            score += np.einsum("fgqm,fmn,fgqn->fg", X, u, X.conj()).real
+            P = UhS[:, None, :, rows]  # U^H S_{:,I}, (nf, 1, k, q)
+            SII = u[:, None][:, :, rows][:, :, :, rows]  # (nf, 1, q, q)
+            UphiP = UIphi @ P  # U_I phi U^H S_{:,I}, (nf, G, q, q)
+            C = (SII - UphiP - UphiP.conj().transpose(0, 1, 3, 2)
+                 + UIphi @ B[:, None] @ UIphi.conj().transpose(0, 1, 3, 2))
+            Wm = np.linalg.solve(L, C)
+            score += np.trace(np.linalg.solve(L, Wm.conj().transpose(0, 1, 3, 2)),
+                              axis1=2, axis2=3).real
         else:
-            score += np.sum(np.abs(np.einsum("fgqm,fm->fgq", X, u)) ** 2, axis=-1)
+            e = u[:, None, rows] - np.einsum("fgqk,fk->fgq", UIphi, beta)
+            r = np.linalg.solve(L, e[..., None])[..., 0]
+            score += np.sum(np.abs(r) ** 2, axis=-1)
     return score
 
 
-def _tikhonov_rule(rule, s, b2, rho0, m, U, u, cross):
+def _in_blocks(fn, arrays, per_frequency: int) -> np.ndarray:
+    """``fn`` over blocks of frequencies (axis 0 of every array), joined: each block's
+    work arrays hold about :data:`BLOCK_ELEMENTS` numbers."""
+    nf = arrays[0].shape[0]
+    step = max(1, BLOCK_ELEMENTS // max(per_frequency, 1))
+    return np.concatenate([fn(*(a[i:i + step] for a in arrays)) for i in range(0, nf, step)])
+
+
+def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross):
     """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values."""
     nf, k = s.shape
     smax = s[:, 0]
@@ -277,7 +300,7 @@ def _tikhonov_rule(rule, s, b2, rho0, m, U, u, cross):
     return lam[np.arange(nf), np.argmin(score, axis=1)]
 
 
-def _tsvd_rule(rule, s, b2, rho0, m, U, u, cross, usable):
+def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross):
     """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``."""
     nf, k = s.shape
     r = np.arange(1, k + 1)
@@ -442,8 +465,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         param = np.zeros(nf)
         kept = np.full(nf, k)
     elif regularisation == "tikhonov":
-        lam = (given * smax if rule == "given"
-               else _tikhonov_rule(rule, s, b2, rho0, m, U, u, cross))
+        per = N_CANDIDATES * (k + (m * max(k, m) if rule == "kfold" else 0))
+        lam = (given * smax if rule == "given" else _in_blocks(
+            lambda *a: _tikhonov_rule(rule, *a, m, cross), (s, b2, rho0, U, u), per))
         phi = s**2 / (s**2 + lam[:, None] ** 2)
         param = lam
         kept = np.sum(s >= lam[:, None], axis=1)
@@ -454,7 +478,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                                  f"values than the {k} there are (min(m, n))")
             r = np.full(nf, int(given))
         else:
-            r = _tsvd_rule(rule, s, b2, rho0, m, U, u, cross, usable)
+            per = k * (k + (m * max(k, m) if rule == "kfold" else 0))
+            r = _in_blocks(lambda *a: _tsvd_rule(rule, *a, m, cross),
+                           (s, b2, rho0, U, u, usable), per)
         phi = (np.arange(k)[None, :] < r[:, None]).astype(float)
         param = r.astype(float)
         kept = r
