@@ -467,7 +467,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     elif regularisation == "tikhonov":
         per = N_CANDIDATES * (k + (m * max(k, m) if rule == "kfold" else 0))
         lam = (given * smax if rule == "given" else _in_blocks(
-            lambda *a: _tikhonov_rule(rule, *a, m, cross), (s, b2, rho0, U, u), per))
+            lambda s_, b2_, rho0_, U_, u_: _tikhonov_rule(rule, s_, b2_, rho0_, U_, u_, m, cross),
+            (s, b2, rho0, U, u), per))
         phi = s**2 / (s**2 + lam[:, None] ** 2)
         param = lam
         kept = np.sum(s >= lam[:, None], axis=1)
@@ -479,8 +480,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
             r = np.full(nf, int(given))
         else:
             per = k * (k + (m * max(k, m) if rule == "kfold" else 0))
-            r = _in_blocks(lambda *a: _tsvd_rule(rule, *a, m, cross),
-                           (s, b2, rho0, U, u, usable), per)
+            r = _in_blocks(lambda s_, b2_, rho0_, U_, u_, ok_: _tsvd_rule(
+                rule, s_, b2_, rho0_, U_, u_, ok_, m, cross), (s, b2, rho0, U, u, usable), per)
         phi = (np.arange(k)[None, :] < r[:, None]).astype(float)
         param = r.astype(float)
         kept = r
