@@ -147,3 +147,77 @@ def test_the_cross_spectrum_of_any_spectrum_is_hermitian_positive_semidefinite(n
     assert np.array_equal(c.values, c.values.conj().transpose(0, 2, 1))
     ev = np.linalg.eigvalsh(c.values)
     assert np.all(ev >= -1e-12 * np.max(np.abs(ev)))
+
+
+def _write_spectra(path, data, dirs, func_type, label="g", ordinate=12, refs=None):
+    """Datasets 58 of ``func_type`` (12 spectrum, 2 auto, 3 cross), ordinate in ``label``.
+    (pyuff writes no type 12: written as type 0, whose first field in record 6 is then
+    changed.)"""
+    sets = []
+    written = 0 if func_type == 12 else func_type
+    for k, ((rn, rd), d) in enumerate(zip(dirs, data, strict=True)):
+        fn, fd = (rn, rd) if refs is None else refs[k]
+        sets.append(pyuff.prepare_58(
+            binary=0, func_type=written, rsp_node=rn, rsp_dir=rd, ref_node=fn, ref_dir=fd,
+            data=d, x=F_HZ, id1="operational", rsp_ent_name="t", ref_ent_name="t",
+            abscissa_spacing=1, abscissa_spec_data_type=18, ordinate_spec_data_type=ordinate,
+            orddenom_spec_data_type=0, ordinate_axis_units_lab=label))
+    pyuff.UFF(str(path)).write_sets(sets, mode="add")
+    if func_type == 12:
+        text = path.read_text()
+        path.write_text(text.replace("\n    0         0    0         0          t",
+                                     "\n   12         0    0         0          t"))
+
+
+def test_uff_spectra_read_as_velocity_with_signs_and_units(tmp_path):
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(2, W.size)) + 1j * rng.normal(size=(2, W.size))  # in g
+    _write_spectra(tmp_path / "run.uff", a, [(5, 3), (6, -1)], 12)
+    s = vp.Spectrum.from_uff(tmp_path / "run.uff")
+    assert s.dofs == ("5:z", "6:x") and s.quantity == "velocity" and s.name == "run"
+    want = 9.80665 * a.T * np.array([1.0, -1.0]) / (1j * W[:, None])
+    assert np.allclose(s.values, want, rtol=1e-9)
+    rms = vp.Spectrum.from_uff(tmp_path / "run.uff", dofs=["6:x"], amplitude="rms")
+    assert np.allclose(rms.values[:, 0], np.sqrt(2) * want[:, 1], rtol=1e-9)
+    with pytest.raises(vp.InputError) as exc:
+        vp.Spectrum.from_uff(tmp_path / "run.uff", dofs=["7:z"])
+    assert "'7:z'" in _one_line(exc)
+    with pytest.raises(vp.InputError) as exc:
+        vp.CrossSpectrum.from_uff(tmp_path / "run.uff")
+    assert "no dataset 58 cross-spectra" in _one_line(exc)
+
+
+def test_uff_auto_and_cross_spectra_make_one_hermitian_matrix(tmp_path):
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(W.size, 2, 3)) + 1j * rng.normal(size=(W.size, 2, 3))
+    G = x @ x.conj().transpose(0, 2, 1)  # g^2 per Hz, one-sided mean square
+    auto = [G[:, 0, 0].real + 0j, G[:, 1, 1].real + 0j]
+    _write_spectra(tmp_path / "csd.uff", [*auto, G[:, 0, 1]], [(1, 3), (2, 3), (1, 3)],
+                   3, refs=[(1, 3), (2, 3), (2, 3)])
+    c = vp.CrossSpectrum.from_uff(tmp_path / "csd.uff")
+    assert c.dofs == ("1:z", "2:z")
+    want = 2 * 9.80665**2 * G / W[:, None, None] ** 2  # S = 2 G, S_vv = S_aa / w^2
+    assert np.allclose(c.values, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+    peak = vp.CrossSpectrum.from_uff(tmp_path / "csd.uff", dofs=["2:z", "1:z"],
+                                     convention="peak")
+    assert np.allclose(peak.values[:, 0, 1], want[:, 1, 0] / 2, rtol=1e-9)
+
+
+def test_a_csv_cross_spectrum_is_filled_by_conjugation(tmp_path):
+    rng = np.random.default_rng(6)
+    x = rng.normal(size=(W.size, 2, 2)) + 1j * rng.normal(size=(W.size, 2, 2))
+    S = x @ x.conj().transpose(0, 2, 1)
+    cols = [S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]]
+    table = np.column_stack([W, *[p for c in cols for p in (c.real, c.imag)]])
+    np.savetxt(tmp_path / "suu.csv", table, delimiter=",", fmt="%.17g", comments="",
+               header="omega_rad_s,a|a_re,a|a_im,a|b_re,a|b_im,b|b_re,b|b_im")
+    c = vp.CrossSpectrum.from_csv(tmp_path / "suu.csv", quantity="acceleration")
+    assert c.dofs == ("a", "b")
+    assert np.allclose(c.values, S / W[:, None, None] ** 2, rtol=1e-12)
+    np.savez(tmp_path / "suu.npz", omega=W, S=S, dofs=np.array(["a", "b"]))
+    assert np.allclose(vp.CrossSpectrum.from_csv(tmp_path / "suu.npz").values, S, rtol=1e-15)
+    np.savetxt(tmp_path / "gap.csv", table[:, :5], delimiter=",", fmt="%.17g", comments="",
+               header="omega_rad_s,a|a_re,a|a_im,a|b_re,a|b_im")
+    with pytest.raises(vp.InputError) as exc:
+        vp.CrossSpectrum.from_csv(tmp_path / "gap.csv")
+    assert "1 entries missing, first b|b" in _one_line(exc)

@@ -405,6 +405,43 @@ class Spectrum(_Spectral):
         return cls(w, v, names if dofs is None else dofs, quantity,
                    Path(path).stem if name is None else name)
 
+    @classmethod
+    def from_uff(cls, path, dofs=None, amplitude: str = "peak",
+                 name: str | None = None) -> Spectrum:
+        """Spectra from a universal file: its datasets 58 of function type 12 (spectrum).
+
+        Labels, signs and units as for FRFs (:func:`vibropower.io.uff.read_uff_spectra`);
+        displacement and acceleration become velocity, force stays force (one quantity a
+        file).
+
+        Parameters
+        ----------
+        path : path-like
+            The universal file.
+        dofs : sequence of str, optional
+            Labels ``"<node>:<dir>"`` to take, in this order; default all, in file order.
+        amplitude : {"peak", "rms"}
+            What the file's amplitudes are: ``"rms"`` values are multiplied by sqrt(2)
+            (the library's spectra are peak amplitudes).
+        name : str, optional
+            Default the file's stem.
+        """
+        from ..io.uff import read_uff_spectra
+
+        if amplitude not in ("peak", "rms"):
+            raise InputError(f"Spectrum.from_uff: amplitude must be 'peak' or 'rms', got "
+                             f"{amplitude!r}")
+        w, entries, quantity, stem = read_uff_spectra(path)
+        labels = tuple(entries)
+        take = labels if dofs is None else _labels(dofs, f"{stem}: dofs")
+        unknown = [d for d in take if d not in entries]
+        if unknown:
+            raise InputError(f"{stem}: no spectrum at {', '.join(map(repr, unknown))} (the "
+                             f"file has {', '.join(labels)})"[:300])
+        values = np.column_stack([entries[d] for d in take])
+        scale = np.sqrt(2.0) if amplitude == "rms" else 1.0
+        return cls(w, scale * values, take, quantity, stem if name is None else name)
+
 
 class CrossSpectrum(_Spectral):
     """Cross-spectral matrices ``S = E[x x^H]`` per unit bandwidth at labelled DOFs.
@@ -467,3 +504,83 @@ class CrossSpectrum(_Spectral):
     def auto(self) -> np.ndarray:
         """The auto-spectra (the real diagonal), ``(nf, n)``."""
         return np.diagonal(self.values, axis1=1, axis2=2).real.copy()
+
+    @classmethod
+    def from_csv(cls, path, dofs=None, quantity: str = "velocity",
+                 name: str | None = None) -> CrossSpectrum:
+        """A cross-spectrum file (:func:`vibropower.core.spectra.read_cross_spectrum`):
+        CSV columns ``<a>|<b>_re,<a>|<b>_im`` (an entry given one way is filled the other
+        by conjugation), or an ``.npz`` with ``omega``, ``S`` and ``dofs``.
+
+        Parameters
+        ----------
+        path : path-like
+            The file.
+        dofs : sequence of str, optional
+            Labels to take, in this order; default all, in the file's order.
+        quantity : {"velocity", "acceleration", "displacement", "force"}
+            What the file's values are the cross-spectra of.
+        name : str, optional
+            Default the file's stem.
+        """
+        from .spectra import read_cross_spectrum
+
+        w, S, labels = read_cross_spectrum(path)
+        out = cls(w, S, labels, quantity, Path(path).stem if name is None else name)
+        return out if dofs is None else out.select(dofs)
+
+    @classmethod
+    def from_uff(cls, path, dofs=None, convention: str = "rms",
+                 name: str | None = None) -> CrossSpectrum:
+        """Cross-spectra from a universal file: datasets 58 of function type 2
+        (auto-spectrum), 3 (cross-spectrum) or 9 (power spectral density).
+
+        A cross-spectrum dataset is ``S[rsp, ref] = E[x_rsp conj(x_ref)]`` (Bendat and
+        Piersol's ``G_xy`` with ``x`` the reference); an entry measured one way only is
+        filled the other by conjugation, one measured neither way is refused.  Labels,
+        signs and units as for FRFs (the unit label is the amplitude's, squared here);
+        displacement and acceleration become velocity.
+
+        Parameters
+        ----------
+        path : path-like
+            The universal file.
+        dofs : sequence of str, optional
+            Labels to take, in this order; default every one, in file order.
+        convention : {"rms", "peak"}
+            What the file's values are: ``"rms"`` (default: an analyser's one-sided
+            mean-square spectra ``G``) are doubled into the library's peak convention
+            ``S = 2 G`` (docs/theory.md, "Random excitation"); ``"peak"`` are taken as
+            they are.
+        name : str, optional
+            Default the file's stem.
+        """
+        from ..io.uff import read_uff_spectra
+
+        if convention not in ("peak", "rms"):
+            raise InputError(f"CrossSpectrum.from_uff: convention must be 'rms' or 'peak', "
+                             f"got {convention!r}")
+        w, entries, quantity, stem = read_uff_spectra(path, cross=True)
+        labels = tuple(dict.fromkeys(lab for pair in entries for lab in pair))
+        take = labels if dofs is None else _labels(dofs, f"{stem}: dofs")
+        unknown = [d for d in take if d not in labels]
+        if unknown:
+            raise InputError(f"{stem}: no cross-spectrum involves {', '.join(map(repr, unknown))}"
+                             f" (the file has {', '.join(labels)})"[:300])
+        n = len(take)
+        S = np.empty((w.size, n, n), dtype=complex)
+        missing = []
+        for i, a in enumerate(take):
+            for j, b in enumerate(take):
+                if (a, b) in entries:
+                    S[:, i, j] = entries[(a, b)]
+                elif (b, a) in entries:
+                    S[:, i, j] = entries[(b, a)].conj()
+                else:
+                    missing.append((a, b))
+        if missing:
+            a, b = missing[0]
+            raise InputError(f"{stem}: {len(missing)} cross-spectra missing, first {a!r} / "
+                             f"{b!r} (nor its conjugate)")
+        scale = 2.0 if convention == "rms" else 1.0
+        return cls(w, scale * S, take, quantity, stem if name is None else name)

@@ -26,7 +26,8 @@ import numpy as np
 from .errors import InputError
 from .files import special_kind
 
-__all__ = ["read_spectrum", "read_labelled_spectrum", "spectrum_on_grid"]
+__all__ = ["read_spectrum", "read_labelled_spectrum", "read_cross_spectrum",
+           "spectrum_on_grid"]
 
 GRID_RTOL = 1e-9
 
@@ -136,6 +137,78 @@ def read_labelled_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray, li
     if names is None or len(names) != v.shape[1]:
         names = [str(j + 1) for j in range(v.shape[1])]
     return w, v, names
+
+
+def read_cross_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(omega, S, dofs)`` of a cross-spectrum file: rad/s ``(nf,)``, complex ``(nf, n, n)``.
+
+    ``.csv``: a spectrum file (see :func:`read_labelled_spectrum`) whose value columns are
+    pairs ``<a>|<b>_re,<a>|<b>_im``, the entry ``S[a, b]``; an entry given one way only
+    is filled the other by ``S[b, a] = conj(S[a, b])``, one given neither way is refused.
+    ``.npz``: ``omega`` (or ``frequency_hz``), ``S`` ``(nf, n, n)`` and ``dofs``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    name = path.name
+    if name.endswith(".npz"):
+        try:
+            kind = special_kind(path)
+        except OSError:
+            raise InputError(f"spectrum file {name!r} not found (looked in "
+                             f"{path.parent})") from None
+        if kind is not None:
+            raise InputError(f"spectrum file {str(path)!r} is {kind}, not a regular file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = set(z.files)
+                key = "omega" if "omega" in files else "frequency_hz"
+                if not {key, "S", "dofs"} <= files:
+                    raise InputError(
+                        f"cross-spectrum file {name!r} needs arrays 'omega' (or "
+                        f"'frequency_hz'), 'S' and 'dofs'; it holds "
+                        f"{', '.join(sorted(files)) or 'nothing'}")
+                w = np.asarray(z[key], dtype=float) * (2 * np.pi if key == "frequency_hz" else 1)
+                S = np.asarray(z["S"])
+                dofs = [str(d) for d in np.atleast_1d(z["dofs"])]
+        except InputError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"cannot read spectrum file {name!r}: {exc}") from None
+        if S.dtype.kind not in "iufc" or S.ndim != 3 or S.shape[0] != w.size:
+            raise InputError(f"cross-spectrum file {name!r}: 'S' must be numbers of shape "
+                             f"(nf, n, n) with nf = {w.size}, got {S.shape}")
+        return w, S.astype(complex), dofs
+    w, v, names = read_labelled_spectrum(path)
+    pairs = []
+    for col in names:
+        a, bar, b = col.partition("|")
+        if not bar or not a or not b:
+            raise InputError(f"cross-spectrum file {name!r}: column {col!r} is not an entry "
+                             "'<a>|<b>' (give pairs '<a>|<b>_re,<a>|<b>_im')")
+        pairs.append((a, b))
+    dofs = list(dict.fromkeys(lab for pair in pairs for lab in pair))
+    n = len(dofs)
+    S = np.full((w.size, n, n), np.nan + 0j)
+    for (a, b), col in zip(pairs, v.T, strict=True):
+        i, j = dofs.index(a), dofs.index(b)
+        S[:, i, j] = col
+        if np.isnan(S[0, j, i].real):
+            S[:, j, i] = col.conj()
+    missing = [(a, b) for a in dofs for b in dofs if np.isnan(S[0, dofs.index(a),
+                                                               dofs.index(b)].real)]
+    if missing:
+        raise InputError(f"cross-spectrum file {name!r}: {len(missing)} entries missing, first "
+                         f"{missing[0][0]}|{missing[0][1]} (nor its conjugate given)")
+    return w, S, dofs
 
 
 def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = None) -> np.ndarray:

@@ -41,8 +41,8 @@ from ..core.errors import InputError, NumericalWarning
 from ..core.files import special_kind
 from ..core.frequency import as_omega, hz_to_rad, rad_to_hz
 
-__all__ = ["read_uff", "UffFrf", "uff_substructure", "uff_frf", "resample", "write_uff",
-           "DIRECTIONS"]
+__all__ = ["read_uff", "read_uff_spectra", "UffFrf", "uff_substructure", "uff_frf",
+           "resample", "write_uff", "DIRECTIONS"]
 
 #: UFF direction codes 1..6 and their label names.
 DIRECTIONS = {1: "x", 2: "y", 3: "z", 4: "rx", 5: "ry", 6: "rz"}
@@ -320,6 +320,34 @@ def frf_units(s: dict, system: dict | None, where: str) -> tuple[float, float]:
     return f_num / f_den, _FREQUENCIES.get(ab_lab, 1.0)
 
 
+def _datasets(path: Path, func_types: tuple[int, ...]) -> tuple[list, list]:
+    """The datasets 58 of ``func_types`` in a universal file, each with the unit system
+    (the last dataset 164 before it, or None) in force where it stands."""
+    name = path.name
+    try:
+        kind = special_kind(path)
+    except OSError:
+        raise InputError(f"universal file {name!r} not found (looked in {path.parent})") from None
+    if kind is not None:
+        raise InputError(f"universal file {str(path)!r} is {kind}, not a regular file")
+    pyuff = _pyuff()
+    try:
+        sets = pyuff.UFF(str(path)).read_sets()
+    except Exception as exc:  # pyuff raises bare Exceptions for malformed files
+        raise InputError(f"cannot read universal file {name!r}: {exc}") from None
+    if isinstance(sets, dict):
+        sets = [sets]
+    found, systems = [], []
+    system = None
+    for s in sets:
+        if s.get("type") == 164:
+            system = s
+        elif s.get("type") == 58 and s.get("func_type") in func_types:
+            found.append(s)
+            systems.append(system)
+    return found, systems
+
+
 def read_uff(path: str | Path) -> UffFrf:
     """Read the FRFs (dataset 58, function type 4) of a universal file as mobility.
 
@@ -338,28 +366,7 @@ def read_uff(path: str | Path) -> UffFrf:
     """
     path = _as_path(path, "read_uff")
     name = path.name
-    try:
-        kind = special_kind(path)
-    except OSError:
-        raise InputError(f"universal file {name!r} not found (looked in {path.parent})") from None
-    if kind is not None:
-        raise InputError(f"universal file {str(path)!r} is {kind}, not a regular file")
-    pyuff = _pyuff()
-    try:
-        sets = pyuff.UFF(str(path)).read_sets()
-    except Exception as exc:  # pyuff raises bare Exceptions for malformed files
-        raise InputError(f"cannot read universal file {name!r}: {exc}") from None
-    if isinstance(sets, dict):
-        sets = [sets]
-    # each FRF with the unit system (dataset 164) in force where it stands
-    frfs, systems = [], []
-    system = None
-    for s in sets:
-        if s.get("type") == 164:
-            system = s
-        elif s.get("type") == 58 and s.get("func_type") == 4:
-            frfs.append(s)
-            systems.append(system)
+    frfs, systems = _datasets(path, (4,))
     if not frfs:
         raise InputError(f"universal file {name!r} holds no dataset 58 FRF (function type 4)")
     for k, s in enumerate(frfs):  # before any use of the grid: a short one misleads
@@ -428,6 +435,136 @@ def read_uff(path: str | Path) -> UffFrf:
     if np.any(np.diff(w) <= 0):
         raise InputError(f"{name}: frequencies must increase")
     return UffFrf(w, entries, path)
+
+
+#: Function types of dataset 58 read as spectra and as cross-spectra.
+SPECTRUM_TYPES = {12: "spectrum"}
+CROSS_TYPES = {2: "auto-spectrum", 3: "cross-spectrum", 9: "power spectral density"}
+_AMPLITUDES = {8: "displacement", 11: "velocity", 12: "acceleration", 13: "force"}
+
+
+def _amplitude_unit(s: dict, system: dict | None, what: str, where: str) -> float:
+    """Factor from a spectrum dataset's ordinate to SI (m, m/s, m/s^2 or N): its unit
+    label (of the amplitude, e.g. ``g``, ``mm/s``, ``lbf``), else the dataset 164's
+    factors, else 1."""
+    lab = _normal(s.get("ordinate_axis_units_lab"))
+    raw = str(s.get("ordinate_axis_units_lab", "")).strip()
+    if lab:
+        if what == "force":
+            if lab not in _FORCES:
+                raise InputError(f"{where}: ordinate unit {raw!r} is not a force unit "
+                                 "vibropower knows (N, kN, mN, lbf, kgf)")
+            return _FORCES[lab]
+        if lab not in _NUMERATORS or _NUMERATORS[lab][0] != what:
+            raise InputError(f"{where}: ordinate unit {raw!r} is not a unit of {what} "
+                             "vibropower knows (give the amplitude's unit, e.g. g, m/s, mm)")
+        return _NUMERATORS[lab][1]
+    if system is None:
+        return 1.0
+    try:
+        length, force = float(system["length"]), float(system["force"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{where}: its dataset 164 (units) has no length and force "
+                         "factors") from None
+    return 1.0 / (force if what == "force" else length)
+
+
+def read_uff_spectra(path, cross: bool = False):
+    """Spectra (function type 12) or auto/cross-spectra (2, 3, 9) of a universal file.
+
+    Every dataset must state its ordinate (8 displacement, 11 velocity, 12 acceleration
+    or 13 force, one quantity for the file) and share one frequency grid (Hz, a 0 Hz
+    first line left out).  Units as for FRFs: the ordinate's unit label (of the
+    amplitude: a cross-spectrum's values are multiplied by its square), else the
+    dataset 164's factors, else SI.  Kinematic data are returned as velocity: a spectrum
+    ``a / (j omega)``, ``j omega x``; a cross-spectrum ``S_aa / omega^2``,
+    ``omega^2 S_xx``.  The values are taken as they are: the caller states their
+    convention.
+
+    Parameters
+    ----------
+    path : path-like
+        The universal file.
+    cross : bool
+        Read cross-spectra (``(rsp, ref) -> S``) instead of spectra (``rsp -> X``).
+
+    Returns
+    -------
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    entries : dict
+        Spectra: label -> complex ``(nf,)``; cross-spectra: ``(label, label) -> (nf,)``.
+    quantity : str
+        ``"velocity"`` or ``"force"``.
+    stem : str
+        The file's stem.
+    """
+    path = _as_path(path, "read_uff_spectra")
+    name = path.name
+    types = CROSS_TYPES if cross else SPECTRUM_TYPES
+    sets, systems = _datasets(path, tuple(types))
+    what_file = "cross-spectra" if cross else "spectra"
+    if not sets:
+        raise InputError(f"universal file {name!r} holds no dataset 58 {what_file} (function "
+                         f"type {', '.join(f'{k} ({v})' for k, v in types.items())})")
+    x0 = np.asarray(sets[0]["x"], dtype=float)
+    dc = int(np.argmax(x0 != 0.0)) if x0.size and x0[0] == 0.0 else 0
+    entries: dict = {}
+    quantity = None
+    hz0 = None
+    for k, (s, system) in enumerate(zip(sets, systems, strict=True)):
+        where = f"{name}: dataset {k + 1} ({types[s['func_type']]})"
+        if s.get("abscissa_spec_data_type") != 18:
+            raise InputError(f"{where}: abscissa_spec_data_type is "
+                             f"{s.get('abscissa_spec_data_type')}, not 18 (frequency, Hz)")
+        what = _AMPLITUDES.get(s.get("ordinate_spec_data_type"))
+        if what is None:
+            raise InputError(f"{where}: ordinate_spec_data_type is "
+                             f"{s.get('ordinate_spec_data_type')}; need 8 (displacement), 11 "
+                             "(velocity), 12 (acceleration) or 13 (force)")
+        stored = "force" if what == "force" else "velocity"
+        if quantity is None:
+            quantity = stored
+        elif stored != quantity:
+            raise InputError(f"{where}: a {what} among {quantity} data: one quantity a file")
+        if not cross and s.get("ord_data_type") not in (5, 6):
+            raise InputError(f"{where}: its ordinates are real (ord_data_type "
+                             f"{s.get('ord_data_type')}): a spectrum needs complex values")
+        n_data, n_head = np.asarray(s["data"]).size, s.get("num_pts")
+        if n_head is not None and n_data != int(n_head):
+            raise InputError(f"{where}: the dataset holds {n_data} points but its header says "
+                             f"{int(n_head)}")
+        ab = _normal(s.get("abscissa_axis_units_lab"))
+        if ab and ab not in _FREQUENCIES:
+            raise InputError(f"{where}: abscissa unit "
+                             f"{str(s.get('abscissa_axis_units_lab')).strip()!r} is not a "
+                             "frequency unit vibropower knows (Hz, kHz, rad/s)")
+        hz = _FREQUENCIES.get(ab, 1.0)
+        hz0 = hz if hz0 is None else hz0
+        x = np.asarray(s["x"], dtype=float)
+        if x.shape != x0.shape or not np.allclose(x * hz, x0 * hz0, rtol=GRID_RTOL, atol=0):
+            raise InputError(f"{where}: its frequencies differ from the first dataset's")
+        factor = _amplitude_unit(s, system, what, where)
+        rsp, s_rsp = label(s["rsp_node"], s["rsp_dir"], where)
+        data = np.asarray(s["data"], dtype=complex)[dc:]
+        jw = 1j * hz_to_rad(hz0 * x0[dc:])
+        p = {"displacement": -1, "acceleration": 1}.get(what, 0)
+        if cross:
+            ref, s_ref = label(s["ref_node"], s["ref_dir"], where)
+            key: tuple[str, str] | str = (rsp, rsp) if s["func_type"] in (2, 9) else (rsp, ref)
+            sign = 1.0 if key[0] == key[1] else s_rsp * s_ref
+            value = sign * factor**2 * data * np.abs(jw) ** (-2 * p)
+        else:
+            key = rsp
+            value = s_rsp * factor * data / jw**p
+        if key in entries:
+            raise InputError(f"{where}: {key!r} appears twice")
+        entries[key] = value
+    try:
+        w = as_omega(hz_to_rad(x0[dc:] * (1.0 if hz0 is None else hz0)), f"{name}: frequencies")
+    except InputError:
+        raise InputError(f"{name}: frequencies must be finite, > 0 Hz and increasing") from None
+    return w, entries, quantity, path.stem
 
 
 def resample(
