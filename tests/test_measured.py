@@ -221,3 +221,17 @@ def test_a_csv_cross_spectrum_is_filled_by_conjugation(tmp_path):
     with pytest.raises(vp.InputError) as exc:
         vp.CrossSpectrum.from_csv(tmp_path / "gap.csv")
     assert "1 entries missing, first b|b" in _one_line(exc)
+
+
+def test_a_uff_ratio_without_a_force_denominator_is_no_frf(tmp_path):
+    # a transmissibility-like export (response over response) is not an FRF to a force
+    y = _modal_mobility(W, 2)
+    sets = [pyuff.prepare_58(
+        binary=0, func_type=4, rsp_node=1, rsp_dir=3, ref_node=2, ref_dir=3,
+        data=y[:, 0, 1], x=F_HZ, id1="ratio", rsp_ent_name="t", ref_ent_name="t",
+        abscissa_spacing=1, abscissa_spec_data_type=18, ordinate_spec_data_type=11,
+        orddenom_spec_data_type=11)]
+    pyuff.UFF(str(tmp_path / "ratio.uff")).write_sets(sets, mode="add")
+    with pytest.raises(vp.InputError) as exc:
+        vp.FRF.from_uff(tmp_path / "ratio.uff", ["1:z"], ["2:z"])
+    assert "orddenom_spec_data_type is 11, not 13 (excitation force)" in _one_line(exc)

@@ -10,6 +10,7 @@ See :mod:`vibropower.core.conventions` for units, signs and array shapes.
 from . import (
     _moved,  # noqa: F401  (first: old module paths resolve from here on)
     design,
+    sources,
 )
 from .core.conventions import P_REF, power, power_db
 from .core.errors import (
@@ -79,6 +80,7 @@ __all__ = [
     "periodic",
     "raft",
     "subsystem",
+    "sources",
     "variants",
     "Substructure",
     "FRF",
