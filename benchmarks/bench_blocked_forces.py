@@ -9,7 +9,8 @@ Per third-octave band the force error is ``10 log10(band |f - f_bl|^2 / band |f_
 the table gives, per rule, its mean over bands and draws, the share of bands within 1 dB
 of the best Tikhonov ``lambda`` in hindsight (one relative ``lambda`` per band, 25 on a
 log grid), and the share of bands with condition number above 10 where it is worse than
-the plain least-squares inverse (by more than 0.1 dB).  A script, not a test: it asserts
+the plain least-squares inverse (by more than 0.1 dB); each rule choosing its parameter
+per frequency and per third-octave band (``choose_per``).  A script, not a test: it asserts
 nothing.
 
     python benchmarks/bench_blocked_forces.py [--draws 5] [--snr 20]
@@ -24,8 +25,9 @@ import numpy as np
 
 import vibropower as vp
 
-RULES = [(None, None)] + [(reg, rule) for reg in ("tikhonov", "tsvd")
-                          for rule in ("gcv", "rgcv", "lcurve", "kfold")]
+RULES = [(None, None, "frequency")] + [
+    (reg, rule, per) for per in ("frequency", "third-octave") for reg in ("tikhonov", "tsvd")
+    for rule in ("gcv", "rgcv", "lcurve", "kfold")]
 
 
 def system(w):
@@ -86,9 +88,9 @@ def main() -> None:
     for _ in range(args.draws):
         frf = vp.FRF(w, noisy(H), ind, interface)
         ops = vp.Spectrum(w, noisy(u), ind)
-        for reg, rule in RULES:
-            res = vp.blocked_forces(frf, ops, reg, rule)
-            errors[(reg, rule)].append(band_db(res.values))
+        for reg, rule, per in RULES:
+            res = vp.blocked_forces(frf, ops, reg, rule, choose_per=per)
+            errors[(reg, rule, per)].append(band_db(res.values))
             if reg is None:
                 conds.append(res.condition)
         best.append(np.min([band_db(vp.blocked_forces(frf, ops, "tikhonov", p).values)
@@ -100,19 +102,19 @@ def main() -> None:
                           for lo, hi in zip(bands.lower_hz, bands.upper_hz, strict=True)])
     ill = band_cond > 10
     best = np.array(best)
-    plain = np.array(errors[(None, None)])
+    plain = np.array(errors[(None, None, "frequency")])
     print(f"{args.draws} draws, {args.snr:g} dB SNR on FRFs and responses, {len(bands.labels)} "
           f"third-octave bands ({int(ill.sum())} with condition number > 10; overall "
           f"{cond.min():.3g}..{cond.max():.3g})\n")
-    print("| regularisation / rule | mean band error, dB | within 1 dB of best lambda | "
-          "worse than plain where cond > 10 |")
-    print("|---|---|---|---|")
-    for (reg, rule), e in errors.items():
+    print("| regularisation / rule | chosen per | mean band error, dB | within 1 dB of best "
+          "lambda | worse than plain where cond > 10 |")
+    print("|---|---|---|---|---|")
+    for (reg, rule, per), e in errors.items():
         e = np.array(e)
         worse = np.mean((e > plain + 0.1)[:, ill]) if ill.any() else float("nan")
-        print(f"| {reg or 'none'} / {rule or '-'} | {e.mean():.1f} | "
+        print(f"| {reg or 'none'} / {rule or '-'} | {per} | {e.mean():.1f} | "
               f"{np.mean(e <= best + 1):.0%} | {worse:.0%} |")
-    print(f"| best Tikhonov lambda per band, in hindsight | {best.mean():.1f} | 100% | 0% |")
+    print(f"| best Tikhonov lambda in hindsight | third-octave | {best.mean():.1f} | 100% | 0% |")
 
 
 if __name__ == "__main__":

@@ -323,3 +323,34 @@ def test_in_situ_blocked_forces_of_a_plate_source_from_an_assembly_solve():
           f"(condition number {got.condition.min():.3g}..{got.condition.max():.3g})")
     assert err < 1e-8
     assert got.dofs == interface
+
+
+@pytest.mark.parametrize("regularisation", ["tikhonov", "tsvd"])
+def test_one_parameter_per_band_pools_the_rule_over_the_bands_frequencies(regularisation):
+    frf = _designed(W, 8, [1.0, 0.3, 3e-2, 1e-3])
+    f = _forces(W, 4)
+    per_f, per_b = [], []
+    for draw in range(4):
+        u = _responses(frf, f, snr_db=20, seed=draw)
+        with _quiet():
+            one = vp.blocked_forces(frf, u, regularisation, "gcv")
+            band = vp.blocked_forces(frf, u, regularisation, "gcv", choose_per="third-octave")
+        per_f.append(_rel(one.values, f))
+        per_b.append(_rel(band.values, f))
+    assert band.choose_per == "third-octave" and one.choose_per == "frequency"
+    hz = vp.rad_to_hz(W)
+    _, lower, upper = vp.studies.bands.band_edges("third-octave", hz[0], hz[-1])
+    rel = band.parameter / band.singular_values[:, 0]  # lambda / s_1, or the count
+    for lo, hi in zip(lower, upper, strict=True):
+        inside = (hz >= lo) & (hz < hi)
+        if inside.any():
+            assert np.ptp(rel[inside] if regularisation == "tikhonov"
+                          else band.kept[inside]) <= 1e-12 * np.max(np.abs(rel))
+    rms_f = np.sqrt(np.mean(np.concatenate(per_f) ** 2))
+    rms_b = np.sqrt(np.mean(np.concatenate(per_b) ** 2))
+    print(f"{regularisation}/GCV at 20 dB SNR, cond 1e3: rms force error {rms_f:.2f} chosen per "
+          f"frequency, {rms_b:.2f} per third-octave band")
+    assert rms_b < rms_f
+    _refusal(lambda: vp.blocked_forces(frf, u, choose_per="decade"), "choose_per must be")
+    _refusal(lambda: vp.blocked_forces(frf, u, regularisation, 2, choose_per="octave"),
+             "needs a rule")

@@ -28,7 +28,7 @@ import numpy as np
 from ..core.errors import InputError, NumericalWarning, SingularSystemError
 from ..core.frequency import rad_to_hz
 from ..core.measured import FRF, CrossSpectrum, Spectrum, check_grids
-from ..studies.bands import band_power
+from ..studies.bands import BANDS, band_edges, band_power
 
 __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "N_CANDIDATES",
            "FOLDS", "RULES", "RGCV_GAMMA"]
@@ -140,6 +140,9 @@ class BlockedForces:
         The response DOFs inverted (the FRF's responses less the validation DOFs).
     validation : Validation or None
         The on-board validation, if DOFs were held out.
+    choose_per : str
+        ``"frequency"``, or the band (``"third-octave"``, ``"octave"``) over which one
+        parameter was chosen.
     """
 
     omega: np.ndarray
@@ -153,6 +156,7 @@ class BlockedForces:
     singular_values: np.ndarray
     indicators: tuple[str, ...]
     validation: Validation | None = None
+    choose_per: str = "frequency"
 
     @property
     def cross(self) -> bool:
@@ -256,35 +260,60 @@ def _kfold_scores(phi, U, u, cross: bool, folds: int) -> np.ndarray:
     return score
 
 
-def _in_blocks(fn, arrays, per_frequency: int) -> np.ndarray:
+def _in_blocks(fn, arrays, per_frequency: int, bands: np.ndarray | None = None) -> np.ndarray:
     """``fn`` over blocks of frequencies (axis 0 of every array), joined: each block's
-    work arrays hold about :data:`BLOCK_ELEMENTS` numbers."""
+    work arrays hold about :data:`BLOCK_ELEMENTS` numbers; with ``bands`` (each
+    frequency's band number, increasing) one block per band, ``fn(..., pooled=True)``."""
     nf = arrays[0].shape[0]
+    if bands is not None:
+        edges = [0, *(np.flatnonzero(np.diff(bands)) + 1), nf]
+        return np.concatenate([fn(*(a[i:j] for a in arrays), pooled=True)
+                               for i, j in zip(edges[:-1], edges[1:], strict=True)])
     step = max(1, BLOCK_ELEMENTS // max(per_frequency, 1))
     return np.concatenate([fn(*(a[i:i + step] for a in arrays)) for i in range(0, nf, step)])
 
 
-def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross):
-    """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values."""
+def _band_numbers(omega: np.ndarray, per: str) -> np.ndarray | None:
+    """Each frequency's band (0, 1, ...) of ``per`` (``"octave"``, ``"third-octave"``),
+    or None for ``"frequency"``."""
+    if per == "frequency":
+        return None
+    f = rad_to_hz(omega)
+    _, lower, _ = band_edges(per, f[0], f[-1])
+    return np.clip(np.searchsorted(lower, f, side="right") - 1, 0, lower.size - 1)
+
+
+def _pool(a: np.ndarray, pooled: bool) -> np.ndarray:
+    """``(nf, G)`` per frequency, or summed over the frequencies (one band) to ``(1, G)``."""
+    return a.sum(axis=0, keepdims=True) if pooled else a
+
+
+def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
+    """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values;
+    ``pooled``: one ``lambda / s_1`` for all these frequencies (one band), from the
+    rule's terms summed over them."""
     nf, k = s.shape
     smax = s[:, 0]
-    lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS)
+    lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS) / smax  # relative to s_1
+    if pooled:
+        lo = np.full(nf, lo.min())
     t = np.linspace(0.0, 1.0, N_CANDIDATES)
-    lam = lo[:, None] * (smax / lo)[:, None] ** t[None, :]  # (nf, G), log-spaced
+    lam = smax[:, None] * lo[:, None] ** (1.0 - t[None, :])  # (nf, G), log-spaced to s_1
     phi = _filters_tikhonov(s, lam)
     rho = np.sum((1 - phi) ** 2 * b2[:, None, :], axis=-1) + rho0[:, None]
     if rule in ("gcv", "rgcv"):
-        score = rho / (m - np.sum(phi, axis=-1)) ** 2
+        score = _pool(rho, pooled) / _pool(m - np.sum(phi, axis=-1), pooled) ** 2
         if rule == "rgcv":  # robust GCV: times gamma + (1 - gamma) tr(A^2) / m
-            score = score * (RGCV_GAMMA + (1 - RGCV_GAMMA) * np.sum(phi**2, axis=-1) / m)
+            mu = _pool(np.sum(phi**2, axis=-1), pooled) / (m * (nf if pooled else 1))
+            score = score * (RGCV_GAMMA + (1 - RGCV_GAMMA) * mu)
     elif rule == "lcurve":
         # the corner of the L-curve (log ||r||, log ||f||) traced along the candidates:
         # its curvature (x' y'' - x'' y') / (x'^2 + y'^2)^(3/2) by central differences
         # (a curvature does not depend on how the curve is parametrised), largest at the
         # corner; where the curve stands still (lambda far below s_min or above s_max)
         # the differences are round-off and are not taken
-        eta = np.sum(phi**2 * b2[:, None, :] / s[:, None, :] ** 2, axis=-1)
-        x = 0.5 * np.log(np.maximum(rho, 1e-300))
+        eta = _pool(np.sum(phi**2 * b2[:, None, :] / s[:, None, :] ** 2, axis=-1), pooled)
+        x = 0.5 * np.log(np.maximum(_pool(rho, pooled), 1e-300))
         y = 0.5 * np.log(np.maximum(eta, 1e-300))
         dx, dy = np.gradient(x, axis=1), np.gradient(y, axis=1)
         ddx, ddy = np.gradient(dx, axis=1), np.gradient(dy, axis=1)
@@ -295,28 +324,34 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross):
         still[:, :2] = still[:, -2:] = True
         score = -np.where(still | ~np.isfinite(kappa), -np.inf, kappa)
     else:
-        score = _kfold_scores(phi, U, u, cross, min(FOLDS, m))
+        score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score), score, np.inf)
-    return lam[np.arange(nf), np.argmin(score, axis=1)]
+    best = np.argmin(score, axis=1)
+    return lam[:, best[0]] if pooled else lam[np.arange(nf), best]
 
 
-def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross):
-    """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``."""
+def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
+    """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``; ``pooled``:
+    one number for all these frequencies (one band), from the rule's terms summed."""
     nf, k = s.shape
     r = np.arange(1, k + 1)
     phi = (np.arange(k)[None, :] < r[:, None]).astype(float)  # (G = k, k)
     phi = np.broadcast_to(phi, (nf, k, k))
     rho = np.sum((1 - phi) * b2[:, None, :], axis=-1) + rho0[:, None]  # (nf, k)
+    rows = 1 if pooled else nf
+    if pooled:
+        usable = np.all(usable, axis=0, keepdims=True)
     if rule in ("gcv", "rgcv"):
         with np.errstate(divide="ignore", invalid="ignore"):
-            score = rho / (m - r[None, :]).astype(float) ** 2
+            score = _pool(rho, pooled) / (m - r[None, :]).astype(float) ** 2
         score[:, r >= m] = np.inf  # no residual degree of freedom left: undefined
         if rule == "rgcv":
             score = score * (RGCV_GAMMA + (1 - RGCV_GAMMA) * r[None, :] / m)
     elif rule == "lcurve":
-        eta = np.cumsum(b2 / s**2, axis=1)
-        x, y = 0.5 * np.log(np.maximum(rho, 1e-300)), 0.5 * np.log(eta)
-        score = np.full((nf, k), np.inf)
+        eta = _pool(np.cumsum(b2 / s**2, axis=1), pooled)
+        x = 0.5 * np.log(np.maximum(_pool(rho, pooled), 1e-300))
+        y = 0.5 * np.log(np.maximum(eta, 1e-300))
+        score = np.full((rows, k), np.inf)
         if k >= 3:  # Menger curvature at the inner points, the corner the largest turn
             ax, ay = x[:, 1:-1] - x[:, :-2], y[:, 1:-1] - y[:, :-2]
             bx, by = x[:, 2:] - x[:, 1:-1], y[:, 2:] - y[:, 1:-1]
@@ -329,17 +364,18 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross):
         else:
             score[:, -1] = 0.0
     else:
-        score = _kfold_scores(phi, U, u, cross, min(FOLDS, m))
+        score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score) & usable, score, np.inf)
     best = np.argmin(score, axis=1)
-    none = ~np.isfinite(score[np.arange(nf), best])
+    none = ~np.isfinite(score[np.arange(rows), best])
     best[none] = np.maximum(np.sum(usable[none], axis=1) - 1, 0)  # every usable one
-    return r[best]
+    return np.full(nf, r[best[0]]) if pooled else r[best]
 
 
 def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                    regularisation: str | None = "tikhonov", parameter=None,
-                   validate=None, condition_limit: float = CONDITION_LIMIT) -> BlockedForces:
+                   validate=None, condition_limit: float = CONDITION_LIMIT,
+                   choose_per: str = "frequency") -> BlockedForces:
     """Forces at the FRF's references from responses at its responses, per frequency.
 
     One SVD of the indicator FRF matrix per frequency (batched over the sweep), its
@@ -374,6 +410,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     condition_limit : float
         A :class:`NumericalWarning` names the band where the indicator FRF matrix's
         condition number passes it (default :data:`CONDITION_LIMIT`).
+    choose_per : {"frequency", "third-octave", "octave"}
+        Choose the parameter at each frequency (default), or one per band (Tikhonov's
+        ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
+        frequencies: steadier where few indicators are left over per frequency.
 
     Returns
     -------
@@ -406,6 +446,12 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         raise InputError(f"blocked_forces: condition_limit must be a number >= 1, got "
                          f"{condition_limit!r}")
     rule, given = _parameter(regularisation, parameter)
+    if choose_per != "frequency" and choose_per not in BANDS:
+        raise InputError("blocked_forces: choose_per must be 'frequency', 'third-octave' or "
+                         f"'octave', got {choose_per!r}")
+    if choose_per != "frequency" and rule in (None, "given"):
+        raise InputError(f"blocked_forces: choose_per={choose_per!r} needs a rule for the "
+                         "parameter (gcv, rgcv, lcurve or kfold)")
     check_grids(frf.omega, responses.omega, f"FRF {frf.name!r}", f"responses {responses.name!r}")
     held = _labels(validate, "validate")
     unknown = [d for d in held if d not in frf.responses]
@@ -434,6 +480,7 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                       "ones; measure at least as many indicators as forces (ISO 20270: more)",
                       NumericalWarning, stacklevel=2)
 
+    bands = _band_numbers(w, choose_per)
     U, s, Vh = np.linalg.svd(H, full_matrices=False)  # one SVD per frequency, batched
     k = s.shape[1]
     smax = s[:, 0]
@@ -467,8 +514,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     elif regularisation == "tikhonov":
         per = N_CANDIDATES * (k + (m * max(k, m) if rule == "kfold" else 0))
         lam = (given * smax if rule == "given" else _in_blocks(
-            lambda s_, b2_, rho0_, U_, u_: _tikhonov_rule(rule, s_, b2_, rho0_, U_, u_, m, cross),
-            (s, b2, rho0, U, u), per))
+            lambda s_, b2_, rho0_, U_, u_, **kw: _tikhonov_rule(rule, s_, b2_, rho0_, U_, u_,
+                                                                m, cross, **kw),
+            (s, b2, rho0, U, u), per, bands))
         phi = s**2 / (s**2 + lam[:, None] ** 2)
         param = lam
         kept = np.sum(s >= lam[:, None], axis=1)
@@ -480,8 +528,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
             r = np.full(nf, int(given))
         else:
             per = k * (k + (m * max(k, m) if rule == "kfold" else 0))
-            r = _in_blocks(lambda s_, b2_, rho0_, U_, u_, ok_: _tsvd_rule(
-                rule, s_, b2_, rho0_, U_, u_, ok_, m, cross), (s, b2, rho0, U, u, usable), per)
+            r = _in_blocks(lambda s_, b2_, rho0_, U_, u_, ok_, **kw: _tsvd_rule(
+                rule, s_, b2_, rho0_, U_, u_, ok_, m, cross, **kw),
+                (s, b2, rho0, U, u, usable), per, bands)
         phi = (np.arange(k)[None, :] < r[:, None]).astype(float)
         param = r.astype(float)
         kept = r
@@ -499,7 +548,7 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
 
     validation = _validate(frf, responses, held, indicators, T, values, cross) if held else None
     return BlockedForces(w, frf.references, values, regularisation, rule, param, condition,
-                         np.asarray(kept, dtype=int), s, indicators, validation)
+                         np.asarray(kept, dtype=int), s, indicators, validation, choose_per)
 
 
 def _parameter(regularisation, parameter):
