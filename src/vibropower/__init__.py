@@ -45,7 +45,7 @@ from .models import (
 )
 from .solvers import incremental, subsystem
 from .solvers.settings import options
-from .sources import BlockedForces, Validation, blocked_forces
+from .sources import BlockedForces, Source, Validation, blocked_forces
 from .studies import periodic, raft, variants
 from .studies.bands import band_power
 from .studies.random_excitation import random_power
@@ -88,6 +88,7 @@ __all__ = [
     "CrossSpectrum",
     "blocked_forces",
     "BlockedForces",
+    "Source",
     "Validation",
     "Result",
     "RigidBody",

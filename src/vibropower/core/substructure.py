@@ -25,7 +25,8 @@ from .dofs import check_printable
 from .errors import InputError, NotApplicableError
 from .frequency import as_omega
 
-__all__ = ["Substructure", "Model", "Form", "default_dofs", "check_dofs", "unique_labels"]
+__all__ = ["Substructure", "Model", "LoadedModel", "Form", "default_dofs", "check_dofs",
+           "unique_labels"]
 
 Form = Literal["mobility", "impedance", "series"]
 
@@ -51,6 +52,27 @@ class Model(Protocol):
         -------
         Substructure
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
+        """
+        ...
+
+
+@runtime_checkable
+class LoadedModel(Model, Protocol):
+    """A model that brings its own loads into an assembly (a source and its forces).
+
+    :meth:`vibropower.Assembly.add` applies what :meth:`assembly_loads` returns as
+    external forces at the part's own DOFs, as ``Assembly.force("name.dof", value)``
+    would (:class:`vibropower.sources.Source`: its blocked forces at its interface).
+    """
+
+    def assembly_loads(self) -> list[tuple[str, np.ndarray]]:
+        """The forces this part applies at its own DOFs when added to an assembly.
+
+        Returns
+        -------
+        list of (str, numpy.ndarray)
+            ``(dof, force)`` pairs: a DOF label of the part and a complex force, N, on
+            the part's grid, ``(nf,)``; empty for none.
         """
         ...
 

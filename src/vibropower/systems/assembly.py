@@ -25,7 +25,7 @@ from ..core.dofs import DofRef, check_name, format_ref, parse_ref
 from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
-from ..core.substructure import Model, Substructure
+from ..core.substructure import LoadedModel, Model, Substructure
 
 __all__ = ["Assembly", "System", "Node"]
 
@@ -198,7 +198,10 @@ class Assembly:
         ----------
         part : Substructure or Model
             A model (anything with ``.name`` and ``.substructure(omega)``) is evaluated
-            when the assembly is solved.
+            when the assembly is solved.  A model that also has ``assembly_loads()``
+            (:class:`~vibropower.core.substructure.LoadedModel`, e.g.
+            :class:`vibropower.Source`) brings its forces: each ``(dof, force)`` it
+            returns is applied now as ``force("name.dof", force)``.
         name : str, optional
             Name in the assembly (default the part's own ``name``); no ``"."``.
 
@@ -215,6 +218,9 @@ class Assembly:
         if label in self._items:
             raise InputError(f"Assembly.add: the name {label!r} is already used; pass name=...")
         self._items[label] = part
+        if isinstance(part, LoadedModel):  # a part with its own forces (a vp.Source)
+            for dof, value in part.assembly_loads():
+                self.force((label, dof), value)
         return label
 
     def join(self, *refs) -> None:

@@ -1,0 +1,307 @@
+"""Sources as parts of assemblies (issue 22, item 3): the Norton equivalent on any receiver.
+
+The benchmark: a plate source driven at two internal points the inverse never sees
+stands on four mounts (springs) on a receiver plate; vibropower's own assembly solve
+gives the responses at 8 indicators on the receiver (2x the 4 interface forces) and the
+FRFs from the interface to them.  The blocked forces found from them must be those of a
+direct solve with the interface held, and the source, carried to a second, different
+receiver on its own mounts, must put into it the power the full model does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vibropower as vp
+
+W = vp.hz_to_rad(np.geomspace(20.0, 500.0, 80))
+FEET = [(0.1, 0.1), (0.5, 0.1), (0.1, 0.3), (0.5, 0.3)]
+INDICATORS = [(0.62, 0.45), (1.2, 0.42), (0.8, 0.8), (1.0, 0.3), (0.55, 0.75), (1.3, 0.66),
+              (0.9, 0.6), (0.75, 0.35)]
+
+
+@contextlib.contextmanager
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        yield
+
+
+def _source_plate():
+    return vp.Plate(0.6, 0.4, 0.008, 2.1e11, 7850.0, 0.3, 0.02,
+                    inputs=[(0.23, 0.17), (0.41, 0.26)], outputs=FEET, name="src")
+
+
+def _receivers():
+    first = vp.Plate(2.0, 1.5, 0.012, 2.1e11, 7850.0, 0.3, 0.03,
+                     inputs=[(0.7, 0.5), (1.1, 0.5), (0.7, 0.7), (1.1, 0.7), *INDICATORS],
+                     name="recv")
+    second = vp.Plate(1.4, 1.1, 0.010, 2.1e11, 7850.0, 0.3, 0.015,
+                      inputs=[(0.3, 0.35), (0.7, 0.35), (0.3, 0.55), (0.7, 0.55)],
+                      name="recv2")
+    return first, second
+
+
+MOUNTS = [vp.Spring(1e7, 0.1, ports=2, name=f"mount{k}") for k in range(4)]
+
+
+def _installed(source, receiver, loads=(), w=W):
+    """``source`` (a plate or a vp.Source, named "src") on the four mounts on ``receiver``."""
+    asm = vp.Assembly(w)
+    asm.add(source)
+    interface = (_source_plate().substructure(w).dofs[2:] if not isinstance(source, vp.Source)
+                 else source.dofs)
+    for m in MOUNTS:
+        asm.add(m)
+    asm.add(receiver)
+    tops = receiver.substructure(w).dofs[:4]
+    for k, m in enumerate(MOUNTS):
+        asm.join(f"src.{interface[k]}", f"{m.name}.in1")
+        asm.join(f"{m.name}.out1", f"{receiver.name}.{tops[k]}")
+    for ref, value in loads:
+        asm.force(ref, value)
+    return asm
+
+
+@pytest.fixture(scope="module")
+def bench():
+    """Forward simulation: drives, interface, indicators, F, u, H, the direct f_bl."""
+    plate = _source_plate()
+    s = plate.substructure(W)
+    drives, interface = s.dofs[:2], s.dofs[2:]
+    recv, recv2 = _receivers()
+    ind = recv.substructure(W).dofs[4:]
+    rng = np.random.default_rng(0)
+    F = rng.normal(size=(W.size, 2)) + 1j * rng.normal(size=(W.size, 2))
+    drive = [(f"src.{d}", F[:, k]) for k, d in enumerate(drives)]
+
+    def at_indicators(loads):
+        res = _installed(plate, recv, loads).solve()
+        return np.column_stack([res.velocity(f"recv.{d}") for d in ind])
+
+    u = at_indicators(drive)
+    H = np.stack([at_indicators([(f"src.{c}", 1.0)]) for c in interface], axis=2)
+    held = vp.Assembly(W)  # the source alone, its interface held still
+    held.add(plate)
+    for c in interface:
+        held.velocity(f"src.{c}", 0.0)
+    for ref, value in drive:
+        held.force(ref, value)
+    res = held.solve()
+    # the force the source exerts on the constraint: minus the constraint's force on it
+    f_direct = -np.column_stack([res.force(f"src.{c}") for c in interface])
+    Ys = vp.Substructure.from_mobility(W, s.mobility()[:, 2:, 2:], 4, dofs=interface)
+    return dict(plate=plate, drives=drives, interface=interface, ind=ind, F=F, drive=drive,
+                u=u, H=H, f_direct=f_direct, Ys=Ys, recv=recv, recv2=recv2)
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b, axis=tuple(range(1, a.ndim))) / np.linalg.norm(
+        b, axis=tuple(range(1, b.ndim)))
+
+
+def test_in_situ_blocked_forces_on_four_mounts_equal_a_direct_blocked_solve(bench):
+    frf = vp.FRF(W, bench["H"], bench["ind"], bench["interface"])
+    with _quiet():
+        bf = vp.blocked_forces(frf, vp.Spectrum(W, bench["u"], bench["ind"]), None)
+    err = float(np.max(_rel(bf.values, bench["f_direct"])))
+    print(f"in-situ blocked forces (8 indicators, 4 mounts) against the held source: {err:.2e}"
+          f" (condition number {bf.condition.min():.3g}..{bf.condition.max():.3g})")
+    assert err < 1e-8
+    assert bf.condition.max() > 10  # not a trivially conditioned case
+
+
+def test_the_source_on_a_second_receiver_gives_the_power_of_the_full_model(bench):
+    frf = vp.FRF(W, bench["H"], bench["ind"], bench["interface"])
+    with _quiet():
+        bf = vp.blocked_forces(frf, vp.Spectrum(W, bench["u"], bench["ind"]), None)
+    src = vp.Source("src", bench["Ys"], bf)
+    recv2 = bench["recv2"]
+    pred = _installed(src, recv2).solve()
+    full = _installed(bench["plate"], recv2, bench["drive"]).solve()
+    parts = ["recv2", *(m.name for m in MOUNTS)]
+    errs = {p: float(np.max(np.abs(pred.power_into(p) - full.power_into(p))
+                            / np.abs(full.power_into(p)))) for p in parts}
+    print(f"power on the second receiver, source part against full model: {errs}")
+    assert max(errs.values()) < 1e-8
+    # what the source part absorbs is not the real source's: only the receiver side counts
+    assert not np.allclose(pred.power_into("src"), full.power_into("src"), rtol=1e-3)
+    # the installed-power function, the receiver side's mobility at the mount tops
+    side = vp.Assembly(W)
+    for m in MOUNTS:
+        side.add(m)
+    side.add(recv2)
+    for k, m in enumerate(MOUNTS):
+        side.join(f"{m.name}.out1", f"recv2.{recv2.substructure(W).dofs[k]}")
+    yr = vp.sources.receiver_mobility(side, [f"{m.name}.in1" for m in MOUNTS],
+                                      dofs=src.dofs)
+    p_inst = vp.sources.installed_power(src, yr)
+    into = sum(full.power_into(p) for p in parts)
+    assert np.max(np.abs(p_inst.sum(axis=1) - into) / into) < 1e-8
+    for k, m in enumerate(MOUNTS):  # per contact: the power through each mount's top
+        assert np.allclose(p_inst[:, k], full.power(f"{m.name}.in1"), rtol=1e-8, atol=0)
+
+
+def test_a_random_source_on_the_second_receiver_equals_the_full_random_model(bench):
+    # partially coherent internal forces (rank 1 of 2 plus a little incoherent part)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(W.size, 2, 1)) + 1j * rng.normal(size=(W.size, 2, 1))
+    S_FF = a @ a.conj().transpose(0, 2, 1) + 0.1 * np.eye(2)
+    H = bench["H"]
+    # the indicators' response cross-spectrum: drives to indicators, from the full model
+    plate, recv = bench["plate"], bench["recv"]
+    T = np.stack([np.column_stack([_installed(plate, recv, [(f"src.{d}", 1.0)]).solve()
+                                   .velocity(f"recv.{i}") for i in bench["ind"]])
+                  for d in bench["drives"]], axis=2)
+    S_uu = T @ S_FF @ T.conj().transpose(0, 2, 1)
+    with _quiet():
+        bf = vp.blocked_forces(vp.FRF(W, H, bench["ind"], bench["interface"]),
+                               vp.CrossSpectrum(W, S_uu, bench["ind"]), None)
+    src = vp.Source("src", bench["Ys"], bf)
+    assert src.random and src.assembly_loads() == []
+    pred = vp.random_power(_installed(src, bench["recv2"]), src.csd, at=src.refs())
+    full = vp.random_power(_installed(plate, bench["recv2"]), S_FF,
+                           at=[f"src.{d}" for d in bench["drives"]])
+    err = float(np.max(np.abs(pred.power_into("recv2") - full.power_into("recv2"))
+                       / full.power_into("recv2")))
+    print(f"random source on the second receiver: mean power density error {err:.2e}")
+    assert err < 1e-8
+
+
+def test_the_free_velocity_is_the_unsupported_source_running(bench):
+    # ISO 9611: v_f = Y_s f_bl, the velocity of the running source with nothing at its feet
+    src = vp.Source("src", bench["Ys"], vp.Spectrum(W, bench["f_direct"], bench["interface"],
+                                                     "force"))
+    free = vp.Assembly(W)
+    free.add(bench["plate"])
+    for ref, value in bench["drive"]:
+        free.force(ref, value)
+    res = free.solve()
+    v = np.column_stack([res.velocity(f"src.{c}") for c in bench["interface"]])
+    vf = src.free_velocity()
+    assert vf.dofs == src.dofs and vf.quantity == "velocity"
+    assert float(np.max(_rel(vf.values, v))) < 1e-10
+    pc = vp.sources.characteristic_power(src)
+    ys = np.abs(np.diagonal(bench["Ys"].mobility(), axis1=1, axis2=2))
+    assert np.allclose(pc, 0.5 * np.abs(v) ** 2 / ys, rtol=1e-10, atol=0)
+
+
+def _one_contact(ys, yi, w):
+    """A one-DOF source ``ys`` with a 1 N blocked force, joined to a receiver ``yi``."""
+    ones = np.ones((w.size, 1, 1))
+    source = vp.Source("s", vp.Substructure.from_mobility(w, ys * ones, 1, dofs=["c"]),
+                       vp.Spectrum(w, np.ones(w.size), ["c"], "force"))
+    receiver = vp.Substructure.from_mobility(w, yi * ones, 1, name="i", dofs=["c"])
+    asm = vp.Assembly(w)
+    asm.add(source)
+    asm.add(receiver)
+    asm.join("s.c", "i.c")
+    return source, receiver, asm.solve()
+
+
+def test_the_en12354_coupling_term_of_the_worked_example_through_a_coupled_model():
+    w = vp.hz_to_rad(np.array([125.0, 250.0]))
+    source, receiver, res = _one_contact(2e-4 + 1e-4j, 3e-5 + 1e-5j, w)
+    p_c = vp.sources.characteristic_power(source)[:, 0]
+    p_inst = res.power_into("i")
+    d_c = 10 * np.log10(p_c / p_inst)
+    print(f"coupling term, source 2e-4+1e-4j on receiver 3e-5+1e-5j: {d_c[0]:.3f} dB")
+    assert np.allclose(np.round(d_c, 2), 9.86, atol=0)
+    assert np.allclose(vp.sources.coupling_term(source, receiver)[:, 0], d_c, rtol=1e-12)
+    assert np.allclose(vp.sources.installed_power(source, receiver)[:, 0], p_inst, rtol=1e-12)
+
+
+def test_a_resiliently_mounted_mass_has_the_en12354_mobility_and_couples_by_it():
+    # 120 kg on four 1e6 N/m springs (loss factor 0.1): the mobility at the feet, all
+    # four joined and driven together, from an assembly of vibropower's own parts
+    w = vp.hz_to_rad(np.array([10.0, 125.0, 250.0]))  # mounted resonance: 29 Hz
+    asm = vp.Assembly(w)
+    asm.add(vp.Mass(120.0, name="m"))
+    for k in range(4):
+        asm.add(vp.Spring(1e6, 0.1, ports=2, name=f"k{k}"))
+    asm.join("m.in1", *[f"k{k}.in1" for k in range(4)])
+    asm.join(*[f"k{k}.out1" for k in range(4)])
+    asm.force("k0.out1", 1.0)
+    Ys = asm.solve().velocity("k0.out1")
+    print(f"mounted mass: |Y| = {abs(Ys[1]):.4g} m/(N s) at 125 Hz")
+    assert f"{abs(Ys[1]):.3g}" == "0.000185"
+    # below the mounted resonance the mass's mobility, above it the springs'
+    assert abs(Ys[0] - 1 / (1j * w[0] * 120.0)) < 0.15 * abs(Ys[0])
+    assert abs(Ys[1] - 1j * w[1] / 4e6 / (1 + 0.1j)) < 0.06 * abs(Ys[1])
+    # as a source on a stiff floor (1e-6 m/(N s), real): the coupling term is the power
+    # ratio of the coupled model
+    source, _, res = _one_contact(Ys[:, None, None], 1e-6, w)
+    d_c = vp.sources.coupling_term(source, 1e-6 * np.ones((w.size, 1, 1)))[:, 0]
+    p_c = vp.sources.characteristic_power(source)[:, 0]
+    assert np.allclose(p_c * 10 ** (-d_c / 10), res.power_into("i"), rtol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(ys=st.tuples(st.floats(1e-7, 1e-2), st.floats(-1e-2, 1e-2)),
+       yr=st.tuples(st.floats(1e-7, 1e-2), st.floats(-1e-2, 1e-2)),
+       f=st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)))
+def test_one_contact_installed_power_is_the_characteristic_power_less_the_coupling_term(
+        ys, yr, f):
+    w = np.array([100.0])
+    y_s, y_r, f_bl = complex(*ys), complex(*yr), complex(*f)
+    source = vp.Source("s", vp.Substructure.from_mobility(w, [[[y_s]]], 1, dofs=["c"]),
+                       vp.Spectrum(w, [f_bl], ["c"], "force"))
+    p = vp.sources.installed_power(source, [[y_r]])[0, 0]
+    # the receiver takes 1/2 |f|^2 Re Y_r with f = v_f / (Y_s + Y_r)
+    assert p == pytest.approx(0.5 * abs(y_s * f_bl / (y_s + y_r)) ** 2 * y_r.real, rel=1e-9)
+    p_c = vp.sources.characteristic_power(source)[0, 0]
+    d_c = vp.sources.coupling_term(y_s, y_r)
+    assert p_c * 10 ** (-d_c / 10) == pytest.approx(p, rel=1e-9, abs=1e-300)
+    assert p <= p_c * abs(y_s) * y_r.real / (y_s.real + y_r.real) ** 2 * (1 + 1e-9)
+
+
+def test_a_rank_one_random_source_is_the_deterministic_source(bench):
+    rng = np.random.default_rng(4)
+    f = rng.normal(size=(W.size, 4)) + 1j * rng.normal(size=(W.size, 4))
+    det = vp.Source("src", bench["Ys"], vp.Spectrum(W, f, bench["interface"], "force"))
+    rnd = vp.Source("src", bench["Ys"], vp.Spectrum(W, f, bench["interface"], "force").cross())
+    p_det = _installed(det, bench["recv2"]).solve().power_into("recv2")
+    p_rnd = vp.random_power(_installed(rnd, bench["recv2"]), rnd.csd, at=rnd.refs())
+    assert np.allclose(p_rnd.power_into("recv2"), p_det, rtol=1e-10, atol=0)
+    S = rnd.free_velocity().values
+    v = det.free_velocity().values
+    assert np.allclose(S, v[:, :, None] * v[:, None, :].conj(), rtol=1e-12, atol=0)
+    r2 = bench["recv2"].substructure(W)
+    assert np.allclose(vp.sources.installed_power(rnd, r2), vp.sources.installed_power(det, r2),
+                       rtol=1e-9, atol=1e-30)
+
+
+def _refusal(call, culprit, exc=vp.InputError):
+    with _quiet(), pytest.raises(exc) as info:
+        call()
+    msg = str(info.value)
+    assert "\n" not in msg and culprit in msg, msg
+
+
+def test_bad_sources_are_refused_in_one_line(bench):
+    Ys, dofs = bench["Ys"], bench["interface"]
+    f = vp.Spectrum(W, bench["f_direct"], dofs, "force")
+    _refusal(lambda: vp.Source("s", Ys, vp.Spectrum(W, bench["f_direct"], dofs)),
+             "is a velocity spectrum: give forces")
+    wrong = vp.Spectrum(W, bench["f_direct"], [*dofs[:3], "x"], "force")
+    _refusal(lambda: vp.Source("s", Ys, wrong), "no force at 'w@(0.5 0.3)'; no mobility at 'x'")
+    _refusal(lambda: vp.Source("s", Ys, vp.Spectrum(W * 1.01, f.values, dofs, "force")),
+             "frequency grids of Source 's' mobility")
+    _refusal(lambda: vp.Source("s.x", Ys, f), "contains '.'")
+    _refusal(lambda: vp.Source("s", Ys, f.values), "must be a BlockedForces")
+    src = vp.Source("src", Ys, f)
+    asm = vp.Assembly(W[:-1])
+    asm.add(src)
+    _refusal(asm.system, "its blocked forces are on 80 frequencies", vp.InterfaceError)
+    deterministic = _installed(src, bench["recv2"])
+    _refusal(lambda: vp.random_power(deterministic, np.eye(4), at=src.refs()),
+             "has its own force at 'src.", vp.BoundaryError)
+    _refusal(lambda: vp.sources.installed_power(src, np.eye(3)), "shape (80, 4, 4)")
+    _refusal(lambda: vp.sources.receiver_mobility(deterministic, src.refs()),
+             "has its own load at 'src.")
