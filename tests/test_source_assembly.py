@@ -174,6 +174,67 @@ def test_a_random_source_on_the_second_receiver_equals_the_full_random_model(ben
     assert err < 1e-8
 
 
+def test_with_20_db_noise_the_band_power_on_the_second_receiver_is_within_a_db(bench):
+    # complex Gaussian noise at 20 dB SNR (per frequency, relative to the rms) on the FRFs
+    # and the responses, 4 seeded draws; the band power into the second receiver of each
+    # estimate by superposition of unit forces at the source part's DOFs
+    Ys, recv2 = bench["Ys"], bench["recv2"]
+    A, B = [], []
+    for c in bench["interface"]:
+        res = _installed(vp.Source("src", Ys, vp.Spectrum(W, np.eye(4)[[bench["interface"]
+                                                                         .index(c)] * W.size],
+                                                          bench["interface"], "force")),
+                         recv2).solve()
+        sl = res.part_slice("recv2")
+        A.append(res.forces[:, sl])
+        B.append(res.velocities[:, sl])
+    A, B = np.stack(A, axis=2), np.stack(B, axis=2)
+
+    def band(f):
+        p = 0.5 * np.sum(np.real(np.conj(A @ f[..., None]) * (B @ f[..., None]))[..., 0], axis=1)
+        return vp.band_power(W, p, partial="keep").values
+
+    truth = band(bench["f_direct"])
+    rng = np.random.default_rng(1)
+
+    def noisy(x):
+        axes = tuple(range(1, x.ndim))
+        sigma = 0.1 * np.sqrt(np.mean(np.abs(x) ** 2, axis=axes, keepdims=True))
+        return x + sigma * (rng.normal(size=x.shape) + 1j * rng.normal(size=x.shape)) / 2**0.5
+
+    rules = [(None, None), ("tikhonov", "gcv"), ("tikhonov", "lcurve"), ("tsvd", "gcv")]
+    err: dict = {r: [] for r in rules}
+    best = []
+    for _ in range(4):
+        frf = vp.FRF(W, noisy(bench["H"]), bench["ind"], bench["interface"])
+        ops = vp.Spectrum(W, noisy(bench["u"]), bench["ind"])
+        with _quiet():
+            for reg, rule in rules:
+                bf = vp.blocked_forces(frf, ops, reg, rule)
+                err[(reg, rule)].append(np.abs(10 * np.log10(band(bf.values) / truth)))
+            grid = np.array([np.abs(10 * np.log10(band(vp.blocked_forces(
+                frf, ops, "tikhonov", p).values) / truth)) for p in np.geomspace(1e-4, 1, 25)])
+        best.append(grid.min(axis=0))
+    best = np.array(best)
+    summary = {f"{r[0]}/{r[1]}": (round(float(np.mean(e)), 2),
+                                  f"{np.mean(np.array(e) <= best + 1):.0%}")
+               for r, e in err.items()}
+    print(f"20 dB SNR, 4 draws: mean |band error| dB and share within 1 dB of the best lambda: "
+          f"{summary}")
+    for (reg, rule), e in err.items():
+        e = np.array(e)
+        assert np.mean(e) < 0.8, (reg, rule)
+        if rule in (None, "lcurve"):  # every band, on average over the draws; GCV's
+            # lambda is too large at 50-63 Hz (2-3 dB low there: docs/benchmarks.md)
+            assert np.all(np.mean(e, axis=0) < 2.0), (reg, rule)
+        if reg is not None:  # the parameter chosen from the data, against hindsight
+            assert np.mean(e <= best + 1) >= 0.85, (reg, rule)
+    # the L-curve's corner: worse than plain least squares by more than 1 dB in at most
+    # 1 of 20 band-draws (1 of 60 here, at 63 Hz)
+    worse = np.array(err[("tikhonov", "lcurve")]) > np.array(err[(None, None)]) + 1
+    assert np.mean(worse) <= 0.05
+
+
 def test_the_free_velocity_is_the_unsupported_source_running(bench):
     # ISO 9611: v_f = Y_s f_bl, the velocity of the running source with nothing at its feet
     src = vp.Source("src", bench["Ys"], vp.Spectrum(W, bench["f_direct"], bench["interface"],
