@@ -169,21 +169,22 @@ def main() -> None:
     print(f"{args.draws} draws, {args.snr:g} dB SNR on FRFs and responses, {len(labels)} "
           f"third-octave bands ({int(good.sum())} with condition number < 10; "
           f"{cond.min():.3g}..{cond.max():.3g})\n")
-    print("| regularisation / rule | mean abs error, dB | within 1 dB of truth | within 1 dB "
-          "of truth, cond < 10 | within 1 dB of best lambda | worse than plain (> 0.1 dB / "
-          "> 1 dB), cond >= 10 |")
-    print("|---|---|---|---|---|---|")
+    print("| regularisation / rule | mean error, dB | mean abs error, dB | within 1 dB of truth "
+          "| within 1 dB of truth, cond < 10 | within 1 dB of best lambda "
+          "| worse than plain (> 0.1 dB / > 1 dB), cond >= 10 |")
+    print("|---|---|---|---|---|---|---|")
 
-    def row(label, a):
+    def row(label, signed):
+        a = np.abs(signed)
         ok = f"{np.mean(a[:, good] <= 1):.0%}" if good.any() else "no such band"
         worse = (f"{np.mean((a > plain + 0.1)[:, ill]):.0%} / "
                  f"{np.mean((a > plain + 1)[:, ill]):.0%}" if ill.any() else "-")
-        print(f"| {label} | {a.mean():.2f} | {np.mean(a <= 1):.0%} | {ok} | "
+        print(f"| {label} | {signed.mean():+.2f} | {a.mean():.2f} | {np.mean(a <= 1):.0%} | {ok} | "
               f"{np.mean(a <= np.abs(best) + 1):.0%} | {worse} |")
 
     for key, e in errors.items():
-        row(name(key), np.abs(e))
-    row("best Tikhonov lambda in hindsight", np.abs(best))
+        row(name(key), e)
+    row("best Tikhonov lambda in hindsight", best)
     print()
     keys = list(errors)
     print("| band, Hz | cond, min..max | " + " | ".join(name(k) for k in keys) + " | best |")
