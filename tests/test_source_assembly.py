@@ -366,3 +366,22 @@ def test_bad_sources_are_refused_in_one_line(bench):
     _refusal(lambda: vp.sources.installed_power(src, np.eye(3)), "shape (80, 4, 4)")
     _refusal(lambda: vp.sources.receiver_mobility(deterministic, src.refs()),
              "has its own load at 'src.")
+
+
+def test_a_model_as_the_free_mobility_is_evaluated_on_the_forces_grid():
+    # a 2 kg rigid mass as the source, its one DOF "in1" driven by a 3 N blocked force,
+    # on a grounded damper: every watt the force delivers goes into the damper
+    w = np.array([5.0, 50.0])
+    src = vp.Source("m", vp.Mass(2.0, name="anything"),
+                    vp.Spectrum(w, 3.0 * np.ones(w.size), ["in1"], "force"))
+    assert src.mobility.name == "m" and np.allclose(src.Y[:, 0, 0], 1 / (2j * w))
+    asm = vp.Assembly(w)
+    asm.add(src)
+    asm.add(vp.Damper(10.0, ports=1, name="c"))
+    asm.join("m.in1", "c.in1")
+    res = asm.solve()
+    # Norton: the damper's velocity is v_f / (1 + Y_s / Y_c), Y_c = 1 / c
+    v = (3.0 / (2j * w)) / (1 + 10.0 / (2j * w))
+    assert np.allclose(res.power_into("c"), 0.5 * 10.0 * np.abs(v) ** 2, rtol=1e-12, atol=0)
+    assert np.allclose(vp.sources.installed_power(src, vp.Damper(10.0, ports=1))[:, 0],
+                       res.power_into("c"), rtol=1e-12, atol=0)
