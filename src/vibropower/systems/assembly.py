@@ -25,7 +25,7 @@ from ..core.dofs import DofRef, check_name, format_ref, parse_ref
 from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
-from ..core.substructure import LoadedModel, Model, Substructure
+from ..core.substructure import Model, Substructure
 
 __all__ = ["Assembly", "System", "Node"]
 
@@ -218,8 +218,9 @@ class Assembly:
         if label in self._items:
             raise InputError(f"Assembly.add: the name {label!r} is already used; pass name=...")
         self._items[label] = part
-        if isinstance(part, LoadedModel):  # a part with its own forces (a vp.Source)
-            for dof, value in part.assembly_loads():
+        loads = getattr(part, "assembly_loads", None)  # core.substructure.LoadedModel
+        if callable(loads):  # a part with its own forces (a vp.Source)
+            for dof, value in loads():
                 self.force((label, dof), value)
         return label
 
