@@ -21,8 +21,10 @@ mounting points from an assembly solve.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..core.dofs import check_name
 from ..core.errors import InputError, InterfaceError
@@ -211,7 +213,7 @@ class Source:
         return np.diagonal(v, axis1=1, axis2=2).real if v.ndim == 3 else np.abs(v) ** 2
 
 
-def _receiver_matrix(source: Source, receiver) -> np.ndarray:
+def _receiver_matrix(source: Source, receiver: Substructure | Model | ArrayLike) -> np.ndarray:
     """A receiver's mobility at the source's DOFs, ``(nf, n, n)``."""
     n = len(source.dofs)
     if isinstance(receiver, Model) and not isinstance(receiver, Substructure):
@@ -257,6 +259,7 @@ def characteristic_power(source: Source) -> np.ndarray:
     Parameters
     ----------
     source : Source
+        The source (deterministic or random).
 
     Returns
     -------
@@ -271,7 +274,8 @@ def characteristic_power(source: Source) -> np.ndarray:
         return 0.5 * source._auto_free() / ys
 
 
-def coupling_term(source, receiver) -> np.ndarray:
+def coupling_term(source: Source | ArrayLike,
+                  receiver: Substructure | Model | ArrayLike) -> np.ndarray:
     """The EN 12354-5 coupling term ``D_C = 10 lg(|Y_s + Y_r|^2 / (|Y_s| Re Y_r))``, dB.
 
     The characteristic power less the power a receiver of driving-point mobility ``Y_r``
@@ -316,7 +320,7 @@ def coupling_term(source, receiver) -> np.ndarray:
     return np.where(den > 0, _db10(np.abs(ys + yr) ** 2 / np.where(den > 0, den, 1.0)), np.inf)
 
 
-def installed_power(source: Source, receiver) -> np.ndarray:
+def installed_power(source: Source, receiver: Substructure | Model | ArrayLike) -> np.ndarray:
     """The power a source delivers into a receiver through each contact, W, ``(nf, n)``.
 
     All contacts coupled: the interface forces are ``f = (Y_s + Y_r)^-1 v_f``, the
@@ -328,6 +332,7 @@ def installed_power(source: Source, receiver) -> np.ndarray:
     Parameters
     ----------
     source : Source
+        The source (deterministic or random).
     receiver : Substructure, Model or complex array_like
         The receiver's mobility at the source's DOFs, ``(nf, n, n)`` or ``(n, n)``
         (a Substructure's DOFs by label when they are the source's, else in order);
@@ -354,7 +359,8 @@ def installed_power(source: Source, receiver) -> np.ndarray:
     return 0.5 * np.real(np.conj(f) * v)
 
 
-def receiver_mobility(assembly: Assembly, at, dofs=None, name: str = "receiver") -> Substructure:
+def receiver_mobility(assembly: Assembly, at: Sequence[str], dofs: Sequence[str] | None = None,
+                      name: str = "receiver") -> Substructure:
     """A receiver assembly's mobility at its mounting points, from unit-force solves.
 
     Parameters
