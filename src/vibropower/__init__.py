@@ -11,6 +11,7 @@ from . import (
     _moved,  # noqa: F401  (first: old module paths resolve from here on)
     design,
     engine,  # noqa: F401  (Chain.solve, Assembly.solve: vibropower.core.providers)
+    sources,
     uncertainty,
 )
 
@@ -35,6 +36,7 @@ from .core.errors import (
     VibropowerError,
 )
 from .core.frequency import hz_to_rad, linear_sweep, log_sweep, rad_to_hz
+from .core.measured import FRF, CrossSpectrum, Spectrum
 from .core.substructure import Substructure
 from .io import export as _export  # noqa: F401
 from .io import uff as _uff  # noqa: F401
@@ -54,6 +56,7 @@ from .models import (
 )
 from .solvers import incremental, subsystem
 from .solvers.settings import options
+from .sources import BlockedForces, Source, Validation, blocked_forces
 from .studies import periodic, raft, variants
 from .studies.bands import band_power
 from .studies.random_excitation import random_power
@@ -89,8 +92,16 @@ __all__ = [
     "periodic",
     "raft",
     "subsystem",
+    "sources",
     "variants",
     "Substructure",
+    "FRF",
+    "Spectrum",
+    "CrossSpectrum",
+    "blocked_forces",
+    "BlockedForces",
+    "Source",
+    "Validation",
     "Result",
     "RigidBody",
     "Terminal",

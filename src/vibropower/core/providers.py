@@ -83,6 +83,8 @@ to_dataframe = Provided("Result.to_dataframe", "vibropower.io.export")
 plot_power = Provided("Result.plot_power", "vibropower.app.plotting")
 plot_parts = Provided("AssemblyResult.plot_power", "vibropower.app.plotting")
 uff_substructure = Provided("Substructure.from_uff", "vibropower.io.uff")
+uff_frf = Provided("FRF.from_uff", "vibropower.io.uff")
+uff_spectra = Provided("Spectrum.from_uff", "vibropower.io.uff")
 
 #: Every slot, by name (tests check that importing vibropower fills them all).
 SLOTS: dict[str, Provided] = {

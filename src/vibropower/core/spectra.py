@@ -26,7 +26,8 @@ import numpy as np
 from .errors import InputError
 from .files import special_kind
 
-__all__ = ["read_spectrum", "spectrum_on_grid"]
+__all__ = ["read_spectrum", "read_labelled_spectrum", "read_cross_spectrum",
+           "spectrum_on_grid"]
 
 GRID_RTOL = 1e-9
 
@@ -44,8 +45,28 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     InputError
         Naming the file and what is wrong with it.
     """
+    w, v, _ = read_labelled_spectrum(path)
+    return w, v
+
+
+def read_labelled_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(omega, value, names)`` of a spectrum file, as :func:`read_spectrum`, with a name
+    per value column: a CSV's column names (a pair ``<name>_re,<name>_im`` gives
+    ``<name>``), an ``.npz``'s string array ``dofs`` or else ``"1"``, ``"2"``, ...
+
+    Parameters
+    ----------
+    path : path-like
+        The spectrum file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
     path = Path(path)
     name = path.name
+    names: list[str] | None = None
     try:
         kind = special_kind(path)
     except OSError:
@@ -64,6 +85,8 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                     )
                 w = np.asarray(z[key], dtype=float)
                 v = np.asarray(z["value"])
+                names = ([str(d) for d in np.atleast_1d(z["dofs"])] if "dofs" in files
+                         else None)
         except InputError:
             raise
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -98,6 +121,7 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             for a, b in zip(cols[::2], cols[1::2], strict=True)
         )
         v = (table[:, 1::2] + 1j * table[:, 2::2]) if pairs else table[:, 1:].astype(complex)
+        names = [c[:-3] for c in cols[::2]] if pairs else cols
     else:
         raise InputError(f"spectrum file {name!r}: give a .csv or .npz file")
     if v.ndim == 1:
@@ -110,7 +134,81 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"spectrum file {name!r}: frequencies must be finite, > 0, increasing")
     if not np.all(np.isfinite(v)):
         raise InputError(f"spectrum file {name!r}: values must be finite")
-    return w, v
+    if names is None or len(names) != v.shape[1]:
+        names = [str(j + 1) for j in range(v.shape[1])]
+    return w, v, names
+
+
+def read_cross_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(omega, S, dofs)`` of a cross-spectrum file: rad/s ``(nf,)``, complex ``(nf, n, n)``.
+
+    ``.csv``: a spectrum file (see :func:`read_labelled_spectrum`) whose value columns are
+    pairs ``<a>|<b>_re,<a>|<b>_im``, the entry ``S[a, b]``; an entry given one way only
+    is filled the other by ``S[b, a] = conj(S[a, b])``, one given neither way is refused.
+    ``.npz``: ``omega`` (or ``frequency_hz``), ``S`` ``(nf, n, n)`` and ``dofs``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    name = path.name
+    if name.endswith(".npz"):
+        try:
+            kind = special_kind(path)
+        except OSError:
+            raise InputError(f"spectrum file {name!r} not found (looked in "
+                             f"{path.parent})") from None
+        if kind is not None:
+            raise InputError(f"spectrum file {str(path)!r} is {kind}, not a regular file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                files = set(z.files)
+                key = "omega" if "omega" in files else "frequency_hz"
+                if not {key, "S", "dofs"} <= files:
+                    raise InputError(
+                        f"cross-spectrum file {name!r} needs arrays 'omega' (or "
+                        f"'frequency_hz'), 'S' and 'dofs'; it holds "
+                        f"{', '.join(sorted(files)) or 'nothing'}")
+                w = np.asarray(z[key], dtype=float) * (2 * np.pi if key == "frequency_hz" else 1)
+                S = np.asarray(z["S"])
+                dofs = [str(d) for d in np.atleast_1d(z["dofs"])]
+        except InputError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"cannot read spectrum file {name!r}: {exc}") from None
+        if S.dtype.kind not in "iufc" or S.ndim != 3 or S.shape[0] != w.size:
+            raise InputError(f"cross-spectrum file {name!r}: 'S' must be numbers of shape "
+                             f"(nf, n, n) with nf = {w.size}, got {S.shape}")
+        return w, S.astype(complex), dofs
+    w, v, names = read_labelled_spectrum(path)
+    pairs = []
+    for col in names:
+        a, bar, b = col.partition("|")
+        if not bar or not a or not b:
+            raise InputError(f"cross-spectrum file {name!r}: column {col!r} is not an entry "
+                             "'<a>|<b>' (give pairs '<a>|<b>_re,<a>|<b>_im')")
+        pairs.append((a, b))
+    dofs = list(dict.fromkeys(lab for pair in pairs for lab in pair))
+    n = len(dofs)
+    S = np.full((w.size, n, n), np.nan + 0j)
+    for (a, b), col in zip(pairs, v.T, strict=True):
+        i, j = dofs.index(a), dofs.index(b)
+        S[:, i, j] = col
+        if np.isnan(S[0, j, i].real):
+            S[:, j, i] = col.conj()
+    missing = [(a, b) for a in dofs for b in dofs if np.isnan(S[0, dofs.index(a),
+                                                               dofs.index(b)].real)]
+    if missing:
+        raise InputError(f"cross-spectrum file {name!r}: {len(missing)} entries missing, first "
+                         f"{missing[0][0]}|{missing[0][1]} (nor its conjugate given)")
+    return w, S, dofs
 
 
 def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = None) -> np.ndarray:

@@ -79,7 +79,10 @@ class Assembly:
         ----------
         part : Substructure or Model
             A model (anything with ``.name`` and ``.substructure(omega)``) is evaluated
-            when the assembly is solved.
+            when the assembly is solved.  A model that also has ``assembly_loads()``
+            (:class:`~vibropower.core.substructure.LoadedModel`, e.g.
+            :class:`vibropower.Source`) brings its forces: each ``(dof, force)`` it
+            returns is applied now as ``force("name.dof", force)``.
         name : str, optional
             Name in the assembly (default the part's own ``name``); no ``"."``.
 
@@ -96,6 +99,10 @@ class Assembly:
         if label in self._items:
             raise InputError(f"Assembly.add: the name {label!r} is already used; pass name=...")
         self._items[label] = part
+        loads = getattr(part, "assembly_loads", None)  # core.substructure.LoadedModel
+        if callable(loads):  # a part with its own forces (a vp.Source)
+            for dof, value in loads():
+                self.force((label, dof), value)
         return label
 
     def join(self, *refs) -> None:
