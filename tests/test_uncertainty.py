@@ -302,3 +302,21 @@ def test_a_chain_monte_carlo_and_band_std_take_dof_references():
     bp, std = vu.band_power_std(res, "p.b", "octave")
     np.testing.assert_allclose(bp.values, -vp.band_power(W, res.power_into("k"),
                                                          "octave").values, rtol=1e-9)
+
+
+def test_the_results_own_std_accessors_are_the_first_order_functions():
+    """res.power_std(ref), res.power_into_std(name), res.input_power_std() (issue 23's
+    names) on both result types: the functions of vp.uncertainty, and not zero where a
+    part is measured."""
+    a = mounted(frame())
+    res = a.solve()
+    got = res.power_into_std("m1")
+    np.testing.assert_array_equal(got, vu.power_into_std(res, "m1"))
+    assert np.all(got > 0)
+    np.testing.assert_array_equal(res.input_power_std(), vu.input_power_std(res))
+    Y = frame().matrix[:, :2, :2]
+    part = vp.Substructure.from_mobility(W, Y, 1, name="p", variance=(0.01 * np.abs(Y)) ** 2)
+    chain = vp.Chain([part, vp.Spring(2e5, 0.1, ports=1, name="k")], omega=W)
+    cres = chain.solve(force_in=2.0, velocity_out=[])
+    np.testing.assert_array_equal(cres.power_std(1), vu.power_std(cres, 1))
+    np.testing.assert_array_equal(cres.power_into_std("k"), vu.power_into_std(cres, "k"))

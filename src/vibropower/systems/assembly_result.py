@@ -12,6 +12,7 @@ from ..core.conventions import power
 from ..core.dofs import format_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
+from .uncertain import Uncertain
 
 if TYPE_CHECKING:
     from .system import System
@@ -20,7 +21,7 @@ __all__ = ["AssemblyResult"]
 
 
 @dataclass(frozen=True, eq=False)
-class AssemblyResult:
+class AssemblyResult(Uncertain):
     """Forces, velocities and power at every DOF of a solved :class:`~vibropower.Assembly`.
 
     Signs follow :mod:`vibropower.core.conventions`: ``force(ref)`` is the force applied *to*

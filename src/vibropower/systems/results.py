@@ -11,12 +11,13 @@ from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
+from .uncertain import Uncertain
 
 __all__ = ["Result"]
 
 
 @dataclass(frozen=True, eq=False)
-class Result:
+class Result(Uncertain):
     """Forces, velocities and power flow at every interface of a solved chain.
 
     Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.core.conventions`.

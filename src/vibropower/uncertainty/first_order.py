@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import providers
 from ..core.errors import InputError, UncertaintyError
 from ..design.objectives import MeanPower
 from ..models._derivatives import choose
@@ -393,3 +394,8 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
                 var += 0.5 * float(np.sum(np.abs(s.kernel) ** 2 * v[s.freq_index]))
     return ev.value, float(np.sqrt(var))
 
+
+# fills the slots of vibropower.core.providers (the results' power_std and kin)
+providers.power_std.provide(power_std)
+providers.power_into_std.provide(power_into_std)
+providers.input_power_std.provide(input_power_std)
