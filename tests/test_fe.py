@@ -226,7 +226,9 @@ def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
     err_shift = np.max(np.abs(shifted - ref)) / np.max(np.abs(ref))
     print(f"residual flexibility vs full eigendecomposition: {err:.2e} (inertia term "
           f"{err1:.2e}); from a shifted solve: {err_shift:.2e}")
-    assert err < 1e-6 and err1 < 1e-6
+    # 5e-8 and 8e-11 when the kept modes were subtracted after the solve (issue 21 item
+    # 19); 6e-13 and 3e-12 bordered by every kept mode
+    assert err < 1e-10 and err1 < 1e-10
     assert err_shift > 100 * err
 
 
@@ -546,3 +548,62 @@ def test_model_file_keys_modal_dofs_and_fe_damping_ratio(tmp_path):
         with pytest.raises(vp.ModelFileError, match=re.escape(needle)) as info:
             load_model(tmp_path / "m.toml")
         assert "\n" not in str(info.value)
+
+
+# -- issue 21, item 19: fine free-free meshes -----------------------------------------------
+@pytest.fixture(scope="module")
+def fine_beams():
+    """The free-free beam of these tests in 600, 2000 and 3000 elements (2 mm at 3000:
+    max K_ii / M_ii = 7e17), 30 modes with the residual."""
+    out = {}
+    for ne in (600, 2000, 3000):
+        M, K, labels = euler_bernoulli_beam(ne, L, E, I2, RHO, A)
+        out[ne] = FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=INPUTS, outputs=OUTPUTS,
+                          n_modes=30, name="fine")
+    return out
+
+
+def test_fine_free_free_mesh_reduces_with_the_residual_converged(fine_beams):
+    # Before: 2000 elements "elastic flexibility is singular ... raise n_modes" (a round-off
+    # residual of 2e-6 taken for a missed rigid mode), 3000 "cannot factorise K - shift M"
+    # (shift -1 lost against K's entries); and the residual from subtracting the kept
+    # modes was 65 % off at 2000 elements, 1.4 % at 600.
+    reds = {ne: fe.reduce() for ne, fe in fine_beams.items()}
+    assert all(r.n_rigid == 2 for r in reds.values())
+    for ne in (2000, 3000):
+        for key in ("residual", "residual_inertia"):
+            a, b = getattr(reds[ne], key), getattr(reds[600], key)
+            assert np.max(np.abs(a - b)) < 1e-4 * np.max(np.abs(b)), (ne, key)
+    assert reds[3000].eigenvalues[2] == pytest.approx(reds[600].eigenvalues[2], rel=1e-4)
+
+
+def test_fine_free_free_mesh_mobility_matches_the_analytic_beam(fine_beams):
+    w = np.geomspace(0.05 * OMEGA_EL[0], OMEGA_EL[19], 200)
+    y = fine_beams[3000].substructure(w).matrix
+    beam = vp.Beam("free-free", length=L, youngs_modulus=E, density=RHO, area=A,
+                   second_moment=I2, inputs=[0.0], outputs=[1.8, 6.0], n_modes=400,
+                   loss_factor=ETA).substructure(w).matrix
+    t = [0, 1, 3]  # the translations (the analytic slope converges slowly)
+    err = np.linalg.norm(y[:, t][:, :, t] - beam, axis=(1, 2)) / np.linalg.norm(beam, axis=(1, 2))
+    assert err.max() < 0.01  # measured 0.2 %, as 200 elements
+
+
+def test_a_shift_lost_to_round_off_is_refused_naming_it():
+    M, K, labels = euler_bernoulli_beam(3000, L, E, I2, RHO, A)
+    fe = FEModel(M, K, dofs=labels, inputs=["w@0"], shift=-1.0, name="fine")
+    with pytest.raises(vp.InputError, match=r"FE model 'fine': shift -1 \(rad/s\)\^2 is lost "
+                       r"to round-off in K - shift M: the model's eigenvalue scale max "
+                       r"K_ii / M_ii is 7.022e\+17, so give shift <= -1.4e\+05"):
+        fe.reduce()
+    assert FEModel(M, K, dofs=labels, inputs=["w@0"]).reduce().n_rigid == 2
+
+
+def test_exact_path_on_a_fine_damped_mesh_does_not_say_add_damping():
+    M, K, labels = euler_bernoulli_beam(3000, L, E, I2, RHO, A)
+    fe = FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=["w@0"], method="exact",
+                 name="fine")
+    with pytest.raises(vp.InputError) as info:
+        fe.substructure(np.array([0.1]))
+    msg = str(info.value)
+    assert "add damping" not in msg and "use method='modal'" in msg
+    assert "singular to working precision at 0.1 rad/s although damped" in msg

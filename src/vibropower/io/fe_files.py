@@ -184,6 +184,6 @@ def fe_from_table(t, name: str, base: Path, kind: str = "fe"):
         n_modes=t.integer("n_modes", None),
         residual=residual,
         method=t.string("method", "modal", ("modal", "exact")),
-        shift=t.number("shift", -1.0),
+        shift=t.number("shift", None),
         name=name,
     )

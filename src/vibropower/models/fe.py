@@ -8,26 +8,27 @@ terminal mobility:
 
 ``method="modal"`` (default)
     The lowest ``n_modes`` modes by :func:`scipy.sparse.linalg.eigsh` in shift-invert
-    mode about a small negative shift (so a singular ``K``, a free-free body, factorises),
-    mass-normalised.  Modes whose eigenvalue is below ``RIGID_TOL`` times the largest kept
-    one are rigid-body modes (eigenvalue set to 0).  With ``residual=True`` the static
-    flexibility of the truncated *elastic* modes is added at the terminals:
+    mode about a small negative shift (so a singular ``K``, a free-free body, factorises;
+    scaled to the model, see ``shift``), mass-normalised.  Modes whose eigenvalue is below
+    ``RIGID_TOL`` times the largest kept one are rigid-body modes (eigenvalue set to 0).
+    With ``residual=True`` the static flexibility of the truncated modes is added at the
+    terminals:
 
-        R = B^T G_e B - sum_(kept elastic) b_n b_n^T / lambda_n,
+        R = B^T X_t,  X_t = sum_(truncated) phi_n phi_n^T B / lambda_n,
 
-    where ``G_e = sum_(all elastic) phi_n phi_n^T / lambda_n`` is the elastic (inertia-
-    relief) flexibility.  ``G_e B`` is found from the bordered system
+    found from the system bordered by every kept mode ``Phi`` (rigid and elastic)
 
-        [[K, M Phi_r], [Phi_r^T M, 0]] [x; c] = [B; 0],
+        [[K, M Phi], [Phi^T M, 0]] [x; c] = [B; 0],
 
-    whose solution satisfies ``K x = (I - M Phi_r Phi_r^T) B`` and ``Phi_r^T M x = 0``:
-    the rigid-body load is removed exactly and ``x`` carries no rigid motion, so nothing
+    whose solution satisfies ``K x = (I - M Phi Phi^T) B`` and ``Phi^T M x = 0``: the kept
+    modes' load is removed exactly and ``x = X_t`` carries none of their motion, so nothing
     cancels (a residual from a shifted solve ``(K - sigma M)^-1`` instead subtracts the
-    rigid terms ``phi phi^T / |sigma|``, far larger than the elastic ones, and loses the
-    residual to round-off).  The truncated modes respond as
+    rigid terms ``phi phi^T / |sigma|``, far larger than the elastic ones, and one from the
+    elastic flexibility less the kept elastic terms subtracts ``1 / lambda_1`` from
+    ``1 / lambda_(p+1)``: 65 % off on a 2000-element beam).  The truncated modes respond as
     ``sum b b^T / (lambda - w^2) = R + w^2 R1 + O(w^4 / lambda^3)``; ``R1 = sum b b^T /
-    lambda^2 = X_t^T M X_t`` (``X_t``: the columns of ``G_e B`` with the kept modes taken
-    out) is added too unless ``residual="static"``: for a free-free beam with 30 modes it
+    lambda^2 = X_t^T M X_t``
+    is added too unless ``residual="static"``: for a free-free beam with 30 modes it
     cuts the error at the 20th elastic mode from ~7 % to under 1 % (tests/test_fe.py).  The
     residual is damped by ``eta`` like the stiffness; viscous damping enters it to first
     order in frequency, ``- j w D`` with ``D = X_t^T C X_t`` (``sum b b^T 2 zeta / omega^3``
@@ -72,6 +73,18 @@ RIGID_TOL = 1e-10
 # An eigenvalue within this times max K_ii / M_ii of 0 is round-off (about 5 eps: the
 # error of a Rayleigh quotient phi^T K phi / phi^T M phi).
 _ROUNDOFF = 1e-15
+
+#: The default shift is ``-max(1, SHIFT_SCALE * max K_ii / M_ii)`` (rad/s)^2: -1 for most
+#: models, larger where a fine mesh's eigenvalue scale would swallow -1 in round-off.
+SHIFT_SCALE = 1e-12
+# A given shift smaller than this times max K_ii / M_ii (about 1000 eps) is refused.
+_SHIFT_ROUNDOFF = 2e-13
+
+# The bordered system's residual, relative to its right-hand side, above which it is
+# singular (a rigid-body mode not among the kept ones).  A regular one comes to about
+# eps times its condition, which grows as the fourth power of a beam mesh's element
+# count (1e-5 at 3000 elements); a singular one comes to 10 or more.
+_SINGULAR_RESIDUAL = 1e-2
 
 #: The damped residual warns when the sweep reaches this fraction of the lowest truncated
 #: natural frequency: the truncated modes' dissipation is then low by up to 2 * 0.2^2 = 8 %.
@@ -118,6 +131,28 @@ def _symmetric_factor(A):
     if not np.array_equal(lu.perm_r, lu.perm_c):
         return None, 0
     return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
+
+
+def _shift(given: float | None, big: float, where: str) -> float:
+    """The shift-invert eigensolve's shift, (rad/s)^2: ``given``, or by default
+    ``-max(1, SHIFT_SCALE big)``; refused if ``K - shift M`` would not see it.
+
+    ``K - shift M`` of a free body is singular but for ``-shift M``; in floating point
+    that term must stand above the round-off of ``K``'s entries, about ``eps`` times
+    ``big = max K_ii / M_ii`` in eigenvalue terms.  A fine mesh makes ``big`` grow as the
+    fourth power of the element count (1e17 for 3000 beam elements of 2 mm), and a shift
+    of -1 is then lost: the factor is exactly singular.
+    """
+    floor = _SHIFT_ROUNDOFF * big
+    if given is None:
+        return -max(1.0, SHIFT_SCALE * big)
+    if -given < floor:
+        raise InputError(
+            f"{where}: shift {given:.4g} (rad/s)^2 is lost to round-off in K - shift M: "
+            f"the model's eigenvalue scale max K_ii / M_ii is {big:.4g}, so give shift "
+            f"<= {-floor:.2g} (or leave it out: {-max(1.0, SHIFT_SCALE * big):.2g})"
+        )
+    return float(given)
 
 
 def _dense_ok(n: int) -> bool:
@@ -282,9 +317,11 @@ class FEModel:
         first frequency correction (``True``), alone (``"static"``), or not (``False``).
     method : {"modal", "exact"}
         Modal reduction, or a sparse solve per frequency (small models, a reference).
-    shift : float
+    shift : float, optional
         Shift ``sigma`` of the shift-invert eigensolve, (rad/s)^2, < 0 so that a singular
-        ``K`` factorises; modes nearest it (the lowest) are found.
+        ``K`` factorises; modes nearest it (the lowest) are found.  Default
+        ``-max(1, SHIFT_SCALE max K_ii / M_ii)``: -1 unless a fine mesh's eigenvalue
+        scale would lose -1 to round-off; a given shift that small is refused.
     name : str
         Name for messages and plots.
 
@@ -328,7 +365,7 @@ class FEModel:
     n_modes: int | None = None
     residual: bool | str = True
     method: str = "modal"
-    shift: float = -1.0
+    shift: float | None = None
     name: str = "fe model"
     damping_ratio: object = None
     _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -408,18 +445,23 @@ class FEModel:
         if "definite" not in self._memo:
             M, K, _, _ = self._matrices()
             where = self._where()
-            if not (np.isfinite(self.shift) and self.shift < 0):
-                raise InputError(f"{where}: shift must be a negative number, got {self.shift!r}")
+            given = self.shift
+            if given is not None and (
+                isinstance(given, bool) or not isinstance(given, int | float | np.number)
+                or not np.isfinite(given) or given >= 0
+            ):
+                raise InputError(f"{where}: shift must be a negative number, got {given!r}")
             # Scale of the model's eigenvalues (the largest of the full model is about
             # max K_ii / M_ii): every kept mode below RIGID_TOL of it is rigid, so there
             # is no elastic mode to tell the rigid ones by.
             dk, dm = np.abs(K.diagonal()), np.abs(M.diagonal())
             big = float(np.max(dk[dm > 0] / dm[dm > 0], initial=0.0))
             _check_mass(M, where)
+            shift = _shift(given, big, where)
+            self._memo["shift"] = shift
             # One LDL^T of K - shift M serves the eigensolver and, by Sylvester's law of
             # inertia, counts the eigenvalues below the shift: any is a negative one of K,
             # which the modes nearest the shift need not include.
-            shift = self.shift
             op, below = _symmetric_factor((K - shift * M).tocsc())
             # An eigenvalue is negative beyond round-off below -_ROUNDOFF big (what the
             # modal path refuses too; RIGID_TOL big would let -1e5 pass in a model whose
@@ -477,12 +519,14 @@ class FEModel:
         k = p + 1 if p + 1 < n else p
         try:
             opinv = None if op is None else LinearOperator((n, n), matvec=op.solve, dtype=float)
-            lam, phi = eigsh(K, k=k, M=M, sigma=self.shift, which="LM", OPinv=opinv,
+            lam, phi = eigsh(K, k=k, M=M, sigma=self._memo["shift"], which="LM", OPinv=opinv,
                              v0=start_vector(n))
         except ArpackNoConvergence:
             raise InputError(f"{where}: the eigensolver did not converge for {p} modes") from None
-        except RuntimeError as exc:  # a singular K - shift M: M not positive definite
-            raise InputError(f"{where}: cannot factorise K - shift M: {exc}") from None
+        except RuntimeError as exc:  # a singular K - shift M
+            raise InputError(f"{where}: cannot factorise K - shift M (shift "
+                             f"{self._memo['shift']:.4g} (rad/s)^2, max K_ii / M_ii "
+                             f"{big:.4g}): {exc}") from None
         self._memo["definite"] = (None, big)  # the factor's memory is not needed again
         order = np.argsort(lam)
         lam, phi = lam[order], phi[:, order]
@@ -519,17 +563,25 @@ class FEModel:
             B = sp.csc_matrix(
                 (np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size)
             )
-            if n_r:
-                # Bordered system: removes the rigid-body load and motion exactly.
-                mr = M @ phi[:, :n_r]
-                A = sp.bmat([[K, sp.csc_matrix(mr)], [sp.csc_matrix(mr.T), None]], format="csc")
-                rhs = sp.vstack([B, sp.csc_matrix((n_r, idx.size))]).toarray()
-            else:
-                A, rhs = K.tocsc(), B.toarray()
+            # Bordered by every kept mode, rigid and elastic: the solution x satisfies
+            # K x = (I - M Phi Phi^T) B and Phi^T M x = 0, so x is the truncated modes'
+            # static response itself, sum_trunc phi phi^T B / lambda.  Subtracting the
+            # kept modes from the elastic flexibility instead cancels terms 1 / lambda_1
+            # down to 1 / lambda_(p+1): on a fine mesh (a 2000-element free beam, K's
+            # condition 1e13) that lost R to round-off, 65 % off.  The border is scaled
+            # to K's entries so that the pivots see both.
+            mk = M @ phi
+            scale = float(abs(K).max()) / max(float(np.max(np.abs(mk))), 1e-300)
+            mk = mk * scale
+            A = sp.bmat([[K, sp.csc_matrix(mk)], [sp.csc_matrix(mk.T), None]], format="csc")
+            rhs = sp.vstack([B, sp.csc_matrix((p, idx.size))]).toarray()
+            low = float(lam[~rigid][0])
             singular = (
-                f"{where}: the elastic flexibility is singular: a rigid-body mode (or "
-                "mechanism) was not found among the kept modes; raise n_modes or check the "
-                "constraints"
+                f"{where}: the elastic flexibility is singular: K has a rigid-body mode "
+                f"or mechanism that was not recognised as one ({n_r} kept modes taken as "
+                f"rigid, below {tol:.3g} (rad/s)^2; the lowest taken as elastic is "
+                f"{low:.4g}): check the constraints, or compute without the residual "
+                "(residual=False)"
             )
             try:
                 sol = splu(A).solve(rhs)
@@ -539,13 +591,10 @@ class FEModel:
             # solution is then huge and does not satisfy the equations; check them.
             resid = np.linalg.norm(A @ sol - rhs) / np.linalg.norm(rhs)
             self._memo["residual_check"] = resid
-            if not np.all(np.isfinite(sol)) or resid > 1e-6:
-                raise InputError(singular)
-            x = sol[:n]
-            el = ~rigid
-            # The truncated modes' static response: the kept elastic modes taken out of
-            # the elastic flexibility's columns (M-orthogonal to everything kept).
-            xt = x - phi[:, el] @ (b[:, el] / lam[el]).T
+            if not np.all(np.isfinite(sol)) or resid > _SINGULAR_RESIDUAL:
+                raise InputError(f"{singular} (relative residual {resid:.2g} of the "
+                                 "bordered solve)")
+            xt = sol[:n]  # the truncated modes' static response (M-orthogonal to the kept)
             R = _sym(xt[idx, :])
             # Their first frequency correction, sum_trunc b b^T / lambda^2 = xt^T M xt:
             # no second solve, and positive semi-definite by construction.
@@ -686,12 +735,26 @@ class FEModel:
             try:
                 x = np.linalg.solve(D, rhs) if dense else splu(D.tocsc()).solve(rhs)
             except (RuntimeError, np.linalg.LinAlgError):
-                raise InputError(
-                    f"{self._where()}: the dynamic stiffness is singular at {wi:g} rad/s "
-                    "(an undamped resonance): add damping"
-                ) from None
+                raise self._singular_dynamic(wi, C is not None or eta > 0) from None
             y[i] = 1j * wi * x[idx, :]
         return y
+
+    def _singular_dynamic(self, wi: float, damped: bool) -> InputError:
+        """Why ``K (1 + j eta) + j w C - w^2 M`` is exactly singular at ``wi``."""
+        where = self._where()
+        if not damped:
+            return InputError(f"{where}: the dynamic stiffness is singular at {wi:g} rad/s "
+                              "(an undamped resonance): add damping")
+        # Damped, it is singular only in floating point: a free body's - w^2 M is all
+        # that holds its rigid-body modes, and far below the first elastic mode it falls
+        # under the round-off of K's entries (max K_ii / M_ii 1e17 on a fine mesh).
+        _, big = self._definite()
+        return InputError(
+            f"{where}: the dynamic stiffness is singular to working precision at {wi:g} "
+            f"rad/s although damped: w^2 M there ({wi**2:.3g} (rad/s)^2) is lost to "
+            f"round-off against K (max K_ii / M_ii = {big:.3g}), which holds a free "
+            "body's rigid-body modes: use method='modal', which treats them exactly"
+        )
 
     def _modal_damping_matrix(self, M, K, zeta: np.ndarray):
         """``C = M Phi diag(2 zeta omega_n) Phi^T M`` from all modes (dense: small models)."""
