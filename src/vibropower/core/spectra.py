@@ -5,7 +5,9 @@ A spectrum file gives one complex peak amplitude per DOF at each of its frequenc
 ``.csv``
     A header row, then one row per frequency.  The first column is ``omega_rad_s``
     (rad/s) or ``frequency_Hz`` (Hz); then either ``r`` columns of real values, or ``2 r``
-    columns in pairs ``<name>_re,<name>_im`` (real and imaginary parts).
+    columns in pairs ``<name>_re,<name>_im`` (real and imaginary parts, side by side in
+    either order).  A ``_re`` or ``_im`` column without its partner beside it is refused,
+    naming it, rather than read as a DOF of its own.
 ``.npz``
     ``omega`` (rad/s) or ``frequency_hz`` (Hz), shape ``(nf_data,)``, and ``value``, shape
     ``(nf_data,)`` or ``(nf_data, r)``, real or complex.  Read with pickles refused.
@@ -92,12 +94,7 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 f"got {header[0]!r}"
             )
         w = table[:, 0] * (2 * np.pi if header[0] == "frequency_Hz" else 1.0)
-        cols = header[1:]
-        pairs = len(cols) % 2 == 0 and all(
-            a.endswith("_re") and b.endswith("_im")
-            for a, b in zip(cols[::2], cols[1::2], strict=True)
-        )
-        v = (table[:, 1::2] + 1j * table[:, 2::2]) if pairs else table[:, 1:].astype(complex)
+        v = _csv_values(name, header[1:], table[:, 1:])
     else:
         raise InputError(f"spectrum file {name!r}: give a .csv or .npz file")
     if v.ndim == 1:
@@ -111,6 +108,32 @@ def read_spectrum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(v)):
         raise InputError(f"spectrum file {name!r}: values must be finite")
     return w, v
+
+
+def _csv_values(name: str, cols: list[str], table: np.ndarray) -> np.ndarray:
+    """The value columns of a spectrum CSV as complex ``(nf, r)``: real columns, or pairs
+    ``<name>_re`` and ``<name>_im`` side by side in either order; a column of a pair
+    without its partner, or a real column among pairs, is refused, naming it."""
+    parts = [c[:-3] if c.endswith(("_re", "_im")) else None for c in cols]
+    if all(p is None for p in parts):
+        return table.astype(complex)
+    hint = ("give each DOF as a pair <name>_re,<name>_im side by side (either order), or "
+            "every column real")
+    real = [c for c, p in zip(cols, parts, strict=True) if p is None]
+    if real:
+        raise InputError(f"spectrum file {name!r}: column {real[0]!r} is real among "
+                         f"_re/_im columns: {hint}")
+    if len(cols) % 2:
+        raise InputError(f"spectrum file {name!r}: column {cols[-1]!r} has no partner: {hint}")
+    out = np.empty((table.shape[0], len(cols) // 2), dtype=complex)
+    for j in range(0, len(cols), 2):
+        a, b = cols[j], cols[j + 1]
+        if parts[j] != parts[j + 1] or a[-3:] == b[-3:]:
+            raise InputError(f"spectrum file {name!r}: columns {a!r} and {b!r} (columns "
+                             f"{j + 2} and {j + 3}) are not one DOF's pair: {hint}")
+        re_, im_ = (j, j + 1) if a.endswith("_re") else (j + 1, j)
+        out[:, j // 2] = table[:, re_] + 1j * table[:, im_]
+    return out
 
 
 def spectrum_on_grid(path: str | Path, omega: np.ndarray, size: int | None = None) -> np.ndarray:
