@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from model_runs import DAMPED_MODEL, one_error_line, write_model
 
 import vibropower as vp
@@ -192,3 +193,65 @@ def test_a_result_set_leaves_other_programs_files_and_shells_alone(tmp_path, cap
     finally:
         tmp_path.chmod(stat.S_IRWXU)
     capsys.readouterr()
+
+
+# -- issue 21, item 15: output errors name the user's path, not a hidden temporary ----------
+def _refuse(*names):
+    """An OSError as the system gives it, naming the file it was handed."""
+    import errno
+
+    def fail(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", *names)
+
+    return fail
+
+
+def test_an_unwritable_out_names_the_file_not_the_temporary(tmp_path, capsys, monkeypatch):
+    from vibropower.io import atomic
+
+    out = tmp_path / "o"
+    out.mkdir()
+    model = write_model(tmp_path, DAMPED_MODEL)
+    monkeypatch.setattr(atomic.tempfile, "mkstemp",
+                        _refuse(str(out / ".power.csv.vp1-abcd.tmp")))
+    assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 2
+    line = one_error_line(capsys)
+    assert ".tmp" not in line and ".vp" not in line
+    assert f"cannot write {str(out / 'power.csv')!r}: Permission denied" in line
+    assert list(out.iterdir()) == []
+
+
+def test_a_failed_rename_names_the_target(tmp_path, monkeypatch):
+    from vibropower.io import atomic
+
+    target = tmp_path / "a.csv"
+    monkeypatch.setattr(atomic.os, "replace", _refuse(str(tmp_path / ".a.csv.vp1-x.tmp"),
+                                                      str(target)))
+    with pytest.raises(vp.OutputError) as info:
+        atomic.atomic_write(target, lambda fh: fh.write(b"x"))
+    assert str(info.value) == f"cannot write {str(target)!r}: Permission denied"
+    assert isinstance(info.value, OSError) and list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_names_the_file(tmp_path):
+    import errno
+
+    from vibropower.io import atomic
+
+    def full(fh):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    target = tmp_path / "b.npz"
+    with pytest.raises(vp.OutputError) as info:
+        atomic.atomic_write_all({tmp_path / "a.csv": lambda fh: fh.write(b"x"), target: full})
+    assert str(info.value) == f"cannot write {str(target)!r}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_out_that_cannot_be_created_is_named(tmp_path, capsys, monkeypatch):
+    model = write_model(tmp_path, DAMPED_MODEL)
+    monkeypatch.setattr(Path, "mkdir", _refuse(str(tmp_path / "o")))
+    assert main(["run", str(model), "--out", str(tmp_path / "o" / "p"), "--no-plot"]) == 2
+    line = one_error_line(capsys)
+    assert f"cannot write {str(tmp_path / 'o' / 'p')!r}: the output directory cannot be " \
+           f"created ({tmp_path / 'o'}): Permission denied" in line

@@ -22,6 +22,7 @@ from .core.errors import (
     NonFiniteResultError,
     NotApplicableError,
     NumericalWarning,
+    OutputError,
     SingularSystemError,
     VibropowerError,
 )
@@ -103,6 +104,7 @@ __all__ = [
     "InputError",
     "ModelFileError",
     "MissingDependencyError",
+    "OutputError",
     "InterfaceError",
     "BoundaryError",
     "SingularSystemError",

@@ -16,6 +16,7 @@ __all__ = [
     "NotApplicableError",
     "BackendError",
     "NonFiniteResultError",
+    "OutputError",
     "NumericalWarning",
     "MissingDependencyError",
 ]
@@ -55,6 +56,11 @@ class BackendError(VibropowerError, RuntimeError):
 
 class NonFiniteResultError(VibropowerError, ArithmeticError):
     """A result holds NaN or inf (overflow, or a singular matrix): it is not written."""
+
+
+class OutputError(VibropowerError, OSError):
+    """A result file cannot be written: the message names the file asked for (never the
+    hidden temporary it is written through) and the system's reason."""
 
 
 class NumericalWarning(UserWarning):

@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from ..core.errors import InputError
+from ..core.errors import InputError, OutputError
 
 __all__ = ["atomic_write", "atomic_write_all", "atomic_write_set", "remove_stale_temporaries"]
 
@@ -96,6 +96,12 @@ def atomic_write_all(
     -------
     list of pathlib.Path
         The targets, in order.
+
+    Raises
+    ------
+    OutputError
+        If the system refuses a file (permissions, a full disk, ...): the message names
+        the target, never the hidden temporary written first.
     """
     done: list[tuple[Path, Path]] = []
     for t in writers:
@@ -111,8 +117,13 @@ def atomic_write_all(
     try:
         for target, write in writers.items():
             path = Path(target)
-            with _temp_beside(path) as (fh, tmp):
-                write(fh)
+            try:
+                with _temp_beside(path) as (fh, tmp):
+                    write(fh)
+            except OutputError:
+                raise
+            except OSError as exc:  # it names the hidden temporary, if anything
+                raise _output_error(path, exc) from None
             done.append((tmp, path))
     except BaseException:
         for tmp, _ in done:
@@ -129,12 +140,21 @@ def atomic_write_all(
                     os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else mode)
                 except OSError:
                     pass
-                os.replace(tmp, path)
+                try:
+                    os.replace(tmp, path)
+                except OSError as exc:
+                    raise _output_error(path, exc) from None
     except BaseException:
         for tmp, _ in done:
             tmp.unlink(missing_ok=True)
         raise
     return [path for _, path in done]
+
+
+def _output_error(path: Path, exc: OSError) -> OutputError:
+    """``exc`` as an error that names the target ``path``, not the temporary."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return OutputError(f"cannot write {str(path)!r}: {reason}")
 
 
 @contextlib.contextmanager
@@ -269,12 +289,23 @@ def atomic_write_set(
     -------
     list of pathlib.Path
         The files written, in order.
+
+    Raises
+    ------
+    OutputError
+        If ``out`` is not a directory or cannot be created, or a file cannot be written:
+        the message names ``out`` or the file, never a hidden temporary.
     """
     out = Path(out).absolute()
     if out.exists() and not out.is_dir():
-        raise NotADirectoryError(20, "not a directory", str(out))
+        raise OutputError(f"cannot write {str(out)!r}: it is a file, not a directory")
     created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # exc names out or one of its parents: the user's own paths
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(out) else ""
+        raise OutputError(f"cannot write {str(out)!r}: the output directory cannot be "
+                          f"created{where}: {exc.strerror or exc}") from None
     remove_stale_temporaries(out.parent)  # dead runs' leftovers beside it (.new, .old)
     try:
         return atomic_write_all({out / name: w for name, w in writers.items()})
