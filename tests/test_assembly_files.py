@@ -158,7 +158,7 @@ def test_cli_bands_and_netcdf_for_an_assembly(tmp_path, capsys):
                  "--bands", "third-octave"]) == 0
     header, table = read_power_csv(tmp_path / "bands.csv")
     res = load_model(EXAMPLE).solve()
-    assert "hull_W" in header
+    assert "hull_W" in header and header[-1] == "nominal_Hz"  # last: nothing shifts
     bp = band_power(res.omega, res.powers(), "third-octave", how="mean")
     col = header.index("hull_W")
     assert np.allclose(table[:, col], bp.values[:, res.names.index("hull")], rtol=1e-12)
@@ -170,7 +170,11 @@ def test_cli_bands_and_netcdf_for_an_assembly(tmp_path, capsys):
     back = read_netcdf(tmp_path / "nc" / "results.nc")
     assert back.attrs["kind"] == "assembly" and list(back["part"].values) == list(res.names)
     assert np.array_equal(back["power_into"].values, res.powers())
-    assert "highest peak absorbed power" in capsys.readouterr().out
+    # issue 21, item 20: the summary says which values are peaks over the sweep (it said
+    # "highest peak absorbed power", a peak of what?)
+    out = capsys.readouterr().out
+    assert "  input power at its peak over the sweep: " in out
+    assert "  most power absorbed by one part at its peak over the sweep: 'pump_mounts', " in out
 
 
 def test_an_overflowing_assembly_file_writes_nothing(tmp_path, capsys):

@@ -103,9 +103,13 @@ def test_cli_bands(tmp_path):
     model.write_text(MODEL)
     assert main(["run", str(model), "--out", str(tmp_path / "r"), "--bands", "third-octave"]) == 0
     header = (tmp_path / "r" / "bands.csv").read_text().splitlines()[0]
-    assert header == "band_Hz,lower_Hz,upper_Hz,coverage,P1_W,P2_W,P3_W"
+    # the nominal band last (issue 21, item 20): the columns before it keep their places
+    assert header == "band_Hz,lower_Hz,upper_Hz,coverage,P1_W,P2_W,P3_W,nominal_Hz"
     table = np.loadtxt(tmp_path / "r" / "bands.csv", delimiter=",", skiprows=1)
     spec = load_model(model)
     ref = band_power(spec.omega, spec.solve().powers(), "third-octave")
-    assert np.array_equal(table[:, 4:], ref.values)
+    assert np.array_equal(table[:, 4:-1], ref.values)
+    rows = (tmp_path / "r" / "bands.csv").read_text().splitlines()[1:]
+    assert [r.rsplit(",", 1)[1] for r in rows] == list(ref.labels)
+    assert "31.5" in ref.labels and "315" in ref.labels  # the nominal, not 31.62, 316.2
     assert (tmp_path / "r" / "bands.png").stat().st_size > 1000

@@ -637,11 +637,11 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         f"{spec.title}: assembly of {_plural(n, 'substructure')}, "
         f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
         f"solver {result.method}\n"
-        f"  input power peak {p_in[i1]:.4g} W ({power_db(p_in[i1]):.1f} dB re 1e-12 W) at "
-        f"{w[i1]:.4g} {u}\n"
-        f"  highest peak absorbed power: {result.names[top]!r}, {absorbed[it, top]:.4g} W "
-        f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u} "
-        "(peaks over the sweep)\n"
+        f"  input power at its peak over the sweep: {p_in[i1]:.4g} W "
+        f"({power_db(p_in[i1]):.1f} dB re 1e-12 W) at {w[i1]:.4g} {u}\n"
+        f"  most power absorbed by one part at its peak over the sweep: "
+        f"{result.names[top]!r}, {absorbed[it, top]:.4g} W "
+        f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u}\n"
         + _band_note(args, unit)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )

@@ -282,9 +282,12 @@ def plot_bands(bp: BandPower, names=None, ax=None, title: str | None = None):
 
 
 def bands_csv_writer(bp: BandPower, names):
-    """A writer of ``bands.csv``: ``band_Hz,lower_Hz,upper_Hz,coverage,<names...>``.
+    """A writer of ``bands.csv``: ``band_Hz,lower_Hz,upper_Hz,coverage,<names...>,nominal_Hz``.
 
     ``names`` label the columns of ``bp.values`` (e.g. ``P1_W``); values at ``%.17g``.
+    The last column is the band's nominal mid-band frequency as the standard writes it
+    (``"31.5"``, ``"500"``): last, so that the numbered columns before it keep their
+    places.
 
     Parameters
     ----------
@@ -293,8 +296,22 @@ def bands_csv_writer(bp: BandPower, names):
     names : sequence of str
         Column labels of ``bp.values`` flattened per band.
     """
-    from ..io.output import csv_writer
+    import csv
+    import io
 
     vals = bp.values.reshape(bp.values.shape[0], -1)
     table = np.column_stack([bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.coverage, vals])
-    return csv_writer(["band_Hz", "lower_Hz", "upper_Hz", "coverage", *names], table)
+    columns = ["band_Hz", "lower_Hz", "upper_Hz", "coverage", *names, "nominal_Hz"]
+    if table.shape[1] != len(columns) - 1 or len(bp.labels) != table.shape[0]:
+        raise ValueError(f"band table of shape {table.shape} does not fit {len(columns)} "
+                         f"columns and {len(bp.labels)} labels")
+
+    def write(fh) -> None:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")  # quotes a name only if it needs it
+        w.writerow(columns)
+        for row, label in zip(table, bp.labels, strict=True):
+            w.writerow([*(f"{v:.17g}" for v in row), label])
+        fh.write(buf.getvalue().encode("utf-8"))
+
+    return write
