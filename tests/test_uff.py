@@ -372,3 +372,30 @@ def test_a_directory_or_fifo_is_named_as_such(tmp_path):
             read_uff(tmp_path / "p.uff")
     with pytest.raises(vp.InputError, match="universal file 'none.uff' not found"):
         read_uff(tmp_path / "none.uff")
+
+
+def test_the_extrapolation_warning_comes_before_wrote(tmp_path):
+    """Issue 21, item 20: the run said 'wrote ...' and only then that the sweep ran past
+    the UFF data; the doubt now comes first."""
+    from vibropower.app.cli import main
+
+    _write(tmp_path / "s.uff", _mobility(W, eta=0.3), binary=1)
+    (tmp_path / "m.toml").write_text(
+        "[sweep]\nhz_min = 0.5\nhz_max = 200.0\npoints = 40\n"
+        '[[substructure]]\ntype = "uff"\nfile = "s.uff"\ninputs = ["1:z"]\n'
+        'outputs = ["2:z", "7:x"]\n'
+        '[[substructure]]\ntype = "isolators"\nstiffness = 1e5\nloss_factor = 0.1\ncount = 2\n'
+        "[boundary]\nforce_in = [1.0]\nvelocity_out = 0\n")
+    import contextlib
+    import io
+
+    both = io.StringIO()  # one stream, in the order written (as a terminal shows it)
+    with contextlib.redirect_stdout(both), contextlib.redirect_stderr(both):
+        status = main(["run", str(tmp_path / "m.toml"), "--out", str(tmp_path / "o"),
+                       "--no-plot"])
+    lines = both.getvalue().splitlines()
+    assert status == 0
+    warn = [i for i, ln in enumerate(lines) if "outside the data" in ln]
+    wrote = [i for i, ln in enumerate(lines) if ln.startswith("wrote ")]
+    assert len(warn) == 1 and len(wrote) == 1 and warn[0] < wrote[0], lines
+    assert lines[warn[0]].startswith("vibropower: warning: ")

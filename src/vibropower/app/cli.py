@@ -290,12 +290,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught, _sigterm_as_interrupt():
             warnings.simplefilter("always")
+            args._caught, args._seen = caught, set()  # for _warnings_before_summary
             run = {"raft": _run_raft, "run": _run_model, "dofs": _run_dofs,
                    "optimise": _run_optimise, "optimize": _run_optimise}[args.command]
             status = run(args)
             sys.stdout.flush()  # a closed pipe (| head) shows here, not at interpreter exit
-        hz = args.command == "run" and getattr(args, "_unit", None) == "hz"
-        _print_warnings(caught, in_hz if hz else None)
+        _warnings_before_summary(args)  # those of the run's last steps
         return status
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _Terminated
         if debug:
@@ -358,15 +358,28 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def _print_warnings(caught, restate=None) -> None:
+def _warnings_before_summary(args, note: str | None = None) -> None:
+    """Print the warnings caught so far (and ``note``, a warning of the CLI's own), then
+    forget them: a run says what is in doubt before it says what it wrote."""
+    caught = getattr(args, "_caught", None)
+    if caught is not None:
+        hz = args.command == "run" and getattr(args, "_unit", None) == "hz"
+        _print_warnings(caught, in_hz if hz else None, args._seen)
+        del caught[:]
+    if note:
+        print(f"{PROG}: warning: {note}", file=sys.stderr)
+
+
+def _print_warnings(caught, restate=None, seen: set[str] | None = None) -> None:
     """One line per distinct warning; numpy's raw RuntimeWarnings are not the user's news.
 
-    ``restate`` rewrites each message first (``in_hz`` for a run in Hz).
+    ``restate`` rewrites each message first (``in_hz`` for a run in Hz); ``seen`` holds
+    the lines already printed.
 
     An overflow or 0/0 inside numpy either leaves a finite result (then it did no harm)
     or a non-finite one, which the result checks report and the writers refuse.
     """
-    seen: set[str] = set()
+    seen = set() if seen is None else seen
     for w in caught:
         if issubclass(w.category, RuntimeWarning):
             continue
@@ -479,9 +492,8 @@ def _run_raft(args) -> int:
     finally:
         for fig in figs:
             plt.close(fig)
+    _warnings_before_summary(args, plot_note)
     print(_raft_summary(results, dissipation_shares, out, written))
-    if plot_note:
-        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
     return 0
 
 
@@ -565,6 +577,7 @@ def _run_model(args) -> int:
         if n > 1
         else ""
     )
+    _warnings_before_summary(args, plot_note)
     print(
         f"{spec.title}: {_plural(n, 'substructure')}, "
         f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
@@ -575,8 +588,6 @@ def _run_model(args) -> int:
         + _band_note(args, unit)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
-    if plot_note:
-        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
     return 0
 
 
@@ -633,6 +644,7 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     top = int(np.argmax(np.max(absorbed, axis=0)))
     it = int(np.argmax(absorbed[:, top]))
     n = len(result.names)
+    _warnings_before_summary(args, plot_note)
     print(
         f"{spec.title}: assembly of {_plural(n, 'substructure')}, "
         f"{_plural(w.size, 'frequency', 'frequencies')} {w[0]:g} to {w[-1]:g} {u}, "
@@ -645,8 +657,6 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         + _band_note(args, unit)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
-    if plot_note:
-        print(f"{PROG}: warning: {plot_note}", file=sys.stderr)
     return 0
 
 
@@ -844,6 +854,7 @@ def _run_optimise(args) -> int:
         if fig is not None and plt is not None:
             plt.close(fig)
     lines.append(f"wrote {', '.join(p.name for p in written)} to {out}/")
+    _warnings_before_summary(args)
     print("\n".join(lines))
     return 0
 
