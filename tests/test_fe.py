@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -607,3 +608,26 @@ def test_exact_path_on_a_fine_damped_mesh_does_not_say_add_damping():
     msg = str(info.value)
     assert "add damping" not in msg and "use method='modal'" in msg
     assert "singular to working precision at 0.1 rad/s although damped" in msg
+
+
+def test_a_matrix_file_ending_in_a_bare_exponent_is_refused_not_a_crash(tmp_path):
+    """`1 1 1e` at the end of a .mtx with no newline after: scipy 1.17's reader read past
+    the end and the process died of a segmentation fault (found by the fuzz run of
+    issue 21); it is now a clean error.  Run in a child process: a crash must not take
+    the test run with it."""
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "k.mtx"
+    path.write_text("%%MatrixMarket matrix coordinate real symmetric\n2 2 2\n1 1 1e")
+    code = ("import vibropower as vp\nfrom vibropower.io.fe_files import read_matrix\n"
+            f"try:\n    read_matrix({str(path)!r}, 'stiffness')\n"
+            "except vp.InputError as e:\n    print(e)\n")
+    env = dict(os.environ)
+    src = str(Path(vp.__file__).parents[1])  # this vibropower, wherever it is imported from
+    env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")])
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 0, (run.returncode, run.stderr[-500:])
+    assert run.stdout.startswith("cannot read stiffness file 'k.mtx': ")

@@ -19,6 +19,34 @@ from ..core.limits import check_memory
 __all__ = ["read_matrix", "read_labels"]
 
 
+def _ending_in_newline(path: Path):
+    """``path``, or its content with a final newline added, for ``scipy.io.mmread``.
+
+    scipy 1.17's Matrix Market reader (fast_matrix_market) reads past the end of a file
+    whose last number stops at a bare exponent (``1 1 1e`` with no newline after): it
+    crashed the process, where the same file with a final newline is a clean
+    ``ValueError``.
+    """
+    import io
+
+    if path.name.endswith(".gz"):
+        import gzip
+
+        with gzip.open(path, "rb") as fh:
+            data = fh.read()
+    else:
+        with open(path, "rb") as fh:
+            size = fh.seek(0, io.SEEK_END)
+            if size == 0:
+                return path
+            fh.seek(size - 1)
+            if fh.read(1) == b"\n":
+                return path
+            fh.seek(0)
+            data = fh.read()
+    return io.BytesIO(data if data.endswith(b"\n") else data + b"\n")
+
+
 def read_matrix(path: str | Path, what: str = "matrix"):
     """A real square sparse matrix from ``.mtx`` / ``.mtx.gz`` or a scipy sparse ``.npz``.
 
@@ -60,7 +88,7 @@ def read_matrix(path: str | Path, what: str = "matrix"):
                       24.0 * entries * (1 if symmetry == "general" else 2) + 8.0 * rows)
             check_memory(nbytes, f"{what} file {name!r} ({rows} x {cols}, {entries} "
                          "entries declared)")
-            m = mmread(path)
+            m = mmread(_ending_in_newline(path))
         elif name.endswith(".npz"):
             m = sp.load_npz(path)
         else:
