@@ -9,6 +9,7 @@ import pytest
 import vibropower as vp
 import vibropower.design  # noqa: F401  (vp.design)
 import vibropower.io.uff  # noqa: F401  (vp.io.uff)
+from vibropower.core.limits import MemoryLimitError
 
 W = vp.log_sweep(1.0, 100.0, 5)
 
@@ -49,6 +50,15 @@ def _sources_build(x):
     a.add(vp.Spring(x["k"], 0.1, ports=1, name="s"))
     a.join("m.in1", "s.in1")
     a.force("m.in1", x["k"] / 1e4)
+    return a
+
+
+def _one_mass_assembly(extra=None):
+    a = vp.Assembly(W)
+    a.add(vp.Mass(1.0, name="m"))
+    if extra is not None:
+        a.add(extra)
+    a.force("m.in1", 1.0)
     return a
 
 
@@ -308,6 +318,43 @@ CASES = [
      lambda: vp.FEModel(np.array([[1.0, 2.0], [2.0, 1.0]]), np.array([[2.0, -1.0], [-1.0, 2.0]]),
                         inputs=[0], name="fe").substructure(W), vp.InputError,
      "FE model 'fe': mass is not positive definite: it has the eigenvalue -1 "),
+    # found by the fuzz run of issue 21 (a raw ValueError, TypeError or MemoryError before)
+    ("assembly keep an array",
+     lambda: _one_mass_assembly().solve(keep=np.array(["all", "power"])), vp.InputError,
+     "keep must be 'all' or 'power', got array(['all', 'power']"),
+    ("beam mass an array, the model called itself",
+     lambda: vp.Beam("free-free", 1.0, inputs=[0.5], mass=np.ones(2), omega1=10.0, name="b"
+                     ).substructure(W), vp.InputError,
+     "beam 'b': mass must be one number, got shape (2,)"),
+    ("group parts an array",
+     lambda: vp.Group(np.ones((2, 2)), name="g").substructure(W), vp.InputError,
+     "group 'g': part 1 is of type ndarray, not a Substructure or model"),
+    ("substructure name a number", lambda: vp.Mass(1.0, name=2.5).substructure(W),
+     vp.InputError, "substructure name must be a string, got 2.5"),
+    ("FE method an array",
+     lambda: vp.FEModel(np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]]), inputs=[0],
+                        method=np.array(["modal", "exact"]), name="fe").substructure(W),
+     vp.InputError, "FE model 'fe': method must be 'modal' or 'exact', got array("),
+    ("FE dofs a number",
+     lambda: vp.FEModel(np.eye(2), np.array([[2.0, -1.0], [-1.0, 2.0]]), inputs=[0],
+                        dofs=2.5, name="fe").substructure(W), vp.InputError,
+     "FE model 'fe': dofs must be a sequence of 2 labels (strings), got 2.5"),
+    ("FE mass None",
+     lambda: vp.FEModel(None, np.eye(2), inputs=[0], name="fe").substructure(W),
+     vp.InputError, "FE model 'fe': mass is required (a square matrix), got None"),
+    ("UFF interpolation an array",
+     lambda: vp.io.uff.resample(W, np.ones((5, 2, 2)), W, np.array(["polar", "polar"])),
+     vp.InputError, "resample: interpolation must be 'polar' or 'cartesian', got array("),
+    ("band_power how an array",
+     lambda: vp.band_power(W, np.ones(5), "octave", how=np.array(["mean", "mean"])),
+     vp.InputError, "band_power: how must be 'mean' or 'integral', got array("),
+    ("file name with a NUL character",
+     lambda: vp.Substructure.from_uff("s\0.uff", ["1:z"]), vp.InputError,
+     "file name 's\\x00.uff' holds a NUL character (\\0): no file can have that name"),
+    ("assembly part over the memory limit",
+     lambda: _one_mass_assembly(vp.IsolatorSet(1e4, count=10**6, name="i")).solve(),
+     MemoryLimitError,
+     "part 'i': 2000000 terminal DOFs on 5 frequencies needs about"),
     ("modal labels of the wrong length",
      lambda: vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="md", dofs=["a"]
                                   ).substructure(W), vp.InputError,
@@ -484,3 +531,19 @@ def test_an_undamped_resonance_on_an_assemblys_grid_is_named():
         with pytest.raises(vp.SingularSystemError, match=r"exactly singular at 100 rad/s "
                            r"\(an undamped resonance on the grid"):
             asm.solve(method=method)
+
+
+def test_a_coupled_modal_solve_singular_at_one_frequency_names_it():
+    """A free body with non-proportional damping (a dashpot between two DOFs: its rigid
+    mode undamped) at omega = 1e-300 rad/s, where omega^2 underflows to 0: the batched
+    modal solve raised numpy's LinAlgError (found by the fuzz run of issue 21); now the
+    other frequencies are solved and that one is named, as in the uncoupled case."""
+    k = 1e4
+    K = np.array([[k, -k, 0], [-k, 2 * k, -k], [0, -k, k]])
+    C = np.array([[1.0, -1.0, 0.0], [-1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    fe = vp.FEModel(np.eye(3), K, damping=C, inputs=[0], n_modes=2, residual=False,
+                    name="trio")
+    assert fe.substructure(np.array([10.0])).matrix.shape == (1, 1, 1)
+    with pytest.raises(vp.InputError, match=r"substructure 'trio': mobility matrix has "
+                       r"non-finite values at 1 frequencies \(first at omega = 1e-300 "):
+        fe.substructure(np.array([1e-300, 10.0]))

@@ -156,7 +156,7 @@ def plot_power(
     >>> ax.get_title()
     'm-k'
     """
-    if unit not in ("rad/s", "hz"):
+    if not isinstance(unit, str) or unit not in ("rad/s", "hz"):
         raise InputError(f"plot_power: unit must be 'rad/s' or 'hz', got {unit!r}")
     hz = unit == "hz"  # x axis in Hz (the sweep's unit at the edge)
     if interfaces is None:
@@ -227,7 +227,7 @@ def plot_spectra(
     fig, ax, lines
         As :func:`plot_power`.
     """
-    if unit not in ("rad/s", "hz"):
+    if not isinstance(unit, str) or unit not in ("rad/s", "hz"):
         raise InputError(f"plot_spectra: unit must be 'rad/s' or 'hz', got {unit!r}")
     fig, ax = _axes(ax)
     lines = []

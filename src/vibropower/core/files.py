@@ -9,6 +9,8 @@ from __future__ import annotations
 import stat
 from pathlib import Path
 
+from .errors import InputError
+
 __all__ = ["special_kind"]
 
 
@@ -25,7 +27,12 @@ def special_kind(path: str | Path) -> str | None:
     ------
     FileNotFoundError
         If nothing is there (the caller says "not found" in its own words).
+    InputError
+        If the name holds a NUL character, which no file name can.
     """
+    if "\0" in str(path):  # os.stat would raise a bare ValueError
+        raise InputError(f"file name {str(path)!r} holds a NUL character (\\0): no file "
+                         "can have that name")
     mode = Path(path).stat().st_mode
     if stat.S_ISREG(mode):
         return None

@@ -266,8 +266,9 @@ class Substructure:
         dofs: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.name, str):
-            check_printable(self.name, "substructure name")
+        if not isinstance(self.name, str):  # it heads messages, file names, UFF id lines
+            raise InputError(f"substructure name must be a string, got {self.name!r}")
+        check_printable(self.name, "substructure name")
         n = self.n_in + self.n_out
         labels = (
             default_dofs(self.n_in, self.n_out)

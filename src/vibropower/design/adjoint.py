@@ -451,7 +451,7 @@ def chain_sensitivities(result, objective, method: str = "auto"):
     sensitivities : list of Sensitivity
         One per substructure; kernels already include the dB chain rule.
     """
-    if method not in ("auto", "progressive", "dense"):
+    if not isinstance(method, str) or method not in ("auto", "progressive", "dense"):
         raise InputError(f"adjoint method must be auto, progressive or dense, got {method!r}")
     subs = result.substructures
     if not subs:

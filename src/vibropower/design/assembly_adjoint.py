@@ -286,7 +286,7 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
     if method == "progressive":
         raise InputError("adjoint='progressive' is for chains; an assembly's adjoint is "
                          "'dense' or 'sparse' (or 'auto')")
-    if method not in ("auto", "reduced", "dense", "sparse"):
+    if not isinstance(method, str) or method not in ("auto", "reduced", "dense", "sparse"):
         raise InputError(
             f"adjoint method must be auto, reduced, dense or sparse, got {method!r}"
         )

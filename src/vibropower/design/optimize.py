@@ -85,7 +85,7 @@ def _constraint_funs(constraints) -> list[tuple[str, Callable]]:
             out.append(("ineq", c))
         elif isinstance(c, Mapping) and callable(c.get("fun")):
             kind = c.get("type", "ineq")
-            if kind not in ("ineq", "eq"):
+            if not isinstance(kind, str) or kind not in ("ineq", "eq"):
                 raise InputError(f"constraint type must be 'ineq' or 'eq', got {kind!r}")
             out.append((kind, c["fun"]))
         else:

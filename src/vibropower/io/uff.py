@@ -425,7 +425,7 @@ def resample(
     where : str
         Context for messages.
     """
-    if interpolation not in ("polar", "cartesian"):
+    if not isinstance(interpolation, str) or interpolation not in ("polar", "cartesian"):
         raise InputError(
             f"{where}: interpolation must be 'polar' or 'cartesian', got {interpolation!r}"
         )

@@ -18,6 +18,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive
+from ._checks import scalar as _one
 from .modal import modal_mobility
 
 __all__ = ["Beam", "beam_frequency_parameters", "beam_mode_shapes", "BOUNDARY_CONDITIONS"]
@@ -147,7 +148,7 @@ def _terminal(t, where: str, length: float) -> tuple[float, int]:
         except (TypeError, ValueError):
             raise InputError(f"{where}: a terminal must be a position x (m) or (x, "
                              f"'slope'), got {t!r}") from None
-    if kind not in ("w", "slope"):
+    if not isinstance(kind, str) or kind not in ("w", "slope"):
         raise InputError(f"{where}: terminal kind must be 'w' or 'slope', got {kind!r}")
     if not (np.isfinite(x) and -1e-12 * length <= x <= length * (1 + 1e-12)):
         raise InputError(f"{where}: terminal at x = {x:g} m is off the beam (0..{length:g} m)")
@@ -236,23 +237,22 @@ class Beam:
         """Beam mass (kg) and first elastic natural frequency (rad/s)."""
         where = self._where()
         bc = _canonical_bc(self.bc)
-        L = float(positive(self.length, where, "length"))
+        L = _one(positive(self.length, where, "length"), where, "length")
         section = (self.youngs_modulus, self.density, self.area, self.second_moment)
         if self.mass is not None and self.omega1 is not None:
             if any(v is not None for v in section):
                 raise InputError(f"{where}: give mass and omega1, or the section, not both")
-            return float(positive(self.mass, where, "mass")), float(
-                positive(self.omega1, where, "omega1")
-            )
+            return (_one(positive(self.mass, where, "mass"), where, "mass"),
+                    _one(positive(self.omega1, where, "omega1"), where, "omega1"))
         if any(v is None for v in section):
             raise InputError(
                 f"{where}: give mass and omega1, or youngs_modulus, density, area and "
                 "second_moment"
             )
-        E = float(positive(self.youngs_modulus, where, "youngs_modulus"))
-        rho = float(positive(self.density, where, "density"))
-        A = float(positive(self.area, where, "area"))
-        I2 = float(positive(self.second_moment, where, "second_moment"))
+        E = _one(positive(self.youngs_modulus, where, "youngs_modulus"), where, "youngs_modulus")
+        rho = _one(positive(self.density, where, "density"), where, "density")
+        A = _one(positive(self.area, where, "area"), where, "area")
+        I2 = _one(positive(self.second_moment, where, "second_moment"), where, "second_moment")
         b1 = beam_frequency_parameters(bc, 1)[0]
         # in numpy floats: L**4 may underflow (a Python float would raise ZeroDivisionError)
         with np.errstate(all="ignore"):
@@ -269,7 +269,7 @@ class Beam:
         """Mode shapes at the terminals ``(n_terminals, p)`` and natural frequencies ``(p,)``."""
         where = self._where()
         bc = _canonical_bc(self.bc)
-        L = float(positive(self.length, where, "length"))
+        L = _one(positive(self.length, where, "length"), where, "length")
         n_modes = self.n_modes
         if not _is_count(n_modes) or not 1 <= n_modes <= MAX_MODES:
             raise InputError(
@@ -313,8 +313,9 @@ class Beam:
         """
         where = self._where()
         m, _ = self.mass_and_omega1()
-        eta = float(loss_factor(self.loss_factor, where))
-        zeta = float(positive(self.damping_ratio, where, "damping_ratio", allow_zero=True))
+        eta = _one(loss_factor(self.loss_factor, where), where, "loss_factor")
+        zeta = _one(positive(self.damping_ratio, where, "damping_ratio", allow_zero=True),
+                    where, "damping_ratio")
         shapes, freqs = self.modes()
         y = modal_mobility(omega, shapes, freqs, m, zeta, eta)
         L = float(self.length)  # validated by modes()

@@ -49,6 +49,7 @@ rotations: the FE model's units).
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -63,6 +64,7 @@ from ..core.errors import InputError, NumericalWarning
 from ..core.substructure import Substructure
 from ._checks import loss_factor as _loss_factor
 from ._checks import positive as _positive
+from ._checks import scalar as _scalar
 
 __all__ = ["FEModel", "RIGID_TOL", "RESIDUAL_RATIO", "euler_bernoulli_beam", "start_vector"]
 
@@ -377,20 +379,40 @@ class FEModel:
     def _matrices(self):
         if "mats" not in self._memo:
             where = self._where()
+            for what in ("mass", "stiffness"):
+                if getattr(self, what) is None:
+                    raise InputError(f"{where}: {what} is required (a square matrix), got None")
             K = _square_sparse(self.stiffness, None, where, "stiffness")
             n = K.shape[0]
             M = _square_sparse(self.mass, n, where, "mass")
             C = _square_sparse(self.damping, n, where, "damping")
-            eta = 0.0 if self.loss_factor is None else float(_loss_factor(self.loss_factor, where))
+            eta = 0.0 if self.loss_factor is None else _scalar(
+                _loss_factor(self.loss_factor, where), where, "loss_factor")
             self._memo["mats"] = (M, K, C, eta)
         return self._memo["mats"]
+
+    def _check_options(self) -> None:
+        """Refuse a ``method`` or ``residual`` that is none of its choices (strings and
+        booleans checked by type first: an array's ``in`` raises ValueError)."""
+        where = self._where()
+        if not isinstance(self.method, str) or self.method not in ("modal", "exact"):
+            raise InputError(f"{where}: method must be 'modal' or 'exact', got {self.method!r}")
+        r = self.residual
+        if not (isinstance(r, bool | np.bool_) or (isinstance(r, str) and r == "static")):
+            raise InputError(f"{where}: residual must be true, false or 'static', got {r!r}")
 
     def labels(self) -> tuple[str, ...]:
         """All DOF labels, length ``N``."""
         n = self._matrices()[1].shape[0]
         if self.dofs is None:
             return tuple(str(i) for i in range(n))
+        if isinstance(self.dofs, str | bytes) or not hasattr(self.dofs, "__iter__"):
+            raise InputError(f"{self._where()}: dofs must be a sequence of {n} labels "
+                             f"(strings), got {self.dofs!r}")
         labels = tuple(self.dofs)
+        if not all(isinstance(lab, str) for lab in labels):
+            bad = next(lab for lab in labels if not isinstance(lab, str))
+            raise InputError(f"{self._where()}: dofs must be labels (strings), got {bad!r}")
         if len(labels) != n:
             raise InputError(f"{self._where()}: dofs has {len(labels)} labels for {n} DOFs")
         if len(set(labels)) != n:
@@ -498,6 +520,7 @@ class FEModel:
         from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh, splu
 
         where = self._where()
+        self._check_options()
         M, K, C, _ = self._matrices()
         zeta = self._zeta()
         n = K.shape[0]
@@ -637,12 +660,7 @@ class FEModel:
 
         where = self._where()
         w = as_omega(omega, f"{where}: omega")
-        if self.method not in ("modal", "exact"):
-            raise InputError(f"{where}: method must be 'modal' or 'exact', got {self.method!r}")
-        if self.residual not in (True, False, "static"):
-            raise InputError(
-                f"{where}: residual must be true, false or 'static', got {self.residual!r}"
-            )
+        self._check_options()
         idx, labels = self.terminals()
         n_in = len(self.inputs)
         y = self._exact(w, idx) if self.method == "exact" else self._modal(w)
@@ -673,7 +691,14 @@ class FEModel:
             # batched over the sweep.
             D = np.diag(lam)[None] - (w**2)[:, None, None] * np.eye(lam.size)
             D = D + jw[:, None, None] * red.modal_damping[None]
-            q = np.linalg.solve(D, np.broadcast_to(b.T.astype(complex), (w.size, *b.T.shape)))
+            rhs = np.broadcast_to(b.T.astype(complex), (w.size, *b.T.shape))
+            try:
+                q = np.linalg.solve(D, rhs)
+            except np.linalg.LinAlgError:  # singular at some frequency: an undamped
+                q = np.full(rhs.shape, np.nan, dtype=complex)  # resonance on the grid
+                for f in range(w.size):
+                    with contextlib.suppress(np.linalg.LinAlgError):
+                        q[f] = np.linalg.solve(D[f], rhs[f])  # NaN left: named below
             y = jw[:, None, None] * np.einsum("ip,fpj->fij", b, q)
         if self.residual:
             # sum_trunc b b^T / (lambda* - w^2 + j w c) ~ R0 / (1 + j eta) + (w^2 R1 -

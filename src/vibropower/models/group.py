@@ -59,12 +59,12 @@ class Group:
         Substructure
             Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
-        if isinstance(self.parts, (str, bytes)) or not hasattr(self.parts, "__iter__"):
+        if isinstance(self.parts, (str, bytes)) or not hasattr(self.parts, "__len__"):
             raise InputError(
                 f"group {self.name!r}: parts must be a sequence of models, got "
                 f"{type(self.parts).__name__}"
             )
-        if not self.parts:
+        if len(self.parts) == 0:  # not `not parts`: an array's truth value is ambiguous
             raise InputError(f"group {self.name!r}: needs at least one part")
         for j, p in enumerate(self.parts):
             if not isinstance(p, (Substructure, Model)):

@@ -198,9 +198,9 @@ def band_power(
         raise InputError(f"band_power: power is not finite (inf or NaN) at {int(bad.sum())} "
                          f"frequencies (first {w[np.argmax(bad)]:.6g} rad/s): its bands would "
                          "be too")
-    if how not in ("mean", "integral"):
+    if not isinstance(how, str) or how not in ("mean", "integral"):
         raise InputError(f"band_power: how must be 'mean' or 'integral', got {how!r}")
-    if partial not in ("drop", "keep"):
+    if not isinstance(partial, str) or partial not in ("drop", "keep"):
         raise InputError(f"band_power: partial must be 'drop' or 'keep', got {partial!r}")
     f = rad_to_hz(w)
     centres, lower, upper = band_edges(bands, f[0], f[-1])

@@ -338,7 +338,7 @@ def band_average_db(
     float
         ``10 log10(mean P_k / 1e-12 W)``.
     """
-    if over not in ("log", "linear"):
+    if not isinstance(over, str) or over not in ("log", "linear"):
         raise InputError(f"over must be 'log' or 'linear', got {over!r}")
     w = result.omega
     band = (w >= lo) & (w <= hi)

@@ -223,7 +223,7 @@ def random_power(
     >>> bool(np.allclose(rr.power(2), rr.power(1)))          # all of it into the damper
     True
     """
-    if convention not in ("peak", "rms"):
+    if not isinstance(convention, str) or convention not in ("peak", "rms"):
         raise InputError(f"random_power: convention must be 'peak' or 'rms', got {convention!r}")
     if isinstance(system, Assembly):
         if velocity_out is not None or force_out is not None:
@@ -346,7 +346,7 @@ class AssemblyRandomResult:
 
 
 def _random_assembly(asm: Assembly, S_FF, at, method, convention: str):
-    if method not in ("auto", "progressive", "direct"):
+    if not isinstance(method, str) or method not in ("auto", "progressive", "direct"):
         raise InputError(f"random_power: method must be one of auto, progressive, direct for "
                          f"an assembly, got {method!r}")
     system = asm.system()

@@ -176,7 +176,7 @@ def _assembly_task(models, omega, boundary, method, reduce):
     if boundary:
         raise InputError(f"sweep: an assembly carries its own loads; give no "
                          f"{', '.join(sorted(boundary))}")
-    if method not in ("auto", "progressive", "direct"):
+    if not isinstance(method, str) or method not in ("auto", "progressive", "direct"):
         raise InputError(f"sweep: method must be auto, progressive or direct for assemblies, "
                          f"got {method!r}")
     systems = []

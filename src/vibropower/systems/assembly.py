@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 
 from ..core.dofs import DofRef, check_name, format_ref, parse_ref
-from ..core.errors import BoundaryError, InputError, InterfaceError
+from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerError
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure
@@ -304,9 +304,7 @@ class Assembly:
         omega = self.grid()
         parts: list[Substructure] = []
         for name, item in self._items.items():
-            sub = item if isinstance(item, Substructure) else item.substructure(omega)
-            if not isinstance(sub, Substructure):
-                raise InputError(f"part {name!r}: its model did not return a Substructure")
+            sub = item if isinstance(item, Substructure) else _evaluate(item, omega, name)
             if sub.omega is not omega and (sub.omega.shape != omega.shape or not (
                 np.array_equal(sub.omega, omega)
                 or np.allclose(sub.omega, omega, rtol=1e-12, atol=0)
@@ -315,7 +313,8 @@ class Assembly:
                     f"part {name!r} has a different frequency grid ({_span(sub.omega)}) from "
                     f"the assembly's ({_span(omega)})"
                 )
-            parts.append(sub if sub.name == name else sub.renamed(name))
+            same = isinstance(sub.name, str) and sub.name == name  # a model's name may be any
+            parts.append(sub if same else sub.renamed(name))
         offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
         index = {p.name: i for i, p in enumerate(parts)}
         lookup = [{d: j for j, d in enumerate(p.dofs)} for p in parts]
@@ -463,13 +462,14 @@ class Assembly:
         """
         from ..solvers.assembly_solve import solve_system
 
-        if method not in ("auto", "progressive", "direct"):
+        # a string first: an array's `in` compares elementwise and raises ValueError
+        if not isinstance(method, str) or method not in ("auto", "progressive", "direct"):
             raise InputError(
                 f"method must be one of auto, progressive, direct, got {method!r}"
             )
-        if backend not in ("auto", "numpy", "numba"):
+        if not isinstance(backend, str) or backend not in ("auto", "numpy", "numba"):
             raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
-        if keep not in ("all", "power"):
+        if not isinstance(keep, str) or keep not in ("all", "power"):
             raise InputError(f"keep must be 'all' or 'power', got {keep!r}")
         chunk_size = count_argument(chunk_size, "chunk_size")
         with _gc_paused():
@@ -515,6 +515,23 @@ def _solve_power(system: System, method, check: bool, backend, chunk_size):
                           backend=" and ".join(sorted(set(backends))),
                           kept="power", power_values=(dof_p, part_p, p_in),
                           audit=_joined(reports) if reports else None)
+
+
+def _evaluate(model: Model, omega: np.ndarray, name: str) -> Substructure:
+    """``model.substructure(omega)`` within the memory limit; a raw error from a value its
+    own checks let through is an InputError naming the part, as in a chain."""
+    from ..core.limits import check_model_memory
+
+    check_model_memory(model, omega.size, f"part {name!r}")
+    try:
+        sub = model.substructure(omega)
+    except VibropowerError:
+        raise
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError, ArithmeticError) as exc:
+        raise InputError(f"part {name!r}: invalid value: {type(exc).__name__}: {exc}") from None
+    if not isinstance(sub, Substructure):
+        raise InputError(f"part {name!r}: its model did not return a Substructure")
+    return sub
 
 
 def _joined(reports):
