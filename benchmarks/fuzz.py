@@ -302,6 +302,30 @@ def _finite_outputs(out: Path) -> str | None:
     return None
 
 
+#: A case running longer than this is a hang (a FIFO read, a loop): a failure, seconds.
+HANG_SECONDS = 300
+
+
+class Hang(BaseException):
+    """Raised by the alarm of :func:`_time_limit` (not an Exception: main does not catch it)."""
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: int):
+    import signal
+
+    def alarm(signum, frame):
+        raise Hang(f"no answer after {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
 #: Model files of the last fuzz_models run that took over 30 s (reported, not failures).
 slow: list[str] = []
 
@@ -352,7 +376,8 @@ def fuzz_models(n: int, seed: int = 0, plots_every: int = 50,
             t0 = time.perf_counter()
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
                 try:
-                    status = main(argv)
+                    with _time_limit(HANG_SECONDS):
+                        status = main(argv)
                 except BaseException as exc:  # noqa: BLE001 - anything escaping main is a bug
                     status = f"raised {type(exc).__name__}: {exc}"
             dt = time.perf_counter() - t0

@@ -62,6 +62,29 @@ def _one_mass_assembly(extra=None):
     return a
 
 
+def _spectrum_file(header):
+    """read_spectrum of a two-row CSV with ``header``, in a fresh temporary directory."""
+    import tempfile
+    from pathlib import Path
+
+    from vibropower.core.spectra import read_spectrum
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "force.csv"
+        n = header.count(",")
+        path.write_text(header + "\n" + "\n".join(f"{w}," + ",".join(["1.0"] * n)
+                                                  for w in (1, 2)) + "\n")
+        return read_spectrum(path)
+
+
+def _fine_beam():
+    """M, K of a free-free steel beam of 3000 elements over 6 m (2 mm each)."""
+    from vibropower.models.fe import euler_bernoulli_beam
+
+    M, K, _ = euler_bernoulli_beam(3000, 6.0, 2.1e11, 2e-6, 7850.0, 2e-3)
+    return M, K
+
+
 def _uff(tmp=[]):  # noqa: B006  (one file for every UFF case)
     """A small universal file of one mobility, written once."""
     import tempfile
@@ -355,6 +378,13 @@ CASES = [
      lambda: _one_mass_assembly(vp.IsolatorSet(1e4, count=10**6, name="i")).solve(),
      MemoryLimitError,
      "part 'i': 2000000 terminal DOFs on 5 frequencies needs about"),
+    # issue 21, items 15 and 19
+    ("spectrum CSV with half a pair of columns", lambda: _spectrum_file("omega_rad_s,x_re,y_im"),
+     vp.InputError, "columns 'x_re' and 'y_im' (columns 2 and 3) are not one DOF's pair"),
+    ("FE shift lost to round-off (a fine mesh)",
+     lambda: vp.FEModel(*_fine_beam(), inputs=[0], shift=-1.0, name="fine").reduce(),
+     vp.InputError, "FE model 'fine': shift -1 (rad/s)^2 is lost to round-off in K - shift "
+     "M: the model's eigenvalue scale max K_ii / M_ii is 7.022e+17"),
     ("modal labels of the wrong length",
      lambda: vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="md", dofs=["a"]
                                   ).substructure(W), vp.InputError,
@@ -516,6 +546,12 @@ def test_fe_and_spectrum_paths_that_are_no_regular_file_say_what_they_are(tmp_pa
         read_spectrum(path)
     with pytest.raises(vp.InputError, match="stiffness file 'none.mtx' not found"):
         read_matrix(tmp_path / "none.mtx", "stiffness")
+    # the DOF label file too (the fuzz run of issue 21 hung on `dofs = "pipe"`)
+    from vibropower.io.fe_files import read_labels
+
+    with pytest.raises(vp.InputError, match=f"DOF label file .*k.mtx' is {said}, not a "
+                       "regular file"):
+        read_labels(path)
 
 
 def test_an_undamped_resonance_on_an_assemblys_grid_is_named():

@@ -118,6 +118,9 @@ def read_labels(path: str | Path) -> tuple[str, ...]:
     """
     path = Path(path)
     try:
+        kind = special_kind(path)  # a FIFO would block the read forever
+        if kind is not None:
+            raise InputError(f"DOF label file {str(path)!r} is {kind}, not a regular file")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(
