@@ -567,7 +567,11 @@ def _api_uff(rng: random.Random, scratch: Path):
             reciprocity=_arg(rng, False), interpolation=_arg(rng, "polar"))
         return None, sub.matrix
     sub = _random_model(rng)
-    sub = sub.substructure(W7) if hasattr(sub, "substructure") else sub
+    if hasattr(sub, "substructure"):
+        from vibropower.core.limits import check_model_memory
+
+        check_model_memory(sub, W7.size, "the model")  # as a chain does before evaluating
+        sub = sub.substructure(W7)
     out = write_uff(_arg(rng, scratch / "w.uff"), sub, binary=_arg(rng, True),
                     kind=_arg(rng, rng.choice(["mobility", "accelerance", "receptance"])))
     back = read_uff(out)

@@ -399,3 +399,17 @@ def test_the_extrapolation_warning_comes_before_wrote(tmp_path):
     wrote = [i for i, ln in enumerate(lines) if ln.startswith("wrote ")]
     assert len(warn) == 1 and len(wrote) == 1 and warn[0] < wrote[0], lines
     assert lines[warn[0]].startswith("vibropower: warning: ")
+
+
+def test_a_value_that_overflows_to_inf_is_refused(tmp_path):
+    """`4.11e3084...` in an ASCII dataset reads as inf: read_uff returned an FRF holding
+    it (found by the fuzz run of issue 21)."""
+    _write(tmp_path / "s.uff", _mobility(W))
+    lines = (tmp_path / "s.uff").read_text().splitlines()
+    i = next(i for i, ln in enumerate(lines) if ln.split()[:2] == ["0", "0"]) + 1
+    first = lines[i].split()[0]  # the first FRF's first real part
+    lines[i] = lines[i].replace(first, f"{' 4.1e3084':>{len(first)}}", 1)  # same width
+    (tmp_path / "s.uff").write_text("\n".join(lines) + "\n")
+    with pytest.raises(vp.InputError, match=r"s.uff: FRF 1: 1 of its 300 values are not "
+                       r"finite \(inf or NaN\), the first at 1 Hz: the file is damaged"):
+        read_uff(tmp_path / "s.uff")

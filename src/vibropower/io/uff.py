@@ -380,7 +380,14 @@ def read_uff(path: str | Path) -> UffFrf:
                            m.group("ref").strip() if m else None)
         if (rsp, ref) in entries:
             raise InputError(f"{where}: response {rsp!r} / reference {ref!r} appears twice")
-        data = factor * np.asarray(s["data"], dtype=complex)[dc:]
+        raw = np.asarray(s["data"], dtype=complex)[dc:]
+        bad = ~np.isfinite(raw)
+        if np.any(bad):  # "1e3084" reads as inf: an FRF of it would be taken as data
+            raise InputError(
+                f"{where}: {int(bad.sum())} of its {raw.size} values are not finite (inf "
+                f"or NaN), the first at {hz0 * x0[dc:][np.argmax(bad)]:.6g} Hz: the file is "
+                "damaged")
+        data = factor * raw
         jw = 1j * hz_to_rad(hz0 * x0[dc:])
         if kind == "displacement":
             data = data * jw
