@@ -4,7 +4,7 @@ Not a benchmark and not run by CI (``tests/test_fuzz.py`` runs a small version);
 closing numbers of issues 10 and 21 come from::
 
     python benchmarks/fuzz.py --models 10000 --api 1000
-    python benchmarks/fuzz.py --quick            # 300 files, 100 calls: a minute or so
+    python benchmarks/fuzz.py --quick            # 300 files, 100 calls: seconds
 
 The model files start from valid chains (every substructure type, all four cases), then
 assemblies (trees, a loop, joints of three, forces and prescribed velocities anywhere),
