@@ -227,9 +227,9 @@ def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
     err_shift = np.max(np.abs(shifted - ref)) / np.max(np.abs(ref))
     print(f"residual flexibility vs full eigendecomposition: {err:.2e} (inertia term "
           f"{err1:.2e}); from a shifted solve: {err_shift:.2e}")
-    # 5e-8 and 8e-11 when the kept modes were subtracted after the solve (issue 21 item
-    # 19); 6e-13 and 3e-12 bordered by every kept mode
-    assert err < 1e-10 and err1 < 1e-10
+    # 5e-8 and 8e-11 when the analytic kept-mode terms were subtracted after the solve;
+    # 6e-11 and 1.3e-10 with the computed x projected off the kept modes (issue 21 item 19)
+    assert err < 1e-9 and err1 < 1e-9
     assert err_shift > 100 * err
 
 

@@ -14,22 +14,25 @@ terminal mobility:
     With ``residual=True`` the static flexibility of the truncated modes is added at the
     terminals:
 
-        R = B^T X_t,  X_t = sum_(truncated) phi_n phi_n^T B / lambda_n,
+        R = B^T X_t,  X_t = sum_(truncated) phi_n phi_n^T B / lambda_n.
 
-    found from the system bordered by every kept mode ``Phi`` (rigid and elastic)
+    The elastic (inertia-relief) flexibility ``x = G_e B`` comes from the bordered system
 
-        [[K, M Phi], [Phi^T M, 0]] [x; c] = [B; 0],
+        [[K, M Phi_r], [Phi_r^T M, 0]] [x; c] = [B; 0],
 
-    whose solution satisfies ``K x = (I - M Phi Phi^T) B`` and ``Phi^T M x = 0``: the kept
-    modes' load is removed exactly and ``x = X_t`` carries none of their motion, so nothing
-    cancels (a residual from a shifted solve ``(K - sigma M)^-1`` instead subtracts the
-    rigid terms ``phi phi^T / |sigma|``, far larger than the elastic ones, and one from the
-    elastic flexibility less the kept elastic terms subtracts ``1 / lambda_1`` from
-    ``1 / lambda_(p+1)``: 65 % off on a 2000-element beam).  The truncated modes respond as
+    whose solution satisfies ``K x = (I - M Phi_r Phi_r^T) B`` and ``Phi_r^T M x = 0``:
+    the rigid-body load is removed exactly and ``x`` carries no rigid motion (a residual
+    from a shifted solve ``(K - sigma M)^-1`` instead subtracts the rigid terms
+    ``phi phi^T / |sigma|``, far larger than the elastic ones, and loses the residual to
+    round-off).  Then ``X_t = x - Phi Phi^T M x`` (twice): the kept modes' components
+    as computed are taken out, with the solve's round-off, which lies mostly along the
+    lowest modes (subtracting the analytic ``b b^T / lambda_n`` instead left that
+    round-off in ``R``: 65 % off on a 2000-element beam, whose ``K`` has a condition of
+    1e13).  The truncated modes respond as
     ``sum b b^T / (lambda - w^2) = R + w^2 R1 + O(w^4 / lambda^3)``; ``R1 = sum b b^T /
-    lambda^2 = X_t^T M X_t``
-    is added too unless ``residual="static"``: for a free-free beam with 30 modes it
-    cuts the error at the 20th elastic mode from ~7 % to under 1 % (tests/test_fe.py).  The
+    lambda^2 = X_t^T M X_t`` is added too unless ``residual="static"``: for a free-free
+    beam with 30 modes it cuts the error at the 20th elastic mode from ~7 % to under 1 %
+    (tests/test_fe.py).  The
     residual is damped by ``eta`` like the stiffness; viscous damping enters it to first
     order in frequency, ``- j w D`` with ``D = X_t^T C X_t`` (``sum b b^T 2 zeta / omega^3``
     for proportional damping; with ``damping_ratio`` a Rayleigh-Ritz estimate of it on
@@ -586,18 +589,16 @@ class FEModel:
             B = sp.csc_matrix(
                 (np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size)
             )
-            # Bordered by every kept mode, rigid and elastic: the solution x satisfies
-            # K x = (I - M Phi Phi^T) B and Phi^T M x = 0, so x is the truncated modes'
-            # static response itself, sum_trunc phi phi^T B / lambda.  Subtracting the
-            # kept modes from the elastic flexibility instead cancels terms 1 / lambda_1
-            # down to 1 / lambda_(p+1): on a fine mesh (a 2000-element free beam, K's
-            # condition 1e13) that lost R to round-off, 65 % off.  The border is scaled
-            # to K's entries so that the pivots see both.
-            mk = M @ phi
-            scale = float(abs(K).max()) / max(float(np.max(np.abs(mk))), 1e-300)
-            mk = mk * scale
-            A = sp.bmat([[K, sp.csc_matrix(mk)], [sp.csc_matrix(mk.T), None]], format="csc")
-            rhs = sp.vstack([B, sp.csc_matrix((p, idx.size))]).toarray()
+            if n_r:
+                # Bordered by the rigid-body modes: removes their load and motion exactly
+                # (a few dense columns; bordering by every kept mode as well would remove
+                # the elastic ones too, but SuperLU fills in: 35x slower on a 22500-DOF
+                # membrane, so they are projected out after the solve instead).
+                mr = M @ phi[:, :n_r]
+                A = sp.bmat([[K, sp.csc_matrix(mr)], [sp.csc_matrix(mr.T), None]], format="csc")
+                rhs = sp.vstack([B, sp.csc_matrix((n_r, idx.size))]).toarray()
+            else:
+                A, rhs = K.tocsc(), B.toarray()
             low = float(lam[~rigid][0])
             singular = (
                 f"{where}: the elastic flexibility is singular: K has a rigid-body mode "
@@ -617,7 +618,14 @@ class FEModel:
             if not np.all(np.isfinite(sol)) or resid > _SINGULAR_RESIDUAL:
                 raise InputError(f"{singular} (relative residual {resid:.2g} of the "
                                  "bordered solve)")
-            xt = sol[:n]  # the truncated modes' static response (M-orthogonal to the kept)
+            # The truncated modes' static response: x = G_e B less its components along
+            # the kept modes, as computed (x - Phi Phi^T M x, twice), not the analytic
+            # b b^T / lambda: the solve's round-off lies mostly along the lowest modes,
+            # and subtracting 1 / lambda_1 terms from it left the residual of a
+            # 2000-element beam 65 % off; the projection takes that round-off out too.
+            xt = sol[:n]
+            for _ in range(2):
+                xt = xt - phi @ (phi.T @ (M @ xt))
             R = _sym(xt[idx, :])
             # Their first frequency correction, sum_trunc b b^T / lambda^2 = xt^T M xt:
             # no second solve, and positive semi-definite by construction.
