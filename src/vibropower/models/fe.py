@@ -69,7 +69,8 @@ from ._checks import loss_factor as _loss_factor
 from ._checks import positive as _positive
 from ._checks import scalar as _scalar
 
-__all__ = ["FEModel", "RIGID_TOL", "RESIDUAL_RATIO", "euler_bernoulli_beam", "start_vector"]
+__all__ = ["FEModel", "RIGID_TOL", "RESIDUAL_RATIO", "SHIFT_SCALE", "euler_bernoulli_beam",
+           "start_vector"]
 
 #: A mode whose eigenvalue is below this times the largest kept eigenvalue is rigid; a
 #: negative eigenvalue beyond it (of ``K``, or of ``M`` relative to its largest) is an error.
