@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -226,7 +227,9 @@ def test_residual_flexibility_against_the_full_eigendecomposition(beam_fe):
     err_shift = np.max(np.abs(shifted - ref)) / np.max(np.abs(ref))
     print(f"residual flexibility vs full eigendecomposition: {err:.2e} (inertia term "
           f"{err1:.2e}); from a shifted solve: {err_shift:.2e}")
-    assert err < 1e-6 and err1 < 1e-6
+    # 5e-8 and 8e-11 when the analytic kept-mode terms were subtracted after the solve;
+    # 6e-11 and 1.3e-10 with the computed x projected off the kept modes (issue 21 item 19)
+    assert err < 1e-9 and err1 < 1e-9
     assert err_shift > 100 * err
 
 
@@ -546,3 +549,85 @@ def test_model_file_keys_modal_dofs_and_fe_damping_ratio(tmp_path):
         with pytest.raises(vp.ModelFileError, match=re.escape(needle)) as info:
             load_model(tmp_path / "m.toml")
         assert "\n" not in str(info.value)
+
+
+# -- issue 21, item 19: fine free-free meshes -----------------------------------------------
+@pytest.fixture(scope="module")
+def fine_beams():
+    """The free-free beam of these tests in 600, 2000 and 3000 elements (2 mm at 3000:
+    max K_ii / M_ii = 7e17), 30 modes with the residual."""
+    out = {}
+    for ne in (600, 2000, 3000):
+        M, K, labels = euler_bernoulli_beam(ne, L, E, I2, RHO, A)
+        out[ne] = FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=INPUTS, outputs=OUTPUTS,
+                          n_modes=30, name="fine")
+    return out
+
+
+def test_fine_free_free_mesh_reduces_with_the_residual_converged(fine_beams):
+    # Before: 2000 elements "elastic flexibility is singular ... raise n_modes" (a round-off
+    # residual of 2e-6 taken for a missed rigid mode), 3000 "cannot factorise K - shift M"
+    # (shift -1 lost against K's entries); and the residual from subtracting the kept
+    # modes was 65 % off at 2000 elements, 1.4 % at 600.
+    reds = {ne: fe.reduce() for ne, fe in fine_beams.items()}
+    assert all(r.n_rigid == 2 for r in reds.values())
+    for ne in (2000, 3000):
+        for key in ("residual", "residual_inertia"):
+            a, b = getattr(reds[ne], key), getattr(reds[600], key)
+            assert np.max(np.abs(a - b)) < 1e-4 * np.max(np.abs(b)), (ne, key)
+    assert reds[3000].eigenvalues[2] == pytest.approx(reds[600].eigenvalues[2], rel=1e-4)
+
+
+def test_fine_free_free_mesh_mobility_matches_the_analytic_beam(fine_beams):
+    w = np.geomspace(0.05 * OMEGA_EL[0], OMEGA_EL[19], 200)
+    y = fine_beams[3000].substructure(w).matrix
+    beam = vp.Beam("free-free", length=L, youngs_modulus=E, density=RHO, area=A,
+                   second_moment=I2, inputs=[0.0], outputs=[1.8, 6.0], n_modes=400,
+                   loss_factor=ETA).substructure(w).matrix
+    t = [0, 1, 3]  # the translations (the analytic slope converges slowly)
+    err = np.linalg.norm(y[:, t][:, :, t] - beam, axis=(1, 2)) / np.linalg.norm(beam, axis=(1, 2))
+    assert err.max() < 0.01  # measured 0.2 %, as 200 elements
+
+
+def test_a_shift_lost_to_round_off_is_refused_naming_it():
+    M, K, labels = euler_bernoulli_beam(3000, L, E, I2, RHO, A)
+    fe = FEModel(M, K, dofs=labels, inputs=["w@0"], shift=-1.0, name="fine")
+    with pytest.raises(vp.InputError, match=r"FE model 'fine': shift -1 \(rad/s\)\^2 is lost "
+                       r"to round-off in K - shift M: the model's eigenvalue scale max "
+                       r"K_ii / M_ii is 7.022e\+17, so give shift <= -1.4e\+05"):
+        fe.reduce()
+    assert FEModel(M, K, dofs=labels, inputs=["w@0"]).reduce().n_rigid == 2
+
+
+def test_exact_path_on_a_fine_damped_mesh_does_not_say_add_damping():
+    M, K, labels = euler_bernoulli_beam(3000, L, E, I2, RHO, A)
+    fe = FEModel(M, K, loss_factor=ETA, dofs=labels, inputs=["w@0"], method="exact",
+                 name="fine")
+    with pytest.raises(vp.InputError) as info:
+        fe.substructure(np.array([0.1]))
+    msg = str(info.value)
+    assert "add damping" not in msg and "use method='modal'" in msg
+    assert "singular to working precision at 0.1 rad/s although damped" in msg
+
+
+def test_a_matrix_file_ending_in_a_bare_exponent_is_refused_not_a_crash(tmp_path):
+    """`1 1 1e` at the end of a .mtx with no newline after: scipy 1.17's reader read past
+    the end and the process died of a segmentation fault (found by the fuzz run of
+    issue 21); it is now a clean error.  Run in a child process: a crash must not take
+    the test run with it."""
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "k.mtx"
+    path.write_text("%%MatrixMarket matrix coordinate real symmetric\n2 2 2\n1 1 1e")
+    code = ("import vibropower as vp\nfrom vibropower.io.fe_files import read_matrix\n"
+            f"try:\n    read_matrix({str(path)!r}, 'stiffness')\n"
+            "except vp.InputError as e:\n    print(e)\n")
+    env = dict(os.environ)
+    src = str(Path(vp.__file__).parents[1])  # this vibropower, wherever it is imported from
+    env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")])
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 0, (run.returncode, run.stderr[-500:])
+    assert run.stdout.startswith("cannot read stiffness file 'k.mtx': ")

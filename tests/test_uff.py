@@ -372,3 +372,44 @@ def test_a_directory_or_fifo_is_named_as_such(tmp_path):
             read_uff(tmp_path / "p.uff")
     with pytest.raises(vp.InputError, match="universal file 'none.uff' not found"):
         read_uff(tmp_path / "none.uff")
+
+
+def test_the_extrapolation_warning_comes_before_wrote(tmp_path):
+    """Issue 21, item 20: the run said 'wrote ...' and only then that the sweep ran past
+    the UFF data; the doubt now comes first."""
+    from vibropower.app.cli import main
+
+    _write(tmp_path / "s.uff", _mobility(W, eta=0.3), binary=1)
+    (tmp_path / "m.toml").write_text(
+        "[sweep]\nhz_min = 0.5\nhz_max = 200.0\npoints = 40\n"
+        '[[substructure]]\ntype = "uff"\nfile = "s.uff"\ninputs = ["1:z"]\n'
+        'outputs = ["2:z", "7:x"]\n'
+        '[[substructure]]\ntype = "isolators"\nstiffness = 1e5\nloss_factor = 0.1\ncount = 2\n'
+        "[boundary]\nforce_in = [1.0]\nvelocity_out = 0\n")
+    import contextlib
+    import io
+
+    both = io.StringIO()  # one stream, in the order written (as a terminal shows it)
+    with contextlib.redirect_stdout(both), contextlib.redirect_stderr(both):
+        status = main(["run", str(tmp_path / "m.toml"), "--out", str(tmp_path / "o"),
+                       "--no-plot"])
+    lines = both.getvalue().splitlines()
+    assert status == 0
+    warn = [i for i, ln in enumerate(lines) if "outside the data" in ln]
+    wrote = [i for i, ln in enumerate(lines) if ln.startswith("wrote ")]
+    assert len(warn) == 1 and len(wrote) == 1 and warn[0] < wrote[0], lines
+    assert lines[warn[0]].startswith("vibropower: warning: ")
+
+
+def test_a_value_that_overflows_to_inf_is_refused(tmp_path):
+    """`4.11e3084...` in an ASCII dataset reads as inf: read_uff returned an FRF holding
+    it (found by the fuzz run of issue 21)."""
+    _write(tmp_path / "s.uff", _mobility(W))
+    lines = (tmp_path / "s.uff").read_text().splitlines()
+    i = next(i for i, ln in enumerate(lines) if ln.split()[:2] == ["0", "0"]) + 1
+    first = lines[i].split()[0]  # the first FRF's first real part
+    lines[i] = lines[i].replace(first, f"{' 4.1e3084':>{len(first)}}", 1)  # same width
+    (tmp_path / "s.uff").write_text("\n".join(lines) + "\n")
+    with pytest.raises(vp.InputError, match=r"s.uff: FRF 1: 1 of its 300 values are not "
+                       r"finite \(inf or NaN\), the first at 1 Hz: the file is damaged"):
+        read_uff(tmp_path / "s.uff")
