@@ -459,3 +459,19 @@ def test_auto_falls_back_to_direct_when_the_audit_doubts(monkeypatch):
         bad = asm.solve(method="progressive")
     assert bad.method == "progressive"
     assert any("joint conditions do not hold" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_an_exactly_singular_progressive_tree_solve_names_its_frequencies(backend):
+    """method="progressive" on a tree exactly at an undamped resonance said "at some
+    frequency" (issue 21, item 15); it names the grid point, found by bisection."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    asm = vp.Assembly(np.array([10.0, 20.0, 30.0]))
+    for part in (vp.Mass(1.0, name="c"), vp.Spring(300.0, ports=1, name="s1"),
+                 vp.Spring(100.0, ports=1, name="s2")):  # 20^2 = 400: resonant at 20
+        asm.add(part)
+    asm.join("c.in1", "s1.in1", "s2.in1")
+    asm.force("c.in1", 1.0)
+    with pytest.raises(vp.SingularSystemError, match=r"exactly singular .* at 20 rad/s$"):
+        asm.solve(method="progressive", backend=backend)

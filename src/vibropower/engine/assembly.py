@@ -124,7 +124,11 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
             detail = str(exc) or "a step is exactly singular at some frequency"
             if method == "progressive":
                 if isinstance(exc, np.linalg.LinAlgError):
-                    raise SingularSystemError(f"progressive: {detail}") from None
+                    at = _singular_frequencies(system, lambda s: tree.solve_tree_own(
+                        s, tree.topology(s), backend))
+                    raise SingularSystemError(
+                        f"progressive: {detail.replace(' at some frequency', '')} at "
+                        f"{_where(system, at)} rad/s") from None
                 raise
             notes.append(f"progressive: {detail}")
     report = None
@@ -140,11 +144,9 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
                 F, V, rc = solve_assembly_direct(system)
         except np.linalg.LinAlgError:
             at = _singular_frequencies(system, solve_assembly_direct)
-            where = ", ".join(f"{system.omega[i]:.6g}" for i in at[:5]) + (
-                f" and {len(at) - 5} more" if len(at) > 5 else "")
             raise SingularSystemError(
                 "; ".join([*notes, f"direct: the assembled system is exactly singular at "
-                           f"{where} rad/s (an undamped resonance on the grid, or a part or "
+                           f"{_where(system, at)} rad/s (an undamped resonance on the grid, or a part or "
                            "group of parts that nothing holds: a free series element, a DOF "
                            "left undetermined?)"])
             ) from None
@@ -153,6 +155,12 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
         for msg in (report or result.check()).messages:
             warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=4)
     return result
+
+
+def _where(system, at: list[int]) -> str:
+    """The first five frequencies of ``at`` (indices), and how many more."""
+    return ", ".join(f"{system.omega[i]:.6g}" for i in at[:5]) + (
+        f" and {len(at) - 5} more" if len(at) > 5 else "")
 
 
 def _singular_frequencies(system, solve, lo: int = 0, hi: int | None = None) -> list[int]:
