@@ -146,9 +146,9 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
             at = _singular_frequencies(system, solve_assembly_direct)
             raise SingularSystemError(
                 "; ".join([*notes, f"direct: the assembled system is exactly singular at "
-                           f"{_where(system, at)} rad/s (an undamped resonance on the grid, or a part or "
-                           "group of parts that nothing holds: a free series element, a DOF "
-                           "left undetermined?)"])
+                           f"{_where(system, at)} rad/s (an undamped resonance on the grid, "
+                           "or a part or group of parts that nothing holds: a free series "
+                           "element, a DOF left undetermined?)"])
             ) from None
         result = AssemblyResult(system, F, V, "direct", rc, tuple(notes))
     if check:
