@@ -38,7 +38,7 @@ from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain, Method
 from ..systems.results import Result
 from ._fields import REQUIRED, Table, as_complex, type_name
-from .assembly_file import ASSEMBLY_SECTIONS, build_assembly
+from .assembly_file import ASSEMBLY_SECTIONS, RandomLoads, build_assembly, read_sources
 from .fe_files import FE_KEYS, fe_from_table
 from .uff import UFF_KEYS, uff_from_table
 
@@ -48,7 +48,7 @@ __all__ = ["ModelSpec", "load_model", "parse_model", "TYPES", "GRID_RTOL"]
 GRID_RTOL = 1e-9
 
 _TOP = ("title", "description", "sweep", "solve", "substructure", "boundary", "join", "force",
-        "velocity")
+        "velocity", "source")
 _SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing", "unit")
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
@@ -155,6 +155,10 @@ class ModelSpec:
     unit : str
         ``"hz"`` or ``"rad/s"``: the frequency unit of result files, plots and summaries
         (``[sweep] unit``; default ``"hz"`` for an ``hz_min``/``hz_max`` sweep).
+    random : RandomLoads or None
+        For an assembly file with random sources (``[[source]]`` with a
+        ``cross_spectrum``): the excited DOFs and their force cross-spectrum, for
+        :func:`vibropower.random_power`; :meth:`solve` refuses such a file.
     """
 
     path: Path
@@ -164,6 +168,7 @@ class ModelSpec:
     method: Method = "auto"
     assembly: Assembly | None = None
     unit: str = "rad/s"
+    random: RandomLoads | None = None
 
     @property
     def omega(self) -> np.ndarray:
@@ -190,6 +195,11 @@ class ModelSpec:
             Overrides the file's ``[solve] method``; see :meth:`vibropower.Chain.solve`.
         """
         m = method or self.method
+        if self.random is not None:
+            raise InputError(
+                f"{self.path.name}: its sources {', '.join(map(repr, self.random.names))} are "
+                "random (cross-spectra): solve with vibropower.random_power(spec.assembly, "
+                "spec.random.csd, at=spec.random.at)")
         if self.assembly is not None:
             if m in ("emm", "eim"):
                 raise InputError(
@@ -303,19 +313,23 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             "method", "auto", METHODS
         ))
     entries = top.tables("substructure", None)
-    if not entries:
+    has_sources = "source" in top
+    if not entries and not has_sources:
         raise ModelFileError(f"{fname}: no [[substructure]] tables: a chain needs at least one")
     models = [
         _substructure(entry, f"{fname}: substructure {i + 1}", f"S{i + 1}", path.parent)
-        for i, entry in enumerate(entries)
+        for i, entry in enumerate(entries or [])
     ]
+    sources = read_sources(top, fname, path.parent, _substructure) if has_sources else []
     if omega is None:
-        grids = [m for m in _walk(models) if isinstance(m, _Data) or getattr(m, "is_data", False)]
-        if not grids:
+        grids = [m for m in _walk([*models, *(s.model for s in sources)])
+                 if isinstance(m, _Data) or getattr(m, "is_data", False)]
+        if not grids and not sources:
             raise ModelFileError(
                 f"{fname}: missing [sweep] table (needed unless a data substructure gives the grid)"
             )
-        omega = grids[0].omega
+        # a measured part's grid, else the first source's blocked forces'
+        omega = grids[0].omega if grids else sources[0].omega
     subs = []
     for i, model in enumerate(models):
         where = f"{fname}: substructure {i + 1} ({model.name!r})"
@@ -335,9 +349,11 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
                 f"{fname}: [boundary] is for a chain; an assembly ([[join]], [[force]], "
                 "[[velocity]]) gives its sources as [[force]] and [[velocity]]"
             )
-        asm = build_assembly(top, fname, subs, omega)
+        for src in sources:
+            check_model_memory(src.model, omega.size, src.where)
+        asm, random = build_assembly(top, fname, subs, omega, sources)
         return ModelSpec(path=path, title=title, chain=None, method=method, assembly=asm,
-                         unit=_sweep_unit(top, fname))
+                         unit=_sweep_unit(top, fname), random=random)
     try:
         chain = Chain(subs)
     except InputError as exc:
