@@ -6,6 +6,7 @@
     vibropower raft [--out DIR] [--points N] [--raft-omega1 W ...] [--set NAME=VALUE ...]
     vibropower run MODEL.toml [--out DIR] [--method M] [--contributions NAME [--band LO HI]]
     vibropower optimise MODEL.toml --objective TARGET [--band LO HI] --vary PATH[:LO:HI] ...
+    vibropower blocked-forces CONFIG.toml [--out DIR] [--no-plot]
 
 Exit status: 0 on success (also when stdout is closed early, ``| head``), 2 for bad
 input or a model too large (one line ``vibropower: error: ...`` on stderr), 130 on Ctrl-C,
@@ -39,7 +40,7 @@ from ..solvers import METHODS
 __all__ = ["main", "build_parser"]
 
 PROG = "vibropower"
-_COMMANDS = ("raft", "run", "dofs", "optimise", "optimize")
+_COMMANDS = ("raft", "run", "dofs", "optimise", "optimize", "blocked-forces")
 
 
 class _UsageError(Exception):
@@ -187,7 +188,42 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
+    b = sub.add_parser(
+        "blocked-forces",
+        help="blocked forces (ISO 20270) or interface forces (TPA) from measured files",
+        description="Invert measured FRFs for the forces that explain operational responses "
+        "(vibropower.blocked_forces; the configuration's keys are in docs/sources.md); "
+        "writes blocked-forces.csv, inverse.csv, validation.csv and blocked-forces.png.",
+    )
+    b.add_argument("config", type=Path, metavar="CONFIG.toml", help="the configuration")
+    b.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: ./<config name>-results)")
+    b.add_argument("--no-plot", "--no-plots", dest="no_plot", action="store_true",
+                   help="do not draw blocked-forces.png")
+    b.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
+    )
     return p
+
+
+def _run_blocked_forces(args) -> int:
+    from ..io.atomic import atomic_write_set
+    from .blocked_forces import load_config, run_config
+
+    cfg = load_config(args.config)
+    plt = None if args.no_plot else _matplotlib()
+    note = ("matplotlib is not installed (pip install 'vibropower[plot]'): no plot"
+            if not args.no_plot and plt is None else None)
+    out: Path = args.out if args.out is not None else Path(f"{args.config.stem}-results")
+    writers, summary, fig = run_config(cfg, plot=plt is not None)
+    try:
+        written = atomic_write_set(out, writers)
+    finally:
+        if fig is not None and plt is not None:
+            plt.close(fig)
+    _warnings_before_summary(args, note)
+    print(f"{summary}\nwrote {', '.join(p.name for p in written)} to {out}/")
+    return 0
 
 
 def _run_dofs(args) -> int:
@@ -292,7 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.simplefilter("always")
             args._caught, args._seen = caught, set()  # for _warnings_before_summary
             run = {"raft": _run_raft, "run": _run_model, "dofs": _run_dofs,
-                   "optimise": _run_optimise, "optimize": _run_optimise}[args.command]
+                   "optimise": _run_optimise, "optimize": _run_optimise,
+                   "blocked-forces": _run_blocked_forces}[args.command]
             status = run(args)
             sys.stdout.flush()  # a closed pipe (| head) shows here, not at interpreter exit
         _warnings_before_summary(args)  # those of the run's last steps
@@ -533,10 +570,12 @@ def _run_model(args) -> int:
     from ..io.output import interfaces_npz_writer, power_csv_writer
 
     spec = load_model(args.model)
-    result = spec.solve(method=args.method)
     unit = args.unit or spec.unit
     args._unit = unit  # for the warnings main() prints after the run
     out: Path = args.out if args.out is not None else Path(f"{args.model.stem}-results")
+    if spec.random is not None:
+        return _run_random(args, spec, out, unit)
+    result = spec.solve(method=args.method)
     if spec.assembly is not None:
         return _run_assembly(args, spec, result, out, unit)
     from ..systems.results import Result
@@ -656,6 +695,51 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u}\n"
         + _band_note(args, unit)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
+    )
+    return 0
+
+
+def _run_random(args, spec, out: Path, unit: str) -> int:
+    """An assembly file with random sources: mean power densities by part, power.csv."""
+    from ..io.atomic import atomic_write_set
+    from ..io.output import csv_writer
+    from ..studies.random_excitation import AssemblyRandomResult, random_power
+
+    for flag, given in (("--contributions", args.contributions), ("--bands", args.bands),
+                        ("--format netcdf", args.format == "netcdf")):
+        if given:
+            raise InputError(f"{flag} is for deterministic runs; {spec.path.name} has random "
+                             "sources (cross_spectrum): their run writes power.csv of mean "
+                             "power densities")
+    method = args.method or spec.method
+    if method in ("emm", "eim"):
+        raise InputError(f"{spec.path.name}: method {method!r} is a chain solver; an assembly "
+                         "file takes 'auto', 'progressive' or 'direct'")
+    rr = random_power(spec.assembly, spec.random.csd, at=list(spec.random.at),
+                      method="direct" if method == "direct" else "auto")
+    assert isinstance(rr, AssemblyRandomResult)  # an assembly's random result
+    psd, p_in = rr.powers(), rr.input_power()
+    if not (np.all(np.isfinite(psd)) and np.all(np.isfinite(p_in))):
+        raise InputError(f"{spec.path.name}: the mean power densities are not finite: "
+                         "nothing written")
+    cols = ["omega_rad_s", *(["frequency_Hz"] if unit == "hz" else []), "input_psd",
+            *(f"{n}_psd" for n in rr.names)]
+    freq = [rr.omega, *([rr.omega / (2 * np.pi)] if unit == "hz" else [])]
+    written = atomic_write_set(out, {"power.csv": csv_writer(
+        cols, np.column_stack([*freq, p_in, psd]))})
+    w, u = (rr.omega / (2 * np.pi), "Hz") if unit == "hz" else (rr.omega, "rad/s")
+    top = int(np.argmax(np.max(psd, axis=0)))
+    i1, it = int(np.argmax(p_in)), int(np.argmax(psd[:, top]))
+    _warnings_before_summary(args)
+    print(
+        f"{spec.title}: assembly of {_plural(len(rr.names), 'substructure')}, random sources "
+        f"{', '.join(spec.random.names)}, {_plural(w.size, 'frequency', 'frequencies')} "
+        f"{w[0]:g} to {w[-1]:g} {u}\n"
+        f"  mean input power density at its peak: {p_in[i1]:.4g} W per unit bandwidth at "
+        f"{w[i1]:.4g} {u}\n"
+        f"  most absorbed by one part: {rr.names[top]!r}, {psd[it, top]:.4g} W per unit "
+        f"bandwidth at {w[it]:.4g} {u}\n"
+        f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     return 0
 
