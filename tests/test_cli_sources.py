@@ -212,14 +212,17 @@ BAD = {
         "(excitation force)"),
     "mismatched labels (a response the operational data lack)": (
         lambda p: {"responses": [*INDICATORS, "1:z"], "inverse": ""},
-        "bench.toml: blocked_forces: responses 'running' lack the FRF's response DOFs '1:z'"),
+        "bench.toml: [operational] spectrum 'running' has no response at '1:z', which [frf] "
+        "responses names (it has 5:z, 6:z, 7:z, 8:z, 9:z, 10:z)"),
     "mismatched labels (validate names no FRF response)": (
         lambda p: {"inverse": 'validate = ["3:z"]'},
-        "bench.toml: blocked_forces: validate names '3:z', not a response of FRF 'bench'"),
+        "bench.toml: [inverse]: validate names '3:z', not one of [frf] responses (5:z, 6:z, "
+        "7:z, 8:z, 9:z, 10:z)"),
     "mismatched grids": (
         lambda p: {"operational": _shifted_grid(p)},
-        "bench.toml: the frequency grids of FRF 'bench' (125.664..2513.27 rad/s) and "
-        "responses 'running-shifted' (126.92..2538.41 rad/s) differ"),
+        "bench.toml: the frequency grids of [frf] file 'bench' (125.664..2513.27 rad/s) and "
+        "[operational] spectrum 'running-shifted' (126.92..2538.41 rad/s) differ: first "
+        "difference at index 0"),
     "a singular FRF at some frequency": (
         lambda p: {"frf": _singular_frf(p), "inverse": 'regularisation = "none"'},
         "bench.toml: blocked_forces: FRF 'bench-singular' has rank < 4 over 55.22..55.22 Hz "

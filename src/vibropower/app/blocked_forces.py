@@ -35,7 +35,7 @@ import numpy as np
 from ..core.errors import InputError, ModelFileError, VibropowerError
 from ..core.files import special_kind
 from ..core.frequency import rad_to_hz
-from ..core.measured import FRF, FRF_QUANTITIES, CrossSpectrum, Spectrum
+from ..core.measured import FRF, FRF_QUANTITIES, CrossSpectrum, Spectrum, check_grids
 from ..core.spectra import read_labelled_spectrum
 from ..io._fields import REQUIRED, Table, type_name
 from ..sources.inverse import CONDITION_LIMIT, RULES, BlockedForces, blocked_forces
@@ -268,7 +268,32 @@ def load_config(path: str | Path) -> BlockedForcesConfig:
     frf = _frf(top, fname, path.parent)
     responses = _operational(top, fname, path.parent)
     options = _inverse(top, fname)
+    _check_together(fname, frf, responses, options)
     return BlockedForcesConfig(path, title, frf, responses, options)
+
+
+def _check_together(fname: str, frf: FRF, responses: Spectrum | CrossSpectrum,
+                    options: dict) -> None:
+    """The tables agree: one grid, every FRF response measured, validation DOFs among
+    the FRF's responses (each refusal naming the tables)."""
+    key = "cross_spectrum" if isinstance(responses, CrossSpectrum) else "spectrum"
+    ops = f"[operational] {key}"
+    try:
+        check_grids(frf.omega, responses.omega, f"[frf] file {frf.name!r}",
+                    f"{ops} {responses.name!r}")
+    except InputError as exc:
+        raise ModelFileError(f"{fname}: {exc}") from None
+    missing = [d for d in frf.responses if d not in responses.dofs]
+    if missing:
+        raise ModelFileError(
+            f"{fname}: {ops} {responses.name!r} has no response at "
+            f"{', '.join(map(repr, missing))}, which [frf] responses names (it has "
+            f"{', '.join(responses.dofs)})"[:300])
+    unknown = [d for d in options["validate"] if d not in frf.responses]
+    if unknown:
+        raise ModelFileError(
+            f"{fname}: [inverse]: validate names {', '.join(map(repr, unknown))}, not one of "
+            f"[frf] responses ({', '.join(frf.responses)})"[:300])
 
 
 def forces_csv_writer(bf: BlockedForces) -> Writer:
