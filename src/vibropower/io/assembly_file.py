@@ -319,9 +319,9 @@ def build_assembly(top: Table, fname: str, subs: list, omega: np.ndarray,
             )
         _call(t.where, asm.join, *refs)
     if not top.tables("force", []) and not top.tables("velocity", []) and not sources:
-        raise ModelFileError(f"{fname}: no [[force]], [[velocity]] or [[source]]: nothing "
-                             "drives the assembly (give a force or a prescribed velocity at "
-                             "a DOF, or a source)")
+        raise ModelFileError(f"{fname}: no [[force]] or [[velocity]]: nothing drives the "
+                             "assembly (give a force or a prescribed velocity at a DOF, or a "
+                             "[[source]])")
     for section, method in (("force", asm.force), ("velocity", asm.velocity)):
         for j, entry in enumerate(top.tables(section, [])):
             t = Table(entry, f"{fname}: {section} {j + 1}", ("dof", "value"))
