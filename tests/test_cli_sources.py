@@ -392,6 +392,20 @@ def test_a_source_section_gives_the_power_of_vp_source(tmp_path, capsys, mobilit
     assert "assembly of 6 substructures" in capsys.readouterr().out
 
 
+def test_the_forces_file_may_list_the_dofs_in_any_order(tmp_path):
+    """Forces are matched to the mobility by label, not by column position."""
+    f, _ = _source_files(tmp_path)
+    _spectrum_csv(tmp_path / "reversed.csv", W, f[:, ::-1], INTERFACE[::-1])
+    powers = []
+    for file in ("forces.csv", "reversed.csv"):
+        model = tmp_path / "floor.toml"
+        model.write_text(_receiver_text(forces=f'blocked_forces = "{file}"'))
+        out = tmp_path / f"out-{file}"
+        assert main(["run", str(model), "--out", str(out), "--no-plot"]) == 0
+        powers.append(read_power_csv(out / "power.csv")[1])
+    assert np.array_equal(powers[0], powers[1])
+
+
 def test_blocked_forces_output_runs_as_a_source_on_a_receiver(tmp_path, capsys):
     """The ISO 20270 route by files: forces from the bench, then the source on a floor."""
     cfg, f = _setup(tmp_path)

@@ -444,8 +444,12 @@ def run_config(cfg: BlockedForcesConfig, plot: bool = True) -> tuple[dict[str, W
     opts = dict(cfg.options)
     try:
         bf = blocked_forces(cfg.frf, cfg.responses, **opts)
-    except VibropowerError as exc:
-        raise type(exc)(f"{cfg.path.name}: {exc}") from None
+    except VibropowerError as exc:  # the same kind of error, saying which file
+        try:
+            named = type(exc)(f"{cfg.path.name}: {exc}")
+        except TypeError:  # an error class with arguments of its own: as it is
+            raise exc from None
+        raise named from None
     finite = np.isfinite(bf.values)
     if not np.all(finite):  # the writers never write a non-finite number
         raise InputError(f"{cfg.path.name}: the blocked forces are not finite at "
