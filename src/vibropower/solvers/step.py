@@ -27,6 +27,7 @@ terms of the force ``F_(k+1) - Q`` that ``S_k``'s outputs carry.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -197,6 +198,7 @@ def condense(
     rcond: bool = True,
     force: np.ndarray | None = None,
     small_r: int | None = None,
+    solve: Callable[..., tuple] | None = None,
 ) -> StepResult:
     """One progressive step through ``b``: see the module docstring.
 
@@ -216,6 +218,10 @@ def condense(
     small_r : int, optional
         Pivot blocks up to this size use frequency-last elimination
         (``OPTIONS["small_r"]``).
+    solve : callable, optional
+        ``solve(A, B, C, extra) -> (X, P, rcond)``, the batched small solve of a mobility
+        step (the tree's, which may run on the compiled kernel); default
+        :func:`._linalg.schur_step`.
 
     Returns
     -------
@@ -240,7 +246,11 @@ def condense(
         assert b.m22 is not None
         rk = b.m21.shape[2]
         rhs = (b.m21, tail) if m else b.m21  # joined once by schur_step (with its probe)
-        X, P, rc = schur_step(b.m22 + Me, rhs, b.m12, fro(Me) if rcond else None, small_r)
+        if solve is not None:
+            B = np.concatenate(rhs, axis=2) if m else b.m21
+            X, P, rc = solve(b.m22 + Me, B, b.m12, fro(Me))
+        else:
+            X, P, rc = schur_step(b.m22 + Me, rhs, b.m12, fro(Me) if rcond else None, small_r)
         return StepResult(b.m11 - P[:, :, :rk], P[:, :, rk:], X, rc)
     # shunt (the dual of a series element)
     C = b.compliance

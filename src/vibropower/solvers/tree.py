@@ -40,6 +40,7 @@ import numpy as np
 from ..core.errors import InputError
 from . import backends
 from ._linalg import OPTIONS, _probe, fro, matvec, schur_step
+from .step import StepBlocks, condense
 
 __all__ = ["Topology", "topology", "solve_tree"]
 
@@ -603,17 +604,15 @@ def _mobility_step(Y, i, L, e, Yc, g, Fe, steps: _Steps):
         st.X = np.zeros((nf, 0, ni + 1), dtype=complex)
         st.Me, st.u = np.ascontiguousarray(_block(Y, i, i)), Yie_F
         return st, np.ones(nf)
-    A = _block(Y, L, L) + Yc
-    if not i:  # the root: Y_LL + Y_c cancels near a resonance of the whole system
-        X, rck = steps.solve(A, rhs0[..., None], fro(Yc))
-        st.X = X
-        return st, rck
-    B = np.concatenate([_block(Y, L, i), rhs0[..., None]], axis=2)
-    X, P, rck = steps.schur(A, B, _block(Y, i, L), fro(Yc))
-    st.X = X
-    st.Me = _block(Y, i, i) - P[:, :, :ni]
-    st.u = P[:, :, ni] + Yie_F
-    return st, rck
+    # the chain's EMM step with m22 -> Y_LL and M_e -> Y_c (the root's i is empty: its
+    # Y_LL + Y_c, which cancels near a resonance of the whole system, is rated the same)
+    b = StepBlocks("mobility", "", m11=_block(Y, i, i), m12=_block(Y, i, L),
+                   m21=_block(Y, L, i), m22=_block(Y, L, L))
+    res = condense(b, Yc, rhs0[..., None], solve=steps.schur)
+    st.X = res.matrix  # A^-1 [Y_Li | rhs0]
+    st.Me = res.equivalent_mobility
+    st.u = res.tail[:, :, 0] + Yie_F
+    return st, res.rcond
 
 
 def _impedance_step(Z, i, L, e, Yc, g, Fe, steps: _Steps):
