@@ -703,6 +703,8 @@ _OBJECTIVE_METHODS = ("weights", "power_value", "value", "chain_rule", "sources"
 
 def check_objective(objective) -> None:
     """Refuse what is not an objective (a string, a number) in one line."""
+    if _composite(objective):
+        return
     missing = [m for m in _OBJECTIVE_METHODS if not callable(getattr(objective, m, None))]
     if missing:
         shown = repr(objective) if isinstance(objective, (str, int, float)) else ""
@@ -710,6 +712,11 @@ def check_objective(objective) -> None:
             "objective must be a vibropower.design.MeanPower (or an object with "
             f"{', '.join(_OBJECTIVE_METHODS)}), got {type(objective).__name__} {shown}".rstrip()
         )
+
+
+def _composite(objective) -> bool:
+    """An objective that evaluates itself from ``evaluate`` (:class:`Robust`, ...)."""
+    return callable(getattr(objective, "evaluate", None)) and not isinstance(objective, type)
 
 
 def check_parameters(x, what: str = "x") -> dict:
@@ -764,6 +771,8 @@ def evaluate(
     step = float(step)
     x = check_parameters(x)
     check_objective(objective)
+    if _composite(objective):  # Robust, WorstCase: built on evaluations of their own
+        return objective.evaluate(build, x, step=step, adjoint=adjoint, **solve_kw)
     if not callable(build):
         raise InputError(f"build must be a callable build(x) returning a Chain or an "
                          f"Assembly, got {type(build).__name__}")
