@@ -24,7 +24,8 @@ import numpy as np
 from ..core import providers
 from ..core.errors import InputError, UncertaintyError
 from ..design.objectives import MeanPower
-from ..models._derivatives import choose
+from ..design.robust import Tolerance, tolerance
+from ..models._derivatives import choose, get_parameter
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
            "objective_std", "check_sigma"]
@@ -148,14 +149,16 @@ def _kernels(result, objective, adjoint: str) -> list:
     return chain_sensitivities(result, objective, adjoint)[1]
 
 
-def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
-    """``sigma`` as ``{name: float >= 0}``; a name not in ``known`` is a one-line
+def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, Tolerance]:
+    """``sigma`` as ``{name: Tolerance}``; a name not in ``known`` is a one-line
     :class:`~vibropower.core.errors.ParameterError` with "did you mean".
 
     Parameters
     ----------
-    sigma : mapping of str to float or None
-        Absolute standard deviations, each in its parameter's unit.
+    sigma : mapping of str to float, tuple or Tolerance, or None
+        Per parameter a number (an absolute standard deviation, normal, in the
+        parameter's unit) or a short form of :func:`vibropower.design.tolerance`:
+        ``("relative", r)``, ``("uniform", a)``, ``("uniform relative", r)``.
     known : sequence of str, optional
         The names allowed.
     what : str
@@ -170,14 +173,7 @@ def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
     for k, v in sigma.items():
         if known is not None:
             choose([k], list(known), what)
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            f = float("nan")
-        if isinstance(v, bool) or not (np.isfinite(f) and f >= 0):
-            raise UncertaintyError(f"{what}[{k!r}] must be a standard deviation >= 0 (an "
-                                   f"absolute one, in the parameter's unit), got {v!r}")
-        out[k] = f
+        out[k] = tolerance(v, f"{what}[{k!r}]")
     return out
 
 
@@ -206,7 +202,8 @@ def _pieces(result, kernels, frf: bool, tolerances, models, names):
             m = models[by_name[part]]
             known = m.parameter_names() if hasattr(m, "parameter_names") else ()
             choose([param], list(known), f"tolerances: part {part!r}")
-            keys.append((by_name[part], param, tolerances[ref]))
+            keys.append((by_name[part], param,
+                         tolerances[ref].std(get_parameter(m, param))))
         omega = np.asarray(result.omega)
         for p, param, sigma in keys:
             s = kernels[p]
@@ -384,7 +381,7 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
 
     sig = check_sigma(sigma, list(x))
     ev = evaluate(build, x, objective, **solve_kw)
-    var = sum((ev.grad[k] * s) ** 2 for k, s in sig.items())
+    var = sum((ev.grad[k] * s.std(x[k])) ** 2 for k, s in sig.items())
     parts = _parts(ev.result)
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")

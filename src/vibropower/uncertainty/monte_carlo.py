@@ -145,7 +145,7 @@ def monte_carlo(
         def make():
             xs = dict(x)
             for k, s in sig.items():
-                xs[k] = x[k] + s * rng.standard_normal()
+                xs[k] = float(s.draw(x[k], rng))
             return _with_frf_noise(build(xs), rng, frf)
     elif isinstance(system, (Assembly, Chain)):
         if sigma:
@@ -168,7 +168,7 @@ def monte_carlo(
         def make():
             new = list(models)
             for k, param, v0, s in draws:
-                new[k] = with_parameter(new[k], param, v0 + s * rng.standard_normal())
+                new[k] = with_parameter(new[k], param, float(s.draw(v0, rng)))
             if isinstance(system, Assembly):
                 return _with_frf_noise(system.replaced(dict(zip(names, new, strict=True))),
                                        rng, frf)
