@@ -15,6 +15,12 @@ File formats
     ``names``        unicode ``(n,)``: substructure names in chain order
     ``case``         int, the paper's boundary case 1-4; ``method``: unicode, the solver used
 
+When a part of the result carries a matrix variance (a measured part,
+:attr:`~vibropower.Substructure.variance`), every power column ``<col>`` gains a
+``<col>_std`` column, its first-order standard deviation in W (``res.power_std``), after
+all the columns above: the positional columns do not move.  With no variance nothing
+changes.
+
 For an assembly (a model file with ``[[join]]``, ``[[force]]``, ``[[velocity]]``):
 
 ``power.csv``
@@ -44,6 +50,7 @@ __all__ = [
     "dofs_power_csv_writer",
     "dofs_npz_writer",
     "require_finite",
+    "has_variance",
     "power_header",
     "csv_writer",
     "power_csv_writer",
@@ -125,10 +132,29 @@ def require_finite(result) -> None:
             )
 
 
+def has_variance(result) -> bool:
+    """Whether a part of a solved chain or assembly carries a matrix variance.
+
+    Parameters
+    ----------
+    result : vibropower.Result or AssemblyResult
+        A solved chain or assembly.
+    """
+    parts = result.system.parts if hasattr(result, "system") else result.substructures
+    return any(getattr(p, "variance", None) is not None for p in parts)
+
+
+def _with_std(columns: list[str], table: list, stds: list[tuple[str, np.ndarray]]):
+    """``columns`` and ``table`` with ``<col>_std`` columns appended after the others."""
+    return [*columns, *(f"{c}_std" for c, _ in stds)], [*table, *(s for _, s in stds)]
+
+
 def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s") -> Writer:
     """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default).
 
-    With ``unit="hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+    With ``unit="hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.  When a
+    substructure carries a variance, ``P1_W_std ...`` follow the powers
+    (``result.power_std(k)``, W).
 
     Parameters
     ----------
@@ -149,7 +175,20 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
     m = P.shape[1] if n_interfaces is None else int(n_interfaces)
     head, cols = _frequency_columns(result.omega, unit)
     header = [*head, *power_header(m)[1:]]
-    return csv_writer(header, np.column_stack([*cols, P[:, :m]]))
+    table = [*cols, P[:, :m]]
+    if has_variance(result):
+        header, table = _with_std(header, table, [
+            (header[len(head) + k - 1], _std_or_zero(result, k, P[:, k - 1]))
+            for k in range(1, m + 1)])
+    return csv_writer(header, np.column_stack(table))
+
+
+def _std_or_zero(result, k: int, p: np.ndarray) -> np.ndarray:
+    """``result.power_std(k)``; zeros at an interface that carries no power (a blocked
+    end: no derivative to take)."""
+    if not np.any(p != 0):
+        return np.zeros(p.shape)
+    return result.power_std(k)
 
 
 def interfaces_npz_writer(result) -> Writer:
@@ -239,7 +278,9 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     """``omega``, the input power and the net power into each part of an assembly result.
 
     Columns ``omega_rad_s[, frequency_Hz], input_power_W, <part>_W ...``: the power all
-    external sources deliver, then each part's in :attr:`names` order.
+    external sources deliver, then each part's in :attr:`names` order; when a part
+    carries a variance, ``input_power_W_std, <part>_W_std ...`` after them
+    (``input_power_std()``, ``power_into_std(name)``, W).
 
     Parameters
     ----------
@@ -256,7 +297,12 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     require_finite(result)
     head, cols = _frequency_columns(result.omega, unit)
     columns = [*head, "input_power_W", *(f"{n}_W" for n in result.names)]
-    return csv_writer(columns, np.column_stack([*cols, result.input_power(), result.powers()]))
+    table = [*cols, result.input_power(), result.powers()]
+    if has_variance(result):
+        columns, table = _with_std(columns, table, [
+            ("input_power_W", result.input_power_std()),
+            *((f"{n}_W", result.power_into_std(n)) for n in result.names)])
+    return csv_writer(columns, np.column_stack(table))
 
 
 def reported_dofs(result) -> list[int]:
@@ -271,6 +317,9 @@ def reported_dofs(result) -> list[int]:
 def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     """``omega`` and the power at every joined, forced or prescribed DOF.
 
+    When a part carries a variance, ``<name.dof>_W_std`` columns follow
+    (``result.power_std(ref)``, W).
+
     Parameters
     ----------
     result : vibropower.systems.assembly_result.AssemblyResult
@@ -283,7 +332,11 @@ def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     refs = result.dofs
     head, cols = _frequency_columns(result.omega, unit)
     columns = [*head, *(f"{refs[g]}_W" for g in idx)]
-    return csv_writer(columns, np.column_stack([*cols, result.dof_powers()[:, idx]]))
+    table = [*cols, result.dof_powers()[:, idx]]
+    if has_variance(result):
+        columns, table = _with_std(columns, table, [
+            (f"{refs[g]}_W", result.power_std(refs[g])) for g in idx])
+    return csv_writer(columns, np.column_stack(table))
 
 
 def dofs_npz_writer(result) -> Writer:
