@@ -111,6 +111,10 @@ class BandPower:
         ``"mean"`` or ``"integral"``.
     labels : tuple of str
         Nominal mid-band frequencies, e.g. ``"31.5"``.
+    std : numpy.ndarray or None
+        Standard deviations of ``values``, same shape and unit, when the spectrum's were
+        given (:func:`band_power`'s ``std``,
+        :func:`vibropower.uncertainty.band_power_std`); else None.
     """
 
     centres_hz: np.ndarray
@@ -120,6 +124,27 @@ class BandPower:
     coverage: np.ndarray
     how: str
     labels: tuple[str, ...]
+    std: np.ndarray | None = None
+
+    def interval(self, z: float = 1.96) -> tuple[np.ndarray, np.ndarray]:
+        """The normal confidence interval ``values -+ z std`` (1.96: 95 %).
+
+        Parameters
+        ----------
+        z : float
+            Standard deviations either side, > 0.
+
+        Returns
+        -------
+        lower, upper : numpy.ndarray
+            Shape of ``values``; the lower end is not clipped at zero.
+        """
+        if self.std is None:
+            raise InputError("BandPower.interval: these band values carry no std (give "
+                             "band_power std= or use uncertainty.band_power_std)")
+        if not (np.isfinite(z) and z > 0):
+            raise InputError(f"BandPower.interval: z must be a number > 0, got {z!r}")
+        return self.values - z * self.std, self.values + z * self.std
 
 
 def _cumulative(f: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -144,6 +169,7 @@ def band_power(
     bands: str = "third-octave",
     how: str = "mean",
     partial: str = "drop",
+    std: np.ndarray | None = None,
 ) -> BandPower:
     """Octave or third-octave band values of a power spectrum on a sweep.
 
@@ -171,6 +197,10 @@ def band_power(
     bands : {"third-octave", "octave"}
     how : {"mean", "integral"}
     partial : {"drop", "keep"}
+    std : array_like, optional
+        Standard deviations of ``power``, same shape, W, independent across lines: the
+        band values' are then ``sqrt(sum_f L_bf^2 std_f^2)`` (``P_b = sum_f L_bf P_f``,
+        this integral's weights), in :attr:`BandPower.std`.
 
     Returns
     -------
@@ -211,10 +241,22 @@ def band_power(
         full = coverage >= 1 - 1e-9
         centres, lower, upper, lo, hi = (a[full] for a in (centres, lower, upper, lo, hi))
         coverage = np.ones(centres.size)
-    cum = _cumulative(f, p)
-    values = _integral_to(f, p, cum, hi) - _integral_to(f, p, cum, lo)
-    if how == "mean":
-        values = values / (hi - lo).reshape((-1,) + (1,) * (p.ndim - 1))
+    def integrate(q: np.ndarray) -> np.ndarray:
+        cum = _cumulative(f, q)
+        out = _integral_to(f, q, cum, hi) - _integral_to(f, q, cum, lo)
+        if how == "mean":
+            out = out / (hi - lo).reshape((-1,) + (1,) * (q.ndim - 1))
+        return out
+
+    values = integrate(p)
+    band_std = None
+    if std is not None:
+        s = np.asarray(std, dtype=float)
+        if s.shape != p.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise InputError(f"band_power: std must be finite, >= 0 and of power's shape "
+                             f"{p.shape}, got shape {s.shape}")
+        L = integrate(np.eye(w.size))  # (nb, nf): P_b = L @ P
+        band_std = np.sqrt((L**2) @ (s**2).reshape(w.size, -1)).reshape(values.shape)
     counts = np.searchsorted(f, hi, side="right") - np.searchsorted(f, lo, side="left")
     sparse = counts < 2
     if np.any(sparse):
@@ -226,7 +268,8 @@ def band_power(
             stacklevel=2,
         )
     return BandPower(
-        centres, lower, upper, values, coverage, how, tuple(nominal_label(c) for c in centres)
+        centres, lower, upper, values, coverage, how, tuple(nominal_label(c) for c in centres),
+        band_std,
     )
 
 
@@ -287,7 +330,8 @@ def bands_csv_writer(bp: BandPower, names):
     ``names`` label the columns of ``bp.values`` (e.g. ``P1_W``); values at ``%.17g``.
     The last column is the band's nominal mid-band frequency as the standard writes it
     (``"31.5"``, ``"500"``): last, so that the numbered columns before it keep their
-    places.
+    places.  When ``bp.std`` is set, ``<name>_std`` columns (the standard deviations,
+    same unit) follow it, after every column above.
 
     Parameters
     ----------
@@ -305,13 +349,16 @@ def bands_csv_writer(bp: BandPower, names):
     if table.shape[1] != len(columns) - 1 or len(bp.labels) != table.shape[0]:
         raise ValueError(f"band table of shape {table.shape} does not fit {len(columns)} "
                          f"columns and {len(bp.labels)} labels")
+    stds = (np.zeros((table.shape[0], 0)) if bp.std is None
+            else np.asarray(bp.std).reshape(table.shape[0], -1))
+    columns += [f"{n}_std" for n in names] if bp.std is not None else []
 
     def write(fh) -> None:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")  # quotes a name only if it needs it
         w.writerow(columns)
-        for row, label in zip(table, bp.labels, strict=True):
-            w.writerow([*(f"{v:.17g}" for v in row), label])
+        for row, label, sd in zip(table, bp.labels, stds, strict=True):
+            w.writerow([*(f"{v:.17g}" for v in row), label, *(f"{v:.17g}" for v in sd)])
         fh.write(buf.getvalue().encode("utf-8"))
 
     return write

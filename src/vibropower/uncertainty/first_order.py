@@ -16,6 +16,7 @@ K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -252,7 +253,9 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     Returns
     -------
     bands : vibropower.studies.bands.BandPower
-        The nominal band values (W, or W Hz for ``"integral"``).
+        The nominal band values (W, or W Hz for ``"integral"``), ``std`` set (so that
+        :func:`~vibropower.studies.bands.bands_csv_writer` writes ``_std`` columns and
+        ``bands.interval()`` gives the confidence interval).
     std : numpy.ndarray
         ``(nb,)``, their standard deviations, same unit.
     """
@@ -276,7 +279,8 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     vb = (L**2) @ var
     for sigma, dp in lines:
         vb = vb + (sigma * (L @ dp)) ** 2
-    return bp, np.sqrt(vb)
+    std = np.sqrt(vb)
+    return dataclasses.replace(bp, std=std), std
 
 
 def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = "auto",
