@@ -115,6 +115,7 @@ def plot_power(
     title: str | None = None,
     labels: Sequence[str] | None = None,
     unit: Literal["rad/s", "hz"] = "rad/s",
+    std: bool | None = None,
     **kwargs: Any,
 ) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot interface power levels of a solved chain.
@@ -134,6 +135,10 @@ def plot_power(
         One legend entry per interface drawn; default ``"P_k into <name>"``.
     unit : {"rad/s", "hz"}
         Unit of the x axis: angular frequency (default) or frequency in Hz.
+    std : bool, optional
+        Shade ``P -+ 2 sigma`` (first order, ``result.power_std(k)``, the measured parts'
+        FRF noise) about each line, in dB (the lower edge clipped at the axis floor).
+        Default: when a substructure carries a variance.
     **kwargs
         Passed on to ``ax.plot`` for every line (e.g. ``color``, ``linestyle``).
 
@@ -142,7 +147,7 @@ def plot_power(
     fig : matplotlib.figure.Figure
     ax : matplotlib.axes.Axes
     lines : list of matplotlib.lines.Line2D
-        One per interface, in order.
+        One per interface, in order (a shaded band is in ``ax.collections``).
 
     Examples
     --------
@@ -170,6 +175,7 @@ def plot_power(
     interfaces = list(interfaces)
     if labels is not None and len(labels) != len(interfaces):
         raise InputError(f"plot_power: {len(labels)} labels for {len(interfaces)} interfaces")
+    shade = _has_variance(result) if std is None else bool(std)
     fig, ax = _axes(ax)
     lines = []
     floor = _floor([result.power(k) for k in interfaces])
@@ -189,6 +195,8 @@ def plot_power(
             x, _levels(result.power(k), floor, f"P_{k}"), label=label, **style, **kwargs
         )
         lines.append(line)
+        if shade:
+            _shade(ax, x, result.power(k), result.power_std(k), floor, line)
     _label_axes(ax, title)
     if hz:
         ax.set_xlabel("frequency $f$ (Hz)")
@@ -202,6 +210,7 @@ def plot_spectra(
     styles: Sequence[str] | None = None,
     title: str | None = None,
     unit: Literal["rad/s", "hz"] = "rad/s",
+    stds: Mapping[str, np.ndarray] | None = None,
     **kwargs: Any,
 ) -> tuple[Figure, Axes, list[Line2D]]:
     """Plot named power spectra (W) as levels in dB re 1e-12 W.
@@ -220,6 +229,9 @@ def plot_spectra(
         Axes title.
     unit : {"rad/s", "hz"}
         Frequency axis: angular frequency (default) or Hz.
+    stds : mapping of str to array_like, optional
+        Standard deviations (W, ``(nf,)``) of some of ``powers``, by the same labels: each
+        is shaded as ``P -+ 2 sigma`` in dB, in its line's colour.
     **kwargs
         Passed to ``ax.plot``.
 
@@ -230,6 +242,11 @@ def plot_spectra(
     """
     if not isinstance(unit, str) or unit not in ("rad/s", "hz"):
         raise InputError(f"plot_spectra: unit must be 'rad/s' or 'hz', got {unit!r}")
+    stds = dict(stds or {})
+    unknown = set(stds) - set(powers)
+    if unknown:
+        raise InputError(f"plot_spectra: stds for spectra not drawn: "
+                         f"{', '.join(map(repr, sorted(unknown)))}")
     fig, ax = _axes(ax)
     lines = []
     floor = _floor(powers.values())
@@ -238,6 +255,8 @@ def plot_spectra(
         style = styles[i] if styles is not None else "-"
         (line,) = ax.plot(x, _levels(p, floor, repr(label)), style, label=label, **kwargs)
         lines.append(line)
+        if label in stds:
+            _shade(ax, x, p, stds[label], floor, line)
     _label_axes(ax, title)
     if unit == "hz":
         ax.set_xlabel("frequency $f$ (Hz)")
@@ -320,7 +339,9 @@ def plot_parts(result, names=None, ax=None, **kwargs):
         Axes to draw into.
     **kwargs
         ``title`` (str, shown as plain text), ``unit`` (``"rad/s"`` or ``"hz"``, as
-        :func:`plot_spectra`) and keywords for ``ax.plot``.
+        :func:`plot_spectra`), ``std`` (bool: shade ``P -+ 2 sigma`` of every spectrum,
+        first order, ``input_power_std()`` and ``power_into_std(name)``; default when a
+        part carries a variance) and keywords for ``ax.plot``.
 
     Returns
     -------
@@ -328,13 +349,35 @@ def plot_parts(result, names=None, ax=None, **kwargs):
         As :func:`plot_power`.
     """
     title = kwargs.pop("title", None)
+    std = kwargs.pop("std", None)
     p_in = result.input_power()
     if names is None:
         names = absorbing_parts(result)
     spectra = {"input (all sources)": p_in}
     spectra.update({f"into {n}": result.power_into(n) for n in names})
+    stds = None
+    if (_has_variance(result) if std is None else bool(std)):
+        stds = {"input (all sources)": result.input_power_std()}
+        stds.update({f"into {n}": result.power_into_std(n) for n in names})
     styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
-    return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title, **kwargs)
+    return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title,
+                        stds=stds, **kwargs)
+
+
+def _has_variance(result) -> bool:
+    """Whether a part of a solved chain or assembly carries a matrix variance."""
+    parts = result.system.parts if hasattr(result, "system") else result.substructures
+    return any(getattr(p, "variance", None) is not None for p in parts)
+
+
+def _shade(ax, x, p, s, floor: float, line) -> None:
+    """Fill between the levels of ``p - 2 s`` and ``p + 2 s`` in ``line``'s colour."""
+    p = np.asarray(p, dtype=float)
+    s = np.asarray(s, dtype=float)
+    lo = power_db(np.maximum(p - 2 * s, floor), floor=floor)
+    hi = power_db(np.maximum(p + 2 * s, floor), floor=floor)
+    ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.25, linewidth=0,
+                    label="_nolegend_")
 
 
 # fills the slots of vibropower.core.providers (the lower layers call them)
