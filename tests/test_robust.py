@@ -86,8 +86,8 @@ def test_relative_and_uniform_tolerances_agree_with_monte_carlo():
     sP = vu.power_into_std(a, "s", tolerances=tol)
     mc = vu.monte_carlo(a, 2000, seed=4, refs=["s"], tolerances=tol)
     ratio = sP / mc.std("s")
-    assert np.all(np.abs(ratio - 1) < 0.08), ratio
-    assert np.median(np.abs(ratio - 1)) < 0.03
+    assert np.all(np.abs(ratio - 1) < 0.04), ratio     # measured: 1.9 %, median 0.2 %
+    assert np.median(np.abs(ratio - 1)) < 0.01
 
 
 def test_bad_tolerances_are_refused_in_one_line():

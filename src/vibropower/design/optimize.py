@@ -128,7 +128,9 @@ def minimize(
     x0 : mapping of str to float
         Start values; their keys are the parameters varied.
     objective : MeanPower or compatible
-        Use ``db=True`` for a better scaled problem.
+        Use ``db=True`` for a better scaled problem.  A :class:`~vibropower.design.Robust`
+        or :class:`~vibropower.design.WorstCase` (any object with ``evaluate(build, x,
+        **kw)``) is evaluated by that method.
     bounds : mapping of str to (lo, hi), optional
         Simple bounds (``None`` for unbounded); e.g. positions kept on the raft.
     constraints : sequence

@@ -106,7 +106,9 @@ class Tolerance:
         nominal : float
             The parameter's nominal value.
         rng : numpy.random.Generator
+            The random generator drawn from.
         size : int or tuple of int, optional
+            Shape of the draws; one float when omitted.
         """
         s = self._scale(nominal)
         if self.distribution == "uniform":
@@ -295,7 +297,7 @@ class WorstCase:
 
     The points ``d_s`` are the box's centre, its ``2^m`` corners when ``2^m <= samples``
     (``m`` parameters) and uniform draws inside it up to ``samples`` in all, the same at
-    every ``x`` (``seed``): the maximum is then a smooth function of ``x`` almost
+    every ``x`` (the same random seed): the maximum is then a smooth function of ``x`` almost
     everywhere, its gradient the adjoint gradient at the worst point (Danskin), with a
     relative box moving with ``x``.  One evaluation costs ``samples`` gradients.  A
     sampled maximum is a lower bound of the box's true maximum.
