@@ -155,3 +155,23 @@ def test_plots_shade_two_sigma_where_parts_carry_variances():
     fig, ax, lines = chain().plot_power(interfaces=[1, 2], std=False)
     assert not ax.collections
     plt.close(fig)
+
+
+def test_band_bars_carry_two_sigma_error_bars_in_db():
+    import matplotlib.pyplot as plt
+
+    from vibropower.studies.bands import plot_bands
+
+    w = vp.hz_to_rad(np.geomspace(20.0, 2000.0, 400))
+    p = np.full(400, 1e-6)
+    bp = band_power(w, p, "octave", std=np.full(400, 1e-7))
+    fig, ax, bars = plot_bands(bp)
+    err = bars[0].errorbar
+    assert err is not None
+    segs = err.lines[2][0].get_segments()
+    top = np.array([s[:, 1].max() for s in segs])
+    np.testing.assert_allclose(top, vp.power_db(bp.values + 2 * bp.std), rtol=1e-12)
+    plt.close(fig)
+    fig, ax, bars = plot_bands(band_power(w, p, "octave"))
+    assert bars[0].errorbar is None
+    plt.close(fig)

@@ -276,6 +276,10 @@ def band_power(
 def plot_bands(bp: BandPower, names=None, ax=None, title: str | None = None):
     """Bar chart of band levels, dB re 1e-12 W, one group of bars per band.
 
+    When ``bp.std`` is set, each bar carries an error bar from ``P - 2 sigma`` to
+    ``P + 2 sigma`` in dB (the lower end at the bars' floor where ``P - 2 sigma`` is below
+    it).
+
     Parameters
     ----------
     bp : BandPower
@@ -307,9 +311,17 @@ def plot_bands(bp: BandPower, names=None, ax=None, title: str | None = None):
     # Bars rise from a floor below the lowest level, so that all of them show.
     levels = power_db(vals)
     floor = 10.0 * np.floor(np.min(levels) / 10.0) - 10.0
+    yerr = [None] * m
+    if bp.std is not None:  # P -+ 2 sigma in dB, the lower end clipped at the floor
+        sd = np.asarray(bp.std).reshape(vals.shape)
+        tiny = 10.0 ** (floor / 10.0) * 1e-12
+        lo = power_db(np.maximum(vals - 2 * sd, tiny))
+        hi = power_db(vals + 2 * sd)
+        yerr = [np.vstack([np.maximum(levels[:, j] - np.maximum(lo[:, j], floor), 0.0),
+                           hi[:, j] - levels[:, j]]) for j in range(m)]
     bars = [
         ax.bar(x + (j - (m - 1) / 2) * width, levels[:, j] - floor, width, bottom=floor,
-               label=names[j])
+               label=names[j], yerr=yerr[j], capsize=2 if yerr[j] is not None else 0)
         for j in range(m)
     ]
     ax.set_xticks(x, bp.labels, rotation=90 if x.size > 12 else 0)
