@@ -101,6 +101,10 @@ def test_bad_tolerances_are_refused_in_one_line():
         design.evaluate(spring_mass, {"k": 2e4, "eta": 0.05}, design.Robust(OBJ, {"kk": 1.0}))
     with pytest.raises(vp.InputError, match="Robust.k"):
         design.Robust(OBJ, {"k": 1.0}, k=-1)
+    with pytest.raises(vp.InputError, match="Robust.k"):
+        design.Robust(OBJ, {"k": 1.0}, k="two")
+    with pytest.raises(vp.InputError, match="Robust.step"):
+        design.Robust(OBJ, {"k": 1.0}, step=0.5)
 
 
 # -- the robust raft ----------------------------------------------------------------------

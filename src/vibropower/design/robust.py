@@ -214,10 +214,15 @@ class Robust:
 
     def __post_init__(self) -> None:
         _inner(self.objective)
-        if isinstance(self.k, bool) or not (np.isfinite(float(self.k)) and self.k >= 0):
-            raise InputError(f"Robust.k must be a number >= 0, got {self.k!r}")
-        if not (np.isfinite(self.step) and 0 < self.step < 0.1):
-            raise InputError(f"Robust.step must be in (0, 0.1), got {self.step!r}")
+        for name, ok in (("k", lambda v: v >= 0), ("step", lambda v: 0 < v < 0.1)):
+            v = getattr(self, name)
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                f = float("nan")
+            if isinstance(v, bool) or not (np.isfinite(f) and ok(f)):
+                want = ">= 0" if name == "k" else "in (0, 0.1)"
+                raise InputError(f"Robust.{name} must be a number {want}, got {v!r}")
 
     def std(self, build, x: Mapping[str, float], **kw) -> tuple[float, float]:
         """``(J, sigma_J)`` at ``x``: the nominal objective and its standard deviation.

@@ -311,7 +311,7 @@ def plot_bands(bp: BandPower, names=None, ax=None, title: str | None = None):
     # Bars rise from a floor below the lowest level, so that all of them show.
     levels = power_db(vals)
     floor = 10.0 * np.floor(np.min(levels) / 10.0) - 10.0
-    yerr = [None] * m
+    yerr: list[np.ndarray | None] = [None] * m
     if bp.std is not None:  # P -+ 2 sigma in dB, the lower end clipped at the floor
         sd = np.asarray(bp.std).reshape(vals.shape)
         tiny = 10.0 ** (floor / 10.0) * 1e-12
