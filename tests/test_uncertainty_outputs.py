@@ -152,6 +152,9 @@ def test_plots_shade_two_sigma_where_parts_carry_variances():
     fig, ax, lines = chain().plot_power(interfaces=[1, 2])
     assert len(ax.collections) == 2
     plt.close(fig)
+    fig, ax, lines = chain().plot_power(interfaces=[1, 2, 3])   # the blocked end: no band
+    assert len(ax.collections) == 2
+    plt.close(fig)
     fig, ax, lines = chain().plot_power(interfaces=[1, 2], std=False)
     assert not ax.collections
     plt.close(fig)

@@ -195,7 +195,7 @@ def plot_power(
             x, _levels(result.power(k), floor, f"P_{k}"), label=label, **style, **kwargs
         )
         lines.append(line)
-        if shade:
+        if shade and np.any(result.power(k) != 0):  # a blocked end has no spread
             _shade(ax, x, result.power(k), result.power_std(k), floor, line)
     _label_axes(ax, title)
     if hz:
