@@ -16,6 +16,7 @@ K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -24,7 +25,8 @@ import numpy as np
 from ..core import providers
 from ..core.errors import InputError, UncertaintyError
 from ..design.objectives import MeanPower
-from ..models._derivatives import choose
+from ..design.robust import Tolerance, tolerance
+from ..models._derivatives import choose, get_parameter
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
            "objective_std", "check_sigma"]
@@ -148,14 +150,16 @@ def _kernels(result, objective, adjoint: str) -> list:
     return chain_sensitivities(result, objective, adjoint)[1]
 
 
-def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
-    """``sigma`` as ``{name: float >= 0}``; a name not in ``known`` is a one-line
+def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, Tolerance]:
+    """``sigma`` as ``{name: Tolerance}``; a name not in ``known`` is a one-line
     :class:`~vibropower.core.errors.ParameterError` with "did you mean".
 
     Parameters
     ----------
-    sigma : mapping of str to float or None
-        Absolute standard deviations, each in its parameter's unit.
+    sigma : mapping of str to float, tuple or Tolerance, or None
+        Per parameter a number (an absolute standard deviation, normal, in the
+        parameter's unit) or a short form of :func:`vibropower.design.tolerance`:
+        ``("relative", r)``, ``("uniform", a)``, ``("uniform relative", r)``.
     known : sequence of str, optional
         The names allowed.
     what : str
@@ -170,14 +174,7 @@ def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, float]:
     for k, v in sigma.items():
         if known is not None:
             choose([k], list(known), what)
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            f = float("nan")
-        if isinstance(v, bool) or not (np.isfinite(f) and f >= 0):
-            raise UncertaintyError(f"{what}[{k!r}] must be a standard deviation >= 0 (an "
-                                   f"absolute one, in the parameter's unit), got {v!r}")
-        out[k] = f
+        out[k] = tolerance(v, f"{what}[{k!r}]")
     return out
 
 
@@ -206,7 +203,8 @@ def _pieces(result, kernels, frf: bool, tolerances, models, names):
             m = models[by_name[part]]
             known = m.parameter_names() if hasattr(m, "parameter_names") else ()
             choose([param], list(known), f"tolerances: part {part!r}")
-            keys.append((by_name[part], param, tolerances[ref]))
+            keys.append((by_name[part], param,
+                         tolerances[ref].std(get_parameter(m, param))))
         omega = np.asarray(result.omega)
         for p, param, sigma in keys:
             s = kernels[p]
@@ -255,7 +253,9 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     Returns
     -------
     bands : vibropower.studies.bands.BandPower
-        The nominal band values (W, or W Hz for ``"integral"``).
+        The nominal band values (W, or W Hz for ``"integral"``), ``std`` set (so that
+        :func:`~vibropower.studies.bands.bands_csv_writer` writes ``_std`` columns and
+        ``bands.interval()`` gives the confidence interval).
     std : numpy.ndarray
         ``(nb,)``, their standard deviations, same unit.
     """
@@ -279,7 +279,8 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     vb = (L**2) @ var
     for sigma, dp in lines:
         vb = vb + (sigma * (L @ dp)) ** 2
-    return bp, np.sqrt(vb)
+    std = np.sqrt(vb)
+    return dataclasses.replace(bp, std=std), std
 
 
 def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = "auto",
@@ -384,7 +385,7 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
 
     sig = check_sigma(sigma, list(x))
     ev = evaluate(build, x, objective, **solve_kw)
-    var = sum((ev.grad[k] * s) ** 2 for k, s in sig.items())
+    var = sum((ev.grad[k] * s.std(x[k])) ** 2 for k, s in sig.items())
     parts = _parts(ev.result)
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")
