@@ -277,7 +277,11 @@ def test_random_mobility_trees_compiled_equals_numpy_and_reference(tree):
         a.system, a.forces, a.velocities, a.method, a.rcond).check().messages
 
 
-def test_a_kernel_that_cannot_be_built_falls_back_to_the_numpy_steps(monkeypatch):
+def test_a_kernel_that_cannot_be_built_falls_back_to_the_numpy_steps(monkeypatch,
+                                                                     fresh_numba):
+    """Under backend="auto" a tree kernel that cannot be built warns once and the numpy
+    steps run (the backend marked broken, as the chain's); backend="numba" insists: a
+    BackendError, as on the chain path (it warned and ran numpy)."""
     from numba.core.errors import NumbaError
 
     import vibropower.solvers._numba_small as small
@@ -292,9 +296,11 @@ def test_a_kernel_that_cannot_be_built_falls_back_to_the_numpy_steps(monkeypatch
     monkeypatch.setattr(small, "audit_batch", broken)
     assert good.check().messages == ()  # the numpy audit passes instead
     monkeypatch.setattr(small, "tree_batch", broken)
-    with pytest.warns(RuntimeWarning, match="compiled tree kernel failed to build"):
-        res = asm.solve(backend="numba")
-    assert res.own_power is None and res.method == "progressive"
+    with pytest.raises(vp.BackendError, match="backend='numba': the compiled tree kernel"):
+        asm.solve(backend="numba")
+    with vp.options(numba=True), pytest.warns(RuntimeWarning, match="failed to build here"):
+        res = asm.solve()
+    assert res.own_power is None and res.method == "progressive" and res.backend == "numpy"
     compare(res, parts, joins, forces, velocities, tol=1e-10)
 
 
@@ -351,7 +357,8 @@ def test_workers_split_the_frequencies_and_agree_bit_for_bit():
     a, b = runs[1], runs[2]
     assert a.own_power is not None and b.own_power is not None  # the kernel ran both
     with vp.options(workers=2):
-        assert len(_ranges(nf, {"stotal": 100})) == 2  # the split really happened
+        kernel = vp.solvers.backends.get("numba").chain()
+        assert len(_ranges(kernel, nf, {"stotal": 100})) == 2  # the split really happened
     for x, y in ((a.forces, b.forces), (a.velocities, b.velocities),
                  (a.own_power, b.own_power)):
         assert np.array_equal(x, y)

@@ -1,5 +1,7 @@
 """The compiled (numba) EMM kernel against the numpy paths and the direct solve."""
 
+import warnings
+
 import numpy as np
 import pytest
 from chains import boundary, max_rel_diff, random_chain, random_model_chain
@@ -382,3 +384,30 @@ def test_the_start_solve_keeps_its_rcond_at_any_scale():
                           backend="numba", method="emm", check=False)
         rc.append(res.matrices["rcond"].min())
     assert rc[0] < 1e-10 and rc[1] < 1e-6
+
+
+def test_the_deprecated_key_warns_at_the_line_that_set_it_and_settings_hash():
+    """Each way of setting numba_work names the caller's line; a snapshot hashes (its
+    cost model is not compared); clear() starts a fresh cost model."""
+    from vibropower.solvers import OPTIONS, options
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        saved = OPTIONS["cost_model"]
+        try:
+            OPTIONS["numba_work"] = 4e8
+            OPTIONS.update(numba_work=4e8)
+            OPTIONS.snapshot(numba_work=4e8)
+            with options(numba_work=4e8):
+                pass
+        finally:
+            OPTIONS["cost_model"] = saved
+    deps = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+    assert len(deps) == 4 and {w.filename for w in deps} == {__file__}
+    assert hash(OPTIONS.snapshot()) == hash(OPTIONS.snapshot())
+    from vibropower.solvers.settings import Options
+
+    fresh = Options()
+    fresh["cost_model"].pay(5.0)
+    fresh.clear()
+    assert fresh["cost_model"].rent == 0.0

@@ -92,12 +92,20 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
         )
 
 
+def _solved_by(result):
+    """The registered backend that solved ``result``, or None."""
+    return backends.get(result.backend) if result.backend in backends.names() else None
+
+
 def _compiled_passes(result, jm):
     """``scales``, ``through`` and the joint residuals in one compiled pass (the formulas
-    of the numpy code above; numba is loaded already when a result carries own_power)."""
-    numba = backends.get("numba")
-    small, chain = numba.small(), numba.chain()
-    assert small is not None and chain is not None  # own_power came from the kernel
+    of the numpy code above), on the backend that solved ``result``; None where it has
+    none (the numpy passes then run)."""
+    solved = _solved_by(result)
+    small = None if solved is None else solved.small()
+    chain = None if solved is None else solved.chain()
+    if small is None or chain is None or not hasattr(small, "audit_batch"):
+        return None
     audit_batch, run_all, split = small.audit_batch, chain.run_all, chain.split
     system = result.system
     nf = result.omega.size
@@ -166,12 +174,11 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if own is not None:
             # a result of the compiled tree kernel: the same quantities, compiled; its
             # own-matrix power 1/2 Re(f^H Y f) formed where the kernel computed Y f
-            from numba.core.errors import NumbaError
-
+            solved = _solved_by(result)
             try:
                 fast = _compiled_passes(result, jm)
-            except NumbaError:  # cannot be built here: the numpy passes below
-                fast = None
+            except getattr(None if solved is None else solved.chain(), "BUILD_ERRORS", ()):
+                fast = None  # cannot be built here: the numpy passes below
         if fast is not None:
             scales, through, v_res, f_res = fast
             absorbed[:] = own

@@ -34,6 +34,11 @@ __all__ = [
     "RCOND_TOL",
     "POWER_TOL",
     "POWER_FLOOR",
+    "Findings",
+    "AuditSummary",
+    "audit_arrays",
+    "report",
+    "summarise",
 ]
 
 _EPS = np.finfo(float).eps
@@ -372,6 +377,17 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
     Every one is a function of its frequency alone, so the findings of frequency chunks,
     concatenated, are those of the whole sweep: a result that keeps only the powers is
     audited chunk by chunk as it is solved (:func:`report` words them).
+
+    Parameters
+    ----------
+    result : vibropower.systems.results.Result
+        A solved chain.
+    balance_tol : float
+        Balance residual above which a substructure is flagged.
+
+    Returns
+    -------
+    Findings
     """
     subs = result.substructures
     nf, n = result.omega.size, len(subs)
@@ -593,7 +609,27 @@ def report(omega, subs, method, a: Findings | AuditSummary, rcond,
            balance_tol: float = BALANCE_TOL, rcond_tol: float = RCOND_TOL) -> CheckReport:
     """The :class:`CheckReport` of :func:`audit_arrays`' findings ``a``, or of an
     :class:`AuditSummary` (its arrays then the per-frequency summaries of
-    :func:`summarise`)."""
+    :func:`summarise`).
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        The sweep, rad/s.
+    subs : sequence of Substructure
+        The chain's substructures (their names word the messages).
+    method : str
+        The solver that ran.
+    a : Findings or AuditSummary
+        What the audit found.
+    rcond : numpy.ndarray or None
+        ``(nf,)``: the solve's conditioning estimate.
+    balance_tol, rcond_tol : float
+        The tolerances (the messages' thresholds).
+
+    Returns
+    -------
+    CheckReport
+    """
     if isinstance(a, AuditSummary):
         none = np.zeros(0, np.int64)
         flagged = [(k, a.res_max[k], np.concatenate(a.bad.get(k, [none])), a.d_min[k],

@@ -101,12 +101,7 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
                 F, V, rc, used, chain_notes, ran = solve_as_chain(system, chain, method,
                                                                   check, backend)
             except BackendError as exc:
-                if not chosen:
-                    raise
-                # the kernel failed to build here: warn once and solve on numpy, as the
-                # chain solver does under backend="auto"
-                backends.get("numba").failed(exc)
-                backend = "numpy"
+                backend = _numpy_after(exc, chosen, backend)
                 F, V, rc, used, chain_notes, ran = solve_as_chain(system, chain, method,
                                                                   check, backend)
             notes.extend(chain_notes)
@@ -117,7 +112,11 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
     if result is None and method != "direct" and not topo.loop:
         try:
             with np.errstate(all="ignore"):
-                F, V, rc, own, ran = tree.solve_tree_own(system, topo, backend)
+                try:
+                    F, V, rc, own, ran = tree.solve_tree_own(system, topo, backend)
+                except BackendError as exc:
+                    backend = _numpy_after(exc, chosen, backend)
+                    F, V, rc, own, ran = tree.solve_tree_own(system, topo, backend)
             result = AssemblyResult(system, F, V, "progressive", rc, tuple(notes), own,
                                     backend=ran)
         except (NotApplicableError, np.linalg.LinAlgError) as exc:
@@ -155,6 +154,17 @@ def solve_system(system, method: str = "auto", check: bool = True, backend: str 
         for msg in (report or result.check()).messages:
             warnings.warn(f"{result.method}: {msg}", NumericalWarning, stacklevel=4)
     return result
+
+
+def _numpy_after(exc: BackendError, chosen: bool, backend: str) -> str:
+    """``"numpy"`` after ``backend``'s kernel failed to build here (it warns once and is
+    unavailable from then on, as under the chain solver's ``backend="auto"``), or
+    ``exc`` again if the caller named the backend."""
+    if not chosen:
+        raise exc
+    cause = exc.__cause__
+    backends.get(backend).failed(cause if isinstance(cause, Exception) else exc)
+    return "numpy"
 
 
 def _where(system, at: list[int]) -> str:

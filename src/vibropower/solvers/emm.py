@@ -439,8 +439,12 @@ def link_chunks(
     sizes = _sizes(links)
     forces = interface_forces or {}
     covered = not keep and not forces and max(sizes) <= opt.numba_r
-    jit = (_kernel(backend, opt, nf, [ln.matrix.shape[-1] for ln in links]) if covered
-           else None)
+    chosen = (backends.choose(backend, backends.Job(
+        "chain", nf, tuple(ln.matrix.shape[-1] for ln in links)), opt) if covered
+        else backends.get("numpy"))
+    jit = chosen.chain()
+    if backend not in ("auto", "numpy") and covered and jit is None:
+        raise BackendError(f"backend={backend!r} provides no chain kernel")
     if jit is not None:
         # no max_chunk cap: the kernel's scratch is per lane block, and each call costs
         # ~0.5 ms of set-up (20 capped chunks were 40 % of a 10^4-frequency raft solve)
@@ -462,24 +466,25 @@ def link_chunks(
                                        end[sl], sl, rcond, opt.robust_velocity,
                                        _linalg.CANCELLATION, terms, workers, own))
 
-        backends.get("numba").announce(jit, jit.variant(links, start_kind, end_kind))
+        chosen.announce(jit, jit.variant(links, start_kind, end_kind))
         chunks = (segment_chunks(jit, links, sizes, start_kind, start, end_kind, end,
                                  slices, rcond, opt, terms, workers, own, power, power_out)
                   if power is not None else (run(sl) for sl in slices))
         try:  # the first call compiles (or loads the cached kernel)
             first = [next(chunks)]
         except jit.BUILD_ERRORS as exc:  # numba / LLVM could not build the kernel here
-            if backend == "numba":
-                raise BackendError(f"backend='numba': the compiled kernel failed to build "
-                                   f"here ({type(exc).__name__}: {exc})") from exc
-            backends.get("numba").failed(exc)
+            if backend != "auto":
+                raise BackendError(f"backend={backend!r}: the compiled kernel failed to "
+                                   f"build here ({type(exc).__name__}: {exc})") from exc
+            chosen.failed(exc)
         else:
-            yield _ran(first.pop(), "numba")  # popped: no reference held to its arrays
+            yield _ran(first.pop(), chosen.name)  # popped: no reference held to its arrays
             for chunk in chunks:
-                yield _ran(chunk, "numba")
+                yield _ran(chunk, chosen.name)
             return
         chunk_size = numpy_chunk
-    rent = covered and backend == "auto"  # the cost model's rent: measured, per chunk
+    # the cost model's rent: measured, per chunk, where the model chose numpy
+    rent = covered and backend == "auto" and opt.numba == "auto"
     for sl in chunk_slices(nf, _bytes_per_freq(sizes, keep), chunk_size, settings=opt):
         t0 = time.perf_counter()
         cache: dict = {}
@@ -710,12 +715,6 @@ def _workers(opt: Settings, sizes: list[int] | None, lanes: int) -> int:
     per = sum(sizes[k + 1] * (sizes[k] + 1) for k in range(len(sizes) - 1))
     scratch = 16.0 * lanes * (per + 2 * sum(sizes))
     return max(1, min(opt.workers, int(opt.memory_budget // max(scratch, 1.0))))
-
-
-def _kernel(backend: str, opt: Settings, nf: int, sizes: list[int]):
-    """The chain kernel's module under ``backend``, or None for the numpy path: the
-    backend layer's choice (:func:`.backends.choose`) for this chain's steps."""
-    return backends.choose(backend, backends.Job("chain", nf, tuple(sizes)), opt).chain()
 
 
 def _velocity(b: StepBlocks, prev: StepBlocks | None, down: list, up: list, k: int,

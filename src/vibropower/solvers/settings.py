@@ -146,7 +146,8 @@ class Settings:
     robust_velocity: bool = True
     numba: bool | str = "auto"
     numba_r: int = 16
-    cost_model: CostModel = field(default_factory=CostModel)
+    # not compared: a snapshot is the same settings whatever its model has rented
+    cost_model: CostModel = field(default_factory=CostModel, compare=False)
     numba_solve_work: float = 2e6
     workers: int = field(default_factory=usable_cores)
 
@@ -196,15 +197,16 @@ def _cost_model(key: str, v: Any) -> CostModel:
 _WORK_SECONDS = 2e-9
 
 
-def _translate(key: str, value: Any) -> tuple[str, Any]:
-    """The deprecated ``numba_work`` as the ``cost_model`` it stands for."""
+def _translate(key: str, value: Any, stacklevel: int = 4) -> tuple[str, Any]:
+    """The deprecated ``numba_work`` as the ``cost_model`` it stands for (the warning
+    ``stacklevel`` frames up: the line that set it)."""
     if key != "numba_work":
         return key, value
     import warnings
 
     warnings.warn("OPTIONS['numba_work'] is deprecated: set OPTIONS['cost_model'] = "
                   "CostModel(price=seconds) (vibropower.solvers.backends)",
-                  DeprecationWarning, stacklevel=4)
+                  DeprecationWarning, stacklevel=stacklevel)
     return "cost_model", CostModel(price=_nonnegative(key, value) * _WORK_SECONDS)
 
 
@@ -231,6 +233,12 @@ _DEFAULTS = {f.name: f.default_factory() if f.default is MISSING  # type: ignore
              else f.default for f in fields(Settings)}
 
 
+def _default(key: str) -> Any:
+    """``key``'s default: a fresh :class:`CostModel` for ``"cost_model"`` (its state is
+    its own), else the value of :data:`_DEFAULTS`."""
+    return CostModel() if key == "cost_model" else _DEFAULTS[key]
+
+
 class Options(MutableMapping):
     """A mapping of the solver settings that refuses unknown keys and bad values.
 
@@ -248,7 +256,7 @@ class Options(MutableMapping):
             raise _unknown(key) from None
 
     def __setitem__(self, key: str, value: Any) -> None:
-        key, value = _translate(key, value)
+        key, value = _translate(key, value, 3)
         if key not in _CHECKS:
             raise _unknown(key)
         self._values[key] = _CHECKS[key](key, value)
@@ -256,7 +264,7 @@ class Options(MutableMapping):
     def __delitem__(self, key: str) -> None:
         if key not in _DEFAULTS:
             raise _unknown(key)
-        self._values[key] = _DEFAULTS[key]
+        self._values[key] = _default(key)
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._values)
@@ -268,8 +276,9 @@ class Options(MutableMapping):
         return f"Options({self._values!r})"
 
     def clear(self) -> None:
-        """Restore every default (the keys are fixed, so nothing is removed)."""
-        self._values = dict(_DEFAULTS)
+        """Restore every default (the keys are fixed, so nothing is removed; the cost
+        model is a new one, with nothing rented)."""
+        self._values = {k: _default(k) for k in _DEFAULTS}
 
     def update(self, *args, **kwargs) -> None:
         """As :meth:`dict.update`, validated as a whole: nothing changes if one is bad.
@@ -286,9 +295,11 @@ class Options(MutableMapping):
         InputError
             An unknown key or a bad value (named).
         """
-        new = dict(*args, **kwargs)
+        self._update(dict(*args, **kwargs), 4)
+
+    def _update(self, new: dict, stacklevel: int) -> None:
         checked = {}
-        for k, v in (_translate(*kv) for kv in new.items()):
+        for k, v in (_translate(*kv, stacklevel + 1) for kv in new.items()):
             if k not in _CHECKS:
                 raise _unknown(k)
             checked[k] = _CHECKS[k](k, v)
@@ -313,7 +324,7 @@ class Options(MutableMapping):
             An unknown key or a bad value (named).
         """
         values = dict(self._values)
-        for k, v in (_translate(*kv) for kv in overrides.items()):
+        for k, v in (_translate(*kv, 4) for kv in overrides.items()):
             if k not in _CHECKS:
                 raise _unknown(k)
             if v is not None:  # None: keep the process-wide value
@@ -353,7 +364,7 @@ def options(**changes: Any) -> Iterator[Options]:
         For an unknown key or a bad value, before anything changes.
     """
     old = dict(OPTIONS)
-    OPTIONS.update(changes)
+    OPTIONS._update(changes, 5)  # the warning of a deprecated key names the with-line
     try:
         yield OPTIONS
     finally:

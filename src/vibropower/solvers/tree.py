@@ -32,12 +32,11 @@ own equation its velocities.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import BackendError
 from . import backends
 from ._linalg import OPTIONS, _probe, fro, matvec, schur_step
 from .step import StepBlocks, condense
@@ -52,14 +51,12 @@ class _Steps:
     """The two batched solves of the tree step, on numpy/LAPACK or the compiled kernel."""
 
     def __init__(self, backend: str, sizes: tuple[int, ...] = (), nf: int = 0) -> None:
-        if backend not in backends.names():
-            raise InputError(f"backend must be one of {', '.join(backends.names())}, "
-                             f"got {backend!r}")
-        chosen = backends.choose(backend, backends.Job("assembly", nf, sizes),
-                                 OPTIONS.snapshot())
-        small = chosen.small()
+        self.requested = backend
+        self.chosen = backends.choose(backend, backends.Job("assembly", nf, sizes),
+                                      OPTIONS.snapshot())
+        small = self.chosen.small()
         self.kernel = None if small is None else small.schur_batch
-        self.backend = "numpy" if self.kernel is None else "numba"
+        self.backend = "numpy" if self.kernel is None else self.chosen.name
         self._probes: dict[int, np.ndarray] = {}
 
     def schur(self, A, B, C, extra):
@@ -67,8 +64,6 @@ class _Steps:
         r = A.shape[1]
         if self.kernel is None or r == 0 or r > NUMBA_MAX_R:
             return schur_step(A, B, C, extra)
-        from ._linalg import _probe
-
         nf = A.shape[0]
         ex = np.broadcast_to(np.asarray(extra, dtype=float), (nf,)).copy()
         if r not in self._probes:  # one per block size, not one per step
@@ -280,15 +275,16 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
     if solver.kernel is not None and all(p.form == "mobility" for p in system.parts):
         plan = _plan(system, topo, v0)
         if plan is not None:
-            from numba.core.errors import NumbaError
-
+            chosen = solver.chosen
+            errors = getattr(chosen.chain(), "BUILD_ERRORS", ())
             try:
-                return (*_solve_compiled(system, topo, plan, F), "numba")
-            except NumbaError as exc:  # numba or LLVM cannot build it here: the steps
-                warnings.warn(
-                    f"vibropower: the compiled tree kernel failed to build here "
-                    f"({type(exc).__name__}); using the numpy steps", RuntimeWarning,
-                    stacklevel=2)
+                return (*_solve_compiled(chosen, system, topo, plan, F), chosen.name)
+            except errors as exc:  # numba or LLVM cannot build it here: the steps
+                if solver.requested != "auto":
+                    raise BackendError(f"backend={solver.requested!r}: the compiled tree "
+                                       f"kernel failed to build here ({type(exc).__name__}: "
+                                       f"{exc})") from exc
+                chosen.failed(exc)  # warns once; numpy from now on
                 solver = _Steps("numpy")
     V = np.zeros((nf, N), dtype=complex)
 
@@ -428,12 +424,10 @@ def _plan(system, topo: Topology, v0: dict):
     )
 
 
-def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
-    """Frequency ranges for ``OPTIONS["workers"]`` threads (:func:`._numba.split`), fewer
-    where each thread's lane scratch (``stotal`` complex entries per lane) would exceed
-    ``OPTIONS["memory_budget"]``."""
-    chain = backends.get("numba").chain()
-    assert chain is not None
+def _ranges(chain, nf: int, plan: dict) -> list[tuple[int, int]]:
+    """Frequency ranges for ``OPTIONS["workers"]`` threads (``chain.split``, the chain
+    kernel's), fewer where each thread's lane scratch (``stotal`` complex entries per
+    lane) would exceed ``OPTIONS["memory_budget"]``."""
     LANES, split = chain.LANES, chain.split
     opt = OPTIONS.snapshot()
     scratch = 16.0 * LANES * max(int(plan["stotal"]), 1)
@@ -441,13 +435,12 @@ def _ranges(nf: int, plan: dict) -> list[tuple[int, int]]:
     return split(nf, workers)
 
 
-def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
-    """The whole recursion in the compiled kernel (all parts mobilities)."""
-    numba = backends.get("numba")
-    small, chain = numba.small(), numba.chain()
+def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
+    """The whole recursion in ``chosen``'s compiled kernel (all parts mobilities)."""
+    small, chain = chosen.small(), chosen.chain()
     assert small is not None and chain is not None  # chosen: the kernels import
     tree_batch, _table = small.tree_batch, chain._table
-    numba.announce(small)
+    chosen.announce(small)
 
     # read through an address table, as the chain kernel's (not a numba typed List: its
     # methods compile in every process, ~0.3 s of a warm start); alive until it returns
@@ -464,7 +457,7 @@ def _solve_compiled(system, topo: Topology, plan: dict, F: np.ndarray):
     rc = np.ones(nf)
     own = np.zeros((nf, len(system.parts)))
     # the first call compiles (or loads) the kernel: on this thread alone
-    ranges = _ranges(nf, plan) if getattr(tree_batch, "signatures", None) else [(0, nf)]
+    ranges = _ranges(chain, nf, plan) if getattr(tree_batch, "signatures", None) else [(0, nf)]
     errs = np.full((len(ranges), 2), -1, np.int64)
     # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
     # every frequency is solved in the same lane as serially, so bit for bit the same

@@ -23,8 +23,11 @@ of the solver modules runs that part):
 
 A cupy or JAX backend would subclass :class:`Backend`, return modules with those
 functions over device arrays, and :func:`register` itself; ``backend="cupy"`` is then
-valid everywhere a backend is named (:func:`names`), and ``"auto"`` keeps choosing
-between numpy and numba unless its :class:`CostModel` is given the new one's prices.
+taken by the chain solver (:func:`choose`, and the result says ``"cupy"``), and
+``"auto"`` keeps choosing between numpy and numba unless its :class:`CostModel` is given
+the new one's prices.  The assembly solvers still name their compiled path ``"numba"``
+(``Assembly.solve`` accepts ``"auto"``, ``"numpy"``, ``"numba"``): registering a backend
+for them is the next step of this layer.
 """
 
 from __future__ import annotations

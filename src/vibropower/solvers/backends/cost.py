@@ -15,9 +15,10 @@ path with a per-step term (``docs/benchmarks.md``: within 2x of measured at r = 
 frequencies, with a per-call term), as before.
 
 The state (rent paid, what was bought) lives in the instance, which is injectable:
-``OPTIONS["cost_model"]`` holds the process's, ``with options(cost_model=CostModel())``
-or ``Chain.solve(..., settings=...)`` use another, and ``CostModel(price=0)`` buys at once
-(the test suite's).  An assembly solve does not rent: it decides from its own work alone
+``OPTIONS["cost_model"]`` holds the process's (a new one after ``OPTIONS.clear()``),
+``with options(cost_model=CostModel())`` uses another, and ``CostModel(price=0)`` buys
+the kernel at once (the test suite's; the audit passes still rent up to
+``audit_price``).  An assembly solve does not rent: it decides from its own work alone
 (:meth:`CostModel.per_solve`), so that the same system takes the same path in every
 process (issue 24; docs/theory.md, "auto").
 """
