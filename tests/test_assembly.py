@@ -475,3 +475,35 @@ def test_an_exactly_singular_progressive_tree_solve_names_its_frequencies(backen
     asm.force("c.in1", 1.0)
     with pytest.raises(vp.SingularSystemError, match=r"exactly singular .* at 20 rad/s$"):
         asm.solve(method="progressive", backend=backend)
+
+
+def test_the_lost_digits_estimate_is_the_error_a_refinement_removes():
+    """Where a progressive tree result's rcond is low, one refinement step with the
+    pivoting direct solve estimates the DOF powers' error (issue 21, item 2; the chain
+    has its own, power_error). On a well-conditioned tree whose velocities are made 1 %
+    wrong at one frequency the estimate is that error; untouched, it is round-off."""
+    from vibropower.audit import assembly_checks
+    from vibropower.systems.assembly_result import AssemblyResult
+
+    parts, joins, forces = machines_on_rafts()
+    asm = build(parts, joins, forces, [])
+    good = asm.solve(method="progressive", check=False)
+    nf = good.omega.size
+    low = np.full(nf, 1.0)
+    low[2] = 1e-9  # as if that frequency were ill-conditioned: it is refined
+    clean = AssemblyResult(good.system, good.forces, good.velocities, "progressive", low)
+    err = assembly_checks.lost_digits(clean, np.ones(nf, bool))
+    assert err is not None and err[2] < 1e-10 and np.all(np.delete(err, 2) == 0)
+    V = good.velocities.copy()
+    V[2] *= 1.01
+    bad = AssemblyResult(good.system, good.forces, V, "progressive", low)
+    err = assembly_checks.lost_digits(bad, np.ones(nf, bool))
+    p_true, p_bad = good.dof_powers()[2], bad.dof_powers()[2]
+    scale = 0.5 * np.abs(good.forces[2]) * np.abs(good.velocities[2])
+    floor = max(1e-12 * scale.sum(), np.finfo(float).tiny)
+    want = np.max(np.abs(p_bad - p_true) / np.maximum(np.abs(p_true), floor))
+    assert err[2] == pytest.approx(want, rel=1e-6)
+    assert any("lost digits: DOF powers in doubt (off by up to 1 %" in m
+               for m in bad.check().messages)
+    assert assembly_checks.lost_digits(
+        AssemblyResult(good.system, good.forces, V, "direct", low), np.ones(nf, bool)) is None

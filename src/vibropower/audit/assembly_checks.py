@@ -12,9 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import providers
+from ..core.tolerances import POWER_TOL
 from ..solvers import backends
+from ..solvers.assembly_direct import assemble_system
+from ..solvers.direct import solve_coo
 from ..solvers.settings import OPTIONS
-from .checks import CheckReport, _freqs
+from .checks import CheckReport, _freqs, _pct
 
 __all__ = ["check_assembly"]
 
@@ -90,6 +93,64 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
             f"joint conditions do not hold (equal velocities, forces summing to the external "
             f"force; worst residual {np.max(worst):.2g}) at {_freqs(omega, bad)}"
         )
+
+
+#: A progressive (tree) result whose rcond falls below this at a frequency is re-checked
+#: there by one step of iterative refinement with the pivoting direct solve: the tree
+#: eliminates without pivoting across parts, so cancellation can cost it digits that
+#: the balance does not show; the correction estimates what it lost.
+REFINE_RCOND = 1e-6
+#: At most this many frequencies are refined, the worst rcond first.
+REFINE_MAX = 64
+
+
+def lost_digits(result, finite: np.ndarray) -> np.ndarray | None:
+    """The estimated relative error of each frequency's worst DOF power, ``(nf,)``, where a
+    progressive result's rcond is below :data:`REFINE_RCOND` (zero elsewhere), or None
+    when nothing is refined.
+
+    One step of iterative refinement: the residual of the assembled system
+    (:func:`vibropower.solvers.assembly_direct.assemble_system`) at the result's forces
+    and velocities, the correction by the direct solve, and the change of every DOF
+    power it makes, relative to that power (floored at :data:`SCALE_FLOOR` of the
+    assembly's scale, as the balance is).
+
+    Parameters
+    ----------
+    result : vibropower.systems.assembly_result.AssemblyResult
+        The solved assembly.
+    finite : numpy.ndarray
+        ``(nf,)``: the frequencies whose forces and velocities are finite.
+    """
+    rc = result.rcond
+    if result.method != "progressive" or rc is None:
+        return None
+    idx = np.flatnonzero(finite & (rc < REFINE_RCOND))
+    if not idx.size:
+        return None
+    idx = np.sort(idx[np.argsort(rc[idx], kind="stable")[:REFINE_MAX]])
+    system = result.system.frequency_slice(idx)
+    N = system.n_dofs
+    (rows, cols, vals), b = assemble_system(system)
+    x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
+    # r = b - A x, the COO product summed by row (duplicates add, as in the solve)
+    Ax = np.zeros((2 * N, idx.size), dtype=complex)
+    np.add.at(Ax, rows, (vals * x[:, cols]).T)
+    r = b - Ax.T
+    try:
+        dx, _ = solve_coo(rows, cols, vals, r)
+    except np.linalg.LinAlgError:  # exactly singular there: the rcond says so already
+        return None
+    y = x + dx
+    p0 = 0.5 * np.real(np.conj(x[:, :N]) * x[:, N:])
+    p1 = 0.5 * np.real(np.conj(y[:, :N]) * y[:, N:])
+    scale = 0.5 * np.abs(x[:, :N]) * np.abs(x[:, N:])
+    floor = np.maximum(SCALE_FLOOR * np.sum(scale, axis=1), np.finfo(float).tiny)
+    err = np.zeros(result.omega.size)
+    with np.errstate(invalid="ignore"):
+        rel = np.abs(p1 - p0) / np.maximum(np.abs(p1), floor[:, None])
+    err[idx] = np.max(rel, axis=1) if N else 0.0
+    return err
 
 
 def _solved_by(result):
@@ -232,7 +293,18 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
                 f"{_freqs(omega, low)}: results there may have lost most of their digits"
             )
-    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond)
+    err = lost_digits(result, finite)
+    if err is not None:
+        off = err > POWER_TOL
+        if np.any(off):
+            msgs.append(
+                f"lost digits: DOF powers in doubt (off by up to "
+                f"{_pct(float(np.max(err)))}, estimated by one refinement with the direct "
+                f"solve; worst at {omega[int(np.argmax(err))]:.6g} rad/s) at "
+                f"{_freqs(omega, off)}"
+            )
+    return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond,
+                       None if err is None else err[:, None])
 
 
 # fills the slots of vibropower.core.providers (the lower layers call them)
