@@ -228,3 +228,19 @@ def test_an_assembly_solved_for_its_powers_only_equals_the_full_solve(tmp_path, 
     pytest.importorskip("h5netcdf")
     back = read_netcdf(kept.to_netcdf(tmp_path / "p.nc"))
     assert "force" not in back and np.array_equal(back["power_into"].values, full.powers())
+
+
+def test_a_power_only_assembly_solve_takes_the_backend_of_the_full_solve():
+    """The backend is chosen once for the whole sweep, not per chunk: with the per-solve
+    threshold between a chunk's work and the sweep's, keep="power" ran numpy where the
+    full solve ran the kernel (an independent review of issue 20's backend layer)."""
+    from pathlib import Path
+
+    pytest.importorskip("numba")
+    spec = load_model(Path(__file__).parents[1] / "examples" / "two_rafts.toml")
+    system = spec.assembly.system()
+    work = float(system.omega.size) * sum(p.n_terminals ** 3 for p in system.parts)
+    with vp.options(numba="auto", numba_solve_work=work / 2):
+        full = spec.assembly.solve()
+        kept = spec.assembly.solve(keep="power", chunk_size=64)  # a chunk: ~1/10 the work
+    assert full.backend == kept.backend == "numba"

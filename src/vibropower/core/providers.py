@@ -73,6 +73,7 @@ class Provided:
 
 solve_chain = Provided("Chain.solve", "vibropower.engine.chain")
 solve_assembly = Provided("Assembly.solve", "vibropower.engine.assembly")
+solve_assembly_power = Provided('Assembly.solve(keep="power")', "vibropower.engine.assembly")
 incremental = Provided("Chain.incremental", "vibropower.solvers.incremental")
 check_chain = Provided("Result.check", "vibropower.audit.checks")
 check_assembly = Provided("AssemblyResult.check", "vibropower.audit.assembly_checks")

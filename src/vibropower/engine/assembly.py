@@ -19,6 +19,7 @@ solved before.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -191,4 +192,73 @@ def _singular_frequencies(system, solve, lo: int = 0, hi: int | None = None) -> 
             + _singular_frequencies(system, solve, mid, hi))
 
 
+
+#: Bytes of forces and velocities per frequency chunk of ``Assembly.solve(keep="power")``.
+POWER_CHUNK_BYTES = 32e6
+
+
+def solve_system_power(system, method: str, check: bool, backend: str,
+                       chunk_size: int | None) -> AssemblyResult:
+    """``Assembly.solve(keep="power")``: the system chunk by chunk, only its powers (and
+    audits) kept; the backend is chosen once, for the whole sweep
+    (:func:`resolve_backend`), so the chunks run what the full solve would.
+
+    Parameters
+    ----------
+    system : vibropower.systems.system.System
+        The evaluated assembly.
+    method, check, backend : optional
+        As :func:`solve_system`.
+    chunk_size : int or None
+        Frequencies per chunk; default :data:`POWER_CHUNK_BYTES` of forces and
+        velocities.
+
+    Returns
+    -------
+    AssemblyResult
+        ``kept="power"``.
+    """
+    backend = resolve_backend(system, method, backend)
+    nf, N = system.omega.size, system.n_dofs
+    step = chunk_size or max(1, int(POWER_CHUNK_BYTES // (32.0 * max(N, 1))))
+    dof_p, part_p = np.empty((nf, N)), np.empty((nf, len(system.parts)))
+    p_in, rc = np.empty(nf), np.ones(nf)
+    methods: list[str] = []
+    backends: list[str] = []
+    notes: list[str] = []
+    reports = []
+    for i in range(0, nf, step):
+        sl = slice(i, min(nf, i + step))
+        part = solve_system(system.frequency_slice(sl), method, check, backend)
+        dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.powers(), part.input_power()
+        if part.rcond is not None:
+            rc[sl] = part.rcond
+        methods.append(part.method)
+        backends.append(part.backend)
+        notes.extend(n for n in part.notes if n not in notes)
+        if check:
+            reports.append(part.check())
+    used = sorted(set(methods))
+    empty = np.zeros((nf, 0), dtype=complex)
+    return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else
+                          " and ".join(used) + " (by frequency chunk)", rc, tuple(notes),
+                          backend=" and ".join(sorted(set(backends))),
+                          kept="power", power_values=(dof_p, part_p, p_in),
+                          audit=_joined(reports) if reports else None)
+
+
+def _joined(reports):
+    """The chunks' audit reports as one over the sweep (per-frequency arrays joined)."""
+    def cat(name):
+        arrays = [getattr(r, name) for r in reports]
+        return None if any(a is None for a in arrays) else np.concatenate(arrays)
+
+    return dataclasses.replace(
+        reports[0], ok=all(r.ok for r in reports),
+        messages=tuple(m for r in reports for m in r.messages),
+        balance_residual=cat("balance_residual"), absorbed=cat("absorbed"),
+        rcond=cat("rcond"), power_error=cat("power_error"))
+
+
 providers.solve_assembly.provide(solve_system)
+providers.solve_assembly_power.provide(solve_system_power)

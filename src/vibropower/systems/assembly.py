@@ -26,7 +26,6 @@ from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerE
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure
-from .assembly_result import AssemblyResult
 from .system import Node, System
 
 __all__ = ["Assembly", "System", "Node"]
@@ -343,7 +342,7 @@ class Assembly:
             and said in ``notes``); ``check()`` gives the chunks' audits joined.
         chunk_size : int, optional
             Frequencies per chunk with ``keep="power"``; default
-            :data:`POWER_CHUNK_BYTES` of forces and velocities.
+            :data:`vibropower.engine.assembly.POWER_CHUNK_BYTES` of forces and velocities.
 
         Returns
         -------
@@ -386,41 +385,8 @@ class Assembly:
             system = self.system()
             if keep == "all":
                 return providers.solve_assembly(system, method, check, backend)
-            return _solve_power(system, method, check, backend, chunk_size)
-
-
-#: Bytes of forces and velocities per frequency chunk of ``Assembly.solve(keep="power")``.
-POWER_CHUNK_BYTES = 32e6
-
-
-def _solve_power(system: System, method, check: bool, backend, chunk_size):
-    """``keep="power"``: the system chunk by chunk, only its powers (and audits) kept."""
-    nf, N = system.omega.size, system.n_dofs
-    step = chunk_size or max(1, int(POWER_CHUNK_BYTES // (32.0 * max(N, 1))))
-    dof_p, part_p = np.empty((nf, N)), np.empty((nf, len(system.parts)))
-    p_in, rc = np.empty(nf), np.ones(nf)
-    methods: list[str] = []
-    backends: list[str] = []
-    notes: list[str] = []
-    reports = []
-    for i in range(0, nf, step):
-        sl = slice(i, min(nf, i + step))
-        part = providers.solve_assembly(system.frequency_slice(sl), method, check, backend)
-        dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.powers(), part.input_power()
-        if part.rcond is not None:
-            rc[sl] = part.rcond
-        methods.append(part.method)
-        backends.append(part.backend)
-        notes.extend(n for n in part.notes if n not in notes)
-        if check:
-            reports.append(part.check())
-    used = sorted(set(methods))
-    empty = np.zeros((nf, 0), dtype=complex)
-    return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else
-                          " and ".join(used) + " (by frequency chunk)", rc, tuple(notes),
-                          backend=" and ".join(sorted(set(backends))),
-                          kept="power", power_values=(dof_p, part_p, p_in),
-                          audit=_joined(reports) if reports else None)
+            return providers.solve_assembly_power(  # engine.assembly.solve_system_power
+                system, method, check, backend, chunk_size)
 
 
 def _evaluate(model: Model, omega: np.ndarray, name: str) -> Substructure:
@@ -438,21 +404,6 @@ def _evaluate(model: Model, omega: np.ndarray, name: str) -> Substructure:
     if not isinstance(sub, Substructure):
         raise InputError(f"part {name!r}: its model did not return a Substructure")
     return sub
-
-
-def _joined(reports):
-    """The chunks' audit reports as one over the sweep (per-frequency arrays joined)."""
-    import dataclasses
-
-    def cat(name):
-        arrays = [getattr(r, name) for r in reports]
-        return None if any(a is None for a in arrays) else np.concatenate(arrays)
-
-    return dataclasses.replace(
-        reports[0], ok=all(r.ok for r in reports),
-        messages=tuple(m for r in reports for m in r.messages),
-        balance_residual=cat("balance_residual"), absorbed=cat("absorbed"),
-        rcond=cat("rcond"), power_error=cat("power_error"))
 
 
 @contextlib.contextmanager
