@@ -24,8 +24,9 @@ import numpy as np
 
 from . import providers
 from .dofs import check_printable
-from .errors import InputError, NotApplicableError, UncertaintyError
+from .errors import InputError, NotApplicableError, UncertaintyError, VibropowerError
 from .frequency import as_omega
+from .limits import check_model_memory
 
 __all__ = ["Substructure", "Model", "LoadedModel", "Form", "default_dofs", "check_dofs",
            "unique_labels"]
@@ -670,3 +671,36 @@ def replace_name(sub: Substructure, name: str) -> Substructure:
     new = copy.copy(sub)  # shallow: the cache dict is shared on purpose
     object.__setattr__(new, "name", name)
     return new
+
+
+def evaluate_model(model: Model, omega: np.ndarray, what: str) -> Substructure:
+    """``model.substructure(omega)`` within the memory limit; a raw error from a value the
+    model's own checks let through is an :class:`InputError` naming ``what``.
+
+    The one evaluation of a part for every front end (a chain's substructures, an
+    assembly's parts).
+
+    Parameters
+    ----------
+    model : Model
+        Anything with ``substructure(omega)``.
+    omega : numpy.ndarray
+        The grid, rad/s, ``(nf,)``.
+    what : str
+        The part as the messages name it (``"substructure 2 ('mount')"``, ``"part 'raft'"``).
+
+    Returns
+    -------
+    Substructure
+    """
+    check_model_memory(model, omega.size, what)
+    try:
+        sub = model.substructure(omega)
+    except VibropowerError:
+        raise
+    except (TypeError, ValueError, AttributeError, IndexError, KeyError, ArithmeticError) as exc:
+        raise InputError(f"{what}: invalid value: {type(exc).__name__}: {exc}") from None
+    if not isinstance(sub, Substructure):
+        raise InputError(f"{what}: its model returned a {type(sub).__name__}, not a "
+                         "Substructure")
+    return sub

@@ -22,10 +22,10 @@ import numpy as np
 
 from ..core import providers
 from ..core.dofs import DofRef, check_name, format_ref, parse_ref
-from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerError
+from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
-from ..core.substructure import Model, Substructure
+from ..core.substructure import Model, Substructure, evaluate_model
 from .system import Node, System
 
 __all__ = ["Assembly", "System", "Node"]
@@ -215,7 +215,8 @@ class Assembly:
         omega = self.grid()
         parts: list[Substructure] = []
         for name, item in self._items.items():
-            sub = item if isinstance(item, Substructure) else _evaluate(item, omega, name)
+            sub = (item if isinstance(item, Substructure)
+                   else evaluate_model(item, omega, f"part {name!r}"))
             if sub.omega is not omega and (sub.omega.shape != omega.shape or not (
                 np.array_equal(sub.omega, omega)
                 or np.allclose(sub.omega, omega, rtol=1e-12, atol=0)
@@ -387,23 +388,6 @@ class Assembly:
                 return providers.solve_assembly(system, method, check, backend)
             return providers.solve_assembly_power(  # engine.assembly.solve_system_power
                 system, method, check, backend, chunk_size)
-
-
-def _evaluate(model: Model, omega: np.ndarray, name: str) -> Substructure:
-    """``model.substructure(omega)`` within the memory limit; a raw error from a value its
-    own checks let through is an InputError naming the part, as in a chain."""
-    from ..core.limits import check_model_memory
-
-    check_model_memory(model, omega.size, f"part {name!r}")
-    try:
-        sub = model.substructure(omega)
-    except VibropowerError:
-        raise
-    except (TypeError, ValueError, AttributeError, IndexError, KeyError, ArithmeticError) as exc:
-        raise InputError(f"part {name!r}: invalid value: {type(exc).__name__}: {exc}") from None
-    if not isinstance(sub, Substructure):
-        raise InputError(f"part {name!r}: its model did not return a Substructure")
-    return sub
 
 
 @contextlib.contextmanager

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from ..core import providers
-from ..core.errors import BoundaryError, InputError, InterfaceError, VibropowerError
-from ..core.substructure import Model, Substructure
+from ..core.errors import BoundaryError, InputError, InterfaceError
+from ..core.substructure import Model, Substructure, evaluate_model
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -311,23 +311,8 @@ class Chain:
 
 def _evaluate(model: Model, omega: np.ndarray, i: int) -> Substructure:
     """``model.substructure(omega)``; a value its own checks let through still names it."""
-    from ..core.limits import check_model_memory
-
-    name = getattr(model, "name", "?")
-    check_model_memory(model, omega.size, f"substructure {i + 1} ({name!r})")
-    try:
-        sub = model.substructure(omega)
-    except VibropowerError:
-        raise
-    except (TypeError, ValueError, AttributeError, IndexError, KeyError, ArithmeticError) as exc:
-        raise InputError(
-            f"substructure {i + 1} ({name!r}): invalid value: {type(exc).__name__}: {exc}"
-        ) from None
-    if not isinstance(sub, Substructure):
-        raise InputError(
-            f"substructure {i + 1}: its model returned a {type(sub).__name__}, not a Substructure"
-        )
-    return sub
+    return evaluate_model(model, omega, f"substructure {i + 1} "
+                                        f"({getattr(model, 'name', '?')!r})")
 
 
 def _pick(where: str, a, b, name_a: str, name_b: str):
