@@ -411,3 +411,26 @@ def test_the_deprecated_key_warns_at_the_line_that_set_it_and_settings_hash():
     fresh["cost_model"].pay(5.0)
     fresh.clear()
     assert fresh["cost_model"].rent == 0.0
+
+
+def test_the_cost_model_is_shared_safely_between_threads_and_pickles():
+    """The process's model is shared by every thread that solves (a user's pool, Dask's):
+    its rent adds up exactly; it pickles (a settings snapshot sent to a worker), lock and
+    all, with its state."""
+    import pickle
+    import threading
+
+    from vibropower.solvers.backends import CostModel
+
+    cost = CostModel(price=1e9)
+    threads = [threading.Thread(target=lambda: [cost.pay(1.0) for _ in range(20000)])
+               for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert cost.rent == 80000.0
+    back = pickle.loads(pickle.dumps(cost))
+    assert back.rent == cost.rent and back.price == cost.price
+    back.pay(1.0)  # its own lock
+    assert back.rent == 80001.0 and cost.rent == 80000.0

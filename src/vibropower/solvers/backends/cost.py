@@ -25,7 +25,9 @@ process (issue 24; docs/theory.md, "auto").
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
+from typing import Any
 
 from ...core.errors import InputError
 
@@ -69,6 +71,18 @@ class CostModel:
     rent: float = 0.0
     audit_rent: float = 0.0
     bought: set[str] = field(default_factory=set)
+    # one model is shared by the threads a process solves on (users', Dask's)
+    _lock: Any = field(default_factory=threading.Lock, init=False, repr=False,
+                       compare=False)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_lock", None)  # a lock does not pickle: a new one on the other side
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def __post_init__(self) -> None:
         for name in ("price", "per_cube", "per_step", "audit_price"):
@@ -109,10 +123,11 @@ class CostModel:
             True once bought (or loaded), or when the rent paid plus ``predicted``
             reaches :attr:`price`.
         """
-        if loaded or "kernel" in self.bought or self.rent + predicted >= self.price:
-            self.bought.add("kernel")
-            return True
-        return False
+        with self._lock:
+            if loaded or "kernel" in self.bought or self.rent + predicted >= self.price:
+                self.bought.add("kernel")
+                return True
+            return False
 
     def pay(self, seconds: float) -> None:
         """Add ``seconds`` of measured numpy recursion to the rent.
@@ -122,7 +137,8 @@ class CostModel:
         seconds : float
             Wall time of a chunk the numpy path ran under ``backend="auto"``.
         """
-        self.rent += max(float(seconds), 0.0)
+        with self._lock:
+            self.rent += max(float(seconds), 0.0)
 
     def buys_audit(self, work: float, count: bool = True) -> bool:
         """Whether to compile the audit's passes now (rent or buy in audit work units).
@@ -138,15 +154,16 @@ class CostModel:
         -------
         bool
         """
-        if "audit" in self.bought:
+        with self._lock:
+            if "audit" in self.bought:
+                return True
+            if not count:
+                return False
+            self.audit_rent += work
+            if self.audit_rent < self.audit_price:
+                return False
+            self.bought.add("audit")
             return True
-        if not count:
-            return False
-        self.audit_rent += work
-        if self.audit_rent < self.audit_price:
-            return False
-        self.bought.add("audit")
-        return True
 
     @staticmethod
     def per_solve(work: float, threshold: float) -> bool:
