@@ -88,12 +88,14 @@ class CheckReport:
         return f"CheckReport(ok={self.ok}, messages={len(self.messages)})"
 
 
-def _freqs(omega: np.ndarray, mask: np.ndarray) -> str:
-    """``"N frequencies (w1, ... rad/s)"`` of a boolean ``mask`` or an index array."""
+def _freqs(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str:
+    """``"N frequencies (w1, ... rad/s)"`` of a boolean ``mask`` or an index array (of
+    which only the first five are shown: with ``total``, the first five of ``total``)."""
     idx = np.nonzero(mask)[0] if mask.dtype == bool else mask
+    n = idx.size if total is None else total
     shown = ", ".join(f"{omega[i]:.6g}" for i in idx[:5])
-    more = f" and {idx.size - 5} more" if idx.size > 5 else ""
-    return f"{idx.size} frequencies ({shown}{more} rad/s)"
+    more = f" and {n - 5} more" if n > 5 else ""
+    return f"{n} frequencies ({shown}{more} rad/s)"
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -522,7 +524,8 @@ class AuditSummary:
         ``(n,)``: each substructure's largest balance residual and smallest absorbed
         power over the sweep (NaN propagates, as in :func:`report`).
     bad, gen : dict
-        ``{k: [frequency indices]}`` of each flagged substructure (balance, passivity).
+        ``{k: (count, first five frequency indices)}`` of each flagged substructure
+        (balance, passivity): what the messages say, in memory bounded by ``n``.
     worst_resid, total_absorbed, worst_error : numpy.ndarray
         ``(nf,)``: per frequency the largest residual, the absorbed power summed over the
         substructures, and the largest estimated interface power error.
@@ -532,8 +535,8 @@ class AuditSummary:
         self.finite = np.ones(nf, bool)
         self.res_max = np.full(n, -np.inf)
         self.d_min = np.full(n, np.inf)
-        self.bad: dict[int, list[np.ndarray]] = {}
-        self.gen: dict[int, list[np.ndarray]] = {}
+        self.bad: dict[int, tuple[int, np.ndarray]] = {}
+        self.gen: dict[int, tuple[int, np.ndarray]] = {}
         self.worst_resid = np.zeros(nf)
         self.total_absorbed = np.zeros(nf)
         self.worst_error = np.zeros(nf)
@@ -559,14 +562,17 @@ class AuditSummary:
                 self.total_absorbed[sl] = np.sum(d, axis=0)
         for flags, into in ((part.bad, self.bad), (part.gen, self.gen)):
             for k in np.nonzero(np.any(flags, axis=1))[0]:
-                into.setdefault(int(k), []).append(np.nonzero(flags[k])[0] + sl.start)
+                at = np.nonzero(flags[k])[0] + sl.start
+                count, first = into.get(int(k), (0, np.zeros(0, np.int64)))
+                into[int(k)] = (count + at.size, np.concatenate([first, at[:5]])[:5])
         err = part.err
         if err.size:
             self.worst_error[sl] = np.max(err, axis=1)
 
 
 def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_error):
-    """The audit's lines: ``flagged`` is ``[(k, res_max, bad_idx, d_min, gen_idx)]``."""
+    """The audit's lines: ``flagged`` is ``[(k, res_max, bad, d_min, gen)]``, ``bad`` and
+    ``gen`` each ``(count, first five frequency indices)``."""
     msgs: list[str] = []
     if not np.all(finite):
         # nothing else is meaningful where a value is NaN or inf: say so first
@@ -574,17 +580,17 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
             f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
             "invert is singular there, or the values overflow"
         )
-    for k, res_max, bad_idx, d_min, gen_idx in flagged:
+    for k, res_max, (nbad, bad), d_min, (ngen, gen) in flagged:
         name = subs[k].name
-        if bad_idx.size:
+        if nbad:
             msgs.append(
                 f"substructure {name!r}: power balance does not close (worst residual "
-                f"{res_max:.2g}) at {_freqs(omega, bad_idx)}"
+                f"{res_max:.2g}) at {_freqs(omega, bad, nbad)}"
             )
-        if gen_idx.size:
+        if ngen:
             msgs.append(
                 f"substructure {name!r} is non-passive: it generates power "
-                f"(down to {d_min:.3g} W) at {_freqs(omega, gen_idx)}"
+                f"(down to {d_min:.3g} W) at {_freqs(omega, gen, ngen)}"
             )
     if rcond is not None:
         low = rcond < rcond_tol
@@ -631,17 +637,20 @@ def report(omega, subs, method, a: Findings | AuditSummary, rcond,
     CheckReport
     """
     if isinstance(a, AuditSummary):
-        none = np.zeros(0, np.int64)
-        flagged = [(k, a.res_max[k], np.concatenate(a.bad.get(k, [none])), a.d_min[k],
-                    np.concatenate(a.gen.get(k, [none]))) for k in sorted({*a.bad, *a.gen})]
+        none = (0, np.zeros(0, np.int64))
+        flagged = [(k, a.res_max[k], a.bad.get(k, none), a.d_min[k], a.gen.get(k, none))
+                   for k in sorted({*a.bad, *a.gen})]
         msgs = _messages(omega, subs, method, a.finite, flagged, rcond, rcond_tol,
                          a.worst_error)
         return CheckReport(not msgs, tuple(msgs), a.worst_resid[:, None],
                            a.total_absorbed[:, None], rcond, a.worst_error[:, None])
     res, d, bad, gen = a.resid, a.absorbed, a.bad, a.gen
     rows = np.nonzero(np.any(bad, axis=1) | np.any(gen, axis=1))[0]
-    flagged = [(int(k), res[k].max(), np.nonzero(bad[k])[0], d[k].min(),
-                np.nonzero(gen[k])[0]) for k in rows]
+    def seen(flags):  # (count, first five)
+        at = np.nonzero(flags)[0]
+        return at.size, at[:5]
+
+    flagged = [(int(k), res[k].max(), seen(bad[k]), d[k].min(), seen(gen[k])) for k in rows]
     err = a.err
     worst = np.max(err, axis=1) if err.shape[1] else np.zeros(err.shape[0])
     msgs = _messages(omega, subs, method, a.finite, flagged, rcond, rcond_tol, worst)
