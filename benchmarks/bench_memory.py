@@ -10,9 +10,9 @@
   check=False``, as ``power``);
 * ``power``: the same chain by ``chain.solve(..., keep="power", check=False)`` (target:
   below 300 MB; on the kernel the chain is solved in segments, ``solvers/emm.py:
-  segment_chunks``), and ``power+check``: with the default audit (made chunk by chunk
-  from the norms of each chunk's F and V; its report alone holds two ``(nf, n)`` arrays,
-  160 MB here).
+  segment_chunks``), and ``power+check``: with the default audit (target: below 300 MB
+  too; made chunk by chunk from the norms of each chunk's F and V, and kept as a
+  per-frequency summary, ``audit.checks.AuditSummary``).
 
 Peak RSS is ``ru_maxrss`` of the child process, so it includes the interpreter and numpy
 (about 30 MB), numba and the loaded kernel (about 130 MB) and the inputs (about 45 MB).

@@ -419,3 +419,35 @@ def test_a_power_only_result_plots_as_the_full_one_and_refuses_bad_interfaces():
             power.power(bad)
         with pytest.raises(vp.InputError, match=r"substructure must be in 1\.\.3"):
             full.dissipated(bad if bad != 5 else 4)
+
+
+def test_the_audit_of_a_long_keep_power_solve_holds_few_chunk_arrays(monkeypatch):
+    """At n = 10^4, r = 6, nf = 10^3 the audit of a keep="power" solve may add only a
+    few MB to its peak (issue 21, item 21: under 300 MB in all): each (n, chunk) array
+    the audit holds is 1.3 MB there.  Traced peak of the audited solve less the
+    unaudited one, in such arrays: 15.7 before the sums of squares were dropped with the
+    norms (and the error estimate's zeros with them), 11.7 since."""
+    import tracemalloc
+
+    from vibropower.solvers.backends import CostModel
+
+    pytest.importorskip("numba")
+    monkeypatch.setitem(OPTIONS._values, "cost_model", CostModel(price=0, audit_price=0))
+    rng = np.random.default_rng(21)
+    nf, chunk, n = 32, 16, 3000
+    pool = random_chain(rng, vp.log_sweep(1.0, 1000.0, nf), [3] * 5,
+                        ["mobility"] * 4).substructures
+    chain = vp.Chain([pool[k % 4] for k in range(n)])
+    bc = boundary(rng, chain, 2)
+    peak = {}
+    with vp.options(numba=True, chunk_size=chunk), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chain.solve(**bc, keep="power")  # the kernel and the audit's passes, loaded
+        for check in (False, True):
+            tracemalloc.start()
+            res = chain.solve(**bc, keep="power", check=check)
+            peak[check] = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+    assert res.check().ok
+    held = (peak[True] - peak[False]) / (8.0 * n * chunk)
+    assert 4 < held < 13, held

@@ -460,7 +460,9 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
         if rest.size:  # their rows are read from the values
             return None
         f, v = given
-        # the norms' pass is not run: the stacks are not read
+        # the norms' pass is not run: the stacks and the sums of squares (not kept with
+        # the norms, emm.segment_chunks) are not read; the norms stand in for the latter
+        If2, Iv2 = f, v
         stacks = (np.empty((0, 0), complex), np.empty((0, 0), complex), np.zeros(1, np.int64))
         nrm = (f, v, np.empty((n, nf)), np.empty((n, nf)), np.max(f, axis=0),
                np.max(v, axis=0))
@@ -496,11 +498,13 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
         nrm, found = out
         assert found is not None  # not norms_only
         res, d, bad, gen, doubt = found
-        err = np.zeros((nf, n + 1))
         idx = np.nonzero(doubt)[0]
+        if idx.size and given is not None:  # the estimate re-solves from the values
+            return None
+        # a keep="power" chunk (its norms given) has no doubtful frequency: its summary
+        # needs no (nf, n+1) array of zeros (AuditSummary.add reads an empty one as such)
+        err = np.zeros((nf, 0) if given is not None else (nf, n + 1))
         if idx.size:
-            if given is not None:  # the estimate re-solves from the values
-                return None
             err[idx] = power_error(result, idx, _norms=_Norms.of(result, nrm))
     return Findings(np.ones(nf, bool), res, d, bad, gen, err)
 

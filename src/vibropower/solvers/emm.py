@@ -630,7 +630,10 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
         Vs = np.empty((nfc, offs[-1] if fv else 0), complex)
         if own:
             Sz, Dq = np.empty((n, nfc)), np.empty((n, nfc))
-            If2, Iv2, Ip = (np.empty((n + 1, nfc)) for _ in range(3))
+            Ip = np.empty((n + 1, nfc))
+            # with the norms, the sums of squares are read per segment only (the audit's
+            # pass on given norms does not read them): not held for the chunk
+            If2, Iv2 = (None, None) if norms else (np.empty((n + 1, nfc)) for _ in range(2))
         if norms:
             fN, vN = np.empty((n + 1, nfc)), np.empty((n + 1, nfc))
             norms_ok = True
@@ -666,7 +669,8 @@ def segment_chunks(jit, links, sizes, start_kind, start, end_kind, end, slices, 
                 Sz[a:hi + 1] = s_[a - lo:hi - lo + 1]
                 Dq[a:hi + 1] = d_[a - lo:hi - lo + 1]
                 for dst, src in ((If2, f2), (Iv2, v2), (Ip, p_)):
-                    dst[a:b + 1] = src[a - lo:b - lo + 1]
+                    if dst is not None:
+                        dst[a:b + 1] = src[a - lo:b - lo + 1]
             if norms and norms_ok:  # from this call's values, before they are dropped
                 rows = slice(a - lo, b - lo + 1)  # interfaces a..b, their columns here
                 cols = np.ascontiguousarray(offs[a:b + 2] - offs[lo], dtype=np.int64)

@@ -26,16 +26,17 @@ class KernelTerms(NamedTuple):
         ``(n, nf)``: each substructure matrix's Frobenius norm.
     own : numpy.ndarray
         ``(n, nf)``: the power each absorbs by its own matrix, ``1/2 Re(x^H Y x)``, W.
-    f2, v2 : numpy.ndarray
-        ``(n+1, nf)``: each interface's ``|F_k|^2`` and ``|V_k|^2``.
+    f2, v2 : numpy.ndarray or None
+        ``(n+1, nf)``: each interface's ``|F_k|^2`` and ``|V_k|^2``; None in a
+        ``keep="power"`` chunk that carries their norms instead (``emm.segment_chunks``).
     p : numpy.ndarray
         ``(n+1, nf)``: each interface's power ``P_k``, W.
     """
 
     size: np.ndarray
     own: np.ndarray
-    f2: np.ndarray
-    v2: np.ndarray
+    f2: np.ndarray | None
+    v2: np.ndarray | None
     p: np.ndarray
 
 
