@@ -407,3 +407,37 @@ def test_a_tree_near_an_undamped_resonance_is_flagged_not_silently_wrong(backend
         warnings.simplefilter("ignore", NumericalWarning)
         auto = asm.solve(backend=backend)
     assert auto.method == "direct" and "near-singular" in auto.notes[0]
+
+
+def test_assembly_solve_takes_any_registered_backend_that_provides_the_small_solves(
+        monkeypatch):
+    """Issue 20, item 5: ``Assembly.solve(backend=...)`` accepts every registered backend,
+    not a fixed list: one that provides the compiled modules runs them (and the result
+    says its name), one that provides no small solves is refused naming it, and an
+    unknown name lists the registered ones."""
+    from vibropower.core.errors import BackendError, InputError
+    from vibropower.solvers import backends
+
+    class Copy(type(backends.get("numba"))):
+        name = "numba-copy"
+
+    class Empty(backends.Backend):
+        name = "empty"
+
+        def available(self) -> bool:
+            return True
+
+    monkeypatch.setitem(backends._REGISTRY, "numba-copy", Copy())
+    monkeypatch.setitem(backends._REGISTRY, "empty", Empty())
+    parts, joins, forces, velocities = binary()
+    asm = build(parts, joins, forces, velocities)
+    a = asm.solve(method="progressive", backend="numba")
+    b = asm.solve(method="progressive", backend="numba-copy")
+    assert (a.backend, b.backend) == ("numba", "numba-copy")
+    np.testing.assert_array_equal(a.forces, b.forces)
+    np.testing.assert_array_equal(a.velocities, b.velocities)
+    with pytest.raises(BackendError, match="backend='empty' provides no batched small"):
+        asm.solve(method="progressive", backend="empty")
+    with pytest.raises(InputError, match="got 'cupy'") as err:
+        asm.solve(backend="cupy")
+    assert "numba-copy" in str(err.value) and "\n" not in str(err.value)

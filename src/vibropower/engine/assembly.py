@@ -28,7 +28,7 @@ from ..core import providers
 from ..core.errors import BackendError, NotApplicableError, NumericalWarning, SingularSystemError
 from ..solvers import backends, tree
 from ..solvers.assembly_direct import solve_assembly_direct
-from ..solvers.settings import OPTIONS
+from ..solvers.settings import OPTIONS, check_backend
 from ..systems.assembly_result import AssemblyResult
 from .assembly_chain import as_chain, solve_as_chain
 
@@ -50,14 +50,20 @@ def resolve_backend(system, method: str, backend: str) -> str:
         The evaluated assembly.
     method : {"auto", "progressive", "direct"}
         The solve's method.
-    backend : {"auto", "numpy", "numba"}
-        As :meth:`vibropower.Assembly.solve`.
+    backend : str
+        As :meth:`vibropower.Assembly.solve`: ``"auto"`` or a registered backend.
 
     Returns
     -------
     str
         ``"numpy"`` or ``"numba"`` (or ``backend`` itself when not ``"auto"``).
+
+    Raises
+    ------
+    InputError
+        ``backend`` is not ``"auto"`` nor a registered backend's name.
     """
+    check_backend(backend)  # "auto" or a registered backend's name
     if backend != "auto" or method == "direct":
         return backend
     job = backends.Job("assembly", system.omega.size, tuple(p.n_terminals for p in system.parts))

@@ -55,6 +55,9 @@ class _Steps:
         self.chosen = backends.choose(backend, backends.Job("assembly", nf, sizes),
                                       OPTIONS.snapshot())
         small = self.chosen.small()
+        if small is None and backend not in ("auto", "numpy"):
+            raise BackendError(f"backend={backend!r} provides no batched small solves for "
+                               "the tree recursion (Backend.small)")
         self.kernel = None if small is None else small.schur_batch
         self.backend = "numpy" if self.kernel is None else self.chosen.name
         self._probes: dict[int, np.ndarray] = {}

@@ -327,10 +327,12 @@ class Assembly:
             parts); ``"direct"`` solves the whole system at once (sparse for large
             systems); ``"auto"`` uses progressive on trees and falls back to direct
             where the recursion does not apply or is in doubt, direct on loops.
-        backend : {"auto", "numpy", "numba"}
+        backend : {"auto", "numpy", "numba"} or str
             The tree recursion's small solves: LAPACK (``"numpy"``) or the compiled
-            kernel (``"numba"``, ``vibropower[fast]``); ``"auto"`` takes numba where it is
-            installed.  A path is solved by the chain solvers, which choose their own.
+            kernel (``"numba"``, ``vibropower[fast]``), or a backend added by
+            :func:`vibropower.solvers.backends.register` that provides them
+            (``Backend.small``); ``"auto"`` takes numba where it is installed.  A path
+            is solved by the chain solvers, which choose their own.
         check : bool
             Audit the result (power balance of every part against what the sources
             deliver, non-finite values, conditioning) and warn
@@ -377,8 +379,6 @@ class Assembly:
             raise InputError(
                 f"method must be one of auto, progressive, direct, got {method!r}"
             )
-        if not isinstance(backend, str) or backend not in ("auto", "numpy", "numba"):
-            raise InputError(f"backend must be one of auto, numpy, numba, got {backend!r}")
         if not isinstance(keep, str) or keep not in ("all", "power"):
             raise InputError(f"keep must be 'all' or 'power', got {keep!r}")
         chunk_size = count_argument(chunk_size, "chunk_size")

@@ -25,9 +25,8 @@ A cupy or JAX backend would subclass :class:`Backend`, return modules with those
 functions over device arrays, and :func:`register` itself; ``backend="cupy"`` is then
 taken by the chain solver (:func:`choose`, and the result says ``"cupy"``), and
 ``"auto"`` keeps choosing between numpy and numba unless its :class:`CostModel` is given
-the new one's prices.  The assembly solvers still name their compiled path ``"numba"``
-(``Assembly.solve`` accepts ``"auto"``, ``"numpy"``, ``"numba"``): registering a backend
-for them is the next step of this layer.
+the new one's prices.  ``Assembly.solve(backend="cupy")`` takes it as well: the tree
+recursion runs its ``small()`` (a backend that provides none is refused by name).
 """
 
 from __future__ import annotations
