@@ -92,6 +92,60 @@ def test_reduced_dense_and_sparse_adjoints_agree():
                 assert np.abs(sa.kernel - sb.kernel).max() <= 1e-9 * scale, (target, method)
 
 
+def test_chain_adjoint_of_a_path_assembly_equals_the_transposed_system():
+    """A path-shaped assembly solved as a chain gets its kernels from the chain's
+    progressive adjoint (the default): the same as the dense transposed system's to
+    round-off, with parts reordered (the two rafts' generator side runs backwards), series
+    and impedance parts, the four end cases, and weighted, dB and unit-weight targets."""
+    from chains import boundary, random_chain
+
+    from vibropower.design.assembly_adjoint import assembly_sensitivities
+    from vibropower.uncertainty.first_order import _objective
+
+    rng = np.random.default_rng(3)
+    omega = np.geomspace(5.0, 500.0, 40)
+    cases = [(TwoRafts()(TWO_RAFTS_X), ["hull", "raft1", "generator_mounts", "pump"])]
+    for _ in range(10):
+        n = int(rng.integers(2, 6))
+        chain = random_chain(rng, omega, rng.integers(1, 4, size=n + 1),
+                             rng.choice(["mobility", "impedance", "series"], size=n))
+        kw = boundary(rng, chain, int(rng.integers(1, 5)))
+        cases.append((chain.to_assembly(**kw), [s.name for s in chain.substructures]))
+    ran = 0
+    for asm, targets in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = asm.solve()
+        for target in targets:
+            for obj in (design.MeanPower(target, band=(20.0, 300.0)),
+                        design.MeanPower(target, db=True), _objective(res, target, "into")):
+                va, a = assembly_sensitivities(res, obj, "dense")
+                try:
+                    vb, b = assembly_sensitivities(res, obj, "chain")
+                except vp.NotApplicableError:  # a series element at a force end
+                    continue
+                ran += 1
+                _, c = assembly_sensitivities(res, obj)  # auto: the chain's
+                assert va == vb
+                scale = max(np.abs(s.kernel).max() for s in a)
+                for sa, sb, sc in zip(a, b, c, strict=True):
+                    assert sa.kernel.shape == sb.kernel.shape
+                    assert np.abs(sa.kernel - sb.kernel).max() <= 1e-12 * scale, target
+                    assert np.array_equal(sb.kernel, sc.kernel)
+    assert ran >= 60
+
+
+def test_chain_adjoint_is_refused_where_the_assembly_is_no_chain():
+    obj = design.MeanPower("s1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = Ring()(Ring().x0).solve()
+    from vibropower.design.assembly_adjoint import assembly_sensitivities
+
+    with pytest.raises(vp.NotApplicableError, match="path-shaped"):
+        assembly_sensitivities(res, obj, "chain")
+
+
 # -- (b) random trees --------------------------------------------------------------------------
 class RandomTree:
     """A random passive tree of mobility, impedance and series parts.

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import InputError, NotApplicableError
 from .adjoint import MonolithicSystem, Sensitivity, _kernel, dense_adjoint
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
@@ -258,6 +258,76 @@ def _reduced_adjoint(result, idx: np.ndarray, g: np.ndarray) -> np.ndarray:
     return lam
 
 
+def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
+    """Kernels of every part by the progressive adjoint of the chain the assembly was
+    solved as, or None where the assembly is not that chain.
+
+    A path-shaped assembly solved progressively was solved as a chain
+    (:func:`~vibropower.engine.assembly_chain.as_chain`): its parts reordered to
+    ``[inputs, outputs]``, global DOF ``g`` the interface column ``col_g``, with
+    ``f_g = sign_g F[col_g]`` (``-1`` on a part's outputs) and ``v_g = V[col_g]``.  The
+    adjoint of that chain is an EMM recursion over its small interfaces
+    (:func:`~vibropower.design.adjoint._progressive_adjoint`), a few ``r x r`` solves
+    per part, where the reduced adjoint factors the whole ``N x N`` node system at each
+    frequency (the two-rafts assembly, ``N = 34``, 600 lines: 5 ms against 20 ms,
+    measured; the factorisation and its equilibration were three quarters of it).  The
+    objective's sources map to the chain by the chain rule, ``gF_c = sum_(col_g = c)
+    sign_g gF_g`` and ``gV_c = sum_(col_g = c) gV_g``, and the chain's kernels, with
+    respect to the reordered matrices, back to each part's own DOF order.
+    """
+    from ..engine.assembly_chain import as_chain
+    from ..solvers import tree
+    from .adjoint import _progressive_adjoint
+
+    system = result.system
+    if result.method != "progressive":  # solved directly: the recursion was in doubt
+        return None
+    topo = tree.topology(system)
+    if topo.loop:
+        return None
+    data = as_chain(system, topo)
+    if data is None:
+        return None
+    chain, (start_kind, _, end_kind, _), layout = data
+    subs = chain.substructures
+    sizes = [subs[0].n_in] + [s.n_out for s in subs]
+    nb = idx.size
+    chain_gF = [np.zeros((nb, r), dtype=complex) for r in sizes]
+    chain_gV = [np.zeros((nb, r), dtype=complex) for r in sizes]
+    fields_ = []
+    F, V = result.forces[idx], result.velocities[idx]
+    for k, (p, inputs, outputs) in enumerate(layout):
+        off = system.offsets[p]
+        ins = off + np.asarray(inputs, dtype=np.int64)
+        outs = off + np.asarray(outputs, dtype=np.int64)
+        # interface k + 1 is part k's outputs and part k + 1's inputs: both sources add
+        chain_gF[k] += gF[:, ins]
+        chain_gV[k] += gV[:, ins]
+        chain_gF[k + 1] -= gF[:, outs]
+        chain_gV[k + 1] += gV[:, outs]
+        dofs = np.concatenate([ins, outs])
+        fields_.append((F[:, dofs], V[:, dofs]))  # the force applied to the part, as f_s
+    try:
+        with np.errstate(all="ignore"):
+            kernels = _progressive_adjoint(subs, idx, start_kind, end_kind, chain_gF,
+                                           chain_gV, fields_)
+    except (NotApplicableError, np.linalg.LinAlgError):
+        return None
+    if not all(np.all(np.isfinite(K)) for K in kernels):
+        return None
+    out: list = [None] * len(system.parts)
+    for (p, inputs, outputs), K in zip(layout, kernels, strict=True):
+        sub = system.parts[p]
+        # the chain's matrix is M[perm][:, perm] (a series element's C: its first side)
+        perm = [a % sub.n_in for a in inputs] if sub.form == "series" else [*inputs, *outputs]
+        if perm == list(range(len(perm))):
+            out[p] = K
+            continue
+        inv = np.argsort(perm)
+        out[p] = K[:, inv][:, :, inv]
+    return out
+
+
 def assembly_sensitivities(result, objective, method: str = "auto"):
     """Objective value and ``dJ/dM_p`` of every part of a solved assembly.
 
@@ -266,12 +336,14 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
     result : vibropower.systems.assembly_result.AssemblyResult
     objective : MeanPower or compatible
         Its ``sources`` give ``(gF, gV)``, each ``(nb, N)`` over the global DOFs.
-    method : {"auto", "reduced", "dense", "sparse"}
+    method : {"auto", "chain", "reduced", "dense", "sparse"}
+        ``"chain"``: a path-shaped assembly solved progressively, by the progressive
+        adjoint of the chain it was solved as (:func:`_chain_adjoint`);
         ``"reduced"``: the node multipliers from one batched ``N x N`` solve, the parts'
         rows eliminated (:func:`_reduced_adjoint`); ``"dense"``: the full ``2N x 2N``
         transposed system batched (:func:`~vibropower.design.adjoint.dense_adjoint`);
-        ``"sparse"``: one sparse LU of it per frequency.  ``"auto"``: reduced up to
-        ``DENSE_LIMIT`` unknowns (``2N``), else sparse.
+        ``"sparse"``: one sparse LU of it per frequency.  ``"auto"``: chain where it
+        applies, else reduced up to ``DENSE_LIMIT`` unknowns (``2N``), else sparse.
 
     Returns
     -------
@@ -286,9 +358,10 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
     if method == "progressive":
         raise InputError("adjoint='progressive' is for chains; an assembly's adjoint is "
                          "'dense' or 'sparse' (or 'auto')")
-    if not isinstance(method, str) or method not in ("auto", "reduced", "dense", "sparse"):
+    if not isinstance(method, str) or method not in ("auto", "chain", "reduced", "dense",
+                                                      "sparse"):
         raise InputError(
-            f"adjoint method must be auto, reduced, dense or sparse, got {method!r}"
+            f"adjoint method must be auto, chain, reduced, dense or sparse, got {method!r}"
         )
     system = result.system
     w = objective.weights(result.omega)
@@ -299,9 +372,16 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
     g = np.concatenate([gF, gV], axis=1)
     n2 = 2 * system.n_dofs
     blocks = assembly_blocks(system)
-    if method == "dense":
+    kernels = None
+    if method in ("auto", "chain"):
+        kernels = _chain_adjoint(result, idx, gF, gV)
+        if kernels is None and method == "chain":
+            raise NotApplicableError(
+                "adjoint='chain' needs a path-shaped assembly solved progressively as a "
+                f"chain (this one: method={result.method!r}); use 'auto' or 'reduced'")
+    if kernels is None and method == "dense":
         kernels = dense_adjoint(assembly_system(result, idx), g)
-    else:
+    elif kernels is None:
         if method == "reduced" or (method == "auto" and n2 <= DENSE_LIMIT):
             lam = _reduced_adjoint(result, idx, g)
         else:
