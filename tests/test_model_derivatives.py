@@ -1,9 +1,15 @@
-"""Every model's analytic ``derivatives(omega)`` against a central difference of its matrix.
+"""Every model's analytic ``derivatives(omega)`` against a difference of its matrix.
 
-The difference is of ``substructure(omega).matrix`` itself (the stored form), at a
-relative step of 1e-6; the analytic derivative must match it to 1e-6 of its largest
-entry (a difference of that step is good to about 1e-9 here, so a wrong factor, sign or
-missing term fails by orders of magnitude).
+The reference is a difference of ``substructure(omega).matrix`` itself (the stored form),
+extrapolated to a zero step (Ridders' tableau of central differences, :func:`extrapolated`);
+the analytic derivative must match it to 1e-7 of its largest entry.  It does so for every
+model here to 7e-11 or better (1e-12 for most; the largest, 6e-11, is a one-sided
+difference at a rigid-body mode's frequency of 0).  A plain central difference at a
+relative step of 1e-6, the earlier reference, is good to 1e-7 at best (measured: 1.4e-7
+for the rigid body, a one-sided one at a product of inertia of 0; 2-5e-8 for the beams
+and the modal model, whose lightly damped resonances curve on the scale of the loss
+factor), which is why the check once stopped at 1e-6.  A wrong factor, sign or missing
+term fails by orders of magnitude either way.
 """
 
 import numpy as np
@@ -18,17 +24,48 @@ from vibropower.models.parameters import with_parameter
 W = vp.log_sweep(5.0, 2000.0, 50)
 
 
-def central(model, name, rel=1e-6, omega=W):
-    """``dM/dp`` by central differences (one-sided second order at a parameter of 0)."""
+def extrapolated(model, name, omega=W, rel=0.02, shrink=2.0, levels=10):
+    """``dM/dp`` by Ridders' extrapolation of differences of the model's matrix.
+
+    Differences at steps ``h, h / shrink, ...`` (``h = rel |p|``, or ``rel`` itself at
+    ``p = 0``) are extrapolated to ``h -> 0`` column by column of the Neville tableau
+    and the entry whose change from its neighbours is smallest is returned.  They are
+    central (an error even in ``h``), but one-sided (every power of ``h``) at a parameter
+    of 0 that the model refuses below 0 (a mass, a damping, a rigid-body mode's
+    frequency).  The start step is large so that the tableau has room to go down in step
+    until truncation and round-off balance, for each parameter at its own scale (a
+    resonance's curvature in a loss factor, its position in a beam's length).
+    """
     v = get_parameter(model, name)
     h = rel * abs(v) if v else rel
 
     def at(x):
         return with_parameter(model, name, x).substructure(omega).matrix
 
+    f0 = None
     if v == 0:
-        return (-3 * at(v) + 4 * at(v + h) - at(v + 2 * h)) / (2 * h)
-    return (at(v + h) - at(v - h)) / (2 * h)
+        try:
+            at(-h)
+        except vp.InputError:
+            f0 = at(v)
+    power = 1 if f0 is not None else 2  # the error's powers of h: all, or even ones
+
+    def diff(h):
+        return (at(v + h) - f0) / h if f0 is not None else (at(v + h) - at(v - h)) / (2 * h)
+
+    prev = [diff(h)]
+    best, err = prev[0], np.inf
+    for _ in range(1, levels):
+        h /= shrink
+        row = [diff(h)]
+        for j in range(1, len(prev) + 1):
+            f = shrink ** (power * j)
+            row.append((f * row[j - 1] - prev[j - 1]) / (f - 1))
+            e = max(np.max(np.abs(row[j] - row[j - 1])), np.max(np.abs(row[j] - prev[j - 1])))
+            if e <= err:
+                best, err = row[j], e
+        prev = row
+    return best
 
 
 MODELS = {
@@ -64,7 +101,7 @@ MODELS = {
 }
 
 
-def worst_error(model, omega=W, rel=1e-6) -> float:
+def worst_error(model, omega=W) -> float:
     """Largest error of any derivative, relative to the larger of its own largest entry
     and 1e-6 of the matrix per unit of the parameter (a derivative that is exactly 0,
     a force's position along its own line, is then compared with that floor)."""
@@ -73,7 +110,7 @@ def worst_error(model, omega=W, rel=1e-6) -> float:
     scale = np.max(np.abs(model.substructure(omega).matrix))
     worst = 0.0
     for name, dm in d.items():
-        fd = central(model, name, rel, omega=omega)
+        fd = extrapolated(model, name, omega=omega)
         assert dm.shape == fd.shape == model.substructure(omega).matrix.shape
         floor = 1e-6 * scale / max(abs(get_parameter(model, name)), 1e-3)
         worst = max(worst, float(np.max(np.abs(dm - fd)) / max(np.max(np.abs(fd)), floor)))
@@ -82,13 +119,13 @@ def worst_error(model, omega=W, rel=1e-6) -> float:
 
 @pytest.mark.parametrize("key", sorted(MODELS))
 def test_analytic_derivatives_match_central_differences_of_the_matrix(key):
-    assert worst_error(MODELS[key]) < 1e-6
+    assert worst_error(MODELS[key]) < 1e-7
 
 
 def test_a_plate_with_its_modes_picked_from_the_sweep_holds_them():
     plate = vp.Plate(1.0, 0.7, 0.004, 7e10, 2700.0, 0.33, 0.01, inputs=[(0.3, 0.2)],
                      outputs=[(0.6, 0.5)], n_modes=None)
-    assert worst_error(plate, vp.log_sweep(10.0, 800.0, 30)) < 1e-6
+    assert worst_error(plate, vp.log_sweep(10.0, 800.0, 30)) < 1e-7
 
 
 def test_an_fe_model_differentiates_its_loss_factor_and_says_so_only_where_cheap():
@@ -99,7 +136,7 @@ def test_an_fe_model_differentiates_its_loss_factor_and_says_so_only_where_cheap
     for res in (True, "static", False):
         fe = vp.FEModel(M, K, loss_factor=0.02, residual=res, **kw)
         assert fe.parameter_names() == ("loss_factor",)
-        assert worst_error(fe, vp.log_sweep(5.0, 300.0, 40)) < 1e-6
+        assert worst_error(fe, vp.log_sweep(5.0, 300.0, 40)) < 1e-7
     assert vp.FEModel(M, K, loss_factor=0.02, method="exact", **kw).parameter_names() == ()
 
 
@@ -124,7 +161,7 @@ def test_a_spring_derivatives_hold_over_its_parameter_range(k, eta, r):
     # the damping scaled to the stiffness (j w c ~ r K at 100 rad/s): a parameter that
     # moves C by 1e-12 of itself has a difference made of round-off alone
     spring = vp.Spring(k, eta, damping=r * k / 100.0, ports=2)
-    assert worst_error(spring, W[::5], rel=1e-5) < 1e-6
+    assert worst_error(spring, W[::5]) < 1e-7
 
 
 # -- design.gradient takes them ------------------------------------------------------------
