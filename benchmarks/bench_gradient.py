@@ -170,7 +170,8 @@ def assembly(repeat: int) -> None:
     funcs = {
         "one solve (asm.solve(), default)": lambda: asm.solve(),
         "solve of the evaluated system": lambda: solve_system(system),
-        "adjoint (reduced, the default)": lambda: assembly_sensitivities(result, obj),
+        "adjoint (default: the chain's progressive)": lambda: assembly_sensitivities(result, obj),
+        "adjoint (reduced N x N)": lambda: assembly_sensitivities(result, obj, "reduced"),
         "adjoint (dense 2N)": lambda: assembly_sensitivities(result, obj, "dense"),
         "adjoint (sparse per frequency)": lambda: assembly_sensitivities(result, obj, "sparse"),
         f"contraction, {len(x)} parameters": contract,
@@ -187,7 +188,8 @@ def assembly(repeat: int) -> None:
           f"{omega.size} frequencies, {idx.size} in the band, {len(x)} parameters, solver "
           f"{result.method}\n")
     print(table(rows, ["step", "ms (fastest)", "/ one solve"]))
-    work = t["adjoint (reduced, the default)"] + t[f"contraction, {len(x)} parameters"]
+    work = (t["adjoint (default: the chain's progressive)"]
+            + t[f"contraction, {len(x)} parameters"])
     print(f"\ngradient cost without model evaluations: (solve + adjoint + contraction) / solve "
           f"= {(solve + work) / solve:.2f}; against the evaluated system's solve "
           f"(bare + adjoint + contraction) / bare = {(bare + work) / bare:.2f}")

@@ -4,6 +4,8 @@
    of its nine parts taken as measured (its matrix given a variance, 1 % of each entry),
    ``power_into_std(res, "hull")``: one adjoint of unit weight per line and the contraction
    with every matrix entry of every part, against one solve of the same evaluated parts.
+   The default adjoint is the progressive one of the chain the assembly is solved as;
+   ``adjoint="reduced"`` (the batched ``N x N`` node system) is timed beside it.
 2. Accuracy: the raft (``RaftBuild``, 400 frequencies 5-1000 rad/s), third-octave band
    power into the foundation under one-sigma tolerances of 10 % on the upper and lower
    isolators' stiffness: first order (``band_power_std``) against the spread of
@@ -45,6 +47,8 @@ def cost(repeat: int) -> None:
     funcs = {
         "one solve (asm.solve(), parts evaluated)": lambda: asm.solve(),
         "power_into_std(res, 'hull')": lambda: vu.power_into_std(res, "hull"),
+        "power_into_std(res, 'hull', adjoint='reduced')":
+            lambda: vu.power_into_std(res, "hull", adjoint="reduced"),
         "band_power_std(res, 'hull', 'third-octave')":
             lambda: vu.band_power_std(res, "hull", "third-octave"),
     }

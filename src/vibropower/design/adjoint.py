@@ -862,11 +862,12 @@ def gradient(
     objective : MeanPower or compatible
     step : float
         Relative step of the central model difference, ``h = step * max(|x|, 1e-3)``.
-    adjoint : {"auto", "progressive", "dense", "sparse"}
+    adjoint : {"auto", "progressive", "chain", "reduced", "dense", "sparse"}
         Adjoint solver: for a chain see :func:`chain_sensitivities`; for an assembly
-        (one solve of its transposed monolithic system) ``"dense"`` (batched),
-        ``"sparse"`` (one sparse LU per frequency) or ``"auto"`` (dense up to
-        ``DENSE_LIMIT`` unknowns), see
+        (one solve of its transposed monolithic system) ``"chain"`` (a path solved as a
+        chain: that chain's progressive adjoint), ``"reduced"`` (the node rows, batched),
+        ``"dense"`` (batched), ``"sparse"`` (one sparse LU per frequency) or ``"auto"``
+        (chain where it applies, else reduced up to ``DENSE_LIMIT`` unknowns), see
         :func:`~vibropower.design.assembly_adjoint.assembly_sensitivities`.
     **solve_kw
         Passed to :meth:`vibropower.Chain.solve` (boundary values, method, ...) or

@@ -9,10 +9,12 @@ velocities), which hold no parameter.  Every part therefore enters as one
 ``y_row - M_p y_p = 0`` block of a :class:`~vibropower.design.adjoint.MonolithicSystem`,
 and ``K_p = 2 conj(lambda_p) y_p^T`` (``lambda`` from ``A^H lambda = g``) is
 ``dJ/dM_p``, as for a chain.  The transposed system is solved only on the frequencies
-where the objective has weight: by default *reduced* (the parts' rows eliminated, an
-``N x N`` batched solve for the node multipliers, :func:`_reduced_adjoint`) up to
-:data:`~vibropower.solvers.direct.DENSE_LIMIT` unknowns, else one sparse LU per frequency;
-the full ``2N`` dense batched solve is kept as a cross-check.
+where the objective has weight.  A path-shaped assembly solved progressively takes the
+progressive adjoint of the chain it was solved as (:func:`_chain_adjoint`); any other is
+by default *reduced* (the parts' rows eliminated, an ``N x N`` batched solve for the node
+multipliers, :func:`_reduced_adjoint`) up to :data:`~vibropower.solvers.direct.DENSE_LIMIT`
+unknowns, else one sparse LU per frequency; the full ``2N`` dense batched solve is kept as
+a cross-check.
 """
 
 from __future__ import annotations
