@@ -271,8 +271,8 @@ def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
     adjoint of that chain is an EMM recursion over its small interfaces
     (:func:`~vibropower.design.adjoint._progressive_adjoint`), a few ``r x r`` solves
     per part, where the reduced adjoint factors the whole ``N x N`` node system at each
-    frequency (the two-rafts assembly, ``N = 34``, 600 lines: 5 ms against 20 ms,
-    measured; the factorisation and its equilibration were three quarters of it).  The
+    frequency (the two-rafts assembly, ``N = 34``, 600 lines: about 3 ms against 22 ms,
+    measured; the equilibrated LU was three quarters of the latter).  The
     objective's sources map to the chain by the chain rule, ``gF_c = sum_(col_g = c)
     sign_g gF_g`` and ``gV_c = sum_(col_g = c) gV_g``, and the chain's kernels, with
     respect to the reordered matrices, back to each part's own DOF order.
@@ -359,7 +359,8 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
 
     if method == "progressive":
         raise InputError("adjoint='progressive' is for chains; an assembly's adjoint is "
-                         "'dense' or 'sparse' (or 'auto')")
+                         "'chain' (a path solved as a chain), 'reduced', 'dense' or "
+                         "'sparse' (or 'auto')")
     if not isinstance(method, str) or method not in ("auto", "chain", "reduced", "dense",
                                                       "sparse"):
         raise InputError(
