@@ -126,9 +126,16 @@ def test_the_audits_warnings_point_at_the_callers_line():
         asm.add(part)
     asm.join("c.in1", "s1.in1", "s2.in1")
     asm.force("c.in1", 1.0)
+    path = vp.Assembly(omega)  # a path: solved by the chain solver, which warns
+    path.add(vp.Mass(m, name="c"))
+    path.add(vp.Spring(k, ports=1, name="s"))
+    path.join("c.in1", "s.in1")
+    path.force("c.in1", 1.0)
     calls = [lambda: chain.solve(force_in=1.0, velocity_out=[], method="progressive"),
              lambda: chain.solve(force_in=1.0, velocity_out=[], keep="power"),
-             lambda: asm.solve(method="progressive")]
+             lambda: asm.solve(method="progressive"),
+             lambda: asm.solve(method="progressive", keep="power"),  # the tree, in chunks
+             lambda: path.solve(method="progressive", keep="power")]  # the chain solver's
     for call in calls:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

@@ -233,9 +233,15 @@ def solve_system_power(system, method: str, check: bool, backend: str,
     backends: list[str] = []
     notes: list[str] = []
     reports = []
+    caught: list = []
     for i in range(0, nf, step):
         sl = slice(i, min(nf, i + step))
-        part = solve_system(system.frequency_slice(sl), method, check, backend)
+        # each chunk's warnings are said once, at the caller's line: solve_system's
+        # stacklevel counts from Assembly.solve, and this loop is one frame more
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            part = solve_system(system.frequency_slice(sl), method, check, backend)
+        caught.extend(said)
         dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.powers(), part.input_power()
         if part.rcond is not None:
             rc[sl] = part.rcond
@@ -244,6 +250,11 @@ def solve_system_power(system, method: str, check: bool, backend: str,
         notes.extend(n for n in part.notes if n not in notes)
         if check:
             reports.append(part.check())
+    seen = set()
+    for w in caught:
+        if (w.category, str(w.message)) not in seen:
+            seen.add((w.category, str(w.message)))
+            warnings.warn(w.message, w.category, stacklevel=4)  # past the provider's slot
     used = sorted(set(methods))
     empty = np.zeros((nf, 0), dtype=complex)
     return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else
