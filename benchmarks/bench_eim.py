@@ -53,7 +53,8 @@ def main(argv=None) -> None:
     with blas_threads(1):
         a = mob.solve(**bc, method="emm", **kw)
         b = imp.solve(**bc, method="eim", **kw)
-        diff = np.max(np.abs(a.powers() - b.powers())) / np.max(np.abs(a.powers()))
+        pa, pb = a.interface_powers(), b.interface_powers()
+        diff = np.max(np.abs(pa - pb)) / np.max(np.abs(pa))
         print(f"EIM vs EMM powers: max difference {diff:.2g} of the largest")
         t = timeit({"emm": lambda: mob.solve(**bc, method="emm", **kw),
                     "eim": lambda: imp.solve(**bc, method="eim", **kw),

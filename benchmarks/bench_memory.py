@@ -59,7 +59,7 @@ def child(case: str, size: int, chunk: int | None) -> dict:
         chain, bc = random_mobility_chain(size, 6, 1000, pool=16)
         t0 = time.perf_counter()  # the solve alone (the chain's build is in the peak)
         p = chain.solve(**bc, keep="power", check=case == "power+check",
-                        chunk_size=chunk).powers()
+                        chunk_size=chunk).interface_powers()
     dt = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB
     return {"case": case, "size": size, "seconds": dt, "peak_mb": rss,

@@ -478,7 +478,7 @@ def _api_chain(rng: random.Random, scratch: Path):
     res = chain.solve(**{start: _arg(rng, 1.0), end: _arg(rng, 0)}, method=_arg(rng, "auto"))
     res.power(1)
     repr(res)
-    return res, res.powers()
+    return res, res.interface_powers()
 
 
 def _labels(part, name: str) -> list[str]:
@@ -546,7 +546,7 @@ def _api_fe(rng: random.Random, scratch: Path):
             force_in=_arg(rng, [1.0]), velocity_out=_arg(rng, []))
     if res is None:
         return None, sub.matrix
-    return res, res.powers()
+    return res, res.interface_powers()
 
 
 def _api_uff(rng: random.Random, scratch: Path):

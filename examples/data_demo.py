@@ -53,12 +53,12 @@ def main() -> None:
     rnd = vp.random_power(chain, np.full((omega.size, 1, 1), 0.5), velocity_out=[])
 
     # 4. Bands, NetCDF, UFF.
-    bands = vp.band_power(res.omega, res.powers(), "third-octave", how="mean")
+    bands = vp.band_power(res.omega, res.interface_powers(), "third-octave", how="mean")
     rbands = vp.band_power(rnd.omega, rnd.psd, "third-octave", how="integral")
     res.to_netcdf(args.out / "harmonic.nc")
     vp.io.write_uff(args.out / "harmonic.uff", res)
     back = read_netcdf(args.out / "harmonic.nc")
-    assert np.array_equal(back["power"].values, res.powers())
+    assert np.array_equal(back["power"].values, res.interface_powers())
 
     i = int(np.argmax(bands.values[:, 0]))
     total = rbands.values.sum(axis=0)

@@ -24,13 +24,13 @@ def main() -> None:
 
     # The benchmark with every default of docs/raft.md; any value can be overridden.
     result = solve_raft(raft_omega1=70.0, points=args.points)
-    P = result.powers()  # (nf, 6): P1..P6, W
+    P = result.interface_powers()  # (nf, 6): P1..P6, W
     omega = result.omega
 
     # The same chain built by hand and solved by the direct (monolithic) solver.
     chain = raft_chain(omega, raft_omega1=70.0)
     direct = chain.solve(force_in=raft_force(), velocity_out=0, method="direct")
-    err = np.max(np.abs(P - direct.powers()) / P[:, [0]])
+    err = np.max(np.abs(P - direct.interface_powers()) / P[:, [0]])
     print(f"solver {result.method}; largest |progressive - direct| / P1 = {err:.2e}")
     print(
         "P1 >= P3 >= P5 everywhere:",

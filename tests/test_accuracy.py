@@ -86,7 +86,7 @@ def test_against_extended_precision(name):
     own, vs_input, strong = {}, {}, {}
     for method in ("emm", "direct"):
         res = chain.solve(force_in=[1.0], velocity_out=0, method=method, check=False)
-        P = res.powers()[:, : ref.shape[1]]
+        P = res.interface_powers()[:, : ref.shape[1]]
         err = np.abs(P - ref)
         own[method] = float(np.max(err / np.abs(ref)))
         vs_input[method] = float(np.max(err / np.abs(ref[:, :1])))

@@ -98,7 +98,7 @@ def test_chain_to_assembly_same_numbers(case):
     asm = chain.to_assembly(**kw)
     for m in ("progressive", "direct", "auto"):
         res = asm.solve(method=m)
-        scale = np.max(np.abs(cres.powers()))
+        scale = np.max(np.abs(cres.interface_powers()))
         for k, s in enumerate(chain.substructures):
             got = res.power_into(s.name)
             assert np.max(np.abs(got - cres.dissipated(k + 1))) <= 1e-12 * scale
@@ -400,7 +400,7 @@ def test_tree_recursion_on_a_chain_equals_the_chain(case):
     from vibropower.systems.assembly_result import AssemblyResult
 
     res = AssemblyResult(system, F, V, "progressive", rc)
-    scale = np.max(np.abs(cres.powers()))
+    scale = np.max(np.abs(cres.interface_powers()))
     for k, s in enumerate(chain.substructures):
         assert np.max(np.abs(res.power_into(s.name) - cres.dissipated(k + 1))) <= 1e-10 * scale
     assert res.check().ok

@@ -87,8 +87,8 @@ def test_held_interrupt_between_renames_is_reported_truly(tmp_path, capsys, monk
     ref = vp.io.load_model(model).solve()
     _, table = vp.io.read_power_csv(out / "power.csv")
     with np.load(out / "interfaces.npz") as z:
-        np.testing.assert_array_equal(z["P"], ref.powers())
-    np.testing.assert_array_equal(table[:, 1:], ref.powers())
+        np.testing.assert_array_equal(z["P"], ref.interface_powers())
+    np.testing.assert_array_equal(table[:, 1:], ref.interface_powers())
 
 
 def test_output_in_the_working_directory_is_not_swapped(tmp_path, monkeypatch, capsys):

@@ -107,7 +107,7 @@ def test_cli_bands(tmp_path):
     assert header == "band_Hz,lower_Hz,upper_Hz,coverage,P1_W,P2_W,P3_W,nominal_Hz"
     table = np.loadtxt(tmp_path / "r" / "bands.csv", delimiter=",", skiprows=1)
     spec = load_model(model)
-    ref = band_power(spec.omega, spec.solve().powers(), "third-octave")
+    ref = band_power(spec.omega, spec.solve().interface_powers(), "third-octave")
     assert np.array_equal(table[:, 4:-1], ref.values)
     rows = (tmp_path / "r" / "bands.csv").read_text().splitlines()[1:]
     assert [r.rsplit(",", 1)[1] for r in rows] == list(ref.labels)

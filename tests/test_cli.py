@@ -43,7 +43,7 @@ def test_raft_command_writes_files_with_exact_headers(tmp_path, capsys):
         ref = solve_raft(raft_omega1=w1, points=40)
         # %.17g round-trips float64 exactly.
         assert np.array_equal(table[:, 0], ref.omega)
-        assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
+        assert np.array_equal(table[:, 1:], ref.interface_powers()[:, :5])
     for n in (5, 6, 7):
         assert (out / f"figure{n}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = capsys.readouterr().out
@@ -84,7 +84,7 @@ def test_raft_options(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["raft-70.csv"]
     _, table = read_power_csv(out / "raft-70.csv")
     ref = solve_raft(raft_omega1=70.0, points=25, lower_stiffness=2e6)
-    assert np.array_equal(table[:, 1:], ref.powers()[:, :5])
+    assert np.array_equal(table[:, 1:], ref.interface_powers()[:, :5])
     capsys.readouterr()
     assert main(["raft", "--out", str(out), "--set", "lower_stifness=2e6"]) == 2
     assert "did you mean 'lower_stiffness'" in one_error_line(capsys)
@@ -163,14 +163,14 @@ def test_run_data_chains_equal_core_solver(tmp_path, case, capsys):
     ref = chain.solve(**kw)
     direct = chain.solve(**kw, method="direct")
     assert np.array_equal(table[:, 0], chain.omega)
-    assert np.array_equal(table[:, 1:], ref.powers())
-    scale = np.abs(ref.powers()).max()
-    assert np.max(np.abs(table[:, 1:] - direct.powers())) < 1e-9 * scale
+    assert np.array_equal(table[:, 1:], ref.interface_powers())
+    scale = np.abs(ref.interface_powers()).max()
+    assert np.max(np.abs(table[:, 1:] - direct.interface_powers())) < 1e-9 * scale
     with np.load(out / "interfaces.npz", allow_pickle=False) as z:
         for k in range(1, 5):
             assert np.array_equal(z[f"F{k}"], ref.force(k))
             assert np.array_equal(z[f"V{k}"], ref.velocity(k))
-        assert np.array_equal(z["P"], ref.powers())
+        assert np.array_equal(z["P"], ref.interface_powers())
 
 
 # -- bad models: exit 2, one line, nothing written -----------------------------------------

@@ -296,14 +296,14 @@ def test_the_numpy_path_flags_nothing_for_units(scale):
                          ["mobility"] * 4)
     bc = {"force_in": boundary(rng, chain, 1)["force_in"], "velocity_out": 0}
     with options(numba=False):
-        ref = chain.solve(**bc, method="emm").powers()
+        ref = chain.solve(**bc, method="emm").interface_powers()
         scaled = vp.Chain([vp.Substructure.from_mobility(s.omega, s.matrix * scale, s.n_in,
                                                          name=s.name)
                            for s in chain.substructures])
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             got = scaled.solve(**bc, method="emm")
-    np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
+    np.testing.assert_allclose(got.interface_powers() / scale, ref, rtol=1e-12,
                                atol=1e-14 * np.max(np.abs(ref)))
 
 
@@ -358,6 +358,22 @@ def test_a_chain_result_speaks_the_assembly_results_words():
         res.force("m.in9")
     with pytest.raises(vp.InputError, match="no substructure named 'q'"):
         res.power_into("q")
+
+
+def test_a_chain_results_powers_is_deprecated_for_interface_powers():
+    """``powers()`` is the power into each part on an assembly result and was the
+    interface powers on a chain's: the chain's spelling is ``interface_powers()``, and
+    ``powers()`` still returns it with a DeprecationWarning at the caller's line."""
+    chain, w = _mass_on_spring()
+    for keep in ("all", "power"):
+        res = chain.solve(force_in=1.0, velocity_out=[], keep=keep)
+        P = res.interface_powers()
+        assert P.shape == (w.size, 3)
+        np.testing.assert_array_equal(P[:, 0], res.power(1))
+        with pytest.warns(DeprecationWarning, match=r"call res\.interface_powers\(\)") as got:
+            old = res.powers()
+        assert got[0].filename == __file__
+        np.testing.assert_array_equal(old, P)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

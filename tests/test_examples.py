@@ -26,7 +26,7 @@ def test_model_files_run(model, tmp_path, capsys):
     assert main(["run", str(model), "--out", str(tmp_path), "--no-plot"]) == 0
     assert (tmp_path / "power.csv").exists() and (tmp_path / "interfaces.npz").exists()
     res = load_model(model).solve()
-    P = res.powers()
+    P = res.interface_powers()
     assert np.all(np.isfinite(P))
     assert np.all(P[:, 0] >= -1e-12 * np.abs(P[:, 0]).max())  # passive: power goes in
 
@@ -66,7 +66,7 @@ def test_readme_python_tour_runs():
     exec(compile(_readme_block("python"), "README.md", "exec"), ns)  # our own README
     res, check = ns["res"], ns["check"]
     assert res.method == "emm"
-    assert np.allclose(res.powers(), check.powers(), rtol=1e-9, atol=1e-20)
+    assert np.allclose(res.interface_powers(), check.interface_powers(), rtol=1e-9, atol=1e-20)
     plt.close("all")
 
 

@@ -25,7 +25,7 @@ def test_to_xarray_layout(result):
     assert dict(ds.sizes) == {"frequency": 60, "interface": 6, "substructure": 5, "dof": 18}
     assert np.array_equal(ds["omega"].values, result.omega)
     assert np.array_equal(ds["frequency_hz"].values, result.frequency_hz)
-    assert np.array_equal(ds["power"].values, result.powers())
+    assert np.array_equal(ds["power"].values, result.interface_powers())
     assert ds["power"].attrs["units"] == "W" and ds["omega"].attrs["units"] == "rad/s"
     assert ds.attrs["method"] == result.method and ds.attrs["case"] == result.case
     f3 = ds["force"].where(ds["dof_interface"] == 3, drop=True)
@@ -95,7 +95,7 @@ def test_cli_format_netcdf(tmp_path):
                  "--no-plot"]) == 0
     ds = read_netcdf(tmp_path / "r" / "results.nc")
     spec = load_model(model)
-    assert np.array_equal(ds["power"].values, spec.solve().powers())
+    assert np.array_equal(ds["power"].values, spec.solve().interface_powers())
     assert (tmp_path / "r" / "power.csv").exists()
 
 

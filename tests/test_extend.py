@@ -56,7 +56,8 @@ def test_a_state_takes_the_end_velocity_as_solve_does_and_its_result_checks():
     got = chain.state(velocity_out=1e-3).solve(force_in=[1, 1j])
     want = chain.solve(force_in=[1, 1j], velocity_out=1e-3, method="emm")
     np.testing.assert_allclose(got.velocity(4), 1e-3)
-    np.testing.assert_allclose(got.powers(), want.powers(), rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(got.interface_powers(), want.interface_powers(), rtol=1e-12,
+                               atol=1e-18)
     report = got.check()
     assert report.ok and report.balance_residual.shape == (9, 3)
     assert got.substructures == chain.substructures

@@ -40,11 +40,12 @@ def test_powers_and_audit_equal_the_full_solve(case, numba):
     with vp.options(numba=numba, chunk_size=20):  # several chunks
         full, power = _pair(chain, bc)
     assert power.kept == "power" and power.method == full.method
-    np.testing.assert_allclose(power.powers(), full.powers(), rtol=1e-13, atol=0)
+    np.testing.assert_allclose(power.interface_powers(), full.interface_powers(), rtol=1e-13,
+                               atol=0)
     for k in range(1, chain.interface_sizes.__len__() + 1):
-        np.testing.assert_array_equal(power.power(k), power.powers()[:, k - 1])
+        np.testing.assert_array_equal(power.power(k), power.interface_powers()[:, k - 1])
     np.testing.assert_allclose(power.dissipated(2), full.dissipated(2), rtol=1e-12,
-                               atol=1e-14 * np.max(np.abs(full.powers())))
+                               atol=1e-14 * np.max(np.abs(full.interface_powers())))
     np.testing.assert_array_equal(power.matrices["rcond"], full.matrices["rcond"])
     _same_report(power.check(), full.check())
 
@@ -100,7 +101,8 @@ def test_power_only_warns_as_the_full_solve_and_falls_back_alike():
         assert [str(x.message) for x in w_full] == [str(x.message) for x in w_pow]
         assert any("non-passive" in str(x.message) for x in w_pow)
         assert power.method == full.method
-        np.testing.assert_allclose(power.powers(), full.powers(), rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(power.interface_powers(), full.interface_powers(), rtol=1e-12,
+                                   atol=1e-300)
 
 
 def test_workers_and_power_only_agree_bit_for_bit():
@@ -112,7 +114,7 @@ def test_workers_and_power_only_agree_bit_for_bit():
     with vp.options(numba=True):
         a = chain.solve(**bc, keep="power", workers=1)
         b = chain.solve(**bc, keep="power", workers=2)
-    np.testing.assert_array_equal(a.powers(), b.powers())
+    np.testing.assert_array_equal(a.interface_powers(), b.interface_powers())
     assert OPTIONS["numba"] == "auto"
 
 
@@ -120,12 +122,12 @@ def test_a_power_only_result_cannot_be_changed_through_its_accessors():
     rng = np.random.default_rng(1)
     chain = random_chain(rng, vp.log_sweep(1.0, 10.0, 5), [2, 2, 2], ["mobility"] * 2)
     res = chain.solve(force_in=np.ones(2), velocity_out=0, keep="power")
-    before = res.powers().copy()
+    before = res.interface_powers().copy()
     p = res.power(2)
     p[:] = 1e9  # the caller's copy
-    assert np.array_equal(res.powers(), before)
+    assert np.array_equal(res.interface_powers(), before)
     with pytest.raises(ValueError, match="read-only"):
-        res.powers()[0, 0] = 1.0
+        res.interface_powers()[0, 0] = 1.0
 
 
 def _long_chain(rng, nf=77):
@@ -165,10 +167,10 @@ def test_the_chain_in_segments_gives_the_one_pass_powers_bit_for_bit(case, metho
         warnings.simplefilter("ignore")
         full = chain.solve(**bc, method=method)
     for one, cut in zip(out["one"], out["cut"], strict=True):
-        np.testing.assert_array_equal(cut.powers(), one.powers())
+        np.testing.assert_array_equal(cut.interface_powers(), one.interface_powers())
         np.testing.assert_array_equal(cut.matrices["rcond"], one.matrices["rcond"])
-        np.testing.assert_allclose(cut.powers(), full.powers(), rtol=1e-12,
-                                   atol=1e-14 * np.max(np.abs(full.powers())))
+        np.testing.assert_allclose(cut.interface_powers(), full.interface_powers(), rtol=1e-12,
+                                   atol=1e-14 * np.max(np.abs(full.interface_powers())))
     a, b = out["one"][1].check(), out["cut"][1].check()
     assert a.messages == b.messages
     for name in ("balance_residual", "absorbed", "power_error"):
@@ -220,7 +222,7 @@ def test_workers_and_segments_agree_bit_for_bit(monkeypatch):
         warnings.simplefilter("ignore")
         a = chain.solve(**bc, keep="power", workers=1, check=False)
         b = chain.solve(**bc, keep="power", workers=2, check=False)
-    np.testing.assert_array_equal(a.powers(), b.powers())
+    np.testing.assert_array_equal(a.interface_powers(), b.interface_powers())
 
 
 @pytest.mark.parametrize("step", [7, 2, 3])  # 2 and 3: chunks as long as n and n + 1
@@ -314,7 +316,7 @@ def test_a_chain_of_mobilities_is_audited_from_norms_as_from_its_values(case, mo
     assert a.messages == b.messages
     for name in ("balance_residual", "absorbed", "power_error"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-    np.testing.assert_array_equal(by_norms.powers(), by_values.powers())
+    np.testing.assert_array_equal(by_norms.interface_powers(), by_values.interface_powers())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         full = chain.solve(**bc)
@@ -334,8 +336,8 @@ def test_an_audit_that_needs_the_values_solves_the_chunk_again(monkeypatch):
     assert a.messages == b.messages
     for name in ("balance_residual", "absorbed", "power_error"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-    np.testing.assert_array_equal(by_norms.powers(), by_values.powers())
-    assert by_norms.method == "emm" and np.all(np.isfinite(by_norms.powers()))
+    np.testing.assert_array_equal(by_norms.interface_powers(), by_values.interface_powers())
+    assert by_norms.method == "emm" and np.all(np.isfinite(by_norms.interface_powers()))
 
 
 def test_a_doubtful_frequency_is_estimated_from_the_values(monkeypatch):

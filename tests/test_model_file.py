@@ -162,7 +162,7 @@ def test_worked_assembly_examples_in_the_docs_run(tmp_path, text):
 @pytest.mark.parametrize("text", _doc_models())
 def test_worked_examples_in_the_docs_run(tmp_path, text):
     res = _load(tmp_path, text).solve()
-    assert np.all(np.isfinite(res.powers()))
+    assert np.all(np.isfinite(res.interface_powers()))
     assert np.all(res.input_power >= -1e-12 * np.abs(res.input_power).max())
 
 
@@ -172,7 +172,7 @@ def test_group_and_raft_example():
     from vibropower.studies.raft import solve_raft
 
     ref = solve_raft()
-    assert np.array_equal(spec.solve().powers(), ref.powers())
+    assert np.array_equal(spec.solve().interface_powers(), ref.interface_powers())
 
 
 @pytest.mark.parametrize(
@@ -399,7 +399,7 @@ def test_fuzz_mutated_values(tmp_path, i, value, drop):
         res = spec.solve()
     except vp.VibropowerError:
         return  # e.g. a singular system: a clean error too
-    assert res.powers().shape[0] == spec.omega.size
+    assert res.interface_powers().shape[0] == spec.omega.size
 
 
 def _get(obj, path):

@@ -348,7 +348,7 @@ def test_the_kernel_solves_matrices_of_any_scale(scale, method):
     chain = random_chain(rng, vp.log_sweep(1.0, 1000.0, 40), [3, 4, 2, 4, 3],
                          ["mobility"] * 4)
     bc = {"force_in": boundary(rng, chain, 1)["force_in"], "velocity_out": 0}
-    ref = chain.solve(**bc, backend="numpy", method="emm", check=False).powers()
+    ref = chain.solve(**bc, backend="numpy", method="emm", check=False).interface_powers()
     scaled = vp.Chain([vp.Substructure.from_mobility(s.omega, s.matrix * scale, s.n_in,
                                                      name=s.name)
                        for s in chain.substructures])
@@ -357,7 +357,7 @@ def test_the_kernel_solves_matrices_of_any_scale(scale, method):
     # the rcond's norm ratio is NaN there (sums of squares under- and overflow): the
     # pivot ratio stays, where the NaN made it 1 ("well conditioned") before
     assert np.all(got.matrices["rcond"] < 1.0)
-    np.testing.assert_allclose(got.powers() / scale, ref, rtol=1e-12,
+    np.testing.assert_allclose(got.interface_powers() / scale, ref, rtol=1e-12,
                                atol=1e-14 * np.max(np.abs(ref)))
     # one frequency scaled: the reviewer's case, where F_1 = 0 came back unflagged
     w = np.array([10.0, 20.0, 30.0])

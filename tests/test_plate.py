@@ -201,7 +201,8 @@ def test_plate_in_a_chain_agrees_with_direct_and_by_hand():
     chain = vp.Chain([vp.Mass(20.0, ports=2), vp.Spring(1e5, 0.1), plate], omega=w)
     res = chain.solve(force_in=1.0, velocity_out=[])
     ref = chain.solve(force_in=1.0, velocity_out=[], method="direct")
-    np.testing.assert_allclose(res.powers(), ref.powers(), rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(res.interface_powers(), ref.interface_powers(), rtol=1e-9,
+                               atol=1e-18)
     yp = plate.substructure(w).mobility()[:, 0, 0]
     v1 = 1 / (1j * w * 20.0 + 1 / (1j * w / (1e5 * (1 + 0.1j)) + yp))
     np.testing.assert_allclose(res.velocity(1)[:, 0], v1, rtol=1e-10)
@@ -279,8 +280,8 @@ def test_model_file_plate(tmp_path):
     w = spec.omega
     plate = vp.Plate(**STEEL, loss_factor=0.05, inputs=[P1], n_modes=80, residual="static")
     chain = vp.Chain([vp.Mass(20.0, ports=2), vp.Spring(1e5, 0.1), plate], omega=w)
-    np.testing.assert_allclose(res.powers(), chain.solve(force_in=1.0, velocity_out=[])
-                               .powers(), rtol=1e-12)
+    np.testing.assert_allclose(res.interface_powers(), chain.solve(force_in=1.0, velocity_out=[])
+                               .interface_powers(), rtol=1e-12)
 
 
 @pytest.mark.parametrize("line, match", [

@@ -84,7 +84,7 @@ def test_machine_mobility_is_paper_eq_40():
 
 @pytest.mark.parametrize("w1", RAFT_OMEGA1_VALUES)
 def test_power_only_dissipates_down_the_chain(results, w1):
-    P = results[w1].powers()
+    P = results[w1].interface_powers()
     assert results[w1].method == "emm" and results[w1].case == 1
     assert np.all(P[:, 0] > 0)
     assert np.all(P[:, 0] >= P[:, 2])
@@ -97,7 +97,7 @@ def test_power_only_dissipates_down_the_chain(results, w1):
 def test_progressive_equals_direct(results, direct, w1):
     d = max_rel_diff(results[w1], direct[w1])
     assert d["force"] < 1e-9 and d["velocity"] < 1e-9 and d["power"] < 1e-9
-    Pa, Pb = results[w1].powers()[:, :5], direct[w1].powers()[:, :5]
+    Pa, Pb = results[w1].interface_powers()[:, :5], direct[w1].interface_powers()[:, :5]
     assert np.max(np.abs(Pa - Pb) / Pb) < 1e-9
 
 
@@ -151,7 +151,7 @@ def test_massive_isolators_and_points_override():
     assert chain[1].form == "mobility"
     ref = chain.solve(force_in=[1, 2], velocity_out=0, method="direct")
     assert max_rel_diff(res, ref)["power"] < 1e-9
-    P = res.powers()
+    P = res.interface_powers()
     assert np.all(P[:, 0] >= P[:, 2]) and np.all(P[:, 2] >= P[:, 4])
 
 

@@ -62,5 +62,5 @@ def independent(omega1):
 @pytest.mark.parametrize("omega1", [70.0, 169.0, 1200.0])
 def test_raft_equals_independent_solve(omega1):
     ref = independent(omega1)
-    P = solve_raft(omega=W, raft_omega1=omega1).powers()[:, [0, 2, 4]]
+    P = solve_raft(omega=W, raft_omega1=omega1).interface_powers()[:, [0, 2, 4]]
     np.testing.assert_allclose(P, ref, rtol=1e-9)

@@ -43,7 +43,7 @@ def test_psd_equals_the_mean_of_random_phase_harmonic_solves():
     for m in range(n):
         z = np.exp(2j * np.pi * rng.random((W.size, 2)))
         f = np.einsum("fij,fj->fi", Lc, z)
-        samples[m] = chain.solve(force_in=f, velocity_out=0, check=False).powers()
+        samples[m] = chain.solve(force_in=f, velocity_out=0, check=False).interface_powers()
     mean, sem = samples.mean(axis=0), samples.std(axis=0, ddof=1) / np.sqrt(n)
     z_score = np.abs(mean - rr.psd) / np.where(sem > 0, sem, 1)
     worst = float(z_score.max())
@@ -57,8 +57,8 @@ def test_psd_equals_the_mean_of_random_phase_harmonic_solves():
 def test_uncorrelated_forces_add_their_powers_and_rms_convention():
     chain = _chain()
     rr = random_power(chain, np.diag([2.0, 3.0]))
-    one = chain.solve(force_in=[1.0, 0.0], velocity_out=0).powers()
-    two = chain.solve(force_in=[0.0, 1.0], velocity_out=0).powers()
+    one = chain.solve(force_in=[1.0, 0.0], velocity_out=0).interface_powers()
+    two = chain.solve(force_in=[0.0, 1.0], velocity_out=0).interface_powers()
     assert np.allclose(rr.psd, 2.0 * one + 3.0 * two, rtol=1e-12, atol=0)
     rms = random_power(chain, np.diag([1.0, 1.5]), convention="rms")
     assert np.allclose(rms.psd, rr.psd, rtol=1e-12)
@@ -144,7 +144,7 @@ def test_force_spectrum_from_a_file(tmp_path, kind):
                               for j in range(2)])
     assert np.allclose(res.force(1), expect, rtol=1e-12, atol=0)
     direct = spec.chain.solve(force_in=expect, velocity_out=0)
-    assert np.allclose(res.powers(), direct.powers(), rtol=1e-12, atol=0)
+    assert np.allclose(res.interface_powers(), direct.interface_powers(), rtol=1e-12, atol=0)
 
 
 def test_spectrum_file_errors(tmp_path):

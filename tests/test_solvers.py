@@ -100,7 +100,7 @@ def test_progressive_equals_direct_on_model_chains(seed, n, blocked, case):
 def test_power_only_decreases_down_a_passive_chain(chain_rng):
     chain, rng = chain_rng
     res = chain.solve(**boundary(rng, chain, 1))
-    scale = np.abs(res.powers()).max(axis=1)
+    scale = np.abs(res.interface_powers()).max(axis=1)
     for k in range(1, len(chain) + 1):
         d = res.dissipated(k)
         assert np.all(d >= -1e-10 * scale), k

@@ -78,7 +78,7 @@ def test_chain_from_uff_substructures_equals_chain_from_arrays(tmp_path):
     direct = vp.Chain([vp.Substructure.from_mobility(W, y1, 1), base]).solve(
         force_in=[1.0], velocity_out=[]
     )
-    assert np.allclose(via_uff.powers(), direct.powers(), rtol=1e-12, atol=0)
+    assert np.allclose(via_uff.interface_powers(), direct.interface_powers(), rtol=1e-12, atol=0)
 
 
 def test_write_uff_substructure_round_trips_bit_for_bit(tmp_path):

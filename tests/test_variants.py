@@ -25,7 +25,8 @@ BC = {"force_in": [1.0, 0.5], "velocity_out": 0}
 
 
 def one_by_one():
-    return np.stack([vp.Chain(build(k), omega=OMEGA).solve(**BC).powers() for k in VARIANTS])
+    return np.stack([vp.Chain(build(k), omega=OMEGA).solve(**BC).interface_powers()
+                     for k in VARIANTS])
 
 
 @pytest.mark.parametrize("batch, chunk", [(None, None), (2, None), (2, 7), (1, 13)])
@@ -75,14 +76,14 @@ def test_chain_powers_streams_chunks():
     chain = random_chain(rng, OMEGA, [2, 3, 3, 2], ["mobility", "series", "impedance"])
     for case in (1, 3):
         bc = boundary(rng, chain, case)
-        ref = chain.solve(**bc, method="direct").powers()
+        ref = chain.solve(**bc, method="direct").interface_powers()
         got = chain_powers(chain, **bc, chunk_size=7)
         assert np.allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
     # a prescribed end force on a chain with no impedance (EIM does not apply): direct
     msd = vp.Chain([vp.Mass(2.0, ports=2), vp.Spring(1e4), vp.Damper(30.0)], omega=OMEGA)
     got = chain_powers(msd, force_in=1.0, force_out=0)
     assert got.flags.writeable  # as before: the caller's array
-    ref = msd.solve(force_in=1.0, force_out=0).powers()
+    ref = msd.solve(force_in=1.0, force_out=0).interface_powers()
     assert np.allclose(got, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())
 
 

@@ -108,8 +108,8 @@ def test_a_forked_child_solves_on_its_own_threads():
     ctx = mp.get_context("fork")
     with ctx.Pool(1) as pool:
         got = pool.apply_async(_child_powers, (chain, bc)).get(timeout=120)
-    np.testing.assert_array_equal(got, ref.powers())
+    np.testing.assert_array_equal(got, ref.interface_powers())
 
 
 def _child_powers(chain, bc):
-    return chain.solve(**bc, backend="numba", workers=2).powers()
+    return chain.solve(**bc, backend="numba", workers=2).interface_powers()

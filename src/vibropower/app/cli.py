@@ -542,7 +542,7 @@ def _raft_summary(results: dict, shares_of, out: Path, written: list[Path]) -> s
         f"{w[0]:g} to {w[-1]:g} rad/s",
     ]
     for w1, res in results.items():
-        P = res.powers()
+        P = res.interface_powers()
         i1, i5 = int(np.argmax(P[:, 0])), int(np.argmax(P[:, 4]))
         ordered = bool(np.all(P[:, 0] >= P[:, 2]) and np.all(P[:, 2] >= P[:, 4]))
         shares = shares_of(res)
@@ -604,7 +604,7 @@ def _run_model(args) -> int:
             plt.close(fig)
         if band_fig is not None:
             plt.close(band_fig)
-    P = result.powers()
+    P = result.interface_powers()
     i1 = int(np.argmax(P[:, 0]))
     n = len(chain)
     iN = int(np.argmax(P[:, n - 1]))
@@ -975,7 +975,8 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     from ..io.output import figure_writer, power_header
     from ..studies.bands import band_power, bands_csv_writer, plot_bands
 
-    P = result.powers()
+    # the chain's interface powers, or the power into each of the assembly's parts
+    P = result.interface_powers() if labels is None else result.powers()
     bp = band_power(result.omega, P, args.bands, how="mean")
     if bp.centres_hz.size == 0:
         raise InputError(f"--bands {args.bands}: the sweep covers no whole band")

@@ -313,7 +313,7 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
                    audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
     terms = _terms(result)
     # the kernel formed every interface power with its terms: no second pass over F, V
-    powers = result.powers().T if terms is None else terms[5]
+    powers = result.interface_powers().T if terms is None else terms[5]
     with np.errstate(invalid="ignore"):
         if np.isfinite(np.sum(powers)):  # one add: no inf, no NaN anywhere
             return found

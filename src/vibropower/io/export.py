@@ -161,7 +161,7 @@ def to_xarray(result):
     velocities = [np.asarray(v, dtype=complex).reshape(nf, -1) for v in result.velocities]
     F = np.concatenate(forces, axis=1) if ks else np.zeros((nf, 0), complex)
     V = np.concatenate(velocities, axis=1) if ks else np.zeros((nf, 0), complex)
-    P = result.powers()
+    P = result.interface_powers()
     D = (np.column_stack([result.dissipated(k) for k in range(1, result.n + 1)])
          if result.n else np.zeros((nf, 0)))
     ds = xr.Dataset(
@@ -326,7 +326,7 @@ def to_dataframe(result, what: str = "power"):
     if _is_assembly(result):
         return _assembly_dataframe(result, what, pd, w)
     if what == "power":
-        P = result.powers()
+        P = result.interface_powers()
         data = {"frequency_Hz": rad_to_hz(w)}
         data.update({f"P{k + 1}_W": P[:, k] for k in range(P.shape[1])})
         return pd.DataFrame(data, index=pd.Index(w, name="omega_rad_s"))

@@ -110,7 +110,7 @@ def require_finite(result) -> None:
         A solved chain or assembly.
     """
     with np.errstate(all="ignore"):
-        P = result.powers()
+        P = result.powers() if hasattr(result, "system") else result.interface_powers()
     if hasattr(result, "system"):  # an assembly: (nf, N) arrays over its DOFs
         refs = result.dofs
         named = [(f"F at {refs[j]}", result.forces[:, j : j + 1]) for j in range(len(refs))]
@@ -171,7 +171,7 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
         If the result holds NaN or inf.
     """
     require_finite(result)
-    P = result.powers()
+    P = result.interface_powers()
     m = P.shape[1] if n_interfaces is None else int(n_interfaces)
     head, cols = _frequency_columns(result.omega, unit)
     header = [*head, *power_header(m)[1:]]
@@ -209,7 +209,7 @@ def interfaces_npz_writer(result) -> Writer:
     for k in range(1, result.n + 2):
         arrays[f"F{k}"] = np.asarray(result.force(k), dtype=complex)
         arrays[f"V{k}"] = np.asarray(result.velocity(k), dtype=complex)
-    arrays["P"] = result.powers()
+    arrays["P"] = result.interface_powers()
     arrays["names"] = np.array(result.names, dtype=str)
     arrays["case"] = np.array(result.case)
     arrays["method"] = np.array(result.method, dtype=str)

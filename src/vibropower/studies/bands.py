@@ -193,7 +193,7 @@ def band_power(
     omega : array_like
         Angular frequencies, rad/s, shape ``(nf,)``, increasing, ``nf >= 2``.
     power : array_like
-        Shape ``(nf,)`` or ``(nf, ...)`` (e.g. ``Result.powers()``, ``(nf, n+1)``), W.
+        Shape ``(nf,)`` or ``(nf, ...)`` (e.g. ``Result.interface_powers()``, ``(nf, n+1)``), W.
     bands : {"third-octave", "octave"}
     how : {"mean", "integral"}
     partial : {"drop", "keep"}

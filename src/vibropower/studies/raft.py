@@ -304,7 +304,7 @@ def solve_raft(
     --------
     >>> from vibropower.studies.raft import solve_raft
     >>> res = solve_raft(raft_omega1=70.0, points=50)
-    >>> res.case, res.method, res.powers().shape
+    >>> res.case, res.method, res.interface_powers().shape
     (1, 'emm', (50, 6))
     >>> bool((res.power(1) >= res.power(5)).all())  # power only dissipates on the way
     True
@@ -365,7 +365,7 @@ def dissipation_shares(result: Result) -> np.ndarray:
     numpy.ndarray
         Shape ``(n,)``: ``integral (P_k - P_(k+1)) / integral P_1``.
     """
-    P = result.powers()
+    P = result.interface_powers()
     w = result.omega
     if w.size < 2:
         total = P[:, 0].sum()

@@ -220,7 +220,7 @@ def _solve_task(build, variants, omega, boundary, method, reduce):
         # (nf, r) boundary arrays follow the frequency chunk; vectors broadcast.
         bc[key] = np.concatenate([v] * len(variants)) if v.ndim == 2 else value
     res = stacked.solve(method=method, **bc)
-    powers = res.powers().reshape(len(variants), nf, -1)
+    powers = res.interface_powers().reshape(len(variants), nf, -1)
     values = None
     if reduce is not None:
         values = []

@@ -233,7 +233,7 @@ class Chain:
             this process may use; 1 runs it serially.
         keep : {"all", "power"}
             ``"all"``: every ``F_k`` and ``V_k``.  ``"power"``: only the interface powers
-            ``P_k`` (``res.power(k)``, ``res.powers()``, ``res.dissipated(k)``), for long
+            ``P_k`` (``res.power(k)``, ``res.interface_powers()``, ``res.dissipated(k)``), for long
             chains whose forces and velocities would not fit in memory: the progressive
             solve streams frequency chunks and drops each chunk's F and V once its powers
             (and, with ``check``, its audit) are taken; ``res.force(k)`` and

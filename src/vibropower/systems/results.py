@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -238,6 +239,19 @@ class Result(Uncertain):
         return power(self.forces[i], self.velocities[i])
 
     def powers(self) -> np.ndarray:
+        """Deprecated: :meth:`interface_powers` (the interface powers ``(nf, n+1)``).
+
+        On an assembly result ``powers()`` is the power into each part; a chain's is its
+        interface powers, so one word meant two things.  It warns and returns
+        :meth:`interface_powers`; :meth:`power_into` gives what each part absorbs.
+        """
+        warnings.warn(
+            "Result.powers() of a chain is its interface powers: call "
+            "res.interface_powers() (or res.power_into(name) for the power into a part, "
+            "as on an assembly result)", DeprecationWarning, stacklevel=2)
+        return self.interface_powers()
+
+    def interface_powers(self) -> np.ndarray:
         """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``.
 
         A new array, or for a ``keep="power"`` result a read-only view of the kept one (a
