@@ -258,9 +258,9 @@ def test_bad_measured_input_is_one_line_exit_2_and_nothing_written(tmp_path, cap
     ('regularisation = "none"\nparameter = "gcv"', "[inverse]: parameter 'gcv' is given with "
      "regularisation = 'none'"),
     ('parameter = "gvc"', "[inverse]: parameter must be one of 'gcv', 'rgcv', 'lcurve', "
-     "'kfold', got 'gvc' (did you mean 'gcv'?)"),
-    ('parameter = true', "[inverse]: parameter must be one of gcv, rgcv, lcurve, kfold or a "
-     "number, got a boolean True"),
+     "'kfold', 'risk', 'discrepancy', got 'gvc' (did you mean 'gcv'?)"),
+    ('parameter = true', "[inverse]: parameter must be one of gcv, rgcv, lcurve, kfold, risk, "
+     "discrepancy or a number, got a boolean True"),
     ('regularisation = "tsvd"\nparameter = 2.5', "blocked_forces: with tsvd, a number parameter "
      "is the count of singular values kept, an integer >= 1, got 2.5"),
     ('validate = "10:z"', "[inverse]: validate must be an array of DOF labels (strings)"),

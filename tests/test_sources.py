@@ -96,7 +96,9 @@ def test_noiseless_blocked_forces_of_a_passive_structure_are_recovered_exactly()
 
 @pytest.mark.parametrize("regularisation, rule", [
     ("tikhonov", "gcv"), ("tikhonov", "rgcv"), ("tikhonov", "lcurve"), ("tikhonov", "kfold"),
-    ("tsvd", "gcv"), ("tsvd", "rgcv"), ("tsvd", "lcurve"), ("tsvd", "kfold"),
+    ("tikhonov", "risk"), ("tikhonov", "discrepancy"),
+    ("tsvd", "gcv"), ("tsvd", "rgcv"), ("tsvd", "lcurve"), ("tsvd", "kfold"), ("tsvd", "risk"),
+    ("tsvd", "discrepancy"),
 ])
 def test_regularisation_beats_the_plain_inverse_on_an_ill_conditioned_case(regularisation, rule):
     frf = _designed(W, 8, [1.0, 0.3, 3e-2, 1e-3])  # condition number 1000
@@ -113,7 +115,11 @@ def test_regularisation_beats_the_plain_inverse_on_an_ill_conditioned_case(regul
           f"{np.median(chosen):.3f} (plain {np.median(plain):.1f}), rms "
           f"{np.sqrt(np.mean(chosen**2)):.2f} (plain {np.sqrt(np.mean(plain**2)):.1f})")
     assert np.median(chosen) < 0.1 * np.median(plain)
-    assert np.sqrt(np.mean(chosen**2)) < 0.5 * np.sqrt(np.mean(plain**2))
+    # the risk rule's noise variance comes from the 4 residual degrees of freedom of one
+    # frequency: where it comes out low it keeps a singular value that is all noise, and
+    # 1/s = 1000 makes those few frequencies dominate the rms (Tikhonov 9.6, TSVD 12.8)
+    limit = 0.75 if rule == "risk" else 0.5
+    assert np.sqrt(np.mean(chosen**2)) < limit * np.sqrt(np.mean(plain**2))
     assert res.rule == rule and np.all(res.kept <= 4)
 
 
@@ -143,7 +149,8 @@ def test_tsvd_keeps_the_singular_values_above_the_noise():
 
 @pytest.mark.parametrize("regularisation, rule", [
     ("tikhonov", "gcv"), ("tikhonov", "rgcv"), ("tikhonov", "lcurve"), ("tikhonov", "kfold"),
-    ("tsvd", "gcv"), ("tsvd", "kfold"), (None, None),
+    ("tikhonov", "risk"), ("tikhonov", "discrepancy"), ("tsvd", "gcv"), ("tsvd", "kfold"),
+    ("tsvd", "risk"), ("tsvd", "discrepancy"), (None, None),
 ])
 def test_the_cross_spectrum_route_equals_the_harmonic_route_for_a_rank_one_csd(
         regularisation, rule):
@@ -231,6 +238,10 @@ def test_bad_inverse_inputs_are_refused_in_one_line():
     _refusal(lambda: vp.blocked_forces(frf, vp.Spectrum(W, u.values, u.dofs, "force")),
              "forces")
     _refusal(lambda: vp.blocked_forces(frf, u, validate=list(frf.responses)), "keep some")
+    # the noise-aware rules estimate the noise from the residual of an over-determined fit
+    square = frf.select(responses=["i0", "i1", "i2"])
+    _refusal(lambda: vp.blocked_forces(square, u, parameter="risk"),
+             "more indicators than the 3 forces, got 3")
     _refusal(lambda: vp.blocked_forces(u, u), "frf must be a vibropower.FRF")
 
 
@@ -262,12 +273,14 @@ def test_under_determined_and_ill_conditioned_inverses_warn():
 
 @settings(max_examples=25, deadline=None)
 @given(m=st.integers(1, 7), n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1),
-       rule=st.sampled_from(["gcv", "rgcv", "lcurve", "kfold"]))
+       rule=st.sampled_from(["gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"]))
 def test_regularised_forces_never_fit_worse_than_no_force(m, n, seed, rule):
     # the filtered solution's residual is at most ||u|| (phi in [0, 1]) and the force CSD
     # it gives is Hermitian positive semi-definite, for any shape and any chosen parameter
     if rule == "kfold" and m < 2:
         m = 2
+    if rule in ("risk", "discrepancy") and m <= n:  # they need residual degrees of freedom
+        m = n + 1
     rng = np.random.default_rng(seed)
     w = W[:6]
     h = rng.normal(size=(6, m, n)) + 1j * rng.normal(size=(6, m, n))

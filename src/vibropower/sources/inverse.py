@@ -42,7 +42,7 @@ BLOCK_ELEMENTS = 2**21
 #: Folds of the k-fold cross-validation (fewer if there are fewer indicators).
 FOLDS = 5
 #: Parameter rules.
-RULES = ("gcv", "rgcv", "lcurve", "kfold")
+RULES = ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")
 #: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
 #: regularisation when the residual has few degrees of freedom.
 RGCV_GAMMA = 0.1
@@ -323,6 +323,19 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
         still = speed < 1e-3 * np.max(speed, axis=1, keepdims=True)
         still[:, :2] = still[:, -2:] = True
         score = -np.where(still | ~np.isfinite(kappa), -np.inf, kappa)
+    elif rule in ("risk", "discrepancy"):
+        sigma2 = rho0 / (m - k)  # the noise variance per indicator the fit leaves over
+        if rule == "risk":  # an unbiased estimate of |f - f_true|^2 (a zero s_i: no term)
+            inv = np.divide(1.0, s**2, out=np.zeros_like(s), where=s > k * _EPS * smax[:, None])
+            score = _pool(np.sum(((1 - phi) ** 2 * (b2[:, None, :] - sigma2[:, None, None])
+                                  + phi**2 * sigma2[:, None, None]) * inv[:, None, :],
+                                 axis=-1), pooled)
+        else:
+            # the largest lambda whose residual is the noise's, m sigma^2
+            ok = _pool(rho, pooled) <= _pool(np.broadcast_to((m * sigma2)[:, None], rho.shape),
+                                              pooled)
+            score = np.where(ok, -np.arange(N_CANDIDATES)[None, :], np.inf)
+            score[:, 0] = np.where(ok.any(axis=1), score[:, 0], -1.0)
     else:
         score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score), score, np.inf)
@@ -363,6 +376,20 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
                 score[:, 1:-1] = 2 * cross_z / norm
         else:
             score[:, -1] = 0.0
+    elif rule in ("risk", "discrepancy"):
+        sigma2 = rho0 / (m - k)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(usable, 1.0 / s**2, 0.0)
+        tail = (b2 - sigma2[:, None]) * inv  # (nf, k)
+        if rule == "risk":
+            bias = np.concatenate([np.cumsum(tail[:, ::-1], axis=1)[:, ::-1][:, 1:],
+                                   np.zeros((nf, 1))], axis=1)  # sum over i > r
+            score = _pool(bias + sigma2[:, None] * np.cumsum(inv, axis=1), pooled)
+        else:
+            ok = _pool(rho, pooled) <= _pool(np.broadcast_to((m * sigma2)[:, None], rho.shape),
+                                              pooled)
+            score = np.where(ok, r[None, :].astype(float), np.inf)
+            score[:, -1] = np.where(ok.any(axis=1), score[:, -1], 0.0)
     else:
         score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score) & usable, score, np.inf)
@@ -474,6 +501,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     u = responses.values[:, idx][:, :, idx] if cross else responses.values[:, idx]
     if rule == "kfold" and m < 2:
         raise InputError("blocked_forces: parameter='kfold' needs at least 2 indicators")
+    if rule in ("risk", "discrepancy") and m <= n:
+        raise InputError(f"blocked_forces: parameter={rule!r} estimates the noise from what "
+                         f"the least-squares fit leaves over: it needs more indicators than the "
+                         f"{n} forces, got {m}")
     if m < n:
         warnings.warn(f"blocked_forces: {m} indicators for {n} forces: under-determined, the "
                       "forces are the smallest-norm ones that fit and need not be the true "
