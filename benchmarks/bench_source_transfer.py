@@ -1,27 +1,39 @@
 """A source characterised in situ on one receiver, predicted on another: band power error.
 
 A source plate (0.6 x 0.4 m, 8 mm steel) driven at two internal points the inverse never
-sees stands on four mounts (springs, 1e7 N/m, loss factor 0.1) on a receiver plate
-(2 x 1.5 m, 12 mm); vibropower's own assembly solve gives the responses at 8 indicators
-on that receiver (2x the 4 interface forces) and the FRFs from the mount tops to them.
-The blocked forces found from them, with the source's free mobility, make a
-``vp.Source``; on a second receiver (a 1.4 x 1.1 m, 10 mm plate on its own four mounts)
-it gives the power into that plate, against the full model's (driven at the internal
-points).  Complex Gaussian noise at ``--snr`` dB (per frequency, relative to the rms)
-goes on the FRFs and on the responses, ``--draws`` times (seeded).
+sees stands on four mounts (springs, loss factor 0.1) on a receiver plate (2 x 1.5 m,
+12 mm); vibropower's own assembly solve gives the responses at 8 indicators on that
+receiver (2x the 4 interface forces) and the FRFs from the mount tops to them.  The
+blocked forces found from them, with the source's free mobility, make a ``vp.Source``; on
+a second receiver (a 1.4 x 1.1 m, 10 mm plate on its own four mounts) it gives the power
+into that plate, against the full model's (driven at the internal points).  Complex
+Gaussian noise at ``--snr`` dB (per frequency, relative to the rms) goes on the FRFs and
+on the responses, ``--draws`` times (seeded).
 
-Per third-octave band the error is ``10 log10(P_predicted / P_true)`` of the band power
-into the second receiver.  The summary gives per rule (each choosing per frequency and
-per third-octave band): the mean ``|error|``, the share of bands within 1 dB of the truth
-where the noiseless indicator FRF matrix has condition number below 10, within 1 dB of
-the best Tikhonov ``lambda`` in hindsight (one relative ``lambda`` per band and draw, 25 on
-a log grid, the one nearest the truth), and worse than the plain least-squares inverse
-(by more than 0.1 dB, and by more than 1 dB) where the condition number is 10 or more (a
-band's condition number is its largest).  Then the band-by-band
-table of the mean ``|error|``, with the condition number beside it.  A script, not a test:
-it asserts nothing.
+Two layouts (``--layout``):
 
-    python benchmarks/bench_source_transfer.py [--draws 5] [--snr 20] [--nf 300]
+- ``spread``: 1e7 N/m mounts, receiver loss factor 0.03, the 8 indicators spread over the
+  receiver 0.1-0.5 m from the mounts, 20-500 Hz.  No band has a condition number below 10.
+- ``close`` (ISO 20270's advice: indicators close to each contact): 1e8 N/m mounts, a
+  damped receiver (loss factor 0.1), two indicators beside each mount (2 cm to its side
+  and 5 cm diagonally off), 20-2000 Hz.  About half the bands are well conditioned.
+
+The quantity of interest is the third-octave band power into the second receiver: per
+band the error is ``10 log10(P_predicted / P_true)``.  The summary gives per rule: the
+mean and mean absolute error; the share of band-draws within 1 dB of the truth where the
+noiseless indicator FRF matrix has condition number below 10 at every frequency of the
+band (a band's condition number is its largest); the share of band-draws where the
+rule's ``|error|`` is more than 1 dB (and 0.1 dB) above plain least squares', where the
+condition number is 10 or more; and the share of band-draws within 1 dB of the best
+parameter in hindsight: ``|error| <= |error of the best| + 1 dB``, the best being the
+parameter, one per band and draw, that puts the band power nearest the truth (Tikhonov:
+one relative ``lambda`` of 25 log-spaced from 1e-4 to 1 and 0, which is least squares;
+TSVD: one count of singular values kept).  Then the band-by-band table of the mean
+``|error|`` with the condition number beside it and the blocked forces' efficiency on
+the second receiver (:func:`efficiency`).  A script, not a test: it asserts nothing
+(``tests/test_source_assembly.py`` asserts on a shorter run of it).
+
+    python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 300]
 """
 
 from __future__ import annotations
@@ -34,21 +46,37 @@ import numpy as np
 import vibropower as vp
 
 FEET = [(0.1, 0.1), (0.5, 0.1), (0.1, 0.3), (0.5, 0.3)]
-INDICATORS = [(0.62, 0.45), (1.2, 0.42), (0.8, 0.8), (1.0, 0.3), (0.55, 0.75), (1.3, 0.66),
-              (0.9, 0.6), (0.75, 0.35)]
+#: Where the mounts stand on the first receiver.
+TOPS = [(0.7, 0.5), (1.1, 0.5), (0.7, 0.7), (1.1, 0.7)]
+LAYOUTS = {
+    "spread": dict(stiffness=1e7, receiver_loss=0.03, f=(20.0, 500.0),
+                   indicators=[(0.62, 0.45), (1.2, 0.42), (0.8, 0.8), (1.0, 0.3),
+                               (0.55, 0.75), (1.3, 0.66), (0.9, 0.6), (0.75, 0.35)]),
+    "close": dict(stiffness=1e8, receiver_loss=0.1, f=(20.0, 2000.0),
+                  indicators=[*((x + 0.02, y) for x, y in TOPS),
+                              *((x + 0.05, y + 0.05) for x, y in TOPS)]),
+}
 RULES = [(None, None, "frequency")] + [
     (reg, rule, per) for per in ("frequency", "third-octave") for reg in ("tikhonov", "tsvd")
-    for rule in ("gcv", "rgcv", "lcurve", "kfold")]
+    for rule in ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
+#: Relative Tikhonov lambdas of the best in hindsight; 0 is least squares.
+GRID = np.concatenate([[0.0], np.geomspace(1e-4, 1.0, 25)])
 
 
-def parts():
-    """The source plate, the mounts and the two receivers."""
+def grid(layout: str, nf: int) -> np.ndarray:
+    """The layout's sweep, rad/s: ``nf`` log-spaced lines."""
+    lo, hi = LAYOUTS[layout]["f"]
+    return vp.hz_to_rad(np.geomspace(lo, hi, nf))
+
+
+def parts(layout: str):
+    """The source plate, the mounts and the two receivers of ``layout``."""
+    spec = LAYOUTS[layout]
     src = vp.Plate(0.6, 0.4, 0.008, 2.1e11, 7850.0, 0.3, 0.02,
                    inputs=[(0.23, 0.17), (0.41, 0.26)], outputs=FEET, name="src")
-    mounts = [vp.Spring(1e7, 0.1, ports=2, name=f"mount{k}") for k in range(4)]
-    recv = vp.Plate(2.0, 1.5, 0.012, 2.1e11, 7850.0, 0.3, 0.03,
-                    inputs=[(0.7, 0.5), (1.1, 0.5), (0.7, 0.7), (1.1, 0.7), *INDICATORS],
-                    name="recv")
+    mounts = [vp.Spring(spec["stiffness"], 0.1, ports=2, name=f"mount{k}") for k in range(4)]
+    recv = vp.Plate(2.0, 1.5, 0.012, 2.1e11, 7850.0, 0.3, spec["receiver_loss"],
+                    inputs=[*TOPS, *spec["indicators"]], name="recv")
     recv2 = vp.Plate(1.4, 1.1, 0.010, 2.1e11, 7850.0, 0.3, 0.015,
                      inputs=[(0.3, 0.35), (0.7, 0.35), (0.3, 0.55), (0.7, 0.55)],
                      name="recv2")
@@ -71,10 +99,10 @@ def installed(w, source, interface, mounts, receiver, loads=()):
     return asm
 
 
-def system(w):
+def system(w, layout: str = "spread"):
     """Noiseless data: ``H``, ``u``, the free mobility, the transfer to the second
-    receiver, the true power into it and the labels."""
-    src, mounts, recv, recv2 = parts()
+    receiver, the true power into it, the direct blocked forces and the labels."""
+    src, mounts, recv, recv2 = parts(layout)
     s = src.substructure(w)
     drives, interface = s.dofs[:2], s.dofs[2:]
     ind = recv.substructure(w).dofs[4:]
@@ -88,8 +116,9 @@ def system(w):
 
     u = at_indicators(drive)
     H = np.stack([at_indicators([(f"src.{c}", 1.0)]) for c in interface], axis=2)
-    Ys = vp.Substructure.from_mobility(w, s.mobility()[:, 2:, 2:], 4, name="src",
-                                       dofs=interface)
+    Y = s.mobility()
+    f_bl = np.linalg.solve(Y[:, 2:, 2:], Y[:, 2:, :2] @ F[:, :, None])[..., 0]
+    Ys = vp.Substructure.from_mobility(w, Y[:, 2:, 2:], 4, name="src", dofs=interface)
     truth = installed(w, src, interface, mounts, recv2, drive).solve().power_into("recv2")
     # the second receiver's forces and velocities for a unit force at each interface DOF
     # of the source's free mobility: the power of any blocked forces, by superposition
@@ -99,8 +128,23 @@ def system(w):
         sl = res.part_slice("recv2")
         A.append(res.forces[:, sl])
         B.append(res.velocities[:, sl])
-    return dict(H=H, u=u, Ys=Ys, A=np.stack(A, axis=2), B=np.stack(B, axis=2), truth=truth,
-                interface=interface, ind=ind)
+    return dict(w=w, H=H, u=u, Ys=Ys, A=np.stack(A, axis=2), B=np.stack(B, axis=2),
+                truth=truth, f_bl=f_bl, interface=interface, ind=ind, mounts=mounts,
+                recv2=recv2, src=src, drive=drive)
+
+
+def efficiency(sys_) -> np.ndarray:
+    """Per band, how well the true blocked forces drive the second receiver: the band
+    power over what forces of the same size would put in on average over their
+    directions, ``sum f^H Q f / sum |f|^2 mean(eig Q)`` (``P = f^H Q f``).  Small where
+    the forces' pattern is one the receiver hardly takes: any error of the forces then
+    adds relatively much power.  A diagnosis from the truth; no estimator sees it."""
+    A, B, f, w = sys_["A"], sys_["B"], sys_["f_bl"], sys_["w"]
+    Q = 0.25 * (A.conj().transpose(0, 2, 1) @ B + B.conj().transpose(0, 2, 1) @ A)
+    p = np.real(np.einsum("fi,fij,fj->f", f.conj(), Q, f))
+    generic = np.sum(np.abs(f) ** 2, axis=1) * np.mean(np.linalg.eigvalsh(Q), axis=1)
+    return (vp.band_power(w, p, partial="keep").values
+            / vp.band_power(w, generic, partial="keep").values)
 
 
 def power(sys_, f):
@@ -110,11 +154,11 @@ def power(sys_, f):
     return 0.5 * np.sum(np.real(np.conj(Fr) * Vr), axis=1)
 
 
-def run(w, draws, snr, seed=1):
-    """Band errors, dB, per rule ``(draws, nb)``, the best ``lambda``'s, the band
-    condition numbers and the band labels."""
-    warnings.simplefilter("ignore", vp.NumericalWarning)
-    sys_ = system(w)
+def run(sys_, draws, snr=20.0, seed=1, rules=RULES):
+    """Per rule the band errors ``(draws, nb)``, dB (signed); the best parameter's in
+    hindsight per regularisation; the band condition numbers (largest, smallest) and the
+    band labels."""
+    w = sys_["w"]
     rng = np.random.default_rng(seed)
 
     def noisy(x):
@@ -128,27 +172,53 @@ def run(w, draws, snr, seed=1):
         return 10 * np.log10(vp.band_power(w, power(sys_, f), partial="keep").values
                              / true_band.values)
 
-    grid = np.geomspace(1e-4, 1.0, 25)
-    errors: dict = {rule: [] for rule in RULES}
-    best = []
-    for _ in range(draws):
-        frf = vp.FRF(w, noisy(sys_["H"]), sys_["ind"], sys_["interface"])
-        ops = vp.Spectrum(w, noisy(sys_["u"]), sys_["ind"])
-        for reg, rule, per in RULES:
-            res = vp.blocked_forces(frf, ops, reg, rule, choose_per=per)
-            errors[(reg, rule, per)].append(band_db(res.values))
-        cand = np.array([band_db(vp.blocked_forces(frf, ops, "tikhonov", p).values)
-                         for p in grid])
-        best.append(cand[np.argmin(np.abs(cand), axis=0), np.arange(cand.shape[1])])
-    clean = vp.blocked_forces(vp.FRF(w, sys_["H"], sys_["ind"], sys_["interface"]),
-                              vp.Spectrum(w, sys_["u"], sys_["ind"]), None)
+    def nearest(cand):  # (G, nb) -> (nb,): per band the candidate nearest the truth
+        return cand[np.argmin(np.abs(cand), axis=0), np.arange(cand.shape[1])]
+
+    errors: dict = {rule: [] for rule in rules}
+    best: dict = {"tikhonov": [], "tsvd": []}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        for _ in range(draws):
+            frf = vp.FRF(w, noisy(sys_["H"]), sys_["ind"], sys_["interface"])
+            ops = vp.Spectrum(w, noisy(sys_["u"]), sys_["ind"])
+            for reg, rule, per in rules:
+                res = vp.blocked_forces(frf, ops, reg, rule, choose_per=per)
+                errors[(reg, rule, per)].append(band_db(res.values))
+            best["tikhonov"].append(nearest(np.array([band_db(vp.blocked_forces(
+                frf, ops, *(("tikhonov", p) if p > 0 else (None, None))).values)
+                for p in GRID])))
+            best["tsvd"].append(nearest(np.array([band_db(vp.blocked_forces(
+                frf, ops, "tsvd", r).values) for r in range(1, 5)])))
+        clean = vp.blocked_forces(vp.FRF(w, sys_["H"], sys_["ind"], sys_["interface"]),
+                                  vp.Spectrum(w, sys_["u"], sys_["ind"]), None)
     f = vp.rad_to_hz(w)
-    band_cond = np.array([clean.condition[(f >= lo) & (f <= hi)].max()
-                          for lo, hi in zip(true_band.lower_hz, true_band.upper_hz, strict=True)])
-    band_min = np.array([clean.condition[(f >= lo) & (f <= hi)].min()
-                         for lo, hi in zip(true_band.lower_hz, true_band.upper_hz, strict=True)])
-    return ({k: np.array(v) for k, v in errors.items()}, np.array(best), band_cond, band_min,
-            true_band.labels)
+    within = [(f >= lo) & (f <= hi) for lo, hi in zip(true_band.lower_hz, true_band.upper_hz,
+                                                          strict=True)]
+    cond = np.array([clean.condition[b].max() for b in within])
+    cond_min = np.array([clean.condition[b].min() for b in within])
+    return ({k: np.array(v) for k, v in errors.items()}, {k: np.array(v) for k, v in best.items()},
+            cond, cond_min, true_band.labels)
+
+
+def scores(errors, best, cond):
+    """Per rule: ``(within 1 dB of the truth where cond < 10, worse than least squares by
+    more than 1 dB where cond >= 10, worse by more than 0.1 dB there, within 1 dB of the
+    best in hindsight)``, shares of band-draws (NaN where no band qualifies), and the
+    number of bands with cond >= 10 whose mean ``|error|`` over the draws is more than
+    1 dB above least squares'."""
+    good, ill = cond < 10, cond >= 10
+    plain = np.abs(errors[(None, None, "frequency")])
+    out = {}
+    for key, e in errors.items():
+        a = np.abs(e)
+        ref = np.abs(best[key[0] or "tikhonov"])
+        out[key] = (np.mean(a[:, good] <= 1) if good.any() else np.nan,
+                    np.mean((a > plain + 1)[:, ill]) if ill.any() else np.nan,
+                    np.mean((a > plain + 0.1)[:, ill]) if ill.any() else np.nan,
+                    np.mean(a <= ref + 1),
+                    int(np.sum((a.mean(axis=0) > plain.mean(axis=0) + 1)[ill])))
+    return out
 
 
 def name(key) -> str:
@@ -158,41 +228,45 @@ def name(key) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--layout", choices=sorted(LAYOUTS), default="close")
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--snr", type=float, default=20.0)
     ap.add_argument("--nf", type=int, default=300)
     args = ap.parse_args()
-    w = vp.hz_to_rad(np.geomspace(20.0, 500.0, args.nf))
-    errors, best, cond, cond_min, labels = run(w, args.draws, args.snr)
-    good, ill = cond < 10, cond >= 10
-    plain = np.abs(errors[(None, None, "frequency")])
-    print(f"{args.draws} draws, {args.snr:g} dB SNR on FRFs and responses, {len(labels)} "
-          f"third-octave bands ({int(good.sum())} with condition number < 10; "
-          f"{cond.min():.3g}..{cond.max():.3g})\n")
-    print("| regularisation / rule | mean error, dB | mean abs error, dB | within 1 dB of truth "
-          "| within 1 dB of truth, cond < 10 | within 1 dB of best lambda "
-          "| worse than plain (> 0.1 dB / > 1 dB), cond >= 10 |")
+    sys_ = system(grid(args.layout, args.nf), args.layout)
+    errors, best, cond, cond_min, labels = run(sys_, args.draws, args.snr)
+    good = cond < 10
+    print(f"layout {args.layout!r}: {args.draws} draws, {args.snr:g} dB SNR on FRFs and "
+          f"responses, {args.nf} lines, {len(labels)} third-octave bands ({int(good.sum())} "
+          f"with condition number < 10; {cond.min():.3g}..{cond.max():.3g})\n")
+    print("| regularisation / rule | mean error, dB | mean abs error, dB "
+          "| within 1 dB of truth, cond < 10 | worse than plain by > 1 dB (> 0.1 dB), cond >= 10 "
+          "| bands worse than plain by > 1 dB on the mean | within 1 dB of the best in hindsight |")
     print("|---|---|---|---|---|---|---|")
 
-    def row(label, signed):
-        a = np.abs(signed)
-        ok = f"{np.mean(a[:, good] <= 1):.0%}" if good.any() else "no such band"
-        worse = (f"{np.mean((a > plain + 0.1)[:, ill]):.0%} / "
-                 f"{np.mean((a > plain + 1)[:, ill]):.0%}" if ill.any() else "-")
-        print(f"| {label} | {signed.mean():+.2f} | {a.mean():.2f} | {np.mean(a <= 1):.0%} | {ok} | "
-              f"{np.mean(a <= np.abs(best) + 1):.0%} | {worse} |")
+    def pct(x):
+        return "no such band" if np.isnan(x) else f"{x:.0%}"
 
-    for key, e in errors.items():
-        row(name(key), e)
-    row("best Tikhonov lambda in hindsight", best)
+    for key, (ok, worse, worse01, near, mean_worse) in scores(errors, best, cond).items():
+        e = errors[key]
+        print(f"| {name(key)} | {e.mean():+.2f} | {np.abs(e).mean():.2f} | {pct(ok)} | "
+              f"{pct(worse)} ({pct(worse01)}) | {mean_worse} of {int((~good).sum())} | "
+              f"{pct(near)} |")
+    for reg, e in best.items():
+        print(f"| best {reg} parameter in hindsight | {e.mean():+.2f} | {np.abs(e).mean():.2f} "
+              f"| {pct(np.mean(np.abs(e[:, good]) <= 1) if good.any() else np.nan)} | - | - "
+              "| - |")
     print()
     keys = list(errors)
-    print("| band, Hz | cond, min..max | " + " | ".join(name(k) for k in keys) + " | best |")
-    print("|---|---:|" + "---:|" * (len(keys) + 1))
+    eff = efficiency(sys_)
+    print("| band, Hz | cond, min..max | efficiency | " + " | ".join(name(k) for k in keys)
+          + " | best tikhonov | best tsvd |")
+    print("|---|---:|---:|" + "---:|" * (len(keys) + 2))
     for i, lab in enumerate(labels):
         cells = " | ".join(f"{np.mean(np.abs(errors[k][:, i])):.2f}" for k in keys)
-        print(f"| {lab} | {cond_min[i]:.3g}..{cond[i]:.3g} | {cells} | "
-              f"{np.mean(np.abs(best[:, i])):.2f} |")
+        print(f"| {lab} | {cond_min[i]:.3g}..{cond[i]:.3g} | {eff[i]:.3f} | {cells} | "
+              f"{np.mean(np.abs(best['tikhonov'][:, i])):.2f} | "
+              f"{np.mean(np.abs(best['tsvd'][:, i])):.2f} |")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,9 @@ receiver on its own mounts, must put into it the power the full model does.
 from __future__ import annotations
 
 import contextlib
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -385,3 +387,74 @@ def test_a_model_as_the_free_mobility_is_evaluated_on_the_forces_grid():
     assert np.allclose(res.power_into("c"), 0.5 * 10.0 * np.abs(v) ** 2, rtol=1e-12, atol=0)
     assert np.allclose(vp.sources.installed_power(src, vp.Damper(10.0, ports=1))[:, 0],
                        res.power_into("c"), rtol=1e-12, atol=0)
+
+
+# The issue's noisy must-show on a layout that has well-conditioned bands: the close
+# layout of benchmarks/bench_source_transfer.py (two indicators beside each of four stiff
+# mounts on a damped receiver, ISO 20270's advice), 200 lines 20-2000 Hz, 4 seeded draws
+# of 20 dB SNR complex Gaussian noise on the FRFs and on the responses.  The quantity
+# is the third-octave band power into the second receiver, error 10 log10(P / P_true).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_source_transfer as transfer  # noqa: E402
+
+_CLOSE_RULES = [(None, None, "frequency"), ("tikhonov", "gcv", "frequency"),
+                ("tikhonov", "lcurve", "frequency"), ("tikhonov", "kfold", "frequency"),
+                ("tsvd", "gcv", "frequency"), ("tsvd", "risk", "frequency")]
+
+
+@pytest.fixture(scope="module")
+def close_run():
+    sys_ = transfer.system(transfer.grid("close", 200), "close")
+    errors, best, cond, _, labels = transfer.run(sys_, draws=4, seed=1, rules=_CLOSE_RULES)
+    return dict(errors=errors, best=best, cond=cond, labels=labels,
+                efficiency=transfer.efficiency(sys_))
+
+
+def test_the_close_layout_has_well_and_ill_conditioned_bands(close_run):
+    cond = close_run["cond"]
+    print("close layout, band condition numbers:",
+          dict(zip(close_run["labels"], np.round(cond, 1).tolist(), strict=True)))
+    assert np.sum(cond < 10) >= 8 and np.sum(cond >= 10) >= 8
+
+
+def test_with_20_db_noise_well_conditioned_bands_are_within_a_db(close_run):
+    errors, cond, eff = close_run["errors"], close_run["cond"], close_run["efficiency"]
+    good = cond < 10
+    # 630 Hz: well conditioned, but the blocked forces drive the second receiver with 2 %
+    # of the power forces of their size would on average over directions (efficiency):
+    # any force error then adds relatively much power, and least squares is +0.9 dB high
+    # there on average, its worst draw 1.5 dB, as every rule.  It is the quantity's
+    # sensitivity, not the inverse's conditioning; everywhere else, cond < 10 holds the
+    # error within 1 dB in every band-draw, for every rule here.
+    quiet = eff < 0.05
+    assert [lab for lab, q in zip(close_run["labels"], good & quiet, strict=True) if q] == ["630"]
+    for key, e in errors.items():
+        assert np.all(np.abs(e[:, good & ~quiet]) <= 1.0), key
+    assert np.mean(errors[(None, None, "frequency")][:, good & quiet]) > 0.5
+
+
+def test_where_ill_conditioned_no_rule_is_worse_than_least_squares(close_run):
+    errors, cond = close_run["errors"], close_run["cond"]
+    ill = cond >= 10
+    plain = np.abs(errors[(None, None, "frequency")])
+    for key, e in errors.items():
+        a = np.abs(e)
+        # on the mean over the draws, never by more than 1 dB in any band
+        assert np.all(a.mean(axis=0)[ill] <= plain.mean(axis=0)[ill] + 1.0), key
+    # band-draw by band-draw: the Tikhonov L-curve never by more than 1 dB; GCV, k-fold
+    # and TSVD's rules now and then (2-5 % here, 1-3 % over 8 draws of 400 lines)
+    worse = np.abs(errors[("tikhonov", "lcurve", "frequency")]) > plain + 1.0
+    assert not np.any(worse[:, ill])
+    for key, e in errors.items():
+        assert np.mean((np.abs(e) > plain + 1.0)[:, ill]) <= 0.05, key
+
+
+def test_the_chosen_parameter_is_within_a_db_of_the_best_in_hindsight(close_run):
+    # "best in hindsight": per band and draw the one parameter (a relative Tikhonov lambda
+    # of 25 and least squares, or a TSVD count) whose band power into the second
+    # receiver is nearest the truth; within 1 dB: |error| <= |best's error| + 1 dB
+    errors, best = close_run["errors"], close_run["best"]
+    shares = {transfer.name(k): float(np.mean(np.abs(e) <= np.abs(best[k[0] or "tikhonov"])
+                                              + 1.0)) for k, e in errors.items()}
+    print(f"close layout, share of band-draws within 1 dB of the best in hindsight: {shares}")
+    assert all(v >= 0.9 for v in shares.values()), shares
