@@ -1,4 +1,5 @@
-"""Blocked forces of a plate source on a plate receiver, by every regularisation and rule.
+"""Blocked forces of a plate source on a plate receiver, by every regularisation and rule:
+the force error.
 
 A source plate (0.6 x 0.4 m, 8 mm steel) driven at two internal points the inverse never
 sees stands on four feet on a receiver plate (2 x 1.5 m, 12 mm); vibropower's own
@@ -10,8 +11,11 @@ the table gives, per rule, its mean over bands and draws, the share of bands wit
 of the best Tikhonov ``lambda`` in hindsight (one relative ``lambda`` per band, 25 on a
 log grid), and the share of bands with condition number above 10 where it is worse than
 the plain least-squares inverse (by more than 0.1 dB); each rule choosing its parameter
-per frequency and per third-octave band (``choose_per``).  A script, not a test: it asserts
-nothing.
+per frequency and per third-octave band (``choose_per``).  What it measures is the error
+of the forces themselves, with the best ``lambda`` in hindsight for that error; issue 22's
+must-show is about the band power into a second receiver, which
+``bench_source_transfer.py`` measures (there the best parameter in hindsight is the one
+nearest the true band power).  A script, not a test: it asserts nothing.
 
     python benchmarks/bench_blocked_forces.py [--draws 5] [--snr 20]
 """
@@ -27,7 +31,7 @@ import vibropower as vp
 
 RULES = [(None, None, "frequency")] + [
     (reg, rule, per) for per in ("frequency", "third-octave") for reg in ("tikhonov", "tsvd")
-    for rule in ("gcv", "rgcv", "lcurve", "kfold")]
+    for rule in ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
 
 
 def system(w):

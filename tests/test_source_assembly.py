@@ -321,7 +321,8 @@ def test_one_contact_installed_power_is_the_characteristic_power_less_the_coupli
     p_c = vp.sources.characteristic_power(source)[0, 0]
     d_c = vp.sources.coupling_term(y_s, y_r)
     assert p_c * 10 ** (-d_c / 10) == pytest.approx(p, rel=1e-9, abs=1e-300)
-    assert p <= p_c * abs(y_s) * y_r.real / (y_s.real + y_r.real) ** 2 * (1 + 1e-9)
+    # (1e-300: a force of 1e-160 N gives subnormal powers, rounded to a few digits)
+    assert p <= p_c * abs(y_s) * y_r.real / (y_s.real + y_r.real) ** 2 * (1 + 1e-9) + 1e-300
 
 
 def test_a_rank_one_random_source_is_the_deterministic_source(bench):

@@ -9,10 +9,11 @@ from the ``n`` force DOFs to the indicators give the forces ``f`` that explain t
 with filter factors ``phi_i = 1`` (no regularisation: the pseudo-inverse),
 ``s_i^2 / (s_i^2 + lambda^2)`` (Tikhonov) or ``1`` for the ``r`` largest singular values
 and ``0`` for the rest (truncated SVD).  The parameter (``lambda`` or ``r``) is chosen per
-frequency by generalised cross-validation, the L-curve's corner or k-fold
-cross-validation over the indicators, all evaluated from the one SVD on a grid of
-candidates, batched over frequency; the formulas are in docs/theory.md ("Blocked forces:
-the regularised inverse").
+frequency by generalised cross-validation, the L-curve's corner, k-fold
+cross-validation over the indicators, or from the noise the least-squares residual
+shows (an unbiased estimate of the force error, the discrepancy principle), all
+evaluated from the one SVD on a grid of candidates, batched over frequency; the
+formulas are in docs/theory.md ("Blocked forces: the regularised inverse").
 
 The same engine is classical matrix-inverse TPA: with ``H`` the passive side's FRFs from
 the interface DOFs to responses on it, ``f`` are the interface forces.
@@ -124,7 +125,7 @@ class BlockedForces:
         ``"tikhonov"``, ``"tsvd"`` or None.
     rule : str or None
         How the parameter was chosen: ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``,
-        ``"given"`` or None (no regularisation).
+        ``"risk"``, ``"discrepancy"``, ``"given"`` or None (no regularisation).
     parameter : numpy.ndarray
         ``(nf,)``: Tikhonov's ``lambda`` (in the FRF's unit, m s^-1 N^-1), the number of
         singular values kept for TSVD, 0 without regularisation.
@@ -424,10 +425,14 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     regularisation : {"tikhonov", "tsvd", None}
         Tikhonov (default), truncated SVD, or none (the pseudo-inverse; an FRF matrix of
         lower rank than ``min(m, n)`` is then a :class:`SingularSystemError`).
-    parameter : {"gcv", "rgcv", "lcurve", "kfold"} or float or int, optional
+    parameter : {"gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"} or number, optional
         How to choose the parameter per frequency (default ``"gcv"``): generalised
-        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner, or
-        k-fold cross-validation over the indicators (:data:`FOLDS` folds); or a number:
+        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner,
+        k-fold cross-validation over the indicators (:data:`FOLDS` folds), the smallest
+        unbiased estimate of the force error (``"risk"``) or the most regularisation
+        whose residual is no more than the noise's (``"discrepancy"``), both with the
+        noise variance per indicator estimated as the least-squares residual over
+        ``m - n`` (they need more indicators than forces); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
         without regularisation.
@@ -441,6 +446,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         Choose the parameter at each frequency (default), or one per band (Tikhonov's
         ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
         frequencies: steadier where few indicators are left over per frequency.
+        For the band power the forces put into a receiver, the Tikhonov L-curve per
+        frequency was the one rule never worse than least squares by more than 1 dB
+        on the benchmark of docs/benchmarks.md.
 
     Returns
     -------
@@ -450,7 +458,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     ------
     InputError
         Grids that differ, labels the FRF or the responses do not have, a parameter
-        that does not fit the regularisation.
+        that does not fit the regularisation, ``"risk"`` or ``"discrepancy"`` with no
+        more indicators than forces.
     SingularSystemError
         Without regularisation, a rank-deficient FRF matrix (naming the band); with any,
         an FRF matrix of zeros at some frequency.
