@@ -447,8 +447,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
         frequencies: steadier where few indicators are left over per frequency.
         For the band power the forces put into a receiver, the Tikhonov L-curve per
-        frequency was the one rule never worse than least squares by more than 1 dB
-        on the benchmark of docs/benchmarks.md.
+        frequency was the rule least often worse than least squares (by more than 1 dB
+        in at most 1 % of band-draws) on the benchmark of docs/benchmarks.md.
 
     Returns
     -------
