@@ -395,7 +395,7 @@ def test_a_model_as_the_free_mobility_is_evaluated_on_the_forces_grid():
 # mounts on a damped receiver, ISO 20270's advice), 400 lines 20-2000 Hz (20 a band), 4
 # seeded draws of 20 dB SNR complex Gaussian noise on the FRFs and on the responses.  The
 # quantity is the third-octave band power into the second receiver, 10 log10(P / P_true).
-# The bounds below hold for noise seeds 1-5 (numbers in the comments: worst of them);
+# The bounds below hold for random seeds 1-5 of the noise (numbers in the comments: worst of them);
 # with 10 lines a band the noise alone takes least squares past 1 dB now and then.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_source_transfer as transfer  # noqa: E402
@@ -460,7 +460,7 @@ def test_the_chosen_parameter_is_within_a_db_of_the_best_in_hindsight(close_run)
     # "best in hindsight": per band and draw the one parameter (a relative Tikhonov lambda
     # of 25 and least squares, or a TSVD count) whose band power into the second
     # receiver is nearest the truth; within 1 dB: |error| <= |best's error| + 1 dB
-    # (95-100 % over seeds 1-5)
+    # (95-100 % over random seeds 1-5)
     errors, best = close_run["errors"], close_run["best"]
     shares = {transfer.name(k): float(np.mean(np.abs(e) <= np.abs(best[k[0] or "tikhonov"])
                                               + 1.0)) for k, e in errors.items()}
