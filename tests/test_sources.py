@@ -367,3 +367,31 @@ def test_one_parameter_per_band_pools_the_rule_over_the_bands_frequencies(regula
     _refusal(lambda: vp.blocked_forces(frf, u, choose_per="decade"), "choose_per must be")
     _refusal(lambda: vp.blocked_forces(frf, u, regularisation, 2, choose_per="octave"),
              "needs a rule")
+
+
+def test_the_noise_aware_rules_keep_the_signal_and_per_band_drop_the_noise():
+    # 10 indicators, 5 forces, singular values (1, 0.5, 0.2, 1e-6, 1e-7), 40 dB SNR: the
+    # first three components carry |beta|^2 ~ 1e4 sigma^2, the last two only noise.  With
+    # sigma^2 from the least-squares residual (5 residual degrees of freedom a frequency)
+    # neither noise-aware rule ever drops a signal component.  Per frequency the risk
+    # rule keeps a noise-only one now and then (a third of the frequencies): its
+    # estimate of the cost of dropping it, (|beta|^2 - sigma^2) / s^2, is as noisy as the
+    # cost itself (docs/theory.md).  Per third-octave band the discrepancy principle
+    # keeps exactly the three, and the risk rule nearly so.
+    frf = _designed(W, 10, [1.0, 0.5, 0.2, 1e-6, 1e-7], seed=4)
+    u = _responses(frf, _forces(W, 5), snr_db=40)
+    kept = {}
+    with _quiet():
+        for reg in ("tsvd", "tikhonov"):
+            for rule in ("risk", "discrepancy"):
+                for per in ("frequency", "third-octave"):
+                    res = vp.blocked_forces(frf, u, reg, rule, choose_per=per)
+                    kept[reg, rule, per] = res.kept
+                    assert np.all(res.kept >= 3), (reg, rule, per)
+    print("singular values kept (1..5):",
+          {k: np.bincount(v, minlength=6)[1:].tolist() for k, v in kept.items()})
+    for reg in ("tsvd", "tikhonov"):
+        assert np.all(kept[reg, "discrepancy", "third-octave"] == 3)
+        assert np.mean(kept[reg, "discrepancy", "frequency"] == 3) > 0.85
+        assert np.mean(kept[reg, "risk", "frequency"] == 3) > 0.55
+    assert np.mean(kept["tsvd", "risk", "third-octave"] == 3) > 0.9
