@@ -410,7 +410,21 @@ def close_run():
     sys_ = transfer.system(transfer.grid("close", 400), "close")
     errors, best, cond, _, labels = transfer.run(sys_, draws=4, seed=1, rules=_CLOSE_RULES)
     return dict(errors=errors, best=best, cond=cond, labels=labels,
-                efficiency=transfer.efficiency(sys_))
+                efficiency=transfer.efficiency(sys_), system=sys_)
+
+
+def test_the_close_layout_without_noise_is_exact(close_run):
+    # the same premise as the spread layout's: in-situ blocked forces equal the source's
+    # own Y_cc^-1 Y_cd F_d, and carried to the second receiver they give its power
+    s = close_run["system"]
+    frf = vp.FRF(s["w"], s["H"], s["ind"], s["interface"])
+    with _quiet():
+        bf = vp.blocked_forces(frf, vp.Spectrum(s["w"], s["u"], s["ind"]), None)
+    err_f = float(np.max(_rel(bf.values, s["f_bl"])))
+    err_p = float(np.max(np.abs(transfer.power(s, bf.values) - s["truth"]) / s["truth"]))
+    print(f"close layout, noiseless: blocked forces {err_f:.1e}, power on the second "
+          f"receiver {err_p:.1e}")
+    assert err_f < 1e-8 and err_p < 1e-8
 
 
 def test_the_close_layout_has_well_and_ill_conditioned_bands(close_run):
