@@ -33,7 +33,7 @@ TSVD: one count of singular values kept).  Then the band-by-band table of the me
 the second receiver (:func:`efficiency`).  A script, not a test: it asserts nothing
 (``tests/test_source_assembly.py`` asserts on a shorter run of it).
 
-    python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 300]
+    python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 400]
 """
 
 from __future__ import annotations
@@ -231,7 +231,7 @@ def main() -> None:
     ap.add_argument("--layout", choices=sorted(LAYOUTS), default="close")
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--snr", type=float, default=20.0)
-    ap.add_argument("--nf", type=int, default=300)
+    ap.add_argument("--nf", type=int, default=400)
     args = ap.parse_args()
     sys_ = system(grid(args.layout, args.nf), args.layout)
     errors, best, cond, cond_min, labels = run(sys_, args.draws, args.snr)
