@@ -9,10 +9,11 @@ from the ``n`` force DOFs to the indicators give the forces ``f`` that explain t
 with filter factors ``phi_i = 1`` (no regularisation: the pseudo-inverse),
 ``s_i^2 / (s_i^2 + lambda^2)`` (Tikhonov) or ``1`` for the ``r`` largest singular values
 and ``0`` for the rest (truncated SVD).  The parameter (``lambda`` or ``r``) is chosen per
-frequency by generalised cross-validation, the L-curve's corner or k-fold
-cross-validation over the indicators, all evaluated from the one SVD on a grid of
-candidates, batched over frequency; the formulas are in docs/theory.md ("Blocked forces:
-the regularised inverse").
+frequency by generalised cross-validation, the L-curve's corner, k-fold
+cross-validation over the indicators, or from the noise the least-squares residual
+shows (an unbiased estimate of the force error, the discrepancy principle), all
+evaluated from the one SVD on a grid of candidates, batched over frequency; the
+formulas are in docs/theory.md ("Blocked forces: the regularised inverse").
 
 The same engine is classical matrix-inverse TPA: with ``H`` the passive side's FRFs from
 the interface DOFs to responses on it, ``f`` are the interface forces.
@@ -42,7 +43,7 @@ BLOCK_ELEMENTS = 2**21
 #: Folds of the k-fold cross-validation (fewer if there are fewer indicators).
 FOLDS = 5
 #: Parameter rules.
-RULES = ("gcv", "rgcv", "lcurve", "kfold")
+RULES = ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")
 #: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
 #: regularisation when the residual has few degrees of freedom.
 RGCV_GAMMA = 0.1
@@ -124,7 +125,7 @@ class BlockedForces:
         ``"tikhonov"``, ``"tsvd"`` or None.
     rule : str or None
         How the parameter was chosen: ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``,
-        ``"given"`` or None (no regularisation).
+        ``"risk"``, ``"discrepancy"``, ``"given"`` or None (no regularisation).
     parameter : numpy.ndarray
         ``(nf,)``: Tikhonov's ``lambda`` (in the FRF's unit, m s^-1 N^-1), the number of
         singular values kept for TSVD, 0 without regularisation.
@@ -323,6 +324,19 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
         still = speed < 1e-3 * np.max(speed, axis=1, keepdims=True)
         still[:, :2] = still[:, -2:] = True
         score = -np.where(still | ~np.isfinite(kappa), -np.inf, kappa)
+    elif rule in ("risk", "discrepancy"):
+        sigma2 = rho0 / (m - k)  # the noise variance per indicator the fit leaves over
+        if rule == "risk":  # an unbiased estimate of |f - f_true|^2 (a zero s_i: no term)
+            inv = np.divide(1.0, s**2, out=np.zeros_like(s), where=s > k * _EPS * smax[:, None])
+            score = _pool(np.sum(((1 - phi) ** 2 * (b2[:, None, :] - sigma2[:, None, None])
+                                  + phi**2 * sigma2[:, None, None]) * inv[:, None, :],
+                                 axis=-1), pooled)
+        else:
+            # the largest lambda whose residual is the noise's, m sigma^2
+            ok = _pool(rho, pooled) <= _pool(np.broadcast_to((m * sigma2)[:, None], rho.shape),
+                                              pooled)
+            score = np.where(ok, -np.arange(N_CANDIDATES)[None, :], np.inf)
+            score[:, 0] = np.where(ok.any(axis=1), score[:, 0], -1.0)
     else:
         score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score), score, np.inf)
@@ -363,6 +377,20 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
                 score[:, 1:-1] = 2 * cross_z / norm
         else:
             score[:, -1] = 0.0
+    elif rule in ("risk", "discrepancy"):
+        sigma2 = rho0 / (m - k)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(usable, 1.0 / s**2, 0.0)
+        tail = (b2 - sigma2[:, None]) * inv  # (nf, k)
+        if rule == "risk":
+            bias = np.concatenate([np.cumsum(tail[:, ::-1], axis=1)[:, ::-1][:, 1:],
+                                   np.zeros((nf, 1))], axis=1)  # sum over i > r
+            score = _pool(bias + sigma2[:, None] * np.cumsum(inv, axis=1), pooled)
+        else:
+            ok = _pool(rho, pooled) <= _pool(np.broadcast_to((m * sigma2)[:, None], rho.shape),
+                                              pooled)
+            score = np.where(ok, r[None, :].astype(float), np.inf)
+            score[:, -1] = np.where(ok.any(axis=1), score[:, -1], 0.0)
     else:
         score = _pool(_kfold_scores(phi, U, u, cross, min(FOLDS, m)), pooled)
     score = np.where(np.isfinite(score) & usable, score, np.inf)
@@ -397,10 +425,14 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     regularisation : {"tikhonov", "tsvd", None}
         Tikhonov (default), truncated SVD, or none (the pseudo-inverse; an FRF matrix of
         lower rank than ``min(m, n)`` is then a :class:`SingularSystemError`).
-    parameter : {"gcv", "rgcv", "lcurve", "kfold"} or float or int, optional
+    parameter : {"gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"} or number, optional
         How to choose the parameter per frequency (default ``"gcv"``): generalised
-        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner, or
-        k-fold cross-validation over the indicators (:data:`FOLDS` folds); or a number:
+        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner,
+        k-fold cross-validation over the indicators (:data:`FOLDS` folds), the smallest
+        unbiased estimate of the force error (``"risk"``) or the most regularisation
+        whose residual is no more than the noise's (``"discrepancy"``), both with the
+        noise variance per indicator estimated as the least-squares residual over
+        ``m - n`` (they need more indicators than forces); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
         without regularisation.
@@ -414,6 +446,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         Choose the parameter at each frequency (default), or one per band (Tikhonov's
         ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
         frequencies: steadier where few indicators are left over per frequency.
+        For the band power the forces put into a receiver, the Tikhonov L-curve per
+        frequency was the rule least often worse than least squares (by more than 1 dB
+        in at most 1 % of band-draws) on the benchmark of docs/benchmarks.md.
 
     Returns
     -------
@@ -423,7 +458,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     ------
     InputError
         Grids that differ, labels the FRF or the responses do not have, a parameter
-        that does not fit the regularisation.
+        that does not fit the regularisation, ``"risk"`` or ``"discrepancy"`` with no
+        more indicators than forces.
     SingularSystemError
         Without regularisation, a rank-deficient FRF matrix (naming the band); with any,
         an FRF matrix of zeros at some frequency.
@@ -474,6 +510,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     u = responses.values[:, idx][:, :, idx] if cross else responses.values[:, idx]
     if rule == "kfold" and m < 2:
         raise InputError("blocked_forces: parameter='kfold' needs at least 2 indicators")
+    if rule in ("risk", "discrepancy") and m <= n:
+        raise InputError(f"blocked_forces: parameter={rule!r} estimates the noise from what "
+                         f"the least-squares fit leaves over: it needs more indicators than the "
+                         f"{n} forces, got {m}")
     if m < n:
         warnings.warn(f"blocked_forces: {m} indicators for {n} forces: under-determined, the "
                       "forces are the smallest-norm ones that fit and need not be the true "
