@@ -93,3 +93,32 @@ def test_readme_model_file_runs(tmp_path, capsys):
     assert main(["run", str(model), "--out", str(tmp_path / "results"), "--no-plot"]) == 0
     header = (tmp_path / "results" / "power.csv").read_text().splitlines()[0]
     assert header == "omega_rad_s,P1_W,P2_W,P3_W,P4_W"
+
+
+def test_robust_raft_script():
+    """examples/robust_raft.py: the robust optimum is stiffer and spreads less over the box."""
+    import re
+
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "robust_raft.py"), "--samples", "60"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+
+    def row(label: str) -> tuple[float, float]:
+        m = re.search(rf"^{re.escape(label)}\s+([-\d.]+)\s+([-\d.]+)$", out.stdout, re.M)
+        assert m, (label, out.stdout)
+        return float(m.group(1)), float(m.group(2))
+
+    nominal, robust = row("Omega1, rad/s")
+    assert nominal == pytest.approx(40.0, rel=1e-4)   # the softest raft allowed
+    assert 80.0 < robust < 100.0
+    (j_n, j_r), (s_n, s_r) = row("J at the nominal stiffnesses, dB"), row(
+        "sigma_J, first order, dB")
+    assert j_r > j_n and s_r < 0.75 * s_n      # a little mean for a third less spread
+    mc_n, mc_r = row("Monte Carlo standard deviation, dB")
+    assert mc_r < 0.85 * mc_n
+    # 60 draws estimate a standard deviation to about 9 % (one sigma)
+    assert s_n == pytest.approx(mc_n, rel=0.3) and s_r == pytest.approx(mc_r, rel=0.3)
+    worst_n, worst_r = row("worst case of 32 box points, dB")
+    assert worst_n > j_n + s_n and worst_r > j_r + s_r
