@@ -112,3 +112,17 @@ def test_mixed_set_uses_impedance_and_direct():
     # the massless isolator (first DOF) transmits its force unchanged
     np.testing.assert_allclose(res.force(3)[:, 0], res.force(2)[:, 0], rtol=1e-9)
     assert np.all(res.dissipated(2) >= -1e-12 * res.power(1))
+
+
+def test_a_shared_mass_of_a_counted_set_is_one_parameter():
+    """``mass = 1.2, count = 4``: one mass for all four isolators, its derivative exact."""
+    import dataclasses
+
+    s = vp.IsolatorSet(stiffness=8e5, loss_factor=0.15, mass=1.2, count=4)
+    assert s.parameter_names() == ("stiffness", "loss_factor", "mass")
+    w = vp.log_sweep(10.0, 2000.0, 7)
+    h = 1e-6
+    fd = (dataclasses.replace(s, mass=1.2 + h).substructure(w).matrix
+          - dataclasses.replace(s, mass=1.2 - h).substructure(w).matrix) / (2 * h)
+    d = s.derivatives(w, ["mass"])["mass"]
+    assert np.abs(d - fd).max() < 1e-7 * np.abs(fd).max()

@@ -582,8 +582,10 @@ def _run_model(args) -> int:
 
     chain = spec.chain
     assert chain is not None and isinstance(result, Result)  # a chain file solves to a Result
+    std = _tolerance_std(spec, args.method)
     writers = {
-        "power.csv": power_csv_writer(result, unit=unit),
+        "power.csv": power_csv_writer(result, unit=unit,
+                                      std=None if std is None else std["interface"]),
         "interfaces.npz": interfaces_npz_writer(result),
     }
     for name, file in _contribution_files(args.contributions).items():
@@ -625,9 +627,44 @@ def _run_model(args) -> int:
         f"at {w[i1]:.4g} {u}\n"
         + last
         + _band_note(args, unit)
+        + _tolerance_note(spec)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     return 0
+
+
+def _tolerance_std(spec, method) -> dict | None:
+    """The writers' ``std=`` under the model file's tolerances (and any FRF noise), or None.
+
+    Keys ``"interface"`` (a chain's ``std(k)``), ``"part"`` (an assembly's ``std("input")``
+    or ``std(name)``) and ``"dof"`` (``std("name.dof")``); each is a first-order standard
+    deviation in W, one solve and one adjoint per column (a result alone cannot give
+    them: the tolerances need the models).
+    """
+    if not spec.tolerances:
+        return None
+    from .. import uncertainty as vu
+
+    tol, kw = spec.tolerances, spec.solve_kw(method)
+    if spec.assembly is not None:
+        asm = spec.assembly
+
+        def part(ref: str):
+            if ref == "input":
+                return vu.input_power_std(asm, tolerances=tol, **kw)
+            return vu.power_into_std(asm, ref, tolerances=tol, **kw)
+
+        return {"part": part, "dof": lambda ref: vu.power_std(asm, ref, tolerances=tol, **kw)}
+    chain = spec.chain
+    return {"interface": lambda k: vu.power_std(chain, k, tolerances=tol, **kw)}
+
+
+def _tolerance_note(spec) -> str:
+    """The summary's line on the tolerances' ``_std`` columns ('' without tolerances)."""
+    if not spec.tolerances:
+        return ""
+    return (f"  {_plural(len(spec.tolerances), 'parameter tolerance')} (and any FRF noise): "
+            "first-order standard deviations in the _std columns, W\n")
 
 
 def _power_plot(args, result, writers: dict, **kwargs):
@@ -652,9 +689,12 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         parts_power_csv_writer,
     )
 
+    std = _tolerance_std(spec, args.method)
     writers = {
-        "power.csv": parts_power_csv_writer(result, unit=unit),
-        "dofs.csv": dofs_power_csv_writer(result, unit=unit),
+        "power.csv": parts_power_csv_writer(result, unit=unit,
+                                            std=None if std is None else std["part"]),
+        "dofs.csv": dofs_power_csv_writer(result, unit=unit,
+                                          std=None if std is None else std["dof"]),
         "dofs.npz": dofs_npz_writer(result),
     }
     if args.format == "netcdf":
@@ -694,6 +734,7 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         f"{result.names[top]!r}, {absorbed[it, top]:.4g} W "
         f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u}\n"
         + _band_note(args, unit)
+        + _tolerance_note(spec)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     return 0

@@ -8,6 +8,7 @@ substructure type.  In short::
     [solve]                  # optional: method = "auto" | "progressive" | "emm" | "eim" | "direct"
     [[substructure]]         # one per substructure, chain order: name, type, type's keys
     [boundary]               # one of force_in / velocity_in, one of velocity_out / force_out
+    [substructure.tolerance] # optional: parameter tolerances, {"part.parameter": Tolerance}
 
 The file is parsed with :mod:`tomllib`; ``.npz`` data are read with pickles refused, and
 nothing in a model file is ever evaluated as code.  Every problem raises
@@ -16,6 +17,7 @@ nothing in a model file is ever evaluated as code.  Every problem raises
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 import zipfile
 from dataclasses import dataclass, field
@@ -24,10 +26,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..core.errors import InputError, ModelFileError, VibropowerError
+from ..core.errors import InputError, ModelFileError, UncertaintyError, VibropowerError
 from ..core.files import special_kind
 from ..core.frequency import hz_to_rad, linear_sweep, log_sweep
 from ..core.limits import MemoryLimitError, check_model_memory
+from ..core.parameter_tolerances import DISTRIBUTIONS, Tolerance
 from ..core.substructure import Substructure
 from ..models import Beam, Damper, Group, IsolatorSet, Mass, ModalSubstructure, RigidBody, Spring
 from ..models import inertia_tensor as _inertia_tensor
@@ -52,12 +55,17 @@ _TOP = ("title", "description", "sweep", "solve", "substructure", "boundary", "j
 _SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing", "unit")
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
+#: Keys of a data part's FRF noise (``mobility``, ``impedance``, ``series``): a variance
+#: array of the .npz, or the coherence (a number or an array of the .npz) and averages.
+_NOISE = ("variance", "coherence", "averages")
+#: Keys of a tolerance given as a table (a number is an absolute standard deviation).
+_TOLERANCE = ("spread", "relative", "distribution")
 
 #: Keys of each substructure type, besides ``name`` and ``type``.
 TYPES: dict[str, tuple[str, ...]] = {
-    "mobility": ("file", "n_in"),
-    "impedance": ("file", "n_in"),
-    "series": ("file",),
+    "mobility": ("file", "n_in", *_NOISE),
+    "impedance": ("file", "n_in", *_NOISE),
+    "series": ("file", *_NOISE),
     "rigid_body": ("mass", "inertia", "inputs", "outputs"),
     "modal": (
         "shapes",
@@ -111,6 +119,7 @@ class _Data:
     matrix: np.ndarray
     n_in: int | None
     name: str
+    variance: np.ndarray | None = None
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         if self.omega.shape != omega.shape or not np.allclose(
@@ -122,12 +131,13 @@ class _Data:
             )
         # The data's own matrix, on the chain's grid (equal to GRID_RTOL).
         if self.kind == "series":
-            return Substructure.series(omega, self.matrix, name=self.name)
+            return Substructure.series(omega, self.matrix, name=self.name,
+                                       variance=self.variance)
         make = (
             Substructure.from_mobility if self.kind == "mobility" else Substructure.from_impedance
         )
         assert self.n_in is not None  # set for every kind but "series"
-        return make(omega, self.matrix, self.n_in, name=self.name)
+        return make(omega, self.matrix, self.n_in, name=self.name, variance=self.variance)
 
 
 def _grid(w: np.ndarray) -> str:
@@ -155,6 +165,11 @@ class ModelSpec:
     unit : str
         ``"hz"`` or ``"rad/s"``: the frequency unit of result files, plots and summaries
         (``[sweep] unit``; default ``"hz"`` for an ``hz_min``/``hz_max`` sweep).
+    tolerances : dict of str to Tolerance
+        The parameter tolerances of ``[substructure.tolerance]`` tables, keyed
+        ``"part.parameter"`` as :func:`vibropower.uncertainty.power_std` takes them
+        (``tolerances=spec.tolerances``); an array field's tolerance is one per element,
+        independent.  Empty when the file gives none.
     random : RandomLoads or None
         For an assembly file with random sources (``[[source]]`` with a
         ``cross_spectrum``): the excited DOFs and their force cross-spectrum, for
@@ -169,6 +184,7 @@ class ModelSpec:
     assembly: Assembly | None = None
     unit: str = "rad/s"
     random: RandomLoads | None = None
+    tolerances: dict[str, Tolerance] = field(default_factory=dict)
 
     @property
     def omega(self) -> np.ndarray:
@@ -194,22 +210,36 @@ class ModelSpec:
         method : str, optional
             Overrides the file's ``[solve] method``; see :meth:`vibropower.Chain.solve`.
         """
-        m = method or self.method
         if self.random is not None:
             raise InputError(
                 f"{self.path.name}: its sources {', '.join(map(repr, self.random.names))} are "
                 "random (cross-spectra): solve with vibropower.random_power(spec.assembly, "
                 "spec.random.csd, at=spec.random.at)")
         if self.assembly is not None:
+            return self.assembly.solve(**self.solve_kw(method))
+        assert self.chain is not None
+        return self.chain.solve(**self.solve_kw(method))
+
+    def solve_kw(self, method: Method | None = None) -> dict:
+        """The keywords :meth:`solve` passes: a chain's boundary values and the method.
+
+        What :func:`vibropower.uncertainty.power_std` and kin take with the system
+        (``vu.power_std(spec.chain, 2, tolerances=spec.tolerances, **spec.solve_kw())``).
+
+        Parameters
+        ----------
+        method : str, optional
+            Overrides the file's ``[solve] method``.
+        """
+        m = method or self.method
+        if self.assembly is not None:
             if m in ("emm", "eim"):
                 raise InputError(
                     f"{self.path.name}: method {m!r} is a chain solver; an assembly file "
                     "takes 'auto', 'progressive' or 'direct'")
-            return self.assembly.solve(
-                method="direct" if m == "direct" else "auto" if m == "auto" else "progressive"
-            )
-        assert self.chain is not None
-        return self.chain.solve(**self.boundary, method=m)
+            return {"method": "direct" if m == "direct" else "auto" if m == "auto"
+                    else "progressive"}
+        return {**self.boundary, "method": m}
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -313,6 +343,9 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             "method", "auto", METHODS
         ))
     entries = top.tables("substructure", None)
+    # tolerances are read once the models are built: they name the models' parameters
+    stripped = [_strip_tolerances(e) for e in entries or []]
+    entries = [e for e, _ in stripped]
     has_sources = "source" in top
     if not entries and not has_sources:
         raise ModelFileError(f"{fname}: no [[substructure]] tables: a chain needs at least one")
@@ -330,6 +363,13 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             )
         # a measured part's grid, else the first source's blocked forces'
         omega = grids[0].omega if grids else sources[0].omega
+    tolerances = {}
+    toleranced = set()
+    for i, (model, (_, tables)) in enumerate(zip(models, stripped, strict=True)):
+        tol = _tolerances(model, tables, f"{fname}: substructure {i + 1} ({model.name!r})")
+        tolerances.update(tol)
+        if tol:
+            toleranced.add(i)
     subs = []
     for i, model in enumerate(models):
         where = f"{fname}: substructure {i + 1} ({model.name!r})"
@@ -343,6 +383,9 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         except _LEAKS as exc:
             # A value the model's own checks let through; still the file's fault.
             raise ModelFileError(f"{where}: invalid value: {exc}") from None
+    # A toleranced part goes in as its model (evaluated again, on the same grid): the
+    # uncertainty layer differentiates the model, which a Substructure no longer has.
+    parts: list = [models[i] if i in toleranced else s for i, s in enumerate(subs)]
     if any(key in top for key in ASSEMBLY_SECTIONS):
         if "boundary" in top:
             raise ModelFileError(
@@ -351,11 +394,11 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
             )
         for src in sources:
             check_model_memory(src.model, omega.size, src.where)
-        asm, random = build_assembly(top, fname, subs, omega, sources)
+        asm, random = build_assembly(top, fname, parts, omega, sources)
         return ModelSpec(path=path, title=title, chain=None, method=method, assembly=asm,
-                         unit=_sweep_unit(top, fname), random=random)
+                         unit=_sweep_unit(top, fname), random=random, tolerances=tolerances)
     try:
-        chain = Chain(subs)
+        chain = Chain(parts, omega=omega if toleranced else None)
     except InputError as exc:
         raise ModelFileError(f"{fname}: {exc}") from None
     boundary = _boundary(top, fname, chain, path.parent)
@@ -365,7 +408,7 @@ def parse_model(data: dict, path: str | Path = "<model>") -> ModelSpec:
         raise ModelFileError(f"{fname}: [boundary]: {exc}") from None
     return ModelSpec(
         path=path, title=title, chain=chain, boundary=boundary, method=method,
-        unit=_sweep_unit(top, fname),
+        unit=_sweep_unit(top, fname), tolerances=tolerances,
     )
 
 
@@ -375,6 +418,79 @@ def _walk(models):
             yield from _walk(m.parts)
         else:
             yield m
+
+
+# -- [substructure.tolerance] --------------------------------------------------------------
+def _strip_tolerances(entry: Any, prefix: str = "") -> tuple[Any, list]:
+    """``entry`` without its ``tolerance`` tables (a group's parts' too) and those tables,
+    as ``(prefix, table)``: a group part ``j``'s parameters are the group's ``parts[j].``."""
+    if not isinstance(entry, dict):
+        return entry, []
+    found = [(prefix, entry["tolerance"])] if "tolerance" in entry else []
+    out = {k: v for k, v in entry.items() if k != "tolerance"}
+    if entry.get("type") == "group" and isinstance(entry.get("part"), list):
+        parts = []
+        for j, part in enumerate(entry["part"]):
+            p, more = _strip_tolerances(part, f"{prefix}parts[{j}].")
+            parts.append(p)
+            found += more
+        out["part"] = parts
+    return out, found
+
+
+def _tolerances(model, tables: list, where: str) -> dict[str, Tolerance]:
+    """``{"part.parameter": Tolerance}`` from a substructure's ``tolerance`` tables."""
+    out: dict[str, Tolerance] = {}
+    if not tables:
+        return out
+    if isinstance(model, _Data) or getattr(model, "is_data", False):
+        raise ModelFileError(f"{where}: tolerance: a measured part has no model parameters; "
+                             "give its FRF noise as variance or coherence and averages")
+    known = list(model.parameter_names())
+    for prefix, table in tables:
+        if not isinstance(table, dict):
+            raise ModelFileError(f"{where}: tolerance must be a table of parameter = "
+                                 f"tolerance, got {type_name(table)}")
+        if table and "." in model.name:
+            # "part.parameter" is split at the first dot (vibropower.uncertainty)
+            raise ModelFileError(f"{where}: tolerance: the part's name {model.name!r} holds "
+                                 "a '.', which a tolerance's 'part.parameter' cannot")
+        for key, value in table.items():
+            name = prefix + key
+            # a whole array field: the same tolerance on every element, independently
+            names = [n for n in known if n.startswith(f"{name}[") and "." not in n[len(name):]]
+            if name not in known and not names:
+                close = difflib.get_close_matches(name, known, n=1)
+                hint = f" (did you mean {close[0][len(prefix):]!r}?)" if close else ""
+                shown = ", ".join(k[len(prefix):] for k in known if k.startswith(prefix))
+                raise ModelFileError(f"{where}: tolerance: unknown parameter {key!r}{hint}; "
+                                     f"the model has {shown or 'none'}")
+            tol = _tolerance(value, f"{where}: tolerance.{key}")
+            for n in names or [name]:
+                out[f"{model.name}.{n}"] = tol
+    return out
+
+
+def _tolerance(value: Any, where: str) -> Tolerance:
+    """A number (an absolute normal standard deviation) or ``{spread, relative,
+    distribution}``."""
+    if isinstance(value, dict):
+        t = Table(value, where, _TOLERANCE)
+        spread = t.number("spread")
+        relative = t.boolean("relative", False)
+        dist = t.string("distribution", "normal", DISTRIBUTIONS)
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        spread, relative, dist = float(value), False, "normal"
+    else:
+        raise ModelFileError(f"{where} must be a standard deviation (a number, in the "
+                             "parameter's unit) or a table {spread = .., relative = true, "
+                             f"distribution = 'uniform'}}, got {type_name(value)} {value!r}")
+    if not (np.isfinite(spread) and spread >= 0):
+        raise ModelFileError(f"{where}: spread must be a finite number >= 0, got {spread!r}")
+    try:
+        return Tolerance(spread, relative, dist)
+    except UncertaintyError as exc:  # pragma: no cover - checked above
+        raise ModelFileError(f"{where}: {exc}") from None
 
 
 # -- [sweep] -------------------------------------------------------------------------------
@@ -517,7 +633,79 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
         )
     if n_in is not None and not 0 <= n_in <= m.shape[1]:
         raise ModelFileError(f"{where}: n_in must be in 0..{m.shape[1]}, got {n_in}")
-    return _Data(where, kind, file, w, m.astype(complex), n_in, name)
+    m = m.astype(complex)
+    variance = _noise(t, file, rel, m)
+    return _Data(where, kind, file, w, m, n_in, name, variance)
+
+
+def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray) -> np.ndarray | None:
+    """The variance ``E|dM|^2`` of a data part's matrix: ``variance = "array"`` of the .npz,
+    or ``coherence`` (a number or an array of the .npz) with ``averages``; None if neither."""
+    from ..core.frf_noise import variance_from_coherence
+
+    if "variance" in t and "coherence" in t:
+        raise ModelFileError(f"{t.where}: give variance or coherence (with averages), not both")
+    if "averages" in t and "coherence" not in t:
+        raise ModelFileError(f"{t.where}: averages needs coherence (the FRF's noise is "
+                             "estimated from both)")
+    if "variance" in t:
+        v = _npz_array(t, "variance", file, rel)
+        if v.dtype.kind not in "iuf" or v.shape != matrix.shape:
+            raise ModelFileError(f"{t.where}: variance: {rel}: {t.string('variance')!r} must "
+                                 f"be a real array of the matrix's shape {matrix.shape}, got "
+                                 f"{v.dtype} of shape {v.shape}")
+        v = v.astype(float)
+        if not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise ModelFileError(f"{t.where}: variance: {rel}: {t.string('variance')!r} "
+                                 "must be finite and >= 0 (E|dY|^2 per entry and line)")
+        return v
+    if "coherence" not in t:
+        return None
+    raw = t.raw("coherence")
+    if isinstance(raw, str):
+        g2 = _npz_array(t, "coherence", file, rel)
+        if g2.dtype.kind not in "iuf":
+            raise ModelFileError(f"{t.where}: coherence: {rel}: {raw!r} must be a real array")
+    else:
+        g2 = np.asarray(t.number("coherence"))
+    bad = ~np.isfinite(g2) | (g2 <= 0) | (g2 > 1)
+    if np.any(bad):
+        got = g2 if g2.ndim == 0 else g2[bad].flat[0]
+        raise ModelFileError(f"{t.where}: coherence must be in (0, 1], got {float(got)!r}")
+    averages = t.integer("averages")
+    if averages < 1:
+        raise ModelFileError(f"{t.where}: averages must be an integer >= 1, got {averages}")
+    try:
+        return variance_from_coherence(matrix, g2, averages)
+    except (UncertaintyError, ValueError) as exc:  # a coherence array of another shape
+        raise ModelFileError(f"{t.where}: coherence: {_one_line(str(exc))}") from None
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _npz_array(t: Table, key: str, file: Path, rel: str) -> np.ndarray:
+    """The array named by ``key`` (a string) in the data part's .npz, read without pickles."""
+    member = t.string(key)
+    with np.load(file, allow_pickle=False) as archive:
+        if member not in archive.files:
+            raise ModelFileError(f"{t.where}: {key}: data file {rel!r} holds no array "
+                                 f"{member!r} (it holds {', '.join(archive.files)})")
+        with zipfile.ZipFile(file) as zf:
+            shape, dtype, size = _npy_header(zf, f"{member}.npy")
+        if dtype.hasobject:
+            raise ModelFileError(f"{t.where}: {key}: {rel}: {member!r} holds Python objects "
+                                 "(a pickle); vibropower reads numbers only")
+        from ..core.limits import check_memory
+
+        check_memory(4 * float(np.prod(shape, dtype=float)) * dtype.itemsize,
+                     f"{t.where}: {rel}: {member!r} of shape {shape}")
+        try:
+            return np.asarray(archive[member])
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise ModelFileError(f"{t.where}: cannot read {member!r} of {rel!r}: {exc}"
+                                 ) from None
 
 
 def _npy_header(zf: zipfile.ZipFile, member: str) -> tuple[tuple, np.dtype, int]:

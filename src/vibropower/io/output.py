@@ -19,7 +19,9 @@ When a part of the result carries a matrix variance (a measured part,
 :attr:`~vibropower.Substructure.variance`), every power column ``<col>`` gains a
 ``<col>_std`` column, its first-order standard deviation in W (``res.power_std``), after
 all the columns above: the positional columns do not move.  With no variance nothing
-changes.
+changes.  The writers' ``std=`` (a function of the column's reference) gives the standard
+deviations instead, and writes them whether or not a part carries a variance:
+``vibropower run`` passes the first-order ones under the model file's tolerances.
 
 For an assembly (a model file with ``[[join]]``, ``[[force]]``, ``[[velocity]]``):
 
@@ -149,7 +151,8 @@ def _with_std(columns: list[str], table: list, stds: list[tuple[str, np.ndarray]
     return [*columns, *(f"{c}_std" for c, _ in stds)], [*table, *(s for _, s in stds)]
 
 
-def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s") -> Writer:
+def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s",
+                     std: Callable[[int], np.ndarray] | None = None) -> Writer:
     """``omega`` and ``P_1 .. P_m`` of ``result`` (``m``: all ``n+1`` interfaces by default).
 
     With ``unit="hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.  When a
@@ -164,6 +167,10 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
         Number of interfaces written, from the first.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+    std : callable, optional
+        ``std(k)``, the standard deviation of ``P_k`` ``(nf,)``, W: the ``_std`` columns
+        from it (e.g. under parameter tolerances) rather than from ``result.power_std``,
+        written even when no substructure carries a variance.
 
     Raises
     ------
@@ -176,19 +183,19 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
     head, cols = _frequency_columns(result.omega, unit)
     header = [*head, *power_header(m)[1:]]
     table = [*cols, P[:, :m]]
-    if has_variance(result):
+    if std is not None or has_variance(result):
         header, table = _with_std(header, table, [
-            (header[len(head) + k - 1], _std_or_zero(result, k, P[:, k - 1]))
+            (header[len(head) + k - 1], _std_or_zero(result, k, P[:, k - 1], std))
             for k in range(1, m + 1)])
     return csv_writer(header, np.column_stack(table))
 
 
-def _std_or_zero(result, k: int, p: np.ndarray) -> np.ndarray:
-    """``result.power_std(k)``; zeros at an interface that carries no power (a blocked
-    end: no derivative to take)."""
+def _std_or_zero(result, k: int, p: np.ndarray, std=None) -> np.ndarray:
+    """``result.power_std(k)`` (or ``std(k)``); zeros at an interface that carries no power
+    (a blocked end: no derivative to take)."""
     if not np.any(p != 0):
         return np.zeros(p.shape)
-    return result.power_std(k)
+    return result.power_std(k) if std is None else np.asarray(std(k), dtype=float)
 
 
 def interfaces_npz_writer(result) -> Writer:
@@ -274,7 +281,8 @@ def _frequency_columns(omega: np.ndarray, unit: str) -> tuple[list[str], list[np
     return ["omega_rad_s"], [omega]
 
 
-def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
+def parts_power_csv_writer(result, unit: str = "rad/s",
+                           std: Callable[[str], np.ndarray] | None = None) -> Writer:
     """``omega``, the input power and the net power into each part of an assembly result.
 
     Columns ``omega_rad_s[, frequency_Hz], input_power_W, <part>_W ...``: the power all
@@ -288,6 +296,9 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
         A solved assembly.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+    std : callable, optional
+        ``std(ref)`` ``(nf,)``, W, for ``ref`` ``"input"`` or a part's name: the ``_std``
+        columns from it rather than from the result, written even with no variance.
 
     Raises
     ------
@@ -298,7 +309,10 @@ def parts_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     head, cols = _frequency_columns(result.omega, unit)
     columns = [*head, "input_power_W", *(f"{n}_W" for n in result.names)]
     table = [*cols, result.input_power(), result.powers()]
-    if has_variance(result):
+    if std is not None:
+        columns, table = _with_std(columns, table, [
+            ("input_power_W", std("input")), *((f"{n}_W", std(n)) for n in result.names)])
+    elif has_variance(result):
         columns, table = _with_std(columns, table, [
             ("input_power_W", result.input_power_std()),
             *((f"{n}_W", result.power_into_std(n)) for n in result.names)])
@@ -314,7 +328,8 @@ def reported_dofs(result) -> list[int]:
     return sorted(out)
 
 
-def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
+def dofs_power_csv_writer(result, unit: str = "rad/s",
+                          std: Callable[[str], np.ndarray] | None = None) -> Writer:
     """``omega`` and the power at every joined, forced or prescribed DOF.
 
     When a part carries a variance, ``<name.dof>_W_std`` columns follow
@@ -326,6 +341,9 @@ def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
         A solved assembly.
     unit : {"rad/s", "hz"}
         With ``"hz"`` a ``frequency_Hz`` column follows ``omega_rad_s``.
+    std : callable, optional
+        ``std("name.dof")`` ``(nf,)``, W: the ``_std`` columns from it rather than from
+        the result, written even with no variance.
     """
     require_finite(result)
     idx = reported_dofs(result)
@@ -333,9 +351,10 @@ def dofs_power_csv_writer(result, unit: str = "rad/s") -> Writer:
     head, cols = _frequency_columns(result.omega, unit)
     columns = [*head, *(f"{refs[g]}_W" for g in idx)]
     table = [*cols, result.dof_powers()[:, idx]]
-    if has_variance(result):
+    if std is not None or has_variance(result):
+        get = result.power_std if std is None else std
         columns, table = _with_std(columns, table, [
-            (f"{refs[g]}_W", result.power_std(refs[g])) for g in idx])
+            (f"{refs[g]}_W", np.asarray(get(refs[g]), dtype=float)) for g in idx])
     return csv_writer(columns, np.column_stack(table))
 
 

@@ -848,7 +848,8 @@ def write_uff(path, obj, binary: bool = True, kind: str = "mobility") -> Path:
 
 
 #: Keys of the model-file type ``uff`` (besides ``name`` and ``type``).
-UFF_KEYS = ("file", "inputs", "outputs", "reciprocity", "interpolation")
+UFF_KEYS = ("file", "inputs", "outputs", "reciprocity", "interpolation", "coherence",
+            "averages")
 
 
 @dataclass(frozen=True)
@@ -866,6 +867,9 @@ class UffModel:
     interpolation: str = "polar"
     reciprocity: bool = False
     is_data: bool = True
+    #: The FRFs' coherence and number of averages (model-file keys): their noise.
+    coherence: float | None = None
+    averages: int | None = None
 
     @property
     def omega(self) -> np.ndarray:
@@ -880,7 +884,14 @@ class UffModel:
         target = as_omega(omega, f"{self.frf.path.name}: omega")
         if target.shape != w.shape or not np.allclose(target, w, rtol=GRID_RTOL, atol=0):
             y = resample(w, y, target, self.interpolation, where=self.frf.path.name)
-        return Substructure.from_mobility(target, y, self.n_in, name=self.name, dofs=self.dofs)
+        variance = None
+        if self.coherence is not None:
+            from ..core.frf_noise import variance_from_coherence
+
+            # on the part's grid: the resampled FRF's magnitude sets the noise
+            variance = variance_from_coherence(y, self.coherence, self.averages)
+        return Substructure.from_mobility(target, y, self.n_in, name=self.name, dofs=self.dofs,
+                                          variance=variance)
 
 
 def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
@@ -897,11 +908,20 @@ def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
         lists[key] = v
     interpolation = t.string("interpolation", "polar", ("polar", "cartesian"))
     reciprocity = t.boolean("reciprocity", False)
+    coherence = t.number("coherence", None)
+    if coherence is not None and not 0 < coherence <= 1:
+        raise ModelFileError(f"{t.where}: coherence must be in (0, 1], got {coherence!r}")
+    if (coherence is None) != ("averages" not in t):
+        raise ModelFileError(f"{t.where}: coherence and averages go together (the FRF's "
+                             "noise is estimated from both)")
+    averages = t.integer("averages", None)
+    if averages is not None and averages < 1:
+        raise ModelFileError(f"{t.where}: averages must be an integer >= 1, got {averages}")
     try:
         frf = read_uff(base / t.string("file"))
         model = UffModel(
             frf, (*lists["inputs"], *lists["outputs"]), len(lists["inputs"]), name,
-            interpolation, reciprocity,
+            interpolation, reciprocity, coherence=coherence, averages=averages,
         )
         frf.matrix(model.dofs, reciprocity=reciprocity)  # every entry there: fail early
     except InputError as exc:

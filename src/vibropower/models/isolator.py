@@ -130,9 +130,11 @@ class IsolatorSet:
         names = element_names("stiffness", self.stiffness)
         names += element_names("loss_factor", self.loss_factor)
         if not np.all(M == 0):  # a massless isolator's mass: the form would change
-            names += [n for n, m in zip(element_names("mass", self.mass),
-                                        np.broadcast_to(M, (np.size(self.mass),)),
-                                        strict=True) if m > 0]
+            if np.ndim(self.mass) == 0:  # one mass shared by every isolator of the set
+                names += ["mass"]
+            else:
+                names += [n for n, m in zip(element_names("mass", self.mass), M,
+                                            strict=True) if m > 0]
         return tuple(names)
 
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
