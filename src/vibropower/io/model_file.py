@@ -657,7 +657,8 @@ def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray) -> np.ndarray | N
         v = v.astype(float)
         if not np.all(np.isfinite(v)) or np.any(v < 0):
             raise ModelFileError(f"{t.where}: variance: {rel}: {t.string('variance')!r} "
-                                 "must be finite and >= 0 (E|dY|^2 per entry and line)")
+                                 "must be finite and >= 0 (the variance of each entry at "
+                                 "each line)")
         return v
     if "coherence" not in t:
         return None
