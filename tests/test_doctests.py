@@ -24,6 +24,8 @@ MODULES = [
     "vibropower.models.plate",
     "vibropower.studies.bands",
     "vibropower.design.adjoint",
+    "vibropower.core.parameter_tolerances",
+    "vibropower.uncertainty.second_order",
 ]
 
 

@@ -389,6 +389,17 @@ CASES = [
      lambda: vp.ModalSubstructure(np.ones((2, 1)), [10.0], 1.0, 1, name="md", dofs=["a"]
                                   ).substructure(W), vp.InputError,
      "modal substructure 'md': dofs has 1 labels for 2 terminals (rows of shapes)"),
+    # issue 23: second order in the tolerances
+    ("second-order step out of range",
+     lambda: __import__("vibropower.uncertainty").uncertainty.second_order(
+         _one_mass_assembly(), "m", tolerances={"m.mass": 0.1}, step=5.0),
+     vp.UncertaintyError, "second_order step must be a number in (0, 3] (a fraction of each "
+     "standard deviation), got 5.0"),
+    ("second order of a result",
+     lambda: __import__("vibropower.uncertainty").uncertainty.second_order(
+         _one_mass_assembly().solve(), "m", tolerances={"m.mass": 0.1}),
+     vp.InputError, "second_order needs the Assembly or the Chain (its models carry the "
+     "toleranced parameters), got AssemblyResult"),
 ]
 
 

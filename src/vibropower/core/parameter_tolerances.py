@@ -37,8 +37,9 @@ class Tolerance:
 
     Examples
     --------
-    >>> Tolerance(0.2, relative=True, distribution="uniform").std(1e6)  # +-20 %
-    115470.05383792515
+    >>> t = Tolerance(0.2, relative=True, distribution="uniform")  # +-20 %
+    >>> print(f"{t.std(1e6):.1f}")  # 0.2e6 / sqrt(3)
+    115470.1
     """
 
     spread: float

@@ -5,7 +5,8 @@ E|dY_ij|^2`` of a circular complex error per entry and frequency, from
 :func:`variance_from_coherence` or :func:`variance_from_sets`) and absolute standard
 deviations of model parameters.  Outputs, to first order through the adjoint
 (:func:`power_std`, :func:`power_into_std`, :func:`input_power_std`,
-:func:`objective_std`) or by :func:`monte_carlo`.  See docs/uncertainty.md.
+:func:`objective_std`), to second order in the tolerances (:func:`second_order`) or by
+:func:`monte_carlo`.  See docs/uncertainty.md.
 
 The standard deviations are functions of a result, not methods of it: the result types
 live in a lower layer (``systems``) than the adjoint (``design``) they need.
@@ -20,6 +21,7 @@ from .first_order import (
     power_std,
 )
 from .monte_carlo import MonteCarlo, monte_carlo
+from .second_order import SecondOrder, second_order
 
 __all__ = [
     "variance_from_coherence",
@@ -31,4 +33,6 @@ __all__ = [
     "objective_std",
     "monte_carlo",
     "MonteCarlo",
+    "second_order",
+    "SecondOrder",
 ]
