@@ -8,7 +8,9 @@
    power into the foundation under one-sigma tolerances of 10 % on the upper and lower
    isolators' stiffness: first order (``band_power_std``) against the spread of
    ``--samples`` Monte Carlo draws, and how many draws fall inside the nominal 95 %
-   interval (``P_b +- 1.96 sigma_b``).
+   interval (``P_b +- 1.96 sigma_b``); then the same for second order in the two
+   tolerances (``second_order``: its mean and standard deviation, its interval
+   ``mean +- 1.96 sigma``), and its cost against first order's.
 
     python benchmarks/bench_uncertainty.py [--samples 10000] [--repeat 5]
 
@@ -64,7 +66,12 @@ def accuracy(samples: int) -> None:
     chain = build({})
     kw = build.solve_kw
     tol = {"upper isolators.stiffness": 0.1 * 1.67e6, "lower isolators.stiffness": 0.1 * 4.12e6}
+    t0 = time.perf_counter()
     bp, std = vu.band_power_std(chain, "foundation", "third-octave", tolerances=tol, **kw)
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    so = vu.second_order(chain, "foundation", tolerances=tol, bands="third-octave", **kw)
+    t_second = time.perf_counter() - t0
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", vp.NumericalWarning)
@@ -83,6 +90,31 @@ def accuracy(samples: int) -> None:
     print(f"\nratio first order / Monte Carlo: median {np.median(ratio):.3f}, range "
           f"{ratio.min():.3f}..{ratio.max():.3f}; draws inside the nominal 95 % interval: "
           f"{inside.min():.3f}..{inside.max():.3f} (median {np.median(inside):.3f})")
+    mc_mean = drawn.mean(axis=1)
+    lo, hi = so.interval()
+    inside2 = np.mean((drawn >= lo[:, None]) & (drawn <= hi[:, None]), axis=1)
+    ratio2 = so.std / mc_std
+    rows = [[lab, s1 / m, s2 / m, c1, c2, (v - mm) / mm, (u - mm) / mm] for
+            lab, s1, s2, m, c1, c2, v, u, mm in
+            zip(bp.labels, std, so.std, mc_std, inside, inside2, bp.values, so.mean, mc_mean,
+                strict=True)]
+    print(f"\nsecond order in the two tolerances (second_order, {t_second:.2f} s against "
+          f"{t_first:.2f} s for first order), against the same draws\n")
+    print(table(rows, ["band Hz", "std ratio 1st", "std ratio 2nd", "in 95 % 1st",
+                       "in 95 % 2nd", "mean error 1st", "mean error 2nd"]))
+
+    def within(r):
+        return int(np.sum(np.abs(r - 1) <= 0.1))
+
+    def covered(c):
+        return int(np.sum((c >= 0.93) & (c <= 0.97)))
+
+    n = ratio.size
+    print(f"\nwithin 10 % of Monte Carlo: first order {within(ratio)}/{n}, second order "
+          f"{within(ratio2)}/{n} (ratio {ratio2.min():.3f}..{ratio2.max():.3f}, median "
+          f"{np.median(ratio2):.3f}); 95 % intervals holding 93-97 % of the draws: first "
+          f"{covered(inside)}/{n}, second {covered(inside2)}/{n} "
+          f"({inside2.min():.3f}..{inside2.max():.3f})")
 
 
 def main(argv=None) -> int:
