@@ -249,3 +249,37 @@ def test_the_documented_tolerance_example_reads_and_propagates(tmp_path):
         "deck.omega1": Tolerance(0.05, True, "uniform")}
     s = vu.input_power_std(spec.chain, tolerances=spec.tolerances, **spec.solve_kw())
     assert np.all(np.isfinite(s)) and np.all(s > 0)
+
+
+def test_an_assembly_files_tolerances_reach_power_dofs_and_bands_csv(tmp_path, capsys):
+    text = (ROOT / "examples" / "two_rafts.toml").read_text().replace("points = 600",
+                                                                       "points = 60")
+    text = text.replace("stiffness = 5.0e6\n", "stiffness = 5.0e6\ntolerance.stiffness = "
+                        "{ spread = 0.2, relative = true, distribution = 'uniform' }\n", 1)
+    path = write_model(tmp_path, text, "two.toml")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--no-plot", "--bands", "octave"]) == 0
+    spec = load_model(path)
+    assert spec.tolerances == {"raft1_mounts.stiffness": Tolerance(0.2, True, "uniform")}
+    kw = {"tolerances": spec.tolerances, **spec.solve_kw()}
+    asm = spec.assembly
+    header, table = read_power_csv(out / "power.csv")
+    names = list(asm.names)
+    assert header[-len(names) - 1:] == ["input_power_W_std", *(f"{n}_W_std" for n in names)]
+    np.testing.assert_allclose(table[:, header.index("input_power_W_std")],
+                               vu.input_power_std(asm, **kw), rtol=1e-12)
+    hull = vu.power_into_std(asm, "hull", **kw)
+    assert np.max(hull) > 0
+    np.testing.assert_allclose(table[:, header.index("hull_W_std")], hull, rtol=1e-12)
+    header, table = read_power_csv(out / "dofs.csv")
+    std_cols = [c for c in header if c.endswith("_W_std")]
+    assert len(std_cols) == (len(header) - 1) // 2
+    ref = std_cols[0][:-len("_W_std")]
+    np.testing.assert_allclose(table[:, header.index(std_cols[0])],
+                               vu.power_std(asm, ref, **kw), rtol=1e-12)
+    bands = (out / "bands.csv").read_text().splitlines()
+    cols = bands[0].split(",")
+    assert "hull_W_std" in cols
+    _, expected = vu.band_power_std(asm, "hull", "octave", "mean", **kw)
+    got = [float(r.split(",")[cols.index("hull_W_std")]) for r in bands[1:]]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)

@@ -659,6 +659,24 @@ def _tolerance_std(spec, method) -> dict | None:
     return {"interface": lambda k: vu.power_std(chain, k, tolerances=tol, **kw)}
 
 
+def _band_std(spec, args, result):
+    """``name -> (nb,)`` standard deviations of an assembly part's band powers, first order
+    (tolerances and FRF noise), for ``--bands``; None when nothing is uncertain."""
+    if getattr(args, "bands", None) is None:
+        return None
+    from .. import uncertainty as vu
+    from ..io.output import has_variance
+
+    if spec.tolerances:
+        system, kw = spec.assembly, {"tolerances": spec.tolerances,
+                                     **spec.solve_kw(args.method)}
+    elif has_variance(result):
+        system, kw = result, {}
+    else:
+        return None
+    return lambda name: vu.band_power_std(system, name, args.bands, "mean", **kw)[1]
+
+
 def _tolerance_note(spec) -> str:
     """The summary's line on the tolerances' ``_std`` columns ('' without tolerances)."""
     if not spec.tolerances:
@@ -709,7 +727,8 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
     band_fig = None
     try:
-        band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names)
+        band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names,
+                                 band_std=_band_std(spec, args, result))
         written = atomic_write_set(out, writers)
     finally:
         if fig is not None:
@@ -1005,11 +1024,13 @@ def in_hz(message: str) -> str:
     return _RAD_S.sub(convert, message)
 
 
-def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
+def _band_writers(args, result, title: str, writers: dict, plt, labels=None,
+                  band_std=None):
     """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure.
 
     Columns: the chain's ``P1_W..`` or, with ``labels`` (an assembly's part names), the
-    power into each part, ``<name>_W``.
+    power into each part, ``<name>_W``; with ``band_std`` (``label -> (nb,)``) their
+    ``_std`` columns and the bars' error bars.
     """
     if getattr(args, "bands", None) is None:
         return None
@@ -1021,6 +1042,10 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     if bp.centres_hz.size == 0:
         raise InputError(f"--bands {args.bands}: the sweep covers no whole band")
     names = power_header(P.shape[1])[1:] if labels is None else [f"{n}_W" for n in labels]
+    if band_std is not None and labels is not None:
+        import dataclasses
+
+        bp = dataclasses.replace(bp, std=np.column_stack([band_std(n) for n in labels]))
     writers["bands.csv"] = bands_csv_writer(bp, names)
     if plt is None:
         return None
@@ -1038,7 +1063,8 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     from ..studies.bands import BandPower
 
     sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
-                    bp.coverage, bp.how, bp.labels)
+                    bp.coverage, bp.how, bp.labels,
+                    None if bp.std is None else bp.std[:, live])
     shown = [f"P{j + 1}" if labels is None else labels[j] for j in live]
     fig, _, _ = plot_bands(sub, names=shown,
                            title=f"{title}: {args.bands} band mean power")
