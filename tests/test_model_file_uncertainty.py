@@ -283,3 +283,46 @@ def test_an_assembly_files_tolerances_reach_power_dofs_and_bands_csv(tmp_path, c
     _, expected = vu.band_power_std(asm, "hull", "octave", "mean", **kw)
     got = [float(r.split(",")[cols.index("hull_W_std")]) for r in bands[1:]]
     np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+def test_a_uff_parts_coherence_gives_its_noise_on_the_sweep(tmp_path, capsys):
+    from vibropower.io.uff import write_uff
+
+    w = vp.log_sweep(10.0, 500.0, 40)
+    s = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
+                omega1=60.0, loss_factor=0.3).substructure(w)
+    s = vp.Substructure.from_mobility(w, s.matrix, 1, name="m", dofs=["1:z", "2:z"])
+    write_uff(tmp_path / "m.uff", s)
+    body = """
+[sweep]
+omega_min = 20.0
+omega_max = 400.0
+points = 25
+[[substructure]]
+name = "machine"
+type = "uff"
+file = "m.uff"
+inputs = ["1:z"]
+outputs = ["2:z"]
+{noise}
+[[substructure]]
+type = "spring"
+stiffness = 1e5
+loss_factor = 0.1
+ports = 1
+[boundary]
+force_in = 1.0
+velocity_out = []
+"""
+    spec = load_model(write_model(tmp_path, body.format(noise="coherence = 0.95\naverages = 30")))
+    sub = spec.chain.substructures[0]
+    assert sub.omega.size == 25                       # resampled onto the sweep
+    np.testing.assert_allclose(sub.variance, 0.05 * np.abs(sub.matrix) ** 2 / (0.95 * 30),
+                               rtol=1e-14)
+    for noise, needle in (("coherence = 1.5\naverages = 30", "coherence must be in (0, 1]"),
+                          ("averages = 30", "coherence and averages go together"),
+                          ("coherence = 0.9\naverages = 0", "averages must be an integer >= 1")):
+        path = write_model(tmp_path, body.format(noise=noise), "bad.toml")
+        assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+        line = one_error_line(capsys)
+        assert "substructure 1 ('machine')" in line and needle in line, line
