@@ -582,8 +582,10 @@ def _run_model(args) -> int:
 
     chain = spec.chain
     assert chain is not None and isinstance(result, Result)  # a chain file solves to a Result
+    std = _tolerance_std(spec, args.method)
     writers = {
-        "power.csv": power_csv_writer(result, unit=unit),
+        "power.csv": power_csv_writer(result, unit=unit,
+                                      std=None if std is None else std["interface"]),
         "interfaces.npz": interfaces_npz_writer(result),
     }
     for name, file in _contribution_files(args.contributions).items():
@@ -625,9 +627,62 @@ def _run_model(args) -> int:
         f"at {w[i1]:.4g} {u}\n"
         + last
         + _band_note(args, unit)
+        + _tolerance_note(spec)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     return 0
+
+
+def _tolerance_std(spec, method) -> dict | None:
+    """The writers' ``std=`` under the model file's tolerances (and any FRF noise), or None.
+
+    Keys ``"interface"`` (a chain's ``std(k)``), ``"part"`` (an assembly's ``std("input")``
+    or ``std(name)``) and ``"dof"`` (``std("name.dof")``); each is a first-order standard
+    deviation in W, one solve and one adjoint per column (a result alone cannot give
+    them: the tolerances need the models).
+    """
+    if not spec.tolerances:
+        return None
+    from .. import uncertainty as vu
+
+    tol, kw = spec.tolerances, spec.solve_kw(method)
+    if spec.assembly is not None:
+        asm = spec.assembly
+
+        def part(ref: str):
+            if ref == "input":
+                return vu.input_power_std(asm, tolerances=tol, **kw)
+            return vu.power_into_std(asm, ref, tolerances=tol, **kw)
+
+        return {"part": part, "dof": lambda ref: vu.power_std(asm, ref, tolerances=tol, **kw)}
+    chain = spec.chain
+    return {"interface": lambda k: vu.power_std(chain, k, tolerances=tol, **kw)}
+
+
+def _band_std(spec, args, result):
+    """``name -> (nb,)`` standard deviations of an assembly part's band powers, first order
+    (tolerances and FRF noise), for ``--bands``; None when nothing is uncertain."""
+    if getattr(args, "bands", None) is None:
+        return None
+    from .. import uncertainty as vu
+    from ..io.output import has_variance
+
+    if spec.tolerances:
+        system, kw = spec.assembly, {"tolerances": spec.tolerances,
+                                     **spec.solve_kw(args.method)}
+    elif has_variance(result):
+        system, kw = result, {}
+    else:
+        return None
+    return lambda name: vu.band_power_std(system, name, args.bands, "mean", **kw)[1]
+
+
+def _tolerance_note(spec) -> str:
+    """The summary's line on the tolerances' ``_std`` columns ('' without tolerances)."""
+    if not spec.tolerances:
+        return ""
+    return (f"  {_plural(len(spec.tolerances), 'parameter tolerance')} (and any FRF noise): "
+            "first-order standard deviations in the _std columns, W\n")
 
 
 def _power_plot(args, result, writers: dict, **kwargs):
@@ -652,9 +707,12 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         parts_power_csv_writer,
     )
 
+    std = _tolerance_std(spec, args.method)
     writers = {
-        "power.csv": parts_power_csv_writer(result, unit=unit),
-        "dofs.csv": dofs_power_csv_writer(result, unit=unit),
+        "power.csv": parts_power_csv_writer(result, unit=unit,
+                                            std=None if std is None else std["part"]),
+        "dofs.csv": dofs_power_csv_writer(result, unit=unit,
+                                          std=None if std is None else std["dof"]),
         "dofs.npz": dofs_npz_writer(result),
     }
     if args.format == "netcdf":
@@ -669,7 +727,8 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     fig, plt, plot_note = _power_plot(args, result, writers, title=spec.title, unit=unit)
     band_fig = None
     try:
-        band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names)
+        band_fig = _band_writers(args, result, spec.title, writers, plt, labels=result.names,
+                                 band_std=_band_std(spec, args, result))
         written = atomic_write_set(out, writers)
     finally:
         if fig is not None:
@@ -694,6 +753,7 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
         f"{result.names[top]!r}, {absorbed[it, top]:.4g} W "
         f"({power_db(absorbed[it, top]):.1f} dB re 1e-12 W) at {w[it]:.4g} {u}\n"
         + _band_note(args, unit)
+        + _tolerance_note(spec)
         + f"wrote {', '.join(p.name for p in written)} to {out}/"
     )
     return 0
@@ -964,11 +1024,13 @@ def in_hz(message: str) -> str:
     return _RAD_S.sub(convert, message)
 
 
-def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
+def _band_writers(args, result, title: str, writers: dict, plt, labels=None,
+                  band_std=None):
     """Add bands.csv (and bands.png when plotting) for ``--bands``; returns the figure.
 
     Columns: the chain's ``P1_W..`` or, with ``labels`` (an assembly's part names), the
-    power into each part, ``<name>_W``.
+    power into each part, ``<name>_W``; with ``band_std`` (``label -> (nb,)``) their
+    ``_std`` columns and the bars' error bars.
     """
     if getattr(args, "bands", None) is None:
         return None
@@ -981,6 +1043,10 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     if bp.centres_hz.size == 0:
         raise InputError(f"--bands {args.bands}: the sweep covers no whole band")
     names = power_header(P.shape[1])[1:] if labels is None else [f"{n}_W" for n in labels]
+    if band_std is not None and labels is not None:
+        import dataclasses
+
+        bp = dataclasses.replace(bp, std=np.column_stack([band_std(n) for n in labels]))
     writers["bands.csv"] = bands_csv_writer(bp, names)
     if plt is None:
         return None
@@ -998,7 +1064,8 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None):
     from ..studies.bands import BandPower
 
     sub = BandPower(bp.centres_hz, bp.lower_hz, bp.upper_hz, bp.values[:, live],
-                    bp.coverage, bp.how, bp.labels)
+                    bp.coverage, bp.how, bp.labels,
+                    None if bp.std is None else bp.std[:, live])
     shown = [f"P{j + 1}" if labels is None else labels[j] for j in live]
     fig, _, _ = plot_bands(sub, names=shown,
                            title=f"{title}: {args.bands} band mean power")
