@@ -45,8 +45,8 @@ def test_a_tolerance_table_gives_tolerance_records_by_part_and_parameter(tmp_pat
     # the toleranced part is its model in the chain (the others stay evaluated)
     assert isinstance(spec.chain.models[1], vp.IsolatorSet)
     assert isinstance(spec.chain.models[2], vp.Substructure)
-    np.testing.assert_array_equal(spec.solve().powers(), load_model(
-        write_model(tmp_path, RAFT, "plain.toml")).solve().powers())
+    np.testing.assert_array_equal(spec.solve().interface_powers(), load_model(
+        write_model(tmp_path, RAFT, "plain.toml")).solve().interface_powers())
 
 
 def test_an_array_field_and_a_group_part_name_their_elements(tmp_path):
