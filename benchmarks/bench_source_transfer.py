@@ -30,8 +30,10 @@ parameter, one per band and draw, that puts the band power nearest the truth (Ti
 one relative ``lambda`` of 25 log-spaced from 1e-4 to 1 and 0, which is least squares;
 TSVD: one count of singular values kept).  Then the band-by-band table of the mean
 ``|error|`` with the condition number beside it and the blocked forces' efficiency on
-the second receiver (:func:`efficiency`).  A script, not a test: it asserts nothing
-(``tests/test_source_assembly.py`` asserts on a shorter run of it).
+the second receiver (:func:`efficiency`).  The last columns: the same with the power
+less what the forces' own estimated error adds on average (:func:`noise_power` of
+``BlockedForces.covariance()``, clipped at zero per frequency).  A script, not a test:
+it asserts nothing (``tests/test_source_assembly.py`` asserts on a shorter run of it).
 
     python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 400]
 """
@@ -154,10 +156,22 @@ def power(sys_, f):
     return 0.5 * np.sum(np.real(np.conj(Fr) * Vr), axis=1)
 
 
-def run(sys_, draws, snr=20.0, seed=1, rules=RULES):
+def noise_power(sys_, C):
+    """What forces with error covariance ``C`` ``(nf, 4, 4)`` add on average to
+    :func:`power`, W ``(nf,)``: ``E[1/2 Re (A df)^H (B df)] = 1/2 Re tr(B C A^H)``, the
+    same linear map as the forces' (``vp.sources.noise_power`` on the receiver's mobility
+    gives it per contact)."""
+    return 0.5 * np.real(np.einsum("fdj,fjk,fdk->f", sys_["B"], C, sys_["A"].conj()))
+
+
+def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False):
     """Per rule the band errors ``(draws, nb)``, dB (signed); the best parameter's in
     hindsight per regularisation; the band condition numbers (largest, smallest) and the
-    band labels."""
+    band labels.  With ``correct``, a sixth item: per rule the band errors of the power
+    less :func:`noise_power` of the forces' own error covariance estimate
+    (``BlockedForces.covariance()``, from the residual), clipped at zero per frequency
+    where the noise explains all of it (as ``installed_power(..., correct_noise=True)``
+    does)."""
     w = sys_["w"]
     rng = np.random.default_rng(seed)
 
@@ -175,7 +189,13 @@ def run(sys_, draws, snr=20.0, seed=1, rules=RULES):
     def nearest(cand):  # (G, nb) -> (nb,): per band the candidate nearest the truth
         return cand[np.argmin(np.abs(cand), axis=0), np.arange(cand.shape[1])]
 
+    def band_db_corrected(res):
+        p = power(sys_, res.values) - noise_power(sys_, res.covariance())
+        return 10 * np.log10(vp.band_power(w, np.maximum(p, 0.0), partial="keep").values
+                             / true_band.values)
+
     errors: dict = {rule: [] for rule in rules}
+    corrected: dict = {rule: [] for rule in rules}
     best: dict = {"tikhonov": [], "tsvd": []}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", vp.NumericalWarning)
@@ -185,6 +205,8 @@ def run(sys_, draws, snr=20.0, seed=1, rules=RULES):
             for reg, rule, per in rules:
                 res = vp.blocked_forces(frf, ops, reg, rule, choose_per=per)
                 errors[(reg, rule, per)].append(band_db(res.values))
+                if correct:
+                    corrected[(reg, rule, per)].append(band_db_corrected(res))
             best["tikhonov"].append(nearest(np.array([band_db(vp.blocked_forces(
                 frf, ops, *(("tikhonov", p) if p > 0 else (None, None))).values)
                 for p in GRID])))
@@ -197,8 +219,9 @@ def run(sys_, draws, snr=20.0, seed=1, rules=RULES):
                                                           strict=True)]
     cond = np.array([clean.condition[b].max() for b in within])
     cond_min = np.array([clean.condition[b].min() for b in within])
-    return ({k: np.array(v) for k, v in errors.items()}, {k: np.array(v) for k, v in best.items()},
-            cond, cond_min, true_band.labels)
+    out = ({k: np.array(v) for k, v in errors.items()}, {k: np.array(v) for k, v in best.items()},
+           cond, cond_min, true_band.labels)
+    return (*out, {k: np.array(v) for k, v in corrected.items()}) if correct else out
 
 
 def scores(errors, best, cond):
@@ -232,41 +255,49 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--snr", type=float, default=20.0)
     ap.add_argument("--nf", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=1, help="random seed of the noise")
     args = ap.parse_args()
     sys_ = system(grid(args.layout, args.nf), args.layout)
-    errors, best, cond, cond_min, labels = run(sys_, args.draws, args.snr)
+    errors, best, cond, cond_min, labels, corrected = run(sys_, args.draws, args.snr,
+                                                          seed=args.seed, correct=True)
     good = cond < 10
     print(f"layout {args.layout!r}: {args.draws} draws, {args.snr:g} dB SNR on FRFs and "
           f"responses, {args.nf} lines, {len(labels)} third-octave bands ({int(good.sum())} "
           f"with condition number < 10; {cond.min():.3g}..{cond.max():.3g})\n")
     print("| regularisation / rule | mean error, dB | mean abs error, dB "
           "| within 1 dB of truth, cond < 10 | worse than plain by > 1 dB (> 0.1 dB), cond >= 10 "
-          "| bands worse than plain by > 1 dB on the mean | within 1 dB of the best in hindsight |")
-    print("|---|---|---|---|---|---|---|")
+          "| bands worse than plain by > 1 dB on the mean | within 1 dB of the best in hindsight "
+          "| noise-corrected: mean error, dB | within 1 dB, cond < 10 | worse than plain by > 1 dB,"
+          " cond >= 10 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
 
     def pct(x):
         return "no such band" if np.isnan(x) else f"{x:.0%}"
 
+    plain = np.abs(errors[(None, None, "frequency")])  # uncorrected least squares
     for key, (ok, worse, worse01, near, mean_worse) in scores(errors, best, cond).items():
-        e = errors[key]
+        e, c = errors[key], corrected[key]
+        ok_c = np.mean(np.abs(c[:, good]) <= 1) if good.any() else np.nan
+        worse_c = np.mean((np.abs(c) > plain + 1)[:, ~good]) if (~good).any() else np.nan
         print(f"| {name(key)} | {e.mean():+.2f} | {np.abs(e).mean():.2f} | {pct(ok)} | "
               f"{pct(worse)} ({pct(worse01)}) | {mean_worse} of {int((~good).sum())} | "
-              f"{pct(near)} |")
+              f"{pct(near)} | {c.mean():+.2f} | {pct(ok_c)} | {pct(worse_c)} |")
     for reg, e in best.items():
         print(f"| best {reg} parameter in hindsight | {e.mean():+.2f} | {np.abs(e).mean():.2f} "
               f"| {pct(np.mean(np.abs(e[:, good]) <= 1) if good.any() else np.nan)} | - | - "
-              "| - |")
+              "| - | - | - | - |")
     print()
     keys = list(errors)
     eff = efficiency(sys_)
     print("| band, Hz | cond, min..max | efficiency | " + " | ".join(name(k) for k in keys)
-          + " | best tikhonov | best tsvd |")
-    print("|---|---:|---:|" + "---:|" * (len(keys) + 2))
+          + " | best tikhonov | best tsvd | none / - noise-corrected |")
+    print("|---|---:|---:|" + "---:|" * (len(keys) + 3))
+    plain_c = corrected[(None, None, "frequency")]
     for i, lab in enumerate(labels):
         cells = " | ".join(f"{np.mean(np.abs(errors[k][:, i])):.2f}" for k in keys)
         print(f"| {lab} | {cond_min[i]:.3g}..{cond[i]:.3g} | {eff[i]:.3f} | {cells} | "
               f"{np.mean(np.abs(best['tikhonov'][:, i])):.2f} | "
-              f"{np.mean(np.abs(best['tsvd'][:, i])):.2f} |")
+              f"{np.mean(np.abs(best['tsvd'][:, i])):.2f} | {np.mean(np.abs(plain_c[:, i])):.2f} |")
 
 
 if __name__ == "__main__":

@@ -395,3 +395,73 @@ def test_the_noise_aware_rules_keep_the_signal_and_per_band_drop_the_noise():
         assert np.mean(kept[reg, "discrepancy", "frequency"] == 3) > 0.85
         assert np.mean(kept[reg, "risk", "frequency"] == 3) > 0.55
     assert np.mean(kept["tsvd", "risk", "third-octave"] == 3) > 0.9
+
+
+def _repeated(m=8, n=4, draws=4000, seed=5, sigma=0.3, sigma_h=0.0):
+    """One FRF matrix and one force vector at ``draws`` copies of a frequency, each
+    copy its own noise draw: the inverse's Monte Carlo in one batched call."""
+    rng = np.random.default_rng(seed)
+    H0 = rng.normal(size=(m, n)) + 1j * rng.normal(size=(m, n))
+    f0 = rng.normal(size=n) + 1j * rng.normal(size=n)
+    w = np.linspace(100.0, 101.0, draws)
+
+    def cn(*shape):
+        return (rng.normal(size=shape) + 1j * rng.normal(size=shape)) / 2**0.5
+
+    H = H0 + sigma_h * cn(draws, m, n)
+    u = H0 @ f0 + sigma * cn(draws, m)
+    ind, refs = [f"i{k}" for k in range(m)], [f"c{k}" for k in range(n)]
+    return vp.FRF(w, H, ind, refs), vp.Spectrum(w, u, ind), H0, f0
+
+
+@pytest.mark.parametrize("regularisation, parameter", [(None, None), ("tikhonov", 0.3),
+                                                       ("tsvd", 3)])
+def test_the_force_covariance_matches_a_monte_carlo_of_the_inverse(regularisation, parameter):
+    # response noise of known variance sigma^2 on 8 indicators, 4 forces, a fixed
+    # parameter (so T is one matrix): the spread of 4000 draws of the forces about their
+    # mean is sigma^2 T T^H, and the residual's estimate averages to it.  Sampling error
+    # of a 4000-draw covariance: about 1/sqrt(4000) = 1.6 % (measured 2-3 %; 5 random
+    # seeds); the estimate's mean is within 1 % of it
+    sigma = 0.3
+    frf, ops, _, _ = _repeated(sigma=sigma)
+    bf = vp.blocked_forces(frf, ops, regularisation, parameter)
+    d = bf.values - bf.values.mean(axis=0)
+    empirical = d.T @ d.conj() / (d.shape[0] - 1)
+    exact = sigma**2 * bf.transfer[0] @ bf.transfer[0].conj().T
+    C = bf.covariance()
+    assert C.shape == (frf.omega.size, 4, 4) and np.allclose(C, C.conj().transpose(0, 2, 1))
+    assert np.mean(bf.noise_variance) == pytest.approx(sigma**2, rel=0.03)
+    assert np.linalg.norm(empirical - exact) / np.linalg.norm(exact) < 0.06
+    assert np.linalg.norm(C.mean(axis=0) - exact) / np.linalg.norm(exact) < 0.03
+    # given the noise variance instead, it is that exactly
+    assert np.allclose(bf.covariance(response_noise=sigma**2)[0], exact, rtol=1e-12)
+
+
+def test_the_residual_sees_frf_noise_to_first_order():
+    # noise on the FRFs too (20 dB below their rms): the force error about the true
+    # forces is T (sigma_u^2 + sigma_H^2 |f|^2) T^H to first order; the residual's
+    # estimate sees the FRF part in dH f, and the variances given explicitly give it
+    # too (within 6 %, 4000 draws; the second-order bias of errors in variables,
+    # |E f - f| / |f| about 2 % here, is what neither sees)
+    frf, ops, H0, f0 = _repeated(sigma=0.3, sigma_h=0.1 * np.sqrt(2.0))
+    bf = vp.blocked_forces(frf, ops, None)
+    d = bf.values - f0
+    empirical = d.T @ d.conj() / d.shape[0]
+    P = np.linalg.pinv(H0)
+    exact = (0.3**2 + 0.02 * np.sum(np.abs(f0) ** 2)) * P @ P.conj().T
+    for C in (bf.covariance(), bf.covariance(response_noise=0.3**2, frf_noise=0.02)):
+        assert np.linalg.norm(C.mean(axis=0) - exact) / np.linalg.norm(exact) < 0.06
+    assert np.linalg.norm(empirical - exact) / np.linalg.norm(exact) < 0.08
+
+
+def test_the_covariance_is_refused_without_a_residual_and_checks_its_variances():
+    frf, ops = _repeated(m=4, draws=3)[:2]
+    bf = vp.blocked_forces(frf, ops, None)
+    assert bf.noise_variance is None
+    with pytest.raises(vp.InputError, match="no residual"):
+        bf.covariance()
+    assert bf.covariance(response_noise=np.ones((3, 4))).shape == (3, 4, 4)
+    with pytest.raises(vp.InputError, match="response_noise"):
+        bf.covariance(response_noise=np.ones(5))
+    with pytest.raises(vp.InputError, match="frf_noise"):
+        bf.covariance(frf_noise=-1.0)

@@ -23,8 +23,10 @@ from .source import (
     characteristic_power,
     coupling_term,
     installed_power,
+    noise_power,
     receiver_mobility,
 )
 
 __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "Source",
-           "characteristic_power", "coupling_term", "installed_power", "receiver_mobility"]
+           "characteristic_power", "coupling_term", "installed_power", "noise_power",
+           "receiver_mobility"]

@@ -25,6 +25,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..core.errors import InputError, NumericalWarning, SingularSystemError
 from ..core.frequency import rad_to_hz
@@ -144,6 +145,14 @@ class BlockedForces:
     choose_per : str
         ``"frequency"``, or the band (``"third-octave"``, ``"octave"``) over which one
         parameter was chosen.
+    noise_variance : numpy.ndarray or None
+        ``(nf,)``: the noise variance per indicator that the least-squares fit leaves
+        over, ``sigma^2 = rho_0 / (m - n)`` (m/s squared, or the noise auto-spectrum
+        for a cross-spectrum); the ``"risk"`` and ``"discrepancy"`` rules' estimate.
+        None with no more indicators than forces (no residual to see it in).
+    transfer : numpy.ndarray or None
+        ``(nf, n, m)``: the filtered inverse ``T`` that gave :attr:`values` from the
+        indicator responses (``f = T u``), with the chosen parameter.
     """
 
     omega: np.ndarray
@@ -158,11 +167,87 @@ class BlockedForces:
     indicators: tuple[str, ...]
     validation: Validation | None = None
     choose_per: str = "frequency"
+    noise_variance: np.ndarray | None = None
+    transfer: np.ndarray | None = None
 
     @property
     def cross(self) -> bool:
         """Whether :attr:`values` is a cross-spectrum ``(nf, n, n)``."""
         return self.values.ndim == 3
+
+    def covariance(self, response_noise: ArrayLike | None = None,
+                   frf_noise: ArrayLike | None = None) -> np.ndarray:
+        """The forces' error covariance per frequency, ``E[df df^H]``, N^2, ``(nf, n, n)``.
+
+        The noise on the data propagated through the same filtered inverse that gave
+        the forces, ``C = T Sigma_e T^H``, ``Sigma_e`` the covariance of the equation
+        error ``e = du - dH f`` at the indicators (``u = H f + e`` with the measured
+        ``H``).  By default ``Sigma_e = sigma^2 I`` with ``sigma^2`` the residual's
+        :attr:`noise_variance`: what it sees is all noise the indicators show
+        independently and equally, the FRFs' to first order as well (``dH f`` is
+        part of the residual: ``sigma^2`` estimates ``sigma_u^2 + sigma_H^2 |f|^2``
+        for independent FRF entries of variance ``sigma_H^2``).  It cannot see
+        noise or errors that the forces can explain (in the range of ``H``, such as a
+        calibration factor common to the indicators), nor the regularisation's bias
+        (``C`` is the spread about ``E f = T H f``, not about the true forces), nor the
+        FRF noise's second-order bias (the attenuation of errors in variables); for a
+        rule-chosen parameter, ``T`` is taken as fixed.  docs/theory.md ("The forces'
+        error covariance") states the formulas.
+
+        For forces found from a cross-spectrum, ``C`` is the noise's part of the force
+        cross-spectrum, ``E[S_ff] = T H S_ff H^H T^H + C``.
+
+        Parameters
+        ----------
+        response_noise : float or array_like, optional
+            The responses' noise variance ``E|du_i|^2`` per indicator (in
+            :attr:`indicators` order): a number, ``(nf,)`` or ``(nf, m)``; m/s squared
+            (an auto-spectrum for cross-spectra).
+        frf_noise : float or array_like, optional
+            The indicator FRFs' variance ``E|dH_ij|^2`` (circular, independent
+            entries): a number, ``(nf,)`` or ``(nf, m, n)``, e.g.
+            ``vibropower.uncertainty.variance_from_coherence(H, coherence, averages)``
+            for ``H = frf.select(responses=bf.indicators).H``.  Its term is
+            ``sum_j E|dH_ij|^2 |f_j|^2`` (``S_ff,jj`` for cross-spectra) with the
+            estimated forces for the true ones (first order).
+
+            Either given: ``Sigma_e = diag(response_noise + frf term)``, what is not
+            given taken as zero (the residual is then not used).  Neither: the
+            residual's estimate.
+
+        Returns
+        -------
+        numpy.ndarray
+            Hermitian, ``(nf, n, n)``, in :attr:`dofs` order.
+
+        Raises
+        ------
+        InputError
+            Neither given and no residual estimate (no more indicators than forces),
+            or a variance of the wrong shape or negative.
+        """
+        T = self.transfer
+        if T is None:
+            raise InputError("covariance: these blocked forces carry no inverse (made "
+                             "elsewhere than vibropower.blocked_forces)")
+        nf, n, m = T.shape
+        if response_noise is None and frf_noise is None:
+            if self.noise_variance is None:
+                raise InputError(f"covariance: {m} indicators for {n} forces leave no "
+                                 "residual to estimate the noise from: give response_noise "
+                                 "(and frf_noise)")
+            diag = np.broadcast_to(self.noise_variance[:, None], (nf, m))
+        else:
+            diag = np.zeros((nf, m))
+            if response_noise is not None:
+                diag = diag + _variance(response_noise, (nf, m), "response_noise")
+            if frf_noise is not None:
+                vh = _variance(frf_noise, (nf, m, n), "frf_noise")
+                q = (np.diagonal(self.values, axis1=1, axis2=2).real if self.cross
+                     else np.abs(self.values) ** 2)
+                diag = diag + np.einsum("fmn,fn->fm", vh, q)
+        C = np.einsum("fnm,fm,fkm->fnk", T, diag, T.conj())
+        return 0.5 * (C + C.conj().transpose(0, 2, 1))  # Hermitian to round-off
 
     def spectrum(self) -> Spectrum | CrossSpectrum:
         """The forces as a force :class:`~vibropower.Spectrum` (or a cross-spectrum)."""
@@ -186,6 +271,25 @@ class BlockedForces:
                                  frf.responses, name="predicted")
         return Spectrum(self.omega, np.einsum("fij,fj->fi", h, self.values), frf.responses,
                         name="predicted")
+
+
+def _variance(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """A variance broadcast to ``shape`` from a number, ``(nf,)`` or ``shape`` itself."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"covariance: {what} must be real variances, got "
+                         f"{type(value).__name__}") from None
+    if v.ndim == 1 and v.shape[0] == shape[0]:
+        v = v.reshape((-1,) + (1,) * (len(shape) - 1))
+    try:
+        v = np.broadcast_to(v, shape)
+    except ValueError:
+        raise InputError(f"covariance: {what} of shape {v.shape} does not fit {shape} (or "
+                         f"({shape[0]},), or a number)") from None
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise InputError(f"covariance: {what} must be finite and >= 0")
+    return v
 
 
 def _auto(x: np.ndarray) -> np.ndarray:
@@ -587,8 +691,11 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                       f"{_band(w, ill)}; {how}", NumericalWarning, stacklevel=2)
 
     validation = _validate(frf, responses, held, indicators, T, values, cross) if held else None
+    # the residual's noise variance (as the risk rule estimates it), kept for covariance()
+    noise = rho0 / (m - k) if m > n else None
     return BlockedForces(w, frf.references, values, regularisation, rule, param, condition,
-                         np.asarray(kept, dtype=int), s, indicators, validation, choose_per)
+                         np.asarray(kept, dtype=int), s, indicators, validation, choose_per,
+                         noise, T)
 
 
 def _parameter(regularisation, parameter):

@@ -14,7 +14,8 @@ random source) it applies nothing and :func:`vibropower.random_power` takes
 
 The EN 12354-5 / EN 15657 quantities are functions here: :meth:`Source.free_velocity`
 (ISO 9611), :func:`characteristic_power`, :func:`coupling_term` and
-:func:`installed_power`; :func:`receiver_mobility` gives a receiver's mobility at its
+:func:`installed_power` (with :func:`noise_power`, what the forces' error adds to it
+on average); :func:`receiver_mobility` gives a receiver's mobility at its
 mounting points from an assembly solve.
 """
 
@@ -35,7 +36,7 @@ from ..systems.assembly import Assembly
 from .inverse import BlockedForces
 
 __all__ = ["Source", "characteristic_power", "coupling_term", "installed_power",
-           "receiver_mobility"]
+           "noise_power", "receiver_mobility"]
 
 
 def _db10(x: np.ndarray) -> np.ndarray:
@@ -59,6 +60,11 @@ class Source:
         amplitudes ``(nf, n)`` (a deterministic source) or a cross-spectrum
         ``(nf, n, n)`` per unit bandwidth (a random one).  A ``Spectrum`` or
         ``CrossSpectrum`` must be of forces (``quantity="force"``).
+    error_covariance : array_like, optional
+        The blocked forces' error covariance ``(nf, n, n)``, N^2, in the blocked
+        forces' DOF order; by default :meth:`BlockedForces.covariance` where the
+        inverse had more indicators than forces (else none).  It is what
+        ``installed_power(..., correct_noise=True)`` and :func:`noise_power` use.
 
     Attributes
     ----------
@@ -74,6 +80,9 @@ class Source:
     csd : numpy.ndarray or None
         Blocked-force cross-spectrum ``(nf, n, n)``, N^2 per unit bandwidth; None for a
         deterministic source.
+    error_covariance : numpy.ndarray or None
+        The blocked forces' error covariance ``(nf, n, n)``, N^2, in :attr:`dofs`
+        order, or None if unknown.
 
     Examples
     --------
@@ -94,10 +103,14 @@ class Source:
     """
 
     def __init__(self, name: str, mobility: Substructure | Model,
-                 blocked_forces: BlockedForces | Spectrum | CrossSpectrum) -> None:
+                 blocked_forces: BlockedForces | Spectrum | CrossSpectrum,
+                 error_covariance: ArrayLike | None = None) -> None:
         self.name = check_name(name, "Source name")
         if isinstance(blocked_forces, BlockedForces):
             w, dofs, values = blocked_forces.omega, blocked_forces.dofs, blocked_forces.values
+            if (error_covariance is None and blocked_forces.noise_variance is not None
+                    and blocked_forces.transfer is not None):
+                error_covariance = blocked_forces.covariance()
         elif isinstance(blocked_forces, (Spectrum, CrossSpectrum)):
             if blocked_forces.quantity != "force":
                 raise InputError(f"Source {name!r}: blocked_forces {blocked_forces.name!r} is a "
@@ -140,6 +153,18 @@ class Source:
         else:
             self.forces = np.ascontiguousarray(values[:, order])
             self.csd = None
+        self.error_covariance: np.ndarray | None = None
+        if error_covariance is not None:
+            try:
+                C = np.asarray(error_covariance, dtype=complex)
+            except (TypeError, ValueError):
+                raise InputError(f"Source {name!r}: error_covariance must be a complex array, "
+                                 f"got {type(error_covariance).__name__}") from None
+            n = len(dofs)
+            if C.shape != (w.size, n, n) or not np.all(np.isfinite(C)):
+                raise InputError(f"Source {name!r}: error_covariance must be finite, of shape "
+                                 f"({w.size}, {n}, {n}), got {C.shape}")
+            self.error_covariance = np.ascontiguousarray(C[:, order][:, :, order])
 
     @property
     def random(self) -> bool:
@@ -320,7 +345,52 @@ def coupling_term(source: Source | ArrayLike,
     return np.where(den > 0, _db10(np.abs(ys + yr) ** 2 / np.where(den > 0, den, 1.0)), np.inf)
 
 
-def installed_power(source: Source, receiver: Substructure | Model | ArrayLike) -> np.ndarray:
+def _coupled_power(source: Source, Yr: np.ndarray, csd: np.ndarray) -> np.ndarray:
+    """``1/2 Re(Y_r S_f)_ii``, ``S_f = Z Y_s S Y_s^H Z^H``, ``Z = (Y_s + Y_r)^-1``: the
+    power per contact of forces of cross-spectrum ``csd`` at the source's DOFs."""
+    K = source.Y + Yr
+    Svf = source.Y @ csd @ source.Y.conj().transpose(0, 2, 1)
+    X = np.linalg.solve(K, Svf)  # Z S_vf
+    Sf = np.linalg.solve(K, X.conj().transpose(0, 2, 1)).conj().transpose(0, 2, 1)
+    return 0.5 * np.diagonal(Yr @ Sf, axis1=1, axis2=2).real
+
+
+def noise_power(source: Source, receiver: Substructure | Model | ArrayLike) -> np.ndarray:
+    """The power the blocked forces' error adds on average into a receiver, W, ``(nf, n)``.
+
+    Forces ``f + df`` with ``E df = 0``, ``E[df df^H] = C`` put on average ``P(f) +
+    N`` into a receiver (the power is quadratic in the forces), with ``N_i = 1/2 Re(Y_r
+    Z Y_s C Y_s^H Z^H)_ii`` per contact: the installed power of a random source of
+    cross-spectrum ``C`` (:attr:`Source.error_covariance`) through the same coupling
+    as the forces.  Large against ``P`` where the true forces drive the receiver
+    poorly for their size (a pattern the receiver hardly takes): any error then adds
+    relatively much power.
+
+    Parameters
+    ----------
+    source : Source
+        A source with an :attr:`~Source.error_covariance`.
+    receiver : Substructure, Model or complex array_like
+        As for :func:`installed_power`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf, n)``, W (W per unit bandwidth for a random source); summed over the
+        contacts it is ``>= 0`` for a passive receiver.
+    """
+    if not isinstance(source, Source):
+        raise InputError(f"noise_power: source must be a vibropower.Source, got "
+                         f"{type(source).__name__}")
+    if source.error_covariance is None:
+        raise InputError(f"noise_power: source {source.name!r} has no error covariance: make "
+                         "it from vibropower.blocked_forces with more indicators than forces, "
+                         "or give Source(..., error_covariance=...)")
+    return _coupled_power(source, _receiver_matrix(source, receiver), source.error_covariance)
+
+
+def installed_power(source: Source, receiver: Substructure | Model | ArrayLike,
+                    correct_noise: bool = False) -> np.ndarray:
     """The power a source delivers into a receiver through each contact, W, ``(nf, n)``.
 
     All contacts coupled: the interface forces are ``f = (Y_s + Y_r)^-1 v_f``, the
@@ -337,6 +407,14 @@ def installed_power(source: Source, receiver: Substructure | Model | ArrayLike) 
         The receiver's mobility at the source's DOFs, ``(nf, n, n)`` or ``(n, n)``
         (a Substructure's DOFs by label when they are the source's, else in order);
         :func:`receiver_mobility` gives it for a receiver assembly.
+    correct_noise : bool
+        Subtract what the blocked forces' error adds on average, :func:`noise_power`
+        (from :attr:`Source.error_covariance`): the estimate is then unbiased for the
+        power of the forces' mean, where the plain one is biased upward.  Where the
+        corrected total at a frequency is negative (the noise explains all the power
+        seen there), every contact's power is set to zero at that frequency; this
+        clipping biases a band sum upward where it acts, so for band levels band the
+        plain power and :func:`noise_power` separately and subtract.
 
     Returns
     -------
@@ -347,16 +425,18 @@ def installed_power(source: Source, receiver: Substructure | Model | ArrayLike) 
         raise InputError(f"installed_power: source must be a vibropower.Source, got "
                          f"{type(source).__name__}")
     Yr = _receiver_matrix(source, receiver)
-    K = source.Y + Yr
     if source.csd is not None:
-        Svf = source.free_velocity().values
-        X = np.linalg.solve(K, Svf)  # Z S_vf
-        Sf = np.linalg.solve(K, X.conj().transpose(0, 2, 1)).conj().transpose(0, 2, 1)
-        return 0.5 * np.diagonal(Yr @ Sf, axis1=1, axis2=2).real
-    vf = source.free_velocity().values
-    f = np.linalg.solve(K, vf[..., None])[..., 0]
-    v = np.einsum("fij,fj->fi", Yr, f)
-    return 0.5 * np.real(np.conj(f) * v)
+        p = _coupled_power(source, Yr, source.csd)
+    else:
+        vf = source.free_velocity().values
+        f = np.linalg.solve(source.Y + Yr, vf[..., None])[..., 0]
+        v = np.einsum("fij,fj->fi", Yr, f)
+        p = 0.5 * np.real(np.conj(f) * v)
+    if not correct_noise:
+        return p
+    p = p - noise_power(source, Yr)
+    # per contact a power may be negative (it flows back there); the total may not
+    return np.where(np.sum(p, axis=1, keepdims=True) < 0, 0.0, p)
 
 
 def receiver_mobility(assembly: Assembly, at: Sequence[str], dofs: Sequence[str] | None = None,
