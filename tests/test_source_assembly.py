@@ -408,8 +408,9 @@ _CLOSE_RULES = [(None, None, "frequency"), ("tikhonov", "gcv", "frequency"),
 @pytest.fixture(scope="module")
 def close_run():
     sys_ = transfer.system(transfer.grid("close", 400), "close")
-    errors, best, cond, _, labels = transfer.run(sys_, draws=4, seed=1, rules=_CLOSE_RULES)
-    return dict(errors=errors, best=best, cond=cond, labels=labels,
+    errors, best, cond, _, labels, corrected = transfer.run(sys_, draws=4, seed=1,
+                                                            rules=_CLOSE_RULES, correct=True)
+    return dict(errors=errors, best=best, cond=cond, labels=labels, corrected=corrected,
                 efficiency=transfer.efficiency(sys_), system=sys_)
 
 
@@ -480,3 +481,54 @@ def test_the_chosen_parameter_is_within_a_db_of_the_best_in_hindsight(close_run)
                                               + 1.0)) for k, e in errors.items()}
     print(f"close layout, share of band-draws within 1 dB of the best in hindsight: {shares}")
     assert all(v >= 0.9 for v in shares.values()), shares
+
+
+def test_the_noise_correction_does_not_meet_the_well_conditioned_target_either(close_run):
+    # the band power less what the forces' own estimated error adds on average
+    # (BlockedForces.covariance() through the same map, clipped at zero per frequency).
+    # It removes the upward bias of the force error's variance, but not the FRF noise's
+    # attenuation (errors in variables, second order), which nearly cancelled it: every
+    # rule moves about 0.3 dB low, and at 630 Hz the draws scatter about as widely as
+    # before (least squares -1.5..+0.2 dB corrected, +0.3..+1.3 plain).  Within 1 dB
+    # where cond < 10: least squares 97 % plain, 94 % corrected (seed 1; seed 2 of 8
+    # draws: 94 %, 96 %), so the issue's target is not met by it
+    errors, corrected, cond = close_run["errors"], close_run["corrected"], close_run["cond"]
+    good = cond < 10
+    plain = errors[(None, None, "frequency")]
+    shares = {transfer.name(k): float(np.mean(np.abs(c[:, good]) <= 1.0))
+              for k, c in corrected.items()}
+    print(f"close layout, noise-corrected, share within 1 dB where cond < 10: {shares}")
+    for key, c in corrected.items():
+        floor = 0.85 if key[0] == "tikhonov" and key[1] in ("gcv", "kfold") else 0.9
+        assert shares[transfer.name(key)] >= floor, key
+        assert np.mean(c) < np.mean(errors[key]) - 0.15, key  # it moves low
+        # where ill-conditioned, worse than plain (uncorrected) least squares by more
+        # than 1 dB in at most 10 % of band-draws (2-9 %)
+        assert np.mean((np.abs(c) > np.abs(plain) + 1.0)[:, ~good]) <= 0.12, key
+    c630 = corrected[(None, None, "frequency")][:, close_run["labels"].index("630")]
+    assert np.any(np.abs(c630) > 1.0)  # not every band-draw within 1 dB
+
+
+def test_noise_power_is_the_installed_power_of_the_error_covariance(bench):
+    # the correction through vp.sources is the benchmark's: the power of a random source
+    # of cross-spectrum C through the same coupling, and correct_noise subtracts it
+    rng = np.random.default_rng(2)
+    noisy = [x + 0.1 * np.sqrt(np.mean(np.abs(x) ** 2)) * rng.normal(size=x.shape)
+             for x in (bench["H"], bench["u"])]
+    with _quiet():
+        bf = vp.blocked_forces(vp.FRF(W, noisy[0], bench["ind"], bench["interface"]),
+                               vp.Spectrum(W, noisy[1], bench["ind"]), None)
+    src = vp.Source("src", bench["Ys"], bf)
+    assert np.allclose(src.error_covariance, bf.covariance(), rtol=1e-14, atol=0)
+    Yr = np.stack([np.eye(4) * (1e-6 + 2e-6j)] * W.size)  # any passive receiver will do
+    N = vp.sources.noise_power(src, Yr)
+    as_random = vp.Source("src", bench["Ys"], vp.CrossSpectrum(W, bf.covariance(),
+                                                               bench["interface"], "force"))
+    assert np.allclose(N, vp.sources.installed_power(as_random, Yr), rtol=1e-12, atol=0)
+    assert np.all(N.sum(axis=1) >= 0)
+    P, Pc = vp.sources.installed_power(src, Yr), vp.sources.installed_power(src, Yr, True)
+    keep = (P - N).sum(axis=1) >= 0
+    assert np.allclose(Pc[keep], (P - N)[keep], rtol=1e-12, atol=0)
+    assert np.all(Pc[~keep] == 0)
+    with pytest.raises(vp.InputError, match="no error covariance"):
+        vp.sources.noise_power(as_random, Yr)
