@@ -490,8 +490,8 @@ def test_the_noise_correction_does_not_meet_the_well_conditioned_target_either(c
     # attenuation (errors in variables, second order), which nearly cancelled it: every
     # rule moves about 0.3 dB low, and at 630 Hz the draws scatter about as widely as
     # before (least squares -1.5..+0.2 dB corrected, +0.3..+1.3 plain).  Within 1 dB
-    # where cond < 10: least squares 97 % plain, 94 % corrected (seed 1; seed 2 of 8
-    # draws: 94 %, 96 %), so the target is not met by it
+    # where cond < 10: least squares 97 % plain, 94 % corrected (this random seed;
+    # with random seed 2 and 8 draws 94 %, 96 %), so the target is not met
     errors, corrected, cond = close_run["errors"], close_run["corrected"], close_run["cond"]
     good = cond < 10
     plain = errors[(None, None, "frequency")]

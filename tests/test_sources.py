@@ -420,8 +420,8 @@ def test_the_force_covariance_matches_a_monte_carlo_of_the_inverse(regularisatio
     # response noise of known variance sigma^2 on 8 indicators, 4 forces, a fixed
     # parameter (so T is one matrix): the spread of 4000 draws of the forces about their
     # mean is sigma^2 T T^H, and the residual's estimate averages to it.  Sampling error
-    # of a 4000-draw covariance: about 1/sqrt(4000) = 1.6 % (measured 2-3 %; 5 random
-    # seeds); the estimate's mean is within 1 % of it
+    # of a 4000-draw covariance: about 1/sqrt(4000) = 1.6 % (measured 1-5 % over 6
+    # random seeds); the estimate's mean is within 2 % of it
     sigma = 0.3
     frf, ops, _, _ = _repeated(sigma=sigma)
     bf = vp.blocked_forces(frf, ops, regularisation, parameter)
@@ -441,8 +441,8 @@ def test_the_residual_sees_frf_noise_to_first_order():
     # noise on the FRFs too (20 dB below their rms): the force error about the true
     # forces is T (sigma_u^2 + sigma_H^2 |f|^2) T^H to first order; the residual's
     # estimate sees the FRF part in dH f, and the variances given explicitly give it
-    # too (within 6 %, 4000 draws; the second-order bias of errors in variables,
-    # |E f - f| / |f| about 2 % here, is what neither sees)
+    # too (1-5 % over 6 random seeds, 4000 draws; the second-order bias of errors in
+    # variables, |E f - f| / |f| about 2 % here, is what neither sees)
     frf, ops, H0, f0 = _repeated(sigma=0.3, sigma_h=0.1 * np.sqrt(2.0))
     bf = vp.blocked_forces(frf, ops, None)
     d = bf.values - f0
