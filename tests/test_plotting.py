@@ -113,8 +113,13 @@ def test_zero_power_is_warned_and_keeps_a_sane_axis():
     (reliability round 2, item 18)."""
     chain = vp.Chain([vp.Mass(1.0, ports=2), vp.Damper(3.0, ports=1)], omega=[1.0, 10.0, 100.0])
     res = chain.solve(force_in=1.0, velocity_out=[])
-    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power"):
+    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power") as said:
         fig, ax, lines = res.plot_power(interfaces=[1, 3])
+    assert said[0].filename == __file__  # the caller's line, through the provider's slot
+    plt.close(fig)
+    with pytest.warns(vp.NumericalWarning, match="P_3 carries no power") as said:
+        fig, ax, lines = plot_power(res, interfaces=[1, 3])
+    assert said[0].filename == __file__  # and called directly
     assert np.min(lines[1].get_ydata()) >= np.min(lines[0].get_ydata()) - 20.0 - 1e-9
     assert ax.get_ylim()[0] > -1000
     plt.close(fig)

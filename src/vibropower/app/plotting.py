@@ -88,9 +88,7 @@ def _floor(powers) -> float:
 
 
 def _levels(p, floor: float, label: str) -> np.ndarray:
-    import warnings
-
-    from ..core.errors import NumericalWarning
+    from ..core.errors import warn_at_caller
 
     p = np.asarray(p, dtype=float)
     bad = ~(p > 0)
@@ -98,12 +96,9 @@ def _levels(p, floor: float, label: str) -> np.ndarray:
         what = "carries no power" if np.all(bad) else (
             f"has zero or negative power at {int(bad.sum())} of {p.size} frequencies"
         )
-        warnings.warn(
-            f"plot: {label} {what}; drawn at {power_db(floor):.0f} dB (20 dB below the "
-            "lowest level plotted)",
-            NumericalWarning,
-            stacklevel=3,
-        )
+        # res.plot_power() comes through a provider's slot, vp.plot_power(res) not
+        warn_at_caller(f"plot: {label} {what}; drawn at {power_db(floor):.0f} dB (20 dB "
+                       "below the lowest level plotted)")
     return power_db(p, floor=floor)
 
 

@@ -21,6 +21,7 @@ __all__ = [
     "MissingDependencyError",
     "ParameterError",
     "UncertaintyError",
+    "warn_at_caller",
 ]
 
 
@@ -79,3 +80,32 @@ class NumericalWarning(UserWarning):
 
 class MissingDependencyError(VibropowerError, ImportError):
     """An optional package a feature needs is not installed: the message says which extra."""
+
+
+def warn_at_caller(message: str, category: type[Warning] = NumericalWarning) -> None:
+    """Warn naming the first line outside vibropower, however deep the call.
+
+    A fixed ``stacklevel`` names the caller only from the one path it was counted on;
+    a function reached through a provider's slot (``res.plot_power()``) and directly
+    (``vp.plot_power(res)``) is a frame apart on the two.
+
+    Parameters
+    ----------
+    message : str
+        The warning's text.
+    category : type of Warning
+        Default :class:`NumericalWarning`.
+    """
+    import os
+    import sys
+    import types
+    import warnings
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package
+    level = 2  # stacklevel 2: the frame that called this one
+    frame: types.FrameType | None = sys._getframe(1)
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):
+        frame = frame.f_back
+        level += 1
+    warnings.warn(message, category, stacklevel=level)
+

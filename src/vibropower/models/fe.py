@@ -693,8 +693,11 @@ class FEModel:
         jw = 1j * w
         if red.modal_damping is None or _is_diagonal(red.modal_damping):
             c = 0.0 if red.modal_damping is None else np.diag(red.modal_damping)
-            g = jw[:, None] / (lam - w[:, None] ** 2 + jw[:, None] * c)  # (nf, p)
-            y = np.einsum("ip,fp,jp->fij", b, g, b, optimize=True)
+            # an undamped mode exactly on the grid is infinite there: the solve names the
+            # frequency (SingularSystemError), numpy's divide warnings would only repeat it
+            with np.errstate(divide="ignore", invalid="ignore"):
+                g = jw[:, None] / (lam - w[:, None] ** 2 + jw[:, None] * c)  # (nf, p)
+                y = np.einsum("ip,fp,jp->fij", b, g, b, optimize=True)
         else:
             # Non-proportional damping couples the modes: one (p, p) solve per frequency,
             # batched over the sweep.
