@@ -438,6 +438,17 @@ def test_assembly_solve_takes_any_registered_backend_that_provides_the_small_sol
     np.testing.assert_array_equal(a.velocities, b.velocities)
     with pytest.raises(BackendError, match="backend='empty' provides no batched small"):
         asm.solve(method="progressive", backend="empty")
+
+    class SmallOnly(type(backends.get("numba"))):  # small solves, no chain library
+        name = "small-only"
+
+        def chain(self):
+            return None
+
+    monkeypatch.setitem(backends._REGISTRY, "small-only", SmallOnly())
+    c = asm.solve(method="progressive", backend="small-only")  # the steps, its solves
+    assert c.backend == "small-only" and c.own_power is None
+    np.testing.assert_allclose(c.forces, a.forces, rtol=0, atol=1e-10 * np.abs(a.forces).max())
     with pytest.raises(InputError, match="got 'cupy'") as err:
         asm.solve(backend="cupy")
     assert "numba-copy" in str(err.value) and "\n" not in str(err.value)

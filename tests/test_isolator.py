@@ -126,3 +126,23 @@ def test_a_shared_mass_of_a_counted_set_is_one_parameter():
           - dataclasses.replace(s, mass=1.2 - h).substructure(w).matrix) / (2 * h)
     d = s.derivatives(w, ["mass"])["mass"]
     assert np.abs(d - fd).max() < 1e-7 * np.abs(fd).max()
+
+
+@pytest.mark.parametrize("field, value", [("stiffness", [8e5]), ("mass", [1.2]),
+                                          ("loss_factor", [0.15])])
+def test_a_field_of_one_value_in_a_counted_set_is_shared_by_every_isolator(field, value):
+    """``stiffness = [k], count = 4`` broadcasts one value to the four isolators: its one
+    element ``stiffness[0]`` moves all four, and its derivative is the whole set's (it
+    was isolator 0's alone, 100 % off; ``mass = [m]`` failed in ``parameter_names``)."""
+    import dataclasses
+
+    base = {"stiffness": 8e5, "loss_factor": 0.15, "mass": 1.2, field: value}
+    s = vp.IsolatorSet(count=4, **base)
+    name = f"{field}[0]"
+    assert name in s.parameter_names()
+    w = vp.log_sweep(10.0, 2000.0, 7)
+    h = 1e-6 * value[0]
+    fd = (dataclasses.replace(s, **{field: [value[0] + h]}).substructure(w).matrix
+          - dataclasses.replace(s, **{field: [value[0] - h]}).substructure(w).matrix) / (2 * h)
+    d = s.derivatives(w, [name])[name]
+    assert np.abs(d - fd).max() < 1e-6 * np.abs(fd).max()

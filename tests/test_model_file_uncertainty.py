@@ -326,3 +326,29 @@ velocity_out = []
         assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
         line = one_error_line(capsys)
         assert "substructure 1 ('machine')" in line and needle in line, line
+
+
+def test_coherence_on_an_impedance_part_is_refused(tmp_path, capsys):
+    """A coherence belongs to a matrix measured entry by entry (a mobility): an
+    impedance's entries' noise is not ``(1 - g2) |Z|^2 / (g2 n)``."""
+    path = _data_model(tmp_path, "coherence = 0.9\naverages = 20")
+    path.write_text(path.read_text().replace('type = "mobility"', 'type = "impedance"'))
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys)
+    assert "coherence is a measured mobility's: give this impedance matrix's noise as " \
+        "variance" in line, line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_parameter_given_twice_is_refused_naming_both_keys(tmp_path, capsys):
+    """``tolerance.stiffness`` (every element) with ``tolerance."stiffness[0]"``: the
+    later key silently replaced the earlier for element 0, in file order."""
+    text = (ROOT / "examples" / "two_rafts.toml").read_text().replace("points = 600",
+                                                                       "points = 20")
+    text = text.replace("stiffness = 5.0e6\n", "stiffness = [5.0e6, 5.0e6]\n"
+                        "tolerance.stiffness = 1e5\n" + "tolerance.\"stiffness[0]\" = 2e5\n", 1)
+    path = write_model(tmp_path, text, "two.toml")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys)
+    assert "tolerance: 'stiffness[0]' is given twice (by tolerance.stiffness and " \
+        "tolerance.stiffness[0])" in line, line

@@ -359,6 +359,13 @@ def test_bad_sources_are_refused_in_one_line(bench):
              "frequency grids of Source 's' mobility")
     _refusal(lambda: vp.Source("s.x", Ys, f), "contains '.'")
     _refusal(lambda: vp.Source("s", Ys, f.values), "must be a BlockedForces")
+    C = np.broadcast_to(np.eye(4, dtype=complex), (W.size, 4, 4)).copy()
+    skew, negative = C.copy(), C.copy()
+    skew[:, 0, 1] = 0.5j
+    negative[3, 2, 2] = -0.5
+    _refusal(lambda: vp.Source("s", Ys, f, error_covariance=skew), "is not Hermitian")
+    _refusal(lambda: vp.Source("s", Ys, f, error_covariance=negative),
+             "is not positive semi-definite (eigenvalue -0.5 at")
     src = vp.Source("src", Ys, f)
     asm = vp.Assembly(W[:-1])
     asm.add(src)

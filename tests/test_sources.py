@@ -463,5 +463,9 @@ def test_the_covariance_is_refused_without_a_residual_and_checks_its_variances()
     assert bf.covariance(response_noise=np.ones((3, 4))).shape == (3, 4, 4)
     with pytest.raises(vp.InputError, match="response_noise"):
         bf.covariance(response_noise=np.ones(5))
+    # per indicator needs (nf, m): an (m,) was broadcast per indicator where m != nf,
+    # and would be read per frequency where m == nf
+    with pytest.raises(vp.InputError, match=r"response_noise of shape \(4,\)"):
+        bf.covariance(response_noise=np.ones(4))
     with pytest.raises(vp.InputError, match="frf_noise"):
         bf.covariance(frf_noise=-1.0)

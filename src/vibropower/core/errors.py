@@ -101,7 +101,8 @@ def warn_at_caller(message: str, category: type[Warning] = NumericalWarning) -> 
     import types
     import warnings
 
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package
+    # the package's folder, with its separator: a sibling "vibropower_x/" is outside
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
     level = 2  # stacklevel 2: the frame that called this one
     frame: types.FrameType | None = sys._getframe(1)
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):

@@ -25,7 +25,13 @@ import warnings
 import numpy as np
 
 from ..core import providers
-from ..core.errors import BackendError, NotApplicableError, NumericalWarning, SingularSystemError
+from ..core.errors import (
+    BackendError,
+    NotApplicableError,
+    NumericalWarning,
+    SingularSystemError,
+    warn_at_caller,
+)
 from ..solvers import backends, tree
 from ..solvers.assembly_direct import solve_assembly_direct
 from ..solvers.settings import OPTIONS, check_backend
@@ -254,7 +260,9 @@ def solve_system_power(system, method: str, check: bool, backend: str,
     for w in caught:
         if (w.category, str(w.message)) not in seen:
             seen.add((w.category, str(w.message)))
-            warnings.warn(w.message, w.category, stacklevel=4)  # past the provider's slot
+            # at the caller's line: Assembly.solve may itself be called by vibropower
+            # (design, uncertainty), so no fixed stacklevel names it
+            warn_at_caller(str(w.message), w.category)
     used = sorted(set(methods))
     empty = np.zeros((nf, 0), dtype=complex)
     return AssemblyResult(system, empty, empty, used[0] if len(used) == 1 else

@@ -441,6 +441,7 @@ def _strip_tolerances(entry: Any, prefix: str = "") -> tuple[Any, list]:
 def _tolerances(model, tables: list, where: str) -> dict[str, Tolerance]:
     """``{"part.parameter": Tolerance}`` from a substructure's ``tolerance`` tables."""
     out: dict[str, Tolerance] = {}
+    given: dict[str, str] = {}  # "part.parameter" -> the key that set it
     if not tables:
         return out
     if isinstance(model, _Data) or getattr(model, "is_data", False):
@@ -467,7 +468,11 @@ def _tolerances(model, tables: list, where: str) -> dict[str, Tolerance]:
                                      f"the model has {shown or 'none'}")
             tol = _tolerance(value, f"{where}: tolerance.{key}")
             for n in names or [name]:
-                out[f"{model.name}.{n}"] = tol
+                full = f"{model.name}.{n}"
+                if full in given:  # a whole array's key and one element's: say which
+                    raise ModelFileError(f"{where}: tolerance: {n!r} is given twice (by "
+                                         f"tolerance.{given[full]} and tolerance.{key})")
+                out[full], given[full] = tol, key
     return out
 
 
@@ -634,15 +639,23 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
     if n_in is not None and not 0 <= n_in <= m.shape[1]:
         raise ModelFileError(f"{where}: n_in must be in 0..{m.shape[1]}, got {n_in}")
     m = m.astype(complex)
-    variance = _noise(t, file, rel, m)
+    variance = _noise(t, file, rel, m, kind)
     return _Data(where, kind, file, w, m, n_in, name, variance)
 
 
-def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray) -> np.ndarray | None:
+def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray,
+           kind: str = "mobility") -> np.ndarray | None:
     """The variance ``E|dM|^2`` of a data part's matrix: ``variance = "array"`` of the .npz,
-    or ``coherence`` (a number or an array of the .npz) with ``averages``; None if neither."""
+    or (a mobility's) ``coherence`` (a number or an array of the .npz) with ``averages``;
+    None if neither."""
     from ..core.frf_noise import variance_from_coherence
 
+    if "coherence" in t and kind != "mobility":
+        # an impedance or compliance is not measured entry by entry: a measured
+        # mobility's noise reaches it through dZ = -Z dY Z, not as (1-g2)|Z|^2/(g2 n)
+        raise ModelFileError(f"{t.where}: coherence is a measured mobility's: give this "
+                             f"{kind} matrix's noise as variance (E|dM_ij|^2 of its entries), "
+                             "or the part as the mobility measured")
     if "variance" in t and "coherence" in t:
         raise ModelFileError(f"{t.where}: give variance or coherence (with averages), not both")
     if "averages" in t and "coherence" not in t:

@@ -130,8 +130,8 @@ class IsolatorSet:
         names = element_names("stiffness", self.stiffness)
         names += element_names("loss_factor", self.loss_factor)
         if not np.all(M == 0):  # a massless isolator's mass: the form would change
-            if np.ndim(self.mass) == 0:  # one mass shared by every isolator of the set
-                names += ["mass"]
+            if np.size(self.mass) == 1:  # one mass shared by every isolator of the set
+                names += element_names("mass", self.mass)  # "mass", or "mass[0]" of [m]
             else:
                 names += [n for n, m in zip(element_names("mass", self.mass), M,
                                             strict=True) if m > 0]
@@ -190,7 +190,9 @@ class IsolatorSet:
             field = name.split("[")[0]
             i = index_of(name)
             mask = np.zeros(n)
-            if i is None:
+            # a whole field, or the one element of a field of one value that every
+            # isolator of the set shares (stiffness=[k] with count=4)
+            if i is None or np.size(getattr(self, field)) == 1:
                 mask[:] = 1.0
             else:
                 mask[i] = 1.0

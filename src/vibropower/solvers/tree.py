@@ -275,7 +275,10 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
                 v0[g] = node.velocity
         elif len(node.dofs) == 1 and node.force is not None:
             F[:, node.dofs[0]] = node.force
-    if solver.kernel is not None and all(p.form == "mobility" for p in system.parts):
+    # the whole recursion compiled needs the backend's chain library too (its address
+    # table and lane blocks); with the small solves alone the steps below run them
+    if solver.kernel is not None and solver.chosen.chain() is not None and all(
+            p.form == "mobility" for p in system.parts):
         plan = _plan(system, topo, v0)
         if plan is not None:
             chosen = solver.chosen

@@ -280,13 +280,14 @@ def _variance(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise InputError(f"covariance: {what} must be real variances, got "
                          f"{type(value).__name__}") from None
-    if v.ndim == 1 and v.shape[0] == shape[0]:
-        v = v.reshape((-1,) + (1,) * (len(shape) - 1))
-    try:
-        v = np.broadcast_to(v, shape)
-    except ValueError:
+    # only the documented shapes: broadcasting any other (a per-indicator (m,), say)
+    # would read it per frequency where m happens to equal nf, and per indicator elsewhere
+    if v.shape not in ((), (shape[0],), shape):
         raise InputError(f"covariance: {what} of shape {v.shape} does not fit {shape} (or "
-                         f"({shape[0]},), or a number)") from None
+                         f"({shape[0]},) per frequency, or a number)")
+    if v.ndim == 1:
+        v = v.reshape((-1,) + (1,) * (len(shape) - 1))
+    v = np.broadcast_to(v, shape)
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise InputError(f"covariance: {what} must be finite and >= 0")
     return v

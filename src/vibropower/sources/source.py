@@ -164,6 +164,19 @@ class Source:
             if C.shape != (w.size, n, n) or not np.all(np.isfinite(C)):
                 raise InputError(f"Source {name!r}: error_covariance must be finite, of shape "
                                  f"({w.size}, {n}, {n}), got {C.shape}")
+            # a covariance is Hermitian and positive semi-definite: anything else would
+            # give a meaningless noise power, unflagged
+            scale = np.max(np.abs(C), axis=(1, 2))
+            if np.any(np.abs(C - C.conj().transpose(0, 2, 1)).max(axis=(1, 2))
+                      > 1e-8 * scale):
+                raise InputError(f"Source {name!r}: error_covariance is not Hermitian")
+            C = 0.5 * (C + C.conj().transpose(0, 2, 1))
+            low = np.linalg.eigvalsh(C)[:, 0]
+            if np.any(low < -1e-8 * scale):
+                i = int(np.argmin(low / np.where(scale > 0, scale, 1.0)))
+                raise InputError(f"Source {name!r}: error_covariance is not positive "
+                                 f"semi-definite (eigenvalue {low[i]:.3g} at {w[i]:.6g} "
+                                 "rad/s)")
             self.error_covariance = np.ascontiguousarray(C[:, order][:, :, order])
 
     @property
