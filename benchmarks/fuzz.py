@@ -76,6 +76,18 @@ BASES = [
     '[[substructure]]\ntype = "mobility"\nfile = "data.npz"\nn_in = 1\n'
     '[[substructure]]\ntype = "spring"\nstiffness = 1e3\nloss_factor = 0.3\nports = 1\n'
     "[boundary]\nforce_in = 1.0\nforce_out = 0\n",
+    # uncertainty: parameter tolerances, and a measured part's noise from its coherence
+    SWEEP + '[[substructure]]\nname = "m"\ntype = "mass"\nmass = 2.0\nports = 2\n'
+    "tolerance.mass = 0.1\n"
+    '[[substructure]]\ntype = "isolators"\nstiffness = [1e4]\nloss_factor = 0.1\n'
+    "tolerance.stiffness = { spread = 0.1, relative = true }\n"
+    "tolerance.loss_factor = { spread = 0.02, distribution = 'uniform' }\n"
+    "[boundary]\nforce_in = 1.0\nvelocity_out = [0.0]\n",
+    '[[substructure]]\ntype = "mobility"\nfile = "data.npz"\nn_in = 1\n'
+    "coherence = 0.95\naverages = 10\n"
+    '[[substructure]]\nname = "k"\ntype = "spring"\nstiffness = 1e3\nloss_factor = 0.3\n'
+    "ports = 1\ntolerance.stiffness = 50.0\n"
+    "[boundary]\nforce_in = 1.0\nforce_out = 0\n",
 ]
 
 #: Valid assembly files: a tree with a joint of three, a loop, a prescribed velocity.
@@ -153,6 +165,12 @@ UFF_BASES = [
     'inputs = ["1:z"]\noutputs = ["2:z"]\nreciprocity = true\n'
     'interpolation = "cartesian"\n'
     '[[substructure]]\nname = "k"\ntype = "spring"\nstiffness = 1e4\nloss_factor = 0.1\n'
+    '[[join]]\ndofs = ["machine.2:z", "k.in1"]\n'
+    '[[force]]\ndof = "machine.1:z"\nvalue = 1.0\n',
+    '[[substructure]]\nname = "machine"\ntype = "uff"\nfile = "s.uff"\n'
+    'inputs = ["1:z"]\noutputs = ["2:z"]\ncoherence = 0.9\naverages = 5\n'
+    '[[substructure]]\nname = "k"\ntype = "spring"\nstiffness = 1e4\nloss_factor = 0.1\n'
+    "tolerance.stiffness = { spread = 0.1, relative = true }\n"
     '[[join]]\ndofs = ["machine.2:z", "k.in1"]\n'
     '[[force]]\ndof = "machine.1:z"\nvalue = 1.0\n',
 ]
