@@ -69,7 +69,7 @@ def test_the_curvature_of_a_force_driven_damper_and_its_gauss_hermite_mean():
     np.testing.assert_allclose(so.hessian[:, 0, 0], 3.0**2 / c**3, rtol=4e-4)
     h = np.sqrt(3.0) * s                  # three-point Gauss-Hermite: 2/3, 1/6, 1/6
     np.testing.assert_allclose(so.mean, 2 / 3 * P(c) + (P(c + h) + P(c - h)) / 6, rtol=1e-10)
-    g = -0.5 * 3.0**2 / c**2
+    g = (P(c + h) - P(c - h)) / (2 * h)  # the slope of the quadratic through the nodes
     H = 3.0**2 / c**3
     np.testing.assert_allclose(so.std, np.sqrt((g * s) ** 2 + 0.5 * (H * s * s) ** 2),
                                rtol=1e-6)

@@ -100,8 +100,11 @@ def _solved(system, solve_kw):
 
 
 def _objective(result, ref, kind: str):
-    """The per-line objective for ``ref``: ``kind`` "dof", "into" or "input"."""
+    """The per-line objective for ``ref``: ``kind`` "dof", "into", "interface" or "input"."""
     if _is_assembly_result(result):
+        if kind == "interface":
+            raise InputError(f"an assembly has no interface numbers, got {ref!r}: give a "
+                             "part name or 'name.dof'")
         if kind == "input":
             nodes = [n for n in result.system.nodes
                      if n.force is not None or n.velocity is not None]
@@ -114,7 +117,17 @@ def _objective(result, ref, kind: str):
         return _Lines(dofs, np.ones(dofs.size))
     if kind == "input":
         return _ChainLines(1)
+    if kind == "into" and _is_int(ref):
+        # substructure k, as res.power_into(k): a MeanPower's number is an interface
+        n = len(result.substructures)
+        if not 1 <= int(ref) <= n:
+            raise InputError(f"substructure number must be in 1..{n}, got {ref}")
+        return _ChainLines(result.substructures[int(ref) - 1].name, net=True)
     return _ChainLines(ref, net=kind == "into")
+
+
+def _is_int(ref) -> bool:
+    return isinstance(ref, (int, np.integer)) and not isinstance(ref, bool)
 
 
 def spectrum(result, ref, kind: str) -> np.ndarray:
@@ -131,9 +144,12 @@ def spectrum(result, ref, kind: str) -> np.ndarray:
 
 
 def kind_of(ref) -> str:
-    """``"input"``, ``"dof"`` (``"name.dof"``) or ``"into"`` (a part name)."""
-    if ref == "input":
+    """``"input"``, ``"interface"`` (a chain's interface number ``k``: ``res.power(k)``),
+    ``"dof"`` (``"name.dof"``) or ``"into"`` (a part name: ``res.power_into(name)``)."""
+    if isinstance(ref, str) and ref == "input":
         return "input"
+    if _is_int(ref):
+        return "interface"
     return "dof" if isinstance(ref, tuple) or "." in str(ref) else "into"
 
 
@@ -244,8 +260,9 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     ----------
     system, tolerances, frf, adjoint, **solve_kw
         As :func:`power_std`.
-    ref : str
-        ``"name.dof"`` (``power``), a part name (``power_into``) or ``"input"``.
+    ref : str or int
+        ``"name.dof"`` (``power``), a part name (``power_into``) or ``"input"``; for a
+        chain also an interface number ``k`` (``res.power(k)``, ``P_k``).
     bands : {"third-octave", "octave"}
     how : {"mean", "integral"}
         As :func:`vibropower.band_power` (bands wholly inside the sweep).
@@ -323,8 +340,10 @@ def power_into_std(system, name, *, tolerances=None, frf: bool = True,
     ----------
     system, tolerances, frf, adjoint, **solve_kw
         As :func:`power_std`.
-    name : str
-        The part (for a chain, the substructure: its net absorbed power).
+    name : str or int
+        The part (for a chain, the substructure: its net absorbed power); for a chain
+        also the substructure's number ``k``, ``1 .. n``, as ``res.power_into(k)`` (``P_k
+        - P_(k+1)``, not the interface power ``P_k`` of :func:`power_std`).
 
     Returns
     -------

@@ -9,16 +9,19 @@ curved in the parameters, and to second order, ``P ~ P0 + g^T d + 1/2 d^T H d``,
     Var P = g^T S g + 1/2 tr((H S)^2) + 1/4 sum_i kappa_i H_ii^2 sigma_i^4,
 
 for independent symmetric spreads (no third moments), ``kappa_i`` the excess kurtosis of
-parameter ``i`` (0 normal, -6/5 uniform).  ``g^T S g`` (and any FRF noise) is the first
-order of :mod:`vibropower.uncertainty.first_order`, unchanged; the Hessian ``H`` per line
-comes from central differences of the power over the ``p`` toleranced parameters: ``2 p``
-solves for its diagonal and ``4`` per pair for the rest, ``1 + 2 p^2`` in all (9 for two
-parameters).  The difference steps are by default the nodes of each parameter's
+parameter ``i`` (0 normal, -6/5 uniform), plus any FRF noise to first order.  The slope
+``g`` and the Hessian ``H`` per line come from central differences of the power over the
+``p`` toleranced parameters: ``2 p`` solves for the slope and the Hessian's diagonal and
+``4`` per pair for the rest, ``1 + 2 p^2`` in all (9 for two parameters): the quadratic
+through those points.  The difference steps are by default the nodes of each parameter's
 three-point Gauss quadrature (``+-sqrt(3) sigma`` for a normal one, ``+-a sqrt(3/5)`` for
 a uniform one on ``x0 +- a``), so that the mean is that quadrature's, exact in each
-parameter alone for a power polynomial of degree 5; where the power is a quadratic in the
-parameters any step gives the same, and a small one gives the local Taylor series.  A
-band value is linear in the lines, so its Hessian is the band value of theirs.  See
+parameter alone for a power polynomial of degree 5, and in each parameter alone the
+variance is too for a quadratic; where the power is a quadratic in the parameters any
+step gives the same, and a small one gives the local Taylor series (``g`` the adjoint's
+slope).  First order's own standard deviation (the adjoint's ``g``,
+:mod:`vibropower.uncertainty.first_order`) is returned beside, unchanged.  A band value
+is linear in the lines, so its slope and Hessian are the band values of theirs.  See
 docs/uncertainty.md, "Second order".
 """
 
@@ -108,6 +111,11 @@ def _resolve(system, tol) -> list:
         choose([param], list(known), f"tolerances: part {part!r}")
         out.append((k, param, get_parameter(m, param), t))
     return out
+
+
+def _has_variance(system) -> bool:
+    """Whether a part of the Assembly or Chain is measured (carries a matrix variance)."""
+    return any(getattr(m, "variance", None) is not None for m in system.models)
 
 
 def _moved(system, params: list, moves: Mapping[int, float]):
@@ -224,21 +232,31 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
             mp = values({i: -h[i], j: h[j]})
             mm = values({i: -h[i], j: -h[j]})
             H[:, i, j] = H[:, j, i] = (pp - pm - mp + mm) / (4.0 * h[i] * h[j])
+    # the slope of the quadratic through the same nodes as the curvature: the local
+    # (adjoint) slope beside a curvature taken over +-sqrt(3) sigma mixes two models, and
+    # where the power bends over within the spread it overstates the variance (the
+    # raft's 12.5 and 16 Hz bands: 1.11 and 1.12 times Monte Carlo's spread with the
+    # local slope, 1.03 and 1.01 with this one)
+    g = np.stack([(plus[i] - minus[i]) / (2.0 * h[i]) for i in range(n_p)], axis=-1)
+
+    def first(tol_i, frf_i):
+        kw = {"tolerances": tol_i, "frf": frf_i, "adjoint": adjoint, **solve_kw}
+        if bands is not None:
+            return band_power_std(system, ref, bands, how, **kw)
+        if ref == "input":
+            return None, input_power_std(system, **kw)
+        if isinstance(ref, str) and kind_of(ref_s) == "into":
+            return None, power_into_std(system, ref, **kw)
+        return None, power_std(system, ref, **kw)
+
     # first order as the library gives it (adjoint gradient, FRF noise): unchanged
-    kw = {"tolerances": tolerances, "frf": frf, "adjoint": adjoint, **solve_kw}
-    bp = None
-    if bands is not None:
-        bp, std1 = band_power_std(system, ref, bands, how, **kw)
-    elif ref == "input":
-        std1 = input_power_std(system, **kw)
-    elif isinstance(ref, str) and kind_of(ref_s) == "into":
-        std1 = power_into_std(system, ref, **kw)
-    else:
-        std1 = power_std(system, ref, **kw)
+    bp, std1 = first(tolerances, frf)
+    # the FRF noise enters to first order only, beside the quadratic in the tolerances
+    var_frf = first(None, True)[1] ** 2 if frf and _has_variance(system) else 0.0
     S = sig**2
     HS = H * S[None, None, :]                       # H S, S diagonal
     shift = 0.5 * np.einsum("nii->n", HS)
-    var = (std1**2 + 0.5 * np.einsum("nij,nji->n", HS, HS)
+    var = (var_frf + np.einsum("ni,i->n", g**2, S) + 0.5 * np.einsum("nij,nji->n", HS, HS)
            + 0.25 * np.einsum("i,ni->n", kurt * S**2, np.einsum("nii->ni", H) ** 2))
     std = np.sqrt(np.maximum(var, 0.0))
     if bp is not None:
