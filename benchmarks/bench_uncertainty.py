@@ -205,11 +205,15 @@ def accuracy(case: Case, samples: int, bands: bool) -> list:
             r2 = so.std / mc_std
             lo, hi = so.interval()
             c2 = _inside(d, lo, hi)
+            # still centred at the nominal value, with second order's spread
+            c20 = _inside(d, bp.values - 1.96 * so.std, bp.values + 1.96 * so.std)
             row += [_within(r2), f"{r2.min():.2f}..{r2.max():.2f}", _covered(c2),
-                    f"{c2.min():.3f}..{c2.max():.3f}"]
+                    f"{c2.min():.3f}..{c2.max():.3f}", _covered(c20),
+                    f"{c20.min():.3f}..{c20.max():.3f}"]
             mc_mean = d.mean(axis=1)
-            detail += [r2, c2, (bp.values - mc_mean) / mc_mean, (so.mean - mc_mean) / mc_mean]
-            head += ["ratio 2nd", "in 2nd", "mean err 1st", "mean err 2nd"]
+            detail += [r2, c2, c20, (bp.values - mc_mean) / mc_mean,
+                       (so.mean - mc_mean) / mc_mean]
+            head += ["ratio 2nd", "in 2nd", "in P+-1.96s2", "mean err 1st", "mean err 2nd"]
         rows.append(row)
         if bands:
             print(f"\n  {ref}:\n")
@@ -217,7 +221,8 @@ def accuracy(case: Case, samples: int, bands: bool) -> list:
     head = ["power into", "bands", "1st within 10 %", "1st ratio", "P+-1.96s in 93-97 %",
             "P+-1.96s holds", "dB in 93-97 %", "dB holds"]
     if tol:
-        head += ["2nd within 10 %", "2nd ratio", "2nd in 93-97 %", "2nd holds"]
+        head += ["2nd within 10 %", "2nd ratio", "2nd in 93-97 %", "2nd holds",
+                 "P+-1.96s2 in 93-97 %", "P+-1.96s2 holds"]
     print()
     print(table(rows, head))
     return rows

@@ -80,7 +80,9 @@ def test_the_curvature_of_a_force_driven_damper_and_its_gauss_hermite_mean():
 def test_second_order_closes_the_gap_where_a_resonance_moves_through_a_band():
     """The octave band of the 100 rad/s resonance: 2 % on the stiffness moves it by 1 %
     against a half-power bandwidth of 5 %; first order misses 16 % of the spread and 7 % of
-    the mean there, second order neither (2000 draws: about 1.6 % on a spread)."""
+    the mean there, second order neither (2000 draws: about 1.6 % on a spread; in that
+    band 1.015-1.083 times the spread of each of eight sets of 2000 draws, 1.035 of all
+    16 000: the three-point rule's variance, where the local Taylor series gives 0.999)."""
     a = spring_mass()
     so = vu.second_order(a, "s", tolerances=TOL, bands="octave")
     mc = vu.monte_carlo(a, 2000, seed=3, refs=["s"], tolerances=TOL)
@@ -89,8 +91,8 @@ def test_second_order_closes_the_gap_where_a_resonance_moves_through_a_band():
     band = int(np.argmin(np.abs(so.bands.centres_hz - 100.0 / (2 * np.pi))))
     r1, r2 = so.std1 / mc_std, so.std / mc_std
     assert abs(r1[band] - 1) > 0.1 and abs(so.nominal[band] / mc_mean[band] - 1) > 0.05
-    assert abs(r2[band] - 1) < 0.04, r2             # measured: 0.989
-    assert np.all(np.abs(r2 - 1) < 0.06), r2        # measured: 0.963-0.989
+    assert abs(r2[band] - 1) < 0.09, r2             # measured: 1.036
+    assert np.all(np.abs(r2 - 1) < 0.09), r2        # measured: 0.964-1.036
     assert np.all(np.abs(so.mean / mc_mean - 1) < 0.01)
     assert np.all(so.bands.std == so.std)
 

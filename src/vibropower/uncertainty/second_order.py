@@ -15,11 +15,11 @@ parameter ``i`` (0 normal, -6/5 uniform), plus any FRF noise to first order.  Th
 ``4`` per pair for the rest, ``1 + 2 p^2`` in all (9 for two parameters): the quadratic
 through those points.  The difference steps are by default the nodes of each parameter's
 three-point Gauss quadrature (``+-sqrt(3) sigma`` for a normal one, ``+-a sqrt(3/5)`` for
-a uniform one on ``x0 +- a``), so that the mean is that quadrature's, exact in each
-parameter alone for a power polynomial of degree 5, and in each parameter alone the
-variance is too for a quadratic; where the power is a quadratic in the parameters any
-step gives the same, and a small one gives the local Taylor series (``g`` the adjoint's
-slope).  First order's own standard deviation (the adjoint's ``g``,
+a uniform one on ``x0 +- a``), so that the mean and, in each parameter alone, the
+variance are that quadrature's (the mean exact for a power polynomial of degree 5 in
+each parameter, the variance for a quadratic); where the power is a quadratic in the
+parameters any step gives the same, and a small one gives the local Taylor series (``g``
+the adjoint's slope).  First order's own standard deviation (the adjoint's ``g``,
 :mod:`vibropower.uncertainty.first_order`) is returned beside, unchanged.  A band value
 is linear in the lines, so its slope and Hessian are the band values of theirs.  See
 docs/uncertainty.md, "Second order".
@@ -155,8 +155,8 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
         The difference step as a fraction of each parameter's standard deviation, in
         ``(0, 3]``; by default the outer node of the parameter's three-point Gauss
         quadrature (``sqrt(3)`` normal, ``3 / sqrt(5)`` uniform).  A small step (0.01)
-        gives the local Hessian, the Taylor series, which a resonance moving across more
-        than its half-power bandwidth within the spread defeats sooner.
+        gives the local slope and Hessian, the Taylor series, which a resonance moving
+        across more than its half-power bandwidth within the spread defeats sooner.
     frf : bool
         Include the parts' matrix variances in the first-order part.
     adjoint : str
@@ -232,11 +232,12 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
             mp = values({i: -h[i], j: h[j]})
             mm = values({i: -h[i], j: -h[j]})
             H[:, i, j] = H[:, j, i] = (pp - pm - mp + mm) / (4.0 * h[i] * h[j])
-    # the slope of the quadratic through the same nodes as the curvature: the local
-    # (adjoint) slope beside a curvature taken over +-sqrt(3) sigma mixes two models, and
-    # where the power bends over within the spread it overstates the variance (the
-    # raft's 12.5 and 16 Hz bands: 1.11 and 1.12 times Monte Carlo's spread with the
-    # local slope, 1.03 and 1.01 with this one)
+    # the slope of the quadratic through the same nodes as the curvature, so that the
+    # variance, like the mean, is the three-point rule's in each parameter: the local
+    # (adjoint) slope beside a curvature taken over +-sqrt(3) sigma mixes two models and
+    # where the power bends over within the spread overstates the variance (the raft's
+    # 12.5 and 16 Hz bands: 1.11 and 1.15 times Monte Carlo's spread with the local
+    # slope, 1.03 and 1.04 with this one)
     g = np.stack([(plus[i] - minus[i]) / (2.0 * h[i]) for i in range(n_p)], axis=-1)
 
     def first(tol_i, frf_i):
