@@ -352,3 +352,31 @@ def test_a_parameter_given_twice_is_refused_naming_both_keys(tmp_path, capsys):
     line = one_error_line(capsys)
     assert "tolerance: 'stiffness[0]' is given twice (by tolerance.stiffness and " \
         "tolerance.stiffness[0])" in line, line
+
+
+def test_a_spread_that_overflows_is_refused_and_nothing_is_written(tmp_path, capsys):
+    """A tolerance of 1e219 kg on a 2 kg mass: the powers are finite, their first-order
+    spreads are not; the _std columns wrote inf and NaN (a fuzzed model file found it)."""
+    path = write_model(tmp_path, """
+[sweep]
+omega_min = 2.0
+omega_max = 200.0
+points = 7
+[[substructure]]
+name = "m"
+type = "mass"
+mass = 2.0
+ports = 2
+tolerance.mass = 1e219
+[[substructure]]
+type = "isolators"
+stiffness = [1e4]
+loss_factor = 0.1
+[boundary]
+force_in = 1.0
+velocity_out = [0.0]
+""")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys)
+    assert "_std, the first-order standard deviation of" in line and "nothing written" in line
+    assert not (tmp_path / "out").exists()

@@ -146,8 +146,21 @@ def has_variance(result) -> bool:
     return any(getattr(p, "variance", None) is not None for p in parts)
 
 
-def _with_std(columns: list[str], table: list, stds: list[tuple[str, np.ndarray]]):
-    """``columns`` and ``table`` with ``<col>_std`` columns appended after the others."""
+def _with_std(columns: list[str], table: list, stds: list[tuple[str, np.ndarray]],
+              omega: np.ndarray | None = None):
+    """``columns`` and ``table`` with ``<col>_std`` columns appended after the others;
+    a :class:`~vibropower.core.errors.NonFiniteResultError` naming the first column that
+    is not finite (a spread so large that it overflows), as :func:`require_finite` does
+    for the values: a non-finite number is never written."""
+    for c, s in stds:
+        bad = ~np.isfinite(np.asarray(s, dtype=float))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            at = f" (first at {omega[i]:.6g} rad/s)" if omega is not None else ""
+            raise NonFiniteResultError(
+                f"{c}_std, the first-order standard deviation of {c}, is not finite at "
+                f"{int(bad.sum())} frequencies{at}: nothing written; a tolerance or FRF "
+                "variance so large that the spread overflows?")
     return [*columns, *(f"{c}_std" for c, _ in stds)], [*table, *(s for _, s in stds)]
 
 
@@ -184,7 +197,7 @@ def power_csv_writer(result, n_interfaces: int | None = None, unit: str = "rad/s
     header = [*head, *power_header(m)[1:]]
     table = [*cols, P[:, :m]]
     if std is not None or has_variance(result):
-        header, table = _with_std(header, table, [
+        header, table = _with_std(header, table, omega=result.omega, stds=[
             (header[len(head) + k - 1], _std_or_zero(result, k, P[:, k - 1], std))
             for k in range(1, m + 1)])
     return csv_writer(header, np.column_stack(table))
@@ -310,10 +323,10 @@ def parts_power_csv_writer(result, unit: str = "rad/s",
     columns = [*head, "input_power_W", *(f"{n}_W" for n in result.names)]
     table = [*cols, result.input_power(), result.powers()]
     if std is not None:
-        columns, table = _with_std(columns, table, [
+        columns, table = _with_std(columns, table, omega=result.omega, stds=[
             ("input_power_W", std("input")), *((f"{n}_W", std(n)) for n in result.names)])
     elif has_variance(result):
-        columns, table = _with_std(columns, table, [
+        columns, table = _with_std(columns, table, omega=result.omega, stds=[
             ("input_power_W", result.input_power_std()),
             *((f"{n}_W", result.power_into_std(n)) for n in result.names)])
     return csv_writer(columns, np.column_stack(table))
@@ -353,7 +366,7 @@ def dofs_power_csv_writer(result, unit: str = "rad/s",
     table = [*cols, result.dof_powers()[:, idx]]
     if std is not None or has_variance(result):
         get = result.power_std if std is None else std
-        columns, table = _with_std(columns, table, [
+        columns, table = _with_std(columns, table, omega=result.omega, stds=[
             (f"{refs[g]}_W", np.asarray(get(refs[g]), dtype=float)) for g in idx])
     return csv_writer(columns, np.column_stack(table))
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.errors import InputError, NumericalWarning
+from ..core.errors import InputError, NonFiniteResultError, NumericalWarning
 from ..core.frequency import as_omega, rad_to_hz
 
 __all__ = [
@@ -362,7 +362,12 @@ def bands_csv_writer(bp: BandPower, names):
         raise ValueError(f"band table of shape {table.shape} does not fit {len(columns)} "
                          f"columns and {len(bp.labels)} labels")
     stds = (np.zeros((table.shape[0], 0)) if bp.std is None
-            else np.asarray(bp.std).reshape(table.shape[0], -1))
+            else np.asarray(bp.std, dtype=float).reshape(table.shape[0], -1))
+    if not np.all(np.isfinite(stds)):  # as the line tables: never a non-finite number
+        j = int(np.argmax(~np.all(np.isfinite(stds), axis=0)))
+        raise NonFiniteResultError(f"bands: {names[j]}_std, the first-order standard "
+                                   "deviation, is not finite: nothing written; a tolerance "
+                                   "or FRF variance so large that the spread overflows?")
     columns += [f"{n}_std" for n in names] if bp.std is not None else []
 
     def write(fh) -> None:
