@@ -107,3 +107,21 @@ def test_bad_second_order_inputs_are_one_line():
         vu.second_order(a.solve(), "s", tolerances=TOL)
     with pytest.raises(vp.ParameterError, match="did you mean 'stiffness'"):
         vu.second_order(a, "s", tolerances={"s.stifness": 1.0})
+
+
+def test_a_step_outside_the_models_range_and_keep_power_are_one_line_errors():
+    """The Gauss node sqrt(3) x 0.03 below a loss factor of 0.05 is negative: the error
+    names the tolerance that stepped there (it named only the model's bad value); and
+    keep="power" drops what the adjoint reads."""
+    a = vp.Assembly(omega=vp.log_sweep(10.0, 400.0, 20))
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Spring(2e4, 0.05, ports=1, name="s"))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", 5.0)
+    with pytest.raises(vp.UncertaintyError, match=r"the step of 's\.loss_factor' leaves "
+                       r"the model's range \(spring 's': loss_factor must be"):
+        vu.second_order(a, "s", tolerances={"s.loss_factor": 0.03})
+    so = vu.second_order(a, "s", tolerances={"s.loss_factor": 0.03}, step=0.5)
+    assert np.all(np.isfinite(so.std))
+    with pytest.raises(vp.InputError, match="keep='power': first-order spreads need"):
+        vu.power_into_std(a, "s", tolerances={"s.stiffness": 1e3}, keep="power")

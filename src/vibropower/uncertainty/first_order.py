@@ -85,6 +85,10 @@ def _solved(system, solve_kw):
     from ..systems.assembly import Assembly
     from ..systems.chain import Chain
 
+    if solve_kw.get("keep", "all") != "all":
+        # the adjoint reads every DOF's force and velocity, which keep="power" drops
+        raise InputError(f"keep={solve_kw['keep']!r}: first-order spreads need the forces "
+                         "and velocities (keep='all', the default)")
     if isinstance(system, Assembly):
         return system.solve(**solve_kw), system.models, system.names
     if isinstance(system, Chain):

@@ -12,7 +12,8 @@ for independent symmetric spreads (no third moments), ``kappa_i`` the excess kur
 parameter ``i`` (0 normal, -6/5 uniform), plus any FRF noise to first order.  The slope
 ``g`` and the Hessian ``H`` per line come from central differences of the power over the
 ``p`` toleranced parameters: ``2 p`` solves for the slope and the Hessian's diagonal and
-``4`` per pair for the rest, ``1 + 2 p^2`` in all (9 for two parameters): the quadratic
+``4`` per pair for the rest, ``1 + 2 p^2`` in all (9 for two parameters), and the
+first-order part's own solve (with its adjoints; one more with FRF noise): the quadratic
 through those points.  The difference steps are by default the nodes of each parameter's
 three-point Gauss quadrature (``+-sqrt(3) sigma`` for a normal one, ``+-a sqrt(3/5)`` for
 a uniform one on ``x0 +- a``), so that the mean and, in each parameter alone, the
@@ -202,8 +203,18 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
     ref_s = ref if isinstance(ref, str) else str(ref)
 
     def values(moves: Mapping[int, float]) -> np.ndarray:
-        sysm = _moved(system, params, moves) if moves else system
-        res = sysm.solve(**solve_kw)
+        try:
+            sysm = _moved(system, params, moves) if moves else system
+            res = sysm.solve(**solve_kw)
+        except InputError as exc:
+            if not moves:
+                raise
+            # a node outside the parameter's range (a loss factor of 0.05 less
+            # sqrt(3) x 0.03): say which tolerance stepped there, not only the model
+            names = ", ".join(repr(list(tol)[i]) for i in moves)
+            raise UncertaintyError(f"second_order: the step of {names} leaves the model's "
+                                   f"range ({exc}); give a smaller step= (a fraction of "
+                                   "the standard deviation)") from None
         p = _read(res, ref) if isinstance(ref, str) else res.power(ref)
         if bands is None:
             return np.asarray(p, dtype=float)
