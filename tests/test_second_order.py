@@ -125,3 +125,20 @@ def test_a_step_outside_the_models_range_and_keep_power_are_one_line_errors():
     assert np.all(np.isfinite(so.std))
     with pytest.raises(vp.InputError, match="keep='power': first-order spreads need"):
         vu.power_into_std(a, "s", tolerances={"s.stiffness": 1e3}, keep="power")
+
+
+def test_first_order_second_order_and_monte_carlo_read_a_tolerance_key_alike():
+    """One reading of "part.parameter" for the three: a part the system does not have is
+    named as a part (it read "tolerances: part: no parameter 'q'")."""
+    a = vp.Assembly(omega=vp.log_sweep(10.0, 400.0, 12))
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Spring(2e4, 0.05, ports=1, name="s"))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", 5.0)
+    tol = {"ss.stiffness": 1e3}
+    for call in (lambda: vu.power_into_std(a, "s", tolerances=tol),
+                 lambda: vu.second_order(a, "s", tolerances=tol),
+                 lambda: vu.monte_carlo(a, 4, seed=1, tolerances=tol)):
+        with pytest.raises(vp.ParameterError, match=r"tolerances: 'ss\.stiffness': no part "
+                           r"named 'ss' \(did you mean 's'\?\); the parts are 'm', 's'"):
+            call()

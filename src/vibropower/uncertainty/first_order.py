@@ -17,13 +17,14 @@ K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
 from __future__ import annotations
 
 import dataclasses
+import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..core import providers
-from ..core.errors import InputError, UncertaintyError
+from ..core.errors import InputError, ParameterError, UncertaintyError
 from ..design.objectives import MeanPower
 from ..design.robust import Tolerance, tolerance
 from ..models._derivatives import choose, get_parameter
@@ -198,6 +199,48 @@ def check_sigma(sigma, known=None, what: str = "sigma") -> dict[str, Tolerance]:
     return out
 
 
+def resolve_tolerances(names, models, tolerances) -> list[tuple[int, str, float, Tolerance]]:
+    """``[(part index, parameter, nominal value, Tolerance)]`` of ``"part.parameter"`` keys.
+
+    The one reading of a tolerance's key for first order, second order and Monte Carlo:
+    the part by name, the parameter among the model's own (``parameter_names``).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The parts' names, in the system's order.
+    models : sequence
+        The parts as given (models or evaluated substructures).
+    tolerances : mapping of str to Tolerance
+        Checked (:func:`check_sigma`).
+
+    Returns
+    -------
+    list of tuple
+
+    Raises
+    ------
+    ParameterError
+        A part the system does not have, or a parameter its model does not have (each
+        with "did you mean").
+    """
+    names = list(names)
+    out = []
+    for ref, t in tolerances.items():
+        part, _, param = ref.partition(".")
+        if part not in names:
+            close = difflib.get_close_matches(part, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ParameterError(f"tolerances: {ref!r}: no part named {part!r}{hint}; the "
+                                 f"parts are {', '.join(map(repr, names))}")
+        k = names.index(part)
+        m = models[k]
+        known = m.parameter_names() if hasattr(m, "parameter_names") else ()
+        choose([param], list(known), f"tolerances: part {part!r}")
+        out.append((k, param, get_parameter(m, param), t))
+    return out
+
+
 def _pieces(result, kernels, frf: bool, tolerances, models, names):
     """``(Var P_f from the FRF noise (nf,), [(sigma_x, dP_f/dx (nf,)), ...])``."""
     nf = result.omega.size
@@ -214,17 +257,8 @@ def _pieces(result, kernels, frf: bool, tolerances, models, names):
         if models is None:
             raise InputError("tolerances need the models: give the Assembly or the Chain "
                              "(with the solve keywords), not a result")
-        by_name = {n: i for i, n in enumerate(names)}
-        keys = []
-        for ref in tolerances:
-            part, _, param = ref.partition(".")
-            if part not in by_name:
-                choose([part], list(names), "tolerances: part")
-            m = models[by_name[part]]
-            known = m.parameter_names() if hasattr(m, "parameter_names") else ()
-            choose([param], list(known), f"tolerances: part {part!r}")
-            keys.append((by_name[part], param,
-                         tolerances[ref].std(get_parameter(m, param))))
+        keys = [(k, param, t.std(v0))
+                for k, param, v0, t in resolve_tolerances(names, models, tolerances)]
         omega = np.asarray(result.omega)
         for p, param, sigma in keys:
             s = kernels[p]

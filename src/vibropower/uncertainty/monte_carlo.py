@@ -10,9 +10,8 @@ import numpy as np
 
 from ..core.errors import InputError, NumericalWarning, UncertaintyError
 from ..core.substructure import Substructure
-from ..models._derivatives import choose, get_parameter
 from ..models.parameters import with_parameter
-from .first_order import check_sigma, kind_of, spectrum
+from .first_order import check_sigma, kind_of, resolve_tolerances, spectrum
 
 __all__ = ["MonteCarlo", "monte_carlo"]
 
@@ -155,15 +154,7 @@ def monte_carlo(
         names = system.names if isinstance(system, Assembly) else \
             tuple(s.name for s in system.substructures)
         models = system.models
-        draws = []
-        for ref, s in tol.items():
-            part, _, param = ref.partition(".")
-            choose([part], list(names), "tolerances: part")
-            k = names.index(part)
-            m = models[k]
-            known = m.parameter_names() if hasattr(m, "parameter_names") else ()
-            choose([param], list(known), f"tolerances: part {part!r}")
-            draws.append((k, param, get_parameter(m, param), s))
+        draws = resolve_tolerances(names, models, tol)
 
         def make():
             new = list(models)

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError, UncertaintyError
-from ..models._derivatives import choose, get_parameter
 from ..models.parameters import with_parameter
 from .first_order import (
     band_power_std,
@@ -43,6 +42,7 @@ from .first_order import (
     kind_of,
     power_into_std,
     power_std,
+    resolve_tolerances,
 )
 from .monte_carlo import _read
 
@@ -102,16 +102,7 @@ def _resolve(system, tol) -> list:
 
     names = system.names if isinstance(system, Assembly) else \
         tuple(s.name for s in system.substructures)
-    out = []
-    for ref, t in tol.items():
-        part, _, param = ref.partition(".")
-        choose([part], list(names), "tolerances: part")
-        k = names.index(part)
-        m = system.models[k]
-        known = m.parameter_names() if hasattr(m, "parameter_names") else ()
-        choose([param], list(known), f"tolerances: part {part!r}")
-        out.append((k, param, get_parameter(m, param), t))
-    return out
+    return resolve_tolerances(names, system.models, tol)
 
 
 def _has_variance(system) -> bool:
