@@ -142,3 +142,5 @@ def test_first_order_second_order_and_monte_carlo_read_a_tolerance_key_alike():
         with pytest.raises(vp.ParameterError, match=r"tolerances: 'ss\.stiffness': no part "
                            r"named 'ss' \(did you mean 's'\?\); the parts are 'm', 's'"):
             call()
+    with pytest.raises(vp.InputError, match="refs: an assembly's powers are named"):
+        vu.monte_carlo(a, 4, seed=1, refs=[1], tolerances={"s.stiffness": 1e3})

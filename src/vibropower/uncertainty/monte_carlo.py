@@ -71,6 +71,9 @@ def _read(result, ref: str) -> np.ndarray:
     if ref == "input":
         return result.input_power()
     if isinstance(result, AssemblyResult):
+        if not isinstance(ref, str):  # interfaces are numbered on a chain only
+            raise InputError(f"refs: an assembly's powers are named ('part', 'part.dof' or "
+                             f"'input'), got {ref!r}")
         return result.power(ref) if "." in ref else result.power_into(ref)
     return spectrum(result, ref, kind_of(ref))
 
