@@ -21,7 +21,9 @@ def test_mutated_model_files(seed):
     counts, failures = fuzz.fuzz_models(120, seed=seed, plots_every=40)
     assert not failures, failures[0]
     assert counts["tried"] == 120 and counts["internal error"] == 0
-    assert counts["exit 0"] > 10  # the mutations leave many files valid: the solve runs
+    # the mutations leave some files valid, so the solve and the writers run too (6-17
+    # of 120 over seeds 11-14 since the uncertainty bases joined)
+    assert counts["exit 0"] > 4
 
 
 @pytest.mark.parametrize("family", ["assembly", "fe", "uff"])
