@@ -21,7 +21,8 @@ For each frequency the kernel runs, with the formulas of :mod:`.emm`:
   frequencies that cancel (ratio above ``CANCELLATION``).  Both sides are equal in exact
   arithmetic, so the two rules differ by round-off only.
 
-Layout (why it is fast): the chain is run on a block of ``LANES`` frequencies at a time.
+Layout (why it is fast; the lane library :mod:`._lanes`, which the tree kernel shares):
+the chain is run on a block of ``LANES`` frequencies at a time.
 Inside a block every quantity is held as real and imaginary scratch arrays whose last,
 contiguous axis is the frequency, so each complex operation is a short loop over the
 lanes that the compiler vectorises; row swaps of the pivoting are selects over the lanes,
@@ -46,7 +47,7 @@ start solve for a prescribed ``V_1``, the end-force steps, the shunt step) are b
 ``x is None`` tests on arguments that are None where not needed, which numba prunes
 before typing; so a chain compiles only the specialisation it runs (:func:`variant`; at
 most 8, in practice the common one), and its helpers are separate cached functions that
-LLVM inlines, not numba-IR inlined ones (see :data:`_inner`).
+LLVM inlines, not numba-IR inlined ones (see :data:`._lanes.inner`).
 
 Subnormal numbers (``|x| < 2.2e-308``) are flushed to zero inside the kernel, on x86-64
 (the FTZ and DAZ bits of MXCSR, set on entry and restored on every return, per thread):
@@ -64,15 +65,25 @@ would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
 from __future__ import annotations
 
 import platform
-from typing import Any
 
 import numpy as np
 from llvmlite import ir
-from numba import carray, njit, types
+from numba import njit, types
 from numba.core import cgutils
 from numba.core.errors import NumbaError
 from numba.extending import intrinsic
 
+from ._lanes import (
+    FASTMATH,
+    LANES,
+    gather_rows,
+    inner,
+    mat,
+    pivot_row,
+    pivot_swap,
+    prefetch_block,
+    table,
+)
 from .terms import KernelTerms
 
 __all__ = ["emm_numba", "bytes_per_freq", "variant", "BUILD_ERRORS"]
@@ -81,19 +92,9 @@ __all__ = ["emm_numba", "bytes_per_freq", "variant", "BUILD_ERRORS"]
 #: LLVM do not support it: caught by :mod:`.emm`, which then falls back to numpy.
 BUILD_ERRORS = (NumbaError, RuntimeError)
 
-#: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
-#: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
-_FM = {"contract", "reassoc", "arcp"}
-
-#: The kernel's helpers: separate (cached) functions that LLVM inlines (``forceinline``:
-#: measured 3-5 % faster than leaving it to LLVM's cost model, at the same compile time).
-#: Not numba's ``inline="always"``: inlining at numba-IR level re-types the helper
-#: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
-#: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
-#: wrapper: they are called from compiled code only, and each wrapper cost compile time.
-#: (``no_cpython_wrapper`` is a numba target option its type stubs do not list.)
-_NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True}
-_inner = njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **_NO_WRAPPER)
+#: The kernel's helpers (its phases too) are the lane library's kind: separate cached
+#: functions that LLVM inlines (see :data:`._lanes.inner`).
+_inner = inner
 
 
 @_inner
@@ -172,11 +173,6 @@ def _lu_solve(A, B, m, nc, X):
 #: Blocks up to this size get the pivot-ratio rcond alone, as on the numpy path
 #: (``OPTIONS["small_r"]``): hidden ill-conditioning needs larger blocks.
 PROBE_R = 2
-
-#: Frequencies per block of :func:`_emm_lanes`.  Measured at r = 6 (n = 100, nf = 1000):
-#: 8 lanes 1.07 us per step and frequency, 16 lanes 0.88-0.95, 32 lanes 0.88-0.95 with
-#: twice the scratch; 16 keeps a block's working set (A, B, gathered rows) within L1/L2.
-LANES = 16
 
 
 #: Compile time of the kernel from a clean cache, s (``benchmarks/bench_compile.py``, to
@@ -278,7 +274,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
         raise ValueError(f"kernel specialisation {which} cannot run {need}")
     solve_start = (start_kind != "force") if which[0] else None
     end_force = (end_kind == "force") if which[1] else None
-    mats = _table(keep)
+    mats = table(keep)
     args = (mats, kind, idx, r, start, end, solve_start, end_force,
             track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
     shape = (n, nf) if own else (0, 0)
@@ -393,30 +389,6 @@ def run_all(fn, calls: list) -> None:
         job.result()
 
 
-@intrinsic
-def _prefetch(typingctx, arr, i):
-    """Hint the CPU to fetch the cache line of ``arr``'s flat element ``i`` (C order) into
-    L2; never faults.  ``llvm.prefetch.p0`` needs opaque pointers (LLVM >= 20, numba >=
-    0.62, as ``vibropower[fast]`` requires)."""
-    if not isinstance(arr, types.Array):
-        return None
-    sig = types.void(arr, types.intp)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fn = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-            "llvm.prefetch.p0")
-        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
-        # read, locality 2 (L2), data cache
-        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
 #: MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6) flags.
 FTZ_DAZ = 0x8040
 _X86 = platform.machine().lower() in ("x86_64", "amd64")
@@ -457,92 +429,6 @@ def fp_mode() -> int:
     return _fp_mode(-1)  # type: ignore[call-arg]  # an intrinsic: typed by numba
 
 
-def _table(mats: list) -> np.ndarray:
-    """The kernel's view of the chain's distinct matrices: per matrix its address and
-    shape, ``(n, 4)`` int64 (C-contiguous complex arrays, kept alive by the caller).
-
-    Not a ``numba.typed.List``: building one compiles its methods in every process,
-    which measured 60 MB of resident memory and ~0.5 s before the kernel ran.
-    """
-    out = np.empty((len(mats), 4), np.int64)
-    for i, m in enumerate(mats):
-        out[i, 0] = m.ctypes.data
-        out[i, 1:] = m.shape
-    return out
-
-
-@intrinsic
-def _void_ptr(typingctx, addr):
-    """The integer ``addr`` as a ``void*`` (for :func:`numba.carray`)."""
-    if not isinstance(addr, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-
-    return types.voidptr(addr), codegen
-
-
-@njit(cache=True, forceinline=True, **_NO_WRAPPER)
-def _mat(mats, i):
-    """Matrix ``i`` of :func:`_table`'s ``mats``: a ``(nf, d, d)`` complex C array view
-    of memory the caller owns (no reference counting, unlike a typed list's items)."""
-    return carray(_void_ptr(mats[i, 0]), (mats[i, 1], mats[i, 2], mats[i, 3]),
-                  np.complex128)
-
-
-#: Largest mobility size ``d`` whose next block is prefetched: a block is
-#: ``LANES * d^2 * 16`` bytes, and prefetching more than ~64 kB (r = 12: 147 kB) evicted
-#: the working set and measured slower (0.91 -> 1.0x the floor at r = 12).
-PREFETCH_D = 16
-
-
-@_inner
-def _prefetch_block(Y, f0, rows):
-    """Prefetch rows ``:rows`` of ``Y[f0:f0 + LANES]``, one hint per 64-byte line.
-
-    Issued for the next step while this one computes: a chain of distinct substructures
-    streams its mobilities from memory, and the hardware prefetcher restarts at every
-    step (measured: n = 100 distinct 0.87 -> 0.79x the floor, n = 1000 1.22 -> 0.97x).
-    """
-    nf, d = Y.shape[0], Y.shape[1]
-    if d > PREFETCH_D:
-        return
-    for f in range(f0, min(f0 + LANES, nf)):
-        a = f * d * d
-        for e in range(a, a + rows * d, 4):
-            _prefetch(Y, e)
-
-
-@_inner
-def _gather_rows(Y, fw, rows, Yr, Yi):
-    """Rows ``:rows`` of ``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost: one
-    strided read and two contiguous stores per element, measured 4x faster at 32 lanes
-    than reading each frequency's rows contiguously and storing with a stride)."""
-    d = Y.shape[1]
-    for i in range(rows):
-        for j in range(d):
-            for w in range(LANES):
-                z = Y[fw[w], i, j]
-                Yr[i, j, w] = z.real
-                Yi[i, j, w] = z.imag
-
-
-@_inner
-def _swap_rows(Xr, Xi, j, i, c0, c1, piv):
-    """Swap rows ``j`` and ``i`` (columns ``c0:c1``) on the lanes ``w`` with ``piv[w] == i``,
-    as selects, so the lane loop stays vectorised."""
-    for c in range(c0, c1):
-        for w in range(LANES):
-            s = piv[w] == i
-            a, b = Xr[j, c, w], Xr[i, c, w]
-            Xr[j, c, w] = b if s else a
-            Xr[i, c, w] = a if s else b
-            a, b = Xi[j, c, w], Xi[i, c, w]
-            Xi[j, c, w] = b if s else a
-            Xi[i, c, w] = a if s else b
-
-
 @_inner
 def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
@@ -551,7 +437,9 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     however large or small the matrix); ``X`` row ``i`` column ``c`` goes to
     ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U``.  ``plo, phi`` get the
     smallest and largest ``|pivot|`` per lane.  Returns the number of exactly zero pivots
-    (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch."""
+    (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch.  The pivoting is the
+    lane library's (:func:`._lanes.pivot_row`, :func:`._lanes.pivot_swap`), shared with
+    the tree kernel."""
     W = LANES
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
@@ -559,26 +447,10 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
         plo[w] = np.inf
         phi[w] = 0.0
     for j in range(m):
-        for w in range(W):
-            piv[w] = j
-            best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
-        for i in range(j + 1, m):
-            for w in range(W):
-                a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
-                if a > best[w]:
-                    best[w] = a
-                    piv[w] = i
+        pivot_row(Ar, Ai, j, m, piv, best)
         for w in range(W):
             zero += best[w] == 0.0
-        for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
-            need = 0
-            for w in range(W):
-                need += piv[w] == i
-            if need == 0:
-                continue
-            _swap_rows(Ar, Ai, j, i, j, m, piv)
-            _swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
-            # specialisation to compile, not two)
+        pivot_swap(Ar, Ai, Br, Bi, j, m, nc, piv)
         for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
             t = 1.0 / best[w]
             a = Ar[j, j, w] * t
@@ -665,6 +537,12 @@ def _guard_ratio(n1, n2, nv):
         return (np.sqrt(n1) + np.sqrt(n2)) / np.sqrt(nv)
     return np.inf if n1 + n2 > 0 else np.nan
 
+
+#: Largest mobility size ``d`` whose next block the chain kernel prefetches: a block is
+#: ``LANES * d^2 * 16`` bytes, and prefetching more than ~64 kB (r = 12: 147 kB) evicted
+#: the working set and measured slower (0.91 -> 1.0x the floor at r = 12).  The tree
+#: kernel prefetches parts of every size (the cap was measured on chains only).
+PREFETCH_D = 16
 
 #: The phases of :func:`_emm_lanes` (helpers too: see :data:`_inner`).
 _phase = _inner
@@ -771,7 +649,7 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
     W = LANES
     nc = ri + 1 if track else ri
     st = ri + 1
-    _gather_rows(Y, fw, ri, Yr, Yi)  # C (nA .. nX: the kernel's, free between steps)
+    gather_rows(Y, fw, ri, Yr, Yi)  # C (nA .. nX: the kernel's, free between steps)
     for w in range(W):
         nA[w] = 0.0
         nM[w] = 0.0
@@ -889,7 +767,7 @@ def _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, F
         ro = r[k + 1]
         o, o1 = off[k], off[k + 1]
         if shunts is not None and kind[k] == 2:
-            _shunt_forward(_mat(mats, idx[k]), fw, ri, o, o1, xoff[k], track, Xr, Xi, Fr, Fi,
+            _shunt_forward(mat(mats, idx[k]), fw, ri, o, o1, xoff[k], track, Xr, Xi, Fr, Fi,
                            sr, si, Tr, Ti)
             continue
         if kind[k] == 1:
@@ -1036,7 +914,7 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
             rc[f] = rcw[w]
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)
 def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, want_rc,
                robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
                Iv2, Ip, shunts, Meo, uo, f3, f2, f1, i1, c2, t1):
@@ -1073,15 +951,15 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
     for f0 in range(f_lo, nf, W):
         _lanes_of(f0, nf, fw, rcw)
         # -- backward sweep ---------------------------------------------------------------
-        _end_relation(_mat(mats, idx[last]), fw, end, end_force, track, r[last], re_, Mr, Mi,
+        _end_relation(mat(mats, idx[last]), fw, end, end_force, track, r[last], re_, Mr, Mi,
                       ur, ui)
         for k in range(first, -1, -1):
-            Y = _mat(mats, idx[k])
+            Y = mat(mats, idx[k])
             ri = r[k]
             ro = r[k + 1]
             if k > 0:  # the next step's block, while this one computes
-                Yn = _mat(mats, idx[k - 1])
-                _prefetch_block(Yn, f0, Yn.shape[1])
+                Yn = mat(mats, idx[k - 1])
+                prefetch_block(Yn, f0, Yn.shape[1], PREFETCH_D)
             if kind[k] == 1:  # series: M_e <- C + M_e
                 for i in range(ri):
                     for j in range(ri):
@@ -1155,7 +1033,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                         val = min(val, np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
                     rcw[w] = min(rcw[w], val)
             # M_e <- m11 - m12 G ; u <- m12 h
-            _gather_rows(Y, fw, ri, Yr, Yi)
+            gather_rows(Y, fw, ri, Yr, Yi)
             for i in range(ri):
                 for j in range(ri):
                     for w in range(W):
@@ -1197,19 +1075,19 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
         _forward(mats, idx, kind, r, off, xoff, end, end_force, track, fw, Xr, Xi, Fr, Fi, sr,
                  si, Pr, Pi, shunts)
         # -- velocities, last interface first ---------------------------------------------
-        _end_velocity(_mat(mats, idx[last]), fw, end, end_force, r[last], re_, off[last],
+        _end_velocity(mat(mats, idx[last]), fw, end, end_force, r[last], re_, off[last],
                       off[n], Fr, Fi, Vr, Vi)
         for k in range(n - 1, -1, -1):
-            Y = _mat(mats, idx[k])
+            Y = mat(mats, idx[k])
             ri = r[k]
             ro = r[k + 1]
             o, o1 = off[k], off[k + 1]
             if k > 0:
-                Yn = _mat(mats, idx[k - 1])
-                _prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1])
+                Yn = mat(mats, idx[k - 1])
+                prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1], PREFETCH_D)
             elif f0 + W < nf and first >= 0:  # the next block's first step
-                Yn = _mat(mats, idx[first])
-                _prefetch_block(Yn, f0 + W, Yn.shape[1])
+                Yn = mat(mats, idx[first])
+                prefetch_block(Yn, f0 + W, Yn.shape[1], PREFETCH_D)
             if kind[k] == 2:  # shunt: V_k = -V_(k+1)
                 for i in range(ri):
                     for w in range(W):
@@ -1231,7 +1109,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                         Vi[o + i, w] = si[w]
                 continue
             # V_k = a - b with a = m11 F_k, b = m12 F_(k+1)
-            _gather_rows(Y, fw, ri, Yr, Yi)
+            gather_rows(Y, fw, ri, Yr, Yi)
             for w in range(W):
                 nA[w] = 0.0  # |a|^2, |b|^2, |a - b|^2
                 nB[w] = 0.0
@@ -1272,7 +1150,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
             if not anyc:
                 continue
             # the other side, V_k = m21' F_(k-1) - m22' F_k of S_(k-1), where it cancels
-            P = _mat(mats, idx[k - 1])
+            P = mat(mats, idx[k - 1])
             rp = r[k - 1]
             op = off[k - 1]
             for w in range(W):

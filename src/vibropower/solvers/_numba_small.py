@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._numba import _mat, _prefetch
+from ._lanes import FASTMATH, LANES, gather_rows, mat, pivot_row, pivot_swap, prefetch_block, table
 
-__all__ = ["schur_batch", "tree_batch", "audit_batch", "is_cached", "COMPILE_SECONDS"]
+#: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's)
+__all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
 
 #: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (to
 #: the first result of a fresh process, ``benchmarks/bench_compile.py``: 10.5-13.5 on this
@@ -158,23 +159,18 @@ def schur_batch(A, B, C, extra, probe):
 
 
 # -- the whole tree recursion of mobility parts ---------------------------------------
-# Parts outside, a block of LANES frequencies inside, with the chain kernel's layout
-# (:mod:`._numba`): every quantity of a block is held as real and imaginary scratch whose
-# last, contiguous axis is the frequency lane, each complex operation a short loop over
-# the lanes that the compiler vectorises, pivot row swaps as selects over the lanes.  A
-# part's mobility is gathered into that layout once per sweep; padded lanes of the last
+# Parts outside, a block of LANES frequencies inside, on the chain kernel's lane library
+# (:mod:`._lanes`: its layout, gather, prefetch and pivoting): every quantity of a block
+# is held as real and imaginary scratch whose last, contiguous axis is the frequency
+# lane.  A part's mobility is gathered into that layout once per sweep; padded lanes of the last
 # block repeat its last frequency (so no lane sees a spurious zero pivot).
 
-_FM = {"contract", "reassoc", "arcp"}  # as the chain kernel: no nnan / ninf
-_tj = njit(cache=True, error_model="numpy", fastmath=_FM, nogil=True)  # workers: threads
+_tj = njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)  # workers: threads
 # helpers as separate cached functions (LLVM inlines them): numba's inline="always" re-typed
 # _solve_lanes at both call sites and doubled the kernel's compile (19 -> 10 s, same speed;
 # forceinline, as the chain kernel, measured no faster here and ~2 s more to compile)
-_inl = njit(cache=True, error_model="numpy", fastmath=_FM)
+_inl = njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 _tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as numpy
-
-#: Frequencies per block of :func:`tree_batch` (the chain kernel's width).
-LANES = 16
 
 
 @_inl
@@ -182,7 +178,13 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
     """``X = A^-1 B`` (``r x r``, ``r x m``) on every lane, lowering ``rcb`` to the
     estimate of :func:`schur_batch` (pivot ratio, probe ``pr + i pi``, ``||B|| / ((||A||
     + ex) ||X||)``); False if one lane's ``A`` is exactly singular.  ``A`` and ``B`` are
-    overwritten (``B``'s column ``m`` holds the probe); ``T``: lane scratch (8 rows)."""
+    overwritten (``B``'s column ``m`` holds the probe); ``T``: lane scratch (8 rows).
+
+    The pivoting is the chain kernel's (:func:`._lanes.pivot_row`, ``pivot_swap``); the
+    elimination is this kernel's own: it keeps its multipliers in ``A``'s lower part and
+    ``1 / U_jj`` on its diagonal (the chain's recomputes ``1 / U_jj`` and keeps ``U`` for
+    its probe), and the two LUs' round-off differs, which each kernel's results are held
+    to bit for bit."""
     W = LANES
     na, nb, best, ivr, ivi, pmin, pmax, xp = T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7]
     pn = 0.0
@@ -204,40 +206,9 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
         for w in range(W):
             Br[i, m, w] = pr[i]
             Bi[i, m, w] = pi[i]
-    for j in range(r):  # LU with partial pivoting (|re| + |im| ranking, first maximum)
-        for w in range(W):
-            best[w] = -1.0
-            piv[w] = j
-        for i in range(j, r):
-            for w in range(W):
-                a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
-                if a > best[w]:
-                    best[w] = a
-                    piv[w] = i
-        for i in range(j + 1, r):  # swap rows j and i on the lanes that pivot on i
-            need = 0
-            for w in range(W):
-                need += piv[w] == i
-            if need == 0:
-                continue
-            for c in range(j, r):
-                for w in range(W):
-                    s = piv[w] == i
-                    a, b = Ar[j, c, w], Ar[i, c, w]
-                    Ar[j, c, w] = b if s else a
-                    Ar[i, c, w] = a if s else b
-                    a, b = Ai[j, c, w], Ai[i, c, w]
-                    Ai[j, c, w] = b if s else a
-                    Ai[i, c, w] = a if s else b
-            for c in range(m + 1):
-                for w in range(W):
-                    s = piv[w] == i
-                    a, b = Br[j, c, w], Br[i, c, w]
-                    Br[j, c, w] = b if s else a
-                    Br[i, c, w] = a if s else b
-                    a, b = Bi[j, c, w], Bi[i, c, w]
-                    Bi[j, c, w] = b if s else a
-                    Bi[i, c, w] = a if s else b
+    for j in range(r):  # LU with the lane library's partial pivoting
+        pivot_row(Ar, Ai, j, r, piv, best)
+        pivot_swap(Ar, Ai, Br, Bi, j, r, m + 1, piv)
         zero = 0
         for w in range(W):  # 1 / U_jj, scaled by |re| + |im| first (no square of it
             # to under- or overflow, however small or large the matrix)
@@ -299,27 +270,6 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
     return True
 
 
-@_inl
-def _prefetch_block(Y, f0):
-    """Hint the CPU to fetch ``Y[f0:f0 + LANES]`` (one hint per 64-byte line): issued for
-    the next part while this one computes, as the chain kernel does."""
-    nf, d = Y.shape[0], Y.shape[1]
-    for e in range(f0 * d * d, min(f0 + LANES, nf) * d * d, 4):
-        _prefetch(Y, e)
-
-
-@_inl
-def _gather(Y, fw, Yr, Yi):
-    """``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost)."""
-    d = Y.shape[1]
-    for i in range(d):
-        for j in range(d):
-            for w in range(LANES):
-                z = Y[fw[w], i, j]
-                Yr[i, j, w] = z.real
-                Yi[i, j, w] = z.imag
-
-
 @_tj
 def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres,
                bptr, bif, bstart, rif, cptr, cidx, clp, clocal, plp, plocal,
@@ -327,7 +277,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
                probes, rmax, F, V, rc, absorbed, err):
     """The tree recursion of :mod:`.tree` for parts that are all mobilities.
 
-    ``mats``: the distinct mobilities as :func:`._numba._table`'s address table, part
+    ``mats``: the distinct mobilities as :func:`._lanes.table`'s address table, part
     ``p``'s at row ``midx[p]``.  ``post``: parts leaves first (its reverse is the pre-order
     of the forward sweep).  Per part ``p`` its local parent-interface DOFs
     ``iidx[iptr[p]:iptr[p+1]]``, loaded DOFs ``Lidx[..]`` (child-interface blocks
@@ -384,10 +334,11 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
         # -- backward: leaves first -------------------------------------------------
         for t in range(n):
             p = post[t]
-            Y = _mat(mats, midx[p])
+            Y = mat(mats, midx[p])
             off = moff[p]
             if t + 1 < n:
-                _prefetch_block(_mat(mats, midx[post[t + 1]]), f0)
+                Yn = mat(mats, midx[post[t + 1]])
+                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1])  # every size
             for q in range(bptr[p], bptr[p + 1]):  # subtrees in parallel at interface j
                 j = bif[q]
                 r = rif[j]
@@ -474,7 +425,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             e0, ne = eptr[p], eptr[p + 1] - eptr[p]
             me, uu, x0 = sMe[p], su[p], sX[p]
-            _gather(Y, fw, Yr, Yi)
+            gather_rows(Y, fw, Y.shape[1], Yr, Yi)
             for c in range(ne):  # the known forces
                 for w in range(W):
                     z = F[fw[w], off + eidx[e0 + c]]
@@ -586,15 +537,16 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
         # -- forward: forces from the roots down, then velocities ---------------------
         for t in range(n - 1, -1, -1):
             p = post[t]
-            Y = _mat(mats, midx[p])
+            Y = mat(mats, midx[p])
             nt = Y.shape[1]
             if t > 0:
-                _prefetch_block(_mat(mats, midx[post[t - 1]]), f0)
+                Yn = mat(mats, midx[post[t - 1]])
+                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1])
             off = moff[p]
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             x0 = sX[p]
-            _gather(Y, fw, Yr, Yi)
+            gather_rows(Y, fw, Y.shape[1], Yr, Yi)
             for a in range(nt):  # parent-interface and known forces (the rest overwritten)
                 for w in range(W):
                     z = F[fw[w], off + a]

@@ -442,7 +442,7 @@ def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
     """The whole recursion in ``chosen``'s compiled kernel (all parts mobilities)."""
     small, chain = chosen.small(), chosen.chain()
     assert small is not None and chain is not None  # chosen: the kernels import
-    tree_batch, _table = small.tree_batch, chain._table
+    tree_batch, table = small.tree_batch, small.table
     chosen.announce(small)
 
     # read through an address table, as the chain kernel's (not a numba typed List: its
@@ -467,7 +467,7 @@ def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
     run_all = chain.run_all
     calls = []
     for i, (lo, hi) in enumerate(ranges):
-        part = _table([m[lo:hi] for m in mats])
+        part = table([m[lo:hi] for m in mats])
         kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
         calls.append(((part, midx), dict(kw, F=F[lo:hi], V=V[lo:hi], rc=rc[lo:hi],
                                          absorbed=own[lo:hi], err=errs[i])))

@@ -15,8 +15,8 @@ of the solver modules runs that part):
     ``split(nf, workers)`` and ``run_all(fn, calls)`` (the thread pool).
 ``small()``
     Batched small solves: ``schur_batch(A, B, C, extra, probe)`` (``X = A^-1 B``,
-    ``P = C X``, rcond), ``tree_batch`` (a tree's whole recursion) and ``audit_batch``
-    (its audit terms).
+    ``P = C X``, rcond), ``tree_batch`` (a tree's whole recursion; its parts' matrices
+    handed over as ``table(mats)`` makes them) and ``audit_batch`` (its audit terms).
 ``audit()``
     The chain audit's passes over the kernel's audit terms: ``audit(...)``,
     ``interface_norms(...)``, ``work(n, nf, calls)``, ``is_cached()``.

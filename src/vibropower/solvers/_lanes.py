@@ -1,0 +1,194 @@
+"""The lane library of the compiled kernels: the chain's (:mod:`._numba`) and the tree's
+(:mod:`._numba_small`) run the same layout on the same helpers, kept here once.
+
+A kernel runs a block of :data:`LANES` frequencies at a time; inside a block every
+quantity is held as real and imaginary scratch arrays whose last, contiguous axis is the
+frequency lane, so each complex operation is a short loop over the lanes that the compiler
+vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobility,
+frequency-first ``(nf, d, d)``, is read through an address table (:func:`table`,
+:func:`mat`), prefetched a block ahead (:func:`prefetch_block`) and gathered into that
+layout (:func:`gather_rows`); :func:`pivot_row` and :func:`pivot_swap` are the partial
+pivoting of both kernels' lane LUs.
+
+Numba's on-disk cache keys a kernel by its own source file only: an edit here does not
+invalidate the cached kernels that inline these helpers.  Clear the cache (``__pycache__``
+or ``NUMBA_CACHE_DIR``) after changing this module, or touch :mod:`._numba` and
+:mod:`._numba_small`.
+
+This module imports numba, so it is only ever imported lazily (never by ``import
+vibropower``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+__all__ = ["LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
+           "prefetch_block", "gather_rows", "swap_rows", "pivot_row", "pivot_swap", "table",
+           "mat"]
+
+#: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
+#: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
+FASTMATH = {"contract", "reassoc", "arcp"}
+
+#: The kernels' helpers: separate (cached) functions that LLVM inlines (``forceinline``:
+#: measured 3-5 % faster than leaving it to LLVM's cost model, at the same compile time).
+#: Not numba's ``inline="always"``: inlining at numba-IR level re-types the helper
+#: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
+#: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
+#: wrapper: they are called from compiled code only, and each wrapper cost compile time.
+#: (``no_cpython_wrapper`` is a numba target option its type stubs do not list.)
+NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True}
+inner = njit(cache=True, error_model="numpy", fastmath=FASTMATH, forceinline=True,
+             **NO_WRAPPER)
+
+#: Frequencies per block of both kernels.  Measured on the chain's at r = 6 (n = 100,
+#: nf = 1000): 8 lanes 1.07 us per step and frequency, 16 lanes 0.88-0.95, 32 lanes 0.88-0.95 with
+#: twice the scratch; 16 keeps a block's working set (A, B, gathered rows) within L1/L2.
+LANES = 16
+
+
+@intrinsic
+def prefetch(typingctx, arr, i):
+    """Hint the CPU to fetch the cache line of ``arr``'s flat element ``i`` (C order) into
+    L2; never faults.  ``llvm.prefetch.p0`` needs opaque pointers (LLVM >= 20, numba >=
+    0.62, as ``vibropower[fast]`` requires)."""
+    if not isinstance(arr, types.Array):
+        return None
+    sig = types.void(arr, types.intp)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+            "llvm.prefetch.p0")
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+        # read, locality 2 (L2), data cache
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 2), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def table(mats: list) -> np.ndarray:
+    """A kernel's view of its distinct matrices: per matrix its address and
+    shape, ``(n, 4)`` int64 (C-contiguous complex arrays, kept alive by the caller).
+
+    Not a ``numba.typed.List``: building one compiles its methods in every process,
+    which measured 60 MB of resident memory and ~0.5 s before the kernel ran.
+    """
+    out = np.empty((len(mats), 4), np.int64)
+    for i, m in enumerate(mats):
+        out[i, 0] = m.ctypes.data
+        out[i, 1:] = m.shape
+    return out
+
+
+@intrinsic
+def _void_ptr(typingctx, addr):
+    """The integer ``addr`` as a ``void*`` (for :func:`numba.carray`)."""
+    if not isinstance(addr, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(addr), codegen
+
+
+@njit(cache=True, forceinline=True, **NO_WRAPPER)
+def mat(mats, i):
+    """Matrix ``i`` of :func:`table`'s ``mats``: a ``(nf, d, d)`` complex C array view
+    of memory the caller owns (no reference counting, unlike a typed list's items)."""
+    return carray(_void_ptr(mats[i, 0]), (mats[i, 1], mats[i, 2], mats[i, 3]),
+                  np.complex128)
+
+
+@inner
+def prefetch_block(Y, f0, rows, dmax):
+    """Prefetch rows ``:rows`` of ``Y[f0:f0 + LANES]``, one hint per 64-byte line; no
+    hint where ``Y``'s size ``d`` exceeds ``dmax`` (the chain kernel's
+    ``_numba.PREFETCH_D``; the tree kernel's is ``d``: parts of every size).
+
+    Issued for the next step while this one computes: a chain of distinct substructures
+    streams its mobilities from memory, and the hardware prefetcher restarts at every
+    step (measured: n = 100 distinct 0.87 -> 0.79x the floor, n = 1000 1.22 -> 0.97x).
+    """
+    nf, d = Y.shape[0], Y.shape[1]
+    if d > dmax:
+        return
+    for f in range(f0, min(f0 + LANES, nf)):
+        a = f * d * d
+        for e in range(a, a + rows * d, 4):
+            prefetch(Y, e)
+
+
+@inner
+def gather_rows(Y, fw, rows, Yr, Yi):
+    """Rows ``:rows`` of ``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost: one
+    strided read and two contiguous stores per element, measured 4x faster at 32 lanes
+    than reading each frequency's rows contiguously and storing with a stride)."""
+    d = Y.shape[1]
+    for i in range(rows):
+        for j in range(d):
+            for w in range(LANES):
+                z = Y[fw[w], i, j]
+                Yr[i, j, w] = z.real
+                Yi[i, j, w] = z.imag
+
+
+@inner
+def swap_rows(Xr, Xi, j, i, c0, c1, piv):
+    """Swap rows ``j`` and ``i`` (columns ``c0:c1``) on the lanes ``w`` with ``piv[w] == i``,
+    as selects, so the lane loop stays vectorised."""
+    for c in range(c0, c1):
+        for w in range(LANES):
+            s = piv[w] == i
+            a, b = Xr[j, c, w], Xr[i, c, w]
+            Xr[j, c, w] = b if s else a
+            Xr[i, c, w] = a if s else b
+            a, b = Xi[j, c, w], Xi[i, c, w]
+            Xi[j, c, w] = b if s else a
+            Xi[i, c, w] = a if s else b
+
+
+@inner
+def pivot_row(Ar, Ai, j, m, piv, best):
+    """Column ``j``'s pivot on every lane: ``piv[w]`` gets the row ``>= j`` of ``A[:m, j]``
+    whose ``|re| + |im|`` is largest (the first such, as LAPACK's ``izamax``) and
+    ``best[w]`` that magnitude (0: exactly singular)."""
+    for w in range(LANES):
+        piv[w] = j
+        best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
+    for i in range(j + 1, m):
+        for w in range(LANES):
+            a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
+            if a > best[w]:
+                best[w] = a
+                piv[w] = i
+
+
+@inner
+def pivot_swap(Ar, Ai, Br, Bi, j, m, nc, piv):
+    """Swap rows ``j`` and ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns
+    ``:nc``) on the lanes that pivot, as selects (only rows that some lane pivots on).
+
+    With :func:`pivot_row`, the partial pivoting of both kernels' lane LUs; the elimination
+    is each kernel's own, whose round-off its results are tested with bit for bit."""
+    for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
+        need = 0
+        for w in range(LANES):
+            need += piv[w] == i
+        if need == 0:
+            continue
+        swap_rows(Ar, Ai, j, i, j, m, piv)
+        swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
+        # specialisation to compile, not two)
