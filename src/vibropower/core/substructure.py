@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from . import providers
+from ._docs import SUBSTRUCTURE, documented
 from .dofs import check_printable
 from .errors import InputError, NotApplicableError, UncertaintyError, VibropowerError
 from .frequency import as_omega
@@ -43,19 +44,9 @@ class Model(Protocol):
 
     name: str
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Evaluate the model on ``omega`` (rad/s, shape ``(nf,)``).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Evaluate the model on ``omega`` (rad/s, shape ``(nf,)``)."""
         ...
 
 

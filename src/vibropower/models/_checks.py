@@ -36,3 +36,8 @@ def scalar(arr: np.ndarray, model: str, field: str) -> float:
     if np.ndim(arr) != 0:
         raise InputError(f"{model}: {field} must be one number, got shape {np.shape(arr)}")
     return float(arr)
+
+
+def positive_scalar(value, model: str, field: str, allow_zero: bool = False) -> float:
+    """One finite number > 0 (or >= 0): :func:`positive` and :func:`scalar` in one."""
+    return scalar(positive(value, model, field, allow_zero), model, field)

@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
 from ..core.substructure import Substructure, _is_count, unique_labels
 from ._checks import loss_factor, positive
@@ -304,18 +305,9 @@ class Beam:
             freqs = np.concatenate([[0.0, 0.0], freqs])
         return shapes, freqs
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
         """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), the paper's eq. (43e)/(45).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
         """
         where = self._where()
         m, _ = self.mass_and_omega1()
@@ -373,6 +365,7 @@ class Beam:
             el = np.column_stack([np.zeros(xs.size), pitch, el])
         return el
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the mobility with respect to the beam's own parameters.
 
@@ -381,20 +374,7 @@ class Beam:
         ``Omega_p``; the section enters through ``m = rho A L`` and ``omega1 = b_1^2
         sqrt(E I / (rho A)) / L^2``; a terminal position moves its row of shapes by
         ``phi'(xi) / L`` (``phi''(xi) / L^2`` for a slope); the length moves every
-        ``xi = x / L``.  The mode count is held (``n_modes`` is an integer).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        ``xi = x / L``.  The mode count is held (``n_modes`` is an integer)."""
         where = self._where()
         names = choose(params, self.parameter_names(), where)
         sub = self.substructure(omega)  # validates every field

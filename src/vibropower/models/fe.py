@@ -63,6 +63,7 @@ import numpy as np
 if TYPE_CHECKING:
     import scipy.sparse as sp
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError, NumericalWarning
 from ..core.substructure import Substructure
 from ._checks import loss_factor as _loss_factor
@@ -652,19 +653,9 @@ class FEModel:
         return np.sqrt(self.reduce().eigenvalues)
 
     # -- evaluation ---------------------------------------------------------------------------
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Terminal mobility on ``omega`` (rad/s, shape ``(nf,)``), labelled by the DOFs.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Terminal mobility on ``omega`` (rad/s, shape ``(nf,)``), labelled by the DOFs."""
         from ..core.frequency import as_omega
 
         where = self._where()
@@ -736,26 +727,14 @@ class FEModel:
             return ()
         return ("loss_factor",)
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivative of the modal mobility with respect to the structural loss factor.
 
         With ``c = 1 + j eta``, each kept mode's ``g = j w / (lambda c - w^2 + j w c_p)``
         gives ``dg/deta = -g j lambda / (lambda c - w^2 + j w c_p)``, and the residual
         ``j w (R0 / c + (w^2 R1 - j w D) / c^2)`` gives ``j w (-j R0 / c^2 - 2 j (w^2 R1 -
-        j w D) / c^3)``; the reduction (modes, residuals) does not depend on ``eta``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        j w D) / c^3)``; the reduction (modes, residuals) does not depend on ``eta``."""
         from ._derivatives import choose
 
         names = choose(params, self.parameter_names(), self._where())

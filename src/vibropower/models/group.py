@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError, InterfaceError, NotApplicableError
 from ..core.frequency import as_omega
 from ..core.limits import model_terminals
@@ -47,19 +48,9 @@ class Group:
         known = [p for p in parts if p is not None]
         return sum(known) if len(known) == len(parts) else None
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Block-diagonal series, mobility or impedance form on ``omega`` (rad/s)."""
         if isinstance(self.parts, (str, bytes)) or not hasattr(self.parts, "__len__"):
             raise InputError(
                 f"group {self.name!r}: parts must be a sequence of models, got "
@@ -112,25 +103,13 @@ class Group:
         from its ``parameter_names``); a part given as a Substructure has none."""
         return tuple(n for j, p in enumerate(self.parts) for n in _part_names(p, j))
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the group's stored matrix with respect to its parts' parameters.
 
         The part's derivative (:meth:`derivatives` of its model) in the part's block,
         converted to the group's form when the part stores the other one
-        (``dY = -Y dZ Y``, ``dZ = -Z dY Z``); zero elsewhere.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dM/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        (``dY = -Y dZ Y``, ``dZ = -Z dY Z``); zero elsewhere."""
         names = choose(params, self.parameter_names(), f"group {self.name!r}")
         group = self.substructure(omega)
         w = group.omega

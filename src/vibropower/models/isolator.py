@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
@@ -85,19 +86,9 @@ class IsolatorSet:
         kstar = np.broadcast_to(K * (1 + 1j * eta), (n,)).copy()
         return kstar, np.broadcast_to(M, (n,)).astype(float)
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series, mobility or impedance form on ``omega`` (rad/s, shape ``(nf,)``).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Series, mobility or impedance form on ``omega`` (rad/s, shape ``(nf,)``)."""
         w = as_omega(omega, f"isolator set {self.name!r}: omega")[:, None]
         kstar, M = self.parameters()
         n = kstar.size
@@ -135,6 +126,7 @@ class IsolatorSet:
                                         strict=True) if m > 0]
         return tuple(names)
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the stored matrix with respect to the set's own parameters.
 
@@ -143,21 +135,7 @@ class IsolatorSet:
         the isolators for a shared scalar): massless, ``dC/dK* = -C / K*``; with masses,
         ``d m11 / dK* = -j w / (2 K*^2)`` and ``d m12 / dM = -m12 / M``; mixed, the
         condensed impedance's ``d cross / dk2 = 2 k2 (k2 - M w^2) / (2 k2 - M w^2)^2``
-        (``k2 = 2 K*``) and ``d cross / dM = k2^2 w^2 / (2 k2 - M w^2)^2``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
-            :meth:`substructure` stores (same form), per unit of the parameter.
-        """
+        (``k2 = 2 K*``) and ``d cross / dM = k2^2 w^2 / (2 k2 - M w^2)^2``."""
         names = choose(params, self.parameter_names(), f"isolator set {self.name!r}")
         sub = self.substructure(omega)
         w = np.asarray(sub.omega, dtype=float)[:, None]

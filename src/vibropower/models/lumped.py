@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
-from ._checks import loss_factor, positive, scalar
+from ._checks import loss_factor, positive_scalar, scalar
 from ._derivatives import choose
 
 __all__ = ["Mass", "Spring", "Damper"]
@@ -58,21 +59,11 @@ class Mass:
     ports: int = 1
     name: str = "mass"
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
         where = f"mass {self.name!r}"
-        m = scalar(positive(self.mass, where, "mass"), where, "mass")
+        m = positive_scalar(self.mass, where, "mass")
         p = _ports(self.ports, where)
         w = as_omega(omega, f"{where}: omega")
         y = np.ones((w.size, p, p)) / (1j * w * m)[:, None, None]
@@ -82,22 +73,9 @@ class Mass:
         """What :meth:`derivatives` differentiates: ``("mass",)``."""
         return ("mass",)
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
-        """Derivative of the mobility with respect to ``mass``: ``dY/dm = -Y / m``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Which of ``"mass"`` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
-            :meth:`substructure` stores (same form), per unit of the parameter.
-        """
+        """Derivative of the mobility with respect to ``mass``: ``dY/dm = -Y / m``."""
         sub = self.substructure(omega)
         choose(params, self.parameter_names(), f"mass {self.name!r}")
         return {"mass": -sub.matrix / float(self.mass)}
@@ -151,28 +129,17 @@ class Spring:
             Complex, shape ``(nf,)``.
         """
         where = f"spring {self.name!r}"
-        K = scalar(positive(self.stiffness, where, "stiffness", allow_zero=True), where,
-                   "stiffness")
+        K = positive_scalar(self.stiffness, where, "stiffness", allow_zero=True)
         eta = scalar(loss_factor(self.loss_factor, where), where, "loss_factor")
-        c = scalar(positive(self.damping, where, "damping", allow_zero=True), where, "damping")
+        c = positive_scalar(self.damping, where, "damping", allow_zero=True)
         if K == 0 and c == 0:
             raise InputError(f"{where}: stiffness and damping cannot both be zero")
         w = as_omega(omega, f"{where}: omega")
         return 1j * w / (K * (1 + 1j * eta) + 1j * w * c)
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
         p = _ports(self.ports, f"spring {self.name!r}")
         c = self.compliance(omega)[:, None, None]
         if p == 2:
@@ -183,25 +150,12 @@ class Spring:
         """What :meth:`derivatives` differentiates."""
         return ("stiffness", "loss_factor", "damping")
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the compliance (or grounded mobility) ``C = j w / (K* + j w c)``.
 
         ``dC/dK = -C^2 (1 + j eta) / (j w)``, ``dC/deta = -C^2 j K / (j w)``,
-        ``dC/dc = -C^2``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Which of ``"stiffness"``, ``"loss_factor"``, ``"damping"`` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
-            :meth:`substructure` stores (same form), per unit of the parameter.
-        """
+        ``dC/dc = -C^2``."""
         where = f"spring {self.name!r}"
         names = choose(params, self.parameter_names(), where)
         c = self.substructure(omega).matrix  # (nf, 1, 1) or (nf, 1, 1) series
@@ -239,21 +193,11 @@ class Damper:
     ports: int = 2
     name: str = "damper"
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Series (``ports=2``) or mobility (``ports=1``) form on ``omega``."""
         where = f"damper {self.name!r}"
-        c = scalar(positive(self.damping, where, "damping"), where, "damping")
+        c = positive_scalar(self.damping, where, "damping")
         as_omega(omega, f"{where}: omega")  # named as the damper, not as the spring below
         return Spring(0.0, damping=c, ports=self.ports, name=self.name).substructure(omega)
 
@@ -261,22 +205,9 @@ class Damper:
         """What :meth:`derivatives` differentiates: ``("damping",)``."""
         return ("damping",)
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
-        """Derivative of the compliance ``1 / c`` (or grounded mobility): ``-1 / c^2``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Which of ``"damping"`` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dM/dp}``, each ``(nf, n, n)`` complex: the derivative of the matrix
-            :meth:`substructure` stores (same form), per unit of the parameter.
-        """
+        """Derivative of the compliance ``1 / c`` (or grounded mobility): ``-1 / c^2``."""
         c = self.substructure(omega).matrix
         choose(params, self.parameter_names(), f"damper {self.name!r}")
         return {"damping": -c * c}

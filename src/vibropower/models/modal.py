@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure
@@ -157,19 +158,9 @@ class ModalSubstructure:
     name: str = "modal substructure"
     dofs: Sequence[str] | None = None
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
         where = f"modal substructure {self.name!r}"
         omega = as_omega(omega, f"{where}: omega")
         try:
@@ -212,24 +203,12 @@ class ModalSubstructure:
                      + element_names("damping_ratios", self.damping_ratios)
                      + element_names("loss_factor", self.loss_factor))
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the mobility with respect to the modal parameters.
 
         A parameter of mode ``p`` gives ``phi_p phi_p^T dg_p`` (see
-        :func:`modal_term_derivatives`); a scalar shared by all modes the sum over them.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        :func:`modal_term_derivatives`); a scalar shared by all modes the sum over them."""
         where = f"modal substructure {self.name!r}"
         names = choose(params, self.parameter_names(), where)
         sub = self.substructure(omega)  # validates every field

@@ -14,10 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError, ModelFileError, NumericalWarning
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure, _is_count, unique_labels
-from ._checks import loss_factor, positive, scalar
+from ._checks import loss_factor, positive_scalar, scalar
 from ._derivatives import choose
 from .modal import modal_mobility
 
@@ -231,7 +232,7 @@ class Plate:
 
     def _sizes(self) -> tuple[float, float, float]:
         where = self._where()
-        return tuple(scalar(positive(v, where, k), where, k) for k, v in  # type: ignore[return-value]
+        return tuple(positive_scalar(v, where, k) for k, v in  # type: ignore[return-value]
                      (("lx", self.lx), ("ly", self.ly), ("thickness", self.thickness)))
 
     @property
@@ -239,8 +240,7 @@ class Plate:
         """``D = E h^3 / (12 (1 - nu^2))``, N m."""
         where = self._where()
         _, _, h = self._sizes()
-        E = scalar(positive(self.youngs_modulus, where, "youngs_modulus"), where,
-                   "youngs_modulus")
+        E = positive_scalar(self.youngs_modulus, where, "youngs_modulus")
         try:
             if isinstance(self.poisson, bool | str | bytes):
                 raise TypeError
@@ -261,7 +261,7 @@ class Plate:
         """Mass per area ``m'' = rho h``, kg m^-2."""
         where = self._where()
         _, _, h = self._sizes()
-        rho = scalar(positive(self.density, where, "density"), where, "density")
+        rho = positive_scalar(self.density, where, "density")
         return float(np.float64(rho) * h)
 
     @property
@@ -494,19 +494,9 @@ class Plate:
         return 0.5 * (R0 + R0.T), 0.5 * (R1 + R1.T)
 
     # -- evaluation ---------------------------------------------------------------------
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), labelled ``w@(x y)``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``), labelled ``w@(x y)``."""
         where = self._where()
         w = as_omega(omega, f"{where}: omega")
         eta = float(scalar(loss_factor(self.loss_factor, where), where, "loss_factor"))
@@ -553,6 +543,7 @@ class Plate:
         terminal positions: they move the residual series, left to a difference)."""
         return ("youngs_modulus", "density", "thickness", "poisson", "loss_factor")
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the mobility, the kept modes held (as for a fixed ``n_modes``).
 
@@ -562,20 +553,7 @@ class Plate:
         D`` and ``R1 ~ rho h / D^2`` with ``D = E h^3 / (12 (1 - nu^2))``; so
         ``d ln(phi phi^T, Omega^2, R0, R1)`` is ``(0, 1, -1, -2) / E`` for ``E``,
         ``(-1, -1, 0, 1) / rho``, ``(-1, 2, -3, -5) / h`` and ``(0, 1, -1, -2) q`` for
-        ``nu`` (``q = 2 nu / (1 - nu^2)``).  ``eta`` enters through ``c`` alone.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        ``nu`` (``q = 2 nu / (1 - nu^2)``).  ``eta`` enters through ``c`` alone."""
         where = self._where()
         names = choose(params, self.parameter_names(), where)
         sub = self.substructure(omega)  # validates every field (and warns as it does)

@@ -7,10 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
 from ..core.frequency import as_omega
 from ..core.substructure import Substructure, unique_labels
-from ._checks import positive, scalar
+from ._checks import positive_scalar
 from ._derivatives import choose
 
 __all__ = ["RigidBody", "Terminal", "inertia_tensor"]
@@ -195,7 +196,7 @@ class RigidBody:
     def static_mobility(self) -> np.ndarray:
         """Frequency-independent part ``G M6^-1 G^T`` (``Y = that / (j omega)``)."""
         where = f"rigid body {self.name!r}"
-        m = scalar(positive(self.mass, where, "mass"), where, "mass")
+        m = positive_scalar(self.mass, where, "mass")
         try:
             if np.iscomplexobj(self.inertia):  # the cast would keep the real part, silently
                 raise TypeError
@@ -229,19 +230,9 @@ class RigidBody:
         M6[3:, 3:] = J
         return G @ np.linalg.solve(M6, G.T)
 
+    @documented(SUBSTRUCTURE)
     def substructure(self, omega: np.ndarray) -> Substructure:
-        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``).
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-
-        Returns
-        -------
-        Substructure
-            Its matrices on ``omega``, frequency first: ``(nf, n, n)``.
-        """
+        """Mobility form on ``omega`` (rad/s, shape ``(nf,)``)."""
         w = as_omega(omega, f"rigid body {self.name!r}: omega")
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]
@@ -265,25 +256,13 @@ class RigidBody:
                     names += [f"{side}[{k}].position[{c}]" for c in range(3)]
         return tuple(names)
 
+    @documented(DERIVATIVES)
     def derivatives(self, omega: np.ndarray, params=None) -> dict[str, np.ndarray]:
         """Derivatives of the mobility ``Y = G M6^-1 G^T / (j w)``.
 
         ``dY = -G M6^-1 dM6 M6^-1 G^T / (j w)`` for the mass and the inertia entries;
         a terminal's participation row ``g = [u, rho x u]`` moves with its position as
-        ``dg/drho_c = [0, e_c x u]``, so ``dY = (dG M6^-1 G^T + G M6^-1 dG^T) / (j w)``.
-
-        Parameters
-        ----------
-        omega : array_like
-            Angular frequencies, rad/s, shape ``(nf,)``.
-        params : str or sequence of str, optional
-            Names from :meth:`parameter_names` (default all).
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``{name: dY/dp}``, each ``(nf, n, n)`` complex, per unit of the parameter.
-        """
+        ``dg/drho_c = [0, e_c x u]``, so ``dY = (dG M6^-1 G^T + G M6^-1 dG^T) / (j w)``."""
         where = f"rigid body {self.name!r}"
         names = choose(params, self.parameter_names(), where)
         w = as_omega(omega, f"{where}: omega")
