@@ -12,6 +12,7 @@ from ..core.conventions import power
 from ..core.dofs import format_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
+from ._exports import Exports
 from .uncertain import Uncertain
 
 if TYPE_CHECKING:
@@ -21,7 +22,7 @@ __all__ = ["AssemblyResult"]
 
 
 @dataclass(frozen=True, eq=False)
-class AssemblyResult(Uncertain):
+class AssemblyResult(Uncertain, Exports):
     """Forces, velocities and power at every DOF of a solved :class:`~vibropower.Assembly`.
 
     Signs follow :mod:`vibropower.core.conventions`: ``force(ref)`` is the force applied *to*
@@ -103,11 +104,6 @@ class AssemblyResult(Uncertain):
     def omega(self) -> np.ndarray:
         """Angular frequencies, rad/s, ``(nf,)``."""
         return self.system.omega
-
-    @property
-    def frequency_hz(self) -> np.ndarray:
-        """Frequencies, Hz, ``(nf,)``."""
-        return self.system.omega / (2 * np.pi)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -342,25 +338,6 @@ class AssemblyResult(Uncertain):
         the ``data`` extra).
         """
         return providers.to_xarray(self)
-
-    def to_netcdf(self, path, engine: str | None = None):
-        """Write the dataset of :meth:`to_xarray` to NetCDF, atomically.
-
-        Complex parts are stored split; :func:`vibropower.io.export.read_netcdf` joins
-        them, bit for bit.
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            The file (nothing is left if the write fails).
-        engine : str, optional
-            xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``).
-
-        Returns
-        -------
-        pathlib.Path
-        """
-        return providers.to_netcdf(self, path, engine)
 
     def to_dataframe(self, what: str = "power"):
         """A :class:`pandas.DataFrame`: ``"power"`` per frequency or ``"dofs"`` per DOF.

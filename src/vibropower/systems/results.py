@@ -11,13 +11,14 @@ from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
+from ._exports import Exports
 from .uncertain import Uncertain
 
 __all__ = ["Result"]
 
 
 @dataclass(frozen=True, eq=False)
-class Result(Uncertain):
+class Result(Uncertain, Exports):
     """Forces, velocities and power flow at every interface of a solved chain.
 
     Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.core.conventions`.
@@ -447,13 +448,6 @@ class Result(Uncertain):
             RCOND_TOL if rcond_tol is None else rcond_tol,
         )
 
-    @property
-    def frequency_hz(self) -> np.ndarray:
-        """The sweep in Hz, ``omega / (2 pi)``, shape ``(nf,)``."""
-        from ..core.frequency import rad_to_hz
-
-        return rad_to_hz(self.omega)
-
     def to_xarray(self):
         """An :class:`xarray.Dataset` of powers, forces and velocities, labelled.
 
@@ -462,25 +456,6 @@ class Result(Uncertain):
         :mod:`vibropower.io.export` (needs the ``data`` extra).
         """
         return providers.to_xarray(self)
-
-    def to_netcdf(self, path, engine: str | None = None):
-        """Write to NetCDF (complex parts split; :func:`vibropower.io.export.read_netcdf`).
-
-        The dataset of :meth:`to_xarray` (needs the ``data`` extra).
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            The file, written atomically (nothing is left if the write fails).
-        engine : str, optional
-            xarray's NetCDF engine (``"h5netcdf"``, ``"netcdf4"``, ``"scipy"``); default
-            its first available.
-
-        Returns
-        -------
-        pathlib.Path
-        """
-        return providers.to_netcdf(self, path, engine)
 
     def to_dataframe(self, what: str = "power"):
         """A :class:`pandas.DataFrame` of powers (``"power"``) or ``"interfaces"`` data.
