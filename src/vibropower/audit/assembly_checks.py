@@ -17,7 +17,7 @@ from ..solvers import backends
 from ..solvers.assembly_direct import assemble_system
 from ..solvers.direct import solve_coo
 from ..solvers.settings import OPTIONS
-from .checks import CheckReport, _freqs, _pct
+from .checks import CheckReport, _freqs, _pct, near_singular
 
 __all__ = ["check_assembly"]
 
@@ -286,13 +286,9 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     if jm is not None:
         _joints(omega, v_res, f_res, finite, balance_tol, msgs)
     rcond = result.rcond
-    if rcond is not None:
-        low = rcond < rcond_tol
-        if np.any(low):
-            msgs.append(
-                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-                f"{_freqs(omega, low)}: results there may have lost most of their digits"
-            )
+    msg = near_singular(omega, rcond, rcond_tol)
+    if msg is not None:
+        msgs.append(msg)
     err = lost_digits(result, finite)
     if err is not None:
         off = err > POWER_TOL

@@ -27,6 +27,7 @@ from ..solvers._gather import segment_sums, stacked_blocks
 
 __all__ = [
     "CheckReport",
+    "near_singular",
     "check_result",
     "power_error",
     "doubtful_frequencies",
@@ -96,6 +97,32 @@ def _freqs(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str
     shown = ", ".join(f"{omega[i]:.6g}" for i in idx[:5])
     more = f" and {n - 5} more" if n > 5 else ""
     return f"{n} frequencies ({shown}{more} rad/s)"
+
+
+def near_singular(omega: np.ndarray, rcond: np.ndarray | None, rcond_tol: float) -> str | None:
+    """The audit's finding on conditioning, the same words for a chain and an assembly.
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        Angular frequencies, rad/s, ``(nf,)``.
+    rcond : numpy.ndarray or None
+        The solve's reciprocal condition estimate per frequency (None: not estimated).
+    rcond_tol : float
+        Below this a frequency's solve is near-singular.
+
+    Returns
+    -------
+    str or None
+        The message naming the frequencies, or None if there are none.
+    """
+    if rcond is None:
+        return None
+    low = rcond < rcond_tol
+    if not np.any(low):
+        return None
+    return (f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
+            f"{_freqs(omega, low)}: results there may have lost most of their digits")
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -596,13 +623,9 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
                 f"substructure {name!r} is non-passive: it generates power "
                 f"(down to {d_min:.3g} W) at {_freqs(omega, gen, ngen)}"
             )
-    if rcond is not None:
-        low = rcond < rcond_tol
-        if np.any(low):
-            msgs.append(
-                f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-                f"{_freqs(omega, low)}: results there may have lost most of their digits"
-            )
+    msg = near_singular(omega, rcond, rcond_tol)
+    if msg is not None:
+        msgs.append(msg)
     if subs and np.any(finite):
         off = worst_error > POWER_TOL
         if np.any(off):
@@ -875,19 +898,11 @@ def _refine(result, idx: np.ndarray):
     r = b.astype(ld)
     np.subtract.at(r.T, rows, vals.T.astype(ld) * x.T[cols].astype(ld))
     r = r.astype(complex)
-    tiny = np.finfo(float).tiny
-    # equilibrate as the direct solver does: rows, then columns, to unit max-norm
-    mag = np.abs(vals)
-    dr = np.zeros((m, N))
-    np.maximum.at(dr.T, rows, mag.T)
-    dr = 1.0 / np.maximum(dr, tiny)
-    vals = vals * dr[:, rows]
-    dc = np.zeros((m, N))
-    np.maximum.at(dc.T, cols, np.abs(vals).T)
-    dc = 1.0 / np.maximum(dc, tiny)
-    vals = vals * dc[:, cols]
+    from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
+
+    # equilibrated, rows then columns, to unit max-norm
+    vals, dr, dc = unit_max_scaling(rows, cols, vals, N)
     rhs = r * dr
-    from ..solvers.direct import DENSE_LIMIT
 
     if N <= DENSE_LIMIT:
         A = np.zeros((m, N * N), dtype=complex)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import InputError, NotApplicableError
+from ..solvers.direct import unit_max_scaling
 from .adjoint import MonolithicSystem, Sensitivity, _kernel, dense_adjoint
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
@@ -97,16 +98,7 @@ def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
     from scipy.sparse.linalg import spsolve
 
     nb, n2 = g.shape
-    tiny = np.finfo(float).tiny
-    mag = np.abs(vals)
-    dr = np.zeros((nb, n2))
-    np.maximum.at(dr.T, rows, mag.T)
-    dr = 1.0 / np.maximum(dr, tiny)
-    scaled = vals * dr[:, rows]
-    dc = np.zeros((nb, n2))
-    np.maximum.at(dc.T, cols, np.abs(scaled).T)
-    dc = 1.0 / np.maximum(dc, tiny)
-    scaled = scaled * dc[:, cols]
+    scaled, dr, dc = unit_max_scaling(rows, cols, vals, n2)
     lam = np.empty((nb, n2), dtype=complex)
     for f in range(nb):  # large assemblies only: the cost per frequency is the sparse LU
         # the conjugate transpose: swap rows and columns, conjugate the values

@@ -19,7 +19,7 @@ import numpy as np
 from ..core.substructure import Substructure
 from .settings import OPTIONS
 
-__all__ = ["solve_direct", "assemble", "solve_coo", "Triplets"]
+__all__ = ["solve_direct", "assemble", "solve_coo", "Triplets", "unit_max_scaling"]
 
 #: Above this many unknowns the direct solver goes sparse, one frequency at a time.
 DENSE_LIMIT = 600
@@ -401,6 +401,40 @@ def _rescaled(A: np.ndarray, b: np.ndarray, y: np.ndarray, rcond: np.ndarray,
     better = ok & (rc > rcond[idx]) & np.all(np.isfinite(z), axis=1)
     y[idx[better]] = z[better] * d[better]
     rcond[idx[better]] = rc[better]
+
+
+def unit_max_scaling(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scale a batch of ``n x n`` triplet matrices, rows then columns, to unit max-norm.
+
+    The exact scaling (not by powers of two, as :func:`solve_coo`'s) that the audit's
+    refinement step and the assembly adjoint apply before their own solves.
+
+    Parameters
+    ----------
+    rows, cols : numpy.ndarray
+        Triplet indices, ``(nnz,)`` int; duplicates count by their largest modulus.
+    vals : numpy.ndarray
+        Values, ``(nb, nnz)`` complex, one row per matrix of the batch.
+    n : int
+        The matrices' size.
+
+    Returns
+    -------
+    scaled, dr, dc : numpy.ndarray
+        ``Dr A Dc``'s values ``(nb, nnz)`` and the diagonals ``dr``, ``dc``, ``(nb, n)``
+        (an empty row or column is scaled by ``1 / tiny``).
+    """
+    tiny = np.finfo(float).tiny
+    nb = vals.shape[0]
+    dr = np.zeros((nb, n))
+    np.maximum.at(dr.T, rows, np.abs(vals).T)
+    dr = 1.0 / np.maximum(dr, tiny)
+    scaled = vals * dr[:, rows]
+    dc = np.zeros((nb, n))
+    np.maximum.at(dc.T, cols, np.abs(scaled).T)
+    dc = 1.0 / np.maximum(dc, tiny)
+    return scaled * dc[:, cols], dr, dc
 
 
 def _max_at(mag: np.ndarray, idx: np.ndarray, nf: int, N: int) -> np.ndarray:
