@@ -1,10 +1,13 @@
-"""The numpy-style sections every model's ``substructure`` and ``derivatives`` share.
+"""numpy-style docstring sections that several methods share, written once.
 
-Each model documents what its own method computes (the formulas) and takes the
-``Parameters`` and ``Returns`` sections from here, so that the contract every model
-keeps (frequency first, ``(nf, n, n)``, per unit of the parameter) is written once.  In
-``core``, not ``models``: the :class:`~vibropower.core.substructure.Model` protocol
-documents the same ``substructure``.
+:data:`SUBSTRUCTURE` and :data:`DERIVATIVES` are those of every model's ``substructure``
+and ``derivatives``: each model documents what its own method computes (the formulas)
+and takes these sections, so that the contract every model keeps (frequency first,
+``(nf, n, n)``, per unit of the parameter) is written once.  :func:`documented` appends
+sections to a method's own docstring (the result types use it for their own repeated
+sections too).  In ``core``, not ``models``: the
+:class:`~vibropower.core.substructure.Model` protocol documents the same
+``substructure``.
 """
 
 from __future__ import annotations

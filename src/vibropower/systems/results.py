@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import providers
+from ..core._docs import documented
 from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
@@ -15,6 +16,20 @@ from ._exports import Exports
 from .uncertain import Uncertain
 
 __all__ = ["Result"]
+
+#: The sections of the four kept-matrix accessors (:meth:`Result.equivalent_mobility` ..).
+_KEPT_MATRIX = """\
+Parameters
+----------
+k : int
+    Interface number, ``1 .. n+1``.
+
+Raises
+------
+InputError
+    If the matrix was not kept (solve with ``keep_matrices=True`` and the method that
+    produces it), ``k`` is not an interface number, or the matrix is not defined at
+    ``k`` for this boundary case."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,84 +325,36 @@ class Result(Uncertain, Exports):
             raise InputError(f"{hint} is not defined at interface {k} for this boundary case")
         return mat
 
+    @documented(_KEPT_MATRIX)
     def equivalent_mobility(self, k: int) -> np.ndarray:
         """EMM ``M_ke``: ``V_k = M_ke F_k + N_k w``, shape ``(nf, r_k, r_k)``.
 
         m/(N s); ``w`` is the prescribed end vector.  Kept by an EMM solve with
-        ``keep_matrices=True``.
-
-        Parameters
-        ----------
-        k : int
-            Interface number, ``1 .. n+1``.
-
-        Raises
-        ------
-        InputError
-            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
-            that produces it), ``k`` is not an interface number, or the matrix is not
-            defined at ``k`` for this boundary case.
-        """
+        ``keep_matrices=True``."""
         return self._matrix("equivalent_mobility", k, "equivalent mobility")
 
+    @documented(_KEPT_MATRIX)
     def velocity_transmissibility(self, k: int) -> np.ndarray:
         """VTM ``N_k``: ``V_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``.
 
         Kept by an EMM solve with ``keep_matrices=True``; see
-        :meth:`equivalent_mobility`.
-
-        Parameters
-        ----------
-        k : int
-            Interface number, ``1 .. n+1``.
-
-        Raises
-        ------
-        InputError
-            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
-            that produces it), ``k`` is not an interface number, or the matrix is not
-            defined at ``k`` for this boundary case.
-        """
+        :meth:`equivalent_mobility`."""
         return self._matrix("velocity_transmissibility", k, "velocity transmissibility")
 
+    @documented(_KEPT_MATRIX)
     def equivalent_impedance(self, k: int) -> np.ndarray:
         """EIM ``Z_ke``: ``F_k = Z_ke V_k + T_k w``, shape ``(nf, r_k, r_k)``.
 
         N s/m; ``w`` is the prescribed end vector.  Kept by an EIM solve with
-        ``keep_matrices=True``.
-
-        Parameters
-        ----------
-        k : int
-            Interface number, ``1 .. n+1``.
-
-        Raises
-        ------
-        InputError
-            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
-            that produces it), ``k`` is not an interface number, or the matrix is not
-            defined at ``k`` for this boundary case.
-        """
+        ``keep_matrices=True``."""
         return self._matrix("equivalent_impedance", k, "equivalent impedance")
 
+    @documented(_KEPT_MATRIX)
     def force_transmissibility(self, k: int) -> np.ndarray:
         """FTM ``T_k``: ``F_k`` per unit prescribed end vector ``w``, ``(nf, r_k, r_(n+1))``.
 
         Kept by an EIM solve with ``keep_matrices=True``; see
-        :meth:`equivalent_impedance`.
-
-        Parameters
-        ----------
-        k : int
-            Interface number, ``1 .. n+1``.
-
-        Raises
-        ------
-        InputError
-            If the matrix was not kept (solve with ``keep_matrices=True`` and the method
-            that produces it), ``k`` is not an interface number, or the matrix is not
-            defined at ``k`` for this boundary case.
-        """
+        :meth:`equivalent_impedance`."""
         return self._matrix("force_transmissibility", k, "force transmissibility")
 
     def contributions(self, k_or_name, band: tuple[float, float] | None = None):
