@@ -7,8 +7,8 @@ frequency lane, so each complex operation is a short loop over the lanes that th
 vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobility,
 frequency-first ``(nf, d, d)``, is read through an address table (:func:`table`,
 :func:`mat`), prefetched a block ahead (:func:`prefetch_block`) and gathered into that
-layout (:func:`gather_rows`); :func:`pivot_row` and :func:`pivot_swap` are the partial
-pivoting of both kernels' lane LUs.
+layout (:func:`gather_rows`); :func:`pivot` is the partial pivoting of
+both kernels' lane LUs.
 
 Numba's on-disk cache keys a kernel by its own source file only: an edit here does not
 invalidate the cached kernels that inline these helpers.  Clear the cache (``__pycache__``
@@ -30,8 +30,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 __all__ = ["LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
-           "prefetch_block", "gather_rows", "swap_rows", "pivot_row", "pivot_swap", "table",
-           "mat"]
+           "prefetch_block", "gather_rows", "swap_rows", "pivot", "table", "mat"]
 
 #: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
 #: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
@@ -161,10 +160,16 @@ def swap_rows(Xr, Xi, j, i, c0, c1, piv):
 
 
 @inner
-def pivot_row(Ar, Ai, j, m, piv, best):
-    """Column ``j``'s pivot on every lane: ``piv[w]`` gets the row ``>= j`` of ``A[:m, j]``
-    whose ``|re| + |im|`` is largest (the first such, as LAPACK's ``izamax``) and
-    ``best[w]`` that magnitude (0: exactly singular)."""
+def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
+    """Column ``j``'s partial pivoting on every lane; returns how many lanes' pivots are
+    exactly zero (singular).
+
+    ``piv[w]`` gets the row ``>= j`` of ``A[:m, j]`` whose ``|re| + |im|`` is largest (the
+    first such, as LAPACK's ``izamax``), ``best[w]`` that magnitude, and rows ``j`` and
+    ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns ``:nc``) are swapped on the
+    lanes that pivot, as selects (only rows that some lane pivots on).  The partial
+    pivoting of both kernels' lane LUs; the elimination is each kernel's own, whose
+    round-off its results are tested with bit for bit."""
     for w in range(LANES):
         piv[w] = j
         best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
@@ -174,15 +179,9 @@ def pivot_row(Ar, Ai, j, m, piv, best):
             if a > best[w]:
                 best[w] = a
                 piv[w] = i
-
-
-@inner
-def pivot_swap(Ar, Ai, Br, Bi, j, m, nc, piv):
-    """Swap rows ``j`` and ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns
-    ``:nc``) on the lanes that pivot, as selects (only rows that some lane pivots on).
-
-    With :func:`pivot_row`, the partial pivoting of both kernels' lane LUs; the elimination
-    is each kernel's own, whose round-off its results are tested with bit for bit."""
+    zero = 0
+    for w in range(LANES):
+        zero += best[w] == 0.0
     for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
         need = 0
         for w in range(LANES):
@@ -192,3 +191,4 @@ def pivot_swap(Ar, Ai, Br, Bi, j, m, nc, piv):
         swap_rows(Ar, Ai, j, i, j, m, piv)
         swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
         # specialisation to compile, not two)
+    return zero

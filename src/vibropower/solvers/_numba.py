@@ -79,8 +79,7 @@ from ._lanes import (
     gather_rows,
     inner,
     mat,
-    pivot_row,
-    pivot_swap,
+    pivot,
     prefetch_block,
     table,
 )
@@ -438,8 +437,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U``.  ``plo, phi`` get the
     smallest and largest ``|pivot|`` per lane.  Returns the number of exactly zero pivots
     (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch.  The pivoting is the
-    lane library's (:func:`._lanes.pivot_row`, :func:`._lanes.pivot_swap`), shared with
-    the tree kernel."""
+    lane library's (:func:`._lanes.pivot`), shared with the tree kernel."""
     W = LANES
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
@@ -447,10 +445,7 @@ def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
         plo[w] = np.inf
         phi[w] = 0.0
     for j in range(m):
-        pivot_row(Ar, Ai, j, m, piv, best)
-        for w in range(W):
-            zero += best[w] == 0.0
-        pivot_swap(Ar, Ai, Br, Bi, j, m, nc, piv)
+        zero += pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best)
         for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
             t = 1.0 / best[w]
             a = Ar[j, j, w] * t

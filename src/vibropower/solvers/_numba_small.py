@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._lanes import FASTMATH, LANES, gather_rows, mat, pivot_row, pivot_swap, prefetch_block, table
+from ._lanes import FASTMATH, LANES, gather_rows, mat, pivot, prefetch_block, table
 
 #: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's)
 __all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
@@ -180,7 +180,7 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
     + ex) ||X||)``); False if one lane's ``A`` is exactly singular.  ``A`` and ``B`` are
     overwritten (``B``'s column ``m`` holds the probe); ``T``: lane scratch (8 rows).
 
-    The pivoting is the chain kernel's (:func:`._lanes.pivot_row`, ``pivot_swap``); the
+    The pivoting is the chain kernel's (:func:`._lanes.pivot`); the
     elimination is this kernel's own: it keeps its multipliers in ``A``'s lower part and
     ``1 / U_jj`` on its diagonal (the chain's recomputes ``1 / U_jj`` and keeps ``U`` for
     its probe), and the two LUs' round-off differs, which each kernel's results are held
@@ -207,8 +207,7 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
             Br[i, m, w] = pr[i]
             Bi[i, m, w] = pi[i]
     for j in range(r):  # LU with the lane library's partial pivoting
-        pivot_row(Ar, Ai, j, r, piv, best)
-        pivot_swap(Ar, Ai, Br, Bi, j, r, m + 1, piv)
+        pivot(Ar, Ai, Br, Bi, j, r, m + 1, piv, best)  # its zero count: below
         zero = 0
         for w in range(W):  # 1 / U_jj, scaled by |re| + |im| first (no square of it
             # to under- or overflow, however small or large the matrix)
