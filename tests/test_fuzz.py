@@ -22,7 +22,7 @@ def test_mutated_model_files(seed):
     assert not failures, failures[0]
     assert counts["tried"] == 120 and counts["internal error"] == 0
     # the mutations leave some files valid, so the solve and the writers run too (6-17
-    # of 120 over seeds 11-14 since the uncertainty bases joined)
+    # of 120 for random seeds 11-14 since the uncertainty bases joined)
     assert counts["exit 0"] > 4
 
 
