@@ -26,6 +26,7 @@ MODULES = [
     "vibropower.design.adjoint",
     "vibropower.core.parameter_tolerances",
     "vibropower.uncertainty.second_order",
+    "vibropower.uncertainty.first_order",
 ]
 
 

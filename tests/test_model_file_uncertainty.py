@@ -380,3 +380,27 @@ velocity_out = [0.0]
     line = one_error_line(capsys)
     assert "_std, the first-order standard deviation of" in line and "nothing written" in line
     assert not (tmp_path / "out").exists()
+
+
+def test_the_std_columns_share_one_nominal_solve(tmp_path, capsys, monkeypatch):
+    """Every _std column of an assembly run is one adjoint on one nominal solve: the
+    two rafts with --bands took 54 solves (one per column) and now take 3 (the run's,
+    the columns', the bands'), with the same numbers."""
+    text = (ROOT / "examples" / "two_rafts.toml").read_text().replace("points = 600",
+                                                                       "points = 40")
+    text = text.replace("stiffness = 5.0e6\n", "stiffness = 5.0e6\ntolerance.stiffness = "
+                        "{ spread = 0.2, relative = true }\n", 1)
+    path = write_model(tmp_path, text, "two.toml")
+    solves = []
+    real = vp.Assembly.solve
+    monkeypatch.setattr(vp.Assembly, "solve", lambda self, *a, **k: (
+        solves.append(1), real(self, *a, **k))[1])
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plot",
+                 "--bands", "octave"]) == 0
+    assert len(solves) == 3
+    spec = load_model(path)
+    table = np.loadtxt(tmp_path / "out" / "power.csv", delimiter=",", skiprows=1)
+    header = (tmp_path / "out" / "power.csv").read_text().splitlines()[0].split(",")
+    want = vu.power_into_std(spec.assembly, "hull", tolerances=spec.tolerances,
+                             **spec.solve_kw())
+    np.testing.assert_allclose(table[:, header.index("hull_W_std")], want, rtol=1e-12)

@@ -638,25 +638,30 @@ def _tolerance_std(spec, method) -> dict | None:
 
     Keys ``"interface"`` (a chain's ``std(k)``), ``"part"`` (an assembly's ``std("input")``
     or ``std(name)``) and ``"dof"`` (``std("name.dof")``); each is a first-order standard
-    deviation in W, one solve and one adjoint per column (a result alone cannot give
-    them: the tolerances need the models).
+    deviation in W: one nominal solve (:func:`vibropower.uncertainty.nominal`: a result
+    alone cannot give them, the tolerances need the models) and one adjoint per column.
     """
     if not spec.tolerances:
         return None
     from .. import uncertainty as vu
 
     tol, kw = spec.tolerances, spec.solve_kw(method)
-    if spec.assembly is not None:
-        asm = spec.assembly
+    system = spec.assembly if spec.assembly is not None else spec.chain
+    held: list = []
 
+    def once():  # one nominal solve for every column (each was a solve of its own)
+        if not held:
+            held.append(vu.nominal(system, **kw))
+        return held[0]
+
+    if spec.assembly is not None:
         def part(ref: str):
             if ref == "input":
-                return vu.input_power_std(asm, tolerances=tol, **kw)
-            return vu.power_into_std(asm, ref, tolerances=tol, **kw)
+                return vu.input_power_std(once(), tolerances=tol)
+            return vu.power_into_std(once(), ref, tolerances=tol)
 
-        return {"part": part, "dof": lambda ref: vu.power_std(asm, ref, tolerances=tol, **kw)}
-    chain = spec.chain
-    return {"interface": lambda k: vu.power_std(chain, k, tolerances=tol, **kw)}
+        return {"part": part, "dof": lambda ref: vu.power_std(once(), ref, tolerances=tol)}
+    return {"interface": lambda k: vu.power_std(once(), k, tolerances=tol)}
 
 
 def _band_std(spec, args, result):
@@ -667,9 +672,9 @@ def _band_std(spec, args, result):
     from .. import uncertainty as vu
     from ..io.output import has_variance
 
-    if spec.tolerances:
-        system, kw = spec.assembly, {"tolerances": spec.tolerances,
-                                     **spec.solve_kw(args.method)}
+    if spec.tolerances:  # solved once for every part's column
+        system = vu.nominal(spec.assembly, **spec.solve_kw(args.method))
+        kw = {"tolerances": spec.tolerances}
     elif has_variance(result):
         system, kw = result, {}
     else:

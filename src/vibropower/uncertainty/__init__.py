@@ -14,8 +14,10 @@ live in a lower layer (``systems``) than the adjoint (``design``) they need.
 
 from ..core.frf_noise import variance_from_coherence, variance_from_sets
 from .first_order import (
+    Nominal,
     band_power_std,
     input_power_std,
+    nominal,
     objective_std,
     power_into_std,
     power_std,
@@ -31,6 +33,8 @@ __all__ = [
     "input_power_std",
     "band_power_std",
     "objective_std",
+    "nominal",
+    "Nominal",
     "monte_carlo",
     "MonteCarlo",
     "second_order",

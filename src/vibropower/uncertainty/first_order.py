@@ -30,7 +30,65 @@ from ..design.robust import Tolerance, tolerance
 from ..models._derivatives import choose, get_parameter
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
-           "objective_std", "check_sigma"]
+           "objective_std", "check_sigma", "Nominal", "nominal"]
+
+
+@dataclass(frozen=True)
+class Nominal:
+    """An Assembly or a Chain solved once, with its models (:func:`nominal`).
+
+    Given as ``system`` to :func:`power_std`, :func:`power_into_std`,
+    :func:`input_power_std` or :func:`band_power_std`, many spreads share this one solve
+    (one adjoint each), where the Assembly or Chain itself is solved again by each call.
+
+    Attributes
+    ----------
+    result : AssemblyResult or Result
+        The nominal solve.
+    models : tuple
+        The parts as given (models or evaluated substructures).
+    names : tuple of str
+        Their names.
+    """
+
+    result: object
+    models: tuple
+    names: tuple
+
+
+def nominal(system, **solve_kw) -> Nominal:
+    """Solve ``system`` once for the first-order functions (parameter tolerances too).
+
+    Parameters
+    ----------
+    system : Assembly or Chain
+        The system with its models.
+    **solve_kw
+        For ``Assembly.solve`` or ``Chain.solve``.
+
+    Returns
+    -------
+    Nominal
+
+    Examples
+    --------
+    >>> import vibropower as vp
+    >>> from vibropower import uncertainty as vu
+    >>> a = vp.Assembly(omega=vp.log_sweep(10.0, 400.0, 30))
+    >>> _ = a.add(vp.Mass(2.0, name="m")), a.add(vp.Spring(2e4, 0.05, ports=1, name="s"))
+    >>> a.join("m.in1", "s.in1"); a.force("m.in1", 5.0)
+    >>> tol = {"s.stiffness": 2e3}
+    >>> once = vu.nominal(a)
+    >>> bool(np.allclose(vu.power_into_std(once, "s", tolerances=tol),
+    ...                  vu.power_into_std(a, "s", tolerances=tol)))
+    True
+    """
+    from ..systems.assembly import Assembly
+    from ..systems.chain import Chain
+
+    if not isinstance(system, (Assembly, Chain)):
+        raise InputError(f"nominal needs an Assembly or a Chain, got {type(system).__name__}")
+    return Nominal(*_solved(system, solve_kw))
 
 
 @dataclass(frozen=True)
@@ -86,6 +144,11 @@ def _solved(system, solve_kw):
     from ..systems.assembly import Assembly
     from ..systems.chain import Chain
 
+    if isinstance(system, Nominal):
+        if solve_kw:
+            raise InputError(f"solve keywords ({', '.join(solve_kw)}) with a Nominal: give "
+                             "them to vibropower.uncertainty.nominal")
+        return system.result, system.models, system.names
     if solve_kw.get("keep", "all") != "all":
         # the adjoint reads every DOF's force and velocity, which keep="power" drops
         raise InputError(f"keep={solve_kw['keep']!r}: first-order spreads need the forces "
@@ -344,9 +407,10 @@ def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = 
 
     Parameters
     ----------
-    system : AssemblyResult, Result, Assembly or Chain
-        A solved result (the parts' matrix variances only), or the system to solve with
-        ``solve_kw`` (then ``tolerances`` may be given too).
+    system : AssemblyResult, Result, Assembly, Chain or Nominal
+        A solved result (the parts' matrix variances only), the system to solve with
+        ``solve_kw`` (then ``tolerances`` may be given too), or the system solved once
+        with its models (:func:`nominal`: many spreads, one solve).
     ref : str or tuple of str
         For an assembly the DOF, ``"name.dof"`` (:meth:`AssemblyResult.power`); for a
         chain a :class:`~vibropower.design.MeanPower` target (interface number,
