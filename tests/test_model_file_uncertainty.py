@@ -320,7 +320,7 @@ velocity_out = []
     np.testing.assert_allclose(sub.variance, 0.05 * np.abs(sub.matrix) ** 2 / (0.95 * 30),
                                rtol=1e-14)
     for noise, needle in (("coherence = 1.5\naverages = 30", "coherence must be in (0, 1]"),
-                          ("averages = 30", "coherence and averages go together"),
+                          ("averages = 30", "averages needs coherence"),
                           ("coherence = 0.9\naverages = 0", "averages must be an integer >= 1")):
         path = write_model(tmp_path, body.format(noise=noise), "bad.toml")
         assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2

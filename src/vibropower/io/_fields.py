@@ -14,7 +14,8 @@ import numpy as np
 
 from ..core.errors import ModelFileError
 
-__all__ = ["Table", "REQUIRED", "type_name", "as_complex"]
+__all__ = ["Table", "REQUIRED", "type_name", "as_complex", "coherence_averages",
+           "check_coherence"]
 
 REQUIRED = object()
 
@@ -179,3 +180,27 @@ class Table:
     def raw(self, key: str, default: Any = REQUIRED) -> Any:
         """The value as parsed, unchecked."""
         return self._get(key, default)
+
+
+def check_coherence(t: Table, g2: np.ndarray) -> None:
+    """Refuse a measured part's ``coherence`` outside ``(0, 1]`` (one number or an array)."""
+    bad = ~np.isfinite(g2) | (g2 <= 0) | (g2 > 1)
+    if np.any(bad):
+        got = g2 if g2.ndim == 0 else g2[bad].flat[0]
+        raise ModelFileError(f"{t.where}: coherence must be in (0, 1], got {float(got)!r}")
+
+
+def coherence_averages(t: Table) -> int | None:
+    """A measured part's ``averages``: required with ``coherence`` (an integer >= 1),
+    refused without it, None when neither is given (the FRF noise is estimated from
+    both: ``mobility`` and ``uff`` parts alike)."""
+    if "coherence" not in t:
+        if "averages" in t:
+            raise ModelFileError(f"{t.where}: averages needs coherence (the FRF's noise is "
+                                 "estimated from both)")
+        return None
+    averages = t.integer("averages")
+    if averages < 1:
+        raise ModelFileError(f"{t.where}: averages must be an integer >= 1, got {averages}")
+    return averages
+

@@ -40,7 +40,7 @@ from ..systems.assembly import Assembly
 from ..systems.assembly_result import AssemblyResult
 from ..systems.chain import Chain, Method
 from ..systems.results import Result
-from ._fields import REQUIRED, Table, as_complex, type_name
+from ._fields import REQUIRED, Table, as_complex, check_coherence, coherence_averages, type_name
 from .assembly_file import ASSEMBLY_SECTIONS, RandomLoads, build_assembly, read_sources
 from .fe_files import FE_KEYS, fe_from_table
 from .uff import UFF_KEYS, uff_from_table
@@ -658,9 +658,7 @@ def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray,
                              "or the part as the mobility measured")
     if "variance" in t and "coherence" in t:
         raise ModelFileError(f"{t.where}: give variance or coherence (with averages), not both")
-    if "averages" in t and "coherence" not in t:
-        raise ModelFileError(f"{t.where}: averages needs coherence (the FRF's noise is "
-                             "estimated from both)")
+    averages = coherence_averages(t)
     if "variance" in t:
         v = _npz_array(t, "variance", file, rel)
         if v.dtype.kind not in "iuf" or v.shape != matrix.shape:
@@ -682,13 +680,8 @@ def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray,
             raise ModelFileError(f"{t.where}: coherence: {rel}: {raw!r} must be a real array")
     else:
         g2 = np.asarray(t.number("coherence"))
-    bad = ~np.isfinite(g2) | (g2 <= 0) | (g2 > 1)
-    if np.any(bad):
-        got = g2 if g2.ndim == 0 else g2[bad].flat[0]
-        raise ModelFileError(f"{t.where}: coherence must be in (0, 1], got {float(got)!r}")
-    averages = t.integer("averages")
-    if averages < 1:
-        raise ModelFileError(f"{t.where}: averages must be an integer >= 1, got {averages}")
+    check_coherence(t, g2)
+    assert averages is not None  # coherence given: averages required above
     try:
         return variance_from_coherence(matrix, g2, averages)
     except (UncertaintyError, ValueError) as exc:  # a coherence array of another shape

@@ -898,7 +898,7 @@ def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
     """The model-file type ``uff`` (``t``: the substructure's table; files relative to
     ``base``); see ``docs/model-files.md``."""
     from ..core.errors import ModelFileError
-    from ._fields import REQUIRED
+    from ._fields import REQUIRED, check_coherence, coherence_averages
 
     lists = {}
     for key, default in (("inputs", REQUIRED), ("outputs", [])):
@@ -909,14 +909,9 @@ def uff_from_table(t, name: str, base: Path, kind: str = "uff") -> UffModel:
     interpolation = t.string("interpolation", "polar", ("polar", "cartesian"))
     reciprocity = t.boolean("reciprocity", False)
     coherence = t.number("coherence", None)
-    if coherence is not None and not 0 < coherence <= 1:
-        raise ModelFileError(f"{t.where}: coherence must be in (0, 1], got {coherence!r}")
-    if (coherence is None) != ("averages" not in t):
-        raise ModelFileError(f"{t.where}: coherence and averages go together (the FRF's "
-                             "noise is estimated from both)")
-    averages = t.integer("averages", None)
-    if averages is not None and averages < 1:
-        raise ModelFileError(f"{t.where}: averages must be an integer >= 1, got {averages}")
+    if coherence is not None:
+        check_coherence(t, np.asarray(coherence))
+    averages = coherence_averages(t)
     try:
         frf = read_uff(base / t.string("file"))
         model = UffModel(
