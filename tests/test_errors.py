@@ -400,6 +400,23 @@ CASES = [
          _one_mass_assembly().solve(), "m", tolerances={"m.mass": 0.1}),
      vp.InputError, "second_order needs the Assembly or the Chain (its models carry the "
      "toleranced parameters), got AssemblyResult"),
+    # a reader's pass over the uncertainty and sources work (2026-12-25)
+    ("tolerance on a part the system lacks",
+     lambda: __import__("vibropower.uncertainty").uncertainty.power_into_std(
+         _one_mass_assembly(), "m", tolerances={"n.mass": 0.1}),
+     vp.ParameterError, "tolerances: 'n.mass': no part named 'n'; the parts are 'm'"),
+    ("second-order node outside the parameter's range",
+     lambda: __import__("vibropower.uncertainty").uncertainty.second_order(
+         _one_mass_assembly(), "m", tolerances={"m.mass": 0.9}),
+     vp.UncertaintyError, "second_order: the step of 'm.mass' leaves the model's range"),
+    ("first-order spread of a keep='power' solve",
+     lambda: __import__("vibropower.uncertainty").uncertainty.power_into_std(
+         _one_mass_assembly(), "m", tolerances={"m.mass": 0.1}, keep="power"),
+     vp.InputError, "keep='power': first-order spreads need the forces and velocities"),
+    ("source error covariance not positive semi-definite",
+     lambda: vp.Source("s", vp.Mass(1.0), vp.Spectrum(W, np.ones(W.size), ["in1"], "force"),
+                       error_covariance=-np.ones((W.size, 1, 1))),
+     vp.InputError, "Source 's': error_covariance is not positive semi-definite"),
 ]
 
 
