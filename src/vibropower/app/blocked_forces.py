@@ -13,7 +13,8 @@ and the operational responses, and how to invert (docs/sources.md, "From files: 
     spectrum = "running.csv"           # or cross_spectrum = "running-csd.csv" (random)
     [inverse]
     regularisation = "tikhonov"        # "tikhonov", "tsvd" or "none"
-    parameter = "gcv"                  # "gcv", "rgcv", "lcurve", "kfold" or a number
+    parameter = "gcv"                  # "gcv", "rgcv", "lcurve", "kfold", "risk",
+                                       # "discrepancy" or a number
     validate = ["11:z"]                # held out, predicted from the forces
 
 :func:`load_config` reads and checks it (every problem a one-line
