@@ -320,3 +320,26 @@ def test_the_results_own_std_accessors_are_the_first_order_functions():
     cres = chain.solve(force_in=2.0, velocity_out=[])
     np.testing.assert_array_equal(cres.power_std(1), vu.power_std(cres, 1))
     np.testing.assert_array_equal(cres.power_into_std("k"), vu.power_into_std(cres, "k"))
+
+
+def test_monte_carlo_on_a_dask_cluster_is_reproducible_however_batched():
+    """``client=``: draw i has its own stream, so two clusters of different sizes (other
+    batches) give the same draws, and their spread is first order's within sampling."""
+    distributed = pytest.importorskip("dask.distributed")
+    a = vp.Assembly(omega=vp.log_sweep(10.0, 400.0, 15))
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Spring(2e4, 0.05, ports=1, name="s"))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", 5.0)
+    tol = {"s.stiffness": 2e2}
+    got = []
+    for workers in (1, 2):
+        with distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                      processes=False, dashboard_address=None) as cluster:
+            with distributed.Client(cluster) as client:
+                got.append(vu.monte_carlo(a, 300, seed=3, refs=["s"], tolerances=tol,
+                                          client=client))
+    np.testing.assert_array_equal(got[0].powers["s"], got[1].powers["s"])
+    assert got[0].powers["s"].shape == (300, 15)
+    ratio = vu.power_into_std(a, "s", tolerances=tol) / got[0].std("s")
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio  # 300 draws: ~4 % per line, 1 sigma

@@ -89,6 +89,7 @@ def monte_carlo(
     x: Mapping[str, float] | None = None,
     sigma: Mapping[str, float] | None = None,
     objective=None,
+    client=None,
     **solve_kw,
 ) -> MonteCarlo:
     """Draw the uncertain inputs ``samples`` times, solve each draw, keep the powers.
@@ -100,6 +101,11 @@ def monte_carlo(
     the nominal point).  One draw at a time (each a full solve); no loop over frequency.
     The draws' audit warnings (:class:`~vibropower.NumericalWarning`) are not shown: a
     noisy draw of a lightly damped part is often non-passive at some lines.
+
+    The same seed gives the same draws.  With a ``client``, draw ``i`` takes its random
+    numbers from its own stream, ``numpy.random.SeedSequence(seed).spawn(samples)[i]``,
+    so that they do not depend on how the draws are batched over the workers (they are
+    then not the serial run's draws, which share one stream: the same distribution).
 
     Parameters
     ----------
@@ -121,6 +127,9 @@ def monte_carlo(
         Their absolute standard deviations.
     objective : MeanPower or compatible, optional
         Also keep ``objective.value(result)`` per draw.
+    client : dask.distributed.Client, optional
+        Solve the draws on its workers, in batches (``vibropower[dask]``), as
+        :func:`vibropower.studies.variants.sweep` does.
     **solve_kw
         For ``solve`` (a chain's boundary values, ``method``, ...).
 
@@ -133,8 +142,7 @@ def monte_carlo(
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise UncertaintyError(f"samples must be an integer >= 1, got {samples!r}")
-    rng = np.random.default_rng(seed)
-    make: Callable[[], object]
+    make: Callable[[np.random.Generator], object]
     if callable(system) and not isinstance(system, (Assembly, Chain)):
         if x is None:
             raise InputError("monte_carlo(build, ...) needs the nominal parameters x")
@@ -144,7 +152,7 @@ def monte_carlo(
                              "a build give sigma on its parameters")
         build = system
 
-        def make():
+        def make(rng):
             xs = dict(x)
             for k, s in sig.items():
                 xs[k] = float(s.draw(x[k], rng))
@@ -159,7 +167,7 @@ def monte_carlo(
         models = system.models
         draws = resolve_tolerances(names, models, tol)
 
-        def make():
+        def make(rng):
             new = list(models)
             for k, param, v0, s in draws:
                 new[k] = with_parameter(new[k], param, float(s.draw(v0, rng)))
@@ -171,22 +179,42 @@ def monte_carlo(
         raise InputError("monte_carlo draws an Assembly, a Chain or a build(x), got "
                          f"{type(system).__name__}")
     refs = list(refs)
+    if client is None:  # one stream for every draw
+        one = np.random.default_rng(seed)
+        batches = [_draws(make, [one] * int(samples), refs, objective, solve_kw)]
+    else:
+        streams = np.random.SeedSequence(seed).spawn(int(samples))
+        # a few batches per worker: each task pays its scheduling once for many solves
+        size = max(1, -(-len(streams) // (4 * max(1, len(client.nthreads())))))
+        futures = [client.submit(_draws, make, streams[i:i + size], refs, objective,
+                                 solve_kw, pure=False)
+                   for i in range(0, len(streams), size)]
+        batches = client.gather(futures)
+    omega = batches[0][0]
+    powers = {r: np.concatenate([b[1][r] for b in batches]) for r in refs}
+    values = np.concatenate([b[2] for b in batches]) if objective is not None else None
+    return MonteCarlo(np.asarray(omega), powers, values)
+
+
+def _draws(make, streams, refs, objective, solve_kw):
+    """One draw per item of ``streams`` (a ``SeedSequence`` of its own, or one shared
+    ``Generator``): ``(omega, {ref: (k, nf)}, values (k,))``, one solve per draw (a task
+    of :func:`monte_carlo`'s client too)."""
     powers: dict[str, list] = {r: [] for r in refs}
     values = []
     omega = None
-    for _ in range(int(samples)):
+    for stream in streams:
         with warnings.catch_warnings():
             # a draw is perturbed on purpose: a lightly damped measured part drawn
             # non-passive at a line is what the noise does, not a finding on the model
             warnings.simplefilter("ignore", NumericalWarning)
-            res = make().solve(**solve_kw)
+            res = make(np.random.default_rng(stream)).solve(**solve_kw)
         omega = res.omega
         for r in refs:
             powers[r].append(_read(res, r))
         if objective is not None:
             values.append(objective.value(res))
-    return MonteCarlo(np.asarray(omega), {r: np.array(v) for r, v in powers.items()},
-                      np.array(values) if objective is not None else None)
+    return omega, {r: np.array(v) for r, v in powers.items()}, np.array(values)
 
 
 def _with_frf_noise(system, rng: np.random.Generator, frf: bool):
