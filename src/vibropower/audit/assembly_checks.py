@@ -221,17 +221,12 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     finite = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(V), axis=1)
     if not np.all(finite):
         msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
-    with np.errstate(over="ignore", invalid="ignore"):
-        over = finite & ~np.all(np.isfinite(result.power_through()), axis=1)
-    if np.any(over):
-        msgs.append(f"the powers overflow (the forces and velocities are finite, their "
-                    f"products are not) at {_freqs(omega, over)}: scale the sources down")
     offsets = np.asarray(system.offsets, dtype=int)
     sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
     jm = _joint_members(system)
     own = getattr(result, "own_power", None)
+    fast = None
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        fast = None
         if own is not None:
             # a result of the compiled tree kernel: the same quantities, compiled; its
             # own-matrix power 1/2 Re(f^H Y f) formed where the kernel computed Y f
@@ -240,6 +235,17 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 fast = _compiled_passes(result, jm)
             except getattr(None if solved is None else solved.chain(), "BUILD_ERRORS", ()):
                 fast = None  # cannot be built here: the numpy passes below
+    with np.errstate(over="ignore", invalid="ignore"):
+        # the compiled pass's sums are of the same products (IEEE): finite there, every
+        # DOF power and part sum is finite, so the per-DOF pass runs only where they are
+        # not (it cost a fifth of the audit)
+        over = finite if fast is None or not np.all(np.isfinite(fast[1])) else None
+        if over is not None:
+            over = over & ~np.all(np.isfinite(result.power_through()), axis=1)
+    if over is not None and np.any(over):
+        msgs.append(f"the powers overflow (the forces and velocities are finite, their "
+                    f"products are not) at {_freqs(omega, over)}: scale the sources down")
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if fast is not None:
             scales, through, v_res, f_res = fast
             absorbed[:] = own

@@ -15,7 +15,16 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._lanes import FASTMATH, LANES, gather_rows, mat, pivot, prefetch_block, table
+from ._lanes import (
+    FASTMATH,
+    LANES,
+    NO_WRAPPER,
+    gather_rows,
+    mat,
+    pivot,
+    prefetch_block,
+    table,
+)
 
 #: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's)
 __all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
@@ -166,10 +175,13 @@ def schur_batch(A, B, C, extra, probe):
 # block repeat its last frequency (so no lane sees a spurious zero pivot).
 
 _tj = njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)  # workers: threads
-# helpers as separate cached functions (LLVM inlines them): numba's inline="always" re-typed
-# _solve_lanes at both call sites and doubled the kernel's compile (19 -> 10 s, same speed;
-# forceinline, as the chain kernel, measured no faster here and ~2 s more to compile)
-_inl = njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+# helpers as separate cached functions that LLVM inlines (forceinline, as the chain
+# kernel's): numba's inline="always" re-typed _solve_lanes at both call sites and doubled
+# the kernel's compile (19 -> 10 s, same speed); left to LLVM's cost model _solve_lanes
+# stayed a call, and the 80-part binary tree of benchmarks/bench_assembly.py ran 7-18 %
+# slower (interleaved, same process)
+_inl = njit(cache=True, error_model="numpy", fastmath=FASTMATH, forceinline=True,
+            **NO_WRAPPER)
 _tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as numpy
 
 
