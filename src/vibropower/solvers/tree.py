@@ -396,18 +396,50 @@ def _plan(system, topo: Topology, v0: dict):
         if any(f is not None for f in forces):
             hasext[j], extoff[j] = 1, len(ext_cols)
             ext_cols.extend(np.zeros(nf, complex) if f is None else f for f in forces)
-    # scratch offsets in the order the backward sweep writes them (post-order, each
-    # interface's folds just before its parent's step), so that both sweeps stream
-    # through the scratch (a 10^4-part tree's outgrows L2; the gain there is within this
-    # machine's noise, so this is for locality, not a measured speed-up)
-    for p in topo.order[::-1]:
+    # scratch offsets.  What the forward sweep reads again (each part's X, each
+    # interface's fold records) has its own place, in the order the backward sweep writes
+    # it (post-order, each interface's folds just before its parent's step), so that both
+    # sweeps stream through it.  What lives only until the parent's step (a part's M_e
+    # and u, an interface's Y_c and g) is reused: Y_c and g in one region every part's
+    # step overwrites, M_e and u on a stack (the post-order keeps each subtree
+    # contiguous, so a part's children are the stack's top when it runs, and its own
+    # equivalent is written after theirs are read).  That halves the scratch (the
+    # 80-part binary tree of benchmarks/bench_assembly.py: 1518 entries per lane, not
+    # 2838) and kept it in cache: at 1000 parts 17 % faster, at 80 within the noise
+    post = topo.order[::-1]
+    for p in post:
         for j in topo.child_ifs.get(p, []):
             r = int(rif[j])
-            sYc[j], sg[j], srec[j] = size, size + r * r, size + r * r + r
-            size += r * r + r + (len(itfs[j].children) - 1) * r * (r + 1)
+            srec[j] = size
+            size += (len(itfs[j].children) - 1) * r * (r + 1)
         ni, nL = ptr["i"][p + 1] - ptr["i"][p], ptr["L"][p + 1] - ptr["L"][p]
-        sMe[p], su[p], sX[p] = size, size + ni * ni, size + ni * ni + ni
-        size += ni * ni + ni + nL * (ni + 1)
+        sX[p] = size
+        size += nL * (ni + 1)
+    tmp = 0
+    for p in post:
+        t = 0
+        for j in topo.child_ifs.get(p, []):
+            r = int(rif[j])
+            sYc[j], sg[j] = size + t, size + t + r * r
+            t += r * r + r
+        tmp = max(tmp, t)
+    base = size + tmp
+    top = high = base
+    held: list[int] = []  # parts whose equivalent is live, in stack order
+    for p in post:
+        kids = {c for j in topo.child_ifs.get(p, []) for c in itfs[j].children}
+        while held and held[-1] in kids:
+            kids.discard(held[-1])
+            top = int(sMe[held.pop()])
+        if kids:  # not all on top (not for a post-order): above everything, never reused
+            top = high
+        ni = ptr["i"][p + 1] - ptr["i"][p]
+        sMe[p], su[p] = top, top + ni * ni
+        if ni:
+            held.append(p)
+            top += ni * ni + ni
+            high = max(high, top)
+    size = high
     EXT = np.ascontiguousarray(np.array(ext_cols, dtype=np.complex128).reshape(-1, nf).T)
     v0c = np.full(system.n_dofs, -1, i64)
     cols = []
