@@ -16,7 +16,6 @@ invert a singular matrix raises :class:`~vibropower.core.errors.NotApplicableErr
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
@@ -659,7 +658,10 @@ def replace_name(sub: Substructure, name: str) -> Substructure:
     """``sub`` under ``name``, sharing its validated grid, matrix, labels and converted
     forms (the cache of its other form: they do not depend on the name), without
     validating them again."""
-    new = copy.copy(sub)  # shallow: the cache dict is shared on purpose
+    # shallow, as copy.copy (the cache dict is shared on purpose), without its
+    # __reduce_ex__ round trip: a tree renames every part on every solve
+    new = object.__new__(type(sub))
+    new.__dict__.update(sub.__dict__)
     object.__setattr__(new, "name", name)
     return new
 

@@ -215,17 +215,21 @@ class Assembly:
             raise InputError("an assembly needs at least one substructure")
         omega = self.grid()
         parts: list[Substructure] = []
+        agree = {id(omega)}  # grids found equal (parts often share one array)
         for name, item in self._items.items():
             sub = (item if isinstance(item, Substructure)
                    else evaluate_model(item, omega, f"part {name!r}"))
-            if sub.omega is not omega and (sub.omega.shape != omega.shape or not (
+            if id(sub.omega) in agree:
+                pass
+            elif sub.omega.shape != omega.shape or not (
                 np.array_equal(sub.omega, omega)
                 or np.allclose(sub.omega, omega, rtol=1e-12, atol=0)
-            )):
+            ):
                 raise InterfaceError(
                     f"part {name!r} has a different frequency grid ({_span(sub.omega)}) from "
                     f"the assembly's ({_span(omega)})"
                 )
+            agree.add(id(sub.omega))  # alive in parts: the id is not reused meanwhile
             same = isinstance(sub.name, str) and sub.name == name  # a model's name may be any
             parts.append(sub if same else sub.renamed(name))
         offsets = np.concatenate([[0], np.cumsum([p.n_terminals for p in parts])])
@@ -270,11 +274,11 @@ class Assembly:
         velocity: dict[int, np.ndarray] = {}
         for ref, value in self._forces:
             k = int(node_of[glob(ref)])
-            spec = _spectrum(value, nf, f"force at {format_ref(*ref)!r}")
+            spec = _spectrum(value, nf, "force", ref)
             force[k] = force[k] + spec if k in force else spec
         for ref, value in self._velocities:
             k = int(node_of[glob(ref)])
-            spec = _spectrum(value, nf, f"velocity at {format_ref(*ref)!r}")
+            spec = _spectrum(value, nf, "velocity", ref)
             if k in velocity and not np.array_equal(velocity[k], spec):
                 raise BoundaryError(
                     f"velocity at {format_ref(*ref)!r}: its joint already has a different "
@@ -413,7 +417,21 @@ def _span(w: np.ndarray) -> str:
     return (f"{w.size} points, {w[0]:.6g}..{w[-1]:.6g} rad/s" if w.size else "no points")
 
 
-def _spectrum(value, nf: int, what: str) -> np.ndarray:
+class _Label:
+    """``"force at 'p.in1'"``, formatted when shown (a tree has a source per leaf DOF)."""
+
+    __slots__ = ("kind", "ref")
+
+    def __init__(self, kind: str, ref: tuple[str, str]) -> None:
+        self.kind, self.ref = kind, ref
+
+    def __str__(self) -> str:
+        return f"{self.kind} at {format_ref(*self.ref)!r}"
+
+
+def _spectrum(value, nf: int, kind: str, ref: tuple[str, str]) -> np.ndarray:
+    """``value`` (a ``kind`` at DOF ``ref``) as an ``(nf,)`` complex spectrum."""
+    what = _Label(kind, ref)  # formatted only in an error message
     if type(value) in (int, float, complex):  # the common case (a tree grounds and
         # drives its DOFs by scalars), without the array checks below: ~4x faster each
         z = complex(value)
