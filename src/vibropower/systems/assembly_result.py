@@ -265,9 +265,13 @@ class AssemblyResult(Uncertain, Exports):
         held = [(n, n.velocity) for n in nodes if n.velocity is not None]
         forced = [(n, n.force) for n in nodes if n.velocity is None and n.force is not None]
         if held:
-            idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n, _ in held])
-            starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
-            reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
+            if all(len(n.dofs) == 1 for n, _ in held):  # no joint held: no sums (a tree
+                # grounds each leaf DOF alone)
+                reaction = self.forces[:, [n.dofs[0] for n, _ in held]]
+            else:
+                idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n, _ in held])
+                starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
+                reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
             v = np.stack([vel for _, vel in held], axis=1)  # (nf,) spectra
             total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
         if forced:
@@ -372,3 +376,4 @@ class AssemblyResult(Uncertain, Exports):
             f"AssemblyResult({len(self.names)} parts, {self.system.n_dofs} DOFs, "
             f"nf={nf}{span}, method={self.method!r})"
         )
+
