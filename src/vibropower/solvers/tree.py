@@ -125,16 +125,48 @@ class Topology:
     order: list[int] = field(default_factory=list)
     parent_if: dict[int, int] = field(default_factory=dict)
     child_ifs: dict[int, list[int]] = field(default_factory=dict)
+    #: the kernel's index arrays (:func:`_plan`), once derived
+    plans: dict = field(default_factory=dict, repr=False, compare=False)
+
+
+#: Topologies of the last few structures (:func:`_structure`), with their plans: an
+#: assembly is evaluated again on every solve, and a structure solved again (a sweep, a
+#: Monte Carlo draw, a design iteration) derived the same interfaces and index arrays
+#: again (1.1 ms of the 80-part binary tree's default solve, ~12 ms)
+_TOPOLOGIES: dict[tuple, Topology] = {}
+_KEEP = 8
+
+
+def _structure(system) -> tuple:
+    """All that :func:`topology` and :func:`_plan` read of a system besides its values:
+    each part's name, form and size, each node's DOFs and whether it carries a force or
+    a prescribed velocity."""
+    return (tuple((p.name, p.form, p.n_terminals) for p in system.parts),
+            tuple((nd.dofs, nd.force is None, nd.velocity is None) for nd in system.nodes))
 
 
 def topology(system) -> Topology:
     """Group the coupling joints into interfaces, find a cycle or root the forest.
+
+    The same object for systems of the same structure (:func:`_structure`): read it,
+    never change it.
 
     Parameters
     ----------
     system : vibropower.systems.assembly.System
         The evaluated assembly (:meth:`vibropower.Assembly.system`).
     """
+    key = _structure(system)
+    topo = _TOPOLOGIES.get(key)
+    if topo is None:
+        topo = _topology(system)
+        while len(_TOPOLOGIES) >= _KEEP:
+            _TOPOLOGIES.pop(next(iter(_TOPOLOGIES)))  # the oldest
+        _TOPOLOGIES[key] = topo
+    return topo
+
+
+def _topology(system) -> Topology:
     n_parts = len(system.parts)
     groups: dict[tuple[int, ...], Interface] = {}
     loop: list[int] = []
@@ -348,9 +380,28 @@ def solve_tree_own(system, topo: Topology, backend: str = "auto"):
 
 def _plan(system, topo: Topology, v0: dict):
     """The tree as flat index arrays for :func:`._numba_small.tree_batch` (see there), or
-    None where a block is larger than the compiled solve takes."""
-    n = len(system.parts)
+    None where a block is larger than the compiled solve takes: the index arrays derived
+    once per topology, the external forces and prescribed velocities read each time."""
+    if "kernel" not in topo.plans:
+        topo.plans["kernel"] = _plan_indices(system, topo, v0)
+    plan = topo.plans["kernel"]
+    if plan is None:
+        return None
     nf = system.omega.size
+    ext_cols = [system.nodes[k].force for k in plan["ext_nodes"]]
+    EXT = np.ascontiguousarray(np.array(
+        [np.zeros(nf, complex) if f is None else f for f in ext_cols],
+        dtype=np.complex128).reshape(-1, nf).T)
+    V0 = np.ascontiguousarray(np.array([v0[g] for g in plan["v0_dofs"]],  # (nf,) spectra
+                                       dtype=complex).reshape(-1, nf).T)
+    return {k: v for k, v in plan.items() if k not in ("ext_nodes", "v0_dofs")} | dict(
+        EXT=EXT, V0=V0)
+
+
+def _plan_indices(system, topo: Topology, v0: dict):
+    """:func:`_plan` but for its values: ``ext_nodes``, the nodes whose forces are the
+    columns of ``EXT``, and ``v0_dofs``, the DOFs whose velocities are those of ``V0``."""
+    n = len(system.parts)
     itfs = topo.interfaces
     i64 = np.int64
     ptr = {k: [0] for k in ("i", "L", "e", "b")}
@@ -378,7 +429,7 @@ def _plan(system, topo: Topology, v0: dict):
     clp: list[int] = []
     clocal: list[int] = []
     plocal: list[int] = []
-    ext_cols: list[np.ndarray] = []
+    ext_nodes: list[int] = []
     for j, itf in enumerate(itfs):
         r = len(itf.joints)
         if r > NUMBA_MAX_R:
@@ -392,10 +443,9 @@ def _plan(system, topo: Topology, v0: dict):
         cptr.append(len(cidx))
         plp[j] = len(plocal)
         plocal.extend(itf.local[itf.parent])
-        forces = [system.nodes[k].force for k in itf.joints]
-        if any(f is not None for f in forces):
-            hasext[j], extoff[j] = 1, len(ext_cols)
-            ext_cols.extend(np.zeros(nf, complex) if f is None else f for f in forces)
+        if any(system.nodes[k].force is not None for k in itf.joints):
+            hasext[j], extoff[j] = 1, len(ext_nodes)
+            ext_nodes.extend(itf.joints)
     # scratch offsets.  What the forward sweep reads again (each part's X, each
     # interface's fold records) has its own place, in the order the backward sweep writes
     # it (post-order, each interface's folds just before its parent's step), so that both
@@ -440,13 +490,9 @@ def _plan(system, topo: Topology, v0: dict):
             top += ni * ni + ni
             high = max(high, top)
     size = high
-    EXT = np.ascontiguousarray(np.array(ext_cols, dtype=np.complex128).reshape(-1, nf).T)
     v0c = np.full(system.n_dofs, -1, i64)
-    cols = []
-    for c, (g, val) in enumerate(v0.items()):
-        v0c[g] = c
-        cols.append(val)  # an (nf,) spectrum (Assembly.system)
-    V0 = np.ascontiguousarray(np.array(cols, dtype=complex).reshape(-1, nf).T)
+    v0_dofs = list(v0)
+    v0c[v0_dofs] = np.arange(len(v0_dofs))
     probes = np.zeros((rmax + 1, rmax), dtype=complex)
     for r in range(1, rmax + 1):
         probes[r, :r] = _probe(r)[:, 0]
@@ -457,8 +503,9 @@ def _plan(system, topo: Topology, v0: dict):
         eptr=arr(ptr["e"]), eidx=arr(idx["e"]), npres=npres, bptr=arr(ptr["b"]),
         bif=arr(idx["bif"]), bstart=arr(idx["bstart"]), rif=rif, cptr=arr(cptr),
         cidx=arr(cidx), clp=arr(clp), clocal=arr(clocal), plp=plp, plocal=arr(plocal),
-        extoff=extoff, hasext=hasext, EXT=EXT, v0c=v0c, V0=V0, sMe=sMe, su=su, sX=sX,
-        sYc=sYc, sg=sg, srec=srec, stotal=size, probes=probes, rmax=rmax,
+        extoff=extoff, hasext=hasext, ext_nodes=ext_nodes, v0c=v0c, v0_dofs=v0_dofs,
+        sMe=sMe, su=su, sX=sX, sYc=sYc, sg=sg, srec=srec, stotal=size, probes=probes,
+        rmax=rmax,
     )
 
 
