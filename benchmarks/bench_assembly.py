@@ -93,7 +93,7 @@ def main() -> None:
           f"(check=False {t['chain_nc'] * 1e3:.1f} ms)")
     print(f"  path assembly / chain: {t['path'] / t['chain']:.2f}   (target <= 1.5); "
           f"check=False: {t['path_nc'] / t['chain_nc']:.2f}")
-    print(f"  binary tree / chain:   {t['tree'] / t['chain']:.2f}   (target <= 2); "
+    print(f"  binary tree / chain:   {t['tree'] / t['chain']:.2f}   (target <= 1.5); "
           f"check=False: {t['tree_nc'] / t['chain_nc']:.2f}")
     print(f"  binary tree / chain check=False: {t['tree'] / t['chain_nc']:.2f}   (target <= 2: "
           "the tree's default against a chain whose audit costs nothing)")
