@@ -273,11 +273,16 @@ class AssemblyResult(Uncertain, Exports):
                 starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
                 reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
             v = np.stack([vel for _, vel in held], axis=1)  # (nf,) spectra
-            total += 0.5 * np.sum(np.real(np.conj(reaction) * v), axis=1)
+            # in place on the gathered copies (the same ufuncs, no (nf, n) temporaries)
+            reaction = np.asarray(reaction, dtype=complex)
+            np.multiply(np.conj(reaction, out=reaction), v, out=reaction)
+            total += 0.5 * np.sum(reaction.real, axis=1)
         if forced:
             f = np.stack([frc for _, frc in forced], axis=1)
             v = self.velocities[:, [n.dofs[0] for n, _ in forced]]
-            total += 0.5 * np.sum(np.real(np.conj(f) * v), axis=1)
+            f = np.asarray(f, dtype=complex)
+            np.multiply(np.conj(f, out=f), v, out=f)
+            total += 0.5 * np.sum(f.real, axis=1)
         return total
 
     def contributions(self, name: str, band: tuple[float, float] | None = None):
