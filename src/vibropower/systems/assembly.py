@@ -70,6 +70,7 @@ class Assembly:
         self._joins: list[tuple[tuple[str, str], ...]] = []
         self._forces: list[tuple[tuple[str, str], object]] = []
         self._velocities: list[tuple[tuple[str, str], object]] = []
+        self._joints: tuple | None = None  # the joins' DOF groups (system() keeps them)
 
     # -- building -----------------------------------------------------------------------
     def add(self, part: Substructure | Model, name: str | None = None) -> str:
@@ -249,7 +250,51 @@ class Assembly:
                 )
             return int(offs[p]) + lookup[p][dof]
 
-        n = int(offsets[-1])
+        # the joints' DOF groups depend on the joins and the parts' labels alone: kept
+        # for the next solve (the joins only grow, by join(); parts only by add())
+        key = (len(self._joins), tuple((p.name, p.dofs) for p in parts))
+        if self._joints is not None and self._joints[0] == key:
+            node_of, node_list, members, plain = self._joints[1:]
+        else:
+            node_of, members = self._group(glob, int(offsets[-1]))
+            node_list = node_of.tolist()
+            plain = [Node(tuple(m)) for m in members]  # frozen: shared by the systems
+            self._joints = (key, node_of, node_list, members, plain)
+        nf = omega.size
+        force: dict[int, np.ndarray] = {}
+        velocity: dict[int, np.ndarray] = {}
+        for ref, value in self._forces:
+            k = node_list[glob(ref)]
+            spec = _spectrum(value, nf, "force", ref)
+            force[k] = force[k] + spec if k in force else spec
+        for ref, value in self._velocities:
+            k = node_list[glob(ref)]
+            spec = _spectrum(value, nf, "velocity", ref)
+            if k in velocity and not np.array_equal(velocity[k], spec):
+                raise BoundaryError(
+                    f"velocity at {format_ref(*ref)!r}: its joint already has a different "
+                    "prescribed velocity"
+                )
+            velocity[k] = spec
+        for k in force:
+            if k in velocity:
+                g = members[k][0]
+                p = int(np.searchsorted(offsets, g, side="right") - 1)
+                where = format_ref(parts[p].name, parts[p].dofs[g - offsets[p]])
+                raise BoundaryError(
+                    f"DOF {where!r} (or its joint) has both a force and a prescribed velocity: "
+                    "a prescribed velocity takes whatever force it needs; give one of them"
+                )
+        nodes = tuple(
+            Node(plain[k].dofs, force.get(k), velocity.get(k)) if k in force or k in velocity
+            else plain[k] for k in range(len(members))
+        )
+        owner = np.repeat(np.arange(len(parts)), [p.n_terminals for p in parts])
+        return System(omega, tuple(parts), tuple(int(o) for o in offsets[:-1]), nodes,
+                      node_of.astype(int), owner)
+
+    def _group(self, glob, n: int) -> tuple[np.ndarray, list[list[int]]]:
+        """Each of the ``n`` DOFs' node index and each node's DOFs, from the joins."""
         parent = list(range(n))  # a list: numpy scalar indexing costs ~10x in this loop
 
         def find(i: int) -> int:
@@ -269,37 +314,7 @@ class Assembly:
         members: list[list[int]] = [[] for _ in uniq]
         for g, k in enumerate(node_of.tolist()):
             members[k].append(g)
-        nf = omega.size
-        force: dict[int, np.ndarray] = {}
-        velocity: dict[int, np.ndarray] = {}
-        for ref, value in self._forces:
-            k = int(node_of[glob(ref)])
-            spec = _spectrum(value, nf, "force", ref)
-            force[k] = force[k] + spec if k in force else spec
-        for ref, value in self._velocities:
-            k = int(node_of[glob(ref)])
-            spec = _spectrum(value, nf, "velocity", ref)
-            if k in velocity and not np.array_equal(velocity[k], spec):
-                raise BoundaryError(
-                    f"velocity at {format_ref(*ref)!r}: its joint already has a different "
-                    "prescribed velocity"
-                )
-            velocity[k] = spec
-        for k in force:
-            if k in velocity:
-                g = members[k][0]
-                p = int(np.searchsorted(offsets, g, side="right") - 1)
-                where = format_ref(parts[p].name, parts[p].dofs[g - offsets[p]])
-                raise BoundaryError(
-                    f"DOF {where!r} (or its joint) has both a force and a prescribed velocity: "
-                    "a prescribed velocity takes whatever force it needs; give one of them"
-                )
-        nodes = tuple(
-            Node(tuple(m), force.get(k), velocity.get(k)) for k, m in enumerate(members)
-        )
-        owner = np.repeat(np.arange(len(parts)), [p.n_terminals for p in parts])
-        return System(omega, tuple(parts), tuple(int(o) for o in offsets[:-1]), nodes,
-                      node_of.astype(int), owner)
+        return node_of, members
 
     def grid(self) -> np.ndarray:
         """The frequency grid the assembly is evaluated on, rad/s, ``(nf,)``.
