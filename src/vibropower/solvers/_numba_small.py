@@ -668,6 +668,12 @@ def _nanmax(best, x):
     return x if x > best else best
 
 
+#: Sums of squares between these take :func:`audit_batch`'s one-pass path (a third of
+#: its time at r = 3): every component is then under 1e100, so no square overflows and
+#: none that underflows matters at the audit's floor.
+PLAIN_LO, PLAIN_HI = 1e-200, 1e200
+
+
 @_tja
 def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 scales, through, vres, fres):
@@ -677,6 +683,8 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
     ``|v_m - v_first| / max(|v_first|, floor max|v|, tiny)`` (``vres``) and force residual
     ``|sum f - ext| / max(sum |f| + |ext|, floor max(...), tiny)`` (``fres``).  Joint
     ``k``'s members are ``order[starts[k]:starts[k+1]]``, its first DOF ``firsts[k]``.
+    Norms and moduli unscaled at the frequencies where no square can overflow or matter
+    in underflow (:data:`PLAIN_LO`), scaled as numpy's elsewhere: the same to rounding.
     """
     nf = F.shape[0]
     n = sizes.shape[0]
@@ -686,8 +694,24 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
     fabs = np.empty(nj)
     for f in range(nf):
         vmax = 0.0
+        plain = True  # every part's sums of squares in (PLAIN_LO, PLAIN_HI)
         for p in range(n):
             o, m = offs[p], sizes[p]
+            sf, sv, pw, big = 0.0, 0.0, 0.0, 0.0
+            for a in range(o, o + m):  # plain sums of squares: one pass where they
+                # neither overflow nor underflow (the scaled pass below agrees to rounding)
+                x, y = F[f, a], V[f, a]
+                sf += x.real * x.real + x.imag * x.imag
+                w = y.real * y.real + y.imag * y.imag
+                sv += w
+                big = max(big, w)
+                pw += x.real * y.real + x.imag * y.imag
+            if PLAIN_LO < sf < PLAIN_HI and PLAIN_LO < sv < PLAIN_HI:  # (not NaN, inf, 0)
+                vmax = _nanmax(vmax, np.sqrt(big))
+                scales[f, p] = 0.5 * np.sqrt(sf) * np.sqrt(sv)
+                through[f, p] = 0.5 * pw
+                continue
+            plain = False
             sf, sv, pw = 0.0, 0.0, 0.0
             mf, mv = 0.0, 0.0
             for a in range(o, o + m):  # scaled 2-norms: the largest component first
@@ -717,14 +741,27 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
         for k in range(nj):
             g0 = firsts[k]
             v0 = V[f, g0]
-            vs = max(max(_mag(v0), floor * vmax), tiny)
             acc = 0.0j
             sa = _mag(ext[f, k])
-            for q in range(starts[k], starts[k + 1]):
-                g = order[q]
-                worst = _nanmax(worst, _mag(V[f, g] - v0) / vs)
-                acc += F[f, g]
-                sa += _mag(F[f, g])
+            if plain:  # every |f|, |v| within 1e100 (the sums' bounds): plain moduli,
+                # no scaling (below 1e-154 they lose digits, but such a term is under
+                # 1e-40 of the floor's scale)
+                vs = max(max(np.sqrt(v0.real * v0.real + v0.imag * v0.imag), floor * vmax),
+                         tiny)
+                for q in range(starts[k], starts[k + 1]):
+                    g = order[q]
+                    d = V[f, g] - v0
+                    worst = max(worst, np.sqrt(d.real * d.real + d.imag * d.imag) / vs)
+                    x = F[f, g]
+                    acc += x
+                    sa += np.sqrt(x.real * x.real + x.imag * x.imag)
+            else:
+                vs = max(max(_mag(v0), floor * vmax), tiny)
+                for q in range(starts[k], starts[k + 1]):
+                    g = order[q]
+                    worst = _nanmax(worst, _mag(V[f, g] - v0) / vs)
+                    acc += F[f, g]
+                    sa += _mag(F[f, g])
             fsum[k] = acc
             fabs[k] = sa
             fmax = _nanmax(fmax, sa)
