@@ -49,28 +49,28 @@ def _absorbed_own(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _joint_members(system):
-    """Coupling joints: members in one array, each joint's start and first DOF, and the
-    external force on each ``(nf, n_joints)``; None if there are none."""
+    """Coupling joints: members in one array, each joint's size, start and first DOF, and
+    the external force on each ``(nf, n_joints)``; None if there are none."""
     joints = [k for k, node in enumerate(system.nodes)
               if len(node.dofs) > 1 and node.velocity is None]
     if not joints:
         return None
     firsts = np.array([system.nodes[k].dofs[0] for k in joints])
-    members = [np.array(system.nodes[k].dofs) for k in joints]
-    order = np.concatenate(members)
-    starts = np.cumsum([0] + [m.size for m in members[:-1]])
+    sizes = [len(system.nodes[k].dofs) for k in joints]  # not an array per joint
+    order = np.array([g for k in joints for g in system.nodes[k].dofs])
+    starts = np.cumsum([0] + sizes[:-1])
     ext = np.zeros((system.omega.size, len(joints)), dtype=complex)
     for c, k in enumerate(joints):
         if system.nodes[k].force is not None:
             ext[:, c] = system.nodes[k].force
-    return firsts, members, order, starts, ext
+    return firsts, sizes, order, starts, ext
 
 
 def _joint_residuals(result, jm):
     """Per frequency, the worst velocity and force residual over the joints (numpy)."""
     F, V = result.forces, result.velocities
-    firsts, members, order, starts, ext = jm
-    owner = np.repeat(np.arange(firsts.size), [m.size for m in members])
+    firsts, sizes, order, starts, ext = jm
+    owner = np.repeat(np.arange(firsts.size), sizes)
     vmax = np.max(np.abs(V), axis=1, initial=0.0)
     tiny = np.finfo(float).tiny
     dv = np.abs(V[:, order] - V[:, firsts[owner]])

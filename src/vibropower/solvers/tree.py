@@ -548,8 +548,12 @@ def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
     # every frequency is solved in the same lane as serially, so bit for bit the same
     run_all = chain.run_all
     calls = []
+    whole = table(mats)
+    step = np.array([m.strides[0] for m in mats], np.int64)
     for i, (lo, hi) in enumerate(ranges):
-        part = table([m[lo:hi] for m in mats])
+        part = whole.copy()  # the table of [m[lo:hi] for m in mats], from whole's
+        part[:, 0] += lo * step  # addresses (each table() reads one via ctypes, ~2 us)
+        part[:, 1] = hi - lo
         kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
         calls.append(((part, midx), dict(kw, F=F[lo:hi], V=V[lo:hi], rc=rc[lo:hi],
                                          absorbed=own[lo:hi], err=errs[i])))
