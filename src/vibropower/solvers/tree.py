@@ -32,6 +32,7 @@ own equation its velocities.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -118,6 +119,9 @@ class Topology:
         Part -> index of its parent interface (absent for a root).
     child_ifs : dict
         Part -> indices of its child interfaces.
+    plans : dict
+        What solvers derived from it once for every system of its structure (the
+        compiled kernel's index arrays).
     """
 
     interfaces: list[Interface]
@@ -125,7 +129,6 @@ class Topology:
     order: list[int] = field(default_factory=list)
     parent_if: dict[int, int] = field(default_factory=dict)
     child_ifs: dict[int, list[int]] = field(default_factory=dict)
-    #: the kernel's index arrays (:func:`_plan`), once derived
     plans: dict = field(default_factory=dict, repr=False, compare=False)
 
 
@@ -135,6 +138,7 @@ class Topology:
 #: again (1.1 ms of the 80-part binary tree's default solve, ~12 ms)
 _TOPOLOGIES: dict[tuple, Topology] = {}
 _KEEP = 8
+_LOCK = threading.Lock()  # solves on threads share the cache
 
 
 def _structure(system) -> tuple:
@@ -160,9 +164,10 @@ def topology(system) -> Topology:
     topo = _TOPOLOGIES.get(key)
     if topo is None:
         topo = _topology(system)
-        while len(_TOPOLOGIES) >= _KEEP:
-            _TOPOLOGIES.pop(next(iter(_TOPOLOGIES)))  # the oldest
-        _TOPOLOGIES[key] = topo
+        with _LOCK:
+            while len(_TOPOLOGIES) >= _KEEP:
+                _TOPOLOGIES.pop(next(iter(_TOPOLOGIES)))  # the oldest
+            _TOPOLOGIES[key] = topo
     return topo
 
 
