@@ -190,9 +190,11 @@ def _compiled_passes(result, jm):
     # the first call compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, OPTIONS["workers"]) if getattr(audit_batch, "signatures", None) \
         else [(0, nf)]
+    plain = np.zeros(nf, dtype=np.bool_)
     run_all(audit_batch, [((F[a:b], V[a:b], *idx, ext[a:b], SCALE_FLOOR, scales[a:b],
-                            through[a:b], v_res[a:b], f_res[a:b]), {}) for a, b in ranges])
-    return scales, through, v_res, f_res
+                            through[a:b], v_res[a:b], f_res[a:b], plain[a:b]), {})
+                          for a, b in ranges])
+    return scales, through, v_res, f_res, plain
 
 
 def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
@@ -218,9 +220,6 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     absorbed = np.zeros((nf, n))
     msgs: list[str] = []
     F, V = result.forces, result.velocities
-    finite = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(V), axis=1)
-    if not np.all(finite):
-        msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
     offsets = np.asarray(system.offsets, dtype=int)
     sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
     jm = _joint_members(system)
@@ -235,6 +234,13 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 fast = _compiled_passes(result, jm)
             except getattr(None if solved is None else solved.chain(), "BUILD_ERRORS", ()):
                 fast = None  # cannot be built here: the numpy passes below
+    # finite at the compiled pass's plain frequencies (its sums of squares were): only
+    # the other rows are read here
+    rows = slice(None) if fast is None else np.flatnonzero(~fast[4])
+    finite = np.ones(nf, dtype=bool)
+    finite[rows] = np.all(np.isfinite(F[rows]), axis=1) & np.all(np.isfinite(V[rows]), axis=1)
+    if not np.all(finite):
+        msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
     with np.errstate(over="ignore", invalid="ignore"):
         # the compiled pass's sums are of the same products (IEEE): finite there, every
         # DOF power and part sum is finite, so the per-DOF pass runs only where they are
@@ -247,7 +253,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                     f"products are not) at {_freqs(omega, over)}: scale the sources down")
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if fast is not None:
-            scales, through, v_res, f_res = fast
+            scales, through, v_res, f_res, _ = fast
             absorbed[:] = own
         else:
             scales = 0.5 * _segment_norms(F, offsets, sizes) * _segment_norms(V, offsets, sizes)

@@ -676,7 +676,7 @@ PLAIN_LO, PLAIN_HI = 1e-200, 1e200
 
 @_tja
 def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
-                scales, through, vres, fres):
+                scales, through, vres, fres, plain_at):
     """The per-DOF quantities of :func:`vibropower.audit.assembly_checks.check_assembly`, one
     pass per frequency, with its formulas: per part ``1/2 ||f|| ||v||`` (``scales``) and
     ``1/2 Re(f^H v)`` (``through``); per frequency the joints' worst velocity residual
@@ -684,7 +684,8 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
     ``|sum f - ext| / max(sum |f| + |ext|, floor max(...), tiny)`` (``fres``).  Joint
     ``k``'s members are ``order[starts[k]:starts[k+1]]``, its first DOF ``firsts[k]``.
     Norms and moduli unscaled at the frequencies where no square can overflow or matter
-    in underflow (:data:`PLAIN_LO`), scaled as numpy's elsewhere: the same to rounding.
+    in underflow (:data:`PLAIN_LO`), scaled as numpy's elsewhere: the same to rounding;
+    ``plain_at[f]`` says which (there, every force and velocity is finite).
     """
     nf = F.shape[0]
     n = sizes.shape[0]
@@ -734,6 +735,7 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 vmax = _nanmax(vmax, mv * np.sqrt(big) if mv > 0.0 else 0.0)
             scales[f, p] = 0.5 * (mf * np.sqrt(sf)) * (mv * np.sqrt(sv))
             through[f, p] = 0.5 * pw
+        plain_at[f] = plain
         if nj == 0:
             continue
         worst = 0.0
