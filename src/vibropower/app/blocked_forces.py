@@ -13,8 +13,8 @@ and the operational responses, and how to invert (docs/sources.md, "From files: 
     spectrum = "running.csv"           # or cross_spectrum = "running-csd.csv" (random)
     [inverse]
     regularisation = "tikhonov"        # "tikhonov", "tsvd" or "none"
-    parameter = "gcv"                  # "gcv", "rgcv", "lcurve", "kfold", "risk",
-                                       # "discrepancy" or a number
+    parameter = "gcv-lcurve"           # the default; "gcv", "rgcv", "lcurve", "kfold",
+                                       # "risk", "discrepancy" or a number
     validate = ["11:z"]                # held out, predicted from the forces
 
 :func:`load_config` reads and checks it (every problem a one-line
@@ -39,7 +39,13 @@ from ..core.frequency import rad_to_hz
 from ..core.measured import FRF, FRF_QUANTITIES, CrossSpectrum, Spectrum, check_grids
 from ..core.spectra import read_labelled_spectrum
 from ..io._fields import REQUIRED, Table, type_name
-from ..sources.inverse import CONDITION_LIMIT, RULES, BlockedForces, blocked_forces
+from ..sources.inverse import (
+    CONDITION_LIMIT,
+    DEFAULT_RULE,
+    RULES,
+    BlockedForces,
+    blocked_forces,
+)
 
 __all__ = ["BlockedForcesConfig", "load_config", "read_frf_csv", "run_config",
            "forces_csv_writer", "inverse_csv_writer", "plot_blocked_forces", "KEYS"]
@@ -206,7 +212,9 @@ def _inverse(top: Table, fname: str) -> dict:
     raw = t.raw("parameter", None)
     parameter: str | float | None
     if raw is None:
-        parameter = None if reg == "none" else "gcv"
+        parameter = None if reg == "none" else DEFAULT_RULE
+    elif raw == DEFAULT_RULE:
+        parameter = raw
     elif isinstance(raw, str):
         parameter = t.string("parameter", choices=RULES)
     elif isinstance(raw, (int, float)) and not isinstance(raw, bool):

@@ -33,7 +33,7 @@ from ..core.measured import FRF, CrossSpectrum, Spectrum, check_grids
 from ..studies.bands import BANDS, band_edges, band_power
 
 __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "N_CANDIDATES",
-           "FOLDS", "RULES", "RGCV_GAMMA"]
+           "FOLDS", "RULES", "DEFAULT_RULE", "RGCV_GAMMA"]
 
 #: Condition number of the indicator FRF matrix above which a NumericalWarning is given.
 CONDITION_LIMIT = 100.0
@@ -45,6 +45,9 @@ BLOCK_ELEMENTS = 2**21
 FOLDS = 5
 #: Parameter rules.
 RULES = ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")
+#: The default rule: GCV's parameter, with no more regularisation than the L-curve's
+#: corner (Tikhonov: the smaller lambda; TSVD: the larger count kept).
+DEFAULT_RULE = "gcv-lcurve"
 #: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
 #: regularisation when the residual has few degrees of freedom.
 RGCV_GAMMA = 0.1
@@ -125,8 +128,9 @@ class BlockedForces:
     regularisation : str or None
         ``"tikhonov"``, ``"tsvd"`` or None.
     rule : str or None
-        How the parameter was chosen: ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``,
-        ``"risk"``, ``"discrepancy"``, ``"given"`` or None (no regularisation).
+        How the parameter was chosen: ``"gcv-lcurve"`` (the default), ``"gcv"``,
+        ``"rgcv"``, ``"lcurve"``, ``"kfold"``, ``"risk"``, ``"discrepancy"``, ``"given"``
+        or None (no regularisation).
     parameter : numpy.ndarray
         ``(nf,)``: Tikhonov's ``lambda`` (in the FRF's unit, m s^-1 N^-1), the number of
         singular values kept for TSVD, 0 without regularisation.
@@ -398,6 +402,9 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
     """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values;
     ``pooled``: one ``lambda / s_1`` for all these frequencies (one band), from the
     rule's terms summed over them."""
+    if rule == "gcv-lcurve":  # GCV's lambda, never more than the L-curve corner's
+        return np.minimum(_tikhonov_rule("gcv", s, b2, rho0, U, u, m, cross, pooled),
+                          _tikhonov_rule("lcurve", s, b2, rho0, U, u, m, cross, pooled))
     nf, k = s.shape
     smax = s[:, 0]
     lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS) / smax  # relative to s_1
@@ -452,6 +459,9 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
 def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
     """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``; ``pooled``:
     one number for all these frequencies (one band), from the rule's terms summed."""
+    if rule == "gcv-lcurve":  # GCV's count, never fewer than the L-curve corner's
+        return np.maximum(_tsvd_rule("gcv", s, b2, rho0, U, u, usable, m, cross, pooled),
+                          _tsvd_rule("lcurve", s, b2, rho0, U, u, usable, m, cross, pooled))
     nf, k = s.shape
     r = np.arange(1, k + 1)
     phi = (np.arange(k)[None, :] < r[:, None]).astype(float)  # (G = k, k)
@@ -530,13 +540,17 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     regularisation : {"tikhonov", "tsvd", None}
         Tikhonov (default), truncated SVD, or none (the pseudo-inverse; an FRF matrix of
         lower rank than ``min(m, n)`` is then a :class:`SingularSystemError`).
-    parameter : {"gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"} or number, optional
-        How to choose the parameter per frequency (default ``"gcv"``): generalised
-        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner,
-        k-fold cross-validation over the indicators (:data:`FOLDS` folds), the smallest
-        unbiased estimate of the force error (``"risk"``) or the most regularisation
-        whose residual is no more than the noise's (``"discrepancy"``), both with the
-        noise variance per indicator estimated as the least-squares residual over
+    parameter : str or number, optional
+        How to choose the parameter per frequency (default :data:`DEFAULT_RULE`,
+        ``"gcv-lcurve"``: GCV's, but never more regularisation than the L-curve corner's,
+        so that where GCV's function is flat and it over-regularises the corner bounds
+        it, and without noise, where the L-curve has no corner, GCV's near-exact
+        solution stands); ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``, ``"risk"``,
+        ``"discrepancy"``: generalised cross-validation, robust GCV
+        (:data:`RGCV_GAMMA`), the L-curve's corner, k-fold cross-validation over the
+        indicators (:data:`FOLDS` folds), the smallest unbiased estimate of the force
+        error (``"risk"``) or the most regularisation whose residual is no more than the
+        noise's (``"discrepancy"``), both with the noise variance per indicator estimated as the least-squares residual over
         ``m - n`` (they need more indicators than forces); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
@@ -551,9 +565,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         Choose the parameter at each frequency (default), or one per band (Tikhonov's
         ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
         frequencies: steadier where few indicators are left over per frequency.
-        For the band power the forces put into a receiver, the Tikhonov L-curve per
-        frequency was the rule least often worse than least squares (by more than 1 dB
-        in at most 1 % of band-draws) on the benchmark of docs/benchmarks.md.
+        For the band power the forces put into a receiver, the default per frequency
+        was never worse than least squares by more than 1 dB where the indicator FRF
+        matrix is ill-conditioned (plain GCV: in 1-9 % of band-draws) on the benchmark
+        of docs/benchmarks.md.
 
     Returns
     -------
@@ -592,7 +607,7 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                          f"'octave', got {choose_per!r}")
     if choose_per != "frequency" and rule in (None, "given"):
         raise InputError(f"blocked_forces: choose_per={choose_per!r} needs a rule for the "
-                         "parameter (gcv, rgcv, lcurve or kfold)")
+                         "parameter (gcv-lcurve, gcv, rgcv, lcurve or kfold)")
     check_grids(frf.omega, responses.omega, f"FRF {frf.name!r}", f"responses {responses.name!r}")
     held = _labels(validate, "validate")
     unknown = [d for d in held if d not in frf.responses]
@@ -707,9 +722,9 @@ def _parameter(regularisation, parameter):
                              "regularisation: choose regularisation='tikhonov' or 'tsvd'")
         return None, None
     if parameter is None:
-        return "gcv", None
+        return DEFAULT_RULE, None
     if isinstance(parameter, str):
-        if parameter not in RULES:
+        if parameter not in (*RULES, DEFAULT_RULE):
             raise InputError(f"blocked_forces: parameter must be one of {', '.join(RULES)} or "
                              f"a number, got {parameter!r}")
         return parameter, None
