@@ -550,8 +550,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         (:data:`RGCV_GAMMA`), the L-curve's corner, k-fold cross-validation over the
         indicators (:data:`FOLDS` folds), the smallest unbiased estimate of the force
         error (``"risk"``) or the most regularisation whose residual is no more than the
-        noise's (``"discrepancy"``), both with the noise variance per indicator estimated as the least-squares residual over
-        ``m - n`` (they need more indicators than forces); or a number:
+        noise's (``"discrepancy"``), both with the noise variance per indicator
+        estimated as the least-squares residual over ``m - n`` (they need more
+        indicators than forces); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
         without regularisation.
