@@ -273,7 +273,8 @@ def test_under_determined_and_ill_conditioned_inverses_warn():
 
 @settings(max_examples=25, deadline=None)
 @given(m=st.integers(1, 7), n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1),
-       rule=st.sampled_from(["gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"]))
+       rule=st.sampled_from(["gcv-lcurve", "gcv", "rgcv", "lcurve", "kfold", "risk",
+                             "discrepancy"]))
 def test_regularised_forces_never_fit_worse_than_no_force(m, n, seed, rule):
     # the filtered solution's residual is at most ||u|| (phi in [0, 1]) and the force CSD
     # it gives is Hermitian positive semi-definite, for any shape and any chosen parameter
@@ -469,3 +470,78 @@ def test_the_covariance_is_refused_without_a_residual_and_checks_its_variances()
         bf.covariance(response_noise=np.ones(4))
     with pytest.raises(vp.InputError, match="frf_noise"):
         bf.covariance(frf_noise=-1.0)
+
+
+def test_the_frf_noise_compensation_takes_out_the_attenuation_of_errors_in_variables():
+    # 20 dB FRF noise (sigma_H^2 = 0.02 per entry) and response noise on 8 indicators, 4
+    # forces, 4000 draws: least squares' forces are attenuated, |E f - f| / |f| =
+    # 1.3-2.3 % over random seeds 1-6, against a Monte Carlo standard error of
+    # 0.2-0.3 %; compensated with the known variance, 0.16-0.31 % (the (m - n)
+    # sigma_H^2 of the second-order bias; m sigma_H^2 would over-correct)
+    frf, ops, H0, f0 = _repeated(sigma=0.3, sigma_h=0.1 * np.sqrt(2.0), seed=1)
+    plain = vp.blocked_forces(frf, ops, None)
+    comp = vp.blocked_forces(frf, ops, None, frf_noise=0.02)
+    default = vp.blocked_forces(frf, ops, frf_noise=np.full(frf.omega.size, 0.02))
+
+    def bias(bf):
+        return np.linalg.norm(bf.values.mean(axis=0) - f0) / np.linalg.norm(f0)
+
+    assert bias(plain) > 0.012
+    assert bias(comp) < 0.25 * bias(plain) and bias(default) < 0.25 * bias(plain)
+    # it is the attenuation that goes: the plain mean is f shrunk along H^H H's small
+    # singular directions, (I - (m - n) sigma_H^2 (H^H H)^-1) f to second order
+    G = np.linalg.inv(H0.conj().T @ H0)
+    shrunk = f0 - 4 * 0.02 * G @ f0
+    off = np.linalg.norm(plain.values.mean(axis=0) - f0)
+    assert np.linalg.norm(plain.values.mean(axis=0) - shrunk) < 0.2 * off  # 0.12
+    textbook = f0 - 8 * 0.02 * G @ f0  # m sigma_H^2: no nearer than f itself (1.0)
+    assert np.linalg.norm(plain.values.mean(axis=0) - textbook) > 0.8 * off
+    # the forces are the compensated inverse's, and zero noise changes nothing
+    assert np.allclose(comp.values, np.einsum("fnm,fm->fn", comp.transfer, ops.values))
+    assert np.allclose(vp.blocked_forces(frf, ops, None, frf_noise=0.0).values, plain.values,
+                       rtol=1e-14, atol=0)
+
+
+def test_the_compensation_is_bounded_where_the_expansion_fails_and_checks_its_variance():
+    # an ill-conditioned FRF (s = 1, 0.3, 0.01) and an FRF variance as large as the small
+    # singular value squared: the expansion does not hold there, and the compensation
+    # is held at EIV_LIMIT, ||T_c - T|| <= EIV_LIMIT ||T|| at every frequency
+    frf = _designed(W, 6, [1.0, 0.3, 0.01])
+    u = _responses(frf, _forces(W, 3), snr_db=30)
+    with _quiet():
+        plain = vp.blocked_forces(frf, u, None)
+        comp = vp.blocked_forces(frf, u, None, frf_noise=1e-4)
+    extra = np.linalg.norm(comp.transfer - plain.transfer, ord=2, axis=(1, 2))
+    assert np.all(extra <= vp.sources.inverse.EIV_LIMIT * np.linalg.norm(
+        plain.transfer, ord=2, axis=(1, 2)) * (1 + 1e-12))
+    assert np.max(extra / np.linalg.norm(plain.transfer, ord=2, axis=(1, 2))) > 0.4
+    for bad, words in [(-1.0, "finite and >= 0"), (np.ones((W.size, 3, 3)), "does not fit"),
+                       ("x", "real variances")]:
+        with _quiet(), pytest.raises(vp.InputError, match=words) as info:
+            vp.blocked_forces(frf, u, None, frf_noise=bad)
+        assert "\n" not in str(info.value) and str(info.value).startswith("blocked_forces")
+
+
+def test_the_default_rule_is_gcv_capped_at_the_l_curve_corner():
+    # lambda = min(GCV's, the corner's) per frequency, and per band; TSVD keeps the more
+    frf = _passive(W, 8, 4)
+    u = _responses(frf, _forces(W, 4), snr_db=25)
+    with _quiet():
+        got = vp.blocked_forces(frf, u)
+        gcv = vp.blocked_forces(frf, u, "tikhonov", "gcv")
+        corner = vp.blocked_forces(frf, u, "tikhonov", "lcurve")
+        band = [vp.blocked_forces(frf, u, "tikhonov", r, choose_per="third-octave")
+                for r in ("gcv-lcurve", "gcv", "lcurve")]
+        tsvd = [vp.blocked_forces(frf, u, "tsvd", r) for r in ("gcv-lcurve", "gcv", "lcurve")]
+    assert got.rule == vp.sources.inverse.DEFAULT_RULE == "gcv-lcurve"
+    assert np.array_equal(got.parameter, np.minimum(gcv.parameter, corner.parameter))
+    assert np.any(gcv.parameter > corner.parameter) and np.any(gcv.parameter < corner.parameter)
+    assert np.array_equal(band[0].parameter, np.minimum(band[1].parameter, band[2].parameter))
+    assert np.array_equal(tsvd[0].kept, np.maximum(tsvd[1].kept, tsvd[2].kept))
+    # without noise the L-curve has no corner; the default keeps GCV's near-exact forces
+    # (9e-9: the smallest candidate lambda, 1e-4 s_min, leaves (1e-4)^2)
+    with _quiet():
+        clean = vp.blocked_forces(frf, _responses(frf, _forces(W, 4)))
+        corner = vp.blocked_forces(frf, _responses(frf, _forces(W, 4)), "tikhonov", "lcurve")
+    assert np.max(_rel(clean.values, _forces(W, 4))) < 1e-8
+    assert np.max(_rel(corner.values, _forces(W, 4))) > 1e-3

@@ -156,7 +156,8 @@ class BlockedForces:
         None with no more indicators than forces (no residual to see it in).
     transfer : numpy.ndarray or None
         ``(nf, n, m)``: the filtered inverse ``T`` that gave :attr:`values` from the
-        indicator responses (``f = T u``), with the chosen parameter.
+        indicator responses (``f = T u``), with the chosen parameter (and compensated
+        for the FRF noise's attenuation if ``blocked_forces`` was given ``frf_noise``).
     """
 
     omega: np.ndarray
@@ -194,7 +195,8 @@ class BlockedForces:
         noise or errors that the forces can explain (in the range of ``H``, such as a
         calibration factor common to the indicators), nor the regularisation's bias
         (``C`` is the spread about ``E f = T H f``, not about the true forces), nor the
-        FRF noise's second-order bias (the attenuation of errors in variables); for a
+        FRF noise's second-order bias (the attenuation of errors in variables, which
+        ``blocked_forces(..., frf_noise=...)`` compensates); for a
         rule-chosen parameter, ``T`` is taken as fixed.  docs/theory.md ("The forces'
         error covariance") states the formulas.
 
@@ -277,24 +279,51 @@ class BlockedForces:
                         name="predicted")
 
 
-def _variance(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _variance(value, shape: tuple[int, ...], what: str, who: str = "covariance") -> np.ndarray:
     """A variance broadcast to ``shape`` from a number, ``(nf,)`` or ``shape`` itself."""
     try:
         v = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"covariance: {what} must be real variances, got "
+        raise InputError(f"{who}: {what} must be real variances, got "
                          f"{type(value).__name__}") from None
     # only the documented shapes: broadcasting any other (a per-indicator (m,), say)
     # would read it per frequency where m happens to equal nf, and per indicator elsewhere
     if v.shape not in ((), (shape[0],), shape):
-        raise InputError(f"covariance: {what} of shape {v.shape} does not fit {shape} (or "
+        raise InputError(f"{who}: {what} of shape {v.shape} does not fit {shape} (or "
                          f"({shape[0]},) per frequency, or a number)")
     if v.ndim == 1:
         v = v.reshape((-1,) + (1,) * (len(shape) - 1))
     v = np.broadcast_to(v, shape)
     if not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise InputError(f"covariance: {what} must be finite and >= 0")
+        raise InputError(f"{who}: {what} must be finite and >= 0")
     return v
+
+
+#: Largest share the errors-in-variables compensation adds to a force, ``||G D|| <= it``.
+EIV_LIMIT = 0.5
+
+
+def _attenuation(T, U, s, V, phi, vh) -> np.ndarray:
+    """What undoes, to second order, the attenuation that FRF noise of variance ``vh``
+    ``(nf, m, n)`` (circular, independent entries) gives the forces ``f = T u``: the
+    correction ``G D T`` to ``T`` ``(nf, n, m)``.
+
+    With ``H + E`` for ``H``, ``E[T u] = (I - G D) f`` to second order, ``G = V
+    diag(phi_i / s_i^2) V^H`` the filtered inverse of ``H^H H`` and ``D`` diagonal,
+    ``D_jj = sum_i (1 - A_ii) E|E_ij|^2`` with ``A = U diag(phi) U^H`` the fit's hat
+    matrix (least squares: ``(m - n) sigma^2`` for equal variances; ``m sigma^2``, the
+    textbook's ``H^H H - m sigma^2 I``, over-corrects).  Where ``phi_i / s_i^2`` times
+    ``D`` would pass :data:`EIV_LIMIT` (an ill-conditioned direction, where the
+    expansion does not hold) it is held at that.
+    """
+    lev = np.einsum("fmk,fk->fm", np.abs(U) ** 2, phi)  # A_ii
+    d = np.einsum("fm,fmn->fn", np.maximum(1.0 - lev, 0.0), vh)  # D_jj, (nf, n)
+    dmax = np.max(d, axis=1, keepdims=True)
+    g = np.divide(phi, s**2, out=np.zeros_like(s), where=phi > 0)
+    g = np.minimum(g, np.divide(EIV_LIMIT, dmax, out=np.full_like(dmax, np.inf),
+                                where=dmax > 0))
+    G = np.einsum("fnk,fk,fjk->fnj", V, g, V.conj())
+    return G @ (d[:, :, None] * T)
 
 
 def _auto(x: np.ndarray) -> np.ndarray:
@@ -518,7 +547,8 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
 def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                    regularisation: str | None = "tikhonov", parameter=None,
                    validate=None, condition_limit: float = CONDITION_LIMIT,
-                   choose_per: str = "frequency") -> BlockedForces:
+                   choose_per: str = "frequency",
+                   frf_noise: ArrayLike | None = None) -> BlockedForces:
     """Forces at the FRF's references from responses at its responses, per frequency.
 
     One SVD of the indicator FRF matrix per frequency (batched over the sweep), its
@@ -570,6 +600,21 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         was never worse than least squares by more than 1 dB where the indicator FRF
         matrix is ill-conditioned (plain GCV: in 1-9 % of band-draws) on the benchmark
         of docs/benchmarks.md.
+    frf_noise : float or array_like, optional
+        The FRFs' noise variance ``E|dH_ij|^2`` (circular, independent entries; in
+        ``frf.H``'s unit squared): a number, ``(nf,)`` or ``(nf, M, n)`` over all the
+        FRF's responses (``M``, validation DOFs included), e.g. from the coherence
+        (``vibropower.uncertainty.variance_from_coherence``).  Given, the inverse is
+        compensated for the attenuation FRF noise gives the forces (errors in
+        variables: ``E f = (I - G D) f_true`` to second order), ``T + G D T``
+        (docs/theory.md, "FRF noise: the attenuation and its compensation"; at most
+        :data:`EIV_LIMIT` more in any direction).  It
+        takes the forces' mean bias from about ``(m - n) sigma_H^2 / s^2`` to the
+        third order; it does not reduce their scatter, and on its own it raises the
+        band power a receiver gets (the error's power is no longer partly cancelled):
+        use it with the noise correction, ``installed_power(..., correct_noise=True)``,
+        best with the known variances, ``Source(..., error_covariance=
+        bf.covariance(response_noise, frf_noise))``.
 
     Returns
     -------
@@ -579,8 +624,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     ------
     InputError
         Grids that differ, labels the FRF or the responses do not have, a parameter
-        that does not fit the regularisation, ``"risk"`` or ``"discrepancy"`` with no
-        more indicators than forces.
+        that does not fit the regularisation, an ``frf_noise`` of the wrong shape or
+        negative, ``"risk"`` or ``"discrepancy"`` with no more indicators than forces.
     SingularSystemError
         Without regularisation, a rank-deficient FRF matrix (naming the band); with any,
         an FRF matrix of zeros at some frequency.
@@ -629,6 +674,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     nf, m, n = H.shape
     idx = responses.index(indicators)
     u = responses.values[:, idx][:, :, idx] if cross else responses.values[:, idx]
+    rows = [frf.responses.index(d) for d in indicators]
+    if frf_noise is not None:
+        vh = _variance(frf_noise, (nf, len(frf.responses), n), "frf_noise", "blocked_forces")
     if rule == "kfold" and m < 2:
         raise InputError("blocked_forces: parameter='kfold' needs at least 2 indicators")
     if rule in ("risk", "discrepancy") and m <= n:
@@ -696,7 +744,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         param = r.astype(float)
         kept = r
     gain = np.divide(phi, s, out=np.zeros_like(s), where=phi > 0)  # phi_i / s_i
-    T = np.einsum("fnk,fk,fkm->fnm", Vh.conj().transpose(0, 2, 1), gain, Uh)  # (nf, n, m)
+    V = Vh.conj().transpose(0, 2, 1)
+    T = np.einsum("fnk,fk,fkm->fnm", V, gain, Uh)  # (nf, n, m)
+    if frf_noise is not None:
+        T = T + _attenuation(T, U, s, V, phi, vh[:, rows])
     values = (T @ u @ T.conj().transpose(0, 2, 1)) if cross else np.einsum("fnm,fm->fn", T, u)
 
     ill = condition > condition_limit
