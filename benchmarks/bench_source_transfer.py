@@ -36,6 +36,7 @@ less what the forces' own estimated error adds on average (:func:`noise_power` o
 it asserts nothing (``tests/test_source_assembly.py`` asserts on a shorter run of it).
 
     python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 400]
+        [--df 1] [--seed 1]
 """
 
 from __future__ import annotations
@@ -60,14 +61,20 @@ LAYOUTS = {
 }
 RULES = [(None, None, "frequency")] + [
     (reg, rule, per) for per in ("frequency", "third-octave") for reg in ("tikhonov", "tsvd")
-    for rule in ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
+    for rule in ("gcv-lcurve", "gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
+#: The rules also run with the FRF noise variance known (``--known``): least squares and
+#: the default.
+KNOWN_RULES = [(None, None, "frequency"), ("tikhonov", "gcv-lcurve", "frequency")]
 #: Relative Tikhonov lambdas of the best in hindsight; 0 is least squares.
 GRID = np.concatenate([[0.0], np.geomspace(1e-4, 1.0, 25)])
 
 
-def grid(layout: str, nf: int) -> np.ndarray:
-    """The layout's sweep, rad/s: ``nf`` log-spaced lines."""
+def grid(layout: str, nf: int, df: float | None = None) -> np.ndarray:
+    """The layout's sweep, rad/s: ``nf`` log-spaced lines, or with ``df`` lines ``df`` Hz
+    apart (an FFT analyser's, e.g. 1 Hz: 1981 lines over 20-2000 Hz)."""
     lo, hi = LAYOUTS[layout]["f"]
+    if df is not None:
+        return vp.hz_to_rad(np.arange(lo, hi + 0.5 * df, df))
     return vp.hz_to_rad(np.geomspace(lo, hi, nf))
 
 
@@ -164,21 +171,26 @@ def noise_power(sys_, C):
     return 0.5 * np.real(np.einsum("fdj,fjk,fdk->f", sys_["B"], C, sys_["A"].conj()))
 
 
-def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False):
+def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False, known=False):
     """Per rule the band errors ``(draws, nb)``, dB (signed); the best parameter's in
     hindsight per regularisation; the band condition numbers (largest, smallest) and the
     band labels.  With ``correct``, a sixth item: per rule the band errors of the power
     less :func:`noise_power` of the forces' own error covariance estimate
     (``BlockedForces.covariance()``, from the residual), clipped at zero per frequency
     where the noise explains all of it (as ``installed_power(..., correct_noise=True)``
-    does)."""
+    does).  With ``known``, a last item: for the rules of :data:`KNOWN_RULES` among
+    ``rules``, the noise variances known (as a coherence gives the FRFs'), band errors
+    under ``(key, compensated, corrected)``: the inverse compensated for the FRF noise's
+    attenuation (``blocked_forces(..., frf_noise=...)``) or not, the power less
+    :func:`noise_power` of ``covariance(response_noise, frf_noise)`` or not."""
     w = sys_["w"]
     rng = np.random.default_rng(seed)
 
-    def noisy(x):
+    def noisy(x):  # the noisy data and the noise's variance per entry, (nf,)
         axes = tuple(range(1, x.ndim))
         sigma = np.sqrt(np.mean(np.abs(x) ** 2, axis=axes, keepdims=True)) * 10 ** (-snr / 20)
-        return x + sigma * (rng.normal(size=x.shape) + 1j * rng.normal(size=x.shape)) / 2**0.5
+        return (x + sigma * (rng.normal(size=x.shape) + 1j * rng.normal(size=x.shape)) / 2**0.5,
+                sigma.reshape(-1) ** 2)
 
     true_band = vp.band_power(w, sys_["truth"], partial="keep")
 
@@ -189,24 +201,38 @@ def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False):
     def nearest(cand):  # (G, nb) -> (nb,): per band the candidate nearest the truth
         return cand[np.argmin(np.abs(cand), axis=0), np.arange(cand.shape[1])]
 
-    def band_db_corrected(res):
-        p = power(sys_, res.values) - noise_power(sys_, res.covariance())
+    def band_db_corrected(res, C=None):
+        C = res.covariance() if C is None else C
+        p = power(sys_, res.values) - noise_power(sys_, C)
         return 10 * np.log10(vp.band_power(w, np.maximum(p, 0.0), partial="keep").values
                              / true_band.values)
 
     errors: dict = {rule: [] for rule in rules}
     corrected: dict = {rule: [] for rule in rules}
     best: dict = {"tikhonov": [], "tsvd": []}
+    given: dict = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", vp.NumericalWarning)
         for _ in range(draws):
-            frf = vp.FRF(w, noisy(sys_["H"]), sys_["ind"], sys_["interface"])
-            ops = vp.Spectrum(w, noisy(sys_["u"]), sys_["ind"])
+            H, var_h = noisy(sys_["H"])
+            u, var_u = noisy(sys_["u"])
+            frf = vp.FRF(w, H, sys_["ind"], sys_["interface"])
+            ops = vp.Spectrum(w, u, sys_["ind"])
             for reg, rule, per in rules:
                 res = vp.blocked_forces(frf, ops, reg, rule, choose_per=per)
                 errors[(reg, rule, per)].append(band_db(res.values))
                 if correct:
                     corrected[(reg, rule, per)].append(band_db_corrected(res))
+                if not (known and (reg, rule, per) in KNOWN_RULES):
+                    continue
+                for comp in (False, True):
+                    r = vp.blocked_forces(frf, ops, reg, rule, choose_per=per,
+                                          frf_noise=var_h if comp else None)
+                    C = r.covariance(response_noise=var_u, frf_noise=var_h)
+                    given.setdefault(((reg, rule, per), comp, False), []).append(
+                        band_db(r.values))
+                    given.setdefault(((reg, rule, per), comp, True), []).append(
+                        band_db_corrected(r, C))
             best["tikhonov"].append(nearest(np.array([band_db(vp.blocked_forces(
                 frf, ops, *(("tikhonov", p) if p > 0 else (None, None))).values)
                 for p in GRID])))
@@ -221,7 +247,9 @@ def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False):
     cond_min = np.array([clean.condition[b].min() for b in within])
     out = ({k: np.array(v) for k, v in errors.items()}, {k: np.array(v) for k, v in best.items()},
            cond, cond_min, true_band.labels)
-    return (*out, {k: np.array(v) for k, v in corrected.items()}) if correct else out
+    if correct:
+        out = (*out, {k: np.array(v) for k, v in corrected.items()})
+    return (*out, {k: np.array(v) for k, v in given.items()}) if known else out
 
 
 def scores(errors, best, cond):
@@ -254,15 +282,19 @@ def main() -> None:
     ap.add_argument("--layout", choices=sorted(LAYOUTS), default="close")
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--snr", type=float, default=20.0)
-    ap.add_argument("--nf", type=int, default=400)
+    ap.add_argument("--nf", type=int, default=400, help="log-spaced lines")
+    ap.add_argument("--df", type=float, default=None,
+                    help="instead, lines this many Hz apart (1: an FFT analyser's 1 Hz)")
     ap.add_argument("--seed", type=int, default=1, help="random seed of the noise")
     args = ap.parse_args()
-    sys_ = system(grid(args.layout, args.nf), args.layout)
-    errors, best, cond, cond_min, labels, corrected = run(sys_, args.draws, args.snr,
-                                                          seed=args.seed, correct=True)
+    w = grid(args.layout, args.nf, args.df)
+    sys_ = system(w, args.layout)
+    errors, best, cond, cond_min, labels, corrected, given = run(
+        sys_, args.draws, args.snr, seed=args.seed, correct=True, known=True)
     good = cond < 10
+    lines = f"{w.size} lines {args.df:g} Hz apart" if args.df else f"{w.size} log-spaced lines"
     print(f"layout {args.layout!r}: {args.draws} draws, {args.snr:g} dB SNR on FRFs and "
-          f"responses, {args.nf} lines, {len(labels)} third-octave bands ({int(good.sum())} "
+          f"responses, {lines}, {len(labels)} third-octave bands ({int(good.sum())} "
           f"with condition number < 10; {cond.min():.3g}..{cond.max():.3g})\n")
     print("| regularisation / rule | mean error, dB | mean abs error, dB "
           "| within 1 dB of truth, cond < 10 | worse than plain by > 1 dB (> 0.1 dB), cond >= 10 "
@@ -298,6 +330,24 @@ def main() -> None:
         print(f"| {lab} | {cond_min[i]:.3g}..{cond[i]:.3g} | {eff[i]:.3f} | {cells} | "
               f"{np.mean(np.abs(best['tikhonov'][:, i])):.2f} | "
               f"{np.mean(np.abs(best['tsvd'][:, i])):.2f} | {np.mean(np.abs(plain_c[:, i])):.2f} |")
+    # the noise variances known (a coherence gives the FRFs'): compensated or not for the
+    # FRF noise's attenuation, the power less the noise's (from the known variances) or not
+    quiet = int(np.argmin(np.where(good, eff, np.inf))) if good.any() else None
+    spot = f"{labels[quiet]} Hz (cond < 10, efficiency {eff[quiet]:.3f})" if quiet is not None \
+        else "no band with cond < 10"
+    print(f"\nThe noise variances known; the last columns: the well-conditioned band whose "
+          f"forces drive the second receiver least, {spot}\n")
+    print("| rule | compensated (frf_noise) | noise-corrected (known) | mean error, dB "
+          "| within 1 dB of truth, cond < 10 | worse than plain by > 1 dB, cond >= 10 "
+          "| band: mean, dB | band: sd, dB | band: worst abs, dB |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (key, comp, corr), e in given.items():
+        ok = np.mean(np.abs(e[:, good]) <= 1) if good.any() else np.nan
+        worse = np.mean((np.abs(e) > plain + 1)[:, ~good]) if (~good).any() else np.nan
+        b = e[:, quiet] if quiet is not None else np.full(1, np.nan)
+        print(f"| {name(key)} | {'yes' if comp else 'no'} | {'yes' if corr else 'no'} | "
+              f"{e.mean():+.2f} | {pct(ok)} | {pct(worse)} | {b.mean():+.2f} | {b.std():.2f} | "
+              f"{np.abs(b).max():.2f} |")
 
 
 if __name__ == "__main__":

@@ -204,7 +204,8 @@ def test_with_20_db_noise_the_band_power_on_the_second_receiver_is_within_a_db(b
         sigma = 0.1 * np.sqrt(np.mean(np.abs(x) ** 2, axis=axes, keepdims=True))
         return x + sigma * (rng.normal(size=x.shape) + 1j * rng.normal(size=x.shape)) / 2**0.5
 
-    rules = [(None, None), ("tikhonov", "gcv"), ("tikhonov", "lcurve"), ("tsvd", "gcv")]
+    rules = [(None, None), ("tikhonov", None), ("tikhonov", "gcv"), ("tikhonov", "lcurve"),
+             ("tsvd", "gcv")]
     err: dict = {r: [] for r in rules}
     best = []
     for _ in range(4):
@@ -226,15 +227,17 @@ def test_with_20_db_noise_the_band_power_on_the_second_receiver_is_within_a_db(b
     for (reg, rule), e in err.items():
         e = np.array(e)
         assert np.mean(e) < 0.8, (reg, rule)
-        if rule in (None, "lcurve"):  # every band, on average over the draws; GCV's
-            # lambda is too large at 50-63 Hz (2-3 dB low there: docs/benchmarks.md)
+        if rule != "gcv":  # every band, on average over the draws; GCV's lambda is too
+            # large at 50-63 Hz (2-3 dB low there: docs/benchmarks.md); the default
+            # (rule None: GCV capped at the L-curve's corner) is not
             assert np.all(np.mean(e, axis=0) < 2.0), (reg, rule)
         if reg is not None:  # the parameter chosen from the data, against hindsight
             assert np.mean(e <= best + 1) >= 0.85, (reg, rule)
-    # the L-curve's corner: worse than plain least squares by more than 1 dB in at most
-    # 1 of 20 band-draws (1 of 60 here, at 63 Hz)
-    worse = np.array(err[("tikhonov", "lcurve")]) > np.array(err[(None, None)]) + 1
-    assert np.mean(worse) <= 0.05
+    # the L-curve's corner and the default: worse than plain least squares by more than
+    # 1 dB in at most 1 of 20 band-draws (1 of 60 here, at 63 Hz)
+    for rule in ("lcurve", None):
+        worse = np.array(err[("tikhonov", rule)]) > np.array(err[(None, None)]) + 1
+        assert np.mean(worse) <= 0.05, rule
 
 
 def test_the_free_velocity_is_the_unsupported_source_running(bench):
@@ -407,7 +410,8 @@ def test_a_model_as_the_free_mobility_is_evaluated_on_the_forces_grid():
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_source_transfer as transfer  # noqa: E402
 
-_CLOSE_RULES = [(None, None, "frequency"), ("tikhonov", "gcv", "frequency"),
+_CLOSE_RULES = [(None, None, "frequency"), ("tikhonov", "gcv-lcurve", "frequency"),
+                ("tikhonov", "gcv", "frequency"),
                 ("tikhonov", "lcurve", "frequency"), ("tikhonov", "kfold", "frequency"),
                 ("tsvd", "gcv", "frequency"), ("tsvd", "risk", "frequency")]
 
@@ -474,8 +478,11 @@ def test_where_ill_conditioned_no_rule_is_worse_than_least_squares(close_run):
         # band-draw by band-draw, now and then: 1 of 48 at most (the L-curve: none with
         # this seed, one with seed 4)
         assert np.sum((a > plain + 1.0)[:, ill]) <= 1, key
-    lcurve = np.abs(errors[("tikhonov", "lcurve", "frequency")])
-    assert not np.any((lcurve > plain + 1.0)[:, ill])
+    # the L-curve and the default (GCV capped at the corner's lambda): never, over random
+    # seeds 1-5 of both layouts (plain GCV: 1-9 % of band-draws, docs/benchmarks.md)
+    for rule in ("lcurve", "gcv-lcurve"):
+        a = np.abs(errors[("tikhonov", rule, "frequency")])
+        assert not np.any((a > plain + 1.0)[:, ill]), rule
 
 
 def test_the_chosen_parameter_is_within_a_db_of_the_best_in_hindsight(close_run):
@@ -514,6 +521,41 @@ def test_the_noise_correction_does_not_meet_the_well_conditioned_target_either(c
         assert np.mean((np.abs(c) > np.abs(plain) + 1.0)[:, ~good]) <= 0.12, key
     c630 = corrected[(None, None, "frequency")][:, close_run["labels"].index("630")]
     assert np.any(np.abs(c630) > 1.0)  # not every band-draw within 1 dB
+
+
+@pytest.fixture(scope="module")
+def close_run_1hz():
+    # the close layout on an FFT analyser's grid, 1 Hz lines (1981 over 20-2000 Hz, 146
+    # in the 630 Hz band), least squares and the default rule, the noise variances also
+    # known (as a coherence gives the FRFs')
+    sys_ = transfer.system(transfer.grid("close", 0, df=1.0), "close")
+    rules = [(None, None, "frequency"), ("tikhonov", "gcv-lcurve", "frequency")]
+    errors, _, cond, _, labels, corrected, given = transfer.run(
+        sys_, draws=4, seed=1, rules=rules, correct=True, known=True)
+    return dict(errors=errors, cond=cond, labels=labels, corrected=corrected, given=given)
+
+
+def test_with_1_hz_lines_the_noise_correction_takes_630_hz_to_within_a_db(close_run_1hz):
+    # more lines a band do not take the noise's power out (the bias of the plain power
+    # at 630 Hz grows from +0.8 dB with 20 lines to +1.1..+1.7 dB with 146, every draw
+    # above +0.8), but they average its estimate: the band power less the forces'
+    # estimated error power (BlockedForces.covariance() from the residual) is within 1
+    # dB in 97-100 % of well-conditioned band-draws (worst 1.53 dB, 630 Hz, random seed
+    # 3), at 630 Hz -0.7..+0.3 dB on the mean over random seeds 1-5.  Not every draw:
+    # the error's power there is 40 % of the band's and concentrated in a few lines, a
+    # scatter of about 0.45 dB (0.42-0.46 dB over 300 draws) no estimator removes
+    r = close_run_1hz
+    good, i = r["cond"] < 10, r["labels"].index("630")
+    for key, e in r["errors"].items():
+        assert np.all(e[:, i] > 0.8) and np.mean(e[:, i]) > 1.0, key
+        c = r["corrected"][key]
+        assert np.mean(np.abs(c[:, good]) <= 1.0) >= 0.97, key
+        assert np.max(np.abs(c[:, good])) < 1.6 and abs(np.mean(c[:, i])) < 0.75, key
+        # the FRF noise's attenuation compensated and the known variances subtracted:
+        # the mean over all bands nearer the truth (-0.05..-0.21 dB against
+        # -0.20..-0.33), as often within 1 dB where well conditioned
+        k = r["given"][(key, True, True)]
+        assert np.mean(k) > np.mean(c) + 0.05 and np.mean(np.abs(k[:, good]) <= 1.0) >= 0.97, key
 
 
 def test_noise_power_is_the_installed_power_of_the_error_covariance(bench):
