@@ -32,8 +32,15 @@ TSVD: one count of singular values kept).  Then the band-by-band table of the me
 ``|error|`` with the condition number beside it and the blocked forces' efficiency on
 the second receiver (:func:`efficiency`).  The last columns: the same with the power
 less what the forces' own estimated error adds on average (:func:`noise_power` of
-``BlockedForces.covariance()``, clipped at zero per frequency).  A script, not a test:
-it asserts nothing (``tests/test_source_assembly.py`` asserts on a shorter run of it).
+``BlockedForces.covariance()``, clipped at zero per frequency).  Last, for least squares
+and the default rule with the noise variances known (as a coherence gives the FRFs'):
+the forces compensated for the FRF noise's attenuation (``blocked_forces(...,
+frf_noise=...)``) or not, the power less the noise's from the known variances or not,
+with the mean, spread and worst error of the well-conditioned band whose forces drive
+the second receiver least.  ``--df 1`` puts the lines 1 Hz apart, as an analyser
+gives them (1981 over 20-2000 Hz), instead of ``--nf`` log-spaced ones.  A script, not
+a test: it asserts nothing (``tests/test_source_assembly.py`` asserts on shorter runs
+of it).
 
     python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 400]
         [--df 1] [--seed 1]
@@ -344,10 +351,11 @@ def main() -> None:
     for (key, comp, corr), e in given.items():
         ok = np.mean(np.abs(e[:, good]) <= 1) if good.any() else np.nan
         worse = np.mean((np.abs(e) > plain + 1)[:, ~good]) if (~good).any() else np.nan
-        b = e[:, quiet] if quiet is not None else np.full(1, np.nan)
+        band = "- | - | -" if quiet is None else (
+            f"{e[:, quiet].mean():+.2f} | {e[:, quiet].std():.2f} | "
+            f"{np.abs(e[:, quiet]).max():.2f}")
         print(f"| {name(key)} | {'yes' if comp else 'no'} | {'yes' if corr else 'no'} | "
-              f"{e.mean():+.2f} | {pct(ok)} | {pct(worse)} | {b.mean():+.2f} | {b.std():.2f} | "
-              f"{np.abs(b).max():.2f} |")
+              f"{e.mean():+.2f} | {pct(ok)} | {pct(worse)} | {band} |")
 
 
 if __name__ == "__main__":

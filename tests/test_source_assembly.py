@@ -478,8 +478,8 @@ def test_where_ill_conditioned_no_rule_is_worse_than_least_squares(close_run):
         # band-draw by band-draw, now and then: 1 of 48 at most (the L-curve: none with
         # this seed, one with seed 4)
         assert np.sum((a > plain + 1.0)[:, ill]) <= 1, key
-    # the L-curve and the default (GCV capped at the corner's lambda): never, over random
-    # seeds 1-5 of both layouts (plain GCV: 1-9 % of band-draws, docs/benchmarks.md)
+    # the L-curve and the default (GCV capped at the corner's lambda): never, over
+    # random seeds 1-5 of both layouts (plain GCV: 1-9 % of band-draws, docs/benchmarks.md)
     for rule in ("lcurve", "gcv-lcurve"):
         a = np.abs(errors[("tikhonov", rule, "frequency")])
         assert not np.any((a > plain + 1.0)[:, ill]), rule
