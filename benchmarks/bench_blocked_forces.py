@@ -31,7 +31,7 @@ import vibropower as vp
 
 RULES = [(None, None, "frequency")] + [
     (reg, rule, per) for per in ("frequency", "third-octave") for reg in ("tikhonov", "tsvd")
-    for rule in ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
+    for rule in ("gcv-lcurve", "gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")]
 
 
 def system(w):
