@@ -496,8 +496,12 @@ def test_the_frf_noise_compensation_takes_out_the_attenuation_of_errors_in_varia
     assert np.linalg.norm(plain.values.mean(axis=0) - shrunk) < 0.2 * off  # 0.12
     textbook = f0 - 8 * 0.02 * G @ f0  # m sigma_H^2: no nearer than f itself (1.0)
     assert np.linalg.norm(plain.values.mean(axis=0) - textbook) > 0.8 * off
-    # the forces are the compensated inverse's, and zero noise changes nothing
+    # the forces are the compensated inverse's (for a cross-spectrum too: a rank-one
+    # S_uu gives f f^H), and zero noise changes nothing
     assert np.allclose(comp.values, np.einsum("fnm,fm->fn", comp.transfer, ops.values))
+    csd = vp.blocked_forces(frf, ops.cross(), None, frf_noise=0.02)
+    assert np.allclose(csd.values, np.einsum("fi,fj->fij", comp.values, comp.values.conj()),
+                       rtol=1e-10, atol=1e-12 * np.max(np.abs(csd.values)))
     assert np.allclose(vp.blocked_forces(frf, ops, None, frf_noise=0.0).values, plain.values,
                        rtol=1e-14, atol=0)
 
