@@ -15,9 +15,10 @@
    complex, independent across entries and lines).  First order (``band_power_std``)
    against the spread of ``--samples`` Monte Carlo draws of exactly that model, and the
    share of the draws inside the nominal 95 % interval ``P_b +- 1.96 sigma_b`` (and the
-   same interval in dB, ``L_b +- 1.96 sigma_L``, centred at the nominal level too); under
-   tolerances also second order (``second_order``: its standard deviation, and its
-   interval ``mean +- 1.96 sigma`` about the second-order mean).
+   same interval in dB, ``L_b +- 1.96 sigma_L``, centred at the nominal level too); and
+   second order (``second_order``: its standard deviation, and its interval ``mean +-
+   1.96 sigma`` about the second-order mean; under FRF noise the mean shift of
+   ``frf_mean_shift`` and first order's spread).
 
     python benchmarks/bench_uncertainty.py [--samples 10000] [--case raft-frf] [--bands]
     python benchmarks/bench_uncertainty.py --quick     # 500 draws, half the lines, no cost
@@ -169,10 +170,8 @@ def accuracy(case: Case, samples: int, bands: bool) -> list:
         first[ref] = vu.band_power_std(sys_, ref, "third-octave", tolerances=tol, **kw)
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if tol:
-        for ref in case.refs:
-            second[ref] = vu.second_order(sys_, ref, tolerances=tol, bands="third-octave",
-                                          **kw)
+    for ref in case.refs:
+        second[ref] = vu.second_order(sys_, ref, tolerances=tol, bands="third-octave", **kw)
     t_second = time.perf_counter() - t0
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -182,8 +181,7 @@ def accuracy(case: Case, samples: int, bands: bool) -> list:
                  for ref in case.refs}
     elapsed = time.perf_counter() - t0
     print(f"\n{case.title}; third-octave bands, {samples} Monte Carlo draws ({elapsed:.0f} "
-          f"s; first order {t_first:.2f} s" +
-          (f", second order {t_second:.2f} s)" if tol else ")"))
+          f"s; first order {t_first:.2f} s, second order {t_second:.2f} s)")
     rows = []
     for ref in case.refs:
         bp, std = first[ref]
@@ -200,29 +198,28 @@ def accuracy(case: Case, samples: int, bands: bool) -> list:
         detail = [bp.labels, bp.values, std, mc_std, r1, c1, c_db]
         head = ["band Hz", "P_b W", "first-order std", "MC std", "ratio 1st",
                 "in P+-1.96s", "in dB +-1.96s"]
-        if tol:
-            so = second[ref]
-            r2 = so.std / mc_std
-            lo, hi = so.interval()
-            c2 = _inside(d, lo, hi)
-            # still centred at the nominal value, with second order's spread
-            c20 = _inside(d, bp.values - 1.96 * so.std, bp.values + 1.96 * so.std)
-            row += [_within(r2), f"{r2.min():.2f}..{r2.max():.2f}", _covered(c2),
-                    f"{c2.min():.3f}..{c2.max():.3f}", _covered(c20),
-                    f"{c20.min():.3f}..{c20.max():.3f}"]
-            mc_mean = d.mean(axis=1)
-            detail += [r2, c2, c20, (bp.values - mc_mean) / mc_mean,
-                       (so.mean - mc_mean) / mc_mean]
-            head += ["ratio 2nd", "in 2nd", "in P+-1.96s2", "mean err 1st", "mean err 2nd"]
+        # second order: tolerances' Hessian and/or the FRF noise's mean shift
+        so = second[ref]
+        r2 = so.std / mc_std
+        lo, hi = so.interval()
+        c2 = _inside(d, lo, hi)
+        # still centred at the nominal value, with second order's spread
+        c20 = _inside(d, bp.values - 1.96 * so.std, bp.values + 1.96 * so.std)
+        row += [_within(r2), f"{r2.min():.2f}..{r2.max():.2f}", _covered(c2),
+                f"{c2.min():.3f}..{c2.max():.3f}", _covered(c20),
+                f"{c20.min():.3f}..{c20.max():.3f}"]
+        mc_mean = d.mean(axis=1)
+        detail += [r2, c2, c20, (bp.values - mc_mean) / mc_mean,
+                   (so.mean - mc_mean) / mc_mean]
+        head += ["ratio 2nd", "in 2nd", "in P+-1.96s2", "mean err 1st", "mean err 2nd"]
         rows.append(row)
         if bands:
             print(f"\n  {ref}:\n")
             print(table(list(zip(*detail, strict=True)), head))
     head = ["power into", "bands", "1st within 10 %", "1st ratio", "P+-1.96s in 93-97 %",
             "P+-1.96s holds", "dB in 93-97 %", "dB holds"]
-    if tol:
-        head += ["2nd within 10 %", "2nd ratio", "2nd in 93-97 %", "2nd holds",
-                 "P+-1.96s2 in 93-97 %", "P+-1.96s2 holds"]
+    head += ["2nd within 10 %", "2nd ratio", "2nd in 93-97 %", "2nd holds",
+             "P+-1.96s2 in 93-97 %", "P+-1.96s2 holds"]
     print()
     print(table(rows, head))
     return rows

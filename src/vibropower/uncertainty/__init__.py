@@ -5,7 +5,8 @@ E|dY_ij|^2`` of a circular complex error per entry and frequency, from
 :func:`variance_from_coherence` or :func:`variance_from_sets`) and absolute standard
 deviations of model parameters.  Outputs, to first order through the adjoint
 (:func:`power_std`, :func:`power_into_std`, :func:`input_power_std`,
-:func:`objective_std`), to second order in the tolerances (:func:`second_order`) or by
+:func:`objective_std`), to second order in the tolerances and the FRF noise's mean shift
+(:func:`second_order`, :func:`frf_mean_shift`) or by
 :func:`monte_carlo`.  See docs/uncertainty.md.
 
 The standard deviations are functions of a result, not methods of it: the result types
@@ -23,7 +24,7 @@ from .first_order import (
     power_std,
 )
 from .monte_carlo import MonteCarlo, monte_carlo
-from .second_order import SecondOrder, second_order
+from .second_order import SecondOrder, frf_mean_shift, second_order
 
 __all__ = [
     "variance_from_coherence",
@@ -39,4 +40,5 @@ __all__ = [
     "MonteCarlo",
     "second_order",
     "SecondOrder",
+    "frf_mean_shift",
 ]

@@ -46,7 +46,7 @@ from .first_order import (
 )
 from .monte_carlo import _read
 
-__all__ = ["SecondOrder", "second_order"]
+__all__ = ["SecondOrder", "second_order", "frf_mean_shift"]
 
 #: Excess kurtosis of each distribution a tolerance may have.
 _KURTOSIS = {"normal": 0.0, "uniform": -1.2}
@@ -75,6 +75,10 @@ class SecondOrder:
         Their names, ``"part.parameter"``, in the Hessian's order.
     bands : vibropower.studies.bands.BandPower or None
         The nominal band values (with ``std`` the second-order one), for ``bands=``.
+    frf_shift : numpy.ndarray or None
+        ``(n,)``: the part of ``mean - nominal`` that the parts' FRF noise gives
+        (:func:`frf_mean_shift`), included in ``mean``; None without a measured part (or
+        with ``frf=False``).
     """
 
     nominal: np.ndarray
@@ -84,6 +88,7 @@ class SecondOrder:
     hessian: np.ndarray
     parameters: tuple
     bands: object = None
+    frf_shift: np.ndarray | None = None
 
     def interval(self, z: float = 1.96) -> tuple[np.ndarray, np.ndarray]:
         """``mean -+ z std``: the second-order interval (95 % for normal powers).
@@ -124,10 +129,15 @@ def _moved(system, params: list, moves: Mapping[int, float]):
     return Chain(models, omega=system.omega)
 
 
-def second_order(system, ref, *, tolerances, bands: str | None = None, how: str = "mean",
-                 step: float | None = None, frf: bool = True, adjoint: str = "auto",
-                 **solve_kw) -> SecondOrder:
-    """Mean and standard deviation of a power under parameter tolerances, to second order.
+def second_order(system, ref, *, tolerances=None, bands: str | None = None,
+                 how: str = "mean", step: float | None = None, frf: bool = True,
+                 adjoint: str = "auto", **solve_kw) -> SecondOrder:
+    """Mean and standard deviation of a power under parameter tolerances and FRF noise,
+    to second order.
+
+    The FRF noise of the measured parts (their :attr:`~vibropower.Substructure.variance`)
+    adds its own mean shift (:func:`frf_mean_shift`, ``frf_shift``) to the tolerances'
+    ``1/2 tr(H S)``; its variance stays first order.
 
     Parameters
     ----------
@@ -136,9 +146,10 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
     ref : str or int
         ``"name.dof"``, a part name, ``"input"`` (as :func:`monte_carlo` reads it); for a
         chain also an interface number.
-    tolerances : mapping of str to tolerance
+    tolerances : mapping of str to tolerance, optional
         ``{"part.parameter": tolerance}`` as :func:`power_std` takes them (a few: the
-        Hessian costs ``2 p^2`` solves).
+        Hessian costs ``2 p^2`` solves).  None or empty: the FRF noise alone (a part with
+        a variance needed).
     bands : {"third-octave", "octave"}, optional
         Band values (``vibropower.band_power``) instead of lines.
     how : {"mean", "integral"}
@@ -150,7 +161,8 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
         gives the local slope and Hessian, the Taylor series, which a resonance moving
         across more than its half-power bandwidth within the spread defeats sooner.
     frf : bool
-        Include the parts' matrix variances in the first-order part.
+        Include the parts' matrix variances: their first-order variance and their
+        second-order mean shift.
     adjoint : str
         For the first-order part, as :func:`power_std`.
     **solve_kw
@@ -170,6 +182,12 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
     >>> so = vu.second_order(a, "s", tolerances={"s.stiffness": ("relative", 0.1)})
     >>> bool((so.std > 0).all()) and so.hessian.shape
     (40, 1, 1)
+    >>> Y = a.system().parts[1].matrix                   # the spring, measured at 20 dB
+    >>> b = a.replaced({"s": vp.Substructure.from_mobility(a.omega, Y, 1, name="s",
+    ...                                                    variance=np.abs(Y) ** 2 / 100)})
+    >>> noisy = vu.second_order(b, "s")
+    >>> bool(np.all(noisy.mean == noisy.nominal + noisy.frf_shift)), noisy.hessian.shape
+    (True, (40, 0, 0))
     """
     from ..systems.assembly import Assembly
     from ..systems.chain import Chain
@@ -186,8 +204,10 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
             raise UncertaintyError(f"second_order step must be a number in (0, 3] (a "
                                    f"fraction of each standard deviation), got {step!r}")
     tol = check_sigma(tolerances, what="tolerances")
-    if not tol:
-        raise UncertaintyError("second_order needs tolerances: at least one parameter")
+    noisy = frf and _has_variance(system)
+    if not tol and not noisy:
+        raise UncertaintyError("second_order needs tolerances (at least one parameter) or "
+                               "a measured part (a Substructure with a variance, frf=True)")
     params = _resolve(system, tol)
     sig = np.array([t.std(v0) for _, _, v0, t in params])
     kurt = np.array([_KURTOSIS[t.distribution] for *_, t in params])
@@ -240,7 +260,8 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
     # where the power bends over within the spread overstates the variance (the raft's
     # 12.5 and 16 Hz bands: 1.11 and 1.15 times Monte Carlo's spread with the local
     # slope, 1.03 and 1.04 with this one)
-    g = np.stack([(plus[i] - minus[i]) / (2.0 * h[i]) for i in range(n_p)], axis=-1)
+    g = np.stack([(plus[i] - minus[i]) / (2.0 * h[i]) for i in range(n_p)], axis=-1) \
+        if n_p else np.zeros((p0.size, 0))
 
     def first(tol_i, frf_i):
         kw = {"tolerances": tol_i, "frf": frf_i, "adjoint": adjoint, **solve_kw}
@@ -253,12 +274,16 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
         return None, power_std(system, ref, **kw)
 
     # first order as the library gives it (adjoint gradient, FRF noise): unchanged
-    bp, std1 = first(tolerances, frf)
-    # the FRF noise enters to first order only, beside the quadratic in the tolerances
-    var_frf = first(None, True)[1] ** 2 if frf and _has_variance(system) else 0.0
+    bp, std1 = first(tol or None, frf)
+    # the FRF noise's variance to first order, beside the quadratic in the tolerances;
+    # its mean shift to second order (independent of the tolerances: no cross term)
+    var_frf = first(None, True)[1] ** 2 if noisy else 0.0
+    frf_shift = frf_mean_shift(system, ref, bands, how, **solve_kw) if noisy else None
     S = sig**2
     HS = H * S[None, None, :]                       # H S, S diagonal
     shift = 0.5 * np.einsum("nii->n", HS)
+    if frf_shift is not None:
+        shift = shift + frf_shift
     var = (var_frf + np.einsum("ni,i->n", g**2, S) + 0.5 * np.einsum("nij,nji->n", HS, HS)
            + 0.25 * np.einsum("i,ni->n", kurt * S**2, np.einsum("nii->ni", H) ** 2))
     std = np.sqrt(np.maximum(var, 0.0))
@@ -267,4 +292,155 @@ def second_order(system, ref, *, tolerances, bands: str | None = None, how: str 
 
         bp = dataclasses.replace(bp, std=std)
     return SecondOrder(p0, p0 + shift, std, np.asarray(std1), H,
-                       tuple(tol), bp)
+                       tuple(tol), bp, frf_shift)
+
+
+# -- the mean shift of the FRF noise --------------------------------------------------------
+#: Bound on the batched monolithic systems of one block of lines, bytes: the lines are
+#: solved in batched blocks, more than one only where the whole sweep would not fit.
+_BLOCK_BYTES = 2**28
+
+
+def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
+                   **solve_kw) -> np.ndarray:
+    """The mean shift a power takes from the parts' FRF noise, to second order.
+
+    A power is a Hermitian form of the solved state, ``P = x^H Q x``, and the state is
+    holomorphic in a part's matrix entries ``M_ij``.  For circular noise (``E dM = 0``,
+    ``E dM^2 = 0``, ``E|dM_ij|^2 = V_ij``, independent across entries) the second-order
+    term of the state has no mean and ``E P(M + dM) = P + sum_ij V_ij (dx/dM_ij)^H Q
+    (dx/dM_ij)``: the Laplacian of ``P`` in each entry's real and imaginary parts times
+    ``V_ij / 4``.  The part enters the monolithic system ``A x = b`` (that of the
+    adjoint: :func:`~vibropower.design.assembly_adjoint.assembly_system`,
+    :func:`~vibropower.design.adjoint.chain_system`) as rows ``y_row - M y_s = 0``, so
+    ``dx/dM_ij = y_s,j A^-1 e_row(i)`` and
+
+        E P - P = sum_i (sum_j V_ij |y_s,j|^2) g_i^H Q g_i,    g_i = A^-1 e_row(i):
+
+    one batched solve with ``n`` right-hand sides per noisy part of ``n`` equations, at
+    every line at once, however many entries it has.  A band value is linear in its lines:
+    its shift is the band value of theirs (same sign across a band: the shifts add up
+    where the spreads add in quadrature).
+
+    Parameters
+    ----------
+    system : Assembly, Chain, AssemblyResult, Result or Nominal
+        The system (solved with ``solve_kw``) or a solved result; its parts with a
+        :attr:`~vibropower.Substructure.variance` are the noisy ones.
+    ref : str or int
+        ``"name.dof"``, a part name (the net power into it), ``"input"``; for a chain also
+        an interface number (``res.power(k)``).
+    bands : {"third-octave", "octave"}, optional
+        Band values (``vibropower.band_power``) instead of lines.
+    how : {"mean", "integral"}
+        With ``bands``.
+    **solve_kw
+        For ``solve``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf,)`` W per line, or ``(nb,)`` per band: ``E P - P``; zeros without a noisy
+        part.
+
+    Examples
+    --------
+    A grounded spring measured with noise ``V`` under a mass on a damper, driven by
+    ``F``: the damper's mean power rises by ``V c |F|^2 / (2 |1 + Z Y|^4)`` (``Z = c + j
+    omega m``, ``Y`` the spring's mobility) and the spring's falls by as much.
+
+    >>> import numpy as np
+    >>> import vibropower as vp
+    >>> from vibropower import uncertainty as vu
+    >>> w = vp.log_sweep(10.0, 400.0, 30)
+    >>> Y = (1j * w / (2e4 * (1 + 0.05j)))[:, None, None]
+    >>> V = np.abs(Y) ** 2 / 100                       # 20 dB SNR
+    >>> a = vp.Assembly(omega=w)
+    >>> _ = a.add(vp.Mass(2.0, name="m")), a.add(vp.Damper(8.0, ports=1, name="c"))
+    >>> _ = a.add(vp.Substructure.from_mobility(w, Y, 1, name="s", variance=V))
+    >>> a.join("m.in1", "c.in1", "s.in1"); a.force("m.in1", 5.0)
+    >>> exact = V[:, 0, 0] * 8.0 * 25.0 / (2 * np.abs(1 + (8.0 + 2j * w) * Y[:, 0, 0]) ** 4)
+    >>> bool(np.allclose(vu.frf_mean_shift(a, "c"), exact, rtol=1e-9))
+    True
+    >>> bool(np.allclose(vu.frf_mean_shift(a, "s"), -exact, rtol=1e-9))
+    True
+    """
+    from ..studies.bands import band_power
+    from .first_order import _objective, _solved
+
+    result, _, _ = _solved(system, solve_kw)
+    objective = _objective(result, ref, kind_of(ref))
+    shift = _line_shift(result, objective)
+    if bands is None:
+        return shift
+    return band_power(np.asarray(result.omega), shift, bands, how).values
+
+
+def _line_shift(result, objective) -> np.ndarray:
+    """``E P_f - P_f`` ``(nf,)`` of ``objective``'s power under every noisy part's noise."""
+    from ..design.adjoint import chain_system
+    from ..design.assembly_adjoint import assembly_system
+    from .first_order import _is_assembly_result, _parts
+
+    parts = _parts(result)
+    noisy = {k for k, p in enumerate(parts) if p.variance is not None}
+    nf = np.size(result.omega)
+    shift = np.zeros(nf)
+    if not noisy:
+        return shift
+    assembly = _is_assembly_result(result)
+    if assembly:
+        n_x = 2 * result.system.n_dofs
+    else:
+        n_x = 2 * sum(np.shape(f)[1] for f in result.forces)
+    per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
+    for start in range(0, nf, per):  # one block for any sweep that fits in memory
+        idx = np.arange(start, min(nf, start + per))
+        if assembly:
+            ms, off = assembly_system(result, idx), None
+        else:
+            ms, off = chain_system(result, idx)
+        blocks = [b for b in ms.blocks if b[0] in noisy]
+        rows = np.concatenate([b[1] for b in blocks])
+        E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
+        E[:, rows, np.arange(rows.size)] = 1.0
+        G = _equilibrated_solve(ms.A, E)                 # g_i = A^-1 e_row(i)
+        q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
+        c = 0
+        for k, r, cols, _ in blocks:
+            u2 = np.abs(ms.x[:, cols]) ** 2              # |y_s,j|^2
+            w = np.einsum("fij,fj->fi", parts[k].variance[idx], u2)
+            shift[idx] += np.einsum("fi,fi->f", w, q[:, c:c + r.size])
+            c += r.size
+    return shift
+
+
+def _equilibrated_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``X`` with ``A X = B``, batched, equilibrated as the forward solve is (rows, then
+    columns, to unit max-norm: ``A' = Dr A Dc``, ``A' (Dc^-1 X) = Dr B``)."""
+    tiny = np.finfo(float).tiny
+    dr = 1.0 / np.maximum(np.abs(A).max(axis=2), tiny)
+    As = A * dr[:, :, None]
+    dc = 1.0 / np.maximum(np.abs(As).max(axis=1), tiny)
+    As = As * dc[:, None, :]
+    return dc[:, :, None] * np.linalg.solve(As, dr[:, :, None] * B)
+
+
+def _quadratic(result, objective, G: np.ndarray, offsets) -> np.ndarray:
+    """``g^H Q g`` ``(nb, m)`` of the power ``x^H Q x`` that ``objective`` reads, for the
+    ``m`` states ``G`` ``(nb, n_x, m)`` in the monolithic layout: an assembly's ``[f,
+    v]``, a chain's ``[F_1, V_1, ..., F_n+1, V_n+1]`` (interface ``k`` from
+    ``offsets[k]``)."""
+    from .first_order import _Lines
+
+    if isinstance(objective, _Lines):
+        N = G.shape[1] // 2
+        f, v = G[:, objective.dofs, :], G[:, N + objective.dofs, :]
+        return np.einsum("fdm,d->fm", 0.5 * np.real(np.conj(f) * v), objective.signs)
+    out = np.zeros((G.shape[0], G.shape[2]))
+    for t in objective.terms(result.substructures):
+        r = (offsets[t.interface + 1] - offsets[t.interface]) // 2
+        f = G[:, offsets[t.interface] + t.dofs, :]
+        v = G[:, offsets[t.interface] + r + t.dofs, :]
+        out += t.sign * 0.5 * np.real(np.conj(f) * v).sum(axis=1)
+    return out
