@@ -1,13 +1,17 @@
 """Second order in parameter tolerances (``vp.uncertainty.second_order``) against exact
-curvatures and Monte Carlo; first order left as it was."""
+curvatures and Monte Carlo, and the FRF noise's mean shift (``frf_mean_shift``) against
+the Laplacian of the power and a closed form; first order left as it was."""
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import pytest
 
 import vibropower as vp
 from vibropower import uncertainty as vu
+from vibropower.uncertainty.monte_carlo import _read
 
 W = vp.log_sweep(10.0, 400.0, 40)
 
@@ -144,3 +148,166 @@ def test_first_order_second_order_and_monte_carlo_read_a_tolerance_key_alike():
             call()
     with pytest.raises(vp.InputError, match="refs: an assembly's powers are named"):
         vu.monte_carlo(a, 4, seed=1, refs=[1], tolerances={"s.stiffness": 1e3})
+
+
+# -- the FRF noise's mean shift ------------------------------------------------------------
+def _with_matrix(sub: vp.Substructure, matrix: np.ndarray) -> vp.Substructure:
+    return vp.Substructure(sub.omega, sub.form, matrix, sub.n_in, sub.n_out, sub.name,
+                           dofs=sub.dofs)
+
+
+def laplacian_shift(make, part: vp.Substructure, read, h_rel: float = 1e-4) -> np.ndarray:
+    """``sum_ij V_ij / 4 (d2/da2 + d2/db2) P`` over each entry ``a + j b`` of ``part``'s
+    matrix, by central differences (4 solves per entry, every line at once): the exact
+    expectation of the power's second-order term under circular noise of variance V."""
+    M, V = part.matrix, part.variance
+    P0 = read(make(part))
+    total = np.zeros_like(P0)
+    for i in range(M.shape[1]):
+        for j in range(M.shape[2]):
+            h = h_rel * np.abs(M[:, i, j])
+            acc = -4.0 * P0
+            for d in (1.0, -1.0, 1j, -1j):
+                moved = M.copy()
+                moved[:, i, j] += d * h
+                acc = acc + read(make(_with_matrix(part, moved)))
+            total += V[:, i, j] / 4.0 * acc / h**2
+    return total
+
+
+def measured_frame(form: str = "mobility") -> vp.Substructure:
+    """The beam frame of tests/test_uncertainty.py at 20 dB SNR, as a mobility or as an
+    impedance (then the noise is on its impedance)."""
+    beam = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0, 1.8], n_modes=8,
+                   mass=20.0, omega1=60.0, loss_factor=0.05)
+    Y = beam.substructure(W).matrix
+    if form == "mobility":
+        return vp.Substructure.from_mobility(W, Y, 1, name="frame", dofs=["a", "b", "c"],
+                                             variance=np.abs(Y) ** 2 / 100)
+    Z = np.linalg.solve(Y, np.broadcast_to(np.eye(3), Y.shape))
+    return vp.Substructure.from_impedance(W, Z, 1, name="frame", dofs=["a", "b", "c"],
+                                          variance=np.abs(Z) ** 2 / 100)
+
+
+def frame_on_mounts(part: vp.Substructure) -> vp.Assembly:
+    a = vp.Assembly(omega=W)
+    a.add(part)
+    a.add(vp.Spring(2e5, 0.1, ports=1, name="m1"))
+    a.add(vp.Spring(3e5, 0.1, ports=1, name="m2"))
+    a.join("frame.b", "m1.in1")
+    a.join("frame.c", "m2.in1")
+    a.force("frame.a", 10.0)
+    return a
+
+
+@pytest.mark.parametrize("form", ["mobility", "impedance"])
+def test_the_frf_mean_shift_is_a_quarter_of_the_variance_times_the_laplacian(form):
+    """On an assembly of a measured 3 x 3 part (9 noisy entries), in either form: the
+    shift from n extra right-hand sides is the exact expectation of the second-order term
+    (36 solves per power here); measured agreement 1e-7..1e-6."""
+    part = measured_frame(form)
+    a = frame_on_mounts(part)
+    for ref in ("m1", "frame", "frame.b"):
+        shift = vu.frf_mean_shift(a, ref)
+        exact = laplacian_shift(frame_on_mounts, part, lambda s, r=ref: _read(s.solve(), r))
+        assert np.max(np.abs(shift - exact)) < 1e-4 * np.max(np.abs(exact)), ref
+        assert np.max(np.abs(exact)) > 1e-3 * np.max(np.abs(_read(a.solve(), ref)))
+
+
+def test_the_frf_mean_shift_of_a_chain_is_the_laplacian_too():
+    """The raft with its foundation measured at 20 dB (a 4 x 4 mobility, 16 noisy
+    entries): the net power into the foundation and the interface power P_3."""
+    from vibropower import design
+
+    build = design.RaftBuild(omega=vp.log_sweep(5.0, 1000.0, 40))
+    subs = list(build({}).substructures)
+    f = subs[-1]
+    measured = vp.Substructure.from_mobility(f.omega, f.matrix, f.n_in, name=f.name,
+                                             dofs=f.dofs, variance=np.abs(f.matrix) ** 2 / 100)
+
+    def chain(part):
+        return vp.Chain([*subs[:-1], part], omega=f.omega)
+
+    kw = build.solve_kw
+    for ref, read in (("foundation", lambda c: c.solve(**kw).power_into("foundation")),
+                      (3, lambda c: c.solve(**kw).power(3))):
+        shift = vu.frf_mean_shift(chain(measured), ref, **kw)
+        exact = laplacian_shift(chain, measured, read)
+        assert np.max(np.abs(shift - exact)) < 1e-3 * np.max(np.abs(exact)), ref
+        np.testing.assert_allclose(
+            vu.frf_mean_shift(chain(measured), ref, "octave", **kw),
+            vp.band_power(f.omega, shift, "octave").values, rtol=1e-12)
+
+
+def mass_damper_on_a_measured_spring(snr_db: float = 20.0, c: float = 8.0):
+    """A 2 kg mass and a damper ``c`` on a grounded spring measured at ``snr_db``, driven
+    by 5 N: ``v = F Y / w``, ``w = 1 + (c + j omega m) Y``."""
+    Y = (1j * W / (2e4 * (1 + 0.05j)))[:, None, None]
+    a = vp.Assembly(omega=W)
+    a.add(vp.Mass(2.0, name="m"))
+    a.add(vp.Damper(c, ports=1, name="c"))
+    a.add(vp.Substructure.from_mobility(W, Y, 1, name="s",
+                                        variance=np.abs(Y) ** 2 * 10 ** (-snr_db / 10)))
+    a.join("m.in1", "c.in1", "s.in1")
+    a.force("m.in1", 5.0)
+    return a, Y[:, 0, 0]
+
+
+def test_the_frf_mean_shift_of_a_mass_and_damper_on_a_measured_spring_is_the_closed_form():
+    """``dv/dY = F / w^2``, ``df_s/dY = -F Z / w^2``: the damper gains ``V c |F|^2 / (2
+    |w|^4)`` on average, the spring loses as much (``Re(conj(df) dv)`` has ``Re Z = c``),
+    and the input power, ``1/2 Re(conj(F) v)`` with ``v`` holomorphic in ``Y``, is
+    harmonic in the entry: no shift."""
+    c = 8.0
+    a, Y = mass_damper_on_a_measured_spring(c=c)
+    V = np.abs(Y) ** 2 / 100
+    w = 1 + (c + 2j * W) * Y
+    exact = V * c * 25.0 / (2 * np.abs(w) ** 4)
+    np.testing.assert_allclose(vu.frf_mean_shift(a, "c"), exact, rtol=1e-9)
+    np.testing.assert_allclose(vu.frf_mean_shift(a, "s"), -exact, rtol=1e-9)
+    P_in = a.solve().input_power()
+    assert np.all(np.abs(vu.frf_mean_shift(a, "input")) < 1e-12 * np.abs(P_in))
+    assert np.all(vu.frf_mean_shift(spring_mass(), "s") == 0)     # nothing measured
+
+
+def test_second_order_under_frf_noise_alone_shifts_the_mean_and_keeps_first_orders_spread():
+    a, _ = mass_damper_on_a_measured_spring()
+    so = vu.second_order(a, "c", bands="octave")
+    bp, std1 = vu.band_power_std(a, "c", "octave")
+    np.testing.assert_allclose(so.nominal, bp.values, rtol=1e-12)
+    np.testing.assert_array_equal(so.std, std1)                  # the variance: first order
+    np.testing.assert_allclose(so.frf_shift, vu.frf_mean_shift(a, "c", "octave"), rtol=1e-12)
+    np.testing.assert_array_equal(so.mean, so.nominal + so.frf_shift)
+    assert np.all(so.frf_shift > 0) and so.hessian.shape == (so.nominal.size, 0, 0)
+    assert so.parameters == ()
+    # beside tolerances the two shifts add (independent: no cross term in the mean)
+    tol = {"m.mass": ("relative", 0.01)}
+    both = vu.second_order(a, "c", tolerances=tol)
+    alone = vu.second_order(a, "c", tolerances=tol, frf=False)
+    assert alone.frf_shift is None
+    np.testing.assert_allclose(both.mean - both.nominal,
+                               alone.mean - alone.nominal + vu.frf_mean_shift(a, "c"),
+                               rtol=1e-12, atol=1e-15 * np.abs(both.nominal).max())
+    with pytest.raises(vp.UncertaintyError, match="needs tolerances .* or a measured part"):
+        vu.second_order(a, "c", frf=False)
+    with pytest.raises(vp.UncertaintyError, match="needs tolerances .* or a measured part"):
+        vu.second_order(spring_mass(), "s")
+
+
+def test_the_frf_noise_mean_shift_brings_the_mean_to_monte_carlos():
+    """At 30 dB the spring's mean power in the octave band of the resonance is 4.4 %
+    below the nominal one (12.7 standard errors of 2000 draws); nominal plus the shift is
+    within 0.2 % (0.5 standard errors) there and within 3 standard errors in every band
+    of both powers (measured: at most 1.7)."""
+    a, _ = mass_damper_on_a_measured_spring(30.0, c=40.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        mc = vu.monte_carlo(a, 2000, seed=5, refs=["c", "s"])
+    worst = 0.0
+    for ref in ("c", "s"):
+        so = vu.second_order(a, ref, bands="octave")
+        d = vp.band_power(W, mc.powers[ref].T, "octave").values
+        mean, se = d.mean(axis=1), d.std(axis=1, ddof=1) / np.sqrt(d.shape[1])
+        assert np.all(np.abs(so.mean - mean) < 3 * se), (ref, (so.mean - mean) / se)
+        worst = max(worst, float(np.max(np.abs(so.nominal - mean) / se)))
+    assert worst > 8, worst                                      # measured: 12.7
