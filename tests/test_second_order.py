@@ -214,6 +214,40 @@ def test_the_frf_mean_shift_is_a_quarter_of_the_variance_times_the_laplacian(for
         assert np.max(np.abs(exact)) > 1e-3 * np.max(np.abs(_read(a.solve(), ref)))
 
 
+def test_the_frf_mean_shift_of_a_measured_series_element_is_the_laplacian():
+    """Two masses on a measured two-mount isolator (a series element, its 2 x 2 compliance
+    noisy, 10 % one sigma per entry) on a grounded beam: the isolator's rows are
+    ``v_in - v_out - C f_in = 0``, the source there sits on ``v_out``."""
+    K = np.array([[2e5, 3e4], [3e4, 1.5e5]]) * (1 + 0.1j)
+    C = 1j * W[:, None, None] * np.linalg.inv(K)[None]
+    iso = vp.Substructure.series(W, C, name="iso", variance=(0.1 * np.abs(C)) ** 2)
+    beam = vp.Beam("pinned-pinned", 2.0, inputs=[0.5, 1.3], n_modes=6, mass=30.0,
+                   omega1=80.0, loss_factor=0.05).substructure(W)
+
+    def make(part):
+        a = vp.Assembly(omega=W)
+        a.add(vp.Mass(5.0, name="m1"))
+        a.add(vp.Mass(3.0, name="m2"))
+        a.add(part)
+        a.add(beam, name="b")
+        a.join("m1.in1", "iso.in1")
+        a.join("m2.in1", "iso.in2")
+        a.join("iso.out1", "b.w@0.5")
+        a.join("iso.out2", "b.w@1.3")
+        a.force("m1.in1", 10.0)
+        return a
+
+    for ref in ("b", "iso", "input"):
+        shift = vu.frf_mean_shift(make(iso), ref)
+        exact = laplacian_shift(make, iso, lambda s, r=ref: _read(s.solve(), r))
+        P = np.abs(_read(make(iso).solve(), ref))
+        if ref == "input":   # harmonic in the isolator's entries: the differences' noise
+            assert np.all(np.abs(shift) < 1e-12 * P) and np.all(np.abs(exact) < 1e-6 * P)
+            continue
+        assert np.max(np.abs(shift - exact)) < 1e-4 * np.max(np.abs(exact)), ref
+        assert np.max(np.abs(exact / P)) > 1e-3, ref
+
+
 def test_the_frf_mean_shift_of_a_chain_is_the_laplacian_too():
     """The raft with its foundation measured at 20 dB (a 4 x 4 mobility, 16 noisy
     entries): the net power into the foundation and the interface power P_3."""

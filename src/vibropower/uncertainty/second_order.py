@@ -379,11 +379,11 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
 def _line_shift(result, objective) -> np.ndarray:
     """``E P_f - P_f`` ``(nf,)`` of ``objective``'s power under every noisy part's noise."""
     from ..design.adjoint import chain_system
-    from ..design.assembly_adjoint import assembly_system
+    from ..design.assembly_adjoint import assembly_blocks
     from .first_order import _is_assembly_result, _parts
 
     parts = _parts(result)
-    noisy = {k for k, p in enumerate(parts) if p.variance is not None}
+    noisy = [k for k, p in enumerate(parts) if p.variance is not None]
     nf = np.size(result.omega)
     shift = np.zeros(nf)
     if not noisy:
@@ -391,38 +391,83 @@ def _line_shift(result, objective) -> np.ndarray:
     assembly = _is_assembly_result(result)
     if assembly:
         n_x = 2 * result.system.n_dofs
+        x_all = np.concatenate([result.forces, result.velocities], axis=1)
+        blocks = [b for b in assembly_blocks(result.system) if b[0] in noisy]
     else:
         n_x = 2 * sum(np.shape(f)[1] for f in result.forces)
     per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
     for start in range(0, nf, per):  # one block for any sweep that fits in memory
         idx = np.arange(start, min(nf, start + per))
         if assembly:
-            ms, off = assembly_system(result, idx), None
+            G, off = _assembly_states(result, idx, noisy), None
+            x = x_all[idx]
         else:
             ms, off = chain_system(result, idx)
-        blocks = [b for b in ms.blocks if b[0] in noisy]
-        rows = np.concatenate([b[1] for b in blocks])
-        E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
-        E[:, rows, np.arange(rows.size)] = 1.0
-        G = _equilibrated_solve(ms.A, E)                 # g_i = A^-1 e_row(i)
+            x = ms.x
+            blocks = [b for b in ms.blocks if b[0] in noisy]
+            rows = np.concatenate([b[1] for b in blocks])
+            E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
+            E[:, rows, np.arange(rows.size)] = 1.0
+            G = _equilibrated_solve(ms.A, E)             # g_i = A^-1 e_row(i)
         q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
         c = 0
         for k, r, cols, _ in blocks:
-            u2 = np.abs(ms.x[:, cols]) ** 2              # |y_s,j|^2
+            u2 = np.abs(x[:, cols]) ** 2                 # |y_s,j|^2
             w = np.einsum("fij,fj->fi", parts[k].variance[idx], u2)
             shift[idx] += np.einsum("fi,fi->f", w, q[:, c:c + r.size])
             c += r.size
     return shift
 
 
+def _assembly_states(result, idx: np.ndarray, noisy: list) -> np.ndarray:
+    """``g_i = A^-1 e_row(i)`` ``(nb, 2N, m)`` for every row ``i`` of the noisy parts of
+    an assembly (in :func:`~vibropower.design.assembly_adjoint.assembly_blocks`' order),
+    from an ``N x N`` solve, the parts' rows eliminated as the reduced adjoint does.
+
+    A unit source in row ``i`` of a part is met by ``x0``, one unknown of that part set to
+    ``+-1`` (the velocity ``v_i`` of a mobility, ``v_i - Y f = 1``; the force of an
+    impedance; ``-v_out,i`` of a series element), and the rest by ``T z`` (``P T = 0``,
+    :func:`~vibropower.design.assembly_adjoint._part_bases`): the node rows ``Q`` then ask
+    ``(Q T) z = -Q x0``, and ``g = T z + x0``."""
+    from ..design.assembly_adjoint import _node_rows, _node_times_basis, _part_bases
+
+    system = result.system
+    N = system.n_dofs
+    at, sign = [], []
+    for p in noisy:
+        sub, off = system.parts[p], system.offsets[p]
+        if sub.form == "series":
+            r = sub.n_in
+            at += [N + off + r + i for i in range(r)]
+            sign += [-1.0] * r
+        else:
+            n = sub.n_terminals
+            at += [(N if sub.form == "mobility" else 0) + off + i for i in range(n)]
+            sign += [1.0] * n
+    at_, sign_ = np.array(at), np.array(sign)
+    m = at_.size
+    Q = _node_rows(system)
+    bases = _part_bases(system, idx)
+    z = _equilibrated_solve(_node_times_basis(system, Q, bases),
+                            np.broadcast_to(-(Q[:, at_] * sign_), (idx.size, N, m)))
+    G = np.zeros((idx.size, 2 * N, m), dtype=complex)
+    for Tp, off in zip(bases, system.offsets, strict=True):
+        n = Tp.shape[2]
+        y = np.einsum("fij,fjm->fim", Tp, z[:, off:off + n, :])   # [f_p; v_p]
+        G[:, off:off + n, :] = y[:, :n]
+        G[:, N + off:N + off + n, :] = y[:, n:]
+    G[:, at_, np.arange(m)] += sign_
+    return G
+
+
 def _equilibrated_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``X`` with ``A X = B``, batched, equilibrated as the forward solve is (rows, then
     columns, to unit max-norm: ``A' = Dr A Dc``, ``A' (Dc^-1 X) = Dr B``)."""
     tiny = np.finfo(float).tiny
-    dr = 1.0 / np.maximum(np.abs(A).max(axis=2), tiny)
-    As = A * dr[:, :, None]
-    dc = 1.0 / np.maximum(np.abs(As).max(axis=1), tiny)
-    As = As * dc[:, None, :]
+    mag = np.abs(A)
+    dr = 1.0 / np.maximum(mag.max(axis=2), tiny)
+    dc = 1.0 / np.maximum((mag * dr[:, :, None]).max(axis=1), tiny)
+    As = A * (dr[:, :, None] * dc[:, None, :])
     return dc[:, :, None] * np.linalg.solve(As, dr[:, :, None] * B)
 
 
