@@ -326,6 +326,10 @@ def test_second_order_under_frf_noise_alone_shifts_the_mean_and_keeps_first_orde
         vu.second_order(a, "c", frf=False)
     with pytest.raises(vp.UncertaintyError, match="needs tolerances .* or a measured part"):
         vu.second_order(spring_mass(), "s")
+    with pytest.raises(vp.InputError, match="no substructure named 'd'"):
+        vu.frf_mean_shift(a, "d")
+    with pytest.raises(vp.InputError, match="keep='power': first-order spreads need"):
+        vu.frf_mean_shift(a, "c", keep="power")
 
 
 def test_the_frf_noise_mean_shift_brings_the_mean_to_monte_carlos():

@@ -22,8 +22,13 @@ each parameter, the variance for a quadratic); where the power is a quadratic in
 parameters any step gives the same, and a small one gives the local Taylor series (``g``
 the adjoint's slope).  First order's own standard deviation (the adjoint's ``g``,
 :mod:`vibropower.uncertainty.first_order`) is returned beside, unchanged.  A band value
-is linear in the lines, so its slope and Hessian are the band values of theirs.  See
-docs/uncertainty.md, "Second order".
+is linear in the lines, so its slope and Hessian are the band values of theirs.
+
+The FRF noise of a measured part moves the mean too, at second order: for circular noise
+``E P - P = sum_ij V_ij (dx/dM_ij)^H Q (dx/dM_ij)`` (``P = x^H Q x``, ``x`` holomorphic in
+the entries), which :func:`frf_mean_shift` gets from ``n`` right-hand sides of the solved
+system per noisy part of ``n`` equations, and :func:`second_order` adds to the mean; the
+noise's variance stays first order.  See docs/uncertainty.md, "Second order".
 """
 
 from __future__ import annotations
