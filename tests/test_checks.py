@@ -35,12 +35,21 @@ def test_non_passive_data_is_flagged_by_name():
 
 
 def test_near_singular_solve_is_flagged():
-    """Three collinear forces on a rigid body with prescribed velocity: indeterminate."""
+    """Three collinear forces on a rigid body with prescribed velocity: indeterminate.
+    The direct solve's reduced matrix is the body's mobility itself, rank 2 in floating
+    point: exactly singular, refused; 1e-7 m off the line, near-singular, flagged."""
     body = vp.RigidBody(10.0, vp.inertia_tensor(1, 1, 1),
                         inputs=[((x, 0, 0), "z") for x in (-1.0, 0.0, 1.0)], outputs=[])
     chain = vp.Chain([body], omega=W)
-    with pytest.warns(vp.NumericalWarning, match="near-singular"):
+    with pytest.raises(vp.SingularSystemError, match="direct: a matrix to invert is exactly"):
         chain.solve(velocity_in=[1, 1, 1], velocity_out=0, method="direct")
+    near = vp.RigidBody(10.0, vp.inertia_tensor(1, 1, 1),
+                        inputs=[((-1.0, 0, 0), "z"), ((0, 1e-7, 0), "z"), ((1.0, 0, 0), "z")],
+                        outputs=[])
+    with pytest.warns(vp.NumericalWarning, match="near-singular"):
+        res = vp.Chain([near], omega=W).solve(velocity_in=[1, 1, 1], velocity_out=0,
+                                               method="direct")
+    assert np.all(res.matrices["rcond"] < 1e-12)
     # case 2: the EMM at interface 1 (three collinear points on a rigid body) is singular
     with pytest.raises(vp.SingularSystemError, match="case 2"):
         chain.solve(velocity_in=[1, 1, 1], velocity_out=0, method="emm")

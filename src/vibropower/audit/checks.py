@@ -24,6 +24,9 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
+from ..solvers.assembly_direct import assemble_system
+from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
+from ..systems.system import dof_fields, interface_fields, path_system
 
 __all__ = [
     "CheckReport",
@@ -871,35 +874,34 @@ def _restricted(s, idx: np.ndarray):
 
 
 def _refine(result, idx: np.ndarray):
-    """One step of iterative refinement at frequencies ``idx``: ``(x, dx, offsets, r)``.
+    """One step of iterative refinement at frequencies ``idx``: ``(F, V, dF, dV)``, lists
+    of ``(len(idx), r_k)`` per interface.
 
-    The residual ``b - A x`` of the monolithic system (boundary values taken from the
-    result itself) is formed in extended precision, so that it is the true residual of
-    the stored result, and ``A dx = b - A x`` is solved after the direct solver's
-    equilibration.  ``dx`` estimates the error of ``x``.
+    The residual ``b - A x`` of the monolithic system (the chain's
+    :func:`~vibropower.systems.system.path_system`, assembled as every system is by
+    :func:`~vibropower.solvers.assembly_direct.assemble_system`, its rigid two-ports
+    written well conditioned; boundary values taken from the result itself) is formed in
+    extended precision, so that it is the true residual of the stored result, and
+    ``A dx = b - A x`` is solved after the direct solver's equilibration.  ``dx``
+    estimates the error of ``x``.
     """
-    from ..solvers.direct import assemble
-
     subs = tuple(_restricted(s, idx) for s in result.substructures)
     case = result.case
     start_kind = "force" if case in (1, 3) else "velocity"
     end_kind = "velocity" if case in (1, 2) else "force"
     start = (result.forces[0] if start_kind == "force" else result.velocities[0])[idx]
     end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])[idx]
-    (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
+    system = path_system(result.omega[idx], subs, start_kind, start, end_kind, end)
+    (rows, cols, vals), b = assemble_system(system, rigid=True)
     m, N = b.shape
-    x = np.zeros((m, N), dtype=complex)
-    r_sizes = [subs[0].n_in] + [s.n_out for s in subs]
-    for k, rk in enumerate(r_sizes):
-        x[:, off[k] : off[k] + rk] = result.forces[k][idx]
-        x[:, off[k] + rk : off[k + 1]] = result.velocities[k][idx]
+    f, v = dof_fields(system, [F[idx] for F in result.forces],
+                      [V[idx] for V in result.velocities])
+    x = np.concatenate([f, v], axis=1)
     # residual b - A x from the triplets, in extended precision: O(nnz), no dense A
     ld = np.clongdouble
     r = b.astype(ld)
     np.subtract.at(r.T, rows, vals.T.astype(ld) * x.T[cols].astype(ld))
     r = r.astype(complex)
-    from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
-
     # equilibrated, rows then columns, to unit max-norm
     vals, dr, dc = unit_max_scaling(rows, cols, vals, N)
     rhs = r * dr
@@ -924,7 +926,10 @@ def _refine(result, idx: np.ndarray):
             for i in range(m):
                 y[i] = spsolve(csc_matrix((vals[i], (rows, cols)), shape=(N, N)), rhs[i])
     dx = y * dc
-    return x, dx, off, r_sizes
+    n = system.n_dofs
+    F, V = interface_fields(system, f, v)
+    dF, dV = interface_fields(system, dx[:, :n], dx[:, n:])
+    return F, V, dF, dV
 
 
 def _solve_or_inf(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -962,12 +967,10 @@ def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
         return np.zeros((0, n1))
     tiny = np.finfo(float).tiny
     with np.errstate(all="ignore"):
-        x, dx, off, r = _refine(result, idx)
+        Fs, Vs, dFs, dVs = _refine(result, idx)
         fmax, vmax = (s[idx] for s in _scales(result, _norms))
         out = np.zeros((idx.size, n1))
-        for k, rk in enumerate(r):
-            F, V = x[:, off[k] : off[k] + rk], x[:, off[k] + rk : off[k + 1]]
-            dF, dV = dx[:, off[k] : off[k] + rk], dx[:, off[k] + rk : off[k + 1]]
+        for k, (F, V, dF, dV) in enumerate(zip(Fs, Vs, dFs, dVs, strict=True)):
             dp = 0.5 * (_norm(dF) * _norm(V) + _norm(F) * _norm(dV) + _norm(dF) * _norm(dV))
             p = np.abs(0.5 * np.einsum("fi,fi->f", np.conj(F), V).real)
             den = np.maximum(np.maximum(p, _power_floor(F, V, fmax, vmax)), tiny)

@@ -21,7 +21,8 @@ from ..core import providers
 from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from ..core.limits import check_memory, count_argument, matrix_stack_bytes
 from ..solvers import METHODS
-from ..solvers.direct import DENSE_LIMIT, solve_direct
+from ..solvers.assembly_direct import solve_direct
+from ..solvers.direct import DENSE_LIMIT
 from ..solvers.eim import eim_chunks, solve_eim
 from ..solvers.emm import emm_chunks, solve_emm
 from ..solvers.settings import OPTIONS, check_backend
@@ -225,7 +226,7 @@ def _warn_power(result, report, finite) -> None:
 def _check_direct_memory(subs, nf: int) -> None:
     """Refuse a dense direct solve whose (nf, N, N) system would exceed the memory limit."""
 
-    N = 2 * (subs[0].n_in + sum(s.n_out for s in subs))
+    N = sum(s.n_terminals for s in subs)  # the reduced system's unknowns
     if N <= DENSE_LIMIT:
         check_memory(
             matrix_stack_bytes(nf, N, copies=4.0),

@@ -7,7 +7,7 @@ Settings: :data:`OPTIONS` (validated) and :func:`options` (a block's settings).
 from __future__ import annotations
 
 from ..core import providers
-from .direct import solve_direct
+from .assembly_direct import solve_direct
 from .eim import solve_eim
 from .emm import solve_emm
 from .settings import BACKENDS, OPTIONS, options

@@ -11,35 +11,100 @@ force applied to each part at each of its DOFs and the DOF's velocity are the un
   each of its DOFs; otherwise ``v_d1 - v_di = 0`` for its other DOFs and
   ``sum f_d = F`` (the external force on the node, 0 if none).
 
-That is ``2N`` rows for ``2N`` unknowns.  :func:`solve_assembly_direct` solves it
-reduced, :func:`assemble_reduced`: each part's own rows have an identity block, in
-``v`` (mobility), ``f`` (impedance) or ``f_out``, ``v_out`` (series), and eliminating
-those unknowns with them leaves one unknown per DOF (``f`` of a mobility part, ``v`` of
-an impedance part, ``f_in`` and ``v_in`` of a series element) and the node rows alone.
-The elimination is exact (a unit pivot, coefficients copied, not combined, unless a node
-ties two DOFs of one part), so the reduced system is the full one's Schur complement,
-singular exactly where it is, at an eighth of the dense factorisation's cost.  The COO
-system is equilibrated and solved by :func:`~vibropower.solvers.direct.solve_coo`
-(dense, one LU per frequency, up to 600 unknowns; sparse per frequency beyond).
+That is ``2N`` rows for ``2N`` unknowns.  :func:`solve_assembly_direct` solves it in
+the node unknowns, :func:`assemble_nodes`: the node rows are satisfied by construction
+(a free node's DOFs share one velocity unknown, and the force on its first DOF is the
+node's external force less the others'; a node of prescribed velocity has its forces
+as unknowns), which leaves one unknown per DOF and the parts' own rows, each with its
+coefficients copied (a sign at most; added only where a node ties two DOFs of one part).
+For a chain these are its interface forces and velocities, the unknowns of the paper's
+monolithic system; at an eighth of the full system's dense factorisation cost.  (An
+elimination of each part's ``v = Y f`` into the node rows is as small, but its
+continuity rows are differences of mobility products, which lose the relative accuracy
+of a long chain's small far-end values: 1e-7 against the recursion's 1e-9.)
+
+A rigid two-port (a mobility part whose four blocks are one matrix ``m``: a mass between
+two terminals) has the rows ``v_in = v_out`` and ``m^-1 v_in = f_in + f_out`` instead
+(:func:`rigid_impedance`): its mobility rows hold the terminals together only through
+the bitwise equality of the blocks, which under a stiff neighbour is ill-conditioned in
+every scaling.
+
+Chains are solved here too, as their :func:`~vibropower.systems.system.path_system`
+(:func:`solve_direct`): this is the one direct assembler of chains and assemblies (the
+audit's refinement and the dense adjoints read :func:`assemble_system`).  The COO system
+is equilibrated and solved by :func:`~vibropower.solvers.direct.solve_coo` (dense, one LU
+per frequency, up to 600 unknowns; sparse per frequency beyond).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..systems.system import interface_fields, path_system
 from .direct import Triplets, solve_coo
 
-__all__ = ["solve_assembly_direct", "assemble_system", "assemble_reduced"]
+__all__ = ["solve_direct", "solve_assembly_direct", "assemble_system", "assemble_nodes",
+           "rigid_impedance", "rigid_parts"]
 
 
-def assemble_system(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+def rigid_impedance(s) -> np.ndarray | None:
+    """``m^-1`` ``(nf, r, r)`` of a rigid two-port (all four mobility blocks one matrix
+    ``m``, bit for bit), else None.
+
+    A rigid mass between two terminals has the mobility ``[[m, m], [m, m]]``: its rows
+    ``v_in = m (f_in + f_out)`` and ``v_out = m (f_in + f_out)`` hold the terminals
+    together only through the equality of the blocks, so that under a stiff spring
+    (forces of 1e16 N whose sum is the mass's 1 N) one ulp of an entry moves ``v_out``
+    by 100 %.  Written as ``v_in = v_out`` and ``m^-1 v_in = f_in + f_out`` the same
+    equations are well conditioned once the unknowns are scaled to their size.
+
+    Parameters
+    ----------
+    s : Substructure
+        Any part; only a mobility with as many inputs as outputs can be rigid.
+    """
+    if s.form != "mobility" or s.n_in != s.n_out or s.n_in == 0:
+        return None
+    m11, m12, m21, m22 = s.blocks("mobility")
+    if not (np.array_equal(m11, m12) and np.array_equal(m11, m21)
+            and np.array_equal(m11, m22)):
+        return None
+    eye = np.broadcast_to(np.eye(s.n_in, dtype=complex), m11.shape)
+    with np.errstate(all="ignore"):
+        try:
+            z = np.linalg.solve(m11, eye)
+        except np.linalg.LinAlgError:
+            return None
+    return z if np.all(np.isfinite(z)) else None
+
+
+def rigid_parts(system) -> dict[int, np.ndarray]:
+    """``{part index: m^-1}`` of the rigid two-ports of ``system`` (:func:`rigid_impedance`).
+
+    Parameters
+    ----------
+    system : vibropower.systems.system.System
+        The evaluated system.
+    """
+    return {p: z for p, part in enumerate(system.parts)
+            if (z := rigid_impedance(part)) is not None}
+
+
+def assemble_system(system, rigid: bool = False
+                    ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """COO ``(rows, cols, values (nf, nnz))`` and right-hand side ``(nf, 2N)``.
 
     Parameters
     ----------
-    system : vibropower.systems.assembly.System
-        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    system : vibropower.systems.system.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`) or chain
+        (:func:`~vibropower.systems.system.path_system`).
+    rigid : bool
+        Write rigid two-ports as ``v_in - v_out = 0``, ``m^-1 v_in - f_in - f_out = 0``
+        (:func:`rigid_impedance`; the audit's refinement) instead of their mobility rows
+        (``False``: every part's rows are ``-M_p`` blocks, as the adjoint reads them).
     """
+    stiff = rigid_parts(system) if rigid else {}
     nf = system.omega.size
     N = system.n_dofs
     T = Triplets(nf)
@@ -52,9 +117,18 @@ def assemble_system(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], 
         return N + g
 
     row = 0
-    for p, off in zip(system.parts, system.offsets, strict=True):
+    for i, (p, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
         n = p.n_terminals
-        if p.form == "series":
+        if i in stiff:
+            r = p.n_in
+            T.add(row, v(off), 1.0, (r, r))  # v_in - v_out = 0
+            T.add(row, v(off + r), -1.0, (r, r))
+            row += r
+            T.add(row, v(off), stiff[i], (r, r))  # m^-1 v_in - f_in - f_out = 0
+            T.add(row, f(off), -1.0, (r, r))
+            T.add(row, f(off + r), -1.0, (r, r))
+            row += r
+        elif p.form == "series":
             r = p.n_in
             C = p.compliance()
             T.add(row, f(off), 1.0, (r, r))  # f_in + f_out = 0
@@ -93,111 +167,186 @@ def assemble_system(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], 
     return T.arrays(), b
 
 
-def _pieces(system, g: int, which: str) -> list[tuple[int, int, np.ndarray | float]]:
-    """``f_g`` or ``v_g`` (``which``) in the reduced unknowns: ``(column, width, values)``
-    pieces, values a scalar (one column) or ``(nf, 1, width)`` (a row of a matrix)."""
-    p = int(system.owner[g])
-    part = system.parts[p]
-    off = system.offsets[p]
-    a = g - off
-    n = part.n_terminals
-    if part.form == "mobility":  # u = f; v = Y f
-        return [(g, 1, 1.0)] if which == "f" else [(off, n, part.matrix[:, a : a + 1, :])]
-    if part.form == "impedance":  # u = v; f = Z v
-        return [(g, 1, 1.0)] if which == "v" else [(off, n, part.matrix[:, a : a + 1, :])]
-    r = part.n_in  # series, u = [f_in, v_in]: f_out = -f_in, v_out = v_in - C f_in
-    if a < r:
-        return [(off + a, 1, 1.0)] if which == "f" else [(off + r + a, 1, 1.0)]
-    a -= r
-    if which == "f":
-        return [(off + a, 1, -1.0)]
-    return [(off + r + a, 1, 1.0), (off, r, -part.compliance()[:, a : a + 1, :])]
+class _Unknowns:
+    """The node unknowns: per free node its velocity and the forces on all its DOFs but
+    the first (whose force the node's equilibrium gives), per node of prescribed
+    velocity the forces on all its DOFs.  ``N`` in all, one per DOF.
+
+    ``v(g)`` and ``f(g)`` are DOF ``g``'s velocity and applied force in them: ``(terms,
+    constant)``, ``terms`` a list of ``(column, coefficient)`` and ``constant`` ``(nf,)``
+    or None.
+    """
+
+    def __init__(self, system) -> None:
+        self.system = system
+        N = system.n_dofs
+        self.col_v = np.full(len(system.nodes), -1)
+        self.col_f = np.full(N, -1)
+        c = 0
+        for k, node in enumerate(system.nodes):
+            d = node.dofs
+            if node.velocity is None:
+                self.col_v[k] = c
+                c += 1
+                d = d[1:]
+            for g in d:
+                self.col_f[g] = c
+                c += 1
+        assert c == N
+
+    def v(self, g: int):
+        k = int(self.system.node_of[g])
+        node = self.system.nodes[k]
+        if node.velocity is not None:
+            return [], node.velocity
+        return [(int(self.col_v[k]), 1.0)], None
+
+    def f(self, g: int):
+        if self.col_f[g] >= 0:
+            return [(int(self.col_f[g]), 1.0)], None
+        node = self.system.nodes[int(self.system.node_of[g])]  # sum f_d = F
+        return [(int(self.col_f[h]), -1.0) for h in node.dofs[1:]], node.force
+
+    def values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Forces and velocities ``(nf, N)`` at every DOF from the unknowns ``x``."""
+        nf, N = x.shape
+        F = np.zeros((nf, N), dtype=complex)
+        V = np.zeros((nf, N), dtype=complex)
+        has = self.col_f >= 0
+        F[:, has] = x[:, self.col_f[has]]
+        for k, node in enumerate(self.system.nodes):
+            d = list(node.dofs)
+            if node.velocity is not None:
+                V[:, d] = node.velocity[:, None]
+                continue
+            V[:, d] = x[:, [int(self.col_v[k])]]
+            rest = F[:, d[1:]].sum(axis=1)
+            F[:, d[0]] = (0.0 if node.force is None else node.force) - rest
+        return F, V
 
 
-def _add(T: Triplets, row: int, pieces, sign: float = 1.0) -> None:
-    for c0, w, val in pieces:
-        T.add(row, c0, sign * val, (1, w))
-
-
-def assemble_reduced(system) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """The node rows in one unknown per DOF (see the module docstring): COO ``(rows,
-    cols, values (nf, nnz))`` and right-hand side ``(nf, N)``.
-
-    Unknown ``g`` is DOF ``g``'s force for a mobility part, its velocity for an
-    impedance part; a series element's first ``r`` are ``f_in``, its last ``r``
-    ``v_in``.  :func:`recover` maps them back to every force and velocity.
+def assemble_nodes(system, stiff: dict | None = None
+                   ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, _Unknowns]:
+    """Each part's own equations in the node unknowns (see the module docstring): COO
+    ``(rows, cols, values (nf, nnz))``, right-hand side ``(nf, N)`` and the unknowns.
 
     Parameters
     ----------
-    system : vibropower.systems.assembly.System
-        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    system : vibropower.systems.system.System
+        The evaluated system.
+    stiff : dict, optional
+        :func:`rigid_parts` of ``system``, if already found.
     """
     nf = system.omega.size
     N = system.n_dofs
     T = Triplets(nf)
     b = np.zeros((nf, N), dtype=complex)
+    u = _Unknowns(system)
+    stiff = rigid_parts(system) if stiff is None else stiff
+
+    def scalar(row: int, expr, sign: float = 1.0) -> None:  # + sign * expr
+        terms, const = expr
+        for c, a in terms:
+            T.add(row, c, sign * a, (1, 1))
+        if const is not None:
+            b[:, row] -= sign * const
+
+    def matrix(row: int, M: np.ndarray, exprs, sign: float = 1.0) -> None:  # + sign M expr
+        n = M.shape[1]
+        for j, (terms, const) in enumerate(exprs):
+            col = M[:, :, j : j + 1]
+            for c, a in terms:
+                T.add(row, c, (sign * a) * col, (n, 1))
+            if const is not None:
+                b[:, row : row + n] -= sign * col[..., 0] * const[:, None]
+
     row = 0
-    for node in system.nodes:
-        d = node.dofs
-        if node.velocity is not None:
-            for g in d:
-                _add(T, row, _pieces(system, g, "v"))
-                b[:, row] = node.velocity
-                row += 1
-            continue
-        first = _pieces(system, d[0], "v")
-        for g in d[1:]:  # v_d1 - v_di = 0
-            _add(T, row, first)
-            _add(T, row, _pieces(system, g, "v"), -1.0)
-            row += 1
-        for g in d:  # sum f_d = F
-            _add(T, row, _pieces(system, g, "f"))
-        if node.force is not None:
-            b[:, row] = node.force
-        row += 1
-    assert row == N
-    return T.arrays(), b
-
-
-def recover(system, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Forces and velocities ``(nf, N)`` at every DOF from the reduced unknowns ``u``
-    ``(nf, N)`` (:func:`assemble_reduced`): each part's own equation."""
-    from ._linalg import matvec
-
-    F = np.empty_like(u)
-    V = np.empty_like(u)
-    for part, off in zip(system.parts, system.offsets, strict=True):
+    for p, (part, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
         n = part.n_terminals
-        sl = slice(off, off + n)
-        if part.form == "mobility":
-            F[:, sl] = u[:, sl]
-            V[:, sl] = matvec(part.matrix, u[:, sl])
-        elif part.form == "impedance":
-            V[:, sl] = u[:, sl]
-            F[:, sl] = matvec(part.matrix, u[:, sl])
-        else:
-            r = part.n_in
-            fin, vin = u[:, off : off + r], u[:, off + r : off + 2 * r]
-            F[:, off : off + r] = fin
-            F[:, off + r : off + 2 * r] = -fin
-            V[:, off : off + r] = vin
-            V[:, off + r : off + 2 * r] = vin - matvec(part.compliance(), fin)
-    return F, V
+        dofs = range(off, off + n)
+        r = part.n_in
+        if p in stiff:  # v_in - v_out = 0; m^-1 v_in - f_in - f_out = 0
+            for a in range(r):
+                scalar(row + a, u.v(off + a))
+                scalar(row + a, u.v(off + r + a), -1.0)
+            row += r
+            matrix(row, stiff[p], [u.v(off + a) for a in range(r)])
+            for a in range(r):
+                scalar(row + a, u.f(off + a), -1.0)
+                scalar(row + a, u.f(off + r + a), -1.0)
+            row += r
+        elif part.form == "series":  # f_in + f_out = 0; v_in - v_out - C f_in = 0
+            for a in range(r):
+                scalar(row + a, u.f(off + a))
+                scalar(row + a, u.f(off + r + a))
+            row += r
+            for a in range(r):
+                scalar(row + a, u.v(off + a))
+                scalar(row + a, u.v(off + r + a), -1.0)
+            matrix(row, part.compliance(), [u.f(off + a) for a in range(r)], -1.0)
+            row += r
+        elif part.form == "mobility":  # v - Y f = 0
+            for a, g in enumerate(dofs):
+                scalar(row + a, u.v(g))
+            matrix(row, part.matrix, [u.f(g) for g in dofs], -1.0)
+            row += n
+        else:  # f - Z v = 0
+            for a, g in enumerate(dofs):
+                scalar(row + a, u.f(g))
+            matrix(row, part.matrix, [u.v(g) for g in dofs], -1.0)
+            row += n
+    assert row == N
+    return T.arrays(), b, u
 
 
 def solve_assembly_direct(system) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Solve ``system`` at once: forces ``(nf, N)``, velocities ``(nf, N)``, rcond.
 
     ``rcond`` is LAPACK's estimate of the reciprocal 1-norm condition number of the
-    equilibrated reduced matrix (:func:`assemble_reduced`) per frequency (dense path),
+    equilibrated matrix (:func:`assemble_nodes`) per frequency (dense path),
     else None.
 
     Parameters
     ----------
-    system : vibropower.systems.assembly.System
-        The evaluated assembly (:meth:`vibropower.Assembly.system`).
+    system : vibropower.systems.system.System
+        The evaluated assembly (:meth:`vibropower.Assembly.system`) or chain
+        (:func:`~vibropower.systems.system.path_system`).
     """
-    (rows, cols, vals), b = assemble_reduced(system)
-    u, rcond = solve_coo(rows, cols, vals, b)
-    F, V = recover(system, u)
+    (rows, cols, vals), b, unknowns = assemble_nodes(system)
+    x, rcond = solve_coo(rows, cols, vals, b)
+    F, V = unknowns.values(x)
     return F, V, rcond
+
+
+def solve_direct(
+    subs: tuple,
+    start_kind: str,
+    start: np.ndarray,
+    end_kind: str,
+    end: np.ndarray,
+):
+    """Solve the chain at once; returns ``(forces, velocities, matrices)``.
+
+    The chain is its :func:`~vibropower.systems.system.path_system`, solved by the
+    assemblies' direct solver (:func:`~vibropower.solvers.assembly_direct.solve_assembly_direct`),
+    and read back per interface.  ``matrices`` holds ``"rcond"``, shape ``(nf,)``:
+    LAPACK's estimate of the reciprocal 1-norm condition number of the equilibrated
+    (reduced) global matrix (dense path only; see :func:`solve_coo`).
+
+    Parameters
+    ----------
+    subs : tuple of Substructure
+        The chain.
+    start_kind : {"force", "velocity"}
+        What is prescribed at interface 1.
+    start : numpy.ndarray
+        Its values, ``(nf, r_1)``.
+    end_kind : {"force", "velocity"}
+        What is prescribed at interface n+1.
+    end : numpy.ndarray
+        Its values, ``(nf, r_(n+1))``.
+    """
+    system = path_system(subs[0].omega, subs, start_kind, start, end_kind, end)
+    f, v, rcond = solve_assembly_direct(system)
+    forces, velocities = interface_fields(system, f, v)
+    return forces, velocities, ({} if rcond is None else {"rcond": rcond})

@@ -1,11 +1,10 @@
-"""Direct (monolithic) solve of a whole chain: the yardstick for the progressive solvers.
+"""Direct (monolithic) solves: the yardstick for the progressive solvers.
 
-Unknowns ``x = [F_1, V_1, F_2, V_2, ..., F_(n+1), V_(n+1)]``.  Each substructure
-contributes ``r_k + r_(k+1)`` equations in its own form (mobility, impedance or series),
-each end one block of boundary equations.  The square system is equilibrated (rows, then
-columns, scaled to unit max-norm) and solved: dense for small systems (one LU per
-frequency, with LAPACK's 1-norm condition estimate from it), sparse (block-banded) one
-frequency at a time for long chains.  It shares no code with the recursions.
+:func:`solve_coo` solves a square system given as COO triplets with values per
+frequency: equilibrated (rows, then columns, scaled to unit max-norm), then dense for
+small systems (one LU per frequency, with LAPACK's 1-norm condition estimate from it),
+sparse one frequency at a time beyond.  :mod:`.assembly_direct` assembles the systems it
+solves, for chains and assemblies alike.  It shares no code with the recursions.
 """
 
 from __future__ import annotations
@@ -16,10 +15,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from ..core.substructure import Substructure
 from .settings import OPTIONS
 
-__all__ = ["solve_direct", "assemble", "solve_coo", "Triplets", "unit_max_scaling"]
+__all__ = ["solve_coo", "Triplets", "unit_max_scaling"]
 
 #: Above this many unknowns the direct solver goes sparse, one frequency at a time.
 DENSE_LIMIT = 600
@@ -69,146 +67,6 @@ class Triplets:
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(rows (nnz,), cols (nnz,), values (nf, nnz))`` of every block added."""
         return np.concatenate(self.rows), np.concatenate(self.cols), np.hstack(self.vals)
-
-
-def assemble(
-    subs: tuple[Substructure, ...],
-    start_kind: str,
-    start: np.ndarray,
-    end_kind: str,
-    end: np.ndarray,
-) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, list[int]]:
-    """Global system as COO ``(rows, cols, values (nf, nnz))``, rhs ``(nf, N)``, offsets.
-
-    Parameters
-    ----------
-    subs : tuple of Substructure
-        The chain.
-    start_kind : {"force", "velocity"}
-        What is prescribed at interface 1.
-    start : numpy.ndarray
-        Its values, ``(nf, r_1)``.
-    end_kind : {"force", "velocity"}
-        What is prescribed at interface n+1.
-    end : numpy.ndarray
-        Its values, ``(nf, r_(n+1))``.
-    """
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * x for x in r])])]
-    N = off[-1]
-    nf = start.shape[0]
-    T = Triplets(nf)
-    b = np.zeros((nf, N), dtype=complex)
-    F = lambda k: off[k]  # noqa: E731  first column of F_k (0-based interface)
-    V = lambda k: off[k] + r[k]  # noqa: E731
-    row = 0
-    for k, s in enumerate(subs):
-        ri, ro = r[k], r[k + 1]
-        if s.form == "series":
-            C = s.compliance()
-            T.add(row, F(k + 1), 1.0, (ro, ro))  # F_(k+1) - F_k = 0
-            T.add(row, F(k), -1.0, (ro, ri))
-            row += ro
-            T.add(row, V(k), 1.0, (ri, ri))  # V_k - V_(k+1) - C F_k = 0
-            T.add(row, V(k + 1), -1.0, (ri, ro))
-            T.add(row, F(k), -C, (ri, ri))
-            row += ri
-        elif s.form == "mobility" and (z := _rigid_impedance(s)) is not None:
-            T.add(row, V(k), 1.0, (ri, ri))  # V_k - V_(k+1) = 0
-            T.add(row, V(k + 1), -1.0, (ri, ro))
-            row += ri
-            T.add(row, V(k + 1), z, (ro, ro))  # m^-1 V_(k+1) - F_k + F_(k+1) = 0
-            T.add(row, F(k), -1.0, (ro, ri))
-            T.add(row, F(k + 1), 1.0, (ro, ro))
-            row += ro
-        elif s.form == "mobility":
-            m11, m12, m21, m22 = s.blocks("mobility")
-            T.add(row, V(k), 1.0, (ri, ri))  # V_k - m11 F_k + m12 F_(k+1) = 0
-            T.add(row, F(k), -m11, (ri, ri))
-            T.add(row, F(k + 1), m12, (ri, ro))
-            row += ri
-            T.add(row, V(k + 1), 1.0, (ro, ro))  # V_(k+1) - m21 F_k + m22 F_(k+1) = 0
-            T.add(row, F(k), -m21, (ro, ri))
-            T.add(row, F(k + 1), m22, (ro, ro))
-            row += ro
-        else:
-            z11, z12, z21, z22 = s.blocks("impedance")
-            T.add(row, F(k), 1.0, (ri, ri))  # F_k - z11 V_k - z12 V_(k+1) = 0
-            T.add(row, V(k), -z11, (ri, ri))
-            T.add(row, V(k + 1), -z12, (ri, ro))
-            row += ri
-            T.add(row, F(k + 1), -1.0, (ro, ro))  # -F_(k+1) - z21 V_k - z22 V_(k+1) = 0
-            T.add(row, V(k), -z21, (ro, ri))
-            T.add(row, V(k + 1), -z22, (ro, ro))
-            row += ro
-    n = len(subs)
-    T.add(row, F(0) if start_kind == "force" else V(0), 1.0, (r[0], r[0]))
-    b[:, row : row + r[0]] = start
-    row += r[0]
-    T.add(row, F(n) if end_kind == "force" else V(n), 1.0, (r[-1], r[-1]))
-    b[:, row : row + r[-1]] = end
-    row += r[-1]
-    assert row == N
-    return T.arrays(), b, off
-
-
-def _rigid_impedance(s: Substructure) -> np.ndarray | None:
-    """``m^-1`` of a rigid two-port (all four mobility blocks one matrix ``m``), else None.
-
-    A rigid mass between two terminals has the mobility ``[[m, m], [m, m]]``: its rows
-    ``V_k = m (F_k - F_(k+1))`` and ``V_(k+1) = m (F_k - F_(k+1))`` hold the terminals
-    together only through the bitwise equality of the blocks, so that under a stiff
-    spring (forces of 1e16 N whose difference is the mass's 1 N) one ulp of an entry
-    moves ``V_(k+1)`` by 100 %: ill-conditioned in every scaling.  Written as
-    ``V_k = V_(k+1)`` and ``m^-1 V_(k+1) = F_k - F_(k+1)`` the same equations are well
-    conditioned once the unknowns are scaled to their size (see :func:`solve_coo`).
-    """
-    if s.n_in != s.n_out or s.n_in == 0:
-        return None
-    m11, m12, m21, m22 = s.blocks("mobility")
-    if not (np.array_equal(m11, m12) and np.array_equal(m11, m21)
-            and np.array_equal(m11, m22)):
-        return None
-    with np.errstate(all="ignore"):
-        try:
-            z = np.linalg.inv(m11)
-        except np.linalg.LinAlgError:
-            return None
-    return z if np.all(np.isfinite(z)) else None
-
-
-def solve_direct(
-    subs: tuple[Substructure, ...],
-    start_kind: str,
-    start: np.ndarray,
-    end_kind: str,
-    end: np.ndarray,
-):
-    """Solve the assembled chain; returns ``(forces, velocities, matrices)``.
-
-    ``matrices`` holds ``"rcond"``, shape ``(nf,)``: LAPACK's estimate of the reciprocal
-    1-norm condition number of the equilibrated global matrix (dense path only; see
-    :func:`solve_coo`).
-
-    Parameters
-    ----------
-    subs : tuple of Substructure
-        The chain.
-    start_kind : {"force", "velocity"}
-        What is prescribed at interface 1.
-    start : numpy.ndarray
-        Its values, ``(nf, r_1)``.
-    end_kind : {"force", "velocity"}
-        What is prescribed at interface n+1.
-    end : numpy.ndarray
-        Its values, ``(nf, r_(n+1))``.
-    """
-    (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
-    x, rcond = solve_coo(rows, cols, vals, b)
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    forces = [x[:, off[k] : off[k] + r[k]] for k in range(len(r))]
-    velocities = [x[:, off[k] + r[k] : off[k + 1]] for k in range(len(r))]
-    return forces, velocities, ({} if rcond is None else {"rcond": rcond})
 
 
 def solve_coo(

@@ -10,6 +10,7 @@ import numpy as np
 from ..core import providers
 from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.substructure import Model, Substructure, evaluate_model
+from .system import System, path_system
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -267,6 +268,31 @@ class Chain:
             self, start_kind, start, end_kind, end, method, keep_matrices, check, chunk_size,
             backend, workers, keep,
         )
+
+    def system(self, force_in=None, velocity_in=None, velocity_out=None,
+               force_out=None) -> System:
+        """The chain with its end values as the one system every solver reads.
+
+        The :class:`~vibropower.systems.system.System` an :class:`~vibropower.Assembly`
+        builds (:meth:`vibropower.Assembly.system`): ``S_k``'s outputs joined to
+        ``S_(k+1)``'s inputs, the end values as forces and prescribed velocities at the
+        end DOFs (``-F_(n+1)`` is the force applied to ``S_n``).  The chain's direct solve,
+        its audit's refinement and its dense adjoint are this system's.  Parts keep their
+        names as given (:meth:`to_assembly` makes them unique).
+
+        Parameters
+        ----------
+        force_in, velocity_in, velocity_out, force_out : array_like, optional
+            The end values, one of each pair, exactly as for :meth:`solve` (validated by
+            :meth:`boundary_values`).
+
+        Returns
+        -------
+        vibropower.systems.system.System
+        """
+        start_kind, start, end_kind, end = self.boundary_values(
+            force_in, velocity_in, velocity_out, force_out)
+        return path_system(self.omega, self.substructures, start_kind, start, end_kind, end)
 
     def to_assembly(self, force_in=None, velocity_in=None, velocity_out=None, force_out=None):
         """The same system as an :class:`~vibropower.Assembly`, end values included.

@@ -16,7 +16,8 @@ from ..core.dofs import format_ref, parse_ref
 from ..core.errors import InputError
 from ..core.substructure import Substructure
 
-__all__ = ["System", "Node"]
+__all__ = ["System", "Node", "path_system", "interface_dofs",
+           "interface_fields", "dof_fields"]
 
 
 @dataclass(frozen=True)
@@ -140,3 +141,106 @@ class System:
         """
         p = self.part_of(g)
         return format_ref(self.parts[p].name, self.parts[p].dofs[g - self.offsets[p]])
+
+
+def path_system(omega: np.ndarray, subs, start_kind: str, start: np.ndarray,
+                end_kind: str, end: np.ndarray) -> System:
+    """The :class:`System` of a chain: ``S_k``'s outputs joined to ``S_(k+1)``'s inputs.
+
+    The chain's own solver input as the one system every solver reads: what
+    :meth:`vibropower.Chain.to_assembly` builds, without the builder's names and checks
+    (the chain has made them).  Interface ``k`` (0-based) is ``S_k``'s inputs, the last
+    one ``S_(n-1)``'s outputs; ``F_(n+1)`` is the force ``S_n`` exerts beyond it, so the
+    force applied to ``S_n`` there is ``-F_(n+1)``.
+
+    Parameters
+    ----------
+    omega : numpy.ndarray
+        rad/s, ``(nf,)``.
+    subs : sequence of Substructure
+        The chain's substructures, each with ``n_in`` inputs then ``n_out`` outputs.
+    start_kind, end_kind : {"force", "velocity"}
+        What is prescribed at interface 1 and at interface n+1.
+    start, end : numpy.ndarray
+        Their values, ``(nf, r_1)`` and ``(nf, r_(n+1))``.
+    """
+    subs = tuple(subs)
+    sizes = [s.n_terminals for s in subs]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    nodes: list[Node] = []
+    first, last = subs[0], subs[-1]
+    for j in range(first.n_in):
+        col = start[:, j]
+        nodes.append(Node((j,), col if start_kind == "force" else None,
+                          col if start_kind == "velocity" else None))
+    for k in range(len(subs) - 1):
+        a = int(offsets[k]) + subs[k].n_in
+        b = int(offsets[k + 1])
+        nodes.extend(Node((a + j, b + j)) for j in range(subs[k].n_out))
+    base = int(offsets[-2]) + last.n_in
+    for j in range(last.n_out):
+        col = end[:, j]
+        nodes.append(Node((base + j,), -col if end_kind == "force" else None,
+                          col if end_kind == "velocity" else None))
+    node_of = np.empty(int(offsets[-1]), dtype=int)
+    for i, node in enumerate(nodes):
+        node_of[list(node.dofs)] = i
+    owner = np.repeat(np.arange(len(subs)), sizes)
+    return System(np.asarray(omega), subs, tuple(int(o) for o in offsets[:-1]),
+                  tuple(nodes), node_of, owner)
+
+
+def interface_dofs(system: System) -> list[tuple[np.ndarray, float]]:
+    """Per interface of a :func:`path_system`: its global DOFs and the sign of ``F_k``
+    in the forces applied there (``-1`` at the far end, ``+1`` elsewhere).
+
+    Parameters
+    ----------
+    system : System
+        A :func:`path_system`.
+    """
+    parts, off = system.parts, system.offsets
+    out = [(off[k] + np.arange(s.n_in), 1.0) for k, s in enumerate(parts)]
+    last = parts[-1]
+    out.append((off[-1] + last.n_in + np.arange(last.n_out), -1.0))
+    return out
+
+
+def interface_fields(system: System, f: np.ndarray, v: np.ndarray
+                     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``F_k``, ``V_k`` per interface (``(nf, r_k)`` each) of a :func:`path_system` from
+    the forces applied to the parts and the velocities at every DOF, ``(nf, N)`` each.
+
+    Parameters
+    ----------
+    system : System
+        A :func:`path_system`.
+    f, v : numpy.ndarray
+        ``(nf, N)``.
+    """
+    ifs = interface_dofs(system)
+    return ([f[:, i] if sign > 0 else -f[:, i] for i, sign in ifs],
+            [v[:, i] for i, _ in ifs])
+
+
+def dof_fields(system: System, forces, velocities) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`interface_fields`: the forces applied to the parts and the
+    velocities at every DOF, ``(nf, N)`` each, from ``F_k``, ``V_k`` per interface.
+
+    Parameters
+    ----------
+    system : System
+        A :func:`path_system`.
+    forces, velocities : sequence of numpy.ndarray
+        ``(nf, r_k)`` per interface.
+    """
+    nf = forces[0].shape[0]
+    N = system.n_dofs
+    f = np.zeros((nf, N), dtype=complex)
+    v = np.zeros((nf, N), dtype=complex)
+    parts, off = system.parts, system.offsets
+    for k, s in enumerate(parts):
+        i, o = off[k] + np.arange(s.n_in), off[k] + s.n_in + np.arange(s.n_out)
+        f[:, i], v[:, i] = forces[k], velocities[k]
+        f[:, o], v[:, o] = -forces[k + 1], velocities[k + 1]
+    return f, v

@@ -1,0 +1,92 @@
+"""A chain is a system like any assembly: `Chain.system()`, the path system that the
+chain's direct solve, audit refinement and dense adjoint read (issue 20, one direct
+assembler)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from chains import boundary, random_chain, stiff_chain
+
+from vibropower.solvers.assembly_direct import solve_assembly_direct
+
+W = np.linspace(10.0, 1000.0, 7)
+KINDS = [["mobility", "series", "impedance"], ["impedance", "mobility", "series"],
+         ["series", "mobility", "mobility"]]
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+@pytest.mark.parametrize("kinds", KINDS)
+def test_the_chain_system_is_the_assembly_system(case, kinds):
+    """`Chain.system()` has the nodes, loads and prescribed velocities of
+    `Chain.to_assembly().system()`, and the direct solve of either gives the other's
+    forces and velocities."""
+    rng = np.random.default_rng(case)
+    chain = random_chain(rng, W, [2, 3, 1, 2], kinds)
+    bc = boundary(rng, chain, case)
+    mine = chain.system(**bc)
+    theirs = chain.to_assembly(**bc).system()
+    assert mine.offsets == theirs.offsets and mine.n_dofs == theirs.n_dofs
+
+    def loads(system):
+        out = {}
+        for node in system.nodes:
+            key = tuple(sorted(node.dofs))
+            out[key] = (node.force, node.velocity)
+        return out
+
+    a, b = loads(mine), loads(theirs)
+    assert a.keys() == b.keys()
+    for key, (f, v) in a.items():
+        g, u = b[key]
+        for x, y in ((f, g), (v, u)):
+            # the builder leaves an all-zero force out; the path system keeps the zeros
+            if x is None or y is None:
+                assert (x is None or not np.any(x)) and (y is None or not np.any(y))
+            else:
+                np.testing.assert_array_equal(x, y)
+    f1, v1, _ = solve_assembly_direct(mine)
+    res = chain.solve(**bc, method="direct", check=False)
+    F, V = [], []
+    for k, (s, off) in enumerate(zip(mine.parts, mine.offsets, strict=True)):
+        F.append(f1[:, off : off + s.n_in])
+        V.append(v1[:, off : off + s.n_in])
+        if k == len(mine.parts) - 1:
+            F.append(-f1[:, off + s.n_in : off + s.n_terminals])
+            V.append(v1[:, off + s.n_in : off + s.n_terminals])
+    for k in range(len(F)):
+        np.testing.assert_array_equal(res.forces[k], F[k])
+        np.testing.assert_array_equal(res.velocities[k], V[k])
+    asm = chain.to_assembly(**bc).solve(method="direct", check=False)
+    for k, s in enumerate(chain.substructures):
+        name = asm.names[k]
+        p = asm.power(f"{name}.{s.dofs[0]}") if s.n_in else None
+        if p is not None:
+            share = 0.5 * np.real(np.conj(res.forces[k][:, 0]) * res.velocities[k][:, 0])
+            np.testing.assert_allclose(p, share, rtol=1e-10, atol=1e-12 * np.abs(share).max())
+
+
+def test_a_stiff_rigid_two_port_is_exact_in_an_assembly_too():
+    """The one assembler writes a rigid two-port mass as its constraint rows in every
+    topology: the stiff chain's exact direct solve (forces of 1e16 N through a 1 kg mass)
+    holds for the same parts as an assembly, without a near-singular warning."""
+    chain, w = stiff_chain()
+    exact = 0.5 * 1e16 * 0.01 / w
+    asm = chain.to_assembly(velocity_in=1.0, velocity_out=[])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = asm.solve(method="direct")
+    name = res.names[0]
+    np.testing.assert_allclose(res.power(f"{name}.in1"), exact, rtol=1e-12)
+    assert res.check().ok
+    # written as its mobility rows instead, the same system is near-singular
+    from vibropower.solvers.assembly_direct import assemble_nodes, rigid_parts
+    from vibropower.solvers.direct import solve_coo
+
+    system = asm.system()
+    assert list(rigid_parts(system)) == [0]
+    (rows, cols, vals), b, _ = assemble_nodes(system, stiff={})
+    _, rcond = solve_coo(rows, cols, vals, b)
+    assert np.all(rcond < 1e-10) and np.all(res.rcond > 1e-3)
