@@ -444,32 +444,21 @@ def test_parameter_at_the_edge_of_its_range(raft_build):
 
 
 @pytest.mark.parametrize(("seed", "sizes", "kinds", "case"), CHAINS[:4])
-def test_dense_adjoint_on_an_assembly_layout(seed, sizes, kinds, case):
-    """The dense adjoint on per-substructure unknowns (f, v per terminal DOF plus joint
-    and boundary rows, the layout of an Assembly) gives the chain layout's kernels."""
-    from vibropower.design.adjoint import chain_system, dense_adjoint, substructure_system
-
+def test_dense_adjoint_of_the_path_system_gives_the_progressive_kernels(seed, sizes, kinds,
+                                                                        case):
+    """The dense adjoint on the chain's path system (f, v per part DOF, rows of the one
+    assembler, the gradient with respect to F_k and V_k put on interface k's DOFs)
+    gives the progressive recursion's kernels: series, impedance and mobility parts,
+    every boundary case but a series force end."""
     build = RandomChain(seed, sizes, kinds)
     chain = build(build.x0)
     res = chain.solve(**boundary(np.random.default_rng(seed + 100), chain, case))
-    obj = design.MeanPower(2, band=(10.0, 300.0))
-    idx = np.nonzero(obj.weights(res.omega))[0]
-    gF, gV = obj.sources(res, idx)
-    sys_c, _ = chain_system(res, idx)
-    g_c = np.concatenate([np.concatenate([a, b], axis=1) for a, b in zip(gF, gV, strict=True)],
-                         axis=1)
-    sys_s, offsets = substructure_system(res, idx)
-    # interface 2 is substructure 2's input: f_in = F_2, v_in = V_2
-    g_s = np.zeros(sys_s.x.shape, dtype=complex)
-    f0, v0 = offsets[1]
-    r = chain.substructures[1].n_in
-    g_s[:, f0:f0 + r], g_s[:, v0:v0 + r] = gF[1], gV[1]
-    nbc = chain.interface_sizes[0] + chain.interface_sizes[-1]
-    resid = np.einsum("fij,fj->fi", sys_s.A, sys_s.x)[:, :-nbc]  # all but the boundary rows
-    scale = np.abs(sys_s.A).max() * np.abs(sys_s.x).max()
-    assert np.abs(resid).max() <= 1e-10 * scale  # the forward fields satisfy the assembly
-    for kc, ks in zip(dense_adjoint(sys_c, g_c), dense_adjoint(sys_s, g_s), strict=True):
-        assert np.abs(kc - ks).max() <= 1e-8 * np.abs(kc).max()
+    for target in (1, 2, len(kinds) + 1):
+        obj = design.MeanPower(target, band=(10.0, 300.0))
+        _, a = design.chain_sensitivities(res, obj, "progressive")
+        _, b = design.chain_sensitivities(res, obj, "dense")
+        for sa, sb in zip(a, b, strict=True):
+            assert np.abs(sa.kernel - sb.kernel).max() <= 1e-8 * np.abs(sa.kernel).max()
 
 
 def test_objectives_and_contributions_on_a_power_only_result():

@@ -24,8 +24,8 @@ Two adjoint solvers are here:
   It works for any set of substructure equations plus parameter-free constraint rows
   (:class:`MonolithicSystem`), which is how an ``Assembly`` of any topology plugs in
   (:mod:`.assembly_adjoint`, which also has a reduced and a sparse solve of it).
-  :func:`substructure_system` is a chain in that assembly layout (``f``, ``v`` per
-  substructure DOF, joint rows), :func:`chain_system` the solver's interface layout.
+  A chain's is its path system's (:func:`monolithic`): one assembler,
+  :func:`~vibropower.solvers.assembly_direct.assemble_system`, for both.
 
 Both only run on the frequencies where the objective has weight.
 """
@@ -40,13 +40,15 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError, NotApplicableError
+from ..solvers.assembly_direct import assemble_system
+from ..systems.system import dof_fields, interface_dofs, path_system
 
 __all__ = [
     "Sensitivity",
     "MonolithicSystem",
     "chain_sensitivities",
-    "chain_system",
-    "substructure_system",
+    "assembly_blocks",
+    "monolithic",
     "dense_adjoint",
     "gradient",
     "evaluate",
@@ -238,166 +240,81 @@ class MonolithicSystem:
     blocks: list = field(default_factory=list)
 
 
-def chain_system(result, idx) -> tuple[MonolithicSystem, list[int]]:
-    """The chain's monolithic system (unknowns ``[F_1, V_1, ..., F_(n+1), V_(n+1)]``).
+def assembly_blocks(system) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per part ``(index, rows, cols, signs)`` of its ``-M_p`` block in ``assemble_system``.
+
+    The row order is that of :func:`~vibropower.solvers.assembly_direct.assemble_system`
+    (parts in order, each in its own form); ``M_p`` multiplies ``x[cols]``: the part's
+    forces (mobility, and a series element's ``f_in``) or velocities (impedance).
 
     Parameters
     ----------
-    result : vibropower.Result
-        A solved chain.
-    idx : numpy.ndarray
-        Frequency indices to build it at, shape ``(nb,)``.
-
-    Returns
-    -------
-    system : MonolithicSystem
-    offsets : list of int
-        The first column of each interface's ``F`` block.
+    system : vibropower.systems.system.System
+        The evaluated assembly (``Assembly.system()``) or chain (``path_system``).
     """
-    subs = result.substructures
-    nb = idx.size
-    r = [subs[0].n_in] + [s.n_out for s in subs]
-    off = [int(o) for o in np.concatenate([[0], np.cumsum([2 * q for q in r])])]
-    N = off[-1]
-    A = np.zeros((nb, N, N), dtype=complex)
-    x = np.concatenate(
-        [np.concatenate([f[idx], v[idx]], axis=1)
-         for f, v in zip(result.forces, result.velocities, strict=True)], axis=1)
-    Fc = lambda k: np.arange(off[k], off[k] + r[k])  # noqa: E731
-    Vc = lambda k: np.arange(off[k] + r[k], off[k + 1])  # noqa: E731
-
-    def put(rows, cols, block):
-        A[:, rows[:, None], cols[None, :]] += block
-
-    eye = lambda m: np.eye(m)[None]  # noqa: E731
-    row = 0
+    N = system.n_dofs
     blocks = []
-    for k, s in enumerate(subs):
-        ri, ro = r[k], r[k + 1]
-        if s.form == "series":
-            ra = np.arange(row, row + ro)
-            rb = np.arange(row + ro, row + ro + ri)
-            put(ra, Fc(k + 1), eye(ro))
-            put(ra, Fc(k), -eye(ro))
-            put(rb, Vc(k), eye(ri))
-            put(rb, Vc(k + 1), -eye(ri))
-            put(rb, Fc(k), -s.matrix[idx])
-            blocks.append((k, rb, Fc(k), np.ones(ri)))
-        elif s.form == "mobility":
-            rs = np.arange(row, row + ri + ro)
-            cols_v = np.concatenate([Vc(k), Vc(k + 1)])
-            cols_f = np.concatenate([Fc(k), Fc(k + 1)])
-            signs = np.concatenate([np.ones(ri), -np.ones(ro)])
-            put(rs, cols_v, eye(ri + ro))
-            put(rs, cols_f, -s.matrix[idx] * signs[None, None, :])
-            blocks.append((k, rs, cols_f, signs))
+    row = 0
+    for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
+        n = sub.n_terminals
+        if sub.form == "series":
+            r = sub.n_in
+            row += r  # f_in + f_out = 0: no parameter
+            blocks.append((p, np.arange(row, row + r), np.arange(off, off + r), np.ones(r)))
+            row += r
+        elif sub.form == "mobility":
+            blocks.append((p, np.arange(row, row + n), np.arange(off, off + n), np.ones(n)))
+            row += n
         else:
-            rs = np.arange(row, row + ri + ro)
-            cols_v = np.concatenate([Vc(k), Vc(k + 1)])
-            cols_f = np.concatenate([Fc(k), Fc(k + 1)])
-            signs = np.concatenate([np.ones(ri), -np.ones(ro)])
-            put(rs, cols_f, eye(ri + ro) * signs[None, None, :])
-            put(rs, cols_v, -s.matrix[idx])
-            blocks.append((k, rs, cols_v, np.ones(ri + ro)))
-        row += ri + ro
-    kind = "force" if result.case in (1, 3) else "velocity"
-    put(np.arange(row, row + r[0]), Fc(0) if kind == "force" else Vc(0), eye(r[0]))
-    row += r[0]
-    n = len(subs)
-    kind_end = "velocity" if result.case in (1, 2) else "force"
-    put(np.arange(row, row + r[n]), Fc(n) if kind_end == "force" else Vc(n), eye(r[n]))
-    row += r[n]
-    assert row == N
-    return MonolithicSystem(A, x, blocks), off
+            blocks.append((p, np.arange(row, row + n), N + np.arange(off, off + n),
+                           np.ones(n)))
+            row += n
+    return blocks
 
 
-def substructure_system(result, idx) -> tuple[MonolithicSystem, list[tuple[int, int]]]:
-    """The chain as an *assembly*: unknowns ``f_s``, ``v_s`` per substructure DOF.
-
-    The layout an :class:`Assembly` of any topology has: every substructure's terminal
-    forces (applied to it) and velocities are unknowns, ``x = [f_1, v_1, f_2, v_2, ...]``;
-    rows are each substructure's own equations (``v - Y f = 0``, ``f - Z v = 0``, or for
-    a series element ``f_in + f_out = 0``, ``v_in - v_out - C f_in = 0``), then the
-    parameter-free constraints: continuity ``v_out,k - v_in,k+1 = 0`` and equilibrium
-    ``f_out,k + f_in,k+1 = 0`` at each joint, and the boundary rows.  Only the joints are
-    chain-specific; :func:`dense_adjoint` works on it unchanged.
+def monolithic(system, idx: np.ndarray, f: np.ndarray, v: np.ndarray) -> MonolithicSystem:
+    """The dense monolithic system of ``system`` on the frequencies ``idx``, with the
+    forward solution: unknowns ``x = [f, v]`` per DOF, rows those of
+    :func:`~vibropower.solvers.assembly_direct.assemble_system` (the one assembler).
 
     Parameters
     ----------
-    result : vibropower.Result
-        A solved chain.
+    system : vibropower.systems.system.System
+        An assembly's or a chain's (``path_system``) evaluated system.
     idx : numpy.ndarray
-        Frequency indices to build it at, shape ``(nb,)``.
+        Sweep indices, ``(nb,)``.
+    f, v : numpy.ndarray
+        The forces applied to the parts and the velocities at every DOF on ``idx``,
+        ``(nb, N)`` each.
 
     Returns
     -------
-    system : MonolithicSystem
-    offsets : list of (int, int)
-        Per substructure, the first column of its ``f`` and of its ``v`` block.
+    MonolithicSystem
+        ``A`` ``(nb, 2N, 2N)``, ``x`` ``(nb, 2N)``, one block per part.
     """
+    (rows, cols, vals), _ = assemble_system(system)
+    n2 = 2 * system.n_dofs
+    A = np.zeros((idx.size, n2 * n2), dtype=complex)
+    np.add.at(A.T, rows * n2 + cols, vals[idx].T)  # duplicates add, as in the forward solve
+    return MonolithicSystem(A.reshape(idx.size, n2, n2), np.concatenate([f, v], axis=1),
+                            assembly_blocks(system))
+
+
+def _dense_chain_adjoint(result, idx, start_kind, end_kind, gF, gV) -> list[np.ndarray]:
+    """The chain's kernels by :func:`dense_adjoint` on its path system: the gradient
+    with respect to ``F_k``, ``V_k`` put on the DOFs of interface ``k``."""
     subs = result.substructures
-    nb = idx.size
-    sizes = [s.n_in + s.n_out for s in subs]
-    offsets, col = [], 0
-    for n in sizes:
-        offsets.append((col, col + n))
-        col += 2 * n
-    N = col
-    A = np.zeros((nb, N, N), dtype=complex)
-    x = np.zeros((nb, N), dtype=complex)
-    _, _, fields_ = _terminal_fields(result, idx)
-    blocks = []
-    row = 0
-
-    def put(r0, cols, block):
-        rows = np.arange(r0, r0 + block.shape[-2])
-        A[:, rows[:, None], np.asarray(cols)[None, :]] += block
-
-    for k, s in enumerate(subs):
-        f0, v0 = offsets[k]
-        n = sizes[k]
-        x[:, f0:f0 + n], x[:, v0:v0 + n] = fields_[k]
-        fc, vc = np.arange(f0, f0 + n), np.arange(v0, v0 + n)
-        eye = np.eye(n)[None]
-        if s.form == "series":
-            r = s.n_in
-            put(row, fc, np.hstack([np.eye(r), np.eye(r)])[None])  # f_in + f_out = 0
-            row += r
-            put(row, vc, np.hstack([np.eye(r), -np.eye(r)])[None])  # v_in - v_out - C f_in
-            put(row, fc[:r], -s.matrix[idx])
-            blocks.append((k, np.arange(row, row + r), fc[:r], np.ones(r)))
-            row += r
-        elif s.form == "mobility":
-            put(row, vc, eye)
-            put(row, fc, -s.matrix[idx])
-            blocks.append((k, np.arange(row, row + n), fc, np.ones(n)))
-            row += n
-        else:
-            put(row, fc, eye)
-            put(row, vc, -s.matrix[idx])
-            blocks.append((k, np.arange(row, row + n), vc, np.ones(n)))
-            row += n
-    for k in range(len(subs) - 1):  # joints: S_k's outputs to S_(k+1)'s inputs
-        a = subs[k]
-        r = a.n_out
-        out_f = offsets[k][0] + a.n_in + np.arange(r)
-        out_v = offsets[k][1] + a.n_in + np.arange(r)
-        in_f = offsets[k + 1][0] + np.arange(r)
-        in_v = offsets[k + 1][1] + np.arange(r)
-        put(row, np.concatenate([out_v, in_v]), np.hstack([np.eye(r), -np.eye(r)])[None])
-        row += r
-        put(row, np.concatenate([out_f, in_f]), np.hstack([np.eye(r), np.eye(r)])[None])
-        row += r
-    first, last = subs[0], subs[-1]
-    start = offsets[0][0 if result.case in (1, 3) else 1] + np.arange(first.n_in)
-    put(row, start, np.eye(first.n_in)[None])
-    row += first.n_in
-    end = offsets[-1][1 if result.case in (1, 2) else 0] + last.n_in + np.arange(last.n_out)
-    # F_(n+1) = -f_out of the last substructure; the sign does not change A's rank
-    put(row, end, np.eye(last.n_out)[None])
-    row += last.n_out
-    assert row == N
-    return MonolithicSystem(A, x, blocks), offsets
+    start = (result.forces[0] if start_kind == "force" else result.velocities[0])
+    end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])
+    system = path_system(result.omega, subs, start_kind, start, end_kind, end)
+    f, v = dof_fields(system, [F[idx] for F in result.forces],
+                      [V[idx] for V in result.velocities])
+    N = system.n_dofs
+    g = np.zeros((idx.size, 2 * N), dtype=complex)
+    for k, (dofs, sign) in enumerate(interface_dofs(system)):
+        g[:, dofs] += sign * gF[k]
+        g[:, N + dofs] += gV[k]
+    return dense_adjoint(monolithic(system, idx, f, v), g)
 
 
 def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:
@@ -478,10 +395,7 @@ def chain_sensitivities(result, objective, method: str = "auto"):
                 raise
             kernels = None
     if kernels is None:
-        system, off = chain_system(result, idx)
-        g = np.concatenate([np.concatenate([a, b], axis=1) for a, b in zip(gF, gV, strict=True)],
-                           axis=1)
-        kernels = dense_adjoint(system, g)
+        kernels = _dense_chain_adjoint(result, idx, start_kind, end_kind, gF, gV)
     sens = [Sensitivity(k, s.name, s.form, scale * K, idx)
             for k, (s, K) in enumerate(zip(subs, kernels, strict=True))]
     return value, sens

@@ -22,47 +22,21 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import InputError, NotApplicableError
+from ..solvers.assembly_direct import assemble_system
 from ..solvers.direct import unit_max_scaling
-from .adjoint import MonolithicSystem, Sensitivity, _kernel, dense_adjoint
+from .adjoint import (
+    MonolithicSystem,
+    Sensitivity,
+    _kernel,
+    assembly_blocks,
+    dense_adjoint,
+    monolithic,
+)
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
 
 
-def assembly_blocks(system) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-    """Per part ``(index, rows, cols, signs)`` of its ``-M_p`` block in ``assemble_system``.
-
-    The row order is that of :func:`~vibropower.solvers.assembly_direct.assemble_system`
-    (parts in order, each in its own form); ``M_p`` multiplies ``x[cols]``: the part's
-    forces (mobility, and a series element's ``f_in``) or velocities (impedance).
-
-    Parameters
-    ----------
-    system : vibropower.systems.assembly.AssemblySystem
-        The evaluated assembly (``Assembly.system()``).
-    """
-    N = system.n_dofs
-    blocks = []
-    row = 0
-    for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
-        n = sub.n_terminals
-        if sub.form == "series":
-            r = sub.n_in
-            row += r  # f_in + f_out = 0: no parameter
-            blocks.append((p, np.arange(row, row + r), np.arange(off, off + r), np.ones(r)))
-            row += r
-        elif sub.form == "mobility":
-            blocks.append((p, np.arange(row, row + n), np.arange(off, off + n), np.ones(n)))
-            row += n
-        else:
-            blocks.append((p, np.arange(row, row + n), N + np.arange(off, off + n),
-                           np.ones(n)))
-            row += n
-    return blocks
-
-
 def _coo(system, idx: np.ndarray):
-    from ..solvers.assembly_direct import assemble_system
-
     (rows, cols, vals), _ = assemble_system(system)
     return rows, cols, vals[idx]
 
@@ -81,13 +55,7 @@ def assembly_system(result, idx: np.ndarray) -> MonolithicSystem:
     MonolithicSystem
         ``A`` ``(nb, 2N, 2N)``, ``x = [f, v]`` ``(nb, 2N)``, one block per part.
     """
-    system = result.system
-    n2 = 2 * system.n_dofs
-    rows, cols, vals = _coo(system, idx)
-    A = np.zeros((idx.size, n2 * n2), dtype=complex)
-    np.add.at(A.T, rows * n2 + cols, vals.T)  # duplicates add, as in the forward solve
-    x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
-    return MonolithicSystem(A.reshape(idx.size, n2, n2), x, assembly_blocks(system))
+    return monolithic(result.system, idx, result.forces[idx], result.velocities[idx])
 
 
 def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
