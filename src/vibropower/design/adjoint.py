@@ -49,6 +49,7 @@ __all__ = [
     "chain_sensitivities",
     "assembly_blocks",
     "monolithic",
+    "path_monolithic",
     "dense_adjoint",
     "gradient",
     "evaluate",
@@ -300,21 +301,37 @@ def monolithic(system, idx: np.ndarray, f: np.ndarray, v: np.ndarray) -> Monolit
                             assembly_blocks(system))
 
 
-def _dense_chain_adjoint(result, idx, start_kind, end_kind, gF, gV) -> list[np.ndarray]:
-    """The chain's kernels by :func:`dense_adjoint` on its path system: the gradient
-    with respect to ``F_k``, ``V_k`` put on the DOFs of interface ``k``."""
-    subs = result.substructures
+def path_monolithic(result, idx: np.ndarray):
+    """A solved chain's dense monolithic system on the frequencies ``idx``, in the layout
+    of its path system: ``(MonolithicSystem, System)``.
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain (all fields kept).
+    idx : numpy.ndarray
+        Sweep indices, ``(nb,)``.
+    """
+    start_kind = "force" if result.case in (1, 3) else "velocity"
+    end_kind = "velocity" if result.case in (1, 2) else "force"
     start = (result.forces[0] if start_kind == "force" else result.velocities[0])
     end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])
-    system = path_system(result.omega, subs, start_kind, start, end_kind, end)
+    system = path_system(result.omega, result.substructures, start_kind, start, end_kind, end)
     f, v = dof_fields(system, [F[idx] for F in result.forces],
                       [V[idx] for V in result.velocities])
+    return monolithic(system, idx, f, v), system
+
+
+def _dense_chain_adjoint(result, idx, gF, gV) -> list[np.ndarray]:
+    """The chain's kernels by :func:`dense_adjoint` on its path system: the gradient
+    with respect to ``F_k``, ``V_k`` put on the DOFs of interface ``k``."""
+    ms, system = path_monolithic(result, idx)
     N = system.n_dofs
     g = np.zeros((idx.size, 2 * N), dtype=complex)
     for k, (dofs, sign) in enumerate(interface_dofs(system)):
         g[:, dofs] += sign * gF[k]
         g[:, N + dofs] += gV[k]
-    return dense_adjoint(monolithic(system, idx, f, v), g)
+    return dense_adjoint(ms, g)
 
 
 def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:
@@ -395,7 +412,7 @@ def chain_sensitivities(result, objective, method: str = "auto"):
                 raise
             kernels = None
     if kernels is None:
-        kernels = _dense_chain_adjoint(result, idx, start_kind, end_kind, gF, gV)
+        kernels = _dense_chain_adjoint(result, idx, gF, gV)
     sens = [Sensitivity(k, s.name, s.form, scale * K, idx)
             for k, (s, K) in enumerate(zip(subs, kernels, strict=True))]
     return value, sens

@@ -39,8 +39,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError, UncertaintyError
+from ..design.adjoint import path_monolithic
+from ..design.assembly_adjoint import _node_rows, _node_times_basis, _part_bases, assembly_blocks
 from ..models.parameters import with_parameter
+from ..studies.bands import band_power
+from ..systems.assembly import Assembly
+from ..systems.chain import Chain
+from ..systems.system import interface_dofs
 from .first_order import (
+    _is_assembly_result,
+    _Lines,
+    _objective,
+    _parts,
+    _solved,
     band_power_std,
     check_sigma,
     input_power_std,
@@ -108,7 +119,6 @@ class SecondOrder:
 
 def _resolve(system, tol) -> list:
     """``[(part index, parameter, nominal value, Tolerance)]`` of ``"part.parameter"`` keys."""
-    from ..systems.assembly import Assembly
 
     names = system.names if isinstance(system, Assembly) else \
         tuple(s.name for s in system.substructures)
@@ -122,8 +132,6 @@ def _has_variance(system) -> bool:
 
 def _moved(system, params: list, moves: Mapping[int, float]):
     """The system with parameter ``i`` of ``params`` moved by ``moves[i]``."""
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
 
     models = list(system.models)
     for i, d in moves.items():
@@ -194,8 +202,6 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
     >>> bool(np.all(noisy.mean == noisy.nominal + noisy.frf_shift)), noisy.hessian.shape
     (True, (40, 0, 0))
     """
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
 
     if not isinstance(system, (Assembly, Chain)):
         raise InputError("second_order needs the Assembly or the Chain (its models carry "
@@ -234,7 +240,6 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
         p = _read(res, ref) if isinstance(ref, str) else res.power(ref)
         if bands is None:
             return np.asarray(p, dtype=float)
-        from ..studies.bands import band_power
 
         return band_power(res.omega, p, bands, how).values
 
@@ -317,7 +322,7 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
     (dx/dM_ij)``: the Laplacian of ``P`` in each entry's real and imaginary parts times
     ``V_ij / 4``.  The part enters the monolithic system ``A x = b`` (that of the
     adjoint: :func:`~vibropower.design.assembly_adjoint.assembly_system`,
-    :func:`~vibropower.design.adjoint.chain_system`) as rows ``y_row - M y_s = 0``, so
+    :func:`~vibropower.design.adjoint.path_monolithic`) as rows ``y_row - M y_s = 0``, so
     ``dx/dM_ij = y_s,j A^-1 e_row(i)`` and
 
         E P - P = sum_i (sum_j V_ij |y_s,j|^2) g_i^H Q g_i,    g_i = A^-1 e_row(i):
@@ -370,8 +375,6 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
     >>> bool(np.allclose(vu.frf_mean_shift(a, "s"), -exact, rtol=1e-9))
     True
     """
-    from ..studies.bands import band_power
-    from .first_order import _objective, _solved
 
     result, _, _ = _solved(system, solve_kw)
     objective = _objective(result, ref, kind_of(ref))
@@ -383,9 +386,6 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
 
 def _line_shift(result, objective) -> np.ndarray:
     """``E P_f - P_f`` ``(nf,)`` of ``objective``'s power under every noisy part's noise."""
-    from ..design.adjoint import chain_system
-    from ..design.assembly_adjoint import assembly_blocks
-    from .first_order import _is_assembly_result, _parts
 
     parts = _parts(result)
     noisy = [k for k, p in enumerate(parts) if p.variance is not None]
@@ -398,8 +398,8 @@ def _line_shift(result, objective) -> np.ndarray:
         n_x = 2 * result.system.n_dofs
         x_all = np.concatenate([result.forces, result.velocities], axis=1)
         blocks = [b for b in assembly_blocks(result.system) if b[0] in noisy]
-    else:
-        n_x = 2 * sum(np.shape(f)[1] for f in result.forces)
+    else:  # the path system's [f, v]: every part DOF
+        n_x = 2 * sum(s.n_terminals for s in parts)
     per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
     for start in range(0, nf, per):  # one block for any sweep that fits in memory
         idx = np.arange(start, min(nf, start + per))
@@ -407,13 +407,13 @@ def _line_shift(result, objective) -> np.ndarray:
             G, off = _assembly_states(result, idx, noisy), None
             x = x_all[idx]
         else:
-            ms, off = chain_system(result, idx)
+            ms, path = path_monolithic(result, idx)
             x = ms.x
             blocks = [b for b in ms.blocks if b[0] in noisy]
             rows = np.concatenate([b[1] for b in blocks])
             E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
             E[:, rows, np.arange(rows.size)] = 1.0
-            G = _equilibrated_solve(ms.A, E)             # g_i = A^-1 e_row(i)
+            G, off = _interface_layout(path, _equilibrated_solve(ms.A, E))  # A^-1 e_row(i)
         q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
         c = 0
         for k, r, cols, _ in blocks:
@@ -422,6 +422,24 @@ def _line_shift(result, objective) -> np.ndarray:
             shift[idx] += np.einsum("fi,fi->f", w, q[:, c:c + r.size])
             c += r.size
     return shift
+
+
+def _interface_layout(path, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """States ``G`` ``(nb, 2N, m)`` of a chain's path system (``[f, v]`` per part DOF) in
+    the chain's interface layout ``[F_1, V_1, ..., F_n+1, V_n+1]``, and the first column
+    of each interface."""
+
+    ifs = interface_dofs(path)
+    N = path.n_dofs
+    off = [0]
+    for dofs, _ in ifs:
+        off.append(off[-1] + 2 * dofs.size)
+    out = np.empty((G.shape[0], off[-1], G.shape[2]), dtype=complex)
+    for k, (dofs, sign) in enumerate(ifs):
+        r = dofs.size
+        out[:, off[k]:off[k] + r] = sign * G[:, dofs]
+        out[:, off[k] + r:off[k + 1]] = G[:, N + dofs]
+    return out, off
 
 
 def _assembly_states(result, idx: np.ndarray, noisy: list) -> np.ndarray:
@@ -434,7 +452,6 @@ def _assembly_states(result, idx: np.ndarray, noisy: list) -> np.ndarray:
     impedance; ``-v_out,i`` of a series element), and the rest by ``T z`` (``P T = 0``,
     :func:`~vibropower.design.assembly_adjoint._part_bases`): the node rows ``Q`` then ask
     ``(Q T) z = -Q x0``, and ``g = T z + x0``."""
-    from ..design.assembly_adjoint import _node_rows, _node_times_basis, _part_bases
 
     system = result.system
     N = system.n_dofs
@@ -481,7 +498,6 @@ def _quadratic(result, objective, G: np.ndarray, offsets) -> np.ndarray:
     ``m`` states ``G`` ``(nb, n_x, m)`` in the monolithic layout: an assembly's ``[f,
     v]``, a chain's ``[F_1, V_1, ..., F_n+1, V_n+1]`` (interface ``k`` from
     ``offsets[k]``)."""
-    from .first_order import _Lines
 
     if isinstance(objective, _Lines):
         N = G.shape[1] // 2
