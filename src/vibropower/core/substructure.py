@@ -197,6 +197,68 @@ def check_variance(variance, matrix: np.ndarray, name: str) -> np.ndarray:
     return v
 
 
+#: How far a covariance may be from Hermitian, or below positive semi-definite, relative
+#: to its largest entry (eigenvalue) at that line: rounding, not a model of the error.
+COVARIANCE_TOL = 1e-10
+
+
+def check_covariance(covariance, matrix: np.ndarray, name: str) -> np.ndarray:
+    """``covariance`` as a read-only complex Hermitian ``(nf, n*n, n*n)`` array over the
+    row-major flattened entries of ``matrix`` ``(nf, n, n)``, or a one-line
+    :class:`~vibropower.core.errors.UncertaintyError` (another shape, non-finite, not
+    Hermitian or not positive semi-definite within :data:`COVARIANCE_TOL` at a line).
+
+    The Hermitian part ``(C + C^H) / 2`` is stored, so that its quadratic forms are real.
+    """
+    nf, r, c = matrix.shape
+    m = r * c
+    try:
+        cv = np.asarray(covariance)
+        if cv.dtype.kind not in "biufc":
+            raise TypeError
+        cv = np.broadcast_to(cv.astype(complex), (nf, m, m))
+    except (TypeError, ValueError):
+        shown = f"shape {np.shape(covariance)}" if hasattr(covariance, "shape") else \
+            type(covariance).__name__
+        raise UncertaintyError(f"substructure {name!r}: covariance must be numbers of shape "
+                               f"{(nf, m, m)} (nf, n*n, n*n: the row-major flattened "
+                               f"entries), got {shown}") from None
+    if not np.all(np.isfinite(cv)):
+        f = int(np.argwhere(~np.isfinite(cv))[0][0])
+        raise UncertaintyError(f"substructure {name!r}: covariance must be finite, got a "
+                               f"non-finite entry at frequency index {f}")
+    scale = np.abs(cv).max(axis=(1, 2))
+    skew = np.abs(cv - np.conj(np.swapaxes(cv, 1, 2))).max(axis=(1, 2))
+    bad = skew > COVARIANCE_TOL * scale
+    if np.any(bad):
+        f = int(np.argmax(bad))
+        raise UncertaintyError(f"substructure {name!r}: covariance must be Hermitian "
+                               f"(E[dM_a conj(dM_b)]), off by {skew[f]:.3g} of {scale[f]:.3g} "
+                               f"at frequency index {f}")
+    h = 0.5 * (cv + np.conj(np.swapaxes(cv, 1, 2)))
+    if m:
+        lam = np.linalg.eigvalsh(h)
+        low = lam[:, 0] < -COVARIANCE_TOL * np.maximum(lam[:, -1], 0.0)
+        if np.any(low):
+            f = int(np.argmax(low))
+            raise UncertaintyError(f"substructure {name!r}: covariance must be positive "
+                                   f"semi-definite, its smallest eigenvalue is "
+                                   f"{lam[f, 0]:.3g} (largest {lam[f, -1]:.3g}) at "
+                                   f"frequency index {f}")
+    if isinstance(covariance, np.ndarray) and covariance.dtype == complex and \
+            covariance.shape == h.shape and _frozen(covariance) and np.array_equal(h, cv):
+        return covariance  # nothing can change it (a renamed part's): shared, not copied
+    h.flags.writeable = False
+    return h
+
+
+def covariance_diagonal(covariance: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """The variance ``E|dM_ij|^2`` ``shape`` ``(nf, n, n)`` on a covariance's diagonal."""
+    d = np.maximum(np.einsum("faa->fa", covariance).real, 0.0).reshape(shape)
+    d.flags.writeable = False
+    return d
+
+
 def default_dofs(n_in: int, n_out: int) -> tuple[str, ...]:
     """The default DOF labels ``in1..in{n_in}, out1..out{n_out}``.
 
@@ -300,7 +362,14 @@ class Substructure:
         frequency, independent across entries and frequencies; None when exact.  It
         belongs to the stored form: :meth:`renamed` and a frequency slice keep it, the
         derived forms (:meth:`mobility` of an impedance, ...) do not carry it.  See
-        :mod:`vibropower.uncertainty`.
+        :mod:`vibropower.uncertainty`.  With a :attr:`covariance`, its diagonal.
+    covariance : numpy.ndarray or None
+        The covariance of the error across the entries of ``matrix`` at each frequency,
+        ``C_ab = E[dM_a conj(dM_b)]`` over the row-major flattened entries (``a = i n +
+        j``), complex Hermitian positive semi-definite, ``(nf, n*n, n*n)``; the
+        frequencies stay independent, and the error circular (``E[dM dM^T] = 0``).
+        None: the entries are independent (:attr:`variance` alone).  It costs ``16
+        nf n^4`` bytes: 12 MB for ``n = 6`` on 600 lines, 200 MB for ``n = 12``.
     """
 
     omega: np.ndarray
@@ -316,6 +385,7 @@ class Substructure:
     else:
         dofs: tuple[str, ...] | None = None
     variance: np.ndarray | None = None
+    covariance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):  # it heads messages, file names, UFF id lines
@@ -328,7 +398,20 @@ class Substructure:
             else check_dofs(self.dofs, n, self.name)
         )
         object.__setattr__(self, "dofs", labels)
-        if self.variance is not None:
+        if self.covariance is not None:
+            cov = check_covariance(self.covariance, self.matrix, self.name)
+            diag = covariance_diagonal(cov, self.matrix.shape)
+            if self.variance is not None:
+                v = check_variance(self.variance, self.matrix, self.name)
+                off = float(np.abs(v - diag).max(initial=0.0))
+                if off > 1e-12 * float(diag.max(initial=0.0)):
+                    raise UncertaintyError(
+                        f"substructure {self.name!r}: variance and covariance given, and "
+                        f"the variance is not the covariance's diagonal (off by {off:.3g}):"
+                        " give one of them")
+            object.__setattr__(self, "covariance", cov)
+            object.__setattr__(self, "variance", diag)
+        elif self.variance is not None:
             object.__setattr__(self, "variance", check_variance(self.variance, self.matrix,
                                                                 self.name))
 
@@ -342,6 +425,7 @@ class Substructure:
         name: str = "substructure",
         dofs=None,
         variance=None,
+        covariance=None,
     ) -> Substructure:
         """Substructure from its mobility matrix.
 
@@ -365,6 +449,14 @@ class Substructure:
             (or ``(n, n)``, or a scalar): a circular complex error, independent across
             entries and frequencies (see :mod:`vibropower.uncertainty` for estimates
             from coherence or repeated measurements).
+        covariance : array_like, optional
+            ``E[dY_a conj(dY_b)]`` across the row-major flattened entries (``a = i n +
+            j``), complex Hermitian positive semi-definite, shape ``(nf, n*n, n*n)``
+            (:func:`vibropower.uncertainty.covariance_from_sets` estimates it from
+            repeated measurements): a circular complex error, correlated across the
+            entries of a line, independent across lines.  Its diagonal is the
+            :attr:`variance`; given both, the variance must be that diagonal.  It costs
+            ``16 nf n^4`` bytes (12 MB for ``n = 6`` on 600 lines).
 
         Examples
         --------
@@ -375,7 +467,8 @@ class Substructure:
         >>> s.dofs
         ('top', 'bottom')
         """
-        return cls._from_matrix(omega, matrix, n_in, name, "mobility", dofs, variance)
+        return cls._from_matrix(omega, matrix, n_in, name, "mobility", dofs, variance,
+                                covariance)
 
     @classmethod
     def from_impedance(
@@ -386,6 +479,7 @@ class Substructure:
         name: str = "substructure",
         dofs=None,
         variance=None,
+        covariance=None,
     ) -> Substructure:
         """Substructure from its impedance matrix (N s m^-1), as :meth:`from_mobility`.
 
@@ -403,8 +497,11 @@ class Substructure:
             DOF labels, as :meth:`from_mobility`.
         variance : array_like, optional
             ``E|dZ_ij|^2``, (N s m^-1)^2, as :meth:`from_mobility`.
+        covariance : array_like, optional
+            ``E[dZ_a conj(dZ_b)]``, ``(nf, n*n, n*n)``, as :meth:`from_mobility`.
         """
-        return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs, variance)
+        return cls._from_matrix(omega, matrix, n_in, name, "impedance", dofs, variance,
+                                covariance)
 
     @classmethod
     def series(
@@ -414,6 +511,7 @@ class Substructure:
         name: str = "series",
         dofs=None,
         variance=None,
+        covariance=None,
     ) -> Substructure:
         """Series element: ``F_(k+1) = F_k``, ``V_k - V_(k+1) = C F_k``.
 
@@ -431,6 +529,8 @@ class Substructure:
             ``out1..``.
         variance : array_like, optional
             ``E|dC_ij|^2`` of the ``(nf, r, r)`` compliance, as :meth:`from_mobility`.
+        covariance : array_like, optional
+            ``E[dC_a conj(dC_b)]``, ``(nf, r*r, r*r)``, as :meth:`from_mobility`.
         """
         w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         c = np.asarray(compliance)
@@ -443,7 +543,8 @@ class Substructure:
             )
         c = _as_matrix_stack(c, w.size, name, "compliance", w)
         r = c.shape[1]
-        return cls(w, "series", c, r, r, name, dofs=dofs, variance=variance)
+        return cls(w, "series", c, r, r, name, dofs=dofs, variance=variance,
+                   covariance=covariance)
 
     @classmethod
     def from_uff(
@@ -456,6 +557,7 @@ class Substructure:
         reciprocity: bool = False,
         interpolation: str = "polar",
         variance=None,
+        covariance=None,
     ) -> Substructure:
         """Mobility from measured FRFs in a universal file (dataset 58, via pyuff).
 
@@ -487,14 +589,20 @@ class Substructure:
         variance : array_like, optional
             ``E|dY_ij|^2`` on the substructure's grid (after any resampling), in its
             DOF order, as :meth:`from_mobility`.
+        covariance : array_like, optional
+            ``E[dY_a conj(dY_b)]`` ``(nf, n*n, n*n)`` on the same grid and in the same
+            order, as :meth:`from_mobility`.
         """
         sub = providers.uff_substructure(  # vibropower.io.uff.uff_substructure
             path, inputs, outputs, name, omega, reciprocity, interpolation)
-        return sub if variance is None else sub.with_variance(variance)
+        if variance is None and covariance is None:
+            return sub
+        return Substructure(sub.omega, sub.form, sub.matrix, sub.n_in, sub.n_out, sub.name,
+                            dofs=sub.dofs, variance=variance, covariance=covariance)
 
     @classmethod
     def _from_matrix(cls, omega, matrix, n_in, name, form, dofs=None,
-                     variance=None) -> Substructure:
+                     variance=None, covariance=None) -> Substructure:
         w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         m = _as_matrix_stack(matrix, w.size, name, form, w)
         n = m.shape[1]
@@ -502,7 +610,8 @@ class Substructure:
             raise InputError(
                 f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
             )
-        return cls(w, form, m, int(n_in), n - int(n_in), name, dofs=dofs, variance=variance)
+        return cls(w, form, m, int(n_in), n - int(n_in), name, dofs=dofs, variance=variance,
+                   covariance=covariance)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -527,7 +636,8 @@ class Substructure:
         """
         if dofs is not None:
             return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out,
-                                name, dofs=dofs, variance=self.variance)
+                                name, dofs=dofs, variance=self.variance,
+                                covariance=self.covariance)
         # the same validated arrays and labels: only the name is new (an assembly renames
         # every part on every solve: 11 ms of an 80-part tree's 70 ms revalidated labels)
         check_printable(name, "substructure name")
@@ -536,6 +646,8 @@ class Substructure:
     def with_variance(self, variance) -> Substructure:
         """The same substructure with the variance of its stored matrix set (None: exact).
 
+        Any :attr:`covariance` is dropped: the entries are then independent.
+
         Parameters
         ----------
         variance : array_like or None
@@ -543,6 +655,30 @@ class Substructure:
         """
         return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out,
                             self.name, dofs=self.dofs, variance=variance)
+
+    def with_covariance(self, covariance) -> Substructure:
+        """The same substructure with the covariance across its stored entries set.
+
+        Its diagonal becomes the :attr:`variance` (None: exact, no variance either).
+
+        Parameters
+        ----------
+        covariance : array_like or None
+            ``E[dM_a conj(dM_b)]`` ``(nf, n*n, n*n)``, as :meth:`from_mobility` takes it.
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> w = np.array([10.0, 100.0])
+        >>> s = vp.Substructure.from_mobility(w, np.eye(2) * (0.1 - 0.2j), 1)
+        >>> e = np.ones(4) * 1e-3                       # the same error on every entry
+        >>> c = s.with_covariance(np.outer(e, e)[None].repeat(2, axis=0))
+        >>> c.variance[0]
+        array([[1.e-06, 1.e-06],
+               [1.e-06, 1.e-06]])
+        """
+        return Substructure(self.omega, self.form, self.matrix, self.n_in, self.n_out,
+                            self.name, dofs=self.dofs, covariance=covariance)
 
     # -- forms ----------------------------------------------------------------------
     def mobility(self) -> np.ndarray:

@@ -124,7 +124,9 @@ class System:
         """
         parts = tuple(Substructure(self.omega[sl], p.form, p.matrix[sl], p.n_in, p.n_out,
                                    p.name, dofs=p.dofs,
-                                   variance=None if p.variance is None else p.variance[sl])
+                                   variance=None if p.variance is None else p.variance[sl],
+                                   covariance=None if p.covariance is None
+                                   else p.covariance[sl])
                       for p in self.parts)
         nodes = tuple(Node(n.dofs, None if n.force is None else n.force[sl],
                            None if n.velocity is None else n.velocity[sl])
