@@ -12,7 +12,9 @@ each carry half of it.  Two estimates:
   n_d)``.  Valid for ``n_d`` large enough that ``eps`` is small (say ``eps < 0.2``);
 * from repeated measurement sets ``H_1 .. H_K`` of the same entries: the sample
   variance ``sum_k |H_k - mean|^2 / (K - 1)``, divided by ``K`` for the mean of the sets
-  (the FRF one would use).
+  (the FRF one would use); and with the entries of a part correlated (one excitation,
+  one set of transducers), the sample covariance across its entries at each line,
+  ``sum_k d_k d_k^H / (K - 1)`` of the flattened deviations ``d_k = vec(H_k - mean)``.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from .errors import UncertaintyError
 
-__all__ = ["variance_from_coherence", "variance_from_sets"]
+__all__ = ["variance_from_coherence", "variance_from_sets", "covariance_from_sets"]
 
 
 def variance_from_coherence(frf, coherence, averages) -> np.ndarray:
@@ -93,3 +95,54 @@ def variance_from_sets(sets, of_mean: bool = True) -> tuple[np.ndarray, np.ndarr
     mean = h.mean(axis=0)
     s2 = (np.abs(h - mean) ** 2).sum(axis=0) / (k - 1)
     return mean, s2 / k if of_mean else s2
+
+
+def covariance_from_sets(sets, of_mean: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The mean of repeated measurement sets and the sample covariance across its entries.
+
+    Per line, over the row-major flattened entries ``a = i n + j`` of the ``n x n``
+    matrix: ``C_ab = sum_k d_k,a conj(d_k,b) / (K - 1)`` with ``d_k = H_k - mean``
+    (:func:`numpy.cov` of the flattened sets), the lines independent.  Its diagonal is
+    :func:`variance_from_sets`'s variance.  It estimates ``E[dH dH^H]`` only: the error is
+    taken as circular (``E[dH dH^T] = 0``).  Of rank at most ``K - 1``: with fewer sets
+    than ``n^2 + 1`` it is singular, which the Monte Carlo draws allow.
+
+    Parameters
+    ----------
+    sets : array_like
+        ``K >= 2`` estimates of the same part's FRFs, complex, shape ``(K, nf, n, n)``.
+    of_mean : bool
+        True: the covariance of the mean, ``C / K`` (the mean is the FRF to use); False:
+        of one set, ``C``.
+
+    Returns
+    -------
+    mean : numpy.ndarray
+        Complex, ``(nf, n, n)``.
+    covariance : numpy.ndarray
+        Complex Hermitian positive semi-definite, ``(nf, n*n, n*n)``, for
+        ``Substructure.from_mobility(..., covariance=...)``; ``16 nf n^4`` bytes.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vibropower.core.frf_noise import covariance_from_sets
+    >>> e = np.array([1.0, -1.0, 1j, -1j])[:, None, None, None]  # 4 sets, 1 line
+    >>> mean, c = covariance_from_sets(np.ones((4, 1, 2, 2)) + e * np.ones((1, 1, 2, 2)))
+    >>> c.shape, complex(c[0, 0, 3])  # the same error on every entry: fully correlated
+    ((1, 4, 4), (0.3333333333333333+0j))
+    """
+    h = np.asarray(sets)
+    if h.ndim != 4 or h.shape[2] != h.shape[3]:
+        raise UncertaintyError(f"sets must be K measurement sets of a part's (nf, n, n) "
+                               f"matrix, shape (K, nf, n, n), got shape {h.shape}")
+    if h.shape[0] < 2:
+        raise UncertaintyError(f"sets must hold at least 2 measurement sets along axis 0, "
+                               f"got shape {h.shape}")
+    if not np.all(np.isfinite(h)):
+        raise UncertaintyError("sets must be finite")
+    k, nf, n = h.shape[0], h.shape[1], h.shape[2]
+    mean = h.mean(axis=0)
+    d = (h - mean).reshape(k, nf, n * n)
+    c = np.einsum("kfa,kfb->fab", d, np.conj(d)) / (k - 1)
+    return mean, c / k if of_mean else c

@@ -2,7 +2,8 @@
 
 Inputs: a part's matrix variance (``Substructure.from_mobility(..., variance=V)``, ``V =
 E|dY_ij|^2`` of a circular complex error per entry and frequency, from
-:func:`variance_from_coherence` or :func:`variance_from_sets`) and absolute standard
+:func:`variance_from_coherence` or :func:`variance_from_sets`; or the covariance across its
+entries, ``covariance=C``, from :func:`covariance_from_sets`) and absolute standard
 deviations of model parameters.  Outputs, to first order through the adjoint
 (:func:`power_std`, :func:`power_into_std`, :func:`input_power_std`,
 :func:`objective_std`), to second order in the tolerances and the FRF noise's mean shift
@@ -13,7 +14,7 @@ The standard deviations are functions of a result, not methods of it: the result
 live in a lower layer (``systems``) than the adjoint (``design``) they need.
 """
 
-from ..core.frf_noise import variance_from_coherence, variance_from_sets
+from ..core.frf_noise import covariance_from_sets, variance_from_coherence, variance_from_sets
 from .first_order import (
     Nominal,
     band_power_std,
@@ -29,6 +30,7 @@ from .second_order import SecondOrder, frf_mean_shift, second_order
 __all__ = [
     "variance_from_coherence",
     "variance_from_sets",
+    "covariance_from_sets",
     "power_std",
     "power_into_std",
     "input_power_std",
