@@ -9,6 +9,12 @@ parts ``V / 2`` each), independent across entries and frequencies,
 
     Var P_f = 1/2 sum_p sum_ij |K_p,ij(f)|^2 V_p,ij(f),
 
+and, where a part's entries are correlated (``Substructure.covariance``, ``C_ab = E[dM_a
+conj(dM_b)]`` over the row-major flattened entries, ``E[dM dM^T] = 0``), its term is the
+quadratic form ``1/2 k^T C conj(k)`` of the flattened kernel ``k`` (``dP = Re z``, ``z =
+k^T dM``: ``Var Re z = 1/2 (E|z|^2 + Re E z^2)`` and ``E z^2 = 0``), whose diagonal is
+the sum above; the lines stay independent.
+
 and a model parameter ``x`` of standard deviation ``sigma`` adds ``(sigma Re sum_ij
 K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
 :meth:`derivatives`.  See docs/theory.md, "Uncertainty to first order".
@@ -304,6 +310,33 @@ def resolve_tolerances(names, models, tolerances) -> list[tuple[int, str, float,
     return out
 
 
+def frf_line_variance(part, kernel: np.ndarray, freq_index) -> np.ndarray:
+    """``Var P_f`` ``(nf_k,)`` from one part's FRF noise, its kernel ``dP_f/dM_ij``
+    ``(nf_k, n, n)`` on the lines ``freq_index``: ``1/2 sum_ij |K_ij|^2 V_ij``, or with a
+    covariance across the entries ``1/2 k^T C conj(k)``, ``k`` the row-major flattened
+    kernel.
+
+    Parameters
+    ----------
+    part : Substructure
+        With a ``variance`` (and perhaps a ``covariance``).
+    kernel : numpy.ndarray
+        ``(nf_k, n, n)``.
+    freq_index : array_like of int
+        The part's lines the kernel is at.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf_k,)``, W^2 (or the objective's unit squared).
+    """
+    if part.covariance is None:
+        return 0.5 * np.einsum("fij,fij->f", np.abs(kernel) ** 2, part.variance[freq_index])
+    k = kernel.reshape(kernel.shape[0], -1)
+    c = part.covariance[freq_index]
+    return 0.5 * np.einsum("fa,fab,fb->f", k, c, np.conj(k), optimize=True).real
+
+
 def _pieces(result, kernels, frf: bool, tolerances, models, names):
     """``(Var P_f from the FRF noise (nf,), [(sigma_x, dP_f/dx (nf,)), ...])``."""
     nf = result.omega.size
@@ -311,10 +344,9 @@ def _pieces(result, kernels, frf: bool, tolerances, models, names):
     parts = _parts(result)
     if frf:
         for s in kernels:
-            v = parts[s.index].variance
-            if v is not None:
-                k2 = np.abs(s.kernel) ** 2
-                var[s.freq_index] += 0.5 * np.einsum("fij,fij->f", k2, v[s.freq_index])
+            if parts[s.index].variance is not None:
+                var[s.freq_index] += frf_line_variance(parts[s.index], s.kernel,
+                                                       s.freq_index)
     lines = []
     if tolerances:
         if models is None:
@@ -479,7 +511,7 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
     ``Var J = sum_x (dJ/dx sigma_x)^2 + 1/2 sum_p sum_f,ij |dJ/dM_p,ij(f)|^2 V_p,ij(f)``:
     the gradient of :func:`vibropower.design.gradient` (the models' analytic derivatives
     where the build says which fields a parameter moves) and, with ``frf``, the measured
-    parts' variances, the lines independent.
+    parts' variances (or covariances across their entries), the lines independent.
 
     Parameters
     ----------
@@ -511,9 +543,9 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")
         for s in _kernels(ev.result, objective, adjoint):
-            v = parts[s.index].variance
-            if v is not None:
-                var += 0.5 * float(np.sum(np.abs(s.kernel) ** 2 * v[s.freq_index]))
+            if parts[s.index].variance is not None:
+                var += float(frf_line_variance(parts[s.index], s.kernel,
+                                               s.freq_index).sum())
     return ev.value, float(np.sqrt(var))
 
 
