@@ -56,11 +56,42 @@ class MonteCarlo:
         return self.powers[ref].mean(axis=0)
 
 
+def covariance_factor(covariance: np.ndarray) -> np.ndarray:
+    """``L`` with ``L L^H = C`` per line, ``(nf, m, m)``, from the eigenvalues of the
+    Hermitian ``C``: ``U sqrt(max(lambda, 0))``, so that a singular ``C`` (fewer sets than
+    entries, an error shared by every entry) has one too, where a Cholesky factor fails.
+
+    Parameters
+    ----------
+    covariance : numpy.ndarray
+        ``(nf, m, m)``, Hermitian positive semi-definite (rounding below zero is clipped).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf, m, m)`` complex.
+    """
+    lam, u = np.linalg.eigh(covariance)
+    return u * np.sqrt(np.maximum(lam, 0.0))[:, None, :]
+
+
 def _noisy(sub: Substructure, rng: np.random.Generator) -> Substructure:
-    """``sub`` with a circular complex normal error of its variance added."""
+    """``sub`` with a circular complex normal error of its variance (or covariance across
+    its entries) added: ``sqrt(V/2) (N1 + j N2)`` per entry, or ``L (N1 + j N2) / sqrt(2)``
+    over the flattened entries with ``L L^H = C`` (then ``E[dM dM^H] = C``, ``E[dM dM^T] =
+    0``)."""
     assert sub.variance is not None
-    s = np.sqrt(sub.variance / 2.0)
-    d = s * (rng.standard_normal(s.shape) + 1j * rng.standard_normal(s.shape))
+    shape = sub.variance.shape
+    if sub.covariance is None:
+        s = np.sqrt(sub.variance / 2.0)
+        d = s * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
+    else:
+        factor = sub._cache.get("covariance factor")
+        if factor is None:  # the parts are drawn many times: factor each once
+            factor = sub._cache["covariance factor"] = covariance_factor(sub.covariance)
+        flat = (shape[0], shape[1] * shape[2])
+        z = (rng.standard_normal(flat) + 1j * rng.standard_normal(flat)) / np.sqrt(2.0)
+        d = np.einsum("fab,fb->fa", factor, z).reshape(shape)
     return Substructure(sub.omega, sub.form, sub.matrix + d, sub.n_in, sub.n_out, sub.name,
                         dofs=sub.dofs)
 
@@ -95,7 +126,9 @@ def monte_carlo(
     """Draw the uncertain inputs ``samples`` times, solve each draw, keep the powers.
 
     Every draw adds to each part that has a :attr:`~vibropower.Substructure.variance` a
-    circular complex normal error of that variance (``frf``), and to each parameter a
+    circular complex normal error of that variance, correlated across the part's entries
+    where it has a :attr:`~vibropower.Substructure.covariance` (``frf``; ``L z`` with ``L
+    L^H = C`` per line from ``C``'s eigenvalues, singular ``C`` too), and to each parameter a
     normal deviate of its standard deviation: model fields by ``tolerances`` for an
     Assembly or a Chain, design parameters by ``sigma`` for a ``build`` (then ``x`` is
     the nominal point).  One draw at a time (each a full solve); no loop over frequency.
