@@ -328,7 +328,10 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
         E P - P = sum_i (sum_j V_ij |y_s,j|^2) g_i^H Q g_i,    g_i = A^-1 e_row(i):
 
     one batched solve with ``n`` right-hand sides per noisy part of ``n`` equations, at
-    every line at once, however many entries it has.  A band value is linear in its lines:
+    every line at once, however many entries it has.  Where a part's entries are
+    correlated (its :attr:`~vibropower.Substructure.covariance`, ``C_ab = E[dM_a
+    conj(dM_b)]``), ``E P - P = sum_ab C_ab (dx/dM_b)^H Q (dx/dM_a) = sum_ijkl C_ij,kl
+    y_s,j conj(y_s,l) g_k^H Q g_i``, from the same solve.  A band value is linear in its lines:
     its shift is the band value of theirs (same sign across a band: the shifts add up
     where the spreads add in quadrature).
 
@@ -417,9 +420,19 @@ def _line_shift(result, objective) -> np.ndarray:
         q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
         c = 0
         for k, r, cols, _ in blocks:
-            u2 = np.abs(x[:, cols]) ** 2                 # |y_s,j|^2
-            w = np.einsum("fij,fj->fi", parts[k].variance[idx], u2)
-            shift[idx] += np.einsum("fi,fi->f", w, q[:, c:c + r.size])
+            cov = parts[k].covariance
+            if cov is None:
+                u2 = np.abs(x[:, cols]) ** 2                 # |y_s,j|^2
+                w = np.einsum("fij,fj->fi", parts[k].variance[idx], u2)
+                shift[idx] += np.einsum("fi,fi->f", w, q[:, c:c + r.size])
+            else:
+                # sum_ab C_ab (dx/dM_b)^H Q (dx/dM_a), a = (i, j), b = (k, l):
+                # C_ij,kl y_j conj(y_l) g_k^H Q g_i
+                n, y = r.size, x[:, cols]
+                g = _quadratic_cross(result, objective, G, off, slice(c, c + n))
+                c4 = cov[idx].reshape(idx.size, n, y.shape[1], n, y.shape[1])
+                shift[idx] += np.einsum("fijkl,fj,fl,fki->f", c4, y, np.conj(y), g,
+                                        optimize=True).real
             c += r.size
     return shift
 
@@ -509,4 +522,27 @@ def _quadratic(result, objective, G: np.ndarray, offsets) -> np.ndarray:
         f = G[:, offsets[t.interface] + t.dofs, :]
         v = G[:, offsets[t.interface] + r + t.dofs, :]
         out += t.sign * 0.5 * np.real(np.conj(f) * v).sum(axis=1)
+    return out
+
+
+def _quadratic_cross(result, objective, G: np.ndarray, offsets, cs: slice) -> np.ndarray:
+    """``g_k^H Q g_i`` ``(nb, m, m)`` (``[k, i]``, Hermitian) of :func:`_quadratic`'s
+    power for the states ``G[:, :, cs]``: with ``P = 1/2 Re(conj(f) v) = 1/4 (conj(f) v +
+    conj(v) f)``, ``1/4 (conj(f_k) v_i + conj(v_k) f_i)`` summed as the power sums."""
+
+    def cross(f, v, signs):
+        fv = np.einsum("fdk,fdi,d->fki", np.conj(f), v, signs)
+        vf = np.einsum("fdk,fdi,d->fki", np.conj(v), f, signs)
+        return 0.25 * (fv + vf)
+
+    if isinstance(objective, _Lines):
+        N = G.shape[1] // 2
+        return cross(G[:, objective.dofs, cs], G[:, N + objective.dofs, cs], objective.signs)
+    m = len(range(*cs.indices(G.shape[2])))
+    out = np.zeros((G.shape[0], m, m), dtype=complex)
+    for t in objective.terms(result.substructures):
+        r = (offsets[t.interface + 1] - offsets[t.interface]) // 2
+        f = G[:, offsets[t.interface] + t.dofs, cs]
+        v = G[:, offsets[t.interface] + r + t.dofs, cs]
+        out += cross(f, v, np.full(np.size(t.dofs), float(t.sign)))
     return out
