@@ -311,3 +311,32 @@ def test_a_variance_other_than_the_covariances_diagonal_and_bad_sets_are_refused
         u = np.ones(4) / 3
         near = np.outer(u, u) - 1e-14 * np.eye(4)
         vp.Substructure.from_mobility(W, y, 1, covariance=near)
+
+
+def test_objective_std_and_second_order_read_the_covariance():
+    """A band objective: a diagonal ``C`` gives the variance path's spread; the shared
+    error on the 2 x 2 part gives the closed form's lines summed with their weights
+    (``MeanPower`` over the band: the lines independent); ``second_order`` under the noise
+    alone takes :func:`frf_mean_shift`'s shift."""
+    V = (0.02 * np.abs(beam_mobility())) ** 2
+    obj = vp.design.MeanPower("m1", band=(20.0, 300.0))
+
+    def build(noise):
+        return lambda x: mounted(**noise).replaced(
+            {"m1": vp.Spring(x["k"], 0.1, ports=1, name="m1")})
+
+    x = {"k": 2e5}
+    v1, s1 = vu.objective_std(build({"variance": V}), x, obj)
+    v2, s2 = vu.objective_std(build({"covariance": diagonal(V)}), x, obj)
+    assert v1 == v2 and s1 > 0 and abs(s2 / s1 - 1) < 1e-12
+    w, y = two_by_two()
+    sv = S2_REL * np.abs(y[:, 1, 0]) ** 2
+    _, std, shift, _, _ = closed_form(y, sv)
+    a = damped(w, y, covariance=shared_error(y, sv))
+    obj_d = vp.design.MeanPower("d")
+    weights = obj_d.weights(w)
+    _, s = vu.objective_std(lambda x: a, {}, obj_d)
+    np.testing.assert_allclose(s, np.sqrt(np.sum((weights * std) ** 2)), rtol=1e-9)
+    so = vu.second_order(a, "d")
+    np.testing.assert_allclose(so.frf_shift, shift, rtol=1e-8)
+    np.testing.assert_allclose(so.std, std, rtol=1e-9)

@@ -451,8 +451,9 @@ class Substructure:
             from coherence or repeated measurements).
         covariance : array_like, optional
             ``E[dY_a conj(dY_b)]`` across the row-major flattened entries (``a = i n +
-            j``), complex Hermitian positive semi-definite, shape ``(nf, n*n, n*n)``
-            (:func:`vibropower.uncertainty.covariance_from_sets` estimates it from
+            j``), complex Hermitian positive semi-definite, shape ``(nf, n*n, n*n)`` (or
+            ``(n*n, n*n)``, the same at every line;
+            :func:`vibropower.uncertainty.covariance_from_sets` estimates it from
             repeated measurements): a circular complex error, correlated across the
             entries of a line, independent across lines.  Its diagonal is the
             :attr:`variance`; given both, the variance must be that diagonal.  It costs
