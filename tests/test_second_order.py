@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from test_uncertainty import mounted as frame_on_mounts  # the frame on two mounts
 
 import vibropower as vp
 from vibropower import uncertainty as vu
@@ -187,17 +188,6 @@ def measured_frame(form: str = "mobility") -> vp.Substructure:
     Z = np.linalg.solve(Y, np.broadcast_to(np.eye(3), Y.shape))
     return vp.Substructure.from_impedance(W, Z, 1, name="frame", dofs=["a", "b", "c"],
                                           variance=np.abs(Z) ** 2 / 100)
-
-
-def frame_on_mounts(part: vp.Substructure) -> vp.Assembly:
-    a = vp.Assembly(omega=W)
-    a.add(part)
-    a.add(vp.Spring(2e5, 0.1, ports=1, name="m1"))
-    a.add(vp.Spring(3e5, 0.1, ports=1, name="m2"))
-    a.join("frame.b", "m1.in1")
-    a.join("frame.c", "m2.in1")
-    a.force("frame.a", 10.0)
-    return a
 
 
 @pytest.mark.parametrize("form", ["mobility", "impedance"])
