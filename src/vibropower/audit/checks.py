@@ -24,9 +24,9 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
-from ..solvers.assembly_direct import assemble_system
+from ..solvers.assembly_direct import assemble_nodes
 from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
-from ..systems.system import dof_fields, interface_fields, path_system
+from ..systems.system import chain_path, dof_fields, interface_fields
 
 __all__ = [
     "CheckReport",
@@ -865,38 +865,24 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
     return ~np.isfinite(est) | (est > tol)
 
 
-def _restricted(s, idx: np.ndarray):
-    from ..core.substructure import Substructure
-
-    return Substructure(
-        s.omega[idx], s.form, s.matrix[idx], s.n_in, s.n_out, s.name, dofs=s.dofs
-    )
-
-
 def _refine(result, idx: np.ndarray):
     """One step of iterative refinement at frequencies ``idx``: ``(F, V, dF, dV)``, lists
     of ``(len(idx), r_k)`` per interface.
 
-    The residual ``b - A x`` of the monolithic system (the chain's
-    :func:`~vibropower.systems.system.path_system`, assembled as every system is by
-    :func:`~vibropower.solvers.assembly_direct.assemble_system`, its rigid two-ports
-    written well conditioned; boundary values taken from the result itself) is formed in
-    extended precision, so that it is the true residual of the stored result, and
-    ``A dx = b - A x`` is solved after the direct solver's equilibration.  ``dx``
-    estimates the error of ``x``.
+    The residual ``b - A x`` of the chain's direct system (its
+    :func:`~vibropower.systems.system.path_system` in the node unknowns of
+    :func:`~vibropower.solvers.assembly_direct.assemble_nodes`, which are its ``F_k``,
+    ``V_k``; rigid two-ports written well conditioned; boundary values taken from the
+    result itself) is formed in extended precision, so that it is the true residual of
+    the stored result, and ``A dx = b - A x`` is solved after the direct solver's
+    equilibration.  ``dx`` estimates the error of ``x``.
     """
-    subs = tuple(_restricted(s, idx) for s in result.substructures)
-    case = result.case
-    start_kind = "force" if case in (1, 3) else "velocity"
-    end_kind = "velocity" if case in (1, 2) else "force"
-    start = (result.forces[0] if start_kind == "force" else result.velocities[0])[idx]
-    end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])[idx]
-    system = path_system(result.omega[idx], subs, start_kind, start, end_kind, end)
-    (rows, cols, vals), b = assemble_system(system, rigid=True)
+    system = chain_path(result, idx)
+    (rows, cols, vals), b, unknowns = assemble_nodes(system)
     m, N = b.shape
     f, v = dof_fields(system, [F[idx] for F in result.forces],
                       [V[idx] for V in result.velocities])
-    x = np.concatenate([f, v], axis=1)
+    x = unknowns.of(f, v)
     # residual b - A x from the triplets, in extended precision: O(nnz), no dense A
     ld = np.clongdouble
     r = b.astype(ld)
@@ -925,10 +911,9 @@ def _refine(result, idx: np.ndarray):
             warnings.simplefilter("ignore", MatrixRankWarning)
             for i in range(m):
                 y[i] = spsolve(csc_matrix((vals[i], (rows, cols)), shape=(N, N)), rhs[i])
-    dx = y * dc
-    n = system.n_dofs
+    df, dv = unknowns.values(y * dc, homogeneous=True)
     F, V = interface_fields(system, f, v)
-    dF, dV = interface_fields(system, dx[:, :n], dx[:, n:])
+    dF, dV = interface_fields(system, df, dv)
     return F, V, dF, dV
 
 

@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError, NotApplicableError
-from ..solvers.assembly_direct import assemble_system
-from ..systems.system import dof_fields, interface_dofs, path_system
+from ..solvers.assembly_direct import Unknowns, assemble_nodes, assemble_system
+from ..systems.system import System, chain_path, dof_fields, interface_dofs
 
 __all__ = [
     "Sensitivity",
@@ -230,10 +230,12 @@ class MonolithicSystem:
     A : numpy.ndarray
         ``(nb, N, N)`` complex.
     x : numpy.ndarray
-        The forward solution, ``(nb, N)``.
+        The forward solution, ``(nb, N)``, or (a system in node unknowns,
+        :func:`path_monolithic`) the forward ``[f, v]`` at every DOF, which the blocks
+        read.
     blocks : list of (int, numpy.ndarray, numpy.ndarray, numpy.ndarray)
         Per substructure ``(index, rows, cols, signs)``: the rows holding ``-M_s`` and
-        the unknowns ``y_s = signs * x[cols]`` that ``M_s`` multiplies.
+        the values ``y_s = signs * x[cols]`` that ``M_s`` multiplies.
     """
 
     A: np.ndarray
@@ -301,9 +303,13 @@ def monolithic(system, idx: np.ndarray, f: np.ndarray, v: np.ndarray) -> Monolit
                             assembly_blocks(system))
 
 
-def path_monolithic(result, idx: np.ndarray):
-    """A solved chain's dense monolithic system on the frequencies ``idx``, in the layout
-    of its path system: ``(MonolithicSystem, System)``.
+def path_monolithic(result, idx: np.ndarray) -> tuple[MonolithicSystem, System, Unknowns]:
+    """A solved chain's dense direct system on the frequencies ``idx``: its path system
+    in node unknowns (:func:`~vibropower.solvers.assembly_direct.assemble_nodes`, which
+    for a chain are its ``F_k``, ``V_k``: as small as the chain's own monolithic system),
+    each part in its own rows (no rigid rewrite: the kernels are with respect to each
+    part's own matrix).  ``x`` of the returned system is the forward ``[f, v]`` at every
+    DOF, which the blocks read; ``Unknowns`` maps the node unknowns to it.
 
     Parameters
     ----------
@@ -312,26 +318,30 @@ def path_monolithic(result, idx: np.ndarray):
     idx : numpy.ndarray
         Sweep indices, ``(nb,)``.
     """
-    start_kind = "force" if result.case in (1, 3) else "velocity"
-    end_kind = "velocity" if result.case in (1, 2) else "force"
-    start = (result.forces[0] if start_kind == "force" else result.velocities[0])
-    end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])
-    system = path_system(result.omega, result.substructures, start_kind, start, end_kind, end)
+    system = chain_path(result, idx)
+    (rows, cols, vals), _, unknowns = assemble_nodes(system, stiff={})
+    N = system.n_dofs
+    A = np.zeros((idx.size, N * N), dtype=complex)
+    np.add.at(A.T, rows * N + cols, vals.T)  # duplicates add, as in the forward solve
     f, v = dof_fields(system, [F[idx] for F in result.forces],
                       [V[idx] for V in result.velocities])
-    return monolithic(system, idx, f, v), system
+    ms = MonolithicSystem(A.reshape(idx.size, N, N), np.concatenate([f, v], axis=1),
+                          assembly_blocks(system))
+    return ms, system, unknowns
 
 
 def _dense_chain_adjoint(result, idx, gF, gV) -> list[np.ndarray]:
-    """The chain's kernels by :func:`dense_adjoint` on its path system: the gradient
-    with respect to ``F_k``, ``V_k`` put on the DOFs of interface ``k``."""
-    ms, system = path_monolithic(result, idx)
+    """The chain's kernels by :func:`dense_adjoint` on its path system in node unknowns:
+    the gradient with respect to ``F_k``, ``V_k`` put on the DOFs of interface ``k``,
+    then onto the unknowns."""
+    ms, system, unknowns = path_monolithic(result, idx)
     N = system.n_dofs
-    g = np.zeros((idx.size, 2 * N), dtype=complex)
+    g_f = np.zeros((idx.size, N), dtype=complex)
+    g_v = np.zeros((idx.size, N), dtype=complex)
     for k, (dofs, sign) in enumerate(interface_dofs(system)):
-        g[:, dofs] += sign * gF[k]
-        g[:, N + dofs] += gV[k]
-    return dense_adjoint(ms, g)
+        g_f[:, dofs] += sign * gF[k]
+        g_v[:, dofs] += gV[k]
+    return dense_adjoint(ms, unknowns.pull(g_f, g_v))
 
 
 def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:

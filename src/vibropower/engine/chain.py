@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from ..audit import checks
-from ..audit.checks import POWER_TOL, _finite_rows, _restricted
+from ..audit.checks import POWER_TOL, _finite_rows
 from ..core import providers
 from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from ..core.limits import check_memory, count_argument, matrix_stack_bytes
@@ -27,6 +27,7 @@ from ..solvers.eim import eim_chunks, solve_eim
 from ..solvers.emm import emm_chunks, solve_emm
 from ..solvers.settings import OPTIONS, check_backend
 from ..systems.results import Result
+from ..systems.system import restricted
 from .power import gather_power
 
 __all__ = ["solve_chain", "progressive_order", "KEEP"]
@@ -243,7 +244,7 @@ def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
         one = np.array([i])
         try:
             with np.errstate(all="ignore"):
-                part = tuple(_restricted(s, one) for s in subs)
+                part = tuple(restricted(s, one) for s in subs)
                 if solver is None:
                     solve_direct(part, start_kind, start[one], end_kind, end[one])
                 else:

@@ -44,7 +44,7 @@ from ..systems.system import interface_fields, path_system
 from .direct import Triplets, solve_coo
 
 __all__ = ["solve_direct", "solve_assembly_direct", "assemble_system", "assemble_nodes",
-           "rigid_impedance", "rigid_parts"]
+           "rigid_impedance", "rigid_parts", "Unknowns"]
 
 
 def rigid_impedance(s) -> np.ndarray | None:
@@ -167,7 +167,7 @@ def assemble_system(system, rigid: bool = False
     return T.arrays(), b
 
 
-class _Unknowns:
+class Unknowns:
     """The node unknowns: per free node its velocity and the forces on all its DOFs but
     the first (whose force the node's equilibrium gives), per node of prescribed
     velocity the forces on all its DOFs.  ``N`` in all, one per DOF.
@@ -175,6 +175,11 @@ class _Unknowns:
     ``v(g)`` and ``f(g)`` are DOF ``g``'s velocity and applied force in them: ``(terms,
     constant)``, ``terms`` a list of ``(column, coefficient)`` and ``constant`` ``(nf,)``
     or None.
+
+    Parameters
+    ----------
+    system : vibropower.systems.system.System
+        The evaluated system whose nodes define the unknowns.
     """
 
     def __init__(self, system) -> None:
@@ -195,6 +200,13 @@ class _Unknowns:
         assert c == N
 
     def v(self, g: int):
+        """DOF ``g``'s velocity in the unknowns: ``(terms, constant)``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index.
+        """
         k = int(self.system.node_of[g])
         node = self.system.nodes[k]
         if node.velocity is not None:
@@ -202,13 +214,29 @@ class _Unknowns:
         return [(int(self.col_v[k]), 1.0)], None
 
     def f(self, g: int):
+        """The force applied at DOF ``g`` in the unknowns: ``(terms, constant)``.
+
+        Parameters
+        ----------
+        g : int
+            Global DOF index.
+        """
         if self.col_f[g] >= 0:
             return [(int(self.col_f[g]), 1.0)], None
         node = self.system.nodes[int(self.system.node_of[g])]  # sum f_d = F
         return [(int(self.col_f[h]), -1.0) for h in node.dofs[1:]], node.force
 
-    def values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Forces and velocities ``(nf, N)`` at every DOF from the unknowns ``x``."""
+    def values(self, x: np.ndarray, homogeneous: bool = False
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Forces and velocities ``(nf, N)`` at every DOF from the unknowns ``x``.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            ``(nf, N)`` values of the unknowns.
+        homogeneous : bool
+            Without the nodes' given forces and velocities (as for a correction ``dx``).
+        """
         nf, N = x.shape
         F = np.zeros((nf, N), dtype=complex)
         V = np.zeros((nf, N), dtype=complex)
@@ -217,16 +245,53 @@ class _Unknowns:
         for k, node in enumerate(self.system.nodes):
             d = list(node.dofs)
             if node.velocity is not None:
-                V[:, d] = node.velocity[:, None]
+                if not homogeneous:
+                    V[:, d] = node.velocity[:, None]
                 continue
             V[:, d] = x[:, [int(self.col_v[k])]]
             rest = F[:, d[1:]].sum(axis=1)
-            F[:, d[0]] = (0.0 if node.force is None else node.force) - rest
+            given = 0.0 if node.force is None or homogeneous else node.force
+            F[:, d[0]] = given - rest
         return F, V
+
+    def of(self, f: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The unknowns ``(nf, N)`` of given forces and velocities at every DOF.
+
+        Parameters
+        ----------
+        f, v : numpy.ndarray
+            ``(nf, N)`` forces applied to the parts and velocities, which satisfy the
+            node rows.
+        """
+        x = np.empty(f.shape, dtype=complex)
+        has = self.col_f >= 0
+        x[:, self.col_f[has]] = f[:, has]
+        free = self.col_v >= 0
+        firsts = [node.dofs[0] for node, ok in zip(self.system.nodes, free, strict=True) if ok]
+        x[:, self.col_v[free]] = v[:, firsts]
+        return x
+
+    def pull(self, g_f: np.ndarray, g_v: np.ndarray) -> np.ndarray:
+        """A gradient with respect to the forces and velocities at every DOF as one with
+        respect to the unknowns (the transpose of :meth:`values`).
+
+        Parameters
+        ----------
+        g_f, g_v : numpy.ndarray
+            ``(nb, N)`` each: ``dJ/dconj(f)`` and ``dJ/dconj(v)``.
+        """
+        N = self.system.n_dofs
+        g = np.zeros((g_f.shape[0], N), dtype=complex)
+        for dof in range(N):
+            for c, a in self.f(dof)[0]:
+                g[:, c] += a * g_f[:, dof]
+            for c, a in self.v(dof)[0]:
+                g[:, c] += a * g_v[:, dof]
+        return g
 
 
 def assemble_nodes(system, stiff: dict | None = None
-                   ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, _Unknowns]:
+                   ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, Unknowns]:
     """Each part's own equations in the node unknowns (see the module docstring): COO
     ``(rows, cols, values (nf, nnz))``, right-hand side ``(nf, N)`` and the unknowns.
 
@@ -241,7 +306,7 @@ def assemble_nodes(system, stiff: dict | None = None
     N = system.n_dofs
     T = Triplets(nf)
     b = np.zeros((nf, N), dtype=complex)
-    u = _Unknowns(system)
+    u = Unknowns(system)
     stiff = rigid_parts(system) if stiff is None else stiff
 
     def scalar(row: int, expr, sign: float = 1.0) -> None:  # + sign * expr
@@ -303,8 +368,8 @@ def solve_assembly_direct(system) -> tuple[np.ndarray, np.ndarray, np.ndarray | 
     """Solve ``system`` at once: forces ``(nf, N)``, velocities ``(nf, N)``, rcond.
 
     ``rcond`` is LAPACK's estimate of the reciprocal 1-norm condition number of the
-    equilibrated matrix (:func:`assemble_nodes`) per frequency (dense path),
-    else None.
+    equilibrated matrix (:func:`assemble_nodes`) per frequency: LAPACK's on the dense
+    path, Hager and Higham's on the sparse one (:func:`~vibropower.solvers.direct.solve_coo`).
 
     Parameters
     ----------
@@ -331,7 +396,7 @@ def solve_direct(
     assemblies' direct solver (:func:`~vibropower.solvers.assembly_direct.solve_assembly_direct`),
     and read back per interface.  ``matrices`` holds ``"rcond"``, shape ``(nf,)``:
     LAPACK's estimate of the reciprocal 1-norm condition number of the equilibrated
-    (reduced) global matrix (dense path only; see :func:`solve_coo`).
+    global matrix (see :func:`~vibropower.solvers.direct.solve_coo`).
 
     Parameters
     ----------

@@ -16,7 +16,7 @@ from ..core.dofs import format_ref, parse_ref
 from ..core.errors import InputError
 from ..core.substructure import Substructure
 
-__all__ = ["System", "Node", "path_system", "interface_dofs",
+__all__ = ["System", "Node", "path_system", "chain_path", "restricted", "interface_dofs",
            "interface_fields", "dof_fields"]
 
 
@@ -244,3 +244,41 @@ def dof_fields(system: System, forces, velocities) -> tuple[np.ndarray, np.ndarr
         f[:, i], v[:, i] = forces[k], velocities[k]
         f[:, o], v[:, o] = -forces[k + 1], velocities[k + 1]
     return f, v
+
+
+def chain_path(result, idx: np.ndarray | None = None) -> System:
+    """The :func:`path_system` of a solved chain (its end values read from the result),
+    on the frequencies ``idx`` (all if None).
+
+    Parameters
+    ----------
+    result : vibropower.Result
+        A solved chain with its substructures (``Chain.solve`` keeps them).
+    idx : numpy.ndarray, optional
+        Sweep indices, ``(nb,)``; the parts' matrices are copied at those frequencies
+        only (without their FRF variances: the solve needs none).
+    """
+    start_kind = "force" if result.case in (1, 3) else "velocity"
+    end_kind = "velocity" if result.case in (1, 2) else "force"
+    start = result.forces[0] if start_kind == "force" else result.velocities[0]
+    end = result.forces[-1] if end_kind == "force" else result.velocities[-1]
+    subs = result.substructures
+    omega = np.asarray(result.omega)
+    if idx is not None:
+        subs = tuple(restricted(s, idx) for s in subs)
+        omega, start, end = omega[idx], start[idx], end[idx]
+    return path_system(omega, subs, start_kind, start, end_kind, end)
+
+
+def restricted(sub: Substructure, idx: np.ndarray) -> Substructure:
+    """``sub`` on the frequencies ``idx`` only (its matrix copied there; no FRF variance).
+
+    Parameters
+    ----------
+    sub : Substructure
+        Any part.
+    idx : numpy.ndarray
+        Sweep indices, ``(nb,)``.
+    """
+    return Substructure(sub.omega[idx], sub.form, sub.matrix[idx], sub.n_in, sub.n_out,
+                        sub.name, dofs=sub.dofs)

@@ -399,7 +399,7 @@ def _line_shift(result, objective) -> np.ndarray:
         x_all = np.concatenate([result.forces, result.velocities], axis=1)
         blocks = [b for b in assembly_blocks(result.system) if b[0] in noisy]
     else:  # the path system's [f, v]: every part DOF
-        n_x = 2 * sum(s.n_terminals for s in parts)
+        n_x = sum(s.n_terminals for s in parts)  # its node unknowns
     per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
     for start in range(0, nf, per):  # one block for any sweep that fits in memory
         idx = np.arange(start, min(nf, start + per))
@@ -407,13 +407,14 @@ def _line_shift(result, objective) -> np.ndarray:
             G, off = _assembly_states(result, idx, noisy), None
             x = x_all[idx]
         else:
-            ms, path = path_monolithic(result, idx)
+            ms, path, unknowns = path_monolithic(result, idx)
             x = ms.x
             blocks = [b for b in ms.blocks if b[0] in noisy]
             rows = np.concatenate([b[1] for b in blocks])
             E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
             E[:, rows, np.arange(rows.size)] = 1.0
-            G, off = _interface_layout(path, _equilibrated_solve(ms.A, E))  # A^-1 e_row(i)
+            G, off = _interface_layout(path, unknowns,
+                                       _equilibrated_solve(ms.A, E))  # A^-1 e_row(i)
         q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
         c = 0
         for k, r, cols, _ in blocks:
@@ -424,21 +425,23 @@ def _line_shift(result, objective) -> np.ndarray:
     return shift
 
 
-def _interface_layout(path, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
-    """States ``G`` ``(nb, 2N, m)`` of a chain's path system (``[f, v]`` per part DOF) in
-    the chain's interface layout ``[F_1, V_1, ..., F_n+1, V_n+1]``, and the first column
-    of each interface."""
-
+def _interface_layout(path, unknowns, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """States ``G`` ``(nb, N, m)`` of a chain's path system in node unknowns
+    (:func:`~vibropower.design.adjoint.path_monolithic`) in the chain's interface layout
+    ``[F_1, V_1, ..., F_n+1, V_n+1]``, and the first column of each interface."""
+    nb, N, m = G.shape
+    flat = np.moveaxis(G, 2, 1).reshape(nb * m, N)
+    f, v = (np.moveaxis(a.reshape(nb, m, N), 1, 2)
+            for a in unknowns.values(flat, homogeneous=True))
     ifs = interface_dofs(path)
-    N = path.n_dofs
     off = [0]
     for dofs, _ in ifs:
         off.append(off[-1] + 2 * dofs.size)
-    out = np.empty((G.shape[0], off[-1], G.shape[2]), dtype=complex)
+    out = np.empty((nb, off[-1], m), dtype=complex)
     for k, (dofs, sign) in enumerate(ifs):
         r = dofs.size
-        out[:, off[k]:off[k] + r] = sign * G[:, dofs]
-        out[:, off[k] + r:off[k + 1]] = G[:, N + dofs]
+        out[:, off[k]:off[k] + r] = sign * f[:, dofs]
+        out[:, off[k] + r:off[k + 1]] = v[:, dofs]
     return out, off
 
 
