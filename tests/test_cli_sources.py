@@ -257,9 +257,10 @@ def test_bad_measured_input_is_one_line_exit_2_and_nothing_written(tmp_path, cap
      "'regularisation'?)"),
     ('regularisation = "none"\nparameter = "gcv"', "[inverse]: parameter 'gcv' is given with "
      "regularisation = 'none'"),
-    ('parameter = "gvc"', "[inverse]: parameter must be one of 'gcv', 'rgcv', 'lcurve', "
-     "'kfold', 'risk', 'discrepancy', got 'gvc' (did you mean 'gcv'?)"),
-    ('parameter = true', "[inverse]: parameter must be one of gcv, rgcv, lcurve, kfold, risk, "
+    ('parameter = "gvc"', "[inverse]: parameter must be one of 'gcv-lcurve', 'gcv', 'rgcv', "
+     "'lcurve', 'kfold', 'risk', 'discrepancy', got 'gvc' (did you mean 'gcv'?)"),
+    ('parameter = true', "[inverse]: parameter must be one of gcv-lcurve, gcv, rgcv, lcurve, "
+     "kfold, risk, "
      "discrepancy or a number, got a boolean True"),
     ('regularisation = "tsvd"\nparameter = 2.5', "blocked_forces: with tsvd, a number parameter "
      "is the count of singular values kept, an integer >= 1, got 2.5"),

@@ -320,6 +320,14 @@ def test_second_order_under_frf_noise_alone_shifts_the_mean_and_keeps_first_orde
         vu.frf_mean_shift(a, "d")
     with pytest.raises(vp.InputError, match="keep='power': first-order spreads need"):
         vu.frf_mean_shift(a, "c", keep="power")
+    # a result already solved so: refused in one line too (an IndexError before)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        power_only = a.solve(keep="power")
+    for call in (lambda: vu.frf_mean_shift(power_only, "c"),
+                 lambda: vu.power_into_std(power_only, "c")):
+        with pytest.raises(vp.InputError, match="solved with keep='power'"):
+            call()
 
 
 def test_the_frf_noise_mean_shift_brings_the_mean_to_monte_carlos():

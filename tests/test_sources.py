@@ -549,3 +549,26 @@ def test_the_default_rule_is_gcv_capped_at_the_l_curve_corner():
         corner = vp.blocked_forces(frf, _responses(frf, _forces(W, 4)), "tikhonov", "lcurve")
     assert np.max(_rel(clean.values, _forces(W, 4))) < 1e-8
     assert np.max(_rel(corner.values, _forces(W, 4))) > 1e-3
+
+
+@pytest.mark.parametrize("regularisation", ["tikhonov", "tsvd"])
+def test_without_redundant_indicators_the_cross_validating_rules_give_least_squares(
+        regularisation):
+    """As many indicators as forces: no residual to cross-validate on, GCV's function is
+    flat towards no regularisation and its choice was arbitrary (a 2 x 2 case of
+    condition 8 lost 85 % of its clean forces).  GCV, robust GCV and the default rule
+    now give least squares: clean forces exact, as the plain inverse's."""
+    frf = _designed(W, 4, [1.0, 0.5, 0.2, 1 / 30], seed=4)
+    f = _forces(W, 4, seed=5)
+    u = _responses(frf, f)
+    with _quiet():
+        plain = vp.blocked_forces(frf, u, regularisation=None)
+        for rule in ("gcv-lcurve", "gcv", "rgcv"):
+            got = vp.blocked_forces(frf, u, regularisation, rule)
+            assert np.max(_rel(got.values, f)) < 1e-7, rule
+            if regularisation == "tsvd":
+                assert np.all(got.kept == 4)
+        # the L-curve still chooses by itself (it needs no residual degree of freedom)
+        lc = vp.blocked_forces(frf, u, regularisation, "lcurve")
+    assert np.max(_rel(plain.values, f)) < 1e-10
+    assert np.max(_rel(lc.values, f)) > 1e-7

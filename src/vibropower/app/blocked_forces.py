@@ -213,15 +213,14 @@ def _inverse(top: Table, fname: str) -> dict:
     parameter: str | float | None
     if raw is None:
         parameter = None if reg == "none" else DEFAULT_RULE
-    elif raw == DEFAULT_RULE:
-        parameter = raw
     elif isinstance(raw, str):
-        parameter = t.string("parameter", choices=RULES)
+        parameter = t.string("parameter", choices=(DEFAULT_RULE, *RULES))
     elif isinstance(raw, (int, float)) and not isinstance(raw, bool):
         parameter = raw
     else:
-        raise ModelFileError(f"{t.where}: parameter must be one of {', '.join(RULES)} or a "
-                             f"number, got {type_name(raw)} {raw!r}")
+        raise ModelFileError(f"{t.where}: parameter must be one of "
+                             f"{', '.join((DEFAULT_RULE, *RULES))} or a number, got "
+                             f"{type_name(raw)} {raw!r}")
     if reg == "none" and parameter is not None:
         raise ModelFileError(f"{t.where}: parameter {parameter!r} is given with "
                              "regularisation = 'none': choose 'tikhonov' or 'tsvd'")

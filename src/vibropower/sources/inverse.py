@@ -33,7 +33,8 @@ from ..core.measured import FRF, CrossSpectrum, Spectrum, check_grids
 from ..studies.bands import BANDS, band_edges, band_power
 
 __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "N_CANDIDATES",
-           "FOLDS", "RULES", "DEFAULT_RULE", "RGCV_GAMMA"]
+           "FOLDS", "RULES", "DEFAULT_RULE", "GCV_RULES", "RGCV_GAMMA",
+           "EIV_LIMIT"]
 
 #: Condition number of the indicator FRF matrix above which a NumericalWarning is given.
 CONDITION_LIMIT = 100.0
@@ -48,6 +49,9 @@ RULES = ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")
 #: The default rule: GCV's parameter, with no more regularisation than the L-curve's
 #: corner (Tikhonov: the smaller lambda; TSVD: the larger count kept).
 DEFAULT_RULE = "gcv-lcurve"
+#: The rules that cross-validate on the residual: with no more indicators than forces
+#: there is none, and they give least squares (all singular values kept).
+GCV_RULES = ("gcv", "rgcv", "gcv-lcurve")
 #: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
 #: regularisation when the residual has few degrees of freedom.
 RGCV_GAMMA = 0.1
@@ -431,14 +435,19 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
     """The chosen ``lambda`` ``(nf,)`` by ``rule`` over a log grid from the singular values;
     ``pooled``: one ``lambda / s_1`` for all these frequencies (one band), from the
     rule's terms summed over them."""
-    if rule == "gcv-lcurve":  # GCV's lambda, never more than the L-curve corner's
-        return np.minimum(_tikhonov_rule("gcv", s, b2, rho0, U, u, m, cross, pooled),
-                          _tikhonov_rule("lcurve", s, b2, rho0, U, u, m, cross, pooled))
     nf, k = s.shape
     smax = s[:, 0]
     lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS) / smax  # relative to s_1
     if pooled:
         lo = np.full(nf, lo.min())
+    if rule in GCV_RULES and m <= k:
+        # no residual degree of freedom: GCV's function has no minimum but lambda -> 0
+        # (flat there), so its choice would be arbitrary; least squares, the smallest
+        # candidate (as the under-determined warning says)
+        return smax * lo
+    if rule == "gcv-lcurve":  # GCV's lambda, never more than the L-curve corner's
+        return np.minimum(_tikhonov_rule("gcv", s, b2, rho0, U, u, m, cross, pooled),
+                          _tikhonov_rule("lcurve", s, b2, rho0, U, u, m, cross, pooled))
     t = np.linspace(0.0, 1.0, N_CANDIDATES)
     lam = smax[:, None] * lo[:, None] ** (1.0 - t[None, :])  # (nf, G), log-spaced to s_1
     phi = _filters_tikhonov(s, lam)
@@ -488,10 +497,13 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
 def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
     """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``; ``pooled``:
     one number for all these frequencies (one band), from the rule's terms summed."""
+    nf, k = s.shape
+    if rule in GCV_RULES and m <= k:  # no residual degree of freedom: every usable one
+        kept = np.maximum(np.sum(usable, axis=1), 1)
+        return np.full(nf, kept.min()) if pooled else kept
     if rule == "gcv-lcurve":  # GCV's count, never fewer than the L-curve corner's
         return np.maximum(_tsvd_rule("gcv", s, b2, rho0, U, u, usable, m, cross, pooled),
                           _tsvd_rule("lcurve", s, b2, rho0, U, u, usable, m, cross, pooled))
-    nf, k = s.shape
     r = np.arange(1, k + 1)
     phi = (np.arange(k)[None, :] < r[:, None]).astype(float)  # (G = k, k)
     phi = np.broadcast_to(phi, (nf, k, k))
@@ -582,7 +594,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         error (``"risk"``) or the most regularisation whose residual is no more than the
         noise's (``"discrepancy"``), both with the noise variance per indicator
         estimated as the least-squares residual over ``m - n`` (they need more
-        indicators than forces); or a number:
+        indicators than forces; GCV, robust GCV and the default give least squares
+        where there are no more indicators than forces, as there is then no residual to
+        cross-validate on); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
         without regularisation.
@@ -777,8 +791,9 @@ def _parameter(regularisation, parameter):
         return DEFAULT_RULE, None
     if isinstance(parameter, str):
         if parameter not in (*RULES, DEFAULT_RULE):
-            raise InputError(f"blocked_forces: parameter must be one of {', '.join(RULES)} or "
-                             f"a number, got {parameter!r}")
+            raise InputError(f"blocked_forces: parameter must be one of "
+                             f"{', '.join((DEFAULT_RULE, *RULES))} or a number, "
+                             f"got {parameter!r}")
         return parameter, None
     ok = isinstance(parameter, (int, float, np.integer, np.floating)) and not isinstance(
         parameter, (bool, np.bool_)) and np.isfinite(parameter) and parameter > 0

@@ -162,6 +162,10 @@ def _solved(system, solve_kw):
         raise InputError(f"solve keywords ({', '.join(solve_kw)}) need an Assembly or a "
                          "Chain to solve, not a result")
     if _is_assembly_result(system) or hasattr(system, "substructures"):
+        if getattr(system, "kept", "all") != "all":
+            raise InputError("a result solved with keep='power': first-order spreads and "
+                             "the FRF noise's shift need its forces and velocities "
+                             "(solve with keep='all', the default)")
         return system, None, None
     raise InputError("give a solved result (AssemblyResult or Result), an Assembly or a "
                      f"Chain, got {type(system).__name__}")
