@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from test_uncertainty import mounted as frame_on_mounts  # the frame on two mounts
 
 import vibropower as vp
 from vibropower import uncertainty as vu
@@ -189,17 +190,6 @@ def measured_frame(form: str = "mobility") -> vp.Substructure:
                                           variance=np.abs(Z) ** 2 / 100)
 
 
-def frame_on_mounts(part: vp.Substructure) -> vp.Assembly:
-    a = vp.Assembly(omega=W)
-    a.add(part)
-    a.add(vp.Spring(2e5, 0.1, ports=1, name="m1"))
-    a.add(vp.Spring(3e5, 0.1, ports=1, name="m2"))
-    a.join("frame.b", "m1.in1")
-    a.join("frame.c", "m2.in1")
-    a.force("frame.a", 10.0)
-    return a
-
-
 @pytest.mark.parametrize("form", ["mobility", "impedance"])
 def test_the_frf_mean_shift_is_a_quarter_of_the_variance_times_the_laplacian(form):
     """On an assembly of a measured 3 x 3 part (9 noisy entries), in either form: the
@@ -330,6 +320,14 @@ def test_second_order_under_frf_noise_alone_shifts_the_mean_and_keeps_first_orde
         vu.frf_mean_shift(a, "d")
     with pytest.raises(vp.InputError, match="keep='power': first-order spreads need"):
         vu.frf_mean_shift(a, "c", keep="power")
+    # a result already solved so: refused in one line too (an IndexError before)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        power_only = a.solve(keep="power")
+    for call in (lambda: vu.frf_mean_shift(power_only, "c"),
+                 lambda: vu.power_into_std(power_only, "c")):
+        with pytest.raises(vp.InputError, match="solved with keep='power'"):
+            call()
 
 
 def test_the_frf_noise_mean_shift_brings_the_mean_to_monte_carlos():
