@@ -24,6 +24,9 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
+from ..solvers.assembly_direct import assemble_nodes
+from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
+from ..systems.system import chain_path, dof_fields, interface_fields
 
 __all__ = [
     "CheckReport",
@@ -862,44 +865,29 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
     return ~np.isfinite(est) | (est > tol)
 
 
-def _restricted(s, idx: np.ndarray):
-    from ..core.substructure import Substructure
-
-    return Substructure(
-        s.omega[idx], s.form, s.matrix[idx], s.n_in, s.n_out, s.name, dofs=s.dofs
-    )
-
-
 def _refine(result, idx: np.ndarray):
-    """One step of iterative refinement at frequencies ``idx``: ``(x, dx, offsets, r)``.
+    """One step of iterative refinement at frequencies ``idx``: ``(F, V, dF, dV)``, lists
+    of ``(len(idx), r_k)`` per interface.
 
-    The residual ``b - A x`` of the monolithic system (boundary values taken from the
+    The residual ``b - A x`` of the chain's direct system (its
+    :func:`~vibropower.systems.system.path_system` in the node unknowns of
+    :func:`~vibropower.solvers.assembly_direct.assemble_nodes`, which are its ``F_k``,
+    ``V_k``; rigid two-ports written well conditioned; boundary values taken from the
     result itself) is formed in extended precision, so that it is the true residual of
     the stored result, and ``A dx = b - A x`` is solved after the direct solver's
     equilibration.  ``dx`` estimates the error of ``x``.
     """
-    from ..solvers.direct import assemble
-
-    subs = tuple(_restricted(s, idx) for s in result.substructures)
-    case = result.case
-    start_kind = "force" if case in (1, 3) else "velocity"
-    end_kind = "velocity" if case in (1, 2) else "force"
-    start = (result.forces[0] if start_kind == "force" else result.velocities[0])[idx]
-    end = (result.forces[-1] if end_kind == "force" else result.velocities[-1])[idx]
-    (rows, cols, vals), b, off = assemble(subs, start_kind, start, end_kind, end)
+    system = chain_path(result, idx)
+    (rows, cols, vals), b, unknowns = assemble_nodes(system)
     m, N = b.shape
-    x = np.zeros((m, N), dtype=complex)
-    r_sizes = [subs[0].n_in] + [s.n_out for s in subs]
-    for k, rk in enumerate(r_sizes):
-        x[:, off[k] : off[k] + rk] = result.forces[k][idx]
-        x[:, off[k] + rk : off[k + 1]] = result.velocities[k][idx]
+    f, v = dof_fields(system, [F[idx] for F in result.forces],
+                      [V[idx] for V in result.velocities])
+    x = unknowns.of(f, v)
     # residual b - A x from the triplets, in extended precision: O(nnz), no dense A
     ld = np.clongdouble
     r = b.astype(ld)
     np.subtract.at(r.T, rows, vals.T.astype(ld) * x.T[cols].astype(ld))
     r = r.astype(complex)
-    from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
-
     # equilibrated, rows then columns, to unit max-norm
     vals, dr, dc = unit_max_scaling(rows, cols, vals, N)
     rhs = r * dr
@@ -923,8 +911,10 @@ def _refine(result, idx: np.ndarray):
             warnings.simplefilter("ignore", MatrixRankWarning)
             for i in range(m):
                 y[i] = spsolve(csc_matrix((vals[i], (rows, cols)), shape=(N, N)), rhs[i])
-    dx = y * dc
-    return x, dx, off, r_sizes
+    df, dv = unknowns.values(y * dc, homogeneous=True)
+    F, V = interface_fields(system, f, v)
+    dF, dV = interface_fields(system, df, dv)
+    return F, V, dF, dV
 
 
 def _solve_or_inf(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -962,12 +952,10 @@ def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
         return np.zeros((0, n1))
     tiny = np.finfo(float).tiny
     with np.errstate(all="ignore"):
-        x, dx, off, r = _refine(result, idx)
+        Fs, Vs, dFs, dVs = _refine(result, idx)
         fmax, vmax = (s[idx] for s in _scales(result, _norms))
         out = np.zeros((idx.size, n1))
-        for k, rk in enumerate(r):
-            F, V = x[:, off[k] : off[k] + rk], x[:, off[k] + rk : off[k + 1]]
-            dF, dV = dx[:, off[k] : off[k] + rk], dx[:, off[k] + rk : off[k + 1]]
+        for k, (F, V, dF, dV) in enumerate(zip(Fs, Vs, dFs, dVs, strict=True)):
             dp = 0.5 * (_norm(dF) * _norm(V) + _norm(F) * _norm(dV) + _norm(dF) * _norm(dV))
             p = np.abs(0.5 * np.einsum("fi,fi->f", np.conj(F), V).real)
             den = np.maximum(np.maximum(p, _power_floor(F, V, fmax, vmax)), tiny)

@@ -33,7 +33,8 @@ from ..core.measured import FRF, CrossSpectrum, Spectrum, check_grids
 from ..studies.bands import BANDS, band_edges, band_power
 
 __all__ = ["blocked_forces", "BlockedForces", "Validation", "CONDITION_LIMIT", "N_CANDIDATES",
-           "FOLDS", "RULES", "RGCV_GAMMA"]
+           "FOLDS", "RULES", "DEFAULT_RULE", "GCV_RULES", "RGCV_GAMMA",
+           "EIV_LIMIT"]
 
 #: Condition number of the indicator FRF matrix above which a NumericalWarning is given.
 CONDITION_LIMIT = 100.0
@@ -45,6 +46,12 @@ BLOCK_ELEMENTS = 2**21
 FOLDS = 5
 #: Parameter rules.
 RULES = ("gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy")
+#: The default rule: GCV's parameter, with no more regularisation than the L-curve's
+#: corner (Tikhonov: the smaller lambda; TSVD: the larger count kept).
+DEFAULT_RULE = "gcv-lcurve"
+#: The rules that cross-validate on the residual: with no more indicators than forces
+#: there is none, and they give least squares (all singular values kept).
+GCV_RULES = ("gcv", "rgcv", "gcv-lcurve")
 #: Robust GCV's gamma (Lukas 2006): 1 is plain GCV, smaller guards against too little
 #: regularisation when the residual has few degrees of freedom.
 RGCV_GAMMA = 0.1
@@ -125,8 +132,9 @@ class BlockedForces:
     regularisation : str or None
         ``"tikhonov"``, ``"tsvd"`` or None.
     rule : str or None
-        How the parameter was chosen: ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``,
-        ``"risk"``, ``"discrepancy"``, ``"given"`` or None (no regularisation).
+        How the parameter was chosen: ``"gcv-lcurve"`` (the default), ``"gcv"``,
+        ``"rgcv"``, ``"lcurve"``, ``"kfold"``, ``"risk"``, ``"discrepancy"``, ``"given"``
+        or None (no regularisation).
     parameter : numpy.ndarray
         ``(nf,)``: Tikhonov's ``lambda`` (in the FRF's unit, m s^-1 N^-1), the number of
         singular values kept for TSVD, 0 without regularisation.
@@ -152,7 +160,8 @@ class BlockedForces:
         None with no more indicators than forces (no residual to see it in).
     transfer : numpy.ndarray or None
         ``(nf, n, m)``: the filtered inverse ``T`` that gave :attr:`values` from the
-        indicator responses (``f = T u``), with the chosen parameter.
+        indicator responses (``f = T u``), with the chosen parameter (and compensated
+        for the FRF noise's attenuation if ``blocked_forces`` was given ``frf_noise``).
     """
 
     omega: np.ndarray
@@ -190,7 +199,8 @@ class BlockedForces:
         noise or errors that the forces can explain (in the range of ``H``, such as a
         calibration factor common to the indicators), nor the regularisation's bias
         (``C`` is the spread about ``E f = T H f``, not about the true forces), nor the
-        FRF noise's second-order bias (the attenuation of errors in variables); for a
+        FRF noise's second-order bias (the attenuation of errors in variables, which
+        ``blocked_forces(..., frf_noise=...)`` compensates); for a
         rule-chosen parameter, ``T`` is taken as fixed.  docs/theory.md ("The forces'
         error covariance") states the formulas.
 
@@ -273,24 +283,51 @@ class BlockedForces:
                         name="predicted")
 
 
-def _variance(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _variance(value, shape: tuple[int, ...], what: str, who: str = "covariance") -> np.ndarray:
     """A variance broadcast to ``shape`` from a number, ``(nf,)`` or ``shape`` itself."""
     try:
         v = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"covariance: {what} must be real variances, got "
+        raise InputError(f"{who}: {what} must be real variances, got "
                          f"{type(value).__name__}") from None
     # only the documented shapes: broadcasting any other (a per-indicator (m,), say)
     # would read it per frequency where m happens to equal nf, and per indicator elsewhere
     if v.shape not in ((), (shape[0],), shape):
-        raise InputError(f"covariance: {what} of shape {v.shape} does not fit {shape} (or "
+        raise InputError(f"{who}: {what} of shape {v.shape} does not fit {shape} (or "
                          f"({shape[0]},) per frequency, or a number)")
     if v.ndim == 1:
         v = v.reshape((-1,) + (1,) * (len(shape) - 1))
     v = np.broadcast_to(v, shape)
     if not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise InputError(f"covariance: {what} must be finite and >= 0")
+        raise InputError(f"{who}: {what} must be finite and >= 0")
     return v
+
+
+#: Largest share the errors-in-variables compensation adds to a force, ``||G D|| <= it``.
+EIV_LIMIT = 0.5
+
+
+def _attenuation(T, U, s, V, phi, vh) -> np.ndarray:
+    """What undoes, to second order, the attenuation that FRF noise of variance ``vh``
+    ``(nf, m, n)`` (circular, independent entries) gives the forces ``f = T u``: the
+    correction ``G D T`` to ``T`` ``(nf, n, m)``.
+
+    With ``H + E`` for ``H``, ``E[T u] = (I - G D) f`` to second order, ``G = V
+    diag(phi_i / s_i^2) V^H`` the filtered inverse of ``H^H H`` and ``D`` diagonal,
+    ``D_jj = sum_i (1 - A_ii) E|E_ij|^2`` with ``A = U diag(phi) U^H`` the fit's hat
+    matrix (least squares: ``(m - n) sigma^2`` for equal variances; ``m sigma^2``, the
+    textbook's ``H^H H - m sigma^2 I``, over-corrects).  Where ``phi_i / s_i^2`` times
+    ``D`` would pass :data:`EIV_LIMIT` (an ill-conditioned direction, where the
+    expansion does not hold) it is held at that.
+    """
+    lev = np.einsum("fmk,fk->fm", np.abs(U) ** 2, phi)  # A_ii
+    d = np.einsum("fm,fmn->fn", np.maximum(1.0 - lev, 0.0), vh)  # D_jj, (nf, n)
+    dmax = np.max(d, axis=1, keepdims=True)
+    g = np.divide(phi, s**2, out=np.zeros_like(s), where=phi > 0)
+    g = np.minimum(g, np.divide(EIV_LIMIT, dmax, out=np.full_like(dmax, np.inf),
+                                where=dmax > 0))
+    G = np.einsum("fnk,fk,fjk->fnj", V, g, V.conj())
+    return G @ (d[:, :, None] * T)
 
 
 def _auto(x: np.ndarray) -> np.ndarray:
@@ -403,6 +440,14 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
     lo = np.maximum(s[:, -1] * 1e-4, smax * 1e3 * _EPS) / smax  # relative to s_1
     if pooled:
         lo = np.full(nf, lo.min())
+    if rule in GCV_RULES and m <= k:
+        # no residual degree of freedom: GCV's function has no minimum but lambda -> 0
+        # (flat there), so its choice would be arbitrary; least squares, the smallest
+        # candidate (as the under-determined warning says)
+        return smax * lo
+    if rule == "gcv-lcurve":  # GCV's lambda, never more than the L-curve corner's
+        return np.minimum(_tikhonov_rule("gcv", s, b2, rho0, U, u, m, cross, pooled),
+                          _tikhonov_rule("lcurve", s, b2, rho0, U, u, m, cross, pooled))
     t = np.linspace(0.0, 1.0, N_CANDIDATES)
     lam = smax[:, None] * lo[:, None] ** (1.0 - t[None, :])  # (nf, G), log-spaced to s_1
     phi = _filters_tikhonov(s, lam)
@@ -453,6 +498,12 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
     """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``; ``pooled``:
     one number for all these frequencies (one band), from the rule's terms summed."""
     nf, k = s.shape
+    if rule in GCV_RULES and m <= k:  # no residual degree of freedom: every usable one
+        kept = np.maximum(np.sum(usable, axis=1), 1)
+        return np.full(nf, kept.min()) if pooled else kept
+    if rule == "gcv-lcurve":  # GCV's count, never fewer than the L-curve corner's
+        return np.maximum(_tsvd_rule("gcv", s, b2, rho0, U, u, usable, m, cross, pooled),
+                          _tsvd_rule("lcurve", s, b2, rho0, U, u, usable, m, cross, pooled))
     r = np.arange(1, k + 1)
     phi = (np.arange(k)[None, :] < r[:, None]).astype(float)  # (G = k, k)
     phi = np.broadcast_to(phi, (nf, k, k))
@@ -508,7 +559,8 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
 def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                    regularisation: str | None = "tikhonov", parameter=None,
                    validate=None, condition_limit: float = CONDITION_LIMIT,
-                   choose_per: str = "frequency") -> BlockedForces:
+                   choose_per: str = "frequency",
+                   frf_noise: ArrayLike | None = None) -> BlockedForces:
     """Forces at the FRF's references from responses at its responses, per frequency.
 
     One SVD of the indicator FRF matrix per frequency (batched over the sweep), its
@@ -530,14 +582,21 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     regularisation : {"tikhonov", "tsvd", None}
         Tikhonov (default), truncated SVD, or none (the pseudo-inverse; an FRF matrix of
         lower rank than ``min(m, n)`` is then a :class:`SingularSystemError`).
-    parameter : {"gcv", "rgcv", "lcurve", "kfold", "risk", "discrepancy"} or number, optional
-        How to choose the parameter per frequency (default ``"gcv"``): generalised
-        cross-validation, robust GCV (:data:`RGCV_GAMMA`), the L-curve's corner,
-        k-fold cross-validation over the indicators (:data:`FOLDS` folds), the smallest
-        unbiased estimate of the force error (``"risk"``) or the most regularisation
-        whose residual is no more than the noise's (``"discrepancy"``), both with the
-        noise variance per indicator estimated as the least-squares residual over
-        ``m - n`` (they need more indicators than forces); or a number:
+    parameter : str or number, optional
+        How to choose the parameter per frequency (default :data:`DEFAULT_RULE`,
+        ``"gcv-lcurve"``: GCV's, but never more regularisation than the L-curve corner's,
+        so that where GCV's function is flat and it over-regularises the corner bounds
+        it, and without noise, where the L-curve has no corner, GCV's near-exact
+        solution stands); ``"gcv"``, ``"rgcv"``, ``"lcurve"``, ``"kfold"``, ``"risk"``,
+        ``"discrepancy"``: generalised cross-validation, robust GCV
+        (:data:`RGCV_GAMMA`), the L-curve's corner, k-fold cross-validation over the
+        indicators (:data:`FOLDS` folds), the smallest unbiased estimate of the force
+        error (``"risk"``) or the most regularisation whose residual is no more than the
+        noise's (``"discrepancy"``), both with the noise variance per indicator
+        estimated as the least-squares residual over ``m - n`` (they need more
+        indicators than forces; GCV, robust GCV and the default give least squares
+        where there are no more indicators than forces, as there is then no residual to
+        cross-validate on); or a number:
         Tikhonov's ``lambda`` relative to the largest singular value at each frequency
         (> 0), TSVD's count of singular values kept (1..min(m, n)).  Must be None
         without regularisation.
@@ -551,9 +610,25 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         Choose the parameter at each frequency (default), or one per band (Tikhonov's
         ``lambda / s_1``, TSVD's count) from the rule's terms summed over the band's
         frequencies: steadier where few indicators are left over per frequency.
-        For the band power the forces put into a receiver, the Tikhonov L-curve per
-        frequency was the rule least often worse than least squares (by more than 1 dB
-        in at most 1 % of band-draws) on the benchmark of docs/benchmarks.md.
+        For the band power the forces put into a receiver, the default per frequency
+        was never worse than least squares by more than 1 dB where the indicator FRF
+        matrix is ill-conditioned (plain GCV: in 1-9 % of band-draws) on the benchmark
+        of docs/benchmarks.md.
+    frf_noise : float or array_like, optional
+        The FRFs' noise variance ``E|dH_ij|^2`` (circular, independent entries; in
+        ``frf.H``'s unit squared): a number, ``(nf,)`` or ``(nf, M, n)`` over all the
+        FRF's responses (``M``, validation DOFs included), e.g. from the coherence
+        (``vibropower.uncertainty.variance_from_coherence``).  Given, the inverse is
+        compensated for the attenuation FRF noise gives the forces (errors in
+        variables: ``E f = (I - G D) f_true`` to second order), ``T + G D T``
+        (docs/theory.md, "FRF noise: the attenuation and its compensation"; at most
+        :data:`EIV_LIMIT` more in any direction).  It
+        takes the forces' mean bias from about ``(m - n) sigma_H^2 / s^2`` to the
+        third order; it does not reduce their scatter, and on its own it raises the
+        band power a receiver gets (the error's power is no longer partly cancelled):
+        use it with the noise correction, ``installed_power(..., correct_noise=True)``,
+        best with the known variances, ``Source(..., error_covariance=
+        bf.covariance(response_noise, frf_noise))``.
 
     Returns
     -------
@@ -563,8 +638,8 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     ------
     InputError
         Grids that differ, labels the FRF or the responses do not have, a parameter
-        that does not fit the regularisation, ``"risk"`` or ``"discrepancy"`` with no
-        more indicators than forces.
+        that does not fit the regularisation, an ``frf_noise`` of the wrong shape or
+        negative, ``"risk"`` or ``"discrepancy"`` with no more indicators than forces.
     SingularSystemError
         Without regularisation, a rank-deficient FRF matrix (naming the band); with any,
         an FRF matrix of zeros at some frequency.
@@ -592,7 +667,7 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
                          f"'octave', got {choose_per!r}")
     if choose_per != "frequency" and rule in (None, "given"):
         raise InputError(f"blocked_forces: choose_per={choose_per!r} needs a rule for the "
-                         "parameter (gcv, rgcv, lcurve or kfold)")
+                         "parameter (gcv-lcurve, gcv, rgcv, lcurve or kfold)")
     check_grids(frf.omega, responses.omega, f"FRF {frf.name!r}", f"responses {responses.name!r}")
     held = _labels(validate, "validate")
     unknown = [d for d in held if d not in frf.responses]
@@ -613,6 +688,9 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
     nf, m, n = H.shape
     idx = responses.index(indicators)
     u = responses.values[:, idx][:, :, idx] if cross else responses.values[:, idx]
+    rows = [frf.responses.index(d) for d in indicators]
+    if frf_noise is not None:
+        vh = _variance(frf_noise, (nf, len(frf.responses), n), "frf_noise", "blocked_forces")
     if rule == "kfold" and m < 2:
         raise InputError("blocked_forces: parameter='kfold' needs at least 2 indicators")
     if rule in ("risk", "discrepancy") and m <= n:
@@ -680,7 +758,10 @@ def blocked_forces(frf: FRF, responses: Spectrum | CrossSpectrum,
         param = r.astype(float)
         kept = r
     gain = np.divide(phi, s, out=np.zeros_like(s), where=phi > 0)  # phi_i / s_i
-    T = np.einsum("fnk,fk,fkm->fnm", Vh.conj().transpose(0, 2, 1), gain, Uh)  # (nf, n, m)
+    V = Vh.conj().transpose(0, 2, 1)
+    T = np.einsum("fnk,fk,fkm->fnm", V, gain, Uh)  # (nf, n, m)
+    if frf_noise is not None:
+        T = T + _attenuation(T, U, s, V, phi, vh[:, rows])
     values = (T @ u @ T.conj().transpose(0, 2, 1)) if cross else np.einsum("fnm,fm->fn", T, u)
 
     ill = condition > condition_limit
@@ -707,11 +788,12 @@ def _parameter(regularisation, parameter):
                              "regularisation: choose regularisation='tikhonov' or 'tsvd'")
         return None, None
     if parameter is None:
-        return "gcv", None
+        return DEFAULT_RULE, None
     if isinstance(parameter, str):
-        if parameter not in RULES:
-            raise InputError(f"blocked_forces: parameter must be one of {', '.join(RULES)} or "
-                             f"a number, got {parameter!r}")
+        if parameter not in (*RULES, DEFAULT_RULE):
+            raise InputError(f"blocked_forces: parameter must be one of "
+                             f"{', '.join((DEFAULT_RULE, *RULES))} or a number, "
+                             f"got {parameter!r}")
         return parameter, None
     ok = isinstance(parameter, (int, float, np.integer, np.floating)) and not isinstance(
         parameter, (bool, np.bool_)) and np.isfinite(parameter) and parameter > 0
