@@ -8,6 +8,7 @@ from chains import boundary, random_chain, random_model_chain
 
 import vibropower as vp
 from vibropower.solvers import OPTIONS
+from vibropower.systems.system import restricted
 
 
 def _pair(chain, bc, **kw):
@@ -248,7 +249,7 @@ def test_the_chunks_audit_summary_reports_as_the_whole_sweeps_audit(step):
         part = vp.systems.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
                                  tuple(v[idx] for v in res.velocities), res.names, res.case,
                                  res.method, substructures=tuple(
-                                     checks._restricted(s, idx) for s in chain.substructures))
+                                     restricted(s, idx) for s in chain.substructures))
         summary.add(checks.audit_arrays(part), slice(lo, lo + idx.size))
     got = checks.report(res.omega, chain.substructures, res.method, summary, None)
     want = checks.summarise(checks.report(res.omega, chain.substructures, res.method,
