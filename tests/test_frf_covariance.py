@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from test_uncertainty import mounted as frame_on_mounts  # the frame on two mounts
 
 import vibropower as vp
 from vibropower import uncertainty as vu
@@ -32,16 +33,9 @@ def diagonal(v: np.ndarray) -> np.ndarray:
 
 
 def mounted(**noise) -> vp.Assembly:
-    """The beam-like measured part on two mounts, driven at "a"."""
-    a = vp.Assembly(omega=W)
-    a.add(vp.Substructure.from_mobility(W, beam_mobility(), 1, name="frame",
-                                        dofs=["a", "b", "c"], **noise))
-    a.add(vp.Spring(2e5, 0.1, ports=1, name="m1"))
-    a.add(vp.Spring(3e5, 0.1, ports=1, name="m2"))
-    a.join("frame.b", "m1.in1")
-    a.join("frame.c", "m2.in1")
-    a.force("frame.a", 10.0)
-    return a
+    """The beam-like measured part on two mounts, driven at "a" (test_uncertainty's)."""
+    return frame_on_mounts(vp.Substructure.from_mobility(
+        W, beam_mobility(), 1, name="frame", dofs=["a", "b", "c"], **noise))
 
 
 def chained(**noise) -> vp.Chain:
