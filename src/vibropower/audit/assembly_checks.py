@@ -14,10 +14,9 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import POWER_TOL
 from ..solvers import backends
-from ..solvers.assembly_direct import assemble_system
-from ..solvers.direct import solve_coo
 from ..solvers.settings import OPTIONS
 from .checks import CheckReport, _freqs, _pct, near_singular
+from .refinement import refine
 
 __all__ = ["check_assembly"]
 
@@ -109,11 +108,11 @@ def lost_digits(result, finite: np.ndarray) -> np.ndarray | None:
     progressive result's rcond is below :data:`REFINE_RCOND` (zero elsewhere), or None
     when nothing is refined.
 
-    One step of iterative refinement: the residual of the assembled system
-    (:func:`vibropower.solvers.assembly_direct.assemble_system`) at the result's forces
-    and velocities, the correction by the direct solve, and the change of every DOF
-    power it makes, relative to that power (floored at :data:`SCALE_FLOOR` of the
-    assembly's scale, as the balance is).
+    One step of iterative refinement (:func:`.refinement.refine`, the chain audit's
+    too: the residual of the direct solver's system at the result's forces and
+    velocities in extended precision, the correction by the direct solve), and the
+    change of every DOF power it makes, relative to that power (floored at
+    :data:`SCALE_FLOOR` of the assembly's scale, as the balance is).
 
     Parameters
     ----------
@@ -131,24 +130,18 @@ def lost_digits(result, finite: np.ndarray) -> np.ndarray | None:
     idx = np.sort(idx[np.argsort(rc[idx], kind="stable")[:REFINE_MAX]])
     system = result.system.frequency_slice(idx)
     N = system.n_dofs
-    (rows, cols, vals), b = assemble_system(system)
-    x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
-    # r = b - A x, the COO product summed by row (duplicates add, as in the solve)
-    Ax = np.zeros((2 * N, idx.size), dtype=complex)
-    np.add.at(Ax, rows, (vals * x[:, cols]).T)
-    r = b - Ax.T
-    try:
-        dx, _ = solve_coo(rows, cols, vals, r)
-    except np.linalg.LinAlgError:  # exactly singular there: the rcond says so already
-        return None
-    y = x + dx
-    p0 = 0.5 * np.real(np.conj(x[:, :N]) * x[:, N:])
-    p1 = 0.5 * np.real(np.conj(y[:, :N]) * y[:, N:])
-    scale = 0.5 * np.abs(x[:, :N]) * np.abs(x[:, N:])
+    f, v = result.forces[idx], result.velocities[idx]
+    f1, v1 = refine(system, f, v)
+    p0 = 0.5 * np.real(np.conj(f) * v)
+    with np.errstate(invalid="ignore"):
+        p1 = 0.5 * np.real(np.conj(f1) * v1)
+    scale = 0.5 * np.abs(f) * np.abs(v)
     floor = np.maximum(SCALE_FLOOR * np.sum(scale, axis=1), np.finfo(float).tiny)
     err = np.zeros(result.omega.size)
     with np.errstate(invalid="ignore"):
         rel = np.abs(p1 - p0) / np.maximum(np.abs(p1), floor[:, None])
+    # exactly singular there: no estimate (the rcond says so already)
+    rel[~np.all(np.isfinite(f1) & np.isfinite(v1), axis=1)] = 0.0
     err[idx] = np.max(rel, axis=1) if N else 0.0
     return err
 

@@ -24,9 +24,8 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
-from ..solvers.assembly_direct import assemble_nodes
-from ..solvers.direct import DENSE_LIMIT, unit_max_scaling
 from ..systems.system import chain_path, dof_fields, interface_fields
+from .refinement import refine
 
 __all__ = [
     "CheckReport",
@@ -867,61 +866,17 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
 
 def _refine(result, idx: np.ndarray):
     """One step of iterative refinement at frequencies ``idx``: ``(F, V, dF, dV)``, lists
-    of ``(len(idx), r_k)`` per interface.
-
-    The residual ``b - A x`` of the chain's direct system (its
-    :func:`~vibropower.systems.system.path_system` in the node unknowns of
-    :func:`~vibropower.solvers.assembly_direct.assemble_nodes`, which are its ``F_k``,
-    ``V_k``; rigid two-ports written well conditioned; boundary values taken from the
-    result itself) is formed in extended precision, so that it is the true residual of
-    the stored result, and ``A dx = b - A x`` is solved after the direct solver's
-    equilibration.  ``dx`` estimates the error of ``x``.
-    """
+    of ``(len(idx), r_k)`` per interface (:func:`.refinement.refine` of the chain's path
+    system, its boundary values taken from the result itself)."""
     system = chain_path(result, idx)
-    (rows, cols, vals), b, unknowns = assemble_nodes(system)
-    m, N = b.shape
     f, v = dof_fields(system, [F[idx] for F in result.forces],
                       [V[idx] for V in result.velocities])
-    x = unknowns.of(f, v)
-    # residual b - A x from the triplets, in extended precision: O(nnz), no dense A
-    ld = np.clongdouble
-    r = b.astype(ld)
-    np.subtract.at(r.T, rows, vals.T.astype(ld) * x.T[cols].astype(ld))
-    r = r.astype(complex)
-    # equilibrated, rows then columns, to unit max-norm
-    vals, dr, dc = unit_max_scaling(rows, cols, vals, N)
-    rhs = r * dr
-
-    if N <= DENSE_LIMIT:
-        A = np.zeros((m, N * N), dtype=complex)
-        np.add.at(A.T, rows * N + cols, vals.T)
-        A = A.reshape(m, N, N)
-        try:
-            y = np.linalg.solve(A, rhs[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            y = np.stack([_solve_or_inf(A[i], rhs[i]) for i in range(m)])
-    else:
-        import warnings
-
-        from scipy.sparse import csc_matrix
-        from scipy.sparse.linalg import MatrixRankWarning, spsolve
-
-        y = np.empty((m, N), dtype=complex)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", MatrixRankWarning)
-            for i in range(m):
-                y[i] = spsolve(csc_matrix((vals[i], (rows, cols)), shape=(N, N)), rhs[i])
-    df, dv = unknowns.values(y * dc, homogeneous=True)
+    f1, v1 = refine(system, f, v)
     F, V = interface_fields(system, f, v)
-    dF, dV = interface_fields(system, df, dv)
-    return F, V, dF, dV
-
-
-def _solve_or_inf(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    try:
-        return np.linalg.solve(A, b)
-    except np.linalg.LinAlgError:
-        return np.full(b.shape, np.inf, dtype=complex)
+    F1, V1 = interface_fields(system, f1, v1)
+    with np.errstate(invalid="ignore"):
+        return F, V, [a - b for a, b in zip(F1, F, strict=True)], \
+            [a - b for a, b in zip(V1, V, strict=True)]
 
 
 def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
