@@ -568,6 +568,18 @@ def test_without_redundant_indicators_the_cross_validating_rules_give_least_squa
             assert np.max(_rel(got.values, f)) < 1e-7, rule
             if regularisation == "tsvd":
                 assert np.all(got.kept == 4)
+        # per band too: each frequency keeps what it has (a rank-deficient line does not
+        # truncate the band's others)
+        h = frf.H.copy()
+        low = slice(0, 3)
+        s = np.linalg.svd(h[low], compute_uv=False)
+        u_, _, vh_ = np.linalg.svd(h[low])
+        h[low] = np.einsum("fik,fk,fkj->fij", u_[..., :1], s[:, :1], vh_[:, :1])
+        deficient = vp.FRF(W, h, frf.responses, frf.references)
+        pooled = vp.blocked_forces(deficient, _responses(deficient, f), regularisation,
+                                   "gcv", choose_per="third-octave")
+        if regularisation == "tsvd":
+            assert np.all(pooled.kept[3:] == 4)
         # the L-curve still chooses by itself (it needs no residual degree of freedom)
         lc = vp.blocked_forces(frf, u, regularisation, "lcurve")
     assert np.max(_rel(plain.values, f)) < 1e-10

@@ -50,6 +50,7 @@ __all__ = [
     "assembly_blocks",
     "monolithic",
     "path_monolithic",
+    "node_monolithic",
     "dense_adjoint",
     "gradient",
     "evaluate",
@@ -303,13 +304,35 @@ def monolithic(system, idx: np.ndarray, f: np.ndarray, v: np.ndarray) -> Monolit
                             assembly_blocks(system))
 
 
+def node_monolithic(system, f: np.ndarray, v: np.ndarray
+                    ) -> tuple[MonolithicSystem, Unknowns]:
+    """The dense direct system of ``system`` in node unknowns
+    (:func:`~vibropower.solvers.assembly_direct.assemble_nodes`: one unknown per DOF,
+    the size of the reduced system, the parts' own rows), each part in its own rows (no
+    rigid rewrite: the kernels are with respect to each part's own matrix).  ``x`` of the
+    returned system is the forward ``[f, v]`` at every DOF, which the blocks read;
+    ``Unknowns`` maps the node unknowns to it (:meth:`Unknowns.pull` for a gradient).
+
+    Parameters
+    ----------
+    system : vibropower.systems.system.System
+        An assembly's or a chain's evaluated system, on the ``nb`` frequencies wanted.
+    f, v : numpy.ndarray
+        The forward forces applied to the parts and velocities at every DOF, ``(nb, N)``.
+    """
+    (rows, cols, vals), _, unknowns = assemble_nodes(system, stiff={})
+    N = system.n_dofs
+    nb = f.shape[0]
+    A = np.zeros((nb, N * N), dtype=complex)
+    np.add.at(A.T, rows * N + cols, vals.T)  # duplicates add, as in the forward solve
+    ms = MonolithicSystem(A.reshape(nb, N, N), np.concatenate([f, v], axis=1),
+                          assembly_blocks(system))
+    return ms, unknowns
+
+
 def path_monolithic(result, idx: np.ndarray) -> tuple[MonolithicSystem, System, Unknowns]:
-    """A solved chain's dense direct system on the frequencies ``idx``: its path system
-    in node unknowns (:func:`~vibropower.solvers.assembly_direct.assemble_nodes`, which
-    for a chain are its ``F_k``, ``V_k``: as small as the chain's own monolithic system),
-    each part in its own rows (no rigid rewrite: the kernels are with respect to each
-    part's own matrix).  ``x`` of the returned system is the forward ``[f, v]`` at every
-    DOF, which the blocks read; ``Unknowns`` maps the node unknowns to it.
+    """A solved chain's :func:`node_monolithic` on the frequencies ``idx``, of its path
+    system (whose node unknowns are its ``F_k``, ``V_k``): ``(system, path, unknowns)``.
 
     Parameters
     ----------
@@ -319,14 +342,9 @@ def path_monolithic(result, idx: np.ndarray) -> tuple[MonolithicSystem, System, 
         Sweep indices, ``(nb,)``.
     """
     system = chain_path(result, idx)
-    (rows, cols, vals), _, unknowns = assemble_nodes(system, stiff={})
-    N = system.n_dofs
-    A = np.zeros((idx.size, N * N), dtype=complex)
-    np.add.at(A.T, rows * N + cols, vals.T)  # duplicates add, as in the forward solve
     f, v = dof_fields(system, [F[idx] for F in result.forces],
                       [V[idx] for V in result.velocities])
-    ms = MonolithicSystem(A.reshape(idx.size, N, N), np.concatenate([f, v], axis=1),
-                          assembly_blocks(system))
+    ms, unknowns = node_monolithic(system, f, v)
     return ms, system, unknowns
 
 

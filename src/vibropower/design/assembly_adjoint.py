@@ -11,8 +11,9 @@ and ``K_p = 2 conj(lambda_p) y_p^T`` (``lambda`` from ``A^H lambda = g``) is
 ``dJ/dM_p``, as for a chain.  The transposed system is solved only on the frequencies
 where the objective has weight.  A path-shaped assembly solved progressively takes the
 progressive adjoint of the chain it was solved as (:func:`_chain_adjoint`); any other is
-by default *reduced* (the parts' rows eliminated, an ``N x N`` batched solve for the node
-multipliers, :func:`_reduced_adjoint`) up to :data:`~vibropower.solvers.direct.DENSE_LIMIT`
+by default *reduced*: the transposed direct system in node unknowns, whose rows are
+the parts' own, an ``N x N`` batched solve for their multipliers (:func:`_node_adjoint`),
+up to :data:`~vibropower.solvers.direct.DENSE_LIMIT`
 unknowns, else one sparse LU per frequency; the full ``2N`` dense batched solve is kept as
 a cross-check.
 """
@@ -31,6 +32,7 @@ from .adjoint import (
     assembly_blocks,
     dense_adjoint,
     monolithic,
+    node_monolithic,
 )
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
@@ -75,149 +77,16 @@ def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
     return lam
 
 
-def _part_bases(system, idx: np.ndarray) -> list[np.ndarray]:
-    """``x = T z`` solving every part's own rows identically, by parts.
-
-    ``z`` has one entry per DOF (``z_g`` at DOF ``g``): the force at a mobility part's
-    DOF, the velocity at an impedance part's, and for a series element ``f_in`` at its
-    first side's slots and ``v_in`` at its second side's (then ``f_out = -f_in``,
-    ``v_out = v_in - C f_in``).  ``T`` is block diagonal over the parts: per part its
-    block ``T_p`` ``(nb, 2n, n)``, rows ``[f_p; v_p]``, columns ``z_p``.
-    """
-    out = []
-    for sub in system.parts:
-        n = sub.n_terminals
-        Tp = np.zeros((idx.size, 2 * n, n), dtype=complex)
-        eye = np.eye(n)
-        if sub.form == "series":
-            r = sub.n_in
-            Tp[:, :n, :r] = np.vstack([np.eye(r), -np.eye(r)])  # f_in = z_a, f_out = -f_in
-            Tp[:, n:, r:] = np.vstack([np.eye(r), np.eye(r)])  # v_in = z_b, v_out = v_in ...
-            Tp[:, n + r:, :r] = -sub.matrix[idx]  # ... - C f_in
-        elif sub.form == "mobility":
-            Tp[:, :n] = eye
-            Tp[:, n:] = sub.matrix[idx]
-        else:
-            Tp[:, :n] = sub.matrix[idx]
-            Tp[:, n:] = eye
-        out.append(Tp)
-    return out
-
-
-def _node_times_basis(system, Q: np.ndarray, bases: list[np.ndarray]) -> np.ndarray:
-    """``Q T`` ``(nb, N, N)`` from the parts' blocks, without forming ``T``.
-
-    A node row's term at a DOF of part ``p`` adds a row of ``T_p`` to the columns
-    ``z_p``: per part, one gather of its terms' rows (an in-place add where the rows are
-    distinct, ``np.add.at`` where a node holds two DOFs of the part, a loop).
-    """
+def _node_adjoint(result, idx: np.ndarray, g: np.ndarray) -> list[np.ndarray]:
+    """The kernels from an ``N x N`` solve: the transposed direct system in node
+    unknowns (:func:`~vibropower.design.adjoint.node_monolithic`), whose rows are the
+    parts' own, so that its multipliers are the parts' (an eighth of the full ``2N``
+    LU's work).  The gradient ``g`` ``(nb, 2N)`` with respect to ``[f, v]`` is taken to
+    the unknowns by the transpose of their map."""
+    system = result.system.frequency_slice(idx)
     N = system.n_dofs
-    nb = bases[0].shape[0] if bases else 0
-    QT = np.zeros((nb, N, N), dtype=complex)
-    qr, qc = np.nonzero(Q)
-    qv = Q[qr, qc]
-    dof = qc % N
-    owner = system.owner[dof]
-    for p, (Tp, off) in enumerate(zip(bases, system.offsets, strict=True)):
-        sel = owner == p
-        if not sel.any():
-            continue
-        n = Tp.shape[2]
-        rows = qr[sel]
-        local = (dof[sel] - off) + np.where(qc[sel] >= N, n, 0)  # row of T_p: f, then v
-        terms = Tp[:, local, :] * qv[sel][None, :, None]
-        cols = slice(off, off + n)
-        if np.unique(rows).size == rows.size:
-            QT[:, rows, cols] += terms
-        else:
-            view = QT[:, :, cols]
-            # a tuple index is valid for ufunc.at; numpy's stubs allow integer ones only
-            np.add.at(view, (slice(None), rows), terms)  # type: ignore[arg-type]
-            QT[:, :, cols] = view
-    return QT
-
-
-def _equilibrated_adjoint_solve(R: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """``y`` with ``R^H y = h``, batched, equilibrated as the forward solve is (rows, then
-    columns, to unit max-norm: ``R' = Dr R Dc``, ``R'^H (Dr^-1 y) = Dc h``)."""
-    tiny = np.finfo(float).tiny
-    dr = 1.0 / np.maximum(np.abs(R).max(axis=2), tiny)
-    Rs = R * dr[:, :, None]
-    dc = 1.0 / np.maximum(np.abs(Rs).max(axis=1), tiny)
-    Rs = Rs * dc[:, None, :]
-    nu = np.linalg.solve(np.conj(np.swapaxes(Rs, 1, 2)), (dc * h)[:, :, None])[:, :, 0]
-    return dr * nu
-
-
-def _node_rows(system) -> np.ndarray:
-    """``Q`` ``(N, 2N)``: the node rows of :func:`assemble_system`, in its order.
-
-    Per node: ``v_d = v0`` for each DOF if its velocity is prescribed, else
-    ``v_d1 - v_di = 0`` for its other DOFs and ``sum f_d = F``.  Free of parameters and
-    of frequency.
-    """
-    N = system.n_dofs
-    Q = np.zeros((N, 2 * N))
-    row = 0
-    for node in system.nodes:
-        d = node.dofs
-        if node.velocity is not None:
-            for g in d:
-                Q[row, N + g] = 1.0
-                row += 1
-            continue
-        for g in d[1:]:
-            Q[row, N + d[0]] = 1.0
-            Q[row, N + g] = -1.0
-            row += 1
-        Q[row, list(d)] = 1.0
-        row += 1
-    assert row == N
-    return Q
-
-
-def _reduced_adjoint(result, idx: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """``lambda`` of the full system ``A^H lambda = g`` from an ``N x N`` solve.
-
-    ``A = [P; Q]``: the parts' rows ``P`` (``N`` of them) and the node rows ``Q`` (``N``,
-    constant).  With ``x = T z`` spanning the solutions of ``P x = 0``, ``P T = 0``, so
-    ``T^H A^H lambda = T^H g`` leaves ``(Q T)^H lambda_Q = T^H g``: the node multipliers
-    from one square solve of half the size (an eighth of the LU's work).  The parts'
-    multipliers follow from ``P^H lambda_P = g - Q^H lambda_Q = h`` column by column,
-    where each part's rows hold an identity: ``lambda_p = h[v_p]`` (mobility),
-    ``h[f_p]`` (impedance), ``-h[v_out]`` on a series element's ``C`` rows.  Returned in
-    the row order of :func:`assemble_system` (its part rows; node rows after them).
-    """
-    system = result.system
-    N = system.n_dofs
-    nb = idx.size
-    Q = _node_rows(system)
-    bases = _part_bases(system, idx)  # T by parts: it is block diagonal over them
-    QT = _node_times_basis(system, Q, bases)
-    # einsum, not BLAS: these products are small and BLAS threads stall on a loaded
-    # machine (lam_q @ Q took 14 ms against einsum's 1.4 ms, measured)
-    TH_g = np.zeros((nb, N), dtype=complex)  # T^H g, part by part, no conj copy of T
-    for Tp, off in zip(bases, system.offsets, strict=True):
-        n = Tp.shape[2]
-        gp = np.concatenate([g[:, off:off + n], g[:, N + off:N + off + n]], axis=1)
-        TH_g[:, off:off + n] = np.conj(np.einsum("fij,fi->fj", Tp, np.conj(gp)))
-    lam_q = _equilibrated_adjoint_solve(QT, TH_g)
-    h = g - np.einsum("fi,ij->fj", lam_q, Q)  # Q is real: Q^H lambda = Q^T lambda
-    lam = np.zeros((nb, 2 * N), dtype=complex)
-    lam[:, N:] = lam_q
-    row = 0
-    for sub, off in zip(system.parts, system.offsets, strict=True):
-        n = sub.n_terminals
-        if sub.form == "series":
-            r = sub.n_in
-            lam[:, row:row + r] = h[:, off + r:off + n]  # f_in + f_out rows (f_out column)
-            lam[:, row + r:row + n] = -h[:, N + off + r:N + off + n]
-        elif sub.form == "mobility":
-            lam[:, row:row + n] = h[:, N + off:N + off + n]
-        else:
-            lam[:, row:row + n] = h[:, off:off + n]
-        row += n
-    return lam
+    ms, unknowns = node_monolithic(system, result.forces[idx], result.velocities[idx])
+    return dense_adjoint(ms, unknowns.pull(g[:, :N], g[:, N:]))
 
 
 def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
@@ -302,7 +171,7 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
         ``"chain"``: a path-shaped assembly solved progressively, by the progressive
         adjoint of the chain it was solved as (:func:`_chain_adjoint`);
         ``"reduced"``: the node multipliers from one batched ``N x N`` solve, the parts'
-        rows eliminated (:func:`_reduced_adjoint`); ``"dense"``: the full ``2N x 2N``
+        rows eliminated (:func:`_node_adjoint`); ``"dense"``: the full ``2N x 2N``
         transposed system batched (:func:`~vibropower.design.adjoint.dense_adjoint`);
         ``"sparse"``: one sparse LU of it per frequency.  ``"auto"``: chain where it
         applies, else reduced up to ``DENSE_LIMIT`` unknowns (``2N``), else sparse.
@@ -346,12 +215,12 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
         kernels = dense_adjoint(assembly_system(result, idx), g)
     elif kernels is None:
         if method == "reduced" or (method == "auto" and n2 <= DENSE_LIMIT):
-            lam = _reduced_adjoint(result, idx, g)
+            kernels = _node_adjoint(result, idx, g)
         else:
             rows, cols, vals = _coo(system, idx)
             lam = _sparse_adjoint(rows, cols, vals, g)
-        x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
-        kernels = [_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
+            x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
+            kernels = [_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
     sens = [Sensitivity(p, system.parts[p].name, system.parts[p].form, scale * K, idx)
             for (p, _, _, _), K in zip(blocks, kernels, strict=True)]
     return value, sens

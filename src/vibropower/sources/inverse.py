@@ -442,8 +442,8 @@ def _tikhonov_rule(rule, s, b2, rho0, U, u, m, cross, pooled=False):
         lo = np.full(nf, lo.min())
     if rule in GCV_RULES and m <= k:
         # no residual degree of freedom: GCV's function has no minimum but lambda -> 0
-        # (flat there), so its choice would be arbitrary; least squares, the smallest
-        # candidate (as the under-determined warning says)
+        # (flat there), so its choice would be arbitrary; least squares to about 1e-8,
+        # the smallest candidate, 1e-4 s_min (as the under-determined warning says)
         return smax * lo
     if rule == "gcv-lcurve":  # GCV's lambda, never more than the L-curve corner's
         return np.minimum(_tikhonov_rule("gcv", s, b2, rho0, U, u, m, cross, pooled),
@@ -498,9 +498,10 @@ def _tsvd_rule(rule, s, b2, rho0, U, u, usable, m, cross, pooled=False):
     """The chosen number of singular values kept ``(nf,)``, 1..k, by ``rule``; ``pooled``:
     one number for all these frequencies (one band), from the rule's terms summed."""
     nf, k = s.shape
-    if rule in GCV_RULES and m <= k:  # no residual degree of freedom: every usable one
-        kept = np.maximum(np.sum(usable, axis=1), 1)
-        return np.full(nf, kept.min()) if pooled else kept
+    if rule in GCV_RULES and m <= k:
+        # no residual degree of freedom: every usable one, at each frequency even when
+        # pooled (least squares needs no choice to share across a band)
+        return np.maximum(np.sum(usable, axis=1), 1)
     if rule == "gcv-lcurve":  # GCV's count, never fewer than the L-curve corner's
         return np.maximum(_tsvd_rule("gcv", s, b2, rho0, U, u, usable, m, cross, pooled),
                           _tsvd_rule("lcurve", s, b2, rho0, U, u, usable, m, cross, pooled))

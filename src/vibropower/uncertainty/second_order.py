@@ -39,8 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError, UncertaintyError
-from ..design.adjoint import path_monolithic
-from ..design.assembly_adjoint import _node_rows, _node_times_basis, _part_bases, assembly_blocks
+from ..design.adjoint import node_monolithic, path_monolithic
 from ..models.parameters import with_parameter
 from ..studies.bands import band_power
 from ..systems.assembly import Assembly
@@ -397,27 +396,25 @@ def _line_shift(result, objective) -> np.ndarray:
     if not noisy:
         return shift
     assembly = _is_assembly_result(result)
-    if assembly:
-        n_x = 2 * result.system.n_dofs
-        x_all = np.concatenate([result.forces, result.velocities], axis=1)
-        blocks = [b for b in assembly_blocks(result.system) if b[0] in noisy]
-    else:  # the path system's [f, v]: every part DOF
-        n_x = sum(s.n_terminals for s in parts)  # its node unknowns
+    n_x = sum(s.n_terminals for s in parts)  # the node unknowns: one per DOF
     per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
     for start in range(0, nf, per):  # one block for any sweep that fits in memory
         idx = np.arange(start, min(nf, start + per))
-        if assembly:
-            G, off = _assembly_states(result, idx, noisy), None
-            x = x_all[idx]
+        if assembly:  # the direct system in node unknowns, its rows the parts' own
+            path = result.system.frequency_slice(idx)
+            ms, unknowns = node_monolithic(path, result.forces[idx], result.velocities[idx])
         else:
             ms, path, unknowns = path_monolithic(result, idx)
-            x = ms.x
-            blocks = [b for b in ms.blocks if b[0] in noisy]
-            rows = np.concatenate([b[1] for b in blocks])
-            E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
-            E[:, rows, np.arange(rows.size)] = 1.0
-            G, off = _interface_layout(path, unknowns,
-                                       _equilibrated_solve(ms.A, E))  # A^-1 e_row(i)
+        x = ms.x
+        blocks = [b for b in ms.blocks if b[0] in noisy]
+        rows = np.concatenate([b[1] for b in blocks])
+        E = np.zeros((idx.size, n_x, rows.size), dtype=complex)
+        E[:, rows, np.arange(rows.size)] = 1.0
+        Gn = _equilibrated_solve(ms.A, E)  # A^-1 e_row(i), in the node unknowns
+        if assembly:
+            G, off = _dof_layout(unknowns, Gn), None
+        else:
+            G, off = _interface_layout(path, unknowns, Gn)
         q = _quadratic(result, objective, G, off)        # g_i^H Q g_i, (nb, m)
         c = 0
         for k, r, cols, _ in blocks:
@@ -438,64 +435,33 @@ def _line_shift(result, objective) -> np.ndarray:
     return shift
 
 
-def _interface_layout(path, unknowns, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
-    """States ``G`` ``(nb, N, m)`` of a chain's path system in node unknowns
-    (:func:`~vibropower.design.adjoint.path_monolithic`) in the chain's interface layout
-    ``[F_1, V_1, ..., F_n+1, V_n+1]``, and the first column of each interface."""
+def _dof_layout(unknowns, G: np.ndarray) -> np.ndarray:
+    """States ``G`` ``(nb, N, m)`` in node unknowns as ``[f, v]`` at every DOF,
+    ``(nb, 2N, m)`` (their homogeneous map: a state of a unit source in a part's row)."""
     nb, N, m = G.shape
     flat = np.moveaxis(G, 2, 1).reshape(nb * m, N)
     f, v = (np.moveaxis(a.reshape(nb, m, N), 1, 2)
             for a in unknowns.values(flat, homogeneous=True))
+    return np.concatenate([f, v], axis=1)
+
+
+def _interface_layout(path, unknowns, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """States ``G`` ``(nb, N, m)`` of a chain's path system in node unknowns
+    (:func:`~vibropower.design.adjoint.path_monolithic`) in the chain's interface layout
+    ``[F_1, V_1, ..., F_n+1, V_n+1]``, and the first column of each interface."""
+    fv = _dof_layout(unknowns, G)
+    N = path.n_dofs
+    f, v = fv[:, :N], fv[:, N:]
     ifs = interface_dofs(path)
     off = [0]
     for dofs, _ in ifs:
         off.append(off[-1] + 2 * dofs.size)
-    out = np.empty((nb, off[-1], m), dtype=complex)
+    out = np.empty((G.shape[0], off[-1], G.shape[2]), dtype=complex)
     for k, (dofs, sign) in enumerate(ifs):
         r = dofs.size
         out[:, off[k]:off[k] + r] = sign * f[:, dofs]
         out[:, off[k] + r:off[k + 1]] = v[:, dofs]
     return out, off
-
-
-def _assembly_states(result, idx: np.ndarray, noisy: list) -> np.ndarray:
-    """``g_i = A^-1 e_row(i)`` ``(nb, 2N, m)`` for every row ``i`` of the noisy parts of
-    an assembly (in :func:`~vibropower.design.assembly_adjoint.assembly_blocks`' order),
-    from an ``N x N`` solve, the parts' rows eliminated as the reduced adjoint does.
-
-    A unit source in row ``i`` of a part is met by ``x0``, one unknown of that part set to
-    ``+-1`` (the velocity ``v_i`` of a mobility, ``v_i - Y f = 1``; the force of an
-    impedance; ``-v_out,i`` of a series element), and the rest by ``T z`` (``P T = 0``,
-    :func:`~vibropower.design.assembly_adjoint._part_bases`): the node rows ``Q`` then ask
-    ``(Q T) z = -Q x0``, and ``g = T z + x0``."""
-
-    system = result.system
-    N = system.n_dofs
-    at, sign = [], []
-    for p in noisy:
-        sub, off = system.parts[p], system.offsets[p]
-        if sub.form == "series":
-            r = sub.n_in
-            at += [N + off + r + i for i in range(r)]
-            sign += [-1.0] * r
-        else:
-            n = sub.n_terminals
-            at += [(N if sub.form == "mobility" else 0) + off + i for i in range(n)]
-            sign += [1.0] * n
-    at_, sign_ = np.array(at), np.array(sign)
-    m = at_.size
-    Q = _node_rows(system)
-    bases = _part_bases(system, idx)
-    z = _equilibrated_solve(_node_times_basis(system, Q, bases),
-                            np.broadcast_to(-(Q[:, at_] * sign_), (idx.size, N, m)))
-    G = np.zeros((idx.size, 2 * N, m), dtype=complex)
-    for Tp, off in zip(bases, system.offsets, strict=True):
-        n = Tp.shape[2]
-        y = np.einsum("fij,fjm->fim", Tp, z[:, off:off + n, :])   # [f_p; v_p]
-        G[:, off:off + n, :] = y[:, :n]
-        G[:, N + off:N + off + n, :] = y[:, n:]
-    G[:, at_, np.arange(m)] += sign_
-    return G
 
 
 def _equilibrated_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
