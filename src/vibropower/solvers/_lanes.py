@@ -7,8 +7,8 @@ frequency lane, so each complex operation is a short loop over the lanes that th
 vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobility,
 frequency-first ``(nf, d, d)``, is read through an address table (:func:`table`,
 :func:`mat`), prefetched a block ahead (:func:`prefetch_block`) and gathered into that
-layout (:func:`gather_rows`); :func:`pivot` is the partial pivoting of
-both kernels' lane LUs.
+layout (:func:`gather_rows`); :func:`lu_solve` is both kernels' lane LU (with
+:func:`pivot`'s partial pivoting).
 
 Numba's on-disk cache keys a kernel by its own source file only: an edit here does not
 invalidate the cached kernels that inline these helpers.  Clear the cache (``__pycache__``
@@ -30,7 +30,8 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 __all__ = ["LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
-           "prefetch_block", "gather_rows", "swap_rows", "pivot", "table", "mat"]
+           "prefetch_block", "gather_rows", "swap_rows", "pivot", "lu_solve", "table",
+           "mat"]
 
 #: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
 #: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
@@ -167,9 +168,8 @@ def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
     ``piv[w]`` gets the row ``>= j`` of ``A[:m, j]`` whose ``|re| + |im|`` is largest (the
     first such, as LAPACK's ``izamax``), ``best[w]`` that magnitude, and rows ``j`` and
     ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns ``:nc``) are swapped on the
-    lanes that pivot, as selects (only rows that some lane pivots on).  The partial
-    pivoting of both kernels' lane LUs; the elimination is each kernel's own, whose
-    round-off its results are tested with bit for bit."""
+    lanes that pivot, as selects (only rows that some lane pivots on): the partial
+    pivoting of :func:`lu_solve`."""
     for w in range(LANES):
         piv[w] = j
         best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
@@ -192,3 +192,74 @@ def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
         swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
         # specialisation to compile, not two)
     return zero
+
+
+@inner
+def lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
+    """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
+    by LU with partial pivoting per lane (:func:`pivot`; each pivot scaled by its
+    ``|re| + |im|`` before its reciprocal, so no ``|pivot|^2`` under- or overflows however
+    large or small the matrix); ``X`` row ``i`` column ``c`` goes to
+    ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U`` (the chain kernel's
+    probe reads it).  ``plo, phi`` get the smallest and largest ``|pivot|`` per lane (the
+    pivot ratio of both kernels' rcond).  Returns the number of exactly zero pivots
+    (0: solved).  ``piv`` (int) and ``T`` (its first 5 rows) are lane scratch.
+
+    The one lane LU of both kernels: the chain's steps and shunts write ``X`` straight
+    into their ``[G_k | h_k]`` rows (``base``, ``st``), the tree's into a block
+    (``base = 0``); the tree solves its rcond probe as one more column of ``B``."""
+    W = LANES
+    best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
+    zero = 0
+    for w in range(W):
+        plo[w] = np.inf
+        phi[w] = 0.0
+    for j in range(m):
+        zero += pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best)
+        for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
+            t = 1.0 / best[w]
+            a = Ar[j, j, w] * t
+            b = Ai[j, j, w] * t
+            q = a * a + b * b  # in [1/2, 1]
+            mod = best[w] * np.sqrt(q)
+            plo[w] = min(plo[w], mod)
+            phi[w] = max(phi[w], mod)
+            d = t / q
+            ivr[w] = a * d
+            ivi[w] = -b * d
+        for i in range(j + 1, m):
+            for w in range(W):
+                sr[w] = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
+                si[w] = Ar[i, j, w] * ivi[w] + Ai[i, j, w] * ivr[w]
+            for c in range(j + 1, m):
+                for w in range(W):
+                    Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
+                    Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
+            for c in range(nc):
+                for w in range(W):
+                    Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
+                    Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
+    if zero:
+        return zero
+    for i in range(m - 1, -1, -1):  # back substitution
+        for w in range(W):  # 1 / U_ii, scaled as above
+            t = 1.0 / (abs(Ar[i, i, w]) + abs(Ai[i, i, w]))
+            a = Ar[i, i, w] * t
+            b = Ai[i, i, w] * t
+            d = t / (a * a + b * b)
+            ivr[w] = a * d
+            ivi[w] = -b * d
+        for c in range(nc):
+            for w in range(W):
+                sr[w] = Br[i, c, w]
+                si[w] = Bi[i, c, w]
+            for q in range(i + 1, m):
+                row = base + q * st + c
+                for w in range(W):
+                    sr[w] -= Ar[i, q, w] * Xr[row, w] - Ai[i, q, w] * Xi[row, w]
+                    si[w] -= Ar[i, q, w] * Xi[row, w] + Ai[i, q, w] * Xr[row, w]
+            row = base + i * st + c
+            for w in range(W):
+                Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
+                Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
+    return 0

@@ -78,8 +78,8 @@ from ._lanes import (
     LANES,
     gather_rows,
     inner,
+    lu_solve,
     mat,
-    pivot,
     prefetch_block,
     table,
 )
@@ -429,73 +429,6 @@ def fp_mode() -> int:
 
 
 @_inner
-def _lanes_lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
-    """Solve ``A X = B`` on every lane, ``A`` ``m x m``, ``B`` ``m x nc`` (both overwritten),
-    by LU with partial pivoting per lane (ranked by ``|re| + |im|``, as LAPACK; each
-    pivot scaled by that before its reciprocal, so no ``|pivot|^2`` under- or overflows
-    however large or small the matrix); ``X`` row ``i`` column ``c`` goes to
-    ``Xr, Xi[base + i * st + c]``, and ``A`` is left holding ``U``.  ``plo, phi`` get the
-    smallest and largest ``|pivot|`` per lane.  Returns the number of exactly zero pivots
-    (0: solved).  ``piv`` (int) and ``T`` (5 rows) are lane scratch.  The pivoting is the
-    lane library's (:func:`._lanes.pivot`), shared with the tree kernel."""
-    W = LANES
-    best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
-    zero = 0
-    for w in range(W):
-        plo[w] = np.inf
-        phi[w] = 0.0
-    for j in range(m):
-        zero += pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best)
-        for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
-            t = 1.0 / best[w]
-            a = Ar[j, j, w] * t
-            b = Ai[j, j, w] * t
-            q = a * a + b * b  # in [1/2, 1]
-            mod = best[w] * np.sqrt(q)
-            plo[w] = min(plo[w], mod)
-            phi[w] = max(phi[w], mod)
-            d = t / q
-            ivr[w] = a * d
-            ivi[w] = -b * d
-        for i in range(j + 1, m):
-            for w in range(W):
-                sr[w] = Ar[i, j, w] * ivr[w] - Ai[i, j, w] * ivi[w]
-                si[w] = Ar[i, j, w] * ivi[w] + Ai[i, j, w] * ivr[w]
-            for c in range(j + 1, m):
-                for w in range(W):
-                    Ar[i, c, w] -= sr[w] * Ar[j, c, w] - si[w] * Ai[j, c, w]
-                    Ai[i, c, w] -= sr[w] * Ai[j, c, w] + si[w] * Ar[j, c, w]
-            for c in range(nc):
-                for w in range(W):
-                    Br[i, c, w] -= sr[w] * Br[j, c, w] - si[w] * Bi[j, c, w]
-                    Bi[i, c, w] -= sr[w] * Bi[j, c, w] + si[w] * Br[j, c, w]
-    if zero:
-        return zero
-    for i in range(m - 1, -1, -1):  # back substitution
-        for w in range(W):  # 1 / U_ii, scaled as above
-            t = 1.0 / (abs(Ar[i, i, w]) + abs(Ai[i, i, w]))
-            a = Ar[i, i, w] * t
-            b = Ai[i, i, w] * t
-            d = t / (a * a + b * b)
-            ivr[w] = a * d
-            ivi[w] = -b * d
-        for c in range(nc):
-            for w in range(W):
-                sr[w] = Br[i, c, w]
-                si[w] = Bi[i, c, w]
-            for q in range(i + 1, m):
-                row = base + q * st + c
-                for w in range(W):
-                    sr[w] -= Ar[i, q, w] * Xr[row, w] - Ai[i, q, w] * Xi[row, w]
-                    si[w] -= Ar[i, q, w] * Xi[row, w] + Ai[i, q, w] * Xr[row, w]
-            row = base + i * st + c
-            for w in range(W):
-                Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
-                Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
-    return 0
-
-
-@_inner
 def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
     """``nv[w] = |U^-1 p|^2`` per lane, ``U`` the LU's upper factor left in ``A``.
 
@@ -514,7 +447,7 @@ def _lanes_probe_norm2(Ar, Ai, m, pr, pi, Pr, Pi, nv):
             for w in range(W):
                 Pr[i, w] -= Ar[i, q, w] * Pr[q, w] - Ai[i, q, w] * Pi[q, w]
                 Pi[i, w] -= Ar[i, q, w] * Pi[q, w] + Ai[i, q, w] * Pr[q, w]
-        for w in range(W):  # (sr + i si) / U_ii, U_ii scaled as in _lanes_lu_solve
+        for w in range(W):  # (sr + i si) / U_ii, U_ii scaled as in _lanes.lu_solve
             t = 1.0 / (abs(Ar[i, i, w]) + abs(Ai[i, i, w]))
             a = Ar[i, i, w] * t
             b = Ai[i, i, w] * t
@@ -678,7 +611,7 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
     for w in range(W):
         nB[w] += nM[w]
         nv[w] = nX[w]  # |C|^2, kept for the rcond
-    if _lanes_lu_solve(Ar, Ai, Br, Bi, ri, nc, Xr, Xi, base, st, piv, T, plo, phi):
+    if lu_solve(Ar, Ai, Br, Bi, ri, nc, Xr, Xi, base, st, piv, T, plo, phi):
         return 1
     if want_rc and ri:
         for w in range(W):
@@ -1004,7 +937,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
                         nB[w] += ur[i, w] * ur[i, w] + ui[i, w] * ui[i, w]
             base = xoff[k]
             st = ri + 1
-            if _lanes_lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
+            if lu_solve(Ar, Ai, Br, Bi, ro, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 _fp_mode(csr)
                 err[0] = k
                 return
