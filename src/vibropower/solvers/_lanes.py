@@ -8,7 +8,8 @@ vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobi
 frequency-first ``(nf, d, d)``, is read through an address table (:func:`table`,
 :func:`mat`), prefetched a block ahead (:func:`prefetch_block`) and gathered into that
 layout (:func:`gather_rows`); :func:`lu_solve` is both kernels' lane LU (with
-:func:`pivot`'s partial pivoting).
+:func:`pivot`'s partial pivoting), :func:`lu_factor` and :func:`lu_substitute` their one
+scalar LU (the chain's start solve, the tree's :func:`._numba_small.schur_batch`).
 
 Numba's on-disk cache keys a kernel by its own source file only: an edit here does not
 invalidate the cached kernels that inline these helpers.  Clear the cache (``__pycache__``
@@ -30,8 +31,8 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 __all__ = ["LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
-           "prefetch_block", "gather_rows", "swap_rows", "pivot", "lu_solve", "table",
-           "mat"]
+           "prefetch_block", "gather_rows", "swap_rows", "pivot", "lu_solve", "inv",
+           "lu_factor", "lu_substitute", "table", "mat"]
 
 #: LLVM fast-math flags: contraction (FMA), reassociation and reciprocal division only;
 #: not ``nnan`` / ``ninf``, so NaN and inf propagate and compare as IEEE says.
@@ -263,3 +264,76 @@ def lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
                 Xr[row, w] = sr[w] * ivr[w] - si[w] * ivi[w]
                 Xi[row, w] = sr[w] * ivi[w] + si[w] * ivr[w]
     return 0
+
+
+# -- the scalar LU: one complex matrix, same ranking and reciprocal as the lanes' --------
+
+
+@inner
+def inv(z):
+    """``1 / z`` as ``conj(z) / |z|^2``, ``z`` scaled by ``|Re z| + |Im z|`` first:
+    ``|z|^2`` itself under- or overflows beyond ``|z|`` of about 1e-154 and 1e154."""
+    t = 1.0 / (abs(z.real) + abs(z.imag))
+    a = z.real * t
+    b = z.imag * t
+    d = t / (a * a + b * b)
+    return complex(a * d, -b * d)
+
+
+@inner
+def lu_factor(A, perm, m):
+    """LU with partial pivoting of ``A[:m, :m]`` in place (multipliers below the diagonal,
+    ``U`` on and above it; rows ranked by ``|re| + |im|``, as LAPACK's ``izamax``), the
+    row order into ``perm[:m]``; returns ``(min, max)`` of ``|U_jj|`` (their ratio is the
+    rcond's pivot ratio), ``min`` 0 where a pivot is exactly zero (singular: it stops
+    there; a NaN pivot does not stop it, as with LAPACK)."""
+    lo = np.inf
+    hi = 0.0
+    for i in range(m):
+        perm[i] = i
+    for j in range(m):
+        p = j
+        best = abs(A[j, j].real) + abs(A[j, j].imag)  # LAPACK's ranking: no squares
+        for i in range(j + 1, m):
+            a = abs(A[i, j].real) + abs(A[i, j].imag)
+            if a > best:
+                best = a
+                p = i
+        if best == 0.0:
+            return 0.0, hi
+        if p != j:
+            for c in range(m):
+                t = A[j, c]
+                A[j, c] = A[p, c]
+                A[p, c] = t
+            k = perm[j]
+            perm[j] = perm[p]
+            perm[p] = k
+        a = abs(A[j, j])  # a hypot: no square to under- or overflow
+        lo = min(lo, a)
+        hi = max(hi, a)
+        iv = inv(A[j, j])
+        for i in range(j + 1, m):
+            ell = A[i, j] * iv
+            A[i, j] = ell
+            if ell != 0:
+                for c in range(j + 1, m):
+                    A[i, c] -= ell * A[j, c]
+    return lo, hi
+
+
+@inner
+def lu_substitute(A, perm, B, X, m, nc):
+    """``X[:m, :nc] = A^-1 B[:m, :nc]`` from :func:`lu_factor`'s ``A`` and ``perm``
+    (``B`` is not written)."""
+    for c in range(nc):
+        for i in range(m):
+            s = B[perm[i], c]
+            for q in range(i):
+                s -= A[i, q] * X[q, c]
+            X[i, c] = s
+        for i in range(m - 1, -1, -1):
+            s = X[i, c]
+            for q in range(i + 1, m):
+                s -= A[i, q] * X[q, c]
+            X[i, c] = s * inv(A[i, i])

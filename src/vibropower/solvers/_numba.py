@@ -78,7 +78,9 @@ from ._lanes import (
     LANES,
     gather_rows,
     inner,
+    lu_factor,
     lu_solve,
+    lu_substitute,
     mat,
     prefetch_block,
     table,
@@ -97,76 +99,8 @@ _inner = inner
 
 
 @_inner
-def _inv(z):
-    """``1 / z`` as ``conj(z) / |z|^2``, ``z`` scaled by ``|Re z| + |Im z|`` first:
-    ``|z|^2`` itself under- or overflows beyond ``|z|`` of about 1e-154 and 1e154."""
-    t = 1.0 / (abs(z.real) + abs(z.imag))
-    a = z.real * t
-    b = z.imag * t
-    d = t / (a * a + b * b)
-    return complex(a * d, -b * d)
-
-
-@_inner
 def _abs2(z):
     return z.real * z.real + z.imag * z.imag
-
-
-@_inner
-def _pivot_ratio(A, m):
-    """``min |U_jj| / max |U_jj|`` of an LU factor held in ``A[:m, :m]``.
-
-    A cheap near-singularity flag that, unlike ``||b|| / (||A|| ||x||)``, does not miss a
-    singular but consistent system (``b`` in the range of ``A``: e.g. three collinear
-    points of a rigid body moving together), whose solution is finite but arbitrary.
-    """
-    lo = np.inf
-    hi = 0.0
-    for j in range(m):
-        a = abs(A[j, j])  # a hypot: no square to under- or overflow
-        lo = min(lo, a)
-        hi = max(hi, a)
-    return lo / hi if hi > 0 else 1.0
-
-
-@_inner
-def _lu_solve(A, B, m, nc, X):
-    """Solve ``A[:m, :m] X = B[:m, :nc]`` in place (A, B overwritten); False if singular."""
-    for j in range(m):
-        p = j
-        best = abs(A[j, j].real) + abs(A[j, j].imag)  # LAPACK's ranking: no squares
-        for i in range(j + 1, m):
-            a = abs(A[i, j].real) + abs(A[i, j].imag)
-            if a > best:
-                best = a
-                p = i
-        if best == 0.0:
-            return False
-        if p != j:
-            for c in range(j, m):
-                t = A[j, c]
-                A[j, c] = A[p, c]
-                A[p, c] = t
-            for c in range(nc):
-                t = B[j, c]
-                B[j, c] = B[p, c]
-                B[p, c] = t
-        inv = _inv(A[j, j])
-        for i in range(j + 1, m):
-            ell = A[i, j] * inv
-            if ell != 0:
-                for c in range(j + 1, m):
-                    A[i, c] -= ell * A[j, c]
-                for c in range(nc):
-                    B[i, c] -= ell * B[j, c]
-    for i in range(m - 1, -1, -1):
-        inv = _inv(A[i, i])
-        for c in range(nc):
-            s = B[i, c]
-            for q in range(i + 1, m):
-                s -= A[i, q] * X[q, c]
-            X[i, c] = s * inv
-    return True
 
 
 #: Blocks up to this size get the pivot-ratio rcond alone, as on the numpy path
@@ -339,7 +273,8 @@ def _scratch(r: np.ndarray, dmax: int) -> tuple:
           e(rows, W), e(rows, W), e(rows, W), e(rows, W),  # F, V
           e(5, W))
     f1 = (e(rmax), e(rmax), *(e(W) for _ in range(13)))
-    i1 = (off, xoff, np.empty(W, np.int64), np.empty(W, np.int64))
+    i1 = (off, xoff, np.empty(W, np.int64), np.empty(W, np.int64),
+          np.empty(rmax, np.int64))  # the start solve's row permutation
     c2 = tuple(np.empty((rmax, c), np.complex128) for c in (rmax, 2, 2))  # the start solve
     return f3, f2, f1, i1, c2, np.empty(rmax, np.complex128)
 
@@ -526,8 +461,8 @@ def _start_given(start, fw, r0, Fr, Fi):
 
 
 @_phase
-def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, Fr, Fi,
-                  rcw):
+def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, perm, want_rc,
+                  Fr, Fi, rcw):
     """``F_1`` from ``M_1e F_1 = V_1 - u_1`` per lane (scalar: once per block), for a
     prescribed ``V_1``.  False if ``M_1e`` is exactly singular on some lane."""
     for w in range(LANES):
@@ -546,8 +481,10 @@ def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, 
             B1[i, 1] = complex(pr_[i], pi_[i])
             b2 += _abs2(b)
         probe = want_rc and r0 > PROBE_R
-        if not _lu_solve(A1, B1, r0, 2 if probe else 1, X1):
+        lo, hi = lu_factor(A1, perm, r0)
+        if lo == 0.0:
             return False
+        lu_substitute(A1, perm, B1, X1, r0, 2 if probe else 1)
         x2 = 0.0
         for i in range(r0):
             Fr[i, w] = X1[i, 0].real
@@ -555,7 +492,8 @@ def _start_forces(start, fw, r0, Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, want_rc, 
             x2 += _abs2(X1[i, 0])
         if want_rc:
             # the pivot ratio first: a NaN norm ratio (beyond ~1e+-154) drops out
-            val = min(_pivot_ratio(A1, r0), np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)))
+            ratio = lo / hi if hi > 0 else 1.0
+            val = min(ratio, np.sqrt(b2) / (np.sqrt(a2) * np.sqrt(x2)))
             if probe:
                 p2 = 0.0
                 xp2 = 0.0
@@ -864,7 +802,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
     Yr, Yi, Ar, Ai, Br, Bi, Mr, Mi = f3
     Zr, Zi, Xr, Xi, Pr, Pi, ur, ui, Fr, Fi, Vr, Vi, T = f2
     pr_, pi_, plo, phi, nA, nM, nB, nX, nv, ratio, sr, si, tr, ti, rcw = f1
-    off, xoff, piv, fw = i1
+    off, xoff, piv, fw, perm = i1
     A1, B1, X1 = c2
     for i in range(pr_.shape[0]):  # the probe of _linalg._probe: general position, fixed
         pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
@@ -995,7 +933,7 @@ def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, wa
         # -- F_1 and the forward sweep ----------------------------------------------------
         if solve_start is None or not solve_start:  # F_1 prescribed (None: no solve)
             _start_given(start, fw, r[0], Fr, Fi)
-        elif not _start_forces(start, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1,
+        elif not _start_forces(start, fw, r[0], Mr, Mi, ur, ui, pr_, pi_, A1, B1, X1, perm,
                                want_rc, Fr, Fi, rcw):
             _fp_mode(csr)
             err[0] = n

@@ -20,7 +20,9 @@ from ._lanes import (
     LANES,
     NO_WRAPPER,
     gather_rows,
+    lu_factor,
     lu_solve,
+    lu_substitute,
     mat,
     prefetch_block,
     table,
@@ -48,64 +50,6 @@ def is_cached() -> bool | None:
 
 
 @njit(cache=True)
-def _factor(lu, perm, r):
-    """In-place LU with partial pivoting (|re| + |im| ranking); returns min, max |pivot|."""
-    pmin, pmax = np.inf, 0.0
-    for j in range(r):
-        best, p = -1.0, j
-        for i in range(j, r):
-            a = abs(lu[i, j].real) + abs(lu[i, j].imag)
-            if a > best:
-                best, p = a, i
-        if p != j:
-            for c in range(r):
-                t = lu[j, c]
-                lu[j, c] = lu[p, c]
-                lu[p, c] = t
-            t2 = perm[j]
-            perm[j] = perm[p]
-            perm[p] = t2
-        d = lu[j, j]
-        a = abs(d)
-        pmin = min(pmin, a)
-        pmax = max(pmax, a)
-        if a == 0.0:
-            return 0.0, pmax
-        inv = 1.0 / d
-        for i in range(j + 1, r):
-            lu[i, j] *= inv
-            li = lu[i, j]
-            for c in range(j + 1, r):
-                lu[i, c] -= li * lu[j, c]
-    return pmin, pmax
-
-
-@njit(cache=True)
-def _substitute(lu, perm, rhs, out, r):
-    """``out = A^-1 rhs`` from the factors (``rhs``, ``out``: length r)."""
-    for i in range(r):
-        out[i] = rhs[perm[i]]
-    for i in range(r):
-        acc = out[i]
-        for c in range(i):
-            acc -= lu[i, c] * out[c]
-        out[i] = acc
-    for i in range(r - 1, -1, -1):
-        acc = out[i]
-        for c in range(i + 1, r):
-            acc -= lu[i, c] * out[c]
-        out[i] = acc / lu[i, i]
-
-
-@njit(cache=True)
-def _norm2(v):
-    s = 0.0
-    for x in v:
-        s += x.real * x.real + x.imag * x.imag
-    return s
-
-
-@njit(cache=True)
 def schur_batch(A, B, C, extra, probe):
     """``X = A^-1 B``, ``P = C X`` and rcond per frequency; ``ok`` False if singular.
 
@@ -126,33 +70,40 @@ def schur_batch(A, B, C, extra, probe):
     rc = np.ones(nf)
     lu = np.empty((r, r), dtype=np.complex128)
     perm = np.empty(r, dtype=np.int64)
-    col = np.empty(r, dtype=np.complex128)
-    out = np.empty(r, dtype=np.complex128)
-    pn = _norm2(probe)
+    rhs = np.empty((r, m + 1), dtype=np.complex128)  # B and the probe
+    out = np.empty((r, m + 1), dtype=np.complex128)
+    pn = 0.0
+    for i in range(r):
+        pn += probe[i].real * probe[i].real + probe[i].imag * probe[i].imag
+        rhs[i, m] = probe[i]
     for f in range(nf):
         na = 0.0
         for i in range(r):
-            perm[i] = i
             for c in range(r):
                 v = A[f, i, c]
                 lu[i, c] = v
                 na += v.real * v.real + v.imag * v.imag
-        pmin, pmax = _factor(lu, perm, r)
+            for k in range(m):
+                rhs[i, k] = B[f, i, k]
+        pmin, pmax = lu_factor(lu, perm, r)  # the lane library's scalar LU
         if pmin == 0.0:
             return X, P, rc, False
+        lu_substitute(lu, perm, rhs, out, r, m + 1)
         scale = np.sqrt(na) + extra[f]
         nb, nx = 0.0, 0.0
         for k in range(m):
+            sb, sx = 0.0, 0.0
             for i in range(r):
-                col[i] = B[f, i, k]
-            _substitute(lu, perm, col, out, r)
-            for i in range(r):
-                X[f, i, k] = out[i]
-            nb += _norm2(col)
-            nx += _norm2(out)
-        _substitute(lu, perm, probe, out, r)
+                z, x = rhs[i, k], out[i, k]
+                X[f, i, k] = x
+                sb += z.real * z.real + z.imag * z.imag
+                sx += x.real * x.real + x.imag * x.imag
+            nb += sb
+            nx += sx
         est = pmin / pmax
-        xp = _norm2(out)
+        xp = 0.0
+        for i in range(r):
+            xp += out[i, m].real * out[i, m].real + out[i, m].imag * out[i, m].imag
         if xp > 0.0:
             est = min(est, np.sqrt(pn / xp) / np.sqrt(na))
         if nx > 0.0 and nb > 0.0:
