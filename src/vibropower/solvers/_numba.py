@@ -65,6 +65,7 @@ would.  A NaN pivot does not stop it (the result is NaN there, as with LAPACK).
 from __future__ import annotations
 
 import platform
+from typing import NamedTuple
 
 import numpy as np
 from llvmlite import ir
@@ -113,6 +114,63 @@ PROBE_R = 2
 #: 8.5-9.1 for the common specialisation (F_1 and V_(n+1) given, no shunts), 11.7-12.8
 #: for the one with every step; the first-use message quotes it.
 COMPILE_SECONDS = (9, 13)
+
+
+class ChainData(NamedTuple):
+    """What :func:`_emm_lanes` reads: the distinct matrices as :func:`._lanes.table`'s
+    address table, per link its ``kind`` (0 mobility, 1 series, 2 shunt) and its
+    matrix's row ``idx`` of ``mats``, the interface sizes ``r`` (n+1) and the chunk's
+    boundary values ``start`` and ``end`` (frequency-first)."""
+
+    mats: np.ndarray
+    kind: np.ndarray
+    idx: np.ndarray
+    r: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+
+
+class ChainOptions(NamedTuple):
+    """The kernel's run-time switches: ``track`` (the end values are not all zero),
+    ``want_rc``, ``robust`` (the velocity's cancellation guard) and its threshold
+    ``cancel``, ``want_own`` (the audit's terms)."""
+
+    track: bool
+    want_rc: bool
+    robust: bool
+    cancel: float
+    want_own: bool
+
+
+class ChainOut(NamedTuple):
+    """What :func:`_emm_lanes` writes: forces and velocities (frequency-first, every
+    interface's columns), rcond, the audit's terms ``Sz, Dq`` (n, nf) and ``If2, Iv2,
+    Ip`` (n+1, nf), and for a backward-only call ``M_e`` and ``u`` at interface 1
+    (each empty where not wanted)."""
+
+    Fout: np.ndarray
+    Vout: np.ndarray
+    rc: np.ndarray
+    Sz: np.ndarray
+    Dq: np.ndarray
+    If2: np.ndarray
+    Iv2: np.ndarray
+    Ip: np.ndarray
+    Meo: np.ndarray
+    uo: np.ndarray
+
+
+class LaneScratch(NamedTuple):
+    """One range's lane scratch, grouped by numba type (:func:`_scratch`): 3-d and 2-d
+    float lanes, 1-d floats, int offsets, the start solve's complex blocks and one
+    complex row."""
+
+    f3: tuple
+    f2: tuple
+    f1: tuple
+    i1: tuple
+    c2: tuple
+    t1: np.ndarray
 
 
 def variant(links, start_kind: str, end_kind: str) -> tuple[bool, bool, bool]:
@@ -207,22 +265,22 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
         raise ValueError(f"kernel specialisation {which} cannot run {need}")
     solve_start = (start_kind != "force") if which[0] else None
     end_force = (end_kind == "force") if which[1] else None
-    mats = table(keep)
-    args = (mats, kind, idx, r, start, end, solve_start, end_force,
-            track, bool(rcond), bool(robust), float(cancel), Fout, Vout, rc)
+    data = ChainData(table(keep), kind, idx, r, start, end)
+    opts = ChainOptions(track, bool(rcond), bool(robust), float(cancel), bool(own))
     shape = (n, nf) if own else (0, 0)
     Sz = np.full(shape, np.nan)
     Dq = np.full(shape, np.nan)
     shape = (n + 1, nf) if own else (0, 0)
     If2, Iv2, Ip = np.empty(shape), np.empty(shape), np.empty(shape)
     shunts = True if which[2] else None
-    tail = (bool(own), Sz, Dq, If2, Iv2, Ip, shunts, Meo, uo)
+    out = ChainOut(Fout, Vout, rc, Sz, Dq, If2, Iv2, Ip, Meo, uo)
     # the first call in a process compiles (or loads) the kernel: on this thread alone
     ranges = split(nf, workers if _emm_lanes.signatures else 1,
                    MIN_BLOCKS if min_blocks is None else min_blocks)
     errs = np.full(len(ranges), -1, np.int64)
     dmax = max([1] + [m.shape[1] for m in keep])
-    run_all(_emm_lanes, [((*args, errs[i:i + 1], lo, hi, *tail, *_scratch(r, dmax)), {})
+    run_all(_emm_lanes, [((data, opts, out, solve_start, end_force, shunts, errs[i:i + 1],
+                           lo, hi, _scratch(r, dmax)), {})
                          for i, (lo, hi) in enumerate(ranges)])
     bad = errs[errs >= 0]  # the first range's error: the one a serial run stops at
     if bad.size:
@@ -245,7 +303,7 @@ def emm_numba(links, sizes, start_kind, start, end_kind, end, sl, rcond, robust,
     return F, V, extra
 
 
-def _scratch(r: np.ndarray, dmax: int) -> tuple:
+def _scratch(r: np.ndarray, dmax: int) -> LaneScratch:
     """One range's lane scratch for :func:`_emm_lanes`, by type (each tuple one numba
     type): allocated here, not in the kernel, whose every ``np.empty`` and ``np.zeros``
     of another shape or dtype was one more compiled function (0.9 s of a first use)."""
@@ -276,7 +334,7 @@ def _scratch(r: np.ndarray, dmax: int) -> tuple:
     i1 = (off, xoff, np.empty(W, np.int64), np.empty(W, np.int64),
           np.empty(rmax, np.int64))  # the start solve's row permutation
     c2 = tuple(np.empty((rmax, c), np.complex128) for c in (rmax, 2, 2))  # the start solve
-    return f3, f2, f1, i1, c2, np.empty(rmax, np.complex128)
+    return LaneScratch(f3, f2, f1, i1, c2, np.empty(rmax, np.complex128))
 
 
 #: Fewest lane blocks per worker: below this a thread's start-up and the per-call set-up
@@ -781,21 +839,28 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)
-def _emm_lanes(mats, kind, idx, r, start, end, solve_start, end_force, track, want_rc,
-               robust, cancel, Fout, Vout, rc, err, f_lo, f_hi, want_own, Sz, Dq, If2,
-               Iv2, Ip, shunts, Meo, uo, f3, f2, f1, i1, c2, t1):
+def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi, scratch):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start
-    solve, the forward sweep, the velocity recovery and the write-out.
+    solve, the forward sweep, the velocity recovery and the write-out; reads
+    :class:`ChainData` and :class:`ChainOptions`, writes :class:`ChainOut` (typed
+    records: one numba type each, where 33 positional arguments were).
 
-    Only frequencies ``f_lo:f_hi`` are solved (``f_lo`` a multiple of ``LANES``, so every
-    frequency sits on the lane it would have in one call: the results are bit-identical
-    however the range is split).  The GIL is released, and every scratch array is the
-    range's own (``f3 .. t1``, from :func:`_scratch`): threads run disjoint ranges in
-    parallel (:func:`emm_numba`'s ``workers``).  With
+    ``solve_start``, ``end_force`` and ``shunts`` stay arguments of their own: None
+    where a chain does not need the step, which numba prunes before typing only for an
+    argument (the module docstring's compile time).  Only frequencies ``f_lo:f_hi`` are
+    solved (``f_lo`` a multiple of ``LANES``, so every frequency sits on the lane it
+    would have in one call: the results are bit-identical however the range is split),
+    an exactly singular step's index into ``err[0]``.  The GIL is released, and every
+    scratch array is the range's own (:class:`LaneScratch`, from :func:`_scratch`):
+    threads run disjoint ranges in parallel (:func:`emm_numba`'s ``workers``).  With
     ``want_own`` the audit's terms of every mobility step go to ``Sz, Dq[k, f]``
     (:func:`_own_terms`) and of every interface to ``If2, Iv2, Ip[k, f]``
     (:func:`_interface_terms`)."""
+    mats, kind, idx, r, start, end = data
+    track, want_rc, robust, cancel, want_own = opts
+    Fout, Vout, rc, Sz, Dq, If2, Iv2, Ip, Meo, uo = out
+    f3, f2, f1, i1, c2, t1 = scratch
     W = LANES
     nf = f_hi
     n = kind.shape[0]
