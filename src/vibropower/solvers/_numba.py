@@ -873,6 +873,8 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
         pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
         pi_[i] = np.sin(1.7 * (i + 1) + 0.3)
     total = off[n + 1]
+    pd = PREFETCH_D + n - n  # int64, not Literal[16]: the tree's specialisation of
+    # prefetch_block, one compiled for both kernels (as _lanes.pivot's j - j)
     csr = _fp_mode(-1)  # subnormals flushed to zero (module docstring); restored on return
     _fp_mode(csr | FTZ_DAZ)
     last = n - 1
@@ -890,7 +892,7 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
             ro = r[k + 1]
             if k > 0:  # the next step's block, while this one computes
                 Yn = mat(mats, idx[k - 1])
-                prefetch_block(Yn, f0, Yn.shape[1], PREFETCH_D)
+                prefetch_block(Yn, f0, Yn.shape[1], pd)
             if kind[k] == 1:  # series: M_e <- C + M_e
                 for i in range(ri):
                     for j in range(ri):
@@ -1015,10 +1017,10 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
             o, o1 = off[k], off[k + 1]
             if k > 0:
                 Yn = mat(mats, idx[k - 1])
-                prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1], PREFETCH_D)
+                prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1], pd)
             elif f0 + W < nf and first >= 0:  # the next block's first step
                 Yn = mat(mats, idx[first])
-                prefetch_block(Yn, f0 + W, Yn.shape[1], PREFETCH_D)
+                prefetch_block(Yn, f0 + W, Yn.shape[1], pd)
             if kind[k] == 2:  # shunt: V_k = -V_(k+1)
                 for i in range(ri):
                     for w in range(W):

@@ -165,7 +165,8 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
         for w in range(W):
             Br[i, m, w] = pr[i]
             Bi[i, m, w] = pi[i]
-    if lu_solve(Ar, Ai, Br, Bi, r, m + 1, Xr, Xi, 0, st, piv, T, pmin, pmax):
+    base = r - r  # int64 as the chain's (not Literal[0]: one specialisation of the LU)
+    if lu_solve(Ar, Ai, Br, Bi, r, m + 1, Xr, Xi, base, st, piv, T, pmin, pmax):
         return False
     nx = T[0]  # |X|^2 (the LU's scratch, free now)
     for w in range(W):
