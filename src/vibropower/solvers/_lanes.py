@@ -7,9 +7,11 @@ frequency lane, so each complex operation is a short loop over the lanes that th
 vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobility,
 frequency-first ``(nf, d, d)``, is read through an address table (:func:`table`,
 :func:`mat`), prefetched a block ahead (:func:`prefetch_block`) and gathered into that
-layout (:func:`gather_rows`); :func:`lu_solve` is both kernels' lane LU (with
-:func:`pivot`'s partial pivoting), :func:`lu_factor` and :func:`lu_substitute` their one
-scalar LU (the chain's start solve, the tree's :func:`._numba_small.schur_batch`).
+layout (:func:`gather_rows`); :func:`pivot` is the partial pivoting of both kernels' lane
+LUs (:func:`lu_solve`, the chain's; the tree's keeps its own elimination, for compile
+time: :func:`._numba_small._solve_lanes`), :func:`lu_factor` and :func:`lu_substitute`
+their one scalar LU (the chain's start solve, the tree's
+:func:`._numba_small.schur_batch`).
 
 Numba's on-disk cache keys a kernel by its own source file only: an edit here does not
 invalidate the cached kernels that inline these helpers.  Clear the cache (``__pycache__``
@@ -170,7 +172,7 @@ def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
     first such, as LAPACK's ``izamax``), ``best[w]`` that magnitude, and rows ``j`` and
     ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns ``:nc``) are swapped on the
     lanes that pivot, as selects (only rows that some lane pivots on): the partial
-    pivoting of :func:`lu_solve`."""
+    pivoting of both kernels' lane LUs."""
     for w in range(LANES):
         piv[w] = j
         best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
@@ -206,9 +208,10 @@ def lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     pivot ratio of both kernels' rcond).  Returns the number of exactly zero pivots
     (0: solved).  ``piv`` (int) and ``T`` (its first 5 rows) are lane scratch.
 
-    The one lane LU of both kernels: the chain's steps and shunts write ``X`` straight
-    into their ``[G_k | h_k]`` rows (``base``, ``st``), the tree's into a block
-    (``base = 0``); the tree solves its rcond probe as one more column of ``B``."""
+    The chain kernel's steps and shunts write ``X`` straight into their ``[G_k | h_k]``
+    rows (``base``, ``st``).  The tree kernel's :func:`._numba_small._solve_lanes` runs
+    the same arithmetic inline (on top of this, one more function level cost it 2-4 s
+    of its first compile)."""
     W = LANES
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0

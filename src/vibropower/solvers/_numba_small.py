@@ -21,9 +21,9 @@ from ._lanes import (
     NO_WRAPPER,
     gather_rows,
     lu_factor,
-    lu_solve,
     lu_substitute,
     mat,
+    pivot,
     prefetch_block,
     table,
 )
@@ -121,7 +121,7 @@ def schur_batch(A, B, C, extra, probe):
 
 # -- the whole tree recursion of mobility parts ---------------------------------------
 # Parts outside, a block of LANES frequencies inside, on the chain kernel's lane library
-# (:mod:`._lanes`: its layout, gather, prefetch and LU): every quantity of a block
+# (:mod:`._lanes`: its layout, gather, prefetch and pivoting): every quantity of a block
 # is held as real and imaginary scratch whose last, contiguous axis is the frequency
 # lane.  A part's mobility is gathered into that layout once per sweep; padded lanes of the last
 # block repeat its last frequency (so no lane sees a spurious zero pivot).
@@ -139,21 +139,29 @@ _tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as 
 
 @_inl
 def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
-    """``X = A^-1 B`` (``r x r``, ``r x m``) on every lane by the lane library's LU
-    (:func:`._lanes.lu_solve`), lowering ``rcb`` to the estimate of :func:`schur_batch`
-    (pivot ratio, probe ``pr + i pi``, ``||B|| / ((||A|| + ex) ||X||)``); False if one
-    lane's ``A`` is exactly singular.  ``A`` and ``B`` are overwritten (``B``'s column
-    ``m`` holds the probe); ``X``: rows of ``X.shape[0] // r_max`` columns (the kernel's
-    ``(rb, rb + 2)`` block, flat); ``T``: lane scratch (10 rows, the LU's first 5)."""
+    """``X = A^-1 B`` (``r x r``, ``r x m``) on every lane, lowering ``rcb`` to the
+    estimate of :func:`schur_batch` (pivot ratio, probe ``pr + i pi``, ``||B|| / ((||A||
+    + ex) ||X||)``); False if one lane's ``A`` is exactly singular.  ``A`` and ``B`` are
+    overwritten (``B``'s column ``m`` holds the probe); ``T``: lane scratch (8 rows).
+
+    The pivoting is the lane library's (:func:`._lanes.pivot`); the elimination is this
+    kernel's own, the same arithmetic as :func:`._lanes.lu_solve` (the chain's), which
+    it is not built on: called from here, ``lu_solve`` is one more function level that
+    LLVM optimises on its own and again inlined (measured: this function's compile 1.6
+    -> 3.4-3.7 s, the tree kernel's first use 2-4 s slower, at the same speed and
+    results within 8e-16 of these).  It keeps its multipliers in ``A``'s lower part and
+    ``1 / U_jj`` on its diagonal (the chain's recomputes ``1 / U_jj`` and keeps ``U`` for
+    its probe)."""
     W = LANES
-    st = Xr.shape[0] // Ar.shape[0]
-    na, nb, pmin, pmax, xp = T[5], T[6], T[7], T[8], T[9]
+    na, nb, best, ivr, ivi, pmin, pmax, xp = T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7]
     pn = 0.0
     for i in range(r):
         pn += pr[i] * pr[i] + pi[i] * pi[i]
     for w in range(W):
         na[w] = 0.0
         nb[w] = 0.0
+        pmin[w] = np.inf
+        pmax[w] = 0.0
         xp[w] = 0.0
     for i in range(r):
         for c in range(r):
@@ -165,26 +173,65 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
         for w in range(W):
             Br[i, m, w] = pr[i]
             Bi[i, m, w] = pi[i]
-    base = r - r  # int64 as the chain's (not Literal[0]: one specialisation of the LU)
-    if lu_solve(Ar, Ai, Br, Bi, r, m + 1, Xr, Xi, base, st, piv, T, pmin, pmax):
-        return False
-    nx = T[0]  # |X|^2 (the LU's scratch, free now)
+    for j in range(r):  # LU with the lane library's partial pivoting
+        pivot(Ar, Ai, Br, Bi, j, r, m + 1, piv, best)  # its zero count: below
+        zero = 0
+        for w in range(W):  # 1 / U_jj, scaled by |re| + |im| first (no square of it
+            # to under- or overflow, however small or large the matrix)
+            t = 1.0 / best[w]
+            dr, di = Ar[j, j, w] * t, Ai[j, j, w] * t
+            d2 = dr * dr + di * di  # in [1/2, 1]
+            a = best[w] * np.sqrt(d2)
+            zero += best[w] == 0.0  # (a is NaN there)
+            pmin[w] = min(pmin[w], a)
+            pmax[w] = max(pmax[w], a)
+            q = t / d2
+            ivr[w] = dr * q
+            ivi[w] = -di * q
+        if zero:
+            return False
+        for i in range(j + 1, r):
+            for w in range(W):  # the multiplier, kept in A's lower part
+                xr, xi = Ar[i, j, w], Ai[i, j, w]
+                Ar[i, j, w] = xr * ivr[w] - xi * ivi[w]
+                Ai[i, j, w] = xr * ivi[w] + xi * ivr[w]
+            for c in range(j + 1, r):
+                for w in range(W):
+                    sr, si = Ar[i, j, w], Ai[i, j, w]
+                    Ar[i, c, w] -= sr * Ar[j, c, w] - si * Ai[j, c, w]
+                    Ai[i, c, w] -= sr * Ai[j, c, w] + si * Ar[j, c, w]
+            for c in range(m + 1):
+                for w in range(W):
+                    sr, si = Ar[i, j, w], Ai[i, j, w]
+                    Br[i, c, w] -= sr * Br[j, c, w] - si * Bi[j, c, w]
+                    Bi[i, c, w] -= sr * Bi[j, c, w] + si * Br[j, c, w]
+        for w in range(W):  # 1 / U_jj, for the back substitution
+            Ar[j, j, w] = ivr[w]
+            Ai[j, j, w] = ivi[w]
+    for i in range(r - 1, -1, -1):  # back substitution, the probe as column m
+        for c in range(m + 1):
+            for q in range(i + 1, r):
+                for w in range(W):
+                    Br[i, c, w] -= Ar[i, q, w] * Xr[q, c, w] - Ai[i, q, w] * Xi[q, c, w]
+                    Bi[i, c, w] -= Ar[i, q, w] * Xi[q, c, w] + Ai[i, q, w] * Xr[q, c, w]
+            for w in range(W):
+                sr, si = Br[i, c, w], Bi[i, c, w]
+                Xr[i, c, w] = sr * Ar[i, i, w] - si * Ai[i, i, w]
+                Xi[i, c, w] = sr * Ai[i, i, w] + si * Ar[i, i, w]
     for w in range(W):
-        nx[w] = 0.0
+        best[w] = 0.0  # now |X|^2
     for i in range(r):
         for c in range(m):
-            o = i * st + c
             for w in range(W):
-                nx[w] += Xr[o, w] * Xr[o, w] + Xi[o, w] * Xi[o, w]
-        o = i * st + m
+                best[w] += Xr[i, c, w] * Xr[i, c, w] + Xi[i, c, w] * Xi[i, c, w]
         for w in range(W):
-            xp[w] += Xr[o, w] * Xr[o, w] + Xi[o, w] * Xi[o, w]
+            xp[w] += Xr[i, m, w] * Xr[i, m, w] + Xi[i, m, w] * Xi[i, m, w]
     for w in range(W):
         est = pmin[w] / pmax[w]
         if xp[w] > 0.0:
             est = min(est, np.sqrt(pn / xp[w]) / np.sqrt(na[w]))
-        if nx[w] > 0.0 and nb[w] > 0.0:
-            est = min(est, np.sqrt(nb[w] / nx[w]) / (np.sqrt(na[w]) + ex[w]))
+        if best[w] > 0.0 and nb[w] > 0.0:
+            est = min(est, np.sqrt(nb[w] / best[w]) / (np.sqrt(na[w]) + ex[w]))
         rcb[w] = min(rcb[w], min(est, 1.0))
     return True
 
@@ -291,10 +338,8 @@ def tree_batch(data, index, offsets, out):
     Ai = np.empty((rb, rb, W))
     Br = np.empty((rb, rb + 2, W))
     Bi = np.empty((rb, rb + 2, W))
-    X2r = np.empty((rb * (rb + 2), W))  # X of the lane LU, rows of rb + 2 (flat) ...
-    X2i = np.empty((rb * (rb + 2), W))
-    Xr = X2r.reshape((rb, rb + 2, W))  # ... read as a block
-    Xi = X2i.reshape((rb, rb + 2, W))
+    Xr = np.empty((rb, rb + 2, W))
+    Xi = np.empty((rb, rb + 2, W))
     Yr = np.empty((d, d, W))
     Yi = np.empty((d, d, W))
     Fr = np.empty((d, W))
@@ -305,7 +350,7 @@ def tree_batch(data, index, offsets, out):
     ti = np.empty((rb, W))
     xr = np.empty((rb, W))
     xi = np.empty((rb, W))
-    T = np.empty((10, W))
+    T = np.empty((8, W))
     ex = np.empty(W)
     rcb = np.empty(W)
     ab = np.empty(W)
@@ -360,7 +405,7 @@ def tree_batch(data, index, offsets, out):
                             Bi[a, r, w] = Si[ga + a, w] - Si[ub + a, w]
                     for w in range(W):
                         ex[w] = np.sqrt(ex[w])
-                    if not _solve_lanes(Ar, Ai, Br, Bi, X2r, X2i, ex, pr[r], pi[r], rcb, r,
+                    if not _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr[r], pi[r], rcb, r,
                                         r + 1, T, piv):
                         err[0] = 1
                         err[1] = j
@@ -485,7 +530,7 @@ def tree_batch(data, index, offsets, out):
                     Bi[m, ni, w] += z.imag
             for w in range(W):
                 ex[w] = np.sqrt(ex[w])  # the root's Y_LL + Y_c cancels too
-            if not _solve_lanes(Ar, Ai, Br, Bi, X2r, X2i, ex, pr[nL], pi[nL], rcb, nL,
+            if not _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr[nL], pi[nL], rcb, nL,
                                 ni + 1, T, piv):
                 err[0] = 2
                 err[1] = p
