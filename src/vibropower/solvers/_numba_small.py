@@ -10,7 +10,7 @@ Imported only when used (numba, ``vibropower[fast]``).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -29,8 +29,7 @@ from ._lanes import (
 )
 
 #: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's)
-__all__ = ["schur_batch", "tree_batch", "TreeData", "TreeIndex", "TreeScratch", "TreeOut",
-           "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
+__all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
 
 #: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (to
 #: the first result of a fresh process, ``benchmarks/bench_compile.py``: 10.5-13.5 on this
@@ -236,95 +235,30 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
     return True
 
 
-class TreeData(NamedTuple):
-    """What :func:`tree_batch` reads of one frequency range: ``mats``, the distinct
-    mobilities as :func:`._lanes.table`'s address table (part ``p``'s at row
-    ``midx[p]``), the external forces ``EXT`` and prescribed velocities ``V0`` (columns
-    per frequency), and ``probes[r, :r]``, the rcond probe of each block size ``r``."""
-
-    mats: np.ndarray
-    midx: np.ndarray
-    EXT: np.ndarray
-    V0: np.ndarray
-    probes: np.ndarray
-
-
-class TreeIndex(NamedTuple):
-    """The tree's topology as flat int64 index arrays (one per topology, :mod:`.tree`'s
-    plan).  ``post``: parts leaves first (its reverse is the pre-order of the forward
-    sweep), ``moff[p]`` part ``p``'s first DOF.  Per part ``p`` its local
-    parent-interface DOFs ``iidx[iptr[p]:iptr[p+1]]``, loaded DOFs ``Lidx[..]``
-    (child-interface blocks ``bif``/``bstart`` from ``bptr`` first, then ``npres[p]``
-    prescribed ones) and forced ones ``eidx[..]``; per interface ``j`` its size
-    ``rif[j]``, children ``cidx[cptr[j]:cptr[j+1]]`` with their local DOFs at
-    ``clocal[clp[..]]``, the parent's at ``plocal[plp[j]]``, its external forces
-    ``EXT[:, extoff[j]:]`` where ``hasext[j]``; ``v0c[g]``: DOF ``g``'s column of ``V0``."""
-
-    post: np.ndarray
-    moff: np.ndarray
-    iptr: np.ndarray
-    iidx: np.ndarray
-    Lptr: np.ndarray
-    Lidx: np.ndarray
-    eptr: np.ndarray
-    eidx: np.ndarray
-    npres: np.ndarray
-    bptr: np.ndarray
-    bif: np.ndarray
-    bstart: np.ndarray
-    rif: np.ndarray
-    cptr: np.ndarray
-    cidx: np.ndarray
-    clp: np.ndarray
-    clocal: np.ndarray
-    plp: np.ndarray
-    plocal: np.ndarray
-    extoff: np.ndarray
-    hasext: np.ndarray
-    v0c: np.ndarray
-
-
-class TreeScratch(NamedTuple):
-    """Offsets into the scratch of one lane (``stotal`` entries): per part its
-    equivalent ``M_e``, ``u`` and its ``X``, per interface its ``Y_c``, ``g`` and fold
-    records; ``rmax``, the largest block."""
-
-    sMe: np.ndarray  # noqa: N815 - the kernel's names (M_e, X, Y_c)
-    su: np.ndarray
-    sX: np.ndarray  # noqa: N815
-    sYc: np.ndarray  # noqa: N815
-    sg: np.ndarray
-    srec: np.ndarray
-    stotal: int
-    rmax: int
-
-
-class TreeOut(NamedTuple):
-    """What :func:`tree_batch` writes: ``F`` (known forces given on entry), ``V``, ``rc``
-    (worst estimate per frequency), ``absorbed`` = ``1/2 Re(f^H Y f)`` per part (the
-    audit's own-matrix power, from the final forces) and ``err = [kind, index]`` on an
-    exactly singular step (kind 1: the combination at interface index, 2: the
-    condensation of part index)."""
-
-    F: np.ndarray
-    V: np.ndarray
-    rc: np.ndarray
-    absorbed: np.ndarray
-    err: np.ndarray
-
-
+# tree_batch keeps its 40 positional arguments: as typed records (four NamedTuples, 22
+# index arrays in one) its first compile measured 0.7-1.8 s slower (clean cache,
+# interleaved, same results); the chain kernel's records cost nothing measurable
 @_tj
-def tree_batch(data, index, offsets, out):
-    """The tree recursion of :mod:`.tree` for parts that are all mobilities, on the
-    records :class:`TreeData`, :class:`TreeIndex`, :class:`TreeScratch` and
-    :class:`TreeOut` (typed tuples: one numba type each, where 40 positional arguments
-    were).
+def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres,
+               bptr, bif, bstart, rif, cptr, cidx, clp, clocal, plp, plocal,
+               extoff, hasext, EXT, v0c, V0, sMe, su, sX, sYc, sg, srec, stotal,
+               probes, rmax, F, V, rc, absorbed, err):
+    """The tree recursion of :mod:`.tree` for parts that are all mobilities.
+
+    ``mats``: the distinct mobilities as :func:`._lanes.table`'s address table, part
+    ``p``'s at row ``midx[p]``.  ``post``: parts leaves first (its reverse is the pre-order
+    of the forward sweep).  Per part ``p`` its local parent-interface DOFs
+    ``iidx[iptr[p]:iptr[p+1]]``, loaded DOFs ``Lidx[..]`` (child-interface blocks
+    ``bif``/``bstart`` first, then ``npres[p]`` prescribed ones) and forced ones
+    ``eidx[..]``; per interface ``j`` its size ``rif[j]``, children
+    ``cidx[cptr[j]:cptr[j+1]]`` with their local DOFs at ``clocal[clp[..]]``, the parent's
+    at ``plocal[plp[j]]``, its external forces ``EXT[:, extoff[j]:]``.  ``s*``: offsets into
+    the scratch of one lane (``stotal`` entries).  Writes ``F`` (known forces given on
+    entry), ``V``, ``rc`` (worst estimate per frequency) and ``absorbed`` = ``1/2 Re(f^H Y
+    f)`` per part (the audit's own-matrix power, from the final forces); ``err = [kind,
+    index]`` on an exactly singular step (kind 1: the combination at interface index, 2: the
+    condensation of part index).
     """
-    mats, midx, EXT, V0, probes = data
-    (post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres, bptr, bif, bstart, rif, cptr,
-     cidx, clp, clocal, plp, plocal, extoff, hasext, v0c) = index
-    sMe, su, sX, sYc, sg, srec, stotal, rmax = offsets
-    F, V, rc, absorbed, err = out
     W = LANES
     nf = F.shape[0]
     n = post.shape[0]

@@ -555,16 +555,13 @@ def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
     calls = []
     whole = table(mats)
     step = np.array([m.strides[0] for m in mats], np.int64)
-    index = small.TreeIndex(*(plan[k] for k in small.TreeIndex._fields))
-    offsets = small.TreeScratch(*(plan[k] for k in small.TreeScratch._fields))
     for i, (lo, hi) in enumerate(ranges):
         part = whole.copy()  # the table of [m[lo:hi] for m in mats], from whole's
         part[:, 0] += lo * step  # addresses (each table() reads one via ctypes, ~2 us)
         part[:, 1] = hi - lo
-        data = small.TreeData(part, midx, plan["EXT"][lo:hi], plan["V0"][lo:hi],
-                              plan["probes"])
-        out = small.TreeOut(F[lo:hi], V[lo:hi], rc[lo:hi], own[lo:hi], errs[i])
-        calls.append(((data, index, offsets, out), {}))
+        kw = dict(plan, EXT=plan["EXT"][lo:hi], V0=plan["V0"][lo:hi])
+        calls.append(((part, midx), dict(kw, F=F[lo:hi], V=V[lo:hi], rc=rc[lo:hi],
+                                         absorbed=own[lo:hi], err=errs[i])))
     run_all(tree_batch, calls)
     bad = errs[errs[:, 0] >= 0]
     err = bad[0] if bad.size else errs[0]  # the first range's error: a serial run's
