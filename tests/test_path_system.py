@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from chains import boundary, random_chain, stiff_chain
 
+import vibropower as vp
 from vibropower.solvers.assembly_direct import solve_assembly_direct
 
 W = np.linspace(10.0, 1000.0, 7)
@@ -90,3 +91,43 @@ def test_a_stiff_rigid_two_port_is_exact_in_an_assembly_too():
     (rows, cols, vals), b, _ = assemble_nodes(system, stiff={})
     _, rcond = solve_coo(rows, cols, vals, b)
     assert np.all(rcond < 1e-10) and np.all(res.rcond > 1e-3)
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+@pytest.mark.parametrize("method", ["emm", "eim", "direct"])
+def test_a_chain_result_over_dofs_is_its_assembly_result(case, method):
+    """`Result.as_assembly_result()` reads the chain's solution as the assembly result of
+    its system: every DOF's force, velocity and power, each part's power and the input
+    power equal those of solving `Chain.to_assembly()` (1e-9), and its interface powers
+    sum to the chain's `P_k - P_(k+1)`."""
+    rng = np.random.default_rng(10 + case)
+    chain = random_chain(rng, W, [2, 3, 1, 2], KINDS[case % 3])
+    bc = boundary(rng, chain, case)
+    res = chain.solve(**bc, method=method)
+    mine = res.as_assembly_result()
+    theirs = chain.to_assembly(**bc).solve()
+    assert mine.dofs == theirs.dofs and mine.method == method
+    scale = np.max(np.abs(theirs.dof_powers()))
+    for a, b in ((mine.forces, theirs.forces), (mine.velocities, theirs.velocities)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+    np.testing.assert_allclose(mine.dof_powers(), theirs.dof_powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(mine.powers(), theirs.powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(mine.input_power(), theirs.input_power(), atol=1e-9 * scale)
+    for k, name in enumerate(res.names, start=1):
+        np.testing.assert_allclose(mine.power_into(name), res.power_into(k),
+                                   atol=1e-12 * scale)
+    np.testing.assert_allclose(mine.input_power(), res.power(1) - res.power(len(res.names) + 1),
+                               atol=1e-12 * scale)
+    assert mine.check().ok
+    # the chain's own DOF accessors are this view's
+    ref = f"{res.names[1]}.{chain.substructures[1].dofs[-1]}"
+    np.testing.assert_array_equal(res.force(ref), mine.force(ref))
+    np.testing.assert_array_equal(res.velocity(ref), mine.velocity(ref))
+
+
+def test_a_keep_power_chain_result_has_no_dof_view():
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, W, [2, 2, 2], ["mobility", "mobility"])
+    res = chain.solve(**boundary(rng, chain, 1), keep="power")
+    with pytest.raises(vp.InputError, match="keep='power'"):
+        res.as_assembly_result()

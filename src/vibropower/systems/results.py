@@ -14,6 +14,8 @@ from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
 from ._exports import Exports
+from .assembly_result import AssemblyResult
+from .system import chain_path, dof_fields
 from .uncertain import Uncertain
 
 __all__ = ["Result"]
@@ -328,6 +330,53 @@ class Result(Uncertain, Exports):
         without the call still gives the same array (the spelling before 0.2).
         """
         return self.power(1).view(_CallableSpectrum)
+
+    def as_assembly_result(self) -> AssemblyResult:
+        """This solution over DOFs: the :class:`~vibropower.AssemblyResult` of the chain's
+        system, read from this result without solving again.
+
+        The chain is the :meth:`vibropower.Chain.system` it was solved as (``S_k``'s
+        outputs joined to ``S_(k+1)``'s inputs, the end values as forces and prescribed
+        velocities), and its interface values are that system's DOF values: at ``S_k``'s
+        inputs the force applied is ``F_k``, at its outputs ``-F_(k+1)``; the velocity is
+        ``V_k``, ``V_(k+1)``.  So every assembly-result accessor answers for the chain:
+        ``power_into(name)`` is ``P_k - P_(k+1)``, ``dof_powers()`` the power at every
+        terminal DOF, ``input_power()`` what the end values deliver
+        (``P_1 - P_(n+1)``), ``check()`` the assembly audit.  A new ``(nf, N)`` pair of
+        arrays (each interface DOF appears on both its parts), not a view of the stored
+        ones.  Parts keep their names as given: look a repeated name up by position
+        (``system.parts``, ``part_slice`` needs a unique name).
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (no forces and velocities were kept) or one
+            without its substructures.
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"),
+        ...                   vp.Spring(1e4, 0.1, ports=1, name="k")],
+        ...                  omega=np.array([10.0, 100.0]))
+        >>> res = chain.solve(force_in=1.0, velocity_out=[])
+        >>> dofs = res.as_assembly_result()
+        >>> dofs
+        AssemblyResult(2 parts, 3 DOFs, nf=2, 10..100 rad/s, method='emm')
+        >>> bool(np.allclose(dofs.power_into("k"), res.power_into("k"), rtol=1e-12))
+        True
+        >>> bool(np.allclose(dofs.input_power(), res.input_power(), rtol=1e-12))
+        True
+        """
+        if self.kept == "power":
+            raise self._not_kept("forces and velocities")
+        if not self.substructures:
+            raise InputError("this result holds no substructures to build its system from")
+        system = chain_path(self)
+        f, v = dof_fields(system, self.forces, self.velocities)
+        return AssemblyResult(system, f, v, self.method,
+                              rcond=(self.matrices or {}).get("rcond"), notes=self.notes,
+                              backend=self.backend)
 
     def _matrix(self, key: str, k: int, hint: str) -> np.ndarray:
         if key not in self.matrices:
