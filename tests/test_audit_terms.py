@@ -93,7 +93,7 @@ def test_huge_finite_values_are_finite_though_their_squares_overflow():
                       keep="all")
     res = chain.solve(force_in=1e200, velocity_out=0, backend="numba")
     assert np.all(np.isinf(res.matrices["own_terms"][3][0]))  # |F_1|^2 overflows
-    assert np.all(checks._finite_rows(res))
+    assert np.all(checks.finite_rows(res))
     _ = res.check()
 
 

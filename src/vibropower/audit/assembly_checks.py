@@ -15,7 +15,7 @@ from ..core import providers
 from ..core.tolerances import POWER_TOL
 from ..solvers import backends
 from ..solvers.settings import OPTIONS
-from .checks import CheckReport, _freqs, _pct, near_singular
+from .checks import CheckReport, freq_list, near_singular, percent
 from .refinement import refine
 
 __all__ = ["check_assembly"]
@@ -90,7 +90,7 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
     if np.any(bad):
         msgs.append(
             f"joint conditions do not hold (equal velocities, forces summing to the external "
-            f"force; worst residual {np.max(worst):.2g}) at {_freqs(omega, bad)}"
+            f"force; worst residual {np.max(worst):.2g}) at {freq_list(omega, bad)}"
         )
 
 
@@ -233,7 +233,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     finite = np.ones(nf, dtype=bool)
     finite[rows] = np.all(np.isfinite(F[rows]), axis=1) & np.all(np.isfinite(V[rows]), axis=1)
     if not np.all(finite):
-        msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
+        msgs.append(f"non-finite forces or velocities at {freq_list(omega, ~finite)}")
     with np.errstate(over="ignore", invalid="ignore"):
         # the compiled pass's sums are of the same products (IEEE): finite there, every
         # DOF power and part sum is finite, so the per-DOF pass runs only where they are
@@ -243,7 +243,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
             over = over & ~np.all(np.isfinite(result.power_through()), axis=1)
     if over is not None and np.any(over):
         msgs.append(f"the powers overflow (the forces and velocities are finite, their "
-                    f"products are not) at {_freqs(omega, over)}: scale the sources down")
+                    f"products are not) at {freq_list(omega, over)}: scale the sources down")
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if fast is not None:
             scales, through, v_res, f_res, _ = fast
@@ -270,13 +270,13 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
             if np.any(bad):
                 msgs.append(
                     f"substructure {sub.name!r}: power balance does not close (worst residual "
-                    f"{np.max(resid[:, p]):.2g}) at {_freqs(omega, bad)}"
+                    f"{np.max(resid[:, p]):.2g}) at {freq_list(omega, bad)}"
                 )
             gen = gens[:, p]
             if np.any(gen):
                 msgs.append(
                     f"substructure {sub.name!r} is non-passive: it generates power "
-                    f"(down to {absorbed[:, p].min():.3g} W) at {_freqs(omega, gen)}"
+                    f"(down to {absorbed[:, p].min():.3g} W) at {freq_list(omega, gen)}"
                 )
         sources = result.input_power()
         with np.errstate(invalid="ignore"):
@@ -286,7 +286,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if np.any(bad):
             msgs.append(
                 f"the sources' power differs from the power the parts absorb (worst "
-                f"{np.max(overall):.2g} of the assembly's scale) at {_freqs(omega, bad)}"
+                f"{np.max(overall):.2g} of the assembly's scale) at {freq_list(omega, bad)}"
             )
     if jm is not None:
         _joints(omega, v_res, f_res, finite, balance_tol, msgs)
@@ -300,9 +300,9 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if np.any(off):
             msgs.append(
                 f"lost digits: DOF powers in doubt (off by up to "
-                f"{_pct(float(np.max(err)))}, estimated by one refinement with the direct "
+                f"{percent(float(np.max(err)))}, estimated by one refinement with the direct "
                 f"solve; worst at {omega[int(np.argmax(err))]:.6g} rad/s) at "
-                f"{_freqs(omega, off)}"
+                f"{freq_list(omega, off)}"
             )
     return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond,
                        None if err is None else err[:, None])

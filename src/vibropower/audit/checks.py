@@ -91,7 +91,7 @@ class CheckReport:
         return f"CheckReport(ok={self.ok}, messages={len(self.messages)})"
 
 
-def _freqs(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str:
+def freq_list(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str:
     """``"N frequencies (w1, ... rad/s)"`` of a boolean ``mask`` or an index array (of
     which only the first five are shown: with ``total``, the first five of ``total``)."""
     idx = np.nonzero(mask)[0] if mask.dtype == bool else mask
@@ -124,7 +124,7 @@ def near_singular(omega: np.ndarray, rcond: np.ndarray | None, rcond_tol: float)
     if not np.any(low):
         return None
     return (f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-            f"{_freqs(omega, low)}: results there may have lost most of their digits")
+            f"{freq_list(omega, low)}: results there may have lost most of their digits")
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -347,7 +347,7 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
         if np.isfinite(np.sum(powers)):  # one add: no inf, no NaN anywhere
             return found
     return with_power_overflow(found, result.omega, np.asarray(powers).T,
-                               _finite_rows(result))
+                               finite_rows(result))
 
 
 def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarray,
@@ -372,7 +372,7 @@ def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarra
     if not np.any(over):
         return found
     msg = (f"the powers overflow (the forces and velocities are finite, their products "
-           f"are not) at {_freqs(omega, over)}: scale the sources down")
+           f"are not) at {freq_list(omega, over)}: scale the sources down")
     return replace(found, ok=False, messages=(msg, *found.messages))
 
 
@@ -425,7 +425,7 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
     fast = _compiled_audit(result, balance_tol)
     if fast is not None:
         return fast
-    finite = _finite_rows(result)
+    finite = finite_rows(result)
     with np.errstate(all="ignore"):
         # every interface norm once, shared by the balance, the indicator and the estimate
         norms = _Norms(result)
@@ -610,7 +610,7 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
     if not np.all(finite):
         # nothing else is meaningful where a value is NaN or inf: say so first
         msgs.append(
-            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
+            f"non-finite forces or velocities at {freq_list(omega, ~finite)}: a matrix to "
             "invert is singular there, or the values overflow"
         )
     for k, res_max, (nbad, bad), d_min, (ngen, gen) in flagged:
@@ -618,12 +618,12 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
         if nbad:
             msgs.append(
                 f"substructure {name!r}: power balance does not close (worst residual "
-                f"{res_max:.2g}) at {_freqs(omega, bad, nbad)}"
+                f"{res_max:.2g}) at {freq_list(omega, bad, nbad)}"
             )
         if ngen:
             msgs.append(
                 f"substructure {name!r} is non-passive: it generates power "
-                f"(down to {d_min:.3g} W) at {_freqs(omega, gen, ngen)}"
+                f"(down to {d_min:.3g} W) at {freq_list(omega, gen, ngen)}"
             )
     msg = near_singular(omega, rcond, rcond_tol)
     if msg is not None:
@@ -635,7 +635,7 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
             at = omega[int(np.argmax(worst_error))]
             msgs.append(
                 f"{method}: lost digits: interface powers off by up to "
-                f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
+                f"{percent(worst)} (estimated; worst at {at:.6g} rad/s) at {freq_list(omega, off)}"
             )
     return msgs
 
@@ -713,7 +713,8 @@ def summarise(report: CheckReport) -> CheckReport:
                    power_error=worst(report.power_error))
 
 
-def _pct(x: float) -> str:
+def percent(x: float) -> str:
+    """A relative error for a message: ``"1.2 %"``, or ``"a factor 30"`` from 10 up."""
     return f"{100 * x:.3g} %" if np.isfinite(x) and x < 10 else f"a factor {x:.3g}"
 
 
@@ -743,7 +744,9 @@ def _terms(result):
     return own
 
 
-def _finite_rows(result) -> np.ndarray:
+def finite_rows(result) -> np.ndarray:
+    """``(nf,)`` True where every ``F_k`` and ``V_k`` of a chain result is finite (from
+    the kernel's audit terms where it kept them)."""
     terms = _terms(result)
     if terms is None:
         return _finite(result.forces) & _finite(result.velocities)

@@ -121,8 +121,9 @@ def _terminal_fields(result, idx):
     return F, V, out
 
 
-def _kernel(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    # K_ij = 2 conj(left_i) right_j, per frequency
+def outer_kernel(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """``K_ij = 2 conj(left_i) right_j`` per frequency, ``(nb, n, m)`` from ``(nb, n)``
+    and ``(nb, m)``: a power's derivative with respect to a matrix's entries."""
     return 2.0 * np.conj(left)[:, :, None] * right[:, None, :]
 
 
@@ -137,7 +138,7 @@ def _ch(m: np.ndarray) -> np.ndarray:
 
 
 # -- progressive adjoint ---------------------------------------------------------------------
-def _progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_):
+def progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_):
     """Kernels from the adjoint chain (``Y^H``), by an EMM recursion with sources.
 
     Adjoint interface quantities ``Phi_k`` (force) and ``Psi_k`` (velocity) follow the
@@ -204,12 +205,12 @@ def _progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_):
             Phi_minus = steps[j][1]
         phi_s = np.concatenate([Phi_plus, -Phi_minus], axis=1)
         if s.form == "mobility":
-            K = _kernel(phi_s, f_s)
+            K = outer_kernel(phi_s, f_s)
         elif s.form == "impedance":
             psi_s = np.einsum("fij,fj->fi", mats[j], phi_s)
-            K = -_kernel(psi_s, v_s)
+            K = -outer_kernel(psi_s, v_s)
         else:
-            K = _kernel(Phi_plus, f_s[:, : s.n_in])
+            K = outer_kernel(Phi_plus, f_s[:, : s.n_in])
         kernels.append(K)
         if j + 1 < n:
             Phi_plus = Phi_minus + gV[j + 1]
@@ -389,7 +390,7 @@ def dense_adjoint(system: MonolithicSystem, g: np.ndarray) -> list[np.ndarray]:
     lam = dr * nu
     out = []
     for _, rows, cols, signs in system.blocks:
-        out.append(_kernel(lam[:, rows], system.x[:, cols] * signs[None, :]))
+        out.append(outer_kernel(lam[:, rows], system.x[:, cols] * signs[None, :]))
     return out
 
 
@@ -432,7 +433,7 @@ def chain_sensitivities(result, objective, method: str = "auto"):
         try:
             _, _, fields_ = _terminal_fields(result, idx)
             with np.errstate(all="ignore"):
-                kernels = _progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_)
+                kernels = progressive_adjoint(subs, idx, start_kind, end_kind, gF, gV, fields_)
             if not all(np.all(np.isfinite(k)) for k in kernels):
                 raise NotApplicableError("non-finite adjoint")
         except (NotApplicableError, np.linalg.LinAlgError):

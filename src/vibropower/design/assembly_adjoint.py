@@ -28,11 +28,11 @@ from ..solvers.direct import unit_max_scaling
 from .adjoint import (
     MonolithicSystem,
     Sensitivity,
-    _kernel,
     assembly_blocks,
     dense_adjoint,
     monolithic,
     node_monolithic,
+    outer_kernel,
 )
 
 __all__ = ["assembly_blocks", "assembly_system", "assembly_sensitivities"]
@@ -98,7 +98,7 @@ def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
     ``[inputs, outputs]``, global DOF ``g`` the interface column ``col_g``, with
     ``f_g = sign_g F[col_g]`` (``-1`` on a part's outputs) and ``v_g = V[col_g]``.  The
     adjoint of that chain is an EMM recursion over its small interfaces
-    (:func:`~vibropower.design.adjoint._progressive_adjoint`), a few ``r x r`` solves
+    (:func:`~vibropower.design.adjoint.progressive_adjoint`), a few ``r x r`` solves
     per part, where the reduced adjoint factors the whole ``N x N`` node system at each
     frequency (the two-rafts assembly, ``N = 34``, 600 lines: about 3 ms against 22 ms,
     measured; the equilibrated LU was three quarters of the latter).  The
@@ -108,7 +108,7 @@ def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
     """
     from ..engine.assembly_chain import as_chain
     from ..solvers import tree
-    from .adjoint import _progressive_adjoint
+    from .adjoint import progressive_adjoint
 
     system = result.system
     if result.method != "progressive":  # solved directly: the recursion was in doubt
@@ -140,7 +140,7 @@ def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
         fields_.append((F[:, dofs], V[:, dofs]))  # the force applied to the part, as f_s
     try:
         with np.errstate(all="ignore"):
-            kernels = _progressive_adjoint(subs, idx, start_kind, end_kind, chain_gF,
+            kernels = progressive_adjoint(subs, idx, start_kind, end_kind, chain_gF,
                                            chain_gV, fields_)
     except (NotApplicableError, np.linalg.LinAlgError):
         return None
@@ -220,7 +220,7 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
             rows, cols, vals = _coo(system, idx)
             lam = _sparse_adjoint(rows, cols, vals, g)
             x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
-            kernels = [_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
+            kernels = [outer_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
     sens = [Sensitivity(p, system.parts[p].name, system.parts[p].form, scale * K, idx)
             for (p, _, _, _), K in zip(blocks, kernels, strict=True)]
     return value, sens

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from ..audit import checks
-from ..audit.checks import POWER_TOL, _finite_rows
+from ..audit.checks import POWER_TOL, finite_rows
 from ..core import providers
 from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from ..core.limits import check_memory, count_argument, matrix_stack_bytes
@@ -264,7 +264,7 @@ def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
 def _nonfinite(result) -> bool:
 
     # one pass over the kernel's stacked outputs, not one per interface (~10 % of a solve)
-    return not np.all(_finite_rows(result))
+    return not np.all(finite_rows(result))
 
 
 def _doubt(result, report) -> str | None:
@@ -316,7 +316,7 @@ _SINGULAR_HINT = {
 def _warn(result, report=None) -> None:
     """Warn of what the audit ``report`` found (made here when None), or of non-finite
     results (a report is only made of finite ones, so with one there is no scan)."""
-    _say(result, ~_finite_rows(result) if report is None else np.zeros(0, bool), report)
+    _say(result, ~finite_rows(result) if report is None else np.zeros(0, bool), report)
 
 
 def _say(result, bad, report) -> None:

@@ -49,7 +49,8 @@ __all__ = ["to_xarray", "to_netcdf", "read_netcdf", "to_dataframe", "netcdf_writ
 _COMPLEX = ("force", "velocity")
 
 
-def _xarray():
+def need_xarray():
+    """The ``xarray`` module, or a one-line ``MissingDependencyError`` naming the ``data`` extra."""
     try:
         import xarray as xr
     except ImportError:
@@ -59,7 +60,8 @@ def _xarray():
     return xr
 
 
-def _pandas():
+def need_pandas():
+    """The ``pandas`` module, or a one-line ``MissingDependencyError`` naming the ``data`` extra."""
     try:
         import pandas as pd
     except ImportError:
@@ -151,7 +153,7 @@ def to_xarray(result):
     result : vibropower.Result or vibropower.AssemblyResult
         A solved chain (over interfaces) or assembly (over DOFs).
     """
-    xr = _xarray()
+    xr = need_xarray()
     if _is_assembly(result):
         return _assembly_xarray(result, xr)
 
@@ -278,7 +280,7 @@ def read_netcdf(path, engine: str | None = None):
     engine : str, optional
         As :func:`netcdf_writer`.
     """
-    xr = _xarray()
+    xr = need_xarray()
     if not isinstance(path, str | os.PathLike):
         raise InputError(f"read_netcdf: give a file name (str or path-like), got {path!r}")
     if not Path(path).exists():
@@ -321,7 +323,7 @@ def to_dataframe(result, what: str = "power"):
         ``what="dofs"`` gives one row per frequency and DOF (index ``omega_rad_s, dof``),
         columns ``force_N``, ``velocity_m_s`` (complex) and ``power_W``.
     """
-    pd = _pandas()
+    pd = need_pandas()
     w = np.asarray(result.omega, dtype=float)
     if _is_assembly(result):
         return _assembly_dataframe(result, what, pd, w)

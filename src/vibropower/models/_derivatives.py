@@ -56,7 +56,7 @@ def index_of(name: str) -> int | None:
 _NAME = re.compile(r"^(\w+)(?:\[([\d,]+)\])?(?:\.(.+))?$")
 
 
-def _split(name: str) -> tuple[str, tuple[int, ...], str | None]:
+def split_name(name: str) -> tuple[str, tuple[int, ...], str | None]:
     """``"parts[1].stiffness[0]"`` to ``("parts", (1,), "stiffness[0]")``."""
     m = _NAME.match(name)
     if m is None:
@@ -76,7 +76,7 @@ def get_parameter(model, name: str) -> float:
         ``"stiffness"``, ``"stiffness[2]"``, ``"inertia[0,1]"``, ``"outputs[1]"``,
         ``"inputs[0].position[2]"``, ``"parts[1].mass"``.
     """
-    field, idx, rest = _split(name)
+    field, idx, rest = split_name(name)
     v = getattr(model, field)
     if field == "parts":
         return get_parameter(v[idx[0]], rest or "")

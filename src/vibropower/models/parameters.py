@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ._derivatives import _split
-from .rigid import Terminal, _terminals
+from ._derivatives import split_name
+from .rigid import Terminal, as_terminals
 
 __all__ = ["with_parameter"]
 
@@ -27,7 +27,7 @@ def with_parameter(model, name: str, value: float):
     value : float
         The new value, in the parameter's SI unit.
     """
-    field, idx, rest = _split(name)
+    field, idx, rest = split_name(name)
     v = getattr(model, field)
     if field == "parts":
         parts = list(v)
@@ -36,7 +36,7 @@ def with_parameter(model, name: str, value: float):
     if field in ("inputs", "outputs"):
         items = list(v)
         if rest is not None:
-            t = _terminals([items[idx[0]]], "model", field)[0]
+            t = as_terminals([items[idx[0]]], "model", field)[0]
             pos = list(t.position)
             pos[int(rest[rest.index("[") + 1:-1])] = float(value)
             items[idx[0]] = Terminal(tuple(pos), t.direction, t.label)  # type: ignore[arg-type]

@@ -125,7 +125,7 @@ class Terminal:
         return np.concatenate([u, np.cross(p, u)])
 
 
-def _terminals(items: Sequence, where: str = "rigid body", what: str = "terminals"
+def as_terminals(items: Sequence, where: str = "rigid body", what: str = "terminals"
                ) -> list[Terminal]:
     """``inputs`` or ``outputs`` as Terminals: each a Terminal, a dict of its fields or
     ``(position, direction[, label])``."""
@@ -218,8 +218,8 @@ class RigidBody:
                 " kg m^2 violate the triangle inequality (the largest must not exceed the sum "
                 "of the other two): no body has them"
             )
-        terms = (_terminals(self.inputs, where, "inputs")
-                 + _terminals(self.outputs, where, "outputs"))
+        terms = (as_terminals(self.inputs, where, "inputs")
+                 + as_terminals(self.outputs, where, "outputs"))
         if not terms:
             raise InputError(f"{where}: needs at least one terminal")
         G = np.array(
@@ -237,8 +237,8 @@ class RigidBody:
         s = self.static_mobility()
         y = s[None, :, :] / (1j * w)[:, None, None]
         where = f"rigid body {self.name!r}"
-        ins = _terminals(self.inputs, where, "inputs")
-        terms = ins + _terminals(self.outputs, where, "outputs")
+        ins = as_terminals(self.inputs, where, "inputs")
+        terms = ins + as_terminals(self.outputs, where, "outputs")
         dofs = unique_labels(t.dof_label() for t in terms)
         return Substructure.from_mobility(w, y, len(ins), name=self.name, dofs=dofs)
 
@@ -251,7 +251,7 @@ class RigidBody:
         where = f"rigid body {self.name!r}"
         names = ["mass"] + [f"inertia[{i},{j}]" for i in range(3) for j in range(i, 3)]
         for side in ("inputs", "outputs"):
-            for k, t in enumerate(_terminals(getattr(self, side), where, side)):
+            for k, t in enumerate(as_terminals(getattr(self, side), where, side)):
                 if not (isinstance(t.direction, str) and t.direction.lower().startswith("r")):
                     names += [f"{side}[{k}].position[{c}]" for c in range(3)]
         return tuple(names)
@@ -269,9 +269,9 @@ class RigidBody:
         self.static_mobility()  # validates every field
         m = float(self.mass)
         J = np.asarray(self.inertia, dtype=float)
-        terms = (_terminals(self.inputs, where, "inputs")
-                 + _terminals(self.outputs, where, "outputs"))
-        n_in = len(_terminals(self.inputs, where, "inputs"))
+        terms = (as_terminals(self.inputs, where, "inputs")
+                 + as_terminals(self.outputs, where, "outputs"))
+        n_in = len(as_terminals(self.inputs, where, "inputs"))
         G = np.array([t.participation(where) for t in terms])
         M6 = np.zeros((6, 6))
         M6[:3, :3] = m * np.eye(3)

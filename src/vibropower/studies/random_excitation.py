@@ -85,18 +85,18 @@ class RandomResult:
 
         Columns ``p{k}`` hold ``p_k`` (W per unit of ``S_FF``'s bandwidth).
         """
-        from ..io.export import _pandas
+        from ..io.export import need_pandas
 
-        pd = _pandas()
+        pd = need_pandas()
         data = {"frequency_Hz": self.frequency_hz}
         data.update({f"p{k + 1}": self.psd[:, k] for k in range(self.psd.shape[1])})
         return pd.DataFrame(data, index=pd.Index(self.omega, name="omega_rad_s"))
 
     def to_xarray(self):
         """An :class:`xarray.Dataset` with ``psd`` (frequency, interface) and the sweep."""
-        from ..io.export import _xarray
+        from ..io.export import need_xarray
 
-        xr = _xarray()
+        xr = need_xarray()
         return xr.Dataset(
             {"psd": (("frequency", "interface"), self.psd,
                      {"long_name": "p_k, mean power into S_k per unit bandwidth",
