@@ -15,7 +15,16 @@ from ..core import providers
 from ..core.tolerances import POWER_TOL
 from ..solvers import backends
 from ..solvers.settings import OPTIONS
-from .checks import CheckReport, freq_list, near_singular, percent
+from .checks import (
+    CheckReport,
+    balance_message,
+    freq_list,
+    near_singular,
+    non_finite_message,
+    overflow_message,
+    passivity_message,
+    percent,
+)
 from .refinement import refine
 
 __all__ = ["check_assembly"]
@@ -233,7 +242,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     finite = np.ones(nf, dtype=bool)
     finite[rows] = np.all(np.isfinite(F[rows]), axis=1) & np.all(np.isfinite(V[rows]), axis=1)
     if not np.all(finite):
-        msgs.append(f"non-finite forces or velocities at {freq_list(omega, ~finite)}")
+        msgs.append(non_finite_message(omega, ~finite))
     with np.errstate(over="ignore", invalid="ignore"):
         # the compiled pass's sums are of the same products (IEEE): finite there, every
         # DOF power and part sum is finite, so the per-DOF pass runs only where they are
@@ -242,8 +251,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if over is not None:
             over = over & ~np.all(np.isfinite(result.power_through()), axis=1)
     if over is not None and np.any(over):
-        msgs.append(f"the powers overflow (the forces and velocities are finite, their "
-                    f"products are not) at {freq_list(omega, over)}: scale the sources down")
+        msgs.append(overflow_message(omega, over))
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if fast is not None:
             scales, through, v_res, f_res, _ = fast
@@ -268,16 +276,12 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
             sub = system.parts[p]
             bad = over[:, p]
             if np.any(bad):
-                msgs.append(
-                    f"substructure {sub.name!r}: power balance does not close (worst residual "
-                    f"{np.max(resid[:, p]):.2g}) at {freq_list(omega, bad)}"
-                )
+                msgs.append(balance_message(sub.name, np.max(resid[:, p]),
+                                            freq_list(omega, bad)))
             gen = gens[:, p]
             if np.any(gen):
-                msgs.append(
-                    f"substructure {sub.name!r} is non-passive: it generates power "
-                    f"(down to {absorbed[:, p].min():.3g} W) at {freq_list(omega, gen)}"
-                )
+                msgs.append(passivity_message(sub.name, absorbed[:, p].min(),
+                                              freq_list(omega, gen)))
         sources = result.input_power()
         with np.errstate(invalid="ignore"):
             overall = np.abs(sources - np.sum(through, axis=1)) / np.maximum(total, floor)

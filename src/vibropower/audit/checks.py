@@ -371,9 +371,33 @@ def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarra
     over = finite & ~np.all(np.isfinite(powers), axis=1)
     if not np.any(over):
         return found
-    msg = (f"the powers overflow (the forces and velocities are finite, their products "
-           f"are not) at {freq_list(omega, over)}: scale the sources down")
-    return replace(found, ok=False, messages=(msg, *found.messages))
+    return replace(found, ok=False, messages=(overflow_message(omega, over), *found.messages))
+
+
+# The audit's lines, worded once for chains and assemblies alike.
+def non_finite_message(omega: np.ndarray, mask: np.ndarray) -> str:
+    """The line for forces or velocities that are NaN or inf at ``mask``."""
+    return (f"non-finite forces or velocities at {freq_list(omega, mask)}: a matrix to "
+            "invert is singular there, or the values overflow")
+
+
+def overflow_message(omega: np.ndarray, mask: np.ndarray) -> str:
+    """The line for powers that overflow where the forces and velocities are finite."""
+    return (f"the powers overflow (the forces and velocities are finite, their products "
+            f"are not) at {freq_list(omega, mask)}: scale the sources down")
+
+
+def balance_message(name: str, worst: float, where: str) -> str:
+    """The line for a part whose power balance does not close (``where``: its
+    :func:`freq_list`)."""
+    return (f"substructure {name!r}: power balance does not close (worst residual "
+            f"{worst:.2g}) at {where}")
+
+
+def passivity_message(name: str, least: float, where: str) -> str:
+    """The line for a part that generates power, down to ``least`` W."""
+    return (f"substructure {name!r} is non-passive: it generates power "
+            f"(down to {least:.3g} W) at {where}")
 
 
 @dataclass(frozen=True)
@@ -609,22 +633,13 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
     msgs: list[str] = []
     if not np.all(finite):
         # nothing else is meaningful where a value is NaN or inf: say so first
-        msgs.append(
-            f"non-finite forces or velocities at {freq_list(omega, ~finite)}: a matrix to "
-            "invert is singular there, or the values overflow"
-        )
+        msgs.append(non_finite_message(omega, ~finite))
     for k, res_max, (nbad, bad), d_min, (ngen, gen) in flagged:
         name = subs[k].name
         if nbad:
-            msgs.append(
-                f"substructure {name!r}: power balance does not close (worst residual "
-                f"{res_max:.2g}) at {freq_list(omega, bad, nbad)}"
-            )
+            msgs.append(balance_message(name, res_max, freq_list(omega, bad, nbad)))
         if ngen:
-            msgs.append(
-                f"substructure {name!r} is non-passive: it generates power "
-                f"(down to {d_min:.3g} W) at {freq_list(omega, gen, ngen)}"
-            )
+            msgs.append(passivity_message(name, d_min, freq_list(omega, gen, ngen)))
     msg = near_singular(omega, rcond, rcond_tol)
     if msg is not None:
         msgs.append(msg)
