@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.substructure import Substructure
 from ..systems.chain import Chain
+from ..systems.system import scatter_interfaces
 from .chain import solve_chain
 
 __all__ = ["as_chain", "solve_as_chain"]
@@ -159,36 +160,8 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     chain, (sk, s, ek, e), layout = chain_data
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
                       False, check, None, backend)
-    # one gather from the interface columns: global DOF g is column col[g] of the stacked
-    # [F_1 .. F_(n+1)], with sign -1 on a part's outputs (the force applied there is
-    # -F_(k+1)); per-part scatters into (nf, N) cost as much as the solve at N ~ 500
-    starts = np.concatenate([[0], np.cumsum([x.shape[1] for x in res.forces])])
-    col = np.empty(system.n_dofs, dtype=np.int64)
-    sign = np.empty(system.n_dofs)
-    for k, (p, inputs, outputs) in enumerate(layout):
-        off = system.offsets[p]
-        for j, a in enumerate(inputs):
-            col[off + a], sign[off + a] = starts[k] + j, 1.0
-        for j, a in enumerate(outputs):
-            col[off + a], sign[off + a] = starts[k + 1] + j, -1.0
-    F = np.take(_stacked(res.forces, starts), col, axis=1)
-    F *= sign
-    V = np.take(_stacked(res.velocities, starts), col, axis=1)
+    F, V = scatter_interfaces(system, layout, res.forces, res.velocities)
     rc = res.matrices.get("rcond") if res.matrices else None
     return (F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes,
             res.backend)
 
-
-def _stacked(blocks: list[np.ndarray], starts: np.ndarray) -> np.ndarray:
-    """``[X_1 .. X_(n+1)]`` as one ``(nf, sum r)`` array: the array the blocks are column
-    views of where they are (the compiled kernel's outputs: no copy), else concatenated."""
-    base = blocks[0].base
-    if (isinstance(base, np.ndarray) and base.ndim == 2 and base.flags.c_contiguous
-            and base.shape == (blocks[0].shape[0], int(starts[-1]))
-            and base.dtype == blocks[0].dtype):
-        at = base.__array_interface__["data"][0]
-        step = base.itemsize
-        if all(b.base is base and b.__array_interface__["data"][0] == at + step * int(c)
-               for b, c in zip(blocks, starts, strict=False)):
-            return base
-    return np.concatenate(blocks, axis=1)

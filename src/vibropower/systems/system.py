@@ -17,7 +17,7 @@ from ..core.errors import InputError
 from ..core.substructure import Substructure
 
 __all__ = ["System", "Node", "path_system", "chain_path", "restricted", "interface_dofs",
-           "interface_fields", "dof_fields"]
+           "interface_fields", "dof_fields", "scatter_interfaces"]
 
 
 @dataclass(frozen=True)
@@ -236,16 +236,59 @@ def dof_fields(system: System, forces, velocities) -> tuple[np.ndarray, np.ndarr
     forces, velocities : sequence of numpy.ndarray
         ``(nf, r_k)`` per interface.
     """
-    nf = forces[0].shape[0]
-    N = system.n_dofs
-    f = np.zeros((nf, N), dtype=complex)
-    v = np.zeros((nf, N), dtype=complex)
-    parts, off = system.parts, system.offsets
-    for k, s in enumerate(parts):
-        i, o = off[k] + np.arange(s.n_in), off[k] + s.n_in + np.arange(s.n_out)
-        f[:, i], v[:, i] = forces[k], velocities[k]
-        f[:, o], v[:, o] = -forces[k + 1], velocities[k + 1]
-    return f, v
+    layout = [(k, range(s.n_in), range(s.n_in, s.n_terminals))
+              for k, s in enumerate(system.parts)]
+    return scatter_interfaces(system, layout, forces, velocities)
+
+
+def scatter_interfaces(system: System, layout, forces, velocities
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """A chain's interface values at the DOFs of the system it was solved for: the forces
+    applied to the parts and the velocities at every DOF, ``(nf, N)`` each.
+
+    Part ``layout[k][0]`` is the chain's ``S_k``: its local DOFs ``layout[k][1]`` take
+    ``F_k``, ``V_k`` column by column, its ``layout[k][2]`` ``-F_(k+1)``, ``V_(k+1)``
+    (the force applied to ``S_k`` at its outputs).  One gather from the stacked
+    interface columns: per-part scatters into ``(nf, N)`` cost as much as the solve at
+    N ~ 500.
+
+    Parameters
+    ----------
+    system : System
+        The system (its offsets and size are read).
+    layout : sequence of (int, sequence of int, sequence of int)
+        Per chain substructure: its part index and its input and output DOFs, local.
+    forces, velocities : sequence of numpy.ndarray
+        ``F_k``, ``V_k``, ``(nf, r_k)`` per interface ``k = 1..n+1``.
+    """
+    starts = np.concatenate([[0], np.cumsum([x.shape[1] for x in forces])]).astype(int)
+    col = np.empty(system.n_dofs, dtype=np.int64)
+    sign = np.empty(system.n_dofs)
+    for k, (p, inputs, outputs) in enumerate(layout):
+        off = system.offsets[p]
+        for j, a in enumerate(inputs):
+            col[off + a], sign[off + a] = starts[k] + j, 1.0
+        for j, a in enumerate(outputs):
+            col[off + a], sign[off + a] = starts[k + 1] + j, -1.0
+    F = np.take(_stacked(forces, starts), col, axis=1)
+    F *= sign
+    V = np.take(_stacked(velocities, starts), col, axis=1)
+    return F, V
+
+
+def _stacked(blocks, starts: np.ndarray) -> np.ndarray:
+    """``[X_1 .. X_(n+1)]`` as one ``(nf, sum r)`` array: the array the blocks are column
+    views of where they are (the compiled kernel's outputs: no copy), else concatenated."""
+    base = blocks[0].base
+    if (isinstance(base, np.ndarray) and base.ndim == 2 and base.flags.c_contiguous
+            and base.shape == (blocks[0].shape[0], int(starts[-1]))
+            and base.dtype == blocks[0].dtype):
+        at = base.__array_interface__["data"][0]
+        step = base.itemsize
+        if all(b.base is base and b.__array_interface__["data"][0] == at + step * int(c)
+               for b, c in zip(blocks, starts, strict=False)):
+            return base
+    return np.concatenate(blocks, axis=1)
 
 
 def chain_path(result, idx: np.ndarray | None = None) -> System:
