@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from test_assembly import W, build, compare, passive_mobility
 
 import vibropower as vp
-from vibropower.audit.assembly_checks import _absorbed_own
+from vibropower.audit.checks import own_power
 from vibropower.core.errors import NumericalWarning, SingularSystemError
 from vibropower.systems.assembly_result import AssemblyResult
 
@@ -85,7 +85,7 @@ def test_own_power_is_the_audits_own_matrix_power():
     sysm = res.system
     for p, (sub, off) in enumerate(zip(sysm.parts, sysm.offsets, strict=True)):
         sl = slice(off, off + sub.n_terminals)
-        ref = _absorbed_own(sub, res.forces[:, sl], res.velocities[:, sl])
+        ref = own_power(sub, res.forces[:, sl], res.velocities[:, sl])
         assert np.max(np.abs(res.own_power[:, p] - ref)) <= 1e-12 * np.max(np.abs(ref))
 
 
@@ -93,7 +93,7 @@ def _own(system, F, V):
     out = np.zeros((F.shape[0], len(system.parts)))
     for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
         sl = slice(off, off + sub.n_terminals)
-        out[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
+        out[:, p] = own_power(sub, F[:, sl], V[:, sl])
     return out
 
 

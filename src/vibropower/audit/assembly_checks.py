@@ -22,6 +22,7 @@ from .checks import (
     near_singular,
     non_finite_message,
     overflow_message,
+    own_power,
     passivity_message,
     percent,
 )
@@ -43,17 +44,6 @@ def _segment_norms(x: np.ndarray, offsets: np.ndarray, sizes: np.ndarray) -> np.
     if x.shape[1]:
         out[:, some] = np.sqrt(np.add.reduceat((mag / safe) ** 2, offsets[some], axis=1))
     return out * safe
-
-
-def _absorbed_own(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``1/2 Re(f^H Y f)``, ``1/2 Re(v^H Z v)`` or ``1/2 Re(f_in^H C f_in)``, ``(nf,)``."""
-    if sub.form == "series":
-        fin = f[:, : sub.n_in]
-        return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(fin),
-                                       np.einsum("fij,fj->fi", sub.matrix, fin)))
-    x = f if sub.form == "mobility" else v
-    # f = Z v: 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
-    return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", sub.matrix, x)))
 
 
 def _joint_members(system):
@@ -263,7 +253,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 v_res, f_res = _joint_residuals(result, jm)
             for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
                 sl = slice(off, off + sub.n_terminals)
-                absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
+                absorbed[:, p] = own_power(sub, F[:, sl], V[:, sl])
         total = np.sum(scales, axis=1)
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
         with np.errstate(invalid="ignore"):  # inf - inf: an overflow, not a balance

@@ -24,12 +24,14 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
+from ..solvers._linalg import matvec
 from ..systems.system import chain_path, dof_fields, interface_fields
 from .refinement import refine
 
 __all__ = [
     "CheckReport",
     "near_singular",
+    "own_power",
     "check_result",
     "power_error",
     "doubtful_frequencies",
@@ -282,19 +284,30 @@ def _own_size(sub, F1, F2, V1, V2, norms: _Norms | None = None, k: int = 0) -> n
     return size * vj**2
 
 
-def _quad(x1: np.ndarray, x2: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``Re(x^H X x)`` for ``x = [x1, x2]``, by two two-operand einsums."""
-    # the three-operand einsum loops over (f, i, j) without vectorising (~1.7x this);
-    # x is filled into one buffer (the blocks are strided views of the solver's stack)
-    from ..solvers._linalg import matvec
+def own_power(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The power ``sub`` absorbs by its own matrix, W, ``(nf,)``: the audit's second
+    value of it, for chains and assemblies alike.
 
-    nf, r = x1.shape
-    x = np.empty((nf, r + x2.shape[1]), dtype=complex)
-    x[:, :r] = x1
-    x[:, r:] = x2
+    ``1/2 Re(f^H Y f)`` (mobility), ``1/2 Re(v^H Z v)`` (impedance: ``f = Z v``, so
+    ``1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)``), ``1/2 Re(f_in^H C f_in)``
+    (a series element, from its input forces).
+
+    Parameters
+    ----------
+    sub : Substructure
+        The part.
+    f, v : numpy.ndarray
+        ``(nf, n)``: the forces applied to it at every terminal, inputs then outputs,
+        and the velocities there.
+    """
+    if sub.form == "series":
+        x = f[:, : sub.n_in]
+    else:
+        x = f if sub.form == "mobility" else v
     # X x by matvec: einsum for small blocks, batched BLAS above (einsum's complex loop
-    # read a 100 x 100 block at 4 GB/s, 2/3 of the audit at r = 50)
-    return np.einsum("fi,fi->f", np.conj(x), matvec(X, x)).real
+    # read a 100 x 100 block at 4 GB/s, 2/3 of the audit at r = 50); the three-operand
+    # einsum loops over (f, i, j) without vectorising (~1.7x this)
+    return 0.5 * np.einsum("fi,fi->f", np.conj(x), matvec(sub.matrix, x)).real
 
 
 def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None,
@@ -308,16 +321,11 @@ def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None
         # |-F_(k+1)| = |F_(k+1)|
         nf_in, fj, vj = norms.f[k], norms.fj[k], norms.vj[k]
     if sub.form == "series":
-        C = sub.compliance()
-        d = 0.5 * np.real(np.einsum("fi,fi->f", np.conj(f_in),
-                                    np.einsum("fij,fj->fi", C, f_in)))
-        dv = v_in - v_out
-        return d, 0.5 * nf_in * _norm(dv)
-    if sub.form == "mobility":
-        d = 0.5 * _quad(f_in, f_out_applied, sub.matrix)
-    else:
-        # f = Z v, so 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
-        d = 0.5 * _quad(v_in, v_out, sub.matrix)
+        return own_power(sub, f_in, v_in), 0.5 * nf_in * _norm(v_in - v_out)
+    # x = [x_in, x_out] in one buffer (the blocks are strided views of the solver's stack)
+    f = np.concatenate([f_in, f_out_applied], axis=1)
+    v = np.concatenate([v_in, v_out], axis=1) if sub.form == "impedance" else v_in
+    d = own_power(sub, f, v)
     return d, 0.5 * fj * vj
 
 
