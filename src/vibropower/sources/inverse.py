@@ -218,8 +218,13 @@ class BlockedForces:
             entries): a number, ``(nf,)`` or ``(nf, m, n)``, e.g.
             ``vibropower.uncertainty.variance_from_coherence(H, coherence, averages)``
             for ``H = frf.select(responses=bf.indicators).H``.  Its term is
-            ``sum_j E|dH_ij|^2 |f_j|^2`` (``S_ff,jj`` for cross-spectra) with the
-            estimated forces for the true ones (first order).
+            ``sum_j E|dH_ij|^2 |f_j|^2`` with ``|f_j|^2`` estimated by ``q_j =
+            |f_hat_j|^2 - C_jj`` (``S_ff,jj - C_jj`` for cross-spectra): the estimated
+            forces' power less their own noise's, since ``E|f_hat_j|^2 = |f_j|^2 +
+            C_jj`` for unbiased forces (``|f_hat_j|^2`` alone over-states it by
+            ``C_jj``).  ``C_jj`` depends on ``q`` linearly, so ``q`` is solved for
+            (one ``n x n`` system per frequency), and held at zero where the noise
+            explains all of a force.
 
             Either given: ``Sigma_e = diag(response_noise + frf term)``, what is not
             given taken as zero (the residual is then not used).  Neither: the
@@ -253,9 +258,9 @@ class BlockedForces:
                 diag = diag + _variance(response_noise, (nf, m), "response_noise")
             if frf_noise is not None:
                 vh = _variance(frf_noise, (nf, m, n), "frf_noise")
-                q = (np.diagonal(self.values, axis1=1, axis2=2).real if self.cross
+                p = (np.diagonal(self.values, axis1=1, axis2=2).real if self.cross
                      else np.abs(self.values) ** 2)
-                diag = diag + np.einsum("fmn,fn->fm", vh, q)
+                diag = diag + np.einsum("fmn,fn->fm", vh, _own_noise_removed(T, diag, vh, p))
         C = np.einsum("fnm,fm,fkm->fnk", T, diag, T.conj())
         return 0.5 * (C + C.conj().transpose(0, 2, 1))  # Hermitian to round-off
 
@@ -301,6 +306,24 @@ def _variance(value, shape: tuple[int, ...], what: str, who: str = "covariance")
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise InputError(f"{who}: {what} must be finite and >= 0")
     return v
+
+
+def _own_noise_removed(T, r, vh, p) -> np.ndarray:
+    """The forces' power ``(nf, n)`` less their own noise's, ``q = p - diag C``, for the
+    FRF term of :meth:`BlockedForces.covariance`: ``C = T diag(r + vh q) T^H`` with ``p``
+    the estimated forces' ``|f_hat_j|^2``, ``r`` ``(nf, m)`` the response noise and ``vh``
+    ``(nf, m, n)`` the FRF noise.  ``C_jj = sum_i |T_ji|^2 (r_i + sum_k vh_ik q_k)`` is
+    linear in ``q``, so ``(I + W vh) c = W (r + vh p)``, ``W = |T|^2``, gives ``c = diag
+    C`` exactly; ``q`` is held at ``>= 0`` (a force's power is; below zero the noise
+    explains all of it)."""
+    W = np.abs(T) ** 2  # (nf, n, m)
+    M = np.eye(T.shape[1]) + W @ vh
+    rhs = np.einsum("fnm,fm->fn", W, r + np.einsum("fmn,fn->fm", vh, p))[..., None]
+    try:
+        c = np.linalg.solve(M, rhs)[..., 0]
+    except np.linalg.LinAlgError:  # only where the FRF noise passes the forces' size
+        c = (np.linalg.pinv(M) @ rhs)[..., 0]
+    return np.maximum(p - c, 0.0)
 
 
 #: Largest share the errors-in-variables compensation adds to a force, ``||G D|| <= it``.
