@@ -37,13 +37,18 @@ and the default rule with the noise variances known (as a coherence gives the FR
 the forces compensated for the FRF noise's attenuation (``blocked_forces(...,
 frf_noise=...)``) or not, the power less the noise's from the known variances or not,
 with the mean, spread and worst error of the well-conditioned band whose forces drive
-the second receiver least.  ``--df 1`` puts the lines 1 Hz apart, as an analyser
-gives them (1981 over 20-2000 Hz), instead of ``--nf`` log-spaced ones.  A script, not
+the second receiver least, and the same band by band where well conditioned (mean and
+worst draw).  ``--expect DRAWS`` adds, at that band's lines, the means over many
+draws (stacked along the frequency axis, fast) of what the noise adds to the band
+power and what the correction subtracts, its response and FRF terms apart
+(:func:`expectation`): a few draws' mean error there is mostly their scatter.
+``--df 1`` puts the lines 1 Hz apart, as an analyser gives them (1981 over 20-2000 Hz),
+instead of ``--nf`` log-spaced ones.  A script, not
 a test: it asserts nothing (``tests/test_source_assembly.py`` asserts on shorter runs
 of it).
 
     python benchmarks/bench_source_transfer.py [--layout close] [--draws 5] [--snr 20] [--nf 400]
-        [--df 1] [--seed 1]
+        [--df 1] [--seed 1] [--expect 4000]
 """
 
 from __future__ import annotations
@@ -178,6 +183,72 @@ def noise_power(sys_, C):
     return 0.5 * np.real(np.einsum("fdj,fjk,fdk->f", sys_["B"], C, sys_["A"].conj()))
 
 
+def band_lines(sys_, label: str) -> dict:
+    """``sys_`` at the lines of the third-octave band ``label`` (e.g. "630") only: the
+    same forces, FRFs, responses, truth and transfer to the second receiver there."""
+    w = sys_["w"]
+    bands = vp.band_power(w, sys_["truth"], partial="keep")
+    i, f = bands.labels.index(label), vp.rad_to_hz(w)
+    at = (f >= bands.lower_hz[i]) & (f <= bands.upper_hz[i])
+    out = {k: v[at] for k, v in sys_.items() if isinstance(v, np.ndarray) and v.shape[:1]
+           == w.shape}
+    return {**sys_, **out}
+
+
+def expectation(sys_, label: str, draws: int, snr=20.0, seed=1, chunk=500) -> dict:
+    """The mean over ``draws`` seeded draws, at the lines of band ``label``, of what the
+    noise adds to the band power and of what the correction from the known variances
+    subtracts, term by term: least squares plain and compensated for the FRF noise's
+    attenuation (``frf_noise``).  The draws are stacked along the frequency axis (each
+    draw's lines on their own stretch of a placeholder grid), ``chunk`` draws an inverse.
+    Per variant, relative to the true band power ``P``: ``added`` ``E[P_hat] - P``,
+    ``N_response`` and ``N_frf`` (the noise power of ``covariance(response_noise)`` and
+    the rest of ``covariance(response_noise, frf_noise)``'s), ``bias`` ``E[P_hat - N] -
+    P`` with its standard error ``se``; per draw the band errors in dB, ``plain_db`` and
+    ``corrected_db`` (the corrected band power clipped at zero per line, as the run's)."""
+    s = band_lines(sys_, label)
+    L = s["w"].size
+    P = float(np.sum(s["truth"]))
+    vh = np.mean(np.abs(s["H"]) ** 2, axis=(1, 2)) * 10 ** (-snr / 10)
+    vu = np.mean(np.abs(s["u"]) ** 2, axis=1) * 10 ** (-snr / 10)
+    rng = np.random.default_rng(seed)
+    acc: dict = {}
+    for start in range(0, draws, chunk):
+        d = min(chunk, draws - start)
+        omega = np.arange(1.0, d * L + 1.0)
+        tile = {k: np.tile(s[k], (d, 1, 1)) for k in ("A", "B")}
+        H, u = np.tile(s["H"], (d, 1, 1)), np.tile(s["u"], (d, 1))
+        vh_d, vu_d = np.tile(vh, d), np.tile(vu, d)
+        H = H + np.sqrt(vh_d / 2)[:, None, None] * (rng.normal(size=H.shape)
+                                                    + 1j * rng.normal(size=H.shape))
+        u = u + np.sqrt(vu_d / 2)[:, None] * (rng.normal(size=u.shape)
+                                              + 1j * rng.normal(size=u.shape))
+        frf = vp.FRF(omega, H, s["ind"], s["interface"])
+        ops = vp.Spectrum(omega, u, s["ind"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", vp.NumericalWarning)
+            for comp in (False, True):
+                r = vp.blocked_forces(frf, ops, None, frf_noise=vh_d if comp else None)
+                p = power(tile, r.values).reshape(d, L)
+                n_all = noise_power(tile, r.covariance(vu_d, vh_d)).reshape(d, L)
+                n_u = noise_power(tile, r.covariance(vu_d)).reshape(d, L)
+                for key, x in (("P_hat", p.sum(axis=1)), ("N_response", n_u.sum(axis=1)),
+                               ("N", n_all.sum(axis=1)),
+                               ("clipped", np.maximum(p - n_all, 0.0).sum(axis=1))):
+                    acc.setdefault((comp, key), []).append(x / P)
+    out = {}
+    for comp in (False, True):
+        a = {k: np.concatenate(acc[(comp, k)]) for k in ("P_hat", "N_response", "N", "clipped")}
+        est = a["P_hat"] - a["N"]
+        out[comp] = dict(added=a["P_hat"].mean() - 1, N_response=a["N_response"].mean(),
+                         N_frf=(a["N"] - a["N_response"]).mean(), N=a["N"].mean(),
+                         bias=est.mean() - 1, se=est.std() / np.sqrt(draws),
+                         added_se=a["P_hat"].std() / np.sqrt(draws),
+                         plain_db=10 * np.log10(a["P_hat"]),
+                         corrected_db=10 * np.log10(a["clipped"]))
+    return out
+
+
 def run(sys_, draws, snr=20.0, seed=1, rules=RULES, correct=False, known=False):
     """Per rule the band errors ``(draws, nb)``, dB (signed); the best parameter's in
     hindsight per regularisation; the band condition numbers (largest, smallest) and the
@@ -293,6 +364,9 @@ def main() -> None:
     ap.add_argument("--df", type=float, default=None,
                     help="instead, lines this many Hz apart (1: an FFT analyser's 1 Hz)")
     ap.add_argument("--seed", type=int, default=1, help="random seed of the noise")
+    ap.add_argument("--expect", type=int, default=0, metavar="DRAWS",
+                    help="also the noise's and the correction's means over this many draws "
+                         "at the lines of the well-conditioned band of least efficiency")
     args = ap.parse_args()
     w = grid(args.layout, args.nf, args.df)
     sys_ = system(w, args.layout)
@@ -356,6 +430,39 @@ def main() -> None:
             f"{np.abs(e[:, quiet]).max():.2f}")
         print(f"| {name(key)} | {'yes' if comp else 'no'} | {'yes' if corr else 'no'} | "
               f"{e.mean():+.2f} | {pct(ok)} | {pct(worse)} | {band} |")
+    if not good.any():
+        return
+    # band by band where well conditioned: each variant's mean error and worst draw
+    print("\nThe noise variances known, band by band where cond < 10: mean error / worst "
+          "|error| over the draws, dB (* where a draw is more than 1 dB off)\n")
+    variants = [(k, c, r) for k in KNOWN_RULES for c, r in
+                ((False, False), (False, True), (True, True))]
+    print("| band, Hz | cond, min..max | efficiency | " + " | ".join(
+        f"{name(k)}: " + ("compensated, corrected" if c else "corrected" if r else "plain")
+        for k, c, r in variants) + " |")
+    print("|---|---:|---:|" + "---:|" * len(variants))
+    for i in np.flatnonzero(good):
+        cells = []
+        for v in variants:
+            e = given[v][:, i]
+            worst = np.abs(e).max()
+            cells.append(f"{e.mean():+.2f} / {worst:.2f}{'*' if worst > 1 else ''}")
+        print(f"| {labels[i]} | {cond_min[i]:.3g}..{cond[i]:.3g} | {eff[i]:.3f} | "
+              + " | ".join(cells) + " |")
+    if args.expect and quiet is not None:
+        ex = expectation(sys_, labels[quiet], args.expect, args.snr, args.seed)
+        print(f"\nMeans over {args.expect} draws at the {labels[quiet]} Hz lines, least "
+              "squares, the variances known, relative to the true band power P (standard "
+              "error in brackets)\n")
+        print("| compensated | E[P_hat] - P | N: response term | N: FRF term | E[P_hat - N] - P "
+              "| plain: mean, sd, within 1 dB | corrected: mean, sd, within 1 dB |")
+        print("|---|---:|---:|---:|---:|---|---|")
+        for comp, x in ex.items():
+            pl, co = x["plain_db"], x["corrected_db"]
+            print(f"| {'yes' if comp else 'no'} | {x['added']:+.4f} ({x['added_se']:.4f}) | "
+                  f"{x['N_response']:.4f} | {x['N_frf']:.4f} | {x['bias']:+.4f} ({x['se']:.4f}) "
+                  f"| {pl.mean():+.2f}, {pl.std():.2f}, {np.mean(np.abs(pl) <= 1):.0%} | "
+                  f"{co.mean():+.2f}, {co.std():.2f}, {np.mean(np.abs(co) <= 1):.0%} |")
 
 
 if __name__ == "__main__":

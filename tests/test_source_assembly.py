@@ -583,23 +583,20 @@ def test_noise_power_is_the_installed_power_of_the_error_covariance(bench):
         vp.sources.noise_power(as_random, Yr)
 
 
-def test_with_the_variances_known_the_corrected_power_is_unbiased_in_the_mean():
-    # E[P(f_hat) - N] against the truth over 2000 seeded draws at the close layout's 630
-    # Hz lines (its well-conditioned band whose forces drive the second receiver least,
-    # where N is a third of P).  The draws are stacked along the frequency axis (each
-    # draw's 20 lines on their own stretch of a placeholder grid), one inverse for all.
-    # The forces compensated for the FRF noise's attenuation (frf_noise) and N from the
-    # known variances: the FRF term of covariance() weighs |f_j|^2, estimated by
-    # |f_hat_j|^2 - C_jj (E|f_hat_j|^2 = |f_j|^2 + C_jj); with |f_hat_j|^2 alone it
-    # over-subtracts: -0.23..-0.33 dB, 5-7 % of P, over random seeds 1-5, against
-    # -0.09..+0.01 dB now (standard error 0.03 dB).  FRF noise at 17 dB, responses at 20
-    # dB: at 20 dB on both the over-subtraction is 0.9 % of P (-0.04 dB), too small to
-    # resolve in a short run.
-    w_all = transfer.grid("close", 400)
-    bands = vp.band_power(w_all, np.ones(w_all.size), partial="keep")
-    i, f = bands.labels.index("630"), vp.rad_to_hz(w_all)
-    s = transfer.system(w_all[(f >= bands.lower_hz[i]) & (f <= bands.upper_hz[i])], "close")
-    draws, lines = 2000, s["H"].shape[0]
+def test_with_the_variances_known_the_corrected_power_is_unbiased_in_the_mean(close_run):
+    # E[P(f_hat) - N], summed over the lines, against the truth over 3000 seeded draws at
+    # the close layout's 630 Hz lines (its well-conditioned band whose forces drive the
+    # second receiver least, N a third of P there), the draws stacked along the frequency
+    # axis (each draw's 20 lines on their own stretch of a placeholder grid), one inverse
+    # for all.  The forces compensated for the FRF noise's attenuation (frf_noise) and N
+    # from the known variances: the FRF term of covariance() weighs |f_j|^2, estimated by
+    # |f_hat_j|^2 - C_jj (E|f_hat_j|^2 = |f_j|^2 + C_jj).  With |f_hat_j|^2 alone it
+    # over-subtracts: -0.19..-0.23 dB (4-5 % of P) over random seeds 1-5, against
+    # -0.05..-0.01 dB now (standard error 0.025 dB).  FRF noise at 17 dB, responses at 20
+    # dB: at 20 dB on both the over-subtraction is 1 % of P (-0.04 dB), too small to
+    # resolve quickly.
+    s = transfer.band_lines(close_run["system"], "630")
+    draws, lines = 3000, s["H"].shape[0]
     vh = np.tile(np.mean(np.abs(s["H"]) ** 2, axis=(1, 2)) * 10 ** -1.7, draws)
     vu = np.tile(np.mean(np.abs(s["u"]) ** 2, axis=1) * 10 ** -2.0, draws)
     rng = np.random.default_rng(1)
@@ -621,4 +618,4 @@ def test_with_the_variances_known_the_corrected_power_is_unbiased_in_the_mean():
     mean_db, se_db = 10 * np.log10(ratio.mean()), 4.343 * ratio.std() / np.sqrt(draws)
     print(f"630 Hz lines, {draws} draws, known variances, compensated: E[P - N] / P "
           f"{mean_db:+.3f} dB (standard error {se_db:.3f} dB)")
-    assert abs(mean_db) < 0.15
+    assert abs(mean_db) < 0.1
