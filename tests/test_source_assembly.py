@@ -552,7 +552,7 @@ def test_with_1_hz_lines_the_noise_correction_takes_630_hz_to_within_a_db(close_
         assert np.mean(np.abs(c[:, good]) <= 1.0) >= 0.97, key
         assert np.max(np.abs(c[:, good])) < 1.6 and abs(np.mean(c[:, i])) < 0.75, key
         # the FRF noise's attenuation compensated and the known variances subtracted:
-        # the mean over all bands nearer the truth (-0.05..-0.21 dB against
+        # the mean over all bands nearer the truth (-0.02..-0.17 dB against
         # -0.20..-0.33), as often within 1 dB where well conditioned
         k = r["given"][(key, True, True)]
         assert np.mean(k) > np.mean(c) + 0.05 and np.mean(np.abs(k[:, good]) <= 1.0) >= 0.97, key
