@@ -80,6 +80,7 @@ class Group:
             return Substructure.series(
                 w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs,
                 variance=_variances(subs, "series", _block_diag),
+                covariance=_covariances(subs, "series", _positions(subs, False)),
             )
         for form in ("mobility", "impedance"):
             if all(s.has_form(form) for s in subs):
@@ -91,8 +92,9 @@ class Group:
                     else (Substructure.from_impedance)
                 )
                 var = _variances(subs, form, lambda m: _interleave(m, subs))
+                cov = _covariances(subs, form, _positions(subs, True))
                 return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs,
-                            variance=var)
+                            variance=None if cov is not None else var, covariance=cov)
         raise NotApplicableError(
             f"group {self.name!r}: its parts have no common mobility or impedance form"
         )
@@ -139,6 +141,42 @@ def _variances(subs: list[Substructure], form: str, place) -> np.ndarray | None:
         return None
     return place([np.zeros(s.matrix.shape) if s.variance is None else s.variance
                   for s in subs]).real
+
+
+def _positions(subs: list[Substructure], interleaved: bool) -> list[np.ndarray]:
+    """Per part, the group's row (and column) of each of its terminals: the block
+    diagonal's, reordered as :func:`_interleave` does when ``interleaved``."""
+    offsets = np.cumsum([0] + [s.n_terminals for s in subs])
+    where = np.arange(offsets[-1])
+    if interleaved:
+        ins = [i for s, o in zip(subs, offsets, strict=False) for i in range(o, o + s.n_in)]
+        outs = [i for s, o in zip(subs, offsets, strict=False)
+                for i in range(o + s.n_in, o + s.n_terminals)]
+        where = np.argsort(np.array(ins + outs, dtype=np.intp))  # big index -> group's
+    return [where[o:o + s.n_terminals] for s, o in zip(subs, offsets, strict=False)]
+
+
+def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray]
+                 ) -> np.ndarray | None:
+    """The group's covariance across its flattened entries, when a part has one: each
+    part's block (its covariance, or its variance on the diagonal) at its entries'
+    places, zero across parts (they are measured apart: independent) and at the entries
+    between them (exact zeros); None when no part has a covariance, or a part with a
+    variance stores another form than the group's (as :func:`_variances`)."""
+    if all(s.covariance is None for s in subs):
+        return None
+    if any(s.variance is not None and s.form != form for s in subs):
+        return None
+    n = sum(s.n_terminals for s in subs)
+    out = np.zeros((subs[0].nf, n * n, n * n), dtype=complex)
+    for s, g in zip(subs, rows, strict=True):
+        if s.variance is None:
+            continue
+        flat = (g[:, None] * n + g[None, :]).ravel()  # the part's (i, j), row-major
+        block = s.covariance if s.covariance is not None else \
+            np.einsum("fa,ab->fab", s.variance.reshape(s.nf, -1), np.eye(flat.size))
+        out[:, flat[:, None], flat[None, :]] = block
+    return out
 
 
 def _part_names(part, j: int) -> list[str]:

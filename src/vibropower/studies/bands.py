@@ -170,6 +170,7 @@ def band_power(
     how: str = "mean",
     partial: str = "drop",
     std: np.ndarray | None = None,
+    lines: str = "independent",
 ) -> BandPower:
     """Octave or third-octave band values of a power spectrum on a sweep.
 
@@ -201,6 +202,12 @@ def band_power(
         Standard deviations of ``power``, same shape, W, independent across lines: the
         band values' are then ``sqrt(sum_f L_bf^2 std_f^2)`` (``P_b = sum_f L_bf P_f``,
         this integral's weights), in :attr:`BandPower.std`.
+    lines : {"independent", "bound"}
+        How ``std`` is taken across a band's lines: independent (the default), or
+        ``"bound"``: ``sum_f L_bf std_f``, the errors fully correlated across the lines,
+        the largest any correlation can give.  (The same FRF error at every line,
+        ``"correlated"``, needs the kernels' phases:
+        :func:`vibropower.uncertainty.band_power_std`.)
 
     Returns
     -------
@@ -232,6 +239,12 @@ def band_power(
         raise InputError(f"band_power: how must be 'mean' or 'integral', got {how!r}")
     if not isinstance(partial, str) or partial not in ("drop", "keep"):
         raise InputError(f"band_power: partial must be 'drop' or 'keep', got {partial!r}")
+    if not isinstance(lines, str) or lines not in ("independent", "bound"):
+        hint = (" (the same FRF error at every line needs the kernels: "
+                "uncertainty.band_power_std(..., lines='correlated'))"
+                if lines == "correlated" else "")
+        raise InputError(f"band_power: lines must be 'independent' or 'bound', got "
+                         f"{lines!r}{hint}")
     f = rad_to_hz(w)
     centres, lower, upper = band_edges(bands, f[0], f[-1])
     lo = np.maximum(lower, f[0])
@@ -256,7 +269,9 @@ def band_power(
             raise InputError(f"band_power: std must be finite, >= 0 and of power's shape "
                              f"{p.shape}, got shape {s.shape}")
         L = integrate(np.eye(w.size))  # (nb, nf): P_b = L @ P
-        band_std = np.sqrt((L**2) @ (s**2).reshape(w.size, -1)).reshape(values.shape)
+        flat = s.reshape(w.size, -1)
+        band_std = (np.sqrt((L**2) @ flat**2) if lines == "independent" else L @ flat
+                    ).reshape(values.shape)
     counts = np.searchsorted(f, hi, side="right") - np.searchsorted(f, lo, side="left")
     sparse = counts < 2
     if np.any(sparse):

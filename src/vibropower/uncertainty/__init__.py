@@ -6,7 +6,9 @@ E|dY_ij|^2`` of a circular complex error per entry and frequency, from
 entries, ``covariance=C``, from :func:`covariance_from_sets`) and absolute standard
 deviations of model parameters.  Outputs, to first order through the adjoint
 (:func:`power_std`, :func:`power_into_std`, :func:`input_power_std`,
-:func:`objective_std`), to second order in the tolerances and the FRF noise's mean shift
+:func:`objective_std`; band values with the FRF noise independent across lines, the same
+error at every line or the bound over every correlation: ``lines=``, :data:`LINES`), to
+second order in the tolerances and the FRF noise's mean shift
 (:func:`second_order`, :func:`frf_mean_shift`) or by
 :func:`monte_carlo`.  See docs/uncertainty.md.
 
@@ -16,8 +18,10 @@ live in a lower layer (``systems``) than the adjoint (``design``) they need.
 
 from ..core.frf_noise import covariance_from_sets, variance_from_coherence, variance_from_sets
 from .first_order import (
+    LINES,
     Nominal,
     band_power_std,
+    frf_band_variance,
     input_power_std,
     nominal,
     objective_std,
@@ -35,6 +39,8 @@ __all__ = [
     "power_into_std",
     "input_power_std",
     "band_power_std",
+    "frf_band_variance",
+    "LINES",
     "objective_std",
     "nominal",
     "Nominal",

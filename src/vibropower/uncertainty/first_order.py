@@ -13,7 +13,9 @@ and, where a part's entries are correlated (``Substructure.covariance``, ``C_ab 
 conj(dM_b)]`` over the row-major flattened entries, ``E[dM dM^T] = 0``), its term is the
 quadratic form ``1/2 k^T C conj(k)`` of the flattened kernel ``k`` (``dP = Re z``, ``z =
 k^T dM``: ``Var Re z = 1/2 (E|z|^2 + Re E z^2)`` and ``E z^2 = 0``), whose diagonal is
-the sum above; the lines stay independent.
+the sum above; the lines stay independent, unless band values or an objective are asked
+for with ``lines="correlated"`` (the same error at every line) or ``"bound"`` (the largest
+any correlation across lines can give): :func:`frf_band_variance`.
 
 and a model parameter ``x`` of standard deviation ``sigma`` adds ``(sigma Re sum_ij
 K_p,ij dM_p,ij/dx)^2`` (independent parameters), ``dM/dx`` from the model's own
@@ -36,7 +38,8 @@ from ..design.robust import Tolerance, tolerance
 from ..models._derivatives import choose, get_parameter
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
-           "objective_std", "check_sigma", "Nominal", "nominal"]
+           "objective_std", "check_sigma", "Nominal", "nominal", "frf_band_variance",
+           "covariance_sqrt", "LINES"]
 
 
 @dataclass(frozen=True)
@@ -341,6 +344,119 @@ def frf_line_variance(part, kernel: np.ndarray, freq_index) -> np.ndarray:
     return 0.5 * np.einsum("fa,fab,fb->f", k, c, np.conj(k), optimize=True).real
 
 
+#: How the FRF noise of a part is taken across the lines of a band (or of an objective's
+#: sweep): ``"independent"`` (a new error at every line, the default), ``"correlated"``
+#: (the same error at every line, scaled to that line's variance or covariance) or
+#: ``"bound"`` (the largest standard deviation any correlation across lines can give).
+LINES = ("independent", "correlated", "bound")
+
+
+def check_lines(lines, what: str = "lines") -> str:
+    """``lines`` if it is one of :data:`LINES`, else a one-line :class:`UncertaintyError`.
+
+    Parameters
+    ----------
+    lines : str
+        The FRF noise's correlation across lines.
+    what : str
+        How to name it in the message.
+    """
+    if not isinstance(lines, str) or lines not in LINES:
+        raise UncertaintyError(f"{what} must be one of {', '.join(map(repr, LINES))} (the "
+                               f"FRF noise's correlation across lines), got {lines!r}")
+    return lines
+
+
+def covariance_sqrt(covariance: np.ndarray) -> np.ndarray:
+    """The Hermitian square root ``S = U sqrt(max(lambda, 0)) U^H`` of ``C`` per line,
+    ``(nf, m, m)``: ``S S^H = C``, and ``S = diag(sqrt(V))`` for a diagonal ``C``, so that
+    ``dM(f) = S(f) z`` with one ``z`` for every line is the error "the same at every line"
+    of ``lines="correlated"`` (an eigenvector factor's arbitrary phases would change from
+    line to line).
+
+    Parameters
+    ----------
+    covariance : numpy.ndarray
+        ``(nf, m, m)``, Hermitian positive semi-definite (rounding below zero clipped).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf, m, m)`` complex, Hermitian.
+    """
+    lam, u = np.linalg.eigh(covariance)
+    return np.einsum("fam,fm,fbm->fab", u, np.sqrt(np.maximum(lam, 0.0)), np.conj(u),
+                     optimize=True)
+
+
+def _part_sqrt(part) -> np.ndarray:
+    """:func:`covariance_sqrt` of a part's covariance, factored once per part."""
+    s = part._cache.get("covariance sqrt")
+    if s is None:
+        s = part._cache["covariance sqrt"] = covariance_sqrt(part.covariance)
+    return s
+
+
+def frf_band_variance(parts, kernels, L: np.ndarray, lines: str = "independent"
+                      ) -> np.ndarray:
+    """``Var`` of the values ``L @ P`` ``(nb,)`` from the parts' FRF noise, to first order.
+
+    ``P_f`` changes by ``dP_f = Re sum_p k_p(f)^T dM_p(f)`` (``k_p`` a part's flattened
+    kernel); the parts are independent of each other, and across the lines of one part
+
+    - ``"independent"``: ``sum_p sum_f L_bf^2 Var_p P_f`` (:func:`frf_line_variance`);
+    - ``"correlated"``: ``dM_p(f) = S_p(f) z_p``, one circular ``z_p`` (``E z z^H = I``)
+      for every line, ``S_p`` the Hermitian square root of the part's covariance (or
+      ``sqrt(V)`` per entry): ``1/2 sum_p |sum_f L_bf S_p(f)^T k_p(f)|^2``;
+    - ``"bound"``: ``sum_p (sum_f L_bf sigma_p,f)^2``, ``sigma_p,f`` the line's standard
+      deviation from part ``p``: the largest any correlation across lines can give
+      (Minkowski's inequality), reached where the part's power errors at the lines are
+      fully correlated.  It is at least each of the other two.
+
+    Parameters
+    ----------
+    parts : sequence of Substructure
+        The solved system's parts (those with a ``variance`` count).
+    kernels : sequence of Sensitivity
+        ``dP_f/dM`` of the parts (their ``index``, ``kernel`` and ``freq_index``).
+    L : numpy.ndarray
+        ``(nb, nf)`` weights of the band values (``np.ones((1, nf))`` for a sum).
+    lines : {"independent", "correlated", "bound"}
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nb,)``.
+    """
+    check_lines(lines)
+    var = np.zeros(L.shape[0])
+    coherent: dict[int, np.ndarray] = {}
+    for s in kernels:
+        part = parts[s.index]
+        if part.variance is None:
+            continue
+        Lk = L[:, s.freq_index]
+        if lines == "correlated":
+            k = s.kernel.reshape(s.kernel.shape[0], -1)
+            if part.covariance is None:
+                a = np.sqrt(part.variance[s.freq_index].reshape(k.shape)) * k
+            else:  # S^T k = conj(S) k for the Hermitian S
+                a = np.einsum("fab,fb->fa", np.conj(_part_sqrt(part)[s.freq_index]), k)
+            w = Lk @ a
+            coherent[s.index] = coherent.get(s.index, 0) + w
+            continue
+        v = frf_line_variance(part, s.kernel, s.freq_index)
+        if lines == "independent":
+            var = var + (Lk**2) @ v
+        else:
+            w = Lk @ np.sqrt(np.maximum(v, 0.0))
+            coherent[s.index] = coherent.get(s.index, 0) + w
+    for w in coherent.values():
+        var = var + (0.5 * np.sum(np.abs(w) ** 2, axis=-1) if lines == "correlated"
+                     else w**2)
+    return var
+
+
 def _pieces(result, kernels, frf: bool, tolerances, models, names):
     """``(Var P_f from the FRF noise (nf,), [(sigma_x, dP_f/dx (nf,)), ...])``."""
     nf = result.omega.size
@@ -385,18 +501,27 @@ def _std(system, ref, kind, tolerances, frf, adjoint, solve_kw) -> np.ndarray:
 
 
 def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", *,
-                   tolerances=None, frf: bool = True, adjoint: str = "auto", **solve_kw):
+                   tolerances=None, frf: bool = True, adjoint: str = "auto",
+                   lines: str = "independent", **solve_kw):
     """Octave or third-octave band values of a power and their standard deviations.
 
     A band value is linear in the spectrum, ``P_b = sum_f L_bf P_f`` (the exact
     piecewise-linear integral of :func:`vibropower.band_power`), so to first order the FRF
-    noise, independent across lines, gives ``sum_f L_bf^2 Var_frf P_f`` and a parameter,
-    the same at every line, ``(sigma sum_f L_bf dP_f/dx)^2``.
+    noise, independent across lines (the default), gives ``sum_f L_bf^2 Var_frf P_f`` and
+    a parameter, the same at every line, ``(sigma sum_f L_bf dP_f/dx)^2``.  With
+    ``lines="correlated"`` each part's FRF error is the same draw at every line (scaled to
+    the line's variance): ``1/2 sum_p |sum_f L_bf S_p^T k_p|^2``; ``lines="bound"`` gives
+    the largest standard deviation any correlation of the FRF noise across lines can give,
+    ``sum_p (sum_f L_bf sigma_p,f)^2`` (:func:`frf_band_variance`).  The parts stay
+    independent of each other, and the tolerances are the same at every line whatever
+    ``lines`` says.
 
     Parameters
     ----------
     system, tolerances, frf, adjoint, **solve_kw
         As :func:`power_std`.
+    lines : {"independent", "correlated", "bound"}
+        The FRF noise's correlation across the lines of a band.
     ref : str or int
         ``"name.dof"`` (``power``), a part name (``power_into``) or ``"input"``; for a
         chain also an interface number ``k`` (``res.power(k)``, ``P_k``).
@@ -418,20 +543,21 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     from ..core.errors import NumericalWarning
     from ..studies.bands import band_power
 
+    check_lines(lines)
     result, models, names = _solved(system, solve_kw)
     tol = check_sigma(tolerances, what="tolerances")
     kind = kind_of(ref)
     objective = _objective(result, ref, kind)
     kernels = _kernels(result, objective, adjoint)
-    var, lines = _pieces(result, kernels, frf, tol, models, names)
+    _, params = _pieces(result, kernels, False, tol, models, names)
     nominal = spectrum(result, ref, kind)
     omega = np.asarray(result.omega)
     bp = band_power(omega, nominal, bands, how)
     with warnings.catch_warnings():  # the same sweep: any sparse-band note was given above
         warnings.simplefilter("ignore", NumericalWarning)
         L = band_power(omega, np.eye(omega.size), bands, how).values  # (nb, nf)
-    vb = (L**2) @ var
-    for sigma, dp in lines:
+    vb = frf_band_variance(_parts(result), kernels, L, lines) if frf else np.zeros(L.shape[0])
+    for sigma, dp in params:
         vb = vb + (sigma * (L @ dp)) ** 2
     std = np.sqrt(vb)
     return dataclasses.replace(bp, std=std), std
@@ -508,14 +634,17 @@ def input_power_std(system, *, tolerances=None, frf: bool = True, adjoint: str =
     return _std(system, None, "input", tolerances, frf, adjoint, solve_kw)
 
 
-def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_kw
-                  ) -> tuple[float, float]:
+def objective_std(build, x, objective, sigma=None, *, frf: bool = True,
+                  lines: str = "independent", **solve_kw) -> tuple[float, float]:
     """A design objective and its standard deviation under parameter tolerances.
 
     ``Var J = sum_x (dJ/dx sigma_x)^2 + 1/2 sum_p sum_f,ij |dJ/dM_p,ij(f)|^2 V_p,ij(f)``:
     the gradient of :func:`vibropower.design.gradient` (the models' analytic derivatives
     where the build says which fields a parameter moves) and, with ``frf``, the measured
-    parts' variances (or covariances across their entries), the lines independent.
+    parts' variances (or covariances across their entries), the lines independent; or,
+    with ``lines="correlated"`` or ``"bound"``, as :func:`band_power_std` takes them
+    (the objective's lines as one band of unit weights: its own weights are in the
+    kernels).
 
     Parameters
     ----------
@@ -528,6 +657,8 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
         Absolute standard deviations of (some of) the parameters of ``x``, independent.
     frf : bool
         Add the parts' matrix variances.
+    lines : {"independent", "correlated", "bound"}
+        The FRF noise's correlation across the lines, as :func:`band_power_std`.
     **solve_kw
         Passed to the gradient (``step``, ``adjoint``) and the solve.
 
@@ -540,16 +671,16 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True, **solve_
     """
     from ..design.adjoint import evaluate
 
+    check_lines(lines)
     sig = check_sigma(sigma, list(x))
     ev = evaluate(build, x, objective, **solve_kw)
     var = sum((ev.grad[k] * s.std(x[k])) ** 2 for k, s in sig.items())
     parts = _parts(ev.result)
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")
-        for s in _kernels(ev.result, objective, adjoint):
-            if parts[s.index].variance is not None:
-                var += float(frf_line_variance(parts[s.index], s.kernel,
-                                               s.freq_index).sum())
+        ones = np.ones((1, np.size(ev.result.omega)))
+        var += float(frf_band_variance(parts, _kernels(ev.result, objective, adjoint),
+                                       ones, lines)[0])
     return ev.value, float(np.sqrt(var))
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from ..core.errors import InputError, NumericalWarning, UncertaintyError
 from ..core.substructure import Substructure
 from ..models.parameters import with_parameter
-from .first_order import check_sigma, kind_of, resolve_tolerances, spectrum
+from .first_order import _part_sqrt, check_sigma, kind_of, resolve_tolerances, spectrum
 
 __all__ = ["MonteCarlo", "monte_carlo"]
 
@@ -75,14 +75,23 @@ def covariance_factor(covariance: np.ndarray) -> np.ndarray:
     return u * np.sqrt(np.maximum(lam, 0.0))[:, None, :]
 
 
-def _noisy(sub: Substructure, rng: np.random.Generator) -> Substructure:
+def _noisy(sub: Substructure, rng: np.random.Generator,
+           lines: str = "independent") -> Substructure:
     """``sub`` with a circular complex normal error of its variance (or covariance across
     its entries) added: ``sqrt(V/2) (N1 + j N2)`` per entry, or ``L (N1 + j N2) / sqrt(2)``
     over the flattened entries with ``L L^H = C`` (then ``E[dM dM^H] = C``, ``E[dM dM^T] =
-    0``)."""
+    0``).  With ``lines="correlated"`` one draw ``z`` serves every line: ``sqrt(V) z`` per
+    entry, or ``S z`` with ``S`` the Hermitian square root of ``C`` at each line."""
     assert sub.variance is not None
     shape = sub.variance.shape
-    if sub.covariance is None:
+    if lines == "correlated":
+        m = shape[1] * shape[2]
+        z = (rng.standard_normal(m) + 1j * rng.standard_normal(m)) / np.sqrt(2.0)
+        if sub.covariance is None:
+            d = np.sqrt(sub.variance) * z.reshape(shape[1:])[None]
+        else:
+            d = np.einsum("fab,b->fa", _part_sqrt(sub), z).reshape(shape)
+    elif sub.covariance is None:
         s = np.sqrt(sub.variance / 2.0)
         d = s * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
     else:
@@ -121,6 +130,7 @@ def monte_carlo(
     sigma: Mapping[str, float] | None = None,
     objective=None,
     client=None,
+    lines: str = "independent",
     **solve_kw,
 ) -> MonteCarlo:
     """Draw the uncertain inputs ``samples`` times, solve each draw, keep the powers.
@@ -163,6 +173,11 @@ def monte_carlo(
     client : dask.distributed.Client, optional
         Solve the draws on its workers, in batches (``vibropower[dask]``), as
         :func:`vibropower.studies.variants.sweep` does.
+    lines : {"independent", "correlated"}
+        The FRF errors independent across lines (a new draw at each), or the same draw
+        at every line of the sweep scaled to the line's variance (``sqrt(V) z``, or ``S
+        z`` with ``S`` the Hermitian square root of the covariance): the reference for
+        :func:`~vibropower.uncertainty.band_power_std`'s ``lines="correlated"``.
     **solve_kw
         For ``solve`` (a chain's boundary values, ``method``, ...).
 
@@ -175,6 +190,9 @@ def monte_carlo(
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise UncertaintyError(f"samples must be an integer >= 1, got {samples!r}")
+    if not isinstance(lines, str) or lines not in ("independent", "correlated"):
+        raise UncertaintyError("monte_carlo: lines must be 'independent' or 'correlated' "
+                               f"(a bound is not a distribution to draw), got {lines!r}")
     make: Callable[[np.random.Generator], object]
     if callable(system) and not isinstance(system, (Assembly, Chain)):
         if x is None:
@@ -189,7 +207,7 @@ def monte_carlo(
             xs = dict(x)
             for k, s in sig.items():
                 xs[k] = float(s.draw(x[k], rng))
-            return _with_frf_noise(build(xs), rng, frf)
+            return _with_frf_noise(build(xs), rng, frf, lines)
     elif isinstance(system, (Assembly, Chain)):
         if sigma:
             raise InputError("sigma names a build's parameters; for an Assembly or a Chain "
@@ -206,8 +224,8 @@ def monte_carlo(
                 new[k] = with_parameter(new[k], param, float(s.draw(v0, rng)))
             if isinstance(system, Assembly):
                 return _with_frf_noise(system.replaced(dict(zip(names, new, strict=True))),
-                                       rng, frf)
-            return _with_frf_noise(Chain(new, omega=system.omega), rng, frf)
+                                       rng, frf, lines)
+            return _with_frf_noise(Chain(new, omega=system.omega), rng, frf, lines)
     else:
         raise InputError("monte_carlo draws an Assembly, a Chain or a build(x), got "
                          f"{type(system).__name__}")
@@ -250,7 +268,8 @@ def _draws(make, streams, refs, objective, solve_kw):
     return omega, {r: np.array(v) for r, v in powers.items()}, np.array(values)
 
 
-def _with_frf_noise(system, rng: np.random.Generator, frf: bool):
+def _with_frf_noise(system, rng: np.random.Generator, frf: bool,
+                    lines: str = "independent"):
     """The system with every measured part (a Substructure with a variance) redrawn."""
     from ..systems.assembly import Assembly
     from ..systems.chain import Chain
@@ -258,11 +277,11 @@ def _with_frf_noise(system, rng: np.random.Generator, frf: bool):
     if not frf:
         return system
     if isinstance(system, Assembly):
-        new = {n: _noisy(m, rng) for n, m in zip(system.names, system.models, strict=True)
+        new = {n: _noisy(m, rng, lines) for n, m in zip(system.names, system.models, strict=True)
                if isinstance(m, Substructure) and m.variance is not None}
         return system.replaced(new) if new else system
     assert isinstance(system, Chain)
     if not any(s.variance is not None for s in system.substructures):
         return system
-    return Chain([_noisy(s, rng) if s.variance is not None else s
+    return Chain([_noisy(s, rng, lines) if s.variance is not None else s
                   for s in system.substructures])

@@ -52,6 +52,7 @@ from .first_order import (
     _parts,
     _solved,
     band_power_std,
+    check_lines,
     check_sigma,
     input_power_std,
     kind_of,
@@ -143,7 +144,8 @@ def _moved(system, params: list, moves: Mapping[int, float]):
 
 def second_order(system, ref, *, tolerances=None, bands: str | None = None,
                  how: str = "mean", step: float | None = None, frf: bool = True,
-                 adjoint: str = "auto", **solve_kw) -> SecondOrder:
+                 adjoint: str = "auto", lines: str = "independent",
+                 **solve_kw) -> SecondOrder:
     """Mean and standard deviation of a power under parameter tolerances and FRF noise,
     to second order.
 
@@ -177,6 +179,10 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
         second-order mean shift.
     adjoint : str
         For the first-order part, as :func:`power_std`.
+    lines : {"independent", "correlated", "bound"}
+        With ``bands``: the FRF noise's correlation across a band's lines in its (first
+        order) variance, as :func:`band_power_std`; the mean shift does not depend on it
+        (a band's mean is the sum of its lines').  Without ``bands`` only the default.
     **solve_kw
         For ``solve`` (a chain's boundary values, ``method``, ...).
 
@@ -213,6 +219,10 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
         if isinstance(step, bool) or not (0 < h_rel <= 3):
             raise UncertaintyError(f"second_order step must be a number in (0, 3] (a "
                                    f"fraction of each standard deviation), got {step!r}")
+    check_lines(lines)
+    if bands is None and lines != "independent":
+        raise UncertaintyError(f"second_order: lines={lines!r} is a band's correlation "
+                               "across its lines: give bands= too")
     tol = check_sigma(tolerances, what="tolerances")
     noisy = frf and _has_variance(system)
     if not tol and not noisy:
@@ -275,7 +285,7 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
     def first(tol_i, frf_i):
         kw = {"tolerances": tol_i, "frf": frf_i, "adjoint": adjoint, **solve_kw}
         if bands is not None:
-            return band_power_std(system, ref, bands, how, **kw)
+            return band_power_std(system, ref, bands, how, lines=lines, **kw)
         if ref == "input":
             return None, input_power_std(system, **kw)
         if isinstance(ref, str) and kind_of(ref_s) == "into":

@@ -1,0 +1,211 @@
+"""The FRF noise's correlation across lines in band values (``lines=``), and a Group's
+covariance: a closed form on two lines, Monte Carlo with one error shared by every line,
+and a Group of measured parts against its parts side by side."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from test_frf_covariance import beam_mobility
+from test_uncertainty import W, frame, mounted
+
+import vibropower as vp
+from vibropower import uncertainty as vu
+from vibropower.core.errors import InputError, UncertaintyError
+from vibropower.studies.bands import band_edges
+from vibropower.uncertainty.first_order import covariance_sqrt
+
+
+# -- a closed form: a mass on a measured spring, one band of two lines ------------------------
+def test_a_measured_spring_under_a_mass_on_two_lines_has_the_closed_forms():
+    # the 1 kHz third-octave band sampled at its two edges only: the band mean is
+    # (P1 + P2) / 2.  P = 1/2 F^2 Re Y, Y = 1 / (1/y + j w m), y = j w / k the spring's
+    # measured mobility: dP = 1/2 F^2 Re(g dy), g = Y^2 / y^2
+    _, lo, hi = band_edges("third-octave", 900.0, 1100.0)
+    w = vp.hz_to_rad(np.array([lo[0], hi[0]]))
+    m, F = 0.5, 3.0
+    k = m * (2 * np.pi * 1000.0) ** 2 * (1 + 0.05j)  # the mass resonates inside the band
+    y = 1j * w / k
+    s = np.array([0.04, 0.07]) * np.abs(y)          # the lines' standard deviations
+    a = vp.Assembly(omega=w)
+    a.add(vp.Mass(m, name="m"))
+    a.add(vp.Substructure.from_mobility(w, y[:, None, None], 1, name="s",
+                                        variance=(s**2)[:, None, None]))
+    a.join("m.in1", "s.in1")
+    a.force("m.in1", F)
+    Y = 1 / (1 / y + 1j * w * m)
+    g = 0.5 * F**2 * Y**2 / y**2                    # dP_f = Re(g_f dy_f)
+    L = np.array([0.5, 0.5])
+    ind = np.sqrt(np.sum(L**2 * np.abs(g) ** 2 * s**2 / 2))
+    cor = np.abs(np.sum(L * g * s)) / np.sqrt(2)    # dy_f = s_f z, one z for both lines
+    bound = np.sum(L * np.abs(g) * s / np.sqrt(2))  # the lines' stds added
+    got = {lines: vu.band_power_std(a, "input", lines=lines)[1] for lines in vu.LINES}
+    assert all(v.shape == (1,) for v in got.values())
+    np.testing.assert_allclose(got["independent"], ind, rtol=1e-10)
+    np.testing.assert_allclose(got["correlated"], cor, rtol=1e-10)
+    np.testing.assert_allclose(got["bound"], bound, rtol=1e-10)
+    # the kernel turns by 49 degrees between the lines (the resonance between them):
+    # correlated sits 9 % under the bound, 27 % above the independent lines
+    assert got["independent"] < 0.85 * got["correlated"]
+    assert got["correlated"] < 0.95 * got["bound"]
+    # band_power from the lines' stds alone: independent and the bound, the same numbers
+    line_std = vu.input_power_std(a)
+    P = a.solve().input_power()
+    np.testing.assert_allclose(vp.band_power(w, P, std=line_std).std, ind, rtol=1e-10)
+    np.testing.assert_allclose(vp.band_power(w, P, std=line_std, lines="bound").std, bound,
+                               rtol=1e-10)
+
+
+# -- Monte Carlo with one error shared by every line --------------------------------------------
+N_DRAWS = 1500
+SE = 1 / np.sqrt(2 * N_DRAWS)   # the relative standard error of a std from N draws
+
+
+def test_correlated_band_std_matches_monte_carlo_of_an_error_shared_across_lines():
+    # the frame's 3 x 3 mobility at 0.3 % noise on its two mounts: per draw one complex
+    # z_ij per entry, dY_ij(f) = sqrt(V_ij(f)) z_ij at every line, drawn here by hand
+    part = frame(0.003)
+    a = mounted(part)
+    rng = np.random.default_rng(11)
+    sd = np.sqrt(part.variance)
+    draws = []
+    for _ in range(N_DRAWS):
+        z = (rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))) / np.sqrt(2)
+        new = vp.Substructure.from_mobility(W, part.matrix + sd * z[None], 1, name="frame",
+                                            dofs=["a", "b", "c"])
+        with warnings.catch_warnings():  # a drawn part is non-passive at a line or two
+            warnings.simplefilter("ignore", vp.NumericalWarning)
+            draws.append(a.replaced({"frame": new}).solve().power_into("m1"))
+    mc = vp.band_power(W, np.array(draws).T, "third-octave").values.std(axis=1, ddof=1)
+    cor = vu.band_power_std(a, "m1", lines="correlated")[1]
+    ind = vu.band_power_std(a, "m1")[1]
+    assert np.all(np.abs(cor / mc - 1) < 4 * SE), cor / mc
+    # the independent lines' figure is another one: 10 to 80 % off in some bands
+    assert np.max(np.abs(ind / mc - 1)) > 10 * SE, ind / mc
+    # the library's draws give the same (lines="correlated"), and the default the
+    # independent figure
+    lib = vu.monte_carlo(a, 600, seed=4, refs=["m1"], lines="correlated")
+    mc2 = vp.band_power(W, lib.powers["m1"].T, "third-octave").values.std(axis=1, ddof=1)
+    assert np.all(np.abs(cor / mc2 - 1) < 4 / np.sqrt(2 * 600)), cor / mc2
+    # and the bound is above both
+    bound = vu.band_power_std(a, "m1", lines="bound")[1]
+    assert np.all(bound >= cor * (1 - 1e-12)) and np.all(bound >= ind * (1 - 1e-12))
+
+
+def test_correlated_band_std_with_a_covariance_matches_monte_carlo():
+    # a covariance across the entries (a shared error on every entry beside independent
+    # ones), the same draw at every line through its Hermitian square root
+    Y = beam_mobility()
+    v = (0.003 * np.abs(Y)).reshape(W.size, -1)
+    shared = 0.6 * np.einsum("fa,fb->fab", v, v)
+    cov = shared + np.einsum("fa,ab->fab", 0.4 * v**2, np.eye(9))
+    a = mounted(vp.Substructure.from_mobility(W, Y, 1, name="frame", dofs=["a", "b", "c"],
+                                              covariance=cov))
+    cor = vu.band_power_std(a, "m2", lines="correlated")[1]
+    mc = vu.monte_carlo(a, 800, seed=2, refs=["m2"], lines="correlated")
+    drawn = vp.band_power(W, mc.powers["m2"].T, "third-octave").values.std(axis=1, ddof=1)
+    assert np.all(np.abs(cor / drawn - 1) < 4 / np.sqrt(2 * 800)), cor / drawn
+    ind = vu.band_power_std(a, "m2")[1]
+    assert np.max(np.abs(ind / drawn - 1)) > 0.15, ind / drawn
+
+
+def test_the_hermitian_square_root_is_one_and_diagonal_for_independent_entries():
+    rng = np.random.default_rng(0)
+    b = rng.standard_normal((3, 4, 2)) + 1j * rng.standard_normal((3, 4, 2))
+    c = b @ np.conj(np.swapaxes(b, 1, 2))             # rank 2 of 4: singular
+    s = covariance_sqrt(c)
+    np.testing.assert_allclose(s, np.conj(np.swapaxes(s, 1, 2)), atol=1e-12)
+    np.testing.assert_allclose(s @ s, c, atol=1e-12)
+    d = np.zeros((2, 3, 3), dtype=complex)
+    d[:, [0, 1, 2], [0, 1, 2]] = [[4.0, 9.0, 0.0], [1.0, 2.0, 3.0]]
+    np.testing.assert_allclose(covariance_sqrt(d), np.sqrt(d.real), atol=1e-14)
+
+
+def test_lines_reach_objective_std_and_second_order_and_bad_values_get_one_line():
+    from vibropower.design.objectives import MeanPower
+
+    a = mounted(frame(0.003))
+    res = a.solve()
+    # objective_std: a sum over the sweep, as one band of unit weights
+    b = lambda x: a  # noqa: E731  the objective's build: no parameters
+    obj = MeanPower("m1", net=True)
+    for lines in vu.LINES:
+        value, std = vu.objective_std(b, {}, obj, lines=lines)
+        assert np.isfinite(std) and std > 0
+    _, s_ind = vu.objective_std(b, {}, obj)
+    _, s_cor = vu.objective_std(b, {}, obj, lines="correlated")
+    _, s_bnd = vu.objective_std(b, {}, obj, lines="bound")
+    assert s_ind < s_bnd and s_cor <= s_bnd * (1 + 1e-12) and abs(s_cor / s_ind - 1) > 0.05
+    so = vu.second_order(a, "m1", bands="octave", lines="correlated")
+    np.testing.assert_allclose(so.std1, vu.band_power_std(res, "m1", "octave",
+                                                          lines="correlated")[1],
+                               rtol=1e-12)
+    for bad in ("coherent", None, 1):
+        with pytest.raises(UncertaintyError, match="lines must be one of") as e:
+            vu.band_power_std(res, "m1", lines=bad)
+        assert "\n" not in str(e.value)
+    with pytest.raises(UncertaintyError, match="give bands= too"):
+        vu.second_order(a, "m1", lines="bound")
+    with pytest.raises(UncertaintyError, match="a bound is not a distribution"):
+        vu.monte_carlo(a, 2, lines="bound")
+    with pytest.raises(InputError, match="band_power_std"):
+        vp.band_power(W, res.power_into("m1"), std=vu.power_into_std(res, "m1"),
+                      lines="correlated")
+
+
+# -- a Group keeps its parts' covariances --------------------------------------------------------
+def _measured(name, Y, seed):
+    """A 3-DOF measured part with a covariance across its entries (rank 5 of 9 plus a
+    small diagonal), different per part."""
+    rng = np.random.default_rng(seed)
+    v = (0.01 * np.abs(Y)).reshape(W.size, -1)
+    b = rng.standard_normal((9, 5)) + 1j * rng.standard_normal((9, 5))
+    c = np.einsum("fa,ak,bk,fb->fab", v, b, np.conj(b), v) / 5 + \
+        np.einsum("fa,ab->fab", 0.2 * v**2, np.eye(9))
+    return vp.Substructure.from_mobility(W, Y, 1, name=name, dofs=["a", "b", "c"],
+                                         covariance=c)
+
+
+def _two_frames(grouped: bool):
+    Y = beam_mobility()
+    p, q = _measured("p", Y, 1), _measured("q", 1.3 * Y, 2)
+    a = vp.Assembly(omega=W)
+    if grouped:
+        a.add(vp.Group([p, q], name="g"))
+        dof = {n: f"g.{n}" for n in ("p/a", "p/b", "p/c", "q/a", "q/b", "q/c")}
+    else:
+        a.add(p), a.add(q)
+        dof = {n: n.replace("/", ".") for n in ("p/a", "p/b", "p/c", "q/a", "q/b", "q/c")}
+    a.add(vp.Spring(2e5, 0.1, ports=1, name="m1"))
+    a.add(vp.Spring(3e5, 0.1, ports=2, name="link"))
+    a.add(vp.Spring(1e5, 0.2, ports=1, name="m2"))
+    a.join(dof["p/b"], "m1.in1")
+    a.join(dof["p/c"], "link.in1")
+    a.join(dof["q/b"], "link.out1")
+    a.join(dof["q/c"], "m2.in1")
+    a.force(dof["p/a"], 10.0)
+    a.force(dof["q/a"], 4.0 + 3.0j)
+    return a
+
+
+def test_a_group_of_parts_with_covariances_has_their_first_order_std():
+    g = vp.Group([_measured("p", beam_mobility(), 1), vp.Mass(2.0, name="x"),
+                  _measured("q", beam_mobility(), 2)], name="g").substructure(W)
+    assert g.covariance is not None and g.covariance.shape == (W.size, 49, 49)
+    grouped, apart = _two_frames(True).solve(), _two_frames(False).solve()
+    np.testing.assert_allclose(grouped.input_power(), apart.input_power(), rtol=1e-12)
+    for f in (vu.input_power_std,
+              lambda r: vu.power_into_std(r, "m1"), lambda r: vu.power_into_std(r, "m2"),
+              lambda r: vu.power_into_std(r, "link"),
+              lambda r: vu.band_power_std(r, "m2", lines="correlated")[1],
+              lambda r: vu.band_power_std(r, "link")[1]):
+        x, y = f(grouped), f(apart)
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * np.abs(y).max())
+    # the diagonal alone (the group's variance before) is another answer
+    diag = _two_frames(True)
+    part = diag.models[0].substructure(W)
+    diag = diag.replaced({"g": part.with_variance(part.variance)})
+    x, y = vu.power_into_std(diag.solve(), "link"), vu.power_into_std(apart, "link")
+    assert np.max(np.abs(x / y - 1)) > 0.05
