@@ -16,6 +16,8 @@ and the operational responses, and how to invert (docs/sources.md, "From files: 
     parameter = "gcv-lcurve"           # the default; "gcv", "rgcv", "lcurve", "kfold",
                                        # "risk", "discrepancy" or a number
     validate = ["11:z"]                # held out, predicted from the forces
+    frf_noise = 1e-12                  # optional: the FRFs' noise variance, (m/(N s))^2,
+                                       # or {coherence = 0.98, averages = 40}
 
 :func:`load_config` reads and checks it (every problem a one-line
 :class:`~vibropower.core.errors.ModelFileError` naming the file, the table and the key);
@@ -57,7 +59,9 @@ KEYS: dict[str, tuple[str, ...]] = {
     "": ("title", "frf", "operational", "inverse"),
     "frf": ("file", "responses", "references", "quantity"),
     "operational": ("spectrum", "cross_spectrum", "quantity", "amplitude", "convention"),
-    "inverse": ("regularisation", "parameter", "validate", "choose_per", "condition_limit"),
+    "inverse": ("regularisation", "parameter", "validate", "choose_per", "condition_limit",
+                "frf_noise"),
+    "inverse.frf_noise": ("coherence", "averages"),
 }
 _UFF = (".uff", ".unv")
 
@@ -78,7 +82,8 @@ class BlockedForcesConfig:
         The operational responses (velocity).
     options : dict
         Keyword arguments of :func:`vibropower.blocked_forces` (``regularisation``,
-        ``parameter``, ``validate``, ``choose_per``, ``condition_limit``).
+        ``parameter``, ``validate``, ``choose_per``, ``condition_limit``, and
+        ``frf_noise`` when the configuration gives it: a variance array ``(nf, M, n)``).
     """
 
     path: Path
@@ -232,6 +237,42 @@ def _inverse(top: Table, fname: str) -> dict:
             "condition_limit": limit}
 
 
+def _frf_noise(top: Table, fname: str, frf: FRF) -> np.ndarray | None:
+    """``[inverse] frf_noise``: the FRFs' noise variance ``E|dH_ij|^2`` as
+    :func:`vibropower.blocked_forces` takes it, ``(nf, M, n)``; None when not given.
+
+    A number is the variance of every FRF in mobility's unit squared, ``(m/(N s))^2``
+    (the inverse works in mobility whatever the file's quantity); an inline table
+    ``{coherence = g2, averages = n}`` estimates it per FRF and frequency from the FRF
+    itself, ``(1 - g2) |H|^2 / (g2 n)`` (Bendat & Piersol's random error,
+    :func:`vibropower.uncertainty.variance_from_coherence`): a relative error, the same
+    in any quantity."""
+    from ..core.frf_noise import variance_from_coherence
+
+    t = Table(top.raw("inverse", {}), f"{fname}: [inverse]", KEYS["inverse"])
+    raw = t.raw("frf_noise", None)
+    if raw is None:
+        return None
+    shape = frf.H.shape
+    if isinstance(raw, (int, float)) and not isinstance(raw, bool):
+        v = float(raw)
+        if not np.isfinite(v) or v < 0:
+            raise ModelFileError(f"{t.where}: frf_noise must be a variance >= 0 (the FRFs' "
+                                 f"E|dH|^2, (m/(N s))^2), got {raw!r}")
+        return np.full(shape, v)
+    if not isinstance(raw, dict):
+        raise ModelFileError(f"{t.where}: frf_noise must be a number (the FRFs' noise "
+                             "variance E|dH|^2, (m/(N s))^2) or a table {coherence = ..., "
+                             f"averages = ...}}, got {type_name(raw)} {raw!r}"[:300])
+    n = Table(raw, f"{t.where}: frf_noise", KEYS["inverse.frf_noise"])
+    g2, averages = n.number("coherence"), n.integer("averages")
+    if not 0 < g2 <= 1:
+        raise ModelFileError(f"{n.where}: coherence must be in (0, 1], got {g2!r}")
+    if averages < 1:
+        raise ModelFileError(f"{n.where}: averages must be an integer >= 1, got {averages}")
+    return variance_from_coherence(frf.H, g2, averages)
+
+
 def load_config(path: str | Path) -> BlockedForcesConfig:
     """Read and check a blocked-forces configuration and the files it names.
 
@@ -276,6 +317,9 @@ def load_config(path: str | Path) -> BlockedForcesConfig:
     frf = _frf(top, fname, path.parent)
     responses = _operational(top, fname, path.parent)
     options = _inverse(top, fname)
+    noise = _frf_noise(top, fname, frf)
+    if noise is not None:
+        options["frf_noise"] = noise
     _check_together(fname, frf, responses, options)
     return BlockedForcesConfig(path, title, frf, responses, options)
 
@@ -486,6 +530,9 @@ def run_config(cfg: BlockedForcesConfig, plot: bool = True) -> tuple[dict[str, W
         else:
             lines.append(f"  tsvd, singular values kept {how}: {_range(bf.kept, 'd')} of "
                          f"{bf.singular_values.shape[1]}")
+    if "frf_noise" in cfg.options:
+        lines.append("  compensated for the FRF noise's attenuation ([inverse] frf_noise: "
+                     "errors in variables)")
     v = bf.validation
     if v is not None:
         lines.append(f"  validation at {', '.join(v.dofs)}: error {_range(v.error_db, '.1f')} "
