@@ -209,3 +209,30 @@ def test_a_group_of_parts_with_covariances_has_their_first_order_std():
     diag = diag.replaced({"g": part.with_variance(part.variance)})
     x, y = vu.power_into_std(diag.solve(), "link"), vu.power_into_std(apart, "link")
     assert np.max(np.abs(x / y - 1)) > 0.05
+
+
+def test_a_chain_takes_lines_as_its_assembly_does():
+    from test_frf_covariance import CHAIN_BC, chained, shared_error
+
+    y = beam_mobility()[:, :2, :2]
+    s2 = (0.05 * np.abs(y[:, 1, 0])) ** 2
+    for noise in ({"variance": (0.03 * np.abs(y)) ** 2},
+                  {"covariance": shared_error(y, s2)}):
+        ch = chained(**noise)
+        res, ares = ch.solve(**CHAIN_BC), ch.to_assembly(**CHAIN_BC).solve()
+        for lines in vu.LINES:
+            x = vu.band_power_std(res, "m", "octave", lines=lines)[1]
+            y_ = vu.band_power_std(ares, "m", "octave", lines=lines)[1]
+            np.testing.assert_allclose(x, y_, rtol=1e-8)
+        ind = vu.band_power_std(res, "m", "octave")[1]
+        cor = vu.band_power_std(res, "m", "octave", lines="correlated")[1]
+        assert np.max(np.abs(cor / ind - 1)) > 0.1
+
+
+def test_the_band_table_says_how_its_std_took_the_lines():
+    res = mounted(frame(0.003)).solve()
+    for lines in vu.LINES:
+        assert vu.band_power_std(res, "m1", lines=lines)[0].lines == lines
+    P, s = res.power_into("m1"), vu.power_into_std(res, "m1")
+    assert vp.band_power(W, P, std=s).lines == "independent"
+    assert vp.band_power(W, P, std=s, lines="bound").lines == "bound"

@@ -115,6 +115,9 @@ class BandPower:
         Standard deviations of ``values``, same shape and unit, when the spectrum's were
         given (:func:`band_power`'s ``std``,
         :func:`vibropower.uncertainty.band_power_std`); else None.
+    lines : str
+        How ``std`` takes the errors across a band's lines: ``"independent"`` (the
+        default), ``"correlated"`` or ``"bound"`` (:data:`vibropower.uncertainty.LINES`).
     """
 
     centres_hz: np.ndarray
@@ -125,6 +128,7 @@ class BandPower:
     how: str
     labels: tuple[str, ...]
     std: np.ndarray | None = None
+    lines: str = "independent"
 
     def interval(self, z: float = 1.96) -> tuple[np.ndarray, np.ndarray]:
         """The normal confidence interval ``values -+ z std`` (1.96: 95 %).
@@ -284,7 +288,7 @@ def band_power(
         )
     return BandPower(
         centres, lower, upper, values, coverage, how, tuple(nominal_label(c) for c in centres),
-        band_std,
+        band_std, lines,
     )
 
 

@@ -532,7 +532,8 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     Returns
     -------
     bands : vibropower.studies.bands.BandPower
-        The nominal band values (W, or W Hz for ``"integral"``), ``std`` set (so that
+        The nominal band values (W, or W Hz for ``"integral"``), ``std`` and ``lines``
+        set (so that
         :func:`~vibropower.studies.bands.bands_csv_writer` writes ``_std`` columns and
         ``bands.interval()`` gives the confidence interval).
     std : numpy.ndarray
@@ -560,7 +561,7 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     for sigma, dp in params:
         vb = vb + (sigma * (L @ dp)) ** 2
     std = np.sqrt(vb)
-    return dataclasses.replace(bp, std=std), std
+    return dataclasses.replace(bp, std=std, lines=lines), std
 
 
 def power_std(system, ref, *, tolerances=None, frf: bool = True, adjoint: str = "auto",

@@ -309,7 +309,7 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
     if bp is not None:
         import dataclasses
 
-        bp = dataclasses.replace(bp, std=std)
+        bp = dataclasses.replace(bp, std=std, lines=lines)
     return SecondOrder(p0, p0 + shift, std, np.asarray(std1), H,
                        tuple(tol), bp, frf_shift)
 
