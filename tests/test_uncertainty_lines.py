@@ -236,3 +236,16 @@ def test_the_band_table_says_how_its_std_took_the_lines():
     P, s = res.power_into("m1"), vu.power_into_std(res, "m1")
     assert vp.band_power(W, P, std=s).lines == "independent"
     assert vp.band_power(W, P, std=s, lines="bound").lines == "bound"
+
+
+def test_a_diagonal_covariance_gives_the_variance_path_for_every_lines():
+    from test_frf_covariance import diagonal
+    from test_frf_covariance import mounted as frame_mounted
+
+    V = (0.02 * np.abs(beam_mobility())) ** 2
+    r1 = frame_mounted(variance=V).solve()
+    r2 = frame_mounted(covariance=diagonal(V)).solve()
+    for lines in vu.LINES:
+        a = vu.band_power_std(r1, "m2", lines=lines)[1]
+        b = vu.band_power_std(r2, "m2", lines=lines)[1]
+        np.testing.assert_allclose(b, a, rtol=1e-12)
