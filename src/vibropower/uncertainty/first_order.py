@@ -39,7 +39,7 @@ from ..models._derivatives import choose, get_parameter
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
            "objective_std", "check_sigma", "Nominal", "nominal", "frf_band_variance",
-           "covariance_sqrt", "LINES"]
+           "covariance_sqrt", "part_covariance_sqrt", "LINES", "check_lines"]
 
 
 @dataclass(frozen=True)
@@ -389,8 +389,20 @@ def covariance_sqrt(covariance: np.ndarray) -> np.ndarray:
                      optimize=True)
 
 
-def _part_sqrt(part) -> np.ndarray:
-    """:func:`covariance_sqrt` of a part's covariance, factored once per part."""
+def part_covariance_sqrt(part) -> np.ndarray:
+    """:func:`covariance_sqrt` of a part's covariance, factored once per part (kept in
+    the part's cache: first order and Monte Carlo read the same factor).
+
+    Parameters
+    ----------
+    part : Substructure
+        With a :attr:`~vibropower.Substructure.covariance`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nf, n*n, n*n)`` complex, Hermitian.
+    """
     s = part._cache.get("covariance sqrt")
     if s is None:
         s = part._cache["covariance sqrt"] = covariance_sqrt(part.covariance)
@@ -441,7 +453,7 @@ def frf_band_variance(parts, kernels, L: np.ndarray, lines: str = "independent"
             if part.covariance is None:
                 a = np.sqrt(part.variance[s.freq_index].reshape(k.shape)) * k
             else:  # S^T k = conj(S) k for the Hermitian S
-                a = np.einsum("fab,fb->fa", np.conj(_part_sqrt(part)[s.freq_index]), k)
+                a = np.einsum("fab,fb->fa", np.conj(part_covariance_sqrt(part)[s.freq_index]), k)
             w = Lk @ a
             coherent[s.index] = coherent.get(s.index, 0) + w
             continue

@@ -11,7 +11,13 @@ import numpy as np
 from ..core.errors import InputError, NumericalWarning, UncertaintyError
 from ..core.substructure import Substructure
 from ..models.parameters import with_parameter
-from .first_order import _part_sqrt, check_sigma, kind_of, resolve_tolerances, spectrum
+from .first_order import (
+    check_sigma,
+    kind_of,
+    part_covariance_sqrt,
+    resolve_tolerances,
+    spectrum,
+)
 
 __all__ = ["MonteCarlo", "monte_carlo"]
 
@@ -90,7 +96,7 @@ def _noisy(sub: Substructure, rng: np.random.Generator,
         if sub.covariance is None:
             d = np.sqrt(sub.variance) * z.reshape(shape[1:])[None]
         else:
-            d = np.einsum("fab,b->fa", _part_sqrt(sub), z).reshape(shape)
+            d = np.einsum("fab,b->fa", part_covariance_sqrt(sub), z).reshape(shape)
     elif sub.covariance is None:
         s = np.sqrt(sub.variance / 2.0)
         d = s * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
