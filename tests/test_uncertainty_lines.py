@@ -249,3 +249,41 @@ def test_a_diagonal_covariance_gives_the_variance_path_for_every_lines():
         a = vu.band_power_std(r1, "m2", lines=lines)[1]
         b = vu.band_power_std(r2, "m2", lines=lines)[1]
         np.testing.assert_allclose(b, a, rtol=1e-12)
+
+
+def test_a_group_places_each_parts_covariance_at_its_entries():
+    # series parts (block diagonal) and mobility parts (inputs first, then outputs): the
+    # group's covariance between two of its entries is the part's between the same
+    # entries, zero across parts and on the entries between them.  Matrices of distinct
+    # random entries, so that each part's entry is found in the group by its value
+    rng = np.random.default_rng(5)
+
+    def rand(*shape):
+        return rng.standard_normal((W.size, *shape)) + 1j * rng.standard_normal((W.size,
+                                                                                *shape))
+
+    def cov(m):
+        b = rand(m, m)
+        return b @ np.conj(np.swapaxes(b, 1, 2))
+
+    p = vp.Substructure.series(W, rand(2, 2), "p", covariance=cov(4))
+    q = vp.Substructure.series(W, rand(1, 1), "q", variance=np.full((W.size, 1, 1), 3.0))
+    a = vp.Substructure.from_mobility(W, rand(3, 3), 1, name="a", covariance=cov(9))
+    b = vp.Substructure.from_mobility(W, rand(2, 2), 1, name="b", covariance=cov(4))
+    c = vp.Substructure.from_mobility(W, rand(2, 2), 1, name="c")  # exact
+    for parts in ([p, q], [a, b, c]):
+        group = vp.Group(parts, name="g").substructure(W)
+        n = group.matrix.shape[1]
+        assert group.covariance.shape == (W.size, n * n, n * n)
+        flat = group.matrix.reshape(W.size, -1)
+        rest = group.covariance.copy()
+        for part in parts:
+            k = part.matrix.shape[1]
+            at = [int(np.argmin(np.abs(flat[7] - e))) for e in part.matrix[7].ravel()]
+            np.testing.assert_array_equal(flat[:, at], part.matrix.reshape(W.size, -1))
+            want = part.covariance if part.covariance is not None else (
+                np.zeros((W.size, k * k, k * k)) if part.variance is None else
+                np.einsum("fa,ab->fab", part.variance.reshape(W.size, -1), np.eye(k * k)))
+            np.testing.assert_array_equal(group.covariance[:, at][:, :, at], want)
+            rest[:, np.array(at)[:, None], np.array(at)[None, :]] = 0
+        assert np.all(rest == 0)

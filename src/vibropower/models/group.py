@@ -144,16 +144,19 @@ def _variances(subs: list[Substructure], form: str, place) -> np.ndarray | None:
 
 
 def _positions(subs: list[Substructure], interleaved: bool) -> list[np.ndarray]:
-    """Per part, the group's row (and column) of each of its terminals: the block
-    diagonal's, reordered as :func:`_interleave` does when ``interleaved``."""
-    offsets = np.cumsum([0] + [s.n_terminals for s in subs])
+    """Per part, the group's row (and column) of each row of the part's stored matrix:
+    the block diagonal's (a series part's ``r x r`` compliance, a mobility's or an
+    impedance's every terminal), reordered as :func:`_interleave` does when
+    ``interleaved``."""
+    sizes = [s.matrix.shape[1] for s in subs]
+    offsets = np.cumsum([0] + sizes)
     where = np.arange(offsets[-1])
     if interleaved:
         ins = [i for s, o in zip(subs, offsets, strict=False) for i in range(o, o + s.n_in)]
-        outs = [i for s, o in zip(subs, offsets, strict=False)
-                for i in range(o + s.n_in, o + s.n_terminals)]
+        outs = [i for s, o, k in zip(subs, offsets, sizes, strict=False)
+                for i in range(o + s.n_in, o + k)]
         where = np.argsort(np.array(ins + outs, dtype=np.intp))  # big index -> group's
-    return [where[o:o + s.n_terminals] for s, o in zip(subs, offsets, strict=False)]
+    return [where[o:o + k] for o, k in zip(offsets, sizes, strict=False)]
 
 
 def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray]
@@ -167,7 +170,7 @@ def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray]
         return None
     if any(s.variance is not None and s.form != form for s in subs):
         return None
-    n = sum(s.n_terminals for s in subs)
+    n = sum(s.matrix.shape[1] for s in subs)
     out = np.zeros((subs[0].nf, n * n, n * n), dtype=complex)
     for s, g in zip(subs, rows, strict=True):
         if s.variance is None:
