@@ -65,7 +65,7 @@ def main(argv=None) -> None:
     rows = []
     for label, chain, kw in cases():
         # the default solve's result carries the kernel's reads of the matrices (their
-        # norms and own-matrix powers, matrices["own_terms"]); check=False's does not,
+        # norms and own-matrix powers, res.terms.own); check=False's does not,
         # so its audit reads every matrix itself ("reads", as before issue 11 item 1)
         res = chain.solve(**kw)
         bare = chain.solve(**kw, check=False)

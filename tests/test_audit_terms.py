@@ -27,13 +27,12 @@ def _compiled_passes(monkeypatch):
 
 def _bare(res):
     """The same result without the kernel's terms: the audit reads everything itself."""
-    mats = {k: v for k, v in res.matrices.items() if k != "own_terms"}
     return Result(res.omega, res.forces, res.velocities, res.names, res.case, res.method,
-                  mats, res.notes, res.substructures)
+                  res.matrices, res.notes, res.substructures)
 
 
 def _compare(res):
-    if "own_terms" not in res.matrices:  # EIM with series elements: numpy path (shunts)
+    if res.terms is None or res.terms.own is None:  # EIM with series elements: numpy path (shunts)
         assert res.method == "eim" and any(s.form == "series" for s in res.substructures)
         return
     a, b = checks.check_result(res), checks.check_result(_bare(res))
@@ -43,7 +42,7 @@ def _compare(res):
     np.testing.assert_allclose(a.absorbed, b.absorbed, rtol=1e-9,
                                atol=1e-12 * np.max(np.abs(b.absorbed)))
     np.testing.assert_array_equal(a.power_error > 0, b.power_error > 0)
-    Sz, Dq, valid, f2, v2, p = res.matrices["own_terms"]
+    Sz, Dq, valid, f2, v2, p = res.terms.own
     for k, s in enumerate(res.substructures):
         if valid[k]:
             np.testing.assert_allclose(Sz[k], np.linalg.norm(s.matrix, axis=(1, 2)),
@@ -92,7 +91,7 @@ def test_huge_finite_values_are_finite_though_their_squares_overflow():
     res = chain.solve(force_in=1e200, velocity_out=0, backend="numba", check=False,
                       keep="all")
     res = chain.solve(force_in=1e200, velocity_out=0, backend="numba")
-    assert np.all(np.isinf(res.matrices["own_terms"][3][0]))  # |F_1|^2 overflows
+    assert np.all(np.isinf(res.terms.own[3][0]))  # |F_1|^2 overflows
     assert np.all(checks.finite_rows(res))
     _ = res.check()
 
@@ -122,7 +121,7 @@ def test_compiled_passes_are_the_numpy_audit_bit_for_bit(seed, monkeypatch):
         res = chain.solve(**bc, method="emm", backend="numba")
     except (vp.NotApplicableError, vp.SingularSystemError):
         pytest.skip("not an EMM chain")
-    assert "own_terms" in res.matrices
+    assert res.terms is not None and res.terms.own is not None
     fast = checks._compiled_audit(res, checks.BALANCE_TOL)
     assert fast is not None
     slow = _numpy_arrays(res, monkeypatch)
@@ -149,7 +148,7 @@ def test_compiled_passes_rescale_underflowing_sums_as_the_numpy_audit(scale, mon
     chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 80), [2, 3, 1, 3, 2],
                          ["mobility", "series", "mobility", "mobility"])
     res = chain.solve(force_in=scale * np.ones(2), velocity_out=0, backend="numba")
-    f2 = res.matrices["own_terms"][3]
+    f2 = res.terms.own[3]
     assert np.any((f2 > 0) & (f2 < 1e-280))
     fast = checks._compiled_audit(res, checks.BALANCE_TOL)
     slow = _numpy_arrays(res, monkeypatch)
@@ -168,7 +167,7 @@ def test_compiled_passes_flag_a_corrupted_balance(monkeypatch):
     chain = random_chain(rng, vp.log_sweep(0.5, 2000.0, 50), [2, 3, 3, 2],
                          ["mobility"] * 3)
     res = chain.solve(force_in=np.ones(2), velocity_out=0, backend="numba")
-    Dq = res.matrices["own_terms"][1]
+    Dq = res.terms.own[1]
     Dq[1, [5, 30]] *= 1.01
     a = checks.check_result(res)
     with monkeypatch.context() as m:

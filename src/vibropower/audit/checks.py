@@ -345,7 +345,7 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     -------
     CheckReport
     """
-    rcond = result.matrices.get("rcond") if result.matrices else None
+    rcond = result.rcond
     found = report(result.omega, result.substructures, result.method,
                    audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
     terms = _terms(result)
@@ -479,7 +479,7 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
 def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> Findings | None:
     """:func:`audit_arrays` of a ``keep="power"`` chunk that holds, instead of its forces
     and velocities, the kernel's terms and the norms of its values
-    (``result.matrices["norms"]``, ``solvers.emm.segment_chunks``), bit for bit; or None
+    (``result.terms.norms``, ``solvers.emm.segment_chunks``), bit for bit; or None
     where the audit needs the values themselves (a doubtful frequency, whose error
     estimate re-solves from them; a step whose terms are not the kernel's)."""
     return _compiled_audit(result, balance_tol)
@@ -506,16 +506,17 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
     nf, n = result.omega.size, len(subs)
     if _numba_audit is None or not numba.audit_ready(
             _numba_audit.work(n, nf), OPTIONS["cost_model"],
-            count=not (result.matrices or {}).get("counted")):
+            count=not (result.terms is not None and result.terms.counted)):
         return None
     form = np.array([_FORM[s.form] for s in subs], np.int64)
-    rcond = result.matrices.get("rcond") if result.matrices else None
+    rcond = result.rcond
     rest = np.nonzero(~valid)[0]
     d_in = scale_in = noised_in = np.empty((n, 0))
     workers = OPTIONS["workers"]
 
-    stacks = result.matrices.get("stacks")  # a keep="power" chunk's, given
-    given = result.matrices.get("norms")  # or, instead of its values, their norms
+    terms_ = result.terms
+    stacks = None if terms_ is None else terms_.stacks  # a keep="power" chunk's, given
+    given = None if terms_ is None else terms_.norms  # or, instead of its values, norms
     nrm = None
     if given is not None:
         if rest.size:  # their rows are read from the values
@@ -761,7 +762,7 @@ def _terms(result):
     """The compiled kernel's audit terms of ``result`` (``solvers.emm.own_terms``), or
     None: per substructure ``(|Y|, 1/2 Re(x^H Y x), valid)``, per interface
     ``(|F|^2, |V|^2, P)``."""
-    own = result.matrices.get("own_terms") if result.matrices else None
+    own = None if result.terms is None else result.terms.own
     if own is None or own[0].shape[1] != result.omega.size:
         return None
     return own
@@ -876,7 +877,7 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
             c_s = num_s / np.maximum(nV[:-1], tiny)
             c_s = np.where((nV[:-1] == 0) & (num_s == 0), 1.0, c_s)
             lost += np.sum(np.where(series, c_s, c), axis=0)
-        rcond = result.matrices.get("rcond") if result.matrices else None
+        rcond = result.rcond
         if rcond is not None:
             lost += 1.0 / np.maximum(rcond, tiny)
         # all interfaces at once: (n+1, nf)

@@ -161,7 +161,7 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
                       False, check, None, backend)
     F, V = scatter_interfaces(system, layout, res.forces, res.velocities)
-    rc = res.matrices.get("rcond") if res.matrices else None
+    rc = res.rcond
     return (F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes,
             res.backend)
 

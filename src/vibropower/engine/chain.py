@@ -26,7 +26,7 @@ from ..solvers.direct import DENSE_LIMIT
 from ..solvers.eim import eim_chunks, solve_eim
 from ..solvers.emm import emm_chunks, solve_emm
 from ..solvers.settings import OPTIONS, check_backend
-from ..systems.results import Result
+from ..systems.results import Result, SolveTerms
 from ..systems.system import restricted
 from .power import gather_power
 
@@ -157,10 +157,11 @@ def solve_chain(
             names=chain.names,
             case=case,
             method=m,
-            matrices=mats,
             notes=tuple(reasons),
             substructures=subs,
             backend=ran,
+            terms=SolveTerms.take(mats),
+            matrices=mats,
         )
         if check:
             report = None if _nonfinite(result) else result.check()

@@ -15,7 +15,7 @@ from ..audit.checks import AuditSummary
 from ..core.conventions import power
 from ..core.substructure import Substructure
 from ..solvers._gather import segment_sums, stacked_blocks
-from ..systems.results import Result
+from ..systems.results import Result, SolveTerms
 
 __all__ = ["gather_power"]
 
@@ -93,13 +93,13 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
             found = None
             if "norms" in extra:  # no F and V: the audit from the kernel's norms
                 part = Result(omega[sl], (), (), names, case, method,
-                              matrices=_audit_inputs(extra, want_rc), substructures=views)
+                              substructures=views, **_audit_inputs(extra, want_rc))
                 found = checks.audit_from_norms(part)
             if found is None:
                 if "values" in extra and F is None:  # the chunk again, with its values
                     _, F, V, extra = extra["values"]()
                 part = Result(omega[sl], tuple(F), tuple(V), names, case, method,
-                              matrices=_audit_inputs(extra, want_rc), substructures=views)
+                              substructures=views, **_audit_inputs(extra, want_rc))
                 found = checks.audit_arrays(part)
             joined.add(found, sl)
             del part, found
@@ -108,10 +108,10 @@ def gather_power(chunks, omega, subs, names, case: int, method: str, want_rc: bo
 
 
 def _audit_inputs(extra: dict, want_rc: bool) -> dict:
-    """The ``matrices`` of a chunk's :class:`~vibropower.systems.results.Result` that the audit
-    reads: the rcond, the kernel's terms and its stacked F and V, or their norms."""
-    mats = {"rcond": extra["rcond"]} if want_rc else {}
-    for key in ("own_terms", "stacks", "norms", "counted"):  # but own_terms: segment_chunks'
-        if key in extra:
-            mats[key] = extra[key]
-    return mats
+    """The ``matrices`` and ``terms`` of a chunk's
+    :class:`~vibropower.systems.results.Result` that the audit reads: the rcond, the
+    kernel's terms and its stacked F and V, or their norms (the chunk's ``extra`` is
+    left as it is)."""
+    picked = {k: extra[k] for k in SolveTerms.KEYS if k in extra}
+    return {"matrices": {"rcond": extra["rcond"]} if want_rc else {},
+            "terms": SolveTerms.take(picked)}

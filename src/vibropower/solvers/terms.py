@@ -4,7 +4,8 @@ The kernel streams every substructure matrix and every interface's forces and
 velocities once; it returns, per chunk, the sums the audit needs
 (:class:`KernelTerms`), so that the audit need not read them again.  The chain solver
 adds which substructures' own-matrix powers are valid (:class:`AuditTerms`) and the
-result carries them as ``matrices["own_terms"]`` to :mod:`vibropower.audit.checks`.
+engine hands them to :mod:`vibropower.audit.checks` in the result's typed ``terms``
+(:class:`vibropower.systems.results.SolveTerms`).
 Arrays are substructure- or interface-first, frequency last (the kernel's order).
 """
 

@@ -18,7 +18,7 @@ from .assembly_result import AssemblyResult
 from .system import chain_path, dof_fields
 from .uncertain import Uncertain
 
-__all__ = ["Result"]
+__all__ = ["Result", "SolveTerms"]
 
 #: The sections of the four kept-matrix accessors (:meth:`Result.equivalent_mobility` ..).
 _KEPT_MATRIX = """\
@@ -33,6 +33,51 @@ InputError
     If the matrix was not kept (solve with ``keep_matrices=True`` and the method that
     produces it), ``k`` is not an interface number, or the matrix is not defined at
     ``k`` for this boundary case."""
+
+
+@dataclass(frozen=True)
+class SolveTerms:
+    """What a chain's solver hands its audit besides the forces and velocities: a typed
+    record (the solvers' chunks carry these under string keys; the engine takes them
+    into this at the result's boundary, :meth:`take`).
+
+    Attributes
+    ----------
+    own : tuple or None
+        The compiled kernel's audit terms (:class:`vibropower.solvers.terms.AuditTerms`:
+        per substructure ``|Y|``, ``1/2 Re(x^H Y x)`` and which are valid, per interface
+        ``|F_k|^2``, ``|V_k|^2``, ``P_k``), or None where the kernel did not run.
+    stacks : tuple or None
+        A ``keep="power"`` chunk's stacked forces and velocities and their column
+        offsets, as the kernel wrote them.
+    norms : tuple or None
+        A ``keep="power"`` chunk's interface norms ``(|F_k|, |V_k|)``, ``(n+1, nf)``
+        each, instead of its values.
+    counted : bool
+        The audit's work was counted in the cost model's rent already (a
+        ``keep="power"`` solve counts all its chunks' up front).
+    """
+
+    own: tuple | None = None
+    stacks: tuple | None = None
+    norms: tuple | None = None
+    counted: bool = False
+
+    #: The solvers' keys for these fields.
+    KEYS = {"own_terms": "own", "stacks": "stacks", "norms": "norms", "counted": "counted"}
+
+    @classmethod
+    def take(cls, mats: dict) -> SolveTerms | None:
+        """The terms out of a solver's ``matrices`` dict (removed from it: what stays is
+        what users read, the kept matrices and ``"rcond"``), or None if it has none.
+
+        Parameters
+        ----------
+        mats : dict
+            A solver's or a chunk's ``matrices`` / ``extra``; changed in place.
+        """
+        got = {field: mats.pop(key) for key, field in cls.KEYS.items() if key in mats}
+        return cls(**got) if got else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +117,9 @@ class Result(Uncertain, Exports):
     audit : CheckReport or None
         With ``kept == "power"``, the audit made while solving (``check=True``): the
         only one possible, as F and V are gone; :meth:`check` returns it.
+    terms : SolveTerms or None
+        What the solver computed for the audit while it solved (the compiled kernel's
+        terms), or None.
 
     Examples
     --------
@@ -113,6 +161,7 @@ class Result(Uncertain, Exports):
     power_values: np.ndarray | None = field(default=None, repr=False)
     audit: object = field(default=None, repr=False)
     backend: str = "numpy"
+    terms: SolveTerms | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -130,6 +179,13 @@ class Result(Uncertain, Exports):
             f"Result(case={self.case}, method={self.method!r}, {grid}, "
             f"substructures=[{names}])"
         )
+
+    @property
+    def rcond(self) -> np.ndarray | None:
+        """``(nf,)`` worst reciprocal condition estimate the solver met (``matrices
+        ["rcond"]``), or None if it computed none; as :attr:`AssemblyResult.rcond
+        <vibropower.AssemblyResult.rcond>`."""
+        return (self.matrices or {}).get("rcond")
 
     def _interface(self, k: int) -> int:
         return _index(k, self.n + 1, "interface")
@@ -375,7 +431,7 @@ class Result(Uncertain, Exports):
         system = chain_path(self)
         f, v = dof_fields(system, self.forces, self.velocities)
         return AssemblyResult(system, f, v, self.method,
-                              rcond=(self.matrices or {}).get("rcond"), notes=self.notes,
+                              rcond=self.rcond, notes=self.notes,
                               backend=self.backend)
 
     def _matrix(self, key: str, k: int, hint: str) -> np.ndarray:
