@@ -56,8 +56,9 @@ _SWEEP = ("omega_min", "omega_max", "hz_min", "hz_max", "points", "spacing", "un
 _BOUNDARY = ("force_in", "velocity_in", "velocity_out", "force_out")
 _COMMON = ("name", "type")
 #: Keys of a data part's FRF noise (``mobility``, ``impedance``, ``series``): a variance
-#: array of the .npz, or the coherence (a number or an array of the .npz) and averages.
-_NOISE = ("variance", "coherence", "averages")
+#: array of the .npz, a covariance array across the entries, or the coherence (a number
+#: or an array of the .npz) and averages.
+_NOISE = ("variance", "covariance", "coherence", "averages")
 #: Keys of a tolerance given as a table (a number is an absolute standard deviation).
 _TOLERANCE = ("spread", "relative", "distribution")
 
@@ -120,6 +121,7 @@ class _Data:
     n_in: int | None
     name: str
     variance: np.ndarray | None = None
+    covariance: np.ndarray | None = None
 
     def substructure(self, omega: np.ndarray) -> Substructure:
         if self.omega.shape != omega.shape or not np.allclose(
@@ -132,12 +134,13 @@ class _Data:
         # The data's own matrix, on the chain's grid (equal to GRID_RTOL).
         if self.kind == "series":
             return Substructure.series(omega, self.matrix, name=self.name,
-                                       variance=self.variance)
+                                       variance=self.variance, covariance=self.covariance)
         make = (
             Substructure.from_mobility if self.kind == "mobility" else Substructure.from_impedance
         )
         assert self.n_in is not None  # set for every kind but "series"
-        return make(omega, self.matrix, self.n_in, name=self.name, variance=self.variance)
+        return make(omega, self.matrix, self.n_in, name=self.name, variance=self.variance,
+                    covariance=self.covariance)
 
 
 def _grid(w: np.ndarray) -> str:
@@ -639,8 +642,33 @@ def _data(t: Table, name: str, base: Path, kind: str) -> _Data:
     if n_in is not None and not 0 <= n_in <= m.shape[1]:
         raise ModelFileError(f"{where}: n_in must be in 0..{m.shape[1]}, got {n_in}")
     m = m.astype(complex)
+    if "covariance" in t:
+        return _Data(where, kind, file, w, m, n_in, name, None,
+                     _covariance(t, file, rel, m, name))
     variance = _noise(t, file, rel, m, kind)
     return _Data(where, kind, file, w, m, n_in, name, variance)
+
+
+def _covariance(t: Table, file: Path, rel: str, matrix: np.ndarray, name: str) -> np.ndarray:
+    """``covariance = "array"`` of the .npz: ``C_ab = E[dM_a conj(dM_b)]`` over the
+    row-major flattened entries, ``(nf, n*n, n*n)`` or one ``(n*n, n*n)`` for every line,
+    Hermitian positive semi-definite (``Substructure``'s checks, as one line naming the
+    key); its diagonal is the variance, so neither ``variance`` nor ``coherence`` with it."""
+    from ..core.substructure import check_covariance
+
+    other = [k for k in ("variance", "coherence", "averages") if k in t]
+    if other:
+        raise ModelFileError(f"{t.where}: give covariance or {other[0]}, not both (the "
+                             "covariance's diagonal is the entries' variance)")
+    c = _npz_array(t, "covariance", file, rel)
+    if c.dtype.kind not in "iufc":
+        raise ModelFileError(f"{t.where}: covariance: {rel}: {t.string('covariance')!r} "
+                             f"must be numbers, got {c.dtype}")
+    try:
+        return check_covariance(c, matrix, name)
+    except UncertaintyError as exc:
+        msg = _one_line(str(exc)).removeprefix(f"substructure {name!r}: ")
+        raise ModelFileError(f"{t.where}: covariance: {rel}: {msg}") from None
 
 
 def _noise(t: Table, file: Path, rel: str, matrix: np.ndarray,
