@@ -404,3 +404,43 @@ def test_the_std_columns_share_one_nominal_solve(tmp_path, capsys, monkeypatch):
     want = vu.power_into_std(spec.assembly, "hull", tolerances=spec.tolerances,
                              **spec.solve_kw())
     np.testing.assert_allclose(table[:, header.index("hull_W_std")], want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("lines", ["independent", "correlated", "bound"])
+def test_run_lines_sets_the_band_std_columns_correlation(tmp_path, capsys, lines):
+    """``vibropower run --bands octave --lines L`` writes the bands.csv ``_std`` columns of
+    ``vu.band_power_std(..., lines=L)``; the three differ on a measured frame."""
+    omega = vp.log_sweep(10.0, 500.0, 30)
+    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
+                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
+    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y, var=0.01 * np.abs(Y) ** 2)
+    path = write_model(tmp_path, """
+[[substructure]]
+name = "frame"
+type = "mobility"
+file = "s1.npz"
+n_in = 1
+variance = "var"
+[[substructure]]
+name = "mount"
+type = "spring"
+stiffness = 2e5
+loss_factor = 0.1
+ports = 1
+[[join]]
+dofs = ["frame.out1", "mount.in1"]
+[[force]]
+dof = "frame.in1"
+value = 1.0
+""", "asm.toml")
+    out = tmp_path / f"out-{lines}"
+    assert main(["run", str(path), "--out", str(out), "--no-plot", "--bands", "octave",
+                 "--lines", lines]) == 0
+    header, table = read_power_csv(out / "bands.csv")
+    spec = load_model(path)
+    res = spec.solve()
+    want = {ln: vu.band_power_std(res, "mount", "octave", "mean", lines=ln)[1]
+            for ln in ("independent", "correlated", "bound")}
+    np.testing.assert_allclose(table[:, header.index("mount_W_std")], want[lines], rtol=1e-12)
+    assert not np.allclose(want["independent"], want["bound"], rtol=1e-3)
+    assert np.all(want["bound"] >= want[lines] * (1 - 1e-12))

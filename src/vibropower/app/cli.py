@@ -174,6 +174,14 @@ def build_parser() -> argparse.ArgumentParser:
         "and a bar chart bands.png",
     )
     m.add_argument(
+        "--lines",
+        choices=("independent", "correlated", "bound"),
+        default="independent",
+        help="with --bands and measured parts' FRF noise: how the noise is correlated "
+        "across a band's lines for its _std columns (vibropower.uncertainty.LINES; "
+        "default independent)",
+    )
+    m.add_argument(
         "--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors"
     )
     _add_optimise_parser(sub)
@@ -679,7 +687,9 @@ def _band_std(spec, args, result):
         system, kw = result, {}
     else:
         return None
-    return lambda name: vu.band_power_std(system, name, args.bands, "mean", **kw)[1]
+    lines = getattr(args, "lines", "independent")
+    return lambda name: vu.band_power_std(system, name, args.bands, "mean", lines=lines,
+                                          **kw)[1]
 
 
 def _tolerance_note(spec) -> str:
