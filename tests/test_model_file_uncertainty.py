@@ -444,3 +444,10 @@ value = 1.0
     np.testing.assert_allclose(table[:, header.index("mount_W_std")], want[lines], rtol=1e-12)
     assert not np.allclose(want["independent"], want["bound"], rtol=1e-3)
     assert np.all(want["bound"] >= want[lines] * (1 - 1e-12))
+
+
+def test_run_lines_without_bands_is_one_line_and_writes_nothing(tmp_path, capsys):
+    path = _data_model(tmp_path, 'variance = "var"', var=lambda Y: 0.01 * np.abs(Y) ** 2)
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--lines", "bound"]) == 2
+    assert "give --bands too" in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()

@@ -577,6 +577,9 @@ def _run_model(args) -> int:
     from ..io.model_file import load_model
     from ..io.output import interfaces_npz_writer, power_csv_writer
 
+    if getattr(args, "lines", "independent") != "independent" and args.bands is None:
+        raise InputError(f"--lines {args.lines} sets the band table's std columns: give "
+                         "--bands too")
     spec = load_model(args.model)
     unit = args.unit or spec.unit
     args._unit = unit  # for the warnings main() prints after the run
