@@ -131,3 +131,30 @@ def test_a_keep_power_chain_result_has_no_dof_view():
     res = chain.solve(**boundary(rng, chain, 1), keep="power")
     with pytest.raises(vp.InputError, match="keep='power'"):
         res.as_assembly_result()
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_a_chain_result_and_its_assembly_result_answer_the_one_vocabulary_alike(case):
+    """One vocabulary over DOFs and parts: every ``force(ref)``, ``velocity(ref)``,
+    ``power(ref)`` and ``power_into(name)`` of a chain's result equals its assembly's
+    (``Chain.to_assembly().solve()``, 1e-9), ``input_power()`` too, and both say which
+    backend ran and pass their audits."""
+    rng = np.random.default_rng(30 + case)
+    chain = random_chain(rng, W, [2, 1, 3, 2], KINDS[(case + 1) % 3])
+    bc = boundary(rng, chain, case)
+    a, b = chain.solve(**bc), chain.to_assembly(**bc).solve()
+    scale = np.max(np.abs(b.dof_powers()))
+    for sub in chain.substructures:
+        for dof in sub.dofs:
+            ref = f"{sub.name}.{dof}"
+            for what in ("force", "velocity"):
+                x, y = getattr(a, what)(ref), getattr(b, what)(ref)
+                np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9 * np.max(np.abs(y)))
+            np.testing.assert_allclose(a.power(ref), b.power(ref), atol=1e-9 * scale)
+        np.testing.assert_allclose(a.power_into(sub.name), b.power_into(sub.name),
+                                   atol=1e-9 * scale)
+    np.testing.assert_allclose(a.input_power() - a.power(len(chain.substructures) + 1),
+                               b.input_power(), atol=1e-9 * scale)
+    assert a.backend in ("numpy", "numba") and b.backend in ("numpy", "numba")
+    assert a.check().ok and b.check().ok
+    assert len(repr(a)) < 200 and len(repr(b)) < 200
