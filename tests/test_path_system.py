@@ -12,6 +12,7 @@ from chains import boundary, random_chain, stiff_chain
 
 import vibropower as vp
 from vibropower.solvers.assembly_direct import solve_assembly_direct
+from vibropower.systems.system import dof_fields, path_system
 
 W = np.linspace(10.0, 1000.0, 7)
 KINDS = [["mobility", "series", "impedance"], ["impedance", "mobility", "series"],
@@ -158,3 +159,34 @@ def test_a_chain_result_and_its_assembly_result_answer_the_one_vocabulary_alike(
     assert a.backend in ("numpy", "numba") and b.backend in ("numpy", "numba")
     assert a.check().ok and b.check().ok
     assert len(repr(a)) < 200 and len(repr(b)) < 200
+
+
+def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them():
+    """Two springs named "k": the view names them "k" and "k#2", as `to_assembly` does,
+    and each answers for itself (the second "k" does not shadow the first)."""
+    w = np.linspace(10.0, 1000.0, 4)
+    chain = vp.Chain([vp.Spring(1e4, 0.1, ports=2, name="k"), vp.Mass(2.0, ports=2, name="m"),
+                      vp.Spring(3e4, 0.3, ports=2, name="k")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=0.0)
+    mine = res.as_assembly_result()
+    theirs = chain.to_assembly(force_in=1.0, velocity_out=0.0).solve()
+    assert mine.names == theirs.names == ("k", "m", "k#2")
+    np.testing.assert_allclose(mine.power_into("k"), res.power_into(1), rtol=1e-12)
+    np.testing.assert_allclose(mine.power_into("k#2"), res.power_into(3), rtol=1e-12)
+    np.testing.assert_allclose(mine.power_into("k"), theirs.power_into("k"), rtol=1e-9)
+
+
+def test_dof_fields_reads_strided_interface_blocks_column_by_column():
+    """Blocks that are strided views of one array (every other column) are not the
+    kernel's contiguous stack: each block's own columns are read."""
+    rng = np.random.default_rng(5)
+    chain = random_chain(rng, W, [2, 1, 1], ["mobility", "mobility"])
+    subs = chain.substructures
+    base = rng.normal(size=(W.size, 4)) + 1j * rng.normal(size=(W.size, 4))
+    # F_2 and F_3 start where a contiguous stack's would: only the strides tell
+    F = [base[:, 0::2], base[:, 2:3], base[:, 3:4]]
+    system = path_system(W, subs, "force", F[0], "velocity", F[-1])
+    f, v = dof_fields(system, F, [x.copy() for x in F])
+    np.testing.assert_array_equal(f[:, :2], F[0])  # S_1's inputs: F_1, columns 0 and 2
+    np.testing.assert_array_equal(v[:, :2], F[0])
+    np.testing.assert_array_equal(f[:, 2:3], -F[1])  # S_1's output: -F_2

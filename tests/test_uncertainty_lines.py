@@ -287,3 +287,56 @@ def test_a_group_places_each_parts_covariance_at_its_entries():
             np.testing.assert_array_equal(group.covariance[:, at][:, :, at], want)
             rest[:, np.array(at)[:, None], np.array(at)[None, :]] = 0
         assert np.all(rest == 0)
+
+
+def _impedance_frames(grouped: bool):
+    """`_two_frames` with both measured frames stored as impedances (their noise on Z)."""
+    a = _two_frames(grouped)
+    parts = {}
+    for m in a.models:
+        if isinstance(m, vp.Group):
+            subs = [vp.Substructure.from_impedance(W, s.impedance(), s.n_in, name=s.name,
+                                                   dofs=s.dofs, covariance=s.covariance)
+                    for s in m.parts]
+            parts[m.name] = vp.Group(subs, name=m.name)
+        elif isinstance(m, vp.Substructure) and m.covariance is not None:
+            parts[m.name] = vp.Substructure.from_impedance(
+                W, m.impedance(), m.n_in, name=m.name, dofs=m.dofs, covariance=m.covariance)
+    return a.replaced(parts)
+
+
+def test_a_group_of_measured_impedances_keeps_their_noise():
+    """Measured parts stored as impedances make an impedance group (a mobility group's
+    entries would not be the measured ones, and their noise was silently dropped)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", vp.NumericalWarning)
+        g = _impedance_frames(True).models[0].substructure(W)
+    assert g.form == "impedance" and g.covariance is not None
+    grouped, apart = _impedance_frames(True).solve(), _impedance_frames(False).solve()
+    x, y = vu.power_into_std(grouped, "link"), vu.power_into_std(apart, "link")
+    assert np.all(y > 0)
+    np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-12 * y.max())
+
+
+def test_a_group_that_must_drop_its_parts_noise_says_so():
+    p = _measured("p", beam_mobility(), 1)
+    z = vp.Substructure.from_impedance(W, p.impedance(), 1, name="z", dofs=["a", "b", "c"],
+                                       variance=np.abs(p.impedance()) ** 2 / 100)
+    with pytest.warns(vp.NumericalWarning, match="FRF noise is dropped"):
+        g = vp.Group([p, z], name="g").substructure(W)
+    assert g.variance is None and g.covariance is None
+
+
+def test_the_bound_is_at_least_the_others_for_signed_weights():
+    """``frf_band_variance(..., "bound")`` of ``P_10 - P_11`` (a signed weight) is at
+    least the independent and the correlated value (Minkowski with ``|L|``)."""
+    from vibropower.uncertainty import first_order as fo
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", vp.NumericalWarning)
+        res = mounted(frame(0.003)).solve()
+    kernels = fo._kernels(res, fo._objective(res, "m1", fo.kind_of("m1")), "auto")
+    L = np.zeros((1, res.omega.size))
+    L[0, 10], L[0, 11] = 1.0, -1.0
+    v = {ln: fo.frf_band_variance(fo._parts(res), kernels, L, ln)[0] for ln in fo.LINES}
+    assert v["bound"] >= max(v["independent"], v["correlated"]) * (1 - 1e-12), v

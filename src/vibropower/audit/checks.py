@@ -322,10 +322,12 @@ def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None
         nf_in, fj, vj = norms.f[k], norms.fj[k], norms.vj[k]
     if sub.form == "series":
         return own_power(sub, f_in, v_in), 0.5 * nf_in * _norm(v_in - v_out)
-    # x = [x_in, x_out] in one buffer (the blocks are strided views of the solver's stack)
-    f = np.concatenate([f_in, f_out_applied], axis=1)
-    v = np.concatenate([v_in, v_out], axis=1) if sub.form == "impedance" else v_in
-    d = own_power(sub, f, v)
+    # x = [x_in, x_out] in one buffer (the blocks are strided views of the solver's
+    # stack); the form's other quantity is not read
+    if sub.form == "mobility":
+        d = own_power(sub, np.concatenate([f_in, f_out_applied], axis=1), v_in)
+    else:
+        d = own_power(sub, f_in, np.concatenate([v_in, v_out], axis=1))
     return d, 0.5 * fj * vj
 
 

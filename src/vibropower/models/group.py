@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
-from ..core.errors import InputError, InterfaceError, NotApplicableError
+from ..core.errors import InputError, InterfaceError, NotApplicableError, NumericalWarning
 from ..core.frequency import as_omega
 from ..core.limits import model_terminals
 from ..core.substructure import Model, Substructure, unique_labels
@@ -82,7 +83,12 @@ class Group:
                 variance=_variances(subs, "series", _block_diag),
                 covariance=_covariances(subs, "series", _positions(subs, False)),
             )
-        for form in ("mobility", "impedance"):
+        # the form its measured parts store first: a converted matrix's entries are no
+        # longer the measured ones, so the other would drop their FRF noise
+        measured = {s.form for s in subs if s.variance is not None}
+        order = ("impedance", "mobility") if measured == {"impedance"} else \
+            ("mobility", "impedance")
+        for form in order:
             if all(s.has_form(form) for s in subs):
                 mats = [s.mobility() if form == "mobility" else s.impedance() for s in subs]
                 mat = _interleave(mats, subs)
@@ -93,6 +99,12 @@ class Group:
                 )
                 var = _variances(subs, form, lambda m: _interleave(m, subs))
                 cov = _covariances(subs, form, _positions(subs, True))
+                if measured and var is None and cov is None:
+                    warnings.warn(
+                        f"group {self.name!r}: its measured parts store "
+                        f"{' and '.join(sorted(measured))} forms, the group is a {form}: "
+                        "their FRF noise is dropped (group parts measured in one form)",
+                        NumericalWarning, stacklevel=2)
                 return make(w, mat, sum(s.n_in for s in subs), name=self.name, dofs=dofs,
                             variance=None if cov is not None else var, covariance=cov)
         raise NotApplicableError(

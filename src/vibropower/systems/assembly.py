@@ -27,7 +27,7 @@ from ..core.errors import BoundaryError, InputError, InterfaceError
 from ..core.frequency import as_omega
 from ..core.limits import count_argument
 from ..core.substructure import Model, Substructure, evaluate_model
-from .system import Node, System
+from .system import Node, System, part_names
 
 __all__ = ["Assembly", "System", "Node"]
 
@@ -485,12 +485,9 @@ def chain_assembly(
     """
     start_kind, start, end_kind, end = boundary
     asm = Assembly(chain.omega)
-    names: list[str] = []
-    seen: dict[str, int] = {}
-    for s in chain.substructures:
-        base = s.name.replace(".", "_").strip() or "part"
-        seen[base] = seen.get(base, 0) + 1
-        names.append(asm.add(s, base if seen[base] == 1 else f"{base}#{seen[base]}"))
+    names = [asm.add(s, name) for s, name in zip(chain.substructures,
+                                                 part_names(chain.substructures),
+                                                 strict=True)]
     subs = chain.substructures
     for a, b, na, nb in zip(subs, subs[1:], names, names[1:], strict=False):
         asm.join([(na, d) for d in a.dofs[a.n_in :]], [(nb, d) for d in b.dofs[: b.n_in]])

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -15,7 +15,7 @@ from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
 from ._exports import Exports
 from .assembly_result import AssemblyResult
-from .system import chain_path, dof_fields
+from .system import chain_path, dof_fields, part_names
 from .uncertain import Uncertain
 
 __all__ = ["Result", "SolveTerms"]
@@ -400,8 +400,8 @@ class Result(Uncertain, Exports):
         terminal DOF, ``input_power()`` what the end values deliver
         (``P_1 - P_(n+1)``), ``check()`` the assembly audit.  A new ``(nf, N)`` pair of
         arrays (each interface DOF appears on both its parts), not a view of the stored
-        ones.  Parts keep their names as given: look a repeated name up by position
-        (``system.parts``, ``part_slice`` needs a unique name).
+        ones.  Parts are named as :meth:`vibropower.Chain.to_assembly` names them (a
+        repeated name gets ``#2``, ``#3``; a ``"."`` becomes ``"_"``).
 
         Raises
         ------
@@ -430,6 +430,11 @@ class Result(Uncertain, Exports):
             raise InputError("this result holds no substructures to build its system from")
         system = chain_path(self)
         f, v = dof_fields(system, self.forces, self.velocities)
+        names = part_names(system.parts)
+        if any(p.name != n for p, n in zip(system.parts, names, strict=True)):
+            system = replace(system, parts=tuple(
+                p if p.name == n else p.renamed(n)
+                for p, n in zip(system.parts, names, strict=True)))
         return AssemblyResult(system, f, v, self.method,
                               rcond=self.rcond, notes=self.notes,
                               backend=self.backend)

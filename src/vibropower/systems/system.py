@@ -17,7 +17,7 @@ from ..core.errors import InputError
 from ..core.substructure import Substructure
 
 __all__ = ["System", "Node", "path_system", "chain_path", "restricted", "interface_dofs",
-           "interface_fields", "dof_fields", "scatter_interfaces"]
+           "interface_fields", "dof_fields", "scatter_interfaces", "part_names"]
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,24 @@ def path_system(omega: np.ndarray, subs, start_kind: str, start: np.ndarray,
                   tuple(nodes), node_of, owner)
 
 
+def part_names(subs) -> list[str]:
+    """Unique assembly names for a chain's substructures: each its own name, a ``"."``
+    made ``"_"`` (DOF references split at it), repeats given ``#2``, ``#3``, ...
+
+    Parameters
+    ----------
+    subs : sequence of Substructure
+        The chain's substructures, in order.
+    """
+    names: list[str] = []
+    seen: dict[str, int] = {}
+    for sub in subs:
+        base = sub.name.replace(".", "_").strip() or "part"
+        seen[base] = seen.get(base, 0) + 1
+        names.append(base if seen[base] == 1 else f"{base}#{seen[base]}")
+    return names
+
+
 def interface_dofs(system: System) -> list[tuple[np.ndarray, float]]:
     """Per interface of a :func:`path_system`: its global DOFs and the sign of ``F_k``
     in the forces applied there (``-1`` at the far end, ``+1`` elsewhere).
@@ -285,7 +303,8 @@ def _stacked(blocks, starts: np.ndarray) -> np.ndarray:
             and base.dtype == blocks[0].dtype):
         at = base.__array_interface__["data"][0]
         step = base.itemsize
-        if all(b.base is base and b.__array_interface__["data"][0] == at + step * int(c)
+        if all(b.base is base and b.strides == base.strides
+               and b.__array_interface__["data"][0] == at + step * int(c)
                for b, c in zip(blocks, starts, strict=False)):
             return base
     return np.concatenate(blocks, axis=1)

@@ -461,7 +461,7 @@ def frf_band_variance(parts, kernels, L: np.ndarray, lines: str = "independent"
         if lines == "independent":
             var = var + (Lk**2) @ v
         else:
-            w = Lk @ np.sqrt(np.maximum(v, 0.0))
+            w = np.abs(Lk) @ np.sqrt(np.maximum(v, 0.0))  # Minkowski: |L|, not L
             coherent[s.index] = coherent.get(s.index, 0) + w
     for w in coherent.values():
         var = var + (0.5 * np.sum(np.abs(w) ** 2, axis=-1) if lines == "correlated"
