@@ -126,13 +126,8 @@ def test_run_writes_the_tolerances_std_columns_and_monte_carlo_agrees(tmp_path, 
     np.testing.assert_allclose(into, table[:, 11], rtol=1e-12)   # P6 - P5 with P6 = 0
 
 
-def _data_model(tmp_path: Path, keys: str, **arrays) -> Path:
-    omega = vp.log_sweep(10.0, 500.0, 30)
-    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
-                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
-    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y,
-             **{k: v(Y) for k, v in arrays.items()})
-    return write_model(tmp_path, f"""
+#: A measured frame (``s1.npz``) on a grounded mount; ``{keys}`` are the frame's noise keys.
+_FRAME = """
 [[substructure]]
 name = "frame"
 type = "mobility"
@@ -145,10 +140,19 @@ type = "spring"
 stiffness = 2e5
 loss_factor = 0.1
 ports = 1
-[boundary]
-force_in = 1.0
-velocity_out = []
-""")
+"""
+
+
+def _data_model(tmp_path: Path, keys: str, tail: str = "[boundary]\nforce_in = 1.0\n"
+                "velocity_out = []\n", name: str = "m.toml", **arrays) -> Path:
+    """A chain file (or with ``tail`` an assembly file) of :data:`_FRAME`, its archive
+    written with ``arrays`` (each a function of the frame's mobility)."""
+    omega = vp.log_sweep(10.0, 500.0, 30)
+    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
+                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
+    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y,
+             **{k: v(Y) for k, v in arrays.items()})
+    return write_model(tmp_path, _FRAME.format(keys=keys) + tail, name)
 
 
 def test_coherence_and_averages_give_bendat_and_piersols_variance(tmp_path, capsys):
@@ -410,29 +414,12 @@ def test_the_std_columns_share_one_nominal_solve(tmp_path, capsys, monkeypatch):
 def test_run_lines_sets_the_band_std_columns_correlation(tmp_path, capsys, lines):
     """``vibropower run --bands octave --lines L`` writes the bands.csv ``_std`` columns of
     ``vu.band_power_std(..., lines=L)``; the three differ on a measured frame."""
-    omega = vp.log_sweep(10.0, 500.0, 30)
-    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
-                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
-    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y, var=0.01 * np.abs(Y) ** 2)
-    path = write_model(tmp_path, """
-[[substructure]]
-name = "frame"
-type = "mobility"
-file = "s1.npz"
-n_in = 1
-variance = "var"
-[[substructure]]
-name = "mount"
-type = "spring"
-stiffness = 2e5
-loss_factor = 0.1
-ports = 1
-[[join]]
+    path = _data_model(tmp_path, 'variance = "var"', tail="""[[join]]
 dofs = ["frame.out1", "mount.in1"]
 [[force]]
 dof = "frame.in1"
 value = 1.0
-""", "asm.toml")
+""", name="asm.toml", var=lambda Y: 0.01 * np.abs(Y) ** 2)
     out = tmp_path / f"out-{lines}"
     assert main(["run", str(path), "--out", str(out), "--no-plot", "--bands", "octave",
                  "--lines", lines]) == 0
