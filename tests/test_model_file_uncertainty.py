@@ -126,13 +126,8 @@ def test_run_writes_the_tolerances_std_columns_and_monte_carlo_agrees(tmp_path, 
     np.testing.assert_allclose(into, table[:, 11], rtol=1e-12)   # P6 - P5 with P6 = 0
 
 
-def _data_model(tmp_path: Path, keys: str, **arrays) -> Path:
-    omega = vp.log_sweep(10.0, 500.0, 30)
-    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
-                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
-    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y,
-             **{k: v(Y) for k, v in arrays.items()})
-    return write_model(tmp_path, f"""
+#: A measured frame (``s1.npz``) on a grounded mount; ``{keys}`` are the frame's noise keys.
+_FRAME = """
 [[substructure]]
 name = "frame"
 type = "mobility"
@@ -145,10 +140,19 @@ type = "spring"
 stiffness = 2e5
 loss_factor = 0.1
 ports = 1
-[boundary]
-force_in = 1.0
-velocity_out = []
-""")
+"""
+
+
+def _data_model(tmp_path: Path, keys: str, tail: str = "[boundary]\nforce_in = 1.0\n"
+                "velocity_out = []\n", name: str = "m.toml", **arrays) -> Path:
+    """A chain file (or with ``tail`` an assembly file) of :data:`_FRAME`, its archive
+    written with ``arrays`` (each a function of the frame's mobility)."""
+    omega = vp.log_sweep(10.0, 500.0, 30)
+    Y = vp.Beam("free-free", 2.0, inputs=[0.2], outputs=[1.0], n_modes=6, mass=20.0,
+                omega1=60.0, loss_factor=0.05).substructure(omega).matrix
+    np.savez(tmp_path / "s1.npz", omega=omega, matrix=Y,
+             **{k: v(Y) for k, v in arrays.items()})
+    return write_model(tmp_path, _FRAME.format(keys=keys) + tail, name)
 
 
 def test_coherence_and_averages_give_bendat_and_piersols_variance(tmp_path, capsys):
@@ -404,3 +408,33 @@ def test_the_std_columns_share_one_nominal_solve(tmp_path, capsys, monkeypatch):
     want = vu.power_into_std(spec.assembly, "hull", tolerances=spec.tolerances,
                              **spec.solve_kw())
     np.testing.assert_allclose(table[:, header.index("hull_W_std")], want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("lines", ["independent", "correlated", "bound"])
+def test_run_lines_sets_the_band_std_columns_correlation(tmp_path, capsys, lines):
+    """``vibropower run --bands octave --lines L`` writes the bands.csv ``_std`` columns of
+    ``vu.band_power_std(..., lines=L)``; the three differ on a measured frame."""
+    path = _data_model(tmp_path, 'variance = "var"', tail="""[[join]]
+dofs = ["frame.out1", "mount.in1"]
+[[force]]
+dof = "frame.in1"
+value = 1.0
+""", name="asm.toml", var=lambda Y: 0.01 * np.abs(Y) ** 2)
+    out = tmp_path / f"out-{lines}"
+    assert main(["run", str(path), "--out", str(out), "--no-plot", "--bands", "octave",
+                 "--lines", lines]) == 0
+    header, table = read_power_csv(out / "bands.csv")
+    spec = load_model(path)
+    res = spec.solve()
+    want = {ln: vu.band_power_std(res, "mount", "octave", "mean", lines=ln)[1]
+            for ln in ("independent", "correlated", "bound")}
+    np.testing.assert_allclose(table[:, header.index("mount_W_std")], want[lines], rtol=1e-12)
+    assert not np.allclose(want["independent"], want["bound"], rtol=1e-3)
+    assert np.all(want["bound"] >= want[lines] * (1 - 1e-12))
+
+
+def test_run_lines_without_bands_is_one_line_and_writes_nothing(tmp_path, capsys):
+    path = _data_model(tmp_path, 'variance = "var"', var=lambda Y: 0.01 * np.abs(Y) ** 2)
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--lines", "bound"]) == 2
+    assert "give --bands too" in one_error_line(capsys)
+    assert not (tmp_path / "o").exists()

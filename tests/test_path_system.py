@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from chains import boundary, random_chain, stiff_chain
 
+import vibropower as vp
 from vibropower.solvers.assembly_direct import solve_assembly_direct
+from vibropower.systems.system import dof_fields, path_system
 
 W = np.linspace(10.0, 1000.0, 7)
 KINDS = [["mobility", "series", "impedance"], ["impedance", "mobility", "series"],
@@ -90,3 +92,101 @@ def test_a_stiff_rigid_two_port_is_exact_in_an_assembly_too():
     (rows, cols, vals), b, _ = assemble_nodes(system, stiff={})
     _, rcond = solve_coo(rows, cols, vals, b)
     assert np.all(rcond < 1e-10) and np.all(res.rcond > 1e-3)
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+@pytest.mark.parametrize("method", ["emm", "eim", "direct"])
+def test_a_chain_result_over_dofs_is_its_assembly_result(case, method):
+    """`Result.as_assembly_result()` reads the chain's solution as the assembly result of
+    its system: every DOF's force, velocity and power, each part's power and the input
+    power equal those of solving `Chain.to_assembly()` (1e-9), and its interface powers
+    sum to the chain's `P_k - P_(k+1)`."""
+    rng = np.random.default_rng(10 + case)
+    chain = random_chain(rng, W, [2, 3, 1, 2], KINDS[case % 3])
+    bc = boundary(rng, chain, case)
+    res = chain.solve(**bc, method=method)
+    mine = res.as_assembly_result()
+    theirs = chain.to_assembly(**bc).solve()
+    assert mine.dofs == theirs.dofs and mine.method == method
+    scale = np.max(np.abs(theirs.dof_powers()))
+    for a, b in ((mine.forces, theirs.forces), (mine.velocities, theirs.velocities)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+    np.testing.assert_allclose(mine.dof_powers(), theirs.dof_powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(mine.powers(), theirs.powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(mine.input_power(), theirs.input_power(), atol=1e-9 * scale)
+    for k, name in enumerate(res.names, start=1):
+        np.testing.assert_allclose(mine.power_into(name), res.power_into(k),
+                                   atol=1e-12 * scale)
+    np.testing.assert_allclose(mine.input_power(), res.power(1) - res.power(len(res.names) + 1),
+                               atol=1e-12 * scale)
+    assert mine.check().ok
+    # the chain's own DOF accessors are this view's
+    ref = f"{res.names[1]}.{chain.substructures[1].dofs[-1]}"
+    np.testing.assert_array_equal(res.force(ref), mine.force(ref))
+    np.testing.assert_array_equal(res.velocity(ref), mine.velocity(ref))
+
+
+def test_a_keep_power_chain_result_has_no_dof_view():
+    rng = np.random.default_rng(3)
+    chain = random_chain(rng, W, [2, 2, 2], ["mobility", "mobility"])
+    res = chain.solve(**boundary(rng, chain, 1), keep="power")
+    with pytest.raises(vp.InputError, match="keep='power'"):
+        res.as_assembly_result()
+
+
+@pytest.mark.parametrize("case", [1, 2, 3, 4])
+def test_a_chain_result_and_its_assembly_result_answer_the_one_vocabulary_alike(case):
+    """One vocabulary over DOFs and parts: every ``force(ref)``, ``velocity(ref)``,
+    ``power(ref)`` and ``power_into(name)`` of a chain's result equals its assembly's
+    (``Chain.to_assembly().solve()``, 1e-9), ``input_power()`` too, and both say which
+    backend ran and pass their audits."""
+    rng = np.random.default_rng(30 + case)
+    chain = random_chain(rng, W, [2, 1, 3, 2], KINDS[(case + 1) % 3])
+    bc = boundary(rng, chain, case)
+    a, b = chain.solve(**bc), chain.to_assembly(**bc).solve()
+    scale = np.max(np.abs(b.dof_powers()))
+    for sub in chain.substructures:
+        for dof in sub.dofs:
+            ref = f"{sub.name}.{dof}"
+            for what in ("force", "velocity"):
+                x, y = getattr(a, what)(ref), getattr(b, what)(ref)
+                np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9 * np.max(np.abs(y)))
+            np.testing.assert_allclose(a.power(ref), b.power(ref), atol=1e-9 * scale)
+        np.testing.assert_allclose(a.power_into(sub.name), b.power_into(sub.name),
+                                   atol=1e-9 * scale)
+    np.testing.assert_allclose(a.input_power() - a.power(len(chain.substructures) + 1),
+                               b.input_power(), atol=1e-9 * scale)
+    assert a.backend in ("numpy", "numba") and b.backend in ("numpy", "numba")
+    assert a.check().ok and b.check().ok
+    assert len(repr(a)) < 200 and len(repr(b)) < 200
+
+
+def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them():
+    """Two springs named "k": the view names them "k" and "k#2", as `to_assembly` does,
+    and each answers for itself (the second "k" does not shadow the first)."""
+    w = np.linspace(10.0, 1000.0, 4)
+    chain = vp.Chain([vp.Spring(1e4, 0.1, ports=2, name="k"), vp.Mass(2.0, ports=2, name="m"),
+                      vp.Spring(3e4, 0.3, ports=2, name="k")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=0.0)
+    mine = res.as_assembly_result()
+    theirs = chain.to_assembly(force_in=1.0, velocity_out=0.0).solve()
+    assert mine.names == theirs.names == ("k", "m", "k#2")
+    np.testing.assert_allclose(mine.power_into("k"), res.power_into(1), rtol=1e-12)
+    np.testing.assert_allclose(mine.power_into("k#2"), res.power_into(3), rtol=1e-12)
+    np.testing.assert_allclose(mine.power_into("k"), theirs.power_into("k"), rtol=1e-9)
+
+
+def test_dof_fields_reads_strided_interface_blocks_column_by_column():
+    """Blocks that are strided views of one array (every other column) are not the
+    kernel's contiguous stack: each block's own columns are read."""
+    rng = np.random.default_rng(5)
+    chain = random_chain(rng, W, [2, 1, 1], ["mobility", "mobility"])
+    subs = chain.substructures
+    base = rng.normal(size=(W.size, 4)) + 1j * rng.normal(size=(W.size, 4))
+    # F_2 and F_3 start where a contiguous stack's would: only the strides tell
+    F = [base[:, 0::2], base[:, 2:3], base[:, 3:4]]
+    system = path_system(W, subs, "force", F[0], "velocity", F[-1])
+    f, v = dof_fields(system, F, [x.copy() for x in F])
+    np.testing.assert_array_equal(f[:, :2], F[0])  # S_1's inputs: F_1, columns 0 and 2
+    np.testing.assert_array_equal(v[:, :2], F[0])
+    np.testing.assert_array_equal(f[:, 2:3], -F[1])  # S_1's output: -F_2

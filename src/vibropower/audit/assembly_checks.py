@@ -15,7 +15,17 @@ from ..core import providers
 from ..core.tolerances import POWER_TOL
 from ..solvers import backends
 from ..solvers.settings import OPTIONS
-from .checks import CheckReport, _freqs, _pct, near_singular
+from .checks import (
+    CheckReport,
+    balance_message,
+    freq_list,
+    near_singular,
+    non_finite_message,
+    overflow_message,
+    own_power,
+    passivity_message,
+    percent,
+)
 from .refinement import refine
 
 __all__ = ["check_assembly"]
@@ -34,17 +44,6 @@ def _segment_norms(x: np.ndarray, offsets: np.ndarray, sizes: np.ndarray) -> np.
     if x.shape[1]:
         out[:, some] = np.sqrt(np.add.reduceat((mag / safe) ** 2, offsets[some], axis=1))
     return out * safe
-
-
-def _absorbed_own(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``1/2 Re(f^H Y f)``, ``1/2 Re(v^H Z v)`` or ``1/2 Re(f_in^H C f_in)``, ``(nf,)``."""
-    if sub.form == "series":
-        fin = f[:, : sub.n_in]
-        return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(fin),
-                                       np.einsum("fij,fj->fi", sub.matrix, fin)))
-    x = f if sub.form == "mobility" else v
-    # f = Z v: 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
-    return 0.5 * np.real(np.einsum("fi,fi->f", np.conj(x), np.einsum("fij,fj->fi", sub.matrix, x)))
 
 
 def _joint_members(system):
@@ -90,7 +89,7 @@ def _joints(omega, v_res, f_res, finite, tol: float, msgs: list[str]) -> None:
     if np.any(bad):
         msgs.append(
             f"joint conditions do not hold (equal velocities, forces summing to the external "
-            f"force; worst residual {np.max(worst):.2g}) at {_freqs(omega, bad)}"
+            f"force; worst residual {np.max(worst):.2g}) at {freq_list(omega, bad)}"
         )
 
 
@@ -233,7 +232,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     finite = np.ones(nf, dtype=bool)
     finite[rows] = np.all(np.isfinite(F[rows]), axis=1) & np.all(np.isfinite(V[rows]), axis=1)
     if not np.all(finite):
-        msgs.append(f"non-finite forces or velocities at {_freqs(omega, ~finite)}")
+        msgs.append(non_finite_message(omega, ~finite))
     with np.errstate(over="ignore", invalid="ignore"):
         # the compiled pass's sums are of the same products (IEEE): finite there, every
         # DOF power and part sum is finite, so the per-DOF pass runs only where they are
@@ -242,8 +241,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if over is not None:
             over = over & ~np.all(np.isfinite(result.power_through()), axis=1)
     if over is not None and np.any(over):
-        msgs.append(f"the powers overflow (the forces and velocities are finite, their "
-                    f"products are not) at {_freqs(omega, over)}: scale the sources down")
+        msgs.append(overflow_message(omega, over))
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         if fast is not None:
             scales, through, v_res, f_res, _ = fast
@@ -255,7 +253,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
                 v_res, f_res = _joint_residuals(result, jm)
             for p, (sub, off) in enumerate(zip(system.parts, system.offsets, strict=True)):
                 sl = slice(off, off + sub.n_terminals)
-                absorbed[:, p] = _absorbed_own(sub, F[:, sl], V[:, sl])
+                absorbed[:, p] = own_power(sub, F[:, sl], V[:, sl])
         total = np.sum(scales, axis=1)
         floor = np.maximum(SCALE_FLOOR * total, np.finfo(float).tiny)
         with np.errstate(invalid="ignore"):  # inf - inf: an overflow, not a balance
@@ -268,16 +266,12 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
             sub = system.parts[p]
             bad = over[:, p]
             if np.any(bad):
-                msgs.append(
-                    f"substructure {sub.name!r}: power balance does not close (worst residual "
-                    f"{np.max(resid[:, p]):.2g}) at {_freqs(omega, bad)}"
-                )
+                msgs.append(balance_message(sub.name, np.max(resid[:, p]),
+                                            freq_list(omega, bad)))
             gen = gens[:, p]
             if np.any(gen):
-                msgs.append(
-                    f"substructure {sub.name!r} is non-passive: it generates power "
-                    f"(down to {absorbed[:, p].min():.3g} W) at {_freqs(omega, gen)}"
-                )
+                msgs.append(passivity_message(sub.name, absorbed[:, p].min(),
+                                              freq_list(omega, gen)))
         sources = result.input_power()
         with np.errstate(invalid="ignore"):
             overall = np.abs(sources - np.sum(through, axis=1)) / np.maximum(total, floor)
@@ -286,7 +280,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if np.any(bad):
             msgs.append(
                 f"the sources' power differs from the power the parts absorb (worst "
-                f"{np.max(overall):.2g} of the assembly's scale) at {_freqs(omega, bad)}"
+                f"{np.max(overall):.2g} of the assembly's scale) at {freq_list(omega, bad)}"
             )
     if jm is not None:
         _joints(omega, v_res, f_res, finite, balance_tol, msgs)
@@ -300,9 +294,9 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
         if np.any(off):
             msgs.append(
                 f"lost digits: DOF powers in doubt (off by up to "
-                f"{_pct(float(np.max(err)))}, estimated by one refinement with the direct "
+                f"{percent(float(np.max(err)))}, estimated by one refinement with the direct "
                 f"solve; worst at {omega[int(np.argmax(err))]:.6g} rad/s) at "
-                f"{_freqs(omega, off)}"
+                f"{freq_list(omega, off)}"
             )
     return CheckReport(not msgs, tuple(msgs), resid, absorbed, rcond,
                        None if err is None else err[:, None])

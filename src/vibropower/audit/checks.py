@@ -24,12 +24,14 @@ import numpy as np
 from ..core import providers
 from ..core.tolerances import BALANCE_TOL, POWER_FLOOR, POWER_TOL, RCOND_TOL
 from ..solvers._gather import segment_sums, stacked_blocks
+from ..solvers._linalg import matvec
 from ..systems.system import chain_path, dof_fields, interface_fields
 from .refinement import refine
 
 __all__ = [
     "CheckReport",
     "near_singular",
+    "own_power",
     "check_result",
     "power_error",
     "doubtful_frequencies",
@@ -91,7 +93,7 @@ class CheckReport:
         return f"CheckReport(ok={self.ok}, messages={len(self.messages)})"
 
 
-def _freqs(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str:
+def freq_list(omega: np.ndarray, mask: np.ndarray, total: int | None = None) -> str:
     """``"N frequencies (w1, ... rad/s)"`` of a boolean ``mask`` or an index array (of
     which only the first five are shown: with ``total``, the first five of ``total``)."""
     idx = np.nonzero(mask)[0] if mask.dtype == bool else mask
@@ -124,7 +126,7 @@ def near_singular(omega: np.ndarray, rcond: np.ndarray | None, rcond_tol: float)
     if not np.any(low):
         return None
     return (f"near-singular solve (reciprocal condition down to {rcond.min():.2g}) at "
-            f"{_freqs(omega, low)}: results there may have lost most of their digits")
+            f"{freq_list(omega, low)}: results there may have lost most of their digits")
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -282,19 +284,30 @@ def _own_size(sub, F1, F2, V1, V2, norms: _Norms | None = None, k: int = 0) -> n
     return size * vj**2
 
 
-def _quad(x1: np.ndarray, x2: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``Re(x^H X x)`` for ``x = [x1, x2]``, by two two-operand einsums."""
-    # the three-operand einsum loops over (f, i, j) without vectorising (~1.7x this);
-    # x is filled into one buffer (the blocks are strided views of the solver's stack)
-    from ..solvers._linalg import matvec
+def own_power(sub, f: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The power ``sub`` absorbs by its own matrix, W, ``(nf,)``: the audit's second
+    value of it, for chains and assemblies alike.
 
-    nf, r = x1.shape
-    x = np.empty((nf, r + x2.shape[1]), dtype=complex)
-    x[:, :r] = x1
-    x[:, r:] = x2
+    ``1/2 Re(f^H Y f)`` (mobility), ``1/2 Re(v^H Z v)`` (impedance: ``f = Z v``, so
+    ``1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)``), ``1/2 Re(f_in^H C f_in)``
+    (a series element, from its input forces).
+
+    Parameters
+    ----------
+    sub : Substructure
+        The part.
+    f, v : numpy.ndarray
+        ``(nf, n)``: the forces applied to it at every terminal, inputs then outputs,
+        and the velocities there.
+    """
+    if sub.form == "series":
+        x = f[:, : sub.n_in]
+    else:
+        x = f if sub.form == "mobility" else v
     # X x by matvec: einsum for small blocks, batched BLAS above (einsum's complex loop
-    # read a 100 x 100 block at 4 GB/s, 2/3 of the audit at r = 50)
-    return np.einsum("fi,fi->f", np.conj(x), matvec(X, x)).real
+    # read a 100 x 100 block at 4 GB/s, 2/3 of the audit at r = 50); the three-operand
+    # einsum loops over (f, i, j) without vectorising (~1.7x this)
+    return 0.5 * np.einsum("fi,fi->f", np.conj(x), matvec(sub.matrix, x)).real
 
 
 def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None,
@@ -308,16 +321,13 @@ def _absorbed(sub, f_in, f_out_applied, v_in, v_out, norms: _Norms | None = None
         # |-F_(k+1)| = |F_(k+1)|
         nf_in, fj, vj = norms.f[k], norms.fj[k], norms.vj[k]
     if sub.form == "series":
-        C = sub.compliance()
-        d = 0.5 * np.real(np.einsum("fi,fi->f", np.conj(f_in),
-                                    np.einsum("fij,fj->fi", C, f_in)))
-        dv = v_in - v_out
-        return d, 0.5 * nf_in * _norm(dv)
+        return own_power(sub, f_in, v_in), 0.5 * nf_in * _norm(v_in - v_out)
+    # x = [x_in, x_out] in one buffer (the blocks are strided views of the solver's
+    # stack); the form's other quantity is not read
     if sub.form == "mobility":
-        d = 0.5 * _quad(f_in, f_out_applied, sub.matrix)
+        d = own_power(sub, np.concatenate([f_in, f_out_applied], axis=1), v_in)
     else:
-        # f = Z v, so 1/2 Re(f^H v) = 1/2 Re(v^H Z^H v) = 1/2 Re(v^H Z v)
-        d = 0.5 * _quad(v_in, v_out, sub.matrix)
+        d = own_power(sub, f_in, np.concatenate([v_in, v_out], axis=1))
     return d, 0.5 * fj * vj
 
 
@@ -337,7 +347,7 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
     -------
     CheckReport
     """
-    rcond = result.matrices.get("rcond") if result.matrices else None
+    rcond = result.rcond
     found = report(result.omega, result.substructures, result.method,
                    audit_arrays(result, balance_tol), rcond, balance_tol, rcond_tol)
     terms = _terms(result)
@@ -347,7 +357,7 @@ def check_result(result, balance_tol: float = BALANCE_TOL, rcond_tol: float = RC
         if np.isfinite(np.sum(powers)):  # one add: no inf, no NaN anywhere
             return found
     return with_power_overflow(found, result.omega, np.asarray(powers).T,
-                               _finite_rows(result))
+                               finite_rows(result))
 
 
 def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarray,
@@ -371,9 +381,33 @@ def with_power_overflow(found: CheckReport, omega: np.ndarray, powers: np.ndarra
     over = finite & ~np.all(np.isfinite(powers), axis=1)
     if not np.any(over):
         return found
-    msg = (f"the powers overflow (the forces and velocities are finite, their products "
-           f"are not) at {_freqs(omega, over)}: scale the sources down")
-    return replace(found, ok=False, messages=(msg, *found.messages))
+    return replace(found, ok=False, messages=(overflow_message(omega, over), *found.messages))
+
+
+# The audit's lines, worded once for chains and assemblies alike.
+def non_finite_message(omega: np.ndarray, mask: np.ndarray) -> str:
+    """The line for forces or velocities that are NaN or inf at ``mask``."""
+    return (f"non-finite forces or velocities at {freq_list(omega, mask)}: a matrix to "
+            "invert is singular there, or the values overflow")
+
+
+def overflow_message(omega: np.ndarray, mask: np.ndarray) -> str:
+    """The line for powers that overflow where the forces and velocities are finite."""
+    return (f"the powers overflow (the forces and velocities are finite, their products "
+            f"are not) at {freq_list(omega, mask)}: scale the sources down")
+
+
+def balance_message(name: str, worst: float, where: str) -> str:
+    """The line for a part whose power balance does not close (``where``: its
+    :func:`freq_list`)."""
+    return (f"substructure {name!r}: power balance does not close (worst residual "
+            f"{worst:.2g}) at {where}")
+
+
+def passivity_message(name: str, least: float, where: str) -> str:
+    """The line for a part that generates power, down to ``least`` W."""
+    return (f"substructure {name!r} is non-passive: it generates power "
+            f"(down to {least:.3g} W) at {where}")
 
 
 @dataclass(frozen=True)
@@ -425,7 +459,7 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
     fast = _compiled_audit(result, balance_tol)
     if fast is not None:
         return fast
-    finite = _finite_rows(result)
+    finite = finite_rows(result)
     with np.errstate(all="ignore"):
         # every interface norm once, shared by the balance, the indicator and the estimate
         norms = _Norms(result)
@@ -447,7 +481,7 @@ def audit_arrays(result, balance_tol: float = BALANCE_TOL) -> Findings:
 def audit_from_norms(result, balance_tol: float = BALANCE_TOL) -> Findings | None:
     """:func:`audit_arrays` of a ``keep="power"`` chunk that holds, instead of its forces
     and velocities, the kernel's terms and the norms of its values
-    (``result.matrices["norms"]``, ``solvers.emm.segment_chunks``), bit for bit; or None
+    (``result.terms.norms``, ``solvers.emm.segment_chunks``), bit for bit; or None
     where the audit needs the values themselves (a doubtful frequency, whose error
     estimate re-solves from them; a step whose terms are not the kernel's)."""
     return _compiled_audit(result, balance_tol)
@@ -474,16 +508,17 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
     nf, n = result.omega.size, len(subs)
     if _numba_audit is None or not numba.audit_ready(
             _numba_audit.work(n, nf), OPTIONS["cost_model"],
-            count=not (result.matrices or {}).get("counted")):
+            count=not (result.terms is not None and result.terms.counted)):
         return None
     form = np.array([_FORM[s.form] for s in subs], np.int64)
-    rcond = result.matrices.get("rcond") if result.matrices else None
+    rcond = result.rcond
     rest = np.nonzero(~valid)[0]
     d_in = scale_in = noised_in = np.empty((n, 0))
     workers = OPTIONS["workers"]
 
-    stacks = result.matrices.get("stacks")  # a keep="power" chunk's, given
-    given = result.matrices.get("norms")  # or, instead of its values, their norms
+    terms_ = result.terms
+    stacks = None if terms_ is None else terms_.stacks  # a keep="power" chunk's, given
+    given = None if terms_ is None else terms_.norms  # or, instead of its values, norms
     nrm = None
     if given is not None:
         if rest.size:  # their rows are read from the values
@@ -609,22 +644,13 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
     msgs: list[str] = []
     if not np.all(finite):
         # nothing else is meaningful where a value is NaN or inf: say so first
-        msgs.append(
-            f"non-finite forces or velocities at {_freqs(omega, ~finite)}: a matrix to "
-            "invert is singular there, or the values overflow"
-        )
+        msgs.append(non_finite_message(omega, ~finite))
     for k, res_max, (nbad, bad), d_min, (ngen, gen) in flagged:
         name = subs[k].name
         if nbad:
-            msgs.append(
-                f"substructure {name!r}: power balance does not close (worst residual "
-                f"{res_max:.2g}) at {_freqs(omega, bad, nbad)}"
-            )
+            msgs.append(balance_message(name, res_max, freq_list(omega, bad, nbad)))
         if ngen:
-            msgs.append(
-                f"substructure {name!r} is non-passive: it generates power "
-                f"(down to {d_min:.3g} W) at {_freqs(omega, gen, ngen)}"
-            )
+            msgs.append(passivity_message(name, d_min, freq_list(omega, gen, ngen)))
     msg = near_singular(omega, rcond, rcond_tol)
     if msg is not None:
         msgs.append(msg)
@@ -635,7 +661,7 @@ def _messages(omega, subs, method, finite, flagged, rcond, rcond_tol, worst_erro
             at = omega[int(np.argmax(worst_error))]
             msgs.append(
                 f"{method}: lost digits: interface powers off by up to "
-                f"{_pct(worst)} (estimated; worst at {at:.6g} rad/s) at {_freqs(omega, off)}"
+                f"{percent(worst)} (estimated; worst at {at:.6g} rad/s) at {freq_list(omega, off)}"
             )
     return msgs
 
@@ -713,7 +739,8 @@ def summarise(report: CheckReport) -> CheckReport:
                    power_error=worst(report.power_error))
 
 
-def _pct(x: float) -> str:
+def percent(x: float) -> str:
+    """A relative error for a message: ``"1.2 %"``, or ``"a factor 30"`` from 10 up."""
     return f"{100 * x:.3g} %" if np.isfinite(x) and x < 10 else f"a factor {x:.3g}"
 
 
@@ -737,13 +764,15 @@ def _terms(result):
     """The compiled kernel's audit terms of ``result`` (``solvers.emm.own_terms``), or
     None: per substructure ``(|Y|, 1/2 Re(x^H Y x), valid)``, per interface
     ``(|F|^2, |V|^2, P)``."""
-    own = result.matrices.get("own_terms") if result.matrices else None
+    own = None if result.terms is None else result.terms.own
     if own is None or own[0].shape[1] != result.omega.size:
         return None
     return own
 
 
-def _finite_rows(result) -> np.ndarray:
+def finite_rows(result) -> np.ndarray:
+    """``(nf,)`` True where every ``F_k`` and ``V_k`` of a chain result is finite (from
+    the kernel's audit terms where it kept them)."""
     terms = _terms(result)
     if terms is None:
         return _finite(result.forces) & _finite(result.velocities)
@@ -850,7 +879,7 @@ def doubtful_frequencies(result, tol: float = POWER_TOL, *,
             c_s = num_s / np.maximum(nV[:-1], tiny)
             c_s = np.where((nV[:-1] == 0) & (num_s == 0), 1.0, c_s)
             lost += np.sum(np.where(series, c_s, c), axis=0)
-        rcond = result.matrices.get("rcond") if result.matrices else None
+        rcond = result.rcond
         if rcond is not None:
             lost += 1.0 / np.maximum(rcond, tiny)
         # all interfaces at once: (n+1, nf)

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from ..audit import checks
-from ..audit.checks import POWER_TOL, _finite_rows
+from ..audit.checks import POWER_TOL, finite_rows
 from ..core import providers
 from ..core.errors import InputError, NotApplicableError, NumericalWarning, SingularSystemError
 from ..core.limits import check_memory, count_argument, matrix_stack_bytes
@@ -26,7 +26,7 @@ from ..solvers.direct import DENSE_LIMIT
 from ..solvers.eim import eim_chunks, solve_eim
 from ..solvers.emm import emm_chunks, solve_emm
 from ..solvers.settings import OPTIONS, check_backend
-from ..systems.results import Result
+from ..systems.results import Result, SolveTerms
 from ..systems.system import restricted
 from .power import gather_power
 
@@ -157,10 +157,11 @@ def solve_chain(
             names=chain.names,
             case=case,
             method=m,
-            matrices=mats,
             notes=tuple(reasons),
             substructures=subs,
             backend=ran,
+            terms=SolveTerms.take(mats),
+            matrices=mats,
         )
         if check:
             report = None if _nonfinite(result) else result.check()
@@ -264,7 +265,7 @@ def _where_singular(m, subs, omega, start_kind, start, end_kind, end) -> str:
 def _nonfinite(result) -> bool:
 
     # one pass over the kernel's stacked outputs, not one per interface (~10 % of a solve)
-    return not np.all(_finite_rows(result))
+    return not np.all(finite_rows(result))
 
 
 def _doubt(result, report) -> str | None:
@@ -316,7 +317,7 @@ _SINGULAR_HINT = {
 def _warn(result, report=None) -> None:
     """Warn of what the audit ``report`` found (made here when None), or of non-finite
     results (a report is only made of finite ones, so with one there is no scan)."""
-    _say(result, ~_finite_rows(result) if report is None else np.zeros(0, bool), report)
+    _say(result, ~finite_rows(result) if report is None else np.zeros(0, bool), report)
 
 
 def _say(result, bad, report) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -14,9 +14,11 @@ from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
 from ._exports import Exports
+from .assembly_result import AssemblyResult
+from .system import chain_path, dof_fields, part_names
 from .uncertain import Uncertain
 
-__all__ = ["Result"]
+__all__ = ["Result", "SolveTerms"]
 
 #: The sections of the four kept-matrix accessors (:meth:`Result.equivalent_mobility` ..).
 _KEPT_MATRIX = """\
@@ -31,6 +33,51 @@ InputError
     If the matrix was not kept (solve with ``keep_matrices=True`` and the method that
     produces it), ``k`` is not an interface number, or the matrix is not defined at
     ``k`` for this boundary case."""
+
+
+@dataclass(frozen=True)
+class SolveTerms:
+    """What a chain's solver hands its audit besides the forces and velocities: a typed
+    record (the solvers' chunks carry these under string keys; the engine takes them
+    into this at the result's boundary, :meth:`take`).
+
+    Attributes
+    ----------
+    own : tuple or None
+        The compiled kernel's audit terms (:class:`vibropower.solvers.terms.AuditTerms`:
+        per substructure ``|Y|``, ``1/2 Re(x^H Y x)`` and which are valid, per interface
+        ``|F_k|^2``, ``|V_k|^2``, ``P_k``), or None where the kernel did not run.
+    stacks : tuple or None
+        A ``keep="power"`` chunk's stacked forces and velocities and their column
+        offsets, as the kernel wrote them.
+    norms : tuple or None
+        A ``keep="power"`` chunk's interface norms ``(|F_k|, |V_k|)``, ``(n+1, nf)``
+        each, instead of its values.
+    counted : bool
+        The audit's work was counted in the cost model's rent already (a
+        ``keep="power"`` solve counts all its chunks' up front).
+    """
+
+    own: tuple | None = None
+    stacks: tuple | None = None
+    norms: tuple | None = None
+    counted: bool = False
+
+    #: The solvers' keys for these fields.
+    KEYS = {"own_terms": "own", "stacks": "stacks", "norms": "norms", "counted": "counted"}
+
+    @classmethod
+    def take(cls, mats: dict) -> SolveTerms | None:
+        """The terms out of a solver's ``matrices`` dict (removed from it: what stays is
+        what users read, the kept matrices and ``"rcond"``), or None if it has none.
+
+        Parameters
+        ----------
+        mats : dict
+            A solver's or a chunk's ``matrices`` / ``extra``; changed in place.
+        """
+        got = {field: mats.pop(key) for key, field in cls.KEYS.items() if key in mats}
+        return cls(**got) if got else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +117,9 @@ class Result(Uncertain, Exports):
     audit : CheckReport or None
         With ``kept == "power"``, the audit made while solving (``check=True``): the
         only one possible, as F and V are gone; :meth:`check` returns it.
+    terms : SolveTerms or None
+        What the solver computed for the audit while it solved (the compiled kernel's
+        terms), or None.
 
     Examples
     --------
@@ -111,6 +161,7 @@ class Result(Uncertain, Exports):
     power_values: np.ndarray | None = field(default=None, repr=False)
     audit: object = field(default=None, repr=False)
     backend: str = "numpy"
+    terms: SolveTerms | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -128,6 +179,13 @@ class Result(Uncertain, Exports):
             f"Result(case={self.case}, method={self.method!r}, {grid}, "
             f"substructures=[{names}])"
         )
+
+    @property
+    def rcond(self) -> np.ndarray | None:
+        """``(nf,)`` worst reciprocal condition estimate the solver met (``matrices
+        ["rcond"]``), or None if it computed none; as :attr:`AssemblyResult.rcond
+        <vibropower.AssemblyResult.rcond>`."""
+        return (self.matrices or {}).get("rcond")
 
     def _interface(self, k: int) -> int:
         return _index(k, self.n + 1, "interface")
@@ -328,6 +386,58 @@ class Result(Uncertain, Exports):
         without the call still gives the same array (the spelling before 0.2).
         """
         return self.power(1).view(_CallableSpectrum)
+
+    def as_assembly_result(self) -> AssemblyResult:
+        """This solution over DOFs: the :class:`~vibropower.AssemblyResult` of the chain's
+        system, read from this result without solving again.
+
+        The chain is the :meth:`vibropower.Chain.system` it was solved as (``S_k``'s
+        outputs joined to ``S_(k+1)``'s inputs, the end values as forces and prescribed
+        velocities), and its interface values are that system's DOF values: at ``S_k``'s
+        inputs the force applied is ``F_k``, at its outputs ``-F_(k+1)``; the velocity is
+        ``V_k``, ``V_(k+1)``.  So every assembly-result accessor answers for the chain:
+        ``power_into(name)`` is ``P_k - P_(k+1)``, ``dof_powers()`` the power at every
+        terminal DOF, ``input_power()`` what the end values deliver
+        (``P_1 - P_(n+1)``), ``check()`` the assembly audit.  A new ``(nf, N)`` pair of
+        arrays (each interface DOF appears on both its parts), not a view of the stored
+        ones.  Parts are named as :meth:`vibropower.Chain.to_assembly` names them (a
+        repeated name gets ``#2``, ``#3``; a ``"."`` becomes ``"_"``).
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (no forces and velocities were kept) or one
+            without its substructures.
+
+        Examples
+        --------
+        >>> import numpy as np, vibropower as vp
+        >>> chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"),
+        ...                   vp.Spring(1e4, 0.1, ports=1, name="k")],
+        ...                  omega=np.array([10.0, 100.0]))
+        >>> res = chain.solve(force_in=1.0, velocity_out=[])
+        >>> dofs = res.as_assembly_result()
+        >>> dofs
+        AssemblyResult(2 parts, 3 DOFs, nf=2, 10..100 rad/s, method='emm')
+        >>> bool(np.allclose(dofs.power_into("k"), res.power_into("k"), rtol=1e-12))
+        True
+        >>> bool(np.allclose(dofs.input_power(), res.input_power(), rtol=1e-12))
+        True
+        """
+        if self.kept == "power":
+            raise self._not_kept("forces and velocities")
+        if not self.substructures:
+            raise InputError("this result holds no substructures to build its system from")
+        system = chain_path(self)
+        f, v = dof_fields(system, self.forces, self.velocities)
+        names = part_names(system.parts)
+        if any(p.name != n for p, n in zip(system.parts, names, strict=True)):
+            system = replace(system, parts=tuple(
+                p if p.name == n else p.renamed(n)
+                for p, n in zip(system.parts, names, strict=True)))
+        return AssemblyResult(system, f, v, self.method,
+                              rcond=self.rcond, notes=self.notes,
+                              backend=self.backend)
 
     def _matrix(self, key: str, k: int, hint: str) -> np.ndarray:
         if key not in self.matrices:
