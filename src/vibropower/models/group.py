@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -86,8 +87,8 @@ class Group:
         # the form its measured parts store first: a converted matrix's entries are no
         # longer the measured ones, so the other would drop their FRF noise
         measured = {s.form for s in subs if s.variance is not None}
-        order = ("impedance", "mobility") if measured == {"impedance"} else \
-            ("mobility", "impedance")
+        order: tuple[Literal["mobility", "impedance"], ...] = \
+            ("impedance", "mobility") if measured == {"impedance"} else ("mobility", "impedance")
         for form in order:
             if all(s.has_form(form) for s in subs):
                 mats = [s.mobility() if form == "mobility" else s.impedance() for s in subs]

@@ -28,6 +28,7 @@ import dataclasses
 import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -688,11 +689,12 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True,
     sig = check_sigma(sigma, list(x))
     ev = evaluate(build, x, objective, **solve_kw)
     var = sum((ev.grad[k] * s.std(x[k])) ** 2 for k, s in sig.items())
-    parts = _parts(ev.result)
+    result: Any = ev.result  # a chain's or an assembly's result
+    parts = _parts(result)
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")
-        ones = np.ones((1, np.size(ev.result.omega)))
-        var += float(frf_band_variance(parts, _kernels(ev.result, objective, adjoint),
+        ones = np.ones((1, np.size(result.omega)))
+        var += float(frf_band_variance(parts, _kernels(result, objective, adjoint),
                                        ones, lines)[0])
     return ev.value, float(np.sqrt(var))
 
