@@ -340,3 +340,16 @@ def test_the_bound_is_at_least_the_others_for_signed_weights():
     L[0, 10], L[0, 11] = 1.0, -1.0
     v = {ln: fo.frf_band_variance(fo._parts(res), kernels, L, ln)[0] for ln in fo.LINES}
     assert v["bound"] >= max(v["independent"], v["correlated"]) * (1 - 1e-12), v
+
+
+def test_a_group_whose_dense_covariance_would_not_fit_is_refused_naming_it(monkeypatch):
+    from vibropower.core import limits
+
+    parts = [_measured("p", beam_mobility(), 1), _measured("q", beam_mobility(), 2)]
+    need = 16.0 * W.size * 6.0**4
+    monkeypatch.setattr(limits, "MEMORY_LIMIT", int(need / 2))
+    with pytest.raises(limits.MemoryLimitError, match="covariance of group 'g'") as err:
+        vp.Group(parts, name="g").substructure(W)
+    assert "\n" not in str(err.value)
+    monkeypatch.setattr(limits, "MEMORY_LIMIT", int(need * 2))
+    assert vp.Group(parts, name="g").substructure(W).covariance is not None

@@ -12,7 +12,7 @@ import numpy as np
 from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError, InterfaceError, NotApplicableError, NumericalWarning
 from ..core.frequency import as_omega
-from ..core.limits import model_terminals
+from ..core.limits import check_memory, model_terminals
 from ..core.substructure import Model, Substructure, unique_labels
 from ._derivatives import choose
 
@@ -82,7 +82,7 @@ class Group:
             return Substructure.series(
                 w, _block_diag([s.compliance() for s in subs]), self.name, dofs=dofs,
                 variance=_variances(subs, "series", _block_diag),
-                covariance=_covariances(subs, "series", _positions(subs, False)),
+                covariance=_covariances(subs, "series", _positions(subs, False), self.name),
             )
         # the form its measured parts store first: a converted matrix's entries are no
         # longer the measured ones, so the other would drop their FRF noise
@@ -99,7 +99,7 @@ class Group:
                     else (Substructure.from_impedance)
                 )
                 var = _variances(subs, form, lambda m: _interleave(m, subs))
-                cov = _covariances(subs, form, _positions(subs, True))
+                cov = _covariances(subs, form, _positions(subs, True), self.name)
                 if measured and var is None and cov is None:
                     warnings.warn(
                         f"group {self.name!r}: its measured parts store "
@@ -172,8 +172,8 @@ def _positions(subs: list[Substructure], interleaved: bool) -> list[np.ndarray]:
     return [where[o:o + k] for o, k in zip(offsets, sizes, strict=False)]
 
 
-def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray]
-                 ) -> np.ndarray | None:
+def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray],
+                 name: str = "group") -> np.ndarray | None:
     """The group's covariance across its flattened entries, when a part has one: each
     part's block (its covariance, or its variance on the diagonal) at its entries'
     places, zero across parts (they are measured apart: independent) and at the entries
@@ -184,6 +184,10 @@ def _covariances(subs: list[Substructure], form: str, rows: list[np.ndarray]
     if any(s.variance is not None and s.form != form for s in subs):
         return None
     n = sum(s.matrix.shape[1] for s in subs)
+    # dense across the group's entries, mostly zeros: 16 nf n^4 bytes
+    check_memory(16.0 * subs[0].nf * float(n) ** 4,
+                 f"the covariance of group {name!r} ({len(subs)} parts, {n} DOFs, "
+                 f"{subs[0].nf} lines; give its parts to the assembly one by one instead)")
     out = np.zeros((subs[0].nf, n * n, n * n), dtype=complex)
     for s, g in zip(subs, rows, strict=True):
         if s.variance is None:
