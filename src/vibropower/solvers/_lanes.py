@@ -1,7 +1,9 @@
 """The lane library of the compiled kernels: the chain's (:mod:`._numba`) and the tree's
 (:mod:`._numba_small`) run the same layout on the same helpers, kept here once.
 
-A kernel runs a block of :data:`LANES` frequencies at a time; inside a block every
+A kernel runs a block of lanes at a time (the chain's :data:`LANES` frequencies, the
+tree's :data:`TREE_LANES`; the lane helpers take the width ``W`` as their last argument,
+an int64 that LLVM sees as the kernel's constant once it inlines them); inside a block every
 quantity is held as real and imaginary scratch arrays whose last, contiguous axis is the
 frequency lane, so each complex operation is a short loop over the lanes that the compiler
 vectorises; row swaps of the pivoting are selects over the lanes.  A part's mobility,
@@ -32,7 +34,7 @@ from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
+__all__ = ["LANES", "TREE_LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
            "prefetch_block", "gather_rows", "swap_rows", "pivot", "lu_solve", "inv",
            "lu_factor", "lu_substitute", "table", "mat"]
 
@@ -51,10 +53,19 @@ NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True}
 inner = njit(cache=True, error_model="numpy", fastmath=FASTMATH, forceinline=True,
              **NO_WRAPPER)
 
-#: Frequencies per block of both kernels.  Measured on the chain's at r = 6 (n = 100,
+#: Frequencies per block of the chain kernel.  Measured on it at r = 6 (n = 100,
 #: nf = 1000): 8 lanes 1.07 us per step and frequency, 16 lanes 0.88-0.95, 32 lanes 0.88-0.95 with
 #: twice the scratch; 16 keeps a block's working set (A, B, gathered rows) within L1/L2.
 LANES = 16
+
+#: Frequencies per block of the tree kernel (:func:`._numba_small.tree_batch`).  Its step
+#: runs many more short loops per part than the chain's (the folds of subtrees, the index
+#: lists of a part's DOFs), each a fixed cost of scalar addressing around two vector
+#: operations at 16 lanes; on the 80-part binary tree of ``benchmarks/bench_assembly.py``
+#: (r = 3, nf = 300, one thread, interleaved) 16 lanes ran 9.4-9.7 ms, 24 lanes 8.5, 32
+#: lanes 7.8-8.4 and 48 lanes 7.0 (the chain 5.3-6.0).  32: twice the scratch per lane
+#: block, and no more padded lanes than 16 at nf = 50 or 64.
+TREE_LANES = 32
 
 
 @intrinsic
@@ -116,8 +127,8 @@ def mat(mats, i):
 
 
 @inner
-def prefetch_block(Y, f0, rows, dmax):
-    """Prefetch rows ``:rows`` of ``Y[f0:f0 + LANES]``, one hint per 64-byte line; no
+def prefetch_block(Y, f0, rows, dmax, W):
+    """Prefetch rows ``:rows`` of ``Y[f0:f0 + W]``, one hint per 64-byte line; no
     hint where ``Y``'s size ``d`` exceeds ``dmax`` (the chain kernel's
     ``_numba.PREFETCH_D``; the tree kernel's is ``d``: parts of every size).
 
@@ -128,32 +139,32 @@ def prefetch_block(Y, f0, rows, dmax):
     nf, d = Y.shape[0], Y.shape[1]
     if d > dmax:
         return
-    for f in range(f0, min(f0 + LANES, nf)):
+    for f in range(f0, min(f0 + W, nf)):
         a = f * d * d
         for e in range(a, a + rows * d, 4):
             prefetch(Y, e)
 
 
 @inner
-def gather_rows(Y, fw, rows, Yr, Yi):
+def gather_rows(Y, fw, rows, Yr, Yi, W):
     """Rows ``:rows`` of ``Y[fw[w]]`` into ``Yr, Yi[i, j, w]`` (lane loop innermost: one
     strided read and two contiguous stores per element, measured 4x faster at 32 lanes
     than reading each frequency's rows contiguously and storing with a stride)."""
     d = Y.shape[1]
     for i in range(rows):
         for j in range(d):
-            for w in range(LANES):
+            for w in range(W):
                 z = Y[fw[w], i, j]
                 Yr[i, j, w] = z.real
                 Yi[i, j, w] = z.imag
 
 
 @inner
-def swap_rows(Xr, Xi, j, i, c0, c1, piv):
+def swap_rows(Xr, Xi, j, i, c0, c1, piv, W):
     """Swap rows ``j`` and ``i`` (columns ``c0:c1``) on the lanes ``w`` with ``piv[w] == i``,
     as selects, so the lane loop stays vectorised."""
     for c in range(c0, c1):
-        for w in range(LANES):
+        for w in range(W):
             s = piv[w] == i
             a, b = Xr[j, c, w], Xr[i, c, w]
             Xr[j, c, w] = b if s else a
@@ -164,7 +175,7 @@ def swap_rows(Xr, Xi, j, i, c0, c1, piv):
 
 
 @inner
-def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
+def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best, W):
     """Column ``j``'s partial pivoting on every lane; returns how many lanes' pivots are
     exactly zero (singular).
 
@@ -173,26 +184,26 @@ def pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best):
     ``piv[w]`` of ``A`` (columns ``j:m``) and ``B`` (columns ``:nc``) are swapped on the
     lanes that pivot, as selects (only rows that some lane pivots on): the partial
     pivoting of both kernels' lane LUs."""
-    for w in range(LANES):
+    for w in range(W):
         piv[w] = j
         best[w] = abs(Ar[j, j, w]) + abs(Ai[j, j, w])
     for i in range(j + 1, m):
-        for w in range(LANES):
+        for w in range(W):
             a = abs(Ar[i, j, w]) + abs(Ai[i, j, w])
             if a > best[w]:
                 best[w] = a
                 piv[w] = i
     zero = 0
-    for w in range(LANES):
+    for w in range(W):
         zero += best[w] == 0.0
     for i in range(j + 1, m):  # swap rows j and i on the lanes that pivot on i
         need = 0
-        for w in range(LANES):
+        for w in range(W):
             need += piv[w] == i
         if need == 0:
             continue
-        swap_rows(Ar, Ai, j, i, j, m, piv)
-        swap_rows(Br, Bi, j, i, j - j, nc, piv)  # j - j: int64, not Literal[0] (one
+        swap_rows(Ar, Ai, j, i, j, m, piv, W)
+        swap_rows(Br, Bi, j, i, j - j, nc, piv, W)  # j - j: int64, not Literal[0] (one
         # specialisation to compile, not two)
     return zero
 
@@ -212,14 +223,15 @@ def lu_solve(Ar, Ai, Br, Bi, m, nc, Xr, Xi, base, st, piv, T, plo, phi):
     rows (``base``, ``st``).  The tree kernel's :func:`._numba_small._solve_lanes` runs
     the same arithmetic inline (on top of this, one more function level cost it 2-4 s
     of its first compile)."""
-    W = LANES
+    W = np.int64(LANES)  # int64, not Literal[16]: the specialisation of pivot the
+    # tree kernel's TREE_LANES shares
     best, ivr, ivi, sr, si = T[0], T[1], T[2], T[3], T[4]
     zero = 0
     for w in range(W):
         plo[w] = np.inf
         phi[w] = 0.0
     for j in range(m):
-        zero += pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best)
+        zero += pivot(Ar, Ai, Br, Bi, j, m, nc, piv, best, W)
         for w in range(W):  # 1 / pivot, scaled by best = |re| + |im| of it
             t = 1.0 / best[w]
             a = Ar[j, j, w] * t

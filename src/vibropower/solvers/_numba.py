@@ -342,12 +342,14 @@ def _scratch(r: np.ndarray, dmax: int) -> LaneScratch:
 MIN_BLOCKS = 4
 
 
-def split(nf: int, workers: int, min_blocks: int = MIN_BLOCKS) -> list[tuple[int, int]]:
-    """``workers`` (at most) contiguous ranges of ``0:nf``, each starting on a lane block,
-    of whole blocks as evenly as possible, at least ``min_blocks`` each."""
-    blocks = -(-nf // LANES)
+def split(nf: int, workers: int, min_blocks: int = MIN_BLOCKS,
+          lanes: int = LANES) -> list[tuple[int, int]]:
+    """``workers`` (at most) contiguous ranges of ``0:nf``, each starting on a block of
+    ``lanes`` (the kernel's), of whole blocks as evenly as possible, at least
+    ``min_blocks`` each."""
+    blocks = -(-nf // lanes)
     parts = max(1, min(int(workers), blocks // max(1, min_blocks)))
-    edges = [LANES * (blocks * i // parts) for i in range(parts)] + [nf]
+    edges = [lanes * (blocks * i // parts) for i in range(parts)] + [nf]
     return [(edges[i], min(edges[i + 1], nf)) for i in range(parts)]
 
 
@@ -573,7 +575,8 @@ def _shunt_step(Y, fw, ri, track, base, Yr, Yi, Mr, Mi, ur, ui, Ar, Ai, Br, Bi, 
     W = LANES
     nc = ri + 1 if track else ri
     st = ri + 1
-    gather_rows(Y, fw, ri, Yr, Yi)  # C (nA .. nX: the kernel's, free between steps)
+    gather_rows(Y, fw, ri, Yr, Yi, np.int64(W))  # C (nA .. nX: the kernel's, free
+    # between steps)
     for w in range(W):
         nA[w] = 0.0
         nM[w] = 0.0
@@ -862,6 +865,8 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
     Fout, Vout, rc, Sz, Dq, If2, Iv2, Ip, Meo, uo = out
     f3, f2, f1, i1, c2, t1 = scratch
     W = LANES
+    LW = np.int64(LANES)  # the lane helpers' width: int64, not Literal[16] (the tree
+    # kernel's TREE_LANES shares their specialisation)
     nf = f_hi
     n = kind.shape[0]
     Yr, Yi, Ar, Ai, Br, Bi, Mr, Mi = f3
@@ -892,7 +897,7 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
             ro = r[k + 1]
             if k > 0:  # the next step's block, while this one computes
                 Yn = mat(mats, idx[k - 1])
-                prefetch_block(Yn, f0, Yn.shape[1], pd)
+                prefetch_block(Yn, f0, Yn.shape[1], pd, LW)
             if kind[k] == 1:  # series: M_e <- C + M_e
                 for i in range(ri):
                     for j in range(ri):
@@ -966,7 +971,7 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
                         val = min(val, np.sqrt(p2) / (np.sqrt(nA[w]) * np.sqrt(nv[w])))
                     rcw[w] = min(rcw[w], val)
             # M_e <- m11 - m12 G ; u <- m12 h
-            gather_rows(Y, fw, ri, Yr, Yi)
+            gather_rows(Y, fw, ri, Yr, Yi, LW)
             for i in range(ri):
                 for j in range(ri):
                     for w in range(W):
@@ -1017,10 +1022,10 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
             o, o1 = off[k], off[k + 1]
             if k > 0:
                 Yn = mat(mats, idx[k - 1])
-                prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1], pd)
+                prefetch_block(Yn, f0, Yn.shape[1] if want_own else r[k - 1], pd, LW)
             elif f0 + W < nf and first >= 0:  # the next block's first step
                 Yn = mat(mats, idx[first])
-                prefetch_block(Yn, f0 + W, Yn.shape[1], pd)
+                prefetch_block(Yn, f0 + W, Yn.shape[1], pd, LW)
             if kind[k] == 2:  # shunt: V_k = -V_(k+1)
                 for i in range(ri):
                     for w in range(W):
@@ -1042,7 +1047,7 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
                         Vi[o + i, w] = si[w]
                 continue
             # V_k = a - b with a = m11 F_k, b = m12 F_(k+1)
-            gather_rows(Y, fw, ri, Yr, Yi)
+            gather_rows(Y, fw, ri, Yr, Yi, LW)
             for w in range(W):
                 nA[w] = 0.0  # |a|^2, |b|^2, |a - b|^2
                 nB[w] = 0.0

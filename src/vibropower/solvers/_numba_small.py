@@ -17,8 +17,8 @@ from numba import njit
 
 from ._lanes import (
     FASTMATH,
-    LANES,
     NO_WRAPPER,
+    TREE_LANES,
     gather_rows,
     lu_factor,
     lu_substitute,
@@ -28,8 +28,10 @@ from ._lanes import (
     table,
 )
 
-#: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's)
-__all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS"]
+#: ``table``: how a caller hands :func:`tree_batch` its mobilities (the lane library's);
+#: ``TREE_LANES``: its frequencies per block (a threaded caller's ranges start on them)
+__all__ = ["schur_batch", "tree_batch", "audit_batch", "table", "is_cached", "COMPILE_SECONDS",
+           "TREE_LANES"]
 
 #: Compile time of :func:`tree_batch` and :func:`audit_batch` from a clean cache, s (to
 #: the first result of a fresh process, ``benchmarks/bench_compile.py``: 10.5-13.5 on this
@@ -119,7 +121,7 @@ def schur_batch(A, B, C, extra, probe):
 
 
 # -- the whole tree recursion of mobility parts ---------------------------------------
-# Parts outside, a block of LANES frequencies inside, on the chain kernel's lane library
+# Parts outside, a block of TREE_LANES frequencies inside, on the chain kernel's lane library
 # (:mod:`._lanes`: its layout, gather, prefetch and pivoting): every quantity of a block
 # is held as real and imaginary scratch whose last, contiguous axis is the frequency
 # lane.  A part's mobility is gathered into that layout once per sweep; padded lanes of the last
@@ -151,7 +153,7 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
     results within 8e-16 of these).  It keeps its multipliers in ``A``'s lower part and
     ``1 / U_jj`` on its diagonal (the chain's recomputes ``1 / U_jj`` and keeps ``U`` for
     its probe)."""
-    W = LANES
+    W = np.int64(TREE_LANES)  # int64: the lane helpers' one specialisation
     na, nb, best, ivr, ivi, pmin, pmax, xp = T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7]
     pn = 0.0
     for i in range(r):
@@ -173,7 +175,7 @@ def _solve_lanes(Ar, Ai, Br, Bi, Xr, Xi, ex, pr, pi, rcb, r, m, T, piv):
             Br[i, m, w] = pr[i]
             Bi[i, m, w] = pi[i]
     for j in range(r):  # LU with the lane library's partial pivoting
-        pivot(Ar, Ai, Br, Bi, j, r, m + 1, piv, best)  # its zero count: below
+        pivot(Ar, Ai, Br, Bi, j, r, m + 1, piv, best, W)  # its zero count: below
         zero = 0
         for w in range(W):  # 1 / U_jj, scaled by |re| + |im| first (no square of it
             # to under- or overflow, however small or large the matrix)
@@ -259,7 +261,8 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
     index]`` on an exactly singular step (kind 1: the combination at interface index, 2: the
     condensation of part index).
     """
-    W = LANES
+    W = np.int64(TREE_LANES)  # int64, not Literal[32]: the lane helpers' specialisation
+    # the chain kernel's shares (LLVM sees the constant once it inlines them)
     nf = F.shape[0]
     n = post.shape[0]
     d = 1
@@ -306,7 +309,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             off = moff[p]
             if t + 1 < n:
                 Yn = mat(mats, midx[post[t + 1]])
-                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1])  # every size
+                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1], W)  # every size
             for q in range(bptr[p], bptr[p + 1]):  # subtrees in parallel at interface j
                 j = bif[q]
                 r = rif[j]
@@ -393,7 +396,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             e0, ne = eptr[p], eptr[p + 1] - eptr[p]
             me, uu, x0 = sMe[p], su[p], sX[p]
-            gather_rows(Y, fw, Y.shape[1], Yr, Yi)
+            gather_rows(Y, fw, Y.shape[1], Yr, Yi, W)
             for c in range(ne):  # the known forces
                 for w in range(W):
                     z = F[fw[w], off + eidx[e0 + c]]
@@ -509,12 +512,12 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
             nt = Y.shape[1]
             if t > 0:
                 Yn = mat(mats, midx[post[t - 1]])
-                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1])
+                prefetch_block(Yn, f0, Yn.shape[1], Yn.shape[1], W)
             off = moff[p]
             i0, ni = iptr[p], iptr[p + 1] - iptr[p]
             l0, nL = Lptr[p], Lptr[p + 1] - Lptr[p]
             x0 = sX[p]
-            gather_rows(Y, fw, Y.shape[1], Yr, Yi)
+            gather_rows(Y, fw, Y.shape[1], Yr, Yi, W)
             for a in range(nt):  # parent-interface and known forces (the rest overwritten)
                 for w in range(W):
                     z = F[fw[w], off + a]

@@ -514,15 +514,21 @@ def _plan_indices(system, topo: Topology, v0: dict):
     )
 
 
-def _ranges(chain, nf: int, plan: dict) -> list[tuple[int, int]]:
+def _ranges(chain, nf: int, plan: dict, lanes: int | None = None) -> list[tuple[int, int]]:
     """Frequency ranges for ``OPTIONS["workers"]`` threads (``chain.split``, the chain
-    kernel's), fewer where each thread's lane scratch (``stotal`` complex entries per
+    kernel's, on blocks of the tree kernel's ``lanes``, None: numba's
+    :data:`._numba_small.TREE_LANES`, and no fewer frequencies per thread than the
+    chain's), fewer where each thread's lane scratch (``stotal`` complex entries per
     lane) would exceed ``OPTIONS["memory_budget"]``."""
-    LANES, split = chain.LANES, chain.split
+    if lanes is None:
+        from ._numba_small import TREE_LANES  # numba: imported once the kernel ran
+
+        lanes = TREE_LANES
     opt = OPTIONS.snapshot()
-    scratch = 16.0 * LANES * max(int(plan["stotal"]), 1)
+    scratch = 16.0 * lanes * max(int(plan["stotal"]), 1)
     workers = max(1, min(opt.workers, int(opt.memory_budget // scratch)))
-    return split(nf, workers)
+    return chain.split(nf, workers, max(1, -(-chain.MIN_BLOCKS * chain.LANES // lanes)),
+                       lanes)
 
 
 def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
@@ -547,7 +553,8 @@ def _solve_compiled(chosen, system, topo: Topology, plan: dict, F: np.ndarray):
     rc = np.ones(nf)
     own = np.zeros((nf, len(system.parts)))
     # the first call compiles (or loads) the kernel: on this thread alone
-    ranges = _ranges(chain, nf, plan) if getattr(tree_batch, "signatures", None) else [(0, nf)]
+    ranges = (_ranges(chain, nf, plan, small.TREE_LANES)
+              if getattr(tree_batch, "signatures", None) else [(0, nf)])
     errs = np.full((len(ranges), 2), -1, np.int64)
     # disjoint ranges of whole lane blocks on threads (the kernel releases the GIL):
     # every frequency is solved in the same lane as serially, so bit for bit the same
