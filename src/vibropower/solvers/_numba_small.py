@@ -612,7 +612,9 @@ def _mag(z):
     """``|z|`` without overflow or underflow, and without a libm call (hypot)."""
     a, b = abs(z.real), abs(z.imag)
     s = max(a, b)
-    if s == 0.0 or s != s or s == np.inf:
+    if s == 0.0:  # (most joints' external force: abs would be a libm hypot call)
+        return 0.0
+    if s != s or s == np.inf:
         return abs(z)
     inv = 1.0 / s
     a *= inv
@@ -710,13 +712,16 @@ def audit_batch(F, V, offs, sizes, order, starts, firsts, ext, floor,
                 # 1e-40 of the floor's scale)
                 vs = max(max(np.sqrt(v0.real * v0.real + v0.imag * v0.imag), floor * vmax),
                          tiny)
+                d2 = 0.0  # the joint's largest |v_m - v_first|^2: one root and one
+                # division per joint (both monotonic and correctly rounded: the same max)
                 for q in range(starts[k], starts[k + 1]):
                     g = order[q]
                     d = V[f, g] - v0
-                    worst = max(worst, np.sqrt(d.real * d.real + d.imag * d.imag) / vs)
+                    d2 = max(d2, d.real * d.real + d.imag * d.imag)
                     x = F[f, g]
                     acc += x
                     sa += np.sqrt(x.real * x.real + x.imag * x.imag)
+                worst = max(worst, np.sqrt(d2) / vs)
             else:
                 vs = max(max(_mag(v0), floor * vmax), tiny)
                 for q in range(starts[k], starts[k + 1]):
