@@ -34,7 +34,7 @@ from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["LANES", "TREE_LANES", "FASTMATH", "NO_WRAPPER", "inner", "prefetch",
+__all__ = ["LANES", "TREE_LANES", "FASTMATH", "NO_WRAPPER", "NO_CFUNC", "inner", "prefetch",
            "prefetch_block", "gather_rows", "swap_rows", "pivot", "lu_solve", "inv",
            "lu_factor", "lu_substitute", "table", "mat"]
 
@@ -48,8 +48,13 @@ FASTMATH = {"contract", "reassoc", "arcp"}
 #: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
 #: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
 #: wrapper: they are called from compiled code only, and each wrapper cost compile time.
-#: (``no_cpython_wrapper`` is a numba target option its type stubs do not list.)
-NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True}
+#: Nor a C wrapper (``cfunc``, for numba's first-class function calls, which no kernel
+#: makes): one more function per kernel and helper for LLVM to optimise and emit.
+#: (``no_cpython_wrapper`` and ``no_cfunc_wrapper`` are numba target options its type
+#: stubs do not list.)
+NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+#: The kernels' own options past their CPython wrapper: no C wrapper (see above).
+NO_CFUNC: dict[str, Any] = {"no_cfunc_wrapper": True}
 inner = njit(cache=True, error_model="numpy", fastmath=FASTMATH, forceinline=True,
              **NO_WRAPPER)
 

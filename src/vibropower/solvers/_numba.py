@@ -77,6 +77,7 @@ from numba.extending import intrinsic
 from ._lanes import (
     FASTMATH,
     LANES,
+    NO_CFUNC,
     gather_rows,
     inner,
     lu_factor,
@@ -841,7 +842,7 @@ def _write_out(f0, nf, total, want_rc, Fr, Fi, Vr, Vi, rcw, Fout, Vout, rc):
             rc[f] = rcw[w]
 
 
-@njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True, **NO_CFUNC)
 def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi, scratch):
     """The recursion on blocks of ``LANES`` frequencies (see the module docstring): per
     block the backward sweep (assemble, factor and eliminate, rcond, transmit), the start

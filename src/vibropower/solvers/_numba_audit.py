@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba
+from ._lanes import NO_CFUNC, NO_WRAPPER
 
 __all__ = ["audit", "interface_norms", "compiled", "work", "is_cached", "COMPILE_SECONDS",
            "CALL_WORK"]
@@ -48,10 +49,11 @@ _TILE = 8
 #: Fewest interface-frequencies a thread of :func:`audit` is given (~0.1 ms of work).
 _MIN_RANGE = 20_000
 
-_jit = njit(cache=True, nogil=True, error_model="numpy")
+_jit = njit(cache=True, nogil=True, error_model="numpy", **NO_CFUNC)
 #: Helpers as separate cached functions that LLVM inlines (as :mod:`._numba`'s: numba's
-#: own IR inlining re-types them in the caller and costs compile time).
-_inner = njit(cache=True, error_model="numpy", forceinline=True)
+#: own IR inlining re-types them in the caller and costs compile time), without the
+#: wrappers only a call from Python needs (:data:`._lanes.NO_WRAPPER`).
+_inner = njit(cache=True, error_model="numpy", forceinline=True, **NO_WRAPPER)
 
 
 @_inner

@@ -17,6 +17,7 @@ from numba import njit
 
 from ._lanes import (
     FASTMATH,
+    NO_CFUNC,
     NO_WRAPPER,
     TREE_LANES,
     gather_rows,
@@ -51,7 +52,7 @@ def is_cached() -> bool | None:
         return None
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_CFUNC)
 def schur_batch(A, B, C, extra, probe):
     """``X = A^-1 B``, ``P = C X`` and rcond per frequency; ``ok`` False if singular.
 
@@ -127,7 +128,8 @@ def schur_batch(A, B, C, extra, probe):
 # lane.  A part's mobility is gathered into that layout once per sweep; padded lanes of the last
 # block repeat its last frequency (so no lane sees a spurious zero pivot).
 
-_tj = njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)  # workers: threads
+_tj = njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True,  # workers: threads
+           **NO_CFUNC)
 # helpers as separate cached functions that LLVM inlines (forceinline, as the chain
 # kernel's): numba's inline="always" re-typed _solve_lanes at both call sites and doubled
 # the kernel's compile (19 -> 10 s, same speed); left to LLVM's cost model _solve_lanes
@@ -135,7 +137,9 @@ _tj = njit(cache=True, error_model="numpy", fastmath=FASTMATH, nogil=True)  # wo
 # slower (interleaved, same process)
 _inl = njit(cache=True, error_model="numpy", fastmath=FASTMATH, forceinline=True,
             **NO_WRAPPER)
-_tja = njit(cache=True, error_model="numpy", nogil=True)  # the audit: IEEE, as numpy
+_tja = njit(cache=True, error_model="numpy", nogil=True, **NO_CFUNC)  # the audit: IEEE,
+# as numpy; its helpers without the wrappers only a call from Python needs
+_tjh = njit(cache=True, error_model="numpy", nogil=True, **NO_WRAPPER)
 
 
 @_inl
@@ -607,7 +611,7 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
 # -- the audit's per-DOF passes (assembly_checks), for results of the compiled kernel -----
 
 
-@_tja
+@_tjh
 def _mag(z):
     """``|z|`` without overflow or underflow, and without a libm call (hypot)."""
     a, b = abs(z.real), abs(z.imag)
@@ -622,7 +626,7 @@ def _mag(z):
     return s * np.sqrt(a * a + b * b)
 
 
-@_tja
+@_tjh
 def _nanmax(best, x):
     """``max`` that keeps a NaN, as numpy's."""
     if best != best or x != x:
