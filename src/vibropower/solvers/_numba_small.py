@@ -298,13 +298,14 @@ def tree_batch(mats, midx, post, moff, iptr, iidx, Lptr, Lidx, eptr, eidx, npres
     accr = np.empty(W)
     acci = np.empty(W)
     piv = np.empty(W, dtype=np.int64)
-    fw = np.empty(W, dtype=np.int64)
+    fw = np.empty(W, dtype=np.uint64)  # unsigned: no wraparound test on every lane's row
+    # of Y, F, V0, EXT (measured 3 % of the kernel)
     pr = probes.real.copy()
     pi = probes.imag.copy()
     for f0 in range(0, nf, W):
         nl = min(W, nf - f0)
         for w in range(W):
-            fw[w] = min(f0 + w, nf - 1)
+            fw[w] = np.uint64(min(f0 + w, nf - 1))
             rcb[w] = 1.0
         # -- backward: leaves first -------------------------------------------------
         for t in range(n):
