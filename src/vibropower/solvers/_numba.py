@@ -162,15 +162,18 @@ class ChainOut(NamedTuple):
 
 
 class LaneScratch(NamedTuple):
-    """One range's lane scratch, grouped by numba type (:func:`_scratch`): 3-d and 2-d
-    float lanes, 1-d floats, int offsets, the start solve's complex blocks and one
-    complex row."""
+    """One range's lane scratch (:func:`_scratch`), as few arrays as the layout allows
+    (each array the CPython wrapper unboxes is code for LLVM on a first use: 45 arrays
+    as 12 measured 0.2 s less to compile the wrapper alone): the 3-d lane blocks stacked
+    in one 4-d array, the 2-d lanes in three stacks (one block's rows, ``[G_k | h_k]``,
+    ``F`` and ``V``), the 1-d floats in one 2-d array, the int offsets, the start solve's
+    complex blocks stacked and one complex row."""
 
-    f3: tuple
+    f3: np.ndarray
     f2: tuple
-    f1: tuple
+    f1: np.ndarray
     i1: tuple
-    c2: tuple
+    c2: np.ndarray
     t1: np.ndarray
 
 
@@ -191,7 +194,7 @@ def is_cached(which: tuple[bool, bool, bool] | None = None) -> bool | None:
     numba will then find.
     """
     try:
-        index = _emm_lanes._cache._cache_file._load_index()  # type: ignore[attr-defined]
+        index = _emm_lanes._cache._cache_file._load_index()
         if which is None:
             return bool(index)
         names = _emm_lanes.py_func.__code__.co_varnames
@@ -318,23 +321,17 @@ def _scratch(r: np.ndarray, dmax: int) -> LaneScratch:
     xrows = max(int(xoff[n]), 1)
     rows = max(int(off[n + 1]), 1)
 
-    def e(*shape):
-        return np.empty(shape)
-
-    f3 = (e(rmax, dmax, W), e(rmax, dmax, W),  # the gathered input rows [m11 m12]
-          e(rmax, rmax, W), e(rmax, rmax, W),  # A = m22 + M_e
-          e(rmax, rmax + 1, W), e(rmax, rmax + 1, W),  # B = [m21 | u]
-          np.zeros((rmax, rmax, W)), np.zeros((rmax, rmax, W)))  # M_e
-    f2 = (e(dmax, W), e(dmax, W),  # one output row [m21 m22] (the audit's terms)
-          e(xrows, W), e(xrows, W),  # [G_k | h_k]
-          e(rmax, W), e(rmax, W),  # U^-1 p, the rcond probe
-          np.zeros((rmax, W)), np.zeros((rmax, W)),  # u = N w
-          e(rows, W), e(rows, W), e(rows, W), e(rows, W),  # F, V
-          e(5, W))
-    f1 = (e(rmax), e(rmax), *(e(W) for _ in range(13)))
+    # the gathered input rows [m11 m12] (re, im), A = m22 + M_e, B = [m21 | u], M_e (each
+    # of its blocks as wide as the widest: only the leading columns are read)
+    f3 = np.zeros((8, rmax, max(dmax, rmax + 1), W))
+    # one output row [m21 m22] (the audit's terms), U^-1 p (the rcond probe), u = N w
+    # (re, im) and the LU's five rows; [G_k | h_k]; F and V
+    f2 = (np.zeros((7, max(dmax, rmax, 5), W)), np.empty((2, xrows, W)),
+          np.empty((4, rows, W)))
+    f1 = np.empty((15, max(rmax, W)))  # the probe (re, im), then 13 lane rows
     i1 = (off, xoff, np.empty(W, np.int64), np.empty(W, np.int64),
           np.empty(rmax, np.int64))  # the start solve's row permutation
-    c2 = tuple(np.empty((rmax, c), np.complex128) for c in (rmax, 2, 2))  # the start solve
+    c2 = np.empty((3, rmax, max(rmax, 2)), np.complex128)  # the start solve
     return LaneScratch(f3, f2, f1, i1, c2, np.empty(rmax, np.complex128))
 
 
@@ -870,11 +867,15 @@ def _emm_lanes(data, opts, out, solve_start, end_force, shunts, err, f_lo, f_hi,
     # kernel's TREE_LANES shares their specialisation)
     nf = f_hi
     n = kind.shape[0]
-    Yr, Yi, Ar, Ai, Br, Bi, Mr, Mi = f3
-    Zr, Zi, Xr, Xi, Pr, Pi, ur, ui, Fr, Fi, Vr, Vi, T = f2
-    pr_, pi_, plo, phi, nA, nM, nB, nX, nv, ratio, sr, si, tr, ti, rcw = f1
+    Yr, Yi, Ar, Ai, Br, Bi, Mr, Mi = f3[0], f3[1], f3[2], f3[3], f3[4], f3[5], f3[6], f3[7]
+    s2, sx, sf = f2
+    Zr, Zi, Pr, Pi, ur, ui, T = s2[0], s2[1], s2[2], s2[3], s2[4], s2[5], s2[6]
+    Xr, Xi, Fr, Fi, Vr, Vi = sx[0], sx[1], sf[0], sf[1], sf[2], sf[3]
+    pr_, pi_, plo, phi, nA, nM, nB = f1[0], f1[1], f1[2], f1[3], f1[4], f1[5], f1[6]
+    nX, nv, ratio, sr, si, tr, ti, rcw = (f1[7], f1[8], f1[9], f1[10], f1[11], f1[12],
+                                          f1[13], f1[14])
     off, xoff, piv, fw, perm = i1
-    A1, B1, X1 = c2
+    A1, B1, X1 = c2[0], c2[1], c2[2]
     for i in range(pr_.shape[0]):  # the probe of _linalg._probe: general position, fixed
         pr_[i] = np.cos(2.3 * (i + 1) + 0.7)
         pi_[i] = np.sin(1.7 * (i + 1) + 0.3)

@@ -356,7 +356,7 @@ def is_cached() -> bool | None:
     """Whether the passes are in numba's on-disk cache (None: cannot tell); as
     :func:`._numba.is_cached` (numba's private API)."""
     try:
-        return bool(_audit._cache._cache_file._load_index())  # type: ignore[attr-defined]
+        return bool(_audit._cache._cache_file._load_index())
     except Exception:  # noqa: BLE001 - private numba API: unknown, not an error
         return None
 
