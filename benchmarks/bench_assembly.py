@@ -68,7 +68,9 @@ def main() -> None:
     args = ap.parse_args()
     build_audit_passes()
     nf = 300 if args.quick else 1000
-    reps = 3 if args.quick else 9
+    # fastest of 9 rounds in both modes: with 3 (the quick runs until now) the same code
+    # gave tree / chain ratios from 1.28 to 1.59 on this shared machine at load 1.1
+    reps = 9
     print(machine())
     chain, bc = random_mobility_chain(80, 3, nf)
     kw = dict(force_in=bc["force_in"], velocity_out=0)
