@@ -37,7 +37,8 @@ def main(argv=None) -> None:
         one = chain.solve(**bc, check=False, backend="numba", workers=1)
         many = chain.solve(**bc, check=False, backend="numba", workers=W)
         same = all(np.array_equal(a, b) for a, b in
-                   zip(one.forces + one.velocities, many.forces + many.velocities,
+                   zip(one.interface_forces + one.interface_velocities,
+                       many.interface_forces + many.interface_velocities,
                        strict=True))
         del one, many
         funcs = {

@@ -27,8 +27,8 @@ def _compiled_passes(monkeypatch):
 
 def _bare(res):
     """The same result without the kernel's terms: the audit reads everything itself."""
-    return Result(res.omega, res.forces, res.velocities, res.names, res.case, res.method,
-                  res.matrices, res.notes, res.substructures)
+    return Result(res.omega, res.interface_forces, res.interface_velocities, res.names,
+                  res.case, res.method, res.matrices, res.notes, res.substructures)
 
 
 def _compare(res):
@@ -47,11 +47,11 @@ def _compare(res):
         if valid[k]:
             np.testing.assert_allclose(Sz[k], np.linalg.norm(s.matrix, axis=(1, 2)),
                                        rtol=1e-13)
-    for k in range(len(res.forces)):
-        np.testing.assert_allclose(np.sqrt(f2[k]), np.linalg.norm(res.forces[k], axis=1),
+    for k in range(len(res.interface_forces)):
+        np.testing.assert_allclose(np.sqrt(f2[k]), np.linalg.norm(res.interface_forces[k], axis=1),
                                    rtol=1e-13)
         np.testing.assert_allclose(np.sqrt(v2[k]),
-                                   np.linalg.norm(res.velocities[k], axis=1), rtol=1e-13)
+                                   np.linalg.norm(res.interface_velocities[k], axis=1), rtol=1e-13)
         np.testing.assert_allclose(p[k], res.power(k + 1), rtol=1e-11,
                                    atol=1e-14 * np.max(np.abs(p)))
 

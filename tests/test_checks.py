@@ -59,8 +59,8 @@ def test_imbalance_is_flagged():
     rng = np.random.default_rng(8)
     chain = random_chain(rng, W, [2, 2, 2], ["mobility", "impedance"])
     res = chain.solve(**boundary(rng, chain, 1), check=False)
-    forged = vp.Result(res.omega, res.forces,
-                       (res.velocities[0] * (1 + 1e-3), *res.velocities[1:]),
+    forged = vp.Result(res.omega, res.interface_forces,
+                       (res.interface_velocities[0] * (1 + 1e-3), *res.interface_velocities[1:]),
                        res.names, res.case, res.method, substructures=res.substructures)
     report = forged.check()
     assert not report.ok
@@ -189,9 +189,10 @@ def test_check_fails_on_non_finite(value):
     item 4)."""
     chain, _ = tiny_mass_chain()
     res = chain.solve(force_in=1.0, velocity_out=[], check=False)
-    V = res.velocities[1].copy()
+    V = res.interface_velocities[1].copy()
     V[3] = value
-    bad = vp.Result(res.omega, res.forces, (res.velocities[0], V, *res.velocities[2:]),
+    V_k = res.interface_velocities
+    bad = vp.Result(res.omega, res.interface_forces, (V_k[0], V, *V_k[2:]),
                     res.names, res.case, res.method, substructures=res.substructures)
     report = bad.check()
     assert not report.ok

@@ -374,8 +374,8 @@ def test_writers_refuse_inf():
 
     chain, _ = tiny_mass_chain()
     res = chain.solve(force_in=1.0, velocity_out=[], check=False)
-    V1 = np.full_like(res.velocities[0], np.inf)
-    bad = vp.Result(res.omega, res.forces, (V1, *res.velocities[1:]),
+    V1 = np.full_like(res.interface_velocities[0], np.inf)
+    bad = vp.Result(res.omega, res.interface_forces, (V1, *res.interface_velocities[1:]),
                     res.names, res.case, res.method, substructures=res.substructures)
     for writer in (power_csv_writer, interfaces_npz_writer):
         with pytest.raises(vp.NonFiniteResultError, match="V1 is not finite"):

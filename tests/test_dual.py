@@ -91,8 +91,8 @@ def test_eim_through_the_dual_reproduces_the_old_recursion(family, count):
             continue  # the old recursion did not apply to this chain either
         chain, bc, _ = _case(family, seed)
         res = chain.solve(**bc, method="eim", keep_matrices=True, check=False)
-        assert _rel(np.concatenate(res.forces, axis=1), ref[key + "_F"]) < 1e-11
-        assert _rel(np.concatenate(res.velocities, axis=1), ref[key + "_V"]) < 1e-11
+        assert _rel(np.concatenate(res.interface_forces, axis=1), ref[key + "_F"]) < 1e-11
+        assert _rel(np.concatenate(res.interface_velocities, axis=1), ref[key + "_V"]) < 1e-11
         assert _rel(res.equivalent_impedance(1), ref[key + "_Z1"]) < 1e-11
         assert _rel(res.force_transmissibility(1), ref[key + "_T1"]) < 1e-11
         # the same matrices inverted: the same estimate, to round-off

@@ -239,15 +239,17 @@ def test_the_chunks_audit_summary_reports_as_the_whole_sweeps_audit(step):
     chain = random_chain(rng, vp.log_sweep(1.0, 100.0, nf), [2, 3, 2, 2], ["mobility"] * 3)
     res = chain.solve(**boundary(rng, chain, 1), check=False)
     # corrupt a few values so that something is flagged (balance, passivity)
-    forces = [f.copy() for f in res.forces]
+    forces = [f.copy() for f in res.interface_forces]
     forces[1][[3, 11, 20]] *= 1.05
-    res = vp.systems.results.Result(res.omega, tuple(forces), res.velocities, res.names,
+    res = vp.systems.results.Result(res.omega, tuple(forces), res.interface_velocities, res.names,
                                     res.case, res.method, substructures=chain.substructures)
     summary = checks.AuditSummary(nf, 3)
     for lo in range(0, nf, step):
         idx = np.arange(lo, min(lo + step, nf))
-        part = vp.systems.results.Result(res.omega[idx], tuple(f[idx] for f in res.forces),
-                                 tuple(v[idx] for v in res.velocities), res.names, res.case,
+        part = vp.systems.results.Result(res.omega[idx],
+                                 tuple(f[idx] for f in res.interface_forces),
+                                 tuple(v[idx] for v in res.interface_velocities), res.names,
+                                 res.case,
                                  res.method, substructures=tuple(
                                      restricted(s, idx) for s in chain.substructures))
         summary.add(checks.audit_arrays(part), slice(lo, lo + idx.size))

@@ -46,8 +46,8 @@ def test_shunts_on_the_kernel_equal_numpy_and_direct(seed, case):
     assert np.all(np.abs(np.log10(rc_fast / rc_slow)) < 2)
     for w in (1, 2):  # and threads: bit for bit
         again = _eim(chain, bc, True, workers=w)
-        for a, b in zip(fast.forces + fast.velocities, again.forces + again.velocities,
-                        strict=True):
+        for a, b in zip(fast.interface_forces + fast.interface_velocities,
+                        again.interface_forces + again.interface_velocities, strict=True):
             assert np.array_equal(a, b)
 
 

@@ -59,14 +59,15 @@ def test_the_chain_system_is_the_assembly_system(case, kinds):
             F.append(-f1[:, off + s.n_in : off + s.n_terminals])
             V.append(v1[:, off + s.n_in : off + s.n_terminals])
     for k in range(len(F)):
-        np.testing.assert_array_equal(res.forces[k], F[k])
-        np.testing.assert_array_equal(res.velocities[k], V[k])
+        np.testing.assert_array_equal(res.interface_forces[k], F[k])
+        np.testing.assert_array_equal(res.interface_velocities[k], V[k])
     asm = chain.to_assembly(**bc).solve(method="direct", check=False)
     for k, s in enumerate(chain.substructures):
         name = asm.names[k]
         p = asm.power(f"{name}.{s.dofs[0]}") if s.n_in else None
         if p is not None:
-            share = 0.5 * np.real(np.conj(res.forces[k][:, 0]) * res.velocities[k][:, 0])
+            share = 0.5 * np.real(np.conj(res.interface_forces[k][:, 0])
+                                  * res.interface_velocities[k][:, 0])
             np.testing.assert_allclose(p, share, rtol=1e-10, atol=1e-12 * np.abs(share).max())
 
 
@@ -154,11 +155,43 @@ def test_a_chain_result_and_its_assembly_result_answer_the_one_vocabulary_alike(
             np.testing.assert_allclose(a.power(ref), b.power(ref), atol=1e-9 * scale)
         np.testing.assert_allclose(a.power_into(sub.name), b.power_into(sub.name),
                                    atol=1e-9 * scale)
-    np.testing.assert_allclose(a.input_power() - a.power(len(chain.substructures) + 1),
-                               b.input_power(), atol=1e-9 * scale)
+    # input_power is every source's on both: P_1 - P_(n+1) on the chain
+    np.testing.assert_allclose(a.input_power(), b.input_power(), atol=1e-9 * scale)
+    np.testing.assert_allclose(a.input_power(), a.power(1) - a.power(len(chain.substructures) + 1),
+                               atol=1e-15 * scale)
+    # the chain's result is the one result type: the assembly's accessors over DOFs
+    assert isinstance(a, vp.AssemblyResult) and a.is_chain and not b.is_chain
+    assert a.dofs == b.dofs and a.names == b.names
+    np.testing.assert_allclose(a.dof_forces, b.forces, rtol=1e-9,
+                               atol=1e-9 * np.abs(b.forces).max())
+    np.testing.assert_allclose(a.dof_powers(), b.dof_powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(a.power_through(), b.power_through(), atol=1e-9 * scale)
+    sa, sb = a.source_powers(), b.source_powers()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        np.testing.assert_allclose(sa[key], sb[key], atol=1e-9 * scale)
+    for name in a.names:
+        assert a.part_slice(name) == b.part_slice(name)
     assert a.backend in ("numpy", "numba") and b.backend in ("numpy", "numba")
     assert a.check().ok and b.check().ok
     assert len(repr(a)) < 200 and len(repr(b)) < 200
+
+
+def test_a_chain_results_forces_are_spelt_interface_forces_and_the_old_spelling_warns():
+    """`forces` means the (nf, N) array over DOFs on every result: a chain's tuple per
+    interface is `interface_forces`; `res.forces` still gives it, with a warning that
+    names the new spelling."""
+    rng = np.random.default_rng(2)
+    chain = random_chain(rng, W, [2, 1, 2], ["mobility", "impedance"])
+    res = chain.solve(**boundary(rng, chain, 1))
+    for old, new in (("forces", "interface_forces"), ("velocities", "interface_velocities")):
+        with pytest.warns(DeprecationWarning, match=new):
+            got = getattr(res, old)
+        assert got is getattr(res, new) and len(got) == len(chain.substructures) + 1
+    assert res.dof_forces.shape == (W.size, res.system.n_dofs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the library itself reads the new spelling
+        res.check(), res.as_assembly_result(), res.to_dataframe("interfaces")
 
 
 def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them():

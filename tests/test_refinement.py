@@ -15,7 +15,7 @@ W = np.linspace(10.0, 1000.0, 9)
 def _exact(chain, bc):
     res = chain.solve(**bc, method="direct", check=False)
     system = chain.system(**bc)
-    return system, dof_fields(system, res.forces, res.velocities)
+    return system, dof_fields(system, res.interface_forces, res.interface_velocities)
 
 
 def test_one_step_takes_a_perturbed_solution_back_to_the_exact_one():

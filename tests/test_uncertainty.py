@@ -177,6 +177,29 @@ def test_a_result_alone_gives_the_frf_part_and_a_chain_the_same_as_its_assembly(
                                vu.power_into_std(asm, "k", tolerances=tol), rtol=1e-8)
 
 
+@pytest.mark.parametrize("end", [{"force_out": [0.7]}, {"velocity_out": [1e-3]}])
+def test_a_chain_driven_at_both_ends_has_the_input_power_and_std_of_its_assembly(end):
+    """A chain's input_power() is every source's, as an assembly's: with the far end
+    driven (a force or a velocity there) it is ``P_1 - P_(n+1)``, and its first-order
+    spread (the chain's adjoint) equals the assembly's (its own adjoint), 1e-8."""
+    Y = frame().matrix
+    part = vp.Substructure.from_mobility(W, Y[:, :2, :2], 1, name="p",
+                                         variance=(0.01 * np.abs(Y[:, :2, :2])) ** 2)
+    chain = vp.Chain([part, vp.Spring(2e5, 0.1, ports=2, name="k")], omega=W)
+    kw = {"force_in": [2.0], **end}
+    res, asm = chain.solve(**kw), chain.to_assembly(**kw).solve()
+    p_far = res.power(3)
+    assert np.max(np.abs(p_far)) > 1e-3 * np.max(np.abs(res.power(1)))  # it is driven
+    np.testing.assert_allclose(res.input_power(), res.power(1) - p_far, rtol=1e-15)
+    np.testing.assert_allclose(res.input_power(), asm.input_power(), rtol=1e-9,
+                               atol=1e-12 * np.max(np.abs(asm.input_power())))
+    np.testing.assert_allclose(vu.input_power_std(res), vu.input_power_std(asm), rtol=1e-8)
+    # and the draws agree: 400 of them give the spread to ~4 % (1 sigma)
+    ratio = vu.monte_carlo(chain, samples=400, seed=4, refs=["input"], **kw).std("input") \
+        / vu.input_power_std(res)
+    assert np.all(np.abs(ratio - 1.0) < 0.2), ratio
+
+
 def test_objective_std_agrees_with_monte_carlo_of_the_objective():
     def build(x):
         a = mounted(frame(0.01))

@@ -11,7 +11,8 @@ pytest.importorskip("numba")
 
 
 def _same(a, b):
-    for x, y in zip(a.forces + a.velocities, b.forces + b.velocities, strict=True):
+    for x, y in zip(a.interface_forces + a.interface_velocities,
+                    b.interface_forces + b.interface_velocities, strict=True):
         assert np.array_equal(x, y, equal_nan=True)
     assert np.array_equal(a.matrices["rcond"], b.matrices["rcond"])
 

@@ -361,7 +361,7 @@ def plot_parts(result, names=None, ax=None, **kwargs):
 
 def _has_variance(result) -> bool:
     """Whether a part of a solved chain or assembly carries a matrix variance."""
-    parts = result.system.parts if hasattr(result, "system") else result.substructures
+    parts = result.substructures if getattr(result, "is_chain", False) else result.system.parts
     return any(getattr(p, "variance", None) is not None for p in parts)
 
 

@@ -198,7 +198,7 @@ class _Norms:
         return self
 
     def __init__(self, result):
-        F, V = result.forces, result.velocities
+        F, V = result.interface_forces, result.interface_velocities
         terms = _terms(result)
         if terms is not None:  # the kernel's sums, taken while it solved
             self.f = _norms(F, terms[3])
@@ -531,7 +531,8 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
         nrm = (f, v, np.empty((n, nf)), np.empty((n, nf)), np.max(f, axis=0),
                np.max(v, axis=0))
     elif stacks is None:
-        bf, bv = stacked_blocks(result.forces), stacked_blocks(result.velocities)
+        bf = stacked_blocks(result.interface_forces)
+        bv = stacked_blocks(result.interface_velocities)
         if bf is None or bv is None:  # not the kernel's stacked outputs
             return None
         off = np.concatenate([bf[1], [bf[0].shape[1]]]).astype(np.int64)
@@ -550,8 +551,8 @@ def _compiled_audit(result, balance_tol: float) -> Findings | None:
             Sz = Sz.copy()
             for k in map(int, rest):
                 s = subs[k]
-                F1, F2 = result.forces[k], result.forces[k + 1]
-                V1, V2 = result.velocities[k], result.velocities[k + 1]
+                F1, F2 = result.interface_forces[k], result.interface_forces[k + 1]
+                V1, V2 = result.interface_velocities[k], result.interface_velocities[k + 1]
                 d_in[k], scale_in[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
                 noised_in[k] = 0.5 * _own_size(s, F1, F2, V1, V2, norms, k)
                 Sz[k] = norms.size(k, s)
@@ -755,8 +756,8 @@ def _scales(result, norms: _Norms | None = None) -> tuple[np.ndarray, np.ndarray
     """The largest force and velocity norm over the interfaces, per frequency."""
     if norms is not None:
         return norms.fmax, norms.vmax
-    fmax = np.max([_norm(x) for x in result.forces], axis=0)
-    vmax = np.max([_norm(x) for x in result.velocities], axis=0)
+    fmax = np.max([_norm(x) for x in result.interface_forces], axis=0)
+    vmax = np.max([_norm(x) for x in result.interface_velocities], axis=0)
     return fmax, vmax
 
 
@@ -775,7 +776,7 @@ def finite_rows(result) -> np.ndarray:
     the kernel's audit terms where it kept them)."""
     terms = _terms(result)
     if terms is None:
-        return _finite(result.forces) & _finite(result.velocities)
+        return _finite(result.interface_forces) & _finite(result.interface_velocities)
     # finite sums of squares mean finite values; a row whose sum is not finite is
     # scanned (its values may be finite but so large that their squares overflow)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -784,8 +785,8 @@ def finite_rows(result) -> np.ndarray:
     ok = np.all(np.isfinite(terms[3]), axis=0) & np.all(np.isfinite(terms[4]), axis=0)
     bad = np.nonzero(~ok)[0]
     if bad.size:
-        ok[bad] = (_finite([x[bad] for x in result.forces])
-                   & _finite([x[bad] for x in result.velocities]))
+        ok[bad] = (_finite([x[bad] for x in result.interface_forces])
+                   & _finite([x[bad] for x in result.interface_velocities]))
     return ok
 
 
@@ -814,8 +815,8 @@ def _balance(result, subs, balance_tol, finite, norms: _Norms | None = None):
         noise_d[valid] = 0.5 * (size * np.where(mob, fj**2, vj**2))
     for k in map(int, np.nonzero(~valid)[0]):
         s = subs[k]
-        F1, F2 = result.forces[k], result.forces[k + 1]
-        V1, V2 = result.velocities[k], result.velocities[k + 1]
+        F1, F2 = result.interface_forces[k], result.interface_forces[k + 1]
+        V1, V2 = result.interface_velocities[k], result.interface_velocities[k + 1]
         d[k], scale[k] = _absorbed(s, F1, -F2, V1, V2, norms, k)
         # the own-matrix power 1/2 f^H Y f rounds at |Y||f|^2, more than |f||v| when the
         # terms of Y f cancel (a rigid mass between two stiff neighbours)
@@ -898,8 +899,8 @@ def _refine(result, idx: np.ndarray):
     of ``(len(idx), r_k)`` per interface (:func:`.refinement.refine` of the chain's path
     system, its boundary values taken from the result itself)."""
     system = chain_path(result, idx)
-    f, v = dof_fields(system, [F[idx] for F in result.forces],
-                      [V[idx] for V in result.velocities])
+    f, v = dof_fields(system, [F[idx] for F in result.interface_forces],
+                      [V[idx] for V in result.interface_velocities])
     f1, v1 = refine(system, f, v)
     F, V = interface_fields(system, f, v)
     F1, V1 = interface_fields(system, f1, v1)
@@ -931,7 +932,7 @@ def power_error(result, idx, *, _norms: _Norms | None = None) -> np.ndarray:
         Shape ``(len(idx), n+1)``; ``inf`` where the refinement fails.
     """
     idx = np.asarray(idx, dtype=int)
-    n1 = len(result.forces)
+    n1 = len(result.interface_forces)
     if idx.size == 0:
         return np.zeros((0, n1))
     tiny = np.finfo(float).tiny

@@ -112,8 +112,8 @@ class Sensitivity:
 # -- forward fields -------------------------------------------------------------------------
 def _terminal_fields(result, idx):
     """Per substructure ``(f_s, v_s)``: forces applied to it and its terminal velocities."""
-    F = [f[idx] for f in result.forces]
-    V = [v[idx] for v in result.velocities]
+    F = [f[idx] for f in result.interface_forces]
+    V = [v[idx] for v in result.interface_velocities]
     out = []
     for k in range(len(result.substructures)):
         out.append((np.concatenate([F[k], -F[k + 1]], axis=1),
@@ -343,8 +343,8 @@ def path_monolithic(result, idx: np.ndarray) -> tuple[MonolithicSystem, System, 
         Sweep indices, ``(nb,)``.
     """
     system = chain_path(result, idx)
-    f, v = dof_fields(system, [F[idx] for F in result.forces],
-                      [V[idx] for V in result.velocities])
+    f, v = dof_fields(system, [F[idx] for F in result.interface_forces],
+                      [V[idx] for V in result.interface_velocities])
     ms, unknowns = node_monolithic(system, f, v)
     return ms, system, unknowns
 

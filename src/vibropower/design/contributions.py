@@ -19,7 +19,7 @@ __all__ = ["contributions", "path_powers"]
 def _is_assembly(result) -> bool:
     from ..systems.assembly_result import AssemblyResult
 
-    return isinstance(result, AssemblyResult)
+    return isinstance(result, AssemblyResult) and not result.is_chain  # not a chain's
 
 
 def _assembly_paths(result, name):
@@ -81,8 +81,8 @@ def path_powers(result, k_or_name) -> tuple[tuple[str, ...], tuple[str, ...], np
     i = _index(result, k_or_name)
     if getattr(result, "kept", "all") == "power":  # per-DOF powers need F and V
         raise result._not_kept("forces and velocities (the paths' powers need them)")
-    F_in, V_in = result.forces[i], result.velocities[i]
-    F_out, V_out = result.forces[i + 1], result.velocities[i + 1]
+    F_in, V_in = result.interface_forces[i], result.interface_velocities[i]
+    F_out, V_out = result.interface_forces[i + 1], result.interface_velocities[i + 1]
     p_in = 0.5 * (np.conj(F_in) * V_in).real
     p_out = -0.5 * (np.conj(F_out) * V_out).real
     n_in, n_out = p_in.shape[1], p_out.shape[1]

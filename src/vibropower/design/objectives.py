@@ -141,7 +141,7 @@ def resolve_target(target, subs, net: bool = False) -> list[Term]:
 def _is_assembly(result) -> bool:
     from ..systems.assembly_result import AssemblyResult
 
-    return isinstance(result, AssemblyResult)
+    return isinstance(result, AssemblyResult) and not result.is_chain  # not a chain's
 
 
 def assembly_dofs(target, result) -> np.ndarray:
@@ -251,8 +251,8 @@ class MeanPower:
                                            f"{self.target!r} alone needs them)")
                 p = result.power(t.interface + 1)
             else:
-                F = result.forces[t.interface][:, t.dofs]
-                V = result.velocities[t.interface][:, t.dofs]
+                F = result.interface_forces[t.interface][:, t.dofs]
+                V = result.interface_velocities[t.interface][:, t.dofs]
                 p = 0.5 * np.einsum("ij,ij->i", np.conj(F), V).real
             total += t.sign * float(w @ p)
         return total
@@ -319,11 +319,11 @@ class MeanPower:
             return aF, aV
         if getattr(result, "kept", "all") == "power":  # the adjoint's sources are F, V
             raise result._not_kept("forces and velocities (sensitivities need them)")
-        gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
+        gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.interface_forces]
         gV = [np.zeros_like(g) for g in gF]
         for t in self.terms(result.substructures):
-            F = result.forces[t.interface][idx][:, t.dofs]
-            V = result.velocities[t.interface][idx][:, t.dofs]
+            F = result.interface_forces[t.interface][idx][:, t.dofs]
+            V = result.interface_velocities[t.interface][idx][:, t.dofs]
             c = (t.sign * w / 4.0)[:, None]
             gF[t.interface][:, t.dofs] += c * V
             gV[t.interface][:, t.dofs] += c * F

@@ -160,7 +160,8 @@ def solve_as_chain(system, chain_data, method: str, check: bool = True, backend:
     chain, (sk, s, ek, e), layout = chain_data
     res = solve_chain(chain, sk, s, ek, e, "auto" if method == "auto" else "progressive",
                       False, check, None, backend)
-    F, V = scatter_interfaces(system, layout, res.forces, res.velocities)
+    F, V = scatter_interfaces(system, layout, res.interface_forces,
+                              res.interface_velocities)
     rc = res.rcond
     return (F, V, rc, ("direct" if res.method == "direct" else "progressive"), res.notes,
             res.backend)

@@ -90,7 +90,8 @@ def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
 
 def _is_assembly(result) -> bool:
     # duck-typed: io stands above systems, but naming the class here would add an import
-    return hasattr(result, "system") and hasattr(result, "dof_powers")
+    return (hasattr(result, "system") and hasattr(result, "dof_powers")
+            and not getattr(result, "is_chain", False))  # a chain's result is one too
 
 
 def _dof_parts(result) -> np.ndarray:
@@ -159,8 +160,9 @@ def to_xarray(result):
 
     ks, labels, idx = _dof_labels(result)
     nf = result.omega.size
-    forces = [np.asarray(f, dtype=complex).reshape(nf, -1) for f in result.forces]
-    velocities = [np.asarray(v, dtype=complex).reshape(nf, -1) for v in result.velocities]
+    forces = [np.asarray(f, dtype=complex).reshape(nf, -1) for f in result.interface_forces]
+    velocities = [np.asarray(v, dtype=complex).reshape(nf, -1)
+                  for v in result.interface_velocities]
     F = np.concatenate(forces, axis=1) if ks else np.zeros((nf, 0), complex)
     V = np.concatenate(velocities, axis=1) if ks else np.zeros((nf, 0), complex)
     P = result.interface_powers()
@@ -335,8 +337,10 @@ def to_dataframe(result, what: str = "power"):
     if what == "interfaces":
         ks, labels, _ = _dof_labels(result)
         nf = w.size
-        F = np.concatenate([np.asarray(f, complex).reshape(nf, -1) for f in result.forces], 1)
-        V = np.concatenate([np.asarray(v, complex).reshape(nf, -1) for v in result.velocities], 1)
+        F = np.concatenate([np.asarray(f, complex).reshape(nf, -1)
+                            for f in result.interface_forces], 1)
+        V = np.concatenate([np.asarray(v, complex).reshape(nf, -1)
+                            for v in result.interface_velocities], 1)
         index = pd.MultiIndex.from_arrays(
             [np.repeat(w, len(ks)), np.tile(ks, nf), np.tile(np.array(labels, dtype=object), nf)],
             names=["omega_rad_s", "interface", "dof"],

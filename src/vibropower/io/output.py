@@ -112,16 +112,16 @@ def require_finite(result) -> None:
         A solved chain or assembly.
     """
     with np.errstate(all="ignore"):
-        P = result.powers() if hasattr(result, "system") else result.interface_powers()
-    if hasattr(result, "system"):  # an assembly: (nf, N) arrays over its DOFs
+        P = result.interface_powers() if _chain(result) else result.powers()
+    if not _chain(result):  # an assembly: (nf, N) arrays over its DOFs
         refs = result.dofs
         named = [(f"F at {refs[j]}", result.forces[:, j : j + 1]) for j in range(len(refs))]
         named += [(f"V at {refs[j]}", result.velocities[:, j : j + 1])
                   for j in range(len(refs))]
         named += [(f"power into {n!r}", P[:, k : k + 1]) for k, n in enumerate(result.names)]
     else:
-        named = [(f"F{k + 1}", x) for k, x in enumerate(result.forces)]
-        named += [(f"V{k + 1}", x) for k, x in enumerate(result.velocities)]
+        named = [(f"F{k + 1}", x) for k, x in enumerate(result.interface_forces)]
+        named += [(f"V{k + 1}", x) for k, x in enumerate(result.interface_velocities)]
         named += [(f"P{k + 1}", P[:, k : k + 1]) for k in range(P.shape[1])]
     for name, x in named:
         bad = ~np.all(np.isfinite(x), axis=1)
@@ -134,6 +134,11 @@ def require_finite(result) -> None:
             )
 
 
+def _chain(result) -> bool:
+    """A chain's result (interfaces), not an assembly's (DOFs); both are assembly results."""
+    return bool(getattr(result, "is_chain", False))
+
+
 def has_variance(result) -> bool:
     """Whether a part of a solved chain or assembly carries a matrix variance.
 
@@ -142,7 +147,7 @@ def has_variance(result) -> bool:
     result : vibropower.Result or AssemblyResult
         A solved chain or assembly.
     """
-    parts = result.system.parts if hasattr(result, "system") else result.substructures
+    parts = result.substructures if _chain(result) else result.system.parts
     return any(getattr(p, "variance", None) is not None for p in parts)
 
 

@@ -235,8 +235,8 @@ def _solve_task(build, variants, omega, boundary, method, reduce):
 def _slice_result(res, chain, sl):
     from ..systems.results import Result
 
-    return Result(omega=chain.omega, forces=tuple(f[sl] for f in res.forces),
-                  velocities=tuple(v[sl] for v in res.velocities), names=res.names,
+    return Result(omega=chain.omega, forces=tuple(f[sl] for f in res.interface_forces),
+                  velocities=tuple(v[sl] for v in res.interface_velocities), names=res.names,
                   case=res.case, method=res.method, substructures=chain.substructures,
                   matrices={"rcond": res.matrices["rcond"][sl]} if "rcond" in res.matrices
                   else {})

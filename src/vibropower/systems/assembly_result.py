@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -99,6 +99,10 @@ class AssemblyResult(Uncertain, Exports):
     power_values: tuple | None = field(default=None, repr=False)
     audit: object = field(default=None, repr=False)
 
+    #: Whether this is a chain's result (:class:`~vibropower.Result`: this type with the
+    #: interface-numbered view of the paper), whose ``forces`` are per interface.
+    is_chain: ClassVar[bool] = False
+
     # -- lookup -------------------------------------------------------------------------
     @property
     def omega(self) -> np.ndarray:
@@ -146,6 +150,17 @@ class AssemblyResult(Uncertain, Exports):
         off = self.system.offsets[p]
         return slice(off, off + self.system.parts[p].n_terminals)
 
+    @property
+    def dof_forces(self) -> np.ndarray:
+        """The force applied to its part at every global DOF, N, ``(nf, N)``: on an
+        assembly's result :attr:`forces` itself; on a chain's, gathered from ``F_k``."""
+        return self.forces
+
+    @property
+    def dof_velocities(self) -> np.ndarray:
+        """The velocity at every global DOF, m/s, ``(nf, N)``: :attr:`velocities`."""
+        return self.velocities
+
     # -- quantities ---------------------------------------------------------------------
     def force(self, ref) -> np.ndarray:
         """Force applied to the substructure at that DOF, N, ``(nf,)``.
@@ -157,7 +172,7 @@ class AssemblyResult(Uncertain, Exports):
         """
         g = self.index(ref)
         self._need_values("forces")
-        return self.forces[:, g]
+        return self.dof_forces[:, g]
 
     def _need_values(self, what: str) -> None:
         if self.kept == "power":
@@ -175,7 +190,7 @@ class AssemblyResult(Uncertain, Exports):
         """
         g = self.index(ref)
         self._need_values("velocities")
-        return self.velocities[:, g]
+        return self.dof_velocities[:, g]
 
     def power(self, ref) -> np.ndarray:
         """Power into the substructure at that DOF, ``1/2 Re(conj(f) v)``, W, ``(nf,)``.
@@ -188,7 +203,7 @@ class AssemblyResult(Uncertain, Exports):
         g = self.index(ref)
         if self.power_values is not None:
             return self.power_values[0][:, g].copy()
-        return 0.5 * np.real(np.conj(self.forces[:, g]) * self.velocities[:, g])
+        return 0.5 * np.real(np.conj(self.dof_forces[:, g]) * self.dof_velocities[:, g])
 
     def power_into(self, name: str) -> np.ndarray:
         """Net power into a substructure (what it dissipates), W, ``(nf,)``.
@@ -201,8 +216,8 @@ class AssemblyResult(Uncertain, Exports):
         sl = self.part_slice(name)
         if self.power_values is not None:
             return self.power_values[1][:, self._part(name)].copy()
-        own = self.system.parts[self._part(name)].absorbed_power(self.forces[:, sl])
-        return power(self.forces[:, sl], self.velocities[:, sl]) if own is None else own
+        own = self.system.parts[self._part(name)].absorbed_power(self.dof_forces[:, sl])
+        return power(self.dof_forces[:, sl], self.dof_velocities[:, sl]) if own is None else own
 
     def powers(self) -> np.ndarray:
         """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order.
@@ -216,7 +231,7 @@ class AssemblyResult(Uncertain, Exports):
         offs, sizes = self.system.offsets, [p.n_terminals for p in self.system.parts]
         for j, part in enumerate(self.system.parts):
             sl = slice(offs[j], offs[j] + sizes[j])
-            own = part.absorbed_power(self.forces[:, sl]) if sizes[j] else None
+            own = part.absorbed_power(self.dof_forces[:, sl]) if sizes[j] else None
             if own is not None:
                 out[:, j] = own
         return out
@@ -237,7 +252,7 @@ class AssemblyResult(Uncertain, Exports):
         """Power at every DOF, W, ``(nf, N)`` in :attr:`dofs` order."""
         if self.power_values is not None:
             return self.power_values[0].copy()
-        return 0.5 * np.real(np.conj(self.forces) * self.velocities)
+        return 0.5 * np.real(np.conj(self.dof_forces) * self.dof_velocities)
 
     def source_powers(self) -> dict[str, np.ndarray]:
         """Power each external source delivers, W, keyed by a DOF of its node."""
@@ -246,10 +261,10 @@ class AssemblyResult(Uncertain, Exports):
         for node in self.system.nodes:
             d = list(node.dofs)
             if node.velocity is not None:
-                reaction = self.forces[:, d].sum(axis=1)  # what the source applies
+                reaction = self.dof_forces[:, d].sum(axis=1)  # what the source applies
                 p = 0.5 * np.real(np.conj(reaction) * node.velocity)
             elif node.force is not None:
-                p = 0.5 * np.real(np.conj(node.force) * self.velocities[:, d[0]])
+                p = 0.5 * np.real(np.conj(node.force) * self.dof_velocities[:, d[0]])
             else:
                 continue
             out[self.system.ref(d[0])] = p
@@ -267,11 +282,11 @@ class AssemblyResult(Uncertain, Exports):
         if held:
             if all(len(n.dofs) == 1 for n, _ in held):  # no joint held: no sums (a tree
                 # grounds each leaf DOF alone)
-                reaction = self.forces[:, [n.dofs[0] for n, _ in held]]
+                reaction = self.dof_forces[:, [n.dofs[0] for n, _ in held]]
             else:
                 idx = np.concatenate([np.asarray(n.dofs, dtype=int) for n, _ in held])
                 starts = np.cumsum([0] + [len(n.dofs) for n, _ in held[:-1]])
-                reaction = np.add.reduceat(self.forces[:, idx], starts, axis=1)
+                reaction = np.add.reduceat(self.dof_forces[:, idx], starts, axis=1)
             v = np.stack([vel for _, vel in held], axis=1)  # (nf,) spectra
             # in place on the gathered copies (the same ufuncs, no (nf, n) temporaries)
             reaction = np.asarray(reaction, dtype=complex)
@@ -279,7 +294,7 @@ class AssemblyResult(Uncertain, Exports):
             total += 0.5 * np.sum(reaction.real, axis=1)
         if forced:
             f = np.stack([frc for _, frc in forced], axis=1)
-            v = self.velocities[:, [n.dofs[0] for n, _ in forced]]
+            v = self.dof_velocities[:, [n.dofs[0] for n, _ in forced]]
             f = np.asarray(f, dtype=complex)
             np.multiply(np.conj(f, out=f), v, out=f)
             total += 0.5 * np.sum(f.real, axis=1)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import FrozenInstanceError, dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -13,12 +14,18 @@ from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
-from ._exports import Exports
 from .assembly_result import AssemblyResult
-from .system import chain_path, dof_fields, part_names
-from .uncertain import Uncertain
+from .system import System, chain_path, dof_fields, part_names
 
-__all__ = ["Result", "SolveTerms"]
+__all__ = ["Result", "SolveTerms", "is_chain_result"]
+
+#: What a chain result's ``forces`` / ``velocities`` say: both are spelt otherwise now.
+_RENAMED = ("Result.{what} of a chain is its tuple of {per} per interface: read "
+            "res.interface_{what} (or res.{k}(k)); on every result {what} is the (nf, N) "
+            "array over DOFs, which a chain's result gives as res.dof_{what}")
+
+#: The DOF view a chain result builds on demand (not pickled).
+_VIEW = ("_system", "_dof_cache")
 
 #: The sections of the four kept-matrix accessors (:meth:`Result.equivalent_mobility` ..).
 _KEPT_MATRIX = """\
@@ -80,9 +87,22 @@ class SolveTerms:
         return cls(**got) if got else None
 
 
-@dataclass(frozen=True, eq=False)
-class Result(Uncertain, Exports):
+class Result(AssemblyResult):
     """Forces, velocities and power flow at every interface of a solved chain.
+
+    A chain's result is the one result type, :class:`~vibropower.AssemblyResult`, of the
+    system the chain is (:meth:`vibropower.Chain.system`: ``S_k``'s outputs joined to
+    ``S_(k+1)``'s inputs, the end values as forces and prescribed velocities), with the
+    paper's interface-numbered view on it: ``force(k)``, ``velocity(k)``, ``power(k)``,
+    ``dissipated(k)``.  So ``isinstance(res, vp.AssemblyResult)`` holds and every
+    accessor over DOFs answers for a chain too (:attr:`system`, :attr:`dofs`,
+    :meth:`index`, :attr:`dof_forces`, :meth:`dof_powers`, :meth:`source_powers`,
+    :meth:`part_slice`), read from the interface values without solving again.
+    :meth:`input_power` is what the end values deliver, as on every result.  Where a
+    chain's word differs, it says so: :meth:`powers` is deprecated
+    (:meth:`interface_powers`); :meth:`check`, :meth:`to_xarray`, :meth:`to_dataframe`
+    and :meth:`plot_power` are the chain's, over interfaces (:meth:`as_assembly_result`
+    gives the assembly's, over DOFs).
 
     Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.core.conventions`.
 
@@ -90,10 +110,14 @@ class Result(Uncertain, Exports):
     ----------
     omega : numpy.ndarray
         Angular frequencies, rad/s, shape ``(nf,)``.
-    forces, velocities : tuple of numpy.ndarray
-        ``F_k`` (N) and ``V_k`` (m/s), ``k = 1..n+1``, each ``(nf, r_k)``.
+    interface_forces, interface_velocities : tuple of numpy.ndarray
+        ``F_k`` (N) and ``V_k`` (m/s), ``k = 1..n+1``, each ``(nf, r_k)``: the
+        constructor's ``forces`` and ``velocities``.  Reading them as ``res.forces``,
+        ``res.velocities`` is deprecated: on every other result those are the
+        ``(nf, N)`` arrays over DOFs, which a chain's gives as :attr:`dof_forces`,
+        :attr:`dof_velocities`.
     names : tuple of str
-        Substructure names.
+        Substructure names, as given (:attr:`system` names repeats ``#2``).
     case : int
         Boundary case 1-4 of the paper.
     method : str
@@ -148,20 +172,166 @@ class Result(Uncertain, Exports):
     True
     """
 
-    omega: np.ndarray
-    forces: tuple
-    velocities: tuple
-    names: tuple
+    is_chain: ClassVar[bool] = True
+    # what __init__ stores (a plain class over the frozen dataclass: the fields differ)
+    _omega: np.ndarray
+    _forces: tuple
+    _velocities: tuple
+    _names: tuple
     case: int
-    method: str
-    matrices: dict = field(default_factory=dict)
-    notes: tuple = ()
-    substructures: tuple = ()
-    kept: str = "all"
-    power_values: np.ndarray | None = field(default=None, repr=False)
-    audit: object = field(default=None, repr=False)
-    backend: str = "numpy"
-    terms: SolveTerms | None = field(default=None, repr=False)
+    matrices: dict
+    substructures: tuple
+    power_values: np.ndarray | None  # type: ignore[assignment]  # (nf, n+1) interfaces
+    terms: SolveTerms | None
+
+    def __init__(self, omega: np.ndarray, forces, velocities, names, case: int,
+                 method: str, matrices: dict | None = None, notes: tuple = (),
+                 substructures: tuple = (), kept: str = "all",
+                 power_values: np.ndarray | None = None, audit: object = None,
+                 backend: str = "numpy", terms: SolveTerms | None = None) -> None:
+        """A chain's solution from its interface values.
+
+        Parameters
+        ----------
+        forces, velocities : sequence of numpy.ndarray
+            ``F_k``, ``V_k``, ``(nf, r_k)`` per interface (:attr:`interface_forces`).
+        omega, names, case, method, matrices, notes, substructures, kept, power_values
+            As the attributes above.
+        audit, backend, terms
+            As the attributes above.
+        """
+        put = object.__setattr__  # frozen, as every result is
+        put(self, "_omega", omega)
+        put(self, "_forces", tuple(forces))
+        put(self, "_velocities", tuple(velocities))
+        put(self, "_names", tuple(names))
+        put(self, "case", case)
+        put(self, "method", method)
+        put(self, "matrices", {} if matrices is None else matrices)
+        put(self, "notes", tuple(notes))
+        put(self, "substructures", tuple(substructures))
+        put(self, "kept", kept)
+        put(self, "power_values", power_values)
+        put(self, "audit", audit)
+        put(self, "backend", backend)
+        put(self, "terms", terms)
+
+    def __setattr__(self, name: str, value) -> None:
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name: str) -> None:
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
+
+    def __getstate__(self) -> dict:
+        # the DOF view is rebuilt on demand: a pickled result carries its interfaces once
+        return {k: v for k, v in self.__dict__.items() if k not in _VIEW}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
+    # -- what the chain holds ------------------------------------------------------------
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies, rad/s, ``(nf,)``."""
+        return self._omega
+
+    @property
+    def names(self) -> tuple:
+        """Substructure names, as the chain gave them."""
+        return self._names
+
+    @property
+    def interface_forces(self) -> tuple:
+        """``F_k``, N, ``(nf, r_k)`` per interface ``k = 1..n+1`` (empty for a
+        ``keep="power"`` result)."""
+        return self._forces
+
+    @property
+    def interface_velocities(self) -> tuple:
+        """``V_k``, m/s, ``(nf, r_k)`` per interface ``k = 1..n+1``."""
+        return self._velocities
+
+    @property
+    def forces(self) -> tuple:  # type: ignore[override]
+        """Deprecated: :attr:`interface_forces` (``F_k`` per interface).
+
+        On every other result ``forces`` is the ``(nf, N)`` array over DOFs, which a
+        chain's is :attr:`dof_forces`; a chain's ``forces`` was its tuple per interface,
+        so one word meant two things.  It warns and returns the tuple.
+        """
+        warnings.warn(_RENAMED.format(what="forces", per="F_k", k="force"),
+                      DeprecationWarning, stacklevel=2)
+        return self._forces
+
+    @property
+    def velocities(self) -> tuple:  # type: ignore[override]
+        """Deprecated: :attr:`interface_velocities`, as :attr:`forces`."""
+        warnings.warn(_RENAMED.format(what="velocities", per="V_k", k="velocity"),
+                      DeprecationWarning, stacklevel=2)
+        return self._velocities
+
+    # -- the one result over DOFs ----------------------------------------------------------
+    @property
+    def system(self) -> System:
+        """The chain as the :class:`~vibropower.systems.system.System` it was solved as,
+        its end values read from this result; parts named as
+        :meth:`vibropower.Chain.to_assembly` names them (a repeat gets ``#2``, a ``"."``
+        becomes ``"_"``).
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (its end values were not kept) or one without
+            its substructures.
+        """
+        got = self.__dict__.get("_system")
+        if got is None:
+            if self.kept == "power":
+                raise self._not_kept("the end values (and so the chain's system)")
+            if not self.substructures:
+                raise InputError("this result holds no substructures to build its system "
+                                 "from")
+            got = chain_path(self)
+            names = part_names(got.parts)
+            if any(p.name != n for p, n in zip(got.parts, names, strict=True)):
+                got = replace(got, parts=tuple(
+                    p if p.name == n else p.renamed(n)
+                    for p, n in zip(got.parts, names, strict=True)))
+            object.__setattr__(self, "_system", got)
+        return got
+
+    def _dof_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        got = self.__dict__.get("_dof_cache")
+        if got is None:
+            if self.kept == "power":
+                raise self._not_kept("forces and velocities")
+            got = dof_fields(self.system, self._forces, self._velocities)
+            object.__setattr__(self, "_dof_cache", got)
+        return got
+
+    @property
+    def dof_forces(self) -> np.ndarray:
+        """The force applied to its part at every DOF of :attr:`system`, N, ``(nf, N)``:
+        ``F_k`` at ``S_k``'s inputs, ``-F_(k+1)`` at its outputs (each interface DOF
+        appears on both its parts).  Gathered once, on first use."""
+        return self._dof_fields()[0]
+
+    @property
+    def dof_velocities(self) -> np.ndarray:
+        """The velocity at every DOF of :attr:`system`, m/s, ``(nf, N)``."""
+        return self._dof_fields()[1]
+
+    def dof_powers(self) -> np.ndarray:
+        """Power at every DOF of :attr:`system`, W, ``(nf, N)`` in :attr:`dofs` order.
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (it kept each interface's total only).
+        """
+        if self.kept == "power":
+            raise self._not_kept("the powers at each DOF")
+        return super().dof_powers()
 
     @property
     def n(self) -> int:
@@ -196,8 +366,8 @@ class Result(Uncertain, Exports):
     def interface_sizes(self) -> tuple[int, ...]:
         """DOFs ``r_k`` of every interface ``k = 1..n+1`` (also of a ``keep="power"``
         result, from its substructures)."""
-        if self.forces:
-            return tuple(f.shape[1] for f in self.forces)
+        if self._forces:
+            return tuple(f.shape[1] for f in self._forces)
         subs = self.substructures
         return (subs[0].n_in, *(s.n_out for s in subs)) if subs else ()
 
@@ -254,11 +424,11 @@ class Result(Uncertain, Exports):
             i, j, sign = self._dof(k)
             if self.kept == "power":
                 raise self._not_kept("forces")
-            return sign * self.forces[i][:, j]
+            return sign * self._forces[i][:, j]
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("forces")
-        return self.forces[i]
+        return self._forces[i]
 
     def velocity(self, k) -> np.ndarray:
         """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``; or at one DOF.
@@ -281,11 +451,11 @@ class Result(Uncertain, Exports):
             i, j, _ = self._dof(k)
             if self.kept == "power":
                 raise self._not_kept("velocities")
-            return self.velocities[i][:, j]
+            return self._velocities[i][:, j]
         i = self._interface(k)
         if self.kept == "power":
             raise self._not_kept("velocities")
-        return self.velocities[i]
+        return self._velocities[i]
 
     def power(self, k) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``.
@@ -310,7 +480,7 @@ class Result(Uncertain, Exports):
         i = self._interface(k)
         if self.power_values is not None:  # a copy: the kept array stays the result's
             return self.power_values[:, i].copy()
-        return power(self.forces[i], self.velocities[i])
+        return power(self._forces[i], self._velocities[i])
 
     def powers(self) -> np.ndarray:
         """Deprecated: :meth:`interface_powers` (the interface powers ``(nf, n+1)``).
@@ -358,7 +528,7 @@ class Result(Uncertain, Exports):
         i = self._substructure(k)
         if self.kept != "power" and self.substructures:
             sub = self.substructures[i]
-            f = np.concatenate([self.forces[i], -self.forces[i + 1]], axis=1)
+            f = np.concatenate([self._forces[i], -self._forces[i + 1]], axis=1)
             own = sub.absorbed_power(f)
             if own is not None:
                 return own
@@ -378,14 +548,22 @@ class Result(Uncertain, Exports):
             k_or_name = self._by_name(k_or_name) + 1
         return self.dissipated(k_or_name)
 
-    @property
-    def input_power(self) -> np.ndarray:
-        """``P_1``, W, shape ``(nf,)``: the power the start of the chain takes in.
+    @property  # a method elsewhere: here both spellings work (see below)
+    def input_power(self) -> np.ndarray:  # type: ignore[override]
+        """Power the end values deliver, W, ``(nf,)``: ``P_1 - P_(n+1)``.
 
-        Call it, ``res.input_power()``, as on an assembly result; ``res.input_power``
-        without the call still gives the same array (the spelling before 0.2).
+        As on every result (:meth:`AssemblyResult.input_power
+        <vibropower.AssemblyResult.input_power>`, the power of all sources): ``P_1`` is
+        what the start puts in and ``-P_(n+1)`` what a driven far end does, nothing for
+        a blocked or free end (``V_(n+1) = 0`` or ``F_(n+1) = 0``), so it is the sum of
+        :meth:`dissipated` over the chain.  ``res.power(1)`` is the start's alone.  Call
+        it, ``res.input_power()``; ``res.input_power`` without the call still gives the
+        same array (the spelling before 0.2).
         """
-        return self.power(1).view(_CallableSpectrum)
+        p = self.power(1)
+        if self.interface_sizes()[-1]:  # a far end with DOFs may be driven
+            p = p - self.power(self.n + 1)
+        return p.view(_CallableSpectrum)
 
     def as_assembly_result(self) -> AssemblyResult:
         """This solution over DOFs: the :class:`~vibropower.AssemblyResult` of the chain's
@@ -424,18 +602,8 @@ class Result(Uncertain, Exports):
         >>> bool(np.allclose(dofs.input_power(), res.input_power(), rtol=1e-12))
         True
         """
-        if self.kept == "power":
-            raise self._not_kept("forces and velocities")
-        if not self.substructures:
-            raise InputError("this result holds no substructures to build its system from")
-        system = chain_path(self)
-        f, v = dof_fields(system, self.forces, self.velocities)
-        names = part_names(system.parts)
-        if any(p.name != n for p, n in zip(system.parts, names, strict=True)):
-            system = replace(system, parts=tuple(
-                p if p.name == n else p.renamed(n)
-                for p, n in zip(system.parts, names, strict=True)))
-        return AssemblyResult(system, f, v, self.method,
+        f, v = self._dof_fields()
+        return AssemblyResult(self.system, f, v, self.method,
                               rcond=self.rcond, notes=self.notes,
                               backend=self.backend)
 
@@ -581,6 +749,18 @@ class Result(Uncertain, Exports):
         (Figure, Axes, list of Line2D)
         """
         return providers.plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
+
+
+def is_chain_result(obj) -> bool:
+    """Whether ``obj`` is a chain's result (:class:`Result`: an assembly result with the
+    interface-numbered view) rather than a general assembly's.
+
+    Parameters
+    ----------
+    obj : object
+        Anything.
+    """
+    return bool(getattr(obj, "is_chain", False))
 
 
 def hint_method(key: str) -> str:

@@ -324,8 +324,8 @@ def chain_path(result, idx: np.ndarray | None = None) -> System:
     """
     start_kind = "force" if result.case in (1, 3) else "velocity"
     end_kind = "velocity" if result.case in (1, 2) else "force"
-    start = result.forces[0] if start_kind == "force" else result.velocities[0]
-    end = result.forces[-1] if end_kind == "force" else result.velocities[-1]
+    start = (result.interface_forces if start_kind == "force" else result.interface_velocities)[0]
+    end = (result.interface_forces if end_kind == "force" else result.interface_velocities)[-1]
     subs = result.substructures
     omega = np.asarray(result.omega)
     if idx is not None:

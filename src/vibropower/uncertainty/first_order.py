@@ -34,7 +34,7 @@ import numpy as np
 
 from ..core import providers
 from ..core.errors import InputError, ParameterError, UncertaintyError
-from ..design.objectives import MeanPower
+from ..design.objectives import MeanPower, Term
 from ..design.robust import Tolerance, tolerance
 from ..models._derivatives import choose, get_parameter
 
@@ -142,10 +142,22 @@ class _ChainLines(MeanPower):
         return np.ones(np.size(omega))
 
 
+class _ChainInput(_ChainLines):
+    """A chain's input power at unit weight per line, ``P_1 - P_(n+1)``
+    (:meth:`vibropower.Result.input_power`: what its end values deliver)."""
+
+    def terms(self, subs) -> list[Term]:
+        first, last = subs[0].n_in, subs[-1].n_out
+        out = [Term(0, np.arange(first), 1.0)]
+        if last:  # a far end with DOFs may be driven
+            out.append(Term(len(subs), np.arange(last), -1.0))
+        return out
+
+
 def _is_assembly_result(obj) -> bool:
     from ..systems.assembly_result import AssemblyResult
 
-    return isinstance(obj, AssemblyResult)
+    return isinstance(obj, AssemblyResult) and not obj.is_chain  # a chain's is one too
 
 
 def _solved(system, solve_kw):
@@ -198,7 +210,7 @@ def _objective(result, ref, kind: str):
             dofs = np.array([result.index(ref)])
         return _Lines(dofs, np.ones(dofs.size))
     if kind == "input":
-        return _ChainLines(1)
+        return _ChainInput(1)
     if kind == "into" and _is_int(ref):
         # substructure k, as res.power_into(k): a MeanPower's number is an interface
         n = len(result.substructures)
@@ -219,8 +231,8 @@ def spectrum(result, ref, kind: str) -> np.ndarray:
         return obj.spectrum(result)
     total = np.zeros(result.omega.size)
     for t in obj.terms(result.substructures):
-        F = result.forces[t.interface][:, t.dofs]
-        V = result.velocities[t.interface][:, t.dofs]
+        F = result.interface_forces[t.interface][:, t.dofs]
+        V = result.interface_velocities[t.interface][:, t.dofs]
         total += t.sign * 0.5 * np.real(np.conj(F) * V).sum(axis=1)
     return total
 

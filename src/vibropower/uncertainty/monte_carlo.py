@@ -116,7 +116,7 @@ def _read(result, ref: str) -> np.ndarray:
 
     if ref == "input":
         return result.input_power()
-    if isinstance(result, AssemblyResult):
+    if isinstance(result, AssemblyResult) and not result.is_chain:
         if not isinstance(ref, str):  # interfaces are numbered on a chain only
             raise InputError(f"refs: an assembly's powers are named ('part', 'part.dof' or "
                              f"'input'), got {ref!r}")
