@@ -100,7 +100,7 @@ def test_chain_adjoint_of_a_path_assembly_equals_the_transposed_system():
     from chains import boundary, random_chain
 
     from vibropower.design.assembly_adjoint import assembly_sensitivities
-    from vibropower.uncertainty.first_order import _objective
+    from vibropower.uncertainty.first_order import objective_lines
 
     rng = np.random.default_rng(3)
     omega = np.geomspace(5.0, 500.0, 40)
@@ -118,7 +118,7 @@ def test_chain_adjoint_of_a_path_assembly_equals_the_transposed_system():
             res = asm.solve()
         for target in targets:
             for obj in (design.MeanPower(target, band=(20.0, 300.0)),
-                        design.MeanPower(target, db=True), _objective(res, target, "into")):
+                        design.MeanPower(target, db=True), objective_lines(res, target, "into")):
                 va, a = assembly_sensitivities(res, obj, "dense")
                 try:
                     vb, b = assembly_sensitivities(res, obj, "chain")

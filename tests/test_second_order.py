@@ -12,7 +12,7 @@ from test_uncertainty import mounted as frame_on_mounts  # the frame on two moun
 
 import vibropower as vp
 from vibropower import uncertainty as vu
-from vibropower.uncertainty.monte_carlo import _read
+from vibropower.uncertainty.monte_carlo import read_power
 
 W = vp.log_sweep(10.0, 400.0, 40)
 
@@ -199,9 +199,9 @@ def test_the_frf_mean_shift_is_a_quarter_of_the_variance_times_the_laplacian(for
     a = frame_on_mounts(part)
     for ref in ("m1", "frame", "frame.b"):
         shift = vu.frf_mean_shift(a, ref)
-        exact = laplacian_shift(frame_on_mounts, part, lambda s, r=ref: _read(s.solve(), r))
+        exact = laplacian_shift(frame_on_mounts, part, lambda s, r=ref: read_power(s.solve(), r))
         assert np.max(np.abs(shift - exact)) < 1e-4 * np.max(np.abs(exact)), ref
-        assert np.max(np.abs(exact)) > 1e-3 * np.max(np.abs(_read(a.solve(), ref)))
+        assert np.max(np.abs(exact)) > 1e-3 * np.max(np.abs(read_power(a.solve(), ref)))
 
 
 def test_the_frf_mean_shift_of_a_measured_series_element_is_the_laplacian():
@@ -229,8 +229,8 @@ def test_the_frf_mean_shift_of_a_measured_series_element_is_the_laplacian():
 
     for ref in ("b", "iso", "input"):
         shift = vu.frf_mean_shift(make(iso), ref)
-        exact = laplacian_shift(make, iso, lambda s, r=ref: _read(s.solve(), r))
-        P = np.abs(_read(make(iso).solve(), ref))
+        exact = laplacian_shift(make, iso, lambda s, r=ref: read_power(s.solve(), r))
+        P = np.abs(read_power(make(iso).solve(), ref))
         if ref == "input":   # harmonic in the isolator's entries: the differences' noise
             assert np.all(np.abs(shift) < 1e-12 * P) and np.all(np.abs(exact) < 1e-6 * P)
             continue

@@ -335,10 +335,10 @@ def test_the_bound_is_at_least_the_others_for_signed_weights():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", vp.NumericalWarning)
         res = mounted(frame(0.003)).solve()
-    kernels = fo._kernels(res, fo._objective(res, "m1", fo.kind_of("m1")), "auto")
+    kernels = fo._kernels(res, fo.objective_lines(res, "m1", fo.kind_of("m1")), "auto")
     L = np.zeros((1, res.omega.size))
     L[0, 10], L[0, 11] = 1.0, -1.0
-    v = {ln: fo.frf_band_variance(fo._parts(res), kernels, L, ln)[0] for ln in fo.LINES}
+    v = {ln: fo.frf_band_variance(fo.parts_of(res), kernels, L, ln)[0] for ln in fo.LINES}
     assert v["bound"] >= max(v["independent"], v["correlated"]) * (1 - 1e-12), v
 
 

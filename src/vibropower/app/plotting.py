@@ -16,6 +16,7 @@ import numpy as np
 from ..core import providers
 from ..core.conventions import power_db
 from ..core.errors import InputError
+from ..io.output import has_variance
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -170,7 +171,7 @@ def plot_power(
     interfaces = list(interfaces)
     if labels is not None and len(labels) != len(interfaces):
         raise InputError(f"plot_power: {len(labels)} labels for {len(interfaces)} interfaces")
-    shade = _has_variance(result) if std is None else bool(std)
+    shade = has_variance(result) if std is None else bool(std)
     fig, ax = _axes(ax)
     lines = []
     floor = _floor([result.power(k) for k in interfaces])
@@ -351,18 +352,12 @@ def plot_parts(result, names=None, ax=None, **kwargs):
     spectra = {"input (all sources)": p_in}
     spectra.update({f"into {n}": result.power_into(n) for n in names})
     stds = None
-    if (_has_variance(result) if std is None else bool(std)):
+    if (has_variance(result) if std is None else bool(std)):
         stds = {"input (all sources)": result.input_power_std()}
         stds.update({f"into {n}": result.power_into_std(n) for n in names})
     styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
     return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title,
                         stds=stds, **kwargs)
-
-
-def _has_variance(result) -> bool:
-    """Whether a part of a solved chain or assembly carries a matrix variance."""
-    parts = result.substructures if getattr(result, "is_chain", False) else result.system.parts
-    return any(getattr(p, "variance", None) is not None for p in parts)
 
 
 def _shade(ax, x, p, s, floor: float, line) -> None:

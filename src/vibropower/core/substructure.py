@@ -16,8 +16,9 @@ invert a singular matrix raises :class:`~vibropower.core.errors.NotApplicableErr
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -142,8 +143,15 @@ def _frozen(a: np.ndarray) -> bool:
     return x is None or isinstance(x, bytes)
 
 
-def _is_count(value) -> bool:
-    """An integer (Python or numpy, or an integral float), not a bool, None or NaN."""
+def is_count(value) -> bool:
+    """Whether ``value`` is an integer (Python or numpy, or an integral float), not a
+    bool, None or NaN: what a model's count parameters (ports, modes) accept.
+
+    Parameters
+    ----------
+    value : object
+        Anything.
+    """
     if isinstance(value, (bool, np.bool_)) or value is None:
         return False
     try:
@@ -606,7 +614,7 @@ class Substructure:
         w = _owned(as_omega(omega, f"substructure {name!r}: omega"), omega)
         m = _as_matrix_stack(matrix, w.size, name, form, w)
         n = m.shape[1]
-        if not _is_count(n_in) or not 0 <= n_in <= n:
+        if not is_count(n_in) or not 0 <= n_in <= n:
             raise InputError(
                 f"substructure {name!r}: n_in must be an integer in 0..{n}, got {n_in!r}"
             )
@@ -698,6 +706,23 @@ class Substructure:
         if "mobility" not in self._cache:
             self._cache["mobility"] = _inverse_or_raise(self.matrix, self.name, "mobility")
         return self._cache["mobility"]
+
+    def cached(self, key: str, make: Callable[[], Any]) -> Any:
+        """``make()``, computed once per substructure and kept under ``key``.
+
+        For what is derived from the (frozen) matrix or its covariance and read many
+        times: a covariance's factor for Monte Carlo, its square root for first order.
+
+        Parameters
+        ----------
+        key : str
+            What it is (one name per derived quantity).
+        make : callable
+            Computes it, without arguments.
+        """
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
 
     def impedance(self) -> np.ndarray:
         """Impedance matrix, shape ``(nf, n, n)``.

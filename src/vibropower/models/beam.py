@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError
-from ..core.substructure import Substructure, _is_count, unique_labels
+from ..core.substructure import Substructure, is_count, unique_labels
 from ._checks import loss_factor, positive
 from ._checks import scalar as _one
 from ._derivatives import choose, index_of
@@ -278,7 +278,7 @@ class Beam:
         bc = _canonical_bc(self.bc)
         L = _one(positive(self.length, where, "length"), where, "length")
         n_modes = self.n_modes
-        if not _is_count(n_modes) or not 1 <= n_modes <= MAX_MODES:
+        if not is_count(n_modes) or not 1 <= n_modes <= MAX_MODES:
             raise InputError(
                 f"{where}: n_modes must be an integer in 1..{MAX_MODES}, got {n_modes!r}"
             )

@@ -17,7 +17,7 @@ import numpy as np
 from ..core._docs import DERIVATIVES, SUBSTRUCTURE, documented
 from ..core.errors import InputError, ModelFileError, NumericalWarning
 from ..core.frequency import as_omega
-from ..core.substructure import Substructure, _is_count, unique_labels
+from ..core.substructure import Substructure, is_count, unique_labels
 from ._checks import loss_factor, positive_scalar, scalar
 from ._derivatives import choose
 from .modal import modal_mobility
@@ -323,7 +323,7 @@ class Plate:
         where = self._where()
         if self.n_modes is not None:
             p = self.n_modes
-            if not _is_count(p) or not 1 <= p <= MAX_MODES:
+            if not is_count(p) or not 1 <= p <= MAX_MODES:
                 raise InputError(
                     f"{where}: n_modes must be an integer in 1..{MAX_MODES} or None, got {p!r}"
                 )

@@ -33,10 +33,16 @@ from typing import Any
 import numpy as np
 
 from ..core import providers
-from ..core.errors import InputError, ParameterError, UncertaintyError
+from ..core.errors import InputError, NumericalWarning, ParameterError, UncertaintyError
+from ..design.adjoint import chain_sensitivities, evaluate
+from ..design.assembly_adjoint import assembly_sensitivities
 from ..design.objectives import MeanPower, Term
 from ..design.robust import Tolerance, tolerance
 from ..models._derivatives import choose, get_parameter
+from ..studies.bands import band_power
+from ..systems.assembly import Assembly
+from ..systems.assembly_result import AssemblyResult
+from ..systems.chain import Chain
 
 __all__ = ["power_std", "power_into_std", "input_power_std", "band_power_std",
            "objective_std", "check_sigma", "Nominal", "nominal", "frf_band_variance",
@@ -93,18 +99,24 @@ def nominal(system, **solve_kw) -> Nominal:
     ...                  vu.power_into_std(a, "s", tolerances=tol)))
     True
     """
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
 
     if not isinstance(system, (Assembly, Chain)):
         raise InputError(f"nominal needs an Assembly or a Chain, got {type(system).__name__}")
-    return Nominal(*_solved(system, solve_kw))
+    return Nominal(*solved_system(system, solve_kw))
 
 
 @dataclass(frozen=True)
-class _Lines:
+class DofLines:
     """``P_f = sum_d sign_d 1/2 Re(conj(f_d) v_d)`` at every line of an assembly, as an
-    objective of unit weight per line (the adjoint's protocol)."""
+    objective of unit weight per line (the adjoint's protocol).
+
+    Attributes
+    ----------
+    dofs : numpy.ndarray
+        Global DOF indices.
+    signs : numpy.ndarray
+        Their signs, ``+1`` or ``-1``.
+    """
 
     dofs: np.ndarray
     signs: np.ndarray
@@ -113,7 +125,7 @@ class _Lines:
         return np.ones(np.size(omega))
 
     def spectrum(self, result) -> np.ndarray:
-        f, v = result.forces[:, self.dofs], result.velocities[:, self.dofs]
+        f, v = result.dof_forces[:, self.dofs], result.dof_velocities[:, self.dofs]
         return 0.5 * np.real(np.conj(f) * v) @ self.signs
 
     def power_value(self, result) -> float:
@@ -126,11 +138,11 @@ class _Lines:
         return 1.0
 
     def sources(self, result, idx: np.ndarray):
-        aF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+        aF = np.zeros((idx.size, result.dof_forces.shape[1]), dtype=complex)
         aV = np.zeros_like(aF)
         c = self.signs[None, :] / 4.0
-        aF[:, self.dofs] = c * result.velocities[idx][:, self.dofs]
-        aV[:, self.dofs] = c * result.forces[idx][:, self.dofs]
+        aF[:, self.dofs] = c * result.dof_velocities[idx][:, self.dofs]
+        aV[:, self.dofs] = c * result.dof_forces[idx][:, self.dofs]
         return aF, aV
 
 
@@ -154,18 +166,29 @@ class _ChainInput(_ChainLines):
         return out
 
 
-def _is_assembly_result(obj) -> bool:
-    from ..systems.assembly_result import AssemblyResult
+def is_assembly_result(obj) -> bool:
+    """Whether ``obj`` is a general assembly's result, read over DOFs (not a chain's,
+    though a chain's :class:`~vibropower.Result` is an ``AssemblyResult`` too).
 
+    Parameters
+    ----------
+    obj : object
+        Anything.
+    """
     return isinstance(obj, AssemblyResult) and not obj.is_chain  # a chain's is one too
 
 
-def _solved(system, solve_kw):
+def solved_system(system, solve_kw: dict):
     """``(result, models, names)``: the result, and the parts as given (models) when the
-    system itself (an Assembly or a Chain) was given, else None."""
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
+    system itself (an Assembly or a Chain) was given, else None.
 
+    Parameters
+    ----------
+    system : Assembly, Chain, Nominal, AssemblyResult or Result
+        What the first-order functions were given.
+    solve_kw : dict
+        Keywords for its solve (none for a result or a Nominal).
+    """
     if isinstance(system, Nominal):
         if solve_kw:
             raise InputError(f"solve keywords ({', '.join(solve_kw)}) with a Nominal: give "
@@ -183,7 +206,7 @@ def _solved(system, solve_kw):
     if solve_kw:
         raise InputError(f"solve keywords ({', '.join(solve_kw)}) need an Assembly or a "
                          "Chain to solve, not a result")
-    if _is_assembly_result(system) or hasattr(system, "substructures"):
+    if is_assembly_result(system) or hasattr(system, "substructures"):
         if getattr(system, "kept", "all") != "all":
             raise InputError("a result solved with keep='power': first-order spreads and "
                              "the FRF noise's shift need its forces and velocities "
@@ -193,9 +216,19 @@ def _solved(system, solve_kw):
                      f"Chain, got {type(system).__name__}")
 
 
-def _objective(result, ref, kind: str):
-    """The per-line objective for ``ref``: ``kind`` "dof", "into", "interface" or "input"."""
-    if _is_assembly_result(result):
+def objective_lines(result, ref, kind: str):
+    """The per-line objective of unit weights for ``ref`` (the adjoint's protocol).
+
+    Parameters
+    ----------
+    result : AssemblyResult or Result
+        A solved assembly or chain.
+    ref : int, str or tuple
+        As :func:`power_std`.
+    kind : {"dof", "into", "interface", "input"}
+        What ``ref`` names (:func:`kind_of`).
+    """
+    if is_assembly_result(result):
         if kind == "interface":
             raise InputError(f"an assembly has no interface numbers, got {ref!r}: give a "
                              "part name or 'name.dof'")
@@ -208,7 +241,7 @@ def _objective(result, ref, kind: str):
             dofs = np.arange(sl.start, sl.stop)
         else:
             dofs = np.array([result.index(ref)])
-        return _Lines(dofs, np.ones(dofs.size))
+        return DofLines(dofs, np.ones(dofs.size))
     if kind == "input":
         return _ChainInput(1)
     if kind == "into" and _is_int(ref):
@@ -225,9 +258,9 @@ def _is_int(ref) -> bool:
 
 
 def spectrum(result, ref, kind: str) -> np.ndarray:
-    """The nominal ``P_f`` ``(nf,)`` of :func:`_objective`'s target, chain or assembly."""
-    obj = _objective(result, ref, kind)
-    if isinstance(obj, _Lines):
+    """The nominal ``P_f`` ``(nf,)`` of :func:`objective_lines`'s target, chain or assembly."""
+    obj = objective_lines(result, ref, kind)
+    if isinstance(obj, DofLines):
         return obj.spectrum(result)
     total = np.zeros(result.omega.size)
     for t in obj.terms(result.substructures):
@@ -247,15 +280,19 @@ def kind_of(ref) -> str:
     return "dof" if isinstance(ref, tuple) or "." in str(ref) else "into"
 
 
-def _parts(result) -> tuple:
-    return result.system.parts if _is_assembly_result(result) else result.substructures
+def parts_of(result) -> tuple:
+    """The parts of a solved assembly or chain, in its order.
+
+    Parameters
+    ----------
+    result : AssemblyResult or Result
+        A solved assembly or chain.
+    """
+    return result.system.parts if is_assembly_result(result) else result.substructures
 
 
 def _kernels(result, objective, adjoint: str) -> list:
-    from ..design.adjoint import chain_sensitivities
-    from ..design.assembly_adjoint import assembly_sensitivities
-
-    if _is_assembly_result(result):
+    if is_assembly_result(result):
         return assembly_sensitivities(result, objective, adjoint)[1]
     return chain_sensitivities(result, objective, adjoint)[1]
 
@@ -403,8 +440,9 @@ def covariance_sqrt(covariance: np.ndarray) -> np.ndarray:
 
 
 def part_covariance_sqrt(part) -> np.ndarray:
-    """:func:`covariance_sqrt` of a part's covariance, factored once per part (kept in
-    the part's cache: first order and Monte Carlo read the same factor).
+    """:func:`covariance_sqrt` of a part's covariance, factored once per part
+    (:meth:`Substructure.cached <vibropower.Substructure.cached>`: first order and Monte
+    Carlo read the same factor).
 
     Parameters
     ----------
@@ -416,10 +454,7 @@ def part_covariance_sqrt(part) -> np.ndarray:
     numpy.ndarray
         ``(nf, n*n, n*n)`` complex, Hermitian.
     """
-    s = part._cache.get("covariance sqrt")
-    if s is None:
-        s = part._cache["covariance sqrt"] = covariance_sqrt(part.covariance)
-    return s
+    return part.cached("covariance sqrt", lambda: covariance_sqrt(part.covariance))
 
 
 def frf_band_variance(parts, kernels, L: np.ndarray, lines: str = "independent"
@@ -486,7 +521,7 @@ def _pieces(result, kernels, frf: bool, tolerances, models, names):
     """``(Var P_f from the FRF noise (nf,), [(sigma_x, dP_f/dx (nf,)), ...])``."""
     nf = result.omega.size
     var = np.zeros(nf)
-    parts = _parts(result)
+    parts = parts_of(result)
     if frf:
         for s in kernels:
             if parts[s.index].variance is not None:
@@ -518,9 +553,9 @@ def _variance(result, kernels, frf: bool, tolerances, models, names) -> np.ndarr
 
 
 def _std(system, ref, kind, tolerances, frf, adjoint, solve_kw) -> np.ndarray:
-    result, models, names = _solved(system, solve_kw)
+    result, models, names = solved_system(system, solve_kw)
     tol = check_sigma(tolerances, what="tolerances")
-    objective = _objective(result, ref, kind)
+    objective = objective_lines(result, ref, kind)
     kernels = _kernels(result, objective, adjoint)
     return np.sqrt(_variance(result, kernels, frf, tol, models, names))
 
@@ -566,14 +601,11 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     """
     import warnings
 
-    from ..core.errors import NumericalWarning
-    from ..studies.bands import band_power
-
     check_lines(lines)
-    result, models, names = _solved(system, solve_kw)
+    result, models, names = solved_system(system, solve_kw)
     tol = check_sigma(tolerances, what="tolerances")
     kind = kind_of(ref)
-    objective = _objective(result, ref, kind)
+    objective = objective_lines(result, ref, kind)
     kernels = _kernels(result, objective, adjoint)
     _, params = _pieces(result, kernels, False, tol, models, names)
     nominal = spectrum(result, ref, kind)
@@ -582,7 +614,7 @@ def band_power_std(system, ref, bands: str = "third-octave", how: str = "mean", 
     with warnings.catch_warnings():  # the same sweep: any sparse-band note was given above
         warnings.simplefilter("ignore", NumericalWarning)
         L = band_power(omega, np.eye(omega.size), bands, how).values  # (nb, nf)
-    vb = frf_band_variance(_parts(result), kernels, L, lines) if frf else np.zeros(L.shape[0])
+    vb = frf_band_variance(parts_of(result), kernels, L, lines) if frf else np.zeros(L.shape[0])
     for sigma, dp in params:
         vb = vb + (sigma * (L @ dp)) ** 2
     std = np.sqrt(vb)
@@ -695,14 +727,13 @@ def objective_std(build, x, objective, sigma=None, *, frf: bool = True,
     std : float
         Its first-order standard deviation, in the objective's unit (W or dB).
     """
-    from ..design.adjoint import evaluate
 
     check_lines(lines)
     sig = check_sigma(sigma, list(x))
     ev = evaluate(build, x, objective, **solve_kw)
     var = sum((ev.grad[k] * s.std(x[k])) ** 2 for k, s in sig.items())
     result: Any = ev.result  # a chain's or an assembly's result
-    parts = _parts(result)
+    parts = parts_of(result)
     if frf and any(p.variance is not None for p in parts):
         adjoint = solve_kw.get("adjoint", "auto")
         ones = np.ones((1, np.size(result.omega)))

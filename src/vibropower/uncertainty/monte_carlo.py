@@ -11,6 +11,9 @@ import numpy as np
 from ..core.errors import InputError, NumericalWarning, UncertaintyError
 from ..core.substructure import Substructure
 from ..models.parameters import with_parameter
+from ..systems.assembly import Assembly
+from ..systems.assembly_result import AssemblyResult
+from ..systems.chain import Chain
 from .first_order import (
     check_sigma,
     kind_of,
@@ -101,9 +104,8 @@ def _noisy(sub: Substructure, rng: np.random.Generator,
         s = np.sqrt(sub.variance / 2.0)
         d = s * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
     else:
-        factor = sub._cache.get("covariance factor")
-        if factor is None:  # the parts are drawn many times: factor each once
-            factor = sub._cache["covariance factor"] = covariance_factor(sub.covariance)
+        cov = sub.covariance  # the parts are drawn many times: factor each once
+        factor = sub.cached("covariance factor", lambda: covariance_factor(cov))
         flat = (shape[0], shape[1] * shape[2])
         z = (rng.standard_normal(flat) + 1j * rng.standard_normal(flat)) / np.sqrt(2.0)
         d = np.einsum("fab,fb->fa", factor, z).reshape(shape)
@@ -111,9 +113,17 @@ def _noisy(sub: Substructure, rng: np.random.Generator,
                         dofs=sub.dofs)
 
 
-def _read(result, ref: str) -> np.ndarray:
-    from ..systems.assembly_result import AssemblyResult
+def read_power(result, ref) -> np.ndarray:
+    """The power ``ref`` names, from a solved assembly or chain, W, ``(nf,)``.
 
+    Parameters
+    ----------
+    result : AssemblyResult or Result
+        A solved assembly or chain.
+    ref : str or int
+        ``"input"``, a part name (the net power into it), ``"name.dof"``; for a chain
+        also an interface number.
+    """
     if ref == "input":
         return result.input_power()
     if isinstance(result, AssemblyResult) and not result.is_chain:
@@ -191,8 +201,6 @@ def monte_carlo(
     -------
     MonteCarlo
     """
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
 
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise UncertaintyError(f"samples must be an integer >= 1, got {samples!r}")
@@ -268,7 +276,7 @@ def _draws(make, streams, refs, objective, solve_kw):
             res = make(np.random.default_rng(stream)).solve(**solve_kw)
         omega = res.omega
         for r in refs:
-            powers[r].append(_read(res, r))
+            powers[r].append(read_power(res, r))
         if objective is not None:
             values.append(objective.value(res))
     return omega, {r: np.array(v) for r, v in powers.items()}, np.array(values)
@@ -277,8 +285,6 @@ def _draws(make, streams, refs, objective, solve_kw):
 def _with_frf_noise(system, rng: np.random.Generator, frf: bool,
                     lines: str = "independent"):
     """The system with every measured part (a Substructure with a variance) redrawn."""
-    from ..systems.assembly import Assembly
-    from ..systems.chain import Chain
 
     if not frf:
         return system

@@ -46,21 +46,21 @@ from ..systems.assembly import Assembly
 from ..systems.chain import Chain
 from ..systems.system import interface_dofs
 from .first_order import (
-    _is_assembly_result,
-    _Lines,
-    _objective,
-    _parts,
-    _solved,
+    DofLines,
     band_power_std,
     check_lines,
     check_sigma,
     input_power_std,
+    is_assembly_result,
     kind_of,
+    objective_lines,
+    parts_of,
     power_into_std,
     power_std,
     resolve_tolerances,
+    solved_system,
 )
-from .monte_carlo import _read
+from .monte_carlo import read_power
 
 __all__ = ["SecondOrder", "second_order", "frf_mean_shift"]
 
@@ -246,7 +246,7 @@ def second_order(system, ref, *, tolerances=None, bands: str | None = None,
             raise UncertaintyError(f"second_order: the step of {names} leaves the model's "
                                    f"range ({exc}); give a smaller step= (a fraction of "
                                    "the standard deviation)") from None
-        p = _read(res, ref) if isinstance(ref, str) else res.power(ref)
+        p = read_power(res, ref) if isinstance(ref, str) else res.power(ref)
         if bands is None:
             return np.asarray(p, dtype=float)
 
@@ -388,8 +388,8 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
     True
     """
 
-    result, _, _ = _solved(system, solve_kw)
-    objective = _objective(result, ref, kind_of(ref))
+    result, _, _ = solved_system(system, solve_kw)
+    objective = objective_lines(result, ref, kind_of(ref))
     shift = _line_shift(result, objective)
     if bands is None:
         return shift
@@ -399,13 +399,13 @@ def frf_mean_shift(system, ref, bands: str | None = None, how: str = "mean",
 def _line_shift(result, objective) -> np.ndarray:
     """``E P_f - P_f`` ``(nf,)`` of ``objective``'s power under every noisy part's noise."""
 
-    parts = _parts(result)
+    parts = parts_of(result)
     noisy = [k for k, p in enumerate(parts) if p.variance is not None]
     nf = np.size(result.omega)
     shift = np.zeros(nf)
     if not noisy:
         return shift
-    assembly = _is_assembly_result(result)
+    assembly = is_assembly_result(result)
     n_x = sum(s.n_terminals for s in parts)  # the node unknowns: one per DOF
     per = max(1, _BLOCK_BYTES // (16 * n_x * n_x))
     for start in range(0, nf, per):  # one block for any sweep that fits in memory
@@ -491,7 +491,7 @@ def _quadratic(result, objective, G: np.ndarray, offsets) -> np.ndarray:
     v]``, a chain's ``[F_1, V_1, ..., F_n+1, V_n+1]`` (interface ``k`` from
     ``offsets[k]``)."""
 
-    if isinstance(objective, _Lines):
+    if isinstance(objective, DofLines):
         N = G.shape[1] // 2
         f, v = G[:, objective.dofs, :], G[:, N + objective.dofs, :]
         return np.einsum("fdm,d->fm", 0.5 * np.real(np.conj(f) * v), objective.signs)
@@ -514,7 +514,7 @@ def _quadratic_cross(result, objective, G: np.ndarray, offsets, cs: slice) -> np
         vf = np.einsum("fdk,fdi,d->fki", np.conj(v), f, signs)
         return 0.25 * (fv + vf)
 
-    if isinstance(objective, _Lines):
+    if isinstance(objective, DofLines):
         N = G.shape[1] // 2
         return cross(G[:, objective.dofs, cs], G[:, N + objective.dofs, cs], objective.signs)
     m = len(range(*cs.indices(G.shape[2])))
