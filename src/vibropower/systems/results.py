@@ -42,6 +42,20 @@ InputError
     ``k`` for this boundary case."""
 
 
+#: The sections of :meth:`Result.force` and :meth:`Result.velocity`.
+_INTERFACE_OR_DOF = """\
+Parameters
+----------
+k : int or str
+    Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
+
+Raises
+------
+InputError
+    If ``k`` is not an interface number, or the solve kept only the powers
+    (``keep="power"``)."""
+
+
 @dataclass(frozen=True)
 class SolveTerms:
     """What a chain's solver hands its audit besides the forces and velocities: a typed
@@ -400,6 +414,17 @@ class Result(AssemblyResult):
         # force S_k exerts, so the force on S_k is -F_(k+1)
         return (i, j, 1.0) if j < sub.n_in else (i + 1, j - sub.n_in, -1.0)
 
+    def _value(self, k, blocks: tuple, what: str, signed: bool) -> np.ndarray:
+        """Interface ``k``'s block, or one DOF's column of it (a force signed as applied
+        to the named substructure)."""
+        i, j, sign = self._dof(k) if _is_ref(k) else (self._interface(k), None, 1.0)
+        if self.kept == "power":
+            raise self._not_kept(what)
+        if j is None:
+            return blocks[i]
+        return sign * blocks[i][:, j] if signed else blocks[i][:, j]
+
+    @documented(_INTERFACE_OR_DOF)
     def force(self, k) -> np.ndarray:
         """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``; or at one DOF.
 
@@ -408,54 +433,17 @@ class Result(AssemblyResult):
         Given a DOF reference ``"name.dof"`` instead, the force applied *to* that
         substructure at that DOF, ``(nf,)``, as :meth:`vibropower.AssemblyResult.force`
         (at an output DOF of ``S_k``, ``-F_(k+1)`` there).
+"""
+        return self._value(k, self._forces, "forces", signed=True)
 
-        Parameters
-        ----------
-        k : int or str
-            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
-
-        Raises
-        ------
-        InputError
-            If ``k`` is not an interface number, or the solve kept only the powers
-            (``keep="power"``).
-        """
-        if _is_ref(k):
-            i, j, sign = self._dof(k)
-            if self.kept == "power":
-                raise self._not_kept("forces")
-            return sign * self._forces[i][:, j]
-        i = self._interface(k)
-        if self.kept == "power":
-            raise self._not_kept("forces")
-        return self._forces[i]
-
+    @documented(_INTERFACE_OR_DOF)
     def velocity(self, k) -> np.ndarray:
         """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``; or at one DOF.
 
         Complex peak amplitudes; the stored array, not a copy.  Given a DOF reference
         ``"name.dof"``, the velocity there, ``(nf,)``.
-
-        Parameters
-        ----------
-        k : int or str
-            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
-
-        Raises
-        ------
-        InputError
-            If ``k`` is not an interface number, or the solve kept only the powers
-            (``keep="power"``).
-        """
-        if _is_ref(k):
-            i, j, _ = self._dof(k)
-            if self.kept == "power":
-                raise self._not_kept("velocities")
-            return self._velocities[i][:, j]
-        i = self._interface(k)
-        if self.kept == "power":
-            raise self._not_kept("velocities")
-        return self._velocities[i]
+"""
+        return self._value(k, self._velocities, "velocities", signed=False)
 
     def power(self, k) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``.
