@@ -194,6 +194,23 @@ def test_a_chain_results_forces_are_spelt_interface_forces_and_the_old_spelling_
         res.check(), res.as_assembly_result(), res.to_dataframe("interfaces")
 
 
+@pytest.mark.parametrize("case", [1, 4])
+def test_the_assembly_audit_reads_a_chains_result_as_it_reads_its_dof_view(case):
+    """Code written over DOFs takes a chain's result as it is: the assembly audit of the
+    chain's result equals its audit of the plain `as_assembly_result()`, residual for
+    residual, and passes."""
+    from vibropower.audit.assembly_checks import check_assembly
+
+    rng = np.random.default_rng(50 + case)
+    chain = random_chain(rng, W, [2, 3, 2], ["mobility", "impedance"])
+    res = chain.solve(**boundary(rng, chain, case))
+    a, b = check_assembly(res, 1e-6, 1e-12), check_assembly(res.as_assembly_result(), 1e-6,
+                                                            1e-12)
+    assert a.ok and b.ok and a.messages == b.messages
+    np.testing.assert_array_equal(a.balance_residual, b.balance_residual)
+    np.testing.assert_array_equal(a.absorbed, b.absorbed)
+
+
 def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them():
     """Two springs named "k": the view names them "k" and "k#2", as `to_assembly` does,
     and each answers for itself (the second "k" does not shadow the first)."""

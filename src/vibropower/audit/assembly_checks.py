@@ -66,7 +66,7 @@ def _joint_members(system):
 
 def _joint_residuals(result, jm):
     """Per frequency, the worst velocity and force residual over the joints (numpy)."""
-    F, V = result.forces, result.velocities
+    F, V = result.dof_forces, result.dof_velocities
     firsts, sizes, order, starts, ext = jm
     owner = np.repeat(np.arange(firsts.size), sizes)
     vmax = np.max(np.abs(V), axis=1, initial=0.0)
@@ -129,7 +129,7 @@ def lost_digits(result, finite: np.ndarray) -> np.ndarray | None:
     idx = np.sort(idx[np.argsort(rc[idx], kind="stable")[:REFINE_MAX]])
     system = result.system.frequency_slice(idx)
     N = system.n_dofs
-    f, v = result.forces[idx], result.velocities[idx]
+    f, v = result.dof_forces[idx], result.dof_velocities[idx]
     f1, v1 = refine(system, f, v)
     p0 = 0.5 * np.real(np.conj(f) * v)
     with np.errstate(invalid="ignore"):
@@ -173,7 +173,7 @@ def _compiled_passes(result, jm):
         starts = np.append(starts, order.size)
     scales, through = np.empty((nf, n)), np.empty((nf, n))
     v_res, f_res = np.zeros(nf), np.zeros(nf)
-    F, V = np.ascontiguousarray(result.forces), np.ascontiguousarray(result.velocities)
+    F, V = np.ascontiguousarray(result.dof_forces), np.ascontiguousarray(result.dof_velocities)
     ext = np.ascontiguousarray(ext)
     idx = (offs, sizes, np.asarray(order, np.int64), np.asarray(starts, np.int64),
            np.asarray(firsts, np.int64))
@@ -211,7 +211,7 @@ def check_assembly(result, balance_tol: float, rcond_tol: float) -> CheckReport:
     nf, n = omega.size, len(system.parts)
     absorbed = np.zeros((nf, n))
     msgs: list[str] = []
-    F, V = result.forces, result.velocities
+    F, V = result.dof_forces, result.dof_velocities
     offsets = np.asarray(system.offsets, dtype=int)
     sizes = np.array([p.n_terminals for p in system.parts], dtype=int)
     jm = _joint_members(system)

@@ -57,7 +57,7 @@ def assembly_system(result, idx: np.ndarray) -> MonolithicSystem:
     MonolithicSystem
         ``A`` ``(nb, 2N, 2N)``, ``x = [f, v]`` ``(nb, 2N)``, one block per part.
     """
-    return monolithic(result.system, idx, result.forces[idx], result.velocities[idx])
+    return monolithic(result.system, idx, result.dof_forces[idx], result.dof_velocities[idx])
 
 
 def _sparse_adjoint(rows, cols, vals, g: np.ndarray) -> np.ndarray:
@@ -85,7 +85,7 @@ def _node_adjoint(result, idx: np.ndarray, g: np.ndarray) -> list[np.ndarray]:
     the unknowns by the transpose of their map."""
     system = result.system.frequency_slice(idx)
     N = system.n_dofs
-    ms, unknowns = node_monolithic(system, result.forces[idx], result.velocities[idx])
+    ms, unknowns = node_monolithic(system, result.dof_forces[idx], result.dof_velocities[idx])
     return dense_adjoint(ms, unknowns.pull(g[:, :N], g[:, N:]))
 
 
@@ -126,7 +126,7 @@ def _chain_adjoint(result, idx: np.ndarray, gF: np.ndarray, gV: np.ndarray):
     chain_gF = [np.zeros((nb, r), dtype=complex) for r in sizes]
     chain_gV = [np.zeros((nb, r), dtype=complex) for r in sizes]
     fields_ = []
-    F, V = result.forces[idx], result.velocities[idx]
+    F, V = result.dof_forces[idx], result.dof_velocities[idx]
     for k, (p, inputs, outputs) in enumerate(layout):
         off = system.offsets[p]
         ins = off + np.asarray(inputs, dtype=np.int64)
@@ -219,7 +219,7 @@ def assembly_sensitivities(result, objective, method: str = "auto"):
         else:
             rows, cols, vals = _coo(system, idx)
             lam = _sparse_adjoint(rows, cols, vals, g)
-            x = np.concatenate([result.forces[idx], result.velocities[idx]], axis=1)
+            x = np.concatenate([result.dof_forces[idx], result.dof_velocities[idx]], axis=1)
             kernels = [outer_kernel(lam[:, r], x[:, c] * s[None, :]) for _, r, c, s in blocks]
     sens = [Sensitivity(p, system.parts[p].name, system.parts[p].form, scale * K, idx)
             for (p, _, _, _), K in zip(blocks, kernels, strict=True)]

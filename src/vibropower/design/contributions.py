@@ -27,7 +27,7 @@ def _assembly_paths(result, name):
         raise InputError(f"an assembly's parts are named: give a part name, not {name!r}")
     sl = result.part_slice(name)
     sub = result.system.parts[result.system.part_index[name]]
-    p = 0.5 * (np.conj(result.forces[:, sl]) * result.velocities[:, sl]).real
+    p = 0.5 * (np.conj(result.dof_forces[:, sl]) * result.dof_velocities[:, sl]).real
     sides = ("in",) * sub.n_in + ("out",) * (sub.n_terminals - sub.n_in)
     return tuple(sub.dofs), sides, p
 

@@ -238,8 +238,8 @@ class MeanPower:
         w = self.weights(result.omega)
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
-            p = 0.5 * np.einsum("ij,ij->i", np.conj(result.forces[:, d]),
-                                result.velocities[:, d]).real
+            p = 0.5 * np.einsum("ij,ij->i", np.conj(result.dof_forces[:, d]),
+                                result.dof_velocities[:, d]).real
             return float(w @ p)
         total = 0.0
         power_only = getattr(result, "kept", "all") == "power"
@@ -311,11 +311,11 @@ class MeanPower:
         w = self.weights(result.omega)[idx]
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
-            aF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+            aF = np.zeros((idx.size, result.dof_forces.shape[1]), dtype=complex)
             aV = np.zeros_like(aF)
             c = (w / 4.0)[:, None]
-            aF[:, d] = c * result.velocities[idx][:, d]
-            aV[:, d] = c * result.forces[idx][:, d]
+            aF[:, d] = c * result.dof_velocities[idx][:, d]
+            aV[:, d] = c * result.dof_forces[idx][:, d]
             return aF, aV
         if getattr(result, "kept", "all") == "power":  # the adjoint's sources are F, V
             raise result._not_kept("forces and velocities (sensitivities need them)")

@@ -114,10 +114,10 @@ def _assembly_xarray(result, xr):
     values = {}
     if getattr(result, "kept", "all") != "power":  # keep="power": the powers only
         values = {
-            "force": (("frequency", "dof"), np.asarray(result.forces, dtype=complex),
+            "force": (("frequency", "dof"), np.asarray(result.dof_forces, dtype=complex),
                       {"units": "N",
                        "long_name": "force applied to the part at the DOF (peak, complex)"}),
-            "velocity": (("frequency", "dof"), np.asarray(result.velocities, dtype=complex),
+            "velocity": (("frequency", "dof"), np.asarray(result.dof_velocities, dtype=complex),
                          {"units": "m/s", "long_name": "velocity at the DOF (peak, complex)"}),
         }
     return xr.Dataset(
@@ -359,8 +359,8 @@ def _assembly_dataframe(result, what: str, pd, w: np.ndarray):
         dofs = np.array(result.dofs, dtype=object)
         index = pd.MultiIndex.from_arrays([np.repeat(w, dofs.size), np.tile(dofs, w.size)],
                                           names=["omega_rad_s", "dof"])
-        return pd.DataFrame({"force_N": np.asarray(result.forces, complex).ravel(),
-                             "velocity_m_s": np.asarray(result.velocities, complex).ravel(),
+        return pd.DataFrame({"force_N": np.asarray(result.dof_forces, complex).ravel(),
+                             "velocity_m_s": np.asarray(result.dof_velocities, complex).ravel(),
                              "power_W": result.dof_powers().ravel()}, index=index)
     raise InputError(f"to_dataframe: what must be 'power' or 'dofs' for an assembly, "
                      f"got {what!r}")

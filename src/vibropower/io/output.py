@@ -115,8 +115,8 @@ def require_finite(result) -> None:
         P = result.interface_powers() if _chain(result) else result.powers()
     if not _chain(result):  # an assembly: (nf, N) arrays over its DOFs
         refs = result.dofs
-        named = [(f"F at {refs[j]}", result.forces[:, j : j + 1]) for j in range(len(refs))]
-        named += [(f"V at {refs[j]}", result.velocities[:, j : j + 1])
+        named = [(f"F at {refs[j]}", result.dof_forces[:, j : j + 1]) for j in range(len(refs))]
+        named += [(f"V at {refs[j]}", result.dof_velocities[:, j : j + 1])
                   for j in range(len(refs))]
         named += [(f"power into {n!r}", P[:, k : k + 1]) for k, n in enumerate(result.names)]
     else:
@@ -386,8 +386,8 @@ def dofs_npz_writer(result) -> Writer:
     """
     arrays: dict[str, Any] = {
         "omega": np.asarray(result.omega, dtype=float),
-        "F": np.asarray(result.forces, dtype=complex),
-        "V": np.asarray(result.velocities, dtype=complex),
+        "F": np.asarray(result.dof_forces, dtype=complex),
+        "V": np.asarray(result.dof_velocities, dtype=complex),
         "dofs": np.array(result.dofs, dtype=str),
         "names": np.array(result.names, dtype=str),
         "method": np.array(result.method, dtype=str),

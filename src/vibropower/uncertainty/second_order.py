@@ -412,7 +412,7 @@ def _line_shift(result, objective) -> np.ndarray:
         idx = np.arange(start, min(nf, start + per))
         if assembly:  # the direct system in node unknowns, its rows the parts' own
             path = result.system.frequency_slice(idx)
-            ms, unknowns = node_monolithic(path, result.forces[idx], result.velocities[idx])
+            ms, unknowns = node_monolithic(path, result.dof_forces[idx], result.dof_velocities[idx])
         else:
             ms, path, unknowns = path_monolithic(result, idx)
         x = ms.x
