@@ -4,6 +4,7 @@ assembler)."""
 
 from __future__ import annotations
 
+import io
 import warnings
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from chains import boundary, random_chain, stiff_chain
 
 import vibropower as vp
+from vibropower import uncertainty as vu
 from vibropower.solvers.assembly_direct import solve_assembly_direct
 from vibropower.systems.system import dof_fields, path_system
 
@@ -224,6 +226,52 @@ def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them(
     np.testing.assert_allclose(mine.power_into("k"), res.power_into(1), rtol=1e-12)
     np.testing.assert_allclose(mine.power_into("k#2"), res.power_into(3), rtol=1e-12)
     np.testing.assert_allclose(mine.power_into("k"), theirs.power_into("k"), rtol=1e-9)
+    # and the chain's result answers to the names its own dofs use
+    assert res.dofs == mine.dofs
+    for name in ("k", "k#2", "m"):
+        np.testing.assert_array_equal(res.power_into(name), mine.power_into(name))
+        ref = f"{name}.in1"
+        np.testing.assert_array_equal(res.force(ref), mine.force(ref))
+        assert res.part_slice(name) == mine.part_slice(name)
+    np.testing.assert_allclose(vu.power_into_std(res, "k#2", tolerances={}),
+                               np.zeros(w.size))  # resolved, no spread without tolerances
+
+
+def test_a_dotted_chain_name_is_read_as_its_system_spells_it():
+    w = np.linspace(10.0, 1000.0, 4)
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="a.b"), vp.Spring(1e4, 0.1, ports=1,
+                                                                   name="k")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    assert res.dofs[0] == "a_b.in1" and res.names[0] == "a.b"
+    np.testing.assert_array_equal(res.power_into("a_b"), res.power_into("a.b"))
+    np.testing.assert_array_equal(res.velocity("a_b.in1"), res.velocity(1)[:, 0])
+
+
+def test_code_over_parts_takes_a_chains_result_keep_power_too():
+    """part_powers() is each part's net power on every result (a chain's powers() is its
+    deprecated interface powers): the parts' writers and plots give a chain's result what
+    they give its assembly's; a keep="power" chain result exports its interfaces."""
+    from vibropower.app.plotting import absorbing_parts
+    from vibropower.io.output import parts_power_csv_writer
+
+    w = np.linspace(10.0, 1000.0, 5)
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"), vp.Spring(1e4, 0.1, ports=2, name="k"),
+                      vp.Mass(1.0, ports=2, name="m2")], omega=w)
+    bc = {"force_in": 1.0, "force_out": 0.0}
+    res, asm = chain.solve(**bc), chain.to_assembly(**bc).solve()
+    np.testing.assert_allclose(res.part_powers(), asm.powers(), rtol=1e-9,
+                               atol=1e-15 * np.abs(asm.powers()).max())
+    assert absorbing_parts(res) == absorbing_parts(asm) == ["k"]
+    buf_a, buf_b = io.BytesIO(), io.BytesIO()
+    parts_power_csv_writer(res)(buf_a)
+    parts_power_csv_writer(asm)(buf_b)
+    assert buf_a.getvalue().splitlines()[0] == buf_b.getvalue().splitlines()[0]
+    low = chain.solve(**bc, keep="power")
+    np.testing.assert_allclose(low.part_powers(), res.part_powers(), rtol=1e-9,
+                               atol=1e-15 * np.abs(asm.powers()).max())
+    assert low.to_dataframe().shape == (w.size, 5)  # frequency_Hz and P1..P4
+    with pytest.raises(vp.InputError, match="keep='power'"):
+        low.source_powers()
 
 
 def test_dof_fields_reads_strided_interface_blocks_column_by_column():

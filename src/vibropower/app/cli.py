@@ -756,7 +756,7 @@ def _run_assembly(args, spec, result, out: Path, unit: str = "rad/s") -> int:
     w, u = (result.frequency_hz, "Hz") if unit == "hz" else (result.omega, "rad/s")
     p_in = result.input_power()
     i1 = int(np.argmax(p_in))
-    absorbed = result.powers()
+    absorbed = result.part_powers()
     top = int(np.argmax(np.max(absorbed, axis=0)))
     it = int(np.argmax(absorbed[:, top]))
     n = len(result.names)
@@ -1056,7 +1056,7 @@ def _band_writers(args, result, title: str, writers: dict, plt, labels=None,
     from ..studies.bands import band_power, bands_csv_writer, plot_bands
 
     # the chain's interface powers, or the power into each of the assembly's parts
-    P = result.interface_powers() if labels is None else result.powers()
+    P = result.interface_powers() if labels is None else result.part_powers()
     bp = band_power(result.omega, P, args.bands, how="mean")
     if bp.centres_hz.size == 0:
         raise InputError(f"--bands {args.bands}: the sweep covers no whole band")

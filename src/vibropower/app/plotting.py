@@ -316,7 +316,7 @@ def absorbing_parts(result, rel: float = 1e-9) -> list[str]:
         The floor, relative to the peak of :meth:`~vibropower.AssemblyResult.input_power`.
     """
     floor = rel * float(np.max(np.abs(result.input_power()), initial=0.0))
-    absorbed = result.powers()
+    absorbed = result.part_powers()
     return [n for j, n in enumerate(result.names) if np.any(absorbed[:, j] > floor)]
 
 

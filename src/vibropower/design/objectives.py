@@ -17,6 +17,7 @@ import numpy as np
 from ..core.conventions import P_REF
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
+from ..systems.system import unique_names
 
 __all__ = ["MeanPower", "band_weights", "Term", "resolve_target", "assembly_dofs"]
 
@@ -87,11 +88,16 @@ def band_weights(omega: np.ndarray, band: tuple[float, float] | None) -> np.ndar
 
 def _find(names: tuple[str, ...], name: str) -> int:
     hits = [i for i, n in enumerate(names) if n == name]
+    if len(hits) == 1:
+        return hits[0]
+    # the chain's system's names (a repeat's "k#2", "a_b" for "a.b"), as its result's
+    # dofs and as_assembly_result() name the parts
+    renamed = unique_names(names)
+    if name in renamed:
+        return renamed.index(name)
     if not hits:
         raise InputError(f"no substructure named {name!r}; the chain has {', '.join(names)}")
-    if len(hits) > 1:
-        raise InputError(f"{len(hits)} substructures are named {name!r}: refer to an interface")
-    return hits[0]
+    raise InputError(f"{len(hits)} substructures are named {name!r}: refer to an interface")
 
 
 def resolve_target(target, subs, net: bool = False) -> list[Term]:

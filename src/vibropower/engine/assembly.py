@@ -248,7 +248,7 @@ def solve_system_power(system, method: str, check: bool, backend: str,
             warnings.simplefilter("always")
             part = solve_system(system.frequency_slice(sl), method, check, backend)
         caught.extend(said)
-        dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.powers(), part.input_power()
+        dof_p[sl], part_p[sl], p_in[sl] = part.dof_powers(), part.part_powers(), part.input_power()
         if part.rcond is not None:
             rc[sl] = part.rcond
         methods.append(part.method)

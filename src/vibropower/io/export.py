@@ -90,8 +90,10 @@ def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
 
 def _is_assembly(result) -> bool:
     # duck-typed: io stands above systems, but naming the class here would add an import
-    return (hasattr(result, "system") and hasattr(result, "dof_powers")
-            and not getattr(result, "is_chain", False))  # a chain's result is one too
+    # is_chain first: a chain's result is an assembly result too, and its system may not
+    # be there to probe (keep="power", no substructures)
+    return (not getattr(result, "is_chain", False) and hasattr(result, "system")
+            and hasattr(result, "dof_powers"))
 
 
 def _dof_parts(result) -> np.ndarray:
@@ -125,7 +127,7 @@ def _assembly_xarray(result, xr):
             **values,
             "power": (("frequency", "dof"), result.dof_powers(), {"units": "W",
                       "long_name": "1/2 Re(conj(f) v), power into the part at the DOF"}),
-            "power_into": (("frequency", "part"), result.powers(), {"units": "W",
+            "power_into": (("frequency", "part"), result.part_powers(), {"units": "W",
                            "long_name": "net power into the part"}),
             "input_power": (("frequency",), result.input_power(), {"units": "W",
                             "long_name": "power delivered by all external sources"}),
@@ -352,7 +354,7 @@ def to_dataframe(result, what: str = "power"):
 def _assembly_dataframe(result, what: str, pd, w: np.ndarray):
     if what == "power":
         data = {"frequency_Hz": rad_to_hz(w), "input_power_W": result.input_power()}
-        data.update({f"{n}_W": p for n, p in zip(result.names, result.powers().T,
+        data.update({f"{n}_W": p for n, p in zip(result.names, result.part_powers().T,
                                                   strict=True)})
         return pd.DataFrame(data, index=pd.Index(w, name="omega_rad_s"))
     if what == "dofs":

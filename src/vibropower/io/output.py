@@ -112,7 +112,7 @@ def require_finite(result) -> None:
         A solved chain or assembly.
     """
     with np.errstate(all="ignore"):
-        P = result.interface_powers() if _chain(result) else result.powers()
+        P = result.interface_powers() if _chain(result) else result.part_powers()
     if not _chain(result):  # an assembly: (nf, N) arrays over its DOFs
         refs = result.dofs
         named = [(f"F at {refs[j]}", result.dof_forces[:, j : j + 1]) for j in range(len(refs))]
@@ -326,7 +326,7 @@ def parts_power_csv_writer(result, unit: str = "rad/s",
     require_finite(result)
     head, cols = _frequency_columns(result.omega, unit)
     columns = [*head, "input_power_W", *(f"{n}_W" for n in result.names)]
-    table = [*cols, result.input_power(), result.powers()]
+    table = [*cols, result.input_power(), result.part_powers()]
     if std is not None:
         columns, table = _with_std(columns, table, omega=result.omega, stds=[
             ("input_power_W", std("input")), *((f"{n}_W", std(n)) for n in result.names)])

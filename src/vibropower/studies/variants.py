@@ -194,7 +194,7 @@ def _assembly_task(models, omega, boundary, method, reduce):
     stacked = stack_systems(systems)
     res = solve_system(stacked, method, check=True, backend="auto")
     nf, b = omega.size, len(models)
-    table = np.concatenate([res.input_power()[:, None], res.powers()], axis=1)
+    table = np.concatenate([res.input_power()[:, None], res.part_powers()], axis=1)
     values = None
     if reduce is not None:
         values = []

@@ -220,11 +220,18 @@ class AssemblyResult(Uncertain, Exports):
         return power(self.dof_forces[:, sl], self.dof_velocities[:, sl]) if own is None else own
 
     def powers(self) -> np.ndarray:
+        """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order: the
+        same as :meth:`part_powers` (on a chain's result, deprecated: its interface
+        powers, :meth:`~vibropower.Result.interface_powers`)."""
+        return self.part_powers()
+
+    def part_powers(self) -> np.ndarray:
         """Net power into every part, W, ``(nf, n_parts)`` in :attr:`names` order.
 
         As :meth:`power_into`: from each part's own matrix where its form gives it
         accurately (:meth:`~vibropower.Substructure.absorbed_power`), else the sum of its
-        DOFs' powers (:meth:`power_through`)."""
+        DOFs' powers (:meth:`power_through`).  The one spelling on every result (a
+        chain's ``powers()`` is still its interface powers, deprecated)."""
         if self.power_values is not None:
             return self.power_values[1].copy()
         out = self.power_through()

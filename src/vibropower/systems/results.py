@@ -391,13 +391,18 @@ class Result(AssemblyResult):
             "powers only); solve with keep='all' (the default) for forces and velocities")
 
     def _by_name(self, name: str) -> int:
-        """0-based index of the one substructure named ``name``."""
+        """0-based index of the one substructure named ``name``, or of the part its
+        :attr:`system` names so (a repeat's ``"k#2"``, ``"a_b"`` for ``"a.b"``; a
+        repeated ``"k"`` is the first, as in :attr:`dofs`)."""
         hits = [i for i, n in enumerate(self.names) if n == name]
-        if len(hits) != 1:
-            raise InputError(
-                f"{'no' if not hits else 'more than one'} substructure named {name!r} in "
-                f"this chain ({', '.join(map(str, self.names[:20]))})")
-        return hits[0]
+        if len(hits) == 1:
+            return hits[0]
+        renamed = part_names(self.substructures) if self.substructures else []
+        if name in renamed:
+            return renamed.index(name)
+        shown = renamed or list(map(str, self.names))
+        raise InputError(f"no substructure named {name!r} in this chain "
+                         f"({', '.join(shown[:20])})")
 
     def _dof(self, ref) -> tuple[int, int, float]:
         """A DOF reference ``"name.dof"`` as ``(interface index, column, sign)``: the force
@@ -482,6 +487,18 @@ class Result(AssemblyResult):
             "res.interface_powers() (or res.power_into(name) for the power into a part, "
             "as on an assembly result)", DeprecationWarning, stacklevel=2)
         return self.interface_powers()
+
+    def part_powers(self) -> np.ndarray:
+        """Net power into every substructure, W, ``(nf, n)``: column ``k-1`` is
+        :meth:`dissipated` ``(k)`` (also of a ``keep="power"`` result), as
+        :meth:`AssemblyResult.part_powers <vibropower.AssemblyResult.part_powers>`."""
+        if not self.n:
+            return np.zeros((np.size(self.omega), 0))
+        return np.column_stack([self.dissipated(k) for k in range(1, self.n + 1)])
+
+    def _need_values(self, what: str) -> None:
+        if self.kept == "power":
+            raise self._not_kept(what)
 
     def interface_powers(self) -> np.ndarray:
         """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``.

@@ -201,10 +201,21 @@ def part_names(subs) -> list[str]:
     subs : sequence of Substructure
         The chain's substructures, in order.
     """
+    return unique_names([sub.name for sub in subs])
+
+
+def unique_names(given) -> list[str]:
+    """:func:`part_names` of the names alone.
+
+    Parameters
+    ----------
+    given : sequence of str
+        The substructures' names, in order.
+    """
     names: list[str] = []
     seen: dict[str, int] = {}
-    for sub in subs:
-        base = sub.name.replace(".", "_").strip() or "part"
+    for name in given:
+        base = name.replace(".", "_").strip() or "part"
         seen[base] = seen.get(base, 0) + 1
         names.append(base if seen[base] == 1 else f"{base}#{seen[base]}")
     return names
