@@ -1,0 +1,316 @@
+"""The default chain call of the must-show cases, two (or more) source trees alternated.
+
+Run ``python benchmarks/bench_default_call.py --tree old=/path/to/old --tree new=.``.
+Two revisions of vibropower cannot be imported in one process, so each round starts one
+fresh process per tree (A B A B ..., the order reversed every other round), each under
+``flock`` on ``--lock`` (default ``/tmp/vp-heavy.lock``) so that no other locked timing
+overlaps it.  Each process times, per case, the default call (``chain.solve(**bc)``:
+``check=True``, ``backend="auto"``, the Result and its audit included) against the LAPACK
+floor of ``bench_solvers.py`` (n batched ``np.linalg.solve`` plus n batched matmuls on
+(nf, r, r)), interleaved, every timed call primed by an untimed one of its own (the
+kernels load from numba's cache; compile time is not timed), and reports the fastest of
+its ``--reps``.  The table gives, per tree and case, the min and median over the rounds
+of the default call's time and of its ratio to the floor of the same process, with the
+spread (max / min - 1) of the ratios and of the floor itself; the last column is each
+tree's median ratio over the first tree's.
+
+The cases (``bench_solvers.py --must-show``'s and its LM-FBS row's chain) are built here
+from the public API of both revisions (``Substructure.from_mobility``, ``Chain``), with
+the random numbers of ``_common.random_mobility_chain``, so every tree solves the same
+chain.  BLAS runs on ``--threads`` threads (``OPENBLAS_NUM_THREADS`` and friends, set
+before numpy is imported); the kernel on its default workers unless ``--workers``.
+
+``--pieces`` adds per case the time of the solve's parts where the tree has them (not
+comparable across a redesign): ``check=False``; see also ``--profile``, which prints a
+cProfile of the default call of one case in one process per tree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+#: (n, r, nf, pool): bench_solvers.py --must-show's floor cases and its LM-FBS chain
+CASES = {
+    "60/4/1000": (60, 4, 1000, None),
+    "60/6/1000": (60, 6, 1000, None),
+    "60/4/3000": (60, 4, 3000, None),
+    "60/6/3000": (60, 6, 3000, None),
+    "20/12/1000": (20, 12, 1000, None),
+    "20/50/1000": (20, 50, 1000, 2),
+    "20/4/2000": (20, 4, 2000, None),
+}
+
+
+# -- the child: one tree, one process -----------------------------------------------
+def _spd(rng, n, scale):
+    import numpy as np
+
+    a = rng.normal(size=(n, n))
+    return scale * (a @ a.T / n + 0.5 * np.eye(n))
+
+
+def _chain(n, r, nf, pool, seed):
+    """``_common.random_mobility_chain`` (tests/chains.py's ``passive_impedance`` and
+    ``boundary``, case 1), written out so that it runs on any revision."""
+    import numpy as np
+
+    import vibropower as vp
+
+    rng = np.random.default_rng(seed)
+    omega = np.linspace(10.0, 1000.0, nf)
+    distinct = n if pool is None else min(pool, n)
+    subs = []
+    for k in range(distinct):
+        M, C, K = _spd(rng, 2 * r, 1.0), _spd(rng, 2 * r, 20.0), _spd(rng, 2 * r, 1e4)
+        w = omega[:, None, None]
+        Z = 1j * w * M + C + K / (1j * w)
+        Y = np.linalg.solve(Z, np.broadcast_to(np.eye(2 * r), Z.shape))
+        subs.append(vp.Substructure.from_mobility(omega, Y, r, name=f"S{k + 1}"))
+    chain = vp.Chain([subs[k % distinct] for k in range(n)])
+    rs = chain.interface_sizes
+    c = lambda m: rng.normal(size=m) + 1j * rng.normal(size=m)  # noqa: E731
+    return chain, {"force_in": c(rs[0]), "velocity_out": 1e-3 * c(rs[-1])}
+
+
+def _floor(n, r, nf):
+    import numpy as np
+
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(nf, r, r)) + 1j * rng.normal(size=(nf, r, r)) + 4 * np.eye(r)
+    B = rng.normal(size=(nf, r, r)) + 1j * rng.normal(size=(nf, r, r))
+
+    def run():
+        X = B
+        for _ in range(n):
+            X = np.linalg.solve(A, B)
+            X = np.matmul(A, X)
+        return X
+
+    return run
+
+
+def _audit_passes_up_front() -> None:
+    """As ``_common.build_audit_passes`` on either side of the redesign: the compiled
+    audit from the first solve (both load it from numba's cache anyway)."""
+    from vibropower.solvers import OPTIONS
+
+    if "cost_model" in list(OPTIONS):
+        OPTIONS["cost_model"].audit_price = 0.0
+        return
+    try:
+        from vibropower.solvers import _numba_audit
+
+        _numba_audit.BUILD_WORK = 0.0
+    except ImportError:
+        pass
+
+
+def _load_kernel() -> None:
+    """The audit passes up front and the kernel loaded by one solve, as ``--must-show``
+    does: no timed call runs on numpy while the cost model's rent adds up."""
+    _audit_passes_up_front()
+    warm, wbc = _chain(60, 6, 1000, None, 6)
+    try:
+        warm.solve(**wbc, backend="numba")
+    except Exception:  # noqa: BLE001 - no numba here: every tree on numpy alike
+        warm.solve(**wbc)
+
+
+def _time(funcs: dict, reps: int) -> dict:
+    times: dict = {k: [] for k in funcs}
+    for f in funcs.values():
+        f()
+    for _ in range(reps):
+        for k, f in funcs.items():
+            f()  # prime: the timed call follows one of its own
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return times
+
+
+def _one_case(name: str, reps: int, kw: dict, pieces: bool) -> dict:
+    """Fastest default call (and floor, and ``check=False`` with ``pieces``) of one case."""
+    import numpy as np
+
+    n, r, nf, pool = CASES[name]
+    chain, bc = _chain(n, r, nf, pool, r)
+    funcs = {"default": lambda: chain.solve(**bc, **kw), "floor": _floor(n, r, nf)}
+    if pieces:
+        funcs["unchecked"] = lambda: chain.solve(**bc, check=False, **kw)
+    t = _time(funcs, reps if r < 50 else max(2, reps // 2))
+    res = chain.solve(**bc, **kw)
+    got: dict = {k: min(v) for k, v in t.items()}
+    got["backend"] = getattr(res, "backend", "?")
+    got["P1"] = float(np.sum(res.power(1)))
+    return got
+
+
+def child(cases: list[str], reps: int, workers: int | None, pieces: bool) -> None:
+    import vibropower as vp
+
+    _load_kernel()
+    out: dict = {"load": os.getloadavg()[0], "version": getattr(vp, "__version__", "?"),
+                 "cases": {}}
+    kw = {} if workers is None else {"workers": workers}
+    for name in cases:
+        out["cases"][name] = _one_case(name, reps, kw, pieces)
+    out["load_end"] = os.getloadavg()[0]
+    print(json.dumps(out))
+
+
+def profile_child(case: str, calls: int, workers: int | None) -> None:
+    import cProfile
+    import pstats
+
+    _load_kernel()
+    n, r, nf, pool = CASES[case]
+    chain, bc = _chain(n, r, nf, pool, r)
+    kw = {} if workers is None else {"workers": workers}
+    for _ in range(3):
+        chain.solve(**bc, **kw)
+    pr = cProfile.Profile()
+    pr.enable()
+    for _ in range(calls):
+        chain.solve(**bc, **kw)
+    pr.disable()
+    st = pstats.Stats(pr)
+    st.sort_stats("cumulative").print_stats(45)
+    st.sort_stats("tottime").print_stats(25)
+
+
+# -- the parent: alternate processes, gather, tabulate ------------------------------
+def _run(tree: Path, args, extra: list[str]) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree / "src")
+    for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[v] = str(args.threads)
+    cmd = [sys.executable, str(Path(__file__).resolve()), *extra]
+    if args.workers is not None:
+        cmd += ["--workers", str(args.workers)]
+    if args.lock:
+        cmd = ["flock", args.lock, *cmd]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, check=False,
+                          cwd=str(tree))
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return f"{x:.{digits}g}"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tree", action="append", default=[], metavar="LABEL=PATH",
+                    help="a source tree (its src/ is put on PYTHONPATH); give two or more")
+    ap.add_argument("--rounds", type=int, default=6, help="processes per tree (default 6)")
+    ap.add_argument("--reps", type=int, default=5, help="timed calls per process and case")
+    ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="the kernel's workers (default: the default call's)")
+    ap.add_argument("--lock", default="/tmp/vp-heavy.lock",
+                    help="flock file held by each process ('' for none)")
+    ap.add_argument("--pieces", action="store_true", help="time check=False beside it")
+    ap.add_argument("--profile", metavar="CASE", choices=list(CASES),
+                    help="cProfile the default call of CASE in each tree instead")
+    ap.add_argument("--calls", type=int, default=20, help="profiled calls (--profile)")
+    ap.add_argument("--json", metavar="FILE", help="also write every process's timings")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--profile-child", metavar="CASE", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        child(args.cases, args.reps, args.workers, args.pieces)
+        return
+    if args.profile_child:
+        profile_child(args.profile_child, args.calls, args.workers)
+        return
+    trees = []
+    for spec in args.tree:
+        label, _, path = spec.partition("=")
+        if not path:
+            ap.error(f"--tree wants LABEL=PATH, got {spec!r}")
+        trees.append((label, Path(path).resolve()))
+    if len(trees) < 1:
+        ap.error("give at least one --tree")
+    if args.profile:
+        for label, tree in trees:
+            p = _run(tree, args, ["--profile-child", args.profile, "--calls",
+                                  str(args.calls)])
+            print(f"## {label} ({tree}), case {args.profile}\n")
+            print(p.stdout[-20000:] or p.stderr[-4000:])
+        return
+    runs: dict = {label: [] for label, _ in trees}
+    extra = ["--child", "--reps", str(args.reps), "--cases", *args.cases]
+    if args.pieces:
+        extra.append("--pieces")
+    for k in range(args.rounds):
+        order = trees if k % 2 == 0 else trees[::-1]
+        for label, tree in order:
+            p = _run(tree, args, extra)
+            if p.returncode != 0:
+                sys.exit(f"{label}: the child failed:\n{p.stderr[-4000:]}")
+            got = json.loads(p.stdout.strip().splitlines()[-1])
+            runs[label].append(got)
+            print(f"round {k + 1} {label}: load {got['load']:.2f}-{got['load_end']:.2f}  "
+                  + "  ".join(f"{c} {v['default'] / v['floor']:.3f}"
+                              for c, v in got["cases"].items()),
+                  file=sys.stderr, flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(runs, indent=1))
+    print(table(runs, args))
+
+
+def table(runs: dict, args) -> str:
+    labels = list(runs)
+    loads = [x for lab in labels for r in runs[lab] for x in (r["load"], r["load_end"])]
+    head = (f"default call / floor, {args.rounds} rounds x {len(labels)} trees (fresh "
+            f"process each, alternated), best of {args.reps} primed calls per process; "
+            f"BLAS threads {args.threads}, workers "
+            f"{'default' if args.workers is None else args.workers}; load "
+            f"{min(loads):.2f}-{max(loads):.2f}\n")
+    rows = ["| case | tree | backend | default ms min / med | ratio min / med | ratio "
+            "spread | floor ms min (spread) | med ratio / " + labels[0] + " |",
+            "|---|---|---|---|---|---|---|---|"]
+    for case in args.cases:
+        base = None
+        for lab in labels:
+            d = [r["cases"][case]["default"] for r in runs[lab]]
+            f = [r["cases"][case]["floor"] for r in runs[lab]]
+            q = [r["cases"][case]["default"] / r["cases"][case]["floor"] for r in runs[lab]]
+            med = statistics.median(q)
+            base = med if base is None else base
+            back = ",".join(sorted({r["cases"][case]["backend"] for r in runs[lab]}))
+            rows.append(
+                f"| {case} | {lab} | {back} | {1e3 * min(d):.4g} / "
+                f"{1e3 * statistics.median(d):.4g} | {min(q):.3f} / {med:.3f} | "
+                f"{100 * (max(q) / min(q) - 1):.0f} % | {1e3 * min(f):.4g} "
+                f"({100 * (max(f) / min(f) - 1):.0f} %) | {med / base:.3f} |")
+    if args.pieces:
+        rows.append("")
+        rows.append("| case | tree | check=False ms min / med | default - check=False ms |")
+        rows.append("|---|---|---|---|")
+        for case in args.cases:
+            for lab in labels:
+                u = [r["cases"][case]["unchecked"] for r in runs[lab]]
+                d = [r["cases"][case]["default"] for r in runs[lab]]
+                rows.append(f"| {case} | {lab} | {1e3 * min(u):.4g} / "
+                            f"{1e3 * statistics.median(u):.4g} | "
+                            f"{1e3 * (min(d) - min(u)):.3g} |")
+    p1 = {lab: [r["cases"][c]["P1"] for r in runs[lab] for c in args.cases] for lab in labels}
+    ref = p1[labels[0]][: len(args.cases)]
+    worst = max(abs(a - b) / max(abs(b), 1e-300) for lab in labels
+                for a, b in zip(p1[lab][: len(args.cases)], ref, strict=True))
+    rows.append(f"\nsum of P_1 over the sweep, largest relative difference between trees: "
+                f"{worst:.2g}")
+    return head + "\n" + "\n".join(rows)
+
+
+if __name__ == "__main__":
+    main()
