@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -123,17 +124,21 @@ def _load_kernel() -> None:
         warm.solve(**wbc)
 
 
-def _time(funcs: dict, reps: int) -> dict:
-    times: dict = {k: [] for k in funcs}
+def _time(funcs: dict, reps: int) -> tuple[dict, dict]:
+    """Wall and CPU seconds (all threads of the process) of each primed call."""
+    wall: dict = {k: [] for k in funcs}
+    cpu: dict = {k: [] for k in funcs}
     for f in funcs.values():
         f()
     for _ in range(reps):
         for k, f in funcs.items():
             f()  # prime: the timed call follows one of its own
+            c0 = time.process_time()
             t0 = time.perf_counter()
             f()
-            times[k].append(time.perf_counter() - t0)
-    return times
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    return wall, cpu
 
 
 def _one_case(name: str, reps: int, kw: dict, pieces: bool) -> dict:
@@ -145,15 +150,43 @@ def _one_case(name: str, reps: int, kw: dict, pieces: bool) -> dict:
     funcs = {"default": lambda: chain.solve(**bc, **kw), "floor": _floor(n, r, nf)}
     if pieces:
         funcs["unchecked"] = lambda: chain.solve(**bc, check=False, **kw)
-    t = _time(funcs, reps if r < 50 else max(2, reps // 2))
+    t, c = _time(funcs, reps if r < 50 else max(2, reps // 2))
     res = chain.solve(**bc, **kw)
     got: dict = {k: min(v) for k, v in t.items()}
+    got.update({f"cpu_{k}": min(v) for k, v in c.items()})
     got["backend"] = getattr(res, "backend", "?")
     got["P1"] = float(np.sum(res.power(1)))
     return got
 
 
-def child(cases: list[str], reps: int, workers: int | None, pieces: bool) -> None:
+def _lmfbs_row(kw: dict) -> dict:
+    """``bench_solvers.py --must-show``'s LM-FBS row as it times it: the default call and
+    the tree's own LM-FBS baseline (``benchmarks/_common.lmfbs``, the current directory's)
+    interleaved, three rounds, unprimed (each default call follows an LM-FBS call)."""
+    sys.path.insert(0, str(Path.cwd() / "benchmarks"))
+    from _common import lmfbs
+
+    chain, bc = _chain(20, 4, 2000, None, 4)
+    run_lm, _ = lmfbs(chain, bc)
+    funcs = {"default": lambda: chain.solve(**bc, **kw), "lmfbs": run_lm}
+    wall: dict = {k: [] for k in funcs}
+    cpu: dict = {k: [] for k in funcs}
+    for f in funcs.values():
+        f()
+    for _ in range(3):
+        for k, f in funcs.items():
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            f()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    got = {k: min(v) for k, v in wall.items()}
+    got.update({f"cpu_{k}": min(v) for k, v in cpu.items()})
+    return got
+
+
+def child(cases: list[str], reps: int, workers: int | None, pieces: bool,
+          lmfbs_row: bool = False) -> None:
     import vibropower as vp
 
     _load_kernel()
@@ -162,6 +195,8 @@ def child(cases: list[str], reps: int, workers: int | None, pieces: bool) -> Non
     kw = {} if workers is None else {"workers": workers}
     for name in cases:
         out["cases"][name] = _one_case(name, reps, kw, pieces)
+    if lmfbs_row:
+        out["lmfbs"] = _lmfbs_row(kw)
     out["load_end"] = os.getloadavg()[0]
     print(json.dumps(out))
 
@@ -222,11 +257,18 @@ def main(argv=None) -> None:
                     help="cProfile the default call of CASE in each tree instead")
     ap.add_argument("--calls", type=int, default=20, help="profiled calls (--profile)")
     ap.add_argument("--json", metavar="FILE", help="also write every process's timings")
+    ap.add_argument("--lmfbs", action="store_true",
+                    help="also time --must-show's LM-FBS row as it does (~20 s more per "
+                         "process)")
+    ap.add_argument("--from-json", metavar="FILE", help="print the table of a --json file")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--profile-child", metavar="CASE", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        child(args.cases, args.reps, args.workers, args.pieces)
+        child(args.cases, args.reps, args.workers, args.pieces, args.lmfbs)
+        return
+    if args.from_json:
+        retable(args.from_json, args)
         return
     if args.profile_child:
         profile_child(args.profile_child, args.calls, args.workers)
@@ -250,6 +292,8 @@ def main(argv=None) -> None:
     extra = ["--child", "--reps", str(args.reps), "--cases", *args.cases]
     if args.pieces:
         extra.append("--pieces")
+    if args.lmfbs:
+        extra.append("--lmfbs")
     for k in range(args.rounds):
         order = trees if k % 2 == 0 else trees[::-1]
         for label, tree in order:
@@ -260,6 +304,8 @@ def main(argv=None) -> None:
             runs[label].append(got)
             print(f"round {k + 1} {label}: load {got['load']:.2f}-{got['load_end']:.2f}  "
                   + "  ".join(f"{c} {v['default'] / v['floor']:.3f}"
+                              + (f" (cpu {v['cpu_default'] / v['cpu_floor']:.3f})"
+                                 if "cpu_default" in v else "")
                               for c, v in got["cases"].items()),
                   file=sys.stderr, flush=True)
     if args.json:
@@ -267,31 +313,69 @@ def main(argv=None) -> None:
     print(table(runs, args))
 
 
+def retable(path: str, args) -> None:
+    """Print the table of a ``--json`` file (``--from-json``)."""
+    runs = json.loads(Path(path).read_text())
+    first = next(iter(runs.values()))[0]["cases"]
+    args.cases = [c for c in args.cases if c in first]
+    print(table(runs, args))
+
+
+def _ratios(runs: list, case: str, key: str = "") -> list[float]:
+    """Per process: its fastest default call over its fastest floor (wall, or ``cpu_``)."""
+    return [r["cases"][case][f"{key}default"] / r["cases"][case][f"{key}floor"]
+            for r in runs if f"{key}default" in r["cases"][case]]
+
+
 def table(runs: dict, args) -> str:
+    """The markdown table of every tree's processes, case by case."""
     labels = list(runs)
     loads = [x for lab in labels for r in runs[lab] for x in (r["load"], r["load_end"])]
-    head = (f"default call / floor, {args.rounds} rounds x {len(labels)} trees (fresh "
-            f"process each, alternated), best of {args.reps} primed calls per process; "
-            f"BLAS threads {args.threads}, workers "
+    head = (f"default call / floor, {len(runs[labels[0]])} rounds x {len(labels)} trees "
+            f"(fresh process each, alternated), best of {args.reps} primed calls per "
+            f"process; BLAS threads {args.threads}, workers "
             f"{'default' if args.workers is None else args.workers}; load "
-            f"{min(loads):.2f}-{max(loads):.2f}\n")
-    rows = ["| case | tree | backend | default ms min / med | ratio min / med | ratio "
-            "spread | floor ms min (spread) | med ratio / " + labels[0] + " |",
-            "|---|---|---|---|---|---|---|---|"]
+            f"{min(loads):.2f}-{max(loads):.2f}.  Wall: the ratio of each process's "
+            "fastest wall times; CPU: of its CPU times (all threads), which load from "
+            "other processes disturbs less; fastest / fastest: the best default call over "
+            "the best floor of all the tree's processes.\n")
+    rows = ["| case | tree | backend | default ms min / med | wall ratio min / med "
+            "(spread) | CPU ratio min / med (spread) | floor ms min (spread) | fastest "
+            "default / fastest floor | med wall, "
+            f"CPU ratio / {labels[0]}'s |", "|---|---|---|---|---|---|---|---|---|"]
     for case in args.cases:
-        base = None
+        base: dict = {}
         for lab in labels:
             d = [r["cases"][case]["default"] for r in runs[lab]]
             f = [r["cases"][case]["floor"] for r in runs[lab]]
-            q = [r["cases"][case]["default"] / r["cases"][case]["floor"] for r in runs[lab]]
-            med = statistics.median(q)
-            base = med if base is None else base
+            cells = []
+            for key in ("", "cpu_"):
+                q = _ratios(runs[lab], case, key)
+                if not q:
+                    cells.append(("-", None))
+                    continue
+                med = statistics.median(q)
+                base.setdefault(key, med)
+                cells.append((f"{min(q):.3f} / {med:.3f} ({100 * (max(q) / min(q) - 1):.0f} %)",
+                              med / base[key]))
             back = ",".join(sorted({r["cases"][case]["backend"] for r in runs[lab]}))
+            rel = ", ".join("-" if x is None else f"{x:.3f}" for _, x in cells)
             rows.append(
                 f"| {case} | {lab} | {back} | {1e3 * min(d):.4g} / "
-                f"{1e3 * statistics.median(d):.4g} | {min(q):.3f} / {med:.3f} | "
-                f"{100 * (max(q) / min(q) - 1):.0f} % | {1e3 * min(f):.4g} "
-                f"({100 * (max(f) / min(f) - 1):.0f} %) | {med / base:.3f} |")
+                f"{1e3 * statistics.median(d):.4g} | {cells[0][0]} | {cells[1][0]} | "
+                f"{1e3 * min(f):.4g} ({100 * (max(f) / min(f) - 1):.0f} %) | "
+                f"{min(d) / min(f):.3f} | {rel} |")
+    if args.cases and len(labels) > 1:
+        rows.append("")
+        for lab in labels[1:]:
+            pooled = []
+            for key in ("", "cpu_"):
+                logs = [math.log(statistics.median(_ratios(runs[lab], c, key))
+                                 / statistics.median(_ratios(runs[labels[0]], c, key)))
+                        for c in args.cases if _ratios(runs[lab], c, key)]
+                pooled.append(f"{math.exp(sum(logs) / len(logs)):.3f}" if logs else "-")
+            rows.append(f"{lab} / {labels[0]}, geometric mean over the {len(args.cases)} "
+                        f"cases of the median ratio: wall {pooled[0]}, CPU {pooled[1]}")
     if args.pieces:
         rows.append("")
         rows.append("| case | tree | check=False ms min / med | default - check=False ms |")
@@ -303,12 +387,27 @@ def table(runs: dict, args) -> str:
                 rows.append(f"| {case} | {lab} | {1e3 * min(u):.4g} / "
                             f"{1e3 * statistics.median(u):.4g} | "
                             f"{1e3 * (min(d) - min(u)):.3g} |")
-    p1 = {lab: [r["cases"][c]["P1"] for r in runs[lab] for c in args.cases] for lab in labels}
-    ref = p1[labels[0]][: len(args.cases)]
-    worst = max(abs(a - b) / max(abs(b), 1e-300) for lab in labels
-                for a, b in zip(p1[lab][: len(args.cases)], ref, strict=True))
-    rows.append(f"\nsum of P_1 over the sweep, largest relative difference between trees: "
-                f"{worst:.2g}")
+    if "lmfbs" in runs[labels[0]][0]:
+        rows += ["", "--must-show's LM-FBS row (n = 20, r = 4, nf = 2000), timed as there: "
+                 "unprimed, each default call after an LM-FBS call, best of 3", "",
+                 "| tree | default ms min / med | lmfbs / default min / med (spread) | "
+                 "CPU lmfbs / default min / med |", "|---|---|---|---|"]
+        for lab in labels:
+            d = [r["lmfbs"]["default"] for r in runs[lab]]
+            q = [r["lmfbs"]["lmfbs"] / r["lmfbs"]["default"] for r in runs[lab]]
+            c = [r["lmfbs"]["cpu_lmfbs"] / r["lmfbs"]["cpu_default"] for r in runs[lab]]
+            rows.append(f"| {lab} | {1e3 * min(d):.4g} / {1e3 * statistics.median(d):.4g} | "
+                        f"{min(q):.1f} / {statistics.median(q):.1f} "
+                        f"({100 * (max(q) / min(q) - 1):.0f} %) | {min(c):.1f} / "
+                        f"{statistics.median(c):.1f} |")
+    worst = 0.0
+    for case in args.cases:
+        ref = runs[labels[0]][0]["cases"][case]["P1"]
+        for lab in labels:
+            for r in runs[lab]:
+                worst = max(worst, abs(r["cases"][case]["P1"] - ref) / max(abs(ref), 1e-300))
+    rows.append(f"\nsum of P_1 over the sweep, largest relative difference between trees "
+                f"and processes: {worst:.2g}")
     return head + "\n" + "\n".join(rows)
 
 
