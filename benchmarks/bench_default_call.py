@@ -201,6 +201,82 @@ def child(cases: list[str], reps: int, workers: int | None, pieces: bool,
     print(json.dumps(out))
 
 
+def _wrap(acc: dict, name: str, f):
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            acc[name] = acc.get(name, 0.0) + time.perf_counter() - t0
+    return timed
+
+
+#: The pieces of a default call, per layout: (label, module, attribute); the layout
+#: before the redesign (dc27d3c) and after it.  A piece missing from a tree is skipped.
+PIECES = {
+    "after": [("boundary values", "vibropower.systems.chain:Chain", "boundary_values"),
+              ("solve_emm", "vibropower.engine.chain", "solve_emm"),
+              ("  kernel (emm_numba)", "vibropower.solvers._numba", "emm_numba"),
+              ("SolveTerms.take", "vibropower.systems.results:SolveTerms", "take"),
+              ("Result()", "vibropower.systems.results:Result", "__init__"),
+              ("Result.check", "vibropower.systems.results:Result", "check"),
+              ("  compiled audit", "vibropower.audit.checks", "_compiled_audit")],
+    "before": [("boundary values", "vibropower.chain:Chain", "boundary_values"),
+               ("solve_emm", "vibropower.solvers", "solve_emm"),
+               ("  kernel (emm_numba)", "vibropower.solvers._numba", "emm_numba"),
+               ("Result()", "vibropower.results:Result", "__init__"),
+               ("Result.check", "vibropower.results:Result", "check"),
+               ("  compiled audit", "vibropower.checks", "_compiled_audit")],
+}
+
+
+def split_child(cases: list[str], calls: int, workers: int | None) -> None:
+    """Per case: the default call's total and its pieces (wrapped module functions),
+    medians over the five fastest of ``calls`` primed calls; JSON on stdout."""
+    import importlib
+    import importlib.util
+
+    _load_kernel()
+    acc: dict = {}
+    layout = "after" if importlib.util.find_spec("vibropower.engine") else "before"
+    for label, where, attr in PIECES[layout]:
+        mod_name, _, cls = where.partition(":")
+        owner = importlib.import_module(mod_name)
+        owner = getattr(owner, cls) if cls else owner
+        f = owner.__dict__[attr]
+        if isinstance(f, (staticmethod, classmethod)):
+            setattr(owner, attr, type(f)(_wrap(acc, label, f.__func__)))
+        else:
+            setattr(owner, attr, _wrap(acc, label, f))
+    kw = {} if workers is None else {"workers": workers}
+    out: dict = {"load": os.getloadavg()[0], "cases": {}}
+    for case in cases:
+        n, r, nf, pool = CASES[case]
+        chain, bc = _chain(n, r, nf, pool, r)
+        for _ in range(3):
+            chain.solve(**bc, **kw)
+        rows = []
+        for _ in range(calls):
+            chain.solve(**bc, **kw)  # prime
+            acc.clear()
+            t0 = time.perf_counter()
+            chain.solve(**bc, **kw)
+            rows.append((time.perf_counter() - t0, dict(acc)))
+        best = sorted(rows, key=lambda x: x[0])[:5]
+        got = {"total": statistics.median([t for t, _ in best])}
+        for label, _, _ in PIECES[layout]:
+            if label in best[0][1]:
+                got[label] = statistics.median([d.get(label, 0.0) for _, d in best])
+        top = [k for k in got if k != "total" and not k.startswith(" ")
+               and k != "SolveTerms.take"]  # take runs inside Result's construction path
+        got["rest"] = statistics.median(
+            [t - sum(d.get(k, 0.0) for k in top) for t, d in best])
+        out["cases"][case] = got
+        del chain, bc
+    out["load_end"] = os.getloadavg()[0]
+    print(json.dumps(out))
+
+
 def profile_child(case: str, calls: int, workers: int | None) -> None:
     import cProfile
     import pstats
@@ -260,6 +336,11 @@ def main(argv=None) -> None:
     ap.add_argument("--lmfbs", action="store_true",
                     help="also time --must-show's LM-FBS row as it does (~20 s more per "
                          "process)")
+    ap.add_argument("--split", action="store_true",
+                    help="time the default call's pieces instead (boundary values, "
+                         "solve, kernel, Result, audit; medians of the 5 fastest of "
+                         "--calls calls), one process per tree and round")
+    ap.add_argument("--split-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--from-json", metavar="FILE", help="print the table of a --json file")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--profile-child", metavar="CASE", help=argparse.SUPPRESS)
@@ -269,6 +350,9 @@ def main(argv=None) -> None:
         return
     if args.from_json:
         retable(args.from_json, args)
+        return
+    if args.split_child:
+        split_child(args.cases, args.calls, args.workers)
         return
     if args.profile_child:
         profile_child(args.profile_child, args.calls, args.workers)
@@ -287,6 +371,9 @@ def main(argv=None) -> None:
                                   str(args.calls)])
             print(f"## {label} ({tree}), case {args.profile}\n")
             print(p.stdout[-20000:] or p.stderr[-4000:])
+        return
+    if args.split:
+        split(trees, args)
         return
     runs: dict = {label: [] for label, _ in trees}
     extra = ["--child", "--reps", str(args.reps), "--cases", *args.cases]
@@ -311,6 +398,37 @@ def main(argv=None) -> None:
     if args.json:
         Path(args.json).write_text(json.dumps(runs, indent=1))
     print(table(runs, args))
+
+
+def split(trees, args) -> None:
+    """``--split``: the pieces of each tree's default call, alternated processes."""
+    got: dict = {label: [] for label, _ in trees}
+    for k in range(args.rounds):
+        for label, tree in (trees if k % 2 == 0 else trees[::-1]):
+            p = _run(tree, args, ["--split-child", "--calls", str(args.calls), "--cases",
+                                  *args.cases])
+            if p.returncode != 0:
+                sys.exit(f"{label}: the child failed:\n{p.stderr[-4000:]}")
+            got[label].append(json.loads(p.stdout.strip().splitlines()[-1]))
+            print(f"round {k + 1} {label} done", file=sys.stderr, flush=True)
+    loads = [x for v in got.values() for r in v for x in (r["load"], r["load_end"])]
+    print(f"pieces of the default call, ms: per process the median of its 5 fastest of "
+          f"{args.calls} primed calls, then min / median over {args.rounds} processes per "
+          f"tree; workers {'default' if args.workers is None else args.workers}, load "
+          f"{min(loads):.2f}-{max(loads):.2f}\n")
+    for case in args.cases:
+        labels = list(got)
+        pieces = list(dict.fromkeys(k for lab in labels for k in got[lab][0]["cases"][case]))
+        print(f"| {case} | " + " | ".join(labels) + " |")
+        print("|---|" + "---|" * len(labels))
+        for piece in pieces:
+            cells = []
+            for lab in labels:
+                v = [r["cases"][case][piece] for r in got[lab] if piece in r["cases"][case]]
+                cells.append(f"{1e3 * min(v):.3f} / {1e3 * statistics.median(v):.3f}"
+                             if v else "-")
+            print(f"| {piece.strip()} | " + " | ".join(cells) + " |")
+        print()
 
 
 def retable(path: str, args) -> None:
