@@ -17,12 +17,22 @@ tree's median ratio over the first tree's.
 The cases (``bench_solvers.py --must-show``'s and its LM-FBS row's chain) are built here
 from the public API of both revisions (``Substructure.from_mobility``, ``Chain``), with
 the random numbers of ``_common.random_mobility_chain``, so every tree solves the same
-chain.  BLAS runs on ``--threads`` threads (``OPENBLAS_NUM_THREADS`` and friends, set
-before numpy is imported); the kernel on its default workers unless ``--workers``.
+chain (the table's last line: the sum of ``P_1`` agrees between trees).  BLAS runs on
+``--threads`` threads (``OPENBLAS_NUM_THREADS`` and friends, set before numpy is
+imported); the kernel on its default workers (the cores this process may use) unless
+``--workers``.
 
-``--pieces`` adds per case the time of the solve's parts where the tree has them (not
-comparable across a redesign): ``check=False``; see also ``--profile``, which prints a
-cProfile of the default call of one case in one process per tree.
+On a shared two-core machine the default workers (2) make the default call's time
+depend on whether the other core is free: the same tree's ratio varied by 30-90 %
+between processes (2026-12-25, load 1.0-1.4, six rounds).  ``--workers 1`` compares the
+code itself (3-25 % in eight rounds); the floor is single-threaded either way.
+
+Other modes: ``--pieces`` times ``check=False`` beside the default call; ``--split``
+times the default call's pieces (boundary values, the solve, the kernel, Result, its
+audit) by wrapping each tree's own functions (``PIECES``, both layouts);
+``--lmfbs`` adds ``--must-show``'s LM-FBS row, timed as it is there; ``--profile CASE``
+prints a cProfile of the default call in one process per tree; ``--from-json`` prints
+the table of an earlier ``--json``.
 """
 
 from __future__ import annotations
