@@ -23,7 +23,7 @@ imported); the kernel on its default workers (the cores this process may use) un
 ``--workers``.
 
 On a shared two-core machine the default workers (2) make the default call's time
-depend on whether the other core is free: the same tree's ratio varied by 30-90 %
+depend on whether the other core is free: the same tree's ratio varied by 28-112 %
 between processes (2026-12-25, load 1.0-1.4, six rounds).  ``--workers 1`` compares the
 code itself (3-25 % in eight rounds); the floor is single-threaded either way.
 
