@@ -90,7 +90,12 @@ def must_show(threads: int = 1) -> None:
     """Issue 11's must-show cases, the default call against what it is held to: the floor
     (n = 60, r = 4 and 6; n = 20, r = 12 and 50; nf = 1000), the ``check=False`` call,
     a numpy LM-FBS (n = 20, r = 4, 2000 frequencies) and its own time at n = 100 (r = 6,
-    nf = 1000; n = 1000 cycles 16 distinct parts, as the table above)."""
+    nf = 1000; n = 1000 cycles 16 distinct parts, as the table above).
+
+    These ratios are of one process: to hold them against another revision's, alternate
+    fresh processes (``bench_default_call.py``).  The LM-FBS row's ratio moves with the
+    baseline's own 4-5 s, which varied by 10-15 % between processes of identical
+    numpy code."""
     from vibropower.solvers import OPTIONS
 
     rows = []
