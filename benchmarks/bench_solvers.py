@@ -94,7 +94,7 @@ def must_show(threads: int = 1) -> None:
 
     These ratios are of one process: to hold them against another revision's, alternate
     fresh processes (``bench_default_call.py``).  The LM-FBS row's ratio moves with the
-    baseline's own 4-5 s, which varied by 10-15 % between processes of identical
+    baseline's own 4-5 s, which varied by up to 25 % between processes of identical
     numpy code."""
     from vibropower.solvers import OPTIONS
 
