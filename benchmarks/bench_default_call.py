@@ -25,7 +25,10 @@ imported); the kernel on its default workers (the cores this process may use) un
 On a shared two-core machine the default workers (2) make the default call's time
 depend on whether the other core is free: the same tree's ratio varied by 28-112 %
 between processes (2026-12-25, load 1.0-1.4, six rounds).  ``--workers 1`` compares the
-code itself (3-25 % in eight rounds); the floor is single-threaded either way.
+code itself (3-25 % in eight rounds); the floor is single-threaded either way.  Two
+trees of identical source (main and a branch of it) gave median ratios up to 5 % apart
+in six rounds of four cases (pooled over the cases: 2.6 %): a difference of a few per
+cent needs more rounds, or the pooled figure, to show.
 
 Other modes: ``--pieces`` times ``check=False`` beside the default call; ``--split``
 times the default call's pieces (boundary values, the solve, the kernel, Result, its
