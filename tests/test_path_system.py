@@ -4,6 +4,7 @@ assembler)."""
 
 from __future__ import annotations
 
+import io
 import warnings
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from chains import boundary, random_chain, stiff_chain
 
 import vibropower as vp
+from vibropower import uncertainty as vu
 from vibropower.solvers.assembly_direct import solve_assembly_direct
 from vibropower.systems.system import dof_fields, path_system
 
@@ -59,14 +61,15 @@ def test_the_chain_system_is_the_assembly_system(case, kinds):
             F.append(-f1[:, off + s.n_in : off + s.n_terminals])
             V.append(v1[:, off + s.n_in : off + s.n_terminals])
     for k in range(len(F)):
-        np.testing.assert_array_equal(res.forces[k], F[k])
-        np.testing.assert_array_equal(res.velocities[k], V[k])
+        np.testing.assert_array_equal(res.interface_forces[k], F[k])
+        np.testing.assert_array_equal(res.interface_velocities[k], V[k])
     asm = chain.to_assembly(**bc).solve(method="direct", check=False)
     for k, s in enumerate(chain.substructures):
         name = asm.names[k]
         p = asm.power(f"{name}.{s.dofs[0]}") if s.n_in else None
         if p is not None:
-            share = 0.5 * np.real(np.conj(res.forces[k][:, 0]) * res.velocities[k][:, 0])
+            share = 0.5 * np.real(np.conj(res.interface_forces[k][:, 0])
+                                  * res.interface_velocities[k][:, 0])
             np.testing.assert_allclose(p, share, rtol=1e-10, atol=1e-12 * np.abs(share).max())
 
 
@@ -154,11 +157,60 @@ def test_a_chain_result_and_its_assembly_result_answer_the_one_vocabulary_alike(
             np.testing.assert_allclose(a.power(ref), b.power(ref), atol=1e-9 * scale)
         np.testing.assert_allclose(a.power_into(sub.name), b.power_into(sub.name),
                                    atol=1e-9 * scale)
-    np.testing.assert_allclose(a.input_power() - a.power(len(chain.substructures) + 1),
-                               b.input_power(), atol=1e-9 * scale)
+    # input_power is every source's on both: P_1 - P_(n+1) on the chain
+    np.testing.assert_allclose(a.input_power(), b.input_power(), atol=1e-9 * scale)
+    np.testing.assert_allclose(a.input_power(), a.power(1) - a.power(len(chain.substructures) + 1),
+                               atol=1e-15 * scale)
+    # the chain's result is the one result type: the assembly's accessors over DOFs
+    assert isinstance(a, vp.AssemblyResult) and a.is_chain and not b.is_chain
+    assert a.dofs == b.dofs and a.names == b.names
+    np.testing.assert_allclose(a.dof_forces, b.forces, rtol=1e-9,
+                               atol=1e-9 * np.abs(b.forces).max())
+    np.testing.assert_allclose(a.dof_powers(), b.dof_powers(), atol=1e-9 * scale)
+    np.testing.assert_allclose(a.power_through(), b.power_through(), atol=1e-9 * scale)
+    sa, sb = a.source_powers(), b.source_powers()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        np.testing.assert_allclose(sa[key], sb[key], atol=1e-9 * scale)
+    for name in a.names:
+        assert a.part_slice(name) == b.part_slice(name)
     assert a.backend in ("numpy", "numba") and b.backend in ("numpy", "numba")
     assert a.check().ok and b.check().ok
     assert len(repr(a)) < 200 and len(repr(b)) < 200
+
+
+def test_a_chain_results_forces_are_spelt_interface_forces_and_the_old_spelling_warns():
+    """`forces` means the (nf, N) array over DOFs on every result: a chain's tuple per
+    interface is `interface_forces`; `res.forces` still gives it, with a warning that
+    names the new spelling."""
+    rng = np.random.default_rng(2)
+    chain = random_chain(rng, W, [2, 1, 2], ["mobility", "impedance"])
+    res = chain.solve(**boundary(rng, chain, 1))
+    for old, new in (("forces", "interface_forces"), ("velocities", "interface_velocities")):
+        with pytest.warns(DeprecationWarning, match=new):
+            got = getattr(res, old)
+        assert got is getattr(res, new) and len(got) == len(chain.substructures) + 1
+    assert res.dof_forces.shape == (W.size, res.system.n_dofs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the library itself reads the new spelling
+        res.check(), res.as_assembly_result(), res.to_dataframe("interfaces")
+
+
+@pytest.mark.parametrize("case", [1, 4])
+def test_the_assembly_audit_reads_a_chains_result_as_it_reads_its_dof_view(case):
+    """Code written over DOFs takes a chain's result as it is: the assembly audit of the
+    chain's result equals its audit of the plain `as_assembly_result()`, residual for
+    residual, and passes."""
+    from vibropower.audit.assembly_checks import check_assembly
+
+    rng = np.random.default_rng(50 + case)
+    chain = random_chain(rng, W, [2, 3, 2], ["mobility", "impedance"])
+    res = chain.solve(**boundary(rng, chain, case))
+    a, b = check_assembly(res, 1e-6, 1e-12), check_assembly(res.as_assembly_result(), 1e-6,
+                                                            1e-12)
+    assert a.ok and b.ok and a.messages == b.messages
+    np.testing.assert_array_equal(a.balance_residual, b.balance_residual)
+    np.testing.assert_array_equal(a.absorbed, b.absorbed)
 
 
 def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them():
@@ -174,6 +226,52 @@ def test_a_chain_with_repeated_names_reads_over_dofs_as_its_assembly_names_them(
     np.testing.assert_allclose(mine.power_into("k"), res.power_into(1), rtol=1e-12)
     np.testing.assert_allclose(mine.power_into("k#2"), res.power_into(3), rtol=1e-12)
     np.testing.assert_allclose(mine.power_into("k"), theirs.power_into("k"), rtol=1e-9)
+    # and the chain's result answers to the names its own dofs use
+    assert res.dofs == mine.dofs
+    for name in ("k", "k#2", "m"):
+        np.testing.assert_array_equal(res.power_into(name), mine.power_into(name))
+        ref = f"{name}.in1"
+        np.testing.assert_array_equal(res.force(ref), mine.force(ref))
+        assert res.part_slice(name) == mine.part_slice(name)
+    np.testing.assert_allclose(vu.power_into_std(res, "k#2", tolerances={}),
+                               np.zeros(w.size))  # resolved, no spread without tolerances
+
+
+def test_a_dotted_chain_name_is_read_as_its_system_spells_it():
+    w = np.linspace(10.0, 1000.0, 4)
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="a.b"), vp.Spring(1e4, 0.1, ports=1,
+                                                                   name="k")], omega=w)
+    res = chain.solve(force_in=1.0, velocity_out=[])
+    assert res.dofs[0] == "a_b.in1" and res.names[0] == "a.b"
+    np.testing.assert_array_equal(res.power_into("a_b"), res.power_into("a.b"))
+    np.testing.assert_array_equal(res.velocity("a_b.in1"), res.velocity(1)[:, 0])
+
+
+def test_code_over_parts_takes_a_chains_result_keep_power_too():
+    """part_powers() is each part's net power on every result (a chain's powers() is its
+    deprecated interface powers): the parts' writers and plots give a chain's result what
+    they give its assembly's; a keep="power" chain result exports its interfaces."""
+    from vibropower.app.plotting import absorbing_parts
+    from vibropower.io.output import parts_power_csv_writer
+
+    w = np.linspace(10.0, 1000.0, 5)
+    chain = vp.Chain([vp.Mass(2.0, ports=2, name="m"), vp.Spring(1e4, 0.1, ports=2, name="k"),
+                      vp.Mass(1.0, ports=2, name="m2")], omega=w)
+    bc = {"force_in": 1.0, "force_out": 0.0}
+    res, asm = chain.solve(**bc), chain.to_assembly(**bc).solve()
+    np.testing.assert_allclose(res.part_powers(), asm.powers(), rtol=1e-9,
+                               atol=1e-15 * np.abs(asm.powers()).max())
+    assert absorbing_parts(res) == absorbing_parts(asm) == ["k"]
+    buf_a, buf_b = io.BytesIO(), io.BytesIO()
+    parts_power_csv_writer(res)(buf_a)
+    parts_power_csv_writer(asm)(buf_b)
+    assert buf_a.getvalue().splitlines()[0] == buf_b.getvalue().splitlines()[0]
+    low = chain.solve(**bc, keep="power")
+    np.testing.assert_allclose(low.part_powers(), res.part_powers(), rtol=1e-9,
+                               atol=1e-15 * np.abs(asm.powers()).max())
+    assert low.to_dataframe().shape == (w.size, 5)  # frequency_Hz and P1..P4
+    with pytest.raises(vp.InputError, match="keep='power'"):
+        low.source_powers()
 
 
 def test_dof_fields_reads_strided_interface_blocks_column_by_column():

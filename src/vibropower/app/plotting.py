@@ -16,6 +16,7 @@ import numpy as np
 from ..core import providers
 from ..core.conventions import power_db
 from ..core.errors import InputError
+from ..io.output import has_variance
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -170,7 +171,7 @@ def plot_power(
     interfaces = list(interfaces)
     if labels is not None and len(labels) != len(interfaces):
         raise InputError(f"plot_power: {len(labels)} labels for {len(interfaces)} interfaces")
-    shade = _has_variance(result) if std is None else bool(std)
+    shade = has_variance(result) if std is None else bool(std)
     fig, ax = _axes(ax)
     lines = []
     floor = _floor([result.power(k) for k in interfaces])
@@ -315,7 +316,7 @@ def absorbing_parts(result, rel: float = 1e-9) -> list[str]:
         The floor, relative to the peak of :meth:`~vibropower.AssemblyResult.input_power`.
     """
     floor = rel * float(np.max(np.abs(result.input_power()), initial=0.0))
-    absorbed = result.powers()
+    absorbed = result.part_powers()
     return [n for j, n in enumerate(result.names) if np.any(absorbed[:, j] > floor)]
 
 
@@ -351,18 +352,12 @@ def plot_parts(result, names=None, ax=None, **kwargs):
     spectra = {"input (all sources)": p_in}
     spectra.update({f"into {n}": result.power_into(n) for n in names})
     stds = None
-    if (_has_variance(result) if std is None else bool(std)):
+    if (has_variance(result) if std is None else bool(std)):
         stds = {"input (all sources)": result.input_power_std()}
         stds.update({f"into {n}": result.power_into_std(n) for n in names})
     styles = [_STYLES[i % len(_STYLES)] for i in range(len(spectra))]
     return plot_spectra(result.omega, spectra, ax=ax, styles=styles, title=title,
                         stds=stds, **kwargs)
-
-
-def _has_variance(result) -> bool:
-    """Whether a part of a solved chain or assembly carries a matrix variance."""
-    parts = result.system.parts if hasattr(result, "system") else result.substructures
-    return any(getattr(p, "variance", None) is not None for p in parts)
 
 
 def _shade(ax, x, p, s, floor: float, line) -> None:

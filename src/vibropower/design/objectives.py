@@ -17,6 +17,7 @@ import numpy as np
 from ..core.conventions import P_REF
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
+from ..systems.system import unique_names
 
 __all__ = ["MeanPower", "band_weights", "Term", "resolve_target", "assembly_dofs"]
 
@@ -87,11 +88,16 @@ def band_weights(omega: np.ndarray, band: tuple[float, float] | None) -> np.ndar
 
 def _find(names: tuple[str, ...], name: str) -> int:
     hits = [i for i, n in enumerate(names) if n == name]
+    if len(hits) == 1:
+        return hits[0]
+    # the chain's system's names (a repeat's "k#2", "a_b" for "a.b"), as its result's
+    # dofs and as_assembly_result() name the parts
+    renamed = unique_names(names)
+    if name in renamed:
+        return renamed.index(name)
     if not hits:
         raise InputError(f"no substructure named {name!r}; the chain has {', '.join(names)}")
-    if len(hits) > 1:
-        raise InputError(f"{len(hits)} substructures are named {name!r}: refer to an interface")
-    return hits[0]
+    raise InputError(f"{len(hits)} substructures are named {name!r}: refer to an interface")
 
 
 def resolve_target(target, subs, net: bool = False) -> list[Term]:
@@ -141,7 +147,7 @@ def resolve_target(target, subs, net: bool = False) -> list[Term]:
 def _is_assembly(result) -> bool:
     from ..systems.assembly_result import AssemblyResult
 
-    return isinstance(result, AssemblyResult)
+    return isinstance(result, AssemblyResult) and not result.is_chain  # not a chain's
 
 
 def assembly_dofs(target, result) -> np.ndarray:
@@ -238,8 +244,8 @@ class MeanPower:
         w = self.weights(result.omega)
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
-            p = 0.5 * np.einsum("ij,ij->i", np.conj(result.forces[:, d]),
-                                result.velocities[:, d]).real
+            p = 0.5 * np.einsum("ij,ij->i", np.conj(result.dof_forces[:, d]),
+                                result.dof_velocities[:, d]).real
             return float(w @ p)
         total = 0.0
         power_only = getattr(result, "kept", "all") == "power"
@@ -251,8 +257,8 @@ class MeanPower:
                                            f"{self.target!r} alone needs them)")
                 p = result.power(t.interface + 1)
             else:
-                F = result.forces[t.interface][:, t.dofs]
-                V = result.velocities[t.interface][:, t.dofs]
+                F = result.interface_forces[t.interface][:, t.dofs]
+                V = result.interface_velocities[t.interface][:, t.dofs]
                 p = 0.5 * np.einsum("ij,ij->i", np.conj(F), V).real
             total += t.sign * float(w @ p)
         return total
@@ -311,19 +317,19 @@ class MeanPower:
         w = self.weights(result.omega)[idx]
         if _is_assembly(result):
             d = assembly_dofs(self.target, result)
-            aF = np.zeros((idx.size, result.forces.shape[1]), dtype=complex)
+            aF = np.zeros((idx.size, result.dof_forces.shape[1]), dtype=complex)
             aV = np.zeros_like(aF)
             c = (w / 4.0)[:, None]
-            aF[:, d] = c * result.velocities[idx][:, d]
-            aV[:, d] = c * result.forces[idx][:, d]
+            aF[:, d] = c * result.dof_velocities[idx][:, d]
+            aV[:, d] = c * result.dof_forces[idx][:, d]
             return aF, aV
         if getattr(result, "kept", "all") == "power":  # the adjoint's sources are F, V
             raise result._not_kept("forces and velocities (sensitivities need them)")
-        gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.forces]
+        gF = [np.zeros((idx.size, f.shape[1]), dtype=complex) for f in result.interface_forces]
         gV = [np.zeros_like(g) for g in gF]
         for t in self.terms(result.substructures):
-            F = result.forces[t.interface][idx][:, t.dofs]
-            V = result.velocities[t.interface][idx][:, t.dofs]
+            F = result.interface_forces[t.interface][idx][:, t.dofs]
+            V = result.interface_velocities[t.interface][idx][:, t.dofs]
             c = (t.sign * w / 4.0)[:, None]
             gF[t.interface][:, t.dofs] += c * V
             gV[t.interface][:, t.dofs] += c * F

@@ -90,7 +90,10 @@ def _dof_labels(result) -> tuple[list[int], list[str], list[int]]:
 
 def _is_assembly(result) -> bool:
     # duck-typed: io stands above systems, but naming the class here would add an import
-    return hasattr(result, "system") and hasattr(result, "dof_powers")
+    # is_chain first: a chain's result is an assembly result too, and its system may not
+    # be there to probe (keep="power", no substructures)
+    return (not getattr(result, "is_chain", False) and hasattr(result, "system")
+            and hasattr(result, "dof_powers"))
 
 
 def _dof_parts(result) -> np.ndarray:
@@ -113,10 +116,10 @@ def _assembly_xarray(result, xr):
     values = {}
     if getattr(result, "kept", "all") != "power":  # keep="power": the powers only
         values = {
-            "force": (("frequency", "dof"), np.asarray(result.forces, dtype=complex),
+            "force": (("frequency", "dof"), np.asarray(result.dof_forces, dtype=complex),
                       {"units": "N",
                        "long_name": "force applied to the part at the DOF (peak, complex)"}),
-            "velocity": (("frequency", "dof"), np.asarray(result.velocities, dtype=complex),
+            "velocity": (("frequency", "dof"), np.asarray(result.dof_velocities, dtype=complex),
                          {"units": "m/s", "long_name": "velocity at the DOF (peak, complex)"}),
         }
     return xr.Dataset(
@@ -124,7 +127,7 @@ def _assembly_xarray(result, xr):
             **values,
             "power": (("frequency", "dof"), result.dof_powers(), {"units": "W",
                       "long_name": "1/2 Re(conj(f) v), power into the part at the DOF"}),
-            "power_into": (("frequency", "part"), result.powers(), {"units": "W",
+            "power_into": (("frequency", "part"), result.part_powers(), {"units": "W",
                            "long_name": "net power into the part"}),
             "input_power": (("frequency",), result.input_power(), {"units": "W",
                             "long_name": "power delivered by all external sources"}),
@@ -159,8 +162,9 @@ def to_xarray(result):
 
     ks, labels, idx = _dof_labels(result)
     nf = result.omega.size
-    forces = [np.asarray(f, dtype=complex).reshape(nf, -1) for f in result.forces]
-    velocities = [np.asarray(v, dtype=complex).reshape(nf, -1) for v in result.velocities]
+    forces = [np.asarray(f, dtype=complex).reshape(nf, -1) for f in result.interface_forces]
+    velocities = [np.asarray(v, dtype=complex).reshape(nf, -1)
+                  for v in result.interface_velocities]
     F = np.concatenate(forces, axis=1) if ks else np.zeros((nf, 0), complex)
     V = np.concatenate(velocities, axis=1) if ks else np.zeros((nf, 0), complex)
     P = result.interface_powers()
@@ -335,8 +339,10 @@ def to_dataframe(result, what: str = "power"):
     if what == "interfaces":
         ks, labels, _ = _dof_labels(result)
         nf = w.size
-        F = np.concatenate([np.asarray(f, complex).reshape(nf, -1) for f in result.forces], 1)
-        V = np.concatenate([np.asarray(v, complex).reshape(nf, -1) for v in result.velocities], 1)
+        F = np.concatenate([np.asarray(f, complex).reshape(nf, -1)
+                            for f in result.interface_forces], 1)
+        V = np.concatenate([np.asarray(v, complex).reshape(nf, -1)
+                            for v in result.interface_velocities], 1)
         index = pd.MultiIndex.from_arrays(
             [np.repeat(w, len(ks)), np.tile(ks, nf), np.tile(np.array(labels, dtype=object), nf)],
             names=["omega_rad_s", "interface", "dof"],
@@ -348,15 +354,15 @@ def to_dataframe(result, what: str = "power"):
 def _assembly_dataframe(result, what: str, pd, w: np.ndarray):
     if what == "power":
         data = {"frequency_Hz": rad_to_hz(w), "input_power_W": result.input_power()}
-        data.update({f"{n}_W": p for n, p in zip(result.names, result.powers().T,
+        data.update({f"{n}_W": p for n, p in zip(result.names, result.part_powers().T,
                                                   strict=True)})
         return pd.DataFrame(data, index=pd.Index(w, name="omega_rad_s"))
     if what == "dofs":
         dofs = np.array(result.dofs, dtype=object)
         index = pd.MultiIndex.from_arrays([np.repeat(w, dofs.size), np.tile(dofs, w.size)],
                                           names=["omega_rad_s", "dof"])
-        return pd.DataFrame({"force_N": np.asarray(result.forces, complex).ravel(),
-                             "velocity_m_s": np.asarray(result.velocities, complex).ravel(),
+        return pd.DataFrame({"force_N": np.asarray(result.dof_forces, complex).ravel(),
+                             "velocity_m_s": np.asarray(result.dof_velocities, complex).ravel(),
                              "power_W": result.dof_powers().ravel()}, index=index)
     raise InputError(f"to_dataframe: what must be 'power' or 'dofs' for an assembly, "
                      f"got {what!r}")

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import FrozenInstanceError, dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -13,12 +14,18 @@ from ..core.conventions import power
 from ..core.dofs import parse_ref
 from ..core.errors import InputError
 from ..core.tolerances import BALANCE_TOL, RCOND_TOL
-from ._exports import Exports
 from .assembly_result import AssemblyResult
-from .system import chain_path, dof_fields, part_names
-from .uncertain import Uncertain
+from .system import System, chain_path, dof_fields, part_names
 
-__all__ = ["Result", "SolveTerms"]
+__all__ = ["Result", "SolveTerms", "is_chain_result"]
+
+#: What a chain result's ``forces`` / ``velocities`` say: both are spelt otherwise now.
+_RENAMED = ("Result.{what} of a chain is its tuple of {per} per interface: read "
+            "res.interface_{what} (or res.{k}(k)); on every result {what} is the (nf, N) "
+            "array over DOFs, which a chain's result gives as res.dof_{what}")
+
+#: The DOF view a chain result builds on demand (not pickled).
+_VIEW = ("_system", "_dof_cache")
 
 #: The sections of the four kept-matrix accessors (:meth:`Result.equivalent_mobility` ..).
 _KEPT_MATRIX = """\
@@ -33,6 +40,20 @@ InputError
     If the matrix was not kept (solve with ``keep_matrices=True`` and the method that
     produces it), ``k`` is not an interface number, or the matrix is not defined at
     ``k`` for this boundary case."""
+
+
+#: The sections of :meth:`Result.force` and :meth:`Result.velocity`.
+_INTERFACE_OR_DOF = """\
+Parameters
+----------
+k : int or str
+    Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
+
+Raises
+------
+InputError
+    If ``k`` is not an interface number, or the solve kept only the powers
+    (``keep="power"``)."""
 
 
 @dataclass(frozen=True)
@@ -80,9 +101,22 @@ class SolveTerms:
         return cls(**got) if got else None
 
 
-@dataclass(frozen=True, eq=False)
-class Result(Uncertain, Exports):
+class Result(AssemblyResult):
     """Forces, velocities and power flow at every interface of a solved chain.
+
+    A chain's result is the one result type, :class:`~vibropower.AssemblyResult`, of the
+    system the chain is (:meth:`vibropower.Chain.system`: ``S_k``'s outputs joined to
+    ``S_(k+1)``'s inputs, the end values as forces and prescribed velocities), with the
+    paper's interface-numbered view on it: ``force(k)``, ``velocity(k)``, ``power(k)``,
+    ``dissipated(k)``.  So ``isinstance(res, vp.AssemblyResult)`` holds and every
+    accessor over DOFs answers for a chain too (:attr:`system`, :attr:`dofs`,
+    :meth:`index`, :attr:`dof_forces`, :meth:`dof_powers`, :meth:`source_powers`,
+    :meth:`part_slice`), read from the interface values without solving again.
+    :meth:`input_power` is what the end values deliver, as on every result.  Where a
+    chain's word differs, it says so: :meth:`powers` is deprecated
+    (:meth:`interface_powers`); :meth:`check`, :meth:`to_xarray`, :meth:`to_dataframe`
+    and :meth:`plot_power` are the chain's, over interfaces (:meth:`as_assembly_result`
+    gives the assembly's, over DOFs).
 
     Interfaces are numbered 1..n+1 as in the paper; see :mod:`vibropower.core.conventions`.
 
@@ -90,10 +124,14 @@ class Result(Uncertain, Exports):
     ----------
     omega : numpy.ndarray
         Angular frequencies, rad/s, shape ``(nf,)``.
-    forces, velocities : tuple of numpy.ndarray
-        ``F_k`` (N) and ``V_k`` (m/s), ``k = 1..n+1``, each ``(nf, r_k)``.
+    interface_forces, interface_velocities : tuple of numpy.ndarray
+        ``F_k`` (N) and ``V_k`` (m/s), ``k = 1..n+1``, each ``(nf, r_k)``: the
+        constructor's ``forces`` and ``velocities``.  Reading them as ``res.forces``,
+        ``res.velocities`` is deprecated: on every other result those are the
+        ``(nf, N)`` arrays over DOFs, which a chain's gives as :attr:`dof_forces`,
+        :attr:`dof_velocities`.
     names : tuple of str
-        Substructure names.
+        Substructure names, as given (:attr:`system` names repeats ``#2``).
     case : int
         Boundary case 1-4 of the paper.
     method : str
@@ -148,20 +186,166 @@ class Result(Uncertain, Exports):
     True
     """
 
-    omega: np.ndarray
-    forces: tuple
-    velocities: tuple
-    names: tuple
+    is_chain: ClassVar[bool] = True
+    # what __init__ stores (a plain class over the frozen dataclass: the fields differ)
+    _omega: np.ndarray
+    _forces: tuple
+    _velocities: tuple
+    _names: tuple
     case: int
-    method: str
-    matrices: dict = field(default_factory=dict)
-    notes: tuple = ()
-    substructures: tuple = ()
-    kept: str = "all"
-    power_values: np.ndarray | None = field(default=None, repr=False)
-    audit: object = field(default=None, repr=False)
-    backend: str = "numpy"
-    terms: SolveTerms | None = field(default=None, repr=False)
+    matrices: dict
+    substructures: tuple
+    power_values: np.ndarray | None  # type: ignore[assignment]  # (nf, n+1) interfaces
+    terms: SolveTerms | None
+
+    def __init__(self, omega: np.ndarray, forces, velocities, names, case: int,
+                 method: str, matrices: dict | None = None, notes: tuple = (),
+                 substructures: tuple = (), kept: str = "all",
+                 power_values: np.ndarray | None = None, audit: object = None,
+                 backend: str = "numpy", terms: SolveTerms | None = None) -> None:
+        """A chain's solution from its interface values.
+
+        Parameters
+        ----------
+        forces, velocities : sequence of numpy.ndarray
+            ``F_k``, ``V_k``, ``(nf, r_k)`` per interface (:attr:`interface_forces`).
+        omega, names, case, method, matrices, notes, substructures, kept, power_values
+            As the attributes above.
+        audit, backend, terms
+            As the attributes above.
+        """
+        put = object.__setattr__  # frozen, as every result is
+        put(self, "_omega", omega)
+        put(self, "_forces", tuple(forces))
+        put(self, "_velocities", tuple(velocities))
+        put(self, "_names", tuple(names))
+        put(self, "case", case)
+        put(self, "method", method)
+        put(self, "matrices", {} if matrices is None else matrices)
+        put(self, "notes", tuple(notes))
+        put(self, "substructures", tuple(substructures))
+        put(self, "kept", kept)
+        put(self, "power_values", power_values)
+        put(self, "audit", audit)
+        put(self, "backend", backend)
+        put(self, "terms", terms)
+
+    def __setattr__(self, name: str, value) -> None:
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name: str) -> None:
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
+
+    def __getstate__(self) -> dict:
+        # the DOF view is rebuilt on demand: a pickled result carries its interfaces once
+        return {k: v for k, v in self.__dict__.items() if k not in _VIEW}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
+    # -- what the chain holds ------------------------------------------------------------
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies, rad/s, ``(nf,)``."""
+        return self._omega
+
+    @property
+    def names(self) -> tuple:
+        """Substructure names, as the chain gave them."""
+        return self._names
+
+    @property
+    def interface_forces(self) -> tuple:
+        """``F_k``, N, ``(nf, r_k)`` per interface ``k = 1..n+1`` (empty for a
+        ``keep="power"`` result)."""
+        return self._forces
+
+    @property
+    def interface_velocities(self) -> tuple:
+        """``V_k``, m/s, ``(nf, r_k)`` per interface ``k = 1..n+1``."""
+        return self._velocities
+
+    @property
+    def forces(self) -> tuple:  # type: ignore[override]
+        """Deprecated: :attr:`interface_forces` (``F_k`` per interface).
+
+        On every other result ``forces`` is the ``(nf, N)`` array over DOFs, which a
+        chain's is :attr:`dof_forces`; a chain's ``forces`` was its tuple per interface,
+        so one word meant two things.  It warns and returns the tuple.
+        """
+        warnings.warn(_RENAMED.format(what="forces", per="F_k", k="force"),
+                      DeprecationWarning, stacklevel=2)
+        return self._forces
+
+    @property
+    def velocities(self) -> tuple:  # type: ignore[override]
+        """Deprecated: :attr:`interface_velocities`, as :attr:`forces`."""
+        warnings.warn(_RENAMED.format(what="velocities", per="V_k", k="velocity"),
+                      DeprecationWarning, stacklevel=2)
+        return self._velocities
+
+    # -- the one result over DOFs ----------------------------------------------------------
+    @property
+    def system(self) -> System:
+        """The chain as the :class:`~vibropower.systems.system.System` it was solved as,
+        its end values read from this result; parts named as
+        :meth:`vibropower.Chain.to_assembly` names them (a repeat gets ``#2``, a ``"."``
+        becomes ``"_"``).
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (its end values were not kept) or one without
+            its substructures.
+        """
+        got = self.__dict__.get("_system")
+        if got is None:
+            if self.kept == "power":
+                raise self._not_kept("the end values (and so the chain's system)")
+            if not self.substructures:
+                raise InputError("this result holds no substructures to build its system "
+                                 "from")
+            got = chain_path(self)
+            names = part_names(got.parts)
+            if any(p.name != n for p, n in zip(got.parts, names, strict=True)):
+                got = replace(got, parts=tuple(
+                    p if p.name == n else p.renamed(n)
+                    for p, n in zip(got.parts, names, strict=True)))
+            object.__setattr__(self, "_system", got)
+        return got
+
+    def _dof_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        got = self.__dict__.get("_dof_cache")
+        if got is None:
+            if self.kept == "power":
+                raise self._not_kept("forces and velocities")
+            got = dof_fields(self.system, self._forces, self._velocities)
+            object.__setattr__(self, "_dof_cache", got)
+        return got
+
+    @property
+    def dof_forces(self) -> np.ndarray:
+        """The force applied to its part at every DOF of :attr:`system`, N, ``(nf, N)``:
+        ``F_k`` at ``S_k``'s inputs, ``-F_(k+1)`` at its outputs (each interface DOF
+        appears on both its parts).  Gathered once, on first use."""
+        return self._dof_fields()[0]
+
+    @property
+    def dof_velocities(self) -> np.ndarray:
+        """The velocity at every DOF of :attr:`system`, m/s, ``(nf, N)``."""
+        return self._dof_fields()[1]
+
+    def dof_powers(self) -> np.ndarray:
+        """Power at every DOF of :attr:`system`, W, ``(nf, N)`` in :attr:`dofs` order.
+
+        Raises
+        ------
+        InputError
+            For a ``keep="power"`` result (it kept each interface's total only).
+        """
+        if self.kept == "power":
+            raise self._not_kept("the powers at each DOF")
+        return super().dof_powers()
 
     @property
     def n(self) -> int:
@@ -196,8 +380,8 @@ class Result(Uncertain, Exports):
     def interface_sizes(self) -> tuple[int, ...]:
         """DOFs ``r_k`` of every interface ``k = 1..n+1`` (also of a ``keep="power"``
         result, from its substructures)."""
-        if self.forces:
-            return tuple(f.shape[1] for f in self.forces)
+        if self._forces:
+            return tuple(f.shape[1] for f in self._forces)
         subs = self.substructures
         return (subs[0].n_in, *(s.n_out for s in subs)) if subs else ()
 
@@ -207,13 +391,18 @@ class Result(Uncertain, Exports):
             "powers only); solve with keep='all' (the default) for forces and velocities")
 
     def _by_name(self, name: str) -> int:
-        """0-based index of the one substructure named ``name``."""
+        """0-based index of the one substructure named ``name``, or of the part its
+        :attr:`system` names so (a repeat's ``"k#2"``, ``"a_b"`` for ``"a.b"``; a
+        repeated ``"k"`` is the first, as in :attr:`dofs`)."""
         hits = [i for i, n in enumerate(self.names) if n == name]
-        if len(hits) != 1:
-            raise InputError(
-                f"{'no' if not hits else 'more than one'} substructure named {name!r} in "
-                f"this chain ({', '.join(map(str, self.names[:20]))})")
-        return hits[0]
+        if len(hits) == 1:
+            return hits[0]
+        renamed = part_names(self.substructures) if self.substructures else []
+        if name in renamed:
+            return renamed.index(name)
+        shown = renamed or list(map(str, self.names))
+        raise InputError(f"no substructure named {name!r} in this chain "
+                         f"({', '.join(shown[:20])})")
 
     def _dof(self, ref) -> tuple[int, int, float]:
         """A DOF reference ``"name.dof"`` as ``(interface index, column, sign)``: the force
@@ -230,6 +419,17 @@ class Result(Uncertain, Exports):
         # force S_k exerts, so the force on S_k is -F_(k+1)
         return (i, j, 1.0) if j < sub.n_in else (i + 1, j - sub.n_in, -1.0)
 
+    def _value(self, k, blocks: tuple, what: str, signed: bool) -> np.ndarray:
+        """Interface ``k``'s block, or one DOF's column of it (a force signed as applied
+        to the named substructure)."""
+        i, j, sign = self._dof(k) if _is_ref(k) else (self._interface(k), None, 1.0)
+        if self.kept == "power":
+            raise self._not_kept(what)
+        if j is None:
+            return blocks[i]
+        return sign * blocks[i][:, j] if signed else blocks[i][:, j]
+
+    @documented(_INTERFACE_OR_DOF)
     def force(self, k) -> np.ndarray:
         """``F_k``: force S_(k-1) exerts on S_k, N, shape ``(nf, r_k)``; or at one DOF.
 
@@ -238,54 +438,17 @@ class Result(Uncertain, Exports):
         Given a DOF reference ``"name.dof"`` instead, the force applied *to* that
         substructure at that DOF, ``(nf,)``, as :meth:`vibropower.AssemblyResult.force`
         (at an output DOF of ``S_k``, ``-F_(k+1)`` there).
+"""
+        return self._value(k, self._forces, "forces", signed=True)
 
-        Parameters
-        ----------
-        k : int or str
-            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
-
-        Raises
-        ------
-        InputError
-            If ``k`` is not an interface number, or the solve kept only the powers
-            (``keep="power"``).
-        """
-        if _is_ref(k):
-            i, j, sign = self._dof(k)
-            if self.kept == "power":
-                raise self._not_kept("forces")
-            return sign * self.forces[i][:, j]
-        i = self._interface(k)
-        if self.kept == "power":
-            raise self._not_kept("forces")
-        return self.forces[i]
-
+    @documented(_INTERFACE_OR_DOF)
     def velocity(self, k) -> np.ndarray:
         """``V_k``: velocity at interface k, m/s, shape ``(nf, r_k)``; or at one DOF.
 
         Complex peak amplitudes; the stored array, not a copy.  Given a DOF reference
         ``"name.dof"``, the velocity there, ``(nf,)``.
-
-        Parameters
-        ----------
-        k : int or str
-            Interface number, ``1 .. n+1``, or a DOF reference ``"name.dof"``.
-
-        Raises
-        ------
-        InputError
-            If ``k`` is not an interface number, or the solve kept only the powers
-            (``keep="power"``).
-        """
-        if _is_ref(k):
-            i, j, _ = self._dof(k)
-            if self.kept == "power":
-                raise self._not_kept("velocities")
-            return self.velocities[i][:, j]
-        i = self._interface(k)
-        if self.kept == "power":
-            raise self._not_kept("velocities")
-        return self.velocities[i]
+"""
+        return self._value(k, self._velocities, "velocities", signed=False)
 
     def power(self, k) -> np.ndarray:
         """``P_k = 1/2 Re(F_k^H V_k)``: power into S_k through interface k, W, ``(nf,)``.
@@ -310,7 +473,7 @@ class Result(Uncertain, Exports):
         i = self._interface(k)
         if self.power_values is not None:  # a copy: the kept array stays the result's
             return self.power_values[:, i].copy()
-        return power(self.forces[i], self.velocities[i])
+        return power(self._forces[i], self._velocities[i])
 
     def powers(self) -> np.ndarray:
         """Deprecated: :meth:`interface_powers` (the interface powers ``(nf, n+1)``).
@@ -324,6 +487,18 @@ class Result(Uncertain, Exports):
             "res.interface_powers() (or res.power_into(name) for the power into a part, "
             "as on an assembly result)", DeprecationWarning, stacklevel=2)
         return self.interface_powers()
+
+    def part_powers(self) -> np.ndarray:
+        """Net power into every substructure, W, ``(nf, n)``: column ``k-1`` is
+        :meth:`dissipated` ``(k)`` (also of a ``keep="power"`` result), as
+        :meth:`AssemblyResult.part_powers <vibropower.AssemblyResult.part_powers>`."""
+        if not self.n:
+            return np.zeros((np.size(self.omega), 0))
+        return np.column_stack([self.dissipated(k) for k in range(1, self.n + 1)])
+
+    def _need_values(self, what: str) -> None:
+        if self.kept == "power":
+            raise self._not_kept(what)
 
     def interface_powers(self) -> np.ndarray:
         """All interface powers, W, shape ``(nf, n+1)``; column ``k-1`` is ``P_k``.
@@ -358,7 +533,7 @@ class Result(Uncertain, Exports):
         i = self._substructure(k)
         if self.kept != "power" and self.substructures:
             sub = self.substructures[i]
-            f = np.concatenate([self.forces[i], -self.forces[i + 1]], axis=1)
+            f = np.concatenate([self._forces[i], -self._forces[i + 1]], axis=1)
             own = sub.absorbed_power(f)
             if own is not None:
                 return own
@@ -378,14 +553,22 @@ class Result(Uncertain, Exports):
             k_or_name = self._by_name(k_or_name) + 1
         return self.dissipated(k_or_name)
 
-    @property
-    def input_power(self) -> np.ndarray:
-        """``P_1``, W, shape ``(nf,)``: the power the start of the chain takes in.
+    @property  # a method elsewhere: here both spellings work (see below)
+    def input_power(self) -> np.ndarray:  # type: ignore[override]
+        """Power the end values deliver, W, ``(nf,)``: ``P_1 - P_(n+1)``.
 
-        Call it, ``res.input_power()``, as on an assembly result; ``res.input_power``
-        without the call still gives the same array (the spelling before 0.2).
+        As on every result (:meth:`AssemblyResult.input_power
+        <vibropower.AssemblyResult.input_power>`, the power of all sources): ``P_1`` is
+        what the start puts in and ``-P_(n+1)`` what a driven far end does, nothing for
+        a blocked or free end (``V_(n+1) = 0`` or ``F_(n+1) = 0``), so it is the sum of
+        :meth:`dissipated` over the chain.  ``res.power(1)`` is the start's alone.  Call
+        it, ``res.input_power()``; ``res.input_power`` without the call still gives the
+        same array (the spelling before 0.2).
         """
-        return self.power(1).view(_CallableSpectrum)
+        p = self.power(1)
+        if self.interface_sizes()[-1]:  # a far end with DOFs may be driven
+            p = p - self.power(self.n + 1)
+        return p.view(_CallableSpectrum)
 
     def as_assembly_result(self) -> AssemblyResult:
         """This solution over DOFs: the :class:`~vibropower.AssemblyResult` of the chain's
@@ -424,18 +607,8 @@ class Result(Uncertain, Exports):
         >>> bool(np.allclose(dofs.input_power(), res.input_power(), rtol=1e-12))
         True
         """
-        if self.kept == "power":
-            raise self._not_kept("forces and velocities")
-        if not self.substructures:
-            raise InputError("this result holds no substructures to build its system from")
-        system = chain_path(self)
-        f, v = dof_fields(system, self.forces, self.velocities)
-        names = part_names(system.parts)
-        if any(p.name != n for p, n in zip(system.parts, names, strict=True)):
-            system = replace(system, parts=tuple(
-                p if p.name == n else p.renamed(n)
-                for p, n in zip(system.parts, names, strict=True)))
-        return AssemblyResult(system, f, v, self.method,
+        f, v = self._dof_fields()
+        return AssemblyResult(self.system, f, v, self.method,
                               rcond=self.rcond, notes=self.notes,
                               backend=self.backend)
 
@@ -581,6 +754,18 @@ class Result(Uncertain, Exports):
         (Figure, Axes, list of Line2D)
         """
         return providers.plot_power(self, interfaces=interfaces, ax=ax, **kwargs)
+
+
+def is_chain_result(obj) -> bool:
+    """Whether ``obj`` is a chain's result (:class:`Result`: an assembly result with the
+    interface-numbered view) rather than a general assembly's.
+
+    Parameters
+    ----------
+    obj : object
+        Anything.
+    """
+    return bool(getattr(obj, "is_chain", False))
 
 
 def hint_method(key: str) -> str:

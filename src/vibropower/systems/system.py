@@ -201,10 +201,21 @@ def part_names(subs) -> list[str]:
     subs : sequence of Substructure
         The chain's substructures, in order.
     """
+    return unique_names([sub.name for sub in subs])
+
+
+def unique_names(given) -> list[str]:
+    """:func:`part_names` of the names alone.
+
+    Parameters
+    ----------
+    given : sequence of str
+        The substructures' names, in order.
+    """
     names: list[str] = []
     seen: dict[str, int] = {}
-    for sub in subs:
-        base = sub.name.replace(".", "_").strip() or "part"
+    for name in given:
+        base = name.replace(".", "_").strip() or "part"
         seen[base] = seen.get(base, 0) + 1
         names.append(base if seen[base] == 1 else f"{base}#{seen[base]}")
     return names
@@ -324,8 +335,8 @@ def chain_path(result, idx: np.ndarray | None = None) -> System:
     """
     start_kind = "force" if result.case in (1, 3) else "velocity"
     end_kind = "velocity" if result.case in (1, 2) else "force"
-    start = result.forces[0] if start_kind == "force" else result.velocities[0]
-    end = result.forces[-1] if end_kind == "force" else result.velocities[-1]
+    start = (result.interface_forces if start_kind == "force" else result.interface_velocities)[0]
+    end = (result.interface_forces if end_kind == "force" else result.interface_velocities)[-1]
     subs = result.substructures
     omega = np.asarray(result.omega)
     if idx is not None:
