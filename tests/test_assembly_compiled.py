@@ -114,7 +114,10 @@ def test_compiled_audit_equals_numpy_audit(corrupt):
     elif corrupt == "sign":  # a part that generates power
         F[6, sysm.offsets[4]: sysm.offsets[5]] *= -1
     own = _own(sysm, F, V)
-    fast = AssemblyResult(sysm, F, V, "progressive", res.rcond, (), own).check()
+    # backend: the compiled passes run for a result of the backend that has them
+    fast = AssemblyResult(sysm, F, V, "progressive", res.rcond, (), own,
+                          backend=res.backend).check()
+    assert res.backend == "numba"
     slow = AssemblyResult(sysm, F, V, "progressive", res.rcond, (), None).check()
     assert fast.messages == slow.messages
     assert fast.ok == (corrupt is None)
@@ -122,6 +125,39 @@ def test_compiled_audit_equals_numpy_audit(corrupt):
     assert np.array_equal(fin, np.isfinite(fast.balance_residual))
     assert np.max(np.abs(fast.balance_residual[fin] - slow.balance_residual[fin])) <= 1e-12
     assert np.array_equal(fast.absorbed, own)
+
+
+def test_compiled_audit_flags_a_joint_whose_external_force_is_subnormal():
+    """The compiled audit's |z| of a joint's external force stays finite for a subnormal
+    force (1/|z| overflows there): a broken force balance at that frequency is reported,
+    as the numpy audit reports it."""
+    nf, f = 40, 5
+    w = np.geomspace(5.0, 3000.0, nf)
+    rng = np.random.default_rng(11)
+    parts = [vp.Substructure.from_mobility(w, passive_mobility(rng, 4, nf), 2, name=f"p{k}")
+             for k in range(3)]
+    ext = np.full(nf, 0.1 + 0j)
+    ext[f] = 1e-310
+    asm = vp.Assembly(w)
+    for p in parts:
+        asm.add(p)
+    asm.join("p0.out1", "p1.in1", "p2.in1")
+    asm.join("p0.out2", "p1.in2", "p2.in2")
+    for k in (1, 2):
+        asm.velocity(f"p{k}.out1", 0.0)
+        asm.velocity(f"p{k}.out2", 0.0)
+    asm.force("p0.in1", 1.0)
+    asm.force("p0.out1", ext)
+    res = asm.solve(method="progressive", backend="numba")
+    assert res.own_power is not None  # the compiled tree kernel ran: its audit passes
+    F = res.forces.copy()
+    F[f, res.index("p1.in1")] *= 1.05  # the joint's forces no longer sum to its force
+    fast = AssemblyResult(res.system, F, res.velocities, "progressive", res.rcond, (),
+                          _own(res.system, F, res.velocities), backend=res.backend).check()
+    slow = AssemblyResult(res.system, F, res.velocities, "progressive", res.rcond, (),
+                          None).check()
+    assert not slow.ok and any("joint" in m for m in slow.messages)
+    assert fast.messages == slow.messages
 
 
 def test_compiled_audit_doubt_falls_back_to_direct(monkeypatch):

@@ -47,8 +47,9 @@ FASTMATH = {"contract", "reassoc", "arcp"}
 #: Not numba's ``inline="always"``: inlining at numba-IR level re-types the helper
 #: inside the caller, which cost ~4 s of the chain kernel's compile (and ~9 s of the tree
 #: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
-#: wrapper: they are called from compiled code only, and each wrapper cost compile time.
-#: Nor a C wrapper (``cfunc``, for numba's first-class function calls, which no kernel
+#: wrapper: they are called from compiled code only, and each wrapper cost compile time
+#: (called from Python, such a helper crashes the interpreter rather than raising: a
+#: test reaches one through a small ``@njit`` function).  Nor a C wrapper (``cfunc``, for numba's first-class function calls, which no kernel
 #: makes): one more function per kernel and helper for LLVM to optimise and emit.
 #: (``no_cpython_wrapper`` and ``no_cfunc_wrapper`` are numba target options its type
 #: stubs do not list.)

@@ -621,10 +621,8 @@ def _mag(z):
         return 0.0
     if s != s or s == np.inf:
         return abs(z)
-    inv = 1.0 / s
-    a *= inv
-    b *= inv
-    return s * np.sqrt(a * a + b * b)
+    t = min(a, b) / s  # a quotient, not s times 1/s: 1/s overflows for a subnormal s
+    return s * np.sqrt(1.0 + t * t)
 
 
 @_tjh
