@@ -49,8 +49,9 @@ FASTMATH = {"contract", "reassoc", "arcp"}
 #: kernel's) for code that ran no faster (``benchmarks/bench_compile.py``).  No CPython
 #: wrapper: they are called from compiled code only, and each wrapper cost compile time
 #: (called from Python, such a helper crashes the interpreter rather than raising: a
-#: test reaches one through a small ``@njit`` function).  Nor a C wrapper (``cfunc``, for numba's first-class function calls, which no kernel
-#: makes): one more function per kernel and helper for LLVM to optimise and emit.
+#: test reaches one through a small ``@njit`` function).  Nor a C wrapper (``cfunc``,
+#: for numba's first-class function calls, which no kernel makes): one more function per
+#: kernel and helper for LLVM to optimise and emit.
 #: (``no_cpython_wrapper`` and ``no_cfunc_wrapper`` are numba target options its type
 #: stubs do not list.)
 NO_WRAPPER: dict[str, Any] = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
